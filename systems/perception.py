@@ -3,12 +3,34 @@
 
 The data types here are what every later stage reads (registration, grasping, planner).
 Frames: W world, C camera (Drake's convention: +z along the optical axis, +x right, +y down).
+
+Pipeline of one frame (`segment_rgbd`):
+  1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped;
+  2. Felzenszwalb-Huttenlocher graph segmentation of the color image (OpenCV ximgproc);
+  3. each segment is classified foreground (one of the scenario's bag colors) or background by
+     its mean RGB (and, optionally, by its height above the table);
+  4. depth refinement: the depth image is band-passed to the workspace (offset and scaled to
+     [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the foreground of each color is
+     split into connected components across those edges; fragments smaller than
+     `min_region_pixels` are merged into the nearest large component of the same color, or dropped;
+  5. a Region per component (mask, points, boundary points B(r), mean color, color name);
+  6. the on-top graph by TOPADJACENTREGION (Alg. 2) for every region.
+Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree).
 """
 
+import math
+import time
 from dataclasses import dataclass, field
 from typing import Optional
 
+import cv2
 import numpy as np
+from scipy.spatial import cKDTree
+
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 
 @dataclass
@@ -26,11 +48,20 @@ class Region:
     mean_rgb: np.ndarray
     # Name of the scenario color it matched (a bag's name shares it), or None.
     color_name: Optional[str] = None
+    # (N, 2) int (row, col) pixel of each point in `points` (same order).
+    pixels: Optional[np.ndarray] = None
+    # (M, 2) int (row, col) pixel of each point in `boundary` (same order).
+    boundary_pixels: Optional[np.ndarray] = None
 
     @property
     def area(self) -> int:
         """Surface area as REGIONWITHMAXAREA uses it: the number of points."""
         return len(self.points)
+
+    @property
+    def pixel_count(self) -> int:
+        """Number of pixels of the mask (valid depth or not)."""
+        return int(self.mask.sum())
 
 
 @dataclass
@@ -45,3 +76,569 @@ class Segmentation:
     region_image: Optional[np.ndarray] = None
     # For figures: on_top_points[(i, k)] = the points of i and of k that TOPADJACENTREGION compared.
     compared_points: dict = field(default_factory=dict)
+    # adjacent[i]: indices of all regions adjacent to region i (on top, below or level).
+    adjacent: dict = field(default_factory=dict)
+    # Wall-clock time of the segmentation and on-top graph, milliseconds.
+    elapsed_ms: float = 0.0
+
+    def top_regions(self) -> list:
+        """Indices of the regions with nothing on top of them (Alg. 1, line 2)."""
+        return [i for i in range(len(self.regions)) if not self.on_top.get(i)]
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration.
+
+
+@dataclass
+class ColorSpec:
+    # Name of the color; the name of the (first) bag of the scenario that has it.
+    name: str = ""
+    # Nominal RGB in [0, 1] (the bag's diffuse color in the scenario).
+    rgb: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
+
+
+@dataclass
+class SegmenterConfig:
+    # The colors of the objects of interest (foreground); everything else is background.
+    colors: list[ColorSpec] = field(default_factory=list)
+    # Name (in `colors`) of the target's color, or "" when there is no target.
+    target_color: str = ""
+    # Camera image size (pixels) and vertical field of view (degrees): the intrinsics.
+    width: int = 640
+    height: int = 480
+    fov_y_deg: float = 45.0
+    # Depth the sensor reports validly, metres; outside it (and 0, NaN, inf) a pixel has no point.
+    depth_range: list[float] = field(default_factory=lambda: [0.10, 3.0])
+    # Heights in W (metres) of the workspace: the depth band-pass maps this slab to [0, 1].
+    workspace_z: list[float] = field(default_factory=lambda: [-0.02, 0.40])
+    # Felzenszwalb-Huttenlocher: Gaussian pre-smoothing sigma (px), scale k, minimum segment
+    # size (px, at the processed resolution), and the image downscale factor before it (1 = none).
+    fh_sigma: float = 0.5
+    fh_k: float = 300.0
+    fh_min_size: int = 50
+    fh_downscale: int = 1
+    # Laplacian of Gaussian on the band-passed depth: Gaussian sigma (px) and the smallest depth
+    # step (metres) that counts as an object boundary.
+    log_sigma_px: float = 1.5
+    depth_step_min: float = 0.012
+    # Color match: largest distance between a segment's mean RGB and a palette color (see
+    # `color_distance`), and the weight of the brightness term in that distance.
+    color_max_dist: float = 0.30
+    color_brightness_weight: float = 0.25
+    # A foreground segment's mean height above the table (z in W, metres) must exceed this;
+    # negative disables the check.
+    min_height: float = 0.006
+    # Components smaller than this (pixels) are merged into the nearest large component of the
+    # same color within `merge_max_px` pixels, or dropped.
+    min_region_pixels: int = 150
+    merge_max_px: float = 6.0
+    # Regions with fewer valid 3D points than this are dropped.
+    min_region_points: int = 50
+    # TOPADJACENTREGION (paper 000, Table I): boundary points of two regions closer than
+    # ADJREGIONDISTTH make them adjacent; points of a region within REGIONINSIDEDISTTH of its
+    # close boundary points are the ones whose centroid heights are compared.
+    adj_region_dist_th: float = 0.015
+    region_inside_dist_th: float = 0.02
+    # r lies on top of r_i when its compared centroid is higher by more than this (metres). The
+    # paper compares with 0; a small margin keeps two level neighbours from being ordered by noise.
+    on_top_min_dz: float = 0.008
+    # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
+    # table plane). Seen from above, the border of a bag lying on another is a depth step as high
+    # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries are
+    # never "close"; in the table plane they are. The paper's thin, soft bags drape to the one below.
+    adjacency_metric: str = "xy"
+
+
+def colors_from_scenario(scenario) -> tuple:
+    """(colors, target_color) for a Scenario: one ColorSpec per distinct bag color, named by the
+    first bag (in scenario order) that has it; the target's color keeps the target's name."""
+    colors: list = []
+    by_rgb: dict = {}
+    target_rgb = tuple(round(c, 6) for c in scenario.target_bag.color) if scenario.target else None
+    for b in scenario.bags:
+        key = tuple(round(c, 6) for c in b.color)
+        if key in by_rgb:
+            continue
+        name = scenario.target if key == target_rgb else b.name
+        by_rgb[key] = name
+        colors.append(ColorSpec(name=name, rgb=list(b.color)))
+    return colors, (scenario.target if scenario.target else "")
+
+
+def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
+    """A SegmenterConfig with the scenario's bag colors and camera intrinsics."""
+    colors, target = colors_from_scenario(scenario)
+    cam = scenario.camera
+    cfg = SegmenterConfig(colors=colors, target_color=target, width=cam.width, height=cam.height,
+                          fov_y_deg=cam.fov_y_deg, depth_range=list(cam.depth_range))
+    for k, v in overrides.items():
+        if not hasattr(cfg, k):
+            raise ValueError(f"SegmenterConfig has no field '{k}'")
+        setattr(cfg, k, v)
+    return cfg
+
+
+# ---------------------------------------------------------------------------------------------
+# Geometry.
+
+
+def intrinsics(width: int, height: int, fov_y_deg: float) -> tuple:
+    """(fx, fy, cx, cy) of Drake's CameraInfo(width, height, fov_y): square pixels, principal
+    point at the image centre (pixel centres at integer coordinates)."""
+    fy = 0.5 * height / math.tan(0.5 * math.radians(fov_y_deg))
+    return fy, fy, 0.5 * width - 0.5, 0.5 * height - 0.5
+
+
+def as_matrix(X) -> np.ndarray:
+    """4x4 homogeneous matrix of a RigidTransform or a 4x4 array."""
+    if isinstance(X, RigidTransform):
+        return X.GetAsMatrix4()
+    X = np.asarray(X, dtype=float)
+    if X.shape != (4, 4):
+        raise ValueError(f"X_WC must be a RigidTransform or a 4x4 matrix, got shape {X.shape}")
+    return X
+
+
+def valid_depth_mask(depth: np.ndarray, depth_range) -> np.ndarray:
+    """True where the depth is finite and strictly inside depth_range (0, NaN, inf dropped)."""
+    d = np.asarray(depth, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(d) & (d > max(depth_range[0], 0.0)) & (d < depth_range[1])
+
+
+def depth_to_points(depth: np.ndarray, fx: float, fy: float, cx: float, cy: float, X_WC=None,
+                    depth_range=(0.0, np.inf)) -> tuple:
+    """Back-projects a depth image (metres, z along the optical axis) into 3D (Eq. 2.2):
+    p_C = z K^-1 [u, v, 1]^T, then p_W = X_WC p_C when X_WC is given.
+
+    Returns (points (N, 3) float64, pixels (N, 2) int (row, col)) for the valid pixels only, in
+    row-major pixel order."""
+    d = np.asarray(depth, dtype=np.float32)
+    if d.ndim == 3 and d.shape[2] == 1:
+        d = d[:, :, 0]
+    if d.ndim != 2:
+        raise ValueError(f"depth image must be (H, W) or (H, W, 1), got shape {d.shape}")
+    valid = valid_depth_mask(d, depth_range)
+    rows, cols = np.nonzero(valid)
+    z = d[rows, cols].astype(np.float64)
+    p_C = np.empty((len(z), 3))
+    p_C[:, 0] = (cols - cx) * z / fx
+    p_C[:, 1] = (rows - cy) * z / fy
+    p_C[:, 2] = z
+    if X_WC is not None:
+        X = as_matrix(X_WC)
+        p_C = p_C @ X[:3, :3].T + X[:3, 3]
+    return p_C, np.stack([rows, cols], axis=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# RGB2D pieces.
+
+
+def felzenszwalb(rgb: np.ndarray, sigma: float, k: float, min_size: int,
+                 downscale: int = 1) -> np.ndarray:
+    """(H, W) int32 segment labels 0..S-1 of the Felzenszwalb-Huttenlocher graph segmentation
+    (OpenCV ximgproc), optionally computed at 1/downscale resolution and upsampled."""
+    h, w = rgb.shape[:2]
+    seg = cv2.ximgproc.segmentation.createGraphSegmentation(sigma, k, min_size)
+    img = np.ascontiguousarray(rgb[:, :, ::-1])  # OpenCV works in BGR; the distance is symmetric.
+    if downscale > 1:
+        small = cv2.resize(img, (max(1, w // downscale), max(1, h // downscale)),
+                           interpolation=cv2.INTER_AREA)
+        labels = seg.processImage(small)
+        labels = cv2.resize(labels.astype(np.int32), (w, h), interpolation=cv2.INTER_NEAREST)
+    else:
+        labels = seg.processImage(img)
+    return labels.astype(np.int32)
+
+
+def band_pass_depth(depth: np.ndarray, near: float, far: float, valid: np.ndarray) -> np.ndarray:
+    """The depth offset and scaled so that [near, far] maps to [0, 1], clipped; invalid pixels are
+    set to 1 (as far as the workspace's floor)."""
+    out = (np.asarray(depth, dtype=np.float32) - near) / max(far - near, 1e-6)
+    out = np.where(valid, out, 1.0)
+    return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+def log_response(img: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Laplacian of Gaussian of a float32 image."""
+    ksize = 2 * int(math.ceil(3.0 * sigma_px)) + 1
+    blurred = cv2.GaussianBlur(img, (ksize, ksize), sigma_px, borderType=cv2.BORDER_REPLICATE)
+    return cv2.Laplacian(blurred, cv2.CV_32F, ksize=3, borderType=cv2.BORDER_REPLICATE)
+
+
+def log_unit_step_peak(sigma_px: float) -> float:
+    """Peak |LoG| response to a unit step, used to express the edge threshold as a depth step."""
+    step = np.zeros((9 * int(math.ceil(sigma_px)) + 16, 64), np.float32)
+    step[:, 32:] = 1.0
+    return float(np.abs(log_response(step, sigma_px)).max())
+
+
+def depth_edges(band: np.ndarray, sigma_px: float, step: float) -> np.ndarray:
+    """(H, W) bool: pixels where the LoG of the band-passed depth responds at least as to half a
+    step of height `step` (same units as band)."""
+    th = 0.5 * step * log_unit_step_peak(sigma_px)
+    return np.abs(log_response(band, sigma_px)) > th
+
+
+def color_distance(mean_rgb: np.ndarray, palette: np.ndarray, brightness_weight: float) -> np.ndarray:
+    """(K, C) distance between K mean colors and C palette colors, tolerant of shading: the chord
+    between the unit RGB directions (hue and saturation) plus `brightness_weight` times the
+    absolute log ratio of the norms (brightness)."""
+    m = np.asarray(mean_rgb, float).reshape(-1, 3)
+    p = np.asarray(palette, float).reshape(-1, 3)
+    nm = np.linalg.norm(m, axis=1, keepdims=True) + 1e-6
+    npal = np.linalg.norm(p, axis=1, keepdims=True) + 1e-6
+    chord = np.linalg.norm((m / nm)[:, None, :] - (p / npal)[None, :, :], axis=2)
+    bright = np.abs(np.log(nm / npal.T))
+    return chord + brightness_weight * bright
+
+
+def match_colors(mean_rgb: np.ndarray, palette: np.ndarray, max_dist: float,
+                 brightness_weight: float) -> np.ndarray:
+    """(K,) index of the nearest palette color of each mean color, -1 when none is within max_dist."""
+    if len(palette) == 0:
+        return np.full(len(mean_rgb), -1, int)
+    d = color_distance(mean_rgb, palette, brightness_weight)
+    best = np.argmin(d, axis=1)
+    best[d[np.arange(len(best)), best] > max_dist] = -1
+    return best
+
+
+def label_boundary(labels: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels of a label >= 0 with a 4-neighbour of another label (or the image
+    border): the mask minus its erosion, for all labels at once."""
+    p = np.pad(labels, 1, mode="constant", constant_values=-2)
+    c = p[1:-1, 1:-1]
+    diff = (c != p[:-2, 1:-1]) | (c != p[2:, 1:-1]) | (c != p[1:-1, :-2]) | (c != p[1:-1, 2:])
+    return diff & (labels >= 0)
+
+
+def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
+                    min_pixels: int, merge_max_px: float) -> np.ndarray:
+    """Depth refinement and fragment handling. For each color c: connected components
+    (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
+    are regions; every other pixel of color c (edge band, small fragments) joins the nearest
+    region of the same color if within merge_max_px, else is dropped.
+
+    Returns an (H, W) int32 image of region indices (-1 background), regions numbered in the
+    order of the colors and, within a color, of their first pixel (row-major)."""
+    h, w = color_label.shape
+    out = np.full((h, w), -1, np.int32)
+    next_id = 0
+    for c in range(n_colors):
+        mask_c = color_label == c
+        if not mask_c.any():
+            continue
+        core = (mask_c & ~edges).astype(np.uint8)
+        n, cc, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4)
+        big = np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= min_pixels) + 1
+        if len(big) == 0:
+            continue
+        lut = np.full(n, -1, np.int32)
+        lut[big] = np.arange(next_id, next_id + len(big), dtype=np.int32)
+        seeds = lut[cc]
+        # Nearest seed pixel of every pixel: distance transform of the non-seed pixels.
+        nonseed = (seeds < 0).astype(np.uint8)
+        dist, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
+                                                        labelType=cv2.DIST_LABEL_PIXEL)
+        seed_rows, seed_cols = np.nonzero(nonseed == 0)
+        # With DIST_LABEL_PIXEL each zero pixel gets its own label 1..Z in row-major order.
+        label_of_zero = np.zeros(len(seed_rows) + 1, np.int32)
+        label_of_zero[1:] = seeds[seed_rows, seed_cols]
+        assigned = label_of_zero[np.clip(nearest, 0, len(seed_rows))]
+        take = mask_c & (dist <= merge_max_px)
+        out[take] = assigned[take]
+        next_id += len(big)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# TOPADJACENTREGION (Alg. 2).
+
+
+class _RegionTrees:
+    """KD-trees of each region's boundary points and of all its points, built once per frame."""
+
+    def __init__(self, regions: list, metric: str):
+        if metric not in ("xy", "xyz"):
+            raise ValueError(f"adjacency_metric must be 'xy' or 'xyz', got {metric!r}")
+        self.dims = 2 if metric == "xy" else 3
+        self.regions = regions
+        self._boundary = {}
+        self._points = {}
+        self.bbox = np.array([
+            np.r_[r.boundary[:, :2].min(0), r.boundary[:, :2].max(0)] if len(r.boundary)
+            else np.r_[np.inf, np.inf, -np.inf, -np.inf] for r in regions]).reshape(-1, 4)
+
+    def boundary(self, i: int) -> cKDTree:
+        if i not in self._boundary:
+            self._boundary[i] = cKDTree(self.regions[i].boundary[:, :self.dims])
+        return self._boundary[i]
+
+    def points(self, i: int):
+        return self.regions[i].points
+
+
+def _close_points(trees: _RegionTrees, a: int, b: int, th: float) -> tuple:
+    """CLOSEBPOINTS: boundary points of a within th of b's boundary, and of b within th of a's."""
+    ra, rb = trees.regions[a], trees.regions[b]
+    d = trees.dims
+    da, _ = trees.boundary(b).query(ra.boundary[:, :d], k=1, distance_upper_bound=th)
+    db, _ = trees.boundary(a).query(rb.boundary[:, :d], k=1, distance_upper_bound=th)
+    return ra.boundary[np.isfinite(da)], rb.boundary[np.isfinite(db)]
+
+
+def _region_points(region: Region, close: np.ndarray, th: float, dims: int) -> np.ndarray:
+    """REGIONPOINTS: the points of the region within th of any of the given (boundary) points."""
+    if len(close) == 0:
+        return np.zeros((0, 3))
+    d, _ = cKDTree(close[:, :dims]).query(region.points[:, :dims], k=1, distance_upper_bound=th)
+    return region.points[np.isfinite(d)]
+
+
+def compare_pair(trees: _RegionTrees, a: int, b: int, cfg: SegmenterConfig):
+    """Lines 2-7 of Alg. 2 for regions a and b: None when not adjacent, else
+    (z_cent_a, z_cent_b, points_ins_a, points_ins_b)."""
+    th = cfg.adj_region_dist_th
+    ba, bb = trees.bbox[a], trees.bbox[b]
+    if (ba[0] > bb[2] + th or bb[0] > ba[2] + th or ba[1] > bb[3] + th or bb[1] > ba[3] + th):
+        return None  # boundaries' bounding boxes farther apart than ADJREGIONDISTTH
+    ca, cb = _close_points(trees, a, b, th)
+    if len(ca) == 0 or len(cb) == 0:
+        return None
+    ins_a = _region_points(trees.regions[a], ca, cfg.region_inside_dist_th, trees.dims)
+    ins_b = _region_points(trees.regions[b], cb, cfg.region_inside_dist_th, trees.dims)
+    if len(ins_a) == 0 or len(ins_b) == 0:
+        return None
+    return float(ins_a[:, 2].mean()), float(ins_b[:, 2].mean()), ins_a, ins_b
+
+
+def top_adjacent_region(regions: list, i: int, cfg: SegmenterConfig,
+                        trees: Optional[_RegionTrees] = None) -> tuple:
+    """TOPADJACENTREGION(R, r_i) (Alg. 2): indices of the regions adjacent to regions[i] and on top
+    of it, and, for figures, {k: (points of i compared, points of k compared)} for every adjacent
+    region k (on top or not)."""
+    trees = trees or _RegionTrees(regions, cfg.adjacency_metric)
+    on_top, compared = [], {}
+    if not len(regions[i].boundary):
+        return on_top, compared
+    for k in range(len(regions)):
+        if k == i or not len(regions[k].boundary):
+            continue
+        res = compare_pair(trees, k, i, cfg)
+        if res is None:
+            continue
+        z_k, z_i, ins_k, ins_i = res
+        compared[k] = (ins_i, ins_k)
+        if z_k > z_i + cfg.on_top_min_dz:
+            on_top.append(k)
+    return on_top, compared
+
+
+def on_top_graph(regions: list, cfg: SegmenterConfig) -> tuple:
+    """(on_top, adjacent, compared) for all regions: on_top[i] = regions on top of i (Alg. 2 for
+    each i), adjacent[i] = all adjacent regions, compared[(i, k)] = (points of i, points of k)
+    that decided the pair. Each unordered pair is compared once."""
+    n = len(regions)
+    on_top = {i: [] for i in range(n)}
+    adjacent = {i: [] for i in range(n)}
+    compared = {}
+    trees = _RegionTrees(regions, cfg.adjacency_metric)
+    for i in range(n):
+        if not len(regions[i].boundary):
+            continue
+        for k in range(i + 1, n):
+            if not len(regions[k].boundary):
+                continue
+            res = compare_pair(trees, i, k, cfg)
+            if res is None:
+                continue
+            z_i, z_k, ins_i, ins_k = res
+            adjacent[i].append(k)
+            adjacent[k].append(i)
+            compared[(i, k)] = (ins_i, ins_k)
+            compared[(k, i)] = (ins_k, ins_i)
+            if z_k > z_i + cfg.on_top_min_dz:
+                on_top[i].append(k)
+            elif z_i > z_k + cfg.on_top_min_dz:
+                on_top[k].append(i)
+    for d in (on_top, adjacent):
+        for v in d.values():
+            v.sort()
+    return on_top, adjacent, compared
+
+
+# ---------------------------------------------------------------------------------------------
+# The whole frame.
+
+
+def _check_images(rgb: np.ndarray, depth: np.ndarray, cfg: SegmenterConfig) -> None:
+    if rgb.ndim != 3 or rgb.shape[2] not in (3, 4):
+        raise ValueError(f"color image must be (H, W, 3) or (H, W, 4), got shape {rgb.shape}")
+    if rgb.shape[:2] != depth.shape[:2]:
+        raise ValueError(f"color image {rgb.shape[1]}x{rgb.shape[0]} and depth image "
+                         f"{depth.shape[1]}x{depth.shape[0]} differ in size")
+    if (rgb.shape[1], rgb.shape[0]) != (cfg.width, cfg.height):
+        raise ValueError(f"images are {rgb.shape[1]}x{rgb.shape[0]} but the segmenter is "
+                         f"configured for {cfg.width}x{cfg.height} (SegmenterConfig.width/height)")
+
+
+def workspace_depth_band(X_WC, cfg: SegmenterConfig) -> tuple:
+    """(near, far) depth of the workspace slab z in cfg.workspace_z seen along the optical axis."""
+    X = as_matrix(X_WC)
+    cam_z = X[2, 3]
+    cos_tilt = max(-X[2, 2], 0.3)  # optical axis (C's +z) against W's -z
+    near = max((cam_z - cfg.workspace_z[1]) / cos_tilt, cfg.depth_range[0])
+    far = (cam_z - cfg.workspace_z[0]) / cos_tilt
+    return near, max(far, near + 1e-3)
+
+
+def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> Segmentation:
+    """RGB2D segmentation and on-top graph of one frame.
+
+    rgb: (H, W, 3|4) uint8; depth: (H, W[, 1]) float metres; X_WC: pose of the camera in W.
+    Empty images give an empty Segmentation; images of another size than the config's raise
+    ValueError."""
+    t0 = time.perf_counter()
+    rgb = np.asarray(rgb)
+    depth = np.asarray(depth, dtype=np.float32)
+    if depth.ndim == 3:
+        depth = depth[:, :, 0]
+    if rgb.size == 0 or depth.size == 0:
+        return Segmentation(region_image=np.full(depth.shape[:2], -1, np.int32))
+    _check_images(rgb, depth, cfg)
+    rgb = np.ascontiguousarray(rgb[:, :, :3]).astype(np.uint8)
+    h, w = depth.shape
+    fx, fy, cx, cy = intrinsics(w, h, cfg.fov_y_deg)
+    valid = valid_depth_mask(depth, cfg.depth_range)
+    empty = Segmentation(region_image=np.full((h, w), -1, np.int32))
+    if not valid.any() or not cfg.colors:
+        empty.elapsed_ms = 1e3 * (time.perf_counter() - t0)
+        return empty
+    points, pixels = depth_to_points(depth, fx, fy, cx, cy, X_WC, cfg.depth_range)
+    # Point index of every pixel (-1 without valid depth).
+    point_index = np.full(h * w, -1, np.int64)
+    point_index[pixels[:, 0] * w + pixels[:, 1]] = np.arange(len(points))
+    z_img = np.full(h * w, np.nan)
+    z_img[pixels[:, 0] * w + pixels[:, 1]] = points[:, 2]
+
+    # 2-3: Felzenszwalb segments, classified by mean RGB (and mean height).
+    seg = felzenszwalb(rgb, cfg.fh_sigma, cfg.fh_k, cfg.fh_min_size, cfg.fh_downscale).ravel()
+    n_seg = int(seg.max()) + 1
+    counts = np.bincount(seg, minlength=n_seg).astype(float)
+    flat_rgb = rgb.reshape(-1, 3).astype(float) / 255.0
+    mean_rgb = np.stack([np.bincount(seg, flat_rgb[:, c], n_seg) for c in range(3)], 1)
+    mean_rgb /= np.maximum(counts, 1)[:, None]
+    palette = np.array([c.rgb for c in cfg.colors], float)
+    seg_color = match_colors(mean_rgb, palette, cfg.color_max_dist, cfg.color_brightness_weight)
+    if cfg.min_height >= 0:
+        vz = np.isfinite(z_img)
+        zc = np.bincount(seg[vz], minlength=n_seg).astype(float)
+        zs = np.bincount(seg[vz], z_img[vz], n_seg)
+        mean_z = np.where(zc > 0, zs / np.maximum(zc, 1), -np.inf)
+        seg_color[mean_z <= cfg.min_height] = -1
+    color_label = seg_color[seg].reshape(h, w)
+    color_label[~valid] = -1
+
+    # 4: depth refinement across LoG edges of the band-passed depth, fragments merged/dropped.
+    near, far = workspace_depth_band(X_WC, cfg)
+    band = band_pass_depth(depth, near, far, valid)
+    edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
+    region_image = split_and_merge(color_label, edges, len(cfg.colors), cfg.min_region_pixels,
+                                   cfg.merge_max_px)
+
+    # 5: regions. Points and boundary points grouped by region with one sort each.
+    flat = region_image.ravel()
+    n_reg = int(flat.max()) + 1
+    pt_label = flat[pixels[:, 0] * w + pixels[:, 1]]
+    keep = np.bincount(pt_label[pt_label >= 0], minlength=n_reg) >= cfg.min_region_points
+    if not keep.all():  # renumber the regions that keep enough points
+        lut = np.full(n_reg + 1, -1, np.int32)
+        lut[np.flatnonzero(keep)] = np.arange(keep.sum(), dtype=np.int32)
+        region_image = lut[region_image]  # -1 indexes lut's last entry (-1)
+        flat = region_image.ravel()
+        n_reg = int(keep.sum())
+        pt_label = flat[pixels[:, 0] * w + pixels[:, 1]]
+    bnd = label_boundary(region_image).ravel() & (point_index >= 0)
+    b_idx = point_index[bnd]
+    b_label = flat[bnd]
+
+    def groups(labels, idx):
+        order = np.argsort(labels, kind="stable")
+        cuts = np.searchsorted(labels[order], np.arange(n_reg + 1))
+        return [idx[order[cuts[k]:cuts[k + 1]]] for k in range(n_reg)]
+
+    sel = pt_label >= 0
+    pts_groups = groups(pt_label[sel], np.flatnonzero(sel))
+    bnd_groups = groups(b_label, b_idx)
+    pix_count = np.bincount(flat[flat >= 0], minlength=n_reg).astype(float)
+    reg_rgb = np.stack([np.bincount(flat[flat >= 0], flat_rgb[flat >= 0, c], n_reg)
+                        for c in range(3)], 1) / np.maximum(pix_count, 1)[:, None]
+    # Color of each region: the color its pixels were classified as.
+    first_pixel = np.full(n_reg, -1, np.int64)
+    fg = np.flatnonzero(flat >= 0)
+    first_pixel[flat[fg[::-1]]] = fg[::-1]
+    reg_color = color_label.ravel()[first_pixel]
+    regions = []
+    for k in range(n_reg):
+        regions.append(Region(
+            id=k, mask=region_image == k, points=points[pts_groups[k]],
+            boundary=points[bnd_groups[k]], mean_rgb=reg_rgb[k],
+            color_name=cfg.colors[reg_color[k]].name,
+            pixels=pixels[pts_groups[k]], boundary_pixels=pixels[bnd_groups[k]]))
+
+    # 6: the on-top graph and the target.
+    on_top, adjacent, compared = on_top_graph(regions, cfg)
+    target = None
+    cands = [r for r in regions if cfg.target_color and r.color_name == cfg.target_color]
+    if cands:  # largest area; ties to the lower index
+        target = max(cands, key=lambda r: (r.area, -r.id)).id
+    return Segmentation(regions=regions, target_index=target, on_top=on_top,
+                        region_image=region_image, compared_points=compared, adjacent=adjacent,
+                        elapsed_ms=1e3 * (time.perf_counter() - t0))
+
+
+# ---------------------------------------------------------------------------------------------
+# The system.
+
+
+class Rgb2dSegmenter(LeafSystem):
+    """RGB2D segmentation and the on-top graph of the current camera frame.
+
+    Input ports: "color_image" (ImageRgba8U), "depth_image" (ImageDepth32F, metres),
+    "X_WC" (abstract RigidTransform, pose of the camera C in the world W).
+    Output port: "segmentation" (abstract Segmentation). The output is computed only when a
+    consumer evaluates it (no periodic update) and is cached until an input changes."""
+
+    def __init__(self, config: SegmenterConfig):
+        super().__init__()
+        self._config = config
+        # Precompute and validate once.
+        if config.adjacency_metric not in ("xy", "xyz"):
+            raise ValueError(f"SegmenterConfig.adjacency_metric must be 'xy' or 'xyz', got "
+                             f"{config.adjacency_metric!r}")
+        names = [c.name for c in config.colors]
+        if config.target_color and config.target_color not in names:
+            raise ValueError(f"SegmenterConfig.target_color {config.target_color!r} is not one of "
+                             f"the colors: {', '.join(names)}")
+        self._color_port = self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U(config.width, config.height)))
+        self._depth_port = self.DeclareAbstractInputPort(
+            "depth_image", AbstractValue.Make(ImageDepth32F(config.width, config.height)))
+        self._X_WC_port = self.DeclareAbstractInputPort(
+            "X_WC", AbstractValue.Make(RigidTransform()))
+        self._output = self.DeclareAbstractOutputPort(
+            "segmentation", lambda: AbstractValue.Make(Segmentation()), self._calc,
+            prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    @property
+    def config(self) -> SegmenterConfig:
+        return self._config
+
+    def _calc(self, context, output):
+        color = self._color_port.Eval(context)
+        depth = self._depth_port.Eval(context)
+        X_WC = self._X_WC_port.Eval(context)
+        output.set_value(segment_rgbd(color.data, depth.data, X_WC, self._config))

@@ -1,0 +1,319 @@
+"""Perception: back-projection, RGB2D segmentation with depth refinement, TOPADJACENTREGION and the
+Rgb2dSegmenter system, each against known answers on synthetic data."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+from systems.perception import (ColorSpec, Region, Rgb2dSegmenter, SegmenterConfig,
+                                color_distance, depth_to_points, intrinsics, label_boundary,
+                                match_colors, on_top_graph, segment_rgbd, split_and_merge,
+                                top_adjacent_region)
+
+H, W = 480, 640
+RED = (204, 25, 25)
+GRAY = (120, 120, 120)
+CAM_Z = 1.0
+
+
+def X_WC_down(cam_z=CAM_Z) -> RigidTransform:
+    """Camera at (0.6, 0, cam_z) looking straight down: C's x = W's x, C's y = -W's y, C's z = -W's z."""
+    return RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, cam_z])
+
+
+def config(**kw) -> SegmenterConfig:
+    cfg = SegmenterConfig(colors=[ColorSpec("red", [0.8, 0.1, 0.1]),
+                                  ColorSpec("blue", [0.1, 0.1, 0.8])],
+                          target_color="red", width=W, height=H, fov_y_deg=45.0)
+    for k, v in kw.items():
+        setattr(cfg, k, v)
+    return cfg
+
+
+def two_rectangles(step=True):
+    """Gray table at depth 1 m (z = 0); red rectangle A (z = 0.04) and, touching and overlapping it,
+    a second red rectangle B, 4 cm higher when `step` (z = 0.08), level with A otherwise."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:] = GRAY
+    depth = np.full((H, W), CAM_Z, np.float32)
+    rgb[100:300, 100:300] = RED
+    depth[100:300, 100:300] = CAM_Z - 0.04
+    rgb[150:250, 280:450] = RED
+    depth[150:250, 280:450] = CAM_Z - (0.08 if step else 0.04)
+    return rgb, depth
+
+
+# --- back-projection --------------------------------------------------------------------------
+
+
+def test_intrinsics_match_drake_camera_info():
+    from pydrake.systems.sensors import CameraInfo
+    info = CameraInfo(W, H, math.radians(45.0))
+    fx, fy, cx, cy = intrinsics(W, H, 45.0)
+    assert (fx, fy, cx, cy) == pytest.approx(
+        (info.focal_x(), info.focal_y(), info.center_x(), info.center_y()))
+
+
+def test_back_projection_of_a_hand_computed_pixel():
+    # fx = fy = 240 / tan(22.5 deg) = 579.41125, cx = 319.5, cy = 239.5.
+    depth = np.zeros((H, W), np.float32)
+    depth[100, 400] = 2.0  # row v = 100, column u = 400
+    p_C, pix = depth_to_points(depth, *intrinsics(W, H, 45.0))
+    # x = (400 - 319.5) * 2 / 579.41125 = 0.277868, y = (100 - 239.5) * 2 / 579.41125 = -0.481523.
+    assert p_C.shape == (1, 3)
+    np.testing.assert_allclose(p_C[0], [161 / 579.41125497, -279 / 579.41125497, 2.0], atol=1e-6)
+    np.testing.assert_array_equal(pix, [[100, 400]])
+    # Into W with the downward camera at z = 1: x_W = 0.6 + x_C, y_W = -y_C, z_W = 1 - z_C.
+    p_W, _ = depth_to_points(depth, *intrinsics(W, H, 45.0), X_WC_down())
+    np.testing.assert_allclose(p_W[0], [0.6 + 161 / 579.41125497, 279 / 579.41125497, -1.0], atol=1e-6)
+    # The 4x4 matrix form gives the same.
+    p_W2, _ = depth_to_points(depth, *intrinsics(W, H, 45.0), X_WC_down().GetAsMatrix4())
+    np.testing.assert_allclose(p_W2, p_W)
+
+
+def test_back_projection_drops_invalid_depth():
+    depth = np.full((4, 5), 1.0, np.float32)
+    depth[0, 0] = 0.0
+    depth[0, 1] = np.nan
+    depth[0, 2] = np.inf
+    depth[0, 3] = 5.0    # beyond the range
+    depth[0, 4] = 0.05   # nearer than the range
+    p, pix = depth_to_points(depth, 10.0, 10.0, 2.0, 1.5, depth_range=(0.1, 3.0))
+    assert len(p) == 15
+    assert not any((r == 0) for r, _ in pix)
+    assert np.all(np.isfinite(p))
+
+
+# --- segmentation pieces ----------------------------------------------------------------------
+
+
+def test_color_match_tolerates_shading_but_not_hue():
+    palette = np.array([[0.8, 0.1, 0.1], [0.1, 0.1, 0.8]])
+    means = np.array([[0.8, 0.1, 0.1], [0.55, 0.07, 0.07], [0.47, 0.47, 0.47], [0.1, 0.1, 0.75]])
+    np.testing.assert_array_equal(match_colors(means, palette, 0.3, 0.25), [0, 0, -1, 1])
+    assert color_distance(means[:1], palette, 0.25)[0, 0] == pytest.approx(0.0, abs=1e-5)
+
+
+def test_label_boundary_is_mask_minus_erosion():
+    labels = np.full((6, 6), -1, np.int32)
+    labels[1:5, 1:5] = 0
+    b = label_boundary(labels)
+    assert b.sum() == 12 and not b[2:4, 2:4].any()
+
+
+def test_split_and_merge_splits_across_an_edge_and_reassigns_the_band():
+    color = np.full((20, 30), -1, np.int32)
+    color[2:18, 2:28] = 0
+    edges = np.zeros((20, 30), bool)
+    edges[:, 14:16] = True  # a depth edge across the middle
+    out = split_and_merge(color, edges, 1, min_pixels=20, merge_max_px=4)
+    assert set(np.unique(out)) == {-1, 0, 1}
+    assert (out[2:18, 2:14] == 0).all() and (out[2:18, 16:28] == 1).all()
+    assert (out[2:18, 14:16] >= 0).all()  # the edge band joined one of the sides
+    assert (out == -1).sum() == 20 * 30 - 16 * 26
+
+
+def test_segmentation_of_two_rectangles_with_a_depth_step():
+    rgb, depth = two_rectangles(step=True)
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert len(seg.regions) == 2
+    a, b = sorted(seg.regions, key=lambda r: r.points[:, 2].mean())
+    # A lost to B the 2000 pixels B covers; the split follows the depth step within a pixel or two.
+    assert abs(a.pixel_count - 38000) < 300 and abs(b.pixel_count - 17000) < 300
+    assert a.points[:, 2].mean() == pytest.approx(0.04, abs=2e-3)
+    assert b.points[:, 2].mean() == pytest.approx(0.08, abs=2e-3)
+    assert a.color_name == b.color_name == "red"
+    np.testing.assert_allclose(a.mean_rgb, np.array(RED) / 255, atol=0.01)
+    # B is on top of A, nothing on top of B; the target is the larger red region.
+    assert seg.on_top[a.id] == [b.id] and seg.on_top[b.id] == []
+    assert seg.adjacent[a.id] == [b.id]
+    assert seg.target_index == a.id
+    assert seg.region_image.shape == (H, W)
+    assert ((seg.region_image >= 0) == (a.mask | b.mask)).all()
+    # Boundary points lie on the mask's border and are a small subset of the points.
+    assert 0 < len(a.boundary) < 0.1 * a.area
+    assert a.area == a.pixel_count  # every pixel has valid depth here
+
+
+def test_without_a_depth_step_the_same_color_stays_one_region():
+    rgb, depth = two_rectangles(step=False)
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert len(seg.regions) == 1
+    assert seg.regions[0].pixel_count == pytest.approx(40000 + 17000 - 2000, abs=50)
+
+
+def test_two_colors_give_two_regions_and_the_target_is_the_red_one():
+    rgb, depth = two_rectangles(step=False)
+    rgb[150:250, 280:450] = (25, 25, 204)
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert sorted(r.color_name for r in seg.regions) == ["blue", "red"]
+    assert seg.regions[seg.target_index].color_name == "red"
+    # Level neighbours: adjacent, neither on top (the margin on_top_min_dz).
+    assert all(v == [] for v in seg.on_top.values())
+    assert len(seg.adjacent[0]) == 1
+
+
+def test_small_fragments_are_dropped():
+    rgb, depth = two_rectangles(step=True)
+    rgb[400:405, 500:505] = RED
+    depth[400:405, 500:505] = CAM_Z - 0.04
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert len(seg.regions) == 2 and not (seg.region_image[400:405, 500:505] >= 0).any()
+
+
+# --- TOPADJACENTREGION ------------------------------------------------------------------------
+
+
+def slab(x0, x1, y0, y1, z, step=0.004) -> Region:
+    """A horizontal grid of points at height z and its outline."""
+    xs = np.arange(x0, x1 + 1e-9, step)
+    ys = np.arange(y0, y1 + 1e-9, step)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    on_edge = (gx == xs[0]) | (gx == xs[-1]) | (gy == ys[0]) | (gy == ys[-1])
+    pts = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, z)], 1)
+    return Region(id=0, mask=np.zeros((1, 1), bool), points=pts, boundary=pts[on_edge.ravel()],
+                  mean_rgb=np.zeros(3))
+
+
+def test_top_adjacent_region_on_two_overlapping_slabs():
+    lower = slab(0.0, 0.16, 0.0, 0.10, 0.04)
+    # The upper slab covers the lower one's right part: the lower's visible part ends where it starts.
+    upper = slab(0.12, 0.28, 0.0, 0.10, 0.08)
+    lower = Region(id=0, mask=lower.mask, points=lower.points[lower.points[:, 0] < 0.12 - 1e-9],
+                   boundary=None, mean_rgb=lower.mean_rgb)
+    lower.boundary = slab(0.0, 0.116, 0.0, 0.10, 0.04).boundary
+    upper.id = 1
+    regions = [lower, upper]
+    for metric in ("xy", "xyz"):
+        cfg = config(adjacency_metric=metric)
+        if metric == "xyz":  # in 3D the 4 cm step is farther than ADJREGIONDISTTH ...
+            on, _ = top_adjacent_region(regions, 0, cfg)
+            assert on == []
+            # ... unless the step is small (the paper's thin bags): 1 cm.
+            thin = Region(id=1, mask=upper.mask, points=upper.points - [0, 0, 0.03],
+                          boundary=upper.boundary - [0, 0, 0.03], mean_rgb=upper.mean_rgb)
+            regions_thin = [lower, thin]
+            on, compared = top_adjacent_region(regions_thin, 0, cfg)
+            assert on == [1]
+            on, _ = top_adjacent_region(regions_thin, 1, cfg)
+            assert on == []
+            continue
+        on, compared = top_adjacent_region(regions, 0, cfg)
+        assert on == [1]  # the upper one is found on top of the lower
+        on_upper, _ = top_adjacent_region(regions, 1, cfg)
+        assert on_upper == []  # the lower one is not on top of the upper
+        ins_lower, ins_upper = compared[1]
+        # The compared points lie within ADJ + INSIDE of the shared border x = 0.12.
+        assert ins_lower[:, 0].min() > 0.12 - 0.015 - 0.02 - 1e-9
+        assert ins_upper[:, 0].max() < 0.12 + 0.015 + 0.02 + 1e-9
+        assert ins_lower[:, 2] == pytest.approx(0.04) and ins_upper[:, 2] == pytest.approx(0.08)
+        graph, adjacent, _ = on_top_graph(regions, cfg)
+        assert graph == {0: [1], 1: []} and adjacent == {0: [1], 1: [0]}
+
+
+def test_top_adjacent_region_ignores_far_regions_and_uses_the_border_heights():
+    a = slab(0.0, 0.10, 0.0, 0.10, 0.04)
+    far = slab(0.20, 0.30, 0.0, 0.10, 0.20)  # 10 cm away: not adjacent however high
+    far.id = 1
+    # A slab leaning away from a: z = 0.01 + 0.6 * (-x), so its centroid (z = 0.041) is higher than
+    # a (0.04), but where they meet (x near 0) it is lower: only the border points count.
+    lean = slab(-0.10, -0.004, 0.0, 0.10, 0.0)
+    lean.points[:, 2] = 0.01 + 0.6 * (-lean.points[:, 0])
+    lean.boundary[:, 2] = 0.01 + 0.6 * (-lean.boundary[:, 0])
+    assert lean.points[:, 2].mean() > 0.04
+    lean.id = 2
+    graph, adjacent, _ = on_top_graph([a, far, lean], config())
+    assert adjacent[1] == []
+    assert graph[2] == [0] and graph[0] == []  # a is higher than lean where they meet
+
+
+# --- the system -------------------------------------------------------------------------------
+
+
+def images(rgb, depth):
+    color = ImageRgba8U(rgb.shape[1], rgb.shape[0])
+    color.mutable_data[:, :, :3] = rgb
+    color.mutable_data[:, :, 3] = 255
+    d = ImageDepth32F(depth.shape[1], depth.shape[0])
+    d.mutable_data[:, :, 0] = depth
+    return color, d
+
+
+def eval_system(rgb, depth, cfg=None):
+    system = Rgb2dSegmenter(cfg or config())
+    context = system.CreateDefaultContext()
+    color, d = images(rgb, depth)
+    system.GetInputPort("color_image").FixValue(context, color)
+    system.GetInputPort("depth_image").FixValue(context, d)
+    system.GetInputPort("X_WC").FixValue(context, X_WC_down())
+    return system.GetOutputPort("segmentation").Eval(context)
+
+
+def test_system_with_fixed_inputs():
+    rgb, depth = two_rectangles(step=True)
+    seg = eval_system(rgb, depth)
+    direct = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert len(seg.regions) == 2
+    np.testing.assert_array_equal(seg.region_image, direct.region_image)
+    assert seg.on_top == direct.on_top and seg.target_index == direct.target_index
+
+
+def test_system_ports_and_evaluation_only_on_demand(monkeypatch):
+    import systems.perception as perception
+    calls = []
+    real = perception.segment_rgbd
+    monkeypatch.setattr(perception, "segment_rgbd", lambda *a: calls.append(1) or real(*a))
+    system = Rgb2dSegmenter(config())
+    assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
+        "color_image", "depth_image", "X_WC"]
+    assert system.get_output_port(0).get_name() == "segmentation"
+    context = system.CreateDefaultContext()
+    # No state, no periodic event: nothing runs while a simulation merely advances.
+    assert context.num_discrete_state_groups() == 0 and context.num_abstract_states() == 0
+    assert system.GetUniquePeriodicDiscreteUpdateAttribute() is None
+    rgb, depth = two_rectangles(step=True)
+    color, d = images(rgb, depth)
+    system.GetInputPort("color_image").FixValue(context, color)
+    system.GetInputPort("depth_image").FixValue(context, d)
+    system.GetInputPort("X_WC").FixValue(context, X_WC_down())
+    assert calls == []
+    system.GetOutputPort("segmentation").Eval(context)
+    system.GetOutputPort("segmentation").Eval(context)
+    assert len(calls) == 1  # cached until an input changes
+    system.GetInputPort("X_WC").FixValue(context, X_WC_down(cam_z=1.01))
+    system.GetOutputPort("segmentation").Eval(context)
+    assert len(calls) == 2
+
+
+def test_degenerate_inputs_give_an_empty_segmentation():
+    rgb, depth = two_rectangles(step=True)
+    # All background: only gray table.
+    seg = eval_system(np.full_like(rgb, 120), depth)
+    assert seg.regions == [] and seg.target_index is None and seg.on_top == {}
+    # All-NaN depth, all-zero depth, all-inf depth.
+    for bad in (np.nan, 0.0, np.inf):
+        seg = eval_system(rgb, np.full_like(depth, bad))
+        assert seg.regions == [] and seg.target_index is None
+    # All black image with valid depth.
+    seg = eval_system(np.zeros_like(rgb), depth)
+    assert seg.regions == []
+    # Empty (0 x 0) images.
+    seg = segment_rgbd(np.zeros((0, 0, 4), np.uint8), np.zeros((0, 0), np.float32),
+                       X_WC_down(), config())
+    assert seg.regions == [] and seg.target_index is None
+    # No colors configured: nothing is foreground.
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(colors=[], target_color=""))
+    assert seg.regions == []
+
+
+def test_wrong_size_input_gives_a_clear_error():
+    rgb, depth = two_rectangles(step=True)
+    with pytest.raises(ValueError, match="configured for 640x480"):
+        eval_system(rgb[:240, :320].copy(), depth[:240, :320].copy())
+    with pytest.raises(ValueError, match="differ in size"):
+        segment_rgbd(rgb, depth[:100], X_WC_down(), config())
+    with pytest.raises(ValueError, match="target_color"):
+        Rgb2dSegmenter(config(target_color="green"))
