@@ -1,0 +1,260 @@
+"""Bean bags, deformable-approximated, generated from a scenario's BagSpec.
+
+Two models (scenario.bag_model):
+  lumped  a chain of rigid cells along the bag's length (x of the bag frame) joined by revolute
+          hinges about the bag's width axis (y), each hinge with a weak torsional spring, joint
+          damping and joint limits, so the bag bends, drapes over bags below and hangs when it is
+          pinched in the middle. Collision: a cluster of spheres of radius thickness/2 per cell
+          (stable stacks, smooth enough for the finger pads), soft point contact.
+  fem     a Drake FEM deformable body from a tetrahedral box mesh that this module writes as a
+          legacy .vtk file, already placed at the bag's start pose.
+
+Frames: W world; B bag frame (centre of the bag, x along its length, y its width, z its
+thickness); C_k the frame of rigid cell k (centre of the cell, aligned with B when flat).
+"""
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Box, GeometryInstance, Mesh, Sphere
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import (RevoluteJoint, RevoluteSpring, SpatialInertia,
+                                    UnitInertia)
+
+from models.world import proximity, visual_instances
+
+GENERATED_DIR = Path(__file__).resolve().parent / "generated"
+
+
+@dataclass
+class LumpedBagParams:
+    # Number of rigid cells along the bag's length (1 = a rigid bag).
+    cells: int = 2
+    # Torsional stiffness of each hinge, N m / rad (weak: a half bag droops ~15 deg when held).
+    hinge_stiffness: float = 0.08
+    # Viscous damping of each hinge, N m s / rad (integrated implicitly by SAP).
+    hinge_damping: float = 0.01
+    # Hinge travel either way, degrees.
+    hinge_limit_deg: float = 35.0
+    # Largest spacing of the collision spheres relative to their radius.
+    sphere_spacing: float = 1.2
+    # Point-contact stiffness of the bag surface (N/m) and Hunt-Crossley dissipation (s/m).
+    contact_stiffness: float = 8000.0
+    contact_dissipation: float = 10.0
+    # Coulomb friction of the bag fabric.
+    friction: float = 1.0
+
+
+@dataclass
+class FemBagParams:
+    # Tetrahedral grid: number of hexahedral cells along length, width, thickness (each split
+    # into 6 tetrahedra).
+    divisions: tuple = (4, 3, 1)
+    # Young's modulus (Pa) and Poisson's ratio of the bean-bag material.
+    youngs_modulus: float = 3.0e4
+    poissons_ratio: float = 0.3
+    # Rayleigh damping of the FEM model (mass, stiffness coefficients).
+    mass_damping: float = 0.0
+    stiffness_damping: float = 0.01
+    friction: float = 1.0
+
+
+def bag_pose(spec) -> RigidTransform:
+    """X_WB of a spec's start pose."""
+    return RigidTransform(RollPitchYaw(np.radians(spec.rpy_deg)), np.asarray(spec.xyz, float))
+
+
+def cell_layout(length: float, cells: int):
+    """Centres (along the bag's x) and length of equal cells covering [-length/2, length/2]."""
+    lc = length / cells
+    centers = -length / 2 + lc * (np.arange(cells) + 0.5)
+    return centers, lc
+
+
+def sphere_grid(lx: float, ly: float, r: float, spacing: float) -> np.ndarray:
+    """Centres (x, y) of spheres of radius r whose union spans an lx by ly rectangle (minus the
+    rounded rim), at most spacing*r apart."""
+    def axis(l):
+        span = max(l - 2 * r, 0.0)
+        n = max(1, int(math.ceil(span / (spacing * r) - 1e-9)) + 1) if span > 0 else 1
+        return np.linspace(-span / 2, span / 2, n)
+    xs, ys = axis(lx), axis(ly)
+    return np.array([(x, y) for x in xs for y in ys])
+
+
+def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
+                   params: LumpedBagParams = LumpedBagParams()):
+    """Adds bag `spec` as its own model instance (named spec.name) of rigid cells "cell_k".
+
+    Returns (model_instance, [cell bodies in order along x], [hinge joints]). The central cell
+    (index cells // 2) is added first so it is the floating base; its default pose is X_WB
+    shifted to its centre."""
+    n = int(params.cells)
+    if n < 1:
+        raise ValueError(f"lumped bag cells must be >= 1, got {n}")
+    L, Wd, T = (float(v) for v in spec.size)
+    r = T / 2
+    mi = plant.AddModelInstance(spec.name)
+    centers, lc = cell_layout(L, n)
+    m_cell = spec.mass / n
+    rgba = (*spec.color, 1.0)
+    grid = sphere_grid(lc, Wd, r, params.sphere_spacing)
+    prox = proximity(params.friction, params.contact_stiffness, params.contact_dissipation)
+    base = n // 2
+    order = [base] + [k for k in range(n) if k != base]
+    bodies = {}
+    for k in order:
+        M = SpatialInertia.SolidBoxWithMass(m_cell, lc, Wd, T)
+        body = plant.AddRigidBody(f"cell_{k}", mi, M)
+        bodies[k] = body
+        plant.RegisterVisualGeometry(
+            body, visual_instances(RigidTransform(), Box(lc, Wd, T), f"cell_{k}_visual",
+                                   rgba, label))
+        for j, (x, y) in enumerate(grid):
+            plant.RegisterCollisionGeometry(body, RigidTransform([x, y, 0.0]), Sphere(r),
+                                            f"cell_{k}_sphere_{j}", prox)
+    joints = []
+    lim = math.radians(params.hinge_limit_deg)
+    for k in range(n):
+        if k == base:
+            continue
+        parent_k = k + 1 if k < base else k - 1
+        sign = 1.0 if k > parent_k else -1.0  # hinge at the boundary between the two cells
+        parent, child = bodies[parent_k], bodies[k]
+        X_PJ = RigidTransform([sign * lc / 2, 0, 0])
+        X_CJ = RigidTransform([-sign * lc / 2, 0, 0])
+        fp = plant.AddFrame(_fixed_frame(f"hinge_{parent_k}_{k}_on_parent", parent, X_PJ))
+        fc = plant.AddFrame(_fixed_frame(f"hinge_{parent_k}_{k}_on_child", child, X_CJ))
+        joint = plant.AddJoint(RevoluteJoint(f"hinge_{parent_k}_{k}", fp, fc, [0, 1, 0],
+                                             -lim, lim, params.hinge_damping))
+        plant.AddForceElement(RevoluteSpring(joint, 0.0, params.hinge_stiffness))
+        joints.append(joint)
+    X_WB = bag_pose(spec)
+    plant.SetDefaultFloatingBaseBodyPose(bodies[base],
+                                         X_WB @ RigidTransform([centers[base], 0, 0]))
+    return mi, [bodies[k] for k in range(n)], joints
+
+
+def _fixed_frame(name, body, X):
+    from pydrake.multibody.tree import FixedOffsetFrame
+    return FixedOffsetFrame(name, body.body_frame(), X)
+
+
+def lumped_bag_pose(plant: MultibodyPlant, context, cells, joints) -> RigidTransform:
+    """X_WB of a lumped bag: the central cell for odd cell counts; for even counts the middle
+    hinge frame turned by half the hinge angle (the mean of the two middle cells)."""
+    n = len(cells)
+    if n % 2 == 1:
+        return cells[n // 2].EvalPoseInWorld(context)
+    base = n // 2
+    # The hinge between cell base-1 and the base cell: its parent frame sits on the base cell.
+    joint = next(j for j in joints if j.child_body().index() == cells[base - 1].index())
+    X_WF = joint.frame_on_parent().CalcPoseInWorld(context)
+    theta = joint.get_angle(context)
+    return X_WF @ RigidTransform(RotationMatrix.MakeYRotation(0.5 * theta), [0, 0, 0])
+
+
+# ---------------------------------------------------------------------------------------------
+# FEM bags.
+
+
+def box_tet_mesh(size, divisions):
+    """Vertices (N, 3) and tetrahedra (M, 4) of a box [-sx/2, sx/2] x ... split into
+    nx*ny*nz hexahedra of 6 tetrahedra each (Kuhn subdivision: conforming across faces,
+    all tetrahedra positively oriented)."""
+    nx, ny, nz = (int(d) for d in divisions)
+    xs = np.linspace(-size[0] / 2, size[0] / 2, nx + 1)
+    ys = np.linspace(-size[1] / 2, size[1] / 2, ny + 1)
+    zs = np.linspace(-size[2] / 2, size[2] / 2, nz + 1)
+    X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
+    verts = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+
+    def vid(i, j, k):
+        return (i * (ny + 1) + j) * (nz + 1) + k
+
+    # Kuhn: the 6 monotone paths from corner 000 to corner 111.
+    paths = [(0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)]
+    tets = []
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                for path in paths:
+                    c = [0, 0, 0]
+                    ids = [vid(i, j, k)]
+                    for ax in path:
+                        c[ax] += 1
+                        ids.append(vid(i + c[0], j + c[1], k + c[2]))
+                    tets.append(ids)
+    tets = np.array(tets, dtype=np.int64)
+    # Orient every tetrahedron positively.
+    a, b, c, d = (verts[tets[:, m]] for m in range(4))
+    vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
+    flip = vol < 0
+    tets[flip, 1], tets[flip, 2] = tets[flip, 2].copy(), tets[flip, 1].copy()
+    return verts, tets
+
+
+def tet_volumes(verts, tets) -> np.ndarray:
+    a, b, c, d = (verts[tets[:, m]] for m in range(4))
+    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
+
+
+def write_vtk(path: Path, verts, tets) -> None:
+    """Legacy ASCII VTK unstructured grid of tetrahedra (cell type 10)."""
+    lines = ["# vtk DataFile Version 3.0", "bean bag tetrahedral mesh", "ASCII",
+             "DATASET UNSTRUCTURED_GRID", f"POINTS {len(verts)} double"]
+    lines += [f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in verts]
+    lines.append(f"CELLS {len(tets)} {5 * len(tets)}")
+    lines += [f"4 {a} {b} {c} {d}" for a, b, c, d in tets]
+    lines.append(f"CELL_TYPES {len(tets)}")
+    lines += ["10"] * len(tets)
+    path.write_text("\n".join(lines) + "\n")
+
+
+def fem_mesh_file(spec, params: FemBagParams = FemBagParams(), directory=None) -> Path:
+    """Writes the bag's tet mesh, already at its start pose in W, and returns the path.
+    The default directory is models/generated/ (git-ignored), else a temp dir."""
+    verts, tets = box_tet_mesh(spec.size, params.divisions)
+    X_WB = bag_pose(spec)
+    verts_W = (X_WB.rotation().matrix() @ verts.T).T + X_WB.translation()
+    if directory is None:
+        directory = GENERATED_DIR
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            directory = Path(tempfile.mkdtemp(prefix="bags_"))
+    directory = Path(directory)
+    key = "_".join(f"{v:.4f}" for v in [*spec.size, *spec.xyz, *spec.rpy_deg])
+    divs = "x".join(str(int(d)) for d in params.divisions)
+    path = directory / f"bag_{spec.name}_{divs}_{abs(hash(key)) % 10**10}.vtk"
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    write_vtk(tmp, verts_W, tets)
+    os.replace(tmp, path)
+    return path
+
+
+def add_fem_bag(plant: MultibodyPlant, spec, label: int,
+                params: FemBagParams = FemBagParams(), directory=None):
+    """Registers bag `spec` as a FEM deformable body (named spec.name); returns its
+    (model_instance, DeformableBodyId). The plant must be discrete (SAP)."""
+    from pydrake.multibody.fem import DeformableBodyConfig
+
+    path = fem_mesh_file(spec, params, directory)
+    volume = float(np.prod(spec.size))
+    config = DeformableBodyConfig()
+    config.set_youngs_modulus(params.youngs_modulus)
+    config.set_poissons_ratio(params.poissons_ratio)
+    config.set_mass_density(spec.mass / volume)
+    config.set_stiffness_damping_coefficient(params.stiffness_damping)
+    config.set_mass_damping_coefficient(params.mass_damping)
+    inst = visual_instances(RigidTransform(), Mesh(str(path)), spec.name, (*spec.color, 1.0),
+                            label)
+    inst.set_proximity_properties(proximity(params.friction, 1e4, 10.0))
+    mi = plant.AddModelInstance(spec.name)
+    model = plant.mutable_deformable_model()
+    return mi, model.RegisterDeformableBody(inst, mi, config, 1.0)

@@ -1,0 +1,111 @@
+"""The fixed world: table, drop bin, place marker, and the render labels of everything.
+
+Frames: W world (origin at the iiwa base, x forward, z up); the table top is the plane z = 0.
+All bodies here are welded to the world (registered on the world body).
+"""
+
+import numpy as np
+from pydrake.geometry import (Box, Cylinder, GeometryInstance, IllustrationProperties,
+                              PerceptionProperties, ProximityProperties, RenderLabel, Rgba)
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
+
+# Render labels (camera.label_image). Bag i of the scenario gets BAG_LABEL_BASE + i; all other
+# geometry has a label below BAG_LABEL_BASE.
+TABLE_LABEL = 1
+ROBOT_LABEL = 2
+BIN_LABEL = 3
+BAG_LABEL_BASE = 100
+MAX_BAGS = 1000
+
+# Table: a box welded to the world, top at z = 0; it spans the robot base, the pile area
+# (x in [0.4, 0.8], y in [-0.25, 0.25]), the place spot and the drop bin.
+TABLE_SIZE = (1.5, 1.5, 0.05)
+TABLE_CENTER_XY = (0.35, 0.0)
+TABLE_COLOR = (0.62, 0.62, 0.60, 1.0)
+TABLE_FRICTION = 0.6
+# Contact stiffness (N/m) of the rigid world geometry (table, bin).
+RIGID_STIFFNESS = 1.0e5
+RIGID_DISSIPATION = 5.0  # Hunt-Crossley, s/m
+
+# Drop bin: an open box on the table centred below scenario.drop.
+BIN_INNER = (0.28, 0.28)
+BIN_WALL_HEIGHT = 0.04
+BIN_WALL_THICKNESS = 0.01
+BIN_COLOR = (0.35, 0.25, 0.15, 1.0)
+
+# Place marker: thin disc, visual only (no collision).
+PLACE_MARKER_RADIUS = 0.06
+PLACE_MARKER_COLOR = (0.95, 0.95, 0.95, 1.0)
+
+
+def proximity(friction: float, stiffness: float, dissipation: float,
+              relaxation_time: float = 0.01) -> ProximityProperties:
+    """Point-contact properties (friction, stiffness N/m, Hunt-Crossley dissipation s/m)."""
+    props = ProximityProperties()
+    props.AddProperty("material", "coulomb_friction", CoulombFriction(friction, friction))
+    props.AddProperty("material", "point_contact_stiffness", float(stiffness))
+    props.AddProperty("material", "hunt_crossley_dissipation", float(dissipation))
+    props.AddProperty("material", "relaxation_time", float(relaxation_time))
+    return props
+
+
+def visual_instances(X_BG: RigidTransform, shape, name: str, rgba, label: int):
+    """A GeometryInstance with illustration and perception roles (color + render label)."""
+    inst = GeometryInstance(X_BG, shape, name)
+    color = Rgba(*rgba)
+    ill = IllustrationProperties()
+    ill.AddProperty("phong", "diffuse", color)
+    per = PerceptionProperties()
+    per.AddProperty("phong", "diffuse", color)
+    per.AddProperty("label", "id", RenderLabel(int(label)))
+    inst.set_illustration_properties(ill)
+    inst.set_perception_properties(per)
+    return inst
+
+
+def _add_fixed_box(plant: MultibodyPlant, name: str, size, p_W, rgba, label: int,
+                   friction: float) -> None:
+    X_W = RigidTransform(np.asarray(p_W, dtype=float))
+    world = plant.world_body()
+    box = Box(*size)
+    plant.RegisterVisualGeometry(world, visual_instances(X_W, box, name, rgba, label))
+    plant.RegisterCollisionGeometry(world, X_W, box, name,
+                                    proximity(friction, RIGID_STIFFNESS, RIGID_DISSIPATION))
+
+
+def add_table(plant: MultibodyPlant) -> None:
+    sx, sy, sz = TABLE_SIZE
+    _add_fixed_box(plant, "table", TABLE_SIZE, (TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], -sz / 2),
+                   TABLE_COLOR, TABLE_LABEL, TABLE_FRICTION)
+
+
+def add_drop_bin(plant: MultibodyPlant, drop_xyz) -> None:
+    """Four low walls around (drop_x, drop_y) on the table."""
+    cx, cy = float(drop_xyz[0]), float(drop_xyz[1])
+    ix, iy = BIN_INNER
+    t, h = BIN_WALL_THICKNESS, BIN_WALL_HEIGHT
+    walls = {
+        "bin_wall_px": ((t, iy + 2 * t, h), (cx + ix / 2 + t / 2, cy)),
+        "bin_wall_nx": ((t, iy + 2 * t, h), (cx - ix / 2 - t / 2, cy)),
+        "bin_wall_py": ((ix, t, h), (cx, cy + iy / 2 + t / 2)),
+        "bin_wall_ny": ((ix, t, h), (cx, cy - iy / 2 - t / 2)),
+    }
+    for name, (size, (x, y)) in walls.items():
+        _add_fixed_box(plant, name, size, (x, y, h / 2), BIN_COLOR, BIN_LABEL, TABLE_FRICTION)
+
+
+def add_place_marker(plant: MultibodyPlant, place_xyz) -> None:
+    """A thin white disc on the table under scenario.place (visual only)."""
+    X_W = RigidTransform([float(place_xyz[0]), float(place_xyz[1]), 0.0005])
+    plant.RegisterVisualGeometry(
+        plant.world_body(),
+        visual_instances(X_W, Cylinder(PLACE_MARKER_RADIUS, 0.001), "place_marker",
+                         PLACE_MARKER_COLOR, TABLE_LABEL))
+
+
+def add_world(plant: MultibodyPlant, scenario) -> None:
+    """Table, drop bin at scenario.drop, place marker at scenario.place."""
+    add_table(plant)
+    add_drop_bin(plant, scenario.drop)
+    add_place_marker(plant, scenario.place)
