@@ -130,9 +130,9 @@ class SegmenterConfig:
     # negative disables the check.
     min_height: float = 0.006
     # Components smaller than this (pixels) are merged into the nearest large component of the
-    # same color within `merge_max_px` pixels, or dropped.
+    # same color they touch, if within `merge_max_px` pixels of it, or dropped.
     min_region_pixels: int = 150
-    merge_max_px: float = 6.0
+    merge_max_px: float = 20.0
     # Regions with fewer valid 3D points than this are dropped.
     min_region_points: int = 50
     # TOPADJACENTREGION (paper 000, Table I): boundary points of two regions closer than
@@ -143,6 +143,9 @@ class SegmenterConfig:
     # r lies on top of r_i when its compared centroid is higher by more than this (metres). The
     # paper compares with 0; a small margin keeps two level neighbours from being ordered by noise.
     on_top_min_dz: float = 0.008
+    # Adjacent regions of the same color whose border points are level within this (metres) are
+    # merged again (a crease of a bent bag or a groove, not a bag on a bag); 0 disables.
+    crease_merge_max_dz: float = 0.012
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
     # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries are
@@ -319,8 +322,9 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
                     min_pixels: int, merge_max_px: float) -> np.ndarray:
     """Depth refinement and fragment handling. For each color c: connected components
     (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
-    are regions; every other pixel of color c (edge band, small fragments) joins the nearest
-    region of the same color if within merge_max_px, else is dropped.
+    are regions; every other pixel of color c (edge band, small fragments) that is connected to a
+    region through color c joins the nearest region of that color if within merge_max_px, else
+    is dropped.
 
     Returns an (H, W) int32 image of region indices (-1 background), regions numbered in the
     order of the colors and, within a color, of their first pixel (row-major)."""
@@ -348,7 +352,11 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         label_of_zero = np.zeros(len(seed_rows) + 1, np.int32)
         label_of_zero[1:] = seeds[seed_rows, seed_cols]
         assigned = label_of_zero[np.clip(nearest, 0, len(seed_rows))]
-        take = mask_c & (dist <= merge_max_px)
+        # Only pixels connected (through this color, edges included) to a region join it:
+        # an isolated fragment stays out however near.
+        _, cc_full = cv2.connectedComponents(mask_c.astype(np.uint8), connectivity=8)
+        has_seed = np.bincount(cc_full[seeds >= 0], minlength=int(cc_full.max()) + 1) > 0
+        take = mask_c & has_seed[cc_full] & (dist <= merge_max_px)
         out[take] = assigned[take]
         next_id += len(big)
     return out
@@ -495,6 +503,83 @@ def workspace_depth_band(X_WC, cfg: SegmenterConfig) -> tuple:
     return near, max(far, near + 1e-3)
 
 
+def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarray,
+                  point_index: np.ndarray, flat_rgb: np.ndarray, color_label: np.ndarray,
+                  cfg: SegmenterConfig) -> tuple:
+    """(regions, region_image) from an image of region indices (-1 background, may have gaps in
+    the numbering or -1 entries to drop): regions with fewer than cfg.min_region_points valid
+    points are dropped and the rest renumbered 0..n-1 in order. Points and boundary points are
+    grouped by region with one sort each."""
+    h, w = region_image.shape
+    flat = region_image.ravel()
+    n_old = int(flat.max()) + 1
+    if n_old <= 0:
+        return [], np.full((h, w), -1, np.int32)
+    pix_flat = pixels[:, 0] * w + pixels[:, 1]
+    pt_label = flat[pix_flat]
+    keep = np.bincount(pt_label[pt_label >= 0], minlength=n_old) >= cfg.min_region_points
+    lut = np.full(n_old + 1, -1, np.int32)  # lut[-1] (the last entry) maps background to -1
+    lut[np.flatnonzero(keep)] = np.arange(keep.sum(), dtype=np.int32)
+    region_image = lut[region_image]
+    flat = region_image.ravel()
+    n_reg = int(keep.sum())
+    pt_label = flat[pix_flat]
+    bnd = label_boundary(region_image).ravel() & (point_index >= 0)
+    b_idx = point_index[bnd]
+    b_label = flat[bnd]
+
+    def groups(labels, idx):
+        order = np.argsort(labels, kind="stable")
+        cuts = np.searchsorted(labels[order], np.arange(n_reg + 1))
+        return [idx[order[cuts[k]:cuts[k + 1]]] for k in range(n_reg)]
+
+    sel = pt_label >= 0
+    pts_groups = groups(pt_label[sel], np.flatnonzero(sel))
+    bnd_groups = groups(b_label, b_idx)
+    fg = np.flatnonzero(flat >= 0)
+    pix_count = np.bincount(flat[fg], minlength=n_reg).astype(float)
+    reg_rgb = np.stack([np.bincount(flat[fg], flat_rgb[fg, c], n_reg)
+                        for c in range(3)], 1) / np.maximum(pix_count, 1)[:, None]
+    # Color of each region: the color its pixels were classified as (all share it).
+    any_pixel = np.zeros(n_reg, np.int64)
+    any_pixel[flat[fg]] = fg
+    reg_color = color_label.ravel()[any_pixel]
+    regions = [Region(id=k, mask=region_image == k, points=points[pts_groups[k]],
+                      boundary=points[bnd_groups[k]], mean_rgb=reg_rgb[k],
+                      color_name=cfg.colors[reg_color[k]].name, pixels=pixels[pts_groups[k]],
+                      boundary_pixels=pixels[bnd_groups[k]])
+               for k in range(n_reg)]
+    return regions, region_image
+
+
+def merge_level_neighbours(regions: list, compared: dict, max_dz: float):
+    """Union of adjacent regions of the same color whose points along the shared border
+    (the sets TOPADJACENTREGION compared) are level within max_dz: the depth edge that split them
+    was a crease or a groove, not a step. Returns a lookup array old index -> new index (with a
+    trailing -1 for background), or None when nothing merges."""
+    n = len(regions)
+    parent = np.arange(n)
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    merged = False
+    for (i, k), (ins_i, ins_k) in compared.items():
+        if i < k and regions[i].color_name == regions[k].color_name:
+            if abs(ins_i[:, 2].mean() - ins_k[:, 2].mean()) <= max_dz:
+                ri, rk = find(i), find(k)
+                if ri != rk:
+                    parent[max(ri, rk)] = min(ri, rk)
+                    merged = True
+    if not merged:
+        return None
+    roots = np.array([find(a) for a in range(n)])
+    return np.r_[roots, -1].astype(np.int32)
+
+
 def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> Segmentation:
     """RGB2D segmentation and on-top graph of one frame.
 
@@ -549,48 +634,19 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
     region_image = split_and_merge(color_label, edges, len(cfg.colors), cfg.min_region_pixels,
                                    cfg.merge_max_px)
 
-    # 5: regions. Points and boundary points grouped by region with one sort each.
-    flat = region_image.ravel()
-    n_reg = int(flat.max()) + 1
-    pt_label = flat[pixels[:, 0] * w + pixels[:, 1]]
-    keep = np.bincount(pt_label[pt_label >= 0], minlength=n_reg) >= cfg.min_region_points
-    if not keep.all():  # renumber the regions that keep enough points
-        lut = np.full(n_reg + 1, -1, np.int32)
-        lut[np.flatnonzero(keep)] = np.arange(keep.sum(), dtype=np.int32)
-        region_image = lut[region_image]  # -1 indexes lut's last entry (-1)
-        flat = region_image.ravel()
-        n_reg = int(keep.sum())
-        pt_label = flat[pixels[:, 0] * w + pixels[:, 1]]
-    bnd = label_boundary(region_image).ravel() & (point_index >= 0)
-    b_idx = point_index[bnd]
-    b_label = flat[bnd]
-
-    def groups(labels, idx):
-        order = np.argsort(labels, kind="stable")
-        cuts = np.searchsorted(labels[order], np.arange(n_reg + 1))
-        return [idx[order[cuts[k]:cuts[k + 1]]] for k in range(n_reg)]
-
-    sel = pt_label >= 0
-    pts_groups = groups(pt_label[sel], np.flatnonzero(sel))
-    bnd_groups = groups(b_label, b_idx)
-    pix_count = np.bincount(flat[flat >= 0], minlength=n_reg).astype(float)
-    reg_rgb = np.stack([np.bincount(flat[flat >= 0], flat_rgb[flat >= 0, c], n_reg)
-                        for c in range(3)], 1) / np.maximum(pix_count, 1)[:, None]
-    # Color of each region: the color its pixels were classified as.
-    first_pixel = np.full(n_reg, -1, np.int64)
-    fg = np.flatnonzero(flat >= 0)
-    first_pixel[flat[fg[::-1]]] = fg[::-1]
-    reg_color = color_label.ravel()[first_pixel]
-    regions = []
-    for k in range(n_reg):
-        regions.append(Region(
-            id=k, mask=region_image == k, points=points[pts_groups[k]],
-            boundary=points[bnd_groups[k]], mean_rgb=reg_rgb[k],
-            color_name=cfg.colors[reg_color[k]].name,
-            pixels=pixels[pts_groups[k]], boundary_pixels=pixels[bnd_groups[k]]))
-
-    # 6: the on-top graph and the target.
+    # 5: regions; then neighbours of the same color without a real depth step between them (an
+    # edge band from a crease or a groove, not a bag lying on another) are merged.
+    regions, region_image = build_regions(region_image, points, pixels, point_index, flat_rgb,
+                                          color_label, cfg)
     on_top, adjacent, compared = on_top_graph(regions, cfg)
+    if cfg.crease_merge_max_dz > 0 and len(regions) > 1:
+        merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz)
+        if merged is not None:
+            regions, region_image = build_regions(merged[region_image], points, pixels,
+                                                  point_index, flat_rgb, color_label, cfg)
+            on_top, adjacent, compared = on_top_graph(regions, cfg)
+
+    # 6: the target.
     target = None
     cands = [r for r in regions if cfg.target_color and r.color_name == cfg.target_color]
     if cands:  # largest area; ties to the lower index

@@ -145,6 +145,21 @@ def test_without_a_depth_step_the_same_color_stays_one_region():
     assert seg.regions[0].pixel_count == pytest.approx(40000 + 17000 - 2000, abs=50)
 
 
+def test_a_crease_does_not_split_a_bag():
+    """A bent bag: a V-groove 2 cm deep and 8 px wide across a red rectangle gives LoG edges, but
+    both sides are level at the groove, so the pieces are merged again."""
+    rgb, depth = two_rectangles(step=False)
+    rgb[150:250, 280:450] = GRAY
+    depth[150:250, 280:450] = CAM_Z
+    groove = np.abs(np.arange(W) - 200.0)
+    dip = np.clip(0.02 * (1 - groove / 4.0), 0, None).astype(np.float32)
+    depth[100:300, 100:300] += dip[None, 100:300]
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert len(seg.regions) == 1 and seg.regions[0].pixel_count > 37800  # 40000 - 2000 gray
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(crease_merge_max_dz=0.0))
+    assert len(seg.regions) >= 2  # without the re-merge the groove splits it
+
+
 def test_two_colors_give_two_regions_and_the_target_is_the_red_one():
     rgb, depth = two_rectangles(step=False)
     rgb[150:250, 280:450] = (25, 25, 204)
