@@ -1,0 +1,377 @@
+"""Household objects for the task-oriented grasp metric: mesh generator and spec loader.
+
+Object frame O: metres, z up, the object rests on the plane z = 0, the origin on its vertical
+axis (mugs, bottles) or under its handle (drill).
+
+Each object is an OBJ mesh plus a spec YAML beside it:
+
+    name: mug_a
+    mesh: mug_a.obj          # relative to the spec file
+    mass: 0.3
+    color: [0.9, 0.9, 0.9]
+    tasks:                   # thesis Table 4.1: which part each task grasps
+      pour:     {part: {center: [...], size: [...]}, approach: {axis: [-1, 0, 0], cone_deg: 30}}
+      handover: {part: {center: [...], size: [...]}, approach: {axis: [0, 0, -1], cone_deg: 30}}
+
+`part` is a box in O (centre, full edge lengths) that holds the contact points of the task;
+`approach` is the direction the gripper moves in as it closes on the object, and the spread
+of demonstrated approaches around it.
+
+Generate the shipped set with `python -m models.household [--out models/objects]`.
+"""
+
+# NOTE: no `from __future__ import annotations` here: it breaks pydrake's yaml_load_typed.
+
+import argparse
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+
+OBJECTS_DIR = Path(__file__).resolve().parent / "objects"
+
+
+class SpecError(ValueError):
+    """A spec that cannot be used; the message names the file and the field."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Spec dataclasses (loadable with yaml_load_typed).
+
+
+@dataclass
+class PartBox:
+    # Centre of the part box in the object frame O, metres.
+    center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Full edge lengths of the box along O's x, y, z, metres; all must be > 0.
+    size: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@dataclass
+class Approach:
+    # Direction (in O) the gripper moves in as it closes on the object; normalised on load.
+    axis: list[float] = field(default_factory=lambda: [0.0, 0.0, -1.0])
+    # Half-angle of the cone of demonstrated approach directions around `axis`, degrees.
+    cone_deg: float = 30.0
+
+
+@dataclass
+class TaskSpec:
+    # The object part this task grasps.
+    part: PartBox = field(default_factory=PartBox)
+    # How the gripper comes in.
+    approach: Approach = field(default_factory=Approach)
+
+
+@dataclass
+class ObjectSpec:
+    # Unique object name (used in result tables).
+    name: str = ""
+    # Mesh file, relative to the spec file (resolved to an absolute path on load).
+    mesh: str = ""
+    # Mass, kg.
+    mass: float = 0.3
+    # RGB in [0, 1].
+    color: list[float] = field(default_factory=lambda: [0.8, 0.8, 0.8])
+    # Task name -> part and approach.
+    tasks: dict[str, TaskSpec] = field(default_factory=dict)
+
+    def task(self, name: str) -> TaskSpec:
+        if name not in self.tasks:
+            raise SpecError(
+                f"object '{self.name}': unknown task '{name}' (allowed: {', '.join(sorted(self.tasks))})"
+            )
+        return self.tasks[name]
+
+
+_TOP_FIELDS = {f.name for f in dataclasses.fields(ObjectSpec)}
+
+
+def load_object_spec(path) -> ObjectSpec:
+    """Loads and checks one spec file; every problem is one SpecError line naming file and field."""
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"{path}: spec file not found")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise SpecError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(raw, dict):
+        raise SpecError(f"{path}: top level must be a mapping with fields {sorted(_TOP_FIELDS)}")
+    for key in raw:
+        if key not in _TOP_FIELDS:
+            raise SpecError(f"{path}: unknown field '{key}' (allowed: {', '.join(sorted(_TOP_FIELDS))})")
+    for key in ("name", "mesh", "tasks"):
+        if key not in raw:
+            raise SpecError(f"{path}: missing field '{key}'")
+    tasks = raw["tasks"]
+    if not isinstance(tasks, dict) or len(tasks) == 0:
+        raise SpecError(f"{path}: field 'tasks' must map task names to {{part, approach}}")
+    for tname, t in tasks.items():
+        if not isinstance(t, dict):
+            raise SpecError(f"{path}: tasks.{tname} must be a mapping with 'part' and 'approach'")
+        for key in t:
+            if key not in ("part", "approach"):
+                raise SpecError(f"{path}: tasks.{tname}: unknown field '{key}' (allowed: approach, part)")
+        for key in ("part", "approach"):
+            if key not in t:
+                raise SpecError(f"{path}: tasks.{tname}: missing field '{key}'")
+        part = t["part"]
+        if not isinstance(part, dict) or set(part) - {"center", "size"} or not {"center", "size"} <= set(part):
+            raise SpecError(f"{path}: tasks.{tname}.part must have exactly 'center' and 'size'")
+        for key in ("center", "size"):
+            v = part[key]
+            if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) for x in v)):
+                raise SpecError(f"{path}: tasks.{tname}.part.{key} must be a list of 3 numbers, got {v!r}")
+            part[key] = [float(x) for x in v]
+        if min(part["size"]) <= 0.0:
+            raise SpecError(f"{path}: tasks.{tname}.part.size must be > 0 on every axis (empty part box), got {part['size']}")
+        app = t["approach"]
+        if not isinstance(app, dict) or set(app) - {"axis", "cone_deg"} or "axis" not in app:
+            raise SpecError(f"{path}: tasks.{tname}.approach must have 'axis' and optional 'cone_deg'")
+        ax = app["axis"]
+        if not (isinstance(ax, list) and len(ax) == 3 and all(isinstance(x, (int, float)) for x in ax)):
+            raise SpecError(f"{path}: tasks.{tname}.approach.axis must be a list of 3 numbers, got {ax!r}")
+        if np.linalg.norm(ax) < 1e-9:
+            raise SpecError(f"{path}: tasks.{tname}.approach.axis must be non-zero")
+        app["axis"] = [float(x) for x in ax]
+        if "cone_deg" in app:
+            c = app["cone_deg"]
+            if not isinstance(c, (int, float)) or not (0.0 <= c <= 90.0):
+                raise SpecError(f"{path}: tasks.{tname}.approach.cone_deg must be a number in [0, 90], got {c!r}")
+            app["cone_deg"] = float(c)
+    for key in ("mass",):
+        if key in raw:
+            if not isinstance(raw[key], (int, float)) or raw[key] <= 0:
+                raise SpecError(f"{path}: field '{key}' must be a positive number, got {raw[key]!r}")
+            raw[key] = float(raw[key])
+    if "color" in raw:
+        c = raw["color"]
+        if not (isinstance(c, list) and len(c) in (3, 4) and all(isinstance(x, (int, float)) and 0 <= x <= 1 for x in c)):
+            raise SpecError(f"{path}: field 'color' must be 3 numbers in [0, 1], got {c!r}")
+        raw["color"] = [float(x) for x in c][:3]
+    try:
+        spec = yaml_load_typed(schema=ObjectSpec, data=yaml.safe_dump(raw))
+    except Exception as e:  # the raw checks above should make this unreachable
+        raise SpecError(f"{path}: {str(e).splitlines()[0]}") from None
+    mesh = (path.parent / spec.mesh).resolve()
+    if not mesh.is_file():
+        raise SpecError(f"{path}: field 'mesh': file '{spec.mesh}' not found (looked at {mesh})")
+    spec.mesh = str(mesh)
+    for t in spec.tasks.values():
+        a = np.asarray(t.approach.axis, float)
+        t.approach.axis = list(a / np.linalg.norm(a))
+    return spec
+
+
+def load_object_dir(directory) -> list[ObjectSpec]:
+    """All specs (*.yaml) of a directory, sorted by name; each object needs >= 2 tasks."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise SpecError(f"{directory}: objects directory not found")
+    specs = [load_object_spec(p) for p in sorted(directory.glob("*.yaml"))]
+    if not specs:
+        raise SpecError(f"{directory}: no *.yaml object specs found")
+    return specs
+
+
+# ---------------------------------------------------------------------------------------------
+# Mesh generation (vectorised numpy; meshes are a few thousand triangles).
+
+
+def _lathe(profile, segments=48, sx=1.0, sy=1.0):
+    """Surface of revolution of a (r, z) polyline about z; x and y scaled by sx, sy (ovals)."""
+    profile = np.asarray(profile, float)
+    K = len(profile)
+    phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
+    r, z = profile[:, 0][:, None], profile[:, 1][:, None]
+    V = np.stack([sx * r * np.cos(phi), sy * r * np.sin(phi), np.repeat(z, segments, axis=1)], axis=-1).reshape(-1, 3)
+    k, s = np.meshgrid(np.arange(K - 1), np.arange(segments), indexing="ij")
+    a = k * segments + s
+    b = k * segments + (s + 1) % segments
+    c = (k + 1) * segments + (s + 1) % segments
+    d = (k + 1) * segments + s
+    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return V, F
+
+
+def _tube_arc(center, major, minor, phi0, phi1, n_phi=24, n_theta=16):
+    """Arc of a torus in the x-z plane (a mug handle): centre, major/minor radius, angle range."""
+    phi = np.linspace(phi0, phi1, n_phi)
+    th = np.linspace(0.0, 2 * np.pi, n_theta, endpoint=False)
+    P, T = np.meshgrid(phi, th, indexing="ij")
+    rr = major + minor * np.cos(T)
+    V = np.stack([rr * np.cos(P), minor * np.sin(T), rr * np.sin(P)], -1).reshape(-1, 3) + np.asarray(center)
+    k, s = np.meshgrid(np.arange(n_phi - 1), np.arange(n_theta), indexing="ij")
+    a = k * n_theta + s
+    b = k * n_theta + (s + 1) % n_theta
+    c = (k + 1) * n_theta + (s + 1) % n_theta
+    d = (k + 1) * n_theta + s
+    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return V, F
+
+
+def _box(lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+    V = lo + corners * (hi - lo)
+    F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    return V, F
+
+
+def _cylinder_x(x0, x1, radius, center_yz, segments=32):
+    """Closed cylinder along x (drill body, chuck, bit)."""
+    prof = [(0.0, x0), (radius, x0), (radius, x1), (0.0, x1)]
+    V, F = _lathe(prof, segments)
+    V = V[:, [2, 0, 1]] + np.array([0.0, center_yz[0], center_yz[1]])  # lathe z -> x
+    return V, F
+
+
+def _merge(parts):
+    Vs, Fs, off = [], [], 0
+    for V, F in parts:
+        Vs.append(V)
+        Fs.append(F + off)
+        off += len(V)
+    V, F = np.concatenate(Vs), np.concatenate(Fs)
+    area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    return V, F[area2 > 1e-12]
+
+
+def write_obj(path, V, F):
+    """OBJ with per-vertex normals (area-weighted), which Drake's renderer uses for shading."""
+    N = np.zeros_like(V)
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    for i in range(3):
+        np.add.at(N, F[:, i], fn)
+    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
+    lines = ["# generated by models/household.py"]
+    lines += [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in V]
+    lines += [f"vn {x:.4f} {y:.4f} {z:.4f}" for x, y, z in N]
+    lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in F + 1]
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def mug(radius, height, handle_major, handle_minor=0.006, wall=0.004):
+    """Open mug: outer wall, rim, inner wall and bottom; a handle arc on +x. Returns V, F, tasks."""
+    R, H = radius, height
+    prof = [(0.0, 0.0), (R * 0.92, 0.0), (R, 0.006), (R, H), (R - wall, H), (R - wall, 0.008), (0.0, 0.008)]
+    zc = 0.52 * H
+    body = _lathe(prof, 48)
+    handle = _tube_arc([R - 0.003, 0.0, zc], handle_major, handle_minor, -np.pi / 2 + 0.15, np.pi / 2 - 0.15)
+    V, F = _merge([body, handle])
+    reach = R - 0.003 + handle_major + handle_minor  # outermost x of the handle
+    tasks = {
+        # Thesis Table 4.1: pour -> handle; the gripper comes from the handle side moving in -x.
+        "pour": {"part": {"center": [R + 0.5 * (reach - R) + 0.003, 0.0, zc],
+                          "size": [reach - R + 0.004, 2 * handle_minor + 0.008, 2 * handle_major + 2 * handle_minor]},
+                 "approach": {"axis": [-1.0, 0.0, 0.0], "cone_deg": 30.0}},
+        # handover -> rim, top grasp.
+        "handover": {"part": {"center": [0.0, 0.0, H - 0.008], "size": [2 * R + 0.006, 2 * R + 0.006, 0.018]},
+                     "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
+    }
+    return V, F, tasks
+
+
+def shampoo_bottle(half_x, half_y, height, cap_height):
+    """Oval bottle (thin along x) with shoulders, a neck and an oval flip cap."""
+    H, hc = height, cap_height
+    neck_r = 0.55  # of the body radius, as a fraction (oval neck)
+    prof = [(0.0, 0.0), (0.92, 0.0), (1.0, 0.008), (1.0, 0.78 * H), (0.85, 0.9 * H), (neck_r, 0.97 * H),
+            (neck_r, H), (0.0, H)]
+    body = _lathe(prof, 48, sx=half_x, sy=half_y)
+    cap_prof = [(0.0, H), (1.0, H), (1.0, H + hc - 0.004), (0.85, H + hc), (0.0, H + hc)]
+    cap = _lathe(cap_prof, 32, sx=neck_r * half_x * 1.05, sy=neck_r * half_y * 0.9)
+    V, F = _merge([body, cap])
+    cap_hx, cap_hy = neck_r * half_x * 1.05, neck_r * half_y * 0.9
+    tasks = {
+        # Thesis Table 4.1: squeeze -> body, side grasp (from the narrow +y edge, jaws on the wide faces).
+        "squeeze": {"part": {"center": [0.0, 0.5 * half_y + 0.002, 0.42 * H],
+                             "size": [2 * half_x + 0.006, half_y + 0.006, 0.42 * H]},
+                    "approach": {"axis": [0.0, -1.0, 0.0], "cone_deg": 30.0}},
+        # handover -> top, top grasp on the cap.
+        "handover": {"part": {"center": [0.0, 0.0, H + 0.5 * hc],
+                              "size": [2 * cap_hx + 0.006, 2 * cap_hy + 0.006, hc + 0.01]},
+                     "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
+    }
+    return V, F, tasks
+
+
+def drill(scale=1.0):
+    """Cordless drill: battery base, handle, horizontal body along +x, chuck and bit."""
+    s = scale
+    zb = 0.175 * s  # body axis height
+    rb = 0.03 * s   # body radius
+    parts = [
+        _box([-0.055 * s, -0.037 * s, 0.0], [0.035 * s, 0.037 * s, 0.035 * s]),        # battery
+        _box([-0.030 * s, -0.016 * s, 0.035 * s], [0.010 * s, 0.016 * s, zb]),         # handle
+        _box([0.010 * s, -0.005 * s, 0.120 * s], [0.022 * s, 0.005 * s, 0.140 * s]),  # trigger
+        _cylinder_x(-0.075 * s, 0.085 * s, rb, (0.0, zb)),                           # body
+        _cylinder_x(0.085 * s, 0.125 * s, 0.018 * s, (0.0, zb)),                     # chuck
+        _cylinder_x(0.125 * s, 0.175 * s, 0.004 * s, (0.0, zb)),                     # bit
+    ]
+    V, F = _merge(parts)
+    tasks = {
+        # Thesis Table 4.1: drill -> handle, the hand comes from behind (moving in +x).
+        "drill": {"part": {"center": [-0.010 * s, 0.0, 0.09 * s], "size": [0.046 * s, 0.038 * s, 0.08 * s]},
+                  "approach": {"axis": [1.0, 0.0, 0.0], "cone_deg": 30.0}},
+        # handover -> top of the body, top grasp.
+        "handover": {"part": {"center": [0.0, 0.0, zb + rb - 0.004], "size": [0.12 * s, 0.04 * s, 0.016 * s]},
+                     "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
+    }
+    return V, F, tasks
+
+
+# The shipped set: 3 mugs, 3 shampoo bottles, 1 drill (thesis Fig. 4.1), sizes varying within a class.
+CATALOG = {
+    "mug_a": (mug, dict(radius=0.040, height=0.095, handle_major=0.030), 0.30, [0.92, 0.92, 0.90]),
+    "mug_b": (mug, dict(radius=0.045, height=0.105, handle_major=0.034), 0.35, [0.80, 0.25, 0.20]),
+    "mug_c": (mug, dict(radius=0.036, height=0.085, handle_major=0.026), 0.25, [0.25, 0.45, 0.75]),
+    "shampoo_a": (shampoo_bottle, dict(half_x=0.022, half_y=0.038, height=0.17, cap_height=0.025), 0.35, [0.30, 0.60, 0.85]),
+    "shampoo_b": (shampoo_bottle, dict(half_x=0.020, half_y=0.033, height=0.15, cap_height=0.022), 0.30, [0.95, 0.75, 0.30]),
+    "shampoo_c": (shampoo_bottle, dict(half_x=0.025, half_y=0.042, height=0.19, cap_height=0.028), 0.45, [0.40, 0.75, 0.45]),
+    "drill": (drill, dict(scale=1.0), 1.3, [0.85, 0.55, 0.10]),
+}
+
+
+def _round(x):
+    if isinstance(x, dict):
+        return {k: _round(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_round(v) for v in x]
+    if isinstance(x, float):
+        return round(x, 4)
+    return x
+
+
+def generate(out_dir=OBJECTS_DIR):
+    """Writes <name>.obj and <name>.yaml for every CATALOG entry; returns the spec paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, (fn, kw, mass, color) in CATALOG.items():
+        V, F, tasks = fn(**kw)
+        write_obj(out_dir / f"{name}.obj", V, F)
+        spec = {"name": name, "mesh": f"{name}.obj", "mass": mass, "color": color, "tasks": _round(tasks)}
+        text = yaml.safe_dump(spec, sort_keys=False, default_flow_style=None, width=200)
+        (out_dir / f"{name}.yaml").write_text(f"# generated by models/household.py ({fn.__name__} {kw})\n" + text)
+        paths.append(out_dir / f"{name}.yaml")
+        print(f"{name}: {len(V)} vertices, {len(F)} triangles")
+    return paths
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(OBJECTS_DIR))
+    args = ap.parse_args(argv)
+    for p in generate(args.out):
+        load_object_spec(p)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""Rigid Coherent Point Drift with scale (Myronenko & Song, 2010), vectorised in float32 numpy.
+
+Hand-written because the maintained packages are slow for this use: pycpd (pure numpy, float64,
+elementwise distance tensors) takes seconds on 1000 x 1000 points, probreg about a second; this
+version forms the M x N Gaussian affinities with one float32 matrix product per iteration.
+It follows the EM of the paper (E-step: posteriors P with a uniform outlier weight w; M-step:
+weighted Procrustes for R, s, t and the closed-form sigma^2) and pycpd's stopping rule
+(change of the objective below `tolerance`), so results are comparable with pycpd
+(scripts/bench_cpd.py checks both on the same clouds).
+
+Convention: the source Y (M, 3) moves onto the target X (N, 3): T(y) = s R y + t.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class CpdResult:
+    s: float
+    R: np.ndarray        # (3, 3)
+    t: np.ndarray        # (3,)
+    sigma2: float
+    iterations: int
+
+    def apply(self, Y):
+        return self.s * np.asarray(Y) @ self.R.T + self.t
+
+    def matrix(self) -> np.ndarray:
+        """4x4 similarity transform [sR t; 0 1]."""
+        T = np.eye(4)
+        T[:3, :3] = self.s * self.R
+        T[:3, 3] = self.t
+        return T
+
+
+def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, sigma2=None) -> CpdResult:
+    """Registers source Y onto target X (rigid, optionally with isotropic scale)."""
+    X = np.ascontiguousarray(X, dtype=np.float32)
+    Y = np.ascontiguousarray(Y, dtype=np.float32)
+    N, D = X.shape
+    M = Y.shape[0]
+    if N == 0 or M == 0:
+        raise ValueError("cpd_rigid: empty point set")
+    R = np.eye(D, dtype=np.float32)
+    s = np.float32(1.0)
+    t = np.zeros(D, np.float32)
+    xx = np.einsum("nd,nd->n", X, X)
+    if sigma2 is None:
+        yy = np.einsum("md,md->m", Y, Y)
+        sigma2 = float((M * xx.sum() + N * yy.sum() - 2.0 * X.sum(0) @ Y.sum(0)) / (D * M * N))
+    sigma2 = max(float(sigma2), 1e-10)
+    q = np.inf
+    it = 0
+    for it in range(1, max_iterations + 1):
+        # E-step: P (M, N) posteriors of source points m for target points n.
+        TY = (s * (Y @ R.T) + t).astype(np.float32)
+        d2 = (TY * TY).sum(1)[:, None] + xx[None, :] - 2.0 * (TY @ X.T)
+        np.maximum(d2, 0.0, out=d2)
+        P = np.exp(d2 * np.float32(-0.5 / sigma2))
+        c = (2.0 * np.pi * sigma2) ** (D / 2.0) * w / (1.0 - w) * M / N if w > 0 else 0.0
+        den = P.sum(0) + np.float32(c)
+        den[den == 0] = np.finfo(np.float32).eps
+        P /= den[None, :]
+        # M-step.
+        Pt1 = P.sum(0)            # (N,)
+        P1 = P.sum(1)             # (M,)
+        Np = float(P1.sum())
+        mu_x = (Pt1 @ X) / Np
+        mu_y = (P1 @ Y) / Np
+        Xh = X - mu_x
+        Yh = Y - mu_y
+        A = Xh.T @ (P.T @ Yh)     # (D, D) = Xh^T P^T Yh
+        U, _, Vt = np.linalg.svd(A.astype(np.float64))
+        C = np.eye(D)
+        C[-1, -1] = np.linalg.det(U @ Vt)
+        R64 = U @ C @ Vt
+        trAR = float(np.trace(A.T.astype(np.float64) @ R64))
+        yPy = float(P1 @ np.einsum("md,md->m", Yh, Yh))
+        xPx = float(Pt1 @ np.einsum("nd,nd->n", Xh, Xh))
+        s64 = trAR / yPy if with_scale else 1.0
+        R = R64.astype(np.float32)
+        s = np.float32(s64)
+        t = (mu_x - s * (R @ mu_y)).astype(np.float32)
+        q_prev = q
+        q = (xPx - 2.0 * s64 * trAR + s64 * s64 * yPy) / (2.0 * sigma2) + Np * D / 2.0 * np.log(sigma2)
+        sigma2 = (xPx - s64 * trAR) / (Np * D)
+        if sigma2 <= 0:
+            sigma2 = tolerance / 10.0
+        if abs(q - q_prev) < tolerance:
+            break
+    return CpdResult(float(s), R.astype(np.float64), t.astype(np.float64), float(sigma2), it)
