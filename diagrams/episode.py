@@ -1,0 +1,612 @@
+"""One retrieval episode: the station, PickAndPlace, a planner and the supervisor, run under one
+Simulator, with a Meshcat recording and a JSON log.
+
+Wiring (every port by name):
+
+    station.iiwa.position_measured ----------------> pick_and_place.iiwa.position_measured
+    station.gripper.state_measured ----------------> pick_and_place.gripper.state_measured
+    pick_and_place.iiwa.position / gripper.position -> station.iiwa.position / gripper.position
+    planner.decision ------------------------------> supervisor.decision
+    pick_and_place.status -------------------------> supervisor.status
+    supervisor.request ----------------------------> pick_and_place.request
+    station.body_poses ----------------------------> supervisor.body_poses (ground-truth success check)
+    (planner inputs: whatever the planner reads; the scripted one reads station.body_poses)
+
+Planner interface (issue 5 swaps planners in through PLANNERS): a LeafSystem with an abstract
+output port "decision" (systems.pick_and_place.Decision) that is a function of its inputs
+(camera images, ...). The supervisor evaluates it only in its PLAN mode, so perception and planning
+cost nothing while the arm moves. A planner factory has the signature
+    factory(builder, station, handles, scenario, options: dict) -> planner system
+and connects the planner's inputs itself.
+
+Frames: W world; G gripper (see systems/pick_and_place.py); B a bag's central cell.
+"""
+
+import copy
+import enum
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+from pydrake.all import (
+    AbstractValue,
+    DiagramBuilder,
+    LeafSystem,
+    Meshcat,
+    MeshcatParams,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    RigidTransform,
+    RollPitchYaw,
+    Role,
+    Simulator,
+    Value,
+)
+
+from diagrams.scenario import PILE_X, PILE_Y, Scenario, ScenarioError
+from systems.pick_and_place import (
+    ControllerKinematics,
+    Decision,
+    PickAndPlace,
+    PickAndPlaceParams,
+    PickRequest,
+    PickStatus,
+    top_down_grasp,
+)
+
+# --------------------------------------------------------------------------------------------
+# Ground truth about bags from the plant's body poses (simulator only: the scripted planner and
+# the success check use it; the perception-based planners never do).
+
+
+@dataclass
+class BagTruth:
+    """A bag as the simulator sees it."""
+    name: str
+    # Mean of the cell centres in W.
+    p_WO: np.ndarray
+    # Pose of the central cell B (the cell nearest the mean) in W.
+    X_WB: RigidTransform
+    # Cell centres in W, (N, 3).
+    cells: np.ndarray
+    # Size of the bag (length x, width y, thickness z), m.
+    size: np.ndarray
+
+    @property
+    def top_z(self) -> float:
+        return float(np.max(self.cells[:, 2]) + 0.5 * self.size[2])
+
+    @property
+    def bottom_z(self) -> float:
+        return float(np.min(self.cells[:, 2]) - 0.5 * self.size[2])
+
+    @property
+    def yaw(self) -> float:
+        """Heading of the bag's long axis (x of B) in the table plane."""
+        x_B = self.X_WB.rotation().matrix()[:, 0]
+        return math.atan2(x_B[1], x_B[0])
+
+
+def bag_bodies(plant, scenario: Scenario, handles=None) -> dict:
+    """Body indices (into the plant's body_poses) of each bag's cells, by bag name."""
+    if handles is not None and getattr(handles, "bag_cells", None):
+        if any(not handles.bag_cells[b.name] for b in scenario.bags):
+            raise ScenarioError(f"scenario {scenario.name!r}: the scripted planner needs rigid "
+                                f"bag cells (bag_model lumped), got {scenario.bag_model!r}")
+        return {b.name: [int(c.index()) for c in handles.bag_cells[b.name]]
+                for b in scenario.bags}
+    out = {}
+    for b in scenario.bags:
+        if not plant.HasModelInstanceNamed(b.name):
+            raise ScenarioError(f"the station has no model instance for bag {b.name!r}")
+        inst = plant.GetModelInstanceByName(b.name)
+        out[b.name] = [int(i) for i in plant.GetBodyIndices(inst)]
+    return out
+
+
+def bag_truth(name: str, size, body_indices, body_poses) -> BagTruth:
+    X = [body_poses[i] for i in body_indices]
+    cells = np.array([x.translation() for x in X])
+    p = cells.mean(axis=0)
+    k = int(np.argmin(np.linalg.norm(cells - p, axis=1)))
+    return BagTruth(name, p, X[k], cells, np.asarray(size, float))
+
+
+def footprint_overlap(a: BagTruth, b: BagTruth, n: int = 15) -> float:
+    """Fraction of a's top-down rectangle (its central cell's frame, a.size) inside b's."""
+    u = (np.arange(n) + 0.5) / n - 0.5
+    gx, gy = np.meshgrid(u * a.size[0], u * a.size[1])
+    p_A = np.stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)], axis=1)
+    p_W = (a.X_WB.rotation().matrix() @ p_A.T).T + a.X_WB.translation()
+    R_WB = b.X_WB.rotation().matrix()
+    p_B = (R_WB.T @ (p_W - b.X_WB.translation()).T).T
+    inside = (np.abs(p_B[:, 0]) <= b.size[0] / 2) & (np.abs(p_B[:, 1]) <= b.size[1] / 2)
+    return float(np.mean(inside))
+
+
+def covering_bags(bags: dict, target: str, min_overlap: float = 0.02) -> list:
+    """Names of the bags lying above the target whose footprint overlaps it, top first."""
+    t = bags[target]
+    out = [b for n, b in bags.items() if n != target
+           and b.p_WO[2] > t.p_WO[2] + 0.25 * t.size[2]
+           and max(footprint_overlap(b, t), footprint_overlap(t, b)) >= min_overlap]
+    return [b.name for b in sorted(out, key=lambda b: -b.top_z)]
+
+
+def in_pile_area(p_W, margin: float = 0.06) -> bool:
+    return (PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
+            and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)
+
+
+def in_drop_bin(p_W, drop, half_inner: float = 0.14) -> bool:
+    return abs(p_W[0] - drop[0]) <= half_inner and abs(p_W[1] - drop[1]) <= half_inner
+
+
+def at_place(p_W, place, xy_tol: float = 0.04, z_max: float = 0.06) -> bool:
+    """The target's centre within xy_tol of place in the table plane and low enough to rest on
+    the table (not hanging in the gripper)."""
+    return math.hypot(p_W[0] - place[0], p_W[1] - place[1]) <= xy_tol and p_W[2] <= z_max
+
+
+@dataclass
+class GraspGeometry:
+    """What grasp geometry needs to know of the gripper."""
+    # Fingertips beyond G along +z_G, m.
+    tip_offset: float
+    # Largest jaw opening, m.
+    max_opening: float
+    # Fingertip height above the support at the grasp, m.
+    tip_clearance: float = 0.01
+    # Opening in excess of the bag's width before closing, m.
+    width_margin: float = 0.02
+
+
+def bag_grasp(bag: BagTruth, geom: GraspGeometry):
+    """Top-down straddle grasp of a bag across its short side (closing along the bag's y):
+    returns (X_WG, width). The fingers go down beside the bag until their tips are a little
+    above the bag's lowest point."""
+    y_B = bag.X_WB.rotation().matrix()[:, 1]
+    yaw = math.atan2(y_B[1], y_B[0])
+    X_WG = top_down_grasp(bag.p_WO, yaw, bag.bottom_z, geom.tip_offset, geom.tip_clearance)
+    width = min(bag.size[1] + geom.width_margin, geom.max_opening)
+    return X_WG, float(width)
+
+
+# --------------------------------------------------------------------------------------------
+# The scripted planner (the stand-in for issue 5's planners).
+
+
+class ScriptedPlanner(LeafSystem):
+    """Removes bags in a given order from ground-truth poses, then carries the target to
+    scenario.place; removed bags go to scenario.drop.
+
+    remove=None: remove, top first, the bags that currently cover the target (re-evaluated at
+    every decision). A bag counts as removed once its centre is outside the pile area.
+
+    Input "body_poses" (the plant's body poses); output "decision" (Decision)."""
+
+    def __init__(self, scenario: Scenario, bodies: dict, geom: GraspGeometry,
+                 remove: Optional[list] = None, drop_release_height: float = 0.10,
+                 place_release_height: float = 0.01):
+        super().__init__()
+        self.set_name("planner")
+        self._scenario = scenario
+        self._bodies = bodies
+        self._geom = geom
+        self._remove = None if remove is None else list(remove)
+        self._drop_h = drop_release_height
+        self._place_h = place_release_height
+        self._poses = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()]))
+        self.DeclareAbstractOutputPort("decision", lambda: AbstractValue.Make(Decision()),
+                                       self._calc, {self._poses.ticket()})
+
+    def bags(self, body_poses) -> dict:
+        return {b.name: bag_truth(b.name, b.size, self._bodies[b.name], body_poses)
+                for b in self._scenario.bags}
+
+    def decide(self, body_poses) -> Decision:
+        s = self._scenario
+        bags = self.bags(body_poses)
+        target = bags[s.target]
+        if at_place(target.p_WO, s.place):
+            return Decision(kind="done", what=s.target, reason="the target is at its place")
+        if self._remove is None:
+            queue = covering_bags(bags, s.target)
+            why = "covers the target (highest first)"
+        else:
+            queue = [n for n in self._remove if in_pile_area(bags[n].p_WO)]
+            why = "next in the scripted removal order"
+        if queue:
+            bag, place, h, is_target = bags[queue[0]], s.drop, self._drop_h, False
+        else:
+            bag, place, h, is_target = target, s.place, self._place_h, True
+            why = "the target is uncovered" if self._remove is None else "removals done"
+        X_WG, width = bag_grasp(bag, self._geom)
+        p_GO = X_WG.inverse().multiply(bag.p_WO)
+        # Place the bag resting: its centre half a thickness above the table plus the place's
+        # extra height is where `place` says; the gripper lets go release_height above that.
+        request = PickRequest(id=-1, X_WG=X_WG, width=width, place=np.asarray(place, float),
+                              p_GO=p_GO, release_height=h, what=bag.name)
+        return Decision(kind="pick", what=bag.name, is_target=is_target, request=request,
+                        reason=why, info={"covering": covering_bags(bags, s.target)})
+
+    def _calc(self, context, output):
+        output.set_value(self.decide(self._poses.Eval(context)))
+
+
+# --------------------------------------------------------------------------------------------
+# The supervisor.
+
+
+class EpisodeMode(enum.IntEnum):
+    SETTLE = 0
+    PLAN = 1
+    PICK = 2
+    DONE = 3
+    FAILED = 4
+
+
+@dataclass
+class SupervisorParams:
+    # Update period, s.
+    period: float = 0.05
+    # Settling of the pile before the first decision, and between actions, s.
+    settle_s: float = 1.0
+    between_s: float = 0.4
+    # Largest number of pick-and-place actions (each attempt that moved the arm counts).
+    max_actions: int = 15
+    # Consecutive failed picks (missed / slipped) of the same object before giving up.
+    max_retries: int = 2
+    # A pick that has not finished after this long is a failure, s.
+    pick_timeout_s: float = 40.0
+    # The target rests when it moved less than this during the last between_s, m.
+    rest_tol: float = 0.005
+
+
+@dataclass
+class EpisodeLog:
+    """The supervisor's state and its "log" output."""
+    mode: EpisodeMode = EpisodeMode.SETTLE
+    t_mode: float = 0.0
+    # Settle length of the current SETTLE (the first one is longer).
+    settle_s: float = 1.0
+    next_id: int = 0
+    request: Optional[PickRequest] = None
+    decision: Optional[Decision] = None
+    # One dict per action (JSON-ready).
+    records: list = field(default_factory=list)
+    actions: int = 0
+    removed: list = field(default_factory=list)
+    failures_in_a_row: int = 0
+    success: bool = False
+    reason: str = ""
+    # Target centre at the start of the current SETTLE (rest check).
+    p_target_settle: Optional[np.ndarray] = None
+
+    @property
+    def finished(self) -> bool:
+        return self.mode in (EpisodeMode.DONE, EpisodeMode.FAILED)
+
+
+def pose_record(X: RigidTransform) -> dict:
+    return {"xyz": [round(float(v), 5) for v in X.translation()],
+            "rpy": [round(float(v), 5) for v in RollPitchYaw(X.rotation()).vector()]}
+
+
+class Supervisor(LeafSystem):
+    """SETTLE -> PLAN -> PICK -> SETTLE -> PLAN ... -> DONE / FAILED.
+
+    Inputs "decision" (Decision, read only in PLAN), "status" (PickStatus), "body_poses"
+    (ground truth, only for the success check). Outputs "request" (PickRequest; id -1 before the first) and
+    "log" (EpisodeLog)."""
+
+    def __init__(self, target_bodies: list, place, params: SupervisorParams = SupervisorParams()):
+        super().__init__()
+        self.set_name("supervisor")
+        self._target_bodies = list(target_bodies)
+        self._place = np.asarray(place, float)
+        self._p = params
+        self._decision = self.DeclareAbstractInputPort("decision", AbstractValue.Make(Decision()))
+        self._status = self.DeclareAbstractInputPort("status", AbstractValue.Make(PickStatus()))
+        self._poses = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()]))
+        self._state = self.DeclareAbstractState(
+            AbstractValue.Make(EpisodeLog(settle_s=params.settle_s)))
+        self.DeclareAbstractOutputPort(
+            "request", lambda: AbstractValue.Make(PickRequest()),
+            lambda c, o: o.set_value(c.get_abstract_state(0).get_value().request
+                                     or PickRequest()),
+            {self.abstract_state_ticket(self._state)})
+        self.DeclareAbstractOutputPort(
+            "log", lambda: AbstractValue.Make(EpisodeLog()),
+            lambda c, o: o.set_value(c.get_abstract_state(0).get_value()),
+            {self.abstract_state_ticket(self._state)})
+        self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
+
+    def _p_target(self, context) -> np.ndarray:
+        poses = self._poses.Eval(context)
+        return np.mean([poses[i].translation() for i in self._target_bodies], axis=0)
+
+    def _update(self, context, state):
+        old = context.get_abstract_state(0).get_value()
+        if old.finished:
+            return
+        e = copy.copy(old)
+        e.records = list(old.records)
+        e.removed = list(old.removed)
+        t, p = context.get_time(), self._p
+
+        def enter(mode, settle_s=None):
+            e.mode, e.t_mode = mode, t
+            if mode == EpisodeMode.SETTLE:
+                e.settle_s = p.between_s if settle_s is None else settle_s
+                e.p_target_settle = self._p_target(context)
+
+        if e.mode == EpisodeMode.SETTLE:
+            if e.p_target_settle is None:
+                e.p_target_settle = self._p_target(context)
+            if t - e.t_mode >= e.settle_s:
+                enter(EpisodeMode.PLAN)
+        elif e.mode == EpisodeMode.PLAN:
+            p_target = self._p_target(context)
+            moved = np.linalg.norm(p_target - e.p_target_settle)
+            if at_place(p_target, self._place) and moved <= p.rest_tol:
+                e.success, e.reason = True, "the target rests at its place"
+                enter(EpisodeMode.DONE)
+            elif at_place(p_target, self._place):
+                enter(EpisodeMode.SETTLE)  # still moving: look again shortly
+            elif e.actions >= p.max_actions:
+                e.reason = f"max_actions ({p.max_actions}) reached"
+                enter(EpisodeMode.FAILED)
+            else:
+                d = self._decision.Eval(context)
+                e.decision = d
+                if d.kind != "pick" or d.request is None:
+                    e.reason = (f"planner: {d.reason}" if d.kind == "give_up" else
+                                f"planner says {d.kind!r} ({d.reason}) but the target is not "
+                                f"at its place")
+                    enter(EpisodeMode.FAILED)
+                else:
+                    e.next_id += 1
+                    e.request = copy.copy(d.request)
+                    e.request.id = e.next_id
+                    enter(EpisodeMode.PICK)
+        elif e.mode == EpisodeMode.PICK:
+            st = self._status.Eval(context)
+            if st.request_id == e.request.id and st.finished:
+                self._book(e, st)
+            elif t - e.t_mode > p.pick_timeout_s:
+                e.reason = f"pick of {e.decision.what} timed out after {p.pick_timeout_s} s"
+                enter(EpisodeMode.FAILED)
+            else:
+                return
+            if e.mode == EpisodeMode.PICK:
+                if st.outcome == "unreachable":
+                    e.reason = f"{e.decision.what}: unreachable ({st.detail})"
+                    enter(EpisodeMode.FAILED)
+                elif e.failures_in_a_row > p.max_retries:
+                    e.reason = (f"{e.decision.what}: {st.outcome} {e.failures_in_a_row} times "
+                                f"in a row")
+                    enter(EpisodeMode.FAILED)
+                else:
+                    enter(EpisodeMode.SETTLE)
+        else:
+            return
+        state.get_mutable_abstract_state(0).set_value(e)
+
+    def _book(self, e: EpisodeLog, st: PickStatus) -> None:
+        d = e.decision
+        moved = st.outcome != "unreachable"
+        if moved:
+            e.actions += 1
+        if st.outcome == "done":
+            e.failures_in_a_row = 0
+            if not d.is_target:
+                e.removed.append(d.what)
+        elif moved:
+            e.failures_in_a_row += 1
+        e.records.append({
+            "action": e.actions if moved else None,
+            "what": d.what,
+            "is_target": d.is_target,
+            "reason": d.reason,
+            "grasp": pose_record(d.request.X_WG),
+            "width": round(float(d.request.width), 4),
+            "place": [round(float(v), 4) for v in d.request.place],
+            "outcome": st.outcome,
+            "detail": st.detail,
+            "closed_width": None if math.isnan(st.closed_width) else round(st.closed_width, 4),
+            "t_start": round(st.t_start, 3),
+            "t_end": round(st.t_end, 3),
+            "phases": {k: round(v, 3) for k, v in st.phases.items()},
+            "info": d.info,
+        })
+
+
+# --------------------------------------------------------------------------------------------
+# Building and running.
+
+
+def _scripted_factory(builder, station, handles, scenario, options):
+    geom = options["grasp_geometry"]
+    planner = builder.AddSystem(ScriptedPlanner(
+        scenario, bag_bodies(handles.plant, scenario, handles), geom,
+        remove=options.get("remove")))
+    builder.Connect(station.GetOutputPort("body_poses"), planner.GetInputPort("body_poses"))
+    return planner
+
+
+# Planner name -> factory(builder, station, handles, scenario, options) -> planner system.
+PLANNERS: dict = {"scripted": _scripted_factory}
+
+
+@dataclass
+class Episode:
+    diagram: object
+    handles: object
+    station: object
+    pick_and_place: PickAndPlace
+    planner: object
+    supervisor: Supervisor
+    meshcat: Optional[object]
+    visualizer: Optional[object]
+
+
+def _robot():
+    """The robot models the station uses (one place for their names)."""
+    from models import robot
+    return robot
+
+
+def build_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[list] = None,
+                  meshcat=None, station_config=None,
+                  supervisor_params: SupervisorParams = SupervisorParams(),
+                  pnp_params: PickAndPlaceParams = PickAndPlaceParams(),
+                  planner_options: Optional[dict] = None) -> Episode:
+    from diagrams import station as station_module
+
+    if planner not in PLANNERS:
+        raise ScenarioError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}")
+    names = [b.name for b in scenario.bags]
+    for n in remove or []:
+        if n not in names:
+            raise ScenarioError(f"--remove: {n!r} names no bag of scenario "
+                                f"{scenario.name!r}; bags: {', '.join(names)}")
+        if n == scenario.target:
+            raise ScenarioError(f"--remove: {n!r} is the target; it is retrieved last anyway")
+    robot = _robot()
+    cfg = station_config if station_config is not None else station_module.StationConfig()
+    handles = station_module.MakeStation(scenario, cfg)
+
+    builder = DiagramBuilder()
+    station = builder.AddSystem(handles.diagram)
+
+    ctrl = handles.controller_plant
+    kin = ControllerKinematics(ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
+                               ctrl.GetFrameByName("gripper_tcp"))
+    pnp = builder.AddSystem(PickAndPlace(kin, robot.IIWA_HOME_Q, pnp_params))
+    options = dict(planner_options or {})
+    options.setdefault("remove", remove)
+    options.setdefault("grasp_geometry", GraspGeometry(robot.GRIPPER_TIP_OFFSET,
+                                                       robot.GRIPPER.max_opening))
+    plan_sys = PLANNERS[planner](builder, station, handles, scenario, options)
+    target_bodies = bag_bodies(handles.plant, scenario, handles)[scenario.target]
+    sup = builder.AddSystem(Supervisor(target_bodies, scenario.place, supervisor_params))
+
+    builder.Connect(station.GetOutputPort("iiwa.position_measured"),
+                    pnp.GetInputPort("iiwa.position_measured"))
+    builder.Connect(station.GetOutputPort("gripper.state_measured"),
+                    pnp.GetInputPort("gripper.state_measured"))
+    builder.Connect(pnp.GetOutputPort("iiwa.position"), station.GetInputPort("iiwa.position"))
+    builder.Connect(pnp.GetOutputPort("gripper.position"),
+                    station.GetInputPort("gripper.position"))
+    builder.Connect(plan_sys.GetOutputPort("decision"), sup.GetInputPort("decision"))
+    builder.Connect(pnp.GetOutputPort("status"), sup.GetInputPort("status"))
+    builder.Connect(station.GetOutputPort("body_poses"), sup.GetInputPort("body_poses"))
+    builder.Connect(sup.GetOutputPort("request"), pnp.GetInputPort("request"))
+
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder, station.GetOutputPort("query_object"), meshcat,
+            MeshcatVisualizerParams(publish_period=1 / 25, role=Role.kIllustration))
+    diagram = builder.Build()
+    diagram.set_name("episode")
+    return Episode(diagram, handles, station, pnp, plan_sys, sup, meshcat, visualizer)
+
+
+def _free_port(start: int = 7100) -> int:
+    import socket
+    for port in range(start, start + 200):
+        with socket.socket() as s:
+            try:
+                s.bind(("localhost", port))
+                return port
+            except OSError:
+                continue
+    raise RuntimeError("no free local port for Meshcat")
+
+
+def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[list] = None,
+                out_dir="runs/episode", seed: Optional[int] = None, record: bool = True,
+                progress: bool = True, max_actions: int = 15, max_sim_time: Optional[float] = None,
+                station_config=None, planner_options: Optional[dict] = None,
+                verbose: bool = True) -> dict:
+    """Builds and runs one episode; writes out_dir/episode.json (and recording.html when
+    record) and returns the episode.json dict. `seed` is recorded (the scenario is used as
+    given: perturb it with diagrams.scenario.perturbed for trials)."""
+    from tqdm import tqdm
+
+    t_wall = time.time()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=_free_port())) if record else None
+    sp = SupervisorParams(max_actions=max_actions)
+    ep = build_episode(scenario, planner, remove, meshcat, station_config, sp,
+                       planner_options=planner_options)
+    simulator = Simulator(ep.diagram)
+    simulator.set_target_realtime_rate(0.0)
+    context = simulator.get_mutable_context()
+    sup_context = ep.supervisor.GetMyContextFromRoot(context)
+    if max_sim_time is None:
+        max_sim_time = sp.settle_s + 14.0 * max_actions
+    if meshcat is not None:
+        ep.visualizer.StartRecording(set_visualizations_while_recording=False)
+    simulator.Initialize()
+    chunk = 0.25
+    bar = tqdm(total=round(max_sim_time, 1), unit="sim s", disable=not progress,
+               bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
+    log = ep.supervisor.GetOutputPort("log").Eval(sup_context)
+    while context.get_time() < max_sim_time - 1e-9:
+        t0 = context.get_time()
+        simulator.AdvanceTo(min(t0 + chunk, max_sim_time))
+        bar.update(context.get_time() - t0)
+        log = ep.supervisor.GetOutputPort("log").Eval(sup_context)
+        bar.set_postfix_str(f"{log.mode.name} actions={log.actions}", refresh=False)
+        if log.finished:
+            break
+    bar.close()
+    sim_time = context.get_time()
+    reason = log.reason if log.finished else f"simulated time limit ({max_sim_time:.0f} s) reached"
+
+    plant = ep.handles.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    poses = plant.get_body_poses_output_port().Eval(plant_context)
+    bodies = bag_bodies(plant, scenario, ep.handles)
+    final = {b.name: bag_truth(b.name, b.size, bodies[b.name], poses) for b in scenario.bags}
+    result = {
+        "scenario": scenario.name,
+        "planner": planner,
+        "seed": int(scenario.seed if seed is None else seed),
+        "success": bool(log.success),
+        "actions": int(log.actions),
+        "removed": list(log.removed),
+        "target": scenario.target,
+        "sim_time_s": round(sim_time, 3),
+        "wall_time_s": None,
+        "reason": reason,
+        "remove_order": None if remove is None else list(remove),
+        "removed_in_drop_bin": {n: in_drop_bin(final[n].p_WO, scenario.drop)
+                                for n in log.removed},
+        "final_positions": {n: [round(float(v), 4) for v in b.p_WO] for n, b in final.items()},
+        "records": log.records,
+    }
+    if meshcat is not None:
+        ep.visualizer.StopRecording()
+        ep.visualizer.PublishRecording()
+        (out / "recording.html").write_text(meshcat.StaticHtml())
+    result["wall_time_s"] = round(time.time() - t_wall, 2)
+    (out / "episode.json").write_text(json.dumps(result, indent=2))
+    if verbose:
+        print(f"episode {scenario.name}: success={result['success']} actions={result['actions']} "
+              f"removed={result['removed']} sim {result['sim_time_s']:.1f} s, "
+              f"wall {result['wall_time_s']:.1f} s ({reason})")
+        print(f"log:    {out / 'episode.json'}")
+        if meshcat is not None:
+            print(f"replay: {out / 'recording.html'} (open it in a browser)")
+    return result

@@ -1,0 +1,213 @@
+"""PickAndPlace: grasp geometry, IK on the controller plant, trajectories, and the LeafSystem
+with fixed inputs."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.all import AbstractValue, RigidTransform, RotationMatrix, Value
+
+from models import robot
+from systems.pick_and_place import (
+    ControllerKinematics,
+    Mode,
+    PickAndPlace,
+    PickAndPlaceParams,
+    PickRequest,
+    PickStatus,
+    flipped,
+    line,
+    place_pose,
+    plan_pick,
+    timed_path,
+    top_down_grasp,
+    waypoints,
+)
+
+PLACE = np.array([0.30, -0.45, 0.05])
+
+
+@pytest.fixture(scope="module")
+def kin():
+    plant = robot.make_controller_plant()
+    return ControllerKinematics(plant, plant.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
+                                plant.GetFrameByName("gripper_tcp"))
+
+
+def angle_between(R_a: RotationMatrix, R_b: RotationMatrix) -> float:
+    return R_a.InvertAndCompose(R_b).ToAngleAxis().angle()
+
+
+def test_top_down_grasp_frame():
+    X = top_down_grasp([0.6, 0.1, 0.02], math.radians(30), support_z=0.0, d_tip=0.04,
+                       tip_clearance=0.01)
+    R = X.rotation().matrix()
+    np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)          # approach down
+    np.testing.assert_allclose(R[:, 1], [math.cos(math.pi / 6), 0.5, 0], atol=1e-12)  # closing
+    np.testing.assert_allclose(X.translation(), [0.6, 0.1, 0.05], atol=1e-12)  # tips 1 cm up
+    # The flipped grasp swaps the jaws: same approach, opposite closing direction.
+    Rf = flipped(X).rotation().matrix()
+    np.testing.assert_allclose(Rf[:, 2], R[:, 2], atol=1e-12)
+    np.testing.assert_allclose(Rf[:, 1], -R[:, 1], atol=1e-12)
+
+
+def test_waypoints_and_place_pose():
+    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, 0.04)
+    p = PickAndPlaceParams(approach_height=0.14, lift_height=0.2)
+    req = PickRequest(id=1, X_WG=X, width=0.1, place=PLACE, p_GO=np.array([0, 0, 0.01]))
+    wp = waypoints(req, p)
+    np.testing.assert_allclose(wp["pre"].translation(), [0.6, 0, 0.19], atol=1e-12)
+    np.testing.assert_allclose(wp["lift"].translation(), [0.6, 0, 0.25], atol=1e-12)
+    # O (1 cm beyond G along z_G, i.e. below G) lands at the place.
+    X_place = wp["place"]
+    np.testing.assert_allclose(X_place.multiply(req.p_GO), PLACE, atol=1e-12)
+    # Turned about z_W by the change in azimuth, still top-down.
+    np.testing.assert_allclose(X_place.rotation().matrix()[:, 2], [0, 0, -1], atol=1e-12)
+    dyaw = math.atan2(PLACE[1], PLACE[0])
+    assert angle_between(X_place.rotation(),
+                         RotationMatrix.MakeZRotation(dyaw).multiply(X.rotation())) < 1e-9
+    assert wp["above_place"].translation()[2] == pytest.approx(wp["lift"].translation()[2])
+    pts = line(wp["pre"], wp["grasp"], 3)
+    assert len(pts) == 4
+    np.testing.assert_allclose(pts[-1].translation(), X.translation())
+    np.testing.assert_allclose(pts[1].translation(), [0.6, 0, 0.12], atol=1e-12)
+    # place_pose with a release height lifts G only.
+    X_r = place_pose(X, PLACE, np.zeros(3), release_height=0.1)
+    np.testing.assert_allclose(X_r.translation(), PLACE + [0, 0, 0.1], atol=1e-12)
+
+
+@pytest.mark.parametrize("xy,yaw_deg", [((0.6, 0.0), 0.0), ((0.45, 0.2), 60.0),
+                                        ((0.78, -0.22), -30.0), ((0.30, 0.45), 90.0)])
+def test_ik_matches_pose(kin, xy, yaw_deg):
+    X = top_down_grasp([xy[0], xy[1], 0.02], math.radians(yaw_deg), 0.0, robot.GRIPPER_TIP_OFFSET)
+    q = kin.ik(X, robot.IIWA_HOME_Q)
+    assert q is not None
+    assert np.all(q >= kin.q_lower - 1e-9) and np.all(q <= kin.q_upper + 1e-9)
+    X_fk = kin.fk(q)
+    assert np.linalg.norm(X_fk.translation() - X.translation()) < 1e-3
+    assert angle_between(X_fk.rotation(), X.rotation()) < math.radians(1.0)
+
+
+def test_unreachable(kin):
+    far = top_down_grasp([1.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    assert kin.ik(far, robot.IIWA_HOME_Q) is None
+    req = PickRequest(id=3, X_WG=far, width=0.1, place=PLACE)
+    plan, why = plan_pick(kin, req, robot.IIWA_HOME_Q, robot.IIWA_HOME_Q, PickAndPlaceParams())
+    assert plan is None and "unreachable" in why
+
+
+def test_timed_path_respects_velocity_limits(kin):
+    q0 = np.zeros(7)
+    q1 = np.array([1.0, -0.5, 0.3, -1.2, 0.2, 0.9, -1.5])
+    f = 0.5
+    traj = timed_path([q0, 0.5 * (q0 + q1), q1], kin.velocity_limits, f)
+    np.testing.assert_allclose(traj.value(0).ravel(), q0)
+    np.testing.assert_allclose(traj.value(traj.end_time()).ravel(), q1)
+    qd = traj.derivative(1)
+    ts = np.linspace(0, traj.end_time(), 400)
+    speed = np.array([np.abs(qd.value(t).ravel()) / kin.velocity_limits for t in ts])
+    assert speed.max() <= f * 1.01
+    assert speed.max() > 0.5 * f  # not needlessly slow
+    np.testing.assert_allclose(qd.value(0).ravel(), 0, atol=1e-9)
+    np.testing.assert_allclose(qd.value(traj.end_time()).ravel(), 0, atol=1e-9)
+
+
+def test_plan_pick_ends_at_waypoints(kin):
+    X = top_down_grasp([0.6, 0.05, 0.02], 0.3, 0.0, robot.GRIPPER_TIP_OFFSET)
+    req = PickRequest(id=1, X_WG=X, width=0.1, place=PLACE)
+    p = PickAndPlaceParams()
+    plan, why = plan_pick(kin, req, robot.IIWA_HOME_Q, robot.IIWA_HOME_Q, p)
+    assert plan is not None, why
+    X_grasp = kin.fk(plan.descend.value(plan.descend.end_time()).ravel())
+    assert np.linalg.norm(X_grasp.translation() - X.translation()) < 1e-3
+    # Either jaw assignment is fine: the approach axis and the closing line must match.
+    R_a, R_b = X_grasp.rotation().matrix(), X.rotation().matrix()
+    assert abs(R_a[:, 1] @ R_b[:, 1]) > math.cos(math.radians(1.0))
+    assert R_a[:, 2] @ R_b[:, 2] > math.cos(math.radians(1.0))
+    X_place = kin.fk(plan.q_place)
+    np.testing.assert_allclose(X_place.translation(), PLACE, atol=1e-3)
+    # The approach starts where the arm is, the retreat ends at home.
+    np.testing.assert_allclose(plan.approach.value(0).ravel(), robot.IIWA_HOME_Q, atol=1e-9)
+    np.testing.assert_allclose(plan.retreat.value(plan.retreat.end_time()).ravel(),
+                               robot.IIWA_HOME_Q, atol=1e-9)
+
+
+def _system(kin, opening=0.02):
+    from pydrake.systems.analysis import Simulator
+    sys = PickAndPlace(kin, robot.IIWA_HOME_Q)
+    ctx = sys.CreateDefaultContext()
+    sys.GetInputPort("iiwa.position_measured").FixValue(ctx, robot.IIWA_HOME_Q)
+    grip = sys.GetInputPort("gripper.state_measured").FixValue(ctx, [opening, 0.0])
+    req = sys.GetInputPort("request").FixValue(ctx, AbstractValue.Make(PickRequest()))
+    sim = Simulator(sys, ctx)
+    sim.Initialize()
+    return sys, ctx, sim, req, grip
+
+
+def test_system_idle_holds_home(kin):
+    sys, ctx, sim, _, _ = _system(kin)
+    sim.AdvanceTo(0.1)
+    st = sys.GetOutputPort("status").Eval(ctx)
+    assert isinstance(st, PickStatus) and st.mode == "IDLE" and st.outcome == "idle"
+    np.testing.assert_allclose(sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q)
+    assert sys.GetOutputPort("gripper.position").Eval(ctx)[0] == pytest.approx(
+        PickAndPlaceParams().idle_width)
+
+
+def test_system_request_runs_phases_and_detects_a_miss(kin):
+    sys, ctx, sim, req_value, grip = _system(kin)
+    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    req_value.GetMutableData().set_value(PickRequest(id=7, X_WG=X, width=0.09, place=PLACE))
+    sim.AdvanceTo(0.05)
+    st = sys.GetOutputPort("status").Eval(ctx)
+    assert st.request_id == 7 and st.outcome == "busy" and st.mode == "APPROACH"
+    assert sys.GetOutputPort("gripper.position").Eval(ctx)[0] == pytest.approx(0.09)
+    # The arm command moves away from home along the approach.
+    sim.AdvanceTo(1.0)
+    q_cmd = sys.GetOutputPort("iiwa.position").Eval(ctx)
+    assert np.linalg.norm(q_cmd - robot.IIWA_HOME_Q) > 0.05
+    # Run until the jaws close; the measured opening stays ~0: nothing between them -> missed.
+    sys.GetInputPort("gripper.state_measured").FixValue(ctx, [0.0, 0.0])
+    for _ in range(200):
+        sim.AdvanceTo(ctx.get_time() + 0.1)
+        st = sys.GetOutputPort("status").Eval(ctx)
+        if st.mode in ("LIFT", "RETREAT") or st.finished:
+            break
+    assert st.mode == "RETREAT" and st.outcome == "missed"
+    assert {"APPROACH", "DESCEND", "CLOSE"} <= set(st.phases)
+    # Back home and idle; the status reports the miss.
+    sim.AdvanceTo(ctx.get_time() + 8.0)
+    st = sys.GetOutputPort("status").Eval(ctx)
+    assert st.mode == "IDLE" and st.outcome == "missed" and st.t_end > st.t_start
+    np.testing.assert_allclose(sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q,
+                               atol=1e-6)
+    # The same id again is not a new request.
+    sim.AdvanceTo(ctx.get_time() + 0.2)
+    assert sys.GetOutputPort("status").Eval(ctx).mode == "IDLE"
+
+
+def test_system_full_action_with_object_held(kin):
+    sys, ctx, sim, req_value, grip = _system(kin, opening=0.06)
+    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    req_value.GetMutableData().set_value(PickRequest(id=1, X_WG=X, width=0.09, place=PLACE))
+    seen = []
+    for _ in range(300):
+        sim.AdvanceTo(ctx.get_time() + 0.1)
+        st = sys.GetOutputPort("status").Eval(ctx)
+        if not seen or seen[-1] != st.mode:
+            seen.append(st.mode)
+        if st.finished:
+            break
+    assert st.outcome == "done"
+    assert seen == ["APPROACH", "DESCEND", "CLOSE", "LIFT", "CARRY", "RELEASE", "RETREAT", "IDLE"]
+    assert st.closed_width == pytest.approx(0.06)
+
+
+def test_system_unreachable_does_not_move(kin):
+    sys, ctx, sim, req_value, _ = _system(kin)
+    far = top_down_grasp([1.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    req_value.GetMutableData().set_value(PickRequest(id=2, X_WG=far, width=0.09, place=PLACE))
+    sim.AdvanceTo(0.2)
+    st = sys.GetOutputPort("status").Eval(ctx)
+    assert st.outcome == "unreachable" and st.mode == "IDLE" and st.request_id == 2
+    np.testing.assert_allclose(sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q)
