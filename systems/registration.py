@@ -1,13 +1,40 @@
 """Target-shape estimation: ICP and the occlusion-aware TPS-RPM of Algorithm 3 (paper 000,
 Section IV-C).
 
-Frames: W world; the template T is expressed in W after its initial placement.
+Frames: W world (z up, table top z = 0); B the template's own (bag) frame: origin at the centre
+of the bag's bottom face, x along its length, y along its width, z up, top surface at
+z = thickness. The template T is given in B; every estimate T_e is expressed in W.
+
+Why the registration runs in the table plane (xy, yaw) and is lifted to 3D afterwards:
+the camera looks straight down, so a region is a 2.5-D height map whose xy outline carries all
+of the shape information, while its z is one layer height (the target's top). In 3D the
+template's points are (nearly) coplanar, which makes the homogeneous matrix [1, v] of the TPS
+affine part rank-deficient in z and leaves ICP's roll and pitch unconstrained; and 3D distances
+from the target to an occluder lying on it include the layer gap (a bag's thickness, 4 cm > the
+1.5 cm ADJREGIONDISTTH), so the paper's "close to an occluding region" tests would never fire
+in metric 3D. In xy those tests mean what the paper intends. The 3D result takes z from the
+nearest observed point of the region (the median top height where the target is hidden).
+
+Hand-written here, because no library provides them: TPS-RPM with the paper's occlusion
+modification (deterministic annealing, softassign with outlier row/column via Sinkhorn
+scaling, thin-plate-spline solve in Chui and Rangarajan's QR form). Open3D does the rigid part
+(FPFH features, RANSAC, ICP); scipy the KD-trees and the distance transform; OpenCV the
+outline contours and polygon fill.
 """
 
+import math
+import time
 from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from systems.perception import Region, Segmentation
+from systems.table_grid import TableGrid
+
+METHODS = ("auto", "icp", "tps_rpm", "modified_tps_rpm")
 
 
 @dataclass
@@ -21,3 +48,846 @@ class TargetEstimate:
     method: str = "none"
     # Why there is no estimate, or notes on the fit.
     message: str = ""
+    # (M, 3) ordered closed outline of T_e in W (the warped template outline).
+    outline: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # 3x3 homogeneous 2D transform X_WB (template frame B -> W, xy and yaw) found by the rigid
+    # stage (ICP); the TPS warp starts from it. None without an estimate.
+    X_WB_xy: Optional[np.ndarray] = None
+    # Number of filtered boundary points of r (Alg. 3 line 2) that were the fixed set.
+    n_fixed: int = 0
+    # Rows of M zeroed by the d1 > d2 rule in the last TPS iteration (modified TPS-RPM only).
+    n_occluded: int = 0
+    # Wall time of the registration, milliseconds.
+    elapsed_ms: float = 0.0
+
+
+@dataclass
+class RegistrationConfig:
+    """Parameters of Algorithm 3. Defaults are the paper's Table I where it gives one; lengths
+    in metres, temperatures in square metres (T is the variance of the softassign Gaussian)."""
+    # ADJREGIONDISTTH (Table I), m: boundary points of r closer than this in xy to a directly
+    # occluding region are dropped from the fixed set (Alg. 3 line 2).
+    adj_region_dist_th: float = 0.015
+    # TPSMINPOINTSTH (Table I): with fewer filtered boundary points rigid ICP runs (line 3).
+    tps_min_points_th: int = 15
+    # t_0, m^2: initial temperature. Table I says 0.001 (sqrt = 3.2 cm); the default here is
+    # 1e-4 (sqrt = 1 cm), see TABLE_I_T0 and the note in the module docstring.
+    t0: float = 1e-4
+    # Final temperature, m^2 (not in Table I): sqrt = 5 mm, the boundary spacing, as Chui and
+    # Rangarajan stop near the squared point spacing.
+    t_final: float = 2.5e-5
+    # lambda_1 (Table I): bending regularisation, used as lambda1 * T (annealed).
+    lambda1: float = 12.0
+    # lambda_2 (Table I): affine regularisation (linear part towards the ICP pose), * T.
+    lambda2: float = 0.01
+    # lambda_3 (Table I), m: y_a = c - lambda3 * n_hat for a movable point nearer an occluder.
+    lambda3: float = 0.0098
+    # annealRate (Table I): T <- annealRate * T after each temperature.
+    anneal_rate: float = 0.98
+    # Correspondence/transform updates per temperature (NUMITERATIONS = this x temperatures).
+    iterations_per_temperature: int = 1
+    # Cap on the number of temperatures (a safety cap; the schedule needs ~183 at 0.98).
+    max_temperatures: int = 2000
+    # Sinkhorn normalisation: iteration cap and relative tolerance on the column scales.
+    sinkhorn_max_iterations: int = 30
+    sinkhorn_tol: float = 1e-3
+    # Spacing of boundary points (template outline and region boundary), m.
+    boundary_spacing: float = 0.005
+    # Rigid stage (Open3D): RANSAC on FPFH features of the outline (extruded into a short
+    # ribbon so that normals and FPFH are defined), then point-to-point ICP.
+    # Height of the ribbon the 2D outlines are extruded to, m.
+    ribbon_height: float = 0.01
+    # Normal estimation and FPFH radii, m.
+    normal_radius: float = 0.012
+    fpfh_radius: float = 0.03
+    # RANSAC: inlier distance (m), iteration cap, confidence.
+    ransac_distance: float = 0.008
+    ransac_max_iterations: int = 20000
+    ransac_confidence: float = 0.999
+    # Extra initial yaws tried besides RANSAC's (evenly spaced, region centroid on template's).
+    yaw_hypotheses: int = 8
+    # ICP: correspondence distances of the coarse and the fine pass (outlier rejection), m,
+    # and the iteration cap of each pass.
+    icp_coarse_distance: float = 0.03
+    icp_fine_distance: float = 0.008
+    icp_max_iterations: int = 40
+    # Hypothesis score: boundary points within this distance of the template outline count
+    # as inliers, m.
+    score_inlier_distance: float = 0.006
+    # Weight of the penalties (region outside T_e, T_e over free table) against the inlier
+    # fraction when choosing among rigid hypotheses.
+    score_penalty_weight: float = 1.0
+    # Seed of Open3D's RANSAC.
+    seed: int = 0
+    # Which regions form the occluding point set of the d1 > d2 rule: "all" other regions
+    # (as Algorithm 3's input {R} - {r}) or only those "on_top" of the target.
+    occluders: str = "all"
+    # Which regions count as directly occluding for line 2: "on_top" (Segmentation.on_top of
+    # the target; all others when that key is missing) or "all".
+    filter_regions: str = "on_top"
+    # Resolution of the nearest-occluder lookup grid, m.
+    occluder_grid_resolution: float = 0.002
+    # T_e points take the z of the nearest region point within this xy radius, m; others the
+    # region's median z.
+    lift_radius: float = 0.008
+
+
+class RegistrationError(ValueError):
+    """Unusable registration input or config; the message names the field."""
+
+
+def check_config(cfg: RegistrationConfig) -> None:
+    positive = ("adj_region_dist_th", "t0", "t_final", "lambda1", "boundary_spacing",
+                "ribbon_height", "normal_radius", "fpfh_radius", "ransac_distance",
+                "icp_coarse_distance", "icp_fine_distance", "occluder_grid_resolution")
+    for name in positive:
+        v = getattr(cfg, name)
+        if not (np.isfinite(v) and v > 0):
+            raise RegistrationError(f"RegistrationConfig.{name} must be > 0, got {v}")
+    if not 0.0 < cfg.anneal_rate < 1.0:
+        raise RegistrationError(
+            f"RegistrationConfig.anneal_rate must lie in (0, 1), got {cfg.anneal_rate}")
+    if cfg.t_final >= cfg.t0:
+        raise RegistrationError(
+            f"RegistrationConfig.t_final ({cfg.t_final}) must be below t0 ({cfg.t0})")
+    if cfg.lambda2 < 0 or cfg.lambda3 < 0:
+        raise RegistrationError("RegistrationConfig.lambda2 and lambda3 must be >= 0")
+    for name in ("iterations_per_temperature", "max_temperatures", "sinkhorn_max_iterations",
+                 "icp_max_iterations", "ransac_max_iterations"):
+        if getattr(cfg, name) < 1:
+            raise RegistrationError(f"RegistrationConfig.{name} must be >= 1")
+    if cfg.occluders not in ("all", "on_top"):
+        raise RegistrationError(
+            f"RegistrationConfig.occluders is {cfg.occluders!r}; allowed values: all, on_top")
+    if cfg.filter_regions not in ("all", "on_top"):
+        raise RegistrationError(f"RegistrationConfig.filter_regions is {cfg.filter_regions!r};"
+                                " allowed values: all, on_top")
+
+
+# ---------------------------------------------------------------------------------------------
+# Template T
+
+
+@dataclass
+class Template:
+    """The target's known shape in its frame B."""
+    # (N, 3) top-surface points in B (top at z = thickness).
+    points: np.ndarray
+    # (M, 2) ordered closed outline B(T) in B's xy (no repeated first point).
+    outline: np.ndarray
+    # Height of the top surface above B's origin, m.
+    thickness: float
+
+
+def _resample_closed(poly: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every `spacing` metres along a closed polyline (M, 2)."""
+    seg = np.roll(poly, -1, axis=0) - poly
+    seg_len = np.linalg.norm(seg, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    total = cum[-1]
+    n = max(int(round(total / spacing)), 4)
+    s = np.arange(n) * (total / n)
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(poly) - 1)
+    t = (s - cum[k]) / np.maximum(seg_len[k], 1e-12)
+    return poly[k] + t[:, None] * seg[k]
+
+
+def template_from_size(size, spacing: float = 0.005, corner_radius: float = 0.0) -> Template:
+    """T for a bag (box) of size (length x, width y, thickness z): a grid of top-surface points
+    at `spacing` plus the outline (a rectangle, optionally with rounded corners), in B."""
+    size = np.asarray(size, dtype=float).ravel()
+    if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
+        raise RegistrationError(f"template size must be 3 positive numbers, got {size.tolist()}")
+    if not spacing > 0:
+        raise RegistrationError(f"template spacing must be > 0, got {spacing}")
+    L, W, H = size
+    r = float(np.clip(corner_radius, 0.0, 0.5 * min(L, W)))
+    hx, hy = 0.5 * L - r, 0.5 * W - r
+    if r > 0:
+        a = np.linspace(0, 0.5 * np.pi, 9)
+        arcs = []
+        for cx, cy, a0 in ((hx, hy, 0.0), (-hx, hy, 0.5 * np.pi), (-hx, -hy, np.pi),
+                           (hx, -hy, 1.5 * np.pi)):
+            arcs.append(np.stack([cx + r * np.cos(a0 + a), cy + r * np.sin(a0 + a)], axis=1))
+        poly = np.concatenate(arcs)
+    else:
+        poly = np.array([[hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]])
+    outline = _resample_closed(poly, spacing)
+    nx, ny = max(int(round(L / spacing)), 1), max(int(round(W / spacing)), 1)
+    gx = (np.arange(nx) + 0.5) * (L / nx) - 0.5 * L
+    gy = (np.arange(ny) + 0.5) * (W / ny) - 0.5 * W
+    gx, gy = np.meshgrid(gx, gy)
+    grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    if r > 0:
+        q = np.abs(grid) - [hx, hy]
+        grid = grid[np.linalg.norm(np.maximum(q, 0), axis=1) <= r]
+    top = np.concatenate([grid, outline])
+    points = np.column_stack([top, np.full(len(top), H)])
+    return Template(points=points, outline=outline, thickness=float(H))
+
+
+def outline_from_points_xy(xy: np.ndarray, resolution: float, spacing: float,
+                           close_px: int = 1) -> np.ndarray:
+    """Ordered outer outline (M, 2) of a 2D point set: rasterise at `resolution`, close gaps,
+    take OpenCV's largest outer contour, resample at `spacing`. Empty if < 3 points."""
+    import cv2
+    xy = np.asarray(xy, dtype=float)
+    if len(xy) < 3:
+        return np.zeros((0, 2))
+    lo = xy.min(axis=0) - 3 * resolution
+    ij = np.floor((xy - lo) / resolution).astype(np.int64)
+    shape = ij.max(axis=0) + 4
+    img = np.zeros((shape[1], shape[0]), np.uint8)
+    img[ij[:, 1], ij[:, 0]] = 255
+    if close_px > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_px + 1,) * 2)
+        img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, k)
+    contours, _ = cv2.findContours(img, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return np.zeros((0, 2))
+    c = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(float)
+    poly = lo + (c + 0.5) * resolution
+    if len(poly) < 3:
+        return poly
+    return _resample_closed(poly, spacing)
+
+
+def template_from_mesh(vertices: np.ndarray, triangles: np.ndarray, spacing: float = 0.005,
+                       X_BM: Optional[np.ndarray] = None) -> Template:
+    """T for an object mesh (vertices in its frame M, z up; X_BM an optional 4x4 pose of M in
+    B): the surface seen from above (the highest sampled point per `spacing` cell, via Open3D's
+    uniform surface sampling) and the outline of its top-down silhouette. B's origin is put at
+    the centre of the silhouette's bounding box on the mesh's lowest z."""
+    import open3d as o3d
+    v = np.asarray(vertices, dtype=float)
+    f = np.asarray(triangles, dtype=np.int32)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise RegistrationError("template mesh needs (N, 3) vertices and (F, 3) triangles")
+    if X_BM is not None:
+        v = v @ np.asarray(X_BM)[:3, :3].T + np.asarray(X_BM)[:3, 3]
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v),
+                                     o3d.utility.Vector3iVector(f))
+    area = mesh.get_surface_area()
+    n = int(np.clip(20 * area / spacing ** 2, 1000, 200000))
+    pts = np.asarray(mesh.sample_points_uniformly(number_of_points=n).points)
+    cell = np.floor(pts[:, :2] / spacing).astype(np.int64)
+    order = np.lexsort((-pts[:, 2], cell[:, 1], cell[:, 0]))
+    cs = cell[order]
+    first = np.ones(len(cs), bool)
+    first[1:] = np.any(cs[1:] != cs[:-1], axis=1)
+    top = pts[order[first]]
+    outline = outline_from_points_xy(pts[:, :2], spacing / 2, spacing)
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    centre = np.array([*(0.5 * (lo + hi)), pts[:, 2].min()])
+    top = top - centre
+    outline = outline - centre[:2]
+    return Template(points=np.concatenate([top, np.column_stack(
+        [outline, np.full(len(outline), top[:, 2].max())])]), outline=outline,
+        thickness=float(top[:, 2].max()))
+
+
+# ---------------------------------------------------------------------------------------------
+# Small geometry helpers
+
+
+def tps_kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """2D thin-plate-spline kernel U(r) = r^2 log r between rows of a (N, 2) and b (K, 2)."""
+    r2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = 0.5 * r2 * np.log(r2)
+    u[r2 < 1e-300] = 0.0
+    return u
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def _h2(yaw: float, t) -> np.ndarray:
+    X = np.eye(3)
+    X[:2, :2] = _rot2(yaw)
+    X[:2, 2] = t
+    return X
+
+
+def apply_xy(X: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Applies a 3x3 homogeneous 2D transform to (N, 2) points."""
+    return xy @ X[:2, :2].T + X[:2, 2]
+
+
+def downsample_xy(xy: np.ndarray, spacing: float) -> np.ndarray:
+    """One point (the first) per `spacing` cell: a voxel-grid thinning in the plane."""
+    if len(xy) == 0:
+        return xy
+    cell = np.floor(xy / spacing).astype(np.int64)
+    _, idx = np.unique(cell, axis=0, return_index=True)
+    return xy[np.sort(idx)]
+
+
+def chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric Chamfer distance: the mean of the two directed mean nearest-neighbour
+    distances between point sets a and b (same units as the points)."""
+    from scipy.spatial import cKDTree
+    if len(a) == 0 or len(b) == 0:
+        return float("inf")
+    da, _ = cKDTree(b).query(a)
+    db, _ = cKDTree(a).query(b)
+    return 0.5 * (float(da.mean()) + float(db.mean()))
+
+
+def footprint_on_grid(outline_xy: np.ndarray, grid: TableGrid) -> np.ndarray:
+    """Bool image on the TableGrid: the pixels whose centres lie inside the closed outline."""
+    import cv2
+    img = np.zeros(grid.shape, np.uint8)
+    if len(outline_xy) < 3:
+        return img.astype(bool)
+    shift = 4
+    ji = np.stack([(outline_xy[:, 0] - grid.x0) / grid.resolution - 0.5,
+                   (outline_xy[:, 1] - grid.y0) / grid.resolution - 0.5], axis=1)
+    pts = np.round(ji * (1 << shift)).astype(np.int32)
+    cv2.fillPoly(img, [pts.reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=shift)
+    return img.astype(bool)
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    u = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / u) if u else 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Nearest occluding point lookup (for the d1 > d2 rule)
+
+
+class OccluderField:
+    """For any xy, the nearest occluding point c (xy) and the xy part of its normal n_hat,
+    precomputed on a grid with scipy's Euclidean distance transform so that the TPS-RPM inner
+    loop does a table lookup instead of a KD-tree query."""
+
+    def __init__(self, points: np.ndarray, normals: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, resolution: float):
+        from scipy.ndimage import distance_transform_edt
+        self.res = float(resolution)
+        self.lo = np.asarray(lo, float)
+        shape = np.maximum(np.ceil((np.asarray(hi) - self.lo) / self.res).astype(int), 1) + 1
+        self.shape = (int(shape[0]), int(shape[1]))  # (nx, ny)
+        self.empty = len(points) == 0
+        if self.empty:
+            return
+        ij = np.floor((points[:, :2] - self.lo) / self.res).astype(np.int64)
+        ok = np.all((ij >= 0) & (ij < shape), axis=1)
+        occ = np.zeros(self.shape, bool)
+        rep = np.full(self.shape, -1, np.int64)
+        idx = np.nonzero(ok)[0]
+        occ[ij[ok, 0], ij[ok, 1]] = True
+        rep[ij[ok, 0], ij[ok, 1]] = idx
+        if not occ.any():
+            self.empty = True
+            return
+        _, (ni, nj) = distance_transform_edt(~occ, return_indices=True)
+        nearest = rep[ni, nj].ravel()
+        # The field stores, per cell, the nearest point (xy) and its normal's xy (z dropped:
+        # registration runs in the plane; for a top-down occluder n_hat is ~ +z, so
+        # c - lambda3 * n_hat has the xy of c).
+        self.c = np.ascontiguousarray(points[nearest, :2])
+        self.n = np.ascontiguousarray(normals[nearest, :2])
+        self.ny = self.shape[1]
+        self.hi_ij = np.array(self.shape) - 1
+
+    def nearest(self, xy: np.ndarray):
+        """(c_xy, n_xy, squared xy distance) of the nearest occluding point to each xy."""
+        ij = ((xy - self.lo) * (1.0 / self.res)).astype(np.int64)
+        np.clip(ij, 0, self.hi_ij, out=ij)
+        flat = ij[:, 0] * self.ny + ij[:, 1]
+        c = self.c[flat]
+        n = self.n[flat]
+        dd = xy - c
+        return c, n, np.einsum("ij,ij->i", dd, dd)
+
+
+def occluder_normals(points: np.ndarray, radius: float = 0.015) -> np.ndarray:
+    """Open3D normals of the occluding points, oriented towards +z (the camera is above)."""
+    import open3d as o3d
+    if len(points) < 3:
+        return np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=20))
+    pc.orient_normals_to_align_with_direction(np.array([0.0, 0.0, 1.0]))
+    n = np.asarray(pc.normals)
+    bad = ~np.all(np.isfinite(n), axis=1)
+    n[bad] = [0.0, 0.0, 1.0]
+    return n
+
+
+# ---------------------------------------------------------------------------------------------
+# TPS-RPM (Chui and Rangarajan 2003) with the paper's occlusion modification
+
+
+@dataclass
+class TpsResult:
+    # (N, 2) f(V): the warped movable points.
+    fV: np.ndarray
+    # (3, 2) affine part d (row 0 translation, rows 1-2 the linear map) of f(v) = [1 v] d + U w.
+    d: np.ndarray
+    # (N, 2) warp coefficients w.
+    w: np.ndarray
+    # (N, 2) the movable points V the spline is defined on.
+    V: np.ndarray
+    # Number of transformation updates (NUMITERATIONS) and of Sinkhorn sweeps in total.
+    iterations: int = 0
+    sinkhorn_sweeps: int = 0
+    # Rows zeroed by the d1 > d2 rule in the last iteration.
+    n_occluded: int = 0
+
+    def transform(self, u: np.ndarray) -> np.ndarray:
+        """f(u) for any (P, 2) points u."""
+        return np.column_stack([np.ones(len(u)), u]) @ self.d + tps_kernel(u, self.V) @ self.w
+
+
+def tps_rpm(V: np.ndarray, X: np.ndarray, cfg: RegistrationConfig,
+            occluders: Optional[OccluderField] = None) -> TpsResult:
+    """TPS-RPM from movable V (N, 2) to fixed X (K, 2), starting from the identity (V is
+    expected to be ICP-aligned already). With `occluders`, Algorithm 3's modification: a row
+    whose warped point f(v_a) is nearer an occluding point than any fixed point (d1 > d2) gets
+    m_ai = 0 for all i and the target y_a = c - lambda3 * n_hat.
+
+    Deterministic annealing T = t0 ... t_final (x anneal_rate), iterations_per_temperature
+    updates each. Softassign in Sinkhorn scaling form: M = diag(a) K diag(b) with an outlier row
+    and column (Chui and Rangarajan's outlier clusters at the centroids, fixed temperature t0),
+    so that M itself is never formed; y_a = sum_i m_ai x_i / sum_i m_ai. TPS update in the QR
+    form: with [1 V] = [Q1 Q2] [R; 0], w = Q2 gamma and gamma = (Q2' Phi Q2 + lambda1 T I)^-1
+    Q2' Y, evaluated through one eigendecomposition of Q2' Phi Q2 done before the loop;
+    d from (R'R + lambda2 T E) d = R' Q1' (Y - Phi w) + lambda2 T E d_I, with E regularising the
+    linear part only (translation stays free)."""
+    V = np.ascontiguousarray(V, dtype=float)
+    X = np.ascontiguousarray(X, dtype=float)
+    N, K = len(V), len(X)
+    if N < 4 or K < 1:
+        raise RegistrationError(f"TPS-RPM needs >= 4 movable and >= 1 fixed points, got {N}, {K}")
+    Vh = np.column_stack([np.ones(N), V])
+    Phi = tps_kernel(V, V)
+    Q, R = np.linalg.qr(Vh, mode="complete")
+    Q1, Q2, R = Q[:, :3], Q[:, 3:], R[:3]
+    if abs(np.linalg.det(R)) < 1e-12:
+        raise RegistrationError("TPS-RPM movable points are collinear")
+    S, U = np.linalg.eigh(Q2.T @ Phi @ Q2)
+    P = Q2 @ U
+    Pt = np.ascontiguousarray(P.T)
+    PhiP = Phi @ P
+    RtR = R.T @ R
+    RtQ1t = R.T @ Q1.T
+    E = np.diag([0.0, 1.0, 1.0])
+    dI = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    d = dI.copy()
+    coef = np.zeros((N - 3, 2))
+    fV = V.copy()
+
+    Xm2T = np.ascontiguousarray(-2.0 * X.T)
+    xsq = np.einsum("ij,ij->i", X, X)
+    x_c = X.mean(axis=0)
+    buf = np.empty((N, K))
+    b = np.ones(K)
+    inv_t0 = 1.0 / cfg.t0
+    n_temp = int(math.ceil(math.log(cfg.t_final / cfg.t0) / math.log(cfg.anneal_rate))) + 1
+    n_temp = min(max(n_temp, 1), cfg.max_temperatures)
+    lam3 = cfg.lambda3
+    tol = cfg.sinkhorn_tol
+    T = cfg.t0
+    iters = sweeps = n_occ = 0
+    mod = None
+    for _ in range(n_temp):
+        lam1 = cfg.lambda1 * T
+        lam2 = cfg.lambda2 * T
+        inv_T = 1.0 / T
+        # Inverse of the bending block for this temperature: diag(1 / (S + lambda1 T)).
+        inv_s = 1.0 / (S + lam1)
+        A = RtR + lam2 * E
+        rhs_reg = lam2 * dI
+        for _ in range(cfg.iterations_per_temperature):
+            # Squared distances |f(v_a) - x_i|^2 (N, K) into the reused buffer.
+            np.matmul(fV, Xm2T, out=buf)
+            fsq = np.einsum("ij,ij->i", fV, fV)
+            buf += fsq[:, None]
+            buf += xsq
+            if occluders is not None:
+                d1sq = buf.min(axis=1)
+                c, n, d2sq = occluders.nearest(fV)
+                mod = d1sq > d2sq
+                n_occ = int(mod.sum())
+            # Softassign kernel (1/T) exp(-|x - f(v)|^2 / 2T) and the outlier column / row.
+            buf *= -0.5 * inv_T
+            np.exp(buf, out=buf)
+            buf *= inv_T
+            dc = fV - x_c
+            k_col = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dc, dc))
+            dr = X - fV.mean(axis=0)
+            k_row = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dr, dr))
+            if n_occ:
+                buf[mod] = 0.0  # the d1 > d2 rule: m_ai = 0 for all i
+            # Sinkhorn: rows 1..N over K+1 columns, columns 1..K over N+1 rows (the outlier
+            # row and column are not normalised: their scales stay 1). Warm-started b.
+            for s in range(cfg.sinkhorn_max_iterations):
+                a = 1.0 / (buf @ b + k_col)
+                b_new = 1.0 / (a @ buf + k_row)
+                sweeps += 1
+                conv = np.max(np.abs(b_new - b) / b_new) < tol
+                b = b_new
+                if conv:
+                    break
+            # New fixed point set Y.
+            den = buf @ b
+            Y = (buf @ (b[:, None] * X)) / np.maximum(den, 1e-300)[:, None]
+            lost = den < 1e-200
+            if lost.any():
+                Y[lost] = fV[lost]
+            if n_occ:
+                Y[mod] = c[mod] - lam3 * n[mod]  # y_a = c - lambda3 * n_hat
+            # Transformation update (d, w).
+            coef = (Pt @ Y) * inv_s[:, None]
+            Phiw = PhiP @ coef
+            d = np.linalg.solve(A, RtQ1t @ (Y - Phiw) + rhs_reg)
+            fV = Vh @ d + Phiw
+            iters += 1
+        T *= cfg.anneal_rate
+    return TpsResult(fV=fV, d=d, w=P @ coef, V=V, iterations=iters, sinkhorn_sweeps=sweeps,
+                     n_occluded=n_occ)
+
+
+# ---------------------------------------------------------------------------------------------
+# Rigid registration in the plane with Open3D (RANSAC on FPFH + ICP)
+
+
+def _ribbon(xy: np.ndarray, cfg: RegistrationConfig):
+    """The outline extruded into a short vertical ribbon (3 layers): a 3D surface on which
+    Open3D's normals (in-plane contour normals) and FPFH features are well defined."""
+    import open3d as o3d
+    h = cfg.ribbon_height
+    pts = np.concatenate([np.column_stack([xy, np.full(len(xy), z)])
+                          for z in (0.0, 0.5 * h, h)])
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.normal_radius,
+                                                             max_nn=30))
+    centre = np.array([*xy.mean(axis=0), 0.5 * h])
+    pc.orient_normals_towards_camera_location(centre)
+    return pc
+
+
+def _yaw_of(T4: np.ndarray) -> Optional[np.ndarray]:
+    """The 3x3 xy-yaw transform nearest a 4x4 rigid transform, or None if it flips z."""
+    if T4[2, 2] < 0.5:
+        return None
+    yaw = math.atan2(T4[1, 0] - T4[0, 1], T4[0, 0] + T4[1, 1])
+    return _h2(yaw, T4[:2, 3])
+
+
+def _to4(X3: np.ndarray) -> np.ndarray:
+    T4 = np.eye(4)
+    T4[:2, :2] = X3[:2, :2]
+    T4[:2, 3] = X3[:2, 2]
+    return T4
+
+
+class _RigidScorer:
+    """Scores a hypothesis X_BR (region -> template frame): inlier fraction of the region's
+    boundary against the template outline, minus the fraction of region points outside the
+    template, minus the fraction of the template lying over free table (no region at all)."""
+
+    def __init__(self, template: Template, boundary_xy: np.ndarray, region_xy: np.ndarray,
+                 support_xy: np.ndarray, cfg: RegistrationConfig):
+        from scipy.spatial import cKDTree
+        self.cfg = cfg
+        self.outline_tree = cKDTree(template.outline)
+        self.boundary = boundary_xy
+        rng = np.random.default_rng(cfg.seed)
+        self.region = region_xy if len(region_xy) <= 600 else region_xy[
+            rng.choice(len(region_xy), 600, replace=False)]
+        self.res = 0.004
+        # Template raster in B.
+        self.t_lo = template.outline.min(axis=0) - 2 * self.res
+        t_ij = np.floor((template.points[:, :2] - self.t_lo) / self.res).astype(int)
+        self.t_img = np.zeros(t_ij.max(axis=0) + 3, bool)
+        self.t_img[t_ij[:, 0], t_ij[:, 1]] = True
+        self.t_pts = template.points[:, :2]
+        if len(self.t_pts) > 600:
+            self.t_pts = self.t_pts[rng.choice(len(self.t_pts), 600, replace=False)]
+        # Support raster in W: anything observed (any region), dilated by two cells.
+        if len(support_xy):
+            self.s_lo = support_xy.min(axis=0) - 4 * self.res
+            s_ij = np.floor((support_xy - self.s_lo) / self.res).astype(int)
+            img = np.zeros(s_ij.max(axis=0) + 5, np.uint8)
+            img[s_ij[:, 0], s_ij[:, 1]] = 1
+            import cv2
+            img = cv2.dilate(img, np.ones((5, 5), np.uint8))
+            self.s_img = img.astype(bool)
+        else:
+            self.s_img = None
+
+    @staticmethod
+    def _lookup(img, lo, res, xy):
+        ij = np.floor((xy - lo) / res).astype(int)
+        ok = np.all((ij >= 0) & (ij < img.shape), axis=1)
+        out = np.zeros(len(xy), bool)
+        out[ok] = img[ij[ok, 0], ij[ok, 1]]
+        return out
+
+    def __call__(self, X_BR: np.ndarray) -> float:
+        d, _ = self.outline_tree.query(apply_xy(X_BR, self.boundary))
+        inl = float(np.mean(d < self.cfg.score_inlier_distance))
+        outside = 1.0 - float(np.mean(self._lookup(self.t_img, self.t_lo, self.res,
+                                                   apply_xy(X_BR, self.region))))
+        free = 0.0
+        if self.s_img is not None:
+            X_RB = np.linalg.inv(X_BR)
+            free = 1.0 - float(np.mean(self._lookup(self.s_img, self.s_lo, self.res,
+                                                    apply_xy(X_RB, self.t_pts))))
+        return inl - self.cfg.score_penalty_weight * (outside + free)
+
+
+def rigid_register_xy(template: Template, boundary_xy: np.ndarray, region_xy: np.ndarray,
+                      support_xy: np.ndarray, cfg: RegistrationConfig) -> tuple:
+    """X_WB (3x3, template frame B -> W in the plane) from the region's boundary points
+    (partial, in W) to the template outline: Open3D RANSAC on FPFH plus evenly spaced yaw
+    hypotheses, each refined by Open3D point-to-point ICP (coarse then fine correspondence
+    distance: the outlier rejection), the best by _RigidScorer. Registers the partial region
+    into the full template (every region point has a counterpart there, not vice versa) and
+    inverts. Returns (X_WB, score)."""
+    import open3d as o3d
+    reg = o3d.pipelines.registration
+    src = _ribbon(boundary_xy, cfg)
+    tgt = _ribbon(template.outline, cfg)
+    hyps = []
+    n_src = len(boundary_xy)
+    if n_src >= 3:
+        feat = o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.fpfh_radius, max_nn=60)
+        f_src = reg.compute_fpfh_feature(src, feat)
+        f_tgt = reg.compute_fpfh_feature(tgt, feat)
+        o3d.utility.random.seed(int(cfg.seed))
+        res = reg.registration_ransac_based_on_feature_matching(
+            src, tgt, f_src, f_tgt, False, cfg.ransac_distance,
+            reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+             reg.CorrespondenceCheckerBasedOnDistance(cfg.ransac_distance)],
+            reg.RANSACConvergenceCriteria(cfg.ransac_max_iterations, cfg.ransac_confidence))
+        X = _yaw_of(np.asarray(res.transformation))
+        if X is not None:
+            hyps.append(X)
+    c_r = boundary_xy.mean(axis=0)
+    c_t = template.outline.mean(axis=0)
+    for k in range(cfg.yaw_hypotheses):
+        yaw = 2 * np.pi * k / cfg.yaw_hypotheses
+        hyps.append(_h2(yaw, c_t - _rot2(yaw) @ c_r))
+    score = _RigidScorer(template, boundary_xy, region_xy, support_xy, cfg)
+    best, best_s = None, -np.inf
+    p2p = reg.TransformationEstimationPointToPoint(False)
+    for X0 in hyps:
+        T4 = _to4(X0)
+        for dist in (cfg.icp_coarse_distance, cfg.icp_fine_distance):
+            r = reg.registration_icp(src, tgt, dist, T4, p2p,
+                                     reg.ICPConvergenceCriteria(max_iteration=cfg.icp_max_iterations))
+            if len(r.correspondence_set) >= 3:
+                T4 = np.asarray(r.transformation)
+        X = _yaw_of(T4)
+        if X is None:
+            continue
+        s = score(X)
+        if s > best_s:
+            best, best_s = X, s
+    if best is None:
+        best = hyps[-1]
+    return np.linalg.inv(best), best_s
+
+
+# ---------------------------------------------------------------------------------------------
+# Algorithm 3
+
+
+def _finite_rows(p) -> np.ndarray:
+    p = np.asarray(p, dtype=float)
+    if p.size == 0:
+        return np.zeros((0, 3))
+    p = p.reshape(-1, p.shape[-1])
+    return p[np.all(np.isfinite(p), axis=1)]
+
+
+def _lift(xy: np.ndarray, region_pts: np.ndarray, radius: float) -> np.ndarray:
+    """z for estimate points: the nearest region point's within `radius`, else the median."""
+    from scipy.spatial import cKDTree
+    z_med = float(np.median(region_pts[:, 2]))
+    dist, idx = cKDTree(region_pts[:, :2]).query(xy, distance_upper_bound=radius)
+    ok = np.isfinite(dist)
+    z = np.full(len(xy), z_med)
+    z[ok] = region_pts[idx[ok], 2]
+    return np.column_stack([xy, z])
+
+
+def register_target(template: Template, target: Region, others: list,
+                    on_top: Optional[list] = None, cfg: RegistrationConfig = RegistrationConfig(),
+                    method: str = "auto", grid: Optional[TableGrid] = None) -> TargetEstimate:
+    """Algorithm 3: T_e for the target region r given the other regions (the occluding point
+    set {R} - {r}) and the indices into `others` of those lying on top of r (None: unknown,
+    all others count as directly occluding).
+
+    method: "auto" (the paper: ICP if fewer than TPSMINPOINTSTH filtered boundary points
+    remain, else ICP-initialised modified TPS-RPM), "icp" (rigid only), "tps_rpm" (plain
+    TPS-RPM, same filtered fixed set and ICP start, without the d1 > d2 rule) or
+    "modified_tps_rpm" (as auto; named for evaluations). The TPS methods fall back to ICP under
+    the TPSMINPOINTSTH switch; TargetEstimate.method says what ran."""
+    t_start = time.perf_counter()
+    if method not in METHODS:
+        raise RegistrationError(f"method is {method!r}; allowed values: {', '.join(METHODS)}")
+
+    def none(msg):
+        return TargetEstimate(method="none", message=msg,
+                              footprint=np.zeros(grid.shape, bool) if grid else None,
+                              elapsed_ms=1e3 * (time.perf_counter() - t_start))
+
+    pts = _finite_rows(target.points)
+    if pts.shape[1:] != (3,) or len(pts) < 3:
+        return none(f"no estimate: the target region has {len(pts)} finite points (need >= 3)")
+    bnd = _finite_rows(target.boundary)
+    if bnd.shape[1:] != (3,) or len(bnd) < 3:
+        bnd_xy = outline_from_points_xy(pts[:, :2], 0.5 * cfg.boundary_spacing,
+                                        cfg.boundary_spacing)
+    else:
+        bnd_xy = downsample_xy(bnd[:, :2], cfg.boundary_spacing)
+    if len(bnd_xy) < 3:
+        return none(f"no estimate: {len(bnd_xy)} boundary points (need >= 3)")
+    notes = []
+    sv = np.linalg.svd(bnd_xy - bnd_xy.mean(axis=0), compute_uv=False)
+    if sv[0] < 1e-9:
+        return none("no estimate: the target's boundary points coincide")
+    collinear = sv[1] < 1e-3 * sv[0]
+    if collinear:
+        notes.append("collinear boundary: rigid fit only, pose along the line is ambiguous")
+
+    others_pts = [_finite_rows(r.points) for r in others]
+    others_pts = [p for p in others_pts]
+    direct = list(range(len(others))) if (on_top is None or cfg.filter_regions == "all") \
+        else list(on_top)
+    occ_idx = list(range(len(others))) if cfg.occluders == "all" else direct
+    direct_pts = np.concatenate([others_pts[i] for i in direct] + [np.zeros((0, 3))])
+    occ_pts = np.concatenate([others_pts[i] for i in occ_idx] + [np.zeros((0, 3))])
+
+    # Line 2: drop boundary points of r within ADJREGIONDISTTH (xy) of directly occluding ones.
+    if len(direct_pts):
+        from scipy.spatial import cKDTree
+        dist, _ = cKDTree(direct_pts[:, :2]).query(bnd_xy, distance_upper_bound=
+                                                     cfg.adj_region_dist_th)
+        fixed = bnd_xy[~np.isfinite(dist)]
+    else:
+        fixed = bnd_xy
+    n_fixed = len(fixed)
+
+    # Rigid stage: ICP with RANSAC; the filtered boundary when there is enough of it.
+    icp_src = fixed if n_fixed >= cfg.tps_min_points_th else bnd_xy
+    support = np.concatenate([pts[:, :2], occ_pts[:, :2]])
+    X_WB, _ = rigid_register_xy(template, icp_src, pts[:, :2], support, cfg)
+    V = apply_xy(X_WB, template.outline)
+    run = method
+    if method == "auto":
+        run = "modified_tps_rpm"
+    if run != "icp" and (n_fixed < cfg.tps_min_points_th or collinear):
+        notes.append(f"{n_fixed} filtered boundary points < TPSMINPOINTSTH "
+                     f"{cfg.tps_min_points_th}: ICP" if not collinear else "ICP")
+        run = "icp"
+    n_occ = 0
+    if run == "icp":
+        all_xy = apply_xy(X_WB, template.points[:, :2])
+        outline_xy = V
+    else:
+        field_ = None
+        if run == "modified_tps_rpm" and len(occ_pts):
+            margin = 0.1 + float(np.ptp(template.outline, axis=0).max())
+            lo = pts[:, :2].min(axis=0) - margin
+            hi = pts[:, :2].max(axis=0) + margin
+            near = np.all((occ_pts[:, :2] >= lo) & (occ_pts[:, :2] <= hi), axis=1)
+            near_pts = occ_pts[near]
+            if len(near_pts):
+                field_ = OccluderField(near_pts, occluder_normals(near_pts), lo, hi,
+                                       cfg.occluder_grid_resolution)
+                if field_.empty:
+                    field_ = None
+        res = tps_rpm(V, fixed, cfg, field_)
+        n_occ = res.n_occluded
+        all_xy = res.transform(apply_xy(X_WB, template.points[:, :2]))
+        outline_xy = res.fV
+        if not np.all(np.isfinite(all_xy)):
+            notes.append("TPS-RPM diverged: ICP")
+            run = "icp"
+            all_xy = apply_xy(X_WB, template.points[:, :2])
+            outline_xy = V
+    est = TargetEstimate(
+        points=_lift(all_xy, pts, cfg.lift_radius),
+        outline=_lift(outline_xy, pts, cfg.lift_radius),
+        footprint=footprint_on_grid(outline_xy, grid) if grid is not None else None,
+        method=run, message="; ".join(notes), X_WB_xy=X_WB, n_fixed=n_fixed,
+        n_occluded=n_occ)
+    est.elapsed_ms = 1e3 * (time.perf_counter() - t_start)
+    return est
+
+
+def estimate_from_segmentation(template: Template, seg: Segmentation,
+                               cfg: RegistrationConfig = RegistrationConfig(),
+                               method: str = "auto",
+                               grid: Optional[TableGrid] = None) -> TargetEstimate:
+    """register_target on a Segmentation: r = regions[target_index], the others are all the
+    other regions; on_top[target_index] (when present) names the directly occluding ones."""
+    if seg is None or seg.target_index is None:
+        return TargetEstimate(method="none", message="no estimate: the target is not segmented",
+                              footprint=np.zeros(grid.shape, bool) if grid else None)
+    t = seg.target_index
+    if not 0 <= t < len(seg.regions):
+        return TargetEstimate(method="none", message=(
+            f"no estimate: Segmentation.target_index {t} is outside 0..{len(seg.regions) - 1}"),
+            footprint=np.zeros(grid.shape, bool) if grid else None)
+    others = [r for k, r in enumerate(seg.regions) if k != t]
+    remap = {k: (k if k < t else k - 1) for k in range(len(seg.regions)) if k != t}
+    on_top = None
+    if seg.on_top is not None and t in seg.on_top:
+        on_top = [remap[k] for k in seg.on_top[t] if k in remap]
+    return register_target(template, seg.regions[t], others, on_top, cfg, method, grid)
+
+
+# ---------------------------------------------------------------------------------------------
+# The Drake system
+
+
+class TargetShapeEstimator(LeafSystem):
+    """Input "segmentation" (abstract Segmentation); output "target_estimate" (abstract
+    TargetEstimate), computed on demand (cached until the segmentation changes).
+
+    Constructor: a Template, or a bag size [length, width, thickness] (m); the config; the
+    TableGrid of the footprint; the method (see register_target)."""
+
+    def __init__(self, template: Optional[Template] = None, bag_size=None,
+                 config: RegistrationConfig = RegistrationConfig(),
+                 grid: TableGrid = TableGrid(), method: str = "auto"):
+        super().__init__()
+        check_config(config)
+        if method not in METHODS:
+            raise RegistrationError(
+                f"TargetShapeEstimator method is {method!r}; allowed values: {', '.join(METHODS)}")
+        if template is None:
+            if bag_size is None:
+                raise RegistrationError("TargetShapeEstimator needs a template or a bag_size")
+            template = template_from_size(bag_size, config.boundary_spacing)
+        self._template = template
+        self._config = config
+        self._grid = grid
+        self._method = method
+        self._segmentation = self.DeclareAbstractInputPort(
+            "segmentation", AbstractValue.Make(Segmentation()))
+        self._estimate = self.DeclareAbstractOutputPort(
+            "target_estimate", lambda: AbstractValue.Make(TargetEstimate()), self._calc,
+            prerequisites_of_calc={self._segmentation.ticket()})
+
+    def segmentation_input_port(self):
+        return self._segmentation
+
+    def target_estimate_output_port(self):
+        return self._estimate
+
+    def _calc(self, context, output):
+        seg = self._segmentation.Eval(context)
+        output.set_value(estimate_from_segmentation(
+            self._template, seg, self._config, self._method, self._grid))
