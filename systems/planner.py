@@ -1,0 +1,569 @@
+"""Which bag to take next: the Next Best Option planner (paper 000, Algorithm 1, Eq. 1), the
+baseline (Algorithm 6) and an oracle on simulator ground truth (a lower bound on actions).
+
+Pure functions first (on a `Scene`: per-region top-down images on the TableGrid plus the on-top
+graph), then the LeafSystems `NextBestOption`, `BaselinePlanner` and `OraclePlanner`, which share
+the ports
+    inputs  "segmentation"     (abstract systems.perception.Segmentation)
+            "target_estimate"  (abstract systems.registration.TargetEstimate)
+            "ground_truth"     (abstract PileTruth; OraclePlanner only)
+    output  "decision"         (abstract Decision; Decision.ok is False when nothing can be done)
+and compute on demand (output calc only, no periodic work; the filter bank is built once).
+
+The on-top graph is read from Segmentation.on_top (perception's TOPADJACENTREGION):
+on_top[i] = regions adjacent to region i and lying on top of it. "Region i lies on top of k"
+(i in on_top[k]) makes k a support of i: k is not an obstacle to grasping i, and the fingers
+stop above k.
+
+The NBO tree over that graph is hand-written (no library does it).
+
+Frames: W world (z up, table top z = 0); G gripper (see systems/grasping.py).
+"""
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
+                              best_bbox, edge_responses, grasp_score, make_grasp, obstacle_weighted_area,
+                              reduce_to_height, reduce_to_image)
+from systems.perception import Segmentation
+from systems.registration import TargetEstimate
+from systems.table_grid import TableGrid
+
+
+@dataclass
+class PlannerConfig:
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    # Cap on NBO tree nodes (a region may appear on several branches, never twice on one).
+    max_tree_nodes: int = 5000
+    # Cap on removal sets the oracle explores.
+    max_oracle_states: int = 20000
+    # Overlaps (m^2) at or below this count as none.
+    min_overlap: float = 1e-6
+
+
+@dataclass
+class Decision:
+    """One planning step's answer."""
+    # "nbo", "baseline" or "oracle".
+    planner: str = ""
+    # Index of the region to pick in the Segmentation it was planned on (None: unmatched/none).
+    region_index: Optional[int] = None
+    # Bag name when known: the region's matched color name (unique when colors are unique),
+    # or the ground-truth bag for the oracle.
+    bag_name: Optional[str] = None
+    # True when the chosen region is the target (pick it and place it: the episode ends).
+    is_target: bool = False
+    # The grasp, checked valid (VALIDGRASPOBST) before the decision is returned.
+    grasp: Optional[Grasp] = None
+    # Why this region: which rule of the algorithm (and which fallback) chose it.
+    reason: str = "not planned"
+    # NBO: the branch of the chosen region, region indices from the target (root) outwards.
+    branch: list = field(default_factory=list)
+    # NBO: every branch with its overlap with *BBox, best first: [(indices, m^2), ...].
+    branches: list = field(default_factory=list)
+    # NBO: overlap of every other region with *BBox (m^2): {region index: m^2}.
+    overlaps: dict = field(default_factory=dict)
+    # NBO: *BBox (Eq. 2-3) as a Grasp on T_e (pose and footprint corners), or None.
+    best_bbox: Optional[Grasp] = None
+    # NBO: the tree as (region, parent region or None) pairs in BFS order.
+    tree: list = field(default_factory=list)
+    # Oracle: names of the bags of a shortest removal sequence (empty: target graspable now).
+    removals: list = field(default_factory=list)
+    # Oracle: len(removals), or None when no sequence makes the target graspable.
+    min_removals: Optional[int] = None
+
+    @property
+    def ok(self) -> bool:
+        return self.grasp is not None
+
+
+# ------------------------------------------------------------------------------------------
+# Scene: the images every planner works on
+
+
+class Scene:
+    """Per-region occupancy and height images on the grid, areas, and the on-top graph.
+    Caches each region's VALIDGRASP candidates and VALIDGRASPOBST answers."""
+
+    def __init__(self, bank: GraspFilterBank, occ: list, height: list, area: list,
+                 on_top: dict, names: Optional[list] = None):
+        self.bank = bank
+        self.occ = occ
+        self.height = height
+        self.area = [float(a) for a in area]
+        n = len(occ)
+        self.on_top = {i: [int(k) for k in on_top.get(i, []) if int(k) != i and 0 <= int(k) < n]
+                       for i in range(n)}
+        self.names = names if names is not None else [None] * n
+        # below[i]: the regions i lies on top of (its supports).
+        self.below = {i: {k for k in range(n) if i in self.on_top[k]} for i in range(n)}
+        self._edge: dict = {}
+        self._grasp_memo: dict = {}
+        r = bank.radius_px
+        self._near = {}
+        boxes = [self._bbox(o) for o in occ]
+        for i in range(n):
+            self._near[i] = frozenset(
+                k for k in range(n) if k != i and boxes[i] is not None and boxes[k] is not None
+                and boxes[k][0] < boxes[i][1] + r and boxes[i][0] < boxes[k][1] + r
+                and boxes[k][2] < boxes[i][3] + r and boxes[i][2] < boxes[k][3] + r)
+
+    @staticmethod
+    def _bbox(img):
+        rows = np.flatnonzero(img.any(axis=1))
+        if len(rows) == 0:
+            return None
+        cols = np.flatnonzero(img.any(axis=0))
+        return rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+
+    def __len__(self) -> int:
+        return len(self.occ)
+
+    @classmethod
+    def from_segmentation(cls, seg: Segmentation, bank: GraspFilterBank) -> "Scene":
+        g = bank.grid
+        occ = [reduce_to_image(r.points, g) for r in seg.regions]
+        height = [reduce_to_height(r.points, g) for r in seg.regions]
+        return cls(bank, occ, height, [r.area for r in seg.regions], dict(seg.on_top or {}),
+                   [r.color_name for r in seg.regions])
+
+    def union(self, indices) -> np.ndarray:
+        out = np.zeros(self.bank.grid.shape, dtype=bool)
+        for k in indices:
+            out |= self.occ[k]
+        return out
+
+    def obstacle_set(self, i: int, removed=frozenset()) -> frozenset:
+        """Regions that are obstacles to grasping i: the others near it, minus its supports
+        and the removed ones."""
+        return frozenset(self._near[i] - self.below[i] - set(removed))
+
+    def support_height(self, i: int, removed=frozenset()) -> np.ndarray:
+        out = np.zeros(self.bank.grid.shape)
+        for k in self.below[i] - set(removed):
+            np.maximum(out, self.height[k], out=out)
+        return out
+
+    def edge_candidates(self, i: int, img: Optional[np.ndarray] = None, key=None):
+        """VALIDGRASP candidates of region i (or of img, cached under key)."""
+        key = i if key is None else key
+        if key not in self._edge:
+            self._edge[key] = edge_responses(self.bank, self.occ[i] if img is None else img)
+        return self._edge[key]
+
+    def graspable(self, i: int, removed=frozenset()) -> Optional[Grasp]:
+        """VALIDGRASPOBST(R, i) with the regions in `removed` gone: the best valid grasp of
+        region i, or None."""
+        obst = self.obstacle_set(i, removed)
+        key = (i, obst, frozenset(self.below[i] - set(removed)))
+        if key in self._grasp_memo:
+            return self._grasp_memo[key]
+        cand, win = self.edge_candidates(i)
+        grasp = None
+        if len(cand):
+            a = obstacle_weighted_area(self.bank, self.union(obst), cand)
+            cand = GraspCandidates(cand.pose, cand.i, cand.j, cand.edge,
+                                   np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0))
+            ok = np.flatnonzero(cand.obst >= self.bank.config.grasp_obst_th)
+            if len(ok):
+                k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok)))]
+                grasp = make_grasp(self.bank, cand, int(k), self.height[i],
+                                   self.support_height(i, removed))
+        self._grasp_memo[key] = grasp
+        return grasp
+
+
+# ------------------------------------------------------------------------------------------
+# Routines of Algorithms 1 and 6
+
+
+def top_regions(scene: Scene, exclude=frozenset()) -> list:
+    """Regions with nothing on top (on_top[i] empty), not in exclude."""
+    return [i for i in range(len(scene)) if not scene.on_top[i] and i not in exclude]
+
+
+def by_area(scene: Scene, indices) -> list:
+    """REGIONWITHMAXAREA's order: largest area first (ties: lower index)."""
+    return sorted(indices, key=lambda i: (-scene.area[i], i))
+
+
+@dataclass
+class TreeNode:
+    region: int
+    parent: Optional[int]  # index into the node list, None for the root
+    depth: int
+
+
+def build_tree(on_top: dict, root: int, max_nodes: int = 5000) -> list:
+    """The NBO tree rooted at `root` (Alg. 1 lines 9-16): BFS; a node's children are the regions
+    on top of its region, except those already on its path to the root (no cycles). Returns the
+    nodes in BFS order; nodes[0] is the root."""
+    nodes = [TreeNode(root, None, 0)]
+    queue = deque([0])
+    while queue and len(nodes) < max_nodes:
+        n = queue.popleft()
+        path = set(branch_of(nodes, n))
+        for k in on_top.get(nodes[n].region, []):
+            if k in path:
+                continue
+            nodes.append(TreeNode(int(k), n, nodes[n].depth + 1))
+            queue.append(len(nodes) - 1)
+            if len(nodes) >= max_nodes:
+                break
+    return nodes
+
+
+def branch_of(nodes: list, n: int) -> list:
+    """Region indices from the root to node n."""
+    out = []
+    while n is not None:
+        out.append(nodes[n].region)
+        n = nodes[n].parent
+    return out[::-1]
+
+
+def branches(nodes: list) -> list:
+    """Root-to-leaf region paths b_j."""
+    has_child = {nd.parent for nd in nodes if nd.parent is not None}
+    return [branch_of(nodes, n) for n in range(len(nodes)) if n not in has_child]
+
+
+def _decision(planner, scene, i, grasp, reason, target=None, **kw) -> Decision:
+    return Decision(planner=planner, region_index=i, bag_name=scene.names[i], grasp=grasp,
+                    is_target=(target is not None and i == target), reason=reason, **kw)
+
+
+def _first_graspable(scene, candidates):
+    for i in candidates:
+        g = scene.graspable(i)
+        if g is not None:
+            return i, g
+    return None, None
+
+
+def _pick_top(planner, scene, target, reason, **kw) -> Decision:
+    """REGIONWITHMAXAREA over the free top regions, checked graspable; fallback: the next
+    largest top region, then any other graspable region by area."""
+    tops = by_area(scene, top_regions(scene, exclude={target}))
+    i, g = _first_graspable(scene, tops)
+    if i is not None:
+        note = "" if i == tops[0] else f" (larger top regions {tops[:tops.index(i)]} not graspable)"
+        return _decision(planner, scene, i, g, reason + note, target, **kw)
+    rest = by_area(scene, [k for k in range(len(scene)) if k not in tops and k != target])
+    i, g = _first_graspable(scene, rest)
+    if i is not None:
+        return _decision(planner, scene, i, g,
+                         reason + "; fallback: no top region graspable, largest graspable region",
+                         target, **kw)
+    return Decision(planner=planner, reason=reason + "; no region has a valid grasp", **kw)
+
+
+def target_image(scene: Scene, target: int, te: Optional[TargetEstimate]) -> np.ndarray:
+    """T_e on the grid: the estimate's footprint (or its points' occupancy) joined with the
+    observed target region (without an estimate T_e is the region itself)."""
+    img = scene.occ[target].copy()
+    if te is not None:
+        if te.footprint is not None and te.footprint.shape == img.shape:
+            img |= te.footprint.astype(bool)
+        elif te.points is not None and len(te.points):
+            img |= reduce_to_image(te.points, scene.bank.grid)
+    return img
+
+
+def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] = None,
+             config: PlannerConfig = PlannerConfig()) -> Decision:
+    """Algorithm 1 with Eq. 1-3."""
+    P = "nbo"
+    if target is None:
+        return _pick_top(P, scene, None, "target not seen: largest region with nothing on top")
+    g = scene.graspable(target)
+    if g is not None:
+        return _decision(P, scene, target, g, "target seen and graspable", target)
+    bank = scene.bank
+    res2 = bank.grid.resolution ** 2
+    te_img = target_image(scene, target, te)
+    others = [k for k in range(len(scene)) if k != target and k not in scene.below[target]]
+    star, _ = best_bbox(bank, te_img, scene.union(others))
+    if star is not None:
+        p, si, sj = int(star.pose[0]), int(star.i[0]), int(star.j[0])
+        weight = bank.place(bank.obst_filters[p], si, sj)
+        star_grasp = make_grasp(bank, star, 0, scene.height[target],
+                                scene.support_height(target))
+        measure = "*BBox"
+    else:  # no pose is valid even on T_e: measure what covers T_e instead
+        weight = te_img.astype(float)
+        star_grasp = None
+        measure = "T_e (no valid grasp on T_e)"
+    overlaps = {k: float((weight * scene.occ[k]).sum() * res2) for k in others}
+    nodes = build_tree(scene.on_top, target, config.max_tree_nodes)
+    tree = [(nd.region, None if nd.parent is None else nodes[nd.parent].region) for nd in nodes]
+    ranked = []
+    for b in branches(nodes):
+        ov = float((weight * scene.union(b[1:])).sum() * res2) if len(b) > 1 else 0.0
+        ranked.append((b, ov))
+    ranked.sort(key=lambda bo: (-bo[1], len(bo[0])))
+    kw = dict(overlaps=overlaps, best_bbox=star_grasp, tree=tree, branches=ranked)
+    for rank, (b, ov) in enumerate(ranked):
+        if ov <= config.min_overlap:
+            break
+        for k in b[1:]:
+            gk = scene.graspable(k)
+            if gk is not None:
+                why = (f"Eq. 1: first graspable region along the branch {b} with the largest "
+                       f"overlap with {measure} ({ov * 1e4:.1f} cm^2)")
+                if rank:
+                    why += f"; branches ranked above it have no graspable region"
+                return _decision(P, scene, k, gk, why, target, branch=b, **kw)
+    # Fallback 1: a graspable region overlapping *BBox that the tree does not reach.
+    in_tree = {nd.region for nd in nodes}
+    rest = sorted((k for k in others if k not in in_tree and overlaps[k] > config.min_overlap),
+                  key=lambda k: (-overlaps[k], k))
+    i, gi = _first_graspable(scene, rest)
+    if i is not None:
+        return _decision(P, scene, i, gi, f"fallback: no branch has a graspable region over "
+                         f"{measure}; graspable region with the largest overlap", target, **kw)
+    # Fallback 2: as if the target were not seen.
+    return _pick_top(P, scene, target, f"fallback: nothing graspable overlaps {measure}; "
+                     "largest free top region", **kw)
+
+
+def baseline_plan(scene: Scene, target: Optional[int]) -> Decision:
+    """Algorithm 6: the target when seen and graspable, else the largest free top region."""
+    P = "baseline"
+    if target is not None:
+        g = scene.graspable(target)
+        if g is not None:
+            return _decision(P, scene, target, g, "target seen and graspable", target)
+        why = "target not graspable: largest region with nothing on top"
+    else:
+        why = "target not seen: largest region with nothing on top"
+    return _pick_top(P, scene, target, why)
+
+
+# ------------------------------------------------------------------------------------------
+# Oracle on ground truth
+
+
+@dataclass
+class BagTruth:
+    # Bag name (as in the scenario).
+    name: str = ""
+    # (N, 3) points of the bag in W sampled over its whole surface (or volume), e.g. its cells'
+    # geometry from the simulator; their top-down footprint is the bag's true footprint.
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+
+@dataclass
+class PileTruth:
+    """Simulator ground truth for the oracle: the bags still in the pile."""
+    bags: list = field(default_factory=list)
+    # Name of the target bag.
+    target: str = ""
+    # on_top[name] = names of the bags lying on top of it; None: computed from the points
+    # (pile_on_top).
+    on_top: Optional[dict] = None
+
+
+def pile_on_top(occ: list, height: list, contact_px: int = 2, min_contact: int = 4,
+                dz: float = 0.01) -> dict:
+    """Ground-truth on-top graph from per-bag footprints and height images: bag k is on top of
+    bag i when their footprints touch or overlap (within contact_px pixels, at least
+    min_contact pixels) and k's mean height there exceeds i's by more than dz."""
+    import cv2
+    n = len(occ)
+    kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * contact_px + 1,) * 2)
+    dil = [cv2.dilate(o.astype(np.uint8), kern).astype(bool) for o in occ]
+    out = {i: [] for i in range(n)}
+    for i in range(n):
+        for k in range(n):
+            if k == i:
+                continue
+            ci = occ[i] & dil[k]
+            ck = occ[k] & dil[i]
+            if ci.sum() < min_contact or ck.sum() < min_contact:
+                continue
+            if height[k][ck].mean() - height[i][ci].mean() > dz:
+                out[i].append(k)
+    return out
+
+
+def scene_from_truth(truth: PileTruth, bank: GraspFilterBank) -> Scene:
+    g = bank.grid
+    names = [b.name for b in truth.bags]
+    if truth.target not in names:
+        raise ValueError(f"PileTruth.target {truth.target!r} names no bag; bags: "
+                         f"{', '.join(names)}")
+    occ = [reduce_to_image(b.points, g) for b in truth.bags]
+    height = [reduce_to_height(b.points, g) for b in truth.bags]
+    if truth.on_top is None:
+        on_top = pile_on_top(occ, height)
+    else:
+        idx = {n: i for i, n in enumerate(names)}
+        unknown = [k for v in truth.on_top.values() for k in v if k not in idx] + \
+            [k for k in truth.on_top if k not in idx]
+        if unknown:
+            raise ValueError(f"PileTruth.on_top names unknown bags {sorted(set(unknown))}; "
+                             f"bags: {', '.join(names)}")
+        on_top = {idx[n]: [idx[k] for k in v] for n, v in truth.on_top.items()}
+    return Scene(bank, occ, height, [o.sum() for o in occ], on_top, names)
+
+
+def oracle_removals(scene: Scene, target: int, max_states: int = 20000):
+    """Fewest removals after which the target has a valid grasp (VALIDGRASPOBST on its true
+    footprint): BFS over removal sets; a bag can be removed when nothing (left) is on top of
+    it and it has a valid grasp itself. Returns the sequence of bag indices, or None."""
+    start = frozenset()
+    if scene.graspable(target, start) is not None:
+        return []
+    parent = {start: None}
+    queue = deque([start])
+    while queue and len(parent) < max_states:
+        removed = queue.popleft()
+        for b in range(len(scene)):
+            if b == target or b in removed:
+                continue
+            if any(k not in removed for k in scene.on_top[b]):
+                continue
+            nxt = removed | {b}
+            if nxt in parent or scene.graspable(b, removed) is None:
+                continue
+            parent[nxt] = (removed, b)
+            if scene.graspable(target, nxt) is not None:
+                seq = []
+                s = nxt
+                while parent[s] is not None:
+                    s, bb = parent[s]
+                    seq.append(bb)
+                return seq[::-1]
+            queue.append(nxt)
+    return None
+
+
+def oracle_plan(truth: PileTruth, bank: GraspFilterBank, seg: Optional[Segmentation] = None,
+                config: PlannerConfig = PlannerConfig()) -> Decision:
+    """The first removal of a shortest sequence, its grasp from the true footprints; the region
+    index is the segmentation region that covers most of that bag's footprint."""
+    P = "oracle"
+    scene = scene_from_truth(truth, bank)
+    t = [b.name for b in truth.bags].index(truth.target)
+    seq = oracle_removals(scene, t, config.max_oracle_states)
+    if seq is None:
+        return Decision(planner=P, reason="no removal sequence makes the target graspable",
+                        min_removals=None)
+    names = [scene.names[k] for k in seq]
+    first = seq[0] if seq else t
+    grasp = scene.graspable(first)
+    region = None
+    if seg is not None and seg.regions:
+        cover = [(scene.occ[first] & reduce_to_image(r.points, bank.grid)).sum()
+                 for r in seg.regions]
+        if max(cover) > 0:
+            region = int(np.argmax(cover))
+    why = ("target graspable" if not seq else
+           f"first of a shortest removal sequence {names} ({len(seq)} removals)")
+    return Decision(planner=P, region_index=region, bag_name=scene.names[first],
+                    is_target=(first == t), grasp=grasp, reason=why, removals=names,
+                    min_removals=len(seq))
+
+
+# ------------------------------------------------------------------------------------------
+# LeafSystems
+
+
+class _PlannerSystem(LeafSystem):
+    """Common ports; subclasses implement _plan(context) -> Decision."""
+
+    def __init__(self, grid: TableGrid, config: PlannerConfig,
+                 bank: Optional[GraspFilterBank] = None):
+        super().__init__()
+        self._config = config
+        self._bank = bank if bank is not None else GraspFilterBank(grid, config.grasp)
+        self._segmentation = self.DeclareAbstractInputPort(
+            "segmentation", AbstractValue.Make(Segmentation()))
+        self._target_estimate = self.DeclareAbstractInputPort(
+            "target_estimate", AbstractValue.Make(TargetEstimate()))
+        self._extra_inputs()
+        tickets = {p.ticket() for p in self._inputs()}
+        self._decision = self.DeclareAbstractOutputPort(
+            "decision", lambda: AbstractValue.Make(Decision()), self._calc,
+            prerequisites_of_calc=tickets)
+
+    def _extra_inputs(self):
+        pass
+
+    def _inputs(self):
+        return [self._segmentation, self._target_estimate]
+
+    @property
+    def bank(self) -> GraspFilterBank:
+        return self._bank
+
+    def _scene(self, context):
+        seg = self._segmentation.Eval(context)
+        return seg, Scene.from_segmentation(seg, self._bank)
+
+    def _target_estimate_or_none(self, context):
+        if not self._target_estimate.HasValue(context):
+            return None
+        return self._target_estimate.Eval(context)
+
+    def _calc(self, context, output):
+        output.set_value(self._plan(context))
+
+
+class NextBestOption(_PlannerSystem):
+    """NBO (Algorithm 1). Reads "target_estimate" only when the target is seen but not
+    graspable (the port may stay unconnected; T_e is then the target region itself)."""
+
+    def __init__(self, grid: TableGrid = TableGrid(), config: PlannerConfig = PlannerConfig(),
+                 bank: Optional[GraspFilterBank] = None):
+        super().__init__(grid, config, bank)
+        self.set_name("nbo_planner")
+
+    def _plan(self, context) -> Decision:
+        seg, scene = self._scene(context)
+        t = seg.target_index
+        if t is not None and scene.graspable(t) is None:
+            return nbo_plan(scene, t, self._target_estimate_or_none(context), self._config)
+        return nbo_plan(scene, t, None, self._config)
+
+
+class BaselinePlanner(_PlannerSystem):
+    """Baseline (Algorithm 6). "target_estimate" is declared for port compatibility and unused."""
+
+    def __init__(self, grid: TableGrid = TableGrid(), config: PlannerConfig = PlannerConfig(),
+                 bank: Optional[GraspFilterBank] = None):
+        super().__init__(grid, config, bank)
+        self.set_name("baseline_planner")
+
+    def _plan(self, context) -> Decision:
+        seg, scene = self._scene(context)
+        return baseline_plan(scene, seg.target_index)
+
+
+class OraclePlanner(_PlannerSystem):
+    """Oracle on simulator ground truth ("ground_truth": abstract PileTruth). "segmentation" is
+    only used to name the region of the chosen bag; "target_estimate" is unused."""
+
+    def __init__(self, grid: TableGrid = TableGrid(), config: PlannerConfig = PlannerConfig(),
+                 bank: Optional[GraspFilterBank] = None):
+        super().__init__(grid, config, bank)
+        self.set_name("oracle_planner")
+
+    def _extra_inputs(self):
+        self._ground_truth = self.DeclareAbstractInputPort(
+            "ground_truth", AbstractValue.Make(PileTruth()))
+
+    def _inputs(self):
+        return [self._segmentation, self._target_estimate, self._ground_truth]
+
+    def _plan(self, context) -> Decision:
+        truth = self._ground_truth.Eval(context)
+        seg = self._segmentation.Eval(context) if self._segmentation.HasValue(context) else None
+        return oracle_plan(truth, self._bank, seg, self._config)
