@@ -138,18 +138,18 @@ def covering_bags(bags: dict, target: str, min_overlap: float = 0.02) -> list:
 
 
 def in_pile_area(p_W, margin: float = 0.06) -> bool:
-    return (PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
-            and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)
+    return bool(PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
+                and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)
 
 
 def in_drop_bin(p_W, drop, half_inner: float = 0.14) -> bool:
-    return abs(p_W[0] - drop[0]) <= half_inner and abs(p_W[1] - drop[1]) <= half_inner
+    return bool(abs(p_W[0] - drop[0]) <= half_inner and abs(p_W[1] - drop[1]) <= half_inner)
 
 
 def at_place(p_W, place, xy_tol: float = 0.04, z_max: float = 0.06) -> bool:
     """The target's centre within xy_tol of place in the table plane and low enough to rest on
     the table (not hanging in the gripper)."""
-    return math.hypot(p_W[0] - place[0], p_W[1] - place[1]) <= xy_tol and p_W[2] <= z_max
+    return bool(math.hypot(p_W[0] - place[0], p_W[1] - place[1]) <= xy_tol and p_W[2] <= z_max)
 
 
 @dataclass
@@ -463,6 +463,20 @@ def _robot():
     return robot
 
 
+def check_remove(scenario: Scenario, remove: list) -> None:
+    """Raises ScenarioError (one line) if `remove` names an unknown bag, the target, or a bag
+    twice."""
+    names = [b.name for b in scenario.bags]
+    for i, n in enumerate(remove):
+        if n not in names:
+            raise ScenarioError(f"--remove: {n!r} names no bag of scenario "
+                                f"{scenario.name!r}; bags: {', '.join(names)}")
+        if n == scenario.target:
+            raise ScenarioError(f"--remove: {n!r} is the target; it is retrieved last anyway")
+        if n in remove[:i]:
+            raise ScenarioError(f"--remove: {n!r} is listed twice")
+
+
 def build_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[list] = None,
                   meshcat=None, station_config=None,
                   supervisor_params: SupervisorParams = SupervisorParams(),
@@ -472,13 +486,7 @@ def build_episode(scenario: Scenario, planner: str = "scripted", remove: Optiona
 
     if planner not in PLANNERS:
         raise ScenarioError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}")
-    names = [b.name for b in scenario.bags]
-    for n in remove or []:
-        if n not in names:
-            raise ScenarioError(f"--remove: {n!r} names no bag of scenario "
-                                f"{scenario.name!r}; bags: {', '.join(names)}")
-        if n == scenario.target:
-            raise ScenarioError(f"--remove: {n!r} is the target; it is retrieved last anyway")
+    check_remove(scenario, remove or [])
     robot = _robot()
     cfg = station_config if station_config is not None else station_module.StationConfig()
     handles = station_module.MakeStation(scenario, cfg)
@@ -556,7 +564,7 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
     if max_sim_time is None:
         max_sim_time = sp.settle_s + 14.0 * max_actions
     if meshcat is not None:
-        ep.visualizer.StartRecording(set_visualizations_while_recording=False)
+        ep.visualizer.StartRecording(set_transforms_while_recording=False)
     simulator.Initialize()
     chunk = 0.25
     bar = tqdm(total=round(max_sim_time, 1), unit="sim s", disable=not progress,
@@ -570,8 +578,11 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
         bar.set_postfix_str(f"{log.mode.name} actions={log.actions}", refresh=False)
         if log.finished:
             break
-    bar.close()
     sim_time = context.get_time()
+    bar.total = round(sim_time, 1)  # ended early (or at the limit): show the bar complete
+    bar.n = bar.total
+    bar.refresh()
+    bar.close()
     reason = log.reason if log.finished else f"simulated time limit ({max_sim_time:.0f} s) reached"
 
     plant = ep.handles.plant

@@ -1,0 +1,68 @@
+#!/usr/bin/env python3
+"""Runs one retrieval episode and writes DIR/episode.json and DIR/recording.html.
+
+    python scripts/run_episode.py --scenario models/scenarios/four_square.yaml \
+        --planner scripted --remove yellow,green,blue --out runs/four_square
+
+--remove (scripted planner): bags to take off the pile, in order, before the target is carried
+to the scenario's place. Without --remove the scripted planner removes, top first, the bags that
+cover the target (footprint overlap and lying above it) as found from ground truth at each step.
+--trial K perturbs the start as trial K of an evaluation (seed = scenario.seed + K).
+Bad input (missing or invalid scenario file, unknown bag name) -> one line on stderr, exit 2.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", required=True, help="scenario YAML (models/scenarios/*.yaml)")
+    ap.add_argument("--planner", default="scripted", help="planner name (default: scripted)")
+    ap.add_argument("--remove", default=None,
+                    help="comma-separated bag names to remove first, in order (scripted planner;"
+                         " default: the bags covering the target, top first)")
+    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    ap.add_argument("--trial", type=int, default=None,
+                    help="perturb the start as trial K (seed = scenario seed + K)")
+    ap.add_argument("--no-record", action="store_true", help="skip the Meshcat recording")
+    ap.add_argument("--max-actions", type=int, default=15, help="action budget (default 15)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+
+    import dataclasses
+
+    from diagrams.scenario import ScenarioError, load_scenario, perturbed
+
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.seed is not None:
+            scenario = dataclasses.replace(scenario, seed=args.seed)
+        if args.trial is not None:
+            scenario = perturbed(scenario, args.trial)
+        remove = None
+        if args.remove is not None:
+            remove = [n.strip() for n in args.remove.split(",") if n.strip()]
+        if args.max_actions < 1:
+            raise ScenarioError(f"--max-actions must be >= 1, got {args.max_actions}")
+        from diagrams.episode import PLANNERS, check_remove, run_episode
+        if args.planner not in PLANNERS:
+            raise ScenarioError(f"--planner {args.planner!r} is unknown; allowed: "
+                                f"{', '.join(sorted(PLANNERS))}")
+        if remove is not None:
+            check_remove(scenario, remove)
+    except ScenarioError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    result = run_episode(scenario, planner=args.planner, remove=remove, out_dir=args.out,
+                         seed=scenario.seed, record=not args.no_record,
+                         progress=not args.quiet, max_actions=args.max_actions)
+    return 0 if result["success"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
