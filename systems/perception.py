@@ -143,6 +143,12 @@ class SegmenterConfig:
     # r lies on top of r_i when its compared centroid is higher by more than this (metres). The
     # paper compares with 0; a small margin keeps two level neighbours from being ordered by noise.
     on_top_min_dz: float = 0.008
+    # Side faces: pixels steeper than this slope (dz per horizontal metre; 0 disables) above
+    # min_height join the highest region within side_radius_px pixels; dark_max is the largest
+    # channel value (in [0, 1]) of an unlit (black) side face that may join regardless of color.
+    side_min_slope: float = 1.5
+    side_radius_px: int = 12
+    dark_max: float = 0.15
     # Adjacent regions of the same color whose border points are level within this (metres) are
     # merged again (a crease of a bent bag or a groove, not a bag on a bag); 0 disables.
     crease_merge_max_dz: float = 0.012
@@ -225,14 +231,18 @@ def depth_to_points(depth: np.ndarray, fx: float, fy: float, cx: float, cy: floa
     valid = valid_depth_mask(d, depth_range)
     rows, cols = np.nonzero(valid)
     z = d[rows, cols].astype(np.float64)
-    p_C = np.empty((len(z), 3))
-    p_C[:, 0] = (cols - cx) * z / fx
-    p_C[:, 1] = (rows - cy) * z / fy
-    p_C[:, 2] = z
-    if X_WC is not None:
+    x = (cols - cx) * z / fx
+    y = (rows - cy) * z / fy
+    p = np.empty((len(z), 3))
+    if X_WC is None:
+        p[:, 0], p[:, 1], p[:, 2] = x, y, z
+    else:
+        # p_W = R_WC p_C + p_WC, written out per axis: an (N, 3) @ (3, 3) product goes through
+        # multithreaded BLAS, which measured 100+ ms here on a busy 2-core machine.
         X = as_matrix(X_WC)
-        p_C = p_C @ X[:3, :3].T + X[:3, 3]
-    return p_C, np.stack([rows, cols], axis=1)
+        for i in range(3):
+            p[:, i] = X[i, 0] * x + X[i, 1] * y + X[i, 2] * z + X[i, 3]
+    return p, np.stack([rows, cols], axis=1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -319,23 +329,27 @@ def label_boundary(labels: np.ndarray) -> np.ndarray:
 
 
 def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
-                    min_pixels: int, merge_max_px: float) -> np.ndarray:
+                    min_pixels: int, merge_max_px: float, exclude=None) -> tuple:
     """Depth refinement and fragment handling. For each color c: connected components
     (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
     are regions; every other pixel of color c (edge band, small fragments) that is connected to a
     region through color c joins the nearest region of that color if within merge_max_px, else
-    is dropped.
+    is dropped. Pixels in `exclude` (H, W bool) connect but are left out of every region.
 
-    Returns an (H, W) int32 image of region indices (-1 background), regions numbered in the
-    order of the colors and, within a color, of their first pixel (row-major)."""
+    Returns (an (H, W) int32 image of region indices (-1 background), regions numbered in the
+    order of the colors and, within a color, of their first pixel (row-major); (n,) color index
+    of each region)."""
     h, w = color_label.shape
     out = np.full((h, w), -1, np.int32)
     next_id = 0
+    region_color = []
     for c in range(n_colors):
         mask_c = color_label == c
         if not mask_c.any():
             continue
         core = (mask_c & ~edges).astype(np.uint8)
+        if exclude is not None:
+            core[exclude] = 0
         n, cc, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4)
         big = np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= min_pixels) + 1
         if len(big) == 0:
@@ -357,8 +371,43 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         _, cc_full = cv2.connectedComponents(mask_c.astype(np.uint8), connectivity=8)
         has_seed = np.bincount(cc_full[seeds >= 0], minlength=int(cc_full.max()) + 1) > 0
         take = mask_c & has_seed[cc_full] & (dist <= merge_max_px)
+        if exclude is not None:
+            take &= ~exclude
         out[take] = assigned[take]
         next_id += len(big)
+        region_color += [c] * len(big)
+    return out, np.array(region_color, np.int64)
+
+
+def side_pixels(z_W: np.ndarray, depth: np.ndarray, fx: float, min_slope: float,
+                min_height: float) -> np.ndarray:
+    """(H, W) bool: pixels on steep surfaces (the side faces of bags seen obliquely): the slope
+    |grad z_W| over the pixel's footprint (depth / fx) exceeds min_slope, above min_height.
+    z_W is NaN where there is no valid depth."""
+    z = np.where(np.isfinite(z_W), z_W, 0.0).astype(np.float32)
+    gx = cv2.Sobel(z, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
+    gy = cv2.Sobel(z, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
+    footprint = np.where(np.isfinite(z_W), depth, 1.0) / fx
+    with np.errstate(invalid="ignore"):
+        return (np.hypot(gx, gy) > min_slope * footprint) & (z_W > min_height)
+
+
+def assign_to_highest_neighbour(region_image: np.ndarray, candidates: np.ndarray,
+                                depth: np.ndarray, radius_px: int) -> np.ndarray:
+    """Gives each candidate pixel without a region the region with the smallest depth (the
+    highest surface) among the region pixels within radius_px (a square window): a side face
+    seen from above belongs to the top face it hangs from. One grey erosion of a key that packs
+    (depth in mm, region index) into a float32 (exact for depth < 16 m and < 1024 regions)."""
+    out = region_image.copy()
+    todo = candidates & (region_image < 0)
+    if not todo.any() or region_image.max() < 0:
+        return out
+    d_mm = np.clip(np.nan_to_num(depth, nan=16000.0, posinf=16000.0), 0, 16000).astype(np.int64)
+    key = np.where(region_image >= 0, d_mm * 1024 + region_image, 2 ** 24).astype(np.float32)
+    k = 2 * int(radius_px) + 1
+    best = cv2.erode(key, np.ones((k, k), np.uint8)).astype(np.int64)
+    hit = todo & (best < 2 ** 24)
+    out[hit] = (best[hit] % 1024).astype(np.int32)
     return out
 
 
@@ -504,17 +553,18 @@ def workspace_depth_band(X_WC, cfg: SegmenterConfig) -> tuple:
 
 
 def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarray,
-                  point_index: np.ndarray, flat_rgb: np.ndarray, color_label: np.ndarray,
+                  point_index: np.ndarray, flat_rgb: np.ndarray, region_color: np.ndarray,
                   cfg: SegmenterConfig) -> tuple:
-    """(regions, region_image) from an image of region indices (-1 background, may have gaps in
-    the numbering or -1 entries to drop): regions with fewer than cfg.min_region_points valid
-    points are dropped and the rest renumbered 0..n-1 in order. Points and boundary points are
-    grouped by region with one sort each."""
+    """(regions, region_image, kept) from an image of region indices (-1 background, may have gaps in
+    the numbering): regions with fewer than cfg.min_region_points valid points are dropped and
+    the rest renumbered 0..n-1 in order (kept[new] = old index); region_color[old index] is the
+    palette index of each.
+    Points and boundary points are grouped by region with one sort each."""
     h, w = region_image.shape
     flat = region_image.ravel()
     n_old = int(flat.max()) + 1
     if n_old <= 0:
-        return [], np.full((h, w), -1, np.int32)
+        return [], np.full((h, w), -1, np.int32), np.zeros(0, np.int64)
     pix_flat = pixels[:, 0] * w + pixels[:, 1]
     pt_label = flat[pix_flat]
     keep = np.bincount(pt_label[pt_label >= 0], minlength=n_old) >= cfg.min_region_points
@@ -540,16 +590,14 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
     pix_count = np.bincount(flat[fg], minlength=n_reg).astype(float)
     reg_rgb = np.stack([np.bincount(flat[fg], flat_rgb[fg, c], n_reg)
                         for c in range(3)], 1) / np.maximum(pix_count, 1)[:, None]
-    # Color of each region: the color its pixels were classified as (all share it).
-    any_pixel = np.zeros(n_reg, np.int64)
-    any_pixel[flat[fg]] = fg
-    reg_color = color_label.ravel()[any_pixel]
+    kept = np.flatnonzero(keep)  # old index of each new region
+    reg_color = region_color[kept]
     regions = [Region(id=k, mask=region_image == k, points=points[pts_groups[k]],
                       boundary=points[bnd_groups[k]], mean_rgb=reg_rgb[k],
                       color_name=cfg.colors[reg_color[k]].name, pixels=pixels[pts_groups[k]],
                       boundary_pixels=pixels[bnd_groups[k]])
                for k in range(n_reg)]
-    return regions, region_image
+    return regions, region_image, kept
 
 
 def merge_level_neighbours(regions: list, compared: dict, max_dz: float):
@@ -628,22 +676,33 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
     color_label[~valid] = -1
 
     # 4: depth refinement across LoG edges of the band-passed depth, fragments merged/dropped.
+    # Steep pixels (side faces) first stay out of the split; they join the highest neighbouring
+    # region afterwards, whatever color shading gave them (a side face away from the light is
+    # black), unless they match no color and are not dark.
     near, far = workspace_depth_band(X_WC, cfg)
     band = band_pass_depth(depth, near, far, valid)
     edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
-    region_image = split_and_merge(color_label, edges, len(cfg.colors), cfg.min_region_pixels,
-                                   cfg.merge_max_px)
+    z_W = z_img.reshape(h, w)
+    side = side_pixels(z_W, depth, fx, cfg.side_min_slope, cfg.min_height) if \
+        cfg.side_min_slope > 0 else np.zeros((h, w), bool)
+    dark = rgb.max(axis=2) < 255 * cfg.dark_max
+    side &= valid & ((color_label >= 0) | dark)
+    region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
+                                                 cfg.min_region_pixels, cfg.merge_max_px,
+                                                 exclude=side)
+    region_image = assign_to_highest_neighbour(region_image, side, depth, cfg.side_radius_px)
 
     # 5: regions; then neighbours of the same color without a real depth step between them (an
     # edge band from a crease or a groove, not a bag lying on another) are merged.
-    regions, region_image = build_regions(region_image, points, pixels, point_index, flat_rgb,
-                                          color_label, cfg)
+    regions, region_image, kept = build_regions(region_image, points, pixels, point_index,
+                                                flat_rgb, region_color, cfg)
     on_top, adjacent, compared = on_top_graph(regions, cfg)
     if cfg.crease_merge_max_dz > 0 and len(regions) > 1:
         merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz)
         if merged is not None:
-            regions, region_image = build_regions(merged[region_image], points, pixels,
-                                                  point_index, flat_rgb, color_label, cfg)
+            regions, region_image, _ = build_regions(merged[region_image], points, pixels,
+                                                     point_index, flat_rgb, region_color[kept],
+                                                     cfg)
             on_top, adjacent, compared = on_top_graph(regions, cfg)
 
     # 6: the target.

@@ -1,0 +1,240 @@
+"""Ground truth for scoring perception against the simulator (evaluations only: the planners
+never read any of this).
+
+- each bag's visible mask from the camera's label image;
+- regions matched to bags by the Hungarian method on IoU (scipy linear_sum_assignment);
+- over-segmented bags (split over several regions) and under-segmented bags (sharing a region);
+- the true on-top relation from geometry: bag A lies on bag B when a collision geometry of A is
+  within a few millimetres of one of B with the separating direction mostly vertical and A above.
+  This is what "on top" means physically (A rests on B), it does not depend on the rendered
+  depth, so it scores TOPADJACENTREGION's heights independently; it is restricted to pairs the
+  camera can judge (both bags visible, their visible masks touching);
+- the full silhouette of a bag (as if alone in view) from its visual boxes or mesh vertices, for
+  the visible fraction.
+
+Frames: W world, C camera (Drake: +z optical axis, +x right, +y down).
+"""
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+
+@dataclass
+class FrameScore:
+    """Scores of one segmented frame against ground truth."""
+    # Mean over the scored bags (visible fraction >= min_visible_fraction) of the IoU of each
+    # bag's visible mask with its matched region (0 when unmatched); None without scored bags.
+    mean_iou: float = None
+    # Number of over- and under-segmented bags.
+    over: int = 0
+    under: int = 0
+    # The target region is present and matched to the target bag.
+    target_found: bool = False
+    # The segmentation reported a target that is not the target bag.
+    target_wrong: bool = False
+    target_visible_fraction: float = 0.0
+    # On-top relation: true positives, false positives, false negatives (bag pairs).
+    tp: int = 0
+    fp: int = 0
+    fn: int = 0
+    # bag name -> IoU with its matched region; bag name -> matched region index or None.
+    iou: dict = field(default_factory=dict)
+    match: dict = field(default_factory=dict)
+    visible_fraction: dict = field(default_factory=dict)
+    true_on_top: list = field(default_factory=list)
+    predicted_on_top: list = field(default_factory=list)
+
+    @property
+    def on_top_precision(self):
+        return self.tp / (self.tp + self.fp) if self.tp + self.fp else None
+
+    @property
+    def on_top_recall(self):
+        return self.tp / (self.tp + self.fn) if self.tp + self.fn else None
+
+
+def bag_masks(label_image: np.ndarray, bag_labels: dict) -> dict:
+    """name -> (H, W) bool visible mask of each bag in a label image."""
+    lab = np.asarray(label_image)
+    if lab.ndim == 3:
+        lab = lab[:, :, 0]
+    return {name: lab == int(v) for name, v in bag_labels.items()}
+
+
+def overlap_counts(region_image: np.ndarray, n_regions: int, masks: list) -> tuple:
+    """(inter (R, B), region_px (R,), bag_px (B,)): pixel counts of the intersection of every
+    region with every bag mask, in one bincount."""
+    ri = np.asarray(region_image).ravel()
+    bag_index = np.full(ri.shape, len(masks), np.int64)
+    for b, m in enumerate(masks):
+        bag_index[np.asarray(m).ravel()] = b
+    sel = ri >= 0
+    joint = np.bincount(ri[sel].astype(np.int64) * (len(masks) + 1) + bag_index[sel],
+                        minlength=n_regions * (len(masks) + 1))
+    joint = joint[: n_regions * (len(masks) + 1)].reshape(n_regions, len(masks) + 1)
+    inter = joint[:, : len(masks)]
+    region_px = joint.sum(axis=1)
+    bag_px = np.array([int(np.asarray(m).sum()) for m in masks], np.int64)
+    return inter, region_px, bag_px
+
+
+def iou_matrix(inter, region_px, bag_px) -> np.ndarray:
+    union = region_px[:, None] + bag_px[None, :] - inter
+    return np.where(union > 0, inter / np.maximum(union, 1), 0.0)
+
+
+def hungarian(iou: np.ndarray) -> list:
+    """[(region, bag)] maximising the total IoU (pairs with IoU 0 left out)."""
+    if iou.size == 0:
+        return []
+    rows, cols = linear_sum_assignment(-iou)
+    return [(int(r), int(b)) for r, b in zip(rows, cols) if iou[r, b] > 0]
+
+
+def over_under(inter: np.ndarray, bag_px: np.ndarray, frac: float = 0.15) -> tuple:
+    """(over, under) boolean arrays over bags. A region 'covers' a bag when it holds at least
+    `frac` of the bag's visible pixels. Over-segmented: covered by >= 2 regions. Under-segmented:
+    covered by a region that also covers another bag."""
+    if inter.size == 0:
+        z = np.zeros(len(bag_px), bool)
+        return z, z.copy()
+    covers = inter >= frac * np.maximum(bag_px[None, :], 1)
+    covers &= bag_px[None, :] > 0
+    over = covers.sum(axis=0) >= 2
+    shared = covers.sum(axis=1) >= 2  # regions covering several bags
+    under = covers[shared].any(axis=0) if shared.any() else np.zeros(len(bag_px), bool)
+    return over, under
+
+
+def touching_pairs(masks: dict, dilate_px: int = 3, min_px: int = 1) -> set:
+    """{frozenset({a, b})} of bags whose visible masks (each with >= min_px pixels) touch after
+    dilating by dilate_px."""
+    names = [n for n, m in masks.items() if m.sum() >= min_px]
+    k = np.ones((2 * dilate_px + 1, 2 * dilate_px + 1), np.uint8)
+    dil = {n: cv2.dilate(masks[n].astype(np.uint8), k) > 0 for n in names}
+    out = set()
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            if (dil[a] & masks[b]).any():
+                out.add(frozenset((a, b)))
+    return out
+
+
+def geometry_bag_map(plant, inspector, bag_instances: dict) -> dict:
+    """GeometryId -> bag name for every proximity geometry of the bags (rigid cells)."""
+    from pydrake.geometry import Role
+    by_instance = {int(mi): name for name, mi in bag_instances.items()}
+    out = {}
+    for gid in inspector.GetAllGeometryIds(Role.kProximity):
+        body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
+        if body is None:
+            continue
+        name = by_instance.get(int(body.model_instance()))
+        if name is not None:
+            out[gid] = name
+    return out
+
+
+def resting_pairs(query_object, geometry_bag: dict, max_gap: float = 0.004,
+                  min_vertical: float = 0.5) -> set:
+    """{(upper, lower)} bag pairs where a geometry of `upper` is within max_gap of one of `lower`
+    and the direction between their closest points is within acos(min_vertical) of vertical,
+    `upper` above (signed-distance pairs from the QueryObject)."""
+    out = set()
+    for pair in query_object.ComputeSignedDistancePairwiseClosestPoints(max_gap):
+        a = geometry_bag.get(pair.id_A)
+        b = geometry_bag.get(pair.id_B)
+        if a is None or b is None or a == b:
+            continue
+        n = np.asarray(pair.nhat_BA_W)  # from B towards A
+        if n[2] >= min_vertical:
+            out.add((a, b))
+        elif n[2] <= -min_vertical:
+            out.add((b, a))
+    return out
+
+
+def project(points_W: np.ndarray, X_WC: np.ndarray, fx, fy, cx, cy) -> np.ndarray:
+    """(N, 2) pixel (u, v) of points in W (points behind the camera are dropped)."""
+    X = np.asarray(X_WC)
+    R, p = X[:3, :3], X[:3, 3]
+    p_C = (np.asarray(points_W) - p) @ R  # R^T (p_W - p_WC), as rows
+    p_C = p_C[p_C[:, 2] > 1e-6]
+    return np.stack([fx * p_C[:, 0] / p_C[:, 2] + cx, fy * p_C[:, 1] / p_C[:, 2] + cy], 1)
+
+
+def silhouette(hulls_W: list, X_WC, width: int, height: int, fx, fy, cx, cy) -> np.ndarray:
+    """(H, W) bool union of the image-plane convex hulls of point sets in W (each a convex
+    body: a box's 8 corners, a mesh's vertices), rasterised with OpenCV."""
+    mask = np.zeros((height, width), np.uint8)
+    for pts in hulls_W:
+        uv = project(pts, X_WC, fx, fy, cx, cy)
+        if len(uv) < 3:
+            continue
+        hull = cv2.convexHull(np.round(uv).astype(np.int32))
+        cv2.fillConvexPoly(mask, hull, 1)
+    return mask > 0
+
+
+def box_corners(X_WB, size) -> np.ndarray:
+    """(8, 3) corners in W of a box of `size` centred at the frame B with pose X_WB (4x4)."""
+    X = np.asarray(X_WB)
+    s = np.asarray(size, float) / 2
+    c = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * s
+    return c @ X[:3, :3].T + X[:3, 3]
+
+
+def score_frame(seg, masks: dict, full_px: dict, target: str, true_on_top: set,
+                min_visible_fraction: float = 0.2, match_min_iou: float = 0.3,
+                cover_frac: float = 0.15, dilate_px: int = 3,
+                min_pair_px: int = 150) -> FrameScore:
+    """Scores a Segmentation (systems.perception) against the bags' visible masks.
+
+    masks: name -> visible mask; full_px: name -> pixel count of the bag's full silhouette;
+    true_on_top: {(upper, lower)} resting pairs from geometry. Relations count only between bags
+    with >= min_pair_px visible pixels whose visible masks touch (what a camera can judge)."""
+    names = list(masks)
+    n_reg = len(seg.regions)
+    region_image = seg.region_image if seg.region_image is not None else \
+        np.full(next(iter(masks.values())).shape, -1, np.int32)
+    inter, region_px, bag_px = overlap_counts(region_image, n_reg, [masks[n] for n in names])
+    iou = iou_matrix(inter, region_px, bag_px)
+    pairs = hungarian(iou)
+    match = {n: None for n in names}
+    bag_iou = {n: 0.0 for n in names}
+    for r, b in pairs:
+        match[names[b]] = r
+        bag_iou[names[b]] = float(iou[r, b])
+    vis = {n: (float(bag_px[i]) / full_px[n] if full_px.get(n) else 0.0)
+           for i, n in enumerate(names)}
+    vis = {n: min(v, 1.0) for n, v in vis.items()}
+    scored = [n for n in names if vis[n] >= min_visible_fraction]
+    over, under = over_under(inter, bag_px, cover_frac)
+    out = FrameScore(mean_iou=float(np.mean([bag_iou[n] for n in scored])) if scored else None,
+                     over=int(over.sum()), under=int(under.sum()), iou=bag_iou, match=match,
+                     visible_fraction=vis, target_visible_fraction=vis.get(target, 0.0))
+    region_bag = {r: names[b] for r, b in pairs if iou[r, b] >= match_min_iou}
+    if seg.target_index is not None:
+        got = region_bag.get(seg.target_index)
+        out.target_found = got == target
+        out.target_wrong = got != target
+    touching = touching_pairs(masks, dilate_px, min_pair_px)
+    truth = {(a, b) for a, b in true_on_top if frozenset((a, b)) in touching}
+    pred = set()
+    unmatched = 0
+    for lower, uppers in seg.on_top.items():
+        for upper in uppers:
+            a, b = region_bag.get(upper), region_bag.get(lower)
+            if a is None or b is None or a == b:
+                unmatched += 1
+            else:
+                pred.add((a, b))
+    out.tp = len(pred & truth)
+    out.fp = len(pred - truth) + unmatched
+    out.fn = len(truth - pred)
+    out.true_on_top = sorted(truth)
+    out.predicted_on_top = sorted(pred)
+    return out
