@@ -29,7 +29,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 from pydrake.all import (
@@ -44,7 +44,6 @@ from pydrake.all import (
     RollPitchYaw,
     Role,
     Simulator,
-    Value,
 )
 
 from diagrams.scenario import PILE_X, PILE_Y, Scenario, ScenarioError

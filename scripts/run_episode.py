@@ -58,9 +58,13 @@ def main(argv=None) -> int:
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    result = run_episode(scenario, planner=args.planner, remove=remove, out_dir=args.out,
-                         seed=scenario.seed, record=not args.no_record,
-                         progress=not args.quiet, max_actions=args.max_actions)
+    try:
+        result = run_episode(scenario, planner=args.planner, remove=remove, out_dir=args.out,
+                             seed=scenario.seed, record=not args.no_record,
+                             progress=not args.quiet, max_actions=args.max_actions)
+    except ScenarioError as e:  # e.g. a planner that cannot work on this scenario
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     return 0 if result["success"] else 1
 
 

@@ -23,21 +23,17 @@ import copy
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 from pydrake.all import (
     AbstractValue,
-    BasicVector,
     InverseKinematics,
     LeafSystem,
     MultibodyPlant,
     PiecewisePolynomial,
     RigidTransform,
-    RollPitchYaw,
     RotationMatrix,
-    Solve,
-    Value,
     SolverOptions,
     SnoptSolver,
 )

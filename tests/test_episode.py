@@ -10,7 +10,6 @@ from pydrake.all import AbstractValue, RigidTransform, RotationMatrix, Simulator
 
 from diagrams.episode import (
     BagTruth,
-    EpisodeLog,
     EpisodeMode,
     GraspGeometry,
     ScriptedPlanner,

@@ -5,12 +5,11 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.all import AbstractValue, RigidTransform, RotationMatrix, Value
+from pydrake.all import AbstractValue, RotationMatrix
 
 from models import robot
 from systems.pick_and_place import (
     ControllerKinematics,
-    Mode,
     PickAndPlace,
     PickAndPlaceParams,
     PickRequest,
@@ -211,3 +210,25 @@ def test_system_unreachable_does_not_move(kin):
     st = sys.GetOutputPort("status").Eval(ctx)
     assert st.outcome == "unreachable" and st.mode == "IDLE" and st.request_id == 2
     np.testing.assert_allclose(sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q)
+
+
+def test_system_detects_a_slip(kin):
+    sys, ctx, sim, req_value, _ = _system(kin, opening=0.06)
+    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    req_value.GetMutableData().set_value(PickRequest(id=4, X_WG=X, width=0.09, place=PLACE))
+    for _ in range(200):
+        sim.AdvanceTo(ctx.get_time() + 0.05)
+        if sys.GetOutputPort("status").Eval(ctx).mode == "LIFT":
+            break
+    sim.AdvanceTo(ctx.get_time() + 0.2)
+    assert sys.GetOutputPort("status").Eval(ctx).mode == "LIFT"
+    # The object slides out: the jaws close on nothing while lifting.
+    sys.GetInputPort("gripper.state_measured").FixValue(ctx, [0.001, -0.05])
+    sim.AdvanceTo(ctx.get_time() + 0.05)
+    st = sys.GetOutputPort("status").Eval(ctx)
+    assert st.mode == "RETREAT" and st.outcome == "slipped"
+    sim.AdvanceTo(ctx.get_time() + 8.0)
+    st = sys.GetOutputPort("status").Eval(ctx)
+    assert st.mode == "IDLE" and st.outcome == "slipped" and st.finished
+    np.testing.assert_allclose(sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q,
+                               atol=1e-6)
