@@ -53,14 +53,17 @@ from systems.table_grid import TableGrid
 
 @dataclass
 class GripperGeometry:
+    """Defaults: the station's gripper (models/robot.py GRIPPER: finger box 0.03 x 0.012 x 0.08,
+    max opening 0.11)."""
     # w: extent of a finger pad along the jaw (perpendicular to the closing direction), m.
-    pad_width: float = 0.025
+    pad_width: float = 0.03
     # Extent of one finger along the closing direction, m.
-    finger_thickness: float = 0.015
+    finger_thickness: float = 0.012
     # l: largest distance between the finger pads, m (station contract: 0..0.11).
     max_opening: float = 0.11
-    # Height of a finger pad, m (G's origin is at the pad centre).
-    pad_height: float = 0.03
+    # Length of a finger pad along the approach axis, m (G is at the pad centre, so the
+    # fingertips are pad_height / 2 beyond G).
+    pad_height: float = 0.08
 
 
 @dataclass
@@ -70,8 +73,9 @@ class GraspConfig:
     num_thetas: int = 12
     # Narrowest object width the bank looks for, m (>= 2 * edge_band).
     min_object_width: float = 0.03
-    # Gap between an object edge and a finger pad before closing, per side, m.
-    clearance: float = 0.008
+    # Gap between an object edge and a finger pad before closing, per side, m (the scripted
+    # planner's width_margin / 2). Widest graspable object: max_opening - 2 * clearance.
+    clearance: float = 0.01
     # Band just inside each expected edge that must be full, m.
     edge_band: float = 0.012
     # Zero-weight band just outside each expected edge (where the edge may lie), m. The bank's
@@ -92,7 +96,7 @@ class GraspConfig:
     # (m) of the box centre from the region's centroid (prefer lifting a bag near its middle).
     centroid_weight: float = 2.0
     # Fingertips stop this far above the highest support under the fingers, m.
-    tip_clearance: float = 0.005
+    tip_clearance: float = 0.01
     # Sub-samples per pixel side when rasterising the filters (anti-aliasing).
     supersample: int = 4
 

@@ -7,7 +7,10 @@ the ports
     inputs  "segmentation"     (abstract systems.perception.Segmentation)
             "target_estimate"  (abstract systems.registration.TargetEstimate)
             "ground_truth"     (abstract PileTruth; OraclePlanner only)
-    output  "decision"         (abstract Decision; Decision.ok is False when nothing can be done)
+    outputs "decision"         (abstract systems.pick_and_place.Decision: what the supervisor
+                                reads; kind "pick" with a PickRequest, or "give_up")
+            "plan"             (abstract PlanDecision: region, bag, grasp, branch, overlaps,
+                                *BBox, tree, reason; PlanDecision.ok is False without a grasp)
 and compute on demand (output calc only, no periodic work; the filter bank is built once).
 
 The on-top graph is read from Segmentation.on_top (perception's TOPADJACENTREGION):
@@ -32,6 +35,7 @@ from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBa
                               best_bbox, edge_responses, grasp_score, make_grasp, obstacle_weighted_area,
                               reduce_to_height, reduce_to_image)
 from systems.perception import Segmentation
+from systems.pick_and_place import Decision as PickDecision, PickRequest
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
 
@@ -45,11 +49,18 @@ class PlannerConfig:
     max_oracle_states: int = 20000
     # Overlaps (m^2) at or below this count as none.
     min_overlap: float = 1e-6
+    # Where the target goes (its centre, W, m) and where removed bags go (scenario.place and
+    # scenario.drop), and how high above them the jaws open, m (as the scripted planner).
+    place: list[float] = field(default_factory=lambda: [0.30, -0.45, 0.05])
+    drop: list[float] = field(default_factory=lambda: [0.30, 0.45, 0.05])
+    place_release_height: float = 0.01
+    drop_release_height: float = 0.10
 
 
 @dataclass
-class Decision:
-    """One planning step's answer."""
+class PlanDecision:
+    """One planning step's answer (the planners' "plan" output; the "decision" output carries
+    it to the supervisor as a systems.pick_and_place.Decision, see to_pick_decision)."""
     # "nbo", "baseline" or "oracle".
     planner: str = ""
     # Index of the region to pick in the Segmentation it was planned on (None: unmatched/none).
@@ -78,9 +89,58 @@ class Decision:
     # Oracle: len(removals), or None when no sequence makes the target graspable.
     min_removals: Optional[int] = None
 
+    # Reference point O of the chosen object in W (grid centroid of its footprint, half-way
+    # between its top and its support): PickRequest.p_GO is computed from it.
+    p_WO: Optional[np.ndarray] = None
+
     @property
     def ok(self) -> bool:
         return self.grasp is not None
+
+    def to_info(self) -> dict:
+        """JSON-ready summary (pick_and_place.Decision.info)."""
+        def r(v, n=4):
+            return None if v is None else round(float(v), n)
+        g, b = self.grasp, self.best_bbox
+        return {
+            "planner": self.planner, "region": self.region_index, "bag": self.bag_name,
+            "is_target": self.is_target, "reason": self.reason,
+            "grasp": None if g is None else {
+                "x": r(g.x), "y": r(g.y), "theta_deg": r(np.degrees(g.theta), 1),
+                "width": r(g.width), "object_width": r(g.object_width),
+                "response": r(g.response, 3), "obstacle_response": r(g.obstacle_response, 3),
+                "xyz": [r(v) for v in g.X_WG.translation()]},
+            "best_bbox": None if b is None else {
+                "x": r(b.x), "y": r(b.y), "theta_deg": r(np.degrees(b.theta), 1),
+                "object_width": r(b.object_width), "response": r(b.response, 3),
+                "corners": [[r(v) for v in c] for c in b.corners_W]},
+            "branch": [int(k) for k in self.branch],
+            "branches": [[[int(k) for k in br], r(ov * 1e4, 3)] for br, ov in self.branches],
+            "overlaps_cm2": {str(k): r(v * 1e4, 3) for k, v in self.overlaps.items()},
+            "tree": [[int(a), None if p is None else int(p)] for a, p in self.tree],
+            "removals": list(self.removals), "min_removals": self.min_removals,
+        }
+
+    def to_pick_decision(self, config: "PlannerConfig") -> PickDecision:
+        """The supervisor's Decision: "pick" with a PickRequest (target -> config.place, other
+        bags -> config.drop), or "give_up" when there is no grasp."""
+        what = self.bag_name or (f"region {self.region_index}"
+                                 if self.region_index is not None else "")
+        if not self.ok:
+            return PickDecision(kind="give_up", what=what, reason=self.reason,
+                                info=self.to_info())
+        if self.is_target:
+            place, h = config.place, config.place_release_height
+        else:
+            place, h = config.drop, config.drop_release_height
+        X_WG = self.grasp.X_WG
+        p_WO = self.p_WO if self.p_WO is not None else X_WG.translation()
+        request = PickRequest(id=-1, X_WG=X_WG, width=self.grasp.width,
+                              place=np.asarray(place, float),
+                              p_GO=np.asarray(X_WG.inverse().multiply(np.asarray(p_WO, float))),
+                              release_height=h, what=what)
+        return PickDecision(kind="pick", what=what, is_target=self.is_target, request=request,
+                            reason=f"{self.planner}: {self.reason}", info=self.to_info())
 
 
 # ------------------------------------------------------------------------------------------
@@ -101,8 +161,18 @@ class Scene:
         self.on_top = {i: [int(k) for k in on_top.get(i, []) if int(k) != i and 0 <= int(k) < n]
                        for i in range(n)}
         self.names = names if names is not None else [None] * n
-        # below[i]: the regions i lies on top of (its supports).
-        self.below = {i: {k for k in range(n) if i in self.on_top[k]} for i in range(n)}
+        # below[i]: the regions i lies on top of, directly or through others (its supports:
+        # lower in the pile, never obstacles to grasping i; the fingers stop above them).
+        direct = {i: {k for k in range(n) if i in self.on_top[k]} for i in range(n)}
+        self.below = {}
+        for i in range(n):
+            seen, stack = set(), list(direct[i])
+            while stack:
+                k = stack.pop()
+                if k != i and k not in seen:
+                    seen.add(k)
+                    stack.extend(direct[k])
+            self.below[i] = seen
         self._edge: dict = {}
         self._grasp_memo: dict = {}
         r = bank.radius_px
@@ -234,9 +304,18 @@ def branches(nodes: list) -> list:
     return [branch_of(nodes, n) for n in range(len(nodes)) if n not in has_child]
 
 
-def _decision(planner, scene, i, grasp, reason, target=None, **kw) -> Decision:
-    return Decision(planner=planner, region_index=i, bag_name=scene.names[i], grasp=grasp,
-                    is_target=(target is not None and i == target), reason=reason, **kw)
+def reference_point(scene: Scene, i: int, grasp: Optional[Grasp]) -> np.ndarray:
+    """O of region i in W: centroid of its footprint, z half-way between its top and support."""
+    ii, jj = np.nonzero(scene.occ[i])
+    xy = scene.bank.grid.to_world_xy(ii.mean(), jj.mean())
+    z = 0.5 * (grasp.z_top + grasp.z_support) if grasp is not None else 0.0
+    return np.array([xy[0], xy[1], z])
+
+
+def _decision(planner, scene, i, grasp, reason, target=None, **kw) -> PlanDecision:
+    return PlanDecision(planner=planner, region_index=i, bag_name=scene.names[i], grasp=grasp,
+                        is_target=(target is not None and i == target), reason=reason,
+                        p_WO=reference_point(scene, i, grasp), **kw)
 
 
 def _first_graspable(scene, candidates):
@@ -247,7 +326,7 @@ def _first_graspable(scene, candidates):
     return None, None
 
 
-def _pick_top(planner, scene, target, reason, **kw) -> Decision:
+def _pick_top(planner, scene, target, reason, **kw) -> PlanDecision:
     """REGIONWITHMAXAREA over the free top regions, checked graspable; fallback: the next
     largest top region, then any other graspable region by area."""
     tops = by_area(scene, top_regions(scene, exclude={target}))
@@ -261,7 +340,7 @@ def _pick_top(planner, scene, target, reason, **kw) -> Decision:
         return _decision(planner, scene, i, g,
                          reason + "; fallback: no top region graspable, largest graspable region",
                          target, **kw)
-    return Decision(planner=planner, reason=reason + "; no region has a valid grasp", **kw)
+    return PlanDecision(planner=planner, reason=reason + "; no region has a valid grasp", **kw)
 
 
 def target_image(scene: Scene, target: int, te: Optional[TargetEstimate]) -> np.ndarray:
@@ -277,7 +356,7 @@ def target_image(scene: Scene, target: int, te: Optional[TargetEstimate]) -> np.
 
 
 def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] = None,
-             config: PlannerConfig = PlannerConfig()) -> Decision:
+             config: PlannerConfig = PlannerConfig()) -> PlanDecision:
     """Algorithm 1 with Eq. 1-3."""
     P = "nbo"
     if target is None:
@@ -333,7 +412,7 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
                      "largest free top region", **kw)
 
 
-def baseline_plan(scene: Scene, target: Optional[int]) -> Decision:
+def baseline_plan(scene: Scene, target: Optional[int]) -> PlanDecision:
     """Algorithm 6: the target when seen and graspable, else the largest free top region."""
     P = "baseline"
     if target is not None:
@@ -446,7 +525,7 @@ def oracle_removals(scene: Scene, target: int, max_states: int = 20000):
 
 
 def oracle_plan(truth: PileTruth, bank: GraspFilterBank, seg: Optional[Segmentation] = None,
-                config: PlannerConfig = PlannerConfig()) -> Decision:
+                config: PlannerConfig = PlannerConfig()) -> PlanDecision:
     """The first removal of a shortest sequence, its grasp from the true footprints; the region
     index is the segmentation region that covers most of that bag's footprint."""
     P = "oracle"
@@ -454,7 +533,7 @@ def oracle_plan(truth: PileTruth, bank: GraspFilterBank, seg: Optional[Segmentat
     t = [b.name for b in truth.bags].index(truth.target)
     seq = oracle_removals(scene, t, config.max_oracle_states)
     if seq is None:
-        return Decision(planner=P, reason="no removal sequence makes the target graspable",
+        return PlanDecision(planner=P, reason="no removal sequence makes the target graspable",
                         min_removals=None)
     names = [scene.names[k] for k in seq]
     first = seq[0] if seq else t
@@ -467,9 +546,9 @@ def oracle_plan(truth: PileTruth, bank: GraspFilterBank, seg: Optional[Segmentat
             region = int(np.argmax(cover))
     why = ("target graspable" if not seq else
            f"first of a shortest removal sequence {names} ({len(seq)} removals)")
-    return Decision(planner=P, region_index=region, bag_name=scene.names[first],
-                    is_target=(first == t), grasp=grasp, reason=why, removals=names,
-                    min_removals=len(seq))
+    return PlanDecision(planner=P, region_index=region, bag_name=scene.names[first],
+                        is_target=(first == t), grasp=grasp, reason=why, removals=names,
+                        min_removals=len(seq), p_WO=reference_point(scene, first, grasp))
 
 
 # ------------------------------------------------------------------------------------------
@@ -477,7 +556,10 @@ def oracle_plan(truth: PileTruth, bank: GraspFilterBank, seg: Optional[Segmentat
 
 
 class _PlannerSystem(LeafSystem):
-    """Common ports; subclasses implement _plan(context) -> Decision."""
+    """Common ports; subclasses implement _plan(context) -> PlanDecision.
+
+    Outputs: "plan" (abstract PlanDecision, everything the planner found) and "decision"
+    (abstract systems.pick_and_place.Decision for the supervisor, derived from "plan")."""
 
     def __init__(self, grid: TableGrid, config: PlannerConfig,
                  bank: Optional[GraspFilterBank] = None):
@@ -490,9 +572,13 @@ class _PlannerSystem(LeafSystem):
             "target_estimate", AbstractValue.Make(TargetEstimate()))
         self._extra_inputs()
         tickets = {p.ticket() for p in self._inputs()}
+        self._plan_port = self.DeclareAbstractOutputPort(
+            "plan", lambda: AbstractValue.Make(PlanDecision()),
+            lambda c, o: o.set_value(self._plan(c)), prerequisites_of_calc=tickets)
         self._decision = self.DeclareAbstractOutputPort(
-            "decision", lambda: AbstractValue.Make(Decision()), self._calc,
-            prerequisites_of_calc=tickets)
+            "decision", lambda: AbstractValue.Make(PickDecision()),
+            lambda c, o: o.set_value(self._plan_port.Eval(c).to_pick_decision(self._config)),
+            prerequisites_of_calc={self._plan_port.cache_entry().ticket()})
 
     def _extra_inputs(self):
         pass
@@ -504,6 +590,10 @@ class _PlannerSystem(LeafSystem):
     def bank(self) -> GraspFilterBank:
         return self._bank
 
+    @property
+    def config(self) -> PlannerConfig:
+        return self._config
+
     def _scene(self, context):
         seg = self._segmentation.Eval(context)
         return seg, Scene.from_segmentation(seg, self._bank)
@@ -512,9 +602,6 @@ class _PlannerSystem(LeafSystem):
         if not self._target_estimate.HasValue(context):
             return None
         return self._target_estimate.Eval(context)
-
-    def _calc(self, context, output):
-        output.set_value(self._plan(context))
 
 
 class NextBestOption(_PlannerSystem):
@@ -526,7 +613,7 @@ class NextBestOption(_PlannerSystem):
         super().__init__(grid, config, bank)
         self.set_name("nbo_planner")
 
-    def _plan(self, context) -> Decision:
+    def _plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
         t = seg.target_index
         if t is not None and scene.graspable(t) is None:
@@ -542,7 +629,7 @@ class BaselinePlanner(_PlannerSystem):
         super().__init__(grid, config, bank)
         self.set_name("baseline_planner")
 
-    def _plan(self, context) -> Decision:
+    def _plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
         return baseline_plan(scene, seg.target_index)
 
@@ -563,7 +650,7 @@ class OraclePlanner(_PlannerSystem):
     def _inputs(self):
         return [self._segmentation, self._target_estimate, self._ground_truth]
 
-    def _plan(self, context) -> Decision:
+    def _plan(self, context) -> PlanDecision:
         truth = self._ground_truth.Eval(context)
         seg = self._segmentation.Eval(context) if self._segmentation.HasValue(context) else None
         return oracle_plan(truth, self._bank, seg, self._config)

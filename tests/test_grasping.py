@@ -1,0 +1,181 @@
+"""Known-answer tests of systems/grasping.py on synthetic rectangles (4 mm table grid)."""
+
+import numpy as np
+import pytest
+
+from systems.grasping import (GraspCandidates, GraspConfig, GraspFilterBank, GripperGeometry,
+                              best_bbox, edge_responses, find_grasps, generate_gripper_filter,
+                              generate_obst_filter, make_grasp, obstacle_weighted_area,
+                              rectangle_points, reduce_to_height, reduce_to_image, valid_grasp,
+                              valid_grasp_obst)
+from systems.table_grid import TableGrid
+
+GRID = TableGrid()
+CFG = GraspConfig()
+
+
+@pytest.fixture(scope="module")
+def bank():
+    return GraspFilterBank(GRID, CFG)
+
+
+def rect_img(cx=0.60, cy=0.0, length=0.16, width=0.07, yaw=0.0, z=0.04):
+    return reduce_to_image(rectangle_points(cx, cy, length, width, yaw, z), GRID)
+
+
+def test_reduce_to_image_area_and_height():
+    pts = rectangle_points(0.6, 0.0, 0.16, 0.08, 0.0, z=0.04)
+    img = reduce_to_image(pts, GRID)
+    assert img.shape == GRID.shape and img.dtype == bool
+    # 0.16 x 0.08 m at 4 mm per pixel: 40 x 20 pixels.
+    assert abs(img.sum() - 40 * 20) <= 2 * (40 + 20)
+    h = reduce_to_height(pts, GRID)
+    assert np.allclose(h[img], 0.04) and np.all(h[~img] == 0)
+
+
+def test_gripper_filter_shape_and_normalisation():
+    res = GRID.resolution
+    K = generate_gripper_filter(np.pi / 3, 0.066, CFG, res)
+    # Point-symmetric (two mirrored fingers), positive centre, negative padding.
+    assert np.allclose(K, K[::-1, ::-1], atol=1e-9)
+    r = K.shape[0] // 2
+    assert K[r, r] > 0 and K.min() < 0
+    # The ideal image (object exactly on the positive cells) scores the normaliser: 1.0.
+    ideal = (K > 0).astype(float)
+    assert np.isclose((K * ideal).sum() / np.clip(K, 0, None).sum(), 1.0)
+    O = generate_obst_filter(np.pi / 3, 0.066, CFG, res)
+    assert O.min() >= 0 and O[r, r] == 1.0
+
+
+def test_validgrasp_accepts_box_across_the_edges_rejects_open_space_and_along(bank):
+    img = rect_img()  # 0.16 along x, 0.07 across (y)
+    ok, resp = valid_grasp(bank, img, 0.60, 0.0, np.pi / 2, 0.066)  # closing along y: across
+    assert ok and resp > 0.95
+    ok, resp = valid_grasp(bank, img, 0.75, 0.15, np.pi / 2, 0.066)  # open table
+    assert not ok and resp == 0.0
+    ok, resp = valid_grasp(bank, img, 0.60, 0.0, 0.0, 0.066)  # closing along x: on the bag
+    assert not ok and resp < 0
+
+
+def test_validgrasp_wants_the_edges_at_the_fingers(bank):
+    img = rect_img(width=0.07)
+    # A box for a much wider object: the edge bands inside the fingers are empty.
+    ok, resp = valid_grasp(bank, img, 0.60, 0.0, np.pi / 2, 0.090)
+    assert not ok
+    # A box for a narrower object: the object reaches under the fingers.
+    ok, resp = valid_grasp(bank, img, 0.60, 0.0, np.pi / 2, 0.042)
+    assert not ok
+    # A box whose centre is off the middle so that one edge lies under a finger.
+    ok, resp = valid_grasp(bank, img, 0.60, 0.02, np.pi / 2, 0.066)
+    assert not ok
+    # Near the end of the bag the pad overhangs it: the edge bands are half empty.
+    ok, resp = valid_grasp(bank, img, 0.60 + 0.08, 0.0, np.pi / 2, 0.066)
+    assert not ok
+
+
+def test_all_pose_search_matches_direct_dot_and_finds_only_straddles(bank):
+    img = rect_img()
+    cand, _ = edge_responses(bank, img, threshold=-np.inf)
+    # FFT correlation equals the direct dot product at sampled poses.
+    rng = np.random.default_rng(0)
+    for k in rng.choice(len(cand), 25, replace=False):
+        theta, s = bank.poses[cand.pose[k]]
+        x, y = GRID.to_world_xy(cand.i[k], cand.j[k])
+        _, direct = valid_grasp(bank, img, x, y, theta, s)
+        assert np.isclose(direct, cand.edge[k], atol=1e-4)
+    valid = find_grasps(bank, img)
+    assert len(valid) > 0
+    theta = bank.poses[valid.pose, 0]
+    # Every valid box closes across the bag (within 30 deg of y) and sits inside it.
+    assert np.all(np.abs(theta - np.pi / 2) <= np.radians(30) + 1e-9)
+    xy = GRID.to_world_xy(valid.i, valid.j)
+    assert np.all(np.abs(xy[:, 0] - 0.60) <= 0.08) and np.all(np.abs(xy[:, 1]) <= 0.01)
+
+
+def test_validgrasp_on_rotated_bag_follows_its_yaw(bank):
+    yaw = np.radians(30)
+    img = rect_img(yaw=yaw, width=0.085, length=0.14)
+    ok, cand = valid_grasp_obst(bank, img, np.zeros_like(img))
+    assert ok
+    theta = bank.poses[cand.pose[0], 0]
+    assert np.isclose(theta, yaw + np.pi / 2, atol=np.radians(16))
+
+
+def test_validgraspobst_rejects_an_obstacle_inside_the_box(bank):
+    img = rect_img()
+    free = np.zeros_like(img)
+    ok, cand = valid_grasp_obst(bank, img, free)
+    assert ok and np.all(cand.obst == 1.0)
+    # A 2 cm obstacle on top of the bag at x = 0.60, inside every box centred there.
+    obst = reduce_to_image(rectangle_points(0.60, 0.0, 0.02, 0.02, 0.0, 0.06), GRID)
+    c = find_grasps(bank, img, obst)
+    xy = GRID.to_world_xy(c.i, c.j)
+    at = np.abs(xy[:, 0] - 0.60) < 0.006
+    assert at.any() and np.all(c.obst[at] < CFG.grasp_obst_th)
+    # The bag is still graspable away from it ...
+    ok, cand = valid_grasp_obst(bank, img, obst)
+    assert ok and np.min(np.abs(GRID.to_world_xy(cand.i, cand.j)[:, 0] - 0.60)) > 0.02
+    # ... but not with neighbours pressed against both long sides all along.
+    walls = reduce_to_image(np.vstack([
+        rectangle_points(0.60, 0.05, 0.20, 0.03, 0.0, 0.04),
+        rectangle_points(0.60, -0.05, 0.20, 0.03, 0.0, 0.04)]), GRID)
+    ok, _ = valid_grasp_obst(bank, img, walls)
+    assert not ok
+
+
+def test_obstacle_response_normalisation(bank):
+    # An obstacle exactly as large as one finger footprint inside the box -> about 0; a quarter
+    # of it -> about 0.75 (GRASPOBSTTH).
+    p = bank.pose_index(0.0, 0.066)
+    i, j = 80, 75
+    cand = GraspCandidates(np.array([p]), np.array([i]), np.array([j]), np.ones(1), np.ones(1))
+    n = int(round(bank.finger_area_px))
+    blob = np.zeros(GRID.shape, bool)
+    blob[i - 1:i + 2, j - n // 6:j - n // 6 + 8] = True  # 24 px between the fingers
+    a = obstacle_weighted_area(bank, blob, cand)
+    assert np.isclose(1 - a[0] / bank.finger_area_px, 1 - blob.sum() / bank.finger_area_px,
+                      atol=0.02)
+    assert 1 - a[0] / bank.finger_area_px < 0.1
+    quarter = np.zeros(GRID.shape, bool)
+    quarter[i - 1:i + 1, j - 1:j + 2] = True  # 6 px = a quarter of 24
+    a = obstacle_weighted_area(bank, quarter, cand)
+    assert abs((1 - a[0] / bank.finger_area_px) - 0.75) < 0.02
+
+
+def test_best_bbox_prefers_the_uncovered_end(bank):
+    te = rect_img(length=0.20)  # x in [0.50, 0.70]
+    # Another bag covers the left half of T_e (and more).
+    other = reduce_to_image(rectangle_points(0.55, 0.0, 0.10, 0.16, 0.0, 0.08), GRID)
+    star, overlap = best_bbox(bank, te, other)
+    x, _ = GRID.to_world_xy(star.i[0], star.j[0])
+    assert x >= 0.625 and overlap == 0.0  # box + ring clear of x <= 0.60
+    assert star.edge[0] >= CFG.grasp_quality_th
+
+
+def test_make_grasp_pose_width_and_height(bank):
+    img = rect_img()
+    height = reduce_to_height(rectangle_points(0.60, 0.0, 0.16, 0.07, 0.0, 0.04), GRID)
+    ok, cand = valid_grasp_obst(bank, img, np.zeros_like(img))
+    g = make_grasp(bank, cand, 0, height)
+    R = g.X_WG.rotation().matrix()
+    assert np.allclose(R[:, 2], [0, 0, -1])  # approach down
+    assert np.allclose(R[:, 1], [np.cos(g.theta), np.sin(g.theta), 0])  # closing direction
+    assert np.isclose(np.linalg.det(R), 1.0)
+    assert abs(abs(R[1, 1]) - 1) < 0.05  # across the bag: closing ~ along y
+    p = g.X_WG.translation()
+    assert np.isclose(p[2], CFG.tip_clearance + CFG.gripper.pad_height / 2)
+    assert np.isclose(g.width, g.object_width + 2 * CFG.clearance) and g.width <= 0.11
+    assert g.object_width <= 0.07 <= g.object_width + 2 * CFG.edge_tolerance + 1e-9
+    # On a support 5 cm high the fingertips stop above it.
+    support = np.full(GRID.shape, 0.05)
+    g2 = make_grasp(bank, cand, 0, height + 0.05, support)
+    assert np.isclose(g2.X_WG.translation()[2], 0.05 + CFG.tip_clearance +
+                      CFG.gripper.pad_height / 2)
+    assert g.corners_W.shape == (4, 2)
+
+
+def test_bad_config_is_one_clear_error():
+    with pytest.raises(ValueError, match="min_object_width"):
+        GraspFilterBank(GRID, GraspConfig(min_object_width=0.01))
+    with pytest.raises(ValueError, match="max_opening"):
+        GraspFilterBank(GRID, GraspConfig(gripper=GripperGeometry(max_opening=0.04)))
