@@ -144,11 +144,9 @@ class SegmenterConfig:
     # paper compares with 0; a small margin keeps two level neighbours from being ordered by noise.
     on_top_min_dz: float = 0.008
     # Side faces: pixels steeper than this slope (dz per horizontal metre; 0 disables) above
-    # min_height join the highest region within side_radius_px pixels; dark_max is the largest
-    # channel value (in [0, 1]) of an unlit (black) side face that may join regardless of color.
+    # min_height join the highest region within side_radius_px pixels (whatever their color).
     side_min_slope: float = 1.5
     side_radius_px: int = 12
-    dark_max: float = 0.15
     # Adjacent regions of the same color whose border points are level within this (metres) are
     # merged again (a crease of a bent bag or a groove, not a bag on a bag); 0 disables.
     crease_merge_max_dz: float = 0.012
@@ -402,7 +400,7 @@ def assign_to_highest_neighbour(region_image: np.ndarray, candidates: np.ndarray
     todo = candidates & (region_image < 0)
     if not todo.any() or region_image.max() < 0:
         return out
-    d_mm = np.clip(np.nan_to_num(depth, nan=16000.0, posinf=16000.0), 0, 16000).astype(np.int64)
+    d_mm = np.clip(1000.0 * np.nan_to_num(depth, nan=16.0, posinf=16.0), 0, 16000).astype(np.int64)
     key = np.where(region_image >= 0, d_mm * 1024 + region_image, 2 ** 24).astype(np.float32)
     k = 2 * int(radius_px) + 1
     best = cv2.erode(key, np.ones((k, k), np.uint8)).astype(np.int64)
@@ -676,17 +674,16 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
     color_label[~valid] = -1
 
     # 4: depth refinement across LoG edges of the band-passed depth, fragments merged/dropped.
-    # Steep pixels (side faces) first stay out of the split; they join the highest neighbouring
-    # region afterwards, whatever color shading gave them (a side face away from the light is
-    # black), unless they match no color and are not dark.
+    # Steep pixels above the table (side faces) first stay out of the split; they join the
+    # highest neighbouring region afterwards, whatever color shading gave them (a side face
+    # turned away from the light renders dark or black and matches no color).
     near, far = workspace_depth_band(X_WC, cfg)
     band = band_pass_depth(depth, near, far, valid)
     edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
     z_W = z_img.reshape(h, w)
     side = side_pixels(z_W, depth, fx, cfg.side_min_slope, cfg.min_height) if \
         cfg.side_min_slope > 0 else np.zeros((h, w), bool)
-    dark = rgb.max(axis=2) < 255 * cfg.dark_max
-    side &= valid & ((color_label >= 0) | dark)
+    side &= valid
     region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
                                                  cfg.min_region_pixels, cfg.merge_max_px,
                                                  exclude=side)

@@ -9,6 +9,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from systems.perception import (ColorSpec, Region, Rgb2dSegmenter, SegmenterConfig,
+                                assign_to_highest_neighbour,
                                 color_distance, depth_to_points, intrinsics, label_boundary,
                                 match_colors, on_top_graph, segment_rgbd, split_and_merge,
                                 top_adjacent_region)
@@ -109,11 +110,39 @@ def test_split_and_merge_splits_across_an_edge_and_reassigns_the_band():
     color[2:18, 2:28] = 0
     edges = np.zeros((20, 30), bool)
     edges[:, 14:16] = True  # a depth edge across the middle
-    out = split_and_merge(color, edges, 1, min_pixels=20, merge_max_px=4)
+    out, colors = split_and_merge(color, edges, 1, min_pixels=20, merge_max_px=4)
+    assert list(colors) == [0, 0]
     assert set(np.unique(out)) == {-1, 0, 1}
     assert (out[2:18, 2:14] == 0).all() and (out[2:18, 16:28] == 1).all()
     assert (out[2:18, 14:16] >= 0).all()  # the edge band joined one of the sides
     assert (out == -1).sum() == 20 * 30 - 16 * 26
+
+
+def test_side_pixels_join_the_highest_neighbour():
+    regions = np.full((1, 20), -1, np.int32)
+    regions[0, :3] = 2   # a top face at depth 0.871 m
+    regions[0, 16:] = 1  # the bag below at 0.906 m
+    side = np.zeros((1, 20), bool)
+    side[0, 3:16] = True
+    depth = np.r_[np.full(3, 0.871), np.linspace(0.872, 0.905, 13), np.full(4, 0.906)][None]
+    out = assign_to_highest_neighbour(regions, side, depth.astype(np.float32), 12)
+    np.testing.assert_array_equal(out[0], [2] * 15 + [1] * 5)  # beyond 12 px only 1 is near
+
+
+def test_a_visible_side_face_belongs_to_the_upper_bag():
+    """An upper red box whose right side face, seen obliquely, ramps down 4 cm over 10 px onto a
+    lower blue box, rendered black (unlit): the face joins the red region."""
+    rgb, depth = two_rectangles(step=False)
+    rgb[150:250, 280:450] = (25, 25, 204)
+    rgb[100:300, 100:290] = RED
+    depth[100:300, 100:290] = CAM_Z - 0.08
+    rgb[100:300, 290:300] = 0
+    depth[100:300, 290:300] = (CAM_Z - 0.08 + 0.04 * np.arange(1, 11) / 10)[None]
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    red = seg.regions[seg.target_index]
+    assert red.mask[100:300, 100:300].mean() > 0.99 and red.pixel_count < 40000 + 200
+    blue = next(r for r in seg.regions if r.color_name == "blue")
+    assert seg.on_top[blue.id] == [red.id]
 
 
 def test_segmentation_of_two_rectangles_with_a_depth_step():
