@@ -108,12 +108,17 @@ class GraspConfig:
 def reduce_to_image(points_W: np.ndarray, grid: TableGrid, dilate_px: int = 1) -> np.ndarray:
     """REDUCETOIMAGE: orthographic top-down occupancy (bool, grid.shape) of points in W on the
     table grid (grid.resolution = 4 mm per pixel by default)."""
-    return grid.occupancy(np.asarray(points_W, dtype=float).reshape(-1, 3), dilate_px=dilate_px)
+    return grid.occupancy(_finite(points_W), dilate_px=dilate_px)
 
 
 def reduce_to_height(points_W: np.ndarray, grid: TableGrid) -> np.ndarray:
     """Top-down height image (float, grid.shape): the highest z per pixel, 0 where empty."""
-    return grid.height(np.asarray(points_W, dtype=float).reshape(-1, 3))
+    return grid.height(_finite(points_W))
+
+
+def _finite(points_W) -> np.ndarray:
+    p = np.asarray(points_W, dtype=float).reshape(-1, 3)
+    return p[np.isfinite(p).all(axis=1)]
 
 
 # ------------------------------------------------------------------------------------------

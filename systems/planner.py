@@ -76,7 +76,8 @@ class PlanDecision:
     reason: str = "not planned"
     # NBO: the branch of the chosen region, region indices from the target (root) outwards.
     branch: list = field(default_factory=list)
-    # NBO: every branch with its overlap with *BBox, best first: [(indices, m^2), ...].
+    # NBO: every branch, its first graspable region r_i (None: none) and the overlap with *BBox
+    # of its part from the root to r_i, best first: [(indices, r_i, m^2), ...].
     branches: list = field(default_factory=list)
     # NBO: overlap of every other region with *BBox (m^2): {region index: m^2}.
     overlaps: dict = field(default_factory=dict)
@@ -115,7 +116,8 @@ class PlanDecision:
                 "object_width": r(b.object_width), "response": r(b.response, 3),
                 "corners": [[r(v) for v in c] for c in b.corners_W]},
             "branch": [int(k) for k in self.branch],
-            "branches": [[[int(k) for k in br], r(ov * 1e4, 3)] for br, ov in self.branches],
+            "branches": [{"branch": [int(k) for k in br], "first_graspable": ri,
+                          "overlap_cm2": r(ov * 1e4, 3)} for br, ri, ov in self.branches],
             "overlaps_cm2": {str(k): r(v * 1e4, 3) for k, v in self.overlaps.items()},
             "tree": [[int(a), None if p is None else int(p)] for a, p in self.tree],
             "removals": list(self.removals), "min_removals": self.min_removals,
@@ -382,23 +384,25 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     overlaps = {k: float((weight * scene.occ[k]).sum() * res2) for k in others}
     nodes = build_tree(scene.on_top, target, config.max_tree_nodes)
     tree = [(nd.region, None if nd.parent is None else nodes[nd.parent].region) for nd in nodes]
+    # Eq. 1. For each branch b_j (root-to-leaf path), r_i is its first graspable region from
+    # the root; the branch is scored by the overlap with *BBox of its part from the root to
+    # r_i: what removing r_i starts to uncover (the regions between the root and r_i become
+    # removable in turn; those beyond r_i rest on it and are not cleared by removing it).
+    # Each branch's full overlap is kept for the log.
     ranked = []
     for b in branches(nodes):
-        ov = float((weight * scene.union(b[1:])).sum() * res2) if len(b) > 1 else 0.0
-        ranked.append((b, ov))
-    ranked.sort(key=lambda bo: (-bo[1], len(bo[0])))
+        r_i = next((k for k in b[1:] if scene.graspable(k) is not None), None)
+        part = b[1:b.index(r_i) + 1] if r_i is not None else b[1:]
+        ov = float((weight * scene.union(part)).sum() * res2) if part else 0.0
+        ranked.append((b, r_i, ov))
+    ranked.sort(key=lambda e: (e[1] is None, -e[2], len(e[0]) if e[1] is None
+                               else e[0].index(e[1])))
     kw = dict(overlaps=overlaps, best_bbox=star_grasp, tree=tree, branches=ranked)
-    for rank, (b, ov) in enumerate(ranked):
-        if ov <= config.min_overlap:
-            break
-        for k in b[1:]:
-            gk = scene.graspable(k)
-            if gk is not None:
-                why = (f"Eq. 1: first graspable region along the branch {b} with the largest "
-                       f"overlap with {measure} ({ov * 1e4:.1f} cm^2)")
-                if rank:
-                    why += f"; branches ranked above it have no graspable region"
-                return _decision(P, scene, k, gk, why, target, branch=b, **kw)
+    if ranked and ranked[0][1] is not None and ranked[0][2] > config.min_overlap:
+        b, k, ov = ranked[0]
+        why = (f"Eq. 1: first graspable region along the branch {b}, whose part up to it "
+               f"overlaps {measure} most ({ov * 1e4:.1f} cm^2)")
+        return _decision(P, scene, k, scene.graspable(k), why, target, branch=b, **kw)
     # Fallback 1: a graspable region overlapping *BBox that the tree does not reach.
     in_tree = {nd.region for nd in nodes}
     rest = sorted((k for k in others if k not in in_tree and overlaps[k] > config.min_overlap),

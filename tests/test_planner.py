@@ -109,8 +109,8 @@ def test_nbo_eq1_picks_the_first_graspable_region_on_the_best_branch(bank):
     d = nbo_plan(scene, IT, full_estimate())
     assert d.region_index == IC and d.bag_name == "C" and not d.is_target
     assert d.branch == [IT, IB, IC]
-    assert d.branches[0][0] == [IT, IB, IC] and d.branches[0][1] > 0
-    assert d.branches[1][0] == [IT, IA] and d.branches[1][1] == 0.0
+    assert d.branches[0][:2] == ([IT, IB, IC], IC) and d.branches[0][2] > 0
+    assert d.branches[1][:2] == ([IT, IA], IA) and d.branches[1][2] == 0.0
     assert d.overlaps[IA] == 0.0 and d.overlaps[IB] > 0 and d.overlaps[IC] == 0.0
     assert d.best_bbox is not None and d.best_bbox.x > 0.65  # T's right end
     assert d.ok and d.grasp.response >= 0.8 and d.grasp.obstacle_response >= 0.75
@@ -264,3 +264,44 @@ def test_planner_swaps_into_a_diagram(bank):
     ctx = diagram.CreateDefaultContext()
     diagram.GetInputPort("segmentation").FixValue(ctx, branch_segmentation())
     assert diagram.GetOutputPort("decision").Eval(ctx).what == "C"
+
+
+def _layered(bags, size=(0.14, 0.085)):
+    """Visible regions and the true on-top graph of flat bags (name, x, y, yaw deg, top z)."""
+    full = [rectangle_points(x, y, size[0], size[1], np.radians(yaw), z)
+            for _, x, y, yaw, z in bags]
+
+    def inside(p, x, y, yaw):
+        c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
+        u, v = (p[:, 0] - x) * c + (p[:, 1] - y) * s, -(p[:, 0] - x) * s + (p[:, 1] - y) * c
+        return (np.abs(u) <= size[0] / 2) & (np.abs(v) <= size[1] / 2)
+    regs = []
+    for k, (name, _, _, _, z) in enumerate(bags):
+        keep = np.ones(len(full[k]), bool)
+        for m, (_, x2, y2, yaw2, z2) in enumerate(bags):
+            if z2 > z:
+                keep &= ~inside(full[k], x2, y2, yaw2)
+        regs.append(region(k, full[k][keep], name))
+    truth = PileTruth(bags=[BagTruth(b[0], full[k]) for k, b in enumerate(bags)],
+                      target=bags[0][0])
+    return regs, truth
+
+
+def test_eq1_scores_the_branch_up_to_its_first_graspable_region(bank):
+    # red (target) under orange (left end), yellow (right end) and green (across its +y side,
+    # also resting on orange and yellow). *BBox is in red's middle, under green; its padding
+    # touches yellow a little. Branch red-yellow-green has the largest total overlap, but its
+    # first graspable region is yellow, which uncovers almost nothing: NBO takes green (the
+    # part up to the first graspable region counts), as the oracle does.
+    regs, truth = _layered([("red", 0.60, 0.00, 0, 0.04), ("orange", 0.52, 0.00, 90, 0.08),
+                            ("yellow", 0.68, 0.01, 90, 0.08), ("green", 0.60, 0.075, 0, 0.12)])
+    s_truth = scene_from_truth(truth, bank)
+    seg = Segmentation(regions=regs, target_index=0, on_top=s_truth.on_top)
+    scene = Scene.from_segmentation(seg, bank)
+    assert all(scene.graspable(k) is not None for k in (1, 2, 3))
+    d = nbo_plan(scene, 0, TargetEstimate(points=truth.bags[0].points, method="icp"))
+    assert d.bag_name == "green" and d.branch == [0, 3]
+    assert d.overlaps[3] > 10 * d.overlaps[2] > 0  # green covers *BBox, yellow only its rim
+    by_branch = {tuple(b): (r_i, ov) for b, r_i, ov in d.branches}
+    assert by_branch[(0, 2, 3)][0] == 2 and by_branch[(0, 2, 3)][1] < by_branch[(0, 3)][1]
+    assert oracle_plan(truth, bank).removals == ["green"]

@@ -1,0 +1,170 @@
+"""Benchmark: per-stage wall time of one planning step on a synthetic 8-bag pile.
+
+The pile: eight flat 0.14 x 0.085 m bags (the shipped scenarios' size) in three layers, the
+target at the bottom covered at both ends and across; the visible regions are what a top-down
+camera sees (points at 2 mm, hidden ones removed), the on-top graph is the ground truth's. The
+stages (medians over --repeats runs, each on fresh caches):
+
+    registration           Algorithm 3 on the target (systems.registration)
+    reduce to image        REDUCETOIMAGE of all regions (Scene.from_segmentation)
+    grasp search           VALIDGRASPOBST of every region (8 x FFT filter bank + obstacle dots)
+    *BBox                  Eq. 2-3 on T_e
+    tree + Eq. 1           the NBO tree, branches and their overlaps
+    NBO plan               Algorithm 1 end to end (images, grasp checks, *BBox, tree)
+    planning step          registration + NBO plan   (target <= 0.5 s)
+    baseline plan          Algorithm 6 end to end
+    oracle plan            BFS over removal sets on the ground truth
+    NBO system Eval        the LeafSystem's "decision" output with FixValue inputs
+
+    .venv/bin/python scripts/bench_planner.py [--repeats 15]
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from systems.grasping import GraspFilterBank, best_bbox, rectangle_points  # noqa: E402
+from systems.perception import Region, Segmentation  # noqa: E402
+from systems.planner import (BagTruth, NextBestOption, PileTruth, PlannerConfig,  # noqa: E402
+                             Scene, baseline_plan, branches, build_tree, nbo_plan,
+                             oracle_plan, pile_on_top, target_image)
+from systems.registration import estimate_from_segmentation, template_from_size  # noqa: E402
+from systems.table_grid import TableGrid  # noqa: E402
+
+GRID = TableGrid()
+SIZE = (0.14, 0.085, 0.04)
+# name, centre x, y (m), yaw (deg), top z (m); the target first.
+BAGS = [("red", 0.60, 0.00, 0, 0.04),
+        ("orange", 0.52, 0.00, 90, 0.08),
+        ("yellow", 0.68, 0.01, 90, 0.08),
+        ("green", 0.60, 0.075, 0, 0.12),
+        ("blue", 0.45, -0.13, 30, 0.04),
+        ("purple", 0.75, -0.13, -20, 0.04),
+        ("cyan", 0.60, -0.16, 0, 0.04),
+        ("pink", 0.70, 0.17, 60, 0.04)]
+
+
+def inside(pts, cx, cy, yaw_deg, L, W):
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
+    u, v = dx * c + dy * s, -dx * s + dy * c
+    return (np.abs(u) <= L / 2) & (np.abs(v) <= W / 2)
+
+
+def synthetic_pile():
+    full = [rectangle_points(x, y, SIZE[0], SIZE[1], np.radians(yaw), z)
+            for _, x, y, yaw, z in BAGS]
+    visible = []
+    for k, (_, x, y, yaw, z) in enumerate(BAGS):
+        keep = np.ones(len(full[k]), bool)
+        for m, (_, x2, y2, yaw2, z2) in enumerate(BAGS):
+            if m != k and z2 > z:
+                keep &= ~inside(full[k], x2, y2, yaw2, SIZE[0], SIZE[1])
+        visible.append(full[k][keep])
+    occ = [GRID.occupancy(p) for p in full]
+    height = [GRID.height(p) for p in full]
+    on_top = pile_on_top(occ, height)
+    regions = [Region(id=k, mask=np.zeros((1, 1), bool), points=visible[k],
+                      boundary=np.zeros((0, 3)), mean_rgb=np.zeros(3), color_name=BAGS[k][0])
+               for k in range(len(BAGS))]
+    seg = Segmentation(regions=regions, target_index=0, on_top=on_top)
+    truth = PileTruth(bags=[BagTruth(BAGS[k][0], full[k]) for k in range(len(BAGS))],
+                      target="red")
+    return seg, truth
+
+
+def timeit(fn, repeats):
+    out = None
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return np.array(times), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=15, help="runs per stage (default 15)")
+    args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error(f"--repeats must be >= 1, got {args.repeats}")
+
+    t0 = time.perf_counter()
+    config = PlannerConfig()
+    bank = GraspFilterBank(GRID, config.grasp)
+    t_bank = time.perf_counter() - t0
+    seg, truth = synthetic_pile()
+    template = template_from_size(SIZE)
+    te = estimate_from_segmentation(template, seg, grid=GRID)
+    n = args.repeats
+    rows = []
+
+    def stage(name, fn):
+        times, out = timeit(fn, n)
+        rows.append((name, 1e3 * np.median(times), 1e3 * np.percentile(times, 90)))
+        return out
+
+    stage("registration", lambda: estimate_from_segmentation(template, seg, grid=GRID))
+    stage("reduce to image (8 regions)", lambda: Scene.from_segmentation(seg, bank))
+
+    def grasp_search():
+        scene = Scene.from_segmentation(seg, bank)
+        return [scene.graspable(i) is not None for i in range(len(scene))]
+    graspable = stage("grasp search (VALIDGRASPOBST x 8)", grasp_search)
+    scene = Scene.from_segmentation(seg, bank)
+    te_img = target_image(scene, 0, te)
+    others = scene.union([k for k in range(1, len(scene)) if k not in scene.below[0]])
+    stage("*BBox (Eq. 2-3)", lambda: best_bbox(bank, te_img, others))
+
+    def tree():
+        nodes = build_tree(scene.on_top, 0)
+        return [float((scene.union(b[1:]) * te_img).sum()) for b in branches(nodes)]
+    stage("tree + branch overlaps", tree)
+    d = stage("NBO plan", lambda: nbo_plan(Scene.from_segmentation(seg, bank), 0, te, config))
+
+    def step():
+        e = estimate_from_segmentation(template, seg, grid=GRID)
+        return nbo_plan(Scene.from_segmentation(seg, bank), 0, e, config)
+    stage("planning step (registration + NBO plan)", step)
+    db = stage("baseline plan", lambda: baseline_plan(Scene.from_segmentation(seg, bank), 0))
+    do = stage("oracle plan (ground truth)", lambda: oracle_plan(truth, bank, seg, config))
+
+    system = NextBestOption(GRID, config, bank)
+
+    def system_eval():
+        ctx = system.CreateDefaultContext()
+        system.GetInputPort("segmentation").FixValue(ctx, seg)
+        system.GetInputPort("target_estimate").FixValue(ctx, te)
+        return system.GetOutputPort("decision").Eval(ctx)
+    stage("NBO system Eval (decision port)", system_eval)
+
+    names = [b[0] for b in BAGS]
+    print(f"synthetic pile: {len(BAGS)} regions, target {names[0]!r}, on_top "
+          f"{ {names[i]: [names[k] for k in v] for i, v in seg.on_top.items() if v} }")
+    print(f"registration method: {te.method}; filter bank: {len(bank)} filters "
+          f"({len(bank.thetas)} angles x {len(bank.widths)} widths, "
+          f"{2 * bank.radius_px + 1} px square), built in {1e3 * t_bank:.0f} ms")
+    print(f"graspable now: {[nm for nm, g in zip(names, graspable) if g]}")
+    print(f"NBO: {d.bag_name} ({d.reason}); baseline: {db.bag_name}; oracle: {do.bag_name}, "
+          f"min removals {do.min_removals} {do.removals}")
+    print()
+    w = max(len(r[0]) for r in rows)
+    print(f"| {'stage':<{w}} | median ms | p90 ms |")
+    print(f"|{'-' * (w + 2)}|-----------|--------|")
+    for name, med, p90 in rows:
+        print(f"| {name:<{w}} | {med:9.1f} | {p90:6.1f} |")
+    step_ms = dict((r[0], r[1]) for r in rows)["planning step (registration + NBO plan)"]
+    print()
+    print(f"planning step median {step_ms:.0f} ms: "
+          f"{'within' if step_ms <= 500 else 'OVER'} the 500 ms target "
+          f"({n} repeats, {time.strftime('%H:%M:%S')})")
+
+
+if __name__ == "__main__":
+    main()
