@@ -453,6 +453,71 @@ class PileTruth:
     on_top: Optional[dict] = None
 
 
+def box_points(X_WC, size, spacing: float = 0.004) -> np.ndarray:
+    """(N, 3) points in W on the top and bottom faces of a box of `size` (x, y, z) whose centre
+    frame C has pose X_WC (RigidTransform): a rigid cell of a lumped bag."""
+    lx, ly, lz = (float(v) for v in size)
+    u = np.linspace(-lx / 2, lx / 2, max(2, int(np.ceil(lx / spacing)) + 1))
+    v = np.linspace(-ly / 2, ly / 2, max(2, int(np.ceil(ly / spacing)) + 1))
+    U, V = np.meshgrid(u, v)
+    p_C = np.concatenate([np.stack([U.ravel(), V.ravel(), np.full(U.size, h)], axis=1)
+                          for h in (lz / 2, -lz / 2)])
+    X = X_WC.GetAsMatrix4()
+    return p_C @ X[:3, :3].T + X[:3, 3]
+
+
+def pile_truth_from_cells(cells: dict, sizes: dict, target: str, grid: TableGrid = TableGrid(),
+                          on_top: Optional[dict] = None) -> PileTruth:
+    """PileTruth from lumped bags' rigid cells: cells[name] = list of the cell poses X_WC (the
+    plant's body poses of "<bag>::cell_<k>"), sizes[name] = the bag's (length, width,
+    thickness) from the scenario; each cell is a box of (length / n_cells, width, thickness).
+    Bags whose centre lies off the table grid (dropped in the bin, placed, carried away) are
+    left out; the target always stays."""
+    bags = []
+    for name, X_list in cells.items():
+        if name not in sizes:
+            raise ValueError(f"pile_truth_from_cells: no size for bag {name!r}")
+        if not X_list:
+            raise ValueError(f"pile_truth_from_cells: bag {name!r} has no rigid cells "
+                             "(the oracle needs bag_model lumped)")
+        L, W, H = (float(v) for v in sizes[name])
+        pts = np.vstack([box_points(X, (L / len(X_list), W, H)) for X in X_list])
+        c = pts.mean(axis=0)
+        on_grid = (grid.x0 <= c[0] <= grid.x0 + grid.cols * grid.resolution and
+                   grid.y0 <= c[1] <= grid.y0 + grid.rows * grid.resolution and c[2] < 0.3)
+        if on_grid or name == target:
+            bags.append(BagTruth(name, pts))
+    return PileTruth(bags=bags, target=target, on_top=on_top)
+
+
+class PileTruthFromPoses(LeafSystem):
+    """Simulator ground truth for OraclePlanner: input "body_poses" (the plant's body poses,
+    abstract list of RigidTransform), output "ground_truth" (PileTruth).
+
+    bag_cells[name] = body indices (into body_poses) of the bag's rigid cells; sizes[name] =
+    the bag's (length, width, thickness)."""
+
+    def __init__(self, bag_cells: dict, sizes: dict, target: str,
+                 grid: TableGrid = TableGrid()):
+        super().__init__()
+        self.set_name("pile_truth")
+        from pydrake.math import RigidTransform
+        self._cells = {n: [int(i) for i in v] for n, v in bag_cells.items()}
+        self._sizes = dict(sizes)
+        self._target = target
+        self._grid = grid
+        self._poses = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()]))
+        self.DeclareAbstractOutputPort(
+            "ground_truth", lambda: AbstractValue.Make(PileTruth()), self._calc,
+            prerequisites_of_calc={self._poses.ticket()})
+
+    def _calc(self, context, output):
+        poses = self._poses.Eval(context)
+        cells = {n: [poses[i] for i in idx] for n, idx in self._cells.items()}
+        output.set_value(pile_truth_from_cells(cells, self._sizes, self._target, self._grid))
+
+
 def pile_on_top(occ: list, height: list, contact_px: int = 2, min_contact: int = 4,
                 dz: float = 0.01) -> dict:
     """Ground-truth on-top graph from per-bag footprints and height images: bag k is on top of

@@ -305,3 +305,33 @@ def test_eq1_scores_the_branch_up_to_its_first_graspable_region(bank):
     by_branch = {tuple(b): (r_i, ov) for b, r_i, ov in d.branches}
     assert by_branch[(0, 2, 3)][0] == 2 and by_branch[(0, 2, 3)][1] < by_branch[(0, 3)][1]
     assert oracle_plan(truth, bank).removals == ["green"]
+
+
+def test_pile_truth_from_cell_poses(bank):
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from systems.planner import PileTruthFromPoses, pile_truth_from_cells
+    size = (0.14, 0.085, 0.04)
+
+    def cells(x, y, z, yaw=0.0):  # three cells along the bag's x
+        R = RollPitchYaw(0, 0, yaw)
+        return [RigidTransform(R, [x + dx * np.cos(yaw), y + dx * np.sin(yaw), z])
+                for dx in (-0.14 / 3, 0.0, 0.14 / 3)]
+    poses = {"red": cells(0.60, 0.0, 0.02), "blue": cells(0.60, 0.0, 0.06, np.pi / 2),
+             "gone": cells(0.30, 0.45, 0.05)}  # in the drop bin, off the grid
+    sizes = {n: size for n in poses}
+    truth = pile_truth_from_cells(poses, sizes, "red", GRID)
+    assert [b.name for b in truth.bags] == ["red", "blue"]
+    s = scene_from_truth(truth, bank)
+    assert s.on_top == {0: [1], 1: []}
+    # The same through the system, from a flat body-pose list.
+    flat = poses["red"] + poses["blue"] + poses["gone"]
+    sys_ = PileTruthFromPoses({"red": [0, 1, 2], "blue": [3, 4, 5], "gone": [6, 7, 8]}, sizes,
+                              "red", GRID)
+    ctx = sys_.CreateDefaultContext()
+    sys_.GetInputPort("body_poses").FixValue(ctx, flat)
+    t2 = sys_.GetOutputPort("ground_truth").Eval(ctx)
+    assert [b.name for b in t2.bags] == ["red", "blue"]
+    assert np.allclose(t2.bags[1].points, truth.bags[1].points)
+    # A bag across the target's middle must go first: the oracle says so.
+    d = oracle_plan(truth, bank)
+    assert d.removals == ["blue"] and d.min_removals == 1
