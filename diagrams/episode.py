@@ -74,6 +74,8 @@ class BagTruth:
     cells: np.ndarray
     # Size of the bag (length x, width y, thickness z), m.
     size: np.ndarray
+    # Pose of every cell C_k in W (cells along the bag's x); None: one cell, X_WB.
+    cell_poses: Optional[list] = None
 
     @property
     def top_z(self) -> float:
@@ -88,6 +90,21 @@ class BagTruth:
         """Heading of the bag's long axis (x of B) in the table plane."""
         x_B = self.X_WB.rotation().matrix()[:, 0]
         return math.atan2(x_B[1], x_B[0])
+
+    @property
+    def cell_frames(self) -> list:
+        return self.cell_poses if self.cell_poses else [self.X_WB]
+
+    def footprint_samples(self, n: int = 9):
+        """Points on the top-down footprint of every cell: (M, 3) in W (cell centre height) and
+        the index of the cell each belongs to."""
+        frames = self.cell_frames
+        lc = self.size[0] / len(frames)
+        u = (np.arange(n) + 0.5) / n - 0.5
+        gx, gy = np.meshgrid(u * lc, u * self.size[1])
+        p_C = np.stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)], axis=1)
+        pts = [(X.rotation().matrix() @ p_C.T).T + X.translation() for X in frames]
+        return np.concatenate(pts), np.repeat(np.arange(len(frames)), len(p_C))
 
 
 def bag_bodies(plant, scenario: Scenario, handles=None) -> dict:
@@ -112,28 +129,55 @@ def bag_truth(name: str, size, body_indices, body_poses) -> BagTruth:
     cells = np.array([x.translation() for x in X])
     p = cells.mean(axis=0)
     k = int(np.argmin(np.linalg.norm(cells - p, axis=1)))
-    return BagTruth(name, p, X[k], cells, np.asarray(size, float))
+    # Order the cells along the bag's length (x of the central cell).
+    x_B = X[k].rotation().matrix()[:, 0]
+    order = np.argsort((cells - p) @ x_B)
+    return BagTruth(name, p, X[k], cells, np.asarray(size, float), [X[i] for i in order])
 
 
-def footprint_overlap(a: BagTruth, b: BagTruth, n: int = 15) -> float:
-    """Fraction of a's top-down rectangle (its central cell's frame, a.size) inside b's."""
-    u = (np.arange(n) + 0.5) / n - 0.5
-    gx, gy = np.meshgrid(u * a.size[0], u * a.size[1])
-    p_A = np.stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)], axis=1)
-    p_W = (a.X_WB.rotation().matrix() @ p_A.T).T + a.X_WB.translation()
-    R_WB = b.X_WB.rotation().matrix()
-    p_B = (R_WB.T @ (p_W - b.X_WB.translation()).T).T
-    inside = (np.abs(p_B[:, 0]) <= b.size[0] / 2) & (np.abs(p_B[:, 1]) <= b.size[1] / 2)
-    return float(np.mean(inside))
+def on_top_fraction(a: BagTruth, b: BagTruth) -> float:
+    """Fraction of a's footprint that lies over b's with a's cell there higher than b's cell
+    underneath by more than half a thickness (cell by cell, so draped bags count right)."""
+    pts, _ = a.footprint_samples()
+    above = np.zeros(len(pts), bool)
+    dz = 0.25 * (a.size[2] + b.size[2])
+    lc = b.size[0] / len(b.cell_frames)
+    for X in b.cell_frames:
+        R = X.rotation().matrix()
+        p_C = (R.T @ (pts - X.translation()).T).T
+        inside = (np.abs(p_C[:, 0]) <= lc / 2) & (np.abs(p_C[:, 1]) <= b.size[1] / 2)
+        above |= inside & (pts[:, 2] > X.translation()[2] + dz)
+    return float(np.mean(above))
 
 
 def covering_bags(bags: dict, target: str, min_overlap: float = 0.02) -> list:
-    """Names of the bags lying above the target whose footprint overlaps it, top first."""
+    """Names of the bags lying on the target (part of their footprint over it, higher), top
+    first."""
     t = bags[target]
     out = [b for n, b in bags.items() if n != target
-           and b.p_WO[2] > t.p_WO[2] + 0.25 * t.size[2]
-           and max(footprint_overlap(b, t), footprint_overlap(t, b)) >= min_overlap]
+           and on_top_fraction(b, t) * b.size[0] * b.size[1] >= min_overlap * t.size[0] * t.size[1]]
     return [b.name for b in sorted(out, key=lambda b: -b.top_z)]
+
+
+def blocking_bags(bags: dict, target: str, min_overlap: float = 0.02) -> list:
+    """The bags that must go before the target is free: those covering it, the bags covering
+    those, and so on. Ordered so that each bag comes after every bag lying on it (the first one
+    has nothing on top), higher bags first among the free ones."""
+    on = {n: set(covering_bags(bags, n, min_overlap)) for n in bags}
+    need, todo = set(), [target]
+    while todo:
+        for m in on[todo.pop()]:
+            if m not in need and m != target:
+                need.add(m)
+                todo.append(m)
+    order = []
+    left = set(need)
+    while left:
+        free = [n for n in left if not (on[n] & left)] or list(left)  # a cycle: break it
+        nxt = max(free, key=lambda n: bags[n].top_z)
+        order.append(nxt)
+        left.remove(nxt)
+    return order
 
 
 def in_pile_area(p_W, margin: float = 0.06) -> bool:
@@ -183,8 +227,8 @@ class ScriptedPlanner(LeafSystem):
     """Removes bags in a given order from ground-truth poses, then carries the target to
     scenario.place; removed bags go to scenario.drop.
 
-    remove=None: remove, top first, the bags that currently cover the target (re-evaluated at
-    every decision). A bag counts as removed once its centre is outside the pile area.
+    remove=None: remove the bags that currently cover the target, and those covering them
+    (re-evaluated at every decision), always one with nothing on top, highest first. A bag counts as removed once its centre is outside the pile area.
 
     Input "body_poses" (the plant's body poses); output "decision" (Decision)."""
 
@@ -215,8 +259,8 @@ class ScriptedPlanner(LeafSystem):
         if at_place(target.p_WO, s.place):
             return Decision(kind="done", what=s.target, reason="the target is at its place")
         if self._remove is None:
-            queue = covering_bags(bags, s.target)
-            why = "covers the target (highest first)"
+            queue = blocking_bags(bags, s.target)
+            why = "blocks the target (nothing on top of it; highest first)"
         else:
             queue = [n for n in self._remove if in_pile_area(bags[n].p_WO)]
             why = "next in the scripted removal order"

@@ -17,9 +17,10 @@ from diagrams.episode import (
     SupervisorParams,
     at_place,
     bag_grasp,
+    blocking_bags,
     check_remove,
     covering_bags,
-    footprint_overlap,
+    on_top_fraction,
     run_episode,
 )
 from diagrams.scenario import ScenarioError, load_scenario_text
@@ -48,14 +49,27 @@ def truth(name, xyz, yaw_deg=0.0, size=SIZE):
     return BagTruth(name, np.array(xyz, float), X, np.array([xyz]), np.asarray(size, float))
 
 
-def test_footprint_overlap_known_answers():
+def test_on_top_fraction_known_answers():
     a = truth("a", [0.6, 0.0, 0.02])
-    assert footprint_overlap(a, a) == pytest.approx(1.0)
-    # Shifted by half its length along x: half of it lies inside.
+    assert on_top_fraction(a, a) == 0.0  # same height: not on top
+    # Shifted by half its length along x and one layer up: half of it lies on a.
     b = truth("b", [0.67, 0.0, 0.06])
-    assert footprint_overlap(a, b) == pytest.approx(0.5, abs=0.05)
+    assert on_top_fraction(b, a) == pytest.approx(0.5, abs=0.06)
+    assert on_top_fraction(a, b) == 0.0  # below
     far = truth("far", [0.6, 0.3, 0.06])
-    assert footprint_overlap(a, far) == 0.0
+    assert on_top_fraction(far, a) == 0.0
+
+
+def test_draped_bag_counts_cell_by_cell():
+    # A two-cell bag whose centre is hardly higher than the target's: one cell lies on the
+    # target's end, the other on the table beside it.
+    t = truth("t", [0.6, 0.0, 0.02])
+    lo = RigidTransform([0.72, 0.0, 0.02])
+    hi = RigidTransform([0.65, 0.0, 0.06])
+    d = BagTruth("d", np.array([0.685, 0.0, 0.04]), hi, np.array([[0.65, 0, 0.06], [0.72, 0, 0.02]]),
+                 SIZE, [hi, lo])
+    assert on_top_fraction(d, t) == pytest.approx(0.055 / 0.14, abs=0.03)  # 5.5 cm of 14
+    assert covering_bags({"t": t, "d": d}, "t") == ["d"]
 
 
 def test_covering_bags_top_first():
@@ -65,6 +79,17 @@ def test_covering_bags_top_first():
             "beside": truth("beside", [0.6, 0.2, 0.02]),
             "below": truth("below", [0.6, 0.0, -0.02])}
     assert covering_bags(bags, "red") == ["top", "mid"]
+
+
+def test_blocking_bags_takes_the_ones_on_top_first():
+    # "b" covers the target; "c" lies on b's far end only (not over the target), "d" on c.
+    bags = {"red": truth("red", [0.6, 0, 0.02]),
+            "b": truth("b", [0.6, 0.06, 0.06], 90),
+            "c": truth("c", [0.6, 0.16, 0.10], 90),
+            "d": truth("d", [0.6, 0.25, 0.14], 90),
+            "beside": truth("beside", [0.4, -0.2, 0.02])}
+    assert covering_bags(bags, "red") == ["b"]
+    assert blocking_bags(bags, "red") == ["d", "c", "b"]
 
 
 def test_bag_grasp_straddles_short_side():
