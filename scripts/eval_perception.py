@@ -87,7 +87,7 @@ def run_frame(scenario, settle_time=None):
     # box of length L / cells each) or of the mesh vertices (FEM).
     cam = scenario.camera
     K = intrinsics(cam.width, cam.height, cam.fov_y_deg)
-    full_px = {}
+    silhouettes = {}
     for b in scenario.bags:
         cells = h.bag_cells.get(b.name) or []
         if cells:
@@ -97,9 +97,12 @@ def run_frame(scenario, settle_time=None):
         else:
             from diagrams.station import bag_points
             hulls = [bag_points(h.plant, plant_context)[b.name]]
-        full_px[b.name] = int(gt.silhouette(hulls, X_WC, cam.width, cam.height, *K).sum())
+        silhouettes[b.name] = gt.silhouette(hulls, X_WC, cam.width, cam.height, *K)
+    masks = gt.bag_masks(label, h.bag_labels)
+    occluding = gt.occluding_pairs(masks, silhouettes)
     return dict(color=color, depth=depth, label=label, X_WC=X_WC, seg=seg, resting=resting,
-                full_px=full_px, bag_labels=dict(h.bag_labels))
+                occluding=occluding, masks=masks,
+                full_px={n: int(m.sum()) for n, m in silhouettes.items()})
 
 
 def timed_ms(frame, cfg) -> float:
@@ -108,6 +111,17 @@ def timed_ms(frame, cfg) -> float:
     for _ in range(TIMING_REPEATS - 1):
         times.append(segment_rgbd(frame["color"], frame["depth"], frame["X_WC"], cfg).elapsed_ms)
     return statistics.median(times)
+
+
+def adjacent_pairs(seg, score, truth) -> list:
+    bag_of = {r: n for n, r in score.match.items() if r is not None}
+    out = []
+    for (i, k), (pi, pk) in seg.compared_points.items():
+        if i < k:
+            a, b = bag_of.get(i), bag_of.get(k)
+            out.append([a, b, round(float(pi[:, 2].mean() - pk[:, 2].mean()), 4),
+                        (a, b) in truth, (b, a) in truth])
+    return out
 
 
 def figure(path: Path, frame, score, scenario, trial):
@@ -239,10 +253,14 @@ def main(argv=None) -> int:
         s = perturbed(base, k)
         frame = run_frame(s, args.settle)
         cfg = config_from_scenario(s)
-        masks = gt.bag_masks(frame["label"], frame["bag_labels"])
-        score = gt.score_frame(frame["seg"], masks, frame["full_px"], s.target, frame["resting"],
+        masks = frame["masks"]
+        truth = frame["occluding"] | frame["resting"]
+        score = gt.score_frame(frame["seg"], masks, frame["full_px"], s.target, truth,
                                min_visible_fraction=TARGET_VISIBLE,
                                min_pair_px=cfg.min_region_pixels)
+        resting_only = gt.score_frame(frame["seg"], masks, frame["full_px"], s.target,
+                                      frame["resting"], min_visible_fraction=TARGET_VISIBLE,
+                                      min_pair_px=cfg.min_region_pixels)
         row = {
             "name": base.name, "trial": k, "mean_iou": score.mean_iou, "over": score.over,
             "under": score.under, "target_found": bool(score.target_found),
@@ -257,6 +275,13 @@ def main(argv=None) -> int:
             "bag_visible_fraction": {n: round(v, 4) for n, v in score.visible_fraction.items()},
             "true_on_top": [list(p) for p in score.true_on_top],
             "predicted_on_top": [list(p) for p in score.predicted_on_top],
+            # The same answers scored against physical support only (b in systems.ground_truth).
+            "resting_on_top": [list(p) for p in resting_only.true_on_top],
+            "resting_precision": resting_only.on_top_precision,
+            "resting_recall": resting_only.on_top_recall,
+            # Every adjacent pair TOPADJACENTREGION compared: [bag i, bag k, z_i - z_k of the
+            # compared points, truth says i on k, truth says k on i] (for tuning / reading).
+            "adjacent_pairs": adjacent_pairs(frame["seg"], score, truth),
         }
         rows.append(row)
         by_scenario.setdefault(base.name, []).append(row)

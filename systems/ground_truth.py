@@ -4,11 +4,18 @@ never read any of this).
 - each bag's visible mask from the camera's label image;
 - regions matched to bags by the Hungarian method on IoU (scipy linear_sum_assignment);
 - over-segmented bags (split over several regions) and under-segmented bags (sharing a region);
-- the true on-top relation from geometry: bag A lies on bag B when a collision geometry of A is
-  within a few millimetres of one of B with the separating direction mostly vertical and A above.
-  This is what "on top" means physically (A rests on B), it does not depend on the rendered
-  depth, so it scores TOPADJACENTREGION's heights independently; it is restricted to pairs the
-  camera can judge (both bags visible, their visible masks touching);
+- the true on-top relation, from geometry, never from the rendered depth (so it scores
+  TOPADJACENTREGION's height comparison independently). A is on top of B when
+    (a) A covers part of B as seen from the camera: A's visible pixels inside B's full
+        silhouette (B's visual boxes projected as if B were alone) are at least
+        `occlude_min_frac` of that silhouette - what the planner needs: A must go before the
+        covered part of B can be seen or grasped; or
+    (b) A rests on B: a collision geometry of A within a few millimetres of one of B, the
+        direction between their closest points mostly vertical, A above (QueryObject signed
+        distances) - support without cover, e.g. a bag leaning on another's edge.
+  Only pairs the camera can judge count: both bags visible and their visible masks touching.
+  (Comparing the heights of the true masks along their shared border would only repeat
+  Alg. 2 on perfect masks.)
 - the full silhouette of a bag (as if alone in view) from its visual boxes or mesh vertices, for
   the visible fraction.
 
@@ -154,6 +161,19 @@ def resting_pairs(query_object, geometry_bag: dict, max_gap: float = 0.004,
             out.add((a, b))
         elif n[2] <= -min_vertical:
             out.add((b, a))
+    return out
+
+
+def occluding_pairs(masks: dict, silhouettes: dict, min_frac: float = 0.03,
+                    min_px: int = 30) -> set:
+    """{(upper, lower)}: upper's visible pixels inside lower's full silhouette number at least
+    max(min_px, min_frac * silhouette area)."""
+    out = set()
+    for b, sil in silhouettes.items():
+        need = max(min_px, min_frac * sil.sum())
+        for a, m in masks.items():
+            if a != b and (m & sil).sum() >= need:
+                out.add((a, b))
     return out
 
 

@@ -96,6 +96,8 @@ class ColorSpec:
     name: str = ""
     # Nominal RGB in [0, 1] (the bag's diffuse color in the scenario).
     rgb: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
+    # Number of bags with this color (0 = unknown / any).
+    count: int = 0
 
 
 @dataclass
@@ -144,12 +146,16 @@ class SegmenterConfig:
     # paper compares with 0; a small margin keeps two level neighbours from being ordered by noise.
     on_top_min_dz: float = 0.008
     # Side faces: pixels steeper than this slope (dz per horizontal metre; 0 disables) above
-    # min_height join the highest region within side_radius_px pixels (whatever their color).
+    # min_height join, whatever their color, the region they hang from (see grow_side_faces):
+    # largest depth step between neighbouring pixels on a face (m) and widest face (px).
     side_min_slope: float = 1.5
-    side_radius_px: int = 12
+    side_max_step: float = 0.025
+    side_max_px: int = 16
     # Adjacent regions of the same color whose border points are level within this (metres) are
     # merged again (a crease of a bent bag or a groove, not a bag on a bag); 0 disables.
     crease_merge_max_dz: float = 0.012
+    # Merge all regions of a color that exactly one bag has (ColorSpec.count == 1).
+    merge_unique_colors: bool = True
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
     # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries are
@@ -166,10 +172,11 @@ def colors_from_scenario(scenario) -> tuple:
     for b in scenario.bags:
         key = tuple(round(c, 6) for c in b.color)
         if key in by_rgb:
+            by_rgb[key].count += 1
             continue
         name = scenario.target if key == target_rgb else b.name
-        by_rgb[key] = name
-        colors.append(ColorSpec(name=name, rgb=list(b.color)))
+        by_rgb[key] = ColorSpec(name=name, rgb=list(b.color), count=1)
+        colors.append(by_rgb[key])
     return colors, (scenario.target if scenario.target else "")
 
 
@@ -390,23 +397,38 @@ def side_pixels(z_W: np.ndarray, depth: np.ndarray, fx: float, min_slope: float,
         return (np.hypot(gx, gy) > min_slope * footprint) & (z_W > min_height)
 
 
-def assign_to_highest_neighbour(region_image: np.ndarray, candidates: np.ndarray,
-                                depth: np.ndarray, radius_px: int) -> np.ndarray:
-    """Gives each candidate pixel without a region the region with the smallest depth (the
-    highest surface) among the region pixels within radius_px (a square window): a side face
-    seen from above belongs to the top face it hangs from. One grey erosion of a key that packs
-    (depth in mm, region index) into a float32 (exact for depth < 16 m and < 1024 regions)."""
-    out = region_image.copy()
-    todo = candidates & (region_image < 0)
-    if not todo.any() or region_image.max() < 0:
-        return out
-    d_mm = np.clip(1000.0 * np.nan_to_num(depth, nan=16.0, posinf=16.0), 0, 16000).astype(np.int64)
-    key = np.where(region_image >= 0, d_mm * 1024 + region_image, 2 ** 24).astype(np.float32)
-    k = 2 * int(radius_px) + 1
-    best = cv2.erode(key, np.ones((k, k), np.uint8)).astype(np.int64)
-    hit = todo & (best < 2 ** 24)
-    out[hit] = (best[hit] % 1024).astype(np.int32)
-    return out
+def grow_side_faces(region_image: np.ndarray, side: np.ndarray, depth: np.ndarray,
+                    max_step: float, iterations: int) -> np.ndarray:
+    """Side faces join the region they hang from. A side-face pixel without a region takes the
+    region of a 4-neighbour that is higher or level (smaller depth, 1 mm tolerance) and no more
+    than max_step (metres) nearer: labels flow down a face from its owner's top edge, never up
+    from the surface the face stands on, and never across an occlusion jump. Repeated
+    `iterations` times (the widest face in pixels); pixels not reached stay background.
+    Vectorised over the side pixels (flat index arrays)."""
+    h, w = region_image.shape
+    out = region_image.ravel().copy()
+    d = np.nan_to_num(np.asarray(depth, np.float64).ravel(), nan=np.inf, posinf=np.inf)
+    todo = np.flatnonzero(side.ravel() & (out < 0))
+    for _ in range(int(iterations)):
+        if todo.size == 0:
+            break
+        r, c = todo // w, todo % w
+        best_label = np.full(todo.size, -1, np.int32)
+        best_d = np.full(todo.size, np.inf)
+        for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            inside = (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w)
+            nb = np.where(inside, todo + dr * w + dc, todo)
+            lab, dn = out[nb], d[nb]
+            ok = inside & (lab >= 0) & (dn <= d[todo] + 1e-3) & (d[todo] - dn <= max_step)
+            better = ok & (dn < best_d)
+            best_label[better] = lab[better]
+            best_d[better] = dn[better]
+        got = best_label >= 0
+        if not got.any():
+            break
+        out[todo[got]] = best_label[got]
+        todo = todo[~got]
+    return out.reshape(h, w)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -598,11 +620,13 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
     return regions, region_image, kept
 
 
-def merge_level_neighbours(regions: list, compared: dict, max_dz: float):
+def merge_level_neighbours(regions: list, compared: dict, max_dz: float,
+                           unique_colors=frozenset()):
     """Union of adjacent regions of the same color whose points along the shared border
     (the sets TOPADJACENTREGION compared) are level within max_dz: the depth edge that split them
-    was a crease or a groove, not a step. Returns a lookup array old index -> new index (with a
-    trailing -1 for background), or None when nothing merges."""
+    was a crease or a groove, not a step (max_dz <= 0: no such merge); and union of all regions
+    whose color is in unique_colors (one bag only has it). Returns a lookup array old index ->
+    new index (with a trailing -1 for background), or None when nothing merges."""
     n = len(regions)
     parent = np.arange(n)
 
@@ -613,13 +637,22 @@ def merge_level_neighbours(regions: list, compared: dict, max_dz: float):
         return a
 
     merged = False
+
+    def union(i, k):
+        nonlocal merged
+        ri, rk = find(i), find(k)
+        if ri != rk:
+            parent[max(ri, rk)] = min(ri, rk)
+            merged = True
+
     for (i, k), (ins_i, ins_k) in compared.items():
-        if i < k and regions[i].color_name == regions[k].color_name:
+        if i < k and regions[i].color_name == regions[k].color_name and max_dz > 0:
             if abs(ins_i[:, 2].mean() - ins_k[:, 2].mean()) <= max_dz:
-                ri, rk = find(i), find(k)
-                if ri != rk:
-                    parent[max(ri, rk)] = min(ri, rk)
-                    merged = True
+                union(i, k)
+    for name in unique_colors:
+        ids = [r.id for r in regions if r.color_name == name]
+        for k in ids[1:]:
+            union(ids[0], k)
     if not merged:
         return None
     roots = np.array([find(a) for a in range(n)])
@@ -675,8 +708,8 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
 
     # 4: depth refinement across LoG edges of the band-passed depth, fragments merged/dropped.
     # Steep pixels above the table (side faces) first stay out of the split; they join the
-    # highest neighbouring region afterwards, whatever color shading gave them (a side face
-    # turned away from the light renders dark or black and matches no color).
+    # region they hang from afterwards, whatever color shading gave them (a side face turned
+    # away from the light renders dark or black and matches no color).
     near, far = workspace_depth_band(X_WC, cfg)
     band = band_pass_depth(depth, near, far, valid)
     edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
@@ -687,15 +720,19 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
     region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
                                                  cfg.min_region_pixels, cfg.merge_max_px,
                                                  exclude=side)
-    region_image = assign_to_highest_neighbour(region_image, side, depth, cfg.side_radius_px)
+    region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,
+                                   cfg.side_max_px)
 
     # 5: regions; then neighbours of the same color without a real depth step between them (an
     # edge band from a crease or a groove, not a bag lying on another) are merged.
     regions, region_image, kept = build_regions(region_image, points, pixels, point_index,
                                                 flat_rgb, region_color, cfg)
     on_top, adjacent, compared = on_top_graph(regions, cfg)
-    if cfg.crease_merge_max_dz > 0 and len(regions) > 1:
-        merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz)
+    # Colors that only one bag has: all their regions are that bag, seen in pieces around an
+    # occluder, so they are merged into one region (its mask then has several components).
+    unique = {c.name for c in cfg.colors if c.count == 1} if cfg.merge_unique_colors else set()
+    if len(regions) > 1:
+        merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, unique)
         if merged is not None:
             regions, region_image, _ = build_regions(merged[region_image], points, pixels,
                                                      point_index, flat_rgb, region_color[kept],

@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from systems.perception import (ColorSpec, Region, Rgb2dSegmenter, SegmenterConfig,
-                                assign_to_highest_neighbour,
+                                grow_side_faces,
                                 color_distance, depth_to_points, intrinsics, label_boundary,
                                 match_colors, on_top_graph, segment_rgbd, split_and_merge,
                                 top_adjacent_region)
@@ -118,15 +118,23 @@ def test_split_and_merge_splits_across_an_edge_and_reassigns_the_band():
     assert (out == -1).sum() == 20 * 30 - 16 * 26
 
 
-def test_side_pixels_join_the_highest_neighbour():
+def test_side_faces_grow_down_from_their_owner():
     regions = np.full((1, 20), -1, np.int32)
     regions[0, :3] = 2   # a top face at depth 0.871 m
-    regions[0, 16:] = 1  # the bag below at 0.906 m
+    regions[0, 16:] = 1  # the bag below at 0.906 m, which the face stands on
     side = np.zeros((1, 20), bool)
     side[0, 3:16] = True
     depth = np.r_[np.full(3, 0.871), np.linspace(0.872, 0.905, 13), np.full(4, 0.906)][None]
-    out = assign_to_highest_neighbour(regions, side, depth.astype(np.float32), 12)
-    np.testing.assert_array_equal(out[0], [2] * 15 + [1] * 5)  # beyond 12 px only 1 is near
+    out = grow_side_faces(regions, side, depth.astype(np.float32), 0.025, 16)
+    np.testing.assert_array_equal(out[0], [2] * 16 + [1] * 4)  # the whole face, from the top
+    # Across an occlusion jump (4 cm between neighbours) nothing flows.
+    depth2 = depth.copy()
+    depth2[0, :3] = 0.83
+    out = grow_side_faces(regions, side, depth2.astype(np.float32), 0.025, 16)
+    assert (out[0, 3:16] == -1).all()
+    # Only as far as `iterations` pixels.
+    out = grow_side_faces(regions, side, depth.astype(np.float32), 0.025, 5)
+    np.testing.assert_array_equal(out[0, :9], [2] * 8 + [-1])
 
 
 def test_a_visible_side_face_belongs_to_the_upper_bag():
@@ -198,6 +206,26 @@ def test_two_colors_give_two_regions_and_the_target_is_the_red_one():
     # Level neighbours: adjacent, neither on top (the margin on_top_min_dz).
     assert all(v == [] for v in seg.on_top.values())
     assert len(seg.adjacent[0]) == 1
+
+
+def test_pieces_of_a_color_only_one_bag_has_are_one_region():
+    """A blue bar lies across a red bag, so red is seen in two pieces: with one red bag in the
+    scenario they form one region (and blue is on top of it); with the count unknown, two."""
+    rgb, depth = two_rectangles(step=False)
+    rgb[150:250, 280:450] = GRAY
+    depth[150:250, 280:450] = CAM_Z
+    rgb[60:340, 180:220] = (25, 25, 204)
+    depth[60:340, 180:220] = CAM_Z - 0.08
+    cfg = config()
+    seg = segment_rgbd(rgb, depth, X_WC_down(), cfg)
+    assert sorted(r.color_name for r in seg.regions) == ["blue", "red", "red"]
+    cfg.colors[0].count = 1
+    seg = segment_rgbd(rgb, depth, X_WC_down(), cfg)
+    assert sorted(r.color_name for r in seg.regions) == ["blue", "red"]
+    red = seg.regions[seg.target_index]
+    assert red.pixel_count == pytest.approx(200 * 160 - 100 * 20, abs=600)
+    blue = next(r for r in seg.regions if r.color_name == "blue")
+    assert seg.on_top[red.id] == [blue.id]
 
 
 def test_small_fragments_are_dropped():
