@@ -50,7 +50,7 @@ from models.bags import (FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_
                          lumped_bag_pose)
 from models.world import BAG_LABEL_BASE, BIN_LABEL, ROBOT_LABEL, TABLE_LABEL, add_world
 
-__all__ = ["StationConfig", "StationHandles", "MakeStation", "bag_poses", "bag_points",
+__all__ = ["StationConfig", "StationHandles", "MakeStation", "bag_poses", "bag_points", "bag_speeds",
            "settle", "camera_pose", "BAG_LABEL_BASE", "ROBOT_LABEL", "TABLE_LABEL", "BIN_LABEL"]
 
 
@@ -58,12 +58,15 @@ __all__ = ["StationConfig", "StationHandles", "MakeStation", "bag_poses", "bag_p
 class StationConfig:
     # Discrete time step of the plant for lumped bags, s (SAP; 2 ms keeps grasps stable).
     time_step: float = 0.002
-    # Time step used instead when scenario.bag_model == "fem", s (FEM needs ~5 ms to be usable).
-    fem_time_step: float = 0.005
-    # Discrete contact approximation of SAP: "lagged" (fast), "similar" or "sap".
+    # Time step used instead when scenario.bag_model == "fem", s. Measured: at 5 ms a FEM bag
+    # dropped 3 cm onto the table bounces off and tumbles; at 2 ms it lands and rests.
+    fem_time_step: float = 0.002
+    # Discrete contact approximation of SAP for lumped bags: "lagged" (fast), "similar" or "sap".
     contact_approximation: str = "lagged"
+    # ... and for FEM bags ("lagged" and "similar" let resting FEM bags rock and roll over).
+    fem_contact_approximation: str = "sap"
     # Lumped bags: rigid cells per bag along its length.
-    bag_cells: int = 2
+    bag_cells: int = 3
     # Lumped bags: hinge spring (N m / rad), hinge damping (N m s / rad), hinge travel (deg).
     hinge_stiffness: float = 0.08
     hinge_damping: float = 0.01
@@ -158,7 +161,8 @@ def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
     # 1. Plant and scene graph.
     plant_config = MultibodyPlantConfig(
         time_step=config.fem_time_step if fem else config.time_step,
-        discrete_contact_approximation=config.contact_approximation,
+        discrete_contact_approximation=(config.fem_contact_approximation if fem
+                                        else config.contact_approximation),
         contact_model="point")
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
 
@@ -327,6 +331,12 @@ def _fem_bags(plant: MultibodyPlant):
             for i in range(model.num_bodies())}
 
 
+def _fem_vertices(values) -> np.ndarray:
+    """(N, 3) array from a deformable body's (3, N) matrix or flat 3N vector."""
+    a = np.asarray(values, dtype=float)
+    return a.T if a.ndim == 2 else a.reshape(-1, 3)
+
+
 def bag_points(plant: MultibodyPlant, plant_context) -> dict:
     """name -> (N, 3) points of each bag in W: FEM vertex positions, or the cell centres and
     corners of the lumped cells."""
@@ -338,7 +348,7 @@ def bag_points(plant: MultibodyPlant, plant_context) -> dict:
             pts.append(X.translation())
         out[name] = np.array(pts)
     for name, body in _fem_bags(plant).items():
-        out[name] = np.asarray(body.GetPositions(plant_context)).reshape(-1, 3)
+        out[name] = _fem_vertices(body.GetPositions(plant_context))
     return out
 
 
@@ -350,8 +360,8 @@ def bag_poses(plant: MultibodyPlant, plant_context) -> dict:
     for name, (cells, joints) in _lumped_bags(plant).items():
         out[name] = lumped_bag_pose(plant, plant_context, cells, joints)
     for name, body in _fem_bags(plant).items():
-        p = np.asarray(body.GetPositions(plant_context)).reshape(-1, 3)
-        p0 = np.asarray(body.GetReferencePositions()).reshape(-1, 3)
+        p = _fem_vertices(body.GetPositions(plant_context))
+        p0 = _fem_vertices(body.reference_positions())
         c, c0 = p.mean(axis=0), p0.mean(axis=0)
         H = (p0 - c0).T @ (p - c)
         U, _, Vt = np.linalg.svd(H)
@@ -368,7 +378,7 @@ def bag_speeds(plant: MultibodyPlant, plant_context) -> dict:
         out[name] = max(np.linalg.norm(b.EvalSpatialVelocityInWorld(plant_context).translational())
                         for b in cells)
     for name, body in _fem_bags(plant).items():
-        v = np.asarray(body.GetVelocities(plant_context)).reshape(-1, 3)
+        v = _fem_vertices(body.GetVelocities(plant_context))
         out[name] = float(np.linalg.norm(v, axis=1).max())
     return out
 

@@ -34,7 +34,7 @@ GENERATED_DIR = Path(__file__).resolve().parent / "generated"
 @dataclass
 class LumpedBagParams:
     # Number of rigid cells along the bag's length (1 = a rigid bag).
-    cells: int = 2
+    cells: int = 3
     # Torsional stiffness of each hinge, N m / rad (weak: a half bag droops ~15 deg when held).
     hinge_stiffness: float = 0.08
     # Viscous damping of each hinge, N m s / rad (integrated implicitly by SAP).

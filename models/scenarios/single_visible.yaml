@@ -1,0 +1,15 @@
+# The target lies free on the table; the other bags are away from its long sides (>= 4 cm).
+name: single_visible
+bag_model: lumped
+seed: 0
+camera: {position: [0.60, 0.0, 0.95], look_at: [0.60, 0.0, 0.0], width: 640, height: 480, fov_y_deg: 45}
+target: red
+task: null
+place: [0.30, -0.45, 0.05]
+drop: [0.30, 0.45, 0.05]
+perturbation: {xy_std: 0.004, yaw_std_deg: 2.0}
+bags:
+  - {name: red,    color: [0.80, 0.10, 0.10], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600,  0.000, 0.021], rpy_deg: [0, 0, 0]}
+  - {name: blue,   color: [0.10, 0.25, 0.80], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.500,  0.165, 0.021], rpy_deg: [0, 0, 30]}
+  - {name: yellow, color: [0.90, 0.80, 0.10], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.700, -0.170, 0.021], rpy_deg: [0, 0, -20]}
+  - {name: green,  color: [0.10, 0.65, 0.20], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.720,  0.160, 0.021], rpy_deg: [0, 0, 90]}

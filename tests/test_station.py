@@ -1,0 +1,190 @@
+"""The station: it builds, its exported ports are wired, the arm and gripper follow commands,
+bags settle (lumped and FEM), every shipped scenario settles at rest inside the pile area, and a
+bag pinched by the gripper can be lifted."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.solvers import Solve
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenario
+from diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, MakeStation, StationConfig,
+                              bag_poses, bag_speeds, in_pile_area, settle)
+from models import robot
+
+INPUTS = ["iiwa.position", "gripper.position"]
+OUTPUTS = ["iiwa.position_measured", "iiwa.velocity_estimated", "iiwa.state_estimated",
+           "gripper.state_measured", "gripper.force_measured", "camera.color_image",
+           "camera.depth_image", "camera.label_image", "camera.X_WC", "body_poses",
+           "query_object", "contact_results", "plant.state"]
+SHIPPED = sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def _scenario(name="single_visible", **changes):
+    s = load_scenario(SCENARIO_DIR / f"{name}.yaml")
+    return dataclasses.replace(s, **changes)
+
+
+def _one_bag(bag_model="lumped", z=0.05):
+    bag = BagSpec(name="red", color=[0.8, 0.1, 0.1], size=[0.14, 0.085, 0.04], mass=0.12,
+                  xyz=[0.6, 0.0, z], rpy_deg=[0, 0, 15])
+    return _scenario(bags=[bag], bag_model=bag_model)
+
+
+def _simulator(handles, q=None, opening=0.11):
+    d = handles.diagram
+    sim = Simulator(d)
+    ctx = sim.get_mutable_context()
+    q = handles.config.initial_iiwa_q if q is None else q
+    d.GetInputPort("iiwa.position").FixValue(ctx, np.asarray(q, float))
+    d.GetInputPort("gripper.position").FixValue(ctx, [opening])
+    sim.Initialize()
+    return sim, ctx
+
+
+@pytest.fixture(scope="module")
+def station():
+    return MakeStation(_scenario("single_visible"))
+
+
+def test_station_builds_with_named_ports_and_subsystems(station):
+    d = station.diagram
+    assert d.get_name() == "station"
+    assert [d.get_input_port(i).get_name() for i in range(d.num_input_ports())] == INPUTS
+    outputs = {d.get_output_port(i).get_name() for i in range(d.num_output_ports())}
+    assert set(OUTPUTS) <= outputs
+    names = {s.get_name() for s in d.GetSystems()}
+    assert {"plant", "scene_graph", "camera", "iiwa_controller", "gripper_controller",
+            "iiwa_gravity_compensation"} <= names
+    plant = station.plant
+    for name, mi in station.bag_instances.items():
+        assert plant.GetModelInstanceName(mi) == name
+        assert plant.HasBodyNamed("cell_0", mi)
+    assert station.bag_labels == {b.name: BAG_LABEL_BASE + i
+                                  for i, b in enumerate(station.scenario.bags)}
+
+
+def test_camera_images_show_every_bag_and_not_the_robot(station):
+    d = station.diagram
+    ctx = d.CreateDefaultContext()
+    d.GetInputPort("iiwa.position").FixValue(ctx, robot.IIWA_HOME_Q)
+    d.GetInputPort("gripper.position").FixValue(ctx, [0.11])
+    cam = station.scenario.camera
+    color = d.GetOutputPort("camera.color_image").Eval(ctx)
+    depth = d.GetOutputPort("camera.depth_image").Eval(ctx)
+    label = d.GetOutputPort("camera.label_image").Eval(ctx)
+    for img in (color, depth, label):
+        assert (img.width(), img.height()) == (cam.width, cam.height)
+    labels = set(np.unique(np.asarray(label.data)))
+    assert set(station.bag_labels.values()) <= labels
+    assert ROBOT_LABEL not in labels  # the home pose is out of the camera's view
+    X_WC = d.GetOutputPort("camera.X_WC").Eval(ctx)
+    assert X_WC.IsNearlyEqualTo(station.X_WC, 1e-12)
+    np.testing.assert_allclose(X_WC.translation(), cam.position)
+    np.testing.assert_allclose(X_WC.rotation().matrix()[:, 2], [0, 0, -1], atol=1e-12)
+    # The optical axis hits the bare table at the image centre: depth = camera height.
+    d_img = np.asarray(depth.data)[:, :, 0]
+    corner = d_img[10, cam.width // 2]   # top middle: table beyond the pile
+    assert 0.9 < corner < 1.2
+    # Each bag's pixels are its color.
+    rgb = np.asarray(color.data)[:, :, :3].astype(float) / 255
+    lab = np.asarray(label.data)[:, :, 0]
+    for bag in station.scenario.bags:
+        mean = rgb[lab == station.bag_labels[bag.name]].mean(axis=0)
+        assert np.argmax(mean) == np.argmax(bag.color)
+
+
+def test_arm_and_gripper_follow_commands():
+    h = MakeStation(_one_bag(), StationConfig(render=False))
+    q = robot.IIWA_HOME_Q + np.array([0.3, 0.2, -0.2, 0.3, 0.2, -0.3, 0.5])
+    sim, ctx = _simulator(h, q=q, opening=0.05)
+    d = h.diagram
+    q0 = d.GetOutputPort("iiwa.position_measured").Eval(ctx).copy()
+    np.testing.assert_allclose(q0, robot.IIWA_HOME_Q, atol=1e-9)
+    sim.AdvanceTo(1.0)
+    np.testing.assert_allclose(d.GetOutputPort("iiwa.position_measured").Eval(ctx), q, atol=2e-3)
+    assert np.abs(d.GetOutputPort("iiwa.velocity_estimated").Eval(ctx)).max() < 0.01
+    opening, rate = d.GetOutputPort("gripper.state_measured").Eval(ctx)
+    assert opening == pytest.approx(0.05, abs=1e-3) and abs(rate) < 1e-3
+
+
+@pytest.mark.parametrize("bag_model", ["lumped", "fem"])
+def test_one_bag_falls_and_rests_on_the_table(bag_model):
+    h = MakeStation(_one_bag(bag_model, z=0.05), StationConfig(render=False))
+    sim, ctx = _simulator(h)
+    settle(sim, 1.0)
+    pc = h.plant.GetMyContextFromRoot(ctx)
+    X = bag_poses(h.plant, pc)["red"]
+    assert X.translation()[2] == pytest.approx(0.02, abs=0.004)
+    np.testing.assert_allclose(X.translation()[:2], [0.6, 0.0], atol=0.01)
+    assert X.rotation().matrix()[2, 2] > 0.99  # lies flat
+    assert bag_speeds(h.plant, pc)["red"] < 0.02
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenario_settles_at_rest_in_the_pile_area(name):
+    s = _scenario(name)
+    h = MakeStation(s, StationConfig(render=False))
+    sim, ctx = _simulator(h)
+    settle(sim, 1.5)
+    pc = h.plant.GetMyContextFromRoot(ctx)
+    poses, speeds = bag_poses(h.plant, pc), bag_speeds(h.plant, pc)
+    for bag in s.bags:
+        p = poses[bag.name].translation()
+        assert speeds[bag.name] < 0.01, f"{name}: {bag.name} still moves ({speeds[bag.name]:.3f} m/s)"
+        assert in_pile_area(p, margin=0.06), f"{name}: {bag.name} left the pile area: {p}"
+        assert np.linalg.norm(p[:2] - bag.xyz[:2]) < 0.05, f"{name}: {bag.name} slid off: {p}"
+        for cell in h.bag_cells[bag.name]:
+            z = cell.EvalPoseInWorld(pc).translation()[2]
+            assert z > 0.5 * bag.size[2] - 0.003, f"{name}: {bag.name} sank into the table"
+
+
+def test_gripper_pinches_and_lifts_a_bag():
+    h = MakeStation(_one_bag(z=0.021), StationConfig(render=False))
+    cp = h.controller_plant
+    G = cp.GetFrameByName("gripper_tcp")
+    # Top-down: z_G = -z_W; the fingers close along y_W, across the bag's short side... the bag
+    # is turned 15 deg about z, so turn G with it.
+    R_WG = RotationMatrix(RollPitchYaw(np.pi, 0, np.pi - np.radians(15)))
+
+    def ik(p, q0):
+        prog = InverseKinematics(cp)
+        prog.AddPositionConstraint(G, [0, 0, 0], cp.world_frame(), np.subtract(p, 1e-3),
+                                   np.add(p, 1e-3))
+        prog.AddOrientationConstraint(G, RotationMatrix(), cp.world_frame(), R_WG, 0.01)
+        prog.prog().AddQuadraticErrorCost(np.eye(7), q0, prog.q())
+        result = Solve(prog.prog(), q0)
+        assert result.is_success()
+        return result.GetSolution(prog.q())
+
+    q_home = robot.IIWA_HOME_Q
+    q_above = ik([0.6, 0, 0.2], q_home)
+    q_grasp = ik([0.6, 0, 0.045], q_above)
+    q_lift = ik([0.6, 0, 0.25], q_grasp)
+    arm = PiecewisePolynomial.FirstOrderHold(
+        [0, 1.5, 2.5, 3.3, 4.5], np.column_stack([q_home, q_above, q_grasp, q_grasp, q_lift]))
+    grip = PiecewisePolynomial.ZeroOrderHold([0, 2.6, 4.5], np.array([[0.11, 0.0, 0.0]]))
+    builder = DiagramBuilder()
+    st = builder.AddSystem(h.diagram)
+    arm_src, grip_src = builder.AddSystem(TrajectorySource(arm)), builder.AddSystem(TrajectorySource(grip))
+    builder.Connect(arm_src.get_output_port(), st.GetInputPort("iiwa.position"))
+    builder.Connect(grip_src.get_output_port(), st.GetInputPort("gripper.position"))
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.AdvanceTo(5.0)
+    ctx = sim.get_context()
+    pc = h.plant.GetMyContextFromRoot(ctx)
+    z_bag = bag_poses(h.plant, pc)["red"].translation()[2]
+    assert z_bag > 0.2  # lifted from 0.02 with the gripper
+    sctx = st.GetMyContextFromRoot(ctx)
+    opening = st.GetOutputPort("gripper.state_measured").Eval(sctx)[0]
+    assert 0.06 < opening < 0.085  # pads squeeze the 8.5 cm bag
+    force = st.GetOutputPort("gripper.force_measured").Eval(sctx)[0]
+    assert force == pytest.approx(h.config.gripper_force_limit, rel=0.05)
