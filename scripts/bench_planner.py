@@ -9,7 +9,9 @@ stages (medians over --repeats runs, each on fresh caches):
     reduce to image        REDUCETOIMAGE of all regions (Scene.from_segmentation)
     grasp search           VALIDGRASPOBST of every region (8 x FFT filter bank + obstacle dots)
     *BBox                  Eq. 2-3 on T_e
-    tree + Eq. 1           the NBO tree, branches and their overlaps
+    tree                   the NBO tree (BFS), its branches and their unions
+    NBO plan, warm         Algorithm 1 with every region's grasp check cached (*BBox, tree,
+                           Eq. 1)
     NBO plan               Algorithm 1 end to end (images, grasp checks, *BBox, tree)
     planning step          registration + NBO plan   (target <= 0.5 s)
     baseline plan          Algorithm 6 end to end
@@ -125,7 +127,10 @@ def main(argv=None):
     def tree():
         nodes = build_tree(scene.on_top, 0)
         return [float((scene.union(b[1:]) * te_img).sum()) for b in branches(nodes)]
-    stage("tree + branch overlaps", tree)
+    stage("tree (BFS, branches, unions)", tree)
+    warm = Scene.from_segmentation(seg, bank)
+    nbo_plan(warm, 0, te, config)
+    stage("NBO plan on warm grasp caches", lambda: nbo_plan(warm, 0, te, config))
     d = stage("NBO plan", lambda: nbo_plan(Scene.from_segmentation(seg, bank), 0, te, config))
 
     def step():

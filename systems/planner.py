@@ -222,12 +222,11 @@ class Scene:
             np.maximum(out, self.height[k], out=out)
         return out
 
-    def edge_candidates(self, i: int, img: Optional[np.ndarray] = None, key=None):
-        """VALIDGRASP candidates of region i (or of img, cached under key)."""
-        key = i if key is None else key
-        if key not in self._edge:
-            self._edge[key] = edge_responses(self.bank, self.occ[i] if img is None else img)
-        return self._edge[key]
+    def edge_candidates(self, i: int) -> GraspCandidates:
+        """The poses that pass VALIDGRASP on region i (cached)."""
+        if i not in self._edge:
+            self._edge[i] = edge_responses(self.bank, self.occ[i])[0]
+        return self._edge[i]
 
     def graspable(self, i: int, removed=frozenset()) -> Optional[Grasp]:
         """VALIDGRASPOBST(R, i) with the regions in `removed` gone: the best valid grasp of
@@ -236,7 +235,7 @@ class Scene:
         key = (i, obst, frozenset(self.below[i] - set(removed)))
         if key in self._grasp_memo:
             return self._grasp_memo[key]
-        cand, win = self.edge_candidates(i)
+        cand = self.edge_candidates(i)
         grasp = None
         if len(cand):
             a = obstacle_weighted_area(self.bank, self.union(obst), cand)
