@@ -389,3 +389,70 @@ def test_wrong_size_input_gives_a_clear_error():
         segment_rgbd(rgb, depth[:100], X_WC_down(), config())
     with pytest.raises(ValueError, match="target_color"):
         Rgb2dSegmenter(config(target_color="green"))
+
+
+# --- ground-truth scoring (systems.ground_truth) ---------------------------------------------
+
+
+def test_hungarian_iou_and_over_under_segmentation():
+    from systems import ground_truth as gt
+    bags = {"a": np.zeros((10, 20), bool), "b": np.zeros((10, 20), bool)}
+    bags["a"][:, :10] = True
+    bags["b"][:, 10:] = True
+    # Region 0 covers half of a, region 1 the other half of a, region 2 all of b plus nothing.
+    regions = np.full((10, 20), -1, np.int32)
+    regions[:5, :10] = 0
+    regions[5:, :10] = 1
+    regions[:, 10:] = 2
+    inter, rpx, bpx = gt.overlap_counts(regions, 3, [bags["a"], bags["b"]])
+    np.testing.assert_array_equal(inter, [[50, 0], [50, 0], [0, 100]])
+    iou = gt.iou_matrix(inter, rpx, bpx)
+    assert gt.hungarian(iou) == [(0, 0), (2, 1)] or gt.hungarian(iou) == [(1, 0), (2, 1)]
+    over, under = gt.over_under(inter, bpx)
+    assert list(over) == [True, False] and list(under) == [False, False]
+    # One region over both bags: both under-segmented.
+    inter, rpx, bpx = gt.overlap_counts(np.zeros((10, 20), np.int32), 1, [bags["a"], bags["b"]])
+    over, under = gt.over_under(inter, bpx)
+    assert list(over) == [False, False] and list(under) == [True, True]
+
+
+def test_score_frame_counts_on_top_answers_against_the_truth():
+    from systems import ground_truth as gt
+    from systems.perception import Segmentation
+    rgb, depth = two_rectangles(step=True)
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    masks = {"low": np.zeros((H, W), bool), "up": np.zeros((H, W), bool)}
+    masks["low"][100:300, 100:300] = True
+    masks["low"][150:250, 280:300] = False
+    masks["up"][150:250, 280:450] = True
+    full = {"low": 40000, "up": 17000}
+    s = gt.score_frame(seg, masks, full, "low", {("up", "low")})
+    assert s.mean_iou > 0.97 and s.over == 0 and s.under == 0
+    assert s.target_found and s.target_visible_fraction == pytest.approx(0.95)
+    assert (s.tp, s.fp, s.fn) == (1, 0, 0)
+    s = gt.score_frame(seg, masks, full, "low", {("low", "up")})  # truth the other way
+    assert (s.tp, s.fp, s.fn) == (0, 1, 1)
+    empty = gt.score_frame(Segmentation(region_image=np.full((H, W), -1, np.int32)), masks, full,
+                           "low", {("up", "low")})
+    assert empty.mean_iou == 0.0 and not empty.target_found and (empty.tp, empty.fn) == (0, 1)
+
+
+def test_occlusion_and_touching_pairs_and_silhouettes():
+    from systems import ground_truth as gt
+    masks = {"a": np.zeros((50, 50), bool), "b": np.zeros((50, 50), bool),
+             "c": np.zeros((50, 50), bool)}
+    masks["a"][10:30, 10:30] = True
+    masks["b"][10:30, 30:45] = True  # b's silhouette runs under a from column 20
+    masks["c"][40:48, 0:5] = True
+    sil = {"a": masks["a"].copy(), "b": np.zeros((50, 50), bool), "c": masks["c"].copy()}
+    sil["b"][10:30, 20:45] = True
+    assert gt.occluding_pairs(masks, sil) == {("a", "b")}
+    assert gt.touching_pairs(masks) == {frozenset(("a", "b"))}
+    # The silhouette of a 0.1 m cube 1 m below a downward camera: about 58 px square.
+    X = X_WC_down().GetAsMatrix4()
+    X_WB = np.eye(4)
+    X_WB[:3, 3] = [0.6, 0.0, 0.05]
+    corners = gt.box_corners(X_WB, [0.1] * 3)
+    m = gt.silhouette([corners], X, W, H, *intrinsics(W, H, 45.0))
+    side = 0.1 * 579.41 / 0.9  # the top face, 0.9 m from the camera
+    assert m.sum() == pytest.approx(side ** 2, rel=0.06)
