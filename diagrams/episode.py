@@ -228,7 +228,8 @@ class ScriptedPlanner(LeafSystem):
     scenario.place; removed bags go to scenario.drop.
 
     remove=None: remove the bags that currently cover the target, and those covering them
-    (re-evaluated at every decision), always one with nothing on top, highest first. A bag counts as removed once its centre is outside the pile area.
+    (re-evaluated at every decision), always one with nothing on top, highest first.
+    With an order, a bag counts as removed once its centre is outside the pile area.
 
     Input "body_poses" (the plant's body poses); output "decision" (Decision)."""
 
@@ -271,12 +272,13 @@ class ScriptedPlanner(LeafSystem):
             why = "the target is uncovered" if self._remove is None else "removals done"
         X_WG, width = bag_grasp(bag, self._geom)
         p_GO = X_WG.inverse().multiply(bag.p_WO)
-        # Place the bag resting: its centre half a thickness above the table plus the place's
-        # extra height is where `place` says; the gripper lets go release_height above that.
+        # The bag's centre O goes to `place` (drop: above the bin, falling in from
+        # release_height higher; place: just above the table, so it settles on the marker).
         request = PickRequest(id=-1, X_WG=X_WG, width=width, place=np.asarray(place, float),
                               p_GO=p_GO, release_height=h, what=bag.name)
         return Decision(kind="pick", what=bag.name, is_target=is_target, request=request,
-                        reason=why, info={"covering": covering_bags(bags, s.target)})
+                        reason=why, info={"covering": covering_bags(bags, s.target),
+                                          "blocking": blocking_bags(bags, s.target)})
 
     def _calc(self, context, output):
         output.set_value(self.decide(self._poses.Eval(context)))
