@@ -49,6 +49,12 @@ class PlannerConfig:
     max_oracle_states: int = 20000
     # Overlaps (m^2) at or below this count as none.
     min_overlap: float = 1e-6
+    # What Eq. 2 minimises over the poses valid on T_e: "area" (the paper: the weighted area of
+    # the other regions in the gripper box) or "removals" (the number of regions to take away
+    # to clear the box: those overlapping it by more than bbox_region_overlap_px weighted
+    # pixels and all regions on top of them, transitively; ties by area).
+    bbox_cost: str = "area"
+    bbox_region_overlap_px: float = 2.0
     # Where the target goes (its centre, W, m) and where removed bags go (scenario.place and
     # scenario.drop), and how high above them the jaws open, m (as the scripted planner).
     place: list[float] = field(default_factory=lambda: [0.30, -0.45, 0.05])
@@ -356,6 +362,60 @@ def target_image(scene: Scene, target: int, te: Optional[TargetEstimate]) -> np.
     return img
 
 
+def regions_above(scene: Scene, indices) -> set:
+    """The regions in `indices` and every region lying on top of them, transitively."""
+    out, stack = set(), list(indices)
+    while stack:
+        k = stack.pop()
+        if k not in out:
+            out.add(k)
+            stack.extend(scene.on_top[k])
+    return out
+
+
+def best_bbox_by_removals(scene: Scene, target: int, te_img: np.ndarray, others: list,
+                          config: PlannerConfig) -> Optional[GraspCandidates]:
+    """*BBox with bbox_cost "removals": among the poses valid on T_e, the one whose clearing
+    takes the fewest removals (see PlannerConfig.bbox_cost), then the least weighted area,
+    then the highest edge response. Returns a 1-row GraspCandidates (obst = its obstacle
+    response) or None."""
+    bank = scene.bank
+    cand, _ = edge_responses(bank, te_img)
+    if len(cand) == 0:
+        return None
+    near = [k for k in others if k in scene._near[target]]
+    if near:
+        per = np.stack([bank.correlate_at(scene.occ[k], bank.obst_filters, cand.pose, cand.i,
+                                          cand.j) for k in near], axis=1)
+    else:
+        per = np.zeros((len(cand), 0))
+    area = np.clip(per, 0, None).sum(axis=1)
+    hit = per > config.bbox_region_overlap_px
+    # One cost per distinct set of overlapped regions (few), spread back to the poses.
+    patterns, inverse = np.unique(hit, axis=0, return_inverse=True)
+    pattern_cost = np.array([len(regions_above(scene, [near[c] for c in np.flatnonzero(h)])
+                                 - {target}) for h in patterns], dtype=float)
+    cost = pattern_cost[inverse.ravel()]
+    k = np.lexsort((-cand.edge, np.round(area, 6), cost))[0]
+    best = cand.take(np.array([k]))
+    best.obst = np.clip(1.0 - area[[k]] / bank.finger_area_px, 0.0, 1.0)
+    return best
+
+
+BBOX_COSTS = ("area", "removals")
+
+
+def check_config(config: PlannerConfig) -> None:
+    """One clear line for a bad PlannerConfig value."""
+    if config.bbox_cost not in BBOX_COSTS:
+        raise ValueError(f"PlannerConfig.bbox_cost is {config.bbox_cost!r}; allowed values: "
+                         f"{', '.join(BBOX_COSTS)}")
+    for key in ("place", "drop"):
+        if len(getattr(config, key)) != 3:
+            raise ValueError(f"PlannerConfig.{key} must have 3 numbers, got "
+                             f"{getattr(config, key)}")
+
+
 def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] = None,
              config: PlannerConfig = PlannerConfig()) -> PlanDecision:
     """Algorithm 1 with Eq. 1-3."""
@@ -369,7 +429,10 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     res2 = bank.grid.resolution ** 2
     te_img = target_image(scene, target, te)
     others = [k for k in range(len(scene)) if k != target and k not in scene.below[target]]
-    star, _ = best_bbox(bank, te_img, scene.union(others))
+    if config.bbox_cost == "removals":
+        star = best_bbox_by_removals(scene, target, te_img, others, config)
+    else:
+        star, _ = best_bbox(bank, te_img, scene.union(others))
     if star is not None:
         p, si, sj = int(star.pose[0]), int(star.i[0]), int(star.j[0])
         weight = bank.place(bank.obst_filters[p], si, sj)
@@ -632,6 +695,7 @@ class _PlannerSystem(LeafSystem):
     def __init__(self, grid: TableGrid, config: PlannerConfig,
                  bank: Optional[GraspFilterBank] = None):
         super().__init__()
+        check_config(config)
         self._config = config
         self._bank = bank if bank is not None else GraspFilterBank(grid, config.grasp)
         self._segmentation = self.DeclareAbstractInputPort(

@@ -335,3 +335,15 @@ def test_pile_truth_from_cell_poses(bank):
     # A bag across the target's middle must go first: the oracle says so.
     d = oracle_plan(truth, bank)
     assert d.removals == ["blue"] and d.min_removals == 1
+
+
+def test_bbox_cost_removals_counts_what_must_go(bank):
+    # In the branch scene the right end's box touches only B, but clearing B means removing C
+    # first (2 removals); the left end is under A alone (1 removal). With bbox_cost "removals"
+    # *BBox moves to the left end and NBO takes A, as the oracle does.
+    cfg = PlannerConfig(bbox_cost="removals")
+    d = nbo_plan(Scene.from_segmentation(branch_segmentation(), bank), IT, full_estimate(), cfg)
+    assert d.best_bbox.x < 0.59 and d.region_index == IA and d.branch == [IT, IA]
+    assert d.overlaps[IB] == 0.0 and d.overlaps[IA] > 0
+    with pytest.raises(ValueError, match="bbox_cost"):
+        NextBestOption(GRID, PlannerConfig(bbox_cost="fewest"), bank)
