@@ -75,8 +75,10 @@ class StationConfig:
     bag_contact_stiffness: float = 8000.0
     # Coulomb friction of bags (both models).
     bag_friction: float = 1.0
-    # FEM bags: hexahedra along length, width, thickness (6 tetrahedra each).
-    fem_divisions: list[int] = field(default_factory=lambda: [4, 3, 1])
+    # FEM bags: hexahedra along length, width, thickness (6 tetrahedra each). At least 2 in
+    # width and thickness: FEM bags touch each other only where the mesh has interior vertices
+    # (with one layer, a bag dropped on another falls through it).
+    fem_divisions: list[int] = field(default_factory=lambda: [4, 2, 2])
     # FEM bags: Young's modulus (Pa) and Poisson's ratio.
     fem_youngs_modulus: float = 3.0e4
     fem_poissons_ratio: float = 0.3
@@ -337,6 +339,21 @@ def _fem_vertices(values) -> np.ndarray:
     return a.T if a.ndim == 2 else a.reshape(-1, 3)
 
 
+def _box_axes(p0: np.ndarray) -> np.ndarray:
+    """R_WB0 of a FEM bag from its reference (start) vertices: principal axes, longest first
+    (the bag's length x, width y, thickness z), signed so that vertex 0 (the box corner at
+    (-, -, -), see models.bags.box_tet_mesh) has negative coordinates, made right-handed."""
+    d = p0 - p0.mean(axis=0)
+    _, _, Vt = np.linalg.svd(d, full_matrices=False)
+    axes = Vt.copy()
+    for k in range(3):
+        if d[0] @ axes[k] > 0:
+            axes[k] = -axes[k]
+    if np.linalg.det(axes) < 0:
+        axes[2] = -axes[2]
+    return axes.T
+
+
 def bag_points(plant: MultibodyPlant, plant_context) -> dict:
     """name -> (N, 3) points of each bag in W: FEM vertex positions, or the cell centres and
     corners of the lumped cells."""
@@ -367,7 +384,7 @@ def bag_poses(plant: MultibodyPlant, plant_context) -> dict:
         U, _, Vt = np.linalg.svd(H)
         D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
         R = Vt.T @ D @ U.T  # rotation taking the reference mesh to the current one
-        out[name] = RigidTransform(RotationMatrix(R), c)
+        out[name] = RigidTransform(RotationMatrix(R @ _box_axes(p0)), c)
     return out
 
 

@@ -54,7 +54,7 @@ class LumpedBagParams:
 class FemBagParams:
     # Tetrahedral grid: number of hexahedral cells along length, width, thickness (each split
     # into 6 tetrahedra).
-    divisions: tuple = (4, 3, 1)
+    divisions: tuple = (4, 2, 2)
     # Young's modulus (Pa) and Poisson's ratio of the bean-bag material.
     youngs_modulus: float = 3.0e4
     poissons_ratio: float = 0.3

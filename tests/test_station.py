@@ -188,3 +188,25 @@ def test_gripper_pinches_and_lifts_a_bag():
     assert 0.06 < opening < 0.085  # pads squeeze the 8.5 cm bag
     force = st.GetOutputPort("gripper.force_measured").Eval(sctx)[0]
     assert force == pytest.approx(h.config.gripper_force_limit, rel=0.05)
+
+
+def test_fem_bag_poses_start_at_the_scenario_poses():
+    s = _scenario("single_visible", bag_model="fem")
+    h = MakeStation(s, StationConfig(render=False))
+    poses = bag_poses(h.plant, h.plant.CreateDefaultContext())
+    for bag in s.bags:
+        X_expected = RigidTransform(RollPitchYaw(np.radians(bag.rpy_deg)), bag.xyz)
+        assert poses[bag.name].IsNearlyEqualTo(X_expected, 1e-6), bag.name
+
+
+@pytest.mark.slow
+def test_fem_bag_rests_on_another_fem_bag():
+    top = BagSpec(name="blue", color=[0.1, 0.25, 0.8], size=[0.14, 0.085, 0.04], mass=0.12,
+                  xyz=[0.6, 0.0, 0.065], rpy_deg=[0, 0, 90])
+    s = _one_bag("fem", z=0.021)
+    s = dataclasses.replace(s, bags=s.bags + [top])
+    h = MakeStation(s, StationConfig(render=False))
+    sim, ctx = _simulator(h)
+    settle(sim, 0.5)
+    z = bag_poses(h.plant, h.plant.GetMyContextFromRoot(ctx))["blue"].translation()[2]
+    assert z == pytest.approx(0.06, abs=0.006)  # on top of red, not through it

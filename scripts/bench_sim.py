@@ -1,0 +1,122 @@
+#!/usr/bin/env python3
+"""Simulation speed: wall time, simulated time and real-time factor of the station.
+
+    python scripts/bench_sim.py [--settle 2.0] [--fem-settle 1.0] [--skip-episode]
+
+Rows: an 8-bag pile (models/scenarios/mixed_pile.yaml) settling with lumped bags (default cells
+and with 2 cells for comparison), the same pile with FEM bags, and a full scripted four_square
+episode with lumped bags (diagrams.episode.run_episode, no recording). Each settle row is
+measured from spawn (bags fall a few cm onto each other) with the arm held at home and no image
+rendered; the build time is reported separately. RTF = sim / wall; 'cpu s' is this process's
+CPU time (on a shared 2-core machine wall time also counts other processes' load, and the
+load average is printed with the table). Targets (issue 2): lumped pile >= 1.0x real
+time, full lumped episode <= 90 s wall.
+"""
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+FOUR_SQUARE_REMOVE = ["green", "yellow", "blue"]
+
+
+def settle_row(label, scenario, config, duration):
+    import numpy as np
+    from pydrake.systems.analysis import Simulator
+
+    from diagrams.station import MakeStation, bag_speeds
+
+    t0 = time.time()
+    h = MakeStation(scenario, config)
+    sim = Simulator(h.diagram)
+    ctx = sim.get_mutable_context()
+    h.diagram.GetInputPort("iiwa.position").FixValue(ctx, np.asarray(config.initial_iiwa_q))
+    h.diagram.GetInputPort("gripper.position").FixValue(ctx, [config.initial_gripper_opening])
+    sim.Initialize()
+    build = time.time() - t0
+    t0, c0 = time.time(), time.process_time()
+    sim.AdvanceTo(duration)
+    wall, cpu = time.time() - t0, time.process_time() - c0
+    speeds = bag_speeds(h.plant, h.plant.GetMyContextFromRoot(ctx))
+    return dict(case=label, bags=len(scenario.bags), build=build, sim=duration, wall=wall,
+                cpu=cpu, rtf=duration / wall, note=f"max bag speed at end {max(speeds.values()):.3f} m/s")
+
+
+def episode_row(scenario_path):
+    try:
+        from diagrams.episode import run_episode
+    except ImportError as e:
+        return dict(case="four_square episode (lumped, scripted)", bags=None, build=None,
+                    sim=None, wall=None, cpu=None, rtf=None, note=f"not available ({e})")
+    import tempfile
+
+    from diagrams.scenario import load_scenario
+
+    s = load_scenario(scenario_path)
+    with tempfile.TemporaryDirectory(prefix="bench_episode_") as out:
+        t0, c0 = time.time(), time.process_time()
+        r = run_episode(s, planner="scripted", remove=FOUR_SQUARE_REMOVE, out_dir=out,
+                        record=False, progress=False, verbose=False)
+        wall, cpu = time.time() - t0, time.process_time() - c0
+    return dict(case="four_square episode (lumped, scripted)", bags=len(s.bags), build=None,
+                sim=r["sim_time_s"], wall=wall, cpu=cpu, rtf=r["sim_time_s"] / wall,
+                note=f"success={r['success']} actions={r['actions']} "
+                     f"removed={','.join(r['removed'])}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--settle", type=float, default=2.0, help="lumped settle time, sim s")
+    ap.add_argument("--fem-settle", type=float, default=1.0, help="FEM settle time, sim s")
+    ap.add_argument("--skip-episode", action="store_true")
+    ap.add_argument("--skip-fem", action="store_true")
+    args = ap.parse_args(argv)
+
+    from diagrams.scenario import SCENARIO_DIR, load_scenario
+    from diagrams.station import StationConfig
+
+    pile = load_scenario(SCENARIO_DIR / "mixed_pile.yaml")
+    base = StationConfig(render=False)
+    rows = []
+    cases = [
+        (f"8-bag pile settling, lumped ({base.bag_cells} cells, {base.time_step * 1e3:.0f} ms, "
+         f"{base.contact_approximation})", pile, base, args.settle),
+        (f"8-bag pile settling, lumped (2 cells, {base.time_step * 1e3:.0f} ms)", pile,
+         dataclasses.replace(base, bag_cells=2), args.settle),
+    ]
+    if not args.skip_fem:
+        d = "x".join(str(v) for v in base.fem_divisions)
+        cases.append((f"8-bag pile settling, fem ({d} hexes x 6 tets, E={base.fem_youngs_modulus:.0e} "
+                      f"Pa, {base.fem_time_step * 1e3:.0f} ms, {base.fem_contact_approximation})",
+                      dataclasses.replace(pile, bag_model="fem"), base, args.fem_settle))
+    for label, scenario, config, duration in cases:
+        print(f"running: {label} ...", flush=True)
+        rows.append(settle_row(label, scenario, config, duration))
+    if not args.skip_episode:
+        print("running: four_square episode ...", flush=True)
+        rows.append(episode_row(SCENARIO_DIR / "four_square.yaml"))
+
+    def f(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
+    w = max(len(r["case"]) for r in rows)
+    print()
+    import os
+    print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f} (2 cores)")
+    print(f"{'case':<{w}}  {'bags':>4}  {'build s':>7}  {'sim s':>6}  {'wall s':>7}  "
+          f"{'cpu s':>6}  {'RTF':>6}  note")
+    print("-" * (w + 54))
+    for r in rows:
+        print(f"{r['case']:<{w}}  {f(r['bags'], 'd'):>4}  {f(r['build'], '.2f'):>7}  "
+              f"{f(r['sim'], '.2f'):>6}  {f(r['wall'], '.2f'):>7}  {f(r['cpu'], '.2f'):>6}  "
+              f"{f(r['rtf'], '.2f'):>6}  "
+              f"{r['note']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
