@@ -589,10 +589,13 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
                 out_dir="runs/episode", seed: Optional[int] = None, record: bool = True,
                 progress: bool = True, max_actions: int = 15, max_sim_time: Optional[float] = None,
                 station_config=None, planner_options: Optional[dict] = None,
-                verbose: bool = True) -> dict:
+                verbose: bool = True, trial: Optional[int] = None) -> dict:
     """Builds and runs one episode; writes out_dir/episode.json (and recording.html when
-    record) and returns the episode.json dict. `seed` is recorded (the scenario is used as
-    given: perturb it with diagrams.scenario.perturbed for trials)."""
+    record) and returns the episode.json dict. `seed` and `trial` are recorded only (the
+    scenario is used as given: perturb it with diagrams.scenario.perturbed for trials).
+
+    "actions" counts every pick-and-place attempt that moved the arm (the target's own and
+    failed ones included); "removed" lists the non-target bags picked with outcome "done"."""
     from tqdm import tqdm
 
     t_wall = time.time()
@@ -639,6 +642,7 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
         "scenario": scenario.name,
         "planner": planner,
         "seed": int(scenario.seed if seed is None else seed),
+        "trial": trial,
         "success": bool(log.success),
         "actions": int(log.actions),
         "removed": list(log.removed),

@@ -61,7 +61,8 @@ def main(argv=None) -> int:
     try:
         result = run_episode(scenario, planner=args.planner, remove=remove, out_dir=args.out,
                              seed=scenario.seed, record=not args.no_record,
-                             progress=not args.quiet, max_actions=args.max_actions)
+                             progress=not args.quiet, max_actions=args.max_actions,
+                             trial=args.trial)
     except ScenarioError as e:  # e.g. a planner that cannot work on this scenario
         print(f"error: {e}", file=sys.stderr)
         return 2
