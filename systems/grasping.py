@@ -12,7 +12,10 @@ centre, +z the approach direction, pointing DOWN into the table for these top-do
 closing direction). A grasp pose on the grid is (x, y, theta): the box centre in W and the angle
 of the closing direction from W's +x axis, theta in [0, pi).
 
-The gripper filters are hand-written (no library builds them); the correlation is scipy.fft.
+The gripper filters are hand-written (no library builds them). The edge filters are correlated
+densely with the object image by FFT (scipy.fft, one batched transform for the whole bank over a
+window around the object); the obstacle filter is evaluated only at the poses that pass
+VALIDGRASP, as one batched dot product (numpy einsum over sliding windows).
 
 Filter layout, in the box frame (u along the closing direction, v along the jaw), for an object of
 width s (a = s / 2) and the opening s + 2 * clearance (fingers' inner faces at |u| = a + clearance):
@@ -415,7 +418,7 @@ def find_grasps(bank: GraspFilterBank, object_img: np.ndarray,
                 obstacle_img: Optional[np.ndarray] = None) -> GraspCandidates:
     """All poses that pass VALIDGRASP on object_img, with their obstacle responses against
     obstacle_img (1.0 when there is none)."""
-    cand, win = edge_responses(bank, object_img)
+    cand, _ = edge_responses(bank, object_img)
     if obstacle_img is not None and len(cand):
         a = obstacle_weighted_area(bank, obstacle_img, cand)
         cand.obst = np.clip(1.0 - a / bank.finger_area_px, 0.0, 1.0)
@@ -461,7 +464,7 @@ def best_bbox(bank: GraspFilterBank, te_img: np.ndarray, others_img: np.ndarray)
     with least overlap with the other regions (weighted area of others_img under the obstacle
     filter). Ties go to the higher edge response. Returns (GraspCandidates of length 1 with
     obst = overlap in m^2 replaced by its response, overlap m^2), or (None, None)."""
-    cand, win = edge_responses(bank, te_img)
+    cand, _ = edge_responses(bank, te_img)
     if len(cand) == 0:
         return None, None
     a = obstacle_weighted_area(bank, others_img, cand)
