@@ -131,6 +131,9 @@ class SegmenterConfig:
     # A foreground segment's mean height above the table (z in W, metres) must exceed this;
     # negative disables the check.
     min_height: float = 0.006
+    # Steps 2-4 run on the bounding box of the pixels above min_height plus this margin (px);
+    # negative: on the whole image.
+    roi_margin_px: int = 24
     # Components smaller than this (pixels) are merged into the nearest large component of the
     # same color they touch, if within `merge_max_px` pixels of it, or dropped.
     min_region_pixels: int = 150
@@ -151,6 +154,8 @@ class SegmenterConfig:
     side_min_slope: float = 1.5
     side_max_step: float = 0.025
     side_max_px: int = 16
+    # Widest steep part of a bag (px) reached from a region of its own color (tilted cells).
+    tilted_max_px: int = 80
     # Adjacent regions of the same color whose border points are level within this (metres) are
     # merged again (a crease of a bent bag or a groove, not a bag on a bag); 0 disables.
     crease_merge_max_dz: float = 0.012
@@ -398,17 +403,23 @@ def side_pixels(z_W: np.ndarray, depth: np.ndarray, fx: float, min_slope: float,
 
 
 def grow_side_faces(region_image: np.ndarray, side: np.ndarray, depth: np.ndarray,
-                    max_step: float, iterations: int) -> np.ndarray:
+                    max_step: float, iterations: int, pixel_color=None,
+                    region_color=None) -> np.ndarray:
     """Side faces join the region they hang from. A side-face pixel without a region takes the
     region of a 4-neighbour that is higher or level (smaller depth, 1 mm tolerance) and no more
     than max_step (metres) nearer: labels flow down a face from its owner's top edge, never up
     from the surface the face stands on, and never across an occlusion jump. Repeated
     `iterations` times (the widest face in pixels); pixels not reached stay background.
-    Vectorised over the side pixels (flat index arrays)."""
+    With pixel_color ((H, W) palette index, -1 none) and region_color ((n,) palette index), a
+    pixel may also take the region of a neighbour of its own color uphill (a steeply tilted part
+    of a bag rising away from the rest of it). Vectorised over the side pixels (flat indices)."""
     h, w = region_image.shape
     out = region_image.ravel().copy()
     d = np.nan_to_num(np.asarray(depth, np.float64).ravel(), nan=np.inf, posinf=np.inf)
     todo = np.flatnonzero(side.ravel() & (out < 0))
+    if out.max() < 0:
+        return out.reshape(h, w)
+    pc = None if pixel_color is None else np.asarray(pixel_color).ravel()
     for _ in range(int(iterations)):
         if todo.size == 0:
             break
@@ -419,7 +430,10 @@ def grow_side_faces(region_image: np.ndarray, side: np.ndarray, depth: np.ndarra
             inside = (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w)
             nb = np.where(inside, todo + dr * w + dc, todo)
             lab, dn = out[nb], d[nb]
-            ok = inside & (lab >= 0) & (dn <= d[todo] + 1e-3) & (d[todo] - dn <= max_step)
+            down = dn <= d[todo] + 1e-3
+            if pixel_color is not None:
+                down |= (lab >= 0) & (region_color[np.maximum(lab, 0)] == pc[todo])
+            ok = inside & (lab >= 0) & down & (np.abs(d[todo] - dn) <= max_step)
             better = ok & (dn < best_d)
             best_label[better] = lab[better]
             best_d[better] = dn[better]
@@ -471,8 +485,13 @@ def _region_points(region: Region, close: np.ndarray, th: float, dims: int) -> n
     """REGIONPOINTS: the points of the region within th of any of the given (boundary) points."""
     if len(close) == 0:
         return np.zeros((0, 3))
-    d, _ = cKDTree(close[:, :dims]).query(region.points[:, :dims], k=1, distance_upper_bound=th)
-    return region.points[np.isfinite(d)]
+    # Only points inside the close points' bounding box grown by th can be within th.
+    lo, hi = close[:, :2].min(axis=0) - th, close[:, :2].max(axis=0) + th
+    p = region.points
+    box = ((p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1]))
+    cand = p[box]
+    d, _ = cKDTree(close[:, :dims]).query(cand[:, :dims], k=1, distance_upper_bound=th)
+    return cand[np.isfinite(d)]
 
 
 def compare_pair(trees: _RegionTrees, a: int, b: int, cfg: SegmenterConfig):
@@ -685,15 +704,38 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
     # Point index of every pixel (-1 without valid depth).
     point_index = np.full(h * w, -1, np.int64)
     point_index[pixels[:, 0] * w + pixels[:, 1]] = np.arange(len(points))
-    z_img = np.full(h * w, np.nan)
-    z_img[pixels[:, 0] * w + pixels[:, 1]] = points[:, 2]
+    z_full = np.full(h * w, np.nan)
+    z_full[pixels[:, 0] * w + pixels[:, 1]] = points[:, 2]
+    flat_rgb = rgb.reshape(-1, 3).astype(float) / 255.0
+
+    # Region of interest: only pixels above the table can be foreground, so steps 2-4 run on
+    # their bounding box plus a margin (the table around the pile costs nothing).
+    r0, r1, c0, c1 = 0, h, 0, w
+    if cfg.min_height >= 0 and cfg.roi_margin_px >= 0:
+        z2 = z_full.reshape(h, w)
+        with np.errstate(invalid="ignore"):
+            elevated = z2 > cfg.min_height
+        if not elevated.any():
+            empty.elapsed_ms = 1e3 * (time.perf_counter() - t0)
+            return empty
+        rows = np.flatnonzero(elevated.any(axis=1))
+        cols = np.flatnonzero(elevated.any(axis=0))
+        m = cfg.roi_margin_px
+        r0, r1 = max(rows[0] - m, 0), min(rows[-1] + m + 1, h)
+        c0, c1 = max(cols[0] - m, 0), min(cols[-1] + m + 1, w)
+    full_shape = (h, w)
+    rgb_roi = np.ascontiguousarray(rgb[r0:r1, c0:c1])
+    depth_roi = np.ascontiguousarray(depth[r0:r1, c0:c1])
+    valid_roi = valid[r0:r1, c0:c1]
+    h, w = depth_roi.shape
+    z_img = z_full.reshape(full_shape)[r0:r1, c0:c1].ravel()
 
     # 2-3: Felzenszwalb segments, classified by mean RGB (and mean height).
-    seg = felzenszwalb(rgb, cfg.fh_sigma, cfg.fh_k, cfg.fh_min_size, cfg.fh_downscale).ravel()
+    seg = felzenszwalb(rgb_roi, cfg.fh_sigma, cfg.fh_k, cfg.fh_min_size, cfg.fh_downscale).ravel()
     n_seg = int(seg.max()) + 1
     counts = np.bincount(seg, minlength=n_seg).astype(float)
-    flat_rgb = rgb.reshape(-1, 3).astype(float) / 255.0
-    mean_rgb = np.stack([np.bincount(seg, flat_rgb[:, c], n_seg) for c in range(3)], 1)
+    roi_rgb = rgb_roi.reshape(-1, 3).astype(float) / 255.0
+    mean_rgb = np.stack([np.bincount(seg, roi_rgb[:, c], n_seg) for c in range(3)], 1)
     mean_rgb /= np.maximum(counts, 1)[:, None]
     palette = np.array([c.rgb for c in cfg.colors], float)
     seg_color = match_colors(mean_rgb, palette, cfg.color_max_dist, cfg.color_brightness_weight)
@@ -704,24 +746,31 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
         mean_z = np.where(zc > 0, zs / np.maximum(zc, 1), -np.inf)
         seg_color[mean_z <= cfg.min_height] = -1
     color_label = seg_color[seg].reshape(h, w)
-    color_label[~valid] = -1
+    color_label[~valid_roi] = -1
 
     # 4: depth refinement across LoG edges of the band-passed depth, fragments merged/dropped.
     # Steep pixels above the table (side faces) first stay out of the split; they join the
     # region they hang from afterwards, whatever color shading gave them (a side face turned
     # away from the light renders dark or black and matches no color).
     near, far = workspace_depth_band(X_WC, cfg)
-    band = band_pass_depth(depth, near, far, valid)
+    band = band_pass_depth(depth_roi, near, far, valid_roi)
     edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
     z_W = z_img.reshape(h, w)
-    side = side_pixels(z_W, depth, fx, cfg.side_min_slope, cfg.min_height) if \
+    side = side_pixels(z_W, depth_roi, fx, cfg.side_min_slope, cfg.min_height) if \
         cfg.side_min_slope > 0 else np.zeros((h, w), bool)
-    side &= valid
+    side &= valid_roi
     region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
                                                  cfg.min_region_pixels, cfg.merge_max_px,
                                                  exclude=side)
-    region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,
+    # First down from the owners' top edges only, then, for what is left, also up from a
+    # region of the pixel's own color (a bag's cell tilted steeply up).
+    region_image = grow_side_faces(region_image, side, depth_roi, cfg.side_max_step,
                                    cfg.side_max_px)
+    region_image = grow_side_faces(region_image, side, depth_roi, cfg.side_max_step,
+                                   cfg.tilted_max_px, color_label, region_color)
+    roi_regions = region_image
+    region_image = np.full(full_shape, -1, np.int32)
+    region_image[r0:r1, c0:c1] = roi_regions
 
     # 5: regions; then neighbours of the same color without a real depth step between them (an
     # edge band from a crease or a groove, not a bag lying on another) are merged.
