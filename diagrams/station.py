@@ -98,7 +98,8 @@ class StationConfig:
     gripper_kd: float = robot.GRIPPER_KD
     gripper_force_limit: float = robot.GRIPPER_FORCE_LIMIT
     # Arm and gripper at the start: joint angles (rad) and jaw opening (m).
-    initial_iiwa_q: list[float] = field(default_factory=lambda: list(robot.IIWA_HOME_Q))
+    initial_iiwa_q: list[float] = field(
+        default_factory=lambda: [float(v) for v in robot.IIWA_HOME_Q])
     initial_gripper_opening: float = robot.GRIPPER.max_opening
 
 
@@ -154,9 +155,43 @@ def _relabel(plant, scene_graph, bodies, label: int) -> None:
             scene_graph.AssignRole(plant.get_source_id(), gid, new, RoleAssign.kNew)
 
 
+APPROXIMATIONS = ("lagged", "similar", "sap")
+
+
+class StationConfigError(ValueError):
+    """A StationConfig field with a value the station cannot use (the message names it)."""
+
+
+def check_config(c: StationConfig) -> None:
+    """Raises StationConfigError naming the first bad field."""
+    def bad(name, value, allowed):
+        raise StationConfigError(f"StationConfig.{name} = {value!r}; allowed: {allowed}")
+    for name in ("time_step", "fem_time_step"):
+        if not 0 < getattr(c, name) <= 0.02:
+            bad(name, getattr(c, name), "0 < value <= 0.02 s")
+    for name in ("contact_approximation", "fem_contact_approximation"):
+        if getattr(c, name) not in APPROXIMATIONS:
+            bad(name, getattr(c, name), ", ".join(APPROXIMATIONS))
+    if c.bag_cells < 1:
+        bad("bag_cells", c.bag_cells, "an integer >= 1")
+    if len(c.fem_divisions) != 3 or min(c.fem_divisions) < 1:
+        bad("fem_divisions", c.fem_divisions, "three integers >= 1")
+    for name in ("hinge_stiffness", "hinge_damping", "bag_contact_stiffness", "bag_friction",
+                 "fem_youngs_modulus", "gripper_kp", "gripper_kd", "gripper_force_limit"):
+        if not getattr(c, name) >= 0:
+            bad(name, getattr(c, name), "a number >= 0")
+    for name in ("iiwa_kp", "iiwa_kd", "initial_iiwa_q"):
+        if len(getattr(c, name)) != robot.IIWA_NUM_JOINTS:
+            bad(name, getattr(c, name), f"{robot.IIWA_NUM_JOINTS} numbers")
+    if not 0 <= c.initial_gripper_opening <= robot.GRIPPER.max_opening:
+        bad("initial_gripper_opening", c.initial_gripper_opening,
+            f"0 .. {robot.GRIPPER.max_opening} m")
+
+
 def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
                 meshcat=None) -> StationHandles:
     """Builds the station diagram of `scenario` (see module docstring for the steps)."""
+    check_config(config)
     fem = scenario.bag_model == "fem"
     builder = DiagramBuilder()
 

@@ -210,3 +210,20 @@ def test_fem_bag_rests_on_another_fem_bag():
     settle(sim, 0.5)
     z = bag_poses(h.plant, h.plant.GetMyContextFromRoot(ctx))["blue"].translation()[2]
     assert z == pytest.approx(0.06, abs=0.006)  # on top of red, not through it
+
+
+def test_station_config_loads_from_yaml_and_rejects_bad_values():
+    from pydrake.common.yaml import yaml_load_typed
+
+    from diagrams.station import StationConfigError, check_config
+
+    c = yaml_load_typed(schema=StationConfig, data="{time_step: 0.003, bag_cells: 2}",
+                        allow_schema_with_no_yaml=True)
+    assert (c.time_step, c.bag_cells) == (0.003, 2)
+    check_config(c)
+    for change, field in [(dict(bag_cells=0), "bag_cells"),
+                          (dict(contact_approximation="tamsi"), "contact_approximation"),
+                          (dict(iiwa_kp=[1.0, 2.0]), "iiwa_kp"),
+                          (dict(time_step=0.0), "time_step")]:
+        with pytest.raises(StationConfigError, match=f"StationConfig.{field} "):
+            MakeStation(_one_bag(), dataclasses.replace(StationConfig(render=False), **change))
