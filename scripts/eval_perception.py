@@ -99,10 +99,11 @@ def run_frame(scenario, settle_time=None):
             hulls = [bag_points(h.plant, plant_context)[b.name]]
         silhouettes[b.name] = gt.silhouette(hulls, X_WC, cam.width, cam.height, *K)
     masks = gt.bag_masks(label, h.bag_labels)
-    occluding = gt.occluding_pairs(masks, silhouettes)
+    full_px = {n: int(m.sum()) for n, m in silhouettes.items()}
+    cover = gt.cover_counts(masks, silhouettes)
+    truth = gt.on_top_truth(cover, resting, full_px)
     return dict(color=color, depth=depth, label=label, X_WC=X_WC, seg=seg, resting=resting,
-                occluding=occluding, masks=masks,
-                full_px={n: int(m.sum()) for n, m in silhouettes.items()})
+                cover=cover, truth=truth, masks=masks, full_px=full_px)
 
 
 def timed_ms(frame, cfg) -> float:
@@ -113,14 +114,15 @@ def timed_ms(frame, cfg) -> float:
     return statistics.median(times)
 
 
-def adjacent_pairs(seg, score, truth) -> list:
+def adjacent_pairs(seg, score, truth, cover, resting) -> list:
     bag_of = {r: n for n, r in score.match.items() if r is not None}
     out = []
     for (i, k), (pi, pk) in seg.compared_points.items():
         if i < k:
             a, b = bag_of.get(i), bag_of.get(k)
             out.append([a, b, round(float(pi[:, 2].mean() - pk[:, 2].mean()), 4),
-                        (a, b) in truth, (b, a) in truth])
+                        (a, b) in truth, (b, a) in truth, cover.get((a, b), 0),
+                        cover.get((b, a), 0), (a, b) in resting, (b, a) in resting])
     return out
 
 
@@ -254,7 +256,7 @@ def main(argv=None) -> int:
         frame = run_frame(s, args.settle)
         cfg = config_from_scenario(s)
         masks = frame["masks"]
-        truth = frame["occluding"] | frame["resting"]
+        truth = frame["truth"]
         score = gt.score_frame(frame["seg"], masks, frame["full_px"], s.target, truth,
                                min_visible_fraction=TARGET_VISIBLE,
                                min_pair_px=cfg.min_region_pixels)
@@ -280,8 +282,10 @@ def main(argv=None) -> int:
             "resting_precision": resting_only.on_top_precision,
             "resting_recall": resting_only.on_top_recall,
             # Every adjacent pair TOPADJACENTREGION compared: [bag i, bag k, z_i - z_k of the
-            # compared points, truth says i on k, truth says k on i] (for tuning / reading).
-            "adjacent_pairs": adjacent_pairs(frame["seg"], score, truth),
+            # compared points, truth says i on k, truth says k on i, pixels of i inside k's
+            # silhouette, of k inside i's, i rests on k, k rests on i] (for reading).
+            "adjacent_pairs": adjacent_pairs(frame["seg"], score, truth, frame["cover"],
+                                             frame["resting"]),
         }
         rows.append(row)
         by_scenario.setdefault(base.name, []).append(row)

@@ -7,9 +7,10 @@ never read any of this).
 - the true on-top relation, from geometry, never from the rendered depth (so it scores
   TOPADJACENTREGION's height comparison independently). A is on top of B when
     (a) A covers part of B as seen from the camera: A's visible pixels inside B's full
-        silhouette (B's visual boxes projected as if B were alone) are at least
-        `occlude_min_frac` of that silhouette - what the planner needs: A must go before the
-        covered part of B can be seen or grasped; or
+        silhouette (B's visual boxes projected as if B were alone) are at least 3% of that
+        silhouette - what the planner needs: A must go before the covered part of B can be
+        seen or grasped (when both cover each other, the one covering more); or, when
+        neither covers the other,
     (b) A rests on B: a collision geometry of A within a few millimetres of one of B, the
         direction between their closest points mostly vertical, A above (QueryObject signed
         distances) - support without cover, e.g. a bag leaning on another's edge.
@@ -164,16 +165,41 @@ def resting_pairs(query_object, geometry_bag: dict, max_gap: float = 0.004,
     return out
 
 
-def occluding_pairs(masks: dict, silhouettes: dict, min_frac: float = 0.03,
-                    min_px: int = 30) -> set:
-    """{(upper, lower)}: upper's visible pixels inside lower's full silhouette number at least
-    max(min_px, min_frac * silhouette area)."""
-    out = set()
+def cover_counts(masks: dict, silhouettes: dict) -> dict:
+    """{(a, b): number of a's visible pixels inside b's full silhouette} (a != b, > 0 only)."""
+    out = {}
     for b, sil in silhouettes.items():
-        need = max(min_px, min_frac * sil.sum())
         for a, m in masks.items():
-            if a != b and (m & sil).sum() >= need:
-                out.add((a, b))
+            if a != b:
+                n = int((m & sil).sum())
+                if n:
+                    out[(a, b)] = n
+    return out
+
+
+def on_top_truth(cover: dict, resting: set, silhouette_px: dict, min_frac: float = 0.03,
+                 min_px: int = 30) -> set:
+    """{(upper, lower)}, at most one direction per pair. a covers b when cover[(a, b)] >=
+    max(min_px, min_frac * silhouette_px[b]); when a and b cover each other (interleaved bags,
+    or a bent bag's silhouette overestimated as boxes), the one covering more is on top. A pair
+    that neither covers is on top by resting contact, if that goes one way only."""
+    def covers(a, b):
+        return cover.get((a, b), 0) >= max(min_px, min_frac * silhouette_px.get(b, 0))
+
+    names = {n for pair in list(cover) + list(resting) for n in pair}
+    out = set()
+    for a in names:
+        for b in names:
+            if a >= b:
+                continue
+            ab, ba = covers(a, b), covers(b, a)
+            if ab or ba:
+                if ab and (not ba or cover[(a, b)] >= cover[(b, a)]):
+                    out.add((a, b))
+                else:
+                    out.add((b, a))
+            elif ((a, b) in resting) != ((b, a) in resting):
+                out.add((a, b) if (a, b) in resting else (b, a))
     return out
 
 

@@ -446,7 +446,14 @@ def test_occlusion_and_touching_pairs_and_silhouettes():
     masks["c"][40:48, 0:5] = True
     sil = {"a": masks["a"].copy(), "b": np.zeros((50, 50), bool), "c": masks["c"].copy()}
     sil["b"][10:30, 20:45] = True
-    assert gt.occluding_pairs(masks, sil) == {("a", "b")}
+    cover = gt.cover_counts(masks, sil)
+    assert cover == {("a", "b"): 200}
+    px = {n: int(m.sum()) for n, m in sil.items()}
+    assert gt.on_top_truth(cover, set(), px) == {("a", "b")}
+    # Covering each other: the one covering more is on top; support alone decides otherwise.
+    assert gt.on_top_truth({("a", "b"): 200, ("b", "a"): 300}, set(), px) == {("b", "a")}
+    assert gt.on_top_truth({}, {("c", "a")}, px) == {("c", "a")}
+    assert gt.on_top_truth({("a", "b"): 10}, set(), px) == set()  # too few pixels
     assert gt.touching_pairs(masks) == {frozenset(("a", "b"))}
     # The silhouette of a 0.1 m cube 1 m below a downward camera: about 58 px square.
     X = X_WC_down().GetAsMatrix4()
