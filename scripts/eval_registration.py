@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from systems.perception import Region, Segmentation  # noqa: E402
-from systems.registration import (RegistrationConfig, Template, apply_xy, chamfer,  # noqa: E402
+from systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,  # noqa: E402
                                   estimate_from_segmentation, footprint_on_grid, iou,
                                   template_from_size)
 from systems.table_grid import TableGrid  # noqa: E402
@@ -138,10 +138,99 @@ def synthetic_case(occlusion: float, seed: int, template: Template):
 
 
 # ---------------------------------------------------------------------------------------------
+# Simulator scenes: the station's lumped bags settle on the target; perception segments the
+# rendered frame; the truth is the target rendered alone (the other bags moved out of view in a
+# copy of the context: evaluation only, the simulation itself is untouched).
+
+SIM_COLORS = [("orange", [0.95, 0.50, 0.05]), ("yellow", [0.90, 0.80, 0.10]),
+              ("green", [0.10, 0.65, 0.20]), ("blue", [0.10, 0.25, 0.80])]
 
 
-def evaluate_case(seg, true_pts, true_outline, template, cfg, grid):
-    true_fp = footprint_on_grid(true_outline, grid)
+def pile_scenario(n_on_top: int, seed: int):
+    """The red target on the table and `n_on_top` bags dropped partly over it (random offsets
+    and yaws, stacked in spawn order)."""
+    from diagrams.scenario import BagSpec, Scenario, validate_scenario
+    rng = np.random.default_rng(seed)
+    L, W, H = BAG
+    yaw_t = float(rng.uniform(-30, 30))
+    bags = [BagSpec(name="red", color=[0.8, 0.1, 0.1], size=list(BAG), mass=0.15,
+                    xyz=[0.6 + rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.5 * H + 0.001],
+                    rpy_deg=[0, 0, yaw_t])]
+    for k in range(n_on_top):
+        ang = rng.uniform(-np.pi, np.pi)
+        r = rng.uniform(0.035, 0.085)
+        x, y = bags[0].xyz[0] + r * np.cos(ang), bags[0].xyz[1] + r * np.sin(ang)
+        bags.append(BagSpec(name=SIM_COLORS[k][0], color=SIM_COLORS[k][1], size=list(BAG),
+                            mass=0.15, xyz=[float(x), float(y), 1.5 * H + 0.005 + k * (H + 0.006)],
+                            rpy_deg=[0, 0, float(rng.uniform(-90, 90))]))
+    s = Scenario(name=f"pile_{n_on_top}_{seed}", bag_model="lumped", seed=seed, target="red",
+                 bags=bags)
+    validate_scenario(s)
+    return s
+
+
+def simulator_case(n_on_top: int, seed: int, settle_s: float = 1.5):
+    """(segmentation, true target points (N, 3), true footprint points, occluded fraction) or
+    None when perception does not find the target."""
+    from pydrake.math import RigidTransform
+    from pydrake.systems.analysis import Simulator
+
+    from diagrams.station import MakeStation, StationConfig, settle
+    from systems.perception import (config_from_scenario, depth_to_points, intrinsics,
+                                    segment_rgbd)
+    sc = pile_scenario(n_on_top, seed)
+    h = MakeStation(sc, StationConfig())
+    d = h.diagram
+    sim = Simulator(d)
+    ctx = sim.get_mutable_context()
+    d.GetInputPort("iiwa.position").FixValue(ctx, np.array(h.config.initial_iiwa_q))
+    d.GetInputPort("gripper.position").FixValue(ctx, [h.config.initial_gripper_opening])
+    sim.Initialize()
+    settle(sim, settle_s)
+
+    def frame(c):
+        rgb = d.GetOutputPort("camera.color_image").Eval(c).data
+        depth = d.GetOutputPort("camera.depth_image").Eval(c).data
+        label = d.GetOutputPort("camera.label_image").Eval(c).data[:, :, 0]
+        return rgb, depth, label
+
+    X_WC = d.GetOutputPort("camera.X_WC").Eval(ctx)
+    rgb, depth, label = frame(ctx)
+    scfg = config_from_scenario(sc)
+    seg = segment_rgbd(rgb, depth, X_WC, scfg)
+    lab_t = h.bag_labels["red"]
+    n_vis = int((label == lab_t).sum())
+    # The truth: the same context with the other bags moved 5 m away.
+    ctx2 = ctx.Clone()
+    plant = h.plant
+    pc2 = plant.GetMyMutableContextFromRoot(ctx2)
+    floating = {b.index() for b in (plant.get_body(i) for i in plant.GetFloatingBaseBodies())}
+    for name, cells in h.bag_cells.items():
+        if name == "red":
+            continue
+        for b in cells:
+            if b.index() in floating:
+                X = b.EvalPoseInWorld(pc2)
+                plant.SetFreeBodyPose(pc2, b, RigidTransform(X.rotation(),
+                                                             X.translation() + [5.0, 0, 0]))
+    _, depth2, label2 = frame(ctx2)
+    dd = np.asarray(depth2, dtype=np.float32)[:, :, 0]
+    fx, fy, cx, cy = intrinsics(dd.shape[1], dd.shape[0], sc.camera.fov_y_deg)
+    pts, pix = depth_to_points(dd, fx, fy, cx, cy, X_WC, sc.camera.depth_range)
+    on_t = label2[pix[:, 0], pix[:, 1]] == lab_t
+    true_pts = pts[on_t]
+    occ = 1.0 - n_vis / max(int(on_t.sum()), 1)
+    if seg.target_index is None:
+        return None, true_pts, occ
+    return seg, true_pts, occ
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def evaluate_case(seg, true_pts, true_fp, template, cfg, grid):
+    """The three methods on one case: Chamfer (mm) of T_e to the true target's points, IoU of
+    the footprints on the TableGrid, wall time (ms)."""
     rows = []
     for m in METHODS:
         t0 = time.perf_counter()
@@ -175,28 +264,92 @@ def summarise(cases, label):
                   f"{np.mean([c['ran'] != 'icp' for c in sel]):7.2f}")
 
 
+def run_configs(paper_t0: bool):
+    """The configurations evaluated: "default" (t0 = 1e-4) and, optionally, "table_I" (every
+    Table I value, t0 = 0.001)."""
+    out = {"default": RegistrationConfig()}
+    if paper_t0:
+        out["table_I"] = RegistrationConfig(t0=TABLE_I_T0)
+    return out
+
+
+def plot(cases, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    srcs = sorted({(c["source"], c["config"]) for c in cases})
+    fig, axs = plt.subplots(1, len(srcs), figsize=(5.5 * len(srcs), 4.2), squeeze=False)
+    bins = np.array([0.0, 0.1, 0.3, 0.5, 0.65, 1.01])
+    for ax, (src, cname) in zip(axs[0], srcs):
+        for m, col in zip(METHODS, ("tab:blue", "tab:orange", "tab:green")):
+            sel = [c for c in cases if c["source"] == src and c["config"] == cname
+                   and c["method"] == m]
+            occ = np.array([c["occlusion"] for c in sel])
+            cd = np.array([c["chamfer_mm"] for c in sel])
+            ax.scatter(occ, cd, s=8, alpha=0.35, color=col)
+            b = np.digitize(occ, bins) - 1
+            xs, ys = [], []
+            for k in range(len(bins) - 1):
+                if np.any(b == k):
+                    xs.append(occ[b == k].mean())
+                    ys.append(np.nanmean(cd[b == k]))
+            ax.plot(xs, ys, "-o", color=col, label=m)
+        ax.set_xlabel("occluded fraction of the target")
+        ax.set_ylabel("Chamfer distance to the true target (mm)")
+        ax.set_title(f"{src} ({cname})")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def sim_bin(occ: float) -> float:
+    """Simulator cases are grouped by their measured occlusion into the synthetic levels."""
+    return float(OCCLUSIONS[int(np.argmin(np.abs(np.array(OCCLUSIONS) - occ)))])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", default="runs/eval_registration.json")
-    ap.add_argument("--plot", default=None, help="PNG path (default: next to the JSON)")
-    ap.add_argument("--trials", type=int, default=8, help="synthetic trials per occlusion")
+    ap.add_argument("--plot", default=None, help="PNG path (default: the JSON path with .png)")
+    ap.add_argument("--trials", type=int, default=10, help="synthetic trials per occlusion")
+    ap.add_argument("--sim-seeds", type=int, default=6, help="simulator piles per bag count")
     ap.add_argument("--no-sim", action="store_true", help="synthetic cases only")
+    ap.add_argument("--no-table-i", action="store_true",
+                    help="skip the run with Table I's t0 = 0.001")
     args = ap.parse_args(argv)
     grid = TableGrid()
-    cfg = RegistrationConfig()
-    template = template_from_size(BAG, cfg.boundary_spacing)
+    configs = run_configs(not args.no_table_i)
+    template = template_from_size(BAG, RegistrationConfig().boundary_spacing)
     cases = []
     from tqdm import tqdm
     jobs = [(occ, t) for occ in OCCLUSIONS for t in range(args.trials)]
     for occ, t in tqdm(jobs, desc="synthetic"):
         seg, tp, to, real = synthetic_case(occ, 1000 * t + int(100 * occ), template)
-        for r in evaluate_case(seg, tp, to, template, cfg, grid):
-            cases.append(dict(source="synthetic", occlusion=occ, real_occlusion=real, **r))
-    summarise(cases, "synthetic")
+        for cname, cfg in configs.items():
+            for r in evaluate_case(seg, tp, footprint_on_grid(to, grid), template, cfg, grid):
+                cases.append(dict(source="synthetic", config=cname, occlusion=occ,
+                                  real_occlusion=real, trial=t, **r))
+    if not args.no_sim:
+        jobs = [(k, s) for k in range(5) for s in range(args.sim_seeds)]
+        for k, sd in tqdm(jobs, desc="simulator"):
+            seg, tp, occ = simulator_case(k, sd)
+            if seg is None:
+                print(f"simulator pile {k} bags seed {sd}: perception did not find the target")
+                continue
+            true_fp = grid.occupancy(tp, dilate_px=1)
+            for cname, cfg in configs.items():
+                for r in evaluate_case(seg, tp, true_fp, template, cfg, grid):
+                    cases.append(dict(source="simulator", config=cname, occlusion=sim_bin(occ),
+                                      real_occlusion=occ, bags_on_top=k, trial=sd, **r))
+    for cname in configs:
+        summarise([c for c in cases if c["config"] == cname], f"config {cname}")
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"cases": cases}, indent=1))
-    print(f"wrote {out}")
+    png = Path(args.plot) if args.plot else out.with_suffix(".png")
+    plot(cases, png)
+    print(f"wrote {out} and {png}")
 
 
 if __name__ == "__main__":

@@ -34,6 +34,8 @@ from pydrake.systems.framework import LeafSystem
 from systems.perception import Region, Segmentation
 from systems.table_grid import TableGrid
 
+# Table I's initial temperature (m^2), selectable as RegistrationConfig(t0=TABLE_I_T0).
+TABLE_I_T0 = 0.001
 METHODS = ("auto", "icp", "tps_rpm", "modified_tps_rpm")
 
 
@@ -84,6 +86,10 @@ class RegistrationConfig:
     lambda3: float = 0.0098
     # annealRate (Table I): T <- annealRate * T after each temperature.
     anneal_rate: float = 0.98
+    # Temperature of the outlier clusters (Chui and Rangarajan keep them at the initial
+    # temperature; here Table I's t0, so that a lower start temperature does not make the
+    # centroid's outlier cluster compete with real matches), m^2.
+    outlier_temperature: float = 0.001
     # Correspondence/transform updates per temperature (NUMITERATIONS = this x temperatures).
     iterations_per_temperature: int = 1
     # Cap on the number of temperatures (a safety cap; the schedule needs ~183 at 0.98).
@@ -102,10 +108,12 @@ class RegistrationConfig:
     fpfh_radius: float = 0.03
     # RANSAC: inlier distance (m), iteration cap, confidence.
     ransac_distance: float = 0.008
-    ransac_max_iterations: int = 20000
+    ransac_max_iterations: int = 5000
     ransac_confidence: float = 0.999
-    # Extra initial yaws tried besides RANSAC's (evenly spaced, region centroid on template's).
-    yaw_hypotheses: int = 8
+    # Initial yaws tried besides RANSAC's (evenly spaced), each with 9 bounding-box-aligned
+    # translations; the best `icp_refinements` of them are refined by ICP.
+    yaw_hypotheses: int = 72
+    icp_refinements: int = 6
     # ICP: correspondence distances of the coarse and the fine pass (outlier rejection), m,
     # and the iteration cap of each pass.
     icp_coarse_distance: float = 0.03
@@ -137,7 +145,7 @@ class RegistrationError(ValueError):
 
 
 def check_config(cfg: RegistrationConfig) -> None:
-    positive = ("adj_region_dist_th", "t0", "t_final", "lambda1", "boundary_spacing",
+    positive = ("adj_region_dist_th", "t0", "outlier_temperature", "t_final", "lambda1", "boundary_spacing",
                 "ribbon_height", "normal_radius", "fpfh_radius", "ransac_distance",
                 "icp_coarse_distance", "icp_fine_distance", "occluder_grid_resolution")
     for name in positive:
@@ -360,12 +368,20 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 class OccluderField:
-    """For any xy, the nearest occluding point c (xy) and the xy part of its normal n_hat,
-    precomputed on a grid with scipy's Euclidean distance transform so that the TPS-RPM inner
-    loop does a table lookup instead of a KD-tree query."""
+    """The occluding surface seen from above, for the d1 > d2 rule: for any xy, the nearest
+    point c of the occluders' top surface and the xy part of its normal n_hat. Precomputed on a
+    grid with scipy's Euclidean distance transform, so the TPS-RPM inner loop does a table
+    lookup instead of a KD-tree query.
+
+    The occluders are treated as a surface (their points rasterised and closed over one cell),
+    not as loose samples: under an occluder the nearest surface point lies straight above, so
+    c has the query's own xy and d2 = 0; beside it, c is the nearest point of its outline.
+    Treating them as samples would make c jump by up to half the sample spacing at every
+    iteration, and the held points would random-walk."""
 
     def __init__(self, points: np.ndarray, normals: np.ndarray, lo: np.ndarray,
                  hi: np.ndarray, resolution: float):
+        import cv2
         from scipy.ndimage import distance_transform_edt
         self.res = float(resolution)
         self.lo = np.asarray(lo, float)
@@ -376,31 +392,36 @@ class OccluderField:
             return
         ij = np.floor((points[:, :2] - self.lo) / self.res).astype(np.int64)
         ok = np.all((ij >= 0) & (ij < shape), axis=1)
-        occ = np.zeros(self.shape, bool)
-        rep = np.full(self.shape, -1, np.int64)
-        idx = np.nonzero(ok)[0]
-        occ[ij[ok, 0], ij[ok, 1]] = True
-        rep[ij[ok, 0], ij[ok, 1]] = idx
-        if not occ.any():
+        if not ok.any():
             self.empty = True
             return
+        rep = np.full(self.shape, -1, np.int64)
+        rep[ij[ok, 0], ij[ok, 1]] = np.nonzero(ok)[0]
+        occ = cv2.morphologyEx((rep >= 0).astype(np.uint8), cv2.MORPH_CLOSE,
+                               np.ones((3, 3), np.uint8)).astype(bool)
+        # Nearest occupied cell of every cell (itself when occupied), and the nearest sampled
+        # point (for its normal).
         _, (ni, nj) = distance_transform_edt(~occ, return_indices=True)
-        nearest = rep[ni, nj].ravel()
-        # The field stores, per cell, the nearest point (xy) and its normal's xy (z dropped:
-        # registration runs in the plane; for a top-down occluder n_hat is ~ +z, so
-        # c - lambda3 * n_hat has the xy of c).
-        self.c = np.ascontiguousarray(points[nearest, :2])
-        self.n = np.ascontiguousarray(normals[nearest, :2])
+        _, (ri, rj) = distance_transform_edt(rep < 0, return_indices=True)
+        nearest_rep = rep[ri, rj][ni, nj].ravel()
+        centre = self.lo + (np.stack([ni.ravel(), nj.ravel()], 1) + 0.5) * self.res
+        self.inside = np.ascontiguousarray(occ.ravel())
+        self.c = np.ascontiguousarray(centre)
+        self.n = np.ascontiguousarray(normals[nearest_rep, :2])
         self.ny = self.shape[1]
         self.hi_ij = np.array(self.shape) - 1
 
     def nearest(self, xy: np.ndarray):
-        """(c_xy, n_xy, squared xy distance) of the nearest occluding point to each xy."""
-        ij = ((xy - self.lo) * (1.0 / self.res)).astype(np.int64)
+        """(c_xy, n_xy, squared xy distance d2^2) of the nearest occluding surface point to
+        each xy (n_xy is zero where xy lies under an occluder)."""
+        ij = np.floor((xy - self.lo) * (1.0 / self.res)).astype(np.int64)
         np.clip(ij, 0, self.hi_ij, out=ij)
         flat = ij[:, 0] * self.ny + ij[:, 1]
+        inside = self.inside[flat]
         c = self.c[flat]
         n = self.n[flat]
+        c[inside] = xy[inside]
+        n[inside] = 0.0
         dd = xy - c
         return c, n, np.einsum("ij,ij->i", dd, dd)
 
@@ -444,6 +465,132 @@ class TpsResult:
         return np.column_stack([np.ones(len(u)), u]) @ self.d + tps_kernel(u, self.V) @ self.w
 
 
+class _SingleThreadBlas:
+    """Runs numpy's OpenBLAS on one thread inside the block. TPS-RPM does hundreds of tiny
+    matrix products, for which OpenBLAS's thread start-up costs more than the arithmetic (it
+    made one registration 5-15x slower on this 2-core machine under load). Found through
+    /proc/self/maps and ctypes; does nothing where that fails."""
+    _fns = None
+
+    @classmethod
+    def _load(cls):
+        if cls._fns is None:
+            import ctypes
+            cls._fns = []
+            try:
+                with open("/proc/self/maps") as f:
+                    libs = {ln.split()[-1] for ln in f if "openblas" in ln.lower()
+                            and ln.rstrip().endswith(".so") or ".so." in ln and "openblas" in ln}
+                for path in sorted(libs):
+                    lib = ctypes.CDLL(path)
+                    for pre in ("scipy_openblas_", "openblas_"):
+                        for suf in ("64_", ""):
+                            try:
+                                get = getattr(lib, f"{pre}get_num_threads{suf}")
+                                put = getattr(lib, f"{pre}set_num_threads{suf}")
+                            except AttributeError:
+                                continue
+                            cls._fns.append((get, put))
+                            break
+                        else:
+                            continue
+                        break
+            except OSError:
+                cls._fns = []
+        return cls._fns
+
+    def __enter__(self):
+        self._saved = []
+        for get, put in self._load():
+            self._saved.append((put, int(get())))
+            put(1)
+        return self
+
+    def __exit__(self, *exc):
+        for put, n in self._saved:
+            put(n)
+        return False
+
+
+def _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf):
+    """Lines 10-11 of Algorithm 3: the softassign (Sinkhorn scaling form, M = diag(a) K diag(b)
+    is never formed; `buf` ends holding K) and the new fixed point set Y. Returns
+    (Y, b, mod, number of modified rows, Sinkhorn sweeps); mod marks the d1 > d2 rows."""
+    inv_T = 1.0 / T
+    inv_t0 = 1.0 / cfg.outlier_temperature
+    lam3 = cfg.lambda3
+    tol = cfg.sinkhorn_tol
+    n_occ = sweeps = 0
+    mod = None
+    c = n = None
+    # Squared distances |f(v_a) - x_i|^2 (N, K) into the reused buffer.
+    np.matmul(fV, Xm2T, out=buf)
+    fsq = np.einsum("ij,ij->i", fV, fV)
+    buf += fsq[:, None]
+    buf += xsq
+    if occluders is not None:
+        d1sq = buf.min(axis=1)
+        c, n, d2sq = occluders.nearest(fV)
+        mod = d1sq > d2sq
+        n_occ = int(mod.sum())
+    # Softassign kernel (1/T) exp(-|x - f(v)|^2 / 2T) and the outlier column / row.
+    buf *= -0.5 * inv_T
+    np.exp(buf, out=buf)
+    buf *= inv_T
+    dc = fV - x_c
+    # (+1e-300: a row or column without any mass still gets a finite Sinkhorn scale.)
+    k_col = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dc, dc)) + 1e-300
+    dr = X - fV.mean(axis=0)
+    k_row = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dr, dr)) + 1e-300
+    if n_occ:
+        buf[mod] = 0.0  # the d1 > d2 rule: m_ai = 0 for all i
+    # Sinkhorn: rows 1..N over K+1 columns, columns 1..K over N+1 rows (the outlier
+    # row and column are not normalised: their scales stay 1). Warm-started b.
+    for s in range(cfg.sinkhorn_max_iterations):
+        a = 1.0 / (buf @ b + k_col)
+        b_new = 1.0 / (a @ buf + k_row)
+        sweeps += 1
+        conv = np.max(np.abs(b_new - b) / b_new) < tol
+        b = b_new
+        if conv:
+            break
+    # New fixed point set Y.
+    den = buf @ b
+    Y = (buf @ (b[:, None] * X)) / np.maximum(den, 1e-300)[:, None]
+    lost = den < 1e-200
+    if lost.any():
+        Y[lost] = fV[lost]
+    if n_occ:
+        Y[mod] = c[mod] - lam3 * n[mod]  # y_a = c - lambda3 * n_hat
+    return Y, b, mod, n_occ, sweeps
+
+
+def correspondence(fV: np.ndarray, X: np.ndarray, T: float, cfg: RegistrationConfig,
+                   occluders: Optional[OccluderField] = None, iterations: int = 1):
+    """One correspondence step at temperature T, materialised for inspection: returns
+    (M (N+1, K+1) with the outlier row and column last, Y (N, 2), mod (N,) bool or None).
+    Runs `iterations` warm-started softassigns (as the annealing would at a fixed T)."""
+    fV = np.ascontiguousarray(fV, float)
+    X = np.ascontiguousarray(X, float)
+    buf = np.empty((len(fV), len(X)))
+    b = np.ones(len(X))
+    for _ in range(max(int(iterations), 1)):
+        Y, b, mod, _, _ = _softassign(fV, X, np.ascontiguousarray(-2.0 * X.T),
+                                      np.einsum("ij,ij->i", X, X), X.mean(axis=0), T, cfg,
+                                      occluders, b, buf)
+    inv_t0 = 1.0 / cfg.outlier_temperature
+    dc = fV - X.mean(axis=0)
+    k_col = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dc, dc))
+    dr = X - fV.mean(axis=0)
+    k_row = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dr, dr))
+    a = 1.0 / (buf @ b + k_col)
+    M = np.zeros((len(fV) + 1, len(X) + 1))
+    M[:-1, :-1] = a[:, None] * buf * b[None, :]
+    M[:-1, -1] = a * k_col
+    M[-1, :-1] = k_row * b
+    return M, Y, mod
+
+
 def tps_rpm(V: np.ndarray, X: np.ndarray, cfg: RegistrationConfig,
             occluders: Optional[OccluderField] = None) -> TpsResult:
     """TPS-RPM from movable V (N, 2) to fixed X (K, 2), starting from the identity (V is
@@ -459,6 +606,11 @@ def tps_rpm(V: np.ndarray, X: np.ndarray, cfg: RegistrationConfig,
     Q2' Y, evaluated through one eigendecomposition of Q2' Phi Q2 done before the loop;
     d from (R'R + lambda2 T E) d = R' Q1' (Y - Phi w) + lambda2 T E d_I, with E regularising the
     linear part only (translation stays free)."""
+    with _SingleThreadBlas():
+        return _tps_rpm(V, X, cfg, occluders)
+
+
+def _tps_rpm(V, X, cfg, occluders):
     V = np.ascontiguousarray(V, dtype=float)
     X = np.ascontiguousarray(X, dtype=float)
     N, K = len(V), len(X)
@@ -487,61 +639,20 @@ def tps_rpm(V: np.ndarray, X: np.ndarray, cfg: RegistrationConfig,
     x_c = X.mean(axis=0)
     buf = np.empty((N, K))
     b = np.ones(K)
-    inv_t0 = 1.0 / cfg.t0
     n_temp = int(math.ceil(math.log(cfg.t_final / cfg.t0) / math.log(cfg.anneal_rate))) + 1
     n_temp = min(max(n_temp, 1), cfg.max_temperatures)
-    lam3 = cfg.lambda3
-    tol = cfg.sinkhorn_tol
     T = cfg.t0
     iters = sweeps = n_occ = 0
-    mod = None
     for _ in range(n_temp):
         lam1 = cfg.lambda1 * T
         lam2 = cfg.lambda2 * T
-        inv_T = 1.0 / T
         # Inverse of the bending block for this temperature: diag(1 / (S + lambda1 T)).
         inv_s = 1.0 / (S + lam1)
         A = RtR + lam2 * E
         rhs_reg = lam2 * dI
         for _ in range(cfg.iterations_per_temperature):
-            # Squared distances |f(v_a) - x_i|^2 (N, K) into the reused buffer.
-            np.matmul(fV, Xm2T, out=buf)
-            fsq = np.einsum("ij,ij->i", fV, fV)
-            buf += fsq[:, None]
-            buf += xsq
-            if occluders is not None:
-                d1sq = buf.min(axis=1)
-                c, n, d2sq = occluders.nearest(fV)
-                mod = d1sq > d2sq
-                n_occ = int(mod.sum())
-            # Softassign kernel (1/T) exp(-|x - f(v)|^2 / 2T) and the outlier column / row.
-            buf *= -0.5 * inv_T
-            np.exp(buf, out=buf)
-            buf *= inv_T
-            dc = fV - x_c
-            k_col = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dc, dc))
-            dr = X - fV.mean(axis=0)
-            k_row = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dr, dr))
-            if n_occ:
-                buf[mod] = 0.0  # the d1 > d2 rule: m_ai = 0 for all i
-            # Sinkhorn: rows 1..N over K+1 columns, columns 1..K over N+1 rows (the outlier
-            # row and column are not normalised: their scales stay 1). Warm-started b.
-            for s in range(cfg.sinkhorn_max_iterations):
-                a = 1.0 / (buf @ b + k_col)
-                b_new = 1.0 / (a @ buf + k_row)
-                sweeps += 1
-                conv = np.max(np.abs(b_new - b) / b_new) < tol
-                b = b_new
-                if conv:
-                    break
-            # New fixed point set Y.
-            den = buf @ b
-            Y = (buf @ (b[:, None] * X)) / np.maximum(den, 1e-300)[:, None]
-            lost = den < 1e-200
-            if lost.any():
-                Y[lost] = fV[lost]
-            if n_occ:
-                Y[mod] = c[mod] - lam3 * n[mod]  # y_a = c - lambda3 * n_hat
+            Y, b, mod, n_occ, sw = _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf)
+            sweeps += sw
             # Transformation update (d, w).
             coef = (Pt @ Y) * inv_s[:, None]
             Phiw = PhiP @ coef
@@ -588,76 +699,97 @@ def _to4(X3: np.ndarray) -> np.ndarray:
 
 
 class _RigidScorer:
-    """Scores a hypothesis X_BR (region -> template frame): inlier fraction of the region's
-    boundary against the template outline, minus the fraction of region points outside the
-    template, minus the fraction of the template lying over free table (no region at all)."""
+    """Scores hypotheses X_BR (region in W -> template frame B), many at once by raster
+    lookups: the fraction of the region's boundary points within `tol` of the template outline,
+    minus (weighted) the fraction of region points outside the template and the fraction of the
+    template lying over free table (where no region at all was observed)."""
 
     def __init__(self, template: Template, boundary_xy: np.ndarray, region_xy: np.ndarray,
                  support_xy: np.ndarray, cfg: RegistrationConfig):
-        from scipy.spatial import cKDTree
+        import cv2
+        from scipy.ndimage import distance_transform_edt
         self.cfg = cfg
-        self.outline_tree = cKDTree(template.outline)
-        self.boundary = boundary_xy
         rng = np.random.default_rng(cfg.seed)
-        self.region = region_xy if len(region_xy) <= 600 else region_xy[
-            rng.choice(len(region_xy), 600, replace=False)]
-        self.res = 0.004
-        # Template raster in B.
-        self.t_lo = template.outline.min(axis=0) - 2 * self.res
-        t_ij = np.floor((template.points[:, :2] - self.t_lo) / self.res).astype(int)
-        self.t_img = np.zeros(t_ij.max(axis=0) + 3, bool)
-        self.t_img[t_ij[:, 0], t_ij[:, 1]] = True
-        self.t_pts = template.points[:, :2]
-        if len(self.t_pts) > 600:
-            self.t_pts = self.t_pts[rng.choice(len(self.t_pts), 600, replace=False)]
-        # Support raster in W: anything observed (any region), dilated by two cells.
+
+        def sub(p, n):
+            return p if len(p) <= n else p[rng.choice(len(p), n, replace=False)]
+
+        self.boundary = sub(boundary_xy, 150)
+        self.region = sub(region_xy, 200)
+        self.t_pts = sub(template.points[:, :2], 200)
+        # Template rasters in B: occupancy and distance to the outline (2 mm cells).
+        self.t_res = 0.002
+        self.t_lo = template.outline.min(axis=0) - 0.05
+        shape = np.ceil((template.outline.max(axis=0) + 0.05 - self.t_lo) / self.t_res)
+        shape = shape.astype(int) + 1
+        occ = np.zeros((shape[1], shape[0]), np.uint8)
+        poly = np.round((template.outline - self.t_lo) / self.t_res * 16).astype(np.int32)
+        cv2.fillPoly(occ, [poly.reshape(-1, 1, 2)], 1, shift=4)
+        self.t_occ = occ.T.astype(bool)
+        line = np.ones_like(occ)
+        cv2.polylines(line, [poly.reshape(-1, 1, 2)], True, 0, shift=4)
+        self.t_dist = distance_transform_edt(line.T) * self.t_res
+        # Support raster in W: anything observed (any region), dilated by two 4 mm cells.
+        self.s_res = 0.004
         if len(support_xy):
-            self.s_lo = support_xy.min(axis=0) - 4 * self.res
-            s_ij = np.floor((support_xy - self.s_lo) / self.res).astype(int)
-            img = np.zeros(s_ij.max(axis=0) + 5, np.uint8)
-            img[s_ij[:, 0], s_ij[:, 1]] = 1
-            import cv2
-            img = cv2.dilate(img, np.ones((5, 5), np.uint8))
-            self.s_img = img.astype(bool)
+            self.s_lo = support_xy.min(axis=0) - 0.02
+            ij = np.floor((support_xy - self.s_lo) / self.s_res).astype(int)
+            img = np.zeros(ij.max(axis=0) + 6, np.uint8)
+            img[ij[:, 0], ij[:, 1]] = 1
+            self.s_img = cv2.dilate(img, np.ones((5, 5), np.uint8)).astype(bool)
         else:
             self.s_img = None
 
     @staticmethod
-    def _lookup(img, lo, res, xy):
-        ij = np.floor((xy - lo) / res).astype(int)
-        ok = np.all((ij >= 0) & (ij < img.shape), axis=1)
-        out = np.zeros(len(xy), bool)
-        out[ok] = img[ij[ok, 0], ij[ok, 1]]
-        return out
+    def _lookup(img, lo, res, x, y, fill):
+        """img at the cells of the points (x, y) (same-shape arrays); `fill` outside."""
+        i = np.floor((x - lo[0]) * (1.0 / res)).astype(np.int64)
+        j = np.floor((y - lo[1]) * (1.0 / res)).astype(np.int64)
+        ok = (i >= 0) & (i < img.shape[0]) & (j >= 0) & (j < img.shape[1])
+        flat = np.where(ok, i * img.shape[1] + j, 0)
+        out = img.ravel()[flat]
+        return np.where(ok, out, fill)
 
-    def __call__(self, X_BR: np.ndarray) -> float:
-        d, _ = self.outline_tree.query(apply_xy(X_BR, self.boundary))
-        inl = float(np.mean(d < self.cfg.score_inlier_distance))
-        outside = 1.0 - float(np.mean(self._lookup(self.t_img, self.t_lo, self.res,
-                                                   apply_xy(X_BR, self.region))))
-        free = 0.0
+    def __call__(self, yaw: np.ndarray, t: np.ndarray, tol: float) -> np.ndarray:
+        """Scores of the hypotheses p_B = R(yaw) p_W + t, yaw (H,), t (H, 2)."""
+        c, s_ = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        tx, ty = t[:, :1], t[:, 1:]
+
+        def fwd(p):
+            return c * p[:, 0] - s_ * p[:, 1] + tx, s_ * p[:, 0] + c * p[:, 1] + ty
+
+        d = self._lookup(self.t_dist, self.t_lo, self.t_res, *fwd(self.boundary), np.inf)
+        inl = np.mean(d < tol, axis=1)
+        outside = 1.0 - np.mean(self._lookup(self.t_occ, self.t_lo, self.t_res,
+                                             *fwd(self.region), False), axis=1)
+        free = np.zeros(len(yaw))
         if self.s_img is not None:
-            X_RB = np.linalg.inv(X_BR)
-            free = 1.0 - float(np.mean(self._lookup(self.s_img, self.s_lo, self.res,
-                                                    apply_xy(X_RB, self.t_pts))))
+            # p_W = R^T (p_B - t)
+            qx, qy = self.t_pts[:, 0] - tx, self.t_pts[:, 1] - ty
+            free = 1.0 - np.mean(self._lookup(self.s_img, self.s_lo, self.s_res,
+                                              c * qx + s_ * qy, -s_ * qx + c * qy, False),
+                                 axis=1)
         return inl - self.cfg.score_penalty_weight * (outside + free)
 
 
 def rigid_register_xy(template: Template, boundary_xy: np.ndarray, region_xy: np.ndarray,
                       support_xy: np.ndarray, cfg: RegistrationConfig) -> tuple:
     """X_WB (3x3, template frame B -> W in the plane) from the region's boundary points
-    (partial, in W) to the template outline: Open3D RANSAC on FPFH plus evenly spaced yaw
-    hypotheses, each refined by Open3D point-to-point ICP (coarse then fine correspondence
-    distance: the outlier rejection), the best by _RigidScorer. Registers the partial region
-    into the full template (every region point has a counterpart there, not vice versa) and
-    inverts. Returns (X_WB, score)."""
+    (partial, in W) to the template outline. Registers the partial region into the full
+    template (every region point has a counterpart there, not vice versa) and inverts.
+
+    Hypotheses: Open3D RANSAC on FPFH features, plus a grid of yaws (yaw_hypotheses) each with
+    nine translations that put the rotated region's bounding box at the template's corners,
+    edges or centre (a partly hidden bag shows one end or one side). All are scored at once
+    by raster lookups (_RigidScorer, loose tolerance); the best few and RANSAC's are refined by
+    Open3D point-to-point ICP (coarse then fine correspondence distance: the outlier
+    rejection) and rescored. Returns (X_WB, score)."""
     import open3d as o3d
     reg = o3d.pipelines.registration
     src = _ribbon(boundary_xy, cfg)
     tgt = _ribbon(template.outline, cfg)
-    hyps = []
-    n_src = len(boundary_xy)
-    if n_src >= 3:
+    refine = []
+    if len(boundary_xy) >= 3:
         feat = o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.fpfh_radius, max_nn=60)
         f_src = reg.compute_fpfh_feature(src, feat)
         f_tgt = reg.compute_fpfh_feature(tgt, feat)
@@ -670,30 +802,41 @@ def rigid_register_xy(template: Template, boundary_xy: np.ndarray, region_xy: np
             reg.RANSACConvergenceCriteria(cfg.ransac_max_iterations, cfg.ransac_confidence))
         X = _yaw_of(np.asarray(res.transformation))
         if X is not None:
-            hyps.append(X)
-    c_r = boundary_xy.mean(axis=0)
-    c_t = template.outline.mean(axis=0)
-    for k in range(cfg.yaw_hypotheses):
-        yaw = 2 * np.pi * k / cfg.yaw_hypotheses
-        hyps.append(_h2(yaw, c_t - _rot2(yaw) @ c_r))
+            refine.append(X)
     score = _RigidScorer(template, boundary_xy, region_xy, support_xy, cfg)
+    # The grid of hypotheses, scored together.
+    yaws = 2 * np.pi * np.arange(cfg.yaw_hypotheses) / cfg.yaw_hypotheses
+    c, s_ = np.cos(yaws), np.sin(yaws)
+    q = np.einsum("hij,nj->hni", np.stack([np.stack([c, -s_], -1), np.stack([s_, c], -1)], -2),
+                  boundary_xy)
+    qlo, qhi = q.min(axis=1), q.max(axis=1)
+    tlo, thi = template.outline.min(axis=0), template.outline.max(axis=0)
+    options = np.stack([tlo - qlo, thi - qhi, 0.5 * (tlo + thi) - 0.5 * (qlo + qhi)], 1)
+    ix, iy = np.meshgrid(np.arange(3), np.arange(3))
+    ts = np.stack([options[:, ix.ravel(), 0], options[:, iy.ravel(), 1]], -1)  # (H, 9, 2)
+    Y = np.repeat(yaws, 9)
+    Tt = ts.reshape(-1, 2)
+    coarse = score(Y, Tt, 2.0 * cfg.score_inlier_distance)
+    for k in np.argsort(-coarse)[:cfg.icp_refinements]:
+        refine.append(_h2(Y[k], Tt[k]))
     best, best_s = None, -np.inf
     p2p = reg.TransformationEstimationPointToPoint(False)
-    for X0 in hyps:
+    for X0 in refine:
         T4 = _to4(X0)
         for dist in (cfg.icp_coarse_distance, cfg.icp_fine_distance):
-            r = reg.registration_icp(src, tgt, dist, T4, p2p,
-                                     reg.ICPConvergenceCriteria(max_iteration=cfg.icp_max_iterations))
+            r = reg.registration_icp(src, tgt, dist, T4, p2p, reg.ICPConvergenceCriteria(
+                max_iteration=cfg.icp_max_iterations))
             if len(r.correspondence_set) >= 3:
                 T4 = np.asarray(r.transformation)
         X = _yaw_of(T4)
         if X is None:
             continue
-        s = score(X)
-        if s > best_s:
-            best, best_s = X, s
+        yaw = math.atan2(X[1, 0], X[0, 0])
+        sc = float(score(np.array([yaw]), X[None, :2, 2], cfg.score_inlier_distance)[0])
+        if sc > best_s:
+            best, best_s = X, sc
     if best is None:
-        best = hyps[-1]
+        best = refine[-1]
     return np.linalg.inv(best), best_s
 
 
