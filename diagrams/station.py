@@ -22,7 +22,6 @@ the pads at the pad centre, +z approach, +y closing axis), see models/robot.py; 
 (centre of a bag), see models/bags.py.
 """
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -71,8 +70,10 @@ class StationConfig:
     hinge_stiffness: float = 0.08
     hinge_damping: float = 0.01
     hinge_limit_deg: float = 35.0
-    # Lumped bags: point-contact stiffness of the bag surface, N/m.
+    # Lumped bags: point-contact stiffness of the bag surface (N/m) and its Hunt-Crossley
+    # dissipation (s/m; bean bags do not bounce).
     bag_contact_stiffness: float = 8000.0
+    bag_contact_dissipation: float = 10.0
     # Coulomb friction of bags (both models).
     bag_friction: float = 1.0
     # FEM bags: hexahedra along length, width, thickness (6 tetrahedra each). At least 2 in
@@ -176,7 +177,8 @@ def check_config(c: StationConfig) -> None:
         bad("bag_cells", c.bag_cells, "an integer >= 1")
     if len(c.fem_divisions) != 3 or min(c.fem_divisions) < 1:
         bad("fem_divisions", c.fem_divisions, "three integers >= 1")
-    for name in ("hinge_stiffness", "hinge_damping", "bag_contact_stiffness", "bag_friction",
+    for name in ("hinge_stiffness", "hinge_damping", "bag_contact_stiffness",
+                 "bag_contact_dissipation", "bag_friction",
                  "fem_youngs_modulus", "gripper_kp", "gripper_kd", "gripper_force_limit"):
         if not getattr(c, name) >= 0:
             bad(name, getattr(c, name), "a number >= 0")
@@ -227,6 +229,7 @@ def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
                              hinge_damping=config.hinge_damping,
                              hinge_limit_deg=config.hinge_limit_deg,
                              contact_stiffness=config.bag_contact_stiffness,
+                             contact_dissipation=config.bag_contact_dissipation,
                              friction=config.bag_friction)
     fem_params = FemBagParams(divisions=tuple(config.fem_divisions),
                               youngs_modulus=config.fem_youngs_modulus,
@@ -390,8 +393,8 @@ def _box_axes(p0: np.ndarray) -> np.ndarray:
 
 
 def bag_points(plant: MultibodyPlant, plant_context) -> dict:
-    """name -> (N, 3) points of each bag in W: FEM vertex positions, or the cell centres and
-    corners of the lumped cells."""
+    """name -> (N, 3) points of each bag in W: FEM vertex positions, or the centres of the
+    lumped cells (in order along the bag)."""
     out = {}
     for name, (cells, _) in _lumped_bags(plant).items():
         pts = []

@@ -13,6 +13,7 @@ Frames: W world; B bag frame (centre of the bag, x along its length, y its width
 thickness); C_k the frame of rigid cell k (centre of the cell, aligned with B when flat).
 """
 
+import hashlib
 import math
 import os
 import tempfile
@@ -20,11 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Box, GeometryInstance, Mesh, Sphere
+from pydrake.geometry import Box, Mesh, Sphere
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.fem import DeformableBodyConfig
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import (RevoluteJoint, RevoluteSpring, SpatialInertia,
-                                    UnitInertia)
+from pydrake.multibody.tree import (FixedOffsetFrame, RevoluteJoint, RevoluteSpring,
+                                    SpatialInertia)
 
 from models.world import proximity, visual_instances
 
@@ -128,8 +130,10 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
         parent, child = bodies[parent_k], bodies[k]
         X_PJ = RigidTransform([sign * lc / 2, 0, 0])
         X_CJ = RigidTransform([-sign * lc / 2, 0, 0])
-        fp = plant.AddFrame(_fixed_frame(f"hinge_{parent_k}_{k}_on_parent", parent, X_PJ))
-        fc = plant.AddFrame(_fixed_frame(f"hinge_{parent_k}_{k}_on_child", child, X_CJ))
+        fp = plant.AddFrame(FixedOffsetFrame(f"hinge_{parent_k}_{k}_on_parent",
+                                             parent.body_frame(), X_PJ))
+        fc = plant.AddFrame(FixedOffsetFrame(f"hinge_{parent_k}_{k}_on_child",
+                                             child.body_frame(), X_CJ))
         joint = plant.AddJoint(RevoluteJoint(f"hinge_{parent_k}_{k}", fp, fc, [0, 1, 0],
                                              -lim, lim, params.hinge_damping))
         plant.AddForceElement(RevoluteSpring(joint, 0.0, params.hinge_stiffness))
@@ -138,11 +142,6 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
     plant.SetDefaultFloatingBaseBodyPose(bodies[base],
                                          X_WB @ RigidTransform([centers[base], 0, 0]))
     return mi, [bodies[k] for k in range(n)], joints
-
-
-def _fixed_frame(name, body, X):
-    from pydrake.multibody.tree import FixedOffsetFrame
-    return FixedOffsetFrame(name, body.body_frame(), X)
 
 
 def lumped_bag_pose(plant: MultibodyPlant, context, cells, joints) -> RigidTransform:
@@ -229,9 +228,10 @@ def fem_mesh_file(spec, params: FemBagParams = FemBagParams(), directory=None) -
         except OSError:
             directory = Path(tempfile.mkdtemp(prefix="bags_"))
     directory = Path(directory)
-    key = "_".join(f"{v:.4f}" for v in [*spec.size, *spec.xyz, *spec.rpy_deg])
+    key = "_".join(f"{v:.6f}" for v in [*spec.size, *spec.xyz, *spec.rpy_deg])
     divs = "x".join(str(int(d)) for d in params.divisions)
-    path = directory / f"bag_{spec.name}_{divs}_{abs(hash(key)) % 10**10}.vtk"
+    digest = hashlib.sha1(key.encode()).hexdigest()[:10]
+    path = directory / f"bag_{spec.name}_{divs}_{digest}.vtk"
     tmp = path.with_suffix(f".{os.getpid()}.tmp")
     write_vtk(tmp, verts_W, tets)
     os.replace(tmp, path)
@@ -242,8 +242,6 @@ def add_fem_bag(plant: MultibodyPlant, spec, label: int,
                 params: FemBagParams = FemBagParams(), directory=None):
     """Registers bag `spec` as a FEM deformable body (named spec.name); returns its
     (model_instance, DeformableBodyId). The plant must be discrete (SAP)."""
-    from pydrake.multibody.fem import DeformableBodyConfig
-
     path = fem_mesh_file(spec, params, directory)
     volume = float(np.prod(spec.size))
     config = DeformableBodyConfig()

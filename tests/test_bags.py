@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from pydrake.geometry import RenderLabel, Role, SceneGraph
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.geometry import RenderLabel
+from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 

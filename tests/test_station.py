@@ -227,3 +227,34 @@ def test_station_config_loads_from_yaml_and_rejects_bad_values():
                           (dict(time_step=0.0), "time_step")]:
         with pytest.raises(StationConfigError, match=f"StationConfig.{field} "):
             MakeStation(_one_bag(), dataclasses.replace(StationConfig(render=False), **change))
+
+
+def _rect_corners(bag, margin=0.0):
+    c, s_ = np.cos(np.radians(bag.rpy_deg[2])), np.sin(np.radians(bag.rpy_deg[2]))
+    hx, hy = bag.size[0] / 2 + margin, bag.size[1] / 2 + margin
+    R = np.array([[c, -s_], [s_, c]])
+    return (R @ np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]).T).T + bag.xyz[:2]
+
+
+def _rects_overlap(a, b) -> bool:
+    """Separating-axis test of two rectangles given by their corners (4, 2)."""
+    for poly in (a, b):
+        for i in range(4):
+            edge = poly[(i + 1) % 4] - poly[i]
+            axis = np.array([-edge[1], edge[0]])
+            pa, pb = a @ axis, b @ axis
+            if pa.max() <= pb.min() or pb.max() <= pa.min():
+                return False
+    return True
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenario_bags_do_not_overlap_at_spawn(name):
+    """Bags at the same height (less than a thickness apart) must not overlap, with 4 mm to
+    spare for the per-trial start deviation; otherwise the pile starts interpenetrated."""
+    s = _scenario(name)
+    for i, a in enumerate(s.bags):
+        for b in s.bags[i + 1:]:
+            if abs(a.xyz[2] - b.xyz[2]) < 0.5 * (a.size[2] + b.size[2]) + 0.002:
+                assert not _rects_overlap(_rect_corners(a, 0.002), _rect_corners(b, 0.002)), \
+                    f"{name}: {a.name} and {b.name} overlap at spawn"
