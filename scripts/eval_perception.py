@@ -82,47 +82,52 @@ def run_frame(scenario, settle_time=None):
     plant_context = h.plant.GetMyContextFromRoot(context)
     query_object = station.GetOutputPort("query_object").Eval(station_context)
     geometry_bag = gt.geometry_bag_map(h.plant, h.scene_graph.model_inspector(), h.bag_instances)
-    resting = gt.resting_pairs(query_object, geometry_bag)
+    contacts = gt.contact_normals(query_object, geometry_bag)
     # Full silhouette of each bag alone: the convex hull of each visual box (lumped cells, one
     # box of length L / cells each) or of the mesh vertices (FEM).
     cam = scenario.camera
     K = intrinsics(cam.width, cam.height, cam.fov_y_deg)
-    silhouettes = {}
+    silhouettes, bag_cells = {}, {}
     for b in scenario.bags:
         cells = h.bag_cells.get(b.name) or []
         if cells:
             size = [b.size[0] / len(cells), b.size[1], b.size[2]]
-            hulls = [gt.box_corners(c.EvalPoseInWorld(plant_context).GetAsMatrix4(), size)
-                     for c in cells]
-        else:
-            from diagrams.station import bag_points
-            hulls = [bag_points(h.plant, plant_context)[b.name]]
+            bag_cells[b.name] = [(c.EvalPoseInWorld(plant_context).GetAsMatrix4(), size)
+                                 for c in cells]
+        else:  # FEM: the best-fit pose of the mesh and the bag's size
+            from diagrams.station import bag_poses
+            bag_cells[b.name] = [(bag_poses(h.plant, plant_context)[b.name].GetAsMatrix4(),
+                                  list(b.size))]
+        hulls = [gt.box_corners(X, size) for X, size in bag_cells[b.name]]
         silhouettes[b.name] = gt.silhouette(hulls, X_WC, cam.width, cam.height, *K)
     masks = gt.bag_masks(label, h.bag_labels)
     full_px = {n: int(m.sum()) for n, m in silhouettes.items()}
-    cover = gt.cover_counts(masks, silhouettes)
-    truth = gt.on_top_truth(cover, resting, full_px)
-    return dict(color=color, depth=depth, label=label, X_WC=X_WC, seg=seg, resting=resting,
-                cover=cover, truth=truth, masks=masks, full_px=full_px)
+    truth = gt.on_top_truth(bag_cells, contacts)
+    return dict(color=color, depth=depth, label=label, X_WC=X_WC, seg=seg, contacts=contacts,
+                truth=truth, masks=masks, full_px=full_px)
 
 
-def timed_ms(frame, cfg) -> float:
-    """Median wall time of segmentation + on-top graph over a few repeats of the same frame."""
-    times = [frame["seg"].elapsed_ms]
+def timed_ms(frame, cfg) -> tuple:
+    """(wall, cpu) milliseconds of segmentation + on-top graph: the median over the system's own
+    evaluation and a few repeats of the same frame. The CPU time of this process is reported
+    too, because other jobs on this 2-core machine inflate the wall time."""
+    wall = [frame["seg"].elapsed_ms]
+    cpu = []
     for _ in range(TIMING_REPEATS - 1):
-        times.append(segment_rgbd(frame["color"], frame["depth"], frame["X_WC"], cfg).elapsed_ms)
-    return statistics.median(times)
+        c0 = time.process_time()
+        wall.append(segment_rgbd(frame["color"], frame["depth"], frame["X_WC"], cfg).elapsed_ms)
+        cpu.append(1e3 * (time.process_time() - c0))
+    return statistics.median(wall), statistics.median(cpu)
 
 
-def adjacent_pairs(seg, score, truth, cover, resting) -> list:
+def adjacent_pairs(seg, score, truth, contacts) -> list:
     bag_of = {r: n for n, r in score.match.items() if r is not None}
     out = []
     for (i, k), (pi, pk) in seg.compared_points.items():
         if i < k:
             a, b = bag_of.get(i), bag_of.get(k)
             out.append([a, b, round(float(pi[:, 2].mean() - pk[:, 2].mean()), 4),
-                        (a, b) in truth, (b, a) in truth, cover.get((a, b), 0),
-                        cover.get((b, a), 0), (a, b) in resting, (b, a) in resting])
+                        (a, b) in truth, (b, a) in truth, (a, b) in contacts])
     return out
 
 
@@ -198,14 +203,15 @@ def fmt(v, nd=3):
 
 def print_table(name, rows):
     cols = ["trial", "mean_iou", "over", "under", "target_found", "target_visible_fraction",
-            "on_top_precision", "on_top_recall", "ms_per_frame"]
-    heads = ["trial", "IoU", "over", "under", "target", "tgt vis", "on-top P", "on-top R", "ms"]
+            "on_top_precision", "on_top_recall", "ms_per_frame", "cpu_ms_per_frame"]
+    heads = ["trial", "IoU", "over", "under", "target", "tgt vis", "on-top P", "on-top R", "ms",
+             "cpu ms"]
     print(f"\n{name}")
     line = "  ".join(f"{hd:>9}" for hd in heads)
     print(line)
     print("-" * len(line))
     for r in rows:
-        print("  ".join(f"{fmt(r[c], 1 if c == 'ms_per_frame' else 3):>9}" for c in cols))
+        print("  ".join(f"{fmt(r[c], 1 if 'ms' in c else 3):>9}" for c in cols))
 
 
 def summarise(rows):
@@ -215,6 +221,7 @@ def summarise(rows):
     prec = tp / (tp + fp) if tp + fp else None
     rec = tp / (tp + fn) if tp + fn else None
     ms = [r["ms_per_frame"] for r in rows]
+    cpu = [r["cpu_ms_per_frame"] for r in rows]
     found = sum(r["target_found"] for r in vis_rows)
     s = {
         "frames": len(rows),
@@ -228,6 +235,7 @@ def summarise(rows):
         "on_top_tp": tp, "on_top_fp": fp, "on_top_fn": fn,
         "on_top_precision": prec, "on_top_recall": rec,
         "ms_per_frame_mean": float(np.mean(ms)), "ms_per_frame_max": float(np.max(ms)),
+        "cpu_ms_per_frame_mean": float(np.mean(cpu)), "cpu_ms_per_frame_max": float(np.max(cpu)),
     }
     s["done_when"] = {
         "mean_iou>=0.90": s["mean_iou"] is not None and s["mean_iou"] >= MIN_MEAN_IOU,
@@ -260,15 +268,14 @@ def main(argv=None) -> int:
         score = gt.score_frame(frame["seg"], masks, frame["full_px"], s.target, truth,
                                min_visible_fraction=TARGET_VISIBLE,
                                min_pair_px=cfg.min_region_pixels)
-        resting_only = gt.score_frame(frame["seg"], masks, frame["full_px"], s.target,
-                                      frame["resting"], min_visible_fraction=TARGET_VISIBLE,
-                                      min_pair_px=cfg.min_region_pixels)
+        wall_ms, cpu_ms = timed_ms(frame, cfg)
         row = {
             "name": base.name, "trial": k, "mean_iou": score.mean_iou, "over": score.over,
             "under": score.under, "target_found": bool(score.target_found),
             "target_visible_fraction": round(score.target_visible_fraction, 4),
             "on_top_precision": score.on_top_precision, "on_top_recall": score.on_top_recall,
-            "ms_per_frame": round(timed_ms(frame, cfg), 2),
+            "ms_per_frame": round(wall_ms, 2),
+            "cpu_ms_per_frame": round(cpu_ms, 2),
             # Extras for the summary and for reading a frame's result.
             "target_wrong": bool(score.target_wrong),
             "on_top_tp": score.tp, "on_top_fp": score.fp, "on_top_fn": score.fn,
@@ -277,15 +284,9 @@ def main(argv=None) -> int:
             "bag_visible_fraction": {n: round(v, 4) for n, v in score.visible_fraction.items()},
             "true_on_top": [list(p) for p in score.true_on_top],
             "predicted_on_top": [list(p) for p in score.predicted_on_top],
-            # The same answers scored against physical support only (b in systems.ground_truth).
-            "resting_on_top": [list(p) for p in resting_only.true_on_top],
-            "resting_precision": resting_only.on_top_precision,
-            "resting_recall": resting_only.on_top_recall,
             # Every adjacent pair TOPADJACENTREGION compared: [bag i, bag k, z_i - z_k of the
-            # compared points, truth says i on k, truth says k on i, pixels of i inside k's
-            # silhouette, of k inside i's, i rests on k, k rests on i] (for reading).
-            "adjacent_pairs": adjacent_pairs(frame["seg"], score, truth, frame["cover"],
-                                             frame["resting"]),
+            # compared points, truth says i on k, truth says k on i, the bags touch] (for reading).
+            "adjacent_pairs": adjacent_pairs(frame["seg"], score, truth, frame["contacts"]),
         }
         rows.append(row)
         by_scenario.setdefault(base.name, []).append(row)
@@ -298,7 +299,8 @@ def main(argv=None) -> int:
               f"/{sm['frames_target_visible_20pct']} frames with >= 20% visible, on-top P "
               f"{fmt(sm['on_top_precision'])} R {fmt(sm['on_top_recall'])} "
               f"(tp {sm['on_top_tp']} fp {sm['on_top_fp']} fn {sm['on_top_fn']}), "
-              f"ms mean {sm['ms_per_frame_mean']:.1f} max {sm['ms_per_frame_max']:.1f}")
+              f"ms mean {sm['ms_per_frame_mean']:.1f} max {sm['ms_per_frame_max']:.1f} "
+              f"(cpu mean {sm['cpu_ms_per_frame_mean']:.1f} max {sm['cpu_ms_per_frame_max']:.1f})")
     summary = summarise(rows)
     summary["per_scenario"] = {n: summarise(rs) for n, rs in by_scenario.items()}
     print("\nALL: " + ", ".join(f"{k} {fmt(v)}" for k, v in summary.items()

@@ -4,19 +4,18 @@ never read any of this).
 - each bag's visible mask from the camera's label image;
 - regions matched to bags by the Hungarian method on IoU (scipy linear_sum_assignment);
 - over-segmented bags (split over several regions) and under-segmented bags (sharing a region);
-- the true on-top relation, from geometry, never from the rendered depth (so it scores
-  TOPADJACENTREGION's height comparison independently). A is on top of B when
-    (a) A covers part of B as seen from the camera: A's visible pixels inside B's full
-        silhouette (B's visual boxes projected as if B were alone) are at least 3% of that
-        silhouette - what the planner needs: A must go before the covered part of B can be
-        seen or grasped (when both cover each other, the one covering more); or, when
-        neither covers the other,
-    (b) A rests on B: a collision geometry of A within a few millimetres of one of B, the
-        direction between their closest points mostly vertical, A above (QueryObject signed
-        distances) - support without cover, e.g. a bag leaning on another's edge.
-  Only pairs the camera can judge count: both bags visible and their visible masks touching.
-  (Comparing the heights of the true masks along their shared border would only repeat
-  Alg. 2 on perfect masks.)
+- the true on-top relation between touching bags, from geometry (the cell poses and the
+  collision geometry), never from the rendered depth, so it scores TOPADJACENTREGION's height
+  comparison independently (comparing heights along the true masks' shared border would only
+  repeat Alg. 2 on perfect masks). Two bags touch when collision geometries of both are within
+  4 mm (QueryObject signed distances). A touching A is on top of B when
+    (a) A lies over B: their footprints on the table overlap (>= 5 cm^2) and A's mid-plane is
+        higher over most of the overlap - B cannot be uncovered without moving A; or, without
+        such an overlap,
+    (b) B supports A where they touch: the direction from B's closest point to A's is within
+        60 deg of vertical (e.g. a bag leaning on another's edge).
+  Bags touching side by side are on top of neither. Only pairs the camera can judge count:
+  both bags visible and their visible masks touching.
 - the full silhouette of a bag (as if alone in view) from its visual boxes or mesh vertices, for
   the visible fraction.
 
@@ -146,60 +145,79 @@ def geometry_bag_map(plant, inspector, bag_instances: dict) -> dict:
     return out
 
 
-def resting_pairs(query_object, geometry_bag: dict, max_gap: float = 0.004,
-                  min_vertical: float = 0.5) -> set:
-    """{(upper, lower)} bag pairs where a geometry of `upper` is within max_gap of one of `lower`
-    and the direction between their closest points is within acos(min_vertical) of vertical,
-    `upper` above (signed-distance pairs from the QueryObject)."""
-    out = set()
+def contact_normals(query_object, geometry_bag: dict, max_gap: float = 0.004) -> dict:
+    """{(a, b): largest vertical component of the unit direction from b up to a} over the
+    geometry pairs of bags a != b closer than max_gap (QueryObject signed distances): the bags
+    that touch, and how much b is below a where they do (1: b right under a, -1: above)."""
+    out = {}
     for pair in query_object.ComputeSignedDistancePairwiseClosestPoints(max_gap):
         a = geometry_bag.get(pair.id_A)
         b = geometry_bag.get(pair.id_B)
         if a is None or b is None or a == b:
             continue
-        n = np.asarray(pair.nhat_BA_W)  # from B towards A
-        if n[2] >= min_vertical:
-            out.add((a, b))
-        elif n[2] <= -min_vertical:
-            out.add((b, a))
+        nz = float(np.asarray(pair.nhat_BA_W)[2])  # from B towards A
+        out[(a, b)] = max(out.get((a, b), -1.0), nz)
+        out[(b, a)] = max(out.get((b, a), -1.0), -nz)
     return out
 
 
-def cover_counts(masks: dict, silhouettes: dict) -> dict:
-    """{(a, b): number of a's visible pixels inside b's full silhouette} (a != b, > 0 only)."""
-    out = {}
-    for b, sil in silhouettes.items():
-        for a, m in masks.items():
-            if a != b:
-                n = int((m & sil).sum())
-                if n:
-                    out[(a, b)] = n
-    return out
+def _mid_height(X: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Height of a box's mid-plane (through its centre, normal to its z axis: the thickness)
+    above points xy; the centre height for a box standing on its side."""
+    n, p = X[:3, 2], X[:3, 3]
+    if abs(n[2]) < 0.2:
+        return np.full(len(xy), p[2])
+    return p[2] - (n[0] * (xy[:, 0] - p[0]) + n[1] * (xy[:, 1] - p[1])) / n[2]
 
 
-def on_top_truth(cover: dict, resting: set, silhouette_px: dict, min_frac: float = 0.03,
-                 min_px: int = 30) -> set:
-    """{(upper, lower)}, at most one direction per pair. a covers b when cover[(a, b)] >=
-    max(min_px, min_frac * silhouette_px[b]); when a and b cover each other (interleaved bags,
-    or a bent bag's silhouette overestimated as boxes), the one covering more is on top. A pair
-    that neither covers is on top by resting contact, if that goes one way only."""
-    def covers(a, b):
-        return cover.get((a, b), 0) >= max(min_px, min_frac * silhouette_px.get(b, 0))
-
-    names = {n for pair in list(cover) + list(resting) for n in pair}
-    out = set()
-    for a in names:
-        for b in names:
-            if a >= b:
+def stacked_area(cells_a: list, cells_b: list, cell: float = 0.002) -> tuple:
+    """(area where a is above b, area where b is above a), m^2: the overlap of the two bags'
+    footprints on the table plane (convex hull of each cell box's corners projected on xy,
+    rasterised on a `cell` grid), split by which mid-plane is higher there.
+    cells_*: [(X_WB 4x4, size)] of the visual boxes."""
+    up = down = 0.0
+    for Xa, sa in cells_a:
+        ca = box_corners(Xa, sa)[:, :2]
+        for Xb, sb in cells_b:
+            cb = box_corners(Xb, sb)[:, :2]
+            lo = np.maximum(ca.min(0), cb.min(0))
+            hi = np.minimum(ca.max(0), cb.max(0))
+            if np.any(hi <= lo):
                 continue
-            ab, ba = covers(a, b), covers(b, a)
-            if ab or ba:
-                if ab and (not ba or cover[(a, b)] >= cover[(b, a)]):
-                    out.add((a, b))
-                else:
-                    out.add((b, a))
-            elif ((a, b) in resting) != ((b, a) in resting):
-                out.add((a, b) if (a, b) in resting else (b, a))
+            n = np.ceil((hi - lo) / cell).astype(int) + 1
+            masks = []
+            for c in (ca, cb):
+                m = np.zeros((n[1], n[0]), np.uint8)
+                hull = cv2.convexHull(np.round((c - lo) / cell).astype(np.int32))
+                cv2.fillConvexPoly(m, hull, 1)
+                masks.append(m > 0)
+            rows, cols = np.nonzero(masks[0] & masks[1])
+            if len(rows) == 0:
+                continue
+            xy = lo + np.stack([cols, rows], 1) * cell
+            above = _mid_height(Xa, xy) > _mid_height(Xb, xy)
+            up += above.sum() * cell ** 2
+            down += (~above).sum() * cell ** 2
+    return up, down
+
+
+def on_top_truth(bag_cells: dict, contacts: dict, min_area: float = 5e-4,
+                 min_vertical: float = 0.5) -> set:
+    """{(upper, lower)} for the bags that touch (contacts), at most one direction per pair:
+    a is on top of b when their footprints overlap by >= min_area with a higher over most of
+    the overlap (a lies over b); without such an overlap, when b supports a at the contact (the
+    direction from b to a within acos(min_vertical) of vertical). Bags touching side by side
+    are on top of neither. bag_cells: name -> [(X_WB 4x4, size)]."""
+    out = set()
+    pairs = {tuple(sorted(p)) for p in contacts}
+    for a, b in sorted(pairs):
+        up, down = stacked_area(bag_cells[a], bag_cells[b])
+        if max(up, down) >= min_area:
+            out.add((a, b) if up >= down else (b, a))
+        elif contacts.get((a, b), -1) >= min_vertical:
+            out.add((a, b))
+        elif contacts.get((b, a), -1) >= min_vertical:
+            out.add((b, a))
     return out
 
 

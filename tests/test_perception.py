@@ -437,25 +437,42 @@ def test_score_frame_counts_on_top_answers_against_the_truth():
     assert empty.mean_iou == 0.0 and not empty.target_found and (empty.tp, empty.fn) == (0, 1)
 
 
-def test_occlusion_and_touching_pairs_and_silhouettes():
+def test_true_on_top_from_stacked_footprints_and_support():
+    from systems import ground_truth as gt
+
+    def cell(x, y, z, pitch_deg=0.0):
+        X = np.eye(4)
+        X[:3, :3] = RotationMatrix.MakeYRotation(math.radians(pitch_deg)).matrix()
+        X[:3, 3] = [x, y, z]
+        return (X, [0.08, 0.11, 0.04])
+
+    low = [cell(0.56, 0, 0.02), cell(0.64, 0, 0.02)]
+    # Overlapping the lower bag's right end by 4 cm, 4 cm higher.
+    over = [cell(0.68, 0, 0.06), cell(0.76, 0, 0.06)]
+    up, down = gt.stacked_area(over, low)
+    assert up == pytest.approx(0.04 * 0.11, rel=0.1) and down == 0
+    # Side by side (touching), level: on top of neither; touching from above: support decides.
+    beside = [cell(0.72, 0, 0.02), cell(0.80, 0, 0.02)]
+    cells = {"low": low, "over": over, "beside": beside}
+    contacts = {("over", "low"): 0.9, ("low", "over"): -0.9, ("beside", "low"): 0.0,
+                ("low", "beside"): 0.0}
+    assert gt.on_top_truth(cells, contacts) == {("over", "low")}
+    lean = {"low": low, "lean": [cell(0.74, 0, 0.05, pitch_deg=30)]}
+    assert gt.on_top_truth(lean, {("lean", "low"): 0.8, ("low", "lean"): -0.8}) == {
+        ("lean", "low")}
+    # Not touching: nothing.
+    assert gt.on_top_truth(cells, {}) == set()
+
+
+def test_touching_pairs_and_silhouettes():
     from systems import ground_truth as gt
     masks = {"a": np.zeros((50, 50), bool), "b": np.zeros((50, 50), bool),
              "c": np.zeros((50, 50), bool)}
     masks["a"][10:30, 10:30] = True
-    masks["b"][10:30, 30:45] = True  # b's silhouette runs under a from column 20
+    masks["b"][10:30, 30:45] = True
     masks["c"][40:48, 0:5] = True
-    sil = {"a": masks["a"].copy(), "b": np.zeros((50, 50), bool), "c": masks["c"].copy()}
-    sil["b"][10:30, 20:45] = True
-    cover = gt.cover_counts(masks, sil)
-    assert cover == {("a", "b"): 200}
-    px = {n: int(m.sum()) for n, m in sil.items()}
-    assert gt.on_top_truth(cover, set(), px) == {("a", "b")}
-    # Covering each other: the one covering more is on top; support alone decides otherwise.
-    assert gt.on_top_truth({("a", "b"): 200, ("b", "a"): 300}, set(), px) == {("b", "a")}
-    assert gt.on_top_truth({}, {("c", "a")}, px) == {("c", "a")}
-    assert gt.on_top_truth({("a", "b"): 10}, set(), px) == set()  # too few pixels
     assert gt.touching_pairs(masks) == {frozenset(("a", "b"))}
-    # The silhouette of a 0.1 m cube 1 m below a downward camera: about 58 px square.
+    # The silhouette of a 0.1 m cube 1 m below a downward camera: about 64 px square.
     X = X_WC_down().GetAsMatrix4()
     X_WB = np.eye(4)
     X_WB[:3, 3] = [0.6, 0.0, 0.05]
