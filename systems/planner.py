@@ -51,10 +51,12 @@ class PlannerConfig:
     min_overlap: float = 1e-6
     # What Eq. 2 minimises over the poses valid on T_e: "area" (the paper: the weighted area of
     # the other regions in the gripper box) or "removals" (the number of regions to take away
-    # to clear the box: those overlapping it by more than bbox_region_overlap_px weighted
-    # pixels and all regions on top of them, transitively; ties by area).
+    # to clear the box: those overlapping it by more than bbox_region_overlap weighted pixels
+    # and all regions on top of them, transitively; ties by area). bbox_region_overlap < 0:
+    # (1 - GRASPOBSTTH) x one finger footprint, the most one region may overlap without failing
+    # VALIDGRASPOBST by itself.
     bbox_cost: str = "area"
-    bbox_region_overlap_px: float = 2.0
+    bbox_region_overlap: float = -1.0
     # Where the target goes (its centre, W, m) and where removed bags go (scenario.place and
     # scenario.drop), and how high above them the jaws open, m (as the scripted planner).
     place: list[float] = field(default_factory=lambda: [0.30, -0.45, 0.05])
@@ -390,7 +392,10 @@ def best_bbox_by_removals(scene: Scene, target: int, te_img: np.ndarray, others:
     else:
         per = np.zeros((len(cand), 0))
     area = np.clip(per, 0, None).sum(axis=1)
-    hit = per > config.bbox_region_overlap_px
+    th = config.bbox_region_overlap
+    if th < 0:
+        th = (1.0 - bank.config.grasp_obst_th) * bank.finger_area_px
+    hit = per > th
     # One cost per distinct set of overlapped regions (few), spread back to the poses.
     patterns, inverse = np.unique(hit, axis=0, return_inverse=True)
     pattern_cost = np.array([len(regions_above(scene, [near[c] for c in np.flatnonzero(h)])
