@@ -423,7 +423,20 @@ def check_config(config: PlannerConfig) -> None:
 
 def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] = None,
              config: PlannerConfig = PlannerConfig()) -> PlanDecision:
-    """Algorithm 1 with Eq. 1-3."""
+    """Algorithm 1 with Eq. 1-3. Every returned region has a valid grasp (VALIDGRASPOBST):
+
+    1. target not seen: REGIONWITHMAXAREA over the regions with nothing on top (the largest
+       graspable one; then the largest graspable region of any kind);
+    2. target seen and graspable: the target;
+    3. else T_e (the estimate joined with the visible target; the visible target alone without
+       an estimate), *BBox (Eq. 2-3; PlannerConfig.bbox_cost), the tree rooted at the target
+       over Segmentation.on_top, and Eq. 1: the branch whose part from the root to its first
+       graspable region overlaps *BBox most; that region is the answer. Branches without a
+       graspable region are skipped, so the next best branch answers.
+       Fallbacks, in order: a graspable region outside the tree that overlaps *BBox (largest
+       overlap); rule 1 (largest graspable free top region, the target excluded). Without any
+       pose valid on T_e, overlaps are measured on T_e itself instead of *BBox.
+    Without any graspable region the PlanDecision has no grasp ("give_up")."""
     P = "nbo"
     if target is None:
         return _pick_top(P, scene, None, "target not seen: largest region with nothing on top")
@@ -484,7 +497,9 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
 
 
 def baseline_plan(scene: Scene, target: Optional[int]) -> PlanDecision:
-    """Algorithm 6: the target when seen and graspable, else the largest free top region."""
+    """Algorithm 6: the target when seen and graspable, else the largest free top region
+    (REGIONWITHMAXAREA over regions with nothing on top), checked graspable: when it is not,
+    the next largest free top region, then the largest graspable region of any kind."""
     P = "baseline"
     if target is not None:
         g = scene.graspable(target)
