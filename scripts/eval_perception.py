@@ -102,7 +102,9 @@ def run_frame(scenario, settle_time=None):
         silhouettes[b.name] = gt.silhouette(hulls, X_WC, cam.width, cam.height, *K)
     masks = gt.bag_masks(label, h.bag_labels)
     full_px = {n: int(m.sum()) for n, m in silhouettes.items()}
-    truth = gt.on_top_truth(bag_cells, contacts)
+    # Judge the pairs the camera can: visible masks touching (score_frame filters again).
+    pairs = gt.touching_pairs(masks)
+    truth = gt.on_top_truth(bag_cells, contacts, pairs=pairs)
     return dict(color=color, depth=depth, label=label, X_WC=X_WC, seg=seg, contacts=contacts,
                 truth=truth, masks=masks, full_px=full_px)
 

@@ -4,16 +4,16 @@ never read any of this).
 - each bag's visible mask from the camera's label image;
 - regions matched to bags by the Hungarian method on IoU (scipy linear_sum_assignment);
 - over-segmented bags (split over several regions) and under-segmented bags (sharing a region);
-- the true on-top relation between touching bags, from geometry (the cell poses and the
-  collision geometry), never from the rendered depth, so it scores TOPADJACENTREGION's height
-  comparison independently (comparing heights along the true masks' shared border would only
-  repeat Alg. 2 on perfect masks). Two bags touch when collision geometries of both are within
-  4 mm (QueryObject signed distances). A touching A is on top of B when
+- the true on-top relation, from geometry (the cell poses and the collision geometry), never
+  from the rendered depth, so it scores TOPADJACENTREGION's height comparison independently
+  (comparing heights along the true masks' shared border would only repeat Alg. 2 on perfect
+  masks). A is on top of B when
     (a) A lies over B: their footprints on the table overlap (>= 5 cm^2) and A's mid-plane is
-        higher over most of the overlap - B cannot be uncovered without moving A; or, without
-        such an overlap,
-    (b) B supports A where they touch: the direction from B's closest point to A's is within
-        60 deg of vertical (e.g. a bag leaning on another's edge).
+        higher over most of the overlap - B cannot be uncovered without moving A, whether A
+        touches B or hovers over it resting on a third bag; or, without such an overlap,
+    (b) A and B touch (collision geometries within 4 mm, QueryObject signed distances) and B
+        supports A there: the direction from B's closest point to A's is within 60 deg of
+        vertical (e.g. a bag leaning on another's edge).
   Bags touching side by side are on top of neither. Only pairs the camera can judge count:
   both bags visible and their visible masks touching.
 - the full silhouette of a bag (as if alone in view) from its visual boxes or mesh vertices, for
@@ -202,15 +202,18 @@ def stacked_area(cells_a: list, cells_b: list, cell: float = 0.002) -> tuple:
 
 
 def on_top_truth(bag_cells: dict, contacts: dict, min_area: float = 5e-4,
-                 min_vertical: float = 0.5) -> set:
-    """{(upper, lower)} for the bags that touch (contacts), at most one direction per pair:
-    a is on top of b when their footprints overlap by >= min_area with a higher over most of
-    the overlap (a lies over b); without such an overlap, when b supports a at the contact (the
+                 min_vertical: float = 0.5, pairs=None) -> set:
+    """{(upper, lower)}, at most one direction per pair: a is on top of b when their footprints
+    overlap by >= min_area with a higher over most of the overlap (a lies over b, touching or
+    not); without such an overlap, when they touch (contacts) and b supports a there (the
     direction from b to a within acos(min_vertical) of vertical). Bags touching side by side
-    are on top of neither. bag_cells: name -> [(X_WB 4x4, size)]."""
+    are on top of neither. bag_cells: name -> [(X_WB 4x4, size)]; pairs: the unordered pairs to
+    judge (default: all)."""
     out = set()
-    pairs = {tuple(sorted(p)) for p in contacts}
-    for a, b in sorted(pairs):
+    names = sorted(bag_cells)
+    if pairs is None:
+        pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+    for a, b in sorted(tuple(sorted(p)) for p in pairs):
         up, down = stacked_area(bag_cells[a], bag_cells[b])
         if max(up, down) >= min_area:
             out.add((a, b) if up >= down else (b, a))

@@ -452,7 +452,7 @@ def test_true_on_top_from_stacked_footprints_and_support():
     up, down = gt.stacked_area(over, low)
     assert up == pytest.approx(0.04 * 0.11, rel=0.1) and down == 0
     # Side by side (touching), level: on top of neither; touching from above: support decides.
-    beside = [cell(0.72, 0, 0.02), cell(0.80, 0, 0.02)]
+    beside = [cell(0.56, 0.11, 0.02), cell(0.64, 0.11, 0.02)]
     cells = {"low": low, "over": over, "beside": beside}
     contacts = {("over", "low"): 0.9, ("low", "over"): -0.9, ("beside", "low"): 0.0,
                 ("low", "beside"): 0.0}
@@ -460,8 +460,9 @@ def test_true_on_top_from_stacked_footprints_and_support():
     lean = {"low": low, "lean": [cell(0.74, 0, 0.05, pitch_deg=30)]}
     assert gt.on_top_truth(lean, {("lean", "low"): 0.8, ("low", "lean"): -0.8}) == {
         ("lean", "low")}
-    # Not touching: nothing.
-    assert gt.on_top_truth(cells, {}) == set()
+    # Not touching: lying over still counts, side by side does not.
+    assert gt.on_top_truth(cells, {}) == {("over", "low")}
+    assert gt.on_top_truth(cells, {}, pairs=[("low", "beside")]) == set()
 
 
 def test_touching_pairs_and_silhouettes():
