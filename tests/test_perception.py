@@ -132,6 +132,17 @@ def test_side_faces_grow_down_from_their_owner():
     depth2[0, :3] = 0.83
     out = grow_side_faces(regions, side, depth2.astype(np.float32), 0.025, 16)
     assert (out[0, 3:16] == -1).all()
+    # A steep part rising away from its region (a tilted cell) is reached only from a region of
+    # its own color.
+    rising = np.r_[np.full(3, 0.90), np.linspace(0.895, 0.84, 13), np.full(4, 0.95)][None]
+    regions2 = regions.copy()
+    regions2[0, :3] = 0
+    out = grow_side_faces(regions2, side, rising.astype(np.float32), 0.025, 16)
+    assert (out[0, 3:16] == -1).all()
+    colors = np.zeros((1, 20), np.int64)
+    out = grow_side_faces(regions2, side, rising.astype(np.float32), 0.025, 16, colors,
+                          np.array([0, 1, 1]))
+    assert (out[0, :16] == 0).all()
     # Only as far as `iterations` pixels.
     out = grow_side_faces(regions, side, depth.astype(np.float32), 0.025, 5)
     np.testing.assert_array_equal(out[0, :9], [2] * 8 + [-1])
