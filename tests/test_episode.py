@@ -229,3 +229,26 @@ def test_one_bag_pick_and_place_in_simulation(tmp_path):
     for key in ("scenario", "planner", "seed", "success", "actions", "removed", "target",
                 "sim_time_s", "wall_time_s", "records"):
         assert key in on_disk
+
+
+def _cli():
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parent.parent / "scripts" / "run_episode.py"
+    spec = importlib.util.spec_from_file_location("run_episode_cli", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.main
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--scenario", "no/such.yaml"], "cannot read"),
+    (["--scenario", "models/scenarios/four_square.yaml", "--remove", "green,purple"], "purple"),
+    (["--scenario", "models/scenarios/four_square.yaml", "--planner", "psychic"], "psychic"),
+])
+def test_cli_bad_input_one_line_exit_2(args, words, capsys, tmp_path, monkeypatch):
+    from pathlib import Path
+    monkeypatch.chdir(Path(__file__).resolve().parent.parent)
+    assert _cli()(args + ["--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error:") and words in err
