@@ -85,7 +85,7 @@ GRIPPER_FORCE_LIMIT = 40.0
 
 
 def _fmt(v) -> str:
-    return " ".join(f"{x:.6g}" for x in v)
+    return " ".join(f"{x:.12g}" for x in v)
 
 
 def _cylinder_inertia(m, r, h):
@@ -142,8 +142,8 @@ def iiwa_sdf() -> str:
         joints.append(
             f"<joint name='{IIWA_JOINT_NAMES[j]}' type='revolute'><parent>iiwa_link_{j}</parent>"
             f"<child>iiwa_link_{j + 1}</child><axis><xyz>{_fmt(IIWA_AXES[j])}</xyz>"
-            f"<limit><lower>{-lim:.6g}</lower><upper>{lim:.6g}</upper>"
-            f"<effort>{IIWA_EFFORT_LIMITS[j]}</effort><velocity>{vel:.6g}</velocity></limit>"
+            f"<limit><lower>{-lim:.12g}</lower><upper>{lim:.12g}</upper>"
+            f"<effort>{IIWA_EFFORT_LIMITS[j]}</effort><velocity>{vel:.12g}</velocity></limit>"
             f"<dynamics><damping>{IIWA_JOINT_DAMPING}</damping></dynamics></axis></joint>")
     flange = (f"<frame name='iiwa_flange' attached_to='iiwa_link_7'>"
               f"<pose relative_to='iiwa_link_7'>0 0 {IIWA_FLANGE_Z} 0 0 0</pose></frame>")
@@ -220,3 +220,15 @@ def make_controller_plant(time_step: float = 0.0) -> MultibodyPlant:
     add_gripper(plant, iiwa, fingers=False)
     plant.Finalize()
     return plant
+
+
+if __name__ == "__main__":
+    # Writes the generated SDFormat files for inspection: python -m models.robot [DIR]
+    import sys
+    from pathlib import Path
+
+    out = Path(sys.argv[1] if len(sys.argv) > 1 else "models/generated")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "iiwa14.sdf").write_text(iiwa_sdf())
+    (out / "gripper.sdf").write_text(gripper_sdf())
+    print(f"wrote {out / 'iiwa14.sdf'} and {out / 'gripper.sdf'}")

@@ -258,3 +258,32 @@ def test_shipped_scenario_bags_do_not_overlap_at_spawn(name):
             if abs(a.xyz[2] - b.xyz[2]) < 0.5 * (a.size[2] + b.size[2]) + 0.002:
                 assert not _rects_overlap(_rect_corners(a, 0.002), _rect_corners(b, 0.002)), \
                     f"{name}: {a.name} and {b.name} overlap at spawn"
+
+
+def test_robot_model_matches_the_public_figures():
+    from pydrake.multibody.plant import MultibodyPlant
+
+    plant = MultibodyPlant(0.0)
+    iiwa = robot.add_iiwa(plant)
+    robot.add_gripper(plant, iiwa)
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    z = lambda name: plant.GetFrameByName(name).CalcPoseInWorld(ctx).translation()[2]
+    assert z("iiwa_link_2") == pytest.approx(0.36)
+    assert z("iiwa_link_4") == pytest.approx(0.78)
+    assert z("iiwa_link_6") == pytest.approx(1.18)
+    assert z("iiwa_flange") == pytest.approx(1.306)
+    arm_mass = sum(plant.get_body(b).default_mass() for b in plant.GetBodyIndices(iiwa))
+    assert arm_mass == pytest.approx(30.61)
+    for j, name in enumerate(robot.IIWA_JOINT_NAMES):
+        joint = plant.GetJointByName(name, iiwa)
+        assert joint.position_upper_limits()[0] == pytest.approx(np.radians(robot.IIWA_LIMITS_DEG[j]))
+        assert plant.GetJointActuatorByName(name, iiwa).effort_limit() == robot.IIWA_EFFORT_LIMITS[j]
+    # Home pose: G in front of the base, above the table, approach pointing down.
+    plant.SetPositions(ctx, iiwa, robot.IIWA_HOME_Q)
+    X_WG = plant.GetFrameByName("gripper_tcp").CalcPoseInWorld(ctx)
+    np.testing.assert_allclose(X_WG.translation(), [0.22, 0.0, 0.60], atol=0.01)
+    np.testing.assert_allclose(X_WG.rotation().matrix()[:, 2], [0, 0, -1], atol=0.01)
+    # Jaw stroke 0 .. 0.11 m.
+    left = plant.GetJointByName("left_finger_joint")
+    assert 2 * left.position_upper_limits()[0] == pytest.approx(robot.GRIPPER.max_opening)
