@@ -342,7 +342,8 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
                     min_pixels: int, merge_max_px: float, exclude=None) -> tuple:
     """Depth refinement and fragment handling. For each color c: connected components
     (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
-    are regions; every other pixel of color c (edge band, small fragments) that is connected to a
+    are regions (and the largest one of a piece of color c of at least min_pixels whose
+    components are all smaller); every other pixel of color c (edge band, small fragments) that is connected to a
     region through color c joins the nearest region of that color if within merge_max_px, else
     is dropped. Pixels in `exclude` (H, W bool) connect but are left out of every region.
 
@@ -361,7 +362,27 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         if exclude is not None:
             core[exclude] = 0
         n, cc, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4)
-        big = np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= min_pixels) + 1
+        # The same color with the edge band (8-connected): pixels join only a region of their
+        # own piece, so an isolated fragment stays out however near.
+        n_full, cc_full, full_stats, _ = cv2.connectedComponentsWithStats(
+            mask_c.astype(np.uint8), connectivity=8)
+        core_area = stats[:, cv2.CC_STAT_AREA].copy()
+        core_area[0] = 0
+        is_seed = core_area >= min_pixels
+        # A piece large enough whose core the edge band cut into small bits (a thin sliver
+        # between two steps) keeps its largest bit as the seed.
+        full_of_core = np.zeros(n, np.int64)
+        full_of_core[cc.ravel()] = cc_full.ravel()
+        full_big = full_stats[:, cv2.CC_STAT_AREA] >= min_pixels
+        full_big[0] = False
+        has_big_core = np.bincount(full_of_core[is_seed], minlength=n_full) > 0
+        order = np.lexsort((-core_area, full_of_core))  # by piece, largest core first
+        first = order[np.r_[True, np.diff(full_of_core[order]) != 0]]
+        rescue = first[full_big[full_of_core[first]] & ~has_big_core[full_of_core[first]]
+                       & (core_area[first] > 0)]
+        is_seed[rescue] = True
+        is_seed[0] = False
+        big = np.flatnonzero(is_seed)
         if len(big) == 0:
             continue
         lut = np.full(n, -1, np.int32)
@@ -376,10 +397,7 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         label_of_zero = np.zeros(len(seed_rows) + 1, np.int32)
         label_of_zero[1:] = seeds[seed_rows, seed_cols]
         assigned = label_of_zero[np.clip(nearest, 0, len(seed_rows))]
-        # Only pixels connected (through this color, edges included) to a region join it:
-        # an isolated fragment stays out however near.
-        _, cc_full = cv2.connectedComponents(mask_c.astype(np.uint8), connectivity=8)
-        has_seed = np.bincount(cc_full[seeds >= 0], minlength=int(cc_full.max()) + 1) > 0
+        has_seed = np.bincount(cc_full[seeds >= 0], minlength=n_full) > 0
         take = mask_c & has_seed[cc_full] & (dist <= merge_max_px)
         if exclude is not None:
             take &= ~exclude

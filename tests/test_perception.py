@@ -239,6 +239,21 @@ def test_pieces_of_a_color_only_one_bag_has_are_one_region():
     assert seg.on_top[red.id] == [blue.id]
 
 
+def test_a_thin_sliver_between_two_steps_is_kept():
+    """A red strip 7 px wide and 40 px tall shows between a blue bag 8 cm higher and the table:
+    the LoG band of both steps eats its core, yet the sliver stays a region."""
+    rgb, depth = two_rectangles(step=False)
+    rgb[:], depth[:] = GRAY, CAM_Z
+    rgb[100:140, 100:300] = RED
+    depth[100:140, 100:300] = CAM_Z - 0.04
+    rgb[80:160, 120:293] = (25, 25, 204)
+    depth[80:160, 120:293] = CAM_Z - 0.12
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    sliver = seg.region_image[100:140, 293:300]
+    assert (sliver >= 0).mean() > 0.9 and len(np.unique(sliver[sliver >= 0])) == 1
+    assert seg.regions[int(sliver[20, 3])].color_name == "red"
+
+
 def test_small_fragments_are_dropped():
     rgb, depth = two_rectangles(step=True)
     rgb[400:405, 500:505] = RED
