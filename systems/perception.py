@@ -146,8 +146,9 @@ class SegmenterConfig:
     adj_region_dist_th: float = 0.015
     region_inside_dist_th: float = 0.02
     # r lies on top of r_i when its compared centroid is higher by more than this (metres). The
-    # paper compares with 0; a small margin keeps two level neighbours from being ordered by noise.
-    on_top_min_dz: float = 0.008
+    # paper compares with 0; a margin of a quarter of a bag's thickness (4 cm) keeps two level or
+    # tilted neighbours from being ordered by small height differences.
+    on_top_min_dz: float = 0.010
     # Side faces: pixels steeper than this slope (dz per horizontal metre; 0 disables) above
     # min_height join, whatever their color, the region they hang from (see grow_side_faces):
     # largest depth step between neighbouring pixels on a face (m) and widest face (px).
