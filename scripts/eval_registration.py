@@ -3,7 +3,7 @@ the paper's modified TPS-RPM, on synthetic cases (a bent bag outline occluded by
 simulator cases (the target under 0..4 bags). Prints a table, writes JSON and a plot.
 
     .venv/bin/python scripts/eval_registration.py [--json PATH] [--plot PATH] [--trials N]
-        [--no-sim] [--paper-lambda1]
+        [--sim-seeds N] [--no-sim] [--default-only]
 
 Frames: W world (table top z = 0); B a bag's own frame (see systems/registration.py).
 """
@@ -264,12 +264,14 @@ def summarise(cases, label):
                   f"{np.mean([c['ran'] != 'icp' for c in sel]):7.2f}")
 
 
-def run_configs(paper_t0: bool):
-    """The configurations evaluated: "default" (t0 = 1e-4) and, optionally, "table_I" (every
-    Table I value, t0 = 0.001)."""
+def run_configs(variants: bool):
+    """The configurations evaluated: "default" (t0 = 1e-4, Table I otherwise) and, with
+    `variants`, "table_I" (t0 = 0.001 as well) and "normalise" (default, but unmatched rows
+    get the normalised soft mean y_a = sum m_ai x_i / sum m_ai)."""
     out = {"default": RegistrationConfig()}
-    if paper_t0:
+    if variants:
         out["table_I"] = RegistrationConfig(t0=TABLE_I_T0)
+        out["normalise"] = RegistrationConfig(outlier_target="normalise")
     return out
 
 
@@ -308,6 +310,28 @@ def sim_bin(occ: float) -> float:
     return float(OCCLUSIONS[int(np.argmin(np.abs(np.array(OCCLUSIONS) - occ)))])
 
 
+def criteria(cases, config_names):
+    """The issue's checks: at >= 40 % occlusion the modified TPS-RPM's mean Chamfer below
+    plain TPS-RPM's and ICP's; at 0 % within 10 % of the best method."""
+    print("\ndone-when checks (mean Chamfer, mm)")
+    for cname in config_names:
+        for src in ("synthetic", "simulator"):
+            sel = [c for c in cases if c["config"] == cname and c["source"] == src]
+            if not sel:
+                continue
+            hi = {m: np.nanmean([c["chamfer_mm"] for c in sel if c["method"] == m
+                                 and c["occlusion"] >= 0.4]) for m in METHODS}
+            lo = {m: np.nanmean([c["chamfer_mm"] for c in sel if c["method"] == m
+                                 and c["occlusion"] == 0.0]) for m in METHODS}
+            ok_hi = hi["modified_tps_rpm"] < min(hi["icp"], hi["tps_rpm"])
+            ok_lo = lo["modified_tps_rpm"] <= 1.1 * min(lo.values())
+            print(f"{cname:10s} {src:10s} >=40%: " + ", ".join(f"{m} {v:.2f}" for m, v in
+                                                            hi.items())
+                  + f" -> {'PASS' if ok_hi else 'FAIL'};  0%: "
+                  + ", ".join(f"{m} {v:.2f}" for m, v in lo.items())
+                  + f" -> {'PASS' if ok_lo else 'FAIL'}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", default="runs/eval_registration.json")
@@ -315,11 +339,11 @@ def main(argv=None):
     ap.add_argument("--trials", type=int, default=10, help="synthetic trials per occlusion")
     ap.add_argument("--sim-seeds", type=int, default=6, help="simulator piles per bag count")
     ap.add_argument("--no-sim", action="store_true", help="synthetic cases only")
-    ap.add_argument("--no-table-i", action="store_true",
-                    help="skip the run with Table I's t0 = 0.001")
+    ap.add_argument("--default-only", action="store_true",
+                    help="skip the variants (Table I's t0 = 0.001; normalised targets)")
     args = ap.parse_args(argv)
     grid = TableGrid()
-    configs = run_configs(not args.no_table_i)
+    configs = run_configs(not args.default_only)
     template = template_from_size(BAG, RegistrationConfig().boundary_spacing)
     cases = []
     from tqdm import tqdm
@@ -344,6 +368,7 @@ def main(argv=None):
                                       real_occlusion=occ, bags_on_top=k, trial=sd, **r))
     for cname in configs:
         summarise([c for c in cases if c["config"] == cname], f"config {cname}")
+    criteria(cases, list(configs))
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"cases": cases}, indent=1))

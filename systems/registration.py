@@ -15,6 +15,21 @@ from the target to an occluder lying on it include the layer gap (a bag's thickn
 in metric 3D. In xy those tests mean what the paper intends. The 3D result takes z from the
 nearest observed point of the region (the median top height where the target is hidden).
 
+Parameters (Table I) in metres. T is the variance of the softassign Gaussian (m^2), so
+lambda1 * T and lambda2 * T scale with the squared length exactly as the data term does: Table
+I's lambda1 = 12, lambda2 = 0.01 mean the same as in Chui and Rangarajan's unit-normalised
+coordinates with t0 = 0.001 m^2 ~ 0.3 bag-size^2 (sqrt(t0) = 3.2 cm), i.e. they are usable
+as they are. t0 is not, in this pipeline: TPS-RPM starts from the ICP pose, which is good to
+~1 cm; at sqrt(T) = 3.2 cm the soft means of a partly hidden outline are biased towards its
+visible part and the template contracts onto it before the temperature drops, and the points
+the d1 > d2 rule holds (m_ai = 0) have nothing pulling them back. Default t0 = 1e-4
+(sqrt = 1 cm); t0 = TABLE_I_T0 stays selectable and scripts/eval_registration.py shows both.
+lambda3: in the plane, y_a = c - lambda3 * n_hat with n_hat ~ +z (the occluder's top) has the
+xy of c; only the xy part of n_hat enters, and only where c is an occluder's edge point
+(under an occluder the nearest surface point is straight above: c has f(v_a)'s xy, no push,
+so a held point does not creep). The outlier clusters (Chui and Rangarajan: at the centroids,
+at the initial temperature) keep Table I's t0 whatever the start temperature.
+
 Hand-written here, because no library provides them: TPS-RPM with the paper's occlusion
 modification (deterministic annealing, softassign with outlier row/column via Sinkhorn
 scaling, thin-plate-spline solve in Chui and Rangarajan's QR form). Open3D does the rigid part
@@ -90,6 +105,11 @@ class RegistrationConfig:
     # temperature; here Table I's t0, so that a lower start temperature does not make the
     # centroid's outlier cluster compete with real matches), m^2.
     outlier_temperature: float = 0.001
+    # y_a of a row with outlier mass: "hold" (Chui and Rangarajan's y_a = sum_i m_ai x_i with
+    # the outlier share m_a,K+1 keeping f(v_a): y_a = sum_i m_ai x_i + m_a,K+1 f(v_a)) or
+    # "normalise" (y_a = sum_i m_ai x_i / sum_i m_ai, as many implementations do; it pulls
+    # unmatched points onto the nearest fixed ones).
+    outlier_target: str = "hold"
     # Correspondence/transform updates per temperature (NUMITERATIONS = this x temperatures).
     iterations_per_temperature: int = 1
     # Cap on the number of temperatures (a safety cap; the schedule needs ~183 at 0.98).
@@ -164,6 +184,9 @@ def check_config(cfg: RegistrationConfig) -> None:
                  "icp_max_iterations", "ransac_max_iterations"):
         if getattr(cfg, name) < 1:
             raise RegistrationError(f"RegistrationConfig.{name} must be >= 1")
+    if cfg.outlier_target not in ("normalise", "hold"):
+        raise RegistrationError(f"RegistrationConfig.outlier_target is {cfg.outlier_target!r};"
+                                " allowed values: normalise, hold")
     if cfg.occluders not in ("all", "on_top"):
         raise RegistrationError(
             f"RegistrationConfig.occluders is {cfg.occluders!r}; allowed values: all, on_top")
@@ -300,10 +323,15 @@ def template_from_mesh(vertices: np.ndarray, triangles: np.ndarray, spacing: flo
 
 def tps_kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """2D thin-plate-spline kernel U(r) = r^2 log r between rows of a (N, 2) and b (K, 2)."""
-    r2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = 0.5 * r2 * np.log(r2)
-    u[r2 < 1e-300] = 0.0
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    r2 = a @ (-2.0 * b.T)
+    r2 += np.einsum("ij,ij->i", a, a)[:, None]
+    r2 += np.einsum("ij,ij->i", b, b)[None, :]
+    np.maximum(r2, 1e-300, out=r2)  # U(0) = 0: r2 log r2 -> 0
+    u = np.log(r2)
+    u *= r2
+    u *= 0.5
     return u
 
 
@@ -556,10 +584,15 @@ def _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf):
             break
     # New fixed point set Y.
     den = buf @ b
-    Y = (buf @ (b[:, None] * X)) / np.maximum(den, 1e-300)[:, None]
-    lost = den < 1e-200
-    if lost.any():
-        Y[lost] = fV[lost]
+    if cfg.outlier_target == "hold":
+        # y_a = sum_i m_ai x_i + m_a,K+1 f(v_a): the outlier share keeps the point in place.
+        a = 1.0 / (den + k_col)
+        Y = a[:, None] * (buf @ (b[:, None] * X)) + (a * k_col)[:, None] * fV
+    else:
+        Y = (buf @ (b[:, None] * X)) / np.maximum(den, 1e-300)[:, None]
+        lost = den < 1e-200
+        if lost.any():
+            Y[lost] = fV[lost]
     if n_occ:
         Y[mod] = c[mod] - lam3 * n[mod]  # y_a = c - lambda3 * n_hat
     return Y, b, mod, n_occ, sweeps
@@ -580,9 +613,9 @@ def correspondence(fV: np.ndarray, X: np.ndarray, T: float, cfg: RegistrationCon
                                       occluders, b, buf)
     inv_t0 = 1.0 / cfg.outlier_temperature
     dc = fV - X.mean(axis=0)
-    k_col = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dc, dc))
+    k_col = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dc, dc)) + 1e-300
     dr = X - fV.mean(axis=0)
-    k_row = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dr, dr))
+    k_row = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dr, dr)) + 1e-300
     a = 1.0 / (buf @ b + k_col)
     M = np.zeros((len(fV) + 1, len(X) + 1))
     M[:-1, :-1] = a[:, None] * buf * b[None, :]

@@ -155,26 +155,31 @@ def test_loops_are_capped():
     assert res.iterations == 14 and res.sinkhorn_sweeps <= 14 * 3
 
 
-@pytest.mark.parametrize("method", ["auto", "tps_rpm", "icp"])
-def test_modified_tps_rpm_keeps_the_hidden_part(method):
-    """Half of a flat target hidden under a bag: the modified TPS-RPM (auto) and ICP keep the
-    full shape (Chamfer < 4 mm, IoU > 0.85); plain TPS-RPM pulls the template onto the visible
-    part and is clearly worse."""
+@pytest.mark.parametrize("offset", [[-0.07, 0.02], [0.0, 0.06]])
+def test_modified_tps_rpm_keeps_the_hidden_part(offset):
+    """Almost half of a flat target hidden under a bag: the modified TPS-RPM (auto) and ICP
+    keep the full shape (Chamfer < 3 mm, IoU > 0.85); plain TPS-RPM is worse than the
+    modified one, and with normalised targets (outlier_target="normalise") it pulls the
+    template onto the visible part (> 6 mm)."""
     X_WB = h2(0.4, [0.6, 0.0])
-    seg, full, hidden = occluded_scene(X_WB, [-0.07, 0.02])
+    seg, full, hidden = occluded_scene(X_WB, offset)
     assert 0.3 < hidden < 0.6
     grid = TableGrid()
     tpl = template_from_size(BAG, 0.005)
-    est = estimate_from_segmentation(tpl, seg, RegistrationConfig(), method, grid)
-    cd = 1e3 * chamfer(est.points, full)
     true_fp = footprint_on_grid(apply_xy(X_WB, tpl.outline), grid)
-    if method == "tps_rpm":
-        assert est.method == "tps_rpm" and cd > 6.0
-    else:
-        assert est.method == ("modified_tps_rpm" if method == "auto" else "icp")
-        assert cd < 4.0 and iou(est.footprint, true_fp) > 0.85, (cd, iou(est.footprint, true_fp))
+    cd = {}
+    for method, target in (("auto", "hold"), ("icp", "hold"), ("tps_rpm", "hold"),
+                           ("tps_rpm", "normalise")):
+        est = estimate_from_segmentation(tpl, seg, RegistrationConfig(outlier_target=target),
+                                         method, grid)
+        assert est.method == {"auto": "modified_tps_rpm"}.get(method, method)
+        cd[method, target] = 1e3 * chamfer(est.points, full)
+        if method in ("auto", "icp"):
+            assert cd[method, target] < 3.0 and iou(est.footprint, true_fp) > 0.85, cd
         if method == "auto":
             assert est.n_occluded > 10
+    assert cd["auto", "hold"] < cd["tps_rpm", "hold"], cd
+    assert cd["tps_rpm", "normalise"] > 6.0, cd
 
 
 def _target_only(pts):
