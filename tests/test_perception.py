@@ -290,9 +290,9 @@ def test_top_adjacent_region_on_two_overlapping_slabs():
         if metric == "xyz":  # in 3D the 4 cm step is farther than ADJREGIONDISTTH ...
             on, _ = top_adjacent_region(regions, 0, cfg)
             assert on == []
-            # ... unless the step is small (the paper's thin bags): 1 cm.
-            thin = Region(id=1, mask=upper.mask, points=upper.points - [0, 0, 0.03],
-                          boundary=upper.boundary - [0, 0, 0.03], mean_rgb=upper.mean_rgb)
+            # ... unless the step is small (the paper's thin bags): 1.3 cm.
+            thin = Region(id=1, mask=upper.mask, points=upper.points - [0, 0, 0.027],
+                          boundary=upper.boundary - [0, 0, 0.027], mean_rgb=upper.mean_rgb)
             regions_thin = [lower, thin]
             on, compared = top_adjacent_region(regions_thin, 0, cfg)
             assert on == [1]
