@@ -13,7 +13,8 @@ Each object is an OBJ mesh plus a spec YAML beside it:
       pour:     {part: {center: [...], size: [...]}, approach: {axis: [-1, 0, 0], cone_deg: 30}}
       handover: {part: {center: [...], size: [...]}, approach: {axis: [0, 0, -1], cone_deg: 30}}
 
-`part` is a box in O (centre, full edge lengths) that holds the contact points of the task;
+`part` is a box in O (centre, full edge lengths) that holds the contact points of the task (the
+shipped specs use the grip region of the part: the middle of a handle, the rim away from it);
 `approach` is the direction the gripper moves in as it closes on the object, and the spread
 of demonstrated approaches around it.
 
@@ -269,10 +270,10 @@ def mug(radius, height, handle_major, handle_minor=0.006, wall=0.004):
     tasks = {
         # Thesis Table 4.1: pour -> handle; the gripper comes from the handle side moving in -x.
         "pour": {"part": {"center": [R + 0.5 * (reach - R) + 0.003, 0.0, zc],
-                          "size": [reach - R + 0.004, 2 * handle_minor + 0.008, 2 * handle_major + 2 * handle_minor]},
+                          "size": [reach - R + 0.004, 2 * handle_minor + 0.008, 1.2 * handle_major]},
                  "approach": {"axis": [-1.0, 0.0, 0.0], "cone_deg": 30.0}},
-        # handover -> rim, top grasp.
-        "handover": {"part": {"center": [0.0, 0.0, H - 0.008], "size": [2 * R + 0.006, 2 * R + 0.006, 0.018]},
+        # handover -> rim, top grasp, on the side away from the handle (the receiver takes the handle).
+        "handover": {"part": {"center": [-0.75 * R, 0.0, H - 0.008], "size": [0.5 * R + 0.006, 1.0 * R, 0.018]},
                      "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
     }
     return V, F, tasks
@@ -292,7 +293,7 @@ def shampoo_bottle(half_x, half_y, height, cap_height):
     tasks = {
         # Thesis Table 4.1: squeeze -> body, side grasp (from the narrow +y edge, jaws on the wide faces).
         "squeeze": {"part": {"center": [0.0, 0.5 * half_y + 0.002, 0.42 * H],
-                             "size": [2 * half_x + 0.006, half_y + 0.006, 0.42 * H]},
+                             "size": [2 * half_x + 0.006, half_y + 0.006, 0.3 * H]},
                     "approach": {"axis": [0.0, -1.0, 0.0], "cone_deg": 30.0}},
         # handover -> top, top grasp on the cap.
         "handover": {"part": {"center": [0.0, 0.0, H + 0.5 * hc],
@@ -318,10 +319,10 @@ def drill(scale=1.0):
     V, F = _merge(parts)
     tasks = {
         # Thesis Table 4.1: drill -> handle, the hand comes from behind (moving in +x).
-        "drill": {"part": {"center": [-0.010 * s, 0.0, 0.09 * s], "size": [0.046 * s, 0.038 * s, 0.08 * s]},
+        "drill": {"part": {"center": [-0.010 * s, 0.0, 0.095 * s], "size": [0.046 * s, 0.038 * s, 0.06 * s]},
                   "approach": {"axis": [1.0, 0.0, 0.0], "cone_deg": 30.0}},
         # handover -> top of the body, top grasp.
-        "handover": {"part": {"center": [0.0, 0.0, zb + rb - 0.004], "size": [0.12 * s, 0.04 * s, 0.016 * s]},
+        "handover": {"part": {"center": [0.0, 0.0, zb + rb - 0.004], "size": [0.08 * s, 0.04 * s, 0.016 * s]},
                      "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
     }
     return V, F, tasks

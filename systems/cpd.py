@@ -67,11 +67,15 @@ def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, 
         Pt1 = P.sum(0)            # (N,)
         P1 = P.sum(1)             # (M,)
         Np = float(P1.sum())
+        if not np.isfinite(Np) or Np < 1e-3:
+            break  # no source point explains any target point at this sigma: keep the last pose
         mu_x = (Pt1 @ X) / Np
         mu_y = (P1 @ Y) / Np
         Xh = X - mu_x
         Yh = Y - mu_y
         A = Xh.T @ (P.T @ Yh)     # (D, D) = Xh^T P^T Yh
+        if not np.all(np.isfinite(A)):
+            break
         U, _, Vt = np.linalg.svd(A.astype(np.float64))
         C = np.eye(D)
         C[-1, -1] = np.linalg.det(U @ Vt)
@@ -88,6 +92,7 @@ def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, 
         sigma2 = (xPx - s64 * trAR) / (Np * D)
         if sigma2 <= 0:
             sigma2 = tolerance / 10.0
+        sigma2 = max(sigma2, 1e-8)
         if abs(q - q_prev) < tolerance:
             break
     return CpdResult(float(s), R.astype(np.float64), t.astype(np.float64), float(sigma2), it)

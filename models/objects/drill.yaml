@@ -6,15 +6,15 @@ color: [0.85, 0.55, 0.1]
 tasks:
   drill:
     part:
-      center: [-0.01, 0.0, 0.09]
-      size: [0.046, 0.038, 0.08]
+      center: [-0.01, 0.0, 0.095]
+      size: [0.046, 0.038, 0.06]
     approach:
       axis: [1.0, 0.0, 0.0]
       cone_deg: 30.0
   handover:
     part:
       center: [0.0, 0.0, 0.201]
-      size: [0.12, 0.04, 0.016]
+      size: [0.08, 0.04, 0.016]
     approach:
       axis: [0.0, 0.0, -1.0]
       cone_deg: 30.0

@@ -7,14 +7,14 @@ tasks:
   pour:
     part:
       center: [0.0595, 0.0, 0.0494]
-      size: [0.037, 0.02, 0.072]
+      size: [0.037, 0.02, 0.036]
     approach:
       axis: [-1.0, 0.0, 0.0]
       cone_deg: 30.0
   handover:
     part:
-      center: [0.0, 0.0, 0.087]
-      size: [0.086, 0.086, 0.018]
+      center: [-0.03, 0.0, 0.087]
+      size: [0.026, 0.04, 0.018]
     approach:
       axis: [0.0, 0.0, -1.0]
       cone_deg: 30.0

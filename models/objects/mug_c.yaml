@@ -7,14 +7,14 @@ tasks:
   pour:
     part:
       center: [0.0535, 0.0, 0.0442]
-      size: [0.033, 0.02, 0.064]
+      size: [0.033, 0.02, 0.0312]
     approach:
       axis: [-1.0, 0.0, 0.0]
       cone_deg: 30.0
   handover:
     part:
-      center: [0.0, 0.0, 0.077]
-      size: [0.078, 0.078, 0.018]
+      center: [-0.027, 0.0, 0.077]
+      size: [0.024, 0.036, 0.018]
     approach:
       axis: [0.0, 0.0, -1.0]
       cone_deg: 30.0

@@ -7,7 +7,7 @@ tasks:
   squeeze:
     part:
       center: [0.0, 0.021, 0.0714]
-      size: [0.05, 0.044, 0.0714]
+      size: [0.05, 0.044, 0.051]
     approach:
       axis: [0.0, -1.0, 0.0]
       cone_deg: 30.0

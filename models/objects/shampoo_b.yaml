@@ -7,7 +7,7 @@ tasks:
   squeeze:
     part:
       center: [0.0, 0.0185, 0.063]
-      size: [0.046, 0.039, 0.063]
+      size: [0.046, 0.039, 0.045]
     approach:
       axis: [0.0, -1.0, 0.0]
       cone_deg: 30.0

@@ -7,7 +7,7 @@ tasks:
   squeeze:
     part:
       center: [0.0, 0.023, 0.0798]
-      size: [0.056, 0.048, 0.0798]
+      size: [0.056, 0.048, 0.057]
     approach:
       axis: [0.0, -1.0, 0.0]
       cone_deg: 30.0

@@ -1,0 +1,511 @@
+"""Task-oriented grasp metric from demonstrations (thesis 001, Chapter 3), plus the LeafSystem.
+
+Pipeline for one grasp (a scene cloud in camera frame C, the gripper pose X_CG, contact p_C):
+  1. isolate_object: sphere of radius r around the contact point, RANSAC plane removal (Open3D
+     segment_plane), DBSCAN (Open3D cluster_dbscan) keeping the contact point's cluster, and the
+     camera-noise plane of Algorithm 2 (vectorised: the same 1 mm plane steps, no point loop).
+  2. to_gripper_frame: p_G = X_CG^-1 p_C (Eq. 3.5), then minus the contact point (Eq. 3.6-3.7).
+  3. prepare_cloud: 5 mm voxel grid, normals, FPFH features (computed once per cloud).
+For a candidate c and a demonstration d (both prepared):
+  4. register: RANSAC on FPFH -> ICP -> CPD rigid with scale (systems/cpd.py), Eq. 3.11;
+     the RANSAC stage stops early and the identity (the clouds start roughly aligned in the
+     gripper frame) competes with its result as ICP start.
+  5. d_reg (Eq. 3.8-3.10), d_rot = ||I - R_total||_F (3.11-3.12), d_cp (3.13); past the thesis
+     (its Sec. 5.2) d_rot_sym = min(d_rot, ||I - R_total F||), F the 180-deg turn about the
+     approach axis z_G (a parallel-jaw gripper is symmetric under it).
+  6. normalisation parameters per demonstration set from its n(n-1)/2 pairs (min-max, z-score,
+     Eq. 3.14-3.15); d_sim* = d_rot* + d_cp* (3.16); m_suit = mean over the demonstrations, or
+     over the best k by d_reg (3.17, Sec. 4.1.2). Lower m_suit = more suitable.
+Past the thesis: sample_antipodal_grasps proposes candidates on an isolated cloud.
+
+Frames: C camera (cloud frame; camera at the origin, as Algorithm 2 assumes); G gripper
+(z_G approach, x_G jaw closing direction); "normalised gripper frame" = G translated so the
+contact point is at the origin.
+"""
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+import open3d as o3d
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from scipy.spatial import cKDTree
+
+from systems.cpd import cpd_rigid
+
+NORMALIZATIONS = ("minmax", "zscore")
+_FLIP = np.diag([-1.0, -1.0, 1.0])  # 180 deg about z_G (the approach axis)
+_reg = o3d.pipelines.registration
+
+
+@dataclass
+class MetricParams:
+    # --- isolation (Sec. 3.4.1) ---
+    # Radius r of the sphere around the contact point, metres.
+    sphere_radius: float = 0.20
+    # The support plane is fitted on the points within this radius (>= r: a top grasp's sphere
+    # holds little of the table, and a large flat face of the object could win the RANSAC).
+    plane_radius: float = 0.30
+    # Plane RANSAC: inlier distance (m), points per sample, iterations.
+    plane_distance: float = 0.006
+    plane_ransac_n: int = 3
+    plane_iterations: int = 300
+    # Voxel (m) the sphere is thinned to before plane/DBSCAN (speed; finer than `voxel`).
+    isolation_voxel: float = 0.0025
+    # DBSCAN neighbourhood (m) and minimum points.
+    dbscan_eps: float = 0.02
+    dbscan_min_points: int = 6
+    # Contact point must lie within this distance of the cloud, metres.
+    contact_tolerance: float = 0.012
+    # Algorithm 2: fraction of the object's points allowed behind the plane, and its step (m).
+    noise_fraction: float = 0.02
+    noise_step: float = 0.001
+    # Fewer points than this after isolation -> unscorable.
+    min_points: int = 40
+    # --- features and registration (Sec. 3.5.1) ---
+    voxel: float = 0.005
+    normal_radius: float = 0.012
+    fpfh_radius: float = 0.025
+    ransac_distance: float = 0.010
+    ransac_max_iterations: int = 1000
+    ransac_confidence: float = 0.99
+    icp_distance: float = 0.010
+    icp_iterations: int = 20
+    # Coarse ICP pass before the fine one (correspondence distance m, iterations).
+    icp_coarse_distance: float = 0.03
+    icp_coarse_iterations: int = 10
+    # ICP starts from the RANSAC pose only if its fitness beats the local starts by this much.
+    global_margin: float = 0.10
+    cpd_iterations: int = 20
+    cpd_points: int = 200
+    cpd_w: float = 0.1
+    # --- metrics (Sec. 3.5.2) ---
+    # k nearest neighbours of Eq. 3.8.
+    dreg_k: int = 3
+    seed: int = 0
+
+
+class Unscorable(ValueError):
+    """A grasp the pipeline cannot score (contact point off the cloud, too few points...)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Pre-processing (Sec. 3.4).
+
+
+def camera_noise_plane(points, p_cp, t, step=0.001):
+    """Thesis Algorithm 2 without the point loop: the plane through p_cp with normal along the
+    viewing ray n = p_cp / |p_cp| (camera at the origin) is shifted back in `step` increments
+    until at most t points lie behind it; those points are removed. Returns the kept points."""
+    points = np.asarray(points, float)
+    n = p_cp / np.linalg.norm(p_cp)
+    s = (points - p_cp) @ n          # signed distance behind the start plane
+    if len(s) <= t:
+        return points
+    # (t+1)-th largest distance: the plane must be at or beyond it to leave <= t points behind.
+    thr = np.partition(s, len(s) - t - 1)[len(s) - t - 1]
+    k = max(0, int(np.ceil(thr / step - 1e-9)))
+    behind = s > k * step
+    return points[~behind]
+
+
+def isolate_object(points_C, p_cp_C, params: MetricParams = MetricParams()) -> np.ndarray:
+    """Object cloud (M, 3) in C around the contact point; raises Unscorable."""
+    P = np.asarray(points_C, float)
+    p_cp = np.asarray(p_cp_C, float)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
+        raise Unscorable("empty or malformed point cloud")
+    P = P[np.isfinite(P).all(1)]
+    d = np.linalg.norm(P - p_cp, axis=1)
+    if len(d) == 0 or d.min() > params.contact_tolerance:
+        raise Unscorable(f"contact point is {d.min() if len(d) else np.inf:.3f} m from the cloud "
+                         f"(> {params.contact_tolerance} m)")
+    wide = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P[d <= max(params.plane_radius, params.sphere_radius)]))
+    if params.isolation_voxel > 0:
+        wide = wide.voxel_down_sample(params.isolation_voxel)
+    W = np.asarray(wide.points)
+    inside = np.linalg.norm(W - p_cp, axis=1) <= params.sphere_radius   # (1) sphere
+    keep = inside.copy()
+    if len(W) >= 3 * params.plane_ransac_n:                                 # (2) plane
+        o3d.utility.random.seed(params.seed)
+        model, inl = wide.segment_plane(params.plane_distance, params.plane_ransac_n, params.plane_iterations)
+        keep[np.asarray(inl, int)] = False
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(W[keep]))
+    P = np.asarray(pcd.points)
+    if len(P) < params.min_points:
+        raise Unscorable(f"only {len(P)} points left after plane removal (< {params.min_points})")
+    labels = np.asarray(pcd.cluster_dbscan(params.dbscan_eps, params.dbscan_min_points))  # (3)
+    dd = np.linalg.norm(P - p_cp, axis=1)
+    near = np.argsort(dd)[:20]
+    near = near[(labels[near] >= 0) & (dd[near] <= params.contact_tolerance)]
+    if len(near) == 0:
+        raise Unscorable("no object cluster at the contact point (it lies on the removed plane or on noise)")
+    P = P[labels == labels[near[0]]]
+    t = int(np.floor(params.noise_fraction * len(P)))
+    P = camera_noise_plane(P, p_cp, t, params.noise_step)                # (4)
+    if len(P) < params.min_points:
+        raise Unscorable(f"only {len(P)} points left after isolation (< {params.min_points})")
+    return P
+
+
+def to_gripper_frame(points_C, X_CG, p_cp_C):
+    """Eq. 3.5-3.7: points in the normalised gripper frame (contact point at the origin)."""
+    X_CG = np.asarray(X_CG, float)
+    R, p = X_CG[:3, :3], X_CG[:3, 3]
+    P_G = (np.asarray(points_C, float) - p) @ R        # = R^T (p_C - p)
+    cp_G = (np.asarray(p_cp_C, float) - p) @ R
+    return P_G - cp_G
+
+
+@dataclass
+class PreparedCloud:
+    """A normalised gripper-frame cloud, thinned, with normals and FPFH (computed once)."""
+    points: np.ndarray
+    pcd: object
+    fpfh: object
+    tree: cKDTree
+
+
+def prepare_cloud(points_G, params: MetricParams = MetricParams()) -> PreparedCloud:
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points_G, float)))
+    pcd = pcd.voxel_down_sample(params.voxel)
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=params.normal_radius, max_nn=30))
+    # Gripper-frame normals point towards the gripper side (-z_G is where it comes from).
+    pcd.orient_normals_towards_camera_location(np.array([0.0, 0.0, -0.1]))
+    fpfh = _reg.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=params.fpfh_radius, max_nn=60))
+    pts = np.asarray(pcd.points)
+    return PreparedCloud(pts, pcd, fpfh, cKDTree(pts))
+
+
+def process_grasp(points_C, X_CG, p_cp_C, params: MetricParams = MetricParams()) -> PreparedCloud:
+    """Isolation + transformation + features of one grasp; raises Unscorable."""
+    P = isolate_object(points_C, p_cp_C, params)
+    return prepare_cloud(to_gripper_frame(P, X_CG, p_cp_C), params)
+
+
+# ---------------------------------------------------------------------------------------------
+# Registration and metrics (Sec. 3.5).
+
+
+def rotation_distance(R):
+    """Eq. 3.12 with the Frobenius norm: ||I - R||_F = 2 sqrt(2) |sin(theta / 2)|."""
+    return float(np.linalg.norm(np.eye(3) - np.asarray(R)))
+
+
+def symmetric_rotation_distance(R):
+    """min over the grasp and its 180-deg flip about the approach axis z_G (thesis 5.2)."""
+    R = np.asarray(R)
+    return min(rotation_distance(R), rotation_distance(R @ _FLIP))
+
+
+def contact_distance(T, cp_c=np.zeros(3), cp_d=np.zeros(3)):
+    """Eq. 3.13: |p_cp(d) - T p_cp(c)| with T a 4x4 (similarity) transform."""
+    T = np.asarray(T)
+    return float(np.linalg.norm(np.asarray(cp_d) - (T[:3, :3] @ cp_c + T[:3, 3])))
+
+
+def registration_distance(src_points, tgt_tree: cKDTree, tgt_points, k=3):
+    """Eq. 3.8-3.10: mean distance to the k nearest neighbours in the other cloud, both ways."""
+    k = max(1, min(k, len(tgt_points), len(src_points)))
+    d1, _ = tgt_tree.query(src_points, k=k)
+    d2, _ = cKDTree(src_points).query(tgt_points, k=k)
+    return float(np.mean(d1) + np.mean(d2))
+
+
+@dataclass
+class PairMetrics:
+    d_reg: float
+    d_rot: float
+    d_rot_sym: float
+    d_cp: float
+    T: np.ndarray          # 4x4 similarity: candidate (source) -> demonstration (target)
+    R_total: np.ndarray
+
+
+def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()) -> PairMetrics:
+    """RANSAC(FPFH) -> ICP -> CPD(rigid, scale) of src onto tgt and the pair's metrics."""
+    o3d.utility.random.seed(params.seed)
+    ransac = _reg.registration_ransac_based_on_feature_matching(
+        src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, False, params.ransac_distance,
+        _reg.TransformationEstimationPointToPoint(False), 3,
+        [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+         _reg.CorrespondenceCheckerBasedOnDistance(params.ransac_distance)],
+        _reg.RANSACConvergenceCriteria(params.ransac_max_iterations, params.ransac_confidence))
+    crit = _reg.ICPConvergenceCriteria(max_iteration=params.icp_iterations)
+    est = _reg.TransformationEstimationPointToPlane()
+
+    coarse = _reg.ICPConvergenceCriteria(max_iteration=params.icp_coarse_iterations)
+
+    def icp(T0):
+        # coarse-to-fine: contact points on a part may differ by a few cm between grasps
+        T0 = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_coarse_distance, T0, est, coarse).transformation
+        r = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_distance, T0, est, crit)
+        return (r.fitness, -r.inlier_rmse), np.asarray(r.transformation).copy()
+
+    # ICP starts: the identity and its 180-deg turn about z_G (the gripper-frame clouds of
+    # similar grasps start roughly aligned, up to the gripper's symmetry), and the RANSAC pose,
+    # which wins only if it overlaps clearly better (a global re-orientation must be earned).
+    F = np.eye(4)
+    F[:3, :3] = _FLIP
+    local = max((icp(np.eye(4)), icp(F)), key=lambda r: r[0])
+    glob = icp(ransac.transformation)
+    T_icp = glob[1] if glob[0][0] > local[0][0] + params.global_margin else local[1]
+    moved = src.points @ T_icp[:3, :3].T + T_icp[:3, 3]
+    # CPD refines with scale on at most cpd_points points of each cloud (seeded subsample).
+    rng = np.random.default_rng(params.seed)
+    Xs = tgt.points if len(tgt.points) <= params.cpd_points else tgt.points[rng.choice(len(tgt.points), params.cpd_points, replace=False)]
+    Ys = moved if len(moved) <= params.cpd_points else moved[rng.choice(len(moved), params.cpd_points, replace=False)]
+    cpd = cpd_rigid(Xs, Ys, w=params.cpd_w, max_iterations=params.cpd_iterations,
+                    tolerance=1e-3, sigma2=params.icp_distance ** 2)
+    T = cpd.matrix() @ T_icp
+    R_total = cpd.R @ T_icp[:3, :3]  # Eq. 3.11: R_CPD R_ICP R_RANSAC (ICP's result holds R_RANSAC)
+    final = cpd.apply(moved)
+    return PairMetrics(
+        d_reg=registration_distance(final, tgt.tree, tgt.points, params.dreg_k),
+        d_rot=rotation_distance(R_total),
+        d_rot_sym=symmetric_rotation_distance(R_total),
+        d_cp=contact_distance(T),
+        T=T, R_total=R_total)
+
+
+# ---------------------------------------------------------------------------------------------
+# Normalisation and the suitability metric (Sec. 3.5.2.4, 3.5.3).
+
+
+@dataclass
+class NormParams:
+    min: float
+    max: float
+    mean: float
+    std: float
+
+    @staticmethod
+    def of(values) -> "NormParams":
+        v = np.asarray(values, float)
+        if v.size == 0:
+            raise ValueError("normalisation needs at least one demonstration pair")
+        return NormParams(float(v.min()), float(v.max()), float(v.mean()), float(v.std()))
+
+    def apply(self, x, kind: str):
+        x = np.asarray(x, float)
+        if kind == "minmax":
+            return (x - self.min) / max(self.max - self.min, 1e-12)
+        if kind == "zscore":
+            return (x - self.mean) / max(self.std, 1e-12)
+        raise ValueError(f"unknown normalization '{kind}' (allowed: {', '.join(NORMALIZATIONS)})")
+
+
+def norm_params_from_pairs(pair_values) -> NormParams:
+    """Parameters from the n(n-1)/2 values of a metric over a demonstration set's pairs."""
+    return NormParams.of(pair_values)
+
+
+def m_suit(d_rot, d_cp, d_reg, rot_params: NormParams, cp_params: NormParams,
+           normalization="minmax", k=None):
+    """Eq. 3.16-3.17 for one candidate against n demonstrations (arrays of length n): the mean
+    of d_rot* + d_cp* over all demonstrations, or over the k with the lowest d_reg. Returns
+    (m_suit, mean d_rot*, mean d_cp*, indices used)."""
+    d_rot, d_cp, d_reg = (np.asarray(a, float) for a in (d_rot, d_cp, d_reg))
+    idx = np.arange(len(d_rot)) if k is None or k >= len(d_rot) else np.argsort(d_reg, kind="stable")[:k]
+    r = rot_params.apply(d_rot[idx], normalization)
+    c = cp_params.apply(d_cp[idx], normalization)
+    return float(np.mean(r + c)), float(np.mean(r)), float(np.mean(c)), idx
+
+
+@dataclass
+class GraspRecord:
+    """One grasp: scene cloud (N, 3) in C, gripper pose X_CG (4x4), contact point p_C (3,)."""
+    cloud_C: np.ndarray
+    X_CG: np.ndarray
+    p_C: np.ndarray
+
+
+@dataclass
+class DemoSet:
+    """Prepared demonstrations of one task with the set's normalisation parameters."""
+    task: str
+    clouds: list                    # PreparedCloud per usable demonstration
+    rot: NormParams
+    rot_sym: NormParams
+    cp: NormParams
+    skipped: int = 0                # unscorable demonstrations left out
+
+
+def _map(fn, items, workers):
+    if workers <= 1 or len(items) < 2:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(workers) as ex:
+        return list(ex.map(fn, items))
+
+
+def build_demo_set(task, records, params: MetricParams = MetricParams(), workers=1) -> DemoSet:
+    clouds, skipped = [], 0
+    for r in records:
+        try:
+            clouds.append(process_grasp(r.cloud_C, r.X_CG, r.p_C, params))
+        except Unscorable:
+            skipped += 1
+    if len(clouds) < 2:
+        raise ValueError(f"task '{task}': fewer than 2 usable demonstrations")
+    pairs = [(i, j) for i in range(len(clouds)) for j in range(i + 1, len(clouds))]
+    pm = _map(lambda ij: register(clouds[ij[0]], clouds[ij[1]], params), pairs, workers)
+    return DemoSet(task, clouds, NormParams.of([p.d_rot for p in pm]), NormParams.of([p.d_rot_sym for p in pm]),
+                   NormParams.of([p.d_cp for p in pm]), skipped)
+
+
+@dataclass
+class GraspScore:
+    """Score of one candidate for one task. scorable=False -> m_suit is inf and `reason` says why."""
+    scorable: bool
+    m_suit: float = float("inf")
+    d_rot: float = float("inf")       # mean normalised d_rot* over the demonstrations used
+    d_cp: float = float("inf")        # mean normalised d_cp*
+    reason: str = ""
+    per_demo: dict = field(default_factory=dict)  # raw arrays: d_reg, d_rot, d_rot_sym, d_cp
+
+
+def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = MetricParams(),
+                    normalization="minmax", k=None, symmetry=False, workers=1) -> GraspScore:
+    pm = _map(lambda d: register(cand, d, params), demo.clouds, workers)
+    per = {key: np.array([getattr(p, key) for p in pm]) for key in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
+    rot = per["d_rot_sym"] if symmetry else per["d_rot"]
+    m, r, c, _ = m_suit(rot, per["d_cp"], per["d_reg"], demo.rot_sym if symmetry else demo.rot, demo.cp,
+                        normalization, k)
+    return GraspScore(True, m, r, c, "", per)
+
+
+# ---------------------------------------------------------------------------------------------
+# Candidate proposals (past the thesis).
+
+
+def sample_antipodal_grasps(points_C, n, rng, max_width=0.085, neighbourhood=0.02, friction_deg=25.0,
+                            approach_jitter_deg=20.0, standoff=0.10):
+    """Parallel-jaw candidates on an isolated object cloud (C frame; camera at the origin).
+
+    Per sample: a contact point p with its normal (oriented to the camera); the approach is
+    against the normal (jittered); the jaws close across the thin side of the local surface
+    (smallest spread of the 2 cm neighbourhood perpendicular to the approach). The closing line
+    through p must find an opposite side within max_width whose normals, where both sides are
+    seen, are antipodal within the friction cone; on a single view the far side is often hidden
+    and the width check alone decides. Returns a list of (X_CG 4x4, p_C)."""
+    P = np.asarray(points_C, float)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.012, max_nn=30))
+    pcd.orient_normals_towards_camera_location(np.zeros(3))
+    N = np.asarray(pcd.normals)
+    tree = cKDTree(P)
+    out = []
+    cos_f = np.cos(np.deg2rad(friction_deg))
+    for _ in range(20 * n):
+        if len(out) >= n:
+            break
+        i = int(rng.integers(len(P)))
+        p, nrm = P[i], N[i]
+        a = -nrm + np.tan(np.deg2rad(approach_jitter_deg)) * rng.normal(size=3) / np.sqrt(3)
+        a /= np.linalg.norm(a)
+        nb = P[tree.query_ball_point(p, neighbourhood)] - p
+        nb = nb - np.outer(nb @ a, a)
+        if len(nb) < 5:
+            continue
+        w, V = np.linalg.eigh(nb.T @ nb)
+        # eigenvector of the smallest spread within the plane perpendicular to a
+        cands = [V[:, j] for j in np.argsort(w) if abs(V[:, j] @ a) < 0.5]
+        if not cands:
+            continue
+        x = cands[0] - a * (cands[0] @ a)
+        x /= np.linalg.norm(x)
+        # points in the jaw slab: |y| < 1 cm, depth 0..3 cm beyond the contact along a
+        y = np.cross(a, x)
+        rel = P - p
+        slab = (np.abs(rel @ y) < 0.01) & (rel @ a > -0.005) & (rel @ a < 0.03)
+        if slab.sum() < 3:
+            continue
+        xs = rel[slab] @ x
+        width = xs.max() - xs.min()
+        if width > max_width - 0.01:
+            continue
+        # antipodal check where both extremes are seen
+        lo, hi = np.argmin(xs), np.argmax(xs)
+        n_lo, n_hi = N[slab][lo], N[slab][hi]
+        if width > 0.01 and abs(n_lo @ x) > 0.5 and abs(n_hi @ x) > 0.5 and (n_lo @ x) * (n_hi @ x) > 0:
+            continue  # both sides face the same way: not a pinchable pair
+        if width > 0.01 and min(abs(n_lo @ x), abs(n_hi @ x)) > cos_f and (n_lo @ -x) < cos_f and (n_hi @ x) < cos_f:
+            pass
+        X = np.eye(4)
+        X[:3, :3] = np.column_stack([x, y, a])
+        X[:3, 3] = p - standoff * a
+        out.append((X, p.copy()))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The system.
+
+
+@dataclass
+class CandidateGrasp:
+    """Input element of "candidate_grasps": X_CG (4x4) and the contact point p_C (3,), frame C."""
+    X_CG: np.ndarray
+    p_C: np.ndarray
+
+
+class TaskGraspMetric(LeafSystem):
+    """Scores candidate grasps for a task against stored demonstrations.
+
+    Inputs:
+      "point_cloud"      abstract (N, 3) ndarray, or a pydrake PointCloud, in the camera frame C
+      "candidate_grasps" abstract list of CandidateGrasp (or (X_CG, p_C) tuples), frame C
+      "task"             abstract str, one of the demonstrated tasks
+    Output:
+      "scores"           abstract list of GraspScore (m_suit per candidate, lower = better, and
+                         the per-demonstration d_reg / d_rot / d_cp); unscorable candidates come
+                         back with scorable=False and the reason.
+    Demonstrations (task -> list of GraspRecord) are isolated, transformed, featurised and
+    their normalisation parameters computed once, in the constructor."""
+
+    def __init__(self, demonstrations: dict, params: MetricParams = MetricParams(), normalization="minmax",
+                 subset_k=None, symmetry=True, workers=None):
+        super().__init__()
+        if normalization not in NORMALIZATIONS:
+            raise ValueError(f"unknown normalization '{normalization}' (allowed: {', '.join(NORMALIZATIONS)})")
+        self._params = params
+        self._norm = normalization
+        self._k = subset_k
+        self._sym = symmetry
+        self._workers = workers or min(2, os.cpu_count() or 1)
+        self._demos = {t: build_demo_set(t, recs, params, self._workers) for t, recs in demonstrations.items()}
+        self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(np.zeros((0, 3))))
+        self._cands = self.DeclareAbstractInputPort("candidate_grasps", AbstractValue.Make([]))
+        self._task = self.DeclareAbstractInputPort("task", AbstractValue.Make(""))
+        self.DeclareAbstractOutputPort(
+            "scores", lambda: AbstractValue.Make([]), self._calc,
+            prerequisites_of_calc={self._cloud.ticket(), self._cands.ticket(), self._task.ticket()})
+
+    @property
+    def tasks(self):
+        return sorted(self._demos)
+
+    def demo_set(self, task) -> DemoSet:
+        return self._demos[task]
+
+    def _calc(self, context, out):
+        cloud = self._cloud.Eval(context)
+        if hasattr(cloud, "xyzs"):  # pydrake PointCloud (3, N)
+            cloud = np.asarray(cloud.xyzs()).T
+        cloud = np.asarray(cloud, float)
+        task = self._task.Eval(context)
+        if task not in self._demos:
+            raise ValueError(f"TaskGraspMetric: unknown task '{task}' (allowed: {', '.join(self.tasks)})")
+        scores = []
+        for c in self._cands.Eval(context):
+            X, p = (c.X_CG, c.p_C) if hasattr(c, "X_CG") else c
+            try:
+                prep = process_grasp(cloud, X, p, self._params)
+            except Unscorable as e:
+                scores.append(GraspScore(False, reason=str(e)))
+                continue
+            scores.append(score_candidate(self._demos[task], prep, self._params, self._norm, self._k,
+                                          self._sym, self._workers))
+        out.set_value(scores)

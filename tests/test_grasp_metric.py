@@ -1,0 +1,284 @@
+"""Known-answer tests of the grasp-metric pipeline (systems/grasp_metric.py, systems/cpd.py),
+the object specs (models/household.py) and the TaskGraspMetric system."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from models.household import SpecError, load_object_spec
+from systems import grasp_metric as gm
+from systems.cpd import cpd_rigid
+
+OBJECTS = Path(__file__).resolve().parents[1] / "models" / "objects"
+
+
+def rot(axis, ang):
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
+
+
+def sphere_surface(center, radius, n, rng):
+    v = rng.normal(size=(n, 3))
+    return np.asarray(center) + radius * v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def plane_and_two_blobs(rng):
+    """Camera-frame scene: a table plane (normal tilted towards the camera) and two blobs on it."""
+    u, v = np.meshgrid(np.linspace(-0.25, 0.25, 120), np.linspace(-0.25, 0.25, 120))
+    n = np.array([0.0, -0.8, -0.6])           # plane normal, facing the camera at the origin
+    e1 = np.array([1.0, 0.0, 0.0])
+    e2 = np.cross(n, e1)
+    c0 = np.array([0.0, 0.1, 0.8])
+    table = c0 + u.reshape(-1, 1) * e1 + v.reshape(-1, 1) * e2 + rng.normal(scale=0.001, size=(u.size, 1)) * n
+    a_c = c0 + 0.03 * n - 0.06 * e1
+    b_c = c0 + 0.03 * n + 0.06 * e1
+    blob_a = sphere_surface(a_c, 0.03, 1500, rng)
+    blob_b = sphere_surface(b_c, 0.03, 1500, rng)
+    return np.vstack([table, blob_a, blob_b]), a_c, b_c
+
+
+def test_isolation_keeps_the_touched_blob_only():
+    rng = np.random.default_rng(0)
+    cloud, a_c, b_c = plane_and_two_blobs(rng)
+    p_cp = a_c + 0.03 * (np.array([0.0, 0.0, 0.0]) - a_c) / np.linalg.norm(a_c)  # front of blob A
+    p_cp = cloud[np.argmin(np.linalg.norm(cloud - p_cp, axis=1))]
+    obj = gm.isolate_object(cloud, p_cp, gm.MetricParams())
+    d_a = np.linalg.norm(obj - a_c, axis=1)
+    d_b = np.linalg.norm(obj - b_c, axis=1)
+    assert len(obj) > 100
+    assert np.all(d_a < 0.034), "points that are not on blob A survived"
+    assert np.all(d_b > 0.05)
+
+
+def test_camera_noise_plane_removes_the_rear_points():
+    # points on the viewing ray of the contact point at 0..19 mm behind it, and one in front
+    p_cp = np.array([0.0, 0.0, 1.0])
+    pts = np.array([[0.0, 0.0, 1.0 + 0.001 * k + 0.0005] for k in range(20)] + [[0.0, 0.0, 0.99]])
+    kept = gm.camera_noise_plane(pts, p_cp, t=3, step=0.001)
+    assert len(kept) == len(pts) - 3
+    assert kept[:, 2].max() < 1.0 + 0.001 * 17 + 0.0006
+    assert len(gm.camera_noise_plane(pts, p_cp, t=100)) == len(pts)
+
+
+def test_rotation_distance_known_answers():
+    assert gm.rotation_distance(np.eye(3)) == pytest.approx(0.0)
+    assert gm.rotation_distance(rot([1, 0, 0], np.pi / 2)) == pytest.approx(2.0)
+    assert gm.rotation_distance(rot([0, 1, 0], np.pi)) == pytest.approx(2 * math.sqrt(2))
+    theta = 0.3
+    assert gm.rotation_distance(rot([0, 0, 1], theta)) == pytest.approx(2 * math.sqrt(2) * math.sin(theta / 2))
+    # gripper symmetry: a 180-deg turn about the approach axis z_G is no difference ...
+    assert gm.symmetric_rotation_distance(rot([0, 0, 1], np.pi)) == pytest.approx(0.0, abs=1e-9)
+    assert gm.symmetric_rotation_distance(rot([0, 0, 1], np.pi - 0.2)) == pytest.approx(gm.rotation_distance(rot([0, 0, 1], 0.2)))
+    # ... but one about another axis is
+    assert gm.symmetric_rotation_distance(rot([1, 0, 0], np.pi / 2)) == pytest.approx(2.0)
+
+
+def test_gripper_frame_normalisation_puts_the_contact_at_the_origin():
+    rng = np.random.default_rng(1)
+    X = np.eye(4)
+    X[:3, :3] = rot([1, 2, 3], 0.7)
+    X[:3, 3] = [0.1, -0.2, 0.9]
+    pts = rng.normal(size=(50, 3))
+    out = gm.to_gripper_frame(np.vstack([pts, pts[7]]), X, pts[7])
+    assert np.allclose(out[-1], 0.0)
+    # distances are preserved (rigid)
+    assert np.allclose(np.linalg.norm(out[0] - out[1]), np.linalg.norm(pts[0] - pts[1]))
+
+
+def _blob_cloud_G(rng):
+    # an L-shaped object in the gripper frame, contact at the origin
+    a = rng.uniform([-0.04, -0.01, 0.0], [0.04, 0.01, 0.02], (800, 3))
+    b = rng.uniform([0.02, -0.01, 0.0], [0.04, 0.01, 0.10], (800, 3))
+    return np.vstack([a, b])
+
+
+def test_identical_grasps_have_zero_distances():
+    rng = np.random.default_rng(2)
+    prep = gm.prepare_cloud(_blob_cloud_G(rng))
+    pm = gm.register(prep, prep)
+    assert pm.d_cp == pytest.approx(0.0, abs=2e-3)
+    assert pm.d_rot == pytest.approx(0.0, abs=0.05)
+    assert pm.d_reg < 0.01
+
+
+def test_registration_recovers_a_known_rotation():
+    rng = np.random.default_rng(3)
+    P = _blob_cloud_G(rng)
+    R = rot([0, 0, 1], np.deg2rad(40))
+    src = gm.prepare_cloud(P @ R.T)       # the same object seen from a grasp turned by 40 deg
+    tgt = gm.prepare_cloud(P)
+    pm = gm.register(src, tgt)
+    # the registration undoes R: R_total ~ R^T, so d_rot ~ ||I - R||
+    assert pm.d_rot == pytest.approx(gm.rotation_distance(R), abs=0.08)
+    assert pm.d_cp < 0.01
+
+
+def test_normalisation_parameters_from_a_hand_computed_set():
+    p = gm.norm_params_from_pairs([1.0, 2.0, 3.0, 4.0])
+    assert (p.min, p.max, p.mean) == (1.0, 4.0, 2.5)
+    assert p.std == pytest.approx(math.sqrt(1.25))
+    assert p.apply(2.5, "minmax") == pytest.approx(0.5)
+    assert p.apply(4.0, "zscore") == pytest.approx(1.5 / math.sqrt(1.25))
+    with pytest.raises(ValueError, match="allowed: minmax, zscore"):
+        p.apply(1.0, "l2")
+
+
+def test_m_suit_is_the_mean_of_normalised_sums_and_best_k_uses_d_reg():
+    rp = gm.NormParams(0.0, 2.0, 1.0, 1.0)
+    cp = gm.NormParams(0.0, 0.1, 0.05, 0.05)
+    d_rot = np.array([0.0, 1.0, 2.0])
+    d_cp = np.array([0.0, 0.05, 0.1])
+    d_reg = np.array([0.3, 0.1, 0.2])
+    m, r, c, idx = gm.m_suit(d_rot, d_cp, d_reg, rp, cp, "minmax")
+    assert m == pytest.approx((0 + 0 + 0.5 + 0.5 + 1 + 1) / 3)
+    m2, _, _, idx2 = gm.m_suit(d_rot, d_cp, d_reg, rp, cp, "minmax", k=2)
+    assert list(idx2) == [1, 2]
+    assert m2 == pytest.approx((1.0 + 2.0) / 2)
+
+
+def test_cpd_recovers_a_similarity_transform():
+    rng = np.random.default_rng(4)
+    Y = rng.uniform(-0.05, 0.05, (300, 3)) * [1.0, 0.6, 0.3]
+    R = rot([1, 1, 0], np.deg2rad(20))
+    X = 1.1 * Y @ R.T + [0.01, -0.02, 0.005]
+    res = cpd_rigid(X, Y, max_iterations=100)
+    err = np.degrees(np.arccos(np.clip((np.trace(res.R @ R.T) - 1) / 2, -1, 1)))
+    assert err < 1.0
+    assert res.s == pytest.approx(1.1, abs=0.01)
+    assert np.allclose(res.apply(Y), X, atol=2e-3)
+
+
+def test_cpd_matches_pycpd():
+    pycpd = pytest.importorskip("pycpd")
+    rng = np.random.default_rng(5)
+    Y = rng.uniform(-0.05, 0.05, (200, 3)) * [1.0, 0.6, 0.3]
+    X = 0.95 * Y @ rot([0, 1, 1], 0.3).T + 0.01 + rng.normal(scale=5e-4, size=Y.shape)
+    ours = cpd_rigid(X, Y, max_iterations=100, tolerance=1e-3)
+    _, (s, R, t) = pycpd.RigidRegistration(X=X, Y=Y, max_iterations=100, tolerance=1e-3).register()
+    err = np.degrees(np.arccos(np.clip((np.trace(ours.R @ np.asarray(R)) - 1) / 2, -1, 1)))
+    assert err < 0.2
+    assert ours.s == pytest.approx(float(s), abs=1e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# Specs.
+
+
+def _write_spec(tmp_path, **over):
+    spec = yaml.safe_load((OBJECTS / "mug_a.yaml").read_text())
+    spec["mesh"] = str(OBJECTS / "mug_a.obj")
+    for k, v in over.items():
+        spec[k] = v
+    p = tmp_path / "obj.yaml"
+    p.write_text(yaml.safe_dump(spec))
+    return p, spec
+
+
+def test_shipped_specs_load():
+    for p in sorted(OBJECTS.glob("*.yaml")):
+        s = load_object_spec(p)
+        assert Path(s.mesh).is_file() and len(s.tasks) == 2
+
+
+def test_bad_specs_give_one_line_errors(tmp_path):
+    p, spec = _write_spec(tmp_path, mesh="nope.obj")
+    with pytest.raises(SpecError, match=r"obj\.yaml: field 'mesh': file 'nope.obj' not found"):
+        load_object_spec(p)
+    tasks = spec["tasks"]
+    tasks["pour"]["part"]["size"] = [0.03, 0.0, 0.06]
+    p, _ = _write_spec(tmp_path, tasks=tasks)
+    with pytest.raises(SpecError, match=r"tasks\.pour\.part\.size must be > 0.*empty part box"):
+        load_object_spec(p)
+    p, _ = _write_spec(tmp_path, colour=[1, 0, 0])
+    with pytest.raises(SpecError, match="unknown field 'colour'"):
+        load_object_spec(p)
+    s = load_object_spec(OBJECTS / "mug_a.yaml")
+    with pytest.raises(SpecError, match=r"unknown task 'drink' \(allowed: handover, pour\)"):
+        s.task("drink")
+
+
+# ---------------------------------------------------------------------------------------------
+# Unscorable candidates and the system.
+
+
+def test_unscorable_candidates_are_reported():
+    rng = np.random.default_rng(6)
+    cloud, a_c, _ = plane_and_two_blobs(rng)
+    with pytest.raises(gm.Unscorable, match="contact point is .* from the cloud"):
+        gm.isolate_object(cloud, np.array([0.5, 0.5, 0.3]))
+    # a contact point on a tiny speck floating in front of the table: too few points
+    speck = a_c + np.array([0.0, -0.15, -0.1]) + rng.normal(scale=0.002, size=(10, 3))
+    with pytest.raises(gm.Unscorable, match="points left"):
+        gm.isolate_object(np.vstack([cloud, speck]), speck[0])
+
+
+def _demo_records(rng):
+    """Synthetic demonstrations: the L object on a table, grasped on its foot (task 'low') or
+    on the top of its post (task 'high'), from slightly different poses."""
+    out = {"low": [], "high": []}
+    u, v = np.meshgrid(np.linspace(-0.25, 0.25, 100), np.linspace(-0.25, 0.25, 100))
+    for k in range(4):
+        # object frame O: z up, on the table z = 0; camera C looks along +z_C from 0.8 m
+        yaw = 0.3 * k
+        R_CO = rot([1, 0, 0], -np.deg2rad(120)) @ rot([0, 0, 1], yaw)
+        p_CO = np.array([0.0, 0.05, 0.8])
+        table = np.column_stack([u.ravel(), v.ravel(), np.zeros(u.size)])
+        obj = _blob_cloud_G(rng) + [0.0, 0.0, 0.002]
+        pts_C = np.vstack([table, obj]) @ R_CO.T + p_CO
+        for task, cp_O, a_O in (("low", [-0.03, 0.0, 0.02], [0, 0, -1.0]), ("high", [0.03, 0.0, 0.10], [0, 0, -1.0])):
+            cp_C = R_CO @ np.array(cp_O) + p_CO
+            cp_C = pts_C[np.argmin(np.linalg.norm(pts_C - cp_C, axis=1))]
+            z = R_CO @ np.array(a_O)
+            x = R_CO @ np.array([1.0, 0.0, 0.0])
+            X = np.eye(4)
+            X[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+            X[:3, 3] = cp_C - 0.1 * z
+            out[task].append(gm.GraspRecord(pts_C.astype(np.float32), X, cp_C))
+    return out
+
+
+def test_task_grasp_metric_system_scores_candidates():
+    from pydrake.systems.framework import Context  # noqa: F401  (pydrake import check)
+    rng = np.random.default_rng(7)
+    recs = _demo_records(rng)
+    demos = {t: r[:3] for t, r in recs.items()}
+    system = gm.TaskGraspMetric(demos, normalization="minmax", symmetry=True, workers=1)
+    assert system.tasks == ["high", "low"]
+    ctx = system.CreateDefaultContext()
+    held_low, held_high = recs["low"][3], recs["high"][3]
+    cands = [gm.CandidateGrasp(held_low.X_CG, held_low.p_C), gm.CandidateGrasp(held_high.X_CG, held_high.p_C),
+             gm.CandidateGrasp(np.eye(4), np.array([3.0, 3.0, 3.0]))]
+    system.GetInputPort("point_cloud").FixValue(ctx, held_low.cloud_C)
+    system.GetInputPort("candidate_grasps").FixValue(ctx, cands)
+    system.GetInputPort("task").FixValue(ctx, "low")
+    low = system.GetOutputPort("scores").Eval(ctx)
+    system.GetInputPort("task").FixValue(ctx, "high")
+    high = system.GetOutputPort("scores").Eval(ctx)
+    assert len(low) == 3 and low[0].scorable and low[1].scorable
+    assert not low[2].scorable and "contact point" in low[2].reason and math.isinf(low[2].m_suit)
+    assert set(low[0].per_demo) == {"d_reg", "d_rot", "d_rot_sym", "d_cp"} and len(low[0].per_demo["d_cp"]) == 3
+    # the foot grasp suits 'low' better than the post-top grasp does, and vice versa
+    assert low[0].m_suit < low[1].m_suit
+    assert high[1].m_suit < high[0].m_suit
+    system.GetInputPort("task").FixValue(ctx, "pour")
+    with pytest.raises(ValueError, match="unknown task 'pour'"):
+        system.GetOutputPort("scores").Eval(ctx)
+
+
+def test_antipodal_sampler_gives_proper_grasps_on_the_cloud():
+    rng = np.random.default_rng(8)
+    # a 3 cm thick slab seen from the camera: front face and a side face
+    front = np.column_stack([rng.uniform(-0.05, 0.05, 1500), rng.uniform(-0.05, 0.05, 1500), np.full(1500, 0.7)])
+    side = np.column_stack([np.full(500, 0.05), rng.uniform(-0.05, 0.05, 500), rng.uniform(0.7, 0.73, 500)])
+    P = np.vstack([front, side])
+    cands = gm.sample_antipodal_grasps(P, 10, rng)
+    assert len(cands) >= 5
+    for X, p in cands:
+        R = X[:3, :3]
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-9) and np.linalg.det(R) == pytest.approx(1.0)
+        assert np.min(np.linalg.norm(P - p, axis=1)) < 1e-9
+        assert np.allclose(X[:3, 3], p - 0.10 * R[:, 2])
