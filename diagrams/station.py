@@ -85,8 +85,9 @@ class StationConfig:
     fem_poissons_ratio: float = 0.3
     # Add the overhead RGB-D camera (off: faster builds where no images are needed).
     render: bool = True
-    # Time the pile is simulated before an episode starts (see `settle`), s.
-    settle_time: float = 1.0
+    # Time the pile is simulated before an episode starts (see `settle`), s. Shipped piles are
+    # at rest after 1.5 s; perturbed top-layer bags may slide for up to ~2.5 s.
+    settle_time: float = 2.0
     # iiwa joint PD gains (implicit, in SAP): stiffness N m / rad, damping N m s / rad.
     iiwa_kp: list[float] = field(
         default_factory=lambda: [4000.0, 4000.0, 2000.0, 2000.0, 1000.0, 500.0, 300.0])

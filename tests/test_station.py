@@ -287,3 +287,14 @@ def test_robot_model_matches_the_public_figures():
     # Jaw stroke 0 .. 0.11 m.
     left = plant.GetJointByName("left_finger_joint")
     assert 2 * left.position_upper_limits()[0] == pytest.approx(robot.GRIPPER.max_opening)
+
+
+def test_buried_target_is_hidden_from_the_camera_after_settling():
+    s = _scenario("buried")
+    h = MakeStation(s)
+    sim, ctx = _simulator(h)
+    settle(sim, 1.5)
+    label = np.asarray(h.diagram.GetOutputPort("camera.label_image").Eval(ctx).data)
+    visible = set(np.unique(label))
+    assert h.bag_labels[s.target] not in visible
+    assert {h.bag_labels[b.name] for b in s.bags if b.name != s.target} <= visible

@@ -1,5 +1,6 @@
-# The target is fully hidden: two bags lie across it side by side (together they cover its
-# whole top and drape over its long sides), a third lies on top of both.
+# The target is fully hidden: two bags lie across it side by side, 4 mm apart (together they
+# cover its whole top and drape over its long sides), a third lies along it on top of both,
+# covering the seam.
 name: buried
 bag_model: lumped
 seed: 0
@@ -11,6 +12,6 @@ drop: [0.30, 0.45, 0.05]
 perturbation: {xy_std: 0.004, yaw_std_deg: 2.0}
 bags:
   - {name: red,    color: [0.80, 0.10, 0.10], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600,  0.000, 0.021], rpy_deg: [0, 0, 0]}
-  - {name: blue,   color: [0.10, 0.25, 0.80], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.565,  0.000, 0.065], rpy_deg: [0, 0, 90]}
-  - {name: yellow, color: [0.90, 0.80, 0.10], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.635,  0.000, 0.110], rpy_deg: [0, 0, 90]}
+  - {name: blue,   color: [0.10, 0.25, 0.80], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.5555, 0.000, 0.065], rpy_deg: [0, 0, 90]}
+  - {name: yellow, color: [0.90, 0.80, 0.10], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.6445, 0.000, 0.110], rpy_deg: [0, 0, 90]}
   - {name: green,  color: [0.10, 0.65, 0.20], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600,  0.000, 0.155], rpy_deg: [0, 0, 0]}
