@@ -98,6 +98,10 @@ class GraspConfig:
     # Choosing among valid grasps: score = edge + obstacle response - centroid_weight * distance
     # (m) of the box centre from the region's centroid (prefer lifting a bag near its middle).
     centroid_weight: float = 2.0
+    # The pads must reach at least this far below the object's top at each of its two edges
+    # (where the fingers squeeze it), m: rejects boxes whose one finger is held high by a
+    # support while the object's other side droops below the fingertips.
+    min_pad_contact: float = 0.01
     # Fingertips stop this far above the highest support under the fingers, m.
     tip_clearance: float = 0.01
     # Sub-samples per pixel side when rasterising the filters (anti-aliasing).
@@ -211,6 +215,18 @@ def finger_filter(theta: float, object_width: float, cfg: GraspConfig, resolutio
         (av <= cfg.gripper.pad_width / 2)
 
 
+def edge_band_masks(theta: float, object_width: float, cfg: GraspConfig, resolution: float,
+                    radius_px: Optional[int] = None) -> np.ndarray:
+    """Bool (2, K, K): the edge band inside the +u finger and inside the -u finger."""
+    r = _radius_px(cfg, resolution) if radius_px is None else radius_px
+    u, v = _box_uv(theta, r, resolution, 1)
+    u, av = u[..., 0, 0], np.abs(v[..., 0, 0])
+    a = object_width / 2
+    in_pad = av <= cfg.gripper.pad_width / 2
+    return np.stack([in_pad & (u >= a - cfg.edge_band) & (u < a),
+                     in_pad & (-u >= a - cfg.edge_band) & (-u < a)])
+
+
 # ------------------------------------------------------------------------------------------
 # The filter bank and the all-poses search
 
@@ -288,6 +304,8 @@ class GraspFilterBank:
         self.obst_filters = np.stack([generate_obst_filter(t, s, cfg, res, r)
                                       for t, s in self.poses]).astype(np.float32)
         self.finger_masks = np.stack([finger_filter(t, s, cfg, res, r) for t, s in self.poses])
+        # The two edge bands (object side of each finger), for the pad-contact check.
+        self.band_masks = np.stack([edge_band_masks(t, s, cfg, res, r) for t, s in self.poses])
         # Normalisers (see the module docstring).
         self.edge_norm = np.clip(self.edge_filters, 0, None).sum(axis=(1, 2))
         g = cfg.gripper
@@ -321,6 +339,21 @@ class GraspFilterBank:
         full = sfft.irfft2(self._fft_cache[shape] * F[None], s=shape, workers=-1)
         r = self.radius_px
         return full[:, r:r + h, r:r + w]
+
+    def max_at(self, img: np.ndarray, masks: np.ndarray, pose: np.ndarray, i: np.ndarray,
+               j: np.ndarray, empty: float = 0.0) -> np.ndarray:
+        """max of img over masks[pose] placed at each (i, j) (`empty` where nothing is set)."""
+        r = self.radius_px
+        K = 2 * r + 1
+        pad = np.pad(img.astype(np.float32), r, constant_values=empty)
+        views = np.lib.stride_tricks.sliding_window_view(pad, (K, K))
+        out = np.empty(len(pose))
+        for s0 in range(0, len(pose), 1024):
+            sl = slice(s0, s0 + 1024)
+            v = np.where(masks[pose[sl]], views[i[sl], j[sl]], -np.inf)
+            out[sl] = v.max(axis=(1, 2))
+        out[~np.isfinite(out)] = empty
+        return out
 
     def correlate_at(self, img: np.ndarray, filters: np.ndarray, pose: np.ndarray,
                      i: np.ndarray, j: np.ndarray, chunk: int = 2048) -> np.ndarray:
@@ -436,6 +469,23 @@ def valid_grasp(bank: GraspFilterBank, object_img: np.ndarray, x: float, y: floa
     return resp >= bank.config.grasp_quality_th, resp
 
 
+def pad_contact(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.ndarray,
+                support_height_img: Optional[np.ndarray] = None) -> np.ndarray:
+    """How far (m) the pads reach below the object's top at its lower edge, per candidate:
+    min over the two edge bands of (the object's highest point in the band) minus the
+    fingertip height (the highest support under the fingers + tip_clearance; table z = 0)."""
+    if len(cand) == 0:
+        return np.zeros(0)
+    z_support = np.zeros(len(cand))
+    if support_height_img is not None:
+        z_support = np.maximum(0.0, bank.max_at(support_height_img, bank.finger_masks,
+                                                cand.pose, cand.i, cand.j))
+    z_tip = z_support + bank.config.tip_clearance
+    tops = [bank.max_at(height_img, bank.band_masks[:, side], cand.pose, cand.i, cand.j)
+            for side in (0, 1)]
+    return np.minimum(tops[0], tops[1]) - z_tip
+
+
 def grasp_score(bank: GraspFilterBank, object_img: np.ndarray,
                 cand: GraspCandidates) -> np.ndarray:
     """Preference among valid grasps: edge + obstacle response - centroid_weight * distance (m)
@@ -448,12 +498,18 @@ def grasp_score(bank: GraspFilterBank, object_img: np.ndarray,
 
 
 def valid_grasp_obst(bank: GraspFilterBank, object_img: np.ndarray,
-                     obstacle_img: np.ndarray) -> tuple[bool, GraspCandidates]:
+                     obstacle_img: np.ndarray, height_img: Optional[np.ndarray] = None,
+                     support_height_img: Optional[np.ndarray] = None
+                     ) -> tuple[bool, GraspCandidates]:
     """VALIDGRASPOBST (Alg. 5): is there a pose valid on object_img (edge >= GRASPQUALITYTH)
-    whose obstacle response on obstacle_img is >= GRASPOBSTTH? Returns (answer, the passing
-    poses sorted best first by grasp_score)."""
+    whose obstacle response on obstacle_img is >= GRASPOBSTTH (and, given the object's height
+    image, whose pads reach min_pad_contact below its top at both edges)? Returns (answer, the
+    passing poses sorted best first by grasp_score)."""
     cand = find_grasps(bank, object_img, obstacle_img)
     ok = cand.take(cand.obst >= bank.config.grasp_obst_th)
+    if height_img is not None and len(ok):
+        contact = pad_contact(bank, ok, height_img, support_height_img)
+        ok = ok.take(contact >= bank.config.min_pad_contact)
     order = np.argsort(-grasp_score(bank, object_img, ok), kind="stable")
     ok = ok.take(order)
     return len(ok) > 0, ok

@@ -32,8 +32,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
-                              best_bbox, edge_responses, grasp_score, make_grasp, obstacle_weighted_area,
-                              reduce_to_height, reduce_to_image)
+                              best_bbox, edge_responses, grasp_score, make_grasp,
+                              obstacle_weighted_area, pad_contact, reduce_to_height,
+                              reduce_to_image)
 from systems.perception import Segmentation
 from systems.pick_and_place import Decision as PickDecision, PickRequest
 from systems.registration import TargetEstimate
@@ -250,10 +251,13 @@ class Scene:
             cand = GraspCandidates(cand.pose, cand.i, cand.j, cand.edge,
                                    np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0))
             ok = np.flatnonzero(cand.obst >= self.bank.config.grasp_obst_th)
+            support = self.support_height(i, removed)
+            if len(ok):
+                contact = pad_contact(self.bank, cand.take(ok), self.height[i], support)
+                ok = ok[contact >= self.bank.config.min_pad_contact]
             if len(ok):
                 k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok)))]
-                grasp = make_grasp(self.bank, cand, int(k), self.height[i],
-                                   self.support_height(i, removed))
+                grasp = make_grasp(self.bank, cand, int(k), self.height[i], support)
         self._grasp_memo[key] = grasp
         return grasp
 

@@ -179,3 +179,22 @@ def test_bad_config_is_one_clear_error():
         GraspFilterBank(GRID, GraspConfig(min_object_width=0.01))
     with pytest.raises(ValueError, match="max_opening"):
         GraspFilterBank(GRID, GraspConfig(gripper=GripperGeometry(max_opening=0.04)))
+
+
+def test_pads_must_reach_both_edges(bank):
+    # A bag draped over a support on its -y side: that side's top is at 0.12 m, the +y side
+    # droops to 0.05 m. A support 0.09 m high under the -y finger holds the fingertips at
+    # 0.10 m, above the drooping side: no valid grasp there. Level, the same bag is graspable.
+    img = rect_img()
+    xs, ys = GRID.pixel_centers()
+    level = np.where(img, 0.12, 0.0)
+    droop = np.where(img, np.where(ys < 0, 0.12, 0.05), 0.0)
+    support = np.where((ys < -0.035) & (ys > -0.10), 0.09, 0.0)
+    free = np.zeros_like(img)
+    ok, cand = valid_grasp_obst(bank, img, free, level, support)
+    assert ok
+    ok, _ = valid_grasp_obst(bank, img, free, droop, support)
+    assert not ok
+    # Without the support both fingers go down to the table: the drooping bag is graspable.
+    ok, _ = valid_grasp_obst(bank, img, free, droop, None)
+    assert ok
