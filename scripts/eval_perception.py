@@ -10,6 +10,7 @@ scenario, written as JSON, and drawn as one PNG per frame with --figures.
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import statistics
@@ -23,8 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from diagrams.scenario import ScenarioError, load_scenario, perturbed  # noqa: E402
 from systems import ground_truth as gt  # noqa: E402
-from systems.perception import (Rgb2dSegmenter, config_from_scenario, intrinsics,  # noqa: E402
-                                segment_rgbd)
+from systems.perception import (Rgb2dSegmenter, SegmenterConfig,  # noqa: E402
+                                config_from_scenario, intrinsics, segment_rgbd)
 
 # Done-when figures of the perception issue.
 MIN_MEAN_IOU = 0.90
@@ -42,13 +43,28 @@ def parse_args(argv=None):
     p.add_argument("--figures", type=Path, default=None, help="write one PNG per frame here")
     p.add_argument("--settle", type=float, default=None,
                    help="settling time in s (default: StationConfig.settle_time)")
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                   help="override SegmenterConfig fields, e.g. depth_step_min=10 (no depth "
+                        "refinement)")
     args = p.parse_args(argv)
     if args.trials < 1:
         p.error(f"--trials must be >= 1, got {args.trials}")
+    args.overrides = {}
+    fields = {f.name: f.type for f in dataclasses.fields(SegmenterConfig)}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        if key not in fields or fields[key] not in (int, float, bool, str):
+            p.error(f"--set {item!r}: unknown or non-scalar SegmenterConfig field {key!r}; "
+                    f"scalar fields: {', '.join(k for k, t in fields.items() if t in (int, float, bool, str))}")
+        tp = fields[key]
+        try:
+            args.overrides[key] = (value.lower() in ("1", "true", "yes")) if tp is bool else tp(value)
+        except ValueError:
+            p.error(f"--set {item!r}: {key} must be {tp.__name__}")
     return args
 
 
-def run_frame(scenario, settle_time=None):
+def run_frame(scenario, settle_time=None, overrides=None):
     """Builds and settles the station with the segmenter wired to its camera; returns the frame
     (images, X_WC, segmentation, ground truth inputs)."""
     from pydrake.systems.analysis import Simulator
@@ -61,7 +77,8 @@ def run_frame(scenario, settle_time=None):
     h = MakeStation(scenario, config)
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", h.diagram)
-    segmenter = builder.AddNamedSystem("segmenter", Rgb2dSegmenter(config_from_scenario(scenario)))
+    segmenter = builder.AddNamedSystem(
+        "segmenter", Rgb2dSegmenter(config_from_scenario(scenario, **(overrides or {}))))
     for port in ("color_image", "depth_image", "X_WC"):
         builder.Connect(station.GetOutputPort(f"camera.{port}"), segmenter.GetInputPort(port))
     builder.ExportOutput(segmenter.GetOutputPort("segmentation"), "segmentation")
@@ -154,8 +171,9 @@ def figure(path: Path, frame, score, scenario, trial):
     bag_of = {v: k for k, v in score.match.items() if v is not None}
     for r in seg.regions:
         rows, cols = np.nonzero(r.mask)
-        tag = f"{r.id}:{r.color_name}" + (" (target)" if r.id == seg.target_index else "")
-        tag += f"\nIoU {score.iou.get(bag_of.get(r.id), 0):.2f}" if r.id in bag_of else "\nunmatched"
+        tag = f"r{r.id}" + (" target" if r.id == seg.target_index else "")
+        tag += (f"\n= {bag_of[r.id]} IoU {score.iou[bag_of[r.id]]:.2f}" if r.id in bag_of
+                else "\nunmatched")
         axes[1].text(cols.mean(), rows.mean(), tag, color="white", fontsize=7, ha="center",
                      va="center", bbox=dict(facecolor="black", alpha=0.5, pad=1))
         if r.id == seg.target_index:
@@ -263,8 +281,8 @@ def main(argv=None) -> int:
     jobs = [(s, k) for s in scenarios for k in range(args.trials)]
     for base, k in tqdm(jobs, desc="frames", unit="frame"):
         s = perturbed(base, k)
-        frame = run_frame(s, args.settle)
-        cfg = config_from_scenario(s)
+        frame = run_frame(s, args.settle, args.overrides)
+        cfg = config_from_scenario(s, **args.overrides)
         masks = frame["masks"]
         truth = frame["truth"]
         score = gt.score_frame(frame["seg"], masks, frame["full_px"], s.target, truth,
