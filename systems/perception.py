@@ -5,17 +5,23 @@ The data types here are what every later stage reads (registration, grasping, pl
 Frames: W world, C camera (Drake's convention: +z along the optical axis, +x right, +y down).
 
 Pipeline of one frame (`segment_rgbd`):
-  1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped;
+  1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped; steps
+     2-4 then run on the bounding box of the pixels above the table;
   2. Felzenszwalb-Huttenlocher graph segmentation of the color image (OpenCV ximgproc);
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
-     its mean RGB (and, optionally, by its height above the table);
+     its mean RGB (and by its mean height above the table);
   4. depth refinement: the depth image is band-passed to the workspace (offset and scaled to
      [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the foreground of each color is
      split into connected components across those edges; fragments smaller than
-     `min_region_pixels` are merged into the nearest large component of the same color, or dropped;
+     `min_region_pixels` are merged into the nearest large component of the same color, or
+     dropped. Steep pixels (side faces of bags, often unlit and of no matching color) are kept
+     out of the split and then join the region they hang from (`grow_side_faces`);
   5. a Region per component (mask, points, boundary points B(r), mean color, color name);
-  6. the on-top graph by TOPADJACENTREGION (Alg. 2) for every region.
-Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree).
+     neighbours of one color split only by a crease are merged again, and so are all regions of
+     a color that only one bag has (one bag seen in pieces around an occluder);
+  6. the on-top graph by TOPADJACENTREGION (Alg. 2) for every region, and the target region.
+Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Hand-written here
+(no library does it): the side-face growth, the fragment merging and Alg. 2 itself.
 """
 
 import math
@@ -486,9 +492,6 @@ class _RegionTrees:
         if i not in self._boundary:
             self._boundary[i] = cKDTree(self.regions[i].boundary[:, :self.dims])
         return self._boundary[i]
-
-    def points(self, i: int):
-        return self.regions[i].points
 
 
 def _close_points(trees: _RegionTrees, a: int, b: int, th: float) -> tuple:
