@@ -345,7 +345,8 @@ def _pick_top(planner, scene, target, reason, **kw) -> PlanDecision:
     tops = by_area(scene, top_regions(scene, exclude={target}))
     i, g = _first_graspable(scene, tops)
     if i is not None:
-        note = "" if i == tops[0] else f" (larger top regions {tops[:tops.index(i)]} not graspable)"
+        skipped = [scene.names[k] or k for k in tops[:tops.index(i)]]
+        note = f" (larger top regions {skipped} not graspable)" if skipped else ""
         return _decision(planner, scene, i, g, reason + note, target, **kw)
     rest = by_area(scene, [k for k in range(len(scene)) if k not in tops and k != target])
     i, g = _first_graspable(scene, rest)
@@ -472,7 +473,6 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     # the root; the branch is scored by the overlap with *BBox of its part from the root to
     # r_i: what removing r_i starts to uncover (the regions between the root and r_i become
     # removable in turn; those beyond r_i rest on it and are not cleared by removing it).
-    # Each branch's full overlap is kept for the log.
     ranked = []
     for b in branches(nodes):
         r_i = next((k for k in b[1:] if scene.graspable(k) is not None), None)
