@@ -279,14 +279,17 @@ def plot(cases, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    srcs = sorted({(c["source"], c["config"]) for c in cases})
-    fig, axs = plt.subplots(1, len(srcs), figsize=(5.5 * len(srcs), 4.2), squeeze=False)
+    sources = sorted({c["source"] for c in cases})
+    cnames = list(dict.fromkeys(c["config"] for c in cases))
+    fig, axs = plt.subplots(len(sources), len(cnames), figsize=(5.5 * len(cnames),
+                                                                4.2 * len(sources)),
+                            squeeze=False)
     bins = np.array([0.0, 0.1, 0.3, 0.5, 0.65, 1.01])
-    for ax, (src, cname) in zip(axs[0], srcs):
+    for ax, (src, cname) in zip(axs.ravel(), [(s, c) for s in sources for c in cnames]):
         for m, col in zip(METHODS, ("tab:blue", "tab:orange", "tab:green")):
             sel = [c for c in cases if c["source"] == src and c["config"] == cname
                    and c["method"] == m]
-            occ = np.array([c["occlusion"] for c in sel])
+            occ = np.array([c["real_occlusion"] for c in sel])
             cd = np.array([c["chamfer_mm"] for c in sel])
             ax.scatter(occ, cd, s=8, alpha=0.35, color=col)
             b = np.digitize(occ, bins) - 1
@@ -296,9 +299,10 @@ def plot(cases, path):
                     xs.append(occ[b == k].mean())
                     ys.append(np.nanmean(cd[b == k]))
             ax.plot(xs, ys, "-o", color=col, label=m)
-        ax.set_xlabel("occluded fraction of the target")
+        ax.set_xlabel("occluded fraction of the target (measured)")
         ax.set_ylabel("Chamfer distance to the true target (mm)")
-        ax.set_title(f"{src} ({cname})")
+        ax.set_title(f"{src}, config {cname}: mean per occlusion bin")
+        ax.set_yscale("log")
         ax.grid(alpha=0.3)
         ax.legend()
     fig.tight_layout()

@@ -147,6 +147,9 @@ class RegistrationConfig:
     score_penalty_weight: float = 1.0
     # Seed of Open3D's RANSAC.
     seed: int = 0
+    # Region points (and boundary points) more than this below the region's median height
+    # are dropped before registering, m (0: keep all).
+    top_band: float = 0.025
     # Which regions form the occluding point set of the d1 > d2 rule: "all" other regions
     # (as Algorithm 3's input {R} - {r}) or only those "on_top" of the target.
     occluders: str = "all"
@@ -921,6 +924,13 @@ def register_target(template: Template, target: Region, others: list,
     if pts.shape[1:] != (3,) or len(pts) < 3:
         return none(f"no estimate: the target region has {len(pts)} finite points (need >= 3)")
     bnd = _finite_rows(target.boundary)
+    if cfg.top_band > 0:
+        # The visible top lies at one layer height; pixels far below it (table or side faces
+        # that the segmenter gave to the region) would pull the outline outwards.
+        z_min = float(np.median(pts[:, 2])) - cfg.top_band
+        pts = pts[pts[:, 2] >= z_min]
+        if bnd.shape[1:] == (3,):
+            bnd = bnd[bnd[:, 2] >= z_min]
     if bnd.shape[1:] != (3,) or len(bnd) < 3:
         bnd_xy = outline_from_points_xy(pts[:, :2], 0.5 * cfg.boundary_spacing,
                                         cfg.boundary_spacing)
