@@ -350,9 +350,10 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
     """Depth refinement and fragment handling. For each color c: connected components
     (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
     are regions (and the largest one of a piece of color c of at least min_pixels whose
-    components are all smaller); every other pixel of color c (edge band, small fragments) that is connected to a
-    region through color c joins the nearest region of that color if within merge_max_px, else
-    is dropped. Pixels in `exclude` (H, W bool) connect but are left out of every region.
+    components are all smaller); every other pixel of color c (edge band, small fragments) that
+    is connected to a region through color c joins the nearest region of that color if within
+    merge_max_px, else is dropped. Pixels in `exclude` (H, W bool) connect but are left out of
+    every region. Each color is processed in the bounding box of its pixels.
 
     Returns (an (H, W) int32 image of region indices (-1 background), regions numbered in the
     order of the colors and, within a color, of their first pixel (row-major); (n,) color index
@@ -361,13 +362,19 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
     out = np.full((h, w), -1, np.int32)
     next_id = 0
     region_color = []
+    present = np.bincount(color_label[color_label >= 0].ravel(), minlength=n_colors) > 0
     for c in range(n_colors):
-        mask_c = color_label == c
-        if not mask_c.any():
+        if not present[c]:
             continue
-        core = (mask_c & ~edges).astype(np.uint8)
-        if exclude is not None:
-            core[exclude] = 0
+        full_mask_c = color_label == c
+        rows = np.flatnonzero(full_mask_c.any(axis=1))
+        cols = np.flatnonzero(full_mask_c.any(axis=0))
+        box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        mask_c = full_mask_c[box]
+        core = (mask_c & ~edges[box]).astype(np.uint8)
+        ex = None if exclude is None else exclude[box]
+        if ex is not None:
+            core[ex] = 0
         n, cc, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4)
         # The same color with the edge band (8-connected): pixels join only a region of their
         # own piece, so an isolated fragment stays out however near.
@@ -406,9 +413,9 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         assigned = label_of_zero[np.clip(nearest, 0, len(seed_rows))]
         has_seed = np.bincount(cc_full[seeds >= 0], minlength=n_full) > 0
         take = mask_c & has_seed[cc_full] & (dist <= merge_max_px)
-        if exclude is not None:
-            take &= ~exclude
-        out[take] = assigned[take]
+        if ex is not None:
+            take &= ~ex
+        out[box][take] = assigned[take]
         next_id += len(big)
         region_color += [c] * len(big)
     return out, np.array(region_color, np.int64)
