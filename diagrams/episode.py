@@ -332,6 +332,10 @@ class EpisodeLog:
     reason: str = ""
     # Target centre at the start of the current SETTLE (rest check).
     p_target_settle: Optional[np.ndarray] = None
+    # One JSON-ready dict per decision the planner made (picks and give-ups), in order.
+    decisions: list = field(default_factory=list)
+    # What each decision saw (DecisionSnapshot, or None), same order (for the step figures).
+    snapshots: list = field(default_factory=list)
 
     @property
     def finished(self) -> bool:
@@ -384,6 +388,8 @@ class Supervisor(LeafSystem):
         e = copy.copy(old)
         e.records = list(old.records)
         e.removed = list(old.removed)
+        e.decisions = list(old.decisions)
+        e.snapshots = list(old.snapshots)
         t, p = context.get_time(), self._p
 
         def enter(mode, settle_s=None):
@@ -411,6 +417,7 @@ class Supervisor(LeafSystem):
             else:
                 d = self._decision.Eval(context)
                 e.decision = d
+                self._note_decision(e, d, t)
                 if d.kind != "pick" or d.request is None:
                     e.reason = (f"planner: {d.reason}" if d.kind == "give_up" else
                                 f"planner says {d.kind!r} ({d.reason}) but the target is not "
@@ -444,6 +451,25 @@ class Supervisor(LeafSystem):
             return
         state.get_mutable_abstract_state(0).set_value(e)
 
+    @staticmethod
+    def _note_decision(e: EpisodeLog, d: Decision, t: float) -> None:
+        info = d.info or {}
+        e.decisions.append({
+            "decision": len(e.decisions) + 1,
+            "t": round(t, 3),
+            "kind": d.kind,
+            "what": d.what,
+            "is_target": d.is_target,
+            "region": info.get("region"),
+            "bag": info.get("bag"),
+            "bag_by_label": info.get("bag_by_label"),
+            "grasp": info.get("grasp"),
+            "branch": info.get("branch"),
+            "overlaps_cm2": info.get("overlaps_cm2"),
+            "reason": d.reason,
+        })
+        e.snapshots.append(getattr(d, "snapshot", None))
+
     def _book(self, e: EpisodeLog, st: PickStatus) -> None:
         d = e.decision
         moved = st.outcome != "unreachable"
@@ -455,9 +481,16 @@ class Supervisor(LeafSystem):
                 e.removed.append(d.what)
         elif moved:
             e.failures_in_a_row += 1
+        info = d.info or {}
         e.records.append({
             "action": e.actions if moved else None,
+            "decision": len(e.decisions),
             "what": d.what,
+            "region": info.get("region"),
+            "bag": info.get("bag"),
+            "bag_by_label": info.get("bag_by_label"),
+            "branch": info.get("branch"),
+            "overlaps_cm2": info.get("overlaps_cm2"),
             "is_target": d.is_target,
             "reason": d.reason,
             "grasp": pose_record(d.request.X_WG),
@@ -474,6 +507,254 @@ class Supervisor(LeafSystem):
 
 
 # --------------------------------------------------------------------------------------------
+# Perception-based planners: camera -> Rgb2dSegmenter -> TargetShapeEstimator -> planner, and
+# the decision reporter that names the chosen bag from the label image (logging only) and
+# keeps what the decision saw for the step figures.
+
+
+@dataclass
+class DecisionSnapshot:
+    """What one decision saw, captured when the supervisor pulled "decision" (the figures are
+    drawn after the simulation from it: systems/step_figures.py)."""
+    # Simulated time of the decision, s.
+    t: float = 0.0
+    # Camera image (H, W, 3) uint8 and the camera model: pose X_WC (4x4) and (fx, fy, cx, cy).
+    rgb: Optional[np.ndarray] = None
+    X_WC: Optional[np.ndarray] = None
+    intrinsics: tuple = (0.0, 0.0, 0.0, 0.0)
+    # (H, W) int32 region indices (-1 background) and each region's name, or None (scripted).
+    region_image: Optional[np.ndarray] = None
+    region_names: list = field(default_factory=list)
+    target_index: Optional[int] = None
+    # T_e: outline (or points) in W, (M, 3); empty when not estimated.
+    target_estimate_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # *BBox and the chosen grasp's box: (4, 3) corners in W, or None.
+    best_bbox_W: Optional[np.ndarray] = None
+    grasp_box_W: Optional[np.ndarray] = None
+    # TOPADJACENTREGION's compared points of the pairs drawn, (N, 3) in W.
+    compared_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # Mask (H, W) of the selected region (or of the chosen bag, scripted planner).
+    selected_mask: Optional[np.ndarray] = None
+    # Title lines.
+    title: str = ""
+
+
+@dataclass
+class ObservedDecision(Decision):
+    """A Decision with the snapshot of what it saw (None when snapshots are off)."""
+    snapshot: Optional[DecisionSnapshot] = None
+
+
+def bags_of_regions(region_image: np.ndarray, n_regions: int, label_image: np.ndarray,
+                    bag_labels: dict) -> list:
+    """For every region, (bag name, fraction of its pixels showing that bag) from the camera's
+    label image (simulator ground truth, for logs only); (None, 0.0) for a region on no bag."""
+    lab = np.asarray(label_image)
+    if lab.ndim == 3:
+        lab = lab[:, :, 0]
+    names = list(bag_labels)
+    lut = np.full(int(max(bag_labels.values())) + 2, len(names), dtype=np.int64)
+    for k, n in enumerate(names):
+        lut[int(bag_labels[n])] = k
+    bag_idx = np.where((lab >= 0) & (lab < len(lut) - 1), lut[np.clip(lab, 0, len(lut) - 1)],
+                       len(names))
+    sel = region_image >= 0
+    counts = np.bincount(region_image[sel].astype(np.int64) * (len(names) + 1) + bag_idx[sel],
+                         minlength=n_regions * (len(names) + 1)).reshape(n_regions, -1)
+    out = []
+    for r in range(n_regions):
+        total = counts[r].sum()
+        k = int(np.argmax(counts[r, :len(names)])) if len(names) else 0
+        if total == 0 or not len(names) or counts[r, k] == 0:
+            out.append((None, 0.0))
+        else:
+            out.append((names[k], round(float(counts[r, k] / total), 3)))
+    return out
+
+
+def _box_W(grasp) -> Optional[np.ndarray]:
+    if grasp is None:
+        return None
+    c = np.asarray(grasp.corners_W, float)
+    return np.column_stack([c, np.full(len(c), float(grasp.z_top))])
+
+
+class DecisionReporter(LeafSystem):
+    """Passes the planner's decision on to the supervisor ("decision", an ObservedDecision),
+    with the chosen region matched to a bag by the camera's label image (ground truth, written
+    to the log only: the planner never sees it) and, when snapshots are on, what the decision
+    saw for the Fig. 4 step figures. Everything is computed on demand: only when the
+    supervisor pulls "decision" (in its PLAN mode) do the camera render and the planner run.
+
+    Inputs: "planner_decision" (Decision), "color_image", "label_image", "X_WC"; optional
+    (perception planners): "plan" (systems.planner.PlanDecision), "segmentation",
+    "target_estimate". Output: "decision"."""
+
+    def __init__(self, bag_labels: dict, intrinsics: tuple, perception: bool,
+                 snapshots: bool = True):
+        super().__init__()
+        from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
+        self.set_name("decision_reporter")
+        self._bag_labels = dict(bag_labels)
+        self._intrinsics = tuple(float(v) for v in intrinsics)
+        self._perception = perception
+        self._snapshots = snapshots
+        self._decision = self.DeclareAbstractInputPort("planner_decision",
+                                                       AbstractValue.Make(Decision()))
+        self._color = self.DeclareAbstractInputPort("color_image",
+                                                    AbstractValue.Make(ImageRgba8U()))
+        self._label = self.DeclareAbstractInputPort("label_image",
+                                                    AbstractValue.Make(ImageLabel16I()))
+        self._X_WC = self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
+        if perception:
+            from systems.perception import Segmentation
+            from systems.planner import PlanDecision
+            from systems.registration import TargetEstimate
+            self._plan = self.DeclareAbstractInputPort("plan", AbstractValue.Make(PlanDecision()))
+            self._seg = self.DeclareAbstractInputPort("segmentation",
+                                                      AbstractValue.Make(Segmentation()))
+            self._te = self.DeclareAbstractInputPort("target_estimate",
+                                                     AbstractValue.Make(TargetEstimate()))
+        self.DeclareAbstractOutputPort("decision", lambda: AbstractValue.Make(ObservedDecision()),
+                                       self._calc, {self.all_input_ports_ticket()})
+
+    def _calc(self, context, output):
+        t0 = time.perf_counter()
+        d = self._decision.Eval(context)  # renders, segments, estimates, plans as needed
+        t_plan = time.perf_counter() - t0
+        label = self._label.Eval(context).data
+        info = dict(d.info or {})
+        info["planner_what"] = d.what
+        timing = {"decide_ms": round(1e3 * t_plan, 1)}
+        what = d.what
+        snap = DecisionSnapshot(t=context.get_time(), intrinsics=self._intrinsics) \
+            if self._snapshots else None
+        if self._perception:
+            plan = self._plan.Eval(context)
+            seg = self._seg.Eval(context)
+            timing["segmentation_ms"] = round(float(seg.elapsed_ms), 1)
+            n = len(seg.regions)
+            bags = (bags_of_regions(seg.region_image, n, label, self._bag_labels)
+                    if n and seg.region_image is not None else [])
+            info["region_bags"] = {str(k): b for k, (b, _) in enumerate(bags)}
+            info["n_regions"] = n
+            info["target_region"] = seg.target_index
+            info["on_top"] = {str(k): [int(v) for v in vs] for k, vs in (seg.on_top or {}).items()}
+            r = plan.region_index
+            if r is not None and 0 <= r < len(bags):
+                info["bag_by_label"], info["bag_by_label_fraction"] = bags[r]
+                if bags[r][0] is not None:
+                    what = bags[r][0]
+            # T_e: the planner evaluated it when it needed it (then it is cached); for the
+            # figure it is drawn whenever the target is seen and not taken at once.
+            te = None
+            if seg.target_index is not None and not plan.is_target:
+                te = self._te.Eval(context)
+                timing["registration_ms"] = round(float(te.elapsed_ms), 1)
+                info["target_estimate"] = te.method
+            if snap is not None:
+                snap.region_image = seg.region_image
+                snap.region_names = [
+                    f"{k}:{reg.color_name or '?'}" for k, reg in enumerate(seg.regions)]
+                snap.target_index = seg.target_index
+                if te is not None:
+                    pts = te.outline if len(te.outline) else te.points
+                    snap.target_estimate_W = np.asarray(pts, float).reshape(-1, 3)
+                snap.best_bbox_W = _box_W(plan.best_bbox)
+                snap.grasp_box_W = _box_W(plan.grasp)
+                pairs = [(p, a) for a, p in plan.tree if p is not None]
+                if not pairs:
+                    focus = {k for k in (seg.target_index, r) if k is not None}
+                    pairs = [ik for ik in (seg.compared_points or {}) if ik[0] in focus]
+                pts = [np.asarray(q, float).reshape(-1, 3)
+                       for ik in pairs for q in (seg.compared_points or {}).get(ik, ())]
+                if pts:
+                    snap.compared_W = np.concatenate(pts)
+                if r is not None and 0 <= r < n:
+                    snap.selected_mask = seg.regions[r].mask
+        else:
+            info["bag_by_label"] = d.what if d.what in self._bag_labels else None
+            if snap is not None and d.what in self._bag_labels:
+                lab = label[:, :, 0] if label.ndim == 3 else label
+                snap.selected_mask = lab == int(self._bag_labels[d.what])
+        timing["total_ms"] = round(1e3 * (time.perf_counter() - t0), 1)
+        info["timing_ms"] = timing
+        if snap is not None:
+            snap.rgb = np.array(self._color.Eval(context).data[:, :, :3])
+            snap.X_WC = self._X_WC.Eval(context).GetAsMatrix4()
+            snap.title = f"{d.kind} {what}: {d.reason}"
+        output.set_value(ObservedDecision(kind=d.kind, what=what, is_target=d.is_target,
+                                          request=d.request, reason=d.reason, info=info,
+                                          snapshot=snap))
+
+
+def _connect_reporter(builder, station, handles, scenario, planner_sys, options,
+                      perception=None):
+    from systems.perception import intrinsics
+    cam = scenario.camera
+    rep = builder.AddSystem(DecisionReporter(
+        handles.bag_labels, intrinsics(cam.width, cam.height, cam.fov_y_deg),
+        perception is not None, options.get("snapshots", True)))
+    builder.Connect(planner_sys.GetOutputPort("decision"), rep.GetInputPort("planner_decision"))
+    builder.Connect(station.GetOutputPort("camera.color_image"), rep.GetInputPort("color_image"))
+    builder.Connect(station.GetOutputPort("camera.label_image"), rep.GetInputPort("label_image"))
+    builder.Connect(station.GetOutputPort("camera.X_WC"), rep.GetInputPort("X_WC"))
+    if perception is not None:
+        seg, est = perception
+        builder.Connect(planner_sys.GetOutputPort("plan"), rep.GetInputPort("plan"))
+        builder.Connect(seg.GetOutputPort("segmentation"), rep.GetInputPort("segmentation"))
+        builder.Connect(est.GetOutputPort("target_estimate"),
+                        rep.GetInputPort("target_estimate"))
+    rep.planner = planner_sys
+    return rep
+
+
+def _perception(builder, station, scenario, options):
+    """Camera ports -> Rgb2dSegmenter (the scenario's bag colors, the target's color) ->
+    TargetShapeEstimator (template from the target bag's size)."""
+    from systems.perception import Rgb2dSegmenter, config_from_scenario
+    from systems.registration import TargetShapeEstimator
+    seg = builder.AddSystem(Rgb2dSegmenter(
+        config_from_scenario(scenario, **options.get("segmenter", {}))))
+    seg.set_name("segmenter")
+    est = builder.AddSystem(TargetShapeEstimator(bag_size=list(scenario.target_bag.size)))
+    est.set_name("target_estimator")
+    builder.Connect(station.GetOutputPort("camera.color_image"), seg.GetInputPort("color_image"))
+    builder.Connect(station.GetOutputPort("camera.depth_image"), seg.GetInputPort("depth_image"))
+    builder.Connect(station.GetOutputPort("camera.X_WC"), seg.GetInputPort("X_WC"))
+    builder.Connect(seg.GetOutputPort("segmentation"), est.GetInputPort("segmentation"))
+    return seg, est
+
+
+def _perception_planner_factory(kind: str):
+    def factory(builder, station, handles, scenario, options):
+        from systems import planner as planner_module
+        if not station.HasOutputPort("camera.color_image"):
+            raise ScenarioError(f"planner {kind!r} needs the camera (StationConfig.render)")
+        seg, est = _perception(builder, station, scenario, options)
+        cfg = options.get("planner_config") or planner_module.PlannerConfig()
+        cfg = copy.deepcopy(cfg)
+        cfg.place, cfg.drop = list(scenario.place), list(scenario.drop)
+        cls = {"nbo": planner_module.NextBestOption, "baseline": planner_module.BaselinePlanner,
+               "oracle": planner_module.OraclePlanner}[kind]
+        planner_sys = builder.AddSystem(cls(config=cfg))
+        builder.Connect(seg.GetOutputPort("segmentation"),
+                        planner_sys.GetInputPort("segmentation"))
+        builder.Connect(est.GetOutputPort("target_estimate"),
+                        planner_sys.GetInputPort("target_estimate"))
+        if kind == "oracle":
+            truth = builder.AddSystem(planner_module.PileTruthFromPoses(
+                bag_bodies(handles.plant, scenario, handles),
+                {b.name: list(b.size) for b in scenario.bags}, scenario.target))
+            builder.Connect(station.GetOutputPort("body_poses"), truth.GetInputPort("body_poses"))
+            builder.Connect(truth.GetOutputPort("ground_truth"),
+                            planner_sys.GetInputPort("ground_truth"))
+        return _connect_reporter(builder, station, handles, scenario, planner_sys, options,
+                                 (seg, est))
+    return factory
+
+
+# --------------------------------------------------------------------------------------------
 # Building and running.
 
 
@@ -483,11 +764,18 @@ def _scripted_factory(builder, station, handles, scenario, options):
         scenario, bag_bodies(handles.plant, scenario, handles), geom,
         remove=options.get("remove")))
     builder.Connect(station.GetOutputPort("body_poses"), planner.GetInputPort("body_poses"))
-    return planner
+    if not station.HasOutputPort("camera.color_image"):
+        return planner
+    return _connect_reporter(builder, station, handles, scenario, planner, options)
 
 
-# Planner name -> factory(builder, station, handles, scenario, options) -> planner system.
-PLANNERS: dict = {"scripted": _scripted_factory}
+# Planner name -> factory(builder, station, handles, scenario, options) -> planner system
+# (with an output "decision"). The perception planners: camera -> Rgb2dSegmenter ->
+# TargetShapeEstimator -> planner -> DecisionReporter.
+PLANNERS: dict = {"scripted": _scripted_factory,
+                  "nbo": _perception_planner_factory("nbo"),
+                  "baseline": _perception_planner_factory("baseline"),
+                  "oracle": _perception_planner_factory("oracle")}
 
 
 @dataclass
@@ -589,13 +877,17 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
                 out_dir="runs/episode", seed: Optional[int] = None, record: bool = True,
                 progress: bool = True, max_actions: int = 15, max_sim_time: Optional[float] = None,
                 station_config=None, planner_options: Optional[dict] = None,
-                verbose: bool = True, trial: Optional[int] = None) -> dict:
+                verbose: bool = True, trial: Optional[int] = None,
+                figures: bool = True) -> dict:
     """Builds and runs one episode; writes out_dir/episode.json (and recording.html when
     record) and returns the episode.json dict. `seed` and `trial` are recorded only (the
     scenario is used as given: perturb it with diagrams.scenario.perturbed for trials).
 
     "actions" counts every pick-and-place attempt that moved the arm (the target's own and
-    failed ones included); "removed" lists the non-target bags picked with outcome "done"."""
+    failed ones included); "removed" lists the non-target bags picked with outcome "done";
+    "decisions" has one entry per planner decision (region, bag, grasp, branch, overlaps,
+    reason). figures: one PNG per decision, out_dir/decision_<k>.png (paper Fig. 4 columns),
+    drawn after the simulation from what each decision saw."""
     from tqdm import tqdm
 
     t_wall = time.time()
@@ -603,6 +895,8 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
     out.mkdir(parents=True, exist_ok=True)
     meshcat = Meshcat(MeshcatParams(host="localhost", port=_free_port())) if record else None
     sp = SupervisorParams(max_actions=max_actions)
+    planner_options = dict(planner_options or {})
+    planner_options.setdefault("snapshots", figures)
     ep = build_episode(scenario, planner, remove, meshcat, station_config, sp,
                        planner_options=planner_options)
     simulator = Simulator(ep.diagram)
@@ -654,12 +948,17 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
         "removed_in_drop_bin": {n: in_drop_bin(final[n].p_WO, scenario.drop)
                                 for n in log.removed},
         "final_positions": {n: [round(float(v), 4) for v in b.p_WO] for n, b in final.items()},
+        "decisions": log.decisions,
         "records": log.records,
+        "figures": [],
     }
     if meshcat is not None:
         ep.visualizer.StopRecording()
         ep.visualizer.PublishRecording()
         (out / "recording.html").write_text(meshcat.StaticHtml())
+    if figures:
+        from systems.step_figures import draw_steps
+        result["figures"] = [Path(f).name for f in draw_steps(log.snapshots, log.decisions, out)]
     result["wall_time_s"] = round(time.time() - t_wall, 2)
     (out / "episode.json").write_text(json.dumps(result, indent=2))
     if verbose:
@@ -669,4 +968,7 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
         print(f"log:    {out / 'episode.json'}")
         if meshcat is not None:
             print(f"replay: {out / 'recording.html'} (open it in a browser)")
+        if result["figures"]:
+            print(f"step figures: {out}/decision_<k>.png ({len(result['figures'])}: "
+                  f"{', '.join(result['figures'])})")
     return result

@@ -1,0 +1,149 @@
+"""The per-decision step figure (paper 000, Fig. 4): one PNG row of five panels drawn from a
+diagrams.episode.DecisionSnapshot after the simulation (matplotlib, Agg backend):
+
+    1 camera view
+    2 segmentation with the target estimate T_e (yellow)
+    3 the best bounding box to uncover, *BBox (teal)
+    4 the points TOPADJACENTREGION compared (green)
+    5 the region selected (blue) with the chosen grasp's box
+
+Everything is drawn in the camera image: points and boxes in W are projected with the
+snapshot's camera pose X_WC (C: camera, Drake convention +z optical axis, +x right, +y down)
+and intrinsics (fx, fy, cx, cy).
+"""
+
+from typing import Optional
+
+import numpy as np
+
+TEAL = (0.0, 0.65, 0.65)
+YELLOW = (1.0, 0.9, 0.0)
+GREEN = (0.1, 0.9, 0.2)
+BLUE = (0.1, 0.3, 1.0)
+
+
+def project(p_W: np.ndarray, X_WC: np.ndarray, intrinsics) -> np.ndarray:
+    """(N, 2) image (u, v) of points p_W (N, 3); points behind the camera are dropped."""
+    p_W = np.asarray(p_W, float).reshape(-1, 3)
+    if not len(p_W):
+        return np.zeros((0, 2))
+    X_CW = np.linalg.inv(np.asarray(X_WC, float))
+    p_C = p_W @ X_CW[:3, :3].T + X_CW[:3, 3]
+    p_C = p_C[p_C[:, 2] > 1e-6]
+    fx, fy, cx, cy = intrinsics
+    return np.column_stack([fx * p_C[:, 0] / p_C[:, 2] + cx, fy * p_C[:, 1] / p_C[:, 2] + cy])
+
+
+def crop_box(snap, margin: int = 40) -> tuple:
+    """(r0, r1, c0, c1) of the pixels holding regions (or the selected mask), with a margin."""
+    h, w = snap.rgb.shape[:2]
+    m = np.zeros((h, w), bool)
+    if snap.region_image is not None:
+        m |= snap.region_image >= 0
+    if snap.selected_mask is not None:
+        m |= snap.selected_mask
+    if not m.any():
+        return 0, h, 0, w
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    return (max(0, rows[0] - margin), min(h, rows[-1] + 1 + margin),
+            max(0, cols[0] - margin), min(w, cols[-1] + 1 + margin))
+
+
+def segmentation_rgb(snap) -> np.ndarray:
+    """Regions in distinct colors over a dimmed camera image (float RGB in [0, 1])."""
+    import matplotlib
+    base = 0.35 * snap.rgb.astype(float) / 255.0 + 0.25
+    if snap.region_image is None:
+        return base
+    cmap = matplotlib.colormaps["tab20"]
+    n = int(snap.region_image.max()) + 1
+    colors = np.array([cmap(k % 20)[:3] for k in range(max(n, 1))])
+    sel = snap.region_image >= 0
+    base[sel] = 0.3 * base[sel] + 0.7 * colors[snap.region_image[sel]]
+    return base
+
+
+def draw_step(snap, path, record: Optional[dict] = None) -> None:
+    """Writes the five-panel figure of one decision to `path` (PNG)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    r0, r1, c0, c1 = crop_box(snap)
+    seg = segmentation_rgb(snap)
+
+    def shifted(uv):
+        return uv - np.array([c0, r0])
+
+    fig, axes = plt.subplots(1, 5, figsize=(17, 3.9))
+    titles = ["camera view", "segmentation + T_e (yellow)", "*BBox to uncover (teal)",
+              "TOPADJACENTREGION points (green)", "selected region (blue)"]
+    for ax, title in zip(axes, titles):
+        ax.set_title(title, fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    axes[0].imshow(snap.rgb[r0:r1, c0:c1])
+    for ax in axes[1:4]:
+        ax.imshow(seg[r0:r1, c0:c1])
+    # 2: T_e.
+    if len(snap.target_estimate_W):
+        uv = shifted(project(snap.target_estimate_W, snap.X_WC, snap.intrinsics))
+        axes[1].plot(np.r_[uv[:, 0], uv[:1, 0]], np.r_[uv[:, 1], uv[:1, 1]], "-",
+                     color=YELLOW, lw=2)
+    elif snap.region_image is not None:
+        axes[1].text(0.02, 0.02, "no T_e (target not seen, or taken at once)", fontsize=7,
+                     color="w", transform=axes[1].transAxes)
+    if snap.region_image is not None:
+        for k, name in enumerate(snap.region_names):
+            ii, jj = np.nonzero(snap.region_image == k)
+            if len(ii):
+                axes[1].text(jj.mean() - c0, ii.mean() - r0, name, fontsize=6, color="w",
+                             ha="center", va="center")
+    # 3: *BBox.
+    if snap.best_bbox_W is not None:
+        uv = shifted(project(snap.best_bbox_W, snap.X_WC, snap.intrinsics))
+        axes[2].add_patch(Polygon(uv, closed=True, fill=True, fc=TEAL + (0.45,), ec=TEAL, lw=2))
+    else:
+        axes[2].text(0.02, 0.02, "no *BBox (target not seen or graspable)", fontsize=7,
+                     color="w", transform=axes[2].transAxes)
+    # 4: compared points.
+    if len(snap.compared_W):
+        uv = shifted(project(snap.compared_W, snap.X_WC, snap.intrinsics))
+        axes[3].plot(uv[:, 0], uv[:, 1], ".", color=GREEN, ms=1.5)
+    # 5: the selection.
+    img = snap.rgb[r0:r1, c0:c1].astype(float) / 255.0
+    if snap.selected_mask is not None:
+        m = snap.selected_mask[r0:r1, c0:c1]
+        img[m] = 0.35 * img[m] + 0.65 * np.array(BLUE)
+    axes[4].imshow(img)
+    if snap.grasp_box_W is not None:
+        uv = shifted(project(snap.grasp_box_W, snap.X_WC, snap.intrinsics))
+        axes[4].add_patch(Polygon(uv, closed=True, fill=False, ec="w", lw=1.5))
+    for ax in axes:
+        ax.set_xlim(0, c1 - c0)
+        ax.set_ylim(r1 - r0, 0)
+    head = snap.title if record is None else (
+        f"decision {record.get('decision')} (t = {record.get('t')} s): {snap.title}")
+    fig.suptitle(_wrap(head, 170), fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _wrap(text: str, width: int) -> str:
+    import textwrap
+    return "\n".join(textwrap.wrap(text, width)[:3])
+
+
+def draw_steps(snapshots: list, records: list, out_dir) -> list:
+    """decision_<k>.png (k from 1) for every snapshot that is not None; returns the paths."""
+    from pathlib import Path
+    out = []
+    for k, snap in enumerate(snapshots, start=1):
+        if snap is None or snap.rgb is None:
+            continue
+        path = Path(out_dir) / f"decision_{k}.png"
+        draw_step(snap, path, records[k - 1] if k - 1 < len(records) else None)
+        out.append(str(path))
+    return out

@@ -1,0 +1,99 @@
+"""scripts/evaluate_planners.py on fake results (no simulation): resuming skips finished
+episodes, the Table II aggregation and regret against the oracle."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def ev():
+    spec = importlib.util.spec_from_file_location("evaluate_planners_cli",
+                                                  ROOT / "scripts" / "evaluate_planners.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _r(scen, planner, trial, actions, success=True, **kw):
+    return dict(scenario=scen, planner=planner, trial=trial, actions=actions, success=success, **kw)
+
+
+def test_aggregate_means_success_and_regret(ev):
+    res = [_r("hl", "nbo", 0, 3), _r("hl", "nbo", 1, 2), _r("hl", "nbo", 2, 9, success=False),
+           _r("hl", "oracle", 0, 2), _r("hl", "oracle", 1, 2), _r("hl", "oracle", 2, 3),
+           _r("hl", "baseline", 0, 5), _r("hl", "baseline", 1, 6), _r("hl", "baseline", 2, 4)]
+    agg = ev.aggregate(res)
+    nbo = agg[("hl", "nbo")]
+    assert nbo["n"] == 3 and nbo["successes"] == 2
+    assert nbo["success_rate"] == pytest.approx(2 / 3)
+    assert nbo["actions_mean"] == pytest.approx(2.5) and nbo["actions_std"] == pytest.approx(0.5)
+    # Regret on the trials both succeeded in: (3 - 2) and (2 - 2).
+    assert nbo["regret_mean"] == pytest.approx(0.5) and nbo["regret_n"] == 2
+    base = agg[("hl", "baseline")]
+    assert base["actions_mean"] == pytest.approx(5.0)
+    assert base["regret_mean"] == pytest.approx((3 + 4 + 1) / 3)
+    assert agg[("hl", "oracle")]["regret_mean"] == pytest.approx(0.0)
+
+
+def test_table_has_table_ii_layout(ev):
+    res = [_r("four_square", p, k, a) for p, a in (("nbo", 4), ("baseline", 5), ("oracle", 4))
+           for k in range(2)]
+    md = ev.table_markdown(ev.aggregate(res), ["four_square"], ["nbo", "baseline", "oracle"])
+    lines = md.splitlines()
+    # Paper order of the columns: Baseline, NBO, then the oracle.
+    assert "| Scenario | Baseline | NBO | Oracle |" in lines
+    assert "| four_square | 5.0 ± 0.0 | 4.0 ± 0.0 | 4.0 ± 0.0 |" in lines
+    assert "| four_square | 2/2 | 2/2 | 2/2 |" in lines
+    assert any(line.startswith("| four_square | 1.00 ± 0.00 (n=2) | 0.00 ± 0.00 (n=2)")
+               for line in lines)
+    assert "NBO mean regret over the scenarios: 0.00 actions" in md
+
+
+def test_load_results_last_line_wins_and_truncated_line_ignored(ev, tmp_path):
+    p = tmp_path / "results.jsonl"
+    p.write_text(json.dumps(_r("s", "nbo", 0, 3, error="boom")) + "\n"
+                 + json.dumps(_r("s", "nbo", 0, 2)) + "\n" + '{"scenario": "s", "plan')
+    res = ev.load_results(p)
+    assert len(res) == 1 and res[0]["actions"] == 2
+    assert ev.done_keys(res) == {("s", "nbo", 0)}
+    assert ev.done_keys([_r("s", "nbo", 1, None, error="x")]) == set()
+
+
+def test_resume_skips_finished_episodes(ev, tmp_path, monkeypatch):
+    scen = str(ROOT / "models" / "scenarios" / "single_visible.yaml")
+    calls = []
+
+    def fake_run_one(path, planner, trial, out_dir, **kw):
+        calls.append((planner, trial))
+        return _r("single_visible", planner, trial, 1 if planner != "baseline" else 2,
+                  scenario_path=path)
+
+    monkeypatch.setattr(ev, "run_one", fake_run_one)
+    out = tmp_path / "eval"
+    out.mkdir()
+    # One episode finished before, one errored (it runs again).
+    (out / "results.jsonl").write_text(
+        json.dumps(_r("single_visible", "nbo", 0, 1)) + "\n"
+        + json.dumps(_r("single_visible", "nbo", 1, None, success=False, error="x")) + "\n")
+    args = ["--scenarios", scen, "--planners", "nbo,baseline", "--trials", "2",
+            "--out", str(out), "--workers", "0"]
+    assert ev.main(args) == 0
+    assert sorted(calls) == [("baseline", 0), ("baseline", 1), ("nbo", 1)]
+    calls.clear()
+    assert ev.main(args) == 0  # everything is done now
+    assert calls == []
+    table = (out / "table.md").read_text()
+    assert "| single_visible | 2.0 ± 0.0 | 1.0 ± 0.0 |" in table
+    assert (out / "actions.png").stat().st_size > 0
+
+
+def test_bad_planner_one_line_exit_2(ev, tmp_path, capsys):
+    scen = str(ROOT / "models" / "scenarios" / "single_visible.yaml")
+    assert ev.main(["--scenarios", scen, "--planners", "nbo,magic", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "magic" in err[0] and "allowed" in err[0]
