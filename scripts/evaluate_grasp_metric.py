@@ -258,7 +258,8 @@ def main(argv=None):
     ap.add_argument("--cache", default="runs/grasp_metric_cache", help="cache of demonstrations and pair registrations")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--only", nargs="*", default=None, help="evaluate only these object names")
-    ap.add_argument("--antipodal-scenes", type=int, default=2, help="held-out scenes per object/task for the antipodal check (0: skip)")
+    ap.add_argument("--antipodal-scenes", type=int, default=1, help="held-out scenes per object/task for the antipodal check (0: skip)")
+    ap.add_argument("--antipodal-candidates", type=int, default=10, help="antipodal candidates sampled per scene")
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                     help="override MetricParams fields, e.g. --set ransac_max_iterations=2000")
     args = ap.parse_args(argv)
@@ -345,7 +346,8 @@ def main(argv=None):
                 D = dem[t]
                 need |= {(D[a], D[b]) for a in range(len(D)) for b in range(a + 1, len(D))}
                 need |= {(c, d) for c in cands for d in D}
-        keyh = hashlib.sha1(json.dumps({"demos": [_cache_key(s, t, cfg) for t in tasks], "params": asdict(params)},
+        keyh = hashlib.sha1(json.dumps({"demos": [_cache_key(s, t, cfg) for t in tasks], "params": asdict(params),
+                                        "v": gm.PIPELINE_VERSION},
                                        sort_keys=True).encode()).hexdigest()[:16]
         pfile = cache / "pairs" / f"{s.name}_{keyh}.npz"
         pairs = {}
@@ -395,13 +397,17 @@ def main(argv=None):
     ds = gm.DemoSet(t, demo_prep, gm.NormParams(0, 1, 0, 1), gm.NormParams(0, 1, 0, 1), gm.NormParams(0, 1, 0, 1))
     ci = int(splits[0][t][1][0])
     for workers in (1, 2):
-        ts = []
+        ts, cs = [], []
         for _ in range(3):
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             prep = gm.process_grasp(d.clouds[ci], d.X_CG[ci], d.p_C[ci], params)
             gm.score_candidate(ds, prep, params, workers=workers)
             ts.append(time.perf_counter() - t1)
-        timing[f"m_suit of one candidate vs 18 demos ({workers} thread{'s' if workers > 1 else ''}), s"] = float(np.median(ts))
+            cs.append(time.process_time() - c1)
+        lab = f"{workers} thread{'s' if workers > 1 else ''}"
+        timing[f"m_suit of one candidate vs 18 demos ({lab}), wall s"] = float(np.median(ts))
+        if workers == 1:
+            timing[f"m_suit of one candidate vs 18 demos ({lab}), CPU s"] = float(np.median(cs))
 
     # 6. antipodal candidates on held-out scenes, ranked by m_suit (min-max, all, symmetry)
     antipodal = []
@@ -437,15 +443,15 @@ def antipodal_check(specs, demos, per_object_pairs, params, args):
                             gm.NormParams.of(vals[:, 2]), gm.NormParams.of(vals[:, 3]))
             part = s.tasks[t].part
             top1, top3, base, ncand, nsc = [], [], [], [], 0
-            # held-out scenes of either task (one per pose group)
-            scenes = [(tt, int(sp[tt][1][k])) for k in range(args.antipodal_scenes) for tt in tasks]
+            # held-out scenes of this task (its part is visible there by construction)
+            scenes = [(t, int(sp[t][1][k])) for k in range(args.antipodal_scenes)]
             for tt, i in scenes:
                 d = demos[s.name, tt]
                 try:
                     obj_C = gm.isolate_object(d.clouds[i], d.p_C[i], params)
                 except gm.Unscorable:
                     continue
-                cands = gm.sample_antipodal_grasps(obj_C, 16, rng)
+                cands = gm.sample_antipodal_grasps(obj_C, args.antipodal_candidates, rng)
                 X_OC = np.linalg.inv(d.X_CO[i])
                 sc, lab = [], []
                 for X, p in cands:
@@ -453,7 +459,7 @@ def antipodal_check(specs, demos, per_object_pairs, params, args):
                         prep = gm.process_grasp(d.clouds[i], X, p, params)
                     except gm.Unscorable:
                         continue
-                    g = gm.score_candidate(ds, prep, params, "minmax", None, True)
+                    g = gm.score_candidate(ds, prep, params, "minmax", None, True, workers=args.workers)
                     q = X_OC[:3, :3] @ p + X_OC[:3, 3]
                     lab.append(bool(np.all(np.abs(q - part.center) <= 0.5 * np.asarray(part.size) + 0.01)))
                     sc.append(g.m_suit)

@@ -36,6 +36,7 @@ from scipy.spatial import cKDTree
 from systems.cpd import cpd_rigid
 
 NORMALIZATIONS = ("minmax", "zscore")
+PIPELINE_VERSION = 2  # bump when register()/isolation change results (keys the evaluation cache)
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # 180 deg about z_G (the approach axis)
 _reg = o3d.pipelines.registration
 
@@ -226,13 +227,6 @@ class PairMetrics:
 
 def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()) -> PairMetrics:
     """RANSAC(FPFH) -> ICP -> CPD(rigid, scale) of src onto tgt and the pair's metrics."""
-    o3d.utility.random.seed(params.seed)
-    ransac = _reg.registration_ransac_based_on_feature_matching(
-        src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, False, params.ransac_distance,
-        _reg.TransformationEstimationPointToPoint(False), 3,
-        [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-         _reg.CorrespondenceCheckerBasedOnDistance(params.ransac_distance)],
-        _reg.RANSACConvergenceCriteria(params.ransac_max_iterations, params.ransac_confidence))
     crit = _reg.ICPConvergenceCriteria(max_iteration=params.icp_iterations)
     est = _reg.TransformationEstimationPointToPlane()
 
@@ -250,8 +244,18 @@ def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = Metr
     F = np.eye(4)
     F[:3, :3] = _FLIP
     local = max((icp(np.eye(4)), icp(F)), key=lambda r: r[0])
-    glob = icp(ransac.transformation)
-    T_icp = glob[1] if glob[0][0] > local[0][0] + params.global_margin else local[1]
+    T_icp = local[1]
+    if local[0][0] + params.global_margin < 1.0:  # else RANSAC cannot win: skip it (early stop)
+        o3d.utility.random.seed(params.seed)
+        ransac = _reg.registration_ransac_based_on_feature_matching(
+            src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, False, params.ransac_distance,
+            _reg.TransformationEstimationPointToPoint(False), 3,
+            [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+             _reg.CorrespondenceCheckerBasedOnDistance(params.ransac_distance)],
+            _reg.RANSACConvergenceCriteria(params.ransac_max_iterations, params.ransac_confidence))
+        glob = icp(ransac.transformation)
+        if glob[0][0] > local[0][0] + params.global_margin:
+            T_icp = glob[1]
     moved = src.points @ T_icp[:3, :3].T + T_icp[:3, 3]
     # CPD refines with scale on at most cpd_points points of each cloud (seeded subsample).
     rng = np.random.default_rng(params.seed)
@@ -429,10 +433,10 @@ def sample_antipodal_grasps(points_C, n, rng, max_width=0.085, neighbourhood=0.0
         # antipodal check where both extremes are seen
         lo, hi = np.argmin(xs), np.argmax(xs)
         n_lo, n_hi = N[slab][lo], N[slab][hi]
-        if width > 0.01 and abs(n_lo @ x) > 0.5 and abs(n_hi @ x) > 0.5 and (n_lo @ x) * (n_hi @ x) > 0:
-            continue  # both sides face the same way: not a pinchable pair
-        if width > 0.01 and min(abs(n_lo @ x), abs(n_hi @ x)) > cos_f and (n_lo @ -x) < cos_f and (n_hi @ x) < cos_f:
-            pass
+        # where both jaw-side surfaces are seen edge-on to the jaws, they must face apart
+        # within the friction cone (outward normals: -x on the low side, +x on the high side)
+        if width > 0.01 and abs(n_lo @ x) > cos_f and abs(n_hi @ x) > cos_f and (n_lo @ x) * (n_hi @ x) > 0:
+            continue  # both sides face the same way: not an antipodal pair
         X = np.eye(4)
         X[:3, :3] = np.column_stack([x, y, a])
         X[:3, 3] = p - standoff * a
