@@ -539,15 +539,18 @@ class PileTruth:
     on_top: Optional[dict] = None
 
 
-def box_points(X_WC, size, spacing: float = 0.004) -> np.ndarray:
-    """(N, 3) points in W on the top and bottom faces of a box of `size` (x, y, z) whose centre
-    frame C has pose X_WC (RigidTransform): a rigid cell of a lumped bag."""
+def box_points(X_WC, size, spacing: float = 0.004, bottom: bool = False) -> np.ndarray:
+    """(N, 3) points in W on the top face (and with `bottom` the bottom face) of a box of
+    `size` (x, y, z) whose centre frame C has pose X_WC (RigidTransform): a rigid cell of a
+    lumped bag. The top faces alone give the footprint a top-down camera would see (a tilted
+    cell's bottom face reaches further out than the bag's rounded side does)."""
     lx, ly, lz = (float(v) for v in size)
+    faces = (lz / 2, -lz / 2) if bottom else (lz / 2,)
     u = np.linspace(-lx / 2, lx / 2, max(2, int(np.ceil(lx / spacing)) + 1))
     v = np.linspace(-ly / 2, ly / 2, max(2, int(np.ceil(ly / spacing)) + 1))
     U, V = np.meshgrid(u, v)
     p_C = np.concatenate([np.stack([U.ravel(), V.ravel(), np.full(U.size, h)], axis=1)
-                          for h in (lz / 2, -lz / 2)])
+                          for h in faces])
     X = X_WC.GetAsMatrix4()
     return p_C @ X[:3, :3].T + X[:3, 3]
 
