@@ -55,8 +55,10 @@ __all__ = ["StationConfig", "StationHandles", "MakeStation", "bag_poses", "bag_p
 
 @dataclass
 class StationConfig:
-    # Discrete time step of the plant for lumped bags, s (SAP; 2 ms keeps grasps stable).
-    time_step: float = 0.002
+    # Discrete time step of the plant for lumped bags, s (SAP). Measured on the 8-bag pile:
+    # 2 ms 2.7x, 3 ms 3.9x real time per CPU core; grasps and the four_square episode succeed
+    # with both.
+    time_step: float = 0.003
     # Time step used instead when scenario.bag_model == "fem", s. Measured: at 5 ms a FEM bag
     # dropped 3 cm onto the table bounces off and tumbles; at 2 ms it lands and rests.
     fem_time_step: float = 0.002
@@ -74,6 +76,9 @@ class StationConfig:
     # dissipation (s/m; bean bags do not bounce).
     bag_contact_stiffness: float = 8000.0
     bag_contact_dissipation: float = 10.0
+    # Lumped bags: largest spacing of the collision spheres (radius = thickness / 2) relative to
+    # their radius; larger is faster but bumpier.
+    bag_sphere_spacing: float = 1.2
     # Coulomb friction of bags (both models).
     bag_friction: float = 1.0
     # FEM bags: hexahedra along length, width, thickness (6 tetrahedra each). At least 2 in
@@ -231,6 +236,7 @@ def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
                              hinge_limit_deg=config.hinge_limit_deg,
                              contact_stiffness=config.bag_contact_stiffness,
                              contact_dissipation=config.bag_contact_dissipation,
+                             sphere_spacing=config.bag_sphere_spacing,
                              friction=config.bag_friction)
     fem_params = FemBagParams(divisions=tuple(config.fem_divisions),
                               youngs_modulus=config.fem_youngs_modulus,
