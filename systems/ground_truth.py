@@ -101,15 +101,17 @@ def hungarian(iou: np.ndarray) -> list:
     return [(int(r), int(b)) for r, b in zip(rows, cols) if iou[r, b] > 0]
 
 
-def over_under(inter: np.ndarray, bag_px: np.ndarray, frac: float = 0.15) -> tuple:
+def over_under(inter: np.ndarray, bag_px: np.ndarray, frac: float = 0.15,
+               min_px: int = 1) -> tuple:
     """(over, under) boolean arrays over bags. A region 'covers' a bag when it holds at least
     `frac` of the bag's visible pixels. Over-segmented: covered by >= 2 regions. Under-segmented:
-    covered by a region that also covers another bag."""
+    covered by a region that also covers another bag. Bags with fewer than min_px visible pixels
+    (a few pixels peeking out) are neither."""
     if inter.size == 0:
         z = np.zeros(len(bag_px), bool)
         return z, z.copy()
     covers = inter >= frac * np.maximum(bag_px[None, :], 1)
-    covers &= bag_px[None, :] > 0
+    covers &= bag_px[None, :] >= max(min_px, 1)
     over = covers.sum(axis=0) >= 2
     shared = covers.sum(axis=1) >= 2  # regions covering several bags
     under = covers[shared].any(axis=0) if shared.any() else np.zeros(len(bag_px), bool)
@@ -261,8 +263,9 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_on_top: set,
     """Scores a Segmentation (systems.perception) against the bags' visible masks.
 
     masks: name -> visible mask; full_px: name -> pixel count of the bag's full silhouette;
-    true_on_top: {(upper, lower)} resting pairs from geometry. Relations count only between bags
-    with >= min_pair_px visible pixels whose visible masks touch (what a camera can judge)."""
+    true_on_top: {(upper, lower)} from geometry (on_top_truth). Relations count only between
+    bags with >= min_pair_px visible pixels whose visible masks touch (what a camera can judge);
+    bags with fewer visible pixels are not counted as over- or under-segmented either."""
     names = list(masks)
     n_reg = len(seg.regions)
     region_image = seg.region_image if seg.region_image is not None else \
@@ -279,7 +282,7 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_on_top: set,
            for i, n in enumerate(names)}
     vis = {n: min(v, 1.0) for n, v in vis.items()}
     scored = [n for n in names if vis[n] >= min_visible_fraction]
-    over, under = over_under(inter, bag_px, cover_frac)
+    over, under = over_under(inter, bag_px, cover_frac, min_pair_px)
     out = FrameScore(mean_iou=float(np.mean([bag_iou[n] for n in scored])) if scored else None,
                      over=int(over.sum()), under=int(under.sum()), iou=bag_iou, match=match,
                      visible_fraction=vis, target_visible_fraction=vis.get(target, 0.0))

@@ -141,9 +141,11 @@ class SegmenterConfig:
     # negative: on the whole image.
     roi_margin_px: int = 24
     # Components smaller than this (pixels) are merged into the nearest large component of the
-    # same color they touch, if within `merge_max_px` pixels of it, or dropped.
+    # same color they are connected to (through that color), if within `merge_max_px` pixels of
+    # it, or dropped. The connection is the real test; the distance only bounds it (a sliver
+    # of a bag that hinge seams cut off lies tens of pixels from the rest).
     min_region_pixels: int = 150
-    merge_max_px: float = 20.0
+    merge_max_px: float = 80.0
     # Regions with fewer valid 3D points than this are dropped.
     min_region_points: int = 50
     # TOPADJACENTREGION (paper 000, Table I): boundary points of two regions closer than

@@ -440,6 +440,9 @@ def test_hungarian_iou_and_over_under_segmentation():
     inter, rpx, bpx = gt.overlap_counts(np.zeros((10, 20), np.int32), 1, [bags["a"], bags["b"]])
     over, under = gt.over_under(inter, bpx)
     assert list(over) == [False, False] and list(under) == [True, True]
+    # A bag peeking out with fewer than min_px pixels is neither.
+    over, under = gt.over_under(np.array([[100, 5]]), np.array([100, 5]), min_px=20)
+    assert list(under) == [False, False]
 
 
 def test_score_frame_counts_on_top_answers_against_the_truth():
