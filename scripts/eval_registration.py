@@ -20,7 +20,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from systems.perception import Region, Segmentation  # noqa: E402
-from systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,  # noqa: E402
+from systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,
+                                  outline_from_points_xy,  # noqa: E402
                                   estimate_from_segmentation, footprint_on_grid, iou,
                                   template_from_size)
 from systems.table_grid import TableGrid  # noqa: E402
@@ -228,20 +229,25 @@ def simulator_case(n_on_top: int, seed: int, settle_s: float = 1.5):
 # ---------------------------------------------------------------------------------------------
 
 
-def evaluate_case(seg, true_pts, true_fp, template, cfg, grid):
+def evaluate_case(seg, true_pts, true_fp, template, cfg, grid, true_outline=None):
     """The three methods on one case: Chamfer (mm) of T_e to the true target's points, IoU of
-    the footprints on the TableGrid, wall time (ms)."""
+    the footprints on the TableGrid, wall time (ms); and the Chamfer (mm, xy) of T_e's outline
+    to the true outline (more sensitive to the shape's edges than the surface points)."""
+    if true_outline is None:
+        true_outline = outline_from_points_xy(true_pts[:, :2], 0.002, 0.0025)
     rows = []
     for m in METHODS:
         t0 = time.perf_counter()
         est = estimate_from_segmentation(template, seg, cfg, m, grid)
         ms = 1e3 * (time.perf_counter() - t0)
         if est.method == "none":
-            cd, fi = float("nan"), 0.0
+            cd, fi, co = float("nan"), 0.0, float("nan")
         else:
             cd = 1e3 * chamfer(est.points, true_pts)
             fi = iou(est.footprint, true_fp)
+            co = 1e3 * chamfer(est.outline[:, :2], true_outline)
         rows.append(dict(method=m, ran=est.method, chamfer_mm=cd, footprint_iou=fi, ms=ms,
+                         outline_chamfer_mm=co,
                          n_fixed=est.n_fixed, n_occluded=est.n_occluded))
     return rows
 
@@ -249,7 +255,7 @@ def evaluate_case(seg, true_pts, true_fp, template, cfg, grid):
 def summarise(cases, label):
     print(f"\n{label}")
     print(f"{'source':10s} {'occl':>5s} {'method':18s} {'n':>3s} {'chamfer_mm':>11s} "
-          f"{'IoU':>6s} {'ms med':>7s} {'ran TPS':>7s}")
+          f"{'IoU':>6s} {'ms med':>7s} {'ran TPS':>7s} {'outline_mm':>10s}")
     keys = sorted({(c['source'], c['occlusion']) for c in cases})
     for src, occ in keys:
         for m in METHODS:
@@ -261,7 +267,8 @@ def summarise(cases, label):
             print(f"{src:10s} {occ:5.2f} {m:18s} {len(sel):3d} {np.nanmean(cd):11.2f} "
                   f"{np.mean([c['footprint_iou'] for c in sel]):6.3f} "
                   f"{np.median([c['ms'] for c in sel]):7.1f} "
-                  f"{np.mean([c['ran'] != 'icp' for c in sel]):7.2f}")
+                  f"{np.mean([c['ran'] != 'icp' for c in sel]):7.2f} "
+                  f"{np.nanmean([c['outline_chamfer_mm'] for c in sel]):10.2f}")
 
 
 def run_configs(variants: bool):
@@ -309,14 +316,18 @@ def plot(cases, path):
     fig.savefig(path, dpi=110)
 
 
+# Simulator piles are grouped by their measured occlusion into the synthetic levels, plus 0.9
+# for targets almost entirely hidden (beyond the issue's 0-70 % range).
+SIM_LEVELS = OCCLUSIONS + (0.9,)
+
+
 def sim_bin(occ: float) -> float:
-    """Simulator cases are grouped by their measured occlusion into the synthetic levels."""
-    return float(OCCLUSIONS[int(np.argmin(np.abs(np.array(OCCLUSIONS) - occ)))])
+    return float(SIM_LEVELS[int(np.argmin(np.abs(np.array(SIM_LEVELS) - occ)))])
 
 
 def criteria(cases, config_names):
-    """The issue's checks: at >= 40 % occlusion the modified TPS-RPM's mean Chamfer below
-    plain TPS-RPM's and ICP's; at 0 % within 10 % of the best method."""
+    """The issue's checks: at the >= 40 % levels (0.4, 0.6, 0.7) the modified TPS-RPM's mean
+    Chamfer below plain TPS-RPM's and ICP's; at 0 % within 10 % of the best method."""
     print("\ndone-when checks (mean Chamfer, mm)")
     for cname in config_names:
         for src in ("synthetic", "simulator"):
@@ -324,16 +335,23 @@ def criteria(cases, config_names):
             if not sel:
                 continue
             hi = {m: np.nanmean([c["chamfer_mm"] for c in sel if c["method"] == m
-                                 and c["occlusion"] >= 0.4]) for m in METHODS}
+                                 and 0.4 <= c["occlusion"] <= 0.7]) for m in METHODS}
+            vh = {m: float(np.mean([c["chamfer_mm"] for c in sel if c["method"] == m
+                                    and c["occlusion"] > 0.7] or [np.nan])) for m in METHODS}
             lo = {m: np.nanmean([c["chamfer_mm"] for c in sel if c["method"] == m
                                  and c["occlusion"] == 0.0]) for m in METHODS}
+            ol = {m: np.nanmean([c["outline_chamfer_mm"] for c in sel if c["method"] == m
+                                 and 0.4 <= c["occlusion"] <= 0.7]) for m in METHODS}
             ok_hi = hi["modified_tps_rpm"] < min(hi["icp"], hi["tps_rpm"])
             ok_lo = lo["modified_tps_rpm"] <= 1.1 * min(lo.values())
-            print(f"{cname:10s} {src:10s} >=40%: " + ", ".join(f"{m} {v:.2f}" for m, v in
-                                                            hi.items())
+            print(f"{cname:10s} {src:10s} 40-70%: " + ", ".join(f"{m} {v:.2f}" for m, v in
+                                                             hi.items())
                   + f" -> {'PASS' if ok_hi else 'FAIL'};  0%: "
                   + ", ".join(f"{m} {v:.2f}" for m, v in lo.items())
-                  + f" -> {'PASS' if ok_lo else 'FAIL'}")
+                  + f" -> {'PASS' if ok_lo else 'FAIL'}"
+                  + "; outline 40-70%: " + ", ".join(f"{m} {v:.2f}" for m, v in ol.items())
+                  + ("" if np.isnan(vh["icp"]) else "; >70% (not a check): "
+                     + ", ".join(f"{m} {v:.2f}" for m, v in vh.items())))
 
 
 def main(argv=None):
@@ -355,7 +373,10 @@ def main(argv=None):
     for occ, t in tqdm(jobs, desc="synthetic"):
         seg, tp, to, real = synthetic_case(occ, 1000 * t + int(100 * occ), template)
         for cname, cfg in configs.items():
-            for r in evaluate_case(seg, tp, footprint_on_grid(to, grid), template, cfg, grid):
+            dense = np.vstack([to[k] + np.linspace(0, 1, 5, endpoint=False)[:, None]
+                               * (to[(k + 1) % len(to)] - to[k]) for k in range(len(to))])
+            for r in evaluate_case(seg, tp, footprint_on_grid(to, grid), template, cfg, grid,
+                                   dense):
                 cases.append(dict(source="synthetic", config=cname, occlusion=occ,
                                   real_occlusion=real, trial=t, **r))
     if not args.no_sim:
