@@ -12,6 +12,23 @@ Wiring (every port by name):
     station.body_poses ----------------------------> supervisor.body_poses (ground-truth success check)
     (planner inputs: whatever the planner reads; the scripted one reads station.body_poses)
 
+Perception planners ("nbo", "baseline", "oracle"), all evaluated on demand:
+
+    station.camera.color_image / depth_image / X_WC -> segmenter (Rgb2dSegmenter) -> segmentation
+    segmenter.segmentation -> target_estimator (TargetShapeEstimator) -> target_estimate
+    segmentation, target_estimate -> nbo_planner / baseline_planner / oracle_planner
+        (oracle: + pile_truth (PileTruthFromPoses) <- station.body_poses)
+    planner.decision, planner.plan, segmentation, target_estimate,
+    station.camera.color_image / label_image / X_WC -> decision_reporter -> decision
+        (the chosen region's bag from the label image, for the log only, and a
+        DecisionSnapshot for the step figures)
+
+The RgbdSensor renders only when one of its outputs is evaluated, i.e. when the supervisor
+pulls "decision" in PLAN mode: no rendering, segmentation or planning while the arm moves
+(single_visible, 7.8 s of PICK: 2.0 s CPU with the loop wired vs 1.9 s for the scripted planner
+on the same station, 0 segmentations). A failed pick goes back through SETTLE to PLAN, i.e. it is
+re-planned from a fresh perception.
+
 Planner interface (issue 5 swaps planners in through PLANNERS): a LeafSystem with an abstract
 output port "decision" (systems.pick_and_place.Decision) that is a function of its inputs
 (camera images, ...). The supervisor evaluates it only in its PLAN mode, so perception and planning

@@ -27,7 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", required=True, help="scenario YAML (models/scenarios/*.yaml)")
-    ap.add_argument("--planner", default="scripted", help="nbo, baseline, oracle or scripted (default: scripted)")
+    ap.add_argument("--planner", default="scripted",
+                    help="nbo, baseline, oracle or scripted (default: scripted)")
     ap.add_argument("--remove", default=None,
                     help="comma-separated bag names to remove first, in order (scripted planner;"
                          " default: the bags covering the target, top first)")
