@@ -272,8 +272,9 @@ def main(argv=None) -> int:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx,
-                                 max_tasks_per_child=4) as pool:
+        # No max_tasks_per_child: with it the pool stopped replacing its workers here (Python
+        # 3.12: the run hung after workers x max_tasks_per_child episodes).
+        with ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx) as pool:
             futs = [pool.submit(run_one, p, pl, k, out, **kwargs) for p, pl, k in jobs]
             for f in as_completed(futs):
                 finished(f.result())
