@@ -15,6 +15,7 @@ import json
 import math
 import statistics
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -159,7 +160,7 @@ def figure(path: Path, frame, score, scenario, trial):
     rgb = frame["color"][:, :, :3]
     h, w = rgb.shape[:2]
     K = intrinsics(w, h, scenario.camera.fov_y_deg)
-    fig, axes = plt.subplots(1, 3, figsize=(18, 5.2))
+    fig, axes = plt.subplots(1, 3, figsize=(18, 6))
     axes[0].imshow(rgb)
     axes[0].set_title(f"{scenario.name} trial {trial}: camera image")
     cmap = plt.get_cmap("tab10")
@@ -179,8 +180,8 @@ def figure(path: Path, frame, score, scenario, trial):
         if r.id == seg.target_index:
             axes[1].contour(r.mask, levels=[0.5], colors="yellow", linewidths=1.5)
     axes[1].set_title(f"segmentation: {len(seg.regions)} regions, mean IoU "
-                      f"{score.mean_iou if score.mean_iou is None else round(score.mean_iou, 3)}, "
-                      f"over {score.over} under {score.under}")
+                      f"{score.mean_iou if score.mean_iou is None else round(score.mean_iou, 3)}"
+                      f"\nover-segmented {score.over}, under-segmented {score.under}", fontsize=9)
     axes[2].imshow(rgb.astype(float) / 255 * 0.5 + 0.5)
     for (i, k), (pi, pk) in seg.compared_points.items():
         if i < k:
@@ -198,9 +199,9 @@ def figure(path: Path, frame, score, scenario, trial):
                      ha="center", va="center", bbox=dict(facecolor="white", alpha=0.7, pad=1))
     pr = (f"P {score.on_top_precision if score.on_top_precision is None else round(score.on_top_precision, 2)} "
           f"R {score.on_top_recall if score.on_top_recall is None else round(score.on_top_recall, 2)}")
-    axes[2].set_title(f"on top (arrow lower -> upper), compared points green; {pr}\n"
-                      f"true: {', '.join(f'{a} on {b}' for a, b in score.true_on_top) or 'none'}",
-                      fontsize=9)
+    truth = ", ".join(f"{a} on {b}" for a, b in score.true_on_top) or "none"
+    axes[2].set_title(textwrap.fill(f"on top (arrow lower -> upper), compared points green; "
+                                    f"{pr}; true: {truth}", 80), fontsize=8)
     for ax in axes:
         ax.set_xlim(0, w)
         ax.set_ylim(h, 0)

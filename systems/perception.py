@@ -626,7 +626,8 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
                   point_index: np.ndarray, flat_rgb: np.ndarray, region_color: np.ndarray,
                   cfg: SegmenterConfig) -> tuple:
     """(regions, region_image, kept) from an image of region indices (-1 background, may have gaps in
-    the numbering): regions with fewer than cfg.min_region_points valid points are dropped and
+    the numbering): regions with fewer than cfg.min_region_points valid points or
+    cfg.min_region_pixels pixels are dropped and
     the rest renumbered 0..n-1 in order (kept[new] = old index); region_color[old index] is the
     palette index of each.
     Points and boundary points are grouped by region with one sort each."""
@@ -638,6 +639,7 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
     pix_flat = pixels[:, 0] * w + pixels[:, 1]
     pt_label = flat[pix_flat]
     keep = np.bincount(pt_label[pt_label >= 0], minlength=n_old) >= cfg.min_region_points
+    keep &= np.bincount(flat[flat >= 0], minlength=n_old) >= cfg.min_region_pixels
     lut = np.full(n_old + 1, -1, np.int32)  # lut[-1] (the last entry) maps background to -1
     lut[np.flatnonzero(keep)] = np.arange(keep.sum(), dtype=np.int32)
     region_image = lut[region_image]
