@@ -912,6 +912,7 @@ def register_target(template: Template, target: Region, others: list,
     "modified_tps_rpm" (as auto; named for evaluations). The TPS methods fall back to ICP under
     the TPSMINPOINTSTH switch; TargetEstimate.method says what ran."""
     t_start = time.perf_counter()
+    check_config(cfg)
     if method not in METHODS:
         raise RegistrationError(f"method is {method!r}; allowed values: {', '.join(METHODS)}")
 
