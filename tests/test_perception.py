@@ -510,3 +510,27 @@ def test_touching_pairs_and_silhouettes():
     m = gt.silhouette([corners], X, W, H, *intrinsics(W, H, 45.0))
     side = 0.1 * 579.41 / 0.9  # the top face, 0.9 m from the camera
     assert m.sum() == pytest.approx(side ** 2, rel=0.06)
+
+
+def test_config_loads_from_yaml_and_from_a_scenario():
+    from pydrake.common.yaml import yaml_load_typed
+    from diagrams.scenario import load_scenario_text
+    from systems.perception import config_from_scenario
+    cfg = yaml_load_typed(schema=SegmenterConfig, data=(
+        "colors: [{name: red, rgb: [0.8, 0.1, 0.1], count: 1}]\n"
+        "target_color: red\non_top_min_dz: 0.02\n"))
+    assert cfg.colors[0].name == "red" and cfg.on_top_min_dz == 0.02
+    assert cfg.adj_region_dist_th == 0.015 and cfg.region_inside_dist_th == 0.02  # Table I
+    s = load_scenario_text("""
+name: t
+target: red
+bags:
+  - {name: red, color: [0.8, 0.1, 0.1], xyz: [0.6, 0.0, 0.025]}
+  - {name: blue_a, color: [0.1, 0.2, 0.8], xyz: [0.6, 0.15, 0.025]}
+  - {name: blue_b, color: [0.1, 0.2, 0.8], xyz: [0.5, 0.15, 0.025]}
+""")
+    cfg = config_from_scenario(s, on_top_min_dz=0.02)
+    assert [(c.name, c.count) for c in cfg.colors] == [("red", 1), ("blue_a", 2)]
+    assert cfg.target_color == "red" and cfg.on_top_min_dz == 0.02
+    with pytest.raises(ValueError, match="no field 'bogus'"):
+        config_from_scenario(s, bogus=1)
