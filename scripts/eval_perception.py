@@ -324,6 +324,21 @@ def main(argv=None) -> int:
               f"(cpu mean {sm['cpu_ms_per_frame_mean']:.1f} max {sm['cpu_ms_per_frame_max']:.1f})")
     summary = summarise(rows)
     summary["per_scenario"] = {n: summarise(rs) for n, rs in by_scenario.items()}
+    summary["definitions"] = {
+        "mean_iou": "per frame: mean over the bags with visible fraction >= 0.2 of the IoU of "
+                    "the bag's visible mask (label image) with its Hungarian-matched region",
+        "over/under": "bags covered (>= 15% of their visible pixels) by >= 2 regions / by a "
+                      "region that covers another bag too; bags under min_region_pixels "
+                      "visible pixels are not counted",
+        "target_found": "the segmentation's target region is matched (IoU >= 0.3) to the target",
+        "target_visible_fraction": "visible pixels / pixels of the bag's silhouette alone",
+        "on_top": "true: bag A lies over B (footprints overlap >= 5 cm^2, A higher) or touches "
+                  "B from above (systems.ground_truth.on_top_truth), for visible bags whose "
+                  "masks touch; predicted: Segmentation.on_top mapped through the matching; "
+                  "precision/recall summed over frames",
+        "ms_per_frame": "segmentation + on-top graph wall time, fastest of 5 runs on the frame; "
+                        "cpu_ms_per_frame: median process CPU time",
+    }
     print("\nALL: " + ", ".join(f"{k} {fmt(v)}" for k, v in summary.items()
                                  if k not in ("done_when", "per_scenario")))
     print("done when: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}"
