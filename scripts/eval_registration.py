@@ -273,12 +273,15 @@ def summarise(cases, label):
 
 def run_configs(variants: bool):
     """The configurations evaluated: "default" (t0 = 1e-4, Table I otherwise) and, with
-    `variants`, "table_I" (t0 = 0.001 as well) and "normalise" (default, but unmatched rows
-    get the normalised soft mean y_a = sum m_ai x_i / sum m_ai)."""
+    `variants`, "table_I" (t0 = 0.001 as well), "normalise" (default, but unmatched rows get
+    the normalised soft mean y_a = sum m_ai x_i / sum m_ai) and "ransac_icp" (default, but the
+    rigid stage is only what the paper names, Open3D RANSAC on FPFH + ICP, without the grid of
+    scored yaw/translation hypotheses; TPS-RPM starts from that ICP)."""
     out = {"default": RegistrationConfig()}
     if variants:
         out["table_I"] = RegistrationConfig(t0=TABLE_I_T0)
         out["normalise"] = RegistrationConfig(outlier_target="normalise")
+        out["ransac_icp"] = RegistrationConfig(yaw_hypotheses=0)
     return out
 
 
@@ -362,7 +365,7 @@ def main(argv=None):
     ap.add_argument("--sim-seeds", type=int, default=6, help="simulator piles per bag count")
     ap.add_argument("--no-sim", action="store_true", help="synthetic cases only")
     ap.add_argument("--default-only", action="store_true",
-                    help="skip the variants (Table I's t0 = 0.001; normalised targets)")
+                    help="skip the variants (Table I's t0; normalised targets; RANSAC-only ICP)")
     args = ap.parse_args(argv)
     grid = TableGrid()
     configs = run_configs(not args.default_only)

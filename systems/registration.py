@@ -187,6 +187,9 @@ def check_config(cfg: RegistrationConfig) -> None:
                  "icp_max_iterations", "ransac_max_iterations"):
         if getattr(cfg, name) < 1:
             raise RegistrationError(f"RegistrationConfig.{name} must be >= 1")
+    for name in ("yaw_hypotheses", "icp_refinements"):
+        if getattr(cfg, name) < 0:
+            raise RegistrationError(f"RegistrationConfig.{name} must be >= 0")
     if cfg.outlier_target not in ("normalise", "hold"):
         raise RegistrationError(f"RegistrationConfig.outlier_target is {cfg.outlier_target!r};"
                                 " allowed values: normalise, hold")
@@ -855,6 +858,8 @@ def rigid_register_xy(template: Template, boundary_xy: np.ndarray, region_xy: np
     coarse = score(Y, Tt, 2.0 * cfg.score_inlier_distance)
     for k in np.argsort(-coarse)[:cfg.icp_refinements]:
         refine.append(_h2(Y[k], Tt[k]))
+    if not refine:  # no RANSAC result and no grid: centroids on each other
+        refine.append(_h2(0.0, template.outline.mean(axis=0) - boundary_xy.mean(axis=0)))
     best, best_s = None, -np.inf
     p2p = reg.TransformationEstimationPointToPoint(False)
     for X0 in refine:
