@@ -340,7 +340,7 @@ def main(argv=None) -> int:
                         "cpu_ms_per_frame: median process CPU time",
     }
     print("\nALL: " + ", ".join(f"{k} {fmt(v)}" for k, v in summary.items()
-                                 if k not in ("done_when", "per_scenario")))
+                                 if k not in ("done_when", "per_scenario", "definitions")))
     print("done when: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}"
                                     for k, v in summary["done_when"].items()))
     if args.json:
