@@ -743,7 +743,9 @@ def _perception(builder, station, scenario, options):
     return seg, est
 
 
-def _perception_planner_factory(kind: str):
+def _perception_planner_factory(kind: str, **config_overrides):
+    """Factory of a perception planner; config_overrides: PlannerConfig fields (over
+    options["planner_config"] or the defaults)."""
     def factory(builder, station, handles, scenario, options):
         from systems import planner as planner_module
         if not station.HasOutputPort("camera.color_image"):
@@ -751,6 +753,8 @@ def _perception_planner_factory(kind: str):
         seg, est = _perception(builder, station, scenario, options)
         cfg = options.get("planner_config") or planner_module.PlannerConfig()
         cfg = copy.deepcopy(cfg)
+        for k, v in config_overrides.items():
+            setattr(cfg, k, v)
         cfg.place, cfg.drop = list(scenario.place), list(scenario.drop)
         cls = {"nbo": planner_module.NextBestOption, "baseline": planner_module.BaselinePlanner,
                "oracle": planner_module.OraclePlanner}[kind]
@@ -788,9 +792,11 @@ def _scripted_factory(builder, station, handles, scenario, options):
 
 # Planner name -> factory(builder, station, handles, scenario, options) -> planner system
 # (with an output "decision"). The perception planners: camera -> Rgb2dSegmenter ->
-# TargetShapeEstimator -> planner -> DecisionReporter.
+# TargetShapeEstimator -> planner -> DecisionReporter. "nbo_removals": NBO with *BBox chosen by
+# the number of regions to clear (PlannerConfig.bbox_cost "removals") instead of Eq. 2's area.
 PLANNERS: dict = {"scripted": _scripted_factory,
                   "nbo": _perception_planner_factory("nbo"),
+                  "nbo_removals": _perception_planner_factory("nbo", bbox_cost="removals"),
                   "baseline": _perception_planner_factory("baseline"),
                   "oracle": _perception_planner_factory("oracle")}
 

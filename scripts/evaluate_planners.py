@@ -28,9 +28,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-PLANNER_NAMES = ("nbo", "baseline", "oracle", "scripted")
+PLANNER_NAMES = ("nbo", "baseline", "oracle", "scripted", "nbo_removals")
 # Column titles, in the paper's order first.
-TITLES = {"baseline": "Baseline", "nbo": "NBO", "oracle": "Oracle", "scripted": "Scripted"}
+TITLES = {"baseline": "Baseline", "nbo": "NBO", "oracle": "Oracle", "scripted": "Scripted",
+          "nbo_removals": "NBO (removals)"}
 
 
 def episode_dir(out_dir, scenario_name: str, planner: str, trial: int) -> Path:
@@ -132,7 +133,7 @@ def aggregate(results: list) -> dict:
 
 
 def _order(planners) -> list:
-    known = [p for p in ("baseline", "nbo", "oracle", "scripted") if p in planners]
+    known = [p for p in ("baseline", "nbo", "nbo_removals", "oracle", "scripted") if p in planners]
     return known + sorted(p for p in planners if p not in known)
 
 
