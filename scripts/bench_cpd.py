@@ -8,12 +8,18 @@ scale error and the speed-up.
     .venv/bin/python scripts/bench_cpd.py [--points 1000] [--trials 3] [--seed 0]
 """
 
-import argparse
-import sys
-import time
-from pathlib import Path
+import os
 
-import numpy as np
+# Both run single-threaded (a fair comparison, and stable timings on a shared machine).
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 

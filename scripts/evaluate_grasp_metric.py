@@ -71,7 +71,8 @@ def make_splits(n_per_task, tasks, n_splits, seed):
         sp = {}
         for t in tasks:
             perm = rng.permutation(n_per_task[t])
-            sp[t] = (np.sort(perm[:N_DEMOS]), np.sort(perm[N_DEMOS:N_DEMOS + N_CANDS]))
+            # fewer candidates only if some grasps were unscorable (reported in the timing block)
+            sp[t] = (np.sort(perm[:N_DEMOS]), np.sort(perm[N_DEMOS:N_DEMOS + min(N_CANDS, n_per_task[t] - N_DEMOS)]))
         out.append(sp)
     return out
 
@@ -307,9 +308,10 @@ def main(argv=None):
             for c, X, p in zip(d.clouds, d.X_CG, d.p_C):
                 try:
                     lst.append(gm.to_gripper_frame(gm.isolate_object(c, p, params), X, p))
-                except gm.Unscorable:
+                except gm.Unscorable as e:
                     lst.append(None)
                     unscorable += 1
+                    tqdm.write(f"unscorable demonstration {s.name}/{t} #{len(lst) - 1}: {e}")
                 n_iso += 1
             iso[s.name, t] = lst
     timing["isolation + transform per grasp, ms"] = 1000 * (time.perf_counter() - t0) / max(n_iso, 1)
@@ -335,8 +337,11 @@ def main(argv=None):
         for t in tasks:
             gidx[t] = [g for g in gidx[t] if g is not None]
             n_per_task[t] = len(gidx[t])
+            if n_per_task[t] < N_DEMOS + 2:
+                sys.exit(f"error: {s.name}/{t}: only {n_per_task[t]} usable grasps (< {N_DEMOS + 2})")
             if n_per_task[t] < N_DEMOS + N_CANDS:
-                sys.exit(f"error: {s.name}/{t}: only {n_per_task[t]} usable grasps (< {N_DEMOS + N_CANDS})")
+                tqdm.write(f"warning: {s.name}/{t}: {N_DEMOS + N_CANDS - n_per_task[t]} unscorable grasp(s); "
+                           f"{n_per_task[t] - N_DEMOS} candidates per split")
         splits = make_splits(n_per_task, tasks, args.splits, args.seed)
         need = set()
         for sp in splits:
