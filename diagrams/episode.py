@@ -981,7 +981,10 @@ def run_episode(scenario: Scenario, planner: str = "scripted", remove: Optional[
         (out / "recording.html").write_text(meshcat.StaticHtml())
     if figures:
         from systems.step_figures import draw_steps
-        result["figures"] = [Path(f).name for f in draw_steps(log.snapshots, log.decisions, out)]
+        m = 0.08  # the pile area and a margin: the same view in every step figure
+        area = ((PILE_X[0] - m, PILE_X[1] + m), (PILE_Y[0] - m, PILE_Y[1] + m))
+        result["figures"] = [Path(f).name
+                             for f in draw_steps(log.snapshots, log.decisions, out, area)]
     result["wall_time_s"] = round(time.time() - t_wall, 2)
     (out / "episode.json").write_text(json.dumps(result, indent=2))
     if verbose:

@@ -34,9 +34,19 @@ def project(p_W: np.ndarray, X_WC: np.ndarray, intrinsics) -> np.ndarray:
     return np.column_stack([fx * p_C[:, 0] / p_C[:, 2] + cx, fy * p_C[:, 1] / p_C[:, 2] + cy])
 
 
-def crop_box(snap, margin: int = 40) -> tuple:
-    """(r0, r1, c0, c1) of the pixels holding regions (or the selected mask), with a margin."""
+def crop_box(snap, margin: int = 40, area_W=None) -> tuple:
+    """(r0, r1, c0, c1) of the image: the projection of the table area area_W = ((x0, x1),
+    (y0, y1)) in W at z = 0 when given (the same crop for every step), else the pixels holding
+    regions (or the selected mask) with a margin."""
     h, w = snap.rgb.shape[:2]
+    if area_W is not None:
+        (x0, x1), (y0, y1) = area_W
+        uv = project(np.array([[x0, y0, 0], [x0, y1, 0], [x1, y0, 0], [x1, y1, 0]]),
+                     snap.X_WC, snap.intrinsics)
+        if len(uv) == 4:
+            c0, r0 = np.floor(uv.min(axis=0) + 1e-6).astype(int)
+            c1, r1 = np.ceil(uv.max(axis=0) - 1e-6).astype(int)
+            return max(0, r0), min(h, r1), max(0, c0), min(w, c1)
     m = np.zeros((h, w), bool)
     if snap.region_image is not None:
         m |= snap.region_image >= 0
@@ -63,14 +73,15 @@ def segmentation_rgb(snap) -> np.ndarray:
     return base
 
 
-def draw_step(snap, path, record: Optional[dict] = None) -> None:
-    """Writes the five-panel figure of one decision to `path` (PNG)."""
+def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
+    """Writes the five-panel figure of one decision to `path` (PNG); area_W: the table area
+    ((x0, x1), (y0, y1)) in W to show (default: around the segmented regions)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
 
-    r0, r1, c0, c1 = crop_box(snap)
+    r0, r1, c0, c1 = crop_box(snap, area_W=area_W)
     seg = segmentation_rgb(snap)
 
     def shifted(uv):
@@ -136,7 +147,7 @@ def _wrap(text: str, width: int) -> str:
     return "\n".join(textwrap.wrap(text, width)[:3])
 
 
-def draw_steps(snapshots: list, records: list, out_dir) -> list:
+def draw_steps(snapshots: list, records: list, out_dir, area_W=None) -> list:
     """decision_<k>.png (k from 1) for every snapshot that is not None; returns the paths."""
     from pathlib import Path
     out = []
@@ -144,6 +155,6 @@ def draw_steps(snapshots: list, records: list, out_dir) -> list:
         if snap is None or snap.rgb is None:
             continue
         path = Path(out_dir) / f"decision_{k}.png"
-        draw_step(snap, path, records[k - 1] if k - 1 < len(records) else None)
+        draw_step(snap, path, records[k - 1] if k - 1 < len(records) else None, area_W)
         out.append(str(path))
     return out

@@ -65,3 +65,13 @@ def test_single_visible_nbo_succeeds_in_one_action(tmp_path):
     assert d["region"] is not None and d["grasp"] is not None
     assert r["records"][0]["outcome"] == "done"
     assert (tmp_path / "decision_1.png").stat().st_size > 10_000
+
+
+def test_crop_to_table_area():
+    from types import SimpleNamespace
+    from systems.step_figures import crop_box
+    X_WC = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0, 0, 1]).GetAsMatrix4()
+    snap = SimpleNamespace(rgb=np.zeros((480, 640, 3), np.uint8), X_WC=X_WC,
+                           intrinsics=(500, 500, 320, 240), region_image=None, selected_mask=None)
+    # x in [-0.1, 0.1] -> u in [270, 370]; y_C = -y_W: y in [-0.2, 0.2] -> v in [140, 340].
+    assert crop_box(snap, area_W=((-0.1, 0.1), (-0.2, 0.2))) == (140, 340, 270, 370)
