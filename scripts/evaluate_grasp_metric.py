@@ -427,6 +427,7 @@ def main(argv=None):
                                                              "objects": str(args.objects), "splits": args.splits}},
                                                  indent=1))
     write_tables(all_rows, timing, antipodal, out / "tables.md")
+    plot_rows(all_rows, out / "p_correct.png")
     print("\nper-stage timing:")
     for k, v in timing.items():
         print(f"  {k:60s} {v:.4g}" if isinstance(v, float) else f"  {k:60s} {v}")
@@ -483,6 +484,31 @@ def antipodal_check(specs, demos, per_object_pairs, params, args):
                         "base_rate": float(np.nanmean(base)) if base else 0.0,
                         "top1": float(np.mean(top1)) if top1 else 0.0, "top3": float(np.mean(top3)) if top3 else 0.0})
     return out
+
+
+def plot_rows(rows, path):
+    """Bar chart of m_suit p_correct per object/task (min-max, all demonstrations)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    base = _find(rows, scorer="metric", normalization="minmax", subset="all", symmetry=False)
+    sym = {(r["object"], r["task"]): r for r in _find(rows, scorer="metric", normalization="minmax", subset="all", symmetry=True)}
+    rnd = {(r["object"], r["task"]): r for r in _find(rows, scorer="random")}
+    names = [f"{r['object']}/{r['task']}" for r in base]
+    x = np.arange(len(base))
+    fig, ax = plt.subplots(figsize=(max(6, 0.7 * len(base)), 4))
+    ax.bar(x - 0.27, [r["p_correct"]["m_suit"] for r in base], 0.27, label="m_suit (thesis)")
+    ax.bar(x, [sym[(r["object"], r["task"])]["p_correct"]["m_suit"] for r in base], 0.27, label="m_suit + gripper symmetry")
+    ax.bar(x + 0.27, [rnd[(r["object"], r["task"])]["p_correct"]["m_suit"] for r in base], 0.27, label="random scores")
+    ax.axhline(95, color="k", lw=0.5, ls="--")
+    ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
+    ax.set_ylabel("p_correct (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title("Task-suitability ranking, min-max, all demonstrations")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def summary(rows):
