@@ -662,10 +662,12 @@ class DecisionReporter(LeafSystem):
                 info["bag_by_label"], info["bag_by_label_fraction"] = bags[r]
                 if bags[r][0] is not None:
                     what = bags[r][0]
-            # T_e: the planner evaluated it when it needed it (then it is cached); for the
-            # figure it is drawn whenever the target is seen and not taken at once.
+            # T_e: the planner evaluated it when it needed it (NBO's Eq. 1 path: then it is
+            # cached and free here); for the figure it is also computed whenever the target is
+            # seen and not taken at once.
             te = None
-            if seg.target_index is not None and not plan.is_target:
+            if seg.target_index is not None and not plan.is_target and (
+                    self._snapshots or plan.best_bbox is not None or plan.tree):
                 te = self._te.Eval(context)
                 timing["registration_ms"] = round(float(te.elapsed_ms), 1)
                 info["target_estimate"] = te.method
