@@ -111,11 +111,15 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
             if len(ii):
                 axes[1].text(jj.mean() - c0, ii.mean() - r0, name, fontsize=6, color="w",
                              ha="center", va="center")
+    if snap.region_image is None:  # a planner without perception (scripted)
+        for ax in axes[1:4]:
+            ax.text(0.02, 0.02, "no perception (ground-truth planner)", fontsize=7, color="w",
+                    transform=ax.transAxes)
     # 3: *BBox.
     if snap.best_bbox_W is not None:
         uv = shifted(project(snap.best_bbox_W, snap.X_WC, snap.intrinsics))
         axes[2].add_patch(Polygon(uv, closed=True, fill=True, fc=TEAL + (0.45,), ec=TEAL, lw=2))
-    else:
+    elif snap.region_image is not None:
         axes[2].text(0.02, 0.02, "no *BBox (target not seen or graspable)", fontsize=7,
                      color="w", transform=axes[2].transAxes)
     # 4: compared points.
