@@ -33,7 +33,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) scripts/run_episode.py --scenario models/scenarios/hierarchical_line.yaml --planner scripted --out $(DEMO_OUT)
+	$(PY) scripts/run_episode.py --scenario models/scenarios/hierarchical_line.yaml --planner nbo --out $(DEMO_OUT)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
