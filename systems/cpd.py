@@ -53,19 +53,29 @@ def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, 
     sigma2 = max(float(sigma2), 1e-10)
     q = np.inf
     it = 0
+    ones_N = np.ones((N, 1), np.float32)
+    G = np.empty((M, N), np.float32)  # reused: no 4 MB allocation (and page faults) per iteration
     for it in range(1, max_iterations + 1):
-        # E-step: P (M, N) posteriors of source points m for target points n.
+        # E-step. The exponent -|x_n - T y_m|^2 / (2 sigma^2) comes out of ONE (M, 5) x (5, N)
+        # product of augmented coordinates; G = exp(.) in place. The posteriors
+        # P = G / den (den_n = column sums + outlier term) are never formed: 1 / den is folded
+        # into the products below, so each iteration makes ~5 passes over the M x N matrix.
         TY = (s * (Y @ R.T) + t).astype(np.float32)
-        d2 = (TY * TY).sum(1)[:, None] + xx[None, :] - 2.0 * (TY @ X.T)
-        np.maximum(d2, 0.0, out=d2)
-        P = np.exp(d2 * np.float32(-0.5 / sigma2))
+        inv = np.float32(1.0 / sigma2)
+        left = np.hstack([TY * inv, (-0.5 * inv) * np.einsum("md,md->m", TY, TY)[:, None],
+                          np.ones((M, 1), np.float32)])
+        right = np.hstack([X, ones_N, (-0.5 * inv) * xx[:, None]])
+        np.matmul(left, right.T, out=G)
+        np.maximum(G, np.float32(-80.0), out=G)  # exp stays a normal float32 (subnormals are slow)
+        np.exp(G, out=G)
         c = (2.0 * np.pi * sigma2) ** (D / 2.0) * w / (1.0 - w) * M / N if w > 0 else 0.0
-        den = P.sum(0) + np.float32(c)
+        colsum = G.sum(0)
+        den = colsum + np.float32(c)
         den[den == 0] = np.finfo(np.float32).eps
-        P /= den[None, :]
+        iden = (1.0 / den).astype(np.float32)
         # M-step.
-        Pt1 = P.sum(0)            # (N,)
-        P1 = P.sum(1)             # (M,)
+        Pt1 = colsum * iden       # (N,)
+        P1 = G @ iden             # (M,)
         Np = float(P1.sum())
         if not np.isfinite(Np) or Np < 1e-3:
             break  # no source point explains any target point at this sigma: keep the last pose
@@ -73,7 +83,8 @@ def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, 
         mu_y = (P1 @ Y) / Np
         Xh = X - mu_x
         Yh = Y - mu_y
-        A = Xh.T @ (P.T @ Yh)     # (D, D) = Xh^T P^T Yh
+        GtY = G.T @ Yh            # (N, D)
+        A = (Xh * iden[:, None]).T @ GtY   # = Xh^T P^T Yh
         if not np.all(np.isfinite(A)):
             break
         U, _, Vt = np.linalg.svd(A.astype(np.float64))
