@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 from systems.cpd import cpd_rigid
 
 NORMALIZATIONS = ("minmax", "zscore")
-PIPELINE_VERSION = 2  # bump when register()/isolation change results (keys the evaluation cache)
+PIPELINE_VERSION = 3  # bump when register()/isolation change results (keys the evaluation cache)
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # 180 deg about z_G (the approach axis)
 _reg = o3d.pipelines.registration
 
