@@ -29,6 +29,13 @@ from systems.table_grid import TableGrid  # noqa: E402
 METHODS = ("icp", "tps_rpm", "modified_tps_rpm")
 OCCLUSIONS = (0.0, 0.2, 0.4, 0.6, 0.7)
 BAG = (0.16, 0.11, 0.04)
+# T_e is scored on a 1 mm surface grid (the registration itself uses only the 5 mm outline):
+# a Chamfer distance between two 5 mm grids mostly measures how the grids alias (a flat 16 x 11
+# cm grid shifted by 3 mm scores 2.70 mm, by 6 mm 1.77 mm), not the shape error. With a 1 mm
+# T_e grid against randomly sampled truth the score grows monotonically with the error
+# (0.36 mm floor at a perfect fit, 0.43 at 4 mm, 0.95 at 12 mm).
+SURFACE_SPACING = 0.001
+TRUTH_SAMPLES = 40000
 
 
 # ---------------------------------------------------------------------------------------------
@@ -37,7 +44,10 @@ BAG = (0.16, 0.11, 0.04)
 
 def bend_xy(xy: np.ndarray, sag: float, taper: float, half_len: float) -> np.ndarray:
     """A known smooth bending of a bag in its frame B: the long axis bows sideways by `sag`
-    (m) at the ends and the width tapers by the factor (1 + taper * x / half_len)."""
+    (m) at the ends and the width tapers by the factor (1 + taper * x / half_len).
+    synthetic_case draws |sag| in 8-20 mm for the 16 cm bag: the centre line's tangent turns by
+    atan(2 sag / half_len) = 11-27 deg at each end (23-53 deg end to end), a banana-shaped
+    outline; the width changes by up to +-15 % at the ends."""
     x, y = xy[:, 0], xy[:, 1]
     u = x / half_len
     return np.stack([x, y * (1.0 + taper * u) + sag * u ** 2], axis=1)
@@ -94,7 +104,11 @@ def synthetic_case(occlusion: float, seed: int, template: Template):
     taper = rng.uniform(-0.15, 0.15)
     X_WB = h2(rng.uniform(-np.pi, np.pi), [rng.uniform(0.5, 0.7), rng.uniform(-0.1, 0.1)])
     warp = lambda xy: apply_xy(X_WB, bend_xy(xy, sag, taper, 0.5 * L))  # noqa: E731
-    true_pts = np.column_stack([warp(template.points[:, :2]), np.full(len(template.points), H)])
+    # The true top surface: TRUTH_SAMPLES uniform random points of the bent bag (independent
+    # of any grid, so that a grid-sampled T_e is not scored by how its grid aliases with the
+    # truth's; a separate generator, so the case itself does not depend on it).
+    u = np.random.default_rng(seed + 7919).uniform(-0.5, 0.5, size=(TRUTH_SAMPLES, 2)) * [L, W]
+    true_pts = np.column_stack([warp(u), np.full(len(u), H)])
     true_outline = warp(template.outline)
     # Dense observation of the target's top (what the camera would see unoccluded), 2.5 mm.
     dense = rect_grid((L, W), 0.0025)
@@ -282,6 +296,7 @@ def run_configs(variants: bool):
         out["table_I"] = RegistrationConfig(t0=TABLE_I_T0)
         out["normalise"] = RegistrationConfig(outlier_target="normalise")
         out["ransac_icp"] = RegistrationConfig(yaw_hypotheses=0)
+        out["paper_y_a"] = RegistrationConfig(occluded_target="occluder")
     return out
 
 
@@ -369,7 +384,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     grid = TableGrid()
     configs = run_configs(not args.default_only)
-    template = template_from_size(BAG, RegistrationConfig().boundary_spacing)
+    template = template_from_size(BAG, RegistrationConfig().boundary_spacing,
+                                  surface_spacing=SURFACE_SPACING)
     cases = []
     from tqdm import tqdm
     jobs = [(occ, t) for occ in OCCLUSIONS for t in range(args.trials)]

@@ -27,7 +27,20 @@ the d1 > d2 rule holds (m_ai = 0) have nothing pulling them back. Default t0 = 1
 lambda3: in the plane, y_a = c - lambda3 * n_hat with n_hat ~ +z (the occluder's top) has the
 xy of c; only the xy part of n_hat enters, and only where c is an occluder's edge point
 (under an occluder the nearest surface point is straight above: c has f(v_a)'s xy, no push,
-so a held point does not creep). The outlier clusters (Chui and Rangarajan: at the centroids,
+so a held point does not creep).
+
+Deviation (RegistrationConfig.occluded_target, default "icp"; the paper's rule is "occluder"):
+the rows the d1 > d2 rule zeroes keep the same m_ai = 0, but their target is y_a = v_a, the
+point's ICP-initialised position, instead of c - lambda3 * n_hat. Why: the fixed set lacks
+the target's boundary within ADJREGIONDISTTH of an occluder (line 2), so the template's
+outline points in that 15 mm band of *visible* target also satisfy d1 > d2; with y_a = c they
+are pulled onto the occluder's edge, and where that edge crosses the bag at a slant the
+estimate pinches inwards there (synthetic cases at 70 % occlusion: visible true points 2.5-15
+mm from the occluder lay 1.3-4 mm from T_e, against 0.5-1.1 mm for ICP). Holding them at the
+ICP estimate (which the paper's TPS-RPM starts from, line 7) keeps what the rule intends, that
+hidden and edge points are not pulled onto the visible part, without that pinch; the visible
+part still bends freely. scripts/eval_registration.py measures both (config "paper_y_a").
+The outlier clusters (Chui and Rangarajan: at the centroids,
 at the initial temperature) keep Table I's t0 whatever the start temperature.
 
 Hand-written here, because no library provides them: TPS-RPM with the paper's occlusion
@@ -150,6 +163,10 @@ class RegistrationConfig:
     # Region points (and boundary points) more than this below the region's median height
     # are dropped before registering, m (0: keep all).
     top_band: float = 0.025
+    # Target y_a of a row zeroed by the d1 > d2 rule: "occluder" (the paper's c - lambda3 *
+    # n_hat, c the occluding surface point nearest f(v_a)) or "icp" (v_a itself, the point's
+    # ICP-initialised position; TPS-RPM starts from the ICP pose, so V is that estimate).
+    occluded_target: str = "icp"
     # Which regions form the occluding point set of the d1 > d2 rule: "all" other regions
     # (as Algorithm 3's input {R} - {r}) or only those "on_top" of the target.
     occluders: str = "all"
@@ -193,6 +210,9 @@ def check_config(cfg: RegistrationConfig) -> None:
     if cfg.outlier_target not in ("normalise", "hold"):
         raise RegistrationError(f"RegistrationConfig.outlier_target is {cfg.outlier_target!r};"
                                 " allowed values: normalise, hold")
+    if cfg.occluded_target not in ("occluder", "icp"):
+        raise RegistrationError(f"RegistrationConfig.occluded_target is {cfg.occluded_target!r};"
+                                " allowed values: occluder, icp")
     if cfg.occluders not in ("all", "on_top"):
         raise RegistrationError(
             f"RegistrationConfig.occluders is {cfg.occluders!r}; allowed values: all, on_top")
@@ -229,9 +249,12 @@ def _resample_closed(poly: np.ndarray, spacing: float) -> np.ndarray:
     return poly[k] + t[:, None] * seg[k]
 
 
-def template_from_size(size, spacing: float = 0.005, corner_radius: float = 0.0) -> Template:
+def template_from_size(size, spacing: float = 0.005, corner_radius: float = 0.0,
+                       surface_spacing: Optional[float] = None) -> Template:
     """T for a bag (box) of size (length x, width y, thickness z): a grid of top-surface points
-    at `spacing` plus the outline (a rectangle, optionally with rounded corners), in B."""
+    at `surface_spacing` (default `spacing`) plus the outline (a rectangle, optionally with
+    rounded corners) at `spacing`, in B. The registration uses the outline only; the surface
+    grid is what T_e's points are (evaluations use a finer one, see eval_registration.py)."""
     size = np.asarray(size, dtype=float).ravel()
     if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
         raise RegistrationError(f"template size must be 3 positive numbers, got {size.tolist()}")
@@ -250,6 +273,10 @@ def template_from_size(size, spacing: float = 0.005, corner_radius: float = 0.0)
     else:
         poly = np.array([[hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]])
     outline = _resample_closed(poly, spacing)
+    if surface_spacing is not None:
+        if not surface_spacing > 0:
+            raise RegistrationError(f"template surface_spacing must be > 0, got {surface_spacing}")
+        spacing = surface_spacing
     nx, ny = max(int(round(L / spacing)), 1), max(int(round(W / spacing)), 1)
     gx = (np.arange(nx) + 0.5) * (L / nx) - 0.5 * L
     gy = (np.arange(ny) + 0.5) * (W / ny) - 0.5 * W
@@ -546,7 +573,7 @@ class _SingleThreadBlas:
         return False
 
 
-def _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf):
+def _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf, V0=None):
     """Lines 10-11 of Algorithm 3: the softassign (Sinkhorn scaling form, M = diag(a) K diag(b)
     is never formed; `buf` ends holding K) and the new fixed point set Y. Returns
     (Y, b, mod, number of modified rows, Sinkhorn sweeps); mod marks the d1 > d2 rows."""
@@ -600,23 +627,31 @@ def _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf):
         if lost.any():
             Y[lost] = fV[lost]
     if n_occ:
-        Y[mod] = c[mod] - lam3 * n[mod]  # y_a = c - lambda3 * n_hat
+        if cfg.occluded_target == "occluder" or V0 is None:
+            Y[mod] = c[mod] - lam3 * n[mod]  # the paper's y_a = c - lambda3 * n_hat
+        else:
+            # "icp": y_a = v_a, the point's own ICP-initialised position (see
+            # RegistrationConfig.occluded_target): the rule's rows keep the rigid estimate.
+            Y[mod] = V0[mod]
     return Y, b, mod, n_occ, sweeps
 
 
 def correspondence(fV: np.ndarray, X: np.ndarray, T: float, cfg: RegistrationConfig,
-                   occluders: Optional[OccluderField] = None, iterations: int = 1):
+                   occluders: Optional[OccluderField] = None, iterations: int = 1,
+                   V0: Optional[np.ndarray] = None):
     """One correspondence step at temperature T, materialised for inspection: returns
     (M (N+1, K+1) with the outlier row and column last, Y (N, 2), mod (N,) bool or None).
-    Runs `iterations` warm-started softassigns (as the annealing would at a fixed T)."""
+    Runs `iterations` warm-started softassigns (as the annealing would at a fixed T). V0: the
+    movable points' ICP-initialised positions (occluded_target "icp"; default fV)."""
     fV = np.ascontiguousarray(fV, float)
+    V0 = fV if V0 is None else np.ascontiguousarray(V0, float)
     X = np.ascontiguousarray(X, float)
     buf = np.empty((len(fV), len(X)))
     b = np.ones(len(X))
     for _ in range(max(int(iterations), 1)):
         Y, b, mod, _, _ = _softassign(fV, X, np.ascontiguousarray(-2.0 * X.T),
                                       np.einsum("ij,ij->i", X, X), X.mean(axis=0), T, cfg,
-                                      occluders, b, buf)
+                                      occluders, b, buf, V0)
     inv_t0 = 1.0 / cfg.outlier_temperature
     dc = fV - X.mean(axis=0)
     k_col = inv_t0 * np.exp(-0.5 * inv_t0 * np.einsum("ij,ij->i", dc, dc)) + 1e-300
@@ -690,7 +725,8 @@ def _tps_rpm(V, X, cfg, occluders):
         A = RtR + lam2 * E
         rhs_reg = lam2 * dI
         for _ in range(cfg.iterations_per_temperature):
-            Y, b, mod, n_occ, sw = _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf)
+            Y, b, mod, n_occ, sw = _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf,
+                                               V)
             sweeps += sw
             # Transformation update (d, w).
             coef = (Pt @ Y) * inv_s[:, None]

@@ -122,8 +122,9 @@ def test_d1_greater_than_d2_rule_zeroes_rows_and_sets_targets():
     """Movable points on a line y = 0; fixed points at x <= 0.03; an occluder covers
     x in [0.06, 0.10]. Rows nearer the occluder than any fixed point get m_ai = 0 for every
     fixed i and y_a = c - lambda3 * n_hat (c: under the occluder the point itself, beside it
-    the occluder's edge)."""
-    cfg = RegistrationConfig()
+    the occluder's edge): the paper's targets, occluded_target="occluder"; with "icp" (the
+    default) y_a is the row's ICP-initialised position v_a instead, the rows are the same."""
+    cfg = RegistrationConfig(occluded_target="occluder")
     fV = np.array([[0.0, 0], [0.01, 0], [0.02, 0], [0.035, 0], [0.052, 0], [0.07, 0],
                    [0.09, 0]])
     X = np.array([[0.0, 0.001], [0.01, 0.001], [0.02, 0.001], [0.03, 0.001]])
@@ -142,6 +143,15 @@ def test_d1_greater_than_d2_rule_zeroes_rows_and_sets_targets():
     assert np.allclose(Y[5:], fV[5:])
     # Beside it (x = 0.052: d1 = 22 mm > d2 = 8 mm): the occluder's edge minus lambda3 n_xy.
     assert abs(Y[4, 0] - (0.06 - cfg.lambda3 * 0.6)) < 1.5e-3 and abs(Y[4, 1]) < 1.5e-3
+    # occluded_target="icp": the same rows, held at their ICP-initialised positions V0.
+    V0 = fV + [0.003, -0.002]
+    M2, Y2, mod2 = correspondence(fV, X, 1e-4, RegistrationConfig(occluded_target="icp"), field,
+                                  iterations=5, V0=V0)
+    assert np.array_equal(mod2, expected) and np.all(M2[:-1][mod2, :-1] == 0.0)
+    assert np.allclose(Y2[mod2], V0[mod2]) and np.allclose(Y2[~mod2], Y[~mod2])
+    with pytest.raises(RegistrationError, match="occluded_target"):
+        register_target(template_from_size(BAG), region(0, rect_points(BAG[:2], 0.003)), [],
+                        cfg=RegistrationConfig(occluded_target="nearest"))
     # Without occluders nothing is modified.
     _, _, none = correspondence(fV, X, 1e-4, cfg, None)
     assert none is None
@@ -253,3 +263,43 @@ def test_target_shape_estimator_system():
     # No target: a clear 'no estimate'.
     system.get_input_port(0).FixValue(context, Segmentation())
     assert system.get_output_port(0).Eval(context).method == "none"
+
+
+def _bend(xy, sag, half_len=BAG[0] / 2):
+    """A known in-plane bend of the bag (frame B): the long axis bows sideways by `sag` at the
+    ends (y += sag (x / half_len)^2): a banana-shaped outline."""
+    return np.column_stack([xy[:, 0], xy[:, 1] + sag * (xy[:, 0] / half_len) ** 2])
+
+
+@pytest.mark.parametrize("sag, offset", [(0.016, [0.07, 0.03]), (0.016, [0.0, 0.06])])
+def test_modified_tps_rpm_recovers_in_plane_bend_under_occlusion(sag, offset):
+    """A bag bent in the table plane (ends 16 mm sideways: the centre line's tangent turns by
+    22 deg at each end) with about half of it under another bag. Rigid ICP cannot bend; the
+    modified TPS-RPM recovers the outline better (outline Chamfer at least 0.3 mm lower and
+    the footprint IoU higher), and plain TPS-RPM, without the d1 > d2 rule, is worse than it."""
+    X_WB = h2(0.5, [0.6, 0.02])
+    tpl = template_from_size(BAG, 0.005)
+    full = rect_points(BAG[:2], 0.0025, np.eye(3))
+    full = np.column_stack([apply_xy(X_WB, _bend(full[:, :2], sag)), full[:, 2]])
+    true_outline = apply_xy(X_WB, _bend(tpl.outline, sag))
+    dense_outline = np.vstack([true_outline[k] + np.linspace(0, 1, 5, endpoint=False)[:, None]
+                               * (true_outline[(k + 1) % len(true_outline)] - true_outline[k])
+                               for k in range(len(true_outline))])
+    X_WO = X_WB @ h2(0.2, offset)
+    occ = rect_points(BAG[:2], 0.003, X_WO, z=0.08)
+    p_O = apply_xy(np.linalg.inv(X_WO), full[:, :2])
+    hidden = (np.abs(p_O[:, 0]) <= BAG[0] / 2) & (np.abs(p_O[:, 1]) <= BAG[1] / 2)
+    assert 0.4 < hidden.mean() < 0.6, hidden.mean()
+    seg = Segmentation(regions=[region(0, full[~hidden]), region(1, occ)], target_index=0,
+                       on_top={0: [1], 1: []})
+    grid = TableGrid()
+    true_fp = footprint_on_grid(true_outline, grid)
+    res = {}
+    for method in ("icp", "tps_rpm", "modified_tps_rpm"):
+        est = estimate_from_segmentation(tpl, seg, RegistrationConfig(), method, grid)
+        assert est.method == method
+        res[method] = (1e3 * chamfer(est.outline[:, :2], dense_outline),
+                       iou(est.footprint, true_fp))
+    assert res["modified_tps_rpm"][0] < res["icp"][0] - 0.3, res
+    assert res["modified_tps_rpm"][1] > res["icp"][1], res
+    assert res["modified_tps_rpm"][0] < res["tps_rpm"][0], res
