@@ -1,7 +1,8 @@
 # Two touching bags of the same color: blue_b lies with one end on blue_a and leans down to the
 # table, so from above they form one blue blob that only a depth step separates. Perception must
 # split them with the depth refinement of RGB2D (color alone cannot) and find blue_b on top of
-# blue_a. The red target lies apart, untouched.
+# blue_a. The red target lies apart, untouched. All bags are 14 x 8.5 x 4 cm, graspable across
+# their short side (16 x 11 cm bags were wider than the gripper could take).
 name: twin_touching
 bag_model: lumped
 seed: 300
