@@ -1,5 +1,6 @@
 """Times the registration: one modified TPS-RPM on ~200 boundary points at Table I's anneal
-rate (0.98), for the default start temperature and Table I's, and the whole Algorithm 3
+rate (0.98), for the default start temperature and Table I's (and the paper's held targets
+y_a = c - lambda3 n_hat, occluded_target="occluder"), and the whole Algorithm 3
 (rigid stage included). Prints a table of medians.
 
     .venv/bin/python scripts/bench_registration.py [--repeats N] [--points N]
@@ -67,13 +68,15 @@ def main(argv=None):
           f"N = {len(V)} movable, K = {len(X_vis)} fixed points, anneal rate 0.98")
     rows = []
     for label, cfg in (("default t0 = 1e-4", RegistrationConfig()),
+                       ("t0 = 1e-4, paper's y_a", RegistrationConfig(occluded_target="occluder")),
                        ("Table I t0 = 1e-3", RegistrationConfig(t0=TABLE_I_T0))):
         res = tps_rpm(V, X_vis, cfg, field)
         med, lo, hi = median_ms(lambda: tps_rpm(V, X_vis, cfg, field), args.repeats)
         rows.append((f"modified TPS-RPM, {label}", med, lo, hi,
                      f"{res.iterations} it, {res.sinkhorn_sweeps / res.iterations:.1f} sweeps/it"))
-        med, lo, hi = median_ms(lambda: tps_rpm(V, X_vis, cfg, None), args.repeats)
-        rows.append((f"plain TPS-RPM, {label}", med, lo, hi, ""))
+        if cfg.occluded_target == "icp":
+            med, lo, hi = median_ms(lambda: tps_rpm(V, X_vis, cfg, None), args.repeats)
+            rows.append((f"plain TPS-RPM, {label}", med, lo, hi, ""))
     # The whole Algorithm 3 on a region (rigid RANSAC + ICP stage, lookup field, TPS, lift).
     pts = np.column_stack([X_vis, np.full(len(X_vis), 0.04)])
     target = Region(id=0, mask=np.zeros((1, 1), bool), points=pts, boundary=pts,
