@@ -343,9 +343,27 @@ def sim_bin(occ: float) -> float:
     return float(SIM_LEVELS[int(np.argmin(np.abs(np.array(SIM_LEVELS) - occ)))])
 
 
+def paired(sel, a, b, key):
+    """Paired difference of `key` between methods a and b over the same cases: (mean, standard
+    error, cases where a is lower, number of cases)."""
+    by = {}
+    for c in sel:
+        k = (c["trial"], c["occlusion"], c.get("bags_on_top"), c["real_occlusion"])
+        by.setdefault(k, {})[c["method"]] = c[key]
+    d = np.array([v[a] - v[b] for v in by.values() if a in v and b in v
+                  and np.isfinite(v[a]) and np.isfinite(v[b])])
+    if len(d) < 2:
+        return float("nan"), float("nan"), 0, len(d)
+    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))), int((d < 0).sum()), len(d)
+
+
 def criteria(cases, config_names):
     """The issue's checks: at the >= 40 % levels (0.4, 0.6, 0.7) the modified TPS-RPM's mean
-    Chamfer below plain TPS-RPM's and ICP's; at 0 % within 10 % of the best method."""
+    Chamfer below plain TPS-RPM's and ICP's; at 0 % within 10 % of the best method. Besides the
+    strict comparison of the means (PASS/FAIL), the paired difference per case (modified minus
+    the other method, mean +- standard error, and how many cases the modified one was lower)
+    says whether a difference is beyond noise: "lower" / "higher" when the mean is more than
+    two standard errors from 0, else "tie"."""
     print("\ndone-when checks (mean Chamfer, mm)")
     for cname in config_names:
         for src in ("synthetic", "simulator"):
@@ -362,14 +380,25 @@ def criteria(cases, config_names):
                                  and 0.4 <= c["occlusion"] <= 0.7]) for m in METHODS}
             ok_hi = hi["modified_tps_rpm"] < min(hi["icp"], hi["tps_rpm"])
             ok_lo = lo["modified_tps_rpm"] <= 1.1 * min(lo.values())
-            print(f"{cname:10s} {src:10s} 40-70%: " + ", ".join(f"{m} {v:.2f}" for m, v in
+            print(f"{cname:10s} {src:10s} 40-70%: " + ", ".join(f"{m} {v:.3f}" for m, v in
                                                              hi.items())
                   + f" -> {'PASS' if ok_hi else 'FAIL'};  0%: "
-                  + ", ".join(f"{m} {v:.2f}" for m, v in lo.items())
+                  + ", ".join(f"{m} {v:.3f}" for m, v in lo.items())
                   + f" -> {'PASS' if ok_lo else 'FAIL'}"
                   + "; outline 40-70%: " + ", ".join(f"{m} {v:.2f}" for m, v in ol.items())
                   + ("" if np.isnan(vh["icp"]) else "; >70% (not a check): "
                      + ", ".join(f"{m} {v:.2f}" for m, v in vh.items())))
+            hsel = [c for c in sel if 0.4 <= c["occlusion"] <= 0.7]
+            parts = []
+            for key in ("chamfer_mm", "outline_chamfer_mm"):
+                for other in ("icp", "tps_rpm"):
+                    mu, se, wins, n = paired(hsel, "modified_tps_rpm", other, key)
+                    verdict = ("tie" if not abs(mu) > 2 * se else
+                               ("lower" if mu < 0 else "higher"))
+                    parts.append(f"{'surface' if key == 'chamfer_mm' else 'outline'} "
+                                 f"mod-{other} {mu:+.3f} +- {se:.3f} ({wins}/{n} lower: "
+                                 f"{verdict})")
+            print(f"{'':10s} {src:10s} paired 40-70%: " + "; ".join(parts))
 
 
 def main(argv=None):
