@@ -6,6 +6,13 @@ simulator cases (the target under 0..4 bags). Prints a table, writes JSON and a 
         [--sim-seeds N] [--no-sim] [--default-only]
 
 Frames: W world (table top z = 0); B a bag's own frame (see systems/registration.py).
+
+Scores: chamfer_mm is the symmetric Chamfer distance between T_e's points (the template's top
+surface on a 1 mm grid, SURFACE_SPACING, plus its outline; the registration itself uses only
+the 5 mm outline) and the true full target (synthetic: 40000 random points of the bent bag's
+top; simulator: the target's depth points rendered with the other bags removed). ms is the wall
+time of one estimate including mapping that 1 mm grid (~18k points) through the warp; the
+registration alone is timed by scripts/bench_registration.py.
 """
 
 import argparse

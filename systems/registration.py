@@ -40,6 +40,11 @@ mm from the occluder lay 1.3-4 mm from T_e, against 0.5-1.1 mm for ICP). Holding
 ICP estimate (which the paper's TPS-RPM starts from, line 7) keeps what the rule intends, that
 hidden and edge points are not pulled onto the visible part, without that pinch; the visible
 part still bends freely. scripts/eval_registration.py measures both (config "paper_y_a").
+Measured on its synthetic bent bags at 40-70 % occlusion (mean Chamfer of the surface / of the
+outline, mm): ICP 0.81 / 3.70; y_a = c - lambda3 n_hat 0.82 / 3.98; y_a = v_a 0.78 / 3.26;
+holding each row at its current f(v_a) instead (no anchor) 0.97 / 3.85, the held points drift
+with the visible part's deformation. Table I's lambda1 = 12 kept: 1, 3 and 40 changed these by
+<= 0.01 / 0.14 mm.
 The outlier clusters (Chui and Rangarajan: at the centroids,
 at the initial temperature) keep Table I's t0 whatever the start temperature.
 
