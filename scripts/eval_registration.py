@@ -29,8 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from systems.perception import Region, Segmentation  # noqa: E402
 from systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,
                                   outline_from_points_xy,  # noqa: E402
-                                  estimate_from_segmentation, footprint_on_grid, iou,
-                                  template_from_size)
+                                  downsample_xy, estimate_from_segmentation, footprint_on_grid,
+                                  iou, rigid_register_xy, template_from_size, tps_rpm)
 from systems.table_grid import TableGrid  # noqa: E402
 
 METHODS = ("icp", "tps_rpm", "modified_tps_rpm")
@@ -273,6 +273,19 @@ def evaluate_case(seg, true_pts, true_fp, template, cfg, grid, true_outline=None
     return rows
 
 
+def shape_floor(template, true_pts, true_outline, cfg):
+    """How far the true target's outline is from any rigid pose of the template, and from a
+    TPS warp of it, with nothing hidden (mm, outline Chamfer): the rigid stage on the true
+    outline, then plain TPS-RPM from there. Their difference is all that a non-rigid
+    registration can gain over a rigid one on this case, whatever the occlusion."""
+    b = downsample_xy(true_outline, cfg.boundary_spacing)
+    X_WB, _ = rigid_register_xy(template, b, true_pts[:, :2], true_pts[:, :2], cfg)
+    V = apply_xy(X_WB, template.outline)
+    rigid = 1e3 * chamfer(V, true_outline)
+    warped = 1e3 * chamfer(tps_rpm(V, b, cfg).fV, true_outline)
+    return rigid, warped
+
+
 def summarise(cases, label):
     print(f"\n{label}")
     print(f"{'source':10s} {'occl':>5s} {'method':18s} {'n':>3s} {'chamfer_mm':>11s} "
@@ -427,13 +440,15 @@ def main(argv=None):
     jobs = [(occ, t) for occ in OCCLUSIONS for t in range(args.trials)]
     for occ, t in tqdm(jobs, desc="synthetic"):
         seg, tp, to, real = synthetic_case(occ, 1000 * t + int(100 * occ), template)
+        dense = np.vstack([to[k] + np.linspace(0, 1, 5, endpoint=False)[:, None]
+                           * (to[(k + 1) % len(to)] - to[k]) for k in range(len(to))])
+        floor = shape_floor(template, tp, dense, RegistrationConfig())
         for cname, cfg in configs.items():
-            dense = np.vstack([to[k] + np.linspace(0, 1, 5, endpoint=False)[:, None]
-                               * (to[(k + 1) % len(to)] - to[k]) for k in range(len(to))])
             for r in evaluate_case(seg, tp, footprint_on_grid(to, grid), template, cfg, grid,
                                    dense):
                 cases.append(dict(source="synthetic", config=cname, occlusion=occ,
-                                  real_occlusion=real, trial=t, **r))
+                                  real_occlusion=real, trial=t, rigid_floor_mm=floor[0],
+                                  tps_floor_mm=floor[1], **r))
     if not args.no_sim:
         jobs = [(k, s) for k in range(5) for s in range(args.sim_seeds)]
         for k, sd in tqdm(jobs, desc="simulator"):
@@ -442,13 +457,27 @@ def main(argv=None):
                 print(f"simulator pile {k} bags seed {sd}: perception did not find the target")
                 continue
             true_fp = grid.occupancy(tp, dilate_px=1)
+            floor = shape_floor(template, tp, outline_from_points_xy(tp[:, :2], 0.002, 0.0025),
+                                RegistrationConfig())
             for cname, cfg in configs.items():
                 for r in evaluate_case(seg, tp, true_fp, template, cfg, grid):
                     cases.append(dict(source="simulator", config=cname, occlusion=sim_bin(occ),
-                                      real_occlusion=occ, bags_on_top=k, trial=sd, **r))
+                                      real_occlusion=occ, bags_on_top=k, trial=sd,
+                                      rigid_floor_mm=floor[0], tps_floor_mm=floor[1], **r))
     for cname in configs:
         summarise([c for c in cases if c["config"] == cname], f"config {cname}")
     criteria(cases, list(configs))
+    print("\nin-plane deformation of the true targets (outline Chamfer, mm, nothing hidden: best"
+          " rigid template pose / TPS-RPM warp of it; the difference bounds what non-rigid"
+          " registration can gain)")
+    for src in ("synthetic", "simulator"):
+        sel = [c for c in cases if c["source"] == src and c["config"] == "default"
+               and c["method"] == "icp"]
+        if sel:
+            r = np.array([c["rigid_floor_mm"] for c in sel])
+            w = np.array([c["tps_floor_mm"] for c in sel])
+            print(f"{src:10s} rigid {r.mean():.2f}, TPS {w.mean():.2f}, gain {np.mean(r - w):.2f}"
+                  f" +- {np.std(r - w, ddof=1) / np.sqrt(len(r)):.2f} over {len(r)} cases")
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"cases": cases}, indent=1))
