@@ -18,7 +18,11 @@ stages (medians over --repeats runs, each on fresh caches):
     oracle plan            BFS over removal sets on the ground truth
     NBO system Eval        the LeafSystem's "decision" output with FixValue inputs
 
-    .venv/bin/python scripts/bench_planner.py [--repeats 15]
+Then the same on a real frame of a settled shipped scenario (--scenario, default
+hierarchical_line): the camera's render, RGB2D segmentation with the on-top graph,
+registration, the NBO plan, and the whole perceive-plus-plan step (target <= 1.0 s).
+
+    .venv/bin/python scripts/bench_planner.py [--repeats 15] [--scenario PATH]
 """
 
 import argparse
@@ -93,6 +97,9 @@ def timeit(fn, repeats):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=15, help="runs per stage (default 15)")
+    ap.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "models" /
+                                          "scenarios" / "hierarchical_line.yaml"),
+                    help="scenario for the real-frame stages (default hierarchical_line)")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be >= 1, got {args.repeats}")
@@ -149,7 +156,11 @@ def main(argv=None):
         return system.GetOutputPort("decision").Eval(ctx)
     stage("NBO system Eval (decision port)", system_eval)
 
+    frame_rows, frame_info = real_frame_stages(args.scenario, n, config, bank)
+    rows += frame_rows
+
     names = [b[0] for b in BAGS]
+    print(frame_info)
     print(f"synthetic pile: {len(BAGS)} regions, target {names[0]!r}, on_top "
           f"{ {names[i]: [names[k] for k in v] for i, v in seg.on_top.items() if v} }")
     print(f"registration method: {te.method}; filter bank: {len(bank)} filters "
@@ -169,6 +180,70 @@ def main(argv=None):
     print(f"planning step median {step_ms:.0f} ms: "
           f"{'within' if step_ms <= 500 else 'OVER'} the 500 ms target "
           f"({n} repeats, {time.strftime('%H:%M:%S')})")
+    whole_ms = dict((r[0], r[1]) for r in rows)[PERCEIVE_PLAN]
+    print(f"perceive-plus-plan step median {whole_ms:.0f} ms on the real frame: "
+          f"{'within' if whole_ms <= 1000 else 'OVER'} the 1000 ms target")
+
+
+PERCEIVE_PLAN = "real frame: perceive + plan (render .. NBO plan)"
+
+
+def real_frame_stages(scenario_path, repeats, config, bank):
+    """Stage timings on one camera frame of the settled scenario: (rows, a line to print)."""
+    from pydrake.systems.analysis import Simulator
+
+    from diagrams.scenario import ScenarioError, load_scenario
+    from diagrams.station import MakeStation, StationConfig, settle
+    from models.robot import IIWA_HOME_Q
+    from systems.perception import config_from_scenario, segment_rgbd
+
+    try:
+        scenario = load_scenario(scenario_path)
+    except ScenarioError as e:
+        sys.exit(f"error: {e}")
+    station_config = StationConfig()
+    handles = MakeStation(scenario, station_config)
+    diagram = handles.diagram
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.GetInputPort("iiwa.position").FixValue(context, IIWA_HOME_Q)
+    diagram.GetInputPort("gripper.position").FixValue(context, [0.11])
+    settle(simulator, station_config.settle_time)
+    color_port = diagram.GetOutputPort("camera.color_image")
+    depth_port = diagram.GetOutputPort("camera.depth_image")
+    X_WC = diagram.GetOutputPort("camera.X_WC").Eval(context)
+    seg_config = config_from_scenario(scenario)
+    template = template_from_size(scenario.target_bag.size)
+
+    def render():
+        # One physics step invalidates the camera's cache, so the images are rendered anew.
+        simulator.AdvanceTo(context.get_time() + station_config.time_step)
+        return (color_port.Eval(context).data[:, :, :3].copy(),
+                depth_port.Eval(context).data[:, :, 0].copy())
+
+    def perceive(images):
+        return segment_rgbd(images[0], images[1], X_WC, seg_config)
+
+    def plan(seg):
+        te = estimate_from_segmentation(template, seg, grid=GRID)
+        return nbo_plan(Scene.from_segmentation(seg, bank), seg.target_index, te, config)
+
+    rows = []
+
+    def stage(name, fn):
+        times, out = timeit(fn, repeats)
+        rows.append((name, 1e3 * np.median(times), 1e3 * np.percentile(times, 90)))
+        return out
+
+    images = stage("real frame: render color + depth (one 3 ms step)", render)
+    seg = stage("real frame: RGB2D + on-top graph", lambda: perceive(images))
+    stage("real frame: registration", lambda: estimate_from_segmentation(template, seg,
+                                                                         grid=GRID))
+    decision = stage("real frame: registration + NBO plan", lambda: plan(seg))
+    stage(PERCEIVE_PLAN, lambda: plan(perceive(render())))
+    info = (f"real frame: {scenario.name}, {len(seg.regions)} regions, target region "
+            f"{seg.target_index}; NBO picks {decision.bag_name} ({decision.reason})")
+    return rows, info
 
 
 if __name__ == "__main__":
