@@ -21,9 +21,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-FOUR_SQUARE_REMOVE = ["green", "yellow", "blue"]
-
-
 def settle_row(label, scenario, config, duration):
     import numpy as np
     from pydrake.systems.analysis import Simulator
@@ -59,7 +56,7 @@ def episode_row(scenario_path):
     s = load_scenario(scenario_path)
     with tempfile.TemporaryDirectory(prefix="bench_episode_") as out:
         t0, c0 = time.time(), time.process_time()
-        r = run_episode(s, planner="scripted", remove=FOUR_SQUARE_REMOVE, out_dir=out,
+        r = run_episode(s, planner="scripted", remove=None, out_dir=out,
                         record=False, progress=False, verbose=False)
         wall, cpu = time.time() - t0, time.process_time() - c0
     return dict(case="four_square episode (lumped, scripted)", bags=len(s.bags), build=None,
