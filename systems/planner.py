@@ -653,8 +653,9 @@ def scene_from_truth(truth: PileTruth, bank: GraspFilterBank) -> Scene:
 
 def oracle_removals(scene: Scene, target: int, max_states: int = 20000):
     """Fewest removals after which the target has a valid grasp (VALIDGRASPOBST on its true
-    footprint): BFS over removal sets; a bag can be removed when nothing (left) is on top of
-    it and it has a valid grasp itself. Returns the sequence of bag indices, or None."""
+    footprint): BFS over removal sets; a bag can be removed when it has a valid grasp itself
+    (VALIDGRASPOBST, with the bags left on top of it counting as obstacles), as NBO's "first
+    graspable region along a branch" may be. Returns the sequence of bag indices, or None."""
     start = frozenset()
     if scene.graspable(target, start) is not None:
         return []
@@ -664,8 +665,6 @@ def oracle_removals(scene: Scene, target: int, max_states: int = 20000):
         removed = queue.popleft()
         for b in range(len(scene)):
             if b == target or b in removed:
-                continue
-            if any(k not in removed for k in scene.on_top[b]):
                 continue
             nxt = removed | {b}
             if nxt in parent or scene.graspable(b, removed) is None:
