@@ -63,7 +63,7 @@ from pydrake.all import (
     Simulator,
 )
 
-from diagrams.scenario import PILE_X, PILE_Y, Scenario, ScenarioError
+from diagrams.scenario import PILE_X, PILE_Y, Scenario, ScenarioError, in_pile_area
 from systems.pick_and_place import (
     ControllerKinematics,
     Decision,
@@ -73,6 +73,9 @@ from systems.pick_and_place import (
     PickStatus,
     top_down_grasp,
 )
+
+# A bag whose centre is this far outside the pile area counts as removed from the pile, m.
+PILE_MARGIN = 0.06
 
 # --------------------------------------------------------------------------------------------
 # Ground truth about bags from the plant's body poses (simulator only: the scripted planner and
@@ -197,11 +200,6 @@ def blocking_bags(bags: dict, target: str, min_overlap: float = 0.02) -> list:
     return order
 
 
-def in_pile_area(p_W, margin: float = 0.06) -> bool:
-    return bool(PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
-                and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)
-
-
 def in_drop_bin(p_W, drop, half_inner: float = 0.14) -> bool:
     return bool(abs(p_W[0] - drop[0]) <= half_inner and abs(p_W[1] - drop[1]) <= half_inner)
 
@@ -280,7 +278,7 @@ class ScriptedPlanner(LeafSystem):
             queue = blocking_bags(bags, s.target)
             why = "blocks the target (nothing on top of it; highest first)"
         else:
-            queue = [n for n in self._remove if in_pile_area(bags[n].p_WO)]
+            queue = [n for n in self._remove if in_pile_area(bags[n].p_WO, PILE_MARGIN)]
             why = "next in the scripted removal order"
         if queue:
             bag, place, h, is_target = bags[queue[0]], s.drop, self._drop_h, False

@@ -33,6 +33,12 @@ REACH_Z = (0.0, 0.40)
 BAG_MODELS = ("lumped", "fem")
 
 
+def in_pile_area(p_W, margin: float = 0.0) -> bool:
+    """Whether the xy of p_W lies in the pile area, grown by `margin` on every side (m)."""
+    return bool(PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
+                and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)
+
+
 class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the file and the field."""
 

@@ -43,7 +43,7 @@ from pydrake.systems.primitives import (ConstantValueSource, ConstantVectorSourc
                                         StateInterpolatorWithDiscreteDerivative)
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from diagrams.scenario import PILE_X, PILE_Y, Scenario
+from diagrams.scenario import Scenario
 from models import robot
 from models.bags import (FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag,
                          lumped_bag_pose)
@@ -451,6 +451,3 @@ def settle(simulator: Simulator, duration: float) -> None:
     simulator.AdvanceTo(simulator.get_context().get_time() + float(duration))
 
 
-def in_pile_area(p_W, margin: float = 0.0) -> bool:
-    return (PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
-            and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)

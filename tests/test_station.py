@@ -15,8 +15,9 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenario
+from diagrams.scenario import in_pile_area
 from diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, MakeStation, StationConfig,
-                              bag_poses, bag_speeds, in_pile_area, settle)
+                              bag_poses, bag_speeds, settle)
 from models import robot
 
 INPUTS = ["iiwa.position", "gripper.position"]
