@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from systems.grasping import GraspFilterBank, best_bbox, rectangle_points  # noqa: E402
 from systems.perception import Region, Segmentation  # noqa: E402
-from systems.planner import (BagTruth, NextBestOption, PileTruth, PlannerConfig,  # noqa: E402
+from systems.planner import (BagPoints, NextBestOption, PileTruth, PlannerConfig,  # noqa: E402
                              Scene, baseline_plan, branches, build_tree, nbo_plan,
                              oracle_plan, pile_on_top, target_image)
 from systems.registration import estimate_from_segmentation, template_from_size  # noqa: E402
@@ -79,7 +79,7 @@ def synthetic_pile():
                       boundary=np.zeros((0, 3)), mean_rgb=np.zeros(3), color_name=BAGS[k][0])
                for k in range(len(BAGS))]
     seg = Segmentation(regions=regions, target_index=0, on_top=on_top)
-    truth = PileTruth(bags=[BagTruth(BAGS[k][0], full[k]) for k in range(len(BAGS))],
+    truth = PileTruth(bags=[BagPoints(BAGS[k][0], full[k]) for k in range(len(BAGS))],
                       target="red")
     return seg, truth
 

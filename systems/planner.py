@@ -520,7 +520,7 @@ def baseline_plan(scene: Scene, target: Optional[int]) -> PlanDecision:
 
 
 @dataclass
-class BagTruth:
+class BagPoints:
     # Bag name (as in the scenario).
     name: str = ""
     # (N, 3) points of the bag in W sampled over its whole surface (or volume), e.g. its cells'
@@ -575,7 +575,7 @@ def pile_truth_from_cells(cells: dict, sizes: dict, target: str, grid: TableGrid
         on_grid = (grid.x0 <= c[0] <= grid.x0 + grid.cols * grid.resolution and
                    grid.y0 <= c[1] <= grid.y0 + grid.rows * grid.resolution and c[2] < 0.3)
         if on_grid or name == target:
-            bags.append(BagTruth(name, pts))
+            bags.append(BagPoints(name, pts))
     return PileTruth(bags=bags, target=target, on_top=on_top)
 
 

@@ -22,7 +22,7 @@ from pydrake.systems.framework import DiagramBuilder
 from systems.grasping import GraspFilterBank, rectangle_points
 from systems.perception import Region, Segmentation
 from systems.pick_and_place import Decision as PickDecision
-from systems.planner import (BagTruth, BaselinePlanner, NextBestOption, OraclePlanner,
+from systems.planner import (BagPoints, BaselinePlanner, NextBestOption, OraclePlanner,
                              PileTruth, PlanDecision, PlannerConfig, Scene, baseline_plan,
                              branches, build_tree, nbo_plan, oracle_plan, scene_from_truth)
 from systems.registration import TargetEstimate
@@ -75,7 +75,7 @@ def full_estimate() -> TargetEstimate:
 
 def branch_truth(names=("A", "B", "C", "T")) -> PileTruth:
     boxes = {"A": (A, 0.08), "B": (B, 0.08), "C": (C, 0.12), "T": (T, 0.04)}
-    return PileTruth(bags=[BagTruth(n, box_pts(*boxes[n][0], boxes[n][1])) for n in names],
+    return PileTruth(bags=[BagPoints(n, box_pts(*boxes[n][0], boxes[n][1])) for n in names],
                      target="T")
 
 
@@ -184,8 +184,8 @@ def test_oracle_must_clear_a_stack_in_order(bank):
     # A short target (0.12 m) whose middle is covered by B, with C on B: the ends are too short
     # for a pad plus its padding, B cannot go before C. Minimum: C, then B.
     t, b, c = (0.56, 0.68, -0.035, 0.035), (0.585, 0.655, -0.09, 0.09), (0.60, 0.64, -0.09, 0.09)
-    truth = PileTruth(bags=[BagTruth("T", box_pts(*t, 0.04)), BagTruth("B", box_pts(*b, 0.08)),
-                            BagTruth("C", box_pts(*c, 0.12))], target="T")
+    truth = PileTruth(bags=[BagPoints("T", box_pts(*t, 0.04)), BagPoints("B", box_pts(*b, 0.08)),
+                            BagPoints("C", box_pts(*c, 0.12))], target="T")
     d = oracle_plan(truth, bank)
     assert d.removals == ["C", "B"] and d.min_removals == 2 and d.bag_name == "C"
 
@@ -197,7 +197,7 @@ def test_oracle_names_the_covering_region(bank):
 
 def test_bad_truth_is_one_clear_error(bank):
     with pytest.raises(ValueError, match="names no bag"):
-        oracle_plan(PileTruth(bags=[BagTruth("A", box_pts(*A, 0.04))], target="T"), bank)
+        oracle_plan(PileTruth(bags=[BagPoints("A", box_pts(*A, 0.04))], target="T"), bank)
 
 
 # -- the LeafSystems ------------------------------------------------------------------------------
@@ -282,7 +282,7 @@ def _layered(bags, size=(0.14, 0.085)):
             if z2 > z:
                 keep &= ~inside(full[k], x2, y2, yaw2)
         regs.append(region(k, full[k][keep], name))
-    truth = PileTruth(bags=[BagTruth(b[0], full[k]) for k, b in enumerate(bags)],
+    truth = PileTruth(bags=[BagPoints(b[0], full[k]) for k, b in enumerate(bags)],
                       target=bags[0][0])
     return regs, truth
 
