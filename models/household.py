@@ -184,6 +184,18 @@ def load_object_dir(directory) -> list[ObjectSpec]:
 # Mesh generation (vectorised numpy; meshes are a few thousand triangles).
 
 
+def _ring_strip_faces(rows, cols):
+    """Triangles joining a (rows x cols) grid of vertices, row-major, whose columns wrap around
+    (rings stacked along a path): two triangles per quad."""
+    k, s = np.meshgrid(np.arange(rows - 1), np.arange(cols), indexing="ij")
+    a = k * cols + s
+    b = k * cols + (s + 1) % cols
+    c = (k + 1) * cols + (s + 1) % cols
+    d = (k + 1) * cols + s
+    return np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                           np.stack([a, c, d], -1).reshape(-1, 3)])
+
+
 def _lathe(profile, segments=48, sx=1.0, sy=1.0):
     """Surface of revolution of a (r, z) polyline about z; x and y scaled by sx, sy (ovals)."""
     profile = np.asarray(profile, float)
@@ -191,13 +203,7 @@ def _lathe(profile, segments=48, sx=1.0, sy=1.0):
     phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
     r, z = profile[:, 0][:, None], profile[:, 1][:, None]
     V = np.stack([sx * r * np.cos(phi), sy * r * np.sin(phi), np.repeat(z, segments, axis=1)], axis=-1).reshape(-1, 3)
-    k, s = np.meshgrid(np.arange(K - 1), np.arange(segments), indexing="ij")
-    a = k * segments + s
-    b = k * segments + (s + 1) % segments
-    c = (k + 1) * segments + (s + 1) % segments
-    d = (k + 1) * segments + s
-    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-    return V, F
+    return V, _ring_strip_faces(K, segments)
 
 
 def _tube_arc(center, major, minor, phi0, phi1, n_phi=24, n_theta=16):
@@ -207,13 +213,7 @@ def _tube_arc(center, major, minor, phi0, phi1, n_phi=24, n_theta=16):
     P, T = np.meshgrid(phi, th, indexing="ij")
     rr = major + minor * np.cos(T)
     V = np.stack([rr * np.cos(P), minor * np.sin(T), rr * np.sin(P)], -1).reshape(-1, 3) + np.asarray(center)
-    k, s = np.meshgrid(np.arange(n_phi - 1), np.arange(n_theta), indexing="ij")
-    a = k * n_theta + s
-    b = k * n_theta + (s + 1) % n_theta
-    c = (k + 1) * n_theta + (s + 1) % n_theta
-    d = (k + 1) * n_theta + s
-    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-    return V, F
+    return V, _ring_strip_faces(n_phi, n_theta)
 
 
 def _box(lo, hi):
