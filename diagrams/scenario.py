@@ -20,6 +20,8 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
+from models.bags import IN_PLANE_LIMIT_DEG
+
 # The area of the table where piles are built (world frame, metres).
 PILE_X = (0.40, 0.80)
 PILE_Y = (-0.25, 0.25)
@@ -31,6 +33,8 @@ REACH_MAX = 0.80
 REACH_MIN_XY = 0.25
 REACH_Z = (0.0, 0.40)
 BAG_MODELS = ("lumped", "fem")
+# Largest in-plane rest bend per hinge of a lumped bag: its in-plane hinge travel.
+MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
 
 
 def in_pile_area(p_W, margin: float = 0.0) -> bool:
@@ -80,6 +84,10 @@ class BagSpec:
     xyz: list[float] = field(default_factory=lambda: [0.6, 0.0, 0.025])
     # Initial roll, pitch, yaw of the bag in W, degrees.
     rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # In-plane bend at rest between consecutive cells, degrees (lumped bags only): the kidney
+    # shape handling leaves a bean bag in; > 0 curls the ends towards the bag's +y. 0 keeps the
+    # bag straight and bending only about its width; nonzero adds in-plane hinges.
+    bend_deg: float = 0.0
 
 
 @dataclass
@@ -246,6 +254,12 @@ def validate_scenario(s: Scenario) -> None:
             raise ScenarioError(f"field '{where}.mass' must be positive, got {b.mass}")
         vec(b.xyz, 3, f"{where}.xyz")
         vec(b.rpy_deg, 3, f"{where}.rpy_deg")
+        if not (np.isfinite(b.bend_deg) and abs(b.bend_deg) <= MAX_BEND_DEG):
+            raise ScenarioError(f"field '{where}.bend_deg' must lie in [-{MAX_BEND_DEG}, "
+                                f"{MAX_BEND_DEG}] degrees, got {b.bend_deg}")
+        if b.bend_deg != 0.0 and s.bag_model != "lumped":
+            raise ScenarioError(f"field '{where}.bend_deg' is {b.bend_deg}, but only lumped "
+                                f"bags bend in plane (bag_model is {s.bag_model!r})")
         x, y, z = b.xyz
         if not (PILE_X[0] <= x <= PILE_X[1] and PILE_Y[0] <= y <= PILE_Y[1]):
             raise ScenarioError(

@@ -72,6 +72,10 @@ class StationConfig:
     hinge_stiffness: float = 0.08
     hinge_damping: float = 0.01
     hinge_limit_deg: float = 35.0
+    # Lumped bags with a nonzero bend_deg: in-plane hinge spring (N m / rad) towards the rest
+    # bend and its damping (N m s / rad).
+    in_plane_stiffness: float = 0.3
+    in_plane_damping: float = 0.02
     # Lumped bags: point-contact stiffness of the bag surface (N/m) and its Hunt-Crossley
     # dissipation (s/m; bean bags do not bounce).
     bag_contact_stiffness: float = 8000.0
@@ -183,7 +187,8 @@ def check_config(c: StationConfig) -> None:
         bad("bag_cells", c.bag_cells, "an integer >= 1")
     if len(c.fem_divisions) != 3 or min(c.fem_divisions) < 1:
         bad("fem_divisions", c.fem_divisions, "three integers >= 1")
-    for name in ("hinge_stiffness", "hinge_damping", "bag_contact_stiffness",
+    for name in ("hinge_stiffness", "hinge_damping", "in_plane_stiffness", "in_plane_damping",
+                 "bag_contact_stiffness",
                  "bag_contact_dissipation", "bag_friction",
                  "fem_youngs_modulus", "gripper_kp", "gripper_kd", "gripper_force_limit"):
         if not getattr(c, name) >= 0:
@@ -234,6 +239,8 @@ def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
     lumped = LumpedBagParams(cells=config.bag_cells, hinge_stiffness=config.hinge_stiffness,
                              hinge_damping=config.hinge_damping,
                              hinge_limit_deg=config.hinge_limit_deg,
+                             in_plane_stiffness=config.in_plane_stiffness,
+                             in_plane_damping=config.in_plane_damping,
                              contact_stiffness=config.bag_contact_stiffness,
                              contact_dissipation=config.bag_contact_dissipation,
                              sphere_spacing=config.bag_sphere_spacing,
@@ -250,7 +257,7 @@ def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
             bag_deformables[spec.name] = body_id
             bag_cells[spec.name] = []
         else:
-            mi, cells, _ = add_lumped_bag(plant, spec, label, lumped)
+            mi, cells, _ = add_lumped_bag(plant, spec, label, lumped, scene_graph)
             bag_cells[spec.name] = cells
         bag_instances[spec.name] = mi
 

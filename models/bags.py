@@ -6,11 +6,18 @@ Two models (scenario.bag_model):
           damping and joint limits, so the bag bends, drapes over bags below and hangs when it is
           pinched in the middle. Collision: a cluster of spheres of radius thickness/2 per cell
           (stable stacks, smooth enough for the finger pads), soft point contact.
+          A bag whose spec has a nonzero `bend_deg` (the kidney shape that handling leaves a
+          bean bag in) also bends in the table plane: each hinge is then two revolute joints
+          in series, about z (in-plane, sprung towards bend_deg) and about y, with a light
+          "knuckle" body between them that carries a mitre block filling the wedge that opens
+          on the convex side, so the bag's outline stays closed from above.
   fem     a Drake FEM deformable body from a tetrahedral box mesh that this module writes as a
           legacy .vtk file, already placed at the bag's start pose.
 
 Frames: W world; B bag frame (centre of the bag, x along its length, y its width, z its
-thickness); C_k the frame of rigid cell k (centre of the cell, aligned with B when flat).
+thickness); C_k the frame of rigid cell k (centre of the cell, aligned with B when flat);
+K the knuckle frame at a hinge of an in-plane bending bag (on the hinge axis, turned with the
+child cell about z).
 """
 
 import hashlib
@@ -21,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Box, Mesh, Sphere
+from pydrake.geometry import Box, CollisionFilterDeclaration, Mesh, Sphere
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.fem import DeformableBodyConfig
 from pydrake.multibody.plant import MultibodyPlant
@@ -31,6 +38,8 @@ from pydrake.multibody.tree import (FixedOffsetFrame, RevoluteJoint, RevoluteSpr
 from models.world import proximity, visual_instances
 
 GENERATED_DIR = Path(__file__).resolve().parent / "generated"
+# Travel of the in-plane hinges either way from straight, degrees (the largest rest bend).
+IN_PLANE_LIMIT_DEG = 40.0
 
 
 @dataclass
@@ -43,6 +52,14 @@ class LumpedBagParams:
     hinge_damping: float = 0.01
     # Hinge travel either way, degrees.
     hinge_limit_deg: float = 35.0
+    # In-plane hinges (bags with bend_deg != 0 only): torsional stiffness about z towards the
+    # rest bend, N m / rad (stiffer than the out-of-plane hinge: the fabric's width resists),
+    # damping N m s / rad, travel either way from straight, degrees.
+    in_plane_stiffness: float = 0.3
+    in_plane_damping: float = 0.02
+    in_plane_limit_deg: float = IN_PLANE_LIMIT_DEG
+    # Mass of each knuckle body as a fraction of the bag's mass.
+    knuckle_mass_fraction: float = 0.02
     # Largest spacing of the collision spheres relative to their radius.
     sphere_spacing: float = 1.2
     # Point-contact stiffness of the bag surface (N/m) and Hunt-Crossley dissipation (s/m).
@@ -90,12 +107,16 @@ def sphere_grid(lx: float, ly: float, r: float, spacing: float) -> np.ndarray:
 
 
 def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
-                   params: LumpedBagParams = LumpedBagParams()):
+                   params: LumpedBagParams = LumpedBagParams(), scene_graph=None):
     """Adds bag `spec` as its own model instance (named spec.name) of rigid cells "cell_k".
 
-    Returns (model_instance, [cell bodies in order along x], [hinge joints]). The central cell
+    Returns (model_instance, [cell bodies in order along x], [hinge joints], for an in-plane
+    bending bag the z hinge before the y hinge of each pair). The central cell
     (index cells // 2) is added first so it is the floating base; its default pose is X_WB
-    shifted to its centre."""
+    shifted to its centre. With `scene_graph` (the plant's, registered) the bag's own bodies do
+    not collide with each other: Drake filters only bodies joined directly, and the cells of an
+    in-plane bending bag are joined through a knuckle, so their spheres would overlap on the
+    concave side and push the bag straight. An in-plane bending bag therefore needs it."""
     n = int(params.cells)
     if n < 1:
         raise ValueError(f"lumped bag cells must be >= 1, got {n}")
@@ -103,7 +124,11 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
     r = T / 2
     mi = plant.AddModelInstance(spec.name)
     centers, lc = cell_layout(L, n)
-    m_cell = spec.mass / n
+    bend = math.radians(float(getattr(spec, "bend_deg", 0.0)))
+    in_plane = bend != 0.0
+    # An in-plane bending bag's knuckles take their share of the bag's mass from the cells.
+    m_knuckle = params.knuckle_mass_fraction * spec.mass if in_plane else 0.0
+    m_cell = (spec.mass - (n - 1) * m_knuckle) / n
     rgba = (*spec.color, 1.0)
     grid = sphere_grid(lc, Wd, r, params.sphere_spacing)
     prox = proximity(params.friction, params.contact_stiffness, params.contact_dissipation)
@@ -122,6 +147,13 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
                                             f"cell_{k}_sphere_{j}", prox)
     joints = []
     lim = math.radians(params.hinge_limit_deg)
+    lim_z = math.radians(params.in_plane_limit_deg)
+    if in_plane and scene_graph is None:
+        raise ValueError(f"bag {spec.name!r} bends in plane (bend_deg != 0): add_lumped_bag "
+                         "needs the scene graph to filter collisions between its cells")
+    if in_plane and abs(bend) > lim_z:
+        raise ValueError(f"bag {spec.name!r}: bend_deg {math.degrees(bend):.1f} exceeds the "
+                         f"in-plane hinge travel of {params.in_plane_limit_deg} deg")
     for k in range(n):
         if k == base:
             continue
@@ -134,10 +166,35 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
                                              parent.body_frame(), X_PJ))
         fc = plant.AddFrame(FixedOffsetFrame(f"hinge_{parent_k}_{k}_on_child",
                                              child.body_frame(), X_CJ))
+        if in_plane:
+            # parent --z hinge--> knuckle K --y hinge--> child. Turning every child by `bend`
+            # about +z away from the base cell curls the bag's ends towards +y (B) when
+            # bend > 0.
+            rest = sign * bend
+            knuckle = plant.AddRigidBody(f"knuckle_{parent_k}_{k}", mi,
+                                         SpatialInertia.SolidSphereWithMass(m_knuckle, 0.25 * T))
+            # Mitre block at the bisector of the two cells (K turned back by half the rest
+            # bend), as long as the wedge is wide at the bag's side (W tan(|bend|/2)).
+            mitre = Box(Wd * math.tan(0.5 * abs(bend)) + 0.002, Wd, T)
+            plant.RegisterVisualGeometry(
+                knuckle, visual_instances(RigidTransform(RotationMatrix.MakeZRotation(-0.5 * rest)),
+                                          mitre, f"knuckle_{parent_k}_{k}_visual", rgba, label))
+            yaw = plant.AddJoint(RevoluteJoint(f"hinge_z_{parent_k}_{k}", fp,
+                                               knuckle.body_frame(), [0, 0, 1], -lim_z, lim_z,
+                                               params.in_plane_damping))
+            yaw.set_default_angle(rest)
+            plant.AddForceElement(RevoluteSpring(yaw, rest, params.in_plane_stiffness))
+            joints.append(yaw)
+            fp = knuckle.body_frame()
         joint = plant.AddJoint(RevoluteJoint(f"hinge_{parent_k}_{k}", fp, fc, [0, 1, 0],
                                              -lim, lim, params.hinge_damping))
         plant.AddForceElement(RevoluteSpring(joint, 0.0, params.hinge_stiffness))
         joints.append(joint)
+    if scene_graph is not None:
+        own = plant.CollectRegisteredGeometries(
+            [plant.get_body(b) for b in plant.GetBodyIndices(mi)])
+        scene_graph.collision_filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeWithin(own))
     X_WB = bag_pose(spec)
     plant.SetDefaultFloatingBaseBodyPose(bodies[base],
                                          X_WB @ RigidTransform([centers[base], 0, 0]))
@@ -153,9 +210,17 @@ def lumped_bag_pose(plant: MultibodyPlant, context, cells, joints) -> RigidTrans
     base = n // 2
     # The hinge between cell base-1 and the base cell: its parent frame sits on the base cell.
     joint = next(j for j in joints if j.child_body().index() == cells[base - 1].index())
-    X_WF = joint.frame_on_parent().CalcPoseInWorld(context)
     theta = joint.get_angle(context)
-    return X_WF @ RigidTransform(RotationMatrix.MakeYRotation(0.5 * theta), [0, 0, 0])
+    R_half = RotationMatrix.MakeYRotation(0.5 * theta)
+    parent = joint.parent_body()
+    z_hinge = next((j for j in joints if j.child_body().index() == parent.index()), None)
+    if z_hinge is not None:
+        # In-plane bag: the y hinge sits on a knuckle; take half of the z hinge's turn too.
+        X_WF = z_hinge.frame_on_parent().CalcPoseInWorld(context)
+        R_half = RotationMatrix.MakeZRotation(0.5 * z_hinge.get_angle(context)) @ R_half
+    else:
+        X_WF = joint.frame_on_parent().CalcPoseInWorld(context)
+    return X_WF @ RigidTransform(R_half, [0, 0, 0])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """Evaluates target-shape estimation (Algorithm 3) against ground truth: ICP, plain TPS-RPM and
 the paper's modified TPS-RPM, on synthetic cases (a bent bag outline occluded by 0-70 %) and on
-simulator cases (the target under 0..4 bags). Prints a table, writes JSON and a plot.
+simulator cases (a target bent in the table plane under 0..4 bags). Prints a table, writes JSON and a plot.
 
     .venv/bin/python scripts/eval_registration.py [--json PATH] [--plot PATH] [--trials N]
         [--sim-seeds N] [--no-sim] [--default-only]
@@ -168,16 +168,24 @@ SIM_COLORS = [("orange", [0.95, 0.50, 0.05]), ("yellow", [0.90, 0.80, 0.10]),
               ("green", [0.10, 0.65, 0.20]), ("blue", [0.10, 0.25, 0.80])]
 
 
+# In-plane rest bend of the simulated target per hinge, degrees (magnitude; the sign is drawn).
+SIM_BEND_DEG = (10.0, 25.0)
+
+
 def pile_scenario(n_on_top: int, seed: int):
-    """The red target on the table and `n_on_top` bags dropped partly over it (random offsets
-    and yaws, stacked in spawn order)."""
+    """The red target on the table, bent in plane, and `n_on_top` bags dropped partly over it
+    (random offsets and yaws, stacked in spawn order).
+
+    The target's rest bend per hinge is drawn from +-(SIM_BEND_DEG): with the 3 cells that is
+    20-50 deg end to end, the range of the synthetic cases' banana shapes (23-53 deg)."""
     from diagrams.scenario import BagSpec, Scenario, validate_scenario
     rng = np.random.default_rng(seed)
     L, W, H = BAG
     yaw_t = float(rng.uniform(-30, 30))
+    bend = float(rng.uniform(*SIM_BEND_DEG) * rng.choice([-1, 1]))
     bags = [BagSpec(name="red", color=[0.8, 0.1, 0.1], size=list(BAG), mass=0.15,
                     xyz=[0.6 + rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.5 * H + 0.001],
-                    rpy_deg=[0, 0, yaw_t])]
+                    rpy_deg=[0, 0, yaw_t], bend_deg=bend)]
     for k in range(n_on_top):
         ang = rng.uniform(-np.pi, np.pi)
         r = rng.uniform(0.035, 0.085)

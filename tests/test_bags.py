@@ -131,3 +131,77 @@ def test_lumped_bag_pose_follows_half_the_middle_hinge():
     # The base cell stays flat; the bag frame turns by half the hinge angle about y.
     angle = RollPitchYaw(X.rotation()).pitch_angle()
     assert abs(angle) == pytest.approx(0.2, abs=1e-9)
+
+
+def _settled_bent_bag(bend_deg, cells=3, seconds=1.0):
+    from pydrake.systems.analysis import Simulator
+    from models.world import add_table
+    builder, plant, scene_graph = _plant(time_step=0.003)
+    add_table(plant)
+    spec = BagSpec(name="b", size=[0.16, 0.11, 0.04], mass=0.15, xyz=[0.6, 0.0, 0.021],
+                   rpy_deg=[0, 0, 15], bend_deg=bend_deg)
+    mi, bodies, joints = add_lumped_bag(plant, spec, 101, LumpedBagParams(cells=cells),
+                                        scene_graph)
+    plant.Finalize()
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.AdvanceTo(seconds)
+    context = plant.GetMyContextFromRoot(sim.get_context())
+    return plant, scene_graph, spec, mi, bodies, joints, context
+
+
+@pytest.mark.parametrize("bend_deg", [-20.0, 25.0])
+def test_bent_bag_keeps_its_in_plane_bend_on_the_table(bend_deg):
+    plant, scene_graph, spec, mi, bodies, joints, context = _settled_bent_bag(bend_deg)
+    # One z hinge and one y hinge between each pair of cells; the knuckles' mass comes out of
+    # the cells', so the bag still weighs spec.mass.
+    assert len(joints) == 4
+    masses = [plant.get_body(b).CalcSpatialInertiaInBodyFrame(context).get_mass()
+              for b in plant.GetBodyIndices(mi)]
+    assert sum(masses) == pytest.approx(spec.mass)
+    yaw = [RollPitchYaw(b.EvalPoseInWorld(context).rotation()).yaw_angle() for b in bodies]
+    # Each end turns by the rest bend away from the centre cell, the ends towards the bag's
+    # +y for a positive bend: the cell centres bow to +y (B) when bend > 0.
+    np.testing.assert_allclose(np.degrees(np.diff(yaw)), [bend_deg, bend_deg], atol=1.5)
+    X_WB = lumped_bag_pose(plant, context, bodies, joints)
+    p_B = np.array([X_WB.inverse() @ b.EvalPoseInWorld(context).translation() for b in bodies])
+    assert np.sign(p_B[0, 1]) == np.sign(p_B[2, 1]) == np.sign(bend_deg)
+    assert abs(p_B[0, 1]) > 0.005
+    # Resting flat on the table (the cells' own spheres do not push each other apart).
+    for b in bodies:
+        assert b.EvalPoseInWorld(context).translation()[2] == pytest.approx(0.02, abs=0.003)
+    # The knuckles' mitre blocks render with the bag's label.
+    inspector = scene_graph.model_inspector()
+    knuckles = [plant.get_body(b) for b in plant.GetBodyIndices(mi)
+                if plant.get_body(b).name().startswith("knuckle_")]
+    assert len(knuckles) == 2
+    for k in knuckles:
+        (gid,) = plant.GetVisualGeometriesForBody(k)
+        assert inspector.GetPerceptionProperties(gid).GetProperty("label", "id") == \
+            RenderLabel(101)
+
+
+def test_straight_bag_has_no_in_plane_hinges_and_bent_bag_needs_the_scene_graph():
+    builder, plant, scene_graph = _plant()
+    mi, bodies, joints = add_lumped_bag(plant, SPEC, 100, LumpedBagParams(cells=3))
+    assert len(joints) == 2 and all("hinge_z" not in j.name() for j in joints)
+    bent = BagSpec(name="c", size=[0.16, 0.11, 0.04], bend_deg=15.0)
+    with pytest.raises(ValueError, match="scene graph"):
+        add_lumped_bag(plant, bent, 101, LumpedBagParams(cells=3))
+    too_much = BagSpec(name="d", size=[0.16, 0.11, 0.04], bend_deg=60.0)
+    with pytest.raises(ValueError, match="exceeds the in-plane hinge travel"):
+        add_lumped_bag(plant, too_much, 102, LumpedBagParams(cells=3), scene_graph)
+
+
+def test_lumped_bag_pose_of_an_even_bent_bag_turns_by_half_the_middle_hinges():
+    builder, plant, scene_graph = _plant()
+    spec = BagSpec(name="b", size=[0.14, 0.085, 0.04], xyz=[0.6, 0.0, 0.1], rpy_deg=[0, 0, 0],
+                   bend_deg=20.0)
+    mi, bodies, joints = add_lumped_bag(plant, spec, 100, LumpedBagParams(cells=2), scene_graph)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    X = lumped_bag_pose(plant, context, bodies, joints)
+    # Cell 0 is the child, turned by -20 deg about z from the base cell; the bag frame by half.
+    rpy = RollPitchYaw(X.rotation())
+    assert np.degrees(rpy.yaw_angle()) == pytest.approx(-10.0, abs=1e-6)
+    assert abs(rpy.pitch_angle()) < 1e-9

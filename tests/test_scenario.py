@@ -60,6 +60,10 @@ bags:
     (lambda t: t.replace("name: t", "name: t\ndrop: [0.05, 0.0, 0.05]"), "drop"),
     (lambda t: t.replace("name: t", "name: t\nbag_model: jelly"), "bag_model"),
     (lambda t: t.replace("name: t", "name: t\ncamera: {fov_y_deg: 45, widht: 640}"), "camera.widht"),
+    (lambda t: t.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.1, 0.025], bend_deg: 55"),
+     "bags[1].bend_deg"),
+    (lambda t: t.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.1, 0.025], bend_deg: 20")
+     .replace("name: t", "name: t\nbag_model: fem"), "bags[1].bend_deg"),
 ])
 def test_bad_input_names_file_and_field(edit, field):
     with pytest.raises(ScenarioError) as err:
