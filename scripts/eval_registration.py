@@ -434,7 +434,7 @@ def main(argv=None):
     ap.add_argument("--json", default="runs/eval_registration.json")
     ap.add_argument("--plot", default=None, help="PNG path (default: the JSON path with .png)")
     ap.add_argument("--trials", type=int, default=10, help="synthetic trials per occlusion")
-    ap.add_argument("--sim-seeds", type=int, default=6, help="simulator piles per bag count")
+    ap.add_argument("--sim-seeds", type=int, default=12, help="simulator piles per bag count")
     ap.add_argument("--no-sim", action="store_true", help="synthetic cases only")
     ap.add_argument("--default-only", action="store_true",
                     help="skip the variants (Table I's t0; normalised targets; RANSAC-only ICP)")
