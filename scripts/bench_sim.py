@@ -3,8 +3,8 @@
 
     python scripts/bench_sim.py [--settle 2.0] [--fem-settle 1.0] [--skip-episode]
 
-Rows: an 8-bag pile (models/scenarios/mixed_pile.yaml) settling with lumped bags (default cells
-and with 2 cells for comparison), the same pile with FEM bags, and a full scripted four_square
+Rows: an 8-bag pile (models/scenarios/mixed_pile.yaml) settling with lumped bags (default cells,
+2 cells for comparison, and every bag bent in the table plane), the same pile with FEM bags, and a full scripted four_square
 episode with lumped bags (diagrams.episode.run_episode, no recording). Each settle row is
 measured from spawn (bags fall a few cm onto each other) with the arm held at home and no image
 rendered; the build time is reported separately. RTF = sim / wall; 'cpu s' is this process's
@@ -20,6 +20,18 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+# Rest bends given to the bags of the "bent in plane" row, alternating, degrees per hinge.
+IN_PLANE_BENDS = (15.0, -20.0)
+
+
+def bent_everywhere(scenario):
+    """The scenario with every bag bent in plane (alternating IN_PLANE_BENDS): each hinge
+    becomes a z hinge, a knuckle body and a y hinge, so this row prices the extra bodies."""
+    bags = [dataclasses.replace(b, bend_deg=IN_PLANE_BENDS[i % 2])
+            for i, b in enumerate(scenario.bags)]
+    return dataclasses.replace(scenario, bags=bags)
+
 
 def settle_row(label, scenario, config, duration):
     import numpy as np
@@ -84,6 +96,9 @@ def main(argv=None) -> int:
          f"{base.contact_approximation})", pile, base, args.settle),
         (f"8-bag pile settling, lumped (2 cells, {base.time_step * 1e3:.0f} ms)", pile,
          dataclasses.replace(base, bag_cells=2), args.settle),
+        (f"8-bag pile settling, lumped, every bag bent in plane ({IN_PLANE_BENDS[0]:+.0f}/"
+         f"{IN_PLANE_BENDS[1]:+.0f} deg per hinge, knuckles)", bent_everywhere(pile), base,
+         args.settle),
     ]
     if not args.skip_fem:
         d = "x".join(str(v) for v in base.fem_divisions)
