@@ -44,7 +44,10 @@ Measured on its synthetic bent bags at 40-70 % occlusion (mean Chamfer of the su
 outline, mm): ICP 0.81 / 3.70; y_a = c - lambda3 n_hat 0.82 / 3.98; y_a = v_a 0.78 / 3.26;
 holding each row at its current f(v_a) instead (no anchor) 0.97 / 3.85, the held points drift
 with the visible part's deformation. Table I's lambda1 = 12 kept: 1, 3 and 40 changed these by
-<= 0.01 / 0.14 mm.
+<= 0.01 / 0.14 mm. On its simulator cases (lumped targets bent in the table plane under 1-4
+bags, 35 at 40-70 %): ICP 1.54 / 6.94; plain TPS-RPM 1.68 / 5.82; y_a = c - lambda3 n_hat
+1.65 / 6.79; y_a = v_a 1.39 / 5.71; no anchor 1.33 / 5.27 (better there, worse on the synthetic
+cases, so not the default).
 The outlier clusters (Chui and Rangarajan: at the centroids,
 at the initial temperature) keep Table I's t0 whatever the start temperature.
 
