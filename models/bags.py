@@ -120,12 +120,20 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
     n = int(params.cells)
     if n < 1:
         raise ValueError(f"lumped bag cells must be >= 1, got {n}")
+    bend = math.radians(float(spec.bend_deg))
+    in_plane = bend != 0.0
+    lim_z = math.radians(params.in_plane_limit_deg)
+    # Checked before anything is added, so a refused bag leaves the plant as it was.
+    if in_plane and scene_graph is None:
+        raise ValueError(f"bag {spec.name!r} bends in plane (bend_deg != 0): add_lumped_bag "
+                         "needs the scene graph to filter collisions between its cells")
+    if in_plane and abs(bend) > lim_z:
+        raise ValueError(f"bag {spec.name!r}: bend_deg {spec.bend_deg:.1f} exceeds the "
+                         f"in-plane hinge travel of {params.in_plane_limit_deg} deg")
     L, Wd, T = (float(v) for v in spec.size)
     r = T / 2
     mi = plant.AddModelInstance(spec.name)
     centers, lc = cell_layout(L, n)
-    bend = math.radians(float(getattr(spec, "bend_deg", 0.0)))
-    in_plane = bend != 0.0
     # An in-plane bending bag's knuckles take their share of the bag's mass from the cells.
     m_knuckle = params.knuckle_mass_fraction * spec.mass if in_plane else 0.0
     m_cell = (spec.mass - (n - 1) * m_knuckle) / n
@@ -147,13 +155,6 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
                                             f"cell_{k}_sphere_{j}", prox)
     joints = []
     lim = math.radians(params.hinge_limit_deg)
-    lim_z = math.radians(params.in_plane_limit_deg)
-    if in_plane and scene_graph is None:
-        raise ValueError(f"bag {spec.name!r} bends in plane (bend_deg != 0): add_lumped_bag "
-                         "needs the scene graph to filter collisions between its cells")
-    if in_plane and abs(bend) > lim_z:
-        raise ValueError(f"bag {spec.name!r}: bend_deg {math.degrees(bend):.1f} exceeds the "
-                         f"in-plane hinge travel of {params.in_plane_limit_deg} deg")
     for k in range(n):
         if k == base:
             continue

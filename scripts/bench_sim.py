@@ -4,10 +4,10 @@
     python scripts/bench_sim.py [--settle 2.0] [--fem-settle 1.0] [--skip-episode]
 
 Rows: an 8-bag pile (models/scenarios/mixed_pile.yaml) settling with lumped bags (default cells,
-2 cells for comparison, and every bag bent in the table plane), the same pile with FEM bags, and a full scripted four_square
-episode with lumped bags (diagrams.episode.run_episode, no recording). Each settle row is
-measured from spawn (bags fall a few cm onto each other) with the arm held at home and no image
-rendered; the build time is reported separately. RTF = sim / wall; 'cpu s' is this process's
+2 cells for comparison, and every bag bent in the table plane), the same pile with FEM bags,
+and a full scripted four_square episode with lumped bags (diagrams.episode.run_episode, no
+recording). Each settle row is measured from spawn (bags fall a few cm onto each other) with
+the arm held at home and no image rendered; the build time is reported separately. RTF = sim / wall; 'cpu s' is this process's
 CPU time (on a shared 2-core machine wall time also counts other processes' load, and the
 load average is printed with the table). Targets (issue 2): lumped pile >= 1.0x real
 time, full lumped episode <= 90 s wall.

@@ -1,6 +1,7 @@
 """Evaluates target-shape estimation (Algorithm 3) against ground truth: ICP, plain TPS-RPM and
 the paper's modified TPS-RPM, on synthetic cases (a bent bag outline occluded by 0-70 %) and on
-simulator cases (a target bent in the table plane under 0..4 bags). Prints a table, writes JSON and a plot.
+simulator cases (a target bent in the table plane under 0..4 bags). Prints a table, writes JSON
+and a plot.
 
     .venv/bin/python scripts/eval_registration.py [--json PATH] [--plot PATH] [--trials N]
         [--sim-seeds N] [--no-sim] [--default-only]

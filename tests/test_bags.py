@@ -185,12 +185,15 @@ def test_straight_bag_has_no_in_plane_hinges_and_bent_bag_needs_the_scene_graph(
     builder, plant, scene_graph = _plant()
     mi, bodies, joints = add_lumped_bag(plant, SPEC, 100, LumpedBagParams(cells=3))
     assert len(joints) == 2 and all("hinge_z" not in j.name() for j in joints)
+    n_instances, n_bodies = plant.num_model_instances(), plant.num_bodies()
     bent = BagSpec(name="c", size=[0.16, 0.11, 0.04], bend_deg=15.0)
     with pytest.raises(ValueError, match="scene graph"):
         add_lumped_bag(plant, bent, 101, LumpedBagParams(cells=3))
     too_much = BagSpec(name="d", size=[0.16, 0.11, 0.04], bend_deg=60.0)
     with pytest.raises(ValueError, match="exceeds the in-plane hinge travel"):
         add_lumped_bag(plant, too_much, 102, LumpedBagParams(cells=3), scene_graph)
+    # A refused bag adds nothing to the plant.
+    assert (plant.num_model_instances(), plant.num_bodies()) == (n_instances, n_bodies)
 
 
 def test_lumped_bag_pose_of_an_even_bent_bag_turns_by_half_the_middle_hinges():
