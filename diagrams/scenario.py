@@ -1,17 +1,24 @@
-"""Scenario: the description of one pile-retrieval world, loaded from YAML.
+"""Scenario: everything one pile-retrieval run needs, loaded from one YAML file.
 
 A scenario file (models/scenarios/*.yaml) names the bags of the pile, the target, the camera,
-where the target must be placed and where removed bags go. It is loaded in two steps:
-first the raw YAML is checked field by field against the dataclasses below (so that a misspelt
-field or a wrong type gets one line naming the file and the field), then Drake's
-`yaml_load_typed` builds the dataclasses.
+where the target must be placed and where removed bags go, and, optionally, the configuration
+of every system of the run (station, perception, registration, planner, pick and place,
+supervisor); fields left out keep the defaults below. One file plus `--set field=value`
+overrides reproduces a run; every episode writes its resolved scenario back out
+(diagrams/recording.py).
+
+It is loaded in three steps: the raw YAML is checked field by field against the dataclasses
+below (a misspelt field or a wrong type gets one line naming the file and the field), Drake's
+`yaml_load_typed` builds the dataclasses, and `validate_scenario` checks their meaning,
+including each system config's own check (systems/checks.py).
 
 Frames: W is the world, origin at the iiwa base, x forward, z up, the table top is z = 0.
 """
 
-
+import copy
 import dataclasses
 import math
+import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,11 +27,16 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
+from diagrams.station import StationConfig, check_station_config
 from models.bags import IN_PLANE_LIMIT_DEG
+from models.world import PILE_X, PILE_Y
+from systems.checks import ConfigError
+from systems.perception import SegmenterConfig, check_segmenter_config
+from systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
+from systems.planner import PlannerConfig, check_planner_config
+from systems.registration import RegistrationConfig, check_registration_config
+from systems.supervisor import SupervisorParams, check_supervisor_params
 
-# The area of the table where piles are built (world frame, metres).
-PILE_X = (0.40, 0.80)
-PILE_Y = (-0.25, 0.25)
 # Positions the arm may be asked to place or drop at: radial distance of the point from the
 # shoulder axis (z = 0.36 m above the base) and height limits. The iiwa14 reaches 0.82 m from
 # the shoulder; a top-down grasp needs the wrist and gripper (about 0.25 m) above the point.
@@ -33,14 +45,16 @@ REACH_MAX = 0.80
 REACH_MIN_XY = 0.25
 REACH_Z = (0.0, 0.40)
 BAG_MODELS = ("lumped", "fem")
+# Planner names (PlannerSpec.name). The perception planners read only the camera; "oracle"
+# and "scripted" read the simulator's truth (truth/).
+PLANNER_NAMES = ("nbo", "baseline", "oracle", "scripted")
 # Largest in-plane rest bend per hinge of a lumped bag: its in-plane hinge travel.
 MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
-
-
-def in_pile_area(p_W, margin: float = 0.0) -> bool:
-    """Whether the xy of p_W lies in the pile area, grown by `margin` on every side (m)."""
-    return bool(PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
-                and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)
+# SegmenterConfig fields that the episode fills from the scenario's camera and target.
+DERIVED_PERCEPTION_FIELDS = {"width": "camera.width", "height": "camera.height",
+                             "fov_y_deg": "camera.fov_y_deg", "depth_range": "camera.depth_range",
+                             "target_color": "target"}
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "models" / "scenarios"
 
 
 class ScenarioError(ValueError):
@@ -91,6 +105,19 @@ class BagSpec:
 
 
 @dataclass
+class PlannerSpec:
+    # Which planner chooses what to pick: "nbo" (Next Best Option, paper 000 Alg. 1),
+    # "baseline" (Alg. 6), "oracle" (fewest removals, from the simulator's truth) or "scripted"
+    # (removes `remove` in order, then takes the target; from the simulator's truth).
+    name: str = "nbo"
+    # Parameters of the perception planners and the oracle (grasp filters, caps, *BBox cost).
+    config: PlannerConfig = field(default_factory=PlannerConfig)
+    # Scripted planner: bags to take off the pile, in order, before the target. Empty: the bags
+    # covering the target (and those covering them), top first, found again at each decision.
+    remove: list[str] = field(default_factory=list)
+
+
+@dataclass
 class Scenario:
     # Short name used in logs and result tables.
     name: str = ""
@@ -112,6 +139,19 @@ class Scenario:
     perturbation: Perturbation = field(default_factory=Perturbation)
     # The pile, bottom layers first.
     bags: list[BagSpec] = field(default_factory=list)
+    # The simulated world: time step, bag models, the robot's gains and gripper.
+    station: StationConfig = field(default_factory=StationConfig)
+    # RGB2D segmentation and TOPADJACENTREGION. Its colors default to the bags' colors (the
+    # palette the robot knows); its camera fields come from `camera`.
+    perception: SegmenterConfig = field(default_factory=SegmenterConfig)
+    # Target-shape estimation (Algorithm 3).
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    # Which planner, with its parameters.
+    planner: PlannerSpec = field(default_factory=PlannerSpec)
+    # The pick-and-place controller.
+    pick_and_place: PickAndPlaceParams = field(default_factory=PickAndPlaceParams)
+    # The episode's state machine: settling, action budget, retries.
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
 
     def bag(self, name: str) -> BagSpec:
         for b in self.bags:
@@ -144,26 +184,31 @@ def _article(noun: str) -> str:
     return ("an " if noun[0] in "aeiou" else "a ") + noun
 
 
+_SCALAR_OK = {
+    float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+    str: lambda v: isinstance(v, str),
+    bool: lambda v: isinstance(v, bool),
+}
+
+
 def _check_raw(value, tp, where: str) -> None:
     """Checks a raw YAML value against a dataclass field type; raises ScenarioError."""
     origin = typing.get_origin(tp)
     if origin is typing.Union:
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if value is None:
-            return
-        _check_raw(value, args[0], where)
+        if value is not None:
+            _check_raw(value, [a for a in typing.get_args(tp) if a is not type(None)][0], where)
         return
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ScenarioError(f"field '{where}' must be a mapping, got {value!r}")
+            raise ScenarioError(f"field '{where or '<top level>'}' must be a mapping, got {value!r}")
         hints = typing.get_type_hints(tp)
         names = [f.name for f in dataclasses.fields(tp)]
         for key, sub in value.items():
+            path = f"{where}.{key}" if where else str(key)
             if key not in names:
-                prefix = f"{where}." if where else ""
-                raise ScenarioError(
-                    f"unknown field '{prefix}{key}'; allowed fields: {', '.join(names)}")
-            _check_raw(sub, hints[key], f"{where}.{key}" if where else key)
+                raise ScenarioError(f"unknown field '{path}'; allowed fields: {', '.join(names)}")
+            _check_raw(sub, hints[key], path)
         return
     if origin is list:
         (item_tp,) = typing.get_args(tp)
@@ -172,13 +217,7 @@ def _check_raw(value, tp, where: str) -> None:
         for i, item in enumerate(value):
             _check_raw(item, item_tp, f"{where}[{i}]")
         return
-    ok = {
-        float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
-        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
-        str: lambda v: isinstance(v, str),
-        bool: lambda v: isinstance(v, bool),
-    }[tp](value)
-    if not ok:
+    if not _SCALAR_OK[tp](value):
         raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got {value!r}")
 
 
@@ -199,102 +238,193 @@ def _promote_ints(value, tp):
     return value
 
 
+# ---------------------------------------------------------------------------------------------
+# --set overrides on the raw YAML (so that they pass the same checks as the file).
+
+_STEP = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
+
+
+def apply_overrides(raw: dict, overrides) -> dict:
+    """A copy of the raw scenario mapping with each "dotted.path=value" applied; the value is
+    read as YAML ("0.002", "[0.3, 0, 0.05]", "removals"); list items as "bags[2].mass=0.1"."""
+    out = copy.deepcopy(raw)
+    for item in overrides:
+        key, sep, text = str(item).partition("=")
+        if not sep or not key.strip():
+            raise ScenarioError(f"--set {item!r}: expected FIELD=VALUE, e.g. station.time_step=0.002")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ScenarioError(f"--set {item!r}: the value is not valid YAML") from None
+        node, steps = out, key.strip().split(".")
+        for k, step in enumerate(steps):
+            m = _STEP.fullmatch(step)
+            if not m:
+                raise ScenarioError(f"--set {item!r}: {step!r} is not a field name")
+            name, indices = m.group(1), [int(i) for i in re.findall(r"\d+", m.group(2))]
+            last = k == len(steps) - 1 and not indices
+            if last:
+                node[name] = value
+                break
+            node = node.setdefault(name, [] if indices else {})
+            for n, i in enumerate(indices):
+                if not isinstance(node, list) or i >= len(node):
+                    raise ScenarioError(f"--set {item!r}: {name} has no item {i}")
+                if k == len(steps) - 1 and n == len(indices) - 1:
+                    node[i] = value
+                else:
+                    node = node[i]
+            if not isinstance(node, (dict, list)):
+                raise ScenarioError(f"--set {item!r}: {name} is not a mapping")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Meaning.
+
+
+def _vec(values, n, where) -> None:
+    if len(values) != n:
+        raise ScenarioError(f"field '{where}' must have {n} numbers, got {len(values)}")
+    if not all(np.isfinite(values)):
+        raise ScenarioError(f"field '{where}' must be finite, got {values}")
+
+
 def _reach_ok(p) -> bool:
     r_xy = math.hypot(p[0], p[1])
     r = math.hypot(r_xy, p[2] - REACH_SHOULDER_Z)
     return r <= REACH_MAX and r_xy >= REACH_MIN_XY and REACH_Z[0] <= p[2] <= REACH_Z[1]
 
 
-def validate_scenario(s: Scenario) -> None:
-    """Checks meaning (not syntax); raises ScenarioError naming the field."""
-    if s.bag_model not in BAG_MODELS:
-        raise ScenarioError(
-            f"field 'bag_model' is {s.bag_model!r}; allowed values: {', '.join(BAG_MODELS)}")
-    if not s.bags:
-        raise ScenarioError("field 'bags' is empty; a scenario needs at least one bag")
-
-    def vec(values, n, where):
-        if len(values) != n:
-            raise ScenarioError(f"field '{where}' must have {n} numbers, got {len(values)}")
-        if not all(np.isfinite(values)):
-            raise ScenarioError(f"field '{where}' must be finite, got {values}")
-
-    cam = s.camera
-    vec(cam.position, 3, "camera.position")
-    vec(cam.look_at, 3, "camera.look_at")
-    vec(cam.depth_range, 2, "camera.depth_range")
+def _check_camera(cam: CameraConfig) -> None:
+    _vec(cam.position, 3, "camera.position")
+    _vec(cam.look_at, 3, "camera.look_at")
+    _vec(cam.depth_range, 2, "camera.depth_range")
     if cam.width <= 0 or cam.height <= 0:
-        raise ScenarioError(
-            f"fields 'camera.width' and 'camera.height' must be positive, got "
-            f"{cam.width} x {cam.height}")
+        raise ScenarioError(f"fields 'camera.width' and 'camera.height' must be positive, got "
+                            f"{cam.width} x {cam.height}")
     if not 1.0 < cam.fov_y_deg < 170.0:
         raise ScenarioError(
             f"field 'camera.fov_y_deg' must lie in (1, 170) degrees, got {cam.fov_y_deg}")
     if np.linalg.norm(np.subtract(cam.look_at, cam.position)) < 1e-6:
         raise ScenarioError("fields 'camera.position' and 'camera.look_at' coincide")
+
+
+def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
+    if not b.name:
+        raise ScenarioError(f"field '{where}.name' is missing or empty")
+    _vec(b.color, 3, f"{where}.color")
+    if not all(0.0 <= c <= 1.0 for c in b.color):
+        raise ScenarioError(f"field '{where}.color' must lie in [0, 1], got {b.color}")
+    _vec(b.size, 3, f"{where}.size")
+    if min(b.size) <= 0:
+        raise ScenarioError(f"field '{where}.size' must be positive, got {b.size}")
+    if not b.mass > 0:
+        raise ScenarioError(f"field '{where}.mass' must be positive, got {b.mass}")
+    _vec(b.xyz, 3, f"{where}.xyz")
+    _vec(b.rpy_deg, 3, f"{where}.rpy_deg")
+    if not (np.isfinite(b.bend_deg) and abs(b.bend_deg) <= MAX_BEND_DEG):
+        raise ScenarioError(f"field '{where}.bend_deg' must lie in [-{MAX_BEND_DEG}, "
+                            f"{MAX_BEND_DEG}] degrees, got {b.bend_deg}")
+    if b.bend_deg != 0.0 and bag_model != "lumped":
+        raise ScenarioError(f"field '{where}.bend_deg' is {b.bend_deg}, but only lumped "
+                            f"bags bend in plane (bag_model is {bag_model!r})")
+    x, y, z = b.xyz
+    if not (PILE_X[0] <= x <= PILE_X[1] and PILE_Y[0] <= y <= PILE_Y[1]):
+        raise ScenarioError(
+            f"field '{where}.xyz': bag {b.name!r} centre ({x}, {y}) lies outside the pile "
+            f"area x in [{PILE_X[0]}, {PILE_X[1]}], y in [{PILE_Y[0]}, {PILE_Y[1]}]")
+    if z < 0:
+        raise ScenarioError(f"field '{where}.xyz': z = {z} is below the table top (z = 0)")
+
+
+def _check_planner(s: Scenario) -> None:
+    names = [b.name for b in s.bags]
+    if s.planner.name not in PLANNER_NAMES:
+        raise ScenarioError(f"field 'planner.name' is {s.planner.name!r}; allowed values: "
+                            f"{', '.join(PLANNER_NAMES)}")
+    for i, n in enumerate(s.planner.remove):
+        where = f"planner.remove[{i}]"
+        if n not in names:
+            raise ScenarioError(f"field '{where}' is {n!r}, which names no bag; bags: "
+                                f"{', '.join(names)}")
+        if n == s.target:
+            raise ScenarioError(f"field '{where}' is the target {n!r}; it is retrieved last anyway")
+        if n in s.planner.remove[:i]:
+            raise ScenarioError(f"field '{where}': {n!r} is listed twice")
+    if s.planner.remove and s.planner.name != "scripted":
+        raise ScenarioError(f"field 'planner.remove' is only read by the scripted planner "
+                            f"(planner.name is {s.planner.name!r})")
+
+
+def _check_system_configs(s: Scenario, raw: dict) -> None:
+    """Each system config's own check, with its path in the Scenario."""
+    for key, where in DERIVED_PERCEPTION_FIELDS.items():
+        if key in (raw.get("perception") or {}):
+            raise ScenarioError(f"field 'perception.{key}' is set from '{where}'; set it there")
+    checks = (("station", lambda: check_station_config(s.station)),
+              ("perception", lambda: check_segmenter_config(s.perception)),
+              ("registration", lambda: check_registration_config(s.registration)),
+              ("planner.config", lambda: check_planner_config(s.planner.config, s.station.gripper)),
+              ("pick_and_place", lambda: check_pick_and_place_params(s.pick_and_place)),
+              ("supervisor", lambda: check_supervisor_params(s.supervisor)))
+    for prefix, check in checks:
+        try:
+            check()
+        except ConfigError as e:
+            raise ScenarioError(str(e.within(prefix))) from None
+
+
+def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> None:
+    """Checks meaning (not syntax); raises ScenarioError naming the field. `raw`: the mapping
+    the scenario was loaded from, to tell set fields from defaults."""
+    if s.bag_model not in BAG_MODELS:
+        raise ScenarioError(
+            f"field 'bag_model' is {s.bag_model!r}; allowed values: {', '.join(BAG_MODELS)}")
+    if s.seed < 0:
+        raise ScenarioError(f"field 'seed' must be >= 0, got {s.seed}")
+    if not s.bags:
+        raise ScenarioError("field 'bags' is empty; a scenario needs at least one bag")
+    _check_camera(s.camera)
     if s.perturbation.xy_std < 0 or s.perturbation.yaw_std_deg < 0:
         raise ScenarioError("fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
                             "must be >= 0")
-
     seen = set()
     for i, b in enumerate(s.bags):
-        where = f"bags[{i}]"
-        if not b.name:
-            raise ScenarioError(f"field '{where}.name' is missing or empty")
+        _check_bag(b, f"bags[{i}]", s.bag_model)
         if b.name in seen:
-            raise ScenarioError(f"field '{where}.name': duplicate bag name {b.name!r}")
+            raise ScenarioError(f"field 'bags[{i}].name': duplicate bag name {b.name!r}")
         seen.add(b.name)
-        vec(b.color, 3, f"{where}.color")
-        if not all(0.0 <= c <= 1.0 for c in b.color):
-            raise ScenarioError(f"field '{where}.color' must lie in [0, 1], got {b.color}")
-        vec(b.size, 3, f"{where}.size")
-        if min(b.size) <= 0:
-            raise ScenarioError(f"field '{where}.size' must be positive, got {b.size}")
-        if not b.mass > 0:
-            raise ScenarioError(f"field '{where}.mass' must be positive, got {b.mass}")
-        vec(b.xyz, 3, f"{where}.xyz")
-        vec(b.rpy_deg, 3, f"{where}.rpy_deg")
-        if not (np.isfinite(b.bend_deg) and abs(b.bend_deg) <= MAX_BEND_DEG):
-            raise ScenarioError(f"field '{where}.bend_deg' must lie in [-{MAX_BEND_DEG}, "
-                                f"{MAX_BEND_DEG}] degrees, got {b.bend_deg}")
-        if b.bend_deg != 0.0 and s.bag_model != "lumped":
-            raise ScenarioError(f"field '{where}.bend_deg' is {b.bend_deg}, but only lumped "
-                                f"bags bend in plane (bag_model is {s.bag_model!r})")
-        x, y, z = b.xyz
-        if not (PILE_X[0] <= x <= PILE_X[1] and PILE_Y[0] <= y <= PILE_Y[1]):
-            raise ScenarioError(
-                f"field '{where}.xyz': bag {b.name!r} centre ({x}, {y}) lies outside the pile "
-                f"area x in [{PILE_X[0]}, {PILE_X[1]}], y in [{PILE_Y[0]}, {PILE_Y[1]}]")
-        if z < 0:
-            raise ScenarioError(f"field '{where}.xyz': z = {z} is below the table top (z = 0)")
     names = [b.name for b in s.bags]
     if s.target not in names:
         raise ScenarioError(
             f"field 'target' is {s.target!r}, which names no bag; bags: {', '.join(names)}")
     for key in ("place", "drop"):
         p = getattr(s, key)
-        vec(p, 3, key)
+        _vec(p, 3, key)
         if not _reach_ok(p):
             raise ScenarioError(
                 f"field '{key}' {p} is out of the arm's reach (horizontal distance from the "
                 f"base >= {REACH_MIN_XY} m, distance from the shoulder <= {REACH_MAX} m, "
                 f"z in [{REACH_Z[0]}, {REACH_Z[1]}])")
+    _check_planner(s)
+    _check_system_configs(s, raw or {})
 
 
-def load_scenario_text(text: str, filename: str = "<string>") -> Scenario:
-    """Parses and validates a scenario; errors are ScenarioError('<filename>: ...')."""
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ScenarioError(f"{filename}: not valid YAML: {e}".replace("\n", " ")) from None
+# ---------------------------------------------------------------------------------------------
+# Loading.
+
+
+def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
+    """Checks and builds a Scenario from a parsed YAML mapping; errors are ScenarioError
+    ('<filename>: ...')."""
     if raw is None:
         raw = {}
     try:
         _check_raw(raw, Scenario, "")
         data = yaml.safe_dump(_promote_ints(raw, Scenario), sort_keys=False)
-        scenario = yaml_load_typed(schema=Scenario, data=data,
-                                   allow_schema_with_no_yaml=True)
-        validate_scenario(scenario)
+        scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
+        validate_scenario(scenario, raw)
     except ScenarioError as e:
         raise ScenarioError(f"{filename}: {e}") from None
     except RuntimeError as e:  # yaml_load_typed's own complaint, should the checks miss one
@@ -302,28 +432,53 @@ def load_scenario_text(text: str, filename: str = "<string>") -> Scenario:
     return scenario
 
 
-def load_scenario(path: "str | Path") -> Scenario:
+def load_scenario_text(text: str, filename: str = "<string>", overrides=()) -> Scenario:
+    """Parses, overrides (see apply_overrides) and validates a scenario."""
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{filename}: not valid YAML: {e}".replace("\n", " ")) from None
+    if overrides:
+        if raw is not None and not isinstance(raw, dict):
+            raise ScenarioError(f"{filename}: the top level must be a mapping")
+        try:
+            raw = apply_overrides(raw or {}, overrides)
+        except ScenarioError as e:
+            raise ScenarioError(f"{filename}: {e}") from None
+    return scenario_from_raw(raw, filename)
+
+
+def load_scenario(path: "str | Path", overrides=()) -> Scenario:
     """Loads models/scenarios/*.yaml (or any path) into a validated Scenario."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read the scenario file ({e.strerror})") from None
-    return load_scenario_text(text, str(path))
+    return load_scenario_text(text, str(path), overrides)
+
+
+def scenario_to_dict(s: Scenario) -> dict:
+    """The resolved scenario as plain data (JSON / YAML ready); scenario_from_raw reads it back."""
+    return dataclasses.asdict(s)
+
+
+def scenario_yaml(s: Scenario) -> str:
+    return yaml.safe_dump(scenario_to_dict(s), sort_keys=False, default_flow_style=None,
+                          width=110)
 
 
 def perturbed(s: Scenario, trial: int) -> Scenario:
     """The scenario with trial k's start deviation: every bag's xy and yaw get Gaussian offsets
     drawn from a generator seeded with s.seed + trial; the result's seed is s.seed + trial."""
-    out = dataclasses.replace(s, seed=s.seed + trial,
+    if isinstance(trial, bool) or not isinstance(trial, (int, np.integer)) or trial < 0:
+        raise ScenarioError(f"trial must be an integer >= 0, got {trial!r}")
+    out = dataclasses.replace(s, seed=s.seed + int(trial),
                               bags=[dataclasses.replace(b) for b in s.bags])
-    rng = np.random.default_rng(s.seed + trial)
+    rng = np.random.default_rng(s.seed + int(trial))
     for b in out.bags:
         dx, dy = rng.normal(0.0, s.perturbation.xy_std, size=2)
         dyaw = rng.normal(0.0, s.perturbation.yaw_std_deg)
         b.xyz = [b.xyz[0] + float(dx), b.xyz[1] + float(dy), b.xyz[2]]
         b.rpy_deg = [b.rpy_deg[0], b.rpy_deg[1], b.rpy_deg[2] + float(dyaw)]
     return out
-
-
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "models" / "scenarios"

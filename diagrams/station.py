@@ -1,10 +1,10 @@
 """The station: the simulated world of one scenario, as a Diagram named "station".
 
-MakeStation builds, in this order:
+MakeStation builds, in this order (one function per step below):
   1. MultibodyPlant ("plant", discrete SAP) and SceneGraph ("scene_graph");
   2. the fixed world (table with top at z = 0, drop bin at scenario.drop, place marker);
   3. the iiwa14 (base welded at W's origin) and the parallel-jaw gripper on its flange, with
-     Drake's implicit PD-controlled actuators (gains below), effort limits from the torque figures;
+     Drake's implicit PD-controlled actuators, effort limits from the torque figures;
   4. the bags of the scenario (lumped rigid-cell chains or FEM deformables), each its own model
      instance named by the bag, spawned at its start pose (they settle under physics: `settle`);
   5. Finalize, then render labels and the robot's self-collision filter;
@@ -14,7 +14,10 @@ MakeStation builds, in this order:
   7. measurements ("iiwa_state_demux", "gripper_state", "gripper_force");
   8. the overhead RgbdSensor ("camera", RenderEngineVtk) and its pose source ("camera_pose");
   9. optional Meshcat visualizer;
- 10. exported ports (see STATION_CONTRACT.md) and Build.
+ 10. exported ports (STATION_INPUTS, STATION_OUTPUTS) and Build.
+
+What the simulator alone knows about the bags (their poses, relations) is read from the
+exported "body_poses", "body_spatial_velocities" and "deformable_positions" by truth/.
 
 Frames: W world (origin at the iiwa base, x forward, z up, table top z = 0); C camera (Drake
 camera convention: +z optical axis, +x right, +y down); F iiwa flange; G gripper TCP (between
@@ -32,9 +35,8 @@ from pydrake.geometry import (ClippingRange, CollisionFilterDeclaration, ColorRe
                               PerceptionProperties, RenderCameraCore, RenderEngineVtkParams,
                               RenderLabel, Role, RoleAssign)
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import (AddMultibodyPlant, MultibodyPlant,
-                                     MultibodyPlantConfig)
-from pydrake.multibody.tree import ModelInstanceIndex, PdControllerGains, RevoluteJoint
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -43,24 +45,31 @@ from pydrake.systems.primitives import (ConstantValueSource, ConstantVectorSourc
                                         StateInterpolatorWithDiscreteDerivative)
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from diagrams.scenario import Scenario
 from models import robot
-from models.bags import (FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag,
-                         lumped_bag_pose)
+from models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
 from models.world import BAG_LABEL_BASE, BIN_LABEL, ROBOT_LABEL, TABLE_LABEL, add_world
+from systems import checks
+from systems.checks import ConfigError
 
-__all__ = ["StationConfig", "StationHandles", "MakeStation", "bag_poses", "bag_points", "bag_speeds",
-           "settle", "camera_pose", "BAG_LABEL_BASE", "ROBOT_LABEL", "TABLE_LABEL", "BIN_LABEL"]
+__all__ = ["StationConfig", "StationHandles", "MakeStation", "check_station_config", "settle",
+           "camera_pose", "STATION_INPUTS", "STATION_OUTPUTS", "BAG_LABEL_BASE", "ROBOT_LABEL",
+           "TABLE_LABEL", "BIN_LABEL"]
+
+STATION_INPUTS = ("iiwa.position", "gripper.position")
+STATION_OUTPUTS = ("iiwa.position_measured", "iiwa.velocity_estimated", "iiwa.state_estimated",
+                   "iiwa.torque_measured", "gripper.state_measured", "gripper.force_measured",
+                   "camera.color_image", "camera.depth_image", "camera.label_image",
+                   "camera.X_WC", "body_poses", "body_spatial_velocities",
+                   "deformable_positions", "query_object", "contact_results", "plant.state")
 
 
 @dataclass
 class StationConfig:
-    # Discrete time step of the plant for lumped bags, s (SAP). Measured on the 8-bag pile:
-    # 2 ms 2.7x, 3 ms 3.9x real time per CPU core; grasps and the four_square episode succeed
-    # with both.
+    # Discrete time step of the plant for lumped bags, s (SAP); scripts/bench_sim.py prices
+    # 2 ms against 3 ms.
     time_step: float = 0.003
-    # Time step used instead when scenario.bag_model == "fem", s. Measured: at 5 ms a FEM bag
-    # dropped 3 cm onto the table bounces off and tumbles; at 2 ms it lands and rests.
+    # Time step used instead when scenario.bag_model == "fem", s (at 5 ms a FEM bag dropped
+    # 3 cm onto the table bounces off and tumbles; at 2 ms it lands and rests).
     fem_time_step: float = 0.002
     # Discrete contact approximation of SAP for lumped bags: "lagged" (fast), "similar" or "sap".
     contact_approximation: str = "lagged"
@@ -104,14 +113,23 @@ class StationConfig:
         default_factory=lambda: [200.0, 200.0, 100.0, 100.0, 50.0, 25.0, 15.0])
     # Add gravity-compensation torques of the arm (and gripper) as feed-forward.
     gravity_compensation: bool = True
+    # The parallel-jaw gripper's geometry (opening, fingers, palm): the one description of it.
+    gripper: robot.GripperGeometry = field(default_factory=robot.GripperGeometry)
     # Finger PD gains (N/m, N s/m) and the per-finger force limit (N) that bounds the squeeze.
     gripper_kp: float = robot.GRIPPER_KP
     gripper_kd: float = robot.GRIPPER_KD
     gripper_force_limit: float = robot.GRIPPER_FORCE_LIMIT
-    # Arm and gripper at the start: joint angles (rad) and jaw opening (m).
+    # Arm and gripper at the start: joint angles (rad) and jaw opening (m; negative: fully
+    # open, the gripper's max_opening).
     initial_iiwa_q: list[float] = field(
         default_factory=lambda: [float(v) for v in robot.IIWA_HOME_Q])
-    initial_gripper_opening: float = robot.GRIPPER.max_opening
+    initial_gripper_opening: float = -1.0
+
+    @property
+    def initial_opening(self) -> float:
+        """The jaw opening at the start, m."""
+        g = self.gripper.max_opening
+        return g if self.initial_gripper_opening < 0 else self.initial_gripper_opening
 
 
 @dataclass
@@ -120,17 +138,25 @@ class StationHandles:
     diagram: Diagram
     plant: MultibodyPlant
     scene_graph: object
-    scenario: Scenario
-    config: StationConfig
+    scenario: object                   # the Scenario it was built from
     iiwa: object                       # ModelInstanceIndex of the arm
     gripper: object                    # ModelInstanceIndex of the gripper
     bag_instances: dict                # bag name -> ModelInstanceIndex
     bag_labels: dict                   # bag name -> render label value (int)
-    bag_cells: dict                    # bag name -> [RigidBody] (lumped; [] for fem)
+    bag_cells: dict                    # bag name -> [RigidBody] in order along x (lumped; [] fem)
     bag_deformables: dict              # bag name -> DeformableBodyId (fem)
     controller_plant: MultibodyPlant   # arm + rigid gripper, for IK / gravity compensation
     X_WC: RigidTransform               # camera pose
     meshcat: object = None
+
+    @property
+    def config(self) -> "StationConfig":
+        return self.scenario.station
+
+    @property
+    def bag_bodies(self) -> dict:
+        """Bag name -> indices (into "body_poses") of its rigid cells, in order along x."""
+        return {n: [int(b.index()) for b in cells] for n, cells in self.bag_cells.items()}
 
     def plant_context(self, root_context):
         return self.plant.GetMyContextFromRoot(root_context)
@@ -169,116 +195,92 @@ def _relabel(plant, scene_graph, bodies, label: int) -> None:
 APPROXIMATIONS = ("lagged", "similar", "sap")
 
 
-class StationConfigError(ValueError):
-    """A StationConfig field with a value the station cannot use (the message names it)."""
-
-
-def check_config(c: StationConfig) -> None:
-    """Raises StationConfigError naming the first bad field."""
-    def bad(name, value, allowed):
-        raise StationConfigError(f"StationConfig.{name} = {value!r}; allowed: {allowed}")
+def check_station_config(c: "StationConfig") -> None:
+    """Raises ConfigError naming the first bad field (relative to StationConfig)."""
     for name in ("time_step", "fem_time_step"):
-        if not 0 < getattr(c, name) <= 0.02:
-            bad(name, getattr(c, name), "0 < value <= 0.02 s")
-    for name in ("contact_approximation", "fem_contact_approximation"):
-        if getattr(c, name) not in APPROXIMATIONS:
-            bad(name, getattr(c, name), ", ".join(APPROXIMATIONS))
-    if c.bag_cells < 1:
-        bad("bag_cells", c.bag_cells, "an integer >= 1")
-    if len(c.fem_divisions) != 3 or min(c.fem_divisions) < 1:
-        bad("fem_divisions", c.fem_divisions, "three integers >= 1")
-    for name in ("hinge_stiffness", "hinge_damping", "in_plane_stiffness", "in_plane_damping",
-                 "bag_contact_stiffness",
-                 "bag_contact_dissipation", "bag_friction",
-                 "fem_youngs_modulus", "gripper_kp", "gripper_kd", "gripper_force_limit"):
-        if not getattr(c, name) >= 0:
-            bad(name, getattr(c, name), "a number >= 0")
+        checks.require(0 < getattr(c, name) <= 0.02, name, getattr(c, name), "0 < value <= 0.02 s")
+    checks.choice(c, "contact_approximation", APPROXIMATIONS)
+    checks.choice(c, "fem_contact_approximation", APPROXIMATIONS)
+    checks.require(c.bag_cells >= 1, "bag_cells", c.bag_cells, "an integer >= 1")
+    checks.require(len(c.fem_divisions) == 3 and min(c.fem_divisions) >= 1, "fem_divisions",
+                   c.fem_divisions, "three integers >= 1")
+    checks.at_least(c, ("hinge_stiffness", "hinge_damping", "in_plane_stiffness",
+                        "in_plane_damping", "bag_contact_stiffness", "bag_contact_dissipation",
+                        "bag_friction", "fem_youngs_modulus", "gripper_kp", "gripper_kd",
+                        "gripper_force_limit", "settle_time"), 0.0)
     for name in ("iiwa_kp", "iiwa_kd", "initial_iiwa_q"):
-        if len(getattr(c, name)) != robot.IIWA_NUM_JOINTS:
-            bad(name, getattr(c, name), f"{robot.IIWA_NUM_JOINTS} numbers")
-    if not 0 <= c.initial_gripper_opening <= robot.GRIPPER.max_opening:
-        bad("initial_gripper_opening", c.initial_gripper_opening,
-            f"0 .. {robot.GRIPPER.max_opening} m")
+        checks.length(c, name, robot.IIWA_NUM_JOINTS)
+    g = c.gripper
+    try:
+        checks.at_least(g, ("max_opening", "palm_depth", "palm_height", "palm_mass",
+                            "finger_mass"), 0.0, strict=True)
+        checks.at_least(g, ("friction",), 0.0)
+        checks.require(len(g.finger_size) == 3 and min(g.finger_size) > 0, "finger_size",
+                       g.finger_size, "three numbers > 0")
+    except ConfigError as e:
+        raise e.within("gripper") from None
+    if c.initial_gripper_opening > g.max_opening:
+        checks.require(False, "initial_gripper_opening", c.initial_gripper_opening,
+                       f"at most gripper.max_opening = {g.max_opening} m (negative: fully open)")
 
 
-def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
-                meshcat=None) -> StationHandles:
-    """Builds the station diagram of `scenario` (see module docstring for the steps)."""
-    check_config(config)
-    fem = scenario.bag_model == "fem"
-    builder = DiagramBuilder()
-
-    # 1. Plant and scene graph.
-    plant_config = MultibodyPlantConfig(
-        time_step=config.fem_time_step if fem else config.time_step,
-        discrete_contact_approximation=(config.fem_contact_approximation if fem
-                                        else config.contact_approximation),
-        contact_model="point")
-    plant, scene_graph = AddMultibodyPlant(plant_config, builder)
-
-    # 2. Fixed world.
-    add_world(plant, scenario)
-
-    # 3. Robot, PD-controlled actuators.
+def _add_robot(plant: MultibodyPlant, c: StationConfig):
+    """Step 3: the arm and the gripper with PD-controlled actuators, at the start pose."""
     iiwa = robot.add_iiwa(plant)
-    gripper = robot.add_gripper(plant, iiwa)
+    gripper = robot.add_gripper(plant, iiwa, c.gripper)
     for j, name in enumerate(robot.IIWA_JOINT_NAMES):
         act = plant.GetJointActuatorByName(name, iiwa)
-        act.set_controller_gains(PdControllerGains(p=config.iiwa_kp[j], d=config.iiwa_kd[j]))
-        plant.GetJointByName(name, iiwa).set_default_angle(config.initial_iiwa_q[j])
+        act.set_controller_gains(PdControllerGains(p=c.iiwa_kp[j], d=c.iiwa_kd[j]))
+        plant.GetJointByName(name, iiwa).set_default_angle(c.initial_iiwa_q[j])
     for side in ("left", "right"):
         name = f"{side}_finger_joint"
         act = plant.GetJointActuatorByName(name, gripper)
-        act.set_controller_gains(PdControllerGains(p=config.gripper_kp, d=config.gripper_kd))
-        act.set_effort_limit(config.gripper_force_limit)
-        plant.GetJointByName(name, gripper).set_default_translation(
-            0.5 * config.initial_gripper_opening)
+        act.set_controller_gains(PdControllerGains(p=c.gripper_kp, d=c.gripper_kd))
+        act.set_effort_limit(c.gripper_force_limit)
+        plant.GetJointByName(name, gripper).set_default_translation(0.5 * c.initial_opening)
+    return iiwa, gripper
 
-    # 4. Bags.
-    bag_instances, bag_labels, bag_cells, bag_deformables = {}, {}, {}, {}
-    lumped = LumpedBagParams(cells=config.bag_cells, hinge_stiffness=config.hinge_stiffness,
-                             hinge_damping=config.hinge_damping,
-                             hinge_limit_deg=config.hinge_limit_deg,
-                             in_plane_stiffness=config.in_plane_stiffness,
-                             in_plane_damping=config.in_plane_damping,
-                             contact_stiffness=config.bag_contact_stiffness,
-                             contact_dissipation=config.bag_contact_dissipation,
-                             sphere_spacing=config.bag_sphere_spacing,
-                             friction=config.bag_friction)
-    fem_params = FemBagParams(divisions=tuple(config.fem_divisions),
-                              youngs_modulus=config.fem_youngs_modulus,
-                              poissons_ratio=config.fem_poissons_ratio,
-                              friction=config.bag_friction)
+
+def _add_bags(plant: MultibodyPlant, scene_graph, scenario) -> tuple:
+    """Step 4: every bag as its own model instance; returns (instances, labels, cells,
+    deformables) by bag name."""
+    c = scenario.station
+    instances, labels, cells, deformables = {}, {}, {}, {}
+    lumped = LumpedBagParams(cells=c.bag_cells, hinge_stiffness=c.hinge_stiffness,
+                             hinge_damping=c.hinge_damping, hinge_limit_deg=c.hinge_limit_deg,
+                             in_plane_stiffness=c.in_plane_stiffness,
+                             in_plane_damping=c.in_plane_damping,
+                             contact_stiffness=c.bag_contact_stiffness,
+                             contact_dissipation=c.bag_contact_dissipation,
+                             sphere_spacing=c.bag_sphere_spacing, friction=c.bag_friction)
+    fem = FemBagParams(divisions=tuple(c.fem_divisions), youngs_modulus=c.fem_youngs_modulus,
+                       poissons_ratio=c.fem_poissons_ratio, friction=c.bag_friction)
     for i, spec in enumerate(scenario.bags):
-        label = BAG_LABEL_BASE + i
-        bag_labels[spec.name] = label
-        if fem:
-            mi, body_id = add_fem_bag(plant, spec, label, fem_params)
-            bag_deformables[spec.name] = body_id
-            bag_cells[spec.name] = []
+        labels[spec.name] = BAG_LABEL_BASE + i
+        if scenario.bag_model == "fem":
+            mi, deformables[spec.name] = add_fem_bag(plant, spec, labels[spec.name], fem)
+            cells[spec.name] = []
         else:
-            mi, cells, _ = add_lumped_bag(plant, spec, label, lumped, scene_graph)
-            bag_cells[spec.name] = cells
-        bag_instances[spec.name] = mi
+            mi, cells[spec.name], _ = add_lumped_bag(plant, spec, labels[spec.name], lumped,
+                                                     scene_graph)
+        instances[spec.name] = mi
+    return instances, labels, cells, deformables
 
-    # 5. Finalize; labels of the robot; no self-collision within arm + gripper.
-    plant.Finalize()
-    robot_bodies = [plant.get_body(b) for mi in (iiwa, gripper) for b in plant.GetBodyIndices(mi)]
-    _relabel(plant, scene_graph, robot_bodies, ROBOT_LABEL)
-    scene_graph.collision_filter_manager().Apply(
-        CollisionFilterDeclaration().ExcludeWithin(plant.CollectRegisteredGeometries(robot_bodies)))
 
-    # 6. Controllers.
+def _add_controllers(builder: DiagramBuilder, plant: MultibodyPlant, iiwa, gripper,
+                     c: StationConfig):
+    """Step 6: returns (iiwa controller, gripper controller, controller plant)."""
     iiwa_ctrl = builder.AddNamedSystem(
         "iiwa_controller",
         StateInterpolatorWithDiscreteDerivative(robot.IIWA_NUM_JOINTS, plant.time_step(),
                                                 suppress_initial_transient=True))
     builder.Connect(iiwa_ctrl.get_output_port(), plant.get_desired_state_input_port(iiwa))
-    controller_plant = robot.make_controller_plant()
-    if config.gravity_compensation:
+    controller_plant = robot.make_controller_plant(c.gripper)
+    if c.gravity_compensation:
         gcomp = builder.AddNamedSystem(
             "iiwa_gravity_compensation",
-            InverseDynamics(controller_plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
+            InverseDynamics(controller_plant,
+                            InverseDynamics.InverseDynamicsMode.kGravityCompensation))
         builder.Connect(plant.get_state_output_port(iiwa), gcomp.get_input_port_estimated_state())
         builder.Connect(gcomp.get_output_port_generalized_force(),
                         plant.get_actuation_input_port(iiwa))
@@ -291,8 +293,11 @@ def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
     builder.Connect(grip_ctrl.get_output_port(), plant.get_desired_state_input_port(gripper))
     grip_ff = builder.AddNamedSystem("gripper_feedforward", ConstantVectorSource(np.zeros(2)))
     builder.Connect(grip_ff.get_output_port(), plant.get_actuation_input_port(gripper))
+    return iiwa_ctrl, grip_ctrl, controller_plant
 
-    # 7. Measurements.
+
+def _add_measurements(builder: DiagramBuilder, plant: MultibodyPlant, iiwa, gripper) -> dict:
+    """Step 7: exported name -> output port of the measurement systems."""
     demux = builder.AddNamedSystem("iiwa_state_demux", Demultiplexer([7, 7]))
     builder.Connect(plant.get_state_output_port(iiwa), demux.get_input_port())
     grip_state = builder.AddNamedSystem(
@@ -301,155 +306,84 @@ def MakeStation(scenario: Scenario, config: StationConfig = StationConfig(),
     # Squeeze force: mean of the two finger forces, positive when closing.
     grip_force = builder.AddNamedSystem("gripper_force", MatrixGain(np.array([[-0.5, -0.5]])))
     builder.Connect(plant.get_net_actuation_output_port(gripper), grip_force.get_input_port())
+    return {"iiwa.position_measured": demux.get_output_port(0),
+            "iiwa.velocity_estimated": demux.get_output_port(1),
+            "gripper.state_measured": grip_state.get_output_port(),
+            "gripper.force_measured": grip_force.get_output_port()}
 
-    # 8. Camera.
-    X_WC = camera_pose(scenario.camera.position, scenario.camera.look_at)
-    cam_pose = builder.AddNamedSystem("camera_pose",
-                                      ConstantValueSource(AbstractValue.Make(X_WC)))
-    camera = None
-    if config.render:
-        renderer = "renderer"
-        scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams()))
-        cam = scenario.camera
-        d_min, d_max = (float(v) for v in cam.depth_range)
-        core = RenderCameraCore(
-            renderer, CameraInfo(cam.width, cam.height, np.radians(cam.fov_y_deg)),
-            ClippingRange(min(0.05, 0.5 * d_min), 1.2 * d_max), RigidTransform())
-        camera = builder.AddNamedSystem(
-            "camera", RgbdSensor(scene_graph.world_frame_id(), X_WC,
-                                 ColorRenderCamera(core, False),
-                                 DepthRenderCamera(core, DepthRange(d_min, d_max))))
-        builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
 
-    # 9. Visualizer.
-    if meshcat is not None:
+def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool):
+    """Step 8: (camera pose source, RgbdSensor or None) of the scenario's CameraConfig."""
+    X_WC = camera_pose(cam.position, cam.look_at)
+    pose = builder.AddNamedSystem("camera_pose", ConstantValueSource(AbstractValue.Make(X_WC)))
+    if not render:
+        return pose, None
+    renderer = "renderer"
+    scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    d_min, d_max = (float(v) for v in cam.depth_range)
+    core = RenderCameraCore(
+        renderer, CameraInfo(cam.width, cam.height, np.radians(cam.fov_y_deg)),
+        ClippingRange(min(0.05, 0.5 * d_min), 1.2 * d_max), RigidTransform())
+    camera = builder.AddNamedSystem(
+        "camera", RgbdSensor(scene_graph.world_frame_id(), X_WC, ColorRenderCamera(core, False),
+                             DepthRenderCamera(core, DepthRange(d_min, d_max))))
+    builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
+    return pose, camera
+
+
+def MakeStation(scenario, meshcat=None) -> StationHandles:
+    """Builds the station diagram of `scenario` (a diagrams.scenario.Scenario; its `station`
+    field configures it), in the steps of the module docstring."""
+    c = scenario.station
+    check_station_config(c)
+    fem = scenario.bag_model == "fem"
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(   # 1
+        time_step=c.fem_time_step if fem else c.time_step,
+        discrete_contact_approximation=(c.fem_contact_approximation if fem
+                                        else c.contact_approximation),
+        contact_model="point"), builder)
+    add_world(plant, scenario)                                      # 2
+    iiwa, gripper = _add_robot(plant, c)                            # 3
+    instances, labels, cells, deformables = _add_bags(plant, scene_graph, scenario)  # 4
+    plant.Finalize()                                                # 5
+    robot_bodies = [plant.get_body(b) for mi in (iiwa, gripper) for b in plant.GetBodyIndices(mi)]
+    _relabel(plant, scene_graph, robot_bodies, ROBOT_LABEL)
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeWithin(plant.CollectRegisteredGeometries(robot_bodies)))
+    iiwa_ctrl, grip_ctrl, controller_plant = _add_controllers(builder, plant, iiwa, gripper, c)
+    outputs = _add_measurements(builder, plant, iiwa, gripper)     # 7
+    cam_pose, camera = _add_camera(builder, scene_graph, scenario.camera, c.render)  # 8
+    if meshcat is not None:                                         # 9
         MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(role=Role.kIllustration, prefix="station"))
-
-    # 10. Exported ports.
-    builder.ExportInput(iiwa_ctrl.get_input_port(), "iiwa.position")
+    builder.ExportInput(iiwa_ctrl.get_input_port(), "iiwa.position")   # 10
     builder.ExportInput(grip_ctrl.get_input_port(), "gripper.position")
-    builder.ExportOutput(demux.get_output_port(0), "iiwa.position_measured")
-    builder.ExportOutput(demux.get_output_port(1), "iiwa.velocity_estimated")
-    builder.ExportOutput(plant.get_state_output_port(iiwa), "iiwa.state_estimated")
-    builder.ExportOutput(plant.get_net_actuation_output_port(iiwa), "iiwa.torque_measured")
-    builder.ExportOutput(grip_state.get_output_port(), "gripper.state_measured")
-    builder.ExportOutput(grip_force.get_output_port(), "gripper.force_measured")
+    outputs.update({
+        "iiwa.state_estimated": plant.get_state_output_port(iiwa),
+        "iiwa.torque_measured": plant.get_net_actuation_output_port(iiwa),
+        "camera.X_WC": cam_pose.get_output_port(),
+        "body_poses": plant.get_body_poses_output_port(),
+        "body_spatial_velocities": plant.get_body_spatial_velocities_output_port(),
+        "deformable_positions": plant.get_deformable_body_configuration_output_port(),
+        "query_object": scene_graph.get_query_output_port(),
+        "contact_results": plant.get_contact_results_output_port(),
+        "plant.state": plant.get_state_output_port()})
     if camera is not None:
-        builder.ExportOutput(camera.color_image_output_port(), "camera.color_image")
-        builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
-        builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
-    builder.ExportOutput(cam_pose.get_output_port(), "camera.X_WC")
-    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
-    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
-    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
-    builder.ExportOutput(plant.get_state_output_port(), "plant.state")
-
+        outputs.update({"camera.color_image": camera.color_image_output_port(),
+                        "camera.depth_image": camera.depth_image_32F_output_port(),
+                        "camera.label_image": camera.label_image_output_port()})
+    for name in STATION_OUTPUTS:
+        if name in outputs:
+            builder.ExportOutput(outputs[name], name)
     diagram = builder.Build()
     diagram.set_name("station")
     return StationHandles(
-        diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=scenario, config=config,
-        iiwa=iiwa, gripper=gripper, bag_instances=bag_instances, bag_labels=bag_labels,
-        bag_cells=bag_cells, bag_deformables=bag_deformables,
-        controller_plant=controller_plant, X_WC=X_WC, meshcat=meshcat)
-
-
-# ---------------------------------------------------------------------------------------------
-# Ground truth (simulator only).
-
-
-def _lumped_bags(plant: MultibodyPlant):
-    """name -> (cells, hinge joints) for every model instance made of "cell_k" bodies."""
-    out = {}
-    for m in range(plant.num_model_instances()):
-        mi = ModelInstanceIndex(m)
-        if not plant.HasBodyNamed("cell_0", mi):
-            continue
-        cells = []
-        k = 0
-        while plant.HasBodyNamed(f"cell_{k}", mi):
-            cells.append(plant.GetBodyByName(f"cell_{k}", mi))
-            k += 1
-        joints = [plant.get_joint(j) for j in plant.GetJointIndices(mi)
-                  if isinstance(plant.get_joint(j), RevoluteJoint)]
-        out[plant.GetModelInstanceName(mi)] = (cells, joints)
-    return out
-
-
-def _fem_bags(plant: MultibodyPlant):
-    """name -> DeformableBody for every FEM bag."""
-    from pydrake.multibody.tree import DeformableBodyIndex
-    model = plant.deformable_model()
-    return {model.GetBody(DeformableBodyIndex(i)).name(): model.GetBody(DeformableBodyIndex(i))
-            for i in range(model.num_bodies())}
-
-
-def _fem_vertices(values) -> np.ndarray:
-    """(N, 3) array from a deformable body's (3, N) matrix or flat 3N vector."""
-    a = np.asarray(values, dtype=float)
-    return a.T if a.ndim == 2 else a.reshape(-1, 3)
-
-
-def _box_axes(p0: np.ndarray) -> np.ndarray:
-    """R_WB0 of a FEM bag from its reference (start) vertices: principal axes, longest first
-    (the bag's length x, width y, thickness z), signed so that vertex 0 (the box corner at
-    (-, -, -), see models.bags.box_tet_mesh) has negative coordinates, made right-handed."""
-    d = p0 - p0.mean(axis=0)
-    _, _, Vt = np.linalg.svd(d, full_matrices=False)
-    axes = Vt.copy()
-    for k in range(3):
-        if d[0] @ axes[k] > 0:
-            axes[k] = -axes[k]
-    if np.linalg.det(axes) < 0:
-        axes[2] = -axes[2]
-    return axes.T
-
-
-def bag_points(plant: MultibodyPlant, plant_context) -> dict:
-    """name -> (N, 3) points of each bag in W: FEM vertex positions, or the centres of the
-    lumped cells (in order along the bag)."""
-    out = {}
-    for name, (cells, _) in _lumped_bags(plant).items():
-        pts = []
-        for body in cells:
-            X = body.EvalPoseInWorld(plant_context)
-            pts.append(X.translation())
-        out[name] = np.array(pts)
-    for name, body in _fem_bags(plant).items():
-        out[name] = _fem_vertices(body.GetPositions(plant_context))
-    return out
-
-
-def bag_poses(plant: MultibodyPlant, plant_context) -> dict:
-    """name -> X_WB of every bag: the central cell (odd cell counts) or the middle hinge turned
-    by half its angle (even counts); for FEM bags the best-fit rigid motion of the mesh from
-    its reference (start) pose applied to the start pose."""
-    out = {}
-    for name, (cells, joints) in _lumped_bags(plant).items():
-        out[name] = lumped_bag_pose(plant, plant_context, cells, joints)
-    for name, body in _fem_bags(plant).items():
-        p = _fem_vertices(body.GetPositions(plant_context))
-        p0 = _fem_vertices(body.reference_positions())
-        c, c0 = p.mean(axis=0), p0.mean(axis=0)
-        H = (p0 - c0).T @ (p - c)
-        U, _, Vt = np.linalg.svd(H)
-        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-        R = Vt.T @ D @ U.T  # rotation taking the reference mesh to the current one
-        out[name] = RigidTransform(RotationMatrix(R @ _box_axes(p0)), c)
-    return out
-
-
-def bag_speeds(plant: MultibodyPlant, plant_context) -> dict:
-    """name -> largest speed (m/s) of any cell centre / mesh vertex of the bag."""
-    out = {}
-    for name, (cells, _) in _lumped_bags(plant).items():
-        out[name] = max(np.linalg.norm(b.EvalSpatialVelocityInWorld(plant_context).translational())
-                        for b in cells)
-    for name, body in _fem_bags(plant).items():
-        v = _fem_vertices(body.GetVelocities(plant_context))
-        out[name] = float(np.linalg.norm(v, axis=1).max())
-    return out
+        diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=scenario, iiwa=iiwa,
+        gripper=gripper, bag_instances=instances, bag_labels=labels, bag_cells=cells,
+        bag_deformables=deformables, controller_plant=controller_plant,
+        X_WC=camera_pose(scenario.camera.position, scenario.camera.look_at), meshcat=meshcat)
 
 
 def settle(simulator: Simulator, duration: float) -> None:

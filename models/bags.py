@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Box, CollisionFilterDeclaration, Mesh, Sphere
+from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.fem import DeformableBodyConfig
 from pydrake.multibody.plant import MultibodyPlant
@@ -202,26 +203,22 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
     return mi, [bodies[k] for k in range(n)], joints
 
 
-def lumped_bag_pose(plant: MultibodyPlant, context, cells, joints) -> RigidTransform:
-    """X_WB of a lumped bag: the central cell for odd cell counts; for even counts the middle
-    hinge frame turned by half the hinge angle (the mean of the two middle cells)."""
-    n = len(cells)
+def lumped_bag_pose(cell_poses: list, length: float) -> RigidTransform:
+    """X_WB of a lumped bag of `length` (m) from the poses X_WC_k of its cells, in order along
+    its length: the
+    central cell for odd cell counts; for even counts the frame at the middle hinge (on the
+    boundary of the two middle cells) turned from the base cell (index n // 2) by half the
+    rotation between the two middle cells."""
+    n = len(cell_poses)
     if n % 2 == 1:
-        return cells[n // 2].EvalPoseInWorld(context)
-    base = n // 2
-    # The hinge between cell base-1 and the base cell: its parent frame sits on the base cell.
-    joint = next(j for j in joints if j.child_body().index() == cells[base - 1].index())
-    theta = joint.get_angle(context)
-    R_half = RotationMatrix.MakeYRotation(0.5 * theta)
-    parent = joint.parent_body()
-    z_hinge = next((j for j in joints if j.child_body().index() == parent.index()), None)
-    if z_hinge is not None:
-        # In-plane bag: the y hinge sits on a knuckle; take half of the z hinge's turn too.
-        X_WF = z_hinge.frame_on_parent().CalcPoseInWorld(context)
-        R_half = RotationMatrix.MakeZRotation(0.5 * z_hinge.get_angle(context)) @ R_half
-    else:
-        X_WF = joint.frame_on_parent().CalcPoseInWorld(context)
-    return X_WF @ RigidTransform(R_half, [0, 0, 0])
+        return cell_poses[n // 2]
+    X_base, X_child = cell_poses[n // 2], cell_poses[n // 2 - 1]
+    half = 0.5 * length / n
+    R_rel = X_base.rotation().InvertAndCompose(X_child.rotation())
+    aa = R_rel.ToAngleAxis()
+    R_half = RotationMatrix(AngleAxis(0.5 * aa.angle(), aa.axis()))
+    X_WH = X_base @ RigidTransform([-half, 0.0, 0.0])
+    return RigidTransform(X_WH.rotation() @ R_half, X_WH.translation())
 
 
 # ---------------------------------------------------------------------------------------------

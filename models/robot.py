@@ -15,7 +15,7 @@ Frames (all links are aligned with the world at q = 0, the arm standing straight
       to open).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -50,34 +50,66 @@ IIWA_JOINT_DAMPING = 0.5
 IIWA_HOME_Q = np.array([0.0, -0.42, 0.0, -1.78, 0.0, 1.78, 0.0])
 
 
-@dataclass(frozen=True)
+@dataclass
 class GripperGeometry:
-    """Dimensions of the parallel-jaw gripper, metres (palm frame P = flange frame F)."""
-    # Palm box: depth (x), width along the finger axis (y), height (z, from the flange).
-    palm_size: tuple = (0.05, 0.146, 0.06)
-    # Finger box: width (x, across the pad), thickness (y), length below the palm (z).
-    finger_size: tuple = (0.03, 0.012, 0.08)
+    """The parallel-jaw gripper, metres: the one description of it. The SDF (`gripper_sdf`), the
+    grasp filters (systems/grasping.py), pick and place and the grasp metric all read it.
+
+    Frames (see the module docstring): P the palm (= the flange F), G "gripper_tcp" between the
+    finger pads at the pad centre, +z_G the approach (palm -> fingertips), +y_G the closing
+    direction, +x_G = y_G x z_G across the pads."""
     # Largest opening between the pads (each finger travels half of it).
     max_opening: float = 0.11
+    # Finger box: width across the pad (x_G, the pad width), thickness along the closing axis
+    # (y_G), length below the palm along the approach (z_G, the pad height).
+    finger_size: list[float] = field(default_factory=lambda: [0.03, 0.012, 0.08])
+    # Palm box: depth (x_P) and height (z_P, from the flange); its width along the closing axis
+    # follows the opening (see palm_size).
+    palm_depth: float = 0.05
+    palm_height: float = 0.06
     palm_mass: float = 1.0
     finger_mass: float = 0.06
     # Coulomb friction of the pads.
     friction: float = 1.0
 
     @property
+    def pad_width(self) -> float:
+        """Extent of a pad across the jaw (along x_G), m."""
+        return float(self.finger_size[0])
+
+    @property
+    def finger_thickness(self) -> float:
+        """Extent of one finger along the closing axis y_G, m."""
+        return float(self.finger_size[1])
+
+    @property
+    def pad_height(self) -> float:
+        """Length of a pad along the approach axis z_G, m (G sits at its middle)."""
+        return float(self.finger_size[2])
+
+    @property
+    def palm_size(self) -> tuple:
+        """Palm box (x, y, z): wide enough for both fingers at full opening, 6 mm to spare."""
+        return (self.palm_depth, self.max_opening + 2 * self.finger_thickness + 0.012,
+                self.palm_height)
+
+    @property
     def pad_center_z(self) -> float:
         """z of G in P: the middle of the pad."""
-        return self.palm_size[2] + 0.5 * self.finger_size[2]
+        return self.palm_height + 0.5 * self.pad_height
 
     @property
     def fingertip_z(self) -> float:
         """z of the fingertips in P."""
-        return self.palm_size[2] + self.finger_size[2]
+        return self.palm_height + self.pad_height
+
+    @property
+    def tip_offset(self) -> float:
+        """How far the fingertips lie beyond G along +z_G, m."""
+        return self.fingertip_z - self.pad_center_z
 
 
 GRIPPER = GripperGeometry()
-# Fingertips lie this far beyond G along +z_G.
-GRIPPER_TIP_OFFSET = GRIPPER.fingertip_z - GRIPPER.pad_center_z
 # PD gains of the finger actuators (N/m, N s/m) and the squeeze force limit (N) per finger.
 GRIPPER_KP = 2000.0
 GRIPPER_KD = 100.0
@@ -204,20 +236,23 @@ def add_iiwa(plant: MultibodyPlant, weld_base: bool = True) -> ModelInstanceInde
 
 
 def add_gripper(plant: MultibodyPlant, iiwa: ModelInstanceIndex,
+                gripper_geometry: GripperGeometry = GRIPPER,
                 fingers: bool = True) -> ModelInstanceIndex:
     """Adds the gripper and welds its palm frame P to the flange F of `iiwa`."""
-    (gripper,) = Parser(plant).AddModelsFromString(gripper_sdf(fingers=fingers), "sdf")
+    (gripper,) = Parser(plant).AddModelsFromString(
+        gripper_sdf(gripper_geometry, fingers=fingers), "sdf")
     plant.WeldFrames(plant.GetFrameByName("iiwa_flange", iiwa),
                      plant.GetFrameByName("gripper_body", gripper), RigidTransform())
     return gripper
 
 
-def make_controller_plant(time_step: float = 0.0) -> MultibodyPlant:
+def make_controller_plant(gripper_geometry: GripperGeometry = GRIPPER,
+                          time_step: float = 0.0) -> MultibodyPlant:
     """A plant of the arm with a rigid gripper (fingers folded in), for gravity compensation
     and kinematics that must not see the bags. Finalized."""
     plant = MultibodyPlant(time_step)
     iiwa = add_iiwa(plant)
-    add_gripper(plant, iiwa, fingers=False)
+    add_gripper(plant, iiwa, gripper_geometry, fingers=False)
     plant.Finalize()
     return plant
 

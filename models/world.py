@@ -18,6 +18,20 @@ BIN_LABEL = 3
 BAG_LABEL_BASE = 100
 MAX_BAGS = 1000
 
+# The area of the table where piles are built (W, metres): scenario bags start over it, the
+# camera is checked to see it, and a bag counts as in the pile while its centre lies within
+# PILE_MARGIN of it.
+PILE_X = (0.40, 0.80)
+PILE_Y = (-0.25, 0.25)
+PILE_MARGIN = 0.06
+
+
+def in_pile_area(p_W, margin: float = 0.0) -> bool:
+    """Whether the xy of p_W lies in the pile area, grown by `margin` on every side (m)."""
+    return bool(PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
+                and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)
+
+
 # Table: a box welded to the world, top at z = 0; it spans the robot base, the pile area
 # (x in [0.4, 0.8], y in [-0.25, 0.25]), the place spot and the drop bin.
 TABLE_SIZE = (1.5, 1.5, 0.05)

@@ -51,27 +51,13 @@ import numpy as np
 import scipy.fft as sfft
 from pydrake.math import RigidTransform, RotationMatrix
 
+from models.robot import GripperGeometry
+from systems import checks
 from systems.table_grid import TableGrid
 
 
 @dataclass
-class GripperGeometry:
-    """Defaults: the station's gripper (models/robot.py GRIPPER: finger box 0.03 x 0.012 x 0.08,
-    max opening 0.11)."""
-    # w: extent of a finger pad along the jaw (perpendicular to the closing direction), m.
-    pad_width: float = 0.03
-    # Extent of one finger along the closing direction, m.
-    finger_thickness: float = 0.012
-    # l: largest distance between the finger pads, m (station contract: 0..0.11).
-    max_opening: float = 0.11
-    # Length of a finger pad along the approach axis, m (G is at the pad centre, so the
-    # fingertips are pad_height / 2 beyond G).
-    pad_height: float = 0.08
-
-
-@dataclass
 class GraspConfig:
-    gripper: GripperGeometry = field(default_factory=GripperGeometry)
     # Number of closing-direction angles over [0, 180) degrees.
     num_thetas: int = 12
     # Narrowest object width the bank looks for, m (>= 2 * edge_band).
@@ -132,21 +118,22 @@ def _finite(points_W) -> np.ndarray:
 # GENERATEGRIPPERFILTER / GENERATEOBSTFILTER
 
 
-def _finger_out(a: float, cfg: GraspConfig) -> float:
-    return a + cfg.clearance + cfg.gripper.finger_thickness
+def _finger_out(a: float, cfg: GraspConfig, g: GripperGeometry) -> float:
+    return a + cfg.clearance + g.finger_thickness
 
 
-def filter_radius(cfg: GraspConfig) -> float:
+def filter_radius(cfg: GraspConfig, g: GripperGeometry) -> float:
     """Half-diagonal (m) of the largest filter of the bank."""
-    a = max_object_width(cfg) / 2
+    a = max_object_width(cfg, g) / 2
     pad = max(cfg.padding, cfg.obst_padding)
-    half_u = _finger_out(a, cfg) + pad
-    half_v = cfg.gripper.pad_width / 2 + pad
+    half_u = _finger_out(a, cfg, g) + pad
+    half_v = g.pad_width / 2 + pad
     return float(np.hypot(half_u, half_v))
 
 
-def max_object_width(cfg: GraspConfig) -> float:
-    return cfg.gripper.max_opening - 2 * cfg.clearance
+def max_object_width(cfg: GraspConfig, g: GripperGeometry) -> float:
+    """Widest object the bank looks for: the opening less the clearance on both sides, m."""
+    return g.max_opening - 2 * cfg.clearance
 
 
 def _box_uv(theta: float, radius_px: int, resolution: float, ss: int):
@@ -162,21 +149,21 @@ def _box_uv(theta: float, radius_px: int, resolution: float, ss: int):
     return u, v
 
 
-def _radius_px(cfg: GraspConfig, resolution: float) -> int:
-    return int(np.ceil(filter_radius(cfg) / resolution + 0.5))
+def _radius_px(cfg: GraspConfig, g: GripperGeometry, resolution: float) -> int:
+    return int(np.ceil(filter_radius(cfg, g) / resolution + 0.5))
 
 
-def generate_gripper_filter(theta: float, object_width: float, cfg: GraspConfig,
+def generate_gripper_filter(theta: float, object_width: float, cfg: GraspConfig, g: GripperGeometry,
                             resolution: float, radius_px: Optional[int] = None) -> np.ndarray:
     """GENERATEGRIPPERFILTER: the (K, K) edge kernel I_{f,e} for closing direction theta and an
     object of width object_width (see the module docstring for its layout). Placement at (x, y)
     is done by correlation, so the kernel is centred."""
-    r = _radius_px(cfg, resolution) if radius_px is None else radius_px
+    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
     u, v = _box_uv(theta, r, resolution, cfg.supersample)
     au, av = np.abs(u), np.abs(v)
     a = object_width / 2
-    fo = _finger_out(a, cfg)
-    hw = cfg.gripper.pad_width / 2
+    fo = _finger_out(a, cfg, g)
+    hw = g.pad_width / 2
     in_pad = av <= hw
     beside = (av > hw) & (av <= hw + cfg.padding)
     w = np.zeros_like(u)
@@ -188,41 +175,41 @@ def generate_gripper_filter(theta: float, object_width: float, cfg: GraspConfig,
     return w.mean(axis=(2, 3))
 
 
-def generate_obst_filter(theta: float, object_width: float, cfg: GraspConfig,
+def generate_obst_filter(theta: float, object_width: float, cfg: GraspConfig, g: GripperGeometry,
                          resolution: float, radius_px: Optional[int] = None) -> np.ndarray:
     """GENERATEOBSTFILTER: the (K, K) non-negative penalty kernel I_{f,o}: 1 inside the gripper
     box (between and under the fingers at opening object_width + 2 * clearance), and
     obst_padding_weight in a ring of obst_padding around it."""
-    r = _radius_px(cfg, resolution) if radius_px is None else radius_px
+    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
     u, v = _box_uv(theta, r, resolution, cfg.supersample)
     au, av = np.abs(u), np.abs(v)
-    fo = _finger_out(object_width / 2, cfg)
-    hw = cfg.gripper.pad_width / 2
+    fo = _finger_out(object_width / 2, cfg, g)
+    hw = g.pad_width / 2
     box = (au <= fo) & (av <= hw)
     ring = ~box & (au <= fo + cfg.obst_padding) & (av <= hw + cfg.obst_padding)
     w = box * 1.0 + ring * cfg.obst_padding_weight
     return w.mean(axis=(2, 3))
 
 
-def finger_filter(theta: float, object_width: float, cfg: GraspConfig, resolution: float,
+def finger_filter(theta: float, object_width: float, cfg: GraspConfig, g: GripperGeometry, resolution: float,
                   radius_px: Optional[int] = None) -> np.ndarray:
     """Bool (K, K) footprint of the two fingers (where they descend)."""
-    r = _radius_px(cfg, resolution) if radius_px is None else radius_px
+    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
     u, v = _box_uv(theta, r, resolution, 1)
     au, av = np.abs(u[..., 0, 0]), np.abs(v[..., 0, 0])
     a = object_width / 2
-    return (au >= a + cfg.clearance) & (au <= _finger_out(a, cfg)) & \
-        (av <= cfg.gripper.pad_width / 2)
+    return (au >= a + cfg.clearance) & (au <= _finger_out(a, cfg, g)) & \
+        (av <= g.pad_width / 2)
 
 
-def edge_band_masks(theta: float, object_width: float, cfg: GraspConfig, resolution: float,
+def edge_band_masks(theta: float, object_width: float, cfg: GraspConfig, g: GripperGeometry, resolution: float,
                     radius_px: Optional[int] = None) -> np.ndarray:
     """Bool (2, K, K): the edge band inside the +u finger and inside the -u finger."""
-    r = _radius_px(cfg, resolution) if radius_px is None else radius_px
+    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
     u, v = _box_uv(theta, r, resolution, 1)
     u, av = u[..., 0, 0], np.abs(v[..., 0, 0])
     a = object_width / 2
-    in_pad = av <= cfg.gripper.pad_width / 2
+    in_pad = av <= g.pad_width / 2
     return np.stack([in_pad & (u >= a - cfg.edge_band) & (u < a),
                      in_pad & (-u >= a - cfg.edge_band) & (-u < a)])
 
@@ -274,41 +261,52 @@ class Grasp:
     corners_W: np.ndarray = field(default_factory=lambda: np.zeros((4, 2)))
 
 
+def check_grasp_config(cfg: GraspConfig, g: GripperGeometry) -> None:
+    """Raises systems.checks.ConfigError naming the first bad GraspConfig field."""
+    checks.require(cfg.num_thetas >= 1, "num_thetas", cfg.num_thetas, "an integer >= 1")
+    checks.at_least(cfg, ("min_object_width", "edge_band", "edge_tolerance", "supersample"),
+                    0.0, strict=True)
+    checks.at_least(cfg, ("clearance", "padding", "obst_padding", "min_pad_contact",
+                          "tip_clearance", "centroid_weight"), 0.0)
+    checks.require(cfg.min_object_width >= 2 * cfg.edge_band, "min_object_width",
+                   cfg.min_object_width, f">= 2 * edge_band = {2 * cfg.edge_band}")
+    checks.require(max_object_width(cfg, g) >= cfg.min_object_width, "clearance", cfg.clearance,
+                   f"at most (gripper max_opening {g.max_opening} - min_object_width "
+                   f"{cfg.min_object_width}) / 2")
+    for name in ("grasp_quality_th", "grasp_obst_th"):
+        checks.in_range(cfg, name, 0.0, 1.0)
+
+
 class GraspFilterBank:
     """All gripper, obstacle and finger filters for a discrete set of (theta, object width),
-    built once, with their FFTs cached per image-window shape."""
+    built once, with their FFTs cached per image-window shape. The filters are drawn from the
+    gripper's own geometry (models.robot.GripperGeometry: opening, finger thickness, pad width)."""
 
-    def __init__(self, grid: TableGrid = TableGrid(), config: GraspConfig = GraspConfig()):
+    def __init__(self, grid: TableGrid, config: GraspConfig, gripper: GripperGeometry):
+        check_grasp_config(config, gripper)
         cfg = config
-        if cfg.min_object_width < 2 * cfg.edge_band:
-            raise ValueError(f"GraspConfig.min_object_width = {cfg.min_object_width} must be "
-                             f">= 2 * edge_band = {2 * cfg.edge_band}")
-        if max_object_width(cfg) < cfg.min_object_width:
-            raise ValueError(
-                f"GraspConfig: gripper.max_opening - 2 * clearance = {max_object_width(cfg):.3f} "
-                f"m is below min_object_width = {cfg.min_object_width}")
-        if cfg.num_thetas < 1:
-            raise ValueError(f"GraspConfig.num_thetas = {cfg.num_thetas} must be >= 1")
         self.grid = grid
         self.config = cfg
+        self.gripper = g = gripper
         res = grid.resolution
         self.thetas = np.arange(cfg.num_thetas) * np.pi / cfg.num_thetas
         step = 2 * cfg.edge_tolerance
-        self.widths = np.arange(cfg.min_object_width, max_object_width(cfg) + 1e-9, step)
+        self.widths = np.arange(cfg.min_object_width, max_object_width(cfg, g) + 1e-9, step)
         # poses[p] = (theta, object width)
         self.poses = np.array([(t, s) for t in self.thetas for s in self.widths])
-        self.radius_px = _radius_px(cfg, res)
+        self.radius_px = _radius_px(cfg, g, res)
         r = self.radius_px
-        self.edge_filters = np.stack([generate_gripper_filter(t, s, cfg, res, r)
+        self.edge_filters = np.stack([generate_gripper_filter(t, s, cfg, g, res, r)
                                       for t, s in self.poses])
-        self.obst_filters = np.stack([generate_obst_filter(t, s, cfg, res, r)
+        self.obst_filters = np.stack([generate_obst_filter(t, s, cfg, g, res, r)
                                       for t, s in self.poses]).astype(np.float32)
-        self.finger_masks = np.stack([finger_filter(t, s, cfg, res, r) for t, s in self.poses])
+        self.finger_masks = np.stack([finger_filter(t, s, cfg, g, res, r)
+                                      for t, s in self.poses])
         # The two edge bands (object side of each finger), for the pad-contact check.
-        self.band_masks = np.stack([edge_band_masks(t, s, cfg, res, r) for t, s in self.poses])
+        self.band_masks = np.stack([edge_band_masks(t, s, cfg, g, res, r)
+                                    for t, s in self.poses])
         # Normalisers (see the module docstring).
         self.edge_norm = np.clip(self.edge_filters, 0, None).sum(axis=(1, 2))
-        g = cfg.gripper
         self.finger_area_px = g.finger_thickness * g.pad_width / res ** 2
         self._fft_cache: dict = {}
         for n in (64, 96, 128):  # precompute the usual windows
@@ -373,8 +371,8 @@ class GraspFilterBank:
     # -- geometry of one pose ------------------------------------------------------------------
     def box_corners(self, x: float, y: float, theta: float, object_width: float) -> np.ndarray:
         """(4, 2) xy in W of the gripper box footprint (fingers' outer faces x pad width)."""
-        fo = _finger_out(object_width / 2, self.config)
-        hw = self.config.gripper.pad_width / 2
+        fo = _finger_out(object_width / 2, self.config, self.gripper)
+        hw = self.gripper.pad_width / 2
         uv = np.array([[fo, hw], [-fo, hw], [-fo, -hw], [fo, -hw]])
         c, s = np.cos(theta), np.sin(theta)
         R = np.array([[c, -s], [s, c]])  # box (u, v) -> W (x, y)
@@ -560,7 +558,7 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
                height_img: np.ndarray, support_height_img: Optional[np.ndarray] = None) -> Grasp:
     """The 3D grasp of candidate k of a region: the fingertips stop tip_clearance above the
     highest support (table z = 0, or the regions below given by support_height_img) under the
-    two finger footprints, and G (the pad centre) is pad_height / 2 above them. height_img
+    two finger footprints, and G (the pad centre) is the gripper's tip_offset above them. height_img
     (the region's own heights) only feeds Grasp.z_top."""
     cfg = bank.config
     p, i, j = int(cand.pose[k]), int(cand.i[k]), int(cand.j[k])
@@ -574,10 +572,10 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
     if support_height_img is not None and fingers.any():
         z_support = max(0.0, float(support_height_img[fingers].max()))
     z_tip = z_support + cfg.tip_clearance
-    z = z_tip + cfg.gripper.pad_height / 2
+    z = z_tip + bank.gripper.tip_offset
     return Grasp(
         X_WG=X_WG_top_down(float(x), float(y), z, float(theta)),
-        width=float(min(s + 2 * cfg.clearance, cfg.gripper.max_opening)),
+        width=float(min(s + 2 * cfg.clearance, bank.gripper.max_opening)),
         x=float(x), y=float(y), theta=float(theta), object_width=float(s),
         response=float(cand.edge[k]), obstacle_response=float(cand.obst[k]),
         z_top=z_top, z_support=z_support,

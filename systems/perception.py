@@ -24,6 +24,7 @@ Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Ha
 (no library does it): the side-face growth, the fragment merging and Alg. 2 itself.
 """
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -37,6 +38,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+from systems import checks
 
 
 @dataclass
@@ -195,16 +198,54 @@ def colors_from_scenario(scenario) -> tuple:
 
 
 def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
-    """A SegmenterConfig with the scenario's bag colors and camera intrinsics."""
+    """The segmenter's config of a Scenario: its `perception` field, with the palette of the
+    bags' colors (unless the scenario gives one), the target's color and the camera's
+    intrinsics; overrides (field=value) on top."""
+    cfg = copy.deepcopy(scenario.perception)
     colors, target = colors_from_scenario(scenario)
+    if not cfg.colors:
+        cfg.colors, cfg.target_color = colors, target
+    elif target:  # a palette given: the target's color is the entry nearest its bag's color
+        rgb = np.asarray(scenario.target_bag.color, float)
+        cfg.target_color = min(cfg.colors, key=lambda c: np.linalg.norm(np.subtract(c.rgb, rgb))).name
     cam = scenario.camera
-    cfg = SegmenterConfig(colors=colors, target_color=target, width=cam.width, height=cam.height,
-                          fov_y_deg=cam.fov_y_deg, depth_range=list(cam.depth_range))
+    cfg.width, cfg.height, cfg.fov_y_deg = cam.width, cam.height, cam.fov_y_deg
+    cfg.depth_range = list(cam.depth_range)
     for k, v in overrides.items():
         if not hasattr(cfg, k):
             raise ValueError(f"SegmenterConfig has no field '{k}'")
         setattr(cfg, k, v)
     return cfg
+
+
+ADJACENCY_METRICS = ("xy", "xyz")
+
+
+def check_segmenter_config(cfg: SegmenterConfig) -> None:
+    """Raises systems.checks.ConfigError naming the first bad field."""
+    checks.choice(cfg, "adjacency_metric", ADJACENCY_METRICS)
+    checks.require(cfg.width > 0 and cfg.height > 0, "width", (cfg.width, cfg.height),
+                   "a positive image size")
+    checks.length(cfg, "depth_range", 2)
+    checks.length(cfg, "workspace_z", 2)
+    checks.at_least(cfg, ("fh_sigma", "fh_k", "log_sigma_px", "color_max_dist",
+                          "adj_region_dist_th", "region_inside_dist_th"), 0.0, strict=True)
+    checks.at_least(cfg, ("depth_step_min", "color_brightness_weight", "merge_max_px",
+                          "on_top_min_dz", "side_min_slope", "side_max_step",
+                          "crease_merge_max_dz"), 0.0)
+    for name in ("fh_min_size", "fh_downscale", "min_region_pixels", "min_region_points",
+                 "side_max_px", "tilted_max_px"):
+        checks.require(getattr(cfg, name) >= (1 if name == "fh_downscale" else 0), name,
+                       getattr(cfg, name), "a non-negative integer (fh_downscale >= 1)")
+    names = [c.name for c in cfg.colors]
+    for i, c in enumerate(cfg.colors):
+        checks.require(len(c.rgb) == 3 and all(0.0 <= v <= 1.0 for v in c.rgb),
+                       f"colors[{i}].rgb", c.rgb, "3 numbers in [0, 1]")
+        checks.require(bool(c.name) and c.name not in names[:i], f"colors[{i}].name", c.name,
+                       "a name given once")
+    if cfg.target_color and names:
+        checks.require(cfg.target_color in names, "target_color", cfg.target_color,
+                       ", ".join(names))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -845,24 +886,20 @@ class Rgb2dSegmenter(LeafSystem):
 
     def __init__(self, config: SegmenterConfig):
         super().__init__()
+        check_segmenter_config(config)
+        self.set_name("segmenter")
         self._config = config
-        # Precompute and validate once.
-        if config.adjacency_metric not in ("xy", "xyz"):
-            raise ValueError(f"SegmenterConfig.adjacency_metric must be 'xy' or 'xyz', got "
-                             f"{config.adjacency_metric!r}")
-        names = [c.name for c in config.colors]
-        if config.target_color and config.target_color not in names:
-            raise ValueError(f"SegmenterConfig.target_color {config.target_color!r} is not one of "
-                             f"the colors: {', '.join(names)}")
         self._color_port = self.DeclareAbstractInputPort(
-            "color_image", AbstractValue.Make(ImageRgba8U(config.width, config.height)))
+            name="color_image",
+            model_value=AbstractValue.Make(ImageRgba8U(config.width, config.height)))
         self._depth_port = self.DeclareAbstractInputPort(
-            "depth_image", AbstractValue.Make(ImageDepth32F(config.width, config.height)))
+            name="depth_image",
+            model_value=AbstractValue.Make(ImageDepth32F(config.width, config.height)))
         self._X_WC_port = self.DeclareAbstractInputPort(
-            "X_WC", AbstractValue.Make(RigidTransform()))
+            name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
         self._output = self.DeclareAbstractOutputPort(
-            "segmentation", lambda: AbstractValue.Make(Segmentation()), self._calc,
-            prerequisites_of_calc={self.all_input_ports_ticket()})
+            name="segmentation", alloc=lambda: AbstractValue.Make(Segmentation()),
+            calc=self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     @property
     def config(self) -> SegmenterConfig:

@@ -38,8 +38,11 @@ from pydrake.all import (
     SnoptSolver,
 )
 
+from models.robot import GripperGeometry
+from systems import checks
+
 # --------------------------------------------------------------------------------------------
-# Data exchanged with the supervisor and the planners.
+# Data exchanged with the supervisor.
 
 
 @dataclass
@@ -86,25 +89,6 @@ class PickStatus:
         return self.outcome in ("done", "missed", "slipped", "unreachable")
 
 
-@dataclass
-class Decision:
-    """What a planner tells the supervisor to do next (the planners' "decision" output port).
-
-    kind "pick": pick `request` (its id is stamped by the supervisor); "done": nothing left to
-    do; "give_up": no feasible action (reason says why)."""
-    kind: str = "give_up"
-    # Bag or region name the decision is about (for logs and the "removed" list).
-    what: str = ""
-    # True when the pick carries the target to its place.
-    is_target: bool = False
-    # Grasp and destination (id ignored: the supervisor assigns ids).
-    request: Optional[PickRequest] = None
-    # Why this decision (for the log and the step figures).
-    reason: str = ""
-    # Planner-specific details (branch, overlaps, regions, ...), JSON-serialisable.
-    info: dict = field(default_factory=dict)
-
-
 class Mode(enum.IntEnum):
     IDLE = 0
     APPROACH = 1
@@ -142,12 +126,23 @@ class PickAndPlaceParams:
     slip_fraction: float = 0.5
     # Time with the jaws open at the place before retreating, s.
     release_s: float = 0.45
-    # Opening commanded at release (at least the request's width) and when idle at home, m.
-    release_width: float = 0.11
+    # Opening commanded when idle at home, m (at release the jaws open fully).
     idle_width: float = 0.02
     # IK tolerances: position (m) and orientation (rad).
     ik_pos_tol: float = 2e-4
     ik_rot_tol: float = math.radians(0.2)
+
+
+def check_pick_and_place_params(p: PickAndPlaceParams) -> None:
+    """Raises systems.checks.ConfigError naming the first bad field."""
+    checks.at_least(p, ("period", "speed_fraction", "fine_speed_fraction", "close_max_s",
+                        "ik_pos_tol", "ik_rot_tol"), 0.0, strict=True)
+    checks.at_least(p, ("approach_height", "lift_height", "close_min_s", "close_speed",
+                        "squeeze_width", "empty_width", "slip_fraction", "release_s",
+                        "idle_width"), 0.0)
+    for name in ("speed_fraction", "fine_speed_fraction"):
+        checks.in_range(p, name, 0.0, 1.0)
+    checks.require(p.line_points >= 0, "line_points", p.line_points, "an integer >= 0")
 
 
 # iiwa14 joint velocity limits (KUKA data sheet), rad/s.
@@ -156,26 +151,6 @@ IIWA14_VELOCITY_LIMITS = np.radians([85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.
 
 # --------------------------------------------------------------------------------------------
 # Pure geometry.
-
-
-def top_down_grasp(p_WO: np.ndarray, yaw: float, support_z: float, d_tip: float,
-                   tip_clearance: float = 0.01, top_z: Optional[float] = None,
-                   pad_half: float = 0.0) -> RigidTransform:
-    """A top-down grasp at the object point p_WO (xy used) whose closing direction y_G makes the
-    angle `yaw` with W's x axis in the table plane; +z_G points down (-z_W).
-
-    The fingertips, a distance d_tip below G along +z_G, stop tip_clearance above the support
-    (table or the bag underneath). If top_z (the object's top) is given, G is kept no higher than
-    top_z - pad_half so the pads still cover the object's side."""
-    # R_WG columns: x_G, y_G (closing, horizontal at `yaw`), z_G = -z_W.
-    y_G = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    z_G = np.array([0.0, 0.0, -1.0])
-    x_G = np.cross(y_G, z_G)
-    R_WG = RotationMatrix(np.column_stack([x_G, y_G, z_G]))
-    z = support_z + tip_clearance + d_tip
-    if top_z is not None:
-        z = min(z, max(top_z - pad_half, support_z + tip_clearance))
-    return RigidTransform(R_WG, [float(p_WO[0]), float(p_WO[1]), z])
 
 
 def flipped(X_WG: RigidTransform) -> RigidTransform:
@@ -457,35 +432,41 @@ class PickAndPlace(LeafSystem):
     Output ports: "iiwa.position" (7), "gripper.position" (1), "status" (abstract PickStatus).
     A request is accepted only in IDLE; one arriving while busy waits until the arm is home."""
 
-    def __init__(self, kinematics: ControllerKinematics, q7_home,
+    def __init__(self, kinematics: ControllerKinematics, q7_home, gripper: GripperGeometry,
                  params: PickAndPlaceParams = PickAndPlaceParams()):
         super().__init__()
         self.set_name("pick_and_place")
+        check_pick_and_place_params(params)
         self._kin = kinematics
         self._params = params
         self._q_home = np.asarray(q7_home, float)
+        # At release the jaws open fully.
+        self._release_width = float(gripper.max_opening)
         self._request = self.DeclareAbstractInputPort(
-            "request", AbstractValue.Make(PickRequest()))
-        self._q_measured = self.DeclareVectorInputPort("iiwa.position_measured", 7)
-        self._gripper_measured = self.DeclareVectorInputPort("gripper.state_measured", 2)
+            name="request", model_value=AbstractValue.Make(PickRequest()))
+        self._q_measured = self.DeclareVectorInputPort(name="iiwa.position_measured", size=7)
+        self._gripper_measured = self.DeclareVectorInputPort(name="gripper.state_measured",
+                                                             size=2)
         m0 = _Machine(q_hold=self._q_home.copy(), gripper_cmd=params.idle_width)
-        self._state = self.DeclareAbstractState(AbstractValue.Make(m0))
-        self.DeclareVectorOutputPort("iiwa.position", 7, self._calc_q,
-                                     {self.time_ticket(), self.abstract_state_ticket(self._state)})
-        self.DeclareVectorOutputPort("gripper.position", 1, self._calc_gripper,
-                                     {self.abstract_state_ticket(self._state)})
-        self.DeclareAbstractOutputPort("status", lambda: AbstractValue.Make(PickStatus()),
-                                       self._calc_status, {self.abstract_state_ticket(self._state)})
-        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(m0))
+        state = {self.abstract_state_ticket(self._state_index)}
+        self.DeclareVectorOutputPort(name="iiwa.position", size=7, calc=self._calc_q,
+                                     prerequisites_of_calc={self.time_ticket()} | state)
+        self.DeclareVectorOutputPort(name="gripper.position", size=1, calc=self._calc_gripper,
+                                     prerequisites_of_calc=state)
+        self.DeclareAbstractOutputPort(name="status",
+                                       alloc=lambda: AbstractValue.Make(PickStatus()),
+                                       calc=self._calc_status, prerequisites_of_calc=state)
+        self.DeclareInitializationUnrestrictedUpdateEvent(update=self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=params.period, offset_sec=0.0,
+                                                    update=self._update)
 
-    # Ports, for wiring.
-    def request_input(self):
-        return self._request
+    def _machine(self, context) -> "_Machine":
+        return context.get_abstract_state(self._state_index).get_value()
 
     # -- outputs: read the state only.
     def _calc_q(self, context, output):
-        m = context.get_abstract_state(0).get_value()
+        m = self._machine(context)
         if m.traj is None:
             output.SetFromVector(m.q_hold)
             return
@@ -493,17 +474,17 @@ class PickAndPlace(LeafSystem):
         output.SetFromVector(m.traj.value(t).ravel())
 
     def _calc_gripper(self, context, output):
-        output.SetFromVector([context.get_abstract_state(0).get_value().gripper_cmd])
+        output.SetFromVector([self._machine(context).gripper_cmd])
 
     def _calc_status(self, context, output):
-        output.set_value(copy.deepcopy(context.get_abstract_state(0).get_value().status))
+        output.set_value(copy.deepcopy(self._machine(context).status))
 
     # -- updates.
     def _initialize(self, context, state):
-        m = copy.copy(context.get_abstract_state(0).get_value())
+        m = copy.copy(self._machine(context))
         if self._q_measured.HasValue(context):
             m.q_hold = np.array(self._q_measured.Eval(context), float)
-        state.get_mutable_abstract_state(0).set_value(m)
+        state.get_mutable_abstract_state(self._state_index).set_value(m)
 
     def _enter(self, m: _Machine, mode: Mode, t: float, traj=None, gripper=None):
         """Leaves the current mode (booking its time) and enters `mode`."""
@@ -517,7 +498,7 @@ class PickAndPlace(LeafSystem):
 
     def _update(self, context, state):
         t = context.get_time()
-        old = context.get_abstract_state(0).get_value()
+        old = self._machine(context)
         m = copy.copy(old)
         m.status = copy.deepcopy(old.status)
         p = self._params
@@ -559,13 +540,13 @@ class PickAndPlace(LeafSystem):
                 escape = timed_path([q_now, self._q_home], self._kin.velocity_limits,
                                     p.speed_fraction)
                 self._enter(m, Mode.RETREAT, t, escape,
-                            gripper=max(p.release_width, m.plan.width))
+                            gripper=self._release_width)
             elif done_moving:
                 if m.mode == Mode.LIFT:
                     self._enter(m, Mode.CARRY, t, m.plan.carry)
                 else:
                     self._enter(m, Mode.RELEASE, t, hold(m.plan.q_place, p.release_s),
-                                gripper=max(p.release_width, m.plan.width))
+                                gripper=self._release_width)
         elif m.mode == Mode.RELEASE and done_moving:
             self._enter(m, Mode.RETREAT, t, m.plan.retreat)
         elif m.mode == Mode.RETREAT and done_moving:
@@ -577,4 +558,4 @@ class PickAndPlace(LeafSystem):
             m.plan = None
         else:
             return
-        state.get_mutable_abstract_state(0).set_value(m)
+        state.get_mutable_abstract_state(self._state_index).set_value(m)

@@ -1,17 +1,16 @@
-"""Which bag to take next: the Next Best Option planner (paper 000, Algorithm 1, Eq. 1), the
-baseline (Algorithm 6) and an oracle on simulator ground truth (a lower bound on actions).
+"""Which bag to take next: the Next Best Option planner (paper 000, Algorithm 1, Eq. 1) and the
+baseline (Algorithm 6), on the robot's own perception. The oracle, which reads the simulator's
+truth, lives in truth/oracle.py and uses the Scene and grasp search of this module.
 
 Pure functions first (on a `Scene`: per-region top-down images on the TableGrid plus the on-top
-graph), then the LeafSystems `NextBestOption`, `BaselinePlanner` and `OraclePlanner`, which share
-the ports
+graph), then the LeafSystems `NextBestOption` and `BaselinePlanner`, which share the ports
     inputs  "segmentation"     (abstract systems.perception.Segmentation)
             "target_estimate"  (abstract systems.registration.TargetEstimate)
-            "ground_truth"     (abstract PileTruth; OraclePlanner only)
-    outputs "decision"         (abstract systems.pick_and_place.Decision: what the supervisor
-                                reads; kind "pick" with a PickRequest, or "give_up")
-            "plan"             (abstract PlanDecision: region, bag, grasp, branch, overlaps,
-                                *BBox, tree, reason; PlanDecision.ok is False without a grasp)
+    output  "decision"         (abstract PlanDecision: the region to pick and its grasp, or none;
+                                region, bag, branch, overlaps, *BBox, tree, reason)
 and compute on demand (output calc only, no periodic work; the filter bank is built once).
+Planners hold no state: the supervisor (systems/supervisor.py) is the state machine that asks
+them, and it decides where the picked object goes.
 
 The on-top graph is read from Segmentation.on_top (perception's TOPADJACENTREGION):
 on_top[i] = regions adjacent to region i and lying on top of it. "Region i lies on top of k"
@@ -20,9 +19,10 @@ stop above k.
 
 The NBO tree over that graph is hand-written (no library does it).
 
-Frames: W world (z up, table top z = 0); G gripper (see systems/grasping.py).
+Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 """
 
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Optional
@@ -32,11 +32,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
+                              check_grasp_config,
                               best_bbox, edge_responses, grasp_score, make_grasp,
                               obstacle_weighted_area, pad_contact, reduce_to_height,
                               reduce_to_image)
+from models.robot import GripperGeometry
+from systems import checks
+from systems.checks import ConfigError
 from systems.perception import Segmentation
-from systems.pick_and_place import Decision as PickDecision, PickRequest
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
 
@@ -58,19 +61,13 @@ class PlannerConfig:
     # VALIDGRASPOBST by itself.
     bbox_cost: str = "area"
     bbox_region_overlap: float = -1.0
-    # Where the target goes (its centre, W, m) and where removed bags go (scenario.place and
-    # scenario.drop), and how high above them the jaws open, m (as the scripted planner).
-    place: list[float] = field(default_factory=lambda: [0.30, -0.45, 0.05])
-    drop: list[float] = field(default_factory=lambda: [0.30, 0.45, 0.05])
-    place_release_height: float = 0.01
-    drop_release_height: float = 0.10
 
 
 @dataclass
 class PlanDecision:
-    """One planning step's answer (the planners' "plan" output; the "decision" output carries
-    it to the supervisor as a systems.pick_and_place.Decision, see to_pick_decision)."""
-    # "nbo", "baseline" or "oracle".
+    """One planning step's answer: a planner's "decision" output, which the supervisor reads.
+    Without a grasp (ok is False) it means there is nothing the planner can pick."""
+    # "nbo", "baseline", "oracle" or "scripted".
     planner: str = ""
     # Index of the region to pick in the Segmentation it was planned on (None: unmatched/none).
     region_index: Optional[int] = None
@@ -99,13 +96,25 @@ class PlanDecision:
     # Oracle: len(removals), or None when no sequence makes the target graspable.
     min_removals: Optional[int] = None
 
+    # NBO: the method of the target estimate T_e it used (TargetEstimate.method), or None.
+    estimate_method: Optional[str] = None
+    # Wall time of planning (scene, grasp search, tree, and the target estimate when NBO
+    # needs one), ms; the segmentation is timed on its own (Segmentation.elapsed_ms).
+    elapsed_ms: float = 0.0
+
     # Reference point O of the chosen object in W (grid centroid of its footprint, half-way
-    # between its top and its support): PickRequest.p_GO is computed from it.
+    # between its top and its support): the supervisor places it (PickRequest.p_GO).
     p_WO: Optional[np.ndarray] = None
 
     @property
     def ok(self) -> bool:
         return self.grasp is not None
+
+    @property
+    def what(self) -> str:
+        """What is picked, for logs: the bag name the planner believes, else the region."""
+        return self.bag_name or (f"region {self.region_index}"
+                                 if self.region_index is not None else "")
 
     def to_info(self) -> dict:
         """JSON-ready summary (pick_and_place.Decision.info)."""
@@ -130,28 +139,8 @@ class PlanDecision:
             "overlaps_cm2": {str(k): r(v * 1e4, 3) for k, v in self.overlaps.items()},
             "tree": [[int(a), None if p is None else int(p)] for a, p in self.tree],
             "removals": list(self.removals), "min_removals": self.min_removals,
+            "estimate_method": self.estimate_method, "plan_ms": round(self.elapsed_ms, 1),
         }
-
-    def to_pick_decision(self, config: "PlannerConfig") -> PickDecision:
-        """The supervisor's Decision: "pick" with a PickRequest (target -> config.place, other
-        bags -> config.drop), or "give_up" when there is no grasp."""
-        what = self.bag_name or (f"region {self.region_index}"
-                                 if self.region_index is not None else "")
-        if not self.ok:
-            return PickDecision(kind="give_up", what=what, reason=self.reason,
-                                info=self.to_info())
-        if self.is_target:
-            place, h = config.place, config.place_release_height
-        else:
-            place, h = config.drop, config.drop_release_height
-        X_WG = self.grasp.X_WG
-        p_WO = self.p_WO if self.p_WO is not None else X_WG.translation()
-        request = PickRequest(id=-1, X_WG=X_WG, width=self.grasp.width,
-                              place=np.asarray(place, float),
-                              p_GO=np.asarray(X_WG.inverse().multiply(np.asarray(p_WO, float))),
-                              release_height=h, what=what)
-        return PickDecision(kind="pick", what=what, is_target=self.is_target, request=request,
-                            reason=f"{self.planner}: {self.reason}", info=self.to_info())
 
 
 # ------------------------------------------------------------------------------------------
@@ -415,15 +404,16 @@ def best_bbox_by_removals(scene: Scene, target: int, te_img: np.ndarray, others:
 BBOX_COSTS = ("area", "removals")
 
 
-def check_config(config: PlannerConfig) -> None:
-    """One clear line for a bad PlannerConfig value."""
-    if config.bbox_cost not in BBOX_COSTS:
-        raise ValueError(f"PlannerConfig.bbox_cost is {config.bbox_cost!r}; allowed values: "
-                         f"{', '.join(BBOX_COSTS)}")
-    for key in ("place", "drop"):
-        if len(getattr(config, key)) != 3:
-            raise ValueError(f"PlannerConfig.{key} must have 3 numbers, got "
-                             f"{getattr(config, key)}")
+def check_planner_config(config: PlannerConfig, gripper: GripperGeometry) -> None:
+    """Raises systems.checks.ConfigError naming the first bad field (relative to
+    PlannerConfig); the grasp filters are checked against the gripper they are drawn from."""
+    checks.choice(config, "bbox_cost", BBOX_COSTS)
+    for name in ("max_tree_nodes", "max_oracle_states"):
+        checks.require(getattr(config, name) >= 1, name, getattr(config, name), "an integer >= 1")
+    try:
+        check_grasp_config(config.grasp, gripper)
+    except ConfigError as e:
+        raise e.within("grasp") from None
 
 
 def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] = None,
@@ -481,7 +471,8 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
         ranked.append((b, r_i, ov))
     ranked.sort(key=lambda e: (e[1] is None, -e[2], len(e[0]) if e[1] is None
                                else e[0].index(e[1])))
-    kw = dict(overlaps=overlaps, best_bbox=star_grasp, tree=tree, branches=ranked)
+    kw = dict(overlaps=overlaps, best_bbox=star_grasp, tree=tree, branches=ranked,
+              estimate_method=None if te is None else te.method)
     if ranked and ranked[0][1] is not None and ranked[0][2] > config.min_overlap:
         b, k, ov = ranked[0]
         why = (f"Eq. 1: first graspable region along the branch {b}, whose part up to it "
@@ -516,233 +507,44 @@ def baseline_plan(scene: Scene, target: Optional[int]) -> PlanDecision:
 
 
 # ------------------------------------------------------------------------------------------
-# Oracle on ground truth
-
-
-@dataclass
-class BagPoints:
-    # Bag name (as in the scenario).
-    name: str = ""
-    # (N, 3) points of the bag in W sampled over its whole surface (or volume), e.g. its cells'
-    # geometry from the simulator; their top-down footprint is the bag's true footprint.
-    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-
-
-@dataclass
-class PileTruth:
-    """Simulator ground truth for the oracle: the bags still in the pile."""
-    bags: list = field(default_factory=list)
-    # Name of the target bag.
-    target: str = ""
-    # on_top[name] = names of the bags lying on top of it; None: computed from the points
-    # (pile_on_top).
-    on_top: Optional[dict] = None
-
-
-def box_points(X_WC, size, spacing: float = 0.004, bottom: bool = False) -> np.ndarray:
-    """(N, 3) points in W on the top face (and with `bottom` the bottom face) of a box of
-    `size` (x, y, z) whose centre frame C has pose X_WC (RigidTransform): a rigid cell of a
-    lumped bag. The top faces alone give the footprint a top-down camera would see (a tilted
-    cell's bottom face reaches further out than the bag's rounded side does)."""
-    lx, ly, lz = (float(v) for v in size)
-    faces = (lz / 2, -lz / 2) if bottom else (lz / 2,)
-    u = np.linspace(-lx / 2, lx / 2, max(2, int(np.ceil(lx / spacing)) + 1))
-    v = np.linspace(-ly / 2, ly / 2, max(2, int(np.ceil(ly / spacing)) + 1))
-    U, V = np.meshgrid(u, v)
-    p_C = np.concatenate([np.stack([U.ravel(), V.ravel(), np.full(U.size, h)], axis=1)
-                          for h in faces])
-    X = X_WC.GetAsMatrix4()
-    return p_C @ X[:3, :3].T + X[:3, 3]
-
-
-def pile_truth_from_cells(cells: dict, sizes: dict, target: str, grid: TableGrid = TableGrid(),
-                          on_top: Optional[dict] = None) -> PileTruth:
-    """PileTruth from lumped bags' rigid cells: cells[name] = list of the cell poses X_WC (the
-    plant's body poses of "<bag>::cell_<k>"), sizes[name] = the bag's (length, width,
-    thickness) from the scenario; each cell is a box of (length / n_cells, width, thickness).
-    Bags whose centre lies off the table grid (dropped in the bin, placed, carried away) are
-    left out; the target always stays."""
-    bags = []
-    for name, X_list in cells.items():
-        if name not in sizes:
-            raise ValueError(f"pile_truth_from_cells: no size for bag {name!r}")
-        if not X_list:
-            raise ValueError(f"pile_truth_from_cells: bag {name!r} has no rigid cells "
-                             "(the oracle needs bag_model lumped)")
-        L, W, H = (float(v) for v in sizes[name])
-        pts = np.vstack([box_points(X, (L / len(X_list), W, H)) for X in X_list])
-        c = pts.mean(axis=0)
-        on_grid = (grid.x0 <= c[0] <= grid.x0 + grid.cols * grid.resolution and
-                   grid.y0 <= c[1] <= grid.y0 + grid.rows * grid.resolution and c[2] < 0.3)
-        if on_grid or name == target:
-            bags.append(BagPoints(name, pts))
-    return PileTruth(bags=bags, target=target, on_top=on_top)
-
-
-class PileTruthFromPoses(LeafSystem):
-    """Simulator ground truth for OraclePlanner: input "body_poses" (the plant's body poses,
-    abstract list of RigidTransform), output "ground_truth" (PileTruth).
-
-    bag_cells[name] = body indices (into body_poses) of the bag's rigid cells; sizes[name] =
-    the bag's (length, width, thickness)."""
-
-    def __init__(self, bag_cells: dict, sizes: dict, target: str,
-                 grid: TableGrid = TableGrid()):
-        super().__init__()
-        self.set_name("pile_truth")
-        from pydrake.math import RigidTransform
-        self._cells = {n: [int(i) for i in v] for n, v in bag_cells.items()}
-        self._sizes = dict(sizes)
-        self._target = target
-        self._grid = grid
-        self._poses = self.DeclareAbstractInputPort(
-            "body_poses", AbstractValue.Make([RigidTransform()]))
-        self.DeclareAbstractOutputPort(
-            "ground_truth", lambda: AbstractValue.Make(PileTruth()), self._calc,
-            prerequisites_of_calc={self._poses.ticket()})
-
-    def _calc(self, context, output):
-        poses = self._poses.Eval(context)
-        cells = {n: [poses[i] for i in idx] for n, idx in self._cells.items()}
-        output.set_value(pile_truth_from_cells(cells, self._sizes, self._target, self._grid))
-
-
-def pile_on_top(occ: list, height: list, contact_px: int = 2, min_contact: int = 4,
-                dz: float = 0.01) -> dict:
-    """Ground-truth on-top graph from per-bag footprints and height images: bag k is on top of
-    bag i when their footprints touch or overlap (within contact_px pixels, at least
-    min_contact pixels) and k's mean height there exceeds i's by more than dz."""
-    import cv2
-    n = len(occ)
-    kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * contact_px + 1,) * 2)
-    dil = [cv2.dilate(o.astype(np.uint8), kern).astype(bool) for o in occ]
-    out = {i: [] for i in range(n)}
-    for i in range(n):
-        for k in range(n):
-            if k == i:
-                continue
-            ci = occ[i] & dil[k]
-            ck = occ[k] & dil[i]
-            if ci.sum() < min_contact or ck.sum() < min_contact:
-                continue
-            if height[k][ck].mean() - height[i][ci].mean() > dz:
-                out[i].append(k)
-    return out
-
-
-def scene_from_truth(truth: PileTruth, bank: GraspFilterBank) -> Scene:
-    g = bank.grid
-    names = [b.name for b in truth.bags]
-    if truth.target not in names:
-        raise ValueError(f"PileTruth.target {truth.target!r} names no bag; bags: "
-                         f"{', '.join(names)}")
-    occ = [reduce_to_image(b.points, g) for b in truth.bags]
-    height = [reduce_to_height(b.points, g) for b in truth.bags]
-    if truth.on_top is None:
-        on_top = pile_on_top(occ, height)
-    else:
-        idx = {n: i for i, n in enumerate(names)}
-        unknown = [k for v in truth.on_top.values() for k in v if k not in idx] + \
-            [k for k in truth.on_top if k not in idx]
-        if unknown:
-            raise ValueError(f"PileTruth.on_top names unknown bags {sorted(set(unknown))}; "
-                             f"bags: {', '.join(names)}")
-        on_top = {idx[n]: [idx[k] for k in v] for n, v in truth.on_top.items()}
-    return Scene(bank, occ, height, [o.sum() for o in occ], on_top, names)
-
-
-def oracle_removals(scene: Scene, target: int, max_states: int = 20000):
-    """Fewest removals after which the target has a valid grasp (VALIDGRASPOBST on its true
-    footprint): BFS over removal sets; a bag can be removed when it has a valid grasp itself
-    (VALIDGRASPOBST, with the bags left on top of it counting as obstacles), as NBO's "first
-    graspable region along a branch" may be. Returns the sequence of bag indices, or None."""
-    start = frozenset()
-    if scene.graspable(target, start) is not None:
-        return []
-    parent = {start: None}
-    queue = deque([start])
-    while queue and len(parent) < max_states:
-        removed = queue.popleft()
-        for b in range(len(scene)):
-            if b == target or b in removed:
-                continue
-            nxt = removed | {b}
-            if nxt in parent or scene.graspable(b, removed) is None:
-                continue
-            parent[nxt] = (removed, b)
-            if scene.graspable(target, nxt) is not None:
-                seq = []
-                s = nxt
-                while parent[s] is not None:
-                    s, bb = parent[s]
-                    seq.append(bb)
-                return seq[::-1]
-            queue.append(nxt)
-    return None
-
-
-def oracle_plan(truth: PileTruth, bank: GraspFilterBank, seg: Optional[Segmentation] = None,
-                config: PlannerConfig = PlannerConfig()) -> PlanDecision:
-    """The first removal of a shortest sequence, its grasp from the true footprints; the region
-    index is the segmentation region that covers most of that bag's footprint."""
-    P = "oracle"
-    scene = scene_from_truth(truth, bank)
-    t = [b.name for b in truth.bags].index(truth.target)
-    seq = oracle_removals(scene, t, config.max_oracle_states)
-    if seq is None:
-        return PlanDecision(planner=P, reason="no removal sequence makes the target graspable",
-                        min_removals=None)
-    names = [scene.names[k] for k in seq]
-    first = seq[0] if seq else t
-    grasp = scene.graspable(first)
-    region = None
-    if seg is not None and seg.regions:
-        cover = [(scene.occ[first] & reduce_to_image(r.points, bank.grid)).sum()
-                 for r in seg.regions]
-        if max(cover) > 0:
-            region = int(np.argmax(cover))
-    why = ("target graspable" if not seq else
-           f"first of a shortest removal sequence {names} ({len(seq)} removals)")
-    return PlanDecision(planner=P, region_index=region, bag_name=scene.names[first],
-                        is_target=(first == t), grasp=grasp, reason=why, removals=names,
-                        min_removals=len(seq), p_WO=reference_point(scene, first, grasp))
-
-
-# ------------------------------------------------------------------------------------------
 # LeafSystems
 
 
-class _PlannerSystem(LeafSystem):
-    """Common ports; subclasses implement _plan(context) -> PlanDecision.
+class PlannerSystem(LeafSystem):
+    """The ports every planner shares; subclasses implement plan(context) -> PlanDecision.
 
-    Outputs: "plan" (abstract PlanDecision, everything the planner found) and "decision"
-    (abstract systems.pick_and_place.Decision for the supervisor, derived from "plan")."""
+    Input "segmentation" (the camera frame's regions) and, read only when needed,
+    "target_estimate"; output "decision" (abstract PlanDecision), computed on demand."""
 
-    def __init__(self, grid: TableGrid, config: PlannerConfig,
-                 bank: Optional[GraspFilterBank] = None):
+    def __init__(self, name: str, config: PlannerConfig, gripper: GripperGeometry,
+                 grid: TableGrid = TableGrid()):
         super().__init__()
-        check_config(config)
+        self.set_name(name)
+        check_planner_config(config, gripper)
         self._config = config
-        self._bank = bank if bank is not None else GraspFilterBank(grid, config.grasp)
+        self._bank = GraspFilterBank(grid, config.grasp, gripper)
         self._segmentation = self.DeclareAbstractInputPort(
-            "segmentation", AbstractValue.Make(Segmentation()))
+            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
         self._target_estimate = self.DeclareAbstractInputPort(
-            "target_estimate", AbstractValue.Make(TargetEstimate()))
-        self._extra_inputs()
-        tickets = {p.ticket() for p in self._inputs()}
-        self._plan_port = self.DeclareAbstractOutputPort(
-            "plan", lambda: AbstractValue.Make(PlanDecision()),
-            lambda c, o: o.set_value(self._plan(c)), prerequisites_of_calc=tickets)
-        self._decision = self.DeclareAbstractOutputPort(
-            "decision", lambda: AbstractValue.Make(PickDecision()),
-            lambda c, o: o.set_value(self._plan_port.Eval(c).to_pick_decision(self._config)),
-            prerequisites_of_calc={self._plan_port.cache_entry().ticket()})
+            name="target_estimate", model_value=AbstractValue.Make(TargetEstimate()))
+        inputs = [self._segmentation, self._target_estimate] + self._declare_inputs()
+        self.DeclareAbstractOutputPort(
+            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=self._calc,
+            prerequisites_of_calc={p.ticket() for p in inputs})
 
-    def _extra_inputs(self):
-        pass
+    def _declare_inputs(self) -> list:
+        """Further input ports of a subclass (declared before "decision")."""
+        return []
 
-    def _inputs(self):
-        return [self._segmentation, self._target_estimate]
+    def plan(self, context) -> PlanDecision:
+        raise NotImplementedError
+
+    def _calc(self, context, output):
+        self._segmentation.Eval(context)  # perception first: it is timed on its own
+        t0 = time.perf_counter()
+        d = self.plan(context)
+        d.elapsed_ms = 1e3 * (time.perf_counter() - t0)
+        output.set_value(d)
 
     @property
     def bank(self) -> GraspFilterBank:
@@ -756,59 +558,31 @@ class _PlannerSystem(LeafSystem):
         seg = self._segmentation.Eval(context)
         return seg, Scene.from_segmentation(seg, self._bank)
 
-    def _target_estimate_or_none(self, context):
-        if not self._target_estimate.HasValue(context):
-            return None
-        return self._target_estimate.Eval(context)
 
-
-class NextBestOption(_PlannerSystem):
+class NextBestOption(PlannerSystem):
     """NBO (Algorithm 1). Reads "target_estimate" only when the target is seen but not
-    graspable (the port may stay unconnected; T_e is then the target region itself)."""
+    graspable (T_e is then the estimate joined with the visible target)."""
 
-    def __init__(self, grid: TableGrid = TableGrid(), config: PlannerConfig = PlannerConfig(),
-                 bank: Optional[GraspFilterBank] = None):
-        super().__init__(grid, config, bank)
-        self.set_name("nbo_planner")
+    def __init__(self, config: PlannerConfig, gripper: GripperGeometry,
+                 grid: TableGrid = TableGrid()):
+        super().__init__("nbo_planner", config, gripper, grid)
 
-    def _plan(self, context) -> PlanDecision:
+    def plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
         t = seg.target_index
+        te = None
         if t is not None and scene.graspable(t) is None:
-            return nbo_plan(scene, t, self._target_estimate_or_none(context), self._config)
-        return nbo_plan(scene, t, None, self._config)
+            te = self._target_estimate.Eval(context)
+        return nbo_plan(scene, t, te, self._config)
 
 
-class BaselinePlanner(_PlannerSystem):
-    """Baseline (Algorithm 6). "target_estimate" is declared for port compatibility and unused."""
+class BaselinePlanner(PlannerSystem):
+    """Baseline (Algorithm 6); "target_estimate" is declared for port compatibility and unused."""
 
-    def __init__(self, grid: TableGrid = TableGrid(), config: PlannerConfig = PlannerConfig(),
-                 bank: Optional[GraspFilterBank] = None):
-        super().__init__(grid, config, bank)
-        self.set_name("baseline_planner")
+    def __init__(self, config: PlannerConfig, gripper: GripperGeometry,
+                 grid: TableGrid = TableGrid()):
+        super().__init__("baseline_planner", config, gripper, grid)
 
-    def _plan(self, context) -> PlanDecision:
+    def plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
         return baseline_plan(scene, seg.target_index)
-
-
-class OraclePlanner(_PlannerSystem):
-    """Oracle on simulator ground truth ("ground_truth": abstract PileTruth). "segmentation" is
-    only used to name the region of the chosen bag; "target_estimate" is unused."""
-
-    def __init__(self, grid: TableGrid = TableGrid(), config: PlannerConfig = PlannerConfig(),
-                 bank: Optional[GraspFilterBank] = None):
-        super().__init__(grid, config, bank)
-        self.set_name("oracle_planner")
-
-    def _extra_inputs(self):
-        self._ground_truth = self.DeclareAbstractInputPort(
-            "ground_truth", AbstractValue.Make(PileTruth()))
-
-    def _inputs(self):
-        return [self._segmentation, self._target_estimate, self._ground_truth]
-
-    def _plan(self, context) -> PlanDecision:
-        truth = self._ground_truth.Eval(context)
-        seg = self._segmentation.Eval(context) if self._segmentation.HasValue(context) else None
-        return oracle_plan(truth, self._bank, seg, self._config)

@@ -67,6 +67,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from systems import checks
 from systems.perception import Region, Segmentation
 from systems.table_grid import TableGrid
 
@@ -192,41 +193,25 @@ class RegistrationError(ValueError):
     """Unusable registration input or config; the message names the field."""
 
 
-def check_config(cfg: RegistrationConfig) -> None:
-    positive = ("adj_region_dist_th", "t0", "outlier_temperature", "t_final", "lambda1", "boundary_spacing",
-                "ribbon_height", "normal_radius", "fpfh_radius", "ransac_distance",
-                "icp_coarse_distance", "icp_fine_distance", "occluder_grid_resolution")
-    for name in positive:
-        v = getattr(cfg, name)
-        if not (np.isfinite(v) and v > 0):
-            raise RegistrationError(f"RegistrationConfig.{name} must be > 0, got {v}")
-    if not 0.0 < cfg.anneal_rate < 1.0:
-        raise RegistrationError(
-            f"RegistrationConfig.anneal_rate must lie in (0, 1), got {cfg.anneal_rate}")
-    if cfg.t_final >= cfg.t0:
-        raise RegistrationError(
-            f"RegistrationConfig.t_final ({cfg.t_final}) must be below t0 ({cfg.t0})")
-    if cfg.lambda2 < 0 or cfg.lambda3 < 0:
-        raise RegistrationError("RegistrationConfig.lambda2 and lambda3 must be >= 0")
+def check_registration_config(cfg: RegistrationConfig) -> None:
+    """Raises systems.checks.ConfigError naming the first bad field."""
+    checks.at_least(cfg, ("adj_region_dist_th", "t0", "outlier_temperature", "t_final",
+                          "lambda1", "boundary_spacing", "ribbon_height", "normal_radius",
+                          "fpfh_radius", "ransac_distance", "icp_coarse_distance",
+                          "icp_fine_distance", "occluder_grid_resolution"), 0.0, strict=True)
+    checks.require(0.0 < cfg.anneal_rate < 1.0, "anneal_rate", cfg.anneal_rate, "(0, 1)")
+    checks.require(cfg.t_final < cfg.t0, "t_final", cfg.t_final, f"below t0 = {cfg.t0}")
+    checks.at_least(cfg, ("lambda2", "lambda3", "top_band", "lift_radius",
+                          "score_inlier_distance", "score_penalty_weight"), 0.0)
     for name in ("iterations_per_temperature", "max_temperatures", "sinkhorn_max_iterations",
-                 "icp_max_iterations", "ransac_max_iterations"):
-        if getattr(cfg, name) < 1:
-            raise RegistrationError(f"RegistrationConfig.{name} must be >= 1")
+                 "icp_max_iterations", "ransac_max_iterations", "tps_min_points_th"):
+        checks.require(getattr(cfg, name) >= 1, name, getattr(cfg, name), "an integer >= 1")
     for name in ("yaw_hypotheses", "icp_refinements"):
-        if getattr(cfg, name) < 0:
-            raise RegistrationError(f"RegistrationConfig.{name} must be >= 0")
-    if cfg.outlier_target not in ("normalise", "hold"):
-        raise RegistrationError(f"RegistrationConfig.outlier_target is {cfg.outlier_target!r};"
-                                " allowed values: normalise, hold")
-    if cfg.occluded_target not in ("occluder", "icp"):
-        raise RegistrationError(f"RegistrationConfig.occluded_target is {cfg.occluded_target!r};"
-                                " allowed values: occluder, icp")
-    if cfg.occluders not in ("all", "on_top"):
-        raise RegistrationError(
-            f"RegistrationConfig.occluders is {cfg.occluders!r}; allowed values: all, on_top")
-    if cfg.filter_regions not in ("all", "on_top"):
-        raise RegistrationError(f"RegistrationConfig.filter_regions is {cfg.filter_regions!r};"
-                                " allowed values: all, on_top")
+        checks.require(getattr(cfg, name) >= 0, name, getattr(cfg, name), "an integer >= 0")
+    checks.choice(cfg, "outlier_target", ("normalise", "hold"))
+    checks.choice(cfg, "occluded_target", ("occluder", "icp"))
+    checks.choice(cfg, "occluders", ("all", "on_top"))
+    checks.choice(cfg, "filter_regions", ("all", "on_top"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -961,7 +946,7 @@ def register_target(template: Template, target: Region, others: list,
     "modified_tps_rpm" (as auto; named for evaluations). The TPS methods fall back to ICP under
     the TPSMINPOINTSTH switch; TargetEstimate.method says what ran."""
     t_start = time.perf_counter()
-    check_config(cfg)
+    check_registration_config(cfg)
     if method not in METHODS:
         raise RegistrationError(f"method is {method!r}; allowed values: {', '.join(METHODS)}")
 
@@ -1099,7 +1084,7 @@ class TargetShapeEstimator(LeafSystem):
                  config: RegistrationConfig = RegistrationConfig(),
                  grid: TableGrid = TableGrid(), method: str = "auto"):
         super().__init__()
-        check_config(config)
+        check_registration_config(config)
         if method not in METHODS:
             raise RegistrationError(
                 f"TargetShapeEstimator method is {method!r}; allowed values: {', '.join(METHODS)}")

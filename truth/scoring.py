@@ -1,23 +1,13 @@
-"""Ground truth for scoring perception against the simulator (evaluations only: the planners
-never read any of this).
+"""Scores of the robot's perception against the simulator's truth (evaluations and logs only:
+the robot never reads any of this).
 
 - each bag's visible mask from the camera's label image;
 - regions matched to bags by the Hungarian method on IoU (scipy linear_sum_assignment);
 - over-segmented bags (split over several regions) and under-segmented bags (sharing a region);
-- the true on-top relation, from geometry (the cell poses and the collision geometry), never
-  from the rendered depth, so it scores TOPADJACENTREGION's height comparison independently
-  (comparing heights along the true masks' shared border would only repeat Alg. 2 on perfect
-  masks). A is on top of B when
-    (a) A lies over B: their footprints on the table overlap (>= 5 cm^2) and A's mid-plane is
-        higher over most of the overlap - B cannot be uncovered without moving A, whether A
-        touches B or hovers over it resting on a third bag; or, without such an overlap,
-    (b) A and B touch (collision geometries within 4 mm, QueryObject signed distances) and B
-        supports A there: the direction from B's closest point to A's is within 60 deg of
-        vertical (e.g. a bag leaning on another's edge).
-  Bags touching side by side are on top of neither. Only pairs the camera can judge count:
-  both bags visible and their visible masks touching.
-- the full silhouette of a bag (as if alone in view) from its visual boxes or mesh vertices, for
-  the visible fraction.
+- the on-top relation of the segmentation scored against truth.relations.on_top, for the pairs
+  the camera can judge: both bags visible and their visible masks touching;
+- the full silhouette of a bag (as if alone in view) from its boxes, for the visible fraction;
+- for logs, the bag each region shows most (regions_to_bags).
 
 Frames: W world, C camera (Drake: +z optical axis, +x right, +y down).
 """
@@ -132,100 +122,6 @@ def touching_pairs(masks: dict, dilate_px: int = 3, min_px: int = 1) -> set:
     return out
 
 
-def geometry_bag_map(plant, inspector, bag_instances: dict) -> dict:
-    """GeometryId -> bag name for every proximity geometry of the bags (rigid cells)."""
-    from pydrake.geometry import Role
-    by_instance = {int(mi): name for name, mi in bag_instances.items()}
-    out = {}
-    for gid in inspector.GetAllGeometryIds(Role.kProximity):
-        body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
-        if body is None:
-            continue
-        name = by_instance.get(int(body.model_instance()))
-        if name is not None:
-            out[gid] = name
-    return out
-
-
-def contact_normals(query_object, geometry_bag: dict, max_gap: float = 0.004) -> dict:
-    """{(a, b): largest vertical component of the unit direction from b up to a} over the
-    geometry pairs of bags a != b closer than max_gap (QueryObject signed distances): the bags
-    that touch, and how much b is below a where they do (1: b right under a, -1: above)."""
-    out = {}
-    for pair in query_object.ComputeSignedDistancePairwiseClosestPoints(max_gap):
-        a = geometry_bag.get(pair.id_A)
-        b = geometry_bag.get(pair.id_B)
-        if a is None or b is None or a == b:
-            continue
-        nz = float(np.asarray(pair.nhat_BA_W)[2])  # from B towards A
-        out[(a, b)] = max(out.get((a, b), -1.0), nz)
-        out[(b, a)] = max(out.get((b, a), -1.0), -nz)
-    return out
-
-
-def _mid_height(X: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Height of a box's mid-plane (through its centre, normal to its z axis: the thickness)
-    above points xy; the centre height for a box standing on its side."""
-    n, p = X[:3, 2], X[:3, 3]
-    if abs(n[2]) < 0.2:
-        return np.full(len(xy), p[2])
-    return p[2] - (n[0] * (xy[:, 0] - p[0]) + n[1] * (xy[:, 1] - p[1])) / n[2]
-
-
-def stacked_area(cells_a: list, cells_b: list, cell: float = 0.002) -> tuple:
-    """(area where a is above b, area where b is above a), m^2: the overlap of the two bags'
-    footprints on the table plane (convex hull of each cell box's corners projected on xy,
-    rasterised on a `cell` grid), split by which mid-plane is higher there.
-    cells_*: [(X_WB 4x4, size)] of the visual boxes."""
-    up = down = 0.0
-    for Xa, sa in cells_a:
-        ca = box_corners(Xa, sa)[:, :2]
-        for Xb, sb in cells_b:
-            cb = box_corners(Xb, sb)[:, :2]
-            lo = np.maximum(ca.min(0), cb.min(0))
-            hi = np.minimum(ca.max(0), cb.max(0))
-            if np.any(hi <= lo):
-                continue
-            n = np.ceil((hi - lo) / cell).astype(int) + 1
-            masks = []
-            for c in (ca, cb):
-                m = np.zeros((n[1], n[0]), np.uint8)
-                hull = cv2.convexHull(np.round((c - lo) / cell).astype(np.int32))
-                cv2.fillConvexPoly(m, hull, 1)
-                masks.append(m > 0)
-            rows, cols = np.nonzero(masks[0] & masks[1])
-            if len(rows) == 0:
-                continue
-            xy = lo + np.stack([cols, rows], 1) * cell
-            above = _mid_height(Xa, xy) > _mid_height(Xb, xy)
-            up += above.sum() * cell ** 2
-            down += (~above).sum() * cell ** 2
-    return up, down
-
-
-def on_top_truth(bag_cells: dict, contacts: dict, min_area: float = 5e-4,
-                 min_vertical: float = 0.5, pairs=None) -> set:
-    """{(upper, lower)}, at most one direction per pair: a is on top of b when their footprints
-    overlap by >= min_area with a higher over most of the overlap (a lies over b, touching or
-    not); without such an overlap, when they touch (contacts) and b supports a there (the
-    direction from b to a within acos(min_vertical) of vertical). Bags touching side by side
-    are on top of neither. bag_cells: name -> [(X_WB 4x4, size)]; pairs: the unordered pairs to
-    judge (default: all)."""
-    out = set()
-    names = sorted(bag_cells)
-    if pairs is None:
-        pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
-    for a, b in sorted(tuple(sorted(p)) for p in pairs):
-        up, down = stacked_area(bag_cells[a], bag_cells[b])
-        if max(up, down) >= min_area:
-            out.add((a, b) if up >= down else (b, a))
-        elif contacts.get((a, b), -1) >= min_vertical:
-            out.add((a, b))
-        elif contacts.get((b, a), -1) >= min_vertical:
-            out.add((b, a))
-    return out
-
-
 def project(points_W: np.ndarray, X_WC: np.ndarray, fx, fy, cx, cy) -> np.ndarray:
     """(N, 2) pixel (u, v) of points in W (points behind the camera are dropped)."""
     X = np.asarray(X_WC)
@@ -248,12 +144,21 @@ def silhouette(hulls_W: list, X_WC, width: int, height: int, fx, fy, cx, cy) -> 
     return mask > 0
 
 
-def box_corners(X_WB, size) -> np.ndarray:
-    """(8, 3) corners in W of a box of `size` centred at the frame B with pose X_WB (4x4)."""
-    X = np.asarray(X_WB)
-    s = np.asarray(size, float) / 2
-    c = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * s
-    return c @ X[:3, :3].T + X[:3, 3]
+def regions_to_bags(region_image: np.ndarray, n_regions: int, label_image: np.ndarray,
+                    bag_labels: dict) -> list:
+    """For every region, (bag name, fraction of its pixels showing that bag) from the camera's
+    label image; (None, 0.0) for a region on no bag."""
+    masks = bag_masks(label_image, bag_labels)
+    names = list(masks)
+    inter, region_px, _ = overlap_counts(region_image, n_regions, [masks[n] for n in names])
+    out = []
+    for r in range(n_regions):
+        if not names or inter[r].max(initial=0) == 0:
+            out.append((None, 0.0))
+            continue
+        k = int(np.argmax(inter[r]))
+        out.append((names[k], round(float(inter[r, k] / region_px[r]), 3)))
+    return out
 
 
 def score_frame(seg, masks: dict, full_px: dict, target: str, true_on_top: set,
@@ -263,7 +168,7 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_on_top: set,
     """Scores a Segmentation (systems.perception) against the bags' visible masks.
 
     masks: name -> visible mask; full_px: name -> pixel count of the bag's full silhouette;
-    true_on_top: {(upper, lower)} from geometry (on_top_truth). Relations count only between
+    true_on_top: {(upper, lower)}, truth.relations.on_top. Relations count only between
     bags with >= min_pair_px visible pixels whose visible masks touch (what a camera can judge);
     bags with fewer visible pixels are not counted as over- or under-segmented either."""
     names = list(masks)

@@ -1,5 +1,5 @@
 """The per-decision step figure (paper 000, Fig. 4): one PNG row of five panels drawn from a
-diagrams.episode.DecisionSnapshot after the simulation (matplotlib, Agg backend):
+DecisionSnapshot after the simulation (matplotlib, Agg backend):
 
     1 camera view
     2 segmentation with the target estimate T_e (yellow)
@@ -12,6 +12,7 @@ snapshot's camera pose X_WC (C: camera, Drake convention +z optical axis, +x rig
 and intrinsics (fx, fy, cx, cy).
 """
 
+from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
@@ -20,6 +21,33 @@ TEAL = (0.0, 0.65, 0.65)
 YELLOW = (1.0, 0.9, 0.0)
 GREEN = (0.1, 0.9, 0.2)
 BLUE = (0.1, 0.3, 1.0)
+
+
+@dataclass
+class DecisionSnapshot:
+    """What one decision saw (diagrams/recording.py captures it when the supervisor is about to
+    decide; the figures are drawn after the simulation from it)."""
+    # Simulated time of the decision, s.
+    t: float = 0.0
+    # Camera image (H, W, 3) uint8 and the camera model: pose X_WC (4x4) and (fx, fy, cx, cy).
+    rgb: Optional[np.ndarray] = None
+    X_WC: Optional[np.ndarray] = None
+    intrinsics: tuple = (0.0, 0.0, 0.0, 0.0)
+    # (H, W) int32 region indices (-1 background) and each region's name, or None (scripted).
+    region_image: Optional[np.ndarray] = None
+    region_names: list = field(default_factory=list)
+    target_index: Optional[int] = None
+    # T_e: outline (or points) in W, (M, 3); empty when not estimated.
+    target_estimate_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # *BBox and the chosen grasp's box: (4, 3) corners in W, or None.
+    best_bbox_W: Optional[np.ndarray] = None
+    grasp_box_W: Optional[np.ndarray] = None
+    # TOPADJACENTREGION's compared points of the pairs drawn, (N, 3) in W.
+    compared_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # Mask (H, W) of the selected region (or of the chosen bag, scripted planner).
+    selected_mask: Optional[np.ndarray] = None
+    # Title lines.
+    title: str = ""
 
 
 def project(p_W: np.ndarray, X_WC: np.ndarray, intrinsics) -> np.ndarray:

@@ -1,0 +1,266 @@
+"""What an episode leaves behind: episode.json, one step figure per decision and a Meshcat replay.
+
+All of it is a side branch of the episode diagram: the EpisodeRecorder observes, and nothing in
+the control path reads anything it makes. When the supervisor is about to decide (its
+"awaiting_decision" output), the recorder evaluates the planner's "decision" itself, at the same
+instant, so the supervisor's update that follows reads it from the cache; alongside it keeps
+what the decision saw (camera image, segmentation, target estimate) and what only the simulator
+knows (the bags' states, the label image that names the bag of the chosen region).
+
+After the simulation, `episode_result` turns the supervisor's final state and the recorder's
+captures into the episode.json dict, `write_figures` draws the captures (diagrams/step_figures),
+and `save_replay` writes the Meshcat recording as one self-contained HTML file.
+
+Frames: W world; C camera; G gripper (models/robot.py).
+"""
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
+
+from diagrams.scenario import scenario_to_dict
+from diagrams.step_figures import DecisionSnapshot, draw_steps
+from models.world import PILE_X, PILE_Y
+from systems.perception import Segmentation
+from systems.planner import PlanDecision
+from systems.registration import TargetEstimate
+from truth import relations
+from truth.scoring import regions_to_bags
+
+
+@dataclass
+class Capture:
+    """What the recorder saw at one decision."""
+    t: float
+    decision: PlanDecision
+    # Wall time of evaluating the decision (render, perception, planning), ms.
+    decide_ms: float
+    # The simulator's bag states and on-top relation then (truth).
+    bags: dict
+    on_top: set
+    rgb: Optional[np.ndarray] = None
+    X_WC: Optional[np.ndarray] = None
+    label: Optional[np.ndarray] = None
+    segmentation: Optional[Segmentation] = None
+    target_estimate: Optional[TargetEstimate] = None
+
+
+class EpisodeRecorder(LeafSystem):
+    """Observes the episode (see the module docstring). Inputs: "awaiting_decision", "decision"
+    (the planner's), "bags" and "on_top" (truth); when connected, "color_image", "label_image", "X_WC",
+    "segmentation", "target_estimate". It keeps its captures in `captures` (a record of the
+    run, like a Meshcat recording; no state of the simulation)."""
+
+    def __init__(self, period: float, estimate_for_figures: bool = True):
+        super().__init__()
+        self.set_name("recorder")
+        self._estimate_for_figures = estimate_for_figures
+        self.captures: list = []
+        port = self.DeclareAbstractInputPort
+        self._awaiting = port(name="awaiting_decision", model_value=AbstractValue.Make(False))
+        self._decision = port(name="decision", model_value=AbstractValue.Make(PlanDecision()))
+        self._bags = port(name="bags", model_value=AbstractValue.Make({}))
+        self._on_top = port(name="on_top", model_value=AbstractValue.Make(set()))
+        self._color = port(name="color_image", model_value=AbstractValue.Make(ImageRgba8U()))
+        self._label = port(name="label_image", model_value=AbstractValue.Make(ImageLabel16I()))
+        self._X_WC = port(name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
+        self._seg = port(name="segmentation", model_value=AbstractValue.Make(Segmentation()))
+        self._te = port(name="target_estimate", model_value=AbstractValue.Make(TargetEstimate()))
+        self.DeclarePeriodicPublishEvent(period_sec=period, offset_sec=0.0, publish=self._publish)
+        self.DeclareForcedPublishEvent(publish=self._publish)
+
+    def _optional(self, port, context):
+        return port.Eval(context) if port.HasValue(context) else None
+
+    def _publish(self, context):
+        if not self._awaiting.Eval(context):
+            return
+        t0 = time.perf_counter()
+        d = self._decision.Eval(context)
+        cap = Capture(t=context.get_time(), decision=d,
+                      decide_ms=1e3 * (time.perf_counter() - t0), bags=self._bags.Eval(context),
+                      on_top=self._on_top.Eval(context))
+        color = self._optional(self._color, context)
+        if color is not None:
+            cap.rgb = np.array(color.data[:, :, :3])
+            cap.label = np.array(self._label.Eval(context).data[:, :, 0])
+            cap.X_WC = self._X_WC.Eval(context).GetAsMatrix4()
+        cap.segmentation = self._optional(self._seg, context)
+        seg = cap.segmentation
+        # T_e: read when the planner computed it (a cache hit), or for the figures.
+        if seg is not None and seg.target_index is not None and self._te.HasValue(context) and (
+                d.estimate_method is not None or (self._estimate_for_figures and not d.is_target)):
+            cap.target_estimate = self._te.Eval(context)
+        if self.captures and self.captures[-1].t == cap.t:
+            self.captures[-1] = cap  # the same instant published twice (forced + periodic)
+        else:
+            self.captures.append(cap)
+
+    def capture_at(self, t: float) -> Optional[Capture]:
+        return next((c for c in self.captures if abs(c.t - t) < 1e-9), None)
+
+
+# ---------------------------------------------------------------------------------------------
+# episode.json
+
+
+def pose_record(X: RigidTransform) -> dict:
+    return {"xyz": [round(float(v), 5) for v in X.translation()],
+            "rpy": [round(float(v), 5) for v in RollPitchYaw(X.rotation()).vector()]}
+
+
+def _truth_bag(cap: Optional[Capture], d: PlanDecision, bag_labels: dict):
+    """(bag the chosen region shows most, fraction) from the label image; a truth planner's own
+    bag name; (None, 0) without a camera."""
+    if cap is None:
+        return None, 0.0
+    seg = cap.segmentation
+    r = d.region_index
+    if seg is not None and cap.label is not None and r is not None and 0 <= r < len(seg.regions):
+        return regions_to_bags(seg.region_image, len(seg.regions), cap.label, bag_labels)[r]
+    if d.planner in ("scripted", "oracle") and d.bag_name in bag_labels:
+        return d.bag_name, 1.0
+    return None, 0.0
+
+
+def decision_record(k: int, t: float, d: PlanDecision, cap: Optional[Capture],
+                    bag_labels: dict, target: str) -> dict:
+    info = d.to_info()
+    bag, frac = _truth_bag(cap, d, bag_labels)
+    timing = {"decide_ms": None if cap is None else round(cap.decide_ms, 1)}
+    if cap is not None and cap.segmentation is not None:
+        timing["segmentation_ms"] = round(float(cap.segmentation.elapsed_ms), 1)
+        info["n_regions"] = len(cap.segmentation.regions)
+        info["target_region"] = cap.segmentation.target_index
+        info["on_top"] = {str(i): [int(v) for v in vs]
+                          for i, vs in (cap.segmentation.on_top or {}).items()}
+    if cap is not None and cap.target_estimate is not None and d.estimate_method is not None:
+        timing["registration_ms"] = round(float(cap.target_estimate.elapsed_ms), 1)
+    if cap is not None:
+        info["truth_covering"] = relations.covering(cap.bags, cap.on_top, target)
+    return {"decision": k, "t": round(t, 3), "kind": "pick" if d.ok else "give_up",
+            "what": d.what, "is_target": d.is_target, "region": d.region_index,
+            "bag": d.bag_name, "bag_by_label": bag, "bag_by_label_fraction": frac,
+            "grasp": info["grasp"], "branch": info["branch"], "overlaps_cm2": info["overlaps_cm2"],
+            "reason": d.reason, "timing_ms": timing, "info": info}
+
+
+def action_record(k: int, a, decision: dict) -> dict:
+    st, req = a.status, a.request
+    return {"action": k if a.moved else None, "decision": a.decision, "what": req.what,
+            "bag_by_label": decision["bag_by_label"], "is_target": decision["is_target"],
+            "reason": decision["reason"], "grasp": pose_record(req.X_WG),
+            "width": round(float(req.width), 4), "place": [round(float(v), 4) for v in req.place],
+            "outcome": st.outcome, "detail": st.detail,
+            "closed_width": None if math.isnan(st.closed_width) else round(st.closed_width, 4),
+            "t_start": round(st.t_start, 3), "t_end": round(st.t_end, 3),
+            "phases": {m: round(v, 3) for m, v in st.phases.items()}}
+
+
+def episode_result(scenario, state, recorder: EpisodeRecorder, final_bags: dict,
+                   bag_labels: dict, sim_time: float, reason: str, trial=None) -> dict:
+    """The episode.json dict (without wall time and figures)."""
+    decisions = [decision_record(k, e.t, e.decision, recorder.capture_at(e.t), bag_labels,
+                                 scenario.target)
+                 for k, e in enumerate(state.decisions, start=1)]
+    records, n = [], 0
+    for a in state.actions:
+        n += a.moved
+        records.append(action_record(n, a, decisions[a.decision - 1]))
+    removed = [r["bag_by_label"] or r["what"] for r in records
+               if r["outcome"] == "done" and not r["is_target"]]
+    target = final_bags[scenario.target]
+    return {
+        "scenario": scenario.name, "planner": scenario.planner.name, "seed": int(scenario.seed),
+        "trial": trial,
+        "success": bool(relations.at_place(target, scenario.place) and relations.at_rest(target)),
+        "actions": int(state.n_actions), "removed": removed, "target": scenario.target,
+        "sim_time_s": round(sim_time, 3), "wall_time_s": None, "reason": reason,
+        "remove_order": list(scenario.planner.remove) or None,
+        "removed_in_drop_bin": {n: relations.in_drop_bin(final_bags[n], scenario.drop)
+                                for n in removed if n in final_bags},
+        "final_positions": {n: [round(float(v), 4) for v in b.p_WO] for n, b in final_bags.items()},
+        "decisions": decisions, "records": records, "figures": [],
+        "config": scenario_to_dict(scenario),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Step figures
+
+
+def _box_W(grasp) -> Optional[np.ndarray]:
+    if grasp is None:
+        return None
+    c = np.asarray(grasp.corners_W, float)
+    return np.column_stack([c, np.full(len(c), float(grasp.z_top))])
+
+
+def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnapshot:
+    """The step figure's content of one capture."""
+    d, seg = cap.decision, cap.segmentation
+    snap = DecisionSnapshot(t=cap.t, rgb=cap.rgb, X_WC=cap.X_WC, intrinsics=intrinsics,
+                            title=f"{'pick' if d.ok else 'give_up'} {d.what}: {d.reason}",
+                            best_bbox_W=_box_W(d.best_bbox), grasp_box_W=_box_W(d.grasp))
+    r = d.region_index
+    if seg is not None:
+        snap.region_image = seg.region_image
+        snap.region_names = [f"{k}:{reg.color_name or '?'}" for k, reg in enumerate(seg.regions)]
+        snap.target_index = seg.target_index
+        te = cap.target_estimate
+        if te is not None:
+            pts = te.outline if len(te.outline) else te.points
+            snap.target_estimate_W = np.asarray(pts, float).reshape(-1, 3)
+        pairs = [(p, a) for a, p in d.tree if p is not None]
+        if not pairs:
+            focus = {k for k in (seg.target_index, r) if k is not None}
+            pairs = [ik for ik in (seg.compared_points or {}) if ik[0] in focus]
+        pts = [np.asarray(q, float).reshape(-1, 3)
+               for ik in pairs for q in (seg.compared_points or {}).get(ik, ())]
+        if pts:
+            snap.compared_W = np.concatenate(pts)
+        if r is not None and 0 <= r < len(seg.regions):
+            snap.selected_mask = seg.regions[r].mask
+    elif cap.label is not None and d.bag_name in bag_labels:
+        snap.selected_mask = cap.label == int(bag_labels[d.bag_name])
+    return snap
+
+
+def write_figures(result: dict, recorder: EpisodeRecorder, intrinsics: tuple, bag_labels: dict,
+                  out_dir) -> list:
+    """decision_<k>.png for every decision the camera saw; returns the file names."""
+    snaps = []
+    for rec in result["decisions"]:
+        cap = recorder.capture_at(rec["t"]) if rec["t"] is not None else None
+        snaps.append(None if cap is None or cap.rgb is None
+                     else snapshot(cap, intrinsics, bag_labels))
+    m = 0.08  # the pile area and a margin: the same view in every step figure
+    area = ((PILE_X[0] - m, PILE_X[1] + m), (PILE_Y[0] - m, PILE_Y[1] + m))
+    return [Path(f).name for f in draw_steps(snaps, result["decisions"], out_dir, area)]
+
+
+# ---------------------------------------------------------------------------------------------
+# Meshcat replay
+
+
+def add_replay(builder, station, meshcat) -> MeshcatVisualizer:
+    """A MeshcatVisualizer of the station's illustration geometry (25 frames per second)."""
+    return MeshcatVisualizer.AddToBuilder(
+        builder, station.GetOutputPort("query_object"), meshcat,
+        MeshcatVisualizerParams(publish_period=1 / 25, role=Role.kIllustration))
+
+
+def save_replay(visualizer: MeshcatVisualizer, meshcat, path) -> None:
+    """Stops the recording started with StartRecording and writes it as one HTML file."""
+    visualizer.StopRecording()
+    visualizer.PublishRecording()
+    Path(path).write_text(meshcat.StaticHtml())

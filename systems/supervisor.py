@@ -1,0 +1,255 @@
+"""The supervisor: the episode's finite-state machine (a mode Enum in abstract state, advanced
+by a periodic unrestricted update)
+
+    SETTLE -> PLAN -> PICK -> SETTLE -> PLAN ... -> DONE / FAILED
+
+SETTLE waits for the pile to come to rest; PLAN reads the planner's "decision" (evaluating it
+there and only there, so perception and planning cost nothing while the arm moves) and turns it
+into a PickRequest: the target to the place, any other bag to the drop bin; PICK waits for
+PickAndPlace's outcome. A failed pick is planned again from a fresh image.
+
+Ports:
+    inputs   "decision"      abstract systems.planner.PlanDecision (read in PLAN only)
+             "status"        abstract systems.pick_and_place.PickStatus
+             "target_check"  abstract TargetCheck: is the target at its place, and at rest?
+                             The episode wires the simulator's judgement (truth.monitor) here;
+                             a robot would wire its own check.
+    outputs  "request"            abstract PickRequest (id < 0 before the first)
+             "state"              abstract SupervisorState (mode, decisions, actions, reason)
+             "awaiting_decision"  abstract bool: the next update reads "decision" (for
+                                  observers that want to see what the decision sees)
+
+Frames: W world; G gripper (models/robot.py); O the picked object's reference point.
+"""
+
+import copy
+import enum
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from systems import checks
+from systems.pick_and_place import PickRequest, PickStatus
+from systems.planner import PlanDecision
+
+
+class EpisodeMode(enum.IntEnum):
+    SETTLE = 0
+    PLAN = 1
+    PICK = 2
+    DONE = 3
+    FAILED = 4
+
+
+@dataclass
+class SupervisorParams:
+    # Update period, s.
+    period: float = 0.05
+    # Settling of the pile before the first decision, and between actions, s.
+    settle_s: float = 1.0
+    between_s: float = 0.4
+    # Largest number of pick-and-place actions (each attempt that moved the arm counts).
+    max_actions: int = 15
+    # Consecutive failed picks (missed / slipped) before giving up.
+    max_retries: int = 2
+    # A pick that has not finished after this long is a failure, s.
+    pick_timeout_s: float = 40.0
+    # How high above the place (the target) and above the drop bin (any other bag) the jaws
+    # open, m: the target is set down, the others fall in over the bin's walls.
+    place_release_height: float = 0.01
+    drop_release_height: float = 0.10
+
+
+def check_supervisor_params(p: SupervisorParams) -> None:
+    """Raises systems.checks.ConfigError naming the first bad field."""
+    checks.at_least(p, ("period",), 0.0, strict=True)
+    checks.at_least(p, ("settle_s", "between_s", "pick_timeout_s", "place_release_height",
+                        "drop_release_height"), 0.0)
+    checks.require(p.max_actions >= 1, "max_actions", p.max_actions, "an integer >= 1")
+    checks.require(p.max_retries >= 0, "max_retries", p.max_retries, "an integer >= 0")
+
+
+@dataclass
+class TargetCheck:
+    """What the supervisor is told about the target."""
+    at_place: bool = False
+    at_rest: bool = False
+
+
+@dataclass
+class DecisionEntry:
+    """A decision the supervisor acted on."""
+    t: float
+    decision: PlanDecision
+
+
+@dataclass
+class ActionEntry:
+    """One pick-and-place action: the decision it served (1-based index) and how it ended."""
+    decision: int
+    request: PickRequest
+    status: PickStatus
+
+    @property
+    def moved(self) -> bool:
+        """The arm moved (an unreachable grasp is refused before any motion)."""
+        return self.status.outcome != "unreachable"
+
+
+@dataclass
+class SupervisorState:
+    """The supervisor's abstract state (copied at every update: it holds no images)."""
+    mode: EpisodeMode = EpisodeMode.SETTLE
+    t_mode: float = 0.0
+    # Length of the current SETTLE, s (the first one is longer).
+    settle_s: float = 1.0
+    next_id: int = 0
+    request: Optional[PickRequest] = None
+    decisions: list = field(default_factory=list)   # DecisionEntry, in order
+    actions: list = field(default_factory=list)     # ActionEntry, in order
+    failures_in_a_row: int = 0
+    reason: str = ""
+
+    @property
+    def finished(self) -> bool:
+        return self.mode in (EpisodeMode.DONE, EpisodeMode.FAILED)
+
+    @property
+    def n_actions(self) -> int:
+        """Pick-and-place attempts that moved the arm."""
+        return sum(a.moved for a in self.actions)
+
+    @property
+    def decision(self) -> Optional[PlanDecision]:
+        return self.decisions[-1].decision if self.decisions else None
+
+
+def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> PickRequest:
+    """The PickRequest of a decision: its grasp, and the target to `place`, any other bag to
+    `drop`, O (the decision's p_WO, else G) landing there."""
+    X_WG = d.grasp.X_WG
+    p_WO = np.asarray(d.p_WO if d.p_WO is not None else X_WG.translation(), float)
+    target = np.asarray(place if d.is_target else drop, float)
+    h = params.place_release_height if d.is_target else params.drop_release_height
+    return PickRequest(id=-1, X_WG=X_WG, width=d.grasp.width, place=target,
+                       p_GO=np.asarray(X_WG.inverse().multiply(p_WO)), release_height=h,
+                       what=d.what)
+
+
+class Supervisor(LeafSystem):
+    """The episode's state machine (see the module docstring)."""
+
+    def __init__(self, place, drop, params: SupervisorParams = SupervisorParams()):
+        super().__init__()
+        self.set_name("supervisor")
+        check_supervisor_params(params)
+        self._place = np.asarray(place, float)
+        self._drop = np.asarray(drop, float)
+        self._p = params
+        self._decision = self.DeclareAbstractInputPort(
+            name="decision", model_value=AbstractValue.Make(PlanDecision()))
+        self._status = self.DeclareAbstractInputPort(
+            name="status", model_value=AbstractValue.Make(PickStatus()))
+        self._target = self.DeclareAbstractInputPort(
+            name="target_check", model_value=AbstractValue.Make(TargetCheck()))
+        self._state_index = self.DeclareAbstractState(
+            AbstractValue.Make(SupervisorState(settle_s=params.settle_s)))
+        state_ticket = {self.abstract_state_ticket(self._state_index)}
+        self.DeclareAbstractOutputPort(
+            name="request", alloc=lambda: AbstractValue.Make(PickRequest()),
+            calc=lambda c, o: o.set_value(self._read(c).request or PickRequest()),
+            prerequisites_of_calc=state_ticket)
+        self.DeclareAbstractOutputPort(
+            name="state", alloc=lambda: AbstractValue.Make(SupervisorState()),
+            calc=lambda c, o: o.set_value(self._read(c)), prerequisites_of_calc=state_ticket)
+        self.DeclareAbstractOutputPort(
+            name="awaiting_decision", alloc=lambda: AbstractValue.Make(False),
+            calc=lambda c, o: o.set_value(self._will_decide(c, self._read(c))),
+            prerequisites_of_calc=state_ticket | {self._target.ticket()})
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=params.period, offset_sec=0.0,
+                                                    update=self._update)
+
+    @property
+    def period(self) -> float:
+        """Period of the update, s."""
+        return self._p.period
+
+    def _read(self, context) -> SupervisorState:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _will_decide(self, context, e: SupervisorState) -> bool:
+        return (e.mode == EpisodeMode.PLAN and not self._target.Eval(context).at_place
+                and e.n_actions < self._p.max_actions)
+
+    def _enter(self, e: SupervisorState, mode: EpisodeMode, t: float, settle_s=None) -> None:
+        e.mode, e.t_mode = mode, t
+        if mode == EpisodeMode.SETTLE:
+            e.settle_s = self._p.between_s if settle_s is None else settle_s
+
+    def _update(self, context, state):
+        old = self._read(context)
+        if old.finished:
+            return
+        e = copy.copy(old)
+        e.decisions, e.actions = list(old.decisions), list(old.actions)
+        t = context.get_time()
+        if e.mode == EpisodeMode.SETTLE:
+            if t - e.t_mode < e.settle_s:
+                return
+            self._enter(e, EpisodeMode.PLAN, t)
+        elif e.mode == EpisodeMode.PLAN:
+            self._plan(context, e, t)
+        elif e.mode == EpisodeMode.PICK:
+            if not self._pick(context, e, t):
+                return
+        state.get_mutable_abstract_state(self._state_index).set_value(e)
+
+    def _plan(self, context, e: SupervisorState, t: float) -> None:
+        target = self._target.Eval(context)
+        if target.at_place and target.at_rest:
+            e.reason = "the target rests at its place"
+            self._enter(e, EpisodeMode.DONE, t)
+        elif target.at_place:
+            self._enter(e, EpisodeMode.SETTLE, t)  # still moving: look again shortly
+        elif e.n_actions >= self._p.max_actions:
+            e.reason = f"max_actions ({self._p.max_actions}) reached"
+            self._enter(e, EpisodeMode.FAILED, t)
+        else:
+            d = self._decision.Eval(context)
+            e.decisions.append(DecisionEntry(t, d))
+            if not d.ok:
+                e.reason = f"planner: {d.reason}"
+                self._enter(e, EpisodeMode.FAILED, t)
+                return
+            e.next_id += 1
+            e.request = pick_request(d, self._place, self._drop, self._p)
+            e.request.id = e.next_id
+            self._enter(e, EpisodeMode.PICK, t)
+
+    def _pick(self, context, e: SupervisorState, t: float) -> bool:
+        """PICK: books a finished action and moves on; False while the pick goes on."""
+        st = self._status.Eval(context)
+        what = e.request.what
+        if not (st.request_id == e.request.id and st.finished):
+            if t - e.t_mode <= self._p.pick_timeout_s:
+                return False
+            e.reason = f"pick of {what} timed out after {self._p.pick_timeout_s} s"
+            self._enter(e, EpisodeMode.FAILED, t)
+            return True
+        e.actions.append(ActionEntry(len(e.decisions), e.request, copy.deepcopy(st)))
+        if st.outcome == "done":
+            e.failures_in_a_row = 0
+        elif st.outcome != "unreachable":
+            e.failures_in_a_row += 1
+        if st.outcome == "unreachable":
+            e.reason = f"{what}: unreachable ({st.detail})"
+            self._enter(e, EpisodeMode.FAILED, t)
+        elif e.failures_in_a_row > self._p.max_retries:
+            e.reason = f"{what}: {st.outcome} {e.failures_in_a_row} times in a row"
+            self._enter(e, EpisodeMode.FAILED, t)
+        else:
+            self._enter(e, EpisodeMode.SETTLE, t)
+        return True

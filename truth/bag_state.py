@@ -1,0 +1,173 @@
+"""What the simulator knows about each bag: one BagState per bag, from the station's outputs.
+
+Nothing here is available to the robot; the oracle, the scripted planner, the success check and
+the scores of perception read it (truth/), the robot's systems (systems/) never do.
+
+A BagState describes the bag as a union of boxes ("cells"): a lumped bag's rigid cells, or, for
+an FEM bag, the best-fit box of its mesh (its reference box moved by the best rigid fit of the
+current vertices). Its footprint is what a camera above the table could see of it: the top faces
+of the cells (a tilted cell's bottom face reaches further out than the bag's rounded side).
+
+Frames: W world (z up, table top z = 0); B a bag's frame (its centre, x along its length, y its
+width, z its thickness); C_k the frame of cell k (its centre).
+"""
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+
+from models.bags import lumped_bag_pose
+
+
+@dataclass
+class BagState:
+    """One bag as the simulator sees it."""
+    name: str
+    # Length (x), width (y) and thickness (z) of the bag (its spec), m.
+    size: np.ndarray
+    # Pose of the bag frame B in W.
+    X_WB: RigidTransform
+    # The boxes that make up the bag: [(X_WC 4x4, (lx, ly, lz))], in order along its length.
+    cells: list
+    # Largest speed of any cell centre or mesh vertex, m/s (nan when not known).
+    speed: float = 0.0
+    # FEM bags: the mesh vertices in W, (N, 3); None for lumped bags.
+    vertices: Optional[np.ndarray] = None
+
+    @property
+    def centers(self) -> np.ndarray:
+        """(n, 3) cell centres in W."""
+        return np.array([np.asarray(X)[:3, 3] for X, _ in self.cells])
+
+    @property
+    def p_WO(self) -> np.ndarray:
+        """The bag's centre O in W: the mean of its cell centres (of its vertices, FEM)."""
+        if self.vertices is not None:
+            return self.vertices.mean(axis=0)
+        return self.centers.mean(axis=0)
+
+    @property
+    def top_z(self) -> float:
+        if self.vertices is not None:
+            return float(self.vertices[:, 2].max())
+        return float(np.max(self.centers[:, 2]) + 0.5 * self.size[2])
+
+    @property
+    def bottom_z(self) -> float:
+        if self.vertices is not None:
+            return float(self.vertices[:, 2].min())
+        return float(np.min(self.centers[:, 2]) - 0.5 * self.size[2])
+
+    def top_points(self, spacing: float = 0.004) -> np.ndarray:
+        """(N, 3) points in W on the top faces of the cells: the bag's footprint from above."""
+        return np.vstack([box_points(X, s, spacing) for X, s in self.cells])
+
+
+@dataclass
+class BagLayout:
+    """Where one bag's state is found in the station's outputs."""
+    name: str
+    size: list
+    # Lumped: indices into "body_poses" / "body_spatial_velocities" of its cells, along x.
+    bodies: list = field(default_factory=list)
+    # FEM: its GeometryId in "deformable_positions" and its reference (start) vertices (N, 3).
+    geometry_id: object = None
+    reference_vertices: Optional[np.ndarray] = None
+
+
+def box_points(X_WC, size, spacing: float = 0.004, bottom: bool = False) -> np.ndarray:
+    """(N, 3) points in W on the top face (and with `bottom` the bottom face) of a box of
+    `size` (x, y, z) whose centre frame C has pose X_WC (4x4 or RigidTransform)."""
+    lx, ly, lz = (float(v) for v in size)
+    faces = (lz / 2, -lz / 2) if bottom else (lz / 2,)
+    u = np.linspace(-lx / 2, lx / 2, max(2, int(np.ceil(lx / spacing)) + 1))
+    v = np.linspace(-ly / 2, ly / 2, max(2, int(np.ceil(ly / spacing)) + 1))
+    U, V = np.meshgrid(u, v)
+    p_C = np.concatenate([np.stack([U.ravel(), V.ravel(), np.full(U.size, h)], axis=1)
+                          for h in faces])
+    X = X_WC.GetAsMatrix4() if hasattr(X_WC, "GetAsMatrix4") else np.asarray(X_WC)
+    return p_C @ X[:3, :3].T + X[:3, 3]
+
+
+def box_corners(X_WC, size) -> np.ndarray:
+    """(8, 3) corners in W of a box of `size` centred at the frame C with pose X_WC (4x4)."""
+    X = np.asarray(X_WC)
+    s = np.asarray(size, float) / 2
+    c = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * s
+    return c @ X[:3, :3].T + X[:3, 3]
+
+
+def lumped_state(layout: BagLayout, body_poses, body_velocities=None) -> BagState:
+    """BagState of a lumped bag from the plant's body poses (and spatial velocities)."""
+    X = [body_poses[i] for i in layout.bodies]
+    L, W, H = (float(v) for v in layout.size)
+    cell = (L / len(X), W, H)
+    speed = 0.0
+    if body_velocities is not None:
+        speed = max(float(np.linalg.norm(body_velocities[i].translational()))
+                    for i in layout.bodies)
+    return BagState(layout.name, np.array(layout.size, float), lumped_bag_pose(X, L),
+                    [(x.GetAsMatrix4(), cell) for x in X], speed)
+
+
+def _box_axes(p0: np.ndarray) -> np.ndarray:
+    """R_WB0 of an FEM bag from its reference (start) vertices: principal axes, longest first
+    (the bag's length x, width y, thickness z), signed so that vertex 0 (the box corner at
+    (-, -, -), see models.bags.box_tet_mesh) has negative coordinates, made right-handed."""
+    d = p0 - p0.mean(axis=0)
+    _, _, Vt = np.linalg.svd(d, full_matrices=False)
+    axes = Vt.copy()
+    for k in range(3):
+        if d[0] @ axes[k] > 0:
+            axes[k] = -axes[k]
+    if np.linalg.det(axes) < 0:
+        axes[2] = -axes[2]
+    return axes.T
+
+
+def fem_state(layout: BagLayout, vertices: np.ndarray, speed: float = float("nan")) -> BagState:
+    """BagState of an FEM bag from its current vertices (N, 3): X_WB is the best-fit rigid
+    motion of the mesh from its reference pose (Kabsch), applied to the reference box."""
+    p = np.asarray(vertices, float).reshape(-1, 3)
+    p0 = np.asarray(layout.reference_vertices, float)
+    c, c0 = p.mean(axis=0), p0.mean(axis=0)
+    U, _, Vt = np.linalg.svd((p0 - c0).T @ (p - c))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T  # rotation taking the reference mesh to the current one
+    X_WB = RigidTransform(RotationMatrix(R @ _box_axes(p0)), c)
+    return BagState(layout.name, np.array(layout.size, float), X_WB,
+                    [(X_WB.GetAsMatrix4(), tuple(float(v) for v in layout.size))], speed, p)
+
+
+def bag_states(layouts: list, body_poses=None, body_velocities=None,
+               deformable_positions=None) -> dict:
+    """name -> BagState for every bag, from the station's "body_poses",
+    "body_spatial_velocities" and "deformable_positions" (a GeometryConfigurationVector)."""
+    out = {}
+    for lay in layouts:
+        if lay.bodies:
+            out[lay.name] = lumped_state(lay, body_poses, body_velocities)
+        else:
+            q = np.asarray(deformable_positions.value(lay.geometry_id), float)
+            out[lay.name] = fem_state(lay, q.reshape(-1, 3))
+    return out
+
+
+def layouts_of(handles) -> list:
+    """The BagLayout of every bag of a built station (diagrams.station.StationHandles)."""
+    from pydrake.multibody.tree import DeformableBodyIndex  # noqa: F401 (FEM only)
+    out = []
+    model = handles.plant.deformable_model()
+    for spec in handles.scenario.bags:
+        cells = handles.bag_cells.get(spec.name) or []
+        if cells:
+            out.append(BagLayout(spec.name, list(spec.size), [int(c.index()) for c in cells]))
+        else:
+            body_id = handles.bag_deformables[spec.name]
+            body = model.GetBody(body_id)
+            ref = np.asarray(body.reference_positions(), float)
+            out.append(BagLayout(spec.name, list(spec.size), [], model.GetGeometryId(body_id),
+                                 ref.T if ref.ndim == 2 else ref.reshape(-1, 3)))
+    return out

@@ -1,0 +1,131 @@
+"""The oracle planner: the fewest removals after which the target can be grasped, found on the
+simulator's truth (a lower bound on actions for the perception planners to be measured
+against).
+
+The pile is what truth.bag_state and truth.relations say it is: every bag still in the pile
+(relations.in_pile; the target always), each bag's true footprint (the top faces of its cells,
+reduced to the planners' TableGrid) and the on-top relation. On that Scene the oracle asks the
+same VALIDGRASPOBST as NBO (systems/planner.py), so "graspable" means the same for both.
+
+    inputs   "bags"          abstract dict name -> BagState   (truth.monitor.PileMonitor)
+             "on_top"        abstract set of (upper, lower)   (truth.monitor.PileMonitor)
+             "segmentation"  abstract Segmentation, only to name the region of the chosen bag
+    output   "decision"      abstract systems.planner.PlanDecision
+"""
+
+from collections import deque
+from typing import Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from models.robot import GripperGeometry
+from systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
+from systems.perception import Segmentation
+from systems.planner import (PlanDecision, PlannerConfig, Scene, check_planner_config,
+                             reference_point)
+from systems.table_grid import TableGrid
+from truth import relations
+
+
+def pile_scene(bags: dict, on_top: set, target: str, bank: GraspFilterBank) -> Scene:
+    """The Scene of the bags still in the pile (and the target), in a fixed order (the
+    target's index is names.index(target))."""
+    names = [n for n in sorted(bags) if n == target or relations.in_pile(bags[n])]
+    if target not in names:
+        raise ValueError(f"the target {target!r} is not among the bags: {', '.join(sorted(bags))}")
+    g = bank.grid
+    pts = [bags[n].top_points() for n in names]
+    occ = [reduce_to_image(p, g) for p in pts]
+    height = [reduce_to_height(p, g) for p in pts]
+    idx = {n: i for i, n in enumerate(names)}
+    graph = {i: [] for i in range(len(names))}
+    for upper, lower in on_top:
+        if upper in idx and lower in idx:
+            graph[idx[lower]].append(idx[upper])
+    return Scene(bank, occ, height, [o.sum() for o in occ], graph, names)
+
+
+def oracle_removals(scene: Scene, target: int, max_states: int = 20000) -> Optional[list]:
+    """Fewest removals after which the target has a valid grasp (VALIDGRASPOBST on its true
+    footprint): BFS over removal sets; a bag can be removed when it has a valid grasp itself
+    (VALIDGRASPOBST, with the bags left on top of it counting as obstacles), as NBO's "first
+    graspable region along a branch" may be. Returns the sequence of bag indices, or None."""
+    start = frozenset()
+    if scene.graspable(target, start) is not None:
+        return []
+    parent = {start: None}
+    queue = deque([start])
+    while queue and len(parent) < max_states:
+        removed = queue.popleft()
+        for b in range(len(scene)):
+            if b == target or b in removed:
+                continue
+            nxt = removed | {b}
+            if nxt in parent or scene.graspable(b, removed) is None:
+                continue
+            parent[nxt] = (removed, b)
+            if scene.graspable(target, nxt) is not None:
+                seq, s = [], nxt
+                while parent[s] is not None:
+                    s, bb = parent[s]
+                    seq.append(bb)
+                return seq[::-1]
+            queue.append(nxt)
+    return None
+
+
+def oracle_plan(bags: dict, on_top: set, target: str, bank: GraspFilterBank,
+                seg: Optional[Segmentation] = None,
+                config: PlannerConfig = PlannerConfig()) -> PlanDecision:
+    """The first removal of a shortest sequence, with its grasp on the true footprints; the
+    region index is the segmentation region that covers most of that bag's footprint."""
+    P = "oracle"
+    scene = pile_scene(bags, on_top, target, bank)
+    t = scene.names.index(target)
+    seq = oracle_removals(scene, t, config.max_oracle_states)
+    if seq is None:
+        return PlanDecision(planner=P, reason="no removal sequence makes the target graspable")
+    names = [scene.names[k] for k in seq]
+    first = seq[0] if seq else t
+    grasp = scene.graspable(first)
+    region = None
+    if seg is not None and seg.regions:
+        cover = [(scene.occ[first] & reduce_to_image(r.points, bank.grid)).sum()
+                 for r in seg.regions]
+        if max(cover) > 0:
+            region = int(np.argmax(cover))
+    why = ("target graspable" if not seq else
+           f"first of a shortest removal sequence {names} ({len(seq)} removals)")
+    return PlanDecision(planner=P, region_index=region, bag_name=scene.names[first],
+                        is_target=(first == t), grasp=grasp, reason=why, removals=names,
+                        min_removals=len(seq), p_WO=reference_point(scene, first, grasp))
+
+
+class OraclePlanner(LeafSystem):
+    """The oracle as a planner system (see the module docstring for its ports)."""
+
+    def __init__(self, target: str, config: PlannerConfig, gripper: GripperGeometry,
+                 grid: TableGrid = TableGrid()):
+        super().__init__()
+        self.set_name("oracle_planner")
+        check_planner_config(config, gripper)
+        self._target = target
+        self._config = config
+        self._bank = GraspFilterBank(grid, config.grasp, gripper)
+        self._bags = self.DeclareAbstractInputPort(
+            name="bags", model_value=AbstractValue.Make({}))
+        self._on_top = self.DeclareAbstractInputPort(
+            name="on_top", model_value=AbstractValue.Make(set()))
+        self._segmentation = self.DeclareAbstractInputPort(
+            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
+        self.DeclareAbstractOutputPort(
+            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=self._calc,
+            prerequisites_of_calc={self._bags.ticket(), self._on_top.ticket(),
+                                   self._segmentation.ticket()})
+
+    def _calc(self, context, output):
+        seg = self._segmentation.Eval(context) if self._segmentation.HasValue(context) else None
+        output.set_value(oracle_plan(self._bags.Eval(context), self._on_top.Eval(context),
+                                     self._target, self._bank, seg, self._config))
