@@ -459,8 +459,12 @@ def load_scenario(path: "str | Path", overrides=()) -> Scenario:
 
 
 def scenario_to_dict(s: Scenario) -> dict:
-    """The resolved scenario as plain data (JSON / YAML ready); scenario_from_raw reads it back."""
-    return dataclasses.asdict(s)
+    """The resolved scenario as plain data (JSON / YAML ready); scenario_from_raw reads it back.
+    The perception fields filled from the camera and the target are left out."""
+    out = dataclasses.asdict(s)
+    for key in DERIVED_PERCEPTION_FIELDS:
+        out["perception"].pop(key)
+    return out
 
 
 def scenario_yaml(s: Scenario) -> str:

@@ -32,15 +32,16 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from systems.grasping import GraspFilterBank, best_bbox, rectangle_points  # noqa: E402
-from systems.perception import Region, Segmentation  # noqa: E402
-from systems.planner import (BagPoints, NextBestOption, PileTruth, PlannerConfig,  # noqa: E402
-                             Scene, baseline_plan, branches, build_tree, nbo_plan,
-                             oracle_plan, pile_on_top, target_image)
-from systems.registration import estimate_from_segmentation, template_from_size  # noqa: E402
-from systems.table_grid import TableGrid  # noqa: E402
+from models.robot import GRIPPER
+from systems.grasping import GraspFilterBank, best_bbox, rectangle_points
+from systems.perception import Region, Segmentation
+from systems.planner import (NextBestOption, PlannerConfig, Scene, baseline_plan, branches,
+                             build_tree, nbo_plan, target_image)
+from systems.registration import estimate_from_segmentation, template_from_size
+from systems.table_grid import TableGrid
+from truth import relations
+from truth.bag_state import flat_bag
+from truth.oracle import oracle_plan
 
 GRID = TableGrid()
 SIZE = (0.14, 0.085, 0.04)
@@ -72,16 +73,16 @@ def synthetic_pile():
             if m != k and z2 > z:
                 keep &= ~inside(full[k], x2, y2, yaw2, SIZE[0], SIZE[1])
         visible.append(full[k][keep])
-    occ = [GRID.occupancy(p) for p in full]
-    height = [GRID.height(p) for p in full]
-    on_top = pile_on_top(occ, height)
+    bags = {name: flat_bag(name, x, y, np.radians(yaw), z, SIZE) for name, x, y, yaw, z in BAGS}
+    rel = relations.on_top(bags, {})
+    names = [b[0] for b in BAGS]
+    on_top = {k: sorted(names.index(a) for a, b in rel if b == name)
+              for k, name in enumerate(names)}
     regions = [Region(id=k, mask=np.zeros((1, 1), bool), points=visible[k],
                       boundary=np.zeros((0, 3)), mean_rgb=np.zeros(3), color_name=BAGS[k][0])
                for k in range(len(BAGS))]
     seg = Segmentation(regions=regions, target_index=0, on_top=on_top)
-    truth = PileTruth(bags=[BagPoints(BAGS[k][0], full[k]) for k in range(len(BAGS))],
-                      target="red")
-    return seg, truth
+    return seg, (bags, rel)
 
 
 def timeit(fn, repeats):
@@ -106,7 +107,7 @@ def main(argv=None):
 
     t0 = time.perf_counter()
     config = PlannerConfig()
-    bank = GraspFilterBank(GRID, config.grasp)
+    bank = GraspFilterBank(GRID, config.grasp, GRIPPER)
     t_bank = time.perf_counter() - t0
     seg, truth = synthetic_pile()
     template = template_from_size(SIZE)
@@ -145,9 +146,10 @@ def main(argv=None):
         return nbo_plan(Scene.from_segmentation(seg, bank), 0, e, config)
     stage("planning step (registration + NBO plan)", step)
     db = stage("baseline plan", lambda: baseline_plan(Scene.from_segmentation(seg, bank), 0))
-    do = stage("oracle plan (ground truth)", lambda: oracle_plan(truth, bank, seg, config))
+    do = stage("oracle plan (ground truth)",
+               lambda: oracle_plan(*truth, "red", bank, seg, config))
 
-    system = NextBestOption(GRID, config, bank)
+    system = NextBestOption(config, GRIPPER, GRID)
 
     def system_eval():
         ctx = system.CreateDefaultContext()
@@ -193,21 +195,22 @@ def real_frame_stages(scenario_path, repeats, config, bank):
     from pydrake.systems.analysis import Simulator
 
     from diagrams.scenario import ScenarioError, load_scenario
-    from diagrams.station import MakeStation, StationConfig, settle
+    from diagrams.station import MakeStation, settle
     from models.robot import IIWA_HOME_Q
     from systems.perception import config_from_scenario, segment_rgbd
 
     try:
         scenario = load_scenario(scenario_path)
     except ScenarioError as e:
-        sys.exit(f"error: {e}")
-    station_config = StationConfig()
-    handles = MakeStation(scenario, station_config)
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    station_config = scenario.station
+    handles = MakeStation(scenario)
     diagram = handles.diagram
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     diagram.GetInputPort("iiwa.position").FixValue(context, IIWA_HOME_Q)
-    diagram.GetInputPort("gripper.position").FixValue(context, [0.11])
+    diagram.GetInputPort("gripper.position").FixValue(context, [station_config.initial_opening])
     settle(simulator, station_config.settle_time)
     color_port = diagram.GetOutputPort("camera.color_image")
     depth_port = diagram.GetOutputPort("camera.depth_image")

@@ -7,19 +7,15 @@ Rows: an 8-bag pile (models/scenarios/mixed_pile.yaml) settling with lumped bags
 2 cells for comparison, and every bag bent in the table plane), the same pile with FEM bags,
 and a full scripted four_square episode with lumped bags (diagrams.episode.run_episode, no
 recording). Each settle row is measured from spawn (bags fall a few cm onto each other) with
-the arm held at home and no image rendered; the build time is reported separately. RTF = sim / wall; 'cpu s' is this process's
-CPU time (on a shared 2-core machine wall time also counts other processes' load, and the
-load average is printed with the table). Targets (issue 2): lumped pile >= 1.0x real
-time, full lumped episode <= 90 s wall.
+the arm held at home and no image rendered; the build time is reported separately. RTF = sim /
+wall; 'cpu s' is this process's CPU time (on a shared 2-core machine wall time also counts
+other processes' load, and the load average is printed with the table).
 """
 
 import argparse
 import dataclasses
 import sys
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 # Rest bends given to the bags of the "bent in plane" row, alternating, degrees per hinge.
 IN_PLANE_BENDS = (15.0, -20.0)
@@ -33,43 +29,52 @@ def bent_everywhere(scenario):
     return dataclasses.replace(scenario, bags=bags)
 
 
-def settle_row(label, scenario, config, duration):
+def with_station(scenario, **changes):
+    """The scenario with its station config changed (rendering off)."""
+    station = dataclasses.replace(scenario.station, render=False, **changes)
+    return dataclasses.replace(scenario, station=station)
+
+
+def settle_row(label, scenario, duration):
     import numpy as np
     from pydrake.systems.analysis import Simulator
 
-    from diagrams.station import MakeStation, bag_speeds
+    from diagrams.station import MakeStation
+    from truth.bag_state import bag_states, layouts_of
 
     t0 = time.time()
-    h = MakeStation(scenario, config)
+    h = MakeStation(scenario)
     sim = Simulator(h.diagram)
     ctx = sim.get_mutable_context()
-    h.diagram.GetInputPort("iiwa.position").FixValue(ctx, np.asarray(config.initial_iiwa_q))
-    h.diagram.GetInputPort("gripper.position").FixValue(ctx, [config.initial_gripper_opening])
+    c = scenario.station
+    h.diagram.GetInputPort("iiwa.position").FixValue(ctx, np.asarray(c.initial_iiwa_q))
+    h.diagram.GetInputPort("gripper.position").FixValue(ctx, [c.initial_opening])
     sim.Initialize()
     build = time.time() - t0
     t0, c0 = time.time(), time.process_time()
     sim.AdvanceTo(duration)
     wall, cpu = time.time() - t0, time.process_time() - c0
-    speeds = bag_speeds(h.plant, h.plant.GetMyContextFromRoot(ctx))
+    port = lambda name: h.diagram.GetOutputPort(name).Eval(ctx)  # noqa: E731
+    bags = bag_states(layouts_of(h), port("body_poses"), port("body_spatial_velocities"),
+                      port("deformable_positions"))
+    speed = max(b.speed for b in bags.values())
+    note = (f"max bag speed at end {speed:.3f} m/s" if speed == speed else
+            "bag speeds not measured (FEM)")
     return dict(case=label, bags=len(scenario.bags), build=build, sim=duration, wall=wall,
-                cpu=cpu, rtf=duration / wall, note=f"max bag speed at end {max(speeds.values()):.3f} m/s")
+                cpu=cpu, rtf=duration / wall, note=note)
 
 
 def episode_row(scenario_path):
-    try:
-        from diagrams.episode import run_episode
-    except ImportError as e:
-        return dict(case="four_square episode (lumped, scripted)", bags=None, build=None,
-                    sim=None, wall=None, cpu=None, rtf=None, note=f"not available ({e})")
     import tempfile
 
+    from diagrams.episode import run_episode
     from diagrams.scenario import load_scenario
 
-    s = load_scenario(scenario_path)
+    s = load_scenario(scenario_path, ["planner.name=scripted"])
     with tempfile.TemporaryDirectory(prefix="bench_episode_") as out:
         t0, c0 = time.time(), time.process_time()
-        r = run_episode(s, planner="scripted", remove=None, out_dir=out,
-                        record=False, progress=False, verbose=False)
+        r = run_episode(s, out_dir=out, record=False, figures=False, progress=False,
+                        verbose=False)
         wall, cpu = time.time() - t0, time.process_time() - c0
     return dict(case="four_square episode (lumped, scripted)", bags=len(s.bags), build=None,
                 sim=r["sim_time_s"], wall=wall, cpu=cpu, rtf=r["sim_time_s"] / wall,
@@ -86,28 +91,27 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from diagrams.scenario import SCENARIO_DIR, load_scenario
-    from diagrams.station import StationConfig
 
-    pile = load_scenario(SCENARIO_DIR / "mixed_pile.yaml")
-    base = StationConfig(render=False)
+    pile = with_station(load_scenario(SCENARIO_DIR / "mixed_pile.yaml"))
+    base = pile.station
     rows = []
     cases = [
         (f"8-bag pile settling, lumped ({base.bag_cells} cells, {base.time_step * 1e3:.0f} ms, "
-         f"{base.contact_approximation})", pile, base, args.settle),
-        (f"8-bag pile settling, lumped (2 cells, {base.time_step * 1e3:.0f} ms)", pile,
-         dataclasses.replace(base, bag_cells=2), args.settle),
+         f"{base.contact_approximation})", pile, args.settle),
+        (f"8-bag pile settling, lumped (2 cells, {base.time_step * 1e3:.0f} ms)",
+         with_station(pile, bag_cells=2), args.settle),
         (f"8-bag pile settling, lumped, every bag bent in plane ({IN_PLANE_BENDS[0]:+.0f}/"
-         f"{IN_PLANE_BENDS[1]:+.0f} deg per hinge, knuckles)", bent_everywhere(pile), base,
+         f"{IN_PLANE_BENDS[1]:+.0f} deg per hinge, knuckles)", bent_everywhere(pile),
          args.settle),
     ]
     if not args.skip_fem:
         d = "x".join(str(v) for v in base.fem_divisions)
         cases.append((f"8-bag pile settling, fem ({d} hexes x 6 tets, E={base.fem_youngs_modulus:.0e} "
                       f"Pa, {base.fem_time_step * 1e3:.0f} ms, {base.fem_contact_approximation})",
-                      dataclasses.replace(pile, bag_model="fem"), base, args.fem_settle))
-    for label, scenario, config, duration in cases:
+                      dataclasses.replace(pile, bag_model="fem"), args.fem_settle))
+    for label, scenario, duration in cases:
         print(f"running: {label} ...", flush=True)
-        rows.append(settle_row(label, scenario, config, duration))
+        rows.append(settle_row(label, scenario, duration))
     if not args.skip_episode:
         print("running: four_square episode ...", flush=True)
         rows.append(episode_row(SCENARIO_DIR / "four_square.yaml"))

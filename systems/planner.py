@@ -272,7 +272,7 @@ class TreeNode:
     depth: int
 
 
-def build_tree(on_top: dict, root: int, max_nodes: int = 5000) -> list:
+def build_tree(graph: dict, root: int, max_nodes: int = 5000) -> list:
     """The NBO tree rooted at `root` (Alg. 1 lines 9-16): BFS; a node's children are the regions
     on top of its region, except those already on its path to the root (no cycles). Returns the
     nodes in BFS order; nodes[0] is the root."""
@@ -281,7 +281,7 @@ def build_tree(on_top: dict, root: int, max_nodes: int = 5000) -> list:
     while queue and len(nodes) < max_nodes:
         n = queue.popleft()
         path = set(branch_of(nodes, n))
-        for k in on_top.get(nodes[n].region, []):
+        for k in graph.get(nodes[n].region, []):
             if k in path:
                 continue
             nodes.append(TreeNode(int(k), n, nodes[n].depth + 1))

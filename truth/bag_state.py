@@ -171,3 +171,12 @@ def layouts_of(handles) -> list:
             out.append(BagLayout(spec.name, list(spec.size), [], model.GetGeometryId(body_id),
                                  ref.T if ref.ndim == 2 else ref.reshape(-1, 3)))
     return out
+
+
+def flat_bag(name: str, x: float, y: float, yaw: float, top_z: float, size) -> BagState:
+    """A straight one-cell bag lying flat: centre (x, y), long axis at `yaw` (rad) from W's x,
+    top face at top_z; for hand-built piles (tests, benchmarks)."""
+    from pydrake.math import RollPitchYaw
+    size = tuple(float(v) for v in size)
+    X = RigidTransform(RollPitchYaw(0.0, 0.0, yaw), [x, y, top_z - size[2] / 2])
+    return BagState(name, np.array(size), X, [(X.GetAsMatrix4(), size)])

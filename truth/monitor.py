@@ -51,7 +51,7 @@ class PileMonitor(LeafSystem):
             prerequisites_of_calc={self._poses.ticket(), self._velocities.ticket(),
                                    self._deformable.ticket()})
         self._on_top = self.DeclareAbstractOutputPort(
-            name="on_top", alloc=lambda: AbstractValue.Make(set()), calc=self._calc_on_top,
+            name="on_top", alloc=lambda: AbstractValue.Make(set()), calc=self._calc_relation,
             prerequisites_of_calc={self._bags.cache_entry().ticket(), self._query.ticket()})
         self.DeclareAbstractOutputPort(
             name="target_check", alloc=lambda: AbstractValue.Make(TargetCheck()),
@@ -64,7 +64,7 @@ class PileMonitor(LeafSystem):
         output.set_value(bag_states(self._layouts, self._poses.Eval(context), velocities,
                                     deformable))
 
-    def _calc_on_top(self, context, output):
+    def _calc_relation(self, context, output):
         contacts = relations.contact_normals(self._query.Eval(context), self._geometry_bag)
         output.set_value(relations.on_top(self._bags.Eval(context), contacts))
 

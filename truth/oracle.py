@@ -29,7 +29,7 @@ from systems.table_grid import TableGrid
 from truth import relations
 
 
-def pile_scene(bags: dict, on_top: set, target: str, bank: GraspFilterBank) -> Scene:
+def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank) -> Scene:
     """The Scene of the bags still in the pile (and the target), in a fixed order (the
     target's index is names.index(target))."""
     names = [n for n in sorted(bags) if n == target or relations.in_pile(bags[n])]
@@ -41,7 +41,7 @@ def pile_scene(bags: dict, on_top: set, target: str, bank: GraspFilterBank) -> S
     height = [reduce_to_height(p, g) for p in pts]
     idx = {n: i for i, n in enumerate(names)}
     graph = {i: [] for i in range(len(names))}
-    for upper, lower in on_top:
+    for upper, lower in relation:
         if upper in idx and lower in idx:
             graph[idx[lower]].append(idx[upper])
     return Scene(bank, occ, height, [o.sum() for o in occ], graph, names)
@@ -76,13 +76,13 @@ def oracle_removals(scene: Scene, target: int, max_states: int = 20000) -> Optio
     return None
 
 
-def oracle_plan(bags: dict, on_top: set, target: str, bank: GraspFilterBank,
+def oracle_plan(bags: dict, relation: set, target: str, bank: GraspFilterBank,
                 seg: Optional[Segmentation] = None,
                 config: PlannerConfig = PlannerConfig()) -> PlanDecision:
     """The first removal of a shortest sequence, with its grasp on the true footprints; the
     region index is the segmentation region that covers most of that bag's footprint."""
     P = "oracle"
-    scene = pile_scene(bags, on_top, target, bank)
+    scene = pile_scene(bags, relation, target, bank)
     t = scene.names.index(target)
     seq = oracle_removals(scene, t, config.max_oracle_states)
     if seq is None:

@@ -39,7 +39,7 @@ def bag_grasp(bag: BagState, gripper: GripperGeometry, config: GraspConfig) -> G
                  response=1.0, obstacle_response=1.0, z_top=bag.top_z, z_support=0.0)
 
 
-def scripted_plan(bags: dict, on_top: set, target: str, remove: list,
+def scripted_plan(bags: dict, relation: set, target: str, remove: list,
                   gripper: GripperGeometry, config: GraspConfig) -> PlanDecision:
     """The next bag of `remove` still in the pile, else (remove empty) the first bag that
     blocks the target, else the target."""
@@ -47,7 +47,7 @@ def scripted_plan(bags: dict, on_top: set, target: str, remove: list,
         queue = [n for n in remove if relations.in_pile(bags[n])]
         why = "next in the scripted removal order"
     else:
-        queue = relations.blocking(bags, on_top, target)
+        queue = relations.blocking(bags, relation, target)
         why = "blocks the target (nothing on top of it; highest first)"
     if not queue:
         why = "removals done" if remove else "the target is uncovered"

@@ -1,26 +1,79 @@
-"""The closed perceive -> estimate -> plan -> pick-and-place loop (diagrams/episode.py) and its
-step figures (systems/step_figures.py)."""
+"""The closed perceive -> estimate -> plan -> pick-and-place loop in simulation, the recorder in
+isolation, and the step figures."""
 
 import numpy as np
 import pytest
 from pydrake.all import AbstractValue, RigidTransform, RollPitchYaw
 from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 
-from diagrams.episode import PLANNERS, DecisionReporter, bags_of_regions
-from systems.pick_and_place import Decision, PickRequest
-from systems.step_figures import project
+from diagrams.episode import run_episode
+from diagrams.recording import EpisodeRecorder, decision_record
+from diagrams.scenario import SCENARIO_DIR, load_scenario
+from diagrams.step_figures import crop_box, project
+from systems.grasping import Grasp
+from systems.perception import Region, Segmentation
+from systems.planner import PlanDecision
+from truth.bag_state import BagState
 
 
-def test_bags_of_regions_majority_label():
-    region = np.full((4, 6), -1, np.int32)
-    region[:, :3] = 0          # region 0: 9 px of bag 101, 3 px of bag 100
-    region[:, 3:5] = 1         # region 1: table only (label 0)
-    label = np.zeros((4, 6, 1), np.int16)
-    label[:, :3] = 101
-    label[0, :3] = 100
-    out = bags_of_regions(region, 2, label, {"red": 100, "blue": 101})
-    assert out[0] == ("blue", 0.75)
-    assert out[1] == (None, 0.0)
+def test_recorder_captures_what_the_decision_saw_only_when_a_decision_is_due():
+    rec = EpisodeRecorder(period=0.05)
+    ctx = rec.CreateDefaultContext()
+    grasp = Grasp(X_WG=RigidTransform([0.6, 0, 0.05]), width=0.1, x=0.6, y=0.0, theta=0.0,
+                  object_width=0.085, response=1.0, obstacle_response=1.0)
+    d = PlanDecision(planner="nbo", region_index=0, bag_name="blue", grasp=grasp, reason="r")
+    X = RigidTransform([0.6, 0, 0.02])
+    bags = {"blue": BagState("blue", np.array([0.14, 0.085, 0.04]), X,
+                             [(X.GetAsMatrix4(), (0.14, 0.085, 0.04))])}
+    mask = np.zeros((6, 8), bool)
+    mask[2:4, 2:5] = True
+    seg = Segmentation(regions=[Region(0, mask, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3),
+                                       "blue")], region_image=np.where(mask, 0, -1))
+    label = ImageLabel16I(8, 6)
+    label.mutable_data[2:4, 2:5, 0] = 101
+    for port, value in (("awaiting_decision", False), ("decision", d), ("bags", bags),
+                        ("on_top", set()), ("X_WC", RigidTransform()), ("segmentation", seg)):
+        rec.GetInputPort(port).FixValue(ctx, AbstractValue.Make(value))
+    rec.GetInputPort("color_image").FixValue(ctx, ImageRgba8U(8, 6))
+    rec.GetInputPort("label_image").FixValue(ctx, label)
+    rec.ForcedPublish(ctx)
+    assert rec.captures == []
+    rec.GetInputPort("awaiting_decision").FixValue(ctx, AbstractValue.Make(True))
+    rec.ForcedPublish(ctx)
+    (cap,) = rec.captures
+    assert cap.decision.what == "blue" and cap.rgb.shape == (6, 8, 3)
+    assert cap.segmentation.regions[0].color_name == "blue" and cap.target_estimate is None
+    r = decision_record(1, 0.0, d, cap, {"red": 100, "blue": 101}, "red")
+    assert r["bag_by_label"] == "blue" and r["bag_by_label_fraction"] == 1.0
+    assert r["kind"] == "pick" and r["timing_ms"]["decide_ms"] >= 0
+
+
+@pytest.mark.slow
+def test_single_visible_nbo_succeeds_in_one_action(tmp_path):
+    s = load_scenario(SCENARIO_DIR / "single_visible.yaml", ["supervisor.max_actions=1"])
+    r = run_episode(s, out_dir=tmp_path, record=False, progress=False, verbose=False)
+    assert r["success"], r["reason"]
+    assert r["actions"] == 1 and r["removed"] == []
+    d = r["decisions"][0]
+    assert d["kind"] == "pick" and d["is_target"] and d["bag_by_label"] == "red"
+    assert d["region"] is not None and d["grasp"] is not None
+    assert r["records"][0]["outcome"] == "done"
+    assert (tmp_path / "decision_1.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_nbo_and_the_baseline_choose_differently_on_a_pile(tmp_path):
+    # hierarchical_line: two branches lie on red. NBO uncovers the grasp red needs (branch A,
+    # a1 or a2); the baseline takes the largest free top region (branch B's b3).
+    first = {}
+    for planner in ("nbo", "baseline"):
+        s = load_scenario(SCENARIO_DIR / "hierarchical_line.yaml",
+                          [f"planner.name={planner}", "supervisor.max_actions=1"])
+        r = run_episode(s, out_dir=tmp_path / planner, record=False, figures=False,
+                        progress=False, verbose=False)
+        assert r["records"][0]["outcome"] == "done", r["records"]
+        first[planner] = r["decisions"][0]["bag_by_label"]
+    assert first["nbo"] in ("a1", "a2") and first["baseline"] == "b3", first
 
 
 def test_project_centre_and_offset():
@@ -31,45 +84,8 @@ def test_project_centre_and_offset():
     assert np.allclose(uv[1], [370, 240])  # x_C = x_W for this camera
 
 
-def test_reporter_names_the_scripted_bag_from_the_label_image():
-    rep = DecisionReporter({"red": 100, "blue": 101}, (100.0, 100.0, 3.5, 2.5),
-                           perception=False)
-    ctx = rep.CreateDefaultContext()
-    d = Decision(kind="pick", what="blue", request=PickRequest(), reason="test")
-    rep.GetInputPort("planner_decision").FixValue(ctx, AbstractValue.Make(d))
-    rep.GetInputPort("color_image").FixValue(ctx, ImageRgba8U(8, 6))
-    label = ImageLabel16I(8, 6)
-    label.mutable_data[2:4, 2:5, 0] = 101
-    rep.GetInputPort("label_image").FixValue(ctx, label)
-    rep.GetInputPort("X_WC").FixValue(ctx, AbstractValue.Make(RigidTransform()))
-    out = rep.GetOutputPort("decision").Eval(ctx)
-    assert out.kind == "pick" and out.what == "blue" and out.info["bag_by_label"] == "blue"
-    assert out.snapshot.selected_mask.sum() == 6 and out.snapshot.rgb.shape == (6, 8, 3)
-
-
-def test_perception_planners_are_registered():
-    assert {"nbo", "baseline", "oracle", "scripted"} <= set(PLANNERS)
-
-
-@pytest.mark.slow
-def test_single_visible_nbo_succeeds_in_one_action(tmp_path):
-    from diagrams.episode import run_episode
-    from diagrams.scenario import SCENARIO_DIR, load_scenario
-    s = load_scenario(SCENARIO_DIR / "single_visible.yaml")
-    r = run_episode(s, "nbo", out_dir=tmp_path, record=False, progress=False, verbose=False,
-                    max_actions=1)
-    assert r["success"], r["reason"]
-    assert r["actions"] == 1 and r["removed"] == []
-    d = r["decisions"][0]
-    assert d["kind"] == "pick" and d["is_target"] and d["bag_by_label"] == "red"
-    assert d["region"] is not None and d["grasp"] is not None
-    assert r["records"][0]["outcome"] == "done"
-    assert (tmp_path / "decision_1.png").stat().st_size > 10_000
-
-
 def test_crop_to_table_area():
     from types import SimpleNamespace
-    from systems.step_figures import crop_box
     X_WC = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0, 0, 1]).GetAsMatrix4()
     snap = SimpleNamespace(rgb=np.zeros((480, 640, 3), np.uint8), X_WC=X_WC,
                            intrinsics=(500, 500, 320, 240), region_image=None, selected_mask=None)

@@ -94,3 +94,65 @@ def test_perturbation_is_seeded_and_small():
     for p, q in zip(s.bags, a.bags):
         assert abs(p.xyz[0] - q.xyz[0]) < 0.03 and p.xyz[2] == q.xyz[2]
     assert s.bags[0].xyz == [0.6, 0.0, 0.025]  # the original is untouched
+
+
+def test_every_system_config_is_read_from_the_scenario():
+    text = GOOD + """
+station: {time_step: 0.002, gripper: {max_opening: 0.12}}
+perception: {on_top_min_dz: 0.02}
+registration: {t0: 0.001}
+planner: {name: baseline, config: {bbox_cost: removals, grasp: {num_thetas: 8}}}
+pick_and_place: {lift_height: 0.25}
+supervisor: {max_actions: 7}
+"""
+    s = load_scenario_text(text, "full.yaml")
+    assert s.station.time_step == 0.002 and s.station.gripper.max_opening == 0.12
+    assert s.perception.on_top_min_dz == 0.02 and s.registration.t0 == 0.001
+    assert s.planner.name == "baseline" and s.planner.config.bbox_cost == "removals"
+    assert s.planner.config.grasp.num_thetas == 8
+    assert s.pick_and_place.lift_height == 0.25 and s.supervisor.max_actions == 7
+
+
+def test_overrides_go_through_the_same_checks():
+    s = load_scenario_text(GOOD, "good.yaml", ["station.time_step=0.002", "bags[1].mass=0.2",
+                                               "planner.config.grasp.num_thetas=6",
+                                               "place=[0.3, -0.45, 0.06]"])
+    assert s.station.time_step == 0.002 and s.bags[1].mass == 0.2
+    assert s.planner.config.grasp.num_thetas == 6 and s.place == [0.3, -0.45, 0.06]
+    for bad, field in [("station.time_stepp=1", "station.time_stepp"),
+                       ("station.time_step=0.5", "station.time_step"),
+                       ("planner.config.bbox_cost=cheap", "planner.config.bbox_cost"),
+                       ("supervisor.max_actions=0", "supervisor.max_actions"),
+                       ("bags[1].mass=heavy", "bags[1].mass"),
+                       ("registration.anneal_rate=1.5", "registration.anneal_rate")]:
+        with pytest.raises(ScenarioError) as err:
+            load_scenario_text(GOOD, "good.yaml", [bad])
+        assert str(err.value).startswith("good.yaml: ") and f"'{field}'" in str(err.value)
+    with pytest.raises(ScenarioError, match="FIELD=VALUE"):
+        load_scenario_text(GOOD, "good.yaml", ["station.time_step"])
+    with pytest.raises(ScenarioError, match="no item 5"):
+        load_scenario_text(GOOD, "good.yaml", ["bags[5].mass=1"])
+
+
+@pytest.mark.parametrize("edit, field", [
+    ("perception: {width: 320}", "perception.width"),
+    ("planner: {name: psychic}", "planner.name"),
+    ("planner: {name: scripted, remove: [red]}", "planner.remove[0]"),
+    ("planner: {name: scripted, remove: [green]}", "planner.remove[0]"),
+    ("planner: {name: nbo, remove: [blue]}", "planner.remove"),
+    ("station: {gripper: {max_opening: 0.04}}", "planner.config.grasp.clearance"),
+    ("seed: -1", "seed"),
+])
+def test_system_config_errors_name_their_path(edit, field):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario_text(GOOD + edit + "\n", "bad.yaml")
+    assert f"'{field}'" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_the_resolved_scenario_reads_back_the_same():
+    import yaml
+
+    from diagrams.scenario import scenario_from_raw, scenario_yaml
+    s = load_scenario(SCENARIO_DIR / "mixed_pile.yaml", ["planner.name=oracle"])
+    again = scenario_from_raw(yaml.safe_load(scenario_yaml(s)), "resolved.yaml")
+    assert again == s

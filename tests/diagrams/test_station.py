@@ -15,28 +15,35 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenario
-from diagrams.scenario import in_pile_area
-from diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, MakeStation, StationConfig,
-                              bag_poses, bag_speeds, settle)
+from diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, STATION_INPUTS, STATION_OUTPUTS,
+                              MakeStation, StationConfig, check_station_config, settle)
 from models import robot
+from models.world import in_pile_area
+from systems.checks import ConfigError
+from truth.bag_state import bag_states, layouts_of
 
-INPUTS = ["iiwa.position", "gripper.position"]
-OUTPUTS = ["iiwa.position_measured", "iiwa.velocity_estimated", "iiwa.state_estimated",
-           "gripper.state_measured", "gripper.force_measured", "camera.color_image",
-           "camera.depth_image", "camera.label_image", "camera.X_WC", "body_poses",
-           "query_object", "contact_results", "plant.state"]
 SHIPPED = sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
 
 
-def _scenario(name="single_visible", **changes):
+def _scenario(name="single_visible", render=True, **changes):
     s = load_scenario(SCENARIO_DIR / f"{name}.yaml")
-    return dataclasses.replace(s, **changes)
+    s = dataclasses.replace(s, **changes)
+    s.station = dataclasses.replace(s.station, render=render)
+    return s
 
 
-def _one_bag(bag_model="lumped", z=0.05):
+def _one_bag(bag_model="lumped", z=0.05, render=False):
     bag = BagSpec(name="red", color=[0.8, 0.1, 0.1], size=[0.14, 0.085, 0.04], mass=0.12,
                   xyz=[0.6, 0.0, z], rpy_deg=[0, 0, 15])
-    return _scenario(bags=[bag], bag_model=bag_model)
+    return _scenario(bags=[bag], bag_model=bag_model, render=render)
+
+
+def _bags(h, ctx) -> dict:
+    """The simulator's BagState of every bag, from the station's own outputs."""
+    d = h.diagram
+    port = lambda name: d.GetOutputPort(name).Eval(ctx)  # noqa: E731
+    return bag_states(layouts_of(h), port("body_poses"), port("body_spatial_velocities"),
+                      port("deformable_positions"))
 
 
 def _simulator(handles, q=None, opening=0.11):
@@ -58,9 +65,10 @@ def station():
 def test_station_builds_with_named_ports_and_subsystems(station):
     d = station.diagram
     assert d.get_name() == "station"
-    assert [d.get_input_port(i).get_name() for i in range(d.num_input_ports())] == INPUTS
-    outputs = {d.get_output_port(i).get_name() for i in range(d.num_output_ports())}
-    assert set(OUTPUTS) <= outputs
+    assert [d.get_input_port(i).get_name() for i in range(d.num_input_ports())] == \
+        list(STATION_INPUTS)
+    outputs = [d.get_output_port(i).get_name() for i in range(d.num_output_ports())]
+    assert outputs == list(STATION_OUTPUTS)
     names = {s.get_name() for s in d.GetSystems()}
     assert {"plant", "scene_graph", "camera", "iiwa_controller", "gripper_controller",
             "iiwa_gravity_compensation"} <= names
@@ -103,7 +111,7 @@ def test_camera_images_show_every_bag_and_not_the_robot(station):
 
 
 def test_arm_and_gripper_follow_commands():
-    h = MakeStation(_one_bag(), StationConfig(render=False))
+    h = MakeStation(_one_bag())
     q = robot.IIWA_HOME_Q + np.array([0.3, 0.2, -0.2, 0.3, 0.2, -0.3, 0.5])
     sim, ctx = _simulator(h, q=q, opening=0.05)
     d = h.diagram
@@ -118,28 +126,30 @@ def test_arm_and_gripper_follow_commands():
 
 @pytest.mark.parametrize("bag_model", ["lumped", "fem"])
 def test_one_bag_falls_and_rests_on_the_table(bag_model):
-    h = MakeStation(_one_bag(bag_model, z=0.05), StationConfig(render=False))
+    h = MakeStation(_one_bag(bag_model, z=0.05))
     sim, ctx = _simulator(h)
     settle(sim, 1.0)
-    pc = h.plant.GetMyContextFromRoot(ctx)
-    X = bag_poses(h.plant, pc)["red"]
+    bag = _bags(h, ctx)["red"]
+    X = bag.X_WB
     assert X.translation()[2] == pytest.approx(0.02, abs=0.004)
     np.testing.assert_allclose(X.translation()[:2], [0.6, 0.0], atol=0.01)
     assert X.rotation().matrix()[2, 2] > 0.99  # lies flat
-    assert bag_speeds(h.plant, pc)["red"] < 0.02
+    if bag_model == "lumped":  # FEM vertex speeds are not an output of the plant
+        assert bag.speed < 0.02
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_scenario_settles_at_rest_in_the_pile_area(name):
-    s = _scenario(name)
-    h = MakeStation(s, StationConfig(render=False))
+    s = _scenario(name, render=False)
+    h = MakeStation(s)
     sim, ctx = _simulator(h)
     settle(sim, 1.5)
     pc = h.plant.GetMyContextFromRoot(ctx)
-    poses, speeds = bag_poses(h.plant, pc), bag_speeds(h.plant, pc)
+    states = _bags(h, ctx)
     for bag in s.bags:
-        p = poses[bag.name].translation()
-        assert speeds[bag.name] < 0.01, f"{name}: {bag.name} still moves ({speeds[bag.name]:.3f} m/s)"
+        p = states[bag.name].X_WB.translation()
+        speed = states[bag.name].speed
+        assert speed < 0.01, f"{name}: {bag.name} still moves ({speed:.3f} m/s)"
         assert in_pile_area(p, margin=0.06), f"{name}: {bag.name} left the pile area: {p}"
         assert np.linalg.norm(p[:2] - bag.xyz[:2]) < 0.05, f"{name}: {bag.name} slid off: {p}"
         for cell in h.bag_cells[bag.name]:
@@ -148,7 +158,7 @@ def test_shipped_scenario_settles_at_rest_in_the_pile_area(name):
 
 
 def test_gripper_pinches_and_lifts_a_bag():
-    h = MakeStation(_one_bag(z=0.021), StationConfig(render=False))
+    h = MakeStation(_one_bag(z=0.021))
     cp = h.controller_plant
     G = cp.GetFrameByName("gripper_tcp")
     # Top-down: z_G = -z_W; the fingers close along y_W, across the bag's short side... the bag
@@ -181,10 +191,9 @@ def test_gripper_pinches_and_lifts_a_bag():
     sim = Simulator(diagram)
     sim.AdvanceTo(5.0)
     ctx = sim.get_context()
-    pc = h.plant.GetMyContextFromRoot(ctx)
-    z_bag = bag_poses(h.plant, pc)["red"].translation()[2]
-    assert z_bag > 0.2  # lifted from 0.02 with the gripper
     sctx = st.GetMyContextFromRoot(ctx)
+    z_bag = _bags(h, sctx)["red"].X_WB.translation()[2]
+    assert z_bag > 0.2  # lifted from 0.02 with the gripper
     opening = st.GetOutputPort("gripper.state_measured").Eval(sctx)[0]
     assert 0.06 < opening < 0.085  # pads squeeze the 8.5 cm bag
     force = st.GetOutputPort("gripper.force_measured").Eval(sctx)[0]
@@ -192,12 +201,12 @@ def test_gripper_pinches_and_lifts_a_bag():
 
 
 def test_fem_bag_poses_start_at_the_scenario_poses():
-    s = _scenario("single_visible", bag_model="fem")
-    h = MakeStation(s, StationConfig(render=False))
-    poses = bag_poses(h.plant, h.plant.CreateDefaultContext())
+    s = _scenario("single_visible", bag_model="fem", render=False)
+    h = MakeStation(s)
+    states = _bags(h, h.diagram.CreateDefaultContext())
     for bag in s.bags:
         X_expected = RigidTransform(RollPitchYaw(np.radians(bag.rpy_deg)), bag.xyz)
-        assert poses[bag.name].IsNearlyEqualTo(X_expected, 1e-6), bag.name
+        assert states[bag.name].X_WB.IsNearlyEqualTo(X_expected, 1e-6), bag.name
 
 
 @pytest.mark.slow
@@ -206,28 +215,44 @@ def test_fem_bag_rests_on_another_fem_bag():
                   xyz=[0.6, 0.0, 0.065], rpy_deg=[0, 0, 90])
     s = _one_bag("fem", z=0.021)
     s = dataclasses.replace(s, bags=s.bags + [top])
-    h = MakeStation(s, StationConfig(render=False))
+    h = MakeStation(s)
     sim, ctx = _simulator(h)
     settle(sim, 0.5)
-    z = bag_poses(h.plant, h.plant.GetMyContextFromRoot(ctx))["blue"].translation()[2]
+    z = _bags(h, ctx)["blue"].X_WB.translation()[2]
     assert z == pytest.approx(0.06, abs=0.006)  # on top of red, not through it
 
 
 def test_station_config_loads_from_yaml_and_rejects_bad_values():
     from pydrake.common.yaml import yaml_load_typed
 
-    from diagrams.station import StationConfigError, check_config
-
-    c = yaml_load_typed(schema=StationConfig, data="{time_step: 0.003, bag_cells: 2}",
+    c = yaml_load_typed(schema=StationConfig,
+                        data="{time_step: 0.003, bag_cells: 2, gripper: {max_opening: 0.09}}",
                         allow_schema_with_no_yaml=True)
-    assert (c.time_step, c.bag_cells) == (0.003, 2)
-    check_config(c)
+    assert (c.time_step, c.bag_cells, c.gripper.max_opening) == (0.003, 2, 0.09)
+    assert c.initial_opening == 0.09  # fully open by default, whatever the gripper
+    check_station_config(c)
     for change, field in [(dict(bag_cells=0), "bag_cells"),
                           (dict(contact_approximation="tamsi"), "contact_approximation"),
                           (dict(iiwa_kp=[1.0, 2.0]), "iiwa_kp"),
-                          (dict(time_step=0.0), "time_step")]:
-        with pytest.raises(StationConfigError, match=f"StationConfig.{field} "):
-            MakeStation(_one_bag(), dataclasses.replace(StationConfig(render=False), **change))
+                          (dict(time_step=0.0), "time_step"),
+                          (dict(initial_gripper_opening=0.2), "initial_gripper_opening"),
+                          (dict(gripper=robot.GripperGeometry(max_opening=0.0)),
+                           "gripper.max_opening")]:
+        s = _one_bag()
+        s.station = dataclasses.replace(s.station, **change)
+        with pytest.raises(ConfigError, match=f"field '{field}' "):
+            MakeStation(s)
+
+
+def test_gripper_opening_is_a_station_setting():
+    s = _one_bag()
+    s.station.gripper = robot.GripperGeometry(max_opening=0.14)
+    h = MakeStation(s)
+    left = h.plant.GetJointByName("left_finger_joint", h.gripper)
+    assert 2 * left.position_upper_limits()[0] == pytest.approx(0.14)
+    d = h.diagram
+    ctx = d.CreateDefaultContext()
+    assert d.GetOutputPort("gripper.state_measured").Eval(ctx)[0] == pytest.approx(0.14)
 
 
 def _rect_corners(bag, margin=0.0):

@@ -1,29 +1,32 @@
-"""scripts/evaluate_planners.py on fake results (no simulation): resuming skips finished
-episodes, the Table II aggregation and regret against the oracle."""
+"""evaluation/planners.py on fake results (no simulation): resuming skips finished episodes, the
+Table II aggregation and regret against the oracle; and scripts/evaluate_planners.py's command
+line."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from evaluation import planners as ev
+
+ROOT = Path(__file__).resolve().parents[2]
+SINGLE = str(ROOT / "models" / "scenarios" / "single_visible.yaml")
 
 
-@pytest.fixture(scope="module")
-def ev():
+def _cli():
+    import importlib.util
     spec = importlib.util.spec_from_file_location("evaluate_planners_cli",
                                                   ROOT / "scripts" / "evaluate_planners.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod
+    return mod.main
 
 
 def _r(scen, planner, trial, actions, success=True, **kw):
     return dict(scenario=scen, planner=planner, trial=trial, actions=actions, success=success, **kw)
 
 
-def test_aggregate_means_success_and_regret(ev):
+def test_aggregate_means_success_and_regret():
     res = [_r("hl", "nbo", 0, 3), _r("hl", "nbo", 1, 2), _r("hl", "nbo", 2, 9, success=False),
            _r("hl", "oracle", 0, 2), _r("hl", "oracle", 1, 2), _r("hl", "oracle", 2, 3),
            _r("hl", "baseline", 0, 5), _r("hl", "baseline", 1, 6), _r("hl", "baseline", 2, 4)]
@@ -40,7 +43,7 @@ def test_aggregate_means_success_and_regret(ev):
     assert agg[("hl", "oracle")]["regret_mean"] == pytest.approx(0.0)
 
 
-def test_table_has_table_ii_layout(ev):
+def test_table_has_table_ii_layout():
     res = [_r("four_square", p, k, a) for p, a in (("nbo", 4), ("baseline", 5), ("oracle", 4))
            for k in range(2)]
     md = ev.table_markdown(ev.aggregate(res), ["four_square"], ["nbo", "baseline", "oracle"])
@@ -54,7 +57,7 @@ def test_table_has_table_ii_layout(ev):
     assert "NBO mean regret over the scenarios: 0.00 actions" in md
 
 
-def test_load_results_last_line_wins_and_truncated_line_ignored(ev, tmp_path):
+def test_load_results_last_line_wins_and_truncated_line_ignored(tmp_path):
     p = tmp_path / "results.jsonl"
     p.write_text(json.dumps(_r("s", "nbo", 0, 3, error="boom")) + "\n"
                  + json.dumps(_r("s", "nbo", 0, 2)) + "\n" + '{"scenario": "s", "plan')
@@ -64,14 +67,22 @@ def test_load_results_last_line_wins_and_truncated_line_ignored(ev, tmp_path):
     assert ev.done_keys([_r("s", "nbo", 1, None, error="x")]) == set()
 
 
-def test_resume_skips_finished_episodes(ev, tmp_path, monkeypatch):
-    scen = str(ROOT / "models" / "scenarios" / "single_visible.yaml")
+def test_parse_trials():
+    assert ev.parse_trials("3") == [0, 1, 2]
+    assert ev.parse_trials("100-102") == [100, 101, 102]
+    assert ev.parse_trials("0-1,100-101") == [0, 1, 100, 101]
+    for bad in ("-3", "1.5", "5-2", "x"):
+        with pytest.raises(ValueError):
+            ev.parse_trials(bad)
+
+
+def test_resume_skips_finished_episodes(tmp_path, monkeypatch):
     calls = []
 
-    def fake_run_one(path, planner, trial, out_dir, **kw):
-        calls.append((planner, trial))
-        return _r("single_visible", planner, trial, 1 if planner != "baseline" else 2,
-                  scenario_path=path)
+    def fake_run_one(job, out_dir, record=False, figures=False):
+        calls.append((job.planner, job.trial))
+        return _r("single_visible", job.planner, job.trial, 1 if job.planner != "baseline" else 2,
+                  scenario_path=job.scenario_path)
 
     monkeypatch.setattr(ev, "run_one", fake_run_one)
     out = tmp_path / "eval"
@@ -80,20 +91,25 @@ def test_resume_skips_finished_episodes(ev, tmp_path, monkeypatch):
     (out / "results.jsonl").write_text(
         json.dumps(_r("single_visible", "nbo", 0, 1)) + "\n"
         + json.dumps(_r("single_visible", "nbo", 1, None, success=False, error="x")) + "\n")
-    args = ["--scenarios", scen, "--planners", "nbo,baseline", "--trials", "2",
+    args = ["--scenarios", SINGLE, "--planners", "nbo,baseline", "--trials", "2",
             "--out", str(out), "--workers", "0"]
-    assert ev.main(args) == 0
+    main = _cli()
+    assert main(args) == 0
     assert sorted(calls) == [("baseline", 0), ("baseline", 1), ("nbo", 1)]
     calls.clear()
-    assert ev.main(args) == 0  # everything is done now
+    assert main(args) == 0  # everything is done now
     assert calls == []
     table = (out / "table.md").read_text()
     assert "| single_visible | 2.0 ± 0.0 | 1.0 ± 0.0 |" in table
     assert (out / "actions.png").stat().st_size > 0
 
 
-def test_bad_planner_one_line_exit_2(ev, tmp_path, capsys):
-    scen = str(ROOT / "models" / "scenarios" / "single_visible.yaml")
-    assert ev.main(["--scenarios", scen, "--planners", "nbo,magic", "--out", str(tmp_path)]) == 2
+@pytest.mark.parametrize("args,words", [
+    (["--planners", "nbo,magic"], "magic"),
+    (["--trials", "-3"], "--trials"),
+    (["--set", "supervisor.max_actionz=3"], "max_actionz"),
+])
+def test_bad_input_one_line_exit_2(tmp_path, capsys, args, words):
+    assert _cli()(["--scenarios", SINGLE, "--out", str(tmp_path)] + args) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "magic" in err[0] and "allowed" in err[0]
+    assert len(err) == 1 and words in err[0] and err[0].startswith("error:")

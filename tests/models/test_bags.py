@@ -111,7 +111,7 @@ def test_lumped_bag_structure_mass_labels_and_pose(cells):
         n_spheres += len(plant.GetCollisionGeometriesForBody(b))
     assert n_spheres >= 2 * cells
     # At the default (flat) configuration the bag pose is the spec's start pose.
-    X = lumped_bag_pose(plant, context, bodies, joints)
+    X = lumped_bag_pose([b.EvalPoseInWorld(context) for b in bodies], SPEC.size[0])
     X_expected = bag_pose(SPEC)
     assert X.IsNearlyEqualTo(X_expected, 1e-9)
     # The cells line up along the bag's x axis, covering its length.
@@ -127,7 +127,7 @@ def test_lumped_bag_pose_follows_half_the_middle_hinge():
     plant.Finalize()
     context = plant.CreateDefaultContext()
     joints[0].set_angle(context, 0.4)
-    X = lumped_bag_pose(plant, context, bodies, joints)
+    X = lumped_bag_pose([b.EvalPoseInWorld(context) for b in bodies], spec.size[0])
     # The base cell stays flat; the bag frame turns by half the hinge angle about y.
     angle = RollPitchYaw(X.rotation()).pitch_angle()
     assert abs(angle) == pytest.approx(0.2, abs=1e-9)
@@ -163,7 +163,7 @@ def test_bent_bag_keeps_its_in_plane_bend_on_the_table(bend_deg):
     # Each end turns by the rest bend away from the centre cell, the ends towards the bag's
     # +y for a positive bend: the cell centres bow to +y (B) when bend > 0.
     np.testing.assert_allclose(np.degrees(np.diff(yaw)), [bend_deg, bend_deg], atol=1.5)
-    X_WB = lumped_bag_pose(plant, context, bodies, joints)
+    X_WB = lumped_bag_pose([b.EvalPoseInWorld(context) for b in bodies], spec.size[0])
     p_B = np.array([X_WB.inverse() @ b.EvalPoseInWorld(context).translation() for b in bodies])
     assert np.sign(p_B[0, 1]) == np.sign(p_B[2, 1]) == np.sign(bend_deg)
     assert abs(p_B[0, 1]) > 0.005
@@ -203,7 +203,7 @@ def test_lumped_bag_pose_of_an_even_bent_bag_turns_by_half_the_middle_hinges():
     mi, bodies, joints = add_lumped_bag(plant, spec, 100, LumpedBagParams(cells=2), scene_graph)
     plant.Finalize()
     context = plant.CreateDefaultContext()
-    X = lumped_bag_pose(plant, context, bodies, joints)
+    X = lumped_bag_pose([b.EvalPoseInWorld(context) for b in bodies], spec.size[0])
     # Cell 0 is the child, turned by -20 deg about z from the base cell; the bag frame by half.
     rpy = RollPitchYaw(X.rotation())
     assert np.degrees(rpy.yaw_angle()) == pytest.approx(-10.0, abs=1e-6)

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from systems.grasping import (GraspCandidates, GraspConfig, GraspFilterBank, GripperGeometry,
+from models.robot import GRIPPER, GripperGeometry
+from systems.checks import ConfigError
+from systems.grasping import (GraspCandidates, GraspConfig, GraspFilterBank,
                               best_bbox, edge_responses, find_grasps, generate_gripper_filter,
                               generate_obst_filter, make_grasp, obstacle_weighted_area,
                               rectangle_points, reduce_to_height, reduce_to_image, valid_grasp,
@@ -16,7 +18,7 @@ CFG = GraspConfig()
 
 @pytest.fixture(scope="module")
 def bank():
-    return GraspFilterBank(GRID, CFG)
+    return GraspFilterBank(GRID, CFG, GRIPPER)
 
 
 def rect_img(cx=0.60, cy=0.0, length=0.16, width=0.07, yaw=0.0, z=0.04):
@@ -35,7 +37,7 @@ def test_reduce_to_image_area_and_height():
 
 def test_gripper_filter_shape_and_normalisation():
     res = GRID.resolution
-    K = generate_gripper_filter(np.pi / 3, 0.066, CFG, res)
+    K = generate_gripper_filter(np.pi / 3, 0.066, CFG, GRIPPER, res)
     # Point-symmetric (two mirrored fingers), positive centre, negative padding.
     assert np.allclose(K, K[::-1, ::-1], atol=1e-9)
     r = K.shape[0] // 2
@@ -43,7 +45,7 @@ def test_gripper_filter_shape_and_normalisation():
     # The ideal image (object exactly on the positive cells) scores the normaliser: 1.0.
     ideal = (K > 0).astype(float)
     assert np.isclose((K * ideal).sum() / np.clip(K, 0, None).sum(), 1.0)
-    O = generate_obst_filter(np.pi / 3, 0.066, CFG, res)
+    O = generate_obst_filter(np.pi / 3, 0.066, CFG, GRIPPER, res)
     assert O.min() >= 0 and O[r, r] == 1.0
 
 
@@ -163,22 +165,31 @@ def test_make_grasp_pose_width_and_height(bank):
     assert np.isclose(np.linalg.det(R), 1.0)
     assert abs(abs(R[1, 1]) - 1) < 0.05  # across the bag: closing ~ along y
     p = g.X_WG.translation()
-    assert np.isclose(p[2], CFG.tip_clearance + CFG.gripper.pad_height / 2)
+    assert np.isclose(p[2], CFG.tip_clearance + GRIPPER.tip_offset)
     assert np.isclose(g.width, g.object_width + 2 * CFG.clearance) and g.width <= 0.11
     assert g.object_width <= 0.07 <= g.object_width + 2 * CFG.edge_tolerance + 1e-9
     # On a support 5 cm high the fingertips stop above it.
     support = np.full(GRID.shape, 0.05)
     g2 = make_grasp(bank, cand, 0, height + 0.05, support)
-    assert np.isclose(g2.X_WG.translation()[2], 0.05 + CFG.tip_clearance +
-                      CFG.gripper.pad_height / 2)
+    assert np.isclose(g2.X_WG.translation()[2], 0.05 + CFG.tip_clearance + GRIPPER.tip_offset)
     assert g.corners_W.shape == (4, 2)
 
 
 def test_bad_config_is_one_clear_error():
-    with pytest.raises(ValueError, match="min_object_width"):
-        GraspFilterBank(GRID, GraspConfig(min_object_width=0.01))
-    with pytest.raises(ValueError, match="max_opening"):
-        GraspFilterBank(GRID, GraspConfig(gripper=GripperGeometry(max_opening=0.04)))
+    with pytest.raises(ConfigError, match="field 'min_object_width'"):
+        GraspFilterBank(GRID, GraspConfig(min_object_width=0.01), GRIPPER)
+    with pytest.raises(ConfigError, match="max_opening 0.04"):
+        GraspFilterBank(GRID, GraspConfig(), GripperGeometry(max_opening=0.04))
+
+
+def test_the_filters_are_drawn_from_the_gripper():
+    # A wider gripper makes a bank that takes wider objects, with the same filters below.
+    wide = GraspFilterBank(GRID, CFG, GripperGeometry(max_opening=0.15))
+    bank = GraspFilterBank(GRID, CFG, GRIPPER)
+    assert wide.widths.max() > bank.widths.max() + 0.03
+    assert wide.widths.max() <= 0.15 - 2 * CFG.clearance + 1e-9
+    thick = GripperGeometry(finger_size=[0.03, 0.02, 0.08])
+    assert GraspFilterBank(GRID, CFG, thick).finger_area_px > bank.finger_area_px
 
 
 def test_pads_must_reach_both_edges(bank):

@@ -8,6 +8,7 @@ import pytest
 from pydrake.all import AbstractValue, RotationMatrix
 
 from models import robot
+from systems.grasping import X_WG_top_down
 from systems.pick_and_place import (
     ControllerKinematics,
     PickAndPlace,
@@ -19,11 +20,16 @@ from systems.pick_and_place import (
     place_pose,
     plan_pick,
     timed_path,
-    top_down_grasp,
     waypoints,
 )
 
 PLACE = np.array([0.30, -0.45, 0.05])
+
+
+def top_down_grasp(p_WO, yaw, support_z=0.0, d_tip=robot.GRIPPER.tip_offset, tip_clearance=0.01):
+    """G over p_WO closing at `yaw`, approaching down, the fingertips tip_clearance above the
+    support."""
+    return X_WG_top_down(p_WO[0], p_WO[1], support_z + tip_clearance + d_tip, yaw)
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +43,7 @@ def angle_between(R_a: RotationMatrix, R_b: RotationMatrix) -> float:
     return R_a.InvertAndCompose(R_b).ToAngleAxis().angle()
 
 
-def test_top_down_grasp_frame():
+def test_top_down_grasp_frame_and_its_flip():
     X = top_down_grasp([0.6, 0.1, 0.02], math.radians(30), support_z=0.0, d_tip=0.04,
                        tip_clearance=0.01)
     R = X.rotation().matrix()
@@ -78,7 +84,7 @@ def test_waypoints_and_place_pose():
 @pytest.mark.parametrize("xy,yaw_deg", [((0.6, 0.0), 0.0), ((0.45, 0.2), 60.0),
                                         ((0.78, -0.22), -30.0), ((0.30, 0.45), 90.0)])
 def test_ik_matches_pose(kin, xy, yaw_deg):
-    X = top_down_grasp([xy[0], xy[1], 0.02], math.radians(yaw_deg), 0.0, robot.GRIPPER_TIP_OFFSET)
+    X = top_down_grasp([xy[0], xy[1], 0.02], math.radians(yaw_deg), 0.0, robot.GRIPPER.tip_offset)
     q = kin.ik(X, robot.IIWA_HOME_Q)
     assert q is not None
     assert np.all(q >= kin.q_lower - 1e-9) and np.all(q <= kin.q_upper + 1e-9)
@@ -88,7 +94,7 @@ def test_ik_matches_pose(kin, xy, yaw_deg):
 
 
 def test_unreachable(kin):
-    far = top_down_grasp([1.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    far = top_down_grasp([1.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER.tip_offset)
     assert kin.ik(far, robot.IIWA_HOME_Q) is None
     req = PickRequest(id=3, X_WG=far, width=0.1, place=PLACE)
     plan, why = plan_pick(kin, req, robot.IIWA_HOME_Q, robot.IIWA_HOME_Q, PickAndPlaceParams())
@@ -112,7 +118,7 @@ def test_timed_path_respects_velocity_limits(kin):
 
 
 def test_plan_pick_ends_at_waypoints(kin):
-    X = top_down_grasp([0.6, 0.05, 0.02], 0.3, 0.0, robot.GRIPPER_TIP_OFFSET)
+    X = top_down_grasp([0.6, 0.05, 0.02], 0.3, 0.0, robot.GRIPPER.tip_offset)
     req = PickRequest(id=1, X_WG=X, width=0.1, place=PLACE)
     p = PickAndPlaceParams()
     plan, why = plan_pick(kin, req, robot.IIWA_HOME_Q, robot.IIWA_HOME_Q, p)
@@ -133,7 +139,7 @@ def test_plan_pick_ends_at_waypoints(kin):
 
 def _system(kin, opening=0.02):
     from pydrake.systems.analysis import Simulator
-    sys = PickAndPlace(kin, robot.IIWA_HOME_Q)
+    sys = PickAndPlace(kin, robot.IIWA_HOME_Q, robot.GRIPPER)
     ctx = sys.CreateDefaultContext()
     sys.GetInputPort("iiwa.position_measured").FixValue(ctx, robot.IIWA_HOME_Q)
     grip = sys.GetInputPort("gripper.state_measured").FixValue(ctx, [opening, 0.0])
@@ -155,7 +161,7 @@ def test_system_idle_holds_home(kin):
 
 def test_system_request_runs_phases_and_detects_a_miss(kin):
     sys, ctx, sim, req_value, grip = _system(kin)
-    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER.tip_offset)
     req_value.GetMutableData().set_value(PickRequest(id=7, X_WG=X, width=0.09, place=PLACE))
     sim.AdvanceTo(0.05)
     st = sys.GetOutputPort("status").Eval(ctx)
@@ -187,7 +193,7 @@ def test_system_request_runs_phases_and_detects_a_miss(kin):
 
 def test_system_full_action_with_object_held(kin):
     sys, ctx, sim, req_value, grip = _system(kin, opening=0.06)
-    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER.tip_offset)
     req_value.GetMutableData().set_value(PickRequest(id=1, X_WG=X, width=0.09, place=PLACE))
     seen = []
     for _ in range(300):
@@ -204,7 +210,7 @@ def test_system_full_action_with_object_held(kin):
 
 def test_system_unreachable_does_not_move(kin):
     sys, ctx, sim, req_value, _ = _system(kin)
-    far = top_down_grasp([1.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    far = top_down_grasp([1.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER.tip_offset)
     req_value.GetMutableData().set_value(PickRequest(id=2, X_WG=far, width=0.09, place=PLACE))
     sim.AdvanceTo(0.2)
     st = sys.GetOutputPort("status").Eval(ctx)
@@ -214,7 +220,7 @@ def test_system_unreachable_does_not_move(kin):
 
 def test_system_detects_a_slip(kin):
     sys, ctx, sim, req_value, _ = _system(kin, opening=0.06)
-    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER_TIP_OFFSET)
+    X = top_down_grasp([0.6, 0.0, 0.02], 0.0, 0.0, robot.GRIPPER.tip_offset)
     req_value.GetMutableData().set_value(PickRequest(id=4, X_WG=X, width=0.09, place=PLACE))
     for _ in range(200):
         sim.AdvanceTo(ctx.get_time() + 0.05)

@@ -1,0 +1,139 @@
+"""The supervisor's state machine in isolation: FixValue its inputs, step it with a Simulator,
+read its outputs."""
+
+import numpy as np
+from pydrake.all import AbstractValue, RigidTransform, Simulator
+
+from systems.grasping import Grasp
+from systems.pick_and_place import PickStatus
+from systems.planner import PlanDecision
+from systems.supervisor import (EpisodeMode, Supervisor, SupervisorParams, TargetCheck,
+                                pick_request)
+
+PLACE, DROP = [0.30, -0.45, 0.05], [0.30, 0.45, 0.05]
+
+
+def grasp_at(x, y) -> Grasp:
+    return Grasp(X_WG=RigidTransform([x, y, 0.05]), width=0.1, x=x, y=y, theta=0.0,
+                 object_width=0.085, response=1.0, obstacle_response=1.0)
+
+
+def decision(what="red", is_target=True, ok=True) -> PlanDecision:
+    return PlanDecision(planner="test", bag_name=what, is_target=is_target,
+                        grasp=grasp_at(0.6, 0.0) if ok else None, reason="test",
+                        p_WO=np.array([0.6, 0.0, 0.02]))
+
+
+def make(max_actions=15, d=None, target=TargetCheck()):
+    sup = Supervisor(PLACE, DROP, SupervisorParams(settle_s=0.2, between_s=0.1,
+                                                   max_actions=max_actions))
+    ctx = sup.CreateDefaultContext()
+    sup.GetInputPort("decision").FixValue(ctx, AbstractValue.Make(d or decision()))
+    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(PickStatus()))
+    sup.GetInputPort("target_check").FixValue(ctx, AbstractValue.Make(target))
+    sim = Simulator(sup, ctx)
+    sim.Initialize()
+    return sup, ctx, sim
+
+
+def state(sup, ctx):
+    return sup.GetOutputPort("state").Eval(ctx)
+
+
+def test_ports_are_named():
+    sup = Supervisor(PLACE, DROP)
+    assert [sup.get_input_port(i).get_name() for i in range(sup.num_input_ports())] == \
+        ["decision", "status", "target_check"]
+    assert [sup.get_output_port(i).get_name() for i in range(sup.num_output_ports())] == \
+        ["request", "state", "awaiting_decision"]
+
+
+def test_request_sends_the_target_to_the_place_and_others_to_the_bin():
+    p = SupervisorParams()
+    r = pick_request(decision("red", True), PLACE, DROP, p)
+    assert np.allclose(r.place, PLACE) and r.release_height == p.place_release_height
+    np.testing.assert_allclose(r.X_WG.multiply(r.p_GO), [0.6, 0.0, 0.02], atol=1e-12)
+    r = pick_request(decision("blue", False), PLACE, DROP, p)
+    assert np.allclose(r.place, DROP) and r.release_height == p.drop_release_height
+    assert r.what == "blue" and r.width == 0.1
+
+
+def test_settles_plans_picks_and_succeeds():
+    sup, ctx, sim = make()
+    sim.AdvanceTo(0.15)
+    assert state(sup, ctx).mode == EpisodeMode.SETTLE
+    assert sup.GetOutputPort("request").Eval(ctx).id < 0  # no request yet
+    assert not sup.GetOutputPort("awaiting_decision").Eval(ctx)
+    sim.AdvanceTo(0.22)
+    assert state(sup, ctx).mode == EpisodeMode.PLAN
+    assert sup.GetOutputPort("awaiting_decision").Eval(ctx)
+    sim.AdvanceTo(0.4)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.PICK and len(s.decisions) == 1
+    req = sup.GetOutputPort("request").Eval(ctx)
+    assert req.id == 1 and req.what == "red"
+    # The pick finishes and the target rests at its place: DONE.
+    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
+        PickStatus(request_id=1, outcome="done", t_start=0.3, t_end=0.5)))
+    sup.GetInputPort("target_check").FixValue(ctx, AbstractValue.Make(
+        TargetCheck(at_place=True, at_rest=True)))
+    sim.AdvanceTo(1.0)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.DONE and s.n_actions == 1 and "rests" in s.reason
+    assert s.actions[0].status.outcome == "done" and s.actions[0].decision == 1
+
+
+def test_a_target_at_its_place_but_moving_is_not_done():
+    sup, ctx, sim = make(target=TargetCheck(at_place=True, at_rest=False))
+    sim.AdvanceTo(2.0)
+    s = state(sup, ctx)
+    assert s.mode in (EpisodeMode.SETTLE, EpisodeMode.PLAN) and not s.finished
+    assert s.decisions == []  # it waits for the target to rest, it does not plan
+    sup.GetInputPort("target_check").FixValue(ctx, AbstractValue.Make(
+        TargetCheck(at_place=True, at_rest=True)))
+    sim.AdvanceTo(2.5)
+    assert state(sup, ctx).mode == EpisodeMode.DONE
+
+
+def test_retries_then_gives_up():
+    sup, ctx, sim = make()
+    last_id = 0
+    for _ in range(10):
+        sim.AdvanceTo(ctx.get_time() + 0.3)
+        if state(sup, ctx).finished:
+            break
+        req = sup.GetOutputPort("request").Eval(ctx)
+        if req.id != last_id:  # a new (re-planned) pick: report a miss
+            last_id = req.id
+            sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
+                PickStatus(request_id=req.id, outcome="missed")))
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.FAILED
+    assert s.n_actions == SupervisorParams().max_retries + 1 and "missed" in s.reason
+
+
+def test_unreachable_fails_without_counting_an_action():
+    sup, ctx, sim = make()
+    sim.AdvanceTo(0.4)
+    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
+        PickStatus(request_id=1, outcome="unreachable", detail="grasp pose unreachable")))
+    sim.AdvanceTo(0.6)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.FAILED and s.n_actions == 0 and "unreachable" in s.reason
+
+
+def test_no_grasp_ends_the_episode_with_the_planners_reason():
+    sup, ctx, sim = make(d=decision(ok=False))
+    sim.AdvanceTo(0.5)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.FAILED and s.reason == "planner: test"
+
+
+def test_action_budget():
+    sup, ctx, sim = make(max_actions=1)
+    sim.AdvanceTo(0.4)
+    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
+        PickStatus(request_id=1, outcome="done")))
+    sim.AdvanceTo(1.0)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.FAILED and "max_actions" in s.reason and s.n_actions == 1
