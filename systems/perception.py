@@ -4,13 +4,14 @@
 The data types here are what every later stage reads (registration, grasping, planner).
 Frames: W world, C camera (Drake's convention: +z along the optical axis, +x right, +y down).
 
-Pipeline of one frame (`segment_rgbd`):
-  1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped; steps
-     2-4 then run on the bounding box of the pixels above the table;
+Pipeline of one frame (`segment_rgbd`, one function per step in brackets):
+  1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped
+     (`back_project`); steps 2-4 then run on the bounding box of the pixels above the table
+     (`region_of_interest`);
   2. Felzenszwalb-Huttenlocher graph segmentation of the color image (OpenCV ximgproc);
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
-     its mean RGB (and by its mean height above the table);
-  4. depth refinement: the depth image is band-passed to the workspace (offset and scaled to
+     its mean RGB (and by its mean height above the table) (2-3: `classify_segments`);
+  4. depth refinement (`refine_by_depth`): the depth image is band-passed to the workspace (offset and scaled to
      [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the foreground of each color is
      split into connected components across those edges; fragments smaller than
      `min_region_pixels` are merged into the nearest large component of the same color, or
@@ -19,7 +20,8 @@ Pipeline of one frame (`segment_rgbd`):
   5. a Region per component (mask, points, boundary points B(r), mean color, color name);
      neighbours of one color split only by a crease are merged again, and so are all regions of
      a color that only one bag has (one bag seen in pieces around an occluder);
-  6. the on-top graph by TOPADJACENTREGION (Alg. 2) for every region, and the target region.
+  6. the on-top graph by TOPADJACENTREGION (Alg. 2) for every region (5-6:
+     `regions_and_graph`), and the target region (`target_region`).
 Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Hand-written here
 (no library does it): the side-face growth, the fragment merging and Alg. 2 itself.
 """
@@ -83,7 +85,8 @@ class Segmentation:
     on_top: dict = field(default_factory=dict)
     # (H, W) int32 image of region indices, -1 for background.
     region_image: Optional[np.ndarray] = None
-    # For figures: on_top_points[(i, k)] = the points of i and of k that TOPADJACENTREGION compared.
+    # For figures: compared_points[(i, k)] = the points of i and of k that TOPADJACENTREGION
+    # compared.
     compared_points: dict = field(default_factory=dict)
     # adjacent[i]: indices of all regions adjacent to region i (on top, below or level).
     adjacent: dict = field(default_factory=dict)
@@ -298,7 +301,7 @@ def depth_to_points(depth: np.ndarray, fx: float, fy: float, cx: float, cy: floa
         p[:, 0], p[:, 1], p[:, 2] = x, y, z
     else:
         # p_W = R_WC p_C + p_WC, written out per axis: an (N, 3) @ (3, 3) product goes through
-        # multithreaded BLAS, which measured 100+ ms here on a busy 2-core machine.
+        # multithreaded BLAS, whose threads stall when other processes hold the cores.
         X = as_matrix(X_WC)
         for i in range(3):
             p[:, i] = X[i, 0] * x + X[i, 1] * y + X[i, 2] * z + X[i, 3]
@@ -752,124 +755,179 @@ def merge_level_neighbours(regions: list, compared: dict, max_dz: float,
     return np.r_[roots, -1].astype(np.int32)
 
 
-def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> Segmentation:
-    """RGB2D segmentation and on-top graph of one frame.
+@dataclass
+class _Cloud:
+    """The frame's valid-depth points and the per-pixel lookups the pipeline steps share."""
+    # (N, 3) points in W and (N, 2) int (row, col) pixel of each (depth_to_points).
+    points: np.ndarray
+    pixels: np.ndarray
+    # (H * W,) point index of every pixel, -1 without valid depth.
+    point_index: np.ndarray
+    # (H, W) height z in W of every pixel, NaN without valid depth.
+    z: np.ndarray
+    # (H * W, 3) RGB of every pixel in [0, 1].
+    flat_rgb: np.ndarray
+    # Focal length in pixels (the intrinsics are square).
+    fx: float
 
-    rgb: (H, W, 3|4) uint8; depth: (H, W[, 1]) float metres; X_WC: pose of the camera in W.
-    Empty images give an empty Segmentation; images of another size than the config's raise
-    ValueError."""
-    t0 = time.perf_counter()
+
+def _as_images(rgb: np.ndarray, depth: np.ndarray) -> tuple:
+    """(rgb, depth) as arrays, depth (H, W) float32 metres (a trailing channel dropped)."""
     rgb = np.asarray(rgb)
     depth = np.asarray(depth, dtype=np.float32)
     if depth.ndim == 3:
         depth = depth[:, :, 0]
-    if rgb.size == 0 or depth.size == 0:
-        return Segmentation(region_image=np.full(depth.shape[:2], -1, np.int32))
-    _check_images(rgb, depth, cfg)
-    rgb = np.ascontiguousarray(rgb[:, :, :3]).astype(np.uint8)
+    return rgb, depth
+
+
+def back_project(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> _Cloud:
+    """Step 1: the valid depth pixels as points in W, and the per-pixel lookups."""
     h, w = depth.shape
     fx, fy, cx, cy = intrinsics(w, h, cfg.fov_y_deg)
-    valid = valid_depth_mask(depth, cfg.depth_range)
-    empty = Segmentation(region_image=np.full((h, w), -1, np.int32))
-    if not valid.any() or not cfg.colors:
-        empty.elapsed_ms = 1e3 * (time.perf_counter() - t0)
-        return empty
     points, pixels = depth_to_points(depth, fx, fy, cx, cy, X_WC, cfg.depth_range)
-    # Point index of every pixel (-1 without valid depth).
+    flat = pixels[:, 0] * w + pixels[:, 1]
     point_index = np.full(h * w, -1, np.int64)
-    point_index[pixels[:, 0] * w + pixels[:, 1]] = np.arange(len(points))
-    z_full = np.full(h * w, np.nan)
-    z_full[pixels[:, 0] * w + pixels[:, 1]] = points[:, 2]
-    flat_rgb = rgb.reshape(-1, 3).astype(float) / 255.0
+    point_index[flat] = np.arange(len(points))
+    z = np.full(h * w, np.nan)
+    z[flat] = points[:, 2]
+    return _Cloud(points=points, pixels=pixels, point_index=point_index, z=z.reshape(h, w),
+                  flat_rgb=rgb.reshape(-1, 3).astype(float) / 255.0, fx=fx)
 
-    # Region of interest: only pixels above the table can be foreground, so steps 2-4 run on
-    # their bounding box plus a margin (the table around the pile costs nothing).
-    r0, r1, c0, c1 = 0, h, 0, w
-    if cfg.min_height >= 0 and cfg.roi_margin_px >= 0:
-        z2 = z_full.reshape(h, w)
-        with np.errstate(invalid="ignore"):
-            elevated = z2 > cfg.min_height
-        if not elevated.any():
-            empty.elapsed_ms = 1e3 * (time.perf_counter() - t0)
-            return empty
-        rows = np.flatnonzero(elevated.any(axis=1))
-        cols = np.flatnonzero(elevated.any(axis=0))
-        m = cfg.roi_margin_px
-        r0, r1 = max(rows[0] - m, 0), min(rows[-1] + m + 1, h)
-        c0, c1 = max(cols[0] - m, 0), min(cols[-1] + m + 1, w)
-    full_shape = (h, w)
-    rgb_roi = np.ascontiguousarray(rgb[r0:r1, c0:c1])
-    depth_roi = np.ascontiguousarray(depth[r0:r1, c0:c1])
-    valid_roi = valid[r0:r1, c0:c1]
-    h, w = depth_roi.shape
-    z_img = z_full.reshape(full_shape)[r0:r1, c0:c1].ravel()
 
-    # 2-3: Felzenszwalb segments, classified by mean RGB (and mean height).
-    seg = felzenszwalb(rgb_roi, cfg.fh_sigma, cfg.fh_k, cfg.fh_min_size, cfg.fh_downscale).ravel()
+def region_of_interest(z: np.ndarray, cfg: SegmenterConfig):
+    """(slice of rows, slice of columns) of the pixels above the table (z > min_height) plus
+    roi_margin_px: only they can be foreground, so steps 2-4 run there (the table around the
+    pile costs nothing); the whole image when either setting is negative; None when no pixel
+    is above the table."""
+    h, w = z.shape
+    if cfg.min_height < 0 or cfg.roi_margin_px < 0:
+        return slice(0, h), slice(0, w)
+    with np.errstate(invalid="ignore"):
+        elevated = z > cfg.min_height
+    if not elevated.any():
+        return None
+    rows = np.flatnonzero(elevated.any(axis=1))
+    cols = np.flatnonzero(elevated.any(axis=0))
+    m = cfg.roi_margin_px
+    return (slice(max(rows[0] - m, 0), min(rows[-1] + m + 1, h)),
+            slice(max(cols[0] - m, 0), min(cols[-1] + m + 1, w)))
+
+
+def classify_segments(rgb: np.ndarray, z: np.ndarray, valid: np.ndarray,
+                      cfg: SegmenterConfig) -> np.ndarray:
+    """Steps 2-3: Felzenszwalb segments of the color image, each classified by its mean RGB
+    (and, with min_height >= 0, its mean height z in W). Returns the (H, W) palette index of
+    every pixel, -1 for background and for pixels without valid depth."""
+    h, w = valid.shape
+    seg = felzenszwalb(rgb, cfg.fh_sigma, cfg.fh_k, cfg.fh_min_size, cfg.fh_downscale).ravel()
     n_seg = int(seg.max()) + 1
     counts = np.bincount(seg, minlength=n_seg).astype(float)
-    roi_rgb = rgb_roi.reshape(-1, 3).astype(float) / 255.0
-    mean_rgb = np.stack([np.bincount(seg, roi_rgb[:, c], n_seg) for c in range(3)], 1)
+    flat_rgb = rgb.reshape(-1, 3).astype(float) / 255.0
+    mean_rgb = np.stack([np.bincount(seg, flat_rgb[:, c], n_seg) for c in range(3)], 1)
     mean_rgb /= np.maximum(counts, 1)[:, None]
     palette = np.array([c.rgb for c in cfg.colors], float)
     seg_color = match_colors(mean_rgb, palette, cfg.color_max_dist, cfg.color_brightness_weight)
     if cfg.min_height >= 0:
-        vz = np.isfinite(z_img)
+        z = z.ravel()
+        vz = np.isfinite(z)
         zc = np.bincount(seg[vz], minlength=n_seg).astype(float)
-        zs = np.bincount(seg[vz], z_img[vz], n_seg)
+        zs = np.bincount(seg[vz], z[vz], n_seg)
         mean_z = np.where(zc > 0, zs / np.maximum(zc, 1), -np.inf)
         seg_color[mean_z <= cfg.min_height] = -1
     color_label = seg_color[seg].reshape(h, w)
-    color_label[~valid_roi] = -1
+    color_label[~valid] = -1
+    return color_label
 
-    # 4: depth refinement across LoG edges of the band-passed depth, fragments merged/dropped.
-    # Steep pixels above the table (side faces) first stay out of the split; they join the
-    # region they hang from afterwards, whatever color shading gave them (a side face turned
-    # away from the light renders dark or black and matches no color).
+
+def refine_by_depth(color_label: np.ndarray, depth: np.ndarray, z: np.ndarray,
+                    valid: np.ndarray, X_WC, fx: float, cfg: SegmenterConfig) -> tuple:
+    """Step 4: the foreground of each color split across the LoG edges of the band-passed
+    depth, fragments merged or dropped (split_and_merge); steep pixels above the table (side
+    faces) stay out of the split and then join the region they hang from, whatever color the
+    shading gave them (a side face turned away from the light renders dark or black and matches
+    no color). Returns (region image (H, W) int32, -1 background; palette index per region)."""
     near, far = workspace_depth_band(X_WC, cfg)
-    band = band_pass_depth(depth_roi, near, far, valid_roi)
+    band = band_pass_depth(depth, near, far, valid)
     edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
-    z_W = z_img.reshape(h, w)
-    side = side_pixels(z_W, depth_roi, fx, cfg.side_min_slope, cfg.min_height) if \
-        cfg.side_min_slope > 0 else np.zeros((h, w), bool)
-    side &= valid_roi
+    side = side_pixels(z, depth, fx, cfg.side_min_slope, cfg.min_height) if \
+        cfg.side_min_slope > 0 else np.zeros(valid.shape, bool)
+    side &= valid
     region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
                                                  cfg.min_region_pixels, cfg.merge_max_px,
                                                  exclude=side)
     # First down from the owners' top edges only, then, for what is left, also up from a
     # region of the pixel's own color (a bag's cell tilted steeply up).
-    region_image = grow_side_faces(region_image, side, depth_roi, cfg.side_max_step,
+    region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,
                                    cfg.side_max_px)
-    region_image = grow_side_faces(region_image, side, depth_roi, cfg.side_max_step,
+    region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,
                                    cfg.tilted_max_px, color_label, region_color)
-    roi_regions = region_image
-    region_image = np.full(full_shape, -1, np.int32)
-    region_image[r0:r1, c0:c1] = roi_regions
+    return region_image, region_color
 
-    # 5: regions; then neighbours of the same color without a real depth step between them (an
-    # edge band from a crease or a groove, not a bag lying on another) are merged.
-    regions, region_image, kept = build_regions(region_image, points, pixels, point_index,
-                                                flat_rgb, region_color, cfg)
+
+def regions_and_graph(region_image: np.ndarray, region_color: np.ndarray, cloud: _Cloud,
+                      cfg: SegmenterConfig) -> tuple:
+    """Steps 5-6 but the target: (regions, region_image, on_top, adjacent, compared). Regions
+    are built from the full-image region image; neighbours of one color without a real depth
+    step between them (an edge band from a crease or a groove, not a bag lying on another) are
+    merged, and so are all regions of a color only one bag has (one bag seen in pieces around
+    an occluder; its mask then has several components); the graph is then computed again."""
+    def build(image, colors):
+        return build_regions(image, cloud.points, cloud.pixels, cloud.point_index,
+                             cloud.flat_rgb, colors, cfg)
+
+    regions, region_image, kept = build(region_image, region_color)
     on_top, adjacent, compared = on_top_graph(regions, cfg)
-    # Colors that only one bag has: all their regions are that bag, seen in pieces around an
-    # occluder, so they are merged into one region (its mask then has several components).
     unique = {c.name for c in cfg.colors if c.count == 1} if cfg.merge_unique_colors else set()
     if len(regions) > 1:
         merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, unique)
         if merged is not None:
-            regions, region_image, _ = build_regions(merged[region_image], points, pixels,
-                                                     point_index, flat_rgb, region_color[kept],
-                                                     cfg)
+            regions, region_image, _ = build(merged[region_image], region_color[kept])
             on_top, adjacent, compared = on_top_graph(regions, cfg)
+    return regions, region_image, on_top, adjacent, compared
 
-    # 6: the target.
-    target = None
+
+def target_region(regions: list, cfg: SegmenterConfig) -> Optional[int]:
+    """Index of the target: the largest-area region of the target's color (ties to the lower
+    index); None without a target color or without such a region."""
     cands = [r for r in regions if cfg.target_color and r.color_name == cfg.target_color]
-    if cands:  # largest area; ties to the lower index
-        target = max(cands, key=lambda r: (r.area, -r.id)).id
-    return Segmentation(regions=regions, target_index=target, on_top=on_top,
-                        region_image=region_image, compared_points=compared, adjacent=adjacent,
-                        elapsed_ms=1e3 * (time.perf_counter() - t0))
+    if not cands:
+        return None
+    return max(cands, key=lambda r: (r.area, -r.id)).id
+
+
+def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> Segmentation:
+    """RGB2D segmentation and on-top graph of one frame (the steps of the module docstring).
+
+    rgb: (H, W, 3|4) uint8; depth: (H, W[, 1]) float metres; X_WC: pose of the camera in W.
+    Empty images give an empty Segmentation; images of another size than the config's raise
+    ValueError."""
+    t0 = time.perf_counter()
+    rgb, depth = _as_images(rgb, depth)
+    if rgb.size == 0 or depth.size == 0:
+        return Segmentation(region_image=np.full(depth.shape[:2], -1, np.int32))
+    _check_images(rgb, depth, cfg)
+    rgb = np.ascontiguousarray(rgb[:, :, :3]).astype(np.uint8)
+    valid = valid_depth_mask(depth, cfg.depth_range)
+    empty = Segmentation(region_image=np.full(depth.shape, -1, np.int32))
+    roi = None
+    if valid.any() and cfg.colors:
+        cloud = back_project(rgb, depth, X_WC, cfg)
+        roi = region_of_interest(cloud.z, cfg)
+    if roi is None:
+        empty.elapsed_ms = 1e3 * (time.perf_counter() - t0)
+        return empty
+    rgb_roi = np.ascontiguousarray(rgb[roi])
+    depth_roi = np.ascontiguousarray(depth[roi])
+    color_label = classify_segments(rgb_roi, cloud.z[roi], valid[roi], cfg)
+    roi_regions, region_color = refine_by_depth(color_label, depth_roi, cloud.z[roi],
+                                                valid[roi], X_WC, cloud.fx, cfg)
+    region_image = np.full(depth.shape, -1, np.int32)
+    region_image[roi] = roi_regions
+    regions, region_image, on_top, adjacent, compared = regions_and_graph(
+        region_image, region_color, cloud, cfg)
+    return Segmentation(regions=regions, target_index=target_region(regions, cfg),
+                        on_top=on_top, region_image=region_image, compared_points=compared,
+                        adjacent=adjacent, elapsed_ms=1e3 * (time.perf_counter() - t0))
 
 
 # ---------------------------------------------------------------------------------------------
