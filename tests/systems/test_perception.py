@@ -11,8 +11,8 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 from systems.perception import (ColorSpec, Region, Rgb2dSegmenter, SegmenterConfig,
                                 grow_side_faces,
                                 color_distance, depth_to_points, intrinsics, label_boundary,
-                                match_colors, on_top_graph, segment_rgbd, split_and_merge,
-                                top_adjacent_region)
+                                match_colors, on_top_graph, region_of_interest, segment_rgbd,
+                                split_and_merge, target_region, top_adjacent_region)
 
 H, W = 480, 640
 RED = (204, 25, 25)
@@ -262,6 +262,28 @@ def test_small_fragments_are_dropped():
     assert len(seg.regions) == 2 and not (seg.region_image[400:405, 500:505] >= 0).any()
 
 
+def test_region_of_interest_is_the_box_of_the_pixels_above_the_table_plus_the_margin():
+    z = np.zeros((H, W))
+    z[100:200, 300:350] = 0.04
+    z[0, 0] = np.nan  # no depth: not above the table
+    rows, cols = region_of_interest(z, config(roi_margin_px=10))
+    assert (rows, cols) == (slice(90, 210), slice(290, 360))
+    rows, cols = region_of_interest(z, config(roi_margin_px=200))  # clipped to the image
+    assert (rows, cols) == (slice(0, 400), slice(100, 550))
+    assert region_of_interest(z, config(roi_margin_px=-1)) == (slice(0, H), slice(0, W))
+    assert region_of_interest(np.zeros((H, W)), config()) is None
+
+
+def test_target_region_is_the_largest_of_the_target_color():
+    regions = [slab(0.0, 0.04, 0.0, 0.04, 0.04), slab(0.0, 0.08, 0.0, 0.08, 0.04),
+               slab(0.0, 0.12, 0.0, 0.12, 0.04)]
+    for k, (r, color) in enumerate(zip(regions, ("red", "red", "blue"))):
+        r.id, r.color_name = k, color
+    assert target_region(regions, config()) == 1
+    assert target_region(regions, config(target_color="")) is None
+    assert target_region(regions[:1] + regions[2:], config(target_color="blue")) == 2
+
+
 # --- TOPADJACENTREGION ------------------------------------------------------------------------
 
 
@@ -417,99 +439,7 @@ def test_wrong_size_input_gives_a_clear_error():
         Rgb2dSegmenter(config(target_color="green"))
 
 
-# --- ground-truth scoring (systems.ground_truth) ---------------------------------------------
-
-
-def test_hungarian_iou_and_over_under_segmentation():
-    from systems import ground_truth as gt
-    bags = {"a": np.zeros((10, 20), bool), "b": np.zeros((10, 20), bool)}
-    bags["a"][:, :10] = True
-    bags["b"][:, 10:] = True
-    # Region 0 covers half of a, region 1 the other half of a, region 2 all of b plus nothing.
-    regions = np.full((10, 20), -1, np.int32)
-    regions[:5, :10] = 0
-    regions[5:, :10] = 1
-    regions[:, 10:] = 2
-    inter, rpx, bpx = gt.overlap_counts(regions, 3, [bags["a"], bags["b"]])
-    np.testing.assert_array_equal(inter, [[50, 0], [50, 0], [0, 100]])
-    iou = gt.iou_matrix(inter, rpx, bpx)
-    assert gt.hungarian(iou) == [(0, 0), (2, 1)] or gt.hungarian(iou) == [(1, 0), (2, 1)]
-    over, under = gt.over_under(inter, bpx)
-    assert list(over) == [True, False] and list(under) == [False, False]
-    # One region over both bags: both under-segmented.
-    inter, rpx, bpx = gt.overlap_counts(np.zeros((10, 20), np.int32), 1, [bags["a"], bags["b"]])
-    over, under = gt.over_under(inter, bpx)
-    assert list(over) == [False, False] and list(under) == [True, True]
-    # A bag peeking out with fewer than min_px pixels is neither.
-    over, under = gt.over_under(np.array([[100, 5]]), np.array([100, 5]), min_px=20)
-    assert list(under) == [False, False]
-
-
-def test_score_frame_counts_on_top_answers_against_the_truth():
-    from systems import ground_truth as gt
-    from systems.perception import Segmentation
-    rgb, depth = two_rectangles(step=True)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
-    masks = {"low": np.zeros((H, W), bool), "up": np.zeros((H, W), bool)}
-    masks["low"][100:300, 100:300] = True
-    masks["low"][150:250, 280:300] = False
-    masks["up"][150:250, 280:450] = True
-    full = {"low": 40000, "up": 17000}
-    s = gt.score_frame(seg, masks, full, "low", {("up", "low")})
-    assert s.mean_iou > 0.97 and s.over == 0 and s.under == 0
-    assert s.target_found and s.target_visible_fraction == pytest.approx(0.95)
-    assert (s.tp, s.fp, s.fn) == (1, 0, 0)
-    s = gt.score_frame(seg, masks, full, "low", {("low", "up")})  # truth the other way
-    assert (s.tp, s.fp, s.fn) == (0, 1, 1)
-    empty = gt.score_frame(Segmentation(region_image=np.full((H, W), -1, np.int32)), masks, full,
-                           "low", {("up", "low")})
-    assert empty.mean_iou == 0.0 and not empty.target_found and (empty.tp, empty.fn) == (0, 1)
-
-
-def test_true_on_top_from_stacked_footprints_and_support():
-    from systems import ground_truth as gt
-
-    def cell(x, y, z, pitch_deg=0.0):
-        X = np.eye(4)
-        X[:3, :3] = RotationMatrix.MakeYRotation(math.radians(pitch_deg)).matrix()
-        X[:3, 3] = [x, y, z]
-        return (X, [0.08, 0.11, 0.04])
-
-    low = [cell(0.56, 0, 0.02), cell(0.64, 0, 0.02)]
-    # Overlapping the lower bag's right end by 4 cm, 4 cm higher.
-    over = [cell(0.68, 0, 0.06), cell(0.76, 0, 0.06)]
-    up, down = gt.stacked_area(over, low)
-    assert up == pytest.approx(0.04 * 0.11, rel=0.1) and down == 0
-    # Side by side (touching), level: on top of neither; touching from above: support decides.
-    beside = [cell(0.56, 0.11, 0.02), cell(0.64, 0.11, 0.02)]
-    cells = {"low": low, "over": over, "beside": beside}
-    contacts = {("over", "low"): 0.9, ("low", "over"): -0.9, ("beside", "low"): 0.0,
-                ("low", "beside"): 0.0}
-    assert gt.on_top_truth(cells, contacts) == {("over", "low")}
-    lean = {"low": low, "lean": [cell(0.74, 0, 0.05, pitch_deg=30)]}
-    assert gt.on_top_truth(lean, {("lean", "low"): 0.8, ("low", "lean"): -0.8}) == {
-        ("lean", "low")}
-    # Not touching: lying over still counts, side by side does not.
-    assert gt.on_top_truth(cells, {}) == {("over", "low")}
-    assert gt.on_top_truth(cells, {}, pairs=[("low", "beside")]) == set()
-
-
-def test_touching_pairs_and_silhouettes():
-    from systems import ground_truth as gt
-    masks = {"a": np.zeros((50, 50), bool), "b": np.zeros((50, 50), bool),
-             "c": np.zeros((50, 50), bool)}
-    masks["a"][10:30, 10:30] = True
-    masks["b"][10:30, 30:45] = True
-    masks["c"][40:48, 0:5] = True
-    assert gt.touching_pairs(masks) == {frozenset(("a", "b"))}
-    # The silhouette of a 0.1 m cube 1 m below a downward camera: about 64 px square.
-    X = X_WC_down().GetAsMatrix4()
-    X_WB = np.eye(4)
-    X_WB[:3, 3] = [0.6, 0.0, 0.05]
-    corners = gt.box_corners(X_WB, [0.1] * 3)
-    m = gt.silhouette([corners], X, W, H, *intrinsics(W, H, 45.0))
-    side = 0.1 * 579.41 / 0.9  # the top face, 0.9 m from the camera
-    assert m.sum() == pytest.approx(side ** 2, rel=0.06)
+# --- configuration ----------------------------------------------------------------------------
 
 
 def test_config_loads_from_yaml_and_from_a_scenario():
