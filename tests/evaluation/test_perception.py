@@ -1,0 +1,75 @@
+"""The segmenter on a rendered shipped scene against the simulator's truth (evaluation.perception
+renders, settles and reads the truth from truth/), and the evaluation's summary figures."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from diagrams.scenario import load_scenario
+from evaluation import perception as ev
+from systems.perception import config_from_scenario, segment_rgbd
+from truth import relations, scoring
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "models" / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def four_square():
+    """The shipped four_square pile (unperturbed) settled with the arm at home, one frame."""
+    scenario = load_scenario(SCENARIOS / "four_square.yaml")
+    return scenario, ev.render_frame(scenario)
+
+
+def test_the_segmentation_of_a_rendered_pile_matches_the_truth(four_square):
+    scenario, frame = four_square
+    cfg = config_from_scenario(scenario)
+    s = ev.score(frame, scenario, cfg)
+    assert s.mean_iou >= ev.MIN_MEAN_IOU
+    assert s.over == 0 and s.under == 0
+    assert s.target_visible_fraction >= ev.TARGET_VISIBLE and s.target_found
+    # The on-top graph agrees with truth.relations.on_top on every pair the camera can judge,
+    # and there are such pairs: the four bags around red lie on it, two of them on two others.
+    assert len(s.true_on_top) >= 4
+    assert set(s.predicted_on_top) == set(s.true_on_top) and (s.fp, s.fn) == (0, 0)
+    # The system in the diagram gave what segment_rgbd gives on the same images.
+    direct = segment_rgbd(frame.color, frame.depth, frame.X_WC, cfg)
+    np.testing.assert_array_equal(direct.region_image, frame.seg.region_image)
+    assert direct.on_top == frame.seg.on_top and direct.target_index == frame.seg.target_index
+
+
+def test_the_frame_truth_is_truth_of_the_simulator(four_square):
+    """Bag states for every bag, the relation of truth.relations over the touching pairs, and
+    silhouettes no smaller than what the camera sees of each bag."""
+    scenario, frame = four_square
+    assert sorted(frame.bags) == sorted(b.name for b in scenario.bags)
+    pairs = scoring.touching_pairs(frame.masks)
+    assert frame.true_on_top == relations.on_top(frame.bags, frame.contacts, pairs=pairs)
+    assert ("orange", "red") in frame.true_on_top and ("green", "red") in frame.true_on_top
+    for name, mask in frame.masks.items():
+        assert 0 < mask.sum() <= frame.full_px[name] * 1.02
+
+
+def _row(name, trial, iou, vis, found, tp, fp, fn, ms=100.0):
+    return dict(name=name, trial=trial, mean_iou=iou, over=0, under=0, target_found=found,
+                target_visible_fraction=vis, target_wrong=False, on_top_tp=tp,
+                on_top_fp=fp, on_top_fn=fn, on_top_precision=tp / (tp + fp) if tp + fp else None,
+                on_top_recall=tp / (tp + fn) if tp + fn else None, ms_per_frame=ms,
+                cpu_ms_per_frame=ms + 5)
+
+
+def test_summary_figures_and_done_when():
+    rows = [_row("a", 0, 0.98, 0.5, True, 3, 0, 0), _row("a", 1, 0.96, 0.1, False, 2, 1, 0),
+            _row("b", 0, None, 0.0, False, 0, 0, 0, ms=320.0)]
+    s = ev.summary_of(rows)
+    assert s["frames"] == 3 and s["mean_iou"] == pytest.approx(0.97)
+    # Only the frame with the target >= 20% visible must find it.
+    assert (s["frames_target_visible_20pct"], s["target_found_when_visible_20pct"]) == (1, 1)
+    assert s["on_top_precision"] == pytest.approx(5 / 6) and s["on_top_recall"] == 1.0
+    assert s["done_when"] == {"mean_iou>=0.90": True, "target_found_whenever_20pct_visible": True,
+                              "on_top_precision>=0.90": False, "on_top_recall>=0.90": True,
+                              "ms_per_frame<=300": False}
+    assert s["per_scenario"]["b"]["on_top_precision"] is None
+    assert s["per_scenario"]["b"]["done_when"]["on_top_precision>=0.90"]  # nothing to judge
+    text = ev.report(rows, s)
+    assert "\nALL: frames 3, mean_iou 0.970" in text and "on_top_precision>=0.90 FAIL" in text
