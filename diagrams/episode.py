@@ -129,10 +129,8 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
                                ctrl.GetFrameByName("gripper_tcp"))
     pnp = builder.AddSystem(PickAndPlace(kin, robot.IIWA_HOME_Q, scenario.station.gripper,
                                          scenario.pick_and_place))
-    monitor = builder.AddSystem(PileMonitor(
-        layouts_of(handles), geometry_bag_map(handles.plant, handles.scene_graph.model_inspector(),
-                                              handles.bag_instances),
-        scenario.target, scenario.place))
+    monitor = builder.AddSystem(PileMonitor(layouts_of(handles), geometry_bag_map(handles),
+                                            scenario.target, scenario.place))
     for port in ("body_poses", "body_spatial_velocities", "deformable_positions", "query_object"):
         builder.Connect(station.GetOutputPort(port), monitor.GetInputPort(port))
     perception = (_add_perception(builder, station, scenario)

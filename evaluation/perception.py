@@ -119,8 +119,7 @@ def render_frame(scenario, settle_time=None) -> Frame:
     deformable = out("deformable_positions") if scenario.bag_model == "fem" else None
     bags = bag_states(layouts_of(h), out("body_poses"), out("body_spatial_velocities"),
                       deformable)
-    geometry_bag = relations.geometry_bag_map(h.plant, h.scene_graph.model_inspector(),
-                                              h.bag_instances)
+    geometry_bag = relations.geometry_bag_map(h)
     contacts = relations.contact_normals(out("query_object"), geometry_bag)
     masks = scoring.bag_masks(label, h.bag_labels)
     full_px = {n: int(m.sum()) for n, m in silhouettes(bags, X_WC, scenario.camera).items()}

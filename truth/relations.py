@@ -89,18 +89,21 @@ def stacked_area(cells_a: list, cells_b: list, cell: float = 0.002) -> tuple:
     return up, down
 
 
-def geometry_bag_map(plant, inspector, bag_instances: dict) -> dict:
-    """GeometryId -> bag name for every proximity geometry of the bags (rigid cells and FEM)."""
+def geometry_bag_map(handles) -> dict:
+    """GeometryId -> bag name for every proximity geometry of the bags of a built station
+    (diagrams.station.StationHandles): the rigid cells' spheres and the FEM bags' meshes."""
     from pydrake.geometry import Role
-    by_instance = {int(mi): name for name, mi in bag_instances.items()}
+    plant = handles.plant
+    by_instance = {int(mi): name for name, mi in handles.bag_instances.items()}
     out = {}
-    for gid in inspector.GetAllGeometryIds(Role.kProximity):
-        body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
-        if body is None:
-            continue
-        name = by_instance.get(int(body.model_instance()))
+    for gid in handles.scene_graph.model_inspector().GetAllGeometryIds(Role.kProximity):
+        body = plant.GetBodyFromFrameId(handles.scene_graph.model_inspector().GetFrameId(gid))
+        name = None if body is None else by_instance.get(int(body.model_instance()))
         if name is not None:
             out[gid] = name
+    model = plant.deformable_model()
+    for name, body_id in handles.bag_deformables.items():
+        out[model.GetGeometryId(body_id)] = name
     return out
 
 
