@@ -26,6 +26,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 from pydrake.geometry import Box, CollisionFilterDeclaration, Mesh, Sphere
@@ -131,44 +132,70 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
     if in_plane and abs(bend) > lim_z:
         raise ValueError(f"bag {spec.name!r}: bend_deg {spec.bend_deg:.1f} exceeds the "
                          f"in-plane hinge travel of {params.in_plane_limit_deg} deg")
-    L, Wd, T = (float(v) for v in spec.size)
-    r = T / 2
     mi = plant.AddModelInstance(spec.name)
-    centers, lc = cell_layout(L, n)
-    # An in-plane bending bag's knuckles take their share of the bag's mass from the cells.
+    bodies = _add_cells(plant, mi, spec, label, params, in_plane)
+    joints = _add_hinges(plant, mi, spec, label, params, bodies, bend if in_plane else None)
+    if scene_graph is not None:
+        own = plant.CollectRegisteredGeometries(
+            [plant.get_body(b) for b in plant.GetBodyIndices(mi)])
+        scene_graph.collision_filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeWithin(own))
+    centers, _ = cell_layout(float(spec.size[0]), n)
+    base = n // 2
+    plant.SetDefaultFloatingBaseBodyPose(bodies[base],
+                                         bag_pose(spec) @ RigidTransform([centers[base], 0, 0]))
+    return mi, [bodies[k] for k in range(n)], joints
+
+
+def _add_cells(plant, mi, spec, label: int, params: LumpedBagParams, in_plane: bool) -> dict:
+    """The rigid cells k -> body, each a box visual and a grid of collision spheres; the
+    central cell is added first (it becomes the floating base). An in-plane bending bag's
+    knuckles take their share of the bag's mass from the cells."""
+    n = int(params.cells)
+    L, Wd, T = (float(v) for v in spec.size)
+    _, lc = cell_layout(L, n)
     m_knuckle = params.knuckle_mass_fraction * spec.mass if in_plane else 0.0
     m_cell = (spec.mass - (n - 1) * m_knuckle) / n
     rgba = (*spec.color, 1.0)
-    grid = sphere_grid(lc, Wd, r, params.sphere_spacing)
+    grid = sphere_grid(lc, Wd, T / 2, params.sphere_spacing)
     prox = proximity(params.friction, params.contact_stiffness, params.contact_dissipation)
     base = n // 2
-    order = [base] + [k for k in range(n) if k != base]
     bodies = {}
-    for k in order:
-        M = SpatialInertia.SolidBoxWithMass(m_cell, lc, Wd, T)
-        body = plant.AddRigidBody(f"cell_{k}", mi, M)
+    for k in [base] + [k for k in range(n) if k != base]:
+        body = plant.AddRigidBody(f"cell_{k}", mi, SpatialInertia.SolidBoxWithMass(m_cell, lc, Wd, T))
         bodies[k] = body
         plant.RegisterVisualGeometry(
             body, visual_instances(RigidTransform(), Box(lc, Wd, T), f"cell_{k}_visual",
                                    rgba, label))
         for j, (x, y) in enumerate(grid):
-            plant.RegisterCollisionGeometry(body, RigidTransform([x, y, 0.0]), Sphere(r),
+            plant.RegisterCollisionGeometry(body, RigidTransform([x, y, 0.0]), Sphere(T / 2),
                                             f"cell_{k}_sphere_{j}", prox)
+    return bodies
+
+
+def _add_hinges(plant, mi, spec, label: int, params: LumpedBagParams, bodies: dict,
+                bend: Optional[float]) -> list:
+    """The hinges between consecutive cells, outwards from the central one: a sprung y hinge
+    each, preceded, for an in-plane bending bag (bend: its rest bend, rad), by a sprung z hinge
+    and a knuckle body with a mitre block. Returns the joints (z before y in each pair)."""
+    n = int(params.cells)
+    L, Wd, T = (float(v) for v in spec.size)
+    _, lc = cell_layout(L, n)
+    base = n // 2
+    lim, lim_z = math.radians(params.hinge_limit_deg), math.radians(params.in_plane_limit_deg)
+    m_knuckle = params.knuckle_mass_fraction * spec.mass
     joints = []
-    lim = math.radians(params.hinge_limit_deg)
     for k in range(n):
         if k == base:
             continue
         parent_k = k + 1 if k < base else k - 1
         sign = 1.0 if k > parent_k else -1.0  # hinge at the boundary between the two cells
         parent, child = bodies[parent_k], bodies[k]
-        X_PJ = RigidTransform([sign * lc / 2, 0, 0])
-        X_CJ = RigidTransform([-sign * lc / 2, 0, 0])
         fp = plant.AddFrame(FixedOffsetFrame(f"hinge_{parent_k}_{k}_on_parent",
-                                             parent.body_frame(), X_PJ))
+                                             parent.body_frame(), RigidTransform([sign * lc / 2, 0, 0])))
         fc = plant.AddFrame(FixedOffsetFrame(f"hinge_{parent_k}_{k}_on_child",
-                                             child.body_frame(), X_CJ))
-        if in_plane:
+                                             child.body_frame(), RigidTransform([-sign * lc / 2, 0, 0])))
+        if bend is not None:
             # parent --z hinge--> knuckle K --y hinge--> child. Turning every child by `bend`
             # about +z away from the base cell curls the bag's ends towards +y (B) when
             # bend > 0.
@@ -180,7 +207,8 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
             mitre = Box(Wd * math.tan(0.5 * abs(bend)) + 0.002, Wd, T)
             plant.RegisterVisualGeometry(
                 knuckle, visual_instances(RigidTransform(RotationMatrix.MakeZRotation(-0.5 * rest)),
-                                          mitre, f"knuckle_{parent_k}_{k}_visual", rgba, label))
+                                          mitre, f"knuckle_{parent_k}_{k}_visual",
+                                          (*spec.color, 1.0), label))
             yaw = plant.AddJoint(RevoluteJoint(f"hinge_z_{parent_k}_{k}", fp,
                                                knuckle.body_frame(), [0, 0, 1], -lim_z, lim_z,
                                                params.in_plane_damping))
@@ -192,15 +220,7 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
                                              -lim, lim, params.hinge_damping))
         plant.AddForceElement(RevoluteSpring(joint, 0.0, params.hinge_stiffness))
         joints.append(joint)
-    if scene_graph is not None:
-        own = plant.CollectRegisteredGeometries(
-            [plant.get_body(b) for b in plant.GetBodyIndices(mi)])
-        scene_graph.collision_filter_manager().Apply(
-            CollisionFilterDeclaration().ExcludeWithin(own))
-    X_WB = bag_pose(spec)
-    plant.SetDefaultFloatingBaseBodyPose(bodies[base],
-                                         X_WB @ RigidTransform([centers[base], 0, 0]))
-    return mi, [bodies[k] for k in range(n)], joints
+    return joints
 
 
 def lumped_bag_pose(cell_poses: list, length: float) -> RigidTransform:
