@@ -933,6 +933,107 @@ def _lift(xy: np.ndarray, region_pts: np.ndarray, radius: float) -> np.ndarray:
     return np.column_stack([xy, z])
 
 
+def _no_estimate(message: str, grid: Optional[TableGrid],
+                 t_start: Optional[float] = None) -> TargetEstimate:
+    """A TargetEstimate without a shape (method "none"), with an empty footprint on `grid`."""
+    return TargetEstimate(method="none", message=message,
+                          footprint=np.zeros(grid.shape, bool) if grid else None,
+                          elapsed_ms=0.0 if t_start is None
+                          else 1e3 * (time.perf_counter() - t_start))
+
+
+def _observed_target(target: Region, cfg: RegistrationConfig) -> tuple:
+    """Algorithm 3's input from the target region r: (pts, bnd_xy, why). pts are r's finite
+    points near its top (within top_band below its median height), bnd_xy its boundary B(r)
+    in the plane thinned to boundary_spacing (the outline of pts where r brings no usable
+    boundary); `why` says why there can be no estimate, "" when there can."""
+    pts = _finite_rows(target.points)
+    if pts.shape[1:] != (3,) or len(pts) < 3:
+        return pts, None, (f"no estimate: the target region has {len(pts)} finite points "
+                           "(need >= 3)")
+    bnd = _finite_rows(target.boundary)
+    if cfg.top_band > 0:
+        # The visible top lies at one layer height; pixels far below it (table or side faces
+        # that the segmenter gave to the region) would pull the outline outwards.
+        z_min = float(np.median(pts[:, 2])) - cfg.top_band
+        pts = pts[pts[:, 2] >= z_min]
+        if bnd.shape[1:] == (3,):
+            bnd = bnd[bnd[:, 2] >= z_min]
+    if bnd.shape[1:] != (3,) or len(bnd) < 3:
+        bnd_xy = outline_from_points_xy(pts[:, :2], 0.5 * cfg.boundary_spacing,
+                                        cfg.boundary_spacing)
+    else:
+        bnd_xy = downsample_xy(bnd[:, :2], cfg.boundary_spacing)
+    if len(bnd_xy) < 3:
+        return pts, bnd_xy, f"no estimate: {len(bnd_xy)} boundary points (need >= 3)"
+    sv = np.linalg.svd(bnd_xy - bnd_xy.mean(axis=0), compute_uv=False)
+    if sv[0] < 1e-9:
+        return pts, bnd_xy, "no estimate: the target's boundary points coincide"
+    return pts, bnd_xy, ""
+
+
+def _is_collinear(bnd_xy: np.ndarray) -> bool:
+    """Whether the boundary points lie (nearly) on a line: then only a rigid fit is defined,
+    and the pose along the line is ambiguous."""
+    sv = np.linalg.svd(bnd_xy - bnd_xy.mean(axis=0), compute_uv=False)
+    return bool(sv[1] < 1e-3 * sv[0])
+
+
+def _occluding_points(others: list, on_top: Optional[list], cfg: RegistrationConfig) -> tuple:
+    """(direct, occluding) points of the other regions. `direct` filter the fixed set (line 2):
+    the regions on top of r, or all of them when that is unknown or filter_regions is "all".
+    `occluding` are the point set of the d1 > d2 rule: all other regions ({R} - {r}), or the
+    direct ones with occluders="on_top"."""
+    others_pts = [_finite_rows(r.points) for r in others]
+    direct = list(range(len(others))) if (on_top is None or cfg.filter_regions == "all") \
+        else list(on_top)
+    occ_idx = list(range(len(others))) if cfg.occluders == "all" else direct
+    direct_pts = np.concatenate([others_pts[i] for i in direct] + [np.zeros((0, 3))])
+    occ_pts = np.concatenate([others_pts[i] for i in occ_idx] + [np.zeros((0, 3))])
+    return direct_pts, occ_pts
+
+
+def _fixed_set(bnd_xy: np.ndarray, direct_pts: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
+    """Line 2: the boundary points of r farther than ADJREGIONDISTTH (in xy) from every directly
+    occluding point. Next to an occluder r's boundary is where the occluder ends, not where the
+    target does, so those points are no evidence of the target's outline."""
+    if not len(direct_pts):
+        return bnd_xy
+    from scipy.spatial import cKDTree
+    dist, _ = cKDTree(direct_pts[:, :2]).query(bnd_xy, distance_upper_bound=cfg.adj_region_dist_th)
+    return bnd_xy[~np.isfinite(dist)]
+
+
+def _method_to_run(method: str, n_fixed: int, collinear: bool, cfg: RegistrationConfig,
+                   notes: list) -> str:
+    """Line 3: rigid ICP when fewer than TPSMINPOINTSTH fixed points remain (or the boundary
+    is a line), else the TPS method asked for ("auto": the modified TPS-RPM). Says why in
+    `notes` when it falls back."""
+    run = "modified_tps_rpm" if method == "auto" else method
+    if run != "icp" and (n_fixed < cfg.tps_min_points_th or collinear):
+        notes.append("ICP" if collinear else f"{n_fixed} filtered boundary points < "
+                     f"TPSMINPOINTSTH {cfg.tps_min_points_th}: ICP")
+        run = "icp"
+    return run
+
+
+def _occluder_field(pts: np.ndarray, occ_pts: np.ndarray, template: Template,
+                    cfg: RegistrationConfig) -> Optional[OccluderField]:
+    """The d1 > d2 rule's lookup of the occluding surface, over the occluding points that can
+    matter: within the template's size plus 10 cm of the target's points. None without any."""
+    if not len(occ_pts):
+        return None
+    margin = 0.1 + float(np.ptp(template.outline, axis=0).max())
+    lo = pts[:, :2].min(axis=0) - margin
+    hi = pts[:, :2].max(axis=0) + margin
+    near_pts = occ_pts[np.all((occ_pts[:, :2] >= lo) & (occ_pts[:, :2] <= hi), axis=1)]
+    if not len(near_pts):
+        return None
+    field_ = OccluderField(near_pts, occluder_normals(near_pts), lo, hi,
+                           cfg.occluder_grid_resolution)
+    return None if field_.empty else field_
+
+
 def register_target(template: Template, target: Region, others: list,
                     on_top: Optional[list] = None, cfg: RegistrationConfig = RegistrationConfig(),
                     method: str = "auto", grid: Optional[TableGrid] = None) -> TargetEstimate:
@@ -949,99 +1050,39 @@ def register_target(template: Template, target: Region, others: list,
     check_registration_config(cfg)
     if method not in METHODS:
         raise RegistrationError(f"method is {method!r}; allowed values: {', '.join(METHODS)}")
-
-    def none(msg):
-        return TargetEstimate(method="none", message=msg,
-                              footprint=np.zeros(grid.shape, bool) if grid else None,
-                              elapsed_ms=1e3 * (time.perf_counter() - t_start))
-
-    pts = _finite_rows(target.points)
-    if pts.shape[1:] != (3,) or len(pts) < 3:
-        return none(f"no estimate: the target region has {len(pts)} finite points (need >= 3)")
-    bnd = _finite_rows(target.boundary)
-    if cfg.top_band > 0:
-        # The visible top lies at one layer height; pixels far below it (table or side faces
-        # that the segmenter gave to the region) would pull the outline outwards.
-        z_min = float(np.median(pts[:, 2])) - cfg.top_band
-        pts = pts[pts[:, 2] >= z_min]
-        if bnd.shape[1:] == (3,):
-            bnd = bnd[bnd[:, 2] >= z_min]
-    if bnd.shape[1:] != (3,) or len(bnd) < 3:
-        bnd_xy = outline_from_points_xy(pts[:, :2], 0.5 * cfg.boundary_spacing,
-                                        cfg.boundary_spacing)
-    else:
-        bnd_xy = downsample_xy(bnd[:, :2], cfg.boundary_spacing)
-    if len(bnd_xy) < 3:
-        return none(f"no estimate: {len(bnd_xy)} boundary points (need >= 3)")
-    notes = []
-    sv = np.linalg.svd(bnd_xy - bnd_xy.mean(axis=0), compute_uv=False)
-    if sv[0] < 1e-9:
-        return none("no estimate: the target's boundary points coincide")
-    collinear = sv[1] < 1e-3 * sv[0]
-    if collinear:
-        notes.append("collinear boundary: rigid fit only, pose along the line is ambiguous")
-
-    others_pts = [_finite_rows(r.points) for r in others]
-    others_pts = [p for p in others_pts]
-    direct = list(range(len(others))) if (on_top is None or cfg.filter_regions == "all") \
-        else list(on_top)
-    occ_idx = list(range(len(others))) if cfg.occluders == "all" else direct
-    direct_pts = np.concatenate([others_pts[i] for i in direct] + [np.zeros((0, 3))])
-    occ_pts = np.concatenate([others_pts[i] for i in occ_idx] + [np.zeros((0, 3))])
-
-    # Line 2: drop boundary points of r within ADJREGIONDISTTH (xy) of directly occluding ones.
-    if len(direct_pts):
-        from scipy.spatial import cKDTree
-        dist, _ = cKDTree(direct_pts[:, :2]).query(bnd_xy, distance_upper_bound=
-                                                     cfg.adj_region_dist_th)
-        fixed = bnd_xy[~np.isfinite(dist)]
-    else:
-        fixed = bnd_xy
-    n_fixed = len(fixed)
-
-    # Rigid stage: ICP with RANSAC; the filtered boundary when there is enough of it.
-    icp_src = fixed if n_fixed >= cfg.tps_min_points_th else bnd_xy
+    pts, bnd_xy, why = _observed_target(target, cfg)  # line 1: B(r)
+    if why:
+        return _no_estimate(why, grid, t_start)
+    collinear = _is_collinear(bnd_xy)
+    notes = ["collinear boundary: rigid fit only, pose along the line is ambiguous"] \
+        if collinear else []
+    direct_pts, occ_pts = _occluding_points(others, on_top, cfg)
+    fixed = _fixed_set(bnd_xy, direct_pts, cfg)  # line 2
+    # Lines 4 and 7: the rigid stage (RANSAC + ICP), which both branches need: ICP's answer, or
+    # TPS-RPM's start. On the filtered boundary when there is enough of it.
+    icp_src = fixed if len(fixed) >= cfg.tps_min_points_th else bnd_xy
     support = np.concatenate([pts[:, :2], occ_pts[:, :2]])
     X_WB, _ = rigid_register_xy(template, icp_src, pts[:, :2], support, cfg)
-    V = apply_xy(X_WB, template.outline)
-    run = method
-    if method == "auto":
-        run = "modified_tps_rpm"
-    if run != "icp" and (n_fixed < cfg.tps_min_points_th or collinear):
-        notes.append(f"{n_fixed} filtered boundary points < TPSMINPOINTSTH "
-                     f"{cfg.tps_min_points_th}: ICP" if not collinear else "ICP")
-        run = "icp"
+    run = _method_to_run(method, len(fixed), collinear, cfg, notes)  # line 3
+    outline_xy = apply_xy(X_WB, template.outline)  # V := B(T), ICP-aligned (line 8)
+    all_xy = apply_xy(X_WB, template.points[:, :2])
     n_occ = 0
-    if run == "icp":
-        all_xy = apply_xy(X_WB, template.points[:, :2])
-        outline_xy = V
-    else:
-        field_ = None
-        if run == "modified_tps_rpm" and len(occ_pts):
-            margin = 0.1 + float(np.ptp(template.outline, axis=0).max())
-            lo = pts[:, :2].min(axis=0) - margin
-            hi = pts[:, :2].max(axis=0) + margin
-            near = np.all((occ_pts[:, :2] >= lo) & (occ_pts[:, :2] <= hi), axis=1)
-            near_pts = occ_pts[near]
-            if len(near_pts):
-                field_ = OccluderField(near_pts, occluder_normals(near_pts), lo, hi,
-                                       cfg.occluder_grid_resolution)
-                if field_.empty:
-                    field_ = None
-        res = tps_rpm(V, fixed, cfg, field_)
+    if run != "icp":  # lines 8-13
+        field_ = _occluder_field(pts, occ_pts, template, cfg) \
+            if run == "modified_tps_rpm" else None
+        res = tps_rpm(outline_xy, fixed, cfg, field_)
         n_occ = res.n_occluded
-        all_xy = res.transform(apply_xy(X_WB, template.points[:, :2]))
-        outline_xy = res.fV
-        if not np.all(np.isfinite(all_xy)):
+        warped = res.transform(all_xy)
+        if np.all(np.isfinite(warped)):
+            all_xy, outline_xy = warped, res.fV
+        else:
             notes.append("TPS-RPM diverged: ICP")
             run = "icp"
-            all_xy = apply_xy(X_WB, template.points[:, :2])
-            outline_xy = V
     est = TargetEstimate(
         points=_lift(all_xy, pts, cfg.lift_radius),
         outline=_lift(outline_xy, pts, cfg.lift_radius),
         footprint=footprint_on_grid(outline_xy, grid) if grid is not None else None,
-        method=run, message="; ".join(notes), X_WB_xy=X_WB, n_fixed=n_fixed,
+        method=run, message="; ".join(notes), X_WB_xy=X_WB, n_fixed=len(fixed),
         n_occluded=n_occ)
     est.elapsed_ms = 1e3 * (time.perf_counter() - t_start)
     return est
@@ -1054,13 +1095,11 @@ def estimate_from_segmentation(template: Template, seg: Segmentation,
     """register_target on a Segmentation: r = regions[target_index], the others are all the
     other regions; on_top[target_index] (when present) names the directly occluding ones."""
     if seg is None or seg.target_index is None:
-        return TargetEstimate(method="none", message="no estimate: the target is not segmented",
-                              footprint=np.zeros(grid.shape, bool) if grid else None)
+        return _no_estimate("no estimate: the target is not segmented", grid)
     t = seg.target_index
     if not 0 <= t < len(seg.regions):
-        return TargetEstimate(method="none", message=(
-            f"no estimate: Segmentation.target_index {t} is outside 0..{len(seg.regions) - 1}"),
-            footprint=np.zeros(grid.shape, bool) if grid else None)
+        return _no_estimate(f"no estimate: Segmentation.target_index {t} is outside "
+                            f"0..{len(seg.regions) - 1}", grid)
     others = [r for k, r in enumerate(seg.regions) if k != t]
     remap = {k: (k if k < t else k - 1) for k in range(len(seg.regions)) if k != t}
     on_top = None
@@ -1084,6 +1123,7 @@ class TargetShapeEstimator(LeafSystem):
                  config: RegistrationConfig = RegistrationConfig(),
                  grid: TableGrid = TableGrid(), method: str = "auto"):
         super().__init__()
+        self.set_name("target_estimator")
         check_registration_config(config)
         if method not in METHODS:
             raise RegistrationError(
@@ -1097,10 +1137,10 @@ class TargetShapeEstimator(LeafSystem):
         self._grid = grid
         self._method = method
         self._segmentation = self.DeclareAbstractInputPort(
-            "segmentation", AbstractValue.Make(Segmentation()))
+            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
         self._estimate = self.DeclareAbstractOutputPort(
-            "target_estimate", lambda: AbstractValue.Make(TargetEstimate()), self._calc,
-            prerequisites_of_calc={self._segmentation.ticket()})
+            name="target_estimate", alloc=lambda: AbstractValue.Make(TargetEstimate()),
+            calc=self._calc, prerequisites_of_calc={self._segmentation.ticket()})
 
     def segmentation_input_port(self):
         return self._segmentation

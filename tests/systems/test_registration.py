@@ -4,6 +4,7 @@ d1 > d2 rule, the degenerate inputs and the TargetShapeEstimator system."""
 import numpy as np
 import pytest
 
+from systems.checks import ConfigError
 from systems.perception import Region, Segmentation
 from systems.registration import (METHODS, OccluderField, RegistrationConfig,
                                   RegistrationError, TargetEstimate, TargetShapeEstimator,
@@ -149,7 +150,7 @@ def test_d1_greater_than_d2_rule_zeroes_rows_and_sets_targets():
                                   iterations=5, V0=V0)
     assert np.array_equal(mod2, expected) and np.all(M2[:-1][mod2, :-1] == 0.0)
     assert np.allclose(Y2[mod2], V0[mod2]) and np.allclose(Y2[~mod2], Y[~mod2])
-    with pytest.raises(RegistrationError, match="occluded_target"):
+    with pytest.raises(ConfigError, match="occluded_target"):
         register_target(template_from_size(BAG), region(0, rect_points(BAG[:2], 0.003)), [],
                         cfg=RegistrationConfig(occluded_target="nearest"))
     # Without occluders nothing is modified.
@@ -237,7 +238,7 @@ def test_no_target_and_bad_arguments():
     assert est.method == "none" and "target_index" in est.message
     with pytest.raises(RegistrationError, match="method"):
         register_target(tpl, region(0, rect_points(BAG[:2], 0.003)), [], method="cpd")
-    with pytest.raises(RegistrationError, match="anneal_rate"):
+    with pytest.raises(ConfigError, match="anneal_rate"):
         TargetShapeEstimator(bag_size=BAG, config=RegistrationConfig(anneal_rate=1.5))
     assert set(METHODS) == {"auto", "icp", "tps_rpm", "modified_tps_rpm"}
 
@@ -246,6 +247,7 @@ def test_target_shape_estimator_system():
     from pydrake.common.value import AbstractValue  # noqa: F401  (pydrake is available)
     grid = TableGrid()
     system = TargetShapeEstimator(bag_size=BAG, grid=grid)
+    assert system.get_name() == "target_estimator"
     assert system.get_input_port(0).get_name() == "segmentation"
     assert system.get_output_port(0).get_name() == "target_estimate"
     context = system.CreateDefaultContext()
