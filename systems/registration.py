@@ -35,21 +35,19 @@ point's ICP-initialised position, instead of c - lambda3 * n_hat. Why: the fixed
 the target's boundary within ADJREGIONDISTTH of an occluder (line 2), so the template's
 outline points in that 15 mm band of *visible* target also satisfy d1 > d2; with y_a = c they
 are pulled onto the occluder's edge, and where that edge crosses the bag at a slant the
-estimate pinches inwards there (synthetic cases at 70 % occlusion: visible true points 2.5-15
-mm from the occluder lay 1.3-4 mm from T_e, against 0.5-1.1 mm for ICP). Holding them at the
-ICP estimate (which the paper's TPS-RPM starts from, line 7) keeps what the rule intends, that
-hidden and edge points are not pulled onto the visible part, without that pinch; the visible
-part still bends freely. scripts/eval_registration.py measures both (config "paper_y_a").
-Measured on its synthetic bent bags at 40-70 % occlusion (mean Chamfer of the surface / of the
-outline, mm): ICP 0.81 / 3.70; y_a = c - lambda3 n_hat 0.82 / 3.98; y_a = v_a 0.78 / 3.26;
-holding each row at its current f(v_a) instead (no anchor) 0.97 / 3.85, the held points drift
-with the visible part's deformation. Table I's lambda1 = 12 kept: 1, 3 and 40 changed these by
-<= 0.01 / 0.14 mm. On its simulator cases (lumped targets bent in the table plane under 1-4
-bags, 35 at 40-70 %): ICP 1.54 / 6.94; plain TPS-RPM 1.68 / 5.82; y_a = c - lambda3 n_hat
-1.65 / 6.79; y_a = v_a 1.39 / 5.71; no anchor 1.33 / 5.27 (better there, worse on the synthetic
-cases, so not the default).
-The outlier clusters (Chui and Rangarajan: at the centroids,
-at the initial temperature) keep Table I's t0 whatever the start temperature.
+estimate pinches inwards there (visible true points next to the occluder end up farther from
+T_e than ICP leaves them). Holding them at the ICP estimate (which the paper's TPS-RPM starts
+from, line 7) keeps what the rule intends, that hidden and edge points are not pulled onto the
+visible part, without that pinch; the visible part still bends freely. Holding each such row
+at its current f(v_a) instead (no anchor) is not offered: the held points then drift with the
+visible part's deformation, which did better on the simulated piles and worse on the
+synthetic bags.
+scripts/eval_registration.py measures both rules (config "paper_y_a" is the paper's) against
+ICP and plain TPS-RPM, on synthetic bent bags and on simulated piles, with and without
+occlusion; its "done-when checks" block gives the current figures. Table I's lambda1 = 12 is
+kept: the evaluation's figures moved little with other values.
+The outlier clusters (Chui and Rangarajan: at the centroids, at the initial temperature) keep
+Table I's t0 whatever the start temperature.
 
 Hand-written here, because no library provides them: TPS-RPM with the paper's occlusion
 modification (deterministic annealing, softassign with outlier row/column via Sinkhorn
@@ -521,8 +519,8 @@ class TpsResult:
 
 class _SingleThreadBlas:
     """Runs numpy's OpenBLAS on one thread inside the block. TPS-RPM does hundreds of tiny
-    matrix products, for which OpenBLAS's thread start-up costs more than the arithmetic (it
-    made one registration 5-15x slower on this 2-core machine under load). Found through
+    matrix products, for which OpenBLAS's thread start-up costs more than the arithmetic (on a
+    loaded machine with few cores it multiplies the registration's time). Found through
     /proc/self/maps and ctypes; does nothing where that fails."""
     _fns = None
 
