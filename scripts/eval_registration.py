@@ -1,499 +1,97 @@
 """Evaluates target-shape estimation (Algorithm 3) against ground truth: ICP, plain TPS-RPM and
 the paper's modified TPS-RPM, on synthetic cases (a bent bag outline occluded by 0-70 %) and on
-simulator cases (a target bent in the table plane under 0..4 bags). Prints a table, writes JSON
-and a plot.
+simulator cases (a target bent in the table plane under 0..4 bags). Prints a table per config,
+the done-when checks and the targets' deformation; writes JSON and a plot.
 
     .venv/bin/python scripts/eval_registration.py [--json PATH] [--plot PATH] [--trials N]
-        [--sim-seeds N] [--no-sim] [--default-only]
+        [--sim-seeds N] [--max-on-top N] [--no-sim] [--default-only] [--quiet]
 
-Frames: W world (table top z = 0); B a bag's own frame (see systems/registration.py).
-
-Scores: chamfer_mm is the symmetric Chamfer distance between T_e's points (the template's top
-surface on a 1 mm grid, SURFACE_SPACING, plus its outline; the registration itself uses only
-the 5 mm outline) and the true full target (synthetic: 40000 random points of the bent bag's
-top; simulator: the target's depth points rendered with the other bags removed). ms is the wall
-time of one estimate including mapping that 1 mm grid (~18k points) through the warp; the
-registration alone is timed by scripts/bench_registration.py.
+The cases, scores and report are evaluation/registration.py's.
 """
 
 import argparse
-import dataclasses
-import json
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from systems.perception import Region, Segmentation  # noqa: E402
-from systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,
-                                  outline_from_points_xy,  # noqa: E402
-                                  downsample_xy, estimate_from_segmentation, footprint_on_grid,
-                                  iou, rigid_register_xy, template_from_size, tps_rpm)
-from systems.table_grid import TableGrid  # noqa: E402
-
-METHODS = ("icp", "tps_rpm", "modified_tps_rpm")
-OCCLUSIONS = (0.0, 0.2, 0.4, 0.6, 0.7)
-BAG = (0.16, 0.11, 0.04)
-# T_e is scored on a 1 mm surface grid (the registration itself uses only the 5 mm outline):
-# a Chamfer distance between two 5 mm grids mostly measures how the grids alias (a flat 16 x 11
-# cm grid shifted by 3 mm scores 2.70 mm, by 6 mm 1.77 mm), not the shape error. With a 1 mm
-# T_e grid against randomly sampled truth the score grows monotonically with the error
-# (0.36 mm floor at a perfect fit, 0.43 at 4 mm, 0.95 at 12 mm).
-SURFACE_SPACING = 0.001
-TRUTH_SAMPLES = 40000
+from evaluation import registration as er
+from systems.table_grid import TableGrid
 
 
-# ---------------------------------------------------------------------------------------------
-# Synthetic scenes
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr (exit status 2)."""
+
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.exit(2)
 
 
-def bend_xy(xy: np.ndarray, sag: float, taper: float, half_len: float) -> np.ndarray:
-    """A known smooth bending of a bag in its frame B: the long axis bows sideways by `sag`
-    (m) at the ends and the width tapers by the factor (1 + taper * x / half_len).
-    synthetic_case draws |sag| in 8-20 mm for the 16 cm bag: the centre line's tangent turns by
-    atan(2 sag / half_len) = 11-27 deg at each end (23-53 deg end to end), a banana-shaped
-    outline; the width changes by up to +-15 % at the ends."""
-    x, y = xy[:, 0], xy[:, 1]
-    u = x / half_len
-    return np.stack([x, y * (1.0 + taper * u) + sag * u ** 2], axis=1)
+def _count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{n} is negative")
+    return n
 
 
-def rect_grid(size_xy, spacing):
-    L, W = size_xy
-    nx, ny = int(round(L / spacing)), int(round(W / spacing))
-    gx = (np.arange(nx) + 0.5) * (L / nx) - 0.5 * L
-    gy = (np.arange(ny) + 0.5) * (W / ny) - 0.5 * W
-    gx, gy = np.meshgrid(gx, gy)
-    return np.stack([gx.ravel(), gy.ravel()], axis=1)
-
-
-def boundary_of(xy: np.ndarray, res: float) -> np.ndarray:
-    """B(r) as a segmenter reports it: the region's raster minus its erosion, back in W."""
-    import cv2
-    if len(xy) == 0:
-        return np.zeros((0, 2))
-    lo = xy.min(axis=0) - 3 * res
-    ij = np.floor((xy - lo) / res).astype(int)
-    img = np.zeros(ij.max(axis=0) + 4, np.uint8)
-    img[ij[:, 0], ij[:, 1]] = 1
-    img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    edge = img & ~cv2.erode(img, np.ones((3, 3), np.uint8))
-    ii, jj = np.nonzero(edge)
-    return lo + (np.stack([ii, jj], axis=1) + 0.5) * res
-
-
-def inside_rect(xy, X_WO, size_xy):
-    p = apply_xy(np.linalg.inv(X_WO), xy)
-    return (np.abs(p[:, 0]) <= 0.5 * size_xy[0]) & (np.abs(p[:, 1]) <= 0.5 * size_xy[1])
-
-
-def h2(yaw, t):
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, t[0]], [s, c, t[1]], [0, 0, 1.0]])
-
-
-def make_region(idx, pts, res):
-    return Region(id=idx, mask=np.zeros((1, 1), bool), points=pts,
-                  boundary=np.column_stack([boundary_of(pts[:, :2], res),
-                                            np.full(len(boundary_of(pts[:, :2], res)),
-                                                    pts[:, 2].mean() if len(pts) else 0.0)]),
-                  mean_rgb=np.zeros(3))
-
-
-def synthetic_case(occlusion: float, seed: int, template: Template):
-    """A bent target bag at a random pose and occluders (bags lying on it) covering
-    `occlusion` of its area. Returns (segmentation, true points (N, 3), true outline (M, 2))."""
-    rng = np.random.default_rng(seed)
-    L, W, H = BAG
-    sag = rng.uniform(0.008, 0.02) * rng.choice([-1, 1])
-    taper = rng.uniform(-0.15, 0.15)
-    X_WB = h2(rng.uniform(-np.pi, np.pi), [rng.uniform(0.5, 0.7), rng.uniform(-0.1, 0.1)])
-    warp = lambda xy: apply_xy(X_WB, bend_xy(xy, sag, taper, 0.5 * L))  # noqa: E731
-    # The true top surface: TRUTH_SAMPLES uniform random points of the bent bag (independent
-    # of any grid, so that a grid-sampled T_e is not scored by how its grid aliases with the
-    # truth's; a separate generator, so the case itself does not depend on it).
-    u = np.random.default_rng(seed + 7919).uniform(-0.5, 0.5, size=(TRUTH_SAMPLES, 2)) * [L, W]
-    true_pts = np.column_stack([warp(u), np.full(len(u), H)])
-    true_outline = warp(template.outline)
-    # Dense observation of the target's top (what the camera would see unoccluded), 2.5 mm.
-    dense = rect_grid((L, W), 0.0025)
-    obs = np.column_stack([warp(dense), np.full(len(dense), H)])
-    occluders = []
-    if occlusion > 0:
-        n_occ = 1 if occlusion < 0.5 or rng.random() < 0.5 else 2
-        covered = np.zeros(len(obs), bool)
-        for k in range(n_occ):
-            goal = occlusion * (k + 1) / n_occ
-            size = (rng.uniform(0.13, 0.18), rng.uniform(0.09, 0.12))
-            yaw = rng.uniform(-np.pi, np.pi)
-            direction = rng.normal(size=2)
-            direction /= np.linalg.norm(direction)
-            centre = obs[:, :2].mean(axis=0)
-            lo, hi = 0.0, 0.35
-            for _ in range(30):  # bisection on the offset; capped
-                mid = 0.5 * (lo + hi)
-                X_WO = h2(yaw, centre + mid * direction)
-                cov = np.mean(covered | inside_rect(obs[:, :2], X_WO, size))
-                if cov > goal:
-                    lo = mid
-                else:
-                    hi = mid
-            X_WO = h2(yaw, centre + 0.5 * (lo + hi) * direction)
-            covered |= inside_rect(obs[:, :2], X_WO, size)
-            z_top = 2 * H + k * 0.02
-            o = apply_xy(X_WO, rect_grid(size, 0.003))
-            occluders.append(np.column_stack([o, np.full(len(o), z_top)]))
-        visible = ~covered
-    else:
-        visible = np.ones(len(obs), bool)
-    vis = obs[visible] + rng.normal(0, 0.001, size=(visible.sum(), 3))
-    regions = [make_region(0, vis, 0.0025)]
-    for k, o in enumerate(occluders):
-        # Later occluders hide earlier ones' points where they overlap.
-        keep = np.ones(len(o), bool)
-        regions.append(make_region(k + 1, o[keep], 0.003))
-    seg = Segmentation(regions=regions, target_index=0,
-                       on_top={0: list(range(1, len(regions)))})
-    return seg, true_pts, true_outline, 1.0 - visible.mean()
-
-
-# ---------------------------------------------------------------------------------------------
-# Simulator scenes: the station's lumped bags settle on the target; perception segments the
-# rendered frame; the truth is the target rendered alone (the other bags moved out of view in a
-# copy of the context: evaluation only, the simulation itself is untouched).
-
-SIM_COLORS = [("orange", [0.95, 0.50, 0.05]), ("yellow", [0.90, 0.80, 0.10]),
-              ("green", [0.10, 0.65, 0.20]), ("blue", [0.10, 0.25, 0.80])]
-
-
-# In-plane rest bend of the simulated target per hinge, degrees (magnitude; the sign is drawn).
-SIM_BEND_DEG = (10.0, 25.0)
-
-
-def pile_scenario(n_on_top: int, seed: int):
-    """The red target on the table, bent in plane, and `n_on_top` bags dropped partly over it
-    (random offsets and yaws, stacked in spawn order).
-
-    The target's rest bend per hinge is drawn from +-(SIM_BEND_DEG): with the 3 cells that is
-    20-50 deg end to end, the range of the synthetic cases' banana shapes (23-53 deg)."""
-    from diagrams.scenario import BagSpec, Scenario, validate_scenario
-    rng = np.random.default_rng(seed)
-    L, W, H = BAG
-    yaw_t = float(rng.uniform(-30, 30))
-    bend = float(rng.uniform(*SIM_BEND_DEG) * rng.choice([-1, 1]))
-    bags = [BagSpec(name="red", color=[0.8, 0.1, 0.1], size=list(BAG), mass=0.15,
-                    xyz=[0.6 + rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.5 * H + 0.001],
-                    rpy_deg=[0, 0, yaw_t], bend_deg=bend)]
-    for k in range(n_on_top):
-        ang = rng.uniform(-np.pi, np.pi)
-        r = rng.uniform(0.035, 0.085)
-        x, y = bags[0].xyz[0] + r * np.cos(ang), bags[0].xyz[1] + r * np.sin(ang)
-        bags.append(BagSpec(name=SIM_COLORS[k][0], color=SIM_COLORS[k][1], size=list(BAG),
-                            mass=0.15, xyz=[float(x), float(y), 1.5 * H + 0.005 + k * (H + 0.006)],
-                            rpy_deg=[0, 0, float(rng.uniform(-90, 90))]))
-    s = Scenario(name=f"pile_{n_on_top}_{seed}", bag_model="lumped", seed=seed, target="red",
-                 bags=bags)
-    validate_scenario(s)
-    return s
-
-
-def simulator_case(n_on_top: int, seed: int, settle_s: float = 1.5):
-    """(segmentation, true target points (N, 3), true footprint points, occluded fraction) or
-    None when perception does not find the target."""
-    from pydrake.math import RigidTransform
-    from pydrake.systems.analysis import Simulator
-
-    from diagrams.station import MakeStation, StationConfig, settle
-    from systems.perception import (config_from_scenario, depth_to_points, intrinsics,
-                                    segment_rgbd)
-    sc = pile_scenario(n_on_top, seed)
-    h = MakeStation(sc, StationConfig())
-    d = h.diagram
-    sim = Simulator(d)
-    ctx = sim.get_mutable_context()
-    d.GetInputPort("iiwa.position").FixValue(ctx, np.array(h.config.initial_iiwa_q))
-    d.GetInputPort("gripper.position").FixValue(ctx, [h.config.initial_gripper_opening])
-    sim.Initialize()
-    settle(sim, settle_s)
-
-    def frame(c):
-        rgb = d.GetOutputPort("camera.color_image").Eval(c).data
-        depth = d.GetOutputPort("camera.depth_image").Eval(c).data
-        label = d.GetOutputPort("camera.label_image").Eval(c).data[:, :, 0]
-        return rgb, depth, label
-
-    X_WC = d.GetOutputPort("camera.X_WC").Eval(ctx)
-    rgb, depth, label = frame(ctx)
-    scfg = config_from_scenario(sc)
-    seg = segment_rgbd(rgb, depth, X_WC, scfg)
-    lab_t = h.bag_labels["red"]
-    n_vis = int((label == lab_t).sum())
-    # The truth: the same context with the other bags moved 5 m away.
-    ctx2 = ctx.Clone()
-    plant = h.plant
-    pc2 = plant.GetMyMutableContextFromRoot(ctx2)
-    floating = {b.index() for b in (plant.get_body(i) for i in plant.GetFloatingBaseBodies())}
-    for name, cells in h.bag_cells.items():
-        if name == "red":
-            continue
-        for b in cells:
-            if b.index() in floating:
-                X = b.EvalPoseInWorld(pc2)
-                plant.SetFreeBodyPose(pc2, b, RigidTransform(X.rotation(),
-                                                             X.translation() + [5.0, 0, 0]))
-    _, depth2, label2 = frame(ctx2)
-    dd = np.asarray(depth2, dtype=np.float32)[:, :, 0]
-    fx, fy, cx, cy = intrinsics(dd.shape[1], dd.shape[0], sc.camera.fov_y_deg)
-    pts, pix = depth_to_points(dd, fx, fy, cx, cy, X_WC, sc.camera.depth_range)
-    on_t = label2[pix[:, 0], pix[:, 1]] == lab_t
-    true_pts = pts[on_t]
-    occ = 1.0 - n_vis / max(int(on_t.sum()), 1)
-    if seg.target_index is None:
-        return None, true_pts, occ
-    return seg, true_pts, occ
-
-
-# ---------------------------------------------------------------------------------------------
-
-
-def evaluate_case(seg, true_pts, true_fp, template, cfg, grid, true_outline=None):
-    """The three methods on one case: Chamfer (mm) of T_e to the true target's points, IoU of
-    the footprints on the TableGrid, wall time (ms); and the Chamfer (mm, xy) of T_e's outline
-    to the true outline (more sensitive to the shape's edges than the surface points)."""
-    if true_outline is None:
-        true_outline = outline_from_points_xy(true_pts[:, :2], 0.002, 0.0025)
-    rows = []
-    for m in METHODS:
-        t0 = time.perf_counter()
-        est = estimate_from_segmentation(template, seg, cfg, m, grid)
-        ms = 1e3 * (time.perf_counter() - t0)
-        if est.method == "none":
-            cd, fi, co = float("nan"), 0.0, float("nan")
-        else:
-            cd = 1e3 * chamfer(est.points, true_pts)
-            fi = iou(est.footprint, true_fp)
-            co = 1e3 * chamfer(est.outline[:, :2], true_outline)
-        rows.append(dict(method=m, ran=est.method, chamfer_mm=cd, footprint_iou=fi, ms=ms,
-                         outline_chamfer_mm=co,
-                         n_fixed=est.n_fixed, n_occluded=est.n_occluded))
-    return rows
-
-
-def shape_floor(template, true_pts, true_outline, cfg):
-    """How far the true target's outline is from any rigid pose of the template, and from a
-    TPS warp of it, with nothing hidden (mm, outline Chamfer): the rigid stage on the true
-    outline, then plain TPS-RPM from there. Their difference is all that a non-rigid
-    registration can gain over a rigid one on this case, whatever the occlusion."""
-    b = downsample_xy(true_outline, cfg.boundary_spacing)
-    X_WB, _ = rigid_register_xy(template, b, true_pts[:, :2], true_pts[:, :2], cfg)
-    V = apply_xy(X_WB, template.outline)
-    rigid = 1e3 * chamfer(V, true_outline)
-    warped = 1e3 * chamfer(tps_rpm(V, b, cfg).fV, true_outline)
-    return rigid, warped
-
-
-def summarise(cases, label):
-    print(f"\n{label}")
-    print(f"{'source':10s} {'occl':>5s} {'method':18s} {'n':>3s} {'chamfer_mm':>11s} "
-          f"{'IoU':>6s} {'ms med':>7s} {'ran TPS':>7s} {'outline_mm':>10s}")
-    keys = sorted({(c['source'], c['occlusion']) for c in cases})
-    for src, occ in keys:
-        for m in METHODS:
-            sel = [c for c in cases if c['source'] == src and c['occlusion'] == occ
-                   and c['method'] == m]
-            if not sel:
-                continue
-            cd = np.array([c['chamfer_mm'] for c in sel])
-            print(f"{src:10s} {occ:5.2f} {m:18s} {len(sel):3d} {np.nanmean(cd):11.2f} "
-                  f"{np.mean([c['footprint_iou'] for c in sel]):6.3f} "
-                  f"{np.median([c['ms'] for c in sel]):7.1f} "
-                  f"{np.mean([c['ran'] != 'icp' for c in sel]):7.2f} "
-                  f"{np.nanmean([c['outline_chamfer_mm'] for c in sel]):10.2f}")
-
-
-def run_configs(variants: bool):
-    """The configurations evaluated: "default" (t0 = 1e-4, Table I otherwise) and, with
-    `variants`, "table_I" (t0 = 0.001 as well), "normalise" (default, but unmatched rows get
-    the normalised soft mean y_a = sum m_ai x_i / sum m_ai) and "ransac_icp" (default, but the
-    rigid stage is only what the paper names, Open3D RANSAC on FPFH + ICP, without the grid of
-    scored yaw/translation hypotheses; TPS-RPM starts from that ICP)."""
-    out = {"default": RegistrationConfig()}
-    if variants:
-        out["table_I"] = RegistrationConfig(t0=TABLE_I_T0)
-        out["normalise"] = RegistrationConfig(outlier_target="normalise")
-        out["ransac_icp"] = RegistrationConfig(yaw_hypotheses=0)
-        out["paper_y_a"] = RegistrationConfig(occluded_target="occluder")
-    return out
-
-
-def plot(cases, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    sources = sorted({c["source"] for c in cases})
-    cnames = list(dict.fromkeys(c["config"] for c in cases))
-    fig, axs = plt.subplots(len(sources), len(cnames), figsize=(5.5 * len(cnames),
-                                                                4.2 * len(sources)),
-                            squeeze=False)
-    bins = np.array([0.0, 0.1, 0.3, 0.5, 0.65, 1.01])
-    for ax, (src, cname) in zip(axs.ravel(), [(s, c) for s in sources for c in cnames]):
-        for m, col in zip(METHODS, ("tab:blue", "tab:orange", "tab:green")):
-            sel = [c for c in cases if c["source"] == src and c["config"] == cname
-                   and c["method"] == m]
-            occ = np.array([c["real_occlusion"] for c in sel])
-            cd = np.array([c["chamfer_mm"] for c in sel])
-            ax.scatter(occ, cd, s=8, alpha=0.35, color=col)
-            b = np.digitize(occ, bins) - 1
-            xs, ys = [], []
-            for k in range(len(bins) - 1):
-                if np.any(b == k):
-                    xs.append(occ[b == k].mean())
-                    ys.append(np.nanmean(cd[b == k]))
-            ax.plot(xs, ys, "-o", color=col, label=m)
-        ax.set_xlabel("occluded fraction of the target (measured)")
-        ax.set_ylabel("Chamfer distance to the true target (mm)")
-        ax.set_title(f"{src}, config {cname}: mean per occlusion bin")
-        ax.set_yscale("log")
-        ax.grid(alpha=0.3)
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-
-
-# Simulator piles are grouped by their measured occlusion into the synthetic levels, plus 0.9
-# for targets almost entirely hidden (beyond the issue's 0-70 % range).
-SIM_LEVELS = OCCLUSIONS + (0.9,)
-
-
-def sim_bin(occ: float) -> float:
-    return float(SIM_LEVELS[int(np.argmin(np.abs(np.array(SIM_LEVELS) - occ)))])
-
-
-def paired(sel, a, b, key):
-    """Paired difference of `key` between methods a and b over the same cases: (mean, standard
-    error, cases where a is lower, number of cases)."""
-    by = {}
-    for c in sel:
-        k = (c["trial"], c["occlusion"], c.get("bags_on_top"), c["real_occlusion"])
-        by.setdefault(k, {})[c["method"]] = c[key]
-    d = np.array([v[a] - v[b] for v in by.values() if a in v and b in v
-                  and np.isfinite(v[a]) and np.isfinite(v[b])])
-    if len(d) < 2:
-        return float("nan"), float("nan"), 0, len(d)
-    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))), int((d < 0).sum()), len(d)
-
-
-def criteria(cases, config_names):
-    """The issue's checks: at the >= 40 % levels (0.4, 0.6, 0.7) the modified TPS-RPM's mean
-    Chamfer below plain TPS-RPM's and ICP's; at 0 % within 10 % of the best method. Besides the
-    strict comparison of the means (PASS/FAIL), the paired difference per case (modified minus
-    the other method, mean +- standard error, and how many cases the modified one was lower)
-    says whether a difference is beyond noise: "lower" / "higher" when the mean is more than
-    two standard errors from 0, else "tie"."""
-    print("\ndone-when checks (mean Chamfer, mm)")
-    for cname in config_names:
-        for src in ("synthetic", "simulator"):
-            sel = [c for c in cases if c["config"] == cname and c["source"] == src]
-            if not sel:
-                continue
-            hi = {m: np.nanmean([c["chamfer_mm"] for c in sel if c["method"] == m
-                                 and 0.4 <= c["occlusion"] <= 0.7]) for m in METHODS}
-            vh = {m: float(np.mean([c["chamfer_mm"] for c in sel if c["method"] == m
-                                    and c["occlusion"] > 0.7] or [np.nan])) for m in METHODS}
-            lo = {m: np.nanmean([c["chamfer_mm"] for c in sel if c["method"] == m
-                                 and c["occlusion"] == 0.0]) for m in METHODS}
-            ol = {m: np.nanmean([c["outline_chamfer_mm"] for c in sel if c["method"] == m
-                                 and 0.4 <= c["occlusion"] <= 0.7]) for m in METHODS}
-            ok_hi = hi["modified_tps_rpm"] < min(hi["icp"], hi["tps_rpm"])
-            ok_lo = lo["modified_tps_rpm"] <= 1.1 * min(lo.values())
-            print(f"{cname:10s} {src:10s} 40-70%: " + ", ".join(f"{m} {v:.3f}" for m, v in
-                                                             hi.items())
-                  + f" -> {'PASS' if ok_hi else 'FAIL'};  0%: "
-                  + ", ".join(f"{m} {v:.3f}" for m, v in lo.items())
-                  + f" -> {'PASS' if ok_lo else 'FAIL'}"
-                  + "; outline 40-70%: " + ", ".join(f"{m} {v:.2f}" for m, v in ol.items())
-                  + ("" if np.isnan(vh["icp"]) else "; >70% (not a check): "
-                     + ", ".join(f"{m} {v:.2f}" for m, v in vh.items())))
-            hsel = [c for c in sel if 0.4 <= c["occlusion"] <= 0.7]
-            parts = []
-            for key in ("chamfer_mm", "outline_chamfer_mm"):
-                for other in ("icp", "tps_rpm"):
-                    mu, se, wins, n = paired(hsel, "modified_tps_rpm", other, key)
-                    verdict = ("tie" if not abs(mu) > 2 * se else
-                               ("lower" if mu < 0 else "higher"))
-                    parts.append(f"{'surface' if key == 'chamfer_mm' else 'outline'} "
-                                 f"mod-{other} {mu:+.3f} +- {se:.3f} ({wins}/{n} lower: "
-                                 f"{verdict})")
-            print(f"{'':10s} {src:10s} paired 40-70%: " + "; ".join(parts))
-
-
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", default="runs/eval_registration.json")
-    ap.add_argument("--plot", default=None, help="PNG path (default: the JSON path with .png)")
-    ap.add_argument("--trials", type=int, default=10, help="synthetic trials per occlusion")
-    ap.add_argument("--sim-seeds", type=int, default=12, help="simulator piles per bag count")
+def parser() -> argparse.ArgumentParser:
+    summary = " ".join(__doc__.split("\n\n")[0].split())
+    ap = _Parser(prog="eval_registration.py", description=summary)
+    ap.add_argument("--json", metavar="PATH", default="runs/eval_registration.json",
+                    help="where the per-case results go (default: %(default)s)")
+    ap.add_argument("--plot", metavar="PATH", default=None,
+                    help="PNG path of the Chamfer-against-occlusion plot (default: the JSON "
+                         "path with .png)")
+    ap.add_argument("--trials", metavar="N", type=_count, default=10,
+                    help="synthetic trials per occlusion level, >= 0 (default: %(default)s)")
+    ap.add_argument("--sim-seeds", metavar="N", type=_count, default=12,
+                    help="simulator piles per number of bags on top, >= 0 (default: "
+                         "%(default)s)")
+    ap.add_argument("--max-on-top", metavar="N", type=_count, default=er.MAX_ON_TOP,
+                    help=f"simulator piles have 0..N bags on the target, N <= {er.MAX_ON_TOP} "
+                         "(default: %(default)s)")
     ap.add_argument("--no-sim", action="store_true", help="synthetic cases only")
     ap.add_argument("--default-only", action="store_true",
-                    help="skip the variants (Table I's t0; normalised targets; RANSAC-only ICP)")
+                    help="only the default config (skip the variants: Table I's t0, "
+                         "normalised targets, RANSAC-only ICP, the paper's y_a)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    return ap
+
+
+def _check(ap, args) -> None:
+    """Input the evaluation cannot use: one line on stderr, exit status 2."""
+    if args.max_on_top > er.MAX_ON_TOP:
+        ap.error(f"argument --max-on-top: {args.max_on_top} is more than {er.MAX_ON_TOP}")
+    if args.trials == 0 and (args.no_sim or args.sim_seeds == 0):
+        ap.error("nothing to evaluate: --trials 0 and no simulator piles")
+    for name in ("json", "plot"):
+        path = getattr(args, name)
+        if path is not None and Path(path).is_dir():
+            ap.error(f"argument --{name}: {path} is a directory")
+
+
+def main(argv=None) -> int:
+    ap = parser()
     args = ap.parse_args(argv)
+    _check(ap, args)
     grid = TableGrid()
-    configs = run_configs(not args.default_only)
-    template = template_from_size(BAG, RegistrationConfig().boundary_spacing,
-                                  surface_spacing=SURFACE_SPACING)
-    cases = []
-    from tqdm import tqdm
-    jobs = [(occ, t) for occ in OCCLUSIONS for t in range(args.trials)]
-    for occ, t in tqdm(jobs, desc="synthetic"):
-        seg, tp, to, real = synthetic_case(occ, 1000 * t + int(100 * occ), template)
-        dense = np.vstack([to[k] + np.linspace(0, 1, 5, endpoint=False)[:, None]
-                           * (to[(k + 1) % len(to)] - to[k]) for k in range(len(to))])
-        floor = shape_floor(template, tp, dense, RegistrationConfig())
-        for cname, cfg in configs.items():
-            for r in evaluate_case(seg, tp, footprint_on_grid(to, grid), template, cfg, grid,
-                                   dense):
-                cases.append(dict(source="synthetic", config=cname, occlusion=occ,
-                                  real_occlusion=real, trial=t, rigid_floor_mm=floor[0],
-                                  tps_floor_mm=floor[1], **r))
+    configs = er.run_configs(not args.default_only)
+    template = er.scoring_template()
+    progress = not args.quiet
+    cases = er.synthetic_cases(configs, args.trials, template, grid, progress)
     if not args.no_sim:
-        jobs = [(k, s) for k in range(5) for s in range(args.sim_seeds)]
-        for k, sd in tqdm(jobs, desc="simulator"):
-            seg, tp, occ = simulator_case(k, sd)
-            if seg is None:
-                print(f"simulator pile {k} bags seed {sd}: perception did not find the target")
-                continue
-            true_fp = grid.occupancy(tp, dilate_px=1)
-            floor = shape_floor(template, tp, outline_from_points_xy(tp[:, :2], 0.002, 0.0025),
-                                RegistrationConfig())
-            for cname, cfg in configs.items():
-                for r in evaluate_case(seg, tp, true_fp, template, cfg, grid):
-                    cases.append(dict(source="simulator", config=cname, occlusion=sim_bin(occ),
-                                      real_occlusion=occ, bags_on_top=k, trial=sd,
-                                      rigid_floor_mm=floor[0], tps_floor_mm=floor[1], **r))
-    for cname in configs:
-        summarise([c for c in cases if c["config"] == cname], f"config {cname}")
-    criteria(cases, list(configs))
-    print("\nin-plane deformation of the true targets (outline Chamfer, mm, nothing hidden: best"
-          " rigid template pose / TPS-RPM warp of it; the difference bounds what non-rigid"
-          " registration can gain)")
-    for src in ("synthetic", "simulator"):
-        sel = [c for c in cases if c["source"] == src and c["config"] == "default"
-               and c["method"] == "icp"]
-        if sel:
-            r = np.array([c["rigid_floor_mm"] for c in sel])
-            w = np.array([c["tps_floor_mm"] for c in sel])
-            print(f"{src:10s} rigid {r.mean():.2f}, TPS {w.mean():.2f}, gain {np.mean(r - w):.2f}"
-                  f" +- {np.std(r - w, ddof=1) / np.sqrt(len(r)):.2f} over {len(r)} cases")
-    out = Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"cases": cases}, indent=1))
-    png = Path(args.plot) if args.plot else out.with_suffix(".png")
-    plot(cases, png)
+        cases += er.simulator_cases(configs, args.sim_seeds, template, grid,
+                                    args.max_on_top, progress)
+    if not cases:
+        sys.stderr.write("eval_registration.py: no case was evaluated (perception found no "
+                         "target in any pile)\n")
+        return 1
+    print("\n".join(er.report_lines(cases, list(configs))))
+    out, png = er.write_results(cases, args.json, args.plot)
     print(f"wrote {out} and {png}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

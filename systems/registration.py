@@ -245,7 +245,7 @@ def template_from_size(size, spacing: float = 0.005, corner_radius: float = 0.0,
     """T for a bag (box) of size (length x, width y, thickness z): a grid of top-surface points
     at `surface_spacing` (default `spacing`) plus the outline (a rectangle, optionally with
     rounded corners) at `spacing`, in B. The registration uses the outline only; the surface
-    grid is what T_e's points are (evaluations use a finer one, see eval_registration.py)."""
+    grid is what T_e's points are (evaluations use a finer one: evaluation/registration.py)."""
     size = np.asarray(size, dtype=float).ravel()
     if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
         raise RegistrationError(f"template size must be 3 positive numbers, got {size.tolist()}")

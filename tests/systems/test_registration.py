@@ -305,36 +305,3 @@ def test_modified_tps_rpm_recovers_in_plane_bend_under_occlusion(sag, offset):
     assert res["modified_tps_rpm"][0] < res["icp"][0] - 0.3, res
     assert res["modified_tps_rpm"][1] > res["icp"][1], res
     assert res["modified_tps_rpm"][0] < res["tps_rpm"][0], res
-
-
-@pytest.fixture(scope="module")
-def eval_registration():
-    import importlib.util
-    from pathlib import Path
-    path = Path(__file__).resolve().parent.parent / "scripts" / "eval_registration.py"
-    spec = importlib.util.spec_from_file_location("eval_registration_cli", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-@pytest.mark.parametrize("n_on_top, seed", [(0, 0), (1, 5)])
-def test_simulated_bent_target_is_fitted_closer_by_tps_rpm_than_by_icp(eval_registration,
-                                                                       n_on_top, seed):
-    """The evaluation's simulator case: a lumped target bent in the table plane, rendered and
-    segmented (alone, and about half under one bag). The modified TPS-RPM's outline lies
-    closer to the rendered truth's outline than ICP's (measured 2.0 vs 4.3 mm alone, 4.7 vs
-    7.8 mm half hidden; asserted: at least 1 mm closer) and its footprint overlaps more."""
-    er = eval_registration
-    seg, true_pts, occluded = er.simulator_case(n_on_top, seed)
-    assert seg is not None
-    assert (occluded < 0.05) if n_on_top == 0 else (0.3 < occluded < 0.7), occluded
-    template = template_from_size(er.BAG, 0.005, surface_spacing=er.SURFACE_SPACING)
-    grid = TableGrid()
-    true_fp = grid.occupancy(true_pts, dilate_px=1)
-    rows = {r["method"]: r for r in er.evaluate_case(seg, true_pts, true_fp, template,
-                                                      RegistrationConfig(), grid)}
-    assert rows["modified_tps_rpm"]["ran"] == "modified_tps_rpm"
-    mod, icp = rows["modified_tps_rpm"], rows["icp"]
-    assert mod["outline_chamfer_mm"] < icp["outline_chamfer_mm"] - 1.0, rows
-    assert mod["footprint_iou"] > icp["footprint_iou"], rows
