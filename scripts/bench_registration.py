@@ -8,28 +8,19 @@ y_a = c - lambda3 n_hat, occluded_target="occluder"), and the whole Algorithm 3
 
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from systems.registration import (TABLE_I_T0, OccluderField, RegistrationConfig,  # noqa: E402
-                                  apply_xy, occluder_normals, register_target,
-                                  template_from_size, tps_rpm)
-from systems.perception import Region  # noqa: E402
-
-
-def h2(yaw, t):
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, t[0]], [s, c, t[1]], [0, 0, 1.0]])
+from evaluation.registration import h2
+from systems.perception import Region
+from systems.registration import (TABLE_I_T0, OccluderField, RegistrationConfig, apply_xy,
+                                  occluder_normals, register_target, template_from_size, tps_rpm)
 
 
 def problem(n_points: int, seed: int = 0):
     """A template outline of ~n_points, its bent and shifted copy with 40 % of it under an
-    occluder (the fixed set keeps the visible ~60 %... topped up to n_points), and the
+    occluder (the fixed set is the visible ~60 % of it), and the
     occluder's lookup field."""
     rng = np.random.default_rng(seed)
     spacing = 0.54 / n_points  # perimeter of a 0.16 x 0.11 bag
@@ -60,7 +51,7 @@ def median_ms(fn, repeats):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--repeats", type=int, default=15, help="timed runs per row (median)")
     ap.add_argument("--points", type=int, default=200, help="movable boundary points")
     args = ap.parse_args(argv)
     tpl, V, X_all, X_vis, field, occ = problem(args.points)
