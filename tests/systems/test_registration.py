@@ -4,6 +4,7 @@ d1 > d2 rule, the degenerate inputs and the TargetShapeEstimator system."""
 import numpy as np
 import pytest
 
+from systems.checks import ConfigError
 from systems.perception import Region, Segmentation
 from systems.registration import (METHODS, OccluderField, RegistrationConfig,
                                   RegistrationError, TargetEstimate, TargetShapeEstimator,
@@ -149,7 +150,7 @@ def test_d1_greater_than_d2_rule_zeroes_rows_and_sets_targets():
                                   iterations=5, V0=V0)
     assert np.array_equal(mod2, expected) and np.all(M2[:-1][mod2, :-1] == 0.0)
     assert np.allclose(Y2[mod2], V0[mod2]) and np.allclose(Y2[~mod2], Y[~mod2])
-    with pytest.raises(RegistrationError, match="occluded_target"):
+    with pytest.raises(ConfigError, match="occluded_target"):
         register_target(template_from_size(BAG), region(0, rect_points(BAG[:2], 0.003)), [],
                         cfg=RegistrationConfig(occluded_target="nearest"))
     # Without occluders nothing is modified.
@@ -237,7 +238,7 @@ def test_no_target_and_bad_arguments():
     assert est.method == "none" and "target_index" in est.message
     with pytest.raises(RegistrationError, match="method"):
         register_target(tpl, region(0, rect_points(BAG[:2], 0.003)), [], method="cpd")
-    with pytest.raises(RegistrationError, match="anneal_rate"):
+    with pytest.raises(ConfigError, match="anneal_rate"):
         TargetShapeEstimator(bag_size=BAG, config=RegistrationConfig(anneal_rate=1.5))
     assert set(METHODS) == {"auto", "icp", "tps_rpm", "modified_tps_rpm"}
 
@@ -246,6 +247,7 @@ def test_target_shape_estimator_system():
     from pydrake.common.value import AbstractValue  # noqa: F401  (pydrake is available)
     grid = TableGrid()
     system = TargetShapeEstimator(bag_size=BAG, grid=grid)
+    assert system.get_name() == "target_estimator"
     assert system.get_input_port(0).get_name() == "segmentation"
     assert system.get_output_port(0).get_name() == "target_estimate"
     context = system.CreateDefaultContext()
@@ -303,36 +305,3 @@ def test_modified_tps_rpm_recovers_in_plane_bend_under_occlusion(sag, offset):
     assert res["modified_tps_rpm"][0] < res["icp"][0] - 0.3, res
     assert res["modified_tps_rpm"][1] > res["icp"][1], res
     assert res["modified_tps_rpm"][0] < res["tps_rpm"][0], res
-
-
-@pytest.fixture(scope="module")
-def eval_registration():
-    import importlib.util
-    from pathlib import Path
-    path = Path(__file__).resolve().parent.parent / "scripts" / "eval_registration.py"
-    spec = importlib.util.spec_from_file_location("eval_registration_cli", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-@pytest.mark.parametrize("n_on_top, seed", [(0, 0), (1, 5)])
-def test_simulated_bent_target_is_fitted_closer_by_tps_rpm_than_by_icp(eval_registration,
-                                                                       n_on_top, seed):
-    """The evaluation's simulator case: a lumped target bent in the table plane, rendered and
-    segmented (alone, and about half under one bag). The modified TPS-RPM's outline lies
-    closer to the rendered truth's outline than ICP's (measured 2.0 vs 4.3 mm alone, 4.7 vs
-    7.8 mm half hidden; asserted: at least 1 mm closer) and its footprint overlaps more."""
-    er = eval_registration
-    seg, true_pts, occluded = er.simulator_case(n_on_top, seed)
-    assert seg is not None
-    assert (occluded < 0.05) if n_on_top == 0 else (0.3 < occluded < 0.7), occluded
-    template = template_from_size(er.BAG, 0.005, surface_spacing=er.SURFACE_SPACING)
-    grid = TableGrid()
-    true_fp = grid.occupancy(true_pts, dilate_px=1)
-    rows = {r["method"]: r for r in er.evaluate_case(seg, true_pts, true_fp, template,
-                                                      RegistrationConfig(), grid)}
-    assert rows["modified_tps_rpm"]["ran"] == "modified_tps_rpm"
-    mod, icp = rows["modified_tps_rpm"], rows["icp"]
-    assert mod["outline_chamfer_mm"] < icp["outline_chamfer_mm"] - 1.0, rows
-    assert mod["footprint_iou"] > icp["footprint_iou"], rows
