@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""Writes random piles in the scenario schema (evaluation/piles.py): DIR/pile_<k>.yaml, and
+DIR/piles.json with each pile's bag count, cover level and (measured after settling) how much of
+the target the camera cannot see; prints that distribution.
+
+    python scripts/make_piles.py --n 100 --bags 6-12 --seed 2027 --out runs/piles_2027
+
+The same seed gives the same files. Bad input is one line on stderr and exit status 2.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=100, help="number of piles (default 100)")
+    ap.add_argument("--bags", default="6-12", help="bags per pile, a range LO-HI (default 6-12)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the piles (default 0)")
+    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--no-measure", action="store_true",
+                    help="do not settle each pile to measure how hidden its target is")
+    return ap.parse_args(argv)
+
+
+def bag_range(text: str) -> tuple:
+    lo, _, hi = text.partition("-")
+    if not (lo.isdigit() and hi.isdigit() and 1 <= int(lo) <= int(hi)):
+        raise ValueError(f"--bags: {text!r} is not a range LO-HI of bag counts, e.g. 6-12")
+    return int(lo), int(hi)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        bags = bag_range(args.bags)
+        if args.n < 1 or args.seed < 0:
+            raise ValueError(f"--n must be >= 1 and --seed >= 0, got {args.n} and {args.seed}")
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    import yaml
+    from tqdm import tqdm
+
+    from diagrams.scenario import Scenario, scenario_from_raw
+    from evaluation import piles
+    from systems.grasping import GraspConfig
+
+    s0 = Scenario()
+    spec = piles.PileSpec(bags=bags, max_width=s0.station.gripper.max_opening
+                          - 2 * GraspConfig().clearance)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for k in tqdm(range(args.n), desc="piles", unit="pile"):
+        raw = piles.make_pile(args.seed, k, spec)
+        about = raw.pop("_about")
+        path = out / f"pile_{k:03d}.yaml"
+        header = (f"# Random pile {k} of seed {args.seed} (scripts/make_piles.py): "
+                  f"{about['bags']} bags, cover level {about['cover_level']}\n")
+        path.write_text(header + yaml.safe_dump(raw, sort_keys=False, default_flow_style=None,
+                                                width=120))
+        scenario = scenario_from_raw(raw, str(path))  # the file is a valid scenario
+        if not args.no_measure:
+            about["target_hidden"] = round(piles.hidden_fraction(scenario), 3)
+        rows.append({"file": path.name, **about})
+    (out / "piles.json").write_text(json.dumps(rows, indent=1))
+    print(f"wrote {args.n} piles to {out} (seed {args.seed}, {bags[0]}-{bags[1]} bags)")
+    key = "cover_level" if args.no_measure else "target_hidden"
+    print("cover level drawn per pile:" if args.no_measure else
+          "fraction of the target hidden from the camera after settling, piles per bin:")
+    for lo, hi, count in piles.histogram([r[key] for r in rows]):
+        print(f"  [{lo:.2f}, {min(hi, 1.0):.2f}{']' if hi > 1 else ')'} {count:4d} {'#' * count}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
