@@ -182,7 +182,7 @@ def frame_row(name: str, trial: int, frame: Frame, s: scoring.FrameScore, ms: tu
         "name": name, "trial": trial, "mean_iou": s.mean_iou, "over": s.over,
         "under": s.under, "target_found": bool(s.target_found),
         "target_visible_fraction": round(s.target_visible_fraction, 4),
-        "on_top_precision": s.on_top_precision, "on_top_recall": s.on_top_recall,
+        "on_top_precision": s.pair_precision, "on_top_recall": s.pair_recall,
         "ms_per_frame": round(wall_ms, 2), "cpu_ms_per_frame": round(cpu_ms, 2),
         "target_wrong": bool(s.target_wrong),
         "on_top_tp": s.tp, "on_top_fp": s.fp, "on_top_fn": s.fn,
@@ -321,7 +321,7 @@ def _segmentation_panel(ax, frame: Frame, s: scoring.FrameScore, cmap) -> None:
                  f"\nover-segmented {s.over}, under-segmented {s.under}", fontsize=9)
 
 
-def _on_top_panel(ax, frame: Frame, s: scoring.FrameScore, K: tuple) -> None:
+def _stacking_panel(ax, frame: Frame, s: scoring.FrameScore, K: tuple) -> None:
     import textwrap
 
     seg = frame.seg
@@ -343,7 +343,7 @@ def _on_top_panel(ax, frame: Frame, s: scoring.FrameScore, K: tuple) -> None:
     truth = ", ".join(f"{a} on {b}" for a, b in s.true_on_top) or "none"
     ax.set_title(textwrap.fill(
         f"on top (arrow lower -> upper), compared points green; P "
-        f"{fmt(s.on_top_precision, 2)} R {fmt(s.on_top_recall, 2)}; true: {truth}", 80),
+        f"{fmt(s.pair_precision, 2)} R {fmt(s.pair_recall, 2)}; true: {truth}", 80),
         fontsize=8)
 
 
@@ -358,7 +358,7 @@ def figure(path, frame: Frame, s: scoring.FrameScore, scenario, trial: int) -> N
     axes[0].imshow(frame.color[:, :, :3])
     axes[0].set_title(f"{scenario.name} trial {trial}: camera image")
     _segmentation_panel(axes[1], frame, s, plt.get_cmap("tab10"))
-    _on_top_panel(axes[2], frame, s, intrinsics(w, h, scenario.camera.fov_y_deg))
+    _stacking_panel(axes[2], frame, s, intrinsics(w, h, scenario.camera.fov_y_deg))
     for ax in axes:
         ax.set_xlim(0, w)
         ax.set_ylim(h, 0)

@@ -216,8 +216,8 @@ def dense_outline(outline: np.ndarray, per_edge: int = 5) -> np.ndarray:
 # copy of the context: evaluation only, the simulation itself is untouched).
 
 
-def pile_scenario(n_on_top: int, seed: int):
-    """The red target on the table, bent in plane, and `n_on_top` bags dropped partly over it
+def pile_scenario(n_over: int, seed: int):
+    """The red target on the table, bent in plane, and `n_over` bags dropped partly over it
     (random offsets and yaws, stacked in spawn order); the pile settles SIM_SETTLE_S.
 
     The target's rest bend per hinge is drawn from +-(SIM_BEND_DEG): with the 3 cells that is
@@ -230,14 +230,14 @@ def pile_scenario(n_on_top: int, seed: int):
     bags = [BagSpec(name="red", color=[0.8, 0.1, 0.1], size=list(BAG), mass=0.15,
                     xyz=[0.6 + rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.5 * H + 0.001],
                     rpy_deg=[0, 0, yaw_t], bend_deg=bend)]
-    for k in range(n_on_top):
+    for k in range(n_over):
         ang = rng.uniform(-np.pi, np.pi)
         r = rng.uniform(0.035, 0.085)
         x, y = bags[0].xyz[0] + r * np.cos(ang), bags[0].xyz[1] + r * np.sin(ang)
         bags.append(BagSpec(name=SIM_COLORS[k][0], color=SIM_COLORS[k][1], size=list(BAG),
                             mass=0.15, xyz=[float(x), float(y), 1.5 * H + 0.005 + k * (H + 0.006)],
                             rpy_deg=[0, 0, float(rng.uniform(-90, 90))]))
-    s = Scenario(name=f"pile_{n_on_top}_{seed}", bag_model="lumped", seed=seed, target="red",
+    s = Scenario(name=f"pile_{n_over}_{seed}", bag_model="lumped", seed=seed, target="red",
                  bags=bags)
     s.station.settle_time = SIM_SETTLE_S
     validate_scenario(s)
@@ -281,7 +281,7 @@ def _target_alone(handles, context, X_WC) -> np.ndarray:
     return pts[label2[pix[:, 0], pix[:, 1]] == handles.bag_labels[sc.target]]
 
 
-def simulator_case(n_on_top: int, seed: int) -> tuple:
+def simulator_case(n_over: int, seed: int) -> tuple:
     """The pile of pile_scenario settled with the arm held at the station's start (its
     initial_iiwa_q and initial_opening), one camera frame segmented. Returns (segmentation or
     None when perception does not find the target, true target points (N, 3), occluded
@@ -290,7 +290,7 @@ def simulator_case(n_on_top: int, seed: int) -> tuple:
 
     from diagrams.station import MakeStation, settle
     from systems.perception import config_from_scenario, segment_rgbd
-    sc = pile_scenario(n_on_top, seed)
+    sc = pile_scenario(n_over, seed)
     h = MakeStation(sc)
     d = h.diagram
     sim = Simulator(d)

@@ -608,7 +608,7 @@ def top_adjacent_region(regions: list, i: int, cfg: SegmenterConfig,
     return on_top, compared
 
 
-def on_top_graph(regions: list, cfg: SegmenterConfig) -> tuple:
+def top_adjacency_graph(regions: list, cfg: SegmenterConfig) -> tuple:
     """(on_top, adjacent, compared) for all regions: on_top[i] = regions on top of i (Alg. 2 for
     each i), adjacent[i] = all adjacent regions, compared[(i, k)] = (points of i, points of k)
     that decided the pair. Each unordered pair is compared once."""
@@ -876,13 +876,13 @@ def regions_and_graph(region_image: np.ndarray, region_color: np.ndarray, cloud:
                              cloud.flat_rgb, colors, cfg)
 
     regions, region_image, kept = build(region_image, region_color)
-    on_top, adjacent, compared = on_top_graph(regions, cfg)
+    on_top, adjacent, compared = top_adjacency_graph(regions, cfg)
     unique = {c.name for c in cfg.colors if c.count == 1} if cfg.merge_unique_colors else set()
     if len(regions) > 1:
         merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, unique)
         if merged is not None:
             regions, region_image, _ = build(merged[region_image], region_color[kept])
-            on_top, adjacent, compared = on_top_graph(regions, cfg)
+            on_top, adjacent, compared = top_adjacency_graph(regions, cfg)
     return regions, region_image, on_top, adjacent, compared
 
 

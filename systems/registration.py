@@ -977,14 +977,14 @@ def _is_collinear(bnd_xy: np.ndarray) -> bool:
     return bool(sv[1] < 1e-3 * sv[0])
 
 
-def _occluding_points(others: list, on_top: Optional[list], cfg: RegistrationConfig) -> tuple:
+def _occluding_points(others: list, above: Optional[list], cfg: RegistrationConfig) -> tuple:
     """(direct, occluding) points of the other regions. `direct` filter the fixed set (line 2):
-    the regions on top of r, or all of them when that is unknown or filter_regions is "all".
-    `occluding` are the point set of the d1 > d2 rule: all other regions ({R} - {r}), or the
-    direct ones with occluders="on_top"."""
+    the regions on top of r (the indices `above`), or all of them when that is unknown or
+    filter_regions is "all". `occluding` are the point set of the d1 > d2 rule: all other
+    regions ({R} - {r}), or the direct ones with occluders="on_top"."""
     others_pts = [_finite_rows(r.points) for r in others]
-    direct = list(range(len(others))) if (on_top is None or cfg.filter_regions == "all") \
-        else list(on_top)
+    direct = list(range(len(others))) if (above is None or cfg.filter_regions == "all") \
+        else list(above)
     occ_idx = list(range(len(others))) if cfg.occluders == "all" else direct
     direct_pts = np.concatenate([others_pts[i] for i in direct] + [np.zeros((0, 3))])
     occ_pts = np.concatenate([others_pts[i] for i in occ_idx] + [np.zeros((0, 3))])

@@ -45,11 +45,11 @@ class FrameScore:
     predicted_on_top: list = field(default_factory=list)
 
     @property
-    def on_top_precision(self):
+    def pair_precision(self):
         return self.tp / (self.tp + self.fp) if self.tp + self.fp else None
 
     @property
-    def on_top_recall(self):
+    def pair_recall(self):
         return self.tp / (self.tp + self.fn) if self.tp + self.fn else None
 
 
@@ -161,14 +161,14 @@ def regions_to_bags(region_image: np.ndarray, n_regions: int, label_image: np.nd
     return out
 
 
-def score_frame(seg, masks: dict, full_px: dict, target: str, true_on_top: set,
+def score_frame(seg, masks: dict, full_px: dict, target: str, true_pairs: set,
                 min_visible_fraction: float = 0.2, match_min_iou: float = 0.3,
                 cover_frac: float = 0.15, dilate_px: int = 3,
                 min_pair_px: int = 150) -> FrameScore:
     """Scores a Segmentation (systems.perception) against the bags' visible masks.
 
     masks: name -> visible mask; full_px: name -> pixel count of the bag's full silhouette;
-    true_on_top: {(upper, lower)}, truth.relations.on_top. Relations count only between
+    true_pairs: {(upper, lower)}, truth.relations.on_top. Relations count only between
     bags with >= min_pair_px visible pixels whose visible masks touch (what a camera can judge);
     bags with fewer visible pixels are not counted as over- or under-segmented either."""
     names = list(masks)
@@ -197,7 +197,7 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_on_top: set,
         out.target_found = got == target
         out.target_wrong = got != target
     touching = touching_pairs(masks, dilate_px, min_pair_px)
-    truth = {(a, b) for a, b in true_on_top if frozenset((a, b)) in touching}
+    truth = {(a, b) for a, b in true_pairs if frozenset((a, b)) in touching}
     pred = set()
     unmatched = 0
     for lower, uppers in seg.on_top.items():

@@ -52,15 +52,15 @@ def test_checks_pass_when_the_modified_method_is_lowest():
     assert "surface mod-icp -0.500 +- 0.000 (3/3 lower" in lines[3]
 
 
-@pytest.mark.parametrize("n_on_top, seed", [(0, 0), (1, 5)])
-def test_simulated_bent_target_is_fitted_closer_by_tps_rpm_than_by_icp(n_on_top, seed):
+@pytest.mark.parametrize("n_over, seed", [(0, 0), (1, 5)])
+def test_simulated_bent_target_is_fitted_closer_by_tps_rpm_than_by_icp(n_over, seed):
     """The evaluation's simulator case: a lumped target bent in the table plane, rendered and
     segmented (alone, and about half under one bag). The modified TPS-RPM's outline lies
     closer to the rendered truth's outline than ICP's (at least 1 mm closer) and its
     footprint overlaps more."""
-    seg, true_pts, occluded = er.simulator_case(n_on_top, seed)
+    seg, true_pts, occluded = er.simulator_case(n_over, seed)
     assert seg is not None
-    assert (occluded < 0.05) if n_on_top == 0 else (0.3 < occluded < 0.7), occluded
+    assert (occluded < 0.05) if n_over == 0 else (0.3 < occluded < 0.7), occluded
     template = template_from_size(er.BAG, 0.005, surface_spacing=er.SURFACE_SPACING)
     grid = TableGrid()
     true_fp = grid.occupancy(true_pts, dilate_px=1)

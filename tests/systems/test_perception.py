@@ -11,7 +11,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 from systems.perception import (ColorSpec, Region, Rgb2dSegmenter, SegmenterConfig,
                                 grow_side_faces,
                                 color_distance, depth_to_points, intrinsics, label_boundary,
-                                match_colors, on_top_graph, region_of_interest, segment_rgbd,
+                                match_colors, top_adjacency_graph, region_of_interest, segment_rgbd,
                                 split_and_merge, target_region, top_adjacent_region)
 
 H, W = 480, 640
@@ -330,7 +330,7 @@ def test_top_adjacent_region_on_two_overlapping_slabs():
         assert ins_lower[:, 0].min() > 0.12 - 0.015 - 0.02 - 1e-9
         assert ins_upper[:, 0].max() < 0.12 + 0.015 + 0.02 + 1e-9
         assert ins_lower[:, 2] == pytest.approx(0.04) and ins_upper[:, 2] == pytest.approx(0.08)
-        graph, adjacent, _ = on_top_graph(regions, cfg)
+        graph, adjacent, _ = top_adjacency_graph(regions, cfg)
         assert graph == {0: [1], 1: []} and adjacent == {0: [1], 1: [0]}
 
 
@@ -345,7 +345,7 @@ def test_top_adjacent_region_ignores_far_regions_and_uses_the_border_heights():
     lean.boundary[:, 2] = 0.01 + 0.6 * (-lean.boundary[:, 0])
     assert lean.points[:, 2].mean() > 0.04
     lean.id = 2
-    graph, adjacent, _ = on_top_graph([a, far, lean], config())
+    graph, adjacent, _ = top_adjacency_graph([a, far, lean], config())
     assert adjacent[1] == []
     assert graph[2] == [0] and graph[0] == []  # a is higher than lean where they meet
 
