@@ -29,7 +29,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from diagrams.station import StationConfig, check_station_config
 from models.bags import IN_PLANE_LIMIT_DEG
-from models.world import PILE_X, PILE_Y
+from models.world import in_pile_area, pile_area_text
 from systems.checks import ConfigError
 from systems.perception import SegmenterConfig, check_segmenter_config
 from systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
@@ -330,10 +330,9 @@ def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
         raise ScenarioError(f"field '{where}.bend_deg' is {b.bend_deg}, but only lumped "
                             f"bags bend in plane (bag_model is {bag_model!r})")
     x, y, z = b.xyz
-    if not (PILE_X[0] <= x <= PILE_X[1] and PILE_Y[0] <= y <= PILE_Y[1]):
-        raise ScenarioError(
-            f"field '{where}.xyz': bag {b.name!r} centre ({x}, {y}) lies outside the pile "
-            f"area x in [{PILE_X[0]}, {PILE_X[1]}], y in [{PILE_Y[0]}, {PILE_Y[1]}]")
+    if not in_pile_area(b.xyz):
+        raise ScenarioError(f"field '{where}.xyz': bag {b.name!r} centre ({x}, {y}) lies outside "
+                            f"the pile area ({pile_area_text()})")
     if z < 0:
         raise ScenarioError(f"field '{where}.xyz': z = {z} is below the table top (z = 0)")
 

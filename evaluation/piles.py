@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models.world import PILE_X, PILE_Y
+from models.world import PILE_R, PILE_X, PILE_Y, in_pile_area
 
 # Names and colors of the palette; the target is red, which no other bag is.
 TARGET_COLOR = ("red", [0.80, 0.10, 0.10])
@@ -107,7 +107,15 @@ def _bag(rng, spec: PileSpec, name: str, color, where, placed: list) -> dict:
 
 
 def _clip_xy(x, y):
-    return (float(np.clip(x, PILE_X[0], PILE_X[1])), float(np.clip(y, PILE_Y[0], PILE_Y[1])))
+    """(x, y) pulled into the pile area: clipped to its bounding box, then moved towards the
+    middle of its band until inside."""
+    x, y = float(np.clip(x, PILE_X[0], PILE_X[1])), float(np.clip(y, PILE_Y[0], PILE_Y[1]))
+    mx, my = 0.5 * (PILE_R[0] + PILE_R[1]), 0.0
+    for _ in range(20):
+        if in_pile_area((x, y)):
+            break
+        x, y = mx + 0.9 * (x - mx), my + 0.9 * (y - my)
+    return x, y
 
 
 def make_pile(seed: int, index: int, spec: PileSpec = PileSpec()) -> dict:
@@ -115,7 +123,7 @@ def make_pile(seed: int, index: int, spec: PileSpec = PileSpec()) -> dict:
     rng = np.random.default_rng([seed, index])
     n = int(rng.integers(spec.bags[0], spec.bags[1] + 1))
     cover = float(rng.uniform(0.0, 1.0))
-    cx, cy = 0.5 * (PILE_X[0] + PILE_X[1]), 0.5 * (PILE_Y[0] + PILE_Y[1])
+    cx, cy = 0.5 * (PILE_R[0] + PILE_R[1]), 0.0  # the middle of the pile area's band
     tx = cx + rng.uniform(-spec.target_spread[0], spec.target_spread[0])
     ty = cy + rng.uniform(-spec.target_spread[1], spec.target_spread[1])
     placed = []

@@ -45,6 +45,12 @@ IIWA_RADII = [0.10, 0.07, 0.07, 0.065, 0.065, 0.06, 0.06, 0.045]
 # Light viscous damping in the joints (N m s / rad); the position control adds its own.
 IIWA_JOINT_DAMPING = 0.5
 
+# Radial band around the base's axis (z) within which the arm reaches a top-down grasp of an
+# object 0.02-0.15 m high at any yaw (the grasp or its 180-degree twin), lifts it and carries
+# it off, m: nearer, the elbow would have to fold past joint 4's limit; farther, the arm is
+# stretched out. tests/systems/test_reach.py checks a grid over it.
+TOP_DOWN_REACH = (0.42, 0.78)
+
 # Home pose: arm folded back above the base, gripper pointing down, everything outside the
 # overhead camera's view of the pile (checked in tests/test_station.py).
 IIWA_HOME_Q = np.array([0.0, -0.42, 0.0, -1.78, 0.0, 1.78, 0.0])

@@ -4,11 +4,15 @@ Frames: W world (origin at the iiwa base, x forward, z up); the table top is the
 All bodies here are welded to the world (registered on the world body).
 """
 
+import math
+
 import numpy as np
 from pydrake.geometry import (Box, Cylinder, GeometryInstance, IllustrationProperties,
                               PerceptionProperties, ProximityProperties, RenderLabel, Rgba)
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
+
+from models.robot import TOP_DOWN_REACH
 
 # Render labels (camera.label_image). Bag i of the scenario gets BAG_LABEL_BASE + i; all other
 # geometry has a label below BAG_LABEL_BASE.
@@ -18,18 +22,28 @@ BIN_LABEL = 3
 BAG_LABEL_BASE = 100
 MAX_BAGS = 1000
 
-# The area of the table where piles are built (W, metres): scenario bags start over it, the
-# camera is checked to see it, and a bag counts as in the pile while its centre lies within
-# PILE_MARGIN of it.
-PILE_X = (0.40, 0.80)
-PILE_Y = (-0.25, 0.25)
+# The pile area, where piles are built (W, metres): in front of the robot, within
+# PILE_HALF_WIDTH of the x axis, and within the arm's top-down reach (robot.TOP_DOWN_REACH:
+# PILE_R from the base's axis), so that every bag in it can be grasped from above. Scenario
+# bags start over it, and a bag counts as in the pile while its centre lies within PILE_MARGIN
+# of it. PILE_X and PILE_Y bound it.
+PILE_R = TOP_DOWN_REACH
+PILE_HALF_WIDTH = 0.25
+PILE_X = (math.sqrt(PILE_R[0] ** 2 - PILE_HALF_WIDTH ** 2), PILE_R[1])
+PILE_Y = (-PILE_HALF_WIDTH, PILE_HALF_WIDTH)
 PILE_MARGIN = 0.06
 
 
 def in_pile_area(p_W, margin: float = 0.0) -> bool:
     """Whether the xy of p_W lies in the pile area, grown by `margin` on every side (m)."""
-    return bool(PILE_X[0] - margin <= p_W[0] <= PILE_X[1] + margin
-                and PILE_Y[0] - margin <= p_W[1] <= PILE_Y[1] + margin)
+    r = math.hypot(p_W[0], p_W[1])
+    return bool(p_W[0] > 0 and PILE_R[0] - margin <= r <= PILE_R[1] + margin
+                and abs(p_W[1]) <= PILE_HALF_WIDTH + margin)
+
+
+def pile_area_text() -> str:
+    return (f"{PILE_R[0]}-{PILE_R[1]} m from the robot's base axis, |y| <= {PILE_HALF_WIDTH} m, "
+            f"x > 0")
 
 
 # Table: a box welded to the world, top at z = 0; it spans the robot base, the pile area

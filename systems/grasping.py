@@ -51,7 +51,7 @@ import numpy as np
 import scipy.fft as sfft
 from pydrake.math import RigidTransform, RotationMatrix
 
-from models.robot import GripperGeometry
+from models.robot import TOP_DOWN_REACH, GripperGeometry
 from systems import checks
 from systems.table_grid import TableGrid
 
@@ -92,6 +92,9 @@ class GraspConfig:
     tip_clearance: float = 0.01
     # Sub-samples per pixel side when rasterising the filters (anti-aliasing).
     supersample: int = 4
+    # Where a grasp may be: the box centre's distance from the robot base's axis, m (the
+    # arm's top-down reach, models.robot.TOP_DOWN_REACH). Poses outside are never valid.
+    reach: list[float] = field(default_factory=lambda: list(TOP_DOWN_REACH))
 
 
 # ------------------------------------------------------------------------------------------
@@ -275,6 +278,8 @@ def check_grasp_config(cfg: GraspConfig, g: GripperGeometry) -> None:
                    f"{cfg.min_object_width}) / 2")
     for name in ("grasp_quality_th", "grasp_obst_th"):
         checks.in_range(cfg, name, 0.0, 1.0)
+    checks.require(len(cfg.reach) == 2 and 0 <= cfg.reach[0] < cfg.reach[1], "reach", cfg.reach,
+                   "two distances 0 <= near < far, m")
 
 
 class GraspFilterBank:
@@ -308,6 +313,10 @@ class GraspFilterBank:
         # Normalisers (see the module docstring).
         self.edge_norm = np.clip(self.edge_filters, 0, None).sum(axis=(1, 2))
         self.finger_area_px = g.finger_thickness * g.pad_width / res ** 2
+        # Pixels where a grasp's box centre may be (the arm's reach).
+        xs, ys = grid.pixel_centers()
+        r = np.hypot(xs, ys)
+        self.reach_mask = (r >= cfg.reach[0]) & (r <= cfg.reach[1])
         self._fft_cache: dict = {}
         for n in (64, 96, 128):  # precompute the usual windows
             self.window_shape(n, n)
@@ -420,8 +429,9 @@ def _crop(img: np.ndarray, i0: int, j0: int, h: int, w: int) -> np.ndarray:
 
 def edge_responses(bank: GraspFilterBank, object_img: np.ndarray, threshold: float = None):
     """Normalised edge responses of every (x, y, theta, s) with the box centre inside the
-    object's bounding box. Returns (GraspCandidates with obst = 1, window) keeping only edge >=
-    threshold (GRASPQUALITYTH by default; pass -inf for all)."""
+    object's bounding box and within the arm's reach (GraspConfig.reach). Returns
+    (GraspCandidates with obst = 1, window) keeping only edge >= threshold (GRASPQUALITYTH by
+    default; pass -inf for all)."""
     th = bank.config.grasp_quality_th if threshold is None else threshold
     win = _window_of(bank, object_img)
     empty = GraspCandidates(*(np.zeros(0, dtype=int),) * 3, np.zeros(0), np.zeros(0))
@@ -431,6 +441,8 @@ def edge_responses(bank: GraspFilterBank, object_img: np.ndarray, threshold: flo
     maps = bank.correlate(_crop(object_img, i0, j0, h, w))
     maps = maps[:, bi0 - i0:bi1 - i0, bj0 - j0:bj1 - j0] / bank.edge_norm[:, None, None]
     p, di, dj = np.nonzero(maps >= th)
+    ok = bank.reach_mask[di + bi0, dj + bj0]
+    p, di, dj = p[ok], di[ok], dj[ok]
     edge = maps[p, di, dj]
     cand = GraspCandidates(p, di + bi0, dj + bj0, edge, np.ones_like(edge))
     return cand, win
