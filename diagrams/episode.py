@@ -9,7 +9,7 @@ Wiring (every port by name; [truth] marks what only the simulator knows):
     [truth] station.body_poses / body_spatial_velocities / deformable_positions / query_object
             -> pile_monitor -> bags, on_top, target_check
     [truth] pile_monitor.bags, on_top (+ segmentation) -> planner (oracle, scripted)
-    planner.decision -> supervisor.decision
+    planner.decision -> supervisor.decision; supervisor.exclusions -> planner.exclusions
     [truth] pile_monitor.target_check -> supervisor.target_check (the episode's success signal)
     supervisor.request -> pick_and_place.request
     station.iiwa.position_measured, gripper.state_measured -> pick_and_place
@@ -141,6 +141,8 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     builder.Connect(monitor.GetOutputPort("target_check"), sup.GetInputPort("target_check"))
     builder.Connect(pnp.GetOutputPort("status"), sup.GetInputPort("status"))
     builder.Connect(sup.GetOutputPort("request"), pnp.GetInputPort("request"))
+    if planner.HasInputPort("exclusions"):
+        builder.Connect(sup.GetOutputPort("exclusions"), planner.GetInputPort("exclusions"))
     for port in ("iiwa.position_measured", "gripper.state_measured"):
         builder.Connect(station.GetOutputPort(port), pnp.GetInputPort(port))
     for port in ("iiwa.position", "gripper.position"):

@@ -17,6 +17,7 @@ Frames: W is the world, origin at the iiwa base, x forward, z up, the table top 
 
 import copy
 import dataclasses
+import logging
 import math
 import re
 import typing
@@ -55,6 +56,7 @@ DERIVED_PERCEPTION_FIELDS = {"width": "camera.width", "height": "camera.height",
                              "fov_y_deg": "camera.fov_y_deg", "depth_range": "camera.depth_range",
                              "target_color": "target"}
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "models" / "scenarios"
+LOG = logging.getLogger(__name__)
 
 
 class ScenarioError(ValueError):
@@ -356,6 +358,32 @@ def _check_planner(s: Scenario) -> None:
                             f"(planner.name is {s.planner.name!r})")
 
 
+def widest_graspable(s: Scenario) -> float:
+    """The widest bag the gripper can take, m: its opening less the grasp clearance on both
+    sides (the planners' grasp filters look for nothing wider)."""
+    return s.station.gripper.max_opening - 2 * s.planner.config.grasp.clearance
+
+
+def _check_widths(s: Scenario) -> list:
+    """Raises for a target wider than the gripper can take; returns a warning per other bag
+    that wide (it can never be removed, though it may not need to be)."""
+    w = widest_graspable(s)
+    why = (f"station.gripper.max_opening {s.station.gripper.max_opening} less 2 x "
+           f"planner.config.grasp.clearance {s.planner.config.grasp.clearance}")
+    out = []
+    for i, b in enumerate(s.bags):
+        width = min(b.size[:2])
+        if width <= w + 1e-9:
+            continue
+        if b.name == s.target:
+            raise ScenarioError(f"field 'bags[{i}].size': the target {b.name!r} is {width} m "
+                                f"wide, wider than the widest bag the gripper can take ({w:.3f} "
+                                f"m: {why})")
+        out.append(f"field 'bags[{i}].size': bag {b.name!r} is {width} m wide, wider than the "
+                   f"widest bag the gripper can take ({w:.3f} m); it can never be removed")
+    return out
+
+
 def _check_system_configs(s: Scenario, raw: dict) -> None:
     """Each system config's own check, with its path in the Scenario."""
     for key, where in DERIVED_PERCEPTION_FIELDS.items():
@@ -374,9 +402,10 @@ def _check_system_configs(s: Scenario, raw: dict) -> None:
             raise ScenarioError(str(e.within(prefix))) from None
 
 
-def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> None:
-    """Checks meaning (not syntax); raises ScenarioError naming the field. `raw`: the mapping
-    the scenario was loaded from, to tell set fields from defaults."""
+def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
+    """Checks meaning (not syntax); raises ScenarioError naming the field; returns warnings
+    (one line each). `raw`: the mapping the scenario was loaded from, to tell set fields from
+    defaults."""
     if s.bag_model not in BAG_MODELS:
         raise ScenarioError(
             f"field 'bag_model' is {s.bag_model!r}; allowed values: {', '.join(BAG_MODELS)}")
@@ -408,6 +437,7 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> None:
                 f"z in [{REACH_Z[0]}, {REACH_Z[1]}])")
     _check_planner(s)
     _check_system_configs(s, raw or {})
+    return _check_widths(s)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -423,7 +453,8 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
         _check_raw(raw, Scenario, "")
         data = yaml.safe_dump(_promote_ints(raw, Scenario), sort_keys=False)
         scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
-        validate_scenario(scenario, raw)
+        for message in validate_scenario(scenario, raw):
+            LOG.warning(f"warning: {filename}: {message}")
     except ScenarioError as e:
         raise ScenarioError(f"{filename}: {e}") from None
     except RuntimeError as e:  # yaml_load_typed's own complaint, should the checks miss one

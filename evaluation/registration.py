@@ -240,6 +240,9 @@ def pile_scenario(n_over: int, seed: int):
     s = Scenario(name=f"pile_{n_over}_{seed}", bag_model="lumped", seed=seed, target="red",
                  bags=bags)
     s.station.settle_time = SIM_SETTLE_S
+    # Nothing is grasped in these scenes; the gripper only has to be wide enough for the
+    # scenario's check that the target could be.
+    s.station.gripper.max_opening = BAG[1] + 2 * s.planner.config.grasp.clearance
     validate_scenario(s)
     return s
 

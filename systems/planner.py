@@ -6,6 +6,8 @@ Pure functions first (on a `Scene`: per-region top-down images on the TableGrid 
 graph), then the LeafSystems `NextBestOption` and `BaselinePlanner`, which share the ports
     inputs  "segmentation"     (abstract systems.perception.Segmentation)
             "target_estimate"  (abstract systems.registration.TargetEstimate)
+            "exclusions"       (abstract Exclusions: grasps and objects not to try again, from
+                                the supervisor; optional)
     output  "decision"         (abstract PlanDecision: the region to pick and its grasp, or none;
                                 region, bag, branch, overlaps, *BBox, tree, reason)
 and compute on demand (output calc only, no periodic work; the filter bank is built once).
@@ -96,6 +98,8 @@ class PlanDecision:
     # Oracle: len(removals), or None when no sequence makes the target graspable.
     min_removals: Optional[int] = None
 
+    # Where the camera sees the target: the centroid of its region in W, or None (not seen).
+    target_W: Optional[np.ndarray] = None
     # NBO: the method of the target estimate T_e it used (TargetEstimate.method), or None.
     estimate_method: Optional[str] = None
     # Wall time of planning (scene, grasp search, tree, and the target estimate when NBO
@@ -140,7 +144,34 @@ class PlanDecision:
             "tree": [[int(a), None if p is None else int(p)] for a, p in self.tree],
             "removals": list(self.removals), "min_removals": self.min_removals,
             "estimate_method": self.estimate_method, "plan_ms": round(self.elapsed_ms, 1),
+            "target_seen_at": None if self.target_W is None else [r(v) for v in self.target_W],
         }
+
+
+@dataclass
+class Exclusion:
+    """A grasp not to propose again (it was unreachable or failed): G's position in W, m, and
+    its closing angle from W's x, rad (a parallel-jaw grasp and its 180-degree twin are one)."""
+    x: float = 0.0
+    y: float = 0.0
+    theta: float = 0.0
+    # Why: "unreachable", "missed" or "slipped".
+    reason: str = ""
+
+
+@dataclass
+class Exclusions:
+    """What the supervisor tells the planners not to try again (their "exclusions" input)."""
+    # Grasps: no pose within EXCLUSION_RADIUS and EXCLUSION_ANGLE of one is valid.
+    grasps: list = field(default_factory=list)
+    # Objects, by a point of theirs in W (x, y), m: the region whose footprint holds the point
+    # is not picked (it stays an obstacle and a support).
+    objects: list = field(default_factory=list)
+
+
+# How close a pose must be to an excluded grasp to be excluded with it: m, rad.
+EXCLUSION_RADIUS = 0.02
+EXCLUSION_ANGLE = float(np.radians(20.0))
 
 
 # ------------------------------------------------------------------------------------------
@@ -152,8 +183,10 @@ class Scene:
     Caches each region's VALIDGRASP candidates and VALIDGRASPOBST answers."""
 
     def __init__(self, bank: GraspFilterBank, occ: list, height: list, area: list,
-                 on_top: dict, names: Optional[list] = None):
+                 on_top: dict, names: Optional[list] = None,
+                 exclusions: Optional[Exclusions] = None):
         self.bank = bank
+        self.exclusions = exclusions or Exclusions()
         self.occ = occ
         self.height = height
         self.area = [float(a) for a in area]
@@ -196,12 +229,35 @@ class Scene:
         return len(self.occ)
 
     @classmethod
-    def from_segmentation(cls, seg: Segmentation, bank: GraspFilterBank) -> "Scene":
+    def from_segmentation(cls, seg: Segmentation, bank: GraspFilterBank,
+                          exclusions: Optional[Exclusions] = None) -> "Scene":
         g = bank.grid
         occ = [reduce_to_image(r.points, g) for r in seg.regions]
         height = [reduce_to_height(r.points, g) for r in seg.regions]
         return cls(bank, occ, height, [r.area for r in seg.regions], dict(seg.on_top or {}),
-                   [r.color_name for r in seg.regions])
+                   [r.color_name for r in seg.regions], exclusions)
+
+    def excluded_object(self, i: int) -> bool:
+        """Region i holds a point of an excluded object."""
+        g = self.bank.grid
+        for x, y in self.exclusions.objects:
+            r, c = g.to_pixel(np.array([[x, y, 0.0]]))
+            if g.inside(r, c)[0] and self.occ[i][r[0], c[0]]:
+                return True
+        return False
+
+    def _allowed(self, cand: GraspCandidates) -> GraspCandidates:
+        """The candidates that are not near an excluded grasp."""
+        if not self.exclusions.grasps or not len(cand):
+            return cand
+        xy = self.bank.grid.to_world_xy(cand.i, cand.j)
+        theta = self.bank.poses[cand.pose, 0]
+        keep = np.ones(len(cand), bool)
+        for e in self.exclusions.grasps:
+            d_ang = np.abs((theta - e.theta + np.pi / 2) % np.pi - np.pi / 2)
+            near = np.hypot(xy[:, 0] - e.x, xy[:, 1] - e.y) < EXCLUSION_RADIUS
+            keep &= ~(near & (d_ang < EXCLUSION_ANGLE))
+        return cand.take(np.flatnonzero(keep))
 
     def union(self, indices) -> np.ndarray:
         out = np.zeros(self.bank.grid.shape, dtype=bool)
@@ -215,22 +271,29 @@ class Scene:
         return frozenset(self._near[i] - self.below[i] - set(removed))
 
     def support_height(self, i: int, removed=frozenset()) -> np.ndarray:
+        """What the fingers stop above, as a height image: the highest observed surface of
+        every other region (the table, z = 0, elsewhere). The fingers follow the depth image,
+        not the on-top graph, so a pick never reaches under its object into a bag below it
+        that perception did not find to be a support."""
         out = np.zeros(self.bank.grid.shape)
-        for k in self.below[i] - set(removed):
+        for k in self._near[i] - set(removed):  # the others cannot lie under the fingers
             np.maximum(out, self.height[k], out=out)
         return out
 
     def edge_candidates(self, i: int) -> GraspCandidates:
-        """The poses that pass VALIDGRASP on region i (cached)."""
+        """The poses that pass VALIDGRASP on region i and are not excluded (cached); none for
+        an excluded object."""
         if i not in self._edge:
-            self._edge[i] = edge_responses(self.bank, self.occ[i])[0]
+            cand = edge_responses(self.bank, self.occ[i])[0]
+            self._edge[i] = cand.take(np.zeros(0, int)) if self.excluded_object(i) \
+                else self._allowed(cand)
         return self._edge[i]
 
     def graspable(self, i: int, removed=frozenset()) -> Optional[Grasp]:
         """VALIDGRASPOBST(R, i) with the regions in `removed` gone: the best valid grasp of
         region i, or None."""
         obst = self.obstacle_set(i, removed)
-        key = (i, obst, frozenset(self.below[i] - set(removed)))
+        key = (i, frozenset(self._near[i] - set(removed)))
         if key in self._grasp_memo:
             return self._grasp_memo[key]
         cand = self.edge_candidates(i)
@@ -510,11 +573,20 @@ def baseline_plan(scene: Scene, target: Optional[int]) -> PlanDecision:
 # LeafSystems
 
 
+def target_centroid(seg: Segmentation) -> Optional[np.ndarray]:
+    """Centroid in W of the segmentation's target region, or None when the target is not seen."""
+    t = seg.target_index
+    if t is None or not 0 <= t < len(seg.regions) or not len(seg.regions[t].points):
+        return None
+    return np.asarray(seg.regions[t].points, float).mean(axis=0)
+
+
 class PlannerSystem(LeafSystem):
     """The ports every planner shares; subclasses implement plan(context) -> PlanDecision.
 
-    Input "segmentation" (the camera frame's regions) and, read only when needed,
-    "target_estimate"; output "decision" (abstract PlanDecision), computed on demand."""
+    Input "segmentation" (the camera frame's regions), "target_estimate" (read only when
+    needed) and "exclusions" (the grasps and objects not to try again; optional); output
+    "decision" (abstract PlanDecision), computed on demand."""
 
     def __init__(self, name: str, config: PlannerConfig, gripper: GripperGeometry,
                  grid: TableGrid = TableGrid()):
@@ -527,7 +599,10 @@ class PlannerSystem(LeafSystem):
             name="segmentation", model_value=AbstractValue.Make(Segmentation()))
         self._target_estimate = self.DeclareAbstractInputPort(
             name="target_estimate", model_value=AbstractValue.Make(TargetEstimate()))
-        inputs = [self._segmentation, self._target_estimate] + self._declare_inputs()
+        self._exclusions = self.DeclareAbstractInputPort(
+            name="exclusions", model_value=AbstractValue.Make(Exclusions()))
+        inputs = [self._segmentation, self._target_estimate, self._exclusions] + \
+            self._declare_inputs()
         self.DeclareAbstractOutputPort(
             name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=self._calc,
             prerequisites_of_calc={p.ticket() for p in inputs})
@@ -540,10 +615,11 @@ class PlannerSystem(LeafSystem):
         raise NotImplementedError
 
     def _calc(self, context, output):
-        self._segmentation.Eval(context)  # perception first: it is timed on its own
+        seg = self._segmentation.Eval(context)  # perception first: it is timed on its own
         t0 = time.perf_counter()
         d = self.plan(context)
         d.elapsed_ms = 1e3 * (time.perf_counter() - t0)
+        d.target_W = target_centroid(seg)
         output.set_value(d)
 
     @property
@@ -556,7 +632,8 @@ class PlannerSystem(LeafSystem):
 
     def _scene(self, context):
         seg = self._segmentation.Eval(context)
-        return seg, Scene.from_segmentation(seg, self._bank)
+        exclusions = self._exclusions.Eval(context) if self._exclusions.HasValue(context) else None
+        return seg, Scene.from_segmentation(seg, self._bank, exclusions)
 
 
 class NextBestOption(PlannerSystem):

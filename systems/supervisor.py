@@ -6,7 +6,14 @@ by a periodic unrestricted update)
 SETTLE waits for the pile to come to rest; PLAN reads the planner's "decision" (evaluating it
 there and only there, so perception and planning cost nothing while the arm moves) and turns it
 into a PickRequest: the target to the place, any other bag to the drop bin; PICK waits for
-PickAndPlace's outcome. A failed pick is planned again from a fresh image.
+PickAndPlace's outcome.
+
+A grasp that was unreachable or failed (missed, slipped) is never the end: it goes on the
+"exclusions" output, which the planner reads, and the supervisor asks again (at once after an
+unreachable grasp, from a fresh image after a failed one). An object that failed
+object_failures times is excluded as a whole until a pick succeeds and the pile has changed.
+The episode fails when the planner has nothing left to propose, the action budget is spent, or
+the camera shows the target in the drop bin (carried off under another bag).
 
 Ports:
     inputs   "decision"      abstract systems.planner.PlanDecision (read in PLAN only)
@@ -15,6 +22,7 @@ Ports:
                              The episode wires the simulator's judgement (truth.monitor) here;
                              a robot would wire its own check.
     outputs  "request"            abstract PickRequest (id < 0 before the first)
+             "exclusions"         abstract systems.planner.Exclusions (for the planner)
              "state"              abstract SupervisorState (mode, decisions, actions, reason)
              "awaiting_decision"  abstract bool: the next update reads "decision" (for
                                   observers that want to see what the decision sees)
@@ -33,7 +41,8 @@ from pydrake.systems.framework import LeafSystem
 
 from systems import checks
 from systems.pick_and_place import PickRequest, PickStatus
-from systems.planner import PlanDecision
+from models.world import BIN_INNER
+from systems.planner import Exclusion, Exclusions, PlanDecision
 
 
 class EpisodeMode(enum.IntEnum):
@@ -53,8 +62,12 @@ class SupervisorParams:
     between_s: float = 0.4
     # Largest number of pick-and-place actions (each attempt that moved the arm counts).
     max_actions: int = 15
-    # Consecutive failed picks (missed / slipped) before giving up.
-    max_retries: int = 2
+    # Failed picks (missed / slipped) of one object (its decisions' p_WO within
+    # same_object_radius) after which it is excluded until a pick succeeds.
+    object_failures: int = 2
+    same_object_radius: float = 0.03
+    # Decisions in a row whose grasp was unreachable (the arm did not move) before giving up.
+    max_unreachable: int = 10
     # A pick that has not finished after this long is a failure, s.
     pick_timeout_s: float = 40.0
     # How high above the place (the target) and above the drop bin (any other bag) the jaws
@@ -69,7 +82,11 @@ def check_supervisor_params(p: SupervisorParams) -> None:
     checks.at_least(p, ("settle_s", "between_s", "pick_timeout_s", "place_release_height",
                         "drop_release_height"), 0.0)
     checks.require(p.max_actions >= 1, "max_actions", p.max_actions, "an integer >= 1")
-    checks.require(p.max_retries >= 0, "max_retries", p.max_retries, "an integer >= 0")
+    checks.require(p.object_failures >= 1, "object_failures", p.object_failures,
+                   "an integer >= 1")
+    checks.require(p.max_unreachable >= 1, "max_unreachable", p.max_unreachable,
+                   "an integer >= 1")
+    checks.at_least(p, ("same_object_radius",), 0.0)
 
 
 @dataclass
@@ -110,7 +127,12 @@ class SupervisorState:
     request: Optional[PickRequest] = None
     decisions: list = field(default_factory=list)   # DecisionEntry, in order
     actions: list = field(default_factory=list)     # ActionEntry, in order
-    failures_in_a_row: int = 0
+    exclusions: Exclusions = field(default_factory=Exclusions)
+    # Where failed picks were aimed since the last success (objects' p_WO, x y).
+    failed_at: list = field(default_factory=list)
+    unreachable_in_a_row: int = 0
+    # The camera saw the target in the drop bin.
+    target_carried_off: bool = False
     reason: str = ""
 
     @property
@@ -163,6 +185,10 @@ class Supervisor(LeafSystem):
             calc=lambda c, o: o.set_value(self._read(c).request or PickRequest()),
             prerequisites_of_calc=state_ticket)
         self.DeclareAbstractOutputPort(
+            name="exclusions", alloc=lambda: AbstractValue.Make(Exclusions()),
+            calc=lambda c, o: o.set_value(self._read(c).exclusions),
+            prerequisites_of_calc=state_ticket)
+        self.DeclareAbstractOutputPort(
             name="state", alloc=lambda: AbstractValue.Make(SupervisorState()),
             calc=lambda c, o: o.set_value(self._read(c)), prerequisites_of_calc=state_ticket)
         self.DeclareAbstractOutputPort(
@@ -195,6 +221,8 @@ class Supervisor(LeafSystem):
             return
         e = copy.copy(old)
         e.decisions, e.actions = list(old.decisions), list(old.actions)
+        e.exclusions = Exclusions(list(old.exclusions.grasps), list(old.exclusions.objects))
+        e.failed_at = list(old.failed_at)
         t = context.get_time()
         if e.mode == EpisodeMode.SETTLE:
             if t - e.t_mode < e.settle_s:
@@ -206,6 +234,10 @@ class Supervisor(LeafSystem):
             if not self._pick(context, e, t):
                 return
         state.get_mutable_abstract_state(self._state_index).set_value(e)
+
+    def _in_bin(self, p_W) -> bool:
+        return bool(abs(p_W[0] - self._drop[0]) <= 0.5 * BIN_INNER[0]
+                    and abs(p_W[1] - self._drop[1]) <= 0.5 * BIN_INNER[1])
 
     def _plan(self, context, e: SupervisorState, t: float) -> None:
         target = self._target.Eval(context)
@@ -220,14 +252,18 @@ class Supervisor(LeafSystem):
         else:
             d = self._decision.Eval(context)
             e.decisions.append(DecisionEntry(t, d))
-            if not d.ok:
+            if d.target_W is not None and self._in_bin(d.target_W):
+                e.target_carried_off = True
+                e.reason = "the camera sees the target in the drop bin: it was carried off"
+                self._enter(e, EpisodeMode.FAILED, t)
+            elif not d.ok:
                 e.reason = f"planner: {d.reason}"
                 self._enter(e, EpisodeMode.FAILED, t)
-                return
-            e.next_id += 1
-            e.request = pick_request(d, self._place, self._drop, self._p)
-            e.request.id = e.next_id
-            self._enter(e, EpisodeMode.PICK, t)
+            else:
+                e.next_id += 1
+                e.request = pick_request(d, self._place, self._drop, self._p)
+                e.request.id = e.next_id
+                self._enter(e, EpisodeMode.PICK, t)
 
     def _pick(self, context, e: SupervisorState, t: float) -> bool:
         """PICK: books a finished action and moves on; False while the pick goes on."""
@@ -241,15 +277,44 @@ class Supervisor(LeafSystem):
             return True
         e.actions.append(ActionEntry(len(e.decisions), e.request, copy.deepcopy(st)))
         if st.outcome == "done":
-            e.failures_in_a_row = 0
-        elif st.outcome != "unreachable":
-            e.failures_in_a_row += 1
-        if st.outcome == "unreachable":
-            e.reason = f"{what}: unreachable ({st.detail})"
-            self._enter(e, EpisodeMode.FAILED, t)
-        elif e.failures_in_a_row > self._p.max_retries:
-            e.reason = f"{what}: {st.outcome} {e.failures_in_a_row} times in a row"
-            self._enter(e, EpisodeMode.FAILED, t)
+            self._succeeded(e)
+            self._enter(e, EpisodeMode.SETTLE, t)
+        elif st.outcome == "unreachable":
+            self._exclude(e, st.outcome)
+            e.unreachable_in_a_row += 1
+            if e.unreachable_in_a_row >= self._p.max_unreachable:
+                e.reason = (f"{e.unreachable_in_a_row} unreachable grasps in a row (last: "
+                            f"{what}, {st.detail})")
+                self._enter(e, EpisodeMode.FAILED, t)
+            else:
+                self._enter(e, EpisodeMode.PLAN, t)  # the arm did not move: ask again now
         else:
+            self._exclude(e, st.outcome)
             self._enter(e, EpisodeMode.SETTLE, t)
         return True
+
+    def _exclude(self, e: SupervisorState, why: str) -> None:
+        """Excludes the request's grasp, and its object after object_failures failed picks."""
+        X_WG = e.request.X_WG
+        y_G = X_WG.rotation().matrix()[:, 1]
+        p = X_WG.translation()
+        e.exclusions.grasps.append(Exclusion(float(p[0]), float(p[1]),
+                                             float(np.arctan2(y_G[1], y_G[0]) % np.pi), why))
+        if why == "unreachable":
+            return
+        e.unreachable_in_a_row = 0
+        p_WO = X_WG.multiply(e.request.p_GO)[:2]
+        e.failed_at.append([float(p_WO[0]), float(p_WO[1])])
+        near = [q for q in e.failed_at if np.hypot(q[0] - p_WO[0], q[1] - p_WO[1])
+                <= self._p.same_object_radius]
+        if len(near) >= self._p.object_failures:
+            e.exclusions.objects.append([float(p_WO[0]), float(p_WO[1])])
+
+    @staticmethod
+    def _succeeded(e: SupervisorState) -> None:
+        """A pick succeeded, so the pile changed: failed grasps and objects may be tried
+        again; grasps the arm could not reach stay excluded."""
+        e.unreachable_in_a_row = 0
+        e.failed_at = []
+        e.exclusions = Exclusions([x for x in e.exclusions.grasps if x.reason == "unreachable"],
+                                  [])

@@ -10,6 +10,7 @@ same VALIDGRASPOBST as NBO (systems/planner.py), so "graspable" means the same f
     inputs   "bags"          abstract dict name -> BagState   (truth.monitor.PileMonitor)
              "on_top"        abstract set of (upper, lower)   (truth.monitor.PileMonitor)
              "segmentation"  abstract Segmentation, only to name the region of the chosen bag
+             "exclusions"    abstract systems.planner.Exclusions (optional)
     output   "decision"      abstract systems.planner.PlanDecision
 """
 
@@ -23,15 +24,16 @@ from pydrake.systems.framework import LeafSystem
 from models.robot import GripperGeometry
 from systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
 from systems.perception import Segmentation
-from systems.planner import (PlanDecision, PlannerConfig, Scene, check_planner_config,
-                             reference_point)
+from systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene,
+                             check_planner_config, reference_point, target_centroid)
 from systems.table_grid import TableGrid
 from truth import relations
 
 
-def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank) -> Scene:
+def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank,
+               exclusions: Optional[Exclusions] = None) -> Scene:
     """The Scene of the bags still in the pile (and the target), in a fixed order (the
-    target's index is names.index(target))."""
+    target's index is names.index(target)), with the supervisor's exclusions."""
     names = [n for n in sorted(bags) if n == target or relations.in_pile(bags[n])]
     if target not in names:
         raise ValueError(f"the target {target!r} is not among the bags: {', '.join(sorted(bags))}")
@@ -44,7 +46,7 @@ def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank) ->
     for upper, lower in relation:
         if upper in idx and lower in idx:
             graph[idx[lower]].append(idx[upper])
-    return Scene(bank, occ, height, [o.sum() for o in occ], graph, names)
+    return Scene(bank, occ, height, [o.sum() for o in occ], graph, names, exclusions)
 
 
 def oracle_removals(scene: Scene, target: int, max_states: int = 20000) -> Optional[list]:
@@ -77,12 +79,12 @@ def oracle_removals(scene: Scene, target: int, max_states: int = 20000) -> Optio
 
 
 def oracle_plan(bags: dict, relation: set, target: str, bank: GraspFilterBank,
-                seg: Optional[Segmentation] = None,
-                config: PlannerConfig = PlannerConfig()) -> PlanDecision:
+                seg: Optional[Segmentation] = None, config: PlannerConfig = PlannerConfig(),
+                exclusions: Optional[Exclusions] = None) -> PlanDecision:
     """The first removal of a shortest sequence, with its grasp on the true footprints; the
     region index is the segmentation region that covers most of that bag's footprint."""
     P = "oracle"
-    scene = pile_scene(bags, relation, target, bank)
+    scene = pile_scene(bags, relation, target, bank, exclusions)
     t = scene.names.index(target)
     seq = oracle_removals(scene, t, config.max_oracle_states)
     if seq is None:
@@ -120,12 +122,18 @@ class OraclePlanner(LeafSystem):
             name="on_top", model_value=AbstractValue.Make(set()))
         self._segmentation = self.DeclareAbstractInputPort(
             name="segmentation", model_value=AbstractValue.Make(Segmentation()))
+        self._exclusions = self.DeclareAbstractInputPort(
+            name="exclusions", model_value=AbstractValue.Make(Exclusions()))
         self.DeclareAbstractOutputPort(
             name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=self._calc,
             prerequisites_of_calc={self._bags.ticket(), self._on_top.ticket(),
-                                   self._segmentation.ticket()})
+                                   self._segmentation.ticket(), self._exclusions.ticket()})
 
     def _calc(self, context, output):
-        seg = self._segmentation.Eval(context) if self._segmentation.HasValue(context) else None
-        output.set_value(oracle_plan(self._bags.Eval(context), self._on_top.Eval(context),
-                                     self._target, self._bank, seg, self._config))
+        def optional(port):
+            return port.Eval(context) if port.HasValue(context) else None
+        seg = optional(self._segmentation)
+        d = oracle_plan(self._bags.Eval(context), self._on_top.Eval(context), self._target,
+                        self._bank, seg, self._config, optional(self._exclusions))
+        d.target_W = target_centroid(seg) if seg is not None else None
+        output.set_value(d)

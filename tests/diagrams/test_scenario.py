@@ -38,11 +38,27 @@ perturbation: {xy_std: 0.004, yaw_std_deg: 2.0}   # per-trial deviation of the s
 bags:
   - {name: red, color: [0.8, 0.1, 0.1], size: [0.16, 0.11, 0.04], mass: 0.15, xyz: [0.60, 0.0, 0.025], rpy_deg: [0, 0, 0]}
 """
-    s = load_scenario_text(text, "example.yaml")
+    # Its 11 cm wide target is wider than the 0.11 m gripper can take with the grasp's 1 cm
+    # clearance on both sides: refused, both widths named.
+    with pytest.raises(ScenarioError) as err:
+        load_scenario_text(text, "example.yaml")
+    msg = str(err.value)
+    assert "'bags[0].size'" in msg and "0.11 m wide" in msg and "0.090 m" in msg
+    # With a gripper that opens wider it loads, unchanged otherwise.
+    s = load_scenario_text(text + "station: {gripper: {max_opening: 0.14}}\n", "example.yaml")
     assert s.camera.fov_y_deg == 45.0 and isinstance(s.camera.fov_y_deg, float)
     assert s.bags[0].size == [0.16, 0.11, 0.04]
     assert s.task is None
     assert s.perturbation.yaw_std_deg == 2.0
+
+
+def test_a_bag_wider_than_the_gripper_takes_is_a_warning(caplog):
+    wide = GOOD.replace("size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1",
+                        "size: [0.14, 0.10, 0.04], mass: 0.15, xyz: [0.6, 0.1")
+    with caplog.at_level("WARNING"):
+        load_scenario_text(wide, "wide.yaml")
+    (record,) = caplog.records
+    assert "wide.yaml" in record.message and "'bags[1].size'" in record.message
 
 
 @pytest.mark.parametrize("edit, field", [

@@ -23,8 +23,9 @@ from models.robot import GRIPPER
 from systems.checks import ConfigError
 from systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
 from systems.perception import Region, Segmentation
-from systems.planner import (BaselinePlanner, NextBestOption, PlanDecision, PlannerConfig, Scene,
-                             baseline_plan, branches, build_tree, nbo_plan)
+from systems.planner import (BaselinePlanner, Exclusion, Exclusions, NextBestOption,
+                             PlanDecision, PlannerConfig, Scene, baseline_plan, branches,
+                             build_tree, nbo_plan)
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
 
@@ -173,7 +174,7 @@ def test_planner_systems_with_fixed_inputs():
     base = BaselinePlanner(cfg, GRIPPER, GRID)
     for s in (nbo, base):
         assert [s.get_input_port(i).get_name() for i in range(s.num_input_ports())] == \
-            ["segmentation", "target_estimate"]
+            ["segmentation", "target_estimate", "exclusions"]
         assert [s.get_output_port(i).get_name() for i in range(s.num_output_ports())] == \
             ["decision"]
     assert (nbo.get_name(), base.get_name()) == ("nbo_planner", "baseline_planner")
@@ -260,3 +261,27 @@ def test_bbox_cost_removals_counts_what_must_go(bank):
         NextBestOption(PlannerConfig(bbox_cost="fewest"), GRIPPER, GRID)
     with pytest.raises(ConfigError, match="field 'grasp.clearance'"):
         NextBestOption(PlannerConfig(grasp=GraspConfig(clearance=0.05)), GRIPPER, GRID)
+
+
+def test_excluded_grasps_and_objects_are_not_proposed_again(bank):
+    seg = branch_segmentation()
+    g = baseline_plan(Scene.from_segmentation(seg, bank), IT).grasp  # A's best grasp
+    # That grasp excluded: the baseline still takes A, by another grasp at least 2 cm or
+    # 20 degrees away.
+    ex = Exclusions(grasps=[Exclusion(g.x, g.y, g.theta, "missed")])
+    d = baseline_plan(Scene.from_segmentation(seg, bank, ex), IT)
+    assert d.what == "A"
+    assert np.hypot(d.grasp.x - g.x, d.grasp.y - g.y) >= 0.02 or \
+        abs((d.grasp.theta - g.theta + np.pi / 2) % np.pi - np.pi / 2) >= np.radians(20)
+    # A excluded as an object: the next largest free top region (C).
+    ex = Exclusions(objects=[[0.535, 0.0]])
+    scene = Scene.from_segmentation(seg, bank, ex)
+    assert scene.graspable(IA) is None and scene.excluded_object(IA)
+    assert baseline_plan(scene, IT).what == "C"
+    # Through the system's port.
+    base = BaselinePlanner(PlannerConfig(), GRIPPER, GRID)
+    ctx = base.CreateDefaultContext()
+    base.GetInputPort("segmentation").FixValue(ctx, seg)
+    base.GetInputPort("exclusions").FixValue(ctx, ex)
+    d = base.GetOutputPort("decision").Eval(ctx)
+    assert d.what == "C" and d.target_W is not None

@@ -2,6 +2,7 @@
 read its outputs."""
 
 import numpy as np
+import pytest
 from pydrake.all import AbstractValue, RigidTransform, Simulator
 
 from systems.grasping import Grasp
@@ -45,7 +46,7 @@ def test_ports_are_named():
     assert [sup.get_input_port(i).get_name() for i in range(sup.num_input_ports())] == \
         ["decision", "status", "target_check"]
     assert [sup.get_output_port(i).get_name() for i in range(sup.num_output_ports())] == \
-        ["request", "state", "awaiting_decision"]
+        ["request", "exclusions", "state", "awaiting_decision"]
 
 
 def test_request_sends_the_target_to_the_place_and_others_to_the_bin():
@@ -95,31 +96,60 @@ def test_a_target_at_its_place_but_moving_is_not_done():
     assert state(sup, ctx).mode == EpisodeMode.DONE
 
 
-def test_retries_then_gives_up():
-    sup, ctx, sim = make()
-    last_id = 0
-    for _ in range(10):
+def _finish(sup, ctx, outcome):
+    """Reports the current request as finished with `outcome`."""
+    req = sup.GetOutputPort("request").Eval(ctx)
+    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
+        PickStatus(request_id=req.id, outcome=outcome, detail="test")))
+
+
+def test_a_failed_grasp_is_excluded_and_planned_again_never_the_end():
+    sup, ctx, sim = make(max_actions=5)
+    sim.AdvanceTo(0.4)
+    for k in range(1, 5):
+        assert state(sup, ctx).mode == EpisodeMode.PICK
+        _finish(sup, ctx, "missed")
         sim.AdvanceTo(ctx.get_time() + 0.3)
-        if state(sup, ctx).finished:
-            break
-        req = sup.GetOutputPort("request").Eval(ctx)
-        if req.id != last_id:  # a new (re-planned) pick: report a miss
-            last_id = req.id
-            sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
-                PickStatus(request_id=req.id, outcome="missed")))
+        ex = sup.GetOutputPort("exclusions").Eval(ctx)
+        assert len(ex.grasps) == k and ex.grasps[-1].reason == "missed"
+        assert (ex.grasps[-1].x, ex.grasps[-1].y) == pytest.approx((0.6, 0.0))
+        # The same object failed object_failures times: it is excluded as a whole.
+        assert len(ex.objects) == max(0, k - SupervisorParams().object_failures + 1)
     s = state(sup, ctx)
-    assert s.mode == EpisodeMode.FAILED
-    assert s.n_actions == SupervisorParams().max_retries + 1 and "missed" in s.reason
+    assert s.n_actions == 4 and not s.finished and len(s.decisions) == 5
+    # A success clears the failed ones: the pile changed.
+    _finish(sup, ctx, "done")
+    sim.AdvanceTo(ctx.get_time() + 0.3)
+    ex = sup.GetOutputPort("exclusions").Eval(ctx)
+    assert ex.grasps == [] and ex.objects == []
 
 
-def test_unreachable_fails_without_counting_an_action():
+def test_unreachable_is_planned_again_at_once_without_counting_an_action():
     sup, ctx, sim = make()
     sim.AdvanceTo(0.4)
-    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
-        PickStatus(request_id=1, outcome="unreachable", detail="grasp pose unreachable")))
-    sim.AdvanceTo(0.6)
+    _finish(sup, ctx, "unreachable")
+    sim.AdvanceTo(0.51)  # one update books it, the next plans again: no settling
     s = state(sup, ctx)
-    assert s.mode == EpisodeMode.FAILED and s.n_actions == 0 and "unreachable" in s.reason
+    assert s.n_actions == 0 and len(s.decisions) == 2 and s.mode == EpisodeMode.PICK
+    ex = sup.GetOutputPort("exclusions").Eval(ctx)
+    assert [g.reason for g in ex.grasps] == ["unreachable"]
+    # Nothing the planner proposes can be reached: after max_unreachable tries, FAILED.
+    for _ in range(SupervisorParams().max_unreachable):
+        if state(sup, ctx).finished:
+            break
+        _finish(sup, ctx, "unreachable")
+        sim.AdvanceTo(ctx.get_time() + 0.1)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.FAILED and "unreachable" in s.reason and s.n_actions == 0
+
+
+def test_the_target_seen_in_the_drop_bin_ends_the_episode():
+    d = decision("blue", is_target=False)
+    d.target_W = np.array([DROP[0] + 0.05, DROP[1] - 0.03, 0.02])
+    sup, ctx, sim = make(d=d)
+    sim.AdvanceTo(0.3)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.FAILED and s.target_carried_off and "drop bin" in s.reason
 
 
 def test_no_grasp_ends_the_episode_with_the_planners_reason():

@@ -104,7 +104,7 @@ def test_oracle_takes_green_on_the_eq1_pile(bank):
 def test_oracle_system_with_fixed_inputs():
     sys_ = OraclePlanner("T", PlannerConfig(), GRIPPER, GRID)
     assert [sys_.get_input_port(i).get_name() for i in range(sys_.num_input_ports())] == \
-        ["bags", "on_top", "segmentation"]
+        ["bags", "on_top", "segmentation", "exclusions"]
     ctx = sys_.CreateDefaultContext()
     bags = branch_pile()
     sys_.GetInputPort("bags").FixValue(ctx, bags)
