@@ -186,6 +186,11 @@ def episode_result(scenario, state, recorder: EpisodeRecorder, final_bags: dict,
         "actions": int(state.n_actions), "removed": removed, "target": scenario.target,
         "sim_time_s": round(sim_time, 3), "wall_time_s": None, "reason": reason,
         "remove_order": list(scenario.planner.remove) or None,
+        # The target went off with another bag: the simulator finds it in the drop bin, or the
+        # camera saw it there.
+        "target_carried_off": bool(relations.in_drop_bin(target, scenario.drop)
+                                   or state.target_carried_off),
+        "target_carried_off_seen": bool(state.target_carried_off),
         "removed_in_drop_bin": {n: relations.in_drop_bin(final_bags[n], scenario.drop)
                                 for n in removed if n in final_bags},
         "final_positions": {n: [round(float(v), 4) for v in b.p_WO] for n, b in final_bags.items()},

@@ -80,3 +80,23 @@ def test_one_bag_pick_and_place_in_simulation(tmp_path):
     again = scenario_from_raw(yaml.safe_load((tmp_path / "scenario.yaml").read_text()))
     assert again == s
     assert on_disk["config"]["supervisor"]["max_actions"] == 2
+
+
+
+def test_a_target_carried_off_is_recorded():
+    # A hand-built end of an episode: blue was taken off red's stack and red went with it, into
+    # the drop bin. The simulator's truth says so in episode.json, whether or not the camera
+    # saw it (systems/test_supervisor.py: the camera's view of the bin ends the episode).
+    from diagrams.recording import EpisodeRecorder, episode_result
+    from systems.supervisor import SupervisorState
+    from truth.bag_state import flat_bag
+    s = load_scenario_text(ONE_BAG)
+    drop = s.drop
+    final = {"red": flat_bag("red", drop[0] + 0.03, drop[1], 0.0, 0.04, (0.14, 0.085, 0.04))}
+    r = episode_result(s, SupervisorState(reason="test"), EpisodeRecorder(0.05), final,
+                       {"red": 100}, 10.0, "test")
+    assert r["target_carried_off"] and not r["target_carried_off_seen"] and not r["success"]
+    final = {"red": flat_bag("red", 0.6, 0.0, 0.0, 0.04, (0.14, 0.085, 0.04))}
+    r = episode_result(s, SupervisorState(reason="test", target_carried_off=True),
+                       EpisodeRecorder(0.05), final, {"red": 100}, 10.0, "test")
+    assert r["target_carried_off"] and r["target_carried_off_seen"]
