@@ -93,7 +93,7 @@ class BagSpec:
     # Solid RGB color in [0, 1], used both for rendering and by perception.
     color: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
     # Length (x), width (y) and thickness (z) of the bag in its own frame, metres.
-    size: list[float] = field(default_factory=lambda: [0.16, 0.11, 0.04])
+    size: list[float] = field(default_factory=lambda: [0.14, 0.085, 0.04])
     # Total mass, kg.
     mass: float = 0.15
     # Initial position of the bag's centre in W, metres, before settling.

@@ -108,8 +108,6 @@ class ColorSpec:
     name: str = ""
     # Nominal RGB in [0, 1] (the bag's diffuse color in the scenario).
     rgb: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
-    # Number of bags with this color (0 = unknown / any).
-    count: int = 0
 
 
 @dataclass
@@ -174,8 +172,12 @@ class SegmenterConfig:
     # Adjacent regions of the same color whose border points are level within this (metres) are
     # merged again (a crease of a bent bag or a groove, not a bag on a bag); 0 disables.
     crease_merge_max_dz: float = 0.012
-    # Merge all regions of a color that exactly one bag has (ColorSpec.count == 1).
-    merge_unique_colors: bool = True
+    # Pieces of one bag seen on both sides of an occluder are merged: regions of one color that
+    # a third region lies on, level within piece_max_dz (m), whose union fits within a bag of
+    # bag_max_size (length, width, m: the largest bag the robot expects). False disables.
+    merge_pieces: bool = True
+    piece_max_dz: float = 0.02
+    bag_max_size: list[float] = field(default_factory=lambda: [0.20, 0.11])
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
     # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries are
@@ -184,19 +186,20 @@ class SegmenterConfig:
 
 
 def colors_from_scenario(scenario) -> tuple:
-    """(colors, target_color) for a Scenario: one ColorSpec per distinct bag color, named by the
-    first bag (in scenario order) that has it; the target's color keeps the target's name."""
+    """(colors, target_color) for a Scenario: the palette of its bags' colors, one ColorSpec per
+    distinct color named by the first bag (in scenario order) that has it (the target's color
+    by the target's name). How many bags share a color is not part of it: a robot knows the
+    colors a pile may hold, not how many of each it holds."""
     colors: list = []
-    by_rgb: dict = {}
+    seen: set = set()
     target_rgb = tuple(round(c, 6) for c in scenario.target_bag.color) if scenario.target else None
     for b in scenario.bags:
         key = tuple(round(c, 6) for c in b.color)
-        if key in by_rgb:
-            by_rgb[key].count += 1
+        if key in seen:
             continue
-        name = scenario.target if key == target_rgb else b.name
-        by_rgb[key] = ColorSpec(name=name, rgb=list(b.color), count=1)
-        colors.append(by_rgb[key])
+        seen.add(key)
+        colors.append(ColorSpec(name=scenario.target if key == target_rgb else b.name,
+                                rgb=list(b.color)))
     return colors, (scenario.target if scenario.target else "")
 
 
@@ -716,13 +719,36 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
     return regions, region_image, kept
 
 
-def merge_level_neighbours(regions: list, compared: dict, max_dz: float,
-                           unique_colors=frozenset()):
+def pieces_of_one_bag(regions: list, on_top: dict, cfg: SegmenterConfig) -> list:
+    """Pairs (i, k) of regions that look like one bag seen in two pieces around an occluder:
+    one color, a third region lying on both, level within piece_max_dz, their union no larger
+    than bag_max_size (its extents along its principal axes in the table plane)."""
+    out = []
+    L, W = cfg.bag_max_size
+    for i in range(len(regions)):
+        for k in range(i + 1, len(regions)):
+            a, b = regions[i], regions[k]
+            if a.color_name != b.color_name or not set(on_top.get(i, ())) & set(on_top.get(k, ())):
+                continue
+            if not len(a.points) or not len(b.points):
+                continue
+            if abs(np.median(a.points[:, 2]) - np.median(b.points[:, 2])) > cfg.piece_max_dz:
+                continue
+            xy = np.vstack([a.points[:, :2], b.points[:, :2]])
+            xy = xy - xy.mean(axis=0)
+            _, _, Vt = np.linalg.svd(xy, full_matrices=False)
+            ext = np.ptp(xy @ Vt.T, axis=0)
+            if ext[0] <= L and ext[1] <= W:
+                out.append((i, k))
+    return out
+
+
+def merge_level_neighbours(regions: list, compared: dict, max_dz: float, pieces=()):
     """Union of adjacent regions of the same color whose points along the shared border
     (the sets TOPADJACENTREGION compared) are level within max_dz: the depth edge that split them
-    was a crease or a groove, not a step (max_dz <= 0: no such merge); and union of all regions
-    whose color is in unique_colors (one bag only has it). Returns a lookup array old index ->
-    new index (with a trailing -1 for background), or None when nothing merges."""
+    was a crease or a groove, not a step (max_dz <= 0: no such merge); and union of the pairs in
+    `pieces` (pieces_of_one_bag). Returns a lookup array old index -> new index (with a trailing
+    -1 for background), or None when nothing merges."""
     n = len(regions)
     parent = np.arange(n)
 
@@ -745,10 +771,8 @@ def merge_level_neighbours(regions: list, compared: dict, max_dz: float,
         if i < k and regions[i].color_name == regions[k].color_name and max_dz > 0:
             if abs(ins_i[:, 2].mean() - ins_k[:, 2].mean()) <= max_dz:
                 union(i, k)
-    for name in unique_colors:
-        ids = [r.id for r in regions if r.color_name == name]
-        for k in ids[1:]:
-            union(ids[0], k)
+    for i, k in pieces:
+        union(i, k)
     if not merged:
         return None
     roots = np.array([find(a) for a in range(n)])
@@ -869,17 +893,17 @@ def regions_and_graph(region_image: np.ndarray, region_color: np.ndarray, cloud:
     """Steps 5-6 but the target: (regions, region_image, on_top, adjacent, compared). Regions
     are built from the full-image region image; neighbours of one color without a real depth
     step between them (an edge band from a crease or a groove, not a bag lying on another) are
-    merged, and so are all regions of a color only one bag has (one bag seen in pieces around
-    an occluder; its mask then has several components); the graph is then computed again."""
+    merged, and so are the pieces of one bag seen around an occluder (pieces_of_one_bag; its
+    mask then has several components); the graph is then computed again."""
     def build(image, colors):
         return build_regions(image, cloud.points, cloud.pixels, cloud.point_index,
                              cloud.flat_rgb, colors, cfg)
 
     regions, region_image, kept = build(region_image, region_color)
     on_top, adjacent, compared = top_adjacency_graph(regions, cfg)
-    unique = {c.name for c in cfg.colors if c.count == 1} if cfg.merge_unique_colors else set()
+    pieces = pieces_of_one_bag(regions, on_top, cfg) if cfg.merge_pieces else []
     if len(regions) > 1:
-        merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, unique)
+        merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, pieces)
         if merged is not None:
             regions, region_image, _ = build(merged[region_image], region_color[kept])
             on_top, adjacent, compared = top_adjacency_graph(regions, cfg)

@@ -219,24 +219,41 @@ def test_two_colors_give_two_regions_and_the_target_is_the_red_one():
     assert len(seg.adjacent[0]) == 1
 
 
-def test_pieces_of_a_color_only_one_bag_has_are_one_region():
-    """A blue bar lies across a red bag, so red is seen in two pieces: with one red bag in the
-    scenario they form one region (and blue is on top of it); with the count unknown, two."""
-    rgb, depth = two_rectangles(step=False)
-    rgb[150:250, 280:450] = GRAY
-    depth[150:250, 280:450] = CAM_Z
-    rgb[60:340, 180:220] = (25, 25, 204)
-    depth[60:340, 180:220] = CAM_Z - 0.08
-    cfg = config()
-    seg = segment_rgbd(rgb, depth, X_WC_down(), cfg)
-    assert sorted(r.color_name for r in seg.regions) == ["blue", "red", "red"]
-    cfg.colors[0].count = 1
-    seg = segment_rgbd(rgb, depth, X_WC_down(), cfg)
+def bar_across(red_cols: list, blue_cols=(290, 314)):
+    """Red bags 0.085 m wide (51 px, 1.66 mm per px at this depth) over the columns red_cols,
+    on the table (z = 0.04), and a blue bar 4 cm higher lying across them over blue_cols."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:] = GRAY
+    depth = np.full((H, W), CAM_Z, np.float32)
+    for c0, c1 in red_cols:
+        rgb[200:251, c0:c1] = RED
+        depth[200:251, c0:c1] = CAM_Z - 0.04
+    rgb[170:281, blue_cols[0]:blue_cols[1]] = (25, 25, 204)
+    depth[170:281, blue_cols[0]:blue_cols[1]] = CAM_Z - 0.08
+    return rgb, depth
+
+
+def test_one_bag_seen_in_two_pieces_around_an_occluder_is_one_region():
+    """A blue bar lies across the middle of a 0.14 m red bag (84 px), so red is seen in two
+    pieces: level, one color, the bar on both, their union no larger than a bag: one region,
+    with blue on top of it. Without the merge, two."""
+    rgb, depth = bar_across([(260, 344)])
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red"]
     red = seg.regions[seg.target_index]
-    assert red.pixel_count == pytest.approx(200 * 160 - 100 * 20, abs=600)
+    assert red.pixel_count == pytest.approx(51 * (84 - 24), abs=300)
     blue = next(r for r in seg.regions if r.color_name == "blue")
     assert seg.on_top[red.id] == [blue.id]
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(merge_pieces=False))
+    assert sorted(r.color_name for r in seg.regions) == ["blue", "red", "red"]
+
+
+def test_two_bags_of_one_color_under_one_occluder_stay_two():
+    """Two red bags end to end (0.28 m together, longer than any bag) under one blue bar: two
+    regions, however level and alike they are."""
+    rgb, depth = bar_across([(218, 302), (302, 386)], blue_cols=(290, 314))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert sorted(r.color_name for r in seg.regions) == ["blue", "red", "red"]
 
 
 def test_a_thin_sliver_between_two_steps_is_kept():
@@ -447,7 +464,7 @@ def test_config_loads_from_yaml_and_from_a_scenario():
     from diagrams.scenario import load_scenario_text
     from systems.perception import config_from_scenario
     cfg = yaml_load_typed(schema=SegmenterConfig, data=(
-        "colors: [{name: red, rgb: [0.8, 0.1, 0.1], count: 1}]\n"
+        "colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\n"
         "target_color: red\non_top_min_dz: 0.02\n"))
     assert cfg.colors[0].name == "red" and cfg.on_top_min_dz == 0.02
     assert cfg.adj_region_dist_th == 0.015 and cfg.region_inside_dist_th == 0.02  # Table I
@@ -460,7 +477,9 @@ bags:
   - {name: blue_b, color: [0.1, 0.2, 0.8], xyz: [0.5, 0.15, 0.025]}
 """)
     cfg = config_from_scenario(s, on_top_min_dz=0.02)
-    assert [(c.name, c.count) for c in cfg.colors] == [("red", 1), ("blue_a", 2)]
+    # The palette only: no count of the bags of each color.
+    assert [c.name for c in cfg.colors] == ["red", "blue_a"]
+    assert not hasattr(cfg.colors[0], "count")
     assert cfg.target_color == "red" and cfg.on_top_min_dz == 0.02
     with pytest.raises(ValueError, match="no field 'bogus'"):
         config_from_scenario(s, bogus=1)
