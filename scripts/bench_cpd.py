@@ -17,14 +17,11 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 import open3d as o3d  # noqa: E402
 
+from models.household import OBJECTS_DIR  # noqa: E402
 from systems.cpd import cpd_rigid  # noqa: E402
 
 
@@ -52,15 +49,15 @@ def make_clouds(n, rng, mesh_path):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--points", type=int, default=1000)
-    ap.add_argument("--trials", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--points", type=int, default=1000, help="points in the source and in the target")
+    ap.add_argument("--trials", type=int, default=3, help="random clouds (rotation, scale, shift) to time")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the clouds")
     args = ap.parse_args(argv)
     try:
         from pycpd import RigidRegistration
     except ImportError:
         sys.exit("pycpd is not installed: .venv/bin/pip install pycpd (it is in the dev extra)")
-    mesh_path = Path(__file__).resolve().parents[1] / "models" / "objects" / "mug_b.obj"
+    mesh_path = OBJECTS_DIR / "mug_b.obj"
     rng = np.random.default_rng(args.seed)
     rows = []
     for k in range(args.trials):

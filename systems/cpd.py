@@ -1,8 +1,8 @@
 """Rigid Coherent Point Drift with scale (Myronenko & Song, 2010), vectorised in float32 numpy.
 
-Hand-written because the maintained packages are slow for this use: pycpd (pure numpy, float64,
-elementwise distance tensors) takes seconds on 1000 x 1000 points, probreg about a second; this
-version forms the M x N Gaussian affinities with one float32 matrix product per iteration.
+Hand-written for speed: pycpd is pure numpy in float64 with elementwise distance tensors; this
+version forms the M x N Gaussian affinities with one float32 matrix product per iteration
+(scripts/bench_cpd.py times both).
 It follows the EM of the paper (E-step: posteriors P with a uniform outlier weight w; M-step:
 weighted Procrustes for R, s, t and the closed-form sigma^2) and pycpd's stopping rule
 (change of the objective below `tolerance`), so results are comparable with pycpd
