@@ -9,19 +9,21 @@ point cloud in the camera frame.
 
 Frames: W world (z up, table top z = 0); O object (models/household.py); C camera (Drake's
 convention: x right, y down, z along the optical axis; the cloud is expressed in C);
-G gripper (z_G = approach direction, x_G = jaw closing direction, origin `standoff` behind the
-contact point along -z_G).
+G the robot's gripper frame (models/robot.py: origin at the pad centre, +z_G the approach,
++y_G the closing direction, +x_G = y_G x z_G).
 
 The demonstrator stands in for the thesis's teleoperation UI: per grasp it samples a visible
 surface point inside the task's part box (the "clicked" contact point), an approach inside the
 task's cone and the jaw direction a person would pick (across the thin side of the part, sometimes
-flipped by 180 deg: the gripper is symmetric), and records the scene cloud, X_CG and p_C. Every
+flipped by 180 deg: the gripper is symmetric), and records the scene cloud, X_CG and p_C; the
+gripper's fingertips reach `grasp_depth` past the contact point. Every
 `grasps_per_pose` grasps the object is moved and turned on the table so that the part stays
 visible. Demonstrations are cached on disk and regenerate identically from their seed.
 """
 
 # NOTE: no `from __future__ import annotations`: DemoConfig is loadable with yaml_load_typed.
 
+import dataclasses
 import hashlib
 import json
 import zlib
@@ -47,9 +49,10 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, RgbdSensor
 
 from models.household import ObjectSpec
+from models.robot import GRIPPER, GripperGeometry
 
 RENDERER = "vtk"
-DEMO_FORMAT_VERSION = 3  # bump when the recorded content changes (invalidates caches)
+DEMO_FORMAT_VERSION = 4  # bump when the recorded content changes (invalidates caches)
 
 
 @dataclass
@@ -99,8 +102,10 @@ class DemoConfig:
     # Demonstrator's hand: roll noise about the approach (deg) and chance of the 180-deg flip.
     roll_std_deg: float = 8.0
     flip_prob: float = 0.15
-    # Palm (gripper frame origin) distance behind the contact point along the approach, metres.
-    standoff: float = 0.10
+    # The demonstrated gripper, and how far its fingertips reach past the contact point along
+    # the approach, metres (at most the pad height).
+    gripper: GripperGeometry = field(default_factory=lambda: dataclasses.replace(GRIPPER))
+    grasp_depth: float = 0.03
     seed: int = 0
 
 
@@ -175,13 +180,15 @@ class DepthNoiseToCloud(LeafSystem):
 
     def __init__(self, camera_info: CameraInfo, noise: KinectV1Noise):
         super().__init__()
+        self.set_name("kinect_v1_noise")
         self._info = camera_info
         self._noise = noise
-        self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F()))
-        self._seed = self.DeclareAbstractInputPort("seed", AbstractValue.Make(0))
+        self._depth = self.DeclareAbstractInputPort(
+            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F()))
+        self._seed = self.DeclareAbstractInputPort(name="seed", model_value=AbstractValue.Make(0))
         self.DeclareAbstractOutputPort(
-            "point_cloud", lambda: AbstractValue.Make(np.zeros((0, 3), np.float32)), self._calc,
-            prerequisites_of_calc={self._depth.ticket(), self._seed.ticket()})
+            name="point_cloud", alloc=lambda: AbstractValue.Make(np.zeros((0, 3), np.float32)),
+            calc=self._calc, prerequisites_of_calc={self._depth.ticket(), self._seed.ticket()})
 
     def _calc(self, context, out):
         img = self._depth.Eval(context)
@@ -226,7 +233,6 @@ def build_demo_scene(spec: ObjectSpec, config: DemoConfig) -> DemoScene:
     sensor.set_name("tripod_camera")
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
     noise = builder.AddSystem(DepthNoiseToCloud(info, config.noise))
-    noise.set_name("kinect_v1_noise")
     builder.Connect(sensor.depth_image_32F_output_port(), noise.GetInputPort("depth_image"))
     builder.ExportInput(noise.GetInputPort("seed"), "seed")
     builder.ExportOutput(noise.GetOutputPort("point_cloud"), "point_cloud")
@@ -280,15 +286,19 @@ def closing_direction(a_O, p_O, center, size):
     return x / np.linalg.norm(x)
 
 
-def gripper_pose(p_cp, approach, closing, standoff) -> np.ndarray:
-    """4x4 pose of G: z_G = approach, x_G = closing (orthogonalised), origin standoff behind p_cp."""
+def gripper_pose(p_cp, approach, closing, gripper: GripperGeometry, grasp_depth: float) -> np.ndarray:
+    """4x4 pose of the robot's G grasping at p_cp: z_G = approach, y_G = closing (orthogonalised),
+    x_G = y_G x z_G; G (the pad centre) on the approach line through p_cp, placed so that the
+    fingertips reach grasp_depth past it."""
+    if not 0.0 < grasp_depth <= gripper.pad_height:
+        raise ValueError(f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]")
     z = approach / np.linalg.norm(approach)
-    x = closing - z * (closing @ z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    y = closing - z * (closing @ z)
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
     X = np.eye(4)
     X[:3, :3] = np.column_stack([x, y, z])
-    X[:3, 3] = p_cp - standoff * z
+    X[:3, 3] = p_cp + (grasp_depth - gripper.tip_offset) * z
     return X
 
 
@@ -305,7 +315,7 @@ class Demonstrations:
     object: str
     task: str
     clouds: list          # (N_i, 3) float32 scene clouds, C
-    X_CG: np.ndarray      # (n, 4, 4) gripper poses
+    X_CG: np.ndarray      # (n, 4, 4) gripper poses (robot G)
     p_C: np.ndarray       # (n, 3) contact points
     X_CO: np.ndarray      # (n, 4, 4) true object poses (ground truth, for checks and labels)
 
@@ -353,12 +363,12 @@ def record_demonstrations(spec: ObjectSpec, task: str, config: DemoConfig, scene
             cands = np.flatnonzero(in_part)
             q_O = p_O[rng.choice(cands)]
             a_O = _cone_sample(tspec.approach.axis, tspec.approach.cone_deg, rng)
-            x_O = closing_direction(a_O, q_O, np.asarray(tspec.part.center), np.asarray(tspec.part.size))
+            y_O = closing_direction(a_O, q_O, np.asarray(tspec.part.center), np.asarray(tspec.part.size))
             roll = np.deg2rad(config.roll_std_deg) * rng.standard_normal()
             if rng.random() < config.flip_prob:
                 roll += np.pi
-            x_O = _rot_about(a_O, roll) @ x_O
-            X_OG = gripper_pose(q_O, a_O, x_O, config.standoff)
+            y_O = _rot_about(a_O, roll) @ y_O
+            X_OG = gripper_pose(q_O, a_O, y_O, config.gripper, config.grasp_depth)
             X_CG = X_CO @ X_OG
             # The recorded contact point is the cloud point the user would click: the nearest
             # noisy point to the chosen surface point.
@@ -375,7 +385,8 @@ def record_demonstrations(spec: ObjectSpec, task: str, config: DemoConfig, scene
     return Demonstrations(spec.name, task, clouds, np.array(Xs), np.array(ps), np.array(Xos))
 
 
-def _cache_key(spec: ObjectSpec, task: str, config: DemoConfig) -> str:
+def demo_cache_key(spec: ObjectSpec, task: str, config: DemoConfig) -> str:
+    """Digest of everything the recorded demonstrations depend on (mesh, task, config, format)."""
     h = hashlib.sha1()
     h.update(Path(spec.mesh).read_bytes())
     h.update(json.dumps({"v": DEMO_FORMAT_VERSION, "task": task, "spec": asdict(spec.tasks[task]),
@@ -402,7 +413,7 @@ def cached_demonstrations(spec: ObjectSpec, task: str, config: DemoConfig, cache
     """Demonstrations from cache_dir/<object>__<task>.npz, recorded (and saved) if missing/stale."""
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    key = _cache_key(spec, task, config)
+    key = demo_cache_key(spec, task, config)
     path = cache_dir / f"{spec.name}__{task}.npz"
     if path.exists():
         d = load_demonstrations(path, key)

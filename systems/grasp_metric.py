@@ -18,9 +18,15 @@ For a candidate c and a demonstration d (both prepared):
      over the best k by d_reg (3.17, Sec. 4.1.2). Lower m_suit = more suitable.
 Past the thesis: sample_antipodal_grasps proposes candidates on an isolated cloud.
 
-Frames: C camera (cloud frame; camera at the origin, as Algorithm 2 assumes); G gripper
-(z_G approach, x_G jaw closing direction); "normalised gripper frame" = G translated so the
-contact point is at the origin.
+Frames: C camera (cloud frame; camera at the origin, as Algorithm 2 assumes); G the robot's
+gripper frame (models/robot.py: origin at the pad centre, +z_G the approach, +y_G the closing
+direction, +x_G = y_G x z_G). Every X_CG this module takes or returns is in G.
+Inside, the metric works in the thesis's gripper frame H (z_H the approach, x_H the jaw closing
+direction): `thesis_from_gripper` / `gripper_from_thesis` are the one conversion, applied where
+a pose enters (to_gripper_frame). The "normalised gripper frame" is H translated so the contact
+point is at the origin; the clouds of PreparedCloud and the transforms of PairMetrics are
+expressed in it. d_reg, d_rot and d_cp do not depend on this choice (a fixed rotation of both
+grasps' frames leaves them unchanged); the voxel grid and the ICP starts are laid in H.
 """
 
 import os
@@ -33,12 +39,20 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from scipy.spatial import cKDTree
 
+from models.robot import GripperGeometry
+from systems.checks import at_least, in_range, require
 from systems.cpd import cpd_rigid
 
 NORMALIZATIONS = ("minmax", "zscore")
-PIPELINE_VERSION = 3  # bump when register()/isolation change results (keys the evaluation cache)
-_FLIP = np.diag([-1.0, -1.0, 1.0])  # 180 deg about z_G (the approach axis)
+PIPELINE_VERSION = 4  # bump when register()/isolation change results (keys the evaluation cache)
+_FLIP = np.diag([-1.0, -1.0, 1.0])  # 180 deg about the approach axis (z_G = z_H)
 _reg = o3d.pipelines.registration
+# Orientation of the thesis frame H in G: the same approach axis, H's closing axis x_H = y_G,
+# so y_H = z_H x x_H = -x_G (a +90 deg turn about z_G). H shares G's origin: in the normalised
+# frame (Eq. 3.6-3.7) the origin of X_CG drops out, so the thesis's palm standoff has no role.
+_R_GH = np.array([[0.0, -1.0, 0.0],
+                  [1.0, 0.0, 0.0],
+                  [0.0, 0.0, 1.0]])
 
 
 @dataclass
@@ -86,6 +100,20 @@ class MetricParams:
     # k nearest neighbours of Eq. 3.8.
     dreg_k: int = 3
     seed: int = 0
+
+
+def check_metric_params(p: MetricParams) -> None:
+    """Raises ConfigError naming the first field of `p` the pipeline cannot use."""
+    at_least(p, ("sphere_radius", "plane_radius", "plane_distance", "dbscan_eps", "contact_tolerance",
+                 "noise_step", "voxel", "normal_radius", "fpfh_radius", "ransac_distance",
+                 "icp_distance", "icp_coarse_distance"), 0.0, strict=True)
+    at_least(p, ("isolation_voxel", "noise_fraction", "global_margin", "cpd_w", "seed"), 0.0)
+    at_least(p, ("plane_ransac_n",), 3)
+    at_least(p, ("plane_iterations", "dbscan_min_points", "min_points", "ransac_max_iterations",
+                 "icp_iterations", "icp_coarse_iterations", "cpd_iterations", "cpd_points", "dreg_k"), 1)
+    in_range(p, "ransac_confidence", 0.0, 1.0)
+    require(p.noise_fraction < 1.0, "noise_fraction", p.noise_fraction, "0 <= value < 1")
+    require(p.cpd_w < 1.0, "cpd_w", p.cpd_w, "0 <= value < 1")
 
 
 class Unscorable(ValueError):
@@ -151,18 +179,35 @@ def isolate_object(points_C, p_cp_C, params: MetricParams = MetricParams()) -> n
     return P
 
 
+def _with_rotation(X, R):
+    out = np.array(X, float, copy=True)
+    if out.shape != (4, 4):
+        raise ValueError(f"expected a 4x4 pose, got shape {out.shape}")
+    out[:3, :3] = out[:3, :3] @ R
+    return out
+
+
+def thesis_from_gripper(X_CG) -> np.ndarray:
+    """X_CH: the thesis frame H (x_H closing, z_H approach) of a grasp given in the robot's G."""
+    return _with_rotation(X_CG, _R_GH)
+
+
+def gripper_from_thesis(X_CH) -> np.ndarray:
+    """X_CG: the inverse of thesis_from_gripper."""
+    return _with_rotation(X_CH, _R_GH.T)
+
+
 def to_gripper_frame(points_C, X_CG, p_cp_C):
-    """Eq. 3.5-3.7: points in the normalised gripper frame (contact point at the origin)."""
-    X_CG = np.asarray(X_CG, float)
-    R, p = X_CG[:3, :3], X_CG[:3, 3]
-    P_G = (np.asarray(points_C, float) - p) @ R        # = R^T (p_C - p)
-    cp_G = (np.asarray(p_cp_C, float) - p) @ R
-    return P_G - cp_G
+    """Eq. 3.5-3.7: points in the normalised gripper frame, i.e. R_CH^T (p_C - p_cp): the
+    thesis frame H of the grasp X_CG (robot G), translated to put the contact at the origin."""
+    R_CH = thesis_from_gripper(X_CG)[:3, :3]
+    return (np.asarray(points_C, float) - np.asarray(p_cp_C, float)) @ R_CH
 
 
 @dataclass
 class PreparedCloud:
-    """A normalised gripper-frame cloud, thinned, with normals and FPFH (computed once)."""
+    """A cloud in the normalised gripper frame (to_gripper_frame), thinned, with normals and
+    FPFH (computed once)."""
     points: np.ndarray
     pcd: object
     fpfh: object
@@ -173,7 +218,7 @@ def prepare_cloud(points_G, params: MetricParams = MetricParams()) -> PreparedCl
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points_G, float)))
     pcd = pcd.voxel_down_sample(params.voxel)
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=params.normal_radius, max_nn=30))
-    # Gripper-frame normals point towards the gripper side (-z_G is where it comes from).
+    # Normals point towards the gripper side (it comes from -z, behind the contact point).
     pcd.orient_normals_towards_camera_location(np.array([0.0, 0.0, -0.1]))
     fpfh = _reg.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=params.fpfh_radius, max_nn=60))
     pts = np.asarray(pcd.points)
@@ -196,7 +241,7 @@ def rotation_distance(R):
 
 
 def symmetric_rotation_distance(R):
-    """min over the grasp and its 180-deg flip about the approach axis z_G (thesis 5.2)."""
+    """min over the grasp and its 180-deg flip about the approach axis (thesis 5.2)."""
     R = np.asarray(R)
     return min(rotation_distance(R), rotation_distance(R @ _FLIP))
 
@@ -221,7 +266,9 @@ class PairMetrics:
     d_rot: float
     d_rot_sym: float
     d_cp: float
-    T: np.ndarray          # 4x4 similarity: candidate (source) -> demonstration (target)
+    # 4x4 similarity candidate (source) -> demonstration (target) and its rotation, both in the
+    # normalised gripper frame.
+    T: np.ndarray
     R_total: np.ndarray
 
 
@@ -238,7 +285,7 @@ def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = Metr
         r = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_distance, T0, est, crit)
         return (r.fitness, -r.inlier_rmse), np.asarray(r.transformation).copy()
 
-    # ICP starts: the identity and its 180-deg turn about z_G (the gripper-frame clouds of
+    # ICP starts: the identity and its 180-deg turn about the approach (the clouds of
     # similar grasps start roughly aligned, up to the gripper's symmetry), and the RANSAC pose,
     # which wins only if it overlaps clearly better (a global re-orientation must be earned).
     F = np.eye(4)
@@ -320,7 +367,7 @@ def m_suit(d_rot, d_cp, d_reg, rot_params: NormParams, cp_params: NormParams,
 
 @dataclass
 class GraspRecord:
-    """One grasp: scene cloud (N, 3) in C, gripper pose X_CG (4x4), contact point p_C (3,)."""
+    """One grasp: scene cloud (N, 3) in C, gripper pose X_CG (4x4, robot G), contact point p_C (3,)."""
     cloud_C: np.ndarray
     X_CG: np.ndarray
     p_C: np.ndarray
@@ -384,16 +431,23 @@ def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = M
 # Candidate proposals (past the thesis).
 
 
-def sample_antipodal_grasps(points_C, n, rng, max_width=0.085, neighbourhood=0.02, friction_deg=25.0,
-                            approach_jitter_deg=20.0, standoff=0.10):
-    """Parallel-jaw candidates on an isolated object cloud (C frame; camera at the origin).
+def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbourhood=0.02,
+                            friction_deg=25.0, approach_jitter_deg=20.0, grasp_depth=0.03,
+                            clearance=0.01):
+    """Parallel-jaw candidates for `gripper` on an isolated object cloud (C frame; camera at
+    the origin).
 
     Per sample: a contact point p with its normal (oriented to the camera); the approach is
     against the normal (jittered); the jaws close across the thin side of the local surface
-    (smallest spread of the 2 cm neighbourhood perpendicular to the approach). The closing line
-    through p must find an opposite side within max_width whose normals, where both sides are
-    seen, are antipodal within the friction cone; on a single view the far side is often hidden
-    and the width check alone decides. Returns a list of (X_CG 4x4, p_C)."""
+    (smallest spread of the neighbourhood perpendicular to the approach). The pads reach
+    grasp_depth past p along the approach; the object points between them (the slab one pad
+    wide, from just before p to that depth) must span less than the opening less `clearance`,
+    and where both jaw sides are seen their normals must be antipodal within the friction cone;
+    on a single view the far side is often hidden and the width check alone decides. Returns a
+    list of (X_CG 4x4 in the robot's G, p_C): G at the pad centre, centred on the slab's extent
+    along the closing axis y_G, its fingertips grasp_depth beyond p."""
+    if not 0.0 < grasp_depth <= gripper.pad_height:
+        raise ValueError(f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]")
     P = np.asarray(points_C, float)
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.012, max_nn=30))
@@ -418,28 +472,26 @@ def sample_antipodal_grasps(points_C, n, rng, max_width=0.085, neighbourhood=0.0
         cands = [V[:, j] for j in np.argsort(w) if abs(V[:, j] @ a) < 0.5]
         if not cands:
             continue
-        x = cands[0] - a * (cands[0] @ a)
-        x /= np.linalg.norm(x)
-        # points in the jaw slab: |y| < 1 cm, depth 0..3 cm beyond the contact along a
-        y = np.cross(a, x)
+        y = cands[0] - a * (cands[0] @ a)       # closing direction y_G
+        y /= np.linalg.norm(y)
+        x = np.cross(y, a)                      # across the pads, x_G = y_G x z_G
         rel = P - p
-        slab = (np.abs(rel @ y) < 0.01) & (rel @ a > -0.005) & (rel @ a < 0.03)
+        slab = (np.abs(rel @ x) < 0.5 * gripper.pad_width) & (rel @ a > -0.005) & (rel @ a < grasp_depth)
         if slab.sum() < 3:
             continue
-        xs = rel[slab] @ x
-        width = xs.max() - xs.min()
-        if width > max_width - 0.01:
+        ys = rel[slab] @ y
+        width = ys.max() - ys.min()
+        if width > gripper.max_opening - clearance:
             continue
-        # antipodal check where both extremes are seen
-        lo, hi = np.argmin(xs), np.argmax(xs)
+        lo, hi = np.argmin(ys), np.argmax(ys)
         n_lo, n_hi = N[slab][lo], N[slab][hi]
         # where both jaw-side surfaces are seen edge-on to the jaws, they must face apart
-        # within the friction cone (outward normals: -x on the low side, +x on the high side)
-        if width > 0.01 and abs(n_lo @ x) > cos_f and abs(n_hi @ x) > cos_f and (n_lo @ x) * (n_hi @ x) > 0:
+        # within the friction cone (outward normals: -y on the low side, +y on the high side)
+        if width > 0.01 and abs(n_lo @ y) > cos_f and abs(n_hi @ y) > cos_f and (n_lo @ y) * (n_hi @ y) > 0:
             continue  # both sides face the same way: not an antipodal pair
         X = np.eye(4)
         X[:3, :3] = np.column_stack([x, y, a])
-        X[:3, 3] = p - standoff * a
+        X[:3, 3] = p + 0.5 * (ys.max() + ys.min()) * y + (grasp_depth - gripper.tip_offset) * a
         out.append((X, p.copy()))
     return out
 
@@ -450,7 +502,8 @@ def sample_antipodal_grasps(points_C, n, rng, max_width=0.085, neighbourhood=0.0
 
 @dataclass
 class CandidateGrasp:
-    """Input element of "candidate_grasps": X_CG (4x4) and the contact point p_C (3,), frame C."""
+    """Input element of "candidate_grasps": X_CG (4x4, robot G) and the contact point p_C (3,),
+    frame C."""
     X_CG: np.ndarray
     p_C: np.ndarray
 
@@ -460,7 +513,8 @@ class TaskGraspMetric(LeafSystem):
 
     Inputs:
       "point_cloud"      abstract (N, 3) ndarray, or a pydrake PointCloud, in the camera frame C
-      "candidate_grasps" abstract list of CandidateGrasp (or (X_CG, p_C) tuples), frame C
+      "candidate_grasps" abstract list of CandidateGrasp (or (X_CG, p_C) tuples), frame C,
+                         X_CG in the robot's gripper frame G
       "task"             abstract str, one of the demonstrated tasks
     Output:
       "scores"           abstract list of GraspScore (m_suit per candidate, lower = better, and
@@ -480,11 +534,14 @@ class TaskGraspMetric(LeafSystem):
         self._sym = symmetry
         self._workers = workers or min(2, os.cpu_count() or 1)
         self._demos = {t: build_demo_set(t, recs, params, self._workers) for t, recs in demonstrations.items()}
-        self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(np.zeros((0, 3))))
-        self._cands = self.DeclareAbstractInputPort("candidate_grasps", AbstractValue.Make([]))
-        self._task = self.DeclareAbstractInputPort("task", AbstractValue.Make(""))
+        self.set_name("task_grasp_metric")
+        self._cloud = self.DeclareAbstractInputPort(
+            name="point_cloud", model_value=AbstractValue.Make(np.zeros((0, 3))))
+        self._cands = self.DeclareAbstractInputPort(
+            name="candidate_grasps", model_value=AbstractValue.Make([]))
+        self._task = self.DeclareAbstractInputPort(name="task", model_value=AbstractValue.Make(""))
         self.DeclareAbstractOutputPort(
-            "scores", lambda: AbstractValue.Make([]), self._calc,
+            name="scores", alloc=lambda: AbstractValue.Make([]), calc=self._calc,
             prerequisites_of_calc={self._cloud.ticket(), self._cands.ticket(), self._task.ticket()})
 
     @property

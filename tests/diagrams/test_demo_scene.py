@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from diagrams import demo_scene as ds
-from models.household import load_object_spec
+from models.household import OBJECTS_DIR, load_object_spec
+from models.robot import GRIPPER
 
-OBJECTS = Path(__file__).resolve().parents[1] / "models" / "objects"
+OBJECTS = OBJECTS_DIR
 
 
 def test_kinect_noise_matches_the_axial_model_on_a_flat_wall():
@@ -39,6 +40,7 @@ def test_demonstrator_records_grasps_on_the_part_within_the_cone():
     spec = load_object_spec(OBJECTS / "mug_a.yaml")
     cfg = ds.DemoConfig(grasps=4, grasps_per_pose=2)
     scene = ds.build_demo_scene(spec, cfg)
+    assert scene.noise.get_name() == "kinect_v1_noise"
     for name in ("seed",):
         assert scene.diagram.HasInputPort(name)
     for name in ("point_cloud", "depth_image"):
@@ -55,8 +57,38 @@ def test_demonstrator_records_grasps_on_the_part_within_the_cone():
         assert np.all(np.abs(p_O - t.part.center) <= 0.5 * np.asarray(t.part.size) + 0.008)
         a_O = X_OC[:3, :3] @ R[:, 2]
         assert np.degrees(np.arccos(np.clip(a_O @ t.approach.axis, -1, 1))) <= t.approach.cone_deg + 1e-6
+        # robot G: right-handed, its origin (the pad centre) on the approach line through the
+        # demonstrated surface point, the fingertips grasp_depth past it; the recorded contact
+        # is the noisy cloud point nearest that surface point
+        assert np.allclose(np.cross(R[:, 1], R[:, 2]), R[:, 0])
+        r = p - X[:3, 3]
+        assert r @ R[:, 2] == pytest.approx(GRIPPER.tip_offset - cfg.grasp_depth, abs=0.01)
+        assert np.linalg.norm(r - (r @ R[:, 2]) * R[:, 2]) < 0.01
     # the object moved between the two pose groups, not within one
     assert np.allclose(d.X_CO[0], d.X_CO[1]) and not np.allclose(d.X_CO[1], d.X_CO[2])
     # deterministic from the seed
     d2 = ds.record_demonstrations(spec, "pour", cfg, scene)
     assert np.allclose(d.X_CG, d2.X_CG) and np.array_equal(d.clouds[3], d2.clouds[3])
+
+
+def test_gripper_pose_closes_along_y_G():
+    X = ds.gripper_pose(np.array([0.1, 0.0, 0.05]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.3]),
+                        GRIPPER, 0.03)
+    R = X[:3, :3]
+    assert np.allclose(R[:, 2], [0, 0, -1]) and np.allclose(R[:, 1], [1, 0, 0]) and np.allclose(R[:, 0], [0, 1, 0])
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    # the fingertips (tip_offset beyond G along z_G) reach 3 cm past the contact
+    assert np.allclose(X[:3, 3] + GRIPPER.tip_offset * R[:, 2], [0.1, 0.0, 0.02])
+    with pytest.raises(ValueError, match="grasp_depth"):
+        ds.gripper_pose(np.zeros(3), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0, 0]), GRIPPER, 0.5)
+
+
+def test_cache_key_follows_the_config_and_the_gripper():
+    spec = load_object_spec(OBJECTS / "mug_a.yaml")
+    k = ds.demo_cache_key(spec, "pour", ds.DemoConfig())
+    assert k == ds.demo_cache_key(spec, "pour", ds.DemoConfig())
+    assert k != ds.demo_cache_key(spec, "handover", ds.DemoConfig())
+    assert k != ds.demo_cache_key(spec, "pour", ds.DemoConfig(grasp_depth=0.02))
+    wide = ds.DemoConfig()
+    wide.gripper.max_opening = 0.2
+    assert k != ds.demo_cache_key(spec, "pour", wide) and GRIPPER.max_opening != 0.2

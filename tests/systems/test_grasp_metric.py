@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 import yaml
 
-from models.household import SpecError, load_object_spec
+from models.household import OBJECTS_DIR, SpecError, load_object_spec
+from models.robot import GRIPPER
 from systems import grasp_metric as gm
+from systems.checks import ConfigError
 from systems.cpd import cpd_rigid
 
-OBJECTS = Path(__file__).resolve().parents[1] / "models" / "objects"
+OBJECTS = OBJECTS_DIR
 
 
 def rot(axis, ang):
@@ -87,6 +89,65 @@ def test_gripper_frame_normalisation_puts_the_contact_at_the_origin():
     assert np.allclose(out[-1], 0.0)
     # distances are preserved (rigid)
     assert np.allclose(np.linalg.norm(out[0] - out[1]), np.linalg.norm(pts[0] - pts[1]))
+
+
+def _pose(R, p):
+    X = np.eye(4)
+    X[:3, :3] = R
+    X[:3, 3] = p
+    return X
+
+
+def test_thesis_frame_closes_along_the_grippers_y():
+    # a grasp approaching along C's z and closing along C's x: the robot's G has y_G = x_C,
+    # x_G = y_G x z_G = -y_C; the thesis frame H closes along x_H, so x_H = x_C
+    X_CG = _pose(np.column_stack([[0, -1, 0], [1, 0, 0], [0, 0, 1]]), [0.1, 0.2, 0.7])
+    X_CH = gm.thesis_from_gripper(X_CG)
+    assert np.allclose(X_CH[:3, 0], [1, 0, 0]) and np.allclose(X_CH[:3, 2], [0, 0, 1])
+    assert np.allclose(X_CH[:3, :3].T @ X_CH[:3, :3], np.eye(3)) and np.linalg.det(X_CH[:3, :3]) == pytest.approx(1)
+    assert np.allclose(X_CH[:3, 3], X_CG[:3, 3])
+    # the inverse undoes it
+    X = _pose(rot([1, 2, 3], 0.7), [0.1, -0.2, 0.9])
+    assert np.allclose(gm.gripper_from_thesis(gm.thesis_from_gripper(X)), X, atol=1e-15)
+    assert np.allclose(gm.thesis_from_gripper(gm.gripper_from_thesis(X)), X, atol=1e-15)
+
+
+def test_a_grasp_given_in_G_gives_the_thesis_frame_cloud():
+    # a thesis-frame pose converted to G and back into to_gripper_frame yields the cloud of
+    # Eq. 3.5-3.7 in H, whatever the origin of X_CG (the contact is subtracted)
+    rng = np.random.default_rng(11)
+    X_CH = _pose(rot([0, 1, 1], 0.4), [0.0, 0.05, 0.6])
+    pts, p = rng.normal(size=(30, 3)), rng.normal(size=3)
+    expected = (pts - p) @ X_CH[:3, :3]
+    X_CG = gm.gripper_from_thesis(X_CH)
+    assert np.allclose(gm.to_gripper_frame(pts, X_CG, p), expected)
+    X_CG[:3, 3] += [0.3, -0.1, 0.2]
+    assert np.allclose(gm.to_gripper_frame(pts, X_CG, p), expected)
+
+
+def test_pair_metrics_do_not_depend_on_the_frame_they_are_computed_in():
+    # d_reg, d_rot, d_cp of two grasps come out the same when both clouds are expressed in H or
+    # in G (a fixed 90-deg turn about the approach), up to the pipeline's own repeatability:
+    # the voxel grid is laid along the frame's axes, so the thinned points differ
+    rng = np.random.default_rng(12)
+    P = _blob_cloud_G(rng)
+    R = rot([0, 0, 1], np.deg2rad(30)) @ rot([1, 0, 0], np.deg2rad(10))
+    R_GH = gm.thesis_from_gripper(np.eye(4))[:3, :3]
+    in_H = gm.register(gm.prepare_cloud(P @ R.T), gm.prepare_cloud(P))
+    in_G = gm.register(gm.prepare_cloud(P @ R.T @ R_GH.T), gm.prepare_cloud(P @ R_GH.T))
+    for pm in (in_H, in_G):
+        assert pm.d_rot == pytest.approx(gm.rotation_distance(R), abs=0.08)
+        assert pm.d_cp < 0.005
+    assert in_G.d_rot == pytest.approx(in_H.d_rot, abs=0.05)
+    assert in_G.d_reg == pytest.approx(in_H.d_reg, rel=0.05)
+
+
+def test_metric_params_are_checked():
+    gm.check_metric_params(gm.MetricParams())
+    with pytest.raises(ConfigError, match="field 'voxel' is -0.1"):
+        gm.check_metric_params(gm.MetricParams(voxel=-0.1))
+    with pytest.raises(ConfigError, match="field 'ransac_confidence'"):
+        gm.check_metric_params(gm.MetricParams(ransac_confidence=2.0))
 
 
 def _blob_cloud_G(rng):
@@ -179,6 +240,7 @@ def _write_spec(tmp_path, **over):
 
 
 def test_shipped_specs_load():
+    assert len(list(OBJECTS.glob("*.yaml"))) >= 7
     for p in sorted(OBJECTS.glob("*.yaml")):
         s = load_object_spec(p)
         assert Path(s.mesh).is_file() and len(s.tasks) == 2
@@ -232,11 +294,11 @@ def _demo_records(rng):
         for task, cp_O, a_O in (("low", [-0.03, 0.0, 0.02], [0, 0, -1.0]), ("high", [0.03, 0.0, 0.10], [0, 0, -1.0])):
             cp_C = R_CO @ np.array(cp_O) + p_CO
             cp_C = pts_C[np.argmin(np.linalg.norm(pts_C - cp_C, axis=1))]
+            # robot G: approach z_G, jaws closing along the object's x (y_G), pad centre on the
+            # approach line with the fingertips 3 cm past the contact
             z = R_CO @ np.array(a_O)
-            x = R_CO @ np.array([1.0, 0.0, 0.0])
-            X = np.eye(4)
-            X[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-            X[:3, 3] = cp_C - 0.1 * z
+            y = R_CO @ np.array([1.0, 0.0, 0.0])
+            X = _pose(np.column_stack([np.cross(y, z), y, z]), cp_C + (0.03 - GRIPPER.tip_offset) * z)
             out[task].append(gm.GraspRecord(pts_C.astype(np.float32), X, cp_C))
     return out
 
@@ -247,7 +309,7 @@ def test_task_grasp_metric_system_scores_candidates():
     recs = _demo_records(rng)
     demos = {t: r[:3] for t, r in recs.items()}
     system = gm.TaskGraspMetric(demos, normalization="minmax", symmetry=True, workers=1)
-    assert system.tasks == ["high", "low"]
+    assert system.tasks == ["high", "low"] and system.get_name() == "task_grasp_metric"
     ctx = system.CreateDefaultContext()
     held_low, held_high = recs["low"][3], recs["high"][3]
     cands = [gm.CandidateGrasp(held_low.X_CG, held_low.p_C), gm.CandidateGrasp(held_high.X_CG, held_high.p_C),
@@ -264,6 +326,11 @@ def test_task_grasp_metric_system_scores_candidates():
     # the foot grasp suits 'low' better than the post-top grasp does, and vice versa
     assert low[0].m_suit < low[1].m_suit
     assert high[1].m_suit < high[0].m_suit
+    # the same candidates given as thesis-frame poses converted to G score the same
+    conv = [gm.CandidateGrasp(gm.gripper_from_thesis(gm.thesis_from_gripper(c.X_CG)), c.p_C) for c in cands]
+    system.GetInputPort("candidate_grasps").FixValue(ctx, conv)
+    again = system.GetOutputPort("scores").Eval(ctx)
+    assert [g.m_suit for g in again[:2]] == pytest.approx([g.m_suit for g in high[:2]], abs=1e-9)
     system.GetInputPort("task").FixValue(ctx, "pour")
     with pytest.raises(ValueError, match="unknown task 'pour'"):
         system.GetOutputPort("scores").Eval(ctx)
@@ -275,10 +342,17 @@ def test_antipodal_sampler_gives_proper_grasps_on_the_cloud():
     front = np.column_stack([rng.uniform(-0.05, 0.05, 1500), rng.uniform(-0.05, 0.05, 1500), np.full(1500, 0.7)])
     side = np.column_stack([np.full(500, 0.05), rng.uniform(-0.05, 0.05, 500), rng.uniform(0.7, 0.73, 500)])
     P = np.vstack([front, side])
-    cands = gm.sample_antipodal_grasps(P, 10, rng)
+    cands = gm.sample_antipodal_grasps(P, 10, rng, GRIPPER, grasp_depth=0.03)
     assert len(cands) >= 5
     for X, p in cands:
         R = X[:3, :3]
         assert np.allclose(R.T @ R, np.eye(3), atol=1e-9) and np.linalg.det(R) == pytest.approx(1.0)
         assert np.min(np.linalg.norm(P - p, axis=1)) < 1e-9
-        assert np.allclose(X[:3, 3], p - 0.10 * R[:, 2])
+        # G is the pad centre: the contact lies between the pads, on their mid-plane across the
+        # pads (x_G), with the fingertips 3 cm past it along the approach z_G
+        r = p - X[:3, 3]
+        assert r @ R[:, 0] == pytest.approx(0.0, abs=1e-9)
+        assert r @ R[:, 2] == pytest.approx(GRIPPER.tip_offset - 0.03)
+        assert abs(r @ R[:, 1]) <= 0.5 * GRIPPER.max_opening
+    with pytest.raises(ValueError, match="grasp_depth"):
+        gm.sample_antipodal_grasps(P, 1, rng, GRIPPER, grasp_depth=GRIPPER.pad_height + 0.01)
