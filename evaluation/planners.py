@@ -14,6 +14,7 @@ std per scenario and planner (successful trials), success rates, regret against 
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,9 +95,24 @@ def done_keys(results: list) -> set:
 
 
 def append_result(path, result: dict) -> None:
+    """One line per episode, written whole and flushed to disk (a run killed mid-write leaves
+    at most a truncated last line, which compact_results drops)."""
     with open(path, "a") as f:
         f.write(json.dumps(result) + "\n")
         f.flush()
+        os.fsync(f.fileno())
+
+
+def compact_results(path) -> None:
+    """Rewrites results.jsonl with one complete line per finished episode (the last one per
+    key), dropping truncated lines and episodes that raised (they run again); atomic."""
+    p = Path(path)
+    if not p.exists():
+        return
+    kept = [r for r in load_results(p) if not r.get("error")]
+    tmp = p.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
+    os.replace(tmp, p)
 
 
 def pending_jobs(jobs: list, names: dict, out_dir) -> list:
@@ -106,31 +122,77 @@ def pending_jobs(jobs: list, names: dict, out_dir) -> list:
     return [j for j in jobs if (names[j.scenario_path], j.planner, j.trial) not in done]
 
 
+EXECUTORS = ("pool", "ray")
+
+
+def _crashed(job: Job, e: Exception) -> dict:
+    """The result of a job whose worker died (it never returned its own result)."""
+    return {"scenario": Path(job.scenario_path).stem, "planner": job.planner,
+            "trial": int(job.trial), "success": False, "actions": None,
+            "scenario_path": str(job.scenario_path), "overrides": list(job.overrides),
+            "reason": f"error: worker: {type(e).__name__}: {e}",
+            "error": f"worker: {type(e).__name__}: {e}"}
+
+
+def _pool(todo: list, out_dir, workers: int, record: bool, figures: bool):
+    """Results of the jobs, as they finish, from a local process pool."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    ctx = multiprocessing.get_context("spawn")
+    # No max_tasks_per_child: with it the pool stopped replacing its workers (Python 3.12).
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futs = {pool.submit(run_one, j, str(out_dir), record, figures): j for j in todo}
+        for f in as_completed(futs):
+            try:
+                yield f.result()
+            except Exception as e:  # noqa: BLE001 - a worker died: record it, go on
+                yield _crashed(futs[f], e)
+
+
+def _ray(todo: list, out_dir, workers: int, record: bool, figures: bool, address=None):
+    """Results of the jobs, as they finish, from Ray tasks (a local Ray instance with
+    `workers` CPUs, or the cluster at `address`); Ray schedules them."""
+    import ray
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, num_cpus=None if address else workers,
+                 include_dashboard=False, log_to_driver=False)
+    task = ray.remote(num_cpus=1, max_retries=0)(run_one)
+    refs = {task.remote(j, str(out_dir), record, figures): j for j in todo}
+    try:
+        pending = list(refs)
+        while pending:
+            (ref,), pending = ray.wait(pending, num_returns=1)
+            try:
+                yield ray.get(ref)
+            except Exception as e:  # noqa: BLE001 - a worker died: record it, go on
+                yield _crashed(refs[ref], e)
+    finally:
+        if started:
+            ray.shutdown()
+
+
 def sweep(jobs: list, names: dict, out_dir, workers: int = 1, record: bool = False,
-          figures: bool = False, on_result=None) -> list:
-    """Runs the pending jobs (pending_jobs) in `workers` processes (0: in this process),
+          figures: bool = False, on_result=None, executor: str = "pool", address=None) -> list:
+    """Runs the pending jobs (pending_jobs) in `workers` processes of a local pool (0: in this
+    process) or as Ray tasks (executor "ray", optionally on the cluster at `address`),
     appending each result to out_dir/results.jsonl as it finishes; calls on_result(result)
     after each. Returns the jobs that were run."""
     results_path = Path(out_dir) / "results.jsonl"
+    compact_results(results_path)
     todo = pending_jobs(jobs, names, out_dir)
-
-    def finished(r):
+    if not todo:
+        return todo
+    if executor == "ray":
+        results = _ray(todo, out_dir, max(workers, 1), record, figures, address)
+    elif workers == 0:
+        results = (run_one(j, str(out_dir), record, figures) for j in todo)
+    else:
+        results = _pool(todo, out_dir, workers, record, figures)
+    for r in results:
         append_result(results_path, r)
         if on_result is not None:
             on_result(r)
-
-    if workers == 0:
-        for j in todo:
-            finished(run_one(j, out_dir, record, figures))
-    elif todo:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        ctx = multiprocessing.get_context("spawn")
-        # No max_tasks_per_child: with it the pool stopped replacing its workers (Python 3.12).
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futs = [pool.submit(run_one, j, out_dir, record, figures) for j in todo]
-            for f in as_completed(futs):
-                finished(f.result())
     return todo
 
 

@@ -13,6 +13,7 @@ Bad input is one line on stderr and exit status 2.
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 
@@ -26,7 +27,12 @@ def parse_args(argv=None):
                     help="trial count (5: trials 0-4) or ranges such as 100-109 or 0-4,100-109")
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--workers", type=int, default=1,
-                    help="episode processes (default 1; 0: in this process, for debugging)")
+                    help="episodes at once (default 1; 0: in this process, for debugging)")
+    ap.add_argument("--executor", default="pool", choices=("pool", "ray"),
+                    help="pool: a local process pool; ray: Ray tasks (pip install -e '.[ray]')")
+    ap.add_argument("--address", default=None,
+                    help="with --executor ray: the Ray cluster to join (default: start a local "
+                         "Ray instance with --workers CPUs)")
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                     help="scenario overrides for every episode, e.g. supervisor.max_actions=10")
     ap.add_argument("--record", action="store_true", help="write each episode's recording.html")
@@ -50,6 +56,11 @@ def main(argv=None) -> int:
             raise ScenarioError(f"--trials: {e}") from None
         if args.workers < 0:
             raise ScenarioError(f"--workers must be >= 0, got {args.workers}")
+        if args.executor == "ray":
+            try:
+                import ray  # noqa: F401
+            except ImportError:
+                raise ScenarioError("--executor ray needs Ray: pip install -e '.[ray]'") from None
         names = {str(p): load_scenario(p, args.set).name for p in args.scenarios}
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -71,8 +82,14 @@ def main(argv=None) -> int:
         if r.get("error"):
             tqdm.write(f"episode {ev.key_of(r)}: {r['error']}")
 
-    ev.sweep(jobs, names, out, args.workers, args.record, args.figures, finished)
+    t0 = time.time()
+    ran = ev.sweep(jobs, names, out, args.workers, args.record, args.figures, finished,
+                   args.executor, args.address)
     bar.close()
+    if ran:
+        wall = time.time() - t0
+        print(f"{len(ran)} episodes in {wall:.0f} s: {3600 * len(ran) / wall:.0f} episodes per "
+              f"hour with {args.workers or 1} worker(s) ({args.executor})")
     results = [r for r in ev.load_results(out / "results.jsonl")
                if r["scenario"] in names.values() and r["planner"] in planners
                and int(r["trial"]) in trials]
