@@ -33,14 +33,15 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from models.robot import GripperGeometry
+from models.world import PILE_MARGIN, in_pile_area
+from systems import checks
+from systems.checks import ConfigError
 from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
                               check_grasp_config,
                               best_bbox, edge_responses, grasp_score, make_grasp,
                               obstacle_weighted_area, pad_contact, reduce_to_height,
                               reduce_to_image)
-from models.robot import GripperGeometry
-from systems import checks
-from systems.checks import ConfigError
 from systems.perception import Segmentation
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
@@ -184,9 +185,12 @@ class Scene:
 
     def __init__(self, bank: GraspFilterBank, occ: list, height: list, area: list,
                  on_top: dict, names: Optional[list] = None,
-                 exclusions: Optional[Exclusions] = None):
+                 exclusions: Optional[Exclusions] = None, target: Optional[int] = None):
         self.bank = bank
         self.exclusions = exclusions or Exclusions()
+        # The target's region (it may be picked wherever it lies, e.g. near its place after a
+        # bad drop); other regions only in the pile area.
+        self.target = target
         self.occ = occ
         self.height = height
         self.area = [float(a) for a in area]
@@ -235,7 +239,18 @@ class Scene:
         occ = [reduce_to_image(r.points, g) for r in seg.regions]
         height = [reduce_to_height(r.points, g) for r in seg.regions]
         return cls(bank, occ, height, [r.area for r in seg.regions], dict(seg.on_top or {}),
-                   [r.color_name for r in seg.regions], exclusions)
+                   [r.color_name for r in seg.regions], exclusions, seg.target_index)
+
+    def leave_alone(self, i: int) -> bool:
+        """Region i is not to be picked: an excluded object, or a bag other than the target
+        outside the pile area (in the drop bin, or pushed out of the arm's reach)."""
+        if self.excluded_object(i):
+            return True
+        if i == self.target or not self.occ[i].any():
+            return False
+        ii, jj = np.nonzero(self.occ[i])
+        x, y = self.bank.grid.to_world_xy(ii.mean(), jj.mean())
+        return not in_pile_area((x, y), PILE_MARGIN)
 
     def excluded_object(self, i: int) -> bool:
         """Region i holds a point of an excluded object."""
@@ -282,10 +297,10 @@ class Scene:
 
     def edge_candidates(self, i: int) -> GraspCandidates:
         """The poses that pass VALIDGRASP on region i and are not excluded (cached); none for
-        an excluded object."""
+        a region to leave alone."""
         if i not in self._edge:
             cand = edge_responses(self.bank, self.occ[i])[0]
-            self._edge[i] = cand.take(np.zeros(0, int)) if self.excluded_object(i) \
+            self._edge[i] = cand.take(np.zeros(0, int)) if self.leave_alone(i) \
                 else self._allowed(cand)
         return self._edge[i]
 

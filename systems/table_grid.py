@@ -14,13 +14,14 @@ import numpy as np
 @dataclass(frozen=True)
 class TableGrid:
     # Lower corner of the grid in W, metres.
-    x0: float = 0.30
-    y0: float = -0.35
+    x0: float = 0.20
+    y0: float = -0.62
     # Side of one pixel, metres (4 mm: a gripper finger is a few pixels wide).
     resolution: float = 0.004
-    # Size in pixels: 0.60 m x 0.70 m covers the pile area [0.4, 0.8] x [-0.25, 0.25] with margin.
-    cols: int = 150
-    rows: int = 175
+    # Size in pixels: 0.70 m x 1.24 m covers the pile area (models/world.py) with margin, and
+    # the place and the drop bin of the shipped scenarios beside it.
+    cols: int = 175
+    rows: int = 310
 
     @property
     def shape(self) -> tuple[int, int]:

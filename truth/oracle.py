@@ -46,7 +46,8 @@ def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank,
     for upper, lower in relation:
         if upper in idx and lower in idx:
             graph[idx[lower]].append(idx[upper])
-    return Scene(bank, occ, height, [o.sum() for o in occ], graph, names, exclusions)
+    return Scene(bank, occ, height, [o.sum() for o in occ], graph, names, exclusions,
+                 names.index(target))
 
 
 def oracle_removals(scene: Scene, target: int, max_states: int = 20000) -> Optional[list]:
