@@ -507,8 +507,10 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
        graspable region overlaps *BBox most; that region is the answer. Branches without a
        graspable region are skipped, so the next best branch answers.
        Fallbacks, in order: a graspable region outside the tree that overlaps *BBox (largest
-       overlap); rule 1 (largest graspable free top region, the target excluded). Without any
-       pose valid on T_e, overlaps are measured on T_e itself instead of *BBox.
+       overlap); the graspable region that blocks most grasps of the target and the tree's
+       regions (`blockers`: what VALIDGRASPOBST's obstacle filter finds in their way); rule 1
+       (largest graspable free top region, the target excluded). Without any pose valid on
+       T_e, overlaps are measured on T_e itself instead of *BBox.
     Without any graspable region the PlanDecision has no grasp ("give_up")."""
     P = "nbo"
     if target is None:
@@ -564,9 +566,34 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     if i is not None:
         return _decision(P, scene, i, gi, f"fallback: no branch has a graspable region over "
                          f"{measure}; graspable region with the largest overlap", target, **kw)
-    # Fallback 2: as if the target were not seen.
-    return _pick_top(P, scene, target, f"fallback: nothing graspable overlaps {measure}; "
-                     "largest free top region", **kw)
+    # Fallback 2: what blocks the grasps of the target and of the tree's regions.
+    block = blockers(scene, [nd.region for nd in nodes])
+    i, gi = _first_graspable(scene, sorted(block, key=lambda k: (-block[k], k)))
+    if i is not None:
+        return _decision(P, scene, i, gi, f"fallback: nothing graspable overlaps {measure}; the "
+                         f"graspable region that blocks most grasps of the target and its "
+                         f"branches ({block[i]:.1f} poses)", target, **kw)
+    # Fallback 3: as if the target were not seen.
+    return _pick_top(P, scene, target, f"fallback: nothing graspable overlaps {measure} or blocks "
+                     "its branches; largest free top region", **kw)
+
+
+def blockers(scene: Scene, regions) -> dict:
+    """{region: score} of the obstacles in the way of the given regions' grasps: for each region
+    that has poses passing VALIDGRASP but none passing VALIDGRASPOBST, every nearby region that
+    alone puts a pose past GRASPOBSTTH scores that pose, as a fraction of the region's poses."""
+    bank = scene.bank
+    limit = (1.0 - bank.config.grasp_obst_th) * bank.finger_area_px
+    out = {}
+    for k in dict.fromkeys(regions):
+        cand = scene.edge_candidates(k)
+        if not len(cand) or scene.graspable(k) is not None:
+            continue
+        for o in scene.obstacle_set(k):
+            blocked = obstacle_weighted_area(bank, scene.occ[o], cand) > limit
+            if blocked.any():
+                out[o] = out.get(o, 0.0) + float(blocked.mean())
+    return out
 
 
 def baseline_plan(scene: Scene, target: Optional[int]) -> PlanDecision:

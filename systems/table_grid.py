@@ -15,13 +15,13 @@ import numpy as np
 class TableGrid:
     # Lower corner of the grid in W, metres.
     x0: float = 0.20
-    y0: float = -0.62
+    y0: float = -0.622
     # Side of one pixel, metres (4 mm: a gripper finger is a few pixels wide).
     resolution: float = 0.004
     # Size in pixels: 0.70 m x 1.24 m covers the pile area (models/world.py) with margin, and
     # the place and the drop bin of the shipped scenarios beside it.
     cols: int = 175
-    rows: int = 310
+    rows: int = 311
 
     @property
     def shape(self) -> tuple[int, int]:

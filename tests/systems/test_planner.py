@@ -25,7 +25,7 @@ from systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
 from systems.perception import Region, Segmentation
 from systems.planner import (BaselinePlanner, Exclusion, Exclusions, NextBestOption,
                              PlanDecision, PlannerConfig, Scene, baseline_plan, branches,
-                             build_tree, nbo_plan)
+                             blockers, build_tree, nbo_plan)
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
 
@@ -198,14 +198,18 @@ def test_planner_systems_with_fixed_inputs():
 
 
 def test_nbo_uses_the_target_estimate_it_is_given():
-    # T's visible parts are both on B's side... but a T_e that reaches far to the left (as if T
-    # were longer under A) moves *BBox there, under A alone: NBO then takes A. Giving NBO no
-    # estimate, or the wrong one, changes the answer, so the port is read.
+    # T's visible parts are both on B's side, and *BBox on them lies at T's right end, under B.
+    # A T_e that reaches far to the left (as if T were longer, out from under A) moves *BBox
+    # there, clear of every region: giving NBO no estimate, or the wrong one, changes *BBox and
+    # the reasoning, so the port is read.
     seg = branch_segmentation()
     nbo = NextBestOption(PlannerConfig(), GRIPPER, GRID)
     left = TargetEstimate(points=box_pts(0.45, 0.60, -0.035, 0.035, 0.04), method="icp")
-    assert _eval(nbo, seg, left).what == "A"
-    assert _eval(nbo, seg, full_estimate()).what == "C"
+    d = _eval(nbo, seg, left)
+    assert d.best_bbox.x < 0.50 and all(v == 0.0 for v in d.overlaps.values())
+    assert "Eq. 1" not in d.reason
+    d = _eval(nbo, seg, full_estimate())
+    assert d.best_bbox.x > 0.65 and d.what == "C" and "Eq. 1" in d.reason
 
 
 def layered_regions(bags, size=(0.14, 0.085)):
@@ -285,3 +289,19 @@ def test_excluded_grasps_and_objects_are_not_proposed_again(bank):
     base.GetInputPort("exclusions").FixValue(ctx, ex)
     d = base.GetOutputPort("decision").Eval(ctx)
     assert d.what == "C" and d.target_W is not None
+
+
+def test_blockers_are_what_stands_where_the_fingers_go(bank):
+    # The target T with a bag X lying beside it, across the strip the fingers need on T's
+    # long side but not on it (so not in the on-top graph), and a larger bag F far away.
+    # X and Y block T's grasps; F, far away, blocks nothing.
+    t = region(0, box_pts(0.55, 0.67, -0.035, 0.035, 0.04), "T")
+    x = region(1, box_pts(0.56, 0.66, 0.04, 0.10, 0.04), "X")
+    x2 = region(2, box_pts(0.56, 0.66, -0.10, -0.04, 0.04), "Y")
+    far = region(3, box_pts(0.45, 0.61, 0.15, 0.235, 0.04), "F")
+    seg = Segmentation(regions=[t, x, x2, far], target_index=0, on_top={0: [], 1: [], 2: [], 3: []})
+    scene = Scene.from_segmentation(seg, bank)
+    assert scene.graspable(0) is None and all(scene.graspable(k) is not None for k in (1, 2, 3))
+    block = blockers(scene, [0])
+    assert set(block) == {1, 2} and all(0 < v <= 1 for v in block.values())
+    assert blockers(scene, [3]) == {}  # F is graspable: nothing blocks it
