@@ -50,6 +50,7 @@ from pydrake.systems.sensors import CameraInfo, ImageDepth32F, RgbdSensor
 
 from models.household import ObjectSpec
 from models.robot import GRIPPER, GripperGeometry
+from systems.lifetime import weak
 
 RENDERER = "vtk"
 DEMO_FORMAT_VERSION = 4  # bump when the recorded content changes (invalidates caches)
@@ -188,7 +189,7 @@ class DepthNoiseToCloud(LeafSystem):
         self._seed = self.DeclareAbstractInputPort(name="seed", model_value=AbstractValue.Make(0))
         self.DeclareAbstractOutputPort(
             name="point_cloud", alloc=lambda: AbstractValue.Make(np.zeros((0, 3), np.float32)),
-            calc=self._calc, prerequisites_of_calc={self._depth.ticket(), self._seed.ticket()})
+            calc=weak(self._calc), prerequisites_of_calc={self._depth.ticket(), self._seed.ticket()})
 
     def _calc(self, context, out):
         img = self._depth.Eval(context)

@@ -42,6 +42,7 @@ from scipy.spatial import cKDTree
 from models.robot import GripperGeometry
 from systems.checks import at_least, in_range, require
 from systems.cpd import cpd_rigid
+from systems.lifetime import weak
 
 NORMALIZATIONS = ("minmax", "zscore")
 PIPELINE_VERSION = 4  # bump when register()/isolation change results (keys the evaluation cache)
@@ -541,7 +542,7 @@ class TaskGraspMetric(LeafSystem):
             name="candidate_grasps", model_value=AbstractValue.Make([]))
         self._task = self.DeclareAbstractInputPort(name="task", model_value=AbstractValue.Make(""))
         self.DeclareAbstractOutputPort(
-            name="scores", alloc=lambda: AbstractValue.Make([]), calc=self._calc,
+            name="scores", alloc=lambda: AbstractValue.Make([]), calc=weak(self._calc),
             prerequisites_of_calc={self._cloud.ticket(), self._cands.ticket(), self._task.ticket()})
 
     @property

@@ -42,6 +42,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from systems import checks
+from systems.lifetime import weak
 
 
 @dataclass
@@ -981,7 +982,7 @@ class Rgb2dSegmenter(LeafSystem):
             name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
         self._output = self.DeclareAbstractOutputPort(
             name="segmentation", alloc=lambda: AbstractValue.Make(Segmentation()),
-            calc=self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
+            calc=weak(self._calc), prerequisites_of_calc={self.all_input_ports_ticket()})
 
     @property
     def config(self) -> SegmenterConfig:

@@ -40,6 +40,7 @@ from pydrake.all import (
 
 from models.robot import GripperGeometry
 from systems import checks
+from systems.lifetime import weak
 
 # --------------------------------------------------------------------------------------------
 # Data exchanged with the supervisor.
@@ -450,13 +451,13 @@ class PickAndPlace(LeafSystem):
         m0 = _Machine(q_hold=self._q_home.copy(), gripper_cmd=params.idle_width)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(m0))
         state = {self.abstract_state_ticket(self._state_index)}
-        self.DeclareVectorOutputPort(name="iiwa.position", size=7, calc=self._calc_q,
+        self.DeclareVectorOutputPort(name="iiwa.position", size=7, calc=weak(self._calc_q),
                                      prerequisites_of_calc={self.time_ticket()} | state)
-        self.DeclareVectorOutputPort(name="gripper.position", size=1, calc=self._calc_gripper,
+        self.DeclareVectorOutputPort(name="gripper.position", size=1, calc=weak(self._calc_gripper),
                                      prerequisites_of_calc=state)
         self.DeclareAbstractOutputPort(name="status",
                                        alloc=lambda: AbstractValue.Make(PickStatus()),
-                                       calc=self._calc_status, prerequisites_of_calc=state)
+                                       calc=weak(self._calc_status), prerequisites_of_calc=state)
         self.DeclareInitializationUnrestrictedUpdateEvent(update=self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=params.period, offset_sec=0.0,
                                                     update=self._update)

@@ -42,6 +42,7 @@ from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBa
                               best_bbox, edge_responses, grasp_score, make_grasp,
                               obstacle_weighted_area, pad_contact, reduce_to_height,
                               reduce_to_image)
+from systems.lifetime import weak
 from systems.perception import Segmentation
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
@@ -646,7 +647,7 @@ class PlannerSystem(LeafSystem):
         inputs = [self._segmentation, self._target_estimate, self._exclusions] + \
             self._declare_inputs()
         self.DeclareAbstractOutputPort(
-            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=self._calc,
+            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=weak(self._calc),
             prerequisites_of_calc={p.ticket() for p in inputs})
 
     def _declare_inputs(self) -> list:

@@ -66,6 +66,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from systems import checks
+from systems.lifetime import weak
 from systems.perception import Region, Segmentation
 from systems.table_grid import TableGrid
 
@@ -1138,7 +1139,7 @@ class TargetShapeEstimator(LeafSystem):
             name="segmentation", model_value=AbstractValue.Make(Segmentation()))
         self._estimate = self.DeclareAbstractOutputPort(
             name="target_estimate", alloc=lambda: AbstractValue.Make(TargetEstimate()),
-            calc=self._calc, prerequisites_of_calc={self._segmentation.ticket()})
+            calc=weak(self._calc), prerequisites_of_calc={self._segmentation.ticket()})
 
     def segmentation_input_port(self):
         return self._segmentation

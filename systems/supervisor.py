@@ -40,6 +40,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from systems import checks
+from systems.lifetime import weak
 from systems.pick_and_place import PickRequest, PickStatus
 from models.world import BIN_INNER
 from systems.planner import Exclusion, Exclusions, PlanDecision
@@ -182,18 +183,16 @@ class Supervisor(LeafSystem):
         state_ticket = {self.abstract_state_ticket(self._state_index)}
         self.DeclareAbstractOutputPort(
             name="request", alloc=lambda: AbstractValue.Make(PickRequest()),
-            calc=lambda c, o: o.set_value(self._read(c).request or PickRequest()),
-            prerequisites_of_calc=state_ticket)
+            calc=weak(self._calc_request), prerequisites_of_calc=state_ticket)
         self.DeclareAbstractOutputPort(
             name="exclusions", alloc=lambda: AbstractValue.Make(Exclusions()),
-            calc=lambda c, o: o.set_value(self._read(c).exclusions),
-            prerequisites_of_calc=state_ticket)
+            calc=weak(self._calc_exclusions), prerequisites_of_calc=state_ticket)
         self.DeclareAbstractOutputPort(
             name="state", alloc=lambda: AbstractValue.Make(SupervisorState()),
-            calc=lambda c, o: o.set_value(self._read(c)), prerequisites_of_calc=state_ticket)
+            calc=weak(self._calc_state), prerequisites_of_calc=state_ticket)
         self.DeclareAbstractOutputPort(
             name="awaiting_decision", alloc=lambda: AbstractValue.Make(False),
-            calc=lambda c, o: o.set_value(self._will_decide(c, self._read(c))),
+            calc=weak(self._calc_awaiting),
             prerequisites_of_calc=state_ticket | {self._target.ticket()})
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=params.period, offset_sec=0.0,
                                                     update=self._update)
@@ -202,6 +201,18 @@ class Supervisor(LeafSystem):
     def period(self) -> float:
         """Period of the update, s."""
         return self._p.period
+
+    def _calc_request(self, context, output):
+        output.set_value(self._read(context).request or PickRequest())
+
+    def _calc_exclusions(self, context, output):
+        output.set_value(self._read(context).exclusions)
+
+    def _calc_state(self, context, output):
+        output.set_value(self._read(context))
+
+    def _calc_awaiting(self, context, output):
+        output.set_value(self._will_decide(context, self._read(context)))
 
     def _read(self, context) -> SupervisorState:
         return context.get_abstract_state(self._state_index).get_value()

@@ -18,6 +18,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.framework import LeafSystem
 
+from systems.lifetime import weak
 from systems.supervisor import TargetCheck
 from truth import relations
 from truth.bag_state import bag_states
@@ -47,15 +48,15 @@ class PileMonitor(LeafSystem):
         self._query = self.DeclareAbstractInputPort(
             name="query_object", model_value=AbstractValue.Make(QueryObject()))
         self._bags = self.DeclareAbstractOutputPort(
-            name="bags", alloc=lambda: AbstractValue.Make({}), calc=self._calc_bags,
+            name="bags", alloc=lambda: AbstractValue.Make({}), calc=weak(self._calc_bags),
             prerequisites_of_calc={self._poses.ticket(), self._velocities.ticket(),
                                    self._deformable.ticket()})
         self._on_top = self.DeclareAbstractOutputPort(
-            name="on_top", alloc=lambda: AbstractValue.Make(set()), calc=self._calc_relation,
+            name="on_top", alloc=lambda: AbstractValue.Make(set()), calc=weak(self._calc_relation),
             prerequisites_of_calc={self._bags.cache_entry().ticket(), self._query.ticket()})
         self.DeclareAbstractOutputPort(
             name="target_check", alloc=lambda: AbstractValue.Make(TargetCheck()),
-            calc=self._calc_target, prerequisites_of_calc={self._bags.cache_entry().ticket()})
+            calc=weak(self._calc_target), prerequisites_of_calc={self._bags.cache_entry().ticket()})
 
     def _calc_bags(self, context, output):
         deformable = self._deformable.Eval(context) if self._fem else None

@@ -23,6 +23,7 @@ from pydrake.systems.framework import LeafSystem
 
 from models.robot import GripperGeometry
 from systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
+from systems.lifetime import weak
 from systems.perception import Segmentation
 from systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene,
                              check_planner_config, reference_point, target_centroid)
@@ -126,7 +127,7 @@ class OraclePlanner(LeafSystem):
         self._exclusions = self.DeclareAbstractInputPort(
             name="exclusions", model_value=AbstractValue.Make(Exclusions()))
         self.DeclareAbstractOutputPort(
-            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=self._calc,
+            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=weak(self._calc),
             prerequisites_of_calc={self._bags.ticket(), self._on_top.ticket(),
                                    self._segmentation.ticket(), self._exclusions.ticket()})
 

@@ -19,6 +19,7 @@ from pydrake.systems.framework import LeafSystem
 
 from models.robot import GripperGeometry
 from systems.grasping import Grasp, GraspConfig, X_WG_top_down
+from systems.lifetime import weak
 from systems.planner import PlanDecision
 from truth import relations
 from truth.bag_state import BagState
@@ -72,7 +73,7 @@ class ScriptedPlanner(LeafSystem):
         self._on_top = self.DeclareAbstractInputPort(
             name="on_top", model_value=AbstractValue.Make(set()))
         self.DeclareAbstractOutputPort(
-            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=self._calc,
+            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=weak(self._calc),
             prerequisites_of_calc={self._bags.ticket(), self._on_top.ticket()})
 
     def _calc(self, context, output):
