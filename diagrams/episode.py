@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 from pydrake.all import DiagramBuilder, Meshcat, MeshcatParams, Simulator
 
 from diagrams import recording
@@ -166,8 +167,19 @@ def _free_port(start: int = 7100) -> int:
     raise RuntimeError("no free local port for Meshcat")
 
 
+def _bags(ep: Episode, context) -> dict:
+    return ep.monitor.GetOutputPort("bags").Eval(ep.monitor.GetMyContextFromRoot(context))
+
+
+def _finite(bags: dict) -> bool:
+    return all(np.isfinite(b.p_WO).all() for b in bags.values())
+
+
 def _simulate(ep: Episode, max_sim_time: float, progress: bool):
-    """Runs until the supervisor finishes or max_sim_time; returns (state, sim time, reason)."""
+    """Runs until the supervisor finishes or max_sim_time; returns (state, sim time, reason,
+    final bag states, error). A simulation that fails (the solver does not converge, the state
+    turns NaN) or a system that raises ends the episode with the reason; the last good state
+    is what the episode reports."""
     from tqdm import tqdm
     simulator = Simulator(ep.diagram)
     simulator.set_target_realtime_rate(0.0)
@@ -179,19 +191,31 @@ def _simulate(ep: Episode, max_sim_time: float, progress: bool):
     bar = tqdm(total=round(max_sim_time, 1), unit="sim s", disable=not progress,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
     state = ep.supervisor.GetOutputPort("state").Eval(sup_context)
+    final, error = _bags(ep, context), None
     while context.get_time() < max_sim_time - 1e-9 and not state.finished:
         t0 = context.get_time()
-        simulator.AdvanceTo(min(t0 + 0.25, max_sim_time))
+        try:
+            simulator.AdvanceTo(min(t0 + 0.25, max_sim_time))
+            bags = _bags(ep, context)
+            if not _finite(bags):
+                raise FloatingPointError("the simulation diverged (a bag's pose is not finite)")
+        except Exception as e:  # noqa: BLE001 - the episode ends with the reason, not a traceback
+            error = f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+            break
+        final = bags
         bar.update(context.get_time() - t0)
         state = ep.supervisor.GetOutputPort("state").Eval(sup_context)
         bar.set_postfix_str(f"{state.mode.name} actions={state.n_actions}", refresh=False)
     bar.total = bar.n = round(context.get_time(), 1)  # ended early: show the bar complete
     bar.refresh()
     bar.close()
-    reason = state.reason if state.finished else \
-        f"simulated time limit ({max_sim_time:.0f} s) reached"
-    final = ep.monitor.GetOutputPort("bags").Eval(ep.monitor.GetMyContextFromRoot(context))
-    return state, context.get_time(), reason, final
+    if error is not None:
+        reason = f"the episode stopped at t = {context.get_time():.2f} s: {error}"
+    elif state.finished:
+        reason = state.reason
+    else:
+        reason = f"simulated time limit ({max_sim_time:.0f} s) reached"
+    return state, context.get_time(), reason, final, error
 
 
 def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
@@ -210,10 +234,11 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
     ep = build_episode(scenario, meshcat, figures)
     if max_sim_time is None:
         max_sim_time = scenario.supervisor.settle_s + 14.0 * scenario.supervisor.max_actions
-    state, sim_time, reason, final = _simulate(ep, max_sim_time, progress)
+    state, sim_time, reason, final, error = _simulate(ep, max_sim_time, progress)
     labels = ep.handles.bag_labels
     result = recording.episode_result(scenario, state, ep.recorder, final, labels, sim_time,
                                       reason, trial)
+    result["fault"] = error  # the simulation or a system failed (the reason says where)
     (out / "scenario.yaml").write_text(scenario_yaml(scenario))
     if meshcat is not None:
         recording.save_replay(ep.visualizer, meshcat, out / "recording.html")

@@ -100,3 +100,17 @@ def test_a_target_carried_off_is_recorded():
     r = episode_result(s, SupervisorState(reason="test", target_carried_off=True),
                        EpisodeRecorder(0.05), final, {"red": 100}, 10.0, "test")
     assert r["target_carried_off"] and r["target_carried_off_seen"]
+
+
+def test_a_system_that_raises_ends_the_episode_with_its_reason(tmp_path, monkeypatch):
+    # A fault inside the loop (here the planner raising, as a solver failing to converge or a
+    # NaN state would raise in AdvanceTo) ends the episode; episode.json says why.
+    from truth import scripted
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("solver failed to converge\nsecond line")
+    monkeypatch.setattr(scripted, "scripted_plan", broken)
+    r = run_episode(load_scenario_text(ONE_BAG), out_dir=tmp_path, record=False, figures=False,
+                    progress=False, verbose=False)
+    assert not r["success"] and r["fault"] == "RuntimeError: solver failed to converge"
+    assert "stopped at t =" in r["reason"] and (tmp_path / "episode.json").exists()
