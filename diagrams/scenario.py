@@ -133,8 +133,10 @@ class Scenario:
     target: str = ""
     # Optional task name for the task-oriented grasp metric.
     task: typing.Optional[str] = None
-    # Where the retrieved target is placed (its centre, W, metres).
-    place: list[float] = field(default_factory=lambda: [0.30, -0.45, 0.05])
+    # Where the retrieved target is placed: its centre once it rests there (W, metres); a bag
+    # 4 cm thick rests with its centre 2 cm above the table. The target is let go
+    # supervisor.place_release_height above it.
+    place: list[float] = field(default_factory=lambda: [0.30, -0.45, 0.02])
     # Where removed bags are dropped (above the drop bin, W, metres).
     drop: list[float] = field(default_factory=lambda: [0.30, 0.45, 0.05])
     # Per-trial deviation of the start.

@@ -496,14 +496,20 @@ def pad_contact(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.nda
     return np.minimum(tops[0], tops[1]) - z_tip
 
 
-def grasp_score(bank: GraspFilterBank, object_img: np.ndarray,
-                cand: GraspCandidates) -> np.ndarray:
+def grasp_score(bank: GraspFilterBank, object_img: np.ndarray, cand: GraspCandidates,
+                centre: Optional[np.ndarray] = None) -> np.ndarray:
     """Preference among valid grasps: edge + obstacle response - centroid_weight * distance (m)
-    of the box centre from the object's centroid on the grid."""
-    ii, jj = np.nonzero(object_img)
-    if len(ii) == 0 or len(cand) == 0:
+    of the box centre from the object's centre: `centre` (a grid pixel (i, j), e.g. of the
+    object's estimated full shape) or the centroid of object_img. A grasp near the centre
+    carries the object without it pivoting between the pads."""
+    if len(cand) == 0:
         return cand.edge + cand.obst
-    d = np.hypot(cand.i - ii.mean(), cand.j - jj.mean()) * bank.grid.resolution
+    if centre is None:
+        ii, jj = np.nonzero(object_img)
+        if len(ii) == 0:
+            return cand.edge + cand.obst
+        centre = (ii.mean(), jj.mean())
+    d = np.hypot(cand.i - centre[0], cand.j - centre[1]) * bank.grid.resolution
     return cand.edge + cand.obst - bank.config.centroid_weight * d
 
 

@@ -192,6 +192,9 @@ class Scene:
         # The target's region (it may be picked wherever it lies, e.g. near its place after a
         # bad drop); other regions only in the pile area.
         self.target = target
+        # Regions whose grasp is centred on another point than their visible centroid: region
+        # -> grid pixel (i, j) (the target's estimated full shape, see centre_on).
+        self.centres: dict = {}
         self.occ = occ
         self.height = height
         self.area = [float(a) for a in area]
@@ -252,6 +255,14 @@ class Scene:
         ii, jj = np.nonzero(self.occ[i])
         x, y = self.bank.grid.to_world_xy(ii.mean(), jj.mean())
         return not in_pile_area((x, y), PILE_MARGIN)
+
+    def centre_on(self, i: int, footprint: np.ndarray) -> None:
+        """Grasps of region i prefer the centroid of `footprint` (a grid image of the object's
+        whole shape) to that of what is visible of it; forgets i's grasps found so far."""
+        ii, jj = np.nonzero(footprint)
+        if len(ii):
+            self.centres[i] = (float(ii.mean()), float(jj.mean()))
+            self._grasp_memo = {k: v for k, v in self._grasp_memo.items() if k[0] != i}
 
     def excluded_object(self, i: int) -> bool:
         """Region i holds a point of an excluded object."""
@@ -324,7 +335,8 @@ class Scene:
                 contact = pad_contact(self.bank, cand.take(ok), self.height[i], support)
                 ok = ok[contact >= self.bank.config.min_pad_contact]
             if len(ok):
-                k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok)))]
+                k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok),
+                                             self.centres.get(i)))]
                 grasp = make_grasp(self.bank, cand, int(k), self.height[i], support)
         self._grasp_memo[key] = grasp
         return grasp
@@ -386,9 +398,10 @@ def branches(nodes: list) -> list:
 
 
 def reference_point(scene: Scene, i: int, grasp: Optional[Grasp]) -> np.ndarray:
-    """O of region i in W: centroid of its footprint, z half-way between its top and support."""
+    """O of region i in W: the centroid of its footprint (of its estimated whole shape, when
+    the scene has one: Scene.centre_on), z half-way between its top and support."""
     ii, jj = np.nonzero(scene.occ[i])
-    xy = scene.bank.grid.to_world_xy(ii.mean(), jj.mean())
+    xy = scene.bank.grid.to_world_xy(*scene.centres.get(i, (ii.mean(), jj.mean())))
     z = 0.5 * (grasp.z_top + grasp.z_support) if grasp is not None else 0.0
     return np.array([xy[0], xy[1], z])
 
@@ -516,9 +529,12 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     P = "nbo"
     if target is None:
         return _pick_top(P, scene, None, "target not seen: largest region with nothing on top")
+    if te is not None:  # grasp the target near the centre of its estimated whole shape
+        scene.centre_on(target, target_image(scene, target, te))
     g = scene.graspable(target)
     if g is not None:
-        return _decision(P, scene, target, g, "target seen and graspable", target)
+        return _decision(P, scene, target, g, "target seen and graspable", target,
+                         estimate_method=None if te is None else te.method)
     bank = scene.bank
     res2 = bank.grid.resolution ** 2
     te_img = target_image(scene, target, te)
@@ -680,8 +696,8 @@ class PlannerSystem(LeafSystem):
 
 
 class NextBestOption(PlannerSystem):
-    """NBO (Algorithm 1). Reads "target_estimate" only when the target is seen but not
-    graspable (T_e is then the estimate joined with the visible target)."""
+    """NBO (Algorithm 1). Reads "target_estimate" only when the target is seen and either not
+    graspable (T_e is then the estimate joined with the visible target) or partly covered."""
 
     def __init__(self, config: PlannerConfig, gripper: GripperGeometry,
                  grid: TableGrid = TableGrid()):
@@ -691,7 +707,10 @@ class NextBestOption(PlannerSystem):
         seg, scene = self._scene(context)
         t = seg.target_index
         te = None
-        if t is not None and scene.graspable(t) is None:
+        # T_e is needed where the target is not graspable (Eq. 2), and where it is but lies
+        # partly under others: the grasp is then centred on the whole shape, not on the part
+        # in view, so the target does not pivot in the grasp while it is carried.
+        if t is not None and (scene.graspable(t) is None or scene.on_top[t]):
             te = self._target_estimate.Eval(context)
         return nbo_plan(scene, t, te, self._config)
 

@@ -9,7 +9,7 @@ seed: 0
 camera: {position: [0.60, 0.0, 0.95], look_at: [0.60, 0.0, 0.0], width: 640, height: 480, fov_y_deg: 45}
 target: red
 task: null
-place: [0.30, -0.45, 0.05]
+place: [0.30, -0.45, 0.02]
 drop: [0.30, 0.45, 0.05]
 perturbation: {xy_std: 0.004, yaw_std_deg: 2.0}
 bags:
