@@ -123,6 +123,9 @@ def pending_jobs(jobs: list, names: dict, out_dir) -> list:
 
 
 EXECUTORS = ("pool", "ray")
+# Each episode runs on one core: Open3D's and numpy's thread pools, several per process, spin
+# against each other when every core already runs an episode.
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 def _crashed(job: Job, e: Exception) -> dict:
@@ -139,6 +142,8 @@ def _pool(todo: list, out_dir, workers: int, record: bool, figures: bool):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
     ctx = multiprocessing.get_context("spawn")
+    for k, v in WORKER_ENV.items():  # inherited by the spawned workers
+        os.environ.setdefault(k, v)
     # No max_tasks_per_child: with it the pool stopped replacing its workers (Python 3.12).
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futs = {pool.submit(run_one, j, str(out_dir), record, figures): j for j in todo}
@@ -156,7 +161,8 @@ def _ray(todo: list, out_dir, workers: int, record: bool, figures: bool, address
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, num_cpus=None if address else workers,
-                 include_dashboard=False, log_to_driver=False)
+                 include_dashboard=False, log_to_driver=False,
+                 runtime_env={"env_vars": dict(WORKER_ENV)})
     task = ray.remote(num_cpus=1, max_retries=0)(run_one)
     refs = {task.remote(j, str(out_dir), record, figures): j for j in todo}
     try:

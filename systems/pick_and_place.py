@@ -424,6 +424,15 @@ class _Machine:
     plan: Optional[Plan] = None
     status: PickStatus = field(default_factory=PickStatus)
 
+    def __deepcopy__(self, memo):
+        """Drake clones abstract state at every update. The trajectories and the plan are
+        never changed once made (a new mode gets new ones), so the copy shares them; the
+        status, which the updates edit, is copied."""
+        out = copy.copy(self)
+        out.status = copy.deepcopy(self.status, memo)
+        out.q_hold = None if self.q_hold is None else self.q_hold.copy()
+        return out
+
 
 class PickAndPlace(LeafSystem):
     """State machine for one pick and place at a time (see the module docstring).

@@ -136,6 +136,15 @@ class SupervisorState:
     target_carried_off: bool = False
     reason: str = ""
 
+    def __deepcopy__(self, memo):
+        """Drake clones abstract state at every update. The history entries are never changed
+        once appended, so the copy shares them (new lists, the same entries)."""
+        out = copy.copy(self)
+        out.decisions, out.actions = list(self.decisions), list(self.actions)
+        out.exclusions = Exclusions(list(self.exclusions.grasps), list(self.exclusions.objects))
+        out.failed_at = [list(q) for q in self.failed_at]
+        return out
+
     @property
     def finished(self) -> bool:
         return self.mode in (EpisodeMode.DONE, EpisodeMode.FAILED)
