@@ -11,8 +11,13 @@
 
 The episode wires "target_check" into the supervisor and "bags" / "on_top" into the oracle and
 the scripted planner; nothing of the robot's own (systems/) reads anything else of it.
+
+The plant reports FEM bags' vertex positions but not their velocities, so for FEM bags the
+monitor keeps the positions of its last sample (abstract state, updated every SPEED_PERIOD)
+and reports the fastest vertex's mean speed since then.
 """
 
+import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialVelocity
@@ -22,6 +27,10 @@ from systems.lifetime import weak
 from systems.supervisor import TargetCheck
 from truth import relations
 from truth.bag_state import bag_states
+
+
+# How often FEM bags' vertex positions are sampled for their speed, s.
+SPEED_PERIOD = 0.05
 
 
 class PileMonitor(LeafSystem):
@@ -47,6 +56,10 @@ class PileMonitor(LeafSystem):
             model_value=AbstractValue.Make(GeometryConfigurationVector()))
         self._query = self.DeclareAbstractInputPort(
             name="query_object", model_value=AbstractValue.Make(QueryObject()))
+        if self._fem:
+            self._samples = self.DeclareAbstractState(AbstractValue.Make({}))
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=SPEED_PERIOD,
+                                                        offset_sec=0.0, update=self._sample)
         self._bags = self.DeclareAbstractOutputPort(
             name="bags", alloc=lambda: AbstractValue.Make({}), calc=weak(self._calc_bags),
             prerequisites_of_calc={self._poses.ticket(), self._velocities.ticket(),
@@ -62,8 +75,30 @@ class PileMonitor(LeafSystem):
         deformable = self._deformable.Eval(context) if self._fem else None
         velocities = self._velocities.Eval(context) if self._velocities.HasValue(context) \
             else None
-        output.set_value(bag_states(self._layouts, self._poses.Eval(context), velocities,
-                                    deformable))
+        bags = bag_states(self._layouts, self._poses.Eval(context), velocities, deformable)
+        if self._fem:
+            for name, (_, _, speed) in context.get_abstract_state(
+                    self._samples).get_value().items():
+                bags[name].speed = speed
+        output.set_value(bags)
+
+    def _sample(self, context, state):
+        """FEM bags: the vertices now, and the fastest vertex's mean speed since the last
+        sample (nan before there is one)."""
+        old = context.get_abstract_state(self._samples).get_value()
+        t = context.get_time()
+        deformable = self._deformable.Eval(context)
+        new = {}
+        for lay in self._layouts:
+            if lay.bodies:
+                continue
+            q = np.asarray(deformable.value(lay.geometry_id), float).reshape(-1, 3)
+            speed = float("nan")
+            if lay.name in old and t > old[lay.name][0]:
+                t0, q0, _ = old[lay.name]
+                speed = float(np.linalg.norm(q - q0, axis=1).max() / (t - t0))
+            new[lay.name] = (t, q, speed)
+        state.get_mutable_abstract_state(self._samples).set_value(new)
 
     def _calc_relation(self, context, output):
         contacts = relations.contact_normals(self._query.Eval(context), self._geometry_bag)
