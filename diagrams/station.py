@@ -6,7 +6,9 @@ MakeStation builds, in this order (one function per step below):
   3. the iiwa14 (base welded at W's origin) and the parallel-jaw gripper on its flange, with
      Drake's implicit PD-controlled actuators, effort limits from the torque figures;
   4. the bags of the scenario (lumped rigid-cell chains or FEM deformables), each its own model
-     instance named by the bag, spawned at its start pose (they settle under physics: `settle`);
+     instance named by the bag, spawned at its start pose (they settle under physics: `settle`),
+     then its household objects (models/rigid_objects.py: rigid bodies with the mesh as
+     visual and its convex pieces as collision geometry);
   5. Finalize, then render labels and the robot's self-collision filter;
   6. controllers: "iiwa_controller" (commanded positions -> desired state with a discrete
      derivative), "iiwa_gravity_compensation" (feed-forward torques), "gripper_controller"
@@ -47,6 +49,7 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from models import robot
 from models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
+from models.rigid_objects import ObjectContact, add_object, placement_pose
 from models.world import BAG_LABEL_BASE, BIN_LABEL, ROBOT_LABEL, TABLE_LABEL, add_world
 from systems import checks
 from systems.checks import ConfigError
@@ -94,6 +97,8 @@ class StationConfig:
     bag_sphere_spacing: float = 1.2
     # Coulomb friction of bags (both models).
     bag_friction: float = 1.0
+    # Household objects' surface: friction, point-contact stiffness and dissipation.
+    object_contact: ObjectContact = field(default_factory=ObjectContact)
     # FEM bags: hexahedra along length, width, thickness (6 tetrahedra each). At least 2 in
     # width and thickness: FEM bags touch each other only where the mesh has interior vertices
     # (with one layer, a bag dropped on another falls through it).
@@ -142,12 +147,14 @@ class StationHandles:
     iiwa: object                       # ModelInstanceIndex of the arm
     gripper: object                    # ModelInstanceIndex of the gripper
     bag_instances: dict                # bag name -> ModelInstanceIndex
-    bag_labels: dict                   # bag name -> render label value (int)
+    bag_labels: dict                   # bag or object name -> render label value (int)
     bag_cells: dict                    # bag name -> [RigidBody] in order along x (lumped; [] fem)
     bag_deformables: dict              # bag name -> DeformableBodyId (fem)
     controller_plant: MultibodyPlant   # arm + rigid gripper, for IK / gravity compensation
     X_WC: RigidTransform               # camera pose
     meshcat: object = None
+    object_instances: dict = field(default_factory=dict)  # object name -> ModelInstanceIndex
+    object_bodies: dict = field(default_factory=dict)     # object name -> RigidBody
 
     @property
     def config(self) -> "StationConfig":
@@ -208,6 +215,10 @@ def check_station_config(c: "StationConfig") -> None:
                         "in_plane_damping", "bag_contact_stiffness", "bag_contact_dissipation",
                         "bag_friction", "fem_youngs_modulus", "gripper_kp", "gripper_kd",
                         "gripper_force_limit", "settle_time"), 0.0)
+    try:
+        checks.at_least(c.object_contact, ("friction", "stiffness", "dissipation"), 0.0)
+    except ConfigError as e:
+        raise e.within("object_contact") from None
     for name in ("iiwa_kp", "iiwa_kd", "initial_iiwa_q"):
         checks.length(c, name, robot.IIWA_NUM_JOINTS)
     g = c.gripper
@@ -265,6 +276,18 @@ def _add_bags(plant: MultibodyPlant, scene_graph, scenario) -> tuple:
                                                      scene_graph)
         instances[spec.name] = mi
     return instances, labels, cells, deformables
+
+
+def _add_objects(plant: MultibodyPlant, scenario, labels: dict) -> tuple:
+    """Step 4, objects: each a free rigid body in its own model instance; returns (instances,
+    bodies) by name and adds their render labels to `labels` (after the bags')."""
+    instances, bodies = {}, {}
+    for k, o in enumerate(scenario.objects):
+        labels[o.name] = BAG_LABEL_BASE + len(scenario.bags) + k
+        instances[o.name], bodies[o.name] = add_object(
+            plant, o.name, scenario.object_spec(o.name), placement_pose(o.xyz, o.rpy_deg),
+            labels[o.name], scenario.station.object_contact)
+    return instances, bodies
 
 
 def _add_controllers(builder: DiagramBuilder, plant: MultibodyPlant, iiwa, gripper,
@@ -342,10 +365,11 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
         time_step=c.fem_time_step if fem else c.time_step,
         discrete_contact_approximation=(c.fem_contact_approximation if fem
                                         else c.contact_approximation),
-        contact_model="point"), builder)
+        contact_model="hydroelastic_with_fallback" if scenario.objects else "point"), builder)
     add_world(plant, scenario)                                      # 2
     iiwa, gripper = _add_robot(plant, c)                            # 3
     instances, labels, cells, deformables = _add_bags(plant, scene_graph, scenario)  # 4
+    object_instances, object_bodies = _add_objects(plant, scenario, labels)
     plant.Finalize()                                                # 5
     robot_bodies = [plant.get_body(b) for mi in (iiwa, gripper) for b in plant.GetBodyIndices(mi)]
     _relabel(plant, scene_graph, robot_bodies, ROBOT_LABEL)
@@ -383,7 +407,8 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
         diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=scenario, iiwa=iiwa,
         gripper=gripper, bag_instances=instances, bag_labels=labels, bag_cells=cells,
         bag_deformables=deformables, controller_plant=controller_plant,
-        X_WC=camera_pose(scenario.camera.position, scenario.camera.look_at), meshcat=meshcat)
+        X_WC=camera_pose(scenario.camera.position, scenario.camera.look_at), meshcat=meshcat,
+        object_instances=object_instances, object_bodies=object_bodies)
 
 
 def settle(simulator: Simulator, duration: float) -> None:

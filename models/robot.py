@@ -77,6 +77,11 @@ class GripperGeometry:
     finger_mass: float = 0.06
     # Coulomb friction of the pads.
     friction: float = 1.0
+    # Hydroelastic modulus of the pads' rubber, Pa: a pad pressing on a rigid household object
+    # touches it over a patch (its torsional friction holds a mug by its handle; one point
+    # per convex piece lets the mug swing down between the pads). 0: point contact only. Bags
+    # have point contact whatever this is.
+    pad_hydroelastic_modulus: float = 5.0e6
 
     @property
     def pad_width(self) -> float:
@@ -120,6 +125,15 @@ GRIPPER = GripperGeometry()
 GRIPPER_KP = 2000.0
 GRIPPER_KD = 100.0
 GRIPPER_FORCE_LIMIT = 40.0
+
+
+def _hydro(g: "GripperGeometry") -> str:
+    """Compliant-hydroelastic pad properties (SDFormat), or none."""
+    if g.pad_hydroelastic_modulus <= 0:
+        return ""
+    return ("<drake:compliant_hydroelastic/>"
+            f"<drake:hydroelastic_modulus>{g.pad_hydroelastic_modulus:.6g}</drake:hydroelastic_modulus>"
+            "<drake:hunt_crossley_dissipation>5</drake:hunt_crossley_dissipation>")
 
 
 def _fmt(v) -> str:
@@ -220,7 +234,7 @@ def gripper_sdf(g: GripperGeometry = GRIPPER, fingers: bool = True) -> str:
                 f"<collision name='pad'><pose>{_fmt(c)} 0 0 0</pose><geometry><box><size>"
                 f"{_fmt(g.finger_size)}</size></box></geometry>"
                 f"<drake:proximity_properties><drake:mu_static>{g.friction}</drake:mu_static>"
-                f"<drake:mu_dynamic>{g.friction}</drake:mu_dynamic>"
+                f"<drake:mu_dynamic>{g.friction}</drake:mu_dynamic>{_hydro(g)}"
                 f"</drake:proximity_properties></collision></link>")
             joint = (
                 f"<joint name='{side}_finger_joint' type='prismatic'><parent>gripper_body</parent>"

@@ -5,7 +5,8 @@ the scores of perception read it (truth/), the robot's systems (systems/) never 
 
 A BagState describes the bag as a union of boxes ("cells"): a lumped bag's rigid cells, or, for
 an FEM bag, the best-fit box of its mesh (its reference box moved by the best rigid fit of the
-current vertices). Its footprint is what a camera above the table could see of it: the top faces
+current vertices). A household object of the pile has a BagState too: its one cell is the box
+of its mesh's bounds in its frame O, and its `vertices` are points spread over its surface. Its footprint is what a camera above the table could see of it: the top faces
 of the cells (a tilted cell's bottom face reaches further out than the bag's rounded side).
 
 Frames: W world (z up, table top z = 0); B a bag's frame (its centre, x along its length, y its
@@ -33,8 +34,15 @@ class BagState:
     cells: list
     # Largest speed of any cell centre or mesh vertex, m/s (nan when not known).
     speed: float = 0.0
-    # FEM bags: the mesh vertices in W, (N, 3); None for lumped bags.
+    # FEM bags: the mesh vertices in W, (N, 3); objects: points on their surface in W; None
+    # for lumped bags.
     vertices: Optional[np.ndarray] = None
+    # Objects: the pose of the object's mesh frame O in W; None for bags.
+    X_WO: Optional[RigidTransform] = None
+
+    @property
+    def is_object(self) -> bool:
+        return self.X_WO is not None
 
     @property
     def centers(self) -> np.ndarray:
@@ -43,7 +51,10 @@ class BagState:
 
     @property
     def p_WO(self) -> np.ndarray:
-        """The bag's centre O in W: the mean of its cell centres (of its vertices, FEM)."""
+        """The bag's centre in W: the mean of its cell centres (of its vertices, FEM); an
+        object's: the centre of its box."""
+        if self.X_WO is not None:
+            return np.asarray(self.X_WB.translation(), float)
         if self.vertices is not None:
             return self.vertices.mean(axis=0)
         return self.centers.mean(axis=0)
@@ -75,6 +86,10 @@ class BagLayout:
     # FEM: its GeometryId in "deformable_positions" and its reference (start) vertices (N, 3).
     geometry_id: object = None
     reference_vertices: Optional[np.ndarray] = None
+    # Objects (one body in `bodies`): points on the surface in O (N, 3) and the centre of the
+    # box of the mesh's bounds in O (its axes are O's).
+    surface_O: Optional[np.ndarray] = None
+    p_OB: Optional[np.ndarray] = None
 
 
 def box_points(X_WC, size, spacing: float = 0.004, bottom: bool = False) -> np.ndarray:
@@ -112,6 +127,22 @@ def lumped_state(layout: BagLayout, body_poses, body_velocities=None) -> BagStat
                     [(x.GetAsMatrix4(), cell) for x in X], speed)
 
 
+def object_state(layout: BagLayout, body_poses, body_velocities=None) -> BagState:
+    """BagState of a household object from its body's pose (and spatial velocity)."""
+    i = layout.bodies[0]
+    X_WO = body_poses[i]
+    X = X_WO.GetAsMatrix4()
+    speed = 0.0
+    if body_velocities is not None:
+        speed = float(np.linalg.norm(body_velocities[i].translational())
+                      + np.linalg.norm(body_velocities[i].rotational())
+                      * np.max(np.linalg.norm(layout.surface_O - layout.p_OB, axis=1)))
+    X_WB = X_WO.multiply(RigidTransform(np.asarray(layout.p_OB, float)))
+    size = tuple(float(v) for v in layout.size)
+    return BagState(layout.name, np.array(size), X_WB, [(X_WB.GetAsMatrix4(), size)], speed,
+                    layout.surface_O @ X[:3, :3].T + X[:3, 3], X_WO)
+
+
 def _box_axes(p0: np.ndarray) -> np.ndarray:
     """R_WB0 of an FEM bag from its reference (start) vertices: principal axes, longest first
     (the bag's length x, width y, thickness z), signed so that vertex 0 (the box corner at
@@ -147,7 +178,9 @@ def bag_states(layouts: list, body_poses=None, body_velocities=None,
     "body_spatial_velocities" and "deformable_positions" (a GeometryConfigurationVector)."""
     out = {}
     for lay in layouts:
-        if lay.bodies:
+        if lay.surface_O is not None:
+            out[lay.name] = object_state(lay, body_poses, body_velocities)
+        elif lay.bodies:
             out[lay.name] = lumped_state(lay, body_poses, body_velocities)
         else:
             q = np.asarray(deformable_positions.value(lay.geometry_id), float)
@@ -155,8 +188,24 @@ def bag_states(layouts: list, body_poses=None, body_velocities=None,
     return out
 
 
+def object_layout(name: str, body_index: int, spec, n_points: int = 1500,
+                  seed: int = 0) -> BagLayout:
+    """The BagLayout of a household object (models/household.ObjectSpec): points spread
+    uniformly over its mesh's surface (Open3D, seeded) and the box of the mesh's bounds."""
+    import open3d as o3d
+    from models.meshes import read_mesh
+    V, F = read_mesh(spec.mesh)
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
+                                     o3d.utility.Vector3iVector(F.astype(np.int32)))
+    o3d.utility.random.seed(seed)
+    pts = np.asarray(mesh.sample_points_uniformly(n_points).points, float)
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    return BagLayout(name, list(hi - lo), [int(body_index)], surface_O=pts, p_OB=0.5 * (lo + hi))
+
+
 def layouts_of(handles) -> list:
-    """The BagLayout of every bag of a built station (diagrams.station.StationHandles)."""
+    """The BagLayout of every bag, then every object, of a built station
+    (diagrams.station.StationHandles)."""
     from pydrake.multibody.tree import DeformableBodyIndex  # noqa: F401 (FEM only)
     out = []
     model = handles.plant.deformable_model()
@@ -170,6 +219,9 @@ def layouts_of(handles) -> list:
             ref = np.asarray(body.reference_positions(), float)
             out.append(BagLayout(spec.name, list(spec.size), [], model.GetGeometryId(body_id),
                                  ref.T if ref.ndim == 2 else ref.reshape(-1, 3)))
+    for o in handles.scenario.objects:
+        out.append(object_layout(o.name, int(handles.object_bodies[o.name].index()),
+                                 handles.scenario.object_spec(o.name)))
     return out
 
 

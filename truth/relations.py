@@ -12,7 +12,7 @@
     in_pile      the bag's centre lies within PILE_MARGIN of the pile area;
     in_drop_bin  the bag's centre lies inside the drop bin's walls;
     at_place     the bag's centre lies within PLACE_TOLERANCE of the place in the table plane,
-                 low enough to rest on the table (not hanging in the gripper);
+                 its lowest point low enough to rest on the table (not hanging in the gripper);
     at_rest      no part of the bag moves faster than REST_SPEED.
 
 The oracle, the scripted planner, the success check and the perception scores all use these.
@@ -33,10 +33,10 @@ MIN_STACK_AREA = 5e-4
 MIN_SUPPORT_VERTICAL = 0.5
 # Geometries closer than this touch, m (QueryObject signed distances).
 CONTACT_GAP = 0.004
-# at_place: largest horizontal distance from the place, m, and the highest centre that still
-# rests on the table, m.
+# at_place: largest horizontal distance from the place, m, and the highest lowest point that
+# still rests on the table, m.
 PLACE_TOLERANCE = 0.04
-PLACE_MAX_Z = 0.06
+PLACE_MAX_BOTTOM = 0.03
 # at_rest: largest speed of any part of a resting bag, m/s.
 REST_SPEED = 0.01
 
@@ -91,10 +91,12 @@ def stacked_area(cells_a: list, cells_b: list, cell: float = 0.002) -> tuple:
 
 def geometry_bag_map(handles) -> dict:
     """GeometryId -> bag name for every proximity geometry of the bags of a built station
-    (diagrams.station.StationHandles): the rigid cells' spheres and the FEM bags' meshes."""
+    (diagrams.station.StationHandles): the rigid cells' spheres, the FEM bags' meshes and the
+    objects' convex pieces (by object name)."""
     from pydrake.geometry import Role
     plant = handles.plant
     by_instance = {int(mi): name for name, mi in handles.bag_instances.items()}
+    by_instance.update({int(mi): name for name, mi in handles.object_instances.items()})
     out = {}
     for gid in handles.scene_graph.model_inspector().GetAllGeometryIds(Role.kProximity):
         body = plant.GetBodyFromFrameId(handles.scene_graph.model_inspector().GetFrameId(gid))
@@ -181,7 +183,7 @@ def in_drop_bin(bag, drop) -> bool:
 def at_place(bag, place) -> bool:
     p = bag.p_WO
     return bool(math.hypot(p[0] - place[0], p[1] - place[1]) <= PLACE_TOLERANCE
-                and p[2] <= PLACE_MAX_Z)
+                and bag.bottom_z <= PLACE_MAX_BOTTOM)
 
 
 def at_rest(bag) -> bool:
