@@ -29,6 +29,7 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from diagrams.station import StationConfig, check_station_config
+from diagrams.task_metric import TaskMetricSpec, check_task_metric_spec
 from models.bags import IN_PLANE_LIMIT_DEG
 from models.world import in_pile_area, pile_area_text
 from systems.checks import ConfigError
@@ -46,9 +47,10 @@ REACH_MAX = 0.80
 REACH_MIN_XY = 0.25
 REACH_Z = (0.0, 0.40)
 BAG_MODELS = ("lumped", "fem")
-# Planner names (PlannerSpec.name). The perception planners read only the camera; "oracle"
-# and "scripted" read the simulator's truth (truth/).
-PLANNER_NAMES = ("nbo", "baseline", "oracle", "scripted")
+# Planner names (PlannerSpec.name). The perception planners read only the camera ("nbo-task":
+# NBO with the task-oriented grasp metric, for an object target with a task); "oracle" and
+# "scripted" read the simulator's truth (truth/).
+PLANNER_NAMES = ("nbo", "nbo-task", "baseline", "oracle", "scripted")
 # Largest in-plane rest bend per hinge of a lumped bag: its in-plane hinge travel.
 MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
 # SegmenterConfig fields that the episode fills from the scenario's camera and target.
@@ -107,6 +109,23 @@ class BagSpec:
 
 
 @dataclass
+class ObjectPlacement:
+    # The object's spec file (models/household.py: mesh, mass, color, tasks), relative to the
+    # scenario file; resolved to an absolute path on load.
+    spec: str = ""
+    # Unique name among the bags and objects (the target may name it); "" takes the spec's.
+    name: str = ""
+    # Position of the object's mesh frame O in W before settling, metres; z = 0 puts O on the
+    # table top (where the shipped meshes have their base). It settles under physics.
+    xyz: list[float] = field(default_factory=lambda: [0.6, 0.0, 0.0])
+    # Initial roll, pitch, yaw of O in W, degrees.
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # A saved demonstration set for the scenario's task (an .npz of diagrams/demo_scene.py),
+    # relative to the scenario file; "" records them on first use and caches them.
+    demonstrations: str = ""
+
+
+@dataclass
 class PlannerSpec:
     # Which planner chooses what to pick: "nbo" (Next Best Option, paper 000 Alg. 1),
     # "baseline" (Alg. 6), "oracle" (fewest removals, from the simulator's truth) or "scripted"
@@ -131,7 +150,8 @@ class Scenario:
     camera: CameraConfig = field(default_factory=CameraConfig)
     # Name of the bag to retrieve.
     target: str = ""
-    # Optional task name for the task-oriented grasp metric.
+    # The task the target is retrieved for (an object target only): one of the tasks of its
+    # spec ("pour", "handover", ...); the grasp metric rates grasps for it. null: any grasp.
     task: typing.Optional[str] = None
     # Where the retrieved target is placed: its centre once it rests there (W, metres); a bag
     # 4 cm thick rests with its centre 2 cm above the table. The target is let go
@@ -143,6 +163,8 @@ class Scenario:
     perturbation: Perturbation = field(default_factory=Perturbation)
     # The pile, bottom layers first.
     bags: list[BagSpec] = field(default_factory=list)
+    # Rigid household objects in the pile (models/household.py specs); the target may be one.
+    objects: list[ObjectPlacement] = field(default_factory=list)
     # The simulated world: time step, bag models, the robot's gains and gripper.
     station: StationConfig = field(default_factory=StationConfig)
     # RGB2D segmentation and TOPADJACENTREGION. Its colors default to the bags' colors (the
@@ -156,6 +178,9 @@ class Scenario:
     pick_and_place: PickAndPlaceParams = field(default_factory=PickAndPlaceParams)
     # The episode's state machine: settling, action budget, retries.
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+    # The task-oriented grasp metric (an object target with a task): demonstrator, metric,
+    # candidate grasps, suitability, the object's pose estimate.
+    grasp_metric: TaskMetricSpec = field(default_factory=TaskMetricSpec)
 
     def bag(self, name: str) -> BagSpec:
         for b in self.bags:
@@ -166,6 +191,32 @@ class Scenario:
     @property
     def target_bag(self) -> BagSpec:
         return self.bag(self.target)
+
+    def object(self, name: str) -> ObjectPlacement:
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise KeyError(name)
+
+    def object_spec(self, name: str):
+        """The loaded ObjectSpec (models/household.py) of the object called `name`."""
+        return _load_spec(self.object(name).spec)
+
+    def item_color(self, name: str) -> list:
+        """RGB of the bag or object called `name`."""
+        for b in self.bags:
+            if b.name == name:
+                return list(b.color)
+        return list(self.object_spec(name).color)
+
+    @property
+    def target_is_object(self) -> bool:
+        return any(o.name == self.target for o in self.objects)
+
+    @property
+    def item_names(self) -> list:
+        """Every bag's and object's name, bags first."""
+        return [b.name for b in self.bags] + [o.name for o in self.objects]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -341,20 +392,96 @@ def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
         raise ScenarioError(f"field '{where}.xyz': z = {z} is below the table top (z = 0)")
 
 
+_SPECS = {}
+
+
+def _load_spec(path: str):
+    """models.household.load_object_spec, once per file (specs are small and never change
+    during a run)."""
+    from models.household import load_object_spec
+    if path not in _SPECS:
+        _SPECS[path] = load_object_spec(path)
+    return _SPECS[path]
+
+
+def resolve_object_paths(raw: dict, filename: str) -> dict:
+    """The raw mapping with each objects[i].spec and .demonstrations made absolute, relative
+    to the scenario file's folder (the working directory for a scenario given as text)."""
+    objects = raw.get("objects") if isinstance(raw, dict) else None
+    if not isinstance(objects, list):
+        return raw
+    base = Path(filename).resolve().parent if Path(filename).is_file() else Path.cwd()
+    out = dict(raw)
+    out["objects"] = []
+    for o in objects:
+        if isinstance(o, dict):
+            o = dict(o)
+            for key in ("spec", "demonstrations"):
+                if isinstance(o.get(key), str) and o[key]:
+                    o[key] = str((base / o[key]).resolve())
+        out["objects"].append(o)
+    return out
+
+
+def _check_object(o: ObjectPlacement, where: str, task) -> None:
+    """Loads the spec (one line on a bad one) and checks the placement."""
+    from models.household import SpecError
+    if not o.spec:
+        raise ScenarioError(f"field '{where}.spec' is missing or empty")
+    try:
+        spec = _load_spec(o.spec)
+    except SpecError as e:
+        raise ScenarioError(f"field '{where}.spec': {e}") from None
+    if not o.name:
+        o.name = spec.name
+    _vec(o.xyz, 3, f"{where}.xyz")
+    _vec(o.rpy_deg, 3, f"{where}.rpy_deg")
+    if not in_pile_area(o.xyz):
+        raise ScenarioError(f"field '{where}.xyz': object {o.name!r} at ({o.xyz[0]}, "
+                            f"{o.xyz[1]}) lies outside the pile area ({pile_area_text()})")
+    if o.xyz[2] < 0:
+        raise ScenarioError(f"field '{where}.xyz': z = {o.xyz[2]} is below the table top "
+                            f"(z = 0)")
+    if o.demonstrations and not Path(o.demonstrations).is_file():
+        raise ScenarioError(f"field '{where}.demonstrations': file {o.demonstrations} not found")
+
+
+def _check_target_and_task(s: Scenario) -> None:
+    bags, objects = [b.name for b in s.bags], [o.name for o in s.objects]
+    if s.target not in bags + objects:
+        raise ScenarioError(
+            f"field 'target' is {s.target!r}, which names no bag or object; bags: "
+            f"{', '.join(bags)}" + (f"; objects: {', '.join(objects)}" if objects else ""))
+    if s.task is None:
+        return
+    if s.target not in objects:
+        raise ScenarioError(f"field 'task' is {s.task!r}, but the target {s.target!r} is a "
+                            f"bag; tasks belong to object targets (objects: "
+                            f"{', '.join(objects) or 'none'})")
+    spec = s.object_spec(s.target)
+    if s.task not in spec.tasks:
+        raise ScenarioError(f"field 'task' is {s.task!r}, which the target's spec "
+                            f"{s.object(s.target).spec} does not define; allowed values: "
+                            f"{', '.join(sorted(spec.tasks))}")
+
+
 def _check_planner(s: Scenario) -> None:
-    names = [b.name for b in s.bags]
+    names = s.item_names
     if s.planner.name not in PLANNER_NAMES:
         raise ScenarioError(f"field 'planner.name' is {s.planner.name!r}; allowed values: "
                             f"{', '.join(PLANNER_NAMES)}")
     for i, n in enumerate(s.planner.remove):
         where = f"planner.remove[{i}]"
         if n not in names:
-            raise ScenarioError(f"field '{where}' is {n!r}, which names no bag; bags: "
-                                f"{', '.join(names)}")
+            raise ScenarioError(f"field '{where}' is {n!r}, which names no bag or object; "
+                                f"allowed: {', '.join(names)}")
         if n == s.target:
             raise ScenarioError(f"field '{where}' is the target {n!r}; it is retrieved last anyway")
         if n in s.planner.remove[:i]:
             raise ScenarioError(f"field '{where}': {n!r} is listed twice")
+    if s.planner.name == "nbo-task" and not (s.target_is_object and s.task):
+        raise ScenarioError("field 'planner.name' is 'nbo-task', which needs an object target "
+                            "with a task (fields 'objects', 'target', 'task')")
     if s.planner.remove and s.planner.name != "scripted":
         raise ScenarioError(f"field 'planner.remove' is only read by the scripted planner "
                             f"(planner.name is {s.planner.name!r})")
@@ -396,7 +523,8 @@ def _check_system_configs(s: Scenario, raw: dict) -> None:
               ("registration", lambda: check_registration_config(s.registration)),
               ("planner.config", lambda: check_planner_config(s.planner.config, s.station.gripper)),
               ("pick_and_place", lambda: check_pick_and_place_params(s.pick_and_place)),
-              ("supervisor", lambda: check_supervisor_params(s.supervisor)))
+              ("supervisor", lambda: check_supervisor_params(s.supervisor)),
+              ("grasp_metric", lambda: check_task_metric_spec(s.grasp_metric)))
     for prefix, check in checks:
         try:
             check()
@@ -425,10 +553,13 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
         if b.name in seen:
             raise ScenarioError(f"field 'bags[{i}].name': duplicate bag name {b.name!r}")
         seen.add(b.name)
-    names = [b.name for b in s.bags]
-    if s.target not in names:
-        raise ScenarioError(
-            f"field 'target' is {s.target!r}, which names no bag; bags: {', '.join(names)}")
+    for i, o in enumerate(s.objects):
+        _check_object(o, f"objects[{i}]", s.task)
+        if o.name in seen:
+            raise ScenarioError(f"field 'objects[{i}].name': {o.name!r} names a bag or "
+                                f"object already")
+        seen.add(o.name)
+    _check_target_and_task(s)
     for key in ("place", "drop"):
         p = getattr(s, key)
         _vec(p, 3, key)
@@ -453,6 +584,7 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
         raw = {}
     try:
         _check_raw(raw, Scenario, "")
+        raw = resolve_object_paths(raw, filename)
         data = yaml.safe_dump(_promote_ints(raw, Scenario), sort_keys=False)
         scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
         for message in validate_scenario(scenario, raw):
@@ -505,14 +637,16 @@ def scenario_yaml(s: Scenario) -> str:
 
 
 def perturbed(s: Scenario, trial: int) -> Scenario:
-    """The scenario with trial k's start deviation: every bag's xy and yaw get Gaussian offsets
-    drawn from a generator seeded with s.seed + trial; the result's seed is s.seed + trial."""
+    """The scenario with trial k's start deviation: every bag's (then every object's) xy and
+    yaw get Gaussian offsets drawn from a generator seeded with s.seed + trial; the result's
+    seed is s.seed + trial."""
     if isinstance(trial, bool) or not isinstance(trial, (int, np.integer)) or trial < 0:
         raise ScenarioError(f"trial must be an integer >= 0, got {trial!r}")
     out = dataclasses.replace(s, seed=s.seed + int(trial),
-                              bags=[dataclasses.replace(b) for b in s.bags])
+                              bags=[dataclasses.replace(b) for b in s.bags],
+                              objects=[dataclasses.replace(o) for o in s.objects])
     rng = np.random.default_rng(s.seed + int(trial))
-    for b in out.bags:
+    for b in out.bags + out.objects:
         dx, dy = rng.normal(0.0, s.perturbation.xy_std, size=2)
         dyaw = rng.normal(0.0, s.perturbation.yaw_std_deg)
         b.xyz = [b.xyz[0] + float(dx), b.xyz[1] + float(dy), b.xyz[2]]

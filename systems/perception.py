@@ -109,6 +109,10 @@ class ColorSpec:
     name: str = ""
     # Nominal RGB in [0, 1] (the bag's diffuse color in the scenario).
     rgb: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
+    # > 0: the color of a rigid household object whose largest extent this is (m); its regions
+    # are pieces of it wherever their union fits in that extent (its rim, its inside, a handle
+    # cut off by a bag), and one region is made of them.
+    object_extent: float = 0.0
 
 
 @dataclass
@@ -189,19 +193,33 @@ class SegmenterConfig:
 def colors_from_scenario(scenario) -> tuple:
     """(colors, target_color) for a Scenario: the palette of its bags' colors, one ColorSpec per
     distinct color named by the first bag (in scenario order) that has it (the target's color
-    by the target's name). How many bags share a color is not part of it: a robot knows the
-    colors a pile may hold, not how many of each it holds."""
+    by the target's name), then one per household object (its spec's color, its model's
+    largest extent). How many bags share a color is not part of it: a robot knows the colors
+    a pile may hold, not how many of each it holds."""
     colors: list = []
     seen: set = set()
-    target_rgb = tuple(round(c, 6) for c in scenario.target_bag.color) if scenario.target else None
-    for b in scenario.bags:
-        key = tuple(round(c, 6) for c in b.color)
+    target_rgb = (tuple(round(c, 6) for c in scenario.item_color(scenario.target))
+                  if scenario.target else None)
+    items = [(b.name, b.color, 0.0) for b in scenario.bags]
+    for o in scenario.objects:
+        spec = scenario.object_spec(o.name)
+        items.append((o.name, spec.color, object_extent(spec)))
+    for name, color, extent in items:
+        key = tuple(round(c, 6) for c in color)
         if key in seen:
             continue
         seen.add(key)
-        colors.append(ColorSpec(name=scenario.target if key == target_rgb else b.name,
-                                rgb=list(b.color)))
+        colors.append(ColorSpec(name=scenario.target if key == target_rgb else name,
+                                rgb=list(color), object_extent=float(extent)))
     return colors, (scenario.target if scenario.target else "")
+
+
+def object_extent(spec) -> float:
+    """Largest extent of a household object (models/household.ObjectSpec): the diagonal of
+    its mesh's bounds, m."""
+    from models.meshes import read_mesh
+    V, _ = read_mesh(spec.mesh)
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
 
 
 def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
@@ -213,7 +231,7 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     if not cfg.colors:
         cfg.colors, cfg.target_color = colors, target
     elif target:  # a palette given: the target's color is the entry nearest its bag's color
-        rgb = np.asarray(scenario.target_bag.color, float)
+        rgb = np.asarray(scenario.item_color(scenario.target), float)
         cfg.target_color = min(cfg.colors, key=lambda c: np.linalg.norm(np.subtract(c.rgb, rgb))).name
     cam = scenario.camera
     cfg.width, cfg.height, cfg.fov_y_deg = cam.width, cam.height, cam.fov_y_deg
@@ -744,6 +762,24 @@ def pieces_of_one_bag(regions: list, on_top: dict, cfg: SegmenterConfig) -> list
     return out
 
 
+def pieces_of_one_object(regions: list, cfg: SegmenterConfig) -> list:
+    """Pairs (i, k) of regions of one rigid object's color (ColorSpec.object_extent > 0) whose
+    union's points all lie within that extent of each other (its bounding box's diagonal)."""
+    extent = {c.name: c.object_extent for c in cfg.colors if c.object_extent > 0}
+    out = []
+    for i in range(len(regions)):
+        for k in range(i + 1, len(regions)):
+            a, b = regions[i], regions[k]
+            if a.color_name != b.color_name or a.color_name not in extent:
+                continue
+            if not len(a.points) or not len(b.points):
+                continue
+            p = np.vstack([a.points, b.points])
+            if np.linalg.norm(np.ptp(p, axis=0)) <= extent[a.color_name]:
+                out.append((i, k))
+    return out
+
+
 def merge_level_neighbours(regions: list, compared: dict, max_dz: float, pieces=()):
     """Union of adjacent regions of the same color whose points along the shared border
     (the sets TOPADJACENTREGION compared) are level within max_dz: the depth edge that split them
@@ -903,6 +939,7 @@ def regions_and_graph(region_image: np.ndarray, region_color: np.ndarray, cloud:
     regions, region_image, kept = build(region_image, region_color)
     on_top, adjacent, compared = top_adjacency_graph(regions, cfg)
     pieces = pieces_of_one_bag(regions, on_top, cfg) if cfg.merge_pieces else []
+    pieces = pieces + pieces_of_one_object(regions, cfg)
     if len(regions) > 1:
         merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, pieces)
         if merged is not None:

@@ -21,7 +21,7 @@ def test_every_shipped_scenario_loads():
     for f in files:
         s = load_scenario(f)
         assert s.name == f.stem
-        assert s.target in [b.name for b in s.bags]
+        assert s.target in s.item_names
 
 
 def test_issue_example_loads_unchanged():
