@@ -82,7 +82,8 @@ class TargetEstimate:
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # Footprint on systems.table_grid.TableGrid (bool image, grid.shape), or None.
     footprint: Optional[np.ndarray] = None
-    # Which method produced it: "icp", "tps_rpm", "modified_tps_rpm", or "none" (no estimate).
+    # Which method produced it: "icp", "tps_rpm", "modified_tps_rpm", "model_icp" (an object's
+    # mesh posed on its region, systems/object_pose.py), or "none" (no estimate).
     method: str = "none"
     # Why there is no estimate, or notes on the fit.
     message: str = ""
@@ -97,6 +98,10 @@ class TargetEstimate:
     n_occluded: int = 0
     # Wall time of the registration, milliseconds.
     elapsed_ms: float = 0.0
+    # A household object target (systems/object_pose.py): the estimated pose of its mesh
+    # frame O in W (4x4), and the fraction of the region's points the posed model explains.
+    X_WO: Optional[np.ndarray] = None
+    fitness: float = 0.0
 
 
 @dataclass

@@ -1,0 +1,247 @@
+"""The pose of a household object target from one RGB-D frame: its mesh fitted to its region.
+
+A rigid object's shape is known (its spec's mesh), so its shape estimate T_e is the mesh at an
+estimated pose X_WO. `estimate_object_pose` fits it to the target region's points (W):
+  1. starts: the model turned about the vertical in `yaw_starts` steps (objects rest upright in
+     their spec's frame far more often than not), centred on the region in xy, its top at the
+     region's top; and one global start from FPFH features and RANSAC (Open3D) for anything
+     else (a toppled object);
+  2. each start refined by point-to-plane ICP (Open3D) of the region onto the model, 6 DoF;
+  3. scored by the fraction of the region's points the posed model explains (within
+     `inlier_distance`) less `free_space_weight` x the fraction of the model's camera-facing
+     surface that the camera looks past: the depth image shows something farther away than the
+     model there (a z-buffer of the model's points against the measured depth). Occluders are
+     no violation (they are nearer), so a handle hidden under a bag may lie there, but not where
+     the table is seen. That free-space test is what tells the handle's side of a mug whose
+     handle is hidden: only poses that hide it under something fit.
+The best score wins; T_e is the posed model's surface points.
+
+Frames: W world (table top z = 0); O the object's mesh frame; C the camera (Drake: +z optical
+axis, +x right, +y down); the depth image holds z_C per pixel.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F
+
+from systems import checks
+from systems.lifetime import weak
+from systems.perception import Segmentation, as_matrix, intrinsics
+from systems.registration import TargetEstimate
+
+
+@dataclass
+class ObjectPoseConfig:
+    # Rotations about the vertical tried as ICP starts (evenly spaced).
+    yaw_starts: int = 12
+    # Also try a start from FPFH features + RANSAC (Open3D) for a toppled object.
+    global_start: bool = True
+    # Voxel (m) the region and the model are thinned to, and the FPFH / normal radii (m).
+    voxel: float = 0.004
+    normal_radius: float = 0.012
+    fpfh_radius: float = 0.03
+    # ICP: correspondence distances of the coarse and the fine pass (m) and iterations.
+    icp_coarse_distance: float = 0.03
+    icp_distance: float = 0.008
+    icp_iterations: int = 30
+    # A region point is explained by the model within this distance, m.
+    inlier_distance: float = 0.005
+    # Free space: a model point the camera looks past by more than free_space_margin (m)
+    # counts against the pose, weighted by free_space_weight.
+    free_space_margin: float = 0.01
+    free_space_weight: float = 1.0
+    # Fewer region points than this: no estimate.
+    min_points: int = 30
+    seed: int = 0
+
+
+def check_object_pose_config(c: ObjectPoseConfig) -> None:
+    checks.require(c.yaw_starts >= 1, "yaw_starts", c.yaw_starts, "an integer >= 1")
+    checks.at_least(c, ("voxel", "normal_radius", "fpfh_radius", "icp_coarse_distance",
+                        "icp_distance", "inlier_distance"), 0.0, strict=True)
+    checks.at_least(c, ("free_space_margin", "free_space_weight", "seed"), 0.0)
+    checks.require(c.icp_iterations >= 1, "icp_iterations", c.icp_iterations, "an integer >= 1")
+    checks.require(c.min_points >= 3, "min_points", c.min_points, "an integer >= 3")
+
+
+@dataclass
+class ObjectModel:
+    """An object's surface as the estimator uses it: points and outward normals in O."""
+    points: np.ndarray
+    normals: np.ndarray
+
+
+def object_model(mesh_path, n_points: int = 3000, seed: int = 0) -> ObjectModel:
+    """Points spread uniformly over a mesh's surface with normals (Open3D, seeded)."""
+    import open3d as o3d
+    from models.meshes import read_mesh
+    V, F = read_mesh(mesh_path)
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
+                                     o3d.utility.Vector3iVector(F.astype(np.int32)))
+    mesh.compute_vertex_normals()
+    o3d.utility.random.seed(seed)
+    pcd = mesh.sample_points_uniformly(n_points, use_triangle_normal=True)
+    return ObjectModel(np.asarray(pcd.points, float), np.asarray(pcd.normals, float))
+
+
+def _pcd(points, normals=None):
+    import open3d as o3d
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+    if normals is not None:
+        pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, float))
+    return pcd
+
+
+def _rz(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def yaw_starts(model: ObjectModel, points_W: np.ndarray, n: int) -> list:
+    """X_WO starts: the model upright, turned by k 2 pi / n, its xy centre on the region's, its
+    top at the region's top."""
+    c_O = 0.5 * (model.points.min(axis=0) + model.points.max(axis=0))
+    top_O = model.points[:, 2].max()
+    c_W = np.median(points_W, axis=0)
+    z_top = np.percentile(points_W[:, 2], 98)
+    out = []
+    for k in range(n):
+        R = _rz(2 * np.pi * k / n)
+        X = np.eye(4)
+        X[:3, :3] = R
+        X[:2, 3] = c_W[:2] - (R @ c_O)[:2]
+        X[2, 3] = z_top - top_O
+        out.append(X)
+    return out
+
+
+def global_start(model: ObjectModel, points_W: np.ndarray, cfg: ObjectPoseConfig):
+    """X_WO from FPFH features + RANSAC of the model onto the region (Open3D), or None."""
+    import open3d as o3d
+    reg = o3d.pipelines.registration
+    src = _pcd(model.points, model.normals).voxel_down_sample(cfg.voxel)
+    tgt = _pcd(points_W).voxel_down_sample(cfg.voxel)
+    if len(tgt.points) < 10:
+        return None
+    tgt.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.normal_radius, max_nn=30))
+    param = o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.fpfh_radius, max_nn=60)
+    f_src, f_tgt = reg.compute_fpfh_feature(src, param), reg.compute_fpfh_feature(tgt, param)
+    o3d.utility.random.seed(cfg.seed)
+    r = reg.registration_ransac_based_on_feature_matching(
+        src, tgt, f_src, f_tgt, True, 2 * cfg.icp_distance,
+        reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+         reg.CorrespondenceCheckerBasedOnDistance(2 * cfg.icp_distance)],
+        reg.RANSACConvergenceCriteria(20000, 0.999))
+    return np.asarray(r.transformation).copy() if r.fitness > 0 else None
+
+
+def refine(model_pcd, points_W: np.ndarray, X_WO: np.ndarray, cfg: ObjectPoseConfig) -> np.ndarray:
+    """Point-to-plane ICP of the region onto the model posed at X_WO (coarse, then fine);
+    returns the refined X_WO."""
+    import open3d as o3d
+    reg = o3d.pipelines.registration
+    region = _pcd(points_W)
+    X_OW = np.linalg.inv(X_WO)  # the region in O, against the model where it is
+    est = reg.TransformationEstimationPointToPlane()
+    crit = reg.ICPConvergenceCriteria(max_iteration=cfg.icp_iterations)
+    T = reg.registration_icp(region, model_pcd, cfg.icp_coarse_distance, X_OW, est, crit).transformation
+    T = reg.registration_icp(region, model_pcd, cfg.icp_distance, T, est, crit).transformation
+    return np.linalg.inv(np.asarray(T))
+
+
+def free_space_violation(model_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarray,
+                         fx, fy, cx, cy, margin: float) -> float:
+    """Fraction of the model's camera-facing points (the nearest model point per pixel) behind
+    which the measured depth lies farther than `margin`: the camera sees past them."""
+    X_CW = np.linalg.inv(X_WC)
+    p_C = model_W @ X_CW[:3, :3].T + X_CW[:3, 3]
+    z = p_C[:, 2]
+    ok = z > 1e-3
+    u = np.round(fx * p_C[ok, 0] / z[ok] + cx).astype(int)
+    v = np.round(fy * p_C[ok, 1] / z[ok] + cy).astype(int)
+    z = z[ok]
+    H, W = depth.shape
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    if not inside.any():
+        return 0.0
+    pix = v[inside] * W + u[inside]
+    nearest = np.full(H * W, np.inf)
+    np.minimum.at(nearest, pix, z[inside])
+    front = np.isfinite(nearest)
+    seen = depth.ravel()
+    farther = np.isfinite(seen) & (seen > nearest + margin)
+    return float(farther[front].sum() / max(front.sum(), 1))
+
+
+def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.ndarray, X_WC,
+                         camera: tuple, cfg: ObjectPoseConfig = ObjectPoseConfig()) -> TargetEstimate:
+    """T_e of an object target (module docstring). camera: (fx, fy, cx, cy)."""
+    from scipy.spatial import cKDTree
+    t0 = time.perf_counter()
+    P = np.asarray(points_W, float)
+    if len(P) < cfg.min_points:
+        return TargetEstimate(method="none", message=f"{len(P)} target points (< {cfg.min_points})")
+    P = np.asarray(_pcd(P).voxel_down_sample(cfg.voxel).points)
+    X_WC = as_matrix(X_WC)
+    d = np.asarray(depth, float).reshape(depth.shape[0], depth.shape[1])
+    model_pcd = _pcd(model.points, model.normals)
+    starts = yaw_starts(model, P, cfg.yaw_starts)
+    if cfg.global_start:
+        g = global_start(model, P, cfg)
+        if g is not None:
+            starts.append(g)
+    best = None
+    for X0 in starts:
+        X = refine(model_pcd, P, X0, cfg)
+        M = model.points @ X[:3, :3].T + X[:3, 3]
+        fit = float(np.mean(cKDTree(M).query(P)[0] <= cfg.inlier_distance))
+        viol = free_space_violation(M, d, X_WC, *camera, cfg.free_space_margin)
+        score = fit - cfg.free_space_weight * viol
+        if best is None or score > best[0]:
+            best = (score, fit, viol, X, M)
+    score, fit, viol, X, M = best
+    return TargetEstimate(points=M, method="model_icp", X_WO=X, fitness=fit,
+                          message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, "
+                                  f"{len(starts)} starts",
+                          elapsed_ms=1e3 * (time.perf_counter() - t0))
+
+
+class ObjectPoseEstimator(LeafSystem):
+    """Inputs "segmentation" (abstract Segmentation), "depth_image" (ImageDepth32F), "X_WC"
+    (abstract RigidTransform); output "target_estimate" (abstract TargetEstimate with X_WO),
+    computed on demand. The same output as the bags' TargetShapeEstimator, so the planners
+    read either."""
+
+    def __init__(self, model: ObjectModel, width: int, height: int, fov_y_deg: float,
+                 config: ObjectPoseConfig = ObjectPoseConfig()):
+        super().__init__()
+        self.set_name("target_estimator")
+        check_object_pose_config(config)
+        self._model, self._config = model, config
+        self._camera = intrinsics(width, height, fov_y_deg)
+        self._seg = self.DeclareAbstractInputPort(
+            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
+        self._depth = self.DeclareAbstractInputPort(
+            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F(width, height)))
+        self._X_WC = self.DeclareAbstractInputPort(
+            name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
+        self.DeclareAbstractOutputPort(
+            name="target_estimate", alloc=lambda: AbstractValue.Make(TargetEstimate()),
+            calc=weak(self._calc), prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc(self, context, output):
+        seg = self._seg.Eval(context)
+        if seg.target_index is None:
+            output.set_value(TargetEstimate(method="none", message="target not seen"))
+            return
+        depth = np.asarray(self._depth.Eval(context).data, float)[:, :, 0]
+        points = seg.regions[seg.target_index].points
+        output.set_value(estimate_object_pose(self._model, points, depth,
+                                              self._X_WC.Eval(context), self._camera,
+                                              self._config))
