@@ -4,8 +4,12 @@ Diagram and run under one Simulator.
 Wiring (every port by name; [truth] marks what only the simulator knows):
 
     station.camera.color_image / depth_image / X_WC -> segmenter.* -> segmentation
-    segmenter.segmentation -> target_estimator.segmentation -> target_estimate
+    segmenter.segmentation -> target_estimator.segmentation -> target_estimate (a bag: the
+            template's registration; an object: its mesh's pose, which also reads the depth)
     segmentation, target_estimate -> planner (nbo, baseline)
+    nbo-task: segmentation, target_estimate, depth, X_WC -> task_grasp_candidates ->
+            point_cloud, candidate_grasps -> task_grasp_metric (+ "task") -> scores ->
+            planner (with the candidates, depth and X_WC)
     [truth] station.body_poses / body_spatial_velocities / deformable_positions / query_object
             -> pile_monitor -> bags, on_top, target_check
     [truth] pile_monitor.bags, on_top (+ segmentation) -> planner (oracle, scripted)
@@ -41,7 +45,10 @@ from models import robot
 from systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics
 from systems.pick_and_place import ControllerKinematics, PickAndPlace
 from systems.planner import BaselinePlanner, NextBestOption
+from systems.object_pose import ObjectPoseEstimator, object_model
 from systems.registration import TargetShapeEstimator
+from systems.task_grasping import TaskGraspCandidates
+from systems.task_planner import NboTaskPlanner
 from systems.supervisor import Supervisor
 from truth.bag_state import layouts_of
 from truth.monitor import PileMonitor
@@ -66,22 +73,62 @@ class Episode:
 
 
 def _add_perception(builder, station, scenario: Scenario):
-    """Camera ports -> Rgb2dSegmenter -> TargetShapeEstimator (template: the target's size)."""
+    """Camera ports -> Rgb2dSegmenter -> the target's estimator: TargetShapeEstimator
+    (template: the target bag's size), or ObjectPoseEstimator (the target object's mesh)."""
     if not station.HasOutputPort("camera.color_image"):
         raise ScenarioError(f"planner {scenario.planner.name!r} needs the camera "
                             "(station.render is false)")
     seg = builder.AddNamedSystem("segmenter", Rgb2dSegmenter(config_from_scenario(scenario)))
-    est = builder.AddNamedSystem("target_estimator", TargetShapeEstimator(
-        bag_size=list(scenario.target_bag.size), config=scenario.registration))
+    cam = scenario.camera
+    if scenario.target_is_object:
+        est = builder.AddSystem(ObjectPoseEstimator(
+            object_model(scenario.object_spec(scenario.target).mesh), cam.width, cam.height,
+            cam.fov_y_deg, scenario.grasp_metric.object_pose))
+        for port in ("depth_image", "X_WC"):
+            builder.Connect(station.GetOutputPort(f"camera.{port}"), est.GetInputPort(port))
+    else:
+        est = builder.AddNamedSystem("target_estimator", TargetShapeEstimator(
+            bag_size=list(scenario.target_bag.size), config=scenario.registration))
     for port in ("color_image", "depth_image", "X_WC"):
         builder.Connect(station.GetOutputPort(f"camera.{port}"), seg.GetInputPort(port))
     builder.Connect(seg.GetOutputPort("segmentation"), est.GetInputPort("segmentation"))
     return seg, est
 
 
-def _add_planner(builder, scenario: Scenario, monitor, perception):
+def _add_task_planner(builder, station, scenario: Scenario, perception, kinematics):
+    """nbo-task with its candidate proposer and the grasp metric (diagrams/task_metric.py)."""
+    from pydrake.all import AbstractValue, ConstantValueSource
+    from diagrams.task_metric import make_task_metric
+    seg, est = perception
+    cam, g = scenario.camera, scenario.grasp_metric
+    gripper = scenario.station.gripper
+    cands = builder.AddSystem(TaskGraspCandidates(gripper, cam.width, cam.height, cam.fov_y_deg,
+                                                  g.candidates))
+    metric, threshold = make_task_metric(scenario)
+    builder.AddSystem(metric)
+    task = builder.AddNamedSystem("task", ConstantValueSource(AbstractValue.Make(scenario.task)))
+    planner = builder.AddSystem(NboTaskPlanner(
+        scenario.planner.config, gripper, scenario.task, threshold, g.candidates,
+        intrinsics(cam.width, cam.height, cam.fov_y_deg), kinematics,
+        scenario.pick_and_place.approach_height, robot.IIWA_HOME_Q))
+    for sys_ in (cands, planner):
+        builder.Connect(seg.GetOutputPort("segmentation"), sys_.GetInputPort("segmentation"))
+        builder.Connect(est.GetOutputPort("target_estimate"), sys_.GetInputPort("target_estimate"))
+        for port in ("depth_image", "X_WC"):
+            builder.Connect(station.GetOutputPort(f"camera.{port}"), sys_.GetInputPort(port))
+    builder.Connect(cands.GetOutputPort("point_cloud"), metric.GetInputPort("point_cloud"))
+    builder.Connect(cands.GetOutputPort("candidate_grasps"), metric.GetInputPort("candidate_grasps"))
+    builder.Connect(task.get_output_port(), metric.GetInputPort("task"))
+    builder.Connect(cands.GetOutputPort("candidate_grasps"), planner.GetInputPort("candidate_grasps"))
+    builder.Connect(metric.GetOutputPort("scores"), planner.GetInputPort("scores"))
+    return planner
+
+
+def _add_planner(builder, station, scenario: Scenario, monitor, perception, kinematics):
     """The planner PlannerSpec.name names, with its inputs connected."""
     spec, gripper = scenario.planner, scenario.station.gripper
+    if spec.name == "nbo-task":
+        return _add_task_planner(builder, station, scenario, perception, kinematics)
     if spec.name == "scripted":
         planner = ScriptedPlanner(scenario.target, spec.remove, gripper, spec.config.grasp)
     elif spec.name == "oracle":
@@ -136,7 +183,9 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
         builder.Connect(station.GetOutputPort(port), monitor.GetInputPort(port))
     perception = (_add_perception(builder, station, scenario)
                   if scenario.planner.name != "scripted" else None)
-    planner = _add_planner(builder, scenario, monitor, perception)
+    planner_kin = ControllerKinematics(ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
+                                       ctrl.GetFrameByName("gripper_tcp"))
+    planner = _add_planner(builder, station, scenario, monitor, perception, planner_kin)
     sup = builder.AddSystem(Supervisor(scenario.place, scenario.drop, scenario.supervisor))
     builder.Connect(planner.GetOutputPort("decision"), sup.GetInputPort("decision"))
     builder.Connect(monitor.GetOutputPort("target_check"), sup.GetInputPort("target_check"))

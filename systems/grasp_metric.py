@@ -383,6 +383,8 @@ class DemoSet:
     rot_sym: NormParams
     cp: NormParams
     skipped: int = 0                # unscorable demonstrations left out
+    # The pairs' metrics: {(i, j): {"d_reg", "d_rot", "d_rot_sym", "d_cp"}}, i < j.
+    pairs: dict = field(default_factory=dict)
 
 
 def _map(fn, items, workers):
@@ -403,8 +405,10 @@ def build_demo_set(task, records, params: MetricParams = MetricParams(), workers
         raise ValueError(f"task '{task}': fewer than 2 usable demonstrations")
     pairs = [(i, j) for i in range(len(clouds)) for j in range(i + 1, len(clouds))]
     pm = _map(lambda ij: register(clouds[ij[0]], clouds[ij[1]], params), pairs, workers)
+    table = {ij: {k: float(getattr(p, k)) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
+             for ij, p in zip(pairs, pm)}
     return DemoSet(task, clouds, NormParams.of([p.d_rot for p in pm]), NormParams.of([p.d_rot_sym for p in pm]),
-                   NormParams.of([p.d_cp for p in pm]), skipped)
+                   NormParams.of([p.d_cp for p in pm]), skipped, table)
 
 
 @dataclass
@@ -434,7 +438,7 @@ def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = M
 
 def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbourhood=0.02,
                             friction_deg=25.0, approach_jitter_deg=20.0, grasp_depth=0.03,
-                            clearance=0.01):
+                            clearance=0.01, approaches=None):
     """Parallel-jaw candidates for `gripper` on an isolated object cloud (C frame; camera at
     the origin).
 
@@ -446,7 +450,10 @@ def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbou
     and where both jaw sides are seen their normals must be antipodal within the friction cone;
     on a single view the far side is often hidden and the width check alone decides. Returns a
     list of (X_CG 4x4 in the robot's G, p_C): G at the pad centre, centred on the slab's extent
-    along the closing axis y_G, its fingertips grasp_depth beyond p."""
+    along the closing axis y_G, its fingertips grasp_depth beyond p.
+    approaches: optional (K, 3) unit directions (frame C); each sample then draws its approach
+    from them (jittered) instead of against the normal (side grasps of a cloud seen from
+    above), as a demonstrator chooses a direction and clicks a visible point."""
     if not 0.0 < grasp_depth <= gripper.pad_height:
         raise ValueError(f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]")
     P = np.asarray(points_C, float)
@@ -462,7 +469,8 @@ def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbou
             break
         i = int(rng.integers(len(P)))
         p, nrm = P[i], N[i]
-        a = -nrm + np.tan(np.deg2rad(approach_jitter_deg)) * rng.normal(size=3) / np.sqrt(3)
+        base = -nrm if approaches is None else np.asarray(approaches)[int(rng.integers(len(approaches)))]
+        a = base + np.tan(np.deg2rad(approach_jitter_deg)) * rng.normal(size=3) / np.sqrt(3)
         a /= np.linalg.norm(a)
         nb = P[tree.query_ball_point(p, neighbourhood)] - p
         nb = nb - np.outer(nb @ a, a)

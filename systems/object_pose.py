@@ -7,8 +7,9 @@ estimated pose X_WO. `estimate_object_pose` fits it to the target region's point
      region's top; and one global start from FPFH features and RANSAC (Open3D) for anything
      else (a toppled object);
   2. each start refined by point-to-plane ICP (Open3D) of the region onto the model, 6 DoF;
-  3. scored by the fraction of the region's points the posed model explains (within
-     `inlier_distance`) less `free_space_weight` x the fraction of the model's camera-facing
+  3. lifted onto the table where it would reach into it, and scored by the fraction of the
+     region's points the posed model explains (within `inlier_distance`) less
+     `free_space_weight` x the fraction of the model's camera-facing
      surface that the camera looks past: the depth image shows something farther away than the
      model there (a z-buffer of the model's points against the measured depth). Occluders are
      no violation (they are nearer), so a handle hidden under a bag may lie there, but not where
@@ -38,7 +39,7 @@ from systems.registration import TargetEstimate
 @dataclass
 class ObjectPoseConfig:
     # Rotations about the vertical tried as ICP starts (evenly spaced).
-    yaw_starts: int = 12
+    yaw_starts: int = 24
     # Also try a start from FPFH features + RANSAC (Open3D) for a toppled object.
     global_start: bool = True
     # Voxel (m) the region and the model are thinned to, and the FPFH / normal radii (m).
@@ -55,6 +56,7 @@ class ObjectPoseConfig:
     # counts against the pose, weighted by free_space_weight.
     free_space_margin: float = 0.01
     free_space_weight: float = 1.0
+
     # Fewer region points than this: no estimate.
     min_points: int = 30
     seed: int = 0
@@ -200,6 +202,9 @@ def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.nda
     for X0 in starts:
         X = refine(model_pcd, P, X0, cfg)
         M = model.points @ X[:3, :3].T + X[:3, 3]
+        if M[:, 2].min() < 0.0:  # nothing rests inside the table: lift it onto it
+            X[2, 3] -= M[:, 2].min()
+            M[:, 2] -= M[:, 2].min()
         fit = float(np.mean(cKDTree(M).query(P)[0] <= cfg.inlier_distance))
         viol = free_space_violation(M, d, X_WC, *camera, cfg.free_space_margin)
         score = fit - cfg.free_space_weight * viol

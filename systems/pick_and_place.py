@@ -139,7 +139,7 @@ def check_pick_and_place_params(p: PickAndPlaceParams) -> None:
     checks.at_least(p, ("period", "speed_fraction", "fine_speed_fraction", "close_max_s",
                         "ik_pos_tol", "ik_rot_tol"), 0.0, strict=True)
     checks.at_least(p, ("approach_height", "lift_height", "close_min_s", "close_speed",
-                        "squeeze_width", "empty_width", "slip_fraction", "release_s",
+                        "empty_width", "slip_fraction", "release_s",
                         "idle_width"), 0.0)
     for name in ("speed_fraction", "fine_speed_fraction"):
         checks.in_range(p, name, 0.0, 1.0)

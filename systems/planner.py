@@ -111,6 +111,17 @@ class PlanDecision:
     # Reference point O of the chosen object in W (grid centroid of its footprint, half-way
     # between its top and its support): the supervisor places it (PickRequest.p_GO).
     p_WO: Optional[np.ndarray] = None
+    # An object target: how high O lies above the object's lowest point as it is held (the
+    # supervisor sets it down there, whatever the place's z), m; None for a bag.
+    place_height: Optional[float] = None
+    # nbo-task: the task, the threshold of m_suit, and the candidates ranked (TaskCandidate
+    # of systems/task_grasping.py, most suitable first) the choice was made among.
+    task: Optional[str] = None
+    suit_threshold: Optional[float] = None
+    task_candidates: list = field(default_factory=list)
+    # nbo-task: the target's grasp (chosen, or *BBox when others must go first) as a
+    # TaskCandidate, and whether it is task-suitable.
+    task_grasp: Optional[object] = None
 
     @property
     def ok(self) -> bool:
@@ -147,6 +158,17 @@ class PlanDecision:
             "removals": list(self.removals), "min_removals": self.min_removals,
             "estimate_method": self.estimate_method, "plan_ms": round(self.elapsed_ms, 1),
             "target_seen_at": None if self.target_W is None else [r(v) for v in self.target_W],
+            "task": None if self.task is None else {
+                "task": self.task, "suit_threshold": r(self.suit_threshold),
+                "candidates": len(self.task_candidates),
+                "valid": sum(c.valid for c in self.task_candidates),
+                "suitable": sum(c.suitable for c in self.task_candidates),
+                "valid_and_suitable": sum(c.valid and c.suitable for c in self.task_candidates),
+                "grasp": None if self.task_grasp is None else {
+                    "m_suit": r(self.task_grasp.m_suit), "suitable": self.task_grasp.suitable,
+                    "obstacle_points": self.task_grasp.n_obstacle_points,
+                    "xyz": [r(v) for v in self.task_grasp.X_WG[:3, 3]],
+                    "approach": [r(v, 3) for v in self.task_grasp.X_WG[:3, 2]]}},
         }
 
 
@@ -536,7 +558,6 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
         return _decision(P, scene, target, g, "target seen and graspable", target,
                          estimate_method=None if te is None else te.method)
     bank = scene.bank
-    res2 = bank.grid.resolution ** 2
     te_img = target_image(scene, target, te)
     others = [k for k in range(len(scene)) if k != target and k not in scene.below[target]]
     if config.bbox_cost == "removals":
@@ -553,6 +574,18 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
         weight = te_img.astype(float)
         star_grasp = None
         measure = "T_e (no valid grasp on T_e)"
+    return choose_by_tree(P, scene, target, weight, star_grasp, measure, others, config,
+                          estimate_method=None if te is None else te.method)
+
+
+def choose_by_tree(P: str, scene: Scene, target: int, weight: np.ndarray,
+                   star_grasp: Optional[Grasp], measure: str, others: list,
+                   config: PlannerConfig, **extra) -> PlanDecision:
+    """Rule 3 of nbo_plan from *BBox on: `weight` is *BBox's weight image on the grid (what
+    Eq. 1 overlaps are measured with), `measure` names it in the reasons, `others` are the
+    regions that may overlap it; the tree, Eq. 1 and the fallbacks. `extra` goes into the
+    PlanDecision."""
+    res2 = scene.bank.grid.resolution ** 2
     overlaps = {k: float((weight * scene.occ[k]).sum() * res2) for k in others}
     nodes = build_tree(scene.on_top, target, config.max_tree_nodes)
     tree = [(nd.region, None if nd.parent is None else nodes[nd.parent].region) for nd in nodes]
@@ -568,8 +601,7 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
         ranked.append((b, r_i, ov))
     ranked.sort(key=lambda e: (e[1] is None, -e[2], len(e[0]) if e[1] is None
                                else e[0].index(e[1])))
-    kw = dict(overlaps=overlaps, best_bbox=star_grasp, tree=tree, branches=ranked,
-              estimate_method=None if te is None else te.method)
+    kw = dict(overlaps=overlaps, best_bbox=star_grasp, tree=tree, branches=ranked, **extra)
     if ranked and ranked[0][1] is not None and ranked[0][2] > config.min_overlap:
         b, k, ov = ranked[0]
         why = (f"Eq. 1: first graspable region along the branch {b}, whose part up to it "

@@ -161,10 +161,13 @@ class SupervisorState:
 
 def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> PickRequest:
     """The PickRequest of a decision: its grasp, and the target to `place`, any other bag to
-    `drop`, O (the decision's p_WO, else G) landing there."""
+    `drop`, O (the decision's p_WO, else G) landing there; an object target (the decision
+    gives its place_height) goes down to the table at the place's xy, whatever its z."""
     X_WG = d.grasp.X_WG
     p_WO = np.asarray(d.p_WO if d.p_WO is not None else X_WG.translation(), float)
     target = np.asarray(place if d.is_target else drop, float)
+    if d.is_target and d.place_height is not None:  # an object: set down on its lowest point
+        target = np.array([target[0], target[1], d.place_height])
     h = params.place_release_height if d.is_target else params.drop_release_height
     return PickRequest(id=-1, X_WG=X_WG, width=d.grasp.width, place=target,
                        p_GO=np.asarray(X_WG.inverse().multiply(p_WO)), release_height=h,

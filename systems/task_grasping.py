@@ -1,0 +1,374 @@
+"""Task-oriented grasps of a household object target: candidates, their geometry, the threshold
+of "suitable", and the system that proposes them to the grasp metric.
+
+One view of the target gives one cloud; on it:
+  1. `task_cloud`: what the metric and the sampler see of the target, in W: the camera's points
+     of the target region, the points of its shape estimate (the mesh at the estimated pose,
+     systems/object_pose.py: the hidden part, e.g. a handle under a bag) and the table the
+     camera sees around it (the metric's isolation removes a support plane, as in the
+     demonstrations' scene clouds);
+  2. `sample_candidates`: parallel-jaw grasps on the object's points (the antipodal sampler of
+     systems/grasp_metric.py) with approaches drawn from a set of directions over the upper
+     hemisphere (side grasps too, not only against the surface normal), the contact point on
+     the cloud, the fingertips `grasp_depth` past it: the demonstrations' convention;
+  3. `gripper_boxes` / `boxes_contain`: the gripper's fingers and palm at a grasp and along its
+     approach, as oriented boxes, and which points lie in them: a candidate is valid (Eq. 3:
+     assuming no obstacles) when neither the table nor the target itself is in the way; the
+     other regions' points in the swept boxes are the obstacles that *BBox overlaps.
+  4. `suitability_threshold`: how high m_suit may be for a grasp to count as task-suitable: a
+     quantile of the demonstrations' own leave-one-out m_suit (each demonstration scored
+     against the others) times a margin, so the threshold follows each demonstration set's
+     spread rather than a number tuned to one object.
+
+Frames: W world (table top z = 0); C camera; G gripper (models/robot.py: +z_G approach, +y_G
+closing, origin at the pad centre); O the object's mesh frame.
+"""
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F
+
+from models.robot import GripperGeometry
+from systems import checks
+from systems.grasp_metric import CandidateGrasp, sample_antipodal_grasps
+from systems.lifetime import weak
+from systems.perception import Segmentation, as_matrix, depth_to_points, intrinsics
+from systems.registration import TargetEstimate
+
+
+@dataclass
+class TaskGraspConfig:
+    # Candidates proposed per view (the grasp metric scores each).
+    candidates: int = 50
+    # Approach directions: elevations below the horizontal (deg; 90 = straight down) and
+    # azimuths per elevation (evenly spaced); each sample adds a jitter (deg).
+    approach_elevations_deg: list[float] = field(default_factory=lambda: [0.0, 30.0, 60.0, 90.0])
+    approach_azimuths: int = 12
+    approach_jitter_deg: float = 8.0
+    # The fingertips reach this far past the contact point (the demonstrations' grasp_depth).
+    grasp_depth: float = 0.03
+    # Gap between the object and each pad before closing, m.
+    clearance: float = 0.01
+    # Table: the gripper's boxes must stay this far above the table top, m.
+    table_clearance: float = 0.004
+    # The approach is checked over this length behind the grasp (the pre-grasp line), m, in
+    # steps of sweep_step.
+    sweep: float = 0.12
+    sweep_step: float = 0.02
+    # Boxes are grown by this margin when testing points against them, m.
+    margin: float = 0.004
+    # At most this many of the target's own points may lie in the fingers or the palm.
+    max_self_points: int = 8
+    # Obstacle points (of other regions) in the swept boxes up to this count are none.
+    max_obstacle_points: int = 5
+    # Table points around the target kept for the metric's cloud (radius, m), and the height
+    # below which a background point is table.
+    scene_radius: float = 0.22
+    table_z: float = 0.006
+    # Task-suitable: m_suit <= quantile(demonstrations' leave-one-out m_suit) * margin.
+    suitable_quantile: float = 0.9
+    suitable_margin: float = 1.25
+    seed: int = 0
+
+
+def check_task_grasp_config(c: TaskGraspConfig) -> None:
+    checks.require(c.candidates >= 1, "candidates", c.candidates, "an integer >= 1")
+    checks.require(c.approach_azimuths >= 1, "approach_azimuths", c.approach_azimuths,
+                   "an integer >= 1")
+    checks.require(len(c.approach_elevations_deg) >= 1 and
+                   all(0.0 <= e <= 90.0 for e in c.approach_elevations_deg),
+                   "approach_elevations_deg", c.approach_elevations_deg,
+                   "a non-empty list of angles in [0, 90] degrees")
+    checks.at_least(c, ("grasp_depth", "sweep_step", "scene_radius", "suitable_margin"), 0.0,
+                    strict=True)
+    checks.at_least(c, ("approach_jitter_deg", "clearance", "table_clearance", "sweep",
+                        "margin", "max_self_points", "max_obstacle_points", "table_z",
+                        "seed"), 0.0)
+    checks.in_range(c, "suitable_quantile", 0.0, 1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Clouds and candidates.
+
+
+def approach_directions(cfg: TaskGraspConfig) -> np.ndarray:
+    """(K, 3) unit approach directions in W: for each elevation e below the horizontal, the
+    azimuths k 2 pi / n (one direction, straight down, at e = 90)."""
+    out = []
+    for e in np.radians(cfg.approach_elevations_deg):
+        n = 1 if abs(e - np.pi / 2) < 1e-9 else cfg.approach_azimuths
+        for k in range(n):
+            a = 2 * np.pi * k / n
+            out.append([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), -np.sin(e)])
+    return np.asarray(out)
+
+
+def task_cloud(seg: Segmentation, te: Optional[TargetEstimate], depth: np.ndarray, X_WC,
+               camera: tuple, cfg: TaskGraspConfig) -> tuple:
+    """(object points W, table points W): the target region's points with the shape estimate's
+    (module docstring, 1), and the camera's table points within scene_radius of them."""
+    t = seg.target_index
+    obj = [np.asarray(seg.regions[t].points, float)] if t is not None else []
+    if te is not None and te.points is not None and len(te.points):
+        obj.append(np.asarray(te.points, float))
+    obj = np.vstack(obj) if obj else np.zeros((0, 3))
+    if not len(obj):
+        return obj, np.zeros((0, 3))
+    fx, fy, cx, cy = camera
+    P, pix = depth_to_points(depth, fx, fy, cx, cy, as_matrix(X_WC))
+    c = obj.mean(axis=0)
+    near = np.hypot(P[:, 0] - c[0], P[:, 1] - c[1]) <= cfg.scene_radius
+    background = seg.region_image[pix[:, 0], pix[:, 1]] < 0 if seg.region_image is not None \
+        else np.ones(len(P), bool)
+    return obj, P[near & background & (P[:, 2] <= cfg.table_z)]
+
+
+def sample_candidates(object_W: np.ndarray, X_WC, gripper: GripperGeometry,
+                      cfg: TaskGraspConfig, rng) -> list:
+    """Up to cfg.candidates grasps (X_WG 4x4, contact p_W) on the object's points: the antipodal
+    sampler run in the camera frame (its normals face the camera) with the approaches of
+    `approach_directions` (rotated into C)."""
+    X_WC = as_matrix(X_WC)
+    X_CW = np.linalg.inv(X_WC)
+    P_C = object_W @ X_CW[:3, :3].T + X_CW[:3, 3]
+    dirs_C = approach_directions(cfg) @ X_CW[:3, :3].T
+    out = []
+    for X_CG, p_C in sample_antipodal_grasps(
+            P_C, 6 * cfg.candidates, rng, gripper, approach_jitter_deg=cfg.approach_jitter_deg,
+            grasp_depth=cfg.grasp_depth, clearance=cfg.clearance, approaches=dirs_C):
+        X_WG = X_WC @ X_CG
+        # the sampler measures the width on a thin slab at the contact; the pads span more,
+        # and a shape estimate has surfaces no gripper reaches (the bottom, the inside)
+        if not geometry_problem(X_WG, object_W, gripper, cfg):
+            out.append((X_WG, X_WC[:3, :3] @ p_C + X_WC[:3, 3]))
+        if len(out) == cfg.candidates:
+            break
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The gripper as boxes.
+
+
+def gripper_boxes(X_WG: np.ndarray, opening: float, g: GripperGeometry) -> list:
+    """[(centre W, R_WB, half-extents)] of the two fingers and the palm at X_WG (4x4) with
+    the jaws `opening` apart."""
+    R, p = X_WG[:3, :3], X_WG[:3, 3]
+    fx, fy, fz = g.finger_size
+    px, py, pz = g.palm_size
+    out = []
+    for sign in (1.0, -1.0):
+        c = np.array([0.0, sign * (0.5 * opening + 0.5 * fy), 0.0])
+        out.append((p + R @ c, R, 0.5 * np.array([fx, fy, fz])))
+    c = np.array([0.0, 0.0, -0.5 * g.pad_height - 0.5 * pz])
+    out.append((p + R @ c, R, 0.5 * np.array([px, py, pz])))
+    return out
+
+
+def swept_boxes(X_WG: np.ndarray, opening: float, g: GripperGeometry, sweep: float,
+                step: float) -> list:
+    """The gripper's boxes at the grasp and at every `step` back along the approach, up to
+    `sweep` (the pre-grasp line)."""
+    out = []
+    z = X_WG[:3, 2]
+    for s in np.arange(0.0, sweep + 1e-9, step):
+        X = X_WG.copy()
+        X[:3, 3] = X_WG[:3, 3] - s * z
+        out += gripper_boxes(X, opening, g)
+    return out
+
+
+def boxes_contain(points: np.ndarray, boxes: list, margin: float = 0.0) -> np.ndarray:
+    """Bool mask of the points inside any of the boxes (grown by margin)."""
+    inside = np.zeros(len(points), bool)
+    for c, R, h in boxes:
+        local = (points - c) @ R
+        inside |= np.all(np.abs(local) <= h + margin, axis=1)
+    return inside
+
+
+def lowest_box_z(boxes: list) -> float:
+    """Lowest z of any corner of the boxes."""
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    return float(min(((signs * h) @ R.T + c)[:, 2].min() for c, R, h in boxes))
+
+
+def closing_width(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
+                  cfg: TaskGraspConfig) -> tuple:
+    """(object width between the pads, opening before closing) of a grasp: the extent along
+    y_G of the object's points in the pads' slab."""
+    local = (object_W - X_WG[:3, 3]) @ X_WG[:3, :3]
+    slab = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2]) <= 0.5 * g.pad_height)
+    if not slab.any():
+        return 0.0, g.max_opening
+    ys = local[slab, 1]
+    w = float(2 * np.max(np.abs(ys)))
+    return w, float(min(w + 2 * cfg.clearance, g.max_opening))
+
+
+@dataclass
+class TaskCandidate:
+    """One candidate grasp of the target, in W, with what the planner knows of it."""
+    X_WG: np.ndarray
+    p_W: np.ndarray
+    opening: float = 0.0
+    object_width: float = 0.0
+    # The grasp metric's m_suit (lower = more suitable; inf: unscorable) and its verdict.
+    m_suit: float = float("inf")
+    suitable: bool = False
+    # Eq. 3 without obstacles: the table and the target itself leave room for the gripper.
+    valid: bool = False
+    why_invalid: str = ""
+    # Other regions' points in the gripper's swept boxes: {region index: count}.
+    obstacles: dict = field(default_factory=dict)
+
+    @property
+    def n_obstacle_points(self) -> int:
+        return int(sum(self.obstacles.values()))
+
+
+def geometry_problem(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
+                     cfg: TaskGraspConfig) -> str:
+    """Why the gripper cannot take the object at X_WG whatever else lies around ("" if it
+    can): too wide between the pads, approach from below, the gripper (or its approach) in
+    the table, the fingers or the palm on the object itself."""
+    width, opening = closing_width(X_WG, object_W, g, cfg)
+    if width > g.max_opening - 2 * cfg.clearance:
+        return f"object {width:.3f} m wide between the pads"
+    if X_WG[2, 2] > 0.2:
+        return "approach from below"
+    if lowest_box_z(swept_boxes(X_WG, opening, g, cfg.sweep, cfg.sweep_step)) < cfg.table_clearance:
+        return "the gripper would reach into the table"
+    n = int(boxes_contain(object_W, gripper_boxes(X_WG, opening, g), -cfg.margin).sum())
+    if n > cfg.max_self_points:
+        return f"the fingers or palm would hit the target ({n} points)"
+    return ""
+
+
+def assess_candidate(c: TaskCandidate, seg: Segmentation, object_W: np.ndarray,
+                     g: GripperGeometry, cfg: TaskGraspConfig) -> TaskCandidate:
+    """Fills opening, validity and obstacles of a candidate (module docstring, 3)."""
+    X = c.X_WG
+    c.object_width, c.opening = closing_width(X, object_W, g, cfg)
+    c.why_invalid = geometry_problem(X, object_W, g, cfg)
+    if c.why_invalid:
+        return c
+    sweep = swept_boxes(X, c.opening, g, cfg.sweep, cfg.sweep_step)
+    c.valid = True
+    t = seg.target_index
+    for k, r in enumerate(seg.regions):
+        if k == t or not len(r.points):
+            continue
+        n = int(boxes_contain(np.asarray(r.points, float), sweep, cfg.margin).sum())
+        if n:
+            c.obstacles[k] = n
+    return c
+
+
+def gripper_footprint(X_WG: np.ndarray, opening: float, g: GripperGeometry,
+                      cfg: TaskGraspConfig, grid) -> np.ndarray:
+    """Grid image (bool) of the swept gripper's boxes seen from above: *BBox of a 6-DoF grasp."""
+    xs, ys = grid.pixel_centers()
+    pts = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    out = np.zeros(xs.size, bool)
+    for c, R, h in swept_boxes(X_WG, opening, g, cfg.sweep, cfg.sweep_step):
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+        xy = (corners @ R.T + c)[:, :2]
+        import cv2
+        hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(float)
+        # inside the convex polygon: same side of every edge
+        e0, e1 = hull, np.roll(hull, -1, axis=0)
+        cross = ((e1[:, 0] - e0[:, 0])[None] * (pts[:, 1:2] - e0[None, :, 1])
+                 - (e1[:, 1] - e0[:, 1])[None] * (pts[:, 0:1] - e0[None, :, 0]))
+        out |= np.all(cross >= 0, axis=1) | np.all(cross <= 0, axis=1)
+    return out.reshape(xs.shape)
+
+
+# ---------------------------------------------------------------------------------------------
+# Suitability.
+
+
+def suitability_threshold(demo, cfg: TaskGraspConfig, symmetry: bool = True,
+                          normalization: str = "minmax") -> float:
+    """m_suit above which a grasp is not task-suitable: the demonstrations' leave-one-out
+    m_suit (demonstration i against the others, from the demo set's pair metrics) at
+    cfg.suitable_quantile, times cfg.suitable_margin."""
+    pairs = demo.pairs
+    n = len(demo.clouds)
+    rot = demo.rot_sym if symmetry else demo.rot
+    vals = []
+    for i in range(n):
+        r = [p["d_rot_sym" if symmetry else "d_rot"] for (a, b), p in pairs.items() if i in (a, b)]
+        c = [p["d_cp"] for (a, b), p in pairs.items() if i in (a, b)]
+        if r:
+            vals.append(float(np.mean(rot.apply(r, normalization) + demo.cp.apply(c, normalization))))
+    if not vals:
+        return float("inf")
+    return float(np.quantile(vals, cfg.suitable_quantile) * cfg.suitable_margin)
+
+
+# ---------------------------------------------------------------------------------------------
+# The system.
+
+
+class TaskGraspCandidates(LeafSystem):
+    """Proposes the target's candidate grasps to the grasp metric.
+
+    Inputs "segmentation", "target_estimate" (abstract), "depth_image" (ImageDepth32F),
+    "X_WC" (abstract RigidTransform). Outputs "point_cloud" (abstract (N, 3) in C: the
+    target's points, its shape estimate's and the table around it) and "candidate_grasps"
+    (abstract list of CandidateGrasp in C, the grasp metric's input). Seeded: the same view
+    gives the same candidates."""
+
+    def __init__(self, gripper: GripperGeometry, width: int, height: int, fov_y_deg: float,
+                 config: TaskGraspConfig = TaskGraspConfig()):
+        super().__init__()
+        self.set_name("task_grasp_candidates")
+        check_task_grasp_config(config)
+        self._g, self._cfg = gripper, config
+        self._camera = intrinsics(width, height, fov_y_deg)
+        self._seg = self.DeclareAbstractInputPort(
+            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
+        self._te = self.DeclareAbstractInputPort(
+            name="target_estimate", model_value=AbstractValue.Make(TargetEstimate()))
+        self._depth = self.DeclareAbstractInputPort(
+            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F(width, height)))
+        self._X_WC = self.DeclareAbstractInputPort(
+            name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
+        self._clouds = self.DeclareAbstractOutputPort(
+            name="point_cloud", alloc=lambda: AbstractValue.Make(np.zeros((0, 3))),
+            calc=weak(self._calc_cloud), prerequisites_of_calc={self.all_input_ports_ticket()})
+        self.DeclareAbstractOutputPort(
+            name="candidate_grasps", alloc=lambda: AbstractValue.Make([]),
+            calc=weak(self._calc_candidates),
+            prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _clouds_W(self, context) -> tuple:
+        seg = self._seg.Eval(context)
+        te = self._te.Eval(context) if seg.target_index is not None else None
+        depth = np.asarray(self._depth.Eval(context).data, float)[:, :, 0]
+        return task_cloud(seg, te, depth, self._X_WC.Eval(context), self._camera, self._cfg)
+
+    def _calc_cloud(self, context, output):
+        obj, table = self._clouds_W(context)
+        X_CW = np.linalg.inv(as_matrix(self._X_WC.Eval(context)))
+        P = np.vstack([obj, table])
+        output.set_value(P @ X_CW[:3, :3].T + X_CW[:3, 3])
+
+    def _calc_candidates(self, context, output):
+        obj, _ = self._clouds_W(context)
+        if len(obj) < 10:
+            output.set_value([])
+            return
+        X_WC = as_matrix(self._X_WC.Eval(context))
+        X_CW = np.linalg.inv(X_WC)
+        rng = np.random.default_rng(self._cfg.seed)
+        out = []
+        for X_WG, p_W in sample_candidates(obj, X_WC, self._g, self._cfg, rng):
+            out.append(CandidateGrasp(X_CW @ X_WG, X_CW[:3, :3] @ p_W + X_CW[:3, 3]))
+        output.set_value(out)

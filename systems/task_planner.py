@@ -1,0 +1,194 @@
+"""nbo-task: the Next Best Option planner (paper 000, Alg. 1) with *BBox chosen among grasps
+that are valid and suitable for the task (the grasp metric of thesis 001).
+
+For an object target with a task, Eq. 2-3 become: among the candidate grasps of the target
+(systems/task_grasping.py) that are valid (Eq. 3: the gripper fits with the table and the
+target itself, obstacles aside), reachable by the arm and task-suitable (m_suit under the
+threshold), *BBox is the one whose swept gripper meets the fewest points of other regions,
+ties to the most suitable. If nothing is in its way, the target is picked with it. Otherwise
+its swept footprint is *BBox and Alg. 1 carries on as in NBO (the tree, Eq. 1, the fallbacks:
+systems/planner.choose_by_tree): the bag on the handle goes before the bag on the rim when the
+task needs the handle, and the other way round when it needs the rim.
+Without a valid suitable candidate the most suitable valid ones stand in (said in the reason);
+without any valid candidate, plain NBO plans (top-down grasps of the target's footprint).
+"""
+
+import math
+from typing import Callable, Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+
+from systems.grasping import Grasp
+from systems.perception import as_matrix
+from systems.pick_and_place import flipped
+from systems.planner import (EXCLUSION_ANGLE, EXCLUSION_RADIUS, PlanDecision, PlannerConfig,
+                             PlannerSystem, Scene, _pick_top, choose_by_tree, nbo_plan)
+from systems.registration import TargetEstimate
+from systems.task_grasping import (TaskCandidate, TaskGraspConfig, assess_candidate,
+                                   gripper_boxes, gripper_footprint, task_cloud)
+from systems.table_grid import TableGrid
+
+P = "nbo-task"
+
+
+def excluded(c: TaskCandidate, exclusions) -> bool:
+    """A candidate near a grasp the supervisor excluded (same rule as the planners' grid)."""
+    p, y = c.X_WG[:3, 3], c.X_WG[:3, 1]
+    theta = math.atan2(y[1], y[0]) % math.pi
+    for e in exclusions.grasps if exclusions is not None else ():
+        d_ang = abs((theta - e.theta + math.pi / 2) % math.pi - math.pi / 2)
+        if math.hypot(p[0] - e.x, p[1] - e.y) < EXCLUSION_RADIUS and d_ang < EXCLUSION_ANGLE:
+            return True
+    return False
+
+
+def as_grasp(c: TaskCandidate, gripper) -> Grasp:
+    """The Grasp (pick and place's input) of a candidate; corners: its boxes' footprint."""
+    import cv2
+    X = c.X_WG
+    y = X[:3, 1]
+    pts = np.vstack([((np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                                 for sz in (-1, 1)]) * h) @ R.T + ctr)[:, :2]
+                     for ctr, R, h in gripper_boxes(X, c.opening, gripper)])
+    corners = cv2.boxPoints(cv2.minAreaRect(pts.astype(np.float32))).astype(float)
+    return Grasp(X_WG=RigidTransform(X), width=c.opening, x=float(X[0, 3]), y=float(X[1, 3]),
+                 theta=float(math.atan2(y[1], y[0]) % math.pi), object_width=c.object_width,
+                 response=1.0, obstacle_response=1.0, z_top=float(c.p_W[2]), z_support=0.0,
+                 corners_W=corners)
+
+
+def object_reference(te: TargetEstimate) -> tuple:
+    """(p_WO, place height): the centre of the posed model's bounds and its height above the
+    model's lowest point."""
+    P_W = np.asarray(te.points, float)
+    c = 0.5 * (P_W.min(axis=0) + P_W.max(axis=0))
+    return c, float(c[2] - P_W[:, 2].min())
+
+
+def rank(cands: list) -> list:
+    """Most suitable first (unscorable last)."""
+    return sorted(cands, key=lambda c: (not np.isfinite(c.m_suit), c.m_suit))
+
+
+def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate],
+                  cands: list, task: str, threshold: float, config: PlannerConfig,
+                  task_cfg: TaskGraspConfig, gripper,
+                  reachable: Callable[[np.ndarray], bool] = lambda X: True) -> PlanDecision:
+    """The module docstring's rules; `cands` are assessed TaskCandidates with m_suit."""
+    info = dict(task=task, suit_threshold=threshold, task_candidates=rank(cands),
+                estimate_method=None if te is None else te.method)
+    if target is None:
+        return _pick_top(P, scene, None, "target not seen: largest region with nothing on top",
+                         **info)
+    supports = scene.below[target]
+    for c in cands:
+        c.obstacles = {k: n for k, n in c.obstacles.items() if k not in supports}
+    valid = [c for c in cands if c.valid]
+    pool = [c for c in valid if c.suitable]
+    note = ""
+    if not pool:
+        if not valid:
+            d = nbo_plan(scene, target, te, config)
+            d.planner = P
+            d.reason = f"no valid candidate grasp for {task!r}; NBO: {d.reason}"
+            for k, v in info.items():
+                setattr(d, k, v)
+            return d
+        pool, note = valid, f" (no valid grasp is suitable for {task!r}: the most suitable)"
+    free = task_cfg.max_obstacle_points
+
+    def order(c):
+        blocked = c.n_obstacle_points > free
+        return (blocked, c.n_obstacle_points if blocked else 0, c.m_suit)
+
+    star = next((c for c in sorted(pool, key=order) if reachable(c.X_WG)), None)
+    if star is None:
+        d = nbo_plan(scene, target, te, config)
+        d.planner, d.reason = P, f"no reachable candidate grasp for {task!r}; NBO: {d.reason}"
+        for k, v in info.items():
+            setattr(d, k, v)
+        return d
+    info["task_grasp"] = star
+    if star.n_obstacle_points <= free:
+        p_WO, h = object_reference(te) if te is not None and len(te.points) else (star.p_W, None)
+        return PlanDecision(planner=P, region_index=target, bag_name=scene.names[target],
+                            grasp=as_grasp(star, gripper), is_target=True, p_WO=p_WO,
+                            place_height=h, reason=f"task grasp free (m_suit {star.m_suit:.2f})"
+                            + note, **info)
+    weight = gripper_footprint(star.X_WG, star.opening, gripper, task_cfg,
+                               scene.bank.grid).astype(float)
+    others = [k for k in range(len(scene)) if k != target and k not in supports]
+    return choose_by_tree(P, scene, target, weight, None, "*BBox (the task grasp's gripper)" + note,
+                          others, config, **info)
+
+
+def ik_reachable(kinematics, approach_height: float, q_seed) -> Callable[[np.ndarray], bool]:
+    """X_WG -> whether the arm reaches the grasp and its pre-grasp (either jaw assignment)."""
+    def check(X_WG: np.ndarray) -> bool:
+        for X in (RigidTransform(X_WG), flipped(RigidTransform(X_WG))):
+            pre = RigidTransform(X.rotation(), X.translation()
+                                 - approach_height * X.rotation().matrix()[:, 2])
+            q = kinematics.ik(pre, q_seed)
+            if q is not None and kinematics.ik(X, q) is not None:
+                return True
+        return False
+    return check
+
+
+class NboTaskPlanner(PlannerSystem):
+    """nbo-task. Inputs besides the planners' ("segmentation", "target_estimate",
+    "exclusions"): "candidate_grasps" (list of CandidateGrasp, frame C), "scores" (list of
+    GraspScore, one per candidate), "X_WC", "depth_image"; output "decision"."""
+
+    def __init__(self, config: PlannerConfig, gripper, task: str, threshold: float,
+                 task_config: TaskGraspConfig, camera: tuple, kinematics=None,
+                 approach_height: float = 0.14, q_seed=None, grid: TableGrid = TableGrid()):
+        """camera: (fx, fy, cx, cy) of the depth image; kinematics: a ControllerKinematics
+        to check that the arm reaches a grasp (None: every grasp is reachable)."""
+        self._task, self._threshold, self._task_cfg = task, float(threshold), task_config
+        self._gripper, self._camera = gripper, camera
+        self._reachable = (ik_reachable(kinematics, approach_height, q_seed)
+                           if kinematics is not None else (lambda X: True))
+        super().__init__("nbo_task_planner", config, gripper, grid)
+
+    def _declare_inputs(self) -> list:
+        from pydrake.systems.sensors import ImageDepth32F
+        self._cands = self.DeclareAbstractInputPort(
+            name="candidate_grasps", model_value=AbstractValue.Make([]))
+        self._scores = self.DeclareAbstractInputPort(
+            name="scores", model_value=AbstractValue.Make([]))
+        self._X_WC = self.DeclareAbstractInputPort(
+            name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
+        self._depth = self.DeclareAbstractInputPort(
+            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F(1, 1)))
+        return [self._cands, self._scores, self._X_WC, self._depth]
+
+    def candidates(self, context, seg, te) -> list:
+        """The candidates in W, scored and assessed."""
+        X_WC = as_matrix(self._X_WC.Eval(context))
+        raw = self._cands.Eval(context)
+        scores = self._scores.Eval(context) if raw else []
+        depth = np.asarray(self._depth.Eval(context).data, float)[:, :, 0]
+        obj, _ = task_cloud(seg, te, depth, X_WC, self._camera, self._task_cfg)
+        excl = self._exclusions.Eval(context) if self._exclusions.HasValue(context) else None
+        out = []
+        for cg, sc in zip(raw, scores):
+            c = TaskCandidate(X_WC @ cg.X_CG, X_WC[:3, :3] @ cg.p_C + X_WC[:3, 3])
+            c.m_suit = float(sc.m_suit) if sc.scorable else float("inf")
+            c.suitable = bool(sc.scorable and c.m_suit <= self._threshold)
+            assess_candidate(c, seg, obj, self._gripper, self._task_cfg)
+            if c.valid and excluded(c, excl):
+                c.valid, c.why_invalid = False, "excluded (failed or unreachable before)"
+            out.append(c)
+        return out
+
+    def plan(self, context) -> PlanDecision:
+        seg, scene = self._scene(context)
+        t = seg.target_index
+        te = self._target_estimate.Eval(context) if t is not None else None
+        cands = self.candidates(context, seg, te) if t is not None else []
+        return nbo_task_plan(scene, t, te, cands, self._task, self._threshold, self._config,
+                             self._task_cfg, self._gripper, self._reachable)
+
