@@ -16,6 +16,8 @@ Wiring (every port by name; [truth] marks what only the simulator knows):
     pick_and_place.iiwa.position, gripper.position -> station; pick_and_place.status -> supervisor
     side branch: supervisor.awaiting_decision, planner.decision, camera, perception and
             pile_monitor -> recorder (diagrams/recording.py); nothing reads the recorder.
+    side branch, when recording: station.query_object -> visualizer and, with FEM bags,
+            station.deformable_positions -> fem_sampler (the replay, diagrams/replay.py).
 
 The RgbdSensor renders only when one of its outputs is evaluated, that is when the supervisor
 (and, at the same instant, the recorder) pulls "decision": no rendering, segmentation or
@@ -34,7 +36,7 @@ from typing import Optional
 import numpy as np
 from pydrake.all import DiagramBuilder, Meshcat, MeshcatParams, Simulator
 
-from diagrams import recording
+from diagrams import recording, replay
 from diagrams.scenario import Scenario, ScenarioError, scenario_yaml
 from diagrams.station import MakeStation
 from models import robot
@@ -63,6 +65,7 @@ class Episode:
     perception: Optional[tuple]     # (segmenter, target_estimator), or None
     visualizer: Optional[object]
     meshcat: Optional[object]
+    replay: Optional[object] = None  # diagrams.replay.Replay: visualizer, FEM sampler (record)
 
 
 def _add_perception(builder, station, scenario: Scenario):
@@ -149,11 +152,11 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     for port in ("iiwa.position", "gripper.position"):
         builder.Connect(pnp.GetOutputPort(port), station.GetInputPort(port))
     rec = _add_recorder(builder, station, sup, planner, monitor, perception, figures)
-    visualizer = recording.add_replay(builder, station, meshcat) if meshcat is not None else None
+    rep = replay.add_replay(builder, station, meshcat, handles) if meshcat is not None else None
     diagram = builder.Build()
     diagram.set_name("episode")
     return Episode(diagram, handles, station, pnp, planner, sup, monitor, rec, perception,
-                   visualizer, meshcat)
+                   rep.visualizer if rep is not None else None, meshcat, rep)
 
 
 def _free_port(start: int = 7100) -> int:
@@ -239,9 +242,13 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
     result = recording.episode_result(scenario, state, ep.recorder, final, labels, sim_time,
                                       reason, trial)
     result["fault"] = error  # the simulation or a system failed (the reason says where)
+    result["replay_bytes"] = None  # size of recording.html (with sim_time_s: bytes per minute)
     (out / "scenario.yaml").write_text(scenario_yaml(scenario))
     if meshcat is not None:
-        recording.save_replay(ep.visualizer, meshcat, out / "recording.html")
+        decisions = [(k, e.t, ep.recorder.capture_at(e.t))
+                     for k, e in enumerate(state.decisions, start=1)]
+        result["replay_bytes"] = replay.save_replay(ep.replay, meshcat, decisions,
+                                                    out / "recording.html")
     if figures:
         cam = scenario.camera
         result["figures"] = recording.write_figures(
@@ -254,7 +261,10 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
               f"wall {result['wall_time_s']:.1f} s ({reason})")
         print(f"log:    {out / 'episode.json'} (resolved scenario: {out / 'scenario.yaml'})")
         if meshcat is not None:
-            print(f"replay: {out / 'recording.html'} (open it in a browser)")
+            per_min = result["replay_bytes"] / max(result["sim_time_s"], 1e-9) * 60
+            print(f"replay: {out / 'recording.html'} (open it in a browser; "
+                  f"{result['replay_bytes'] / 1e6:.1f} MB, {per_min / 1e6:.1f} MB per simulated "
+                  "minute)")
         if result["figures"]:
             print(f"step figures: {out}/decision_<k>.png ({len(result['figures'])}: "
                   f"{', '.join(result['figures'])})")

@@ -8,8 +8,8 @@ what the decision saw (camera image, segmentation, target estimate) and what onl
 knows (the bags' states, the label image that names the bag of the chosen region).
 
 After the simulation, `episode_result` turns the supervisor's final state and the recorder's
-captures into the episode.json dict, `write_figures` draws the captures (diagrams/step_figures),
-and `save_replay` writes the Meshcat recording as one self-contained HTML file.
+captures into the episode.json dict and `write_figures` draws the captures
+(diagrams/step_figures); diagrams/replay.py writes the Meshcat replay, the captures drawn in it.
 
 Frames: W world; C camera; G gripper (models/robot.py).
 """
@@ -22,7 +22,6 @@ from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
@@ -251,21 +250,3 @@ def write_figures(result: dict, recorder: EpisodeRecorder, intrinsics: tuple, ba
     m = 0.08  # the pile area and a margin: the same view in every step figure
     area = ((PILE_X[0] - m, PILE_X[1] + m), (PILE_Y[0] - m, PILE_Y[1] + m))
     return [Path(f).name for f in draw_steps(snaps, result["decisions"], out_dir, area)]
-
-
-# ---------------------------------------------------------------------------------------------
-# Meshcat replay
-
-
-def add_replay(builder, station, meshcat) -> MeshcatVisualizer:
-    """A MeshcatVisualizer of the station's illustration geometry (25 frames per second)."""
-    return MeshcatVisualizer.AddToBuilder(
-        builder, station.GetOutputPort("query_object"), meshcat,
-        MeshcatVisualizerParams(publish_period=1 / 25, role=Role.kIllustration))
-
-
-def save_replay(visualizer: MeshcatVisualizer, meshcat, path) -> None:
-    """Stops the recording started with StartRecording and writes it as one HTML file."""
-    visualizer.StopRecording()
-    visualizer.PublishRecording()
-    Path(path).write_text(meshcat.StaticHtml())
