@@ -46,6 +46,8 @@ VISUALIZER_DEFORMABLES = "/drake/visualizer/deformable_geometries"
 # (the place and the drop bin stay in the picture), in W.
 VIEW_CAMERA = np.array([1.3, -0.5, 1.0])
 VIEW_TARGET = np.array([0.6, 0.0, 0.0])
+# Vertical field of view of Meshcat's default camera, degrees.
+VIEW_FOV_Y_DEG = 75.0
 # Visualizer frame rate (the recording's frames per second), Hz.
 REPLAY_RATE = 25.0
 # FEM bags: sampling period of their vertices, s, and the least vertex motion since the last
@@ -62,6 +64,21 @@ CLOUD_SPACING = 0.004
 
 # ---------------------------------------------------------------------------------------------
 # Pure parts: schedules, colors, overlay geometry, FEM surfaces.
+
+
+def view_pixel(p_W, width: int, height: int) -> np.ndarray:
+    """(N, 2) pixel (column, row) where points p_W (N, 3) appear in a `width` x `height` window
+    of the replay as it opens (the camera at VIEW_CAMERA looking at VIEW_TARGET, z up)."""
+    f = VIEW_TARGET - VIEW_CAMERA
+    f = f / np.linalg.norm(f)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r = r / np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = np.asarray(p_W, float).reshape(-1, 3) - VIEW_CAMERA
+    focal = (height / 2) / np.tan(np.radians(VIEW_FOV_Y_DEG) / 2)
+    depth = d @ f
+    return np.column_stack([width / 2 + focal * (d @ r) / depth,
+                            height / 2 - focal * (d @ u) / depth])
 
 
 def visibility_keyframes(starts: list) -> list:

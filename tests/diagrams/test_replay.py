@@ -206,3 +206,14 @@ def test_decision_groups_are_hidden_live_and_shown_by_the_animation():
                                                                 (100, False)]
     assert [(k["time"], k["value"]) for k in tracks["/perception/decision_3"][0]["keys"]] == [
         (0, False), (100, True)]
+
+
+def test_the_view_looks_at_the_pile_middle_from_above_the_far_edge():
+    W, H = 1024, 768
+    (c,) = replay.view_pixel([replay.VIEW_TARGET], W, H)
+    assert np.allclose(c, [W / 2, H / 2])
+    # The place (-y) is left of the drop bin (+y) and the near edge of the pile is lower.
+    place, drop, near, far = replay.view_pixel([[0.3, -0.45, 0], [0.3, 0.45, 0],
+                                                [0.78, 0, 0], [0.42, 0, 0]], W, H)
+    assert place[0] < W / 2 < drop[0] and near[1] > H / 2 > far[1]
+    assert (0 < place).all() and place[0] < W and place[1] < H  # both in the picture
