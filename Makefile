@@ -20,6 +20,12 @@ system-deps:
 	    echo "installing libusb-1.0-0 (needed by open3d)"; \
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null; \
 	fi
+	@# The replay's browser test (tests/diagrams/test_replay_browser.py) opens recording.html in
+	@# Debian's headless chromium.
+	@if ! command -v chromium >/dev/null 2>&1; then \
+	    echo "installing chromium (for the replay's browser test)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	fi
 
 $(STAMP): pyproject.toml
 	@$(MAKE) --no-print-directory system-deps
