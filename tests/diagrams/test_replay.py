@@ -217,3 +217,52 @@ def test_the_view_looks_at_the_pile_middle_from_above_the_far_edge():
                                                 [0.78, 0, 0], [0.42, 0, 0]], W, H)
     assert place[0] < W / 2 < drop[0] and near[1] > H / 2 > far[1]
     assert (0 < place).all() and place[0] < W and place[1] < H  # both in the picture
+
+
+def test_fem_meshes_are_registered_at_keyframes_and_the_static_drawing_hidden():
+    verts, tets = box_tet_mesh((0.14, 0.085, 0.04), (2, 2, 2))
+    ids, faces = replay.surface_of_tets(verts, tets)
+    bag = replay.FemBag("red", GeometryId.get_new_id(), (0.8, 0.1, 0.1, 1.0), ids, faces)
+    sampler = replay.DeformableSampler([bag])
+    # At rest, then lifted 5 cm at 0.2 s, then at rest again.
+    sampler.samples = [(0.1 * i, {"red": verts + [0, 0, 0.05 * (i >= 2)]}) for i in range(5)]
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
+    meshcat.StartRecording(frames_per_second=25.0, set_visualizations_while_recording=False)
+    meshcat.StopRecording()
+    n = replay.add_fem_keyframes(meshcat, meshcat.get_mutable_recording(),
+                                 replay.Replay(None, sampler, [bag]))
+    assert n == 2
+    meshcat.PublishRecording()
+    cmds = _commands(meshcat.StaticHtml())
+    objects = {c["path"] for c in cmds if c["type"] == "set_object"}
+    assert {"/fem_bags/red/00000", "/fem_bags/red/00002"} <= objects
+    live = {c["path"]: c["value"] for c in cmds
+            if c["type"] == "set_property" and c.get("property") == "visible"}
+    assert live[replay.VISUALIZER_DEFORMABLES] is False and live["/fem_bags/red/00002"] is False
+    (anim,) = [c for c in cmds if c["type"] == "set_animation"]
+    keys = {a["path"]: [(k["time"], k["value"]) for k in a["clip"]["tracks"][0]["keys"]]
+            for a in anim["animations"]}
+    assert keys["/fem_bags/red/00000"] == [(0, True), (5, False)]
+    assert keys["/fem_bags/red/00002"] == [(0, False), (5, True)]
+
+
+def test_an_fem_episode_records_its_bags_surfaces_and_a_lumped_one_needs_no_sampler():
+    from diagrams.episode import build_episode
+    from diagrams.scenario import SCENARIO_DIR, load_scenario
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
+    s = load_scenario(SCENARIO_DIR / "single_visible.yaml",
+                      ["bag_model=fem", "planner.name=scripted", "station.render=false"])
+    ep = build_episode(s, meshcat, figures=False)
+    assert [b.name for b in ep.replay.fem_bags] == [b.name for b in s.bags]
+    red = ep.replay.fem_bags[0]
+    assert red.rgba == (*s.bags[0].color, 1.0)
+    assert len(red.faces) == 80 and len(red.surface_ids) == 42  # fem_divisions 4 x 2 x 2
+    conn = {(i.get_name(), i.get_input_port(k).get_name()): (o.get_name(),
+                                                             o.get_output_port(m).get_name())
+            for (i, k), (o, m) in ep.diagram.connection_map().items()}
+    assert conn[("fem_sampler", "deformable_positions")] == ("station", "deformable_positions")
+    assert ep.replay.sampler.num_output_ports() == 0  # a side branch
+    lumped = build_episode(load_scenario(SCENARIO_DIR / "single_visible.yaml",
+                                         ["planner.name=scripted", "station.render=false"]),
+                           meshcat, figures=False)
+    assert lumped.replay.sampler is None and lumped.replay.fem_bags == []
