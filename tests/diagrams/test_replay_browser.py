@@ -5,7 +5,9 @@ animation plays from load; Chromium's virtual time (--virtual-time-budget) picks
 
 Needs Debian's chromium (`make install` / .ci/run install it); skipped without one."""
 
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -22,22 +24,42 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(
     CHROMIUM is None, reason="no chromium binary on PATH: the replay's browser test needs "
     "Debian's chromium (apt-get install chromium; make install does it)")]
-W, H = 800, 600
+W, H = 640, 480
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--hide-scrollbars", "--mute-audio", f"--window-size={W},{H}"]
 
 
-def screenshot(html: Path, at_s: float, png: Path) -> np.ndarray:
-    """(H, W, 3) uint8 screenshot of `html` after `at_s` seconds of (virtual) time."""
+def _run_once(cmd: list, timeout: float) -> str:
+    """Runs chromium in a session of its own; on timeout ends that session (chromium and the
+    helper processes it started). Returns its stderr."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        return proc.communicate(timeout=timeout)[1]
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        return f"timed out after {timeout:.0f} s"
+
+
+def screenshot(html: Path, at_s: float, png: Path, attempts: int = 3) -> np.ndarray:
+    """(H, W, 3) uint8 screenshot of `html` after `at_s` seconds of (virtual) time. Headless
+    Chromium now and then never ends a virtual time budget (a known, intermittent hang): such a
+    run is ended and tried again."""
     from PIL import Image
-    with tempfile.TemporaryDirectory(prefix="chromium_") as profile:
-        cmd = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}",
-               f"--virtual-time-budget={round(1000 * at_s)}", f"--screenshot={png}",
-               html.resolve().as_uri()]
-        run = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
-    assert png.exists(), f"chromium wrote no screenshot: {run.stderr[-2000:]}"
-    return np.array(Image.open(png).convert("RGB"))
+    errors = []
+    for _ in range(attempts):
+        png.unlink(missing_ok=True)
+        with tempfile.TemporaryDirectory(prefix="chromium_") as profile:
+            cmd = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}",
+                   f"--virtual-time-budget={round(1000 * at_s)}", f"--screenshot={png}",
+                   html.resolve().as_uri()]
+            errors.append(_run_once(cmd, timeout=30.0))
+        if png.exists() and png.stat().st_size > 0:
+            return np.array(Image.open(png).convert("RGB"))
+    raise AssertionError(f"chromium wrote no screenshot in {attempts} runs: "
+                         f"{[e[-300:] for e in errors]}")
 
 
 def _box(points_W) -> tuple:
