@@ -20,6 +20,7 @@ import dataclasses
 import logging
 import math
 import re
+import reprlib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,11 +29,13 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
-from diagrams.station import StationConfig, check_station_config
+from diagrams import scenario_geometry as geom
+from diagrams.station import StationConfig, camera_pose, check_station_config
 from models.bags import IN_PLANE_LIMIT_DEG
-from models.world import in_pile_area, pile_area_text
+from models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, in_pile_area,
+                          pile_area_text)
 from systems.checks import ConfigError
-from systems.perception import SegmenterConfig, check_segmenter_config
+from systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
 from systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
 from systems.planner import PlannerConfig, check_planner_config
 from systems.registration import RegistrationConfig, check_registration_config
@@ -55,6 +58,16 @@ MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
 DERIVED_PERCEPTION_FIELDS = {"width": "camera.width", "height": "camera.height",
                              "fov_y_deg": "camera.fov_y_deg", "depth_range": "camera.depth_range",
                              "target_color": "target"}
+# The camera must see at least this fraction of the pile area (a grid over it at z = 0, in its
+# image and inside its depth range; bags and the arm hiding it not counted).
+MIN_PILE_VIEW = 0.90
+# Largest image side, pixels (a render of more allocates gigabytes, and CameraInfo takes a C int).
+MAX_IMAGE_SIDE = 4096
+# Spawn boxes (a bag's size at xyz, rpy_deg) may interpenetrate each other, and the table, by
+# this much, m; deeper, the contact solver shoots them apart as the simulation starts.
+SPAWN_OVERLAP_TOLERANCE = 0.005
+# The largest integer a field may hold (C++ int64, which Drake and numpy take).
+MAX_INT = 2 ** 63 - 1
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "models" / "scenarios"
 LOG = logging.getLogger(__name__)
 
@@ -175,7 +188,7 @@ class Scenario:
 def _type_name(tp) -> str:
     origin = typing.get_origin(tp)
     if origin is list:
-        return f"list of {_type_name(typing.get_args(tp)[0])}"
+        return f"list of {_type_name(typing.get_args(tp)[0])}s"
     if origin is typing.Union:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         return f"{_type_name(args[0])} or null"
@@ -196,6 +209,15 @@ _SCALAR_OK = {
 }
 
 
+_REPR = reprlib.Repr()
+_REPR.maxstring, _REPR.maxother, _REPR.maxlong, _REPR.maxlist, _REPR.maxdict = 60, 60, 40, 6, 4
+
+
+def _short(value) -> str:
+    """repr of a value a user wrote, cut short (a message stays one readable line)."""
+    return _REPR.repr(value)
+
+
 def _check_raw(value, tp, where: str) -> None:
     """Checks a raw YAML value against a dataclass field type; raises ScenarioError."""
     origin = typing.get_origin(tp)
@@ -205,7 +227,8 @@ def _check_raw(value, tp, where: str) -> None:
         return
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ScenarioError(f"field '{where or '<top level>'}' must be a mapping, got {value!r}")
+            raise ScenarioError(f"field '{where or '<top level>'}' must be a mapping, got "
+                                f"{_short(value)}")
         hints = typing.get_type_hints(tp)
         names = [f.name for f in dataclasses.fields(tp)]
         for key, sub in value.items():
@@ -217,12 +240,17 @@ def _check_raw(value, tp, where: str) -> None:
     if origin is list:
         (item_tp,) = typing.get_args(tp)
         if not isinstance(value, list):
-            raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got {value!r}")
+            raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got "
+                                f"{_short(value)}")
         for i, item in enumerate(value):
             _check_raw(item, item_tp, f"{where}[{i}]")
         return
     if not _SCALAR_OK[tp](value):
-        raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got {value!r}")
+        raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got "
+                            f"{_short(value)}")
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_INT:
+        raise ScenarioError(f"field '{where}' is {_short(value)}, out of range; allowed: "
+                            f"{_type_name(tp)}s of magnitude below 2**63")
 
 
 def _promote_ints(value, tp):
@@ -258,29 +286,36 @@ def apply_overrides(raw: dict, overrides) -> dict:
             raise ScenarioError(f"--set {item!r}: expected FIELD=VALUE, e.g. station.time_step=0.002")
         try:
             value = yaml.safe_load(text)
-        except yaml.YAMLError:
+        except (yaml.YAMLError, ValueError, RecursionError):
             raise ScenarioError(f"--set {item!r}: the value is not valid YAML") from None
-        node, steps = out, key.strip().split(".")
-        for k, step in enumerate(steps):
-            m = _STEP.fullmatch(step)
-            if not m:
-                raise ScenarioError(f"--set {item!r}: {step!r} is not a field name")
-            name, indices = m.group(1), [int(i) for i in re.findall(r"\d+", m.group(2))]
-            last = k == len(steps) - 1 and not indices
-            if last:
-                node[name] = value
-                break
-            node = node.setdefault(name, [] if indices else {})
-            for n, i in enumerate(indices):
-                if not isinstance(node, list) or i >= len(node):
-                    raise ScenarioError(f"--set {item!r}: {name} has no item {i}")
-                if k == len(steps) - 1 and n == len(indices) - 1:
-                    node[i] = value
-                else:
-                    node = node[i]
-            if not isinstance(node, (dict, list)):
-                raise ScenarioError(f"--set {item!r}: {name} is not a mapping")
+        _set_path(out, item, key.strip().split("."), value)
     return out
+
+
+def _set_path(node: dict, item: str, steps: list, value) -> None:
+    """Sets the field at `steps` (["bags[2]", "mass"]) of the raw mapping `node` to `value`;
+    `item` is the --set argument, for messages."""
+    for k, step in enumerate(steps):
+        m = _STEP.fullmatch(step)
+        if not m:
+            raise ScenarioError(f"--set {item!r}: {step!r} is not a field name")
+        if not isinstance(node, dict):
+            parent = ".".join(steps[:k])
+            hint = (f"a list: name an item, e.g. {parent}[0]" if isinstance(node, list)
+                    else "not a mapping")
+            raise ScenarioError(f"--set {item!r}: {parent} is {hint}")
+        name, indices = m.group(1), [int(i) for i in re.findall(r"\d+", m.group(2))]
+        if k == len(steps) - 1 and not indices:
+            node[name] = value
+            return
+        node = node.setdefault(name, [] if indices else {})
+        for n, i in enumerate(indices):
+            if not isinstance(node, list) or i >= len(node):
+                raise ScenarioError(f"--set {item!r}: {name} has no item {i}")
+            if k == len(steps) - 1 and n == len(indices) - 1:
+                node[i] = value
+                return
+            node = node[i]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -304,14 +339,44 @@ def _check_camera(cam: CameraConfig) -> None:
     _vec(cam.position, 3, "camera.position")
     _vec(cam.look_at, 3, "camera.look_at")
     _vec(cam.depth_range, 2, "camera.depth_range")
-    if cam.width <= 0 or cam.height <= 0:
-        raise ScenarioError(f"fields 'camera.width' and 'camera.height' must be positive, got "
-                            f"{cam.width} x {cam.height}")
+    if not (0 < cam.width <= MAX_IMAGE_SIDE and 0 < cam.height <= MAX_IMAGE_SIDE):
+        raise ScenarioError(f"fields 'camera.width' and 'camera.height' must lie in 1 .. "
+                            f"{MAX_IMAGE_SIDE} pixels, got {cam.width} x {cam.height}")
     if not 1.0 < cam.fov_y_deg < 170.0:
         raise ScenarioError(
             f"field 'camera.fov_y_deg' must lie in (1, 170) degrees, got {cam.fov_y_deg}")
+    near, far = cam.depth_range
+    if not 0 < near < far:
+        raise ScenarioError(f"field 'camera.depth_range' must be [near, far] with 0 < near < "
+                            f"far, metres, got {cam.depth_range}")
     if np.linalg.norm(np.subtract(cam.look_at, cam.position)) < 1e-6:
         raise ScenarioError("fields 'camera.position' and 'camera.look_at' coincide")
+    if not cam.position[2] > 0:
+        raise ScenarioError(f"field 'camera.position' {cam.position} is not above the table top "
+                            f"(z = 0), which would hide the pile; allowed: z > 0")
+    _check_camera_view(cam)
+
+
+def _check_camera_view(cam: CameraConfig) -> None:
+    """Rejects a camera that sees less than MIN_PILE_VIEW of the pile area."""
+    X_WC = camera_pose(cam.position, cam.look_at).GetAsMatrix4()
+    K = intrinsics(cam.width, cam.height, cam.fov_y_deg)
+    grid = geom.pile_grid()
+    in_image = geom.visible_fraction(grid, X_WC, K, cam.width, cam.height)
+    seen = geom.visible_fraction(grid, X_WC, K, cam.width, cam.height, cam.depth_range)
+    if seen >= MIN_PILE_VIEW:
+        return
+    want = f"it must see at least {MIN_PILE_VIEW:.0%} of it"
+    if in_image >= MIN_PILE_VIEW:
+        raise ScenarioError(
+            f"field 'camera.depth_range' {cam.depth_range}: only {seen:.0%} of the pile area "
+            f"({pile_area_text()}) lies inside it as seen from camera.position "
+            f"{cam.position}; {want}")
+    raise ScenarioError(
+        f"fields 'camera.position' {cam.position}, 'camera.look_at' {cam.look_at} and "
+        f"'camera.fov_y_deg' {cam.fov_y_deg}: the camera's view holds {in_image:.0%} of the "
+        f"pile area ({pile_area_text()}); {want} (the default camera, at [0.6, 0.0, 0.95] "
+        f"looking at [0.6, 0.0, 0.0] with 45 degrees, sees all of it)")
 
 
 def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
@@ -323,8 +388,8 @@ def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
     _vec(b.size, 3, f"{where}.size")
     if min(b.size) <= 0:
         raise ScenarioError(f"field '{where}.size' must be positive, got {b.size}")
-    if not b.mass > 0:
-        raise ScenarioError(f"field '{where}.mass' must be positive, got {b.mass}")
+    if not (b.mass > 0 and math.isfinite(b.mass)):
+        raise ScenarioError(f"field '{where}.mass' must be positive and finite, got {b.mass}")
     _vec(b.xyz, 3, f"{where}.xyz")
     _vec(b.rpy_deg, 3, f"{where}.rpy_deg")
     if not (np.isfinite(b.bend_deg) and abs(b.bend_deg) <= MAX_BEND_DEG):
@@ -355,6 +420,10 @@ def _check_planner(s: Scenario) -> None:
             raise ScenarioError(f"field '{where}' is the target {n!r}; it is retrieved last anyway")
         if n in s.planner.remove[:i]:
             raise ScenarioError(f"field '{where}': {n!r} is listed twice")
+    if not s.station.render and s.planner.name != "scripted":
+        raise ScenarioError(f"field 'station.render' is false, but the {s.planner.name!r} "
+                            f"planner's episode reads the camera; allowed: true (only the "
+                            f"scripted planner runs without the camera)")
     if s.planner.remove and s.planner.name != "scripted":
         raise ScenarioError(f"field 'planner.remove' is only read by the scripted planner "
                             f"(planner.name is {s.planner.name!r})")
@@ -404,6 +473,79 @@ def _check_system_configs(s: Scenario, raw: dict) -> None:
             raise ScenarioError(str(e.within(prefix))) from None
 
 
+def _check_spawn(s: Scenario) -> None:
+    """Rejects bags whose spawn boxes (size at xyz, rpy_deg) reach into the table or into each
+    other deeper than SPAWN_OVERLAP_TOLERANCE."""
+    c, R, h = geom.box_frames([b.size for b in s.bags], [b.xyz for b in s.bags],
+                              [b.rpy_deg for b in s.bags])
+    tol = SPAWN_OVERLAP_TOLERANCE
+    allowed = f"allowed: at most {tol * 1e3:.0f} mm"
+    low = geom.lowest_z(c, R, h)
+    for k in np.flatnonzero(low < -tol)[:1]:
+        raise ScenarioError(
+            f"field 'bags[{k}].xyz': bag {s.bags[k].name!r} spawns {-low[k] * 1e3:.0f} mm into "
+            f"the table (its box, size {s.bags[k].size} at rpy_deg {s.bags[k].rpy_deg}, "
+            f"reaches z = {low[k]:.3f} m); {allowed}")
+    i, j, depth = geom.box_penetration(c, R, h)
+    bad = np.flatnonzero(depth > tol)
+    if len(bad):
+        a, b, d = int(i[bad[0]]), int(j[bad[0]]), float(depth[bad[0]])
+        more = f" (and {len(bad) - 1} more pairs)" if len(bad) > 1 else ""
+        raise ScenarioError(
+            f"fields 'bags[{a}].xyz' and 'bags[{b}].xyz': bags {s.bags[a].name!r} and "
+            f"{s.bags[b].name!r} spawn {d * 1e3:.0f} mm inside each other{more} (their boxes "
+            f"of size at rpy_deg); {allowed}: move one aside, or up onto the other")
+
+
+def _check_place_drop(s: Scenario) -> None:
+    """The place and the drop: within reach, and clear of the pile area and of each other."""
+    for key in ("place", "drop"):
+        p = getattr(s, key)
+        _vec(p, 3, key)
+        if not _reach_ok(p):
+            raise ScenarioError(
+                f"field '{key}' {p} is out of the arm's reach (horizontal distance from the "
+                f"base >= {REACH_MIN_XY} m, distance from the shoulder <= {REACH_MAX} m, "
+                f"z in [{REACH_Z[0]}, {REACH_Z[1]}])")
+    if in_pile_area(s.place, PILE_MARGIN):
+        raise ScenarioError(
+            f"field 'place' {s.place} lies in the pile area ({pile_area_text()}) or within "
+            f"{PILE_MARGIN} m of it, where a bag counts as still in the pile; allowed: outside")
+    hx, hy = (0.5 * w + BIN_WALL_THICKNESS for w in BIN_INNER)
+    grid = geom.pile_grid()
+    if np.any((abs(grid[:, 0] - s.drop[0]) <= hx) & (abs(grid[:, 1] - s.drop[1]) <= hy)):
+        raise ScenarioError(
+            f"field 'drop' {s.drop}: the drop bin around it ({2 * hx:.2f} x {2 * hy:.2f} m) "
+            f"would stand in the pile area ({pile_area_text()}); allowed: a drop whose bin "
+            f"clears the pile area")
+    r = 0.5 * max(s.target_bag.size[:2])
+    if abs(s.place[0] - s.drop[0]) <= hx + r and abs(s.place[1] - s.drop[1]) <= hy + r:
+        raise ScenarioError(
+            f"fields 'place' {s.place} and 'drop' {s.drop}: the target set down at the place "
+            f"would lie in or on the drop bin ({2 * hx:.2f} x {2 * hy:.2f} m around the drop); "
+            f"allowed: a place at least {r:.2f} m clear of the bin")
+
+
+def _check_station_limits(c: StationConfig) -> None:
+    """Station values check_station_config lets through that Drake or the bag models refuse
+    (or take hours over) when the station is built."""
+    limits = (
+        ("iiwa_kp", all(v >= 0 for v in c.iiwa_kp), "7 gains >= 0"),
+        ("iiwa_kd", all(v >= 0 for v in c.iiwa_kd), "7 gains >= 0"),
+        ("gripper_force_limit", c.gripper_force_limit > 0, "a force > 0 N"),
+        ("bag_cells", c.bag_cells <= 50, "an integer in 1 .. 50"),
+        ("hinge_limit_deg", 0 <= c.hinge_limit_deg <= 180, "0 .. 180 degrees"),
+        ("bag_sphere_spacing", 0.1 <= c.bag_sphere_spacing <= 10,
+         "0.1 .. 10 sphere radii (smaller builds tens of thousands of spheres per bag)"),
+        ("fem_divisions", max(c.fem_divisions) <= 50, "three integers in 1 .. 50"),
+        ("fem_youngs_modulus", c.fem_youngs_modulus > 0, "a number > 0 Pa"),
+        ("fem_poissons_ratio", 0 <= c.fem_poissons_ratio < 0.5, "0 <= value < 0.5"))
+    for name, ok, allowed in limits:
+        if not ok:
+            raise ScenarioError(f"field 'station.{name}' is {_short(getattr(c, name))}; "
+                                f"allowed: {allowed}")
+
+
 def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
     """Checks meaning (not syntax); raises ScenarioError naming the field; returns warnings
     (one line each). `raw`: the mapping the scenario was loaded from, to tell set fields from
@@ -411,14 +553,18 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
     if s.bag_model not in BAG_MODELS:
         raise ScenarioError(
             f"field 'bag_model' is {s.bag_model!r}; allowed values: {', '.join(BAG_MODELS)}")
+    if any(ch in s.name for ch in "/\\\0") or s.name in (".", ".."):
+        raise ScenarioError(f"field 'name' is {_short(s.name)}; it names output files "
+                            f"(episodes/<name>_<planner>_t<k>): allowed: no '/', '\\' or NUL")
     if s.seed < 0:
         raise ScenarioError(f"field 'seed' must be >= 0, got {s.seed}")
     if not s.bags:
         raise ScenarioError("field 'bags' is empty; a scenario needs at least one bag")
     _check_camera(s.camera)
-    if s.perturbation.xy_std < 0 or s.perturbation.yaw_std_deg < 0:
-        raise ScenarioError("fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
-                            "must be >= 0")
+    pert = (s.perturbation.xy_std, s.perturbation.yaw_std_deg)
+    if not all(v >= 0 and math.isfinite(v) for v in pert):
+        raise ScenarioError(f"fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
+                            f"must be finite and >= 0, got {list(pert)}")
     seen = set()
     for i, b in enumerate(s.bags):
         _check_bag(b, f"bags[{i}]", s.bag_model)
@@ -429,16 +575,11 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
     if s.target not in names:
         raise ScenarioError(
             f"field 'target' is {s.target!r}, which names no bag; bags: {', '.join(names)}")
-    for key in ("place", "drop"):
-        p = getattr(s, key)
-        _vec(p, 3, key)
-        if not _reach_ok(p):
-            raise ScenarioError(
-                f"field '{key}' {p} is out of the arm's reach (horizontal distance from the "
-                f"base >= {REACH_MIN_XY} m, distance from the shoulder <= {REACH_MAX} m, "
-                f"z in [{REACH_Z[0]}, {REACH_Z[1]}])")
+    _check_spawn(s)
+    _check_place_drop(s)
     _check_planner(s)
     _check_system_configs(s, raw or {})
+    _check_station_limits(s.station)
     return _check_widths(s)
 
 
@@ -469,7 +610,10 @@ def load_scenario_text(text: str, filename: str = "<string>", overrides=()) -> S
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ScenarioError(f"{filename}: not valid YAML: {e}".replace("\n", " ")) from None
+        raise ScenarioError(f"{filename}: not valid YAML: {' '.join(str(e).split())}") from None
+    except (ValueError, RecursionError) as e:  # a 5000-digit number, lists nested 1000 deep
+        raise ScenarioError(f"{filename}: not valid YAML: {type(e).__name__}: "
+                            f"{' '.join(str(e).split())[:200]}") from None
     if overrides:
         if raw is not None and not isinstance(raw, dict):
             raise ScenarioError(f"{filename}: the top level must be a mapping")

@@ -11,7 +11,7 @@ name: t
 target: red
 bags:
   - {name: red, color: [0.8, 0.1, 0.1], size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.0, 0.025], rpy_deg: [0, 0, 0]}
-  - {name: blue, color: [0.1, 0.1, 0.8], size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1, 0.025], rpy_deg: [0, 0, 90]}
+  - {name: blue, color: [0.1, 0.1, 0.8], size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1, 0.025], rpy_deg: [0, 0, 0]}
 """
 
 
@@ -172,3 +172,145 @@ def test_the_resolved_scenario_reads_back_the_same():
     s = load_scenario(SCENARIO_DIR / "mixed_pile.yaml", ["planner.name=oracle"])
     again = scenario_from_raw(yaml.safe_load(scenario_yaml(s)), "resolved.yaml")
     assert again == s
+
+
+# ---------------------------------------------------------------------------------------------
+# Checks of meaning before anything is built: the camera's view, spawn boxes, place and drop,
+# values Drake refuses at build time.
+
+
+def _rejects(text: str, overrides=()) -> str:
+    with pytest.raises(ScenarioError) as err:
+        load_scenario_text(text, "bad.yaml", list(overrides))
+    message = str(err.value)
+    assert message.startswith("bad.yaml: ") and "\n" not in message, message
+    return message
+
+
+@pytest.mark.parametrize("camera", [
+    "{look_at: [1.5, 0.0, 0.0]}",                          # looks past the pile
+    "{fov_y_deg: 20}",                                     # too narrow
+    "{position: [0.6, 0.0, 0.3]}",                         # too close: 44 % of it
+    "{position: [0.6, 0.0, 0.5], look_at: [0.6, 0.2, 0.0]}",  # askew: 61 % of it
+])
+def test_a_camera_that_misses_the_pile_area_is_refused(camera):
+    message = _rejects(GOOD + f"camera: {camera}\n")
+    for name in ("camera.position", "camera.look_at", "camera.fov_y_deg"):
+        assert f"'{name}'" in message
+    assert "at least 90%" in message and "pile area" in message
+
+
+def test_a_camera_that_sees_most_of_the_pile_area_loads():
+    load_scenario_text(GOOD + "camera: {position: [0.6, 0.0, 1.2], fov_y_deg: 40}\n", "ok.yaml")
+    load_scenario_text(GOOD + "camera: {position: [0.1, 0.0, 1.0], look_at: [0.6, 0.0, 0.0]}\n",
+                       "ok.yaml")
+
+
+@pytest.mark.parametrize("camera, field", [
+    ("{depth_range: [3.0, 0.1]}", "camera.depth_range"),
+    ("{depth_range: [0.0, 3.0]}", "camera.depth_range"),
+    ("{depth_range: [0.1, 0.5]}", "camera.depth_range"),   # the pile lies 0.95 m away
+    ("{width: 100000}", "camera.width"),
+    ("{position: [0.6, 0.0, -0.5], look_at: [0.6, 0.0, 0.5]}", "camera.position"),
+])
+def test_camera_values_that_fail_later_are_refused(camera, field):
+    assert f"'{field}'" in _rejects(GOOD + f"camera: {camera}\n")
+
+
+def test_bags_spawned_inside_each_other_are_refused_beyond_5_mm():
+    # red spans y -0.0425 .. 0.0425; blue (unrotated, 0.085 wide) centred at y.
+    def at(y):
+        return GOOD.replace("xyz: [0.6, 0.1, 0.025]", f"xyz: [0.6, {y}, 0.025]")
+    load_scenario_text(at(0.085 - 0.004), "ok.yaml")        # 4 mm: settles apart
+    message = _rejects(at(0.085 - 0.006))                   # 6 mm
+    assert "'bags[0].xyz'" in message and "'bags[1].xyz'" in message
+    assert "'red' and 'blue'" in message and "6 mm" in message and "at most 5 mm" in message
+    # The boxes are oriented: blue turned 45 degrees lies clear of red where its axis-aligned
+    # bounds would not.
+    turned = GOOD.replace("xyz: [0.6, 0.1, 0.025], rpy_deg: [0, 0, 0]",
+                          "xyz: [0.72, 0.1, 0.025], rpy_deg: [0, 0, 45]")
+    load_scenario_text(turned, "ok.yaml")
+    # Stacked: blue lies on red, 5 mm above it.
+    load_scenario_text(GOOD.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.0, 0.07]"), "ok.yaml")
+    assert "'bags[1].xyz'" in _rejects(
+        GOOD.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.0, 0.05]"))
+
+
+def test_a_bag_spawned_into_the_table_is_refused():
+    tilted = GOOD.replace("rpy_deg: [0, 0, 0]}", "rpy_deg: [30, 0, 0]}", 1)
+    message = _rejects(tilted)
+    assert "'bags[0].xyz'" in message and "into the table" in message
+
+
+@pytest.mark.parametrize("edit, field", [
+    ("place: [0.5, 0.0, 0.02]", "place"),                 # on the pile
+    ("place: [0.3, 0.3, 0.02]", "place"),                 # within 6 cm of it
+    ("drop: [0.3, 0.3, 0.05]", "drop"),                   # the bin's walls in the pile area
+    ("place: [0.3, 0.45, 0.02]", "place"),                # into the drop bin
+])
+def test_a_place_or_drop_that_would_fail_is_refused(edit, field):
+    assert f"'{field}'" in _rejects(GOOD + edit + "\n")
+
+
+@pytest.mark.parametrize("edit, field", [
+    ("station: {iiwa_kp: [4000, 4000, -1, 2000, 1000, 500, 300]}", "station.iiwa_kp"),
+    ("station: {gripper_force_limit: 0}", "station.gripper_force_limit"),
+    ("station: {bag_sphere_spacing: 0}", "station.bag_sphere_spacing"),
+    ("station: {fem_poissons_ratio: 0.5}", "station.fem_poissons_ratio"),
+    ("station: {render: false}", "station.render"),         # nbo needs the camera
+    ("perturbation: {xy_std: .nan}", "perturbation.xy_std"),
+    ("seed: 99999999999999999999", "seed"),
+    ("name: ../elsewhere", "name"),
+])
+def test_values_drake_or_the_episode_would_refuse_are_refused(edit, field):
+    assert f"'{field}'" in _rejects(GOOD + edit + "\n")
+
+
+def test_huge_numbers_and_infinities_are_refused():
+    assert "'bags[0].mass'" in _rejects(GOOD.replace("mass: 0.15", "mass: .inf", 1))
+    assert "'bags[0].mass'" in _rejects(GOOD.replace("mass: 0.15", "mass: 1" + "0" * 400, 1))
+    assert "not valid YAML" in _rejects(GOOD.replace("mass: 0.15", "mass: 1" + "0" * 5000, 1))
+    assert "not valid YAML" in _rejects("bags: " + "[" * 5000 + "]" * 5000)
+
+
+def test_an_override_into_a_list_by_name_is_one_line():
+    assert "--set 'bags.mass=1'" in _rejects(GOOD, ["bags.mass=1"])
+    assert "bags[0]" in _rejects(GOOD, ["bags.mass=1"])
+
+
+def test_box_penetration_agrees_with_a_linear_program():
+    """The separating-axis depth is > 0 exactly when the boxes' interiors meet (a point lies
+    inside both with slack t > 0), and for axis-aligned boxes it is the least interval overlap."""
+    import numpy as np
+    from scipy.optimize import linprog
+
+    from diagrams import scenario_geometry as geom
+
+    def slack(c, R, h):
+        # max t such that some x has |a_k . (x - c_b)| + t <= h_bk for every box b and axis k
+        A, b = [], []
+        for cb, Rb, hb in zip(c, R, h):
+            for k in range(3):
+                a = Rb[:, k]
+                A += [[*a, 1.0], [*-a, 1.0]]
+                b += [hb[k] + a @ cb, hb[k] - a @ cb]
+        r = linprog([0, 0, 0, -1], A_ub=A, b_ub=b, bounds=[(None, None)] * 3 + [(None, 1)])
+        return -r.fun
+
+    rng = np.random.default_rng(0)
+    n = 150
+    sizes = rng.uniform(0.02, 0.2, (2 * n, 3))
+    xyz = rng.uniform(-0.1, 0.1, (2 * n, 3))
+    rpy = rng.uniform(-180, 180, (2 * n, 3))
+    agree = 0
+    for k in range(n):
+        c, R, h = geom.box_frames(sizes[2 * k:2 * k + 2], xyz[2 * k:2 * k + 2], rpy[2 * k:2 * k + 2])
+        (depth,) = geom.box_penetration(c, R, h)[2]
+        t = slack(c, R, h)
+        if abs(depth) > 1e-6 and abs(t) > 1e-6:
+            assert (depth > 0) == (t > 0), (k, depth, t)
+            agree += 1
+    assert agree > 0.9 * n
+    c, R, h = geom.box_frames([[0.2, 0.1, 0.04], [0.1, 0.1, 0.04]], [[0, 0, 0], [0.14, 0.03, 0.01]],
+                              [[0, 0, 0], [0, 0, 0]])
+    assert geom.box_penetration(c, R, h)[2][0] == pytest.approx(0.01)   # x: 0.1 + 0.05 - 0.14

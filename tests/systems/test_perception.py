@@ -474,7 +474,7 @@ target: red
 bags:
   - {name: red, color: [0.8, 0.1, 0.1], xyz: [0.6, 0.0, 0.025]}
   - {name: blue_a, color: [0.1, 0.2, 0.8], xyz: [0.6, 0.15, 0.025]}
-  - {name: blue_b, color: [0.1, 0.2, 0.8], xyz: [0.5, 0.15, 0.025]}
+  - {name: blue_b, color: [0.1, 0.2, 0.8], xyz: [0.6, -0.15, 0.025]}
 """)
     cfg = config_from_scenario(s, on_top_min_dz=0.02)
     # The palette only: no count of the bags of each color.
