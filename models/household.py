@@ -18,6 +18,11 @@ shipped specs use the grip region of the part: the middle of a handle, the rim a
 `approach` is the direction the gripper moves in as it closes on the object, and the spread
 of demonstrated approaches around it.
 
+`load_object_spec` refuses, in one line naming the file and the field, unknown fields at every
+level, missing ones, a mesh that is not there or not an OBJ, and a part box outside the mesh's
+bounds. Drake's renderer needs vertex normals: a mesh without them is loaded through a copy
+with area-weighted normals (in NORMALS_DIR).
+
 Generate the shipped set with `python -m models.household [--out models/objects]`.
 """
 
@@ -25,7 +30,11 @@ Generate the shipped set with `python -m models.household [--out models/objects]
 
 import argparse
 import dataclasses
+import hashlib
 import math
+import os
+import reprlib
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,10 +43,21 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 OBJECTS_DIR = Path(__file__).resolve().parent / "objects"
+# Where load_object_spec writes a copy with normals of a mesh that has none.
+NORMALS_DIR = Path(tempfile.gettempdir()) / "pile_retrieval_meshes"
 
 
 class SpecError(ValueError):
     """A spec that cannot be used; the message names the file and the field."""
+
+
+_REPR = reprlib.Repr()
+_REPR.maxstring, _REPR.maxother, _REPR.maxlong, _REPR.maxlist, _REPR.maxdict = 60, 60, 40, 6, 4
+
+
+def _short(value) -> str:
+    """repr of a value a user wrote, cut short (a message stays one readable line)."""
+    return _REPR.repr(value)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -90,6 +110,162 @@ class ObjectSpec:
 
 
 _TOP_FIELDS = {f.name for f in dataclasses.fields(ObjectSpec)}
+_TASK_FIELDS = {f.name for f in dataclasses.fields(TaskSpec)}
+_PART_FIELDS = {f.name for f in dataclasses.fields(PartBox)}
+_APPROACH_FIELDS = {f.name for f in dataclasses.fields(Approach)}
+
+
+def _is_number(v) -> bool:
+    """A finite int or float (not a bool: YAML's yes/no are not numbers)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int beyond float range
+        return False
+
+
+def _mapping(path, value, where: str, allowed: set, required=()) -> dict:
+    """`value` as a mapping with only `allowed` fields and every `required` one; `where` is its
+    field path ('' at the top level)."""
+    name = f"field '{where}'" if where else "the top level"
+    if not isinstance(value, dict):
+        raise SpecError(f"{path}: {name} must be a mapping with fields {', '.join(sorted(allowed))}, "
+                        f"got {_short(value)}")
+    for key in value:
+        if key not in allowed:
+            key_path = f"{where}.{key}" if where else str(key)
+            raise SpecError(f"{path}: unknown field '{key_path}' (allowed: {', '.join(sorted(allowed))})")
+    for key in required:
+        if key not in value:
+            raise SpecError(f"{path}: missing field '{where + '.' if where else ''}{key}'")
+    return value
+
+
+def _vec3(path, v, where: str) -> list:
+    if not (isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v)):
+        raise SpecError(f"{path}: {where} must be a list of 3 finite numbers, got {_short(v)}")
+    return [float(x) for x in v]
+
+
+def _check_task(path, tname, t) -> dict:
+    """The raw task `tname`, checked, its numbers made floats."""
+    where = f"tasks.{tname}"
+    _mapping(path, t, where, _TASK_FIELDS, required=("part", "approach"))
+    part = _mapping(path, t["part"], f"{where}.part", _PART_FIELDS, required=("center", "size"))
+    for key in ("center", "size"):
+        part[key] = _vec3(path, part[key], f"{where}.part.{key}")
+    if min(part["size"]) <= 0.0:
+        raise SpecError(f"{path}: {where}.part.size must be > 0 on every axis (empty part box), "
+                        f"got {part['size']}")
+    app = _mapping(path, t["approach"], f"{where}.approach", _APPROACH_FIELDS, required=("axis",))
+    app["axis"] = _vec3(path, app["axis"], f"{where}.approach.axis")
+    if np.linalg.norm(app["axis"]) < 1e-9:
+        raise SpecError(f"{path}: {where}.approach.axis must be non-zero")
+    if "cone_deg" in app:
+        c = app["cone_deg"]
+        if not (_is_number(c) and 0.0 <= c <= 90.0):
+            raise SpecError(f"{path}: {where}.approach.cone_deg must be a number in [0, 90], got {_short(c)}")
+        app["cone_deg"] = float(c)
+    return t
+
+
+def _check_top(path, raw) -> dict:
+    """The raw spec's top-level fields, checked (tasks left to _check_task)."""
+    _mapping(path, raw, "", _TOP_FIELDS, required=("name", "mesh", "tasks"))
+    for key in ("name", "mesh"):
+        if not (isinstance(raw[key], str) and raw[key].strip()):
+            raise SpecError(f"{path}: field '{key}' must be a non-empty string, got {_short(raw[key])}")
+    if not raw["mesh"].lower().endswith(".obj"):
+        raise SpecError(f"{path}: field 'mesh' must name an OBJ file (*.obj), got {raw['mesh']!r}")
+    if "mass" in raw:
+        if not (_is_number(raw["mass"]) and raw["mass"] > 0):
+            raise SpecError(f"{path}: field 'mass' must be a positive number, got {_short(raw['mass'])}")
+        raw["mass"] = float(raw["mass"])
+    if "color" in raw:
+        c = raw["color"]
+        if not (isinstance(c, list) and len(c) in (3, 4) and all(_is_number(x) and 0 <= x <= 1 for x in c)):
+            raise SpecError(f"{path}: field 'color' must be 3 numbers in [0, 1], got {_short(c)}")
+        raw["color"] = [float(x) for x in c][:3]
+    tasks = raw["tasks"]
+    if not isinstance(tasks, dict) or len(tasks) == 0:
+        raise SpecError(f"{path}: field 'tasks' must map task names to {{part, approach}}, got {_short(tasks)}")
+    for tname in tasks:
+        if not (isinstance(tname, str) and tname.strip()):
+            raise SpecError(f"{path}: field 'tasks': task names must be non-empty strings, got {_short(tname)}")
+    return raw
+
+
+def read_obj(mesh_path) -> tuple:
+    """(V (N, 3), F (M, 3) vertex indices from 0, has_normals) of an OBJ file: its 'v x y z'
+    lines, its faces ('f a b c ...', each corner 'a', 'a/t', 'a//n' or 'a/t/n', negative indices
+    counting back; polygons fanned into triangles) and whether it has 'vn' lines. Raises
+    ValueError for a vertex or face it cannot read."""
+    V, F, has_normals = [], [], False
+    for n, line in enumerate(Path(mesh_path).read_text(errors="replace").splitlines(), 1):
+        tok = line.split()
+        if not tok:
+            continue
+        if tok[0] == "v":
+            if len(tok) < 4:
+                raise ValueError(f"line {n}: a vertex needs 3 coordinates")
+            V.append(tok[1:4])
+        elif tok[0] == "vn":
+            has_normals = True
+        elif tok[0] == "f":
+            try:
+                idx = [int(c.split("/")[0]) for c in tok[1:]]
+            except ValueError:
+                raise ValueError(f"line {n}: a face corner is not a vertex index") from None
+            idx = [i - 1 if i > 0 else len(V) + i for i in idx]
+            if len(idx) < 3 or min(idx) < 0 or max(idx) >= len(V):
+                raise ValueError(f"line {n}: a face needs 3 or more indices of vertices before it")
+            F += [(idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1)]
+    try:
+        V = np.asarray(V, dtype=float).reshape(-1, 3)
+    except ValueError:
+        raise ValueError("a vertex coordinate is not a number") from None
+    return V, np.asarray(F, dtype=int).reshape(-1, 3), has_normals
+
+
+def _with_normals(mesh: Path, V, F) -> Path:
+    """A copy of the OBJ `mesh` (which has no normals) with per-vertex normals, which Drake's
+    renderer needs ("OBJ has no normals"): in NORMALS_DIR, named by its content."""
+    digest = hashlib.sha1(mesh.read_bytes()).hexdigest()[:16]
+    out = NORMALS_DIR / f"{mesh.stem}_{digest}.obj"
+    if not out.is_file():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_suffix(f".{os.getpid()}.tmp")
+        write_obj(tmp, V, F)
+        os.replace(tmp, out)
+    return out
+
+
+def _check_mesh(path, spec: ObjectSpec) -> None:
+    """The mesh file exists and holds vertices; every task's part box overlaps its bounds.
+    spec.mesh becomes its absolute path (that of a copy with normals when it has none)."""
+    try:
+        mesh = (path.parent / spec.mesh).resolve()
+        found = mesh.is_file()
+    except (OSError, ValueError):  # a name too long, or holding a NUL
+        mesh, found = path.parent / spec.mesh, False
+    if not found:
+        raise SpecError(f"{path}: field 'mesh': file '{spec.mesh}' not found (looked at {mesh})")
+    try:
+        V, F, has_normals = read_obj(mesh)
+    except (OSError, ValueError) as e:
+        raise SpecError(f"{path}: field 'mesh': cannot read '{spec.mesh}' as OBJ ({e})") from None
+    if len(V) == 0 or len(F) == 0 or not np.isfinite(V).all():
+        what = "non-finite vertices" if len(V) and len(F) else "no vertices or no faces"
+        raise SpecError(f"{path}: field 'mesh': '{spec.mesh}' has {what}")
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    for tname, t in spec.tasks.items():
+        c, h = np.asarray(t.part.center), 0.5 * np.asarray(t.part.size)
+        if np.any(c + h < lo) or np.any(c - h > hi):
+            bounds = ", ".join(f"{a} {l:.3f}..{u:.3f}" for a, l, u in zip("xyz", lo, hi))
+            raise SpecError(f"{path}: tasks.{tname}.part lies outside the mesh's bounds ({bounds} m): "
+                            f"its box (center {t.part.center}, size {t.part.size}) holds none of the object")
+    spec.mesh = str(mesh if has_normals else _with_normals(mesh, V, F))
 
 
 def load_object_spec(path) -> ObjectSpec:
@@ -98,71 +274,19 @@ def load_object_spec(path) -> ObjectSpec:
     if not path.is_file():
         raise SpecError(f"{path}: spec file not found")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.safe_load(path.read_text(errors="replace"))
     except yaml.YAMLError as e:
         raise SpecError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(raw, dict):
-        raise SpecError(f"{path}: top level must be a mapping with fields {sorted(_TOP_FIELDS)}")
-    for key in raw:
-        if key not in _TOP_FIELDS:
-            raise SpecError(f"{path}: unknown field '{key}' (allowed: {', '.join(sorted(_TOP_FIELDS))})")
-    for key in ("name", "mesh", "tasks"):
-        if key not in raw:
-            raise SpecError(f"{path}: missing field '{key}'")
-    tasks = raw["tasks"]
-    if not isinstance(tasks, dict) or len(tasks) == 0:
-        raise SpecError(f"{path}: field 'tasks' must map task names to {{part, approach}}")
-    for tname, t in tasks.items():
-        if not isinstance(t, dict):
-            raise SpecError(f"{path}: tasks.{tname} must be a mapping with 'part' and 'approach'")
-        for key in t:
-            if key not in ("part", "approach"):
-                raise SpecError(f"{path}: tasks.{tname}: unknown field '{key}' (allowed: approach, part)")
-        for key in ("part", "approach"):
-            if key not in t:
-                raise SpecError(f"{path}: tasks.{tname}: missing field '{key}'")
-        part = t["part"]
-        if not isinstance(part, dict) or set(part) - {"center", "size"} or not {"center", "size"} <= set(part):
-            raise SpecError(f"{path}: tasks.{tname}.part must have exactly 'center' and 'size'")
-        for key in ("center", "size"):
-            v = part[key]
-            if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) for x in v)):
-                raise SpecError(f"{path}: tasks.{tname}.part.{key} must be a list of 3 numbers, got {v!r}")
-            part[key] = [float(x) for x in v]
-        if min(part["size"]) <= 0.0:
-            raise SpecError(f"{path}: tasks.{tname}.part.size must be > 0 on every axis (empty part box), got {part['size']}")
-        app = t["approach"]
-        if not isinstance(app, dict) or set(app) - {"axis", "cone_deg"} or "axis" not in app:
-            raise SpecError(f"{path}: tasks.{tname}.approach must have 'axis' and optional 'cone_deg'")
-        ax = app["axis"]
-        if not (isinstance(ax, list) and len(ax) == 3 and all(isinstance(x, (int, float)) for x in ax)):
-            raise SpecError(f"{path}: tasks.{tname}.approach.axis must be a list of 3 numbers, got {ax!r}")
-        if np.linalg.norm(ax) < 1e-9:
-            raise SpecError(f"{path}: tasks.{tname}.approach.axis must be non-zero")
-        app["axis"] = [float(x) for x in ax]
-        if "cone_deg" in app:
-            c = app["cone_deg"]
-            if not isinstance(c, (int, float)) or not (0.0 <= c <= 90.0):
-                raise SpecError(f"{path}: tasks.{tname}.approach.cone_deg must be a number in [0, 90], got {c!r}")
-            app["cone_deg"] = float(c)
-    for key in ("mass",):
-        if key in raw:
-            if not isinstance(raw[key], (int, float)) or raw[key] <= 0:
-                raise SpecError(f"{path}: field '{key}' must be a positive number, got {raw[key]!r}")
-            raw[key] = float(raw[key])
-    if "color" in raw:
-        c = raw["color"]
-        if not (isinstance(c, list) and len(c) in (3, 4) and all(isinstance(x, (int, float)) and 0 <= x <= 1 for x in c)):
-            raise SpecError(f"{path}: field 'color' must be 3 numbers in [0, 1], got {c!r}")
-        raw["color"] = [float(x) for x in c][:3]
+    except (ValueError, RecursionError) as e:  # a 5000-digit number, lists nested 1000 deep
+        raise SpecError(f"{path}: not valid YAML ({type(e).__name__}: {' '.join(str(e).split())[:200]})") from None
+    raw = _check_top(path, raw)
+    for tname, t in raw["tasks"].items():
+        _check_task(path, tname, t)
     try:
         spec = yaml_load_typed(schema=ObjectSpec, data=yaml.safe_dump(raw))
     except Exception as e:  # the raw checks above should make this unreachable
         raise SpecError(f"{path}: {str(e).splitlines()[0]}") from None
-    mesh = (path.parent / spec.mesh).resolve()
-    if not mesh.is_file():
-        raise SpecError(f"{path}: field 'mesh': file '{spec.mesh}' not found (looked at {mesh})")
-    spec.mesh = str(mesh)
+    _check_mesh(path, spec)
     for t in spec.tasks.values():
         a = np.asarray(t.approach.axis, float)
         t.approach.axis = list(a / np.linalg.norm(a))
@@ -368,7 +492,8 @@ def generate(out_dir=OBJECTS_DIR):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(OBJECTS_DIR))
+    ap.add_argument("--out", default=str(OBJECTS_DIR),
+                    help="directory the meshes and specs are written to (default: %(default)s)")
     args = ap.parse_args(argv)
     for p in generate(args.out):
         load_object_spec(p)
