@@ -14,13 +14,13 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 import open3d as o3d  # noqa: E402
 
+from evaluation.cli import OneLineParser, integer  # noqa: E402
 from models.household import OBJECTS_DIR  # noqa: E402
 from systems.cpd import cpd_rigid  # noqa: E402
 
@@ -48,10 +48,10 @@ def make_clouds(n, rng, mesh_path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--points", type=int, default=1000, help="points in the source and in the target")
-    ap.add_argument("--trials", type=int, default=3, help="random clouds (rotation, scale, shift) to time")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the clouds")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=integer(1), default=1000, help="points in the source and in the target")
+    ap.add_argument("--trials", type=integer(1), default=3, help="random clouds (rotation, scale, shift) to time")
+    ap.add_argument("--seed", type=integer(0), default=0, help="seed of the clouds")
     args = ap.parse_args(argv)
     try:
         from pycpd import RigidRegistration

@@ -25,28 +25,26 @@ registration, the NBO plan, and the whole perceive-plus-plan step (target <= 1.0
     .venv/bin/python scripts/bench_planner.py [--repeats 15] [--scenario PATH]
 """
 
-import argparse
 import sys
 import time
 from pathlib import Path
+
+from evaluation.cli import OneLineParser, integer, print_error
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "models" / "scenarios"
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=15, help="runs per stage (default 15)")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=integer(1), default=15, help="runs per stage (default 15)")
     ap.add_argument("--scenario", default=str(SCENARIOS / "hierarchical_line.yaml"),
                     help="scenario for the real-frame stages (default hierarchical_line)")
     args = ap.parse_args(argv)
     from diagrams.scenario import ScenarioError, load_scenario
     try:
-        if args.repeats < 1:
-            raise ScenarioError(f"--repeats must be >= 1, got {args.repeats}")
         scenario = load_scenario(args.scenario)
     except ScenarioError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return print_error(e)
     from evaluation import planner_bench as pb
     from models.robot import GRIPPER
     from systems.grasping import GraspFilterBank

@@ -6,12 +6,12 @@ y_a = c - lambda3 n_hat, occluded_target="occluder"), and the whole Algorithm 3
     .venv/bin/python scripts/bench_registration.py [--repeats N] [--points N]
 """
 
-import argparse
 import os
 import time
 
 import numpy as np
 
+from evaluation.cli import OneLineParser, integer
 from evaluation.registration import h2
 from systems.perception import Region
 from systems.registration import (TABLE_I_T0, OccluderField, RegistrationConfig, apply_xy,
@@ -50,9 +50,9 @@ def median_ms(fn, repeats):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=15, help="timed runs per row (median)")
-    ap.add_argument("--points", type=int, default=200, help="movable boundary points")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=integer(1), default=15, help="timed runs per row (median)")
+    ap.add_argument("--points", type=integer(1), default=200, help="movable boundary points")
     args = ap.parse_args(argv)
     tpl, V, X_all, X_vis, field, occ = problem(args.points)
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "

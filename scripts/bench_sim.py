@@ -12,10 +12,11 @@ wall; 'cpu s' is this process's CPU time (on a shared 2-core machine wall time a
 other processes' load, and the load average is printed with the table).
 """
 
-import argparse
 import dataclasses
 import sys
 import time
+
+from evaluation.cli import OneLineParser, number
 
 # Rest bends given to the bags of the "bent in plane" row, alternating, degrees per hinge.
 IN_PLANE_BENDS = (15.0, -20.0)
@@ -83,11 +84,12 @@ def episode_row(scenario_path):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--settle", type=float, default=2.0, help="lumped settle time, sim s")
-    ap.add_argument("--fem-settle", type=float, default=1.0, help="FEM settle time, sim s")
-    ap.add_argument("--skip-episode", action="store_true")
-    ap.add_argument("--skip-fem", action="store_true")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--settle", type=number(0.0), default=2.0, help="lumped settle time, sim s")
+    ap.add_argument("--fem-settle", type=number(0.0), default=1.0, help="FEM settle time, sim s")
+    ap.add_argument("--skip-episode", action="store_true",
+                    help="leave out the full scripted four_square episode row")
+    ap.add_argument("--skip-fem", action="store_true", help="leave out the FEM settling row")
     args = ap.parse_args(argv)
 
     from diagrams.scenario import SCENARIO_DIR, load_scenario

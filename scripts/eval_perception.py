@@ -12,50 +12,25 @@ Bad input (a missing or invalid scenario file, an unknown field, a bad number) i
 stderr and exit status 2.
 """
 
-import argparse
 import dataclasses
 import json
 import sys
 from pathlib import Path
 
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        """One line on stderr and exit status 2 (argparse would print the usage first)."""
-        self.exit(2, f"error: {message}\n")
-
-
-def _trials(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {n}")
-    return n
-
-
-def _seconds(text: str) -> float:
-    try:
-        t = float(text)
-    except ValueError:
-        t = float("nan")
-    if not t >= 0.0:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0, got {text!r}")
-    return t
+from evaluation.cli import OneLineParser, integer, number, print_error
 
 
 def parse_args(argv=None):
-    p = _Parser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scenarios", nargs="+", required=True, metavar="YAML",
                    help="scenario files (models/scenarios/*.yaml)")
-    p.add_argument("--trials", type=_trials, default=5,
+    p.add_argument("--trials", type=integer(1), default=5,
                    help="perturbed trials per scenario, k = 0..N-1 (default 5)")
     p.add_argument("--json", type=Path, default=None, metavar="PATH",
                    help="write the rows and the summary here")
     p.add_argument("--figures", type=Path, default=None, metavar="DIR",
                    help="write one PNG per frame here (camera image, regions, on-top graph)")
-    p.add_argument("--settle", type=_seconds, default=None, metavar="SECONDS",
+    p.add_argument("--settle", type=number(0.0), default=None, metavar="SECONDS",
                    help="settling time before the frame (default: station.settle_time)")
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                    help="override scenario fields in every scenario: a SegmenterConfig field by "
@@ -108,8 +83,7 @@ def main(argv=None) -> int:
             args.json.parent.mkdir(parents=True, exist_ok=True)
         rows, summary = run(args)
     except (ScenarioError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return print_error(e)
     print(report(rows, summary))
     if args.json:
         args.json.write_text(json.dumps({"scenarios": rows, "summary": summary}, indent=1))

@@ -14,15 +14,8 @@ import sys
 from pathlib import Path
 
 from evaluation import registration as er
+from evaluation.cli import OneLineParser
 from systems.table_grid import TableGrid
-
-
-class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line on stderr (exit status 2)."""
-
-    def error(self, message):
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        sys.exit(2)
 
 
 def _count(text: str) -> int:
@@ -37,7 +30,7 @@ def _count(text: str) -> int:
 
 def parser() -> argparse.ArgumentParser:
     summary = " ".join(__doc__.split("\n\n")[0].split())
-    ap = _Parser(prog="eval_registration.py", description=summary)
+    ap = OneLineParser(prog="eval_registration.py", named=True, description=summary)
     ap.add_argument("--json", metavar="PATH", default="runs/eval_registration.json",
                     help="where the per-case results go (default: %(default)s)")
     ap.add_argument("--plot", metavar="PATH", default=None,

@@ -18,6 +18,7 @@ import dataclasses  # noqa: E402
 import sys  # noqa: E402
 
 from diagrams.demo_scene import DemoConfig  # noqa: E402
+from evaluation.cli import OneLineParser, integer, print_error  # noqa: E402
 from evaluation.grasp_metric import (EvalConfig, EvalError, metric_params_with, run,  # noqa: E402
                                      summary_lines, timing_lines)
 from models.household import SpecError  # noqa: E402
@@ -31,20 +32,13 @@ OPTION_OF = {"splits": "--splits", "workers": "--workers", "only": "--only", "n_
              "antipodal_candidates": "--antipodal-candidates", "metric": "--set"}
 
 
-class OneLineParser(argparse.ArgumentParser):
-    """argparse whose usage errors are one line on stderr (exit status 2)."""
-
-    def error(self, message):
-        self.exit(2, f"{PROG}: error: {message}\n")
-
-
 def parser() -> argparse.ArgumentParser:
     d = EvalConfig()
-    ap = OneLineParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog=PROG, named=True, description=__doc__.splitlines()[0])
     ap.add_argument("--objects", required=True, help="directory of object specs (*.yaml + meshes)")
     ap.add_argument("--out", required=True, help="output directory (tables.md, results.json, p_correct.png)")
     ap.add_argument("--splits", type=int, default=d.splits, help="random demonstration/candidate splits per object")
-    ap.add_argument("--seed", type=int, default=d.seed,
+    ap.add_argument("--seed", type=integer(0), default=d.seed,
                     help="seed of the demonstrator, the splits, the random baseline and the metric")
     ap.add_argument("--cache", default=d.cache, help="cache directory of demonstrations and pair registrations")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
@@ -81,11 +75,9 @@ def main(argv=None) -> int:
         results = run(config_from(args))
     except ConfigError as e:
         option = next((o for f, o in OPTION_OF.items() if e.field == f or e.field.startswith(f + ".")), None)
-        print(f"{PROG}: error: {option + ': ' if option else ''}{e}", file=sys.stderr)
-        return 2
+        return print_error(f"{option + ': ' if option else ''}{e}", PROG)
     except (SpecError, EvalError) as e:
-        print(f"{PROG}: error: {e}", file=sys.stderr)
-        return 2
+        return print_error(e, PROG)
     print()
     print("\n".join(timing_lines(results["timing"])))
     print()

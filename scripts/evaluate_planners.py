@@ -11,22 +11,23 @@ run again). Writes DIR/table.md, DIR/actions.png and DIR/episodes/<scenario>_<pl
 Bad input is one line on stderr and exit status 2.
 """
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
+from evaluation.cli import OneLineParser, integer, print_error
+
 
 def parse_args(argv=None):
     from evaluation.planners import PLANNERS
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", nargs="+", required=True, help="scenario YAML files")
     ap.add_argument("--planners", default="nbo,baseline,oracle",
                     help=f"comma-separated, from {', '.join(PLANNERS)} (default nbo,baseline,oracle)")
     ap.add_argument("--trials", default="5",
                     help="trial count (5: trials 0-4) or ranges such as 100-109 or 0-4,100-109")
     ap.add_argument("--out", required=True, help="output directory")
-    ap.add_argument("--workers", type=int, default=1,
+    ap.add_argument("--workers", type=integer(0), default=1,
                     help="episodes at once (default 1; 0: in this process, for debugging)")
     ap.add_argument("--executor", default="pool", choices=("pool", "ray"),
                     help="pool: a local process pool; ray: Ray tasks (pip install -e '.[ray]')")
@@ -63,8 +64,7 @@ def main(argv=None) -> int:
                 raise ScenarioError("--executor ray needs Ray: pip install -e '.[ray]'") from None
         names = {str(p): load_scenario(p, args.set).name for p in args.scenarios}
     except ScenarioError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return print_error(e)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [ev.Job(p, pl, k, tuple(args.set)) for p in names for pl in planners for k in trials]

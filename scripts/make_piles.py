@@ -8,17 +8,18 @@ the target the camera cannot see; prints that distribution.
 The same seed gives the same files. Bad input is one line on stderr and exit status 2.
 """
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
+from evaluation.cli import OneLineParser, integer, print_error
+
 
 def parse_args(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=100, help="number of piles (default 100)")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=integer(1), default=100, help="number of piles (default 100)")
     ap.add_argument("--bags", default="6-12", help="bags per pile, a range LO-HI (default 6-12)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the piles (default 0)")
+    ap.add_argument("--seed", type=integer(0), default=0, help="seed of the piles (default 0)")
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--no-measure", action="store_true",
                     help="do not settle each pile to measure how hidden its target is")
@@ -39,8 +40,7 @@ def main(argv=None) -> int:
         if args.n < 1 or args.seed < 0:
             raise ValueError(f"--n must be >= 1 and --seed >= 0, got {args.n} and {args.seed}")
     except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return print_error(e)
     import yaml
     from tqdm import tqdm
 

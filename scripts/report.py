@@ -9,13 +9,14 @@ by bag count and target cover (from the piles' piles.json), failure reasons and 
 Bad input is one line on stderr and exit status 2.
 """
 
-import argparse
 import sys
 from pathlib import Path
 
+from evaluation.cli import OneLineParser, print_error
+
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir", help="the sweep's output directory (holding results.jsonl)")
     ap.add_argument("--title", default=None, help="the report's title (default: the directory)")
     args = ap.parse_args(argv)
@@ -23,8 +24,7 @@ def main(argv=None) -> int:
     out = Path(args.dir)
     results = planners.load_results(out / "results.jsonl")
     if not results:
-        print(f"error: {out / 'results.jsonl'}: no results to report", file=sys.stderr)
-        return 2
+        return print_error(f"{out / 'results.jsonl'}: no results to report")
     (out / "report.md").write_text(report.markdown(results, args.title or f"Sweep {out}"))
     report.plots(results, out / "report.png")
     print((out / "report.md").read_text())

@@ -13,12 +13,13 @@ Bad input (a missing or invalid scenario file, an unknown bag or field) is one l
 and exit status 2; an episode that fails to retrieve the target exits 1.
 """
 
-import argparse
 import sys
+
+from evaluation.cli import OneLineParser, integer, print_error
 
 
 def parse_args(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", required=True, help="scenario YAML (models/scenarios/*.yaml, "
                     "or the scenario.yaml an earlier run wrote)")
     ap.add_argument("--planner", default=None,
@@ -30,7 +31,7 @@ def parse_args(argv=None):
                     help="scripted planner: comma-separated bags to take off first, in order "
                          "(default: the bags covering the target, top first)")
     ap.add_argument("--out", required=True, help="output directory")
-    ap.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    ap.add_argument("--seed", type=integer(0), default=None, help="override the scenario's seed")
     ap.add_argument("--trial", type=int, default=None,
                     help="perturb the start as trial K of an evaluation (seed = scenario seed + K)")
     ap.add_argument("--max-actions", type=int, default=None,
@@ -63,7 +64,9 @@ def overrides_of(args) -> list:
 def main(argv=None) -> int:
     args = parse_args(argv)
     from diagrams.scenario import ScenarioError, load_scenario, perturbed
-    try:
+    try:  # a negative --trial is bad input like a bad scenario: one line, status 2, returned
+        if args.trial is not None and args.trial < 0:
+            raise ScenarioError(f"argument --trial: must be an integer >= 0, got {args.trial}")
         scenario = load_scenario(args.scenario, overrides_of(args))
         if args.trial is not None:
             scenario = perturbed(scenario, args.trial)
@@ -72,8 +75,7 @@ def main(argv=None) -> int:
                              figures=not args.no_figures, progress=not args.quiet,
                              trial=args.trial)
     except ScenarioError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return print_error(e)
     return 0 if result["success"] else 1
 
 

@@ -1,0 +1,65 @@
+"""The command lines' common parser (scripts/*.py): a command-line error is one line on stderr,
+`error: <message>`, and exit status 2 (argparse prints its usage block first, two lines or
+more); every option documents itself (add_argument refuses one without help); and argument
+types for counts and seeds that name the option when a value is not a usable integer.
+"""
+
+import argparse
+import sys
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse.ArgumentParser whose errors are one line on stderr and exit status 2.
+
+    named=True prefixes the line with the program name ("eval_registration.py: error: ..."),
+    for scripts whose other errors read that way."""
+
+    def __init__(self, *args, named: bool = False, **kwargs):
+        self.named = named
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        if not kwargs.get("help") and kwargs.get("action") not in ("help", "version"):
+            raise ValueError(f"option {'/'.join(args)} has no help text")
+        return super().add_argument(*args, **kwargs)
+
+    def error(self, message: str):
+        line = " ".join(str(message).split())
+        prefix = f"{self.prog}: " if self.named else ""
+        self.exit(2, f"{prefix}error: {line}\n")
+
+
+def print_error(message, prog: str = "") -> int:
+    """Prints one line `error: <message>` (prefixed with `prog: ` if given) on stderr; returns 2,
+    the exit status of bad input."""
+    line = " ".join(str(message).split())
+    print(f"{prog + ': ' if prog else ''}error: {line}", file=sys.stderr)
+    return 2
+
+
+def integer(low: int = 0):
+    """An argparse type: an integer >= low ("must be an integer >= 0, got '1.5'")."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
+        return value
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+def number(low: float = 0.0):
+    """An argparse type: a finite number >= low."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not low <= value < float("inf"):
+            raise argparse.ArgumentTypeError(f"must be a number >= {low}, got {text!r}")
+        return value
+    parse.__name__ = f"number >= {low}"
+    return parse

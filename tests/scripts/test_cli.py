@@ -1,0 +1,119 @@
+"""Every command line (scripts/*.py) parses with evaluation.cli.OneLineParser: --help documents
+each option, and a command-line error is one line on stderr with exit status 2. In process
+(main(argv)), so that it stays fast."""
+
+import argparse
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from evaluation import cli
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPTS = sorted(p.name for p in (ROOT / "scripts").glob("*.py"))
+FOUR = str(ROOT / "models" / "scenarios" / "four_square.yaml")
+
+
+def _module(script: str):
+    spec = importlib.util.spec_from_file_location(Path(script).stem + "_cli_test",
+                                                  ROOT / "scripts" / script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(script: str, argv, capsys, monkeypatch=None):
+    """(exit status, stdout, stderr, the parsers it built) of main(argv)."""
+    parsers = []
+    if monkeypatch is not None:
+        parse_args = cli.OneLineParser.parse_args
+
+        def recording(self, *args, **kwargs):
+            parsers.append(self)
+            return parse_args(self, *args, **kwargs)
+        monkeypatch.setattr(cli.OneLineParser, "parse_args", recording)
+    main = _module(script).main
+    try:
+        status = main(argv)
+    except SystemExit as e:
+        status = e.code
+    out, err = capsys.readouterr()
+    return status, out, err, parsers
+
+
+def test_every_script_is_covered():
+    assert len(SCRIPTS) >= 11 and "run_episode.py" in SCRIPTS
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_help_documents_every_option(script, capsys, monkeypatch):
+    status, out, err, parsers = _run(script, ["--help"], capsys, monkeypatch)
+    assert status == 0 and out.startswith("usage: "), (status, err)
+    (parser,) = parsers
+    assert isinstance(parser, cli.OneLineParser)
+    for action in parser._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        name = action.option_strings[0] if action.option_strings else action.dest
+        assert action.help and action.help != argparse.SUPPRESS, f"{script} {name}: no help"
+        assert name in out, f"{script} {name}"
+        assert " ".join(action.help.split()[:2]).split("%")[0] in " ".join(out.split()), \
+            f"{script} {name}: its help is not printed"
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_an_unknown_option_is_one_line_and_exit_2(script, capsys):
+    status, out, err, _ = _run(script, ["--no-such-option"], capsys)
+    assert status == 2 and out == ""
+    assert len(err.splitlines()) == 1 and "error: " in err, err
+
+
+@pytest.mark.parametrize("script, argv, says", [
+    ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--trial", "1.5"], "--trial"),
+    ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--seed", "-1"], "--seed"),
+    ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--seed", "x"], "--seed"),
+    ("run_episode.py", ["--out", "x"], "--scenario"),
+    ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "x", "--workers", "-1"], "--workers"),
+    ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "x", "--trials", "1.5"], "--trials"),
+    ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "x", "--executor", "slurm"],
+     "--executor"),
+    ("make_piles.py", ["--out", "x", "--n", "0"], "--n"),
+    ("make_piles.py", ["--out", "x", "--n", "2.5"], "--n"),
+    ("make_piles.py", ["--out", "x", "--seed", "-4"], "--seed"),
+    ("make_piles.py", ["--out", "x", "--bags", "9-3"], "--bags"),
+    ("eval_perception.py", ["--scenarios", FOUR, "--trials", "-2"], "--trials"),
+    ("eval_perception.py", ["--scenarios", FOUR, "--settle", "-1"], "--settle"),
+    ("eval_registration.py", ["--sim-seeds", "1.5"], "--sim-seeds"),
+    ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "x", "--seed", "-1"], "--seed"),
+    ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "x", "--splits", "two"], "--splits"),
+    ("bench_cpd.py", ["--trials", "0"], "--trials"),
+    ("bench_cpd.py", ["--seed", "-1"], "--seed"),
+    ("bench_planner.py", ["--repeats", "0"], "--repeats"),
+    ("bench_registration.py", ["--points", "many"], "--points"),
+    ("bench_sim.py", ["--settle", "soon"], "--settle"),
+    ("report.py", [], "dir"),
+])
+def test_bad_values_are_one_line_and_exit_2(script, argv, says, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    status, out, err, _ = _run(script, argv, capsys)
+    assert status == 2 and out == ""
+    assert len(err.splitlines()) == 1 and "error: " in err and says in err, err
+
+
+def test_a_bad_option_from_the_shell_is_one_line_and_status_2(tmp_path):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_piles.py"), "--out",
+                        str(tmp_path), "--n", "-3"], capture_output=True, text=True, env=env,
+                       timeout=120)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.splitlines() == ["error: argument --n: must be an integer >= 1, got '-3'"]
+
+
+def test_an_option_without_help_is_a_programming_error():
+    with pytest.raises(ValueError, match="--quiet has no help"):
+        cli.OneLineParser().add_argument("--quiet", action="store_true")
