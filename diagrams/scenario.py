@@ -66,6 +66,13 @@ MAX_IMAGE_SIDE = 4096
 # Spawn boxes (a bag's size at xyz, rpy_deg) may interpenetrate each other, and the table, by
 # this much, m; deeper, the contact solver shoots them apart as the simulation starts.
 SPAWN_OVERLAP_TOLERANCE = 0.005
+# Bounds of what a scenario describes: coordinates (m), a bag's sides (m; the pile area is
+# 0.44 x 0.5 m) and mass (kg; the gripper holds 40 N per finger), the per-trial xy deviation (m;
+# more moves bags off the pile area).
+WORLD_BOUND = 100.0
+MIN_BAG_SIZE, MAX_BAG_SIZE = 0.01, 0.5
+MAX_BAG_MASS = 10.0
+MAX_XY_STD = 0.05
 # The largest integer a field may hold (C++ int64, which Drake and numpy take).
 MAX_INT = 2 ** 63 - 1
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "models" / "scenarios"
@@ -209,6 +216,8 @@ _SCALAR_OK = {
 }
 
 
+# A number PyYAML takes for a string (YAML 1.1 needs "1.0e-3", not "1e-3" or "1.0e3").
+_EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 _REPR = reprlib.Repr()
 _REPR.maxstring, _REPR.maxother, _REPR.maxlong, _REPR.maxlist, _REPR.maxdict = 60, 60, 40, 6, 4
 
@@ -246,8 +255,12 @@ def _check_raw(value, tp, where: str) -> None:
             _check_raw(item, item_tp, f"{where}[{i}]")
         return
     if not _SCALAR_OK[tp](value):
+        hint = ""
+        if tp is float and isinstance(value, str) and _EXPONENT.fullmatch(value.strip()):
+            hint = (" (YAML 1.1 reads a number with an exponent as text unless it has a dot "
+                    "and a signed exponent: write 1.0e-3 or 1.0e+3)")
         raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got "
-                            f"{_short(value)}")
+                            f"{_short(value)}{hint}")
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_INT:
         raise ScenarioError(f"field '{where}' is {_short(value)}, out of range; allowed: "
                             f"{_type_name(tp)}s of magnitude below 2**63")
@@ -322,11 +335,15 @@ def _set_path(node: dict, item: str, steps: list, value) -> None:
 # Meaning.
 
 
-def _vec(values, n, where) -> None:
+def _vec(values, n, where, bound: float = math.inf) -> None:
+    """n finite numbers, each of magnitude <= bound."""
     if len(values) != n:
         raise ScenarioError(f"field '{where}' must have {n} numbers, got {len(values)}")
     if not all(np.isfinite(values)):
         raise ScenarioError(f"field '{where}' must be finite, got {values}")
+    if max(abs(v) for v in values) > bound:
+        raise ScenarioError(f"field '{where}' is {_short(values)}; allowed: numbers within "
+                            f"+-{bound:g}")
 
 
 def _reach_ok(p) -> bool:
@@ -336,9 +353,9 @@ def _reach_ok(p) -> bool:
 
 
 def _check_camera(cam: CameraConfig) -> None:
-    _vec(cam.position, 3, "camera.position")
-    _vec(cam.look_at, 3, "camera.look_at")
-    _vec(cam.depth_range, 2, "camera.depth_range")
+    _vec(cam.position, 3, "camera.position", WORLD_BOUND)
+    _vec(cam.look_at, 3, "camera.look_at", WORLD_BOUND)
+    _vec(cam.depth_range, 2, "camera.depth_range", WORLD_BOUND)
     if not (0 < cam.width <= MAX_IMAGE_SIDE and 0 < cam.height <= MAX_IMAGE_SIDE):
         raise ScenarioError(f"fields 'camera.width' and 'camera.height' must lie in 1 .. "
                             f"{MAX_IMAGE_SIDE} pixels, got {cam.width} x {cam.height}")
@@ -386,10 +403,12 @@ def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
     if not all(0.0 <= c <= 1.0 for c in b.color):
         raise ScenarioError(f"field '{where}.color' must lie in [0, 1], got {b.color}")
     _vec(b.size, 3, f"{where}.size")
-    if min(b.size) <= 0:
-        raise ScenarioError(f"field '{where}.size' must be positive, got {b.size}")
-    if not (b.mass > 0 and math.isfinite(b.mass)):
-        raise ScenarioError(f"field '{where}.mass' must be positive and finite, got {b.mass}")
+    if not MIN_BAG_SIZE <= min(b.size) <= max(b.size) <= MAX_BAG_SIZE:
+        raise ScenarioError(f"field '{where}.size' must lie in [{MIN_BAG_SIZE}, {MAX_BAG_SIZE}] "
+                            f"m, got {b.size}")
+    if not 0 < b.mass <= MAX_BAG_MASS:
+        raise ScenarioError(f"field '{where}.mass' must lie in (0, {MAX_BAG_MASS}] kg, got "
+                            f"{b.mass}")
     _vec(b.xyz, 3, f"{where}.xyz")
     _vec(b.rpy_deg, 3, f"{where}.rpy_deg")
     if not (np.isfinite(b.bend_deg) and abs(b.bend_deg) <= MAX_BEND_DEG):
@@ -562,9 +581,10 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
         raise ScenarioError("field 'bags' is empty; a scenario needs at least one bag")
     _check_camera(s.camera)
     pert = (s.perturbation.xy_std, s.perturbation.yaw_std_deg)
-    if not all(v >= 0 and math.isfinite(v) for v in pert):
+    if not (0 <= pert[0] <= MAX_XY_STD and 0 <= pert[1] <= 180):
         raise ScenarioError(f"fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
-                            f"must be finite and >= 0, got {list(pert)}")
+                            f"must lie in [0, {MAX_XY_STD}] m and [0, 180] degrees, got "
+                            f"{list(pert)}")
     seen = set()
     for i, b in enumerate(s.bags):
         _check_bag(b, f"bags[{i}]", s.bag_model)

@@ -314,3 +314,13 @@ def test_box_penetration_agrees_with_a_linear_program():
     c, R, h = geom.box_frames([[0.2, 0.1, 0.04], [0.1, 0.1, 0.04]], [[0, 0, 0], [0.14, 0.03, 0.01]],
                               [[0, 0, 0], [0, 0, 0]])
     assert geom.box_penetration(c, R, h)[2][0] == pytest.approx(0.01)   # x: 0.1 + 0.05 - 0.14
+
+
+def test_yaml_11_exponents_are_explained_and_huge_values_refused():
+    message = _rejects(GOOD + "station: {time_step: 2e-3}\n")
+    assert "'station.time_step'" in message and "write 1.0e-3" in message
+    for edit, field in [("camera: {position: [0.6, 0.0, 1.0e+300]}", "camera.position"),
+                        ("perturbation: {xy_std: 0.5}", "perturbation.xy_std")]:
+        assert f"'{field}'" in _rejects(GOOD + edit + "\n")
+    assert "'bags[0].size'" in _rejects(GOOD.replace("size: [0.14,", "size: [1.0e+300,", 1))
+    assert "'bags[0].mass'" in _rejects(GOOD.replace("mass: 0.15", "mass: 1.0e+300", 1))

@@ -8,6 +8,7 @@ import dataclasses
 import logging
 import math
 import typing
+import warnings
 from collections import Counter
 
 import yaml
@@ -42,7 +43,7 @@ garbage = st.recursive(scalars, lambda inner: st.one_of(
 def _number(default: float):
     b = abs(default) if default else 1.0
     return st.one_of(st.just(default), st.floats(-3 * b, 3 * b),
-                     st.sampled_from([0.0, -1.0, 1e-9, 1e9, math.inf, -math.inf, math.nan]))
+                     st.sampled_from([0.0, -1.0, 1e-9, 1e9, 1e300, -1e300, math.inf, -math.inf, math.nan]))
 
 
 def typed(tp, default, depth: int = 0):
@@ -156,7 +157,9 @@ cases = st.tuples(top, st.integers(0, 19), st.text(max_size=20), overrides)
 
 def _check(text: str, sets: list, seen: Counter) -> None:
     try:
-        load_scenario_text(text, FILE, sets)
+        with warnings.catch_warnings():  # numpy overflow warnings would be a second line
+            warnings.simplefilter("error", RuntimeWarning)
+            load_scenario_text(text, FILE, sets)
         seen["loaded"] += 1
     except ScenarioError as e:
         message = str(e)
