@@ -304,7 +304,8 @@ def test_box_penetration_agrees_with_a_linear_program():
     rpy = rng.uniform(-180, 180, (2 * n, 3))
     agree = 0
     for k in range(n):
-        c, R, h = geom.box_frames(sizes[2 * k:2 * k + 2], xyz[2 * k:2 * k + 2], rpy[2 * k:2 * k + 2])
+        pair = slice(2 * k, 2 * k + 2)
+        c, R, h = geom.box_frames(sizes[pair], xyz[pair], rpy[pair])
         (depth,) = geom.box_penetration(c, R, h)[2]
         t = slack(c, R, h)
         if abs(depth) > 1e-6 and abs(t) > 1e-6:

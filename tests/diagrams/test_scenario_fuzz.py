@@ -42,8 +42,8 @@ garbage = st.recursive(scalars, lambda inner: st.one_of(
 
 def _number(default: float):
     b = abs(default) if default else 1.0
-    return st.one_of(st.just(default), st.floats(-3 * b, 3 * b),
-                     st.sampled_from([0.0, -1.0, 1e-9, 1e9, 1e300, -1e300, math.inf, -math.inf, math.nan]))
+    extremes = [0.0, -1.0, 1e-9, 1e9, 1e300, -1e300, math.inf, -math.inf, math.nan]
+    return st.one_of(st.just(default), st.floats(-3 * b, 3 * b), st.sampled_from(extremes))
 
 
 def typed(tp, default, depth: int = 0):
@@ -121,13 +121,21 @@ fuzzed_bag = st.integers(1, 9).flatmap(
     lambda i: some_fields(BagSpec, base=BASE_BAGS[i % 3], most=2 if i < 5 else 0))
 placed_bag = st.tuples(st.integers(0, 2), plausible_bag).map(
     lambda t: {**BASE_BAGS[t[0]], **t[1]})
-bags = st.lists(st.one_of(fuzzed_bag, placed_bag), min_size=0, max_size=3).map(
-    lambda bs: [dict(b, name=f"{b['name']}_{k}") if isinstance(b, dict) and k and
-                b.get("name") == "red" else b for k, b in enumerate(bs)] or BASE_BAGS[:2])
+
+
+def _pile(bags: list) -> list:
+    """The bags, a later 'red' renamed (the target is the first red); two if there are none."""
+    def renamed(k, b):
+        return dict(b, name=f"red_{k}") if k and isinstance(b, dict) and b.get("name") == "red" \
+            else b
+    return [renamed(k, b) for k, b in enumerate(bags)] or BASE_BAGS[:2]
+
+
+bags = st.lists(st.one_of(fuzzed_bag, placed_bag), max_size=3).map(_pile)
 fuzzed_top = some_fields(Scenario, base={"name": "fuzz", "target": "red"}, most=3)
-top = st.tuples(st.one_of(fuzzed_top, plausible_top.map(lambda d: {"name": "fuzz", "target": "red",
-                                                                  **d})), bags).map(
-    lambda t: t[0] if "bags" in t[0] and t[0]["bags"] else {**t[0], "bags": t[1]})
+top = st.tuples(st.one_of(fuzzed_top, plausible_top.map(lambda d: {"name": "fuzz",
+                                                                  "target": "red", **d})),
+                bags).map(lambda t: t[0] if t[0].get("bags") else {**t[0], "bags": t[1]})
 
 PATHS = ["seed", "target", "bag_model", "camera.fov_y_deg", "camera.position", "camera.width",
          "camera.depth_range", "bags[0].mass", "bags[1].xyz", "bags[0].xyz[2]", "bags[5].mass",
