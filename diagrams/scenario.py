@@ -384,14 +384,15 @@ def _check_camera_view(cam: CameraConfig) -> None:
     if seen >= MIN_PILE_VIEW:
         return
     want = f"it must see at least {MIN_PILE_VIEW:.0%} of it"
+    seen_pc, in_image_pc = int(100 * seen), int(100 * in_image)  # 89.6 % is not "90 %"
     if in_image >= MIN_PILE_VIEW:
         raise ScenarioError(
-            f"field 'camera.depth_range' {cam.depth_range}: only {seen:.0%} of the pile area "
+            f"field 'camera.depth_range' {cam.depth_range}: only {seen_pc}% of the pile area "
             f"({pile_area_text()}) lies inside it as seen from camera.position "
             f"{cam.position}; {want}")
     raise ScenarioError(
         f"fields 'camera.position' {cam.position}, 'camera.look_at' {cam.look_at} and "
-        f"'camera.fov_y_deg' {cam.fov_y_deg}: the camera's view holds {in_image:.0%} of the "
+        f"'camera.fov_y_deg' {cam.fov_y_deg}: the camera's view holds {in_image_pc}% of the "
         f"pile area ({pile_area_text()}); {want} (the default camera, at [0.6, 0.0, 0.95] "
         f"looking at [0.6, 0.0, 0.0] with 45 degrees, sees all of it)")
 
