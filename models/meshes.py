@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 
 GENERATED_DIR = Path(__file__).resolve().parent / "generated"
+# Mesh files read_mesh reads (through Open3D).
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".gltf", ".glb")
 MESH_FORMAT_VERSION = 1
 
 
@@ -53,9 +55,9 @@ def read_mesh(path) -> tuple:
         raise MeshError(f"{path}: mesh file not found")
     mesh = o3d.io.read_triangle_mesh(str(path))
     V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, int)
-    if len(V) < 4 or len(F) < 4:
+    if len(V) < 3 or len(F) < 1:
         raise MeshError(f"{path}: no triangle mesh in the file (read {len(V)} vertices, "
-                        f"{len(F)} triangles; formats: obj, ply, stl, off, gltf, glb)")
+                        f"{len(F)} triangles; formats: {', '.join(MESH_SUFFIXES)})")
     if not np.all(np.isfinite(V)):
         raise MeshError(f"{path}: vertex coordinates are not all finite")
     return V, F
