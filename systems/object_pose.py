@@ -6,8 +6,11 @@ estimated pose X_WO. `estimate_object_pose` fits it to the target region's point
      their spec's frame far more often than not), centred on the region in xy, its top at the
      region's top; and one global start from FPFH features and RANSAC (Open3D) for anything
      else (a toppled object);
-  2. each start refined by point-to-plane ICP (Open3D) of the region onto the model, 6 DoF;
-  3. lifted onto the table where it would reach into it, and scored by the fraction of the
+  2. each start refined by point-to-plane ICP (Open3D) of the region onto the model, 6 DoF
+     (the start itself competes with its refinement: with little of the object in view ICP
+     may slide it off);
+  3. lifted onto the table where it would reach into it, searched around on a small grid (the
+     best few), and scored by the fraction of the
      region's points the posed model explains (within `inlier_distance`) less
      `free_space_weight` x the fraction of the model's camera-facing
      surface that the camera looks past: the depth image shows something farther away than the
@@ -39,7 +42,7 @@ from systems.registration import TargetEstimate
 @dataclass
 class ObjectPoseConfig:
     # Rotations about the vertical tried as ICP starts (evenly spaced).
-    yaw_starts: int = 24
+    yaw_starts: int = 18
     # Also try a start from FPFH features + RANSAC (Open3D) for a toppled object.
     global_start: bool = True
     # Voxel (m) the region and the model are thinned to, and the FPFH / normal radii (m).
@@ -57,6 +60,11 @@ class ObjectPoseConfig:
     free_space_margin: float = 0.01
     free_space_weight: float = 1.0
 
+    # The best poses searched around on a small grid (xy steps of local_step m, +-1 step, and
+    # yaw steps of local_yaw_deg, +-2 steps), after ICP.
+    local_search: int = 3
+    local_step: float = 0.003
+    local_yaw_deg: float = 5.0
     # Fewer region points than this: no estimate.
     min_points: int = 30
     seed: int = 0
@@ -68,18 +76,26 @@ def check_object_pose_config(c: ObjectPoseConfig) -> None:
                         "icp_distance", "inlier_distance"), 0.0, strict=True)
     checks.at_least(c, ("free_space_margin", "free_space_weight", "seed"), 0.0)
     checks.require(c.icp_iterations >= 1, "icp_iterations", c.icp_iterations, "an integer >= 1")
+    checks.require(c.local_search >= 0, "local_search", c.local_search, "an integer >= 0")
+    checks.at_least(c, ("local_step", "local_yaw_deg"), 0.0)
     checks.require(c.min_points >= 3, "min_points", c.min_points, "an integer >= 3")
 
 
 @dataclass
 class ObjectModel:
-    """An object's surface as the estimator uses it: points and outward normals in O."""
+    """An object's surface as the estimator uses it: points and outward normals in O, and a
+    denser sample for the free-space test (finer than a pixel of the camera at a metre, so a
+    z-buffer of them has no holes through which the back surface would show)."""
     points: np.ndarray
     normals: np.ndarray
+    dense: np.ndarray = None
+    dense_normals: np.ndarray = None
 
 
-def object_model(mesh_path, n_points: int = 3000, seed: int = 0) -> ObjectModel:
-    """Points spread uniformly over a mesh's surface with normals (Open3D, seeded)."""
+def object_model(mesh_path, n_points: int = 3000, seed: int = 0,
+                 dense_spacing: float = 0.0015) -> ObjectModel:
+    """Points spread uniformly over a mesh's surface with normals (Open3D, seeded), and a
+    dense sample about `dense_spacing` apart."""
     import open3d as o3d
     from models.meshes import read_mesh
     V, F = read_mesh(mesh_path)
@@ -88,7 +104,10 @@ def object_model(mesh_path, n_points: int = 3000, seed: int = 0) -> ObjectModel:
     mesh.compute_vertex_normals()
     o3d.utility.random.seed(seed)
     pcd = mesh.sample_points_uniformly(n_points, use_triangle_normal=True)
-    return ObjectModel(np.asarray(pcd.points, float), np.asarray(pcd.normals, float))
+    n_dense = int(min(20000, max(n_points, mesh.get_surface_area() / dense_spacing ** 2)))
+    dense = mesh.sample_points_uniformly(n_dense, use_triangle_normal=True)
+    return ObjectModel(np.asarray(pcd.points, float), np.asarray(pcd.normals, float),
+                       np.asarray(dense.points, float), np.asarray(dense.normals, float))
 
 
 def _pcd(points, normals=None):
@@ -104,10 +123,18 @@ def _rz(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def seen_from_above(model: ObjectModel) -> np.ndarray:
+    """The model's points a camera far above it sees (Open3D hidden point removal), in O."""
+    P = model.points
+    top = np.array([P[:, 0].mean(), P[:, 1].mean(), P[:, 2].max() + 5.0])
+    _, keep = _pcd(P).hidden_point_removal(top, 1000.0)
+    return P[np.asarray(keep, int)]
+
+
 def yaw_starts(model: ObjectModel, points_W: np.ndarray, n: int) -> list:
-    """X_WO starts: the model upright, turned by k 2 pi / n, its xy centre on the region's, its
-    top at the region's top."""
-    c_O = 0.5 * (model.points.min(axis=0) + model.points.max(axis=0))
+    """X_WO starts: the model upright, turned by k 2 pi / n, the centre of what a camera above
+    sees of it on the region's centre, its top at the region's top."""
+    c_O = seen_from_above(model).mean(axis=0)
     top_O = model.points[:, 2].max()
     c_W = np.median(points_W, axis=0)
     z_top = np.percentile(points_W[:, 2], 98)
@@ -158,13 +185,20 @@ def refine(model_pcd, points_W: np.ndarray, X_WO: np.ndarray, cfg: ObjectPoseCon
 
 
 def free_space_violation(model_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarray,
-                         fx, fy, cx, cy, margin: float) -> float:
-    """Fraction of the model's camera-facing points (the nearest model point per pixel) behind
-    which the measured depth lies farther than `margin`: the camera sees past them."""
+                         fx, fy, cx, cy, margin: float, normals_W=None,
+                         min_facing: float = 0.35) -> float:
+    """Fraction of the model's camera-facing points (the nearest model point per pixel, and
+    with normals only surfaces facing the camera by more than min_facing: a wall seen edge-on
+    is missed by rays beside it) behind which the measured depth lies farther than `margin`:
+    the camera sees past them."""
     X_CW = np.linalg.inv(X_WC)
     p_C = model_W @ X_CW[:3, :3].T + X_CW[:3, 3]
     z = p_C[:, 2]
     ok = z > 1e-3
+    if normals_W is not None:
+        n_C = normals_W @ X_CW[:3, :3].T
+        facing = -np.sum(n_C * p_C, axis=1) / np.maximum(np.linalg.norm(p_C, axis=1), 1e-9)
+        ok &= facing > min_facing
     u = np.round(fx * p_C[ok, 0] / z[ok] + cx).astype(int)
     v = np.round(fy * p_C[ok, 1] / z[ok] + cy).astype(int)
     z = z[ok]
@@ -173,12 +207,31 @@ def free_space_violation(model_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarra
     if not inside.any():
         return 0.0
     pix = v[inside] * W + u[inside]
+    zi = z[inside]
     nearest = np.full(H * W, np.inf)
-    np.minimum.at(nearest, pix, z[inside])
+    order = np.argsort(-zi)          # nearest written last: a z-buffer without a loop
+    nearest[pix[order]] = zi[order]
     front = np.isfinite(nearest)
     seen = depth.ravel()
     farther = np.isfinite(seen) & (seen > nearest + margin)
     return float(farther[front].sum() / max(front.sum(), 1))
+
+
+def local_moves(X: np.ndarray, cfg: ObjectPoseConfig) -> list:
+    """X_WO moved by the grid of ObjectPoseConfig.local_* about its own vertical axis."""
+    out = []
+    k = np.arange(-1, 2)
+    for dyaw in np.radians(cfg.local_yaw_deg) * np.arange(-2, 3):
+        R = _rz(dyaw)
+        for dx in cfg.local_step * k:
+            for dy in cfg.local_step * k:
+                if dyaw == 0 and dx == 0 and dy == 0:
+                    continue
+                Y = X.copy()  # turned about O's own vertical axis, then moved
+                Y[:3, :3] = R @ X[:3, :3]
+                Y[:2, 3] = X[:2, 3] + [dx, dy]
+                out.append(Y)
+    return out
 
 
 def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.ndarray, X_WC,
@@ -193,23 +246,33 @@ def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.nda
     X_WC = as_matrix(X_WC)
     d = np.asarray(depth, float).reshape(depth.shape[0], depth.shape[1])
     model_pcd = _pcd(model.points, model.normals)
+    dense = model.dense if model.dense is not None else model.points
+    dense_n = model.dense_normals if model.dense is not None else model.normals
     starts = yaw_starts(model, P, cfg.yaw_starts)
     if cfg.global_start:
         g = global_start(model, P, cfg)
         if g is not None:
             starts.append(g)
-    best = None
-    for X0 in starts:
-        X = refine(model_pcd, P, X0, cfg)
+    def score(X):
         M = model.points @ X[:3, :3].T + X[:3, 3]
         if M[:, 2].min() < 0.0:  # nothing rests inside the table: lift it onto it
+            X = X.copy()
             X[2, 3] -= M[:, 2].min()
             M[:, 2] -= M[:, 2].min()
         fit = float(np.mean(cKDTree(M).query(P)[0] <= cfg.inlier_distance))
-        viol = free_space_violation(M, d, X_WC, *camera, cfg.free_space_margin)
-        score = fit - cfg.free_space_weight * viol
-        if best is None or score > best[0]:
-            best = (score, fit, viol, X, M)
+        D = dense @ X[:3, :3].T + X[:3, 3]
+        viol = free_space_violation(D, d, X_WC, *camera, cfg.free_space_margin,
+                                    None if dense_n is None else dense_n @ X[:3, :3].T)
+        return (fit - cfg.free_space_weight * viol, fit, viol, X, M)
+
+    scored = []
+    for X0 in starts:
+        for X in (X0, refine(model_pcd, P, X0, cfg)):  # ICP may slide a pose off its start
+            scored.append(score(X))
+    scored.sort(key=lambda e: -e[0])
+    best = scored[0]
+    for e in scored[:cfg.local_search]:  # the free-space term has no gradient ICP follows
+        best = max([best] + [score(X) for X in local_moves(e[3], cfg)], key=lambda e: e[0])
     score, fit, viol, X, M = best
     return TargetEstimate(points=M, method="model_icp", X_WO=X, fitness=fit,
                           message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, "

@@ -414,14 +414,16 @@ def label_boundary(labels: np.ndarray) -> np.ndarray:
 
 
 def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
-                    min_pixels: int, merge_max_px: float, exclude=None) -> tuple:
+                    min_pixels: int, merge_max_px: float, exclude=None, rigid=()) -> tuple:
     """Depth refinement and fragment handling. For each color c: connected components
     (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
     are regions (and the largest one of a piece of color c of at least min_pixels whose
     components are all smaller); every other pixel of color c (edge band, small fragments) that
     is connected to a region through color c joins the nearest region of that color if within
-    merge_max_px, else is dropped. Pixels in `exclude` (H, W bool) connect but are left out of
-    every region. Each color is processed in the bounding box of its pixels.
+    merge_max_px, else is dropped; for a color in `rigid` (a rigid object's: its pieces are
+    one body wherever they lie) every pixel within merge_max_px joins, connected or not (a
+    handle's end beyond a shaded rim). Pixels in `exclude` (H, W bool) connect but are left
+    out of every region. Each color is processed in the bounding box of its pixels.
 
     Returns (an (H, W) int32 image of region indices (-1 background), regions numbered in the
     order of the colors and, within a color, of their first pixel (row-major); (n,) color index
@@ -480,7 +482,8 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         label_of_zero[1:] = seeds[seed_rows, seed_cols]
         assigned = label_of_zero[np.clip(nearest, 0, len(seed_rows))]
         has_seed = np.bincount(cc_full[seeds >= 0], minlength=n_full) > 0
-        take = mask_c & has_seed[cc_full] & (dist <= merge_max_px)
+        joined = has_seed[cc_full] | (c in rigid)
+        take = mask_c & joined & (dist <= merge_max_px)
         if ex is not None:
             take &= ~ex
         out[box][take] = assigned[take]
@@ -877,8 +880,10 @@ def region_of_interest(z: np.ndarray, cfg: SegmenterConfig):
 def classify_segments(rgb: np.ndarray, z: np.ndarray, valid: np.ndarray,
                       cfg: SegmenterConfig) -> np.ndarray:
     """Steps 2-3: Felzenszwalb segments of the color image, each classified by its mean RGB
-    (and, with min_height >= 0, its mean height z in W). Returns the (H, W) palette index of
-    every pixel, -1 for background and for pixels without valid depth."""
+    (and, with min_height >= 0, its mean height z in W; its pixels at the table's height are
+    background whatever their segment: a grey object's segment may run onto a grey table).
+    Returns the (H, W) palette index of every pixel, -1 for background and for pixels without
+    valid depth."""
     h, w = valid.shape
     seg = felzenszwalb(rgb, cfg.fh_sigma, cfg.fh_k, cfg.fh_min_size, cfg.fh_downscale).ravel()
     n_seg = int(seg.max()) + 1
@@ -897,6 +902,8 @@ def classify_segments(rgb: np.ndarray, z: np.ndarray, valid: np.ndarray,
         seg_color[mean_z <= cfg.min_height] = -1
     color_label = seg_color[seg].reshape(h, w)
     color_label[~valid] = -1
+    if cfg.min_height >= 0:  # a segment holding an object's edge and the table beside it
+        color_label[(z <= cfg.min_height).reshape(h, w)] = -1
     return color_label
 
 
@@ -913,9 +920,10 @@ def refine_by_depth(color_label: np.ndarray, depth: np.ndarray, z: np.ndarray,
     side = side_pixels(z, depth, fx, cfg.side_min_slope, cfg.min_height) if \
         cfg.side_min_slope > 0 else np.zeros(valid.shape, bool)
     side &= valid
+    rigid = {i for i, c in enumerate(cfg.colors) if c.object_extent > 0}
     region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
                                                  cfg.min_region_pixels, cfg.merge_max_px,
-                                                 exclude=side)
+                                                 exclude=side, rigid=rigid)
     # First down from the owners' top edges only, then, for what is left, also up from a
     # region of the pixel's own color (a bag's cell tilted steeply up).
     region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,

@@ -43,8 +43,10 @@ from systems.registration import TargetEstimate
 
 @dataclass
 class TaskGraspConfig:
-    # Candidates proposed per view (the grasp metric scores each).
+    # Candidates proposed per view (the grasp metric scores each), drawn in batches of that
+    # many raw samples, at most max_batches.
     candidates: int = 50
+    max_batches: int = 20
     # Approach directions: elevations below the horizontal (deg; 90 = straight down) and
     # azimuths per elevation (evenly spaced); each sample adds a jitter (deg).
     approach_elevations_deg: list[float] = field(default_factory=lambda: [0.0, 30.0, 60.0, 90.0])
@@ -70,14 +72,18 @@ class TaskGraspConfig:
     # below which a background point is table.
     scene_radius: float = 0.22
     table_z: float = 0.006
-    # Task-suitable: m_suit <= quantile(demonstrations' leave-one-out m_suit) * margin.
+    # Task-suitable: m_suit <= quantile(demonstrations' leave-one-out m_suit) * margin, and
+    # in any case the min_suitable most suitable scorable candidates (the metric ranks well
+    # where a partly seen target puts every m_suit above the demonstrations' own spread).
     suitable_quantile: float = 0.9
-    suitable_margin: float = 1.25
+    suitable_margin: float = 1.5
+    min_suitable: int = 3
     seed: int = 0
 
 
 def check_task_grasp_config(c: TaskGraspConfig) -> None:
     checks.require(c.candidates >= 1, "candidates", c.candidates, "an integer >= 1")
+    checks.require(c.max_batches >= 1, "max_batches", c.max_batches, "an integer >= 1")
     checks.require(c.approach_azimuths >= 1, "approach_azimuths", c.approach_azimuths,
                    "an integer >= 1")
     checks.require(len(c.approach_elevations_deg) >= 1 and
@@ -90,6 +96,7 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
                         "margin", "max_self_points", "max_obstacle_points", "table_z",
                         "seed"), 0.0)
     checks.in_range(c, "suitable_quantile", 0.0, 1.0)
+    checks.require(c.min_suitable >= 0, "min_suitable", c.min_suitable, "an integer >= 0")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -138,16 +145,18 @@ def sample_candidates(object_W: np.ndarray, X_WC, gripper: GripperGeometry,
     P_C = object_W @ X_CW[:3, :3].T + X_CW[:3, 3]
     dirs_C = approach_directions(cfg) @ X_CW[:3, :3].T
     out = []
-    for X_CG, p_C in sample_antipodal_grasps(
-            P_C, 6 * cfg.candidates, rng, gripper, approach_jitter_deg=cfg.approach_jitter_deg,
-            grasp_depth=cfg.grasp_depth, clearance=cfg.clearance, approaches=dirs_C):
-        X_WG = X_WC @ X_CG
-        # the sampler measures the width on a thin slab at the contact; the pads span more,
-        # and a shape estimate has surfaces no gripper reaches (the bottom, the inside)
-        if not geometry_problem(X_WG, object_W, gripper, cfg):
-            out.append((X_WG, X_WC[:3, :3] @ p_C + X_WC[:3, 3]))
-        if len(out) == cfg.candidates:
-            break
+    # Most raw samples cannot be grasped (the bottom, across a body wider than the jaws open):
+    # draw in batches until enough pass or max_batches are spent.
+    for _ in range(cfg.max_batches):
+        for X_CG, p_C in sample_antipodal_grasps(
+                P_C, cfg.candidates, rng, gripper, approach_jitter_deg=cfg.approach_jitter_deg,
+                grasp_depth=cfg.grasp_depth, clearance=cfg.clearance, approaches=dirs_C):
+            X_WG = X_WC @ X_CG
+            # the sampler measures the width on a thin slab at the contact; the pads span more
+            if not geometry_problem(X_WG, object_W, gripper, cfg):
+                out.append((X_WG, X_WC[:3, :3] @ p_C + X_WC[:3, 3]))
+                if len(out) == cfg.candidates:
+                    return out
     return out
 
 

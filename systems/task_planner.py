@@ -67,6 +67,15 @@ def object_reference(te: TargetEstimate) -> tuple:
     return c, float(c[2] - P_W[:, 2].min())
 
 
+def mark_suitable(cands: list, threshold: float, at_least: int) -> None:
+    """Marks the candidates whose m_suit is at most the threshold, and in any case the
+    `at_least` most suitable valid ones, as task-suitable."""
+    for c in cands:
+        c.suitable = bool(np.isfinite(c.m_suit) and c.m_suit <= threshold)
+    for c in [c for c in rank(cands) if c.valid and np.isfinite(c.m_suit)][:at_least]:
+        c.suitable = True
+
+
 def rank(cands: list) -> list:
     """Most suitable first (unscorable last)."""
     return sorted(cands, key=lambda c: (not np.isfinite(c.m_suit), c.m_suit))
@@ -177,11 +186,11 @@ class NboTaskPlanner(PlannerSystem):
         for cg, sc in zip(raw, scores):
             c = TaskCandidate(X_WC @ cg.X_CG, X_WC[:3, :3] @ cg.p_C + X_WC[:3, 3])
             c.m_suit = float(sc.m_suit) if sc.scorable else float("inf")
-            c.suitable = bool(sc.scorable and c.m_suit <= self._threshold)
             assess_candidate(c, seg, obj, self._gripper, self._task_cfg)
             if c.valid and excluded(c, excl):
                 c.valid, c.why_invalid = False, "excluded (failed or unreachable before)"
             out.append(c)
+        mark_suitable(out, self._threshold, self._task_cfg.min_suitable)
         return out
 
     def plan(self, context) -> PlanDecision:
