@@ -15,6 +15,7 @@ Wiring (every port by name; [truth] marks what only the simulator knows):
     [truth] pile_monitor.bags, on_top (+ segmentation) -> planner (oracle, scripted)
     planner.decision -> supervisor.decision; supervisor.exclusions -> planner.exclusions
     [truth] pile_monitor.target_check -> supervisor.target_check (the episode's success signal)
+    [truth] station.contact_results / body_poses -> task_grasp_judge (a task: held by its part?)
     supervisor.request -> pick_and_place.request
     station.iiwa.position_measured, gripper.state_measured -> pick_and_place
     pick_and_place.iiwa.position, gripper.position -> station; pick_and_place.status -> supervisor
@@ -57,6 +58,7 @@ from truth.monitor import PileMonitor
 from truth.oracle import OraclePlanner
 from truth.relations import geometry_bag_map
 from truth.scripted import ScriptedPlanner
+from truth.task_grasp import TaskGraspJudge
 
 
 @dataclass
@@ -73,6 +75,8 @@ class Episode:
     visualizer: Optional[object]
     meshcat: Optional[object]
     replay: Optional[object] = None  # diagrams.replay.Replay: visualizer, FEM sampler (record)
+    task_judge: Optional[object] = None  # truth.task_grasp.TaskGraspJudge (a task), or None
+    task_grasp: Optional[object] = None  # its TaskGraspRecord at the end of the run
 
 
 def _add_perception(builder, station, scenario: Scenario):
@@ -152,6 +156,27 @@ def _add_planner(builder, station, scenario: Scenario, monitor, perception, kine
     return planner
 
 
+def _add_task_judge(builder, station, handles, scenario: Scenario):
+    """[truth] The judge of the task grasp (an object target with a task), or None."""
+    if not (scenario.target_is_object and scenario.task):
+        return None
+    plant = handles.plant
+    pads = {}
+    for side in ("left", "right"):
+        body = plant.GetBodyByName(f"{side}_finger", handles.gripper)
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            pads[gid] = side
+    target_geoms = {g for g, n in geometry_bag_map(handles).items() if n == scenario.target}
+    body = handles.object_bodies[scenario.target]
+    lay = next(l for l in layouts_of(handles) if l.name == scenario.target)
+    judge = builder.AddSystem(TaskGraspJudge(
+        scenario.object_spec(scenario.target).task(scenario.task).part, int(body.index()),
+        lay.surface_O, pads, target_geoms))
+    for port in ("contact_results", "body_poses"):
+        builder.Connect(station.GetOutputPort(port), judge.GetInputPort(port))
+    return judge
+
+
 def _add_recorder(builder, station, supervisor, planner, monitor, perception, figures: bool):
     rec = builder.AddSystem(recording.EpisodeRecorder(supervisor.period, figures))
     builder.Connect(supervisor.GetOutputPort("awaiting_decision"),
@@ -201,11 +226,12 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     for port in ("iiwa.position", "gripper.position"):
         builder.Connect(pnp.GetOutputPort(port), station.GetInputPort(port))
     rec = _add_recorder(builder, station, sup, planner, monitor, perception, figures)
+    judge = _add_task_judge(builder, station, handles, scenario)
     rep = replay.add_replay(builder, station, meshcat, handles) if meshcat is not None else None
     diagram = builder.Build()
     diagram.set_name("episode")
     return Episode(diagram, handles, station, pnp, planner, sup, monitor, rec, perception,
-                   rep.visualizer if rep is not None else None, meshcat, rep)
+                   rep.visualizer if rep is not None else None, meshcat, rep, judge)
 
 
 def _free_port(start: int = 7100) -> int:
@@ -267,7 +293,20 @@ def _simulate(ep: Episode, max_sim_time: float, progress: bool):
         reason = state.reason
     else:
         reason = f"simulated time limit ({max_sim_time:.0f} s) reached"
+    ep.task_grasp = (None if ep.task_judge is None else ep.task_judge.GetOutputPort(
+        "task_grasp").Eval(ep.task_judge.GetMyContextFromRoot(context)))
     return state, context.get_time(), reason, final, error
+
+
+def task_grasp_result(scenario: Scenario, record) -> dict:
+    """episode.json's task fields: the task, and whether the target was carried by its part
+    throughout (truth.task_grasp; False when it was never carried, None without a task)."""
+    if record is None:
+        return {"task": scenario.task, "task_grasp_success": None, "task_grasp": None}
+    return {"task": scenario.task,
+            "task_grasp_success": bool(record.success),
+            "task_grasp": {"carried_samples": record.carried, "inside_samples": record.inside,
+                           "contact_points_O": record.points_O[::10]}}
 
 
 def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
@@ -291,6 +330,7 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
     result = recording.episode_result(scenario, state, ep.recorder, final, labels, sim_time,
                                       reason, trial)
     result["fault"] = error  # the simulation or a system failed (the reason says where)
+    result.update(task_grasp_result(scenario, ep.task_grasp))
     result["replay_bytes"] = None  # size of recording.html (with sim_time_s: bytes per minute)
     (out / "scenario.yaml").write_text(scenario_yaml(scenario))
     if meshcat is not None:
@@ -305,7 +345,9 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
     result["wall_time_s"] = round(time.time() - t_wall, 2)
     (out / "episode.json").write_text(json.dumps(result, indent=2))
     if verbose:
-        print(f"episode {scenario.name}: success={result['success']} actions={result['actions']} "
+        task = (f" task {result['task']}: grasp {'ok' if result['task_grasp_success'] else 'not'} "
+                f"by its part" if result["task"] else "")
+        print(f"episode {scenario.name}: success={result['success']}{task} actions={result['actions']} "
               f"removed={result['removed']} sim {result['sim_time_s']:.1f} s, "
               f"wall {result['wall_time_s']:.1f} s ({reason})")
         print(f"log:    {out / 'episode.json'} (resolved scenario: {out / 'scenario.yaml'})")

@@ -14,7 +14,8 @@ One view of the target gives one cloud; on it:
   3. `gripper_boxes` / `boxes_contain`: the gripper's fingers and palm at a grasp and along its
      approach, as oriented boxes, and which points lie in them: a candidate is valid (Eq. 3:
      assuming no obstacles) when neither the table nor the target itself is in the way; the
-     other regions' points in the swept boxes are the obstacles that *BBox overlaps.
+     other regions' points whose columns (a seen surface and what is under it) meet the swept
+     boxes are the obstacles that *BBox overlaps.
   4. `suitability_threshold`: how high m_suit may be for a grasp to count as task-suitable: a
      quantile of the demonstrations' own leave-one-out m_suit (each demonstration scored
      against the others) times a margin, so the threshold follows each demonstration set's
@@ -201,6 +202,32 @@ def boxes_contain(points: np.ndarray, boxes: list, margin: float = 0.0) -> np.nd
     return inside
 
 
+def boxes_meet_columns(points: np.ndarray, boxes: list, margin: float = 0.0) -> np.ndarray:
+    """Bool mask of the points whose column (from the table up to the point: what a camera
+    above knows of a surface it sees, 2.5-D) meets any of the boxes (grown by margin): the
+    vertical segment clipped against each box's slabs."""
+    hit = np.zeros(len(points), bool)
+    if not len(points):
+        return hit
+    top = np.asarray(points, float)
+    bottom = top.copy()
+    bottom[:, 2] = 0.0
+    for c, R, h in boxes:
+        a, d = (bottom - c) @ R, (top - bottom) @ R   # segment a + t d, t in [0, 1], local
+        lo, hi = np.zeros(len(a)), np.ones(len(a))
+        for k in range(3):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t1 = (-h[k] - margin - a[:, k]) / d[:, k]
+                t2 = (h[k] + margin - a[:, k]) / d[:, k]
+            par = np.abs(d[:, k]) < 1e-12
+            inside = np.abs(a[:, k]) <= h[k] + margin
+            t_in = np.where(par, np.where(inside, 0.0, 2.0), np.minimum(t1, t2))
+            t_out = np.where(par, np.where(inside, 1.0, -1.0), np.maximum(t1, t2))
+            lo, hi = np.maximum(lo, t_in), np.minimum(hi, t_out)
+        hit |= lo <= hi
+    return hit
+
+
 def lowest_box_z(boxes: list) -> float:
     """Lowest z of any corner of the boxes."""
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
@@ -273,7 +300,7 @@ def assess_candidate(c: TaskCandidate, seg: Segmentation, object_W: np.ndarray,
     for k, r in enumerate(seg.regions):
         if k == t or not len(r.points):
             continue
-        n = int(boxes_contain(np.asarray(r.points, float), sweep, cfg.margin).sum())
+        n = int(boxes_meet_columns(np.asarray(r.points, float), sweep, cfg.margin).sum())
         if n:
             c.obstacles[k] = n
     return c

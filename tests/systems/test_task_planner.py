@@ -1,0 +1,115 @@
+"""nbo-task on a hand-built pile: the task decides which bag goes first, and a free target is
+taken by its task's part.
+
+The pile (top view; W, metres): the mug mug_b stands at (0.60, 0) with its handle along +y
+(yaw 90 deg). Bag H lies over the handle's outer half (y in [0.06, 0.145], top 0.10 m); bag R
+lies over the rim on the other side (y in [-0.115, -0.03], top 0.11 m). The camera sees the
+mug's top where no bag is. The grasp metric is replaced by a known answer: m_suit 0.5 for a
+candidate whose contact point lies in the task's part box, 3.0 otherwise (threshold 1.0), so
+what is tested is the planner: candidates, their validity and obstacles, *BBox and the tree.
+"""
+
+import numpy as np
+import pytest
+
+from models.household import load_object_spec
+from models.robot import GRIPPER
+from systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
+from systems.object_pose import object_model
+from systems.perception import Region, Segmentation
+from systems.planner import PlannerConfig, Scene
+from systems.registration import TargetEstimate
+from systems.table_grid import TableGrid
+from systems.task_grasping import TaskCandidate, TaskGraspConfig, assess_candidate, sample_candidates
+from systems.task_planner import mark_suitable, nbo_task_plan
+from truth.task_grasp import in_part
+
+SPEC = load_object_spec("models/objects/mug_b.yaml")
+H_BOX = (0.53, 0.67, 0.06, 0.145, 0.10)
+R_BOX = (0.53, 0.67, -0.115, -0.03, 0.11)
+IH, IR, IM = 0, 1, 2
+X_WC = np.array([[1.0, 0, 0, 0.60], [0, -1.0, 0, 0.0], [0, 0, -1.0, 0.95], [0, 0, 0, 1.0]])
+
+
+def _pose(yaw_deg, xy=(0.60, 0.0)):
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    X = np.eye(4)
+    X[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    X[:2, 3] = xy
+    return X
+
+
+def _box(b):
+    x0, x1, y0, y1, z = b
+    return rectangle_points((x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0, 0.0, z)
+
+
+def _under(p, b):
+    x0, x1, y0, y1, _ = b
+    return (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+
+
+def _region(i, pts, name):
+    return Region(id=i, mask=np.zeros((1, 1), bool), points=pts, boundary=np.zeros((0, 3)),
+                  mean_rgb=np.zeros(3), color_name=name)
+
+
+@pytest.fixture(scope="module")
+def pile():
+    model = object_model(SPEC.mesh)
+    X_WO = _pose(90.0)
+    M = model.points @ X_WO[:3, :3].T + X_WO[:3, 3]
+    top = M[M[:, 2] > 0.06]                      # what a camera above sees of the mug
+    seen = top[~_under(top, H_BOX) & ~_under(top, R_BOX)]
+    seg = Segmentation(regions=[_region(IH, _box(H_BOX), "H"), _region(IR, _box(R_BOX), "R"),
+                                _region(IM, seen, "mug")],
+                       target_index=IM, on_top={IH: [], IR: [], IM: [IH, IR]})
+    te = TargetEstimate(points=M, method="model_icp", X_WO=X_WO)
+    return seg, te, X_WO
+
+
+def _candidates(seg, te, X_WO, task, cfg):
+    obj = np.vstack([seg.regions[seg.target_index].points, te.points])
+    part = SPEC.task(task).part
+    out = []
+    for X_WG, p_W in sample_candidates(obj, X_WC, GRIPPER, cfg, np.random.default_rng(0)):
+        c = TaskCandidate(X_WG, p_W)
+        p_O = np.linalg.solve(X_WO, np.r_[p_W, 1.0])[:3]
+        c.m_suit = 0.5 if in_part(p_O, part) else 3.0
+        out.append(assess_candidate(c, seg, obj, GRIPPER, cfg))
+    mark_suitable(out, 1.0, 0)
+    return out
+
+
+def _plan(pile, task, cfg=TaskGraspConfig(candidates=80)):
+    seg, te, X_WO = pile
+    scene = Scene.from_segmentation(seg, GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER))
+    cands = _candidates(seg, te, X_WO, task, cfg)
+    assert any(c.valid and c.suitable for c in cands), f"no valid candidate on the {task} part"
+    return nbo_task_plan(scene, seg.target_index, te, cands, task, 1.0, PlannerConfig(), cfg,
+                         GRIPPER), X_WO
+
+
+def test_the_task_changes_which_bag_goes_first(pile):
+    pour, _ = _plan(pile, "pour")
+    handover, _ = _plan(pile, "handover")
+    assert not pour.is_target and not handover.is_target
+    assert pour.region_index == IH, pour.reason          # the bag on the handle
+    assert handover.region_index == IR, handover.reason  # the bag on the rim
+    assert pour.task_grasp.suitable and pour.task_grasp.obstacles.get(IH, 0) > 0
+
+
+def test_a_free_target_is_taken_by_its_part(pile):
+    seg, te, X_WO = pile
+    model_top = te.points[te.points[:, 2] > 0.06]
+    free = Segmentation(regions=[_region(0, model_top, "mug")], target_index=0, on_top={0: []})
+    for task in ("pour", "handover"):
+        d, _ = _plan((free, te, X_WO), task)
+        assert d.is_target, d.reason
+        c = d.task_grasp
+        p_O = np.linalg.solve(X_WO, np.r_[c.p_W, 1.0])[:3]
+        assert in_part(p_O, SPEC.task(task).part), (task, p_O)
+        # side or top as the task's approach asks: within its cone (and the sampler's jitter)
+        a_O = X_WO[:3, :3].T @ c.X_WG[:3, 2]
+        axis = np.asarray(SPEC.task(task).approach.axis)
+        assert np.degrees(np.arccos(np.clip(a_O @ axis, -1, 1))) <= 90.0, (task, a_O)
