@@ -273,37 +273,32 @@ class PairMetrics:
     R_total: np.ndarray
 
 
-def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()) -> PairMetrics:
-    """RANSAC(FPFH) -> ICP -> CPD(rigid, scale) of src onto tgt and the pair's metrics."""
-    crit = _reg.ICPConvergenceCriteria(max_iteration=params.icp_iterations)
+def icp(src: PreparedCloud, tgt: PreparedCloud, T0, params: MetricParams = MetricParams()):
+    """Coarse-to-fine point-to-plane ICP of src onto tgt from T0 (contact points on a part may
+    differ by a few cm between grasps): ((fitness, -inlier rmse), 4x4 transform)."""
     est = _reg.TransformationEstimationPointToPlane()
-
     coarse = _reg.ICPConvergenceCriteria(max_iteration=params.icp_coarse_iterations)
+    T0 = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_coarse_distance, T0, est, coarse).transformation
+    r = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_distance, T0, est,
+                              _reg.ICPConvergenceCriteria(max_iteration=params.icp_iterations))
+    return (r.fitness, -r.inlier_rmse), np.asarray(r.transformation).copy()
 
-    def icp(T0):
-        # coarse-to-fine: contact points on a part may differ by a few cm between grasps
-        T0 = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_coarse_distance, T0, est, coarse).transformation
-        r = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_distance, T0, est, crit)
-        return (r.fitness, -r.inlier_rmse), np.asarray(r.transformation).copy()
 
-    # ICP starts: the identity and its 180-deg turn about the approach (the clouds of
-    # similar grasps start roughly aligned, up to the gripper's symmetry), and the RANSAC pose,
-    # which wins only if it overlaps clearly better (a global re-orientation must be earned).
-    F = np.eye(4)
-    F[:3, :3] = _FLIP
-    local = max((icp(np.eye(4)), icp(F)), key=lambda r: r[0])
-    T_icp = local[1]
-    if local[0][0] + params.global_margin < 1.0:  # else RANSAC cannot win: skip it (early stop)
-        o3d.utility.random.seed(params.seed)
-        ransac = _reg.registration_ransac_based_on_feature_matching(
-            src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, False, params.ransac_distance,
-            _reg.TransformationEstimationPointToPoint(False), 3,
-            [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-             _reg.CorrespondenceCheckerBasedOnDistance(params.ransac_distance)],
-            _reg.RANSACConvergenceCriteria(params.ransac_max_iterations, params.ransac_confidence))
-        glob = icp(ransac.transformation)
-        if glob[0][0] > local[0][0] + params.global_margin:
-            T_icp = glob[1]
+def ransac(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()) -> np.ndarray:
+    """Seeded FPFH-RANSAC pose of src onto tgt (4x4): the global start of register()."""
+    o3d.utility.random.seed(params.seed)
+    return _reg.registration_ransac_based_on_feature_matching(
+        src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, False, params.ransac_distance,
+        _reg.TransformationEstimationPointToPoint(False), 3,
+        [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+         _reg.CorrespondenceCheckerBasedOnDistance(params.ransac_distance)],
+        _reg.RANSACConvergenceCriteria(params.ransac_max_iterations, params.ransac_confidence)).transformation
+
+
+def refine(src: PreparedCloud, tgt: PreparedCloud, T_icp, params: MetricParams = MetricParams()) -> PairMetrics:
+    """The last stage of register(): CPD (rigid, scale) of src moved by T_icp onto tgt, and the
+    pair's metrics."""
+    T_icp = np.asarray(T_icp, float)
     moved = src.points @ T_icp[:3, :3].T + T_icp[:3, 3]
     # CPD refines with scale on at most cpd_points points of each cloud (seeded subsample).
     rng = np.random.default_rng(params.seed)
@@ -320,6 +315,22 @@ def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = Metr
         d_rot_sym=symmetric_rotation_distance(R_total),
         d_cp=contact_distance(T),
         T=T, R_total=R_total)
+
+
+def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()) -> PairMetrics:
+    """RANSAC(FPFH) -> ICP -> CPD(rigid, scale) of src onto tgt and the pair's metrics."""
+    # ICP starts: the identity and its 180-deg turn about the approach (the clouds of
+    # similar grasps start roughly aligned, up to the gripper's symmetry), and the RANSAC pose,
+    # which wins only if it overlaps clearly better (a global re-orientation must be earned).
+    F = np.eye(4)
+    F[:3, :3] = _FLIP
+    local = max((icp(src, tgt, np.eye(4), params), icp(src, tgt, F, params)), key=lambda r: r[0])
+    T_icp = local[1]
+    if local[0][0] + params.global_margin < 1.0:  # else RANSAC cannot win: skip it (early stop)
+        glob = icp(src, tgt, ransac(src, tgt, params), params)
+        if glob[0][0] > local[0][0] + params.global_margin:
+            T_icp = glob[1]
+    return refine(src, tgt, T_icp, params)
 
 
 # ---------------------------------------------------------------------------------------------
