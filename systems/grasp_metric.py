@@ -439,6 +439,22 @@ def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = M
     return GraspScore(True, m, r, c, "", per)
 
 
+def score_candidates(demo: DemoSet, cloud_C, candidates, params: MetricParams = MetricParams(),
+                     normalization="minmax", k=None, symmetry=False, workers=1) -> list:
+    """The per-candidate path: each candidate ((X_CG, p_C) or CandidateGrasp) isolated, transformed
+    and registered on its own; a GraspScore per candidate, in order."""
+    scores = []
+    for c in candidates:
+        X, p = (c.X_CG, c.p_C) if hasattr(c, "X_CG") else c
+        try:
+            prep = process_grasp(cloud_C, X, p, params)
+        except Unscorable as e:
+            scores.append(GraspScore(False, reason=str(e)))
+            continue
+        scores.append(score_candidate(demo, prep, params, normalization, k, symmetry, workers))
+    return scores
+
+
 # ---------------------------------------------------------------------------------------------
 # Candidate proposals (past the thesis).
 
@@ -571,14 +587,5 @@ class TaskGraspMetric(LeafSystem):
         task = self._task.Eval(context)
         if task not in self._demos:
             raise ValueError(f"TaskGraspMetric: unknown task '{task}' (allowed: {', '.join(self.tasks)})")
-        scores = []
-        for c in self._cands.Eval(context):
-            X, p = (c.X_CG, c.p_C) if hasattr(c, "X_CG") else c
-            try:
-                prep = process_grasp(cloud, X, p, self._params)
-            except Unscorable as e:
-                scores.append(GraspScore(False, reason=str(e)))
-                continue
-            scores.append(score_candidate(self._demos[task], prep, self._params, self._norm, self._k,
-                                          self._sym, self._workers))
-        out.set_value(scores)
+        out.set_value(score_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
+                                       self._norm, self._k, self._sym, self._workers))

@@ -7,10 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from scipy.spatial import cKDTree
+from scipy.stats import spearmanr
 
 from models.household import OBJECTS_DIR, SpecError, load_object_spec
 from models.robot import GRIPPER
 from systems import grasp_metric as gm
+from systems import grasp_ranking as gr
 from systems.checks import ConfigError
 from systems.cpd import cpd_rigid
 
@@ -356,3 +359,148 @@ def test_antipodal_sampler_gives_proper_grasps_on_the_cloud():
         assert abs(r @ R[:, 1]) <= 0.5 * GRIPPER.max_opening
     with pytest.raises(ValueError, match="grasp_depth"):
         gm.sample_antipodal_grasps(P, 1, rng, GRIPPER, grasp_depth=GRIPPER.pad_height + 0.01)
+
+
+# ---------------------------------------------------------------------------------------------
+# Shared registrations (systems/grasp_ranking.py).
+
+
+def _random_pose(rng):
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return _pose(R, rng.normal(scale=0.1, size=3))
+
+
+def test_relative_motions_take_the_reference_frame_cloud_to_each_candidates():
+    rng = np.random.default_rng(20)
+    P = rng.normal(scale=0.05, size=(40, 3)) + [0.0, 0.0, 0.7]
+    X = np.array([_random_pose(rng) for _ in range(4)])
+    p = P[[3, 10, 17, 25]]
+    R = gr.thesis_rotations(X)
+    A = gr.relative_motions(R, p, ref=1)
+    in_ref = gm.to_gripper_frame(P, X[1], p[1])
+    for c in range(4):
+        expected = gm.to_gripper_frame(P, X[c], p[c])
+        assert np.allclose(in_ref @ A[c, :3, :3].T + A[c, :3, 3], expected, atol=1e-12)
+        q = (p[c] - p[1]) @ R[1]                       # c's contact in the reference frame ...
+        assert np.allclose(A[c, :3, :3] @ q + A[c, :3, 3], 0.0, atol=1e-12)  # ... is c's origin
+
+
+def test_composed_metrics_are_those_of_the_composed_transform():
+    rng = np.random.default_rng(21)
+    S = _random_pose(rng)
+    S[:3, :3] *= 1.07                                   # CPD's scale
+    R_S = S[:3, :3] / 1.07
+    pm = gm.PairMetrics(0.0, 0.0, 0.0, 0.0, S, R_S)
+    A = np.array([_random_pose(rng) for _ in range(5)])
+    A[2, :3, :3] = rot([0, 0, 1], np.pi) @ R_S          # a candidate whose T_c is the flip
+    q = np.array([np.linalg.inv(a)[:3, 3] for a in A])
+    d_rot, d_sym, d_cp = gr.composed_metrics(pm, A[:, :3, :3], q)
+    for c in range(5):
+        T_c = S @ np.linalg.inv(A[c])
+        R_c = R_S @ A[c, :3, :3].T
+        assert d_rot[c] == pytest.approx(gm.rotation_distance(R_c), abs=1e-12)
+        assert d_sym[c] == pytest.approx(gm.symmetric_rotation_distance(R_c), abs=1e-12)
+        assert d_cp[c] == pytest.approx(gm.contact_distance(T_c), abs=1e-12)
+    assert d_sym[2] == pytest.approx(0.0, abs=1e-9) and d_rot[2] == pytest.approx(2 * math.sqrt(2))
+
+
+def test_rms_displacement_and_farthest_first():
+    rng = np.random.default_rng(22)
+    P = rng.normal(scale=0.05, size=(200, 3))
+    A = np.array([_random_pose(rng) for _ in range(3)])
+    B = np.array([_random_pose(rng) for _ in range(2)])
+    D = gr.rms_displacement(A, B, P)
+    for i in range(3):
+        for j in range(2):
+            a, b = P @ A[i, :3, :3].T + A[i, :3, 3], P @ B[j, :3, :3].T + B[j, :3, 3]
+            assert D[i, j] == pytest.approx(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))), rel=1e-9)
+    x = np.array([0.0, 0.1, 1.0, 1.05, 5.0])
+    assert list(gr.farthest_first(np.abs(x[:, None] - x[None]), 3)) == [0, 4, 3]
+
+
+def test_candidates_on_one_object_share_its_isolation():
+    rng = np.random.default_rng(23)
+    cloud, a_c, b_c = plane_and_two_blobs(rng)
+    on_a = [cloud[np.argmin(np.linalg.norm(cloud - (a_c + 0.03 * v), axis=1))]
+            for v in np.array([[0, -0.8, -0.6], [-1, 0, 0], [0.3, -0.9, -0.3]])]
+    on_b = cloud[np.argmin(np.linalg.norm(cloud - (b_c + 0.03 * np.array([0, -0.8, -0.6])), axis=1))]
+    contacts = np.array(on_a + [on_b, [0.5, 0.5, 0.3]])
+    groups, reasons = gr.group_by_object(cloud, contacts, gm.MetricParams())
+    assert [g.members for g in groups] == [[0, 1, 2], [3]] and list(reasons) == [4]
+    with pytest.raises(gm.Unscorable) as e:
+        gm.isolate_object(cloud, contacts[4])
+    assert reasons[4] == str(e.value)
+    # the shared cloud is the blob per-candidate isolation keeps, for every member, up to the
+    # camera-noise plane (2% of the points, along each contact's own viewing ray) and the grid
+    shared = groups[0].points_C
+    for c in (1, 2):
+        own = gm.isolate_object(cloud, contacts[c])
+        assert np.mean(cKDTree(shared).query(own)[0] < 0.003) >= 0.97
+        assert np.mean(cKDTree(own).query(shared)[0] < 0.003) >= 0.97
+    # a sphere that cuts the blob is not shared: each contact keeps its own cut
+    groups, _ = gr.group_by_object(cloud, contacts[:3], gm.MetricParams(sphere_radius=0.04, min_points=20))
+    assert [g.members for g in groups] == [[0], [1], [2]]
+
+
+def test_rank_candidates_reports_unscorable_and_bad_input():
+    rng = np.random.default_rng(24)
+    recs = _demo_records(rng)
+    ds = gm.build_demo_set("low", recs["low"][:3])
+    held = recs["low"][3]
+    out = gr.rank_candidates(ds, held.cloud_C, [gm.CandidateGrasp(held.X_CG, held.p_C),
+                                                (np.eye(4), np.array([3.0, 3.0, 3.0]))])
+    assert out[0].scorable and math.isfinite(out[0].m_suit) and not out[1].scorable
+    assert "contact point is" in out[1].reason and gr.rank_candidates(ds, held.cloud_C, []) == []
+    with pytest.raises(ValueError, match="candidate poses must be 4x4"):
+        gr.rank_candidates(ds, held.cloud_C, [(np.eye(3), held.p_C)])
+    with pytest.raises(ValueError, match="unknown normalization 'l2'"):
+        gr.rank_candidates(ds, held.cloud_C, [(held.X_CG, held.p_C)], normalization="l2")
+    with pytest.raises(ConfigError, match="field 'ransac_runs' is 0"):
+        gr.check_rank_params(gr.RankParams(ransac_runs=0))
+    with pytest.raises(ConfigError, match="field 'reach'"):
+        gr.check_rank_params(gr.RankParams(reach=-1.0))
+
+
+@pytest.fixture(scope="module")
+def recorded_pour(tmp_path_factory):
+    """mug_a 'pour' by the scripted demonstrator (diagrams/demo_scene.py, rendered): the first 10
+    grasps as demonstrations, and 20 antipodal candidates on the isolated mug of grasp 10's shot."""
+    from diagrams.demo_scene import DemoConfig, cached_demonstrations
+    spec = load_object_spec(OBJECTS / "mug_a.yaml")
+    d = cached_demonstrations(spec, "pour", DemoConfig(grasps=11), tmp_path_factory.mktemp("demos"))
+    params = gm.MetricParams()
+    records = [gm.GraspRecord(c, X, p) for c, X, p in zip(d.clouds[:10], d.X_CG[:10], d.p_C[:10])]
+    demo = gm.build_demo_set("pour", records, params)
+    obj = gm.isolate_object(d.clouds[10], d.p_C[10], params)
+    cands = gm.sample_antipodal_grasps(obj, 20, np.random.default_rng(0), GRIPPER)
+    return demo, d.clouds[10], cands, params
+
+
+def test_shared_ranking_matches_per_candidate_ranking_on_recorded_demonstrations(recorded_pour):
+    # Tolerance (module docstring of systems/grasp_ranking.py): per-candidate ICP ends in a local
+    # optimum of its own for many pairs, which no shared hypothesis reproduces, and both paths
+    # run Open3D's RANSAC, which is not repeatable from its seed. Measured on this set (6 runs):
+    # Spearman 0.48-0.88, each top-1 at rank 0-1 of the other ranking, median |m_suit
+    # difference| 0.05-0.10; 42-49% of the pairs reach the same overlap (d_reg within 0.3 mm) and
+    # 78-87% of those agree in d_rot_sym (0.1) and d_cp (5 mm). A wrong composition (T_c = S A_c
+    # or T_c = S) leaves d_reg as it is but fails the pair check (11-17% agree) and the top-1s.
+    demo, cloud, cands, params = recorded_pour
+    ref = gm.score_candidates(demo, cloud, cands, params, "minmax", None, True)
+    shared = gr.rank_candidates(demo, cloud, cands, params, "minmax", None, True)
+    assert len(cands) == 20 and all(s.scorable for s in ref + shared)
+    m_ref, m_sh = np.array([s.m_suit for s in ref]), np.array([s.m_suit for s in shared])
+    rank_ref, rank_sh = np.argsort(np.argsort(m_ref)), np.argsort(np.argsort(m_sh))
+    assert spearmanr(m_ref, m_sh)[0] >= 0.3
+    assert rank_ref[np.argmin(m_sh)] < 3 and rank_sh[np.argmin(m_ref)] < 3
+    assert np.median(np.abs(m_ref - m_sh)) <= 0.15
+    per = {k: (np.array([s.per_demo[k] for s in ref]), np.array([s.per_demo[k] for s in shared]))
+           for k in ("d_reg", "d_rot_sym", "d_cp")}
+    same = np.abs(np.subtract(*per["d_reg"])) <= 3e-4
+    agree = (np.abs(np.subtract(*per["d_rot_sym"])) <= 0.1) & (np.abs(np.subtract(*per["d_cp"])) <= 0.005)
+    assert same.mean() >= 0.25
+    assert agree[same].mean() >= 0.6
