@@ -549,13 +549,22 @@ class TaskGraspMetric(LeafSystem):
                          the per-demonstration d_reg / d_rot / d_cp); unscorable candidates come
                          back with scorable=False and the reason.
     Demonstrations (task -> list of GraspRecord) are isolated, transformed, featurised and
-    their normalisation parameters computed once, in the constructor."""
+    their normalisation parameters computed once, in the constructor.
+    shared=True (default) ranks all candidates with registrations they share
+    (systems/grasp_ranking.py, `rank`: its RankParams); shared=False registers every candidate on
+    its own (score_candidate, `workers` threads)."""
 
     def __init__(self, demonstrations: dict, params: MetricParams = MetricParams(), normalization="minmax",
-                 subset_k=None, symmetry=True, workers=None):
+                 subset_k=None, symmetry=True, workers=None, shared=True, rank=None):
         super().__init__()
+        # imported here: grasp_ranking builds on this module
+        from systems.grasp_ranking import RankParams, check_rank_params, rank_candidates
         if normalization not in NORMALIZATIONS:
             raise ValueError(f"unknown normalization '{normalization}' (allowed: {', '.join(NORMALIZATIONS)})")
+        self._rank = rank if rank is not None else RankParams()
+        check_rank_params(self._rank)
+        self._shared = shared
+        self._rank_candidates = rank_candidates
         self._params = params
         self._norm = normalization
         self._k = subset_k
@@ -587,5 +596,9 @@ class TaskGraspMetric(LeafSystem):
         task = self._task.Eval(context)
         if task not in self._demos:
             raise ValueError(f"TaskGraspMetric: unknown task '{task}' (allowed: {', '.join(self.tasks)})")
+        if self._shared:
+            out.set_value(self._rank_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
+                                                self._norm, self._k, self._sym, self._rank))
+            return
         out.set_value(score_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
                                        self._norm, self._k, self._sym, self._workers))

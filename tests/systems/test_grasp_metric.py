@@ -306,12 +306,14 @@ def _demo_records(rng):
     return out
 
 
-def test_task_grasp_metric_system_scores_candidates():
+@pytest.mark.parametrize("shared", [True, False])
+def test_task_grasp_metric_system_scores_candidates(shared):
+    # shared=True ranks with registrations shared by the candidates (systems/grasp_ranking.py)
     from pydrake.systems.framework import Context  # noqa: F401  (pydrake import check)
     rng = np.random.default_rng(7)
     recs = _demo_records(rng)
     demos = {t: r[:3] for t, r in recs.items()}
-    system = gm.TaskGraspMetric(demos, normalization="minmax", symmetry=True, workers=1)
+    system = gm.TaskGraspMetric(demos, normalization="minmax", symmetry=True, workers=1, shared=shared)
     assert system.tasks == ["high", "low"] and system.get_name() == "task_grasp_metric"
     ctx = system.CreateDefaultContext()
     held_low, held_high = recs["low"][3], recs["high"][3]
@@ -463,7 +465,7 @@ def test_rank_candidates_reports_unscorable_and_bad_input():
     with pytest.raises(ConfigError, match="field 'ransac_runs' is 0"):
         gr.check_rank_params(gr.RankParams(ransac_runs=0))
     with pytest.raises(ConfigError, match="field 'reach'"):
-        gr.check_rank_params(gr.RankParams(reach=-1.0))
+        gm.TaskGraspMetric({"low": recs["low"][:3]}, rank=gr.RankParams(reach=-1.0))
 
 
 @pytest.fixture(scope="module")
