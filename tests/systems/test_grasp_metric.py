@@ -486,20 +486,22 @@ def recorded_pour(tmp_path_factory):
 def test_shared_ranking_matches_per_candidate_ranking_on_recorded_demonstrations(recorded_pour):
     # Tolerance (module docstring of systems/grasp_ranking.py): per-candidate ICP ends in a local
     # optimum of its own for many pairs, which no shared hypothesis reproduces, and both paths
-    # run Open3D's RANSAC, which is not repeatable from its seed. Measured on this set (6 runs):
-    # Spearman 0.48-0.88, each top-1 at rank 0-1 of the other ranking, median |m_suit
-    # difference| 0.05-0.10; 42-49% of the pairs reach the same overlap (d_reg within 0.3 mm) and
-    # 78-87% of those agree in d_rot_sym (0.1) and d_cp (5 mm). A wrong composition (T_c = S A_c
-    # or T_c = S) leaves d_reg as it is but fails the pair check (11-17% agree) and the top-1s.
+    # run Open3D's RANSAC, which is not repeatable from its seed. Measured on this set (14 runs,
+    # loaded and idle machine): Spearman 0.47-0.88; the shared top-1 at rank 0-2 of the
+    # per-candidate ranking (the per-candidate top-1 itself moves: once to rank 15 of the shared
+    # one); median |m_suit difference| 0.05-0.13; 41-49% of the pairs reach the same overlap
+    # (d_reg within 0.3 mm) and 77-87% of those agree in d_rot_sym (0.1) and d_cp (5 mm). A wrong
+    # composition (T_c = S A_c, or T_c = S) leaves d_reg as it is but fails the pair check
+    # (11-17% agree) and the top-1 check (its top-1 at rank 3 and 15).
     demo, cloud, cands, params = recorded_pour
     ref = gm.score_candidates(demo, cloud, cands, params, "minmax", None, True)
     shared = gr.rank_candidates(demo, cloud, cands, params, "minmax", None, True)
     assert len(cands) == 20 and all(s.scorable for s in ref + shared)
     m_ref, m_sh = np.array([s.m_suit for s in ref]), np.array([s.m_suit for s in shared])
-    rank_ref, rank_sh = np.argsort(np.argsort(m_ref)), np.argsort(np.argsort(m_sh))
+    rank_ref = np.argsort(np.argsort(m_ref))
     assert spearmanr(m_ref, m_sh)[0] >= 0.3
-    assert rank_ref[np.argmin(m_sh)] < 3 and rank_sh[np.argmin(m_ref)] < 3
-    assert np.median(np.abs(m_ref - m_sh)) <= 0.15
+    assert rank_ref[np.argmin(m_sh)] < 3
+    assert np.median(np.abs(m_ref - m_sh)) <= 0.2
     per = {k: (np.array([s.per_demo[k] for s in ref]), np.array([s.per_demo[k] for s in shared]))
            for k in ("d_reg", "d_rot_sym", "d_cp")}
     same = np.abs(np.subtract(*per["d_reg"])) <= 3e-4
