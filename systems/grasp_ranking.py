@@ -42,9 +42,11 @@ on pairs where register() took RANSAC's pose the median differences are 0.05 in 
 3.6 mm in d_cp (pour, global hypothesis alone). Where register() kept a local optimum (39% of
 the pour pairs, 59% of the handover pairs) it flatters the candidate (lower d_rot, d_cp), most
 on near-symmetric views: the rim of a mug seen from above fits at any turn about its axis.
-Agreement of the rankings (Spearman, per-candidate top-1 rank in the shared ranking): pour
-0.90 and 1.6 (mean over 3 shots x 3 runs), handover 0.36 and 4.3; the per-candidate ranking
-against itself with another seed: 0.88 (pour), 0.77 (handover). On handover the per-candidate
+Agreement of the rankings (Spearman; the rank the shared top-1 has in the per-candidate
+ranking): pour 0.90 and 1.6 (mean over 3 shots x 3 runs), handover 0.36 and 4.3 (0.53-0.59 on
+the benchmark's shot); the per-candidate ranking
+against itself with another seed: 0.88-0.92 (pour), 0.68-0.77 (handover); the shared one
+against itself with another seed: 0.92 (pour), 0.95 (handover). On handover the per-candidate
 ranking puts contacts on the task's part no better than chance (average precision 0.14-0.26,
 base rate 0.14-0.20), the shared one somewhat better (0.33 mean). Open3D's RANSAC is parallel
 and not repeatable from its seed, so neither ranking is bit-repeatable.
