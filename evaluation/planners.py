@@ -19,9 +19,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-PLANNERS = ("nbo", "baseline", "oracle", "scripted")
+PLANNERS = ("nbo", "nbo-task", "baseline", "oracle", "scripted")
 # Column titles, in the paper's order first.
-TITLES = {"baseline": "Baseline", "nbo": "NBO", "oracle": "Oracle", "scripted": "Scripted"}
+TITLES = {"baseline": "Baseline", "nbo": "NBO", "nbo-task": "NBO-task", "oracle": "Oracle",
+          "scripted": "Scripted"}
 
 
 @dataclass(frozen=True)
@@ -228,9 +229,13 @@ def aggregate(results: list) -> dict:
                   if r.get("success") and r.get("actions") is not None}
         reg = [float(ok[t]["actions"]) - float(oracle[t]["actions"]) for t in ok if t in oracle]
         rm, rs = _mean_std(reg)
+        tasked = [r for r in trials.values() if r.get("task")]
         out[(scen, planner)] = {
             "n": len(trials), "successes": len(ok),
             "success_rate": len(ok) / len(trials) if trials else 0.0,
+            # an object target with a task: trials where it was carried by the task's part
+            "task_n": len(tasked),
+            "task_grasps": sum(1 for r in tasked if r.get("task_grasp_success")),
             "actions_mean": m, "actions_std": s,
             "regret_mean": rm, "regret_std": rs, "regret_n": len(reg),
             "errors": sum(1 for r in trials.values() if r.get("error")),
@@ -239,7 +244,7 @@ def aggregate(results: list) -> dict:
 
 
 def order(planners) -> list:
-    known = [p for p in ("baseline", "nbo", "oracle", "scripted") if p in planners]
+    known = [p for p in ("baseline", "nbo", "nbo-task", "oracle", "scripted") if p in planners]
     return known + sorted(p for p in planners if p not in known)
 
 
@@ -267,6 +272,11 @@ def table_markdown(agg: dict, scenarios: list = None, planners: list = None) -> 
     lines += ["", "Success rate (target resting at its place)", "", *head]
     lines += _rows(agg, scenarios, planners, lambda a: "-" if a is None else
                    f"{a['successes']}/{a['n']}" + (f" ({a['errors']} errors)" if a["errors"] else ""))
+    if any(a.get("task_n") for a in agg.values()):
+        lines += ["", "Task-grasp success (an object target carried by its task's part, judged "
+                  "by the simulator)", "", *head]
+        lines += _rows(agg, scenarios, planners, lambda a: "-" if a is None or not a["task_n"]
+                       else f"{a['task_grasps']}/{a['task_n']}")
     if "oracle" in planners:
         lines += ["", "Regret: actions - oracle actions in the same trial (mean ± std, trials "
                   "where both succeeded)", "", *head]

@@ -348,8 +348,9 @@ def mug(radius, height, handle_major, handle_minor=0.006, wall=0.004):
         "pour": {"part": {"center": [R + 0.5 * (reach - R) + 0.003, 0.0, zc],
                           "size": [reach - R + 0.004, 2 * handle_minor + 0.008, 1.2 * handle_major]},
                  "approach": {"axis": [-1.0, 0.0, 0.0], "cone_deg": 30.0}},
-        # handover -> rim, top grasp, on the side away from the handle (the receiver takes the handle).
-        "handover": {"part": {"center": [-0.75 * R, 0.0, H - 0.008], "size": [0.5 * R + 0.006, 1.0 * R, 0.018]},
+        # handover -> rim, top grasp (anywhere round it: what part of the rim the hand takes is
+        # not a matter of the part, and no local registration tells one side from another).
+        "handover": {"part": {"center": [0.0, 0.0, H - 0.008], "size": [2 * R + 0.006, 2 * R + 0.006, 0.018]},
                      "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
     }
     return V, F, tasks

@@ -119,8 +119,11 @@ class PickAndPlaceParams:
     close_min_s: float = 0.35
     close_max_s: float = 1.5
     close_speed: float = 0.004
-    # Commanded opening while squeezing (0: squeeze with the gripper's force limit).
-    squeeze_width: float = 0.0
+    # Commanded opening while squeezing, m. The fingers' PD pushes with kp x (opening - this) / 2
+    # up to the force limit: 0 squeezed a 1.2 cm mug handle with 12 N per finger (too little
+    # to stop it swinging about the pads); -0.05 reaches the force limit on anything the jaws
+    # hold.
+    squeeze_width: float = -0.05
     # Measured opening below which the jaws hold nothing (missed / slipped), m.
     empty_width: float = 0.006
     # Slipped also when the opening falls below this fraction of the opening at the end of CLOSE.

@@ -247,6 +247,16 @@ def closing_width(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
     return w, float(min(w + 2 * cfg.clearance, g.max_opening))
 
 
+def contact_width(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
+                  cfg: TaskGraspConfig, band: float = 0.01) -> float:
+    """Width along y_G of the object's points within `band` of the contact point along the
+    approach (the contact lies grasp_depth short of the fingertips)."""
+    local = (object_W - X_WG[:3, 3]) @ X_WG[:3, :3]
+    z_p = g.tip_offset - cfg.grasp_depth
+    near = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2] - z_p) <= band)
+    return float(2 * np.max(np.abs(local[near, 1]))) if near.any() else 0.0
+
+
 @dataclass
 class TaskCandidate:
     """One candidate grasp of the target, in W, with what the planner knows of it."""
@@ -262,6 +272,8 @@ class TaskCandidate:
     why_invalid: str = ""
     # Other regions' points in the gripper's swept boxes: {region index: count}.
     obstacles: dict = field(default_factory=dict)
+    # Whether the arm reaches the grasp and its pre-grasp (None: not asked).
+    reachable: Optional[bool] = None
 
     @property
     def n_obstacle_points(self) -> int:
@@ -271,11 +283,16 @@ class TaskCandidate:
 def geometry_problem(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
                      cfg: TaskGraspConfig) -> str:
     """Why the gripper cannot take the object at X_WG whatever else lies around ("" if it
-    can): too wide between the pads, approach from below, the gripper (or its approach) in
-    the table, the fingers or the palm on the object itself."""
+    can): too wide between the pads; wider between them than at the contact (the jaws would
+    meet another part first: a mug's body behind its handle); approach from below; the
+    gripper (or its approach) in the table; the fingers or the palm on the object itself."""
     width, opening = closing_width(X_WG, object_W, g, cfg)
     if width > g.max_opening - 2 * cfg.clearance:
         return f"object {width:.3f} m wide between the pads"
+    near = contact_width(X_WG, object_W, g, cfg)
+    if width > near + 2 * cfg.clearance:
+        return (f"the jaws would close on another part first ({width:.3f} m wide between the "
+                f"pads, {near:.3f} m at the contact)")
     if X_WG[2, 2] > 0.2:
         return "approach from below"
     if lowest_box_z(swept_boxes(X_WG, opening, g, cfg.sweep, cfg.sweep_step)) < cfg.table_clearance:

@@ -67,13 +67,23 @@ def object_reference(te: TargetEstimate) -> tuple:
     return c, float(c[2] - P_W[:, 2].min())
 
 
-def mark_suitable(cands: list, threshold: float, at_least: int) -> None:
+def mark_suitable(cands: list, threshold: float, at_least: int,
+                  reachable: Callable[[np.ndarray], bool] = lambda X: True) -> None:
     """Marks the candidates whose m_suit is at most the threshold, and in any case the
-    `at_least` most suitable valid ones, as task-suitable."""
+    `at_least` most suitable valid ones the arm reaches, as task-suitable; fills
+    TaskCandidate.reachable where it was asked (most suitable first)."""
     for c in cands:
         c.suitable = bool(np.isfinite(c.m_suit) and c.m_suit <= threshold)
-    for c in [c for c in rank(cands) if c.valid and np.isfinite(c.m_suit)][:at_least]:
-        c.suitable = True
+    found = 0
+    for c in rank(cands):
+        if found >= at_least and not (c.suitable and c.valid):
+            continue
+        if not (c.valid and np.isfinite(c.m_suit)):
+            continue
+        c.reachable = bool(reachable(c.X_WG))
+        if c.reachable and found < at_least:
+            c.suitable = True
+            found += 1
 
 
 def rank(cands: list) -> list:
@@ -112,7 +122,8 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
         blocked = c.n_obstacle_points > free
         return (blocked, c.n_obstacle_points if blocked else 0, c.m_suit)
 
-    star = next((c for c in sorted(pool, key=order) if reachable(c.X_WG)), None)
+    star = next((c for c in sorted(pool, key=order)
+                 if (c.reachable if c.reachable is not None else reachable(c.X_WG))), None)
     if star is None:
         d = nbo_plan(scene, target, te, config)
         d.planner, d.reason = P, f"no reachable candidate grasp for {task!r}; NBO: {d.reason}"
@@ -190,7 +201,7 @@ class NboTaskPlanner(PlannerSystem):
             if c.valid and excluded(c, excl):
                 c.valid, c.why_invalid = False, "excluded (failed or unreachable before)"
             out.append(c)
-        mark_suitable(out, self._threshold, self._task_cfg.min_suitable)
+        mark_suitable(out, self._threshold, self._task_cfg.min_suitable, self._reachable)
         return out
 
     def plan(self, context) -> PlanDecision:

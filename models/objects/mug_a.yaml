@@ -13,8 +13,8 @@ tasks:
       cone_deg: 30.0
   handover:
     part:
-      center: [-0.03, 0.0, 0.087]
-      size: [0.026, 0.04, 0.018]
+      center: [0.0, 0.0, 0.087]
+      size: [0.086, 0.086, 0.018]
     approach:
       axis: [0.0, 0.0, -1.0]
       cone_deg: 30.0

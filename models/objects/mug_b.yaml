@@ -13,8 +13,8 @@ tasks:
       cone_deg: 30.0
   handover:
     part:
-      center: [-0.0338, 0.0, 0.097]
-      size: [0.0285, 0.045, 0.018]
+      center: [0.0, 0.0, 0.097]
+      size: [0.096, 0.096, 0.018]
     approach:
       axis: [0.0, 0.0, -1.0]
       cone_deg: 30.0

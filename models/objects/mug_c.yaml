@@ -13,8 +13,8 @@ tasks:
       cone_deg: 30.0
   handover:
     part:
-      center: [-0.027, 0.0, 0.077]
-      size: [0.024, 0.036, 0.018]
+      center: [0.0, 0.0, 0.077]
+      size: [0.078, 0.078, 0.018]
     approach:
       axis: [0.0, 0.0, -1.0]
       cone_deg: 30.0

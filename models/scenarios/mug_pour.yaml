@@ -1,7 +1,7 @@
 # A mug stands in the pile with its handle to the left (+y); one bag lies over the handle's
-# outer half, another leans on the rim on the other side. To pour, the robot needs the handle:
-# the bag on it goes first (mug_handover.yaml is the same pile with the task that needs the
-# rim away from the handle).
+# outer half, another leans on the rim from a stack on the other side. To pour, the robot
+# needs the handle: the bag on it goes first (mug_handover.yaml: the same pile with the task
+# that needs the rim, which is open on two sides).
 name: mug_pour
 bag_model: lumped
 seed: 0
@@ -15,7 +15,8 @@ objects:
   - {spec: ../objects/mug_b.yaml, name: mug, xyz: [0.60, 0.0, 0.0], rpy_deg: [0, 0, 90]}
 bags:
   - {name: green,  color: [0.10, 0.65, 0.20], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600,  0.135, 0.021], rpy_deg: [0, 0, 0]}
-  - {name: cyan,   color: [0.10, 0.70, 0.75], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600, -0.125, 0.021], rpy_deg: [0, 0, 0]}
+  - {name: cyan,   color: [0.10, 0.70, 0.75], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600, -0.130, 0.021], rpy_deg: [0, 0, 0]}
   - {name: purple, color: [0.55, 0.20, 0.70], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.460,  0.000, 0.021], rpy_deg: [0, 0, 90]}
   - {name: blue,   color: [0.10, 0.25, 0.80], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600,  0.100, 0.110], rpy_deg: [0, 0, 0]}
-  - {name: yellow, color: [0.90, 0.80, 0.10], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600, -0.075, 0.120], rpy_deg: [0, 0, 0]}
+  - {name: orange, color: [0.95, 0.55, 0.10], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600, -0.130, 0.062], rpy_deg: [0, 0, 0]}
+  - {name: yellow, color: [0.90, 0.80, 0.10], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600, -0.075, 0.140], rpy_deg: [0, 0, 0]}

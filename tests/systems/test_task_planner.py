@@ -3,8 +3,8 @@ taken by its task's part.
 
 The pile (top view; W, metres): the mug mug_b stands at (0.60, 0) with its handle along +y
 (yaw 90 deg). Bag H lies over the handle's outer half (y in [0.06, 0.145], top 0.10 m); bag R
-lies over the rim on the other side (y in [-0.115, -0.03], top 0.11 m). The camera sees the
-mug's top where no bag is. The grasp metric is replaced by a known answer: m_suit 0.5 for a
+lies on the mug like a lid (y in [-0.043, 0.042], top 0.125 m), over the whole rim. The camera
+sees the mug's top where no bag is. The grasp metric is replaced by a known answer: m_suit 0.5 for a
 candidate whose contact point lies in the task's part box, 3.0 otherwise (threshold 1.0), so
 what is tested is the planner: candidates, their validity and obstacles, *BBox and the tree.
 """
@@ -26,7 +26,7 @@ from truth.task_grasp import in_part
 
 SPEC = load_object_spec("models/objects/mug_b.yaml")
 H_BOX = (0.53, 0.67, 0.06, 0.145, 0.10)
-R_BOX = (0.53, 0.67, -0.115, -0.03, 0.11)
+R_BOX = (0.53, 0.67, -0.043, 0.042, 0.125)
 IH, IR, IM = 0, 1, 2
 X_WC = np.array([[1.0, 0, 0, 0.60], [0, -1.0, 0, 0.0], [0, 0, -1.0, 0.95], [0, 0, 0, 1.0]])
 
@@ -95,7 +95,7 @@ def test_the_task_changes_which_bag_goes_first(pile):
     handover, _ = _plan(pile, "handover")
     assert not pour.is_target and not handover.is_target
     assert pour.region_index == IH, pour.reason          # the bag on the handle
-    assert handover.region_index == IR, handover.reason  # the bag on the rim
+    assert handover.region_index == IR, handover.reason  # the lid on the rim
     assert pour.task_grasp.suitable and pour.task_grasp.obstacles.get(IH, 0) > 0
 
 

@@ -1,0 +1,111 @@
+"""Household objects in scenarios and in the station: loading, physics, rendering, truth, and
+the object target's pose estimate on a rendered frame."""
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from pydrake.systems.analysis import Simulator
+
+from diagrams.scenario import ScenarioError, load_scenario_text
+from diagrams.station import MakeStation
+from systems.object_pose import estimate_object_pose, object_model
+from systems.perception import config_from_scenario, intrinsics, segment_rgbd
+from truth.bag_state import bag_states, layouts_of
+
+OBJECTS = Path(__file__).resolve().parents[2] / "models" / "objects"
+BASE = {
+    "name": "objects", "target": "mug", "task": "pour", "place": [0.30, -0.45, 0.05],
+    "objects": [{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.60, 0.0, 0.0],
+                 "rpy_deg": [0, 0, 90]}],
+    "bags": [{"name": "blue", "color": [0.1, 0.25, 0.8], "size": [0.14, 0.085, 0.04],
+              "mass": 0.12, "xyz": [0.60, -0.15, 0.021]}],
+}
+
+
+def _load(**changes):
+    raw = yaml.safe_load(yaml.safe_dump(BASE))
+    raw.update(changes)
+    return load_scenario_text(yaml.safe_dump(raw), "objects.yaml")
+
+
+def _settled(scenario, seconds=0.6):
+    h = MakeStation(scenario)
+    sim = Simulator(h.diagram)
+    ctx = sim.get_mutable_context()
+    h.diagram.GetInputPort("iiwa.position").FixValue(ctx, scenario.station.initial_iiwa_q)
+    h.diagram.GetInputPort("gripper.position").FixValue(ctx, [scenario.station.initial_opening])
+    sim.Initialize()
+    sim.AdvanceTo(seconds)
+    return h, ctx
+
+
+@pytest.mark.parametrize("change, says", [
+    (dict(task="juggle"), "field 'task' is 'juggle', which the target's spec"),
+    (dict(target="blue"), "field 'task' is 'pour', but the target 'blue' is a bag"),
+    (dict(target="cup"), "field 'target' is 'cup', which names no bag or object"),
+    (dict(objects=[{"spec": "nope.yaml", "name": "mug"}]), "field 'objects[0].spec'"),
+    (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "blue"}]),
+     "field 'objects[0].name': 'blue' names a bag or object already"),
+    (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.2, 0.0, 0.0]}]),
+     "lies outside the pile area"),
+])
+def test_bad_object_entries_are_one_line(change, says):
+    with pytest.raises(ScenarioError) as e:
+        _load(**change)
+    assert says in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_nbo_task_needs_an_object_target_with_a_task():
+    with pytest.raises(ScenarioError, match="'nbo-task', which needs an object target"):
+        _load(task=None, planner={"name": "nbo-task"})
+
+
+def test_spec_paths_are_relative_to_the_scenario_file(tmp_path):
+    (tmp_path / "objects").mkdir()
+    for f in ("mug_b.yaml", "mug_b.obj"):
+        shutil.copy(OBJECTS / f, tmp_path / "objects" / f)
+    raw = yaml.safe_load(yaml.safe_dump(BASE))
+    raw["objects"][0]["spec"] = "objects/mug_b.yaml"
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(raw))
+    from diagrams.scenario import load_scenario
+    s = load_scenario(tmp_path / "s.yaml")
+    assert s.objects[0].spec == str((tmp_path / "objects" / "mug_b.yaml").resolve())
+
+
+def test_an_object_mesh_without_normals_loads_settles_and_renders(tmp_path):
+    lines = [l for l in (OBJECTS / "mug_b.obj").read_text().splitlines() if not l.startswith("vn ")]
+    lines = [" ".join(t.split("//")[0] for t in l.split()) if l.startswith("f ") else l
+             for l in lines]
+    (tmp_path / "bare.obj").write_text("\n".join(lines) + "\n")
+    spec = yaml.safe_load((OBJECTS / "mug_b.yaml").read_text())
+    spec["mesh"] = "bare.obj"
+    (tmp_path / "bare.yaml").write_text(yaml.safe_dump(spec))
+    s = _load(objects=[{"spec": str(tmp_path / "bare.yaml"), "name": "mug",
+                        "xyz": [0.60, 0.0, 0.0], "rpy_deg": [0, 0, 90]}])
+    h, ctx = _settled(s)
+    label = h.diagram.GetOutputPort("camera.label_image").Eval(ctx).data[:, :, 0]
+    assert (label == h.bag_labels["mug"]).sum() > 500          # the camera sees it
+    mug = bag_states(layouts_of(h), h.diagram.GetOutputPort("body_poses").Eval(ctx))["mug"]
+    assert mug.is_object and abs(mug.bottom_z) < 0.004          # it stands on the table
+    assert mug.X_WO.rotation().matrix()[2, 2] > 0.999           # upright
+
+
+def test_the_object_targets_pose_is_estimated_from_a_rendered_frame():
+    s = _load()
+    h, ctx = _settled(s)
+    rgb = h.diagram.GetOutputPort("camera.color_image").Eval(ctx).data
+    depth = h.diagram.GetOutputPort("camera.depth_image").Eval(ctx).data[:, :, 0]
+    seg = segment_rgbd(rgb, depth, h.X_WC, config_from_scenario(s))
+    assert seg.target_index is not None
+    cam = s.camera
+    te = estimate_object_pose(object_model(s.object_spec("mug").mesh),
+                              seg.regions[seg.target_index].points, depth, h.X_WC,
+                              intrinsics(cam.width, cam.height, cam.fov_y_deg))
+    truth = bag_states(layouts_of(h), h.diagram.GetOutputPort("body_poses").Eval(ctx))["mug"]
+    X_t, X_e = truth.X_WO.GetAsMatrix4(), te.X_WO
+    assert np.linalg.norm(X_e[:3, 3] - X_t[:3, 3]) < 0.01
+    yaw_err = np.degrees(np.arccos(np.clip((np.trace(X_t[:3, :3].T @ X_e[:3, :3]) - 1) / 2, -1, 1)))
+    assert yaw_err < 10.0, yaw_err      # the handle in view: no doubt which way it points
