@@ -224,6 +224,12 @@ def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnaps
         if te is not None:
             pts = te.outline if len(te.outline) else te.points
             snap.target_estimate_W = np.asarray(pts, float).reshape(-1, 3)
+            snap.estimate_as_points = te.X_WO is not None
+        if d.task_candidates:
+            snap.task_points_W = np.array([c.p_W for c in d.task_candidates], float)
+            snap.task_suitable = np.array([c.suitable and c.valid for c in d.task_candidates])
+        if d.task_grasp is not None:
+            snap.task_star = (np.asarray(d.task_grasp.p_W, float), d.task_grasp.X_WG[:3, 2])
         pairs = [(p, a) for a, p in d.tree if p is not None]
         if not pairs:
             focus = {k for k in (seg.target_index, r) if k is not None}

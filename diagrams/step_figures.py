@@ -3,7 +3,9 @@ DecisionSnapshot after the simulation (matplotlib, Agg backend):
 
     1 camera view
     2 segmentation with the target estimate T_e (yellow)
-    3 the best bounding box to uncover, *BBox (teal)
+    3 the best bounding box to uncover, *BBox (teal); for nbo-task also the ranked candidate
+      grasps' contact points (task-suitable green, the others red, the first ranked largest)
+      and the task grasp chosen (white star, its approach as a line)
     4 the points TOPADJACENTREGION compared (green)
     5 the region selected (blue) with the chosen grasp's box
 
@@ -46,6 +48,13 @@ class DecisionSnapshot:
     compared_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # Mask (H, W) of the selected region (or of the chosen bag, scripted planner).
     selected_mask: Optional[np.ndarray] = None
+    # nbo-task: the ranked candidates' contact points in W (most suitable first), which are
+    # task-suitable, and the chosen task grasp's contact point and approach (unit, W).
+    task_points_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    task_suitable: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    task_star: Optional[tuple] = None
+    # T_e drawn as points (an object's posed mesh) instead of an outline.
+    estimate_as_points: bool = False
     # Title lines.
     title: str = ""
 
@@ -128,8 +137,11 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
     # 2: T_e.
     if len(snap.target_estimate_W):
         uv = shifted(project(snap.target_estimate_W, snap.X_WC, snap.intrinsics))
-        axes[1].plot(np.r_[uv[:, 0], uv[:1, 0]], np.r_[uv[:, 1], uv[:1, 1]], "-",
-                     color=YELLOW, lw=2)
+        if snap.estimate_as_points:
+            axes[1].plot(uv[:, 0], uv[:, 1], ".", color=YELLOW, ms=0.8, alpha=0.6)
+        else:
+            axes[1].plot(np.r_[uv[:, 0], uv[:1, 0]], np.r_[uv[:, 1], uv[:1, 1]], "-",
+                         color=YELLOW, lw=2)
     elif snap.region_image is not None:
         axes[1].text(0.02, 0.02, "no T_e (target not seen, or taken at once)", fontsize=7,
                      color="w", transform=axes[1].transAxes)
@@ -150,6 +162,17 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
     elif snap.region_image is not None:
         axes[2].text(0.02, 0.02, "no *BBox (target not seen or graspable)", fontsize=7,
                      color="w", transform=axes[2].transAxes)
+    if len(snap.task_points_W):
+        uv = shifted(project(snap.task_points_W, snap.X_WC, snap.intrinsics))
+        n = len(uv)
+        sizes = 4 + 30 * (1.0 - np.arange(n) / max(n - 1, 1)) ** 2
+        colors = np.where(snap.task_suitable[:n, None], np.array(GREEN), np.array((0.9, 0.1, 0.1)))
+        axes[2].scatter(uv[::-1, 0], uv[::-1, 1], s=sizes[::-1], c=colors[::-1], lw=0)
+    if snap.task_star is not None:
+        p, a = snap.task_star
+        uv = shifted(project(np.array([p, p - 0.06 * np.asarray(a)]), snap.X_WC, snap.intrinsics))
+        axes[2].plot(uv[:, 0], uv[:, 1], "-", color="w", lw=1.5)
+        axes[2].plot(uv[:1, 0], uv[:1, 1], "*", color="w", ms=10)
     # 4: compared points.
     if len(snap.compared_W):
         uv = shifted(project(snap.compared_W, snap.X_WC, snap.intrinsics))

@@ -240,3 +240,33 @@ def summary_lines(results) -> list:
                    f"{s:.2f} s, {'within' if s <= TARGET_S else 'OVER'} the {TARGET_S:.0f} s target; "
                    f"load average {l0[0]:.1f} -> {l1[0]:.1f} on {os.cpu_count()} cores")
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The perceive-plan step of an episode, with ranking.
+
+
+def perceive_plan_step(scenario_path, overrides=("planner.name=nbo-task",)):
+    """(row name, step): the step renders the camera of `scenario_path`'s pile (settled as the
+    episode's supervisor lets it) and runs segmentation, the target's pose estimate, the
+    candidates, their ranking and nbo-task's decision, the way the episode's diagram does;
+    each call starts from fresh caches (the plant's positions set anew)."""
+    from pydrake.systems.analysis import Simulator
+
+    from diagrams.episode import build_episode
+    from diagrams.scenario import load_scenario
+    s = load_scenario(scenario_path, list(overrides))
+    ep = build_episode(s, figures=False)
+    sim = Simulator(ep.diagram)
+    ctx = sim.get_mutable_context()
+    sim.Initialize()
+    sim.AdvanceTo(max(s.supervisor.settle_s - 0.01, 0.0))
+    plant_ctx = ep.handles.plant.GetMyMutableContextFromRoot(ctx)
+    planner_ctx = ep.planner.GetMyContextFromRoot(ctx)
+
+    def step():
+        ep.handles.plant.SetPositions(plant_ctx, ep.handles.plant.GetPositions(plant_ctx))
+        return ep.planner.GetOutputPort("decision").Eval(planner_ctx)
+
+    return f"perceive-plan step with ranking ({s.name}, {s.grasp_metric.candidates.candidates} "\
+           f"candidates)", step

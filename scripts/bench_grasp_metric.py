@@ -16,6 +16,8 @@ stderr, exit status 2.
 import argparse
 import sys
 
+from diagrams.scenario import ScenarioError
+from evaluation.cli import OneLineParser as SharedParser, integer
 from models.household import OBJECTS_DIR, SpecError
 from systems.checks import ConfigError
 
@@ -23,13 +25,6 @@ PROG = "bench_grasp_metric.py"
 OPTION_OF = {"n_demos": "--demos", "n_cands": "--candidates", "repeats": "--repeats",
              "reference_repeats": "--reference-repeats", "cases": "--case", "seed": "--seed",
              "rank.local_starts": "--local-starts", "rank.ransac_runs": "--ransac-runs"}
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse whose usage errors are one line on stderr (exit status 2)."""
-
-    def error(self, message):
-        self.exit(2, f"{PROG}: error: {message}\n")
 
 
 def case(text):
@@ -40,19 +35,22 @@ def case(text):
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = OneLineParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = SharedParser(prog=PROG, description=__doc__.splitlines()[0], named=True)
     ap.add_argument("--objects", default=str(OBJECTS_DIR), help="directory of object specs (default: the shipped ones)")
     ap.add_argument("--case", type=case, action="append", metavar="OBJECT:TASK",
                     help="object and task to rank for (repeatable; default mug_a:pour and mug_a:handover)")
-    ap.add_argument("--demos", type=int, default=18, help="demonstrations (default 18)")
-    ap.add_argument("--candidates", type=int, default=50, help="antipodal candidates (default 50)")
-    ap.add_argument("--repeats", type=int, default=3, help="runs of the shared ranking (default 3)")
-    ap.add_argument("--reference-repeats", type=int, default=1,
+    ap.add_argument("--demos", type=integer(2), default=18, help="demonstrations (default 18)")
+    ap.add_argument("--candidates", type=integer(1), default=50, help="antipodal candidates (default 50)")
+    ap.add_argument("--repeats", type=integer(1), default=3, help="runs of the shared ranking (default 3)")
+    ap.add_argument("--reference-repeats", type=integer(1), default=1,
                     help="runs of the per-candidate ranking (default 1; a 2nd, with seed + 1, adds its noise floor)")
     ap.add_argument("--cache", default="runs/grasp_metric_cache", help="cache directory of demonstrations")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the demonstrator, the sampler and the metric")
+    ap.add_argument("--seed", type=integer(0), default=0, help="seed of the demonstrator, the sampler and the metric")
     ap.add_argument("--local-starts", type=int, default=None, help="RankParams.local_starts")
     ap.add_argument("--ransac-runs", type=int, default=None, help="RankParams.ransac_runs")
+    ap.add_argument("--step-scenario", default="models/scenarios/mug_pour.yaml",
+                    help="scenario whose perceive-plan step with ranking (nbo-task) is timed "
+                         "(\"\": none)")
     return ap
 
 
@@ -71,13 +69,13 @@ def main(argv=None) -> int:
                          cache=args.cache, seed=args.seed, metric=MetricParams(seed=args.seed),
                          rank=dataclasses.replace(RankParams(), **over))
     try:
-        # extra_steps: where a "perceive-plan step with ranking" row is to be added (a callable).
-        results, extra = gb.run(cfg, extra_steps=(), progress=lambda m: print(m, flush=True))
+        steps = [gb.perceive_plan_step(args.step_scenario)] if args.step_scenario else []
+        results, extra = gb.run(cfg, extra_steps=steps, progress=lambda m: print(m, flush=True))
     except ConfigError as e:
         option = OPTION_OF.get(e.field)
         print(f"{PROG}: error: {option + ': ' if option else ''}{e}", file=sys.stderr)
         return 2
-    except (SpecError, EvalError) as e:
+    except (SpecError, EvalError, ScenarioError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
     print("\n".join(gb.table_lines(results, extra)))

@@ -161,12 +161,14 @@ def global_start(model: ObjectModel, points_W: np.ndarray, cfg: ObjectPoseConfig
     param = o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.fpfh_radius, max_nn=60)
     f_src, f_tgt = reg.compute_fpfh_feature(src, param), reg.compute_fpfh_feature(tgt, param)
     o3d.utility.random.seed(cfg.seed)
-    r = reg.registration_ransac_based_on_feature_matching(
-        src, tgt, f_src, f_tgt, True, 2 * cfg.icp_distance,
-        reg.TransformationEstimationPointToPoint(False), 3,
-        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-         reg.CorrespondenceCheckerBasedOnDistance(2 * cfg.icp_distance)],
-        reg.RANSACConvergenceCriteria(20000, 0.999))
+    # (its "too few correspondences after mutual filter" is a fallback it handles: quiet)
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        r = reg.registration_ransac_based_on_feature_matching(
+            src, tgt, f_src, f_tgt, True, 2 * cfg.icp_distance,
+            reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+             reg.CorrespondenceCheckerBasedOnDistance(2 * cfg.icp_distance)],
+            reg.RANSACConvergenceCriteria(20000, 0.999))
     return np.asarray(r.transformation).copy() if r.fitness > 0 else None
 
 

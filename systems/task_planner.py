@@ -140,8 +140,8 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
     weight = gripper_footprint(star.X_WG, star.opening, gripper, task_cfg,
                                scene.bank.grid).astype(float)
     others = [k for k in range(len(scene)) if k != target and k not in supports]
-    return choose_by_tree(P, scene, target, weight, None, "*BBox (the task grasp's gripper)" + note,
-                          others, config, **info)
+    return choose_by_tree(P, scene, target, weight, as_grasp(star, gripper),
+                          "*BBox (the task grasp's gripper)" + note, others, config, **info)
 
 
 def ik_reachable(kinematics, approach_height: float, q_seed) -> Callable[[np.ndarray], bool]:
