@@ -880,8 +880,9 @@ def region_of_interest(z: np.ndarray, cfg: SegmenterConfig):
 def classify_segments(rgb: np.ndarray, z: np.ndarray, valid: np.ndarray,
                       cfg: SegmenterConfig) -> np.ndarray:
     """Steps 2-3: Felzenszwalb segments of the color image, each classified by its mean RGB
-    (and, with min_height >= 0, its mean height z in W; its pixels at the table's height are
-    background whatever their segment: a grey object's segment may run onto a grey table).
+    (and, with min_height >= 0, its mean height z in W; a household object's pixels at the
+    table's height are background whatever their segment: a grey mug's segment may run onto
+    a grey table).
     Returns the (H, W) palette index of every pixel, -1 for background and for pixels without
     valid depth."""
     h, w = valid.shape
@@ -902,8 +903,10 @@ def classify_segments(rgb: np.ndarray, z: np.ndarray, valid: np.ndarray,
         seg_color[mean_z <= cfg.min_height] = -1
     color_label = seg_color[seg].reshape(h, w)
     color_label[~valid] = -1
-    if cfg.min_height >= 0:  # a segment holding an object's edge and the table beside it
-        color_label[(z <= cfg.min_height).reshape(h, w)] = -1
+    rigid = [i for i, c in enumerate(cfg.colors) if c.object_extent > 0]
+    if cfg.min_height >= 0 and rigid:  # a segment running from an object onto the table
+        low = (z <= cfg.min_height).reshape(h, w)
+        color_label[low & np.isin(color_label, rigid)] = -1
     return color_label
 
 

@@ -40,8 +40,8 @@ def test_extra_steps_are_timed_rows():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--demos", "1"], "--demos: field 'n_demos' is 1"),
-    (["--repeats", "0"], "--repeats: field 'repeats' is 0"),
+    (["--demos", "1"], "argument --demos: must be an integer >= 2, got '1'"),
+    (["--repeats", "0"], "argument --repeats: must be an integer >= 1, got '0'"),
     (["--ransac-runs", "0"], "--ransac-runs: field 'rank.ransac_runs' is 0"),
     (["--case", "mug_a"], "argument --case: 'mug_a' is not OBJECT:TASK"),
     (["--case", "cup:pour"], "--case: field 'cases' is 'cup:pour'"),
