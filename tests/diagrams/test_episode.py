@@ -114,3 +114,48 @@ def test_a_system_that_raises_ends_the_episode_with_its_reason(tmp_path, monkeyp
                     progress=False, verbose=False)
     assert not r["success"] and r["fault"] == "RuntimeError: solver failed to converge"
     assert "stopped at t =" in r["reason"] and (tmp_path / "episode.json").exists()
+
+
+def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monkeypatch):
+    # The bag's last position coordinate in the plant's state is set to NaN once the simulation has started:
+    # the run stops at the next check, says why, and writes episode.json.
+    import numpy as np
+    from pydrake.all import Simulator
+    from diagrams import episode as episode_module
+
+    class NanAfterStart(Simulator):
+        def Initialize(self):
+            status = super().Initialize()
+            plant = self.get_system().GetSubsystemByName("station").GetSubsystemByName("plant")
+            ctx = plant.GetMyMutableContextFromRoot(self.get_mutable_context())
+            x = ctx.get_mutable_discrete_state(0)   # SetPositions refuses a NaN
+            x.SetAtIndex(plant.num_positions() - 1, np.nan)
+            return status
+    monkeypatch.setattr(episode_module, "Simulator", NanAfterStart)
+    r = run_episode(load_scenario_text(ONE_BAG), out_dir=tmp_path, record=False, figures=False,
+                    progress=False, verbose=False)
+    assert not r["success"] and "non-finite" in r["fault"]
+    assert "stopped at t =" in r["reason"] and (tmp_path / "episode.json").exists()
+    assert json.loads((tmp_path / "episode.json").read_text())["fault"] == r["fault"]
+
+
+def _decisions_and_outcomes(r: dict) -> dict:
+    """episode.json without what depends on the machine (timings, wall time, paths)."""
+    def strip(d):
+        if isinstance(d, dict):
+            return {k: strip(v) for k, v in d.items()
+                    if not k.endswith("_ms") and k not in ("wall_time_s", "figures", "replay_bytes")}
+        if isinstance(d, list):
+            return [strip(v) for v in d]
+        return d
+    return strip({k: r[k] for k in ("success", "actions", "removed", "reason", "decisions",
+                                    "records", "final_positions", "sim_time_s")})
+
+
+@pytest.mark.slow
+def test_the_same_scenario_planner_and_seed_give_the_same_episode(tmp_path):
+    s = load_scenario(SCENARIO_DIR / "single_visible.yaml", ["supervisor.max_actions=1"])
+    runs = [run_episode(s, out_dir=tmp_path / str(k), record=False, figures=False,
+                        progress=False, verbose=False) for k in range(2)]
+    assert runs[0]["decisions"], "the planner decided nothing"
+    assert _decisions_and_outcomes(runs[0]) == _decisions_and_outcomes(runs[1])

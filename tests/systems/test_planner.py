@@ -305,3 +305,15 @@ def test_blockers_are_what_stands_where_the_fingers_go(bank):
     block = blockers(scene, [0])
     assert set(block) == {1, 2} and all(0 < v <= 1 for v in block.values())
     assert blockers(scene, [3]) == {}  # F is graspable: nothing blocks it
+
+
+def test_a_camera_that_sees_nothing_gives_no_grasp_with_the_reason():
+    # What the segmenter gives for an all-NaN depth or an all-table image (test_perception):
+    # no region. Each planner then proposes nothing and says why; the supervisor ends the
+    # episode with that reason (test_supervisor).
+    empty = Segmentation(regions=[], target_index=None, on_top={})
+    for system in (NextBestOption(PlannerConfig(), GRIPPER, GRID),
+                   BaselinePlanner(PlannerConfig(), GRIPPER, GRID)):
+        d = _eval(system, empty)
+        assert not d.ok and d.reason, system.get_name()
+        json.dumps(d.to_info())
