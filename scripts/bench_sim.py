@@ -2,11 +2,14 @@
 """Simulation speed: wall time, simulated time and real-time factor of the station.
 
     python scripts/bench_sim.py [--settle 2.0] [--fem-settle 1.0] [--skip-episode]
+                                [--fem-episode DIR]
 
 Rows: an 8-bag pile (models/scenarios/mixed_pile.yaml) settling with lumped bags (default cells,
 2 cells for comparison, and every bag bent in the table plane), the same pile with FEM bags,
-and a full scripted four_square episode with lumped bags (diagrams.episode.run_episode, no
-recording). Each settle row is measured from spawn (bags fall a few cm onto each other) with
+a full scripted four_square episode with lumped bags (diagrams.episode.run_episode, no
+recording) and, with --fem-episode, a full NBO episode on single_visible's four bags as FEM
+bodies, recorded into DIR (episode.json, recording.html: the replay's FEM keyframes are part of
+what it costs). Each settle row is measured from spawn (bags fall a few cm onto each other) with
 the arm held at home and no image rendered; the build time is reported separately. RTF = sim /
 wall; 'cpu s' is this process's CPU time (on a shared 2-core machine wall time also counts
 other processes' load, and the load average is printed with the table).
@@ -83,6 +86,22 @@ def episode_row(scenario_path):
                      f"removed={','.join(r['removed'])}")
 
 
+def fem_episode_row(scenario_path, out_dir):
+    from diagrams.episode import run_episode
+    from diagrams.scenario import load_scenario
+
+    s = load_scenario(scenario_path,
+                      ["planner.name=nbo", "bag_model=fem", "supervisor.max_actions=3"])
+    t0, c0 = time.time(), time.process_time()
+    r = run_episode(s, out_dir=out_dir, record=True, figures=True, progress=True, verbose=False)
+    wall, cpu = time.time() - t0, time.process_time() - c0
+    return dict(case=f"{s.name} episode (fem, nbo, recorded)", bags=len(s.bags), build=None,
+                sim=r["sim_time_s"], wall=wall, cpu=cpu, rtf=r["sim_time_s"] / wall,
+                note=f"success={r['success']} actions={r['actions']} "
+                     f"removed={','.join(r['removed']) or '-'}; {r['reason']}; replay "
+                     f"{r['replay_bytes'] / 1e6:.1f} MB")
+
+
 def main(argv=None) -> int:
     ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--settle", type=number(0.0), default=2.0, help="lumped settle time, sim s")
@@ -90,6 +109,9 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-episode", action="store_true",
                     help="leave out the full scripted four_square episode row")
     ap.add_argument("--skip-fem", action="store_true", help="leave out the FEM settling row")
+    ap.add_argument("--fem-episode", metavar="DIR", default="",
+                    help="add a full NBO episode on single_visible with FEM bags, recorded "
+                         "into DIR (long: minutes)")
     args = ap.parse_args(argv)
 
     from diagrams.scenario import SCENARIO_DIR, load_scenario
@@ -117,6 +139,9 @@ def main(argv=None) -> int:
     if not args.skip_episode:
         print("running: four_square episode ...", flush=True)
         rows.append(episode_row(SCENARIO_DIR / "four_square.yaml"))
+    if args.fem_episode:
+        print("running: single_visible episode with FEM bags ...", flush=True)
+        rows.append(fem_episode_row(SCENARIO_DIR / "single_visible.yaml", args.fem_episode))
 
     def f(v, fmt):
         return "-" if v is None else format(v, fmt)
