@@ -15,6 +15,7 @@ std per scenario and planner (successful trials), success rates, regret against 
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,6 +139,17 @@ def _crashed(job: Job, e: Exception) -> dict:
             "error": f"worker: {type(e).__name__}: {e}"}
 
 
+def _die_with_the_parent() -> None:
+    """Pool worker initializer: on Linux, the kernel kills the worker when the process that
+    started it dies (a sweep killed with SIGKILL would otherwise leave its workers running
+    their episodes, then blocked forever)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
+
+
 def _pool(todo: list, out_dir, workers: int, record: bool, figures: bool):
     """Results of the jobs, as they finish, from a local process pool."""
     import multiprocessing
@@ -146,7 +158,8 @@ def _pool(todo: list, out_dir, workers: int, record: bool, figures: bool):
     for k, v in WORKER_ENV.items():  # inherited by the spawned workers
         os.environ.setdefault(k, v)
     # No max_tasks_per_child: with it the pool stopped replacing its workers (Python 3.12).
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                             initializer=_die_with_the_parent) as pool:
         futs = {pool.submit(run_one, j, str(out_dir), record, figures): j for j in todo}
         for f in as_completed(futs):
             try:

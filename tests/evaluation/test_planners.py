@@ -113,3 +113,38 @@ def test_bad_input_one_line_exit_2(tmp_path, capsys, args, words):
     assert _cli()(["--scenarios", SINGLE, "--out", str(tmp_path)] + args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and words in err[0] and err[0].startswith("error:")
+
+
+def test_pool_workers_die_with_a_sweep_killed_by_sigkill(tmp_path):
+    # A sweep's parent killed with SIGKILL: its pool workers go too (they would otherwise run
+    # their episode to its end as orphans and then block forever).
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import multiprocessing, os, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from evaluation.planners import _die_with_the_parent\n"
+        "if __name__ == '__main__':\n"
+        "    ctx = multiprocessing.get_context('spawn')\n"
+        "    with ProcessPoolExecutor(1, mp_context=ctx, initializer=_die_with_the_parent) as p:\n"
+        "        print(p.submit(os.getpid).result(), flush=True)\n"
+        "        time.sleep(60)\n")
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    worker = int(parent.stdout.readline())
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+
+    def alive(pid):
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has ended
+        except FileNotFoundError:
+            return False
+    deadline = time.time() + 10
+    while alive(worker) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not alive(worker)
