@@ -162,6 +162,11 @@ class SegmenterConfig:
     # close boundary points are the ones whose centroid heights are compared.
     adj_region_dist_th: float = 0.015
     region_inside_dist_th: float = 0.02
+    # Adjacent regions also touch in the image: some boundary pixels of the two lie within this
+    # many pixels (0 disables). A bag lying on another occludes it along a border the two share;
+    # two bags whose borders are close only in the table plane (one high on a third bag beside
+    # the other, the third between them in the image) are not on one another.
+    adj_max_gap_px: float = 2.0
     # r lies on top of r_i when its compared centroid is higher by more than this (metres). The
     # paper compares with 0; a margin of a quarter of a bag's thickness (4 cm) keeps two level or
     # tilted neighbours from being ordered by small height differences.
@@ -256,7 +261,7 @@ def check_segmenter_config(cfg: SegmenterConfig) -> None:
     checks.at_least(cfg, ("fh_sigma", "fh_k", "log_sigma_px", "color_max_dist",
                           "adj_region_dist_th", "region_inside_dist_th"), 0.0, strict=True)
     checks.at_least(cfg, ("depth_step_min", "color_brightness_weight", "merge_max_px",
-                          "on_top_min_dz", "side_min_slope", "side_max_step",
+                          "on_top_min_dz", "side_min_slope", "side_max_step", "adj_max_gap_px",
                           "crease_merge_max_dz"), 0.0)
     for name in ("fh_min_size", "fh_downscale", "min_region_pixels", "min_region_points",
                  "side_max_px", "tilted_max_px"):
@@ -644,7 +649,7 @@ def grow_side_faces(region_image: np.ndarray, side: np.ndarray, depth: np.ndarra
 
 
 class _RegionTrees:
-    """KD-trees of each region's boundary points and of all its points, built once per frame."""
+    """KD-trees of each region's boundary points and of its boundary pixels, built once per frame."""
 
     def __init__(self, regions: list, metric: str):
         if metric not in ("xy", "xyz"):
@@ -652,7 +657,7 @@ class _RegionTrees:
         self.dims = 2 if metric == "xy" else 3
         self.regions = regions
         self._boundary = {}
-        self._points = {}
+        self._pixels = {}
         self.bbox = np.array([
             np.r_[r.boundary[:, :2].min(0), r.boundary[:, :2].max(0)] if len(r.boundary)
             else np.r_[np.inf, np.inf, -np.inf, -np.inf] for r in regions]).reshape(-1, 4)
@@ -661,6 +666,25 @@ class _RegionTrees:
         if i not in self._boundary:
             self._boundary[i] = cKDTree(self.regions[i].boundary[:, :self.dims])
         return self._boundary[i]
+
+    def boundary_pixels(self, i: int) -> Optional[cKDTree]:
+        """KD-tree of region i's boundary pixels, None when the region has none recorded."""
+        px = self.regions[i].boundary_pixels
+        if px is None or not len(px):
+            return None
+        if i not in self._pixels:
+            self._pixels[i] = cKDTree(px)
+        return self._pixels[i]
+
+
+def _touch_in_image(trees: _RegionTrees, a: int, b: int, max_gap_px: float) -> bool:
+    """Whether some boundary pixels of a and b lie within max_gap_px of each other (True when
+    either region has no boundary pixels recorded)."""
+    ta, tb = trees.boundary_pixels(a), trees.boundary_pixels(b)
+    if ta is None or tb is None:
+        return True
+    return bool(np.isfinite(tb.query(trees.regions[a].boundary_pixels, k=1,
+                                     distance_upper_bound=max_gap_px + 1e-9)[0]).any())
 
 
 def _close_points(trees: _RegionTrees, a: int, b: int, th: float) -> tuple:
@@ -694,6 +718,8 @@ def compare_pair(trees: _RegionTrees, a: int, b: int, cfg: SegmenterConfig):
         return None  # boundaries' bounding boxes farther apart than ADJREGIONDISTTH
     ca, cb = _close_points(trees, a, b, th)
     if len(ca) == 0 or len(cb) == 0:
+        return None
+    if cfg.adj_max_gap_px > 0 and not _touch_in_image(trees, a, b, cfg.adj_max_gap_px):
         return None
     ins_a = _region_points(trees.regions[a], ca, cfg.region_inside_dist_th, trees.dims)
     ins_b = _region_points(trees.regions[b], cb, cfg.region_inside_dist_th, trees.dims)

@@ -291,6 +291,24 @@ def test_a_strip_of_a_lower_bag_beside_a_higher_one_of_its_color_stays_its_own()
     assert seg.on_top[low] == [high]
 
 
+def test_regions_close_only_in_the_table_plane_are_not_adjacent():
+    """A red bag on the table and, 4 px (7 mm) beside it, a blue bag 8 cm higher (in a pile it
+    would lie on a third bag): their borders are within ADJREGIONDISTTH in the table plane, but
+    the table shows between them in the image, so neither lies on the other."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:] = GRAY
+    depth = np.full((H, W), CAM_Z, np.float32)
+    rgb[150:300, 220:318] = RED
+    depth[150:300, 220:318] = CAM_Z - 0.04
+    rgb[150:300, 322:420] = (25, 25, 204)
+    depth[150:300, 322:420] = CAM_Z - 0.12
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert [r.color_name for r in seg.regions] == ["red", "blue"]
+    assert seg.adjacent == {0: [], 1: []} and seg.on_top == {0: [], 1: []}
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(adj_max_gap_px=0.0))
+    assert seg.on_top == {0: [1], 1: []}  # by the table plane alone: blue on red
+
+
 def test_small_fragments_are_dropped():
     rgb, depth = two_rectangles(step=True)
     rgb[400:405, 500:505] = RED
