@@ -16,7 +16,9 @@ Pipeline of one frame (`segment_rgbd`, one function per step in brackets):
      split into connected components across those edges; fragments smaller than
      `min_region_pixels` are merged into the nearest large component of the same color, or
      dropped. Steep pixels (side faces of bags, often unlit and of no matching color) are kept
-     out of the split and then join the region they hang from (`grow_side_faces`);
+     out of the split and then join the region they hang from (`grow_side_faces`); pixels
+     connect only where the depth does not jump. A region longer than one bag can be is split
+     again at lower thresholds (`split_oversized`);
   5. a Region per component (mask, points, boundary points B(r), mean color, color name);
      neighbours of one color split only by a crease are merged again, and so are all regions of
      a color that only one bag has (one bag seen in pieces around an occluder);
@@ -188,6 +190,12 @@ class SegmenterConfig:
     merge_pieces: bool = True
     piece_max_dz: float = 0.02
     bag_max_size: list[float] = field(default_factory=lambda: [0.20, 0.11])
+    # The thickest bag the robot expects (m). A bag's region is its top, no longer than
+    # bag_max_size[0], and the side faces seen beyond its ends, no wider than its thickness:
+    # a region longer than the two together holds two bags or more, and is split again by the
+    # depth edges at halved thresholds (split_oversized; two bags of one color touching level
+    # where one tilts onto the other leave a gap in the edge band). 0 disables.
+    bag_max_thickness: float = 0.05
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
     # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries are
@@ -262,7 +270,7 @@ def check_segmenter_config(cfg: SegmenterConfig) -> None:
                           "adj_region_dist_th", "region_inside_dist_th"), 0.0, strict=True)
     checks.at_least(cfg, ("depth_step_min", "color_brightness_weight", "merge_max_px",
                           "on_top_min_dz", "side_min_slope", "side_max_step", "adj_max_gap_px",
-                          "crease_merge_max_dz"), 0.0)
+                          "crease_merge_max_dz", "bag_max_thickness"), 0.0)
     for name in ("fh_min_size", "fh_downscale", "min_region_pixels", "min_region_points",
                  "side_max_px", "tilted_max_px"):
         checks.require(getattr(cfg, name) >= (1 if name == "fh_downscale" else 0), name,
@@ -858,6 +866,84 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
     return regions, region_image, kept
 
 
+def principal_extents(xy: np.ndarray) -> np.ndarray:
+    """(2,) extents of points in the table plane along their principal axes, longest first."""
+    xy = xy - xy.mean(axis=0)
+    _, _, Vt = np.linalg.svd(xy, full_matrices=False)
+    return np.ptp(xy @ Vt.T, axis=0)
+
+
+def longest_bag_region(cfg: SegmenterConfig) -> float:
+    """Longest extent (m) a region of one bag may have: bag_max_size's length plus
+    bag_max_thickness (its side faces seen beyond its ends); inf when disabled."""
+    return cfg.bag_max_size[0] + cfg.bag_max_thickness if cfg.bag_max_thickness > 0 else np.inf
+
+
+def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "_Cloud",
+                    depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> tuple:
+    """Regions longer in the table plane than one bag can be (longest_bag_region) split across
+    the depth edges found at half, then a quarter of depth_step_min within them: the first
+    threshold that cuts the region into two or more components of min_region_pixels, each
+    wider than a side face (side_max_px), wins, and every pixel of the region joins the nearest
+    component. Regions of a rigid object's color are left whole (its extent is its own).
+    Returns (region image, palette index per region), the new regions numbered after the old
+    ones."""
+    limit = longest_bag_region(cfg)
+    n = int(region_image.max()) + 1
+    if not np.isfinite(limit) or n <= 0:
+        return region_image, region_color
+    h, w = region_image.shape
+    lab = region_image.ravel()[cloud.pixels[:, 0] * w + cloud.pixels[:, 1]]
+    order = np.argsort(lab, kind="stable")
+    cuts = np.searchsorted(lab[order], np.arange(n + 1))
+    near, far = workspace_depth_band(X_WC, cfg)
+    valid = valid_depth_mask(depth, cfg.depth_range)
+    out = region_image.copy()
+    colors = list(region_color)
+    next_id = n
+    pad = int(math.ceil(3 * cfg.log_sigma_px)) + 2
+    for r in range(n):
+        idx = order[cuts[r]:cuts[r + 1]]
+        if (cfg.colors[region_color[r]].object_extent > 0 or len(idx) < 2 * cfg.min_region_pixels
+                or principal_extents(cloud.points[idx, :2])[0] <= limit):
+            continue
+        mask = region_image == r
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        box = (slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+               slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)))
+        band = band_pass_depth(depth[box], near, far, valid[box])
+        m = mask[box]
+        for frac in (0.5, 0.25):
+            edges = depth_edges(band, cfg.log_sigma_px, frac * cfg.depth_step_min / (far - near))
+            piece = (m & ~edges).astype(np.uint8)
+            k, cc, stats, _ = cv2.connectedComponentsWithStats(piece, connectivity=4)
+            # A piece is a bag's when it is wider than a side face (the face cut off its top by
+            # the lower threshold is not one): its largest inscribed radius exceeds half of
+            # side_max_px.
+            inner = cv2.distanceTransform(piece, cv2.DIST_L2, 3)
+            radius = np.zeros(k)
+            np.maximum.at(radius, cc.ravel(), inner.ravel())
+            big = np.flatnonzero((stats[1:, cv2.CC_STAT_AREA] >= cfg.min_region_pixels)
+                                 & (radius[1:] > 0.5 * cfg.side_max_px)) + 1
+            if len(big) < 2:
+                continue
+            lut = np.full(k, -1, np.int32)
+            lut[big] = np.r_[r, np.arange(next_id, next_id + len(big) - 1)]
+            seeds = lut[cc]
+            nonseed = (seeds < 0).astype(np.uint8)
+            _, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
+                                                         labelType=cv2.DIST_LABEL_PIXEL)
+            sr, sc = np.nonzero(nonseed == 0)
+            of_zero = np.zeros(len(sr) + 1, np.int32)
+            of_zero[1:] = seeds[sr, sc]
+            sub = out[box]
+            sub[m] = of_zero[np.clip(nearest, 0, len(sr))][m]
+            next_id += len(big) - 1
+            colors += [region_color[r]] * (len(big) - 1)
+            break
+    return out, np.array(colors, np.int64)
+
+
 def pieces_of_one_bag(regions: list, on_top: dict, cfg: SegmenterConfig) -> list:
     """Pairs (i, k) of regions that look like one bag seen in two pieces around an occluder:
     one color, a third region lying on both, level within piece_max_dz, their union no larger
@@ -1114,6 +1200,8 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
                                                 valid[roi], X_WC, cloud.fx, cfg)
     region_image = np.full(depth.shape, -1, np.int32)
     region_image[roi] = roi_regions
+    region_image, region_color = split_oversized(region_image, region_color, cloud, depth,
+                                                 X_WC, cfg)
     regions, region_image, on_top, adjacent, compared = regions_and_graph(
         region_image, region_color, cloud, cfg)
     return Segmentation(regions=regions, target_index=target_region(regions, cfg),

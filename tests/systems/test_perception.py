@@ -309,6 +309,26 @@ def test_regions_close_only_in_the_table_plane_are_not_adjacent():
     assert seg.on_top == {0: [1], 1: []}  # by the table plane alone: blue on red
 
 
+def test_a_region_longer_than_any_bag_is_split_where_one_bag_tilts_onto_another():
+    """Two red bags end to end: one flat on the table (0.18 m), the other rising from where it
+    touches it at its level up to 14 cm at 45 degrees. No depth step between them, so one red
+    region 0.28 m long, longer than a bag and its side faces can be; split again at the kink:
+    two regions, the tilted one on top. Without the bound, one."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:] = GRAY
+    depth = np.full((H, W), CAM_Z, np.float32)
+    rgb[200:251, 130:300] = RED
+    depth[200:251, 130:240] = CAM_Z - 0.04
+    depth[200:251, 240:300] = CAM_Z - (0.04 + 0.10 * np.arange(60) / 60.0)[None, :]
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert [r.color_name for r in seg.regions] == ["red", "red"]
+    flat, tilted = int(seg.region_image[225, 180]), int(seg.region_image[225, 280])
+    assert flat != tilted and seg.on_top[flat] == [tilted]
+    assert abs(np.flatnonzero(seg.regions[flat].mask[225]).max() - 240) <= 3
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    assert len(seg.regions) == 1
+
+
 def test_small_fragments_are_dropped():
     rgb, depth = two_rectangles(step=True)
     rgb[400:405, 500:505] = RED
