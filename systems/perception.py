@@ -16,7 +16,9 @@ Pipeline of one frame (`segment_rgbd`, one function per step in brackets):
      split into connected components across those edges; fragments smaller than
      `min_region_pixels` are merged into the nearest large component of the same color, or
      dropped. Steep pixels (side faces of bags, often unlit and of no matching color) are kept
-     out of the split and then join the region they hang from (`grow_side_faces`);
+     out of the split and then join the region they hang from (`grow_side_faces`); pixels
+     connect only where the depth does not jump. A region longer than one bag can be is split
+     again at lower thresholds (`split_oversized`);
   5. a Region per component (mask, points, boundary points B(r), mean color, color name);
      neighbours of one color split only by a crease are merged again, and so are all regions of
      a color that only one bag has (one bag seen in pieces around an occluder);
@@ -162,6 +164,11 @@ class SegmenterConfig:
     # close boundary points are the ones whose centroid heights are compared.
     adj_region_dist_th: float = 0.015
     region_inside_dist_th: float = 0.02
+    # Adjacent regions also touch in the image: some boundary pixels of the two lie within this
+    # many pixels (0 disables). A bag lying on another occludes it along a border the two share;
+    # two bags whose borders are close only in the table plane (one high on a third bag beside
+    # the other, the third between them in the image) are not on one another.
+    adj_max_gap_px: float = 2.0
     # r lies on top of r_i when its compared centroid is higher by more than this (metres). The
     # paper compares with 0; a margin of a quarter of a bag's thickness (4 cm) keeps two level or
     # tilted neighbours from being ordered by small height differences.
@@ -183,6 +190,12 @@ class SegmenterConfig:
     merge_pieces: bool = True
     piece_max_dz: float = 0.02
     bag_max_size: list[float] = field(default_factory=lambda: [0.20, 0.11])
+    # The thickest bag the robot expects (m). A bag's region is its top, no longer than
+    # bag_max_size[0], and the side faces seen beyond its ends, no wider than its thickness:
+    # a region longer than the two together holds two bags or more, and is split again by the
+    # depth edges at halved thresholds (split_oversized; two bags of one color touching level
+    # where one tilts onto the other leave a gap in the edge band). 0 disables.
+    bag_max_thickness: float = 0.05
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
     # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries are
@@ -256,8 +269,8 @@ def check_segmenter_config(cfg: SegmenterConfig) -> None:
     checks.at_least(cfg, ("fh_sigma", "fh_k", "log_sigma_px", "color_max_dist",
                           "adj_region_dist_th", "region_inside_dist_th"), 0.0, strict=True)
     checks.at_least(cfg, ("depth_step_min", "color_brightness_weight", "merge_max_px",
-                          "on_top_min_dz", "side_min_slope", "side_max_step",
-                          "crease_merge_max_dz"), 0.0)
+                          "on_top_min_dz", "side_min_slope", "side_max_step", "adj_max_gap_px",
+                          "crease_merge_max_dz", "bag_max_thickness"), 0.0)
     for name in ("fh_min_size", "fh_downscale", "min_region_pixels", "min_region_points",
                  "side_max_px", "tilted_max_px"):
         checks.require(getattr(cfg, name) >= (1 if name == "fh_downscale" else 0), name,
@@ -413,8 +426,74 @@ def label_boundary(labels: np.ndarray) -> np.ndarray:
     return diff & (labels >= 0)
 
 
+def depth_jumps(depth: np.ndarray, max_jump: float) -> np.ndarray:
+    """(H, W) bool: pixels whose depth differs from a 4-neighbour's by more than max_jump
+    (metres), on both sides of the jump: the rims of occlusion steps. A surface, however
+    tilted, changes its depth little from one pixel to the next; one object in front of
+    another jumps at once."""
+    d = np.nan_to_num(np.asarray(depth, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    out = np.zeros(d.shape, bool)
+    dv = np.abs(np.diff(d, axis=0)) > max_jump
+    dh = np.abs(np.diff(d, axis=1)) > max_jump
+    out[:-1] |= dv
+    out[1:] |= dv
+    out[:, :-1] |= dh
+    out[:, 1:] |= dh
+    return out
+
+
+def _across_jumps(labels: np.ndarray, jumps: np.ndarray, mask: np.ndarray,
+                  depth: np.ndarray, max_jump: float) -> np.ndarray:
+    """labels (of the pixels of mask off the jump rims) given to the rim pixels of mask too:
+    each takes the label of a 4-neighbour off the rims whose depth is within max_jump of its
+    own (the nearest in depth), 0 without one."""
+    h, w = labels.shape
+    out = labels.copy()
+    rim = np.flatnonzero((jumps & mask).ravel())
+    if rim.size == 0:
+        return out
+    flat, d = labels.ravel(), np.asarray(depth, np.float64).ravel()
+    off = (~jumps & mask).ravel()
+    r, c = rim // w, rim % w
+    best, best_dd = np.zeros(rim.size, flat.dtype), np.full(rim.size, np.inf)
+    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        inside = (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w)
+        nb = np.where(inside, rim + dr * w + dc, rim)
+        dd = np.abs(d[nb] - d[rim])
+        ok = inside & off[nb] & (dd <= max_jump) & (dd < best_dd)
+        best[ok], best_dd[ok] = flat[nb][ok], dd[ok]
+    out.ravel()[rim] = best
+    return out
+
+
+def _nearest_seed_in_piece(seeds: np.ndarray, piece: np.ndarray, assigned: np.ndarray,
+                           dist: np.ndarray) -> tuple:
+    """(assigned, dist) with the pixels of `piece` (bool mask) given the nearest seed (seeds:
+    region index, -1 none) within the piece and the distance to it (inf without one), in the
+    piece's bounding box."""
+    rows = np.flatnonzero(piece.any(axis=1))
+    cols = np.flatnonzero(piece.any(axis=0))
+    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    own = np.where(piece[box], seeds[box], -1)
+    assigned, dist = assigned.copy(), dist.copy()
+    if not (own >= 0).any():
+        dist[piece] = np.inf
+        return assigned, dist
+    nonseed = (own < 0).astype(np.uint8)
+    d, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
+                                                 labelType=cv2.DIST_LABEL_PIXEL)
+    sr, sc = np.nonzero(nonseed == 0)
+    lab = np.zeros(len(sr) + 1, np.int32)
+    lab[1:] = own[sr, sc]
+    a = lab[np.clip(nearest, 0, len(sr))]
+    m = piece[box]
+    assigned[box][m], dist[box][m] = a[m], d[m]
+    return assigned, dist
+
+
 def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
-                    min_pixels: int, merge_max_px: float, exclude=None, rigid=()) -> tuple:
+                    min_pixels: int, merge_max_px: float, exclude=None, rigid=(),
+                    depth=None, max_jump: float = 0.0) -> tuple:
     """Depth refinement and fragment handling. For each color c: connected components
     (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
     are regions (and the largest one of a piece of color c of at least min_pixels whose
@@ -423,7 +502,12 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
     merge_max_px, else is dropped; for a color in `rigid` (a rigid object's: its pieces are
     one body wherever they lie) every pixel within merge_max_px joins, connected or not (a
     handle's end beyond a shaded rim). Pixels in `exclude` (H, W bool) connect but are left
-    out of every region. Each color is processed in the bounding box of its pixels.
+    out of every region. With `depth` ((H, W) metres) and max_jump > 0, pixels connect only
+    where the depth between neighbours jumps by no more than max_jump (depth_jumps): a
+    strip of a lower bag peeking out beside a higher bag of its color, its core eaten by the
+    edge bands, is a piece of its own (kept as the rescue below keeps a sliver) and does not
+    join the higher bag across the step; each pixel joins the nearest region of its own
+    piece only. Each color is processed in the bounding box of its pixels.
 
     Returns (an (H, W) int32 image of region indices (-1 background), regions numbered in the
     order of the colors and, within a color, of their first pixel (row-major); (n,) color index
@@ -448,8 +532,18 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         n, cc, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4)
         # The same color with the edge band (8-connected): pixels join only a region of their
         # own piece, so an isolated fragment stays out however near.
-        n_full, cc_full, full_stats, _ = cv2.connectedComponentsWithStats(
-            mask_c.astype(np.uint8), connectivity=8)
+        if depth is not None and max_jump > 0:
+            # Across a depth jump nothing connects: the rims of the jumps are cut out
+            # (4-connected, so that no diagonal slips through) and then take the piece of
+            # the side they lie on.
+            jumps = depth_jumps(depth[box], max_jump)
+            n_full, cc_full, full_stats, _ = cv2.connectedComponentsWithStats(
+                (mask_c & ~jumps).astype(np.uint8), connectivity=4)
+            cc_full = _across_jumps(cc_full, jumps, mask_c, depth[box], max_jump)
+            full_stats[:, cv2.CC_STAT_AREA] = np.bincount(cc_full[mask_c], minlength=n_full)
+        else:
+            n_full, cc_full, full_stats, _ = cv2.connectedComponentsWithStats(
+                mask_c.astype(np.uint8), connectivity=8)
         core_area = stats[:, cv2.CC_STAT_AREA].copy()
         core_area[0] = 0
         is_seed = core_area >= min_pixels
@@ -484,6 +578,16 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         has_seed = np.bincount(cc_full[seeds >= 0], minlength=n_full) > 0
         joined = has_seed[cc_full] | (c in rigid)
         take = mask_c & joined & (dist <= merge_max_px)
+        if depth is not None and max_jump > 0 and c not in rigid:
+            # The nearest seed may lie in another piece (across a jump): then the nearest of
+            # the pixel's own piece, found piece by piece.
+            piece_of_seed = np.zeros(next_id + len(big), np.int64)
+            piece_of_seed[seeds[seeds >= 0]] = cc_full[seeds >= 0]
+            other = take & (piece_of_seed[np.maximum(assigned, 0)] != cc_full)
+            for piece in np.unique(cc_full[other]):
+                assigned, dist = _nearest_seed_in_piece(seeds, cc_full == piece, assigned,
+                                                        dist)
+            take = mask_c & joined & (dist <= merge_max_px)
         if ex is not None:
             take &= ~ex
         out[box][take] = assigned[take]
@@ -553,7 +657,7 @@ def grow_side_faces(region_image: np.ndarray, side: np.ndarray, depth: np.ndarra
 
 
 class _RegionTrees:
-    """KD-trees of each region's boundary points and of all its points, built once per frame."""
+    """KD-trees of each region's boundary points and of its boundary pixels, built once per frame."""
 
     def __init__(self, regions: list, metric: str):
         if metric not in ("xy", "xyz"):
@@ -561,7 +665,7 @@ class _RegionTrees:
         self.dims = 2 if metric == "xy" else 3
         self.regions = regions
         self._boundary = {}
-        self._points = {}
+        self._pixels = {}
         self.bbox = np.array([
             np.r_[r.boundary[:, :2].min(0), r.boundary[:, :2].max(0)] if len(r.boundary)
             else np.r_[np.inf, np.inf, -np.inf, -np.inf] for r in regions]).reshape(-1, 4)
@@ -570,6 +674,25 @@ class _RegionTrees:
         if i not in self._boundary:
             self._boundary[i] = cKDTree(self.regions[i].boundary[:, :self.dims])
         return self._boundary[i]
+
+    def boundary_pixels(self, i: int) -> Optional[cKDTree]:
+        """KD-tree of region i's boundary pixels, None when the region has none recorded."""
+        px = self.regions[i].boundary_pixels
+        if px is None or not len(px):
+            return None
+        if i not in self._pixels:
+            self._pixels[i] = cKDTree(px)
+        return self._pixels[i]
+
+
+def _touch_in_image(trees: _RegionTrees, a: int, b: int, max_gap_px: float) -> bool:
+    """Whether some boundary pixels of a and b lie within max_gap_px of each other (True when
+    either region has no boundary pixels recorded)."""
+    ta, tb = trees.boundary_pixels(a), trees.boundary_pixels(b)
+    if ta is None or tb is None:
+        return True
+    return bool(np.isfinite(tb.query(trees.regions[a].boundary_pixels, k=1,
+                                     distance_upper_bound=max_gap_px + 1e-9)[0]).any())
 
 
 def _close_points(trees: _RegionTrees, a: int, b: int, th: float) -> tuple:
@@ -603,6 +726,8 @@ def compare_pair(trees: _RegionTrees, a: int, b: int, cfg: SegmenterConfig):
         return None  # boundaries' bounding boxes farther apart than ADJREGIONDISTTH
     ca, cb = _close_points(trees, a, b, th)
     if len(ca) == 0 or len(cb) == 0:
+        return None
+    if cfg.adj_max_gap_px > 0 and not _touch_in_image(trees, a, b, cfg.adj_max_gap_px):
         return None
     ins_a = _region_points(trees.regions[a], ca, cfg.region_inside_dist_th, trees.dims)
     ins_b = _region_points(trees.regions[b], cb, cfg.region_inside_dist_th, trees.dims)
@@ -739,6 +864,84 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
                       boundary_pixels=pixels[bnd_groups[k]])
                for k in range(n_reg)]
     return regions, region_image, kept
+
+
+def principal_extents(xy: np.ndarray) -> np.ndarray:
+    """(2,) extents of points in the table plane along their principal axes, longest first."""
+    xy = xy - xy.mean(axis=0)
+    _, _, Vt = np.linalg.svd(xy, full_matrices=False)
+    return np.ptp(xy @ Vt.T, axis=0)
+
+
+def longest_bag_region(cfg: SegmenterConfig) -> float:
+    """Longest extent (m) a region of one bag may have: bag_max_size's length plus
+    bag_max_thickness (its side faces seen beyond its ends); inf when disabled."""
+    return cfg.bag_max_size[0] + cfg.bag_max_thickness if cfg.bag_max_thickness > 0 else np.inf
+
+
+def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "_Cloud",
+                    depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> tuple:
+    """Regions longer in the table plane than one bag can be (longest_bag_region) split across
+    the depth edges found at half, then a quarter of depth_step_min within them: the first
+    threshold that cuts the region into two or more components of min_region_pixels, each
+    wider than a side face (side_max_px), wins, and every pixel of the region joins the nearest
+    component. Regions of a rigid object's color are left whole (its extent is its own).
+    Returns (region image, palette index per region), the new regions numbered after the old
+    ones."""
+    limit = longest_bag_region(cfg)
+    n = int(region_image.max()) + 1
+    if not np.isfinite(limit) or n <= 0:
+        return region_image, region_color
+    h, w = region_image.shape
+    lab = region_image.ravel()[cloud.pixels[:, 0] * w + cloud.pixels[:, 1]]
+    order = np.argsort(lab, kind="stable")
+    cuts = np.searchsorted(lab[order], np.arange(n + 1))
+    near, far = workspace_depth_band(X_WC, cfg)
+    valid = valid_depth_mask(depth, cfg.depth_range)
+    out = region_image.copy()
+    colors = list(region_color)
+    next_id = n
+    pad = int(math.ceil(3 * cfg.log_sigma_px)) + 2
+    for r in range(n):
+        idx = order[cuts[r]:cuts[r + 1]]
+        if (cfg.colors[region_color[r]].object_extent > 0 or len(idx) < 2 * cfg.min_region_pixels
+                or principal_extents(cloud.points[idx, :2])[0] <= limit):
+            continue
+        mask = region_image == r
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        box = (slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+               slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)))
+        band = band_pass_depth(depth[box], near, far, valid[box])
+        m = mask[box]
+        for frac in (0.5, 0.25):
+            edges = depth_edges(band, cfg.log_sigma_px, frac * cfg.depth_step_min / (far - near))
+            piece = (m & ~edges).astype(np.uint8)
+            k, cc, stats, _ = cv2.connectedComponentsWithStats(piece, connectivity=4)
+            # A piece is a bag's when it is wider than a side face (the face cut off its top by
+            # the lower threshold is not one): its largest inscribed radius exceeds half of
+            # side_max_px.
+            inner = cv2.distanceTransform(piece, cv2.DIST_L2, 3)
+            radius = np.zeros(k)
+            np.maximum.at(radius, cc.ravel(), inner.ravel())
+            big = np.flatnonzero((stats[1:, cv2.CC_STAT_AREA] >= cfg.min_region_pixels)
+                                 & (radius[1:] > 0.5 * cfg.side_max_px)) + 1
+            if len(big) < 2:
+                continue
+            lut = np.full(k, -1, np.int32)
+            lut[big] = np.r_[r, np.arange(next_id, next_id + len(big) - 1)]
+            seeds = lut[cc]
+            nonseed = (seeds < 0).astype(np.uint8)
+            _, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
+                                                         labelType=cv2.DIST_LABEL_PIXEL)
+            sr, sc = np.nonzero(nonseed == 0)
+            of_zero = np.zeros(len(sr) + 1, np.int32)
+            of_zero[1:] = seeds[sr, sc]
+            sub = out[box]
+            sub[m] = of_zero[np.clip(nearest, 0, len(sr))][m]
+            next_id += len(big) - 1
+            colors += [region_color[r]] * (len(big) - 1)
+            break
+    return out, np.array(colors, np.int64)
 
 
 def pieces_of_one_bag(regions: list, on_top: dict, cfg: SegmenterConfig) -> list:
@@ -926,7 +1129,8 @@ def refine_by_depth(color_label: np.ndarray, depth: np.ndarray, z: np.ndarray,
     rigid = {i for i, c in enumerate(cfg.colors) if c.object_extent > 0}
     region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
                                                  cfg.min_region_pixels, cfg.merge_max_px,
-                                                 exclude=side, rigid=rigid)
+                                                 exclude=side, rigid=rigid, depth=depth,
+                                                 max_jump=cfg.depth_step_min)
     # First down from the owners' top edges only, then, for what is left, also up from a
     # region of the pixel's own color (a bag's cell tilted steeply up).
     region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,
@@ -996,6 +1200,8 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
                                                 valid[roi], X_WC, cloud.fx, cfg)
     region_image = np.full(depth.shape, -1, np.int32)
     region_image[roi] = roi_regions
+    region_image, region_color = split_oversized(region_image, region_color, cloud, depth,
+                                                 X_WC, cfg)
     regions, region_image, on_top, adjacent, compared = regions_and_graph(
         region_image, region_color, cloud, cfg)
     return Segmentation(regions=regions, target_index=target_region(regions, cfg),

@@ -271,6 +271,64 @@ def test_a_thin_sliver_between_two_steps_is_kept():
     assert seg.regions[int(sliver[20, 3])].color_name == "red"
 
 
+def test_a_strip_of_a_lower_bag_beside_a_higher_one_of_its_color_stays_its_own():
+    """Two red bags: one on the table (z = 0.04) shows only as a strip 8 px wide beside the other,
+    lying 4 cm higher on it. The edge bands of both steps eat the strip's core; through its
+    color alone it touches the higher bag, yet across the depth jump it does not join it: two
+    red regions, the higher one on top."""
+    rgb, depth = two_rectangles(step=False)
+    rgb[:], depth[:] = GRAY, CAM_Z
+    rgb[120:280, 100:308] = RED
+    depth[120:280, 100:308] = CAM_Z - 0.04
+    rgb[100:300, 100:300] = RED
+    depth[100:300, 100:300] = CAM_Z - 0.08
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert [r.color_name for r in seg.regions] == ["red", "red"]
+    strip = seg.region_image[120:280, 300:308]
+    assert (strip >= 0).mean() > 0.6 and len(np.unique(strip[strip >= 0])) == 1
+    low, high = int(strip[80, 4]), int(seg.region_image[200, 200])
+    assert low != high and seg.regions[high].pixel_count == pytest.approx(40000, abs=300)
+    assert seg.on_top[low] == [high]
+
+
+def test_regions_close_only_in_the_table_plane_are_not_adjacent():
+    """A red bag on the table and, 4 px (7 mm) beside it, a blue bag 8 cm higher (in a pile it
+    would lie on a third bag): their borders are within ADJREGIONDISTTH in the table plane, but
+    the table shows between them in the image, so neither lies on the other."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:] = GRAY
+    depth = np.full((H, W), CAM_Z, np.float32)
+    rgb[150:300, 220:318] = RED
+    depth[150:300, 220:318] = CAM_Z - 0.04
+    rgb[150:300, 322:420] = (25, 25, 204)
+    depth[150:300, 322:420] = CAM_Z - 0.12
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert [r.color_name for r in seg.regions] == ["red", "blue"]
+    assert seg.adjacent == {0: [], 1: []} and seg.on_top == {0: [], 1: []}
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(adj_max_gap_px=0.0))
+    assert seg.on_top == {0: [1], 1: []}  # by the table plane alone: blue on red
+
+
+def test_a_region_longer_than_any_bag_is_split_where_one_bag_tilts_onto_another():
+    """Two red bags end to end: one flat on the table (0.18 m), the other rising from where it
+    touches it at its level up to 14 cm at 45 degrees. No depth step between them, so one red
+    region 0.28 m long, longer than a bag and its side faces can be; split again at the kink:
+    two regions, the tilted one on top. Without the bound, one."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:] = GRAY
+    depth = np.full((H, W), CAM_Z, np.float32)
+    rgb[200:251, 130:300] = RED
+    depth[200:251, 130:240] = CAM_Z - 0.04
+    depth[200:251, 240:300] = CAM_Z - (0.04 + 0.10 * np.arange(60) / 60.0)[None, :]
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert [r.color_name for r in seg.regions] == ["red", "red"]
+    flat, tilted = int(seg.region_image[225, 180]), int(seg.region_image[225, 280])
+    assert flat != tilted and seg.on_top[flat] == [tilted]
+    assert abs(np.flatnonzero(seg.regions[flat].mask[225]).max() - 240) <= 3
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    assert len(seg.regions) == 1
+
+
 def test_small_fragments_are_dropped():
     rgb, depth = two_rectangles(step=True)
     rgb[400:405, 500:505] = RED
