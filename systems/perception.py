@@ -426,74 +426,8 @@ def label_boundary(labels: np.ndarray) -> np.ndarray:
     return diff & (labels >= 0)
 
 
-def depth_jumps(depth: np.ndarray, max_jump: float) -> np.ndarray:
-    """(H, W) bool: pixels whose depth differs from a 4-neighbour's by more than max_jump
-    (metres), on both sides of the jump: the rims of occlusion steps. A surface, however
-    tilted, changes its depth little from one pixel to the next; one object in front of
-    another jumps at once."""
-    d = np.nan_to_num(np.asarray(depth, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
-    out = np.zeros(d.shape, bool)
-    dv = np.abs(np.diff(d, axis=0)) > max_jump
-    dh = np.abs(np.diff(d, axis=1)) > max_jump
-    out[:-1] |= dv
-    out[1:] |= dv
-    out[:, :-1] |= dh
-    out[:, 1:] |= dh
-    return out
-
-
-def _across_jumps(labels: np.ndarray, jumps: np.ndarray, mask: np.ndarray,
-                  depth: np.ndarray, max_jump: float) -> np.ndarray:
-    """labels (of the pixels of mask off the jump rims) given to the rim pixels of mask too:
-    each takes the label of a 4-neighbour off the rims whose depth is within max_jump of its
-    own (the nearest in depth), 0 without one."""
-    h, w = labels.shape
-    out = labels.copy()
-    rim = np.flatnonzero((jumps & mask).ravel())
-    if rim.size == 0:
-        return out
-    flat, d = labels.ravel(), np.asarray(depth, np.float64).ravel()
-    off = (~jumps & mask).ravel()
-    r, c = rim // w, rim % w
-    best, best_dd = np.zeros(rim.size, flat.dtype), np.full(rim.size, np.inf)
-    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-        inside = (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w)
-        nb = np.where(inside, rim + dr * w + dc, rim)
-        dd = np.abs(d[nb] - d[rim])
-        ok = inside & off[nb] & (dd <= max_jump) & (dd < best_dd)
-        best[ok], best_dd[ok] = flat[nb][ok], dd[ok]
-    out.ravel()[rim] = best
-    return out
-
-
-def _nearest_seed_in_piece(seeds: np.ndarray, piece: np.ndarray, assigned: np.ndarray,
-                           dist: np.ndarray) -> tuple:
-    """(assigned, dist) with the pixels of `piece` (bool mask) given the nearest seed (seeds:
-    region index, -1 none) within the piece and the distance to it (inf without one), in the
-    piece's bounding box."""
-    rows = np.flatnonzero(piece.any(axis=1))
-    cols = np.flatnonzero(piece.any(axis=0))
-    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    own = np.where(piece[box], seeds[box], -1)
-    assigned, dist = assigned.copy(), dist.copy()
-    if not (own >= 0).any():
-        dist[piece] = np.inf
-        return assigned, dist
-    nonseed = (own < 0).astype(np.uint8)
-    d, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
-                                                 labelType=cv2.DIST_LABEL_PIXEL)
-    sr, sc = np.nonzero(nonseed == 0)
-    lab = np.zeros(len(sr) + 1, np.int32)
-    lab[1:] = own[sr, sc]
-    a = lab[np.clip(nearest, 0, len(sr))]
-    m = piece[box]
-    assigned[box][m], dist[box][m] = a[m], d[m]
-    return assigned, dist
-
-
 def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
-                    min_pixels: int, merge_max_px: float, exclude=None, rigid=(),
-                    depth=None, max_jump: float = 0.0) -> tuple:
+                    min_pixels: int, merge_max_px: float, exclude=None, rigid=()) -> tuple:
     """Depth refinement and fragment handling. For each color c: connected components
     (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
     are regions (and the largest one of a piece of color c of at least min_pixels whose
@@ -502,12 +436,7 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
     merge_max_px, else is dropped; for a color in `rigid` (a rigid object's: its pieces are
     one body wherever they lie) every pixel within merge_max_px joins, connected or not (a
     handle's end beyond a shaded rim). Pixels in `exclude` (H, W bool) connect but are left
-    out of every region. With `depth` ((H, W) metres) and max_jump > 0, pixels connect only
-    where the depth between neighbours jumps by no more than max_jump (depth_jumps): a
-    strip of a lower bag peeking out beside a higher bag of its color, its core eaten by the
-    edge bands, is a piece of its own (kept as the rescue below keeps a sliver) and does not
-    join the higher bag across the step; each pixel joins the nearest region of its own
-    piece only. Each color is processed in the bounding box of its pixels.
+    out of every region. Each color is processed in the bounding box of its pixels.
 
     Returns (an (H, W) int32 image of region indices (-1 background), regions numbered in the
     order of the colors and, within a color, of their first pixel (row-major); (n,) color index
@@ -532,18 +461,8 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         n, cc, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4)
         # The same color with the edge band (8-connected): pixels join only a region of their
         # own piece, so an isolated fragment stays out however near.
-        if depth is not None and max_jump > 0:
-            # Across a depth jump nothing connects: the rims of the jumps are cut out
-            # (4-connected, so that no diagonal slips through) and then take the piece of
-            # the side they lie on.
-            jumps = depth_jumps(depth[box], max_jump)
-            n_full, cc_full, full_stats, _ = cv2.connectedComponentsWithStats(
-                (mask_c & ~jumps).astype(np.uint8), connectivity=4)
-            cc_full = _across_jumps(cc_full, jumps, mask_c, depth[box], max_jump)
-            full_stats[:, cv2.CC_STAT_AREA] = np.bincount(cc_full[mask_c], minlength=n_full)
-        else:
-            n_full, cc_full, full_stats, _ = cv2.connectedComponentsWithStats(
-                mask_c.astype(np.uint8), connectivity=8)
+        n_full, cc_full, full_stats, _ = cv2.connectedComponentsWithStats(
+            mask_c.astype(np.uint8), connectivity=8)
         core_area = stats[:, cv2.CC_STAT_AREA].copy()
         core_area[0] = 0
         is_seed = core_area >= min_pixels
@@ -578,16 +497,6 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         has_seed = np.bincount(cc_full[seeds >= 0], minlength=n_full) > 0
         joined = has_seed[cc_full] | (c in rigid)
         take = mask_c & joined & (dist <= merge_max_px)
-        if depth is not None and max_jump > 0 and c not in rigid:
-            # The nearest seed may lie in another piece (across a jump): then the nearest of
-            # the pixel's own piece, found piece by piece.
-            piece_of_seed = np.zeros(next_id + len(big), np.int64)
-            piece_of_seed[seeds[seeds >= 0]] = cc_full[seeds >= 0]
-            other = take & (piece_of_seed[np.maximum(assigned, 0)] != cc_full)
-            for piece in np.unique(cc_full[other]):
-                assigned, dist = _nearest_seed_in_piece(seeds, cc_full == piece, assigned,
-                                                        dist)
-            take = mask_c & joined & (dist <= merge_max_px)
         if ex is not None:
             take &= ~ex
         out[box][take] = assigned[take]
@@ -1129,8 +1038,7 @@ def refine_by_depth(color_label: np.ndarray, depth: np.ndarray, z: np.ndarray,
     rigid = {i for i, c in enumerate(cfg.colors) if c.object_extent > 0}
     region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
                                                  cfg.min_region_pixels, cfg.merge_max_px,
-                                                 exclude=side, rigid=rigid, depth=depth,
-                                                 max_jump=cfg.depth_step_min)
+                                                 exclude=side, rigid=rigid)
     # First down from the owners' top edges only, then, for what is left, also up from a
     # region of the pixel's own color (a bag's cell tilted steeply up).
     region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,

@@ -271,26 +271,6 @@ def test_a_thin_sliver_between_two_steps_is_kept():
     assert seg.regions[int(sliver[20, 3])].color_name == "red"
 
 
-def test_a_strip_of_a_lower_bag_beside_a_higher_one_of_its_color_stays_its_own():
-    """Two red bags: one on the table (z = 0.04) shows only as a strip 8 px wide beside the other,
-    lying 4 cm higher on it. The edge bands of both steps eat the strip's core; through its
-    color alone it touches the higher bag, yet across the depth jump it does not join it: two
-    red regions, the higher one on top."""
-    rgb, depth = two_rectangles(step=False)
-    rgb[:], depth[:] = GRAY, CAM_Z
-    rgb[120:280, 100:308] = RED
-    depth[120:280, 100:308] = CAM_Z - 0.04
-    rgb[100:300, 100:300] = RED
-    depth[100:300, 100:300] = CAM_Z - 0.08
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
-    assert [r.color_name for r in seg.regions] == ["red", "red"]
-    strip = seg.region_image[120:280, 300:308]
-    assert (strip >= 0).mean() > 0.6 and len(np.unique(strip[strip >= 0])) == 1
-    low, high = int(strip[80, 4]), int(seg.region_image[200, 200])
-    assert low != high and seg.regions[high].pixel_count == pytest.approx(40000, abs=300)
-    assert seg.on_top[low] == [high]
-
-
 def test_regions_close_only_in_the_table_plane_are_not_adjacent():
     """A red bag on the table and, 4 px (7 mm) beside it, a blue bag 8 cm higher (in a pile it
     would lie on a third bag): their borders are within ADJREGIONDISTTH in the table plane, but
