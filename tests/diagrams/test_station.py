@@ -276,12 +276,13 @@ def _rects_overlap(a, b) -> bool:
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_scenario_bags_do_not_overlap_at_spawn(name):
-    """Bags at the same height (less than a thickness apart) must not overlap, with 4 mm to
-    spare for the per-trial start deviation; otherwise the pile starts interpenetrated."""
+    """Bags at one level (their spawn boxes share some height: a bag stacked on another does
+    not) must not overlap in the table plane, with 4 mm to spare for the per-trial start
+    deviation; otherwise the pile starts interpenetrated."""
     s = _scenario(name)
     for i, a in enumerate(s.bags):
         for b in s.bags[i + 1:]:
-            if abs(a.xyz[2] - b.xyz[2]) < 0.5 * (a.size[2] + b.size[2]) + 0.002:
+            if abs(a.xyz[2] - b.xyz[2]) < 0.5 * (a.size[2] + b.size[2]):
                 assert not _rects_overlap(_rect_corners(a, 0.002), _rect_corners(b, 0.002)), \
                     f"{name}: {a.name} and {b.name} overlap at spawn"
 
