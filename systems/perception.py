@@ -16,9 +16,8 @@ Pipeline of one frame (`segment_rgbd`, one function per step in brackets):
      split into connected components across those edges; fragments smaller than
      `min_region_pixels` are merged into the nearest large component of the same color, or
      dropped. Steep pixels (side faces of bags, often unlit and of no matching color) are kept
-     out of the split and then join the region they hang from (`grow_side_faces`); pixels
-     connect only where the depth does not jump. A region longer than one bag can be is split
-     again at lower thresholds (`split_oversized`);
+     out of the split and then join the region they hang from (`grow_side_faces`). A region
+     longer than one bag can be is split again at lower thresholds (`split_oversized`);
   5. a Region per component (mask, points, boundary points B(r), mean color, color name);
      neighbours of one color split only by a crease are merged again, and so are all regions of
      a color that only one bag has (one bag seen in pieces around an occluder);
@@ -566,7 +565,7 @@ def grow_side_faces(region_image: np.ndarray, side: np.ndarray, depth: np.ndarra
 
 
 class _RegionTrees:
-    """KD-trees of each region's boundary points and of its boundary pixels, built once per frame."""
+    """KD-trees of each region's boundary points and boundary pixels, built once per frame."""
 
     def __init__(self, regions: list, metric: str):
         if metric not in ("xy", "xyz"):
