@@ -425,6 +425,19 @@ def label_boundary(labels: np.ndarray) -> np.ndarray:
     return diff & (labels >= 0)
 
 
+def nearest_seed(seeds: np.ndarray) -> tuple:
+    """(distance in pixels, label) of the nearest seed pixel of every pixel of an (H, W) image
+    of seed labels (-1: not a seed): a distance transform of the non-seed pixels."""
+    nonseed = (seeds < 0).astype(np.uint8)
+    dist, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
+                                                    labelType=cv2.DIST_LABEL_PIXEL)
+    rows, cols = np.nonzero(nonseed == 0)
+    # With DIST_LABEL_PIXEL each zero pixel gets its own label 1..Z in row-major order.
+    label_of_zero = np.zeros(len(rows) + 1, np.int32)
+    label_of_zero[1:] = seeds[rows, cols]
+    return dist, label_of_zero[np.clip(nearest, 0, len(rows))]
+
+
 def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
                     min_pixels: int, merge_max_px: float, exclude=None, rigid=()) -> tuple:
     """Depth refinement and fragment handling. For each color c: connected components
@@ -484,15 +497,7 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         lut = np.full(n, -1, np.int32)
         lut[big] = np.arange(next_id, next_id + len(big), dtype=np.int32)
         seeds = lut[cc]
-        # Nearest seed pixel of every pixel: distance transform of the non-seed pixels.
-        nonseed = (seeds < 0).astype(np.uint8)
-        dist, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
-                                                        labelType=cv2.DIST_LABEL_PIXEL)
-        seed_rows, seed_cols = np.nonzero(nonseed == 0)
-        # With DIST_LABEL_PIXEL each zero pixel gets its own label 1..Z in row-major order.
-        label_of_zero = np.zeros(len(seed_rows) + 1, np.int32)
-        label_of_zero[1:] = seeds[seed_rows, seed_cols]
-        assigned = label_of_zero[np.clip(nearest, 0, len(seed_rows))]
+        dist, assigned = nearest_seed(seeds)
         has_seed = np.bincount(cc_full[seeds >= 0], minlength=n_full) > 0
         joined = has_seed[cc_full] | (c in rigid)
         take = mask_c & joined & (dist <= merge_max_px)
@@ -838,14 +843,8 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "
             lut = np.full(k, -1, np.int32)
             lut[big] = np.r_[r, np.arange(next_id, next_id + len(big) - 1)]
             seeds = lut[cc]
-            nonseed = (seeds < 0).astype(np.uint8)
-            _, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
-                                                         labelType=cv2.DIST_LABEL_PIXEL)
-            sr, sc = np.nonzero(nonseed == 0)
-            of_zero = np.zeros(len(sr) + 1, np.int32)
-            of_zero[1:] = seeds[sr, sc]
             sub = out[box]
-            sub[m] = of_zero[np.clip(nearest, 0, len(sr))][m]
+            sub[m] = nearest_seed(seeds)[1][m]
             next_id += len(big) - 1
             colors += [region_color[r]] * (len(big) - 1)
             break
