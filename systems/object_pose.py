@@ -186,6 +186,41 @@ def refine(model_pcd, points_W: np.ndarray, X_WO: np.ndarray, cfg: ObjectPoseCon
     return np.linalg.inv(np.asarray(T))
 
 
+def free_space_violations(models_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarray,
+                          fx, fy, cx, cy, margin: float, normals_W=None,
+                          min_facing: float = 0.35) -> np.ndarray:
+    """(K,) free_space_violation of K posed copies of a model at once: models_W (K, N, 3) and
+    normals_W (K, N, 3) or None; one z-buffer per copy, all from one sort."""
+    X_CW = np.linalg.inv(X_WC)
+    K, N = models_W.shape[:2]
+    p_C = models_W.reshape(-1, 3) @ X_CW[:3, :3].T.astype(models_W.dtype) \
+        + X_CW[:3, 3].astype(models_W.dtype)
+    z = p_C[:, 2]
+    ok = z > 1e-3
+    if normals_W is not None:
+        n_C = normals_W.reshape(-1, 3) @ X_CW[:3, :3].T.astype(normals_W.dtype)
+        facing = -(n_C * p_C).sum(axis=1) / np.maximum(np.sqrt((p_C * p_C).sum(axis=1)), 1e-9)
+        ok &= facing > min_facing
+    copy = np.repeat(np.arange(K), N)[ok]
+    z = z[ok]
+    u = np.round(fx * p_C[ok, 0] / z + cx).astype(np.int64)
+    v = np.round(fy * p_C[ok, 1] / z + cy).astype(np.int64)
+    H, W = depth.shape
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    if not inside.any():
+        return np.zeros(K)
+    u, v, z, copy = u[inside], v[inside], z[inside], copy[inside]
+    # one z-buffer per copy over the window the copies project into (nearest point per pixel)
+    u0, v0 = u.min(), v.min()
+    w, h = u.max() - u0 + 1, v.max() - v0 + 1
+    nearest = np.full((K, h * w), np.inf)
+    np.minimum.at(nearest, (copy, (v - v0) * w + (u - u0)), z)
+    seen = depth[v0:v0 + h, u0:u0 + w].reshape(1, -1)
+    front = np.isfinite(nearest)
+    farther = front & np.isfinite(seen) & (seen > nearest + margin)
+    return farther.sum(axis=1) / np.maximum(front.sum(axis=1), 1)
+
+
 def free_space_violation(model_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarray,
                          fx, fy, cx, cy, margin: float, normals_W=None,
                          min_facing: float = 0.35) -> float:
@@ -193,30 +228,16 @@ def free_space_violation(model_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarra
     with normals only surfaces facing the camera by more than min_facing: a wall seen edge-on
     is missed by rays beside it) behind which the measured depth lies farther than `margin`:
     the camera sees past them."""
-    X_CW = np.linalg.inv(X_WC)
-    p_C = model_W @ X_CW[:3, :3].T + X_CW[:3, 3]
-    z = p_C[:, 2]
-    ok = z > 1e-3
-    if normals_W is not None:
-        n_C = normals_W @ X_CW[:3, :3].T
-        facing = -np.sum(n_C * p_C, axis=1) / np.maximum(np.linalg.norm(p_C, axis=1), 1e-9)
-        ok &= facing > min_facing
-    u = np.round(fx * p_C[ok, 0] / z[ok] + cx).astype(int)
-    v = np.round(fy * p_C[ok, 1] / z[ok] + cy).astype(int)
-    z = z[ok]
-    H, W = depth.shape
-    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-    if not inside.any():
-        return 0.0
-    pix = v[inside] * W + u[inside]
-    zi = z[inside]
-    nearest = np.full(H * W, np.inf)
-    order = np.argsort(-zi)          # nearest written last: a z-buffer without a loop
-    nearest[pix[order]] = zi[order]
-    front = np.isfinite(nearest)
-    seen = depth.ravel()
-    farther = np.isfinite(seen) & (seen > nearest + margin)
-    return float(farther[front].sum() / max(front.sum(), 1))
+    return float(free_space_violations(
+        np.asarray(model_W, float)[None], depth, X_WC, fx, fy, cx, cy, margin,
+        None if normals_W is None else np.asarray(normals_W, float)[None], min_facing)[0])
+
+
+def same_pose(X: np.ndarray, Y: np.ndarray, distance: float, angle_deg: float) -> bool:
+    """Whether two poses lie within `distance` (m) and `angle_deg` of each other."""
+    c = np.clip((np.trace(X[:3, :3].T @ Y[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    return bool(np.linalg.norm(X[:3, 3] - Y[:3, 3]) <= distance
+                and np.degrees(np.arccos(c)) <= angle_deg)
 
 
 def local_moves(X: np.ndarray, cfg: ObjectPoseConfig) -> list:
@@ -255,26 +276,41 @@ def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.nda
         g = global_start(model, P, cfg)
         if g is not None:
             starts.append(g)
-    def score(X):
-        M = model.points @ X[:3, :3].T + X[:3, 3]
-        if M[:, 2].min() < 0.0:  # nothing rests inside the table: lift it onto it
-            X = X.copy()
-            X[2, 3] -= M[:, 2].min()
-            M[:, 2] -= M[:, 2].min()
-        fit = float(np.mean(cKDTree(M).query(P)[0] <= cfg.inlier_distance))
-        D = dense @ X[:3, :3].T + X[:3, 3]
-        viol = free_space_violation(D, d, X_WC, *camera, cfg.free_space_margin,
-                                    None if dense_n is None else dense_n @ X[:3, :3].T)
-        return (fit - cfg.free_space_weight * viol, fit, viol, X, M)
+    model_tree = cKDTree(model.points)
+    dense32 = np.asarray(dense, np.float32)
+    dense_n32 = None if dense_n is None else np.asarray(dense_n, np.float32)
 
-    scored = []
+    def score(Xs):
+        """[(score, fit, violation, X, model points W)] of poses Xs, each lifted out of the table."""
+        Xs = np.array(Xs, float).reshape(-1, 4, 4)
+        Rt = np.transpose(Xs[:, :3, :3], (0, 2, 1))
+        M = model.points @ Rt + Xs[:, None, :3, 3]
+        lift = np.maximum(-M[:, :, 2].min(axis=1), 0.0)   # nothing rests inside the table
+        Xs[:, 2, 3] += lift
+        M[:, :, 2] += lift[:, None]
+        # the region's points in O against the model's (the same distances as in W)
+        P_O = (P[None] - Xs[:, None, :3, 3]) @ Xs[:, :3, :3]
+        dist = model_tree.query(P_O.reshape(-1, 3), distance_upper_bound=2 * cfg.inlier_distance)[0]
+        fit = np.mean(dist.reshape(len(Xs), -1) <= cfg.inlier_distance, axis=1)
+        # the dense copies in float32: the z-buffer's pixels are a millimetre wide
+        Rt32 = Rt.astype(np.float32)
+        D = dense32 @ Rt32 + Xs[:, None, :3, 3].astype(np.float32)
+        Dn = None if dense_n32 is None else dense_n32 @ Rt32
+        viol = free_space_violations(D, d, X_WC, *camera, cfg.free_space_margin, Dn)
+        return [(float(f - cfg.free_space_weight * v), float(f), float(v), X, m)
+                for f, v, X, m in zip(fit, viol, Xs, M)]
+
+    poses = []
     for X0 in starts:
-        for X in (X0, refine(model_pcd, P, X0, cfg)):  # ICP may slide a pose off its start
-            scored.append(score(X))
-    scored.sort(key=lambda e: -e[0])
+        poses += [X0, refine(model_pcd, P, X0, cfg)]  # ICP may slide a pose off its start
+    scored = sorted(score(poses), key=lambda e: -e[0])
     best = scored[0]
+    searched = []
     for e in scored[:cfg.local_search]:  # the free-space term has no gradient ICP follows
-        best = max([best] + [score(X) for X in local_moves(e[3], cfg)], key=lambda e: e[0])
+        if any(same_pose(e[3], X, 0.1 * cfg.local_step, 0.1 * cfg.local_yaw_deg) for X in searched):
+            continue   # starts often converge to one pose: its grid is searched once
+        searched.append(e[3])
+        best = max([best] + score(local_moves(e[3], cfg)), key=lambda e: e[0])
     score, fit, viol, X, M = best
     return TargetEstimate(points=M, method="model_icp", X_WO=X, fitness=fit,
                           message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, "
