@@ -8,8 +8,8 @@ Wiring (every port by name; [truth] marks what only the simulator knows):
             template's registration; an object: its mesh's pose, which also reads the depth)
     segmentation, target_estimate -> planner (nbo, baseline)
     nbo-task: segmentation, target_estimate, depth, X_WC -> task_grasp_candidates ->
-            point_cloud, candidate_grasps -> task_grasp_metric (+ "task") -> scores ->
-            planner (with the candidates, depth and X_WC)
+            point_cloud, object_pose, candidate_grasps -> task_grasp_metric (+ "task") -> scores ->
+            planner (with the candidates and X_WC)
     [truth] station.body_poses / body_spatial_velocities / deformable_positions / query_object
             -> pile_monitor -> bags, on_top, target_check
     [truth] pile_monitor.bags, on_top (+ segmentation) -> planner (oracle, scripted)
@@ -109,22 +109,22 @@ def _add_task_planner(builder, station, scenario: Scenario, perception, kinemati
     seg, est = perception
     cam, g = scenario.camera, scenario.grasp_metric
     gripper = scenario.station.gripper
+    metric, threshold, demonstrated = make_task_metric(scenario)
     cands = builder.AddSystem(TaskGraspCandidates(gripper, cam.width, cam.height, cam.fov_y_deg,
-                                                  g.candidates))
-    metric, threshold = make_task_metric(scenario)
+                                                  g.candidates, demonstrated))
     builder.AddSystem(metric)
     task = builder.AddNamedSystem("task", ConstantValueSource(AbstractValue.Make(scenario.task)))
     planner = builder.AddSystem(NboTaskPlanner(
-        scenario.planner.config, gripper, scenario.task, threshold, g.candidates,
-        intrinsics(cam.width, cam.height, cam.fov_y_deg), kinematics,
+        scenario.planner.config, gripper, scenario.task, threshold, g.candidates, kinematics,
         scenario.pick_and_place.approach_height, robot.IIWA_HOME_Q))
     for sys_ in (cands, planner):
         builder.Connect(seg.GetOutputPort("segmentation"), sys_.GetInputPort("segmentation"))
         builder.Connect(est.GetOutputPort("target_estimate"), sys_.GetInputPort("target_estimate"))
-        for port in ("depth_image", "X_WC"):
-            builder.Connect(station.GetOutputPort(f"camera.{port}"), sys_.GetInputPort(port))
+        builder.Connect(station.GetOutputPort("camera.X_WC"), sys_.GetInputPort("X_WC"))
+    builder.Connect(station.GetOutputPort("camera.depth_image"), cands.GetInputPort("depth_image"))
     builder.Connect(cands.GetOutputPort("point_cloud"), metric.GetInputPort("point_cloud"))
     builder.Connect(cands.GetOutputPort("candidate_grasps"), metric.GetInputPort("candidate_grasps"))
+    builder.Connect(cands.GetOutputPort("object_pose"), metric.GetInputPort("object_pose"))
     builder.Connect(task.get_output_port(), metric.GetInputPort("task"))
     builder.Connect(cands.GetOutputPort("candidate_grasps"), planner.GetInputPort("candidate_grasps"))
     builder.Connect(metric.GetOutputPort("scores"), planner.GetInputPort("scores"))

@@ -30,7 +30,8 @@ from systems import checks
 from systems.grasp_metric import (NORMALIZATIONS, GraspRecord, MetricParams, TaskGraspMetric,
                                   check_metric_params)
 from systems.object_pose import ObjectPoseConfig, check_object_pose_config, object_model
-from systems.task_grasping import TaskGraspConfig, check_task_grasp_config, suitability_threshold
+from systems.task_grasping import (TaskGraspConfig, check_task_grasp_config, demonstrated_grasps,
+                                   suitability_threshold)
 
 DEMO_CACHE_DIR = GENERATED_DIR / "demonstrations"
 
@@ -47,8 +48,12 @@ class TaskMetricSpec:
     surface_points: int = 3000
     # The metric's pipeline (thesis 001, Ch. 3), its normalisation ("minmax" or "zscore"), the
     # number of best-registered demonstrations m_suit averages over (null: all), and whether
-    # d_rot counts the gripper's 180-degree symmetry.
-    metric: MetricParams = field(default_factory=MetricParams)
+    # d_rot counts the gripper's 180-degree symmetry. Registration starts from the object
+    # poses (metric.registration_start "object_pose"): the demonstrator records each
+    # demonstration's, and the robot estimates its target's (object_pose below); "global" is
+    # the thesis's start, which needs neither.
+    metric: MetricParams = field(
+        default_factory=lambda: MetricParams(registration_start="object_pose"))
     normalization: str = "minmax"
     subset_k: typing.Optional[int] = None
     symmetry: bool = True
@@ -105,15 +110,17 @@ def completed_records(d, surface_O: np.ndarray, table_radius: float, spacing: fl
     disc = np.stack([U.ravel(), V.ravel(), np.zeros(U.size)], 1)
     disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= table_radius]
     local = np.vstack([surface_O, disc])
-    return [GraspRecord(local @ X[:3, :3].T + X[:3, 3], X_CG, p)
+    return [GraspRecord(local @ X[:3, :3].T + X[:3, 3], X_CG, p, X)
             for X, X_CG, p in zip(d.X_CO, d.X_CG, d.p_C)]
 
 
 def make_task_metric(scenario) -> tuple:
-    """(TaskGraspMetric loaded with the task's demonstrations, the suitability threshold)."""
+    """(TaskGraspMetric loaded with the task's demonstrations, the suitability threshold, the
+    demonstrated grasps in O that seed the candidate sampler)."""
     g = scenario.grasp_metric
-    metric = TaskGraspMetric({scenario.task: task_records(scenario)}, g.metric, g.normalization,
+    records = task_records(scenario)
+    metric = TaskGraspMetric({scenario.task: records}, g.metric, g.normalization,
                              g.subset_k, g.symmetry)
     threshold = suitability_threshold(metric.demo_set(scenario.task), g.candidates, g.symmetry,
                                       g.normalization)
-    return metric, threshold
+    return metric, threshold, demonstrated_grasps(records)

@@ -32,6 +32,7 @@ grasps' frames leaves them unchanged); the voxel grid and the ICP starts are lai
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 import open3d as o3d
@@ -45,6 +46,7 @@ from systems.cpd import cpd_rigid
 from systems.lifetime import weak
 
 NORMALIZATIONS = ("minmax", "zscore")
+REGISTRATION_STARTS = ("global", "object_pose")
 PIPELINE_VERSION = 4  # bump when register()/isolation change results (keys the evaluation cache)
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # 180 deg about the approach axis (z_G = z_H)
 _reg = o3d.pipelines.registration
@@ -94,6 +96,10 @@ class MetricParams:
     icp_coarse_iterations: int = 10
     # ICP starts from the RANSAC pose only if its fitness beats the local starts by this much.
     global_margin: float = 0.10
+    # Where registration starts: "global" (the thesis: the identity, its flip and RANSAC on
+    # FPFH) or "object_pose" (where both clouds' object poses are known or estimated, the
+    # alignment they imply; ICP and CPD refine it as after RANSAC). See register_from_poses.
+    registration_start: str = "global"
     cpd_iterations: int = 20
     cpd_points: int = 200
     cpd_w: float = 0.1
@@ -115,6 +121,8 @@ def check_metric_params(p: MetricParams) -> None:
     in_range(p, "ransac_confidence", 0.0, 1.0)
     require(p.noise_fraction < 1.0, "noise_fraction", p.noise_fraction, "0 <= value < 1")
     require(p.cpd_w < 1.0, "cpd_w", p.cpd_w, "0 <= value < 1")
+    require(p.registration_start in REGISTRATION_STARTS, "registration_start", p.registration_start,
+            " or ".join(repr(v) for v in REGISTRATION_STARTS))
 
 
 class Unscorable(ValueError):
@@ -333,6 +341,32 @@ def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = Metr
     return refine(src, tgt, T_icp, params)
 
 
+def normalised_from_camera(X_CG, p_cp_C) -> np.ndarray:
+    """4x4 map of C into a grasp's normalised gripper frame (to_gripper_frame as a transform)."""
+    R = thesis_from_gripper(X_CG)[:3, :3]
+    N = np.eye(4)
+    N[:3, :3] = R.T
+    N[:3, 3] = -R.T @ np.asarray(p_cp_C, float).reshape(3)
+    return N
+
+
+def pose_start(X_HO_src, X_HO_tgt) -> np.ndarray:
+    """The alignment of src onto tgt that their object poses imply (each X_HO: the object's
+    frame O in that cloud's normalised gripper frame): a point of O seen in src at X_HO_src o
+    lies in tgt at X_HO_tgt o."""
+    return np.asarray(X_HO_tgt, float) @ np.linalg.inv(np.asarray(X_HO_src, float))
+
+
+def register_from_poses(src: PreparedCloud, tgt: PreparedCloud, X_HO_src, X_HO_tgt,
+                        params: MetricParams = MetricParams()) -> PairMetrics:
+    """registration_start "object_pose": ICP -> CPD of src onto tgt from pose_start. Where the
+    object's pose is known in both clouds (a demonstrator's record, the robot's estimate of its
+    target), that alignment replaces the identity / flip / RANSAC starts of register(): on a
+    near-symmetric object (a mug's rim seen from above fits at any turn about its axis) those
+    find an optimum that says nothing about which part the grasp holds."""
+    return refine(src, tgt, icp(src, tgt, pose_start(X_HO_src, X_HO_tgt), params)[1], params)
+
+
 # ---------------------------------------------------------------------------------------------
 # Normalisation and the suitability metric (Sec. 3.5.2.4, 3.5.3).
 
@@ -383,6 +417,8 @@ class GraspRecord:
     cloud_C: np.ndarray
     X_CG: np.ndarray
     p_C: np.ndarray
+    # The object's pose in C where it is known (a demonstrator's record), else None.
+    X_CO: Optional[np.ndarray] = None
 
 
 @dataclass
@@ -396,6 +432,9 @@ class DemoSet:
     skipped: int = 0                # unscorable demonstrations left out
     # The pairs' metrics: {(i, j): {"d_reg", "d_rot", "d_rot_sym", "d_cp"}}, i < j.
     pairs: dict = field(default_factory=dict)
+    # Per usable demonstration, its object frame in its normalised gripper frame (X_HO), when
+    # the set was registered from object poses (registration_start "object_pose"), else None.
+    X_HO: Optional[list] = None
 
 
 def _map(fn, items, workers):
@@ -406,20 +445,33 @@ def _map(fn, items, workers):
 
 
 def build_demo_set(task, records, params: MetricParams = MetricParams(), workers=1) -> DemoSet:
-    clouds, skipped = [], 0
+    """The demonstrations of one task prepared, and their pairs registered (registration_start:
+    "object_pose" needs every record's X_CO)."""
+    by_pose = params.registration_start == "object_pose"
+    if by_pose and any(r.X_CO is None for r in records):
+        raise ValueError(f"task '{task}': registration_start 'object_pose' needs the object's pose "
+                         f"(X_CO) in every demonstration record")
+    clouds, X_HO, skipped = [], [], 0
     for r in records:
         try:
             clouds.append(process_grasp(r.cloud_C, r.X_CG, r.p_C, params))
         except Unscorable:
             skipped += 1
+            continue
+        if by_pose:
+            X_HO.append(normalised_from_camera(r.X_CG, r.p_C) @ np.asarray(r.X_CO, float))
     if len(clouds) < 2:
         raise ValueError(f"task '{task}': fewer than 2 usable demonstrations")
     pairs = [(i, j) for i in range(len(clouds)) for j in range(i + 1, len(clouds))]
-    pm = _map(lambda ij: register(clouds[ij[0]], clouds[ij[1]], params), pairs, workers)
+    if by_pose:
+        pm = _map(lambda ij: register_from_poses(clouds[ij[0]], clouds[ij[1]], X_HO[ij[0]],
+                                                 X_HO[ij[1]], params), pairs, workers)
+    else:
+        pm = _map(lambda ij: register(clouds[ij[0]], clouds[ij[1]], params), pairs, workers)
     table = {ij: {k: float(getattr(p, k)) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
              for ij, p in zip(pairs, pm)}
     return DemoSet(task, clouds, NormParams.of([p.d_rot for p in pm]), NormParams.of([p.d_rot_sym for p in pm]),
-                   NormParams.of([p.d_cp for p in pm]), skipped, table)
+                   NormParams.of([p.d_cp for p in pm]), skipped, table, X_HO if by_pose else None)
 
 
 @dataclass
@@ -465,7 +517,8 @@ def score_candidates(demo: DemoSet, cloud_C, candidates, params: MetricParams = 
 
 def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbourhood=0.02,
                             friction_deg=25.0, approach_jitter_deg=20.0, grasp_depth=0.03,
-                            clearance=0.01, approaches=None):
+                            clearance=0.01, approaches=None, seeds=None, seed_fraction=0.0,
+                            seed_radius=0.015):
     """Parallel-jaw candidates for `gripper` on an isolated object cloud (C frame; camera at
     the origin).
 
@@ -480,7 +533,10 @@ def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbou
     along the closing axis y_G, its fingertips grasp_depth beyond p.
     approaches: optional (K, 3) unit directions (frame C); each sample then draws its approach
     from them (jittered) instead of against the normal (side grasps of a cloud seen from
-    above), as a demonstrator chooses a direction and clicks a visible point."""
+    above), as a demonstrator chooses a direction and clicks a visible point.
+    seeds: optional (contacts (K, 3), approaches (K, 3)), frame C: a fraction seed_fraction of
+    the samples takes a random seed k, its contact a cloud point within seed_radius of
+    contacts[k] and its approach approaches[k] (jittered); the rest as above."""
     if not 0.0 < grasp_depth <= gripper.pad_height:
         raise ValueError(f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]")
     P = np.asarray(points_C, float)
@@ -494,9 +550,19 @@ def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbou
     for _ in range(20 * n):
         if len(out) >= n:
             break
-        i = int(rng.integers(len(P)))
+        if seeds is not None and len(seeds[0]) and rng.random() < seed_fraction:
+            k = int(rng.integers(len(seeds[0])))
+            near = tree.query_ball_point(seeds[0][k], seed_radius)
+            if not near:
+                continue
+            i = int(near[int(rng.integers(len(near)))])
+            base = np.asarray(seeds[1][k], float)
+        else:
+            i = int(rng.integers(len(P)))
+            base = None
         p, nrm = P[i], N[i]
-        base = -nrm if approaches is None else np.asarray(approaches)[int(rng.integers(len(approaches)))]
+        if base is None:
+            base = -nrm if approaches is None else np.asarray(approaches)[int(rng.integers(len(approaches)))]
         a = base + np.tan(np.deg2rad(approach_jitter_deg)) * rng.normal(size=3) / np.sqrt(3)
         a /= np.linalg.norm(a)
         nb = P[tree.query_ball_point(p, neighbourhood)] - p
@@ -585,9 +651,14 @@ class TaskGraspMetric(LeafSystem):
         self._cands = self.DeclareAbstractInputPort(
             name="candidate_grasps", model_value=AbstractValue.Make([]))
         self._task = self.DeclareAbstractInputPort(name="task", model_value=AbstractValue.Make(""))
+        # The object's estimated pose in C (4x4), or an empty array where there is none; left
+        # unconnected, none (registration_start "object_pose" then falls back to "global").
+        self._X_CO = self.DeclareAbstractInputPort(
+            name="object_pose", model_value=AbstractValue.Make(np.zeros((0, 4))))
         self.DeclareAbstractOutputPort(
             name="scores", alloc=lambda: AbstractValue.Make([]), calc=weak(self._calc),
-            prerequisites_of_calc={self._cloud.ticket(), self._cands.ticket(), self._task.ticket()})
+            prerequisites_of_calc={self._cloud.ticket(), self._cands.ticket(), self._task.ticket(),
+                                   self._X_CO.ticket()})
 
     @property
     def tasks(self):
@@ -605,8 +676,10 @@ class TaskGraspMetric(LeafSystem):
         if task not in self._demos:
             raise ValueError(f"TaskGraspMetric: unknown task '{task}' (allowed: {', '.join(self.tasks)})")
         if self._shared:
+            X_CO = np.asarray(self._X_CO.Eval(context), float) if self._X_CO.HasValue(context) else None
+            X_CO = X_CO if X_CO is not None and X_CO.shape == (4, 4) else None
             out.set_value(self._rank_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
-                                                self._norm, self._k, self._sym, self._rank))
+                                                self._norm, self._k, self._sym, self._rank, X_CO))
             return
         out.set_value(score_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
                                        self._norm, self._k, self._sym, self._workers))

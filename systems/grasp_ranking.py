@@ -234,11 +234,32 @@ def register_group(demo: gm.DemoSet, src: gm.PreparedCloud, A, q, params: gm.Met
     return out
 
 
+def register_group_from_pose(demo: gm.DemoSet, src: gm.PreparedCloud, X_HO, A, q,
+                             params: gm.MetricParams):
+    """register_group's arrays when the object's pose in the reference frame (X_HO) and in
+    every demonstration (demo.X_HO) is known: one registration per demonstration from the
+    alignment the poses imply (gm.register_from_poses), composed with each candidate's A_c."""
+    m = len(A)
+    out = {k: np.zeros((m, len(demo.clouds))) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
+    for j, tgt in enumerate(demo.clouds):
+        pm = gm.register_from_poses(src, tgt, X_HO, demo.X_HO[j], params)
+        d_rot, d_sym, d_cp = composed_metrics(pm, A[:, :3, :3], q)
+        out["d_reg"][:, j] = pm.d_reg
+        out["d_rot"][:, j] = d_rot
+        out["d_rot_sym"][:, j] = d_sym
+        out["d_cp"][:, j] = d_cp
+    return out
+
+
 def rank_candidates(demo: gm.DemoSet, cloud_C, candidates, params: gm.MetricParams = gm.MetricParams(),
-                    normalization="minmax", k=None, symmetry=False, rank: RankParams = RankParams()) -> list:
+                    normalization="minmax", k=None, symmetry=False, rank: RankParams = RankParams(),
+                    X_CO=None) -> list:
     """GraspScore per candidate ((X_CG, p_C) pairs or CandidateGrasp, frame C, X_CG in the robot's
     G), in their order, from registrations shared by the candidates (module docstring): the same
-    fields as score_candidate's, unscorable candidates with the reason isolate_object gives."""
+    fields as score_candidate's, unscorable candidates with the reason isolate_object gives.
+    X_CO: the object's estimated pose in C; with a demonstration set registered from object
+    poses (demo.X_HO), registrations start from the alignment it implies
+    (register_group_from_pose), else from the hypotheses of register_group."""
     if normalization not in gm.NORMALIZATIONS:
         raise ValueError(f"unknown normalization '{normalization}' (allowed: {', '.join(gm.NORMALIZATIONS)})")
     pairs = [(c.X_CG, c.p_C) if hasattr(c, "X_CG") else c for c in candidates]
@@ -260,7 +281,11 @@ def rank_candidates(demo: gm.DemoSet, cloud_C, candidates, params: gm.MetricPara
         src = gm.prepare_cloud((g.points_C - pg[0]) @ Rg[0], params)   # the ref's normalised frame
         A = relative_motions(Rg, pg, 0)
         q = (pg - pg[0]) @ Rg[0]
-        per = register_group(demo, src, A, q, params, rank)
+        if X_CO is not None and demo.X_HO is not None:
+            X_HO = gm.normalised_from_camera(X[idx[0]], pg[0]) @ np.asarray(X_CO, float)
+            per = register_group_from_pose(demo, src, X_HO, A, q, params)
+        else:
+            per = register_group(demo, src, A, q, params, rank)
         rot_key = "d_rot_sym" if symmetry else "d_rot"
         for row, i in enumerate(idx):
             raw = {key: v[row].copy() for key, v in per.items()}

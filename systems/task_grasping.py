@@ -53,6 +53,12 @@ class TaskGraspConfig:
     approach_elevations_deg: list[float] = field(default_factory=lambda: [0.0, 30.0, 60.0, 90.0])
     approach_azimuths: int = 12
     approach_jitter_deg: float = 8.0
+    # Fraction of the raw samples whose contact is drawn within demonstrated_radius (m) of a
+    # demonstrated contact carried to the target's estimated pose, approaching as that
+    # demonstration did (jittered): the sampler also looks where the demonstrator grasped (a
+    # handle is a few per cent of a mug's surface); the metric scores every candidate alike.
+    demonstrated_fraction: float = 0.5
+    demonstrated_radius: float = 0.015
     # The fingertips reach this far past the contact point (the demonstrations' grasp_depth).
     grasp_depth: float = 0.03
     # Gap between the object and each pad before closing, m.
@@ -73,12 +79,13 @@ class TaskGraspConfig:
     # below which a background point is table.
     scene_radius: float = 0.22
     table_z: float = 0.006
-    # Task-suitable: m_suit <= quantile(demonstrations' leave-one-out m_suit) * margin, and
-    # in any case the min_suitable most suitable scorable candidates (the metric ranks well
-    # where a partly seen target puts every m_suit above the demonstrations' own spread).
-    suitable_quantile: float = 0.9
-    suitable_margin: float = 1.5
-    min_suitable: int = 3
+    # Task-suitable: m_suit <= quantile(demonstrations' leave-one-out m_suit) * margin (by
+    # default: as close to the demonstrations as the median demonstration is to the others),
+    # and in any case the min_suitable most suitable scorable candidates (0: none; a grasp is
+    # then suitable on its own merit or not at all).
+    suitable_quantile: float = 0.5
+    suitable_margin: float = 1.0
+    min_suitable: int = 0
     seed: int = 0
 
 
@@ -97,6 +104,8 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
                         "margin", "max_self_points", "max_obstacle_points", "table_z",
                         "seed"), 0.0)
     checks.in_range(c, "suitable_quantile", 0.0, 1.0)
+    checks.in_range(c, "demonstrated_fraction", 0.0, 1.0)
+    checks.at_least(c, ("demonstrated_radius",), 0.0, strict=True)
     checks.require(c.min_suitable >= 0, "min_suitable", c.min_suitable, "an integer >= 0")
 
 
@@ -116,15 +125,20 @@ def approach_directions(cfg: TaskGraspConfig) -> np.ndarray:
     return np.asarray(out)
 
 
-def task_cloud(seg: Segmentation, te: Optional[TargetEstimate], depth: np.ndarray, X_WC,
-               camera: tuple, cfg: TaskGraspConfig) -> tuple:
-    """(object points W, table points W): the target region's points with the shape estimate's
-    (module docstring, 1), and the camera's table points within scene_radius of them."""
+def object_cloud(seg: Segmentation, te: Optional[TargetEstimate]) -> np.ndarray:
+    """The target region's points with the shape estimate's, W (module docstring, 1)."""
     t = seg.target_index
     obj = [np.asarray(seg.regions[t].points, float)] if t is not None else []
     if te is not None and te.points is not None and len(te.points):
         obj.append(np.asarray(te.points, float))
-    obj = np.vstack(obj) if obj else np.zeros((0, 3))
+    return np.vstack(obj) if obj else np.zeros((0, 3))
+
+
+def task_cloud(seg: Segmentation, te: Optional[TargetEstimate], depth: np.ndarray, X_WC,
+               camera: tuple, cfg: TaskGraspConfig) -> tuple:
+    """(object points W, table points W): object_cloud, and the camera's table points within
+    scene_radius of them."""
+    obj = object_cloud(seg, te)
     if not len(obj):
         return obj, np.zeros((0, 3))
     fx, fy, cx, cy = camera
@@ -136,22 +150,38 @@ def task_cloud(seg: Segmentation, te: Optional[TargetEstimate], depth: np.ndarra
     return obj, P[near & background & (P[:, 2] <= cfg.table_z)]
 
 
+def demonstrated_grasps(records) -> tuple:
+    """(contacts (n, 3), approaches (n, 3)) of demonstration records (GraspRecord with X_CO) in
+    their object's frame O."""
+    recs = [r for r in records if r.X_CO is not None]
+    p = np.array([np.linalg.solve(r.X_CO, np.append(r.p_C, 1.0))[:3] for r in recs]).reshape(-1, 3)
+    a = np.array([np.asarray(r.X_CO)[:3, :3].T @ np.asarray(r.X_CG)[:3, 2] for r in recs]).reshape(-1, 3)
+    return p, a
+
+
 def sample_candidates(object_W: np.ndarray, X_WC, gripper: GripperGeometry,
-                      cfg: TaskGraspConfig, rng) -> list:
+                      cfg: TaskGraspConfig, rng, seeds_W=None) -> list:
     """Up to cfg.candidates grasps (X_WG 4x4, contact p_W) on the object's points: the antipodal
     sampler run in the camera frame (its normals face the camera) with the approaches of
-    `approach_directions` (rotated into C)."""
+    `approach_directions` (rotated into C), and a fraction cfg.demonstrated_fraction seeded by
+    seeds_W (contacts, approaches in W: demonstrated grasps at the estimated pose), if any."""
     X_WC = as_matrix(X_WC)
     X_CW = np.linalg.inv(X_WC)
     P_C = object_W @ X_CW[:3, :3].T + X_CW[:3, 3]
     dirs_C = approach_directions(cfg) @ X_CW[:3, :3].T
+    seeds = None
+    if seeds_W is not None and len(seeds_W[0]):
+        seeds = (np.asarray(seeds_W[0]) @ X_CW[:3, :3].T + X_CW[:3, 3],
+                 np.asarray(seeds_W[1]) @ X_CW[:3, :3].T)
     out = []
     # Most raw samples cannot be grasped (the bottom, across a body wider than the jaws open):
     # draw in batches until enough pass or max_batches are spent.
     for _ in range(cfg.max_batches):
         for X_CG, p_C in sample_antipodal_grasps(
                 P_C, cfg.candidates, rng, gripper, approach_jitter_deg=cfg.approach_jitter_deg,
-                grasp_depth=cfg.grasp_depth, clearance=cfg.clearance, approaches=dirs_C):
+                grasp_depth=cfg.grasp_depth, clearance=cfg.clearance, approaches=dirs_C,
+                seeds=seeds, seed_fraction=cfg.demonstrated_fraction,
+                seed_radius=cfg.demonstrated_radius):
             X_WG = X_WC @ X_CG
             # the sampler measures the width on a thin slab at the contact; the pads span more
             if not geometry_problem(X_WG, object_W, gripper, cfg):
@@ -183,13 +213,17 @@ def gripper_boxes(X_WG: np.ndarray, opening: float, g: GripperGeometry) -> list:
 def swept_boxes(X_WG: np.ndarray, opening: float, g: GripperGeometry, sweep: float,
                 step: float) -> list:
     """The gripper's boxes at the grasp and at every `step` back along the approach, up to
-    `sweep` (the pre-grasp line)."""
-    out = []
+    `sweep` (the pre-grasp line). The approach z_G is an axis of every box, so where a box is
+    at least `step` long along it its copies overlap into one box that long plus the sweep:
+    that one box stands for them (the same points inside)."""
+    shifts = np.arange(0.0, sweep + 1e-9, step)
     z = X_WG[:3, 2]
-    for s in np.arange(0.0, sweep + 1e-9, step):
-        X = X_WG.copy()
-        X[:3, 3] = X_WG[:3, 3] - s * z
-        out += gripper_boxes(X, opening, g)
+    out = []
+    for c, R, h in gripper_boxes(X_WG, opening, g):
+        if step <= 2 * h[2] + 1e-12:
+            out.append((c - 0.5 * shifts[-1] * z, R, h + [0.0, 0.0, 0.5 * shifts[-1]]))
+        else:
+            out += [(c - s * z, R, h) for s in shifts]
     return out
 
 
@@ -205,26 +239,32 @@ def boxes_contain(points: np.ndarray, boxes: list, margin: float = 0.0) -> np.nd
 def boxes_meet_columns(points: np.ndarray, boxes: list, margin: float = 0.0) -> np.ndarray:
     """Bool mask of the points whose column (from the table up to the point: what a camera
     above knows of a surface it sees, 2.5-D) meets any of the boxes (grown by margin): the
-    vertical segment clipped against each box's slabs."""
+    vertical segment clipped against each box's slabs. Columns are vertical, so each box
+    clips only the points within its xy bounds; all (box, point) pairs in one batch."""
+    points = np.asarray(points, float).reshape(-1, 3)
     hit = np.zeros(len(points), bool)
-    if not len(points):
+    if not len(points) or not boxes:
         return hit
-    top = np.asarray(points, float)
-    bottom = top.copy()
-    bottom[:, 2] = 0.0
-    for c, R, h in boxes:
-        a, d = (bottom - c) @ R, (top - bottom) @ R   # segment a + t d, t in [0, 1], local
-        lo, hi = np.zeros(len(a)), np.ones(len(a))
-        for k in range(3):
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t1 = (-h[k] - margin - a[:, k]) / d[:, k]
-                t2 = (h[k] + margin - a[:, k]) / d[:, k]
-            par = np.abs(d[:, k]) < 1e-12
-            inside = np.abs(a[:, k]) <= h[k] + margin
-            t_in = np.where(par, np.where(inside, 0.0, 2.0), np.minimum(t1, t2))
-            t_out = np.where(par, np.where(inside, 1.0, -1.0), np.maximum(t1, t2))
-            lo, hi = np.maximum(lo, t_in), np.minimum(hi, t_out)
-        hit |= lo <= hi
+    c = np.array([b[0] for b in boxes], float)
+    R = np.array([b[1] for b in boxes], float)
+    h = np.array([b[2] for b in boxes], float) + margin
+    reach = np.einsum("bij,bj->bi", np.abs(R[:, :2, :]), h)         # xy half-extents
+    box, idx = np.nonzero(np.all(np.abs(points[None, :, :2] - c[:, None, :2])
+                                 <= reach[:, None, :], axis=2))
+    if not len(idx):
+        return hit
+    top, Rb, hb = points[idx], R[box], h[box]
+    a = np.einsum("ni,nij->nj", top * [1.0, 1.0, 0.0] - c[box], Rb)  # segment a + t d, t in [0, 1]
+    d = top[:, 2:3] * Rb[:, 2, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (-hb - a) / d
+        t2 = (hb - a) / d
+    par = np.abs(d) < 1e-12
+    inside = np.abs(a) <= hb
+    t_in = np.where(par, np.where(inside, 0.0, 2.0), np.minimum(t1, t2))
+    t_out = np.where(par, np.where(inside, 1.0, -1.0), np.maximum(t1, t2))
+    met = np.maximum(t_in.max(axis=1), 0.0) <= np.minimum(t_out.min(axis=1), 1.0)
+    hit[idx[met]] = True
     return hit
 
 
@@ -374,16 +414,21 @@ class TaskGraspCandidates(LeafSystem):
 
     Inputs "segmentation", "target_estimate" (abstract), "depth_image" (ImageDepth32F),
     "X_WC" (abstract RigidTransform). Outputs "point_cloud" (abstract (N, 3) in C: the
-    target's points, its shape estimate's and the table around it) and "candidate_grasps"
+    target's points, its shape estimate's and the table around it), "object_pose" (abstract
+    4x4 X_CO of the target's pose estimate, empty without one) and "candidate_grasps"
     (abstract list of CandidateGrasp in C, the grasp metric's input). Seeded: the same view
     gives the same candidates."""
 
     def __init__(self, gripper: GripperGeometry, width: int, height: int, fov_y_deg: float,
-                 config: TaskGraspConfig = TaskGraspConfig()):
+                 config: TaskGraspConfig = TaskGraspConfig(), demonstrated=None):
+        """demonstrated: (contacts (n, 3), approaches (n, 3)) of the task's demonstrations in
+        the object's frame O (demonstrated_grasps), which seed the sampler at the target's
+        estimated pose; None: none."""
         super().__init__()
         self.set_name("task_grasp_candidates")
         check_task_grasp_config(config)
         self._g, self._cfg = gripper, config
+        self._demonstrated = demonstrated
         self._camera = intrinsics(width, height, fov_y_deg)
         self._seg = self.DeclareAbstractInputPort(
             name="segmentation", model_value=AbstractValue.Make(Segmentation()))
@@ -400,6 +445,10 @@ class TaskGraspCandidates(LeafSystem):
             name="candidate_grasps", alloc=lambda: AbstractValue.Make([]),
             calc=weak(self._calc_candidates),
             prerequisites_of_calc={self.all_input_ports_ticket()})
+        self.DeclareAbstractOutputPort(
+            name="object_pose", alloc=lambda: AbstractValue.Make(np.zeros((0, 4))),
+            calc=weak(self._calc_object_pose),
+            prerequisites_of_calc={self._seg.ticket(), self._te.ticket(), self._X_WC.ticket()})
 
     def _clouds_W(self, context) -> tuple:
         seg = self._seg.Eval(context)
@@ -413,6 +462,14 @@ class TaskGraspCandidates(LeafSystem):
         P = np.vstack([obj, table])
         output.set_value(P @ X_CW[:3, :3].T + X_CW[:3, 3])
 
+    def _calc_object_pose(self, context, output):
+        """X_CO of the target's pose estimate (a mesh fitted to its region), else empty."""
+        te = self._te.Eval(context) if self._seg.Eval(context).target_index is not None else None
+        if te is None or te.X_WO is None:
+            output.set_value(np.zeros((0, 4)))
+            return
+        output.set_value(np.linalg.inv(as_matrix(self._X_WC.Eval(context))) @ np.asarray(te.X_WO, float))
+
     def _calc_candidates(self, context, output):
         obj, _ = self._clouds_W(context)
         if len(obj) < 10:
@@ -421,7 +478,13 @@ class TaskGraspCandidates(LeafSystem):
         X_WC = as_matrix(self._X_WC.Eval(context))
         X_CW = np.linalg.inv(X_WC)
         rng = np.random.default_rng(self._cfg.seed)
+        te = self._te.Eval(context)
+        seeds = None
+        if self._demonstrated is not None and te.X_WO is not None:
+            X_WO = np.asarray(te.X_WO, float)
+            seeds = (self._demonstrated[0] @ X_WO[:3, :3].T + X_WO[:3, 3],
+                     self._demonstrated[1] @ X_WO[:3, :3].T)
         out = []
-        for X_WG, p_W in sample_candidates(obj, X_WC, self._g, self._cfg, rng):
+        for X_WG, p_W in sample_candidates(obj, X_WC, self._g, self._cfg, rng, seeds):
             out.append(CandidateGrasp(X_CW @ X_WG, X_CW[:3, :3] @ p_W + X_CW[:3, 3]))
         output.set_value(out)

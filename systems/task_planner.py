@@ -9,7 +9,8 @@ ties to the most suitable. If nothing is in its way, the target is picked with i
 its swept footprint is *BBox and Alg. 1 carries on as in NBO (the tree, Eq. 1, the fallbacks:
 systems/planner.choose_by_tree): the bag on the handle goes before the bag on the rim when the
 task needs the handle, and the other way round when it needs the rim.
-Without a valid suitable candidate the most suitable valid ones stand in (said in the reason);
+Without a valid suitable candidate the most suitable valid one stands in, blocked or not (said
+in the reason);
 without any valid candidate, plain NBO plans (top-down grasps of the target's footprint).
 """
 
@@ -27,7 +28,7 @@ from systems.planner import (EXCLUSION_ANGLE, EXCLUSION_RADIUS, PlanDecision, Pl
                              PlannerSystem, Scene, _pick_top, choose_by_tree, nbo_plan)
 from systems.registration import TargetEstimate
 from systems.task_grasping import (TaskCandidate, TaskGraspConfig, assess_candidate,
-                                   gripper_boxes, gripper_footprint, task_cloud)
+                                   gripper_boxes, gripper_footprint, object_cloud)
 from systems.table_grid import TableGrid
 
 P = "nbo-task"
@@ -71,17 +72,18 @@ def mark_suitable(cands: list, threshold: float, at_least: int,
                   reachable: Callable[[np.ndarray], bool] = lambda X: True) -> None:
     """Marks the candidates whose m_suit is at most the threshold, and in any case the
     `at_least` most suitable valid ones the arm reaches, as task-suitable; fills
-    TaskCandidate.reachable where it was asked (most suitable first)."""
+    TaskCandidate.reachable where that needed asking (most suitable first; the planner asks
+    for the others it considers, in its order)."""
     for c in cands:
         c.suitable = bool(np.isfinite(c.m_suit) and c.m_suit <= threshold)
     found = 0
     for c in rank(cands):
-        if found >= at_least and not (c.suitable and c.valid):
-            continue
+        if found >= at_least:
+            break
         if not (c.valid and np.isfinite(c.m_suit)):
             continue
         c.reachable = bool(reachable(c.X_WG))
-        if c.reachable and found < at_least:
+        if c.reachable:
             c.suitable = True
             found += 1
 
@@ -119,11 +121,18 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
     free = task_cfg.max_obstacle_points
 
     def order(c):
+        """Among suitable grasps the freest, then the most suitable; without a suitable one,
+        the most suitable (uncovered first if blocked)."""
         blocked = c.n_obstacle_points > free
-        return (blocked, c.n_obstacle_points if blocked else 0, c.m_suit)
+        return ((blocked, c.n_obstacle_points if blocked else 0, c.m_suit) if not note
+                else (c.m_suit,))
 
-    star = next((c for c in sorted(pool, key=order)
-                 if (c.reachable if c.reachable is not None else reachable(c.X_WG))), None)
+    def reaches(c):
+        if c.reachable is None:
+            c.reachable = bool(reachable(c.X_WG))
+        return c.reachable
+
+    star = next((c for c in sorted(pool, key=order) if reaches(c)), None)
     if star is None:
         d = nbo_plan(scene, target, te, config)
         d.planner, d.reason = P, f"no reachable candidate grasp for {task!r}; NBO: {d.reason}"
@@ -160,38 +169,34 @@ def ik_reachable(kinematics, approach_height: float, q_seed) -> Callable[[np.nda
 class NboTaskPlanner(PlannerSystem):
     """nbo-task. Inputs besides the planners' ("segmentation", "target_estimate",
     "exclusions"): "candidate_grasps" (list of CandidateGrasp, frame C), "scores" (list of
-    GraspScore, one per candidate), "X_WC", "depth_image"; output "decision"."""
+    GraspScore, one per candidate), "X_WC"; output "decision"."""
 
     def __init__(self, config: PlannerConfig, gripper, task: str, threshold: float,
-                 task_config: TaskGraspConfig, camera: tuple, kinematics=None,
+                 task_config: TaskGraspConfig, kinematics=None,
                  approach_height: float = 0.14, q_seed=None, grid: TableGrid = TableGrid()):
-        """camera: (fx, fy, cx, cy) of the depth image; kinematics: a ControllerKinematics
-        to check that the arm reaches a grasp (None: every grasp is reachable)."""
+        """kinematics: a ControllerKinematics to check that the arm reaches a grasp (None:
+        every grasp is reachable)."""
         self._task, self._threshold, self._task_cfg = task, float(threshold), task_config
-        self._gripper, self._camera = gripper, camera
+        self._gripper = gripper
         self._reachable = (ik_reachable(kinematics, approach_height, q_seed)
                            if kinematics is not None else (lambda X: True))
         super().__init__("nbo_task_planner", config, gripper, grid)
 
     def _declare_inputs(self) -> list:
-        from pydrake.systems.sensors import ImageDepth32F
         self._cands = self.DeclareAbstractInputPort(
             name="candidate_grasps", model_value=AbstractValue.Make([]))
         self._scores = self.DeclareAbstractInputPort(
             name="scores", model_value=AbstractValue.Make([]))
         self._X_WC = self.DeclareAbstractInputPort(
             name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
-        self._depth = self.DeclareAbstractInputPort(
-            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F(1, 1)))
-        return [self._cands, self._scores, self._X_WC, self._depth]
+        return [self._cands, self._scores, self._X_WC]
 
     def candidates(self, context, seg, te) -> list:
         """The candidates in W, scored and assessed."""
         X_WC = as_matrix(self._X_WC.Eval(context))
         raw = self._cands.Eval(context)
         scores = self._scores.Eval(context) if raw else []
-        depth = np.asarray(self._depth.Eval(context).data, float)[:, :, 0]
-        obj, _ = task_cloud(seg, te, depth, X_WC, self._camera, self._task_cfg)
+        obj = object_cloud(seg, te)
         excl = self._exclusions.Eval(context) if self._exclusions.HasValue(context) else None
         out = []
         for cg, sc in zip(raw, scores):
