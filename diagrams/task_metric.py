@@ -54,8 +54,10 @@ class TaskMetricSpec:
     # the thesis's start, which needs neither.
     metric: MetricParams = field(
         default_factory=lambda: MetricParams(registration_start="object_pose"))
+    # subset_k 3: a candidate on a rim is compared with the demonstrations that held the rim
+    # where it does, not with every grasp around it (the suitability threshold is scored so too).
     normalization: str = "minmax"
-    subset_k: typing.Optional[int] = None
+    subset_k: typing.Optional[int] = 3
     symmetry: bool = True
     # The candidate grasps, their geometry and the suitability threshold.
     candidates: TaskGraspConfig = field(default_factory=TaskGraspConfig)
@@ -122,5 +124,5 @@ def make_task_metric(scenario) -> tuple:
     metric = TaskGraspMetric({scenario.task: records}, g.metric, g.normalization,
                              g.subset_k, g.symmetry)
     threshold = suitability_threshold(metric.demo_set(scenario.task), g.candidates, g.symmetry,
-                                      g.normalization)
+                                      g.normalization, g.subset_k)
     return metric, threshold, demonstrated_grasps(records)

@@ -486,8 +486,16 @@ class GraspScore:
 
 
 def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = MetricParams(),
-                    normalization="minmax", k=None, symmetry=False, workers=1) -> GraspScore:
-    pm = _map(lambda d: register(cand, d, params), demo.clouds, workers)
+                    normalization="minmax", k=None, symmetry=False, workers=1,
+                    X_HO=None) -> GraspScore:
+    """One candidate against every demonstration; X_HO: the object's frame in the candidate's
+    normalised frame, which (with a set registered from poses, demo.X_HO) starts each
+    registration from the poses (register_from_poses) instead of register()'s starts."""
+    if X_HO is not None and demo.X_HO is not None:
+        pm = _map(lambda j: register_from_poses(cand, demo.clouds[j], X_HO, demo.X_HO[j], params),
+                  range(len(demo.clouds)), workers)
+    else:
+        pm = _map(lambda d: register(cand, d, params), demo.clouds, workers)
     per = {key: np.array([getattr(p, key) for p in pm]) for key in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
     rot = per["d_rot_sym"] if symmetry else per["d_rot"]
     m, r, c, _ = m_suit(rot, per["d_cp"], per["d_reg"], demo.rot_sym if symmetry else demo.rot, demo.cp,
@@ -496,9 +504,10 @@ def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = M
 
 
 def score_candidates(demo: DemoSet, cloud_C, candidates, params: MetricParams = MetricParams(),
-                     normalization="minmax", k=None, symmetry=False, workers=1) -> list:
+                     normalization="minmax", k=None, symmetry=False, workers=1, X_CO=None) -> list:
     """The per-candidate path: each candidate ((X_CG, p_C) or CandidateGrasp) isolated, transformed
-    and registered on its own; a GraspScore per candidate, in order."""
+    and registered on its own; a GraspScore per candidate, in order. X_CO: the object's
+    estimated pose in C (see score_candidate)."""
     scores = []
     for c in candidates:
         X, p = (c.X_CG, c.p_C) if hasattr(c, "X_CG") else c
@@ -507,7 +516,8 @@ def score_candidates(demo: DemoSet, cloud_C, candidates, params: MetricParams = 
         except Unscorable as e:
             scores.append(GraspScore(False, reason=str(e)))
             continue
-        scores.append(score_candidate(demo, prep, params, normalization, k, symmetry, workers))
+        X_HO = None if X_CO is None else normalised_from_camera(X, p) @ np.asarray(X_CO, float)
+        scores.append(score_candidate(demo, prep, params, normalization, k, symmetry, workers, X_HO))
     return scores
 
 
@@ -675,11 +685,11 @@ class TaskGraspMetric(LeafSystem):
         task = self._task.Eval(context)
         if task not in self._demos:
             raise ValueError(f"TaskGraspMetric: unknown task '{task}' (allowed: {', '.join(self.tasks)})")
+        X_CO = np.asarray(self._X_CO.Eval(context), float) if self._X_CO.HasValue(context) else None
+        X_CO = X_CO if X_CO is not None and X_CO.shape == (4, 4) else None
         if self._shared:
-            X_CO = np.asarray(self._X_CO.Eval(context), float) if self._X_CO.HasValue(context) else None
-            X_CO = X_CO if X_CO is not None and X_CO.shape == (4, 4) else None
             out.set_value(self._rank_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
                                                 self._norm, self._k, self._sym, self._rank, X_CO))
             return
         out.set_value(score_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
-                                       self._norm, self._k, self._sym, self._workers))
+                                       self._norm, self._k, self._sym, self._workers, X_CO))

@@ -387,19 +387,20 @@ def gripper_footprint(X_WG: np.ndarray, opening: float, g: GripperGeometry,
 
 
 def suitability_threshold(demo, cfg: TaskGraspConfig, symmetry: bool = True,
-                          normalization: str = "minmax") -> float:
+                          normalization: str = "minmax", k=None) -> float:
     """m_suit above which a grasp is not task-suitable: the demonstrations' leave-one-out
-    m_suit (demonstration i against the others, from the demo set's pair metrics) at
+    m_suit (demonstration i against the others, from the demo set's pair metrics, scored as a
+    candidate is: over the k best registered of them, all if k is None) at
     cfg.suitable_quantile, times cfg.suitable_margin."""
-    pairs = demo.pairs
-    n = len(demo.clouds)
+    from systems.grasp_metric import m_suit
+    rot_key = "d_rot_sym" if symmetry else "d_rot"
     rot = demo.rot_sym if symmetry else demo.rot
     vals = []
-    for i in range(n):
-        r = [p["d_rot_sym" if symmetry else "d_rot"] for (a, b), p in pairs.items() if i in (a, b)]
-        c = [p["d_cp"] for (a, b), p in pairs.items() if i in (a, b)]
-        if r:
-            vals.append(float(np.mean(rot.apply(r, normalization) + demo.cp.apply(c, normalization))))
+    for i in range(len(demo.clouds)):
+        others = [p for (a, b), p in demo.pairs.items() if i in (a, b)]
+        if others:
+            vals.append(m_suit([p[rot_key] for p in others], [p["d_cp"] for p in others],
+                               [p["d_reg"] for p in others], rot, demo.cp, normalization, k)[0])
     if not vals:
         return float("inf")
     return float(np.quantile(vals, cfg.suitable_quantile) * cfg.suitable_margin)

@@ -9,8 +9,8 @@ ties to the most suitable. If nothing is in its way, the target is picked with i
 its swept footprint is *BBox and Alg. 1 carries on as in NBO (the tree, Eq. 1, the fallbacks:
 systems/planner.choose_by_tree): the bag on the handle goes before the bag on the rim when the
 task needs the handle, and the other way round when it needs the rim.
-Without a valid suitable candidate the most suitable valid one stands in, blocked or not (said
-in the reason);
+Without a valid suitable candidate (or none the arm reaches) the most suitable valid one the arm
+reaches stands in, blocked or not (said in the reason);
 without any valid candidate, plain NBO plans (top-down grasps of the target's footprint).
 """
 
@@ -133,6 +133,9 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
         return c.reachable
 
     star = next((c for c in sorted(pool, key=order) if reaches(c)), None)
+    if star is None and not note:          # no suitable grasp the arm reaches: the most suitable it does
+        note = f" (no suitable grasp for {task!r} is reachable: the most suitable reachable)"
+        star = next((c for c in sorted(valid, key=order) if reaches(c)), None)
     if star is None:
         d = nbo_plan(scene, target, te, config)
         d.planner, d.reason = P, f"no reachable candidate grasp for {task!r}; NBO: {d.reason}"

@@ -469,12 +469,19 @@ def test_rank_candidates_reports_unscorable_and_bad_input():
 
 
 @pytest.fixture(scope="module")
-def recorded_pour(tmp_path_factory):
-    """mug_a 'pour' by the scripted demonstrator (diagrams/demo_scene.py, rendered): the first 10
-    grasps as demonstrations, and 20 antipodal candidates on the isolated mug of grasp 10's shot."""
+def pour_shots(tmp_path_factory):
+    """mug_a 'pour' by the scripted demonstrator (diagrams/demo_scene.py, rendered), 11 grasps."""
     from diagrams.demo_scene import DemoConfig, cached_demonstrations
     spec = load_object_spec(OBJECTS / "mug_a.yaml")
-    d = cached_demonstrations(spec, "pour", DemoConfig(grasps=11), tmp_path_factory.mktemp("demos"))
+    return spec, cached_demonstrations(spec, "pour", DemoConfig(grasps=11),
+                                       tmp_path_factory.mktemp("demos"))
+
+
+@pytest.fixture(scope="module")
+def recorded_pour(pour_shots):
+    """The first 10 grasps of pour_shots as demonstrations, and 20 antipodal candidates on the
+    isolated mug of grasp 10's shot."""
+    _, d = pour_shots
     params = gm.MetricParams()
     records = [gm.GraspRecord(c, X, p) for c, X, p in zip(d.clouds[:10], d.X_CG[:10], d.p_C[:10])]
     demo = gm.build_demo_set("pour", records, params)
@@ -508,3 +515,59 @@ def test_shared_ranking_matches_per_candidate_ranking_on_recorded_demonstrations
     agree = (np.abs(np.subtract(*per["d_rot_sym"])) <= 0.1) & (np.abs(np.subtract(*per["d_cp"])) <= 0.005)
     assert same.mean() >= 0.25
     assert agree[same].mean() >= 0.6
+
+
+def test_registration_from_object_poses_recovers_the_grasps_relative_geometry(pour_shots):
+    # Known answer: where both object poses are known, the registration of a candidate's cloud
+    # onto a demonstration's starts from the alignment they imply (registration_start
+    # "object_pose"), so d_rot_sym and d_cp are those of the two grasps in the object's frame O.
+    # Also: the shared ranking equals the per-candidate one (one registration per
+    # demonstration, composed with each candidate's frame; only the voxel grid, laid in each
+    # candidate's frame, differs), and on this shot the candidates holding the handle rank first.
+    spec, d = pour_shots
+    params = gm.MetricParams(registration_start="object_pose")
+    records = [gm.GraspRecord(c, X, p, Xo) for c, X, p, Xo in
+               zip(d.clouds[:10], d.X_CG[:10], d.p_C[:10], d.X_CO[:10])]
+    demo = gm.build_demo_set("pour", records, params)
+    assert demo.X_HO is not None and len(demo.X_HO) == len(demo.clouds) == 10
+    X_CO = d.X_CO[10]
+    obj = gm.isolate_object(d.clouds[10], d.p_C[10], params)
+    from systems.grasp_metric import sample_antipodal_grasps
+    from systems.task_grasping import demonstrated_grasps
+    seeds_O = demonstrated_grasps(records)
+    seeds = (seeds_O[0] @ X_CO[:3, :3].T + X_CO[:3, 3], seeds_O[1] @ X_CO[:3, :3].T)
+    cands = sample_antipodal_grasps(obj, 30, np.random.default_rng(0), GRIPPER, seeds=seeds,
+                                    seed_fraction=0.5)
+    shared = gr.rank_candidates(demo, d.clouds[10], cands, params, "minmax", None, True, X_CO=X_CO)
+    per = gm.score_candidates(demo, d.clouds[10], cands, params, "minmax", None, True, X_CO=X_CO)
+    assert len(cands) == 30 and all(s.scorable for s in shared + per)
+
+    def in_O(X_C, p_C, X_CO):
+        X_OC = np.linalg.inv(X_CO)
+        return (X_OC @ X_C)[:3, :3] @ gm._R_GH, X_OC[:3, :3] @ p_C + X_OC[:3, 3]
+
+    true_rot, true_cp = [], []
+    for X, p in cands:
+        R_c, p_c = in_O(X, p, X_CO)
+        rr, cc = [], []
+        for j in range(10):
+            R_d, p_d = in_O(d.X_CG[j], d.p_C[j], d.X_CO[j])
+            rr.append(gm.symmetric_rotation_distance(R_d.T @ R_c))
+            cc.append(np.linalg.norm(p_c - p_d))
+        true_rot.append(rr)
+        true_cp.append(cc)
+    got_rot = np.array([s.per_demo["d_rot_sym"] for s in shared])
+    got_cp = np.array([s.per_demo["d_cp"] for s in shared])
+    # measured: median errors 0.060-0.076 (3 deg) and 2.4 mm: ICP and CPD refine the start on
+    # the rendered clouds (partial views, camera noise)
+    assert np.median(np.abs(got_rot - np.array(true_rot))) <= 0.12
+    assert np.median(np.abs(got_cp - np.array(true_cp))) <= 0.005
+    m_sh, m_per = np.array([s.m_suit for s in shared]), np.array([s.m_suit for s in per])
+    # measured: Spearman 0.99, largest |m_suit difference| 0.09, median 0.03
+    assert spearmanr(m_sh, m_per)[0] >= 0.9 and np.max(np.abs(m_sh - m_per)) <= 0.2
+    part = spec.task("pour").part
+    on = np.array([np.all(np.abs(in_O(X, p, X_CO)[1] - part.center) <= 0.5 * np.array(part.size) + 0.005)
+                   for X, p in cands])
+    assert 0 < on.sum() < len(on)
+    # measured: the 14 on the handle are the 14 best of both rankings
+    assert on[np.argsort(m_sh)[:on.sum()]].mean() >= 0.9 and on[np.argsort(m_per)[:3]].all()

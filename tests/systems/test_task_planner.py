@@ -113,3 +113,49 @@ def test_a_free_target_is_taken_by_its_part(pile):
         a_O = X_WO[:3, :3].T @ c.X_WG[:3, 2]
         axis = np.asarray(SPEC.task(task).approach.axis)
         assert np.degrees(np.arccos(np.clip(a_O @ axis, -1, 1))) <= 90.0, (task, a_O)
+
+
+def test_the_suitability_threshold_scores_demonstrations_as_candidates_are_scored():
+    # Known answer on a made-up set of 3 demonstrations: pair metrics chosen so that each
+    # demonstration's leave-one-out m_suit is known, over all others and over its best one.
+    from systems.grasp_metric import DemoSet, NormParams
+    from systems.task_grasping import suitability_threshold
+    pairs = {(0, 1): dict(d_reg=0.001, d_rot=0.0, d_rot_sym=0.0, d_cp=0.0),
+             (0, 2): dict(d_reg=0.002, d_rot=1.0, d_rot_sym=1.0, d_cp=0.02),
+             (1, 2): dict(d_reg=0.003, d_rot=0.5, d_rot_sym=0.5, d_cp=0.01)}
+    unit = NormParams(0.0, 1.0, 0.5, 0.5)
+    cp = NormParams(0.0, 0.02, 0.01, 0.01)
+    demo = DemoSet("t", [None] * 3, unit, unit, cp, pairs=pairs)
+    cfg = TaskGraspConfig(suitable_quantile=0.5, suitable_margin=1.0)
+    # all others: demo 0 -> (0 + 2) / 2 = 1.0, demo 1 -> (0 + 1) / 2 = 0.5, demo 2 -> (2 + 1) / 2 = 1.5
+    assert suitability_threshold(demo, cfg, True, "minmax") == pytest.approx(1.0)
+    # the best registered other (lowest d_reg): 0 -> 1 (0.0), 1 -> 0 (0.0), 2 -> 0 (2.0)
+    assert suitability_threshold(demo, cfg, True, "minmax", k=1) == pytest.approx(0.0)
+    assert suitability_threshold(demo, TaskGraspConfig(suitable_quantile=1.0, suitable_margin=1.5),
+                                 True, "minmax", k=1) == pytest.approx(3.0)
+
+
+def test_without_a_reachable_suitable_grasp_the_most_suitable_reachable_one_is_taken(pile):
+    # The free mug, its candidates graded by their distance to the handle (lower = more
+    # suitable), and an arm that reaches none of the suitable ones (m_suit <= 1).
+    seg, te, X_WO = pile
+    free = Segmentation(regions=[_region(0, te.points[te.points[:, 2] > 0.06], "mug")],
+                        target_index=0, on_top={0: []})
+    cfg = TaskGraspConfig(candidates=60)
+    cands = _candidates(free, te, X_WO, "pour", cfg)
+    handle = np.asarray(SPEC.task("pour").part.center)
+    for c in cands:
+        c.m_suit = float(np.linalg.norm(np.linalg.solve(X_WO, np.r_[c.p_W, 1.0])[:3] - handle)) / 0.02
+        c.reachable = None
+    mark_suitable(cands, 1.0, 0)
+    scene = Scene.from_segmentation(free, GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER))
+    reach = lambda X: not any(np.array_equal(X, c.X_WG) for c in cands if c.m_suit <= 1.0)  # noqa: E731
+    d = nbo_task_plan(scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER, reach)
+    assert d.is_target and "the most suitable reachable" in d.reason, d.reason
+    best = min((c for c in cands if c.valid and c.m_suit > 1.0), key=lambda c: c.m_suit)
+    assert d.task_grasp is best
+    for c in cands:
+        c.reachable = None
+    nothing = nbo_task_plan(scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER,
+                            lambda X: False)
+    assert "no reachable candidate grasp" in nothing.reason

@@ -1,0 +1,24 @@
+"""nbo-task end to end in simulation: the grasp metric in the robot's own diagram, the target
+mug carried by its task's part (judged from the simulator's contacts)."""
+
+import numpy as np
+import pytest
+
+from diagrams.episode import run_episode
+from diagrams.scenario import SCENARIO_DIR, load_scenario, perturbed
+from truth.task_grasp import in_part
+
+
+@pytest.mark.parametrize("name", ["mug_a_handover", "mug_a_pour"])
+def test_the_final_grasp_holds_the_mug_by_its_tasks_part(tmp_path, name):
+    s = perturbed(load_scenario(SCENARIO_DIR / f"{name}.yaml", ["planner.name=nbo-task"]), 0)
+    r = run_episode(s, out_dir=tmp_path, record=False, figures=False, progress=False,
+                    verbose=False)
+    assert r["success"], r["reason"]
+    assert r["task"] == s.task and r["task_grasp_success"], r["task_grasp"]
+    part = s.object_spec(s.target).task(s.task).part
+    points = np.array(r["task_grasp"]["contact_points_O"])
+    assert r["task_grasp"]["carried_samples"] > 10 and len(points)
+    assert all(in_part(p, part) for p in points)
+    last = r["records"][-1]
+    assert last["is_target"] and last["reason"].startswith("task grasp free")
