@@ -472,7 +472,8 @@ class TaskGraspCandidates(LeafSystem):
         output.set_value(np.linalg.inv(as_matrix(self._X_WC.Eval(context))) @ np.asarray(te.X_WO, float))
 
     def _calc_candidates(self, context, output):
-        obj, _ = self._clouds_W(context)
+        seg = self._seg.Eval(context)
+        obj = object_cloud(seg, self._te.Eval(context) if seg.target_index is not None else None)
         if len(obj) < 10:
             output.set_value([])
             return
