@@ -68,9 +68,10 @@ STATION_OUTPUTS = ("iiwa.position_measured", "iiwa.velocity_estimated", "iiwa.st
 
 @dataclass
 class StationConfig:
-    # Discrete time step of the plant for lumped bags, s (SAP); scripts/bench_sim.py prices
-    # 2 ms against 3 ms.
-    time_step: float = 0.003
+    # Discrete time step of the plant for lumped bags, s (SAP, implicit in the contacts and
+    # the hinges' damping); scripts/bench_sim.py prices 2, 3 and 5 ms. 5 ms: on 15 random
+    # piles (seed 11) NBO retrieved 15 of 15 as at 3 ms, each episode 1.6x faster.
+    time_step: float = 0.005
     # Time step used instead when scenario.bag_model == "fem", s (at 5 ms a FEM bag dropped
     # 3 cm onto the table bounces off and tumbles; at 2 ms it lands and rests).
     fem_time_step: float = 0.002

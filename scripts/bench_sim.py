@@ -124,6 +124,9 @@ def main(argv=None) -> int:
          f"{base.contact_approximation})", pile, args.settle),
         (f"8-bag pile settling, lumped (2 cells, {base.time_step * 1e3:.0f} ms)",
          with_station(pile, bag_cells=2), args.settle),
+        *[(f"8-bag pile settling, lumped ({base.bag_cells} cells, {dt * 1e3:.0f} ms)",
+           with_station(pile, time_step=dt), args.settle)
+          for dt in (0.002, 0.003, 0.005) if abs(dt - base.time_step) > 1e-9],
         (f"8-bag pile settling, lumped, every bag bent in plane ({IN_PLANE_BENDS[0]:+.0f}/"
          f"{IN_PLANE_BENDS[1]:+.0f} deg per hinge, knuckles)", bent_everywhere(pile),
          args.settle),

@@ -109,10 +109,12 @@ class PickAndPlaceParams:
     approach_height: float = 0.14
     # Lift of the grasped object above the grasp, m.
     lift_height: float = 0.20
-    # Fraction of the iiwa velocity limits used by the trajectories.
-    speed_fraction: float = 0.55
-    # Slower fraction for the Cartesian-like descent, lift and placing moves.
-    fine_speed_fraction: float = 0.25
+    # Fraction of the iiwa velocity limits used by the free moves (to the pre-grasp, carrying,
+    # back home): most of an episode's simulated time is spent in them.
+    speed_fraction: float = 0.85
+    # Slower fraction for the Cartesian-like descent, lift and placing moves (a held bag
+    # swings less).
+    fine_speed_fraction: float = 0.35
     # Number of intermediate IK points of straight-line moves (descend, lift, lower).
     line_points: int = 3
     # Closing: at least / at most this long, done when the jaws' speed drops below close_speed.
