@@ -191,9 +191,12 @@ class SegmenterConfig:
     bag_max_size: list[float] = field(default_factory=lambda: [0.20, 0.11])
     # The thickest bag the robot expects (m). A bag's region is its top, no longer than
     # bag_max_size[0], and the side faces seen beyond its ends, no wider than its thickness:
-    # a region longer than the two together holds two bags or more, and is split again by the
-    # depth edges at halved thresholds (split_oversized; two bags of one color touching level
-    # where one tilts onto the other leave a gap in the edge band). 0 disables.
+    # a region longer than the two together, or wider in the table plane than the diagonal of
+    # the widest bag's cross-section, holds two bags or more. It is split again by the depth
+    # edges at halved thresholds, else at the necks of its outline (split_oversized; two bags
+    # of one color touching level where one tilts onto the other leave a gap in the edge band),
+    # and level neighbours of one color whose union would be that large are not merged.
+    # 0 disables.
     bag_max_thickness: float = 0.05
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
@@ -792,16 +795,48 @@ def longest_bag_region(cfg: SegmenterConfig) -> float:
     return cfg.bag_max_size[0] + cfg.bag_max_thickness if cfg.bag_max_thickness > 0 else np.inf
 
 
+def widest_bag_region(cfg: SegmenterConfig) -> float:
+    """Widest extent (m) across its length a region of one bag may have in the table plane:
+    the diagonal of its cross-section, bag_max_size's width by bag_max_thickness (a bag tilted
+    about its length; its points are in W, so its side faces add nothing more); inf when
+    disabled."""
+    if cfg.bag_max_thickness <= 0:
+        return np.inf
+    return math.hypot(cfg.bag_max_size[1], cfg.bag_max_thickness)
+
+
+def neck_seeds(mask: np.ndarray, min_pixels: int, max_radius_px: float) -> Optional[np.ndarray]:
+    """Two or more bodies of `mask` (H, W bool) joined by narrow necks: the components of the
+    pixels farther than t from the mask's border, for the smallest t (1, 2, ... up to
+    max_radius_px) that leaves two or more of min_pixels / 4 pixels or more (what is left
+    of a bag's region after its border is eroded by t). Returns an (H, W) int32 seed image
+    (-1: no seed; seeds numbered 0..k-1, largest first), or None without such a cut."""
+    inner = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    top = float(inner.max())
+    for t in np.arange(1.0, min(max_radius_px, top), 1.0):
+        k, cc, stats, _ = cv2.connectedComponentsWithStats((inner > t).astype(np.uint8),
+                                                           connectivity=4)
+        area = stats[1:, cv2.CC_STAT_AREA]
+        big = np.flatnonzero(area >= min_pixels / 4) + 1
+        if len(big) >= 2:
+            lut = np.full(k, -1, np.int32)
+            lut[big[np.argsort(-area[big - 1])]] = np.arange(len(big), dtype=np.int32)
+            return lut[cc]
+    return None
+
+
 def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "_Cloud",
                     depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> tuple:
-    """Regions longer in the table plane than one bag can be (longest_bag_region) split across
-    the depth edges found at half, then a quarter of depth_step_min within them: the first
-    threshold that cuts the region into two or more components of min_region_pixels, each
-    wider than a side face (side_max_px), wins, and every pixel of the region joins the nearest
-    component. Regions of a rigid object's color are left whole (its extent is its own).
+    """Regions longer or wider in the table plane than one bag can be (longest_bag_region,
+    widest_bag_region) split across the depth edges found at half, then a quarter of
+    depth_step_min within them: the first threshold that cuts the region into two or more
+    components of min_region_pixels, each wider than a side face (side_max_px), wins, and
+    every pixel of the region joins the nearest component; without such edges, at the necks
+    of the region's outline (neck_seeds, up to half the widest bag's width deep). Regions of a
+    rigid object's color are left whole (its extent is its own).
     Returns (region image, palette index per region), the new regions numbered after the old
     ones."""
-    limit = longest_bag_region(cfg)
+    limit, wide = longest_bag_region(cfg), widest_bag_region(cfg)
     n = int(region_image.max()) + 1
     if not np.isfinite(limit) or n <= 0:
         return region_image, region_color
@@ -817,8 +852,10 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "
     pad = int(math.ceil(3 * cfg.log_sigma_px)) + 2
     for r in range(n):
         idx = order[cuts[r]:cuts[r + 1]]
-        if (cfg.colors[region_color[r]].object_extent > 0 or len(idx) < 2 * cfg.min_region_pixels
-                or principal_extents(cloud.points[idx, :2])[0] <= limit):
+        if cfg.colors[region_color[r]].object_extent > 0 or len(idx) < 2 * cfg.min_region_pixels:
+            continue
+        ext = principal_extents(cloud.points[idx, :2])
+        if ext[0] <= limit and ext[1] <= wide:
             continue
         mask = region_image == r
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
@@ -848,6 +885,19 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "
             next_id += len(big) - 1
             colors += [region_color[r]] * (len(big) - 1)
             break
+        else:
+            # No depth edge between them (two bags of one color side by side, level where they
+            # touch): cut at the necks where their outlines meet, if the region has any.
+            seeds = neck_seeds(m, cfg.min_region_pixels, 0.5 * cfg.bag_max_size[1] * cloud.fx
+                               / max(float(np.median(depth[mask])), 1e-3))
+            if seeds is None:
+                continue
+            k = int(seeds.max()) + 1
+            lut = np.r_[r, np.arange(next_id, next_id + k - 1)].astype(np.int32)
+            sub = out[box]
+            sub[m] = lut[nearest_seed(seeds)[1][m]]
+            next_id += k - 1
+            colors += [region_color[r]] * (k - 1)
     return out, np.array(colors, np.int64)
 
 
@@ -893,14 +943,18 @@ def pieces_of_one_object(regions: list, cfg: SegmenterConfig) -> list:
     return out
 
 
-def merge_level_neighbours(regions: list, compared: dict, max_dz: float, pieces=()):
+def merge_level_neighbours(regions: list, compared: dict, max_dz: float, pieces=(),
+                           max_extent=(np.inf, np.inf)):
     """Union of adjacent regions of the same color whose points along the shared border
     (the sets TOPADJACENTREGION compared) are level within max_dz: the depth edge that split them
-    was a crease or a groove, not a step (max_dz <= 0: no such merge); and union of the pairs in
-    `pieces` (pieces_of_one_bag). Returns a lookup array old index -> new index (with a trailing
-    -1 for background), or None when nothing merges."""
+    was a crease or a groove, not a step (max_dz <= 0: no such merge), unless their union would
+    be longer or wider than max_extent (m, along its principal axes in the table plane: more
+    than one bag can be); and union of the pairs in `pieces` (pieces_of_one_bag). Returns a
+    lookup array old index -> new index (with a trailing -1 for background), or None when
+    nothing merges."""
     n = len(regions)
     parent = np.arange(n)
+    members = {a: [a] for a in range(n)}
 
     def find(a):
         while parent[a] != a:
@@ -914,12 +968,22 @@ def merge_level_neighbours(regions: list, compared: dict, max_dz: float, pieces=
         nonlocal merged
         ri, rk = find(i), find(k)
         if ri != rk:
-            parent[max(ri, rk)] = min(ri, rk)
+            lo, hi = min(ri, rk), max(ri, rk)
+            parent[hi] = lo
+            members[lo] += members.pop(hi)
             merged = True
 
-    for (i, k), (ins_i, ins_k) in compared.items():
+    def fits(i, k):
+        if not np.isfinite(max_extent).any():
+            return True
+        group = members[find(i)] + members[find(k)]
+        xy = np.vstack([regions[a].points[:, :2] for a in group if len(regions[a].points)])
+        ext = principal_extents(xy) if len(xy) > 2 else np.zeros(2)
+        return bool(ext[0] <= max_extent[0] and ext[1] <= max_extent[1])
+
+    for (i, k), (ins_i, ins_k) in sorted(compared.items()):
         if i < k and regions[i].color_name == regions[k].color_name and max_dz > 0:
-            if abs(ins_i[:, 2].mean() - ins_k[:, 2].mean()) <= max_dz:
+            if abs(ins_i[:, 2].mean() - ins_k[:, 2].mean()) <= max_dz and fits(i, k):
                 union(i, k)
     for i, k in pieces:
         union(i, k)
@@ -1062,7 +1126,8 @@ def regions_and_graph(region_image: np.ndarray, region_color: np.ndarray, cloud:
     pieces = pieces_of_one_bag(regions, on_top, cfg) if cfg.merge_pieces else []
     pieces = pieces + pieces_of_one_object(regions, cfg)
     if len(regions) > 1:
-        merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, pieces)
+        merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, pieces,
+                                        (longest_bag_region(cfg), widest_bag_region(cfg)))
         if merged is not None:
             regions, region_image, _ = build(merged[region_image], region_color[kept])
             on_top, adjacent, compared = top_adjacency_graph(regions, cfg)

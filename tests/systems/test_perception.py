@@ -193,19 +193,57 @@ def test_without_a_depth_step_the_same_color_stays_one_region():
     assert seg.regions[0].pixel_count == pytest.approx(40000 + 17000 - 2000, abs=50)
 
 
+def bag_rectangles(boxes, z=0.04, groove_cols=()):
+    """Red bags on the gray table, all at height z (level): boxes of (row0, row1, col0, col1)
+    pixels (1.73 mm per px at this depth: 52 x 104 px is a 0.09 x 0.18 m bag) and a V-groove
+    2 cm deep, 8 px wide, down the image at each of groove_cols."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:] = GRAY
+    depth = np.full((H, W), CAM_Z, np.float32)
+    for r0, r1, c0, c1 in boxes:
+        rgb[r0:r1, c0:c1] = RED
+        depth[r0:r1, c0:c1] = CAM_Z - z
+    red = (rgb == RED).all(axis=2)
+    for c in groove_cols:
+        dip = np.clip(0.02 * (1 - np.abs(np.arange(W) - float(c)) / 4.0), 0, None)
+        depth += np.where(red, dip[None, :], 0).astype(np.float32)
+    return rgb, depth
+
+
 def test_a_crease_does_not_split_a_bag():
-    """A bent bag: a V-groove 2 cm deep and 8 px wide across a red rectangle gives LoG edges, but
-    both sides are level at the groove, so the pieces are merged again."""
-    rgb, depth = two_rectangles(step=False)
-    rgb[150:250, 280:450] = GRAY
-    depth[150:250, 280:450] = CAM_Z
-    groove = np.abs(np.arange(W) - 200.0)
-    dip = np.clip(0.02 * (1 - groove / 4.0), 0, None).astype(np.float32)
-    depth[100:300, 100:300] += dip[None, 100:300]
+    """A bent bag (0.09 x 0.18 m): a V-groove across it gives LoG edges, but both sides are
+    level at the groove and together no larger than a bag, so the pieces are merged again."""
+    rgb, depth = bag_rectangles([(200, 252, 150, 254)], groove_cols=[202])
     seg = segment_rgbd(rgb, depth, X_WC_down(), config())
-    assert len(seg.regions) == 1 and seg.regions[0].pixel_count > 37800  # 40000 - 2000 gray
+    assert len(seg.regions) == 1 and seg.regions[0].pixel_count > 52 * 104 - 52 * 8
     seg = segment_rgbd(rgb, depth, X_WC_down(), config(crease_merge_max_dz=0.0))
     assert len(seg.regions) >= 2  # without the re-merge the groove splits it
+
+
+def test_two_level_bags_of_one_color_side_by_side_are_not_merged_into_one():
+    """Two red bags side by side along their length, level, a groove where they touch: merged,
+    they would be 0.18 m wide, wider than a bag's cross-section can be (0.11 x 0.05 m: 0.121 m)."""
+    rgb, depth = bag_rectangles([(150, 254, 200, 252), (150, 254, 252, 304)], groove_cols=[252])
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert len(seg.regions) == 2
+    cols = sorted(np.nonzero(seg.region_image == r.id)[1].mean() for r in seg.regions)
+    assert cols == pytest.approx([226, 278], abs=4)
+    # Without the size limits (bag_max_thickness 0) the level neighbours are merged.
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    assert len(seg.regions) == 1
+
+
+def test_two_level_bags_of_one_color_touching_at_a_corner_are_cut_at_the_neck():
+    """Two red bags end to end, level, overlapping by a 6 x 10 px corner and no depth edge
+    between them: one region 0.35 m long, longer than any bag, cut at its neck into the two."""
+    rgb, depth = bag_rectangles([(150, 202, 100, 206), (196, 248, 200, 306)])
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert len(seg.regions) == 2
+    for r0, r1, c0, c1 in [(150, 202, 100, 200), (202, 248, 206, 306)]:
+        ids, counts = np.unique(seg.region_image[r0:r1, c0:c1], return_counts=True)
+        assert counts.max() == counts.sum() and ids[0] >= 0  # each bag's pixels: one region
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    assert len(seg.regions) == 1
 
 
 def test_two_colors_give_two_regions_and_the_target_is_the_red_one():
