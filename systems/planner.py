@@ -341,27 +341,36 @@ class Scene:
     def graspable(self, i: int, removed=frozenset()) -> Optional[Grasp]:
         """VALIDGRASPOBST(R, i) with the regions in `removed` gone: the best valid grasp of
         region i, or None."""
-        obst = self.obstacle_set(i, removed)
         key = (i, frozenset(self._near[i] - set(removed)))
-        if key in self._grasp_memo:
-            return self._grasp_memo[key]
+        if key not in self._grasp_memo:
+            self._grasp_memo[key] = self._best_grasp(i, removed, self.bank.config.grasp_obst_th)
+        return self._grasp_memo[key]
+
+    def least_obstructed(self, i: int) -> Optional[Grasp]:
+        """The grasp of region i that VALIDGRASPOBST comes closest to accepting when it accepts
+        none: VALIDGRASP's poses whose pads reach the object, the highest obstacle response
+        (within LEAST_OBSTRUCTED_SLACK of it, the best grasp_score); None without such a pose.
+        Bean bags give way, so the fingers may still get in between tight neighbours."""
+        return self._best_grasp(i, frozenset(), None)
+
+    def _best_grasp(self, i: int, removed, obst_th: Optional[float]) -> Optional[Grasp]:
         cand = self.edge_candidates(i)
-        grasp = None
-        if len(cand):
-            a = obstacle_weighted_area(self.bank, self.union(obst), cand)
-            cand = GraspCandidates(cand.pose, cand.i, cand.j, cand.edge,
-                                   np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0))
-            ok = np.flatnonzero(cand.obst >= self.bank.config.grasp_obst_th)
-            support = self.support_height(i, removed)
-            if len(ok):
-                contact = pad_contact(self.bank, cand.take(ok), self.height[i], support)
-                ok = ok[contact >= self.bank.config.min_pad_contact]
-            if len(ok):
-                k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok),
-                                             self.centres.get(i)))]
-                grasp = make_grasp(self.bank, cand, int(k), self.height[i], support)
-        self._grasp_memo[key] = grasp
-        return grasp
+        if not len(cand):
+            return None
+        a = obstacle_weighted_area(self.bank, self.union(self.obstacle_set(i, removed)), cand)
+        cand = GraspCandidates(cand.pose, cand.i, cand.j, cand.edge,
+                               np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0))
+        support = self.support_height(i, removed)
+        ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
+        if len(ok):
+            contact = pad_contact(self.bank, cand.take(ok), self.height[i], support)
+            ok = ok[contact >= self.bank.config.min_pad_contact]
+        if obst_th is None and len(ok):
+            ok = ok[cand.obst[ok] >= cand.obst[ok].max() - LEAST_OBSTRUCTED_SLACK]
+        if not len(ok):
+            return None
+        k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok), self.centres.get(i)))]
+        return make_grasp(self.bank, cand, int(k), self.height[i], support)
 
 
 # ------------------------------------------------------------------------------------------
@@ -434,6 +443,10 @@ def _decision(planner, scene, i, grasp, reason, target=None, **kw) -> PlanDecisi
                         p_WO=reference_point(scene, i, grasp), **kw)
 
 
+# Scene.least_obstructed: obstacle responses this close to the best count as equally good.
+LEAST_OBSTRUCTED_SLACK = 0.05
+
+
 def _first_graspable(scene, candidates):
     for i in candidates:
         g = scene.graspable(i)
@@ -457,6 +470,17 @@ def _pick_top(planner, scene, target, reason, **kw) -> PlanDecision:
         return _decision(planner, scene, i, g,
                          reason + "; fallback: no top region graspable, largest graspable region",
                          target, **kw)
+    # No region has a valid grasp (tight neighbours everywhere): rather than give up, the least
+    # obstructed grasp of the target when nothing lies on it, else of the largest free top
+    # region, else of any region. A miss or slip excludes it and the planner chooses again.
+    free_target = [target] if target is not None and not scene.on_top[target] else []
+    others = [target] if target is not None and not free_target else []
+    for i in free_target + tops + rest + others:
+        g = scene.least_obstructed(i)
+        if g is not None:
+            return _decision(planner, scene, i, g, reason + "; no region has a valid grasp: "
+                             f"the least obstructed grasp of region {i} (obstacle response "
+                             f"{g.obstacle_response:.2f})", target, **kw)
     return PlanDecision(planner=planner, reason=reason + "; no region has a valid grasp", **kw)
 
 

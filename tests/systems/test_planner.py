@@ -156,6 +156,26 @@ def test_no_graspable_region_gives_no_grasp(bank):
     assert not d.ok and d.region_index is None and d.grasp is None
 
 
+def test_without_any_valid_grasp_the_least_obstructed_one_is_tried(bank):
+    # Three bags packed side by side along their long sides, 5 mm apart, the target T (5 cm
+    # high) at one end of the row, its neighbours lower (2.5 cm): a grasp across a bag needs
+    # finger room on both long sides and along it the bag is longer than the jaws open, so
+    # VALIDGRASPOBST accepts no pose on any region, although over the lower neighbour the pads
+    # would still reach T's side. The planners do not give up: they try that grasp.
+    seg = Segmentation(regions=[region(0, box_pts(0.53, 0.67, -0.1325, -0.0475, 0.05), "T"),
+                                region(1, box_pts(0.53, 0.67, -0.0425, 0.0425, 0.025), "X"),
+                                region(2, box_pts(0.53, 0.67, 0.0475, 0.1325, 0.025), "Y")],
+                       target_index=0, on_top={0: [], 1: [], 2: []})
+    scene = Scene.from_segmentation(seg, bank)
+    assert all(scene.graspable(k) is None for k in range(3))
+    for plan in (nbo_plan, baseline_plan):
+        d = plan(Scene.from_segmentation(seg, bank), 0)
+        assert d.ok and d.region_index == 0 and d.is_target, d.reason
+        assert "least obstructed" in d.reason
+        assert d.grasp.obstacle_response < bank.config.grasp_obst_th
+        assert abs(d.grasp.X_WG.translation()[1] + 0.09) < 0.03  # on T
+
+
 # -- the LeafSystems ------------------------------------------------------------------------------
 
 
