@@ -76,6 +76,16 @@ class Region:
         """Number of pixels of the mask (valid depth or not)."""
         return int(self.mask.sum())
 
+    @property
+    def cut_by_image_border(self) -> bool:
+        """The region reaches the edge of the image: its object may go on out of view."""
+        if self.pixels is None or not len(self.pixels):
+            return False
+        h, w = self.mask.shape
+        rows, cols = self.pixels[:, 0], self.pixels[:, 1]
+        return bool(rows.min() <= 0 or cols.min() <= 0 or rows.max() >= h - 1
+                    or cols.max() >= w - 1)
+
 
 @dataclass
 class Segmentation:

@@ -176,6 +176,27 @@ def test_without_any_valid_grasp_the_least_obstructed_one_is_tried(bank):
         assert abs(d.grasp.X_WG.translation()[1] + 0.09) < 0.03  # on T
 
 
+def test_a_target_cut_by_the_image_border_is_not_grasped(bank):
+    # The target set down off its place at the edge of the view: its region reaches the
+    # image's last column, so what the planners see of it is a sliver. They do not grasp it,
+    # and they say why; a bag cut by the border is left alone.
+    def seen(reg, max_col):
+        reg.mask = np.zeros((480, 640), bool)
+        reg.pixels = np.array([[240, 300], [250, max_col]])
+        return reg
+    t = seen(region(0, box_pts(0.55, 0.67, -0.035, 0.035, 0.04), "T"), 639)
+    x = seen(region(1, box_pts(0.45, 0.59, 0.10, 0.185, 0.04), "X"), 600)
+    assert t.cut_by_image_border and not x.cut_by_image_border
+    seg = Segmentation(regions=[t, x], target_index=0, on_top={0: [], 1: []})
+    for plan in (nbo_plan, baseline_plan):
+        d = plan(Scene.from_segmentation(seg, bank), 0)
+        assert not d.ok and "cut by the image border" in d.reason
+    x.pixels = np.array([[0, 300]])  # now the bag is cut and the target is not seen
+    seg = Segmentation(regions=[x], target_index=None, on_top={0: []})
+    scene = Scene.from_segmentation(seg, bank)
+    assert scene.leave_alone(0) and not nbo_plan(scene, None).ok
+
+
 # -- the LeafSystems ------------------------------------------------------------------------------
 
 
