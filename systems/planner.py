@@ -212,7 +212,8 @@ class Scene:
                  cut: Optional[list] = None):
         self.bank = bank
         # Regions cut by the image border (Region.cut_by_image_border): what lies beyond is
-        # not seen, so no grasp on them can be checked; they are left alone.
+        # not seen, so no grasp on them can be checked; bags other than the target there are
+        # left alone.
         self.cut = list(cut) if cut is not None else [False] * len(occ)
         self.exclusions = exclusions or Exclusions()
         # The target's region (it may be picked wherever it lies, e.g. near its place after a
@@ -273,13 +274,16 @@ class Scene:
                    [r.cut_by_image_border for r in seg.regions])
 
     def leave_alone(self, i: int) -> bool:
-        """Region i is not to be picked: an excluded object, a region cut by the image border,
-        or a bag other than the target outside the pile area (in the drop bin, or pushed out
-        of the arm's reach)."""
-        if self.excluded_object(i) or self.cut[i]:
+        """Region i is not to be picked: an excluded object, or a bag other than the target
+        cut by the image border or outside the pile area (in the drop bin, or pushed out of
+        the arm's reach). The target is tried wherever it lies, even set down off its place at
+        the edge of the view: a miss there costs an action, giving up costs the episode."""
+        if self.excluded_object(i):
             return True
         if i == self.target or not self.occ[i].any():
             return False
+        if self.cut[i]:
+            return True
         ii, jj = np.nonzero(self.occ[i])
         x, y = self.bank.grid.to_world_xy(ii.mean(), jj.mean())
         return not in_pile_area((x, y), PILE_MARGIN)
@@ -453,18 +457,6 @@ def _decision(planner, scene, i, grasp, reason, target=None, **kw) -> PlanDecisi
 LEAST_OBSTRUCTED_SLACK = 0.05
 
 
-def target_out_of_view(planner: str, scene: Scene, target: Optional[int],
-                       **kw) -> Optional[PlanDecision]:
-    """A decision with no grasp when the target's region is cut by the image border (it lies
-    outside the pile area, which the camera sees whole: set down off its place, at the edge of
-    the view), else None: nothing in view can be checked for grasping it, and no removal
-    frees it."""
-    if target is None or not scene.cut[target]:
-        return None
-    return PlanDecision(planner=planner, reason="the target is cut by the image border (it "
-                        "lies partly out of view): no grasp on it can be checked", **kw)
-
-
 def _first_graspable(scene, candidates):
     for i in candidates:
         g = scene.graspable(i)
@@ -593,9 +585,6 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     P = "nbo"
     if target is None:
         return _pick_top(P, scene, None, "target not seen: largest region with nothing on top")
-    out_of_view = target_out_of_view(P, scene, target)
-    if out_of_view is not None:
-        return out_of_view
     if te is not None:  # grasp the target near the centre of its estimated whole shape
         scene.centre_on(target, target_image(scene, target, te))
     g = scene.graspable(target)
@@ -695,9 +684,6 @@ def baseline_plan(scene: Scene, target: Optional[int]) -> PlanDecision:
     (REGIONWITHMAXAREA over regions with nothing on top), checked graspable: when it is not,
     the next largest free top region, then the largest graspable region of any kind."""
     P = "baseline"
-    out_of_view = target_out_of_view(P, scene, target)
-    if out_of_view is not None:
-        return out_of_view
     if target is not None:
         g = scene.graspable(target)
         if g is not None:

@@ -25,8 +25,7 @@ from systems.grasping import Grasp
 from systems.perception import as_matrix
 from systems.pick_and_place import flipped
 from systems.planner import (EXCLUSION_ANGLE, EXCLUSION_RADIUS, PlanDecision, PlannerConfig,
-                             PlannerSystem, Scene, _pick_top, choose_by_tree, nbo_plan,
-                             target_out_of_view)
+                             PlannerSystem, Scene, _pick_top, choose_by_tree, nbo_plan)
 from systems.registration import TargetEstimate
 from systems.task_grasping import (TaskCandidate, TaskGraspConfig, assess_candidate,
                                    gripper_boxes, gripper_footprint, object_cloud)
@@ -104,9 +103,6 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
     if target is None:
         return _pick_top(P, scene, None, "target not seen: largest region with nothing on top",
                          **info)
-    out_of_view = target_out_of_view(P, scene, target, **info)
-    if out_of_view is not None:
-        return out_of_view
     supports = scene.below[target]
     for c in cands:
         c.obstacles = {k: n for k, n in c.obstacles.items() if k not in supports}

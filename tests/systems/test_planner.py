@@ -176,25 +176,26 @@ def test_without_any_valid_grasp_the_least_obstructed_one_is_tried(bank):
         assert abs(d.grasp.X_WG.translation()[1] + 0.09) < 0.03  # on T
 
 
-def test_a_target_cut_by_the_image_border_is_not_grasped(bank):
-    # The target set down off its place at the edge of the view: its region reaches the
-    # image's last column, so what the planners see of it is a sliver. They do not grasp it,
-    # and they say why; a bag cut by the border is left alone.
+def test_a_bag_cut_by_the_image_border_is_left_alone_but_the_target_is_not(bank):
+    # A region reaching the image's last column may go on out of view. A bag there is left
+    # alone; the target there (set down off its place at the edge of the view) is still tried.
     def seen(reg, max_col):
         reg.mask = np.zeros((480, 640), bool)
         reg.pixels = np.array([[240, 300], [250, max_col]])
         return reg
-    t = seen(region(0, box_pts(0.55, 0.67, -0.035, 0.035, 0.04), "T"), 639)
-    x = seen(region(1, box_pts(0.45, 0.59, 0.10, 0.185, 0.04), "X"), 600)
-    assert t.cut_by_image_border and not x.cut_by_image_border
-    seg = Segmentation(regions=[t, x], target_index=0, on_top={0: [], 1: []})
+    t = seen(region(0, box_pts(0.55, 0.67, -0.035, 0.035, 0.04), "T"), 600)
+    x = seen(region(1, box_pts(0.45, 0.59, 0.10, 0.185, 0.04), "X"), 639)
+    assert x.cut_by_image_border and not t.cut_by_image_border
+    scene = Scene.from_segmentation(
+        Segmentation(regions=[t, x], target_index=None, on_top={0: [], 1: []}), bank)
+    assert scene.leave_alone(1) and not scene.leave_alone(0)
+    d = nbo_plan(scene, None)
+    assert d.ok and d.region_index == 0  # the larger bag X is cut: T is taken
+    t.pixels = np.array([[240, 300], [250, 639]])
+    seg = Segmentation(regions=[t], target_index=0, on_top={0: []})
     for plan in (nbo_plan, baseline_plan):
         d = plan(Scene.from_segmentation(seg, bank), 0)
-        assert not d.ok and "cut by the image border" in d.reason
-    x.pixels = np.array([[0, 300]])  # now the bag is cut and the target is not seen
-    seg = Segmentation(regions=[x], target_index=None, on_top={0: []})
-    scene = Scene.from_segmentation(seg, bank)
-    assert scene.leave_alone(0) and not nbo_plan(scene, None).ok
+        assert d.ok and d.is_target
 
 
 # -- the LeafSystems ------------------------------------------------------------------------------
