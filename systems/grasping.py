@@ -82,8 +82,10 @@ class GraspConfig:
     grasp_quality_th: float = 0.8
     grasp_obst_th: float = 0.75
     # Choosing among valid grasps: score = edge + obstacle response - centroid_weight * distance
-    # (m) of the box centre from the region's centroid (prefer lifting a bag near its middle).
-    centroid_weight: float = 2.0
+    # (m) of the box centre from the region's centroid (prefer lifting a bag near its middle:
+    # held 3-5 cm off it a bag pivots between the pads, hangs 30 deg tilted and is set down
+    # 6-9 cm off its place). 10: 3 cm off costs 0.3 of a score of at most 2.
+    centroid_weight: float = 10.0
     # The pads must reach at least this far below the object's top at each of its two edges
     # (where the fingers squeeze it), m: rejects boxes whose one finger is held high by a
     # support while the object's other side droops below the fingertips.
