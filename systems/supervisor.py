@@ -6,8 +6,7 @@ by a periodic unrestricted update)
 SETTLE waits for the pile to come to rest; PLAN reads the planner's "decision" (evaluating it
 there and only there, so perception and planning cost nothing while the arm moves) and turns it
 into a PickRequest: the target to the place, any other bag to the drop bin; PICK waits for
-PickAndPlace's outcome; when the target's pick has released it and the arm retreats, the episode
-is done as soon as the target rests at its place (the arm's way home is no part of it).
+PickAndPlace's outcome.
 
 A grasp that was unreachable or failed (missed, slipped) is never the end: it goes on the
 "exclusions" output, which the planner reads, and the supervisor asks again (at once after an
@@ -293,17 +292,6 @@ class Supervisor(LeafSystem):
         """PICK: books a finished action and moves on; False while the pick goes on."""
         st = self._status.Eval(context)
         what = e.request.what
-        if (st.request_id == e.request.id and st.mode == "RETREAT" and e.decisions
-                and e.decisions[-1].decision.is_target):
-            target = self._target.Eval(context)
-            if target.at_place and target.at_rest:  # released where it belongs: done
-                ended = copy.deepcopy(st)
-                ended.outcome, ended.t_end = "done", t
-                ended.detail = "the target rested at its place as the arm retreated"
-                e.actions.append(ActionEntry(len(e.decisions), e.request, ended))
-                e.reason = "the target rests at its place"
-                self._enter(e, EpisodeMode.DONE, t)
-                return True
         if not (st.request_id == e.request.id and st.finished):
             if t - e.t_mode <= self._p.pick_timeout_s:
                 return False

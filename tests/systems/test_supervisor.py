@@ -96,26 +96,6 @@ def test_a_target_at_its_place_but_moving_is_not_done():
     assert state(sup, ctx).mode == EpisodeMode.DONE
 
 
-def test_the_episode_is_done_when_the_released_target_rests_as_the_arm_retreats():
-    for target_pick in (True, False):
-        sup, ctx, sim = make(d=decision("red" if target_pick else "blue", target_pick))
-        sim.AdvanceTo(0.4)
-        assert state(sup, ctx).mode == EpisodeMode.PICK
-        # Released, retreating; the target rests at its place (for the blue bag's pick: it
-        # was there all along, so only the end of the pick can tell).
-        sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
-            PickStatus(request_id=1, mode="RETREAT", outcome="busy", t_start=0.3)))
-        sup.GetInputPort("target_check").FixValue(ctx, AbstractValue.Make(
-            TargetCheck(at_place=True, at_rest=True)))
-        sim.AdvanceTo(0.6)
-        s = state(sup, ctx)
-        if target_pick:
-            assert s.mode == EpisodeMode.DONE and s.n_actions == 1 and "rests" in s.reason
-            assert s.actions[0].status.outcome == "done" and s.actions[0].status.t_end >= 0.4
-        else:
-            assert s.mode == EpisodeMode.PICK and s.n_actions == 0
-
-
 def _finish(sup, ctx, outcome):
     """Reports the current request as finished with `outcome`."""
     req = sup.GetOutputPort("request").Eval(ctx)
