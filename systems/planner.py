@@ -196,6 +196,8 @@ class Exclusions:
 # How close a pose must be to an excluded grasp to be excluded with it: m, rad.
 EXCLUSION_RADIUS = 0.02
 EXCLUSION_ANGLE = float(np.radians(20.0))
+# Scene.least_obstructed: obstacle responses this close to the best count as equally good.
+LEAST_OBSTRUCTED_SLACK = 0.05
 
 
 # ------------------------------------------------------------------------------------------
@@ -453,10 +455,6 @@ def _decision(planner, scene, i, grasp, reason, target=None, **kw) -> PlanDecisi
                         p_WO=reference_point(scene, i, grasp), **kw)
 
 
-# Scene.least_obstructed: obstacle responses this close to the best count as equally good.
-LEAST_OBSTRUCTED_SLACK = 0.05
-
-
 def _first_graspable(scene, candidates):
     for i in candidates:
         g = scene.graspable(i)
@@ -581,7 +579,9 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
        regions (`blockers`: what VALIDGRASPOBST's obstacle filter finds in their way); rule 1
        (largest graspable free top region, the target excluded). Without any pose valid on
        T_e, overlaps are measured on T_e itself instead of *BBox.
-    Without any graspable region the PlanDecision has no grasp ("give_up")."""
+    Without any graspable region, the least obstructed grasp (Scene.least_obstructed: the
+    free target's, then the largest free top region's, then any region's); without even that,
+    the PlanDecision has no grasp ("give_up")."""
     P = "nbo"
     if target is None:
         return _pick_top(P, scene, None, "target not seen: largest region with nothing on top")
