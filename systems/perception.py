@@ -899,7 +899,7 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "
             # No depth edge between them (two bags of one color side by side, level where they
             # touch): cut at the necks where their outlines meet, if the region has any.
             seeds = neck_seeds(m, cfg.min_region_pixels, 0.5 * cfg.bag_max_size[1] * cloud.fx
-                               / max(float(np.median(depth[mask])), 1e-3))
+                               / max(float(np.median(depth[box][m])), 1e-3))
             if seeds is None:
                 continue
             k = int(seeds.max()) + 1

@@ -445,15 +445,19 @@ class TaskGraspCandidates(LeafSystem):
         self.DeclareAbstractOutputPort(
             name="candidate_grasps", alloc=lambda: AbstractValue.Make([]),
             calc=weak(self._calc_candidates),
-            prerequisites_of_calc={self.all_input_ports_ticket()})
+            prerequisites_of_calc={self._seg.ticket(), self._te.ticket(), self._X_WC.ticket()})
         self.DeclareAbstractOutputPort(
             name="object_pose", alloc=lambda: AbstractValue.Make(np.zeros((0, 4))),
             calc=weak(self._calc_object_pose),
             prerequisites_of_calc={self._seg.ticket(), self._te.ticket(), self._X_WC.ticket()})
 
+    def _estimate(self, context, seg: Segmentation) -> Optional[TargetEstimate]:
+        """The target's shape estimate, None when the segmentation has no target."""
+        return self._te.Eval(context) if seg.target_index is not None else None
+
     def _clouds_W(self, context) -> tuple:
         seg = self._seg.Eval(context)
-        te = self._te.Eval(context) if seg.target_index is not None else None
+        te = self._estimate(context, seg)
         depth = np.asarray(self._depth.Eval(context).data, float)[:, :, 0]
         return task_cloud(seg, te, depth, self._X_WC.Eval(context), self._camera, self._cfg)
 
@@ -465,7 +469,7 @@ class TaskGraspCandidates(LeafSystem):
 
     def _calc_object_pose(self, context, output):
         """X_CO of the target's pose estimate (a mesh fitted to its region), else empty."""
-        te = self._te.Eval(context) if self._seg.Eval(context).target_index is not None else None
+        te = self._estimate(context, self._seg.Eval(context))
         if te is None or te.X_WO is None:
             output.set_value(np.zeros((0, 4)))
             return
@@ -473,7 +477,7 @@ class TaskGraspCandidates(LeafSystem):
 
     def _calc_candidates(self, context, output):
         seg = self._seg.Eval(context)
-        obj = object_cloud(seg, self._te.Eval(context) if seg.target_index is not None else None)
+        obj = object_cloud(seg, self._estimate(context, seg))
         if len(obj) < 10:
             output.set_value([])
             return
