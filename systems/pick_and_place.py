@@ -109,9 +109,12 @@ class PickAndPlaceParams:
     approach_height: float = 0.14
     # Lift of the grasped object above the grasp, m.
     lift_height: float = 0.20
-    # Fraction of the iiwa velocity limits used by the free moves (to the pre-grasp, carrying,
-    # back home): most of an episode's simulated time is spent in them.
-    speed_fraction: float = 0.85
+    # Fraction of the iiwa velocity limits used by the free moves with empty jaws (to the
+    # pre-grasp, back home): most of an episode's simulated time is spent in free moves.
+    speed_fraction: float = 1.0
+    # The same for the free move carrying the object to above the place or the bin: a bag held
+    # off its middle swings about the pads, more the faster it is carried.
+    carry_speed_fraction: float = 0.85
     # Slower fraction for the Cartesian-like descent, lift and placing moves (a held bag
     # swings less).
     fine_speed_fraction: float = 0.35
@@ -141,12 +144,13 @@ class PickAndPlaceParams:
 
 def check_pick_and_place_params(p: PickAndPlaceParams) -> None:
     """Raises systems.checks.ConfigError naming the first bad field."""
-    checks.at_least(p, ("period", "speed_fraction", "fine_speed_fraction", "close_max_s",
+    checks.at_least(p, ("period", "speed_fraction", "carry_speed_fraction",
+                        "fine_speed_fraction", "close_max_s",
                         "ik_pos_tol", "ik_rot_tol"), 0.0, strict=True)
     checks.at_least(p, ("approach_height", "lift_height", "close_min_s", "close_speed",
                         "empty_width", "slip_fraction", "release_s",
                         "idle_width"), 0.0)
-    for name in ("speed_fraction", "fine_speed_fraction"):
+    for name in ("speed_fraction", "carry_speed_fraction", "fine_speed_fraction"):
         checks.in_range(p, name, 0.0, 1.0)
     checks.require(p.line_points >= 0, "line_points", p.line_points, "an integer >= 0")
 
@@ -391,7 +395,7 @@ def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home
         approach=timed_path([q7_start, q_pre], vl, f),
         descend=timed_path([q_pre, *q_down], vl, ff),
         lift=timed_path([q_down[-1], *q_up], vl, ff),
-        carry=_concat(timed_path([q_up[-1], q_above], vl, f),
+        carry=_concat(timed_path([q_up[-1], q_above], vl, params.carry_speed_fraction),
                       timed_path([q_above, *q_lower], vl, ff)),
         retreat=_concat(timed_path([q_lower[-1], q_above], vl, ff),
                         timed_path([q_above, q7_home], vl, f)),
