@@ -102,8 +102,24 @@ class Segmentation:
     compared_points: dict = field(default_factory=dict)
     # adjacent[i]: indices of all regions adjacent to region i (on top, below or level).
     adjacent: dict = field(default_factory=dict)
+    # (4, 2) the table plane's part in view: the image corners cast onto z = 0 (W, x y), in
+    # order around the image, and the camera's position p_WC; None when unknown. Beyond the
+    # view nothing is observed, which is not the same as free table (see view_at).
+    view_xy: Optional[np.ndarray] = None
+    camera_position: Optional[np.ndarray] = None
     # Wall-clock time of the segmentation and on-top graph, milliseconds.
     elapsed_ms: float = 0.0
+
+    def view_at(self, z: float) -> Optional[np.ndarray]:
+        """(4, 2) the part in view of the horizontal plane at height z (W): the camera sees
+        less of a bag's top than of the table under it. None when unknown or z is not below
+        the camera."""
+        if self.view_xy is None or self.camera_position is None:
+            return None
+        p = np.asarray(self.camera_position, float)
+        if z >= p[2]:
+            return None
+        return p[:2] + (np.asarray(self.view_xy, float) - p[:2]) * ((p[2] - z) / p[2])
 
     def top_regions(self) -> list:
         """Indices of the regions with nothing on top of them (Alg. 1, line 2)."""
@@ -307,6 +323,32 @@ def intrinsics(width: int, height: int, fov_y_deg: float) -> tuple:
     point at the image centre (pixel centres at integer coordinates)."""
     fy = 0.5 * height / math.tan(0.5 * math.radians(fov_y_deg))
     return fy, fy, 0.5 * width - 0.5, 0.5 * height - 0.5
+
+
+def view_polygon_xy(X_WC, width: int, height: int, fov_y_deg: float,
+                    z: float = 0.0) -> Optional[np.ndarray]:
+    """(4, 2) xy where the rays through the image's corner pixels meet the plane at height z
+    (W), in order around the image; None when a corner's ray does not reach the plane."""
+    fx, fy, cx, cy = intrinsics(width, height, fov_y_deg)
+    X = as_matrix(X_WC)
+    corners = np.array([[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5],
+                        [-0.5, height - 0.5]])
+    rays_C = np.c_[(corners[:, 0] - cx) / fx, (corners[:, 1] - cy) / fy, np.ones(4)]
+    rays_W = rays_C @ X[:3, :3].T
+    p = X[:3, 3]
+    if np.any(rays_W[:, 2] >= -1e-9):
+        return None
+    s = (z - p[2]) / rays_W[:, 2]
+    return p[:2] + s[:, None] * rays_W[:, :2]
+
+
+def in_convex_polygon(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Whether each point of xy (..., 2) lies inside the convex polygon poly (K, 2), vertices
+    in order (either turn)."""
+    e = np.roll(poly, -1, axis=0) - poly
+    d = xy[..., None, :] - poly
+    cross = e[:, 0] * d[..., 1] - e[:, 1] * d[..., 0]
+    return np.all(cross >= 0, axis=-1) | np.all(cross <= 0, axis=-1)
 
 
 def as_matrix(X) -> np.ndarray:
@@ -1185,9 +1227,12 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
                                                  X_WC, cfg)
     regions, region_image, on_top, adjacent, compared = regions_and_graph(
         region_image, region_color, cloud, cfg)
+    h, w = depth.shape
     return Segmentation(regions=regions, target_index=target_region(regions, cfg),
                         on_top=on_top, region_image=region_image, compared_points=compared,
-                        adjacent=adjacent, elapsed_ms=1e3 * (time.perf_counter() - t0))
+                        adjacent=adjacent, view_xy=view_polygon_xy(X_WC, w, h, cfg.fov_y_deg),
+                        camera_position=as_matrix(X_WC)[:3, 3].copy(),
+                        elapsed_ms=1e3 * (time.perf_counter() - t0))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -67,7 +67,7 @@ from pydrake.systems.framework import LeafSystem
 
 from systems import checks
 from systems.lifetime import weak
-from systems.perception import Region, Segmentation
+from systems.perception import Region, Segmentation, in_convex_polygon
 from systems.table_grid import TableGrid
 
 # Table I's initial temperature (m^2), selectable as RegistrationConfig(t0=TABLE_I_T0).
@@ -774,10 +774,12 @@ class _RigidScorer:
     """Scores hypotheses X_BR (region in W -> template frame B), many at once by raster
     lookups: the fraction of the region's boundary points within `tol` of the template outline,
     minus (weighted) the fraction of region points outside the template and the fraction of the
-    template lying over free table (where no region at all was observed)."""
+    template lying over free table (where no region at all was observed, within the view
+    polygon view_xy when one is given: beyond it nothing can be observed)."""
 
     def __init__(self, template: Template, boundary_xy: np.ndarray, region_xy: np.ndarray,
-                 support_xy: np.ndarray, cfg: RegistrationConfig):
+                 support_xy: np.ndarray, cfg: RegistrationConfig,
+                 view_xy: Optional[np.ndarray] = None):
         import cv2
         from scipy.ndimage import distance_transform_edt
         self.cfg = cfg
@@ -811,6 +813,7 @@ class _RigidScorer:
             self.s_img = cv2.dilate(img, np.ones((5, 5), np.uint8)).astype(bool)
         else:
             self.s_img = None
+        self.view_xy = None if view_xy is None else np.asarray(view_xy, float)
 
     @staticmethod
     def _lookup(img, lo, res, x, y, fill):
@@ -838,14 +841,17 @@ class _RigidScorer:
         if self.s_img is not None:
             # p_W = R^T (p_B - t)
             qx, qy = self.t_pts[:, 0] - tx, self.t_pts[:, 1] - ty
-            free = 1.0 - np.mean(self._lookup(self.s_img, self.s_lo, self.s_res,
-                                              c * qx + s_ * qy, -s_ * qx + c * qy, False),
-                                 axis=1)
+            wx, wy = c * qx + s_ * qy, -s_ * qx + c * qy
+            seen = self._lookup(self.s_img, self.s_lo, self.s_res, wx, wy, False)
+            if self.view_xy is not None:
+                seen = seen | ~in_convex_polygon(np.stack([wx, wy], -1), self.view_xy)
+            free = 1.0 - np.mean(seen, axis=1)
         return inl - self.cfg.score_penalty_weight * (outside + free)
 
 
 def rigid_register_xy(template: Template, boundary_xy: np.ndarray, region_xy: np.ndarray,
-                      support_xy: np.ndarray, cfg: RegistrationConfig) -> tuple:
+                      support_xy: np.ndarray, cfg: RegistrationConfig,
+                      view_xy: Optional[np.ndarray] = None) -> tuple:
     """X_WB (3x3, template frame B -> W in the plane) from the region's boundary points
     (partial, in W) to the template outline. Registers the partial region into the full
     template (every region point has a counterpart there, not vice versa) and inverts.
@@ -875,7 +881,7 @@ def rigid_register_xy(template: Template, boundary_xy: np.ndarray, region_xy: np
         X = _yaw_of(np.asarray(res.transformation))
         if X is not None:
             refine.append(X)
-    score = _RigidScorer(template, boundary_xy, region_xy, support_xy, cfg)
+    score = _RigidScorer(template, boundary_xy, region_xy, support_xy, cfg, view_xy)
     # The grid of hypotheses, scored together.
     yaws = 2 * np.pi * np.arange(cfg.yaw_hypotheses) / cfg.yaw_hypotheses
     c, s_ = np.cos(yaws), np.sin(yaws)
@@ -950,12 +956,19 @@ def _observed_target(target: Region, cfg: RegistrationConfig) -> tuple:
     """Algorithm 3's input from the target region r: (pts, bnd_xy, why). pts are r's finite
     points near its top (within top_band below its median height), bnd_xy its boundary B(r)
     in the plane thinned to boundary_spacing (the outline of pts where r brings no usable
-    boundary); `why` says why there can be no estimate, "" when there can."""
+    boundary); `why` says why there can be no estimate, "" when there can. Boundary points on
+    the image's edge are dropped: there the view ends, not the bag."""
     pts = _finite_rows(target.points)
     if pts.shape[1:] != (3,) or len(pts) < 3:
         return pts, None, (f"no estimate: the target region has {len(pts)} finite points "
                            "(need >= 3)")
-    bnd = _finite_rows(target.boundary)
+    bnd = np.asarray(target.boundary, float)
+    px = target.boundary_pixels
+    if px is not None and len(px) == len(bnd) and len(bnd) and target.mask is not None:
+        h, w = target.mask.shape
+        px = np.asarray(px)
+        bnd = bnd[(px[:, 0] > 0) & (px[:, 1] > 0) & (px[:, 0] < h - 1) & (px[:, 1] < w - 1)]
+    bnd = _finite_rows(bnd)
     if cfg.top_band > 0:
         # The visible top lies at one layer height; pixels far below it (table or side faces
         # that the segmenter gave to the region) would pull the outline outwards.
@@ -1021,6 +1034,24 @@ def _method_to_run(method: str, n_fixed: int, collinear: bool, cfg: Registration
     return run
 
 
+def _beyond_view(pts: np.ndarray, template: Template, view_xy: Optional[np.ndarray],
+                 cfg: RegistrationConfig) -> np.ndarray:
+    """(K, 3) points at the target's height filling what lies out of view (outside view_xy)
+    around the target, on the occluder grid: for the d1 > d2 rule the image's edge hides the
+    bag as an occluder does, so template points beyond it keep their rigid fit instead of
+    being pulled onto the part in view. Empty without a view or with nothing out of view."""
+    if view_xy is None or not len(pts):
+        return np.zeros((0, 3))
+    margin = float(np.ptp(template.outline, axis=0).max())
+    lo = pts[:, :2].min(axis=0) - margin
+    hi = pts[:, :2].max(axis=0) + margin
+    step = 2.0 * cfg.occluder_grid_resolution
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step))
+    xy = np.stack([gx.ravel(), gy.ravel()], 1)
+    xy = xy[~in_convex_polygon(xy, view_xy)]
+    return np.column_stack([xy, np.full(len(xy), float(np.median(pts[:, 2])))])
+
+
 def _occluder_field(pts: np.ndarray, occ_pts: np.ndarray, template: Template,
                     cfg: RegistrationConfig) -> Optional[OccluderField]:
     """The d1 > d2 rule's lookup of the occluding surface, over the occluding points that can
@@ -1040,10 +1071,13 @@ def _occluder_field(pts: np.ndarray, occ_pts: np.ndarray, template: Template,
 
 def register_target(template: Template, target: Region, others: list,
                     on_top: Optional[list] = None, cfg: RegistrationConfig = RegistrationConfig(),
-                    method: str = "auto", grid: Optional[TableGrid] = None) -> TargetEstimate:
+                    method: str = "auto", grid: Optional[TableGrid] = None,
+                    view_xy: Optional[np.ndarray] = None) -> TargetEstimate:
     """Algorithm 3: T_e for the target region r given the other regions (the occluding point
     set {R} - {r}) and the indices into `others` of those lying on top of r (None: unknown,
-    all others count as directly occluding).
+    all others count as directly occluding); view_xy (Segmentation.view_at the target's
+    height) is the part in view: the template may go on beyond it where r is cut by the
+    image's edge.
 
     method: "auto" (the paper: ICP if fewer than TPSMINPOINTSTH filtered boundary points
     remain, else ICP-initialised modified TPS-RPM), "icp" (rigid only), "tps_rpm" (plain
@@ -1066,14 +1100,15 @@ def register_target(template: Template, target: Region, others: list,
     # TPS-RPM's start. On the filtered boundary when there is enough of it.
     icp_src = fixed if len(fixed) >= cfg.tps_min_points_th else bnd_xy
     support = np.concatenate([pts[:, :2], occ_pts[:, :2]])
-    X_WB, _ = rigid_register_xy(template, icp_src, pts[:, :2], support, cfg)
+    X_WB, _ = rigid_register_xy(template, icp_src, pts[:, :2], support, cfg, view_xy)
     run = _method_to_run(method, len(fixed), collinear, cfg, notes)  # line 3
     outline_xy = apply_xy(X_WB, template.outline)  # V := B(T), ICP-aligned (line 8)
     all_xy = apply_xy(X_WB, template.points[:, :2])
     n_occ = 0
     if run != "icp":  # lines 8-13
-        field_ = _occluder_field(pts, occ_pts, template, cfg) \
-            if run == "modified_tps_rpm" else None
+        field_ = _occluder_field(pts, np.concatenate([occ_pts, _beyond_view(pts, template,
+                                                                            view_xy, cfg)]),
+                                 template, cfg) if run == "modified_tps_rpm" else None
         res = tps_rpm(outline_xy, fixed, cfg, field_)
         n_occ = res.n_occluded
         warped = res.transform(all_xy)
@@ -1109,7 +1144,9 @@ def estimate_from_segmentation(template: Template, seg: Segmentation,
     on_top = None
     if seg.on_top is not None and t in seg.on_top:
         on_top = [remap[k] for k in seg.on_top[t] if k in remap]
-    return register_target(template, seg.regions[t], others, on_top, cfg, method, grid)
+    pts = _finite_rows(seg.regions[t].points)
+    view = seg.view_at(float(np.median(pts[:, 2]))) if pts.ndim == 2 and len(pts) else None
+    return register_target(template, seg.regions[t], others, on_top, cfg, method, grid, view)
 
 
 # ---------------------------------------------------------------------------------------------

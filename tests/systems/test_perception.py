@@ -559,3 +559,19 @@ bags:
     assert cfg.target_color == "red" and cfg.on_top_min_dz == 0.02
     with pytest.raises(ValueError, match="no field 'bogus'"):
         config_from_scenario(s, bogus=1)
+
+
+def test_view_polygon_of_a_camera_looking_straight_down():
+    # 1 m above (0.5, 0): the corner rays leave at tan(22.5 deg) vertically and 4/3 of that
+    # horizontally; the bag-top plane 0.5 m below the camera is seen half as wide.
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from systems.perception import Segmentation, in_convex_polygon, view_polygon_xy
+    X_WC = RigidTransform(RollPitchYaw(np.pi, 0.0, 0.0), [0.5, 0.0, 1.0])
+    poly = view_polygon_xy(X_WC, 640, 480, 45.0)
+    half = np.tan(np.radians(22.5))
+    assert np.allclose(np.sort(np.abs(poly[:, 0] - 0.5)), [4 / 3 * half] * 4, atol=1e-3)
+    assert np.allclose(np.abs(poly[:, 1]), half, atol=1e-3)
+    assert in_convex_polygon(np.array([[0.5, 0.0], [0.5, 0.5]]), poly).tolist() == [True, False]
+    seg = Segmentation(view_xy=poly, camera_position=np.array([0.5, 0.0, 1.0]))
+    assert np.allclose(np.abs(seg.view_at(0.5)[:, 1]), half / 2, atol=1e-3)
+    assert view_polygon_xy(RigidTransform([0.5, 0.0, 1.0]), 640, 480, 45.0) is None  # looks up

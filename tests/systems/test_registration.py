@@ -305,3 +305,37 @@ def test_modified_tps_rpm_recovers_in_plane_bend_under_occlusion(sag, offset):
     assert res["modified_tps_rpm"][0] < res["icp"][0] - 0.3, res
     assert res["modified_tps_rpm"][1] > res["icp"][1], res
     assert res["modified_tps_rpm"][0] < res["tps_rpm"][0], res
+
+
+def test_a_target_cut_by_the_image_edge_is_estimated_whole():
+    # A bag lies across the image's edge (y = -0.49, the first image row): 4.5 of its 11 cm
+    # width are in view. The visible part's centroid is 3.2 cm off the bag's centre. The
+    # boundary points along the edge are where the view ends (dropped), and what lies beyond
+    # the view is neither free table (rigid score) nor held onto the visible part (the d1 > d2
+    # rule): the estimate's centre lies within 1 cm of the bag's.
+    from systems.perception import label_boundary
+    res, x0, y_edge = 0.0025, 0.15, -0.49
+    X_WB = h2(0.1, (0.33, -0.50))
+    H, W = 56, 160
+    ii, jj = np.mgrid[0:H, 0:W]
+    xy = np.stack([x0 + (jj + 0.5) * res, y_edge + (ii + 0.5) * res], -1)
+    p_B = apply_xy(np.linalg.inv(X_WB), xy.reshape(-1, 2)).reshape(H, W, 2)
+    mask = (np.abs(p_B[..., 0]) <= BAG[0] / 2) & (np.abs(p_B[..., 1]) <= BAG[1] / 2)
+    pix = np.argwhere(mask)
+    pts = np.column_stack([xy[mask], np.full(len(pix), 0.04)])
+    bmask = label_boundary(np.where(mask, 0, -1))
+    bpix = np.argwhere(bmask)
+    bnd = np.column_stack([xy[bmask], np.full(len(bpix), 0.04)])
+    r = Region(id=0, mask=mask, points=pts, boundary=bnd, mean_rgb=np.zeros(3), pixels=pix,
+               boundary_pixels=bpix)
+    assert r.cut_by_image_border and np.hypot(*(pts[:, :2].mean(0) - (0.33, -0.50))) > 0.025
+    view = np.array([[x0, y_edge], [x0 + W * res, y_edge], [x0 + W * res, y_edge + H * res],
+                     [x0, y_edge + H * res]])
+    seg = Segmentation(regions=[r], target_index=0, on_top={0: []}, view_xy=view,
+                       camera_position=np.array([0.3, 0.0, 1e6]))
+    tpl = template_from_size(BAG, RegistrationConfig().boundary_spacing)
+    for method in ("icp", "modified_tps_rpm"):
+        te = estimate_from_segmentation(tpl, seg, RegistrationConfig(), method=method)
+        assert te.method == method
+        c = te.points[:, :2].mean(0)
+        assert np.hypot(c[0] - 0.33, c[1] + 0.50) < 0.01, (method, c)
