@@ -43,7 +43,7 @@ from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBa
                               obstacle_weighted_area, pad_contact, reduce_to_height,
                               reduce_to_image)
 from systems.lifetime import weak
-from systems.perception import Segmentation
+from systems.perception import Segmentation, in_convex_polygon
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
 
@@ -211,8 +211,10 @@ class Scene:
     def __init__(self, bank: GraspFilterBank, occ: list, height: list, area: list,
                  on_top: dict, names: Optional[list] = None,
                  exclusions: Optional[Exclusions] = None, target: Optional[int] = None,
-                 cut: Optional[list] = None):
+                 cut: Optional[list] = None, view=None):
         self.bank = bank
+        # Segmentation.view_at (height -> the part of that plane in view), or None.
+        self.view = view
         # Regions cut by the image border (Region.cut_by_image_border): what lies beyond is
         # not seen, so no grasp on them can be checked; bags other than the target there are
         # left alone.
@@ -245,9 +247,13 @@ class Scene:
             self.below[i] = seen
         self._edge: dict = {}
         self._grasp_memo: dict = {}
-        r = bank.radius_px
+        self._find_near()
+
+    def _find_near(self) -> None:
+        """_near[i]: the regions whose bounding boxes come within a finger's reach of i's."""
+        r, n = self.bank.radius_px, len(self.occ)
+        boxes = [self._bbox(o) for o in self.occ]
         self._near = {}
-        boxes = [self._bbox(o) for o in occ]
         for i in range(n):
             self._near[i] = frozenset(
                 k for k in range(n) if k != i and boxes[i] is not None and boxes[k] is not None
@@ -273,7 +279,7 @@ class Scene:
         height = [reduce_to_height(r.points, g) for r in seg.regions]
         return cls(bank, occ, height, [r.area for r in seg.regions], dict(seg.on_top or {}),
                    [r.color_name for r in seg.regions], exclusions, seg.target_index,
-                   [r.cut_by_image_border for r in seg.regions])
+                   [r.cut_by_image_border for r in seg.regions], seg.view_at)
 
     def leave_alone(self, i: int) -> bool:
         """Region i is not to be picked: an excluded object, or a bag other than the target
@@ -297,6 +303,29 @@ class Scene:
         if len(ii):
             self.centres[i] = (float(ii.mean()), float(jj.mean()))
             self._grasp_memo = {k: v for k, v in self._grasp_memo.items() if k[0] != i}
+
+    def complete_out_of_view(self, i: int, footprint: np.ndarray) -> None:
+        """Region i is cut by the image's edge: the part of `footprint` (a grid image of its
+        estimated whole shape) that lies out of view joins it, at its height, so that its
+        grasps may put a finger beyond the edge, over what the estimate says is the object
+        (nothing else can be seen there). Forgets the grasps found so far."""
+        if self.view is None or not self.occ[i].any():
+            return
+        z = float(np.median(self.height[i][self.occ[i]]))
+        poly = self.view(z)
+        if poly is None:
+            return
+        ii, jj = np.nonzero(footprint & ~self.occ[i])
+        out = ~in_convex_polygon(self.bank.grid.to_world_xy(ii, jj), poly)
+        if not out.any():
+            return
+        self.occ[i] = self.occ[i].copy()
+        self.height[i] = self.height[i].copy()
+        self.occ[i][ii[out], jj[out]] = True
+        self.height[i][ii[out], jj[out]] = z
+        self._edge.clear()
+        self._grasp_memo.clear()
+        self._find_near()
 
     def excluded_object(self, i: int) -> bool:
         """Region i holds a point of an excluded object."""
@@ -586,6 +615,8 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     if target is None:
         return _pick_top(P, scene, None, "target not seen: largest region with nothing on top")
     if te is not None:  # grasp the target near the centre of its estimated whole shape
+        if scene.cut[target]:
+            scene.complete_out_of_view(target, target_image(scene, target, te))
         scene.centre_on(target, target_image(scene, target, te))
     g = scene.graspable(target)
     if g is not None:
@@ -763,7 +794,8 @@ class PlannerSystem(LeafSystem):
 
 class NextBestOption(PlannerSystem):
     """NBO (Algorithm 1). Reads "target_estimate" only when the target is seen and either not
-    graspable (T_e is then the estimate joined with the visible target) or partly covered."""
+    graspable (T_e is then the estimate joined with the visible target), partly covered or
+    cut by the image's edge."""
 
     def __init__(self, config: PlannerConfig, gripper: GripperGeometry,
                  grid: TableGrid = TableGrid()):
@@ -774,9 +806,10 @@ class NextBestOption(PlannerSystem):
         t = seg.target_index
         te = None
         # T_e is needed where the target is not graspable (Eq. 2), and where it is but lies
-        # partly under others: the grasp is then centred on the whole shape, not on the part
-        # in view, so the target does not pivot in the grasp while it is carried.
-        if t is not None and (scene.graspable(t) is None or scene.on_top[t]):
+        # partly under others or partly out of view: the grasp is then centred on the whole
+        # shape, not on the part in view, so the target does not pivot in the grasp while it
+        # is carried, and its centre, not that of the part in view, is set down at the place.
+        if t is not None and (scene.graspable(t) is None or scene.on_top[t] or scene.cut[t]):
             te = self._target_estimate.Eval(context)
         return nbo_plan(scene, t, te, self._config)
 

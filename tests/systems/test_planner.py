@@ -359,3 +359,29 @@ def test_a_camera_that_sees_nothing_gives_no_grasp_with_the_reason():
         d = _eval(system, empty)
         assert not d.ok and d.reason, system.get_name()
         json.dumps(d.to_info())
+
+
+def test_a_target_cut_by_the_image_edge_is_grasped_across_its_estimated_whole_shape():
+    # The target, 16 x 7.6 cm, longer than the jaws open, lies across the image's edge at
+    # y = -0.49: only a 2.8 cm strip of its width is in view. On the strip alone the best grasp
+    # closes across the strip and O (set down at the place) is the strip's middle, 2.4 cm off
+    # the bag's. With T_e (the whole bag) NBO reads the estimate for a cut target, the part
+    # out of view joins the region, and the grasp closes across the bag's middle.
+    full = box_pts(0.52, 0.68, -0.538, -0.462, 0.04)
+    t = region(0, full[full[:, 1] >= -0.49], "T")
+    t.mask = np.zeros((480, 640), bool)
+    t.pixels = np.array([[479, 300], [400, 320]])  # reaches the last row: cut
+    seg = Segmentation(regions=[t], target_index=0, on_top={0: []},
+                       view_xy=np.array([[0.0, -0.49], [1.0, -0.49], [1.0, 0.6], [0.0, 0.6]]),
+                       camera_position=np.array([0.5, 0.0, 1e6]))
+    assert t.cut_by_image_border
+    nbo = NextBestOption(PlannerConfig(), GRIPPER, GRID)
+    on_strip = _eval(nbo, seg, TargetEstimate())  # "no estimate": the strip alone
+    assert on_strip.ok and on_strip.grasp.object_width < 0.04
+    assert abs(on_strip.p_WO[1] + 0.476) < 0.005
+    te = TargetEstimate(points=full, footprint=None, method="icp")
+    d = _eval(nbo, seg, te)
+    assert d.ok and d.is_target, d.reason
+    assert abs(d.grasp.object_width - 0.076) < 0.015
+    assert np.hypot(d.grasp.x - 0.60, d.grasp.y + 0.50) < 0.015
+    assert np.hypot(d.p_WO[0] - 0.60, d.p_WO[1] + 0.50) < 0.01
