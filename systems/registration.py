@@ -967,7 +967,8 @@ def _observed_target(target: Region, cfg: RegistrationConfig) -> tuple:
     if px is not None and len(px) == len(bnd) and len(bnd) and target.mask is not None:
         h, w = target.mask.shape
         px = np.asarray(px)
-        bnd = bnd[(px[:, 0] > 0) & (px[:, 1] > 0) & (px[:, 0] < h - 1) & (px[:, 1] < w - 1)]
+        if px[:, 0].max() < h and px[:, 1].max() < w:  # pixels of this mask's image
+            bnd = bnd[(px[:, 0] > 0) & (px[:, 1] > 0) & (px[:, 0] < h - 1) & (px[:, 1] < w - 1)]
     bnd = _finite_rows(bnd)
     if cfg.top_band > 0:
         # The visible top lies at one layer height; pixels far below it (table or side faces
