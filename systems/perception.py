@@ -81,10 +81,15 @@ class Region:
         """The region reaches the edge of the image: its object may go on out of view."""
         if self.pixels is None or not len(self.pixels):
             return False
-        h, w = self.mask.shape
-        rows, cols = self.pixels[:, 0], self.pixels[:, 1]
-        return bool(rows.min() <= 0 or cols.min() <= 0 or rows.max() >= h - 1
-                    or cols.max() >= w - 1)
+        return bool(on_image_edge(self.pixels, self.mask.shape).any())
+
+
+def on_image_edge(pixels: np.ndarray, shape) -> np.ndarray:
+    """Whether each (row, col) pixel lies on the outermost rows or columns of an image of
+    `shape` (H, W[, ...])."""
+    h, w = shape[:2]
+    rows, cols = pixels[:, 0], pixels[:, 1]
+    return (rows <= 0) | (cols <= 0) | (rows >= h - 1) | (cols >= w - 1)
 
 
 @dataclass

@@ -67,7 +67,7 @@ from pydrake.systems.framework import LeafSystem
 
 from systems import checks
 from systems.lifetime import weak
-from systems.perception import Region, Segmentation, in_convex_polygon
+from systems.perception import Region, Segmentation, in_convex_polygon, on_image_edge
 from systems.table_grid import TableGrid
 
 # Table I's initial temperature (m^2), selectable as RegistrationConfig(t0=TABLE_I_T0).
@@ -968,7 +968,7 @@ def _observed_target(target: Region, cfg: RegistrationConfig) -> tuple:
         h, w = target.mask.shape
         px = np.asarray(px)
         if px[:, 0].max() < h and px[:, 1].max() < w:  # pixels of this mask's image
-            bnd = bnd[(px[:, 0] > 0) & (px[:, 1] > 0) & (px[:, 0] < h - 1) & (px[:, 1] < w - 1)]
+            bnd = bnd[~on_image_edge(px, (h, w))]
     bnd = _finite_rows(bnd)
     if cfg.top_band > 0:
         # The visible top lies at one layer height; pixels far below it (table or side faces
