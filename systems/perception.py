@@ -907,6 +907,18 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "
     colors = list(region_color)
     next_id = n
     pad = int(math.ceil(3 * cfg.log_sigma_px)) + 2
+
+    def split(r, box, m, seeds):
+        """Every pixel of region r (m, in box) joins its nearest seed (seeds 0..k-1 in box):
+        seed 0 keeps r's number, the others get new ones."""
+        nonlocal next_id
+        k = int(seeds.max()) + 1
+        lut = np.r_[r, np.arange(next_id, next_id + k - 1)].astype(np.int32)
+        sub = out[box]
+        sub[m] = lut[nearest_seed(seeds)[1][m]]
+        next_id += k - 1
+        colors.extend([region_color[r]] * (k - 1))
+
     for r in range(n):
         idx = order[cuts[r]:cuts[r + 1]]
         if cfg.colors[region_color[r]].object_extent > 0 or len(idx) < 2 * cfg.min_region_pixels:
@@ -935,26 +947,16 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: "
             if len(big) < 2:
                 continue
             lut = np.full(k, -1, np.int32)
-            lut[big] = np.r_[r, np.arange(next_id, next_id + len(big) - 1)]
-            seeds = lut[cc]
-            sub = out[box]
-            sub[m] = nearest_seed(seeds)[1][m]
-            next_id += len(big) - 1
-            colors += [region_color[r]] * (len(big) - 1)
+            lut[big] = np.arange(len(big))
+            split(r, box, m, lut[cc])
             break
         else:
             # No depth edge between them (two bags of one color side by side, level where they
             # touch): cut at the necks where their outlines meet, if the region has any.
             seeds = neck_seeds(m, cfg.min_region_pixels, 0.5 * cfg.bag_max_size[1] * cloud.fx
                                / max(float(np.median(depth[box][m])), 1e-3))
-            if seeds is None:
-                continue
-            k = int(seeds.max()) + 1
-            lut = np.r_[r, np.arange(next_id, next_id + k - 1)].astype(np.int32)
-            sub = out[box]
-            sub[m] = lut[nearest_seed(seeds)[1][m]]
-            next_id += k - 1
-            colors += [region_color[r]] * (k - 1)
+            if seeds is not None:
+                split(r, box, m, seeds)
     return out, np.array(colors, np.int64)
 
 
