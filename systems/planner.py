@@ -614,16 +614,18 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     P = "nbo"
     if target is None:
         return _pick_top(P, scene, None, "target not seen: largest region with nothing on top")
+    # T_e on the grid (the region itself without an estimate). Completing a cut target adds
+    # only part of the estimate's footprint to its region, so T_e stays the same.
+    te_img = target_image(scene, target, te)
     if te is not None:  # grasp the target near the centre of its estimated whole shape
         if scene.cut[target]:
-            scene.complete_out_of_view(target, target_image(scene, target, te))
-        scene.centre_on(target, target_image(scene, target, te))
+            scene.complete_out_of_view(target, te_img)
+        scene.centre_on(target, te_img)
     g = scene.graspable(target)
     if g is not None:
         return _decision(P, scene, target, g, "target seen and graspable", target,
                          estimate_method=None if te is None else te.method)
     bank = scene.bank
-    te_img = target_image(scene, target, te)
     others = [k for k in range(len(scene)) if k != target and k not in scene.below[target]]
     if config.bbox_cost == "removals":
         star = best_bbox_by_removals(scene, target, te_img, others, config)
