@@ -65,6 +65,12 @@ class PlannerConfig:
     # VALIDGRASPOBST by itself.
     bbox_cost: str = "area"
     bbox_region_overlap: float = -1.0
+    # Which free top region goes first while the target is not seen (both planners): "area",
+    # the largest (REGIONWITHMAXAREA, the paper's Alg. 1 lines 1-3 and Alg. 6), or "height",
+    # the one standing highest (median height of its top; ties by area). A target out of sight
+    # lies under something, and the higher a bag stands the more lies beneath it: a bag resting
+    # on the table hides nothing whole.
+    unseen_target_order: str = "height"
 
 
 @dataclass
@@ -428,6 +434,16 @@ def by_area(scene: Scene, indices) -> list:
     return sorted(indices, key=lambda i: (-scene.area[i], i))
 
 
+def by_height(scene: Scene, indices) -> list:
+    """Highest first: the median height of each region's top on the grid (ties: by_area)."""
+    def top(i):
+        return float(np.median(scene.height[i][scene.occ[i]])) if scene.occ[i].any() else 0.0
+    return sorted(indices, key=lambda i: (-top(i), -scene.area[i], i))
+
+
+UNSEEN_TARGET_ORDERS = {"area": by_area, "height": by_height}
+
+
 @dataclass
 class TreeNode:
     region: int
@@ -492,10 +508,19 @@ def _first_graspable(scene, candidates):
     return None, None
 
 
-def _pick_top(planner, scene, target, reason, **kw) -> PlanDecision:
-    """REGIONWITHMAXAREA over the free top regions, checked graspable; fallback: the next
-    largest top region, then any other graspable region by area."""
-    tops = by_area(scene, top_regions(scene, exclude={target}))
+def pick_for_unseen_target(planner, scene, config: PlannerConfig, **kw) -> PlanDecision:
+    """The target is not seen: the first graspable free top region in the order
+    PlannerConfig.unseen_target_order names (then _pick_top's fallbacks)."""
+    what = "largest" if config.unseen_target_order == "area" else "highest"
+    return _pick_top(planner, scene, None, f"target not seen: {what} region with nothing on top",
+                     UNSEEN_TARGET_ORDERS[config.unseen_target_order], **kw)
+
+
+def _pick_top(planner, scene, target, reason, order=by_area, **kw) -> PlanDecision:
+    """REGIONWITHMAXAREA over the free top regions (or another `order` of them: by_height),
+    checked graspable; fallback: the next top region in that order, then any other graspable
+    region by area."""
+    tops = order(scene, top_regions(scene, exclude={target}))
     i, g = _first_graspable(scene, tops)
     if i is not None:
         skipped = [scene.names[k] or k for k in tops[:tops.index(i)]]
@@ -583,6 +608,7 @@ def check_planner_config(config: PlannerConfig, gripper: GripperGeometry) -> Non
     """Raises systems.checks.ConfigError naming the first bad field (relative to
     PlannerConfig); the grasp filters are checked against the gripper they are drawn from."""
     checks.choice(config, "bbox_cost", BBOX_COSTS)
+    checks.choice(config, "unseen_target_order", tuple(UNSEEN_TARGET_ORDERS))
     for name in ("max_tree_nodes", "max_oracle_states"):
         checks.require(getattr(config, name) >= 1, name, getattr(config, name), "an integer >= 1")
     try:
@@ -595,8 +621,9 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
              config: PlannerConfig = PlannerConfig()) -> PlanDecision:
     """Algorithm 1 with Eq. 1-3. Every returned region has a valid grasp (VALIDGRASPOBST):
 
-    1. target not seen: REGIONWITHMAXAREA over the regions with nothing on top (the largest
-       graspable one; then the largest graspable region of any kind);
+    1. target not seen: the first graspable region with nothing on top, in the order
+       PlannerConfig.unseen_target_order names (REGIONWITHMAXAREA with "area", the paper's;
+       the highest first with "height"); then the largest graspable region of any kind;
     2. target seen and graspable: the target;
     3. else T_e (the estimate joined with the visible target; the visible target alone without
        an estimate), *BBox (Eq. 2-3; PlannerConfig.bbox_cost), the tree rooted at the target
@@ -613,7 +640,7 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     the PlanDecision has no grasp ("give_up")."""
     P = "nbo"
     if target is None:
-        return _pick_top(P, scene, None, "target not seen: largest region with nothing on top")
+        return pick_for_unseen_target(P, scene, config)
     # T_e on the grid (the region itself without an estimate). Completing a cut target adds
     # only part of the estimate's footprint to its region, so T_e stays the same.
     te_img = target_image(scene, target, te)
@@ -712,19 +739,20 @@ def blockers(scene: Scene, regions) -> dict:
     return out
 
 
-def baseline_plan(scene: Scene, target: Optional[int]) -> PlanDecision:
+def baseline_plan(scene: Scene, target: Optional[int],
+                  config: PlannerConfig = PlannerConfig()) -> PlanDecision:
     """Algorithm 6: the target when seen and graspable, else the largest free top region
     (REGIONWITHMAXAREA over regions with nothing on top), checked graspable: when it is not,
-    the next largest free top region, then the largest graspable region of any kind."""
+    the next largest free top region, then the largest graspable region of any kind. While
+    the target is not seen the free top regions come in the order NBO takes them
+    (PlannerConfig.unseen_target_order), so that the two differ only where Alg. 1 does."""
     P = "baseline"
-    if target is not None:
-        g = scene.graspable(target)
-        if g is not None:
-            return _decision(P, scene, target, g, "target seen and graspable", target)
-        why = "target not graspable: largest region with nothing on top"
-    else:
-        why = "target not seen: largest region with nothing on top"
-    return _pick_top(P, scene, target, why)
+    if target is None:
+        return pick_for_unseen_target(P, scene, config)
+    g = scene.graspable(target)
+    if g is not None:
+        return _decision(P, scene, target, g, "target seen and graspable", target)
+    return _pick_top(P, scene, target, "target not graspable: largest region with nothing on top")
 
 
 # ------------------------------------------------------------------------------------------
@@ -825,4 +853,4 @@ class BaselinePlanner(PlannerSystem):
 
     def plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
-        return baseline_plan(scene, seg.target_index)
+        return baseline_plan(scene, seg.target_index, self._config)

@@ -25,7 +25,8 @@ from systems.grasping import Grasp
 from systems.perception import as_matrix
 from systems.pick_and_place import flipped
 from systems.planner import (EXCLUSION_ANGLE, EXCLUSION_RADIUS, PlanDecision, PlannerConfig,
-                             PlannerSystem, Scene, _pick_top, choose_by_tree, nbo_plan)
+                             PlannerSystem, Scene, choose_by_tree, nbo_plan,
+                             pick_for_unseen_target)
 from systems.registration import TargetEstimate
 from systems.task_grasping import (TaskCandidate, TaskGraspConfig, assess_candidate,
                                    gripper_boxes, gripper_footprint, object_cloud)
@@ -101,8 +102,7 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
     info = dict(task=task, suit_threshold=threshold, task_candidates=rank(cands),
                 estimate_method=None if te is None else te.method)
     if target is None:
-        return _pick_top(P, scene, None, "target not seen: largest region with nothing on top",
-                         **info)
+        return pick_for_unseen_target(P, scene, config, **info)
     supports = scene.below[target]
     for c in cands:
         c.obstacles = {k: n for k, n in c.obstacles.items() if k not in supports}

@@ -119,10 +119,18 @@ def test_nbo_without_estimate_uses_the_region_itself(bank):
     assert d.region_index == IC
 
 
-def test_nbo_target_not_seen_takes_the_largest_free_top_region(bank):
+def test_an_unseen_target_is_sought_under_the_highest_free_top_region(bank):
+    # Free top regions: A, the largest, at 0.08 m, and C, lying on B, at 0.12 m.
     seg = branch_segmentation(with_target=False)
-    d = nbo_plan(Scene.from_segmentation(seg, bank), None)
-    assert d.region_index == IA and "not seen" in d.reason
+    for d in (nbo_plan(Scene.from_segmentation(seg, bank), None),
+              baseline_plan(Scene.from_segmentation(seg, bank), None)):
+        assert d.region_index == IC and "not seen: highest" in d.reason
+    paper = PlannerConfig(unseen_target_order="area")  # REGIONWITHMAXAREA
+    for d in (nbo_plan(Scene.from_segmentation(seg, bank), None, None, paper),
+              baseline_plan(Scene.from_segmentation(seg, bank), None, paper)):
+        assert d.region_index == IA and "not seen: largest" in d.reason
+    with pytest.raises(ConfigError, match="field 'unseen_target_order'.*allowed values: area"):
+        BaselinePlanner(PlannerConfig(unseen_target_order="largest"), GRIPPER, GRID)
 
 
 def test_nbo_and_baseline_take_a_graspable_target(bank):
