@@ -62,6 +62,10 @@ class PickRequest:
     p_GO: np.ndarray = field(default_factory=lambda: np.zeros(3))
     # Extra height above `place` at which the jaws open (e.g. above a bin's walls), m.
     release_height: float = 0.0
+    # The object's two ends on its long axis through G, in G at the grasp, (2, 3): the farther
+    # from G first (z unused); zeros: none given. A bag held well off its middle hangs from
+    # the pads with its far end lowest, and is laid down from it (PickAndPlaceParams.lay_*).
+    ends_G: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
     # Free text for logs: what is picked (bag or region name).
     what: str = ""
 
@@ -135,6 +139,17 @@ class PickAndPlaceParams:
     slip_fraction: float = 0.5
     # Time with the jaws open at the place before retreating, s.
     release_s: float = 0.45
+    # A bag held at least this far from its middle (half the difference of its ends' distances
+    # from G, PickRequest.ends_G, m) hangs from the pads with its far end lowest. Lowered straight down it
+    # folds under the pads and falls over to one side, 5-9 cm from its place; instead it is
+    # laid down from that end: the end is lowered to where it is to lie, then the pads swing
+    # down about it to the place, the bag unrolling along its length (`lay_path`). 0 lays
+    # every such request.
+    lay_min_offset: float = 0.02
+    # Intermediate poses of that swing, and how far the hanging end is pressed onto the table
+    # before it (m): friction then holds the end where it touched while the bag unrolls.
+    lay_points: int = 6
+    lay_press: float = 0.02
     # Opening commanded when idle at home, m (at release the jaws open fully).
     idle_width: float = 0.02
     # IK tolerances: position (m) and orientation (rad).
@@ -149,10 +164,11 @@ def check_pick_and_place_params(p: PickAndPlaceParams) -> None:
                         "ik_pos_tol", "ik_rot_tol"), 0.0, strict=True)
     checks.at_least(p, ("approach_height", "lift_height", "close_min_s", "close_speed",
                         "empty_width", "slip_fraction", "release_s",
-                        "idle_width"), 0.0)
+                        "idle_width", "lay_min_offset", "lay_press"), 0.0)
     for name in ("speed_fraction", "carry_speed_fraction", "fine_speed_fraction"):
         checks.in_range(p, name, 0.0, 1.0)
     checks.require(p.line_points >= 0, "line_points", p.line_points, "an integer >= 0")
+    checks.require(p.lay_points >= 0, "lay_points", p.lay_points, "an integer >= 0")
 
 
 # iiwa14 joint velocity limits (KUKA data sheet), rad/s.
@@ -188,21 +204,63 @@ def place_pose(X_WG_grasp: RigidTransform, place_W, p_GO, release_height: float 
     return RigidTransform(R_WG, p_WG)
 
 
+def hanging_end(request: PickRequest, params: PickAndPlaceParams) -> Optional[np.ndarray]:
+    """The far end in G (x, y) of a request to be laid down (PickAndPlaceParams.lay_min_offset),
+    else None."""
+    ends = np.asarray(request.ends_G, float)[:, :2]
+    far, near = np.linalg.norm(ends, axis=1)
+    if far <= 0.0 or 0.5 * (far - near) < params.lay_min_offset:
+        return None
+    return ends[0]
+
+
+def lay_path(X_place: RigidTransform, p_GF_xy: np.ndarray, h: float, n: int, press: float
+             ) -> list:
+    """Poses of G laying a bag down from its hanging end (p_GF_xy: that end in G, x y; h: how
+    far G is above the bag's mid-plane where the pads hold it, m). Held by one side of its
+    middle a bag hangs with that end d + h below G (d = |p_GF_xy|): first that end is lowered
+    onto the table (W: table top z = 0), `press` into it, where it is to lie (F: its place when
+    G is at X_place), then G follows n poses of the quarter ellipse about F to X_place, which
+    ends the path, the bag unrolling from F along its length. Orientation: X_place's."""
+    R = X_place.rotation()
+    g = X_place.translation()
+    f_xy = g[:2] + R.multiply(np.r_[p_GF_xy, 0.0])[:2]
+    d = float(np.linalg.norm(g[:2] - f_xy))
+    u = (g[:2] - f_xy) / d
+    up = max(d + h - press - g[2], 0.0)
+    out = []
+    for k in range(n + 2):
+        a = 0.5 * math.pi * (1.0 - k / (n + 1))
+        out.append(RigidTransform(R, [*(f_xy + d * math.cos(a) * u), g[2] + up * math.sin(a)]))
+    return out
+
+
 def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
-    """All gripper poses of one pick and place, by name, in motion order:
-    pre (above the grasp), grasp, lift, above_place, place. Straight-line moves between
-    pre->grasp, grasp->lift and above_place->place are refined by `line`."""
+    """All gripper poses of one pick and place, by name, in motion order: pre (above the
+    grasp), grasp, lift, above_place, lower (the poses from above_place down to place: a
+    straight line, or lay_path for a bag hanging by one end), place, leave (above place,
+    where the retreat starts). Straight-line moves between pre->grasp, grasp->lift and
+    above_place->place are refined by `line`."""
     X_grasp = request.X_WG
     # "Up" for the approach is -z_G: a top-down grasp approaches vertically.
     z_G_W = X_grasp.rotation().matrix()[:, 2]
     X_pre = translated(X_grasp, -params.approach_height * z_G_W)
     X_lift = translated(X_grasp, [0, 0, params.lift_height])
     X_place = place_pose(X_grasp, request.place, request.p_GO, request.release_height)
-    transit_z = max(X_lift.translation()[2], X_place.translation()[2] + 0.08)
+    end = hanging_end(request, params)
+    lay = []
+    if end is not None:  # G's height above O, the bag's mid-plane, where the pads hold it
+        h = -float(X_grasp.rotation().multiply(np.asarray(request.p_GO, float))[2])
+        lay = lay_path(X_place, end, h, params.lay_points, params.lay_press)
+    top = lay[0].translation() if lay else X_place.translation()
+    transit_z = max(X_lift.translation()[2], top[2] + 0.08)
     X_lift = RigidTransform(X_lift.rotation(), [*X_lift.translation()[:2], transit_z])
-    X_above = RigidTransform(X_place.rotation(), [*X_place.translation()[:2], transit_z])
+    X_above = RigidTransform(X_place.rotation(), [*top[:2], transit_z])
+    lower = line(X_above, lay[0], params.line_points) + lay[1:] if lay else \
+        line(X_above, X_place, params.line_points)
+    X_leave = RigidTransform(X_place.rotation(), [*X_place.translation()[:2], transit_z])
     return {"pre": X_pre, "grasp": X_grasp, "lift": X_lift, "above_place": X_above,
-            "place": X_place}
+            "lower": lower, "place": X_place, "leave": X_leave}
 
 
 def line(X_a: RigidTransform, X_b: RigidTransform, n: int) -> list:
@@ -359,8 +417,9 @@ def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home
         req = copy.copy(request)
         if flip:
             req.X_WG = flipped(request.X_WG)
-            req.p_GO = RotationMatrix.MakeZRotation(math.pi).inverse().multiply(
-                np.asarray(request.p_GO, float))
+            turn = RotationMatrix.MakeZRotation(math.pi).inverse()
+            req.p_GO = turn.multiply(np.asarray(request.p_GO, float))
+            req.ends_G = turn.multiply(np.asarray(request.ends_G, float).T).T
         wp = waypoints(req, params)
         q_pre = kin.ik(wp["pre"], q7_start, params.ik_pos_tol, params.ik_rot_tol)
         if q_pre is None:
@@ -378,18 +437,24 @@ def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home
         if q_above is None:
             why = "pose above the place unreachable"
             continue
-        q_lower = kin.ik_path(line(wp["above_place"], wp["place"], params.line_points), q_above)
+        q_lower = kin.ik_path(wp["lower"], q_above)
         if q_lower is None:
             why = "place pose unreachable"
             continue
+        q_leave = q_above
+        if not np.allclose(wp["leave"].translation(), wp["above_place"].translation()):
+            q_leave = kin.ik(wp["leave"], q_lower[-1], params.ik_pos_tol, params.ik_rot_tol)
+            if q_leave is None:
+                why = "pose above the place unreachable"
+                continue
         path = [q_pre, *q_down, *q_up, q_above, *q_lower]
         cost = sum(float(np.sum(np.abs(b - a))) for a, b in zip([q7_start] + path[:-1], path))
         if cost < best_cost:
             best_cost = cost
-            best = (q_pre, q_down, q_up, q_above, q_lower)
+            best = (q_pre, q_down, q_up, q_above, q_lower, q_leave)
     if best is None:
         return None, why
-    q_pre, q_down, q_up, q_above, q_lower = best
+    q_pre, q_down, q_up, q_above, q_lower, q_leave = best
     vl, f, ff = kin.velocity_limits, params.speed_fraction, params.fine_speed_fraction
     plan = Plan(
         approach=timed_path([q7_start, q_pre], vl, f),
@@ -397,8 +462,8 @@ def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home
         lift=timed_path([q_down[-1], *q_up], vl, ff),
         carry=_concat(timed_path([q_up[-1], q_above], vl, params.carry_speed_fraction),
                       timed_path([q_above, *q_lower], vl, ff)),
-        retreat=_concat(timed_path([q_lower[-1], q_above], vl, ff),
-                        timed_path([q_above, q7_home], vl, f)),
+        retreat=_concat(timed_path([q_lower[-1], q_leave], vl, ff),
+                        timed_path([q_leave, q7_home], vl, f)),
         escape=_concat(timed_path([q_down[-1], q_pre], vl, ff),
                        timed_path([q_pre, q7_home], vl, f)),
         q_place=q_lower[-1],

@@ -117,6 +117,10 @@ class PlanDecision:
     # Reference point O of the chosen object in W (grid centroid of its footprint, half-way
     # between its top and its support): the supervisor places it (PickRequest.p_GO).
     p_WO: Optional[np.ndarray] = None
+    # The chosen bag's two ends on its long axis (of its footprint) through the grasp, in W,
+    # (2, 3): the farther from the grasp first. Held off its middle, a bag hangs by its far end;
+    # the supervisor has the target laid down from it (PickRequest.ends_G). None: unknown.
+    ends_W: Optional[np.ndarray] = None
     # An object target: how high O lies above the object's lowest point as it is held (the
     # supervisor sets it down there, whatever the place's z), m; None for a bag.
     place_height: Optional[float] = None
@@ -230,8 +234,10 @@ class Scene:
         # bad drop); other regions only in the pile area.
         self.target = target
         # Regions whose grasp is centred on another point than their visible centroid: region
-        # -> grid pixel (i, j) (the target's estimated full shape, see centre_on).
+        # -> grid pixel (i, j), and the footprint it is the centroid of (the target's estimated
+        # full shape, see centre_on).
         self.centres: dict = {}
+        self.footprints: dict = {}
         self.occ = occ
         self.height = height
         self.area = [float(a) for a in area]
@@ -308,6 +314,7 @@ class Scene:
         ii, jj = np.nonzero(footprint)
         if len(ii):
             self.centres[i] = (float(ii.mean()), float(jj.mean()))
+            self.footprints[i] = footprint
             self._grasp_memo = {k: v for k, v in self._grasp_memo.items() if k[0] != i}
 
     def complete_out_of_view(self, i: int, footprint: np.ndarray) -> None:
@@ -494,10 +501,28 @@ def reference_point(scene: Scene, i: int, grasp: Optional[Grasp]) -> np.ndarray:
     return np.array([xy[0], xy[1], z])
 
 
+def bag_ends(scene: Scene, i: int, grasp: Optional[Grasp]) -> Optional[np.ndarray]:
+    """PlanDecision.ends_W of region i grasped by `grasp` (footprint: what is seen of it, with
+    its estimated whole shape when the scene has one), or None."""
+    foot = scene.occ[i] | scene.footprints[i] if i in scene.footprints else scene.occ[i]
+    ii, jj = np.nonzero(foot)
+    if grasp is None or len(ii) < 3:
+        return None
+    xy = scene.bank.grid.to_world_xy(ii, jj)
+    g = np.array([grasp.x, grasp.y])
+    a = np.linalg.eigh(np.cov((xy - xy.mean(axis=0)).T))[1][:, -1]  # the long axis
+    s = (xy - g) @ a
+    lo, hi = float(s.min()), float(s.max())
+    far, near = (hi, lo) if hi >= -lo else (lo, hi)
+    z = 0.5 * (grasp.z_top + grasp.z_support)
+    return np.array([[*(g + far * a), z], [*(g + near * a), z]])
+
+
 def _decision(planner, scene, i, grasp, reason, target=None, **kw) -> PlanDecision:
     return PlanDecision(planner=planner, region_index=i, bag_name=scene.names[i], grasp=grasp,
                         is_target=(target is not None and i == target), reason=reason,
-                        p_WO=reference_point(scene, i, grasp), **kw)
+                        p_WO=reference_point(scene, i, grasp), ends_W=bag_ends(scene, i, grasp),
+                        **kw)
 
 
 def _first_graspable(scene, candidates):

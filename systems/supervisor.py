@@ -169,9 +169,14 @@ def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> Pick
     if d.is_target and d.place_height is not None:  # an object: set down on its lowest point
         target = np.array([target[0], target[1], d.place_height])
     h = params.place_release_height if d.is_target else params.drop_release_height
+    # A target bag held off its middle is laid down from its far end (a bag dropped in the
+    # bin, or an object set down on its lowest point, is not).
+    lay = d.is_target and d.place_height is None and d.ends_W is not None
+    X_GW = X_WG.inverse()
     return PickRequest(id=-1, X_WG=X_WG, width=d.grasp.width, place=target,
-                       p_GO=np.asarray(X_WG.inverse().multiply(p_WO)), release_height=h,
-                       what=d.what)
+                       p_GO=np.asarray(X_GW.multiply(p_WO)), release_height=h,
+                       ends_G=np.asarray(X_GW.multiply(np.asarray(d.ends_W, float).T)).T
+                       if lay else np.zeros((2, 3)), what=d.what)
 
 
 class Supervisor(LeafSystem):

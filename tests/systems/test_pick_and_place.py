@@ -16,6 +16,7 @@ from systems.pick_and_place import (
     PickRequest,
     PickStatus,
     flipped,
+    lay_path,
     line,
     place_pose,
     plan_pick,
@@ -79,6 +80,73 @@ def test_waypoints_and_place_pose():
     # place_pose with a release height lifts G only.
     X_r = place_pose(X, PLACE, np.zeros(3), release_height=0.1)
     np.testing.assert_allclose(X_r.translation(), PLACE + [0, 0, 0.1], atol=1e-12)
+
+
+def _off_middle_request(offset):
+    """A 0.15 m bag along x_W centred at (0.60, 0), its mid-plane 0.02 m up, grasped across its
+    width `offset` towards +x of its middle, G 0.03 m above the mid-plane."""
+    X = X_WG_top_down(0.60 + offset, 0.0, 0.05, math.pi / 2)
+    ends_W = np.array([[0.525, 0.0, 0.02], [0.675, 0.0, 0.02]])  # far end first
+    X_GW = X.inverse()
+    return PickRequest(id=1, X_WG=X, width=0.1, place=PLACE,
+                       p_GO=X_GW.multiply(np.array([0.60, 0.0, 0.02])),
+                       ends_G=X_GW.multiply(ends_W.T).T)
+
+
+def test_a_bag_held_off_its_middle_is_laid_down_from_its_far_end():
+    p = PickAndPlaceParams(lay_min_offset=0.02, lay_press=0.02, lay_points=6)
+    req = _off_middle_request(0.045)  # far end 0.12 m from G, near end 0.03 m
+    wp = waypoints(req, p)
+    X_place = wp["place"]
+    np.testing.assert_allclose(X_place.multiply(req.p_GO), PLACE, atol=1e-12)  # O lands at place
+    # Where the far end lies once the bag is down, F, and the direction from it to G.
+    f = X_place.multiply(req.ends_G[0])[:2]
+    g = X_place.translation()
+    assert np.linalg.norm(g[:2] - f) == pytest.approx(0.12)
+    # The lowering starts above F, high enough for the hanging bag to clear the table, then
+    # lowers its end (0.12 + 0.03 below G) 0.02 m into the table over F ...
+    above, first = wp["above_place"].translation(), wp["lower"][p.line_points].translation()
+    np.testing.assert_allclose(above[:2], f, atol=1e-12)
+    assert above[2] - (0.12 + 0.03) > 0.05
+    np.testing.assert_allclose(first, [*f, 0.12 + 0.03 - 0.02], atol=1e-12)
+    # ... and swings down to the place along the bag, every pose top-down as at the place.
+    lay = wp["lower"][p.line_points:]
+    assert len(lay) == p.lay_points + 2
+    np.testing.assert_allclose(lay[-1].translation(), g, atol=1e-12)
+    z = [X.translation()[2] for X in lay]
+    along = [(X.translation()[:2] - f) @ (g[:2] - f) / 0.12 for X in lay]
+    assert np.all(np.diff(z) < 0) and np.all(np.diff(along) > 0)
+    assert all(angle_between(X.rotation(), X_place.rotation()) < 1e-12 for X in lay)
+    # The retreat leaves straight up from the place.
+    np.testing.assert_allclose(wp["leave"].translation()[:2], g[:2], atol=1e-12)
+    np.testing.assert_allclose(lay_path(X_place, req.ends_G[0][:2], 0.03, 6, 0.02)[0].translation(),
+                               first, atol=1e-12)
+
+
+def test_a_bag_held_near_its_middle_is_lowered_straight_down():
+    p = PickAndPlaceParams(lay_min_offset=0.02)
+    for req in (_off_middle_request(0.015),  # 1.5 cm off: both halves hang
+                PickRequest(id=1, X_WG=_off_middle_request(0.045).X_WG, width=0.1, place=PLACE)):
+        wp = waypoints(req, p)
+        assert len(wp["lower"]) == p.line_points + 1
+        np.testing.assert_allclose(wp["above_place"].translation()[:2],
+                                   wp["place"].translation()[:2], atol=1e-12)
+        np.testing.assert_allclose(wp["leave"].translation(), wp["above_place"].translation())
+
+
+def test_plan_pick_lays_down_a_bag_held_off_its_middle(kin):
+    req = _off_middle_request(0.045)
+    p = PickAndPlaceParams()
+    plan, why = plan_pick(kin, req, robot.IIWA_HOME_Q, robot.IIWA_HOME_Q, p)
+    assert plan is not None, why
+    # Either jaw assignment: G ends 0.045 m from the place (O lands there) ...
+    g = kin.fk(plan.q_place).translation()
+    assert np.linalg.norm(g[:2] - PLACE[:2]) == pytest.approx(0.045, abs=1e-3)
+    # ... after coming down over the far end's place, 0.12 m from G's, beyond the place.
+    t = plan.carry.end_time()
+    path = [kin.fk(plan.carry.value(t * k / 100).ravel()).translation() for k in range(101)]
+    low = [x for x in path if x[2] < 0.14]
+    assert max(np.linalg.norm(x[:2] - g[:2]) for x in low) > 0.1
 
 
 @pytest.mark.parametrize("xy,yaw_deg", [((0.6, 0.0), 0.0), ((0.45, 0.2), 60.0),

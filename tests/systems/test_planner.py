@@ -13,6 +13,7 @@ graspable: NBO removes C. The baseline removes the largest free top region, A. (
 removing A the whole left end of T is free: tests/truth/test_oracle.py finds one removal.)
 """
 
+import dataclasses
 import json
 
 import numpy as np
@@ -24,8 +25,8 @@ from systems.checks import ConfigError
 from systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
 from systems.perception import Region, Segmentation
 from systems.planner import (BaselinePlanner, Exclusion, Exclusions, NextBestOption,
-                             PlanDecision, PlannerConfig, Scene, baseline_plan, branches,
-                             blockers, build_tree, nbo_plan)
+                             PlanDecision, PlannerConfig, Scene, bag_ends, baseline_plan,
+                             branches, blockers, build_tree, nbo_plan)
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
 
@@ -131,6 +132,21 @@ def test_an_unseen_target_is_sought_under_the_highest_free_top_region(bank):
         assert d.region_index == IA and "not seen: largest" in d.reason
     with pytest.raises(ConfigError, match="field 'unseen_target_order'.*allowed values: area"):
         BaselinePlanner(PlannerConfig(unseen_target_order="largest"), GRIPPER, GRID)
+
+
+def test_a_decision_gives_the_bag_ends_on_its_long_axis_far_first(bank):
+    # A 0.14 x 0.07 m bag along y; its grasp moved 4 cm from its middle towards -y.
+    seg = Segmentation(regions=[region(0, box_pts(0.57, 0.64, -0.07, 0.07, 0.04), "T")],
+                       target_index=0, on_top={0: []})
+    scene = Scene.from_segmentation(seg, bank)
+    d = nbo_plan(scene, 0)
+    assert d.ok and d.ends_W.shape == (2, 3)
+    np.testing.assert_allclose(sorted(d.ends_W[:, 1]), [-0.07, 0.07], atol=0.006)
+    g = dataclasses.replace(d.grasp, y=-0.04)
+    ends = bag_ends(scene, 0, g)
+    np.testing.assert_allclose(ends[:, :2], [[d.grasp.x, 0.07], [d.grasp.x, -0.07]], atol=0.006)
+    g = dataclasses.replace(d.grasp, y=0.04)
+    np.testing.assert_allclose(bag_ends(scene, 0, g)[:, 1], [-0.07, 0.07], atol=0.006)
 
 
 def test_nbo_and_baseline_take_a_graspable_target(bank):
