@@ -140,11 +140,11 @@ class PickAndPlaceParams:
     # Time with the jaws open at the place before retreating, s.
     release_s: float = 0.45
     # A bag held at least this far from its middle (half the difference of its ends' distances
-    # from G, PickRequest.ends_G, m) hangs from the pads with its far end lowest. Lowered straight down it
-    # folds under the pads and falls over to one side, 5-9 cm from its place; instead it is
-    # laid down from that end: the end is lowered to where it is to lie, then the pads swing
-    # down about it to the place, the bag unrolling along its length (`lay_path`). 0 lays
-    # every such request.
+    # from G, PickRequest.ends_G, m) hangs from the pads with its far end lowest. Lowered
+    # straight down it folds under the pads and falls over to one side, 5-9 cm from its place;
+    # instead it is laid down from that end: the end is lowered to where it is to lie, then
+    # the pads swing down about it to the place, the bag unrolling along its length
+    # (`lay_path`). 0 lays every such request.
     lay_min_offset: float = 0.02
     # Intermediate poses of that swing, and how far the hanging end is pressed onto the table
     # before it (m): friction then holds the end where it touched while the bag unrolls.
@@ -240,7 +240,7 @@ def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
     grasp), grasp, lift, above_place, lower (the poses from above_place down to place: a
     straight line, or lay_path for a bag hanging by one end), place, leave (above place,
     where the retreat starts). Straight-line moves between pre->grasp, grasp->lift and
-    above_place->place are refined by `line`."""
+    above_place->place (or its first pose on lay_path) are refined by `line`."""
     X_grasp = request.X_WG
     # "Up" for the approach is -z_G: a top-down grasp approaches vertically.
     z_G_W = X_grasp.rotation().matrix()[:, 2]
