@@ -25,7 +25,7 @@ from models.robot import GripperGeometry
 from systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
 from systems.lifetime import weak
 from systems.perception import Segmentation
-from systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene,
+from systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene, bag_ends,
                              check_planner_config, reference_point, target_centroid)
 from systems.table_grid import TableGrid
 from truth import relations
@@ -104,7 +104,8 @@ def oracle_plan(bags: dict, relation: set, target: str, bank: GraspFilterBank,
            f"first of a shortest removal sequence {names} ({len(seq)} removals)")
     return PlanDecision(planner=P, region_index=region, bag_name=scene.names[first],
                         is_target=(first == t), grasp=grasp, reason=why, removals=names,
-                        min_removals=len(seq), p_WO=reference_point(scene, first, grasp))
+                        min_removals=len(seq), p_WO=reference_point(scene, first, grasp),
+                        ends_W=bag_ends(scene, first, grasp))
 
 
 class OraclePlanner(LeafSystem):
