@@ -406,13 +406,44 @@ class Plan:
     width: float
 
 
+def _joint_path(kin: ControllerKinematics, req: PickRequest, q7_start,
+                params: PickAndPlaceParams) -> tuple:
+    """IK of one variant's waypoints: ((q_pre, q_down, q_up, q_above, q_lower, q_leave),
+    joint path length) or (None, "<which waypoint is unreachable>")."""
+    wp = waypoints(req, params)
+    q_pre = kin.ik(wp["pre"], q7_start, params.ik_pos_tol, params.ik_rot_tol)
+    if q_pre is None:
+        return None, "pre-grasp pose unreachable"
+    q_down = kin.ik_path(line(wp["pre"], wp["grasp"], params.line_points), q_pre)
+    if q_down is None:
+        return None, "grasp pose unreachable"
+    q_up = kin.ik_path(line(wp["grasp"], wp["lift"], params.line_points), q_down[-1])
+    if q_up is None:
+        return None, "lift pose unreachable"
+    q_above = kin.ik(wp["above_place"], q_up[-1], params.ik_pos_tol, params.ik_rot_tol)
+    if q_above is None:
+        return None, "pose above the place unreachable"
+    q_lower = kin.ik_path(wp["lower"], q_above)
+    if q_lower is None:
+        return None, "place pose unreachable"
+    q_leave = q_above
+    if not np.allclose(wp["leave"].translation(), wp["above_place"].translation()):
+        q_leave = kin.ik(wp["leave"], q_lower[-1], params.ik_pos_tol, params.ik_rot_tol)
+        if q_leave is None:
+            return None, "pose above the place unreachable"
+    path = [q_pre, *q_down, *q_up, q_above, *q_lower]
+    cost = sum(float(np.sum(np.abs(b - a))) for a, b in zip([q7_start] + path[:-1], path))
+    return (q_pre, q_down, q_up, q_above, q_lower, q_leave), cost
+
+
 def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home,
               params: PickAndPlaceParams):
     """Plans the whole action; returns (Plan, "") or (None, "<which waypoint is unreachable>").
 
     Both jaw assignments of the grasp (G and G turned by pi about z_G) are tried; the one whose
-    joint path is shorter wins."""
-    best, best_cost, why = None, math.inf, ""
+    joint path is shorter wins. A bag to be laid down (hanging_end) that the arm cannot lay
+    down at the place with either is lowered straight down instead."""
+    variants = []
     for flip in (False, True):
         req = copy.copy(request)
         if flip:
@@ -420,38 +451,24 @@ def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home
             turn = RotationMatrix.MakeZRotation(math.pi).inverse()
             req.p_GO = turn.multiply(np.asarray(request.p_GO, float))
             req.ends_G = turn.multiply(np.asarray(request.ends_G, float).T).T
-        wp = waypoints(req, params)
-        q_pre = kin.ik(wp["pre"], q7_start, params.ik_pos_tol, params.ik_rot_tol)
-        if q_pre is None:
-            why = "pre-grasp pose unreachable"
-            continue
-        q_down = kin.ik_path(line(wp["pre"], wp["grasp"], params.line_points), q_pre)
-        if q_down is None:
-            why = "grasp pose unreachable"
-            continue
-        q_up = kin.ik_path(line(wp["grasp"], wp["lift"], params.line_points), q_down[-1])
-        if q_up is None:
-            why = "lift pose unreachable"
-            continue
-        q_above = kin.ik(wp["above_place"], q_up[-1], params.ik_pos_tol, params.ik_rot_tol)
-        if q_above is None:
-            why = "pose above the place unreachable"
-            continue
-        q_lower = kin.ik_path(wp["lower"], q_above)
-        if q_lower is None:
-            why = "place pose unreachable"
-            continue
-        q_leave = q_above
-        if not np.allclose(wp["leave"].translation(), wp["above_place"].translation()):
-            q_leave = kin.ik(wp["leave"], q_lower[-1], params.ik_pos_tol, params.ik_rot_tol)
-            if q_leave is None:
-                why = "pose above the place unreachable"
-                continue
-        path = [q_pre, *q_down, *q_up, q_above, *q_lower]
-        cost = sum(float(np.sum(np.abs(b - a))) for a, b in zip([q7_start] + path[:-1], path))
-        if cost < best_cost:
-            best_cost = cost
-            best = (q_pre, q_down, q_up, q_above, q_lower, q_leave)
+        variants.append(req)
+    tries = [variants]
+    if hanging_end(request, params) is not None:
+        straight = [copy.copy(r) for r in variants]
+        for r in straight:
+            r.ends_G = np.zeros((2, 3))
+        tries.append(straight)
+    best, why = None, ""
+    for reqs in tries:
+        best_cost = math.inf
+        for req in reqs:
+            path, cost = _joint_path(kin, req, q7_start, params)
+            if path is None:
+                why = cost
+            elif cost < best_cost:
+                best, best_cost = path, cost
+        if best is not None:
+            break
     if best is None:
         return None, why
     q_pre, q_down, q_up, q_above, q_lower, q_leave = best

@@ -149,6 +149,27 @@ def test_plan_pick_lays_down_a_bag_held_off_its_middle(kin):
     assert max(np.linalg.norm(x[:2] - g[:2]) for x in low) > 0.1
 
 
+def test_a_bag_that_cannot_be_laid_down_there_is_lowered_straight_down(kin):
+    # A place at the edge of the arm's reach with the bag's far end pointing outwards: the
+    # lay path would start 0.075 m beyond the place, over 0.9 m from the base.
+    X = X_WG_top_down(0.555, 0.0, 0.05, math.pi / 2)
+    X_GW = X.inverse()
+    place = np.array([0.83, 0.0, 0.02])
+    req = PickRequest(id=1, X_WG=X, width=0.1, place=place,
+                      p_GO=X_GW.multiply(np.array([0.6, 0.0, 0.02])), release_height=0.01,
+                      ends_G=X_GW.multiply(np.array([[0.675, 0.0, 0.02],
+                                                     [0.525, 0.0, 0.02]]).T).T)
+    p = PickAndPlaceParams()
+    assert kin.ik(waypoints(req, p)["above_place"], robot.IIWA_HOME_Q, p.ik_pos_tol,
+                  p.ik_rot_tol) is None
+    plan, why = plan_pick(kin, req, robot.IIWA_HOME_Q, robot.IIWA_HOME_Q, p)
+    assert plan is not None, why
+    g = kin.fk(plan.q_place).translation()
+    t = plan.carry.end_time()
+    low = [kin.fk(plan.carry.value(t * k / 50).ravel()).translation() for k in range(51)]
+    assert max(np.linalg.norm(x[:2] - g[:2]) for x in low if x[2] < 0.14) < 0.01
+
+
 @pytest.mark.parametrize("xy,yaw_deg", [((0.6, 0.0), 0.0), ((0.45, 0.2), 60.0),
                                         ((0.78, -0.22), -30.0), ((0.30, 0.45), 90.0)])
 def test_ik_matches_pose(kin, xy, yaw_deg):
