@@ -409,31 +409,31 @@ class Plan:
 def _joint_path(kin: ControllerKinematics, req: PickRequest, q7_start,
                 params: PickAndPlaceParams) -> tuple:
     """IK of one variant's waypoints: ((q_pre, q_down, q_up, q_above, q_lower, q_leave),
-    joint path length) or (None, "<which waypoint is unreachable>")."""
+    its joint path length, "") or (None, inf, "<which waypoint is unreachable>")."""
     wp = waypoints(req, params)
     q_pre = kin.ik(wp["pre"], q7_start, params.ik_pos_tol, params.ik_rot_tol)
     if q_pre is None:
-        return None, "pre-grasp pose unreachable"
+        return None, math.inf, "pre-grasp pose unreachable"
     q_down = kin.ik_path(line(wp["pre"], wp["grasp"], params.line_points), q_pre)
     if q_down is None:
-        return None, "grasp pose unreachable"
+        return None, math.inf, "grasp pose unreachable"
     q_up = kin.ik_path(line(wp["grasp"], wp["lift"], params.line_points), q_down[-1])
     if q_up is None:
-        return None, "lift pose unreachable"
+        return None, math.inf, "lift pose unreachable"
     q_above = kin.ik(wp["above_place"], q_up[-1], params.ik_pos_tol, params.ik_rot_tol)
     if q_above is None:
-        return None, "pose above the place unreachable"
+        return None, math.inf, "pose above the place unreachable"
     q_lower = kin.ik_path(wp["lower"], q_above)
     if q_lower is None:
-        return None, "place pose unreachable"
+        return None, math.inf, "place pose unreachable"
     q_leave = q_above
     if not np.allclose(wp["leave"].translation(), wp["above_place"].translation()):
         q_leave = kin.ik(wp["leave"], q_lower[-1], params.ik_pos_tol, params.ik_rot_tol)
         if q_leave is None:
-            return None, "pose above the place unreachable"
+            return None, math.inf, "pose above the place unreachable"
     path = [q_pre, *q_down, *q_up, q_above, *q_lower]
     cost = sum(float(np.sum(np.abs(b - a))) for a, b in zip([q7_start] + path[:-1], path))
-    return (q_pre, q_down, q_up, q_above, q_lower, q_leave), cost
+    return (q_pre, q_down, q_up, q_above, q_lower, q_leave), cost, ""
 
 
 def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home,
@@ -462,9 +462,9 @@ def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home
     for reqs in tries:
         best_cost = math.inf
         for req in reqs:
-            path, cost = _joint_path(kin, req, q7_start, params)
+            path, cost, fail = _joint_path(kin, req, q7_start, params)
             if path is None:
-                why = cost
+                why = fail
             elif cost < best_cost:
                 best, best_cost = path, cost
         if best is not None:
