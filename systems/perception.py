@@ -839,11 +839,14 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
     return regions, region_image, kept
 
 
+def principal_axes(xy: np.ndarray) -> np.ndarray:
+    """(2, 2) unit principal axes of points in the table plane, as rows, longest first."""
+    return np.linalg.svd(xy - xy.mean(axis=0), full_matrices=False)[2]
+
+
 def principal_extents(xy: np.ndarray) -> np.ndarray:
     """(2,) extents of points in the table plane along their principal axes, longest first."""
-    xy = xy - xy.mean(axis=0)
-    _, _, Vt = np.linalg.svd(xy, full_matrices=False)
-    return np.ptp(xy @ Vt.T, axis=0)
+    return np.ptp((xy - xy.mean(axis=0)) @ principal_axes(xy).T, axis=0)
 
 
 def longest_bag_region(cfg: SegmenterConfig) -> float:

@@ -43,7 +43,7 @@ from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBa
                               obstacle_weighted_area, pad_contact, reduce_to_height,
                               reduce_to_image)
 from systems.lifetime import weak
-from systems.perception import Segmentation, in_convex_polygon
+from systems.perception import Segmentation, in_convex_polygon, principal_axes
 from systems.registration import TargetEstimate
 from systems.table_grid import TableGrid
 
@@ -317,6 +317,10 @@ class Scene:
             self.footprints[i] = footprint
             self._grasp_memo = {k: v for k, v in self._grasp_memo.items() if k[0] != i}
 
+    def top_height(self, i: int) -> float:
+        """Median height of region i's top on the grid (0 for a region with no pixel there)."""
+        return float(np.median(self.height[i][self.occ[i]])) if self.occ[i].any() else 0.0
+
     def complete_out_of_view(self, i: int, footprint: np.ndarray) -> None:
         """Region i is cut by the image's edge: the part of `footprint` (a grid image of its
         estimated whole shape) that lies out of view joins it, at its height, so that its
@@ -324,7 +328,7 @@ class Scene:
         (nothing else can be seen there). Forgets the grasps found so far."""
         if self.view is None or not self.occ[i].any():
             return
-        z = float(np.median(self.height[i][self.occ[i]]))
+        z = self.top_height(i)
         poly = self.view(z)
         if poly is None:
             return
@@ -442,10 +446,8 @@ def by_area(scene: Scene, indices) -> list:
 
 
 def by_height(scene: Scene, indices) -> list:
-    """Highest first: the median height of each region's top on the grid (ties: by_area)."""
-    def top(i):
-        return float(np.median(scene.height[i][scene.occ[i]])) if scene.occ[i].any() else 0.0
-    return sorted(indices, key=lambda i: (-top(i), -scene.area[i], i))
+    """Highest first: Scene.top_height (ties: by_area)."""
+    return sorted(indices, key=lambda i: (-scene.top_height(i), -scene.area[i], i))
 
 
 UNSEEN_TARGET_ORDERS = {"area": by_area, "height": by_height}
@@ -510,7 +512,7 @@ def bag_ends(scene: Scene, i: int, grasp: Optional[Grasp]) -> Optional[np.ndarra
         return None
     xy = scene.bank.grid.to_world_xy(ii, jj)
     g = np.array([grasp.x, grasp.y])
-    a = np.linalg.eigh(np.cov((xy - xy.mean(axis=0)).T))[1][:, -1]  # the long axis
+    a = principal_axes(xy)[0]  # the long axis
     s = (xy - g) @ a
     lo, hi = float(s.min()), float(s.max())
     far, near = (hi, lo) if hi >= -lo else (lo, hi)
