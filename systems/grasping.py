@@ -90,6 +90,11 @@ class GraspConfig:
     # (where the fingers squeeze it), m: rejects boxes whose one finger is held high by a
     # support while the object's other side droops below the fingertips.
     min_pad_contact: float = 0.01
+    # Grasps whose pads reach at least this far below the object's top at both edges are taken
+    # before shallower ones, m (0 disables). A pad that squeezes only the top of a bag lying on
+    # another pushes it down and out: on dev piles, grasps over a lower bag reaching less than
+    # 1.5 cm slipped 8 times in 29, deeper ones 3 in 67.
+    firm_pad_contact: float = 0.015
     # Fingertips stop this far above the highest support under the fingers, m.
     tip_clearance: float = 0.01
     # Sub-samples per pixel side when rasterising the filters (anti-aliasing).
@@ -262,6 +267,8 @@ class Grasp:
     # Region top (90th percentile of its heights in the box) and support under the fingers, m.
     z_top: float = 0.0
     z_support: float = 0.0
+    # How far the pads reach below the region's top at its lower edge (pad_contact), m.
+    pad_contact: float = 0.0
     # (4, 2) xy in W of the gripper box footprint corners (for figures).
     corners_W: np.ndarray = field(default_factory=lambda: np.zeros((4, 2)))
 
@@ -272,6 +279,7 @@ def check_grasp_config(cfg: GraspConfig, g: GripperGeometry) -> None:
     checks.at_least(cfg, ("min_object_width", "edge_band", "edge_tolerance", "supersample"),
                     0.0, strict=True)
     checks.at_least(cfg, ("clearance", "padding", "obst_padding", "min_pad_contact",
+                          "firm_pad_contact",
                           "tip_clearance", "centroid_weight"), 0.0)
     checks.require(cfg.min_object_width >= 2 * cfg.edge_band, "min_object_width",
                    cfg.min_object_width, f">= 2 * edge_band = {2 * cfg.edge_band}")
@@ -522,15 +530,24 @@ def valid_grasp_obst(bank: GraspFilterBank, object_img: np.ndarray,
     """VALIDGRASPOBST (Alg. 5): is there a pose valid on object_img (edge >= GRASPQUALITYTH)
     whose obstacle response on obstacle_img is >= GRASPOBSTTH (and, given the object's height
     image, whose pads reach min_pad_contact below its top at both edges)? Returns (answer, the
-    passing poses sorted best first by grasp_score)."""
+    passing poses sorted best first: the firm ones (firm_grasps) before the others, each by
+    grasp_score)."""
     cand = find_grasps(bank, object_img, obstacle_img)
     ok = cand.take(cand.obst >= bank.config.grasp_obst_th)
+    firm = np.zeros(len(ok), bool)
     if height_img is not None and len(ok):
         contact = pad_contact(bank, ok, height_img, support_height_img)
-        ok = ok.take(contact >= bank.config.min_pad_contact)
-    order = np.argsort(-grasp_score(bank, object_img, ok), kind="stable")
+        keep = contact >= bank.config.min_pad_contact
+        ok, firm = ok.take(keep), firm_grasps(bank.config, contact[keep])
+    order = np.lexsort((-grasp_score(bank, object_img, ok), ~firm))
     ok = ok.take(order)
     return len(ok) > 0, ok
+
+
+def firm_grasps(cfg: GraspConfig, contact: np.ndarray) -> np.ndarray:
+    """Which grasps (pad_contact values) hold firmly: the pads reach firm_pad_contact below
+    the object's top (all of them when firm_pad_contact is 0)."""
+    return np.asarray(contact) >= cfg.firm_pad_contact
 
 
 def best_bbox(bank: GraspFilterBank, te_img: np.ndarray, others_img: np.ndarray):
@@ -599,6 +616,8 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
         x=float(x), y=float(y), theta=float(theta), object_width=float(s),
         response=float(cand.edge[k]), obstacle_response=float(cand.obst[k]),
         z_top=z_top, z_support=z_support,
+        pad_contact=float(pad_contact(bank, cand.take(np.array([k])), height_img,
+                                      support_height_img)[0]),
         corners_W=bank.box_corners(float(x), float(y), float(theta), float(s)))
 
 

@@ -40,7 +40,7 @@ from systems.checks import ConfigError
 from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
                               check_grasp_config,
                               best_bbox, edge_responses, grasp_score, make_grasp,
-                              obstacle_weighted_area, pad_contact, reduce_to_height,
+                              firm_grasps, obstacle_weighted_area, pad_contact, reduce_to_height,
                               reduce_to_image)
 from systems.lifetime import weak
 from systems.perception import Segmentation, in_convex_polygon, principal_axes
@@ -155,7 +155,8 @@ class PlanDecision:
                 "x": r(g.x), "y": r(g.y), "theta_deg": r(np.degrees(g.theta), 1),
                 "width": r(g.width), "object_width": r(g.object_width),
                 "response": r(g.response, 3), "obstacle_response": r(g.obstacle_response, 3),
-                "xyz": [r(v) for v in g.X_WG.translation()]},
+                "xyz": [r(v) for v in g.X_WG.translation()], "z_top": r(g.z_top),
+                "z_support": r(g.z_support), "pad_contact": r(g.pad_contact)},
             "best_bbox": None if b is None else {
                 "x": r(b.x), "y": r(b.y), "theta_deg": r(np.degrees(b.theta), 1),
                 "object_width": r(b.object_width), "response": r(b.response, 3),
@@ -422,7 +423,11 @@ class Scene:
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
         if len(ok):
             contact = pad_contact(self.bank, cand.take(ok), self.height[i], support)
-            ok = ok[contact >= self.bank.config.min_pad_contact]
+            keep = contact >= self.bank.config.min_pad_contact
+            ok, contact = ok[keep], contact[keep]
+            firm = firm_grasps(self.bank.config, contact)
+            if firm.any():
+                ok = ok[firm]
         if obst_th is None and len(ok):
             ok = ok[cand.obst[ok] >= cand.obst[ok].max() - LEAST_OBSTRUCTED_SLACK]
         if not len(ok):

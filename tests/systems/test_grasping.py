@@ -209,3 +209,26 @@ def test_pads_must_reach_both_edges(bank):
     # Without the support both fingers go down to the table: the drooping bag is graspable.
     ok, _ = valid_grasp_obst(bank, img, free, droop, None)
     assert ok
+
+
+def test_firm_grasps_come_before_shallow_ones(bank):
+    # A bag (top 0.07 m) whose -x half lies on a lower bag reaching out under the fingers on
+    # both sides (top 0.046 m): there the fingertips stop at 0.056 m and the pads reach 1.4 cm
+    # down the bag (valid, not firm); over the +x half they go down to the table. The grasp
+    # nearest the middle would take the shallow side; the firm ones come first.
+    img = rect_img()
+    xs, ys = GRID.pixel_centers()
+    height = np.where(img, 0.07, 0.0)
+    support = np.where((xs < 0.60) & (xs > 0.50) & (np.abs(ys) < 0.10) & ~img, 0.046, 0.0)
+    free = np.zeros_like(img)
+    ok, cand = valid_grasp_obst(bank, img, free, height, support)
+    assert ok
+    first = make_grasp(bank, cand, 0, height, support)
+    assert first.pad_contact >= CFG.firm_pad_contact and first.z_support == 0.0
+    assert first.x > 0.60
+    # Without the preference the first grasp is a shallow one, still above the 1 cm minimum.
+    flat = GraspFilterBank(GRID, GraspConfig(firm_pad_contact=0.0), GRIPPER)
+    ok, cand = valid_grasp_obst(flat, img, free, height, support)
+    shallow = make_grasp(flat, cand, 0, height, support)
+    assert CFG.min_pad_contact <= shallow.pad_contact < CFG.firm_pad_contact
+    assert np.isclose(shallow.z_support, 0.046)
