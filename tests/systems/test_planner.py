@@ -409,3 +409,22 @@ def test_a_target_cut_by_the_image_edge_is_grasped_across_its_estimated_whole_sh
     assert abs(d.grasp.object_width - 0.076) < 0.015
     assert np.hypot(d.grasp.x - 0.60, d.grasp.y + 0.50) < 0.015
     assert np.hypot(d.p_WO[0] - 0.60, d.p_WO[1] + 0.50) < 0.01
+
+
+def test_the_scene_takes_a_firm_grasp_over_a_shallow_one_nearer_the_middle():
+    # T (top 0.07 m) lies with its -x half on L (top 0.046 m), which reaches out beside T on
+    # both sides: a grasp there stops the fingertips 1 cm above L and the pads reach 1.4 cm
+    # down T; over T's +x half they reach down to the table. With the preference the grasp is
+    # over the table although it is farther from T's middle; without it, over L.
+    T = (0.52, 0.68, -0.035, 0.035)
+    L = (0.50, 0.60, -0.10, 0.10)
+    seg = Segmentation(regions=[region(0, box_pts(*T, 0.07), "T"),
+                                region(1, minus(box_pts(*L, 0.046), T), "L")],
+                       target_index=0, on_top={0: [], 1: [0]})
+    firm = Scene.from_segmentation(seg, GraspFilterBank(GRID, GraspConfig(), GRIPPER))
+    g = firm.graspable(0)
+    assert g.z_support == 0.0 and g.pad_contact >= 0.015 and g.x > 0.60
+    flat = Scene.from_segmentation(
+        seg, GraspFilterBank(GRID, GraspConfig(firm_pad_contact=0.0), GRIPPER))
+    g = flat.graspable(0)
+    assert np.isclose(g.z_support, 0.046) and 0.01 <= g.pad_contact < 0.015
