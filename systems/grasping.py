@@ -93,7 +93,7 @@ class GraspConfig:
     # Grasps whose pads reach at least this far below the object's top at both edges are taken
     # before shallower ones, m (0 disables). A pad that squeezes only the top of a bag lying on
     # another pushes it down and out: on dev piles, grasps over a lower bag reaching less than
-    # 1.5 cm slipped 8 times in 29, deeper ones 3 in 67.
+    # 1.5 cm slipped 8 times in 29, deeper ones 3 in 68.
     firm_pad_contact: float = 0.015
     # Fingertips stop this far above the highest support under the fingers, m.
     tip_clearance: float = 0.01
