@@ -592,11 +592,13 @@ def X_WG_top_down(x: float, y: float, z: float, theta: float) -> RigidTransform:
 
 
 def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
-               height_img: np.ndarray, support_height_img: Optional[np.ndarray] = None) -> Grasp:
+               height_img: np.ndarray, support_height_img: Optional[np.ndarray] = None,
+               contact: Optional[float] = None) -> Grasp:
     """The 3D grasp of candidate k of a region: the fingertips stop tip_clearance above the
     highest support (table z = 0, or the regions below given by support_height_img) under the
     two finger footprints, and G (the pad centre) is the gripper's tip_offset above them. height_img
-    (the region's own heights) only feeds Grasp.z_top."""
+    (the region's own heights) feeds Grasp.z_top and, unless the caller already has it
+    (`contact`), Grasp.pad_contact."""
     cfg = bank.config
     p, i, j = int(cand.pose[k]), int(cand.i[k]), int(cand.j[k])
     theta, s = bank.poses[p]
@@ -616,8 +618,8 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
         x=float(x), y=float(y), theta=float(theta), object_width=float(s),
         response=float(cand.edge[k]), obstacle_response=float(cand.obst[k]),
         z_top=z_top, z_support=z_support,
-        pad_contact=float(pad_contact(bank, cand.take(np.array([k])), height_img,
-                                      support_height_img)[0]),
+        pad_contact=float(contact if contact is not None else pad_contact(
+            bank, cand.take(np.array([k])), height_img, support_height_img)[0]),
         corners_W=bank.box_corners(float(x), float(y), float(theta), float(s)))
 
 

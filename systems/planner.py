@@ -421,11 +421,11 @@ class Scene:
                                np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0))
         support = self.support_height(i, removed)
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
+        contact = np.zeros(len(cand))
         if len(ok):
-            contact = pad_contact(self.bank, cand.take(ok), self.height[i], support)
-            keep = contact >= self.bank.config.min_pad_contact
-            ok, contact = ok[keep], contact[keep]
-            firm = firm_grasps(self.bank.config, contact)
+            contact[ok] = pad_contact(self.bank, cand.take(ok), self.height[i], support)
+            ok = ok[contact[ok] >= self.bank.config.min_pad_contact]
+            firm = firm_grasps(self.bank.config, contact[ok])
             if firm.any():
                 ok = ok[firm]
         if obst_th is None and len(ok):
@@ -433,7 +433,7 @@ class Scene:
         if not len(ok):
             return None
         k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok), self.centres.get(i)))]
-        return make_grasp(self.bank, cand, int(k), self.height[i], support)
+        return make_grasp(self.bank, cand, int(k), self.height[i], support, contact[k])
 
 
 # ------------------------------------------------------------------------------------------
