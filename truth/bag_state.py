@@ -6,8 +6,11 @@ the scores of perception read it (truth/), the robot's systems (systems/) never 
 A BagState describes the bag as a union of boxes ("cells"): a lumped bag's rigid cells, or, for
 an FEM bag, the best-fit box of its mesh (its reference box moved by the best rigid fit of the
 current vertices). A household object of the pile has a BagState too: its one cell is the box
-of its mesh's bounds in its frame O, and its `vertices` are points spread over its surface. Its footprint is what a camera above the table could see of it: the top faces
-of the cells (a tilted cell's bottom face reaches further out than the bag's rounded side).
+of its mesh's bounds in its frame O, and its `vertices` are points spread over its surface. Its
+footprint is what a camera above the table could see of it: the faces of the cells that look up
+(a flat cell's top face; a tilted cell's top and the side that tilts up; a cell on its side or
+upside down, the faces that now look up; never a face looking down, which for a tilted cell
+would reach further out than the bag's rounded side).
 
 Frames: W world (z up, table top z = 0); B a bag's frame (its centre, x along its length, y its
 width, z its thickness); C_k the frame of cell k (its centre).
@@ -72,8 +75,9 @@ class BagState:
         return float(np.min(self.centers[:, 2]) - 0.5 * self.size[2])
 
     def top_points(self, spacing: float = 0.004) -> np.ndarray:
-        """(N, 3) points in W on the top faces of the cells: the bag's footprint from above."""
-        return np.vstack([box_points(X, s, spacing) for X, s in self.cells])
+        """(N, 3) points in W on the faces of the cells that look up (box_points_from_above):
+        the bag's footprint from above, whichever way up it lies."""
+        return np.vstack([box_points_from_above(X, s, spacing) for X, s in self.cells])
 
 
 @dataclass
@@ -104,6 +108,30 @@ def box_points(X_WC, size, spacing: float = 0.004, bottom: bool = False) -> np.n
                           for h in faces])
     X = X_WC.GetAsMatrix4() if hasattr(X_WC, "GetAsMatrix4") else np.asarray(X_WC)
     return p_C @ X[:3, :3].T + X[:3, 3]
+
+
+def box_points_from_above(X_WC, size, spacing: float = 0.004) -> np.ndarray:
+    """(N, 3) points in W on every face of a box whose outward normal points up (z > 0): what
+    is seen of it from straight above. For a box lying flat that is its top face; for one
+    tilted, on its side or upside down, the faces that now look up, so that the points cover
+    the box's whole shadow on the table at the height of its upper surface (the local +z face
+    alone would be a sliver for a bag on its side and the underside for one upside down)."""
+    X = X_WC.GetAsMatrix4() if hasattr(X_WC, "GetAsMatrix4") else np.asarray(X_WC)
+    R, p = X[:3, :3], X[:3, 3]
+    half = np.asarray(size, float) / 2
+    out = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            if sign * R[2, axis] <= 1e-9:  # the face's normal, sign * R[:, axis], looks down (or level)
+                continue
+            a, b = [k for k in range(3) if k != axis]
+            u = np.linspace(-half[a], half[a], max(2, int(np.ceil(2 * half[a] / spacing)) + 1))
+            v = np.linspace(-half[b], half[b], max(2, int(np.ceil(2 * half[b] / spacing)) + 1))
+            U, V = np.meshgrid(u, v)
+            p_C = np.zeros((U.size, 3))
+            p_C[:, a], p_C[:, b], p_C[:, axis] = U.ravel(), V.ravel(), sign * half[axis]
+            out.append(p_C @ R.T + p)
+    return np.vstack(out) if out else np.zeros((0, 3))
 
 
 def box_corners(X_WC, size) -> np.ndarray:

@@ -3,9 +3,10 @@ simulator's truth (a lower bound on actions for the perception planners to be me
 against).
 
 The pile is what truth.bag_state and truth.relations say it is: every bag still in the pile
-(relations.in_pile; the target always), each bag's true footprint (the top faces of its cells,
-reduced to the planners' TableGrid) and the on-top relation. On that Scene the oracle asks the
-same VALIDGRASPOBST as NBO (systems/planner.py), so "graspable" means the same for both.
+(relations.in_pile; the target always), each bag's true footprint (BagState.top_points: the
+faces of its cells that look up, as the camera would see them, reduced to the planners'
+TableGrid) and the on-top relation. On that Scene the oracle asks the same VALIDGRASPOBST as
+NBO (systems/planner.py), so "graspable" means the same for both.
 
     inputs   "bags"          abstract dict name -> BagState   (truth.monitor.PileMonitor)
              "on_top"        abstract set of (upper, lower)   (truth.monitor.PileMonitor)

@@ -101,6 +101,21 @@ def test_oracle_takes_green_on_the_eq1_pile(bank):
     assert d.removals == ["green"]
 
 
+def test_a_bag_standing_on_its_side_on_the_target_is_removed_first(bank):
+    # U (18 x 7 x 4 cm) stands on its 18 x 4 cm side along the target's middle, 7 cm tall:
+    # seen from above it is that side, 4 cm wide, between where the fingers would close on
+    # the target. Its own +z face is upright, a line from above: taken for its footprint, the
+    # target would look graspable under it and U would have no grasp of its own.
+    size = (0.18, 0.07, 0.04)
+    X = RigidTransform(RollPitchYaw(np.pi / 2, 0, 0), [0.60, 0.0, 0.04 + 0.07 / 2])
+    bags = {"T": box_bag("T", (0.50, 0.70, -0.035, 0.035), 0.04),
+            "U": BagState("U", np.array(size), X, [(X.GetAsMatrix4(), size)])}
+    assert relations.on_top(bags, {}) == {("U", "T")}
+    d = plan(bags, bank)
+    assert d.removals == ["U"] and d.bag_name == "U" and d.ok
+    assert d.grasp.z_top == pytest.approx(0.11, abs=0.005)
+
+
 def test_oracle_system_with_fixed_inputs():
     sys_ = OraclePlanner("T", PlannerConfig(), GRIPPER, GRID)
     assert [sys_.get_input_port(i).get_name() for i in range(sys_.num_input_ports())] == \
