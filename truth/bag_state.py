@@ -96,20 +96,6 @@ class BagLayout:
     p_OB: Optional[np.ndarray] = None
 
 
-def box_points(X_WC, size, spacing: float = 0.004, bottom: bool = False) -> np.ndarray:
-    """(N, 3) points in W on the top face (and with `bottom` the bottom face) of a box of
-    `size` (x, y, z) whose centre frame C has pose X_WC (4x4 or RigidTransform)."""
-    lx, ly, lz = (float(v) for v in size)
-    faces = (lz / 2, -lz / 2) if bottom else (lz / 2,)
-    u = np.linspace(-lx / 2, lx / 2, max(2, int(np.ceil(lx / spacing)) + 1))
-    v = np.linspace(-ly / 2, ly / 2, max(2, int(np.ceil(ly / spacing)) + 1))
-    U, V = np.meshgrid(u, v)
-    p_C = np.concatenate([np.stack([U.ravel(), V.ravel(), np.full(U.size, h)], axis=1)
-                          for h in faces])
-    X = X_WC.GetAsMatrix4() if hasattr(X_WC, "GetAsMatrix4") else np.asarray(X_WC)
-    return p_C @ X[:3, :3].T + X[:3, 3]
-
-
 def box_points_from_above(X_WC, size, spacing: float = 0.004) -> np.ndarray:
     """(N, 3) points in W on every face of a box whose outward normal points up (z > 0): what
     is seen of it from straight above. For a box lying flat that is its top face; for one
@@ -122,7 +108,7 @@ def box_points_from_above(X_WC, size, spacing: float = 0.004) -> np.ndarray:
     out = []
     for axis in range(3):
         for sign in (1.0, -1.0):
-            if sign * R[2, axis] <= 1e-9:  # the face's normal, sign * R[:, axis], looks down (or level)
+            if sign * R[2, axis] <= 1e-9:  # its normal, sign * R[:, axis], is level or down
                 continue
             a, b = [k for k in range(3) if k != axis]
             u = np.linspace(-half[a], half[a], max(2, int(np.ceil(2 * half[a] / spacing)) + 1))

@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.math import SpatialVelocity
 
 from models.bags import box_tet_mesh
-from truth.bag_state import BagLayout, box_points, box_points_from_above, fem_state, lumped_state
+from truth.bag_state import BagLayout, box_points_from_above, fem_state, lumped_state
 
 
 def test_lumped_state_from_body_poses_and_velocities():
@@ -46,20 +46,14 @@ def test_fem_state_recovers_a_moved_mesh():
     assert math.isnan(s.speed)
 
 
-def test_box_points_top_and_bottom():
-    X = RigidTransform([0.5, 0.0, 0.1])
-    top = box_points(X, (0.1, 0.05, 0.02), spacing=0.01)
-    both = box_points(X, (0.1, 0.05, 0.02), spacing=0.01, bottom=True)
-    assert np.allclose(top[:, 2], 0.11) and len(both) == 2 * len(top)
-    assert set(np.round(both[:, 2], 6)) == {0.09, 0.11}
-
-
 def test_points_from_above_cover_a_tilted_upturned_or_upright_box():
     size = (0.1, 0.05, 0.02)
-    # Flat: the top face alone, as box_points gives it.
+    # Flat: the top face alone, a 11 x 6 grid at 1 cm.
     X = RigidTransform([0.5, 0.0, 0.01])
-    np.testing.assert_allclose(np.sort(box_points_from_above(X, size, 0.01), 0),
-                               np.sort(box_points(X, size, 0.01), 0))
+    p = box_points_from_above(X, size, 0.01)
+    assert p.shape == (66, 3) and np.allclose(p[:, 2], 0.02)
+    np.testing.assert_allclose(p[:, :2].min(0), [0.45, -0.025], atol=1e-9)
+    np.testing.assert_allclose(p[:, :2].max(0), [0.55, 0.025], atol=1e-9)
     # Upside down: the face that now looks up, at the top of the box, not its underside.
     X = RigidTransform(RollPitchYaw(math.pi, 0, 0), [0.5, 0.0, 0.01])
     assert np.allclose(box_points_from_above(X, size, 0.01)[:, 2], 0.02)
@@ -69,10 +63,10 @@ def test_points_from_above_cover_a_tilted_upturned_or_upright_box():
     assert np.allclose(p[:, 2], 0.05)
     np.testing.assert_allclose(p[:, :2].min(0), [0.45, -0.01], atol=1e-9)
     np.testing.assert_allclose(p[:, :2].max(0), [0.55, 0.01], atol=1e-9)
-    # Tilted 60 degrees: the shadow spans 5 cos 60 + 2 sin 60 cm across, the top face alone
-    # only 5 cos 60.
-    X = RigidTransform(RollPitchYaw(math.radians(60), 0, 0), [0.5, 0.0, 0.05])
-    p, top = box_points_from_above(X, size, 0.005), box_points(X, size, 0.005)
-    assert np.ptp(p[:, 1]) == pytest.approx(0.05 * 0.5 + 0.02 * math.sin(math.radians(60)))
-    assert np.ptp(top[:, 1]) == pytest.approx(0.05 * 0.5)
-    assert p[:, 2].max() == pytest.approx(top[:, 2].max())
+    # Tilted 60 degrees: the top face and the side that tilts up; the shadow spans
+    # 5 cos 60 + 2 sin 60 cm across (the top face alone, 5 cos 60), up to the raised edge.
+    tilt = math.radians(60)
+    X = RigidTransform(RollPitchYaw(tilt, 0, 0), [0.5, 0.0, 0.05])
+    p = box_points_from_above(X, size, 0.005)
+    assert np.ptp(p[:, 1]) == pytest.approx(0.05 * math.cos(tilt) + 0.02 * math.sin(tilt))
+    assert p[:, 2].max() == pytest.approx(0.05 + 0.025 * math.sin(tilt) + 0.01 * math.cos(tilt))
