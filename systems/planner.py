@@ -378,13 +378,15 @@ class Scene:
         and the removed ones."""
         return frozenset(self._near[i] - self.below[i] - set(removed))
 
-    def support_height(self, i: int, removed=frozenset()) -> np.ndarray:
+    def support_height(self, i: int, removed=frozenset(), give_way: bool = False) -> np.ndarray:
         """What the fingers stop above, as a height image: the highest observed surface of
         every other region (the table, z = 0, elsewhere). The fingers follow the depth image,
         not the on-top graph, so a pick never reaches under its object into a bag below it
-        that perception did not find to be a support."""
+        that perception did not find to be a support. With `give_way`, only i's supports
+        (below[i]): the other neighbours are pushed aside by the fingers."""
         out = np.zeros(self.bank.grid.shape)
-        for k in self._near[i] - set(removed):  # the others cannot lie under the fingers
+        others = self.below[i] if give_way else self._near[i]  # the rest cannot lie under them
+        for k in others - set(removed):
             np.maximum(out, self.height[k], out=out)
         return out
 
@@ -405,21 +407,28 @@ class Scene:
             self._grasp_memo[key] = self._best_grasp(i, removed, self.bank.config.grasp_obst_th)
         return self._grasp_memo[key]
 
-    def least_obstructed(self, i: int) -> Optional[Grasp]:
+    def least_obstructed(self, i: int, removed=frozenset(),
+                         give_way: bool = False) -> Optional[Grasp]:
         """The grasp of region i that VALIDGRASPOBST comes closest to accepting when it accepts
         none: VALIDGRASP's poses whose pads reach the object, the highest obstacle response
         (within LEAST_OBSTRUCTED_SLACK of it, the best grasp_score); None without such a pose.
-        Bean bags give way, so the fingers may still get in between tight neighbours."""
-        return self._best_grasp(i, frozenset(), None)
+        Bean bags give way, so the fingers may still get in between tight neighbours; with
+        `give_way` the pads' reach is measured as if those neighbours were pushed aside
+        (support_height), not stood on. Cached like graspable."""
+        key = (i, frozenset(self._near[i] - set(removed)), "least", give_way)
+        if key not in self._grasp_memo:
+            self._grasp_memo[key] = self._best_grasp(i, removed, None, give_way)
+        return self._grasp_memo[key]
 
-    def _best_grasp(self, i: int, removed, obst_th: Optional[float]) -> Optional[Grasp]:
+    def _best_grasp(self, i: int, removed, obst_th: Optional[float],
+                    give_way: bool = False) -> Optional[Grasp]:
         cand = self.edge_candidates(i)
         if not len(cand):
             return None
         a = obstacle_weighted_area(self.bank, self.union(self.obstacle_set(i, removed)), cand)
         cand = GraspCandidates(cand.pose, cand.i, cand.j, cand.edge,
                                np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0))
-        support = self.support_height(i, removed)
+        support = self.support_height(i, removed, give_way)
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
         contact = np.zeros(len(cand))
         if len(ok):

@@ -52,13 +52,32 @@ def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank,
                  names.index(target))
 
 
-def oracle_removals(scene: Scene, target: int, max_states: int = 20000) -> Optional[list]:
+def removal_grasp(scene: Scene, b: int, removed=frozenset(), give_way: bool = False):
+    """The grasp the oracle takes bag b with once `removed` are gone: its valid grasp
+    (Scene.graspable), or None; with `give_way` and nothing left on b, else its least
+    obstructed grasp with the pads reaching down as if the neighbours that are not under b
+    were pushed aside (Scene.least_obstructed)."""
+    g = scene.graspable(b, removed)
+    if g is not None or not give_way or set(scene.on_top[b]) - set(removed):
+        return g
+    return scene.least_obstructed(b, removed, give_way=True)
+
+
+def oracle_removals(scene: Scene, target: int, max_states: int = 20000,
+                    give_way: bool = False) -> Optional[list]:
     """Fewest removals after which the target has a valid grasp (VALIDGRASPOBST on its true
     footprint): BFS over removal sets; a bag can be removed when it has a valid grasp itself
     (VALIDGRASPOBST, with the bags left on top of it counting as obstacles), as NBO's "first
-    graspable region along a branch" may be. Returns the sequence of bag indices, or None."""
+    graspable region along a branch" may be. Returns the sequence of bag indices, or None.
+
+    With `give_way`, the search for when there is no such sequence (tight neighbours, as the
+    planners' last resort has it): a bag with no valid grasp but nothing left on it may also
+    be taken by its least obstructed grasp (removal_grasp)."""
+    def grasp(b, removed):
+        return removal_grasp(scene, b, removed, give_way)
+
     start = frozenset()
-    if scene.graspable(target, start) is not None:
+    if grasp(target, start) is not None:
         return []
     parent = {start: None}
     queue = deque([start])
@@ -68,10 +87,10 @@ def oracle_removals(scene: Scene, target: int, max_states: int = 20000) -> Optio
             if b == target or b in removed:
                 continue
             nxt = removed | {b}
-            if nxt in parent or scene.graspable(b, removed) is None:
+            if nxt in parent or grasp(b, removed) is None:
                 continue
             parent[nxt] = (removed, b)
-            if scene.graspable(target, nxt) is not None:
+            if grasp(target, nxt) is not None:
                 seq, s = [], nxt
                 while parent[s] is not None:
                     s, bb = parent[s]
@@ -90,11 +109,15 @@ def oracle_plan(bags: dict, relation: set, target: str, bank: GraspFilterBank,
     scene = pile_scene(bags, relation, target, bank, exclusions)
     t = scene.names.index(target)
     seq = oracle_removals(scene, t, config.max_oracle_states)
+    give_way = seq is None
+    if give_way:
+        seq = oracle_removals(scene, t, config.max_oracle_states, give_way=True)
     if seq is None:
-        return PlanDecision(planner=P, reason="no removal sequence makes the target graspable")
+        return PlanDecision(planner=P, reason="no removal sequence makes the target graspable, "
+                            "not even with the neighbours giving way")
     names = [scene.names[k] for k in seq]
     first = seq[0] if seq else t
-    grasp = scene.graspable(first)
+    grasp = removal_grasp(scene, first, give_way=give_way)
     region = None
     if seg is not None and seg.regions:
         cover = [(scene.occ[first] & reduce_to_image(r.points, bank.grid)).sum()
@@ -103,6 +126,9 @@ def oracle_plan(bags: dict, relation: set, target: str, bank: GraspFilterBank,
             region = int(np.argmax(cover))
     why = ("target graspable" if not seq else
            f"first of a shortest removal sequence {names} ({len(seq)} removals)")
+    if give_way:
+        why += ("; no sequence of valid grasps: with least obstructed grasps, the neighbours "
+                f"giving way (this one's obstacle response {grasp.obstacle_response:.2f})")
     return PlanDecision(planner=P, region_index=region, bag_name=scene.names[first],
                         is_target=(first == t), grasp=grasp, reason=why, removals=names,
                         min_removals=len(seq), p_WO=reference_point(scene, first, grasp),

@@ -12,7 +12,7 @@ from systems.planner import PlannerConfig
 from systems.table_grid import TableGrid
 from truth import relations
 from truth.bag_state import BagState
-from truth.oracle import OraclePlanner, oracle_plan, pile_scene
+from truth.oracle import OraclePlanner, oracle_plan, oracle_removals, pile_scene
 
 GRID = TableGrid()
 THICK = 0.04
@@ -114,6 +114,25 @@ def test_a_bag_standing_on_its_side_on_the_target_is_removed_first(bank):
     d = plan(bags, bank)
     assert d.removals == ["U"] and d.bag_name == "U" and d.ok
     assert d.grasp.z_top == pytest.approx(0.11, abs=0.005)
+
+
+def test_tight_neighbours_give_way_when_no_valid_grasp_sequence_exists(bank):
+    # A and B, 7 cm wide, lie side by side across the target. With 2 cm between them a pad
+    # fits in and A is taken with a valid grasp; flush, a pad between them would stand on the
+    # other bag, so neither has a valid grasp and, as the planners' last resort does, the
+    # oracle takes one with its least obstructed grasp, its pads pushing the other aside.
+    def pile(gap):
+        return {"T": box_bag("T", (0.50, 0.70, -0.035, 0.035), 0.04),
+                "A": box_bag("A", (0.53 - gap / 2, 0.60 - gap / 2, -0.09, 0.09), 0.08),
+                "B": box_bag("B", (0.60 + gap / 2, 0.67 + gap / 2, -0.09, 0.09), 0.08)}
+    d = plan(pile(0.02), bank)
+    assert d.removals == ["A"] and "giving way" not in d.reason
+    bags = pile(0.0)
+    s = pile_scene(bags, relations.on_top(bags, {}), "T", bank)
+    assert oracle_removals(s, s.names.index("T")) is None
+    d = plan(bags, bank)
+    assert d.removals == ["A"] and d.ok and "neighbours giving way" in d.reason
+    assert d.grasp.z_support == pytest.approx(0.04, abs=0.005)  # the pads reach down to T
 
 
 def test_oracle_system_with_fixed_inputs():
