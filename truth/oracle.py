@@ -1,12 +1,14 @@
 """The oracle planner: the fewest removals after which the target can be grasped, found on the
-simulator's truth (a lower bound on actions for the perception planners to be measured
-against).
+simulator's truth (the reference the perception planners' actions are measured against: a
+lower bound on the truth's model of the pile, not always in the simulator, where a pile
+shifts after each action and bags give way to fingers).
 
 The pile is what truth.bag_state and truth.relations say it is: every bag still in the pile
 (relations.in_pile; the target always), each bag's true footprint (BagState.top_points: the
 faces of its cells that look up, as the camera would see them, reduced to the planners'
 TableGrid) and the on-top relation. On that Scene the oracle asks the same VALIDGRASPOBST as
-NBO (systems/planner.py), so "graspable" means the same for both.
+NBO (systems/planner.py), so "graspable" means the same for both. Where no sequence of valid
+grasps frees the target, a second search allows the planners' last resort (removal_grasp).
 
     inputs   "bags"          abstract dict name -> BagState   (truth.monitor.PileMonitor)
              "on_top"        abstract set of (upper, lower)   (truth.monitor.PileMonitor)
