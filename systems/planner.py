@@ -402,10 +402,7 @@ class Scene:
     def graspable(self, i: int, removed=frozenset()) -> Optional[Grasp]:
         """VALIDGRASPOBST(R, i) with the regions in `removed` gone: the best valid grasp of
         region i, or None."""
-        key = (i, frozenset(self._near[i] - set(removed)))
-        if key not in self._grasp_memo:
-            self._grasp_memo[key] = self._best_grasp(i, removed, self.bank.config.grasp_obst_th)
-        return self._grasp_memo[key]
+        return self._cached_grasp(i, removed, self.bank.config.grasp_obst_th)
 
     def least_obstructed(self, i: int, removed=frozenset(),
                          give_way: bool = False) -> Optional[Grasp]:
@@ -414,10 +411,16 @@ class Scene:
         (within LEAST_OBSTRUCTED_SLACK of it, the best grasp_score); None without such a pose.
         Bean bags give way, so the fingers may still get in between tight neighbours; with
         `give_way` the pads' reach is measured as if those neighbours were pushed aside
-        (support_height), not stood on. Cached like graspable."""
-        key = (i, frozenset(self._near[i] - set(removed)), "least", give_way)
+        (support_height), not stood on."""
+        return self._cached_grasp(i, removed, None, give_way)
+
+    def _cached_grasp(self, i: int, removed, obst_th: Optional[float],
+                      give_way: bool = False) -> Optional[Grasp]:
+        """_best_grasp, memoised on what it depends on: i, the neighbours still there, the
+        obstacle threshold and give_way (centre_on and complete_out_of_view forget entries)."""
+        key = (i, frozenset(self._near[i] - set(removed)), obst_th, give_way)
         if key not in self._grasp_memo:
-            self._grasp_memo[key] = self._best_grasp(i, removed, None, give_way)
+            self._grasp_memo[key] = self._best_grasp(i, removed, obst_th, give_way)
         return self._grasp_memo[key]
 
     def _best_grasp(self, i: int, removed, obst_th: Optional[float],
