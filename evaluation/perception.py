@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from evaluation.report import ratio_ci
 from systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics, segment_rgbd
 from truth import relations, scoring
 from truth.bag_state import bag_states, box_corners, layouts_of
@@ -46,6 +47,11 @@ DEFINITIONS = {
               "A higher; or A touches B from above), for visible bags whose masks touch; "
               "predicted: Segmentation.on_top mapped through the matching; "
               "precision/recall summed over frames",
+    "on_top_errors": "each missed and false pair by its first cause (truth.scoring."
+                     "on_top_errors): missed for a bag without a matched region, regions never "
+                     "compared, level within on_top_min_dz, the other way round; false for a "
+                     "region matched to no bag, truth's pair reversed, a pair the camera cannot "
+                     "judge, true footprints overlapping under 5 cm^2, not overlapping",
     "ms_per_frame": "segmentation + on-top graph wall time, fastest of 5 runs on the frame; "
                     "cpu_ms_per_frame: median process CPU time",
 }
@@ -192,6 +198,7 @@ def frame_row(name: str, trial: int, frame: Frame, s: scoring.FrameScore, ms: tu
         "true_on_top": [list(p) for p in s.true_on_top],
         "predicted_on_top": [list(p) for p in s.predicted_on_top],
         "adjacent_pairs": adjacent_pairs(frame, s),
+        "on_top_errors": scoring.on_top_errors(s, frame.seg.compared_points, frame.bags),
     }
 
 
@@ -210,6 +217,11 @@ def summarise(rows: list) -> dict:
     tp, fp, fn = (sum(r[k] for r in rows) for k in ("on_top_tp", "on_top_fp", "on_top_fn"))
     prec = tp / (tp + fp) if tp + fp else None
     rec = tp / (tp + fn) if tp + fn else None
+    tps = [r["on_top_tp"] for r in rows]
+    errors = {}
+    for r in rows:
+        for cause, n in r.get("on_top_errors", {}).items():
+            errors[cause] = errors.get(cause, 0) + n
     ms = [r["ms_per_frame"] for r in rows]
     cpu = [r["cpu_ms_per_frame"] for r in rows]
     found = sum(r["target_found"] for r in vis_rows)
@@ -224,6 +236,11 @@ def summarise(rows: list) -> dict:
         "target_wrong": int(sum(r["target_wrong"] for r in rows)),
         "on_top_tp": tp, "on_top_fp": fp, "on_top_fn": fn,
         "on_top_precision": prec, "on_top_recall": rec,
+        # Bootstrap 95 % intervals over frames (evaluation.report.ratio_ci).
+        "on_top_precision_ci": ratio_ci(tps, [r["on_top_tp"] + r["on_top_fp"]
+                                              for r in rows])[1:],
+        "on_top_recall_ci": ratio_ci(tps, [r["on_top_tp"] + r["on_top_fn"] for r in rows])[1:],
+        "on_top_errors": errors,
         "ms_per_frame_mean": float(np.mean(ms)), "ms_per_frame_max": float(np.max(ms)),
         "cpu_ms_per_frame_mean": float(np.mean(cpu)), "cpu_ms_per_frame_max": float(np.max(cpu)),
     }
@@ -288,13 +305,26 @@ def scenario_line(sm: dict) -> str:
             f"{sm['cpu_ms_per_frame_max']:.1f})")
 
 
+# Summary entries printed on lines of their own, or not at all.
+NOT_IN_ALL_LINE = ("done_when", "per_scenario", "definitions", "on_top_precision_ci",
+                   "on_top_recall_ci", "on_top_errors")
+
+
 def report(rows: list, summary: dict) -> str:
     """Tables per scenario, then the "ALL:" and "done when:" lines."""
     parts = []
     for name, sm in summary["per_scenario"].items():
         parts += [table(name, [r for r in rows if r["name"] == name]), scenario_line(sm)]
     parts.append("\nALL: " + ", ".join(f"{k} {fmt(v)}" for k, v in summary.items()
-                                       if k not in ("done_when", "per_scenario", "definitions")))
+                                       if k not in NOT_IN_ALL_LINE))
+    ci = {k: summary.get(f"on_top_{k}_ci") for k in ("precision", "recall")}
+    if all(v is not None for v in ci.values()):
+        parts.append("on-top 95 % intervals (bootstrap over frames): " + ", ".join(
+            f"{k} {fmt(summary[f'on_top_{k}'])} [{fmt(v[0])}, {fmt(v[1])}]"
+            for k, v in ci.items()))
+    if summary.get("on_top_errors"):
+        parts.append("on-top errors by cause: " + "; ".join(
+            f"{k} {v}" for k, v in summary["on_top_errors"].items()))
     parts.append("done when: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}"
                                            for k, v in summary["done_when"].items()))
     return "\n".join(parts)

@@ -43,6 +43,20 @@ def bootstrap_ci(values, seed: int = 0, n: int = BOOTSTRAP) -> tuple:
     return (float(v.mean()), float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
 
 
+def ratio_ci(numerators, denominators, seed: int = 0, n: int = BOOTSTRAP) -> tuple:
+    """(ratio, low, high): sum(numerators) / sum(denominators) and its percentile bootstrap 95 %
+    interval, resampling the (numerator, denominator) pairs (one per frame or pile: a cluster
+    bootstrap of a pooled rate such as precision); NaN without a denominator."""
+    num, den = np.asarray(numerators, float), np.asarray(denominators, float)
+    if den.sum() <= 0:
+        return (float("nan"),) * 3
+    idx = np.random.default_rng(seed).integers(0, len(den), size=(n, len(den)))
+    d = den[idx].sum(axis=1)
+    r = num[idx].sum(axis=1)[d > 0] / d[d > 0]
+    return (float(num.sum() / den.sum()), float(np.percentile(r, 2.5)),
+            float(np.percentile(r, 97.5)))
+
+
 def by_planner(results: list) -> dict:
     """planner -> {pile key (scenario, trial): result}."""
     out = {}

@@ -6,6 +6,7 @@ the robot never reads any of this).
 - over-segmented bags (split over several regions) and under-segmented bags (sharing a region);
 - the on-top relation of the segmentation scored against truth.relations.on_top, for the pairs
   the camera can judge: both bags visible and their visible masks touching;
+- why each missed or false on-top pair was wrong (on_top_errors);
 - the full silhouette of a bag (as if alone in view) from its boxes, for the visible fraction;
 - for logs, the bag each region shows most (regions_to_bags).
 
@@ -17,6 +18,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+
+from truth.relations import stacked_area
 
 
 @dataclass
@@ -43,6 +46,12 @@ class FrameScore:
     visible_fraction: dict = field(default_factory=dict)
     true_on_top: list = field(default_factory=list)
     predicted_on_top: list = field(default_factory=list)
+    # region index -> bag name, the matched pairs with IoU >= match_min_iou (what the on-top
+    # pairs are mapped through); predicted on-top edges with a region outside it.
+    region_bag: dict = field(default_factory=dict)
+    unmatched_edges: int = 0
+    # {frozenset({a, b})}: the bag pairs the camera can judge (true_on_top's pairs come from it).
+    judged: set = field(default_factory=set)
 
     @property
     def pair_precision(self):
@@ -207,9 +216,57 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_pairs: set,
                 unmatched += 1
             else:
                 pred.add((a, b))
+    out.region_bag, out.unmatched_edges, out.judged = region_bag, unmatched, touching
     out.tp = len(pred & truth)
     out.fp = len(pred - truth) + unmatched
     out.fn = len(truth - pred)
     out.true_on_top = sorted(truth)
     out.predicted_on_top = sorted(pred)
+    return out
+
+
+# Causes of on-top errors, in the order on_top_errors tries them.
+MISSED_CAUSES = ("a bag without a matched region", "regions not adjacent",
+                 "level within on_top_min_dz", "ordered the other way")
+FALSE_CAUSES = ("a region matched to no bag", "truth has the other order",
+                "a pair the camera cannot judge", "footprints overlap under MIN_STACK_AREA",
+                "footprints do not overlap")
+
+
+def on_top_errors(score: FrameScore, compared: dict, bags: dict) -> dict:
+    """{cause: count} of one frame's missed and false on-top pairs ("missed: " + MISSED_CAUSES,
+    "false: " + FALSE_CAUSES). score: score_frame's; compared: the segmentation's
+    compared_points (the region pairs TOPADJACENTREGION compared); bags: name -> BagState.
+
+    A missed pair a on b is: without a region when a bag has none matched; else not adjacent
+    when its regions were never compared; else the other way round when b was found on a; else
+    level. A false pair is: a region matched to no bag; the truth's own pair reversed; a pair
+    the camera cannot judge (score.judged); else by the bags' true footprint overlap
+    (truth.relations.stacked_area): some but under MIN_STACK_AREA, or none (a bag touching the
+    other from above is truth's pair already)."""
+    region_of = {n: r for r, n in score.region_bag.items()}
+    truth, pred = set(map(tuple, score.true_on_top)), set(map(tuple, score.predicted_on_top))
+    out = {f"missed: {c}": 0 for c in MISSED_CAUSES}
+    out.update({f"false: {c}": 0 for c in FALSE_CAUSES})
+    for a, b in sorted(truth - pred):
+        ra, rb = region_of.get(a), region_of.get(b)
+        if ra is None or rb is None:
+            cause = MISSED_CAUSES[0]
+        elif (ra, rb) not in compared:
+            cause = MISSED_CAUSES[1]
+        elif (b, a) in pred:
+            cause = MISSED_CAUSES[3]
+        else:
+            cause = MISSED_CAUSES[2]
+        out[f"missed: {cause}"] += 1
+    out[f"false: {FALSE_CAUSES[0]}"] = score.unmatched_edges
+    for a, b in sorted(pred - truth):
+        if (b, a) in truth:
+            cause = FALSE_CAUSES[1]
+        elif frozenset((a, b)) not in score.judged:
+            cause = FALSE_CAUSES[2]
+        else:
+            overlap = max(stacked_area(bags[a].cells, bags[b].cells))
+            cause = FALSE_CAUSES[3] if overlap > 0 else FALSE_CAUSES[4]
+        out[f"false: {cause}"] += 1
     return out

@@ -73,3 +73,9 @@ def test_summary_figures_and_done_when():
     assert s["per_scenario"]["b"]["done_when"]["on_top_precision>=0.90"]  # nothing to judge
     text = ev.report(rows, s)
     assert "\nALL: frames 3, mean_iou 0.970" in text and "on_top_precision>=0.90 FAIL" in text
+    # The pooled figures come with intervals over frames, and the errors are summed by cause.
+    lo, hi = s["on_top_precision_ci"]
+    assert lo <= 5 / 6 <= hi and s["on_top_recall_ci"] == (1.0, 1.0)
+    assert "precision 0.833 [" in text
+    rows[1]["on_top_errors"] = {"false: footprints do not overlap": 1}
+    assert ev.summarise(rows)["on_top_errors"] == {"false: footprints do not overlap": 1}

@@ -2,6 +2,7 @@
 of piles, the reasons and the report's sections."""
 
 import json
+import math
 
 import pytest
 
@@ -26,6 +27,17 @@ def test_bootstrap_is_seeded_and_brackets_the_mean():
     a, b = report.bootstrap_ci(v), report.bootstrap_ci(v)
     assert a == b and a[1] < a[0] < a[2] and a[0] == pytest.approx(3.5)
     assert report.bootstrap_ci([4.0]) == (4.0, 4.0, 4.0)
+
+
+def test_ratio_interval_pools_the_counts_and_resamples_frames():
+    # One frame all right, one all wrong: the pooled rate is 0.5 and the interval spans it.
+    r, lo, hi = report.ratio_ci([10, 0], [10, 10])
+    assert r == 0.5 and 0.0 <= lo < 0.5 < hi <= 1.0
+    assert report.ratio_ci([10, 0], [10, 10]) == (r, lo, hi)  # seeded
+    # Pooled, not averaged per frame: 9 of 10 and 0 of 1 is 9 of 11.
+    assert report.ratio_ci([9, 0], [10, 1])[0] == pytest.approx(9 / 11)
+    assert report.ratio_ci([3, 3], [4, 4]) == (0.75, 0.75, 0.75)
+    assert all(math.isnan(v) for v in report.ratio_ci([0, 0], [0, 0]))
 
 
 def test_rows_pairing_reasons_and_times():

@@ -117,6 +117,44 @@ def test_true_on_top_from_stacked_footprints_and_support():
     assert relations.on_top(bags, {}, pairs=[("low", "beside")]) == set()
 
 
+def test_on_top_errors_name_the_cause_of_each_missed_and_false_pair():
+    def cell(x, y):
+        X = np.eye(4)
+        X[:3, 3] = [x, y, 0.02]
+        return (X, [0.14, 0.08, 0.04])
+
+    bags = bags_of({"low": [cell(0.60, 0.0)], "over": [cell(0.70, 0.0)],
+                    "beside": [cell(0.60, 0.085)], "edge": [cell(0.60, -0.0795)],
+                    "far": [cell(0.90, 0.3)], "hidden": [cell(0.60, 0.0)]})
+    # edge's side overlaps low's by a strip: some overlap, but under 5 cm^2.
+    assert 0 < max(relations.stacked_area(bags["edge"].cells, bags["low"].cells)) < \
+        relations.MIN_STACK_AREA
+    assert max(relations.stacked_area(bags["beside"].cells, bags["low"].cells)) == 0.0
+    pairs = [("low", "over"), ("low", "beside"), ("low", "edge"), ("low", "hidden"),
+             ("edge", "far")]
+    judged = {frozenset(p) for p in pairs[:4]}
+    regions = {0: "low", 1: "over", 2: "beside", 3: "edge", 4: "far"}
+    # Found the wrong way round; a bag without a region; a region matched to nothing (2 edges),
+    # a pair the camera cannot judge, one with no overlap and one overlapping by a strip.
+    s = gt.FrameScore(true_on_top=[("hidden", "low"), ("over", "low")],
+                      predicted_on_top=[("beside", "low"), ("edge", "far"), ("edge", "low"),
+                                        ("low", "over")],
+                      region_bag=regions, unmatched_edges=2, judged=judged)
+    e = gt.on_top_errors(s, {(1, 0): None, (0, 1): None}, bags)
+    assert {k: v for k, v in e.items() if v} == {
+        "missed: a bag without a matched region": 1, "missed: ordered the other way": 1,
+        "false: a region matched to no bag": 2, "false: truth has the other order": 1,
+        "false: a pair the camera cannot judge": 1,
+        "false: footprints overlap under MIN_STACK_AREA": 1,
+        "false: footprints do not overlap": 1}
+    # Compared but level; never compared.
+    s = gt.FrameScore(true_on_top=[("beside", "low"), ("over", "low")], region_bag=regions,
+                      judged=judged)
+    e = gt.on_top_errors(s, {(1, 0): None, (0, 1): None}, bags)
+    assert {k: v for k, v in e.items() if v} == {"missed: level within on_top_min_dz": 1,
+                                                 "missed: regions not adjacent": 1}
+
+
 def test_touching_pairs_and_silhouettes():
     masks = {"a": np.zeros((50, 50), bool), "b": np.zeros((50, 50), bool),
              "c": np.zeros((50, 50), bool)}
