@@ -236,10 +236,11 @@ def summarise(rows: list) -> dict:
         "target_wrong": int(sum(r["target_wrong"] for r in rows)),
         "on_top_tp": tp, "on_top_fp": fp, "on_top_fn": fn,
         "on_top_precision": prec, "on_top_recall": rec,
-        # Bootstrap 95 % intervals over frames (evaluation.report.ratio_ci).
-        "on_top_precision_ci": ratio_ci(tps, [r["on_top_tp"] + r["on_top_fp"]
-                                              for r in rows])[1:],
-        "on_top_recall_ci": ratio_ci(tps, [r["on_top_tp"] + r["on_top_fn"] for r in rows])[1:],
+        # Bootstrap 95 % intervals over frames (evaluation.report.ratio_ci); None as above.
+        "on_top_precision_ci": None if prec is None else
+        ratio_ci(tps, [r["on_top_tp"] + r["on_top_fp"] for r in rows])[1:],
+        "on_top_recall_ci": None if rec is None else
+        ratio_ci(tps, [r["on_top_tp"] + r["on_top_fn"] for r in rows])[1:],
         "on_top_errors": errors,
         "ms_per_frame_mean": float(np.mean(ms)), "ms_per_frame_max": float(np.max(ms)),
         "cpu_ms_per_frame_mean": float(np.mean(cpu)), "cpu_ms_per_frame_max": float(np.max(cpu)),

@@ -77,5 +77,6 @@ def test_summary_figures_and_done_when():
     lo, hi = s["on_top_precision_ci"]
     assert lo <= 5 / 6 <= hi and s["on_top_recall_ci"] == (1.0, 1.0)
     assert "precision 0.833 [" in text
+    assert s["per_scenario"]["b"]["on_top_precision_ci"] is None  # nothing to judge
     rows[1]["on_top_errors"] = {"false: footprints do not overlap": 1}
     assert ev.summarise(rows)["on_top_errors"] == {"false: footprints do not overlap": 1}
