@@ -18,6 +18,7 @@ one JSON row, `summarise` the figures over rows and the done-when checks.
 import statistics
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -395,6 +396,52 @@ def figure(path, frame: Frame, s: scoring.FrameScore, scenario, trial: int) -> N
         ax.set_ylim(h, 0)
         ax.axis("off")
     fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def summary_plot(path, rows: list, summary: dict) -> None:
+    """One PNG over all frames: the on-top errors by cause, and on-top precision / recall
+    against the number of bags in the frame with bootstrap 95 % intervals over its frames
+    (evaluation.report.ratio_ci)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(14, 5))
+    errors = summary.get("on_top_errors") or {}
+    causes = list(errors)
+    ax0.barh(range(len(causes)), [errors[c] for c in causes],
+             color=["tab:orange" if c.startswith("missed") else "tab:red" for c in causes])
+    ax0.set_yticks(range(len(causes)), causes, fontsize=8)
+    ax0.invert_yaxis()
+    ax0.set(xlabel="pairs", title=f"on-top errors by cause ({summary['on_top_fn']} missed, "
+                                  f"{summary['on_top_fp']} false, {summary['on_top_tp']} right)")
+    by_bags = {}
+    for r in rows:
+        by_bags.setdefault(len(r.get("bag_iou", {})), []).append(r)
+    counts = sorted(by_bags)
+    for k, (name, other, color) in enumerate((("precision", "on_top_fp", "tab:blue"),
+                                              ("recall", "on_top_fn", "tab:green"))):
+        x, y, lo, hi = [], [], [], []
+        for n in counts:
+            rs = by_bags[n]
+            tp = [r["on_top_tp"] for r in rs]
+            v, a, b = ratio_ci(tp, [t + r[other] for t, r in zip(tp, rs)])
+            if np.isfinite(v):
+                x.append(n + (k - 0.5) * 0.2)
+                y.append(v)
+                lo.append(v - a)
+                hi.append(b - v)
+        ax1.errorbar(x, y, yerr=[lo, hi], fmt="o", color=color, capsize=3, label=name)
+    ax1.axhline(MIN_ON_TOP_PR, color="gray", ls="--", lw=1)
+    ax1.set(xlabel="bags in the frame", ylabel="on-top rate", ylim=(0, 1.05),
+            title="on-top precision / recall by bag count (95 % bootstrap)")
+    ax1.set_xticks(counts, [f"{n}\n({len(by_bags[n])})" for n in counts])
+    ax1.legend()
+    fig.tight_layout()
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
     plt.close(fig)

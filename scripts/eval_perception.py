@@ -6,7 +6,8 @@ system; the result is scored against truth/ (evaluation.perception) and printed 
 scenario, written as JSON, and drawn as one PNG per frame with --figures.
 
     python scripts/eval_perception.py --scenarios models/scenarios/*.yaml --trials 5 \\
-        --json runs/perception/eval.json --figures runs/perception/figures
+        --json runs/perception/eval.json --plot runs/perception/summary.png \\
+        --figures runs/perception/figures
 
 Bad input (a missing or invalid scenario file, an unknown field, a bad number) is one line on
 stderr and exit status 2.
@@ -30,6 +31,9 @@ def parse_args(argv=None):
                    help="write the rows and the summary here")
     p.add_argument("--figures", type=Path, default=None, metavar="DIR",
                    help="write one PNG per frame here (camera image, regions, on-top graph)")
+    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="write the summary plot here (on-top errors by cause; precision and "
+                        "recall by bag count, with intervals)")
     p.add_argument("--settle", type=number(0.0), default=None, metavar="SECONDS",
                    help="settling time before the frame (default: station.settle_time)")
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
@@ -79,8 +83,9 @@ def main(argv=None) -> int:
     from evaluation.perception import report
 
     try:
-        if args.json:  # before the run, so that a bad path does not cost it
-            args.json.parent.mkdir(parents=True, exist_ok=True)
+        for out in (args.json, args.plot):  # before the run, so that a bad path does not cost it
+            if out:
+                out.parent.mkdir(parents=True, exist_ok=True)
         rows, summary = run(args)
     except (ScenarioError, OSError) as e:
         return print_error(e)
@@ -88,6 +93,10 @@ def main(argv=None) -> int:
     if args.json:
         args.json.write_text(json.dumps({"scenarios": rows, "summary": summary}, indent=1))
         print(f"wrote {args.json}")
+    if args.plot:
+        from evaluation.perception import summary_plot
+        summary_plot(args.plot, rows, summary)
+        print(f"wrote {args.plot}")
     return 0
 
 

@@ -1,5 +1,5 @@
-"""scripts/eval_perception.py: one scenario, one trial into a JSON file; bad input is one line
-on stderr and exit status 2."""
+"""scripts/eval_perception.py: one scenario, one trial into a JSON file and a summary plot; bad
+input is one line on stderr and exit status 2."""
 
 import importlib.util
 import json
@@ -21,9 +21,11 @@ def cli():
 
 def test_one_scenario_one_trial_writes_the_json(cli, tmp_path, capsys):
     out = tmp_path / "runs" / "perception.json"
+    plot = tmp_path / "plots" / "summary.png"
     rc = cli.main(["--scenarios", str(ROOT / "models/scenarios/twin_touching.yaml"),
-                   "--trials", "1", "--json", str(out), "--quiet"])
+                   "--trials", "1", "--json", str(out), "--plot", str(plot), "--quiet"])
     assert rc == 0
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads(out.read_text())
     (row,) = data["scenarios"]
     assert (row["name"], row["trial"]) == ("twin_touching", 0)
@@ -35,6 +37,7 @@ def test_one_scenario_one_trial_writes_the_json(cli, tmp_path, capsys):
     assert all(summary["done_when"].values())
     printed = capsys.readouterr().out
     assert "\nALL: frames 1," in printed and f"wrote {out}" in printed
+    assert f"wrote {plot}" in printed
 
 
 def test_overrides_name_a_segmenter_field_or_a_scenario_path(cli):
