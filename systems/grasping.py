@@ -530,24 +530,28 @@ def valid_grasp_obst(bank: GraspFilterBank, object_img: np.ndarray,
     """VALIDGRASPOBST (Alg. 5): is there a pose valid on object_img (edge >= GRASPQUALITYTH)
     whose obstacle response on obstacle_img is >= GRASPOBSTTH (and, given the object's height
     image, whose pads reach min_pad_contact below its top at both edges)? Returns (answer, the
-    passing poses sorted best first: the firm ones (firm_grasps) before the others, each by
+    passing poses sorted best first: the firm ones (reaching_grasps) before the others, each by
     grasp_score)."""
     cand = find_grasps(bank, object_img, obstacle_img)
     ok = cand.take(cand.obst >= bank.config.grasp_obst_th)
     firm = np.zeros(len(ok), bool)
     if height_img is not None and len(ok):
-        contact = pad_contact(bank, ok, height_img, support_height_img)
-        keep = contact >= bank.config.min_pad_contact
-        ok, firm = ok.take(keep), firm_grasps(bank.config, contact[keep])
+        _, reach, firm = reaching_grasps(bank, ok, height_img, support_height_img)
+        ok, firm = ok.take(reach), firm[reach]
     order = np.lexsort((-grasp_score(bank, object_img, ok), ~firm))
     ok = ok.take(order)
     return len(ok) > 0, ok
 
 
-def firm_grasps(cfg: GraspConfig, contact: np.ndarray) -> np.ndarray:
-    """Which grasps (pad_contact values) hold firmly: the pads reach firm_pad_contact below
-    the object's top (all of them when firm_pad_contact is 0)."""
-    return np.asarray(contact) >= cfg.firm_pad_contact
+def reaching_grasps(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.ndarray,
+                    support_height_img: Optional[np.ndarray] = None) -> tuple:
+    """The one test of how deep the pads get, for VALIDGRASPOBST and the planners' Scene:
+    (pad_contact of each candidate, m; whether its pads reach min_pad_contact below the
+    object's top at both edges; whether they also reach firm_pad_contact, a firm hold: every
+    reaching grasp when firm_pad_contact is 0)."""
+    contact = pad_contact(bank, cand, height_img, support_height_img)
+    reach = contact >= bank.config.min_pad_contact
+    return contact, reach, reach & (contact >= bank.config.firm_pad_contact)
 
 
 def best_bbox(bank: GraspFilterBank, te_img: np.ndarray, others_img: np.ndarray):

@@ -40,7 +40,7 @@ from systems.checks import ConfigError
 from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
                               check_grasp_config,
                               best_bbox, edge_responses, grasp_score, make_grasp,
-                              firm_grasps, obstacle_weighted_area, pad_contact, reduce_to_height,
+                              obstacle_weighted_area, reaching_grasps, reduce_to_height,
                               reduce_to_image)
 from systems.lifetime import weak
 from systems.perception import Segmentation, in_convex_polygon, principal_axes
@@ -435,9 +435,9 @@ class Scene:
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
         contact = np.zeros(len(cand))
         if len(ok):
-            contact[ok] = pad_contact(self.bank, cand.take(ok), self.height[i], support)
-            ok = ok[contact[ok] >= self.bank.config.min_pad_contact]
-            firm = firm_grasps(self.bank.config, contact[ok])
+            contact[ok], reach, firm = reaching_grasps(self.bank, cand.take(ok), self.height[i],
+                                                       support)
+            ok, firm = ok[reach], firm[reach]
             if firm.any():
                 ok = ok[firm]
         if obst_th is None and len(ok):

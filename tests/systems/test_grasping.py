@@ -7,6 +7,7 @@ from models.robot import GRIPPER, GripperGeometry
 from systems.checks import ConfigError
 from systems.grasping import (GraspCandidates, GraspConfig, GraspFilterBank,
                               best_bbox, edge_responses, find_grasps, generate_gripper_filter,
+                              reaching_grasps,
                               generate_obst_filter, make_grasp, obstacle_weighted_area,
                               rectangle_points, reduce_to_height, reduce_to_image, valid_grasp,
                               valid_grasp_obst)
@@ -209,6 +210,24 @@ def test_pads_must_reach_both_edges(bank):
     # Without the support both fingers go down to the table: the drooping bag is graspable.
     ok, _ = valid_grasp_obst(bank, img, free, droop, None)
     assert ok
+
+
+def test_reaching_grasps_measure_how_deep_the_pads_get(bank):
+    # A bag 0.07 m high lying on a lower bag (top 0.046 m) that reaches out under both
+    # fingers: the fingertips stop tip_clearance above it, so the pads hold 1.4 cm of the bag:
+    # enough to reach (>= min_pad_contact), not firm. On the table they hold all of it.
+    img = rect_img()
+    height = np.where(img, 0.07, 0.0)
+    cand = find_grasps(bank, img)
+    assert len(cand)
+    contact, reach, firm = reaching_grasps(bank, cand, height, np.where(img, 0.0, 0.046))
+    assert np.allclose(contact, 0.07 - 0.046 - CFG.tip_clearance, atol=1e-9)
+    assert reach.all() and not firm.any()
+    contact, reach, firm = reaching_grasps(bank, cand, height, None)
+    assert np.allclose(contact, 0.07 - CFG.tip_clearance) and firm.all()
+    # A support as high as the bag leaves the pads nothing to hold: none reaches.
+    _, reach, firm = reaching_grasps(bank, cand, height, np.where(img, 0.0, 0.07))
+    assert not reach.any() and not firm.any()
 
 
 def test_firm_grasps_come_before_shallow_ones(bank):
