@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from evaluation.cli import OneLineParser, integer, print_error
+from evaluation.piles import PileSpec
 
 
 def parse_args(argv=None):
@@ -20,6 +21,12 @@ def parse_args(argv=None):
     ap.add_argument("--n", type=integer(1), default=100, help="number of piles (default 100)")
     ap.add_argument("--bags", default="6-12", help="bags per pile, a range LO-HI (default 6-12)")
     ap.add_argument("--seed", type=integer(0), default=0, help="seed of the piles (default 0)")
+    spec = PileSpec()
+    for dim in ("length", "width", "thickness"):
+        lo, hi = getattr(spec, dim)
+        ap.add_argument(f"--{dim}", default=f"{lo}-{hi}",
+                        help=f"range of a bag's {dim}, m, LO-HI (default {lo}-{hi})"
+                        + ("; capped by the gripper's opening" if dim == "width" else ""))
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--no-measure", action="store_true",
                     help="do not settle each pile to measure how hidden its target is")
@@ -33,10 +40,25 @@ def bag_range(text: str) -> tuple:
     return int(lo), int(hi)
 
 
+def size_range(option: str, text: str) -> tuple:
+    """(LO, HI) metres from 'LO-HI', 0 < LO <= HI."""
+    lo, _, hi = text.partition("-")
+    try:
+        value = float(lo), float(hi)
+    except ValueError:
+        value = None
+    if value is None or not 0 < value[0] <= value[1]:
+        raise ValueError(f"--{option}: {text!r} is not a range LO-HI of metres with "
+                         f"0 < LO <= HI, e.g. 0.11-0.17")
+    return value
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         bags = bag_range(args.bags)
+        sizes = {dim: size_range(dim, getattr(args, dim))
+                 for dim in ("length", "width", "thickness")}
         if args.n < 1 or args.seed < 0:
             raise ValueError(f"--n must be >= 1 and --seed >= 0, got {args.n} and {args.seed}")
     except ValueError as e:
@@ -50,7 +72,7 @@ def main(argv=None) -> int:
 
     s0 = Scenario()
     spec = piles.PileSpec(bags=bags, max_width=s0.station.gripper.max_opening
-                          - 2 * GraspConfig().clearance)
+                          - 2 * GraspConfig().clearance, **sizes)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []

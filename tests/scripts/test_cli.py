@@ -85,6 +85,8 @@ def test_an_unknown_option_is_one_line_and_exit_2(script, capsys):
     ("make_piles.py", ["--out", "x", "--n", "2.5"], "--n"),
     ("make_piles.py", ["--out", "x", "--seed", "-4"], "--seed"),
     ("make_piles.py", ["--out", "x", "--bags", "9-3"], "--bags"),
+    ("make_piles.py", ["--out", "x", "--length", "0.3-0.2"], "--length"),
+    ("make_piles.py", ["--out", "x", "--thickness", "thin"], "--thickness"),
     ("eval_perception.py", ["--scenarios", FOUR, "--trials", "-2"], "--trials"),
     ("eval_perception.py", ["--scenarios", FOUR, "--settle", "-1"], "--settle"),
     ("eval_registration.py", ["--sim-seeds", "1.5"], "--sim-seeds"),
