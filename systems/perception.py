@@ -216,12 +216,14 @@ class SegmenterConfig:
     crease_merge_max_dz: float = 0.012
     # Pieces of one bag seen on both sides of an occluder are merged: regions of one color that
     # a third region lies on, level within piece_max_dz (m), whose union fits within a bag of
-    # bag_max_size (length, width, m: the largest bag the robot expects). False disables.
+    # bag_max_size (length, width, m: the largest bag the robot expects; config_from_scenario
+    # raises it to the scenario's largest bag). False disables.
     merge_pieces: bool = True
     piece_max_dz: float = 0.02
     bag_max_size: list[float] = field(default_factory=lambda: [0.20, 0.11])
-    # The thickest bag the robot expects (m). A bag's region is its top, no longer than
-    # bag_max_size[0], and the side faces seen beyond its ends, no wider than its thickness:
+    # The thickest bag the robot expects (m; raised like bag_max_size). A bag's region is its
+    # top, no longer than bag_max_size[0], and the side faces seen beyond its ends, no wider
+    # than its thickness:
     # a region longer than the two together, or wider in the table plane than the diagonal of
     # the widest bag's cross-section, holds two bags or more. It is split again by the depth
     # edges at halved thresholds, else at the necks of its outline (split_oversized; two bags
@@ -268,11 +270,28 @@ def object_extent(spec) -> float:
     return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
 
 
+def largest_bag(scenario) -> tuple:
+    """(length, width, thickness) of the largest bag a Scenario may hold, m: each the largest
+    over its bags (length the longer side in the table plane); zeros without bags. Like the
+    palette, what bags a pile may hold, not how many of each."""
+    sizes = np.array([b.size for b in scenario.bags], float).reshape(-1, 3)
+    if not len(sizes):
+        return 0.0, 0.0, 0.0
+    return (float(sizes[:, :2].max()), float(sizes[:, :2].min(axis=1).max()),
+            float(sizes[:, 2].max()))
+
+
 def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     """The segmenter's config of a Scenario: its `perception` field, with the palette of the
-    bags' colors (unless the scenario gives one), the target's color and the camera's
-    intrinsics; overrides (field=value) on top."""
+    bags' colors (unless the scenario gives one), the target's color, the camera's
+    intrinsics, and bag_max_size / bag_max_thickness raised, where a bag of the scenario is
+    larger, to fit it (a region of a bag the pile may hold is not split as two bags);
+    overrides (field=value) on top."""
     cfg = copy.deepcopy(scenario.perception)
+    length, width, thickness = largest_bag(scenario)
+    cfg.bag_max_size = [max(cfg.bag_max_size[0], length), max(cfg.bag_max_size[1], width)]
+    if cfg.bag_max_thickness > 0:  # 0: the size test is off
+        cfg.bag_max_thickness = max(cfg.bag_max_thickness, thickness)
     colors, target = colors_from_scenario(scenario)
     if not cfg.colors:
         cfg.colors, cfg.target_color = colors, target
@@ -299,6 +318,9 @@ def check_segmenter_config(cfg: SegmenterConfig) -> None:
                    "a positive image size")
     checks.length(cfg, "depth_range", 2)
     checks.length(cfg, "workspace_z", 2)
+    checks.length(cfg, "bag_max_size", 2)
+    checks.require(all(v > 0 for v in cfg.bag_max_size), "bag_max_size", cfg.bag_max_size,
+                   "a positive length and width, m")
     checks.at_least(cfg, ("fh_sigma", "fh_k", "log_sigma_px", "color_max_dist",
                           "adj_region_dist_th", "region_inside_dist_th"), 0.0, strict=True)
     checks.at_least(cfg, ("depth_step_min", "color_brightness_weight", "merge_max_px",

@@ -152,6 +152,8 @@ def test_overrides_go_through_the_same_checks():
 
 @pytest.mark.parametrize("edit, field", [
     ("perception: {width: 320}", "perception.width"),
+    ("perception: {bag_max_size: [0.2]}", "perception.bag_max_size"),
+    ("perception: {bag_max_size: [0.2, -0.1]}", "perception.bag_max_size"),
     ("planner: {name: psychic}", "planner.name"),
     ("planner: {name: scripted, remove: [red]}", "planner.remove[0]"),
     ("planner: {name: scripted, remove: [green]}", "planner.remove[0]"),

@@ -220,6 +220,17 @@ def test_a_crease_does_not_split_a_bag():
     assert len(seg.regions) >= 2  # without the re-merge the groove splits it
 
 
+def test_a_long_bent_bag_is_one_region_when_the_robot_expects_bags_that_long():
+    """A 0.26 x 0.08 m bag (158 x 49 px at 5 cm), creased: the crease's edges split it, and the
+    pieces together are longer than the default largest bag (0.20 m), so they stay two. Told
+    that bags that long may lie in the pile (config_from_scenario raises bag_max_size to the
+    scenario's largest bag), the pieces are merged again into one."""
+    rgb, depth = bag_rectangles([(200, 249, 150, 308)], z=0.05, groove_cols=[203])
+    assert len(segment_rgbd(rgb, depth, X_WC_down(), config()).regions) == 2
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_size=[0.26, 0.11]))
+    assert len(seg.regions) == 1 and seg.regions[0].pixel_count == 49 * 158
+
+
 def test_two_level_bags_of_one_color_side_by_side_are_not_merged_into_one():
     """Two red bags side by side along their length, level, a groove where they touch: merged,
     they would be 0.18 m wide, wider than a bag's cross-section can be (0.11 x 0.05 m: 0.121 m)."""
@@ -559,6 +570,16 @@ bags:
     assert cfg.target_color == "red" and cfg.on_top_min_dz == 0.02
     with pytest.raises(ValueError, match="no field 'bogus'"):
         config_from_scenario(s, bogus=1)
+    # Bags no larger than the defaults leave bag_max_size and bag_max_thickness alone; a
+    # larger one raises them to fit it (its longer side in the table plane is its length).
+    assert cfg.bag_max_size == [0.20, 0.11] and cfg.bag_max_thickness == 0.05
+    s.bags[1].size = [0.085, 0.26, 0.06]
+    cfg = config_from_scenario(s)
+    assert cfg.bag_max_size == [0.26, 0.11] and cfg.bag_max_thickness == 0.06
+    s.bags[2].size = [0.30, 0.13, 0.03]
+    s.perception.bag_max_thickness = 0.0  # the size test off stays off
+    cfg = config_from_scenario(s)
+    assert cfg.bag_max_size == [0.30, 0.13] and cfg.bag_max_thickness == 0.0
 
 
 def test_view_polygon_of_a_camera_looking_straight_down():
