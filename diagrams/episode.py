@@ -115,7 +115,7 @@ def _add_task_planner(builder, station, scenario: Scenario, perception, kinemati
     builder.AddSystem(metric)
     task = builder.AddNamedSystem("task", ConstantValueSource(AbstractValue.Make(scenario.task)))
     planner = builder.AddSystem(NboTaskPlanner(
-        scenario.planner.config, gripper, scenario.task, threshold, g.candidates, kinematics,
+        scenario.planner_config(), gripper, scenario.task, threshold, g.candidates, kinematics,
         scenario.pick_and_place.approach_height, robot.IIWA_HOME_Q))
     for sys_ in (cands, planner):
         builder.Connect(seg.GetOutputPort("segmentation"), sys_.GetInputPort("segmentation"))
@@ -134,15 +134,16 @@ def _add_task_planner(builder, station, scenario: Scenario, perception, kinemati
 def _add_planner(builder, station, scenario: Scenario, monitor, perception, kinematics):
     """The planner PlannerSpec.name names, with its inputs connected."""
     spec, gripper = scenario.planner, scenario.station.gripper
+    config = scenario.planner_config()
     if spec.name == "nbo-task":
         return _add_task_planner(builder, station, scenario, perception, kinematics)
     if spec.name == "scripted":
-        planner = ScriptedPlanner(scenario.target, spec.remove, gripper, spec.config.grasp)
+        planner = ScriptedPlanner(scenario.target, spec.remove, gripper, config.grasp)
     elif spec.name == "oracle":
-        planner = OraclePlanner(scenario.target, spec.config, gripper)
+        planner = OraclePlanner(scenario.target, config, gripper)
     else:
         planner = {"nbo": NextBestOption, "baseline": BaselinePlanner}[spec.name](
-            spec.config, gripper)
+            config, gripper)
     builder.AddSystem(planner)
     if spec.name in ("scripted", "oracle"):
         for port in ("bags", "on_top"):

@@ -238,6 +238,25 @@ class Scenario:
         """Every bag's and object's name, bags first."""
         return [b.name for b in self.bags] + [o.name for o in self.objects]
 
+    def largest_bag(self) -> tuple:
+        """(length, width, thickness) of the largest bag the pile may hold, m: each the largest
+        over its bags (length the longer side in the table plane); zeros without bags. Like
+        the palette, what bags the pile may hold, not how many of each."""
+        sizes = [b.size for b in self.bags]
+        if not sizes:
+            return 0.0, 0.0, 0.0
+        return (max(max(s[0], s[1]) for s in sizes), max(min(s[0], s[1]) for s in sizes),
+                max(s[2] for s in sizes))
+
+    def planner_config(self) -> PlannerConfig:
+        """planner.config as the episode's planners take it: the pads' reach
+        (grasp.max_pad_depth) at most the thickest bag the pile may hold."""
+        cfg = copy.deepcopy(self.planner.config)
+        thickest = self.largest_bag()[2]
+        if cfg.grasp.max_pad_depth > 0 and thickest > 0:
+            cfg.grasp.max_pad_depth = min(cfg.grasp.max_pad_depth, thickest)
+        return cfg
+
 
 # ---------------------------------------------------------------------------------------------
 # Raw YAML checks: one clear line per problem, naming the field path.

@@ -97,6 +97,12 @@ class GraspConfig:
     firm_pad_contact: float = 0.015
     # Fingertips stop this far above the highest support under the fingers, m.
     tip_clearance: float = 0.01
+    # ... and no deeper than this below the object's top (at the lower of its two edges), m:
+    # the thickest bag the robot expects; an episode takes at most the thickest bag its pile
+    # may hold (Scenario.planner_config). Beside a bag lying on others the camera sees the
+    # table under the fingers; deeper, the pads would squeeze the bags hidden under it too and
+    # carry them off, a target among them. 0 disables.
+    max_pad_depth: float = 0.05
     # Sub-samples per pixel side when rasterising the filters (anti-aliasing).
     supersample: int = 4
     # Where a grasp may be: the box centre's distance from the robot base's axis, m (the
@@ -280,7 +286,12 @@ def check_grasp_config(cfg: GraspConfig, g: GripperGeometry) -> None:
                     0.0, strict=True)
     checks.at_least(cfg, ("clearance", "padding", "obst_padding", "min_pad_contact",
                           "firm_pad_contact",
-                          "tip_clearance", "centroid_weight"), 0.0)
+                          "tip_clearance", "centroid_weight", "max_pad_depth"), 0.0)
+    checks.require(cfg.max_pad_depth == 0 or cfg.max_pad_depth >= max(cfg.min_pad_contact,
+                                                                      cfg.firm_pad_contact),
+                   "max_pad_depth", cfg.max_pad_depth,
+                   f"0 (off) or at least min_pad_contact and firm_pad_contact "
+                   f"({max(cfg.min_pad_contact, cfg.firm_pad_contact)})")
     checks.require(cfg.min_object_width >= 2 * cfg.edge_band, "min_object_width",
                    cfg.min_object_width, f">= 2 * edge_band = {2 * cfg.edge_band}")
     checks.require(max_object_width(cfg, g) >= cfg.min_object_width, "clearance", cfg.clearance,
@@ -489,21 +500,33 @@ def valid_grasp(bank: GraspFilterBank, object_img: np.ndarray, x: float, y: floa
     return resp >= bank.config.grasp_quality_th, resp
 
 
+def fingertip_heights(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.ndarray,
+                      support_height_img: Optional[np.ndarray] = None) -> tuple:
+    """(z_support, z_tip, z_edge) per candidate, m: the highest support under the two fingers
+    (table z = 0); where the fingertips stop: tip_clearance above it, and at most max_pad_depth
+    below z_edge; z_edge, the object's top at its lower edge (min over the two edge bands of
+    the object's highest point in the band)."""
+    z_support = np.zeros(len(cand))
+    if support_height_img is not None and len(cand):
+        z_support = np.maximum(0.0, bank.max_at(support_height_img, bank.finger_masks,
+                                                cand.pose, cand.i, cand.j))
+    tops = [bank.max_at(height_img, bank.band_masks[:, side], cand.pose, cand.i, cand.j)
+            for side in (0, 1)] if len(cand) else [np.zeros(0)] * 2
+    z_edge = np.minimum(tops[0], tops[1])
+    z_tip = z_support + bank.config.tip_clearance
+    if bank.config.max_pad_depth > 0:
+        z_tip = np.maximum(z_tip, z_edge - bank.config.max_pad_depth)
+    return z_support, z_tip, z_edge
+
+
 def pad_contact(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.ndarray,
                 support_height_img: Optional[np.ndarray] = None) -> np.ndarray:
     """How far (m) the pads reach below the object's top at its lower edge, per candidate:
-    min over the two edge bands of (the object's highest point in the band) minus the
-    fingertip height (the highest support under the fingers + tip_clearance; table z = 0)."""
+    z_edge - z_tip (fingertip_heights)."""
     if len(cand) == 0:
         return np.zeros(0)
-    z_support = np.zeros(len(cand))
-    if support_height_img is not None:
-        z_support = np.maximum(0.0, bank.max_at(support_height_img, bank.finger_masks,
-                                                cand.pose, cand.i, cand.j))
-    z_tip = z_support + bank.config.tip_clearance
-    tops = [bank.max_at(height_img, bank.band_masks[:, side], cand.pose, cand.i, cand.j)
-            for side in (0, 1)]
-    return np.minimum(tops[0], tops[1]) - z_tip
+    _, z_tip, z_edge = fingertip_heights(bank, cand, height_img, support_height_img)
+    return z_edge - z_tip
 
 
 def grasp_score(bank: GraspFilterBank, object_img: np.ndarray, cand: GraspCandidates,
@@ -600,21 +623,19 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
                contact: Optional[float] = None) -> Grasp:
     """The 3D grasp of candidate k of a region: the fingertips stop tip_clearance above the
     highest support (table z = 0, or the regions below given by support_height_img) under the
-    two finger footprints, and G (the pad centre) is the gripper's tip_offset above them. height_img
-    (the region's own heights) feeds Grasp.z_top and, unless the caller already has it
-    (`contact`), Grasp.pad_contact."""
+    two finger footprints, no deeper than max_pad_depth below the region's top
+    (fingertip_heights), and G (the pad centre) is the gripper's tip_offset above them.
+    height_img (the region's own heights) feeds Grasp.z_top and, unless the caller already has
+    it (`contact`), Grasp.pad_contact."""
     cfg = bank.config
     p, i, j = int(cand.pose[k]), int(cand.i[k]), int(cand.j[k])
     theta, s = bank.poses[p]
     x, y = bank.grid.to_world_xy(i, j)
-    fingers = bank.place(bank.finger_masks[p].astype(np.uint8), i, j).astype(bool)
     box = pose_footprint(bank, p, i, j) & (height_img > 0)
     heights = height_img[box] if box.any() else height_img[height_img > 0]
     z_top = float(np.percentile(heights, 90)) if len(heights) else 0.0
-    z_support = 0.0
-    if support_height_img is not None and fingers.any():
-        z_support = max(0.0, float(support_height_img[fingers].max()))
-    z_tip = z_support + cfg.tip_clearance
+    z_support, z_tip, z_edge = (float(v[0]) for v in fingertip_heights(
+        bank, cand.take(np.array([k])), height_img, support_height_img))
     z = z_tip + bank.gripper.tip_offset
     return Grasp(
         X_WG=X_WG_top_down(float(x), float(y), z, float(theta)),
@@ -622,8 +643,7 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
         x=float(x), y=float(y), theta=float(theta), object_width=float(s),
         response=float(cand.edge[k]), obstacle_response=float(cand.obst[k]),
         z_top=z_top, z_support=z_support,
-        pad_contact=float(contact if contact is not None else pad_contact(
-            bank, cand.take(np.array([k])), height_img, support_height_img)[0]),
+        pad_contact=float(contact if contact is not None else z_edge - z_tip),
         corners_W=bank.box_corners(float(x), float(y), float(theta), float(s)))
 
 

@@ -270,17 +270,6 @@ def object_extent(spec) -> float:
     return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
 
 
-def largest_bag(scenario) -> tuple:
-    """(length, width, thickness) of the largest bag a Scenario may hold, m: each the largest
-    over its bags (length the longer side in the table plane); zeros without bags. Like the
-    palette, what bags a pile may hold, not how many of each."""
-    sizes = np.array([b.size for b in scenario.bags], float).reshape(-1, 3)
-    if not len(sizes):
-        return 0.0, 0.0, 0.0
-    return (float(sizes[:, :2].max()), float(sizes[:, :2].min(axis=1).max()),
-            float(sizes[:, 2].max()))
-
-
 def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     """The segmenter's config of a Scenario: its `perception` field, with the palette of the
     bags' colors (unless the scenario gives one), the target's color, the camera's
@@ -288,7 +277,7 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     larger, to fit it (a region of a bag the pile may hold is not split as two bags);
     overrides (field=value) on top."""
     cfg = copy.deepcopy(scenario.perception)
-    length, width, thickness = largest_bag(scenario)
+    length, width, thickness = scenario.largest_bag()
     cfg.bag_max_size = [max(cfg.bag_max_size[0], length), max(cfg.bag_max_size[1], width)]
     if cfg.bag_max_thickness > 0:  # 0: the size test is off
         cfg.bag_max_thickness = max(cfg.bag_max_thickness, thickness)

@@ -327,3 +327,20 @@ def test_yaml_11_exponents_are_explained_and_huge_values_refused():
         assert f"'{field}'" in _rejects(GOOD + edit + "\n")
     assert "'bags[0].size'" in _rejects(GOOD.replace("size: [0.14,", "size: [1.0e+300,", 1))
     assert "'bags[0].mass'" in _rejects(GOOD.replace("mass: 0.15", "mass: 1.0e+300", 1))
+
+
+def test_the_planners_pads_reach_at_most_the_thickest_bag_of_the_pile():
+    s = load_scenario_text(GOOD, "good.yaml")
+    length, width, thickness = s.largest_bag()
+    assert (length, width, thickness) == (
+        max(max(b.size[:2]) for b in s.bags), max(min(b.size[:2]) for b in s.bags),
+        max(b.size[2] for b in s.bags))
+    assert thickness < s.planner.config.grasp.max_pad_depth
+    cfg = s.planner_config()
+    assert cfg.grasp.max_pad_depth == thickness
+    assert s.planner.config.grasp.max_pad_depth == 0.05  # the scenario's own field is kept
+    # A thinner setting stays; 0 (off) stays off.
+    s = load_scenario_text(GOOD, "good.yaml", ["planner.config.grasp.max_pad_depth=0.02"])
+    assert s.planner_config().grasp.max_pad_depth == 0.02
+    s = load_scenario_text(GOOD, "good.yaml", ["planner.config.grasp.max_pad_depth=0.0"])
+    assert s.planner_config().grasp.max_pad_depth == 0.0

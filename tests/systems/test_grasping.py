@@ -181,6 +181,8 @@ def test_bad_config_is_one_clear_error():
         GraspFilterBank(GRID, GraspConfig(min_object_width=0.01), GRIPPER)
     with pytest.raises(ConfigError, match="max_opening 0.04"):
         GraspFilterBank(GRID, GraspConfig(), GripperGeometry(max_opening=0.04))
+    with pytest.raises(ConfigError, match="field 'max_pad_depth'.*firm_pad_contact"):
+        GraspFilterBank(GRID, GraspConfig(max_pad_depth=0.01), GRIPPER)
 
 
 def test_the_filters_are_drawn_from_the_gripper():
@@ -215,7 +217,7 @@ def test_pads_must_reach_both_edges(bank):
 def test_reaching_grasps_measure_how_deep_the_pads_get(bank):
     # A bag 0.07 m high lying on a lower bag (top 0.046 m) that reaches out under both
     # fingers: the fingertips stop tip_clearance above it, so the pads hold 1.4 cm of the bag:
-    # enough to reach (>= min_pad_contact), not firm. On the table they hold all of it.
+    # enough to reach (>= min_pad_contact), not firm.
     img = rect_img()
     height = np.where(img, 0.07, 0.0)
     cand = find_grasps(bank, img)
@@ -223,11 +225,34 @@ def test_reaching_grasps_measure_how_deep_the_pads_get(bank):
     contact, reach, firm = reaching_grasps(bank, cand, height, np.where(img, 0.0, 0.046))
     assert np.allclose(contact, 0.07 - 0.046 - CFG.tip_clearance, atol=1e-9)
     assert reach.all() and not firm.any()
+    # On the table they hold as much of it as max_pad_depth lets them.
     contact, reach, firm = reaching_grasps(bank, cand, height, None)
-    assert np.allclose(contact, 0.07 - CFG.tip_clearance) and firm.all()
+    assert np.allclose(contact, CFG.max_pad_depth) and firm.all()
     # A support as high as the bag leaves the pads nothing to hold: none reaches.
     _, reach, firm = reaching_grasps(bank, cand, height, np.where(img, 0.0, 0.07))
     assert not reach.any() and not firm.any()
+
+
+def test_the_fingers_stop_a_bag_thickness_below_its_top_over_what_the_camera_cannot_see(bank):
+    # A bag's top at 0.10 m: it lies on bags hidden under it, and beside it the camera sees the
+    # table. The fingertips stop max_pad_depth (the thickest bag, 5 cm) below its top, not
+    # tip_clearance above the table, so the pads squeeze that bag and not the ones under it.
+    img = rect_img()
+    height = np.where(img, 0.10, 0.0)
+    ok, cand = valid_grasp_obst(bank, img, np.zeros_like(img), height, np.zeros_like(height))
+    assert ok
+    g = make_grasp(bank, cand, 0, height, np.zeros_like(height))
+    assert g.z_support == 0.0 and np.isclose(g.pad_contact, CFG.max_pad_depth)
+    assert np.isclose(g.X_WG.translation()[2], 0.10 - CFG.max_pad_depth + GRIPPER.tip_offset)
+    # A visible support higher than that still stops them first.
+    support = np.where(img, 0.0, 0.07)
+    g = make_grasp(bank, cand, 0, height, support)
+    assert np.isclose(g.pad_contact, 0.10 - 0.07 - CFG.tip_clearance)
+    # Without the bound (0) they go down to the table.
+    deep = GraspFilterBank(GRID, GraspConfig(max_pad_depth=0.0), GRIPPER)
+    g = make_grasp(deep, cand, 0, height, np.zeros_like(height))
+    assert np.isclose(g.pad_contact, 0.10 - CFG.tip_clearance)
+    assert np.isclose(g.X_WG.translation()[2], CFG.tip_clearance + GRIPPER.tip_offset)
 
 
 def test_firm_grasps_come_before_shallow_ones(bank):
