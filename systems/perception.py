@@ -223,13 +223,12 @@ class SegmenterConfig:
     bag_max_size: list[float] = field(default_factory=lambda: [0.20, 0.11])
     # The thickest bag the robot expects (m; raised like bag_max_size). A bag's region is its
     # top, no longer than bag_max_size[0], and the side faces seen beyond its ends, no wider
-    # than its thickness:
-    # a region longer than the two together, or wider in the table plane than the diagonal of
-    # the widest bag's cross-section, holds two bags or more. It is split again by the depth
-    # edges at halved thresholds, else at the necks of its outline (split_oversized; two bags
-    # of one color touching level where one tilts onto the other leave a gap in the edge band),
-    # and level neighbours of one color whose union would be that large are not merged.
-    # 0 disables.
+    # than its thickness: a region longer than the two together, or wider in the table plane
+    # than the diagonal of the widest bag's cross-section, holds two bags or more. It is split
+    # again by the depth edges at halved thresholds, else at the necks of its outline
+    # (split_oversized; two bags of one color touching level where one tilts onto the other
+    # leave a gap in the edge band), and level neighbours of one color whose union would be
+    # that large are not merged. 0 disables.
     bag_max_thickness: float = 0.05
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
