@@ -9,6 +9,7 @@ import yaml
 
 from diagrams.episode import build_episode, run_episode
 from diagrams.scenario import SCENARIO_DIR, load_scenario, load_scenario_text, scenario_from_raw
+from systems.perception import config_from_scenario
 
 ONE_BAG = """
 name: one_bag
@@ -80,6 +81,12 @@ def test_one_bag_pick_and_place_in_simulation(tmp_path):
     again = scenario_from_raw(yaml.safe_load((tmp_path / "scenario.yaml").read_text()))
     assert again == s
     assert on_disk["config"]["supervisor"]["max_actions"] == 2
+    # What the episode derived from the pile is written beside it.
+    derived = on_disk["derived_config"]
+    assert derived["perception"]["colors"] == [c.name for c in config_from_scenario(s).colors]
+    assert derived["perception"]["bag_max_size"] == [0.2, 0.11]
+    assert derived["planner"]["grasp"]["max_pad_depth"] == min(
+        s.planner.config.grasp.max_pad_depth, max(b.size[2] for b in s.bags))
 
 
 
