@@ -77,15 +77,19 @@ class Episode:
     replay: Optional[object] = None  # diagrams.replay.Replay: visualizer, FEM sampler (record)
     task_judge: Optional[object] = None  # truth.task_grasp.TaskGraspJudge (a task), or None
     task_grasp: Optional[object] = None  # its TaskGraspRecord at the end of the run
+    # The configs the episode derived from the scenario and built its systems with
+    # (config_from_scenario, Scenario.planner_config).
+    segmenter_config: Optional[object] = None
+    planner_config: Optional[object] = None
 
 
-def _add_perception(builder, station, scenario: Scenario):
+def _add_perception(builder, station, scenario: Scenario, seg_config):
     """Camera ports -> Rgb2dSegmenter -> the target's estimator: TargetShapeEstimator
     (template: the target bag's size), or ObjectPoseEstimator (the target object's mesh)."""
     if not station.HasOutputPort("camera.color_image"):
         raise ScenarioError(f"planner {scenario.planner.name!r} needs the camera "
                             "(station.render is false)")
-    seg = builder.AddNamedSystem("segmenter", Rgb2dSegmenter(config_from_scenario(scenario)))
+    seg = builder.AddNamedSystem("segmenter", Rgb2dSegmenter(seg_config))
     cam = scenario.camera
     if scenario.target_is_object:
         est = builder.AddSystem(ObjectPoseEstimator(
@@ -102,7 +106,7 @@ def _add_perception(builder, station, scenario: Scenario):
     return seg, est
 
 
-def _add_task_planner(builder, station, scenario: Scenario, perception, kinematics):
+def _add_task_planner(builder, station, scenario: Scenario, config, perception, kinematics):
     """nbo-task with its candidate proposer and the grasp metric (diagrams/task_metric.py)."""
     from pydrake.all import AbstractValue, ConstantValueSource
     from diagrams.task_metric import make_task_metric
@@ -115,7 +119,7 @@ def _add_task_planner(builder, station, scenario: Scenario, perception, kinemati
     builder.AddSystem(metric)
     task = builder.AddNamedSystem("task", ConstantValueSource(AbstractValue.Make(scenario.task)))
     planner = builder.AddSystem(NboTaskPlanner(
-        scenario.planner_config(), gripper, scenario.task, threshold, g.candidates, kinematics,
+        config, gripper, scenario.task, threshold, g.candidates, kinematics,
         scenario.pick_and_place.approach_height, robot.IIWA_HOME_Q))
     for sys_ in (cands, planner):
         builder.Connect(seg.GetOutputPort("segmentation"), sys_.GetInputPort("segmentation"))
@@ -131,12 +135,11 @@ def _add_task_planner(builder, station, scenario: Scenario, perception, kinemati
     return planner
 
 
-def _add_planner(builder, station, scenario: Scenario, monitor, perception, kinematics):
-    """The planner PlannerSpec.name names, with its inputs connected."""
+def _add_planner(builder, station, scenario: Scenario, config, monitor, perception, kinematics):
+    """The planner PlannerSpec.name names, built with `config`, with its inputs connected."""
     spec, gripper = scenario.planner, scenario.station.gripper
-    config = scenario.planner_config()
     if spec.name == "nbo-task":
-        return _add_task_planner(builder, station, scenario, perception, kinematics)
+        return _add_task_planner(builder, station, scenario, config, perception, kinematics)
     if spec.name == "scripted":
         planner = ScriptedPlanner(scenario.target, spec.remove, gripper, config.grasp)
     elif spec.name == "oracle":
@@ -210,11 +213,13 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
                                             scenario.target, scenario.place))
     for port in ("body_poses", "body_spatial_velocities", "deformable_positions", "query_object"):
         builder.Connect(station.GetOutputPort(port), monitor.GetInputPort(port))
-    perception = (_add_perception(builder, station, scenario)
+    seg_config, planner_config = config_from_scenario(scenario), scenario.planner_config()
+    perception = (_add_perception(builder, station, scenario, seg_config)
                   if scenario.planner.name != "scripted" else None)
     planner_kin = ControllerKinematics(ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
                                        ctrl.GetFrameByName("gripper_tcp"))
-    planner = _add_planner(builder, station, scenario, monitor, perception, planner_kin)
+    planner = _add_planner(builder, station, scenario, planner_config, monitor, perception,
+                           planner_kin)
     sup = builder.AddSystem(Supervisor(scenario.place, scenario.drop, scenario.supervisor))
     builder.Connect(planner.GetOutputPort("decision"), sup.GetInputPort("decision"))
     builder.Connect(monitor.GetOutputPort("target_check"), sup.GetInputPort("target_check"))
@@ -232,7 +237,8 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     diagram = builder.Build()
     diagram.set_name("episode")
     return Episode(diagram, handles, station, pnp, planner, sup, monitor, rec, perception,
-                   rep.visualizer if rep is not None else None, meshcat, rep, judge)
+                   rep.visualizer if rep is not None else None, meshcat, rep, judge,
+                   segmenter_config=seg_config, planner_config=planner_config)
 
 
 def _free_port(start: int = 7100) -> int:
@@ -331,6 +337,7 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
     result = recording.episode_result(scenario, state, ep.recorder, final, labels, sim_time,
                                       reason, trial)
     result["fault"] = error  # the simulation or a system failed (the reason says where)
+    result["derived_config"] = recording.derived_config(ep.segmenter_config, ep.planner_config)
     result.update(task_grasp_result(scenario, ep.task_grasp))
     result["replay_bytes"] = None  # size of recording.html (with sim_time_s: bytes per minute)
     (out / "scenario.yaml").write_text(scenario_yaml(scenario))

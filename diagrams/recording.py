@@ -29,7 +29,7 @@ from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 from diagrams.scenario import scenario_to_dict
 from diagrams.step_figures import DecisionSnapshot, draw_steps
 from models.world import PILE_X, PILE_Y
-from systems.perception import Segmentation, config_from_scenario
+from systems.perception import Segmentation
 from systems.planner import PlanDecision
 from systems.registration import TargetEstimate
 from truth import relations
@@ -195,21 +195,19 @@ def episode_result(scenario, state, recorder: EpisodeRecorder, final_bags: dict,
         "final_positions": {n: [round(float(v), 4) for v in b.p_WO] for n, b in final_bags.items()},
         "decisions": decisions, "records": records, "figures": [],
         "config": scenario_to_dict(scenario),
-        "derived_config": derived_config(scenario),
     }
 
 
-def derived_config(scenario) -> dict:
-    """What the systems ran with beyond `config`: the values the episode derives from the
-    pile (systems.perception.config_from_scenario: the palette and the largest bag;
-    Scenario.planner_config: how deep the pads may reach)."""
-    seg = config_from_scenario(scenario)
+def derived_config(seg, planner) -> dict:
+    """episode.json's "derived_config": what the systems ran with beyond `config`, the values
+    the episode derives from the pile. seg: the SegmenterConfig (config_from_scenario: the
+    palette and the largest bag); planner: the PlannerConfig (Scenario.planner_config: how
+    deep the pads may reach)."""
     return {
         "perception": {"colors": [c.name for c in seg.colors], "target_color": seg.target_color,
                        "bag_max_size": [round(float(v), 4) for v in seg.bag_max_size],
                        "bag_max_thickness": round(float(seg.bag_max_thickness), 4)},
-        "planner": {"grasp": {"max_pad_depth": round(
-            float(scenario.planner_config().grasp.max_pad_depth), 4)}},
+        "planner": {"grasp": {"max_pad_depth": round(float(planner.grasp.max_pad_depth), 4)}},
     }
 
 
