@@ -36,6 +36,7 @@ from models.bags import IN_PLANE_LIMIT_DEG
 from models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, in_pile_area,
                           pile_area_text)
 from systems.checks import ConfigError
+from systems.grasping import max_object_width
 from systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
 from systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
 from systems.planner import PlannerConfig, check_planner_config
@@ -598,7 +599,7 @@ def _check_planner(s: Scenario) -> None:
 def widest_graspable(s: Scenario) -> float:
     """The widest bag the gripper can take, m: its opening less the grasp clearance on both
     sides (the planners' grasp filters look for nothing wider)."""
-    return s.station.gripper.max_opening - 2 * s.planner.config.grasp.clearance
+    return max_object_width(s.planner.config.grasp, s.station.gripper)
 
 
 def _check_widths(s: Scenario) -> list:

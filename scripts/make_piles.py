@@ -66,13 +66,10 @@ def main(argv=None) -> int:
     import yaml
     from tqdm import tqdm
 
-    from diagrams.scenario import Scenario, scenario_from_raw
+    from diagrams.scenario import Scenario, scenario_from_raw, widest_graspable
     from evaluation import piles
-    from systems.grasping import GraspConfig
 
-    s0 = Scenario()
-    spec = piles.PileSpec(bags=bags, max_width=s0.station.gripper.max_opening
-                          - 2 * GraspConfig().clearance, **sizes)
+    spec = piles.PileSpec(bags=bags, max_width=widest_graspable(Scenario()), **sizes)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from diagrams.scenario import scenario_from_raw
+from diagrams.scenario import Scenario, scenario_from_raw, widest_graspable
 from evaluation import piles
 from models.world import in_pile_area
 
@@ -66,7 +66,7 @@ def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
     rows = json.loads((tmp_path / "piles.json").read_text())
     assert [r["file"] for r in rows] == [f.name for f in files]
     asked = piles.PileSpec(bags=(3, 5), length=(0.2, 0.25), thickness=(0.05, 0.055),
-                           max_width=raw_max_width())
+                           max_width=widest_graspable(Scenario()))
     for f in files:
         raw = yaml.safe_load(f.read_text())
         made = piles.make_pile(9, int(f.stem[-3:]), asked)
@@ -77,9 +77,3 @@ def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
             assert 0.05 - 1e-4 <= b["size"][2] <= 0.055 + 1e-4
     assert "wrote 3 piles" in capsys.readouterr().out
 
-
-def raw_max_width():
-    """The widest bag make_piles draws: the default gripper's opening less the clearances."""
-    from diagrams.scenario import Scenario
-    from systems.grasping import GraspConfig
-    return Scenario().station.gripper.max_opening - 2 * GraspConfig().clearance
