@@ -35,6 +35,11 @@ MAX_MS = 300.0
 TARGET_VISIBLE = 0.20
 # Runs of the segmenter per frame for the timing (the fastest counts, see timed_ms).
 TIMING_REPEATS = 5
+# Footprint overlaps (m^2) at which the on-top figures are also scored, truth's own
+# MIN_STACK_AREA among them (on_top_by_min_area): how much of the score hangs on where the
+# relation draws the line between a bag lying over the other's edge and one beside it. The
+# camera sees neither how far the lower bag reaches under the upper one nor the overlap.
+MIN_AREAS = (1e-3, relations.MIN_STACK_AREA, 2.5e-4, 1e-4, 1e-6)
 
 DEFINITIONS = {
     "mean_iou": "per frame: mean over the bags with visible fraction >= 0.2 of the IoU of "
@@ -53,6 +58,9 @@ DEFINITIONS = {
                      "compared, level within on_top_min_dz, the other way round; false for a "
                      "region matched to no bag, truth's pair reversed, a pair the camera cannot "
                      "judge, true footprints overlapping under 5 cm^2, not overlapping",
+    "on_top_by_min_area": "the on-top precision / recall with truth's footprint overlap "
+                          "threshold (MIN_STACK_AREA, 5 cm^2) set to each of 10, 5, 2.5, 1 and "
+                          "0.01 cm^2 (keys, cm^2); the other figures use 5",
     "ms_per_frame": "segmentation + on-top graph wall time, fastest of 5 runs on the frame; "
                     "cpu_ms_per_frame: median process CPU time",
 }
@@ -145,12 +153,27 @@ def silhouettes(bags: dict, X_WC, camera) -> dict:
             for name, bag in bags.items()}
 
 
-def score(frame: Frame, scenario, cfg) -> scoring.FrameScore:
-    """The frame's segmentation scored against its truth; bag pairs and over/under-segmented
-    bags count only with >= cfg.min_region_pixels visible pixels (what the segmenter can keep)."""
+def score(frame: Frame, scenario, cfg, true_on_top=None) -> scoring.FrameScore:
+    """The frame's segmentation scored against its truth (or another on-top relation over the
+    same pairs); bag pairs and over/under-segmented bags count only with >=
+    cfg.min_region_pixels visible pixels (what the segmenter can keep)."""
     return scoring.score_frame(frame.seg, frame.masks, frame.full_px, scenario.target,
-                               frame.true_on_top, min_visible_fraction=TARGET_VISIBLE,
+                               frame.true_on_top if true_on_top is None else true_on_top,
+                               min_visible_fraction=TARGET_VISIBLE,
                                min_pair_px=cfg.min_region_pixels)
+
+
+def on_top_by_min_area(frame: Frame, scenario, cfg) -> dict:
+    """{overlap in cm^2 (str): [tp, fp, fn]}: the frame's on-top graph scored against
+    truth.relations.on_top with each of MIN_AREAS as its MIN_STACK_AREA, over the pairs the
+    camera can judge."""
+    pairs = scoring.touching_pairs(frame.masks)
+    out = {}
+    for area in MIN_AREAS:
+        s = score(frame, scenario, cfg, relations.on_top(frame.bags, frame.contacts, pairs=pairs,
+                                                         min_area=area))
+        out[f"{area * 1e4:g}"] = [s.tp, s.fp, s.fn]
+    return out
 
 
 def timed_ms(frame: Frame, cfg, repeats: int = TIMING_REPEATS) -> tuple:
@@ -182,10 +205,12 @@ def adjacent_pairs(frame: Frame, score_: scoring.FrameScore) -> list:
     return out
 
 
-def frame_row(name: str, trial: int, frame: Frame, s: scoring.FrameScore, ms: tuple) -> dict:
-    """One JSON row: the table's columns, then the extras the summary and a reader need."""
+def frame_row(name: str, trial: int, frame: Frame, s: scoring.FrameScore, ms: tuple,
+              by_min_area=None) -> dict:
+    """One JSON row: the table's columns, then the extras the summary and a reader need
+    (by_min_area: on_top_by_min_area's, left out when None)."""
     wall_ms, cpu_ms = ms
-    return {
+    row = {
         "name": name, "trial": trial, "mean_iou": s.mean_iou, "over": s.over,
         "under": s.under, "target_found": bool(s.target_found),
         "target_visible_fraction": round(s.target_visible_fraction, 4),
@@ -201,6 +226,9 @@ def frame_row(name: str, trial: int, frame: Frame, s: scoring.FrameScore, ms: tu
         "adjacent_pairs": adjacent_pairs(frame, s),
         "on_top_errors": scoring.on_top_errors(s, frame.seg.compared_points, frame.bags),
     }
+    if by_min_area is not None:
+        row["on_top_by_min_area"] = by_min_area
+    return row
 
 
 def evaluate_frame(scenario, name: str, trial: int, settle_time=None) -> tuple:
@@ -208,7 +236,9 @@ def evaluate_frame(scenario, name: str, trial: int, settle_time=None) -> tuple:
     frame = render_frame(scenario, settle_time)
     cfg = config_from_scenario(scenario)
     s = score(frame, scenario, cfg)
-    return frame_row(name, trial, frame, s, timed_ms(frame, cfg)), frame, s
+    row = frame_row(name, trial, frame, s, timed_ms(frame, cfg),
+                    on_top_by_min_area(frame, scenario, cfg))
+    return row, frame, s
 
 
 def summarise(rows: list) -> dict:
@@ -223,6 +253,10 @@ def summarise(rows: list) -> dict:
     for r in rows:
         for cause, n in r.get("on_top_errors", {}).items():
             errors[cause] = errors.get(cause, 0) + n
+    by_area = {}
+    for r in rows:
+        for area, counts in r.get("on_top_by_min_area", {}).items():
+            by_area[area] = [t + c for t, c in zip(by_area.get(area, (0, 0, 0)), counts)]
     ms = [r["ms_per_frame"] for r in rows]
     cpu = [r["cpu_ms_per_frame"] for r in rows]
     found = sum(r["target_found"] for r in vis_rows)
@@ -243,6 +277,10 @@ def summarise(rows: list) -> dict:
         "on_top_recall_ci": None if rec is None else
         ratio_ci(tps, [r["on_top_tp"] + r["on_top_fn"] for r in rows])[1:],
         "on_top_errors": errors,
+        # {overlap cm^2: {"precision", "recall"}} against truth with that MIN_STACK_AREA.
+        "on_top_by_min_area": {a: {"precision": t / (t + f) if t + f else None,
+                                   "recall": t / (t + n) if t + n else None}
+                               for a, (t, f, n) in by_area.items()},
         "ms_per_frame_mean": float(np.mean(ms)), "ms_per_frame_max": float(np.max(ms)),
         "cpu_ms_per_frame_mean": float(np.mean(cpu)), "cpu_ms_per_frame_max": float(np.max(cpu)),
     }
@@ -309,7 +347,7 @@ def scenario_line(sm: dict) -> str:
 
 # Summary entries printed on lines of their own, or not at all.
 NOT_IN_ALL_LINE = ("done_when", "per_scenario", "definitions", "on_top_precision_ci",
-                   "on_top_recall_ci", "on_top_errors")
+                   "on_top_recall_ci", "on_top_errors", "on_top_by_min_area")
 
 
 def report(rows: list, summary: dict) -> str:
@@ -327,6 +365,11 @@ def report(rows: list, summary: dict) -> str:
     if summary.get("on_top_errors"):
         parts.append("on-top errors by cause: " + "; ".join(
             f"{k} {v}" for k, v in summary["on_top_errors"].items()))
+    if summary.get("on_top_by_min_area"):
+        parts.append("on-top against truth's footprint overlap threshold (cm^2; truth uses "
+                     f"{relations.MIN_STACK_AREA * 1e4:g}): " + "; ".join(
+                         f"{a}: precision {fmt(v['precision'])} recall {fmt(v['recall'])}"
+                         for a, v in summary["on_top_by_min_area"].items()))
     parts.append("done when: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}"
                                            for k, v in summary["done_when"].items()))
     return "\n".join(parts)
@@ -395,21 +438,31 @@ def figure(path, frame: Frame, s: scoring.FrameScore, scenario, trial: int) -> N
         ax.set_xlim(0, w)
         ax.set_ylim(h, 0)
         ax.axis("off")
+    _save(fig, path)
+
+
+def _save(fig, path) -> None:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
     plt.close(fig)
 
 
 def summary_plot(path, rows: list, summary: dict) -> None:
-    """One PNG over all frames: the on-top errors by cause, and on-top precision / recall
-    against the number of bags in the frame with bootstrap 95 % intervals over its frames
-    (evaluation.report.ratio_ci)."""
+    """One PNG over all frames: the on-top errors by cause; on-top precision / recall against
+    the number of bags in the frame with bootstrap 95 % intervals over its frames
+    (evaluation.report.ratio_ci); and against truth's footprint overlap threshold when the
+    rows have on_top_by_min_area."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(14, 5))
+    by_area = summary.get("on_top_by_min_area") or {}
+    fig, axes = plt.subplots(1, 3 if by_area else 2, figsize=(21 if by_area else 14, 5))
+    ax0, ax1 = axes[:2]
     errors = summary.get("on_top_errors") or {}
     causes = list(errors)
     ax0.barh(range(len(causes)), [errors[c] for c in causes],
@@ -440,8 +493,17 @@ def summary_plot(path, rows: list, summary: dict) -> None:
             title="on-top precision / recall by bag count (95 % bootstrap)")
     ax1.set_xticks(counts, [f"{n}\n({len(by_bags[n])})" for n in counts])
     ax1.legend()
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    if by_area:
+        ax2 = axes[2]
+        areas = list(by_area)
+        for name, color in (("precision", "tab:blue"), ("recall", "tab:green")):
+            ax2.plot(range(len(areas)), [by_area[a][name] for a in areas], "o-", color=color,
+                     label=name)
+        ax2.axhline(MIN_ON_TOP_PR, color="gray", ls="--", lw=1)
+        ax2.set_xticks(range(len(areas)), areas)
+        ax2.set(xlabel="truth's footprint overlap threshold, cm^2 (truth uses "
+                       f"{relations.MIN_STACK_AREA * 1e4:g})", ylabel="on-top rate",
+                ylim=(0, 1.05), title="on-top precision / recall against the overlap "
+                                      "that makes a bag lie on another")
+        ax2.legend()
+    _save(fig, path)

@@ -125,16 +125,18 @@ def contact_normals(query_object, geometry_bag: dict, max_gap: float = CONTACT_G
     return out
 
 
-def on_top(bags: dict, contacts: dict, pairs=None) -> set:
+def on_top(bags: dict, contacts: dict, pairs=None, min_area: float = MIN_STACK_AREA) -> set:
     """{(upper, lower)}: the on-top relation (module docstring) over `pairs` (unordered name
-    pairs; default every pair of `bags`, name -> BagState); contacts from contact_normals."""
+    pairs; default every pair of `bags`, name -> BagState); contacts from contact_normals.
+    min_area is the relation's MIN_STACK_AREA; other values only measure how the perception
+    scores depend on it (evaluation.perception)."""
     out = set()
     names = sorted(bags)
     if pairs is None:
         pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
     for a, b in sorted(tuple(sorted(p)) for p in pairs):
         up, down = stacked_area(bags[a].cells, bags[b].cells)
-        if max(up, down) >= MIN_STACK_AREA:
+        if max(up, down) >= min_area:
             out.add((a, b) if up >= down else (b, a))
         elif contacts.get((a, b), -1) >= MIN_SUPPORT_VERTICAL:
             out.add((a, b))

@@ -32,6 +32,10 @@ def test_the_segmentation_of_a_rendered_pile_matches_the_truth(four_square):
     # and there are such pairs: the four bags around red lie on it, two of them on two others.
     assert len(s.true_on_top) >= 4
     assert set(s.predicted_on_top) == set(s.true_on_top) and (s.fp, s.fn) == (0, 0)
+    # Scored again against truth with other overlap thresholds: truth's own gives the same.
+    by_area = ev.on_top_by_min_area(frame, scenario, cfg)
+    assert list(by_area) == [f"{x * 1e4:g}" for x in ev.MIN_AREAS]
+    assert by_area[f"{relations.MIN_STACK_AREA * 1e4:g}"] == [s.tp, s.fp, s.fn]
     # The system in the diagram gave what segment_rgbd gives on the same images.
     direct = segment_rgbd(frame.color, frame.depth, frame.X_WC, cfg)
     np.testing.assert_array_equal(direct.region_image, frame.seg.region_image)
@@ -58,7 +62,7 @@ def _row(name, trial, iou, vis, found, tp, fp, fn, ms=100.0):
                 cpu_ms_per_frame=ms + 5)
 
 
-def test_summary_figures_and_done_when():
+def test_summary_figures_and_done_when(tmp_path):
     rows = [_row("a", 0, 0.98, 0.5, True, 3, 0, 0), _row("a", 1, 0.96, 0.1, False, 2, 1, 0),
             _row("b", 0, None, 0.0, False, 0, 0, 0, ms=320.0)]
     s = ev.summary_of(rows)
@@ -80,3 +84,13 @@ def test_summary_figures_and_done_when():
     assert s["per_scenario"]["b"]["on_top_precision_ci"] is None  # nothing to judge
     rows[1]["on_top_errors"] = {"false: footprints do not overlap": 1}
     assert ev.summarise(rows)["on_top_errors"] == {"false: footprints do not overlap": 1}
+    # The figures against other overlap thresholds are summed over frames like the others.
+    rows[0]["on_top_by_min_area"] = {"5": [3, 0, 0], "1": [3, 1, 0]}
+    rows[1]["on_top_by_min_area"] = {"5": [2, 1, 0], "1": [2, 0, 2]}
+    s = ev.summary_of(rows)
+    assert s["on_top_by_min_area"] == {"5": {"precision": 5 / 6, "recall": 1.0},
+                                       "1": {"precision": 5 / 6, "recall": 5 / 7}}
+    text = ev.report(rows, s)
+    assert "5: precision 0.833 recall 1.000; 1: precision 0.833 recall 0.714" in text
+    ev.summary_plot(tmp_path / "summary.png", rows, s)
+    assert (tmp_path / "summary.png").stat().st_size > 0

@@ -35,6 +35,17 @@ def test_on_top_known_answers():
     assert up == pytest.approx(0.07 * 0.085, rel=0.1) and down == 0.0
 
 
+def test_the_overlap_that_makes_a_bag_lie_on_another():
+    a = bag("a", [0.6, 0.0, 0.02])
+    edge = bag("edge", [0.6 + SIZE[0] - 0.002, 0.0, 0.06])  # 2 mm over a's end, a layer up
+    bags = {"a": a, "edge": edge}
+    up, down = relations.stacked_area(edge.cells, a.cells)
+    assert 0 < up < relations.MIN_STACK_AREA and down == 0.0
+    assert relations.on_top(bags, {}) == set()
+    assert relations.on_top(bags, {}, min_area=1e-4) == {("edge", "a")}
+    assert relations.on_top(bags, {}, min_area=relations.MIN_STACK_AREA) == set()
+
+
 def test_a_bag_leaning_on_an_edge_counts_by_contact():
     a = bag("a", [0.6, 0.0, 0.02])
     lean = bag("lean", [0.6, 0.10, 0.05], pitch_deg=0.0)  # no overlap, beside and higher
