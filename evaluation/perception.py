@@ -503,7 +503,6 @@ def summary_plot(path, rows: list, summary: dict) -> None:
         ax2.set_xticks(range(len(areas)), areas)
         ax2.set(xlabel="truth's footprint overlap threshold, cm^2 (truth uses "
                        f"{relations.MIN_STACK_AREA * 1e4:g})", ylabel="on-top rate",
-                ylim=(0, 1.05), title="on-top precision / recall against the overlap "
-                                      "that makes a bag lie on another")
+                ylim=(0, 1.05), title="on-top precision / recall against truth's overlap")
         ax2.legend()
     _save(fig, path)
