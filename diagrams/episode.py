@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from pydrake.all import DiagramBuilder, Meshcat, MeshcatParams, Simulator
+from pydrake.all import DiagramBuilder, EventStatus, Meshcat, MeshcatParams, Simulator
 
 from diagrams import recording, replay
 from diagrams.scenario import Scenario, ScenarioError, scenario_yaml
@@ -262,20 +262,29 @@ def _finite(bags: dict) -> bool:
 
 def _simulate(ep: Episode, max_sim_time: float, progress: bool):
     """Runs until the supervisor finishes or max_sim_time; returns (state, sim time, reason,
-    final bag states, error). A simulation that fails (the solver does not converge, the state
-    turns NaN) or a system that raises ends the episode with the reason; the last good state
-    is what the episode reports."""
+    final bag states, error). The simulator stops at the step where the supervisor finishes,
+    so the final state is the one its verdict was made on. A simulation that fails (the solver
+    does not converge, the state turns NaN) or a system that raises ends the episode with the
+    reason; the last good state is what the episode reports."""
     from tqdm import tqdm
     simulator = Simulator(ep.diagram)
     simulator.set_target_realtime_rate(0.0)
     context = simulator.get_mutable_context()
     sup_context = ep.supervisor.GetMyContextFromRoot(context)
+    state_port = ep.supervisor.GetOutputPort("state")
+
+    def stop_when_finished(root_context):
+        if state_port.Eval(ep.supervisor.GetMyContextFromRoot(root_context)).finished:
+            return EventStatus.ReachedTermination(ep.supervisor, "the supervisor finished")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(stop_when_finished)
     if ep.visualizer is not None:
         ep.visualizer.StartRecording(set_transforms_while_recording=False)
     simulator.Initialize()
     bar = tqdm(total=round(max_sim_time, 1), unit="sim s", disable=not progress,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
-    state = ep.supervisor.GetOutputPort("state").Eval(sup_context)
+    state = state_port.Eval(sup_context)
     final, error = _bags(ep, context), None
     while context.get_time() < max_sim_time - 1e-9 and not state.finished:
         t0 = context.get_time()
@@ -289,7 +298,7 @@ def _simulate(ep: Episode, max_sim_time: float, progress: bool):
             break
         final = bags
         bar.update(context.get_time() - t0)
-        state = ep.supervisor.GetOutputPort("state").Eval(sup_context)
+        state = state_port.Eval(sup_context)
         bar.set_postfix_str(f"{state.mode.name} actions={state.n_actions}", refresh=False)
     bar.total = bar.n = round(context.get_time(), 1)  # ended early: show the bar complete
     bar.refresh()

@@ -32,6 +32,7 @@ from models.world import PILE_X, PILE_Y
 from systems.perception import Segmentation
 from systems.planner import PlanDecision
 from systems.registration import TargetEstimate
+from systems.supervisor import EpisodeMode
 from truth import relations
 from truth.scoring import regions_to_bags
 
@@ -181,7 +182,9 @@ def episode_result(scenario, state, recorder: EpisodeRecorder, final_bags: dict,
     return {
         "scenario": scenario.name, "planner": scenario.planner.name, "seed": int(scenario.seed),
         "trial": trial,
-        "success": bool(relations.at_place(target, scenario.place) and relations.at_rest(target)),
+        # The supervisor's verdict: it saw the target resting at its place (truth.monitor's
+        # target_check, the same relations), at the instant the simulation stopped.
+        "success": state.mode == EpisodeMode.DONE,
         "actions": int(state.n_actions), "removed": removed, "target": scenario.target,
         "sim_time_s": round(sim_time, 3), "wall_time_s": None, "reason": reason,
         "remove_order": list(scenario.planner.remove) or None,

@@ -109,6 +109,22 @@ def test_a_target_carried_off_is_recorded():
     assert r["target_carried_off"] and r["target_carried_off_seen"]
 
 
+def test_success_is_the_supervisors_verdict():
+    # The target rests at its place in the final state, but only the supervisor's DONE (it saw
+    # the target resting there through truth.monitor's target_check) makes the episode a
+    # success: a run cut short before that check is not one.
+    from diagrams.recording import EpisodeRecorder, episode_result
+    from systems.supervisor import EpisodeMode, SupervisorState
+    from truth.bag_state import flat_bag
+    s = load_scenario_text(ONE_BAG)
+    final = {"red": flat_bag("red", s.place[0], s.place[1], 0.0, 0.04, (0.14, 0.085, 0.04))}
+    for mode, success in ((EpisodeMode.DONE, True), (EpisodeMode.PLAN, False),
+                          (EpisodeMode.FAILED, False)):
+        r = episode_result(s, SupervisorState(mode=mode, reason="test"), EpisodeRecorder(0.05),
+                           final, {"red": 100}, 10.0, "test")
+        assert r["success"] is success
+
+
 def test_a_system_that_raises_ends_the_episode_with_its_reason(tmp_path, monkeypatch):
     # A fault inside the loop (here the planner raising, as a solver failing to converge or a
     # NaN state would raise in AdvanceTo) ends the episode; episode.json says why.
