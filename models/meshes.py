@@ -4,8 +4,11 @@ A household object's spec (models/household.py) names a mesh file, written by an
 renders OBJ files only, and only with normals; its contact engine wants convex pieces. So:
 
     read_mesh        vertices and triangles of any file Open3D reads (OBJ, PLY, STL, OFF, glTF);
-    render_mesh      the file itself when Drake can render it, else an OBJ copy with vertex
-                     normals (Open3D computes them), cached;
+                     an OBJ with faces of more than three corners (quads, as Blender writes)
+                     through Drake's reader, which triangulates them (Open3D drops them);
+    render_mesh      the file itself when Drake can render it (an OBJ whose every face names
+                     normals), else an OBJ copy with vertex normals (Open3D computes them),
+                     cached;
     convex_pieces    a convex decomposition (V-HACD, through the `vhacdx` binding), cached: a
                      mug's cavity stays open (the jaws of a rim grasp reach into it), which the
                      convex hull would fill, and its handle is its own pieces;
@@ -24,7 +27,8 @@ import numpy as np
 GENERATED_DIR = Path(__file__).resolve().parent / "generated"
 # Mesh files read_mesh reads (through Open3D).
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".gltf", ".glb")
-MESH_FORMAT_VERSION = 1
+# Part of every cache key: 2 since OBJ polygons are triangulated, not dropped.
+MESH_FORMAT_VERSION = 2
 
 
 class MeshError(ValueError):
@@ -52,9 +56,14 @@ def read_mesh(path) -> tuple:
     import open3d as o3d
     path = Path(path)
     if not path.is_file():
-        raise MeshError(f"{path}: mesh file not found")
-    mesh = o3d.io.read_triangle_mesh(str(path))
-    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, int)
+        raise MeshError(f"{path}: mesh file not found" if not path.exists() else
+                        f"{path}: not a file")
+    if path.suffix.lower() == ".obj" and _obj_faces(path)[0]:
+        V, F = _read_obj_polygons(path)
+    else:
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+            mesh = o3d.io.read_triangle_mesh(str(path))
+        V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, int)
     if len(V) < 3 or len(F) < 1:
         raise MeshError(f"{path}: no triangle mesh in the file (read {len(V)} vertices, "
                         f"{len(F)} triangles; formats: {', '.join(MESH_SUFFIXES)})")
@@ -63,17 +72,40 @@ def read_mesh(path) -> tuple:
     return V, F
 
 
-def _obj_has_normals(path: Path) -> bool:
+def _obj_faces(path: Path) -> tuple:
+    """(some face has more than three corners, every face names a normal at each corner) of
+    an OBJ file."""
+    polygons, normals, faces = False, True, 0
     with open(path, "r", errors="replace") as f:
-        return any(line.startswith("vn ") for line in f)
+        for line in f:
+            if not line.startswith("f "):
+                continue
+            faces += 1
+            corners = line.split()[1:]
+            polygons |= len(corners) > 3
+            normals &= all(c.count("/") == 2 and c.rsplit("/", 1)[1] != "" for c in corners)
+    return polygons, normals and faces > 0
+
+
+def _read_obj_polygons(path: Path) -> tuple:
+    """(V, F) of an OBJ with polygon faces, triangulated by Drake's OBJ reader."""
+    from pydrake.geometry import ReadObjToTriangleSurfaceMesh
+    try:
+        mesh = ReadObjToTriangleSurfaceMesh(str(path))
+    except RuntimeError as e:
+        raise MeshError(f"{path}: {str(e).strip().splitlines()[0]}") from None
+    V = np.array([mesh.vertex(i) for i in range(mesh.num_vertices())], float).reshape(-1, 3)
+    F = np.array([[mesh.element(i).vertex(k) for k in range(3)]
+                  for i in range(mesh.num_triangles())], int).reshape(-1, 3)
+    return V, F
 
 
 def render_mesh(path, cache_dir=None) -> Path:
-    """A file Drake's Mesh can render for `path`: the file itself when it is an OBJ with
-    normals, else an OBJ copy with area-weighted vertex normals in the cache."""
+    """A file Drake's Mesh can render for `path`: the file itself when it is an OBJ whose every
+    face names normals, else an OBJ copy with area-weighted vertex normals in the cache."""
     import open3d as o3d
     path = Path(path)
-    if path.suffix.lower() == ".obj" and _obj_has_normals(path):
+    if path.suffix.lower() == ".obj" and _obj_faces(path)[1]:
         return path
     cache = Path(cache_dir or GENERATED_DIR)
     out = cache / f"{path.stem}_{_digest(path, 'render')}.obj"
@@ -84,8 +116,9 @@ def render_mesh(path, cache_dir=None) -> Path:
         mesh.compute_vertex_normals()
         cache.mkdir(parents=True, exist_ok=True)
         tmp = out.with_suffix(".tmp.obj")
-        o3d.io.write_triangle_mesh(str(tmp), mesh, write_vertex_normals=True,
-                                   write_triangle_uvs=False)
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+            o3d.io.write_triangle_mesh(str(tmp), mesh, write_vertex_normals=True,
+                                       write_triangle_uvs=False)
         tmp.replace(out)
     return out
 
