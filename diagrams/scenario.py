@@ -33,7 +33,7 @@ from diagrams import scenario_geometry as geom
 from diagrams.station import StationConfig, camera_pose, check_station_config
 from diagrams.task_metric import TaskMetricSpec, check_task_metric_spec
 from models.bags import IN_PLANE_LIMIT_DEG
-from models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, in_pile_area,
+from models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y, in_pile_area,
                           pile_area_text)
 from systems.checks import ConfigError
 from systems.grasping import max_object_width
@@ -661,8 +661,52 @@ def _check_spawn(s: Scenario) -> None:
         more = f" (and {len(bad) - 1} more pairs)" if len(bad) > 1 else ""
         raise ScenarioError(
             f"fields 'bags[{a}].xyz' and 'bags[{b}].xyz': bags {s.bags[a].name!r} and "
-            f"{s.bags[b].name!r} spawn {d * 1e3:.0f} mm inside each other{more} (their boxes "
-            f"of size at rpy_deg); {allowed}: move one aside, or up onto the other")
+            f"{s.bags[b].name!r} spawn {d * 1e3:.0f} mm inside each other{more} (their boxes: "
+            f"size at xyz, rpy_deg); {allowed}: move one aside, or up onto the other")
+
+
+def _check_object_spawn(s: Scenario) -> None:
+    """Each object's collision pieces (models.meshes.convex_pieces, what the station adds) at
+    its spawn pose: no larger than the pile area (a mesh in millimetres would be), and no
+    deeper than SPAWN_OVERLAP_TOLERANCE into the table or into a bag's spawn box."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from models.meshes import MeshError, convex_pieces
+    if not s.objects:
+        return
+    tol = SPAWN_OVERLAP_TOLERANCE
+    allowed = f"allowed: at most {tol * 1e3:.0f} mm"
+    span = math.hypot(PILE_X[1] - PILE_X[0], PILE_Y[1] - PILE_Y[0])
+    c, R, h = geom.box_frames([b.size for b in s.bags], [b.xyz for b in s.bags],
+                              [b.rpy_deg for b in s.bags])
+    for k, o in enumerate(s.objects):
+        where = f"objects[{k}]"
+        try:
+            pieces = convex_pieces(s.object_spec(o.name).mesh)
+        except MeshError as e:  # its text names the copy Drake renders: name the spec instead
+            raise ScenarioError(f"field '{where}.spec': {o.spec}: field 'mesh': "
+                                f"{str(e).split(': ', 1)[-1]}") from None
+        X = RigidTransform(RollPitchYaw(np.radians(o.rpy_deg)), o.xyz).GetAsMatrix4()
+        p = np.vstack(pieces) @ X[:3, :3].T + X[:3, 3]
+        size = p.max(axis=0) - p.min(axis=0)
+        if np.linalg.norm(size) > span:
+            raise ScenarioError(
+                f"field '{where}.spec': object {o.name!r} is {size[0]:.3g} x {size[1]:.3g} x "
+                f"{size[2]:.3g} m, larger than the pile area ({span:.2f} m across): meshes are "
+                f"in metres (is {o.spec} in millimetres?)")
+        if p[:, 2].min() < -tol:
+            raise ScenarioError(
+                f"field '{where}.xyz': object {o.name!r} spawns {-p[:, 2].min() * 1e3:.0f} mm "
+                f"into the table (its collision pieces at xyz {o.xyz}, rpy_deg {o.rpy_deg} reach "
+                f"z = {p[:, 2].min():.3f} m); {allowed}: raise it")
+        for j in range(len(s.bags)):
+            local = np.abs((p - c[j]) @ R[j])
+            depth = float(np.max(np.min(h[j] - local, axis=1), initial=-np.inf))
+            if depth > tol:
+                raise ScenarioError(
+                    f"fields '{where}.xyz' and 'bags[{j}].xyz': object {o.name!r} and bag "
+                    f"{s.bags[j].name!r} spawn {depth * 1e3:.0f} mm inside each other; "
+                    f"{allowed}: move one aside, or up onto the other")
 
 
 def _check_place_drop(s: Scenario) -> None:
@@ -757,6 +801,7 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
         seen.add(o.name)
     _check_target_and_task(s)
     _check_spawn(s)
+    _check_object_spawn(s)
     _check_place_drop(s)
     _check_planner(s)
     _check_system_configs(s, raw or {})

@@ -51,11 +51,44 @@ def _settled(scenario, seconds=0.6):
      "field 'objects[0].name': 'blue' names a bag or object already"),
     (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.2, 0.0, 0.0]}]),
      "lies outside the pile area"),
+    # Upside down at z = 0: its collision pieces reach 10 cm into the table (it fell through).
+    (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.6, 0.0, 0.0],
+                    "rpy_deg": [180, 0, 0]}]),
+     "field 'objects[0].xyz': object 'mug' spawns 105 mm into the table"),
+    # Into the blue bag's spawn box.
+    (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug",
+                    "xyz": [0.60, -0.10, 0.0]}]),
+     "fields 'objects[0].xyz' and 'bags[0].xyz': object 'mug' and bag 'blue' spawn"),
 ])
 def test_bad_object_entries_are_one_line(change, says):
     with pytest.raises(ScenarioError) as e:
         _load(**change)
     assert says in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def _spec_with_mesh(tmp_path, lines, name="m") -> str:
+    (tmp_path / f"{name}.obj").write_text("\n".join(lines) + "\n")
+    spec = yaml.safe_load((OBJECTS / "mug_b.yaml").read_text())
+    spec["mesh"] = f"{name}.obj"
+    (tmp_path / f"{name}.yaml").write_text(yaml.safe_dump(spec))
+    return str(tmp_path / f"{name}.yaml")
+
+
+def test_a_mesh_in_millimetres_or_without_volume_is_one_line(tmp_path):
+    mug = (OBJECTS / "mug_b.obj").read_text().splitlines()
+    mm = [" ".join(["v"] + [str(1000 * float(t)) for t in l.split()[1:]])
+          if l.startswith("v ") else l for l in mug]
+    with pytest.raises(ScenarioError, match=r"object 'mug' is 126 x 90 x 105 m, larger than the pile area"):
+        _load(objects=[{"spec": _spec_with_mesh(tmp_path, mm, "mm"), "name": "mug",
+                        "xyz": [0.6, 0.0, 0.0]}])
+    # A flat square sheet, tilted across the mug's task parts: Drake could make no body of it.
+    flat = ["v -0.1 -0.1 0.04", "v 0.1 -0.1 0.04", "v 0.1 0.1 0.1", "v -0.1 0.1 0.1",
+            "v 0 0 0.07", "f 1 2 5", "f 2 3 5", "f 3 4 5", "f 4 1 5"]
+    spec = _spec_with_mesh(tmp_path, flat, "flat")
+    with pytest.raises(ScenarioError) as e:
+        _load(objects=[{"spec": spec, "name": "mug", "xyz": [0.6, 0.0, 0.0]}])
+    assert str(e.value).startswith(f"objects.yaml: field 'objects[0].spec': {spec}: field "
+                                   "'mesh': the convex decomposition found no solid piece")
 
 
 def test_nbo_task_needs_an_object_target_with_a_task():
