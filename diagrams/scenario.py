@@ -855,9 +855,12 @@ def load_scenario(path: "str | Path", overrides=()) -> Scenario:
     """Loads models/scenarios/*.yaml (or any path) into a validated Scenario."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read the scenario file ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{e.object[e.start]:02x} at offset "
+                            f"{e.start}); save the scenario as UTF-8") from None
     return load_scenario_text(text, str(path), overrides)
 
 

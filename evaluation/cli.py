@@ -1,11 +1,14 @@
 """The command lines' common parser (scripts/*.py): a command-line error is one line on stderr,
 `error: <message>`, and exit status 2 (argparse prints its usage block first, two lines or
 more); every option documents itself (add_argument refuses one without help); and argument
-types for counts and seeds that name the option when a value is not a usable integer.
+types for counts and seeds that name the option when a value is not a usable integer, and for
+output paths that name the option when the path cannot be written (a file where a folder must
+be, or the other way round).
 """
 
 import argparse
 import sys
+from pathlib import Path
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -63,3 +66,33 @@ def number(low: float = 0.0):
         return value
     parse.__name__ = f"number >= {low}"
     return parse
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def out_dir(text: str) -> Path:
+    """An argparse type: a folder to write into, there or to be made (not a file, nor under
+    one)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file; give a folder")
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} cannot be made: {str(base)!r} is a file")
+    return path
+
+
+def out_file(text: str) -> Path:
+    """An argparse type: a file to write (not a folder), its folder there or to be made."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name")
+    base = _nearest_existing(path.parent)
+    if not base.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} cannot be written: {str(base)!r} is a file")
+    return path

@@ -16,9 +16,8 @@ stderr and exit status 2.
 import dataclasses
 import json
 import sys
-from pathlib import Path
 
-from evaluation.cli import OneLineParser, integer, number, print_error
+from evaluation.cli import OneLineParser, integer, number, out_dir, out_file, print_error
 
 
 def parse_args(argv=None):
@@ -27,11 +26,11 @@ def parse_args(argv=None):
                    help="scenario files (models/scenarios/*.yaml)")
     p.add_argument("--trials", type=integer(1), default=5,
                    help="perturbed trials per scenario, k = 0..N-1 (default 5)")
-    p.add_argument("--json", type=Path, default=None, metavar="PATH",
+    p.add_argument("--json", type=out_file, default=None, metavar="PATH",
                    help="write the rows and the summary here")
-    p.add_argument("--figures", type=Path, default=None, metavar="DIR",
+    p.add_argument("--figures", type=out_dir, default=None, metavar="DIR",
                    help="write one PNG per frame here (camera image, regions, on-top graph)")
-    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+    p.add_argument("--plot", type=out_file, default=None, metavar="PNG",
                    help="write the summary plot here (on-top errors by cause; precision and "
                         "recall by bag count, with intervals)")
     p.add_argument("--settle", type=number(0.0), default=None, metavar="SECONDS",

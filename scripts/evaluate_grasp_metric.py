@@ -18,7 +18,7 @@ import dataclasses  # noqa: E402
 import sys  # noqa: E402
 
 from diagrams.demo_scene import DemoConfig  # noqa: E402
-from evaluation.cli import OneLineParser, integer, print_error  # noqa: E402
+from evaluation.cli import OneLineParser, integer, out_dir, print_error  # noqa: E402
 from evaluation.grasp_metric import (EvalConfig, EvalError, metric_params_with, run,  # noqa: E402
                                      summary_lines, timing_lines)
 from models.household import SpecError  # noqa: E402
@@ -36,7 +36,7 @@ def parser() -> argparse.ArgumentParser:
     d = EvalConfig()
     ap = OneLineParser(prog=PROG, named=True, description=__doc__.splitlines()[0])
     ap.add_argument("--objects", required=True, help="directory of object specs (*.yaml + meshes)")
-    ap.add_argument("--out", required=True, help="output directory (tables.md, results.json, p_correct.png)")
+    ap.add_argument("--out", required=True, type=out_dir, help="output directory (tables.md, results.json, p_correct.png)")
     ap.add_argument("--splits", type=int, default=d.splits, help="random demonstration/candidate splits per object")
     ap.add_argument("--seed", type=integer(0), default=d.seed,
                     help="seed of the demonstrator, the splits, the random baseline and the metric")

@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from evaluation.cli import OneLineParser, integer, print_error
+from evaluation.cli import OneLineParser, integer, out_dir, print_error
 
 
 def parse_args(argv=None):
@@ -26,7 +26,7 @@ def parse_args(argv=None):
                     help=f"comma-separated, from {', '.join(PLANNERS)} (default nbo,baseline,oracle)")
     ap.add_argument("--trials", default="5",
                     help="trial count (5: trials 0-4) or ranges such as 100-109 or 0-4,100-109")
-    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--out", required=True, type=out_dir, help="output directory")
     ap.add_argument("--workers", type=integer(0), default=1,
                     help="episodes at once (default 1; 0: in this process, for debugging)")
     ap.add_argument("--executor", default="pool", choices=("pool", "ray"),

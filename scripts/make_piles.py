@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from evaluation.cli import OneLineParser, integer, print_error
+from evaluation.cli import OneLineParser, integer, out_dir, print_error
 from evaluation.piles import PileSpec
 
 
@@ -27,7 +27,7 @@ def parse_args(argv=None):
         ap.add_argument(f"--{dim}", default=f"{lo}-{hi}",
                         help=f"range of a bag's {dim}, m, LO-HI (default {lo}-{hi})"
                         + ("; capped by the gripper's opening" if dim == "width" else ""))
-    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--out", required=True, type=out_dir, help="output directory")
     ap.add_argument("--no-measure", action="store_true",
                     help="do not settle each pile to measure how hidden its target is")
     return ap.parse_args(argv)

@@ -13,9 +13,10 @@ Bad input (a missing or invalid scenario file, an unknown bag or field) is one l
 and exit status 2; an episode that fails to retrieve the target exits 1.
 """
 
+import json
 import sys
 
-from evaluation.cli import OneLineParser, integer, print_error
+from evaluation.cli import OneLineParser, integer, out_dir, print_error
 
 
 def parse_args(argv=None):
@@ -30,7 +31,7 @@ def parse_args(argv=None):
     ap.add_argument("--remove", default=None,
                     help="scripted planner: comma-separated bags to take off first, in order "
                          "(default: the bags covering the target, top first)")
-    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--out", required=True, type=out_dir, help="output directory")
     ap.add_argument("--seed", type=integer(0), default=None, help="override the scenario's seed")
     ap.add_argument("--trial", type=int, default=None,
                     help="perturb the start as trial K of an evaluation (seed = scenario seed + K)")
@@ -53,7 +54,8 @@ def overrides_of(args) -> list:
         out.append(f"planner.name={args.planner}")
     if args.remove is not None:
         names = [n.strip() for n in args.remove.split(",") if n.strip()]
-        out.append(f"planner.remove=[{', '.join(names)}]")
+        # Quoted: a bag named off or 007 stays a name, not YAML's false or 7.
+        out.append(f"planner.remove=[{', '.join(json.dumps(n) for n in names)}]")
     if args.seed is not None:
         out.append(f"seed={args.seed}")
     if args.max_actions is not None:

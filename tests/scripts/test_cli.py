@@ -98,9 +98,17 @@ def test_an_unknown_option_is_one_line_and_exit_2(script, capsys):
     ("bench_registration.py", ["--points", "many"], "--points"),
     ("bench_sim.py", ["--settle", "soon"], "--settle"),
     ("report.py", [], "dir"),
+    # Output paths that cannot be written (afile is a file in the working folder).
+    ("run_episode.py", ["--scenario", FOUR, "--out", "afile"], "--out: 'afile' is a file"),
+    ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "afile/sub"], "--out"),
+    ("make_piles.py", ["--out", "afile"], "--out"),
+    ("eval_perception.py", ["--scenarios", FOUR, "--json", "afile/x.json"], "--json"),
+    ("eval_perception.py", ["--scenarios", FOUR, "--plot", "."], "--plot: '.' is a folder"),
+    ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "afile"], "--out"),
 ])
 def test_bad_values_are_one_line_and_exit_2(script, argv, says, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("")
     status, out, err, _ = _run(script, argv, capsys)
     assert status == 2 and out == ""
     assert len(err.splitlines()) == 1 and "error: " in err and says in err, err

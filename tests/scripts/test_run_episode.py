@@ -11,12 +11,16 @@ ROOT = Path(__file__).resolve().parents[2]
 FOUR = str(ROOT / "models" / "scenarios" / "four_square.yaml")
 
 
-def _main(script: str):
+def _module(script: str):
     spec = importlib.util.spec_from_file_location(Path(script).stem + "_cli",
                                                   ROOT / "scripts" / script)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.main
+    return mod
+
+
+def _main(script: str):
+    return _module(script).main
 
 
 @pytest.mark.parametrize("args,words", [
@@ -32,6 +36,22 @@ def test_run_episode_bad_input_is_one_line_and_exit_2(args, words, capsys, tmp_p
     assert _main("run_episode.py")(args + ["--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("error:") and words in err
+
+
+def test_a_scenario_that_is_not_utf8_is_one_line(capsys, tmp_path):
+    latin1 = tmp_path / "latin1.yaml"
+    latin1.write_bytes(("# caf\u00e9\n" + Path(FOUR).read_text()).encode("latin-1"))
+    assert _main("run_episode.py")(["--scenario", str(latin1), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"error: {latin1}: not UTF-8 text (byte 0xe9 at offset 5); save the scenario " \
+                  "as UTF-8", err
+
+
+def test_remove_names_stay_names():
+    # A bag may be named off or 007: --remove passes them quoted, not as YAML's false and 7.
+    args = _module("run_episode.py").parse_args(["--scenario", FOUR, "--out", "x", "--remove",
+                                                 "off, 007"])
+    assert _module("run_episode.py").overrides_of(args) == ['planner.remove=["off", "007"]']
 
 
 @pytest.mark.slow
