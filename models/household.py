@@ -250,9 +250,16 @@ def load_object_dir(directory) -> list[ObjectSpec]:
     directory = Path(directory)
     if not directory.is_dir():
         raise SpecError(f"{directory}: objects directory not found")
-    specs = [load_object_spec(p) for p in sorted(directory.glob("*.yaml"))]
+    paths = sorted(directory.glob("*.yaml"))
+    specs = [load_object_spec(p) for p in paths]
     if not specs:
         raise SpecError(f"{directory}: no *.yaml object specs found")
+    first = {}
+    for p, spec in zip(paths, specs):  # results are keyed by name: one name, one object
+        if spec.name in first:
+            raise SpecError(f"{p}: field 'name': {spec.name!r} names the object of "
+                            f"{first[spec.name]} already; names must differ")
+        first[spec.name] = p
     return specs
 
 

@@ -276,3 +276,15 @@ def test_random_obj_files_load_or_are_one_line(monkeypatch):
 
         run()
     assert seen["loaded"] >= 10 and seen["rejected"] >= 10, seen
+
+
+def test_an_objects_folder_with_two_specs_of_one_name_is_one_line(tmp_path):
+    # Results are keyed by object name: the second would replace the first's figures silently.
+    _objects(tmp_path)
+    first, second = _spec(tmp_path, GOOD, "a.yaml"), _spec(tmp_path, GOOD, "b.yaml")
+    with pytest.raises(SpecError) as e:
+        household.load_object_dir(tmp_path)
+    assert str(e.value) == (f"{second}: field 'name': 'box' names the object of {first} "
+                            "already; names must differ")
+    _spec(tmp_path, dict(GOOD, name="box2"), "b.yaml")
+    assert [s.name for s in household.load_object_dir(tmp_path)] == ["box", "box2"]
