@@ -547,8 +547,32 @@ def _check_object(o: ObjectPlacement, where: str, task) -> None:
     if o.xyz[2] < 0:
         raise ScenarioError(f"field '{where}.xyz': z = {o.xyz[2]} is below the table top "
                             f"(z = 0)")
-    if o.demonstrations and not Path(o.demonstrations).is_file():
-        raise ScenarioError(f"field '{where}.demonstrations': file {o.demonstrations} not found")
+    if o.demonstrations:
+        _check_demonstrations(o, spec, where, task)
+
+
+def _check_demonstrations(o: ObjectPlacement, spec, where: str, task) -> None:
+    """A saved demonstration set: a file of diagrams/demo_scene.save_demonstrations, recorded on
+    this object (by name) for the scenario's task."""
+    import zipfile
+
+    from diagrams.demo_scene import load_demonstrations
+    field_ = f"field '{where}.demonstrations'"
+    if not Path(o.demonstrations).is_file():
+        raise ScenarioError(f"{field_}: file {o.demonstrations} not found")
+    try:
+        d = load_demonstrations(o.demonstrations)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        lacks = f", with no {e.args[0]!r} in it" if isinstance(e, KeyError) and e.args else ""
+        raise ScenarioError(f"{field_}: {o.demonstrations} is not a demonstration set (an .npz "
+                            f"that diagrams/demo_scene.save_demonstrations writes{lacks})") \
+            from None
+    if d.object != spec.name:
+        raise ScenarioError(f"{field_}: {o.demonstrations} holds demonstrations of object "
+                            f"{d.object!r}, not of {spec.name!r} ({o.spec})")
+    if task is not None and d.task != task:
+        raise ScenarioError(f"{field_}: {o.demonstrations} holds demonstrations of task "
+                            f"{d.task!r}; the scenario's task is {task!r}")
 
 
 def _check_target_and_task(s: Scenario) -> None:
@@ -620,6 +644,42 @@ def _check_widths(s: Scenario) -> list:
         out.append(f"field 'bags[{i}].size': bag {b.name!r} is {width} m wide, wider than the "
                    f"widest bag the gripper can take ({w:.3f} m); it can never be removed")
     return out
+
+
+def _check_target_color(s: Scenario) -> None:
+    """The robot tells the target by its color alone (systems.perception): raises for another
+    bag or object of a color it cannot tell from the target's (closer than
+    perception.color_max_dist in its color_distance), and for a palette (perception.colors)
+    without an entry that close to the target's color."""
+    from systems.perception import color_distance
+    p = s.perception
+    target = np.asarray(s.item_color(s.target), float)
+
+    def dist(rgb) -> float:
+        return float(color_distance(target, np.asarray(rgb, float), p.color_brightness_weight)[0, 0])
+
+    items = [(f"bags[{i}]", b.name, b.color) for i, b in enumerate(s.bags)]
+    items += [(f"objects[{i}].spec", o.name, s.object_spec(o.name).color)
+              for i, o in enumerate(s.objects)]
+    for where, name, color in items:
+        if name == s.target:
+            continue
+        d = dist(color)
+        line = (f"{'bag' if where.startswith('bags') else 'object'} {name!r} of color "
+                f"{list(color)} is {d:.2f} from the target's color {target.tolist()} "
+                f"(perception.color_max_dist {p.color_max_dist})")
+        if d < p.color_max_dist:
+            raise ScenarioError(f"field '{where}{'.color' if where.startswith('bags') else ''}'"
+                                f": {line}: the robot tells the target by its color and could "
+                                f"not tell them apart; give one of them another color")
+    if p.colors:
+        near = min(p.colors, key=lambda c: dist(c.rgb))
+        if dist(near.rgb) > p.color_max_dist:
+            raise ScenarioError(
+                f"field 'perception.colors': no entry within perception.color_max_dist "
+                f"({p.color_max_dist}) of the target's color {target.tolist()} (the nearest, "
+                f"{near.name!r}, is {dist(near.rgb):.2f} from it): the robot could never see "
+                f"the target; add its color")
 
 
 def _check_system_configs(s: Scenario, raw: dict) -> None:
@@ -806,6 +866,7 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
     _check_planner(s)
     _check_system_configs(s, raw or {})
     _check_station_limits(s.station)
+    _check_target_color(s)
     return _check_widths(s)
 
 

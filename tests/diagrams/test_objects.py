@@ -91,6 +91,28 @@ def test_a_mesh_in_millimetres_or_without_volume_is_one_line(tmp_path):
                                    "'mesh': the convex decomposition found no solid piece")
 
 
+def test_saved_demonstrations_of_another_task_object_or_format_are_one_line(tmp_path):
+    from diagrams.demo_scene import Demonstrations, save_demonstrations
+
+    def saved(name, obj, task):
+        d = Demonstrations(obj, task, [np.zeros((3, 3), np.float32)] * 2, np.stack([np.eye(4)] * 2),
+                           np.zeros((2, 3)), np.stack([np.eye(4)] * 2))
+        save_demonstrations(tmp_path / name, d, key="k")
+        return str(tmp_path / name)
+
+    (tmp_path / "garbage.npz").write_bytes(b"not a zip")
+    mug = {"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.60, 0.0, 0.0],
+           "rpy_deg": [0, 0, 90]}
+    for path, says in ((str(tmp_path / "garbage.npz"), "is not a demonstration set"),
+                       (saved("stir.npz", "mug_b", "stir"), "of task 'stir'; the scenario's "
+                                                            "task is 'pour'"),
+                       (saved("cup.npz", "cup", "pour"), "of object 'cup', not of 'mug_b'")):
+        with pytest.raises(ScenarioError) as e:
+            _load(objects=[dict(mug, demonstrations=path)])
+        assert "field 'objects[0].demonstrations'" in str(e.value) and says in str(e.value)
+    assert _load(objects=[dict(mug, demonstrations=saved("ok.npz", "mug_b", "pour"))])
+
+
 def test_nbo_task_needs_an_object_target_with_a_task():
     with pytest.raises(ScenarioError, match="'nbo-task', which needs an object target"):
         _load(task=None, planner={"name": "nbo-task"})

@@ -80,6 +80,13 @@ def test_a_bag_wider_than_the_gripper_takes_is_a_warning(caplog):
      "bags[1].bend_deg"),
     (lambda t: t.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.1, 0.025], bend_deg: 20")
      .replace("name: t", "name: t\nbag_model: fem"), "bags[1].bend_deg"),
+
+    # The robot tells the target by its color: a bag of that color, or a darker shade of it, is
+    # another target to it; a palette without the target's color never sees it.
+    (lambda t: t.replace("color: [0.1, 0.1, 0.8]", "color: [0.8, 0.1, 0.1]"), "bags[1].color"),
+    (lambda t: t.replace("color: [0.1, 0.1, 0.8]", "color: [0.6, 0.07, 0.07]"), "bags[1].color"),
+    (lambda t: t.replace("name: t", "name: t\nperception: {colors: [{name: blue, rgb: [0.1, 0.1, "
+                                    "0.8]}]}"), "perception.colors"),
 ])
 def test_bad_input_names_file_and_field(edit, field):
     with pytest.raises(ScenarioError) as err:
@@ -344,3 +351,4 @@ def test_the_planners_pads_reach_at_most_the_thickest_bag_of_the_pile():
     assert s.planner_config().grasp.max_pad_depth == 0.02
     s = load_scenario_text(GOOD, "good.yaml", ["planner.config.grasp.max_pad_depth=0.0"])
     assert s.planner_config().grasp.max_pad_depth == 0.0
+
