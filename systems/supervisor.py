@@ -161,19 +161,13 @@ class SupervisorState:
 
 def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> PickRequest:
     """The PickRequest of a decision: its grasp, and the target to `place`, any other bag to
-    `drop`, O (the decision's p_WO, else G) landing there, a bag's O no lower than half its
-    thickness (its grasp's top less support); an object target (the decision gives its
-    place_height) goes down to the table at the place's xy, whatever its z."""
+    `drop`, O (the decision's p_WO, else G) landing there; an object target (the decision
+    gives its place_height) goes down to the table at the place's xy, whatever its z."""
     X_WG = d.grasp.X_WG
     p_WO = np.asarray(d.p_WO if d.p_WO is not None else X_WG.translation(), float)
-    target = np.array(place if d.is_target else drop, float)
+    target = np.asarray(place if d.is_target else drop, float)
     if d.is_target and d.place_height is not None:  # an object: set down on its lowest point
         target = np.array([target[0], target[1], d.place_height])
-    elif d.place_height is None:
-        # A bag's O is half-way up it (planner.reference_point): it lands no lower than half
-        # the bag's thickness, so that a bag thicker than twice the place's height is not
-        # pressed into the table (it was, and fell through it).
-        target[2] = max(target[2], 0.5 * (d.grasp.z_top - d.grasp.z_support))
     h = params.place_release_height if d.is_target else params.drop_release_height
     # A target bag held off its middle is laid down from its far end (a bag dropped in the
     # bin, or an object set down on its lowest point, is not).

@@ -59,19 +59,6 @@ def test_request_sends_the_target_to_the_place_and_others_to_the_bin():
     assert r.what == "blue" and r.width == 0.1
 
 
-def test_a_thick_bag_is_set_down_no_lower_than_half_its_thickness():
-    # O of a bag is half-way up it: a 12 cm bag (grasp top 0.12, support 0) lands with O at
-    # 6 cm, above the place's 5 cm, not 1 cm into the table; the place itself is not changed.
-    p = SupervisorParams()
-    d = decision("red", True)
-    d.grasp.z_top, d.grasp.z_support = 0.12, 0.0
-    place = np.array(PLACE, float)
-    r = pick_request(d, place, DROP, p)
-    assert np.allclose(r.place, [PLACE[0], PLACE[1], 0.06]) and np.allclose(place, PLACE)
-    d.grasp.z_top = 0.04  # a 4 cm bag: the place as it is
-    assert np.allclose(pick_request(d, place, DROP, p).place, PLACE)
-
-
 def test_settles_plans_picks_and_succeeds():
     sup, ctx, sim = make()
     sim.AdvanceTo(0.15)
