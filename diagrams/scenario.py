@@ -893,10 +893,30 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
     return scenario
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last:
+    a second `target:` further down a file would silently win)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            try:
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"key {key!r} is given twice (lines {seen[key]} and {line})",
+                        key_node.start_mark)
+                seen[key] = line
+            except TypeError:  # an unhashable key: the schema checks refuse it later
+                continue
+        return super().construct_mapping(node, deep)
+
+
 def load_scenario_text(text: str, filename: str = "<string>", overrides=()) -> Scenario:
     """Parses, overrides (see apply_overrides) and validates a scenario."""
     try:
-        raw = yaml.safe_load(text)
+        raw = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         raise ScenarioError(f"{filename}: not valid YAML: {' '.join(str(e).split())}") from None
     except (ValueError, RecursionError) as e:  # a 5000-digit number, lists nested 1000 deep

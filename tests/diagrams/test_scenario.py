@@ -352,3 +352,12 @@ def test_the_planners_pads_reach_at_most_the_thickest_bag_of_the_pile():
     s = load_scenario_text(GOOD, "good.yaml", ["planner.config.grasp.max_pad_depth=0.0"])
     assert s.planner_config().grasp.max_pad_depth == 0.0
 
+
+
+def test_a_key_given_twice_is_one_line():
+    # PyYAML keeps the last of two keys: a second target further down would silently win.
+    message = _rejects(GOOD + "target: blue\n")
+    assert "key 'target' is given twice (lines 3 and 7)" in message
+    message = _rejects(GOOD.replace("mass: 0.15, xyz: [0.6, 0.1", "mass: 0.15, mass: 0.2, xyz: "
+                                    "[0.6, 0.1"))
+    assert "key 'mass' is given twice" in message
