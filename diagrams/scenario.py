@@ -33,8 +33,8 @@ from diagrams import scenario_geometry as geom
 from diagrams.station import StationConfig, camera_pose, check_station_config
 from diagrams.task_metric import TaskMetricSpec, check_task_metric_spec
 from models.bags import IN_PLANE_LIMIT_DEG
-from models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y, in_pile_area,
-                          pile_area_text)
+from models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y,
+                          in_pile_area, pile_area_text)
 from systems.checks import ConfigError
 from systems.grasping import max_object_width
 from systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
@@ -656,7 +656,8 @@ def _check_target_color(s: Scenario) -> None:
     target = np.asarray(s.item_color(s.target), float)
 
     def dist(rgb) -> float:
-        return float(color_distance(target, np.asarray(rgb, float), p.color_brightness_weight)[0, 0])
+        return float(color_distance(target, np.asarray(rgb, float),
+                                    p.color_brightness_weight)[0, 0])
 
     items = [(f"bags[{i}]", b.name, b.color) for i, b in enumerate(s.bags)]
     items += [(f"objects[{i}].spec", o.name, s.object_spec(o.name).color)

@@ -78,7 +78,8 @@ def test_a_mesh_in_millimetres_or_without_volume_is_one_line(tmp_path):
     mug = (OBJECTS / "mug_b.obj").read_text().splitlines()
     mm = [" ".join(["v"] + [str(1000 * float(t)) for t in l.split()[1:]])
           if l.startswith("v ") else l for l in mug]
-    with pytest.raises(ScenarioError, match=r"object 'mug' is 126 x 90 x 105 m, larger than the pile area"):
+    with pytest.raises(ScenarioError,
+                       match=r"object 'mug' is 126 x 90 x 105 m, larger than the pile area"):
         _load(objects=[{"spec": _spec_with_mesh(tmp_path, mm, "mm"), "name": "mug",
                         "xyz": [0.6, 0.0, 0.0]}])
     # A flat square sheet, tilted across the mug's task parts: Drake could make no body of it.
