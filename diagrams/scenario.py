@@ -659,20 +659,18 @@ def _check_target_color(s: Scenario) -> None:
         return float(color_distance(target, np.asarray(rgb, float),
                                     p.color_brightness_weight)[0, 0])
 
-    items = [(f"bags[{i}]", b.name, b.color) for i, b in enumerate(s.bags)]
-    items += [(f"objects[{i}].spec", o.name, s.object_spec(o.name).color)
+    # (field holding the color, what it is, name, color)
+    items = [(f"bags[{i}].color", "bag", b.name, b.color) for i, b in enumerate(s.bags)]
+    items += [(f"objects[{i}].spec", "object", o.name, s.object_spec(o.name).color)
               for i, o in enumerate(s.objects)]
-    for where, name, color in items:
-        if name == s.target:
-            continue
+    for where, kind, name, color in items:
         d = dist(color)
-        line = (f"{'bag' if where.startswith('bags') else 'object'} {name!r} of color "
-                f"{list(color)} is {d:.2f} from the target's color {target.tolist()} "
-                f"(perception.color_max_dist {p.color_max_dist})")
-        if d < p.color_max_dist:
-            raise ScenarioError(f"field '{where}{'.color' if where.startswith('bags') else ''}'"
-                                f": {line}: the robot tells the target by its color and could "
-                                f"not tell them apart; give one of them another color")
+        if name != s.target and d < p.color_max_dist:
+            raise ScenarioError(
+                f"field '{where}': {kind} {name!r} of color {list(color)} is {d:.2f} from the "
+                f"target's color {target.tolist()} (perception.color_max_dist "
+                f"{p.color_max_dist}): the robot tells the target by its color and could not "
+                f"tell them apart; give one of them another color")
     if p.colors:
         near = min(p.colors, key=lambda c: dist(c.rgb))
         if dist(near.rgb) > p.color_max_dist:
