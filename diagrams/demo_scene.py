@@ -48,9 +48,9 @@ from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, RgbdSensor
 
-from models.household import ObjectSpec
-from models.robot import GRIPPER, GripperGeometry
-from systems.lifetime import weak
+from pile_retrieval.models.household import ObjectSpec
+from pile_retrieval.models.robot import GRIPPER, GripperGeometry
+from pile_retrieval.systems.lifetime import weak
 
 RENDERER = "vtk"
 DEMO_FORMAT_VERSION = 4  # bump when the recorded content changes (invalidates caches)

@@ -41,24 +41,24 @@ from typing import Optional
 import numpy as np
 from pydrake.all import DiagramBuilder, EventStatus, Meshcat, MeshcatParams, Simulator
 
-from diagrams import recording, replay
-from diagrams.scenario import Scenario, ScenarioError, scenario_yaml
-from diagrams.station import MakeStation
-from models import robot
-from systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics
-from systems.pick_and_place import ControllerKinematics, PickAndPlace
-from systems.planner import BaselinePlanner, NextBestOption
-from systems.object_pose import ObjectPoseEstimator, object_model
-from systems.registration import TargetShapeEstimator
-from systems.task_grasping import TaskGraspCandidates
-from systems.task_planner import NboTaskPlanner
-from systems.supervisor import Supervisor
-from truth.bag_state import layouts_of
-from truth.monitor import PileMonitor
-from truth.oracle import OraclePlanner
-from truth.relations import geometry_bag_map
-from truth.scripted import ScriptedPlanner
-from truth.task_grasp import TaskGraspJudge
+from pile_retrieval.diagrams import recording, replay
+from pile_retrieval.diagrams.scenario import Scenario, ScenarioError, scenario_yaml
+from pile_retrieval.diagrams.station import MakeStation
+from pile_retrieval.models import robot
+from pile_retrieval.systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics
+from pile_retrieval.systems.pick_and_place import ControllerKinematics, PickAndPlace
+from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
+from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
+from pile_retrieval.systems.registration import TargetShapeEstimator
+from pile_retrieval.systems.task_grasping import TaskGraspCandidates
+from pile_retrieval.systems.task_planner import NboTaskPlanner
+from pile_retrieval.systems.supervisor import Supervisor
+from pile_retrieval.truth.bag_state import layouts_of
+from pile_retrieval.truth.monitor import PileMonitor
+from pile_retrieval.truth.oracle import OraclePlanner
+from pile_retrieval.truth.relations import geometry_bag_map
+from pile_retrieval.truth.scripted import ScriptedPlanner
+from pile_retrieval.truth.task_grasp import TaskGraspJudge
 
 
 @dataclass
@@ -109,7 +109,7 @@ def _add_perception(builder, station, scenario: Scenario, seg_config):
 def _add_task_planner(builder, station, scenario: Scenario, config, perception, kinematics):
     """nbo-task with its candidate proposer and the grasp metric (diagrams/task_metric.py)."""
     from pydrake.all import AbstractValue, ConstantValueSource
-    from diagrams.task_metric import make_task_metric
+    from pile_retrieval.diagrams.task_metric import make_task_metric
     seg, est = perception
     cam, g = scenario.camera, scenario.grasp_metric
     gripper = scenario.station.gripper

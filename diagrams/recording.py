@@ -26,15 +26,15 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 
-from diagrams.scenario import scenario_to_dict
-from diagrams.step_figures import DecisionSnapshot, draw_steps
-from models.world import PILE_X, PILE_Y
-from systems.perception import Segmentation
-from systems.planner import PlanDecision
-from systems.registration import TargetEstimate
-from systems.supervisor import EpisodeMode
-from truth import relations
-from truth.scoring import regions_to_bags
+from pile_retrieval.diagrams.scenario import scenario_to_dict
+from pile_retrieval.diagrams.step_figures import DecisionSnapshot, draw_steps
+from pile_retrieval.models.world import PILE_X, PILE_Y
+from pile_retrieval.systems.perception import Segmentation
+from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.supervisor import EpisodeMode
+from pile_retrieval.truth import relations
+from pile_retrieval.truth.scoring import regions_to_bags
 
 
 @dataclass

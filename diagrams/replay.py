@@ -35,8 +35,8 @@ from pydrake.geometry import (GeometryConfigurationVector, MeshcatVisualizer,
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from diagrams.step_figures import BLUE, TEAL, YELLOW
-from systems.lifetime import weak
+from pile_retrieval.diagrams.step_figures import BLUE, TEAL, YELLOW
+from pile_retrieval.systems.lifetime import weak
 
 PERCEPTION = "/perception"
 FEM_BAGS = "/fem_bags"

@@ -29,19 +29,19 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
-from diagrams import scenario_geometry as geom
-from diagrams.station import StationConfig, camera_pose, check_station_config
-from diagrams.task_metric import TaskMetricSpec, check_task_metric_spec
-from models.bags import IN_PLANE_LIMIT_DEG
-from models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y,
+from pile_retrieval.diagrams import scenario_geometry as geom
+from pile_retrieval.diagrams.station import StationConfig, camera_pose, check_station_config
+from pile_retrieval.diagrams.task_metric import TaskMetricSpec, check_task_metric_spec
+from pile_retrieval.models.bags import IN_PLANE_LIMIT_DEG
+from pile_retrieval.models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y,
                           in_pile_area, pile_area_text)
-from systems.checks import ConfigError
-from systems.grasping import max_object_width
-from systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
-from systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
-from systems.planner import PlannerConfig, check_planner_config
-from systems.registration import RegistrationConfig, check_registration_config
-from systems.supervisor import SupervisorParams, check_supervisor_params
+from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.grasping import max_object_width
+from pile_retrieval.systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
+from pile_retrieval.systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
+from pile_retrieval.systems.planner import PlannerConfig, check_planner_config
+from pile_retrieval.systems.registration import RegistrationConfig, check_registration_config
+from pile_retrieval.systems.supervisor import SupervisorParams, check_supervisor_params
 
 # Positions the arm may be asked to place or drop at: radial distance of the point from the
 # shoulder axis (z = 0.36 m above the base) and height limits. The iiwa14 reaches 0.82 m from
@@ -503,7 +503,7 @@ _SPECS = {}
 def _load_spec(path: str):
     """models.household.load_object_spec, once per file (specs are small and never change
     during a run)."""
-    from models.household import load_object_spec
+    from pile_retrieval.models.household import load_object_spec
     if path not in _SPECS:
         _SPECS[path] = load_object_spec(path)
     return _SPECS[path]
@@ -530,7 +530,7 @@ def resolve_object_paths(raw: dict, filename: str) -> dict:
 
 def _check_object(o: ObjectPlacement, where: str, task) -> None:
     """Loads the spec (one line on a bad one) and checks the placement."""
-    from models.household import SpecError
+    from pile_retrieval.models.household import SpecError
     if not o.spec:
         raise ScenarioError(f"field '{where}.spec' is missing or empty")
     try:
@@ -556,7 +556,7 @@ def _check_demonstrations(o: ObjectPlacement, spec, where: str, task) -> None:
     this object (by name) for the scenario's task."""
     import zipfile
 
-    from diagrams.demo_scene import load_demonstrations
+    from pile_retrieval.diagrams.demo_scene import load_demonstrations
     field_ = f"field '{where}.demonstrations'"
     if not Path(o.demonstrations).is_file():
         raise ScenarioError(f"{field_}: file {o.demonstrations} not found")
@@ -651,7 +651,7 @@ def _check_target_color(s: Scenario) -> None:
     bag or object of a color it cannot tell from the target's (closer than
     perception.color_max_dist in its color_distance), and for a palette (perception.colors)
     without an entry that close to the target's color."""
-    from systems.perception import color_distance
+    from pile_retrieval.systems.perception import color_distance
     p = s.perception
     target = np.asarray(s.item_color(s.target), float)
 
@@ -730,7 +730,7 @@ def _check_object_spawn(s: Scenario) -> None:
     deeper than SPAWN_OVERLAP_TOLERANCE into the table or into a bag's spawn box."""
     from pydrake.math import RigidTransform, RollPitchYaw
 
-    from models.meshes import MeshError, convex_pieces
+    from pile_retrieval.models.meshes import MeshError, convex_pieces
     if not s.objects:
         return
     tol = SPAWN_OVERLAP_TOLERANCE
@@ -800,7 +800,7 @@ def _check_place_drop(s: Scenario) -> None:
 def _target_half_extent(s: Scenario) -> float:
     """Half the largest horizontal extent of the target (a bag's size, an object's mesh), m."""
     if s.target_is_object:
-        from models.meshes import read_mesh
+        from pile_retrieval.models.meshes import read_mesh
         V, _ = read_mesh(s.object_spec(s.target).mesh)
         return 0.5 * float(max(np.ptp(V[:, :2], axis=0)))
     return 0.5 * max(s.target_bag.size[:2])

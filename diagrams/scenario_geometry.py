@@ -9,7 +9,7 @@ import functools
 import numpy as np
 from pydrake.math import RollPitchYaw
 
-from models.world import PILE_X, PILE_Y, in_pile_area
+from pile_retrieval.models.world import PILE_X, PILE_Y, in_pile_area
 
 # Spacing of the grid of points over the pile area the camera check projects, m.
 PILE_GRID_STEP = 0.01

@@ -47,12 +47,12 @@ from pydrake.systems.primitives import (ConstantValueSource, ConstantVectorSourc
                                         StateInterpolatorWithDiscreteDerivative)
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from models import robot
-from models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
-from models.rigid_objects import ObjectContact, add_object, placement_pose
-from models.world import BAG_LABEL_BASE, BIN_LABEL, ROBOT_LABEL, TABLE_LABEL, add_world
-from systems import checks
-from systems.checks import ConfigError
+from pile_retrieval.models import robot
+from pile_retrieval.models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
+from pile_retrieval.models.rigid_objects import ObjectContact, add_object, placement_pose
+from pile_retrieval.models.world import BAG_LABEL_BASE, BIN_LABEL, ROBOT_LABEL, TABLE_LABEL, add_world
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.checks import ConfigError
 
 __all__ = ["StationConfig", "StationHandles", "MakeStation", "check_station_config", "settle",
            "camera_pose", "STATION_INPUTS", "STATION_OUTPUTS", "BAG_LABEL_BASE", "ROBOT_LABEL",

@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from diagrams.demo_scene import DemoConfig, cached_demonstrations, load_demonstrations
-from models.meshes import GENERATED_DIR
-from systems import checks
-from systems.grasp_metric import (NORMALIZATIONS, GraspRecord, MetricParams, TaskGraspMetric,
+from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations, load_demonstrations
+from pile_retrieval.models.meshes import GENERATED_DIR
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.grasp_metric import (NORMALIZATIONS, GraspRecord, MetricParams, TaskGraspMetric,
                                   check_metric_params)
-from systems.object_pose import ObjectPoseConfig, check_object_pose_config, object_model
-from systems.task_grasping import (TaskGraspConfig, check_task_grasp_config, demonstrated_grasps,
+from pile_retrieval.systems.object_pose import ObjectPoseConfig, check_object_pose_config, object_model
+from pile_retrieval.systems.task_grasping import (TaskGraspConfig, check_task_grasp_config, demonstrated_grasps,
                                    suitability_threshold)
 
 DEMO_CACHE_DIR = GENERATED_DIR / "demonstrations"

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from diagrams.demo_scene import DemoConfig, cached_demonstrations, demo_cache_key
-from models.household import ObjectSpec, load_object_dir
-from systems import grasp_metric as gm
-from systems.checks import ConfigError, at_least, require
+from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations, demo_cache_key
+from pile_retrieval.models.household import ObjectSpec, load_object_dir
+from pile_retrieval.systems import grasp_metric as gm
+from pile_retrieval.systems.checks import ConfigError, at_least, require
 
 METRICS = ("d_rot", "d_cp", "m_suit")
 # Columns of a pair's row in the pair matrices.

@@ -28,12 +28,12 @@ from typing import Callable
 import numpy as np
 from scipy.stats import spearmanr
 
-from diagrams.demo_scene import DemoConfig, cached_demonstrations
-from evaluation.grasp_metric import PART_MARGIN, EvalError, average_precision
-from models.household import load_object_dir
-from systems import grasp_metric as gm
-from systems import grasp_ranking as gr
-from systems.checks import ConfigError, at_least, require
+from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations
+from pile_retrieval.evaluation.grasp_metric import PART_MARGIN, EvalError, average_precision
+from pile_retrieval.models.household import load_object_dir
+from pile_retrieval.systems import grasp_metric as gm
+from pile_retrieval.systems import grasp_ranking as gr
+from pile_retrieval.systems.checks import ConfigError, at_least, require
 
 TARGET_S = 2.0   # issue 12: 50 candidates x 18 demonstrations
 
@@ -253,8 +253,8 @@ def perceive_plan_step(scenario_path, overrides=("planner.name=nbo-task",)):
     each call starts from fresh caches (the plant's positions set anew)."""
     from pydrake.systems.analysis import Simulator
 
-    from diagrams.episode import build_episode
-    from diagrams.scenario import load_scenario
+    from pile_retrieval.diagrams.episode import build_episode
+    from pile_retrieval.diagrams.scenario import load_scenario
     s = load_scenario(scenario_path, list(overrides))
     ep = build_episode(s, figures=False)
     sim = Simulator(ep.diagram)

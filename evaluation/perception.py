@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from evaluation.report import ratio_ci
-from systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics, segment_rgbd
-from truth import relations, scoring
-from truth.bag_state import bag_states, box_corners, layouts_of
+from pile_retrieval.evaluation.report import ratio_ci
+from pile_retrieval.systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics, segment_rgbd
+from pile_retrieval.truth import relations, scoring
+from pile_retrieval.truth.bag_state import bag_states, box_corners, layouts_of
 
 # Done-when figures of the perception work.
 MIN_MEAN_IOU = 0.90
@@ -93,7 +93,7 @@ def _station_with_segmenter(scenario):
     Rgb2dSegmenter on its camera, the segmentation exported as "segmentation"."""
     from pydrake.systems.framework import DiagramBuilder
 
-    from diagrams.station import MakeStation
+    from pile_retrieval.diagrams.station import MakeStation
 
     h = MakeStation(scenario)
     builder = DiagramBuilder()
@@ -111,7 +111,7 @@ def render_frame(scenario, settle_time=None) -> Frame:
     scenario.station.settle_time) and returns the frame with its truth."""
     from pydrake.systems.analysis import Simulator
 
-    from diagrams.station import settle
+    from pile_retrieval.diagrams.station import settle
 
     diagram, h, station = _station_with_segmenter(scenario)
     simulator = Simulator(diagram)

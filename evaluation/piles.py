@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models.world import PILE_R, PILE_X, PILE_Y, in_pile_area
+from pile_retrieval.models.world import PILE_R, PILE_X, PILE_Y, in_pile_area
 
 # Names and colors of the palette; the target is red, which no other bag is.
 TARGET_COLOR = ("red", [0.80, 0.10, 0.10])
@@ -158,7 +158,7 @@ def make_pile(seed: int, index: int, spec: PileSpec = PileSpec()) -> dict:
 def hidden_fraction(scenario, settle_time=None) -> float:
     """The fraction of the target the camera does not see once the pile has settled: 1 - its
     visible pixels over the pixels of its silhouette alone."""
-    from evaluation.perception import render_frame
+    from pile_retrieval.evaluation.perception import render_frame
     frame = render_frame(scenario, settle_time)
     full = frame.full_px.get(scenario.target, 0)
     visible = int(frame.masks[scenario.target].sum())

@@ -11,16 +11,16 @@ import time
 
 import numpy as np
 
-from models.robot import GRIPPER
-from systems.grasping import GraspFilterBank, best_bbox, rectangle_points
-from systems.perception import Region, Segmentation
-from systems.planner import (NextBestOption, PlannerConfig, Scene, baseline_plan, branches,
+from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems.grasping import GraspFilterBank, best_bbox, rectangle_points
+from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.planner import (NextBestOption, PlannerConfig, Scene, baseline_plan, branches,
                              build_tree, nbo_plan, target_image)
-from systems.registration import estimate_from_segmentation, template_from_size
-from systems.table_grid import TableGrid
-from truth import relations
-from truth.bag_state import flat_bag
-from truth.oracle import oracle_plan
+from pile_retrieval.systems.registration import estimate_from_segmentation, template_from_size
+from pile_retrieval.systems.table_grid import TableGrid
+from pile_retrieval.truth import relations
+from pile_retrieval.truth.bag_state import flat_bag
+from pile_retrieval.truth.oracle import oracle_plan
 
 GRID = TableGrid()
 SIZE = (0.14, 0.085, 0.04)
@@ -138,8 +138,8 @@ def real_frame_stages(stage: Stages, scenario, config: PlannerConfig,
     scenario; returns a line to print."""
     from pydrake.systems.analysis import Simulator
 
-    from diagrams.station import MakeStation, settle
-    from systems.perception import config_from_scenario, segment_rgbd
+    from pile_retrieval.diagrams.station import MakeStation, settle
+    from pile_retrieval.systems.perception import config_from_scenario, segment_rgbd
 
     c = scenario.station
     handles = MakeStation(scenario)

@@ -43,13 +43,13 @@ def run_one(job: Job, out_dir, record: bool = False, figures: bool = False) -> d
     """Runs one job; returns the episode.json dict plus "trial", "scenario_path" and
     "overrides". An exception becomes a result with "error" (one broken episode must not stop
     an evaluation)."""
-    from diagrams.scenario import load_scenario, perturbed
+    from pile_retrieval.diagrams.scenario import load_scenario, perturbed
     t0 = time.time()
     name = Path(job.scenario_path).stem
     try:
         base = load_scenario(job.scenario_path, list(job.overrides) + [f"planner.name={job.planner}"])
         name = base.name
-        from diagrams.episode import run_episode
+        from pile_retrieval.diagrams.episode import run_episode
         s = perturbed(base, job.trial)
         result = run_episode(s, out_dir=episode_dir(out_dir, name, job.planner, job.trial),
                              record=record, figures=figures, progress=False, verbose=False,

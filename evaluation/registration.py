@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from systems.perception import Region, Segmentation
-from systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,
+from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,
                                   downsample_xy, estimate_from_segmentation, footprint_on_grid,
                                   iou, outline_from_points_xy, rigid_register_xy,
                                   template_from_size, tps_rpm)
-from systems.table_grid import TableGrid
+from pile_retrieval.systems.table_grid import TableGrid
 
 METHODS = ("icp", "tps_rpm", "modified_tps_rpm")
 OCCLUSIONS = (0.0, 0.2, 0.4, 0.6, 0.7)
@@ -222,7 +222,7 @@ def pile_scenario(n_over: int, seed: int):
 
     The target's rest bend per hinge is drawn from +-(SIM_BEND_DEG): with the 3 cells that is
     20-50 deg end to end, the range of the synthetic cases' banana shapes (23-53 deg)."""
-    from diagrams.scenario import BagSpec, Scenario, validate_scenario
+    from pile_retrieval.diagrams.scenario import BagSpec, Scenario, validate_scenario
     rng = np.random.default_rng(seed)
     L, W, H = BAG
     yaw_t = float(rng.uniform(-30, 30))
@@ -262,8 +262,8 @@ def _target_alone(handles, context, X_WC) -> np.ndarray:
     from pydrake.math import RigidTransform
     from pydrake.multibody.tree import BodyIndex
 
-    from systems.perception import depth_to_points, intrinsics
-    from truth.bag_state import layouts_of
+    from pile_retrieval.systems.perception import depth_to_points, intrinsics
+    from pile_retrieval.truth.bag_state import layouts_of
     sc, plant, d = handles.scenario, handles.plant, handles.diagram
     ctx2 = context.Clone()
     pc2 = plant.GetMyMutableContextFromRoot(ctx2)
@@ -291,8 +291,8 @@ def simulator_case(n_over: int, seed: int) -> tuple:
     fraction of the target's pixels)."""
     from pydrake.systems.analysis import Simulator
 
-    from diagrams.station import MakeStation, settle
-    from systems.perception import config_from_scenario, segment_rgbd
+    from pile_retrieval.diagrams.station import MakeStation, settle
+    from pile_retrieval.systems.perception import config_from_scenario, segment_rgbd
     sc = pile_scenario(n_over, seed)
     h = MakeStation(sc)
     d = h.diagram

@@ -37,7 +37,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import (FixedOffsetFrame, RevoluteJoint, RevoluteSpring,
                                     SpatialInertia)
 
-from models.world import proximity, visual_instances
+from pile_retrieval.models.world import proximity, visual_instances
 
 GENERATED_DIR = Path(__file__).resolve().parent / "generated"
 # Travel of the in-plane hinges either way from straight, degrees (the largest rest bend).

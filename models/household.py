@@ -40,7 +40,7 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
-from models.meshes import MESH_SUFFIXES, MeshError, read_mesh, render_mesh
+from pile_retrieval.models.meshes import MESH_SUFFIXES, MeshError, read_mesh, render_mesh
 
 OBJECTS_DIR = Path(__file__).resolve().parent / "objects"
 

@@ -16,8 +16,8 @@ from pydrake.geometry import AddRigidHydroelasticProperties, Convex, Mesh
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 
-from models.meshes import DecompositionParams, convex_pieces, mass_properties, render_mesh
-from models.world import proximity, visual_instances
+from pile_retrieval.models.meshes import DecompositionParams, convex_pieces, mass_properties, render_mesh
+from pile_retrieval.models.world import proximity, visual_instances
 
 
 @dataclass

@@ -12,7 +12,7 @@ from pydrake.geometry import (Box, Cylinder, GeometryInstance, IllustrationPrope
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 
-from models.robot import TOP_DOWN_REACH
+from pile_retrieval.models.robot import TOP_DOWN_REACH
 
 # Render labels (camera.label_image). Bag i of the scenario gets BAG_LABEL_BASE + i; all other
 # geometry has a label below BAG_LABEL_BASE.

@@ -1,36 +1,9 @@
 #!/usr/bin/env python3
-"""Writes DIR/report.md and DIR/report.png from a sweep's DIR/results.jsonl
-(scripts/evaluate_planners.py): success with Wilson 95 % intervals, actions and regret against
-the oracle with bootstrap intervals, the paired nbo - baseline difference, success and actions
-by bag count and target cover (from the piles' piles.json), failure reasons and step times.
-
-    python scripts/report.py runs/eval_piles
-
-Bad input is one line on stderr and exit status 2.
-"""
+"""`pile-retrieval report`: the command line of pile_retrieval.cli.report (--help documents it)."""
 
 import sys
-from pathlib import Path
 
-from evaluation.cli import OneLineParser, print_error
-
-
-def main(argv=None) -> int:
-    ap = OneLineParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dir", help="the sweep's output directory (holding results.jsonl)")
-    ap.add_argument("--title", default=None, help="the report's title (default: the directory)")
-    args = ap.parse_args(argv)
-    from evaluation import planners, report
-    out = Path(args.dir)
-    results = planners.load_results(out / "results.jsonl")
-    if not results:
-        return print_error(f"{out / 'results.jsonl'}: no results to report")
-    (out / "report.md").write_text(report.markdown(results, args.title or f"Sweep {out}"))
-    report.plots(results, out / "report.png")
-    print((out / "report.md").read_text())
-    print(f"wrote {out / 'report.md'} and {out / 'report.png'}")
-    return 0
-
+from pile_retrieval.cli.report import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -40,10 +40,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from scipy.spatial import cKDTree
 
-from models.robot import GripperGeometry
-from systems.checks import at_least, in_range, require
-from systems.cpd import cpd_rigid
-from systems.lifetime import weak
+from pile_retrieval.models.robot import GripperGeometry
+from pile_retrieval.systems.checks import at_least, in_range, require
+from pile_retrieval.systems.cpd import cpd_rigid
+from pile_retrieval.systems.lifetime import weak
 
 NORMALIZATIONS = ("minmax", "zscore")
 REGISTRATION_STARTS = ("global", "object_pose")
@@ -642,7 +642,7 @@ class TaskGraspMetric(LeafSystem):
                  subset_k=None, symmetry=True, workers=None, shared=True, rank=None):
         super().__init__()
         # imported here: grasp_ranking builds on this module
-        from systems.grasp_ranking import RankParams, check_rank_params, rank_candidates
+        from pile_retrieval.systems.grasp_ranking import RankParams, check_rank_params, rank_candidates
         if normalization not in NORMALIZATIONS:
             raise ValueError(f"unknown normalization '{normalization}' (allowed: {', '.join(NORMALIZATIONS)})")
         self._rank = rank if rank is not None else RankParams()

@@ -64,8 +64,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from systems import grasp_metric as gm
-from systems.checks import at_least, require
+from pile_retrieval.systems import grasp_metric as gm
+from pile_retrieval.systems.checks import at_least, require
 
 _F4 = np.eye(4)
 _F4[:3, :3] = gm._FLIP

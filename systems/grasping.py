@@ -51,9 +51,9 @@ import numpy as np
 import scipy.fft as sfft
 from pydrake.math import RigidTransform, RotationMatrix
 
-from models.robot import TOP_DOWN_REACH, GripperGeometry
-from systems import checks
-from systems.table_grid import TableGrid
+from pile_retrieval.models.robot import TOP_DOWN_REACH, GripperGeometry
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.table_grid import TableGrid
 
 
 @dataclass

@@ -33,10 +33,10 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
-from systems import checks
-from systems.lifetime import weak
-from systems.perception import Segmentation, as_matrix, intrinsics
-from systems.registration import TargetEstimate
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.perception import Segmentation, as_matrix, intrinsics
+from pile_retrieval.systems.registration import TargetEstimate
 
 
 @dataclass
@@ -97,7 +97,7 @@ def object_model(mesh_path, n_points: int = 3000, seed: int = 0,
     """Points spread uniformly over a mesh's surface with normals (Open3D, seeded), and a
     dense sample about `dense_spacing` apart."""
     import open3d as o3d
-    from models.meshes import read_mesh
+    from pile_retrieval.models.meshes import read_mesh
     V, F = read_mesh(mesh_path)
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
                                      o3d.utility.Vector3iVector(F.astype(np.int32)))

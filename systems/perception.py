@@ -42,8 +42,8 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from systems import checks
-from systems.lifetime import weak
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.lifetime import weak
 
 
 @dataclass
@@ -264,7 +264,7 @@ def colors_from_scenario(scenario) -> tuple:
 def object_extent(spec) -> float:
     """Largest extent of a household object (models/household.ObjectSpec): the diagonal of
     its mesh's bounds, m."""
-    from models.meshes import read_mesh
+    from pile_retrieval.models.meshes import read_mesh
     V, _ = read_mesh(spec.mesh)
     return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
 

@@ -38,9 +38,9 @@ from pydrake.all import (
     SnoptSolver,
 )
 
-from models.robot import GripperGeometry
-from systems import checks
-from systems.lifetime import weak
+from pile_retrieval.models.robot import GripperGeometry
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.lifetime import weak
 
 # --------------------------------------------------------------------------------------------
 # Data exchanged with the supervisor.

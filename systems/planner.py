@@ -33,19 +33,19 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from models.robot import GripperGeometry
-from models.world import PILE_MARGIN, in_pile_area
-from systems import checks
-from systems.checks import ConfigError
-from systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
+from pile_retrieval.models.robot import GripperGeometry
+from pile_retrieval.models.world import PILE_MARGIN, in_pile_area
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
                               check_grasp_config,
                               best_bbox, edge_responses, grasp_score, make_grasp,
                               obstacle_weighted_area, reaching_grasps, reduce_to_height,
                               reduce_to_image)
-from systems.lifetime import weak
-from systems.perception import Segmentation, in_convex_polygon, principal_axes
-from systems.registration import TargetEstimate
-from systems.table_grid import TableGrid
+from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.perception import Segmentation, in_convex_polygon, principal_axes
+from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.table_grid import TableGrid
 
 
 @dataclass

@@ -65,10 +65,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from systems import checks
-from systems.lifetime import weak
-from systems.perception import Region, Segmentation, in_convex_polygon, on_image_edge
-from systems.table_grid import TableGrid
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.perception import Region, Segmentation, in_convex_polygon, on_image_edge
+from pile_retrieval.systems.table_grid import TableGrid
 
 # Table I's initial temperature (m^2), selectable as RegistrationConfig(t0=TABLE_I_T0).
 TABLE_I_T0 = 0.001

@@ -39,11 +39,11 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from systems import checks
-from systems.lifetime import weak
-from systems.pick_and_place import PickRequest, PickStatus
-from models.world import BIN_INNER
-from systems.planner import Exclusion, Exclusions, PlanDecision
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.pick_and_place import PickRequest, PickStatus
+from pile_retrieval.models.world import BIN_INNER
+from pile_retrieval.systems.planner import Exclusion, Exclusions, PlanDecision
 
 
 class EpisodeMode(enum.IntEnum):

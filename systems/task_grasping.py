@@ -34,12 +34,12 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
-from models.robot import GripperGeometry
-from systems import checks
-from systems.grasp_metric import CandidateGrasp, sample_antipodal_grasps
-from systems.lifetime import weak
-from systems.perception import Segmentation, as_matrix, depth_to_points, intrinsics
-from systems.registration import TargetEstimate
+from pile_retrieval.models.robot import GripperGeometry
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.grasp_metric import CandidateGrasp, sample_antipodal_grasps
+from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.perception import Segmentation, as_matrix, depth_to_points, intrinsics
+from pile_retrieval.systems.registration import TargetEstimate
 
 
 @dataclass
@@ -392,7 +392,7 @@ def suitability_threshold(demo, cfg: TaskGraspConfig, symmetry: bool = True,
     m_suit (demonstration i against the others, from the demo set's pair metrics, scored as a
     candidate is: over the k best registered of them, all if k is None) at
     cfg.suitable_quantile, times cfg.suitable_margin."""
-    from systems.grasp_metric import m_suit
+    from pile_retrieval.systems.grasp_metric import m_suit
     rot_key = "d_rot_sym" if symmetry else "d_rot"
     rot = demo.rot_sym if symmetry else demo.rot
     vals = []

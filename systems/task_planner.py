@@ -21,16 +21,16 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 
-from systems.grasping import Grasp
-from systems.perception import as_matrix
-from systems.pick_and_place import flipped
-from systems.planner import (EXCLUSION_ANGLE, EXCLUSION_RADIUS, PlanDecision, PlannerConfig,
+from pile_retrieval.systems.grasping import Grasp
+from pile_retrieval.systems.perception import as_matrix
+from pile_retrieval.systems.pick_and_place import flipped
+from pile_retrieval.systems.planner import (EXCLUSION_ANGLE, EXCLUSION_RADIUS, PlanDecision, PlannerConfig,
                              PlannerSystem, Scene, choose_by_tree, nbo_plan,
                              pick_for_unseen_target)
-from systems.registration import TargetEstimate
-from systems.task_grasping import (TaskCandidate, TaskGraspConfig, assess_candidate,
+from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.task_grasping import (TaskCandidate, TaskGraspConfig, assess_candidate,
                                    gripper_boxes, gripper_footprint, object_cloud)
-from systems.table_grid import TableGrid
+from pile_retrieval.systems.table_grid import TableGrid
 
 P = "nbo-task"
 

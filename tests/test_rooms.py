@@ -1,8 +1,10 @@
 """The rooms of the project and the arrows between them, read from the code's own imports (ast):
 systems/ (what the robot computes from its own sensors) imports neither truth/ (what only the
 simulator knows), nor diagrams/ or evaluation/; truth/ imports neither diagrams/ nor
-evaluation/; diagrams/ not evaluation/; nothing imports scripts/, and the scripts, being thin
-command lines over an installed project, do not edit sys.path."""
+evaluation/; diagrams/ not evaluation/; evaluation/ not cli/ (the command lines); nothing
+imports scripts/, whose files only call a main of cli/ and do not edit sys.path. Every import
+of a room goes through the one installed package, pile_retrieval (pile_retrieval.systems is
+systems/, and so on)."""
 
 import ast
 from pathlib import Path
@@ -10,18 +12,21 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-ROOMS = ("models", "systems", "truth", "diagrams", "evaluation", "scripts")
+ROOMS = ("models", "systems", "truth", "diagrams", "evaluation", "cli", "scripts")
+PACKAGE = "pile_retrieval"
 # room -> rooms it must not import
-FORBIDDEN = {"models": {"systems", "truth", "diagrams", "evaluation", "scripts"},
-             "systems": {"truth", "diagrams", "evaluation", "scripts"},
-             "truth": {"diagrams", "evaluation", "scripts"},
-             "diagrams": {"evaluation", "scripts"},
-             "evaluation": {"scripts"},
-             "scripts": set()}
+FORBIDDEN = {"models": {"systems", "truth", "diagrams", "evaluation", "cli", "scripts"},
+             "systems": {"truth", "diagrams", "evaluation", "cli", "scripts"},
+             "truth": {"diagrams", "evaluation", "cli", "scripts"},
+             "diagrams": {"evaluation", "cli", "scripts"},
+             "evaluation": {"cli", "scripts"},
+             "cli": {"scripts"},
+             "scripts": {"systems", "truth", "diagrams", "evaluation", "models"}}
 
 
 def imported_rooms(path: Path) -> dict:
-    """Top-level package -> first line number, of every import in a file."""
+    """Room (the package under pile_retrieval, else the top-level package) -> first line number,
+    of every import in a file."""
     out = {}
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
@@ -31,7 +36,9 @@ def imported_rooms(path: Path) -> dict:
         else:
             continue
         for n in names:
-            out.setdefault(n.split(".")[0], node.lineno)
+            parts = n.split(".")
+            room = parts[1] if parts[0] == PACKAGE and len(parts) > 1 else parts[0]
+            out.setdefault(room, node.lineno)
     return out
 
 
@@ -44,6 +51,25 @@ def test_imports_run_one_way(room):
     assert not bad, "\n".join(bad)
 
 
+def test_every_import_goes_through_the_namespace():
+    files = sorted(f for room in ROOMS + ("tests",) for f in (ROOT / room).rglob("*.py"))
+    bad = [f"{f.relative_to(ROOT)}:{line} imports {r} outside {PACKAGE}"
+           for f in files for r, line in _top_level_imports(f).items() if r in ROOMS]
+    assert not bad, "\n".join(bad)
+
+
+def _top_level_imports(path: Path) -> dict:
+    tree = ast.parse(path.read_text(), str(path))
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                out.setdefault(a.name.split(".")[0], node.lineno)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.setdefault(node.module.split(".")[0], node.lineno)
+    return out
+
+
 def test_scripts_do_not_edit_sys_path():
     bad = [str(f.relative_to(ROOT)) for f in sorted((ROOT / "scripts").glob("*.py"))
            if "sys.path" in f.read_text()]
@@ -52,5 +78,5 @@ def test_scripts_do_not_edit_sys_path():
 
 def test_the_checker_sees_a_forbidden_import(tmp_path):
     f = tmp_path / "x.py"
-    f.write_text("import numpy\nfrom truth.relations import on_top\n")
+    f.write_text("import numpy\nfrom pile_retrieval.truth.relations import on_top\n")
     assert imported_rooms(f) == {"numpy": 1, "truth": 2}

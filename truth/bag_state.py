@@ -22,7 +22,7 @@ from typing import Optional
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from models.bags import lumped_bag_pose
+from pile_retrieval.models.bags import lumped_bag_pose
 
 
 @dataclass
@@ -207,7 +207,7 @@ def object_layout(name: str, body_index: int, spec, n_points: int = 1500,
     """The BagLayout of a household object (models/household.ObjectSpec): points spread
     uniformly over its mesh's surface (Open3D, seeded) and the box of the mesh's bounds."""
     import open3d as o3d
-    from models.meshes import read_mesh
+    from pile_retrieval.models.meshes import read_mesh
     V, F = read_mesh(spec.mesh)
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
                                      o3d.utility.Vector3iVector(F.astype(np.int32)))

@@ -23,10 +23,10 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.framework import LeafSystem
 
-from systems.lifetime import weak
-from systems.supervisor import TargetCheck
-from truth import relations
-from truth.bag_state import bag_states
+from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.supervisor import TargetCheck
+from pile_retrieval.truth import relations
+from pile_retrieval.truth.bag_state import bag_states
 
 
 # How often FEM bags' vertex positions are sampled for their speed, s.

@@ -24,14 +24,14 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from models.robot import GripperGeometry
-from systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
-from systems.lifetime import weak
-from systems.perception import Segmentation
-from systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene, bag_ends,
+from pile_retrieval.models.robot import GripperGeometry
+from pile_retrieval.systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
+from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.perception import Segmentation
+from pile_retrieval.systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene, bag_ends,
                              check_planner_config, reference_point, target_centroid)
-from systems.table_grid import TableGrid
-from truth import relations
+from pile_retrieval.systems.table_grid import TableGrid
+from pile_retrieval.truth import relations
 
 
 def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank,

@@ -25,7 +25,7 @@ import math
 import cv2
 import numpy as np
 
-from models.world import BIN_INNER, PILE_MARGIN, in_pile_area
+from pile_retrieval.models.world import BIN_INNER, PILE_MARGIN, in_pile_area
 
 # on_top: smallest footprint overlap that makes one bag lie over another, m^2, and the
 # smallest vertical component of the contact direction for a bag leaning on another.

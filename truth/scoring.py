@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from truth.relations import stacked_area
+from pile_retrieval.truth.relations import stacked_area
 
 
 @dataclass

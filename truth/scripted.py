@@ -17,12 +17,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from models.robot import GripperGeometry
-from systems.grasping import Grasp, GraspConfig, X_WG_top_down
-from systems.lifetime import weak
-from systems.planner import PlanDecision
-from truth import relations
-from truth.bag_state import BagState
+from pile_retrieval.models.robot import GripperGeometry
+from pile_retrieval.systems.grasping import Grasp, GraspConfig, X_WG_top_down
+from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.truth import relations
+from pile_retrieval.truth.bag_state import BagState
 
 
 def bag_grasp(bag: BagState, gripper: GripperGeometry, config: GraspConfig) -> Grasp:

@@ -19,7 +19,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import LeafSystem
 
-from systems.lifetime import weak
+from pile_retrieval.systems.lifetime import weak
 
 SAMPLE_PERIOD = 0.05
 PART_TOLERANCE = 0.005

@@ -6,14 +6,14 @@ import pytest
 from pydrake.all import AbstractValue, RigidTransform, RollPitchYaw
 from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 
-from diagrams.episode import run_episode
-from diagrams.recording import EpisodeRecorder, decision_record
-from diagrams.scenario import SCENARIO_DIR, load_scenario
-from diagrams.step_figures import crop_box, project
-from systems.grasping import Grasp
-from systems.perception import Region, Segmentation
-from systems.planner import PlanDecision
-from truth.bag_state import BagState
+from pile_retrieval.diagrams.episode import run_episode
+from pile_retrieval.diagrams.recording import EpisodeRecorder, decision_record
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+from pile_retrieval.diagrams.step_figures import crop_box, project
+from pile_retrieval.systems.grasping import Grasp
+from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.truth.bag_state import BagState
 
 
 def test_recorder_captures_what_the_decision_saw_only_when_a_decision_is_due():

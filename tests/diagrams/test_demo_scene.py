@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from diagrams import demo_scene as ds
-from models.household import OBJECTS_DIR, load_object_spec
-from models.robot import GRIPPER
+from pile_retrieval.diagrams import demo_scene as ds
+from pile_retrieval.models.household import OBJECTS_DIR, load_object_spec
+from pile_retrieval.models.robot import GRIPPER
 
 OBJECTS = OBJECTS_DIR
 

@@ -7,9 +7,9 @@ import math
 import pytest
 import yaml
 
-from diagrams.episode import build_episode, run_episode
-from diagrams.scenario import SCENARIO_DIR, load_scenario, load_scenario_text, scenario_from_raw
-from systems.perception import config_from_scenario
+from pile_retrieval.diagrams.episode import build_episode, run_episode
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario, load_scenario_text, scenario_from_raw
+from pile_retrieval.systems.perception import config_from_scenario
 
 ONE_BAG = """
 name: one_bag
@@ -94,9 +94,9 @@ def test_a_target_carried_off_is_recorded():
     # A hand-built end of an episode: blue was taken off red's stack and red went with it, into
     # the drop bin. The simulator's truth says so in episode.json, whether or not the camera
     # saw it (systems/test_supervisor.py: the camera's view of the bin ends the episode).
-    from diagrams.recording import EpisodeRecorder, episode_result
-    from systems.supervisor import SupervisorState
-    from truth.bag_state import flat_bag
+    from pile_retrieval.diagrams.recording import EpisodeRecorder, episode_result
+    from pile_retrieval.systems.supervisor import SupervisorState
+    from pile_retrieval.truth.bag_state import flat_bag
     s = load_scenario_text(ONE_BAG)
     drop = s.drop
     final = {"red": flat_bag("red", drop[0] + 0.03, drop[1], 0.0, 0.04, (0.14, 0.085, 0.04))}
@@ -113,9 +113,9 @@ def test_success_is_the_supervisors_verdict():
     # The target rests at its place in the final state, but only the supervisor's DONE (it saw
     # the target resting there through truth.monitor's target_check) makes the episode a
     # success: a run cut short before that check is not one.
-    from diagrams.recording import EpisodeRecorder, episode_result
-    from systems.supervisor import EpisodeMode, SupervisorState
-    from truth.bag_state import flat_bag
+    from pile_retrieval.diagrams.recording import EpisodeRecorder, episode_result
+    from pile_retrieval.systems.supervisor import EpisodeMode, SupervisorState
+    from pile_retrieval.truth.bag_state import flat_bag
     s = load_scenario_text(ONE_BAG)
     final = {"red": flat_bag("red", s.place[0], s.place[1], 0.0, 0.04, (0.14, 0.085, 0.04))}
     for mode, success in ((EpisodeMode.DONE, True), (EpisodeMode.PLAN, False),
@@ -128,7 +128,7 @@ def test_success_is_the_supervisors_verdict():
 def test_a_system_that_raises_ends_the_episode_with_its_reason(tmp_path, monkeypatch):
     # A fault inside the loop (here the planner raising, as a solver failing to converge or a
     # NaN state would raise in AdvanceTo) ends the episode; episode.json says why.
-    from truth import scripted
+    from pile_retrieval.truth import scripted
 
     def broken(*args, **kwargs):
         raise RuntimeError("solver failed to converge\nsecond line")
@@ -144,7 +144,7 @@ def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monke
     # the run stops at the next check, says why, and writes episode.json.
     import numpy as np
     from pydrake.all import Simulator
-    from diagrams import episode as episode_module
+    from pile_retrieval.diagrams import episode as episode_module
 
     class NanAfterStart(Simulator):
         def Initialize(self):

@@ -9,11 +9,11 @@ import pytest
 import yaml
 from pydrake.systems.analysis import Simulator
 
-from diagrams.scenario import ScenarioError, load_scenario_text
-from diagrams.station import MakeStation
-from systems.object_pose import estimate_object_pose, object_model
-from systems.perception import config_from_scenario, intrinsics, segment_rgbd
-from truth.bag_state import bag_states, layouts_of
+from pile_retrieval.diagrams.scenario import ScenarioError, load_scenario_text
+from pile_retrieval.diagrams.station import MakeStation
+from pile_retrieval.systems.object_pose import estimate_object_pose, object_model
+from pile_retrieval.systems.perception import config_from_scenario, intrinsics, segment_rgbd
+from pile_retrieval.truth.bag_state import bag_states, layouts_of
 
 OBJECTS = Path(__file__).resolve().parents[2] / "models" / "objects"
 BASE = {
@@ -93,7 +93,7 @@ def test_a_mesh_in_millimetres_or_without_volume_is_one_line(tmp_path):
 
 
 def test_saved_demonstrations_of_another_task_object_or_format_are_one_line(tmp_path):
-    from diagrams.demo_scene import Demonstrations, save_demonstrations
+    from pile_retrieval.diagrams.demo_scene import Demonstrations, save_demonstrations
 
     def saved(name, obj, task):
         d = Demonstrations(obj, task, [np.zeros((3, 3), np.float32)] * 2, np.stack([np.eye(4)] * 2),
@@ -126,7 +126,7 @@ def test_spec_paths_are_relative_to_the_scenario_file(tmp_path):
     raw = yaml.safe_load(yaml.safe_dump(BASE))
     raw["objects"][0]["spec"] = "objects/mug_b.yaml"
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(raw))
-    from diagrams.scenario import load_scenario
+    from pile_retrieval.diagrams.scenario import load_scenario
     s = load_scenario(tmp_path / "s.yaml")
     assert s.objects[0].spec == str((tmp_path / "objects" / "mug_b.yaml").resolve())
 

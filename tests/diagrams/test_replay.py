@@ -13,13 +13,13 @@ from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from diagrams import replay
-from diagrams.recording import Capture
-from models.bags import box_tet_mesh
-from systems.grasping import Grasp
-from systems.perception import Region, Segmentation
-from systems.planner import PlanDecision
-from systems.registration import TargetEstimate
+from pile_retrieval.diagrams import replay
+from pile_retrieval.diagrams.recording import Capture
+from pile_retrieval.models.bags import box_tet_mesh
+from pile_retrieval.systems.grasping import Grasp
+from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.systems.registration import TargetEstimate
 
 
 def test_each_interval_is_visible_from_its_start_until_the_next():
@@ -247,8 +247,8 @@ def test_fem_meshes_are_registered_at_keyframes_and_the_static_drawing_hidden():
 
 
 def test_an_fem_episode_records_its_bags_surfaces_and_a_lumped_one_needs_no_sampler():
-    from diagrams.episode import build_episode
-    from diagrams.scenario import SCENARIO_DIR, load_scenario
+    from pile_retrieval.diagrams.episode import build_episode
+    from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
     meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
     s = load_scenario(SCENARIO_DIR / "single_visible.yaml",
                       ["bag_model=fem", "planner.name=scripted", "station.render=false"])

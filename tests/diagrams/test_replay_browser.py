@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from diagrams import replay
-from diagrams.episode import run_episode
-from diagrams.scenario import SCENARIO_DIR, load_scenario
-from models.world import PILE_X, PILE_Y
+from pile_retrieval.diagrams import replay
+from pile_retrieval.diagrams.episode import run_episode
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+from pile_retrieval.models.world import PILE_X, PILE_Y
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(

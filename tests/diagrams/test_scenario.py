@@ -3,7 +3,7 @@ that names the file and the field."""
 
 import pytest
 
-from diagrams.scenario import (SCENARIO_DIR, ScenarioError, load_scenario, load_scenario_text,
+from pile_retrieval.diagrams.scenario import (SCENARIO_DIR, ScenarioError, load_scenario, load_scenario_text,
                                perturbed)
 
 GOOD = """
@@ -177,7 +177,7 @@ def test_system_config_errors_name_their_path(edit, field):
 def test_the_resolved_scenario_reads_back_the_same():
     import yaml
 
-    from diagrams.scenario import scenario_from_raw, scenario_yaml
+    from pile_retrieval.diagrams.scenario import scenario_from_raw, scenario_yaml
     s = load_scenario(SCENARIO_DIR / "mixed_pile.yaml", ["planner.name=oracle"])
     again = scenario_from_raw(yaml.safe_load(scenario_yaml(s)), "resolved.yaml")
     assert again == s
@@ -293,7 +293,7 @@ def test_box_penetration_agrees_with_a_linear_program():
     import numpy as np
     from scipy.optimize import linprog
 
-    from diagrams import scenario_geometry as geom
+    from pile_retrieval.diagrams import scenario_geometry as geom
 
     def slack(c, R, h):
         # max t such that some x has |a_k . (x - c_b)| + t <= h_bk for every box b and axis k

@@ -15,7 +15,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from diagrams.scenario import BagSpec, Scenario, ScenarioError, load_scenario_text
+from pile_retrieval.diagrams.scenario import BagSpec, Scenario, ScenarioError, load_scenario_text
 
 FILE = "fuzz.yaml"
 BASE_BAGS = [

@@ -14,13 +14,13 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenario
-from diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, STATION_INPUTS, STATION_OUTPUTS,
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenario
+from pile_retrieval.diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, STATION_INPUTS, STATION_OUTPUTS,
                               MakeStation, StationConfig, check_station_config, settle)
-from models import robot
-from models.world import in_pile_area
-from systems.checks import ConfigError
-from truth.bag_state import bag_states, layouts_of
+from pile_retrieval.models import robot
+from pile_retrieval.models.world import in_pile_area
+from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.truth.bag_state import bag_states, layouts_of
 
 SHIPPED = sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
 

@@ -4,9 +4,9 @@ mug carried by its task's part (judged from the simulator's contacts)."""
 import numpy as np
 import pytest
 
-from diagrams.episode import run_episode
-from diagrams.scenario import SCENARIO_DIR, load_scenario, perturbed
-from truth.task_grasp import in_part
+from pile_retrieval.diagrams.episode import run_episode
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario, perturbed
+from pile_retrieval.truth.task_grasp import in_part
 
 
 @pytest.mark.parametrize("name", ["mug_a_handover", "mug_a_pour"])

@@ -6,9 +6,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from evaluation import grasp_metric as ev
-from systems import grasp_metric as gm
-from systems.checks import ConfigError
+from pile_retrieval.evaluation import grasp_metric as ev
+from pile_retrieval.systems import grasp_metric as gm
+from pile_retrieval.systems.checks import ConfigError
 
 
 def test_rank_stats_and_average_precision_known_answers():

@@ -6,10 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from diagrams.scenario import load_scenario
-from evaluation import perception as ev
-from systems.perception import config_from_scenario, segment_rgbd
-from truth import relations, scoring
+from pile_retrieval.diagrams.scenario import load_scenario
+from pile_retrieval.evaluation import perception as ev
+from pile_retrieval.systems.perception import config_from_scenario, segment_rgbd
+from pile_retrieval.truth import relations, scoring
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "models" / "scenarios"
 

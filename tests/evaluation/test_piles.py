@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from diagrams.scenario import Scenario, scenario_from_raw, widest_graspable
-from evaluation import piles
-from models.world import in_pile_area
+from pile_retrieval.diagrams.scenario import Scenario, scenario_from_raw, widest_graspable
+from pile_retrieval.evaluation import piles
+from pile_retrieval.models.world import in_pile_area
 
 
 def test_the_same_seed_and_index_give_the_same_pile_and_others_differ():
@@ -53,12 +53,10 @@ def test_bags_lie_in_the_spec_and_each_pile_loads(spec):
 
 
 def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
-    import importlib.util
+    import importlib
     from pathlib import Path
     path = Path(__file__).resolve().parents[2] / "scripts" / "make_piles.py"
-    spec = importlib.util.spec_from_file_location("make_piles", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module("pile_retrieval.cli.make_piles")
     assert mod.main(["--n", "3", "--bags", "3-5", "--seed", "9", "--length", "0.2-0.25",
                      "--thickness", "0.05-0.055", "--no-measure", "--out", str(tmp_path)]) == 0
     files = sorted(tmp_path.glob("pile_*.yaml"))

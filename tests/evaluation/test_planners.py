@@ -7,18 +7,15 @@ from pathlib import Path
 
 import pytest
 
-from evaluation import planners as ev
+from pile_retrieval.evaluation import planners as ev
 
 ROOT = Path(__file__).resolve().parents[2]
 SINGLE = str(ROOT / "models" / "scenarios" / "single_visible.yaml")
 
 
 def _cli():
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("evaluate_planners_cli",
-                                                  ROOT / "scripts" / "evaluate_planners.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    import importlib
+    mod = importlib.import_module("pile_retrieval.cli.evaluate_planners")
     return mod.main
 
 
@@ -127,7 +124,7 @@ def test_pool_workers_die_with_a_sweep_killed_by_sigkill(tmp_path):
     script.write_text(
         "import multiprocessing, os, time\n"
         "from concurrent.futures import ProcessPoolExecutor\n"
-        "from evaluation.planners import _die_with_the_parent\n"
+        "from pile_retrieval.evaluation.planners import _die_with_the_parent\n"
         "if __name__ == '__main__':\n"
         "    ctx = multiprocessing.get_context('spawn')\n"
         "    with ProcessPoolExecutor(1, mp_context=ctx, initializer=_die_with_the_parent) as p:\n"

@@ -4,9 +4,9 @@ evaluation, and the paired statistics and checks of its report."""
 import numpy as np
 import pytest
 
-from evaluation import registration as er
-from systems.registration import RegistrationConfig, template_from_size
-from systems.table_grid import TableGrid
+from pile_retrieval.evaluation import registration as er
+from pile_retrieval.systems.registration import RegistrationConfig, template_from_size
+from pile_retrieval.systems.table_grid import TableGrid
 
 
 @pytest.mark.parametrize("occlusion", [0.0, 0.4, 0.7])

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from evaluation import report
+from pile_retrieval.evaluation import report
 
 
 def _r(scen, planner, actions, success=True, trial=0, reason="ok", decide=(100.0,)):

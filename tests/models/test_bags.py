@@ -7,8 +7,8 @@ from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 
-from diagrams.scenario import BagSpec
-from models.bags import (FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag, bag_pose,
+from pile_retrieval.diagrams.scenario import BagSpec
+from pile_retrieval.models.bags import (FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag, bag_pose,
                          box_tet_mesh, fem_mesh_file, lumped_bag_pose, sphere_grid, tet_volumes)
 
 SPEC = BagSpec(name="red", color=[0.8, 0.1, 0.1], size=[0.14, 0.085, 0.04], mass=0.12,
@@ -135,7 +135,7 @@ def test_lumped_bag_pose_follows_half_the_middle_hinge():
 
 def _settled_bent_bag(bend_deg, cells=3, seconds=1.0):
     from pydrake.systems.analysis import Simulator
-    from models.world import add_table
+    from pile_retrieval.models.world import add_table
     builder, plant, scene_graph = _plant(time_step=0.003)
     add_table(plant)
     spec = BagSpec(name="b", size=[0.16, 0.11, 0.04], mass=0.15, xyz=[0.6, 0.0, 0.021],

@@ -15,8 +15,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from models import household, meshes
-from models.household import (OBJECTS_DIR, Approach, ObjectSpec, PartBox, SpecError, TaskSpec,
+from pile_retrieval.models import household, meshes
+from pile_retrieval.models.household import (OBJECTS_DIR, Approach, ObjectSpec, PartBox, SpecError, TaskSpec,
                               load_object_spec, write_obj)
 
 BOX_V = np.array([[x, y, z] for x in (-0.05, 0.05) for y in (-0.03, 0.03) for z in (0.0, 0.1)])
@@ -115,7 +115,7 @@ def test_a_part_box_sticking_out_of_the_mesh_still_loads(tmp_path):
 
 
 def test_an_obj_without_normals_loads_and_renders(tmp_path, monkeypatch):
-    from diagrams.demo_scene import DemoConfig, build_demo_scene
+    from pile_retrieval.diagrams.demo_scene import DemoConfig, build_demo_scene
 
     monkeypatch.setattr(meshes, "GENERATED_DIR", tmp_path / "normals")
 

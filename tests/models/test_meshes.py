@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models import meshes
+from pile_retrieval.models import meshes
 
 # A 0.1 x 0.06 x 0.1 m box: its corners, and its six sides as quads (counter-clockwise seen
 # from outside, 1-based as OBJ counts).

@@ -1,12 +1,12 @@
 """scripts/bench_grasp_metric.py on a tiny case (3 demonstrations, 4 candidates), the extension
 point for more timed rows, and its one-line errors on bad input."""
 
-import importlib.util
+import importlib
 from pathlib import Path
 
 import pytest
 
-from evaluation import grasp_metric_bench as gb
+from pile_retrieval.evaluation import grasp_metric_bench as gb
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "bench_grasp_metric.py"
@@ -14,9 +14,7 @@ SCRIPT = ROOT / "scripts" / "bench_grasp_metric.py"
 
 @pytest.fixture(scope="module")
 def cli():
-    spec = importlib.util.spec_from_file_location("bench_grasp_metric_cli", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module("pile_retrieval.cli." + SCRIPT.stem)
     return mod
 
 

@@ -1,17 +1,18 @@
-"""Every command line (scripts/*.py) parses with evaluation.cli.OneLineParser: --help documents
-each option, and a command-line error is one line on stderr with exit status 2. In process
-(main(argv)), so that it stays fast."""
+"""Every command line (pile_retrieval.cli, one module a verb of `pile-retrieval`, and a thin
+scripts/*.py each) parses with cli.args.OneLineParser: --help documents each option, and a
+command-line error is one line on stderr with exit status 2. In process (main(argv)), so that
+it stays fast."""
 
 import argparse
-import importlib.util
-import os
+import importlib
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from evaluation import cli
+import pile_retrieval.cli as verbs
+from pile_retrieval.cli import args as cli
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = sorted(p.name for p in (ROOT / "scripts").glob("*.py"))
@@ -19,11 +20,7 @@ FOUR = str(ROOT / "models" / "scenarios" / "four_square.yaml")
 
 
 def _module(script: str):
-    spec = importlib.util.spec_from_file_location(Path(script).stem + "_cli_test",
-                                                  ROOT / "scripts" / script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module("pile_retrieval.cli." + Path(script).stem)
 
 
 def _run(script: str, argv, capsys, monkeypatch=None):
@@ -45,8 +42,36 @@ def _run(script: str, argv, capsys, monkeypatch=None):
     return status, out, err, parsers
 
 
-def test_every_script_is_covered():
-    assert len(SCRIPTS) >= 11 and "run_episode.py" in SCRIPTS
+def test_every_command_line_is_a_verb_and_a_script():
+    modules = {p.stem for p in (ROOT / "cli").glob("*.py")} - {"__init__", "args"}
+    assert sorted(verbs.VERBS.values()) == sorted(modules)
+    assert SCRIPTS == sorted(f"{m}.py" for m in modules)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_a_script_only_calls_its_verbs_main(script):
+    text = (ROOT / "scripts" / script).read_text()
+    code = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith(("#", '"""'))]
+    assert code == ["import sys", f"from pile_retrieval.cli.{Path(script).stem} import main",
+                    'if __name__ == "__main__":', "    sys.exit(main())"]
+
+
+def test_the_verbs_are_listed_and_dispatched(capsys, monkeypatch):
+    assert verbs.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for verb in verbs.VERBS:
+        assert f"\n  {verb} " in out
+    assert verbs.main(["fly"]) == 2
+    assert capsys.readouterr().err.startswith("error: unknown verb 'fly'; allowed verbs: run, ")
+    seen = []
+    monkeypatch.setattr(_module("report.py"), "main", lambda argv: seen.append(argv) or 7)
+    assert verbs.main(["report", "runs/x"]) == 7 and seen == [["runs/x"]]
+
+
+def test_the_console_entry_point_runs_the_verbs():
+    exe = Path(sys.executable).with_name("pile-retrieval")
+    r = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "bench-grasp-metric" in r.stdout, r.stderr
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
@@ -115,11 +140,8 @@ def test_bad_values_are_one_line_and_exit_2(script, argv, says, capsys, tmp_path
 
 
 def test_a_bad_option_from_the_shell_is_one_line_and_status_2(tmp_path):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_piles.py"), "--out",
-                        str(tmp_path), "--n", "-3"], capture_output=True, text=True, env=env,
-                       timeout=120)
+                        str(tmp_path), "--n", "-3"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.splitlines() == ["error: argument --n: must be an integer >= 1, got '-3'"]
 

@@ -1,7 +1,7 @@
 """scripts/eval_perception.py: one scenario, one trial into a JSON file and a summary plot; bad
 input is one line on stderr and exit status 2."""
 
-import importlib.util
+import importlib
 import json
 from pathlib import Path
 
@@ -12,10 +12,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def cli():
-    spec = importlib.util.spec_from_file_location("eval_perception_cli",
-                                                  ROOT / "scripts" / "eval_perception.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module("pile_retrieval.cli.eval_perception")
     return mod
 
 

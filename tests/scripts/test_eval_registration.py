@@ -1,9 +1,8 @@
 """scripts/eval_registration.py: a tiny run end to end (1 synthetic trial per occlusion level,
 one simulator pile, the default config) and its answer to bad input."""
 
-import importlib.util
+import importlib
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,9 +16,7 @@ SCRIPT = ROOT / "scripts" / "eval_registration.py"
 
 @pytest.fixture(scope="module")
 def cli():
-    spec = importlib.util.spec_from_file_location("eval_registration_cli", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module("pile_retrieval.cli." + SCRIPT.stem)
     return mod
 
 
@@ -64,10 +61,8 @@ def test_bad_input_is_one_line_and_exit_2(cli, capsys, argv, says):
 
 
 def test_bad_input_from_the_command_line(tmp_path):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
     r = subprocess.run([sys.executable, str(SCRIPT), "--json", str(tmp_path)],
-                       capture_output=True, text=True, env=env, timeout=120)
+                       capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.splitlines() == [f"eval_registration.py: error: argument --json: {tmp_path} "
                                      "is a directory"]

@@ -1,17 +1,16 @@
 """scripts/evaluate_grasp_metric.py end to end on a tiny configuration (one object, one split,
 a few grasps and candidates), and its one-line errors on bad input."""
 
-import importlib.util
+import importlib
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from models.household import OBJECTS_DIR
+from pile_retrieval.models.household import OBJECTS_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "evaluate_grasp_metric.py"
@@ -19,9 +18,7 @@ SCRIPT = ROOT / "scripts" / "evaluate_grasp_metric.py"
 
 @pytest.fixture(scope="module")
 def cli():
-    spec = importlib.util.spec_from_file_location("evaluate_grasp_metric_cli", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module("pile_retrieval.cli." + SCRIPT.stem)
     return mod
 
 
@@ -77,12 +74,11 @@ def test_bad_input_is_one_line_and_status_2(cli, tmp_path, capsys, extra, messag
 
 
 def test_missing_objects_directory_exits_2_with_one_line(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
     for args, message in ((["--objects", str(tmp_path / "nope"), "--out", str(tmp_path / "out")],
                            "objects directory not found"),
                           (["--objects", str(OBJECTS_DIR), "--out", str(tmp_path / "out"), "--splits", "x"],
                            "argument --splits: invalid int value")):
-        r = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, env=env,
+        r = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
                            cwd=tmp_path, timeout=120)
         assert r.returncode == 2
         assert r.stderr.count("\n") == 1 and message in r.stderr, r.stderr

@@ -1,7 +1,7 @@
 """scripts/run_episode.py and scripts/evaluate_planners.py as a user runs them: bad input is one
 line and exit status 2; a tiny evaluation runs end to end."""
 
-import importlib.util
+import importlib
 import json
 from pathlib import Path
 
@@ -12,11 +12,7 @@ FOUR = str(ROOT / "models" / "scenarios" / "four_square.yaml")
 
 
 def _module(script: str):
-    spec = importlib.util.spec_from_file_location(Path(script).stem + "_cli",
-                                                  ROOT / "scripts" / script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module("pile_retrieval.cli." + Path(script).stem)
 
 
 def _main(script: str):

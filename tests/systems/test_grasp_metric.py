@@ -10,12 +10,12 @@ import yaml
 from scipy.spatial import cKDTree
 from scipy.stats import spearmanr
 
-from models.household import OBJECTS_DIR, SpecError, load_object_spec
-from models.robot import GRIPPER
-from systems import grasp_metric as gm
-from systems import grasp_ranking as gr
-from systems.checks import ConfigError
-from systems.cpd import cpd_rigid
+from pile_retrieval.models.household import OBJECTS_DIR, SpecError, load_object_spec
+from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems import grasp_metric as gm
+from pile_retrieval.systems import grasp_ranking as gr
+from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.cpd import cpd_rigid
 
 OBJECTS = OBJECTS_DIR
 
@@ -471,7 +471,7 @@ def test_rank_candidates_reports_unscorable_and_bad_input():
 @pytest.fixture(scope="module")
 def pour_shots(tmp_path_factory):
     """mug_a 'pour' by the scripted demonstrator (diagrams/demo_scene.py, rendered), 11 grasps."""
-    from diagrams.demo_scene import DemoConfig, cached_demonstrations
+    from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations
     spec = load_object_spec(OBJECTS / "mug_a.yaml")
     return spec, cached_demonstrations(spec, "pour", DemoConfig(grasps=11),
                                        tmp_path_factory.mktemp("demos"))
@@ -534,8 +534,8 @@ def test_registration_from_object_poses_recovers_the_grasps_relative_geometry(po
     assert demo.X_HO is not None and len(demo.X_HO) == len(demo.clouds) == 10
     X_CO = d.X_CO[10]
     obj = gm.isolate_object(d.clouds[10], d.p_C[10], params)
-    from systems.grasp_metric import sample_antipodal_grasps
-    from systems.task_grasping import demonstrated_grasps
+    from pile_retrieval.systems.grasp_metric import sample_antipodal_grasps
+    from pile_retrieval.systems.task_grasping import demonstrated_grasps
     seeds_O = demonstrated_grasps(records)
     seeds = (seeds_O[0] @ X_CO[:3, :3].T + X_CO[:3, 3], seeds_O[1] @ X_CO[:3, :3].T)
     cands = sample_antipodal_grasps(obj, 30, np.random.default_rng(0), GRIPPER, seeds=seeds,

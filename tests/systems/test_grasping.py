@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-from models.robot import GRIPPER, GripperGeometry
-from systems.checks import ConfigError
-from systems.grasping import (GraspCandidates, GraspConfig, GraspFilterBank,
+from pile_retrieval.models.robot import GRIPPER, GripperGeometry
+from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.grasping import (GraspCandidates, GraspConfig, GraspFilterBank,
                               best_bbox, edge_responses, find_grasps, generate_gripper_filter,
                               reaching_grasps,
                               generate_obst_filter, make_grasp, obstacle_weighted_area,
                               rectangle_points, reduce_to_height, reduce_to_image, valid_grasp,
                               valid_grasp_obst)
-from systems.table_grid import TableGrid
+from pile_retrieval.systems.table_grid import TableGrid
 
 GRID = TableGrid()
 CFG = GraspConfig()

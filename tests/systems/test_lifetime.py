@@ -6,7 +6,7 @@ import weakref
 
 from pydrake.all import AbstractValue, DiagramBuilder, LeafSystem, Simulator
 
-from systems.lifetime import weak
+from pile_retrieval.systems.lifetime import weak
 
 
 class _Out(LeafSystem):
@@ -42,8 +42,8 @@ def test_a_bound_method_callback_would_keep_it():
 
 
 def test_an_episode_is_freed():
-    from diagrams.episode import build_episode
-    from diagrams.scenario import SCENARIO_DIR, load_scenario
+    from pile_retrieval.diagrams.episode import build_episode
+    from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
     refs = []
     for planner in ("nbo", "oracle", "scripted"):
         ep = build_episode(load_scenario(SCENARIO_DIR / "single_visible.yaml",

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from systems.object_pose import free_space_violation, free_space_violations, same_pose
+from pile_retrieval.systems.object_pose import free_space_violation, free_space_violations, same_pose
 
 # A 64 x 48 camera at the world origin looking along +z (X_WC = I), 1 px ~ 1.6 mm at 1 m.
 FX = FY = 640.0

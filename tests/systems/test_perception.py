@@ -8,7 +8,7 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from systems.perception import (ColorSpec, Region, Rgb2dSegmenter, SegmenterConfig,
+from pile_retrieval.systems.perception import (ColorSpec, Region, Rgb2dSegmenter, SegmenterConfig,
                                 grow_side_faces,
                                 color_distance, depth_to_points, intrinsics, label_boundary,
                                 match_colors, top_adjacency_graph, region_of_interest, segment_rgbd,
@@ -486,7 +486,7 @@ def test_system_with_fixed_inputs():
 
 
 def test_system_ports_and_evaluation_only_on_demand(monkeypatch):
-    import systems.perception as perception
+    import pile_retrieval.systems.perception as perception
     calls = []
     real = perception.segment_rgbd
     monkeypatch.setattr(perception, "segment_rgbd", lambda *a: calls.append(1) or real(*a))
@@ -548,8 +548,8 @@ def test_wrong_size_input_gives_a_clear_error():
 
 def test_config_loads_from_yaml_and_from_a_scenario():
     from pydrake.common.yaml import yaml_load_typed
-    from diagrams.scenario import load_scenario_text
-    from systems.perception import config_from_scenario
+    from pile_retrieval.diagrams.scenario import load_scenario_text
+    from pile_retrieval.systems.perception import config_from_scenario
     cfg = yaml_load_typed(schema=SegmenterConfig, data=(
         "colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\n"
         "target_color: red\non_top_min_dz: 0.02\n"))
@@ -586,7 +586,7 @@ def test_view_polygon_of_a_camera_looking_straight_down():
     # 1 m above (0.5, 0): the corner rays leave at tan(22.5 deg) vertically and 4/3 of that
     # horizontally; the bag-top plane 0.5 m below the camera is seen half as wide.
     from pydrake.math import RigidTransform, RollPitchYaw
-    from systems.perception import Segmentation, in_convex_polygon, view_polygon_xy
+    from pile_retrieval.systems.perception import Segmentation, in_convex_polygon, view_polygon_xy
     X_WC = RigidTransform(RollPitchYaw(np.pi, 0.0, 0.0), [0.5, 0.0, 1.0])
     poly = view_polygon_xy(X_WC, 640, 480, 45.0)
     half = np.tan(np.radians(22.5))

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from pydrake.all import AbstractValue, RotationMatrix
 
-from models import robot
-from systems.grasping import X_WG_top_down
-from systems.pick_and_place import (
+from pile_retrieval.models import robot
+from pile_retrieval.systems.grasping import X_WG_top_down
+from pile_retrieval.systems.pick_and_place import (
     ControllerKinematics,
     PickAndPlace,
     PickAndPlaceParams,

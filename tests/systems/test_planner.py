@@ -20,15 +20,15 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
-from models.robot import GRIPPER
-from systems.checks import ConfigError
-from systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
-from systems.perception import Region, Segmentation
-from systems.planner import (BaselinePlanner, Exclusion, Exclusions, NextBestOption,
+from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
+from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.planner import (BaselinePlanner, Exclusion, Exclusions, NextBestOption,
                              PlanDecision, PlannerConfig, Scene, bag_ends, baseline_plan,
                              branches, blockers, build_tree, nbo_plan)
-from systems.registration import TargetEstimate
-from systems.table_grid import TableGrid
+from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.table_grid import TableGrid
 
 GRID = TableGrid()
 T = (0.50, 0.70, -0.035, 0.035)

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from models import robot
-from models.world import PILE_HALF_WIDTH, PILE_R, in_pile_area
-from systems.grasping import X_WG_top_down
-from systems.pick_and_place import (ControllerKinematics, PickAndPlaceParams, PickRequest,
+from pile_retrieval.models import robot
+from pile_retrieval.models.world import PILE_HALF_WIDTH, PILE_R, in_pile_area
+from pile_retrieval.systems.grasping import X_WG_top_down
+from pile_retrieval.systems.pick_and_place import (ControllerKinematics, PickAndPlaceParams, PickRequest,
                                     plan_pick)
 
 DROP = np.array([0.30, 0.45, 0.05])

@@ -4,15 +4,15 @@ d1 > d2 rule, the degenerate inputs and the TargetShapeEstimator system."""
 import numpy as np
 import pytest
 
-from systems.checks import ConfigError
-from systems.perception import Region, Segmentation
-from systems.registration import (METHODS, OccluderField, RegistrationConfig,
+from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.registration import (METHODS, OccluderField, RegistrationConfig,
                                   RegistrationError, TargetEstimate, TargetShapeEstimator,
                                   Template, apply_xy, chamfer, correspondence,
                                   estimate_from_segmentation, footprint_on_grid, iou,
                                   register_target, rigid_register_xy, template_from_size,
                                   tps_kernel, tps_rpm)
-from systems.table_grid import TableGrid
+from pile_retrieval.systems.table_grid import TableGrid
 
 BAG = (0.16, 0.11, 0.04)
 
@@ -107,7 +107,7 @@ def test_tps_rpm_recovers_known_tps_warp():
 def test_icp_recovers_rigid_motion_of_asymmetric_shape():
     # An L-shaped template (no symmetry, so the pose is unique).
     poly = np.array([[0, 0], [0.12, 0], [0.12, 0.04], [0.04, 0.04], [0.04, 0.10], [0, 0.10]])
-    from systems.registration import _resample_closed
+    from pile_retrieval.systems.registration import _resample_closed
     outline = _resample_closed(poly, 0.004)
     pts = np.column_stack([outline, np.full(len(outline), 0.03)])
     tpl = Template(points=pts, outline=outline, thickness=0.03)
@@ -313,7 +313,7 @@ def test_a_target_cut_by_the_image_edge_is_estimated_whole():
     # boundary points along the edge are where the view ends (dropped), and what lies beyond
     # the view is neither free table (rigid score) nor held onto the visible part (the d1 > d2
     # rule): the estimate's centre lies within 1 cm of the bag's.
-    from systems.perception import label_boundary
+    from pile_retrieval.systems.perception import label_boundary
     res, x0, y_edge = 0.0025, 0.15, -0.49
     X_WB = h2(0.1, (0.33, -0.50))
     H, W = 56, 160

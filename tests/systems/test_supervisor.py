@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from pydrake.all import AbstractValue, RigidTransform, Simulator
 
-from systems.grasping import Grasp
-from systems.pick_and_place import PickStatus
-from systems.planner import PlanDecision
-from systems.supervisor import (EpisodeMode, Supervisor, SupervisorParams, TargetCheck,
+from pile_retrieval.systems.grasping import Grasp
+from pile_retrieval.systems.pick_and_place import PickStatus
+from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.systems.supervisor import (EpisodeMode, Supervisor, SupervisorParams, TargetCheck,
                                 pick_request)
 
 PLACE, DROP = [0.30, -0.45, 0.05], [0.30, 0.45, 0.05]

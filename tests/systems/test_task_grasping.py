@@ -3,8 +3,8 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from models.robot import GRIPPER
-from systems.task_grasping import boxes_contain, boxes_meet_columns, gripper_boxes, swept_boxes
+from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems.task_grasping import boxes_contain, boxes_meet_columns, gripper_boxes, swept_boxes
 
 
 def _discrete_sweep(X, opening, sweep, step):

@@ -12,17 +12,17 @@ what is tested is the planner: candidates, their validity and obstacles, *BBox a
 import numpy as np
 import pytest
 
-from models.household import load_object_spec
-from models.robot import GRIPPER
-from systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
-from systems.object_pose import object_model
-from systems.perception import Region, Segmentation
-from systems.planner import PlannerConfig, Scene
-from systems.registration import TargetEstimate
-from systems.table_grid import TableGrid
-from systems.task_grasping import TaskCandidate, TaskGraspConfig, assess_candidate, sample_candidates
-from systems.task_planner import mark_suitable, nbo_task_plan
-from truth.task_grasp import in_part
+from pile_retrieval.models.household import load_object_spec
+from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
+from pile_retrieval.systems.object_pose import object_model
+from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.planner import PlannerConfig, Scene
+from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.table_grid import TableGrid
+from pile_retrieval.systems.task_grasping import TaskCandidate, TaskGraspConfig, assess_candidate, sample_candidates
+from pile_retrieval.systems.task_planner import mark_suitable, nbo_task_plan
+from pile_retrieval.truth.task_grasp import in_part
 
 SPEC = load_object_spec("models/objects/mug_b.yaml")
 H_BOX = (0.53, 0.67, 0.06, 0.145, 0.10)
@@ -118,8 +118,8 @@ def test_a_free_target_is_taken_by_its_part(pile):
 def test_the_suitability_threshold_scores_demonstrations_as_candidates_are_scored():
     # Known answer on a made-up set of 3 demonstrations: pair metrics chosen so that each
     # demonstration's leave-one-out m_suit is known, over all others and over its best one.
-    from systems.grasp_metric import DemoSet, NormParams
-    from systems.task_grasping import suitability_threshold
+    from pile_retrieval.systems.grasp_metric import DemoSet, NormParams
+    from pile_retrieval.systems.task_grasping import suitability_threshold
     pairs = {(0, 1): dict(d_reg=0.001, d_rot=0.0, d_rot_sym=0.0, d_cp=0.0),
              (0, 2): dict(d_reg=0.002, d_rot=1.0, d_rot_sym=1.0, d_cp=0.02),
              (1, 2): dict(d_reg=0.003, d_rot=0.5, d_rot_sym=0.5, d_cp=0.01)}

@@ -8,8 +8,8 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.math import SpatialVelocity
 
-from models.bags import box_tet_mesh
-from truth.bag_state import BagLayout, box_points_from_above, fem_state, lumped_state
+from pile_retrieval.models.bags import box_tet_mesh
+from pile_retrieval.truth.bag_state import BagLayout, box_points_from_above, fem_state, lumped_state
 
 
 def test_lumped_state_from_body_poses_and_velocities():

@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from models.robot import GRIPPER
-from systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
-from systems.perception import Region, Segmentation
-from systems.planner import PlannerConfig
-from systems.table_grid import TableGrid
-from truth import relations
-from truth.bag_state import BagState
-from truth.oracle import OraclePlanner, oracle_plan, oracle_removals, pile_scene
+from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
+from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.planner import PlannerConfig
+from pile_retrieval.systems.table_grid import TableGrid
+from pile_retrieval.truth import relations
+from pile_retrieval.truth.bag_state import BagState
+from pile_retrieval.truth.oracle import OraclePlanner, oracle_plan, oracle_removals, pile_scene
 
 GRID = TableGrid()
 THICK = 0.04

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from models.world import PILE_X
-from truth import relations
-from truth.bag_state import BagState
+from pile_retrieval.models.world import PILE_X
+from pile_retrieval.truth import relations
+from pile_retrieval.truth.bag_state import BagState
 
 SIZE = (0.14, 0.085, 0.04)
 

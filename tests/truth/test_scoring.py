@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from systems.perception import ColorSpec, SegmenterConfig, Segmentation, intrinsics, segment_rgbd
-from truth import relations
-from truth import scoring as gt
-from truth.bag_state import BagState, box_corners
+from pile_retrieval.systems.perception import ColorSpec, SegmenterConfig, Segmentation, intrinsics, segment_rgbd
+from pile_retrieval.truth import relations
+from pile_retrieval.truth import scoring as gt
+from pile_retrieval.truth.bag_state import BagState, box_corners
 
 H, W = 480, 640
 RED = (204, 25, 25)

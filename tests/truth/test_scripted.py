@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from models.robot import GRIPPER, GripperGeometry
-from systems.grasping import GraspConfig
-from truth import relations
-from truth.bag_state import BagState
-from truth.scripted import ScriptedPlanner, bag_grasp, scripted_plan
+from pile_retrieval.models.robot import GRIPPER, GripperGeometry
+from pile_retrieval.systems.grasping import GraspConfig
+from pile_retrieval.truth import relations
+from pile_retrieval.truth.bag_state import BagState
+from pile_retrieval.truth.scripted import ScriptedPlanner, bag_grasp, scripted_plan
 
 SIZE = (0.14, 0.085, 0.04)
 

@@ -1,0 +1,98 @@
+"""Writes random piles in the scenario schema (evaluation/piles.py): DIR/pile_<k>.yaml, and
+DIR/piles.json with each pile's bag count, cover level and (measured after settling) how much of
+the target the camera cannot see; prints that distribution.
+
+    python scripts/make_piles.py --n 100 --bags 6-12 --seed 2027 --out runs/piles_2027
+
+The same seed gives the same files. Bad input is one line on stderr and exit status 2.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error
+from pile_retrieval.evaluation.piles import PileSpec
+
+
+def parse_args(argv=None):
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=integer(1), default=100, help="number of piles (default 100)")
+    ap.add_argument("--bags", default="6-12", help="bags per pile, a range LO-HI (default 6-12)")
+    ap.add_argument("--seed", type=integer(0), default=0, help="seed of the piles (default 0)")
+    spec = PileSpec()
+    for dim in ("length", "width", "thickness"):
+        lo, hi = getattr(spec, dim)
+        ap.add_argument(f"--{dim}", default=f"{lo}-{hi}",
+                        help=f"range of a bag's {dim}, m, LO-HI (default {lo}-{hi})"
+                        + ("; capped by the gripper's opening" if dim == "width" else ""))
+    ap.add_argument("--out", required=True, type=out_dir, help="output directory")
+    ap.add_argument("--no-measure", action="store_true",
+                    help="do not settle each pile to measure how hidden its target is")
+    return ap.parse_args(argv)
+
+
+def bag_range(text: str) -> tuple:
+    lo, _, hi = text.partition("-")
+    if not (lo.isdigit() and hi.isdigit() and 1 <= int(lo) <= int(hi)):
+        raise ValueError(f"--bags: {text!r} is not a range LO-HI of bag counts, e.g. 6-12")
+    return int(lo), int(hi)
+
+
+def size_range(option: str, text: str) -> tuple:
+    """(LO, HI) metres from 'LO-HI', 0 < LO <= HI."""
+    lo, _, hi = text.partition("-")
+    try:
+        value = float(lo), float(hi)
+    except ValueError:
+        value = None
+    if value is None or not 0 < value[0] <= value[1]:
+        raise ValueError(f"--{option}: {text!r} is not a range LO-HI of metres with "
+                         f"0 < LO <= HI, e.g. 0.11-0.17")
+    return value
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        bags = bag_range(args.bags)
+        sizes = {dim: size_range(dim, getattr(args, dim))
+                 for dim in ("length", "width", "thickness")}
+        if args.n < 1 or args.seed < 0:
+            raise ValueError(f"--n must be >= 1 and --seed >= 0, got {args.n} and {args.seed}")
+    except ValueError as e:
+        return print_error(e)
+    import yaml
+    from tqdm import tqdm
+
+    from pile_retrieval.diagrams.scenario import Scenario, scenario_from_raw, widest_graspable
+    from pile_retrieval.evaluation import piles
+
+    spec = piles.PileSpec(bags=bags, max_width=widest_graspable(Scenario()), **sizes)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for k in tqdm(range(args.n), desc="piles", unit="pile"):
+        raw = piles.make_pile(args.seed, k, spec)
+        about = raw.pop("_about")
+        path = out / f"pile_{k:03d}.yaml"
+        header = (f"# Random pile {k} of seed {args.seed} (scripts/make_piles.py): "
+                  f"{about['bags']} bags, cover level {about['cover_level']}\n")
+        path.write_text(header + yaml.safe_dump(raw, sort_keys=False, default_flow_style=None,
+                                                width=120))
+        scenario = scenario_from_raw(raw, str(path))  # the file is a valid scenario
+        if not args.no_measure:
+            about["target_hidden"] = round(piles.hidden_fraction(scenario), 3)
+        rows.append({"file": path.name, **about})
+    (out / "piles.json").write_text(json.dumps(rows, indent=1))
+    print(f"wrote {args.n} piles to {out} (seed {args.seed}, {bags[0]}-{bags[1]} bags)")
+    key = "cover_level" if args.no_measure else "target_hidden"
+    print("cover level drawn per pile:" if args.no_measure else
+          "fraction of the target hidden from the camera after settling, piles per bin:")
+    for lo, hi, count in piles.histogram([r[key] for r in rows]):
+        print(f"  [{lo:.2f}, {min(hi, 1.0):.2f}{']' if hi > 1 else ')'} {count:4d} {'#' * count}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
