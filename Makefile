@@ -12,7 +12,7 @@ FIND_PYTHON := for c in python3.12 python3.13 python3.14 python3 $$(ls -d $$HOME
 
 DEMO_OUT ?= runs/demo
 
-.PHONY: demo test install system-deps clean
+.PHONY: demo test lint install system-deps clean
 
 system-deps:
 	@# open3d needs libusb-1.0 at import time.
@@ -43,6 +43,17 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# The linter, the formatter's check and the type checker (systems/ and truth/). The type checker
+# reads the package through a tree of links named as it installs (pile_retrieval/systems ->
+# systems/), since the editable install maps the names at import time only.
+TYPECHECK := build/typecheck
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	@mkdir -p $(TYPECHECK)/pile_retrieval
+	@for room in systems truth diagrams evaluation models cli; do ln -sfn ../../../$$room $(TYPECHECK)/pile_retrieval/$$room; done
+	cd $(TYPECHECK) && ../../$(VENV)/bin/mypy --config-file ../../pyproject.toml -p pile_retrieval.systems -p pile_retrieval.truth
 
 clean:
 	rm -rf $(VENV) build *.egg-info
