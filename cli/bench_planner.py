@@ -47,7 +47,7 @@ def main(argv=None) -> int:
         return print_error(e)
     from pile_retrieval.evaluation import planner_bench as pb
     from pile_retrieval.models.robot import GRIPPER
-    from pile_retrieval.systems.grasping import GraspFilterBank
+    from pile_retrieval.systems.grasp_filters import GraspFilterBank
     from pile_retrieval.systems.planner import PlannerConfig
 
     config = PlannerConfig()

@@ -36,7 +36,7 @@ from pile_retrieval.models.bags import IN_PLANE_LIMIT_DEG
 from pile_retrieval.models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y,
                           in_pile_area, pile_area_text)
 from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.grasping import max_object_width
+from pile_retrieval.systems.grasp_filters import max_object_width
 from pile_retrieval.systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
 from pile_retrieval.systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
 from pile_retrieval.systems.planner import PlannerConfig, check_planner_config

@@ -12,7 +12,8 @@ import time
 import numpy as np
 
 from pile_retrieval.models.robot import GRIPPER
-from pile_retrieval.systems.grasping import GraspFilterBank, best_bbox, rectangle_points
+from pile_retrieval.systems.grasp_filters import GraspFilterBank
+from pile_retrieval.systems.grasping import best_bbox, rectangle_points
 from pile_retrieval.systems.perception import Region, Segmentation
 from pile_retrieval.systems.planner import (NextBestOption, PlannerConfig, Scene, baseline_plan, branches,
                              build_tree, nbo_plan, target_image)

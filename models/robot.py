@@ -59,7 +59,7 @@ IIWA_HOME_Q = np.array([0.0, -0.42, 0.0, -1.78, 0.0, 1.78, 0.0])
 @dataclass
 class GripperGeometry:
     """The parallel-jaw gripper, metres: the one description of it. The SDF (`gripper_sdf`), the
-    grasp filters (systems/grasping.py), pick and place and the grasp metric all read it.
+    grasp filters (systems/grasp_filters.py), pick and place and the grasp metric all read it.
 
     Frames (see the module docstring): P the palm (= the flange F), G "gripper_tcp" between the
     finger pads at the pad centre, +z_G the approach (palm -> fingertips), +y_G the closing

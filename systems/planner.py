@@ -37,8 +37,8 @@ from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.models.world import PILE_MARGIN, in_pile_area
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.grasping import (Grasp, GraspCandidates, GraspConfig, GraspFilterBank,
-                              check_grasp_config,
+from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank, check_grasp_config
+from pile_retrieval.systems.grasping import (Grasp, GraspCandidates,
                               best_bbox, edge_responses, grasp_score, make_grasp,
                               obstacle_weighted_area, reaching_grasps, reduce_to_height,
                               reduce_to_image)

@@ -25,7 +25,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.models.robot import GripperGeometry
-from pile_retrieval.systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
+from pile_retrieval.systems.grasp_filters import GraspFilterBank
+from pile_retrieval.systems.grasping import reduce_to_height, reduce_to_image
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.perception import Segmentation
 from pile_retrieval.systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene, bag_ends,

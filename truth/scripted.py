@@ -18,7 +18,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.models.robot import GripperGeometry
-from pile_retrieval.systems.grasping import Grasp, GraspConfig, X_WG_top_down
+from pile_retrieval.systems.grasp_filters import GraspConfig
+from pile_retrieval.systems.grasping import Grasp, X_WG_top_down
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.planner import PlanDecision
 from pile_retrieval.truth import relations

@@ -8,7 +8,7 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from pile_retrieval.models.robot import GRIPPER, GripperGeometry
-from pile_retrieval.systems.grasping import GraspConfig
+from pile_retrieval.systems.grasp_filters import GraspConfig
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import BagState
 from pile_retrieval.truth.scripted import ScriptedPlanner, bag_grasp, scripted_plan
