@@ -46,7 +46,8 @@ from pile_retrieval.diagrams.scenario import Scenario, ScenarioError, scenario_y
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
 from pile_retrieval.systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics
-from pile_retrieval.systems.pick_and_place import ControllerKinematics, PickAndPlace
+from pile_retrieval.systems.pick_and_place import PickAndPlace
+from pile_retrieval.systems.pick_motion import ControllerKinematics
 from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
 from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
 from pile_retrieval.systems.registration import TargetShapeEstimator

@@ -17,7 +17,7 @@ the camera shows the target in the drop bin (carried off under another bag).
 
 Ports:
     inputs   "decision"      abstract systems.planner.PlanDecision (read in PLAN only)
-             "status"        abstract systems.pick_and_place.PickStatus
+             "status"        abstract systems.pick_interface.PickStatus
              "target_check"  abstract TargetCheck: is the target at its place, and at rest?
                              The episode wires the simulator's judgement (truth.monitor) here;
                              a robot would wire its own check.
@@ -41,7 +41,7 @@ from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.pick_and_place import PickRequest, PickStatus
+from pile_retrieval.systems.pick_interface import PickRequest, PickStatus
 from pile_retrieval.models.world import BIN_INNER
 from pile_retrieval.systems.planner import Exclusion, Exclusions, PlanDecision
 

@@ -9,12 +9,10 @@ from pydrake.all import AbstractValue, RotationMatrix
 
 from pile_retrieval.models import robot
 from pile_retrieval.systems.grasping import X_WG_top_down
-from pile_retrieval.systems.pick_and_place import (
+from pile_retrieval.systems.pick_and_place import PickAndPlace
+from pile_retrieval.systems.pick_interface import PickAndPlaceParams, PickRequest, PickStatus
+from pile_retrieval.systems.pick_motion import (
     ControllerKinematics,
-    PickAndPlace,
-    PickAndPlaceParams,
-    PickRequest,
-    PickStatus,
     flipped,
     lay_path,
     line,

@@ -11,8 +11,8 @@ import pytest
 from pile_retrieval.models import robot
 from pile_retrieval.models.world import PILE_HALF_WIDTH, PILE_R, in_pile_area
 from pile_retrieval.systems.grasping import X_WG_top_down
-from pile_retrieval.systems.pick_and_place import (ControllerKinematics, PickAndPlaceParams, PickRequest,
-                                    plan_pick)
+from pile_retrieval.systems.pick_interface import PickAndPlaceParams, PickRequest
+from pile_retrieval.systems.pick_motion import ControllerKinematics, plan_pick
 
 DROP = np.array([0.30, 0.45, 0.05])
 
