@@ -38,10 +38,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
-from pydrake.all import DiagramBuilder, EventStatus, Meshcat, MeshcatParams, Simulator
+from pydrake.all import DiagramBuilder, Meshcat, MeshcatParams
 
 from pile_retrieval.diagrams import recording, replay
+from pile_retrieval.diagrams.episode_result import assemble_result, print_summary
+from pile_retrieval.diagrams.episode_simulation import simulate_episode
 from pile_retrieval.diagrams.scenario import Scenario, ScenarioError, scenario_yaml
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
@@ -253,79 +254,6 @@ def _free_port(start: int = 7100) -> int:
     raise RuntimeError("no free local port for Meshcat")
 
 
-def _bags(ep: Episode, context) -> dict:
-    return ep.monitor.GetOutputPort("bags").Eval(ep.monitor.GetMyContextFromRoot(context))
-
-
-def _finite(bags: dict) -> bool:
-    return all(np.isfinite(b.p_WO).all() for b in bags.values())
-
-
-def _simulate(ep: Episode, max_sim_time: float, progress: bool):
-    """Runs until the supervisor finishes or max_sim_time; returns (state, sim time, reason,
-    final bag states, error). The simulator stops at the step where the supervisor finishes,
-    so the final state is the one its verdict was made on. A simulation that fails (the solver
-    does not converge, the state turns NaN) or a system that raises ends the episode with the
-    reason; the last good state is what the episode reports."""
-    from tqdm import tqdm
-    simulator = Simulator(ep.diagram)
-    simulator.set_target_realtime_rate(0.0)
-    context = simulator.get_mutable_context()
-    sup_context = ep.supervisor.GetMyContextFromRoot(context)
-    state_port = ep.supervisor.GetOutputPort("state")
-
-    def stop_when_finished(root_context):
-        if state_port.Eval(ep.supervisor.GetMyContextFromRoot(root_context)).finished:
-            return EventStatus.ReachedTermination(ep.supervisor, "the supervisor finished")
-        return EventStatus.Succeeded()
-
-    simulator.set_monitor(stop_when_finished)
-    if ep.visualizer is not None:
-        ep.visualizer.StartRecording(set_transforms_while_recording=False)
-    simulator.Initialize()
-    bar = tqdm(total=round(max_sim_time, 1), unit="sim s", disable=not progress,
-               bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
-    state = state_port.Eval(sup_context)
-    final, error = _bags(ep, context), None
-    while context.get_time() < max_sim_time - 1e-9 and not state.finished:
-        t0 = context.get_time()
-        try:
-            simulator.AdvanceTo(min(t0 + 0.25, max_sim_time))
-            bags = _bags(ep, context)
-            if not _finite(bags):
-                raise FloatingPointError("the simulation diverged (a bag's pose is not finite)")
-        except Exception as e:  # noqa: BLE001 - the episode ends with the reason, not a traceback
-            error = f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
-            break
-        final = bags
-        bar.update(context.get_time() - t0)
-        state = state_port.Eval(sup_context)
-        bar.set_postfix_str(f"{state.mode.name} actions={state.n_actions}", refresh=False)
-    bar.total = bar.n = round(context.get_time(), 1)  # ended early: show the bar complete
-    bar.refresh()
-    bar.close()
-    if error is not None:
-        reason = f"the episode stopped at t = {context.get_time():.2f} s: {error}"
-    elif state.finished:
-        reason = state.reason
-    else:
-        reason = f"simulated time limit ({max_sim_time:.0f} s) reached"
-    ep.task_grasp = (None if ep.task_judge is None else ep.task_judge.GetOutputPort(
-        "task_grasp").Eval(ep.task_judge.GetMyContextFromRoot(context)))
-    return state, context.get_time(), reason, final, error
-
-
-def task_grasp_result(scenario: Scenario, record) -> dict:
-    """episode.json's task fields: the task, and whether the target was carried by its part
-    throughout (truth.task_grasp; False when it was never carried, None without a task)."""
-    if record is None:
-        return {"task": scenario.task, "task_grasp_success": None, "task_grasp": None}
-    return {"task": scenario.task,
-            "task_grasp_success": bool(record.success),
-            "task_grasp": {"carried_samples": record.carried, "inside_samples": record.inside,
-                           "contact_points_O": record.points_O[::10]}}
-
-
 def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
                 figures: bool = True, progress: bool = True, verbose: bool = True,
                 trial: Optional[int] = None, max_sim_time: Optional[float] = None) -> dict:
@@ -342,14 +270,8 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
     ep = build_episode(scenario, meshcat, figures)
     if max_sim_time is None:
         max_sim_time = scenario.supervisor.settle_s + 14.0 * scenario.supervisor.max_actions
-    state, sim_time, reason, final, error = _simulate(ep, max_sim_time, progress)
-    labels = ep.handles.bag_labels
-    result = recording.episode_result(scenario, state, ep.recorder, final, labels, sim_time,
-                                      reason, trial)
-    result["fault"] = error  # the simulation or a system failed (the reason says where)
-    result["derived_config"] = recording.derived_config(ep.segmenter_config, ep.planner_config)
-    result.update(task_grasp_result(scenario, ep.task_grasp))
-    result["replay_bytes"] = None  # size of recording.html (with sim_time_s: bytes per minute)
+    state, sim_time, reason, final, error = simulate_episode(ep, max_sim_time, progress)
+    result = assemble_result(scenario, ep, state, final, sim_time, reason, error, trial)
     (out / "scenario.yaml").write_text(scenario_yaml(scenario))
     if meshcat is not None:
         decisions = [(k, e.t, ep.recorder.capture_at(e.t))
@@ -359,22 +281,10 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
     if figures:
         cam = scenario.camera
         result["figures"] = recording.write_figures(
-            result, ep.recorder, intrinsics(cam.width, cam.height, cam.fov_y_deg), labels, out)
+            result, ep.recorder, intrinsics(cam.width, cam.height, cam.fov_y_deg),
+            ep.handles.bag_labels, out)
     result["wall_time_s"] = round(time.time() - t_wall, 2)
     (out / "episode.json").write_text(json.dumps(result, indent=2))
     if verbose:
-        task = (f" task {result['task']}: grasp {'ok' if result['task_grasp_success'] else 'not'} "
-                f"by its part" if result["task"] else "")
-        print(f"episode {scenario.name}: success={result['success']}{task} actions={result['actions']} "
-              f"removed={result['removed']} sim {result['sim_time_s']:.1f} s, "
-              f"wall {result['wall_time_s']:.1f} s ({reason})")
-        print(f"log:    {out / 'episode.json'} (resolved scenario: {out / 'scenario.yaml'})")
-        if meshcat is not None:
-            per_min = result["replay_bytes"] / max(result["sim_time_s"], 1e-9) * 60
-            print(f"replay: {out / 'recording.html'} (open it in a browser; "
-                  f"{result['replay_bytes'] / 1e6:.1f} MB, {per_min / 1e6:.1f} MB per simulated "
-                  "minute)")
-        if result["figures"]:
-            print(f"step figures: {out}/decision_<k>.png ({len(result['figures'])}: "
-                  f"{', '.join(result['figures'])})")
+        print_summary(scenario, result, out, reason, meshcat is not None)
     return result

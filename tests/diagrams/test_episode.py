@@ -144,7 +144,7 @@ def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monke
     # the run stops at the next check, says why, and writes episode.json.
     import numpy as np
     from pydrake.all import Simulator
-    from pile_retrieval.diagrams import episode as episode_module
+    from pile_retrieval.diagrams import episode_simulation
 
     class NanAfterStart(Simulator):
         def Initialize(self):
@@ -154,7 +154,7 @@ def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monke
             x = ctx.get_mutable_discrete_state(0)   # SetPositions refuses a NaN
             x.SetAtIndex(plant.num_positions() - 1, np.nan)
             return status
-    monkeypatch.setattr(episode_module, "Simulator", NanAfterStart)
+    monkeypatch.setattr(episode_simulation, "Simulator", NanAfterStart)
     r = run_episode(load_scenario_text(ONE_BAG), out_dir=tmp_path, record=False, figures=False,
                     progress=False, verbose=False)
     assert not r["success"] and "non-finite" in r["fault"]
