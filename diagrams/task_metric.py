@@ -1,7 +1,7 @@
 """The task-oriented grasp metric in the episode: its configuration, demonstrations and systems.
 
 For a scenario whose target is a household object with a task, the episode's nbo-task planner
-needs the TaskGraspMetric (systems/grasp_metric.py) loaded with that object's demonstrations
+needs the TaskGraspMetric (systems/task_grasp_metric_system.py) loaded with that object's demonstrations
 of that task. They are recorded by the scripted demonstrator (diagrams/demo_scene.py) for that
 spec on first use and cached on disk (keyed by the mesh, the task and the demonstrator's
 config), or read from a saved set the scenario names (objects[i].demonstrations).
@@ -27,9 +27,9 @@ import numpy as np
 from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations, load_demonstrations
 from pile_retrieval.models.meshes import GENERATED_DIR
 from pile_retrieval.systems import checks
-from pile_retrieval.systems.grasp_metric import (NORMALIZATIONS, GraspRecord, MetricParams, TaskGraspMetric,
-                                  check_metric_params)
+from pile_retrieval.systems.grasp_metric import NORMALIZATIONS, GraspRecord, MetricParams, check_metric_params
 from pile_retrieval.systems.object_pose import ObjectPoseConfig, check_object_pose_config, object_model
+from pile_retrieval.systems.task_grasp_metric_system import TaskGraspMetric
 from pile_retrieval.systems.task_grasping import (TaskGraspConfig, check_task_grasp_config, demonstrated_grasps,
                                    suitability_threshold)
 

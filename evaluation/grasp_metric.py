@@ -30,7 +30,9 @@ from tqdm import tqdm
 from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations, demo_cache_key
 from pile_retrieval.models.household import ObjectSpec, load_object_dir
 from pile_retrieval.systems import grasp_metric as gm
+from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError, at_least, require
+from pile_retrieval.systems.grasp_frames import to_gripper_frame
 
 METRICS = ("d_rot", "d_cp", "m_suit")
 # Columns of a pair's row in the pair matrices.
@@ -152,7 +154,7 @@ def isolate_all(specs, demos, params: gm.MetricParams, progress=True):
             lst = []
             for k, (c, X, p) in enumerate(zip(d.clouds, d.X_CG, d.p_C)):
                 try:
-                    lst.append(gm.to_gripper_frame(gm.isolate_object(c, p, params), X, p))
+                    lst.append(to_gripper_frame(gm.isolate_object(c, p, params), X, p))
                 except gm.Unscorable as e:
                     lst.append(None)
                     tqdm.write(f"unscorable demonstration {s.name}/{t} #{k}: {e}")
@@ -461,7 +463,7 @@ def antipodal_scene(d, i, ds: gm.DemoSet, part, cfg: EvalConfig, rng):
         obj_C = gm.isolate_object(d.clouds[i], d.p_C[i], params)
     except gm.Unscorable:
         return None
-    cands = gm.sample_antipodal_grasps(obj_C, cfg.antipodal_candidates, rng, cfg.demo.gripper)
+    cands = sample_antipodal_grasps(obj_C, cfg.antipodal_candidates, rng, cfg.demo.gripper)
     X_OC = np.linalg.inv(d.X_CO[i])
     half = 0.5 * np.asarray(part.size) + PART_MARGIN
     scores, labels = [], []

@@ -33,6 +33,7 @@ from pile_retrieval.evaluation.grasp_metric import PART_MARGIN, EvalError, avera
 from pile_retrieval.models.household import load_object_dir
 from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems import grasp_ranking as gr
+from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError, at_least, require
 
 TARGET_S = 2.0   # issue 12: 50 candidates x 18 demonstrations
@@ -100,7 +101,7 @@ def prepare_view(spec, task, cfg: BenchConfig) -> View:
             obj = gm.isolate_object(d.clouds[i], d.p_C[i], cfg.metric)
         except gm.Unscorable:
             continue
-        cands = gm.sample_antipodal_grasps(obj, cfg.n_cands, rng, demo_cfg.gripper)
+        cands = sample_antipodal_grasps(obj, cfg.n_cands, rng, demo_cfg.gripper)
         if len(cands) < cfg.n_cands:
             continue
         X_OC = np.linalg.inv(d.X_CO[i])

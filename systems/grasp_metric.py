@@ -1,10 +1,11 @@
-"""Task-oriented grasp metric from demonstrations (thesis 001, Chapter 3), plus the LeafSystem.
+"""Task-oriented grasp metric from demonstrations (thesis 001, Chapter 3).
 
 Pipeline for one grasp (a scene cloud in camera frame C, the gripper pose X_CG, contact p_C):
   1. isolate_object: sphere of radius r around the contact point, RANSAC plane removal (Open3D
      segment_plane), DBSCAN (Open3D cluster_dbscan) keeping the contact point's cluster, and the
      camera-noise plane of Algorithm 2 (vectorised: the same 1 mm plane steps, no point loop).
-  2. to_gripper_frame: p_G = X_CG^-1 p_C (Eq. 3.5), then minus the contact point (Eq. 3.6-3.7).
+  2. to_gripper_frame (systems/grasp_frames.py): p_G = X_CG^-1 p_C (Eq. 3.5), then minus the
+     contact point (Eq. 3.6-3.7).
   3. prepare_cloud: 5 mm voxel grid, normals, FPFH features (computed once per cloud).
 For a candidate c and a demonstration d (both prepared):
   4. register: RANSAC on FPFH -> ICP -> CPD rigid with scale (systems/cpd.py), Eq. 3.11;
@@ -16,46 +17,33 @@ For a candidate c and a demonstration d (both prepared):
   6. normalisation parameters per demonstration set from its n(n-1)/2 pairs (min-max, z-score,
      Eq. 3.14-3.15); d_sim* = d_rot* + d_cp* (3.16); m_suit = mean over the demonstrations, or
      over the best k by d_reg (3.17, Sec. 4.1.2). Lower m_suit = more suitable.
-Past the thesis: sample_antipodal_grasps proposes candidates on an isolated cloud.
+Candidates are proposed by systems/antipodal.py, ranked with registrations they share by
+systems/grasp_ranking.py, and scored in a diagram by systems/task_grasp_metric_system.py.
 
-Frames: C camera (cloud frame; camera at the origin, as Algorithm 2 assumes); G the robot's
-gripper frame (models/robot.py: origin at the pad centre, +z_G the approach, +y_G the closing
-direction, +x_G = y_G x z_G). Every X_CG this module takes or returns is in G.
-Inside, the metric works in the thesis's gripper frame H (z_H the approach, x_H the jaw closing
-direction): `thesis_from_gripper` / `gripper_from_thesis` are the one conversion, applied where
-a pose enters (to_gripper_frame). The "normalised gripper frame" is H translated so the contact
-point is at the origin; the clouds of PreparedCloud and the transforms of PairMetrics are
-expressed in it. d_reg, d_rot and d_cp do not depend on this choice (a fixed rotation of both
+Frames (systems/grasp_frames.py): C camera, G the robot's gripper (every X_CG this module takes
+or returns is in G), H the thesis's hand frame. The clouds of PreparedCloud and the transforms
+of PairMetrics are expressed in the normalised gripper frame (H translated so the contact point
+is at the origin). d_reg, d_rot and d_cp do not depend on this choice (a fixed rotation of both
 grasps' frames leaves them unchanged); the voxel grid and the ICP starts are laid in H.
 """
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
 import open3d as o3d
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
 from scipy.spatial import cKDTree
 
-from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems.checks import at_least, in_range, require
 from pile_retrieval.systems.cpd import cpd_rigid
-from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.grasp_frames import FLIP, normalised_from_camera, to_gripper_frame
 
 NORMALIZATIONS = ("minmax", "zscore")
 REGISTRATION_STARTS = ("global", "object_pose")
 PIPELINE_VERSION = 4  # bump when register()/isolation change results (keys the evaluation cache)
-_FLIP = np.diag([-1.0, -1.0, 1.0])  # 180 deg about the approach axis (z_G = z_H)
+_FLIP = FLIP  # register()'s name for the flip
 _reg = o3d.pipelines.registration
-# Orientation of the thesis frame H in G: the same approach axis, H's closing axis x_H = y_G,
-# so y_H = z_H x x_H = -x_G (a +90 deg turn about z_G). H shares G's origin: in the normalised
-# frame (Eq. 3.6-3.7) the origin of X_CG drops out, so the thesis's palm standoff has no role.
-_R_GH = np.array([[0.0, -1.0, 0.0],
-                  [1.0, 0.0, 0.0],
-                  [0.0, 0.0, 1.0]])
 
 
 @dataclass
@@ -188,31 +176,6 @@ def isolate_object(points_C, p_cp_C, params: MetricParams = MetricParams()) -> n
     return P
 
 
-def _with_rotation(X, R):
-    out = np.array(X, float, copy=True)
-    if out.shape != (4, 4):
-        raise ValueError(f"expected a 4x4 pose, got shape {out.shape}")
-    out[:3, :3] = out[:3, :3] @ R
-    return out
-
-
-def thesis_from_gripper(X_CG) -> np.ndarray:
-    """X_CH: the thesis frame H (x_H closing, z_H approach) of a grasp given in the robot's G."""
-    return _with_rotation(X_CG, _R_GH)
-
-
-def gripper_from_thesis(X_CH) -> np.ndarray:
-    """X_CG: the inverse of thesis_from_gripper."""
-    return _with_rotation(X_CH, _R_GH.T)
-
-
-def to_gripper_frame(points_C, X_CG, p_cp_C):
-    """Eq. 3.5-3.7: points in the normalised gripper frame, i.e. R_CH^T (p_C - p_cp): the
-    thesis frame H of the grasp X_CG (robot G), translated to put the contact at the origin."""
-    R_CH = thesis_from_gripper(X_CG)[:3, :3]
-    return (np.asarray(points_C, float) - np.asarray(p_cp_C, float)) @ R_CH
-
-
 @dataclass
 class PreparedCloud:
     """A cloud in the normalised gripper frame (to_gripper_frame), thinned, with normals and
@@ -252,7 +215,7 @@ def rotation_distance(R):
 def symmetric_rotation_distance(R):
     """min over the grasp and its 180-deg flip about the approach axis (thesis 5.2)."""
     R = np.asarray(R)
-    return min(rotation_distance(R), rotation_distance(R @ _FLIP))
+    return min(rotation_distance(R), rotation_distance(R @ FLIP))
 
 
 def contact_distance(T, cp_c=np.zeros(3), cp_d=np.zeros(3)):
@@ -339,15 +302,6 @@ def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = Metr
         if glob[0][0] > local[0][0] + params.global_margin:
             T_icp = glob[1]
     return refine(src, tgt, T_icp, params)
-
-
-def normalised_from_camera(X_CG, p_cp_C) -> np.ndarray:
-    """4x4 map of C into a grasp's normalised gripper frame (to_gripper_frame as a transform)."""
-    R = thesis_from_gripper(X_CG)[:3, :3]
-    N = np.eye(4)
-    N[:3, :3] = R.T
-    N[:3, 3] = -R.T @ np.asarray(p_cp_C, float).reshape(3)
-    return N
 
 
 def pose_start(X_HO_src, X_HO_tgt) -> np.ndarray:
@@ -519,177 +473,3 @@ def score_candidates(demo: DemoSet, cloud_C, candidates, params: MetricParams = 
         X_HO = None if X_CO is None else normalised_from_camera(X, p) @ np.asarray(X_CO, float)
         scores.append(score_candidate(demo, prep, params, normalization, k, symmetry, workers, X_HO))
     return scores
-
-
-# ---------------------------------------------------------------------------------------------
-# Candidate proposals (past the thesis).
-
-
-def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbourhood=0.02,
-                            friction_deg=25.0, approach_jitter_deg=20.0, grasp_depth=0.03,
-                            clearance=0.01, approaches=None, seeds=None, seed_fraction=0.0,
-                            seed_radius=0.015):
-    """Parallel-jaw candidates for `gripper` on an isolated object cloud (C frame; camera at
-    the origin).
-
-    Per sample: a contact point p with its normal (oriented to the camera); the approach is
-    against the normal (jittered); the jaws close across the thin side of the local surface
-    (smallest spread of the neighbourhood perpendicular to the approach). The pads reach
-    grasp_depth past p along the approach; the object points between them (the slab one pad
-    wide, from just before p to that depth) must span less than the opening less `clearance`,
-    and where both jaw sides are seen their normals must be antipodal within the friction cone;
-    on a single view the far side is often hidden and the width check alone decides. Returns a
-    list of (X_CG 4x4 in the robot's G, p_C): G at the pad centre, centred on the slab's extent
-    along the closing axis y_G, its fingertips grasp_depth beyond p.
-    approaches: optional (K, 3) unit directions (frame C); each sample then draws its approach
-    from them (jittered) instead of against the normal (side grasps of a cloud seen from
-    above), as a demonstrator chooses a direction and clicks a visible point.
-    seeds: optional (contacts (K, 3), approaches (K, 3)), frame C: a fraction seed_fraction of
-    the samples takes a random seed k, its contact a cloud point within seed_radius of
-    contacts[k] and its approach approaches[k] (jittered); the rest as above."""
-    if not 0.0 < grasp_depth <= gripper.pad_height:
-        raise ValueError(f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]")
-    P = np.asarray(points_C, float)
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.012, max_nn=30))
-    pcd.orient_normals_towards_camera_location(np.zeros(3))
-    N = np.asarray(pcd.normals)
-    tree = cKDTree(P)
-    out = []
-    cos_f = np.cos(np.deg2rad(friction_deg))
-    for _ in range(20 * n):
-        if len(out) >= n:
-            break
-        if seeds is not None and len(seeds[0]) and rng.random() < seed_fraction:
-            k = int(rng.integers(len(seeds[0])))
-            near = tree.query_ball_point(seeds[0][k], seed_radius)
-            if not near:
-                continue
-            i = int(near[int(rng.integers(len(near)))])
-            base = np.asarray(seeds[1][k], float)
-        else:
-            i = int(rng.integers(len(P)))
-            base = None
-        p, nrm = P[i], N[i]
-        if base is None:
-            base = -nrm if approaches is None else np.asarray(approaches)[int(rng.integers(len(approaches)))]
-        a = base + np.tan(np.deg2rad(approach_jitter_deg)) * rng.normal(size=3) / np.sqrt(3)
-        a /= np.linalg.norm(a)
-        nb = P[tree.query_ball_point(p, neighbourhood)] - p
-        nb = nb - np.outer(nb @ a, a)
-        if len(nb) < 5:
-            continue
-        w, V = np.linalg.eigh(nb.T @ nb)
-        # eigenvector of the smallest spread within the plane perpendicular to a
-        cands = [V[:, j] for j in np.argsort(w) if abs(V[:, j] @ a) < 0.5]
-        if not cands:
-            continue
-        y = cands[0] - a * (cands[0] @ a)       # closing direction y_G
-        y /= np.linalg.norm(y)
-        x = np.cross(y, a)                      # across the pads, x_G = y_G x z_G
-        rel = P - p
-        slab = (np.abs(rel @ x) < 0.5 * gripper.pad_width) & (rel @ a > -0.005) & (rel @ a < grasp_depth)
-        if slab.sum() < 3:
-            continue
-        ys = rel[slab] @ y
-        width = ys.max() - ys.min()
-        if width > gripper.max_opening - clearance:
-            continue
-        lo, hi = np.argmin(ys), np.argmax(ys)
-        n_lo, n_hi = N[slab][lo], N[slab][hi]
-        # where both jaw-side surfaces are seen edge-on to the jaws, they must face apart
-        # within the friction cone (outward normals: -y on the low side, +y on the high side)
-        if width > 0.01 and abs(n_lo @ y) > cos_f and abs(n_hi @ y) > cos_f and (n_lo @ y) * (n_hi @ y) > 0:
-            continue  # both sides face the same way: not an antipodal pair
-        X = np.eye(4)
-        X[:3, :3] = np.column_stack([x, y, a])
-        X[:3, 3] = p + 0.5 * (ys.max() + ys.min()) * y + (grasp_depth - gripper.tip_offset) * a
-        out.append((X, p.copy()))
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
-# The system.
-
-
-@dataclass
-class CandidateGrasp:
-    """Input element of "candidate_grasps": X_CG (4x4, robot G) and the contact point p_C (3,),
-    frame C."""
-    X_CG: np.ndarray
-    p_C: np.ndarray
-
-
-class TaskGraspMetric(LeafSystem):
-    """Scores candidate grasps for a task against stored demonstrations.
-
-    Inputs:
-      "point_cloud"      abstract (N, 3) ndarray, or a pydrake PointCloud, in the camera frame C
-      "candidate_grasps" abstract list of CandidateGrasp (or (X_CG, p_C) tuples), frame C,
-                         X_CG in the robot's gripper frame G
-      "task"             abstract str, one of the demonstrated tasks
-    Output:
-      "scores"           abstract list of GraspScore (m_suit per candidate, lower = better, and
-                         the per-demonstration d_reg / d_rot / d_cp); unscorable candidates come
-                         back with scorable=False and the reason.
-    Demonstrations (task -> list of GraspRecord) are isolated, transformed, featurised and
-    their normalisation parameters computed once, in the constructor.
-    shared=True (default) ranks all candidates with registrations they share
-    (systems/grasp_ranking.py, `rank`: its RankParams); shared=False registers every candidate on
-    its own (score_candidate, `workers` threads)."""
-
-    def __init__(self, demonstrations: dict, params: MetricParams = MetricParams(), normalization="minmax",
-                 subset_k=None, symmetry=True, workers=None, shared=True, rank=None):
-        super().__init__()
-        # imported here: grasp_ranking builds on this module
-        from pile_retrieval.systems.grasp_ranking import RankParams, check_rank_params, rank_candidates
-        if normalization not in NORMALIZATIONS:
-            raise ValueError(f"unknown normalization '{normalization}' (allowed: {', '.join(NORMALIZATIONS)})")
-        self._rank = rank if rank is not None else RankParams()
-        check_rank_params(self._rank)
-        self._shared = shared
-        self._rank_candidates = rank_candidates
-        self._params = params
-        self._norm = normalization
-        self._k = subset_k
-        self._sym = symmetry
-        self._workers = workers or min(2, os.cpu_count() or 1)
-        self._demos = {t: build_demo_set(t, recs, params, self._workers) for t, recs in demonstrations.items()}
-        self.set_name("task_grasp_metric")
-        self._cloud = self.DeclareAbstractInputPort(
-            name="point_cloud", model_value=AbstractValue.Make(np.zeros((0, 3))))
-        self._cands = self.DeclareAbstractInputPort(
-            name="candidate_grasps", model_value=AbstractValue.Make([]))
-        self._task = self.DeclareAbstractInputPort(name="task", model_value=AbstractValue.Make(""))
-        # The object's estimated pose in C (4x4), or an empty array where there is none; left
-        # unconnected, none (registration_start "object_pose" then falls back to "global").
-        self._X_CO = self.DeclareAbstractInputPort(
-            name="object_pose", model_value=AbstractValue.Make(np.zeros((0, 4))))
-        self.DeclareAbstractOutputPort(
-            name="scores", alloc=lambda: AbstractValue.Make([]), calc=weak(self._calc),
-            prerequisites_of_calc={self._cloud.ticket(), self._cands.ticket(), self._task.ticket(),
-                                   self._X_CO.ticket()})
-
-    @property
-    def tasks(self):
-        return sorted(self._demos)
-
-    def demo_set(self, task) -> DemoSet:
-        return self._demos[task]
-
-    def _calc(self, context, out):
-        cloud = self._cloud.Eval(context)
-        if hasattr(cloud, "xyzs"):  # pydrake PointCloud (3, N)
-            cloud = np.asarray(cloud.xyzs()).T
-        cloud = np.asarray(cloud, float)
-        task = self._task.Eval(context)
-        if task not in self._demos:
-            raise ValueError(f"TaskGraspMetric: unknown task '{task}' (allowed: {', '.join(self.tasks)})")
-        X_CO = np.asarray(self._X_CO.Eval(context), float) if self._X_CO.HasValue(context) else None
-        X_CO = X_CO if X_CO is not None and X_CO.shape == (4, 4) else None
-        if self._shared:
-            out.set_value(self._rank_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
-                                                self._norm, self._k, self._sym, self._rank, X_CO))
-            return
-        out.set_value(score_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
-                                       self._norm, self._k, self._sym, self._workers, X_CO))

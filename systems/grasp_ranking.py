@@ -66,9 +66,10 @@ from scipy.spatial import cKDTree
 
 from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems.checks import at_least, require
+from pile_retrieval.systems.grasp_frames import FLIP, normalised_from_camera, thesis_rotations
 
 _F4 = np.eye(4)
-_F4[:3, :3] = gm._FLIP
+_F4[:3, :3] = FLIP
 
 
 @dataclass
@@ -131,12 +132,7 @@ def group_by_object(cloud_C, contacts, params: gm.MetricParams = gm.MetricParams
 
 
 # ---------------------------------------------------------------------------------------------
-# Frames and starts.
-
-
-def thesis_rotations(X_CG) -> np.ndarray:
-    """(n, 3, 3) rotations R_CH of the thesis frames of poses X_CG (n, 4, 4) given in G."""
-    return np.asarray(X_CG, float)[:, :3, :3] @ gm._R_GH
+# Starts.
 
 
 def relative_motions(R, p, ref: int) -> np.ndarray:
@@ -182,7 +178,7 @@ def composed_metrics(pm: gm.PairMetrics, R_A, q):
     R = np.einsum("ij,mkj->mik", pm.R_total, R_A)          # R_total(S) R_A^T
     eye = np.eye(3)
     d_rot = np.linalg.norm(eye - R, axis=(1, 2))
-    d_sym = np.minimum(d_rot, np.linalg.norm(eye - R @ gm._FLIP, axis=(1, 2)))
+    d_sym = np.minimum(d_rot, np.linalg.norm(eye - R @ FLIP, axis=(1, 2)))
     d_cp = np.linalg.norm(q @ pm.T[:3, :3].T + pm.T[:3, 3], axis=1)
     return d_rot, d_sym, d_cp
 
@@ -282,7 +278,7 @@ def rank_candidates(demo: gm.DemoSet, cloud_C, candidates, params: gm.MetricPara
         A = relative_motions(Rg, pg, 0)
         q = (pg - pg[0]) @ Rg[0]
         if X_CO is not None and demo.X_HO is not None:
-            X_HO = gm.normalised_from_camera(X[idx[0]], pg[0]) @ np.asarray(X_CO, float)
+            X_HO = normalised_from_camera(X[idx[0]], pg[0]) @ np.asarray(X_CO, float)
             per = register_group_from_pose(demo, src, X_HO, A, q, params)
         else:
             per = register_group(demo, src, A, q, params, rank)

@@ -7,8 +7,8 @@ One view of the target gives one cloud; on it:
      systems/object_pose.py: the hidden part, e.g. a handle under a bag) and the table the
      camera sees around it (the metric's isolation removes a support plane, as in the
      demonstrations' scene clouds);
-  2. `sample_candidates`: parallel-jaw grasps on the object's points (the antipodal sampler of
-     systems/grasp_metric.py) with approaches drawn from a set of directions over the upper
+  2. `sample_candidates`: parallel-jaw grasps on the object's points (the antipodal sampler,
+     systems/antipodal.py) with approaches drawn from a set of directions over the upper
      hemisphere (side grasps too, not only against the surface normal), the contact point on
      the cloud, the fingertips `grasp_depth` past it: the demonstrations' convention;
   3. `gripper_boxes` / `boxes_contain`: the gripper's fingers and palm at a grasp and along its
@@ -36,10 +36,12 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems import checks
-from pile_retrieval.systems.grasp_metric import CandidateGrasp, sample_antipodal_grasps
+from pile_retrieval.systems.antipodal import sample_antipodal_grasps
+from pile_retrieval.systems.grasp_metric import m_suit
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.perception import Segmentation, as_matrix, depth_to_points, intrinsics
 from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.task_grasp_metric_system import CandidateGrasp
 
 
 @dataclass
@@ -392,7 +394,6 @@ def suitability_threshold(demo, cfg: TaskGraspConfig, symmetry: bool = True,
     m_suit (demonstration i against the others, from the demo set's pair metrics, scored as a
     candidate is: over the k best registered of them, all if k is None) at
     cfg.suitable_quantile, times cfg.suitable_margin."""
-    from pile_retrieval.systems.grasp_metric import m_suit
     rot_key = "d_rot_sym" if symmetry else "d_rot"
     rot = demo.rot_sym if symmetry else demo.rot
     vals = []

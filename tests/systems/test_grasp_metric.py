@@ -1,5 +1,6 @@
-"""Known-answer tests of the grasp-metric pipeline (systems/grasp_metric.py, systems/cpd.py),
-the object specs (models/household.py) and the TaskGraspMetric system."""
+"""Known-answer tests of the grasp-metric pipeline (systems/grasp_metric.py, systems/cpd.py), its
+frames (systems/grasp_frames.py), the antipodal sampler (systems/antipodal.py), the object specs
+(models/household.py) and the TaskGraspMetric system (systems/task_grasp_metric_system.py)."""
 
 import math
 from pathlib import Path
@@ -12,10 +13,13 @@ from scipy.stats import spearmanr
 
 from pile_retrieval.models.household import OBJECTS_DIR, SpecError, load_object_spec
 from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems import grasp_frames as gf
 from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems import grasp_ranking as gr
+from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.cpd import cpd_rigid
+from pile_retrieval.systems.task_grasp_metric_system import CandidateGrasp, TaskGraspMetric
 
 OBJECTS = OBJECTS_DIR
 
@@ -88,7 +92,7 @@ def test_gripper_frame_normalisation_puts_the_contact_at_the_origin():
     X[:3, :3] = rot([1, 2, 3], 0.7)
     X[:3, 3] = [0.1, -0.2, 0.9]
     pts = rng.normal(size=(50, 3))
-    out = gm.to_gripper_frame(np.vstack([pts, pts[7]]), X, pts[7])
+    out = gf.to_gripper_frame(np.vstack([pts, pts[7]]), X, pts[7])
     assert np.allclose(out[-1], 0.0)
     # distances are preserved (rigid)
     assert np.allclose(np.linalg.norm(out[0] - out[1]), np.linalg.norm(pts[0] - pts[1]))
@@ -105,14 +109,14 @@ def test_thesis_frame_closes_along_the_grippers_y():
     # a grasp approaching along C's z and closing along C's x: the robot's G has y_G = x_C,
     # x_G = y_G x z_G = -y_C; the thesis frame H closes along x_H, so x_H = x_C
     X_CG = _pose(np.column_stack([[0, -1, 0], [1, 0, 0], [0, 0, 1]]), [0.1, 0.2, 0.7])
-    X_CH = gm.thesis_from_gripper(X_CG)
+    X_CH = gf.thesis_from_gripper(X_CG)
     assert np.allclose(X_CH[:3, 0], [1, 0, 0]) and np.allclose(X_CH[:3, 2], [0, 0, 1])
     assert np.allclose(X_CH[:3, :3].T @ X_CH[:3, :3], np.eye(3)) and np.linalg.det(X_CH[:3, :3]) == pytest.approx(1)
     assert np.allclose(X_CH[:3, 3], X_CG[:3, 3])
     # the inverse undoes it
     X = _pose(rot([1, 2, 3], 0.7), [0.1, -0.2, 0.9])
-    assert np.allclose(gm.gripper_from_thesis(gm.thesis_from_gripper(X)), X, atol=1e-15)
-    assert np.allclose(gm.thesis_from_gripper(gm.gripper_from_thesis(X)), X, atol=1e-15)
+    assert np.allclose(gf.gripper_from_thesis(gf.thesis_from_gripper(X)), X, atol=1e-15)
+    assert np.allclose(gf.thesis_from_gripper(gf.gripper_from_thesis(X)), X, atol=1e-15)
 
 
 def test_a_grasp_given_in_G_gives_the_thesis_frame_cloud():
@@ -122,10 +126,10 @@ def test_a_grasp_given_in_G_gives_the_thesis_frame_cloud():
     X_CH = _pose(rot([0, 1, 1], 0.4), [0.0, 0.05, 0.6])
     pts, p = rng.normal(size=(30, 3)), rng.normal(size=3)
     expected = (pts - p) @ X_CH[:3, :3]
-    X_CG = gm.gripper_from_thesis(X_CH)
-    assert np.allclose(gm.to_gripper_frame(pts, X_CG, p), expected)
+    X_CG = gf.gripper_from_thesis(X_CH)
+    assert np.allclose(gf.to_gripper_frame(pts, X_CG, p), expected)
     X_CG[:3, 3] += [0.3, -0.1, 0.2]
-    assert np.allclose(gm.to_gripper_frame(pts, X_CG, p), expected)
+    assert np.allclose(gf.to_gripper_frame(pts, X_CG, p), expected)
 
 
 def test_pair_metrics_do_not_depend_on_the_frame_they_are_computed_in():
@@ -135,7 +139,7 @@ def test_pair_metrics_do_not_depend_on_the_frame_they_are_computed_in():
     rng = np.random.default_rng(12)
     P = _blob_cloud_G(rng)
     R = rot([0, 0, 1], np.deg2rad(30)) @ rot([1, 0, 0], np.deg2rad(10))
-    R_GH = gm.thesis_from_gripper(np.eye(4))[:3, :3]
+    R_GH = gf.thesis_from_gripper(np.eye(4))[:3, :3]
     in_H = gm.register(gm.prepare_cloud(P @ R.T), gm.prepare_cloud(P))
     in_G = gm.register(gm.prepare_cloud(P @ R.T @ R_GH.T), gm.prepare_cloud(P @ R_GH.T))
     for pm in (in_H, in_G):
@@ -313,12 +317,12 @@ def test_task_grasp_metric_system_scores_candidates(shared):
     rng = np.random.default_rng(7)
     recs = _demo_records(rng)
     demos = {t: r[:3] for t, r in recs.items()}
-    system = gm.TaskGraspMetric(demos, normalization="minmax", symmetry=True, workers=1, shared=shared)
+    system = TaskGraspMetric(demos, normalization="minmax", symmetry=True, workers=1, shared=shared)
     assert system.tasks == ["high", "low"] and system.get_name() == "task_grasp_metric"
     ctx = system.CreateDefaultContext()
     held_low, held_high = recs["low"][3], recs["high"][3]
-    cands = [gm.CandidateGrasp(held_low.X_CG, held_low.p_C), gm.CandidateGrasp(held_high.X_CG, held_high.p_C),
-             gm.CandidateGrasp(np.eye(4), np.array([3.0, 3.0, 3.0]))]
+    cands = [CandidateGrasp(held_low.X_CG, held_low.p_C), CandidateGrasp(held_high.X_CG, held_high.p_C),
+             CandidateGrasp(np.eye(4), np.array([3.0, 3.0, 3.0]))]
     system.GetInputPort("point_cloud").FixValue(ctx, held_low.cloud_C)
     system.GetInputPort("candidate_grasps").FixValue(ctx, cands)
     system.GetInputPort("task").FixValue(ctx, "low")
@@ -332,7 +336,7 @@ def test_task_grasp_metric_system_scores_candidates(shared):
     assert low[0].m_suit < low[1].m_suit
     assert high[1].m_suit < high[0].m_suit
     # the same candidates given as thesis-frame poses converted to G score the same
-    conv = [gm.CandidateGrasp(gm.gripper_from_thesis(gm.thesis_from_gripper(c.X_CG)), c.p_C) for c in cands]
+    conv = [CandidateGrasp(gf.gripper_from_thesis(gf.thesis_from_gripper(c.X_CG)), c.p_C) for c in cands]
     system.GetInputPort("candidate_grasps").FixValue(ctx, conv)
     again = system.GetOutputPort("scores").Eval(ctx)
     assert [g.m_suit for g in again[:2]] == pytest.approx([g.m_suit for g in high[:2]], abs=1e-9)
@@ -347,7 +351,7 @@ def test_antipodal_sampler_gives_proper_grasps_on_the_cloud():
     front = np.column_stack([rng.uniform(-0.05, 0.05, 1500), rng.uniform(-0.05, 0.05, 1500), np.full(1500, 0.7)])
     side = np.column_stack([np.full(500, 0.05), rng.uniform(-0.05, 0.05, 500), rng.uniform(0.7, 0.73, 500)])
     P = np.vstack([front, side])
-    cands = gm.sample_antipodal_grasps(P, 10, rng, GRIPPER, grasp_depth=0.03)
+    cands = sample_antipodal_grasps(P, 10, rng, GRIPPER, grasp_depth=0.03)
     assert len(cands) >= 5
     for X, p in cands:
         R = X[:3, :3]
@@ -360,7 +364,7 @@ def test_antipodal_sampler_gives_proper_grasps_on_the_cloud():
         assert r @ R[:, 2] == pytest.approx(GRIPPER.tip_offset - 0.03)
         assert abs(r @ R[:, 1]) <= 0.5 * GRIPPER.max_opening
     with pytest.raises(ValueError, match="grasp_depth"):
-        gm.sample_antipodal_grasps(P, 1, rng, GRIPPER, grasp_depth=GRIPPER.pad_height + 0.01)
+        sample_antipodal_grasps(P, 1, rng, GRIPPER, grasp_depth=GRIPPER.pad_height + 0.01)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -382,11 +386,11 @@ def test_relative_motions_take_the_reference_frame_cloud_to_each_candidates():
     P = rng.normal(scale=0.05, size=(40, 3)) + [0.0, 0.0, 0.7]
     X = np.array([_random_pose(rng) for _ in range(4)])
     p = P[[3, 10, 17, 25]]
-    R = gr.thesis_rotations(X)
+    R = gf.thesis_rotations(X)
     A = gr.relative_motions(R, p, ref=1)
-    in_ref = gm.to_gripper_frame(P, X[1], p[1])
+    in_ref = gf.to_gripper_frame(P, X[1], p[1])
     for c in range(4):
-        expected = gm.to_gripper_frame(P, X[c], p[c])
+        expected = gf.to_gripper_frame(P, X[c], p[c])
         assert np.allclose(in_ref @ A[c, :3, :3].T + A[c, :3, 3], expected, atol=1e-12)
         q = (p[c] - p[1]) @ R[1]                       # c's contact in the reference frame ...
         assert np.allclose(A[c, :3, :3] @ q + A[c, :3, 3], 0.0, atol=1e-12)  # ... is c's origin
@@ -454,7 +458,7 @@ def test_rank_candidates_reports_unscorable_and_bad_input():
     recs = _demo_records(rng)
     ds = gm.build_demo_set("low", recs["low"][:3])
     held = recs["low"][3]
-    out = gr.rank_candidates(ds, held.cloud_C, [gm.CandidateGrasp(held.X_CG, held.p_C),
+    out = gr.rank_candidates(ds, held.cloud_C, [CandidateGrasp(held.X_CG, held.p_C),
                                                 (np.eye(4), np.array([3.0, 3.0, 3.0]))])
     assert out[0].scorable and math.isfinite(out[0].m_suit) and not out[1].scorable
     assert "contact point is" in out[1].reason and gr.rank_candidates(ds, held.cloud_C, []) == []
@@ -465,7 +469,7 @@ def test_rank_candidates_reports_unscorable_and_bad_input():
     with pytest.raises(ConfigError, match="field 'ransac_runs' is 0"):
         gr.check_rank_params(gr.RankParams(ransac_runs=0))
     with pytest.raises(ConfigError, match="field 'reach'"):
-        gm.TaskGraspMetric({"low": recs["low"][:3]}, rank=gr.RankParams(reach=-1.0))
+        TaskGraspMetric({"low": recs["low"][:3]}, rank=gr.RankParams(reach=-1.0))
 
 
 @pytest.fixture(scope="module")
@@ -486,7 +490,7 @@ def recorded_pour(pour_shots):
     records = [gm.GraspRecord(c, X, p) for c, X, p in zip(d.clouds[:10], d.X_CG[:10], d.p_C[:10])]
     demo = gm.build_demo_set("pour", records, params)
     obj = gm.isolate_object(d.clouds[10], d.p_C[10], params)
-    cands = gm.sample_antipodal_grasps(obj, 20, np.random.default_rng(0), GRIPPER)
+    cands = sample_antipodal_grasps(obj, 20, np.random.default_rng(0), GRIPPER)
     return demo, d.clouds[10], cands, params
 
 
@@ -534,7 +538,6 @@ def test_registration_from_object_poses_recovers_the_grasps_relative_geometry(po
     assert demo.X_HO is not None and len(demo.X_HO) == len(demo.clouds) == 10
     X_CO = d.X_CO[10]
     obj = gm.isolate_object(d.clouds[10], d.p_C[10], params)
-    from pile_retrieval.systems.grasp_metric import sample_antipodal_grasps
     from pile_retrieval.systems.task_grasping import demonstrated_grasps
     seeds_O = demonstrated_grasps(records)
     seeds = (seeds_O[0] @ X_CO[:3, :3].T + X_CO[:3, 3], seeds_O[1] @ X_CO[:3, :3].T)
@@ -546,7 +549,7 @@ def test_registration_from_object_poses_recovers_the_grasps_relative_geometry(po
 
     def in_O(X_C, p_C, X_CO):
         X_OC = np.linalg.inv(X_CO)
-        return (X_OC @ X_C)[:3, :3] @ gm._R_GH, X_OC[:3, :3] @ p_C + X_OC[:3, 3]
+        return (X_OC @ X_C)[:3, :3] @ gf.R_GH, X_OC[:3, :3] @ p_C + X_OC[:3, 3]
 
     true_rot, true_cp = [], []
     for X, p in cands:
