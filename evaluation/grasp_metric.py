@@ -36,7 +36,7 @@ from pile_retrieval.systems.grasp_frames import to_gripper_frame
 
 METRICS = ("d_rot", "d_cp", "m_suit")
 # Columns of a pair's row in the pair matrices.
-KEYS = ("d_reg", "d_rot", "d_rot_sym", "d_cp")
+KEYS = gm.METRIC_KEYS
 # Registrations per worker job.
 PAIR_CHUNK = 40
 # The part-box margin within which an antipodal candidate's contact counts as on the part, m.
@@ -354,7 +354,7 @@ def split_scores(pool: ObjectPool, split, n_demos, n_cands):
         for normalization in gm.NORMALIZATIONS:
             for sub, k in subsets(n_demos).items():
                 for sym in (False, True):
-                    rk = "d_rot_sym" if sym else "d_rot"
+                    rk = gm.rot_key(sym)
 
                     def score(c, task):
                         return candidate_metrics(pool.pairs, c, dem[task], norm[task], rk,

@@ -42,6 +42,8 @@ from pile_retrieval.systems.grasp_frames import FLIP, normalised_from_camera, to
 NORMALIZATIONS = ("minmax", "zscore")
 REGISTRATION_STARTS = ("global", "object_pose")
 PIPELINE_VERSION = 4  # bump when register()/isolation change results (keys the evaluation cache)
+# The raw metrics of a (candidate, demonstration) pair.
+METRIC_KEYS = ("d_reg", "d_rot", "d_rot_sym", "d_cp")
 _FLIP = FLIP  # register()'s name for the flip
 _reg = o3d.pipelines.registration
 
@@ -348,6 +350,12 @@ class NormParams:
         raise ValueError(f"unknown normalization '{kind}' (allowed: {', '.join(NORMALIZATIONS)})")
 
 
+def rot_key(symmetric: bool) -> str:
+    """The d_rot a score uses: "d_rot_sym" (the gripper's 180-deg symmetry counted, past the
+    thesis) or the thesis's "d_rot"."""
+    return "d_rot_sym" if symmetric else "d_rot"
+
+
 def norm_params_from_pairs(pair_values) -> NormParams:
     """Parameters from the n(n-1)/2 values of a metric over a demonstration set's pairs."""
     return NormParams.of(pair_values)
@@ -390,6 +398,18 @@ class DemoSet:
     # the set was registered from object poses (registration_start "object_pose"), else None.
     X_HO: Optional[list] = None
 
+    def rot_params(self, symmetric: bool) -> NormParams:
+        """The normalisation parameters of rot_key(symmetric)."""
+        return self.rot_sym if symmetric else self.rot
+
+
+def demo_m_suit(per, demo: DemoSet, normalization="minmax", k=None, symmetric=False):
+    """m_suit (Eq. 3.16-3.17) of one candidate against demo's demonstrations: `per` maps each of
+    METRIC_KEYS to one raw value per demonstration; d_rot is rot_key(symmetric). Returns m_suit's
+    (m_suit, mean d_rot*, mean d_cp*, indices used)."""
+    return m_suit(per[rot_key(symmetric)], per["d_cp"], per["d_reg"], demo.rot_params(symmetric), demo.cp,
+                  normalization, k)
+
 
 def _map(fn, items, workers):
     if workers <= 1 or len(items) < 2:
@@ -422,7 +442,7 @@ def build_demo_set(task, records, params: MetricParams = MetricParams(), workers
                                                  X_HO[ij[1]], params), pairs, workers)
     else:
         pm = _map(lambda ij: register(clouds[ij[0]], clouds[ij[1]], params), pairs, workers)
-    table = {ij: {k: float(getattr(p, k)) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
+    table = {ij: {k: float(getattr(p, k)) for k in METRIC_KEYS}
              for ij, p in zip(pairs, pm)}
     return DemoSet(task, clouds, NormParams.of([p.d_rot for p in pm]), NormParams.of([p.d_rot_sym for p in pm]),
                    NormParams.of([p.d_cp for p in pm]), skipped, table, X_HO if by_pose else None)
@@ -450,10 +470,8 @@ def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = M
                   range(len(demo.clouds)), workers)
     else:
         pm = _map(lambda d: register(cand, d, params), demo.clouds, workers)
-    per = {key: np.array([getattr(p, key) for p in pm]) for key in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
-    rot = per["d_rot_sym"] if symmetry else per["d_rot"]
-    m, r, c, _ = m_suit(rot, per["d_cp"], per["d_reg"], demo.rot_sym if symmetry else demo.rot, demo.cp,
-                        normalization, k)
+    per = {key: np.array([getattr(p, key) for p in pm]) for key in METRIC_KEYS}
+    m, r, c, _ = demo_m_suit(per, demo, normalization, k, symmetry)
     return GraspScore(True, m, r, c, "", per)
 
 

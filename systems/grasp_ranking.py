@@ -199,7 +199,7 @@ def register_group(demo: gm.DemoSet, src: gm.PreparedCloud, A, q, params: gm.Met
             if rank.local_starts > 0 else np.zeros(0, int))
     reach = rank.reach if rank.reach is not None else params.icp_coarse_distance
     margin = params.global_margin
-    out = {k: np.zeros((m, len(demo.clouds))) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
+    out = {k: np.zeros((m, len(demo.clouds))) for k in gm.METRIC_KEYS}
     for j, tgt in enumerate(demo.clouds):
         hyp = [gm.icp(src, tgt, starts[r], params) for r in reps]   # ((fitness, -rmse), T_icp)
         # each start's local result: the nearest local hypothesis, if the start lies within reach
@@ -236,7 +236,7 @@ def register_group_from_pose(demo: gm.DemoSet, src: gm.PreparedCloud, X_HO, A, q
     every demonstration (demo.X_HO) is known: one registration per demonstration from the
     alignment the poses imply (gm.register_from_poses), composed with each candidate's A_c."""
     m = len(A)
-    out = {k: np.zeros((m, len(demo.clouds))) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
+    out = {k: np.zeros((m, len(demo.clouds))) for k in gm.METRIC_KEYS}
     for j, tgt in enumerate(demo.clouds):
         pm = gm.register_from_poses(src, tgt, X_HO, demo.X_HO[j], params)
         d_rot, d_sym, d_cp = composed_metrics(pm, A[:, :3, :3], q)
@@ -282,10 +282,8 @@ def rank_candidates(demo: gm.DemoSet, cloud_C, candidates, params: gm.MetricPara
             per = register_group_from_pose(demo, src, X_HO, A, q, params)
         else:
             per = register_group(demo, src, A, q, params, rank)
-        rot_key = "d_rot_sym" if symmetry else "d_rot"
         for row, i in enumerate(idx):
             raw = {key: v[row].copy() for key, v in per.items()}
-            m, r, c, _ = gm.m_suit(raw[rot_key], raw["d_cp"], raw["d_reg"],
-                                   demo.rot_sym if symmetry else demo.rot, demo.cp, normalization, k)
+            m, r, c, _ = gm.demo_m_suit(raw, demo, normalization, k, symmetry)
             scores[i] = gm.GraspScore(True, m, r, c, "", raw)
     return scores

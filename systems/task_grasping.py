@@ -37,7 +37,7 @@ from pydrake.systems.sensors import ImageDepth32F
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.antipodal import sample_antipodal_grasps
-from pile_retrieval.systems.grasp_metric import m_suit
+from pile_retrieval.systems.grasp_metric import METRIC_KEYS, demo_m_suit
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.perception import Segmentation, as_matrix, depth_to_points, intrinsics
 from pile_retrieval.systems.registration import TargetEstimate
@@ -394,14 +394,12 @@ def suitability_threshold(demo, cfg: TaskGraspConfig, symmetry: bool = True,
     m_suit (demonstration i against the others, from the demo set's pair metrics, scored as a
     candidate is: over the k best registered of them, all if k is None) at
     cfg.suitable_quantile, times cfg.suitable_margin."""
-    rot_key = "d_rot_sym" if symmetry else "d_rot"
-    rot = demo.rot_sym if symmetry else demo.rot
     vals = []
     for i in range(len(demo.clouds)):
         others = [p for (a, b), p in demo.pairs.items() if i in (a, b)]
         if others:
-            vals.append(m_suit([p[rot_key] for p in others], [p["d_cp"] for p in others],
-                               [p["d_reg"] for p in others], rot, demo.cp, normalization, k)[0])
+            per = {key: [p[key] for p in others] for key in METRIC_KEYS}
+            vals.append(demo_m_suit(per, demo, normalization, k, symmetry)[0])
     if not vals:
         return float("inf")
     return float(np.quantile(vals, cfg.suitable_quantile) * cfg.suitable_margin)
