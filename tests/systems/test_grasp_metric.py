@@ -208,6 +208,19 @@ def test_m_suit_is_the_mean_of_normalised_sums_and_best_k_uses_d_reg():
     assert m2 == pytest.approx((1.0 + 2.0) / 2)
 
 
+def test_demo_m_suit_takes_d_rot_sym_and_its_parameters_only_with_symmetry():
+    rp = gm.NormParams(0.0, 2.0, 1.0, 1.0)
+    rp_sym = gm.NormParams(0.0, 1.0, 0.5, 0.5)
+    cp = gm.NormParams(0.0, 0.1, 0.05, 0.05)
+    demo = gm.DemoSet("t", [None, None], rp, rp_sym, cp)
+    per = {"d_reg": [0.3, 0.1], "d_rot": [2.0, 1.0], "d_rot_sym": [0.5, 0.25], "d_cp": [0.1, 0.0]}
+    assert gm.rot_key(False) == "d_rot" and gm.rot_key(True) == "d_rot_sym"
+    assert demo.rot_params(False) is rp and demo.rot_params(True) is rp_sym
+    assert gm.demo_m_suit(per, demo)[0] == pytest.approx((1.0 + 1.0 + 0.5 + 0.0) / 2)
+    assert gm.demo_m_suit(per, demo, symmetric=True)[0] == pytest.approx((0.5 + 1.0 + 0.25 + 0.0) / 2)
+    assert gm.demo_m_suit(per, demo, "minmax", 1, True)[0] == pytest.approx(0.25)
+
+
 def test_cpd_recovers_a_similarity_transform():
     rng = np.random.default_rng(4)
     Y = rng.uniform(-0.05, 0.05, (300, 3)) * [1.0, 0.6, 0.3]
