@@ -66,9 +66,10 @@ from scipy.spatial import cKDTree
 
 from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems.checks import at_least, require
+from pile_retrieval.systems.grasp_frames import FLIP, normalised_from_camera, thesis_rotations
 
 _F4 = np.eye(4)
-_F4[:3, :3] = gm._FLIP
+_F4[:3, :3] = FLIP
 
 
 @dataclass
@@ -131,12 +132,7 @@ def group_by_object(cloud_C, contacts, params: gm.MetricParams = gm.MetricParams
 
 
 # ---------------------------------------------------------------------------------------------
-# Frames and starts.
-
-
-def thesis_rotations(X_CG) -> np.ndarray:
-    """(n, 3, 3) rotations R_CH of the thesis frames of poses X_CG (n, 4, 4) given in G."""
-    return np.asarray(X_CG, float)[:, :3, :3] @ gm._R_GH
+# Starts.
 
 
 def relative_motions(R, p, ref: int) -> np.ndarray:
@@ -182,7 +178,7 @@ def composed_metrics(pm: gm.PairMetrics, R_A, q):
     R = np.einsum("ij,mkj->mik", pm.R_total, R_A)          # R_total(S) R_A^T
     eye = np.eye(3)
     d_rot = np.linalg.norm(eye - R, axis=(1, 2))
-    d_sym = np.minimum(d_rot, np.linalg.norm(eye - R @ gm._FLIP, axis=(1, 2)))
+    d_sym = np.minimum(d_rot, np.linalg.norm(eye - R @ FLIP, axis=(1, 2)))
     d_cp = np.linalg.norm(q @ pm.T[:3, :3].T + pm.T[:3, 3], axis=1)
     return d_rot, d_sym, d_cp
 
@@ -203,7 +199,7 @@ def register_group(demo: gm.DemoSet, src: gm.PreparedCloud, A, q, params: gm.Met
             if rank.local_starts > 0 else np.zeros(0, int))
     reach = rank.reach if rank.reach is not None else params.icp_coarse_distance
     margin = params.global_margin
-    out = {k: np.zeros((m, len(demo.clouds))) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
+    out = {k: np.zeros((m, len(demo.clouds))) for k in gm.METRIC_KEYS}
     for j, tgt in enumerate(demo.clouds):
         hyp = [gm.icp(src, tgt, starts[r], params) for r in reps]   # ((fitness, -rmse), T_icp)
         # each start's local result: the nearest local hypothesis, if the start lies within reach
@@ -240,7 +236,7 @@ def register_group_from_pose(demo: gm.DemoSet, src: gm.PreparedCloud, X_HO, A, q
     every demonstration (demo.X_HO) is known: one registration per demonstration from the
     alignment the poses imply (gm.register_from_poses), composed with each candidate's A_c."""
     m = len(A)
-    out = {k: np.zeros((m, len(demo.clouds))) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
+    out = {k: np.zeros((m, len(demo.clouds))) for k in gm.METRIC_KEYS}
     for j, tgt in enumerate(demo.clouds):
         pm = gm.register_from_poses(src, tgt, X_HO, demo.X_HO[j], params)
         d_rot, d_sym, d_cp = composed_metrics(pm, A[:, :3, :3], q)
@@ -282,14 +278,12 @@ def rank_candidates(demo: gm.DemoSet, cloud_C, candidates, params: gm.MetricPara
         A = relative_motions(Rg, pg, 0)
         q = (pg - pg[0]) @ Rg[0]
         if X_CO is not None and demo.X_HO is not None:
-            X_HO = gm.normalised_from_camera(X[idx[0]], pg[0]) @ np.asarray(X_CO, float)
+            X_HO = normalised_from_camera(X[idx[0]], pg[0]) @ np.asarray(X_CO, float)
             per = register_group_from_pose(demo, src, X_HO, A, q, params)
         else:
             per = register_group(demo, src, A, q, params, rank)
-        rot_key = "d_rot_sym" if symmetry else "d_rot"
         for row, i in enumerate(idx):
             raw = {key: v[row].copy() for key, v in per.items()}
-            m, r, c, _ = gm.m_suit(raw[rot_key], raw["d_cp"], raw["d_reg"],
-                                   demo.rot_sym if symmetry else demo.rot, demo.cp, normalization, k)
+            m, r, c, _ = gm.demo_m_suit(raw, demo, normalization, k, symmetry)
             scores[i] = gm.GraspScore(True, m, r, c, "", raw)
     return scores
