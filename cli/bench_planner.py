@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     from pile_retrieval.evaluation import planner_bench as pb
     from pile_retrieval.models.robot import GRIPPER
     from pile_retrieval.systems.grasping import GraspFilterBank
-    from pile_retrieval.systems.planner import PlannerConfig
+    from pile_retrieval.systems.plan_types import PlannerConfig
 
     config = PlannerConfig()
     t0 = time.perf_counter()

@@ -30,7 +30,8 @@ from pile_retrieval.diagrams.scenario import scenario_to_dict
 from pile_retrieval.diagrams.step_figures import DecisionSnapshot, draw_steps
 from pile_retrieval.models.world import PILE_X, PILE_Y
 from pile_retrieval.systems.perception import Segmentation
-from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.systems.plan_types import (NboDetails, PlanDecision, TaskDetails,
+                                               TruthDetails)
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.supervisor import EpisodeMode
 from pile_retrieval.truth import relations
@@ -98,7 +99,7 @@ class EpisodeRecorder(LeafSystem):
         seg = cap.segmentation
         # T_e: read when the planner computed it (a cache hit), or for the figures.
         if seg is not None and seg.target_index is not None and self._te.HasValue(context) and (
-                d.estimate_method is not None or (self._estimate_for_figures and not d.is_target)):
+                _estimate_method(d) is not None or (self._estimate_for_figures and not d.is_target)):
             cap.target_estimate = self._te.Eval(context)
         if self.captures and self.captures[-1].t == cap.t:
             self.captures[-1] = cap  # the same instant published twice (forced + periodic)
@@ -132,9 +133,61 @@ def _truth_bag(cap: Optional[Capture], d: PlanDecision, bag_labels: dict):
     return None, 0.0
 
 
+def _estimate_method(d: PlanDecision) -> Optional[str]:
+    """The method of the target estimate the decision used (NboDetails), or None."""
+    return d.nbo.estimate_method if d.nbo is not None else None
+
+
+def decision_info(d: PlanDecision) -> dict:
+    """A decision as JSON-ready data (episode.json's "info" of a decision): the core, and the
+    fields of every planner's details (their defaults where the planner has none)."""
+    def r(v, n=4):
+        return None if v is None else round(float(v), n)
+    nbo, truth = d.nbo or NboDetails(), d.truth or TruthDetails()
+    g, b = d.grasp, nbo.best_bbox
+    return {
+        "planner": d.planner, "region": d.region_index, "bag": d.bag_name,
+        "is_target": d.is_target, "reason": d.reason,
+        "grasp": None if g is None else {
+            "x": r(g.x), "y": r(g.y), "theta_deg": r(np.degrees(g.theta), 1),
+            "width": r(g.width), "object_width": r(g.object_width),
+            "response": r(g.response, 3), "obstacle_response": r(g.obstacle_response, 3),
+            "xyz": [r(v) for v in g.X_WG.translation()], "z_top": r(g.z_top),
+            "z_support": r(g.z_support), "pad_contact": r(g.pad_contact)},
+        "best_bbox": None if b is None else {
+            "x": r(b.x), "y": r(b.y), "theta_deg": r(np.degrees(b.theta), 1),
+            "object_width": r(b.object_width), "response": r(b.response, 3),
+            "corners": [[r(v) for v in c] for c in b.corners_W]},
+        "branch": [int(k) for k in nbo.branch],
+        "branches": [{"branch": [int(k) for k in br], "first_graspable": ri,
+                      "overlap_cm2": r(ov * 1e4, 3)} for br, ri, ov in nbo.branches],
+        "overlaps_cm2": {str(k): r(v * 1e4, 3) for k, v in nbo.overlaps.items()},
+        "tree": [[int(a), None if p is None else int(p)] for a, p in nbo.tree],
+        "removals": list(truth.removals), "min_removals": truth.min_removals,
+        "estimate_method": nbo.estimate_method, "plan_ms": round(d.elapsed_ms, 1),
+        "target_seen_at": None if d.target_W is None else [r(v) for v in d.target_W],
+        "task": None if d.task is None else _task_info(d.task, r),
+    }
+
+
+def _task_info(t: TaskDetails, r) -> dict:
+    """decision_info's "task": the task, its threshold, the candidates counted, the grasp."""
+    return {
+        "task": t.name, "suit_threshold": r(t.suit_threshold),
+        "candidates": len(t.candidates),
+        "valid": sum(c.valid for c in t.candidates),
+        "suitable": sum(c.suitable for c in t.candidates),
+        "valid_and_suitable": sum(c.valid and c.suitable for c in t.candidates),
+        "grasp": None if t.grasp is None else {
+            "m_suit": r(t.grasp.m_suit), "suitable": t.grasp.suitable,
+            "obstacle_points": t.grasp.n_obstacle_points,
+            "xyz": [r(v) for v in t.grasp.X_WG[:3, 3]],
+            "approach": [r(v, 3) for v in t.grasp.X_WG[:3, 2]]}}
+
+
 def decision_record(k: int, t: float, d: PlanDecision, cap: Optional[Capture],
                     bag_labels: dict, target: str) -> dict:
-    info = d.to_info()
+    info = decision_info(d)
     bag, frac = _truth_bag(cap, d, bag_labels)
     timing = {"decide_ms": None if cap is None else round(cap.decide_ms, 1)}
     if cap is not None and cap.segmentation is not None:
@@ -143,7 +196,7 @@ def decision_record(k: int, t: float, d: PlanDecision, cap: Optional[Capture],
         info["target_region"] = cap.segmentation.target_index
         info["on_top"] = {str(i): [int(v) for v in vs]
                           for i, vs in (cap.segmentation.on_top or {}).items()}
-    if cap is not None and cap.target_estimate is not None and d.estimate_method is not None:
+    if cap is not None and cap.target_estimate is not None and _estimate_method(d) is not None:
         timing["registration_ms"] = round(float(cap.target_estimate.elapsed_ms), 1)
     if cap is not None:
         info["truth_covering"] = relations.covering(cap.bags, cap.on_top, target)
@@ -230,7 +283,8 @@ def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnaps
     d, seg = cap.decision, cap.segmentation
     snap = DecisionSnapshot(t=cap.t, rgb=cap.rgb, X_WC=cap.X_WC, intrinsics=intrinsics,
                             title=f"{'pick' if d.ok else 'give_up'} {d.what}: {d.reason}",
-                            best_bbox_W=_box_W(d.best_bbox), grasp_box_W=_box_W(d.grasp))
+                            best_bbox_W=_box_W(d.nbo and d.nbo.best_bbox),
+                            grasp_box_W=_box_W(d.grasp))
     r = d.region_index
     if seg is not None:
         snap.region_image = seg.region_image
@@ -241,12 +295,13 @@ def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnaps
             pts = te.outline if len(te.outline) else te.points
             snap.target_estimate_W = np.asarray(pts, float).reshape(-1, 3)
             snap.estimate_as_points = te.X_WO is not None
-        if d.task_candidates:
-            snap.task_points_W = np.array([c.p_W for c in d.task_candidates], float)
-            snap.task_suitable = np.array([c.suitable and c.valid for c in d.task_candidates])
-        if d.task_grasp is not None:
-            snap.task_star = (np.asarray(d.task_grasp.p_W, float), d.task_grasp.X_WG[:3, 2])
-        pairs = [(p, a) for a, p in d.tree if p is not None]
+        task = d.task or TaskDetails()
+        if task.candidates:
+            snap.task_points_W = np.array([c.p_W for c in task.candidates], float)
+            snap.task_suitable = np.array([c.suitable and c.valid for c in task.candidates])
+        if task.grasp is not None:
+            snap.task_star = (np.asarray(task.grasp.p_W, float), task.grasp.X_WG[:3, 2])
+        pairs = [(p, a) for a, p in (d.nbo.tree if d.nbo else []) if p is not None]
         if not pairs:
             focus = {k for k in (seg.target_index, r) if k is not None}
             pairs = [ik for ik in (seg.compared_points or {}) if ik[0] in focus]

@@ -233,7 +233,8 @@ def decision_overlays(cap) -> list:
         out.append(Overlay("target_estimate", xyz,
                            rgb=np.tile(np.round(255 * np.array(YELLOW)).astype(np.uint8),
                                        (len(xyz), 1))))
-    for name, grasp, color in (("best_bbox", d.best_bbox, TEAL), ("grasp", d.grasp, BLUE)):
+    best_bbox = d.nbo.best_bbox if d.nbo is not None else None
+    for name, grasp, color in (("best_bbox", best_bbox, TEAL), ("grasp", d.grasp, BLUE)):
         top = box_top_W(grasp)
         if top is not None:
             v, f = ribbon(top, lift=3 * LIFT)

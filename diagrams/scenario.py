@@ -39,7 +39,8 @@ from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasping import max_object_width
 from pile_retrieval.systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
 from pile_retrieval.systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
-from pile_retrieval.systems.planner import PlannerConfig, check_planner_config
+from pile_retrieval.systems.plan_types import PlannerConfig
+from pile_retrieval.systems.planner import check_planner_config
 from pile_retrieval.systems.registration import RegistrationConfig, check_registration_config
 from pile_retrieval.systems.supervisor import SupervisorParams, check_supervisor_params
 

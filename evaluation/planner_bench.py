@@ -14,8 +14,11 @@ import numpy as np
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasping import GraspFilterBank, best_bbox, rectangle_points
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.planner import (NextBestOption, PlannerConfig, Scene, baseline_plan, branches,
-                             build_tree, nbo_plan, target_image)
+from pile_retrieval.systems.baseline import baseline_plan
+from pile_retrieval.systems.nbo import branches, build_tree, nbo_plan, target_image
+from pile_retrieval.systems.plan_types import PlannerConfig
+from pile_retrieval.systems.planner import NextBestOption
+from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.registration import estimate_from_segmentation, template_from_size
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations
@@ -129,7 +132,7 @@ def synthetic_stages(stage: Stages, config: PlannerConfig, bank: GraspFilterBank
             f"{2 * bank.radius_px + 1} px square)",
             f"graspable now: {[nm for nm, g in zip(names, graspable) if g]}",
             f"NBO: {d.bag_name} ({d.reason}); baseline: {db.bag_name}; oracle: {do.bag_name}, "
-            f"min removals {do.min_removals} {do.removals}"]
+            f"min removals {do.truth.min_removals} {do.truth.removals}"]
 
 
 def real_frame_stages(stage: Stages, scenario, config: PlannerConfig,

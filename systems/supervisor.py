@@ -16,13 +16,13 @@ The episode fails when the planner has nothing left to propose, the action budge
 the camera shows the target in the drop bin (carried off under another bag).
 
 Ports:
-    inputs   "decision"      abstract systems.planner.PlanDecision (read in PLAN only)
+    inputs   "decision"      abstract systems.plan_types.PlanDecision (read in PLAN only)
              "status"        abstract systems.pick_and_place.PickStatus
              "target_check"  abstract TargetCheck: is the target at its place, and at rest?
                              The episode wires the simulator's judgement (truth.monitor) here;
                              a robot would wire its own check.
     outputs  "request"            abstract PickRequest (id < 0 before the first)
-             "exclusions"         abstract systems.planner.Exclusions (for the planner)
+             "exclusions"         abstract systems.plan_types.Exclusions (for the planner)
              "state"              abstract SupervisorState (mode, decisions, actions, reason)
              "awaiting_decision"  abstract bool: the next update reads "decision" (for
                                   observers that want to see what the decision sees)
@@ -43,7 +43,7 @@ from pile_retrieval.systems import checks
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.pick_and_place import PickRequest, PickStatus
 from pile_retrieval.models.world import BIN_INNER
-from pile_retrieval.systems.planner import Exclusion, Exclusions, PlanDecision
+from pile_retrieval.systems.plan_types import Exclusion, Exclusions, PlanDecision
 
 
 class EpisodeMode(enum.IntEnum):

@@ -7,7 +7,7 @@ target itself, obstacles aside), reachable by the arm and task-suitable (m_suit 
 threshold), *BBox is the one whose swept gripper meets the fewest points of other regions,
 ties to the most suitable. If nothing is in its way, the target is picked with it. Otherwise
 its swept footprint is *BBox and Alg. 1 carries on as in NBO (the tree, Eq. 1, the fallbacks:
-systems/planner.choose_by_tree): the bag on the handle goes before the bag on the rim when the
+systems/nbo.choose_by_tree): the bag on the handle goes before the bag on the rim when the
 task needs the handle, and the other way round when it needs the rim.
 Without a valid suitable candidate (or none the arm reaches) the most suitable valid one the arm
 reaches stands in, blocked or not (said in the reason);
@@ -18,15 +18,16 @@ import math
 from typing import Callable, Optional
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 
 from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.perception import as_matrix
 from pile_retrieval.systems.pick_and_place import flipped
-from pile_retrieval.systems.planner import (EXCLUSION_ANGLE, EXCLUSION_RADIUS, PlanDecision, PlannerConfig,
-                             PlannerSystem, Scene, choose_by_tree, nbo_plan,
-                             pick_for_unseen_target)
+from pile_retrieval.systems.baseline import pick_for_unseen_target
+from pile_retrieval.systems.nbo import choose_by_tree, nbo_plan
+from pile_retrieval.systems.plan_types import NboDetails, PlanDecision, PlannerConfig, TaskDetails
+from pile_retrieval.systems.planner import PlannerSystem
+from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.task_grasping import (TaskCandidate, TaskGraspConfig, assess_candidate,
                                    gripper_boxes, gripper_footprint, object_cloud)
@@ -36,14 +37,12 @@ P = "nbo-task"
 
 
 def excluded(c: TaskCandidate, exclusions) -> bool:
-    """A candidate near a grasp the supervisor excluded (same rule as the planners' grid)."""
+    """A candidate near a grasp the supervisor excluded (Exclusions.near_grasp)."""
+    if exclusions is None:
+        return False
     p, y = c.X_WG[:3, 3], c.X_WG[:3, 1]
     theta = math.atan2(y[1], y[0]) % math.pi
-    for e in exclusions.grasps if exclusions is not None else ():
-        d_ang = abs((theta - e.theta + math.pi / 2) % math.pi - math.pi / 2)
-        if math.hypot(p[0] - e.x, p[1] - e.y) < EXCLUSION_RADIUS and d_ang < EXCLUSION_ANGLE:
-            return True
-    return False
+    return bool(exclusions.near_grasp(p[0], p[1], theta))
 
 
 def as_grasp(c: TaskCandidate, gripper) -> Grasp:
@@ -99,10 +98,11 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
                   task_cfg: TaskGraspConfig, gripper,
                   reachable: Callable[[np.ndarray], bool] = lambda X: True) -> PlanDecision:
     """The module docstring's rules; `cands` are assessed TaskCandidates with m_suit."""
-    info = dict(task=task, suit_threshold=threshold, task_candidates=rank(cands),
-                estimate_method=None if te is None else te.method)
+    details = TaskDetails(name=task, suit_threshold=threshold, candidates=rank(cands))
+    method = None if te is None else te.method
     if target is None:
-        return pick_for_unseen_target(P, scene, config, **info)
+        return pick_for_unseen_target(P, scene, config, task=details,
+                                      nbo=NboDetails(estimate_method=method))
     supports = scene.below[target]
     for c in cands:
         c.obstacles = {k: n for k, n in c.obstacles.items() if k not in supports}
@@ -111,12 +111,8 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
     note = ""
     if not pool:
         if not valid:
-            d = nbo_plan(scene, target, te, config)
-            d.planner = P
-            d.reason = f"no valid candidate grasp for {task!r}; NBO: {d.reason}"
-            for k, v in info.items():
-                setattr(d, k, v)
-            return d
+            return _as_task_decision(nbo_plan(scene, target, te, config),
+                                     f"no valid candidate grasp for {task!r}", details, method)
         pool, note = valid, f" (no valid grasp is suitable for {task!r}: the most suitable)"
     free = task_cfg.max_obstacle_points
 
@@ -137,23 +133,30 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
         note = f" (no suitable grasp for {task!r} is reachable: the most suitable reachable)"
         star = next((c for c in sorted(valid, key=order) if reaches(c)), None)
     if star is None:
-        d = nbo_plan(scene, target, te, config)
-        d.planner, d.reason = P, f"no reachable candidate grasp for {task!r}; NBO: {d.reason}"
-        for k, v in info.items():
-            setattr(d, k, v)
-        return d
-    info["task_grasp"] = star
+        return _as_task_decision(nbo_plan(scene, target, te, config),
+                                 f"no reachable candidate grasp for {task!r}", details, method)
+    details.grasp = star
     if star.n_obstacle_points <= free:
         p_WO, h = object_reference(te) if te is not None and len(te.points) else (star.p_W, None)
         return PlanDecision(planner=P, region_index=target, bag_name=scene.names[target],
                             grasp=as_grasp(star, gripper), is_target=True, p_WO=p_WO,
                             place_height=h, reason=f"task grasp free (m_suit {star.m_suit:.2f})"
-                            + note, **info)
+                            + note, task=details, nbo=NboDetails(estimate_method=method))
     weight = gripper_footprint(star.X_WG, star.opening, gripper, task_cfg,
                                scene.bank.grid).astype(float)
     others = [k for k in range(len(scene)) if k != target and k not in supports]
     return choose_by_tree(P, scene, target, weight, as_grasp(star, gripper),
-                          "*BBox (the task grasp's gripper)" + note, others, config, **info)
+                          "*BBox (the task grasp's gripper)" + note, others, config,
+                          estimate_method=method, task=details)
+
+
+def _as_task_decision(d: PlanDecision, why: str, details: TaskDetails,
+                      method: Optional[str]) -> PlanDecision:
+    """NBO's decision `d` as nbo-task's: its reason after `why`, with the task's details."""
+    d.planner, d.reason, d.task = P, f"{why}; NBO: {d.reason}", details
+    d.nbo = d.nbo or NboDetails()
+    d.nbo.estimate_method = method
+    return d
 
 
 def ik_reachable(kinematics, approach_height: float, q_seed) -> Callable[[np.ndarray], bool]:
@@ -183,24 +186,17 @@ class NboTaskPlanner(PlannerSystem):
         self._gripper = gripper
         self._reachable = (ik_reachable(kinematics, approach_height, q_seed)
                            if kinematics is not None else (lambda X: True))
-        super().__init__("nbo_task_planner", config, gripper, grid)
-
-    def _declare_inputs(self) -> list:
-        self._cands = self.DeclareAbstractInputPort(
-            name="candidate_grasps", model_value=AbstractValue.Make([]))
-        self._scores = self.DeclareAbstractInputPort(
-            name="scores", model_value=AbstractValue.Make([]))
-        self._X_WC = self.DeclareAbstractInputPort(
-            name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
-        return [self._cands, self._scores, self._X_WC]
+        super().__init__("nbo_task_planner", config, gripper, grid,
+                         extra=(("candidate_grasps", []), ("scores", []),
+                                ("X_WC", RigidTransform())))
 
     def candidates(self, context, seg, te) -> list:
         """The candidates in W, scored and assessed."""
-        X_WC = as_matrix(self._X_WC.Eval(context))
-        raw = self._cands.Eval(context)
-        scores = self._scores.Eval(context) if raw else []
+        X_WC = as_matrix(self.port("X_WC").Eval(context))
+        raw = self.port("candidate_grasps").Eval(context)
+        scores = self.port("scores").Eval(context) if raw else []
         obj = object_cloud(seg, te)
-        excl = self._exclusions.Eval(context) if self._exclusions.HasValue(context) else None
+        excl = self.optional(context, "exclusions")
         out = []
         for cg, sc in zip(raw, scores):
             c = TaskCandidate(X_WC @ cg.X_CG, X_WC[:3, :3] @ cg.p_C + X_WC[:3, 3])
@@ -215,7 +211,7 @@ class NboTaskPlanner(PlannerSystem):
     def plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
         t = seg.target_index
-        te = self._target_estimate.Eval(context) if t is not None else None
+        te = self.port("target_estimate").Eval(context) if t is not None else None
         cands = self.candidates(context, seg, te) if t is not None else []
         return nbo_task_plan(scene, t, te, cands, self._task, self._threshold, self._config,
                              self._task_cfg, self._gripper, self._reachable)

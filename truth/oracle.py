@@ -7,29 +7,27 @@ The pile is what truth.bag_state and truth.relations say it is: every bag still 
 (relations.in_pile; the target always), each bag's true footprint (BagState.top_points: the
 faces of its cells that look up, as the camera would see them, reduced to the planners'
 TableGrid) and the on-top relation. On that Scene the oracle asks the same VALIDGRASPOBST as
-NBO (systems/planner.py), so "graspable" means the same for both. Where no sequence of valid
+NBO (systems/scene.py), so "graspable" means the same for both. Where no sequence of valid
 grasps frees the target, a second search allows the planners' last resort (removal_grasp).
 
     inputs   "bags"          abstract dict name -> BagState   (truth.monitor.PileMonitor)
              "on_top"        abstract set of (upper, lower)   (truth.monitor.PileMonitor)
              "segmentation"  abstract Segmentation, only to name the region of the chosen bag
-             "exclusions"    abstract systems.planner.Exclusions (optional)
-    output   "decision"      abstract systems.planner.PlanDecision
+             "exclusions"    abstract systems.plan_types.Exclusions (optional)
+    output   "decision"      abstract systems.plan_types.PlanDecision
+(systems.planner.PlannerPorts declares the last two inputs and the output.)
 """
 
 from collections import deque
 from typing import Optional
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
-
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
-from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.perception import Segmentation
-from pile_retrieval.systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene, bag_ends,
-                             check_planner_config, reference_point, target_centroid)
+from pile_retrieval.systems.plan_types import Exclusions, PlanDecision, PlannerConfig, TruthDetails
+from pile_retrieval.systems.planner import PlannerPorts, planner_bank
+from pile_retrieval.systems.scene import Scene, bag_ends, reference_point
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations
 
@@ -132,40 +130,24 @@ def oracle_plan(bags: dict, relation: set, target: str, bank: GraspFilterBank,
         why += ("; no sequence of valid grasps: with least obstructed grasps, the neighbours "
                 f"giving way (this one's obstacle response {grasp.obstacle_response:.2f})")
     return PlanDecision(planner=P, region_index=region, bag_name=scene.names[first],
-                        is_target=(first == t), grasp=grasp, reason=why, removals=names,
-                        min_removals=len(seq), p_WO=reference_point(scene, first, grasp),
+                        is_target=(first == t), grasp=grasp, reason=why,
+                        truth=TruthDetails(removals=names, min_removals=len(seq)),
+                        p_WO=reference_point(scene, first, grasp),
                         ends_W=bag_ends(scene, first, grasp))
 
 
-class OraclePlanner(LeafSystem):
+class OraclePlanner(PlannerPorts):
     """The oracle as a planner system (see the module docstring for its ports)."""
 
     def __init__(self, target: str, config: PlannerConfig, gripper: GripperGeometry,
                  grid: TableGrid = TableGrid()):
-        super().__init__()
-        self.set_name("oracle_planner")
-        check_planner_config(config, gripper)
         self._target = target
         self._config = config
-        self._bank = GraspFilterBank(grid, config.grasp, gripper)
-        self._bags = self.DeclareAbstractInputPort(
-            name="bags", model_value=AbstractValue.Make({}))
-        self._on_top = self.DeclareAbstractInputPort(
-            name="on_top", model_value=AbstractValue.Make(set()))
-        self._segmentation = self.DeclareAbstractInputPort(
-            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
-        self._exclusions = self.DeclareAbstractInputPort(
-            name="exclusions", model_value=AbstractValue.Make(Exclusions()))
-        self.DeclareAbstractOutputPort(
-            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=weak(self._calc),
-            prerequisites_of_calc={self._bags.ticket(), self._on_top.ticket(),
-                                   self._segmentation.ticket(), self._exclusions.ticket()})
+        self._bank = planner_bank(config, gripper, grid)
+        super().__init__("oracle_planner", (("bags", {}), ("on_top", set()), "segmentation",
+                                            "exclusions"))
 
-    def _calc(self, context, output):
-        def optional(port):
-            return port.Eval(context) if port.HasValue(context) else None
-        seg = optional(self._segmentation)
-        d = oracle_plan(self._bags.Eval(context), self._on_top.Eval(context), self._target,
-                        self._bank, seg, self._config, optional(self._exclusions))
-        d.target_W = target_centroid(seg) if seg is not None else None
-        output.set_value(d)
+    def plan(self, context) -> PlanDecision:
+        return oracle_plan(self.port("bags").Eval(context), self.port("on_top").Eval(context),
+                           self._target, self._bank, self.optional(context, "segmentation"),
+                           self._config, self.optional(context, "exclusions"))

@@ -6,7 +6,7 @@ perception, for testing the physical pick and place alone.
 
     inputs   "bags"      abstract dict name -> BagState   (truth.monitor.PileMonitor)
              "on_top"    abstract set of (upper, lower)   (truth.monitor.PileMonitor)
-    output   "decision"  abstract systems.planner.PlanDecision
+    output   "decision"  abstract systems.plan_types.PlanDecision (systems.planner.PlannerPorts)
 
 Frames: W world; G gripper (models/robot.py: +z_G approach, +y_G closing); B a bag's frame.
 """
@@ -14,13 +14,11 @@ Frames: W world; G gripper (models/robot.py: +z_G approach, +y_G closing); B a b
 import math
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems.grasping import Grasp, GraspConfig, X_WG_top_down
-from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.systems.plan_types import PlanDecision, TruthDetails
+from pile_retrieval.systems.planner import PlannerPorts
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import BagState
 
@@ -57,27 +55,19 @@ def scripted_plan(bags: dict, relation: set, target: str, remove: list,
     return PlanDecision(planner="scripted", bag_name=name, is_target=not queue,
                         grasp=bag_grasp(bag, gripper, config), reason=why,
                         p_WO=np.asarray(bag.p_WO, float),
-                        removals=list(queue))
+                        truth=TruthDetails(removals=list(queue)))
 
 
-class ScriptedPlanner(LeafSystem):
+class ScriptedPlanner(PlannerPorts):
     """The scripted planner as a system (see the module docstring for its ports)."""
 
     def __init__(self, target: str, remove: list, gripper: GripperGeometry,
                  config: GraspConfig = GraspConfig()):
-        super().__init__()
-        self.set_name("scripted_planner")
         self._args = (target, list(remove), gripper, config)
-        self._bags = self.DeclareAbstractInputPort(
-            name="bags", model_value=AbstractValue.Make({}))
-        self._on_top = self.DeclareAbstractInputPort(
-            name="on_top", model_value=AbstractValue.Make(set()))
-        self.DeclareAbstractOutputPort(
-            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=weak(self._calc),
-            prerequisites_of_calc={self._bags.ticket(), self._on_top.ticket()})
+        super().__init__("scripted_planner", (("bags", {}), ("on_top", set())))
 
-    def _calc(self, context, output):
+    def plan(self, context) -> PlanDecision:
         target, remove, gripper, config = self._args
-        on_top = self._on_top.Eval(context) if not remove else set()
-        output.set_value(scripted_plan(self._bags.Eval(context), on_top, target, remove,
-                                       gripper, config))
+        on_top = self.port("on_top").Eval(context) if not remove else set()
+        return scripted_plan(self.port("bags").Eval(context), on_top, target, remove,
+                             gripper, config)

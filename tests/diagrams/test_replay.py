@@ -18,7 +18,7 @@ from pile_retrieval.diagrams.recording import Capture
 from pile_retrieval.models.bags import box_tet_mesh
 from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.systems.plan_types import NboDetails, PlanDecision
 from pile_retrieval.systems.registration import TargetEstimate
 
 
@@ -135,7 +135,7 @@ def _capture(t, with_estimate=True):
                             [0.55, 0.04, 0.04]])
         te = TargetEstimate(points=outline, outline=outline, method="icp")
     d = PlanDecision(planner="nbo", region_index=1, grasp=_grasp(0.5, 0.1, 0.02),
-                     best_bbox=_grasp(0.6, 0.0, 0.04) if with_estimate else None)
+                     nbo=NboDetails(best_bbox=_grasp(0.6, 0.0, 0.04) if with_estimate else None))
     return Capture(t=t, decision=d, decide_ms=1.0, bags={}, on_top=set(),
                    segmentation=Segmentation(regions=regions, target_index=0),
                    target_estimate=te)

@@ -1,4 +1,5 @@
-"""Known-answer tests of systems/planner.py on hand-built scenes of flat rectangular bags.
+"""Known-answer tests of the planners (systems/scene.py, nbo.py, baseline.py, planner.py) on
+hand-built scenes of flat rectangular bags.
 
 The branch scene (top view, x to the right; heights of the top faces in brackets):
 
@@ -24,9 +25,12 @@ from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.planner import (BaselinePlanner, Exclusion, Exclusions, NextBestOption,
-                             PlanDecision, PlannerConfig, Scene, bag_ends, baseline_plan,
-                             branches, blockers, build_tree, nbo_plan)
+from pile_retrieval.diagrams.recording import decision_info
+from pile_retrieval.systems.baseline import baseline_plan
+from pile_retrieval.systems.nbo import blockers, branches, build_tree, nbo_plan
+from pile_retrieval.systems.plan_types import Exclusion, Exclusions, PlanDecision, PlannerConfig
+from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
+from pile_retrieval.systems.scene import Scene, bag_ends
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.table_grid import TableGrid
 
@@ -104,14 +108,14 @@ def test_nbo_eq1_picks_the_first_graspable_region_on_the_best_branch(bank):
     assert scene.graspable(IA) is not None and scene.graspable(IC) is not None
     d = nbo_plan(scene, IT, full_estimate())
     assert d.region_index == IC and d.bag_name == "C" and not d.is_target
-    assert d.branch == [IT, IB, IC]
-    assert d.branches[0][:2] == ([IT, IB, IC], IC) and d.branches[0][2] > 0
-    assert d.branches[1][:2] == ([IT, IA], IA) and d.branches[1][2] == 0.0
-    assert d.overlaps[IA] == 0.0 and d.overlaps[IB] > 0 and d.overlaps[IC] == 0.0
-    assert d.best_bbox is not None and d.best_bbox.x > 0.65  # T's right end
+    assert d.nbo.branch == [IT, IB, IC]
+    assert d.nbo.branches[0][:2] == ([IT, IB, IC], IC) and d.nbo.branches[0][2] > 0
+    assert d.nbo.branches[1][:2] == ([IT, IA], IA) and d.nbo.branches[1][2] == 0.0
+    assert d.nbo.overlaps[IA] == 0.0 and d.nbo.overlaps[IB] > 0 and d.nbo.overlaps[IC] == 0.0
+    assert d.nbo.best_bbox is not None and d.nbo.best_bbox.x > 0.65  # T's right end
     assert d.ok and d.grasp.response >= 0.8 and d.grasp.obstacle_response >= 0.75
     assert "Eq. 1" in d.reason
-    assert {(r, p) for r, p in d.tree} == {(IT, None), (IA, IT), (IB, IT), (IC, IB)}
+    assert {(r, p) for r, p in d.nbo.tree} == {(IT, None), (IA, IT), (IB, IT), (IC, IB)}
 
 
 def test_nbo_without_estimate_uses_the_region_itself(bank):
@@ -248,18 +252,18 @@ def test_planner_systems_with_fixed_inputs():
     d = _eval(nbo, seg, full_estimate())
     assert isinstance(d, PlanDecision) and d.ok
     assert d.what == "C" and not d.is_target
-    assert d.region_index == IC and d.branch == [IT, IB, IC]
-    assert d.estimate_method == "icp" and d.elapsed_ms > 0
-    json.dumps(d.to_info())  # the episode log must be able to write it
+    assert d.region_index == IC and d.nbo.branch == [IT, IB, IC]
+    assert d.nbo.estimate_method == "icp" and d.elapsed_ms > 0
+    json.dumps(decision_info(d))  # the episode log must be able to write it
 
     d = _eval(base, seg, full_estimate())
-    assert d.ok and d.what == "A" and d.estimate_method is None
+    assert d.ok and d.what == "A" and d.nbo is None  # the baseline uses no estimate
 
     # A graspable target: the decision says so and names its reference point O.
     lone = Segmentation(regions=[region(0, box_pts(*T, 0.04), "T")], target_index=0,
                         on_top={0: []})
     d = _eval(nbo, lone, full_estimate())
-    assert d.ok and d.is_target and d.estimate_method is None
+    assert d.ok and d.is_target and d.nbo.estimate_method is None
     assert np.allclose(d.p_WO[:2], [0.60, 0.0], atol=0.005)
 
 
@@ -272,10 +276,10 @@ def test_nbo_uses_the_target_estimate_it_is_given():
     nbo = NextBestOption(PlannerConfig(), GRIPPER, GRID)
     left = TargetEstimate(points=box_pts(0.45, 0.60, -0.035, 0.035, 0.04), method="icp")
     d = _eval(nbo, seg, left)
-    assert d.best_bbox.x < 0.50 and all(v == 0.0 for v in d.overlaps.values())
+    assert d.nbo.best_bbox.x < 0.50 and all(v == 0.0 for v in d.nbo.overlaps.values())
     assert "Eq. 1" not in d.reason
     d = _eval(nbo, seg, full_estimate())
-    assert d.best_bbox.x > 0.65 and d.what == "C" and "Eq. 1" in d.reason
+    assert d.nbo.best_bbox.x > 0.65 and d.what == "C" and "Eq. 1" in d.reason
 
 
 def layered_regions(bags, size=(0.14, 0.085)):
@@ -313,9 +317,9 @@ def test_eq1_scores_the_branch_up_to_its_first_graspable_region(bank):
     scene = Scene.from_segmentation(seg, bank)
     assert all(scene.graspable(k) is not None for k in (1, 2, 3))
     d = nbo_plan(scene, 0, TargetEstimate(points=full[0], method="icp"))
-    assert d.bag_name == "green" and d.branch == [0, 3]
-    assert d.overlaps[3] > 10 * d.overlaps[2] > 0  # green covers *BBox, yellow only its rim
-    by_branch = {tuple(b): (r_i, ov) for b, r_i, ov in d.branches}
+    assert d.bag_name == "green" and d.nbo.branch == [0, 3]
+    assert d.nbo.overlaps[3] > 10 * d.nbo.overlaps[2] > 0  # green covers *BBox, yellow only its rim
+    by_branch = {tuple(b): (r_i, ov) for b, r_i, ov in d.nbo.branches}
     assert by_branch[(0, 2, 3)][0] == 2 and by_branch[(0, 2, 3)][1] < by_branch[(0, 3)][1]
 
 
@@ -325,8 +329,8 @@ def test_bbox_cost_removals_counts_what_must_go(bank):
     # *BBox moves to the left end and NBO takes A, as the oracle does.
     cfg = PlannerConfig(bbox_cost="removals")
     d = nbo_plan(Scene.from_segmentation(branch_segmentation(), bank), IT, full_estimate(), cfg)
-    assert d.best_bbox.x < 0.59 and d.region_index == IA and d.branch == [IT, IA]
-    assert d.overlaps[IB] == 0.0 and d.overlaps[IA] > 0
+    assert d.nbo.best_bbox.x < 0.59 and d.region_index == IA and d.nbo.branch == [IT, IA]
+    assert d.nbo.overlaps[IB] == 0.0 and d.nbo.overlaps[IA] > 0
     with pytest.raises(ConfigError, match="field 'bbox_cost'"):
         NextBestOption(PlannerConfig(bbox_cost="fewest"), GRIPPER, GRID)
     with pytest.raises(ConfigError, match="field 'grasp.clearance'"):
@@ -382,7 +386,7 @@ def test_a_camera_that_sees_nothing_gives_no_grasp_with_the_reason():
                    BaselinePlanner(PlannerConfig(), GRIPPER, GRID)):
         d = _eval(system, empty)
         assert not d.ok and d.reason, system.get_name()
-        json.dumps(d.to_info())
+        json.dumps(decision_info(d))
 
 
 def test_a_target_cut_by_the_image_edge_is_grasped_across_its_estimated_whole_shape():

@@ -7,7 +7,7 @@ from pydrake.all import AbstractValue, RigidTransform, Simulator
 
 from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.pick_and_place import PickStatus
-from pile_retrieval.systems.planner import PlanDecision
+from pile_retrieval.systems.plan_types import PlanDecision
 from pile_retrieval.systems.supervisor import (EpisodeMode, Supervisor, SupervisorParams, TargetCheck,
                                 pick_request)
 

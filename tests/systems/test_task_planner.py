@@ -17,7 +17,8 @@ from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
 from pile_retrieval.systems.object_pose import object_model
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.planner import PlannerConfig, Scene
+from pile_retrieval.systems.plan_types import PlannerConfig
+from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.task_grasping import TaskCandidate, TaskGraspConfig, assess_candidate, sample_candidates
@@ -96,7 +97,7 @@ def test_the_task_changes_which_bag_goes_first(pile):
     assert not pour.is_target and not handover.is_target
     assert pour.region_index == IH, pour.reason          # the bag on the handle
     assert handover.region_index == IR, handover.reason  # the lid on the rim
-    assert pour.task_grasp.suitable and pour.task_grasp.obstacles.get(IH, 0) > 0
+    assert pour.task.grasp.suitable and pour.task.grasp.obstacles.get(IH, 0) > 0
 
 
 def test_a_free_target_is_taken_by_its_part(pile):
@@ -106,7 +107,7 @@ def test_a_free_target_is_taken_by_its_part(pile):
     for task in ("pour", "handover"):
         d, _ = _plan((free, te, X_WO), task)
         assert d.is_target, d.reason
-        c = d.task_grasp
+        c = d.task.grasp
         p_O = np.linalg.solve(X_WO, np.r_[c.p_W, 1.0])[:3]
         assert in_part(p_O, SPEC.task(task).part), (task, p_O)
         # side or top as the task's approach asks: within its cone (and the sampler's jitter)
@@ -153,7 +154,7 @@ def test_without_a_reachable_suitable_grasp_the_most_suitable_reachable_one_is_t
     d = nbo_task_plan(scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER, reach)
     assert d.is_target and "the most suitable reachable" in d.reason, d.reason
     best = min((c for c in cands if c.valid and c.m_suit > 1.0), key=lambda c: c.m_suit)
-    assert d.task_grasp is best
+    assert d.task.grasp is best
     for c in cands:
         c.reachable = None
     nothing = nbo_task_plan(scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER,

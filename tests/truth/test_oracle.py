@@ -8,7 +8,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.planner import PlannerConfig
+from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import BagState
@@ -54,9 +54,9 @@ def test_the_true_on_top_graph_of_the_branch_pile(bank):
 
 def test_oracle_minimum_removals(bank):
     d = plan(branch_pile(), bank)
-    assert d.removals == ["A"] and d.min_removals == 1 and d.bag_name == "A" and d.ok
+    assert d.truth.removals == ["A"] and d.truth.min_removals == 1 and d.bag_name == "A" and d.ok
     d = plan(branch_pile(("B", "C", "T")), bank)  # without A the target is graspable now
-    assert d.min_removals == 0 and d.is_target and d.ok
+    assert d.truth.min_removals == 0 and d.is_target and d.ok
 
 
 def test_oracle_must_clear_a_stack_in_order(bank):
@@ -66,7 +66,7 @@ def test_oracle_must_clear_a_stack_in_order(bank):
             "B": box_bag("B", (0.585, 0.655, -0.09, 0.09), 0.08),
             "C": box_bag("C", (0.60, 0.64, -0.09, 0.09), 0.12)}
     d = plan(bags, bank)
-    assert d.removals == ["C", "B"] and d.min_removals == 2 and d.bag_name == "C"
+    assert d.truth.removals == ["C", "B"] and d.truth.min_removals == 2 and d.bag_name == "C"
 
 
 def test_oracle_names_the_covering_region(bank):
@@ -98,7 +98,7 @@ def test_oracle_takes_green_on_the_eq1_pile(bank):
         bags[name] = box_bag(name, (x - L / 2, x + L / 2, y - W / 2, y + W / 2), z,
                              np.radians(yaw))
     d = oracle_plan(bags, relations.on_top(bags, {}), "red", bank)
-    assert d.removals == ["green"]
+    assert d.truth.removals == ["green"]
 
 
 def test_a_bag_standing_on_its_side_on_the_target_is_removed_first(bank):
@@ -112,7 +112,7 @@ def test_a_bag_standing_on_its_side_on_the_target_is_removed_first(bank):
             "U": BagState("U", np.array(size), X, [(X.GetAsMatrix4(), size)])}
     assert relations.on_top(bags, {}) == {("U", "T")}
     d = plan(bags, bank)
-    assert d.removals == ["U"] and d.bag_name == "U" and d.ok
+    assert d.truth.removals == ["U"] and d.bag_name == "U" and d.ok
     assert d.grasp.z_top == pytest.approx(0.11, abs=0.005)
 
 
@@ -126,12 +126,12 @@ def test_tight_neighbours_give_way_when_no_valid_grasp_sequence_exists(bank):
                 "A": box_bag("A", (0.53 - gap / 2, 0.60 - gap / 2, -0.09, 0.09), 0.08),
                 "B": box_bag("B", (0.60 + gap / 2, 0.67 + gap / 2, -0.09, 0.09), 0.08)}
     d = plan(pile(0.02), bank)
-    assert d.removals == ["A"] and "giving way" not in d.reason
+    assert d.truth.removals == ["A"] and "giving way" not in d.reason
     bags = pile(0.0)
     s = pile_scene(bags, relations.on_top(bags, {}), "T", bank)
     assert oracle_removals(s, s.names.index("T")) is None
     d = plan(bags, bank)
-    assert d.removals == ["A"] and d.ok and "neighbours giving way" in d.reason
+    assert d.truth.removals == ["A"] and d.ok and "neighbours giving way" in d.reason
     assert d.grasp.z_support == pytest.approx(0.04, abs=0.005)  # the pads reach down to T
 
 
@@ -144,4 +144,4 @@ def test_oracle_system_with_fixed_inputs():
     sys_.GetInputPort("bags").FixValue(ctx, bags)
     sys_.GetInputPort("on_top").FixValue(ctx, relations.on_top(bags, {}))
     d = sys_.GetOutputPort("decision").Eval(ctx)
-    assert d.ok and d.what == "A" and d.min_removals == 1 and d.planner == "oracle"
+    assert d.ok and d.what == "A" and d.truth.min_removals == 1 and d.planner == "oracle"

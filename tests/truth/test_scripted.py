@@ -59,4 +59,4 @@ def test_system_with_fixed_inputs():
     sys_.GetInputPort("bags").FixValue(ctx, bags)
     sys_.GetInputPort("on_top").FixValue(ctx, relations.on_top(bags, {}))
     d = sys_.GetOutputPort("decision").Eval(ctx)
-    assert d.what == "blue" and d.planner == "scripted" and d.removals == ["blue"]
+    assert d.what == "blue" and d.planner == "scripted" and d.truth.removals == ["blue"]
