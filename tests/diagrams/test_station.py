@@ -15,8 +15,8 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenario
-from pile_retrieval.diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, STATION_INPUTS, STATION_OUTPUTS,
-                              MakeStation, StationConfig, check_station_config, settle)
+from pile_retrieval.models.world import BAG_LABEL_BASE, ROBOT_LABEL
+from pile_retrieval.diagrams.station import STATION_INPUTS, STATION_OUTPUTS, MakeStation, StationConfig, check_station_config, settle
 from pile_retrieval.models import robot
 from pile_retrieval.models.world import in_pile_area
 from pile_retrieval.systems.checks import ConfigError
