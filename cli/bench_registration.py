@@ -14,8 +14,10 @@ import numpy as np
 from pile_retrieval.cli.args import OneLineParser, integer
 from pile_retrieval.evaluation.registration import h2
 from pile_retrieval.systems.perception import Region
-from pile_retrieval.systems.registration import (TABLE_I_T0, OccluderField, RegistrationConfig, apply_xy,
-                                  occluder_normals, register_target, template_from_size, tps_rpm)
+from pile_retrieval.systems.geometry2d import apply_xy
+from pile_retrieval.systems.registration import TABLE_I_T0, RegistrationConfig, register_target
+from pile_retrieval.systems.templates import template_from_size
+from pile_retrieval.systems.tps_rpm import OccluderField, occluder_normals, tps_rpm
 
 
 def problem(n_points: int, seed: int = 0):

@@ -16,7 +16,8 @@ from pile_retrieval.systems.grasping import GraspFilterBank, best_bbox, rectangl
 from pile_retrieval.systems.perception import Region, Segmentation
 from pile_retrieval.systems.planner import (NextBestOption, PlannerConfig, Scene, baseline_plan, branches,
                              build_tree, nbo_plan, target_image)
-from pile_retrieval.systems.registration import estimate_from_segmentation, template_from_size
+from pile_retrieval.systems.registration import estimate_from_segmentation
+from pile_retrieval.systems.templates import template_from_size
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import flat_bag

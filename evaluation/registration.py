@@ -21,10 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,
-                                  downsample_xy, estimate_from_segmentation, footprint_on_grid,
-                                  iou, outline_from_points_xy, rigid_register_xy,
-                                  template_from_size, tps_rpm)
+from pile_retrieval.systems.geometry2d import (apply_xy, chamfer, downsample_xy, footprint_on_grid,
+                                               iou)
+from pile_retrieval.systems.registration import (TABLE_I_T0, RegistrationConfig,
+                                                 estimate_from_segmentation)
+from pile_retrieval.systems.rigid_xy import rigid_register_xy
+from pile_retrieval.systems.templates import Template, outline_from_points_xy, template_from_size
+from pile_retrieval.systems.tps_rpm import tps_rpm
 from pile_retrieval.systems.table_grid import TableGrid
 
 METHODS = ("icp", "tps_rpm", "modified_tps_rpm")

@@ -6,12 +6,14 @@ import pytest
 
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.registration import (METHODS, OccluderField, RegistrationConfig,
-                                  RegistrationError, TargetEstimate, TargetShapeEstimator,
-                                  Template, apply_xy, chamfer, correspondence,
-                                  estimate_from_segmentation, footprint_on_grid, iou,
-                                  register_target, rigid_register_xy, template_from_size,
-                                  tps_kernel, tps_rpm)
+from pile_retrieval.systems.geometry2d import apply_xy, chamfer, footprint_on_grid, iou
+from pile_retrieval.systems.registration import (METHODS, RegistrationConfig, TargetEstimate,
+                                                 TargetShapeEstimator, estimate_from_segmentation,
+                                                 register_target)
+from pile_retrieval.systems.registration_error import RegistrationError
+from pile_retrieval.systems.rigid_xy import rigid_register_xy
+from pile_retrieval.systems.templates import Template, template_from_size
+from pile_retrieval.systems.tps_rpm import OccluderField, correspondence, tps_kernel, tps_rpm
 from pile_retrieval.systems.table_grid import TableGrid
 
 BAG = (0.16, 0.11, 0.04)
@@ -107,8 +109,8 @@ def test_tps_rpm_recovers_known_tps_warp():
 def test_icp_recovers_rigid_motion_of_asymmetric_shape():
     # An L-shaped template (no symmetry, so the pose is unique).
     poly = np.array([[0, 0], [0.12, 0], [0.12, 0.04], [0.04, 0.04], [0.04, 0.10], [0, 0.10]])
-    from pile_retrieval.systems.registration import _resample_closed
-    outline = _resample_closed(poly, 0.004)
+    from pile_retrieval.systems.templates import resample_closed
+    outline = resample_closed(poly, 0.004)
     pts = np.column_stack([outline, np.full(len(outline), 0.03)])
     tpl = Template(points=pts, outline=outline, thickness=0.03)
     X_true = h2(2.0, [0.62, -0.05])
