@@ -53,7 +53,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--antipodal-candidates", type=int, default=d.antipodal_candidates,
                     help="antipodal candidates sampled per scene")
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
-                    help="override MetricParams fields, e.g. --set ransac_max_iterations=2000")
+                    help="override MetricParams fields, e.g. --set registration.ransac.max_iterations=2000")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     return ap
 

@@ -20,6 +20,7 @@ import dataclasses
 import hashlib
 import json
 import time
+import typing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -90,22 +91,40 @@ def check_eval_config(cfg: EvalConfig) -> None:
 
 
 def metric_params_with(overrides, base: gm.MetricParams) -> gm.MetricParams:
-    """`base` with FIELD=VALUE overrides (strings); raises ConfigError (field 'metric.FIELD') on
-    an unknown field or a value of the wrong type."""
-    types = {f.name: f.type for f in dataclasses.fields(gm.MetricParams)}
-    values = {}
+    """`base` with FIELD=VALUE overrides (strings; FIELD a dotted path into nested dataclasses,
+    e.g. registration.preprocess.voxel); raises ConfigError (field 'metric.FIELD') on an unknown
+    field or a value of the wrong type."""
+    out = base
     for kv in overrides:
         k, sep, v = kv.partition("=")
         if not sep:
             raise ConfigError("metric", f"override {kv!r} has no '=': expected FIELD=VALUE")
-        if k not in types:
-            raise ConfigError(f"metric.{k}", f"is not a MetricParams field (allowed: {', '.join(types)})")
-        try:
-            values[k] = types[k](v)
-        except ValueError:
-            kind = {int: "an integer", float: "a number"}.get(types[k], types[k].__name__)
-            raise ConfigError(f"metric.{k}", f"is {v!r}; allowed: {kind}") from None
-    return dataclasses.replace(base, **values)
+        out = _replaced(out, k.split("."), v, f"metric.{k}")
+    return out
+
+
+def _leaf_paths(tp) -> list:
+    """The dotted paths of the non-dataclass fields of the dataclass type `tp`."""
+    hints = typing.get_type_hints(tp)
+    return [f"{f.name}.{sub}" if sub else f.name for f in dataclasses.fields(tp)
+            for sub in (_leaf_paths(hints[f.name]) if dataclasses.is_dataclass(hints[f.name]) else [""])]
+
+
+def _replaced(obj, path: list, value: str, where: str):
+    """A copy of the dataclass `obj` with the field at `path` set from the string `value`."""
+    types = typing.get_type_hints(type(obj))
+    name = path[0]
+    if name not in types or (len(path) > 1) != dataclasses.is_dataclass(types[name]):
+        raise ConfigError(where, f"is not a MetricParams field (allowed: "
+                                 f"{', '.join(_leaf_paths(gm.MetricParams))})")
+    if len(path) > 1:
+        return dataclasses.replace(obj, **{name: _replaced(getattr(obj, name), path[1:], value, where)})
+    tp = types[name]
+    try:
+        return dataclasses.replace(obj, **{name: tp(value)})
+    except ValueError:
+        kind = {int: "an integer", float: "a number"}.get(tp, tp.__name__)
+        raise ConfigError(where, f"is {value!r}; allowed: {kind}") from None
 
 
 def subsets(n_demos: int) -> dict:

@@ -41,15 +41,17 @@ from pydrake.systems.framework import LeafSystem
 from scipy.spatial import cKDTree
 
 from pile_retrieval.models.robot import GripperGeometry
-from pile_retrieval.systems.checks import at_least, in_range, require
+from pile_retrieval.systems import rigid_registration as rr
+from pile_retrieval.systems.checks import ConfigError, at_least, require
 from pile_retrieval.systems.cpd import cpd_rigid
 from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.rigid_registration import (RigidRegistrationParams,
+                                                       check_rigid_registration_params)
 
 NORMALIZATIONS = ("minmax", "zscore")
 REGISTRATION_STARTS = ("global", "object_pose")
 PIPELINE_VERSION = 4  # bump when register()/isolation change results (keys the evaluation cache)
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # 180 deg about the approach axis (z_G = z_H)
-_reg = o3d.pipelines.registration
 # Orientation of the thesis frame H in G: the same approach axis, H's closing axis x_H = y_G,
 # so y_H = z_H x x_H = -x_G (a +90 deg turn about z_G). H shares G's origin: in the normalised
 # frame (Eq. 3.6-3.7) the origin of X_CG drops out, so the thesis's palm standoff has no role.
@@ -83,17 +85,9 @@ class MetricParams:
     # Fewer points than this after isolation -> unscorable.
     min_points: int = 40
     # --- features and registration (Sec. 3.5.1) ---
-    voxel: float = 0.005
-    normal_radius: float = 0.012
-    fpfh_radius: float = 0.025
-    ransac_distance: float = 0.010
-    ransac_max_iterations: int = 1000
-    ransac_confidence: float = 0.99
-    icp_distance: float = 0.010
-    icp_iterations: int = 20
-    # Coarse ICP pass before the fine one (correspondence distance m, iterations).
-    icp_coarse_distance: float = 0.03
-    icp_coarse_iterations: int = 10
+    # Open3D's FPFH, RANSAC and coarse-to-fine point-to-plane ICP (contact points on a part
+    # may differ by a few cm between grasps: the coarse pass), systems/rigid_registration.py.
+    registration: RigidRegistrationParams = field(default_factory=RigidRegistrationParams)
     # ICP starts from the RANSAC pose only if its fitness beats the local starts by this much.
     global_margin: float = 0.10
     # Where registration starts: "global" (the thesis: the identity, its flip and RANSAC on
@@ -112,17 +106,21 @@ class MetricParams:
 def check_metric_params(p: MetricParams) -> None:
     """Raises ConfigError naming the first field of `p` the pipeline cannot use."""
     at_least(p, ("sphere_radius", "plane_radius", "plane_distance", "dbscan_eps", "contact_tolerance",
-                 "noise_step", "voxel", "normal_radius", "fpfh_radius", "ransac_distance",
-                 "icp_distance", "icp_coarse_distance"), 0.0, strict=True)
+                 "noise_step"), 0.0, strict=True)
     at_least(p, ("isolation_voxel", "noise_fraction", "global_margin", "cpd_w", "seed"), 0.0)
     at_least(p, ("plane_ransac_n",), 3)
-    at_least(p, ("plane_iterations", "dbscan_min_points", "min_points", "ransac_max_iterations",
-                 "icp_iterations", "icp_coarse_iterations", "cpd_iterations", "cpd_points", "dreg_k"), 1)
-    in_range(p, "ransac_confidence", 0.0, 1.0)
+    at_least(p, ("plane_iterations", "dbscan_min_points", "min_points", "cpd_iterations", "cpd_points",
+                 "dreg_k"), 1)
     require(p.noise_fraction < 1.0, "noise_fraction", p.noise_fraction, "0 <= value < 1")
     require(p.cpd_w < 1.0, "cpd_w", p.cpd_w, "0 <= value < 1")
     require(p.registration_start in REGISTRATION_STARTS, "registration_start", p.registration_start,
             " or ".join(repr(v) for v in REGISTRATION_STARTS))
+    try:
+        check_rigid_registration_params(p.registration)
+    except ConfigError as e:
+        raise e.within("registration") from None
+    require(p.registration.preprocess.voxel > 0, "registration.preprocess.voxel",
+            p.registration.preprocess.voxel, "a number > 0.0")
 
 
 class Unscorable(ValueError):
@@ -224,12 +222,9 @@ class PreparedCloud:
 
 
 def prepare_cloud(points_G, params: MetricParams = MetricParams()) -> PreparedCloud:
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points_G, float)))
-    pcd = pcd.voxel_down_sample(params.voxel)
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=params.normal_radius, max_nn=30))
     # Normals point towards the gripper side (it comes from -z, behind the contact point).
-    pcd.orient_normals_towards_camera_location(np.array([0.0, 0.0, -0.1]))
-    fpfh = _reg.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=params.fpfh_radius, max_nn=60))
+    pcd, fpfh = rr.preprocess(rr.point_cloud(points_G), params.registration.preprocess,
+                              orient_towards=np.array([0.0, 0.0, -0.1]))
     pts = np.asarray(pcd.points)
     return PreparedCloud(pts, pcd, fpfh, cKDTree(pts))
 
@@ -282,25 +277,15 @@ class PairMetrics:
 
 
 def icp(src: PreparedCloud, tgt: PreparedCloud, T0, params: MetricParams = MetricParams()):
-    """Coarse-to-fine point-to-plane ICP of src onto tgt from T0 (contact points on a part may
-    differ by a few cm between grasps): ((fitness, -inlier rmse), 4x4 transform)."""
-    est = _reg.TransformationEstimationPointToPlane()
-    coarse = _reg.ICPConvergenceCriteria(max_iteration=params.icp_coarse_iterations)
-    T0 = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_coarse_distance, T0, est, coarse).transformation
-    r = _reg.registration_icp(src.pcd, tgt.pcd, params.icp_distance, T0, est,
-                              _reg.ICPConvergenceCriteria(max_iteration=params.icp_iterations))
-    return (r.fitness, -r.inlier_rmse), np.asarray(r.transformation).copy()
+    """Coarse-to-fine ICP of src onto tgt from T0: ((fitness, -inlier rmse), 4x4 transform)."""
+    T, r = rr.icp(src.pcd, tgt.pcd, T0, params.registration.refine)
+    return (r.fitness, -r.inlier_rmse), T
 
 
 def ransac(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()) -> np.ndarray:
     """Seeded FPFH-RANSAC pose of src onto tgt (4x4): the global start of register()."""
-    o3d.utility.random.seed(params.seed)
-    return _reg.registration_ransac_based_on_feature_matching(
-        src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, False, params.ransac_distance,
-        _reg.TransformationEstimationPointToPoint(False), 3,
-        [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-         _reg.CorrespondenceCheckerBasedOnDistance(params.ransac_distance)],
-        _reg.RANSACConvergenceCriteria(params.ransac_max_iterations, params.ransac_confidence)).transformation
+    return rr.ransac(src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, params.registration.ransac,
+                     params.seed).transformation
 
 
 def refine(src: PreparedCloud, tgt: PreparedCloud, T_icp, params: MetricParams = MetricParams()) -> PairMetrics:
@@ -313,7 +298,7 @@ def refine(src: PreparedCloud, tgt: PreparedCloud, T_icp, params: MetricParams =
     Xs = tgt.points if len(tgt.points) <= params.cpd_points else tgt.points[rng.choice(len(tgt.points), params.cpd_points, replace=False)]
     Ys = moved if len(moved) <= params.cpd_points else moved[rng.choice(len(moved), params.cpd_points, replace=False)]
     cpd = cpd_rigid(Xs, Ys, w=params.cpd_w, max_iterations=params.cpd_iterations,
-                    tolerance=1e-3, sigma2=params.icp_distance ** 2)
+                    tolerance=1e-3, sigma2=params.registration.refine.distance ** 2)
     T = cpd.matrix() @ T_icp
     R_total = cpd.R @ T_icp[:3, :3]  # Eq. 3.11: R_CPD R_ICP R_RANSAC (ICP's result holds R_RANSAC)
     final = cpd.apply(moved)

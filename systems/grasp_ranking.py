@@ -24,12 +24,12 @@ Hypotheses, per demonstration d (`register_group`):
     (fitness + global_margin < 1), as in register().
 Selection, per (candidate, demonstration), register()'s rule on the shared hypotheses: each of
 c's two starts takes the local hypothesis nearest to it if it lies within `reach` (RMS
-displacement, default icp_coarse_distance: ICP's basin, the start converges into it); the
-better of the two by (fitness, -rmse), identity on ties, is c's local result; the global
-hypothesis replaces it when it overlaps clearly better (fitness > local + global_margin) or
-when neither start lies within reach of a local hypothesis. Each hypothesis some candidate
-took gets CPD and d_reg once (`refine`); `composed_metrics` gives every candidate its d_rot,
-d_rot_sym and d_cp from it.
+displacement, default registration.refine.coarse_distance of MetricParams: ICP's basin, the
+start converges into it); the better of the two by (fitness, -rmse), identity on ties, is c's
+local result; the global hypothesis replaces it when it overlaps clearly better (fitness >
+local + global_margin) or when neither start lies within reach of a local hypothesis. Each
+hypothesis some candidate took gets CPD and d_reg once (`refine`); `composed_metrics` gives
+every candidate its d_rot, d_rot_sym and d_cp from it.
 
 What this does and does not reproduce (measured on mug_a, 18 demonstrations, 50 antipodal
 candidates of a held-out shot; scripts/bench_grasp_metric.py prints the same figures).
@@ -80,7 +80,7 @@ class RankParams:
     # ICP among them and the local hypotheses is the global hypothesis.
     ransac_runs: int = 2
     # A start takes a local hypothesis only within this RMS displacement of it, metres (None:
-    # the coarse ICP's correspondence distance, icp_coarse_distance).
+    # the coarse ICP's correspondence distance, MetricParams.registration.refine.coarse_distance).
     reach: float = None
 
 
@@ -201,7 +201,7 @@ def register_group(demo: gm.DemoSet, src: gm.PreparedCloud, A, q, params: gm.Met
     starts = np.concatenate([A, _F4 @ A])                    # identity starts, then flipped
     reps = (farthest_first(rms_displacement(starts, starts, src.points), rank.local_starts)
             if rank.local_starts > 0 else np.zeros(0, int))
-    reach = rank.reach if rank.reach is not None else params.icp_coarse_distance
+    reach = rank.reach if rank.reach is not None else params.registration.refine.coarse_distance
     margin = params.global_margin
     out = {k: np.zeros((m, len(demo.clouds))) for k in ("d_reg", "d_rot", "d_rot_sym", "d_cp")}
     for j, tgt in enumerate(demo.clouds):

@@ -25,7 +25,7 @@ axis, +x right, +y down); the depth image holds z_C per pixel.
 """
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -34,9 +34,12 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
 from pile_retrieval.systems import checks
+from pile_retrieval.systems import rigid_registration as rr
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.perception import Segmentation, as_matrix, intrinsics
 from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.rigid_registration import (PreprocessParams, RansacParams, RefineParams,
+                                                       RigidRegistrationParams)
 
 
 @dataclass
@@ -45,14 +48,15 @@ class ObjectPoseConfig:
     yaw_starts: int = 18
     # Also try a start from FPFH features + RANSAC (Open3D) for a toppled object.
     global_start: bool = True
-    # Voxel (m) the region and the model are thinned to, and the FPFH / normal radii (m).
-    voxel: float = 0.004
-    normal_radius: float = 0.012
-    fpfh_radius: float = 0.03
-    # ICP: correspondence distances of the coarse and the fine pass (m) and iterations.
-    icp_coarse_distance: float = 0.03
-    icp_distance: float = 0.008
-    icp_iterations: int = 30
+    # Open3D's pipeline (systems/rigid_registration.py): the region and the model thinned to a
+    # voxel, FPFH, RANSAC (mutual matches) for the global start, and coarse-to-fine
+    # point-to-plane ICP of the region onto the model for every start.
+    registration: RigidRegistrationParams = field(default_factory=lambda: RigidRegistrationParams(
+        preprocess=PreprocessParams(voxel=0.004, normal_radius=0.012, fpfh_radius=0.03),
+        ransac=RansacParams(distance=0.016, max_iterations=20000, confidence=0.999,
+                            mutual_filter=True),
+        refine=RefineParams(method="point_to_plane", coarse_distance=0.03, coarse_iterations=30,
+                            distance=0.008, iterations=30)))
     # A region point is explained by the model within this distance, m.
     inlier_distance: float = 0.005
     # Free space: a model point the camera looks past by more than free_space_margin (m)
@@ -72,13 +76,17 @@ class ObjectPoseConfig:
 
 def check_object_pose_config(c: ObjectPoseConfig) -> None:
     checks.require(c.yaw_starts >= 1, "yaw_starts", c.yaw_starts, "an integer >= 1")
-    checks.at_least(c, ("voxel", "normal_radius", "fpfh_radius", "icp_coarse_distance",
-                        "icp_distance", "inlier_distance"), 0.0, strict=True)
+    checks.at_least(c, ("inlier_distance",), 0.0, strict=True)
     checks.at_least(c, ("free_space_margin", "free_space_weight", "seed"), 0.0)
-    checks.require(c.icp_iterations >= 1, "icp_iterations", c.icp_iterations, "an integer >= 1")
     checks.require(c.local_search >= 0, "local_search", c.local_search, "an integer >= 0")
     checks.at_least(c, ("local_step", "local_yaw_deg"), 0.0)
     checks.require(c.min_points >= 3, "min_points", c.min_points, "an integer >= 3")
+    try:
+        rr.check_rigid_registration_params(c.registration)
+    except checks.ConfigError as e:
+        raise e.within("registration") from None
+    checks.require(c.registration.preprocess.voxel > 0, "registration.preprocess.voxel",
+                   c.registration.preprocess.voxel, "a number > 0.0")
 
 
 @dataclass
@@ -110,14 +118,6 @@ def object_model(mesh_path, n_points: int = 3000, seed: int = 0,
                        np.asarray(dense.points, float), np.asarray(dense.normals, float))
 
 
-def _pcd(points, normals=None):
-    import open3d as o3d
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
-    if normals is not None:
-        pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, float))
-    return pcd
-
-
 def _rz(yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -127,7 +127,7 @@ def seen_from_above(model: ObjectModel) -> np.ndarray:
     """The model's points a camera far above it sees (Open3D hidden point removal), in O."""
     P = model.points
     top = np.array([P[:, 0].mean(), P[:, 1].mean(), P[:, 2].max() + 5.0])
-    _, keep = _pcd(P).hidden_point_removal(top, 1000.0)
+    _, keep = rr.point_cloud(P).hidden_point_removal(top, 1000.0)
     return P[np.asarray(keep, int)]
 
 
@@ -151,39 +151,22 @@ def yaw_starts(model: ObjectModel, points_W: np.ndarray, n: int) -> list:
 
 def global_start(model: ObjectModel, points_W: np.ndarray, cfg: ObjectPoseConfig):
     """X_WO from FPFH features + RANSAC of the model onto the region (Open3D), or None."""
-    import open3d as o3d
-    reg = o3d.pipelines.registration
-    src = _pcd(model.points, model.normals).voxel_down_sample(cfg.voxel)
-    tgt = _pcd(points_W).voxel_down_sample(cfg.voxel)
+    pre = cfg.registration.preprocess
+    src = rr.downsample(rr.point_cloud(model.points, model.normals), pre)
+    tgt = rr.downsample(rr.point_cloud(points_W), pre)
     if len(tgt.points) < 10:
         return None
-    tgt.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.normal_radius, max_nn=30))
-    param = o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.fpfh_radius, max_nn=60)
-    f_src, f_tgt = reg.compute_fpfh_feature(src, param), reg.compute_fpfh_feature(tgt, param)
-    o3d.utility.random.seed(cfg.seed)
-    # (its "too few correspondences after mutual filter" is a fallback it handles: quiet)
-    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        r = reg.registration_ransac_based_on_feature_matching(
-            src, tgt, f_src, f_tgt, True, 2 * cfg.icp_distance,
-            reg.TransformationEstimationPointToPoint(False), 3,
-            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-             reg.CorrespondenceCheckerBasedOnDistance(2 * cfg.icp_distance)],
-            reg.RANSACConvergenceCriteria(20000, 0.999))
+    f_tgt = rr.features(tgt, pre)
+    r = rr.ransac(src, tgt, rr.features(src, pre), f_tgt, cfg.registration.ransac, cfg.seed)
     return np.asarray(r.transformation).copy() if r.fitness > 0 else None
 
 
 def refine(model_pcd, points_W: np.ndarray, X_WO: np.ndarray, cfg: ObjectPoseConfig) -> np.ndarray:
-    """Point-to-plane ICP of the region onto the model posed at X_WO (coarse, then fine);
-    returns the refined X_WO."""
-    import open3d as o3d
-    reg = o3d.pipelines.registration
-    region = _pcd(points_W)
+    """ICP of the region onto the model posed at X_WO (coarse, then fine); returns the refined
+    X_WO."""
     X_OW = np.linalg.inv(X_WO)  # the region in O, against the model where it is
-    est = reg.TransformationEstimationPointToPlane()
-    crit = reg.ICPConvergenceCriteria(max_iteration=cfg.icp_iterations)
-    T = reg.registration_icp(region, model_pcd, cfg.icp_coarse_distance, X_OW, est, crit).transformation
-    T = reg.registration_icp(region, model_pcd, cfg.icp_distance, T, est, crit).transformation
-    return np.linalg.inv(np.asarray(T))
+    T, _ = rr.icp(rr.point_cloud(points_W), model_pcd, X_OW, cfg.registration.refine)
+    return np.linalg.inv(T)
 
 
 def free_space_violations(models_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarray,
@@ -265,10 +248,10 @@ def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.nda
     P = np.asarray(points_W, float)
     if len(P) < cfg.min_points:
         return TargetEstimate(method="none", message=f"{len(P)} target points (< {cfg.min_points})")
-    P = np.asarray(_pcd(P).voxel_down_sample(cfg.voxel).points)
+    P = np.asarray(rr.downsample(rr.point_cloud(P), cfg.registration.preprocess).points)
     X_WC = as_matrix(X_WC)
     d = np.asarray(depth, float).reshape(depth.shape[0], depth.shape[1])
-    model_pcd = _pcd(model.points, model.normals)
+    model_pcd = rr.point_cloud(model.points, model.normals)
     dense = model.dense if model.dense is not None else model.points
     dense_n = model.dense_normals if model.dense is not None else model.normals
     starts = yaw_starts(model, P, cfg.yaw_starts)

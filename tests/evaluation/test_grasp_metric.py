@@ -9,6 +9,7 @@ import pytest
 from pile_retrieval.evaluation import grasp_metric as ev
 from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.rigid_registration import PreprocessParams, RigidRegistrationParams
 
 
 def test_rank_stats_and_average_precision_known_answers():
@@ -69,8 +70,8 @@ def test_random_baseline_classification_is_measured_and_near_chance():
 
 
 def test_metric_overrides_and_config_checks():
-    p = ev.metric_params_with(["dreg_k=5", "voxel=0.004"], gm.MetricParams())
-    assert p.dreg_k == 5 and p.voxel == 0.004
+    p = ev.metric_params_with(["dreg_k=5", "registration.preprocess.voxel=0.004"], gm.MetricParams())
+    assert p.dreg_k == 5 and p.registration.preprocess.voxel == 0.004
     with pytest.raises(ConfigError, match="metric.nope"):
         ev.metric_params_with(["nope=1"], gm.MetricParams())
     with pytest.raises(ConfigError, match="has no '='"):
@@ -78,7 +79,8 @@ def test_metric_overrides_and_config_checks():
     cfg = ev.EvalConfig()
     ev.check_eval_config(cfg)
     for change, field in (({"n_demos": 1}, "n_demos"), ({"antipodal_scenes": 13}, "antipodal_scenes"),
-                          ({"metric": gm.MetricParams(voxel=0.0)}, "metric.voxel")):
+                          ({"metric": gm.MetricParams(registration=RigidRegistrationParams(PreprocessParams(voxel=0.0)))},
+                           "metric.registration.preprocess.voxel")):
         with pytest.raises(ConfigError) as e:
             ev.check_eval_config(dataclasses.replace(cfg, **change))
         assert e.value.field == field

@@ -61,7 +61,8 @@ def test_tiny_run_writes_sane_results(cli, tmp_path, capsys):
 @pytest.mark.parametrize("extra, message", [
     (["--set", "voxel_size=0.01"], "--set: field 'metric.voxel_size' is not a MetricParams field"),
     (["--set", "dreg_k=three"], "--set: field 'metric.dreg_k' is 'three'; allowed: an integer"),
-    (["--set", "voxel=-1"], "--set: field 'metric.voxel' is -1.0"),
+    (["--set", "registration.preprocess.voxel=-1"],
+     "--set: field 'metric.registration.preprocess.voxel' is -1.0"),
     (["--demos", "1"], "--demos: field 'n_demos' is 1"),
     (["--grasps", "5"], "--grasps: field 'demo.grasps' is 5"),
     (["--only", "cup"], "--only: field 'only' is 'cup'"),

@@ -16,6 +16,7 @@ from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems import grasp_ranking as gr
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.cpd import cpd_rigid
+from pile_retrieval.systems.rigid_registration import PreprocessParams, RansacParams, RigidRegistrationParams
 
 OBJECTS = OBJECTS_DIR
 
@@ -147,10 +148,15 @@ def test_pair_metrics_do_not_depend_on_the_frame_they_are_computed_in():
 
 def test_metric_params_are_checked():
     gm.check_metric_params(gm.MetricParams())
-    with pytest.raises(ConfigError, match="field 'voxel' is -0.1"):
-        gm.check_metric_params(gm.MetricParams(voxel=-0.1))
-    with pytest.raises(ConfigError, match="field 'ransac_confidence'"):
-        gm.check_metric_params(gm.MetricParams(ransac_confidence=2.0))
+    with pytest.raises(ConfigError, match="field 'registration.preprocess.voxel' is -0.1"):
+        gm.check_metric_params(gm.MetricParams(
+            registration=RigidRegistrationParams(preprocess=PreprocessParams(voxel=-0.1))))
+    with pytest.raises(ConfigError, match="field 'registration.preprocess.voxel' is 0.0"):
+        gm.check_metric_params(gm.MetricParams(
+            registration=RigidRegistrationParams(preprocess=PreprocessParams(voxel=0.0))))
+    with pytest.raises(ConfigError, match="field 'registration.ransac.confidence'"):
+        gm.check_metric_params(gm.MetricParams(
+            registration=RigidRegistrationParams(ransac=RansacParams(confidence=2.0))))
 
 
 def _blob_cloud_G(rng):
