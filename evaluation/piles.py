@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pile_retrieval.models.world import PILE_R, PILE_X, PILE_Y, in_pile_area
+from pile_retrieval.systems.geometry2d import convex_polygons_overlap, rectangle_corners
 
 # Names and colors of the palette; the target is red, which no other bag is.
 TARGET_COLOR = ("red", [0.80, 0.10, 0.10])
@@ -62,29 +63,11 @@ class PileSpec:
     palette: list = field(default_factory=lambda: list(PALETTE))
 
 
-def _footprint(x, y, yaw, L, W) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    R = np.array([[c, -s], [s, c]])
-    return np.array([[L / 2, W / 2], [-L / 2, W / 2], [-L / 2, -W / 2], [L / 2, -W / 2]]) @ R.T + [x, y]
-
-
-def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether two convex quadrilaterals (4, 2) overlap (separating axes)."""
-    for poly in (a, b):
-        for i in range(4):
-            edge = poly[(i + 1) % 4] - poly[i]
-            axis = np.array([-edge[1], edge[0]])
-            pa, pb = a @ axis, b @ axis
-            if pa.max() <= pb.min() or pb.max() <= pa.min():
-                return False
-    return True
-
-
 def _spawn_z(placed: list, quad: np.ndarray, thickness: float, gap: float) -> float:
     """Centre height of a bag spawned over `quad`: above the top of every placed bag under it."""
     floor = 0.0
     for other_quad, top in placed:
-        if _overlap(quad, other_quad):
+        if convex_polygons_overlap(quad, other_quad):
             floor = max(floor, top)
     return floor + gap + thickness / 2
 
@@ -95,8 +78,8 @@ def _bag(rng, spec: PileSpec, name: str, color, where, placed: list) -> dict:
     W = min(rng.uniform(*spec.width), spec.max_width, L)
     T = rng.uniform(*spec.thickness)
     yaw = rng.uniform(-math.pi, math.pi)
-    x, y = where(lambda x_, y_: _footprint(x_, y_, yaw, L, W))
-    quad = _footprint(x, y, yaw, L, W)
+    x, y = where(lambda x_, y_: rectangle_corners(x_, y_, L, W, yaw))
+    quad = rectangle_corners(x, y, L, W, yaw)
     z = _spawn_z(placed, quad, T, spec.spawn_gap)
     placed.append((quad, z + T / 2))
     bend = float(rng.uniform(-spec.bend_deg, spec.bend_deg))
@@ -137,7 +120,7 @@ def make_pile(seed: int, index: int, spec: PileSpec = PileSpec()) -> dict:
     def beside_target(quad_of):
         for _ in range(50):  # clear of the target if it can be; else the last draw
             x, y = _clip_xy(*rng.normal([cx, cy], spec.cluster_std))
-            if not _overlap(quad_of(x, y), target_quad):
+            if not convex_polygons_overlap(quad_of(x, y), target_quad):
                 break
         return x, y
 

@@ -12,7 +12,8 @@ import time
 import numpy as np
 
 from pile_retrieval.models.robot import GRIPPER
-from pile_retrieval.systems.grasping import GraspFilterBank, best_bbox, rectangle_points
+from pile_retrieval.systems.geometry2d import in_rotated_rectangle, rectangle_points
+from pile_retrieval.systems.grasping import GraspFilterBank, best_bbox
 from pile_retrieval.systems.perception import Region, Segmentation
 from pile_retrieval.systems.planner import (NextBestOption, PlannerConfig, Scene, baseline_plan, branches,
                              build_tree, nbo_plan, target_image)
@@ -38,13 +39,6 @@ PLANNING_STEP = "planning step (registration + NBO plan)"
 PERCEIVE_PLAN = "real frame: perceive + plan (render .. NBO plan)"
 
 
-def _inside(pts, cx, cy, yaw_deg, L, W):
-    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
-    dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
-    u, v = dx * c + dy * s, -dx * s + dy * c
-    return (np.abs(u) <= L / 2) & (np.abs(v) <= W / 2)
-
-
 def synthetic_pile():
     """(Segmentation of the visible regions, (bags, on-top relation) of the truth)."""
     full = [rectangle_points(x, y, SIZE[0], SIZE[1], np.radians(yaw), z)
@@ -54,7 +48,7 @@ def synthetic_pile():
         keep = np.ones(len(full[k]), bool)
         for m, (_, x2, y2, yaw2, z2) in enumerate(BAGS):
             if m != k and z2 > z:
-                keep &= ~_inside(full[k], x2, y2, yaw2, SIZE[0], SIZE[1])
+                keep &= ~in_rotated_rectangle(full[k], x2, y2, SIZE[0], SIZE[1], np.radians(yaw2))
         visible.append(full[k][keep])
     bags = {name: flat_bag(name, x, y, np.radians(yaw), z, SIZE) for name, x, y, yaw, z in BAGS}
     rel = relations.on_top(bags, {})

@@ -15,14 +15,15 @@ sensitive to the shape's edges). ms is the wall time of one estimate including m
 """
 
 import json
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+from pile_retrieval.systems.geometry2d import (apply_xy, chamfer, downsample_xy, footprint_on_grid, h2,
+                                               in_rotated_rectangle, iou, rectangle_grid)
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.geometry2d import (apply_xy, chamfer, downsample_xy, footprint_on_grid,
-                                               iou)
 from pile_retrieval.systems.registration import (TABLE_I_T0, RegistrationConfig,
                                                  estimate_from_segmentation)
 from pile_retrieval.systems.rigid_xy import rigid_register_xy
@@ -92,16 +93,6 @@ def bend_xy(xy: np.ndarray, sag: float, taper: float, half_len: float) -> np.nda
     return np.stack([x, y * (1.0 + taper * u) + sag * u ** 2], axis=1)
 
 
-def rect_grid(size_xy, spacing: float) -> np.ndarray:
-    """(N, 2) cell centres of a `spacing` grid over a rectangle of size_xy centred at 0."""
-    L, W = size_xy
-    nx, ny = int(round(L / spacing)), int(round(W / spacing))
-    gx = (np.arange(nx) + 0.5) * (L / nx) - 0.5 * L
-    gy = (np.arange(ny) + 0.5) * (W / ny) - 0.5 * W
-    gx, gy = np.meshgrid(gx, gy)
-    return np.stack([gx.ravel(), gy.ravel()], axis=1)
-
-
 def boundary_of(xy: np.ndarray, res: float) -> np.ndarray:
     """B(r) as a segmenter reports it: the region's raster minus its erosion, back in W."""
     import cv2
@@ -119,14 +110,8 @@ def boundary_of(xy: np.ndarray, res: float) -> np.ndarray:
 
 def inside_rect(xy: np.ndarray, X_WO: np.ndarray, size_xy) -> np.ndarray:
     """Whether each xy lies inside the rectangle of size_xy centred at the 2D pose X_WO."""
-    p = apply_xy(np.linalg.inv(X_WO), xy)
-    return (np.abs(p[:, 0]) <= 0.5 * size_xy[0]) & (np.abs(p[:, 1]) <= 0.5 * size_xy[1])
-
-
-def h2(yaw: float, t) -> np.ndarray:
-    """3x3 homogeneous 2D transform: rotation by yaw, then translation t."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, t[0]], [s, c, t[1]], [0, 0, 1.0]])
+    return in_rotated_rectangle(xy, X_WO[0, 2], X_WO[1, 2], size_xy[0], size_xy[1],
+                                math.atan2(X_WO[1, 0], X_WO[0, 0]))
 
 
 def make_region(idx: int, pts: np.ndarray, res: float) -> Region:
@@ -164,7 +149,7 @@ def _place_occluders(obs_xy: np.ndarray, occlusion: float, rng, height: float) -
                 hi = mid
         X_WO = h2(yaw, centre + 0.5 * (lo + hi) * direction)
         covered |= inside_rect(obs_xy, X_WO, size)
-        o = apply_xy(X_WO, rect_grid(size, 0.003))
+        o = apply_xy(X_WO, rectangle_grid(size, 0.003))
         occluders.append(np.column_stack([o, np.full(len(o), 2 * height + k * 0.02)]))
     return occluders, covered
 
@@ -189,7 +174,7 @@ def synthetic_case(occlusion: float, seed: int, template: Template) -> tuple:
     true_pts = np.column_stack([warp(u), np.full(len(u), H)])
     true_outline = warp(template.outline)
     # Dense observation of the target's top (what the camera would see unoccluded), 2.5 mm.
-    dense = rect_grid((L, W), 0.0025)
+    dense = rectangle_grid((L, W), 0.0025)
     obs = np.column_stack([warp(dense), np.full(len(dense), H)])
     occluders, covered = [], np.zeros(len(obs), bool)
     if occlusion > 0:

@@ -53,6 +53,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from pile_retrieval.models.robot import TOP_DOWN_REACH, GripperGeometry
 from pile_retrieval.systems import checks
+from pile_retrieval.systems.geometry2d import rectangle_corners
 from pile_retrieval.systems.table_grid import TableGrid
 
 
@@ -402,11 +403,7 @@ class GraspFilterBank:
     def box_corners(self, x: float, y: float, theta: float, object_width: float) -> np.ndarray:
         """(4, 2) xy in W of the gripper box footprint (fingers' outer faces x pad width)."""
         fo = _finger_out(object_width / 2, self.config, self.gripper)
-        hw = self.gripper.pad_width / 2
-        uv = np.array([[fo, hw], [-fo, hw], [-fo, -hw], [fo, -hw]])
-        c, s = np.cos(theta), np.sin(theta)
-        R = np.array([[c, -s], [s, c]])  # box (u, v) -> W (x, y)
-        return uv @ R.T + [x, y]
+        return rectangle_corners(x, y, 2 * fo, self.gripper.pad_width, theta)
 
     def place(self, kernel: np.ndarray, i: int, j: int) -> np.ndarray:
         """A (K, K) kernel pasted into a grid-shaped image centred on pixel (i, j)."""
@@ -645,16 +642,3 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
         z_top=z_top, z_support=z_support,
         pad_contact=float(contact if contact is not None else z_edge - z_tip),
         corners_W=bank.box_corners(float(x), float(y), float(theta), float(s)))
-
-
-def rectangle_points(cx: float, cy: float, length: float, width: float, yaw: float = 0.0,
-                     z: float = 0.04, step: float = 0.002) -> np.ndarray:
-    """(N, 3) points in W on a flat rectangle (a bag's top face for synthetic scenes): centre
-    (cx, cy), `length` along the direction yaw from W's +x, `width` across it, at height z."""
-    u = np.arange(-length / 2, length / 2 - 1e-9, step) + step / 2
-    v = np.arange(-width / 2, width / 2 - 1e-9, step) + step / 2
-    U, V = np.meshgrid(u, v)
-    c, s = np.cos(yaw), np.sin(yaw)
-    x = cx + U * c - V * s
-    y = cy + U * s + V * c
-    return np.stack([x.ravel(), y.ravel(), np.full(x.size, float(z))], axis=1)

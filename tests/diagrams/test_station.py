@@ -20,6 +20,7 @@ from pile_retrieval.diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, STATIO
 from pile_retrieval.models import robot
 from pile_retrieval.models.world import in_pile_area
 from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.geometry2d import convex_polygons_overlap, rectangle_corners
 from pile_retrieval.truth.bag_state import bag_states, layouts_of
 
 SHIPPED = sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
@@ -256,22 +257,8 @@ def test_gripper_opening_is_a_station_setting():
 
 
 def _rect_corners(bag, margin=0.0):
-    c, s_ = np.cos(np.radians(bag.rpy_deg[2])), np.sin(np.radians(bag.rpy_deg[2]))
-    hx, hy = bag.size[0] / 2 + margin, bag.size[1] / 2 + margin
-    R = np.array([[c, -s_], [s_, c]])
-    return (R @ np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]).T).T + bag.xyz[:2]
-
-
-def _rects_overlap(a, b) -> bool:
-    """Separating-axis test of two rectangles given by their corners (4, 2)."""
-    for poly in (a, b):
-        for i in range(4):
-            edge = poly[(i + 1) % 4] - poly[i]
-            axis = np.array([-edge[1], edge[0]])
-            pa, pb = a @ axis, b @ axis
-            if pa.max() <= pb.min() or pb.max() <= pa.min():
-                return False
-    return True
+    return rectangle_corners(bag.xyz[0], bag.xyz[1], bag.size[0] + 2 * margin,
+                             bag.size[1] + 2 * margin, np.radians(bag.rpy_deg[2]))
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -283,7 +270,7 @@ def test_shipped_scenario_bags_do_not_overlap_at_spawn(name):
     for i, a in enumerate(s.bags):
         for b in s.bags[i + 1:]:
             if abs(a.xyz[2] - b.xyz[2]) < 0.5 * (a.size[2] + b.size[2]):
-                assert not _rects_overlap(_rect_corners(a, 0.002), _rect_corners(b, 0.002)), \
+                assert not convex_polygons_overlap(_rect_corners(a, 0.002), _rect_corners(b, 0.002)), \
                     f"{name}: {a.name} and {b.name} overlap at spawn"
 
 

@@ -5,11 +5,12 @@ import pytest
 
 from pile_retrieval.models.robot import GRIPPER, GripperGeometry
 from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasping import (GraspCandidates, GraspConfig, GraspFilterBank,
                               best_bbox, edge_responses, find_grasps, generate_gripper_filter,
                               reaching_grasps,
                               generate_obst_filter, make_grasp, obstacle_weighted_area,
-                              rectangle_points, reduce_to_height, reduce_to_image, valid_grasp,
+                              reduce_to_height, reduce_to_image, valid_grasp,
                               valid_grasp_obst)
 from pile_retrieval.systems.table_grid import TableGrid
 

@@ -22,7 +22,8 @@ from pydrake.systems.framework import DiagramBuilder
 
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
+from pile_retrieval.systems.geometry2d import in_rotated_rectangle, rectangle_points
+from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.perception import Region, Segmentation
 from pile_retrieval.systems.planner import (BaselinePlanner, Exclusion, Exclusions, NextBestOption,
                              PlanDecision, PlannerConfig, Scene, bag_ends, baseline_plan,
@@ -284,16 +285,12 @@ def layered_regions(bags, size=(0.14, 0.085)):
     full = [rectangle_points(x, y, size[0], size[1], np.radians(yaw), z)
             for _, x, y, yaw, z in bags]
 
-    def inside(p, x, y, yaw):
-        c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
-        u, v = (p[:, 0] - x) * c + (p[:, 1] - y) * s, -(p[:, 0] - x) * s + (p[:, 1] - y) * c
-        return (np.abs(u) <= size[0] / 2) & (np.abs(v) <= size[1] / 2)
     regs = []
     for k, (name, _, _, _, z) in enumerate(bags):
         keep = np.ones(len(full[k]), bool)
         for _, x2, y2, yaw2, z2 in bags:
             if z2 > z:
-                keep &= ~inside(full[k], x2, y2, yaw2)
+                keep &= ~in_rotated_rectangle(full[k], x2, y2, size[0], size[1], np.radians(yaw2))
         regs.append(region(k, full[k][keep], name))
     return regs, full
 

@@ -6,7 +6,7 @@ import pytest
 
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.perception import Region, Segmentation
-from pile_retrieval.systems.geometry2d import apply_xy, chamfer, footprint_on_grid, iou
+from pile_retrieval.systems.geometry2d import apply_xy, chamfer, footprint_on_grid, h2, iou
 from pile_retrieval.systems.registration import (METHODS, RegistrationConfig, TargetEstimate,
                                                  TargetShapeEstimator, estimate_from_segmentation,
                                                  register_target)
@@ -17,11 +17,6 @@ from pile_retrieval.systems.tps_rpm import OccluderField, correspondence, tps_ke
 from pile_retrieval.systems.table_grid import TableGrid
 
 BAG = (0.16, 0.11, 0.04)
-
-
-def h2(yaw, t):
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, t[0]], [s, c, t[1]], [0, 0, 1.0]])
 
 
 def rect_points(size_xy, spacing, X_WO=np.eye(3), z=0.04):

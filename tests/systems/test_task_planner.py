@@ -14,7 +14,8 @@ import pytest
 
 from pile_retrieval.models.household import load_object_spec
 from pile_retrieval.models.robot import GRIPPER
-from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
+from pile_retrieval.systems.geometry2d import rectangle_points
+from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.object_pose import object_model
 from pile_retrieval.systems.perception import Region, Segmentation
 from pile_retrieval.systems.planner import PlannerConfig, Scene

@@ -6,7 +6,8 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from pile_retrieval.models.robot import GRIPPER
-from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
+from pile_retrieval.systems.geometry2d import rectangle_points
+from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.perception import Region, Segmentation
 from pile_retrieval.systems.planner import PlannerConfig
 from pile_retrieval.systems.table_grid import TableGrid
