@@ -39,6 +39,7 @@ import scipy.fft as sfft
 
 from pile_retrieval.models.robot import TOP_DOWN_REACH, GripperGeometry
 from pile_retrieval.systems import checks
+from pile_retrieval.systems.geometry2d import rectangle_corners
 from pile_retrieval.systems.table_grid import TableGrid
 
 
@@ -323,11 +324,7 @@ class GraspFilterBank:
     def box_corners(self, x: float, y: float, theta: float, object_width: float) -> np.ndarray:
         """(4, 2) xy in W of the gripper box footprint (fingers' outer faces x pad width)."""
         fo = _finger_out(object_width / 2, self.config, self.gripper)
-        hw = self.gripper.pad_width / 2
-        uv = np.array([[fo, hw], [-fo, hw], [-fo, -hw], [fo, -hw]])
-        c, s = np.cos(theta), np.sin(theta)
-        R = np.array([[c, -s], [s, c]])  # box (u, v) -> W (x, y)
-        return uv @ R.T + [x, y]
+        return rectangle_corners(x, y, 2 * fo, self.gripper.pad_width, theta)
 
     def place(self, kernel: np.ndarray, i: int, j: int) -> np.ndarray:
         """A (K, K) kernel pasted into a grid-shaped image centred on pixel (i, j)."""

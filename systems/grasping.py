@@ -322,16 +322,3 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
         z_top=z_top, z_support=z_support,
         pad_contact=float(contact if contact is not None else z_edge - z_tip),
         corners_W=bank.box_corners(float(x), float(y), float(theta), float(s)))
-
-
-def rectangle_points(cx: float, cy: float, length: float, width: float, yaw: float = 0.0,
-                     z: float = 0.04, step: float = 0.002) -> np.ndarray:
-    """(N, 3) points in W on a flat rectangle (a bag's top face for synthetic scenes): centre
-    (cx, cy), `length` along the direction yaw from W's +x, `width` across it, at height z."""
-    u = np.arange(-length / 2, length / 2 - 1e-9, step) + step / 2
-    v = np.arange(-width / 2, width / 2 - 1e-9, step) + step / 2
-    U, V = np.meshgrid(u, v)
-    c, s = np.cos(yaw), np.sin(yaw)
-    x = cx + U * c - V * s
-    y = cy + U * s + V * c
-    return np.stack([x.ravel(), y.ravel(), np.full(x.size, float(z))], axis=1)

@@ -54,8 +54,6 @@ def test_bags_lie_in_the_spec_and_each_pile_loads(spec):
 
 def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
     import importlib
-    from pathlib import Path
-    path = Path(__file__).resolve().parents[2] / "scripts" / "make_piles.py"
     mod = importlib.import_module("pile_retrieval.cli.make_piles")
     assert mod.main(["--n", "3", "--bags", "3-5", "--seed", "9", "--length", "0.2-0.25",
                      "--thickness", "0.05-0.055", "--no-measure", "--out", str(tmp_path)]) == 0

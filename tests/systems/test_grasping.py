@@ -5,12 +5,13 @@ import pytest
 
 from pile_retrieval.models.robot import GRIPPER, GripperGeometry
 from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.grasp_filters import (GraspConfig, GraspFilterBank, generate_gripper_filter,
-                                   generate_obst_filter)
-from pile_retrieval.systems.grasping import (GraspCandidates, best_bbox, edge_responses, find_grasps,
-                              reaching_grasps, make_grasp, obstacle_weighted_area,
-                              rectangle_points, reduce_to_height, reduce_to_image, valid_grasp,
-                              valid_grasp_obst)
+from pile_retrieval.systems.geometry2d import rectangle_points
+from pile_retrieval.systems.grasp_filters import (GraspConfig, GraspFilterBank,
+                                                  generate_gripper_filter, generate_obst_filter)
+from pile_retrieval.systems.grasping import (GraspCandidates, best_bbox, edge_responses,
+                                             find_grasps, make_grasp, obstacle_weighted_area,
+                                             reaching_grasps, reduce_to_height, reduce_to_image,
+                                             valid_grasp, valid_grasp_obst)
 from pile_retrieval.systems.table_grid import TableGrid
 
 GRID = TableGrid()

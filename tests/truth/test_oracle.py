@@ -7,7 +7,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
-from pile_retrieval.systems.grasping import rectangle_points
+from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.perception import Region, Segmentation
 from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.table_grid import TableGrid
