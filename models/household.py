@@ -18,9 +18,10 @@ shipped specs use the grip region of the part: the middle of a handle, the rim a
 `approach` is the direction the gripper moves in as it closes on the object, and the spread
 of demonstrated approaches around it.
 
-`load_object_spec` refuses, in one line naming the file and the field, unknown fields at every
-level, missing ones, a mesh that is not there or holds no triangles (any format Open3D reads:
-OBJ, PLY, STL, OFF, glTF), and a part box outside the mesh's bounds. Drake's renderer needs
+`load_object_spec` refuses, in one line naming the file and the field, a key given twice in
+one mapping (models/strict_yaml.py), unknown fields at every level, missing ones, a mesh that
+is not there or holds no triangles (any format Open3D reads: OBJ, PLY, STL, OFF, glTF), and a
+part box outside the mesh's bounds. Drake's renderer needs
 an OBJ with vertex normals: any other mesh is loaded through a copy with them
 (models/meshes.render_mesh).
 
@@ -32,7 +33,6 @@ Generate the shipped set with `python -m models.household [--out models/objects]
 import argparse
 import dataclasses
 import math
-import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,21 +41,13 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from pile_retrieval.models.meshes import MESH_SUFFIXES, MeshError, read_mesh, render_mesh
+from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
 
 OBJECTS_DIR = Path(__file__).resolve().parent / "objects"
 
 
 class SpecError(ValueError):
     """A spec that cannot be used; the message names the file and the field."""
-
-
-_REPR = reprlib.Repr()
-_REPR.maxstring, _REPR.maxother, _REPR.maxlong, _REPR.maxlist, _REPR.maxdict = 60, 60, 40, 6, 4
-
-
-def _short(value) -> str:
-    """repr of a value a user wrote, cut short (a message stays one readable line)."""
-    return _REPR.repr(value)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,7 +121,7 @@ def _mapping(path, value, where: str, allowed: set, required=()) -> dict:
     name = f"field '{where}'" if where else "the top level"
     if not isinstance(value, dict):
         raise SpecError(f"{path}: {name} must be a mapping with fields {', '.join(sorted(allowed))}, "
-                        f"got {_short(value)}")
+                        f"got {short_repr(value)}")
     for key in value:
         if key not in allowed:
             key_path = f"{where}.{key}" if where else str(key)
@@ -142,7 +134,7 @@ def _mapping(path, value, where: str, allowed: set, required=()) -> dict:
 
 def _vec3(path, v, where: str) -> list:
     if not (isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v)):
-        raise SpecError(f"{path}: {where} must be a list of 3 finite numbers, got {_short(v)}")
+        raise SpecError(f"{path}: {where} must be a list of 3 finite numbers, got {short_repr(v)}")
     return [float(x) for x in v]
 
 
@@ -163,7 +155,7 @@ def _check_task(path, tname, t) -> dict:
     if "cone_deg" in app:
         c = app["cone_deg"]
         if not (_is_number(c) and 0.0 <= c <= 90.0):
-            raise SpecError(f"{path}: {where}.approach.cone_deg must be a number in [0, 90], got {_short(c)}")
+            raise SpecError(f"{path}: {where}.approach.cone_deg must be a number in [0, 90], got {short_repr(c)}")
         app["cone_deg"] = float(c)
     return t
 
@@ -173,25 +165,25 @@ def _check_top(path, raw) -> dict:
     _mapping(path, raw, "", _TOP_FIELDS, required=("name", "mesh", "tasks"))
     for key in ("name", "mesh"):
         if not (isinstance(raw[key], str) and raw[key].strip()):
-            raise SpecError(f"{path}: field '{key}' must be a non-empty string, got {_short(raw[key])}")
+            raise SpecError(f"{path}: field '{key}' must be a non-empty string, got {short_repr(raw[key])}")
     if Path(raw["mesh"]).suffix.lower() not in MESH_SUFFIXES:
         raise SpecError(f"{path}: field 'mesh' must name a mesh file ({', '.join(MESH_SUFFIXES)}), "
                         f"got {raw['mesh']!r}")
     if "mass" in raw:
         if not (_is_number(raw["mass"]) and raw["mass"] > 0):
-            raise SpecError(f"{path}: field 'mass' must be a positive number, got {_short(raw['mass'])}")
+            raise SpecError(f"{path}: field 'mass' must be a positive number, got {short_repr(raw['mass'])}")
         raw["mass"] = float(raw["mass"])
     if "color" in raw:
         c = raw["color"]
         if not (isinstance(c, list) and len(c) in (3, 4) and all(_is_number(x) and 0 <= x <= 1 for x in c)):
-            raise SpecError(f"{path}: field 'color' must be 3 numbers in [0, 1], got {_short(c)}")
+            raise SpecError(f"{path}: field 'color' must be 3 numbers in [0, 1], got {short_repr(c)}")
         raw["color"] = [float(x) for x in c][:3]
     tasks = raw["tasks"]
     if not isinstance(tasks, dict) or len(tasks) == 0:
-        raise SpecError(f"{path}: field 'tasks' must map task names to {{part, approach}}, got {_short(tasks)}")
+        raise SpecError(f"{path}: field 'tasks' must map task names to {{part, approach}}, got {short_repr(tasks)}")
     for tname in tasks:
         if not (isinstance(tname, str) and tname.strip()):
-            raise SpecError(f"{path}: field 'tasks': task names must be non-empty strings, got {_short(tname)}")
+            raise SpecError(f"{path}: field 'tasks': task names must be non-empty strings, got {short_repr(tname)}")
     return raw
 
 
@@ -226,11 +218,9 @@ def load_object_spec(path) -> ObjectSpec:
     if not path.is_file():
         raise SpecError(f"{path}: spec file not found")
     try:
-        raw = yaml.safe_load(path.read_text(errors="replace"))
-    except yaml.YAMLError as e:
-        raise SpecError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
-    except (ValueError, RecursionError) as e:  # a 5000-digit number, lists nested 1000 deep
-        raise SpecError(f"{path}: not valid YAML ({type(e).__name__}: {' '.join(str(e).split())[:200]})") from None
+        raw = load_yaml(path.read_text(errors="replace"))
+    except YamlError as e:
+        raise SpecError(f"{path}: {e}") from None
     raw = _check_top(path, raw)
     for tname, t in raw["tasks"].items():
         _check_task(path, tname, t)

@@ -108,6 +108,19 @@ def test_bad_specs_are_one_line_naming_the_field(tmp_path, changes, says):
     assert says in _rejects(_objects(tmp_path), _edit(**changes))
 
 
+def test_a_key_given_twice_is_one_line_naming_the_key_and_both_lines(tmp_path):
+    # yaml.safe_load keeps the last of two keys: a second mass further down would silently win.
+    p = _spec(_objects(tmp_path), GOOD)
+    lines = p.read_text().splitlines()
+    mass = next(i for i, line in enumerate(lines) if line.startswith("mass:"))
+    p.write_text("\n".join(lines + ["mass: 5.0"]) + "\n")
+    with pytest.raises(SpecError) as err:
+        load_object_spec(p)
+    message = str(err.value)
+    assert message.startswith(f"{p}: not valid YAML: ") and "\n" not in message, message
+    assert f"key 'mass' is given twice (lines {mass + 1} and {len(lines) + 1})" in message
+
+
 def test_a_part_box_sticking_out_of_the_mesh_still_loads(tmp_path):
     # The shipped mugs' handle boxes reach 5 mm past the handle: only a box that misses the
     # mesh's bounds altogether is refused.
