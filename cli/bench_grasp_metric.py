@@ -16,7 +16,7 @@ stderr, exit status 2.
 import argparse
 import sys
 
-from pile_retrieval.diagrams.scenario import ScenarioError
+from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.cli.args import OneLineParser as SharedParser, integer
 from pile_retrieval.models.household import OBJECTS_DIR, SpecError
 from pile_retrieval.systems.checks import ConfigError

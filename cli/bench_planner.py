@@ -40,7 +40,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default=str(SCENARIOS / "hierarchical_line.yaml"),
                     help="scenario for the real-frame stages (default hierarchical_line)")
     args = ap.parse_args(argv)
-    from pile_retrieval.diagrams.scenario import ScenarioError, load_scenario
+    from pile_retrieval.diagrams.scenario import load_scenario
+    from pile_retrieval.diagrams.scenario_checks import ScenarioError
     try:
         scenario = load_scenario(args.scenario)
     except ScenarioError as e:

@@ -78,7 +78,7 @@ def run(args) -> tuple:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from pile_retrieval.diagrams.scenario import ScenarioError
+    from pile_retrieval.diagrams.scenario_checks import ScenarioError
     from pile_retrieval.evaluation.perception import report
 
     try:

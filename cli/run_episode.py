@@ -64,7 +64,8 @@ def overrides_of(args) -> list:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from pile_retrieval.diagrams.scenario import ScenarioError, load_scenario, perturbed
+    from pile_retrieval.diagrams.scenario import load_scenario, perturbed
+    from pile_retrieval.diagrams.scenario_checks import ScenarioError
     try:  # a negative --trial is bad input like a bad scenario: one line, status 2, returned
         if args.trial is not None and args.trial < 0:
             raise ScenarioError(f"argument --trial: must be an integer >= 0, got {args.trial}")

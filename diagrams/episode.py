@@ -42,7 +42,8 @@ import numpy as np
 from pydrake.all import DiagramBuilder, EventStatus, Meshcat, MeshcatParams, Simulator
 
 from pile_retrieval.diagrams import recording, replay
-from pile_retrieval.diagrams.scenario import Scenario, ScenarioError, scenario_yaml
+from pile_retrieval.diagrams.scenario import Scenario, scenario_yaml
+from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
 from pile_retrieval.systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics

@@ -7,10 +7,12 @@ supervisor); fields left out keep the defaults below. One file plus `--set field
 overrides reproduces a run; every episode writes its resolved scenario back out
 (diagrams/recording.py).
 
-It is loaded in three steps: the raw YAML is checked field by field against the dataclasses
-below (a misspelt field or a wrong type gets one line naming the file and the field), Drake's
-`yaml_load_typed` builds the dataclasses, and `validate_scenario` checks their meaning,
-including each system config's own check (systems/checks.py).
+The text is parsed strictly (models/strict_yaml.py: a key given twice in one mapping is
+refused), then loaded in three steps: the raw YAML is checked field by field against the
+dataclasses below (a misspelt field or a wrong type gets one line naming the file and the
+field), Drake's `yaml_load_typed` builds the dataclasses, and `validate_scenario`
+(diagrams/scenario_checks.py) checks their meaning, including each system config's own check
+(systems/checks.py).
 
 Frames: W is the world, origin at the iiwa base, x forward, z up, the table top is z = 0.
 """
@@ -18,9 +20,7 @@ Frames: W is the world, origin at the iiwa base, x forward, z up, the table top 
 import copy
 import dataclasses
 import logging
-import math
 import re
-import reprlib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,61 +29,21 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
-from pile_retrieval.diagrams import scenario_geometry as geom
-from pile_retrieval.diagrams.station import StationConfig, camera_pose, check_station_config
-from pile_retrieval.diagrams.task_metric import TaskMetricSpec, check_task_metric_spec
-from pile_retrieval.models.bags import IN_PLANE_LIMIT_DEG
-from pile_retrieval.models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y,
-                          in_pile_area, pile_area_text)
-from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.grasping import max_object_width
-from pile_retrieval.systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
-from pile_retrieval.systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
-from pile_retrieval.systems.planner import PlannerConfig, check_planner_config
-from pile_retrieval.systems.registration import RegistrationConfig, check_registration_config
-from pile_retrieval.systems.supervisor import SupervisorParams, check_supervisor_params
+from pile_retrieval.diagrams.scenario_checks import (DERIVED_PERCEPTION_FIELDS, ScenarioError,
+                                                     validate_scenario)
+from pile_retrieval.diagrams.station import StationConfig
+from pile_retrieval.diagrams.task_metric import TaskMetricSpec
+from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
+from pile_retrieval.systems.perception import SegmenterConfig
+from pile_retrieval.systems.pick_and_place import PickAndPlaceParams
+from pile_retrieval.systems.planner import PlannerConfig
+from pile_retrieval.systems.registration import RegistrationConfig
+from pile_retrieval.systems.supervisor import SupervisorParams
 
-# Positions the arm may be asked to place or drop at: radial distance of the point from the
-# shoulder axis (z = 0.36 m above the base) and height limits. The iiwa14 reaches 0.82 m from
-# the shoulder; a top-down grasp needs the wrist and gripper (about 0.25 m) above the point.
-REACH_SHOULDER_Z = 0.36
-REACH_MAX = 0.80
-REACH_MIN_XY = 0.25
-REACH_Z = (0.0, 0.40)
-BAG_MODELS = ("lumped", "fem")
-# Planner names (PlannerSpec.name). The perception planners read only the camera ("nbo-task":
-# NBO with the task-oriented grasp metric, for an object target with a task); "oracle" and
-# "scripted" read the simulator's truth (truth/).
-PLANNER_NAMES = ("nbo", "nbo-task", "baseline", "oracle", "scripted")
-# Largest in-plane rest bend per hinge of a lumped bag: its in-plane hinge travel.
-MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
-# SegmenterConfig fields that the episode fills from the scenario's camera and target.
-DERIVED_PERCEPTION_FIELDS = {"width": "camera.width", "height": "camera.height",
-                             "fov_y_deg": "camera.fov_y_deg", "depth_range": "camera.depth_range",
-                             "target_color": "target"}
-# The camera must see at least this fraction of the pile area (a grid over it at z = 0, in its
-# image and inside its depth range; bags and the arm hiding it not counted).
-MIN_PILE_VIEW = 0.90
-# Largest image side, pixels (a render of more allocates gigabytes, and CameraInfo takes a C int).
-MAX_IMAGE_SIDE = 4096
-# Spawn boxes (a bag's size at xyz, rpy_deg) may interpenetrate each other, and the table, by
-# this much, m; deeper, the contact solver shoots them apart as the simulation starts.
-SPAWN_OVERLAP_TOLERANCE = 0.005
-# Bounds of what a scenario describes: coordinates (m), a bag's sides (m; the pile area is
-# 0.44 x 0.5 m) and mass (kg; the gripper holds 40 N per finger), the per-trial xy deviation (m;
-# more moves bags off the pile area).
-WORLD_BOUND = 100.0
-MIN_BAG_SIZE, MAX_BAG_SIZE = 0.01, 0.5
-MAX_BAG_MASS = 10.0
-MAX_XY_STD = 0.05
 # The largest integer a field may hold (C++ int64, which Drake and numpy take).
 MAX_INT = 2 ** 63 - 1
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "models" / "scenarios"
 LOG = logging.getLogger(__name__)
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be used; the message names the file and the field."""
 
 
 @dataclass
@@ -221,7 +181,8 @@ class Scenario:
 
     def object_spec(self, name: str):
         """The loaded ObjectSpec (models/household.py) of the object called `name`."""
-        return _load_spec(self.object(name).spec)
+        from pile_retrieval.models.household import load_object_spec_once
+        return load_object_spec_once(self.object(name).spec)
 
     def item_color(self, name: str) -> list:
         """RGB of the bag or object called `name`."""
@@ -289,13 +250,6 @@ _SCALAR_OK = {
 
 # A number PyYAML takes for a string (YAML 1.1 needs "1.0e-3", not "1e-3" or "1.0e3").
 _EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
-_REPR = reprlib.Repr()
-_REPR.maxstring, _REPR.maxother, _REPR.maxlong, _REPR.maxlist, _REPR.maxdict = 60, 60, 40, 6, 4
-
-
-def _short(value) -> str:
-    """repr of a value a user wrote, cut short (a message stays one readable line)."""
-    return _REPR.repr(value)
 
 
 def _check_raw(value, tp, where: str) -> None:
@@ -308,7 +262,7 @@ def _check_raw(value, tp, where: str) -> None:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ScenarioError(f"field '{where or '<top level>'}' must be a mapping, got "
-                                f"{_short(value)}")
+                                f"{short_repr(value)}")
         hints = typing.get_type_hints(tp)
         names = [f.name for f in dataclasses.fields(tp)]
         for key, sub in value.items():
@@ -321,7 +275,7 @@ def _check_raw(value, tp, where: str) -> None:
         (item_tp,) = typing.get_args(tp)
         if not isinstance(value, list):
             raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got "
-                                f"{_short(value)}")
+                                f"{short_repr(value)}")
         for i, item in enumerate(value):
             _check_raw(item, item_tp, f"{where}[{i}]")
         return
@@ -331,9 +285,9 @@ def _check_raw(value, tp, where: str) -> None:
             hint = (" (YAML 1.1 reads a number with an exponent as text unless it has a dot "
                     "and a signed exponent: write 1.0e-3 or 1.0e+3)")
         raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got "
-                            f"{_short(value)}{hint}")
+                            f"{short_repr(value)}{hint}")
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_INT:
-        raise ScenarioError(f"field '{where}' is {_short(value)}, out of range; allowed: "
+        raise ScenarioError(f"field '{where}' is {short_repr(value)}, out of range; allowed: "
                             f"{_type_name(tp)}s of magnitude below 2**63")
 
 
@@ -369,8 +323,8 @@ def apply_overrides(raw: dict, overrides) -> dict:
         if not sep or not key.strip():
             raise ScenarioError(f"--set {item!r}: expected FIELD=VALUE, e.g. station.time_step=0.002")
         try:
-            value = yaml.safe_load(text)
-        except (yaml.YAMLError, ValueError, RecursionError):
+            value = load_yaml(text)
+        except YamlError:
             raise ScenarioError(f"--set {item!r}: the value is not valid YAML") from None
         _set_path(out, item, key.strip().split("."), value)
     return out
@@ -403,110 +357,7 @@ def _set_path(node: dict, item: str, steps: list, value) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# Meaning.
-
-
-def _vec(values, n, where, bound: float = math.inf) -> None:
-    """n finite numbers, each of magnitude <= bound."""
-    if len(values) != n:
-        raise ScenarioError(f"field '{where}' must have {n} numbers, got {len(values)}")
-    if not all(np.isfinite(values)):
-        raise ScenarioError(f"field '{where}' must be finite, got {values}")
-    if max(abs(v) for v in values) > bound:
-        raise ScenarioError(f"field '{where}' is {_short(values)}; allowed: numbers within "
-                            f"+-{bound:g}")
-
-
-def _reach_ok(p) -> bool:
-    r_xy = math.hypot(p[0], p[1])
-    r = math.hypot(r_xy, p[2] - REACH_SHOULDER_Z)
-    return r <= REACH_MAX and r_xy >= REACH_MIN_XY and REACH_Z[0] <= p[2] <= REACH_Z[1]
-
-
-def _check_camera(cam: CameraConfig) -> None:
-    _vec(cam.position, 3, "camera.position", WORLD_BOUND)
-    _vec(cam.look_at, 3, "camera.look_at", WORLD_BOUND)
-    _vec(cam.depth_range, 2, "camera.depth_range", WORLD_BOUND)
-    if not (0 < cam.width <= MAX_IMAGE_SIDE and 0 < cam.height <= MAX_IMAGE_SIDE):
-        raise ScenarioError(f"fields 'camera.width' and 'camera.height' must lie in 1 .. "
-                            f"{MAX_IMAGE_SIDE} pixels, got {cam.width} x {cam.height}")
-    if not 1.0 < cam.fov_y_deg < 170.0:
-        raise ScenarioError(
-            f"field 'camera.fov_y_deg' must lie in (1, 170) degrees, got {cam.fov_y_deg}")
-    near, far = cam.depth_range
-    if not 0 < near < far:
-        raise ScenarioError(f"field 'camera.depth_range' must be [near, far] with 0 < near < "
-                            f"far, metres, got {cam.depth_range}")
-    if np.linalg.norm(np.subtract(cam.look_at, cam.position)) < 1e-6:
-        raise ScenarioError("fields 'camera.position' and 'camera.look_at' coincide")
-    if not cam.position[2] > 0:
-        raise ScenarioError(f"field 'camera.position' {cam.position} is not above the table top "
-                            f"(z = 0), which would hide the pile; allowed: z > 0")
-    _check_camera_view(cam)
-
-
-def _check_camera_view(cam: CameraConfig) -> None:
-    """Rejects a camera that sees less than MIN_PILE_VIEW of the pile area."""
-    X_WC = camera_pose(cam.position, cam.look_at).GetAsMatrix4()
-    K = intrinsics(cam.width, cam.height, cam.fov_y_deg)
-    grid = geom.pile_grid()
-    in_image = geom.visible_fraction(grid, X_WC, K, cam.width, cam.height)
-    seen = geom.visible_fraction(grid, X_WC, K, cam.width, cam.height, cam.depth_range)
-    if seen >= MIN_PILE_VIEW:
-        return
-    want = f"it must see at least {MIN_PILE_VIEW:.0%} of it"
-    seen_pc, in_image_pc = int(100 * seen), int(100 * in_image)  # 89.6 % is not "90 %"
-    if in_image >= MIN_PILE_VIEW:
-        raise ScenarioError(
-            f"field 'camera.depth_range' {cam.depth_range}: only {seen_pc}% of the pile area "
-            f"({pile_area_text()}) lies inside it as seen from camera.position "
-            f"{cam.position}; {want}")
-    raise ScenarioError(
-        f"fields 'camera.position' {cam.position}, 'camera.look_at' {cam.look_at} and "
-        f"'camera.fov_y_deg' {cam.fov_y_deg}: the camera's view holds {in_image_pc}% of the "
-        f"pile area ({pile_area_text()}); {want} (the default camera, at [0.6, 0.0, 0.95] "
-        f"looking at [0.6, 0.0, 0.0] with 45 degrees, sees all of it)")
-
-
-def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
-    if not b.name:
-        raise ScenarioError(f"field '{where}.name' is missing or empty")
-    _vec(b.color, 3, f"{where}.color")
-    if not all(0.0 <= c <= 1.0 for c in b.color):
-        raise ScenarioError(f"field '{where}.color' must lie in [0, 1], got {b.color}")
-    _vec(b.size, 3, f"{where}.size")
-    if not MIN_BAG_SIZE <= min(b.size) <= max(b.size) <= MAX_BAG_SIZE:
-        raise ScenarioError(f"field '{where}.size' must lie in [{MIN_BAG_SIZE}, {MAX_BAG_SIZE}] "
-                            f"m, got {b.size}")
-    if not 0 < b.mass <= MAX_BAG_MASS:
-        raise ScenarioError(f"field '{where}.mass' must lie in (0, {MAX_BAG_MASS}] kg, got "
-                            f"{b.mass}")
-    _vec(b.xyz, 3, f"{where}.xyz")
-    _vec(b.rpy_deg, 3, f"{where}.rpy_deg")
-    if not (np.isfinite(b.bend_deg) and abs(b.bend_deg) <= MAX_BEND_DEG):
-        raise ScenarioError(f"field '{where}.bend_deg' must lie in [-{MAX_BEND_DEG}, "
-                            f"{MAX_BEND_DEG}] degrees, got {b.bend_deg}")
-    if b.bend_deg != 0.0 and bag_model != "lumped":
-        raise ScenarioError(f"field '{where}.bend_deg' is {b.bend_deg}, but only lumped "
-                            f"bags bend in plane (bag_model is {bag_model!r})")
-    x, y, z = b.xyz
-    if not in_pile_area(b.xyz):
-        raise ScenarioError(f"field '{where}.xyz': bag {b.name!r} centre ({x}, {y}) lies outside "
-                            f"the pile area ({pile_area_text()})")
-    if z < 0:
-        raise ScenarioError(f"field '{where}.xyz': z = {z} is below the table top (z = 0)")
-
-
-_SPECS = {}
-
-
-def _load_spec(path: str):
-    """models.household.load_object_spec, once per file (specs are small and never change
-    during a run)."""
-    from pile_retrieval.models.household import load_object_spec
-    if path not in _SPECS:
-        _SPECS[path] = load_object_spec(path)
-    return _SPECS[path]
+# Loading.
 
 
 def resolve_object_paths(raw: dict, filename: str) -> dict:
@@ -528,351 +379,6 @@ def resolve_object_paths(raw: dict, filename: str) -> dict:
     return out
 
 
-def _check_object(o: ObjectPlacement, where: str, task) -> None:
-    """Loads the spec (one line on a bad one) and checks the placement."""
-    from pile_retrieval.models.household import SpecError
-    if not o.spec:
-        raise ScenarioError(f"field '{where}.spec' is missing or empty")
-    try:
-        spec = _load_spec(o.spec)
-    except SpecError as e:
-        raise ScenarioError(f"field '{where}.spec': {e}") from None
-    if not o.name:
-        o.name = spec.name
-    _vec(o.xyz, 3, f"{where}.xyz")
-    _vec(o.rpy_deg, 3, f"{where}.rpy_deg")
-    if not in_pile_area(o.xyz):
-        raise ScenarioError(f"field '{where}.xyz': object {o.name!r} at ({o.xyz[0]}, "
-                            f"{o.xyz[1]}) lies outside the pile area ({pile_area_text()})")
-    if o.xyz[2] < 0:
-        raise ScenarioError(f"field '{where}.xyz': z = {o.xyz[2]} is below the table top "
-                            f"(z = 0)")
-    if o.demonstrations:
-        _check_demonstrations(o, spec, where, task)
-
-
-def _check_demonstrations(o: ObjectPlacement, spec, where: str, task) -> None:
-    """A saved demonstration set: a file of diagrams/demo_scene.save_demonstrations, recorded on
-    this object (by name) for the scenario's task."""
-    import zipfile
-
-    from pile_retrieval.diagrams.demo_scene import load_demonstrations
-    field_ = f"field '{where}.demonstrations'"
-    if not Path(o.demonstrations).is_file():
-        raise ScenarioError(f"{field_}: file {o.demonstrations} not found")
-    try:
-        d = load_demonstrations(o.demonstrations)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
-        lacks = f", with no {e.args[0]!r} in it" if isinstance(e, KeyError) and e.args else ""
-        raise ScenarioError(f"{field_}: {o.demonstrations} is not a demonstration set (an .npz "
-                            f"that diagrams/demo_scene.save_demonstrations writes{lacks})") \
-            from None
-    if d.object != spec.name:
-        raise ScenarioError(f"{field_}: {o.demonstrations} holds demonstrations of object "
-                            f"{d.object!r}, not of {spec.name!r} ({o.spec})")
-    if task is not None and d.task != task:
-        raise ScenarioError(f"{field_}: {o.demonstrations} holds demonstrations of task "
-                            f"{d.task!r}; the scenario's task is {task!r}")
-
-
-def _check_target_and_task(s: Scenario) -> None:
-    bags, objects = [b.name for b in s.bags], [o.name for o in s.objects]
-    if s.target not in bags + objects:
-        raise ScenarioError(
-            f"field 'target' is {s.target!r}, which names no bag or object; bags: "
-            f"{', '.join(bags)}" + (f"; objects: {', '.join(objects)}" if objects else ""))
-    if s.task is None:
-        return
-    if s.target not in objects:
-        raise ScenarioError(f"field 'task' is {s.task!r}, but the target {s.target!r} is a "
-                            f"bag; tasks belong to object targets (objects: "
-                            f"{', '.join(objects) or 'none'})")
-    spec = s.object_spec(s.target)
-    if s.task not in spec.tasks:
-        raise ScenarioError(f"field 'task' is {s.task!r}, which the target's spec "
-                            f"{s.object(s.target).spec} does not define; allowed values: "
-                            f"{', '.join(sorted(spec.tasks))}")
-
-
-def _check_planner(s: Scenario) -> None:
-    names = s.item_names
-    if s.planner.name not in PLANNER_NAMES:
-        raise ScenarioError(f"field 'planner.name' is {s.planner.name!r}; allowed values: "
-                            f"{', '.join(PLANNER_NAMES)}")
-    for i, n in enumerate(s.planner.remove):
-        where = f"planner.remove[{i}]"
-        if n not in names:
-            raise ScenarioError(f"field '{where}' is {n!r}, which names no bag or object; "
-                                f"allowed: {', '.join(names)}")
-        if n == s.target:
-            raise ScenarioError(f"field '{where}' is the target {n!r}; it is retrieved last anyway")
-        if n in s.planner.remove[:i]:
-            raise ScenarioError(f"field '{where}': {n!r} is listed twice")
-    if s.planner.name == "nbo-task" and not (s.target_is_object and s.task):
-        raise ScenarioError("field 'planner.name' is 'nbo-task', which needs an object target "
-                            "with a task (fields 'objects', 'target', 'task')")
-    if not s.station.render and s.planner.name != "scripted":
-        raise ScenarioError(f"field 'station.render' is false, but the {s.planner.name!r} "
-                            f"planner's episode reads the camera; allowed: true (only the "
-                            f"scripted planner runs without the camera)")
-    if s.planner.remove and s.planner.name != "scripted":
-        raise ScenarioError(f"field 'planner.remove' is only read by the scripted planner "
-                            f"(planner.name is {s.planner.name!r})")
-
-
-def widest_graspable(s: Scenario) -> float:
-    """The widest bag the gripper can take, m: its opening less the grasp clearance on both
-    sides (the planners' grasp filters look for nothing wider)."""
-    return max_object_width(s.planner.config.grasp, s.station.gripper)
-
-
-def _check_widths(s: Scenario) -> list:
-    """Raises for a target wider than the gripper can take; returns a warning per other bag
-    that wide (it can never be removed, though it may not need to be)."""
-    w = widest_graspable(s)
-    why = (f"station.gripper.max_opening {s.station.gripper.max_opening} less 2 x "
-           f"planner.config.grasp.clearance {s.planner.config.grasp.clearance}")
-    out = []
-    for i, b in enumerate(s.bags):
-        width = min(b.size[:2])
-        if width <= w + 1e-9:
-            continue
-        if b.name == s.target:
-            raise ScenarioError(f"field 'bags[{i}].size': the target {b.name!r} is {width} m "
-                                f"wide, wider than the widest bag the gripper can take ({w:.3f} "
-                                f"m: {why})")
-        out.append(f"field 'bags[{i}].size': bag {b.name!r} is {width} m wide, wider than the "
-                   f"widest bag the gripper can take ({w:.3f} m); it can never be removed")
-    return out
-
-
-def _check_target_color(s: Scenario) -> None:
-    """The robot tells the target by its color alone (systems.perception): raises for another
-    bag or object of a color it cannot tell from the target's (closer than
-    perception.color_max_dist in its color_distance), and for a palette (perception.colors)
-    without an entry that close to the target's color."""
-    from pile_retrieval.systems.perception import color_distance
-    p = s.perception
-    target = np.asarray(s.item_color(s.target), float)
-
-    def dist(rgb) -> float:
-        return float(color_distance(target, np.asarray(rgb, float),
-                                    p.color_brightness_weight)[0, 0])
-
-    # (field holding the color, what it is, name, color)
-    items = [(f"bags[{i}].color", "bag", b.name, b.color) for i, b in enumerate(s.bags)]
-    items += [(f"objects[{i}].spec", "object", o.name, s.object_spec(o.name).color)
-              for i, o in enumerate(s.objects)]
-    for where, kind, name, color in items:
-        d = dist(color)
-        if name != s.target and d < p.color_max_dist:
-            raise ScenarioError(
-                f"field '{where}': {kind} {name!r} of color {list(color)} is {d:.2f} from the "
-                f"target's color {target.tolist()} (perception.color_max_dist "
-                f"{p.color_max_dist}): the robot tells the target by its color and could not "
-                f"tell them apart; give one of them another color")
-    if p.colors:
-        near = min(p.colors, key=lambda c: dist(c.rgb))
-        if dist(near.rgb) > p.color_max_dist:
-            raise ScenarioError(
-                f"field 'perception.colors': no entry within perception.color_max_dist "
-                f"({p.color_max_dist}) of the target's color {target.tolist()} (the nearest, "
-                f"{near.name!r}, is {dist(near.rgb):.2f} from it): the robot could never see "
-                f"the target; add its color")
-
-
-def _check_system_configs(s: Scenario, raw: dict) -> None:
-    """Each system config's own check, with its path in the Scenario."""
-    for key, where in DERIVED_PERCEPTION_FIELDS.items():
-        if key in (raw.get("perception") or {}):
-            raise ScenarioError(f"field 'perception.{key}' is set from '{where}'; set it there")
-    checks = (("station", lambda: check_station_config(s.station)),
-              ("perception", lambda: check_segmenter_config(s.perception)),
-              ("registration", lambda: check_registration_config(s.registration)),
-              ("planner.config", lambda: check_planner_config(s.planner.config, s.station.gripper)),
-              ("pick_and_place", lambda: check_pick_and_place_params(s.pick_and_place)),
-              ("supervisor", lambda: check_supervisor_params(s.supervisor)),
-              ("grasp_metric", lambda: check_task_metric_spec(s.grasp_metric)))
-    for prefix, check in checks:
-        try:
-            check()
-        except ConfigError as e:
-            raise ScenarioError(str(e.within(prefix))) from None
-
-
-def _check_spawn(s: Scenario) -> None:
-    """Rejects bags whose spawn boxes (size at xyz, rpy_deg) reach into the table or into each
-    other deeper than SPAWN_OVERLAP_TOLERANCE."""
-    c, R, h = geom.box_frames([b.size for b in s.bags], [b.xyz for b in s.bags],
-                              [b.rpy_deg for b in s.bags])
-    tol = SPAWN_OVERLAP_TOLERANCE
-    allowed = f"allowed: at most {tol * 1e3:.0f} mm"
-    low = geom.lowest_z(c, R, h)
-    for k in np.flatnonzero(low < -tol)[:1]:
-        raise ScenarioError(
-            f"field 'bags[{k}].xyz': bag {s.bags[k].name!r} spawns {-low[k] * 1e3:.0f} mm into "
-            f"the table (its box, size {s.bags[k].size} at rpy_deg {s.bags[k].rpy_deg}, "
-            f"reaches z = {low[k]:.3f} m); {allowed}")
-    i, j, depth = geom.box_penetration(c, R, h)
-    bad = np.flatnonzero(depth > tol)
-    if len(bad):
-        a, b, d = int(i[bad[0]]), int(j[bad[0]]), float(depth[bad[0]])
-        more = f" (and {len(bad) - 1} more pairs)" if len(bad) > 1 else ""
-        raise ScenarioError(
-            f"fields 'bags[{a}].xyz' and 'bags[{b}].xyz': bags {s.bags[a].name!r} and "
-            f"{s.bags[b].name!r} spawn {d * 1e3:.0f} mm inside each other{more} (their boxes: "
-            f"size at xyz, rpy_deg); {allowed}: move one aside, or up onto the other")
-
-
-def _check_object_spawn(s: Scenario) -> None:
-    """Each object's collision pieces (models.meshes.convex_pieces, what the station adds) at
-    its spawn pose: no larger than the pile area (a mesh in millimetres would be), and no
-    deeper than SPAWN_OVERLAP_TOLERANCE into the table or into a bag's spawn box."""
-    from pydrake.math import RigidTransform, RollPitchYaw
-
-    from pile_retrieval.models.meshes import MeshError, convex_pieces
-    if not s.objects:
-        return
-    tol = SPAWN_OVERLAP_TOLERANCE
-    allowed = f"allowed: at most {tol * 1e3:.0f} mm"
-    span = math.hypot(PILE_X[1] - PILE_X[0], PILE_Y[1] - PILE_Y[0])
-    c, R, h = geom.box_frames([b.size for b in s.bags], [b.xyz for b in s.bags],
-                              [b.rpy_deg for b in s.bags])
-    for k, o in enumerate(s.objects):
-        where = f"objects[{k}]"
-        try:
-            pieces = convex_pieces(s.object_spec(o.name).mesh)
-        except MeshError as e:  # its text names the copy Drake renders: name the spec instead
-            raise ScenarioError(f"field '{where}.spec': {o.spec}: field 'mesh': "
-                                f"{str(e).split(': ', 1)[-1]}") from None
-        X = RigidTransform(RollPitchYaw(np.radians(o.rpy_deg)), o.xyz).GetAsMatrix4()
-        p = np.vstack(pieces) @ X[:3, :3].T + X[:3, 3]
-        size = p.max(axis=0) - p.min(axis=0)
-        if np.linalg.norm(size) > span:
-            raise ScenarioError(
-                f"field '{where}.spec': object {o.name!r} is {size[0]:.3g} x {size[1]:.3g} x "
-                f"{size[2]:.3g} m, larger than the pile area ({span:.2f} m across): meshes are "
-                f"in metres (is {o.spec} in millimetres?)")
-        if p[:, 2].min() < -tol:
-            raise ScenarioError(
-                f"field '{where}.xyz': object {o.name!r} spawns {-p[:, 2].min() * 1e3:.0f} mm "
-                f"into the table (its collision pieces at xyz {o.xyz}, rpy_deg {o.rpy_deg} reach "
-                f"z = {p[:, 2].min():.3f} m); {allowed}: raise it")
-        for j in range(len(s.bags)):
-            local = np.abs((p - c[j]) @ R[j])
-            depth = float(np.max(np.min(h[j] - local, axis=1), initial=-np.inf))
-            if depth > tol:
-                raise ScenarioError(
-                    f"fields '{where}.xyz' and 'bags[{j}].xyz': object {o.name!r} and bag "
-                    f"{s.bags[j].name!r} spawn {depth * 1e3:.0f} mm inside each other; "
-                    f"{allowed}: move one aside, or up onto the other")
-
-
-def _check_place_drop(s: Scenario) -> None:
-    """The place and the drop: within reach, and clear of the pile area and of each other."""
-    for key in ("place", "drop"):
-        p = getattr(s, key)
-        _vec(p, 3, key)
-        if not _reach_ok(p):
-            raise ScenarioError(
-                f"field '{key}' {p} is out of the arm's reach (horizontal distance from the "
-                f"base >= {REACH_MIN_XY} m, distance from the shoulder <= {REACH_MAX} m, "
-                f"z in [{REACH_Z[0]}, {REACH_Z[1]}])")
-    if in_pile_area(s.place, PILE_MARGIN):
-        raise ScenarioError(
-            f"field 'place' {s.place} lies in the pile area ({pile_area_text()}) or within "
-            f"{PILE_MARGIN} m of it, where a bag counts as still in the pile; allowed: outside")
-    hx, hy = (0.5 * w + BIN_WALL_THICKNESS for w in BIN_INNER)
-    grid = geom.pile_grid()
-    if np.any((abs(grid[:, 0] - s.drop[0]) <= hx) & (abs(grid[:, 1] - s.drop[1]) <= hy)):
-        raise ScenarioError(
-            f"field 'drop' {s.drop}: the drop bin around it ({2 * hx:.2f} x {2 * hy:.2f} m) "
-            f"would stand in the pile area ({pile_area_text()}); allowed: a drop whose bin "
-            f"clears the pile area")
-    r = _target_half_extent(s)
-    if abs(s.place[0] - s.drop[0]) <= hx + r and abs(s.place[1] - s.drop[1]) <= hy + r:
-        raise ScenarioError(
-            f"fields 'place' {s.place} and 'drop' {s.drop}: the target set down at the place "
-            f"would lie in or on the drop bin ({2 * hx:.2f} x {2 * hy:.2f} m around the drop); "
-            f"allowed: a place at least {r:.2f} m clear of the bin")
-
-
-def _target_half_extent(s: Scenario) -> float:
-    """Half the largest horizontal extent of the target (a bag's size, an object's mesh), m."""
-    if s.target_is_object:
-        from pile_retrieval.models.meshes import read_mesh
-        V, _ = read_mesh(s.object_spec(s.target).mesh)
-        return 0.5 * float(max(np.ptp(V[:, :2], axis=0)))
-    return 0.5 * max(s.target_bag.size[:2])
-
-
-def _check_station_limits(c: StationConfig) -> None:
-    """Station values check_station_config lets through that Drake or the bag models refuse
-    (or take hours over) when the station is built."""
-    limits = (
-        ("iiwa_kp", all(v >= 0 for v in c.iiwa_kp), "7 gains >= 0"),
-        ("iiwa_kd", all(v >= 0 for v in c.iiwa_kd), "7 gains >= 0"),
-        ("gripper_force_limit", c.gripper_force_limit > 0, "a force > 0 N"),
-        ("bag_cells", c.bag_cells <= 50, "an integer in 1 .. 50"),
-        ("hinge_limit_deg", 0 <= c.hinge_limit_deg <= 180, "0 .. 180 degrees"),
-        ("bag_sphere_spacing", 0.1 <= c.bag_sphere_spacing <= 10,
-         "0.1 .. 10 sphere radii (smaller builds tens of thousands of spheres per bag)"),
-        ("fem_divisions", max(c.fem_divisions) <= 50, "three integers in 1 .. 50"),
-        ("fem_youngs_modulus", c.fem_youngs_modulus > 0, "a number > 0 Pa"),
-        ("fem_poissons_ratio", 0 <= c.fem_poissons_ratio < 0.5, "0 <= value < 0.5"))
-    for name, ok, allowed in limits:
-        if not ok:
-            raise ScenarioError(f"field 'station.{name}' is {_short(getattr(c, name))}; "
-                                f"allowed: {allowed}")
-
-
-def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
-    """Checks meaning (not syntax); raises ScenarioError naming the field; returns warnings
-    (one line each). `raw`: the mapping the scenario was loaded from, to tell set fields from
-    defaults."""
-    if s.bag_model not in BAG_MODELS:
-        raise ScenarioError(
-            f"field 'bag_model' is {s.bag_model!r}; allowed values: {', '.join(BAG_MODELS)}")
-    if any(ch in s.name for ch in "/\\\0") or s.name in (".", ".."):
-        raise ScenarioError(f"field 'name' is {_short(s.name)}; it names output files "
-                            f"(episodes/<name>_<planner>_t<k>): allowed: no '/', '\\' or NUL")
-    if s.seed < 0:
-        raise ScenarioError(f"field 'seed' must be >= 0, got {s.seed}")
-    if not s.bags:
-        raise ScenarioError("field 'bags' is empty; a scenario needs at least one bag")
-    _check_camera(s.camera)
-    pert = (s.perturbation.xy_std, s.perturbation.yaw_std_deg)
-    if not (0 <= pert[0] <= MAX_XY_STD and 0 <= pert[1] <= 180):
-        raise ScenarioError(f"fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
-                            f"must lie in [0, {MAX_XY_STD}] m and [0, 180] degrees, got "
-                            f"{list(pert)}")
-    seen = set()
-    for i, b in enumerate(s.bags):
-        _check_bag(b, f"bags[{i}]", s.bag_model)
-        if b.name in seen:
-            raise ScenarioError(f"field 'bags[{i}].name': duplicate bag name {b.name!r}")
-        seen.add(b.name)
-    for i, o in enumerate(s.objects):
-        _check_object(o, f"objects[{i}]", s.task)
-        if o.name in seen:
-            raise ScenarioError(f"field 'objects[{i}].name': {o.name!r} names a bag or "
-                                f"object already")
-        seen.add(o.name)
-    _check_target_and_task(s)
-    _check_spawn(s)
-    _check_object_spawn(s)
-    _check_place_drop(s)
-    _check_planner(s)
-    _check_system_configs(s, raw or {})
-    _check_station_limits(s.station)
-    _check_target_color(s)
-    return _check_widths(s)
-
-
-# ---------------------------------------------------------------------------------------------
-# Loading.
-
-
 def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
     """Checks and builds a Scenario from a parsed YAML mapping; errors are ScenarioError
     ('<filename>: ...')."""
@@ -892,35 +398,12 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
     return scenario
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last:
-    a second `target:` further down a file would silently win)."""
-
-    def construct_mapping(self, node, deep=False):
-        seen = {}
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            line = key_node.start_mark.line + 1
-            try:
-                if key in seen:
-                    raise yaml.constructor.ConstructorError(
-                        None, None, f"key {key!r} is given twice (lines {seen[key]} and {line})",
-                        key_node.start_mark)
-                seen[key] = line
-            except TypeError:  # an unhashable key: the schema checks refuse it later
-                continue
-        return super().construct_mapping(node, deep)
-
-
 def load_scenario_text(text: str, filename: str = "<string>", overrides=()) -> Scenario:
     """Parses, overrides (see apply_overrides) and validates a scenario."""
     try:
-        raw = yaml.load(text, Loader=_UniqueKeyLoader)
-    except yaml.YAMLError as e:
-        raise ScenarioError(f"{filename}: not valid YAML: {' '.join(str(e).split())}") from None
-    except (ValueError, RecursionError) as e:  # a 5000-digit number, lists nested 1000 deep
-        raise ScenarioError(f"{filename}: not valid YAML: {type(e).__name__}: "
-                            f"{' '.join(str(e).split())[:200]}") from None
+        raw = load_yaml(text)
+    except YamlError as e:
+        raise ScenarioError(f"{filename}: {e}") from None
     if overrides:
         if raw is not None and not isinstance(raw, dict):
             raise ScenarioError(f"{filename}: the top level must be a mapping")

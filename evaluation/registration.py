@@ -222,7 +222,8 @@ def pile_scenario(n_over: int, seed: int):
 
     The target's rest bend per hinge is drawn from +-(SIM_BEND_DEG): with the 3 cells that is
     20-50 deg end to end, the range of the synthetic cases' banana shapes (23-53 deg)."""
-    from pile_retrieval.diagrams.scenario import BagSpec, Scenario, validate_scenario
+    from pile_retrieval.diagrams.scenario import BagSpec, Scenario
+    from pile_retrieval.diagrams.scenario_checks import validate_scenario
     rng = np.random.default_rng(seed)
     L, W, H = BAG
     yaw_t = float(rng.uniform(-30, 30))

@@ -235,6 +235,16 @@ def load_object_spec(path) -> ObjectSpec:
     return spec
 
 
+_LOADED = {}
+
+
+def load_object_spec_once(path) -> ObjectSpec:
+    """load_object_spec, once per file (specs are small and never change during a run)."""
+    if path not in _LOADED:
+        _LOADED[path] = load_object_spec(path)
+    return _LOADED[path]
+
+
 def load_object_dir(directory) -> list[ObjectSpec]:
     """All specs (*.yaml) of a directory, sorted by name; each object needs >= 2 tasks."""
     directory = Path(directory)

@@ -2,8 +2,8 @@
 
 Every config dataclass of the project (SegmenterConfig, RegistrationConfig, PlannerConfig, ...)
 has a `check_*` function that raises ConfigError naming the field relative to the dataclass;
-the scenario loader (diagrams/scenario.py) prefixes the path the dataclass has in the Scenario,
-so a bad value in a scenario file reads, for example,
+the scenario checks (diagrams/scenario_checks.py) prefix the path the dataclass has in the
+Scenario, so a bad value in a scenario file reads, for example,
 
     bad.yaml: field 'planner.config.bbox_cost' is 'cheap'; allowed values: area, removals
 """

@@ -9,7 +9,8 @@ import pytest
 import yaml
 from pydrake.systems.analysis import Simulator
 
-from pile_retrieval.diagrams.scenario import ScenarioError, load_scenario_text
+from pile_retrieval.diagrams.scenario import load_scenario_text
+from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.systems.object_pose import estimate_object_pose, object_model
 from pile_retrieval.systems.perception import config_from_scenario, intrinsics, segment_rgbd

@@ -3,8 +3,9 @@ that names the file and the field."""
 
 import pytest
 
-from pile_retrieval.diagrams.scenario import (SCENARIO_DIR, ScenarioError, load_scenario, load_scenario_text,
-                               perturbed)
+from pile_retrieval.diagrams.scenario import (SCENARIO_DIR, load_scenario, load_scenario_text,
+                                              perturbed)
+from pile_retrieval.diagrams.scenario_checks import ScenarioError
 
 GOOD = """
 name: t

@@ -15,7 +15,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pile_retrieval.diagrams.scenario import BagSpec, Scenario, ScenarioError, load_scenario_text
+from pile_retrieval.diagrams.scenario import BagSpec, Scenario, load_scenario_text
+from pile_retrieval.diagrams.scenario_checks import ScenarioError
 
 FILE = "fuzz.yaml"
 BASE_BAGS = [
