@@ -119,11 +119,11 @@ def main(argv=None) -> int:
     base = pile.station
     rows = []
     cases = [
-        (f"8-bag pile settling, lumped ({base.bag_cells} cells, {base.time_step * 1e3:.0f} ms, "
+        (f"8-bag pile settling, lumped ({base.bag.cells} cells, {base.time_step * 1e3:.0f} ms, "
          f"{base.contact_approximation})", pile, args.settle),
         (f"8-bag pile settling, lumped (2 cells, {base.time_step * 1e3:.0f} ms)",
-         with_station(pile, bag_cells=2), args.settle),
-        *[(f"8-bag pile settling, lumped ({base.bag_cells} cells, {dt * 1e3:.0f} ms)",
+         with_station(pile, bag=dataclasses.replace(base.bag, cells=2)), args.settle),
+        *[(f"8-bag pile settling, lumped ({base.bag.cells} cells, {dt * 1e3:.0f} ms)",
            with_station(pile, time_step=dt), args.settle)
           for dt in (0.002, 0.003, 0.005) if abs(dt - base.time_step) > 1e-9],
         (f"8-bag pile settling, lumped, every bag bent in plane ({IN_PLANE_BENDS[0]:+.0f}/"

@@ -38,7 +38,7 @@ def parse_args(argv=None):
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                    help="override scenario fields in every scenario: a SegmenterConfig field by "
                         "its name (depth_step_min=10: no depth refinement) or any scenario "
-                        "field by its dotted path (station.bag_cells=4)")
+                        "field by its dotted path (station.bag.cells=4)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p.parse_args(argv)
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import typing
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -490,18 +491,24 @@ def _target_half_extent(s: Scenario) -> float:
 def _check_station_limits(c: StationConfig) -> None:
     """Station values check_station_config lets through that Drake or the bag models refuse
     (or take hours over) when the station is built."""
+    b = c.bag
     limits = (
         ("iiwa_kp", all(v >= 0 for v in c.iiwa_kp), "7 gains >= 0"),
         ("iiwa_kd", all(v >= 0 for v in c.iiwa_kd), "7 gains >= 0"),
         ("gripper_force_limit", c.gripper_force_limit > 0, "a force > 0 N"),
-        ("bag_cells", c.bag_cells <= 50, "an integer in 1 .. 50"),
-        ("hinge_limit_deg", 0 <= c.hinge_limit_deg <= 180, "0 .. 180 degrees"),
-        ("bag_sphere_spacing", 0.1 <= c.bag_sphere_spacing <= 10,
+        ("bag.cells", b.cells <= 50, "an integer in 1 .. 50"),
+        ("bag.hinge_limit_deg", 0 <= b.hinge_limit_deg <= 180, "0 .. 180 degrees"),
+        ("bag.in_plane_limit_deg", MAX_BEND_DEG <= b.in_plane_limit_deg <= 180,
+         f"{MAX_BEND_DEG:g} .. 180 degrees (a bag's bend_deg may be up to {MAX_BEND_DEG:g})"),
+        ("bag.knuckle_mass_fraction",
+         0 < b.knuckle_mass_fraction and (b.cells - 1) * b.knuckle_mass_fraction < 1,
+         "a fraction > 0 that leaves the cells a share of the mass: (bag.cells - 1) x it < 1"),
+        ("bag.sphere_spacing", 0.1 <= b.sphere_spacing <= 10,
          "0.1 .. 10 sphere radii (smaller builds tens of thousands of spheres per bag)"),
         ("fem_divisions", max(c.fem_divisions) <= 50, "three integers in 1 .. 50"),
         ("fem_youngs_modulus", c.fem_youngs_modulus > 0, "a number > 0 Pa"),
         ("fem_poissons_ratio", 0 <= c.fem_poissons_ratio < 0.5, "0 <= value < 0.5"))
     for name, ok, allowed in limits:
         if not ok:
-            raise ScenarioError(f"field 'station.{name}' is {short_repr(getattr(c, name))}; "
+            raise ScenarioError(f"field 'station.{name}' is {short_repr(attrgetter(name)(c))}; "
                                 f"allowed: {allowed}")

@@ -79,25 +79,9 @@ class StationConfig:
     contact_approximation: str = "lagged"
     # ... and for FEM bags ("lagged" and "similar" let resting FEM bags rock and roll over).
     fem_contact_approximation: str = "sap"
-    # Lumped bags: rigid cells per bag along its length.
-    bag_cells: int = 3
-    # Lumped bags: hinge spring (N m / rad), hinge damping (N m s / rad), hinge travel (deg).
-    hinge_stiffness: float = 0.08
-    hinge_damping: float = 0.01
-    hinge_limit_deg: float = 35.0
-    # Lumped bags with a nonzero bend_deg: in-plane hinge spring (N m / rad) towards the rest
-    # bend and its damping (N m s / rad).
-    in_plane_stiffness: float = 0.3
-    in_plane_damping: float = 0.02
-    # Lumped bags: point-contact stiffness of the bag surface (N/m) and its Hunt-Crossley
-    # dissipation (s/m; bean bags do not bounce).
-    bag_contact_stiffness: float = 8000.0
-    bag_contact_dissipation: float = 10.0
-    # Lumped bags: largest spacing of the collision spheres (radius = thickness / 2) relative to
-    # their radius; larger is faster but bumpier.
-    bag_sphere_spacing: float = 1.2
-    # Coulomb friction of bags (both models).
-    bag_friction: float = 1.0
+    # Lumped bags: cells, hinges, in-plane hinges, collision spheres and surface contact
+    # (models/bags.py); its friction is that of FEM bags too.
+    bag: LumpedBagParams = field(default_factory=LumpedBagParams)
     # Household objects' surface: friction, point-contact stiffness and dissipation.
     object_contact: ObjectContact = field(default_factory=ObjectContact)
     # FEM bags: hexahedra along length, width, thickness (6 tetrahedra each). At least 2 in
@@ -209,13 +193,17 @@ def check_station_config(c: "StationConfig") -> None:
         checks.require(0 < getattr(c, name) <= 0.02, name, getattr(c, name), "0 < value <= 0.02 s")
     checks.choice(c, "contact_approximation", APPROXIMATIONS)
     checks.choice(c, "fem_contact_approximation", APPROXIMATIONS)
-    checks.require(c.bag_cells >= 1, "bag_cells", c.bag_cells, "an integer >= 1")
+    checks.require(c.bag.cells >= 1, "bag.cells", c.bag.cells, "an integer >= 1")
     checks.require(len(c.fem_divisions) == 3 and min(c.fem_divisions) >= 1, "fem_divisions",
                    c.fem_divisions, "three integers >= 1")
-    checks.at_least(c, ("hinge_stiffness", "hinge_damping", "in_plane_stiffness",
-                        "in_plane_damping", "bag_contact_stiffness", "bag_contact_dissipation",
-                        "bag_friction", "fem_youngs_modulus", "gripper_kp", "gripper_kd",
-                        "gripper_force_limit", "settle_time"), 0.0)
+    try:
+        checks.at_least(c.bag, ("hinge_stiffness", "hinge_damping", "in_plane_stiffness",
+                                "in_plane_damping", "contact_stiffness", "contact_dissipation",
+                                "friction"), 0.0)
+    except ConfigError as e:
+        raise e.within("bag") from None
+    checks.at_least(c, ("fem_youngs_modulus", "gripper_kp", "gripper_kd", "gripper_force_limit",
+                        "settle_time"), 0.0)
     try:
         checks.at_least(c.object_contact, ("friction", "stiffness", "dissipation"), 0.0)
     except ConfigError as e:
@@ -258,22 +246,15 @@ def _add_bags(plant: MultibodyPlant, scene_graph, scenario) -> tuple:
     deformables) by bag name."""
     c = scenario.station
     instances, labels, cells, deformables = {}, {}, {}, {}
-    lumped = LumpedBagParams(cells=c.bag_cells, hinge_stiffness=c.hinge_stiffness,
-                             hinge_damping=c.hinge_damping, hinge_limit_deg=c.hinge_limit_deg,
-                             in_plane_stiffness=c.in_plane_stiffness,
-                             in_plane_damping=c.in_plane_damping,
-                             contact_stiffness=c.bag_contact_stiffness,
-                             contact_dissipation=c.bag_contact_dissipation,
-                             sphere_spacing=c.bag_sphere_spacing, friction=c.bag_friction)
     fem = FemBagParams(divisions=tuple(c.fem_divisions), youngs_modulus=c.fem_youngs_modulus,
-                       poissons_ratio=c.fem_poissons_ratio, friction=c.bag_friction)
+                       poissons_ratio=c.fem_poissons_ratio, friction=c.bag.friction)
     for i, spec in enumerate(scenario.bags):
         labels[spec.name] = BAG_LABEL_BASE + i
         if scenario.bag_model == "fem":
             mi, deformables[spec.name] = add_fem_bag(plant, spec, labels[spec.name], fem)
             cells[spec.name] = []
         else:
-            mi, cells[spec.name], _ = add_lumped_bag(plant, spec, labels[spec.name], lumped,
+            mi, cells[spec.name], _ = add_lumped_bag(plant, spec, labels[spec.name], c.bag,
                                                      scene_graph)
         instances[spec.name] = mi
     return instances, labels, cells, deformables

@@ -62,9 +62,11 @@ class LumpedBagParams:
     in_plane_limit_deg: float = IN_PLANE_LIMIT_DEG
     # Mass of each knuckle body as a fraction of the bag's mass.
     knuckle_mass_fraction: float = 0.02
-    # Largest spacing of the collision spheres relative to their radius.
+    # Largest spacing of the collision spheres (radius = thickness / 2) relative to their
+    # radius; larger is faster but bumpier.
     sphere_spacing: float = 1.2
-    # Point-contact stiffness of the bag surface (N/m) and Hunt-Crossley dissipation (s/m).
+    # Point-contact stiffness of the bag surface (N/m) and Hunt-Crossley dissipation (s/m;
+    # bean bags do not bounce).
     contact_stiffness: float = 8000.0
     contact_dissipation: float = 10.0
     # Coulomb friction of the bag fabric.

@@ -265,7 +265,9 @@ def test_a_place_or_drop_that_would_fail_is_refused(edit, field):
 @pytest.mark.parametrize("edit, field", [
     ("station: {iiwa_kp: [4000, 4000, -1, 2000, 1000, 500, 300]}", "station.iiwa_kp"),
     ("station: {gripper_force_limit: 0}", "station.gripper_force_limit"),
-    ("station: {bag_sphere_spacing: 0}", "station.bag_sphere_spacing"),
+    ("station: {bag: {sphere_spacing: 0}}", "station.bag.sphere_spacing"),
+    ("station: {bag: {in_plane_limit_deg: 20}}", "station.bag.in_plane_limit_deg"),
+    ("station: {bag: {knuckle_mass_fraction: 0.5}}", "station.bag.knuckle_mass_fraction"),
     ("station: {fem_poissons_ratio: 0.5}", "station.fem_poissons_ratio"),
     ("station: {render: false}", "station.render"),         # nbo needs the camera
     ("perturbation: {xy_std: .nan}", "perturbation.xy_std"),

@@ -18,6 +18,7 @@ from pile_retrieval.diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenari
 from pile_retrieval.diagrams.station import (BAG_LABEL_BASE, ROBOT_LABEL, STATION_INPUTS, STATION_OUTPUTS,
                               MakeStation, StationConfig, check_station_config, settle)
 from pile_retrieval.models import robot
+from pile_retrieval.models.bags import LumpedBagParams
 from pile_retrieval.models.world import in_pile_area
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.truth.bag_state import bag_states, layouts_of
@@ -226,12 +227,12 @@ def test_station_config_loads_from_yaml_and_rejects_bad_values():
     from pydrake.common.yaml import yaml_load_typed
 
     c = yaml_load_typed(schema=StationConfig,
-                        data="{time_step: 0.003, bag_cells: 2, gripper: {max_opening: 0.09}}",
+                        data="{time_step: 0.003, bag: {cells: 2}, gripper: {max_opening: 0.09}}",
                         allow_schema_with_no_yaml=True)
-    assert (c.time_step, c.bag_cells, c.gripper.max_opening) == (0.003, 2, 0.09)
+    assert (c.time_step, c.bag.cells, c.gripper.max_opening) == (0.003, 2, 0.09)
     assert c.initial_opening == 0.09  # fully open by default, whatever the gripper
     check_station_config(c)
-    for change, field in [(dict(bag_cells=0), "bag_cells"),
+    for change, field in [(dict(bag=LumpedBagParams(cells=0)), "bag.cells"),
                           (dict(contact_approximation="tamsi"), "contact_approximation"),
                           (dict(iiwa_kp=[1.0, 2.0]), "iiwa_kp"),
                           (dict(time_step=0.0), "time_step"),

@@ -38,8 +38,8 @@ def test_one_scenario_one_trial_writes_the_json(cli, tmp_path, capsys):
 
 
 def test_overrides_name_a_segmenter_field_or_a_scenario_path(cli):
-    assert cli.overrides_of(["depth_step_min=10", "station.bag_cells=4"]) == [
-        "perception.depth_step_min=10", "station.bag_cells=4"]
+    assert cli.overrides_of(["depth_step_min=10", "station.bag.cells=4"]) == [
+        "perception.depth_step_min=10", "station.bag.cells=4"]
 
 
 @pytest.mark.parametrize("argv, says", [
