@@ -1,6 +1,5 @@
 """The demonstration scene (diagrams/demo_scene.py): diagram ports, noise model, demonstrator."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
