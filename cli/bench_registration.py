@@ -13,7 +13,7 @@ import numpy as np
 
 from pile_retrieval.cli.args import OneLineParser, integer
 from pile_retrieval.evaluation.registration import h2
-from pile_retrieval.systems.perception import Region
+from pile_retrieval.systems.segmentation_types import Region
 from pile_retrieval.systems.registration import (TABLE_I_T0, OccluderField, RegistrationConfig, apply_xy,
                                   occluder_normals, register_target, template_from_size, tps_rpm)
 

@@ -45,7 +45,9 @@ from pile_retrieval.diagrams import recording, replay
 from pile_retrieval.diagrams.scenario import Scenario, ScenarioError, scenario_yaml
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
-from pile_retrieval.systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics
+from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.perception import Rgb2dSegmenter
 from pile_retrieval.systems.pick_and_place import ControllerKinematics, PickAndPlace
 from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
 from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model

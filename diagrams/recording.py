@@ -29,7 +29,7 @@ from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 from pile_retrieval.diagrams.scenario import scenario_to_dict
 from pile_retrieval.diagrams.step_figures import DecisionSnapshot, draw_steps
 from pile_retrieval.models.world import PILE_X, PILE_Y
-from pile_retrieval.systems.perception import Segmentation
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.planner import PlanDecision
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.supervisor import EpisodeMode

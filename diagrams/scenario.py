@@ -37,7 +37,8 @@ from pile_retrieval.models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MAR
                           in_pile_area, pile_area_text)
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasping import max_object_width
-from pile_retrieval.systems.perception import SegmenterConfig, check_segmenter_config, intrinsics
+from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.perception import SegmenterConfig, check_segmenter_config
 from pile_retrieval.systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
 from pile_retrieval.systems.planner import PlannerConfig, check_planner_config
 from pile_retrieval.systems.registration import RegistrationConfig, check_registration_config
@@ -651,7 +652,7 @@ def _check_target_color(s: Scenario) -> None:
     bag or object of a color it cannot tell from the target's (closer than
     perception.color_max_dist in its color_distance), and for a palette (perception.colors)
     without an entry that close to the target's color."""
-    from pile_retrieval.systems.perception import color_distance
+    from pile_retrieval.systems.color_matching import color_distance
     p = s.perception
     target = np.asarray(s.item_color(s.target), float)
 

@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from pile_retrieval.evaluation.report import ratio_ci
-from pile_retrieval.systems.perception import Rgb2dSegmenter, config_from_scenario, intrinsics, segment_rgbd
+from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.perception import Rgb2dSegmenter, segment_rgbd
 from pile_retrieval.truth import relations, scoring
 from pile_retrieval.truth.bag_state import bag_states, box_corners, layouts_of
 

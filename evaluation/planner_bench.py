@@ -13,7 +13,7 @@ import numpy as np
 
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasping import GraspFilterBank, best_bbox, rectangle_points
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.planner import (NextBestOption, PlannerConfig, Scene, baseline_plan, branches,
                              build_tree, nbo_plan, target_image)
 from pile_retrieval.systems.registration import estimate_from_segmentation, template_from_size
@@ -139,7 +139,8 @@ def real_frame_stages(stage: Stages, scenario, config: PlannerConfig,
     from pydrake.systems.analysis import Simulator
 
     from pile_retrieval.diagrams.station import MakeStation, settle
-    from pile_retrieval.systems.perception import config_from_scenario, segment_rgbd
+    from pile_retrieval.diagrams.perception_config import config_from_scenario
+    from pile_retrieval.systems.perception import segment_rgbd
 
     c = scenario.station
     handles = MakeStation(scenario)

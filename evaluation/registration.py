@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.registration import (TABLE_I_T0, RegistrationConfig, Template, apply_xy, chamfer,
                                   downsample_xy, estimate_from_segmentation, footprint_on_grid,
                                   iou, outline_from_points_xy, rigid_register_xy,
@@ -262,7 +262,7 @@ def _target_alone(handles, context, X_WC) -> np.ndarray:
     from pydrake.math import RigidTransform
     from pydrake.multibody.tree import BodyIndex
 
-    from pile_retrieval.systems.perception import depth_to_points, intrinsics
+    from pile_retrieval.systems.camera import depth_to_points, intrinsics
     from pile_retrieval.truth.bag_state import layouts_of
     sc, plant, d = handles.scenario, handles.plant, handles.diagram
     ctx2 = context.Clone()
@@ -292,7 +292,8 @@ def simulator_case(n_over: int, seed: int) -> tuple:
     from pydrake.systems.analysis import Simulator
 
     from pile_retrieval.diagrams.station import MakeStation, settle
-    from pile_retrieval.systems.perception import config_from_scenario, segment_rgbd
+    from pile_retrieval.diagrams.perception_config import config_from_scenario
+    from pile_retrieval.systems.perception import segment_rgbd
     sc = pile_scenario(n_over, seed)
     h = MakeStation(sc)
     d = h.diagram

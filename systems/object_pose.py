@@ -35,7 +35,8 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.perception import Segmentation, as_matrix, intrinsics
+from pile_retrieval.systems.camera import as_matrix, intrinsics
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.registration import TargetEstimate
 
 

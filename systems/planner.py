@@ -43,7 +43,9 @@ from pile_retrieval.systems.grasping import (Grasp, GraspCandidates, GraspConfig
                               obstacle_weighted_area, reaching_grasps, reduce_to_height,
                               reduce_to_image)
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.perception import Segmentation, in_convex_polygon, principal_axes
+from pile_retrieval.systems.camera import in_convex_polygon
+from pile_retrieval.systems.region_refinement import principal_axes
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.table_grid import TableGrid
 

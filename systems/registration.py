@@ -67,7 +67,9 @@ from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.perception import Region, Segmentation, in_convex_polygon, on_image_edge
+from pile_retrieval.systems.camera import in_convex_polygon
+from pile_retrieval.systems.on_top_graph import ADJ_REGION_DIST_TH
+from pile_retrieval.systems.segmentation_types import Region, Segmentation, on_image_edge
 from pile_retrieval.systems.table_grid import TableGrid
 
 # Table I's initial temperature (m^2), selectable as RegistrationConfig(t0=TABLE_I_T0).
@@ -110,7 +112,7 @@ class RegistrationConfig:
     in metres, temperatures in square metres (T is the variance of the softassign Gaussian)."""
     # ADJREGIONDISTTH (Table I), m: boundary points of r closer than this in xy to a directly
     # occluding region are dropped from the fixed set (Alg. 3 line 2).
-    adj_region_dist_th: float = 0.015
+    adj_region_dist_th: float = ADJ_REGION_DIST_TH
     # TPSMINPOINTSTH (Table I): with fewer filtered boundary points rigid ICP runs (line 3).
     tps_min_points_th: int = 15
     # t_0, m^2: initial temperature. Table I says 0.001 (sqrt = 3.2 cm); the default here is

@@ -38,7 +38,8 @@ from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.grasp_metric import CandidateGrasp, sample_antipodal_grasps
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.perception import Segmentation, as_matrix, depth_to_points, intrinsics
+from pile_retrieval.systems.camera import as_matrix, depth_to_points, intrinsics
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.registration import TargetEstimate
 
 

@@ -22,7 +22,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 
 from pile_retrieval.systems.grasping import Grasp
-from pile_retrieval.systems.perception import as_matrix
+from pile_retrieval.systems.camera import as_matrix
 from pile_retrieval.systems.pick_and_place import flipped
 from pile_retrieval.systems.planner import (EXCLUSION_ANGLE, EXCLUSION_RADIUS, PlanDecision, PlannerConfig,
                              PlannerSystem, Scene, choose_by_tree, nbo_plan,

@@ -27,7 +27,7 @@ from pydrake.systems.framework import LeafSystem
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems.grasping import GraspFilterBank, reduce_to_height, reduce_to_image
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.perception import Segmentation
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.planner import (Exclusions, PlanDecision, PlannerConfig, Scene, bag_ends,
                              check_planner_config, reference_point, target_centroid)
 from pile_retrieval.systems.table_grid import TableGrid

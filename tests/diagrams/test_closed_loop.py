@@ -11,7 +11,7 @@ from pile_retrieval.diagrams.recording import EpisodeRecorder, decision_record
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
 from pile_retrieval.diagrams.step_figures import crop_box, project
 from pile_retrieval.systems.grasping import Grasp
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.planner import PlanDecision
 from pile_retrieval.truth.bag_state import BagState
 

@@ -9,7 +9,7 @@ import yaml
 
 from pile_retrieval.diagrams.episode import build_episode, run_episode
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario, load_scenario_text, scenario_from_raw
-from pile_retrieval.systems.perception import config_from_scenario
+from pile_retrieval.diagrams.perception_config import config_from_scenario
 
 ONE_BAG = """
 name: one_bag

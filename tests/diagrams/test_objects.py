@@ -12,7 +12,9 @@ from pydrake.systems.analysis import Simulator
 from pile_retrieval.diagrams.scenario import ScenarioError, load_scenario_text
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.systems.object_pose import estimate_object_pose, object_model
-from pile_retrieval.systems.perception import config_from_scenario, intrinsics, segment_rgbd
+from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.truth.bag_state import bag_states, layouts_of
 
 OBJECTS = Path(__file__).resolve().parents[2] / "models" / "objects"

@@ -17,7 +17,7 @@ from pile_retrieval.diagrams import replay
 from pile_retrieval.diagrams.recording import Capture
 from pile_retrieval.models.bags import box_tet_mesh
 from pile_retrieval.systems.grasping import Grasp
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.planner import PlanDecision
 from pile_retrieval.systems.registration import TargetEstimate
 

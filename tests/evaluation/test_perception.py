@@ -8,7 +8,8 @@ import pytest
 
 from pile_retrieval.diagrams.scenario import load_scenario
 from pile_retrieval.evaluation import perception as ev
-from pile_retrieval.systems.perception import config_from_scenario, segment_rgbd
+from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.truth import relations, scoring
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "models" / "scenarios"

@@ -8,11 +8,14 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from pile_retrieval.systems.perception import (ColorSpec, Region, Rgb2dSegmenter, SegmenterConfig,
-                                grow_side_faces,
-                                color_distance, depth_to_points, intrinsics, label_boundary,
-                                match_colors, top_adjacency_graph, region_of_interest, segment_rgbd,
-                                split_and_merge, target_region, top_adjacent_region)
+from pile_retrieval.systems.camera import depth_to_points, intrinsics
+from pile_retrieval.systems.color_matching import color_distance, match_colors
+from pile_retrieval.systems.image_filters import label_boundary
+from pile_retrieval.systems.on_top_graph import top_adjacency_graph, top_adjacent_region
+from pile_retrieval.systems.perception import (ColorSpec, Rgb2dSegmenter, SegmenterConfig,
+                                               region_of_interest, segment_rgbd, target_region)
+from pile_retrieval.systems.region_refinement import grow_side_faces, split_and_merge
+from pile_retrieval.systems.segmentation_types import Region
 
 H, W = 480, 640
 RED = (204, 25, 25)
@@ -549,7 +552,7 @@ def test_wrong_size_input_gives_a_clear_error():
 def test_config_loads_from_yaml_and_from_a_scenario():
     from pydrake.common.yaml import yaml_load_typed
     from pile_retrieval.diagrams.scenario import load_scenario_text
-    from pile_retrieval.systems.perception import config_from_scenario
+    from pile_retrieval.diagrams.perception_config import config_from_scenario
     cfg = yaml_load_typed(schema=SegmenterConfig, data=(
         "colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\n"
         "target_color: red\non_top_min_dz: 0.02\n"))
@@ -586,7 +589,8 @@ def test_view_polygon_of_a_camera_looking_straight_down():
     # 1 m above (0.5, 0): the corner rays leave at tan(22.5 deg) vertically and 4/3 of that
     # horizontally; the bag-top plane 0.5 m below the camera is seen half as wide.
     from pydrake.math import RigidTransform, RollPitchYaw
-    from pile_retrieval.systems.perception import Segmentation, in_convex_polygon, view_polygon_xy
+    from pile_retrieval.systems.camera import in_convex_polygon, view_polygon_xy
+    from pile_retrieval.systems.segmentation_types import Segmentation
     X_WC = RigidTransform(RollPitchYaw(np.pi, 0.0, 0.0), [0.5, 0.0, 1.0])
     poly = view_polygon_xy(X_WC, 640, 480, 45.0)
     half = np.tan(np.radians(22.5))

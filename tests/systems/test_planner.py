@@ -23,7 +23,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.planner import (BaselinePlanner, Exclusion, Exclusions, NextBestOption,
                              PlanDecision, PlannerConfig, Scene, bag_ends, baseline_plan,
                              branches, blockers, build_tree, nbo_plan)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.registration import (METHODS, OccluderField, RegistrationConfig,
                                   RegistrationError, TargetEstimate, TargetShapeEstimator,
                                   Template, apply_xy, chamfer, correspondence,
@@ -313,7 +313,7 @@ def test_a_target_cut_by_the_image_edge_is_estimated_whole():
     # boundary points along the edge are where the view ends (dropped), and what lies beyond
     # the view is neither free table (rigid score) nor held onto the visible part (the d1 > d2
     # rule): the estimate's centre lies within 1 cm of the bag's.
-    from pile_retrieval.systems.perception import label_boundary
+    from pile_retrieval.systems.image_filters import label_boundary
     res, x0, y_edge = 0.0025, 0.15, -0.49
     X_WB = h2(0.1, (0.33, -0.50))
     H, W = 56, 160

@@ -16,7 +16,7 @@ from pile_retrieval.models.household import load_object_spec
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
 from pile_retrieval.systems.object_pose import object_model
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.planner import PlannerConfig, Scene
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.table_grid import TableGrid

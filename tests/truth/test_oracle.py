@@ -7,7 +7,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasping import GraspConfig, GraspFilterBank, rectangle_points
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.planner import PlannerConfig
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations

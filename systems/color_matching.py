@@ -1,0 +1,36 @@
+"""Color matching of the segmenter: the shading-tolerant distance between a segment's mean
+color and the palette, the palette entry each segment matches, and the palette entry taken for
+the target's color."""
+
+import numpy as np
+
+
+def color_distance(mean_rgb: np.ndarray, palette: np.ndarray, brightness_weight: float) -> np.ndarray:
+    """(K, C) distance between K mean colors and C palette colors, tolerant of shading: the chord
+    between the unit RGB directions (hue and saturation) plus `brightness_weight` times the
+    absolute log ratio of the norms (brightness)."""
+    m = np.asarray(mean_rgb, float).reshape(-1, 3)
+    p = np.asarray(palette, float).reshape(-1, 3)
+    nm = np.linalg.norm(m, axis=1, keepdims=True) + 1e-6
+    npal = np.linalg.norm(p, axis=1, keepdims=True) + 1e-6
+    chord = np.linalg.norm((m / nm)[:, None, :] - (p / npal)[None, :, :], axis=2)
+    bright = np.abs(np.log(nm / npal.T))
+    return chord + brightness_weight * bright
+
+
+def match_colors(mean_rgb: np.ndarray, palette: np.ndarray, max_dist: float,
+                 brightness_weight: float) -> np.ndarray:
+    """(K,) index of the nearest palette color of each mean color, -1 when none is within max_dist."""
+    if len(palette) == 0:
+        return np.full(len(mean_rgb), -1, int)
+    d = color_distance(mean_rgb, palette, brightness_weight)
+    best = np.argmin(d, axis=1)
+    best[d[np.arange(len(best)), best] > max_dist] = -1
+    return best
+
+
+def target_palette_index(palette, target_rgb) -> int:
+    """Index of the palette entry (RGB triples in [0, 1]) taken for the target's color
+    target_rgb: the nearest in plain RGB distance, the first of equals."""
+    target = np.asarray(target_rgb, float)
+    return min(range(len(palette)), key=lambda i: np.linalg.norm(np.subtract(palette[i], target)))

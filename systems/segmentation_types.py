@@ -1,0 +1,97 @@
+"""The segmentation's plain data types: a Region of the camera image and the Segmentation of
+one frame (regions, target, on-top graph, the camera's view), which registration, grasping and
+the planners read; importing them pulls in no segmenter.
+
+Frames: W world, C camera (Drake's convention: +z along the optical axis, +x right, +y down).
+"""
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass
+class Region:
+    """One segment of the image, ideally one bag."""
+    # Index of this region in Segmentation.regions.
+    id: int
+    # (H, W) bool pixel mask in the camera image.
+    mask: np.ndarray
+    # (N, 3) points of the region in W.
+    points: np.ndarray
+    # (M, 3) boundary points B(r) in W.
+    boundary: np.ndarray
+    # Mean RGB in [0, 1].
+    mean_rgb: np.ndarray
+    # Name of the scenario color it matched (a bag's name shares it), or None.
+    color_name: Optional[str] = None
+    # (N, 2) int (row, col) pixel of each point in `points` (same order).
+    pixels: Optional[np.ndarray] = None
+    # (M, 2) int (row, col) pixel of each point in `boundary` (same order).
+    boundary_pixels: Optional[np.ndarray] = None
+
+    @property
+    def area(self) -> int:
+        """Surface area as REGIONWITHMAXAREA uses it: the number of points."""
+        return len(self.points)
+
+    @property
+    def pixel_count(self) -> int:
+        """Number of pixels of the mask (valid depth or not)."""
+        return int(self.mask.sum())
+
+    @property
+    def cut_by_image_border(self) -> bool:
+        """The region reaches the edge of the image: its object may go on out of view."""
+        if self.pixels is None or not len(self.pixels):
+            return False
+        return bool(on_image_edge(self.pixels, self.mask.shape).any())
+
+
+def on_image_edge(pixels: np.ndarray, shape) -> np.ndarray:
+    """Whether each (row, col) pixel lies on the outermost rows or columns of an image of
+    `shape` (H, W[, ...])."""
+    h, w = shape[:2]
+    rows, cols = pixels[:, 0], pixels[:, 1]
+    return (rows <= 0) | (cols <= 0) | (rows >= h - 1) | (cols >= w - 1)
+
+
+@dataclass
+class Segmentation:
+    """What the segmenter outputs for one frame."""
+    regions: list = field(default_factory=list)
+    # Index into regions of the target, or None when the target is not seen.
+    target_index: Optional[int] = None
+    # on_top[i]: indices of the regions adjacent to region i and lying on top of it.
+    on_top: dict = field(default_factory=dict)
+    # (H, W) int32 image of region indices, -1 for background.
+    region_image: Optional[np.ndarray] = None
+    # For figures: compared_points[(i, k)] = the points of i and of k that TOPADJACENTREGION
+    # compared.
+    compared_points: dict = field(default_factory=dict)
+    # adjacent[i]: indices of all regions adjacent to region i (on top, below or level).
+    adjacent: dict = field(default_factory=dict)
+    # (4, 2) the table plane's part in view: the image corners cast onto z = 0 (W, x y), in
+    # order around the image, and the camera's position p_WC; None when unknown. Beyond the
+    # view nothing is observed, which is not the same as free table (see view_at).
+    view_xy: Optional[np.ndarray] = None
+    camera_position: Optional[np.ndarray] = None
+    # Wall-clock time of the segmentation and on-top graph, milliseconds.
+    elapsed_ms: float = 0.0
+
+    def view_at(self, z: float) -> Optional[np.ndarray]:
+        """(4, 2) the part in view of the horizontal plane at height z (W): the camera sees
+        less of a bag's top than of the table under it. None when unknown or z is not below
+        the camera."""
+        if self.view_xy is None or self.camera_position is None:
+            return None
+        p = np.asarray(self.camera_position, float)
+        if z >= p[2]:
+            return None
+        return p[:2] + (np.asarray(self.view_xy, float) - p[:2]) * ((p[2] - z) / p[2])
+
+    def top_regions(self) -> list:
+        """Indices of the regions with nothing on top of them (Alg. 1, line 2)."""
+        return [i for i in range(len(self.regions)) if not self.on_top.get(i)]
+
