@@ -50,6 +50,7 @@ from pydrake.systems.sensors import CameraInfo, ImageDepth32F, RgbdSensor
 
 from pile_retrieval.models.household import ObjectSpec
 from pile_retrieval.models.robot import GRIPPER, GripperGeometry
+from pile_retrieval.systems.camera import look_at, pixels_to_camera
 from pile_retrieval.systems.lifetime import weak
 
 RENDERER = "vtk"
@@ -110,17 +111,6 @@ class DemoConfig:
     seed: int = 0
 
 
-def look_at(p_WC, target_W, up_W=(0.0, 0.0, 1.0)) -> RigidTransform:
-    """X_WC of a camera at p_WC whose optical axis (z_C) passes through target_W, y_C down."""
-    p = np.asarray(p_WC, float)
-    z = np.asarray(target_W, float) - p
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up_W)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), p)
-
-
 # ---------------------------------------------------------------------------------------------
 # Pure functions: noise model and back-projection.
 
@@ -168,7 +158,7 @@ def back_project(depth, fx, fy, cx, cy, lateral_sigma_px=0.0, rng=None):
     if lateral_sigma_px > 0:
         uu = uu + lateral_sigma_px * rng.standard_normal(len(idx))
         vv = vv + lateral_sigma_px * rng.standard_normal(len(idx))
-    pts = np.column_stack([(uu - cx) * zz / fx, (vv - cy) * zz / fy, zz])
+    pts = pixels_to_camera(uu, vv, zz, fx, fy, cx, cy)
     return pts.astype(np.float32), idx
 
 
@@ -229,7 +219,7 @@ def build_demo_scene(spec: ObjectSpec, config: DemoConfig) -> DemoScene:
     info = CameraInfo(config.width, config.height, np.deg2rad(config.fov_y_deg))
     core = RenderCameraCore(RENDERER, info, ClippingRange(0.05, 10.0), RigidTransform())
     depth_cam = DepthRenderCamera(core, DepthRange(0.1, 8.0))
-    X_WC = look_at(config.camera_position, config.camera_look_at)
+    X_WC = look_at(config.camera_position, config.camera_look_at, up_W=(0.0, 0.0, 1.0))
     sensor = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), X_WC, depth_cam, show_window=False))
     sensor.set_name("tripod_camera")
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())

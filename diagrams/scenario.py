@@ -30,14 +30,14 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from pile_retrieval.diagrams import scenario_geometry as geom
-from pile_retrieval.diagrams.station import StationConfig, camera_pose, check_station_config
+from pile_retrieval.diagrams.station import StationConfig, check_station_config
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec, check_task_metric_spec
 from pile_retrieval.models.bags import IN_PLANE_LIMIT_DEG
 from pile_retrieval.models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y,
                           in_pile_area, pile_area_text)
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasping import max_object_width
-from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.camera import intrinsics, look_at
 from pile_retrieval.systems.perception import SegmenterConfig, check_segmenter_config
 from pile_retrieval.systems.pick_and_place import PickAndPlaceParams, check_pick_and_place_params
 from pile_retrieval.systems.planner import PlannerConfig, check_planner_config
@@ -448,7 +448,7 @@ def _check_camera(cam: CameraConfig) -> None:
 
 def _check_camera_view(cam: CameraConfig) -> None:
     """Rejects a camera that sees less than MIN_PILE_VIEW of the pile area."""
-    X_WC = camera_pose(cam.position, cam.look_at).GetAsMatrix4()
+    X_WC = look_at(cam.position, cam.look_at).GetAsMatrix4()
     K = intrinsics(cam.width, cam.height, cam.fov_y_deg)
     grid = geom.pile_grid()
     in_image = geom.visible_fraction(grid, X_WC, K, cam.width, cam.height)

@@ -10,6 +10,7 @@ import numpy as np
 from pydrake.math import RollPitchYaw
 
 from pile_retrieval.models.world import PILE_X, PILE_Y, in_pile_area
+from pile_retrieval.systems.camera import pixel_coordinates, world_to_camera
 
 # Spacing of the grid of points over the pile area the camera check projects, m.
 PILE_GRID_STEP = 0.01
@@ -33,15 +34,11 @@ def visible_fraction(points_W, X_WC, intrinsics, width: int, height: int,
     projected inside the width x height image (intrinsics (fx, fy, cx, cy), pixel centres at
     integer coordinates), and, with depth_range (near, far), at a depth strictly inside it.
     Occlusion is not considered."""
-    X_WC = np.asarray(X_WC, float)
-    p_C = (np.asarray(points_W, float) - X_WC[:3, 3]) @ X_WC[:3, :3]
-    fx, fy, cx, cy = intrinsics
+    p_C = world_to_camera(np.asarray(points_W, float), X_WC)
     z = p_C[:, 2]
-    front = z > 1e-9
-    zs = np.where(front, z, 1.0)
-    u = fx * p_C[:, 0] / zs + cx
-    v = fy * p_C[:, 1] / zs + cy
-    seen = front & (u >= -0.5) & (u <= width - 0.5) & (v >= -0.5) & (v <= height - 0.5)
+    seen = z > 1e-9  # in front of the camera
+    u, v = pixel_coordinates(p_C[seen], *intrinsics).T
+    seen[seen] = (u >= -0.5) & (u <= width - 0.5) & (v >= -0.5) & (v <= height - 0.5)
     if depth_range is not None:
         seen &= (z > depth_range[0]) & (z < depth_range[1])
     return float(seen.mean()) if len(seen) else 0.0

@@ -36,7 +36,7 @@ from pydrake.geometry import (ClippingRange, CollisionFilterDeclaration, ColorRe
                               MeshcatVisualizer, MeshcatVisualizerParams,
                               PerceptionProperties, RenderCameraCore, RenderEngineVtkParams,
                               RenderLabel, Role, RoleAssign)
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.analysis import Simulator
@@ -52,10 +52,11 @@ from pile_retrieval.models.bags import FemBagParams, LumpedBagParams, add_fem_ba
 from pile_retrieval.models.rigid_objects import ObjectContact, add_object, placement_pose
 from pile_retrieval.models.world import BAG_LABEL_BASE, BIN_LABEL, ROBOT_LABEL, TABLE_LABEL, add_world
 from pile_retrieval.systems import checks
+from pile_retrieval.systems.camera import look_at
 from pile_retrieval.systems.checks import ConfigError
 
 __all__ = ["StationConfig", "StationHandles", "MakeStation", "check_station_config", "settle",
-           "camera_pose", "STATION_INPUTS", "STATION_OUTPUTS", "BAG_LABEL_BASE", "ROBOT_LABEL",
+           "STATION_INPUTS", "STATION_OUTPUTS", "BAG_LABEL_BASE", "ROBOT_LABEL",
            "TABLE_LABEL", "BIN_LABEL"]
 
 STATION_INPUTS = ("iiwa.position", "gripper.position")
@@ -168,21 +169,6 @@ class StationHandles:
 
     def plant_context(self, root_context):
         return self.plant.GetMyContextFromRoot(root_context)
-
-
-def camera_pose(position, look_at) -> RigidTransform:
-    """X_WC of a camera at `position` looking at `look_at`: +z_C along the view direction, image
-    'up' (-y_C) as close as possible to world +x (far side of the table at the image top)."""
-    p = np.asarray(position, float)
-    z = np.asarray(look_at, float) - p
-    z /= np.linalg.norm(z)
-    up = np.array([1.0, 0.0, 0.0])
-    if abs(up @ z) > 0.99:
-        up = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.99 else np.array([0.0, 0.0, 1.0])
-    y = -(up - (up @ z) * z)
-    y /= np.linalg.norm(y)
-    x = np.cross(y, z)
-    return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), p)
 
 
 def _relabel(plant, scene_graph, bodies, label: int) -> None:
@@ -338,7 +324,7 @@ def _add_measurements(builder: DiagramBuilder, plant: MultibodyPlant, iiwa, grip
 
 def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool):
     """Step 8: (camera pose source, RgbdSensor or None) of the scenario's CameraConfig."""
-    X_WC = camera_pose(cam.position, cam.look_at)
+    X_WC = look_at(cam.position, cam.look_at)
     pose = builder.AddNamedSystem("camera_pose", ConstantValueSource(AbstractValue.Make(X_WC)))
     if not render:
         return pose, None
@@ -408,7 +394,7 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
         diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=scenario, iiwa=iiwa,
         gripper=gripper, bag_instances=instances, bag_labels=labels, bag_cells=cells,
         bag_deformables=deformables, controller_plant=controller_plant,
-        X_WC=camera_pose(scenario.camera.position, scenario.camera.look_at), meshcat=meshcat,
+        X_WC=look_at(scenario.camera.position, scenario.camera.look_at), meshcat=meshcat,
         object_instances=object_instances, object_bodies=object_bodies)
 
 

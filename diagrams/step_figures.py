@@ -11,13 +11,15 @@ DecisionSnapshot after the simulation (matplotlib, Agg backend):
 
 Everything is drawn in the camera image: points and boxes in W are projected with the
 snapshot's camera pose X_WC (C: camera, Drake convention +z optical axis, +x right, +y down)
-and intrinsics (fx, fy, cx, cy).
+and intrinsics (fx, fy, cx, cy) (systems.camera.project).
 """
 
 from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
+
+from pile_retrieval.systems.camera import project
 
 TEAL = (0.0, 0.65, 0.65)
 YELLOW = (1.0, 0.9, 0.0)
@@ -59,18 +61,6 @@ class DecisionSnapshot:
     title: str = ""
 
 
-def project(p_W: np.ndarray, X_WC: np.ndarray, intrinsics) -> np.ndarray:
-    """(N, 2) image (u, v) of points p_W (N, 3); points behind the camera are dropped."""
-    p_W = np.asarray(p_W, float).reshape(-1, 3)
-    if not len(p_W):
-        return np.zeros((0, 2))
-    X_CW = np.linalg.inv(np.asarray(X_WC, float))
-    p_C = p_W @ X_CW[:3, :3].T + X_CW[:3, 3]
-    p_C = p_C[p_C[:, 2] > 1e-6]
-    fx, fy, cx, cy = intrinsics
-    return np.column_stack([fx * p_C[:, 0] / p_C[:, 2] + cx, fy * p_C[:, 1] / p_C[:, 2] + cy])
-
-
 def crop_box(snap, margin: int = 40, area_W=None) -> tuple:
     """(r0, r1, c0, c1) of the image: the projection of the table area area_W = ((x0, x1),
     (y0, y1)) in W at z = 0 when given (the same crop for every step), else the pixels holding
@@ -79,7 +69,7 @@ def crop_box(snap, margin: int = 40, area_W=None) -> tuple:
     if area_W is not None:
         (x0, x1), (y0, y1) = area_W
         uv = project(np.array([[x0, y0, 0], [x0, y1, 0], [x1, y0, 0], [x1, y1, 0]]),
-                     snap.X_WC, snap.intrinsics)
+                     snap.X_WC, *snap.intrinsics)
         if len(uv) == 4:
             c0, r0 = np.floor(uv.min(axis=0) + 1e-6).astype(int)
             c1, r1 = np.ceil(uv.max(axis=0) - 1e-6).astype(int)
@@ -136,7 +126,7 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
         ax.imshow(seg[r0:r1, c0:c1])
     # 2: T_e.
     if len(snap.target_estimate_W):
-        uv = shifted(project(snap.target_estimate_W, snap.X_WC, snap.intrinsics))
+        uv = shifted(project(snap.target_estimate_W, snap.X_WC, *snap.intrinsics))
         if snap.estimate_as_points:
             axes[1].plot(uv[:, 0], uv[:, 1], ".", color=YELLOW, ms=0.8, alpha=0.6)
         else:
@@ -157,25 +147,25 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
                     transform=ax.transAxes)
     # 3: *BBox.
     if snap.best_bbox_W is not None:
-        uv = shifted(project(snap.best_bbox_W, snap.X_WC, snap.intrinsics))
+        uv = shifted(project(snap.best_bbox_W, snap.X_WC, *snap.intrinsics))
         axes[2].add_patch(Polygon(uv, closed=True, fill=True, fc=TEAL + (0.45,), ec=TEAL, lw=2))
     elif snap.region_image is not None:
         axes[2].text(0.02, 0.02, "no *BBox (target not seen or graspable)", fontsize=7,
                      color="w", transform=axes[2].transAxes)
     if len(snap.task_points_W):
-        uv = shifted(project(snap.task_points_W, snap.X_WC, snap.intrinsics))
+        uv = shifted(project(snap.task_points_W, snap.X_WC, *snap.intrinsics))
         n = len(uv)
         sizes = 4 + 30 * (1.0 - np.arange(n) / max(n - 1, 1)) ** 2
         colors = np.where(snap.task_suitable[:n, None], np.array(GREEN), np.array((0.9, 0.1, 0.1)))
         axes[2].scatter(uv[::-1, 0], uv[::-1, 1], s=sizes[::-1], c=colors[::-1], lw=0)
     if snap.task_star is not None:
         p, a = snap.task_star
-        uv = shifted(project(np.array([p, p - 0.06 * np.asarray(a)]), snap.X_WC, snap.intrinsics))
+        uv = shifted(project(np.array([p, p - 0.06 * np.asarray(a)]), snap.X_WC, *snap.intrinsics))
         axes[2].plot(uv[:, 0], uv[:, 1], "-", color="w", lw=1.5)
         axes[2].plot(uv[:1, 0], uv[:1, 1], "*", color="w", ms=10)
     # 4: compared points.
     if len(snap.compared_W):
-        uv = shifted(project(snap.compared_W, snap.X_WC, snap.intrinsics))
+        uv = shifted(project(snap.compared_W, snap.X_WC, *snap.intrinsics))
         axes[3].plot(uv[:, 0], uv[:, 1], ".", color=GREEN, ms=1.5)
     # 5: the selection.
     img = snap.rgb[r0:r1, c0:c1].astype(float) / 255.0
@@ -184,7 +174,7 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
         img[m] = 0.35 * img[m] + 0.65 * np.array(BLUE)
     axes[4].imshow(img)
     if snap.grasp_box_W is not None:
-        uv = shifted(project(snap.grasp_box_W, snap.X_WC, snap.intrinsics))
+        uv = shifted(project(snap.grasp_box_W, snap.X_WC, *snap.intrinsics))
         axes[4].add_patch(Polygon(uv, closed=True, fill=False, ec="w", lw=1.5))
     for ax in axes:
         ax.set_xlim(0, c1 - c0)

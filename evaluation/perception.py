@@ -24,7 +24,7 @@ import numpy as np
 
 from pile_retrieval.evaluation.report import ratio_ci
 from pile_retrieval.diagrams.perception_config import config_from_scenario
-from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.camera import intrinsics, project
 from pile_retrieval.systems.perception import Rgb2dSegmenter, segment_rgbd
 from pile_retrieval.truth import relations, scoring
 from pile_retrieval.truth.bag_state import bag_states, box_corners, layouts_of
@@ -406,7 +406,7 @@ def _stacking_panel(ax, frame: Frame, s: scoring.FrameScore, K: tuple) -> None:
     for (i, k), (pi, pk) in seg.compared_points.items():
         if i < k:
             for pts in (pi, pk):
-                uv = scoring.project(pts, frame.X_WC, *K)
+                uv = project(pts, frame.X_WC, *K)
                 ax.plot(uv[:, 0], uv[:, 1], ",", color="green", alpha=0.3)
     centroid = {r.id: np.argwhere(r.mask).mean(axis=0) for r in seg.regions}
     for lower, uppers in seg.on_top.items():

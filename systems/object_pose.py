@@ -35,7 +35,7 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.camera import as_matrix, intrinsics
+from pile_retrieval.systems.camera import as_matrix, intrinsics, pixel_coordinates, world_to_camera
 from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.registration import TargetEstimate
 
@@ -192,20 +192,16 @@ def free_space_violations(models_W: np.ndarray, depth: np.ndarray, X_WC: np.ndar
                           min_facing: float = 0.35) -> np.ndarray:
     """(K,) free_space_violation of K posed copies of a model at once: models_W (K, N, 3) and
     normals_W (K, N, 3) or None; one z-buffer per copy, all from one sort."""
-    X_CW = np.linalg.inv(X_WC)
     K, N = models_W.shape[:2]
-    p_C = models_W.reshape(-1, 3) @ X_CW[:3, :3].T.astype(models_W.dtype) \
-        + X_CW[:3, 3].astype(models_W.dtype)
-    z = p_C[:, 2]
-    ok = z > 1e-3
+    p_C = world_to_camera(models_W.reshape(-1, 3), X_WC)
+    ok = p_C[:, 2] > 1e-3
     if normals_W is not None:
-        n_C = normals_W.reshape(-1, 3) @ X_CW[:3, :3].T.astype(normals_W.dtype)
+        n_C = normals_W.reshape(-1, 3) @ np.linalg.inv(X_WC)[:3, :3].T.astype(normals_W.dtype)
         facing = -(n_C * p_C).sum(axis=1) / np.maximum(np.sqrt((p_C * p_C).sum(axis=1)), 1e-9)
         ok &= facing > min_facing
     copy = np.repeat(np.arange(K), N)[ok]
-    z = z[ok]
-    u = np.round(fx * p_C[ok, 0] / z + cx).astype(np.int64)
-    v = np.round(fy * p_C[ok, 1] / z + cy).astype(np.int64)
+    z = p_C[ok, 2]
+    u, v = np.round(pixel_coordinates(p_C[ok], fx, fy, cx, cy)).astype(np.int64).T
     H, W = depth.shape
     inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
     if not inside.any():

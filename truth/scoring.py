@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from pile_retrieval.systems.camera import project
 from pile_retrieval.truth.relations import stacked_area
 
 
@@ -129,15 +130,6 @@ def touching_pairs(masks: dict, dilate_px: int = 3, min_px: int = 1) -> set:
             if (dil[a] & masks[b]).any():
                 out.add(frozenset((a, b)))
     return out
-
-
-def project(points_W: np.ndarray, X_WC: np.ndarray, fx, fy, cx, cy) -> np.ndarray:
-    """(N, 2) pixel (u, v) of points in W (points behind the camera are dropped)."""
-    X = np.asarray(X_WC)
-    R, p = X[:3, :3], X[:3, 3]
-    p_C = (np.asarray(points_W) - p) @ R  # R^T (p_W - p_WC), as rows
-    p_C = p_C[p_C[:, 2] > 1e-6]
-    return np.stack([fx * p_C[:, 0] / p_C[:, 2] + cx, fy * p_C[:, 1] / p_C[:, 2] + cy], 1)
 
 
 def silhouette(hulls_W: list, X_WC, width: int, height: int, fx, fy, cx, cy) -> np.ndarray:

@@ -9,7 +9,8 @@ from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 from pile_retrieval.diagrams.episode import run_episode
 from pile_retrieval.diagrams.recording import EpisodeRecorder, decision_record
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
-from pile_retrieval.diagrams.step_figures import crop_box, project
+from pile_retrieval.diagrams.step_figures import crop_box
+from pile_retrieval.systems.camera import project
 from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.planner import PlanDecision
@@ -79,7 +80,7 @@ def test_nbo_and_the_baseline_choose_differently_on_a_pile(tmp_path):
 def test_project_centre_and_offset():
     # Camera 1 m above the origin looking down (+z_C = -z_W).
     X_WC = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0, 0, 1]).GetAsMatrix4()
-    uv = project(np.array([[0, 0, 0], [0.1, 0, 0]]), X_WC, (500, 500, 320, 240))
+    uv = project(np.array([[0, 0, 0], [0.1, 0, 0]]), X_WC, 500, 500, 320, 240)
     assert np.allclose(uv[0], [320, 240])
     assert np.allclose(uv[1], [370, 240])  # x_C = x_W for this camera
 
