@@ -651,8 +651,9 @@ def _check_target_color(s: Scenario) -> None:
     """The robot tells the target by its color alone (systems.perception): raises for another
     bag or object of a color it cannot tell from the target's (closer than
     perception.color_max_dist in its color_distance), and for a palette (perception.colors)
-    without an entry that close to the target's color."""
-    from pile_retrieval.systems.color_matching import color_distance
+    whose entry the segmenter takes for the target (target_palette_index) is not that close to
+    the target's color."""
+    from pile_retrieval.systems.color_matching import color_distance, target_palette_index
     p = s.perception
     target = np.asarray(s.item_color(s.target), float)
 
@@ -673,13 +674,13 @@ def _check_target_color(s: Scenario) -> None:
                 f"{p.color_max_dist}): the robot tells the target by its color and could not "
                 f"tell them apart; give one of them another color")
     if p.colors:
-        near = min(p.colors, key=lambda c: dist(c.rgb))
+        near = p.colors[target_palette_index([c.rgb for c in p.colors], target)]
         if dist(near.rgb) > p.color_max_dist:
             raise ScenarioError(
-                f"field 'perception.colors': no entry within perception.color_max_dist "
-                f"({p.color_max_dist}) of the target's color {target.tolist()} (the nearest, "
-                f"{near.name!r}, is {dist(near.rgb):.2f} from it): the robot could never see "
-                f"the target; add its color")
+                f"field 'perception.colors': the entry the robot takes for the target's color "
+                f"{target.tolist()} (the nearest in RGB), {near.name!r}, is "
+                f"{dist(near.rgb):.2f} from it, farther than perception.color_max_dist "
+                f"({p.color_max_dist}): the robot could never see the target; add its color")
 
 
 def _check_system_configs(s: Scenario, raw: dict) -> None:

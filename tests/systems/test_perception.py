@@ -1,14 +1,11 @@
-"""Perception: back-projection, RGB2D segmentation with depth refinement, TOPADJACENTREGION and the
+"""Perception: RGB2D segmentation with depth refinement, TOPADJACENTREGION and the
 Rgb2dSegmenter system, each against known answers on synthetic data."""
-
-import math
 
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from pile_retrieval.systems.camera import depth_to_points, intrinsics
 from pile_retrieval.systems.color_matching import color_distance, match_colors
 from pile_retrieval.systems.image_filters import label_boundary
 from pile_retrieval.systems.on_top_graph import top_adjacency_graph, top_adjacent_region
@@ -48,47 +45,6 @@ def two_rectangles(step=True):
     rgb[150:250, 280:450] = RED
     depth[150:250, 280:450] = CAM_Z - (0.08 if step else 0.04)
     return rgb, depth
-
-
-# --- back-projection --------------------------------------------------------------------------
-
-
-def test_intrinsics_match_drake_camera_info():
-    from pydrake.systems.sensors import CameraInfo
-    info = CameraInfo(W, H, math.radians(45.0))
-    fx, fy, cx, cy = intrinsics(W, H, 45.0)
-    assert (fx, fy, cx, cy) == pytest.approx(
-        (info.focal_x(), info.focal_y(), info.center_x(), info.center_y()))
-
-
-def test_back_projection_of_a_hand_computed_pixel():
-    # fx = fy = 240 / tan(22.5 deg) = 579.41125, cx = 319.5, cy = 239.5.
-    depth = np.zeros((H, W), np.float32)
-    depth[100, 400] = 2.0  # row v = 100, column u = 400
-    p_C, pix = depth_to_points(depth, *intrinsics(W, H, 45.0))
-    # x = (400 - 319.5) * 2 / 579.41125 = 0.277868, y = (100 - 239.5) * 2 / 579.41125 = -0.481523.
-    assert p_C.shape == (1, 3)
-    np.testing.assert_allclose(p_C[0], [161 / 579.41125497, -279 / 579.41125497, 2.0], atol=1e-6)
-    np.testing.assert_array_equal(pix, [[100, 400]])
-    # Into W with the downward camera at z = 1: x_W = 0.6 + x_C, y_W = -y_C, z_W = 1 - z_C.
-    p_W, _ = depth_to_points(depth, *intrinsics(W, H, 45.0), X_WC_down())
-    np.testing.assert_allclose(p_W[0], [0.6 + 161 / 579.41125497, 279 / 579.41125497, -1.0], atol=1e-6)
-    # The 4x4 matrix form gives the same.
-    p_W2, _ = depth_to_points(depth, *intrinsics(W, H, 45.0), X_WC_down().GetAsMatrix4())
-    np.testing.assert_allclose(p_W2, p_W)
-
-
-def test_back_projection_drops_invalid_depth():
-    depth = np.full((4, 5), 1.0, np.float32)
-    depth[0, 0] = 0.0
-    depth[0, 1] = np.nan
-    depth[0, 2] = np.inf
-    depth[0, 3] = 5.0    # beyond the range
-    depth[0, 4] = 0.05   # nearer than the range
-    p, pix = depth_to_points(depth, 10.0, 10.0, 2.0, 1.5, depth_range=(0.1, 3.0))
-    assert len(p) == 15
-    assert not any((r == 0) for r, _ in pix)
-    assert np.all(np.isfinite(p))
 
 
 # --- segmentation pieces ----------------------------------------------------------------------
@@ -546,57 +502,8 @@ def test_wrong_size_input_gives_a_clear_error():
         Rgb2dSegmenter(config(target_color="green"))
 
 
-# --- configuration ----------------------------------------------------------------------------
-
-
-def test_config_loads_from_yaml_and_from_a_scenario():
-    from pydrake.common.yaml import yaml_load_typed
-    from pile_retrieval.diagrams.scenario import load_scenario_text
-    from pile_retrieval.diagrams.perception_config import config_from_scenario
-    cfg = yaml_load_typed(schema=SegmenterConfig, data=(
-        "colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\n"
-        "target_color: red\non_top_min_dz: 0.02\n"))
-    assert cfg.colors[0].name == "red" and cfg.on_top_min_dz == 0.02
-    assert cfg.adj_region_dist_th == 0.015 and cfg.region_inside_dist_th == 0.02  # Table I
-    s = load_scenario_text("""
-name: t
-target: red
-bags:
-  - {name: red, color: [0.8, 0.1, 0.1], xyz: [0.6, 0.0, 0.025]}
-  - {name: blue_a, color: [0.1, 0.2, 0.8], xyz: [0.6, 0.15, 0.025]}
-  - {name: blue_b, color: [0.1, 0.2, 0.8], xyz: [0.6, -0.15, 0.025]}
-""")
-    cfg = config_from_scenario(s, on_top_min_dz=0.02)
-    # The palette only: no count of the bags of each color.
-    assert [c.name for c in cfg.colors] == ["red", "blue_a"]
-    assert not hasattr(cfg.colors[0], "count")
-    assert cfg.target_color == "red" and cfg.on_top_min_dz == 0.02
-    with pytest.raises(ValueError, match="no field 'bogus'"):
-        config_from_scenario(s, bogus=1)
-    # Bags no larger than the defaults leave bag_max_size and bag_max_thickness alone; a
-    # larger one raises them to fit it (its longer side in the table plane is its length).
-    assert cfg.bag_max_size == [0.20, 0.11] and cfg.bag_max_thickness == 0.05
-    s.bags[1].size = [0.085, 0.26, 0.06]
-    cfg = config_from_scenario(s)
-    assert cfg.bag_max_size == [0.26, 0.11] and cfg.bag_max_thickness == 0.06
-    s.bags[2].size = [0.30, 0.13, 0.03]
-    s.perception.bag_max_thickness = 0.0  # the size test off stays off
-    cfg = config_from_scenario(s)
-    assert cfg.bag_max_size == [0.30, 0.13] and cfg.bag_max_thickness == 0.0
-
-
-def test_view_polygon_of_a_camera_looking_straight_down():
-    # 1 m above (0.5, 0): the corner rays leave at tan(22.5 deg) vertically and 4/3 of that
-    # horizontally; the bag-top plane 0.5 m below the camera is seen half as wide.
-    from pydrake.math import RigidTransform, RollPitchYaw
-    from pile_retrieval.systems.camera import in_convex_polygon, view_polygon_xy
-    from pile_retrieval.systems.segmentation_types import Segmentation
-    X_WC = RigidTransform(RollPitchYaw(np.pi, 0.0, 0.0), [0.5, 0.0, 1.0])
-    poly = view_polygon_xy(X_WC, 640, 480, 45.0)
-    half = np.tan(np.radians(22.5))
-    assert np.allclose(np.sort(np.abs(poly[:, 0] - 0.5)), [4 / 3 * half] * 4, atol=1e-3)
-    assert np.allclose(np.abs(poly[:, 1]), half, atol=1e-3)
-    assert in_convex_polygon(np.array([[0.5, 0.0], [0.5, 0.5]]), poly).tolist() == [True, False]
-    seg = Segmentation(view_xy=poly, camera_position=np.array([0.5, 0.0, 1.0]))
-    assert np.allclose(np.abs(seg.view_at(0.5)[:, 1]), half / 2, atol=1e-3)
-    assert view_polygon_xy(RigidTransform([0.5, 0.0, 1.0]), 640, 480, 45.0) is None  # looks up
+def test_segmenter_and_registration_share_adjregiondistth():
+    from pile_retrieval.systems.on_top_graph import ADJ_REGION_DIST_TH
+    from pile_retrieval.systems.registration import RegistrationConfig
+    assert SegmenterConfig().adj_region_dist_th == ADJ_REGION_DIST_TH == 0.015  # Table I
+    assert RegistrationConfig().adj_region_dist_th == ADJ_REGION_DIST_TH

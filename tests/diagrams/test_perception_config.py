@@ -1,0 +1,83 @@
+"""The segmenter's config of a Scenario (diagrams/perception_config.py), and the palette rule
+the scenario load check shares with it (systems.color_matching.target_palette_index)."""
+
+import numpy as np
+import pytest
+from pydrake.common.yaml import yaml_load_typed
+
+from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.diagrams.scenario import ScenarioError, load_scenario_text
+from pile_retrieval.systems.color_matching import color_distance, target_palette_index
+from pile_retrieval.systems.perception import SegmenterConfig
+
+RED = [0.8, 0.1, 0.1]
+
+
+def with_palette(entries: str) -> str:
+    return f"""
+name: t
+target: red
+perception: {{colors: [{entries}]}}
+bags:
+  - {{name: red, color: {RED}, xyz: [0.6, 0.0, 0.025]}}
+  - {{name: blue, color: [0.1, 0.1, 0.8], xyz: [0.6, 0.15, 0.025]}}
+"""
+
+
+def test_config_loads_from_yaml_and_from_a_scenario():
+    cfg = yaml_load_typed(schema=SegmenterConfig, data=(
+        "colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\n"
+        "target_color: red\non_top_min_dz: 0.02\n"))
+    assert cfg.colors[0].name == "red" and cfg.on_top_min_dz == 0.02
+    assert cfg.adj_region_dist_th == 0.015 and cfg.region_inside_dist_th == 0.02  # Table I
+    s = load_scenario_text("""
+name: t
+target: red
+bags:
+  - {name: red, color: [0.8, 0.1, 0.1], xyz: [0.6, 0.0, 0.025]}
+  - {name: blue_a, color: [0.1, 0.2, 0.8], xyz: [0.6, 0.15, 0.025]}
+  - {name: blue_b, color: [0.1, 0.2, 0.8], xyz: [0.6, -0.15, 0.025]}
+""")
+    cfg = config_from_scenario(s, on_top_min_dz=0.02)
+    # The palette only: no count of the bags of each color.
+    assert [c.name for c in cfg.colors] == ["red", "blue_a"]
+    assert not hasattr(cfg.colors[0], "count")
+    assert cfg.target_color == "red" and cfg.on_top_min_dz == 0.02
+    with pytest.raises(ValueError, match="no field 'bogus'"):
+        config_from_scenario(s, bogus=1)
+    # Bags no larger than the defaults leave bag_max_size and bag_max_thickness alone; a
+    # larger one raises them to fit it (its longer side in the table plane is its length).
+    assert cfg.bag_max_size == [0.20, 0.11] and cfg.bag_max_thickness == 0.05
+    s.bags[1].size = [0.085, 0.26, 0.06]
+    cfg = config_from_scenario(s)
+    assert cfg.bag_max_size == [0.26, 0.11] and cfg.bag_max_thickness == 0.06
+    s.bags[2].size = [0.30, 0.13, 0.03]
+    s.perception.bag_max_thickness = 0.0  # the size test off stays off
+    cfg = config_from_scenario(s)
+    assert cfg.bag_max_size == [0.30, 0.13] and cfg.bag_max_thickness == 0.0
+
+
+def test_the_target_entry_is_the_nearest_in_rgb_where_color_distance_would_pick_another():
+    # A darker shade of the target's red is nearest in color_distance (shading-tolerant), a
+    # warmer red nearest in plain RGB: the segmenter takes the RGB one for the target.
+    palette = [[0.5, 0.0625, 0.0625], [0.8, 0.3, 0.1]]
+    assert int(np.argmin(color_distance(RED, palette, 0.25))) == 0
+    assert target_palette_index(palette, RED) == 1
+    assert target_palette_index([[0.1, 0.1, 0.8], RED, RED], RED) == 1  # the first of equals
+    # Both are within color_max_dist of the target: the scenario loads, and its config takes the
+    # warm entry as the target's color.
+    s = load_scenario_text(with_palette("{name: dark, rgb: [0.5, 0.0625, 0.0625]}, "
+                                        "{name: warm, rgb: [0.8, 0.3, 0.1]}"))
+    assert config_from_scenario(s).target_color == "warm"
+
+
+def test_the_load_check_judges_the_entry_the_segmenter_takes():
+    # The RGB-nearest entry (orange) is farther than color_max_dist in color_distance, though
+    # the dark shade is within it: the segmenter would label the target's pixels "dark" and
+    # look for "orange", so the load check refuses the palette, naming orange.
+    palette = [[0.4, 0.05, 0.05], [0.8, 0.4, 0.1]]
+    d = color_distance(RED, palette, 0.25)[0]
+    assert d[0] < 0.30 < d[1] and target_palette_index(palette, RED) == 1
+    with pytest.raises(ScenarioError, match="perception.colors.*'orange'"):
+        load_scenario_text(with_palette("{name: dark, rgb: [0.4, 0.05, 0.05]}, "
+                                        "{name: orange, rgb: [0.8, 0.4, 0.1]}"), "bad.yaml")
