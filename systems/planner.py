@@ -4,7 +4,7 @@ truth, lives in truth/oracle.py and uses the Scene and grasp search of this modu
 
 Pure functions first (on a `Scene`: per-region top-down images on the TableGrid plus the on-top
 graph), then the LeafSystems `NextBestOption` and `BaselinePlanner`, which share the ports
-    inputs  "segmentation"     (abstract systems.perception.Segmentation)
+    inputs  "segmentation"     (abstract systems.segmentation_types.Segmentation)
             "target_estimate"  (abstract systems.registration.TargetEstimate)
             "exclusions"       (abstract Exclusions: grasps and objects not to try again, from
                                 the supervisor; optional)

@@ -166,7 +166,7 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_pairs: set,
                 min_visible_fraction: float = 0.2, match_min_iou: float = 0.3,
                 cover_frac: float = 0.15, dilate_px: int = 3,
                 min_pair_px: int = 150) -> FrameScore:
-    """Scores a Segmentation (systems.perception) against the bags' visible masks.
+    """Scores a Segmentation (systems.segmentation_types) against the bags' visible masks.
 
     masks: name -> visible mask; full_px: name -> pixel count of the bag's full silhouette;
     true_pairs: {(upper, lower)}, truth.relations.on_top. Relations count only between
