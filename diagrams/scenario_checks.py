@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pile_retrieval.diagrams import scenario_geometry as geom
-from pile_retrieval.diagrams.station import StationConfig, camera_pose, check_station_config
+from pile_retrieval.diagrams.station import StationConfig, check_station_config
 from pile_retrieval.diagrams.task_metric import check_task_metric_spec
 from pile_retrieval.models.bags import IN_PLANE_LIMIT_DEG
 from pile_retrieval.models.strict_yaml import short_repr
@@ -28,7 +28,8 @@ from pile_retrieval.models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MAR
                                          in_pile_area, pile_area_text)
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasp_filters import max_object_width
-from pile_retrieval.systems.perception import check_segmenter_config, intrinsics
+from pile_retrieval.systems.perception import check_segmenter_config
+from pile_retrieval.systems.camera import intrinsics, look_at
 from pile_retrieval.systems.pick_interface import check_pick_and_place_params
 from pile_retrieval.systems.planner import check_planner_config
 from pile_retrieval.systems.registration import check_registration_config
@@ -160,7 +161,7 @@ def _check_camera(cam: CameraConfig) -> None:
 
 def _check_camera_view(cam: CameraConfig) -> None:
     """Rejects a camera that sees less than MIN_PILE_VIEW of the pile area."""
-    X_WC = camera_pose(cam.position, cam.look_at).GetAsMatrix4()
+    X_WC = look_at(cam.position, cam.look_at).GetAsMatrix4()
     K = intrinsics(cam.width, cam.height, cam.fov_y_deg)
     grid = geom.pile_grid()
     in_image = geom.visible_fraction(grid, X_WC, K, cam.width, cam.height)
@@ -332,8 +333,9 @@ def _check_target_color(s: Scenario) -> None:
     """The robot tells the target by its color alone (systems.perception): raises for another
     bag or object of a color it cannot tell from the target's (closer than
     perception.color_max_dist in its color_distance), and for a palette (perception.colors)
-    without an entry that close to the target's color."""
-    from pile_retrieval.systems.perception import color_distance
+    whose entry the segmenter takes for the target (target_palette_index) is not that close to
+    the target's color."""
+    from pile_retrieval.systems.color_matching import color_distance, target_palette_index
     p = s.perception
     target = np.asarray(s.item_color(s.target), float)
 
@@ -354,13 +356,13 @@ def _check_target_color(s: Scenario) -> None:
                 f"{p.color_max_dist}): the robot tells the target by its color and could not "
                 f"tell them apart; give one of them another color")
     if p.colors:
-        near = min(p.colors, key=lambda c: dist(c.rgb))
+        near = p.colors[target_palette_index([c.rgb for c in p.colors], target)]
         if dist(near.rgb) > p.color_max_dist:
             raise ScenarioError(
-                f"field 'perception.colors': no entry within perception.color_max_dist "
-                f"({p.color_max_dist}) of the target's color {target.tolist()} (the nearest, "
-                f"{near.name!r}, is {dist(near.rgb):.2f} from it): the robot could never see "
-                f"the target; add its color")
+                f"field 'perception.colors': the entry the robot takes for the target's color "
+                f"{target.tolist()} (the nearest in RGB), {near.name!r}, is "
+                f"{dist(near.rgb):.2f} from it, farther than perception.color_max_dist "
+                f"({p.color_max_dist}): the robot could never see the target; add its color")
 
 
 def _check_system_configs(s: Scenario, raw: dict) -> None:

@@ -15,7 +15,7 @@ from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasp_filters import GraspFilterBank
 from pile_retrieval.systems.grasping import best_bbox
 from pile_retrieval.systems.geometry2d import rectangle_points
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.baseline import baseline_plan
 from pile_retrieval.systems.nbo import branches, build_tree, nbo_plan, target_image
 from pile_retrieval.systems.plan_types import PlannerConfig
@@ -139,7 +139,8 @@ def real_frame_stages(stage: Stages, scenario, config: PlannerConfig,
     from pydrake.systems.analysis import Simulator
 
     from pile_retrieval.diagrams.station import MakeStation, settle
-    from pile_retrieval.systems.perception import config_from_scenario, segment_rgbd
+    from pile_retrieval.diagrams.perception_config import config_from_scenario
+    from pile_retrieval.systems.perception import segment_rgbd
 
     c = scenario.station
     handles = MakeStation(scenario)

@@ -4,7 +4,7 @@ share (the config check, the grasp filter bank, the Scene, the timing), and `Nex
 (systems/nbo.py) and `BaselinePlanner` (systems/baseline.py) are those planners. The truth
 planners (truth/oracle.py, truth/scripted.py) subclass PlannerPorts with their truth inputs.
 
-    inputs  "segmentation"     (abstract systems.perception.Segmentation)
+    inputs  "segmentation"     (abstract systems.segmentation_types.Segmentation)
             "target_estimate"  (abstract systems.registration.TargetEstimate)
             "exclusions"       (abstract systems.plan_types.Exclusions: grasps and objects not
                                 to try again, from the supervisor; optional)
@@ -31,7 +31,7 @@ from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasp_filters import GraspFilterBank, check_grasp_config
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.nbo import nbo_plan
-from pile_retrieval.systems.perception import Segmentation
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.plan_types import BBOX_COSTS, Exclusions, PlanDecision, PlannerConfig
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.scene import UNSEEN_TARGET_ORDERS, Scene

@@ -68,12 +68,14 @@ from pydrake.systems.framework import LeafSystem
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.geometry2d import apply_xy, downsample_xy, footprint_on_grid
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.perception import Region, Segmentation, in_convex_polygon, on_image_edge
+from pile_retrieval.systems.segmentation_types import Region, Segmentation, on_image_edge
+from pile_retrieval.systems.camera import in_convex_polygon
 from pile_retrieval.systems.registration_error import RegistrationError
 from pile_retrieval.systems.rigid_registration import (PreprocessParams, RansacParams, RefineParams,
                                                        RigidRegistrationParams,
                                                        check_rigid_registration_params)
 from pile_retrieval.systems.rigid_xy import rigid_register_xy
+from pile_retrieval.systems.on_top_graph import ADJ_REGION_DIST_TH
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.templates import Template, outline_from_points_xy, template_from_size
 from pile_retrieval.systems.tps_rpm import OccluderField, occluder_normals, tps_rpm
@@ -118,7 +120,7 @@ class RegistrationConfig:
     in metres, temperatures in square metres (T is the variance of the softassign Gaussian)."""
     # ADJREGIONDISTTH (Table I), m: boundary points of r closer than this in xy to a directly
     # occluding region are dropped from the fixed set (Alg. 3 line 2).
-    adj_region_dist_th: float = 0.015
+    adj_region_dist_th: float = ADJ_REGION_DIST_TH
     # TPSMINPOINTSTH (Table I): with fewer filtered boundary points rigid ICP runs (line 3).
     tps_min_points_th: int = 15
     # t_0, m^2: initial temperature. Table I says 0.001 (sqrt = 3.2 cm); the default here is

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Optional
 import numpy as np
 
 from pile_retrieval.systems.geometry2d import h2, to4, yaw_of
-from pile_retrieval.systems.perception import in_convex_polygon
+from pile_retrieval.systems.camera import in_convex_polygon
 from pile_retrieval.systems.rigid_registration import estimate_normals, fpfh, icp, point_cloud, ransac
 from pile_retrieval.systems.templates import Template
 

@@ -18,7 +18,9 @@ import numpy as np
 from pile_retrieval.models.world import PILE_MARGIN, in_pile_area
 from pile_retrieval.systems.grasping import Grasp, GraspCandidates, edge_responses, grasp_score, make_grasp, obstacle_weighted_area, reaching_grasps, reduce_to_height, reduce_to_image
 from pile_retrieval.systems.grasp_filters import GraspFilterBank
-from pile_retrieval.systems.perception import Segmentation, in_convex_polygon, principal_axes
+from pile_retrieval.systems.segmentation_types import Segmentation
+from pile_retrieval.systems.camera import in_convex_polygon
+from pile_retrieval.systems.region_refinement import principal_axes
 from pile_retrieval.systems.plan_types import Exclusions, PlanDecision
 
 

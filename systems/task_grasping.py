@@ -39,7 +39,8 @@ from pile_retrieval.systems import checks
 from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.grasp_metric import METRIC_KEYS, demo_m_suit
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.perception import Segmentation, as_matrix, depth_to_points, intrinsics
+from pile_retrieval.systems.camera import as_matrix, depth_to_points, intrinsics
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.task_grasp_metric_system import CandidateGrasp
 

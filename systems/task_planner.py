@@ -21,7 +21,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from pile_retrieval.systems.grasping import Grasp
-from pile_retrieval.systems.perception import as_matrix
+from pile_retrieval.systems.camera import as_matrix
 from pile_retrieval.systems.pick_motion import flipped
 from pile_retrieval.systems.plan_types import PlanDecision, PlannerConfig
 from pile_retrieval.systems.planner import PlannerSystem

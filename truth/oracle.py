@@ -25,7 +25,7 @@ import numpy as np
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems.grasp_filters import GraspFilterBank
 from pile_retrieval.systems.grasping import reduce_to_height, reduce_to_image
-from pile_retrieval.systems.perception import Segmentation
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.plan_types import Exclusions, PlanDecision, PlannerConfig, TruthDetails
 from pile_retrieval.systems.planner import PlannerPorts, planner_bank
 from pile_retrieval.systems.scene import Scene, bag_ends, reference_point

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from pile_retrieval.systems.camera import project
 from pile_retrieval.truth.relations import stacked_area
 
 
@@ -131,15 +132,6 @@ def touching_pairs(masks: dict, dilate_px: int = 3, min_px: int = 1) -> set:
     return out
 
 
-def project(points_W: np.ndarray, X_WC: np.ndarray, fx, fy, cx, cy) -> np.ndarray:
-    """(N, 2) pixel (u, v) of points in W (points behind the camera are dropped)."""
-    X = np.asarray(X_WC)
-    R, p = X[:3, :3], X[:3, 3]
-    p_C = (np.asarray(points_W) - p) @ R  # R^T (p_W - p_WC), as rows
-    p_C = p_C[p_C[:, 2] > 1e-6]
-    return np.stack([fx * p_C[:, 0] / p_C[:, 2] + cx, fy * p_C[:, 1] / p_C[:, 2] + cy], 1)
-
-
 def silhouette(hulls_W: list, X_WC, width: int, height: int, fx, fy, cx, cy) -> np.ndarray:
     """(H, W) bool union of the image-plane convex hulls of point sets in W (each a convex
     body: a box's 8 corners, a mesh's vertices), rasterised with OpenCV."""
@@ -174,7 +166,7 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_pairs: set,
                 min_visible_fraction: float = 0.2, match_min_iou: float = 0.3,
                 cover_frac: float = 0.15, dilate_px: int = 3,
                 min_pair_px: int = 150) -> FrameScore:
-    """Scores a Segmentation (systems.perception) against the bags' visible masks.
+    """Scores a Segmentation (systems.segmentation_types) against the bags' visible masks.
 
     masks: name -> visible mask; full_px: name -> pixel count of the bag's full silhouette;
     true_pairs: {(upper, lower)}, truth.relations.on_top. Relations count only between

@@ -25,7 +25,7 @@ from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.geometry2d import in_rotated_rectangle
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.diagrams.recording import decision_info
 from pile_retrieval.systems.baseline import baseline_plan
 from pile_retrieval.systems.nbo import blockers, branches, build_tree, nbo_plan

@@ -17,7 +17,7 @@ from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.object_pose import object_model
-from pile_retrieval.systems.perception import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.registration import TargetEstimate
