@@ -596,3 +596,57 @@ def test_view_polygon_of_a_camera_looking_straight_down():
     seg = Segmentation(view_xy=poly, camera_position=np.array([0.5, 0.0, 1.0]))
     assert np.allclose(np.abs(seg.view_at(0.5)[:, 1]), half / 2, atol=1e-3)
     assert view_polygon_xy(RigidTransform([0.5, 0.0, 1.0]), 640, 480, 45.0) is None  # looks up
+
+
+# --- the color-match threshold ----------------------------------------------------------------
+
+# Red turned toward orange: its color_distance from the palette's red (config()) is 0.5 and 1.5
+# times color_max_dist (0.30); both lie over 1.2 from the palette's blue.
+NEAR_RED, ORANGE = (204, 56, 25), (204, 123, 25)
+
+
+def one_bag(color):
+    """A 200 x 200 px bag of `color` 4 cm high on the gray table."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:] = GRAY
+    depth = np.full((H, W), CAM_Z, np.float32)
+    rgb[140:340, 220:420] = color
+    depth[140:340, 220:420] = CAM_Z - 0.04
+    return rgb, depth
+
+
+def test_the_test_colors_lie_at_half_and_one_and_a_half_times_the_threshold():
+    cfg = config()
+    palette = np.array([c.rgb for c in cfg.colors])
+    d = color_distance(np.array([NEAR_RED, ORANGE]) / 255.0, palette,
+                       cfg.color_brightness_weight)
+    np.testing.assert_allclose(d[:, 0] / cfg.color_max_dist, [0.5, 1.5], atol=0.01)
+    assert d[:, 1].min() > 4 * cfg.color_max_dist
+
+
+def test_a_color_beyond_the_threshold_matches_nothing():
+    cfg = config()
+    palette = np.array([c.rgb for c in cfg.colors])
+    means = np.array([NEAR_RED, ORANGE]) / 255.0
+    np.testing.assert_array_equal(
+        match_colors(means, palette, cfg.color_max_dist, cfg.color_brightness_weight), [0, -1])
+    # Red is the nearest palette color of both: only the threshold keeps orange out.
+    np.testing.assert_array_equal(
+        match_colors(means, palette, 1.6 * cfg.color_max_dist, cfg.color_brightness_weight),
+        [0, 0])
+
+
+def test_a_bag_at_one_and_a_half_times_the_threshold_from_the_target_color_is_not_the_target():
+    rgb, depth = one_bag(ORANGE)
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert seg.target_index is None and seg.regions == []
+    # The same bag within the threshold is the target, one region of the bag's pixels.
+    rgb, depth = one_bag(NEAR_RED)
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    assert len(seg.regions) == 1 and seg.target_index == seg.regions[0].id
+    assert seg.regions[0].color_name == "red"
+    assert seg.regions[0].pixel_count == pytest.approx(200 * 200, abs=200)
+    # And orange is the target of a segmenter whose threshold is raised past 1.5 times.
+    rgb, depth = one_bag(ORANGE)
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(color_max_dist=1.6 * 0.30))
+    assert seg.target_index is not None and seg.regions[seg.target_index].color_name == "red"
