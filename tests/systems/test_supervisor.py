@@ -167,3 +167,33 @@ def test_action_budget():
     sim.AdvanceTo(1.0)
     s = state(sup, ctx)
     assert s.mode == EpisodeMode.FAILED and "max_actions" in s.reason and s.n_actions == 1
+
+
+def test_a_success_lifts_the_failures_but_keeps_the_unreachable_grasps():
+    sup, ctx, sim = make()
+    sim.AdvanceTo(0.4)
+    _finish(sup, ctx, "unreachable")  # the grasp at (0.6, 0)
+    d = decision()
+    d.grasp = grasp_at(0.55, 0.05)  # the next ones, on the same object (p_WO)
+    sup.GetInputPort("decision").FixValue(ctx, AbstractValue.Make(d))
+    sim.AdvanceTo(0.51)
+    for _ in range(SupervisorParams().object_failures):
+        assert state(sup, ctx).mode == EpisodeMode.PICK
+        _finish(sup, ctx, "slipped")
+        sim.AdvanceTo(ctx.get_time() + 0.3)
+    ex = sup.GetOutputPort("exclusions").Eval(ctx)
+    assert [g.reason for g in ex.grasps] == ["unreachable"] + ["slipped"] * 2
+    assert ex.objects == [pytest.approx([0.6, 0.0])]
+    assert state(sup, ctx).mode == EpisodeMode.PICK
+    _finish(sup, ctx, "done")
+    sim.AdvanceTo(ctx.get_time() + 0.06)  # books the success, nothing after it yet
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.SETTLE and s.failed_at == [] and s.unreachable_in_a_row == 0
+    ex = sup.GetOutputPort("exclusions").Eval(ctx)
+    assert ex.objects == []
+    assert [(g.x, g.y, g.reason) for g in ex.grasps] == [
+        (pytest.approx(0.6), pytest.approx(0.0), "unreachable")]
+    # The next decision still sees it (the planner reads the same output).
+    sim.AdvanceTo(ctx.get_time() + 0.3)
+    assert state(sup, ctx).mode == EpisodeMode.PICK
+    assert [g.reason for g in sup.GetOutputPort("exclusions").Eval(ctx).grasps] == ["unreachable"]
