@@ -250,7 +250,13 @@ def test_planner_systems_with_fixed_inputs():
     assert d.what == "C" and not d.is_target
     assert d.region_index == IC and d.branch == [IT, IB, IC]
     assert d.estimate_method == "icp" and d.elapsed_ms > 0
-    json.dumps(d.to_info())  # the episode log must be able to write it
+    info = json.loads(json.dumps(d.to_info()))  # what the episode log writes
+    assert (info["planner"], info["bag"], info["region"], info["is_target"]) == \
+        ("nbo", "C", IC, False)
+    assert info["branch"] == [IT, IB, IC] and info["estimate_method"] == "icp"
+    assert (info["grasp"]["x"], info["grasp"]["y"]) == (round(d.grasp.x, 4), round(d.grasp.y, 4))
+    assert info["branches"][0]["branch"] == [IT, IB, IC]
+    assert info["branches"][0]["first_graspable"] == IC
 
     d = _eval(base, seg, full_estimate())
     assert d.ok and d.what == "A" and d.estimate_method is None
@@ -382,7 +388,9 @@ def test_a_camera_that_sees_nothing_gives_no_grasp_with_the_reason():
                    BaselinePlanner(PlannerConfig(), GRIPPER, GRID)):
         d = _eval(system, empty)
         assert not d.ok and d.reason, system.get_name()
-        json.dumps(d.to_info())
+        info = json.loads(json.dumps(d.to_info()))
+        assert info["grasp"] is None and info["reason"] == d.reason
+        assert info["bag"] is None and info["branch"] == [] and info["task"] is None
 
 
 def test_a_target_cut_by_the_image_edge_is_grasped_across_its_estimated_whole_shape():
@@ -428,3 +436,52 @@ def test_the_scene_takes_a_firm_grasp_over_a_shallow_one_nearer_the_middle():
         seg, GraspFilterBank(GRID, GraspConfig(firm_pad_contact=0.0), GRIPPER))
     g = flat.graspable(0)
     assert np.isclose(g.z_support, 0.046) and 0.01 <= g.pad_contact < 0.015
+
+
+def test_to_info_rounds_and_names_every_field_of_a_hand_built_decision():
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pile_retrieval.systems.grasping import Grasp
+    from pile_retrieval.systems.task_grasping import TaskCandidate
+    g = Grasp(X_WG=RigidTransform([0.612345, -0.054321, 0.0456789]), width=0.0912345,
+              x=0.612345, y=-0.054321, theta=np.radians(30.04), object_width=0.0712345,
+              response=0.98765, obstacle_response=0.87654, z_top=0.0801234,
+              z_support=0.0401234, pad_contact=0.0123456)
+    box = dataclasses.replace(g, corners_W=np.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6],
+                                                    [0.7, 0.812345]]))
+    X_WG = np.eye(4)
+    X_WG[:3, :3] = RotationMatrix.MakeXRotation(np.pi).matrix()  # approach straight down
+    X_WG[:3, 3] = [0.5, 0.1, 0.2]
+    cands = [TaskCandidate(X_WG, np.zeros(3), m_suit=0.123456, suitable=True, valid=True,
+                           obstacles={1: 3, 2: 4}),
+             TaskCandidate(X_WG, np.zeros(3), suitable=True),
+             TaskCandidate(X_WG, np.zeros(3), valid=True)]
+    d = PlanDecision(planner="nbo", region_index=2, bag_name="C", is_target=False, grasp=g,
+                     reason="r", branch=[3, 1, 2], branches=[([3, 1, 2], 2, 1.23456e-4),
+                                                             ([3, 0], None, 0.0)],
+                     overlaps={0: 0.0, 1: 2.5e-4}, best_bbox=box, tree=[(3, None), (1, 3)],
+                     removals=["A"], min_removals=1, target_W=np.array([0.55556, 0.0, 0.04]),
+                     estimate_method="icp", elapsed_ms=12.3456, task="pour",
+                     suit_threshold=0.25, task_candidates=cands, task_grasp=cands[0])
+    info = d.to_info()
+    assert json.loads(json.dumps(info)) == info
+    assert info["grasp"] == {"x": 0.6123, "y": -0.0543, "theta_deg": 30.0, "width": 0.0912,
+                             "object_width": 0.0712, "response": 0.988,
+                             "obstacle_response": 0.877, "xyz": [0.6123, -0.0543, 0.0457],
+                             "z_top": 0.0801, "z_support": 0.0401, "pad_contact": 0.0123}
+    assert info["best_bbox"] == {"x": 0.6123, "y": -0.0543, "theta_deg": 30.0,
+                                 "object_width": 0.0712, "response": 0.988,
+                                 "corners": [[0.1, 0.2], [0.3, 0.4], [0.5, 0.6], [0.7, 0.8123]]}
+    assert {k: info[k] for k in ("planner", "region", "bag", "is_target", "reason")} == \
+        {"planner": "nbo", "region": 2, "bag": "C", "is_target": False, "reason": "r"}
+    assert info["branch"] == [3, 1, 2]
+    assert info["branches"] == [{"branch": [3, 1, 2], "first_graspable": 2, "overlap_cm2": 1.235},
+                                {"branch": [3, 0], "first_graspable": None, "overlap_cm2": 0.0}]
+    assert info["overlaps_cm2"] == {"0": 0.0, "1": 2.5}
+    assert info["tree"] == [[3, None], [1, 3]]
+    assert (info["removals"], info["min_removals"]) == (["A"], 1)
+    assert (info["estimate_method"], info["plan_ms"]) == ("icp", 12.3)
+    assert info["target_seen_at"] == [0.5556, 0.0, 0.04]
+    assert info["task"] == {"task": "pour", "suit_threshold": 0.25, "candidates": 3, "valid": 2,
+                            "suitable": 2, "valid_and_suitable": 1,
+                            "grasp": {"m_suit": 0.1235, "suitable": True, "obstacle_points": 7,
+                                      "xyz": [0.5, 0.1, 0.2], "approach": [0.0, -0.0, -1.0]}}
