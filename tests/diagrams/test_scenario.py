@@ -210,9 +210,21 @@ def test_a_camera_that_misses_the_pile_area_is_refused(camera):
 
 
 def test_a_camera_that_sees_most_of_the_pile_area_loads():
-    load_scenario_text(GOOD + "camera: {position: [0.6, 0.0, 1.2], fov_y_deg: 40}\n", "ok.yaml")
-    load_scenario_text(GOOD + "camera: {position: [0.1, 0.0, 1.0], look_at: [0.6, 0.0, 0.0]}\n",
-                       "ok.yaml")
+    from pile_retrieval.diagrams import scenario_geometry as geom
+    from pile_retrieval.diagrams.scenario import MIN_PILE_VIEW
+    from pile_retrieval.diagrams.station import camera_pose
+    from pile_retrieval.systems.perception import intrinsics
+    for text, position, look_at, fov in (
+            ("{position: [0.6, 0.0, 1.2], fov_y_deg: 40}", [0.6, 0.0, 1.2], [0.6, 0.0, 0.0], 40),
+            ("{position: [0.1, 0.0, 1.0], look_at: [0.6, 0.0, 0.0]}", [0.1, 0.0, 1.0],
+             [0.6, 0.0, 0.0], 45)):
+        cam = load_scenario_text(GOOD + f"camera: {text}\n", "ok.yaml").camera
+        assert (cam.position, cam.look_at, cam.fov_y_deg) == (position, look_at, fov)
+        assert (cam.width, cam.height, cam.depth_range) == (640, 480, [0.1, 3.0])
+        seen = geom.visible_fraction(geom.pile_grid(), camera_pose(position, look_at)
+                                     .GetAsMatrix4(), intrinsics(640, 480, fov), 640, 480,
+                                     cam.depth_range)
+        assert MIN_PILE_VIEW <= seen <= 1.0
 
 
 @pytest.mark.parametrize("camera, field", [

@@ -111,7 +111,14 @@ def test_bad_specs_are_one_line_naming_the_field(tmp_path, changes, says):
 def test_a_part_box_sticking_out_of_the_mesh_still_loads(tmp_path):
     # The shipped mugs' handle boxes reach 5 mm past the handle: only a box that misses the
     # mesh's bounds altogether is refused.
-    load_object_spec(_spec(_objects(tmp_path), _edit(tasks__push__part__center=[0.06, 0.0, 0.05])))
+    d = _objects(tmp_path)
+    for x in (0.06, 0.055):  # the box (2 cm long in x) wholly, then half, past the mesh's x = 0.05
+        s = load_object_spec(_spec(d, _edit(tasks__push__part__center=[x, 0.0, 0.05])))
+        push = s.tasks["push"]
+        assert (push.part.center, push.part.size) == ([x, 0.0, 0.05], [0.02, 0.06, 0.1])
+        assert list(push.approach.axis) == [-1.0, 0.0, 0.0] and push.approach.cone_deg == 30.0
+        assert s.tasks["lift"].part.center == [0.0, 0.0, 0.05]
+        assert (s.name, s.mesh, s.mass) == ("box", str(d / "box.obj"), 0.2)
 
 
 def test_an_obj_without_normals_loads_and_renders(tmp_path, monkeypatch):

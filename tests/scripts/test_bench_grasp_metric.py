@@ -30,9 +30,17 @@ def test_tiny_bench_prints_both_paths_and_their_agreement(cli, tmp_path, capsys)
 
 
 def test_extra_steps_are_timed_rows():
+    import time
     calls = []
-    row, out = gb.timed_row("perceive-plan step with ranking", lambda: calls.append(1) or len(calls), 3)
-    assert (row.runs, len(calls), out) == (3, 3, 3) and row.wall_s >= 0.0 and row.cpu_s >= 0.0
+
+    def step():  # 20 ms asleep: wall time, next to no CPU time
+        calls.append(1)
+        time.sleep(0.02)
+        return len(calls)
+    row, out = gb.timed_row("perceive-plan step with ranking", step, 3)
+    assert (row.runs, len(calls), out) == (3, 3, 3)
+    assert 0.02 <= row.wall_s < 0.5 and 0.0 <= row.wall_sd < 0.5
+    assert 0.0 <= row.cpu_s < row.wall_s
     lines = gb.table_lines([], [row])
     assert lines[-1].startswith("| perceive-plan step with ranking |")
 
