@@ -131,6 +131,7 @@ def test_spec_paths_are_relative_to_the_scenario_file(tmp_path):
     assert s.objects[0].spec == str((tmp_path / "objects" / "mug_b.yaml").resolve())
 
 
+@pytest.mark.slow
 def test_an_object_mesh_without_normals_loads_settles_and_renders(tmp_path):
     lines = [l for l in (OBJECTS / "mug_b.obj").read_text().splitlines() if not l.startswith("vn ")]
     lines = [" ".join(t.split("//")[0] for t in l.split()) if l.startswith("f ") else l

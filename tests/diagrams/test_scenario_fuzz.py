@@ -11,6 +11,7 @@ import typing
 import warnings
 from collections import Counter
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -177,6 +178,7 @@ def _check(text: str, sets: list, seen: Counter) -> None:
         assert any(w in message for w in ("field", "--set", "YAML", "top level")), message
 
 
+@pytest.mark.slow
 def test_the_loader_loads_or_rejects_in_one_line():
     seen = Counter()
 

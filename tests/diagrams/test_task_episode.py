@@ -9,6 +9,7 @@ from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario, pertur
 from pile_retrieval.truth.task_grasp import in_part
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["mug_a_handover", "mug_a_pour"])
 def test_the_final_grasp_holds_the_mug_by_its_tasks_part(tmp_path, name):
     s = perturbed(load_scenario(SCENARIO_DIR / f"{name}.yaml", ["planner.name=nbo-task"]), 0)

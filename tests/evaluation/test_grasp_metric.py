@@ -56,6 +56,7 @@ def test_evaluate_object_ranks_and_classifies_a_separable_object_perfectly():
         assert r["first_rank"]["m_suit"] == 1.0 and r["map"]["m_suit"] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_random_baseline_classification_is_measured_and_near_chance():
     pool = _pool(np.random.default_rng(1))
     pool.splits = ev.make_splits({"p": 6, "q": 6}, pool.tasks, 400, seed=2, n_demos=3, n_cands=3)
