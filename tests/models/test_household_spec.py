@@ -229,6 +229,7 @@ texts = st.tuples(specs, st.integers(0, 14), st.text(max_size=20)).map(
     lambda t: yaml.safe_dump(t[0]) if t[1] > 1 else (t[2] if t[1] else yaml.safe_dump(t[0])[:30]))
 
 
+@pytest.mark.slow
 def test_the_spec_loader_loads_or_rejects_in_one_line(monkeypatch):
     seen = Counter()
     with tempfile.TemporaryDirectory() as d:

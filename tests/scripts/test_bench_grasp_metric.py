@@ -18,6 +18,7 @@ def cli():
     return mod
 
 
+@pytest.mark.slow
 def test_tiny_bench_prints_both_paths_and_their_agreement(cli, tmp_path, capsys):
     args = ["--case", "mug_a:pour", "--demos", "3", "--candidates", "4", "--repeats", "1",
             "--cache", str(tmp_path / "cache")]

@@ -28,6 +28,7 @@ def tiny_args(tmp_path, *extra):
             "--antipodal-scenes", "1", "--antipodal-candidates", "3", "--workers", "1", "--quiet", *extra]
 
 
+@pytest.mark.slow
 def test_tiny_run_writes_sane_results(cli, tmp_path, capsys):
     assert cli.main(tiny_args(tmp_path)) == 0
     printed = capsys.readouterr().out

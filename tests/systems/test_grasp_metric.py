@@ -490,6 +490,7 @@ def recorded_pour(pour_shots):
     return demo, d.clouds[10], cands, params
 
 
+@pytest.mark.slow
 def test_shared_ranking_matches_per_candidate_ranking_on_recorded_demonstrations(recorded_pour):
     # Tolerance (module docstring of systems/grasp_ranking.py): per-candidate ICP ends in a local
     # optimum of its own for many pairs, which no shared hypothesis reproduces, and both paths
@@ -519,6 +520,7 @@ def test_shared_ranking_matches_per_candidate_ranking_on_recorded_demonstrations
     assert agree[same].mean() >= 0.6
 
 
+@pytest.mark.slow
 def test_registration_from_object_poses_recovers_the_grasps_relative_geometry(pour_shots):
     # Known answer: where both object poses are known, the registration of a candidate's cloud
     # onto a demonstration's starts from the alignment they imply (registration_start
