@@ -27,10 +27,14 @@ def _module(verb: str):
 
 def usage() -> str:
     width = max(map(len, VERBS))
-    rows = [f"  {verb:<{width}}  {(_module(verb).__doc__ or '').strip().splitlines()[0]}"
-            for verb in VERBS]
-    return ("usage: pile-retrieval VERB [options]   (pile-retrieval VERB --help for its options)"
-            "\n\nverbs:\n" + "\n".join(rows) + "\n")
+    rows = [
+        f"  {verb:<{width}}  {(_module(verb).__doc__ or '').strip().splitlines()[0]}"
+        for verb in VERBS
+    ]
+    return (
+        "usage: pile-retrieval VERB [options]   (pile-retrieval VERB --help for its options)"
+        "\n\nverbs:\n" + "\n".join(rows) + "\n"
+    )
 
 
 def main(argv=None) -> int:

@@ -42,6 +42,7 @@ def print_error(message, prog: str = "") -> int:
 
 def integer(low: int = 0):
     """An argparse type: an integer >= low ("must be an integer >= 0, got '1.5'")."""
+
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -50,12 +51,14 @@ def integer(low: int = 0):
         if value is None or value < low:
             raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
         return value
+
     parse.__name__ = f"integer >= {low}"
     return parse
 
 
 def number(low: float = 0.0):
     """An argparse type: a finite number >= low."""
+
     def parse(text: str) -> float:
         try:
             value = float(text)
@@ -64,6 +67,7 @@ def number(low: float = 0.0):
         if not low <= value < float("inf"):
             raise argparse.ArgumentTypeError(f"must be a number >= {low}, got {text!r}")
         return value
+
     parse.__name__ = f"number >= {low}"
     return parse
 

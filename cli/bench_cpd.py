@@ -49,8 +49,15 @@ def make_clouds(n, rng, mesh_path):
 
 def main(argv=None):
     ap = OneLineParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--points", type=integer(1), default=1000, help="points in the source and in the target")
-    ap.add_argument("--trials", type=integer(1), default=3, help="random clouds (rotation, scale, shift) to time")
+    ap.add_argument(
+        "--points", type=integer(1), default=1000, help="points in the source and in the target"
+    )
+    ap.add_argument(
+        "--trials",
+        type=integer(1),
+        default=3,
+        help="random clouds (rotation, scale, shift) to time",
+    )
     ap.add_argument("--seed", type=integer(0), default=0, help="seed of the clouds")
     args = ap.parse_args(argv)
     try:
@@ -70,17 +77,34 @@ def main(argv=None):
         _, (s_p, R_p, _) = reg.register()
         t_pycpd = time.perf_counter() - t0
         R_p = np.asarray(R_p).T  # pycpd applies Y @ R (row vectors)
-        rows.append((k, t_ours, ours.iterations, rot_err_deg(ours.R, R_true), abs(ours.s - s_true),
-                     t_pycpd, reg.iteration, rot_err_deg(R_p, R_true), abs(float(s_p) - s_true)))
+        rows.append(
+            (
+                k,
+                t_ours,
+                ours.iterations,
+                rot_err_deg(ours.R, R_true),
+                abs(ours.s - s_true),
+                t_pycpd,
+                reg.iteration,
+                rot_err_deg(R_p, R_true),
+                abs(float(s_p) - s_true),
+            )
+        )
     print(f"CPD rigid+scale, {args.points} vs {args.points} points, {args.trials} trials")
-    print(f"{'trial':>5} | {'ours s':>7} {'it':>4} {'rot err':>8} {'scale err':>9} | "
-          f"{'pycpd s':>7} {'it':>4} {'rot err':>8} {'scale err':>9} | {'speed-up':>8}")
+    print(
+        f"{'trial':>5} | {'ours s':>7} {'it':>4} {'rot err':>8} {'scale err':>9} | "
+        f"{'pycpd s':>7} {'it':>4} {'rot err':>8} {'scale err':>9} | {'speed-up':>8}"
+    )
     for k, to, io, ro, so, tp, ip, rp, sp in rows:
-        print(f"{k:>5} | {to:7.3f} {io:4d} {ro:8.3f} {so:9.5f} | {tp:7.3f} {ip:4d} {rp:8.3f} {sp:9.5f} | {tp / to:7.1f}x")
+        print(
+            f"{k:>5} | {to:7.3f} {io:4d} {ro:8.3f} {so:9.5f} | {tp:7.3f} {ip:4d} {rp:8.3f} {sp:9.5f} | {tp / to:7.1f}x"
+        )
     a = np.array([r[1:] for r in rows])
-    print(f"{'mean':>5} | {a[:, 0].mean():7.3f} {a[:, 1].mean():4.0f} {a[:, 2].mean():8.3f} {a[:, 3].mean():9.5f} | "
-          f"{a[:, 4].mean():7.3f} {a[:, 5].mean():4.0f} {a[:, 6].mean():8.3f} {a[:, 7].mean():9.5f} | "
-          f"{a[:, 4].mean() / a[:, 0].mean():7.1f}x")
+    print(
+        f"{'mean':>5} | {a[:, 0].mean():7.3f} {a[:, 1].mean():4.0f} {a[:, 2].mean():8.3f} {a[:, 3].mean():9.5f} | "
+        f"{a[:, 4].mean():7.3f} {a[:, 5].mean():4.0f} {a[:, 6].mean():8.3f} {a[:, 7].mean():9.5f} | "
+        f"{a[:, 4].mean() / a[:, 0].mean():7.1f}x"
+    )
 
 
 if __name__ == "__main__":

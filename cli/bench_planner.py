@@ -37,11 +37,15 @@ SCENARIOS = Path(__file__).resolve().parents[1] / "models" / "scenarios"
 def main(argv=None) -> int:
     ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=integer(1), default=15, help="runs per stage (default 15)")
-    ap.add_argument("--scenario", default=str(SCENARIOS / "hierarchical_line.yaml"),
-                    help="scenario for the real-frame stages (default hierarchical_line)")
+    ap.add_argument(
+        "--scenario",
+        default=str(SCENARIOS / "hierarchical_line.yaml"),
+        help="scenario for the real-frame stages (default hierarchical_line)",
+    )
     args = ap.parse_args(argv)
     from pile_retrieval.diagrams.scenario import load_scenario
     from pile_retrieval.diagrams.scenario_checks import ScenarioError
+
     try:
         scenario = load_scenario(args.scenario)
     except ScenarioError as e:
@@ -61,10 +65,14 @@ def main(argv=None) -> int:
     print("\n".join(lines) + f"\nfilter bank built in {1e3 * t_bank:.0f} ms\n")
     print("\n".join(pb.markdown_rows(stage.rows)))
     step, whole = stage.ms(pb.PLANNING_STEP), stage.ms(pb.PERCEIVE_PLAN)
-    print(f"\nplanning step median {step:.0f} ms: {'within' if step <= 500 else 'OVER'} the "
-          f"500 ms target ({args.repeats} repeats, {time.strftime('%H:%M:%S')})")
-    print(f"perceive-plus-plan step median {whole:.0f} ms on the real frame: "
-          f"{'within' if whole <= 1000 else 'OVER'} the 1000 ms target")
+    print(
+        f"\nplanning step median {step:.0f} ms: {'within' if step <= 500 else 'OVER'} the "
+        f"500 ms target ({args.repeats} repeats, {time.strftime('%H:%M:%S')})"
+    )
+    print(
+        f"perceive-plus-plan step median {whole:.0f} ms on the real frame: "
+        f"{'within' if whole <= 1000 else 'OVER'} the 1000 ms target"
+    )
     return 0
 
 

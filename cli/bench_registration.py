@@ -12,9 +12,9 @@ import time
 import numpy as np
 
 from pile_retrieval.cli.args import OneLineParser, integer
-from pile_retrieval.systems.segmentation_types import Region
 from pile_retrieval.systems.geometry2d import apply_xy, h2
 from pile_retrieval.systems.registration import TABLE_I_T0, RegistrationConfig, register_target
+from pile_retrieval.systems.segmentation_types import Region
 from pile_retrieval.systems.templates import template_from_size
 from pile_retrieval.systems.tps_rpm import OccluderField, occluder_normals, tps_rpm
 
@@ -28,7 +28,7 @@ def problem(n_points: int, seed: int = 0):
     tpl = template_from_size((0.16, 0.11, 0.04), spacing)
     V = apply_xy(h2(0.3, [0.6, 0.0]), tpl.outline)
     u = tpl.outline[:, 0] / 0.08
-    bent = tpl.outline + np.stack([np.zeros_like(u), 0.012 * u ** 2], 1)
+    bent = tpl.outline + np.stack([np.zeros_like(u), 0.012 * u**2], 1)
     X_all = apply_xy(h2(0.32, [0.603, 0.002]), bent) + rng.normal(0, 0.0008, bent.shape)
     occ_c = np.array([0.54, 0.0])
     hidden = np.linalg.norm(X_all - occ_c, axis=1) < 0.06
@@ -56,30 +56,44 @@ def main(argv=None):
     ap.add_argument("--points", type=integer(1), default=200, help="movable boundary points")
     args = ap.parse_args(argv)
     tpl, V, X_all, X_vis, field, occ = problem(args.points)
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
-          f"N = {len(V)} movable, K = {len(X_vis)} fixed points, anneal rate 0.98")
+    print(
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
+        f"N = {len(V)} movable, K = {len(X_vis)} fixed points, anneal rate 0.98"
+    )
     rows = []
-    for label, cfg in (("default t0 = 1e-4", RegistrationConfig()),
-                       ("t0 = 1e-4, paper's y_a", RegistrationConfig(occluded_target="occluder")),
-                       ("Table I t0 = 1e-3", RegistrationConfig(t0=TABLE_I_T0))):
+    for label, cfg in (
+        ("default t0 = 1e-4", RegistrationConfig()),
+        ("t0 = 1e-4, paper's y_a", RegistrationConfig(occluded_target="occluder")),
+        ("Table I t0 = 1e-3", RegistrationConfig(t0=TABLE_I_T0)),
+    ):
         res = tps_rpm(V, X_vis, cfg, field)
         med, lo, hi = median_ms(lambda: tps_rpm(V, X_vis, cfg, field), args.repeats)
-        rows.append((f"modified TPS-RPM, {label}", med, lo, hi,
-                     f"{res.iterations} it, {res.sinkhorn_sweeps / res.iterations:.1f} sweeps/it"))
+        rows.append(
+            (
+                f"modified TPS-RPM, {label}",
+                med,
+                lo,
+                hi,
+                f"{res.iterations} it, {res.sinkhorn_sweeps / res.iterations:.1f} sweeps/it",
+            )
+        )
         if cfg.occluded_target == "icp":
             med, lo, hi = median_ms(lambda: tps_rpm(V, X_vis, cfg, None), args.repeats)
             rows.append((f"plain TPS-RPM, {label}", med, lo, hi, ""))
     # The whole Algorithm 3 on a region (rigid RANSAC + ICP stage, lookup field, TPS, lift).
     pts = np.column_stack([X_vis, np.full(len(X_vis), 0.04)])
-    target = Region(id=0, mask=np.zeros((1, 1), bool), points=pts, boundary=pts,
-                    mean_rgb=np.zeros(3))
-    other = Region(id=1, mask=np.zeros((1, 1), bool), points=occ, boundary=occ,
-                   mean_rgb=np.zeros(3))
+    target = Region(
+        id=0, mask=np.zeros((1, 1), bool), points=pts, boundary=pts, mean_rgb=np.zeros(3)
+    )
+    other = Region(
+        id=1, mask=np.zeros((1, 1), bool), points=occ, boundary=occ, mean_rgb=np.zeros(3)
+    )
     tpl5 = template_from_size((0.16, 0.11, 0.04), 0.54 / args.points)
     for method in ("icp", "modified_tps_rpm"):
         cfg = RegistrationConfig(boundary_spacing=0.54 / args.points)
-        med, lo, hi = median_ms(lambda: register_target(tpl5, target, [other], [0], cfg, method),
-                                args.repeats)
+        med, lo, hi = median_ms(
+            lambda: register_target(tpl5, target, [other], [0], cfg, method), args.repeats
+        )
         rows.append((f"Algorithm 3 end to end, {method}", med, lo, hi, ""))
     print(f"{'what':48s} {'median ms':>10s} {'min':>8s} {'max':>8s}  notes")
     for name, med, lo, hi, note in rows:

@@ -27,8 +27,9 @@ IN_PLANE_BENDS = (15.0, -20.0)
 def bent_everywhere(scenario):
     """The scenario with every bag bent in plane (alternating IN_PLANE_BENDS): each hinge
     becomes a z hinge, a knuckle body and a y hinge, so this row prices the extra bodies."""
-    bags = [dataclasses.replace(b, bend_deg=IN_PLANE_BENDS[i % 2])
-            for i, b in enumerate(scenario.bags)]
+    bags = [
+        dataclasses.replace(b, bend_deg=IN_PLANE_BENDS[i % 2]) for i, b in enumerate(scenario.bags)
+    ]
     return dataclasses.replace(scenario, bags=bags)
 
 
@@ -58,13 +59,28 @@ def settle_row(label, scenario, duration):
     sim.AdvanceTo(duration)
     wall, cpu = time.time() - t0, time.process_time() - c0
     port = lambda name: h.diagram.GetOutputPort(name).Eval(ctx)  # noqa: E731
-    bags = bag_states(layouts_of(h), port("body_poses"), port("body_spatial_velocities"),
-                      port("deformable_positions"))
+    bags = bag_states(
+        layouts_of(h),
+        port("body_poses"),
+        port("body_spatial_velocities"),
+        port("deformable_positions"),
+    )
     speed = max(b.speed for b in bags.values())
-    note = (f"max bag speed at end {speed:.3f} m/s" if speed == speed else
-            "bag speeds not measured (FEM)")
-    return dict(case=label, bags=len(scenario.bags), build=build, sim=duration, wall=wall,
-                cpu=cpu, rtf=duration / wall, note=note)
+    note = (
+        f"max bag speed at end {speed:.3f} m/s"
+        if speed == speed
+        else "bag speeds not measured (FEM)"
+    )
+    return dict(
+        case=label,
+        bags=len(scenario.bags),
+        build=build,
+        sim=duration,
+        wall=wall,
+        cpu=cpu,
+        rtf=duration / wall,
+        note=note,
+    )
 
 
 def episode_row(scenario_path):
@@ -76,41 +92,61 @@ def episode_row(scenario_path):
     s = load_scenario(scenario_path, ["planner.name=scripted"])
     with tempfile.TemporaryDirectory(prefix="bench_episode_") as out:
         t0, c0 = time.time(), time.process_time()
-        r = run_episode(s, out_dir=out, record=False, figures=False, progress=False,
-                        verbose=False)
+        r = run_episode(s, out_dir=out, record=False, figures=False, progress=False, verbose=False)
         wall, cpu = time.time() - t0, time.process_time() - c0
-    return dict(case="four_square episode (lumped, scripted)", bags=len(s.bags), build=None,
-                sim=r["sim_time_s"], wall=wall, cpu=cpu, rtf=r["sim_time_s"] / wall,
-                note=f"success={r['success']} actions={r['actions']} "
-                     f"removed={','.join(r['removed'])}")
+    return dict(
+        case="four_square episode (lumped, scripted)",
+        bags=len(s.bags),
+        build=None,
+        sim=r["sim_time_s"],
+        wall=wall,
+        cpu=cpu,
+        rtf=r["sim_time_s"] / wall,
+        note=f"success={r['success']} actions={r['actions']} removed={','.join(r['removed'])}",
+    )
 
 
 def fem_episode_row(scenario_path, out_dir):
     from pile_retrieval.diagrams.episode import run_episode
     from pile_retrieval.diagrams.scenario import load_scenario
 
-    s = load_scenario(scenario_path,
-                      ["planner.name=nbo", "bag_model=fem", "supervisor.max_actions=3"])
+    s = load_scenario(
+        scenario_path, ["planner.name=nbo", "bag_model=fem", "supervisor.max_actions=3"]
+    )
     t0, c0 = time.time(), time.process_time()
     r = run_episode(s, out_dir=out_dir, record=True, figures=True, progress=True, verbose=False)
     wall, cpu = time.time() - t0, time.process_time() - c0
-    return dict(case=f"{s.name} episode (fem, nbo, recorded)", bags=len(s.bags), build=None,
-                sim=r["sim_time_s"], wall=wall, cpu=cpu, rtf=r["sim_time_s"] / wall,
-                note=f"success={r['success']} actions={r['actions']} "
-                     f"removed={','.join(r['removed']) or '-'}; {r['reason']}; replay "
-                     f"{r['replay_bytes'] / 1e6:.1f} MB")
+    return dict(
+        case=f"{s.name} episode (fem, nbo, recorded)",
+        bags=len(s.bags),
+        build=None,
+        sim=r["sim_time_s"],
+        wall=wall,
+        cpu=cpu,
+        rtf=r["sim_time_s"] / wall,
+        note=f"success={r['success']} actions={r['actions']} "
+        f"removed={','.join(r['removed']) or '-'}; {r['reason']}; replay "
+        f"{r['replay_bytes'] / 1e6:.1f} MB",
+    )
 
 
 def main(argv=None) -> int:
     ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--settle", type=number(0.0), default=2.0, help="lumped settle time, sim s")
     ap.add_argument("--fem-settle", type=number(0.0), default=1.0, help="FEM settle time, sim s")
-    ap.add_argument("--skip-episode", action="store_true",
-                    help="leave out the full scripted four_square episode row")
+    ap.add_argument(
+        "--skip-episode",
+        action="store_true",
+        help="leave out the full scripted four_square episode row",
+    )
     ap.add_argument("--skip-fem", action="store_true", help="leave out the FEM settling row")
-    ap.add_argument("--fem-episode", metavar="DIR", default="",
-                    help="add a full NBO episode on single_visible with FEM bags, recorded "
-                         "into DIR (long: minutes)")
+    ap.add_argument(
+        "--fem-episode",
+        metavar="DIR",
+        default="",
+        help="add a full NBO episode on single_visible with FEM bags, recorded "
+        "into DIR (long: minutes)",
+    )
     args = ap.parse_args(argv)
 
     from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
@@ -119,22 +155,43 @@ def main(argv=None) -> int:
     base = pile.station
     rows = []
     cases = [
-        (f"8-bag pile settling, lumped ({base.bag.cells} cells, {base.time_step * 1e3:.0f} ms, "
-         f"{base.contact_approximation})", pile, args.settle),
-        (f"8-bag pile settling, lumped (2 cells, {base.time_step * 1e3:.0f} ms)",
-         with_station(pile, bag=dataclasses.replace(base.bag, cells=2)), args.settle),
-        *[(f"8-bag pile settling, lumped ({base.bag.cells} cells, {dt * 1e3:.0f} ms)",
-           with_station(pile, time_step=dt), args.settle)
-          for dt in (0.002, 0.003, 0.005) if abs(dt - base.time_step) > 1e-9],
-        (f"8-bag pile settling, lumped, every bag bent in plane ({IN_PLANE_BENDS[0]:+.0f}/"
-         f"{IN_PLANE_BENDS[1]:+.0f} deg per hinge, knuckles)", bent_everywhere(pile),
-         args.settle),
+        (
+            f"8-bag pile settling, lumped ({base.bag.cells} cells, {base.time_step * 1e3:.0f} ms, "
+            f"{base.contact_approximation})",
+            pile,
+            args.settle,
+        ),
+        (
+            f"8-bag pile settling, lumped (2 cells, {base.time_step * 1e3:.0f} ms)",
+            with_station(pile, bag=dataclasses.replace(base.bag, cells=2)),
+            args.settle,
+        ),
+        *[
+            (
+                f"8-bag pile settling, lumped ({base.bag.cells} cells, {dt * 1e3:.0f} ms)",
+                with_station(pile, time_step=dt),
+                args.settle,
+            )
+            for dt in (0.002, 0.003, 0.005)
+            if abs(dt - base.time_step) > 1e-9
+        ],
+        (
+            f"8-bag pile settling, lumped, every bag bent in plane ({IN_PLANE_BENDS[0]:+.0f}/"
+            f"{IN_PLANE_BENDS[1]:+.0f} deg per hinge, knuckles)",
+            bent_everywhere(pile),
+            args.settle,
+        ),
     ]
     if not args.skip_fem:
         d = "x".join(str(v) for v in base.fem_divisions)
-        cases.append((f"8-bag pile settling, fem ({d} hexes x 6 tets, E={base.fem_youngs_modulus:.0e} "
-                      f"Pa, {base.fem_time_step * 1e3:.0f} ms, {base.fem_contact_approximation})",
-                      dataclasses.replace(pile, bag_model="fem"), args.fem_settle))
+        cases.append(
+            (
+                f"8-bag pile settling, fem ({d} hexes x 6 tets, E={base.fem_youngs_modulus:.0e} "
+                f"Pa, {base.fem_time_step * 1e3:.0f} ms, {base.fem_contact_approximation})",
+                dataclasses.replace(pile, bag_model="fem"),
+                args.fem_settle,
+            )
+        )
     for label, scenario, duration in cases:
         print(f"running: {label} ...", flush=True)
         rows.append(settle_row(label, scenario, duration))
@@ -151,15 +208,20 @@ def main(argv=None) -> int:
     w = max(len(r["case"]) for r in rows)
     print()
     import os
+
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f} (2 cores)")
-    print(f"{'case':<{w}}  {'bags':>4}  {'build s':>7}  {'sim s':>6}  {'wall s':>7}  "
-          f"{'cpu s':>6}  {'RTF':>6}  note")
+    print(
+        f"{'case':<{w}}  {'bags':>4}  {'build s':>7}  {'sim s':>6}  {'wall s':>7}  "
+        f"{'cpu s':>6}  {'RTF':>6}  note"
+    )
     print("-" * (w + 54))
     for r in rows:
-        print(f"{r['case']:<{w}}  {f(r['bags'], 'd'):>4}  {f(r['build'], '.2f'):>7}  "
-              f"{f(r['sim'], '.2f'):>6}  {f(r['wall'], '.2f'):>7}  {f(r['cpu'], '.2f'):>6}  "
-              f"{f(r['rtf'], '.2f'):>6}  "
-              f"{r['note']}")
+        print(
+            f"{r['case']:<{w}}  {f(r['bags'], 'd'):>4}  {f(r['build'], '.2f'):>7}  "
+            f"{f(r['sim'], '.2f'):>6}  {f(r['wall'], '.2f'):>7}  {f(r['cpu'], '.2f'):>6}  "
+            f"{f(r['rtf'], '.2f'):>6}  "
+            f"{r['note']}"
+        )
     return 0
 
 

@@ -22,23 +22,57 @@ from pile_retrieval.cli.args import OneLineParser, integer, number, out_dir, out
 
 def parse_args(argv=None):
     p = OneLineParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenarios", nargs="+", required=True, metavar="YAML",
-                   help="scenario files (models/scenarios/*.yaml)")
-    p.add_argument("--trials", type=integer(1), default=5,
-                   help="perturbed trials per scenario, k = 0..N-1 (default 5)")
-    p.add_argument("--json", type=out_file, default=None, metavar="PATH",
-                   help="write the rows and the summary here")
-    p.add_argument("--figures", type=out_dir, default=None, metavar="DIR",
-                   help="write one PNG per frame here (camera image, regions, on-top graph)")
-    p.add_argument("--plot", type=out_file, default=None, metavar="PNG",
-                   help="write the summary plot here (on-top errors by cause; precision and "
-                        "recall by bag count, with intervals)")
-    p.add_argument("--settle", type=number(0.0), default=None, metavar="SECONDS",
-                   help="settling time before the frame (default: station.settle_time)")
-    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
-                   help="override scenario fields in every scenario: a SegmenterConfig field by "
-                        "its name (depth_step_min=10: no depth refinement) or any scenario "
-                        "field by its dotted path (station.bag.cells=4)")
+    p.add_argument(
+        "--scenarios",
+        nargs="+",
+        required=True,
+        metavar="YAML",
+        help="scenario files (models/scenarios/*.yaml)",
+    )
+    p.add_argument(
+        "--trials",
+        type=integer(1),
+        default=5,
+        help="perturbed trials per scenario, k = 0..N-1 (default 5)",
+    )
+    p.add_argument(
+        "--json",
+        type=out_file,
+        default=None,
+        metavar="PATH",
+        help="write the rows and the summary here",
+    )
+    p.add_argument(
+        "--figures",
+        type=out_dir,
+        default=None,
+        metavar="DIR",
+        help="write one PNG per frame here (camera image, regions, on-top graph)",
+    )
+    p.add_argument(
+        "--plot",
+        type=out_file,
+        default=None,
+        metavar="PNG",
+        help="write the summary plot here (on-top errors by cause; precision and "
+        "recall by bag count, with intervals)",
+    )
+    p.add_argument(
+        "--settle",
+        type=number(0.0),
+        default=None,
+        metavar="SECONDS",
+        help="settling time before the frame (default: station.settle_time)",
+    )
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override scenario fields in every scenario: a SegmenterConfig field by "
+        "its name (depth_step_min=10: no depth refinement) or any scenario "
+        "field by its dotted path (station.bag.cells=4)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p.parse_args(argv)
 
@@ -94,6 +128,7 @@ def main(argv=None) -> int:
         print(f"wrote {args.json}")
     if args.plot:
         from pile_retrieval.evaluation.perception import summary_plot
+
         summary_plot(args.plot, rows, summary)
         print(f"wrote {args.plot}")
     return 0

@@ -13,8 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from pile_retrieval.evaluation import registration as er
 from pile_retrieval.cli.args import OneLineParser
+from pile_retrieval.evaluation import registration as er
 from pile_retrieval.systems.table_grid import TableGrid
 
 
@@ -31,23 +31,47 @@ def _count(text: str) -> int:
 def parser() -> argparse.ArgumentParser:
     summary = " ".join(__doc__.split("\n\n")[0].split())
     ap = OneLineParser(prog="eval_registration.py", named=True, description=summary)
-    ap.add_argument("--json", metavar="PATH", default="runs/eval_registration.json",
-                    help="where the per-case results go (default: %(default)s)")
-    ap.add_argument("--plot", metavar="PATH", default=None,
-                    help="PNG path of the Chamfer-against-occlusion plot (default: the JSON "
-                         "path with .png)")
-    ap.add_argument("--trials", metavar="N", type=_count, default=10,
-                    help="synthetic trials per occlusion level, >= 0 (default: %(default)s)")
-    ap.add_argument("--sim-seeds", metavar="N", type=_count, default=12,
-                    help="simulator piles per number of bags on top, >= 0 (default: "
-                         "%(default)s)")
-    ap.add_argument("--max-on-top", metavar="N", type=_count, default=er.MAX_ON_TOP,
-                    help=f"simulator piles have 0..N bags on the target, N <= {er.MAX_ON_TOP} "
-                         "(default: %(default)s)")
+    ap.add_argument(
+        "--json",
+        metavar="PATH",
+        default="runs/eval_registration.json",
+        help="where the per-case results go (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--plot",
+        metavar="PATH",
+        default=None,
+        help="PNG path of the Chamfer-against-occlusion plot (default: the JSON path with .png)",
+    )
+    ap.add_argument(
+        "--trials",
+        metavar="N",
+        type=_count,
+        default=10,
+        help="synthetic trials per occlusion level, >= 0 (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--sim-seeds",
+        metavar="N",
+        type=_count,
+        default=12,
+        help="simulator piles per number of bags on top, >= 0 (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--max-on-top",
+        metavar="N",
+        type=_count,
+        default=er.MAX_ON_TOP,
+        help=f"simulator piles have 0..N bags on the target, N <= {er.MAX_ON_TOP} "
+        "(default: %(default)s)",
+    )
     ap.add_argument("--no-sim", action="store_true", help="synthetic cases only")
-    ap.add_argument("--default-only", action="store_true",
-                    help="only the default config (skip the variants: Table I's t0, "
-                         "normalised targets, RANSAC-only ICP, the paper's y_a)")
+    ap.add_argument(
+        "--default-only",
+        action="store_true",
+        help="only the default config (skip the variants: Table I's t0, "
+        "normalised targets, RANSAC-only ICP, the paper's y_a)",
+    )
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     return ap
 
@@ -74,11 +98,13 @@ def main(argv=None) -> int:
     progress = not args.quiet
     cases = er.synthetic_cases(configs, args.trials, template, grid, progress)
     if not args.no_sim:
-        cases += er.simulator_cases(configs, args.sim_seeds, template, grid,
-                                    args.max_on_top, progress)
+        cases += er.simulator_cases(
+            configs, args.sim_seeds, template, grid, args.max_on_top, progress
+        )
     if not cases:
-        sys.stderr.write("eval_registration.py: no case was evaluated (perception found no "
-                         "target in any pile)\n")
+        sys.stderr.write(
+            "eval_registration.py: no case was evaluated (perception found no target in any pile)\n"
+        )
         return 1
     print("\n".join(er.report_lines(cases, list(configs))))
     out, png = er.write_results(cases, args.json, args.plot)

@@ -19,22 +19,45 @@ from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error
 
 def parse_args(argv=None):
     from pile_retrieval.evaluation.planners import PLANNERS
+
     ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", nargs="+", required=True, help="scenario YAML files")
-    ap.add_argument("--planners", default="nbo,baseline,oracle",
-                    help=f"comma-separated, from {', '.join(PLANNERS)} (default nbo,baseline,oracle)")
-    ap.add_argument("--trials", default="5",
-                    help="trial count (5: trials 0-4) or ranges such as 100-109 or 0-4,100-109")
+    ap.add_argument(
+        "--planners",
+        default="nbo,baseline,oracle",
+        help=f"comma-separated, from {', '.join(PLANNERS)} (default nbo,baseline,oracle)",
+    )
+    ap.add_argument(
+        "--trials",
+        default="5",
+        help="trial count (5: trials 0-4) or ranges such as 100-109 or 0-4,100-109",
+    )
     ap.add_argument("--out", required=True, type=out_dir, help="output directory")
-    ap.add_argument("--workers", type=integer(0), default=1,
-                    help="episodes at once (default 1; 0: in this process, for debugging)")
-    ap.add_argument("--executor", default="pool", choices=("pool", "ray"),
-                    help="pool: a local process pool; ray: Ray tasks (pip install -e '.[ray]')")
-    ap.add_argument("--address", default=None,
-                    help="with --executor ray: the Ray cluster to join (default: start a local "
-                         "Ray instance with --workers CPUs)")
-    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
-                    help="scenario overrides for every episode, e.g. supervisor.max_actions=10")
+    ap.add_argument(
+        "--workers",
+        type=integer(0),
+        default=1,
+        help="episodes at once (default 1; 0: in this process, for debugging)",
+    )
+    ap.add_argument(
+        "--executor",
+        default="pool",
+        choices=("pool", "ray"),
+        help="pool: a local process pool; ray: Ray tasks (pip install -e '.[ray]')",
+    )
+    ap.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: the Ray cluster to join (default: start a local "
+        "Ray instance with --workers CPUs)",
+    )
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="scenario overrides for every episode, e.g. supervisor.max_actions=10",
+    )
     ap.add_argument("--record", action="store_true", help="write each episode's recording.html")
     ap.add_argument("--figures", action="store_true", help="write each episode's step figures")
     return ap.parse_args(argv)
@@ -45,12 +68,15 @@ def main(argv=None) -> int:
     from pile_retrieval.diagrams.scenario import load_scenario
     from pile_retrieval.diagrams.scenario_checks import ScenarioError
     from pile_retrieval.evaluation import planners as ev
+
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     try:
         bad = [p for p in planners if p not in ev.PLANNERS]
         if bad or not planners:
-            raise ScenarioError(f"--planners: unknown {', '.join(bad) or '(none given)'}; "
-                                f"allowed: {', '.join(ev.PLANNERS)}")
+            raise ScenarioError(
+                f"--planners: unknown {', '.join(bad) or '(none given)'}; "
+                f"allowed: {', '.join(ev.PLANNERS)}"
+            )
         try:
             trials = ev.parse_trials(args.trials)
         except ValueError as e:
@@ -69,38 +95,60 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     jobs = [ev.Job(p, pl, k, tuple(args.set)) for p in names for pl in planners for k in trials]
     from tqdm import tqdm
+
     done = len(jobs) - len(ev.pending_jobs(jobs, names, out))
     bar = tqdm(total=len(jobs), initial=done, unit="episode")
-    print(f"{len(jobs)} episodes, {done} already in {out / 'results.jsonl'}, "
-          f"{len(jobs) - done} to run with {args.workers or 'no'} worker process(es)")
+    print(
+        f"{len(jobs)} episodes, {done} already in {out / 'results.jsonl'}, "
+        f"{len(jobs) - done} to run with {args.workers or 'no'} worker process(es)"
+    )
 
     def finished(r):
-        bar.set_postfix_str(f"{r['scenario']} {r['planner']} t{r['trial']}: "
-                            f"{'ok' if r.get('success') else 'FAIL'} {r.get('actions')} actions",
-                            refresh=False)
+        bar.set_postfix_str(
+            f"{r['scenario']} {r['planner']} t{r['trial']}: "
+            f"{'ok' if r.get('success') else 'FAIL'} {r.get('actions')} actions",
+            refresh=False,
+        )
         bar.update(1)
         if r.get("error"):
             tqdm.write(f"episode {ev.key_of(r)}: {r['error']}")
 
     t0 = time.time()
-    ran = ev.sweep(jobs, names, out, args.workers, args.record, args.figures, finished,
-                   args.executor, args.address)
+    ran = ev.sweep(
+        jobs,
+        names,
+        out,
+        args.workers,
+        args.record,
+        args.figures,
+        finished,
+        args.executor,
+        args.address,
+    )
     bar.close()
     if ran:
         wall = time.time() - t0
-        print(f"{len(ran)} episodes in {wall:.0f} s: {3600 * len(ran) / wall:.0f} episodes per "
-              f"hour with {args.workers or 1} worker(s) ({args.executor})")
-    results = [r for r in ev.load_results(out / "results.jsonl")
-               if r["scenario"] in names.values() and r["planner"] in planners
-               and int(r["trial"]) in trials]
+        print(
+            f"{len(ran)} episodes in {wall:.0f} s: {3600 * len(ran) / wall:.0f} episodes per "
+            f"hour with {args.workers or 1} worker(s) ({args.executor})"
+        )
+    results = [
+        r
+        for r in ev.load_results(out / "results.jsonl")
+        if r["scenario"] in names.values()
+        and r["planner"] in planners
+        and int(r["trial"]) in trials
+    ]
     agg = ev.aggregate(results)
     scen = list(dict.fromkeys(names.values()))
     table = ev.table_markdown(agg, scen, planners)
     (out / "table.md").write_text(table)
     ev.plot_actions(agg, out / "actions.png", scen, planners)
     print(table)
-    print(f"results: {out / 'results.jsonl'}\ntable:   {out / 'table.md'}\n"
-          f"plot:    {out / 'actions.png'}")
+    print(
+        f"results: {out / 'results.jsonl'}\ntable:   {out / 'table.md'}\n"
+        f"plot:    {out / 'actions.png'}"
+    )
     return 0
 
 

@@ -23,12 +23,18 @@ def parse_args(argv=None):
     spec = PileSpec()
     for dim in ("length", "width", "thickness"):
         lo, hi = getattr(spec, dim)
-        ap.add_argument(f"--{dim}", default=f"{lo}-{hi}",
-                        help=f"range of a bag's {dim}, m, LO-HI (default {lo}-{hi})"
-                        + ("; capped by the gripper's opening" if dim == "width" else ""))
+        ap.add_argument(
+            f"--{dim}",
+            default=f"{lo}-{hi}",
+            help=f"range of a bag's {dim}, m, LO-HI (default {lo}-{hi})"
+            + ("; capped by the gripper's opening" if dim == "width" else ""),
+        )
     ap.add_argument("--out", required=True, type=out_dir, help="output directory")
-    ap.add_argument("--no-measure", action="store_true",
-                    help="do not settle each pile to measure how hidden its target is")
+    ap.add_argument(
+        "--no-measure",
+        action="store_true",
+        help="do not settle each pile to measure how hidden its target is",
+    )
     return ap.parse_args(argv)
 
 
@@ -47,8 +53,9 @@ def size_range(option: str, text: str) -> tuple:
     except ValueError:
         value = None
     if value is None or not 0 < value[0] <= value[1]:
-        raise ValueError(f"--{option}: {text!r} is not a range LO-HI of metres with "
-                         f"0 < LO <= HI, e.g. 0.11-0.17")
+        raise ValueError(
+            f"--{option}: {text!r} is not a range LO-HI of metres with 0 < LO <= HI, e.g. 0.11-0.17"
+        )
     return value
 
 
@@ -56,8 +63,9 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         bags = bag_range(args.bags)
-        sizes = {dim: size_range(dim, getattr(args, dim))
-                 for dim in ("length", "width", "thickness")}
+        sizes = {
+            dim: size_range(dim, getattr(args, dim)) for dim in ("length", "width", "thickness")
+        }
         if args.n < 1 or args.seed < 0:
             raise ValueError(f"--n must be >= 1 and --seed >= 0, got {args.n} and {args.seed}")
     except ValueError as e:
@@ -77,10 +85,13 @@ def main(argv=None) -> int:
         raw = piles.make_pile(args.seed, k, spec)
         about = raw.pop("_about")
         path = out / f"pile_{k:03d}.yaml"
-        header = (f"# Random pile {k} of seed {args.seed} (scripts/make_piles.py): "
-                  f"{about['bags']} bags, cover level {about['cover_level']}\n")
-        path.write_text(header + yaml.safe_dump(raw, sort_keys=False, default_flow_style=None,
-                                                width=120))
+        header = (
+            f"# Random pile {k} of seed {args.seed} (scripts/make_piles.py): "
+            f"{about['bags']} bags, cover level {about['cover_level']}\n"
+        )
+        path.write_text(
+            header + yaml.safe_dump(raw, sort_keys=False, default_flow_style=None, width=120)
+        )
         scenario = scenario_from_raw(raw, str(path))  # the file is a valid scenario
         if not args.no_measure:
             about["target_hidden"] = round(piles.hidden_fraction(scenario), 3)
@@ -88,8 +99,11 @@ def main(argv=None) -> int:
     (out / "piles.json").write_text(json.dumps(rows, indent=1))
     print(f"wrote {args.n} piles to {out} (seed {args.seed}, {bags[0]}-{bags[1]} bags)")
     key = "cover_level" if args.no_measure else "target_hidden"
-    print("cover level drawn per pile:" if args.no_measure else
-          "fraction of the target hidden from the camera after settling, piles per bin:")
+    print(
+        "cover level drawn per pile:"
+        if args.no_measure
+        else "fraction of the target hidden from the camera after settling, piles per bin:"
+    )
     for lo, hi, count in piles.histogram([r[key] for r in rows]):
         print(f"  [{lo:.2f}, {min(hi, 1.0):.2f}{']' if hi > 1 else ')'} {count:4d} {'#' * count}")
     return 0

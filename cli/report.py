@@ -20,6 +20,7 @@ def main(argv=None) -> int:
     ap.add_argument("--title", default=None, help="the report's title (default: the directory)")
     args = ap.parse_args(argv)
     from pile_retrieval.evaluation import planners, report
+
     out = Path(args.dir)
     results = planners.load_results(out / "results.jsonl")
     if not results:

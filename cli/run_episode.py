@@ -20,28 +20,53 @@ from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error
 
 def parse_args(argv=None):
     ap = OneLineParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", required=True, help="scenario YAML (models/scenarios/*.yaml, "
-                    "or the scenario.yaml an earlier run wrote)")
-    ap.add_argument("--planner", default=None,
-                    help="nbo (Next Best Option, paper 000 Alg. 1), baseline (Alg. 6), oracle "
-                         "(fewest removals, from the simulator's truth) or scripted (removes "
-                         "--remove in order, from the simulator's truth); default: the "
-                         "scenario's planner.name")
-    ap.add_argument("--remove", default=None,
-                    help="scripted planner: comma-separated bags to take off first, in order "
-                         "(default: the bags covering the target, top first)")
+    ap.add_argument(
+        "--scenario",
+        required=True,
+        help="scenario YAML (models/scenarios/*.yaml, or the scenario.yaml an earlier run wrote)",
+    )
+    ap.add_argument(
+        "--planner",
+        default=None,
+        help="nbo (Next Best Option, paper 000 Alg. 1), baseline (Alg. 6), oracle "
+        "(fewest removals, from the simulator's truth) or scripted (removes "
+        "--remove in order, from the simulator's truth); default: the "
+        "scenario's planner.name",
+    )
+    ap.add_argument(
+        "--remove",
+        default=None,
+        help="scripted planner: comma-separated bags to take off first, in order "
+        "(default: the bags covering the target, top first)",
+    )
     ap.add_argument("--out", required=True, type=out_dir, help="output directory")
     ap.add_argument("--seed", type=integer(0), default=None, help="override the scenario's seed")
-    ap.add_argument("--trial", type=int, default=None,
-                    help="perturb the start as trial K of an evaluation (seed = scenario seed + K)")
-    ap.add_argument("--max-actions", type=int, default=None,
-                    help="action budget (supervisor.max_actions; default 15)")
-    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
-                    help="override any scenario field, e.g. station.time_step=0.002 "
-                         "planner.config.bbox_cost=removals perception.on_top_min_dz=0.02")
+    ap.add_argument(
+        "--trial",
+        type=int,
+        default=None,
+        help="perturb the start as trial K of an evaluation (seed = scenario seed + K)",
+    )
+    ap.add_argument(
+        "--max-actions",
+        type=int,
+        default=None,
+        help="action budget (supervisor.max_actions; default 15)",
+    )
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override any scenario field, e.g. station.time_step=0.002 "
+        "planner.config.bbox_cost=removals perception.on_top_min_dz=0.02",
+    )
     ap.add_argument("--no-record", action="store_true", help="skip the Meshcat recording")
-    ap.add_argument("--no-figures", action="store_true",
-                    help="skip the per-decision step figures (decision_<k>.png)")
+    ap.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="skip the per-decision step figures (decision_<k>.png)",
+    )
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap.parse_args(argv)
 
@@ -66,6 +91,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     from pile_retrieval.diagrams.scenario import load_scenario, perturbed
     from pile_retrieval.diagrams.scenario_checks import ScenarioError
+
     try:  # a negative --trial is bad input like a bad scenario: one line, status 2, returned
         if args.trial is not None and args.trial < 0:
             raise ScenarioError(f"argument --trial: must be an integer >= 0, got {args.trial}")
@@ -73,9 +99,15 @@ def main(argv=None) -> int:
         if args.trial is not None:
             scenario = perturbed(scenario, args.trial)
         from pile_retrieval.diagrams.episode import run_episode
-        result = run_episode(scenario, out_dir=args.out, record=not args.no_record,
-                             figures=not args.no_figures, progress=not args.quiet,
-                             trial=args.trial)
+
+        result = run_episode(
+            scenario,
+            out_dir=args.out,
+            record=not args.no_record,
+            figures=not args.no_figures,
+            progress=not args.quiet,
+            trial=args.trial,
+        )
     except ScenarioError as e:
         return print_error(e)
     return 0 if result["success"] else 1

@@ -62,6 +62,7 @@ class KinectV1Noise:
     """Depth noise of a Kinect v1 (structured light), after Nguyen, Izadi & Lovell (2012):
     axial sigma_z(z) = a + b (z - z0)^2, lateral sigma_L (pixels), 1/8-pixel disparity
     quantisation (depth steps of z^2 / (8 f b)), dropouts and flying pixels at depth edges."""
+
     # Axial noise sigma_z(z) = axial_a + axial_b * (z - axial_z0)^2, metres.
     axial_a: float = 0.0012
     axial_b: float = 0.0019
@@ -175,11 +176,15 @@ class DepthNoiseToCloud(LeafSystem):
         self._info = camera_info
         self._noise = noise
         self._depth = self.DeclareAbstractInputPort(
-            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F()))
+            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F())
+        )
         self._seed = self.DeclareAbstractInputPort(name="seed", model_value=AbstractValue.Make(0))
         self.DeclareAbstractOutputPort(
-            name="point_cloud", alloc=lambda: AbstractValue.Make(np.zeros((0, 3), np.float32)),
-            calc=weak(self._calc), prerequisites_of_calc={self._depth.ticket(), self._seed.ticket()})
+            name="point_cloud",
+            alloc=lambda: AbstractValue.Make(np.zeros((0, 3), np.float32)),
+            calc=weak(self._calc),
+            prerequisites_of_calc={self._depth.ticket(), self._seed.ticket()},
+        )
 
     def _calc(self, context, out):
         img = self._depth.Eval(context)
@@ -188,7 +193,9 @@ class DepthNoiseToCloud(LeafSystem):
         info = self._info
         noisy = kinect_v1_depth_noise(depth, info.focal_x(), self._noise, rng)
         lateral = self._noise.lateral_px * info.focal_x() / self._noise.focal_px
-        pts, _ = back_project(noisy, info.focal_x(), info.focal_y(), info.center_x(), info.center_y(), lateral, rng)
+        pts, _ = back_project(
+            noisy, info.focal_x(), info.focal_y(), info.center_x(), info.center_y(), lateral, rng
+        )
         out.set_value(pts)
 
 
@@ -210,17 +217,31 @@ def build_demo_scene(spec: ObjectSpec, config: DemoConfig) -> DemoScene:
     plant.set_name("plant")
     scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
     # Table T: a 1.2 m x 1.2 m slab whose top is z = 0.
-    plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([0.0, 0.0, -0.025]),
-                                 Box(1.2, 1.2, 0.05), "table", np.array([0.55, 0.45, 0.35, 1.0]))
-    body = plant.AddRigidBody(spec.name, SpatialInertia(spec.mass, np.zeros(3), UnitInertia.SolidSphere(0.05)))
-    plant.RegisterVisualGeometry(body, RigidTransform(), Mesh(spec.mesh), f"{spec.name}_visual",
-                                 np.array(list(spec.color) + [1.0]))
+    plant.RegisterVisualGeometry(
+        plant.world_body(),
+        RigidTransform([0.0, 0.0, -0.025]),
+        Box(1.2, 1.2, 0.05),
+        "table",
+        np.array([0.55, 0.45, 0.35, 1.0]),
+    )
+    body = plant.AddRigidBody(
+        spec.name, SpatialInertia(spec.mass, np.zeros(3), UnitInertia.SolidSphere(0.05))
+    )
+    plant.RegisterVisualGeometry(
+        body,
+        RigidTransform(),
+        Mesh(spec.mesh),
+        f"{spec.name}_visual",
+        np.array(list(spec.color) + [1.0]),
+    )
     plant.Finalize()
     info = CameraInfo(config.width, config.height, np.deg2rad(config.fov_y_deg))
     core = RenderCameraCore(RENDERER, info, ClippingRange(0.05, 10.0), RigidTransform())
     depth_cam = DepthRenderCamera(core, DepthRange(0.1, 8.0))
     X_WC = look_at(config.camera_position, config.camera_look_at, up_W=(0.0, 0.0, 1.0))
-    sensor = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), X_WC, depth_cam, show_window=False))
+    sensor = builder.AddSystem(
+        RgbdSensor(scene_graph.world_frame_id(), X_WC, depth_cam, show_window=False)
+    )
     sensor.set_name("tripod_camera")
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
     noise = builder.AddSystem(DepthNoiseToCloud(info, config.noise))
@@ -277,12 +298,16 @@ def closing_direction(a_O, p_O, center, size):
     return x / np.linalg.norm(x)
 
 
-def gripper_pose(p_cp, approach, closing, gripper: GripperGeometry, grasp_depth: float) -> np.ndarray:
+def gripper_pose(
+    p_cp, approach, closing, gripper: GripperGeometry, grasp_depth: float
+) -> np.ndarray:
     """4x4 pose of the robot's G grasping at p_cp: z_G = approach, y_G = closing (orthogonalised),
     x_G = y_G x z_G; G (the pad centre) on the approach line through p_cp, placed so that the
     fingertips reach grasp_depth past it."""
     if not 0.0 < grasp_depth <= gripper.pad_height:
-        raise ValueError(f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]")
+        raise ValueError(
+            f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]"
+        )
     z = approach / np.linalg.norm(approach)
     y = closing - z * (closing @ z)
     y /= np.linalg.norm(y)
@@ -303,16 +328,18 @@ def _rot_about(axis, ang):
 @dataclass
 class Demonstrations:
     """Recorded grasps of one object and task (all in the camera frame C of their shot)."""
+
     object: str
     task: str
-    clouds: list          # (N_i, 3) float32 scene clouds, C
-    X_CG: np.ndarray      # (n, 4, 4) gripper poses (robot G)
-    p_C: np.ndarray       # (n, 3) contact points
-    X_CO: np.ndarray      # (n, 4, 4) true object poses (ground truth, for checks and labels)
+    clouds: list  # (N_i, 3) float32 scene clouds, C
+    X_CG: np.ndarray  # (n, 4, 4) gripper poses (robot G)
+    p_C: np.ndarray  # (n, 3) contact points
+    X_CO: np.ndarray  # (n, 4, 4) true object poses (ground truth, for checks and labels)
 
 
-def record_demonstrations(spec: ObjectSpec, task: str, config: DemoConfig, scene: DemoScene = None,
-                          progress=None) -> Demonstrations:
+def record_demonstrations(
+    spec: ObjectSpec, task: str, config: DemoConfig, scene: DemoScene = None, progress=None
+) -> Demonstrations:
     """The scripted demonstrator: config.grasps grasps of `spec` for `task` (deterministic in
     config.seed, the object name and the task name)."""
     tspec = spec.task(task)
@@ -335,7 +362,9 @@ def record_demonstrations(spec: ObjectSpec, task: str, config: DemoConfig, scene
             img = diagram.GetOutputPort("depth_image").Eval(ctx)
             depth = np.array(img.data, copy=True).reshape(img.height(), img.width())
             depth[depth > config.noise.max_depth] = np.nan
-            clean, _ = back_project(depth, info.focal_x(), info.focal_y(), info.center_x(), info.center_y())
+            clean, _ = back_project(
+                depth, info.focal_x(), info.focal_y(), info.center_x(), info.center_y()
+            )
             X_CO = (X_CW @ X_WO).GetAsMatrix4()
             p_O = (clean.astype(np.float64) - X_CO[:3, 3]) @ X_CO[:3, :3]
             in_part = _box_mask(p_O, tspec.part.center, tspec.part.size)
@@ -354,7 +383,9 @@ def record_demonstrations(spec: ObjectSpec, task: str, config: DemoConfig, scene
             cands = np.flatnonzero(in_part)
             q_O = p_O[rng.choice(cands)]
             a_O = _cone_sample(tspec.approach.axis, tspec.approach.cone_deg, rng)
-            y_O = closing_direction(a_O, q_O, np.asarray(tspec.part.center), np.asarray(tspec.part.size))
+            y_O = closing_direction(
+                a_O, q_O, np.asarray(tspec.part.center), np.asarray(tspec.part.size)
+            )
             roll = np.deg2rad(config.roll_std_deg) * rng.standard_normal()
             if rng.random() < config.flip_prob:
                 roll += np.pi
@@ -366,7 +397,7 @@ def record_demonstrations(spec: ObjectSpec, task: str, config: DemoConfig, scene
             q_C = X_CO[:3, :3] @ q_O + X_CO[:3, 3]
             d2 = np.sum((cloud - q_C) ** 2, axis=1)
             p_cp = cloud[np.argmin(d2)].astype(np.float64)
-            keep = d2 <= config.crop_radius ** 2
+            keep = d2 <= config.crop_radius**2
             clouds.append(cloud[keep])
             Xs.append(X_CG)
             ps.append(p_cp)
@@ -380,15 +411,34 @@ def demo_cache_key(spec: ObjectSpec, task: str, config: DemoConfig) -> str:
     """Digest of everything the recorded demonstrations depend on (mesh, task, config, format)."""
     h = hashlib.sha1()
     h.update(Path(spec.mesh).read_bytes())
-    h.update(json.dumps({"v": DEMO_FORMAT_VERSION, "task": task, "spec": asdict(spec.tasks[task]),
-                         "color": spec.color, "cfg": asdict(config)}, sort_keys=True).encode())
+    h.update(
+        json.dumps(
+            {
+                "v": DEMO_FORMAT_VERSION,
+                "task": task,
+                "spec": asdict(spec.tasks[task]),
+                "color": spec.color,
+                "cfg": asdict(config),
+            },
+            sort_keys=True,
+        ).encode()
+    )
     return h.hexdigest()[:16]
 
 
 def save_demonstrations(path, d: Demonstrations, key: str):
     sizes = np.array([len(c) for c in d.clouds])
-    np.savez_compressed(path, key=key, object=d.object, task=d.task, sizes=sizes,
-                        points=np.concatenate(d.clouds).astype(np.float32), X_CG=d.X_CG, p_C=d.p_C, X_CO=d.X_CO)
+    np.savez_compressed(
+        path,
+        key=key,
+        object=d.object,
+        task=d.task,
+        sizes=sizes,
+        points=np.concatenate(d.clouds).astype(np.float32),
+        X_CG=d.X_CG,
+        p_C=d.p_C,
+        X_CO=d.X_CO,
+    )
 
 
 def load_demonstrations(path, key: str = None):
@@ -396,11 +446,19 @@ def load_demonstrations(path, key: str = None):
         if key is not None and str(z["key"]) != key:
             return None
         splits = np.cumsum(z["sizes"])[:-1]
-        return Demonstrations(str(z["object"]), str(z["task"]), np.split(z["points"], splits),
-                              z["X_CG"], z["p_C"], z["X_CO"])
+        return Demonstrations(
+            str(z["object"]),
+            str(z["task"]),
+            np.split(z["points"], splits),
+            z["X_CG"],
+            z["p_C"],
+            z["X_CO"],
+        )
 
 
-def cached_demonstrations(spec: ObjectSpec, task: str, config: DemoConfig, cache_dir, progress=None):
+def cached_demonstrations(
+    spec: ObjectSpec, task: str, config: DemoConfig, cache_dir, progress=None
+):
     """Demonstrations from cache_dir/<object>__<task>.npz, recorded (and saved) if missing/stale."""
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)

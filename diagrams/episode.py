@@ -36,28 +36,27 @@ import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 from pydrake.all import DiagramBuilder, Meshcat, MeshcatParams
 
 from pile_retrieval.diagrams import recording, replay
 from pile_retrieval.diagrams.episode_result import assemble_result, print_summary
 from pile_retrieval.diagrams.episode_simulation import simulate_episode
+from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.diagrams.scenario import Scenario, scenario_yaml
 from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
-from pile_retrieval.systems.perception import Rgb2dSegmenter
-from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
+from pile_retrieval.systems.perception import Rgb2dSegmenter
 from pile_retrieval.systems.pick_and_place import PickAndPlace
 from pile_retrieval.systems.pick_motion import ControllerKinematics
 from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
-from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
 from pile_retrieval.systems.registration import TargetShapeEstimator
+from pile_retrieval.systems.supervisor import Supervisor
 from pile_retrieval.systems.task_grasping import TaskGraspCandidates
 from pile_retrieval.systems.task_planner import NboTaskPlanner
-from pile_retrieval.systems.supervisor import Supervisor
 from pile_retrieval.truth.bag_state import layouts_of
 from pile_retrieval.truth.monitor import PileMonitor
 from pile_retrieval.truth.oracle import OraclePlanner
@@ -69,42 +68,53 @@ from pile_retrieval.truth.task_grasp import TaskGraspJudge
 @dataclass
 class Episode:
     diagram: object
-    handles: object                 # diagrams.station.StationHandles
+    handles: object  # diagrams.station.StationHandles
     station: object
     pick_and_place: PickAndPlace
     planner: object
     supervisor: Supervisor
     monitor: PileMonitor
     recorder: recording.EpisodeRecorder
-    perception: Optional[tuple]     # (segmenter, target_estimator), or None
-    visualizer: Optional[object]
-    meshcat: Optional[object]
-    replay: Optional[object] = None  # diagrams.replay.Replay: visualizer, FEM sampler (record)
-    task_judge: Optional[object] = None  # truth.task_grasp.TaskGraspJudge (a task), or None
-    task_grasp: Optional[object] = None  # its TaskGraspRecord at the end of the run
+    perception: tuple | None  # (segmenter, target_estimator), or None
+    visualizer: object | None
+    meshcat: object | None
+    replay: object | None = None  # diagrams.replay.Replay: visualizer, FEM sampler (record)
+    task_judge: object | None = None  # truth.task_grasp.TaskGraspJudge (a task), or None
+    task_grasp: object | None = None  # its TaskGraspRecord at the end of the run
     # The configs the episode derived from the scenario and built its systems with
     # (config_from_scenario, Scenario.planner_config).
-    segmenter_config: Optional[object] = None
-    planner_config: Optional[object] = None
+    segmenter_config: object | None = None
+    planner_config: object | None = None
 
 
 def _add_perception(builder, station, scenario: Scenario, seg_config):
     """Camera ports -> Rgb2dSegmenter -> the target's estimator: TargetShapeEstimator
     (template: the target bag's size), or ObjectPoseEstimator (the target object's mesh)."""
     if not station.HasOutputPort("camera.color_image"):
-        raise ScenarioError(f"planner {scenario.planner.name!r} needs the camera "
-                            "(station.render is false)")
+        raise ScenarioError(
+            f"planner {scenario.planner.name!r} needs the camera (station.render is false)"
+        )
     seg = builder.AddNamedSystem("segmenter", Rgb2dSegmenter(seg_config))
     cam = scenario.camera
     if scenario.target_is_object:
-        est = builder.AddSystem(ObjectPoseEstimator(
-            object_model(scenario.object_spec(scenario.target).mesh), cam.width, cam.height,
-            cam.fov_y_deg, scenario.grasp_metric.object_pose))
+        est = builder.AddSystem(
+            ObjectPoseEstimator(
+                object_model(scenario.object_spec(scenario.target).mesh),
+                cam.width,
+                cam.height,
+                cam.fov_y_deg,
+                scenario.grasp_metric.object_pose,
+            )
+        )
         for port in ("depth_image", "X_WC"):
             builder.Connect(station.GetOutputPort(f"camera.{port}"), est.GetInputPort(port))
     else:
-        est = builder.AddNamedSystem("target_estimator", TargetShapeEstimator(
-            bag_size=list(scenario.target_bag.size), config=scenario.registration))
+        est = builder.AddNamedSystem(
+            "target_estimator",
+            TargetShapeEstimator(
+                bag_size=list(scenario.target_bag.size), config=scenario.registration
+            ),
+        )
     for port in ("color_image", "depth_image", "X_WC"):
         builder.Connect(station.GetOutputPort(f"camera.{port}"), seg.GetInputPort(port))
     builder.Connect(seg.GetOutputPort("segmentation"), est.GetInputPort("segmentation"))
@@ -114,28 +124,46 @@ def _add_perception(builder, station, scenario: Scenario, seg_config):
 def _add_task_planner(builder, station, scenario: Scenario, config, perception, kinematics):
     """nbo-task with its candidate proposer and the grasp metric (diagrams/task_metric.py)."""
     from pydrake.all import AbstractValue, ConstantValueSource
+
     from pile_retrieval.diagrams.task_metric import make_task_metric
+
     seg, est = perception
     cam, g = scenario.camera, scenario.grasp_metric
     gripper = scenario.station.gripper
     metric, threshold, demonstrated = make_task_metric(scenario)
-    cands = builder.AddSystem(TaskGraspCandidates(gripper, cam.width, cam.height, cam.fov_y_deg,
-                                                  g.candidates, demonstrated))
+    cands = builder.AddSystem(
+        TaskGraspCandidates(
+            gripper, cam.width, cam.height, cam.fov_y_deg, g.candidates, demonstrated
+        )
+    )
     builder.AddSystem(metric)
     task = builder.AddNamedSystem("task", ConstantValueSource(AbstractValue.Make(scenario.task)))
-    planner = builder.AddSystem(NboTaskPlanner(
-        config, gripper, scenario.task, threshold, g.candidates, kinematics,
-        scenario.pick_and_place.approach_height, robot.IIWA_HOME_Q))
+    planner = builder.AddSystem(
+        NboTaskPlanner(
+            config,
+            gripper,
+            scenario.task,
+            threshold,
+            g.candidates,
+            kinematics,
+            scenario.pick_and_place.approach_height,
+            robot.IIWA_HOME_Q,
+        )
+    )
     for sys_ in (cands, planner):
         builder.Connect(seg.GetOutputPort("segmentation"), sys_.GetInputPort("segmentation"))
         builder.Connect(est.GetOutputPort("target_estimate"), sys_.GetInputPort("target_estimate"))
         builder.Connect(station.GetOutputPort("camera.X_WC"), sys_.GetInputPort("X_WC"))
     builder.Connect(station.GetOutputPort("camera.depth_image"), cands.GetInputPort("depth_image"))
     builder.Connect(cands.GetOutputPort("point_cloud"), metric.GetInputPort("point_cloud"))
-    builder.Connect(cands.GetOutputPort("candidate_grasps"), metric.GetInputPort("candidate_grasps"))
+    builder.Connect(
+        cands.GetOutputPort("candidate_grasps"), metric.GetInputPort("candidate_grasps")
+    )
     builder.Connect(cands.GetOutputPort("object_pose"), metric.GetInputPort("object_pose"))
     builder.Connect(task.get_output_port(), metric.GetInputPort("task"))
-    builder.Connect(cands.GetOutputPort("candidate_grasps"), planner.GetInputPort("candidate_grasps"))
+    builder.Connect(
+        cands.GetOutputPort("candidate_grasps"), planner.GetInputPort("candidate_grasps")
+    )
     builder.Connect(metric.GetOutputPort("scores"), planner.GetInputPort("scores"))
     return planner
 
@@ -150,8 +178,7 @@ def _add_planner(builder, station, scenario: Scenario, config, monitor, percepti
     elif spec.name == "oracle":
         planner = OraclePlanner(scenario.target, config, gripper)
     else:
-        planner = {"nbo": NextBestOption, "baseline": BaselinePlanner}[spec.name](
-            config, gripper)
+        planner = {"nbo": NextBestOption, "baseline": BaselinePlanner}[spec.name](config, gripper)
     builder.AddSystem(planner)
     if spec.name in ("scripted", "oracle"):
         for port in ("bags", "on_top"):
@@ -160,8 +187,9 @@ def _add_planner(builder, station, scenario: Scenario, config, monitor, percepti
         seg, est = perception
         builder.Connect(seg.GetOutputPort("segmentation"), planner.GetInputPort("segmentation"))
         if planner.HasInputPort("target_estimate"):
-            builder.Connect(est.GetOutputPort("target_estimate"),
-                            planner.GetInputPort("target_estimate"))
+            builder.Connect(
+                est.GetOutputPort("target_estimate"), planner.GetInputPort("target_estimate")
+            )
     return planner
 
 
@@ -178,9 +206,15 @@ def _add_task_judge(builder, station, handles, scenario: Scenario):
     target_geoms = {g for g, n in geometry_bag_map(handles).items() if n == scenario.target}
     body = handles.object_bodies[scenario.target]
     lay = next(l for l in layouts_of(handles) if l.name == scenario.target)
-    judge = builder.AddSystem(TaskGraspJudge(
-        scenario.object_spec(scenario.target).task(scenario.task).part, int(body.index()),
-        lay.surface_O, pads, target_geoms))
+    judge = builder.AddSystem(
+        TaskGraspJudge(
+            scenario.object_spec(scenario.target).task(scenario.task).part,
+            int(body.index()),
+            lay.surface_O,
+            pads,
+            target_geoms,
+        )
+    )
     for port in ("contact_results", "body_poses"):
         builder.Connect(station.GetOutputPort(port), judge.GetInputPort(port))
     return judge
@@ -188,8 +222,9 @@ def _add_task_judge(builder, station, handles, scenario: Scenario):
 
 def _add_recorder(builder, station, supervisor, planner, monitor, perception, figures: bool):
     rec = builder.AddSystem(recording.EpisodeRecorder(supervisor.period, figures))
-    builder.Connect(supervisor.GetOutputPort("awaiting_decision"),
-                    rec.GetInputPort("awaiting_decision"))
+    builder.Connect(
+        supervisor.GetOutputPort("awaiting_decision"), rec.GetInputPort("awaiting_decision")
+    )
     builder.Connect(planner.GetOutputPort("decision"), rec.GetInputPort("decision"))
     for port in ("bags", "on_top"):
         builder.Connect(monitor.GetOutputPort(port), rec.GetInputPort(port))
@@ -197,10 +232,12 @@ def _add_recorder(builder, station, supervisor, planner, monitor, perception, fi
         for port in ("color_image", "label_image", "X_WC"):
             builder.Connect(station.GetOutputPort(f"camera.{port}"), rec.GetInputPort(port))
     if perception is not None:
-        builder.Connect(perception[0].GetOutputPort("segmentation"),
-                        rec.GetInputPort("segmentation"))
-        builder.Connect(perception[1].GetOutputPort("target_estimate"),
-                        rec.GetInputPort("target_estimate"))
+        builder.Connect(
+            perception[0].GetOutputPort("segmentation"), rec.GetInputPort("segmentation")
+        )
+        builder.Connect(
+            perception[1].GetOutputPort("target_estimate"), rec.GetInputPort("target_estimate")
+        )
     return rec
 
 
@@ -210,21 +247,29 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", handles.diagram)
     ctrl = handles.controller_plant
-    kin = ControllerKinematics(ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
-                               ctrl.GetFrameByName("gripper_tcp"))
-    pnp = builder.AddSystem(PickAndPlace(kin, robot.IIWA_HOME_Q, scenario.station.gripper,
-                                         scenario.pick_and_place))
-    monitor = builder.AddSystem(PileMonitor(layouts_of(handles), geometry_bag_map(handles),
-                                            scenario.target, scenario.place))
+    kin = ControllerKinematics(
+        ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME), ctrl.GetFrameByName("gripper_tcp")
+    )
+    pnp = builder.AddSystem(
+        PickAndPlace(kin, robot.IIWA_HOME_Q, scenario.station.gripper, scenario.pick_and_place)
+    )
+    monitor = builder.AddSystem(
+        PileMonitor(layouts_of(handles), geometry_bag_map(handles), scenario.target, scenario.place)
+    )
     for port in ("body_poses", "body_spatial_velocities", "deformable_positions", "query_object"):
         builder.Connect(station.GetOutputPort(port), monitor.GetInputPort(port))
     seg_config, planner_config = config_from_scenario(scenario), scenario.planner_config()
-    perception = (_add_perception(builder, station, scenario, seg_config)
-                  if scenario.planner.name != "scripted" else None)
-    planner_kin = ControllerKinematics(ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
-                                       ctrl.GetFrameByName("gripper_tcp"))
-    planner = _add_planner(builder, station, scenario, planner_config, monitor, perception,
-                           planner_kin)
+    perception = (
+        _add_perception(builder, station, scenario, seg_config)
+        if scenario.planner.name != "scripted"
+        else None
+    )
+    planner_kin = ControllerKinematics(
+        ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME), ctrl.GetFrameByName("gripper_tcp")
+    )
+    planner = _add_planner(
+        builder, station, scenario, planner_config, monitor, perception, planner_kin
+    )
     sup = builder.AddSystem(Supervisor(scenario.place, scenario.drop, scenario.supervisor))
     builder.Connect(planner.GetOutputPort("decision"), sup.GetInputPort("decision"))
     builder.Connect(monitor.GetOutputPort("target_check"), sup.GetInputPort("target_check"))
@@ -241,9 +286,23 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     rep = replay.add_replay(builder, station, meshcat, handles) if meshcat is not None else None
     diagram = builder.Build()
     diagram.set_name("episode")
-    return Episode(diagram, handles, station, pnp, planner, sup, monitor, rec, perception,
-                   rep.visualizer if rep is not None else None, meshcat, rep, judge,
-                   segmenter_config=seg_config, planner_config=planner_config)
+    return Episode(
+        diagram,
+        handles,
+        station,
+        pnp,
+        planner,
+        sup,
+        monitor,
+        rec,
+        perception,
+        rep.visualizer if rep is not None else None,
+        meshcat,
+        rep,
+        judge,
+        segmenter_config=seg_config,
+        planner_config=planner_config,
+    )
 
 
 def _free_port(start: int = 7100) -> int:
@@ -257,9 +316,16 @@ def _free_port(start: int = 7100) -> int:
     raise RuntimeError("no free local port for Meshcat")
 
 
-def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
-                figures: bool = True, progress: bool = True, verbose: bool = True,
-                trial: Optional[int] = None, max_sim_time: Optional[float] = None) -> dict:
+def run_episode(
+    scenario: Scenario,
+    out_dir="runs/episode",
+    record: bool = True,
+    figures: bool = True,
+    progress: bool = True,
+    verbose: bool = True,
+    trial: int | None = None,
+    max_sim_time: float | None = None,
+) -> dict:
     """Builds and runs one episode of `scenario` as given (perturb it with
     diagrams.scenario.perturbed for a trial); writes out_dir/episode.json, scenario.yaml (the
     resolved scenario: it reproduces the run), recording.html (record) and decision_<k>.png
@@ -277,15 +343,21 @@ def run_episode(scenario: Scenario, out_dir="runs/episode", record: bool = True,
     result = assemble_result(scenario, ep, state, final, sim_time, reason, error, trial)
     (out / "scenario.yaml").write_text(scenario_yaml(scenario))
     if meshcat is not None:
-        decisions = [(k, e.t, ep.recorder.capture_at(e.t))
-                     for k, e in enumerate(state.decisions, start=1)]
-        result["replay_bytes"] = replay.save_replay(ep.replay, meshcat, decisions,
-                                                    out / "recording.html")
+        decisions = [
+            (k, e.t, ep.recorder.capture_at(e.t)) for k, e in enumerate(state.decisions, start=1)
+        ]
+        result["replay_bytes"] = replay.save_replay(
+            ep.replay, meshcat, decisions, out / "recording.html"
+        )
     if figures:
         cam = scenario.camera
         result["figures"] = recording.write_figures(
-            result, ep.recorder, intrinsics(cam.width, cam.height, cam.fov_y_deg),
-            ep.handles.bag_labels, out)
+            result,
+            ep.recorder,
+            intrinsics(cam.width, cam.height, cam.fov_y_deg),
+            ep.handles.bag_labels,
+            out,
+        )
     result["wall_time_s"] = round(time.time() - t_wall, 2)
     (out / "episode.json").write_text(json.dumps(result, indent=2))
     if verbose:

@@ -20,6 +20,7 @@ def simulate_episode(ep, max_sim_time: float, progress: bool):
     does not converge, the state turns NaN) or a system that raises ends the episode with the
     reason; the last good state is what the episode reports."""
     from tqdm import tqdm
+
     simulator = Simulator(ep.diagram)
     simulator.set_target_realtime_rate(0.0)
     context = simulator.get_mutable_context()
@@ -35,8 +36,12 @@ def simulate_episode(ep, max_sim_time: float, progress: bool):
     if ep.visualizer is not None:
         ep.visualizer.StartRecording(set_transforms_while_recording=False)
     simulator.Initialize()
-    bar = tqdm(total=round(max_sim_time, 1), unit="sim s", disable=not progress,
-               bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
+    bar = tqdm(
+        total=round(max_sim_time, 1),
+        unit="sim s",
+        disable=not progress,
+        bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}",
+    )
     state = state_port.Eval(sup_context)
     final, error = _bags(ep, context), None
     while context.get_time() < max_sim_time - 1e-9 and not state.finished:
@@ -47,7 +52,9 @@ def simulate_episode(ep, max_sim_time: float, progress: bool):
             if not _finite(bags):
                 raise FloatingPointError("the simulation diverged (a bag's pose is not finite)")
         except Exception as e:  # noqa: BLE001 - the episode ends with the reason, not a traceback
-            error = f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+            error = (
+                f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+            )
             break
         final = bags
         bar.update(context.get_time() - t0)
@@ -62,6 +69,11 @@ def simulate_episode(ep, max_sim_time: float, progress: bool):
         reason = state.reason
     else:
         reason = f"simulated time limit ({max_sim_time:.0f} s) reached"
-    ep.task_grasp = (None if ep.task_judge is None else ep.task_judge.GetOutputPort(
-        "task_grasp").Eval(ep.task_judge.GetMyContextFromRoot(context)))
+    ep.task_grasp = (
+        None
+        if ep.task_judge is None
+        else ep.task_judge.GetOutputPort("task_grasp").Eval(
+            ep.task_judge.GetMyContextFromRoot(context)
+        )
+    )
     return state, context.get_time(), reason, final, error

@@ -19,8 +19,11 @@ def colors_from_scenario(scenario) -> tuple:
     a pile may hold, not how many of each it holds."""
     colors: list = []
     seen: set = set()
-    target_rgb = (tuple(round(c, 6) for c in scenario.item_color(scenario.target))
-                  if scenario.target else None)
+    target_rgb = (
+        tuple(round(c, 6) for c in scenario.item_color(scenario.target))
+        if scenario.target
+        else None
+    )
     items = [(b.name, b.color, 0.0) for b in scenario.bags]
     for o in scenario.objects:
         spec = scenario.object_spec(o.name)
@@ -30,8 +33,13 @@ def colors_from_scenario(scenario) -> tuple:
         if key in seen:
             continue
         seen.add(key)
-        colors.append(ColorSpec(name=scenario.target if key == target_rgb else name,
-                                rgb=list(color), object_extent=float(extent)))
+        colors.append(
+            ColorSpec(
+                name=scenario.target if key == target_rgb else name,
+                rgb=list(color),
+                object_extent=float(extent),
+            )
+        )
     return colors, (scenario.target if scenario.target else "")
 
 
@@ -58,7 +66,9 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
         cfg.colors, cfg.target_color = colors, target
     elif target:  # a palette given: the target's color is the entry the segmenter takes for it
         palette = [c.rgb for c in cfg.colors]
-        cfg.target_color = cfg.colors[target_palette_index(palette, scenario.item_color(target))].name
+        cfg.target_color = cfg.colors[
+            target_palette_index(palette, scenario.item_color(target))
+        ].name
     cam = scenario.camera
     cfg.width, cfg.height, cfg.fov_y_deg = cam.width, cam.height, cam.fov_y_deg
     cfg.depth_range = list(cam.depth_range)
@@ -67,4 +77,3 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
             raise ValueError(f"SegmenterConfig has no field '{k}'")
         setattr(cfg, k, v)
     return cfg
-

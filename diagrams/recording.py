@@ -18,7 +18,6 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -29,10 +28,9 @@ from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 from pile_retrieval.diagrams.scenario import scenario_to_dict
 from pile_retrieval.diagrams.step_figures import DecisionSnapshot, draw_steps
 from pile_retrieval.models.world import PILE_X, PILE_Y
-from pile_retrieval.systems.segmentation_types import Segmentation
-from pile_retrieval.systems.plan_types import (NboDetails, PlanDecision, TaskDetails,
-                                               TruthDetails)
+from pile_retrieval.systems.plan_types import NboDetails, PlanDecision, TaskDetails, TruthDetails
 from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.supervisor import EpisodeMode
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.scoring import regions_to_bags
@@ -41,6 +39,7 @@ from pile_retrieval.truth.scoring import regions_to_bags
 @dataclass
 class Capture:
     """What the recorder saw at one decision."""
+
     t: float
     decision: PlanDecision
     # Wall time of evaluating the decision (render, perception, planning), ms.
@@ -48,11 +47,11 @@ class Capture:
     # The simulator's bag states and on-top relation then (truth).
     bags: dict
     on_top: set
-    rgb: Optional[np.ndarray] = None
-    X_WC: Optional[np.ndarray] = None
-    label: Optional[np.ndarray] = None
-    segmentation: Optional[Segmentation] = None
-    target_estimate: Optional[TargetEstimate] = None
+    rgb: np.ndarray | None = None
+    X_WC: np.ndarray | None = None
+    label: np.ndarray | None = None
+    segmentation: Segmentation | None = None
+    target_estimate: TargetEstimate | None = None
 
 
 class EpisodeRecorder(LeafSystem):
@@ -87,9 +86,13 @@ class EpisodeRecorder(LeafSystem):
             return
         t0 = time.perf_counter()
         d = self._decision.Eval(context)
-        cap = Capture(t=context.get_time(), decision=d,
-                      decide_ms=1e3 * (time.perf_counter() - t0), bags=self._bags.Eval(context),
-                      on_top=self._on_top.Eval(context))
+        cap = Capture(
+            t=context.get_time(),
+            decision=d,
+            decide_ms=1e3 * (time.perf_counter() - t0),
+            bags=self._bags.Eval(context),
+            on_top=self._on_top.Eval(context),
+        )
         color = self._optional(self._color, context)
         if color is not None:
             cap.rgb = np.array(color.data[:, :, :3])
@@ -98,15 +101,21 @@ class EpisodeRecorder(LeafSystem):
         cap.segmentation = self._optional(self._seg, context)
         seg = cap.segmentation
         # T_e: read when the planner computed it (a cache hit), or for the figures.
-        if seg is not None and seg.target_index is not None and self._te.HasValue(context) and (
-                _estimate_method(d) is not None or (self._estimate_for_figures and not d.is_target)):
+        if (
+            seg is not None
+            and seg.target_index is not None
+            and self._te.HasValue(context)
+            and (
+                _estimate_method(d) is not None or (self._estimate_for_figures and not d.is_target)
+            )
+        ):
             cap.target_estimate = self._te.Eval(context)
         if self.captures and self.captures[-1].t == cap.t:
             self.captures[-1] = cap  # the same instant published twice (forced + periodic)
         else:
             self.captures.append(cap)
 
-    def capture_at(self, t: float) -> Optional[Capture]:
+    def capture_at(self, t: float) -> Capture | None:
         return next((c for c in self.captures if abs(c.t - t) < 1e-9), None)
 
 
@@ -115,11 +124,13 @@ class EpisodeRecorder(LeafSystem):
 
 
 def pose_record(X: RigidTransform) -> dict:
-    return {"xyz": [round(float(v), 5) for v in X.translation()],
-            "rpy": [round(float(v), 5) for v in RollPitchYaw(X.rotation()).vector()]}
+    return {
+        "xyz": [round(float(v), 5) for v in X.translation()],
+        "rpy": [round(float(v), 5) for v in RollPitchYaw(X.rotation()).vector()],
+    }
 
 
-def _truth_bag(cap: Optional[Capture], d: PlanDecision, bag_labels: dict):
+def _truth_bag(cap: Capture | None, d: PlanDecision, bag_labels: dict):
     """(bag the chosen region shows most, fraction) from the label image; a truth planner's own
     bag name; (None, 0) without a camera."""
     if cap is None:
@@ -133,7 +144,7 @@ def _truth_bag(cap: Optional[Capture], d: PlanDecision, bag_labels: dict):
     return None, 0.0
 
 
-def _estimate_method(d: PlanDecision) -> Optional[str]:
+def _estimate_method(d: PlanDecision) -> str | None:
     """The method of the target estimate the decision used (NboDetails), or None."""
     return d.nbo.estimate_method if d.nbo is not None else None
 
@@ -141,30 +152,54 @@ def _estimate_method(d: PlanDecision) -> Optional[str]:
 def decision_info(d: PlanDecision) -> dict:
     """A decision as JSON-ready data (episode.json's "info" of a decision): the core, and the
     fields of every planner's details (their defaults where the planner has none)."""
+
     def r(v, n=4):
         return None if v is None else round(float(v), n)
+
     nbo, truth = d.nbo or NboDetails(), d.truth or TruthDetails()
     g, b = d.grasp, nbo.best_bbox
     return {
-        "planner": d.planner, "region": d.region_index, "bag": d.bag_name,
-        "is_target": d.is_target, "reason": d.reason,
-        "grasp": None if g is None else {
-            "x": r(g.x), "y": r(g.y), "theta_deg": r(np.degrees(g.theta), 1),
-            "width": r(g.width), "object_width": r(g.object_width),
-            "response": r(g.response, 3), "obstacle_response": r(g.obstacle_response, 3),
-            "xyz": [r(v) for v in g.X_WG.translation()], "z_top": r(g.z_top),
-            "z_support": r(g.z_support), "pad_contact": r(g.pad_contact)},
-        "best_bbox": None if b is None else {
-            "x": r(b.x), "y": r(b.y), "theta_deg": r(np.degrees(b.theta), 1),
-            "object_width": r(b.object_width), "response": r(b.response, 3),
-            "corners": [[r(v) for v in c] for c in b.corners_W]},
+        "planner": d.planner,
+        "region": d.region_index,
+        "bag": d.bag_name,
+        "is_target": d.is_target,
+        "reason": d.reason,
+        "grasp": None
+        if g is None
+        else {
+            "x": r(g.x),
+            "y": r(g.y),
+            "theta_deg": r(np.degrees(g.theta), 1),
+            "width": r(g.width),
+            "object_width": r(g.object_width),
+            "response": r(g.response, 3),
+            "obstacle_response": r(g.obstacle_response, 3),
+            "xyz": [r(v) for v in g.X_WG.translation()],
+            "z_top": r(g.z_top),
+            "z_support": r(g.z_support),
+            "pad_contact": r(g.pad_contact),
+        },
+        "best_bbox": None
+        if b is None
+        else {
+            "x": r(b.x),
+            "y": r(b.y),
+            "theta_deg": r(np.degrees(b.theta), 1),
+            "object_width": r(b.object_width),
+            "response": r(b.response, 3),
+            "corners": [[r(v) for v in c] for c in b.corners_W],
+        },
         "branch": [int(k) for k in nbo.branch],
-        "branches": [{"branch": [int(k) for k in br], "first_graspable": ri,
-                      "overlap_cm2": r(ov * 1e4, 3)} for br, ri, ov in nbo.branches],
+        "branches": [
+            {"branch": [int(k) for k in br], "first_graspable": ri, "overlap_cm2": r(ov * 1e4, 3)}
+            for br, ri, ov in nbo.branches
+        ],
         "overlaps_cm2": {str(k): r(v * 1e4, 3) for k, v in nbo.overlaps.items()},
         "tree": [[int(a), None if p is None else int(p)] for a, p in nbo.tree],
-        "removals": list(truth.removals), "min_removals": truth.min_removals,
-        "estimate_method": nbo.estimate_method, "plan_ms": round(d.elapsed_ms, 1),
+        "removals": list(truth.removals),
+        "min_removals": truth.min_removals,
+        "estimate_method": nbo.estimate_method,
+        "plan_ms": round(d.elapsed_ms, 1),
         "target_seen_at": None if d.target_W is None else [r(v) for v in d.target_W],
         "task": None if d.task is None else _task_info(d.task, r),
     }
@@ -173,20 +208,27 @@ def decision_info(d: PlanDecision) -> dict:
 def _task_info(t: TaskDetails, r) -> dict:
     """decision_info's "task": the task, its threshold, the candidates counted, the grasp."""
     return {
-        "task": t.name, "suit_threshold": r(t.suit_threshold),
+        "task": t.name,
+        "suit_threshold": r(t.suit_threshold),
         "candidates": len(t.candidates),
         "valid": sum(c.valid for c in t.candidates),
         "suitable": sum(c.suitable for c in t.candidates),
         "valid_and_suitable": sum(c.valid and c.suitable for c in t.candidates),
-        "grasp": None if t.grasp is None else {
-            "m_suit": r(t.grasp.m_suit), "suitable": t.grasp.suitable,
+        "grasp": None
+        if t.grasp is None
+        else {
+            "m_suit": r(t.grasp.m_suit),
+            "suitable": t.grasp.suitable,
             "obstacle_points": t.grasp.n_obstacle_points,
             "xyz": [r(v) for v in t.grasp.X_WG[:3, 3]],
-            "approach": [r(v, 3) for v in t.grasp.X_WG[:3, 2]]}}
+            "approach": [r(v, 3) for v in t.grasp.X_WG[:3, 2]],
+        },
+    }
 
 
-def decision_record(k: int, t: float, d: PlanDecision, cap: Optional[Capture],
-                    bag_labels: dict, target: str) -> dict:
+def decision_record(
+    k: int, t: float, d: PlanDecision, cap: Capture | None, bag_labels: dict, target: str
+) -> dict:
     info = decision_info(d)
     bag, frac = _truth_bag(cap, d, bag_labels)
     timing = {"decide_ms": None if cap is None else round(cap.decide_ms, 1)}
@@ -194,62 +236,108 @@ def decision_record(k: int, t: float, d: PlanDecision, cap: Optional[Capture],
         timing["segmentation_ms"] = round(float(cap.segmentation.elapsed_ms), 1)
         info["n_regions"] = len(cap.segmentation.regions)
         info["target_region"] = cap.segmentation.target_index
-        info["on_top"] = {str(i): [int(v) for v in vs]
-                          for i, vs in (cap.segmentation.on_top or {}).items()}
+        info["on_top"] = {
+            str(i): [int(v) for v in vs] for i, vs in (cap.segmentation.on_top or {}).items()
+        }
     if cap is not None and cap.target_estimate is not None and _estimate_method(d) is not None:
         timing["registration_ms"] = round(float(cap.target_estimate.elapsed_ms), 1)
     if cap is not None:
         info["truth_covering"] = relations.covering(cap.bags, cap.on_top, target)
-    return {"decision": k, "t": round(t, 3), "kind": "pick" if d.ok else "give_up",
-            "what": d.what, "is_target": d.is_target, "region": d.region_index,
-            "bag": d.bag_name, "bag_by_label": bag, "bag_by_label_fraction": frac,
-            "grasp": info["grasp"], "branch": info["branch"], "overlaps_cm2": info["overlaps_cm2"],
-            "reason": d.reason, "timing_ms": timing, "info": info}
+    return {
+        "decision": k,
+        "t": round(t, 3),
+        "kind": "pick" if d.ok else "give_up",
+        "what": d.what,
+        "is_target": d.is_target,
+        "region": d.region_index,
+        "bag": d.bag_name,
+        "bag_by_label": bag,
+        "bag_by_label_fraction": frac,
+        "grasp": info["grasp"],
+        "branch": info["branch"],
+        "overlaps_cm2": info["overlaps_cm2"],
+        "reason": d.reason,
+        "timing_ms": timing,
+        "info": info,
+    }
 
 
 def action_record(k: int, a, decision: dict) -> dict:
     st, req = a.status, a.request
-    return {"action": k if a.moved else None, "decision": a.decision, "what": req.what,
-            "bag_by_label": decision["bag_by_label"], "is_target": decision["is_target"],
-            "reason": decision["reason"], "grasp": pose_record(req.X_WG),
-            "width": round(float(req.width), 4), "place": [round(float(v), 4) for v in req.place],
-            "outcome": st.outcome, "detail": st.detail,
-            "closed_width": None if math.isnan(st.closed_width) else round(st.closed_width, 4),
-            "t_start": round(st.t_start, 3), "t_end": round(st.t_end, 3),
-            "phases": {m: round(v, 3) for m, v in st.phases.items()}}
+    return {
+        "action": k if a.moved else None,
+        "decision": a.decision,
+        "what": req.what,
+        "bag_by_label": decision["bag_by_label"],
+        "is_target": decision["is_target"],
+        "reason": decision["reason"],
+        "grasp": pose_record(req.X_WG),
+        "width": round(float(req.width), 4),
+        "place": [round(float(v), 4) for v in req.place],
+        "outcome": st.outcome,
+        "detail": st.detail,
+        "closed_width": None if math.isnan(st.closed_width) else round(st.closed_width, 4),
+        "t_start": round(st.t_start, 3),
+        "t_end": round(st.t_end, 3),
+        "phases": {m: round(v, 3) for m, v in st.phases.items()},
+    }
 
 
-def episode_result(scenario, state, recorder: EpisodeRecorder, final_bags: dict,
-                   bag_labels: dict, sim_time: float, reason: str, trial=None) -> dict:
+def episode_result(
+    scenario,
+    state,
+    recorder: EpisodeRecorder,
+    final_bags: dict,
+    bag_labels: dict,
+    sim_time: float,
+    reason: str,
+    trial=None,
+) -> dict:
     """The episode.json dict (without wall time and figures)."""
-    decisions = [decision_record(k, e.t, e.decision, recorder.capture_at(e.t), bag_labels,
-                                 scenario.target)
-                 for k, e in enumerate(state.decisions, start=1)]
+    decisions = [
+        decision_record(k, e.t, e.decision, recorder.capture_at(e.t), bag_labels, scenario.target)
+        for k, e in enumerate(state.decisions, start=1)
+    ]
     records, n = [], 0
     for a in state.actions:
         n += a.moved
         records.append(action_record(n, a, decisions[a.decision - 1]))
-    removed = [r["bag_by_label"] or r["what"] for r in records
-               if r["outcome"] == "done" and not r["is_target"]]
+    removed = [
+        r["bag_by_label"] or r["what"]
+        for r in records
+        if r["outcome"] == "done" and not r["is_target"]
+    ]
     target = final_bags[scenario.target]
     return {
-        "scenario": scenario.name, "planner": scenario.planner.name, "seed": int(scenario.seed),
+        "scenario": scenario.name,
+        "planner": scenario.planner.name,
+        "seed": int(scenario.seed),
         "trial": trial,
         # The supervisor's verdict: it saw the target resting at its place (truth.monitor's
         # target_check, the same relations), at the instant the simulation stopped.
         "success": state.mode == EpisodeMode.DONE,
-        "actions": int(state.n_actions), "removed": removed, "target": scenario.target,
-        "sim_time_s": round(sim_time, 3), "wall_time_s": None, "reason": reason,
+        "actions": int(state.n_actions),
+        "removed": removed,
+        "target": scenario.target,
+        "sim_time_s": round(sim_time, 3),
+        "wall_time_s": None,
+        "reason": reason,
         "remove_order": list(scenario.planner.remove) or None,
         # The target went off with another bag: the simulator finds it in the drop bin, or the
         # camera saw it there.
-        "target_carried_off": bool(relations.in_drop_bin(target, scenario.drop)
-                                   or state.target_carried_off),
+        "target_carried_off": bool(
+            relations.in_drop_bin(target, scenario.drop) or state.target_carried_off
+        ),
         "target_carried_off_seen": bool(state.target_carried_off),
-        "removed_in_drop_bin": {n: relations.in_drop_bin(final_bags[n], scenario.drop)
-                                for n in removed if n in final_bags},
+        "removed_in_drop_bin": {
+            n: relations.in_drop_bin(final_bags[n], scenario.drop)
+            for n in removed
+            if n in final_bags
+        },
         "final_positions": {n: [round(float(v), 4) for v in b.p_WO] for n, b in final_bags.items()},
-        "decisions": decisions, "records": records, "figures": [],
+        "decisions": decisions,
+        "records": records,
+        "figures": [],
         "config": scenario_to_dict(scenario),
     }
 
@@ -260,9 +348,12 @@ def derived_config(seg, planner) -> dict:
     palette and the largest bag); planner: the PlannerConfig (Scenario.planner_config: how
     deep the pads may reach)."""
     return {
-        "perception": {"colors": [c.name for c in seg.colors], "target_color": seg.target_color,
-                       "bag_max_size": [round(float(v), 4) for v in seg.bag_max_size],
-                       "bag_max_thickness": round(float(seg.bag_max_thickness), 4)},
+        "perception": {
+            "colors": [c.name for c in seg.colors],
+            "target_color": seg.target_color,
+            "bag_max_size": [round(float(v), 4) for v in seg.bag_max_size],
+            "bag_max_thickness": round(float(seg.bag_max_thickness), 4),
+        },
         "planner": {"grasp": {"max_pad_depth": round(float(planner.grasp.max_pad_depth), 4)}},
     }
 
@@ -271,7 +362,7 @@ def derived_config(seg, planner) -> dict:
 # Step figures
 
 
-def _box_W(grasp) -> Optional[np.ndarray]:
+def _box_W(grasp) -> np.ndarray | None:
     if grasp is None:
         return None
     c = np.asarray(grasp.corners_W, float)
@@ -281,10 +372,15 @@ def _box_W(grasp) -> Optional[np.ndarray]:
 def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnapshot:
     """The step figure's content of one capture."""
     d, seg = cap.decision, cap.segmentation
-    snap = DecisionSnapshot(t=cap.t, rgb=cap.rgb, X_WC=cap.X_WC, intrinsics=intrinsics,
-                            title=f"{'pick' if d.ok else 'give_up'} {d.what}: {d.reason}",
-                            best_bbox_W=_box_W(d.nbo and d.nbo.best_bbox),
-                            grasp_box_W=_box_W(d.grasp))
+    snap = DecisionSnapshot(
+        t=cap.t,
+        rgb=cap.rgb,
+        X_WC=cap.X_WC,
+        intrinsics=intrinsics,
+        title=f"{'pick' if d.ok else 'give_up'} {d.what}: {d.reason}",
+        best_bbox_W=_box_W(d.nbo and d.nbo.best_bbox),
+        grasp_box_W=_box_W(d.grasp),
+    )
     r = d.region_index
     if seg is not None:
         snap.region_image = seg.region_image
@@ -305,8 +401,11 @@ def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnaps
         if not pairs:
             focus = {k for k in (seg.target_index, r) if k is not None}
             pairs = [ik for ik in (seg.compared_points or {}) if ik[0] in focus]
-        pts = [np.asarray(q, float).reshape(-1, 3)
-               for ik in pairs for q in (seg.compared_points or {}).get(ik, ())]
+        pts = [
+            np.asarray(q, float).reshape(-1, 3)
+            for ik in pairs
+            for q in (seg.compared_points or {}).get(ik, ())
+        ]
         if pts:
             snap.compared_W = np.concatenate(pts)
         if r is not None and 0 <= r < len(seg.regions):
@@ -316,14 +415,16 @@ def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnaps
     return snap
 
 
-def write_figures(result: dict, recorder: EpisodeRecorder, intrinsics: tuple, bag_labels: dict,
-                  out_dir) -> list:
+def write_figures(
+    result: dict, recorder: EpisodeRecorder, intrinsics: tuple, bag_labels: dict, out_dir
+) -> list:
     """decision_<k>.png for every decision the camera saw; returns the file names."""
     snaps = []
     for rec in result["decisions"]:
         cap = recorder.capture_at(rec["t"]) if rec["t"] is not None else None
-        snaps.append(None if cap is None or cap.rgb is None
-                     else snapshot(cap, intrinsics, bag_labels))
+        snaps.append(
+            None if cap is None or cap.rgb is None else snapshot(cap, intrinsics, bag_labels)
+        )
     m = 0.08  # the pile area and a margin: the same view in every step figure
     area = ((PILE_X[0] - m, PILE_X[1] + m), (PILE_Y[0] - m, PILE_Y[1] + m))
     return [Path(f).name for f in draw_steps(snaps, result["decisions"], out_dir, area)]

@@ -26,12 +26,16 @@ Frames: W world (z up, table top z = 0).
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import (GeometryConfigurationVector, MeshcatVisualizer,
-                              MeshcatVisualizerParams, Rgba, Role)
+from pydrake.geometry import (
+    GeometryConfigurationVector,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    Rgba,
+    Role,
+)
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem
 
@@ -77,8 +81,9 @@ def view_pixel(p_W, width: int, height: int) -> np.ndarray:
     d = np.asarray(p_W, float).reshape(-1, 3) - VIEW_CAMERA
     focal = (height / 2) / np.tan(np.radians(VIEW_FOV_Y_DEG) / 2)
     depth = d @ f
-    return np.column_stack([width / 2 + focal * (d @ r) / depth,
-                            height / 2 - focal * (d @ u) / depth])
+    return np.column_stack(
+        [width / 2 + focal * (d @ r) / depth, height / 2 - focal * (d @ u) / depth]
+    )
 
 
 def visibility_keyframes(starts: list) -> list:
@@ -100,6 +105,7 @@ def visibility_keyframes(starts: list) -> list:
 def region_colors(n: int) -> np.ndarray:
     """(n, 3) uint8 sRGB colors of regions 0..n-1: matplotlib's tab20, as the step figures."""
     import matplotlib
+
     cmap = matplotlib.colormaps["tab20"]
     return np.array([[round(255 * v) for v in cmap(k % 20)[:3]] for k in range(n)], np.uint8)
 
@@ -115,8 +121,7 @@ def thin_xy(points, spacing: float) -> np.ndarray:
     return np.sort(first)
 
 
-def region_cloud(region_points: list, spacing: float = CLOUD_SPACING,
-                 lift: float = LIFT) -> tuple:
+def region_cloud(region_points: list, spacing: float = CLOUD_SPACING, lift: float = LIFT) -> tuple:
     """(xyz (N, 3), rgb (N, 3) uint8 sRGB) of the regions' points (each (n_i, 3) in W),
     colored by region, thinned to one point per `spacing` square of each region (the camera
     sees a bag with many more points than a replay needs), lifted by `lift`."""
@@ -137,8 +142,7 @@ def srgb_to_linear(rgb) -> np.ndarray:
     return np.round(255 * lin).astype(np.uint8)
 
 
-def ribbon(polyline, width: float = LINE_WIDTH, closed: bool = True,
-           lift: float = LIFT) -> tuple:
+def ribbon(polyline, width: float = LINE_WIDTH, closed: bool = True, lift: float = LIFT) -> tuple:
     """A flat (horizontal) ribbon `width` wide along the polyline (M, 3) in W, lifted by
     `lift`: (vertices (4S, 3), faces (2S, 3) int) of one quad per segment (S segments). WebGL
     draws lines one pixel wide whatever width they ask for; the ribbon keeps outlines visible."""
@@ -195,7 +199,7 @@ def moved_keyframes(positions: list, tolerance: float = FEM_TOLERANCE) -> list:
     return kept
 
 
-def box_top_W(grasp) -> Optional[np.ndarray]:
+def box_top_W(grasp) -> np.ndarray | None:
     """(4, 3) corners in W of a Grasp's footprint (corners_W) at its z_top, or None."""
     if grasp is None:
         return None
@@ -207,10 +211,11 @@ def box_top_W(grasp) -> Optional[np.ndarray]:
 class Overlay:
     """One Meshcat object of a decision's perception: a point cloud (a color per point, `rgb`)
     or a flat triangle mesh (`faces`, one color `rgba`)."""
+
     name: str
     vertices: np.ndarray
-    rgb: Optional[np.ndarray] = None
-    faces: Optional[np.ndarray] = None
+    rgb: np.ndarray | None = None
+    faces: np.ndarray | None = None
     rgba: tuple = (1.0, 1.0, 1.0, 1.0)
 
 
@@ -230,9 +235,13 @@ def decision_overlays(cap) -> list:
         out.append(Overlay("target_estimate", v, faces=f, rgba=(*YELLOW, 1.0)))
     elif te is not None and len(te.points):
         xyz = np.asarray(te.points, float).reshape(-1, 3) + [0.0, 0.0, 2 * LIFT]
-        out.append(Overlay("target_estimate", xyz,
-                           rgb=np.tile(np.round(255 * np.array(YELLOW)).astype(np.uint8),
-                                       (len(xyz), 1))))
+        out.append(
+            Overlay(
+                "target_estimate",
+                xyz,
+                rgb=np.tile(np.round(255 * np.array(YELLOW)).astype(np.uint8), (len(xyz), 1)),
+            )
+        )
     best_bbox = d.nbo.best_bbox if d.nbo is not None else None
     for name, grasp, color in (("best_bbox", best_bbox, TEAL), ("grasp", d.grasp, BLUE)):
         top = box_top_W(grasp)
@@ -250,6 +259,7 @@ def decision_overlays(cap) -> list:
 class FemBag:
     """What the replay needs of one FEM bag: its geometry in "deformable_positions", its color
     and its surface (ids of the FEM vertices on it, faces indexing ids)."""
+
     name: str
     geometry_id: object
     rgba: tuple
@@ -285,17 +295,20 @@ class DeformableSampler(LeafSystem):
         self.samples: list = []
         self._q = self.DeclareAbstractInputPort(
             name="deformable_positions",
-            model_value=AbstractValue.Make(GeometryConfigurationVector()))
-        self.DeclarePeriodicPublishEvent(period_sec=period, offset_sec=0.0,
-                                         publish=weak(self._publish))
+            model_value=AbstractValue.Make(GeometryConfigurationVector()),
+        )
+        self.DeclarePeriodicPublishEvent(
+            period_sec=period, offset_sec=0.0, publish=weak(self._publish)
+        )
 
     def _publish(self, context):
         q = self._q.Eval(context)
         t = context.get_time()
         if self.samples and self.samples[-1][0] == t:
             return
-        self.samples.append((t, {n: np.array(q.value(g), float).reshape(-1, 3)
-                                 for n, g in self._ids.items()}))
+        self.samples.append(
+            (t, {n: np.array(q.value(g), float).reshape(-1, 3) for n, g in self._ids.items()})
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -305,8 +318,9 @@ class DeformableSampler(LeafSystem):
 @dataclass
 class Replay:
     """The replay's systems in the episode diagram."""
+
     visualizer: MeshcatVisualizer
-    sampler: Optional[DeformableSampler] = None
+    sampler: DeformableSampler | None = None
     fem_bags: list = field(default_factory=list)
 
 
@@ -314,14 +328,19 @@ def add_replay(builder, station, meshcat, handles) -> Replay:
     """A MeshcatVisualizer of the station's illustration geometry (REPLAY_RATE frames per
     second) and, with FEM bags, a DeformableSampler on "deformable_positions"."""
     vis = MeshcatVisualizer.AddToBuilder(
-        builder, station.GetOutputPort("query_object"), meshcat,
-        MeshcatVisualizerParams(publish_period=1 / REPLAY_RATE, role=Role.kIllustration))
+        builder,
+        station.GetOutputPort("query_object"),
+        meshcat,
+        MeshcatVisualizerParams(publish_period=1 / REPLAY_RATE, role=Role.kIllustration),
+    )
     bags = fem_bags_of(handles) if handles.bag_deformables else []
     sampler = None
     if bags:
         sampler = builder.AddSystem(DeformableSampler(bags))
-        builder.Connect(station.GetOutputPort("deformable_positions"),
-                        sampler.GetInputPort("deformable_positions"))
+        builder.Connect(
+            station.GetOutputPort("deformable_positions"),
+            sampler.GetInputPort("deformable_positions"),
+        )
     return Replay(vis, sampler, bags)
 
 
@@ -374,8 +393,9 @@ def add_fem_keyframes(meshcat, animation, replay: Replay) -> int:
         kept = moved_keyframes(positions)
         paths = [f"{FEM_BAGS}/{bag.name}/{i:05d}" for i in kept]
         for path, i in zip(paths, kept):
-            meshcat.SetTriangleMesh(path, positions[i][bag.surface_ids].T, bag.faces.T,
-                                    Rgba(*bag.rgba))
+            meshcat.SetTriangleMesh(
+                path, positions[i][bag.surface_ids].T, bag.faces.T, Rgba(*bag.rgba)
+            )
         _animate_visibility(meshcat, animation, paths, [times[i] for i in kept])
         n += len(paths)
     meshcat.SetProperty(VISUALIZER_DEFORMABLES, "visible", False)

@@ -29,19 +29,22 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
+from pile_retrieval.diagrams.scenario_checks import (
+    DERIVED_PERCEPTION_FIELDS,
+    ScenarioError,
+    validate_scenario,
+)
 from pile_retrieval.diagrams.station import StationConfig
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec
+from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
 from pile_retrieval.systems.perception import SegmenterConfig
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams
 from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.registration import RegistrationConfig
 from pile_retrieval.systems.supervisor import SupervisorParams
-from pile_retrieval.diagrams.scenario_checks import (DERIVED_PERCEPTION_FIELDS, ScenarioError,
-                                                     validate_scenario)
-from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
 
 # The largest integer a field may hold (C++ int64, which Drake and numpy take).
-MAX_INT = 2 ** 63 - 1
+MAX_INT = 2**63 - 1
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "models" / "scenarios"
 LOG = logging.getLogger(__name__)
 
@@ -133,7 +136,7 @@ class Scenario:
     target: str = ""
     # The task the target is retrieved for (an object target only): one of the tasks of its
     # spec ("pour", "handover", ...); the grasp metric rates grasps for it. null: any grasp.
-    task: typing.Optional[str] = None
+    task: str | None = None
     # Where the retrieved target is placed: its centre once it rests there (W, metres); a bag
     # 4 cm thick rests with its centre 2 cm above the table. The target is let go
     # supervisor.place_release_height above it.
@@ -182,6 +185,7 @@ class Scenario:
     def object_spec(self, name: str):
         """The loaded ObjectSpec (models/household.py) of the object called `name`."""
         from pile_retrieval.models.household import load_object_spec_once
+
         return load_object_spec_once(self.object(name).spec)
 
     def item_color(self, name: str) -> list:
@@ -207,8 +211,11 @@ class Scenario:
         sizes = [b.size for b in self.bags]
         if not sizes:
             return 0.0, 0.0, 0.0
-        return (max(max(s[0], s[1]) for s in sizes), max(min(s[0], s[1]) for s in sizes),
-                max(s[2] for s in sizes))
+        return (
+            max(max(s[0], s[1]) for s in sizes),
+            max(min(s[0], s[1]) for s in sizes),
+            max(s[2] for s in sizes),
+        )
 
     def planner_config(self) -> PlannerConfig:
         """planner.config as the episode's planners take it: the pads' reach
@@ -261,8 +268,9 @@ def _check_raw(value, tp, where: str) -> None:
         return
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ScenarioError(f"field '{where or '<top level>'}' must be a mapping, got "
-                                f"{short_repr(value)}")
+            raise ScenarioError(
+                f"field '{where or '<top level>'}' must be a mapping, got {short_repr(value)}"
+            )
         hints = typing.get_type_hints(tp)
         names = [f.name for f in dataclasses.fields(tp)]
         for key, sub in value.items():
@@ -274,21 +282,27 @@ def _check_raw(value, tp, where: str) -> None:
     if origin is list:
         (item_tp,) = typing.get_args(tp)
         if not isinstance(value, list):
-            raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got "
-                                f"{short_repr(value)}")
+            raise ScenarioError(
+                f"field '{where}' must be {_article(_type_name(tp))}, got {short_repr(value)}"
+            )
         for i, item in enumerate(value):
             _check_raw(item, item_tp, f"{where}[{i}]")
         return
     if not _SCALAR_OK[tp](value):
         hint = ""
         if tp is float and isinstance(value, str) and _EXPONENT.fullmatch(value.strip()):
-            hint = (" (YAML 1.1 reads a number with an exponent as text unless it has a dot "
-                    "and a signed exponent: write 1.0e-3 or 1.0e+3)")
-        raise ScenarioError(f"field '{where}' must be {_article(_type_name(tp))}, got "
-                            f"{short_repr(value)}{hint}")
+            hint = (
+                " (YAML 1.1 reads a number with an exponent as text unless it has a dot "
+                "and a signed exponent: write 1.0e-3 or 1.0e+3)"
+            )
+        raise ScenarioError(
+            f"field '{where}' must be {_article(_type_name(tp))}, got {short_repr(value)}{hint}"
+        )
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_INT:
-        raise ScenarioError(f"field '{where}' is {short_repr(value)}, out of range; allowed: "
-                            f"{_type_name(tp)}s of magnitude below 2**63")
+        raise ScenarioError(
+            f"field '{where}' is {short_repr(value)}, out of range; allowed: "
+            f"{_type_name(tp)}s of magnitude below 2**63"
+        )
 
 
 def _promote_ints(value, tp):
@@ -321,7 +335,9 @@ def apply_overrides(raw: dict, overrides) -> dict:
     for item in overrides:
         key, sep, text = str(item).partition("=")
         if not sep or not key.strip():
-            raise ScenarioError(f"--set {item!r}: expected FIELD=VALUE, e.g. station.time_step=0.002")
+            raise ScenarioError(
+                f"--set {item!r}: expected FIELD=VALUE, e.g. station.time_step=0.002"
+            )
         try:
             value = load_yaml(text)
         except YamlError:
@@ -339,8 +355,11 @@ def _set_path(node: dict, item: str, steps: list, value) -> None:
             raise ScenarioError(f"--set {item!r}: {step!r} is not a field name")
         if not isinstance(node, dict):
             parent = ".".join(steps[:k])
-            hint = (f"a list: name an item, e.g. {parent}[0]" if isinstance(node, list)
-                    else "not a mapping")
+            hint = (
+                f"a list: name an item, e.g. {parent}[0]"
+                if isinstance(node, list)
+                else "not a mapping"
+            )
             raise ScenarioError(f"--set {item!r}: {parent} is {hint}")
         name, indices = m.group(1), [int(i) for i in re.findall(r"\d+", m.group(2))]
         if k == len(steps) - 1 and not indices:
@@ -422,8 +441,10 @@ def load_scenario(path: "str | Path", overrides=()) -> Scenario:
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read the scenario file ({e.strerror})") from None
     except UnicodeDecodeError as e:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{e.object[e.start]:02x} at offset "
-                            f"{e.start}); save the scenario as UTF-8") from None
+        raise ScenarioError(
+            f"{path}: not UTF-8 text (byte 0x{e.object[e.start]:02x} at offset "
+            f"{e.start}); save the scenario as UTF-8"
+        ) from None
     return load_scenario_text(text, str(path), overrides)
 
 
@@ -437,8 +458,7 @@ def scenario_to_dict(s: Scenario) -> dict:
 
 
 def scenario_yaml(s: Scenario) -> str:
-    return yaml.safe_dump(scenario_to_dict(s), sort_keys=False, default_flow_style=None,
-                          width=110)
+    return yaml.safe_dump(scenario_to_dict(s), sort_keys=False, default_flow_style=None, width=110)
 
 
 def perturbed(s: Scenario, trial: int) -> Scenario:
@@ -447,9 +467,12 @@ def perturbed(s: Scenario, trial: int) -> Scenario:
     seed is s.seed + trial."""
     if isinstance(trial, bool) or not isinstance(trial, (int, np.integer)) or trial < 0:
         raise ScenarioError(f"trial must be an integer >= 0, got {trial!r}")
-    out = dataclasses.replace(s, seed=s.seed + int(trial),
-                              bags=[dataclasses.replace(b) for b in s.bags],
-                              objects=[dataclasses.replace(o) for o in s.objects])
+    out = dataclasses.replace(
+        s,
+        seed=s.seed + int(trial),
+        bags=[dataclasses.replace(b) for b in s.bags],
+        objects=[dataclasses.replace(o) for o in s.objects],
+    )
     rng = np.random.default_rng(s.seed + int(trial))
     for b in out.bags + out.objects:
         dx, dy = rng.normal(0.0, s.perturbation.xy_std, size=2)

@@ -24,12 +24,19 @@ from pile_retrieval.diagrams.station import StationConfig, check_station_config
 from pile_retrieval.diagrams.task_metric import check_task_metric_spec
 from pile_retrieval.models.bags import IN_PLANE_LIMIT_DEG
 from pile_retrieval.models.strict_yaml import short_repr
-from pile_retrieval.models.world import (BIN_INNER, BIN_WALL_THICKNESS, PILE_MARGIN, PILE_X, PILE_Y,
-                                         in_pile_area, pile_area_text)
+from pile_retrieval.models.world import (
+    BIN_INNER,
+    BIN_WALL_THICKNESS,
+    PILE_MARGIN,
+    PILE_X,
+    PILE_Y,
+    in_pile_area,
+    pile_area_text,
+)
+from pile_retrieval.systems.camera import intrinsics, look_at
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasp_filters import max_object_width
 from pile_retrieval.systems.perception import check_segmenter_config
-from pile_retrieval.systems.camera import intrinsics, look_at
 from pile_retrieval.systems.pick_interface import check_pick_and_place_params
 from pile_retrieval.systems.planner import check_planner_config
 from pile_retrieval.systems.registration import check_registration_config
@@ -53,9 +60,13 @@ PLANNER_NAMES = ("nbo", "nbo-task", "baseline", "oracle", "scripted")
 # Largest in-plane rest bend per hinge of a lumped bag: its in-plane hinge travel.
 MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
 # SegmenterConfig fields that the episode fills from the scenario's camera and target.
-DERIVED_PERCEPTION_FIELDS = {"width": "camera.width", "height": "camera.height",
-                             "fov_y_deg": "camera.fov_y_deg", "depth_range": "camera.depth_range",
-                             "target_color": "target"}
+DERIVED_PERCEPTION_FIELDS = {
+    "width": "camera.width",
+    "height": "camera.height",
+    "fov_y_deg": "camera.fov_y_deg",
+    "depth_range": "camera.depth_range",
+    "target_color": "target",
+}
 # The camera must see at least this fraction of the pile area (a grid over it at z = 0, in its
 # image and inside its depth range; bags and the arm hiding it not counted).
 MIN_PILE_VIEW = 0.90
@@ -77,16 +88,19 @@ class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the file and the field."""
 
 
-def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
+def validate_scenario(s: Scenario, raw: dict | None = None) -> list:
     """Checks meaning (not syntax); raises ScenarioError naming the field; returns warnings
     (one line each). `raw`: the mapping the scenario was loaded from, to tell set fields from
     defaults."""
     if s.bag_model not in BAG_MODELS:
         raise ScenarioError(
-            f"field 'bag_model' is {s.bag_model!r}; allowed values: {', '.join(BAG_MODELS)}")
+            f"field 'bag_model' is {s.bag_model!r}; allowed values: {', '.join(BAG_MODELS)}"
+        )
     if any(ch in s.name for ch in "/\\\0") or s.name in (".", ".."):
-        raise ScenarioError(f"field 'name' is {short_repr(s.name)}; it names output files "
-                            f"(episodes/<name>_<planner>_t<k>): allowed: no '/', '\\' or NUL")
+        raise ScenarioError(
+            f"field 'name' is {short_repr(s.name)}; it names output files "
+            f"(episodes/<name>_<planner>_t<k>): allowed: no '/', '\\' or NUL"
+        )
     if s.seed < 0:
         raise ScenarioError(f"field 'seed' must be >= 0, got {s.seed}")
     if not s.bags:
@@ -94,9 +108,11 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
     _check_camera(s.camera)
     pert = (s.perturbation.xy_std, s.perturbation.yaw_std_deg)
     if not (0 <= pert[0] <= MAX_XY_STD and 0 <= pert[1] <= 180):
-        raise ScenarioError(f"fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
-                            f"must lie in [0, {MAX_XY_STD}] m and [0, 180] degrees, got "
-                            f"{list(pert)}")
+        raise ScenarioError(
+            f"fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
+            f"must lie in [0, {MAX_XY_STD}] m and [0, 180] degrees, got "
+            f"{list(pert)}"
+        )
     seen = set()
     for i, b in enumerate(s.bags):
         _check_bag(b, f"bags[{i}]", s.bag_model)
@@ -106,8 +122,9 @@ def validate_scenario(s: Scenario, raw: typing.Optional[dict] = None) -> list:
     for i, o in enumerate(s.objects):
         _check_object(o, f"objects[{i}]", s.task)
         if o.name in seen:
-            raise ScenarioError(f"field 'objects[{i}].name': {o.name!r} names a bag or "
-                                f"object already")
+            raise ScenarioError(
+                f"field 'objects[{i}].name': {o.name!r} names a bag or object already"
+            )
         seen.add(o.name)
     _check_target_and_task(s)
     _check_spawn(s)
@@ -127,8 +144,9 @@ def _vec(values, n, where, bound: float = math.inf) -> None:
     if not all(np.isfinite(values)):
         raise ScenarioError(f"field '{where}' must be finite, got {values}")
     if max(abs(v) for v in values) > bound:
-        raise ScenarioError(f"field '{where}' is {short_repr(values)}; allowed: numbers within "
-                            f"+-{bound:g}")
+        raise ScenarioError(
+            f"field '{where}' is {short_repr(values)}; allowed: numbers within +-{bound:g}"
+        )
 
 
 def _reach_ok(p) -> bool:
@@ -142,20 +160,27 @@ def _check_camera(cam: CameraConfig) -> None:
     _vec(cam.look_at, 3, "camera.look_at", WORLD_BOUND)
     _vec(cam.depth_range, 2, "camera.depth_range", WORLD_BOUND)
     if not (0 < cam.width <= MAX_IMAGE_SIDE and 0 < cam.height <= MAX_IMAGE_SIDE):
-        raise ScenarioError(f"fields 'camera.width' and 'camera.height' must lie in 1 .. "
-                            f"{MAX_IMAGE_SIDE} pixels, got {cam.width} x {cam.height}")
+        raise ScenarioError(
+            f"fields 'camera.width' and 'camera.height' must lie in 1 .. "
+            f"{MAX_IMAGE_SIDE} pixels, got {cam.width} x {cam.height}"
+        )
     if not 1.0 < cam.fov_y_deg < 170.0:
         raise ScenarioError(
-            f"field 'camera.fov_y_deg' must lie in (1, 170) degrees, got {cam.fov_y_deg}")
+            f"field 'camera.fov_y_deg' must lie in (1, 170) degrees, got {cam.fov_y_deg}"
+        )
     near, far = cam.depth_range
     if not 0 < near < far:
-        raise ScenarioError(f"field 'camera.depth_range' must be [near, far] with 0 < near < "
-                            f"far, metres, got {cam.depth_range}")
+        raise ScenarioError(
+            f"field 'camera.depth_range' must be [near, far] with 0 < near < "
+            f"far, metres, got {cam.depth_range}"
+        )
     if np.linalg.norm(np.subtract(cam.look_at, cam.position)) < 1e-6:
         raise ScenarioError("fields 'camera.position' and 'camera.look_at' coincide")
     if not cam.position[2] > 0:
-        raise ScenarioError(f"field 'camera.position' {cam.position} is not above the table top "
-                            f"(z = 0), which would hide the pile; allowed: z > 0")
+        raise ScenarioError(
+            f"field 'camera.position' {cam.position} is not above the table top "
+            f"(z = 0), which would hide the pile; allowed: z > 0"
+        )
     _check_camera_view(cam)
 
 
@@ -174,12 +199,14 @@ def _check_camera_view(cam: CameraConfig) -> None:
         raise ScenarioError(
             f"field 'camera.depth_range' {cam.depth_range}: only {seen_pc}% of the pile area "
             f"({pile_area_text()}) lies inside it as seen from camera.position "
-            f"{cam.position}; {want}")
+            f"{cam.position}; {want}"
+        )
     raise ScenarioError(
         f"fields 'camera.position' {cam.position}, 'camera.look_at' {cam.look_at} and "
         f"'camera.fov_y_deg' {cam.fov_y_deg}: the camera's view holds {in_image_pc}% of the "
         f"pile area ({pile_area_text()}); {want} (the default camera, at [0.6, 0.0, 0.95] "
-        f"looking at [0.6, 0.0, 0.0] with 45 degrees, sees all of it)")
+        f"looking at [0.6, 0.0, 0.0] with 45 degrees, sees all of it)"
+    )
 
 
 def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
@@ -190,23 +217,31 @@ def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
         raise ScenarioError(f"field '{where}.color' must lie in [0, 1], got {b.color}")
     _vec(b.size, 3, f"{where}.size")
     if not MIN_BAG_SIZE <= min(b.size) <= max(b.size) <= MAX_BAG_SIZE:
-        raise ScenarioError(f"field '{where}.size' must lie in [{MIN_BAG_SIZE}, {MAX_BAG_SIZE}] "
-                            f"m, got {b.size}")
+        raise ScenarioError(
+            f"field '{where}.size' must lie in [{MIN_BAG_SIZE}, {MAX_BAG_SIZE}] m, got {b.size}"
+        )
     if not 0 < b.mass <= MAX_BAG_MASS:
-        raise ScenarioError(f"field '{where}.mass' must lie in (0, {MAX_BAG_MASS}] kg, got "
-                            f"{b.mass}")
+        raise ScenarioError(
+            f"field '{where}.mass' must lie in (0, {MAX_BAG_MASS}] kg, got {b.mass}"
+        )
     _vec(b.xyz, 3, f"{where}.xyz")
     _vec(b.rpy_deg, 3, f"{where}.rpy_deg")
     if not (np.isfinite(b.bend_deg) and abs(b.bend_deg) <= MAX_BEND_DEG):
-        raise ScenarioError(f"field '{where}.bend_deg' must lie in [-{MAX_BEND_DEG}, "
-                            f"{MAX_BEND_DEG}] degrees, got {b.bend_deg}")
+        raise ScenarioError(
+            f"field '{where}.bend_deg' must lie in [-{MAX_BEND_DEG}, "
+            f"{MAX_BEND_DEG}] degrees, got {b.bend_deg}"
+        )
     if b.bend_deg != 0.0 and bag_model != "lumped":
-        raise ScenarioError(f"field '{where}.bend_deg' is {b.bend_deg}, but only lumped "
-                            f"bags bend in plane (bag_model is {bag_model!r})")
+        raise ScenarioError(
+            f"field '{where}.bend_deg' is {b.bend_deg}, but only lumped "
+            f"bags bend in plane (bag_model is {bag_model!r})"
+        )
     x, y, z = b.xyz
     if not in_pile_area(b.xyz):
-        raise ScenarioError(f"field '{where}.xyz': bag {b.name!r} centre ({x}, {y}) lies outside "
-                            f"the pile area ({pile_area_text()})")
+        raise ScenarioError(
+            f"field '{where}.xyz': bag {b.name!r} centre ({x}, {y}) lies outside "
+            f"the pile area ({pile_area_text()})"
+        )
     if z < 0:
         raise ScenarioError(f"field '{where}.xyz': z = {z} is below the table top (z = 0)")
 
@@ -214,6 +249,7 @@ def _check_bag(b: BagSpec, where: str, bag_model: str) -> None:
 def _check_object(o: ObjectPlacement, where: str, task) -> None:
     """Loads the spec (one line on a bad one) and checks the placement."""
     from pile_retrieval.models.household import SpecError, load_object_spec_once
+
     if not o.spec:
         raise ScenarioError(f"field '{where}.spec' is missing or empty")
     try:
@@ -225,11 +261,12 @@ def _check_object(o: ObjectPlacement, where: str, task) -> None:
     _vec(o.xyz, 3, f"{where}.xyz")
     _vec(o.rpy_deg, 3, f"{where}.rpy_deg")
     if not in_pile_area(o.xyz):
-        raise ScenarioError(f"field '{where}.xyz': object {o.name!r} at ({o.xyz[0]}, "
-                            f"{o.xyz[1]}) lies outside the pile area ({pile_area_text()})")
+        raise ScenarioError(
+            f"field '{where}.xyz': object {o.name!r} at ({o.xyz[0]}, "
+            f"{o.xyz[1]}) lies outside the pile area ({pile_area_text()})"
+        )
     if o.xyz[2] < 0:
-        raise ScenarioError(f"field '{where}.xyz': z = {o.xyz[2]} is below the table top "
-                            f"(z = 0)")
+        raise ScenarioError(f"field '{where}.xyz': z = {o.xyz[2]} is below the table top (z = 0)")
     if o.demonstrations:
         _check_demonstrations(o, spec, where, task)
 
@@ -240,6 +277,7 @@ def _check_demonstrations(o: ObjectPlacement, spec, where: str, task) -> None:
     import zipfile
 
     from pile_retrieval.diagrams.demo_scene import load_demonstrations
+
     field_ = f"field '{where}.demonstrations'"
     if not Path(o.demonstrations).is_file():
         raise ScenarioError(f"{field_}: file {o.demonstrations} not found")
@@ -247,15 +285,20 @@ def _check_demonstrations(o: ObjectPlacement, spec, where: str, task) -> None:
         d = load_demonstrations(o.demonstrations)
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         lacks = f", with no {e.args[0]!r} in it" if isinstance(e, KeyError) and e.args else ""
-        raise ScenarioError(f"{field_}: {o.demonstrations} is not a demonstration set (an .npz "
-                            f"that diagrams/demo_scene.save_demonstrations writes{lacks})") \
-            from None
+        raise ScenarioError(
+            f"{field_}: {o.demonstrations} is not a demonstration set (an .npz "
+            f"that diagrams/demo_scene.save_demonstrations writes{lacks})"
+        ) from None
     if d.object != spec.name:
-        raise ScenarioError(f"{field_}: {o.demonstrations} holds demonstrations of object "
-                            f"{d.object!r}, not of {spec.name!r} ({o.spec})")
+        raise ScenarioError(
+            f"{field_}: {o.demonstrations} holds demonstrations of object "
+            f"{d.object!r}, not of {spec.name!r} ({o.spec})"
+        )
     if task is not None and d.task != task:
-        raise ScenarioError(f"{field_}: {o.demonstrations} holds demonstrations of task "
-                            f"{d.task!r}; the scenario's task is {task!r}")
+        raise ScenarioError(
+            f"{field_}: {o.demonstrations} holds demonstrations of task "
+            f"{d.task!r}; the scenario's task is {task!r}"
+        )
 
 
 def _check_target_and_task(s: Scenario) -> None:
@@ -263,44 +306,59 @@ def _check_target_and_task(s: Scenario) -> None:
     if s.target not in bags + objects:
         raise ScenarioError(
             f"field 'target' is {s.target!r}, which names no bag or object; bags: "
-            f"{', '.join(bags)}" + (f"; objects: {', '.join(objects)}" if objects else ""))
+            f"{', '.join(bags)}" + (f"; objects: {', '.join(objects)}" if objects else "")
+        )
     if s.task is None:
         return
     if s.target not in objects:
-        raise ScenarioError(f"field 'task' is {s.task!r}, but the target {s.target!r} is a "
-                            f"bag; tasks belong to object targets (objects: "
-                            f"{', '.join(objects) or 'none'})")
+        raise ScenarioError(
+            f"field 'task' is {s.task!r}, but the target {s.target!r} is a "
+            f"bag; tasks belong to object targets (objects: "
+            f"{', '.join(objects) or 'none'})"
+        )
     spec = s.object_spec(s.target)
     if s.task not in spec.tasks:
-        raise ScenarioError(f"field 'task' is {s.task!r}, which the target's spec "
-                            f"{s.object(s.target).spec} does not define; allowed values: "
-                            f"{', '.join(sorted(spec.tasks))}")
+        raise ScenarioError(
+            f"field 'task' is {s.task!r}, which the target's spec "
+            f"{s.object(s.target).spec} does not define; allowed values: "
+            f"{', '.join(sorted(spec.tasks))}"
+        )
 
 
 def _check_planner(s: Scenario) -> None:
     names = s.item_names
     if s.planner.name not in PLANNER_NAMES:
-        raise ScenarioError(f"field 'planner.name' is {s.planner.name!r}; allowed values: "
-                            f"{', '.join(PLANNER_NAMES)}")
+        raise ScenarioError(
+            f"field 'planner.name' is {s.planner.name!r}; allowed values: "
+            f"{', '.join(PLANNER_NAMES)}"
+        )
     for i, n in enumerate(s.planner.remove):
         where = f"planner.remove[{i}]"
         if n not in names:
-            raise ScenarioError(f"field '{where}' is {n!r}, which names no bag or object; "
-                                f"allowed: {', '.join(names)}")
+            raise ScenarioError(
+                f"field '{where}' is {n!r}, which names no bag or object; "
+                f"allowed: {', '.join(names)}"
+            )
         if n == s.target:
             raise ScenarioError(f"field '{where}' is the target {n!r}; it is retrieved last anyway")
         if n in s.planner.remove[:i]:
             raise ScenarioError(f"field '{where}': {n!r} is listed twice")
     if s.planner.name == "nbo-task" and not (s.target_is_object and s.task):
-        raise ScenarioError("field 'planner.name' is 'nbo-task', which needs an object target "
-                            "with a task (fields 'objects', 'target', 'task')")
+        raise ScenarioError(
+            "field 'planner.name' is 'nbo-task', which needs an object target "
+            "with a task (fields 'objects', 'target', 'task')"
+        )
     if not s.station.render and s.planner.name != "scripted":
-        raise ScenarioError(f"field 'station.render' is false, but the {s.planner.name!r} "
-                            f"planner's episode reads the camera; allowed: true (only the "
-                            f"scripted planner runs without the camera)")
+        raise ScenarioError(
+            f"field 'station.render' is false, but the {s.planner.name!r} "
+            f"planner's episode reads the camera; allowed: true (only the "
+            f"scripted planner runs without the camera)"
+        )
     if s.planner.remove and s.planner.name != "scripted":
-        raise ScenarioError(f"field 'planner.remove' is only read by the scripted planner "
-                            f"(planner.name is {s.planner.name!r})")
+        raise ScenarioError(
+            f"field 'planner.remove' is only read by the scripted planner "
+            f"(planner.name is {s.planner.name!r})"
+        )
 
 
 def widest_graspable(s: Scenario) -> float:
@@ -313,19 +371,25 @@ def _check_widths(s: Scenario) -> list:
     """Raises for a target wider than the gripper can take; returns a warning per other bag
     that wide (it can never be removed, though it may not need to be)."""
     w = widest_graspable(s)
-    why = (f"station.gripper.max_opening {s.station.gripper.max_opening} less 2 x "
-           f"planner.config.grasp.clearance {s.planner.config.grasp.clearance}")
+    why = (
+        f"station.gripper.max_opening {s.station.gripper.max_opening} less 2 x "
+        f"planner.config.grasp.clearance {s.planner.config.grasp.clearance}"
+    )
     out = []
     for i, b in enumerate(s.bags):
         width = min(b.size[:2])
         if width <= w + 1e-9:
             continue
         if b.name == s.target:
-            raise ScenarioError(f"field 'bags[{i}].size': the target {b.name!r} is {width} m "
-                                f"wide, wider than the widest bag the gripper can take ({w:.3f} "
-                                f"m: {why})")
-        out.append(f"field 'bags[{i}].size': bag {b.name!r} is {width} m wide, wider than the "
-                   f"widest bag the gripper can take ({w:.3f} m); it can never be removed")
+            raise ScenarioError(
+                f"field 'bags[{i}].size': the target {b.name!r} is {width} m "
+                f"wide, wider than the widest bag the gripper can take ({w:.3f} "
+                f"m: {why})"
+            )
+        out.append(
+            f"field 'bags[{i}].size': bag {b.name!r} is {width} m wide, wider than the "
+            f"widest bag the gripper can take ({w:.3f} m); it can never be removed"
+        )
     return out
 
 
@@ -336,17 +400,21 @@ def _check_target_color(s: Scenario) -> None:
     whose entry the segmenter takes for the target (target_palette_index) is not that close to
     the target's color."""
     from pile_retrieval.systems.color_matching import color_distance, target_palette_index
+
     p = s.perception
     target = np.asarray(s.item_color(s.target), float)
 
     def dist(rgb) -> float:
-        return float(color_distance(target, np.asarray(rgb, float),
-                                    p.color_brightness_weight)[0, 0])
+        return float(
+            color_distance(target, np.asarray(rgb, float), p.color_brightness_weight)[0, 0]
+        )
 
     # (field holding the color, what it is, name, color)
     items = [(f"bags[{i}].color", "bag", b.name, b.color) for i, b in enumerate(s.bags)]
-    items += [(f"objects[{i}].spec", "object", o.name, s.object_spec(o.name).color)
-              for i, o in enumerate(s.objects)]
+    items += [
+        (f"objects[{i}].spec", "object", o.name, s.object_spec(o.name).color)
+        for i, o in enumerate(s.objects)
+    ]
     for where, kind, name, color in items:
         d = dist(color)
         if name != s.target and d < p.color_max_dist:
@@ -354,7 +422,8 @@ def _check_target_color(s: Scenario) -> None:
                 f"field '{where}': {kind} {name!r} of color {list(color)} is {d:.2f} from the "
                 f"target's color {target.tolist()} (perception.color_max_dist "
                 f"{p.color_max_dist}): the robot tells the target by its color and could not "
-                f"tell them apart; give one of them another color")
+                f"tell them apart; give one of them another color"
+            )
     if p.colors:
         near = p.colors[target_palette_index([c.rgb for c in p.colors], target)]
         if dist(near.rgb) > p.color_max_dist:
@@ -362,7 +431,8 @@ def _check_target_color(s: Scenario) -> None:
                 f"field 'perception.colors': the entry the robot takes for the target's color "
                 f"{target.tolist()} (the nearest in RGB), {near.name!r}, is "
                 f"{dist(near.rgb):.2f} from it, farther than perception.color_max_dist "
-                f"({p.color_max_dist}): the robot could never see the target; add its color")
+                f"({p.color_max_dist}): the robot could never see the target; add its color"
+            )
 
 
 def _check_system_configs(s: Scenario, raw: dict) -> None:
@@ -370,13 +440,15 @@ def _check_system_configs(s: Scenario, raw: dict) -> None:
     for key, where in DERIVED_PERCEPTION_FIELDS.items():
         if key in (raw.get("perception") or {}):
             raise ScenarioError(f"field 'perception.{key}' is set from '{where}'; set it there")
-    checks = (("station", lambda: check_station_config(s.station)),
-              ("perception", lambda: check_segmenter_config(s.perception)),
-              ("registration", lambda: check_registration_config(s.registration)),
-              ("planner.config", lambda: check_planner_config(s.planner.config, s.station.gripper)),
-              ("pick_and_place", lambda: check_pick_and_place_params(s.pick_and_place)),
-              ("supervisor", lambda: check_supervisor_params(s.supervisor)),
-              ("grasp_metric", lambda: check_task_metric_spec(s.grasp_metric)))
+    checks = (
+        ("station", lambda: check_station_config(s.station)),
+        ("perception", lambda: check_segmenter_config(s.perception)),
+        ("registration", lambda: check_registration_config(s.registration)),
+        ("planner.config", lambda: check_planner_config(s.planner.config, s.station.gripper)),
+        ("pick_and_place", lambda: check_pick_and_place_params(s.pick_and_place)),
+        ("supervisor", lambda: check_supervisor_params(s.supervisor)),
+        ("grasp_metric", lambda: check_task_metric_spec(s.grasp_metric)),
+    )
     for prefix, check in checks:
         try:
             check()
@@ -387,8 +459,9 @@ def _check_system_configs(s: Scenario, raw: dict) -> None:
 def _check_spawn(s: Scenario) -> None:
     """Rejects bags whose spawn boxes (size at xyz, rpy_deg) reach into the table or into each
     other deeper than SPAWN_OVERLAP_TOLERANCE."""
-    c, R, h = geom.box_frames([b.size for b in s.bags], [b.xyz for b in s.bags],
-                              [b.rpy_deg for b in s.bags])
+    c, R, h = geom.box_frames(
+        [b.size for b in s.bags], [b.xyz for b in s.bags], [b.rpy_deg for b in s.bags]
+    )
     tol = SPAWN_OVERLAP_TOLERANCE
     allowed = f"allowed: at most {tol * 1e3:.0f} mm"
     low = geom.lowest_z(c, R, h)
@@ -396,7 +469,8 @@ def _check_spawn(s: Scenario) -> None:
         raise ScenarioError(
             f"field 'bags[{k}].xyz': bag {s.bags[k].name!r} spawns {-low[k] * 1e3:.0f} mm into "
             f"the table (its box, size {s.bags[k].size} at rpy_deg {s.bags[k].rpy_deg}, "
-            f"reaches z = {low[k]:.3f} m); {allowed}")
+            f"reaches z = {low[k]:.3f} m); {allowed}"
+        )
     i, j, depth = geom.box_penetration(c, R, h)
     bad = np.flatnonzero(depth > tol)
     if len(bad):
@@ -405,7 +479,8 @@ def _check_spawn(s: Scenario) -> None:
         raise ScenarioError(
             f"fields 'bags[{a}].xyz' and 'bags[{b}].xyz': bags {s.bags[a].name!r} and "
             f"{s.bags[b].name!r} spawn {d * 1e3:.0f} mm inside each other{more} (their boxes: "
-            f"size at xyz, rpy_deg); {allowed}: move one aside, or up onto the other")
+            f"size at xyz, rpy_deg); {allowed}: move one aside, or up onto the other"
+        )
 
 
 def _check_object_spawn(s: Scenario) -> None:
@@ -415,20 +490,23 @@ def _check_object_spawn(s: Scenario) -> None:
     from pydrake.math import RigidTransform, RollPitchYaw
 
     from pile_retrieval.models.meshes import MeshError, convex_pieces
+
     if not s.objects:
         return
     tol = SPAWN_OVERLAP_TOLERANCE
     allowed = f"allowed: at most {tol * 1e3:.0f} mm"
     span = math.hypot(PILE_X[1] - PILE_X[0], PILE_Y[1] - PILE_Y[0])
-    c, R, h = geom.box_frames([b.size for b in s.bags], [b.xyz for b in s.bags],
-                              [b.rpy_deg for b in s.bags])
+    c, R, h = geom.box_frames(
+        [b.size for b in s.bags], [b.xyz for b in s.bags], [b.rpy_deg for b in s.bags]
+    )
     for k, o in enumerate(s.objects):
         where = f"objects[{k}]"
         try:
             pieces = convex_pieces(s.object_spec(o.name).mesh)
         except MeshError as e:  # its text names the copy Drake renders: name the spec instead
-            raise ScenarioError(f"field '{where}.spec': {o.spec}: field 'mesh': "
-                                f"{str(e).split(': ', 1)[-1]}") from None
+            raise ScenarioError(
+                f"field '{where}.spec': {o.spec}: field 'mesh': {str(e).split(': ', 1)[-1]}"
+            ) from None
         X = RigidTransform(RollPitchYaw(np.radians(o.rpy_deg)), o.xyz).GetAsMatrix4()
         p = np.vstack(pieces) @ X[:3, :3].T + X[:3, 3]
         size = p.max(axis=0) - p.min(axis=0)
@@ -436,12 +514,14 @@ def _check_object_spawn(s: Scenario) -> None:
             raise ScenarioError(
                 f"field '{where}.spec': object {o.name!r} is {size[0]:.3g} x {size[1]:.3g} x "
                 f"{size[2]:.3g} m, larger than the pile area ({span:.2f} m across): meshes are "
-                f"in metres (is {o.spec} in millimetres?)")
+                f"in metres (is {o.spec} in millimetres?)"
+            )
         if p[:, 2].min() < -tol:
             raise ScenarioError(
                 f"field '{where}.xyz': object {o.name!r} spawns {-p[:, 2].min() * 1e3:.0f} mm "
                 f"into the table (its collision pieces at xyz {o.xyz}, rpy_deg {o.rpy_deg} reach "
-                f"z = {p[:, 2].min():.3f} m); {allowed}: raise it")
+                f"z = {p[:, 2].min():.3f} m); {allowed}: raise it"
+            )
         for j in range(len(s.bags)):
             local = np.abs((p - c[j]) @ R[j])
             depth = float(np.max(np.min(h[j] - local, axis=1), initial=-np.inf))
@@ -449,7 +529,8 @@ def _check_object_spawn(s: Scenario) -> None:
                 raise ScenarioError(
                     f"fields '{where}.xyz' and 'bags[{j}].xyz': object {o.name!r} and bag "
                     f"{s.bags[j].name!r} spawn {depth * 1e3:.0f} mm inside each other; "
-                    f"{allowed}: move one aside, or up onto the other")
+                    f"{allowed}: move one aside, or up onto the other"
+                )
 
 
 def _check_place_drop(s: Scenario) -> None:
@@ -461,30 +542,35 @@ def _check_place_drop(s: Scenario) -> None:
             raise ScenarioError(
                 f"field '{key}' {p} is out of the arm's reach (horizontal distance from the "
                 f"base >= {REACH_MIN_XY} m, distance from the shoulder <= {REACH_MAX} m, "
-                f"z in [{REACH_Z[0]}, {REACH_Z[1]}])")
+                f"z in [{REACH_Z[0]}, {REACH_Z[1]}])"
+            )
     if in_pile_area(s.place, PILE_MARGIN):
         raise ScenarioError(
             f"field 'place' {s.place} lies in the pile area ({pile_area_text()}) or within "
-            f"{PILE_MARGIN} m of it, where a bag counts as still in the pile; allowed: outside")
+            f"{PILE_MARGIN} m of it, where a bag counts as still in the pile; allowed: outside"
+        )
     hx, hy = (0.5 * w + BIN_WALL_THICKNESS for w in BIN_INNER)
     grid = geom.pile_grid()
     if np.any((abs(grid[:, 0] - s.drop[0]) <= hx) & (abs(grid[:, 1] - s.drop[1]) <= hy)):
         raise ScenarioError(
             f"field 'drop' {s.drop}: the drop bin around it ({2 * hx:.2f} x {2 * hy:.2f} m) "
             f"would stand in the pile area ({pile_area_text()}); allowed: a drop whose bin "
-            f"clears the pile area")
+            f"clears the pile area"
+        )
     r = _target_half_extent(s)
     if abs(s.place[0] - s.drop[0]) <= hx + r and abs(s.place[1] - s.drop[1]) <= hy + r:
         raise ScenarioError(
             f"fields 'place' {s.place} and 'drop' {s.drop}: the target set down at the place "
             f"would lie in or on the drop bin ({2 * hx:.2f} x {2 * hy:.2f} m around the drop); "
-            f"allowed: a place at least {r:.2f} m clear of the bin")
+            f"allowed: a place at least {r:.2f} m clear of the bin"
+        )
 
 
 def _target_half_extent(s: Scenario) -> float:
     """Half the largest horizontal extent of the target (a bag's size, an object's mesh), m."""
     if s.target_is_object:
         from pile_retrieval.models.meshes import read_mesh
+
         V, _ = read_mesh(s.object_spec(s.target).mesh)
         return 0.5 * float(max(np.ptp(V[:, :2], axis=0)))
     return 0.5 * max(s.target_bag.size[:2])
@@ -500,17 +586,27 @@ def _check_station_limits(c: StationConfig) -> None:
         ("gripper_force_limit", c.gripper_force_limit > 0, "a force > 0 N"),
         ("bag.cells", b.cells <= 50, "an integer in 1 .. 50"),
         ("bag.hinge_limit_deg", 0 <= b.hinge_limit_deg <= 180, "0 .. 180 degrees"),
-        ("bag.in_plane_limit_deg", MAX_BEND_DEG <= b.in_plane_limit_deg <= 180,
-         f"{MAX_BEND_DEG:g} .. 180 degrees (a bag's bend_deg may be up to {MAX_BEND_DEG:g})"),
-        ("bag.knuckle_mass_fraction",
-         0 < b.knuckle_mass_fraction and (b.cells - 1) * b.knuckle_mass_fraction < 1,
-         "a fraction > 0 that leaves the cells a share of the mass: (bag.cells - 1) x it < 1"),
-        ("bag.sphere_spacing", 0.1 <= b.sphere_spacing <= 10,
-         "0.1 .. 10 sphere radii (smaller builds tens of thousands of spheres per bag)"),
+        (
+            "bag.in_plane_limit_deg",
+            MAX_BEND_DEG <= b.in_plane_limit_deg <= 180,
+            f"{MAX_BEND_DEG:g} .. 180 degrees (a bag's bend_deg may be up to {MAX_BEND_DEG:g})",
+        ),
+        (
+            "bag.knuckle_mass_fraction",
+            0 < b.knuckle_mass_fraction and (b.cells - 1) * b.knuckle_mass_fraction < 1,
+            "a fraction > 0 that leaves the cells a share of the mass: (bag.cells - 1) x it < 1",
+        ),
+        (
+            "bag.sphere_spacing",
+            0.1 <= b.sphere_spacing <= 10,
+            "0.1 .. 10 sphere radii (smaller builds tens of thousands of spheres per bag)",
+        ),
         ("fem_divisions", max(c.fem_divisions) <= 50, "three integers in 1 .. 50"),
         ("fem_youngs_modulus", c.fem_youngs_modulus > 0, "a number > 0 Pa"),
-        ("fem_poissons_ratio", 0 <= c.fem_poissons_ratio < 0.5, "0 <= value < 0.5"))
+        ("fem_poissons_ratio", 0 <= c.fem_poissons_ratio < 0.5, "0 <= value < 0.5"),
+    )
     for name, ok, allowed in limits:
         if not ok:
-            raise ScenarioError(f"field 'station.{name}' is {short_repr(attrgetter(name)(c))}; "
-                                f"allowed: {allowed}")
+            raise ScenarioError(
+                f"field 'station.{name}' is {short_repr(attrgetter(name)(c))}; allowed: {allowed}"
+            )

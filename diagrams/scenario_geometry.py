@@ -28,8 +28,9 @@ def pile_grid(step: float = PILE_GRID_STEP) -> np.ndarray:
     return p
 
 
-def visible_fraction(points_W, X_WC, intrinsics, width: int, height: int,
-                     depth_range=None) -> float:
+def visible_fraction(
+    points_W, X_WC, intrinsics, width: int, height: int, depth_range=None
+) -> float:
     """The fraction of `points_W` (N, 3) a pinhole camera at X_WC (4x4) sees: in front of it,
     projected inside the width x height image (intrinsics (fx, fy, cx, cy), pixel centres at
     integer coordinates), and, with depth_range (near, far), at a depth strictly inside it.
@@ -48,8 +49,11 @@ def box_frames(sizes, xyzs, rpys_deg) -> tuple:
     """(centres (n, 3), rotations R_WB (n, 3, 3), half sizes (n, 3)) of boxes given as the
     scenario gives bags: full edge lengths, centre in W, roll-pitch-yaw in degrees."""
     R = np.array([RollPitchYaw(np.radians(r)).ToRotationMatrix().matrix() for r in rpys_deg])
-    return (np.asarray(xyzs, float).reshape(-1, 3), R.reshape(-1, 3, 3),
-            0.5 * np.asarray(sizes, float).reshape(-1, 3))
+    return (
+        np.asarray(xyzs, float).reshape(-1, 3),
+        R.reshape(-1, 3, 3),
+        0.5 * np.asarray(sizes, float).reshape(-1, 3),
+    )
 
 
 def box_penetration(centres, rotations, halves) -> tuple:
@@ -64,12 +68,12 @@ def box_penetration(centres, rotations, halves) -> tuple:
     i, j = np.triu_indices(len(c), 1)
     if len(i) == 0:
         return i, j, np.zeros(0)
-    A = np.swapaxes(R[i], 1, 2)   # (m, 3, 3): row k is box i's axis k in W
+    A = np.swapaxes(R[i], 1, 2)  # (m, 3, 3): row k is box i's axis k in W
     B = np.swapaxes(R[j], 1, 2)
     cross = np.cross(A[:, :, None, :], B[:, None, :, :]).reshape(-1, 9, 3)
-    axes = np.concatenate([A, B, cross], axis=1)            # (m, 15, 3)
+    axes = np.concatenate([A, B, cross], axis=1)  # (m, 15, 3)
     norm = np.linalg.norm(axes, axis=2)
-    usable = norm > 1e-9                                    # parallel edges give no axis
+    usable = norm > 1e-9  # parallel edges give no axis
     axes = axes / np.where(usable, norm, 1.0)[..., None]
     r_i = np.einsum("mak,mk->ma", np.abs(axes @ np.swapaxes(A, 1, 2)), h[i])
     r_j = np.einsum("mak,mk->ma", np.abs(axes @ np.swapaxes(B, 1, 2)), h[j])

@@ -31,40 +31,84 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import (ClippingRange, CollisionFilterDeclaration, ColorRenderCamera,
-                              DepthRange, DepthRenderCamera, MakeRenderEngineVtk,
-                              MeshcatVisualizer, MeshcatVisualizerParams,
-                              PerceptionProperties, RenderCameraCore, RenderEngineVtkParams,
-                              RenderLabel, Role, RoleAssign)
+from pydrake.geometry import (
+    ClippingRange,
+    CollisionFilterDeclaration,
+    ColorRenderCamera,
+    DepthRange,
+    DepthRenderCamera,
+    MakeRenderEngineVtk,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    PerceptionProperties,
+    RenderCameraCore,
+    RenderEngineVtkParams,
+    RenderLabel,
+    Role,
+    RoleAssign,
+)
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import (ConstantValueSource, ConstantVectorSource,
-                                        Demultiplexer, MatrixGain,
-                                        StateInterpolatorWithDiscreteDerivative)
+from pydrake.systems.primitives import (
+    ConstantValueSource,
+    ConstantVectorSource,
+    Demultiplexer,
+    MatrixGain,
+    StateInterpolatorWithDiscreteDerivative,
+)
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from pile_retrieval.models import robot
 from pile_retrieval.models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
 from pile_retrieval.models.rigid_objects import ObjectContact, add_object, placement_pose
-from pile_retrieval.models.world import BAG_LABEL_BASE, BIN_LABEL, ROBOT_LABEL, TABLE_LABEL, add_world
+from pile_retrieval.models.world import (
+    BAG_LABEL_BASE,
+    BIN_LABEL,
+    ROBOT_LABEL,
+    TABLE_LABEL,
+    add_world,
+)
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.camera import look_at
 from pile_retrieval.systems.checks import ConfigError
 
-__all__ = ["StationConfig", "StationHandles", "MakeStation", "check_station_config", "settle",
-           "STATION_INPUTS", "STATION_OUTPUTS", "BAG_LABEL_BASE", "ROBOT_LABEL",
-           "TABLE_LABEL", "BIN_LABEL"]
+__all__ = [
+    "StationConfig",
+    "StationHandles",
+    "MakeStation",
+    "check_station_config",
+    "settle",
+    "STATION_INPUTS",
+    "STATION_OUTPUTS",
+    "BAG_LABEL_BASE",
+    "ROBOT_LABEL",
+    "TABLE_LABEL",
+    "BIN_LABEL",
+]
 
 STATION_INPUTS = ("iiwa.position", "gripper.position")
-STATION_OUTPUTS = ("iiwa.position_measured", "iiwa.velocity_estimated", "iiwa.state_estimated",
-                   "iiwa.torque_measured", "gripper.state_measured", "gripper.force_measured",
-                   "camera.color_image", "camera.depth_image", "camera.label_image",
-                   "camera.X_WC", "body_poses", "body_spatial_velocities",
-                   "deformable_positions", "query_object", "contact_results", "plant.state")
+STATION_OUTPUTS = (
+    "iiwa.position_measured",
+    "iiwa.velocity_estimated",
+    "iiwa.state_estimated",
+    "iiwa.torque_measured",
+    "gripper.state_measured",
+    "gripper.force_measured",
+    "camera.color_image",
+    "camera.depth_image",
+    "camera.label_image",
+    "camera.X_WC",
+    "body_poses",
+    "body_spatial_velocities",
+    "deformable_positions",
+    "query_object",
+    "contact_results",
+    "plant.state",
+)
 
 
 @dataclass
@@ -99,9 +143,11 @@ class StationConfig:
     settle_time: float = 2.0
     # iiwa joint PD gains (implicit, in SAP): stiffness N m / rad, damping N m s / rad.
     iiwa_kp: list[float] = field(
-        default_factory=lambda: [4000.0, 4000.0, 2000.0, 2000.0, 1000.0, 500.0, 300.0])
+        default_factory=lambda: [4000.0, 4000.0, 2000.0, 2000.0, 1000.0, 500.0, 300.0]
+    )
     iiwa_kd: list[float] = field(
-        default_factory=lambda: [200.0, 200.0, 100.0, 100.0, 50.0, 25.0, 15.0])
+        default_factory=lambda: [200.0, 200.0, 100.0, 100.0, 50.0, 25.0, 15.0]
+    )
     # Add gravity-compensation torques of the arm (and gripper) as feed-forward.
     gravity_compensation: bool = True
     # The parallel-jaw gripper's geometry (opening, fingers, palm): the one description of it.
@@ -113,7 +159,8 @@ class StationConfig:
     # Arm and gripper at the start: joint angles (rad) and jaw opening (m; negative: fully
     # open, the gripper's max_opening).
     initial_iiwa_q: list[float] = field(
-        default_factory=lambda: [float(v) for v in robot.IIWA_HOME_Q])
+        default_factory=lambda: [float(v) for v in robot.IIWA_HOME_Q]
+    )
     initial_gripper_opening: float = -1.0
 
     @property
@@ -126,21 +173,22 @@ class StationConfig:
 @dataclass
 class StationHandles:
     """The built station and what its users need to reach inside it."""
+
     diagram: Diagram
     plant: MultibodyPlant
     scene_graph: object
-    scenario: object                   # the Scenario it was built from
-    iiwa: object                       # ModelInstanceIndex of the arm
-    gripper: object                    # ModelInstanceIndex of the gripper
-    bag_instances: dict                # bag name -> ModelInstanceIndex
-    bag_labels: dict                   # bag or object name -> render label value (int)
-    bag_cells: dict                    # bag name -> [RigidBody] in order along x (lumped; [] fem)
-    bag_deformables: dict              # bag name -> DeformableBodyId (fem)
-    controller_plant: MultibodyPlant   # arm + rigid gripper, for IK / gravity compensation
-    X_WC: RigidTransform               # camera pose
+    scenario: object  # the Scenario it was built from
+    iiwa: object  # ModelInstanceIndex of the arm
+    gripper: object  # ModelInstanceIndex of the gripper
+    bag_instances: dict  # bag name -> ModelInstanceIndex
+    bag_labels: dict  # bag or object name -> render label value (int)
+    bag_cells: dict  # bag name -> [RigidBody] in order along x (lumped; [] fem)
+    bag_deformables: dict  # bag name -> DeformableBodyId (fem)
+    controller_plant: MultibodyPlant  # arm + rigid gripper, for IK / gravity compensation
+    X_WC: RigidTransform  # camera pose
     meshcat: object = None
     object_instances: dict = field(default_factory=dict)  # object name -> ModelInstanceIndex
-    object_bodies: dict = field(default_factory=dict)     # object name -> RigidBody
+    object_bodies: dict = field(default_factory=dict)  # object name -> RigidBody
 
     @property
     def config(self) -> "StationConfig":
@@ -180,16 +228,33 @@ def check_station_config(c: "StationConfig") -> None:
     checks.choice(c, "contact_approximation", APPROXIMATIONS)
     checks.choice(c, "fem_contact_approximation", APPROXIMATIONS)
     checks.require(c.bag.cells >= 1, "bag.cells", c.bag.cells, "an integer >= 1")
-    checks.require(len(c.fem_divisions) == 3 and min(c.fem_divisions) >= 1, "fem_divisions",
-                   c.fem_divisions, "three integers >= 1")
+    checks.require(
+        len(c.fem_divisions) == 3 and min(c.fem_divisions) >= 1,
+        "fem_divisions",
+        c.fem_divisions,
+        "three integers >= 1",
+    )
     try:
-        checks.at_least(c.bag, ("hinge_stiffness", "hinge_damping", "in_plane_stiffness",
-                                "in_plane_damping", "contact_stiffness", "contact_dissipation",
-                                "friction"), 0.0)
+        checks.at_least(
+            c.bag,
+            (
+                "hinge_stiffness",
+                "hinge_damping",
+                "in_plane_stiffness",
+                "in_plane_damping",
+                "contact_stiffness",
+                "contact_dissipation",
+                "friction",
+            ),
+            0.0,
+        )
     except ConfigError as e:
         raise e.within("bag") from None
-    checks.at_least(c, ("fem_youngs_modulus", "gripper_kp", "gripper_kd", "gripper_force_limit",
-                        "settle_time"), 0.0)
+    checks.at_least(
+        c,
+        ("fem_youngs_modulus", "gripper_kp", "gripper_kd", "gripper_force_limit", "settle_time"),
+        0.0,
+    )
     try:
         checks.at_least(c.object_contact, ("friction", "stiffness", "dissipation"), 0.0)
     except ConfigError as e:
@@ -198,16 +263,28 @@ def check_station_config(c: "StationConfig") -> None:
         checks.length(c, name, robot.IIWA_NUM_JOINTS)
     g = c.gripper
     try:
-        checks.at_least(g, ("max_opening", "palm_depth", "palm_height", "palm_mass",
-                            "finger_mass"), 0.0, strict=True)
+        checks.at_least(
+            g,
+            ("max_opening", "palm_depth", "palm_height", "palm_mass", "finger_mass"),
+            0.0,
+            strict=True,
+        )
         checks.at_least(g, ("friction",), 0.0)
-        checks.require(len(g.finger_size) == 3 and min(g.finger_size) > 0, "finger_size",
-                       g.finger_size, "three numbers > 0")
+        checks.require(
+            len(g.finger_size) == 3 and min(g.finger_size) > 0,
+            "finger_size",
+            g.finger_size,
+            "three numbers > 0",
+        )
     except ConfigError as e:
         raise e.within("gripper") from None
     if c.initial_gripper_opening > g.max_opening:
-        checks.require(False, "initial_gripper_opening", c.initial_gripper_opening,
-                       f"at most gripper.max_opening = {g.max_opening} m (negative: fully open)")
+        checks.require(
+            False,
+            "initial_gripper_opening",
+            c.initial_gripper_opening,
+            f"at most gripper.max_opening = {g.max_opening} m (negative: fully open)",
+        )
 
 
 def _add_robot(plant: MultibodyPlant, c: StationConfig):
@@ -232,16 +309,21 @@ def _add_bags(plant: MultibodyPlant, scene_graph, scenario) -> tuple:
     deformables) by bag name."""
     c = scenario.station
     instances, labels, cells, deformables = {}, {}, {}, {}
-    fem = FemBagParams(divisions=tuple(c.fem_divisions), youngs_modulus=c.fem_youngs_modulus,
-                       poissons_ratio=c.fem_poissons_ratio, friction=c.bag.friction)
+    fem = FemBagParams(
+        divisions=tuple(c.fem_divisions),
+        youngs_modulus=c.fem_youngs_modulus,
+        poissons_ratio=c.fem_poissons_ratio,
+        friction=c.bag.friction,
+    )
     for i, spec in enumerate(scenario.bags):
         labels[spec.name] = BAG_LABEL_BASE + i
         if scenario.bag_model == "fem":
             mi, deformables[spec.name] = add_fem_bag(plant, spec, labels[spec.name], fem)
             cells[spec.name] = []
         else:
-            mi, cells[spec.name], _ = add_lumped_bag(plant, spec, labels[spec.name], c.bag,
-                                                     scene_graph)
+            mi, cells[spec.name], _ = add_lumped_bag(
+                plant, spec, labels[spec.name], c.bag, scene_graph
+            )
         instances[spec.name] = mi
     return instances, labels, cells, deformables
 
@@ -253,34 +335,46 @@ def _add_objects(plant: MultibodyPlant, scenario, labels: dict) -> tuple:
     for k, o in enumerate(scenario.objects):
         labels[o.name] = BAG_LABEL_BASE + len(scenario.bags) + k
         instances[o.name], bodies[o.name] = add_object(
-            plant, o.name, scenario.object_spec(o.name), placement_pose(o.xyz, o.rpy_deg),
-            labels[o.name], scenario.station.object_contact)
+            plant,
+            o.name,
+            scenario.object_spec(o.name),
+            placement_pose(o.xyz, o.rpy_deg),
+            labels[o.name],
+            scenario.station.object_contact,
+        )
     return instances, bodies
 
 
-def _add_controllers(builder: DiagramBuilder, plant: MultibodyPlant, iiwa, gripper,
-                     c: StationConfig):
+def _add_controllers(
+    builder: DiagramBuilder, plant: MultibodyPlant, iiwa, gripper, c: StationConfig
+):
     """Step 6: returns (iiwa controller, gripper controller, controller plant)."""
     iiwa_ctrl = builder.AddNamedSystem(
         "iiwa_controller",
-        StateInterpolatorWithDiscreteDerivative(robot.IIWA_NUM_JOINTS, plant.time_step(),
-                                                suppress_initial_transient=True))
+        StateInterpolatorWithDiscreteDerivative(
+            robot.IIWA_NUM_JOINTS, plant.time_step(), suppress_initial_transient=True
+        ),
+    )
     builder.Connect(iiwa_ctrl.get_output_port(), plant.get_desired_state_input_port(iiwa))
     controller_plant = robot.make_controller_plant(c.gripper)
     if c.gravity_compensation:
         gcomp = builder.AddNamedSystem(
             "iiwa_gravity_compensation",
-            InverseDynamics(controller_plant,
-                            InverseDynamics.InverseDynamicsMode.kGravityCompensation))
+            InverseDynamics(
+                controller_plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation
+            ),
+        )
         builder.Connect(plant.get_state_output_port(iiwa), gcomp.get_input_port_estimated_state())
-        builder.Connect(gcomp.get_output_port_generalized_force(),
-                        plant.get_actuation_input_port(iiwa))
+        builder.Connect(
+            gcomp.get_output_port_generalized_force(), plant.get_actuation_input_port(iiwa)
+        )
     else:
         zero = builder.AddNamedSystem("iiwa_feedforward", ConstantVectorSource(np.zeros(7)))
         builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(iiwa))
     # Opening o -> desired finger positions (o/2, o/2), velocities 0.
     grip_ctrl = builder.AddNamedSystem(
-        "gripper_controller", MatrixGain(np.array([[0.5], [0.5], [0.0], [0.0]])))
+        "gripper_controller", MatrixGain(np.array([[0.5], [0.5], [0.0], [0.0]]))
+    )
     builder.Connect(grip_ctrl.get_output_port(), plant.get_desired_state_input_port(gripper))
     grip_ff = builder.AddNamedSystem("gripper_feedforward", ConstantVectorSource(np.zeros(2)))
     builder.Connect(grip_ff.get_output_port(), plant.get_actuation_input_port(gripper))
@@ -292,15 +386,18 @@ def _add_measurements(builder: DiagramBuilder, plant: MultibodyPlant, iiwa, grip
     demux = builder.AddNamedSystem("iiwa_state_demux", Demultiplexer([7, 7]))
     builder.Connect(plant.get_state_output_port(iiwa), demux.get_input_port())
     grip_state = builder.AddNamedSystem(
-        "gripper_state", MatrixGain(np.array([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0]])))
+        "gripper_state", MatrixGain(np.array([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0]]))
+    )
     builder.Connect(plant.get_state_output_port(gripper), grip_state.get_input_port())
     # Squeeze force: mean of the two finger forces, positive when closing.
     grip_force = builder.AddNamedSystem("gripper_force", MatrixGain(np.array([[-0.5, -0.5]])))
     builder.Connect(plant.get_net_actuation_output_port(gripper), grip_force.get_input_port())
-    return {"iiwa.position_measured": demux.get_output_port(0),
-            "iiwa.velocity_estimated": demux.get_output_port(1),
-            "gripper.state_measured": grip_state.get_output_port(),
-            "gripper.force_measured": grip_force.get_output_port()}
+    return {
+        "iiwa.position_measured": demux.get_output_port(0),
+        "iiwa.velocity_estimated": demux.get_output_port(1),
+        "gripper.state_measured": grip_state.get_output_port(),
+        "gripper.force_measured": grip_force.get_output_port(),
+    }
 
 
 def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool):
@@ -313,11 +410,20 @@ def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool):
     scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams()))
     d_min, d_max = (float(v) for v in cam.depth_range)
     core = RenderCameraCore(
-        renderer, CameraInfo(cam.width, cam.height, np.radians(cam.fov_y_deg)),
-        ClippingRange(min(0.05, 0.5 * d_min), 1.2 * d_max), RigidTransform())
+        renderer,
+        CameraInfo(cam.width, cam.height, np.radians(cam.fov_y_deg)),
+        ClippingRange(min(0.05, 0.5 * d_min), 1.2 * d_max),
+        RigidTransform(),
+    )
     camera = builder.AddNamedSystem(
-        "camera", RgbdSensor(scene_graph.world_frame_id(), X_WC, ColorRenderCamera(core, False),
-                             DepthRenderCamera(core, DepthRange(d_min, d_max))))
+        "camera",
+        RgbdSensor(
+            scene_graph.world_frame_id(),
+            X_WC,
+            ColorRenderCamera(core, False),
+            DepthRenderCamera(core, DepthRange(d_min, d_max)),
+        ),
+    )
     builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
     return pose, camera
 
@@ -329,59 +435,84 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
     check_station_config(c)
     fem = scenario.bag_model == "fem"
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(   # 1
-        time_step=c.fem_time_step if fem else c.time_step,
-        discrete_contact_approximation=(c.fem_contact_approximation if fem
-                                        else c.contact_approximation),
-        contact_model="hydroelastic_with_fallback" if scenario.objects else "point"), builder)
-    add_world(plant, scenario)                                      # 2
-    iiwa, gripper = _add_robot(plant, c)                            # 3
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(  # 1
+            time_step=c.fem_time_step if fem else c.time_step,
+            discrete_contact_approximation=(
+                c.fem_contact_approximation if fem else c.contact_approximation
+            ),
+            contact_model="hydroelastic_with_fallback" if scenario.objects else "point",
+        ),
+        builder,
+    )
+    add_world(plant, scenario)  # 2
+    iiwa, gripper = _add_robot(plant, c)  # 3
     instances, labels, cells, deformables = _add_bags(plant, scene_graph, scenario)  # 4
     object_instances, object_bodies = _add_objects(plant, scenario, labels)
-    plant.Finalize()                                                # 5
+    plant.Finalize()  # 5
     robot_bodies = [plant.get_body(b) for mi in (iiwa, gripper) for b in plant.GetBodyIndices(mi)]
     _relabel(plant, scene_graph, robot_bodies, ROBOT_LABEL)
     scene_graph.collision_filter_manager().Apply(
-        CollisionFilterDeclaration().ExcludeWithin(plant.CollectRegisteredGeometries(robot_bodies)))
+        CollisionFilterDeclaration().ExcludeWithin(plant.CollectRegisteredGeometries(robot_bodies))
+    )
     iiwa_ctrl, grip_ctrl, controller_plant = _add_controllers(builder, plant, iiwa, gripper, c)
-    outputs = _add_measurements(builder, plant, iiwa, gripper)     # 7
+    outputs = _add_measurements(builder, plant, iiwa, gripper)  # 7
     cam_pose, camera = _add_camera(builder, scene_graph, scenario.camera, c.render)  # 8
-    if meshcat is not None:                                         # 9
+    if meshcat is not None:  # 9
         MeshcatVisualizer.AddToBuilder(
-            builder, scene_graph, meshcat,
-            MeshcatVisualizerParams(role=Role.kIllustration, prefix="station"))
-    builder.ExportInput(iiwa_ctrl.get_input_port(), "iiwa.position")   # 10
+            builder,
+            scene_graph,
+            meshcat,
+            MeshcatVisualizerParams(role=Role.kIllustration, prefix="station"),
+        )
+    builder.ExportInput(iiwa_ctrl.get_input_port(), "iiwa.position")  # 10
     builder.ExportInput(grip_ctrl.get_input_port(), "gripper.position")
-    outputs.update({
-        "iiwa.state_estimated": plant.get_state_output_port(iiwa),
-        "iiwa.torque_measured": plant.get_net_actuation_output_port(iiwa),
-        "camera.X_WC": cam_pose.get_output_port(),
-        "body_poses": plant.get_body_poses_output_port(),
-        "body_spatial_velocities": plant.get_body_spatial_velocities_output_port(),
-        "deformable_positions": plant.get_deformable_body_configuration_output_port(),
-        "query_object": scene_graph.get_query_output_port(),
-        "contact_results": plant.get_contact_results_output_port(),
-        "plant.state": plant.get_state_output_port()})
+    outputs.update(
+        {
+            "iiwa.state_estimated": plant.get_state_output_port(iiwa),
+            "iiwa.torque_measured": plant.get_net_actuation_output_port(iiwa),
+            "camera.X_WC": cam_pose.get_output_port(),
+            "body_poses": plant.get_body_poses_output_port(),
+            "body_spatial_velocities": plant.get_body_spatial_velocities_output_port(),
+            "deformable_positions": plant.get_deformable_body_configuration_output_port(),
+            "query_object": scene_graph.get_query_output_port(),
+            "contact_results": plant.get_contact_results_output_port(),
+            "plant.state": plant.get_state_output_port(),
+        }
+    )
     if camera is not None:
-        outputs.update({"camera.color_image": camera.color_image_output_port(),
-                        "camera.depth_image": camera.depth_image_32F_output_port(),
-                        "camera.label_image": camera.label_image_output_port()})
+        outputs.update(
+            {
+                "camera.color_image": camera.color_image_output_port(),
+                "camera.depth_image": camera.depth_image_32F_output_port(),
+                "camera.label_image": camera.label_image_output_port(),
+            }
+        )
     for name in STATION_OUTPUTS:
         if name in outputs:
             builder.ExportOutput(outputs[name], name)
     diagram = builder.Build()
     diagram.set_name("station")
     return StationHandles(
-        diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=scenario, iiwa=iiwa,
-        gripper=gripper, bag_instances=instances, bag_labels=labels, bag_cells=cells,
-        bag_deformables=deformables, controller_plant=controller_plant,
-        X_WC=look_at(scenario.camera.position, scenario.camera.look_at), meshcat=meshcat,
-        object_instances=object_instances, object_bodies=object_bodies)
+        diagram=diagram,
+        plant=plant,
+        scene_graph=scene_graph,
+        scenario=scenario,
+        iiwa=iiwa,
+        gripper=gripper,
+        bag_instances=instances,
+        bag_labels=labels,
+        bag_cells=cells,
+        bag_deformables=deformables,
+        controller_plant=controller_plant,
+        X_WC=look_at(scenario.camera.position, scenario.camera.look_at),
+        meshcat=meshcat,
+        object_instances=object_instances,
+        object_bodies=object_bodies,
+    )
 
 
 def settle(simulator: Simulator, duration: float) -> None:
     """Lets the pile settle: advances the simulator by `duration` seconds (the station's inputs
     must hold the arm still, e.g. fixed at the home pose)."""
     simulator.AdvanceTo(simulator.get_context().get_time() + float(duration))
-
-

@@ -15,7 +15,6 @@ and intrinsics (fx, fy, cx, cy) (systems.camera.project).
 """
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 
@@ -31,30 +30,31 @@ BLUE = (0.1, 0.3, 1.0)
 class DecisionSnapshot:
     """What one decision saw (diagrams/recording.py captures it when the supervisor is about to
     decide; the figures are drawn after the simulation from it)."""
+
     # Simulated time of the decision, s.
     t: float = 0.0
     # Camera image (H, W, 3) uint8 and the camera model: pose X_WC (4x4) and (fx, fy, cx, cy).
-    rgb: Optional[np.ndarray] = None
-    X_WC: Optional[np.ndarray] = None
+    rgb: np.ndarray | None = None
+    X_WC: np.ndarray | None = None
     intrinsics: tuple = (0.0, 0.0, 0.0, 0.0)
     # (H, W) int32 region indices (-1 background) and each region's name, or None (scripted).
-    region_image: Optional[np.ndarray] = None
+    region_image: np.ndarray | None = None
     region_names: list = field(default_factory=list)
-    target_index: Optional[int] = None
+    target_index: int | None = None
     # T_e: outline (or points) in W, (M, 3); empty when not estimated.
     target_estimate_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # *BBox and the chosen grasp's box: (4, 3) corners in W, or None.
-    best_bbox_W: Optional[np.ndarray] = None
-    grasp_box_W: Optional[np.ndarray] = None
+    best_bbox_W: np.ndarray | None = None
+    grasp_box_W: np.ndarray | None = None
     # TOPADJACENTREGION's compared points of the pairs drawn, (N, 3) in W.
     compared_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # Mask (H, W) of the selected region (or of the chosen bag, scripted planner).
-    selected_mask: Optional[np.ndarray] = None
+    selected_mask: np.ndarray | None = None
     # nbo-task: the ranked candidates' contact points in W (most suitable first), which are
     # task-suitable, and the chosen task grasp's contact point and approach (unit, W).
     task_points_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     task_suitable: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-    task_star: Optional[tuple] = None
+    task_star: tuple | None = None
     # T_e drawn as points (an object's posed mesh) instead of an outline.
     estimate_as_points: bool = False
     # Title lines.
@@ -68,8 +68,11 @@ def crop_box(snap, margin: int = 40, area_W=None) -> tuple:
     h, w = snap.rgb.shape[:2]
     if area_W is not None:
         (x0, x1), (y0, y1) = area_W
-        uv = project(np.array([[x0, y0, 0], [x0, y1, 0], [x1, y0, 0], [x1, y1, 0]]),
-                     snap.X_WC, *snap.intrinsics)
+        uv = project(
+            np.array([[x0, y0, 0], [x0, y1, 0], [x1, y0, 0], [x1, y1, 0]]),
+            snap.X_WC,
+            *snap.intrinsics,
+        )
         if len(uv) == 4:
             c0, r0 = np.floor(uv.min(axis=0) + 1e-6).astype(int)
             c1, r1 = np.ceil(uv.max(axis=0) - 1e-6).astype(int)
@@ -82,13 +85,18 @@ def crop_box(snap, margin: int = 40, area_W=None) -> tuple:
     if not m.any():
         return 0, h, 0, w
     rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-    return (max(0, rows[0] - margin), min(h, rows[-1] + 1 + margin),
-            max(0, cols[0] - margin), min(w, cols[-1] + 1 + margin))
+    return (
+        max(0, rows[0] - margin),
+        min(h, rows[-1] + 1 + margin),
+        max(0, cols[0] - margin),
+        min(w, cols[-1] + 1 + margin),
+    )
 
 
 def segmentation_rgb(snap) -> np.ndarray:
     """Regions in distinct colors over a dimmed camera image (float RGB in [0, 1])."""
     import matplotlib
+
     base = 0.35 * snap.rgb.astype(float) / 255.0 + 0.25
     if snap.region_image is None:
         return base
@@ -100,10 +108,11 @@ def segmentation_rgb(snap) -> np.ndarray:
     return base
 
 
-def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
+def draw_step(snap, path, record: dict | None = None, area_W=None) -> None:
     """Writes the five-panel figure of one decision to `path` (PNG); area_W: the table area
     ((x0, x1), (y0, y1)) in W to show (default: around the segmented regions)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
@@ -115,8 +124,13 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
         return uv - np.array([c0, r0])
 
     fig, axes = plt.subplots(1, 5, figsize=(17, 3.9))
-    titles = ["camera view", "segmentation + T_e (yellow)", "*BBox to uncover (teal)",
-              "TOPADJACENTREGION points (green)", "selected region (blue)"]
+    titles = [
+        "camera view",
+        "segmentation + T_e (yellow)",
+        "*BBox to uncover (teal)",
+        "TOPADJACENTREGION points (green)",
+        "selected region (blue)",
+    ]
     for ax, title in zip(axes, titles):
         ax.set_title(title, fontsize=9)
         ax.set_xticks([])
@@ -130,28 +144,54 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
         if snap.estimate_as_points:
             axes[1].plot(uv[:, 0], uv[:, 1], ".", color=YELLOW, ms=0.8, alpha=0.6)
         else:
-            axes[1].plot(np.r_[uv[:, 0], uv[:1, 0]], np.r_[uv[:, 1], uv[:1, 1]], "-",
-                         color=YELLOW, lw=2)
+            axes[1].plot(
+                np.r_[uv[:, 0], uv[:1, 0]], np.r_[uv[:, 1], uv[:1, 1]], "-", color=YELLOW, lw=2
+            )
     elif snap.region_image is not None:
-        axes[1].text(0.02, 0.02, "no T_e (target not seen, or taken at once)", fontsize=7,
-                     color="w", transform=axes[1].transAxes)
+        axes[1].text(
+            0.02,
+            0.02,
+            "no T_e (target not seen, or taken at once)",
+            fontsize=7,
+            color="w",
+            transform=axes[1].transAxes,
+        )
     if snap.region_image is not None:
         for k, name in enumerate(snap.region_names):
             ii, jj = np.nonzero(snap.region_image == k)
             if len(ii):
-                axes[1].text(jj.mean() - c0, ii.mean() - r0, name, fontsize=6, color="w",
-                             ha="center", va="center")
+                axes[1].text(
+                    jj.mean() - c0,
+                    ii.mean() - r0,
+                    name,
+                    fontsize=6,
+                    color="w",
+                    ha="center",
+                    va="center",
+                )
     if snap.region_image is None:  # a planner without perception (scripted)
         for ax in axes[1:4]:
-            ax.text(0.02, 0.02, "no perception (ground-truth planner)", fontsize=7, color="w",
-                    transform=ax.transAxes)
+            ax.text(
+                0.02,
+                0.02,
+                "no perception (ground-truth planner)",
+                fontsize=7,
+                color="w",
+                transform=ax.transAxes,
+            )
     # 3: *BBox.
     if snap.best_bbox_W is not None:
         uv = shifted(project(snap.best_bbox_W, snap.X_WC, *snap.intrinsics))
         axes[2].add_patch(Polygon(uv, closed=True, fill=True, fc=TEAL + (0.45,), ec=TEAL, lw=2))
     elif snap.region_image is not None:
-        axes[2].text(0.02, 0.02, "no *BBox (target not seen or graspable)", fontsize=7,
-                     color="w", transform=axes[2].transAxes)
+        axes[2].text(
+            0.02,
+            0.02,
+            "no *BBox (target not seen or graspable)",
+            fontsize=7,
+            color="w",
+            transform=axes[2].transAxes,
+        )
     if len(snap.task_points_W):
         uv = shifted(project(snap.task_points_W, snap.X_WC, *snap.intrinsics))
         n = len(uv)
@@ -179,8 +219,11 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
     for ax in axes:
         ax.set_xlim(0, c1 - c0)
         ax.set_ylim(r1 - r0, 0)
-    head = snap.title if record is None else (
-        f"decision {record.get('decision')} (t = {record.get('t')} s): {snap.title}")
+    head = (
+        snap.title
+        if record is None
+        else (f"decision {record.get('decision')} (t = {record.get('t')} s): {snap.title}")
+    )
     fig.suptitle(_wrap(head, 170), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -189,12 +232,14 @@ def draw_step(snap, path, record: Optional[dict] = None, area_W=None) -> None:
 
 def _wrap(text: str, width: int) -> str:
     import textwrap
+
     return "\n".join(textwrap.wrap(text, width)[:3])
 
 
 def draw_steps(snapshots: list, records: list, out_dir, area_W=None) -> list:
     """decision_<k>.png (k from 1) for every snapshot that is not None; returns the paths."""
     from pathlib import Path
+
     out = []
     for k, snap in enumerate(snapshots, start=1):
         if snap is None or snap.rgb is None:

@@ -18,20 +18,36 @@ the cloud the metric registers is the completed one (`completed_records`).
 # NOTE: no `from __future__ import annotations`: TaskMetricSpec is loadable with yaml_load_typed.
 
 import dataclasses
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations, load_demonstrations
+from pile_retrieval.diagrams.demo_scene import (
+    DemoConfig,
+    cached_demonstrations,
+    load_demonstrations,
+)
 from pile_retrieval.models.meshes import GENERATED_DIR
 from pile_retrieval.systems import checks
-from pile_retrieval.systems.grasp_metric import NORMALIZATIONS, GraspRecord, MetricParams, check_metric_params
-from pile_retrieval.systems.object_pose import ObjectPoseConfig, check_object_pose_config, object_model
+from pile_retrieval.systems.grasp_metric import (
+    NORMALIZATIONS,
+    GraspRecord,
+    MetricParams,
+    check_metric_params,
+)
+from pile_retrieval.systems.object_pose import (
+    ObjectPoseConfig,
+    check_object_pose_config,
+    object_model,
+)
 from pile_retrieval.systems.task_grasp_metric_system import TaskGraspMetric
-from pile_retrieval.systems.task_grasping import (TaskGraspConfig, check_task_grasp_config, demonstrated_grasps,
-                                   suitability_threshold)
+from pile_retrieval.systems.task_grasping import (
+    TaskGraspConfig,
+    check_task_grasp_config,
+    demonstrated_grasps,
+    suitability_threshold,
+)
 
 DEMO_CACHE_DIR = GENERATED_DIR / "demonstrations"
 
@@ -53,11 +69,12 @@ class TaskMetricSpec:
     # demonstration's, and the robot estimates its target's (object_pose below); "global" is
     # the thesis's start, which needs neither.
     metric: MetricParams = field(
-        default_factory=lambda: MetricParams(registration_start="object_pose"))
+        default_factory=lambda: MetricParams(registration_start="object_pose")
+    )
     # subset_k 3: a candidate on a rim is compared with the demonstrations that held the rim
     # where it does, not with every grasp around it (the suitability threshold is scored so too).
     normalization: str = "minmax"
-    subset_k: typing.Optional[int] = 3
+    subset_k: int | None = 3
     symmetry: bool = True
     # The candidate grasps, their geometry and the suitability threshold.
     candidates: TaskGraspConfig = field(default_factory=TaskGraspConfig)
@@ -69,13 +86,17 @@ class TaskMetricSpec:
 
 def check_task_metric_spec(s: TaskMetricSpec) -> None:
     checks.choice(s, "normalization", NORMALIZATIONS)
-    checks.require(s.subset_k is None or s.subset_k >= 1, "subset_k", s.subset_k,
-                   "null or an integer >= 1")
-    checks.require(s.demonstrator.grasps >= 3, "demonstrator.grasps", s.demonstrator.grasps,
-                   "an integer >= 3")
-    for prefix, check, cfg in (("metric", check_metric_params, s.metric),
-                               ("candidates", check_task_grasp_config, s.candidates),
-                               ("object_pose", check_object_pose_config, s.object_pose)):
+    checks.require(
+        s.subset_k is None or s.subset_k >= 1, "subset_k", s.subset_k, "null or an integer >= 1"
+    )
+    checks.require(
+        s.demonstrator.grasps >= 3, "demonstrator.grasps", s.demonstrator.grasps, "an integer >= 3"
+    )
+    for prefix, check, cfg in (
+        ("metric", check_metric_params, s.metric),
+        ("candidates", check_task_grasp_config, s.candidates),
+        ("object_pose", check_object_pose_config, s.object_pose),
+    ):
         try:
             check(cfg)
         except checks.ConfigError as e:
@@ -84,8 +105,9 @@ def check_task_metric_spec(s: TaskMetricSpec) -> None:
 
 def demonstrator_config(scenario) -> DemoConfig:
     """The scenario's demonstrator, with the station's gripper."""
-    return dataclasses.replace(scenario.grasp_metric.demonstrator,
-                               gripper=dataclasses.replace(scenario.station.gripper))
+    return dataclasses.replace(
+        scenario.grasp_metric.demonstrator, gripper=dataclasses.replace(scenario.station.gripper)
+    )
 
 
 def task_records(scenario, progress=None) -> list:
@@ -97,11 +119,13 @@ def task_records(scenario, progress=None) -> list:
         d = load_demonstrations(placement.demonstrations)
     else:
         cache = Path(scenario.grasp_metric.cache_dir or DEMO_CACHE_DIR)
-        d = cached_demonstrations(spec, scenario.task, demonstrator_config(scenario), cache,
-                                  progress)
+        d = cached_demonstrations(
+            spec, scenario.task, demonstrator_config(scenario), cache, progress
+        )
     g = scenario.grasp_metric
-    return completed_records(d, object_model(spec.mesh, g.surface_points).points,
-                             g.table_radius, g.table_spacing)
+    return completed_records(
+        d, object_model(spec.mesh, g.surface_points).points, g.table_radius, g.table_spacing
+    )
 
 
 def completed_records(d, surface_O: np.ndarray, table_radius: float, spacing: float) -> list:
@@ -112,8 +136,10 @@ def completed_records(d, surface_O: np.ndarray, table_radius: float, spacing: fl
     disc = np.stack([U.ravel(), V.ravel(), np.zeros(U.size)], 1)
     disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= table_radius]
     local = np.vstack([surface_O, disc])
-    return [GraspRecord(local @ X[:3, :3].T + X[:3, 3], X_CG, p, X)
-            for X, X_CG, p in zip(d.X_CO, d.X_CG, d.p_C)]
+    return [
+        GraspRecord(local @ X[:3, :3].T + X[:3, 3], X_CG, p, X)
+        for X, X_CG, p in zip(d.X_CO, d.X_CG, d.p_C)
+    ]
 
 
 def make_task_metric(scenario) -> tuple:
@@ -121,8 +147,10 @@ def make_task_metric(scenario) -> tuple:
     demonstrated grasps in O that seed the candidate sampler)."""
     g = scenario.grasp_metric
     records = task_records(scenario)
-    metric = TaskGraspMetric({scenario.task: records}, g.metric, g.normalization,
-                             g.subset_k, g.symmetry)
-    threshold = suitability_threshold(metric.demo_set(scenario.task), g.candidates, g.symmetry,
-                                      g.normalization, g.subset_k)
+    metric = TaskGraspMetric(
+        {scenario.task: records}, g.metric, g.normalization, g.subset_k, g.symmetry
+    )
+    threshold = suitability_threshold(
+        metric.demo_set(scenario.task), g.candidates, g.symmetry, g.normalization, g.subset_k
+    )
     return metric, threshold, demonstrated_grasps(records)

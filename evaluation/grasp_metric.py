@@ -79,13 +79,28 @@ def check_eval_config(cfg: EvalConfig) -> None:
     at_least(cfg, ("splits", "workers", "n_cands", "antipodal_candidates"), 1)
     at_least(cfg, ("n_demos",), 2)
     at_least(cfg, ("antipodal_scenes",), 0)
-    for f in ("splits", "workers", "n_cands", "n_demos", "antipodal_scenes", "antipodal_candidates"):
+    for f in (
+        "splits",
+        "workers",
+        "n_cands",
+        "n_demos",
+        "antipodal_scenes",
+        "antipodal_candidates",
+    ):
         require(isinstance(getattr(cfg, f), int), f, getattr(cfg, f), "an integer")
-    require(cfg.antipodal_scenes <= cfg.n_cands, "antipodal_scenes", cfg.antipodal_scenes,
-            f"at most n_cands ({cfg.n_cands}): the scenes are held-out candidates")
+    require(
+        cfg.antipodal_scenes <= cfg.n_cands,
+        "antipodal_scenes",
+        cfg.antipodal_scenes,
+        f"at most n_cands ({cfg.n_cands}): the scenes are held-out candidates",
+    )
     need = cfg.n_demos + cfg.n_cands
-    require(cfg.demo.grasps >= need, "demo.grasps", cfg.demo.grasps,
-            f"at least n_demos + n_cands = {need}")
+    require(
+        cfg.demo.grasps >= need,
+        "demo.grasps",
+        cfg.demo.grasps,
+        f"at least n_demos + n_cands = {need}",
+    )
     try:
         gm.check_metric_params(cfg.metric)
     except ConfigError as e:
@@ -108,8 +123,11 @@ def metric_params_with(overrides, base: gm.MetricParams) -> gm.MetricParams:
 def _leaf_paths(tp) -> list:
     """The dotted paths of the non-dataclass fields of the dataclass type `tp`."""
     hints = typing.get_type_hints(tp)
-    return [f"{f.name}.{sub}" if sub else f.name for f in dataclasses.fields(tp)
-            for sub in (_leaf_paths(hints[f.name]) if dataclasses.is_dataclass(hints[f.name]) else [""])]
+    return [
+        f"{f.name}.{sub}" if sub else f.name
+        for f in dataclasses.fields(tp)
+        for sub in (_leaf_paths(hints[f.name]) if dataclasses.is_dataclass(hints[f.name]) else [""])
+    ]
 
 
 def _replaced(obj, path: list, value: str, where: str):
@@ -117,10 +135,14 @@ def _replaced(obj, path: list, value: str, where: str):
     types = typing.get_type_hints(type(obj))
     name = path[0]
     if name not in types or (len(path) > 1) != dataclasses.is_dataclass(types[name]):
-        raise ConfigError(where, f"is not a MetricParams field (allowed: "
-                                 f"{', '.join(_leaf_paths(gm.MetricParams))})")
+        raise ConfigError(
+            where,
+            f"is not a MetricParams field (allowed: {', '.join(_leaf_paths(gm.MetricParams))})",
+        )
     if len(path) > 1:
-        return dataclasses.replace(obj, **{name: _replaced(getattr(obj, name), path[1:], value, where)})
+        return dataclasses.replace(
+            obj, **{name: _replaced(getattr(obj, name), path[1:], value, where)}
+        )
     tp = types[name]
     try:
         return dataclasses.replace(obj, **{name: tp(value)})
@@ -148,7 +170,9 @@ def load_specs(objects, only=None) -> list:
         specs = [s for s in specs if s.name in only]
     for s in specs:
         if len(s.tasks) < 2:
-            raise EvalError(f"object '{s.name}' has {len(s.tasks)} task(s); the evaluation needs >= 2")
+            raise EvalError(
+                f"object '{s.name}' has {len(s.tasks)} task(s); the evaluation needs >= 2"
+            )
     return specs
 
 
@@ -187,6 +211,7 @@ class ObjectPool:
     """One object's grasps, numbered globally task after task: clouds[g] is grasp g's normalised
     cloud (None: unscorable), gidx[task] the global indices of the task's usable grasps, and
     first[task] the global index of the task's first recorded grasp."""
+
     name: str
     tasks: list
     gidx: dict
@@ -209,8 +234,10 @@ def grasp_pool(spec: ObjectSpec, iso, n_demos, n_cands) -> ObjectPool:
         if n < n_demos + 2:
             raise EvalError(f"{spec.name}/{t}: only {n} usable grasps (< {n_demos + 2})")
         if n < n_demos + n_cands:
-            tqdm.write(f"warning: {spec.name}/{t}: {n_demos + n_cands - n} unscorable grasp(s); "
-                       f"{n - n_demos} candidates per split")
+            tqdm.write(
+                f"warning: {spec.name}/{t}: {n_demos + n_cands - n} unscorable grasp(s); "
+                f"{n - n_demos} candidates per split"
+            )
     return ObjectPool(spec.name, tasks, gidx, clouds, first)
 
 
@@ -229,7 +256,7 @@ def make_splits(n_per_task, tasks, n_splits, seed, n_demos, n_cands):
             perm = rng.permutation(n_per_task[t])
             # fewer candidates only if some grasps were unscorable
             nc = min(n_cands, n_per_task[t] - n_demos)
-            sp[t] = (np.sort(perm[:n_demos]), np.sort(perm[n_demos:n_demos + nc]))
+            sp[t] = (np.sort(perm[:n_demos]), np.sort(perm[n_demos : n_demos + nc]))
         out.append(sp)
     return out
 
@@ -237,7 +264,9 @@ def make_splits(n_per_task, tasks, n_splits, seed, n_demos, n_cands):
 def negatives(task, tasks, split, n_cands):
     """n_cands candidates of the object's other task(s) (evenly from each), as (task, index)."""
     others = [t for t in tasks if t != task]
-    per = [n_cands // len(others) + (1 if k < n_cands % len(others) else 0) for k in range(len(others))]
+    per = [
+        n_cands // len(others) + (1 if k < n_cands % len(others) else 0) for k in range(len(others))
+    ]
     return [(t, i) for t, n in zip(others, per) for i in split[t][1][:n]]
 
 
@@ -290,7 +319,9 @@ def _register_job(args):
 
 def pair_cache_key(spec: ObjectSpec, demo: DemoConfig, params: gm.MetricParams) -> str:
     keys = [demo_cache_key(spec, t, demo) for t in spec.tasks]
-    text = json.dumps({"demos": keys, "params": asdict(params), "v": gm.PIPELINE_VERSION}, sort_keys=True)
+    text = json.dumps(
+        {"demos": keys, "params": asdict(params), "v": gm.PIPELINE_VERSION}, sort_keys=True
+    )
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 
@@ -306,12 +337,13 @@ def register_pairs(pool: ObjectPool, key, params, pfile, executor=None, progress
     if todo:
         jobs = []
         for a in range(0, len(todo), PAIR_CHUNK):
-            part = todo[a:a + PAIR_CHUNK]
+            part = todo[a : a + PAIR_CHUNK]
             idx = sorted({i for ij in part for i in ij})
             jobs.append((key, {i: pool.clouds[i] for i in idx}, part, params))
         results = executor.map(_register_job, jobs) if executor else map(_register_job, jobs)
-        with tqdm(total=len(todo), desc=f"registrations {pool.name}", unit="pair",
-                  disable=not progress) as bar:
+        with tqdm(
+            total=len(todo), desc=f"registrations {pool.name}", unit="pair", disable=not progress
+        ) as bar:
             for part, vals, c in results:
                 pairs.update({tuple(ij): v for ij, v in zip(part, vals)})
                 cpu += c
@@ -342,8 +374,11 @@ def rank_stats(scores, labels):
     labels = np.asarray(labels, bool)
     order = np.argsort(scores, kind="stable")
     n = int(labels.sum())
-    return {"p_correct": 100.0 * labels[order[:n]].mean(), "first": bool(labels[order[0]]),
-            "ap": average_precision(scores, labels)}
+    return {
+        "p_correct": 100.0 * labels[order[:n]].mean(),
+        "first": bool(labels[order[0]]),
+        "ap": average_precision(scores, labels),
+    }
 
 
 def norm_params(pairs, D) -> dict:
@@ -356,8 +391,15 @@ def candidate_metrics(pairs, cand, demos, norm, rot_key, normalization, k):
     """(m_suit, d_rot*, d_cp*) of candidate `cand` (global index) against demo indices."""
     v = np.array([pairs[(cand, d)] for d in demos])
     rot = v[:, KEYS.index(rot_key)]
-    m, r, c, _ = gm.m_suit(rot, v[:, KEYS.index("d_cp")], v[:, KEYS.index("d_reg")],
-                           norm[rot_key], norm["d_cp"], normalization, k)
+    m, r, c, _ = gm.m_suit(
+        rot,
+        v[:, KEYS.index("d_cp")],
+        v[:, KEYS.index("d_reg")],
+        norm[rot_key],
+        norm["d_cp"],
+        normalization,
+        k,
+    )
     return {"m_suit": m, "d_rot": r, "d_cp": c}
 
 
@@ -376,15 +418,19 @@ def split_scores(pool: ObjectPool, split, n_demos, n_cands):
                     rk = gm.rot_key(sym)
 
                     def score(c, task):
-                        return candidate_metrics(pool.pairs, c, dem[task], norm[task], rk,
-                                                 normalization, k)
+                        return candidate_metrics(
+                            pool.pairs, c, dem[task], norm[task], rk, normalization, k
+                        )
 
                     ms = [score(c, t) for c in ranked]
                     st = {m: rank_stats([x[m] for x in ms], labels) for m in METRICS}
                     # classification of the task's own candidates: lowest score over the tasks
                     per = [{tt: score(c, tt) for tt in pool.tasks} for c in cands[t]]
-                    cc = {m: 100.0 * np.mean([min(pool.tasks, key=lambda tt: p[tt][m]) == t for p in per])
-                          for m in METRICS}
+                    cc = {
+                        m: 100.0
+                        * np.mean([min(pool.tasks, key=lambda tt: p[tt][m]) == t for p in per])
+                        for m in METRICS
+                    }
                     out[t, normalization, sub, sym] = (st, cc)
     return out
 
@@ -408,10 +454,19 @@ def _row(obj, task, normalization, subset, symmetry, scorer, st, cc):
     """A result row from per-split rank stats st[s][metric] and c_correct cc[s][metric]."""
     mean = lambda key: {m: float(np.mean([s[m][key] for s in st])) for m in METRICS}  # noqa: E731
     first = mean("first")
-    return {"object": obj, "task": task, "normalization": normalization, "subset": subset,
-            "symmetry": symmetry, "scorer": scorer, "p_correct": mean("p_correct"),
-            "first_rank": first, "c_correct": {m: float(np.mean([c[m] for c in cc])) for m in METRICS},
-            "map": mean("ap"), "hit1": dict(first)}
+    return {
+        "object": obj,
+        "task": task,
+        "normalization": normalization,
+        "subset": subset,
+        "symmetry": symmetry,
+        "scorer": scorer,
+        "p_correct": mean("p_correct"),
+        "first_rank": first,
+        "c_correct": {m: float(np.mean([c[m] for c in cc])) for m in METRICS},
+        "map": mean("ap"),
+        "hit1": dict(first),
+    }
 
 
 def evaluate_object(pool: ObjectPool, n_demos, n_cands, seed):
@@ -427,8 +482,13 @@ def evaluate_object(pool: ObjectPool, n_demos, n_cands, seed):
         for t, (st, cc) in random_split_scores(pool, split, n_cands, rng_rank, rng_class).items():
             rnd[t][0].append({m: st for m in METRICS})
             rnd[t][1].append({m: cc for m in METRICS})
-    rows = [_row(pool.name, t, n, sub, sym, "metric", st, cc) for (t, n, sub, sym), (st, cc) in acc.items()]
-    rows += [_row(pool.name, t, "none", "all", False, "random", st, cc) for t, (st, cc) in rnd.items()]
+    rows = [
+        _row(pool.name, t, n, sub, sym, "metric", st, cc)
+        for (t, n, sub, sym), (st, cc) in acc.items()
+    ]
+    rows += [
+        _row(pool.name, t, "none", "all", False, "random", st, cc) for t, (st, cc) in rnd.items()
+    ]
     return rows
 
 
@@ -470,8 +530,13 @@ def demo_set_of_split(pool: ObjectPool, task, split, params) -> gm.DemoSet:
     """The task's demonstrations of a split, prepared, with their normalisation parameters."""
     dem = [pool.gidx[task][i] for i in split[task][0]]
     norm = norm_params(pool.pairs, dem)
-    return gm.DemoSet(task, [gm.prepare_cloud(pool.clouds[i], params) for i in dem],
-                      norm["d_rot"], norm["d_rot_sym"], norm["d_cp"])
+    return gm.DemoSet(
+        task,
+        [gm.prepare_cloud(pool.clouds[i], params) for i in dem],
+        norm["d_rot"],
+        norm["d_rot_sym"],
+        norm["d_cp"],
+    )
 
 
 def antipodal_scene(d, i, ds: gm.DemoSet, part, cfg: EvalConfig, rng):
@@ -510,8 +575,14 @@ def antipodal_check(specs, demos, pools, cfg: EvalConfig):
             ds = demo_set_of_split(pool, t, sp, cfg.metric)
             top1, top3, base, ncand = [], [], [], []
             for k in range(min(cfg.antipodal_scenes, len(sp[t][1]))):
-                res = antipodal_scene(demos[s.name, t], recorded_index(pool, t, sp[t][1][k]), ds,
-                                      s.tasks[t].part, cfg, rng)
+                res = antipodal_scene(
+                    demos[s.name, t],
+                    recorded_index(pool, t, sp[t][1][k]),
+                    ds,
+                    s.tasks[t].part,
+                    cfg,
+                    rng,
+                )
                 if res is None:
                     continue
                 sc, lab = res
@@ -525,16 +596,28 @@ def antipodal_check(specs, demos, pools, cfg: EvalConfig):
                 base.append(float(lab.mean()))
                 ncand.append(len(sc))
             mean = lambda v: float(np.nanmean(v)) if v and not np.all(np.isnan(v)) else 0.0  # noqa: E731
-            out.append({"object": s.name, "task": t, "scenes": len(top1), "candidates": mean(ncand),
-                        "base_rate": mean(base), "top1": mean(top1), "top3": mean(top3)})
+            out.append(
+                {
+                    "object": s.name,
+                    "task": t,
+                    "scenes": len(top1),
+                    "candidates": mean(ncand),
+                    "base_rate": mean(base),
+                    "top1": mean(top1),
+                    "top3": mean(top3),
+                }
+            )
     return out
 
 
 # ---------------------------------------------------------------------------------------------
 # Tables, plot, summary.
 
-SUBSET_NAMES = {"all": "all demonstrations", "best50": "best 50% of demonstrations (by d_reg)",
-                "best3": "best 3 demonstrations (by d_reg)"}
+SUBSET_NAMES = {
+    "all": "all demonstrations",
+    "best50": "best 50% of demonstrations (by d_reg)",
+    "best3": "best 3 demonstrations (by d_reg)",
+}
 NORM_NAMES = {"minmax": "min-max", "zscore": "z-score"}
 
 
@@ -548,34 +631,55 @@ def ranking_table(rows, sub, norm, sym) -> list:
     head = f"## Ranking: {SUBSET_NAMES[sub]}, {NORM_NAMES[norm]} normalisation"
     if sym:
         head += ", gripper symmetry in d_rot (past the thesis)"
-    L = [head, "", "| Object/Task | p_correct d_rot | d_cp | m_suit | 1st rank d_rot | d_cp | m_suit "
-         "| mAP m_suit | Hit@1 m_suit |", "|---|---|---|---|---|---|---|---|---|"]
+    L = [
+        head,
+        "",
+        "| Object/Task | p_correct d_rot | d_cp | m_suit | 1st rank d_rot | d_cp | m_suit "
+        "| mAP m_suit | Hit@1 m_suit |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in sel:
         p, f = r["p_correct"], r["first_rank"]
-        L.append(f"| {r['object']}/{r['task']} | {p['d_rot']:.1f} | {p['d_cp']:.1f} | {p['m_suit']:.1f} | "
-                 f"{_tick(f['d_rot'])} | {_tick(f['d_cp'])} | {_tick(f['m_suit'])} | "
-                 f"{r['map']['m_suit']:.3f} | {r['hit1']['m_suit']:.2f} |")
+        L.append(
+            f"| {r['object']}/{r['task']} | {p['d_rot']:.1f} | {p['d_cp']:.1f} | {p['m_suit']:.1f} | "
+            f"{_tick(f['d_rot'])} | {_tick(f['d_cp'])} | {_tick(f['m_suit'])} | "
+            f"{r['map']['m_suit']:.3f} | {r['hit1']['m_suit']:.2f} |"
+        )
     if sel:
         mean = lambda key, m: np.mean([r[key][m] for r in sel])  # noqa: E731
-        L.append(f"| **mean** | {mean('p_correct', 'd_rot'):.1f} | {mean('p_correct', 'd_cp'):.1f} | "
-                 f"{mean('p_correct', 'm_suit'):.1f} | {mean('first_rank', 'd_rot'):.2f} | "
-                 f"{mean('first_rank', 'd_cp'):.2f} | {mean('first_rank', 'm_suit'):.2f} | "
-                 f"{mean('map', 'm_suit'):.3f} | {mean('hit1', 'm_suit'):.2f} |")
+        L.append(
+            f"| **mean** | {mean('p_correct', 'd_rot'):.1f} | {mean('p_correct', 'd_cp'):.1f} | "
+            f"{mean('p_correct', 'm_suit'):.1f} | {mean('first_rank', 'd_rot'):.2f} | "
+            f"{mean('first_rank', 'd_cp'):.2f} | {mean('first_rank', 'm_suit'):.2f} | "
+            f"{mean('map', 'm_suit'):.3f} | {mean('hit1', 'm_suit'):.2f} |"
+        )
     return L + [""]
 
 
 def classification_table(rows, sym) -> list:
-    L = ["## Task classification c_correct (%), min-max" + (", gripper symmetry" if sym else "")
-         + " (Table 4.5)", "",
-         "| Object/Task | all: d_rot | d_cp | m_suit | best 50%: d_rot | d_cp | m_suit | best 3: d_rot "
-         "| d_cp | m_suit |", "|---|---|---|---|---|---|---|---|---|---|"]
+    L = [
+        "## Task classification c_correct (%), min-max"
+        + (", gripper symmetry" if sym else "")
+        + " (Table 4.5)",
+        "",
+        "| Object/Task | all: d_rot | d_cp | m_suit | best 50%: d_rot | d_cp | m_suit | best 3: d_rot "
+        "| d_cp | m_suit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     base = find_rows(rows, scorer="metric", normalization="minmax", subset="all", symmetry=sym)
     means = np.zeros(3 * len(SUBSET_NAMES))
     for r in base:
         cells = []
         for sub in SUBSET_NAMES:
-            rr = find_rows(rows, scorer="metric", normalization="minmax", subset=sub, symmetry=sym,
-                           object=r["object"], task=r["task"])[0]
+            rr = find_rows(
+                rows,
+                scorer="metric",
+                normalization="minmax",
+                subset=sub,
+                symmetry=sym,
+                object=r["object"],
+                task=r["task"],
+            )[0]
             cells += [rr["c_correct"][m] for m in METRICS]
         means += np.array(cells) / len(base)
         L.append(f"| {r['object']}/{r['task']} | " + " | ".join(f"{c:.1f}" for c in cells) + " |")
@@ -585,38 +689,56 @@ def classification_table(rows, sym) -> list:
 
 def random_table(rows) -> list:
     rnd = find_rows(rows, scorer="random")
-    L = ["## Random-score baseline (same rankings and classifications, uniform random scores)", "",
-         "| Object/Task | p_correct | 1st rank (fraction) | mAP | c_correct |", "|---|---|---|---|---|"]
+    L = [
+        "## Random-score baseline (same rankings and classifications, uniform random scores)",
+        "",
+        "| Object/Task | p_correct | 1st rank (fraction) | mAP | c_correct |",
+        "|---|---|---|---|---|",
+    ]
     for r in rnd:
-        L.append(f"| {r['object']}/{r['task']} | {r['p_correct']['m_suit']:.1f} | "
-                 f"{r['first_rank']['m_suit']:.2f} | {r['map']['m_suit']:.3f} | {r['c_correct']['m_suit']:.1f} |")
+        L.append(
+            f"| {r['object']}/{r['task']} | {r['p_correct']['m_suit']:.1f} | "
+            f"{r['first_rank']['m_suit']:.2f} | {r['map']['m_suit']:.3f} | {r['c_correct']['m_suit']:.1f} |"
+        )
     if rnd:
         mean = lambda key: np.mean([r[key]["m_suit"] for r in rnd])  # noqa: E731
-        L.append(f"| **mean** | {mean('p_correct'):.1f} | {mean('first_rank'):.2f} | {mean('map'):.3f} | "
-                 f"{mean('c_correct'):.1f} |")
+        L.append(
+            f"| **mean** | {mean('p_correct'):.1f} | {mean('first_rank'):.2f} | {mean('map'):.3f} | "
+            f"{mean('c_correct'):.1f} |"
+        )
     return L + [""]
 
 
 def antipodal_table(antipodal) -> list:
     if not antipodal:
         return []
-    L = ["## Antipodal candidates ranked by m_suit (past the thesis; min-max, all demonstrations, "
-         "symmetry)", "",
-         "Candidates sampled on the isolated cloud of held-out scenes; a candidate is task-suitable if "
-         f"its contact point lies in the task's part box ({100 * PART_MARGIN:.0f} cm margin).", "",
-         "| Object/Task | scenes | candidates/scene | base rate in part | top-1 in part | top-3 precision |",
-         "|---|---|---|---|---|---|"]
+    L = [
+        "## Antipodal candidates ranked by m_suit (past the thesis; min-max, all demonstrations, "
+        "symmetry)",
+        "",
+        "Candidates sampled on the isolated cloud of held-out scenes; a candidate is task-suitable if "
+        f"its contact point lies in the task's part box ({100 * PART_MARGIN:.0f} cm margin).",
+        "",
+        "| Object/Task | scenes | candidates/scene | base rate in part | top-1 in part | top-3 precision |",
+        "|---|---|---|---|---|---|",
+    ]
     for a in antipodal:
-        L.append(f"| {a['object']}/{a['task']} | {a['scenes']} | {a['candidates']:.1f} | "
-                 f"{100 * a['base_rate']:.1f}% | {100 * a['top1']:.1f}% | {100 * a['top3']:.1f}% |")
+        L.append(
+            f"| {a['object']}/{a['task']} | {a['scenes']} | {a['candidates']:.1f} | "
+            f"{100 * a['base_rate']:.1f}% | {100 * a['top1']:.1f}% | {100 * a['top3']:.1f}% |"
+        )
     return L + [""]
 
 
 def write_tables(rows, timing, antipodal, path, n_demos, n_cands):
-    L = ["# Task-oriented grasp metric: simulated reproduction of thesis Tables 4.2-4.5", "",
-         f"Rankings of {2 * n_cands} candidates per object/task ({n_cands} of the task, {n_cands} of "
-         f"the other task(s)), {n_demos} demonstrations, averaged over the random splits. 1st rank: ✓ "
-         "if the top-ranked candidate is task-suitable in every split (else the fraction of splits).", ""]
+    L = [
+        "# Task-oriented grasp metric: simulated reproduction of thesis Tables 4.2-4.5",
+        "",
+        f"Rankings of {2 * n_cands} candidates per object/task ({n_cands} of the task, {n_cands} of "
+        f"the other task(s)), {n_demos} demonstrations, averaged over the random splits. 1st rank: ✓ "
+        "if the top-ranked candidate is task-suitable in every split (else the fraction of splits).",
+        "",
+    ]
     for sub in SUBSET_NAMES:
         for norm in gm.NORMALIZATIONS:
             L += ranking_table(rows, sub, norm, False)
@@ -625,26 +747,45 @@ def write_tables(rows, timing, antipodal, path, n_demos, n_cands):
     L += classification_table(rows, False) + classification_table(rows, True)
     L += random_table(rows) + antipodal_table(antipodal)
     L += ["## Timing", "", "| stage | value |", "|---|---|"]
-    L += [f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |" for k, v in timing.items()]
+    L += [
+        f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |"
+        for k, v in timing.items()
+    ]
     Path(path).write_text("\n".join(L) + "\n")
 
 
 def plot_rows(rows, path):
     """Bar chart of m_suit p_correct per object/task (min-max, all demonstrations)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     base = find_rows(rows, scorer="metric", normalization="minmax", subset="all", symmetry=False)
     key = lambda r: (r["object"], r["task"])  # noqa: E731
-    sym = {key(r): r for r in find_rows(rows, scorer="metric", normalization="minmax", subset="all", symmetry=True)}
+    sym = {
+        key(r): r
+        for r in find_rows(
+            rows, scorer="metric", normalization="minmax", subset="all", symmetry=True
+        )
+    }
     rnd = {key(r): r for r in find_rows(rows, scorer="random")}
     x = np.arange(len(base))
     fig, ax = plt.subplots(figsize=(max(6, 0.7 * len(base)), 4))
     ax.bar(x - 0.27, [r["p_correct"]["m_suit"] for r in base], 0.27, label="m_suit (thesis)")
-    ax.bar(x, [sym[key(r)]["p_correct"]["m_suit"] for r in base], 0.27, label="m_suit + gripper symmetry")
-    ax.bar(x + 0.27, [rnd[key(r)]["p_correct"]["m_suit"] for r in base], 0.27, label="random scores")
+    ax.bar(
+        x,
+        [sym[key(r)]["p_correct"]["m_suit"] for r in base],
+        0.27,
+        label="m_suit + gripper symmetry",
+    )
+    ax.bar(
+        x + 0.27, [rnd[key(r)]["p_correct"]["m_suit"] for r in base], 0.27, label="random scores"
+    )
     ax.axhline(95, color="k", lw=0.5, ls="--")
-    ax.set_xticks(x, [f"{r['object']}/{r['task']}" for r in base], rotation=60, ha="right", fontsize=8)
+    ax.set_xticks(
+        x, [f"{r['object']}/{r['task']}" for r in base], rotation=60, ha="right", fontsize=8
+    )
     ax.set_ylabel("p_correct (%)")
     ax.set_ylim(0, 105)
     ax.legend(fontsize=8, loc="lower right")
@@ -661,19 +802,23 @@ def summary_lines(rows) -> list:
     b50 = find_rows(rows, scorer="metric", normalization="minmax", subset="best50", symmetry=False)
     rnd = find_rows(rows, scorer="random")
     vals = lambda rs, key: [r[key]["m_suit"] for r in rs]  # noqa: E731
-    return ["summary (min-max, all demonstrations):",
-            f"  m_suit p_correct mean {np.mean(vals(sel, 'p_correct')):.1f}%, min "
-            f"{np.min(vals(sel, 'p_correct')):.1f}% ; with symmetry mean {np.mean(vals(sel_s, 'p_correct')):.1f}%, "
-            f"min {np.min(vals(sel_s, 'p_correct')):.1f}%",
-            f"  1st rank task-suitable in all splits: {sum(v == 1.0 for v in vals(sel, 'first_rank'))}/{len(sel)} rows",
-            f"  c_correct m_suit best 50%: mean {np.mean(vals(b50, 'c_correct')):.1f}%",
-            f"  random baseline p_correct mean {np.mean(vals(rnd, 'p_correct')):.1f}%, "
-            f"c_correct mean {np.mean(vals(rnd, 'c_correct')):.1f}%"]
+    return [
+        "summary (min-max, all demonstrations):",
+        f"  m_suit p_correct mean {np.mean(vals(sel, 'p_correct')):.1f}%, min "
+        f"{np.min(vals(sel, 'p_correct')):.1f}% ; with symmetry mean {np.mean(vals(sel_s, 'p_correct')):.1f}%, "
+        f"min {np.min(vals(sel_s, 'p_correct')):.1f}%",
+        f"  1st rank task-suitable in all splits: {sum(v == 1.0 for v in vals(sel, 'first_rank'))}/{len(sel)} rows",
+        f"  c_correct m_suit best 50%: mean {np.mean(vals(b50, 'c_correct')):.1f}%",
+        f"  random baseline p_correct mean {np.mean(vals(rnd, 'p_correct')):.1f}%, "
+        f"c_correct mean {np.mean(vals(rnd, 'c_correct')):.1f}%",
+    ]
 
 
 def timing_lines(timing) -> list:
-    return ["per-stage timing:"] + [f"  {k:60s} {v:.4g}" if isinstance(v, float) else f"  {k:60s} {v}"
-                                    for k, v in timing.items()]
+    return ["per-stage timing:"] + [
+        f"  {k:60s} {v:.4g}" if isinstance(v, float) else f"  {k:60s} {v}"
+        for k, v in timing.items()
+    ]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -688,7 +833,9 @@ def build_pools(specs, iso, cfg: EvalConfig, timing) -> dict:
         for s in specs:
             pool = grasp_pool(s, iso, cfg.n_demos, cfg.n_cands)
             n_per_task = {t: len(pool.gidx[t]) for t in pool.tasks}
-            pool.splits = make_splits(n_per_task, pool.tasks, cfg.splits, cfg.seed, cfg.n_demos, cfg.n_cands)
+            pool.splits = make_splits(
+                n_per_task, pool.tasks, cfg.splits, cfg.seed, cfg.n_demos, cfg.n_cands
+            )
             key = pair_cache_key(s, cfg.demo, cfg.metric)
             pfile = Path(cfg.cache) / "pairs" / f"{s.name}_{key}.npz"
             n, c = register_pairs(pool, key, cfg.metric, pfile, ex, cfg.progress)
@@ -717,7 +864,9 @@ def run(cfg: EvalConfig) -> dict:
     timing["demonstrations (record or load), s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     iso, n_iso = isolate_all(specs, demos, cfg.metric, cfg.progress)
-    timing["isolation + transform per grasp, ms"] = 1000 * (time.perf_counter() - t0) / max(n_iso, 1)
+    timing["isolation + transform per grasp, ms"] = (
+        1000 * (time.perf_counter() - t0) / max(n_iso, 1)
+    )
     timing["unscorable grasps"] = sum(v is None for lst in iso.values() for v in lst)
     pools = build_pools(specs, iso, cfg, timing)
     t0 = time.perf_counter()
@@ -732,8 +881,14 @@ def run(cfg: EvalConfig) -> dict:
         antipodal = antipodal_check(specs, demos, pools, cfg)
         timing["antipodal check, s"] = time.perf_counter() - t0
     timing["total, s"] = time.perf_counter() - t_all
-    config = {"demo": asdict(cfg.demo), "metric": asdict(cfg.metric), "objects": str(cfg.objects),
-              "splits": cfg.splits, "n_demos": cfg.n_demos, "n_cands": cfg.n_cands}
+    config = {
+        "demo": asdict(cfg.demo),
+        "metric": asdict(cfg.metric),
+        "objects": str(cfg.objects),
+        "splits": cfg.splits,
+        "n_demos": cfg.n_demos,
+        "n_cands": cfg.n_cands,
+    }
     results = {"rows": rows, "timing": timing, "antipodal": antipodal, "config": config}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     write_tables(rows, timing, antipodal, out / "tables.md", cfg.n_demos, cfg.n_cands)

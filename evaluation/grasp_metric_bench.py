@@ -22,8 +22,8 @@ pose, as in evaluation/grasp_metric.py) says which ranking serves the task.
 import dataclasses
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 from scipy.stats import spearmanr
@@ -36,7 +36,7 @@ from pile_retrieval.systems import grasp_ranking as gr
 from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError, at_least, require
 
-TARGET_S = 2.0   # issue 12: 50 candidates x 18 demonstrations
+TARGET_S = 2.0  # issue 12: 50 candidates x 18 demonstrations
 
 
 @dataclass
@@ -63,8 +63,12 @@ def check_bench_config(cfg: BenchConfig) -> None:
     for f, low in (("n_demos", 2), ("n_cands", 2), ("repeats", 1), ("reference_repeats", 1)):
         v = getattr(cfg, f)
         require(isinstance(v, int) and v >= low, f, v, f"an integer >= {low}")
-    require(cfg.normalization in gm.NORMALIZATIONS, "normalization", cfg.normalization,
-            ", ".join(gm.NORMALIZATIONS))
+    require(
+        cfg.normalization in gm.NORMALIZATIONS,
+        "normalization",
+        cfg.normalization,
+        ", ".join(gm.NORMALIZATIONS),
+    )
     require(len(cfg.cases) > 0, "cases", cfg.cases, "at least one OBJECT:TASK")
     at_least(cfg, ("seed",), 0)
     for sub, check in (("metric", gm.check_metric_params), ("rank", gr.check_rank_params)):
@@ -78,6 +82,7 @@ def check_bench_config(cfg: BenchConfig) -> None:
 class View:
     """One case's inputs: the demonstration set, the scene cloud (C) of the held-out shot, its
     candidates (X_CG, p_C) and whether each contact lies on the task's part."""
+
     name: str
     demo: gm.DemoSet
     cloud_C: np.ndarray
@@ -89,7 +94,9 @@ class View:
 def prepare_view(spec, task, cfg: BenchConfig) -> View:
     """The case's demonstration set and candidates; EvalError if no held-out shot gives n_cands."""
     tspec = spec.task(task)
-    demo_cfg = dataclasses.replace(cfg.demo, seed=cfg.seed, grasps=max(cfg.demo.grasps, cfg.n_demos + 1))
+    demo_cfg = dataclasses.replace(
+        cfg.demo, seed=cfg.seed, grasps=max(cfg.demo.grasps, cfg.n_demos + 1)
+    )
     d = cached_demonstrations(spec, task, demo_cfg, os.path.join(cfg.cache, "demos"))
     n = cfg.n_demos
     records = [gm.GraspRecord(c, X, p) for c, X, p in zip(d.clouds[:n], d.X_CG[:n], d.p_C[:n])]
@@ -108,14 +115,16 @@ def prepare_view(spec, task, cfg: BenchConfig) -> View:
         q = np.array([p for _, p in cands]) @ X_OC[:3, :3].T + X_OC[:3, 3]
         on_part = np.all(np.abs(q - tspec.part.center) <= half, axis=1)
         return View(f"{spec.name}/{task}", demo, d.clouds[i], cands, on_part, i)
-    raise EvalError(f"{spec.name}/{task}: no held-out shot (of {len(d.clouds) - n}) gives {cfg.n_cands} "
-                    f"antipodal candidates")
+    raise EvalError(
+        f"{spec.name}/{task}: no held-out shot (of {len(d.clouds) - n}) gives {cfg.n_cands} "
+        f"antipodal candidates"
+    )
 
 
 @dataclass
 class TimedRow:
     name: str
-    wall_s: float      # mean over the runs
+    wall_s: float  # mean over the runs
     wall_sd: float
     cpu_s: float
     runs: int
@@ -133,7 +142,9 @@ def timed_row(name: str, step: Callable[[], object], repeats: int):
         out = step()
         walls.append(time.perf_counter() - t)
         cpus.append(time.process_time() - c)
-    return TimedRow(name, float(np.mean(walls)), float(np.std(walls)), float(np.mean(cpus)), repeats), out
+    return TimedRow(
+        name, float(np.mean(walls)), float(np.std(walls)), float(np.mean(cpus)), repeats
+    ), out
 
 
 def agreement(reference, other) -> dict:
@@ -144,10 +155,15 @@ def agreement(reference, other) -> dict:
     rank_a = np.argsort(np.argsort(a, kind="stable"), kind="stable")
     top = min(5, len(a))
     diff = np.abs(a - b)
-    return {"spearman": float(spearmanr(a, b)[0]), "top1_same": bool(np.argmin(a) == np.argmin(b)),
-            "top1_rank": int(rank_a[np.argmin(b)]),
-            "top5": len(set(np.argsort(a)[:top]) & set(np.argsort(b)[:top])),
-            "dm_p50": float(np.median(diff)), "dm_p90": float(np.percentile(diff, 90)), "scored": int(ok.sum())}
+    return {
+        "spearman": float(spearmanr(a, b)[0]),
+        "top1_same": bool(np.argmin(a) == np.argmin(b)),
+        "top1_rank": int(rank_a[np.argmin(b)]),
+        "top5": len(set(np.argsort(a)[:top]) & set(np.argsort(b)[:top])),
+        "dm_p50": float(np.median(diff)),
+        "dm_p90": float(np.percentile(diff, 90)),
+        "scored": int(ok.sum()),
+    }
 
 
 def _m(scores):
@@ -162,30 +178,54 @@ def bench_case(view: View, cfg: BenchConfig) -> dict:
     reseeded = dataclasses.replace(c.metric, seed=c.metric.seed + 1)
 
     def shared(params=c.metric):
-        return gr.rank_candidates(view.demo, view.cloud_C, view.candidates, params, c.normalization,
-                                  None, c.symmetry, c.rank)
+        return gr.rank_candidates(
+            view.demo,
+            view.cloud_C,
+            view.candidates,
+            params,
+            c.normalization,
+            None,
+            c.symmetry,
+            c.rank,
+        )
 
     def per_candidate(params):
-        return gm.score_candidates(view.demo, view.cloud_C, view.candidates, params, c.normalization,
-                                   None, c.symmetry)
+        return gm.score_candidates(
+            view.demo, view.cloud_C, view.candidates, params, c.normalization, None, c.symmetry
+        )
+
     load0 = os.getloadavg()
     row_s, sh = timed_row("shared", shared, c.repeats)
     ref_runs, rows_r = [], []
-    for k in range(c.reference_repeats):   # one at a time: each result is kept
-        r, out = timed_row("per-candidate", lambda: per_candidate(c.metric if k == 0 else reseeded), 1)
+    for k in range(c.reference_repeats):  # one at a time: each result is kept
+        r, out = timed_row(
+            "per-candidate", lambda: per_candidate(c.metric if k == 0 else reseeded), 1
+        )
         ref_runs.append(out)
         rows_r.append(r)
-    row_r = TimedRow("per-candidate", float(np.mean([r.wall_s for r in rows_r])),
-                     float(np.std([r.wall_s for r in rows_r])), float(np.mean([r.cpu_s for r in rows_r])),
-                     len(rows_r))
+    row_r = TimedRow(
+        "per-candidate",
+        float(np.mean([r.wall_s for r in rows_r])),
+        float(np.std([r.wall_s for r in rows_r])),
+        float(np.mean([r.cpu_s for r in rows_r])),
+        len(rows_r),
+    )
     ref = _m(ref_runs[0])
-    return {"case": view.name, "shot": view.shot, "demos": len(view.demo.clouds), "cands": len(view.candidates),
-            "shared": row_s, "reference": row_r, "agree": agreement(ref, _m(sh)),
-            "floor": agreement(ref, _m(ref_runs[1])) if len(ref_runs) > 1 else None,
-            "shared_floor": agreement(_m(sh), _m(shared(reseeded))),
-            "ap_shared": average_precision(_m(sh), view.on_part),
-            "ap_reference": average_precision(ref, view.on_part),
-            "on_part": int(view.on_part.sum()), "load": (load0, os.getloadavg())}
+    return {
+        "case": view.name,
+        "shot": view.shot,
+        "demos": len(view.demo.clouds),
+        "cands": len(view.candidates),
+        "shared": row_s,
+        "reference": row_r,
+        "agree": agreement(ref, _m(sh)),
+        "floor": agreement(ref, _m(ref_runs[1])) if len(ref_runs) > 1 else None,
+        "shared_floor": agreement(_m(sh), _m(shared(reseeded))),
+        "ap_shared": average_precision(_m(sh), view.on_part),
+        "ap_reference": average_precision(ref, view.on_part),
+        "on_part": int(view.on_part.sum()),
+        "load": (load0, os.getloadavg()),
+    }
 
 
 def run(cfg: BenchConfig, extra_steps=(), progress=print) -> tuple:
@@ -195,13 +235,17 @@ def run(cfg: BenchConfig, extra_steps=(), progress=print) -> tuple:
     check_bench_config(cfg)
     specs = {s.name: s for s in load_object_dir(cfg.objects)}
     for o, t in cfg.cases:
-        require(o in specs, "cases", f"{o}:{t}", f"objects in {cfg.objects}: {', '.join(sorted(specs))}")
-        specs[o].task(t)   # SpecError naming the allowed tasks
+        require(
+            o in specs, "cases", f"{o}:{t}", f"objects in {cfg.objects}: {', '.join(sorted(specs))}"
+        )
+        specs[o].task(t)  # SpecError naming the allowed tasks
     results = []
     for o, t in cfg.cases:
         progress(f"{o}/{t}: demonstrations, demonstration set, candidates ...")
         view = prepare_view(specs[o], t, cfg)
-        progress(f"{o}/{t}: ranking {len(view.candidates)} candidates x {len(view.demo.clouds)} demonstrations ...")
+        progress(
+            f"{o}/{t}: ranking {len(view.candidates)} candidates x {len(view.demo.clouds)} demonstrations ..."
+        )
         results.append(bench_case(view, cfg))
     extra = [timed_row(name, step, cfg.repeats)[0] for name, step in extra_steps]
     return results, extra
@@ -209,8 +253,10 @@ def run(cfg: BenchConfig, extra_steps=(), progress=print) -> tuple:
 
 def table_lines(results, extra=()) -> list:
     """Markdown table of the case results (and of any extra timed steps)."""
-    head = ("| case | demos x cands | shared s (CPU) | per-candidate s (CPU) | speed-up | Spearman | "
-            "top-1 same | shared top-1's rank | top-5 overlap | abs dm_suit p50 / p90 | AP on part shared / per-cand |")
+    head = (
+        "| case | demos x cands | shared s (CPU) | per-candidate s (CPU) | speed-up | Spearman | "
+        "top-1 same | shared top-1's rank | top-5 overlap | abs dm_suit p50 / p90 | AP on part shared / per-cand |"
+    )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
         s, f, a = r["shared"], r["reference"], r["agree"]
@@ -218,17 +264,25 @@ def table_lines(results, extra=()) -> list:
             f"| {r['case']} | {r['demos']} x {r['cands']} | {s.wall_s:.2f} +- {s.wall_sd:.2f} ({s.cpu_s:.2f}) | "
             f"{f.wall_s:.1f} ({f.cpu_s:.1f}) | {f.wall_s / max(s.wall_s, 1e-9):.0f}x | {a['spearman']:.2f} | "
             f"{'yes' if a['top1_same'] else 'no'} | {a['top1_rank']} | {a['top5']}/5 | "
-            f"{a['dm_p50']:.3f} / {a['dm_p90']:.3f} | {r['ap_shared']:.2f} / {r['ap_reference']:.2f} |")
-        for key, what in (("floor", "per-candidate vs per-candidate, seed + 1"),
-                          ("shared_floor", "shared vs shared, seed + 1")):
+            f"{a['dm_p50']:.3f} / {a['dm_p90']:.3f} | {r['ap_shared']:.2f} / {r['ap_reference']:.2f} |"
+        )
+        for key, what in (
+            ("floor", "per-candidate vs per-candidate, seed + 1"),
+            ("shared_floor", "shared vs shared, seed + 1"),
+        ):
             b = r[key]
             if b:
-                lines.append(f"| {r['case']}: {what} | | | | | {b['spearman']:.2f} | "
-                             f"{'yes' if b['top1_same'] else 'no'} | {b['top1_rank']} | {b['top5']}/5 | "
-                             f"{b['dm_p50']:.3f} / {b['dm_p90']:.3f} | |")
+                lines.append(
+                    f"| {r['case']}: {what} | | | | | {b['spearman']:.2f} | "
+                    f"{'yes' if b['top1_same'] else 'no'} | {b['top1_rank']} | {b['top5']}/5 | "
+                    f"{b['dm_p50']:.3f} / {b['dm_p90']:.3f} | |"
+                )
     if extra:
         lines += ["", "| step | mean s | sd s | CPU s | runs |", "|---|---|---|---|---|"]
-        lines += [f"| {e.name} | {e.wall_s:.3f} | {e.wall_sd:.3f} | {e.cpu_s:.3f} | {e.runs} |" for e in extra]
+        lines += [
+            f"| {e.name} | {e.wall_s:.3f} | {e.wall_sd:.3f} | {e.cpu_s:.3f} | {e.runs} |"
+            for e in extra
+        ]
     return lines
 
 
@@ -237,9 +291,11 @@ def summary_lines(results) -> list:
     for r in results:
         s = r["shared"].wall_s
         l0, l1 = r["load"]
-        out.append(f"{r['case']} (shot {r['shot']}, {r['on_part']} contacts on the part): shared ranking "
-                   f"{s:.2f} s, {'within' if s <= TARGET_S else 'OVER'} the {TARGET_S:.0f} s target; "
-                   f"load average {l0[0]:.1f} -> {l1[0]:.1f} on {os.cpu_count()} cores")
+        out.append(
+            f"{r['case']} (shot {r['shot']}, {r['on_part']} contacts on the part): shared ranking "
+            f"{s:.2f} s, {'within' if s <= TARGET_S else 'OVER'} the {TARGET_S:.0f} s target; "
+            f"load average {l0[0]:.1f} -> {l1[0]:.1f} on {os.cpu_count()} cores"
+        )
     return out
 
 
@@ -256,6 +312,7 @@ def perceive_plan_step(scenario_path, overrides=("planner.name=nbo-task",)):
 
     from pile_retrieval.diagrams.episode import build_episode
     from pile_retrieval.diagrams.scenario import load_scenario
+
     s = load_scenario(scenario_path, list(overrides))
     ep = build_episode(s, figures=False)
     sim = Simulator(ep.diagram)
@@ -269,5 +326,8 @@ def perceive_plan_step(scenario_path, overrides=("planner.name=nbo-task",)):
         ep.handles.plant.SetPositions(plant_ctx, ep.handles.plant.GetPositions(plant_ctx))
         return ep.planner.GetOutputPort("decision").Eval(planner_ctx)
 
-    return f"perceive-plan step with ranking ({s.name}, {s.grasp_metric.candidates.candidates} "\
-           f"candidates)", step
+    return (
+        f"perceive-plan step with ranking ({s.name}, {s.grasp_metric.candidates.candidates} "
+        f"candidates)",
+        step,
+    )

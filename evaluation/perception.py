@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pile_retrieval.evaluation.report import ratio_ci
 from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.evaluation.report import ratio_ci
 from pile_retrieval.systems.camera import intrinsics, project
 from pile_retrieval.systems.perception import Rgb2dSegmenter, segment_rgbd
 from pile_retrieval.truth import relations, scoring
@@ -45,32 +45,33 @@ MIN_AREAS = (1e-3, relations.MIN_STACK_AREA, 2.5e-4, 1e-4, 1e-6)
 
 DEFINITIONS = {
     "mean_iou": "per frame: mean over the bags with visible fraction >= 0.2 of the IoU of "
-                "the bag's visible mask (label image) with its Hungarian-matched region",
+    "the bag's visible mask (label image) with its Hungarian-matched region",
     "over/under": "bags covered (>= 15% of their visible pixels) by >= 2 regions / by a "
-                  "region that covers another bag too; bags under min_region_pixels "
-                  "visible pixels are not counted",
+    "region that covers another bag too; bags under min_region_pixels "
+    "visible pixels are not counted",
     "target_found": "the segmentation's target region is matched (IoU >= 0.3) to the target",
     "target_visible_fraction": "visible pixels / pixels of the bag's silhouette alone",
     "on_top": "true: truth.relations.on_top (bag A lies over B: footprints overlap >= 5 cm^2, "
-              "A higher; or A touches B from above), for visible bags whose masks touch; "
-              "predicted: Segmentation.on_top mapped through the matching; "
-              "precision/recall summed over frames",
+    "A higher; or A touches B from above), for visible bags whose masks touch; "
+    "predicted: Segmentation.on_top mapped through the matching; "
+    "precision/recall summed over frames",
     "on_top_errors": "each missed and false pair by its first cause (truth.scoring."
-                     "on_top_errors): missed for a bag without a matched region, regions never "
-                     "compared, level within on_top_min_dz, the other way round; false for a "
-                     "region matched to no bag, truth's pair reversed, a pair the camera cannot "
-                     "judge, true footprints overlapping under 5 cm^2, not overlapping",
+    "on_top_errors): missed for a bag without a matched region, regions never "
+    "compared, level within on_top_min_dz, the other way round; false for a "
+    "region matched to no bag, truth's pair reversed, a pair the camera cannot "
+    "judge, true footprints overlapping under 5 cm^2, not overlapping",
     "on_top_by_min_area": "the on-top precision / recall with truth's footprint overlap "
-                          "threshold (MIN_STACK_AREA, 5 cm^2) set to each of 10, 5, 2.5, 1 and "
-                          "0.01 cm^2 (keys, cm^2); the other figures use 5",
+    "threshold (MIN_STACK_AREA, 5 cm^2) set to each of 10, 5, 2.5, 1 and "
+    "0.01 cm^2 (keys, cm^2); the other figures use 5",
     "ms_per_frame": "segmentation + on-top graph wall time, fastest of 5 runs on the frame; "
-                    "cpu_ms_per_frame: median process CPU time",
+    "cpu_ms_per_frame: median process CPU time",
 }
 
 
 @dataclass
 class Frame:
     """One settled, rendered and segmented frame with the simulator's truth of that moment."""
+
     # Camera: (H, W, 4) uint8 color, (H, W, 1) float32 depth (m), (H, W, 1) label image, and
     # the camera pose X_WC (4x4).
     color: np.ndarray
@@ -134,35 +135,52 @@ def render_frame(scenario, settle_time=None) -> Frame:
     label = out("camera.label_image").data.copy()
     X_WC = out("camera.X_WC").GetAsMatrix4()
     deformable = out("deformable_positions") if scenario.bag_model == "fem" else None
-    bags = bag_states(layouts_of(h), out("body_poses"), out("body_spatial_velocities"),
-                      deformable)
+    bags = bag_states(layouts_of(h), out("body_poses"), out("body_spatial_velocities"), deformable)
     geometry_bag = relations.geometry_bag_map(h)
     contacts = relations.contact_normals(out("query_object"), geometry_bag)
     masks = scoring.bag_masks(label, h.bag_labels)
     full_px = {n: int(m.sum()) for n, m in silhouettes(bags, X_WC, scenario.camera).items()}
     # The pairs the camera can judge: visible masks touching (score_frame filters again, by size).
     true_on_top = relations.on_top(bags, contacts, pairs=scoring.touching_pairs(masks))
-    return Frame(color=color, depth=depth, label=label, X_WC=X_WC, seg=seg, bags=bags,
-                 contacts=contacts, masks=masks, full_px=full_px, true_on_top=true_on_top)
+    return Frame(
+        color=color,
+        depth=depth,
+        label=label,
+        X_WC=X_WC,
+        seg=seg,
+        bags=bags,
+        contacts=contacts,
+        masks=masks,
+        full_px=full_px,
+        true_on_top=true_on_top,
+    )
 
 
 def silhouettes(bags: dict, X_WC, camera) -> dict:
     """name -> (H, W) bool full silhouette of each bag as if alone in view: the union of the
     image-plane convex hulls of its cells' boxes (BagState.cells)."""
     K = intrinsics(camera.width, camera.height, camera.fov_y_deg)
-    return {name: scoring.silhouette([box_corners(X, size) for X, size in bag.cells], X_WC,
-                                     camera.width, camera.height, *K)
-            for name, bag in bags.items()}
+    return {
+        name: scoring.silhouette(
+            [box_corners(X, size) for X, size in bag.cells], X_WC, camera.width, camera.height, *K
+        )
+        for name, bag in bags.items()
+    }
 
 
 def score(frame: Frame, scenario, cfg, true_on_top=None) -> scoring.FrameScore:
     """The frame's segmentation scored against its truth (or another on-top relation over the
     same pairs); bag pairs and over/under-segmented bags count only with >=
     cfg.min_region_pixels visible pixels (what the segmenter can keep)."""
-    return scoring.score_frame(frame.seg, frame.masks, frame.full_px, scenario.target,
-                               frame.true_on_top if true_on_top is None else true_on_top,
-                               min_visible_fraction=TARGET_VISIBLE,
-                               min_pair_px=cfg.min_region_pixels)
+    return scoring.score_frame(
+        frame.seg,
+        frame.masks,
+        frame.full_px,
+        scenario.target,
+        frame.true_on_top if true_on_top is None else true_on_top,
+        min_visible_fraction=TARGET_VISIBLE,
+        min_pair_px=cfg.min_region_pixels,
+    )
 
 
 def on_top_by_min_area(frame: Frame, scenario, cfg) -> dict:
@@ -172,8 +190,12 @@ def on_top_by_min_area(frame: Frame, scenario, cfg) -> dict:
     pairs = scoring.touching_pairs(frame.masks)
     out = {}
     for area in MIN_AREAS:
-        s = score(frame, scenario, cfg, relations.on_top(frame.bags, frame.contacts, pairs=pairs,
-                                                         min_area=area))
+        s = score(
+            frame,
+            scenario,
+            cfg,
+            relations.on_top(frame.bags, frame.contacts, pairs=pairs, min_area=area),
+        )
         out[f"{area * 1e4:g}"] = [s.tp, s.fp, s.fn]
     return out
 
@@ -201,25 +223,41 @@ def adjacent_pairs(frame: Frame, score_: scoring.FrameScore) -> list:
     for (i, k), (pi, pk) in frame.seg.compared_points.items():
         if i < k:
             a, b = bag_of.get(i), bag_of.get(k)
-            out.append([a, b, round(float(pi[:, 2].mean() - pk[:, 2].mean()), 4),
-                        (a, b) in frame.true_on_top, (b, a) in frame.true_on_top,
-                        (a, b) in frame.contacts])
+            out.append(
+                [
+                    a,
+                    b,
+                    round(float(pi[:, 2].mean() - pk[:, 2].mean()), 4),
+                    (a, b) in frame.true_on_top,
+                    (b, a) in frame.true_on_top,
+                    (a, b) in frame.contacts,
+                ]
+            )
     return out
 
 
-def frame_row(name: str, trial: int, frame: Frame, s: scoring.FrameScore, ms: tuple,
-              by_min_area=None) -> dict:
+def frame_row(
+    name: str, trial: int, frame: Frame, s: scoring.FrameScore, ms: tuple, by_min_area=None
+) -> dict:
     """One JSON row: the table's columns, then the extras the summary and a reader need
     (by_min_area: on_top_by_min_area's, left out when None)."""
     wall_ms, cpu_ms = ms
     row = {
-        "name": name, "trial": trial, "mean_iou": s.mean_iou, "over": s.over,
-        "under": s.under, "target_found": bool(s.target_found),
+        "name": name,
+        "trial": trial,
+        "mean_iou": s.mean_iou,
+        "over": s.over,
+        "under": s.under,
+        "target_found": bool(s.target_found),
         "target_visible_fraction": round(s.target_visible_fraction, 4),
-        "on_top_precision": s.pair_precision, "on_top_recall": s.pair_recall,
-        "ms_per_frame": round(wall_ms, 2), "cpu_ms_per_frame": round(cpu_ms, 2),
+        "on_top_precision": s.pair_precision,
+        "on_top_recall": s.pair_recall,
+        "ms_per_frame": round(wall_ms, 2),
+        "cpu_ms_per_frame": round(cpu_ms, 2),
         "target_wrong": bool(s.target_wrong),
-        "on_top_tp": s.tp, "on_top_fp": s.fp, "on_top_fn": s.fn,
+        "on_top_tp": s.tp,
+        "on_top_fp": s.fp,
+        "on_top_fn": s.fn,
         "regions": len(frame.seg.regions),
         "bag_iou": {n: round(v, 4) for n, v in s.iou.items()},
         "bag_visible_fraction": {n: round(v, 4) for n, v in s.visible_fraction.items()},
@@ -238,8 +276,9 @@ def evaluate_frame(scenario, name: str, trial: int, settle_time=None) -> tuple:
     frame = render_frame(scenario, settle_time)
     cfg = config_from_scenario(scenario)
     s = score(frame, scenario, cfg)
-    row = frame_row(name, trial, frame, s, timed_ms(frame, cfg),
-                    on_top_by_min_area(frame, scenario, cfg))
+    row = frame_row(
+        name, trial, frame, s, timed_ms(frame, cfg), on_top_by_min_area(frame, scenario, cfg)
+    )
     return row, frame, s
 
 
@@ -271,20 +310,31 @@ def summarise(rows: list) -> dict:
         "frames_target_visible_20pct": len(vis_rows),
         "target_found_when_visible_20pct": int(found),
         "target_wrong": int(sum(r["target_wrong"] for r in rows)),
-        "on_top_tp": tp, "on_top_fp": fp, "on_top_fn": fn,
-        "on_top_precision": prec, "on_top_recall": rec,
+        "on_top_tp": tp,
+        "on_top_fp": fp,
+        "on_top_fn": fn,
+        "on_top_precision": prec,
+        "on_top_recall": rec,
         # Bootstrap 95 % intervals over frames (evaluation.report.ratio_ci); None as above.
-        "on_top_precision_ci": None if prec is None else
-        ratio_ci(tps, [r["on_top_tp"] + r["on_top_fp"] for r in rows])[1:],
-        "on_top_recall_ci": None if rec is None else
-        ratio_ci(tps, [r["on_top_tp"] + r["on_top_fn"] for r in rows])[1:],
+        "on_top_precision_ci": None
+        if prec is None
+        else ratio_ci(tps, [r["on_top_tp"] + r["on_top_fp"] for r in rows])[1:],
+        "on_top_recall_ci": None
+        if rec is None
+        else ratio_ci(tps, [r["on_top_tp"] + r["on_top_fn"] for r in rows])[1:],
         "on_top_errors": errors,
         # {overlap cm^2: {"precision", "recall"}} against truth with that MIN_STACK_AREA.
-        "on_top_by_min_area": {a: {"precision": t / (t + f) if t + f else None,
-                                   "recall": t / (t + n) if t + n else None}
-                               for a, (t, f, n) in by_area.items()},
-        "ms_per_frame_mean": float(np.mean(ms)), "ms_per_frame_max": float(np.max(ms)),
-        "cpu_ms_per_frame_mean": float(np.mean(cpu)), "cpu_ms_per_frame_max": float(np.max(cpu)),
+        "on_top_by_min_area": {
+            a: {
+                "precision": t / (t + f) if t + f else None,
+                "recall": t / (t + n) if t + n else None,
+            }
+            for a, (t, f, n) in by_area.items()
+        },
+        "ms_per_frame_mean": float(np.mean(ms)),
+        "ms_per_frame_max": float(np.max(ms)),
+        "cpu_ms_per_frame_mean": float(np.mean(cpu)),
+        "cpu_ms_per_frame_max": float(np.max(cpu)),
     }
     s["done_when"] = {
         "mean_iou>=0.90": s["mean_iou"] is not None and s["mean_iou"] >= MIN_MEAN_IOU,
@@ -310,10 +360,18 @@ def summary_of(rows: list) -> dict:
 # ---------------------------------------------------------------------------------------------
 # Text and figures.
 
-TABLE_COLUMNS = (("trial", "trial"), ("mean_iou", "IoU"), ("over", "over"), ("under", "under"),
-                 ("target_found", "target"), ("target_visible_fraction", "tgt vis"),
-                 ("on_top_precision", "on-top P"), ("on_top_recall", "on-top R"),
-                 ("ms_per_frame", "ms"), ("cpu_ms_per_frame", "cpu ms"))
+TABLE_COLUMNS = (
+    ("trial", "trial"),
+    ("mean_iou", "IoU"),
+    ("over", "over"),
+    ("under", "under"),
+    ("target_found", "target"),
+    ("target_visible_fraction", "tgt vis"),
+    ("on_top_precision", "on-top P"),
+    ("on_top_recall", "on-top R"),
+    ("ms_per_frame", "ms"),
+    ("cpu_ms_per_frame", "cpu ms"),
+)
 
 
 def fmt(v, nd: int = 3) -> str:
@@ -331,25 +389,33 @@ def table(name: str, rows: list) -> str:
     head = "  ".join(f"{h:>9}" for _, h in TABLE_COLUMNS)
     lines = [f"\n{name}", head, "-" * len(head)]
     for r in rows:
-        lines.append("  ".join(f"{fmt(r[c], 1 if 'ms' in c else 3):>9}"
-                               for c, _ in TABLE_COLUMNS))
+        lines.append("  ".join(f"{fmt(r[c], 1 if 'ms' in c else 3):>9}" for c, _ in TABLE_COLUMNS))
     return "\n".join(lines)
 
 
 def scenario_line(sm: dict) -> str:
     """One scenario's summary in one line."""
-    return (f"  mean IoU {fmt(sm['mean_iou'])}, target found "
-            f"{sm['target_found_when_visible_20pct']}/{sm['frames_target_visible_20pct']} frames "
-            f"with >= 20% visible, on-top P {fmt(sm['on_top_precision'])} R "
-            f"{fmt(sm['on_top_recall'])} (tp {sm['on_top_tp']} fp {sm['on_top_fp']} fn "
-            f"{sm['on_top_fn']}), ms mean {sm['ms_per_frame_mean']:.1f} max "
-            f"{sm['ms_per_frame_max']:.1f} (cpu mean {sm['cpu_ms_per_frame_mean']:.1f} max "
-            f"{sm['cpu_ms_per_frame_max']:.1f})")
+    return (
+        f"  mean IoU {fmt(sm['mean_iou'])}, target found "
+        f"{sm['target_found_when_visible_20pct']}/{sm['frames_target_visible_20pct']} frames "
+        f"with >= 20% visible, on-top P {fmt(sm['on_top_precision'])} R "
+        f"{fmt(sm['on_top_recall'])} (tp {sm['on_top_tp']} fp {sm['on_top_fp']} fn "
+        f"{sm['on_top_fn']}), ms mean {sm['ms_per_frame_mean']:.1f} max "
+        f"{sm['ms_per_frame_max']:.1f} (cpu mean {sm['cpu_ms_per_frame_mean']:.1f} max "
+        f"{sm['cpu_ms_per_frame_max']:.1f})"
+    )
 
 
 # Summary entries printed on lines of their own, or not at all.
-NOT_IN_ALL_LINE = ("done_when", "per_scenario", "definitions", "on_top_precision_ci",
-                   "on_top_recall_ci", "on_top_errors", "on_top_by_min_area")
+NOT_IN_ALL_LINE = (
+    "done_when",
+    "per_scenario",
+    "definitions",
+    "on_top_precision_ci",
+    "on_top_recall_ci",
+    "on_top_errors",
+    "on_top_by_min_area",
+)
 
 
 def report(rows: list, summary: dict) -> str:
@@ -357,23 +423,37 @@ def report(rows: list, summary: dict) -> str:
     parts = []
     for name, sm in summary["per_scenario"].items():
         parts += [table(name, [r for r in rows if r["name"] == name]), scenario_line(sm)]
-    parts.append("\nALL: " + ", ".join(f"{k} {fmt(v)}" for k, v in summary.items()
-                                       if k not in NOT_IN_ALL_LINE))
+    parts.append(
+        "\nALL: "
+        + ", ".join(f"{k} {fmt(v)}" for k, v in summary.items() if k not in NOT_IN_ALL_LINE)
+    )
     ci = {k: summary.get(f"on_top_{k}_ci") for k in ("precision", "recall")}
     if all(v is not None for v in ci.values()):
-        parts.append("on-top 95 % intervals (bootstrap over frames): " + ", ".join(
-            f"{k} {fmt(summary[f'on_top_{k}'])} [{fmt(v[0])}, {fmt(v[1])}]"
-            for k, v in ci.items()))
+        parts.append(
+            "on-top 95 % intervals (bootstrap over frames): "
+            + ", ".join(
+                f"{k} {fmt(summary[f'on_top_{k}'])} [{fmt(v[0])}, {fmt(v[1])}]"
+                for k, v in ci.items()
+            )
+        )
     if summary.get("on_top_errors"):
-        parts.append("on-top errors by cause: " + "; ".join(
-            f"{k} {v}" for k, v in summary["on_top_errors"].items()))
+        parts.append(
+            "on-top errors by cause: "
+            + "; ".join(f"{k} {v}" for k, v in summary["on_top_errors"].items())
+        )
     if summary.get("on_top_by_min_area"):
-        parts.append("on-top against truth's footprint overlap threshold (cm^2; truth uses "
-                     f"{relations.MIN_STACK_AREA * 1e4:g}): " + "; ".join(
-                         f"{a}: precision {fmt(v['precision'])} recall {fmt(v['recall'])}"
-                         for a, v in summary["on_top_by_min_area"].items()))
-    parts.append("done when: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}"
-                                           for k, v in summary["done_when"].items()))
+        parts.append(
+            "on-top against truth's footprint overlap threshold (cm^2; truth uses "
+            f"{relations.MIN_STACK_AREA * 1e4:g}): "
+            + "; ".join(
+                f"{a}: precision {fmt(v['precision'])} recall {fmt(v['recall'])}"
+                for a, v in summary["on_top_by_min_area"].items()
+            )
+        )
+    parts.append(
+        "done when: "
+        + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in summary["done_when"].items())
+    )
     return "\n".join(parts)
 
 
@@ -388,14 +468,26 @@ def _segmentation_panel(ax, frame: Frame, s: scoring.FrameScore, cmap) -> None:
     for r in seg.regions:
         rows, cols = np.nonzero(r.mask)
         tag = f"r{r.id}" + (" target" if r.id == seg.target_index else "")
-        tag += (f"\n= {bag_of[r.id]} IoU {s.iou[bag_of[r.id]]:.2f}" if r.id in bag_of
-                else "\nunmatched")
-        ax.text(cols.mean(), rows.mean(), tag, color="white", fontsize=7, ha="center",
-                va="center", bbox=dict(facecolor="black", alpha=0.5, pad=1))
+        tag += (
+            f"\n= {bag_of[r.id]} IoU {s.iou[bag_of[r.id]]:.2f}" if r.id in bag_of else "\nunmatched"
+        )
+        ax.text(
+            cols.mean(),
+            rows.mean(),
+            tag,
+            color="white",
+            fontsize=7,
+            ha="center",
+            va="center",
+            bbox=dict(facecolor="black", alpha=0.5, pad=1),
+        )
         if r.id == seg.target_index:
             ax.contour(r.mask, levels=[0.5], colors="yellow", linewidths=1.5)
-    ax.set_title(f"segmentation: {len(seg.regions)} regions, mean IoU {fmt(s.mean_iou)}"
-                 f"\nover-segmented {s.over}, under-segmented {s.under}", fontsize=9)
+    ax.set_title(
+        f"segmentation: {len(seg.regions)} regions, mean IoU {fmt(s.mean_iou)}"
+        f"\nover-segmented {s.over}, under-segmented {s.under}",
+        fontsize=9,
+    )
 
 
 def _stacking_panel(ax, frame: Frame, s: scoring.FrameScore, K: tuple) -> None:
@@ -412,21 +504,38 @@ def _stacking_panel(ax, frame: Frame, s: scoring.FrameScore, K: tuple) -> None:
     for lower, uppers in seg.on_top.items():
         for upper in uppers:
             (r0, c0), (r1, c1) = centroid[lower], centroid[upper]
-            ax.annotate("", xy=(c1, r1), xytext=(c0, r0),
-                        arrowprops=dict(arrowstyle="->", color="red", lw=2))
+            ax.annotate(
+                "",
+                xy=(c1, r1),
+                xytext=(c0, r0),
+                arrowprops=dict(arrowstyle="->", color="red", lw=2),
+            )
     for r in seg.regions:
-        ax.text(centroid[r.id][1], centroid[r.id][0], str(r.id), color="black", fontsize=9,
-                ha="center", va="center", bbox=dict(facecolor="white", alpha=0.7, pad=1))
+        ax.text(
+            centroid[r.id][1],
+            centroid[r.id][0],
+            str(r.id),
+            color="black",
+            fontsize=9,
+            ha="center",
+            va="center",
+            bbox=dict(facecolor="white", alpha=0.7, pad=1),
+        )
     truth = ", ".join(f"{a} on {b}" for a, b in s.true_on_top) or "none"
-    ax.set_title(textwrap.fill(
-        f"on top (arrow lower -> upper), compared points green; P "
-        f"{fmt(s.pair_precision, 2)} R {fmt(s.pair_recall, 2)}; true: {truth}", 80),
-        fontsize=8)
+    ax.set_title(
+        textwrap.fill(
+            f"on top (arrow lower -> upper), compared points green; P "
+            f"{fmt(s.pair_precision, 2)} R {fmt(s.pair_recall, 2)}; true: {truth}",
+            80,
+        ),
+        fontsize=8,
+    )
 
 
 def figure(path, frame: Frame, s: scoring.FrameScore, scenario, trial: int) -> None:
     """One PNG: the camera image, the segmentation with its matching, the on-top graph."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -459,6 +568,7 @@ def summary_plot(path, rows: list, summary: dict) -> None:
     (evaluation.report.ratio_ci); and against truth's footprint overlap threshold when the
     rows have on_top_by_min_area."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -467,18 +577,25 @@ def summary_plot(path, rows: list, summary: dict) -> None:
     ax0, ax1 = axes[:2]
     errors = summary.get("on_top_errors") or {}
     causes = list(errors)
-    ax0.barh(range(len(causes)), [errors[c] for c in causes],
-             color=["tab:orange" if c.startswith("missed") else "tab:red" for c in causes])
+    ax0.barh(
+        range(len(causes)),
+        [errors[c] for c in causes],
+        color=["tab:orange" if c.startswith("missed") else "tab:red" for c in causes],
+    )
     ax0.set_yticks(range(len(causes)), causes, fontsize=8)
     ax0.invert_yaxis()
-    ax0.set(xlabel="pairs", title=f"on-top errors by cause ({summary['on_top_fn']} missed, "
-                                  f"{summary['on_top_fp']} false, {summary['on_top_tp']} right)")
+    ax0.set(
+        xlabel="pairs",
+        title=f"on-top errors by cause ({summary['on_top_fn']} missed, "
+        f"{summary['on_top_fp']} false, {summary['on_top_tp']} right)",
+    )
     by_bags = {}
     for r in rows:
         by_bags.setdefault(len(r.get("bag_iou", {})), []).append(r)
     counts = sorted(by_bags)
-    for k, (name, other, color) in enumerate((("precision", "on_top_fp", "tab:blue"),
-                                              ("recall", "on_top_fn", "tab:green"))):
+    for k, (name, other, color) in enumerate(
+        (("precision", "on_top_fp", "tab:blue"), ("recall", "on_top_fn", "tab:green"))
+    ):
         x, y, lo, hi = [], [], [], []
         for n in counts:
             rs = by_bags[n]
@@ -491,20 +608,29 @@ def summary_plot(path, rows: list, summary: dict) -> None:
                 hi.append(b - v)
         ax1.errorbar(x, y, yerr=[lo, hi], fmt="o", color=color, capsize=3, label=name)
     ax1.axhline(MIN_ON_TOP_PR, color="gray", ls="--", lw=1)
-    ax1.set(xlabel="bags in the frame", ylabel="on-top rate", ylim=(0, 1.05),
-            title="on-top precision / recall by bag count (95 % bootstrap)")
+    ax1.set(
+        xlabel="bags in the frame",
+        ylabel="on-top rate",
+        ylim=(0, 1.05),
+        title="on-top precision / recall by bag count (95 % bootstrap)",
+    )
     ax1.set_xticks(counts, [f"{n}\n({len(by_bags[n])})" for n in counts])
     ax1.legend()
     if by_area:
         ax2 = axes[2]
         areas = list(by_area)
         for name, color in (("precision", "tab:blue"), ("recall", "tab:green")):
-            ax2.plot(range(len(areas)), [by_area[a][name] for a in areas], "o-", color=color,
-                     label=name)
+            ax2.plot(
+                range(len(areas)), [by_area[a][name] for a in areas], "o-", color=color, label=name
+            )
         ax2.axhline(MIN_ON_TOP_PR, color="gray", ls="--", lw=1)
         ax2.set_xticks(range(len(areas)), areas)
-        ax2.set(xlabel="truth's footprint overlap threshold, cm^2 (truth uses "
-                       f"{relations.MIN_STACK_AREA * 1e4:g})", ylabel="on-top rate",
-                ylim=(0, 1.05), title="on-top precision / recall against truth's overlap")
+        ax2.set(
+            xlabel="truth's footprint overlap threshold, cm^2 (truth uses "
+            f"{relations.MIN_STACK_AREA * 1e4:g})",
+            ylabel="on-top rate",
+            ylim=(0, 1.05),
+            title="on-top precision / recall against truth's overlap",
+        )
         ax2.legend()
     _save(fig, path)

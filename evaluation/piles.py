@@ -31,9 +31,13 @@ from pile_retrieval.systems.geometry2d import convex_polygons_overlap, rectangle
 
 # Names and colors of the palette; the target is red, which no other bag is.
 TARGET_COLOR = ("red", [0.80, 0.10, 0.10])
-PALETTE = [("orange", [0.95, 0.50, 0.05]), ("yellow", [0.90, 0.80, 0.10]),
-           ("green", [0.10, 0.65, 0.20]), ("blue", [0.10, 0.25, 0.80]),
-           ("purple", [0.55, 0.20, 0.70])]
+PALETTE = [
+    ("orange", [0.95, 0.50, 0.05]),
+    ("yellow", [0.90, 0.80, 0.10]),
+    ("green", [0.10, 0.65, 0.20]),
+    ("blue", [0.10, 0.25, 0.80]),
+    ("purple", [0.55, 0.20, 0.70]),
+]
 
 
 @dataclass
@@ -83,10 +87,15 @@ def _bag(rng, spec: PileSpec, name: str, color, where, placed: list) -> dict:
     z = _spawn_z(placed, quad, T, spec.spawn_gap)
     placed.append((quad, z + T / 2))
     bend = float(rng.uniform(-spec.bend_deg, spec.bend_deg))
-    return {"name": name, "color": list(color), "size": [round(L, 4), round(W, 4), round(T, 4)],
-            "mass": round(spec.density * L * W * T * 1e3, 4),
-            "xyz": [round(x, 4), round(y, 4), round(z, 4)],
-            "rpy_deg": [0.0, 0.0, round(math.degrees(yaw), 2)], "bend_deg": round(bend, 2)}
+    return {
+        "name": name,
+        "color": list(color),
+        "size": [round(L, 4), round(W, 4), round(T, 4)],
+        "mass": round(spec.density * L * W * T * 1e3, 4),
+        "xyz": [round(x, 4), round(y, 4), round(z, 4)],
+        "rpy_deg": [0.0, 0.0, round(math.degrees(yaw), 2)],
+        "bend_deg": round(bend, 2),
+    }
 
 
 def _clip_xy(x, y):
@@ -132,16 +141,27 @@ def make_pile(seed: int, index: int, spec: PileSpec = PileSpec()) -> dict:
         counts[name] = counts.get(name, 0) + 1
         where = over_target if k in over else beside_target
         bags.append(_bag(rng, spec, f"{name}_{counts[name]}", color, where, placed))
-    return {"name": f"pile_{seed}_{index:03d}", "bag_model": "lumped", "seed": int(index),
-            "target": TARGET_COLOR[0], "bags": bags,
-            "_about": {"seed": seed, "index": index, "bags": n, "cover_level": round(cover, 3),
-                       "bags_over_target": n_over}}
+    return {
+        "name": f"pile_{seed}_{index:03d}",
+        "bag_model": "lumped",
+        "seed": int(index),
+        "target": TARGET_COLOR[0],
+        "bags": bags,
+        "_about": {
+            "seed": seed,
+            "index": index,
+            "bags": n,
+            "cover_level": round(cover, 3),
+            "bags_over_target": n_over,
+        },
+    }
 
 
 def hidden_fraction(scenario, settle_time=None) -> float:
     """The fraction of the target the camera does not see once the pile has settled: 1 - its
     visible pixels over the pixels of its silhouette alone."""
     from pile_retrieval.evaluation.perception import render_frame
+
     frame = render_frame(scenario, settle_time)
     full = frame.full_px.get(scenario.target, 0)
     visible = int(frame.masks[scenario.target].sum())

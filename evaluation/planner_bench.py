@@ -12,19 +12,18 @@ import time
 import numpy as np
 
 from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems.baseline import baseline_plan
+from pile_retrieval.systems.geometry2d import in_rotated_rectangle, rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspFilterBank
 from pile_retrieval.systems.grasping import best_bbox
-from pile_retrieval.systems.geometry2d import rectangle_points
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
-from pile_retrieval.systems.baseline import baseline_plan
 from pile_retrieval.systems.nbo import branches, build_tree, nbo_plan, target_image
 from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.planner import NextBestOption
-from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.registration import estimate_from_segmentation
-from pile_retrieval.systems.templates import template_from_size
-from pile_retrieval.systems.geometry2d import in_rotated_rectangle
+from pile_retrieval.systems.scene import Scene
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
+from pile_retrieval.systems.templates import template_from_size
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import flat_bag
 from pile_retrieval.truth.oracle import oracle_plan
@@ -32,22 +31,25 @@ from pile_retrieval.truth.oracle import oracle_plan
 GRID = TableGrid()
 SIZE = (0.14, 0.085, 0.04)
 # name, centre x, y (m), yaw (deg), top z (m); the target first.
-BAGS = [("red", 0.60, 0.00, 0, 0.04),
-        ("orange", 0.52, 0.00, 90, 0.08),
-        ("yellow", 0.68, 0.01, 90, 0.08),
-        ("green", 0.60, 0.075, 0, 0.12),
-        ("blue", 0.45, -0.13, 30, 0.04),
-        ("purple", 0.75, -0.13, -20, 0.04),
-        ("cyan", 0.60, -0.16, 0, 0.04),
-        ("pink", 0.70, 0.17, 60, 0.04)]
+BAGS = [
+    ("red", 0.60, 0.00, 0, 0.04),
+    ("orange", 0.52, 0.00, 90, 0.08),
+    ("yellow", 0.68, 0.01, 90, 0.08),
+    ("green", 0.60, 0.075, 0, 0.12),
+    ("blue", 0.45, -0.13, 30, 0.04),
+    ("purple", 0.75, -0.13, -20, 0.04),
+    ("cyan", 0.60, -0.16, 0, 0.04),
+    ("pink", 0.70, 0.17, 60, 0.04),
+]
 PLANNING_STEP = "planning step (registration + NBO plan)"
 PERCEIVE_PLAN = "real frame: perceive + plan (render .. NBO plan)"
 
 
 def synthetic_pile():
     """(Segmentation of the visible regions, (bags, on-top relation) of the truth)."""
-    full = [rectangle_points(x, y, SIZE[0], SIZE[1], np.radians(yaw), z)
-            for _, x, y, yaw, z in BAGS]
+    full = [
+        rectangle_points(x, y, SIZE[0], SIZE[1], np.radians(yaw), z) for _, x, y, yaw, z in BAGS
+    ]
     visible = []
     for k, (_, x, y, yaw, z) in enumerate(BAGS):
         keep = np.ones(len(full[k]), bool)
@@ -58,11 +60,20 @@ def synthetic_pile():
     bags = {name: flat_bag(name, x, y, np.radians(yaw), z, SIZE) for name, x, y, yaw, z in BAGS}
     rel = relations.on_top(bags, {})
     names = [b[0] for b in BAGS]
-    on_top = {k: sorted(names.index(a) for a, b in rel if b == name)
-              for k, name in enumerate(names)}
-    regions = [Region(id=k, mask=np.zeros((1, 1), bool), points=visible[k],
-                      boundary=np.zeros((0, 3)), mean_rgb=np.zeros(3), color_name=BAGS[k][0])
-               for k in range(len(BAGS))]
+    on_top = {
+        k: sorted(names.index(a) for a, b in rel if b == name) for k, name in enumerate(names)
+    }
+    regions = [
+        Region(
+            id=k,
+            mask=np.zeros((1, 1), bool),
+            points=visible[k],
+            boundary=np.zeros((0, 3)),
+            mean_rgb=np.zeros(3),
+            color_name=BAGS[k][0],
+        )
+        for k in range(len(BAGS))
+    ]
     return Segmentation(regions=regions, target_index=0, on_top=on_top), (bags, rel)
 
 
@@ -97,20 +108,32 @@ def synthetic_stages(stage: Stages, config: PlannerConfig, bank: GraspFilterBank
     def grasp_search():
         scene = Scene.from_segmentation(seg, bank)
         return [scene.graspable(i) is not None for i in range(len(scene))]
+
     graspable = stage("grasp search (VALIDGRASPOBST x 8)", grasp_search)
     scene = Scene.from_segmentation(seg, bank)
     te_img = target_image(scene, 0, te)
     others = scene.union([k for k in range(1, len(scene)) if k not in scene.below[0]])
     stage("*BBox (Eq. 2-3)", lambda: best_bbox(bank, te_img, others))
-    stage("tree (BFS, branches, unions)", lambda: [
-        float((scene.union(b[1:]) * te_img).sum()) for b in branches(build_tree(scene.on_top, 0))])
+    stage(
+        "tree (BFS, branches, unions)",
+        lambda: [
+            float((scene.union(b[1:]) * te_img).sum())
+            for b in branches(build_tree(scene.on_top, 0))
+        ],
+    )
     warm = Scene.from_segmentation(seg, bank)
     nbo_plan(warm, 0, te, config)
     stage("NBO plan on warm grasp caches", lambda: nbo_plan(warm, 0, te, config))
     d = stage("NBO plan", lambda: nbo_plan(Scene.from_segmentation(seg, bank), 0, te, config))
-    stage(PLANNING_STEP, lambda: nbo_plan(Scene.from_segmentation(seg, bank), 0,
-                                          estimate_from_segmentation(template, seg, grid=GRID),
-                                          config))
+    stage(
+        PLANNING_STEP,
+        lambda: nbo_plan(
+            Scene.from_segmentation(seg, bank),
+            0,
+            estimate_from_segmentation(template, seg, grid=GRID),
+            config,
+        ),
+    )
     db = stage("baseline plan", lambda: baseline_plan(Scene.from_segmentation(seg, bank), 0))
     do = stage("oracle plan (truth)", lambda: oracle_plan(*truth, "red", bank, seg, config))
     system = NextBestOption(config, GRIPPER, GRID)
@@ -120,26 +143,28 @@ def synthetic_stages(stage: Stages, config: PlannerConfig, bank: GraspFilterBank
         system.GetInputPort("segmentation").FixValue(ctx, seg)
         system.GetInputPort("target_estimate").FixValue(ctx, te)
         return system.GetOutputPort("decision").Eval(ctx)
+
     stage("NBO system Eval (decision port)", system_eval)
     names = [b[0] for b in BAGS]
-    return [f"synthetic pile: {len(BAGS)} regions, target {names[0]!r}, on_top "
-            f"{ {names[i]: [names[k] for k in v] for i, v in seg.on_top.items() if v} }",
-            f"registration method: {te.method}; filter bank: {len(bank)} filters "
-            f"({len(bank.thetas)} angles x {len(bank.widths)} widths, "
-            f"{2 * bank.radius_px + 1} px square)",
-            f"graspable now: {[nm for nm, g in zip(names, graspable) if g]}",
-            f"NBO: {d.bag_name} ({d.reason}); baseline: {db.bag_name}; oracle: {do.bag_name}, "
-            f"min removals {do.truth.min_removals} {do.truth.removals}"]
+    return [
+        f"synthetic pile: {len(BAGS)} regions, target {names[0]!r}, on_top "
+        f"{ {names[i]: [names[k] for k in v] for i, v in seg.on_top.items() if v} }",
+        f"registration method: {te.method}; filter bank: {len(bank)} filters "
+        f"({len(bank.thetas)} angles x {len(bank.widths)} widths, "
+        f"{2 * bank.radius_px + 1} px square)",
+        f"graspable now: {[nm for nm, g in zip(names, graspable) if g]}",
+        f"NBO: {d.bag_name} ({d.reason}); baseline: {db.bag_name}; oracle: {do.bag_name}, "
+        f"min removals {do.truth.min_removals} {do.truth.removals}",
+    ]
 
 
-def real_frame_stages(stage: Stages, scenario, config: PlannerConfig,
-                      bank: GraspFilterBank) -> str:
+def real_frame_stages(stage: Stages, scenario, config: PlannerConfig, bank: GraspFilterBank) -> str:
     """Times render, segmentation, registration and NBO on one camera frame of the settled
     scenario; returns a line to print."""
     from pydrake.systems.analysis import Simulator
 
-    from pile_retrieval.diagrams.station import MakeStation, settle
     from pile_retrieval.diagrams.perception_config import config_from_scenario
+    from pile_retrieval.diagrams.station import MakeStation, settle
     from pile_retrieval.systems.perception import segment_rgbd
 
     c = scenario.station
@@ -159,8 +184,10 @@ def real_frame_stages(stage: Stages, scenario, config: PlannerConfig,
     def render():
         # One physics step invalidates the camera's cache, so the images are rendered anew.
         simulator.AdvanceTo(context.get_time() + c.time_step)
-        return (color_port.Eval(context).data[:, :, :3].copy(),
-                depth_port.Eval(context).data[:, :, 0].copy())
+        return (
+            color_port.Eval(context).data[:, :, :3].copy(),
+            depth_port.Eval(context).data[:, :, 0].copy(),
+        )
 
     def perceive(images):
         return segment_rgbd(images[0], images[1], X_WC, seg_config)
@@ -169,18 +196,22 @@ def real_frame_stages(stage: Stages, scenario, config: PlannerConfig,
         te = estimate_from_segmentation(template, seg, grid=GRID)
         return nbo_plan(Scene.from_segmentation(seg, bank), seg.target_index, te, config)
 
-    images = stage(f"real frame: render color + depth (one {c.time_step * 1e3:.0f} ms step)",
-                   render)
+    images = stage(
+        f"real frame: render color + depth (one {c.time_step * 1e3:.0f} ms step)", render
+    )
     seg = stage("real frame: RGB2D + on-top graph", lambda: perceive(images))
-    stage("real frame: registration",
-          lambda: estimate_from_segmentation(template, seg, grid=GRID))
+    stage("real frame: registration", lambda: estimate_from_segmentation(template, seg, grid=GRID))
     decision = stage("real frame: registration + NBO plan", lambda: plan(seg))
     stage(PERCEIVE_PLAN, lambda: plan(perceive(render())))
-    return (f"real frame: {scenario.name}, {len(seg.regions)} regions, target region "
-            f"{seg.target_index}; NBO picks {decision.bag_name} ({decision.reason})")
+    return (
+        f"real frame: {scenario.name}, {len(seg.regions)} regions, target region "
+        f"{seg.target_index}; NBO picks {decision.bag_name} ({decision.reason})"
+    )
 
 
 def markdown_rows(rows) -> list:
     w = max(len(r[0]) for r in rows)
-    return ([f"| {'stage':<{w}} | median ms | p90 ms |", f"|{'-' * (w + 2)}|-----------|--------|"]
-            + [f"| {name:<{w}} | {med:9.1f} | {p90:6.1f} |" for name, med, p90 in rows])
+    return [
+        f"| {'stage':<{w}} | median ms | p90 ms |",
+        f"|{'-' * (w + 2)}|-----------|--------|",
+    ] + [f"| {name:<{w}} | {med:9.1f} | {p90:6.1f} |" for name, med, p90 in rows]

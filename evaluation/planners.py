@@ -22,8 +22,13 @@ from pathlib import Path
 
 PLANNERS = ("nbo", "nbo-task", "baseline", "oracle", "scripted")
 # Column titles, in the paper's order first.
-TITLES = {"baseline": "Baseline", "nbo": "NBO", "nbo-task": "NBO-task", "oracle": "Oracle",
-          "scripted": "Scripted"}
+TITLES = {
+    "baseline": "Baseline",
+    "nbo": "NBO",
+    "nbo-task": "NBO-task",
+    "oracle": "Oracle",
+    "scripted": "Scripted",
+}
 
 
 @dataclass(frozen=True)
@@ -44,23 +49,40 @@ def run_one(job: Job, out_dir, record: bool = False, figures: bool = False) -> d
     "overrides". An exception becomes a result with "error" (one broken episode must not stop
     an evaluation)."""
     from pile_retrieval.diagrams.scenario import load_scenario, perturbed
+
     t0 = time.time()
     name = Path(job.scenario_path).stem
     try:
-        base = load_scenario(job.scenario_path, list(job.overrides) + [f"planner.name={job.planner}"])
+        base = load_scenario(
+            job.scenario_path, list(job.overrides) + [f"planner.name={job.planner}"]
+        )
         name = base.name
         from pile_retrieval.diagrams.episode import run_episode
+
         s = perturbed(base, job.trial)
-        result = run_episode(s, out_dir=episode_dir(out_dir, name, job.planner, job.trial),
-                             record=record, figures=figures, progress=False, verbose=False,
-                             trial=job.trial)
+        result = run_episode(
+            s,
+            out_dir=episode_dir(out_dir, name, job.planner, job.trial),
+            record=record,
+            figures=figures,
+            progress=False,
+            verbose=False,
+            trial=job.trial,
+        )
         result.pop("config", None)  # in the episode's own scenario.yaml; keep results.jsonl lean
     except Exception as e:  # noqa: BLE001 - recorded with its reason, the sweep goes on
-        result = {"scenario": name, "planner": job.planner, "success": False, "actions": None,
-                  "reason": f"error: {type(e).__name__}: {e}", "error": f"{type(e).__name__}: {e}",
-                  "wall_time_s": round(time.time() - t0, 2)}
-    result.update(trial=int(job.trial), scenario_path=str(job.scenario_path),
-                  overrides=list(job.overrides))
+        result = {
+            "scenario": name,
+            "planner": job.planner,
+            "success": False,
+            "actions": None,
+            "reason": f"error: {type(e).__name__}: {e}",
+            "error": f"{type(e).__name__}: {e}",
+            "wall_time_s": round(time.time() - t0, 2),
+        }
+    result.update(
+        trial=int(job.trial), scenario_path=str(job.scenario_path), overrides=list(job.overrides)
+    )
     return result
 
 
@@ -132,11 +154,17 @@ WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 def _crashed(job: Job, e: Exception) -> dict:
     """The result of a job whose worker died (it never returned its own result)."""
-    return {"scenario": Path(job.scenario_path).stem, "planner": job.planner,
-            "trial": int(job.trial), "success": False, "actions": None,
-            "scenario_path": str(job.scenario_path), "overrides": list(job.overrides),
-            "reason": f"error: worker: {type(e).__name__}: {e}",
-            "error": f"worker: {type(e).__name__}: {e}"}
+    return {
+        "scenario": Path(job.scenario_path).stem,
+        "planner": job.planner,
+        "trial": int(job.trial),
+        "success": False,
+        "actions": None,
+        "scenario_path": str(job.scenario_path),
+        "overrides": list(job.overrides),
+        "reason": f"error: worker: {type(e).__name__}: {e}",
+        "error": f"worker: {type(e).__name__}: {e}",
+    }
 
 
 def _die_with_the_parent() -> None:
@@ -146,6 +174,7 @@ def _die_with_the_parent() -> None:
     if sys.platform.startswith("linux"):
         import ctypes
         import signal
+
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
 
@@ -154,12 +183,14 @@ def _pool(todo: list, out_dir, workers: int, record: bool, figures: bool):
     """Results of the jobs, as they finish, from a local process pool."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
+
     ctx = multiprocessing.get_context("spawn")
     for k, v in WORKER_ENV.items():  # inherited by the spawned workers
         os.environ.setdefault(k, v)
     # No max_tasks_per_child: with it the pool stopped replacing its workers (Python 3.12).
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                             initializer=_die_with_the_parent) as pool:
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_die_with_the_parent
+    ) as pool:
         futs = {pool.submit(run_one, j, str(out_dir), record, figures): j for j in todo}
         for f in as_completed(futs):
             try:
@@ -172,11 +203,16 @@ def _ray(todo: list, out_dir, workers: int, record: bool, figures: bool, address
     """Results of the jobs, as they finish, from Ray tasks (a local Ray instance with
     `workers` CPUs, or the cluster at `address`); Ray schedules them."""
     import ray
+
     started = not ray.is_initialized()
     if started:
-        ray.init(address=address, num_cpus=None if address else workers,
-                 include_dashboard=False, log_to_driver=False,
-                 runtime_env={"env_vars": dict(WORKER_ENV)})
+        ray.init(
+            address=address,
+            num_cpus=None if address else workers,
+            include_dashboard=False,
+            log_to_driver=False,
+            runtime_env={"env_vars": dict(WORKER_ENV)},
+        )
     task = ray.remote(num_cpus=1, max_retries=0)(run_one)
     refs = {task.remote(j, str(out_dir), record, figures): j for j in todo}
     try:
@@ -192,8 +228,17 @@ def _ray(todo: list, out_dir, workers: int, record: bool, figures: bool, address
             ray.shutdown()
 
 
-def sweep(jobs: list, names: dict, out_dir, workers: int = 1, record: bool = False,
-          figures: bool = False, on_result=None, executor: str = "pool", address=None) -> list:
+def sweep(
+    jobs: list,
+    names: dict,
+    out_dir,
+    workers: int = 1,
+    record: bool = False,
+    figures: bool = False,
+    on_result=None,
+    executor: str = "pool",
+    address=None,
+) -> list:
     """Runs the pending jobs (pending_jobs) in `workers` processes of a local pool (0: in this
     process) or as Ray tasks (executor "ray", optionally on the cluster at `address`),
     appending each result to out_dir/results.jsonl as it finishes; calls on_result(result)
@@ -238,19 +283,26 @@ def aggregate(results: list) -> dict:
     for (scen, planner), trials in by.items():
         ok = {t: r for t, r in trials.items() if r.get("success") and r.get("actions") is not None}
         m, s = _mean_std([float(r["actions"]) for r in ok.values()])
-        oracle = {t: r for t, r in by.get((scen, "oracle"), {}).items()
-                  if r.get("success") and r.get("actions") is not None}
+        oracle = {
+            t: r
+            for t, r in by.get((scen, "oracle"), {}).items()
+            if r.get("success") and r.get("actions") is not None
+        }
         reg = [float(ok[t]["actions"]) - float(oracle[t]["actions"]) for t in ok if t in oracle]
         rm, rs = _mean_std(reg)
         tasked = [r for r in trials.values() if r.get("task")]
         out[(scen, planner)] = {
-            "n": len(trials), "successes": len(ok),
+            "n": len(trials),
+            "successes": len(ok),
             "success_rate": len(ok) / len(trials) if trials else 0.0,
             # an object target with a task: trials where it was carried by the task's part
             "task_n": len(tasked),
             "task_grasps": sum(1 for r in tasked if r.get("task_grasp_success")),
-            "actions_mean": m, "actions_std": s,
-            "regret_mean": rm, "regret_std": rs, "regret_n": len(reg),
+            "actions_mean": m,
+            "actions_std": s,
+            "regret_mean": rm,
+            "regret_std": rs,
+            "regret_n": len(reg),
             "errors": sum(1 for r in trials.values() if r.get("error")),
         }
     return out
@@ -266,8 +318,9 @@ def _fmt(m, s, digits=1):
 
 
 def _rows(agg, scenarios, planners, cell) -> list:
-    return [f"| {s} | " + " | ".join(cell(agg.get((s, p))) for p in planners) + " |"
-            for s in scenarios]
+    return [
+        f"| {s} | " + " | ".join(cell(agg.get((s, p))) for p in planners) + " |" for s in scenarios
+    ]
 
 
 def table_markdown(agg: dict, scenarios: list = None, planners: list = None) -> str:
@@ -275,38 +328,85 @@ def table_markdown(agg: dict, scenarios: list = None, planners: list = None) -> 
     (successful trials), then success rates and regrets against the oracle."""
     scenarios = scenarios or sorted({k[0] for k in agg})
     planners = order(planners or {k[1] for k in agg})
-    head = ["| Scenario | " + " | ".join(TITLES.get(p, p) for p in planners) + " |",
-            "|---|" + "---|" * len(planners)]
+    head = [
+        "| Scenario | " + " | ".join(TITLES.get(p, p) for p in planners) + " |",
+        "|---|" + "---|" * len(planners),
+    ]
     n_trials = max((a["n"] for a in agg.values()), default=0)
-    lines = [f"Average actions taken for each scenario, across {n_trials} trials per planner "
-             "(mean ± std over successful trials)", "", *head]
-    lines += _rows(agg, scenarios, planners,
-                   lambda a: "-" if a is None else _fmt(a["actions_mean"], a["actions_std"]))
+    lines = [
+        f"Average actions taken for each scenario, across {n_trials} trials per planner "
+        "(mean ± std over successful trials)",
+        "",
+        *head,
+    ]
+    lines += _rows(
+        agg,
+        scenarios,
+        planners,
+        lambda a: "-" if a is None else _fmt(a["actions_mean"], a["actions_std"]),
+    )
     lines += ["", "Success rate (target resting at its place)", "", *head]
-    lines += _rows(agg, scenarios, planners, lambda a: "-" if a is None else
-                   f"{a['successes']}/{a['n']}" + (f" ({a['errors']} errors)" if a["errors"] else ""))
+    lines += _rows(
+        agg,
+        scenarios,
+        planners,
+        lambda a: (
+            "-"
+            if a is None
+            else f"{a['successes']}/{a['n']}" + (f" ({a['errors']} errors)" if a["errors"] else "")
+        ),
+    )
     if any(a.get("task_n") for a in agg.values()):
-        lines += ["", "Task-grasp success (an object target carried by its task's part, judged "
-                  "by the simulator)", "", *head]
-        lines += _rows(agg, scenarios, planners, lambda a: "-" if a is None or not a["task_n"]
-                       else f"{a['task_grasps']}/{a['task_n']}")
+        lines += [
+            "",
+            "Task-grasp success (an object target carried by its task's part, judged "
+            "by the simulator)",
+            "",
+            *head,
+        ]
+        lines += _rows(
+            agg,
+            scenarios,
+            planners,
+            lambda a: "-" if a is None or not a["task_n"] else f"{a['task_grasps']}/{a['task_n']}",
+        )
     if "oracle" in planners:
-        lines += ["", "Regret: actions - oracle actions in the same trial (mean ± std, trials "
-                  "where both succeeded)", "", *head]
-        lines += _rows(agg, scenarios, planners, lambda a: "-" if a is None or a["regret_mean"]
-                       is None else f"{_fmt(a['regret_mean'], a['regret_std'], 2)} (n={a['regret_n']})")
+        lines += [
+            "",
+            "Regret: actions - oracle actions in the same trial (mean ± std, trials "
+            "where both succeeded)",
+            "",
+            *head,
+        ]
+        lines += _rows(
+            agg,
+            scenarios,
+            planners,
+            lambda a: (
+                "-"
+                if a is None or a["regret_mean"] is None
+                else f"{_fmt(a['regret_mean'], a['regret_std'], 2)} (n={a['regret_n']})"
+            ),
+        )
         for p in planners:
-            reg = [agg[(s, p)]["regret_mean"] for s in scenarios
-                   if (s, p) in agg and agg[(s, p)]["regret_mean"] is not None]
+            reg = [
+                agg[(s, p)]["regret_mean"]
+                for s in scenarios
+                if (s, p) in agg and agg[(s, p)]["regret_mean"] is not None
+            ]
             if p != "oracle" and reg:
-                lines += ["", f"{TITLES.get(p, p)} mean regret over the scenarios: "
-                          f"{sum(reg) / len(reg):.2f} actions"]
+                lines += [
+                    "",
+                    f"{TITLES.get(p, p)} mean regret over the scenarios: "
+                    f"{sum(reg) / len(reg):.2f} actions",
+                ]
     return "\n".join(lines) + "\n"
 
 
 def plot_actions(agg: dict, path, scenarios: list = None, planners: list = None) -> None:
     """Grouped bar chart: mean actions per scenario (groups) and planner (bars), std bars."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
@@ -319,8 +419,14 @@ def plot_actions(agg: dict, path, scenarios: list = None, planners: list = None)
     for k, p in enumerate(planners):
         m = [agg.get((s, p), {}).get("actions_mean") for s in scenarios]
         e = [agg.get((s, p), {}).get("actions_std") for s in scenarios]
-        ax.bar(x + (k - (len(planners) - 1) / 2) * w, [v or 0.0 for v in m], w,
-               yerr=[v or 0.0 for v in e], capsize=3, label=TITLES.get(p, p))
+        ax.bar(
+            x + (k - (len(planners) - 1) / 2) * w,
+            [v or 0.0 for v in m],
+            w,
+            yerr=[v or 0.0 for v in e],
+            capsize=3,
+            label=TITLES.get(p, p),
+        )
     ax.set_xticks(x)
     ax.set_xticklabels(scenarios, rotation=15)
     ax.set_ylabel("actions (mean ± std)")

@@ -21,15 +21,26 @@ from pathlib import Path
 
 import numpy as np
 
-from pile_retrieval.systems.geometry2d import (apply_xy, chamfer, downsample_xy, footprint_on_grid, h2,
-                                               in_rotated_rectangle, iou, rectangle_grid)
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
-from pile_retrieval.systems.registration import (TABLE_I_T0, RegistrationConfig,
-                                                 estimate_from_segmentation)
+from pile_retrieval.systems.geometry2d import (
+    apply_xy,
+    chamfer,
+    downsample_xy,
+    footprint_on_grid,
+    h2,
+    in_rotated_rectangle,
+    iou,
+    rectangle_grid,
+)
+from pile_retrieval.systems.registration import (
+    TABLE_I_T0,
+    RegistrationConfig,
+    estimate_from_segmentation,
+)
 from pile_retrieval.systems.rigid_xy import rigid_register_xy
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
+from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.templates import Template, outline_from_points_xy, template_from_size
 from pile_retrieval.systems.tps_rpm import tps_rpm
-from pile_retrieval.systems.table_grid import TableGrid
 
 METHODS = ("icp", "tps_rpm", "modified_tps_rpm")
 OCCLUSIONS = (0.0, 0.2, 0.4, 0.6, 0.7)
@@ -43,8 +54,12 @@ SURFACE_SPACING = 0.001
 TRUTH_SAMPLES = 40000
 
 # Simulator piles: the bags dropped on the target (colour name, RGB), at most this many.
-SIM_COLORS = [("orange", [0.95, 0.50, 0.05]), ("yellow", [0.90, 0.80, 0.10]),
-              ("green", [0.10, 0.65, 0.20]), ("blue", [0.10, 0.25, 0.80])]
+SIM_COLORS = [
+    ("orange", [0.95, 0.50, 0.05]),
+    ("yellow", [0.90, 0.80, 0.10]),
+    ("green", [0.10, 0.65, 0.20]),
+    ("blue", [0.10, 0.25, 0.80]),
+]
 MAX_ON_TOP = len(SIM_COLORS)
 # In-plane rest bend of the simulated target per hinge, degrees (magnitude; the sign is drawn).
 SIM_BEND_DEG = (10.0, 25.0)
@@ -74,8 +89,9 @@ def run_configs(variants: bool) -> dict:
 def scoring_template() -> Template:
     """The bag's template with its top surface on the SURFACE_SPACING grid (what T_e's points
     are scored on) and the registration's outline spacing."""
-    return template_from_size(BAG, RegistrationConfig().boundary_spacing,
-                              surface_spacing=SURFACE_SPACING)
+    return template_from_size(
+        BAG, RegistrationConfig().boundary_spacing, surface_spacing=SURFACE_SPACING
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -90,12 +106,13 @@ def bend_xy(xy: np.ndarray, sag: float, taper: float, half_len: float) -> np.nda
     outline; the width changes by up to +-15 % at the ends."""
     x, y = xy[:, 0], xy[:, 1]
     u = x / half_len
-    return np.stack([x, y * (1.0 + taper * u) + sag * u ** 2], axis=1)
+    return np.stack([x, y * (1.0 + taper * u) + sag * u**2], axis=1)
 
 
 def boundary_of(xy: np.ndarray, res: float) -> np.ndarray:
     """B(r) as a segmenter reports it: the region's raster minus its erosion, back in W."""
     import cv2
+
     if len(xy) == 0:
         return np.zeros((0, 2))
     lo = xy.min(axis=0) - 3 * res
@@ -110,18 +127,22 @@ def boundary_of(xy: np.ndarray, res: float) -> np.ndarray:
 
 def inside_rect(xy: np.ndarray, X_WO: np.ndarray, size_xy) -> np.ndarray:
     """Whether each xy lies inside the rectangle of size_xy centred at the 2D pose X_WO."""
-    return in_rotated_rectangle(xy, X_WO[0, 2], X_WO[1, 2], size_xy[0], size_xy[1],
-                                math.atan2(X_WO[1, 0], X_WO[0, 0]))
+    return in_rotated_rectangle(
+        xy, X_WO[0, 2], X_WO[1, 2], size_xy[0], size_xy[1], math.atan2(X_WO[1, 0], X_WO[0, 0])
+    )
 
 
 def make_region(idx: int, pts: np.ndarray, res: float) -> Region:
     """A Region of the points (N, 3) with its boundary as a segmenter at `res` reports it (at
     the points' mean height)."""
     b = boundary_of(pts[:, :2], res)
-    return Region(id=idx, mask=np.zeros((1, 1), bool), points=pts,
-                  boundary=np.column_stack([b, np.full(len(b), pts[:, 2].mean()
-                                                       if len(pts) else 0.0)]),
-                  mean_rgb=np.zeros(3))
+    return Region(
+        id=idx,
+        mask=np.zeros((1, 1), bool),
+        points=pts,
+        boundary=np.column_stack([b, np.full(len(b), pts[:, 2].mean() if len(pts) else 0.0)]),
+        mean_rgb=np.zeros(3),
+    )
 
 
 def _place_occluders(obs_xy: np.ndarray, occlusion: float, rng, height: float) -> tuple:
@@ -185,17 +206,21 @@ def synthetic_case(occlusion: float, seed: int, template: Template) -> tuple:
     # target's occlusion is being measured).
     regions = [make_region(0, vis, 0.0025)]
     regions += [make_region(k + 1, o, 0.003) for k, o in enumerate(occluders)]
-    seg = Segmentation(regions=regions, target_index=0,
-                       on_top={0: list(range(1, len(regions)))})
+    seg = Segmentation(regions=regions, target_index=0, on_top={0: list(range(1, len(regions)))})
     return seg, true_pts, true_outline, 1.0 - visible.mean()
 
 
 def dense_outline(outline: np.ndarray, per_edge: int = 5) -> np.ndarray:
     """A closed outline (M, 2) with `per_edge` evenly spaced points on each edge, so that the
     outline Chamfer measures the distance to the curve, not to its vertices."""
-    return np.vstack([outline[k] + np.linspace(0, 1, per_edge, endpoint=False)[:, None]
-                      * (outline[(k + 1) % len(outline)] - outline[k])
-                      for k in range(len(outline))])
+    return np.vstack(
+        [
+            outline[k]
+            + np.linspace(0, 1, per_edge, endpoint=False)[:, None]
+            * (outline[(k + 1) % len(outline)] - outline[k])
+            for k in range(len(outline))
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -212,22 +237,39 @@ def pile_scenario(n_over: int, seed: int):
     20-50 deg end to end, the range of the synthetic cases' banana shapes (23-53 deg)."""
     from pile_retrieval.diagrams.scenario import BagSpec, Scenario
     from pile_retrieval.diagrams.scenario_checks import validate_scenario
+
     rng = np.random.default_rng(seed)
     L, W, H = BAG
     yaw_t = float(rng.uniform(-30, 30))
     bend = float(rng.uniform(*SIM_BEND_DEG) * rng.choice([-1, 1]))
-    bags = [BagSpec(name="red", color=[0.8, 0.1, 0.1], size=list(BAG), mass=0.15,
-                    xyz=[0.6 + rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.5 * H + 0.001],
-                    rpy_deg=[0, 0, yaw_t], bend_deg=bend)]
+    bags = [
+        BagSpec(
+            name="red",
+            color=[0.8, 0.1, 0.1],
+            size=list(BAG),
+            mass=0.15,
+            xyz=[0.6 + rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.5 * H + 0.001],
+            rpy_deg=[0, 0, yaw_t],
+            bend_deg=bend,
+        )
+    ]
     for k in range(n_over):
         ang = rng.uniform(-np.pi, np.pi)
         r = rng.uniform(0.035, 0.085)
         x, y = bags[0].xyz[0] + r * np.cos(ang), bags[0].xyz[1] + r * np.sin(ang)
-        bags.append(BagSpec(name=SIM_COLORS[k][0], color=SIM_COLORS[k][1], size=list(BAG),
-                            mass=0.15, xyz=[float(x), float(y), 1.5 * H + 0.005 + k * (H + 0.006)],
-                            rpy_deg=[0, 0, float(rng.uniform(-90, 90))]))
-    s = Scenario(name=f"pile_{n_over}_{seed}", bag_model="lumped", seed=seed, target="red",
-                 bags=bags)
+        bags.append(
+            BagSpec(
+                name=SIM_COLORS[k][0],
+                color=SIM_COLORS[k][1],
+                size=list(BAG),
+                mass=0.15,
+                xyz=[float(x), float(y), 1.5 * H + 0.005 + k * (H + 0.006)],
+                rpy_deg=[0, 0, float(rng.uniform(-90, 90))],
+            )
+        )
+    s = Scenario(
+        name=f"pile_{n_over}_{seed}", bag_model="lumped", seed=seed, target="red", bags=bags
+    )
     s.station.settle_time = SIM_SETTLE_S
     # Nothing is grasped in these scenes; the gripper only has to be wide enough for the
     # scenario's check that the target could be.
@@ -253,6 +295,7 @@ def _target_alone(handles, context, X_WC) -> np.ndarray:
 
     from pile_retrieval.systems.camera import depth_to_points, intrinsics
     from pile_retrieval.truth.bag_state import layouts_of
+
     sc, plant, d = handles.scenario, handles.plant, handles.diagram
     ctx2 = context.Clone()
     pc2 = plant.GetMyMutableContextFromRoot(ctx2)
@@ -264,8 +307,11 @@ def _target_alone(handles, context, X_WC) -> np.ndarray:
         for i in lay.bodies:
             if BodyIndex(i) in floating:
                 X = poses[i]
-                plant.SetFreeBodyPose(pc2, plant.get_body(BodyIndex(i)),
-                                      RigidTransform(X.rotation(), X.translation() + [5.0, 0, 0]))
+                plant.SetFreeBodyPose(
+                    pc2,
+                    plant.get_body(BodyIndex(i)),
+                    RigidTransform(X.rotation(), X.translation() + [5.0, 0, 0]),
+                )
     _, depth2, label2 = _camera_frame(d, ctx2)
     dd = np.asarray(depth2, dtype=np.float32)[:, :, 0]
     fx, fy, cx, cy = intrinsics(dd.shape[1], dd.shape[0], sc.camera.fov_y_deg)
@@ -280,9 +326,10 @@ def simulator_case(n_over: int, seed: int) -> tuple:
     fraction of the target's pixels)."""
     from pydrake.systems.analysis import Simulator
 
-    from pile_retrieval.diagrams.station import MakeStation, settle
     from pile_retrieval.diagrams.perception_config import config_from_scenario
+    from pile_retrieval.diagrams.station import MakeStation, settle
     from pile_retrieval.systems.perception import segment_rgbd
+
     sc = pile_scenario(n_over, seed)
     h = MakeStation(sc)
     d = h.diagram
@@ -322,9 +369,18 @@ def evaluate_case(seg, true_pts, true_fp, template, cfg, grid, true_outline=None
             cd = 1e3 * chamfer(est.points, true_pts)
             fi = iou(est.footprint, true_fp)
             co = 1e3 * chamfer(est.outline[:, :2], true_outline)
-        rows.append(dict(method=m, ran=est.method, chamfer_mm=cd, footprint_iou=fi, ms=ms,
-                         outline_chamfer_mm=co,
-                         n_fixed=est.n_fixed, n_occluded=est.n_occluded))
+        rows.append(
+            dict(
+                method=m,
+                ran=est.method,
+                chamfer_mm=cd,
+                footprint_iou=fi,
+                ms=ms,
+                outline_chamfer_mm=co,
+                n_fixed=est.n_fixed,
+                n_occluded=est.n_occluded,
+            )
+        )
     return rows
 
 
@@ -345,11 +401,13 @@ def _progress(jobs: list, desc: str, show: bool):
     if not show:
         return jobs
     from tqdm import tqdm
+
     return tqdm(jobs, desc=desc)
 
 
-def synthetic_cases(configs: dict, trials: int, template: Template, grid: TableGrid,
-                    progress: bool = True) -> list:
+def synthetic_cases(
+    configs: dict, trials: int, template: Template, grid: TableGrid, progress: bool = True
+) -> list:
     """Rows (one per case, config and method) of `trials` synthetic cases per OCCLUSIONS
     level; trial t at level occ has the seed 1000 t + 100 occ."""
     cases = []
@@ -359,16 +417,33 @@ def synthetic_cases(configs: dict, trials: int, template: Template, grid: TableG
         dense = dense_outline(to)
         floor = shape_floor(template, tp, dense, RegistrationConfig())
         for cname, cfg in configs.items():
-            for r in evaluate_case(seg, tp, footprint_on_grid(to, grid), template, cfg, grid,
-                                   dense):
-                cases.append(dict(source="synthetic", config=cname, occlusion=occ,
-                                  real_occlusion=real, trial=t, rigid_floor_mm=floor[0],
-                                  tps_floor_mm=floor[1], **r))
+            for r in evaluate_case(
+                seg, tp, footprint_on_grid(to, grid), template, cfg, grid, dense
+            ):
+                cases.append(
+                    dict(
+                        source="synthetic",
+                        config=cname,
+                        occlusion=occ,
+                        real_occlusion=real,
+                        trial=t,
+                        rigid_floor_mm=floor[0],
+                        tps_floor_mm=floor[1],
+                        **r,
+                    )
+                )
     return cases
 
 
-def simulator_cases(configs: dict, seeds: int, template: Template, grid: TableGrid,
-                    max_on_top: int = MAX_ON_TOP, progress: bool = True, log=print) -> list:
+def simulator_cases(
+    configs: dict,
+    seeds: int,
+    template: Template,
+    grid: TableGrid,
+    max_on_top: int = MAX_ON_TOP,
+    progress: bool = True,
+    log=print,
+) -> list:
     """Rows (one per pile, config and method) of `seeds` simulator piles for each number of
     bags on top, 0..max_on_top; grouped by measured occlusion (sim_bin). A pile where
     perception does not find the target is left out (and said through `log`)."""
@@ -380,13 +455,24 @@ def simulator_cases(configs: dict, seeds: int, template: Template, grid: TableGr
             log(f"simulator pile {k} bags seed {sd}: perception did not find the target")
             continue
         true_fp = grid.occupancy(tp, dilate_px=1)
-        floor = shape_floor(template, tp, outline_from_points_xy(tp[:, :2], 0.002, 0.0025),
-                            RegistrationConfig())
+        floor = shape_floor(
+            template, tp, outline_from_points_xy(tp[:, :2], 0.002, 0.0025), RegistrationConfig()
+        )
         for cname, cfg in configs.items():
             for r in evaluate_case(seg, tp, true_fp, template, cfg, grid):
-                cases.append(dict(source="simulator", config=cname, occlusion=sim_bin(occ),
-                                  real_occlusion=occ, bags_on_top=k, trial=sd,
-                                  rigid_floor_mm=floor[0], tps_floor_mm=floor[1], **r))
+                cases.append(
+                    dict(
+                        source="simulator",
+                        config=cname,
+                        occlusion=sim_bin(occ),
+                        real_occlusion=occ,
+                        bags_on_top=k,
+                        trial=sd,
+                        rigid_floor_mm=floor[0],
+                        tps_floor_mm=floor[1],
+                        **r,
+                    )
+                )
     return cases
 
 
@@ -402,8 +488,13 @@ def paired(sel: list, a: str, b: str, key: str) -> tuple:
     for c in sel:
         k = (c["trial"], c["occlusion"], c.get("bags_on_top"), c["real_occlusion"])
         by.setdefault(k, {})[c["method"]] = c[key]
-    d = np.array([v[a] - v[b] for v in by.values() if a in v and b in v
-                  and np.isfinite(v[a]) and np.isfinite(v[b])])
+    d = np.array(
+        [
+            v[a] - v[b]
+            for v in by.values()
+            if a in v and b in v and np.isfinite(v[a]) and np.isfinite(v[b])
+        ]
+    )
     if len(d) < 2:
         return float("nan"), float("nan"), 0, len(d)
     return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))), int((d < 0).sum()), len(d)
@@ -417,22 +508,30 @@ def summary_lines(cases: list, label: str) -> list:
     """The table of one config: per source, occlusion level and method the number of cases,
     mean Chamfer, mean IoU, median time, the fraction that ran a TPS method, mean outline
     Chamfer."""
-    lines = ["", label,
-             f"{'source':10s} {'occl':>5s} {'method':18s} {'n':>3s} {'chamfer_mm':>11s} "
-             f"{'IoU':>6s} {'ms med':>7s} {'ran TPS':>7s} {'outline_mm':>10s}"]
-    keys = sorted({(c['source'], c['occlusion']) for c in cases})
+    lines = [
+        "",
+        label,
+        f"{'source':10s} {'occl':>5s} {'method':18s} {'n':>3s} {'chamfer_mm':>11s} "
+        f"{'IoU':>6s} {'ms med':>7s} {'ran TPS':>7s} {'outline_mm':>10s}",
+    ]
+    keys = sorted({(c["source"], c["occlusion"]) for c in cases})
     for src, occ in keys:
         for m in METHODS:
-            sel = [c for c in cases if c['source'] == src and c['occlusion'] == occ
-                   and c['method'] == m]
+            sel = [
+                c
+                for c in cases
+                if c["source"] == src and c["occlusion"] == occ and c["method"] == m
+            ]
             if not sel:
                 continue
-            cd = np.array([c['chamfer_mm'] for c in sel])
-            lines.append(f"{src:10s} {occ:5.2f} {m:18s} {len(sel):3d} {np.nanmean(cd):11.2f} "
-                         f"{np.mean([c['footprint_iou'] for c in sel]):6.3f} "
-                         f"{np.median([c['ms'] for c in sel]):7.1f} "
-                         f"{np.mean([c['ran'] != 'icp' for c in sel]):7.2f} "
-                         f"{np.nanmean([c['outline_chamfer_mm'] for c in sel]):10.2f}")
+            cd = np.array([c["chamfer_mm"] for c in sel])
+            lines.append(
+                f"{src:10s} {occ:5.2f} {m:18s} {len(sel):3d} {np.nanmean(cd):11.2f} "
+                f"{np.mean([c['footprint_iou'] for c in sel]):6.3f} "
+                f"{np.median([c['ms'] for c in sel]):7.1f} "
+                f"{np.mean([c['ran'] != 'icp' for c in sel]):7.2f} "
+                f"{np.nanmean([c['outline_chamfer_mm'] for c in sel]):10.2f}"
+            )
     return lines
 
 
@@ -462,9 +561,11 @@ def _check_line(cname: str, src: str, sel: list) -> str:
     def fmt(d, digits):
         return ", ".join(f"{m} {v:.{digits}f}" for m, v in d.items())
 
-    return (f"{cname:10s} {src:10s} 40-70%: {fmt(hi, 3)} -> {'PASS' if ok_hi else 'FAIL'};  "
-            f"0%: {fmt(lo, 3)} -> {'PASS' if ok_lo else 'FAIL'}; outline 40-70%: {fmt(ol, 2)}"
-            + ("" if np.isnan(vh["icp"]) else f"; >70% (not a check): {fmt(vh, 2)}"))
+    return (
+        f"{cname:10s} {src:10s} 40-70%: {fmt(hi, 3)} -> {'PASS' if ok_hi else 'FAIL'};  "
+        f"0%: {fmt(lo, 3)} -> {'PASS' if ok_lo else 'FAIL'}; outline 40-70%: {fmt(ol, 2)}"
+        + ("" if np.isnan(vh["icp"]) else f"; >70% (not a check): {fmt(vh, 2)}")
+    )
 
 
 def _paired_line(src: str, sel: list) -> str:
@@ -477,8 +578,10 @@ def _paired_line(src: str, sel: list) -> str:
         for other in ("icp", "tps_rpm"):
             mu, se, wins, n = paired(hsel, "modified_tps_rpm", other, key)
             verdict = "tie" if not abs(mu) > 2 * se else ("lower" if mu < 0 else "higher")
-            parts.append(f"{'surface' if key == 'chamfer_mm' else 'outline'} mod-{other} "
-                         f"{mu:+.3f} +- {se:.3f} ({wins}/{n} lower: {verdict})")
+            parts.append(
+                f"{'surface' if key == 'chamfer_mm' else 'outline'} mod-{other} "
+                f"{mu:+.3f} +- {se:.3f} ({wins}/{n} lower: {verdict})"
+            )
     return f"{'':10s} {src:10s} paired 40-70%: " + "; ".join(parts)
 
 
@@ -500,19 +603,27 @@ def deformation_lines(cases: list) -> list:
     """How far the true targets are from rigid: per source the mean outline Chamfer of the
     best rigid template pose and of its TPS-RPM warp with nothing hidden, and their
     difference (what non-rigid registration can gain)."""
-    lines = ["", "in-plane deformation of the true targets (outline Chamfer, mm, nothing hidden:"
-             " best rigid template pose / TPS-RPM warp of it; the difference bounds what"
-             " non-rigid registration can gain)"]
+    lines = [
+        "",
+        "in-plane deformation of the true targets (outline Chamfer, mm, nothing hidden:"
+        " best rigid template pose / TPS-RPM warp of it; the difference bounds what"
+        " non-rigid registration can gain)",
+    ]
     for src in ("synthetic", "simulator"):
-        sel = [c for c in cases if c["source"] == src and c["config"] == "default"
-               and c["method"] == "icp"]
+        sel = [
+            c
+            for c in cases
+            if c["source"] == src and c["config"] == "default" and c["method"] == "icp"
+        ]
         if not sel:
             continue
         r = np.array([c["rigid_floor_mm"] for c in sel])
         w = np.array([c["tps_floor_mm"] for c in sel])
         se = np.std(r - w, ddof=1) / np.sqrt(len(r)) if len(r) > 1 else float("nan")
-        lines.append(f"{src:10s} rigid {r.mean():.2f}, TPS {w.mean():.2f}, gain "
-                     f"{np.mean(r - w):.2f} +- {se:.2f} over {len(r)} cases")
+        lines.append(
+            f"{src:10s} rigid {r.mean():.2f}, TPS {w.mean():.2f}, gain "
+            f"{np.mean(r - w):.2f} +- {se:.2f} over {len(r)} cases"
+        )
     return lines
 
 
@@ -528,24 +639,33 @@ def plot(cases: list, path) -> None:
     """Chamfer against the measured occluded fraction, one panel per source and config: every
     case, and the mean per occlusion bin of each method (log scale)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     sources = sorted({c["source"] for c in cases})
     cnames = list(dict.fromkeys(c["config"] for c in cases))
-    fig, axs = plt.subplots(len(sources), len(cnames), squeeze=False,
-                            figsize=(5.5 * len(cnames), 4.2 * len(sources)))
+    fig, axs = plt.subplots(
+        len(sources), len(cnames), squeeze=False, figsize=(5.5 * len(cnames), 4.2 * len(sources))
+    )
     bins = np.array([0.0, 0.1, 0.3, 0.5, 0.65, 1.01])
     for ax, (src, cname) in zip(axs.ravel(), [(s, c) for s in sources for c in cnames]):
         for m, col in zip(METHODS, ("tab:blue", "tab:orange", "tab:green")):
-            sel = [c for c in cases if c["source"] == src and c["config"] == cname
-                   and c["method"] == m]
+            sel = [
+                c for c in cases if c["source"] == src and c["config"] == cname and c["method"] == m
+            ]
             occ = np.array([c["real_occlusion"] for c in sel])
             cd = np.array([c["chamfer_mm"] for c in sel])
             ax.scatter(occ, cd, s=8, alpha=0.35, color=col)
             b = np.digitize(occ, bins) - 1
             ks = [k for k in range(len(bins) - 1) if np.any(b == k)]
-            ax.plot([occ[b == k].mean() for k in ks], [np.nanmean(cd[b == k]) for k in ks],
-                    "-o", color=col, label=m)
+            ax.plot(
+                [occ[b == k].mean() for k in ks],
+                [np.nanmean(cd[b == k]) for k in ks],
+                "-o",
+                color=col,
+                label=m,
+            )
         ax.set_xlabel("occluded fraction of the target (measured)")
         ax.set_ylabel("Chamfer distance to the true target (mm)")
         ax.set_title(f"{src}, config {cname}: mean per occlusion bin")

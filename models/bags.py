@@ -26,16 +26,14 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
-from pydrake.geometry import Box, CollisionFilterDeclaration, Mesh, Sphere
 from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.geometry import Box, CollisionFilterDeclaration, Mesh, Sphere
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.fem import DeformableBodyConfig
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import (FixedOffsetFrame, RevoluteJoint, RevoluteSpring,
-                                    SpatialInertia)
+from pydrake.multibody.tree import FixedOffsetFrame, RevoluteJoint, RevoluteSpring, SpatialInertia
 
 from pile_retrieval.models.world import proximity, visual_instances
 
@@ -102,16 +100,23 @@ def cell_layout(length: float, cells: int):
 def sphere_grid(lx: float, ly: float, r: float, spacing: float) -> np.ndarray:
     """Centres (x, y) of spheres of radius r whose union spans an lx by ly rectangle (minus the
     rounded rim), at most spacing*r apart."""
+
     def axis(l):
         span = max(l - 2 * r, 0.0)
         n = max(1, int(math.ceil(span / (spacing * r) - 1e-9)) + 1) if span > 0 else 1
         return np.linspace(-span / 2, span / 2, n)
+
     xs, ys = axis(lx), axis(ly)
     return np.array([(x, y) for x in xs for y in ys])
 
 
-def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
-                   params: LumpedBagParams = LumpedBagParams(), scene_graph=None):
+def add_lumped_bag(
+    plant: MultibodyPlant,
+    spec,
+    label: int,
+    params: LumpedBagParams = LumpedBagParams(),
+    scene_graph=None,
+):
     """Adds bag `spec` as its own model instance (named spec.name) of rigid cells "cell_k".
 
     Returns (model_instance, [cell bodies in order along x], [hinge joints], for an in-plane
@@ -129,23 +134,30 @@ def add_lumped_bag(plant: MultibodyPlant, spec, label: int,
     lim_z = math.radians(params.in_plane_limit_deg)
     # Checked before anything is added, so a refused bag leaves the plant as it was.
     if in_plane and scene_graph is None:
-        raise ValueError(f"bag {spec.name!r} bends in plane (bend_deg != 0): add_lumped_bag "
-                         "needs the scene graph to filter collisions between its cells")
+        raise ValueError(
+            f"bag {spec.name!r} bends in plane (bend_deg != 0): add_lumped_bag "
+            "needs the scene graph to filter collisions between its cells"
+        )
     if in_plane and abs(bend) > lim_z:
-        raise ValueError(f"bag {spec.name!r}: bend_deg {spec.bend_deg:.1f} exceeds the "
-                         f"in-plane hinge travel of {params.in_plane_limit_deg} deg")
+        raise ValueError(
+            f"bag {spec.name!r}: bend_deg {spec.bend_deg:.1f} exceeds the "
+            f"in-plane hinge travel of {params.in_plane_limit_deg} deg"
+        )
     mi = plant.AddModelInstance(spec.name)
     bodies = _add_cells(plant, mi, spec, label, params, in_plane)
     joints = _add_hinges(plant, mi, spec, label, params, bodies, bend if in_plane else None)
     if scene_graph is not None:
         own = plant.CollectRegisteredGeometries(
-            [plant.get_body(b) for b in plant.GetBodyIndices(mi)])
+            [plant.get_body(b) for b in plant.GetBodyIndices(mi)]
+        )
         scene_graph.collision_filter_manager().Apply(
-            CollisionFilterDeclaration().ExcludeWithin(own))
+            CollisionFilterDeclaration().ExcludeWithin(own)
+        )
     centers, _ = cell_layout(float(spec.size[0]), n)
     base = n // 2
-    plant.SetDefaultFloatingBaseBodyPose(bodies[base],
-                                         bag_pose(spec) @ RigidTransform([centers[base], 0, 0]))
+    plant.SetDefaultFloatingBaseBodyPose(
+        bodies[base], bag_pose(spec) @ RigidTransform([centers[base], 0, 0])
+    )
     return mi, [bodies[k] for k in range(n)], joints
 
 
@@ -164,19 +176,24 @@ def _add_cells(plant, mi, spec, label: int, params: LumpedBagParams, in_plane: b
     base = n // 2
     bodies = {}
     for k in [base] + [k for k in range(n) if k != base]:
-        body = plant.AddRigidBody(f"cell_{k}", mi, SpatialInertia.SolidBoxWithMass(m_cell, lc, Wd, T))
+        body = plant.AddRigidBody(
+            f"cell_{k}", mi, SpatialInertia.SolidBoxWithMass(m_cell, lc, Wd, T)
+        )
         bodies[k] = body
         plant.RegisterVisualGeometry(
-            body, visual_instances(RigidTransform(), Box(lc, Wd, T), f"cell_{k}_visual",
-                                   rgba, label))
+            body,
+            visual_instances(RigidTransform(), Box(lc, Wd, T), f"cell_{k}_visual", rgba, label),
+        )
         for j, (x, y) in enumerate(grid):
-            plant.RegisterCollisionGeometry(body, RigidTransform([x, y, 0.0]), Sphere(T / 2),
-                                            f"cell_{k}_sphere_{j}", prox)
+            plant.RegisterCollisionGeometry(
+                body, RigidTransform([x, y, 0.0]), Sphere(T / 2), f"cell_{k}_sphere_{j}", prox
+            )
     return bodies
 
 
-def _add_hinges(plant, mi, spec, label: int, params: LumpedBagParams, bodies: dict,
-                bend: Optional[float]) -> list:
+def _add_hinges(
+    plant, mi, spec, label: int, params: LumpedBagParams, bodies: dict, bend: float | None
+) -> list:
     """The hinges between consecutive cells, outwards from the central one: a sprung y hinge
     each, preceded, for an in-plane bending bag (bend: its rest bend, rad), by a sprung z hinge
     and a knuckle body with a mitre block. Returns the joints (z before y in each pair)."""
@@ -193,33 +210,63 @@ def _add_hinges(plant, mi, spec, label: int, params: LumpedBagParams, bodies: di
         parent_k = k + 1 if k < base else k - 1
         sign = 1.0 if k > parent_k else -1.0  # hinge at the boundary between the two cells
         parent, child = bodies[parent_k], bodies[k]
-        fp = plant.AddFrame(FixedOffsetFrame(f"hinge_{parent_k}_{k}_on_parent",
-                                             parent.body_frame(), RigidTransform([sign * lc / 2, 0, 0])))
-        fc = plant.AddFrame(FixedOffsetFrame(f"hinge_{parent_k}_{k}_on_child",
-                                             child.body_frame(), RigidTransform([-sign * lc / 2, 0, 0])))
+        fp = plant.AddFrame(
+            FixedOffsetFrame(
+                f"hinge_{parent_k}_{k}_on_parent",
+                parent.body_frame(),
+                RigidTransform([sign * lc / 2, 0, 0]),
+            )
+        )
+        fc = plant.AddFrame(
+            FixedOffsetFrame(
+                f"hinge_{parent_k}_{k}_on_child",
+                child.body_frame(),
+                RigidTransform([-sign * lc / 2, 0, 0]),
+            )
+        )
         if bend is not None:
             # parent --z hinge--> knuckle K --y hinge--> child. Turning every child by `bend`
             # about +z away from the base cell curls the bag's ends towards +y (B) when
             # bend > 0.
             rest = sign * bend
-            knuckle = plant.AddRigidBody(f"knuckle_{parent_k}_{k}", mi,
-                                         SpatialInertia.SolidSphereWithMass(m_knuckle, 0.25 * T))
+            knuckle = plant.AddRigidBody(
+                f"knuckle_{parent_k}_{k}",
+                mi,
+                SpatialInertia.SolidSphereWithMass(m_knuckle, 0.25 * T),
+            )
             # Mitre block at the bisector of the two cells (K turned back by half the rest
             # bend), as long as the wedge is wide at the bag's side (W tan(|bend|/2)).
             mitre = Box(Wd * math.tan(0.5 * abs(bend)) + 0.002, Wd, T)
             plant.RegisterVisualGeometry(
-                knuckle, visual_instances(RigidTransform(RotationMatrix.MakeZRotation(-0.5 * rest)),
-                                          mitre, f"knuckle_{parent_k}_{k}_visual",
-                                          (*spec.color, 1.0), label))
-            yaw = plant.AddJoint(RevoluteJoint(f"hinge_z_{parent_k}_{k}", fp,
-                                               knuckle.body_frame(), [0, 0, 1], -lim_z, lim_z,
-                                               params.in_plane_damping))
+                knuckle,
+                visual_instances(
+                    RigidTransform(RotationMatrix.MakeZRotation(-0.5 * rest)),
+                    mitre,
+                    f"knuckle_{parent_k}_{k}_visual",
+                    (*spec.color, 1.0),
+                    label,
+                ),
+            )
+            yaw = plant.AddJoint(
+                RevoluteJoint(
+                    f"hinge_z_{parent_k}_{k}",
+                    fp,
+                    knuckle.body_frame(),
+                    [0, 0, 1],
+                    -lim_z,
+                    lim_z,
+                    params.in_plane_damping,
+                )
+            )
             yaw.set_default_angle(rest)
             plant.AddForceElement(RevoluteSpring(yaw, rest, params.in_plane_stiffness))
             joints.append(yaw)
             fp = knuckle.body_frame()
-        joint = plant.AddJoint(RevoluteJoint(f"hinge_{parent_k}_{k}", fp, fc, [0, 1, 0],
-                                             -lim, lim, params.hinge_damping))
+        joint = plant.AddJoint(
+            RevoluteJoint(
+                f"hinge_{parent_k}_{k}", fp, fc, [0, 1, 0], -lim, lim, params.hinge_damping
+            )
+        )
         plant.AddForceElement(RevoluteSpring(joint, 0.0, params.hinge_stiffness))
         joints.append(joint)
     return joints
@@ -290,8 +337,13 @@ def tet_volumes(verts, tets) -> np.ndarray:
 
 def write_vtk(path: Path, verts, tets) -> None:
     """Legacy ASCII VTK unstructured grid of tetrahedra (cell type 10)."""
-    lines = ["# vtk DataFile Version 3.0", "bean bag tetrahedral mesh", "ASCII",
-             "DATASET UNSTRUCTURED_GRID", f"POINTS {len(verts)} double"]
+    lines = [
+        "# vtk DataFile Version 3.0",
+        "bean bag tetrahedral mesh",
+        "ASCII",
+        "DATASET UNSTRUCTURED_GRID",
+        f"POINTS {len(verts)} double",
+    ]
     lines += [f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in verts]
     lines.append(f"CELLS {len(tets)} {5 * len(tets)}")
     lines += [f"4 {a} {b} {c} {d}" for a, b, c, d in tets]
@@ -323,8 +375,9 @@ def fem_mesh_file(spec, params: FemBagParams = FemBagParams(), directory=None) -
     return path
 
 
-def add_fem_bag(plant: MultibodyPlant, spec, label: int,
-                params: FemBagParams = FemBagParams(), directory=None):
+def add_fem_bag(
+    plant: MultibodyPlant, spec, label: int, params: FemBagParams = FemBagParams(), directory=None
+):
     """Registers bag `spec` as a FEM deformable body (named spec.name); returns its
     (model_instance, DeformableBodyId). The plant must be discrete (SAP)."""
     path = fem_mesh_file(spec, params, directory)
@@ -335,8 +388,7 @@ def add_fem_bag(plant: MultibodyPlant, spec, label: int,
     config.set_mass_density(spec.mass / volume)
     config.set_stiffness_damping_coefficient(params.stiffness_damping)
     config.set_mass_damping_coefficient(params.mass_damping)
-    inst = visual_instances(RigidTransform(), Mesh(str(path)), spec.name, (*spec.color, 1.0),
-                            label)
+    inst = visual_instances(RigidTransform(), Mesh(str(path)), spec.name, (*spec.color, 1.0), label)
     inst.set_proximity_properties(proximity(params.friction, 1e4, 10.0))
     mi = plant.AddModelInstance(spec.name)
     model = plant.mutable_deformable_model()

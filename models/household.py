@@ -120,12 +120,16 @@ def _mapping(path, value, where: str, allowed: set, required=()) -> dict:
     field path ('' at the top level)."""
     name = f"field '{where}'" if where else "the top level"
     if not isinstance(value, dict):
-        raise SpecError(f"{path}: {name} must be a mapping with fields {', '.join(sorted(allowed))}, "
-                        f"got {short_repr(value)}")
+        raise SpecError(
+            f"{path}: {name} must be a mapping with fields {', '.join(sorted(allowed))}, "
+            f"got {short_repr(value)}"
+        )
     for key in value:
         if key not in allowed:
             key_path = f"{where}.{key}" if where else str(key)
-            raise SpecError(f"{path}: unknown field '{key_path}' (allowed: {', '.join(sorted(allowed))})")
+            raise SpecError(
+                f"{path}: unknown field '{key_path}' (allowed: {', '.join(sorted(allowed))})"
+            )
     for key in required:
         if key not in value:
             raise SpecError(f"{path}: missing field '{where + '.' if where else ''}{key}'")
@@ -146,8 +150,10 @@ def _check_task(path, tname, t) -> dict:
     for key in ("center", "size"):
         part[key] = _vec3(path, part[key], f"{where}.part.{key}")
     if min(part["size"]) <= 0.0:
-        raise SpecError(f"{path}: {where}.part.size must be > 0 on every axis (empty part box), "
-                        f"got {part['size']}")
+        raise SpecError(
+            f"{path}: {where}.part.size must be > 0 on every axis (empty part box), "
+            f"got {part['size']}"
+        )
     app = _mapping(path, t["approach"], f"{where}.approach", _APPROACH_FIELDS, required=("axis",))
     app["axis"] = _vec3(path, app["axis"], f"{where}.approach.axis")
     if np.linalg.norm(app["axis"]) < 1e-9:
@@ -155,7 +161,9 @@ def _check_task(path, tname, t) -> dict:
     if "cone_deg" in app:
         c = app["cone_deg"]
         if not (_is_number(c) and 0.0 <= c <= 90.0):
-            raise SpecError(f"{path}: {where}.approach.cone_deg must be a number in [0, 90], got {short_repr(c)}")
+            raise SpecError(
+                f"{path}: {where}.approach.cone_deg must be a number in [0, 90], got {short_repr(c)}"
+            )
         app["cone_deg"] = float(c)
     return t
 
@@ -165,25 +173,41 @@ def _check_top(path, raw) -> dict:
     _mapping(path, raw, "", _TOP_FIELDS, required=("name", "mesh", "tasks"))
     for key in ("name", "mesh"):
         if not (isinstance(raw[key], str) and raw[key].strip()):
-            raise SpecError(f"{path}: field '{key}' must be a non-empty string, got {short_repr(raw[key])}")
+            raise SpecError(
+                f"{path}: field '{key}' must be a non-empty string, got {short_repr(raw[key])}"
+            )
     if Path(raw["mesh"]).suffix.lower() not in MESH_SUFFIXES:
-        raise SpecError(f"{path}: field 'mesh' must name a mesh file ({', '.join(MESH_SUFFIXES)}), "
-                        f"got {raw['mesh']!r}")
+        raise SpecError(
+            f"{path}: field 'mesh' must name a mesh file ({', '.join(MESH_SUFFIXES)}), "
+            f"got {raw['mesh']!r}"
+        )
     if "mass" in raw:
         if not (_is_number(raw["mass"]) and raw["mass"] > 0):
-            raise SpecError(f"{path}: field 'mass' must be a positive number, got {short_repr(raw['mass'])}")
+            raise SpecError(
+                f"{path}: field 'mass' must be a positive number, got {short_repr(raw['mass'])}"
+            )
         raw["mass"] = float(raw["mass"])
     if "color" in raw:
         c = raw["color"]
-        if not (isinstance(c, list) and len(c) in (3, 4) and all(_is_number(x) and 0 <= x <= 1 for x in c)):
-            raise SpecError(f"{path}: field 'color' must be 3 numbers in [0, 1], got {short_repr(c)}")
+        if not (
+            isinstance(c, list)
+            and len(c) in (3, 4)
+            and all(_is_number(x) and 0 <= x <= 1 for x in c)
+        ):
+            raise SpecError(
+                f"{path}: field 'color' must be 3 numbers in [0, 1], got {short_repr(c)}"
+            )
         raw["color"] = [float(x) for x in c][:3]
     tasks = raw["tasks"]
     if not isinstance(tasks, dict) or len(tasks) == 0:
-        raise SpecError(f"{path}: field 'tasks' must map task names to {{part, approach}}, got {short_repr(tasks)}")
+        raise SpecError(
+            f"{path}: field 'tasks' must map task names to {{part, approach}}, got {short_repr(tasks)}"
+        )
     for tname in tasks:
         if not (isinstance(tname, str) and tname.strip()):
-            raise SpecError(f"{path}: field 'tasks': task names must be non-empty strings, got {short_repr(tname)}")
+            raise SpecError(
+                f"{path}: field 'tasks': task names must be non-empty strings, got {short_repr(tname)}"
+            )
     return raw
 
 
@@ -207,8 +231,10 @@ def _check_mesh(path, spec: ObjectSpec) -> None:
         c, h = np.asarray(t.part.center), 0.5 * np.asarray(t.part.size)
         if np.any(c + h < lo) or np.any(c - h > hi):
             bounds = ", ".join(f"{a} {l:.3f}..{u:.3f}" for a, l, u in zip("xyz", lo, hi))
-            raise SpecError(f"{path}: tasks.{tname}.part lies outside the mesh's bounds ({bounds} m): "
-                            f"its box (center {t.part.center}, size {t.part.size}) holds none of the object")
+            raise SpecError(
+                f"{path}: tasks.{tname}.part lies outside the mesh's bounds ({bounds} m): "
+                f"its box (center {t.part.center}, size {t.part.size}) holds none of the object"
+            )
     spec.mesh = str(render_mesh(mesh))
 
 
@@ -257,8 +283,10 @@ def load_object_dir(directory) -> list[ObjectSpec]:
     first = {}
     for p, spec in zip(paths, specs):  # results are keyed by name: one name, one object
         if spec.name in first:
-            raise SpecError(f"{p}: field 'name': {spec.name!r} names the object of "
-                            f"{first[spec.name]} already; names must differ")
+            raise SpecError(
+                f"{p}: field 'name': {spec.name!r} names the object of "
+                f"{first[spec.name]} already; names must differ"
+            )
         first[spec.name] = p
     return specs
 
@@ -275,8 +303,9 @@ def _ring_strip_faces(rows, cols):
     b = k * cols + (s + 1) % cols
     c = (k + 1) * cols + (s + 1) % cols
     d = (k + 1) * cols + s
-    return np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                           np.stack([a, c, d], -1).reshape(-1, 3)])
+    return np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    )
 
 
 def _lathe(profile, segments=48, sx=1.0, sy=1.0):
@@ -285,7 +314,9 @@ def _lathe(profile, segments=48, sx=1.0, sy=1.0):
     K = len(profile)
     phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
     r, z = profile[:, 0][:, None], profile[:, 1][:, None]
-    V = np.stack([sx * r * np.cos(phi), sy * r * np.sin(phi), np.repeat(z, segments, axis=1)], axis=-1).reshape(-1, 3)
+    V = np.stack(
+        [sx * r * np.cos(phi), sy * r * np.sin(phi), np.repeat(z, segments, axis=1)], axis=-1
+    ).reshape(-1, 3)
     return V, _ring_strip_faces(K, segments)
 
 
@@ -295,7 +326,9 @@ def _tube_arc(center, major, minor, phi0, phi1, n_phi=24, n_theta=16):
     th = np.linspace(0.0, 2 * np.pi, n_theta, endpoint=False)
     P, T = np.meshgrid(phi, th, indexing="ij")
     rr = major + minor * np.cos(T)
-    V = np.stack([rr * np.cos(P), minor * np.sin(T), rr * np.sin(P)], -1).reshape(-1, 3) + np.asarray(center)
+    V = np.stack([rr * np.cos(P), minor * np.sin(T), rr * np.sin(P)], -1).reshape(
+        -1, 3
+    ) + np.asarray(center)
     return V, _ring_strip_faces(n_phi, n_theta)
 
 
@@ -303,8 +336,22 @@ def _box(lo, hi):
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
     V = lo + corners * (hi - lo)
-    F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    F = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    )
     return V, F
 
 
@@ -344,21 +391,40 @@ def write_obj(path, V, F):
 def mug(radius, height, handle_major, handle_minor=0.006, wall=0.004):
     """Open mug: outer wall, rim, inner wall and bottom; a handle arc on +x. Returns V, F, tasks."""
     R, H = radius, height
-    prof = [(0.0, 0.0), (R * 0.92, 0.0), (R, 0.006), (R, H), (R - wall, H), (R - wall, 0.008), (0.0, 0.008)]
+    prof = [
+        (0.0, 0.0),
+        (R * 0.92, 0.0),
+        (R, 0.006),
+        (R, H),
+        (R - wall, H),
+        (R - wall, 0.008),
+        (0.0, 0.008),
+    ]
     zc = 0.52 * H
     body = _lathe(prof, 48)
-    handle = _tube_arc([R - 0.003, 0.0, zc], handle_major, handle_minor, -np.pi / 2 + 0.15, np.pi / 2 - 0.15)
+    handle = _tube_arc(
+        [R - 0.003, 0.0, zc], handle_major, handle_minor, -np.pi / 2 + 0.15, np.pi / 2 - 0.15
+    )
     V, F = _merge([body, handle])
     reach = R - 0.003 + handle_major + handle_minor  # outermost x of the handle
     tasks = {
         # Thesis Table 4.1: pour -> handle; the gripper comes from the handle side moving in -x.
-        "pour": {"part": {"center": [R + 0.5 * (reach - R) + 0.003, 0.0, zc],
-                          "size": [reach - R + 0.004, 2 * handle_minor + 0.008, 1.2 * handle_major]},
-                 "approach": {"axis": [-1.0, 0.0, 0.0], "cone_deg": 30.0}},
+        "pour": {
+            "part": {
+                "center": [R + 0.5 * (reach - R) + 0.003, 0.0, zc],
+                "size": [reach - R + 0.004, 2 * handle_minor + 0.008, 1.2 * handle_major],
+            },
+            "approach": {"axis": [-1.0, 0.0, 0.0], "cone_deg": 30.0},
+        },
         # handover -> rim, top grasp (anywhere round it: what part of the rim the hand takes is
         # not a matter of the part, and no local registration tells one side from another).
-        "handover": {"part": {"center": [0.0, 0.0, H - 0.008], "size": [2 * R + 0.006, 2 * R + 0.006, 0.018]},
-                     "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
+        "handover": {
+            "part": {
+                "center": [0.0, 0.0, H - 0.008],
+                "size": [2 * R + 0.006, 2 * R + 0.006, 0.018],
+            },
+            "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0},
+        },
     }
     return V, F, tasks
 
@@ -367,8 +433,16 @@ def shampoo_bottle(half_x, half_y, height, cap_height):
     """Oval bottle (thin along x) with shoulders, a neck and an oval flip cap."""
     H, hc = height, cap_height
     neck_r = 0.55  # of the body radius, as a fraction (oval neck)
-    prof = [(0.0, 0.0), (0.92, 0.0), (1.0, 0.008), (1.0, 0.78 * H), (0.85, 0.9 * H), (neck_r, 0.97 * H),
-            (neck_r, H), (0.0, H)]
+    prof = [
+        (0.0, 0.0),
+        (0.92, 0.0),
+        (1.0, 0.008),
+        (1.0, 0.78 * H),
+        (0.85, 0.9 * H),
+        (neck_r, 0.97 * H),
+        (neck_r, H),
+        (0.0, H),
+    ]
     body = _lathe(prof, 48, sx=half_x, sy=half_y)
     cap_prof = [(0.0, H), (1.0, H), (1.0, H + hc - 0.004), (0.85, H + hc), (0.0, H + hc)]
     cap = _lathe(cap_prof, 32, sx=neck_r * half_x * 1.05, sy=neck_r * half_y * 0.9)
@@ -376,13 +450,21 @@ def shampoo_bottle(half_x, half_y, height, cap_height):
     cap_hx, cap_hy = neck_r * half_x * 1.05, neck_r * half_y * 0.9
     tasks = {
         # Thesis Table 4.1: squeeze -> body, side grasp (from the narrow +y edge, jaws on the wide faces).
-        "squeeze": {"part": {"center": [0.0, 0.5 * half_y + 0.002, 0.42 * H],
-                             "size": [2 * half_x + 0.006, half_y + 0.006, 0.3 * H]},
-                    "approach": {"axis": [0.0, -1.0, 0.0], "cone_deg": 30.0}},
+        "squeeze": {
+            "part": {
+                "center": [0.0, 0.5 * half_y + 0.002, 0.42 * H],
+                "size": [2 * half_x + 0.006, half_y + 0.006, 0.3 * H],
+            },
+            "approach": {"axis": [0.0, -1.0, 0.0], "cone_deg": 30.0},
+        },
         # handover -> top, top grasp on the cap.
-        "handover": {"part": {"center": [0.0, 0.0, H + 0.5 * hc],
-                              "size": [2 * cap_hx + 0.006, 2 * cap_hy + 0.006, hc + 0.01]},
-                     "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
+        "handover": {
+            "part": {
+                "center": [0.0, 0.0, H + 0.5 * hc],
+                "size": [2 * cap_hx + 0.006, 2 * cap_hy + 0.006, hc + 0.01],
+            },
+            "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0},
+        },
     }
     return V, F, tasks
 
@@ -391,23 +473,33 @@ def drill(scale=1.0):
     """Cordless drill: battery base, handle, horizontal body along +x, chuck and bit."""
     s = scale
     zb = 0.175 * s  # body axis height
-    rb = 0.03 * s   # body radius
+    rb = 0.03 * s  # body radius
     parts = [
-        _box([-0.055 * s, -0.037 * s, 0.0], [0.035 * s, 0.037 * s, 0.035 * s]),        # battery
-        _box([-0.030 * s, -0.016 * s, 0.035 * s], [0.010 * s, 0.016 * s, zb]),         # handle
+        _box([-0.055 * s, -0.037 * s, 0.0], [0.035 * s, 0.037 * s, 0.035 * s]),  # battery
+        _box([-0.030 * s, -0.016 * s, 0.035 * s], [0.010 * s, 0.016 * s, zb]),  # handle
         _box([0.010 * s, -0.005 * s, 0.120 * s], [0.022 * s, 0.005 * s, 0.140 * s]),  # trigger
-        _cylinder_x(-0.075 * s, 0.085 * s, rb, (0.0, zb)),                           # body
-        _cylinder_x(0.085 * s, 0.125 * s, 0.018 * s, (0.0, zb)),                     # chuck
-        _cylinder_x(0.125 * s, 0.175 * s, 0.004 * s, (0.0, zb)),                     # bit
+        _cylinder_x(-0.075 * s, 0.085 * s, rb, (0.0, zb)),  # body
+        _cylinder_x(0.085 * s, 0.125 * s, 0.018 * s, (0.0, zb)),  # chuck
+        _cylinder_x(0.125 * s, 0.175 * s, 0.004 * s, (0.0, zb)),  # bit
     ]
     V, F = _merge(parts)
     tasks = {
         # Thesis Table 4.1: drill -> handle, the hand comes from behind (moving in +x).
-        "drill": {"part": {"center": [-0.010 * s, 0.0, 0.095 * s], "size": [0.046 * s, 0.038 * s, 0.06 * s]},
-                  "approach": {"axis": [1.0, 0.0, 0.0], "cone_deg": 30.0}},
+        "drill": {
+            "part": {
+                "center": [-0.010 * s, 0.0, 0.095 * s],
+                "size": [0.046 * s, 0.038 * s, 0.06 * s],
+            },
+            "approach": {"axis": [1.0, 0.0, 0.0], "cone_deg": 30.0},
+        },
         # handover -> top of the body, top grasp.
-        "handover": {"part": {"center": [0.0, 0.0, zb + rb - 0.004], "size": [0.08 * s, 0.04 * s, 0.016 * s]},
-                     "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0}},
+        "handover": {
+            "part": {
+                "center": [0.0, 0.0, zb + rb - 0.004],
+                "size": [0.08 * s, 0.04 * s, 0.016 * s],
+            },
+            "approach": {"axis": [0.0, 0.0, -1.0], "cone_deg": 30.0},
+        },
     }
     return V, F, tasks
 
@@ -417,9 +509,24 @@ CATALOG = {
     "mug_a": (mug, dict(radius=0.040, height=0.095, handle_major=0.030), 0.30, [0.92, 0.92, 0.90]),
     "mug_b": (mug, dict(radius=0.045, height=0.105, handle_major=0.034), 0.35, [0.80, 0.25, 0.20]),
     "mug_c": (mug, dict(radius=0.036, height=0.085, handle_major=0.026), 0.25, [0.25, 0.45, 0.75]),
-    "shampoo_a": (shampoo_bottle, dict(half_x=0.022, half_y=0.038, height=0.17, cap_height=0.025), 0.35, [0.30, 0.60, 0.85]),
-    "shampoo_b": (shampoo_bottle, dict(half_x=0.020, half_y=0.033, height=0.15, cap_height=0.022), 0.30, [0.95, 0.75, 0.30]),
-    "shampoo_c": (shampoo_bottle, dict(half_x=0.025, half_y=0.042, height=0.19, cap_height=0.028), 0.45, [0.40, 0.75, 0.45]),
+    "shampoo_a": (
+        shampoo_bottle,
+        dict(half_x=0.022, half_y=0.038, height=0.17, cap_height=0.025),
+        0.35,
+        [0.30, 0.60, 0.85],
+    ),
+    "shampoo_b": (
+        shampoo_bottle,
+        dict(half_x=0.020, half_y=0.033, height=0.15, cap_height=0.022),
+        0.30,
+        [0.95, 0.75, 0.30],
+    ),
+    "shampoo_c": (
+        shampoo_bottle,
+        dict(half_x=0.025, half_y=0.042, height=0.19, cap_height=0.028),
+        0.45,
+        [0.40, 0.75, 0.45],
+    ),
     "drill": (drill, dict(scale=1.0), 1.3, [0.85, 0.55, 0.10]),
 }
 
@@ -442,9 +549,17 @@ def generate(out_dir=OBJECTS_DIR):
     for name, (fn, kw, mass, color) in CATALOG.items():
         V, F, tasks = fn(**kw)
         write_obj(out_dir / f"{name}.obj", V, F)
-        spec = {"name": name, "mesh": f"{name}.obj", "mass": mass, "color": color, "tasks": _round(tasks)}
+        spec = {
+            "name": name,
+            "mesh": f"{name}.obj",
+            "mass": mass,
+            "color": color,
+            "tasks": _round(tasks),
+        }
         text = yaml.safe_dump(spec, sort_keys=False, default_flow_style=None, width=200)
-        (out_dir / f"{name}.yaml").write_text(f"# generated by models/household.py ({fn.__name__} {kw})\n" + text)
+        (out_dir / f"{name}.yaml").write_text(
+            f"# generated by models/household.py ({fn.__name__} {kw})\n" + text
+        )
         paths.append(out_dir / f"{name}.yaml")
         print(f"{name}: {len(V)} vertices, {len(F)} triangles")
     return paths
@@ -452,8 +567,11 @@ def generate(out_dir=OBJECTS_DIR):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(OBJECTS_DIR),
-                    help="directory the meshes and specs are written to (default: %(default)s)")
+    ap.add_argument(
+        "--out",
+        default=str(OBJECTS_DIR),
+        help="directory the meshes and specs are written to (default: %(default)s)",
+    )
     args = ap.parse_args(argv)
     for p in generate(args.out):
         load_object_spec(p)

@@ -54,10 +54,12 @@ def _digest(path: Path, extra: str = "") -> str:
 def read_mesh(path) -> tuple:
     """(V (N, 3) float, F (M, 3) int) of a triangle mesh file; MeshError when there is none."""
     import open3d as o3d
+
     path = Path(path)
     if not path.is_file():
-        raise MeshError(f"{path}: mesh file not found" if not path.exists() else
-                        f"{path}: not a file")
+        raise MeshError(
+            f"{path}: mesh file not found" if not path.exists() else f"{path}: not a file"
+        )
     if path.suffix.lower() == ".obj" and _obj_faces(path)[0]:
         V, F = _read_obj_polygons(path)
     else:
@@ -65,8 +67,10 @@ def read_mesh(path) -> tuple:
             mesh = o3d.io.read_triangle_mesh(str(path))
         V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, int)
     if len(V) < 3 or len(F) < 1:
-        raise MeshError(f"{path}: no triangle mesh in the file (read {len(V)} vertices, "
-                        f"{len(F)} triangles; formats: {', '.join(MESH_SUFFIXES)})")
+        raise MeshError(
+            f"{path}: no triangle mesh in the file (read {len(V)} vertices, "
+            f"{len(F)} triangles; formats: {', '.join(MESH_SUFFIXES)})"
+        )
     if not np.all(np.isfinite(V)):
         raise MeshError(f"{path}: vertex coordinates are not all finite")
     return V, F
@@ -76,7 +80,7 @@ def _obj_faces(path: Path) -> tuple:
     """(some face has more than three corners, every face names a normal at each corner) of
     an OBJ file."""
     polygons, normals, faces = False, True, 0
-    with open(path, "r", errors="replace") as f:
+    with open(path, errors="replace") as f:
         for line in f:
             if not line.startswith("f "):
                 continue
@@ -90,13 +94,15 @@ def _obj_faces(path: Path) -> tuple:
 def _read_obj_polygons(path: Path) -> tuple:
     """(V, F) of an OBJ with polygon faces, triangulated by Drake's OBJ reader."""
     from pydrake.geometry import ReadObjToTriangleSurfaceMesh
+
     try:
         mesh = ReadObjToTriangleSurfaceMesh(str(path))
     except RuntimeError as e:
         raise MeshError(f"{path}: {str(e).strip().splitlines()[0]}") from None
     V = np.array([mesh.vertex(i) for i in range(mesh.num_vertices())], float).reshape(-1, 3)
-    F = np.array([[mesh.element(i).vertex(k) for k in range(3)]
-                  for i in range(mesh.num_triangles())], int).reshape(-1, 3)
+    F = np.array(
+        [[mesh.element(i).vertex(k) for k in range(3)] for i in range(mesh.num_triangles())], int
+    ).reshape(-1, 3)
     return V, F
 
 
@@ -104,6 +110,7 @@ def render_mesh(path, cache_dir=None) -> Path:
     """A file Drake's Mesh can render for `path`: the file itself when it is an OBJ whose every
     face names normals, else an OBJ copy with area-weighted vertex normals in the cache."""
     import open3d as o3d
+
     path = Path(path)
     if path.suffix.lower() == ".obj" and _obj_faces(path)[1]:
         return path
@@ -111,20 +118,23 @@ def render_mesh(path, cache_dir=None) -> Path:
     out = cache / f"{path.stem}_{_digest(path, 'render')}.obj"
     if not out.exists():
         V, F = read_mesh(path)
-        mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
-                                         o3d.utility.Vector3iVector(F.astype(np.int32)))
+        mesh = o3d.geometry.TriangleMesh(
+            o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F.astype(np.int32))
+        )
         mesh.compute_vertex_normals()
         cache.mkdir(parents=True, exist_ok=True)
         tmp = out.with_suffix(".tmp.obj")
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-            o3d.io.write_triangle_mesh(str(tmp), mesh, write_vertex_normals=True,
-                                       write_triangle_uvs=False)
+            o3d.io.write_triangle_mesh(
+                str(tmp), mesh, write_vertex_normals=True, write_triangle_uvs=False
+            )
         tmp.replace(out)
     return out
 
 
-def convex_pieces(path, params: DecompositionParams = DecompositionParams(),
-                  cache_dir=None) -> list:
+def convex_pieces(
+    path, params: DecompositionParams = DecompositionParams(), cache_dir=None
+) -> list:
     """Convex decomposition of the mesh in `path`: a list of (K_i, 3) vertex arrays, each the
     vertices of one convex piece, in the mesh's frame. Cached."""
     path = Path(path)
@@ -134,14 +144,23 @@ def convex_pieces(path, params: DecompositionParams = DecompositionParams(),
         with np.load(out) as z:
             return np.split(z["points"], np.cumsum(z["sizes"])[:-1])
     import vhacdx
+
     V, F = read_mesh(path)
-    hulls = vhacdx.compute_vhacd(V, F.astype(np.uint32), maxConvexHulls=params.max_pieces,
-                                 resolution=params.resolution, fillMode=params.fill_mode,
-                                 maxNumVerticesPerCH=params.max_vertices, asyncACD=False)
+    hulls = vhacdx.compute_vhacd(
+        V,
+        F.astype(np.uint32),
+        maxConvexHulls=params.max_pieces,
+        resolution=params.resolution,
+        fillMode=params.fill_mode,
+        maxNumVerticesPerCH=params.max_vertices,
+        asyncACD=False,
+    )
     pieces = [np.asarray(p, float) for p, _ in hulls if _is_solid(np.asarray(p, float))]
     if not pieces:
-        raise MeshError(f"{path}: the convex decomposition found no solid piece (is the mesh "
-                        f"a closed or nearly closed surface?)")
+        raise MeshError(
+            f"{path}: the convex decomposition found no solid piece (is the mesh "
+            f"a closed or nearly closed surface?)"
+        )
     cache.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp.npz")
     np.savez(tmp, points=np.concatenate(pieces), sizes=[len(p) for p in pieces])
@@ -163,6 +182,7 @@ def mass_properties(pieces: list, mass: float):
     overlap)."""
     from pydrake.geometry import Convex
     from pydrake.multibody.tree import CalcSpatialInertia, SpatialInertia
+
     total = None
     for k, p in enumerate(pieces):
         M = CalcSpatialInertia(Convex(np.asfortranarray(p.T), f"piece_{k}"), 1.0)
@@ -178,4 +198,5 @@ def mass_properties(pieces: list, mass: float):
 def pieces_volume(pieces: list) -> float:
     """Sum of the pieces' volumes, m^3."""
     from scipy.spatial import ConvexHull
+
     return float(sum(ConvexHull(p).volume for p in pieces))

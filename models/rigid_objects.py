@@ -16,7 +16,12 @@ from pydrake.geometry import AddRigidHydroelasticProperties, Convex, Mesh
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 
-from pile_retrieval.models.meshes import DecompositionParams, convex_pieces, mass_properties, render_mesh
+from pile_retrieval.models.meshes import (
+    DecompositionParams,
+    convex_pieces,
+    mass_properties,
+    render_mesh,
+)
 from pile_retrieval.models.world import proximity, visual_instances
 
 
@@ -31,26 +36,44 @@ class ObjectContact:
 
 def placement_pose(xyz, rpy_deg) -> RigidTransform:
     """X_WO of a scenario placement (metres, degrees)."""
-    return RigidTransform(RollPitchYaw(np.radians(np.asarray(rpy_deg, float))),
-                          np.asarray(xyz, float))
+    return RigidTransform(
+        RollPitchYaw(np.radians(np.asarray(rpy_deg, float))), np.asarray(xyz, float)
+    )
 
 
-def add_object(plant: MultibodyPlant, name: str, spec, X_WO: RigidTransform, label: int,
-               contact: ObjectContact = ObjectContact(),
-               decomposition: DecompositionParams = DecompositionParams()):
+def add_object(
+    plant: MultibodyPlant,
+    name: str,
+    spec,
+    X_WO: RigidTransform,
+    label: int,
+    contact: ObjectContact = ObjectContact(),
+    decomposition: DecompositionParams = DecompositionParams(),
+):
     """Adds object `name` of ObjectSpec `spec` at X_WO; returns (model instance, body)."""
     pieces = convex_pieces(spec.mesh, decomposition)
     mi = plant.AddModelInstance(name)
     body = plant.AddRigidBody(name, mi, mass_properties(pieces, spec.mass))
     plant.RegisterVisualGeometry(
-        body, visual_instances(RigidTransform(), Mesh(str(render_mesh(spec.mesh))),
-                               f"{name}_visual", (*spec.color, 1.0), label))
+        body,
+        visual_instances(
+            RigidTransform(),
+            Mesh(str(render_mesh(spec.mesh))),
+            f"{name}_visual",
+            (*spec.color, 1.0),
+            label,
+        ),
+    )
     prox = proximity(contact.friction, contact.stiffness, contact.dissipation)
     AddRigidHydroelasticProperties(prox)  # patches against the gripper's compliant pads
     for k, p in enumerate(pieces):
-        plant.RegisterCollisionGeometry(body, RigidTransform(),
-                                        Convex(np.asfortranarray(p.T), f"{name}_piece_{k}"),
-                                        f"{name}_piece_{k}", prox)
+        plant.RegisterCollisionGeometry(
+            body,
+            RigidTransform(),
+            Convex(np.asfortranarray(p.T), f"{name}_piece_{k}"),
+            f"{name}_piece_{k}",
+            prox,
+        )
     plant.SetDefaultFloatingBaseBodyPose(body, X_WO)
     return mi, body
 

@@ -64,6 +64,7 @@ class GripperGeometry:
     Frames (see the module docstring): P the palm (= the flange F), G "gripper_tcp" between the
     finger pads at the pad centre, +z_G the approach (palm -> fingertips), +y_G the closing
     direction, +x_G = y_G x z_G across the pads."""
+
     # Largest opening between the pads (each finger travels half of it).
     max_opening: float = 0.11
     # Finger box: width across the pad (x_G, the pad width), thickness along the closing axis
@@ -101,8 +102,11 @@ class GripperGeometry:
     @property
     def palm_size(self) -> tuple:
         """Palm box (x, y, z): wide enough for both fingers at full opening, 6 mm to spare."""
-        return (self.palm_depth, self.max_opening + 2 * self.finger_thickness + 0.012,
-                self.palm_height)
+        return (
+            self.palm_depth,
+            self.max_opening + 2 * self.finger_thickness + 0.012,
+            self.palm_height,
+        )
 
     @property
     def pad_center_z(self) -> float:
@@ -131,9 +135,11 @@ def _hydro(g: "GripperGeometry") -> str:
     """Compliant-hydroelastic pad properties (SDFormat), or none."""
     if g.pad_hydroelastic_modulus <= 0:
         return ""
-    return ("<drake:compliant_hydroelastic/>"
-            f"<drake:hydroelastic_modulus>{g.pad_hydroelastic_modulus:.6g}</drake:hydroelastic_modulus>"
-            "<drake:hunt_crossley_dissipation>5</drake:hunt_crossley_dissipation>")
+    return (
+        "<drake:compliant_hydroelastic/>"
+        f"<drake:hydroelastic_modulus>{g.pad_hydroelastic_modulus:.6g}</drake:hydroelastic_modulus>"
+        "<drake:hunt_crossley_dissipation>5</drake:hunt_crossley_dissipation>"
+    )
 
 
 def _fmt(v) -> str:
@@ -151,9 +157,11 @@ def _box_inertia(m, size):
 
 
 def _inertial(m, com, diag) -> str:
-    return (f"<inertial><pose>{_fmt(com)} 0 0 0</pose><mass>{m:.6g}</mass><inertia>"
-            f"<ixx>{diag[0]:.6g}</ixx><iyy>{diag[1]:.6g}</iyy><izz>{diag[2]:.6g}</izz>"
-            f"<ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>")
+    return (
+        f"<inertial><pose>{_fmt(com)} 0 0 0</pose><mass>{m:.6g}</mass><inertia>"
+        f"<ixx>{diag[0]:.6g}</ixx><iyy>{diag[1]:.6g}</iyy><izz>{diag[2]:.6g}</izz>"
+        f"<ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>"
+    )
 
 
 def _material(rgba) -> str:
@@ -163,7 +171,7 @@ def _material(rgba) -> str:
 def iiwa_sdf() -> str:
     """SDFormat text of the iiwa14 arm (model 'iiwa'); link i frames sit on joint i."""
     z_joint = np.concatenate([[0.0], np.cumsum(IIWA_JOINT_Z)])  # z of link i frame, i=0..7
-    seg_end = list(z_joint[1:]) + [z_joint[7] + IIWA_FLANGE_Z]   # where link i's body ends
+    seg_end = list(z_joint[1:]) + [z_joint[7] + IIWA_FLANGE_Z]  # where link i's body ends
     orange, grey = (1.0, 0.45, 0.05, 1.0), (0.55, 0.55, 0.58, 1.0)
     links, joints = [], []
     for i in range(8):
@@ -171,23 +179,33 @@ def iiwa_sdf() -> str:
         h, r, m = z1 - z0, IIWA_RADII[i], IIWA_MASSES[i]
         rgba = grey if i in (0, 7) else orange
         mid = 0.5 * h
-        visual = (f"<visual name='body'><pose>0 0 {mid:.6g} 0 0 0</pose><geometry><cylinder>"
-                  f"<radius>{r:.6g}</radius><length>{h:.6g}</length></cylinder></geometry>"
-                  f"{_material(rgba)}</visual>")
+        visual = (
+            f"<visual name='body'><pose>0 0 {mid:.6g} 0 0 0</pose><geometry><cylinder>"
+            f"<radius>{r:.6g}</radius><length>{h:.6g}</length></cylinder></geometry>"
+            f"{_material(rgba)}</visual>"
+        )
         if 0 < i < 7:  # rounded joint housing at the far end of the link
-            visual += (f"<visual name='housing'><pose>0 0 {h:.6g} 0 0 0</pose><geometry><sphere>"
-                       f"<radius>{r:.6g}</radius></sphere></geometry>{_material(rgba)}</visual>")
+            visual += (
+                f"<visual name='housing'><pose>0 0 {h:.6g} 0 0 0</pose><geometry><sphere>"
+                f"<radius>{r:.6g}</radius></sphere></geometry>{_material(rgba)}</visual>"
+            )
         if i == 0 or i == 7:
-            collision = (f"<collision name='collision'><pose>0 0 {mid:.6g} 0 0 0</pose>"
-                         f"<geometry><cylinder><radius>{r:.6g}</radius><length>{h:.6g}</length>"
-                         f"</cylinder></geometry></collision>")
+            collision = (
+                f"<collision name='collision'><pose>0 0 {mid:.6g} 0 0 0</pose>"
+                f"<geometry><cylinder><radius>{r:.6g}</radius><length>{h:.6g}</length>"
+                f"</cylinder></geometry></collision>"
+            )
         else:
-            collision = (f"<collision name='collision'><pose>0 0 {mid:.6g} 0 0 0</pose>"
-                         f"<geometry><capsule><radius>{r:.6g}</radius><length>{h:.6g}</length>"
-                         f"</capsule></geometry></collision>")
+            collision = (
+                f"<collision name='collision'><pose>0 0 {mid:.6g} 0 0 0</pose>"
+                f"<geometry><capsule><radius>{r:.6g}</radius><length>{h:.6g}</length>"
+                f"</capsule></geometry></collision>"
+            )
         inertia = _inertial(m, (0, 0, mid), _cylinder_inertia(m, r, h))
-        links.append(f"<link name='iiwa_link_{i}'><pose>0 0 {z0:.6g} 0 0 0</pose>{inertia}"
-                     f"{visual}{collision}</link>")
+        links.append(
+            f"<link name='iiwa_link_{i}'><pose>0 0 {z0:.6g} 0 0 0</pose>{inertia}"
+            f"{visual}{collision}</link>"
+        )
     for j in range(7):
         lim = np.radians(IIWA_LIMITS_DEG[j])
         vel = np.radians(IIWA_VELOCITY_LIMITS_DEG[j])
@@ -196,12 +214,17 @@ def iiwa_sdf() -> str:
             f"<child>iiwa_link_{j + 1}</child><axis><xyz>{_fmt(IIWA_AXES[j])}</xyz>"
             f"<limit><lower>{-lim:.12g}</lower><upper>{lim:.12g}</upper>"
             f"<effort>{IIWA_EFFORT_LIMITS[j]}</effort><velocity>{vel:.12g}</velocity></limit>"
-            f"<dynamics><damping>{IIWA_JOINT_DAMPING}</damping></dynamics></axis></joint>")
-    flange = (f"<frame name='iiwa_flange' attached_to='iiwa_link_7'>"
-              f"<pose relative_to='iiwa_link_7'>0 0 {IIWA_FLANGE_Z} 0 0 0</pose></frame>")
-    return ("<?xml version='1.0'?><sdf version='1.9'>"
-            f"<model name='{IIWA_MODEL_NAME}'>{''.join(links)}{''.join(joints)}{flange}"
-            "</model></sdf>")
+            f"<dynamics><damping>{IIWA_JOINT_DAMPING}</damping></dynamics></axis></joint>"
+        )
+    flange = (
+        f"<frame name='iiwa_flange' attached_to='iiwa_link_7'>"
+        f"<pose relative_to='iiwa_link_7'>0 0 {IIWA_FLANGE_Z} 0 0 0</pose></frame>"
+    )
+    return (
+        "<?xml version='1.0'?><sdf version='1.9'>"
+        f"<model name='{IIWA_MODEL_NAME}'>{''.join(links)}{''.join(joints)}{flange}"
+        "</model></sdf>"
+    )
 
 
 def gripper_sdf(g: GripperGeometry = GRIPPER, fingers: bool = True) -> str:
@@ -214,13 +237,17 @@ def gripper_sdf(g: GripperGeometry = GRIPPER, fingers: bool = True) -> str:
     dark, pad_rgba = (0.25, 0.25, 0.28, 1.0), (0.15, 0.15, 0.15, 1.0)
     half = 0.5 * g.max_opening
     palm_mass = g.palm_mass if fingers else g.palm_mass + 2 * g.finger_mass
-    palm = (f"<link name='gripper_body'>{_inertial(palm_mass, (0, 0, pz / 2), _box_inertia(palm_mass, g.palm_size))}"
-            f"<visual name='palm'><pose>0 0 {pz / 2:.6g} 0 0 0</pose><geometry><box><size>"
-            f"{_fmt(g.palm_size)}</size></box></geometry>{_material(dark)}</visual>"
-            f"<collision name='palm'><pose>0 0 {pz / 2:.6g} 0 0 0</pose><geometry><box><size>"
-            f"{_fmt(g.palm_size)}</size></box></geometry></collision></link>")
-    tcp = (f"<frame name='gripper_tcp' attached_to='gripper_body'>"
-           f"<pose relative_to='gripper_body'>0 0 {g.pad_center_z:.6g} 0 0 0</pose></frame>")
+    palm = (
+        f"<link name='gripper_body'>{_inertial(palm_mass, (0, 0, pz / 2), _box_inertia(palm_mass, g.palm_size))}"
+        f"<visual name='palm'><pose>0 0 {pz / 2:.6g} 0 0 0</pose><geometry><box><size>"
+        f"{_fmt(g.palm_size)}</size></box></geometry>{_material(dark)}</visual>"
+        f"<collision name='palm'><pose>0 0 {pz / 2:.6g} 0 0 0</pose><geometry><box><size>"
+        f"{_fmt(g.palm_size)}</size></box></geometry></collision></link>"
+    )
+    tcp = (
+        f"<frame name='gripper_tcp' attached_to='gripper_body'>"
+        f"<pose relative_to='gripper_body'>0 0 {g.pad_center_z:.6g} 0 0 0</pose></frame>"
+    )
     parts = [palm]
     if fingers:
         for side, sign in (("left", 1), ("right", -1)):
@@ -235,16 +262,20 @@ def gripper_sdf(g: GripperGeometry = GRIPPER, fingers: bool = True) -> str:
                 f"{_fmt(g.finger_size)}</size></box></geometry>"
                 f"<drake:proximity_properties><drake:mu_static>{g.friction}</drake:mu_static>"
                 f"<drake:mu_dynamic>{g.friction}</drake:mu_dynamic>{_hydro(g)}"
-                f"</drake:proximity_properties></collision></link>")
+                f"</drake:proximity_properties></collision></link>"
+            )
             joint = (
                 f"<joint name='{side}_finger_joint' type='prismatic'><parent>gripper_body</parent>"
                 f"<child>{side}_finger</child><axis><xyz>0 {sign} 0</xyz>"
                 f"<limit><lower>0</lower><upper>{half:.6g}</upper>"
                 f"<effort>{GRIPPER_FORCE_LIMIT}</effort><velocity>0.4</velocity></limit>"
-                f"<dynamics><damping>0</damping></dynamics></axis></joint>")
+                f"<dynamics><damping>0</damping></dynamics></axis></joint>"
+            )
             parts += [finger, joint]
-    return ("<?xml version='1.0'?><sdf version='1.9' xmlns:drake='http://drake.mit.edu'>"
-            f"<model name='{GRIPPER_MODEL_NAME}'>{''.join(parts)}{tcp}</model></sdf>")
+    return (
+        "<?xml version='1.0'?><sdf version='1.9' xmlns:drake='http://drake.mit.edu'>"
+        f"<model name='{GRIPPER_MODEL_NAME}'>{''.join(parts)}{tcp}</model></sdf>"
+    )
 
 
 def add_iiwa(plant: MultibodyPlant, weld_base: bool = True) -> ModelInstanceIndex:
@@ -255,19 +286,27 @@ def add_iiwa(plant: MultibodyPlant, weld_base: bool = True) -> ModelInstanceInde
     return iiwa
 
 
-def add_gripper(plant: MultibodyPlant, iiwa: ModelInstanceIndex,
-                gripper_geometry: GripperGeometry = GRIPPER,
-                fingers: bool = True) -> ModelInstanceIndex:
+def add_gripper(
+    plant: MultibodyPlant,
+    iiwa: ModelInstanceIndex,
+    gripper_geometry: GripperGeometry = GRIPPER,
+    fingers: bool = True,
+) -> ModelInstanceIndex:
     """Adds the gripper and welds its palm frame P to the flange F of `iiwa`."""
     (gripper,) = Parser(plant).AddModelsFromString(
-        gripper_sdf(gripper_geometry, fingers=fingers), "sdf")
-    plant.WeldFrames(plant.GetFrameByName("iiwa_flange", iiwa),
-                     plant.GetFrameByName("gripper_body", gripper), RigidTransform())
+        gripper_sdf(gripper_geometry, fingers=fingers), "sdf"
+    )
+    plant.WeldFrames(
+        plant.GetFrameByName("iiwa_flange", iiwa),
+        plant.GetFrameByName("gripper_body", gripper),
+        RigidTransform(),
+    )
     return gripper
 
 
-def make_controller_plant(gripper_geometry: GripperGeometry = GRIPPER,
-                          time_step: float = 0.0) -> MultibodyPlant:
+def make_controller_plant(
+    gripper_geometry: GripperGeometry = GRIPPER, time_step: float = 0.0
+) -> MultibodyPlant:
     """A plant of the arm with a rigid gripper (fingers folded in), for gravity compensation
     and kinematics that must not see the bags. Finalized."""
     plant = MultibodyPlant(time_step)

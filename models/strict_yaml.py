@@ -35,8 +35,11 @@ class UniqueKeyLoader(yaml.SafeLoader):
             try:
                 if key in seen:
                     raise yaml.constructor.ConstructorError(
-                        None, None, f"key {key!r} is given twice (lines {seen[key]} and {line})",
-                        key_node.start_mark)
+                        None,
+                        None,
+                        f"key {key!r} is given twice (lines {seen[key]} and {line})",
+                        key_node.start_mark,
+                    )
                 seen[key] = line
             except TypeError:  # an unhashable key: the schema checks refuse it later
                 continue
@@ -50,5 +53,6 @@ def load_yaml(text: str):
     except yaml.YAMLError as e:
         raise YamlError(f"not valid YAML: {' '.join(str(e).split())}") from None
     except (ValueError, RecursionError) as e:  # a 5000-digit number, lists nested 1000 deep
-        raise YamlError(f"not valid YAML: {type(e).__name__}: "
-                        f"{' '.join(str(e).split())[:200]}") from None
+        raise YamlError(
+            f"not valid YAML: {type(e).__name__}: {' '.join(str(e).split())[:200]}"
+        ) from None

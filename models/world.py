@@ -7,8 +7,16 @@ All bodies here are welded to the world (registered on the world body).
 import math
 
 import numpy as np
-from pydrake.geometry import (Box, Cylinder, GeometryInstance, IllustrationProperties,
-                              PerceptionProperties, ProximityProperties, RenderLabel, Rgba)
+from pydrake.geometry import (
+    Box,
+    Cylinder,
+    GeometryInstance,
+    IllustrationProperties,
+    PerceptionProperties,
+    ProximityProperties,
+    RenderLabel,
+    Rgba,
+)
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 
@@ -29,7 +37,7 @@ MAX_BAGS = 1000
 # of it. PILE_X and PILE_Y bound it.
 PILE_R = TOP_DOWN_REACH
 PILE_HALF_WIDTH = 0.25
-PILE_X = (math.sqrt(PILE_R[0] ** 2 - PILE_HALF_WIDTH ** 2), PILE_R[1])
+PILE_X = (math.sqrt(PILE_R[0] ** 2 - PILE_HALF_WIDTH**2), PILE_R[1])
 PILE_Y = (-PILE_HALF_WIDTH, PILE_HALF_WIDTH)
 PILE_MARGIN = 0.06
 
@@ -37,13 +45,17 @@ PILE_MARGIN = 0.06
 def in_pile_area(p_W, margin: float = 0.0) -> bool:
     """Whether the xy of p_W lies in the pile area, grown by `margin` on every side (m)."""
     r = math.hypot(p_W[0], p_W[1])
-    return bool(p_W[0] > 0 and PILE_R[0] - margin <= r <= PILE_R[1] + margin
-                and abs(p_W[1]) <= PILE_HALF_WIDTH + margin)
+    return bool(
+        p_W[0] > 0
+        and PILE_R[0] - margin <= r <= PILE_R[1] + margin
+        and abs(p_W[1]) <= PILE_HALF_WIDTH + margin
+    )
 
 
 def pile_area_text() -> str:
-    return (f"{PILE_R[0]}-{PILE_R[1]} m from the robot's base axis, |y| <= {PILE_HALF_WIDTH} m, "
-            f"x > 0")
+    return (
+        f"{PILE_R[0]}-{PILE_R[1]} m from the robot's base axis, |y| <= {PILE_HALF_WIDTH} m, x > 0"
+    )
 
 
 # Table: a box welded to the world, top at z = 0; it spans the robot base, the pile area
@@ -67,8 +79,9 @@ PLACE_MARKER_RADIUS = 0.06
 PLACE_MARKER_COLOR = (0.95, 0.95, 0.95, 1.0)
 
 
-def proximity(friction: float, stiffness: float, dissipation: float,
-              relaxation_time: float = 0.01) -> ProximityProperties:
+def proximity(
+    friction: float, stiffness: float, dissipation: float, relaxation_time: float = 0.01
+) -> ProximityProperties:
     """Point-contact properties (friction, stiffness N/m, Hunt-Crossley dissipation s/m)."""
     props = ProximityProperties()
     props.AddProperty("material", "coulomb_friction", CoulombFriction(friction, friction))
@@ -92,20 +105,29 @@ def visual_instances(X_BG: RigidTransform, shape, name: str, rgba, label: int):
     return inst
 
 
-def _add_fixed_box(plant: MultibodyPlant, name: str, size, p_W, rgba, label: int,
-                   friction: float) -> None:
+def _add_fixed_box(
+    plant: MultibodyPlant, name: str, size, p_W, rgba, label: int, friction: float
+) -> None:
     X_W = RigidTransform(np.asarray(p_W, dtype=float))
     world = plant.world_body()
     box = Box(*size)
     plant.RegisterVisualGeometry(world, visual_instances(X_W, box, name, rgba, label))
-    plant.RegisterCollisionGeometry(world, X_W, box, name,
-                                    proximity(friction, RIGID_STIFFNESS, RIGID_DISSIPATION))
+    plant.RegisterCollisionGeometry(
+        world, X_W, box, name, proximity(friction, RIGID_STIFFNESS, RIGID_DISSIPATION)
+    )
 
 
 def add_table(plant: MultibodyPlant) -> None:
     sx, sy, sz = TABLE_SIZE
-    _add_fixed_box(plant, "table", TABLE_SIZE, (TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], -sz / 2),
-                   TABLE_COLOR, TABLE_LABEL, TABLE_FRICTION)
+    _add_fixed_box(
+        plant,
+        "table",
+        TABLE_SIZE,
+        (TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], -sz / 2),
+        TABLE_COLOR,
+        TABLE_LABEL,
+        TABLE_FRICTION,
+    )
 
 
 def add_drop_bin(plant: MultibodyPlant, drop_xyz) -> None:
@@ -128,8 +150,14 @@ def add_place_marker(plant: MultibodyPlant, place_xyz) -> None:
     X_W = RigidTransform([float(place_xyz[0]), float(place_xyz[1]), 0.0005])
     plant.RegisterVisualGeometry(
         plant.world_body(),
-        visual_instances(X_W, Cylinder(PLACE_MARKER_RADIUS, 0.001), "place_marker",
-                         PLACE_MARKER_COLOR, TABLE_LABEL))
+        visual_instances(
+            X_W,
+            Cylinder(PLACE_MARKER_RADIUS, 0.001),
+            "place_marker",
+            PLACE_MARKER_COLOR,
+            TABLE_LABEL,
+        ),
+    )
 
 
 def add_world(plant: MultibodyPlant, scenario) -> None:

@@ -13,10 +13,21 @@ from scipy.spatial import cKDTree
 from pile_retrieval.models.robot import GripperGeometry
 
 
-def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbourhood=0.02,
-                            friction_deg=25.0, approach_jitter_deg=20.0, grasp_depth=0.03,
-                            clearance=0.01, approaches=None, seeds=None, seed_fraction=0.0,
-                            seed_radius=0.015):
+def sample_antipodal_grasps(
+    points_C,
+    n,
+    rng,
+    gripper: GripperGeometry,
+    neighbourhood=0.02,
+    friction_deg=25.0,
+    approach_jitter_deg=20.0,
+    grasp_depth=0.03,
+    clearance=0.01,
+    approaches=None,
+    seeds=None,
+    seed_fraction=0.0,
+    seed_radius=0.015,
+):
     """Parallel-jaw candidates for `gripper` on an isolated object cloud (C frame; camera at
     the origin).
 
@@ -36,7 +47,9 @@ def sample_antipodal_grasps(points_C, n, rng, gripper: GripperGeometry, neighbou
     the samples takes a random seed k, its contact a cloud point within seed_radius of
     contacts[k] and its approach approaches[k] (jittered); the rest as above."""
     if not 0.0 < grasp_depth <= gripper.pad_height:
-        raise ValueError(f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]")
+        raise ValueError(
+            f"grasp_depth {grasp_depth} must be in (0, pad height {gripper.pad_height}]"
+        )
     P = np.asarray(points_C, float)
     N = camera_facing_normals(P)
     tree = cKDTree(P)
@@ -79,7 +92,9 @@ def _draw_contact(P, N, tree, rng, approaches, seeds, seed_fraction, seed_radius
         i = int(near[int(rng.integers(len(near)))])
         return i, np.asarray(seeds[1][k], float)
     i = int(rng.integers(len(P)))
-    base = -N[i] if approaches is None else np.asarray(approaches)[int(rng.integers(len(approaches)))]
+    base = (
+        -N[i] if approaches is None else np.asarray(approaches)[int(rng.integers(len(approaches)))]
+    )
     return i, base
 
 
@@ -112,9 +127,11 @@ def _grasp_pose(P, N, p, a, y, gripper: GripperGeometry, grasp_depth, clearance,
     """X_CG (4x4) of the grasp at contact p with approach a and closing axis y, or None where the
     slab between the pads is too thin to hold, too wide for the opening, or its two seen jaw
     sides face the same way."""
-    x = np.cross(y, a)                      # across the pads, x_G = y_G x z_G
+    x = np.cross(y, a)  # across the pads, x_G = y_G x z_G
     rel = P - p
-    slab = (np.abs(rel @ x) < 0.5 * gripper.pad_width) & (rel @ a > -0.005) & (rel @ a < grasp_depth)
+    slab = (
+        (np.abs(rel @ x) < 0.5 * gripper.pad_width) & (rel @ a > -0.005) & (rel @ a < grasp_depth)
+    )
     if slab.sum() < 3:
         return None
     ys = rel[slab] @ y
@@ -125,7 +142,12 @@ def _grasp_pose(P, N, p, a, y, gripper: GripperGeometry, grasp_depth, clearance,
     n_lo, n_hi = N[slab][lo], N[slab][hi]
     # where both jaw-side surfaces are seen edge-on to the jaws, they must face apart
     # within the friction cone (outward normals: -y on the low side, +y on the high side)
-    if width > 0.01 and abs(n_lo @ y) > cos_f and abs(n_hi @ y) > cos_f and (n_lo @ y) * (n_hi @ y) > 0:
+    if (
+        width > 0.01
+        and abs(n_lo @ y) > cos_f
+        and abs(n_hi @ y) > cos_f
+        and (n_lo @ y) * (n_hi @ y) > 0
+    ):
         return None  # both sides face the same way: not an antipodal pair
     X = np.eye(4)
     X[:3, :3] = np.column_stack([x, y, a])

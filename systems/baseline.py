@@ -4,37 +4,55 @@ and its fallbacks (pick_top); while the target is not seen both planners take th
 regions in the order PlannerConfig.unseen_target_order names (pick_for_unseen_target).
 """
 
-from typing import Optional
-
 from pile_retrieval.systems.plan_types import PlanDecision, PlannerConfig
-from pile_retrieval.systems.scene import (UNSEEN_TARGET_ORDERS, Scene, by_area, first_graspable,
-                                          region_decision, top_regions)
+from pile_retrieval.systems.scene import (
+    UNSEEN_TARGET_ORDERS,
+    Scene,
+    by_area,
+    first_graspable,
+    region_decision,
+    top_regions,
+)
 
 
 def pick_for_unseen_target(planner: str, scene: Scene, config: PlannerConfig, **kw) -> PlanDecision:
     """The target is not seen: the first graspable free top region in the order
     PlannerConfig.unseen_target_order names (then pick_top's fallbacks)."""
     what = "largest" if config.unseen_target_order == "area" else "highest"
-    return pick_top(planner, scene, None, f"target not seen: {what} region with nothing on top",
-                    UNSEEN_TARGET_ORDERS[config.unseen_target_order], **kw)
+    return pick_top(
+        planner,
+        scene,
+        None,
+        f"target not seen: {what} region with nothing on top",
+        UNSEEN_TARGET_ORDERS[config.unseen_target_order],
+        **kw,
+    )
 
 
-def pick_top(planner: str, scene: Scene, target: Optional[int], reason: str, order=by_area,
-             **kw) -> PlanDecision:
+def pick_top(
+    planner: str, scene: Scene, target: int | None, reason: str, order=by_area, **kw
+) -> PlanDecision:
     """REGIONWITHMAXAREA over the free top regions (or another `order` of them: by_height),
     checked graspable; fallback: the next top region in that order, then any other graspable
     region by area."""
     tops = order(scene, top_regions(scene, exclude={target}))
     i, g = first_graspable(scene, tops)
     if i is not None:
-        skipped = [scene.names[k] or k for k in tops[:tops.index(i)]]
+        skipped = [scene.names[k] or k for k in tops[: tops.index(i)]]
         note = f" (larger top regions {skipped} not graspable)" if skipped else ""
         return region_decision(planner, scene, i, g, reason + note, target, **kw)
     rest = by_area(scene, [k for k in range(len(scene)) if k not in tops and k != target])
     i, g = first_graspable(scene, rest)
     if i is not None:
-        return region_decision(planner, scene, i, g, reason + "; fallback: no top region "
-                               "graspable, largest graspable region", target, **kw)
+        return region_decision(
+            planner,
+            scene,
+            i,
+            g,
+            reason + "; fallback: no top region graspable, largest graspable region",
+            target,
+            **kw,
+        )
     # No region has a valid grasp (tight neighbours everywhere): rather than give up, the least
     # obstructed grasp of the target when nothing lies on it, else of the largest free top
     # region, else of any region. A miss or slip excludes it and the planner chooses again.
@@ -43,14 +61,23 @@ def pick_top(planner: str, scene: Scene, target: Optional[int], reason: str, ord
     for i in free_target + tops + rest + others:
         g = scene.least_obstructed(i)
         if g is not None:
-            return region_decision(planner, scene, i, g, reason + "; no region has a valid "
-                                   f"grasp: the least obstructed grasp of region {i} (obstacle "
-                                   f"response {g.obstacle_response:.2f})", target, **kw)
+            return region_decision(
+                planner,
+                scene,
+                i,
+                g,
+                reason + "; no region has a valid "
+                f"grasp: the least obstructed grasp of region {i} (obstacle "
+                f"response {g.obstacle_response:.2f})",
+                target,
+                **kw,
+            )
     return PlanDecision(planner=planner, reason=reason + "; no region has a valid grasp", **kw)
 
 
-def baseline_plan(scene: Scene, target: Optional[int],
-                  config: PlannerConfig = PlannerConfig()) -> PlanDecision:
+def baseline_plan(
+    scene: Scene, target: int | None, config: PlannerConfig = PlannerConfig()
+) -> PlanDecision:
     """Algorithm 6: the target when seen and graspable, else the largest free top region
     (REGIONWITHMAXAREA over regions with nothing on top), checked graspable: when it is not,
     the next largest free top region, then the largest graspable region of any kind. While

@@ -7,10 +7,8 @@ Pixel (u, v) = (column, row), pixel centres at integer coordinates.
 """
 
 import math
-from typing import Optional
 
 import numpy as np
-
 from pydrake.math import RigidTransform, RotationMatrix
 
 
@@ -78,8 +76,15 @@ def valid_depth_mask(depth: np.ndarray, depth_range) -> np.ndarray:
         return np.isfinite(d) & (d > max(depth_range[0], 0.0)) & (d < depth_range[1])
 
 
-def depth_to_points(depth: np.ndarray, fx: float, fy: float, cx: float, cy: float, X_WC=None,
-                    depth_range=(0.0, np.inf)) -> tuple:
+def depth_to_points(
+    depth: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    X_WC=None,
+    depth_range=(0.0, np.inf),
+) -> tuple:
     """Back-projects a depth image (metres, z along the optical axis) into 3D (Eq. 2.2):
     p_C = z K^-1 [u, v, 1]^T, then p_W = X_WC p_C when X_WC is given.
 
@@ -105,14 +110,16 @@ def depth_to_points(depth: np.ndarray, fx: float, fy: float, cx: float, cy: floa
     return p, np.stack([rows, cols], axis=1)
 
 
-def view_polygon_xy(X_WC, width: int, height: int, fov_y_deg: float,
-                    z: float = 0.0) -> Optional[np.ndarray]:
+def view_polygon_xy(
+    X_WC, width: int, height: int, fov_y_deg: float, z: float = 0.0
+) -> np.ndarray | None:
     """(4, 2) xy where the rays through the image's corner pixels meet the plane at height z
     (W), in order around the image; None when a corner's ray does not reach the plane."""
     fx, fy, cx, cy = intrinsics(width, height, fov_y_deg)
     X = as_matrix(X_WC)
-    corners = np.array([[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5],
-                        [-0.5, height - 0.5]])
+    corners = np.array(
+        [[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5], [-0.5, height - 0.5]]
+    )
     rays_C = np.c_[(corners[:, 0] - cx) / fx, (corners[:, 1] - cy) / fy, np.ones(4)]
     rays_W = rays_C @ X[:3, :3].T
     p = X[:3, 3]

@@ -5,7 +5,9 @@ the target's color."""
 import numpy as np
 
 
-def color_distance(mean_rgb: np.ndarray, palette: np.ndarray, brightness_weight: float) -> np.ndarray:
+def color_distance(
+    mean_rgb: np.ndarray, palette: np.ndarray, brightness_weight: float
+) -> np.ndarray:
     """(K, C) distance between K mean colors and C palette colors, tolerant of shading: the chord
     between the unit RGB directions (hue and saturation) plus `brightness_weight` times the
     absolute log ratio of the norms (brightness)."""
@@ -18,8 +20,9 @@ def color_distance(mean_rgb: np.ndarray, palette: np.ndarray, brightness_weight:
     return chord + brightness_weight * bright
 
 
-def match_colors(mean_rgb: np.ndarray, palette: np.ndarray, max_dist: float,
-                 brightness_weight: float) -> np.ndarray:
+def match_colors(
+    mean_rgb: np.ndarray, palette: np.ndarray, max_dist: float, brightness_weight: float
+) -> np.ndarray:
     """(K,) index of the nearest palette color of each mean color, -1 when none is within max_dist."""
     if len(palette) == 0:
         return np.full(len(mean_rgb), -1, int)

@@ -19,8 +19,8 @@ import numpy as np
 @dataclass
 class CpdResult:
     s: float
-    R: np.ndarray        # (3, 3)
-    t: np.ndarray        # (3,)
+    R: np.ndarray  # (3, 3)
+    t: np.ndarray  # (3,)
     sigma2: float
     iterations: int
 
@@ -35,7 +35,9 @@ class CpdResult:
         return T
 
 
-def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, sigma2=None) -> CpdResult:
+def cpd_rigid(
+    X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, sigma2=None
+) -> CpdResult:
     """Registers source Y onto target X (rigid, optionally with isotropic scale)."""
     X = np.ascontiguousarray(X, dtype=np.float32)
     Y = np.ascontiguousarray(Y, dtype=np.float32)
@@ -62,8 +64,13 @@ def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, 
         # into the products below, so each iteration makes ~5 passes over the M x N matrix.
         TY = (s * (Y @ R.T) + t).astype(np.float32)
         inv = np.float32(1.0 / sigma2)
-        left = np.hstack([TY * inv, (-0.5 * inv) * np.einsum("md,md->m", TY, TY)[:, None],
-                          np.ones((M, 1), np.float32)])
+        left = np.hstack(
+            [
+                TY * inv,
+                (-0.5 * inv) * np.einsum("md,md->m", TY, TY)[:, None],
+                np.ones((M, 1), np.float32),
+            ]
+        )
         right = np.hstack([X, ones_N, (-0.5 * inv) * xx[:, None]])
         np.matmul(left, right.T, out=G)
         np.maximum(G, np.float32(-80.0), out=G)  # exp stays a normal float32 (subnormals are slow)
@@ -74,8 +81,8 @@ def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, 
         den[den == 0] = np.finfo(np.float32).eps
         iden = (1.0 / den).astype(np.float32)
         # M-step.
-        Pt1 = colsum * iden       # (N,)
-        P1 = G @ iden             # (M,)
+        Pt1 = colsum * iden  # (N,)
+        P1 = G @ iden  # (M,)
         Np = float(P1.sum())
         if not np.isfinite(Np) or Np < 1e-3:
             break  # no source point explains any target point at this sigma: keep the last pose
@@ -83,8 +90,8 @@ def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, 
         mu_y = (P1 @ Y) / Np
         Xh = X - mu_x
         Yh = Y - mu_y
-        GtY = G.T @ Yh            # (N, D)
-        A = (Xh * iden[:, None]).T @ GtY   # = Xh^T P^T Yh
+        GtY = G.T @ Yh  # (N, D)
+        A = (Xh * iden[:, None]).T @ GtY  # = Xh^T P^T Yh
         if not np.all(np.isfinite(A)):
             break
         U, _, Vt = np.linalg.svd(A.astype(np.float64))
@@ -99,7 +106,9 @@ def cpd_rigid(X, Y, w=0.0, max_iterations=100, tolerance=1e-3, with_scale=True, 
         s = np.float32(s64)
         t = (mu_x - s * (R @ mu_y)).astype(np.float32)
         q_prev = q
-        q = (xPx - 2.0 * s64 * trAR + s64 * s64 * yPy) / (2.0 * sigma2) + Np * D / 2.0 * np.log(sigma2)
+        q = (xPx - 2.0 * s64 * trAR + s64 * s64 * yPy) / (2.0 * sigma2) + Np * D / 2.0 * np.log(
+            sigma2
+        )
         sigma2 = (xPx - s64 * trAR) / (Np * D)
         if sigma2 <= 0:
             sigma2 = tolerance / 10.0

@@ -6,12 +6,10 @@ W: p_W = R(yaw) p_O + t.
 """
 
 import math
-from typing import Optional
 
 import numpy as np
 
 from pile_retrieval.systems.table_grid import TableGrid
-
 
 # ---------------------------------------------------------------------------------------------
 # 2-D transforms
@@ -44,7 +42,7 @@ def to4(X3: np.ndarray) -> np.ndarray:
     return T4
 
 
-def yaw_of(T4: np.ndarray) -> Optional[np.ndarray]:
+def yaw_of(T4: np.ndarray) -> np.ndarray | None:
     """The 3x3 xy-yaw transform nearest a 4x4 rigid transform, or None if it flips z."""
     if T4[2, 2] < 0.5:
         return None
@@ -57,8 +55,9 @@ def yaw_of(T4: np.ndarray) -> Optional[np.ndarray]:
 # across it.
 
 
-def rectangle_corners(cx: float, cy: float, length: float, width: float,
-                      yaw: float = 0.0) -> np.ndarray:
+def rectangle_corners(
+    cx: float, cy: float, length: float, width: float, yaw: float = 0.0
+) -> np.ndarray:
     """(4, 2) corners in W, counter-clockwise from (+length/2, +width/2) of the rectangle's
     own frame."""
     hl, hw = length / 2, width / 2
@@ -68,8 +67,9 @@ def rectangle_corners(cx: float, cy: float, length: float, width: float,
     return uv @ R.T + [cx, cy]
 
 
-def in_rotated_rectangle(xy: np.ndarray, cx: float, cy: float, length: float, width: float,
-                         yaw: float = 0.0) -> np.ndarray:
+def in_rotated_rectangle(
+    xy: np.ndarray, cx: float, cy: float, length: float, width: float, yaw: float = 0.0
+) -> np.ndarray:
     """(N,) bool: whether each of the (N, 2+) points' xy lies inside the rectangle (borders
     included)."""
     c, s = np.cos(yaw), np.sin(yaw)
@@ -102,8 +102,15 @@ def rectangle_grid(size_xy, spacing: float) -> np.ndarray:
     return np.stack([gx.ravel(), gy.ravel()], axis=1)
 
 
-def rectangle_points(cx: float, cy: float, length: float, width: float, yaw: float = 0.0,
-                     z: float = 0.04, step: float = 0.002) -> np.ndarray:
+def rectangle_points(
+    cx: float,
+    cy: float,
+    length: float,
+    width: float,
+    yaw: float = 0.0,
+    z: float = 0.04,
+    step: float = 0.002,
+) -> np.ndarray:
     """(N, 3) points in W on a flat rectangle (a bag's top face for synthetic scenes), every
     `step` along and across it, at height z."""
     u = np.arange(-length / 2, length / 2 - 1e-9, step) + step / 2
@@ -132,6 +139,7 @@ def chamfer(a: np.ndarray, b: np.ndarray) -> float:
     """Symmetric Chamfer distance: the mean of the two directed mean nearest-neighbour
     distances between point sets a and b (same units as the points)."""
     from scipy.spatial import cKDTree
+
     if len(a) == 0 or len(b) == 0:
         return float("inf")
     da, _ = cKDTree(b).query(a)
@@ -142,12 +150,18 @@ def chamfer(a: np.ndarray, b: np.ndarray) -> float:
 def footprint_on_grid(outline_xy: np.ndarray, grid: TableGrid) -> np.ndarray:
     """Bool image on the TableGrid: the pixels whose centres lie inside the closed outline."""
     import cv2
+
     img = np.zeros(grid.shape, np.uint8)
     if len(outline_xy) < 3:
         return img.astype(bool)
     shift = 4
-    ji = np.stack([(outline_xy[:, 0] - grid.x0) / grid.resolution - 0.5,
-                   (outline_xy[:, 1] - grid.y0) / grid.resolution - 0.5], axis=1)
+    ji = np.stack(
+        [
+            (outline_xy[:, 0] - grid.x0) / grid.resolution - 0.5,
+            (outline_xy[:, 1] - grid.y0) / grid.resolution - 0.5,
+        ],
+        axis=1,
+    )
     pts = np.round(ji * (1 << shift)).astype(np.int32)
     cv2.fillPoly(img, [pts.reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=shift)
     return img.astype(bool)

@@ -32,7 +32,6 @@ Normalisation (what the thresholds mean):
 """
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 import scipy.fft as sfft
@@ -136,8 +135,14 @@ def _radius_px(cfg: GraspConfig, g: GripperGeometry, resolution: float) -> int:
     return int(np.ceil(filter_radius(cfg, g) / resolution + 0.5))
 
 
-def generate_gripper_filter(theta: float, object_width: float, cfg: GraspConfig, g: GripperGeometry,
-                            resolution: float, radius_px: Optional[int] = None) -> np.ndarray:
+def generate_gripper_filter(
+    theta: float,
+    object_width: float,
+    cfg: GraspConfig,
+    g: GripperGeometry,
+    resolution: float,
+    radius_px: int | None = None,
+) -> np.ndarray:
     """GENERATEGRIPPERFILTER: the (K, K) edge kernel I_{f,e} for closing direction theta and an
     object of width object_width (see the module docstring for its layout). Placement at (x, y)
     is done by correlation, so the kernel is centred."""
@@ -158,8 +163,14 @@ def generate_gripper_filter(theta: float, object_width: float, cfg: GraspConfig,
     return w.mean(axis=(2, 3))
 
 
-def generate_obst_filter(theta: float, object_width: float, cfg: GraspConfig, g: GripperGeometry,
-                         resolution: float, radius_px: Optional[int] = None) -> np.ndarray:
+def generate_obst_filter(
+    theta: float,
+    object_width: float,
+    cfg: GraspConfig,
+    g: GripperGeometry,
+    resolution: float,
+    radius_px: int | None = None,
+) -> np.ndarray:
     """GENERATEOBSTFILTER: the (K, K) non-negative penalty kernel I_{f,o}: 1 inside the gripper
     box (between and under the fingers at opening object_width + 2 * clearance), and
     obst_padding_weight in a ring of obst_padding around it."""
@@ -174,27 +185,39 @@ def generate_obst_filter(theta: float, object_width: float, cfg: GraspConfig, g:
     return w.mean(axis=(2, 3))
 
 
-def finger_filter(theta: float, object_width: float, cfg: GraspConfig, g: GripperGeometry, resolution: float,
-                  radius_px: Optional[int] = None) -> np.ndarray:
+def finger_filter(
+    theta: float,
+    object_width: float,
+    cfg: GraspConfig,
+    g: GripperGeometry,
+    resolution: float,
+    radius_px: int | None = None,
+) -> np.ndarray:
     """Bool (K, K) footprint of the two fingers (where they descend)."""
     r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
     u, v = _box_uv(theta, r, resolution, 1)
     au, av = np.abs(u[..., 0, 0]), np.abs(v[..., 0, 0])
     a = object_width / 2
-    return (au >= a + cfg.clearance) & (au <= _finger_out(a, cfg, g)) & \
-        (av <= g.pad_width / 2)
+    return (au >= a + cfg.clearance) & (au <= _finger_out(a, cfg, g)) & (av <= g.pad_width / 2)
 
 
-def edge_band_masks(theta: float, object_width: float, cfg: GraspConfig, g: GripperGeometry, resolution: float,
-                    radius_px: Optional[int] = None) -> np.ndarray:
+def edge_band_masks(
+    theta: float,
+    object_width: float,
+    cfg: GraspConfig,
+    g: GripperGeometry,
+    resolution: float,
+    radius_px: int | None = None,
+) -> np.ndarray:
     """Bool (2, K, K): the edge band inside the +u finger and inside the -u finger."""
     r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
     u, v = _box_uv(theta, r, resolution, 1)
     u, av = u[..., 0, 0], np.abs(v[..., 0, 0])
     a = object_width / 2
     in_pad = av <= g.pad_width / 2
-    return np.stack([in_pad & (u >= a - cfg.edge_band) & (u < a),
-                     in_pad & (-u >= a - cfg.edge_band) & (-u < a)])
+    return np.stack(
+        [in_pad & (u >= a - cfg.edge_band) & (u < a), in_pad & (-u >= a - cfg.edge_band) & (-u < a)]
+    )
 
 
 # ------------------------------------------------------------------------------------------
@@ -204,25 +227,52 @@ def edge_band_masks(theta: float, object_width: float, cfg: GraspConfig, g: Grip
 def check_grasp_config(cfg: GraspConfig, g: GripperGeometry) -> None:
     """Raises systems.checks.ConfigError naming the first bad GraspConfig field."""
     checks.require(cfg.num_thetas >= 1, "num_thetas", cfg.num_thetas, "an integer >= 1")
-    checks.at_least(cfg, ("min_object_width", "edge_band", "edge_tolerance", "supersample"),
-                    0.0, strict=True)
-    checks.at_least(cfg, ("clearance", "padding", "obst_padding", "min_pad_contact",
-                          "firm_pad_contact",
-                          "tip_clearance", "centroid_weight", "max_pad_depth"), 0.0)
-    checks.require(cfg.max_pad_depth == 0 or cfg.max_pad_depth >= max(cfg.min_pad_contact,
-                                                                      cfg.firm_pad_contact),
-                   "max_pad_depth", cfg.max_pad_depth,
-                   f"0 (off) or at least min_pad_contact and firm_pad_contact "
-                   f"({max(cfg.min_pad_contact, cfg.firm_pad_contact)})")
-    checks.require(cfg.min_object_width >= 2 * cfg.edge_band, "min_object_width",
-                   cfg.min_object_width, f">= 2 * edge_band = {2 * cfg.edge_band}")
-    checks.require(max_object_width(cfg, g) >= cfg.min_object_width, "clearance", cfg.clearance,
-                   f"at most (gripper max_opening {g.max_opening} - min_object_width "
-                   f"{cfg.min_object_width}) / 2")
+    checks.at_least(
+        cfg, ("min_object_width", "edge_band", "edge_tolerance", "supersample"), 0.0, strict=True
+    )
+    checks.at_least(
+        cfg,
+        (
+            "clearance",
+            "padding",
+            "obst_padding",
+            "min_pad_contact",
+            "firm_pad_contact",
+            "tip_clearance",
+            "centroid_weight",
+            "max_pad_depth",
+        ),
+        0.0,
+    )
+    checks.require(
+        cfg.max_pad_depth == 0
+        or cfg.max_pad_depth >= max(cfg.min_pad_contact, cfg.firm_pad_contact),
+        "max_pad_depth",
+        cfg.max_pad_depth,
+        f"0 (off) or at least min_pad_contact and firm_pad_contact "
+        f"({max(cfg.min_pad_contact, cfg.firm_pad_contact)})",
+    )
+    checks.require(
+        cfg.min_object_width >= 2 * cfg.edge_band,
+        "min_object_width",
+        cfg.min_object_width,
+        f">= 2 * edge_band = {2 * cfg.edge_band}",
+    )
+    checks.require(
+        max_object_width(cfg, g) >= cfg.min_object_width,
+        "clearance",
+        cfg.clearance,
+        f"at most (gripper max_opening {g.max_opening} - min_object_width "
+        f"{cfg.min_object_width}) / 2",
+    )
     for name in ("grasp_quality_th", "grasp_obst_th"):
         checks.in_range(cfg, name, 0.0, 1.0)
-    checks.require(len(cfg.reach) == 2 and 0 <= cfg.reach[0] < cfg.reach[1], "reach", cfg.reach,
-                   "two distances 0 <= near < far, m")
+    checks.require(
+        len(cfg.reach) == 2 and 0 <= cfg.reach[0] < cfg.reach[1],
+        "reach",
+        cfg.reach,
+        "two distances 0 <= near < far, m",
+    )
 
 
 class GraspFilterBank:
@@ -244,18 +294,18 @@ class GraspFilterBank:
         self.poses = np.array([(t, s) for t in self.thetas for s in self.widths])
         self.radius_px = _radius_px(cfg, g, res)
         r = self.radius_px
-        self.edge_filters = np.stack([generate_gripper_filter(t, s, cfg, g, res, r)
-                                      for t, s in self.poses])
-        self.obst_filters = np.stack([generate_obst_filter(t, s, cfg, g, res, r)
-                                      for t, s in self.poses]).astype(np.float32)
-        self.finger_masks = np.stack([finger_filter(t, s, cfg, g, res, r)
-                                      for t, s in self.poses])
+        self.edge_filters = np.stack(
+            [generate_gripper_filter(t, s, cfg, g, res, r) for t, s in self.poses]
+        )
+        self.obst_filters = np.stack(
+            [generate_obst_filter(t, s, cfg, g, res, r) for t, s in self.poses]
+        ).astype(np.float32)
+        self.finger_masks = np.stack([finger_filter(t, s, cfg, g, res, r) for t, s in self.poses])
         # The two edge bands (object side of each finger), for the pad-contact check.
-        self.band_masks = np.stack([edge_band_masks(t, s, cfg, g, res, r)
-                                    for t, s in self.poses])
+        self.band_masks = np.stack([edge_band_masks(t, s, cfg, g, res, r) for t, s in self.poses])
         # Normalisers (see the module docstring).
         self.edge_norm = np.clip(self.edge_filters, 0, None).sum(axis=(1, 2))
-        self.finger_area_px = g.finger_thickness * g.pad_width / res ** 2
+        self.finger_area_px = g.finger_thickness * g.pad_width / res**2
         # Pixels where a grasp's box centre may be (the arm's reach).
         xs, ys = grid.pixel_centers()
         r = np.hypot(xs, ys)
@@ -277,7 +327,8 @@ class GraspFilterBank:
                 self._fft_cache.pop(next(iter(self._fft_cache)))
             # Correlation = convolution with the flipped kernel.
             self._fft_cache[shape] = sfft.rfft2(
-                self.edge_filters[:, ::-1, ::-1].astype(np.float32), s=shape, workers=-1)
+                self.edge_filters[:, ::-1, ::-1].astype(np.float32), s=shape, workers=-1
+            )
         return shape
 
     def correlate(self, window: np.ndarray) -> np.ndarray:
@@ -288,10 +339,17 @@ class GraspFilterBank:
         F = sfft.rfft2(window.astype(np.float32), s=shape, workers=-1)
         full = sfft.irfft2(self._fft_cache[shape] * F[None], s=shape, workers=-1)
         r = self.radius_px
-        return full[:, r:r + h, r:r + w]
+        return full[:, r : r + h, r : r + w]
 
-    def max_at(self, img: np.ndarray, masks: np.ndarray, pose: np.ndarray, i: np.ndarray,
-               j: np.ndarray, empty: float = 0.0) -> np.ndarray:
+    def max_at(
+        self,
+        img: np.ndarray,
+        masks: np.ndarray,
+        pose: np.ndarray,
+        i: np.ndarray,
+        j: np.ndarray,
+        empty: float = 0.0,
+    ) -> np.ndarray:
         """max of img over masks[pose] placed at each (i, j) (`empty` where nothing is set)."""
         r = self.radius_px
         K = 2 * r + 1
@@ -305,8 +363,15 @@ class GraspFilterBank:
         out[~np.isfinite(out)] = empty
         return out
 
-    def correlate_at(self, img: np.ndarray, filters: np.ndarray, pose: np.ndarray,
-                     i: np.ndarray, j: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    def correlate_at(
+        self,
+        img: np.ndarray,
+        filters: np.ndarray,
+        pose: np.ndarray,
+        i: np.ndarray,
+        j: np.ndarray,
+        chunk: int = 2048,
+    ) -> np.ndarray:
         """sum_d filters[pose][d] * img[(i, j) + d] at a list of poses and grid pixels (the
         sparse counterpart of correlate, for the few poses that pass VALIDGRASP)."""
         r = self.radius_px
@@ -316,8 +381,9 @@ class GraspFilterBank:
         out = np.empty(len(pose))
         for s0 in range(0, len(pose), chunk):
             sl = slice(s0, s0 + chunk)
-            out[sl] = np.einsum("nab,nab->n", views[i[sl], j[sl]],
-                                filters[pose[sl]].astype(np.float32, copy=False))
+            out[sl] = np.einsum(
+                "nab,nab->n", views[i[sl], j[sl]], filters[pose[sl]].astype(np.float32, copy=False)
+            )
         return out
 
     # -- geometry of one pose ------------------------------------------------------------------
@@ -331,8 +397,8 @@ class GraspFilterBank:
         r = self.radius_px
         H, W = self.grid.shape
         pad = np.zeros((H + 2 * r, W + 2 * r), dtype=kernel.dtype)
-        pad[i:i + 2 * r + 1, j:j + 2 * r + 1] = kernel
-        return pad[r:r + H, r:r + W]
+        pad[i : i + 2 * r + 1, j : j + 2 * r + 1] = kernel
+        return pad[r : r + H, r : r + W]
 
     def pose_index(self, theta: float, object_width: float) -> int:
         """Nearest pose of the bank (theta modulo pi)."""

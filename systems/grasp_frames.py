@@ -20,9 +20,7 @@ import numpy as np
 # 180 deg about the approach axis (z_G = z_H): a parallel-jaw gripper is symmetric under it.
 FLIP = np.diag([-1.0, -1.0, 1.0])
 # Orientation of H in G.
-R_GH = np.array([[0.0, -1.0, 0.0],
-                 [1.0, 0.0, 0.0],
-                 [0.0, 0.0, 1.0]])
+R_GH = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
 def with_rotation(X, R) -> np.ndarray:

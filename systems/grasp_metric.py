@@ -29,19 +29,19 @@ grasps' frames leaves them unchanged); the voxel grid and the ICP starts are lai
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
-from pile_retrieval.systems.checks import at_least, require
+from pile_retrieval.systems import rigid_registration as rr
+from pile_retrieval.systems.checks import ConfigError, at_least, require
 from pile_retrieval.systems.cpd import cpd_rigid
 from pile_retrieval.systems.grasp_frames import FLIP, normalised_from_camera, to_gripper_frame
-from pile_retrieval.systems import rigid_registration as rr
-from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.rigid_registration import (RigidRegistrationParams,
-                                                       check_rigid_registration_params)
+from pile_retrieval.systems.rigid_registration import (
+    RigidRegistrationParams,
+    check_rigid_registration_params,
+)
 
 NORMALIZATIONS = ("minmax", "zscore")
 REGISTRATION_STARTS = ("global", "object_pose")
@@ -95,22 +95,51 @@ class MetricParams:
 
 def check_metric_params(p: MetricParams) -> None:
     """Raises ConfigError naming the first field of `p` the pipeline cannot use."""
-    at_least(p, ("sphere_radius", "plane_radius", "plane_distance", "dbscan_eps", "contact_tolerance",
-                 "noise_step"), 0.0, strict=True)
+    at_least(
+        p,
+        (
+            "sphere_radius",
+            "plane_radius",
+            "plane_distance",
+            "dbscan_eps",
+            "contact_tolerance",
+            "noise_step",
+        ),
+        0.0,
+        strict=True,
+    )
     at_least(p, ("isolation_voxel", "noise_fraction", "global_margin", "cpd_w", "seed"), 0.0)
     at_least(p, ("plane_ransac_n",), 3)
-    at_least(p, ("plane_iterations", "dbscan_min_points", "min_points", "cpd_iterations", "cpd_points",
-                 "dreg_k"), 1)
+    at_least(
+        p,
+        (
+            "plane_iterations",
+            "dbscan_min_points",
+            "min_points",
+            "cpd_iterations",
+            "cpd_points",
+            "dreg_k",
+        ),
+        1,
+    )
     require(p.noise_fraction < 1.0, "noise_fraction", p.noise_fraction, "0 <= value < 1")
     require(p.cpd_w < 1.0, "cpd_w", p.cpd_w, "0 <= value < 1")
-    require(p.registration_start in REGISTRATION_STARTS, "registration_start", p.registration_start,
-            " or ".join(repr(v) for v in REGISTRATION_STARTS))
+    require(
+        p.registration_start in REGISTRATION_STARTS,
+        "registration_start",
+        p.registration_start,
+        " or ".join(repr(v) for v in REGISTRATION_STARTS),
+    )
     try:
         check_rigid_registration_params(p.registration)
     except ConfigError as e:
         raise e.within("registration") from None
-    require(p.registration.preprocess.voxel > 0, "registration.preprocess.voxel",
-            p.registration.preprocess.voxel, "a number > 0.0")
+    require(
+        p.registration.preprocess.voxel > 0,
+        "registration.preprocess.voxel",
+        p.registration.preprocess.voxel,
+        "a number > 0.0",
+    )
 
 
 class Unscorable(ValueError):
@@ -127,7 +156,7 @@ def camera_noise_plane(points, p_cp, t, step=0.001):
     until at most t points lie behind it; those points are removed. Returns the kept points."""
     points = np.asarray(points, float)
     n = p_cp / np.linalg.norm(p_cp)
-    s = (points - p_cp) @ n          # signed distance behind the start plane
+    s = (points - p_cp) @ n  # signed distance behind the start plane
     if len(s) <= t:
         return points
     # (t+1)-th largest distance: the plane must be at or beyond it to leave <= t points behind.
@@ -146,17 +175,23 @@ def isolate_object(points_C, p_cp_C, params: MetricParams = MetricParams()) -> n
     P = P[np.isfinite(P).all(1)]
     d = np.linalg.norm(P - p_cp, axis=1)
     if len(d) == 0 or d.min() > params.contact_tolerance:
-        raise Unscorable(f"contact point is {d.min() if len(d) else np.inf:.3f} m from the cloud "
-                         f"(> {params.contact_tolerance} m)")
-    wide = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P[d <= max(params.plane_radius, params.sphere_radius)]))
+        raise Unscorable(
+            f"contact point is {d.min() if len(d) else np.inf:.3f} m from the cloud "
+            f"(> {params.contact_tolerance} m)"
+        )
+    wide = o3d.geometry.PointCloud(
+        o3d.utility.Vector3dVector(P[d <= max(params.plane_radius, params.sphere_radius)])
+    )
     if params.isolation_voxel > 0:
         wide = wide.voxel_down_sample(params.isolation_voxel)
     W = np.asarray(wide.points)
-    inside = np.linalg.norm(W - p_cp, axis=1) <= params.sphere_radius   # (1) sphere
+    inside = np.linalg.norm(W - p_cp, axis=1) <= params.sphere_radius  # (1) sphere
     keep = inside.copy()
-    if len(W) >= 3 * params.plane_ransac_n:                                 # (2) plane
+    if len(W) >= 3 * params.plane_ransac_n:  # (2) plane
         o3d.utility.random.seed(params.seed)
-        model, inl = wide.segment_plane(params.plane_distance, params.plane_ransac_n, params.plane_iterations)
+        model, inl = wide.segment_plane(
+            params.plane_distance, params.plane_ransac_n, params.plane_iterations
+        )
         keep[np.asarray(inl, int)] = False
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(W[keep]))
     P = np.asarray(pcd.points)
@@ -167,10 +202,12 @@ def isolate_object(points_C, p_cp_C, params: MetricParams = MetricParams()) -> n
     near = np.argsort(dd)[:20]
     near = near[(labels[near] >= 0) & (dd[near] <= params.contact_tolerance)]
     if len(near) == 0:
-        raise Unscorable("no object cluster at the contact point (it lies on the removed plane or on noise)")
+        raise Unscorable(
+            "no object cluster at the contact point (it lies on the removed plane or on noise)"
+        )
     P = P[labels == labels[near[0]]]
     t = int(np.floor(params.noise_fraction * len(P)))
-    P = camera_noise_plane(P, p_cp, t, params.noise_step)                # (4)
+    P = camera_noise_plane(P, p_cp, t, params.noise_step)  # (4)
     if len(P) < params.min_points:
         raise Unscorable(f"only {len(P)} points left after isolation (< {params.min_points})")
     return P
@@ -180,6 +217,7 @@ def isolate_object(points_C, p_cp_C, params: MetricParams = MetricParams()) -> n
 class PreparedCloud:
     """A cloud in the normalised gripper frame (to_gripper_frame), thinned, with normals and
     FPFH (computed once)."""
+
     points: np.ndarray
     pcd: object
     fpfh: object
@@ -188,8 +226,11 @@ class PreparedCloud:
 
 def prepare_cloud(points_G, params: MetricParams = MetricParams()) -> PreparedCloud:
     # Normals point towards the gripper side (it comes from -z, behind the contact point).
-    pcd, fpfh = rr.preprocess(rr.point_cloud(points_G), params.registration.preprocess,
-                              orient_towards=np.array([0.0, 0.0, -0.1]))
+    pcd, fpfh = rr.preprocess(
+        rr.point_cloud(points_G),
+        params.registration.preprocess,
+        orient_towards=np.array([0.0, 0.0, -0.1]),
+    )
     pts = np.asarray(pcd.points)
     return PreparedCloud(pts, pcd, fpfh, cKDTree(pts))
 
@@ -247,23 +288,42 @@ def icp(src: PreparedCloud, tgt: PreparedCloud, T0, params: MetricParams = Metri
     return (r.fitness, -r.inlier_rmse), T
 
 
-def ransac(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()) -> np.ndarray:
+def ransac(
+    src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()
+) -> np.ndarray:
     """Seeded FPFH-RANSAC pose of src onto tgt (4x4): the global start of register()."""
-    return rr.ransac(src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, params.registration.ransac,
-                     params.seed).transformation
+    return rr.ransac(
+        src.pcd, tgt.pcd, src.fpfh, tgt.fpfh, params.registration.ransac, params.seed
+    ).transformation
 
 
-def refine(src: PreparedCloud, tgt: PreparedCloud, T_icp, params: MetricParams = MetricParams()) -> PairMetrics:
+def refine(
+    src: PreparedCloud, tgt: PreparedCloud, T_icp, params: MetricParams = MetricParams()
+) -> PairMetrics:
     """The last stage of register(): CPD (rigid, scale) of src moved by T_icp onto tgt, and the
     pair's metrics."""
     T_icp = np.asarray(T_icp, float)
     moved = src.points @ T_icp[:3, :3].T + T_icp[:3, 3]
     # CPD refines with scale on at most cpd_points points of each cloud (seeded subsample).
     rng = np.random.default_rng(params.seed)
-    Xs = tgt.points if len(tgt.points) <= params.cpd_points else tgt.points[rng.choice(len(tgt.points), params.cpd_points, replace=False)]
-    Ys = moved if len(moved) <= params.cpd_points else moved[rng.choice(len(moved), params.cpd_points, replace=False)]
-    cpd = cpd_rigid(Xs, Ys, w=params.cpd_w, max_iterations=params.cpd_iterations,
-                    tolerance=1e-3, sigma2=params.registration.refine.distance ** 2)
+    Xs = (
+        tgt.points
+        if len(tgt.points) <= params.cpd_points
+        else tgt.points[rng.choice(len(tgt.points), params.cpd_points, replace=False)]
+    )
+    Ys = (
+        moved
+        if len(moved) <= params.cpd_points
+        else moved[rng.choice(len(moved), params.cpd_points, replace=False)]
+    )
+    cpd = cpd_rigid(
+        Xs,
+        Ys,
+        w=params.cpd_w,
+        max_iterations=params.cpd_iterations,
+        tolerance=1e-3,
+        sigma2=params.registration.refine.distance**2,
+    )
     T = cpd.matrix() @ T_icp
     R_total = cpd.R @ T_icp[:3, :3]  # Eq. 3.11: R_CPD R_ICP R_RANSAC (ICP's result holds R_RANSAC)
     final = cpd.apply(moved)
@@ -272,10 +332,14 @@ def refine(src: PreparedCloud, tgt: PreparedCloud, T_icp, params: MetricParams =
         d_rot=rotation_distance(R_total),
         d_rot_sym=symmetric_rotation_distance(R_total),
         d_cp=contact_distance(T),
-        T=T, R_total=R_total)
+        T=T,
+        R_total=R_total,
+    )
 
 
-def register(src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()) -> PairMetrics:
+def register(
+    src: PreparedCloud, tgt: PreparedCloud, params: MetricParams = MetricParams()
+) -> PairMetrics:
     """RANSAC(FPFH) -> ICP -> CPD(rigid, scale) of src onto tgt and the pair's metrics."""
     # ICP starts: the identity and its 180-deg turn about the approach (the clouds of
     # similar grasps start roughly aligned, up to the gripper's symmetry), and the RANSAC pose,
@@ -298,8 +362,13 @@ def pose_start(X_HO_src, X_HO_tgt) -> np.ndarray:
     return np.asarray(X_HO_tgt, float) @ np.linalg.inv(np.asarray(X_HO_src, float))
 
 
-def register_from_poses(src: PreparedCloud, tgt: PreparedCloud, X_HO_src, X_HO_tgt,
-                        params: MetricParams = MetricParams()) -> PairMetrics:
+def register_from_poses(
+    src: PreparedCloud,
+    tgt: PreparedCloud,
+    X_HO_src,
+    X_HO_tgt,
+    params: MetricParams = MetricParams(),
+) -> PairMetrics:
     """registration_start "object_pose": ICP -> CPD of src onto tgt from pose_start. Where the
     object's pose is known in both clouds (a demonstrator's record, the robot's estimate of its
     target), that alignment replaces the identity / flip / RANSAC starts of register(): on a
@@ -346,13 +415,24 @@ def norm_params_from_pairs(pair_values) -> NormParams:
     return NormParams.of(pair_values)
 
 
-def m_suit(d_rot, d_cp, d_reg, rot_params: NormParams, cp_params: NormParams,
-           normalization="minmax", k=None):
+def m_suit(
+    d_rot,
+    d_cp,
+    d_reg,
+    rot_params: NormParams,
+    cp_params: NormParams,
+    normalization="minmax",
+    k=None,
+):
     """Eq. 3.16-3.17 for one candidate against n demonstrations (arrays of length n): the mean
     of d_rot* + d_cp* over all demonstrations, or over the k with the lowest d_reg. Returns
     (m_suit, mean d_rot*, mean d_cp*, indices used)."""
     d_rot, d_cp, d_reg = (np.asarray(a, float) for a in (d_rot, d_cp, d_reg))
-    idx = np.arange(len(d_rot)) if k is None or k >= len(d_rot) else np.argsort(d_reg, kind="stable")[:k]
+    idx = (
+        np.arange(len(d_rot))
+        if k is None or k >= len(d_rot)
+        else np.argsort(d_reg, kind="stable")[:k]
+    )
     r = rot_params.apply(d_rot[idx], normalization)
     c = cp_params.apply(d_cp[idx], normalization)
     return float(np.mean(r + c)), float(np.mean(r)), float(np.mean(c)), idx
@@ -361,27 +441,29 @@ def m_suit(d_rot, d_cp, d_reg, rot_params: NormParams, cp_params: NormParams,
 @dataclass
 class GraspRecord:
     """One grasp: scene cloud (N, 3) in C, gripper pose X_CG (4x4, robot G), contact point p_C (3,)."""
+
     cloud_C: np.ndarray
     X_CG: np.ndarray
     p_C: np.ndarray
     # The object's pose in C where it is known (a demonstrator's record), else None.
-    X_CO: Optional[np.ndarray] = None
+    X_CO: np.ndarray | None = None
 
 
 @dataclass
 class DemoSet:
     """Prepared demonstrations of one task with the set's normalisation parameters."""
+
     task: str
-    clouds: list                    # PreparedCloud per usable demonstration
+    clouds: list  # PreparedCloud per usable demonstration
     rot: NormParams
     rot_sym: NormParams
     cp: NormParams
-    skipped: int = 0                # unscorable demonstrations left out
+    skipped: int = 0  # unscorable demonstrations left out
     # The pairs' metrics: {(i, j): {"d_reg", "d_rot", "d_rot_sym", "d_cp"}}, i < j.
     pairs: dict = field(default_factory=dict)
     # Per usable demonstration, its object frame in its normalised gripper frame (X_HO), when
     # the set was registered from object poses (registration_start "object_pose"), else None.
-    X_HO: Optional[list] = None
+    X_HO: list | None = None
 
     def rot_params(self, symmetric: bool) -> NormParams:
         """The normalisation parameters of rot_key(symmetric)."""
@@ -392,8 +474,15 @@ def demo_m_suit(per, demo: DemoSet, normalization="minmax", k=None, symmetric=Fa
     """m_suit (Eq. 3.16-3.17) of one candidate against demo's demonstrations: `per` maps each of
     METRIC_KEYS to one raw value per demonstration; d_rot is rot_key(symmetric). Returns m_suit's
     (m_suit, mean d_rot*, mean d_cp*, indices used)."""
-    return m_suit(per[rot_key(symmetric)], per["d_cp"], per["d_reg"], demo.rot_params(symmetric), demo.cp,
-                  normalization, k)
+    return m_suit(
+        per[rot_key(symmetric)],
+        per["d_cp"],
+        per["d_reg"],
+        demo.rot_params(symmetric),
+        demo.cp,
+        normalization,
+        k,
+    )
 
 
 def _map(fn, items, workers):
@@ -408,8 +497,10 @@ def build_demo_set(task, records, params: MetricParams = MetricParams(), workers
     "object_pose" needs every record's X_CO)."""
     by_pose = params.registration_start == "object_pose"
     if by_pose and any(r.X_CO is None for r in records):
-        raise ValueError(f"task '{task}': registration_start 'object_pose' needs the object's pose "
-                         f"(X_CO) in every demonstration record")
+        raise ValueError(
+            f"task '{task}': registration_start 'object_pose' needs the object's pose "
+            f"(X_CO) in every demonstration record"
+        )
     clouds, X_HO, skipped = [], [], 0
     for r in records:
         try:
@@ -423,36 +514,59 @@ def build_demo_set(task, records, params: MetricParams = MetricParams(), workers
         raise ValueError(f"task '{task}': fewer than 2 usable demonstrations")
     pairs = [(i, j) for i in range(len(clouds)) for j in range(i + 1, len(clouds))]
     if by_pose:
-        pm = _map(lambda ij: register_from_poses(clouds[ij[0]], clouds[ij[1]], X_HO[ij[0]],
-                                                 X_HO[ij[1]], params), pairs, workers)
+        pm = _map(
+            lambda ij: register_from_poses(
+                clouds[ij[0]], clouds[ij[1]], X_HO[ij[0]], X_HO[ij[1]], params
+            ),
+            pairs,
+            workers,
+        )
     else:
         pm = _map(lambda ij: register(clouds[ij[0]], clouds[ij[1]], params), pairs, workers)
-    table = {ij: {k: float(getattr(p, k)) for k in METRIC_KEYS}
-             for ij, p in zip(pairs, pm)}
-    return DemoSet(task, clouds, NormParams.of([p.d_rot for p in pm]), NormParams.of([p.d_rot_sym for p in pm]),
-                   NormParams.of([p.d_cp for p in pm]), skipped, table, X_HO if by_pose else None)
+    table = {ij: {k: float(getattr(p, k)) for k in METRIC_KEYS} for ij, p in zip(pairs, pm)}
+    return DemoSet(
+        task,
+        clouds,
+        NormParams.of([p.d_rot for p in pm]),
+        NormParams.of([p.d_rot_sym for p in pm]),
+        NormParams.of([p.d_cp for p in pm]),
+        skipped,
+        table,
+        X_HO if by_pose else None,
+    )
 
 
 @dataclass
 class GraspScore:
     """Score of one candidate for one task. scorable=False -> m_suit is inf and `reason` says why."""
+
     scorable: bool
     m_suit: float = float("inf")
-    d_rot: float = float("inf")       # mean normalised d_rot* over the demonstrations used
-    d_cp: float = float("inf")        # mean normalised d_cp*
+    d_rot: float = float("inf")  # mean normalised d_rot* over the demonstrations used
+    d_cp: float = float("inf")  # mean normalised d_cp*
     reason: str = ""
     per_demo: dict = field(default_factory=dict)  # raw arrays: d_reg, d_rot, d_rot_sym, d_cp
 
 
-def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = MetricParams(),
-                    normalization="minmax", k=None, symmetry=False, workers=1,
-                    X_HO=None) -> GraspScore:
+def score_candidate(
+    demo: DemoSet,
+    cand: PreparedCloud,
+    params: MetricParams = MetricParams(),
+    normalization="minmax",
+    k=None,
+    symmetry=False,
+    workers=1,
+    X_HO=None,
+) -> GraspScore:
     """One candidate against every demonstration; X_HO: the object's frame in the candidate's
     normalised frame, which (with a set registered from poses, demo.X_HO) starts each
     registration from the poses (register_from_poses) instead of register()'s starts."""
     if X_HO is not None and demo.X_HO is not None:
-        pm = _map(lambda j: register_from_poses(cand, demo.clouds[j], X_HO, demo.X_HO[j], params),
-                  range(len(demo.clouds)), workers)
+        pm = _map(
+            lambda j: register_from_poses(cand, demo.clouds[j], X_HO, demo.X_HO[j], params),
+            range(len(demo.clouds)),
+            workers,
+        )
     else:
         pm = _map(lambda d: register(cand, d, params), demo.clouds, workers)
     per = {key: np.array([getattr(p, key) for p in pm]) for key in METRIC_KEYS}
@@ -460,8 +574,17 @@ def score_candidate(demo: DemoSet, cand: PreparedCloud, params: MetricParams = M
     return GraspScore(True, m, r, c, "", per)
 
 
-def score_candidates(demo: DemoSet, cloud_C, candidates, params: MetricParams = MetricParams(),
-                     normalization="minmax", k=None, symmetry=False, workers=1, X_CO=None) -> list:
+def score_candidates(
+    demo: DemoSet,
+    cloud_C,
+    candidates,
+    params: MetricParams = MetricParams(),
+    normalization="minmax",
+    k=None,
+    symmetry=False,
+    workers=1,
+    X_CO=None,
+) -> list:
     """The per-candidate path: each candidate ((X_CG, p_C) or CandidateGrasp) isolated, transformed
     and registered on its own; a GraspScore per candidate, in order. X_CO: the object's
     estimated pose in C (see score_candidate)."""
@@ -474,5 +597,7 @@ def score_candidates(demo: DemoSet, cloud_C, candidates, params: MetricParams = 
             scores.append(GraspScore(False, reason=str(e)))
             continue
         X_HO = None if X_CO is None else normalised_from_camera(X, p) @ np.asarray(X_CO, float)
-        scores.append(score_candidate(demo, prep, params, normalization, k, symmetry, workers, X_HO))
+        scores.append(
+            score_candidate(demo, prep, params, normalization, k, symmetry, workers, X_HO)
+        )
     return scores

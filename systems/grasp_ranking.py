@@ -89,7 +89,12 @@ def check_rank_params(p: RankParams) -> None:
     """Raises ConfigError naming the first field of `p` the ranking cannot use."""
     for f, low in (("local_starts", 0), ("ransac_runs", 1)):
         v = getattr(p, f)
-        require(isinstance(v, int) and not isinstance(v, bool) and v >= low, f, v, f"an integer >= {low}")
+        require(
+            isinstance(v, int) and not isinstance(v, bool) and v >= low,
+            f,
+            v,
+            f"an integer >= {low}",
+        )
     if p.reach is not None:
         at_least(p, ("reach",), 0.0, strict=True)
 
@@ -102,11 +107,12 @@ def check_rank_params(p: RankParams) -> None:
 class ObjectGroup:
     """Candidates sharing one isolated object cloud: `ref` (a candidate index) was isolated,
     `members` (ref first) use its cloud points_C (frame C)."""
+
     ref: int
     members: list
     points_C: np.ndarray
     tree: cKDTree
-    complete: bool     # the ref's sphere did not cut the cloud
+    complete: bool  # the ref's sphere did not cut the cloud
 
 
 def group_by_object(cloud_C, contacts, params: gm.MetricParams = gm.MetricParams()):
@@ -116,8 +122,11 @@ def group_by_object(cloud_C, contacts, params: gm.MetricParams = gm.MetricParams
     groups, reasons = [], {}
     for i, p in enumerate(contacts):
         for g in groups:
-            if (g.complete and g.tree.query(p)[0] <= params.contact_tolerance
-                    and np.max(np.linalg.norm(g.points_C - p, axis=1)) <= params.sphere_radius):
+            if (
+                g.complete
+                and g.tree.query(p)[0] <= params.contact_tolerance
+                and np.max(np.linalg.norm(g.points_C - p, axis=1)) <= params.sphere_radius
+            ):
                 g.members.append(i)
                 break
         else:
@@ -126,7 +135,9 @@ def group_by_object(cloud_C, contacts, params: gm.MetricParams = gm.MetricParams
             except gm.Unscorable as e:
                 reasons[i] = str(e)
                 continue
-            whole = np.max(np.linalg.norm(P - p, axis=1)) <= params.sphere_radius - params.dbscan_eps
+            whole = (
+                np.max(np.linalg.norm(P - p, axis=1)) <= params.sphere_radius - params.dbscan_eps
+            )
             groups.append(ObjectGroup(i, [i], P, cKDTree(P), whole))
     return groups, reasons
 
@@ -152,8 +163,11 @@ def rms_displacement(A, B, points) -> np.ndarray:
     mu, M2 = X.mean(0), X.T @ X / len(X)
     dR = A[:, None, :3, :3] - B[None, :, :3, :3]
     dt = A[:, None, :3, 3] - B[None, :, :3, 3]
-    sq = (np.einsum("abij,jk,abik->ab", dR, M2, dR) + 2.0 * np.einsum("abi,abij,j->ab", dt, dR, mu)
-          + np.einsum("abi,abi->ab", dt, dt))
+    sq = (
+        np.einsum("abij,jk,abik->ab", dR, M2, dR)
+        + 2.0 * np.einsum("abi,abij,j->ab", dt, dR, mu)
+        + np.einsum("abi,abi->ab", dt, dt)
+    )
     return np.sqrt(np.maximum(sq, 0.0))
 
 
@@ -175,7 +189,7 @@ def composed_metrics(pm: gm.PairMetrics, R_A, q):
     """d_rot, d_rot_sym, d_cp (each (m,)) of T_c = S A_c^-1 for m candidates: pm the metrics of a
     registration S of the reference frame, R_A (m, 3, 3) the rotations of A_c, q (m, 3) the
     candidates' contacts in the reference frame (A_c^-1 of the origin)."""
-    R = np.einsum("ij,mkj->mik", pm.R_total, R_A)          # R_total(S) R_A^T
+    R = np.einsum("ij,mkj->mik", pm.R_total, R_A)  # R_total(S) R_A^T
     eye = np.eye(3)
     d_rot = np.linalg.norm(eye - R, axis=(1, 2))
     d_sym = np.minimum(d_rot, np.linalg.norm(eye - R @ FLIP, axis=(1, 2)))
@@ -188,35 +202,41 @@ def _at_least_as_good(f, g):
     return (f[:, 0] > g[:, 0]) | ((f[:, 0] == g[:, 0]) & (f[:, 1] >= g[:, 1]))
 
 
-def register_group(demo: gm.DemoSet, src: gm.PreparedCloud, A, q, params: gm.MetricParams,
-                   rank: RankParams):
+def register_group(
+    demo: gm.DemoSet, src: gm.PreparedCloud, A, q, params: gm.MetricParams, rank: RankParams
+):
     """Raw per-(candidate, demonstration) arrays d_reg, d_rot, d_rot_sym, d_cp, each (m, n_demo),
     of the m candidates of one group: A (m, 4, 4) their motions from the group's reference frame
     (src's frame), q (m, 3) their contacts in it."""
     m = len(A)
-    starts = np.concatenate([A, _F4 @ A])                    # identity starts, then flipped
-    reps = (farthest_first(rms_displacement(starts, starts, src.points), rank.local_starts)
-            if rank.local_starts > 0 else np.zeros(0, int))
+    starts = np.concatenate([A, _F4 @ A])  # identity starts, then flipped
+    reps = (
+        farthest_first(rms_displacement(starts, starts, src.points), rank.local_starts)
+        if rank.local_starts > 0
+        else np.zeros(0, int)
+    )
     reach = rank.reach if rank.reach is not None else params.registration.refine.coarse_distance
     margin = params.global_margin
     out = {k: np.zeros((m, len(demo.clouds))) for k in gm.METRIC_KEYS}
     for j, tgt in enumerate(demo.clouds):
-        hyp = [gm.icp(src, tgt, starts[r], params) for r in reps]   # ((fitness, -rmse), T_icp)
+        hyp = [gm.icp(src, tgt, starts[r], params) for r in reps]  # ((fitness, -rmse), T_icp)
         # each start's local result: the nearest local hypothesis, if the start lies within reach
         local = np.full(2 * m, -1)
         if hyp:
             d = rms_displacement(starts, np.array([h[1] for h in hyp]), src.points)
             near = np.argmin(d, axis=1)
             local = np.where(d[np.arange(2 * m), near] <= reach, near, -1)
-        fits = np.array([h[0] for h in hyp] + [(-np.inf, -np.inf)], float)   # row -1: none
+        fits = np.array([h[0] for h in hyp] + [(-np.inf, -np.inf)], float)  # row -1: none
         lI, lF = local[:m], local[m:]
         choice = np.where(_at_least_as_good(fits[lI], fits[lF]), lI, lF)
         local_fit = fits[choice, 0]
-        if np.any(local_fit + margin < 1.0):                 # else RANSAC cannot win: skip it
-            hyp += [gm.icp(src, tgt, gm.ransac(src, tgt, replace(params, seed=params.seed + r)), params)
-                    for r in range(rank.ransac_runs)]
+        if np.any(local_fit + margin < 1.0):  # else RANSAC cannot win: skip it
+            hyp += [
+                gm.icp(src, tgt, gm.ransac(src, tgt, replace(params, seed=params.seed + r)), params)
+                for r in range(rank.ransac_runs)
+            ]
             fits = np.array([h[0] for h in hyp], float)
-            best = int(np.lexsort((fits[:, 1], fits[:, 0]))[-1])   # the best overlap found: global
+            best = int(np.lexsort((fits[:, 1], fits[:, 0]))[-1])  # the best overlap found: global
             earn = (local_fit + margin < 1.0) & (fits[best, 0] > local_fit + margin)
             choice = np.where(earn | (choice < 0), best, choice)
         for h in np.unique(choice):
@@ -230,8 +250,9 @@ def register_group(demo: gm.DemoSet, src: gm.PreparedCloud, A, q, params: gm.Met
     return out
 
 
-def register_group_from_pose(demo: gm.DemoSet, src: gm.PreparedCloud, X_HO, A, q,
-                             params: gm.MetricParams):
+def register_group_from_pose(
+    demo: gm.DemoSet, src: gm.PreparedCloud, X_HO, A, q, params: gm.MetricParams
+):
     """register_group's arrays when the object's pose in the reference frame (X_HO) and in
     every demonstration (demo.X_HO) is known: one registration per demonstration from the
     alignment the poses imply (gm.register_from_poses), composed with each candidate's A_c."""
@@ -247,9 +268,17 @@ def register_group_from_pose(demo: gm.DemoSet, src: gm.PreparedCloud, X_HO, A, q
     return out
 
 
-def rank_candidates(demo: gm.DemoSet, cloud_C, candidates, params: gm.MetricParams = gm.MetricParams(),
-                    normalization="minmax", k=None, symmetry=False, rank: RankParams = RankParams(),
-                    X_CO=None) -> list:
+def rank_candidates(
+    demo: gm.DemoSet,
+    cloud_C,
+    candidates,
+    params: gm.MetricParams = gm.MetricParams(),
+    normalization="minmax",
+    k=None,
+    symmetry=False,
+    rank: RankParams = RankParams(),
+    X_CO=None,
+) -> list:
     """GraspScore per candidate ((X_CG, p_C) pairs or CandidateGrasp, frame C, X_CG in the robot's
     G), in their order, from registrations shared by the candidates (module docstring): the same
     fields as score_candidate's, unscorable candidates with the reason isolate_object gives.
@@ -257,7 +286,9 @@ def rank_candidates(demo: gm.DemoSet, cloud_C, candidates, params: gm.MetricPara
     poses (demo.X_HO), registrations start from the alignment it implies
     (register_group_from_pose), else from the hypotheses of register_group."""
     if normalization not in gm.NORMALIZATIONS:
-        raise ValueError(f"unknown normalization '{normalization}' (allowed: {', '.join(gm.NORMALIZATIONS)})")
+        raise ValueError(
+            f"unknown normalization '{normalization}' (allowed: {', '.join(gm.NORMALIZATIONS)})"
+        )
     pairs = [(c.X_CG, c.p_C) if hasattr(c, "X_CG") else c for c in candidates]
     scores = [None] * len(pairs)
     if not pairs:
@@ -274,7 +305,7 @@ def rank_candidates(demo: gm.DemoSet, cloud_C, candidates, params: gm.MetricPara
     for g in groups:
         idx = np.array(g.members)
         Rg, pg = R[idx], p[idx]
-        src = gm.prepare_cloud((g.points_C - pg[0]) @ Rg[0], params)   # the ref's normalised frame
+        src = gm.prepare_cloud((g.points_C - pg[0]) @ Rg[0], params)  # the ref's normalised frame
         A = relative_motions(Rg, pg, 0)
         q = (pg - pg[0]) @ Rg[0]
         if X_CO is not None and demo.X_HO is not None:

@@ -22,14 +22,12 @@ systems/grasp_filters.py.
 """
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from pile_retrieval.systems.grasp_filters import GraspFilterBank
 from pile_retrieval.systems.table_grid import TableGrid
-
 
 # ------------------------------------------------------------------------------------------
 # REDUCETOIMAGE
@@ -58,6 +56,7 @@ def _finite(points_W) -> np.ndarray:
 @dataclass
 class GraspCandidates:
     """Grasp poses of one region, one row per pose (arrays of equal length)."""
+
     # Index into GraspFilterBank.poses (theta, object width).
     pose: np.ndarray
     # Grid pixel of the box centre.
@@ -71,13 +70,15 @@ class GraspCandidates:
         return len(self.pose)
 
     def take(self, sel) -> "GraspCandidates":
-        return GraspCandidates(self.pose[sel], self.i[sel], self.j[sel], self.edge[sel],
-                               self.obst[sel])
+        return GraspCandidates(
+            self.pose[sel], self.i[sel], self.j[sel], self.edge[sel], self.obst[sel]
+        )
 
 
 @dataclass
 class Grasp:
     """A grasp chosen on one region, ready for pick and place."""
+
     # Pose of the gripper frame G in W (see the module docstring for G).
     X_WG: RigidTransform
     # Jaw opening before closing (distance between the finger pads), m.
@@ -121,7 +122,7 @@ def _crop(img: np.ndarray, i0: int, j0: int, h: int, w: int) -> np.ndarray:
     H, W = img.shape
     si0, sj0, si1, sj1 = max(i0, 0), max(j0, 0), min(i0 + h, H), min(j0 + w, W)
     if si1 > si0 and sj1 > sj0:
-        out[si0 - i0:si1 - i0, sj0 - j0:sj1 - j0] = img[si0:si1, sj0:sj1]
+        out[si0 - i0 : si1 - i0, sj0 - j0 : sj1 - j0] = img[si0:si1, sj0:sj1]
     return out
 
 
@@ -137,7 +138,7 @@ def edge_responses(bank: GraspFilterBank, object_img: np.ndarray, threshold: flo
         return empty, None
     i0, j0, h, w, (bi0, bi1, bj0, bj1) = win
     maps = bank.correlate(_crop(object_img, i0, j0, h, w))
-    maps = maps[:, bi0 - i0:bi1 - i0, bj0 - j0:bj1 - j0] / bank.edge_norm[:, None, None]
+    maps = maps[:, bi0 - i0 : bi1 - i0, bj0 - j0 : bj1 - j0] / bank.edge_norm[:, None, None]
     p, di, dj = np.nonzero(maps >= th)
     ok = bank.reach_mask[di + bi0, dj + bj0]
     p, di, dj = p[ok], di[ok], dj[ok]
@@ -146,8 +147,9 @@ def edge_responses(bank: GraspFilterBank, object_img: np.ndarray, threshold: flo
     return cand, win
 
 
-def obstacle_weighted_area(bank: GraspFilterBank, obstacle_img: np.ndarray,
-                           cand: GraspCandidates) -> np.ndarray:
+def obstacle_weighted_area(
+    bank: GraspFilterBank, obstacle_img: np.ndarray, cand: GraspCandidates
+) -> np.ndarray:
     """dot(I_o, I_{f,o}) in (weighted) pixels at each candidate pose."""
     if len(cand) == 0 or not obstacle_img.any():
         return np.zeros(len(cand))
@@ -155,8 +157,9 @@ def obstacle_weighted_area(bank: GraspFilterBank, obstacle_img: np.ndarray,
     return np.clip(a, 0, None)
 
 
-def find_grasps(bank: GraspFilterBank, object_img: np.ndarray,
-                obstacle_img: Optional[np.ndarray] = None) -> GraspCandidates:
+def find_grasps(
+    bank: GraspFilterBank, object_img: np.ndarray, obstacle_img: np.ndarray | None = None
+) -> GraspCandidates:
     """All poses that pass VALIDGRASP on object_img, with their obstacle responses against
     obstacle_img (1.0 when there is none)."""
     cand, _ = edge_responses(bank, object_img)
@@ -166,8 +169,14 @@ def find_grasps(bank: GraspFilterBank, object_img: np.ndarray,
     return cand
 
 
-def valid_grasp(bank: GraspFilterBank, object_img: np.ndarray, x: float, y: float,
-                theta: float, object_width: float) -> tuple[bool, float]:
+def valid_grasp(
+    bank: GraspFilterBank,
+    object_img: np.ndarray,
+    x: float,
+    y: float,
+    theta: float,
+    object_width: float,
+) -> tuple[bool, float]:
     """VALIDGRASP (Alg. 4) at one pose: response = dot(I_e, I_{f,e}) normalised; returns
     (response >= GRASPQUALITYTH, response). The pose is snapped to the bank and the grid."""
     p = bank.pose_index(theta, object_width)
@@ -177,18 +186,29 @@ def valid_grasp(bank: GraspFilterBank, object_img: np.ndarray, x: float, y: floa
     return resp >= bank.config.grasp_quality_th, resp
 
 
-def fingertip_heights(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.ndarray,
-                      support_height_img: Optional[np.ndarray] = None) -> tuple:
+def fingertip_heights(
+    bank: GraspFilterBank,
+    cand: GraspCandidates,
+    height_img: np.ndarray,
+    support_height_img: np.ndarray | None = None,
+) -> tuple:
     """(z_support, z_tip, z_edge) per candidate, m: the highest support under the two fingers
     (table z = 0); where the fingertips stop: tip_clearance above it, and at most max_pad_depth
     below z_edge; z_edge, the object's top at its lower edge (min over the two edge bands of
     the object's highest point in the band)."""
     z_support = np.zeros(len(cand))
     if support_height_img is not None and len(cand):
-        z_support = np.maximum(0.0, bank.max_at(support_height_img, bank.finger_masks,
-                                                cand.pose, cand.i, cand.j))
-    tops = [bank.max_at(height_img, bank.band_masks[:, side], cand.pose, cand.i, cand.j)
-            for side in (0, 1)] if len(cand) else [np.zeros(0)] * 2
+        z_support = np.maximum(
+            0.0, bank.max_at(support_height_img, bank.finger_masks, cand.pose, cand.i, cand.j)
+        )
+    tops = (
+        [
+            bank.max_at(height_img, bank.band_masks[:, side], cand.pose, cand.i, cand.j)
+            for side in (0, 1)
+        ]
+        if len(cand)
+        else [np.zeros(0)] * 2
+    )
     z_edge = np.minimum(tops[0], tops[1])
     z_tip = z_support + bank.config.tip_clearance
     if bank.config.max_pad_depth > 0:
@@ -196,8 +216,12 @@ def fingertip_heights(bank: GraspFilterBank, cand: GraspCandidates, height_img: 
     return z_support, z_tip, z_edge
 
 
-def pad_contact(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.ndarray,
-                support_height_img: Optional[np.ndarray] = None) -> np.ndarray:
+def pad_contact(
+    bank: GraspFilterBank,
+    cand: GraspCandidates,
+    height_img: np.ndarray,
+    support_height_img: np.ndarray | None = None,
+) -> np.ndarray:
     """How far (m) the pads reach below the object's top at its lower edge, per candidate:
     z_edge - z_tip (fingertip_heights)."""
     if len(cand) == 0:
@@ -206,8 +230,12 @@ def pad_contact(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.nda
     return z_edge - z_tip
 
 
-def grasp_score(bank: GraspFilterBank, object_img: np.ndarray, cand: GraspCandidates,
-                centre: Optional[np.ndarray] = None) -> np.ndarray:
+def grasp_score(
+    bank: GraspFilterBank,
+    object_img: np.ndarray,
+    cand: GraspCandidates,
+    centre: np.ndarray | None = None,
+) -> np.ndarray:
     """Preference among valid grasps: edge + obstacle response - centroid_weight * distance (m)
     of the box centre from the object's centre: `centre` (a grid pixel (i, j), e.g. of the
     object's estimated full shape) or the centroid of object_img. A grasp near the centre
@@ -223,10 +251,13 @@ def grasp_score(bank: GraspFilterBank, object_img: np.ndarray, cand: GraspCandid
     return cand.edge + cand.obst - bank.config.centroid_weight * d
 
 
-def valid_grasp_obst(bank: GraspFilterBank, object_img: np.ndarray,
-                     obstacle_img: np.ndarray, height_img: Optional[np.ndarray] = None,
-                     support_height_img: Optional[np.ndarray] = None
-                     ) -> tuple[bool, GraspCandidates]:
+def valid_grasp_obst(
+    bank: GraspFilterBank,
+    object_img: np.ndarray,
+    obstacle_img: np.ndarray,
+    height_img: np.ndarray | None = None,
+    support_height_img: np.ndarray | None = None,
+) -> tuple[bool, GraspCandidates]:
     """VALIDGRASPOBST (Alg. 5): is there a pose valid on object_img (edge >= GRASPQUALITYTH)
     whose obstacle response on obstacle_img is >= GRASPOBSTTH (and, given the object's height
     image, whose pads reach min_pad_contact below its top at both edges)? Returns (answer, the
@@ -243,8 +274,12 @@ def valid_grasp_obst(bank: GraspFilterBank, object_img: np.ndarray,
     return len(ok) > 0, ok
 
 
-def reaching_grasps(bank: GraspFilterBank, cand: GraspCandidates, height_img: np.ndarray,
-                    support_height_img: Optional[np.ndarray] = None) -> tuple:
+def reaching_grasps(
+    bank: GraspFilterBank,
+    cand: GraspCandidates,
+    height_img: np.ndarray,
+    support_height_img: np.ndarray | None = None,
+) -> tuple:
     """The one test of how deep the pads get, for VALIDGRASPOBST and the planners' Scene:
     (pad_contact of each candidate, m; whether its pads reach min_pad_contact below the
     object's top at both edges; whether they also reach firm_pad_contact, a firm hold: every
@@ -267,13 +302,13 @@ def best_bbox(bank: GraspFilterBank, te_img: np.ndarray, others_img: np.ndarray)
     k = np.lexsort((-cand.edge, np.round(a, 6)))[0]
     best = cand.take(np.array([k]))
     best.obst = np.clip(1.0 - a[[k]] / bank.finger_area_px, 0.0, 1.0)
-    return best, float(a[k] * bank.grid.resolution ** 2)
+    return best, float(a[k] * bank.grid.resolution**2)
 
 
 def overlap_with_pose(bank: GraspFilterBank, img: np.ndarray, pose: int, i: int, j: int) -> float:
     """Overlap (m^2) of an occupancy image with the (weighted) obstacle filter at one pose."""
     K = bank.place(bank.obst_filters[pose], i, j)
-    return float((K * img).sum() * bank.grid.resolution ** 2)
+    return float((K * img).sum() * bank.grid.resolution**2)
 
 
 def pose_footprint(bank: GraspFilterBank, pose: int, i: int, j: int) -> np.ndarray:
@@ -289,15 +324,18 @@ def X_WG_top_down(x: float, y: float, z: float, theta: float) -> RigidTransform:
     """G at p_WG = (x, y, z): +z_G = -z_W (approach down), +y_G = (cos theta, sin theta, 0)
     (closing direction), +x_G = y_G x z_G."""
     c, s = np.cos(theta), np.sin(theta)
-    R_WG = np.array([[-s, c, 0.0],
-                     [c, s, 0.0],
-                     [0.0, 0.0, -1.0]])
+    R_WG = np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])
     return RigidTransform(RotationMatrix(R_WG), [x, y, z])
 
 
-def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
-               height_img: np.ndarray, support_height_img: Optional[np.ndarray] = None,
-               contact: Optional[float] = None) -> Grasp:
+def make_grasp(
+    bank: GraspFilterBank,
+    cand: GraspCandidates,
+    k: int,
+    height_img: np.ndarray,
+    support_height_img: np.ndarray | None = None,
+    contact: float | None = None,
+) -> Grasp:
     """The 3D grasp of candidate k of a region: the fingertips stop tip_clearance above the
     highest support (table z = 0, or the regions below given by support_height_img) under the
     two finger footprints, no deeper than max_pad_depth below the region's top
@@ -311,14 +349,22 @@ def make_grasp(bank: GraspFilterBank, cand: GraspCandidates, k: int,
     box = pose_footprint(bank, p, i, j) & (height_img > 0)
     heights = height_img[box] if box.any() else height_img[height_img > 0]
     z_top = float(np.percentile(heights, 90)) if len(heights) else 0.0
-    z_support, z_tip, z_edge = (float(v[0]) for v in fingertip_heights(
-        bank, cand.take(np.array([k])), height_img, support_height_img))
+    z_support, z_tip, z_edge = (
+        float(v[0])
+        for v in fingertip_heights(bank, cand.take(np.array([k])), height_img, support_height_img)
+    )
     z = z_tip + bank.gripper.tip_offset
     return Grasp(
         X_WG=X_WG_top_down(float(x), float(y), z, float(theta)),
         width=float(min(s + 2 * cfg.clearance, bank.gripper.max_opening)),
-        x=float(x), y=float(y), theta=float(theta), object_width=float(s),
-        response=float(cand.edge[k]), obstacle_response=float(cand.obst[k]),
-        z_top=z_top, z_support=z_support,
+        x=float(x),
+        y=float(y),
+        theta=float(theta),
+        object_width=float(s),
+        response=float(cand.edge[k]),
+        obstacle_response=float(cand.obst[k]),
+        z_top=z_top,
+        z_support=z_support,
         pad_contact=float(contact if contact is not None else z_edge - z_tip),
-        corners_W=bank.box_corners(float(x), float(y), float(theta), float(s)))
+        corners_W=bank.box_corners(float(x), float(y), float(theta), float(s)),
+    )

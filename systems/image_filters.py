@@ -17,16 +17,18 @@ if TYPE_CHECKING:
     from pile_retrieval.systems.perception import SegmenterConfig
 
 
-def felzenszwalb(rgb: np.ndarray, sigma: float, k: float, min_size: int,
-                 downscale: int = 1) -> np.ndarray:
+def felzenszwalb(
+    rgb: np.ndarray, sigma: float, k: float, min_size: int, downscale: int = 1
+) -> np.ndarray:
     """(H, W) int32 segment labels 0..S-1 of the Felzenszwalb-Huttenlocher graph segmentation
     (OpenCV ximgproc), optionally computed at 1/downscale resolution and upsampled."""
     h, w = rgb.shape[:2]
     seg = cv2.ximgproc.segmentation.createGraphSegmentation(sigma, k, min_size)
     img = np.ascontiguousarray(rgb[:, :, ::-1])  # OpenCV works in BGR; the distance is symmetric.
     if downscale > 1:
-        small = cv2.resize(img, (max(1, w // downscale), max(1, h // downscale)),
-                           interpolation=cv2.INTER_AREA)
+        small = cv2.resize(
+            img, (max(1, w // downscale), max(1, h // downscale)), interpolation=cv2.INTER_AREA
+        )
         labels = seg.processImage(small)
         labels = cv2.resize(labels.astype(np.int32), (w, h), interpolation=cv2.INTER_NEAREST)
     else:
@@ -73,8 +75,9 @@ def depth_edges(band: np.ndarray, sigma_px: float, step: float) -> np.ndarray:
     return np.abs(log_response(band, sigma_px)) > th
 
 
-def side_pixels(z_W: np.ndarray, depth: np.ndarray, fx: float, min_slope: float,
-                min_height: float) -> np.ndarray:
+def side_pixels(
+    z_W: np.ndarray, depth: np.ndarray, fx: float, min_slope: float, min_height: float
+) -> np.ndarray:
     """(H, W) bool: pixels on steep surfaces (the side faces of bags seen obliquely): the slope
     |grad z_W| over the pixel's footprint (depth / fx) exceeds min_slope, above min_height.
     z_W is NaN where there is no valid depth."""
@@ -99,11 +102,11 @@ def nearest_seed(seeds: np.ndarray) -> tuple:
     """(distance in pixels, label) of the nearest seed pixel of every pixel of an (H, W) image
     of seed labels (-1: not a seed): a distance transform of the non-seed pixels."""
     nonseed = (seeds < 0).astype(np.uint8)
-    dist, nearest = cv2.distanceTransformWithLabels(nonseed, cv2.DIST_L2, 5,
-                                                    labelType=cv2.DIST_LABEL_PIXEL)
+    dist, nearest = cv2.distanceTransformWithLabels(
+        nonseed, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
     rows, cols = np.nonzero(nonseed == 0)
     # With DIST_LABEL_PIXEL each zero pixel gets its own label 1..Z in row-major order.
     label_of_zero = np.zeros(len(rows) + 1, np.int32)
     label_of_zero[1:] = seeds[rows, cols]
     return dist, label_of_zero[np.clip(nearest, 0, len(rows))]
-

@@ -17,5 +17,6 @@ def weak(method):
 
     def call(*args):
         return ref()(*args)
+
     call.__name__ = getattr(method, "__name__", "call")
     return call

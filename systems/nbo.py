@@ -8,13 +8,19 @@ Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
 from pile_retrieval.systems.baseline import pick_for_unseen_target, pick_top
-from pile_retrieval.systems.grasping import (Grasp, GraspCandidates, best_bbox, edge_responses,
-                                             make_grasp, obstacle_weighted_area, reduce_to_image)
+from pile_retrieval.systems.grasping import (
+    Grasp,
+    GraspCandidates,
+    best_bbox,
+    edge_responses,
+    make_grasp,
+    obstacle_weighted_area,
+    reduce_to_image,
+)
 from pile_retrieval.systems.plan_types import NboDetails, PlanDecision, PlannerConfig
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.scene import Scene, first_graspable, region_decision
@@ -23,7 +29,7 @@ from pile_retrieval.systems.scene import Scene, first_graspable, region_decision
 @dataclass
 class TreeNode:
     region: int
-    parent: Optional[int]  # index into the node list, None for the root
+    parent: int | None  # index into the node list, None for the root
     depth: int
 
 
@@ -61,8 +67,7 @@ def branches(nodes: list) -> list:
     return [branch_of(nodes, n) for n in range(len(nodes)) if n not in has_child]
 
 
-
-def target_image(scene: Scene, target: int, te: Optional[TargetEstimate]) -> np.ndarray:
+def target_image(scene: Scene, target: int, te: TargetEstimate | None) -> np.ndarray:
     """T_e on the grid: the estimate's footprint (or its points' occupancy) joined with the
     observed target region (without an estimate T_e is the region itself)."""
     img = scene.occ[target].copy()
@@ -85,8 +90,9 @@ def regions_above(scene: Scene, indices) -> set:
     return out
 
 
-def best_bbox_by_removals(scene: Scene, target: int, te_img: np.ndarray, others: list,
-                          config: PlannerConfig) -> Optional[GraspCandidates]:
+def best_bbox_by_removals(
+    scene: Scene, target: int, te_img: np.ndarray, others: list, config: PlannerConfig
+) -> GraspCandidates | None:
     """*BBox with bbox_cost "removals": among the poses valid on T_e, the one whose clearing
     takes the fewest removals (see PlannerConfig.bbox_cost), then the least weighted area,
     then the highest edge response. Returns a 1-row GraspCandidates (obst = its obstacle
@@ -97,8 +103,13 @@ def best_bbox_by_removals(scene: Scene, target: int, te_img: np.ndarray, others:
         return None
     near = [k for k in others if k in scene._near[target]]
     if near:
-        per = np.stack([bank.correlate_at(scene.occ[k], bank.obst_filters, cand.pose, cand.i,
-                                          cand.j) for k in near], axis=1)
+        per = np.stack(
+            [
+                bank.correlate_at(scene.occ[k], bank.obst_filters, cand.pose, cand.i, cand.j)
+                for k in near
+            ],
+            axis=1,
+        )
     else:
         per = np.zeros((len(cand), 0))
     area = np.clip(per, 0, None).sum(axis=1)
@@ -108,8 +119,13 @@ def best_bbox_by_removals(scene: Scene, target: int, te_img: np.ndarray, others:
     hit = per > th
     # One cost per distinct set of overlapped regions (few), spread back to the poses.
     patterns, inverse = np.unique(hit, axis=0, return_inverse=True)
-    pattern_cost = np.array([len(regions_above(scene, [near[c] for c in np.flatnonzero(h)])
-                                 - {target}) for h in patterns], dtype=float)
+    pattern_cost = np.array(
+        [
+            len(regions_above(scene, [near[c] for c in np.flatnonzero(h)]) - {target})
+            for h in patterns
+        ],
+        dtype=float,
+    )
     cost = pattern_cost[inverse.ravel()]
     k = np.lexsort((-cand.edge, np.round(area, 6), cost))[0]
     best = cand.take(np.array([k]))
@@ -117,8 +133,12 @@ def best_bbox_by_removals(scene: Scene, target: int, te_img: np.ndarray, others:
     return best
 
 
-def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] = None,
-             config: PlannerConfig = PlannerConfig()) -> PlanDecision:
+def nbo_plan(
+    scene: Scene,
+    target: int | None,
+    te: TargetEstimate | None = None,
+    config: PlannerConfig = PlannerConfig(),
+) -> PlanDecision:
     """Algorithm 1 with Eq. 1-3. Every returned region has a valid grasp (VALIDGRASPOBST):
 
     1. target not seen: the first graspable region with nothing on top, in the order
@@ -151,16 +171,25 @@ def nbo_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate] =
     method = None if te is None else te.method
     g = scene.graspable(target)
     if g is not None:
-        return region_decision(P, scene, target, g, "target seen and graspable", target,
-                               nbo=NboDetails(estimate_method=method))
+        return region_decision(
+            P,
+            scene,
+            target,
+            g,
+            "target seen and graspable",
+            target,
+            nbo=NboDetails(estimate_method=method),
+        )
     others = [k for k in range(len(scene)) if k != target and k not in scene.below[target]]
     weight, star_grasp, measure = star_bbox(scene, target, te_img, others, config)
-    return choose_by_tree(P, scene, target, weight, star_grasp, measure, others, config,
-                          estimate_method=method)
+    return choose_by_tree(
+        P, scene, target, weight, star_grasp, measure, others, config, estimate_method=method
+    )
 
 
-def star_bbox(scene: Scene, target: int, te_img: np.ndarray, others: list,
-              config: PlannerConfig) -> tuple:
+def star_bbox(
+    scene: Scene, target: int, te_img: np.ndarray, others: list, config: PlannerConfig
+) -> tuple:
     """*BBox on T_e (Eq. 2-3; PlannerConfig.bbox_cost) as (its obstacle filter's weight image
     on the grid, the Grasp, "*BBox"); without any pose valid on T_e, (T_e itself, None, a
     name saying so)."""
@@ -183,64 +212,103 @@ def rank_branches(scene: Scene, nodes: list, weight: np.ndarray) -> list:
     r_i: what removing r_i starts to uncover (the regions between the root and r_i become
     removable in turn; those beyond r_i rest on it and are not cleared by removing it).
     Returns [(b_j, r_i or None, m^2), ...], best first."""
-    res2 = scene.bank.grid.resolution ** 2
+    res2 = scene.bank.grid.resolution**2
     ranked = []
     for b in branches(nodes):
         r_i = next((k for k in b[1:] if scene.graspable(k) is not None), None)
-        part = b[1:b.index(r_i) + 1] if r_i is not None else b[1:]
+        part = b[1 : b.index(r_i) + 1] if r_i is not None else b[1:]
         ov = float((weight * scene.union(part)).sum() * res2) if part else 0.0
         ranked.append((b, r_i, ov))
-    ranked.sort(key=lambda e: (e[1] is None, -e[2], len(e[0]) if e[1] is None
-                               else e[0].index(e[1])))
+    ranked.sort(
+        key=lambda e: (e[1] is None, -e[2], len(e[0]) if e[1] is None else e[0].index(e[1]))
+    )
     return ranked
 
 
-def choose_by_tree(P: str, scene: Scene, target: int, weight: np.ndarray,
-                   star_grasp: Optional[Grasp], measure: str, others: list,
-                   config: PlannerConfig, estimate_method: Optional[str] = None,
-                   **extra) -> PlanDecision:
+def choose_by_tree(
+    P: str,
+    scene: Scene,
+    target: int,
+    weight: np.ndarray,
+    star_grasp: Grasp | None,
+    measure: str,
+    others: list,
+    config: PlannerConfig,
+    estimate_method: str | None = None,
+    **extra,
+) -> PlanDecision:
     """Rule 3 of nbo_plan from *BBox on: `weight` is *BBox's weight image on the grid (what
     Eq. 1 overlaps are measured with), `measure` names it in the reasons, `others` are the
     regions that may overlap it; the tree, Eq. 1 and the fallbacks. The decision's NboDetails
     hold what they found and `estimate_method`; `extra` are further PlanDecision fields."""
-    res2 = scene.bank.grid.resolution ** 2
+    res2 = scene.bank.grid.resolution**2
     overlaps = {k: float((weight * scene.occ[k]).sum() * res2) for k in others}
     nodes = build_tree(scene.on_top, target, config.max_tree_nodes)
     tree = [(nd.region, None if nd.parent is None else nodes[nd.parent].region) for nd in nodes]
     ranked = rank_branches(scene, nodes, weight)
 
     def details(branch=None) -> NboDetails:
-        return NboDetails(branch=[] if branch is None else branch, branches=ranked,
-                          overlaps=overlaps, best_bbox=star_grasp, tree=tree,
-                          estimate_method=estimate_method)
+        return NboDetails(
+            branch=[] if branch is None else branch,
+            branches=ranked,
+            overlaps=overlaps,
+            best_bbox=star_grasp,
+            tree=tree,
+            estimate_method=estimate_method,
+        )
 
     if ranked and ranked[0][1] is not None and ranked[0][2] > config.min_overlap:
         b, k, ov = ranked[0]
-        why = (f"Eq. 1: first graspable region along the branch {b}, whose part up to it "
-               f"overlaps {measure} most ({ov * 1e4:.1f} cm^2)")
-        return region_decision(P, scene, k, scene.graspable(k), why, target, nbo=details(b),
-                               **extra)
+        why = (
+            f"Eq. 1: first graspable region along the branch {b}, whose part up to it "
+            f"overlaps {measure} most ({ov * 1e4:.1f} cm^2)"
+        )
+        return region_decision(
+            P, scene, k, scene.graspable(k), why, target, nbo=details(b), **extra
+        )
     kw = dict(nbo=details(), **extra)
     # Fallback 1: a graspable region overlapping *BBox that the tree does not reach.
     in_tree = {nd.region for nd in nodes}
-    rest = sorted((k for k in others if k not in in_tree and overlaps[k] > config.min_overlap),
-                  key=lambda k: (-overlaps[k], k))
+    rest = sorted(
+        (k for k in others if k not in in_tree and overlaps[k] > config.min_overlap),
+        key=lambda k: (-overlaps[k], k),
+    )
     i, gi = first_graspable(scene, rest)
     if i is not None:
-        return region_decision(P, scene, i, gi, f"fallback: no branch has a graspable region "
-                               f"over {measure}; graspable region with the largest overlap",
-                               target, **kw)
+        return region_decision(
+            P,
+            scene,
+            i,
+            gi,
+            f"fallback: no branch has a graspable region "
+            f"over {measure}; graspable region with the largest overlap",
+            target,
+            **kw,
+        )
     # Fallback 2: what blocks the grasps of the target and of the tree's regions.
     block = blockers(scene, [nd.region for nd in nodes])
     i, gi = first_graspable(scene, sorted(block, key=lambda k: (-block[k], k)))
     if i is not None:
-        return region_decision(P, scene, i, gi, f"fallback: nothing graspable overlaps "
-                               f"{measure}; the graspable region that blocks most grasps of "
-                               f"the target and its branches ({block[i]:.1f} poses)", target,
-                               **kw)
+        return region_decision(
+            P,
+            scene,
+            i,
+            gi,
+            f"fallback: nothing graspable overlaps "
+            f"{measure}; the graspable region that blocks most grasps of "
+            f"the target and its branches ({block[i]:.1f} poses)",
+            target,
+            **kw,
+        )
     # Fallback 3: as if the target were not seen.
-    return pick_top(P, scene, target, f"fallback: nothing graspable overlaps {measure} or "
-                    "blocks its branches; largest free top region", **kw)
+    return pick_top(
+        P,
+        scene,
+        target,
+        f"fallback: nothing graspable overlaps {measure} or "
+        "blocks its branches; largest free top region",
+        **kw,
+    )
 
 
 def blockers(scene: Scene, regions) -> dict:

@@ -35,12 +35,16 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from pile_retrieval.systems import checks
 from pile_retrieval.systems import rigid_registration as rr
-from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.camera import as_matrix, intrinsics, pixel_coordinates, world_to_camera
-from pile_retrieval.systems.segmentation_types import Segmentation
+from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.registration import TargetEstimate
-from pile_retrieval.systems.rigid_registration import (PreprocessParams, RansacParams, RefineParams,
-                                                       RigidRegistrationParams)
+from pile_retrieval.systems.rigid_registration import (
+    PreprocessParams,
+    RansacParams,
+    RefineParams,
+    RigidRegistrationParams,
+)
+from pile_retrieval.systems.segmentation_types import Segmentation
 
 
 @dataclass
@@ -52,12 +56,21 @@ class ObjectPoseConfig:
     # Open3D's pipeline (systems/rigid_registration.py): the region and the model thinned to a
     # voxel, FPFH, RANSAC (mutual matches) for the global start, and coarse-to-fine
     # point-to-plane ICP of the region onto the model for every start.
-    registration: RigidRegistrationParams = field(default_factory=lambda: RigidRegistrationParams(
-        preprocess=PreprocessParams(voxel=0.004, normal_radius=0.012, fpfh_radius=0.03),
-        ransac=RansacParams(distance=0.016, max_iterations=20000, confidence=0.999,
-                            mutual_filter=True),
-        refine=RefineParams(method="point_to_plane", coarse_distance=0.03, coarse_iterations=30,
-                            distance=0.008, iterations=30)))
+    registration: RigidRegistrationParams = field(
+        default_factory=lambda: RigidRegistrationParams(
+            preprocess=PreprocessParams(voxel=0.004, normal_radius=0.012, fpfh_radius=0.03),
+            ransac=RansacParams(
+                distance=0.016, max_iterations=20000, confidence=0.999, mutual_filter=True
+            ),
+            refine=RefineParams(
+                method="point_to_plane",
+                coarse_distance=0.03,
+                coarse_iterations=30,
+                distance=0.008,
+                iterations=30,
+            ),
+        )
+    )
     # A region point is explained by the model within this distance, m.
     inlier_distance: float = 0.005
     # Free space: a model point the camera looks past by more than free_space_margin (m)
@@ -86,8 +99,12 @@ def check_object_pose_config(c: ObjectPoseConfig) -> None:
         rr.check_rigid_registration_params(c.registration)
     except checks.ConfigError as e:
         raise e.within("registration") from None
-    checks.require(c.registration.preprocess.voxel > 0, "registration.preprocess.voxel",
-                   c.registration.preprocess.voxel, "a number > 0.0")
+    checks.require(
+        c.registration.preprocess.voxel > 0,
+        "registration.preprocess.voxel",
+        c.registration.preprocess.voxel,
+        "a number > 0.0",
+    )
 
 
 @dataclass
@@ -95,28 +112,37 @@ class ObjectModel:
     """An object's surface as the estimator uses it: points and outward normals in O, and a
     denser sample for the free-space test (finer than a pixel of the camera at a metre, so a
     z-buffer of them has no holes through which the back surface would show)."""
+
     points: np.ndarray
     normals: np.ndarray
     dense: np.ndarray = None
     dense_normals: np.ndarray = None
 
 
-def object_model(mesh_path, n_points: int = 3000, seed: int = 0,
-                 dense_spacing: float = 0.0015) -> ObjectModel:
+def object_model(
+    mesh_path, n_points: int = 3000, seed: int = 0, dense_spacing: float = 0.0015
+) -> ObjectModel:
     """Points spread uniformly over a mesh's surface with normals (Open3D, seeded), and a
     dense sample about `dense_spacing` apart."""
     import open3d as o3d
+
     from pile_retrieval.models.meshes import read_mesh
+
     V, F = read_mesh(mesh_path)
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
-                                     o3d.utility.Vector3iVector(F.astype(np.int32)))
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F.astype(np.int32))
+    )
     mesh.compute_vertex_normals()
     o3d.utility.random.seed(seed)
     pcd = mesh.sample_points_uniformly(n_points, use_triangle_normal=True)
-    n_dense = int(min(20000, max(n_points, mesh.get_surface_area() / dense_spacing ** 2)))
+    n_dense = int(min(20000, max(n_points, mesh.get_surface_area() / dense_spacing**2)))
     dense = mesh.sample_points_uniformly(n_dense, use_triangle_normal=True)
-    return ObjectModel(np.asarray(pcd.points, float), np.asarray(pcd.normals, float),
-                       np.asarray(dense.points, float), np.asarray(dense.normals, float))
+    return ObjectModel(
+        np.asarray(pcd.points, float),
+        np.asarray(pcd.normals, float),
+        np.asarray(dense.points, float),
+        np.asarray(dense.normals, float),
+    )
 
 
 def _rz(yaw: float) -> np.ndarray:
@@ -170,9 +196,18 @@ def refine(model_pcd, points_W: np.ndarray, X_WO: np.ndarray, cfg: ObjectPoseCon
     return np.linalg.inv(T)
 
 
-def free_space_violations(models_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarray,
-                          fx, fy, cx, cy, margin: float, normals_W=None,
-                          min_facing: float = 0.35) -> np.ndarray:
+def free_space_violations(
+    models_W: np.ndarray,
+    depth: np.ndarray,
+    X_WC: np.ndarray,
+    fx,
+    fy,
+    cx,
+    cy,
+    margin: float,
+    normals_W=None,
+    min_facing: float = 0.35,
+) -> np.ndarray:
     """(K,) free_space_violation of K posed copies of a model at once: models_W (K, N, 3) and
     normals_W (K, N, 3) or None; one z-buffer per copy, all from one sort."""
     K, N = models_W.shape[:2]
@@ -195,29 +230,50 @@ def free_space_violations(models_W: np.ndarray, depth: np.ndarray, X_WC: np.ndar
     w, h = u.max() - u0 + 1, v.max() - v0 + 1
     nearest = np.full((K, h * w), np.inf)
     np.minimum.at(nearest, (copy, (v - v0) * w + (u - u0)), z)
-    seen = depth[v0:v0 + h, u0:u0 + w].reshape(1, -1)
+    seen = depth[v0 : v0 + h, u0 : u0 + w].reshape(1, -1)
     front = np.isfinite(nearest)
     farther = front & np.isfinite(seen) & (seen > nearest + margin)
     return farther.sum(axis=1) / np.maximum(front.sum(axis=1), 1)
 
 
-def free_space_violation(model_W: np.ndarray, depth: np.ndarray, X_WC: np.ndarray,
-                         fx, fy, cx, cy, margin: float, normals_W=None,
-                         min_facing: float = 0.35) -> float:
+def free_space_violation(
+    model_W: np.ndarray,
+    depth: np.ndarray,
+    X_WC: np.ndarray,
+    fx,
+    fy,
+    cx,
+    cy,
+    margin: float,
+    normals_W=None,
+    min_facing: float = 0.35,
+) -> float:
     """Fraction of the model's camera-facing points (the nearest model point per pixel, and
     with normals only surfaces facing the camera by more than min_facing: a wall seen edge-on
     is missed by rays beside it) behind which the measured depth lies farther than `margin`:
     the camera sees past them."""
-    return float(free_space_violations(
-        np.asarray(model_W, float)[None], depth, X_WC, fx, fy, cx, cy, margin,
-        None if normals_W is None else np.asarray(normals_W, float)[None], min_facing)[0])
+    return float(
+        free_space_violations(
+            np.asarray(model_W, float)[None],
+            depth,
+            X_WC,
+            fx,
+            fy,
+            cx,
+            cy,
+            margin,
+            None if normals_W is None else np.asarray(normals_W, float)[None],
+            min_facing,
+        )[0]
+    )
 
 
 def same_pose(X: np.ndarray, Y: np.ndarray, distance: float, angle_deg: float) -> bool:
     """Whether two poses lie within `distance` (m) and `angle_deg` of each other."""
     c = np.clip((np.trace(X[:3, :3].T @ Y[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
-    return bool(np.linalg.norm(X[:3, 3] - Y[:3, 3]) <= distance
-                and np.degrees(np.arccos(c)) <= angle_deg)
+    return bool(
+        np.linalg.norm(X[:3, 3] - Y[:3, 3]) <= distance and np.degrees(np.arccos(c)) <= angle_deg
+    )
 
 
 def local_moves(X: np.ndarray, cfg: ObjectPoseConfig) -> list:
@@ -237,10 +293,17 @@ def local_moves(X: np.ndarray, cfg: ObjectPoseConfig) -> list:
     return out
 
 
-def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.ndarray, X_WC,
-                         camera: tuple, cfg: ObjectPoseConfig = ObjectPoseConfig()) -> TargetEstimate:
+def estimate_object_pose(
+    model: ObjectModel,
+    points_W: np.ndarray,
+    depth: np.ndarray,
+    X_WC,
+    camera: tuple,
+    cfg: ObjectPoseConfig = ObjectPoseConfig(),
+) -> TargetEstimate:
     """T_e of an object target (module docstring). camera: (fx, fy, cx, cy)."""
     from scipy.spatial import cKDTree
+
     t0 = time.perf_counter()
     P = np.asarray(points_W, float)
     if len(P) < cfg.min_points:
@@ -265,7 +328,7 @@ def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.nda
         Xs = np.array(Xs, float).reshape(-1, 4, 4)
         Rt = np.transpose(Xs[:, :3, :3], (0, 2, 1))
         M = model.points @ Rt + Xs[:, None, :3, 3]
-        lift = np.maximum(-M[:, :, 2].min(axis=1), 0.0)   # nothing rests inside the table
+        lift = np.maximum(-M[:, :, 2].min(axis=1), 0.0)  # nothing rests inside the table
         Xs[:, 2, 3] += lift
         M[:, :, 2] += lift[:, None]
         # the region's points in O against the model's (the same distances as in W)
@@ -277,8 +340,10 @@ def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.nda
         D = dense32 @ Rt32 + Xs[:, None, :3, 3].astype(np.float32)
         Dn = None if dense_n32 is None else dense_n32 @ Rt32
         viol = free_space_violations(D, d, X_WC, *camera, cfg.free_space_margin, Dn)
-        return [(float(f - cfg.free_space_weight * v), float(f), float(v), X, m)
-                for f, v, X, m in zip(fit, viol, Xs, M)]
+        return [
+            (float(f - cfg.free_space_weight * v), float(f), float(v), X, m)
+            for f, v, X, m in zip(fit, viol, Xs, M)
+        ]
 
     poses = []
     for X0 in starts:
@@ -286,16 +351,20 @@ def estimate_object_pose(model: ObjectModel, points_W: np.ndarray, depth: np.nda
     scored = sorted(score(poses), key=lambda e: -e[0])
     best = scored[0]
     searched = []
-    for e in scored[:cfg.local_search]:  # the free-space term has no gradient ICP follows
+    for e in scored[: cfg.local_search]:  # the free-space term has no gradient ICP follows
         if any(same_pose(e[3], X, 0.1 * cfg.local_step, 0.1 * cfg.local_yaw_deg) for X in searched):
-            continue   # starts often converge to one pose: its grid is searched once
+            continue  # starts often converge to one pose: its grid is searched once
         searched.append(e[3])
         best = max([best] + score(local_moves(e[3], cfg)), key=lambda e: e[0])
     score, fit, viol, X, M = best
-    return TargetEstimate(points=M, method="model_icp", X_WO=X, fitness=fit,
-                          message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, "
-                                  f"{len(starts)} starts",
-                          elapsed_ms=1e3 * (time.perf_counter() - t0))
+    return TargetEstimate(
+        points=M,
+        method="model_icp",
+        X_WO=X,
+        fitness=fit,
+        message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, {len(starts)} starts",
+        elapsed_ms=1e3 * (time.perf_counter() - t0),
+    )
 
 
 class ObjectPoseEstimator(LeafSystem):
@@ -304,22 +373,34 @@ class ObjectPoseEstimator(LeafSystem):
     computed on demand. The same output as the bags' TargetShapeEstimator, so the planners
     read either."""
 
-    def __init__(self, model: ObjectModel, width: int, height: int, fov_y_deg: float,
-                 config: ObjectPoseConfig = ObjectPoseConfig()):
+    def __init__(
+        self,
+        model: ObjectModel,
+        width: int,
+        height: int,
+        fov_y_deg: float,
+        config: ObjectPoseConfig = ObjectPoseConfig(),
+    ):
         super().__init__()
         self.set_name("target_estimator")
         check_object_pose_config(config)
         self._model, self._config = model, config
         self._camera = intrinsics(width, height, fov_y_deg)
         self._seg = self.DeclareAbstractInputPort(
-            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
+            name="segmentation", model_value=AbstractValue.Make(Segmentation())
+        )
         self._depth = self.DeclareAbstractInputPort(
-            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F(width, height)))
+            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F(width, height))
+        )
         self._X_WC = self.DeclareAbstractInputPort(
-            name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
+            name="X_WC", model_value=AbstractValue.Make(RigidTransform())
+        )
         self.DeclareAbstractOutputPort(
-            name="target_estimate", alloc=lambda: AbstractValue.Make(TargetEstimate()),
-            calc=weak(self._calc), prerequisites_of_calc={self.all_input_ports_ticket()})
+            name="target_estimate",
+            alloc=lambda: AbstractValue.Make(TargetEstimate()),
+            calc=weak(self._calc),
+            prerequisites_of_calc={self.all_input_ports_ticket()},
+        )
 
     def _calc(self, context, output):
         seg = self._seg.Eval(context)
@@ -328,6 +409,8 @@ class ObjectPoseEstimator(LeafSystem):
             return
         depth = np.asarray(self._depth.Eval(context).data, float)[:, :, 0]
         points = seg.regions[seg.target_index].points
-        output.set_value(estimate_object_pose(self._model, points, depth,
-                                              self._X_WC.Eval(context), self._camera,
-                                              self._config))
+        output.set_value(
+            estimate_object_pose(
+                self._model, points, depth, self._X_WC.Eval(context), self._camera, self._config
+            )
+        )

@@ -4,7 +4,7 @@ of each region's boundary points and pixels are built once per frame."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -32,16 +32,21 @@ class _RegionTrees:
         self.regions = regions
         self._boundary = {}
         self._pixels = {}
-        self.bbox = np.array([
-            np.r_[r.boundary[:, :2].min(0), r.boundary[:, :2].max(0)] if len(r.boundary)
-            else np.r_[np.inf, np.inf, -np.inf, -np.inf] for r in regions]).reshape(-1, 4)
+        self.bbox = np.array(
+            [
+                np.r_[r.boundary[:, :2].min(0), r.boundary[:, :2].max(0)]
+                if len(r.boundary)
+                else np.r_[np.inf, np.inf, -np.inf, -np.inf]
+                for r in regions
+            ]
+        ).reshape(-1, 4)
 
     def boundary(self, i: int) -> cKDTree:
         if i not in self._boundary:
-            self._boundary[i] = cKDTree(self.regions[i].boundary[:, :self.dims])
+            self._boundary[i] = cKDTree(self.regions[i].boundary[:, : self.dims])
         return self._boundary[i]
 
-    def boundary_pixels(self, i: int) -> Optional[cKDTree]:
+    def boundary_pixels(self, i: int) -> cKDTree | None:
         """KD-tree of region i's boundary pixels, None when the region has none recorded."""
         px = self.regions[i].boundary_pixels
         if px is None or not len(px):
@@ -57,8 +62,13 @@ def _touch_in_image(trees: _RegionTrees, a: int, b: int, max_gap_px: float) -> b
     ta, tb = trees.boundary_pixels(a), trees.boundary_pixels(b)
     if ta is None or tb is None:
         return True
-    return bool(np.isfinite(tb.query(trees.regions[a].boundary_pixels, k=1,
-                                     distance_upper_bound=max_gap_px + 1e-9)[0]).any())
+    return bool(
+        np.isfinite(
+            tb.query(trees.regions[a].boundary_pixels, k=1, distance_upper_bound=max_gap_px + 1e-9)[
+                0
+            ]
+        ).any()
+    )
 
 
 def _close_points(trees: _RegionTrees, a: int, b: int, th: float) -> tuple:
@@ -77,7 +87,7 @@ def _region_points(region: Region, close: np.ndarray, th: float, dims: int) -> n
     # Only points inside the close points' bounding box grown by th can be within th.
     lo, hi = close[:, :2].min(axis=0) - th, close[:, :2].max(axis=0) + th
     p = region.points
-    box = ((p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1]))
+    box = (p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1])
     cand = p[box]
     d, _ = cKDTree(close[:, :dims]).query(cand[:, :dims], k=1, distance_upper_bound=th)
     return cand[np.isfinite(d)]
@@ -88,7 +98,7 @@ def compare_pair(trees: _RegionTrees, a: int, b: int, cfg: SegmenterConfig):
     (z_cent_a, z_cent_b, points_ins_a, points_ins_b)."""
     th = cfg.adj_region_dist_th
     ba, bb = trees.bbox[a], trees.bbox[b]
-    if (ba[0] > bb[2] + th or bb[0] > ba[2] + th or ba[1] > bb[3] + th or bb[1] > ba[3] + th):
+    if ba[0] > bb[2] + th or bb[0] > ba[2] + th or ba[1] > bb[3] + th or bb[1] > ba[3] + th:
         return None  # boundaries' bounding boxes farther apart than ADJREGIONDISTTH
     ca, cb = _close_points(trees, a, b, th)
     if len(ca) == 0 or len(cb) == 0:
@@ -102,8 +112,9 @@ def compare_pair(trees: _RegionTrees, a: int, b: int, cfg: SegmenterConfig):
     return float(ins_a[:, 2].mean()), float(ins_b[:, 2].mean()), ins_a, ins_b
 
 
-def top_adjacent_region(regions: list, i: int, cfg: SegmenterConfig,
-                        trees: Optional[_RegionTrees] = None) -> tuple:
+def top_adjacent_region(
+    regions: list, i: int, cfg: SegmenterConfig, trees: _RegionTrees | None = None
+) -> tuple:
     """TOPADJACENTREGION(R, r_i) (Alg. 2): indices of the regions adjacent to regions[i] and on top
     of it, and, for figures, {k: (points of i compared, points of k compared)} for every adjacent
     region k (on top or not)."""
@@ -155,4 +166,3 @@ def top_adjacency_graph(regions: list, cfg: SegmenterConfig) -> tuple:
         for v in d.values():
             v.sort()
     return on_top, adjacent, compared
-

@@ -29,32 +29,47 @@ Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Ha
 
 import time
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
-
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from pile_retrieval.systems import checks
-from pile_retrieval.systems.camera import (as_matrix, depth_to_points, intrinsics,
-                                           valid_depth_mask, view_polygon_xy)
+from pile_retrieval.systems.camera import (
+    as_matrix,
+    depth_to_points,
+    intrinsics,
+    valid_depth_mask,
+    view_polygon_xy,
+)
 from pile_retrieval.systems.color_matching import match_colors
-from pile_retrieval.systems.image_filters import (band_pass_depth, depth_edges, felzenszwalb,
-                                                  label_boundary, side_pixels,
-                                                  workspace_depth_band)
+from pile_retrieval.systems.image_filters import (
+    band_pass_depth,
+    depth_edges,
+    felzenszwalb,
+    label_boundary,
+    side_pixels,
+    workspace_depth_band,
+)
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.on_top_graph import (ADJ_REGION_DIST_TH, ADJACENCY_METRICS,
-                                                 top_adjacency_graph)
-from pile_retrieval.systems.region_refinement import (grow_side_faces, longest_bag_region,
-                                                      merge_level_neighbours,
-                                                      pieces_of_one_bag, pieces_of_one_object,
-                                                      split_and_merge, split_oversized,
-                                                      widest_bag_region)
+from pile_retrieval.systems.on_top_graph import (
+    ADJ_REGION_DIST_TH,
+    ADJACENCY_METRICS,
+    top_adjacency_graph,
+)
+from pile_retrieval.systems.region_refinement import (
+    grow_side_faces,
+    longest_bag_region,
+    merge_level_neighbours,
+    pieces_of_one_bag,
+    pieces_of_one_object,
+    split_and_merge,
+    split_oversized,
+    widest_bag_region,
+)
 from pile_retrieval.systems.segmentation_types import Region, Segmentation
-
 
 # ---------------------------------------------------------------------------------------------
 # Configuration.
@@ -165,31 +180,78 @@ class SegmenterConfig:
 def check_segmenter_config(cfg: SegmenterConfig) -> None:
     """Raises systems.checks.ConfigError naming the first bad field."""
     checks.choice(cfg, "adjacency_metric", ADJACENCY_METRICS)
-    checks.require(cfg.width > 0 and cfg.height > 0, "width", (cfg.width, cfg.height),
-                   "a positive image size")
+    checks.require(
+        cfg.width > 0 and cfg.height > 0, "width", (cfg.width, cfg.height), "a positive image size"
+    )
     checks.length(cfg, "depth_range", 2)
     checks.length(cfg, "workspace_z", 2)
     checks.length(cfg, "bag_max_size", 2)
-    checks.require(all(v > 0 for v in cfg.bag_max_size), "bag_max_size", cfg.bag_max_size,
-                   "a positive length and width, m")
-    checks.at_least(cfg, ("fh_sigma", "fh_k", "log_sigma_px", "color_max_dist",
-                          "adj_region_dist_th", "region_inside_dist_th"), 0.0, strict=True)
-    checks.at_least(cfg, ("depth_step_min", "color_brightness_weight", "merge_max_px",
-                          "on_top_min_dz", "side_min_slope", "side_max_step", "adj_max_gap_px",
-                          "crease_merge_max_dz", "bag_max_thickness"), 0.0)
-    for name in ("fh_min_size", "fh_downscale", "min_region_pixels", "min_region_points",
-                 "side_max_px", "tilted_max_px"):
-        checks.require(getattr(cfg, name) >= (1 if name == "fh_downscale" else 0), name,
-                       getattr(cfg, name), "a non-negative integer (fh_downscale >= 1)")
+    checks.require(
+        all(v > 0 for v in cfg.bag_max_size),
+        "bag_max_size",
+        cfg.bag_max_size,
+        "a positive length and width, m",
+    )
+    checks.at_least(
+        cfg,
+        (
+            "fh_sigma",
+            "fh_k",
+            "log_sigma_px",
+            "color_max_dist",
+            "adj_region_dist_th",
+            "region_inside_dist_th",
+        ),
+        0.0,
+        strict=True,
+    )
+    checks.at_least(
+        cfg,
+        (
+            "depth_step_min",
+            "color_brightness_weight",
+            "merge_max_px",
+            "on_top_min_dz",
+            "side_min_slope",
+            "side_max_step",
+            "adj_max_gap_px",
+            "crease_merge_max_dz",
+            "bag_max_thickness",
+        ),
+        0.0,
+    )
+    for name in (
+        "fh_min_size",
+        "fh_downscale",
+        "min_region_pixels",
+        "min_region_points",
+        "side_max_px",
+        "tilted_max_px",
+    ):
+        checks.require(
+            getattr(cfg, name) >= (1 if name == "fh_downscale" else 0),
+            name,
+            getattr(cfg, name),
+            "a non-negative integer (fh_downscale >= 1)",
+        )
     names = [c.name for c in cfg.colors]
     for i, c in enumerate(cfg.colors):
-        checks.require(len(c.rgb) == 3 and all(0.0 <= v <= 1.0 for v in c.rgb),
-                       f"colors[{i}].rgb", c.rgb, "3 numbers in [0, 1]")
-        checks.require(bool(c.name) and c.name not in names[:i], f"colors[{i}].name", c.name,
-                       "a name given once")
+        checks.require(
+            len(c.rgb) == 3 and all(0.0 <= v <= 1.0 for v in c.rgb),
+            f"colors[{i}].rgb",
+            c.rgb,
+            "3 numbers in [0, 1]",
+        )
+        checks.require(
+            bool(c.name) and c.name not in names[:i],
+            f"colors[{i}].name",
+            c.name,
+            "a name given once",
+        )
     if cfg.target_color and names:
-        checks.require(cfg.target_color in names, "target_color", cfg.target_color,
-                       ", ".join(names))
+        checks.require(
+            cfg.target_color in names, "target_color", cfg.target_color, ", ".join(names)
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -200,16 +262,21 @@ def _check_images(rgb: np.ndarray, depth: np.ndarray, cfg: SegmenterConfig) -> N
     if rgb.ndim != 3 or rgb.shape[2] not in (3, 4):
         raise ValueError(f"color image must be (H, W, 3) or (H, W, 4), got shape {rgb.shape}")
     if rgb.shape[:2] != depth.shape[:2]:
-        raise ValueError(f"color image {rgb.shape[1]}x{rgb.shape[0]} and depth image "
-                         f"{depth.shape[1]}x{depth.shape[0]} differ in size")
+        raise ValueError(
+            f"color image {rgb.shape[1]}x{rgb.shape[0]} and depth image "
+            f"{depth.shape[1]}x{depth.shape[0]} differ in size"
+        )
     if (rgb.shape[1], rgb.shape[0]) != (cfg.width, cfg.height):
-        raise ValueError(f"images are {rgb.shape[1]}x{rgb.shape[0]} but the segmenter is "
-                         f"configured for {cfg.width}x{cfg.height} (SegmenterConfig.width/height)")
+        raise ValueError(
+            f"images are {rgb.shape[1]}x{rgb.shape[0]} but the segmenter is "
+            f"configured for {cfg.width}x{cfg.height} (SegmenterConfig.width/height)"
+        )
 
 
 @dataclass
 class FrameCloud:
     """The frame's valid-depth points and the per-pixel lookups the pipeline steps share."""
+
     # (N, 3) points in W and (N, 2) int (row, col) pixel of each (depth_to_points).
     points: np.ndarray
     pixels: np.ndarray
@@ -242,8 +309,14 @@ def back_project(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
     point_index[flat] = np.arange(len(points))
     z = np.full(h * w, np.nan)
     z[flat] = points[:, 2]
-    return FrameCloud(points=points, pixels=pixels, point_index=point_index, z=z.reshape(h, w),
-                  flat_rgb=rgb.reshape(-1, 3).astype(float) / 255.0, fx=fx)
+    return FrameCloud(
+        points=points,
+        pixels=pixels,
+        point_index=point_index,
+        z=z.reshape(h, w),
+        flat_rgb=rgb.reshape(-1, 3).astype(float) / 255.0,
+        fx=fx,
+    )
 
 
 def region_of_interest(z: np.ndarray, cfg: SegmenterConfig):
@@ -261,12 +334,15 @@ def region_of_interest(z: np.ndarray, cfg: SegmenterConfig):
     rows = np.flatnonzero(elevated.any(axis=1))
     cols = np.flatnonzero(elevated.any(axis=0))
     m = cfg.roi_margin_px
-    return (slice(max(rows[0] - m, 0), min(rows[-1] + m + 1, h)),
-            slice(max(cols[0] - m, 0), min(cols[-1] + m + 1, w)))
+    return (
+        slice(max(rows[0] - m, 0), min(rows[-1] + m + 1, h)),
+        slice(max(cols[0] - m, 0), min(cols[-1] + m + 1, w)),
+    )
 
 
-def classify_segments(rgb: np.ndarray, z: np.ndarray, valid: np.ndarray,
-                      cfg: SegmenterConfig) -> np.ndarray:
+def classify_segments(
+    rgb: np.ndarray, z: np.ndarray, valid: np.ndarray, cfg: SegmenterConfig
+) -> np.ndarray:
     """Steps 2-3: Felzenszwalb segments of the color image, each classified by its mean RGB
     (and, with min_height >= 0, its mean height z in W; a household object's pixels at the
     table's height are background whatever their segment: a grey mug's segment may run onto
@@ -298,8 +374,15 @@ def classify_segments(rgb: np.ndarray, z: np.ndarray, valid: np.ndarray,
     return color_label
 
 
-def refine_by_depth(color_label: np.ndarray, depth: np.ndarray, z: np.ndarray,
-                    valid: np.ndarray, X_WC, fx: float, cfg: SegmenterConfig) -> tuple:
+def refine_by_depth(
+    color_label: np.ndarray,
+    depth: np.ndarray,
+    z: np.ndarray,
+    valid: np.ndarray,
+    X_WC,
+    fx: float,
+    cfg: SegmenterConfig,
+) -> tuple:
     """Step 4: the foreground of each color split across the LoG edges of the band-passed
     depth, fragments merged or dropped (split_and_merge); steep pixels above the table (side
     faces) stay out of the split and then join the region they hang from, whatever color the
@@ -308,25 +391,40 @@ def refine_by_depth(color_label: np.ndarray, depth: np.ndarray, z: np.ndarray,
     near, far = workspace_depth_band(X_WC, cfg)
     band = band_pass_depth(depth, near, far, valid)
     edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
-    side = side_pixels(z, depth, fx, cfg.side_min_slope, cfg.min_height) if \
-        cfg.side_min_slope > 0 else np.zeros(valid.shape, bool)
+    side = (
+        side_pixels(z, depth, fx, cfg.side_min_slope, cfg.min_height)
+        if cfg.side_min_slope > 0
+        else np.zeros(valid.shape, bool)
+    )
     side &= valid
     rigid = {i for i, c in enumerate(cfg.colors) if c.object_extent > 0}
-    region_image, region_color = split_and_merge(color_label, edges, len(cfg.colors),
-                                                 cfg.min_region_pixels, cfg.merge_max_px,
-                                                 exclude=side, rigid=rigid)
+    region_image, region_color = split_and_merge(
+        color_label,
+        edges,
+        len(cfg.colors),
+        cfg.min_region_pixels,
+        cfg.merge_max_px,
+        exclude=side,
+        rigid=rigid,
+    )
     # First down from the owners' top edges only, then, for what is left, also up from a
     # region of the pixel's own color (a bag's cell tilted steeply up).
-    region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,
-                                   cfg.side_max_px)
-    region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step,
-                                   cfg.tilted_max_px, color_label, region_color)
+    region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step, cfg.side_max_px)
+    region_image = grow_side_faces(
+        region_image, side, depth, cfg.side_max_step, cfg.tilted_max_px, color_label, region_color
+    )
     return region_image, region_color
 
 
-def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarray,
-                  point_index: np.ndarray, flat_rgb: np.ndarray, region_color: np.ndarray,
-                  cfg: SegmenterConfig) -> tuple:
+def build_regions(
+    region_image: np.ndarray,
+    points: np.ndarray,
+    pixels: np.ndarray,
+    point_index: np.ndarray,
+    flat_rgb: np.ndarray,
+    region_color: np.ndarray,
+    cfg: SegmenterConfig,
+) -> tuple:
     """(regions, region_image, kept) from an image of region indices (-1 background, may have gaps in
     the numbering): regions with fewer than cfg.min_region_points valid points or
     cfg.min_region_pixels pixels are dropped and
@@ -355,50 +453,68 @@ def build_regions(region_image: np.ndarray, points: np.ndarray, pixels: np.ndarr
     def groups(labels, idx):
         order = np.argsort(labels, kind="stable")
         cuts = np.searchsorted(labels[order], np.arange(n_reg + 1))
-        return [idx[order[cuts[k]:cuts[k + 1]]] for k in range(n_reg)]
+        return [idx[order[cuts[k] : cuts[k + 1]]] for k in range(n_reg)]
 
     sel = pt_label >= 0
     pts_groups = groups(pt_label[sel], np.flatnonzero(sel))
     bnd_groups = groups(b_label, b_idx)
     fg = np.flatnonzero(flat >= 0)
     pix_count = np.bincount(flat[fg], minlength=n_reg).astype(float)
-    reg_rgb = np.stack([np.bincount(flat[fg], flat_rgb[fg, c], n_reg)
-                        for c in range(3)], 1) / np.maximum(pix_count, 1)[:, None]
+    reg_rgb = (
+        np.stack([np.bincount(flat[fg], flat_rgb[fg, c], n_reg) for c in range(3)], 1)
+        / np.maximum(pix_count, 1)[:, None]
+    )
     kept = np.flatnonzero(keep)  # old index of each new region
     reg_color = region_color[kept]
-    regions = [Region(id=k, mask=region_image == k, points=points[pts_groups[k]],
-                      boundary=points[bnd_groups[k]], mean_rgb=reg_rgb[k],
-                      color_name=cfg.colors[reg_color[k]].name, pixels=pixels[pts_groups[k]],
-                      boundary_pixels=pixels[bnd_groups[k]])
-               for k in range(n_reg)]
+    regions = [
+        Region(
+            id=k,
+            mask=region_image == k,
+            points=points[pts_groups[k]],
+            boundary=points[bnd_groups[k]],
+            mean_rgb=reg_rgb[k],
+            color_name=cfg.colors[reg_color[k]].name,
+            pixels=pixels[pts_groups[k]],
+            boundary_pixels=pixels[bnd_groups[k]],
+        )
+        for k in range(n_reg)
+    ]
     return regions, region_image, kept
 
 
-def regions_and_graph(region_image: np.ndarray, region_color: np.ndarray, cloud: FrameCloud,
-                      cfg: SegmenterConfig) -> tuple:
+def regions_and_graph(
+    region_image: np.ndarray, region_color: np.ndarray, cloud: FrameCloud, cfg: SegmenterConfig
+) -> tuple:
     """Steps 5-6 but the target: (regions, region_image, on_top, adjacent, compared). Regions
     are built from the full-image region image; neighbours of one color without a real depth
     step between them (an edge band from a crease or a groove, not a bag lying on another) are
     merged, and so are the pieces of one bag seen around an occluder (pieces_of_one_bag; its
     mask then has several components); the graph is then computed again."""
+
     def build(image, colors):
-        return build_regions(image, cloud.points, cloud.pixels, cloud.point_index,
-                             cloud.flat_rgb, colors, cfg)
+        return build_regions(
+            image, cloud.points, cloud.pixels, cloud.point_index, cloud.flat_rgb, colors, cfg
+        )
 
     regions, region_image, kept = build(region_image, region_color)
     on_top, adjacent, compared = top_adjacency_graph(regions, cfg)
     pieces = pieces_of_one_bag(regions, on_top, cfg) if cfg.merge_pieces else []
     pieces = pieces + pieces_of_one_object(regions, cfg)
     if len(regions) > 1:
-        merged = merge_level_neighbours(regions, compared, cfg.crease_merge_max_dz, pieces,
-                                        (longest_bag_region(cfg), widest_bag_region(cfg)))
+        merged = merge_level_neighbours(
+            regions,
+            compared,
+            cfg.crease_merge_max_dz,
+            pieces,
+            (longest_bag_region(cfg), widest_bag_region(cfg)),
+        )
         if merged is not None:
             regions, region_image, _ = build(merged[region_image], region_color[kept])
             on_top, adjacent, compared = top_adjacency_graph(regions, cfg)
     return regions, region_image, on_top, adjacent, compared
 
 
-def target_region(regions: list, cfg: SegmenterConfig) -> Optional[int]:
+def target_region(regions: list, cfg: SegmenterConfig) -> int | None:
     """Index of the target: the largest-area region of the target's color (ties to the lower
     index); None without a target color or without such a region."""
     cands = [r for r in regions if cfg.target_color and r.color_name == cfg.target_color]
@@ -431,20 +547,29 @@ def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig)
     rgb_roi = np.ascontiguousarray(rgb[roi])
     depth_roi = np.ascontiguousarray(depth[roi])
     color_label = classify_segments(rgb_roi, cloud.z[roi], valid[roi], cfg)
-    roi_regions, region_color = refine_by_depth(color_label, depth_roi, cloud.z[roi],
-                                                valid[roi], X_WC, cloud.fx, cfg)
+    roi_regions, region_color = refine_by_depth(
+        color_label, depth_roi, cloud.z[roi], valid[roi], X_WC, cloud.fx, cfg
+    )
     region_image = np.full(depth.shape, -1, np.int32)
     region_image[roi] = roi_regions
-    region_image, region_color = split_oversized(region_image, region_color, cloud, depth,
-                                                 X_WC, cfg)
+    region_image, region_color = split_oversized(
+        region_image, region_color, cloud, depth, X_WC, cfg
+    )
     regions, region_image, on_top, adjacent, compared = regions_and_graph(
-        region_image, region_color, cloud, cfg)
+        region_image, region_color, cloud, cfg
+    )
     h, w = depth.shape
-    return Segmentation(regions=regions, target_index=target_region(regions, cfg),
-                        on_top=on_top, region_image=region_image, compared_points=compared,
-                        adjacent=adjacent, view_xy=view_polygon_xy(X_WC, w, h, cfg.fov_y_deg),
-                        camera_position=as_matrix(X_WC)[:3, 3].copy(),
-                        elapsed_ms=1e3 * (time.perf_counter() - t0))
+    return Segmentation(
+        regions=regions,
+        target_index=target_region(regions, cfg),
+        on_top=on_top,
+        region_image=region_image,
+        compared_points=compared,
+        adjacent=adjacent,
+        view_xy=view_polygon_xy(X_WC, w, h, cfg.fov_y_deg),
+        camera_position=as_matrix(X_WC)[:3, 3].copy(),
+        elapsed_ms=1e3 * (time.perf_counter() - t0),
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -466,15 +591,21 @@ class Rgb2dSegmenter(LeafSystem):
         self._config = config
         self._color_port = self.DeclareAbstractInputPort(
             name="color_image",
-            model_value=AbstractValue.Make(ImageRgba8U(config.width, config.height)))
+            model_value=AbstractValue.Make(ImageRgba8U(config.width, config.height)),
+        )
         self._depth_port = self.DeclareAbstractInputPort(
             name="depth_image",
-            model_value=AbstractValue.Make(ImageDepth32F(config.width, config.height)))
+            model_value=AbstractValue.Make(ImageDepth32F(config.width, config.height)),
+        )
         self._X_WC_port = self.DeclareAbstractInputPort(
-            name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
+            name="X_WC", model_value=AbstractValue.Make(RigidTransform())
+        )
         self._output = self.DeclareAbstractOutputPort(
-            name="segmentation", alloc=lambda: AbstractValue.Make(Segmentation()),
-            calc=weak(self._calc), prerequisites_of_calc={self.all_input_ports_ticket()})
+            name="segmentation",
+            alloc=lambda: AbstractValue.Make(Segmentation()),
+            calc=weak(self._calc),
+            prerequisites_of_calc={self.all_input_ports_ticket()},
+        )
 
     @property
     def config(self) -> SegmenterConfig:
@@ -485,4 +616,3 @@ class Rgb2dSegmenter(LeafSystem):
         depth = self._depth_port.Eval(context)
         X_WC = self._X_WC_port.Eval(context)
         output.set_value(segment_rgbd(color.data, depth.data, X_WC, self._config))
-

@@ -20,16 +20,25 @@ Frames W, G and O: see systems/pick_motion.py.
 import copy
 import enum
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 from pydrake.all import AbstractValue, LeafSystem, PiecewisePolynomial
 
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.pick_interface import (PickAndPlaceParams, PickRequest, PickStatus,
-                                                   check_pick_and_place_params)
-from pile_retrieval.systems.pick_motion import ControllerKinematics, Plan, hold, plan_pick, timed_path
+from pile_retrieval.systems.pick_interface import (
+    PickAndPlaceParams,
+    PickRequest,
+    PickStatus,
+    check_pick_and_place_params,
+)
+from pile_retrieval.systems.pick_motion import (
+    ControllerKinematics,
+    Plan,
+    hold,
+    plan_pick,
+    timed_path,
+)
 
 
 class Mode(enum.IntEnum):
@@ -50,15 +59,16 @@ class Mode(enum.IntEnum):
 @dataclass
 class _Machine:
     """The abstract state of PickAndPlace (copied by the simulator: keep it small)."""
+
     mode: Mode = Mode.IDLE
     # Start time of the current mode.
     t_mode: float = 0.0
     # Trajectory of the current mode (starts at 0) and the jaw opening command.
-    traj: Optional[PiecewisePolynomial] = None
+    traj: PiecewisePolynomial | None = None
     gripper_cmd: float = 0.02
     # Joint positions commanded while IDLE.
-    q_hold: Optional[np.ndarray] = None
-    plan: Optional[Plan] = None
+    q_hold: np.ndarray | None = None
+    plan: Plan | None = None
     status: PickStatus = field(default_factory=PickStatus)
 
     def __deepcopy__(self, memo):
@@ -79,8 +89,13 @@ class PickAndPlace(LeafSystem):
     Output ports: "iiwa.position" (7), "gripper.position" (1), "status" (abstract PickStatus).
     A request is accepted only in IDLE; one arriving while busy waits until the arm is home."""
 
-    def __init__(self, kinematics: ControllerKinematics, q7_home, gripper: GripperGeometry,
-                 params: PickAndPlaceParams = PickAndPlaceParams()):
+    def __init__(
+        self,
+        kinematics: ControllerKinematics,
+        q7_home,
+        gripper: GripperGeometry,
+        params: PickAndPlaceParams = PickAndPlaceParams(),
+    ):
         super().__init__()
         self.set_name("pick_and_place")
         check_pick_and_place_params(params)
@@ -90,23 +105,35 @@ class PickAndPlace(LeafSystem):
         # At release the jaws open fully.
         self._release_width = float(gripper.max_opening)
         self._request = self.DeclareAbstractInputPort(
-            name="request", model_value=AbstractValue.Make(PickRequest()))
+            name="request", model_value=AbstractValue.Make(PickRequest())
+        )
         self._q_measured = self.DeclareVectorInputPort(name="iiwa.position_measured", size=7)
-        self._gripper_measured = self.DeclareVectorInputPort(name="gripper.state_measured",
-                                                             size=2)
+        self._gripper_measured = self.DeclareVectorInputPort(name="gripper.state_measured", size=2)
         m0 = _Machine(q_hold=self._q_home.copy(), gripper_cmd=params.idle_width)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(m0))
         state = {self.abstract_state_ticket(self._state_index)}
-        self.DeclareVectorOutputPort(name="iiwa.position", size=7, calc=weak(self._calc_q),
-                                     prerequisites_of_calc={self.time_ticket()} | state)
-        self.DeclareVectorOutputPort(name="gripper.position", size=1, calc=weak(self._calc_gripper),
-                                     prerequisites_of_calc=state)
-        self.DeclareAbstractOutputPort(name="status",
-                                       alloc=lambda: AbstractValue.Make(PickStatus()),
-                                       calc=weak(self._calc_status), prerequisites_of_calc=state)
+        self.DeclareVectorOutputPort(
+            name="iiwa.position",
+            size=7,
+            calc=weak(self._calc_q),
+            prerequisites_of_calc={self.time_ticket()} | state,
+        )
+        self.DeclareVectorOutputPort(
+            name="gripper.position",
+            size=1,
+            calc=weak(self._calc_gripper),
+            prerequisites_of_calc=state,
+        )
+        self.DeclareAbstractOutputPort(
+            name="status",
+            alloc=lambda: AbstractValue.Make(PickStatus()),
+            calc=weak(self._calc_status),
+            prerequisites_of_calc=state,
+        )
         self.DeclareInitializationUnrestrictedUpdateEvent(update=self._initialize)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=params.period, offset_sec=0.0,
-                                                    update=self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=params.period, offset_sec=0.0, update=self._update
+        )
 
     def _machine(self, context) -> "_Machine":
         return context.get_abstract_state(self._state_index).get_value()
@@ -210,16 +237,19 @@ class PickAndPlace(LeafSystem):
         if opening < max(p.empty_width, p.slip_fraction * m.status.closed_width):
             m.status.outcome = "slipped"
             q_now = m.traj.value(min(elapsed, m.traj.end_time())).ravel()
-            escape = timed_path([q_now, self._q_home], self._kin.velocity_limits,
-                                p.speed_fraction)
-            self._enter(m, Mode.RETREAT, t, escape,
-                        gripper=self._release_width)
+            escape = timed_path([q_now, self._q_home], self._kin.velocity_limits, p.speed_fraction)
+            self._enter(m, Mode.RETREAT, t, escape, gripper=self._release_width)
         elif done_moving:
             if m.mode == Mode.LIFT:
                 self._enter(m, Mode.CARRY, t, m.plan.carry)
             else:
-                self._enter(m, Mode.RELEASE, t, hold(m.plan.q_place, p.release_s),
-                            gripper=self._release_width)
+                self._enter(
+                    m,
+                    Mode.RELEASE,
+                    t,
+                    hold(m.plan.q_place, p.release_s),
+                    gripper=self._release_width,
+                )
 
     def _finish(self, m: _Machine, t: float):
         """End of RETREAT: the outcome ("done" unless it failed), back to IDLE at home."""

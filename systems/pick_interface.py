@@ -17,7 +17,6 @@ from pydrake.all import RigidTransform
 
 from pile_retrieval.systems import checks
 
-
 # --------------------------------------------------------------------------------------------
 # Data exchanged with the supervisor.
 
@@ -26,6 +25,7 @@ from pile_retrieval.systems import checks
 class PickRequest:
     """What to pick and where to put it. A new `id` means a new request; id < 0: no request
     (the "request" port always holds a PickRequest: Drake abstract values cannot be None)."""
+
     # Request number; PickAndPlace starts a new action when it sees an id it has not served.
     id: int = -1
     # Pose of the gripper frame G at the grasp, in W.
@@ -49,6 +49,7 @@ class PickRequest:
 @dataclass
 class PickStatus:
     """What PickAndPlace reports on its "status" port."""
+
     # Id of the request being served or last served (-1: none yet).
     request_id: int = -1
     # Current mode name (Mode.name).
@@ -124,12 +125,36 @@ class PickAndPlaceParams:
 
 def check_pick_and_place_params(p: PickAndPlaceParams) -> None:
     """Raises systems.checks.ConfigError naming the first bad field."""
-    checks.at_least(p, ("period", "speed_fraction", "carry_speed_fraction",
-                        "fine_speed_fraction", "close_max_s",
-                        "ik_pos_tol", "ik_rot_tol"), 0.0, strict=True)
-    checks.at_least(p, ("approach_height", "lift_height", "close_min_s", "close_speed",
-                        "empty_width", "slip_fraction", "release_s",
-                        "idle_width", "lay_min_offset", "lay_press"), 0.0)
+    checks.at_least(
+        p,
+        (
+            "period",
+            "speed_fraction",
+            "carry_speed_fraction",
+            "fine_speed_fraction",
+            "close_max_s",
+            "ik_pos_tol",
+            "ik_rot_tol",
+        ),
+        0.0,
+        strict=True,
+    )
+    checks.at_least(
+        p,
+        (
+            "approach_height",
+            "lift_height",
+            "close_min_s",
+            "close_speed",
+            "empty_width",
+            "slip_fraction",
+            "release_s",
+            "idle_width",
+            "lay_min_offset",
+            "lay_press",
+        ),
+        0.0,
+    )
     for name in ("speed_fraction", "carry_speed_fraction", "fine_speed_fraction"):
         checks.in_range(p, name, 0.0, 1.0)
     checks.require(p.line_points >= 0, "line_points", p.line_points, "an integer >= 0")

@@ -13,7 +13,6 @@ Frames:
 import copy
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 from pydrake.all import (
@@ -22,12 +21,11 @@ from pydrake.all import (
     PiecewisePolynomial,
     RigidTransform,
     RotationMatrix,
-    SolverOptions,
     SnoptSolver,
+    SolverOptions,
 )
 
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams, PickRequest
-
 
 # iiwa14 joint velocity limits (KUKA data sheet), rad/s.
 IIWA14_VELOCITY_LIMITS = np.radians([85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.0])
@@ -51,8 +49,9 @@ def yaw_about_base(p_from_W, p_to_W) -> float:
     return math.atan2(p_to_W[1], p_to_W[0]) - math.atan2(p_from_W[1], p_from_W[0])
 
 
-def place_pose(X_WG_grasp: RigidTransform, place_W, p_GO, release_height: float = 0.0
-               ) -> RigidTransform:
+def place_pose(
+    X_WG_grasp: RigidTransform, place_W, p_GO, release_height: float = 0.0
+) -> RigidTransform:
     """Pose of G at release: the grasp orientation turned about z_W by the base azimuth change
     (so the wrist hardly turns while carrying), positioned so that O lands at place_W."""
     dyaw = yaw_about_base(X_WG_grasp.translation(), place_W)
@@ -62,7 +61,7 @@ def place_pose(X_WG_grasp: RigidTransform, place_W, p_GO, release_height: float 
     return RigidTransform(R_WG, p_WG)
 
 
-def hanging_end(request: PickRequest, params: PickAndPlaceParams) -> Optional[np.ndarray]:
+def hanging_end(request: PickRequest, params: PickAndPlaceParams) -> np.ndarray | None:
     """The far end in G (x, y) of a request to be laid down (PickAndPlaceParams.lay_min_offset),
     else None."""
     ends = np.asarray(request.ends_G, float)[:, :2]
@@ -72,8 +71,7 @@ def hanging_end(request: PickRequest, params: PickAndPlaceParams) -> Optional[np
     return ends[0]
 
 
-def lay_path(X_place: RigidTransform, p_GF_xy: np.ndarray, h: float, n: int, press: float
-             ) -> list:
+def lay_path(X_place: RigidTransform, p_GF_xy: np.ndarray, h: float, n: int, press: float) -> list:
     """Poses of G laying a bag down from its hanging end (p_GF_xy: that end in G, x y; h: how
     far G is above the bag's mid-plane where the pads hold it, m). Held by one side of its
     middle a bag hangs with that end d + h below G (d = |p_GF_xy|): first that end is lowered
@@ -114,11 +112,21 @@ def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
     transit_z = max(X_lift.translation()[2], top[2] + 0.08)
     X_lift = RigidTransform(X_lift.rotation(), [*X_lift.translation()[:2], transit_z])
     X_above = RigidTransform(X_place.rotation(), [*top[:2], transit_z])
-    lower = line(X_above, lay[0], params.line_points) + lay[1:] if lay else \
-        line(X_above, X_place, params.line_points)
+    lower = (
+        line(X_above, lay[0], params.line_points) + lay[1:]
+        if lay
+        else line(X_above, X_place, params.line_points)
+    )
     X_leave = RigidTransform(X_place.rotation(), [*X_place.translation()[:2], transit_z])
-    return {"pre": X_pre, "grasp": X_grasp, "lift": X_lift, "above_place": X_above,
-            "lower": lower, "place": X_place, "leave": X_leave}
+    return {
+        "pre": X_pre,
+        "grasp": X_grasp,
+        "lift": X_lift,
+        "above_place": X_above,
+        "lower": lower,
+        "place": X_place,
+        "leave": X_leave,
+    }
 
 
 def line(X_a: RigidTransform, X_b: RigidTransform, n: int) -> list:
@@ -150,12 +158,15 @@ class ControllerKinematics:
         self.q_lower = plant.GetPositionLowerLimits()[self.iiwa_q_index]
         self.q_upper = plant.GetPositionUpperLimits()[self.iiwa_q_index]
         vl = plant.GetVelocityUpperLimits()
-        v_index = plant.GetVelocitiesFromArray(iiwa, np.arange(plant.num_velocities(),
-                                                                dtype=float)).astype(int)
+        v_index = plant.GetVelocitiesFromArray(
+            iiwa, np.arange(plant.num_velocities(), dtype=float)
+        ).astype(int)
         v_plant = vl[v_index]
-        self.velocity_limits = (np.asarray(velocity_limits, float) if velocity_limits is not None
-                                else np.where(np.isfinite(v_plant), v_plant,
-                                              IIWA14_VELOCITY_LIMITS))
+        self.velocity_limits = (
+            np.asarray(velocity_limits, float)
+            if velocity_limits is not None
+            else np.where(np.isfinite(v_plant), v_plant, IIWA14_VELOCITY_LIMITS)
+        )
         self._solver = SnoptSolver()
         self._options = SolverOptions()
 
@@ -173,22 +184,28 @@ class ControllerKinematics:
         self.plant.SetPositions(self.context, self.full_q(q7))
         return frame.CalcPoseInWorld(self.context)
 
-    def ik(self, X_WG: RigidTransform, q7_seed, pos_tol: float = 5e-4,
-           rot_tol: float = math.radians(0.5)) -> Optional[np.ndarray]:
+    def ik(
+        self,
+        X_WG: RigidTransform,
+        q7_seed,
+        pos_tol: float = 5e-4,
+        rot_tol: float = math.radians(0.5),
+    ) -> np.ndarray | None:
         """iiwa joint positions putting G at X_WG, near q7_seed; None when infeasible."""
         ik = InverseKinematics(self.plant, with_joint_limits=True)
         q = ik.q()
         p = X_WG.translation()
-        ik.AddPositionConstraint(self.frame_G, np.zeros(3), self.plant.world_frame(),
-                                 p - pos_tol, p + pos_tol)
-        ik.AddOrientationConstraint(self.plant.world_frame(), X_WG.rotation(), self.frame_G,
-                                    RotationMatrix(), rot_tol)
+        ik.AddPositionConstraint(
+            self.frame_G, np.zeros(3), self.plant.world_frame(), p - pos_tol, p + pos_tol
+        )
+        ik.AddOrientationConstraint(
+            self.plant.world_frame(), X_WG.rotation(), self.frame_G, RotationMatrix(), rot_tol
+        )
         prog = ik.get_mutable_prog()
         q_seed = self.full_q(q7_seed)
         others = np.setdiff1d(np.arange(self.nq), self.iiwa_q_index)
         if len(others):
-            prog.AddBoundingBoxConstraint(self.q_default[others], self.q_default[others],
-                                          q[others])
+            prog.AddBoundingBoxConstraint(self.q_default[others], self.q_default[others], q[others])
         prog.AddQuadraticErrorCost(np.eye(self.nq), q_seed, q)
         prog.SetInitialGuess(q, q_seed)
         result = self._solver.Solve(prog, q_seed, self._options)
@@ -197,13 +214,14 @@ class ControllerKinematics:
         q7 = result.GetSolution(q)[self.iiwa_q_index]
         # Check independently of the solver's own tolerances.
         X = self.fk(q7)
-        if (np.linalg.norm(X.translation() - p) > 2 * pos_tol
-                or X.rotation().InvertAndCompose(X_WG.rotation()).ToAngleAxis().angle()
-                > 2 * rot_tol):
+        if (
+            np.linalg.norm(X.translation() - p) > 2 * pos_tol
+            or X.rotation().InvertAndCompose(X_WG.rotation()).ToAngleAxis().angle() > 2 * rot_tol
+        ):
             return None
         return q7
 
-    def ik_path(self, poses: list, q7_seed) -> Optional[list]:
+    def ik_path(self, poses: list, q7_seed) -> list | None:
         """IK for each pose in turn, each seeded from the previous solution; None if any fails."""
         out, q = [], np.asarray(q7_seed, float)
         for X in poses:
@@ -214,24 +232,25 @@ class ControllerKinematics:
         return out
 
 
-def timed_path(qs: list, velocity_limits: np.ndarray, speed_fraction: float,
-               min_segment_s: float = 0.15) -> PiecewisePolynomial:
+def timed_path(
+    qs: list, velocity_limits: np.ndarray, speed_fraction: float, min_segment_s: float = 0.15
+) -> PiecewisePolynomial:
     """A C2 cubic spline through the joint vectors qs (at rest at both ends) whose joint speeds
     stay within speed_fraction of the velocity limits (checked by sampling, rescaled if not)."""
     Q = np.asarray(qs, float)
     if len(Q) == 1:
         Q = np.vstack([Q, Q])
     v = speed_fraction * np.asarray(velocity_limits, float)
-    dts = [max(min_segment_s, float(np.max(np.abs(Q[i + 1] - Q[i]) / v)))
-           for i in range(len(Q) - 1)]
+    dts = [
+        max(min_segment_s, float(np.max(np.abs(Q[i + 1] - Q[i]) / v))) for i in range(len(Q) - 1)
+    ]
     # Knots at rest-to-rest ends need more time than the average speed suggests.
     dts[0] *= 1.5
     dts[-1] *= 1.5 if len(dts) > 1 else 1.0
     zero = np.zeros((Q.shape[1], 1))
     for _ in range(4):
         breaks = np.concatenate([[0.0], np.cumsum(dts)])
-        traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
-            breaks, Q.T, zero, zero)
+        traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(breaks, Q.T, zero, zero)
         ts = np.linspace(0.0, breaks[-1], 20 * len(dts) + 1)
         qd = traj.derivative(1)
         peak = max(float(np.max(np.abs(qd.value(t).ravel()) / v)) for t in ts)
@@ -253,6 +272,7 @@ def hold(q, duration: float) -> PiecewisePolynomial:
 @dataclass
 class Plan:
     """Joint trajectories of one pick and place (each starts at its phase's t = 0)."""
+
     approach: PiecewisePolynomial
     descend: PiecewisePolynomial
     lift: PiecewisePolynomial
@@ -264,8 +284,9 @@ class Plan:
     width: float
 
 
-def _joint_path(kin: ControllerKinematics, req: PickRequest, q7_start,
-                params: PickAndPlaceParams) -> tuple:
+def _joint_path(
+    kin: ControllerKinematics, req: PickRequest, q7_start, params: PickAndPlaceParams
+) -> tuple:
     """IK of one variant's waypoints: ((q_pre, q_down, q_up, q_above, q_lower, q_leave),
     its joint path length, "") or (None, inf, "<which waypoint is unreachable>")."""
     wp = waypoints(req, params)
@@ -294,8 +315,9 @@ def _joint_path(kin: ControllerKinematics, req: PickRequest, q7_start,
     return (q_pre, q_down, q_up, q_above, q_lower, q_leave), cost, ""
 
 
-def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home,
-              params: PickAndPlaceParams):
+def plan_pick(
+    kin: ControllerKinematics, request: PickRequest, q7_start, q7_home, params: PickAndPlaceParams
+):
     """Plans the whole action; returns (Plan, "") or (None, "<which waypoint is unreachable>").
 
     Both jaw assignments of the grasp (G and G turned by pi about z_G) are tried; the one whose
@@ -335,12 +357,16 @@ def plan_pick(kin: ControllerKinematics, request: PickRequest, q7_start, q7_home
         approach=timed_path([q7_start, q_pre], vl, f),
         descend=timed_path([q_pre, *q_down], vl, ff),
         lift=timed_path([q_down[-1], *q_up], vl, ff),
-        carry=_concat(timed_path([q_up[-1], q_above], vl, params.carry_speed_fraction),
-                      timed_path([q_above, *q_lower], vl, ff)),
-        retreat=_concat(timed_path([q_lower[-1], q_leave], vl, ff),
-                        timed_path([q_leave, q7_home], vl, f)),
-        escape=_concat(timed_path([q_down[-1], q_pre], vl, ff),
-                       timed_path([q_pre, q7_home], vl, f)),
+        carry=_concat(
+            timed_path([q_up[-1], q_above], vl, params.carry_speed_fraction),
+            timed_path([q_above, *q_lower], vl, ff),
+        ),
+        retreat=_concat(
+            timed_path([q_lower[-1], q_leave], vl, ff), timed_path([q_leave, q7_home], vl, f)
+        ),
+        escape=_concat(
+            timed_path([q_down[-1], q_pre], vl, ff), timed_path([q_pre, q7_home], vl, f)
+        ),
         q_place=q_lower[-1],
         width=float(request.width),
     )

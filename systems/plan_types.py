@@ -7,12 +7,11 @@ Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 """
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 
-from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.grasp_filters import GraspConfig
+from pile_retrieval.systems.grasping import Grasp
 
 
 @dataclass
@@ -52,6 +51,7 @@ EXCLUSION_ANGLE = float(np.radians(20.0))
 class Exclusion:
     """A grasp not to propose again (it was unreachable or failed): G's position in W, m, and
     its closing angle from W's x, rad (a parallel-jaw grasp and its 180-degree twin are one)."""
+
     x: float = 0.0
     y: float = 0.0
     theta: float = 0.0
@@ -62,6 +62,7 @@ class Exclusion:
 @dataclass
 class Exclusions:
     """What the supervisor tells the planners not to try again (their "exclusions" input)."""
+
     # Grasps: no pose within EXCLUSION_RADIUS and EXCLUSION_ANGLE of one is valid.
     grasps: list = field(default_factory=list)
     # Objects, by a point of theirs in W (x, y), m: the region whose footprint holds the point
@@ -84,6 +85,7 @@ class Exclusions:
 @dataclass
 class NboDetails:
     """What only NBO (and nbo-task) decide with: the tree, *BBox and Eq. 1's overlaps."""
+
     # The branch of the chosen region, region indices from the target (root) outwards.
     branch: list = field(default_factory=list)
     # Every branch, its first graspable region r_i (None: none) and the overlap with *BBox
@@ -92,77 +94,80 @@ class NboDetails:
     # Overlap of every other region with *BBox (m^2): {region index: m^2}.
     overlaps: dict = field(default_factory=dict)
     # *BBox (Eq. 2-3) as a Grasp on T_e (pose and footprint corners), or None.
-    best_bbox: Optional[Grasp] = None
+    best_bbox: Grasp | None = None
     # The tree as (region, parent region or None) pairs in BFS order.
     tree: list = field(default_factory=list)
     # The method of the target estimate T_e it used (TargetEstimate.method), or None.
-    estimate_method: Optional[str] = None
+    estimate_method: str | None = None
 
 
 @dataclass
 class TaskDetails:
     """What only nbo-task decides with: the task and its candidate grasps."""
+
     # The task.
     name: str = ""
     # The threshold of m_suit.
-    suit_threshold: Optional[float] = None
+    suit_threshold: float | None = None
     # The candidates ranked (TaskCandidate of systems/task_grasping.py, most suitable first)
     # the choice was made among.
     candidates: list = field(default_factory=list)
     # The target's grasp (chosen, or *BBox when others must go first) as a TaskCandidate,
     # and whether it is task-suitable.
-    grasp: Optional[object] = None
+    grasp: object | None = None
 
 
 @dataclass
 class TruthDetails:
     """What only the truth planners (oracle, scripted) decide with: the removals."""
+
     # Names of the bags to take off before the target, in order: the oracle's shortest
     # removal sequence, the scripted planner's bags still to go (empty: the target now).
     removals: list = field(default_factory=list)
     # Oracle: len(removals), or None when no sequence makes the target graspable.
-    min_removals: Optional[int] = None
+    min_removals: int | None = None
 
 
 @dataclass
 class PlanDecision:
     """One planning step's answer: a planner's "decision" output, which the supervisor reads.
     Without a grasp (ok is False) it means there is nothing the planner can pick."""
+
     # "nbo", "nbo-task", "baseline", "oracle" or "scripted".
     planner: str = ""
     # Index of the region to pick in the Segmentation it was planned on (None: unmatched/none).
-    region_index: Optional[int] = None
+    region_index: int | None = None
     # Bag name when known: the region's matched color name (unique when colors are unique),
     # or the ground-truth bag for the oracle.
-    bag_name: Optional[str] = None
+    bag_name: str | None = None
     # True when the chosen region is the target (pick it and place it: the episode ends).
     is_target: bool = False
     # The grasp, checked valid (VALIDGRASPOBST) before the decision is returned.
-    grasp: Optional[Grasp] = None
+    grasp: Grasp | None = None
     # Why this region: which rule of the algorithm (and which fallback) chose it.
     reason: str = "not planned"
 
     # Where the camera sees the target: the centroid of its region in W, or None (not seen).
-    target_W: Optional[np.ndarray] = None
+    target_W: np.ndarray | None = None
     # Wall time of planning (scene, grasp search, tree, and the target estimate when NBO
     # needs one), ms; the segmentation is timed on its own (Segmentation.elapsed_ms).
     elapsed_ms: float = 0.0
 
     # Reference point O of the chosen object in W (grid centroid of its footprint, half-way
     # between its top and its support): the supervisor places it (PickRequest.p_GO).
-    p_WO: Optional[np.ndarray] = None
+    p_WO: np.ndarray | None = None
     # The chosen bag's two ends on its long axis (of its footprint) through the grasp, in W,
     # (2, 3): the farther from the grasp first. Held off its middle, a bag hangs by its far end;
     # the supervisor has the target laid down from it (PickRequest.ends_G). None: unknown.
-    ends_W: Optional[np.ndarray] = None
+    ends_W: np.ndarray | None = None
     # An object target: how high O lies above the object's lowest point as it is held (the
     # supervisor sets it down there, whatever the place's z), m; None for a bag.
-    place_height: Optional[float] = None
+    place_height: float | None = None
 
     # The details of one kind of planner, None for the others.
-    nbo: Optional[NboDetails] = None
-    task: Optional[TaskDetails] = None
-    truth: Optional[TruthDetails] = None
+    nbo: NboDetails | None = None
+    task: TaskDetails | None = None
+    truth: TruthDetails | None = None
 
     @property
     def ok(self) -> bool:
@@ -171,5 +176,6 @@ class PlanDecision:
     @property
     def what(self) -> str:
         """What is picked, for logs: the bag name the planner believes, else the region."""
-        return self.bag_name or (f"region {self.region_index}"
-                                 if self.region_index is not None else "")
+        return self.bag_name or (
+            f"region {self.region_index}" if self.region_index is not None else ""
+        )

@@ -18,7 +18,6 @@ Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 """
 
 import time
-from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -31,10 +30,10 @@ from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasp_filters import GraspFilterBank, check_grasp_config
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.nbo import nbo_plan
-from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.plan_types import BBOX_COSTS, Exclusions, PlanDecision, PlannerConfig
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.scene import UNSEEN_TARGET_ORDERS, Scene
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
 
 
@@ -51,14 +50,15 @@ def check_planner_config(config: PlannerConfig, gripper: GripperGeometry) -> Non
         raise e.within("grasp") from None
 
 
-def planner_bank(config: PlannerConfig, gripper: GripperGeometry,
-                 grid: TableGrid) -> GraspFilterBank:
+def planner_bank(
+    config: PlannerConfig, gripper: GripperGeometry, grid: TableGrid
+) -> GraspFilterBank:
     """The grasp filter bank of a planner's config, checked first (check_planner_config)."""
     check_planner_config(config, gripper)
     return GraspFilterBank(grid, config.grasp, gripper)
 
 
-def target_centroid(seg: Segmentation) -> Optional[np.ndarray]:
+def target_centroid(seg: Segmentation) -> np.ndarray | None:
     """Centroid in W of the segmentation's target region, or None when the target is not seen."""
     t = seg.target_index
     if t is None or not 0 <= t < len(seg.regions) or not len(seg.regions[t].points):
@@ -69,8 +69,11 @@ def target_centroid(seg: Segmentation) -> Optional[np.ndarray]:
 # The inputs of the planners on perception, in port order.
 PLANNER_INPUTS = ("segmentation", "target_estimate", "exclusions")
 # Model values of the shared inputs.
-SHARED_INPUT_MODELS = {"segmentation": Segmentation, "target_estimate": TargetEstimate,
-                       "exclusions": Exclusions}
+SHARED_INPUT_MODELS = {
+    "segmentation": Segmentation,
+    "target_estimate": TargetEstimate,
+    "exclusions": Exclusions,
+}
 
 
 class PlannerPorts(LeafSystem):
@@ -88,10 +91,14 @@ class PlannerPorts(LeafSystem):
         for spec in inputs:
             port, model = (spec, SHARED_INPUT_MODELS[spec]()) if isinstance(spec, str) else spec
             self._inputs[port] = self.DeclareAbstractInputPort(
-                name=port, model_value=AbstractValue.Make(model))
+                name=port, model_value=AbstractValue.Make(model)
+            )
         self.DeclareAbstractOutputPort(
-            name="decision", alloc=lambda: AbstractValue.Make(PlanDecision()), calc=weak(self._calc),
-            prerequisites_of_calc={p.ticket() for p in self._inputs.values()})
+            name="decision",
+            alloc=lambda: AbstractValue.Make(PlanDecision()),
+            calc=weak(self._calc),
+            prerequisites_of_calc={p.ticket() for p in self._inputs.values()},
+        )
 
     def plan(self, context) -> PlanDecision:
         raise NotImplementedError
@@ -120,8 +127,14 @@ class PlannerSystem(PlannerPorts):
     (PlannerPorts' specs), the config checked and its grasp filter bank built once, the Scene
     of the segmentation and the exclusions; PlanDecision.elapsed_ms times plan(context)."""
 
-    def __init__(self, name: str, config: PlannerConfig, gripper: GripperGeometry,
-                 grid: TableGrid = TableGrid(), extra=()):
+    def __init__(
+        self,
+        name: str,
+        config: PlannerConfig,
+        gripper: GripperGeometry,
+        grid: TableGrid = TableGrid(),
+        extra=(),
+    ):
         self._config = config
         self._bank = planner_bank(config, gripper, grid)
         super().__init__(name, PLANNER_INPUTS + tuple(extra))
@@ -151,8 +164,9 @@ class NextBestOption(PlannerSystem):
     graspable (T_e is then the estimate joined with the visible target), partly covered or
     cut by the image's edge."""
 
-    def __init__(self, config: PlannerConfig, gripper: GripperGeometry,
-                 grid: TableGrid = TableGrid()):
+    def __init__(
+        self, config: PlannerConfig, gripper: GripperGeometry, grid: TableGrid = TableGrid()
+    ):
         super().__init__("nbo_planner", config, gripper, grid)
 
     def plan(self, context) -> PlanDecision:
@@ -171,8 +185,9 @@ class NextBestOption(PlannerSystem):
 class BaselinePlanner(PlannerSystem):
     """Baseline (Algorithm 6); "target_estimate" is declared for port compatibility and unused."""
 
-    def __init__(self, config: PlannerConfig, gripper: GripperGeometry,
-                 grid: TableGrid = TableGrid()):
+    def __init__(
+        self, config: PlannerConfig, gripper: GripperGeometry, grid: TableGrid = TableGrid()
+    ):
         super().__init__("baseline_planner", config, gripper, grid)
 
     def plan(self, context) -> PlanDecision:

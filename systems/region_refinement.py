@@ -8,21 +8,32 @@ Sizes are in the table plane, along the principal axes of a region's points."""
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from pile_retrieval.systems.camera import valid_depth_mask
-from pile_retrieval.systems.image_filters import (band_pass_depth, depth_edges, nearest_seed,
-                                                  workspace_depth_band)
+from pile_retrieval.systems.image_filters import (
+    band_pass_depth,
+    depth_edges,
+    nearest_seed,
+    workspace_depth_band,
+)
 
 if TYPE_CHECKING:
     from pile_retrieval.systems.perception import FrameCloud, SegmenterConfig
 
 
-def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
-                    min_pixels: int, merge_max_px: float, exclude=None, rigid=()) -> tuple:
+def split_and_merge(
+    color_label: np.ndarray,
+    edges: np.ndarray,
+    n_colors: int,
+    min_pixels: int,
+    merge_max_px: float,
+    exclude=None,
+    rigid=(),
+) -> tuple:
     """Depth refinement and fragment handling. For each color c: connected components
     (4-connected) of (color_label == c) minus the depth edges; components of at least min_pixels
     are regions (and the largest one of a piece of color c of at least min_pixels whose
@@ -49,8 +60,9 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
         cols = np.flatnonzero(full_mask_c.any(axis=0))
         box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
         ex = None if exclude is None else exclude[box]
-        found = _regions_of_one_color(full_mask_c[box], edges[box], ex, min_pixels,
-                                      merge_max_px, c in rigid, next_id)
+        found = _regions_of_one_color(
+            full_mask_c[box], edges[box], ex, min_pixels, merge_max_px, c in rigid, next_id
+        )
         if found is None:
             continue
         take, assigned, count = found
@@ -60,8 +72,15 @@ def split_and_merge(color_label: np.ndarray, edges: np.ndarray, n_colors: int,
     return out, np.array(region_color, np.int64)
 
 
-def _regions_of_one_color(mask_c: np.ndarray, edges: np.ndarray, ex, min_pixels: int,
-                          merge_max_px: float, rigid: bool, next_id: int):
+def _regions_of_one_color(
+    mask_c: np.ndarray,
+    edges: np.ndarray,
+    ex,
+    min_pixels: int,
+    merge_max_px: float,
+    rigid: bool,
+    next_id: int,
+):
     """split_and_merge for one color's pixels mask_c (in its bounding box): (pixels that join a
     region, region index of every pixel (numbered from next_id), number of regions), or None
     when the color has no region."""
@@ -72,7 +91,8 @@ def _regions_of_one_color(mask_c: np.ndarray, edges: np.ndarray, ex, min_pixels:
     # The same color with the edge band (8-connected): pixels join only a region of their
     # own piece, so an isolated fragment stays out however near.
     n_full, cc_full, full_stats, _ = cv2.connectedComponentsWithStats(
-        mask_c.astype(np.uint8), connectivity=8)
+        mask_c.astype(np.uint8), connectivity=8
+    )
     big = np.flatnonzero(_seed_components(cc, stats, cc_full, full_stats, min_pixels))
     if len(big) == 0:
         return None
@@ -88,8 +108,9 @@ def _regions_of_one_color(mask_c: np.ndarray, edges: np.ndarray, ex, min_pixels:
     return take, assigned, len(big)
 
 
-def _seed_components(cc: np.ndarray, stats: np.ndarray, cc_full: np.ndarray,
-                     full_stats: np.ndarray, min_pixels: int) -> np.ndarray:
+def _seed_components(
+    cc: np.ndarray, stats: np.ndarray, cc_full: np.ndarray, full_stats: np.ndarray, min_pixels: int
+) -> np.ndarray:
     """(n,) bool: which components cc of the core (label 0 the rest) seed a region: those of
     min_pixels or more, and of each piece (cc_full) of min_pixels or more without one, its
     largest component."""
@@ -106,15 +127,23 @@ def _seed_components(cc: np.ndarray, stats: np.ndarray, cc_full: np.ndarray,
     has_big_core = np.bincount(full_of_core[is_seed], minlength=n_full) > 0
     order = np.lexsort((-core_area, full_of_core))  # by piece, largest core first
     first = order[np.r_[True, np.diff(full_of_core[order]) != 0]]
-    rescue = first[full_big[full_of_core[first]] & ~has_big_core[full_of_core[first]]
-                   & (core_area[first] > 0)]
+    rescue = first[
+        full_big[full_of_core[first]] & ~has_big_core[full_of_core[first]] & (core_area[first] > 0)
+    ]
     is_seed[rescue] = True
     is_seed[0] = False
     return is_seed
 
-def grow_side_faces(region_image: np.ndarray, side: np.ndarray, depth: np.ndarray,
-                    max_step: float, iterations: int, pixel_color=None,
-                    region_color=None) -> np.ndarray:
+
+def grow_side_faces(
+    region_image: np.ndarray,
+    side: np.ndarray,
+    depth: np.ndarray,
+    max_step: float,
+    iterations: int,
+    pixel_color=None,
+    region_color=None,
+) -> np.ndarray:
     """Side faces join the region they hang from. A side-face pixel without a region takes the
     region of a 4-neighbour that is higher or level (smaller depth, 1 mm tolerance) and no more
     than max_step (metres) nearer: labels flow down a face from its owner's top edge, never up
@@ -181,7 +210,7 @@ def widest_bag_region(cfg: SegmenterConfig) -> float:
     return math.hypot(cfg.bag_max_size[1], cfg.bag_max_thickness)
 
 
-def neck_seeds(mask: np.ndarray, min_pixels: int, max_radius_px: float) -> Optional[np.ndarray]:
+def neck_seeds(mask: np.ndarray, min_pixels: int, max_radius_px: float) -> np.ndarray | None:
     """Two or more bodies of `mask` (H, W bool) joined by narrow necks: the components of the
     pixels farther than t from the mask's border, for the smallest t (1, 2, ... up to
     max_radius_px) that leaves two or more of min_pixels / 4 pixels or more (what is left
@@ -190,8 +219,9 @@ def neck_seeds(mask: np.ndarray, min_pixels: int, max_radius_px: float) -> Optio
     inner = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
     top = float(inner.max())
     for t in np.arange(1.0, min(max_radius_px, top), 1.0):
-        k, cc, stats, _ = cv2.connectedComponentsWithStats((inner > t).astype(np.uint8),
-                                                           connectivity=4)
+        k, cc, stats, _ = cv2.connectedComponentsWithStats(
+            (inner > t).astype(np.uint8), connectivity=4
+        )
         area = stats[1:, cv2.CC_STAT_AREA]
         big = np.flatnonzero(area >= min_pixels / 4) + 1
         if len(big) >= 2:
@@ -201,8 +231,14 @@ def neck_seeds(mask: np.ndarray, min_pixels: int, max_radius_px: float) -> Optio
     return None
 
 
-def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: FrameCloud,
-                    depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> tuple:
+def split_oversized(
+    region_image: np.ndarray,
+    region_color: np.ndarray,
+    cloud: FrameCloud,
+    depth: np.ndarray,
+    X_WC,
+    cfg: SegmenterConfig,
+) -> tuple:
     """Regions longer or wider in the table plane than one bag can be (longest_bag_region,
     widest_bag_region) split across the depth edges found at half, then a quarter of
     depth_step_min within them: the first threshold that cuts the region into two or more
@@ -227,7 +263,7 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: F
     next_id = n
     pad = int(math.ceil(3 * cfg.log_sigma_px)) + 2
     for r in range(n):
-        idx = order[cuts[r]:cuts[r + 1]]
+        idx = order[cuts[r] : cuts[r + 1]]
         if cfg.colors[region_color[r]].object_extent > 0 or len(idx) < 2 * cfg.min_region_pixels:
             continue
         ext = principal_extents(cloud.points[idx, :2])
@@ -235,8 +271,10 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: F
             continue
         mask = region_image == r
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        box = (slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
-               slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)))
+        box = (
+            slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+            slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)),
+        )
         m = mask[box]
         seeds = _cut_seeds(m, depth[box], valid[box], near, far, cloud.fx, cfg)
         if seeds is None:
@@ -252,8 +290,15 @@ def split_oversized(region_image: np.ndarray, region_color: np.ndarray, cloud: F
     return out, np.array(colors, np.int64)
 
 
-def _cut_seeds(m: np.ndarray, depth: np.ndarray, valid: np.ndarray, near: float, far: float,
-               fx: float, cfg: SegmenterConfig) -> Optional[np.ndarray]:
+def _cut_seeds(
+    m: np.ndarray,
+    depth: np.ndarray,
+    valid: np.ndarray,
+    near: float,
+    far: float,
+    fx: float,
+    cfg: SegmenterConfig,
+) -> np.ndarray | None:
     """Seeds (split_oversized) of an oversized region's mask m in its padded box (depth and
     valid cut to it): the components between its depth edges at the first threshold that
     yields two or more, else its neck seeds; None when neither cuts it."""
@@ -268,8 +313,13 @@ def _cut_seeds(m: np.ndarray, depth: np.ndarray, valid: np.ndarray, near: float,
         inner = cv2.distanceTransform(piece, cv2.DIST_L2, 3)
         radius = np.zeros(k)
         np.maximum.at(radius, cc.ravel(), inner.ravel())
-        big = np.flatnonzero((stats[1:, cv2.CC_STAT_AREA] >= cfg.min_region_pixels)
-                             & (radius[1:] > 0.5 * cfg.side_max_px)) + 1
+        big = (
+            np.flatnonzero(
+                (stats[1:, cv2.CC_STAT_AREA] >= cfg.min_region_pixels)
+                & (radius[1:] > 0.5 * cfg.side_max_px)
+            )
+            + 1
+        )
         if len(big) < 2:
             continue
         lut = np.full(k, -1, np.int32)
@@ -277,8 +327,11 @@ def _cut_seeds(m: np.ndarray, depth: np.ndarray, valid: np.ndarray, near: float,
         return lut[cc]
     # No depth edge between them (two bags of one color side by side, level where they
     # touch): cut at the necks where their outlines meet, if the region has any.
-    return neck_seeds(m, cfg.min_region_pixels, 0.5 * cfg.bag_max_size[1] * fx
-                      / max(float(np.median(depth[m])), 1e-3))
+    return neck_seeds(
+        m,
+        cfg.min_region_pixels,
+        0.5 * cfg.bag_max_size[1] * fx / max(float(np.median(depth[m])), 1e-3),
+    )
 
 
 def pieces_of_one_bag(regions: list, on_top: dict, cfg: SegmenterConfig) -> list:
@@ -320,8 +373,9 @@ def pieces_of_one_object(regions: list, cfg: SegmenterConfig) -> list:
     return out
 
 
-def merge_level_neighbours(regions: list, compared: dict, max_dz: float, pieces=(),
-                           max_extent=(np.inf, np.inf)):
+def merge_level_neighbours(
+    regions: list, compared: dict, max_dz: float, pieces=(), max_extent=(np.inf, np.inf)
+):
     """Union of adjacent regions of the same color whose points along the shared border
     (the sets TOPADJACENTREGION compared) are level within max_dz: the depth edge that split them
     was a crease or a groove, not a step (max_dz <= 0: no such merge), unless their union would

@@ -59,23 +59,26 @@ the plane). This module holds the config, the estimate, Algorithm 3 and the Drak
 
 import time
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.systems import checks
+from pile_retrieval.systems.camera import in_convex_polygon
 from pile_retrieval.systems.geometry2d import apply_xy, downsample_xy, footprint_on_grid
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.segmentation_types import Region, Segmentation, on_image_edge
-from pile_retrieval.systems.camera import in_convex_polygon
-from pile_retrieval.systems.registration_error import RegistrationError
-from pile_retrieval.systems.rigid_registration import (PreprocessParams, RansacParams, RefineParams,
-                                                       RigidRegistrationParams,
-                                                       check_rigid_registration_params)
-from pile_retrieval.systems.rigid_xy import rigid_register_xy
 from pile_retrieval.systems.on_top_graph import ADJ_REGION_DIST_TH
+from pile_retrieval.systems.registration_error import RegistrationError
+from pile_retrieval.systems.rigid_registration import (
+    PreprocessParams,
+    RansacParams,
+    RefineParams,
+    RigidRegistrationParams,
+    check_rigid_registration_params,
+)
+from pile_retrieval.systems.rigid_xy import rigid_register_xy
+from pile_retrieval.systems.segmentation_types import Region, Segmentation, on_image_edge
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.templates import Template, outline_from_points_xy, template_from_size
 from pile_retrieval.systems.tps_rpm import OccluderField, occluder_normals, tps_rpm
@@ -88,10 +91,11 @@ METHODS = ("auto", "icp", "tps_rpm", "modified_tps_rpm")
 @dataclass
 class TargetEstimate:
     """T_e: the estimated full shape of the target."""
+
     # (N, 3) points of T_e in W (its top surface / outline).
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # Footprint on systems.table_grid.TableGrid (bool image, grid.shape), or None.
-    footprint: Optional[np.ndarray] = None
+    footprint: np.ndarray | None = None
     # Which method produced it: "icp", "tps_rpm", "modified_tps_rpm", "model_icp" (an object's
     # mesh posed on its region, systems/object_pose.py), or "none" (no estimate).
     method: str = "none"
@@ -101,7 +105,7 @@ class TargetEstimate:
     outline: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # 3x3 homogeneous 2D transform X_WB (template frame B -> W, xy and yaw) found by the rigid
     # stage (ICP); the TPS warp starts from it. None without an estimate.
-    X_WB_xy: Optional[np.ndarray] = None
+    X_WB_xy: np.ndarray | None = None
     # Number of filtered boundary points of r (Alg. 3 line 2) that were the fixed set.
     n_fixed: int = 0
     # Rows of M zeroed by the d1 > d2 rule in the last TPS iteration (modified TPS-RPM only).
@@ -110,7 +114,7 @@ class TargetEstimate:
     elapsed_ms: float = 0.0
     # A household object target (systems/object_pose.py): the estimated pose of its mesh
     # frame O in W (4x4), and the fraction of the region's points the posed model explains.
-    X_WO: Optional[np.ndarray] = None
+    X_WO: np.ndarray | None = None
     fitness: float = 0.0
 
 
@@ -118,6 +122,7 @@ class TargetEstimate:
 class RegistrationConfig:
     """Parameters of Algorithm 3. Defaults are the paper's Table I where it gives one; lengths
     in metres, temperatures in square metres (T is the variance of the softassign Gaussian)."""
+
     # ADJREGIONDISTTH (Table I), m: boundary points of r closer than this in xy to a directly
     # occluding region are dropped from the fixed set (Alg. 3 line 2).
     adj_region_dist_th: float = ADJ_REGION_DIST_TH
@@ -160,11 +165,20 @@ class RegistrationConfig:
     # Rigid stage (Open3D, systems/rigid_registration.py): normals and FPFH of the outline
     # ribbons (no downsampling), RANSAC on the features, then point-to-point ICP (coarse and
     # fine correspondence distance: the outlier rejection).
-    rigid: RigidRegistrationParams = field(default_factory=lambda: RigidRegistrationParams(
-        preprocess=PreprocessParams(voxel=0.0, normal_radius=0.012, fpfh_radius=0.03),
-        ransac=RansacParams(distance=0.008, max_iterations=5000, confidence=0.999),
-        refine=RefineParams(method="point_to_point", coarse_distance=0.03, coarse_iterations=40,
-                            distance=0.008, iterations=40, min_correspondences=3)))
+    rigid: RigidRegistrationParams = field(
+        default_factory=lambda: RigidRegistrationParams(
+            preprocess=PreprocessParams(voxel=0.0, normal_radius=0.012, fpfh_radius=0.03),
+            ransac=RansacParams(distance=0.008, max_iterations=5000, confidence=0.999),
+            refine=RefineParams(
+                method="point_to_point",
+                coarse_distance=0.03,
+                coarse_iterations=40,
+                distance=0.008,
+                iterations=40,
+                min_correspondences=3,
+            ),
+        )
+    )
     # Initial yaws tried besides RANSAC's (evenly spaced), each with 9 bounding-box-aligned
     # translations; the best `icp_refinements` of them are refined by ICP.
     yaw_hypotheses: int = 72
@@ -199,15 +213,41 @@ class RegistrationConfig:
 
 def check_registration_config(cfg: RegistrationConfig) -> None:
     """Raises systems.checks.ConfigError naming the first bad field."""
-    checks.at_least(cfg, ("adj_region_dist_th", "t0", "outlier_temperature", "t_final",
-                          "lambda1", "boundary_spacing", "ribbon_height",
-                          "occluder_grid_resolution"), 0.0, strict=True)
+    checks.at_least(
+        cfg,
+        (
+            "adj_region_dist_th",
+            "t0",
+            "outlier_temperature",
+            "t_final",
+            "lambda1",
+            "boundary_spacing",
+            "ribbon_height",
+            "occluder_grid_resolution",
+        ),
+        0.0,
+        strict=True,
+    )
     checks.require(0.0 < cfg.anneal_rate < 1.0, "anneal_rate", cfg.anneal_rate, "(0, 1)")
     checks.require(cfg.t_final < cfg.t0, "t_final", cfg.t_final, f"below t0 = {cfg.t0}")
-    checks.at_least(cfg, ("lambda2", "lambda3", "top_band", "lift_radius",
-                          "score_inlier_distance", "score_penalty_weight"), 0.0)
-    for name in ("iterations_per_temperature", "max_temperatures", "sinkhorn_max_iterations",
-                 "tps_min_points_th"):
+    checks.at_least(
+        cfg,
+        (
+            "lambda2",
+            "lambda3",
+            "top_band",
+            "lift_radius",
+            "score_inlier_distance",
+            "score_penalty_weight",
+        ),
+        0.0,
+    )
+    for name in (
+        "iterations_per_temperature",
+        "max_temperatures",
+        "sinkhorn_max_iterations",
+        "tps_min_points_th",
+    ):
         checks.require(getattr(cfg, name) >= 1, name, getattr(cfg, name), "an integer >= 1")
     for name in ("yaw_hypotheses", "icp_refinements"):
         checks.require(getattr(cfg, name) >= 0, name, getattr(cfg, name), "an integer >= 0")
@@ -236,6 +276,7 @@ def _finite_rows(p) -> np.ndarray:
 def _lift(xy: np.ndarray, region_pts: np.ndarray, radius: float) -> np.ndarray:
     """z for estimate points: the nearest region point's within `radius`, else the median."""
     from scipy.spatial import cKDTree
+
     z_med = float(np.median(region_pts[:, 2]))
     dist, idx = cKDTree(region_pts[:, :2]).query(xy, distance_upper_bound=radius)
     ok = np.isfinite(dist)
@@ -244,13 +285,16 @@ def _lift(xy: np.ndarray, region_pts: np.ndarray, radius: float) -> np.ndarray:
     return np.column_stack([xy, z])
 
 
-def _no_estimate(message: str, grid: Optional[TableGrid],
-                 t_start: Optional[float] = None) -> TargetEstimate:
+def _no_estimate(
+    message: str, grid: TableGrid | None, t_start: float | None = None
+) -> TargetEstimate:
     """A TargetEstimate without a shape (method "none"), with an empty footprint on `grid`."""
-    return TargetEstimate(method="none", message=message,
-                          footprint=np.zeros(grid.shape, bool) if grid else None,
-                          elapsed_ms=0.0 if t_start is None
-                          else 1e3 * (time.perf_counter() - t_start))
+    return TargetEstimate(
+        method="none",
+        message=message,
+        footprint=np.zeros(grid.shape, bool) if grid else None,
+        elapsed_ms=0.0 if t_start is None else 1e3 * (time.perf_counter() - t_start),
+    )
 
 
 def _observed_target(target: Region, cfg: RegistrationConfig) -> tuple:
@@ -261,8 +305,11 @@ def _observed_target(target: Region, cfg: RegistrationConfig) -> tuple:
     the image's edge are dropped: there the view ends, not the bag."""
     pts = _finite_rows(target.points)
     if pts.shape[1:] != (3,) or len(pts) < 3:
-        return pts, None, (f"no estimate: the target region has {len(pts)} finite points "
-                           "(need >= 3)")
+        return (
+            pts,
+            None,
+            (f"no estimate: the target region has {len(pts)} finite points (need >= 3)"),
+        )
     bnd = np.asarray(target.boundary, float)
     px = target.boundary_pixels
     if px is not None and len(px) == len(bnd) and len(bnd) and target.mask is not None:
@@ -279,8 +326,9 @@ def _observed_target(target: Region, cfg: RegistrationConfig) -> tuple:
         if bnd.shape[1:] == (3,):
             bnd = bnd[bnd[:, 2] >= z_min]
     if bnd.shape[1:] != (3,) or len(bnd) < 3:
-        bnd_xy = outline_from_points_xy(pts[:, :2], 0.5 * cfg.boundary_spacing,
-                                        cfg.boundary_spacing)
+        bnd_xy = outline_from_points_xy(
+            pts[:, :2], 0.5 * cfg.boundary_spacing, cfg.boundary_spacing
+        )
     else:
         bnd_xy = downsample_xy(bnd[:, :2], cfg.boundary_spacing)
     if len(bnd_xy) < 3:
@@ -298,14 +346,15 @@ def _is_collinear(bnd_xy: np.ndarray) -> bool:
     return bool(sv[1] < 1e-3 * sv[0])
 
 
-def _occluding_points(others: list, above: Optional[list], cfg: RegistrationConfig) -> tuple:
+def _occluding_points(others: list, above: list | None, cfg: RegistrationConfig) -> tuple:
     """(direct, occluding) points of the other regions. `direct` filter the fixed set (line 2):
     the regions on top of r (the indices `above`), or all of them when that is unknown or
     filter_regions is "all". `occluding` are the point set of the d1 > d2 rule: all other
     regions ({R} - {r}), or the direct ones with occluders="on_top"."""
     others_pts = [_finite_rows(r.points) for r in others]
-    direct = list(range(len(others))) if (above is None or cfg.filter_regions == "all") \
-        else list(above)
+    direct = (
+        list(range(len(others))) if (above is None or cfg.filter_regions == "all") else list(above)
+    )
     occ_idx = list(range(len(others))) if cfg.occluders == "all" else direct
     direct_pts = np.concatenate([others_pts[i] for i in direct] + [np.zeros((0, 3))])
     occ_pts = np.concatenate([others_pts[i] for i in occ_idx] + [np.zeros((0, 3))])
@@ -319,25 +368,31 @@ def _fixed_set(bnd_xy: np.ndarray, direct_pts: np.ndarray, cfg: RegistrationConf
     if not len(direct_pts):
         return bnd_xy
     from scipy.spatial import cKDTree
+
     dist, _ = cKDTree(direct_pts[:, :2]).query(bnd_xy, distance_upper_bound=cfg.adj_region_dist_th)
     return bnd_xy[~np.isfinite(dist)]
 
 
-def _method_to_run(method: str, n_fixed: int, collinear: bool, cfg: RegistrationConfig,
-                   notes: list) -> str:
+def _method_to_run(
+    method: str, n_fixed: int, collinear: bool, cfg: RegistrationConfig, notes: list
+) -> str:
     """Line 3: rigid ICP when fewer than TPSMINPOINTSTH fixed points remain (or the boundary
     is a line), else the TPS method asked for ("auto": the modified TPS-RPM). Says why in
     `notes` when it falls back."""
     run = "modified_tps_rpm" if method == "auto" else method
     if run != "icp" and (n_fixed < cfg.tps_min_points_th or collinear):
-        notes.append("ICP" if collinear else f"{n_fixed} filtered boundary points < "
-                     f"TPSMINPOINTSTH {cfg.tps_min_points_th}: ICP")
+        notes.append(
+            "ICP"
+            if collinear
+            else f"{n_fixed} filtered boundary points < TPSMINPOINTSTH {cfg.tps_min_points_th}: ICP"
+        )
         run = "icp"
     return run
 
 
-def _beyond_view(pts: np.ndarray, template: Template, view_xy: Optional[np.ndarray],
-                 cfg: RegistrationConfig) -> np.ndarray:
+def _beyond_view(
+    pts: np.ndarray, template: Template, view_xy: np.ndarray | None, cfg: RegistrationConfig
+) -> np.ndarray:
     """(K, 3) points at the target's height filling what lies out of view (outside view_xy)
     around the target, on the occluder grid: for the d1 > d2 rule the image's edge hides the
     bag as an occluder does, so template points beyond it keep their rigid fit instead of
@@ -354,8 +409,9 @@ def _beyond_view(pts: np.ndarray, template: Template, view_xy: Optional[np.ndarr
     return np.column_stack([xy, np.full(len(xy), float(np.median(pts[:, 2])))])
 
 
-def _occluder_field(pts: np.ndarray, occ_pts: np.ndarray, template: Template,
-                    cfg: RegistrationConfig) -> Optional[OccluderField]:
+def _occluder_field(
+    pts: np.ndarray, occ_pts: np.ndarray, template: Template, cfg: RegistrationConfig
+) -> OccluderField | None:
     """The d1 > d2 rule's lookup of the occluding surface, over the occluding points that can
     matter: within the template's size plus 10 cm of the target's points. None without any."""
     if not len(occ_pts):
@@ -366,15 +422,22 @@ def _occluder_field(pts: np.ndarray, occ_pts: np.ndarray, template: Template,
     near_pts = occ_pts[np.all((occ_pts[:, :2] >= lo) & (occ_pts[:, :2] <= hi), axis=1)]
     if not len(near_pts):
         return None
-    field_ = OccluderField(near_pts, occluder_normals(near_pts), lo, hi,
-                           cfg.occluder_grid_resolution)
+    field_ = OccluderField(
+        near_pts, occluder_normals(near_pts), lo, hi, cfg.occluder_grid_resolution
+    )
     return None if field_.empty else field_
 
 
-def register_target(template: Template, target: Region, others: list,
-                    on_top: Optional[list] = None, cfg: RegistrationConfig = RegistrationConfig(),
-                    method: str = "auto", grid: Optional[TableGrid] = None,
-                    view_xy: Optional[np.ndarray] = None) -> TargetEstimate:
+def register_target(
+    template: Template,
+    target: Region,
+    others: list,
+    on_top: list | None = None,
+    cfg: RegistrationConfig = RegistrationConfig(),
+    method: str = "auto",
+    grid: TableGrid | None = None,
+    view_xy: np.ndarray | None = None,
+) -> TargetEstimate:
     """Algorithm 3: T_e for the target region r given the other regions (the occluding point
     set {R} - {r}) and the indices into `others` of those lying on top of r (None: unknown,
     all others count as directly occluding); view_xy (Segmentation.view_at the target's
@@ -394,8 +457,11 @@ def register_target(template: Template, target: Region, others: list,
     if why:
         return _no_estimate(why, grid, t_start)
     collinear = _is_collinear(bnd_xy)
-    notes = ["collinear boundary: rigid fit only, pose along the line is ambiguous"] \
-        if collinear else []
+    notes = (
+        ["collinear boundary: rigid fit only, pose along the line is ambiguous"]
+        if collinear
+        else []
+    )
     direct_pts, occ_pts = _occluding_points(others, on_top, cfg)
     fixed = _fixed_set(bnd_xy, direct_pts, cfg)  # line 2
     # Lines 4 and 7: the rigid stage (RANSAC + ICP), which both branches need: ICP's answer, or
@@ -408,9 +474,16 @@ def register_target(template: Template, target: Region, others: list,
     all_xy = apply_xy(X_WB, template.points[:, :2])
     n_occ = 0
     if run != "icp":  # lines 8-13
-        field_ = _occluder_field(pts, np.concatenate([occ_pts, _beyond_view(pts, template,
-                                                                            view_xy, cfg)]),
-                                 template, cfg) if run == "modified_tps_rpm" else None
+        field_ = (
+            _occluder_field(
+                pts,
+                np.concatenate([occ_pts, _beyond_view(pts, template, view_xy, cfg)]),
+                template,
+                cfg,
+            )
+            if run == "modified_tps_rpm"
+            else None
+        )
         res = tps_rpm(outline_xy, fixed, cfg, field_)
         n_occ = res.n_occluded
         warped = res.transform(all_xy)
@@ -423,24 +496,32 @@ def register_target(template: Template, target: Region, others: list,
         points=_lift(all_xy, pts, cfg.lift_radius),
         outline=_lift(outline_xy, pts, cfg.lift_radius),
         footprint=footprint_on_grid(outline_xy, grid) if grid is not None else None,
-        method=run, message="; ".join(notes), X_WB_xy=X_WB, n_fixed=len(fixed),
-        n_occluded=n_occ)
+        method=run,
+        message="; ".join(notes),
+        X_WB_xy=X_WB,
+        n_fixed=len(fixed),
+        n_occluded=n_occ,
+    )
     est.elapsed_ms = 1e3 * (time.perf_counter() - t_start)
     return est
 
 
-def estimate_from_segmentation(template: Template, seg: Segmentation,
-                               cfg: RegistrationConfig = RegistrationConfig(),
-                               method: str = "auto",
-                               grid: Optional[TableGrid] = None) -> TargetEstimate:
+def estimate_from_segmentation(
+    template: Template,
+    seg: Segmentation,
+    cfg: RegistrationConfig = RegistrationConfig(),
+    method: str = "auto",
+    grid: TableGrid | None = None,
+) -> TargetEstimate:
     """register_target on a Segmentation: r = regions[target_index], the others are all the
     other regions; on_top[target_index] (when present) names the directly occluding ones."""
     if seg is None or seg.target_index is None:
         return _no_estimate("no estimate: the target is not segmented", grid)
     t = seg.target_index
     if not 0 <= t < len(seg.regions):
-        return _no_estimate(f"no estimate: Segmentation.target_index {t} is outside "
-                            f"0..{len(seg.regions) - 1}", grid)
+        return _no_estimate(
+            f"no estimate: Segmentation.target_index {t} is outside 0..{len(seg.regions) - 1}", grid
+        )
     others = [r for k, r in enumerate(seg.regions) if k != t]
     remap = {k: (k if k < t else k - 1) for k in range(len(seg.regions)) if k != t}
     on_top = None
@@ -462,15 +543,21 @@ class TargetShapeEstimator(LeafSystem):
     Constructor: a Template, or a bag size [length, width, thickness] (m); the config; the
     TableGrid of the footprint; the method (see register_target)."""
 
-    def __init__(self, template: Optional[Template] = None, bag_size=None,
-                 config: RegistrationConfig = RegistrationConfig(),
-                 grid: TableGrid = TableGrid(), method: str = "auto"):
+    def __init__(
+        self,
+        template: Template | None = None,
+        bag_size=None,
+        config: RegistrationConfig = RegistrationConfig(),
+        grid: TableGrid = TableGrid(),
+        method: str = "auto",
+    ):
         super().__init__()
         self.set_name("target_estimator")
         check_registration_config(config)
         if method not in METHODS:
             raise RegistrationError(
-                f"TargetShapeEstimator method is {method!r}; allowed values: {', '.join(METHODS)}")
+                f"TargetShapeEstimator method is {method!r}; allowed values: {', '.join(METHODS)}"
+            )
         if template is None:
             if bag_size is None:
                 raise RegistrationError("TargetShapeEstimator needs a template or a bag_size")
@@ -480,10 +567,14 @@ class TargetShapeEstimator(LeafSystem):
         self._grid = grid
         self._method = method
         self._segmentation = self.DeclareAbstractInputPort(
-            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
+            name="segmentation", model_value=AbstractValue.Make(Segmentation())
+        )
         self._estimate = self.DeclareAbstractOutputPort(
-            name="target_estimate", alloc=lambda: AbstractValue.Make(TargetEstimate()),
-            calc=weak(self._calc), prerequisites_of_calc={self._segmentation.ticket()})
+            name="target_estimate",
+            alloc=lambda: AbstractValue.Make(TargetEstimate()),
+            calc=weak(self._calc),
+            prerequisites_of_calc={self._segmentation.ticket()},
+        )
 
     def segmentation_input_port(self):
         return self._segmentation
@@ -493,5 +584,6 @@ class TargetShapeEstimator(LeafSystem):
 
     def _calc(self, context, output):
         seg = self._segmentation.Eval(context)
-        output.set_value(estimate_from_segmentation(
-            self._template, seg, self._config, self._method, self._grid))
+        output.set_value(
+            estimate_from_segmentation(self._template, seg, self._config, self._method, self._grid)
+        )

@@ -8,7 +8,6 @@ one. Transforms are 4x4 and map the source cloud onto the target.
 """
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 import open3d as o3d
@@ -68,9 +67,11 @@ class RigidRegistrationParams:
 
 def check_rigid_registration_params(p: RigidRegistrationParams) -> None:
     """Raises systems.checks.ConfigError naming the first bad field (e.g. 'ransac.distance')."""
-    for name, sub, check in (("preprocess", p.preprocess, _check_preprocess),
-                             ("ransac", p.ransac, _check_ransac),
-                             ("refine", p.refine, _check_refine)):
+    for name, sub, check in (
+        ("preprocess", p.preprocess, _check_preprocess),
+        ("ransac", p.ransac, _check_ransac),
+        ("refine", p.refine, _check_refine),
+    ):
         try:
             check(sub)
         except checks.ConfigError as e:
@@ -113,11 +114,13 @@ def downsample(pcd: o3d.geometry.PointCloud, p: PreprocessParams) -> o3d.geometr
     return pcd.voxel_down_sample(p.voxel) if p.voxel > 0 else pcd
 
 
-def estimate_normals(pcd: o3d.geometry.PointCloud, p: PreprocessParams,
-                     orient_towards: Optional[np.ndarray] = None) -> None:
+def estimate_normals(
+    pcd: o3d.geometry.PointCloud, p: PreprocessParams, orient_towards: np.ndarray | None = None
+) -> None:
     """Normals of the cloud (in place), oriented towards the point `orient_towards` when given."""
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=p.normal_radius,
-                                                              max_nn=p.normal_max_nn))
+    pcd.estimate_normals(
+        o3d.geometry.KDTreeSearchParamHybrid(radius=p.normal_radius, max_nn=p.normal_max_nn)
+    )
     if orient_towards is not None:
         pcd.orient_normals_towards_camera_location(np.asarray(orient_towards, float))
 
@@ -125,19 +128,22 @@ def estimate_normals(pcd: o3d.geometry.PointCloud, p: PreprocessParams,
 def fpfh(pcd: o3d.geometry.PointCloud, p: PreprocessParams):
     """FPFH features of a cloud with normals."""
     return _reg.compute_fpfh_feature(
-        pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=p.fpfh_radius, max_nn=p.fpfh_max_nn))
+        pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=p.fpfh_radius, max_nn=p.fpfh_max_nn)
+    )
 
 
-def features(pcd: o3d.geometry.PointCloud, p: PreprocessParams,
-             orient_towards: Optional[np.ndarray] = None):
+def features(
+    pcd: o3d.geometry.PointCloud, p: PreprocessParams, orient_towards: np.ndarray | None = None
+):
     """FPFH features of the cloud, after estimating its normals where it has none."""
     if not pcd.has_normals():
         estimate_normals(pcd, p, orient_towards)
     return fpfh(pcd, p)
 
 
-def preprocess(pcd: o3d.geometry.PointCloud, p: PreprocessParams,
-               orient_towards: Optional[np.ndarray] = None) -> tuple:
+def preprocess(
+    pcd: o3d.geometry.PointCloud, p: PreprocessParams, orient_towards: np.ndarray | None = None
+) -> tuple:
     """(downsampled cloud with normals, its FPFH features)."""
     pcd = downsample(pcd, p)
     return pcd, features(pcd, p, orient_towards)
@@ -154,11 +160,20 @@ def ransac(src, tgt, f_src, f_tgt, p: RansacParams, seed: int = 0):
     o3d.utility.random.seed(int(seed))
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         return _reg.registration_ransac_based_on_feature_matching(
-            src, tgt, f_src, f_tgt, p.mutual_filter, p.distance,
-            _reg.TransformationEstimationPointToPoint(False), 3,
-            [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-             _reg.CorrespondenceCheckerBasedOnDistance(p.distance)],
-            _reg.RANSACConvergenceCriteria(p.max_iterations, p.confidence))
+            src,
+            tgt,
+            f_src,
+            f_tgt,
+            p.mutual_filter,
+            p.distance,
+            _reg.TransformationEstimationPointToPoint(False),
+            3,
+            [
+                _reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+                _reg.CorrespondenceCheckerBasedOnDistance(p.distance),
+            ],
+            _reg.RANSACConvergenceCriteria(p.max_iterations, p.confidence),
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -168,13 +183,17 @@ def ransac(src, tgt, f_src, f_tgt, p: RansacParams, seed: int = 0):
 def icp(src, tgt, T0, p: RefineParams) -> tuple:
     """Coarse-to-fine ICP of src onto tgt from T0 (4x4): (4x4 transform, the fine pass's
     RegistrationResult)."""
-    est = (_reg.TransformationEstimationPointToPlane() if p.method == "point_to_plane"
-           else _reg.TransformationEstimationPointToPoint(False))
+    est = (
+        _reg.TransformationEstimationPointToPlane()
+        if p.method == "point_to_plane"
+        else _reg.TransformationEstimationPointToPoint(False)
+    )
     T = T0
     r = None
     for dist, iters in ((p.coarse_distance, p.coarse_iterations), (p.distance, p.iterations)):
-        r = _reg.registration_icp(src, tgt, dist, T, est,
-                                  _reg.ICPConvergenceCriteria(max_iteration=iters))
+        r = _reg.registration_icp(
+            src, tgt, dist, T, est, _reg.ICPConvergenceCriteria(max_iteration=iters)
+        )
         if len(r.correspondence_set) >= p.min_correspondences:
             T = r.transformation
     return np.asarray(T).copy(), r

@@ -5,13 +5,19 @@ grid of yaws, scored by raster lookups, the best refined by ICP and rescored.
 """
 
 import math
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pile_retrieval.systems.geometry2d import h2, to4, yaw_of
 from pile_retrieval.systems.camera import in_convex_polygon
-from pile_retrieval.systems.rigid_registration import estimate_normals, fpfh, icp, point_cloud, ransac
+from pile_retrieval.systems.geometry2d import h2, to4, yaw_of
+from pile_retrieval.systems.rigid_registration import (
+    estimate_normals,
+    fpfh,
+    icp,
+    point_cloud,
+    ransac,
+)
 from pile_retrieval.systems.templates import Template
 
 if TYPE_CHECKING:
@@ -23,8 +29,7 @@ def ribbon(xy: np.ndarray, cfg: "RegistrationConfig"):
     Open3D's normals (in-plane contour normals, oriented towards the ribbon's centre) and FPFH
     features are well defined. The cloud, with its normals."""
     h = cfg.ribbon_height
-    pts = np.concatenate([np.column_stack([xy, np.full(len(xy), z)])
-                          for z in (0.0, 0.5 * h, h)])
+    pts = np.concatenate([np.column_stack([xy, np.full(len(xy), z)]) for z in (0.0, 0.5 * h, h)])
     pc = point_cloud(pts)
     centre = np.array([*xy.mean(axis=0), 0.5 * h])
     estimate_normals(pc, cfg.rigid.preprocess, orient_towards=centre)
@@ -38,11 +43,18 @@ class _RigidScorer:
     template lying over free table (where no region at all was observed, within the view
     polygon view_xy when one is given: beyond it nothing can be observed)."""
 
-    def __init__(self, template: Template, boundary_xy: np.ndarray, region_xy: np.ndarray,
-                 support_xy: np.ndarray, cfg: "RegistrationConfig",
-                 view_xy: Optional[np.ndarray] = None):
+    def __init__(
+        self,
+        template: Template,
+        boundary_xy: np.ndarray,
+        region_xy: np.ndarray,
+        support_xy: np.ndarray,
+        cfg: "RegistrationConfig",
+        view_xy: np.ndarray | None = None,
+    ):
         import cv2
         from scipy.ndimage import distance_transform_edt
+
         self.cfg = cfg
         rng = np.random.default_rng(cfg.seed)
 
@@ -96,8 +108,9 @@ class _RigidScorer:
 
         d = self._lookup(self.t_dist, self.t_lo, self.t_res, *fwd(self.boundary), np.inf)
         inl = np.mean(d < tol, axis=1)
-        outside = 1.0 - np.mean(self._lookup(self.t_occ, self.t_lo, self.t_res,
-                                             *fwd(self.region), False), axis=1)
+        outside = 1.0 - np.mean(
+            self._lookup(self.t_occ, self.t_lo, self.t_res, *fwd(self.region), False), axis=1
+        )
         free = np.zeros(len(yaw))
         if self.s_img is not None:
             # p_W = R^T (p_B - t)
@@ -110,16 +123,18 @@ class _RigidScorer:
         return inl - self.cfg.score_penalty_weight * (outside + free)
 
 
-def _grid_hypotheses(template: Template, boundary_xy: np.ndarray, score: _RigidScorer,
-                     cfg: "RegistrationConfig") -> list:
+def _grid_hypotheses(
+    template: Template, boundary_xy: np.ndarray, score: _RigidScorer, cfg: "RegistrationConfig"
+) -> list:
     """The best icp_refinements of a grid of yaws (yaw_hypotheses), each with nine
     translations that put the rotated region's bounding box at the template's corners, edges
     or centre (a partly hidden bag shows one end or one side), scored together (loose
     tolerance). 3x3 transforms X_BR."""
     yaws = 2 * np.pi * np.arange(cfg.yaw_hypotheses) / cfg.yaw_hypotheses
     c, s_ = np.cos(yaws), np.sin(yaws)
-    q = np.einsum("hij,nj->hni", np.stack([np.stack([c, -s_], -1), np.stack([s_, c], -1)], -2),
-                  boundary_xy)
+    q = np.einsum(
+        "hij,nj->hni", np.stack([np.stack([c, -s_], -1), np.stack([s_, c], -1)], -2), boundary_xy
+    )
     qlo, qhi = q.min(axis=1), q.max(axis=1)
     tlo, thi = template.outline.min(axis=0), template.outline.max(axis=0)
     options = np.stack([tlo - qlo, thi - qhi, 0.5 * (tlo + thi) - 0.5 * (qlo + qhi)], 1)
@@ -128,7 +143,7 @@ def _grid_hypotheses(template: Template, boundary_xy: np.ndarray, score: _RigidS
     Y = np.repeat(yaws, 9)
     Tt = ts.reshape(-1, 2)
     coarse = score(Y, Tt, 2.0 * cfg.score_inlier_distance)
-    return [h2(Y[k], Tt[k]) for k in np.argsort(-coarse)[:cfg.icp_refinements]]
+    return [h2(Y[k], Tt[k]) for k in np.argsort(-coarse)[: cfg.icp_refinements]]
 
 
 def _best_refined(src, tgt, starts: list, score: _RigidScorer, cfg: "RegistrationConfig") -> tuple:
@@ -147,9 +162,14 @@ def _best_refined(src, tgt, starts: list, score: _RigidScorer, cfg: "Registratio
     return (starts[-1] if best is None else best), best_s
 
 
-def rigid_register_xy(template: Template, boundary_xy: np.ndarray, region_xy: np.ndarray,
-                      support_xy: np.ndarray, cfg: "RegistrationConfig",
-                      view_xy: Optional[np.ndarray] = None) -> tuple:
+def rigid_register_xy(
+    template: Template,
+    boundary_xy: np.ndarray,
+    region_xy: np.ndarray,
+    support_xy: np.ndarray,
+    cfg: "RegistrationConfig",
+    view_xy: np.ndarray | None = None,
+) -> tuple:
     """X_WB (3x3, template frame B -> W in the plane) from the region's boundary points
     (partial, in W) to the template outline. Registers the partial region into the full
     template (every region point has a counterpart there, not vice versa) and inverts.

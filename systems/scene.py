@@ -11,18 +11,25 @@ stop above k.
 Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 """
 
-from typing import Optional
-
 import numpy as np
 
 from pile_retrieval.models.world import PILE_MARGIN, in_pile_area
-from pile_retrieval.systems.grasping import Grasp, GraspCandidates, edge_responses, grasp_score, make_grasp, obstacle_weighted_area, reaching_grasps, reduce_to_height, reduce_to_image
-from pile_retrieval.systems.grasp_filters import GraspFilterBank
-from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.camera import in_convex_polygon
-from pile_retrieval.systems.region_refinement import principal_axes
+from pile_retrieval.systems.grasp_filters import GraspFilterBank
+from pile_retrieval.systems.grasping import (
+    Grasp,
+    GraspCandidates,
+    edge_responses,
+    grasp_score,
+    make_grasp,
+    obstacle_weighted_area,
+    reaching_grasps,
+    reduce_to_height,
+    reduce_to_image,
+)
 from pile_retrieval.systems.plan_types import Exclusions, PlanDecision
-
+from pile_retrieval.systems.region_refinement import principal_axes
+from pile_retrieval.systems.segmentation_types import Segmentation
 
 # Scene.least_obstructed: obstacle responses this close to the best count as equally good.
 LEAST_OBSTRUCTED_SLACK = 0.05
@@ -32,10 +39,19 @@ class Scene:
     """Per-region occupancy and height images on the grid, areas, and the on-top graph.
     Caches each region's VALIDGRASP candidates and VALIDGRASPOBST answers."""
 
-    def __init__(self, bank: GraspFilterBank, occ: list, height: list, area: list,
-                 on_top: dict, names: Optional[list] = None,
-                 exclusions: Optional[Exclusions] = None, target: Optional[int] = None,
-                 cut: Optional[list] = None, view=None):
+    def __init__(
+        self,
+        bank: GraspFilterBank,
+        occ: list,
+        height: list,
+        area: list,
+        on_top: dict,
+        names: list | None = None,
+        exclusions: Exclusions | None = None,
+        target: int | None = None,
+        cut: list | None = None,
+        view=None,
+    ):
         self.bank = bank
         # Segmentation.view_at (height -> the part of that plane in view), or None.
         self.view = view
@@ -56,8 +72,10 @@ class Scene:
         self.height = height
         self.area = [float(a) for a in area]
         n = len(occ)
-        self.on_top = {i: [int(k) for k in on_top.get(i, []) if int(k) != i and 0 <= int(k) < n]
-                       for i in range(n)}
+        self.on_top = {
+            i: [int(k) for k in on_top.get(i, []) if int(k) != i and 0 <= int(k) < n]
+            for i in range(n)
+        }
         self.names = names if names is not None else [None] * n
         # below[i]: the regions i lies on top of, directly or through others (its supports:
         # lower in the pile, never obstacles to grasping i; the fingers stop above them).
@@ -88,9 +106,16 @@ class Scene:
         self._near = {}
         for i in range(n):
             self._near[i] = frozenset(
-                k for k in range(n) if k != i and boxes[i] is not None and boxes[k] is not None
-                and boxes[k][0] < boxes[i][1] + r and boxes[i][0] < boxes[k][1] + r
-                and boxes[k][2] < boxes[i][3] + r and boxes[i][2] < boxes[k][3] + r)
+                k
+                for k in range(n)
+                if k != i
+                and boxes[i] is not None
+                and boxes[k] is not None
+                and boxes[k][0] < boxes[i][1] + r
+                and boxes[i][0] < boxes[k][1] + r
+                and boxes[k][2] < boxes[i][3] + r
+                and boxes[i][2] < boxes[k][3] + r
+            )
 
     @staticmethod
     def _bbox(img):
@@ -104,14 +129,24 @@ class Scene:
         return len(self.occ)
 
     @classmethod
-    def from_segmentation(cls, seg: Segmentation, bank: GraspFilterBank,
-                          exclusions: Optional[Exclusions] = None) -> "Scene":
+    def from_segmentation(
+        cls, seg: Segmentation, bank: GraspFilterBank, exclusions: Exclusions | None = None
+    ) -> "Scene":
         g = bank.grid
         occ = [reduce_to_image(r.points, g) for r in seg.regions]
         height = [reduce_to_height(r.points, g) for r in seg.regions]
-        return cls(bank, occ, height, [r.area for r in seg.regions], dict(seg.on_top or {}),
-                   [r.color_name for r in seg.regions], exclusions, seg.target_index,
-                   [r.cut_by_image_border for r in seg.regions], seg.view_at)
+        return cls(
+            bank,
+            occ,
+            height,
+            [r.area for r in seg.regions],
+            dict(seg.on_top or {}),
+            [r.color_name for r in seg.regions],
+            exclusions,
+            seg.target_index,
+            [r.cut_by_image_border for r in seg.regions],
+            seg.view_at,
+        )
 
     def leave_alone(self, i: int) -> bool:
         """Region i is not to be picked: an excluded object, or a bag other than the target
@@ -210,17 +245,17 @@ class Scene:
         a region to leave alone."""
         if i not in self._edge:
             cand = edge_responses(self.bank, self.occ[i])[0]
-            self._edge[i] = cand.take(np.zeros(0, int)) if self.leave_alone(i) \
-                else self._allowed(cand)
+            self._edge[i] = (
+                cand.take(np.zeros(0, int)) if self.leave_alone(i) else self._allowed(cand)
+            )
         return self._edge[i]
 
-    def graspable(self, i: int, removed=frozenset()) -> Optional[Grasp]:
+    def graspable(self, i: int, removed=frozenset()) -> Grasp | None:
         """VALIDGRASPOBST(R, i) with the regions in `removed` gone: the best valid grasp of
         region i, or None."""
         return self._cached_grasp(i, removed, self.bank.config.grasp_obst_th)
 
-    def least_obstructed(self, i: int, removed=frozenset(),
-                         give_way: bool = False) -> Optional[Grasp]:
+    def least_obstructed(self, i: int, removed=frozenset(), give_way: bool = False) -> Grasp | None:
         """The grasp of region i that VALIDGRASPOBST comes closest to accepting when it accepts
         none: VALIDGRASP's poses whose pads reach the object, the highest obstacle response
         (within LEAST_OBSTRUCTED_SLACK of it, the best grasp_score); None without such a pose.
@@ -229,8 +264,9 @@ class Scene:
         (support_height), not stood on."""
         return self._cached_grasp(i, removed, None, give_way)
 
-    def _cached_grasp(self, i: int, removed, obst_th: Optional[float],
-                      give_way: bool = False) -> Optional[Grasp]:
+    def _cached_grasp(
+        self, i: int, removed, obst_th: float | None, give_way: bool = False
+    ) -> Grasp | None:
         """_best_grasp, memoised on what it depends on: i, the neighbours still there, the
         obstacle threshold and give_way (centre_on and complete_out_of_view forget entries)."""
         key = (i, frozenset(self._near[i] - set(removed)), obst_th, give_way)
@@ -238,20 +274,27 @@ class Scene:
             self._grasp_memo[key] = self._best_grasp(i, removed, obst_th, give_way)
         return self._grasp_memo[key]
 
-    def _best_grasp(self, i: int, removed, obst_th: Optional[float],
-                    give_way: bool = False) -> Optional[Grasp]:
+    def _best_grasp(
+        self, i: int, removed, obst_th: float | None, give_way: bool = False
+    ) -> Grasp | None:
         cand = self.edge_candidates(i)
         if not len(cand):
             return None
         a = obstacle_weighted_area(self.bank, self.union(self.obstacle_set(i, removed)), cand)
-        cand = GraspCandidates(cand.pose, cand.i, cand.j, cand.edge,
-                               np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0))
+        cand = GraspCandidates(
+            cand.pose,
+            cand.i,
+            cand.j,
+            cand.edge,
+            np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0),
+        )
         support = self.support_height(i, removed, give_way)
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
         contact = np.zeros(len(cand))
         if len(ok):
-            contact[ok], reach, firm = reaching_grasps(self.bank, cand.take(ok), self.height[i],
-                                                       support)
+            contact[ok], reach, firm = reaching_grasps(
+                self.bank, cand.take(ok), self.height[i], support
+            )
             ok, firm = ok[reach], firm[reach]
             if firm.any():
                 ok = ok[firm]
@@ -261,7 +304,6 @@ class Scene:
             return None
         k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok), self.centres.get(i)))]
         return make_grasp(self.bank, cand, int(k), self.height[i], support, contact[k])
-
 
 
 def top_regions(scene: Scene, exclude=frozenset()) -> list:
@@ -282,7 +324,7 @@ def by_height(scene: Scene, indices) -> list:
 UNSEEN_TARGET_ORDERS = {"area": by_area, "height": by_height}
 
 
-def reference_point(scene: Scene, i: int, grasp: Optional[Grasp]) -> np.ndarray:
+def reference_point(scene: Scene, i: int, grasp: Grasp | None) -> np.ndarray:
     """O of region i in W: the centroid of its footprint (of its estimated whole shape, when
     the scene has one: Scene.centre_on), z half-way between its top and support."""
     ii, jj = np.nonzero(scene.occ[i])
@@ -291,7 +333,7 @@ def reference_point(scene: Scene, i: int, grasp: Optional[Grasp]) -> np.ndarray:
     return np.array([xy[0], xy[1], z])
 
 
-def bag_ends(scene: Scene, i: int, grasp: Optional[Grasp]) -> Optional[np.ndarray]:
+def bag_ends(scene: Scene, i: int, grasp: Grasp | None) -> np.ndarray | None:
     """PlanDecision.ends_W of region i grasped by `grasp` (footprint: what is seen of it, with
     its estimated whole shape when the scene has one), or None."""
     foot = scene.occ[i] | scene.footprints[i] if i in scene.footprints else scene.occ[i]
@@ -308,13 +350,27 @@ def bag_ends(scene: Scene, i: int, grasp: Optional[Grasp]) -> Optional[np.ndarra
     return np.array([[*(g + far * a), z], [*(g + near * a), z]])
 
 
-def region_decision(planner: str, scene: Scene, i: int, grasp: Optional[Grasp], reason: str,
-                    target: Optional[int] = None, **kw) -> PlanDecision:
+def region_decision(
+    planner: str,
+    scene: Scene,
+    i: int,
+    grasp: Grasp | None,
+    reason: str,
+    target: int | None = None,
+    **kw,
+) -> PlanDecision:
     """The decision to pick region i with `grasp` (`kw`: further PlanDecision fields)."""
-    return PlanDecision(planner=planner, region_index=i, bag_name=scene.names[i], grasp=grasp,
-                        is_target=(target is not None and i == target), reason=reason,
-                        p_WO=reference_point(scene, i, grasp), ends_W=bag_ends(scene, i, grasp),
-                        **kw)
+    return PlanDecision(
+        planner=planner,
+        region_index=i,
+        bag_name=scene.names[i],
+        grasp=grasp,
+        is_target=(target is not None and i == target),
+        reason=reason,
+        p_WO=reference_point(scene, i, grasp),
+        ends_W=bag_ends(scene, i, grasp),
+        **kw,
+    )
 
 
 def first_graspable(scene: Scene, candidates) -> tuple:
@@ -324,4 +380,3 @@ def first_graspable(scene: Scene, candidates) -> tuple:
         if g is not None:
             return i, g
     return None, None
-

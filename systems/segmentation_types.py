@@ -6,7 +6,6 @@ Frames: W world, C camera (Drake's convention: +z along the optical axis, +x rig
 """
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 
@@ -14,6 +13,7 @@ import numpy as np
 @dataclass
 class Region:
     """One segment of the image, ideally one bag."""
+
     # Index of this region in Segmentation.regions.
     id: int
     # (H, W) bool pixel mask in the camera image.
@@ -25,11 +25,11 @@ class Region:
     # Mean RGB in [0, 1].
     mean_rgb: np.ndarray
     # Name of the scenario color it matched (a bag's name shares it), or None.
-    color_name: Optional[str] = None
+    color_name: str | None = None
     # (N, 2) int (row, col) pixel of each point in `points` (same order).
-    pixels: Optional[np.ndarray] = None
+    pixels: np.ndarray | None = None
     # (M, 2) int (row, col) pixel of each point in `boundary` (same order).
-    boundary_pixels: Optional[np.ndarray] = None
+    boundary_pixels: np.ndarray | None = None
 
     @property
     def area(self) -> int:
@@ -60,13 +60,14 @@ def on_image_edge(pixels: np.ndarray, shape) -> np.ndarray:
 @dataclass
 class Segmentation:
     """What the segmenter outputs for one frame."""
+
     regions: list = field(default_factory=list)
     # Index into regions of the target, or None when the target is not seen.
-    target_index: Optional[int] = None
+    target_index: int | None = None
     # on_top[i]: indices of the regions adjacent to region i and lying on top of it.
     on_top: dict = field(default_factory=dict)
     # (H, W) int32 image of region indices, -1 for background.
-    region_image: Optional[np.ndarray] = None
+    region_image: np.ndarray | None = None
     # For figures: compared_points[(i, k)] = the points of i and of k that TOPADJACENTREGION
     # compared.
     compared_points: dict = field(default_factory=dict)
@@ -75,12 +76,12 @@ class Segmentation:
     # (4, 2) the table plane's part in view: the image corners cast onto z = 0 (W, x y), in
     # order around the image, and the camera's position p_WC; None when unknown. Beyond the
     # view nothing is observed, which is not the same as free table (see view_at).
-    view_xy: Optional[np.ndarray] = None
-    camera_position: Optional[np.ndarray] = None
+    view_xy: np.ndarray | None = None
+    camera_position: np.ndarray | None = None
     # Wall-clock time of the segmentation and on-top graph, milliseconds.
     elapsed_ms: float = 0.0
 
-    def view_at(self, z: float) -> Optional[np.ndarray]:
+    def view_at(self, z: float) -> np.ndarray | None:
         """(4, 2) the part in view of the horizontal plane at height z (W): the camera sees
         less of a bag's top than of the table under it. None when unknown or z is not below
         the camera."""
@@ -94,4 +95,3 @@ class Segmentation:
     def top_regions(self) -> list:
         """Indices of the regions with nothing on top of them (Alg. 1, line 2)."""
         return [i for i in range(len(self.regions)) if not self.on_top.get(i)]
-

@@ -33,16 +33,15 @@ Frames: W world; G gripper (models/robot.py); O the picked object's reference po
 import copy
 import enum
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from pile_retrieval.models.world import BIN_INNER
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.pick_interface import PickRequest, PickStatus
-from pile_retrieval.models.world import BIN_INNER
 from pile_retrieval.systems.plan_types import Exclusion, Exclusions, PlanDecision
 
 
@@ -80,19 +79,21 @@ class SupervisorParams:
 def check_supervisor_params(p: SupervisorParams) -> None:
     """Raises systems.checks.ConfigError naming the first bad field."""
     checks.at_least(p, ("period",), 0.0, strict=True)
-    checks.at_least(p, ("settle_s", "between_s", "pick_timeout_s", "place_release_height",
-                        "drop_release_height"), 0.0)
+    checks.at_least(
+        p,
+        ("settle_s", "between_s", "pick_timeout_s", "place_release_height", "drop_release_height"),
+        0.0,
+    )
     checks.require(p.max_actions >= 1, "max_actions", p.max_actions, "an integer >= 1")
-    checks.require(p.object_failures >= 1, "object_failures", p.object_failures,
-                   "an integer >= 1")
-    checks.require(p.max_unreachable >= 1, "max_unreachable", p.max_unreachable,
-                   "an integer >= 1")
+    checks.require(p.object_failures >= 1, "object_failures", p.object_failures, "an integer >= 1")
+    checks.require(p.max_unreachable >= 1, "max_unreachable", p.max_unreachable, "an integer >= 1")
     checks.at_least(p, ("same_object_radius",), 0.0)
 
 
 @dataclass
 class TargetCheck:
     """What the supervisor is told about the target."""
+
     at_place: bool = False
     at_rest: bool = False
 
@@ -100,6 +101,7 @@ class TargetCheck:
 @dataclass
 class DecisionEntry:
     """A decision the supervisor acted on."""
+
     t: float
     decision: PlanDecision
 
@@ -107,6 +109,7 @@ class DecisionEntry:
 @dataclass
 class ActionEntry:
     """One pick-and-place action: the decision it served (1-based index) and how it ended."""
+
     decision: int
     request: PickRequest
     status: PickStatus
@@ -120,14 +123,15 @@ class ActionEntry:
 @dataclass
 class SupervisorState:
     """The supervisor's abstract state (copied at every update: it holds no images)."""
+
     mode: EpisodeMode = EpisodeMode.SETTLE
     t_mode: float = 0.0
     # Length of the current SETTLE, s (the first one is longer).
     settle_s: float = 1.0
     next_id: int = 0
-    request: Optional[PickRequest] = None
-    decisions: list = field(default_factory=list)   # DecisionEntry, in order
-    actions: list = field(default_factory=list)     # ActionEntry, in order
+    request: PickRequest | None = None
+    decisions: list = field(default_factory=list)  # DecisionEntry, in order
+    actions: list = field(default_factory=list)  # ActionEntry, in order
     exclusions: Exclusions = field(default_factory=Exclusions)
     # Where failed picks were aimed since the last success (objects' p_WO, x y).
     failed_at: list = field(default_factory=list)
@@ -155,7 +159,7 @@ class SupervisorState:
         return sum(a.moved for a in self.actions)
 
     @property
-    def decision(self) -> Optional[PlanDecision]:
+    def decision(self) -> PlanDecision | None:
         return self.decisions[-1].decision if self.decisions else None
 
 
@@ -173,10 +177,18 @@ def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> Pick
     # bin, or an object set down on its lowest point, is not).
     lay = d.is_target and d.place_height is None and d.ends_W is not None
     X_GW = X_WG.inverse()
-    return PickRequest(id=-1, X_WG=X_WG, width=d.grasp.width, place=target,
-                       p_GO=np.asarray(X_GW.multiply(p_WO)), release_height=h,
-                       ends_G=np.asarray(X_GW.multiply(np.asarray(d.ends_W, float).T)).T
-                       if lay else np.zeros((2, 3)), what=d.what)
+    return PickRequest(
+        id=-1,
+        X_WG=X_WG,
+        width=d.grasp.width,
+        place=target,
+        p_GO=np.asarray(X_GW.multiply(p_WO)),
+        release_height=h,
+        ends_G=np.asarray(X_GW.multiply(np.asarray(d.ends_W, float).T)).T
+        if lay
+        else np.zeros((2, 3)),
+        what=d.what,
+    )
 
 
 class Supervisor(LeafSystem):
@@ -190,29 +202,45 @@ class Supervisor(LeafSystem):
         self._drop = np.asarray(drop, float)
         self._p = params
         self._decision = self.DeclareAbstractInputPort(
-            name="decision", model_value=AbstractValue.Make(PlanDecision()))
+            name="decision", model_value=AbstractValue.Make(PlanDecision())
+        )
         self._status = self.DeclareAbstractInputPort(
-            name="status", model_value=AbstractValue.Make(PickStatus()))
+            name="status", model_value=AbstractValue.Make(PickStatus())
+        )
         self._target = self.DeclareAbstractInputPort(
-            name="target_check", model_value=AbstractValue.Make(TargetCheck()))
+            name="target_check", model_value=AbstractValue.Make(TargetCheck())
+        )
         self._state_index = self.DeclareAbstractState(
-            AbstractValue.Make(SupervisorState(settle_s=params.settle_s)))
+            AbstractValue.Make(SupervisorState(settle_s=params.settle_s))
+        )
         state_ticket = {self.abstract_state_ticket(self._state_index)}
         self.DeclareAbstractOutputPort(
-            name="request", alloc=lambda: AbstractValue.Make(PickRequest()),
-            calc=weak(self._calc_request), prerequisites_of_calc=state_ticket)
+            name="request",
+            alloc=lambda: AbstractValue.Make(PickRequest()),
+            calc=weak(self._calc_request),
+            prerequisites_of_calc=state_ticket,
+        )
         self.DeclareAbstractOutputPort(
-            name="exclusions", alloc=lambda: AbstractValue.Make(Exclusions()),
-            calc=weak(self._calc_exclusions), prerequisites_of_calc=state_ticket)
+            name="exclusions",
+            alloc=lambda: AbstractValue.Make(Exclusions()),
+            calc=weak(self._calc_exclusions),
+            prerequisites_of_calc=state_ticket,
+        )
         self.DeclareAbstractOutputPort(
-            name="state", alloc=lambda: AbstractValue.Make(SupervisorState()),
-            calc=weak(self._calc_state), prerequisites_of_calc=state_ticket)
+            name="state",
+            alloc=lambda: AbstractValue.Make(SupervisorState()),
+            calc=weak(self._calc_state),
+            prerequisites_of_calc=state_ticket,
+        )
         self.DeclareAbstractOutputPort(
-            name="awaiting_decision", alloc=lambda: AbstractValue.Make(False),
+            name="awaiting_decision",
+            alloc=lambda: AbstractValue.Make(False),
             calc=weak(self._calc_awaiting),
-            prerequisites_of_calc=state_ticket | {self._target.ticket()})
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=params.period, offset_sec=0.0,
-                                                    update=self._update)
+            prerequisites_of_calc=state_ticket | {self._target.ticket()},
+        )
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=params.period, offset_sec=0.0, update=self._update
+        )
 
     @property
     def period(self) -> float:
@@ -235,8 +263,11 @@ class Supervisor(LeafSystem):
         return context.get_abstract_state(self._state_index).get_value()
 
     def _will_decide(self, context, e: SupervisorState) -> bool:
-        return (e.mode == EpisodeMode.PLAN and not self._target.Eval(context).at_place
-                and e.n_actions < self._p.max_actions)
+        return (
+            e.mode == EpisodeMode.PLAN
+            and not self._target.Eval(context).at_place
+            and e.n_actions < self._p.max_actions
+        )
 
     def _enter(self, e: SupervisorState, mode: EpisodeMode, t: float, settle_s=None) -> None:
         e.mode, e.t_mode = mode, t
@@ -264,8 +295,10 @@ class Supervisor(LeafSystem):
         state.get_mutable_abstract_state(self._state_index).set_value(e)
 
     def _in_bin(self, p_W) -> bool:
-        return bool(abs(p_W[0] - self._drop[0]) <= 0.5 * BIN_INNER[0]
-                    and abs(p_W[1] - self._drop[1]) <= 0.5 * BIN_INNER[1])
+        return bool(
+            abs(p_W[0] - self._drop[0]) <= 0.5 * BIN_INNER[0]
+            and abs(p_W[1] - self._drop[1]) <= 0.5 * BIN_INNER[1]
+        )
 
     def _plan(self, context, e: SupervisorState, t: float) -> None:
         target = self._target.Eval(context)
@@ -311,8 +344,10 @@ class Supervisor(LeafSystem):
             self._exclude(e, st.outcome)
             e.unreachable_in_a_row += 1
             if e.unreachable_in_a_row >= self._p.max_unreachable:
-                e.reason = (f"{e.unreachable_in_a_row} unreachable grasps in a row (last: "
-                            f"{what}, {st.detail})")
+                e.reason = (
+                    f"{e.unreachable_in_a_row} unreachable grasps in a row (last: "
+                    f"{what}, {st.detail})"
+                )
                 self._enter(e, EpisodeMode.FAILED, t)
             else:
                 self._enter(e, EpisodeMode.PLAN, t)  # the arm did not move: ask again now
@@ -326,15 +361,19 @@ class Supervisor(LeafSystem):
         X_WG = e.request.X_WG
         y_G = X_WG.rotation().matrix()[:, 1]
         p = X_WG.translation()
-        e.exclusions.grasps.append(Exclusion(float(p[0]), float(p[1]),
-                                             float(np.arctan2(y_G[1], y_G[0]) % np.pi), why))
+        e.exclusions.grasps.append(
+            Exclusion(float(p[0]), float(p[1]), float(np.arctan2(y_G[1], y_G[0]) % np.pi), why)
+        )
         if why == "unreachable":
             return
         e.unreachable_in_a_row = 0
         p_WO = X_WG.multiply(e.request.p_GO)[:2]
         e.failed_at.append([float(p_WO[0]), float(p_WO[1])])
-        near = [q for q in e.failed_at if np.hypot(q[0] - p_WO[0], q[1] - p_WO[1])
-                <= self._p.same_object_radius]
+        near = [
+            q
+            for q in e.failed_at
+            if np.hypot(q[0] - p_WO[0], q[1] - p_WO[1]) <= self._p.same_object_radius
+        ]
         if len(near) >= self._p.object_failures:
             e.exclusions.objects.append([float(p_WO[0]), float(p_WO[1])])
 
@@ -344,5 +383,4 @@ class Supervisor(LeafSystem):
         again; grasps the arm could not reach stay excluded."""
         e.unreachable_in_a_row = 0
         e.failed_at = []
-        e.exclusions = Exclusions([x for x in e.exclusions.grasps if x.reason == "unreachable"],
-                                  [])
+        e.exclusions = Exclusions([x for x in e.exclusions.grasps if x.reason == "unreachable"], [])

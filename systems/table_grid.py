@@ -48,8 +48,9 @@ class TableGrid:
         """xy in W of pixel centres (i, j) (floats allowed), shape (N, 2)."""
         i = np.asarray(i, dtype=float)
         j = np.asarray(j, dtype=float)
-        return np.stack([self.x0 + (j + 0.5) * self.resolution,
-                         self.y0 + (i + 0.5) * self.resolution], axis=-1)
+        return np.stack(
+            [self.x0 + (j + 0.5) * self.resolution, self.y0 + (i + 0.5) * self.resolution], axis=-1
+        )
 
     def occupancy(self, p_W: np.ndarray, dilate_px: int = 1) -> np.ndarray:
         """Boolean image: pixels that hold at least one point, closed over `dilate_px` pixels
@@ -62,6 +63,7 @@ class TableGrid:
         img[i[ok], j[ok]] = True
         if dilate_px > 0:
             import cv2
+
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1,) * 2)
             img = cv2.morphologyEx(img.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool)
         return img

@@ -12,8 +12,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from pile_retrieval.systems.grasp_metric import (NORMALIZATIONS, DemoSet, MetricParams, build_demo_set,
-                                                 score_candidates)
+from pile_retrieval.systems.grasp_metric import (
+    NORMALIZATIONS,
+    DemoSet,
+    MetricParams,
+    build_demo_set,
+    score_candidates,
+)
 from pile_retrieval.systems.grasp_ranking import RankParams, check_rank_params, rank_candidates
 from pile_retrieval.systems.lifetime import weak
 
@@ -22,6 +27,7 @@ from pile_retrieval.systems.lifetime import weak
 class CandidateGrasp:
     """Input element of "candidate_grasps": X_CG (4x4, robot G) and the contact point p_C (3,),
     frame C."""
+
     X_CG: np.ndarray
     p_C: np.ndarray
 
@@ -44,11 +50,22 @@ class TaskGraspMetric(LeafSystem):
     (systems/grasp_ranking.py, `rank`: its RankParams); shared=False registers every candidate on
     its own (score_candidate, `workers` threads)."""
 
-    def __init__(self, demonstrations: dict, params: MetricParams = MetricParams(), normalization="minmax",
-                 subset_k=None, symmetry=True, workers=None, shared=True, rank=None):
+    def __init__(
+        self,
+        demonstrations: dict,
+        params: MetricParams = MetricParams(),
+        normalization="minmax",
+        subset_k=None,
+        symmetry=True,
+        workers=None,
+        shared=True,
+        rank=None,
+    ):
         super().__init__()
         if normalization not in NORMALIZATIONS:
-            raise ValueError(f"unknown normalization '{normalization}' (allowed: {', '.join(NORMALIZATIONS)})")
+            raise ValueError(
+                f"unknown normalization '{normalization}' (allowed: {', '.join(NORMALIZATIONS)})"
+            )
         self._rank = rank if rank is not None else RankParams()
         check_rank_params(self._rank)
         self._shared = shared
@@ -57,21 +74,33 @@ class TaskGraspMetric(LeafSystem):
         self._k = subset_k
         self._sym = symmetry
         self._workers = workers or min(2, os.cpu_count() or 1)
-        self._demos = {t: build_demo_set(t, recs, params, self._workers) for t, recs in demonstrations.items()}
+        self._demos = {
+            t: build_demo_set(t, recs, params, self._workers) for t, recs in demonstrations.items()
+        }
         self.set_name("task_grasp_metric")
         self._cloud = self.DeclareAbstractInputPort(
-            name="point_cloud", model_value=AbstractValue.Make(np.zeros((0, 3))))
+            name="point_cloud", model_value=AbstractValue.Make(np.zeros((0, 3)))
+        )
         self._cands = self.DeclareAbstractInputPort(
-            name="candidate_grasps", model_value=AbstractValue.Make([]))
+            name="candidate_grasps", model_value=AbstractValue.Make([])
+        )
         self._task = self.DeclareAbstractInputPort(name="task", model_value=AbstractValue.Make(""))
         # The object's estimated pose in C (4x4), or an empty array where there is none; left
         # unconnected, none (registration_start "object_pose" then falls back to "global").
         self._X_CO = self.DeclareAbstractInputPort(
-            name="object_pose", model_value=AbstractValue.Make(np.zeros((0, 4))))
+            name="object_pose", model_value=AbstractValue.Make(np.zeros((0, 4)))
+        )
         self.DeclareAbstractOutputPort(
-            name="scores", alloc=lambda: AbstractValue.Make([]), calc=weak(self._calc),
-            prerequisites_of_calc={self._cloud.ticket(), self._cands.ticket(), self._task.ticket(),
-                                   self._X_CO.ticket()})
+            name="scores",
+            alloc=lambda: AbstractValue.Make([]),
+            calc=weak(self._calc),
+            prerequisites_of_calc={
+                self._cloud.ticket(),
+                self._cands.ticket(),
+                self._task.ticket(),
+                self._X_CO.ticket(),
+            },
+        )
 
     @property
     def tasks(self):
@@ -87,12 +116,36 @@ class TaskGraspMetric(LeafSystem):
         cloud = np.asarray(cloud, float)
         task = self._task.Eval(context)
         if task not in self._demos:
-            raise ValueError(f"TaskGraspMetric: unknown task '{task}' (allowed: {', '.join(self.tasks)})")
+            raise ValueError(
+                f"TaskGraspMetric: unknown task '{task}' (allowed: {', '.join(self.tasks)})"
+            )
         X_CO = np.asarray(self._X_CO.Eval(context), float) if self._X_CO.HasValue(context) else None
         X_CO = X_CO if X_CO is not None and X_CO.shape == (4, 4) else None
         if self._shared:
-            out.set_value(rank_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
-                                          self._norm, self._k, self._sym, self._rank, X_CO))
+            out.set_value(
+                rank_candidates(
+                    self._demos[task],
+                    cloud,
+                    self._cands.Eval(context),
+                    self._params,
+                    self._norm,
+                    self._k,
+                    self._sym,
+                    self._rank,
+                    X_CO,
+                )
+            )
             return
-        out.set_value(score_candidates(self._demos[task], cloud, self._cands.Eval(context), self._params,
-                                       self._norm, self._k, self._sym, self._workers, X_CO))
+        out.set_value(
+            score_candidates(
+                self._demos[task],
+                cloud,
+                self._cands.Eval(context),
+                self._params,
+                self._norm,
+                self._k,
+                self._sym,
+                self._workers,
+                X_CO,
+            )
+        )

@@ -26,7 +26,6 @@ closing, origin at the pad centre); O the object's mesh frame.
 """
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -37,11 +36,11 @@ from pydrake.systems.sensors import ImageDepth32F
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.antipodal import sample_antipodal_grasps
+from pile_retrieval.systems.camera import as_matrix, depth_to_points, intrinsics
 from pile_retrieval.systems.grasp_metric import METRIC_KEYS, demo_m_suit
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.camera import as_matrix, depth_to_points, intrinsics
-from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.task_grasp_metric_system import CandidateGrasp
 
 
@@ -95,17 +94,34 @@ class TaskGraspConfig:
 def check_task_grasp_config(c: TaskGraspConfig) -> None:
     checks.require(c.candidates >= 1, "candidates", c.candidates, "an integer >= 1")
     checks.require(c.max_batches >= 1, "max_batches", c.max_batches, "an integer >= 1")
-    checks.require(c.approach_azimuths >= 1, "approach_azimuths", c.approach_azimuths,
-                   "an integer >= 1")
-    checks.require(len(c.approach_elevations_deg) >= 1 and
-                   all(0.0 <= e <= 90.0 for e in c.approach_elevations_deg),
-                   "approach_elevations_deg", c.approach_elevations_deg,
-                   "a non-empty list of angles in [0, 90] degrees")
-    checks.at_least(c, ("grasp_depth", "sweep_step", "scene_radius", "suitable_margin"), 0.0,
-                    strict=True)
-    checks.at_least(c, ("approach_jitter_deg", "clearance", "table_clearance", "sweep",
-                        "margin", "max_self_points", "max_obstacle_points", "table_z",
-                        "seed"), 0.0)
+    checks.require(
+        c.approach_azimuths >= 1, "approach_azimuths", c.approach_azimuths, "an integer >= 1"
+    )
+    checks.require(
+        len(c.approach_elevations_deg) >= 1
+        and all(0.0 <= e <= 90.0 for e in c.approach_elevations_deg),
+        "approach_elevations_deg",
+        c.approach_elevations_deg,
+        "a non-empty list of angles in [0, 90] degrees",
+    )
+    checks.at_least(
+        c, ("grasp_depth", "sweep_step", "scene_radius", "suitable_margin"), 0.0, strict=True
+    )
+    checks.at_least(
+        c,
+        (
+            "approach_jitter_deg",
+            "clearance",
+            "table_clearance",
+            "sweep",
+            "margin",
+            "max_self_points",
+            "max_obstacle_points",
+            "table_z",
+            "seed",
+        ),
+        0.0,
+    )
     checks.in_range(c, "suitable_quantile", 0.0, 1.0)
     checks.in_range(c, "demonstrated_fraction", 0.0, 1.0)
     checks.at_least(c, ("demonstrated_radius",), 0.0, strict=True)
@@ -128,7 +144,7 @@ def approach_directions(cfg: TaskGraspConfig) -> np.ndarray:
     return np.asarray(out)
 
 
-def object_cloud(seg: Segmentation, te: Optional[TargetEstimate]) -> np.ndarray:
+def object_cloud(seg: Segmentation, te: TargetEstimate | None) -> np.ndarray:
     """The target region's points with the shape estimate's, W (module docstring, 1)."""
     t = seg.target_index
     obj = [np.asarray(seg.regions[t].points, float)] if t is not None else []
@@ -137,8 +153,14 @@ def object_cloud(seg: Segmentation, te: Optional[TargetEstimate]) -> np.ndarray:
     return np.vstack(obj) if obj else np.zeros((0, 3))
 
 
-def task_cloud(seg: Segmentation, te: Optional[TargetEstimate], depth: np.ndarray, X_WC,
-               camera: tuple, cfg: TaskGraspConfig) -> tuple:
+def task_cloud(
+    seg: Segmentation,
+    te: TargetEstimate | None,
+    depth: np.ndarray,
+    X_WC,
+    camera: tuple,
+    cfg: TaskGraspConfig,
+) -> tuple:
     """(object points W, table points W): object_cloud, and the camera's table points within
     scene_radius of them."""
     obj = object_cloud(seg, te)
@@ -148,8 +170,11 @@ def task_cloud(seg: Segmentation, te: Optional[TargetEstimate], depth: np.ndarra
     P, pix = depth_to_points(depth, fx, fy, cx, cy, as_matrix(X_WC))
     c = obj.mean(axis=0)
     near = np.hypot(P[:, 0] - c[0], P[:, 1] - c[1]) <= cfg.scene_radius
-    background = seg.region_image[pix[:, 0], pix[:, 1]] < 0 if seg.region_image is not None \
+    background = (
+        seg.region_image[pix[:, 0], pix[:, 1]] < 0
+        if seg.region_image is not None
         else np.ones(len(P), bool)
+    )
     return obj, P[near & background & (P[:, 2] <= cfg.table_z)]
 
 
@@ -158,12 +183,15 @@ def demonstrated_grasps(records) -> tuple:
     their object's frame O."""
     recs = [r for r in records if r.X_CO is not None]
     p = np.array([np.linalg.solve(r.X_CO, np.append(r.p_C, 1.0))[:3] for r in recs]).reshape(-1, 3)
-    a = np.array([np.asarray(r.X_CO)[:3, :3].T @ np.asarray(r.X_CG)[:3, 2] for r in recs]).reshape(-1, 3)
+    a = np.array([np.asarray(r.X_CO)[:3, :3].T @ np.asarray(r.X_CG)[:3, 2] for r in recs]).reshape(
+        -1, 3
+    )
     return p, a
 
 
-def sample_candidates(object_W: np.ndarray, X_WC, gripper: GripperGeometry,
-                      cfg: TaskGraspConfig, rng, seeds_W=None) -> list:
+def sample_candidates(
+    object_W: np.ndarray, X_WC, gripper: GripperGeometry, cfg: TaskGraspConfig, rng, seeds_W=None
+) -> list:
     """Up to cfg.candidates grasps (X_WG 4x4, contact p_W) on the object's points: the antipodal
     sampler run in the camera frame (its normals face the camera) with the approaches of
     `approach_directions` (rotated into C), and a fraction cfg.demonstrated_fraction seeded by
@@ -174,17 +202,27 @@ def sample_candidates(object_W: np.ndarray, X_WC, gripper: GripperGeometry,
     dirs_C = approach_directions(cfg) @ X_CW[:3, :3].T
     seeds = None
     if seeds_W is not None and len(seeds_W[0]):
-        seeds = (np.asarray(seeds_W[0]) @ X_CW[:3, :3].T + X_CW[:3, 3],
-                 np.asarray(seeds_W[1]) @ X_CW[:3, :3].T)
+        seeds = (
+            np.asarray(seeds_W[0]) @ X_CW[:3, :3].T + X_CW[:3, 3],
+            np.asarray(seeds_W[1]) @ X_CW[:3, :3].T,
+        )
     out = []
     # Most raw samples cannot be grasped (the bottom, across a body wider than the jaws open):
     # draw in batches until enough pass or max_batches are spent.
     for _ in range(cfg.max_batches):
         for X_CG, p_C in sample_antipodal_grasps(
-                P_C, cfg.candidates, rng, gripper, approach_jitter_deg=cfg.approach_jitter_deg,
-                grasp_depth=cfg.grasp_depth, clearance=cfg.clearance, approaches=dirs_C,
-                seeds=seeds, seed_fraction=cfg.demonstrated_fraction,
-                seed_radius=cfg.demonstrated_radius):
+            P_C,
+            cfg.candidates,
+            rng,
+            gripper,
+            approach_jitter_deg=cfg.approach_jitter_deg,
+            grasp_depth=cfg.grasp_depth,
+            clearance=cfg.clearance,
+            approaches=dirs_C,
+            seeds=seeds,
+            seed_fraction=cfg.demonstrated_fraction,
+            seed_radius=cfg.demonstrated_radius,
+        ):
             X_WG = X_WC @ X_CG
             # the sampler measures the width on a thin slab at the contact; the pads span more
             if not geometry_problem(X_WG, object_W, gripper, cfg):
@@ -213,8 +251,9 @@ def gripper_boxes(X_WG: np.ndarray, opening: float, g: GripperGeometry) -> list:
     return out
 
 
-def swept_boxes(X_WG: np.ndarray, opening: float, g: GripperGeometry, sweep: float,
-                step: float) -> list:
+def swept_boxes(
+    X_WG: np.ndarray, opening: float, g: GripperGeometry, sweep: float, step: float
+) -> list:
     """The gripper's boxes at the grasp and at every `step` back along the approach, up to
     `sweep` (the pre-grasp line). The approach z_G is an axis of every box, so where a box is
     at least `step` long along it its copies overlap into one box that long plus the sweep:
@@ -251,9 +290,10 @@ def boxes_meet_columns(points: np.ndarray, boxes: list, margin: float = 0.0) -> 
     c = np.array([b[0] for b in boxes], float)
     R = np.array([b[1] for b in boxes], float)
     h = np.array([b[2] for b in boxes], float) + margin
-    reach = np.einsum("bij,bj->bi", np.abs(R[:, :2, :]), h)         # xy half-extents
-    box, idx = np.nonzero(np.all(np.abs(points[None, :, :2] - c[:, None, :2])
-                                 <= reach[:, None, :], axis=2))
+    reach = np.einsum("bij,bj->bi", np.abs(R[:, :2, :]), h)  # xy half-extents
+    box, idx = np.nonzero(
+        np.all(np.abs(points[None, :, :2] - c[:, None, :2]) <= reach[:, None, :], axis=2)
+    )
     if not len(idx):
         return hit
     top, Rb, hb = points[idx], R[box], h[box]
@@ -277,8 +317,9 @@ def lowest_box_z(boxes: list) -> float:
     return float(min(((signs * h) @ R.T + c)[:, 2].min() for c, R, h in boxes))
 
 
-def closing_width(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
-                  cfg: TaskGraspConfig) -> tuple:
+def closing_width(
+    X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry, cfg: TaskGraspConfig
+) -> tuple:
     """(object width between the pads, opening before closing) of a grasp: the extent along
     y_G of the object's points in the pads' slab."""
     local = (object_W - X_WG[:3, 3]) @ X_WG[:3, :3]
@@ -290,8 +331,13 @@ def closing_width(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
     return w, float(min(w + 2 * cfg.clearance, g.max_opening))
 
 
-def contact_width(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
-                  cfg: TaskGraspConfig, band: float = 0.01) -> float:
+def contact_width(
+    X_WG: np.ndarray,
+    object_W: np.ndarray,
+    g: GripperGeometry,
+    cfg: TaskGraspConfig,
+    band: float = 0.01,
+) -> float:
     """Width along y_G of the object's points within `band` of the contact point along the
     approach (the contact lies grasp_depth short of the fingertips)."""
     local = (object_W - X_WG[:3, 3]) @ X_WG[:3, :3]
@@ -303,6 +349,7 @@ def contact_width(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
 @dataclass
 class TaskCandidate:
     """One candidate grasp of the target, in W, with what the planner knows of it."""
+
     X_WG: np.ndarray
     p_W: np.ndarray
     opening: float = 0.0
@@ -316,15 +363,16 @@ class TaskCandidate:
     # Other regions' points in the gripper's swept boxes: {region index: count}.
     obstacles: dict = field(default_factory=dict)
     # Whether the arm reaches the grasp and its pre-grasp (None: not asked).
-    reachable: Optional[bool] = None
+    reachable: bool | None = None
 
     @property
     def n_obstacle_points(self) -> int:
         return int(sum(self.obstacles.values()))
 
 
-def geometry_problem(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
-                     cfg: TaskGraspConfig) -> str:
+def geometry_problem(
+    X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry, cfg: TaskGraspConfig
+) -> str:
     """Why the gripper cannot take the object at X_WG whatever else lies around ("" if it
     can): too wide between the pads; wider between them than at the contact (the jaws would
     meet another part first: a mug's body behind its handle); approach from below; the
@@ -334,8 +382,10 @@ def geometry_problem(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
         return f"object {width:.3f} m wide between the pads"
     near = contact_width(X_WG, object_W, g, cfg)
     if width > near + 2 * cfg.clearance:
-        return (f"the jaws would close on another part first ({width:.3f} m wide between the "
-                f"pads, {near:.3f} m at the contact)")
+        return (
+            f"the jaws would close on another part first ({width:.3f} m wide between the "
+            f"pads, {near:.3f} m at the contact)"
+        )
     if X_WG[2, 2] > 0.2:
         return "approach from below"
     if lowest_box_z(swept_boxes(X_WG, opening, g, cfg.sweep, cfg.sweep_step)) < cfg.table_clearance:
@@ -346,8 +396,13 @@ def geometry_problem(X_WG: np.ndarray, object_W: np.ndarray, g: GripperGeometry,
     return ""
 
 
-def assess_candidate(c: TaskCandidate, seg: Segmentation, object_W: np.ndarray,
-                     g: GripperGeometry, cfg: TaskGraspConfig) -> TaskCandidate:
+def assess_candidate(
+    c: TaskCandidate,
+    seg: Segmentation,
+    object_W: np.ndarray,
+    g: GripperGeometry,
+    cfg: TaskGraspConfig,
+) -> TaskCandidate:
     """Fills opening, validity and obstacles of a candidate (module docstring, 3)."""
     X = c.X_WG
     c.object_width, c.opening = closing_width(X, object_W, g, cfg)
@@ -366,8 +421,9 @@ def assess_candidate(c: TaskCandidate, seg: Segmentation, object_W: np.ndarray,
     return c
 
 
-def gripper_footprint(X_WG: np.ndarray, opening: float, g: GripperGeometry,
-                      cfg: TaskGraspConfig, grid) -> np.ndarray:
+def gripper_footprint(
+    X_WG: np.ndarray, opening: float, g: GripperGeometry, cfg: TaskGraspConfig, grid
+) -> np.ndarray:
     """Grid image (bool) of the swept gripper's boxes seen from above: *BBox of a 6-DoF grasp."""
     xs, ys = grid.pixel_centers()
     pts = np.stack([xs.ravel(), ys.ravel()], axis=1)
@@ -376,11 +432,13 @@ def gripper_footprint(X_WG: np.ndarray, opening: float, g: GripperGeometry,
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
         xy = (corners @ R.T + c)[:, :2]
         import cv2
+
         hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(float)
         # inside the convex polygon: same side of every edge
         e0, e1 = hull, np.roll(hull, -1, axis=0)
-        cross = ((e1[:, 0] - e0[:, 0])[None] * (pts[:, 1:2] - e0[None, :, 1])
-                 - (e1[:, 1] - e0[:, 1])[None] * (pts[:, 0:1] - e0[None, :, 0]))
+        cross = (e1[:, 0] - e0[:, 0])[None] * (pts[:, 1:2] - e0[None, :, 1]) - (
+            e1[:, 1] - e0[:, 1]
+        )[None] * (pts[:, 0:1] - e0[None, :, 0])
         out |= np.all(cross >= 0, axis=1) | np.all(cross <= 0, axis=1)
     return out.reshape(xs.shape)
 
@@ -389,8 +447,9 @@ def gripper_footprint(X_WG: np.ndarray, opening: float, g: GripperGeometry,
 # Suitability.
 
 
-def suitability_threshold(demo, cfg: TaskGraspConfig, symmetry: bool = True,
-                          normalization: str = "minmax", k=None) -> float:
+def suitability_threshold(
+    demo, cfg: TaskGraspConfig, symmetry: bool = True, normalization: str = "minmax", k=None
+) -> float:
     """m_suit above which a grasp is not task-suitable: the demonstrations' leave-one-out
     m_suit (demonstration i against the others, from the demo set's pair metrics, scored as a
     candidate is: over the k best registered of them, all if k is None) at
@@ -420,8 +479,15 @@ class TaskGraspCandidates(LeafSystem):
     (abstract list of CandidateGrasp in C, the grasp metric's input). Seeded: the same view
     gives the same candidates."""
 
-    def __init__(self, gripper: GripperGeometry, width: int, height: int, fov_y_deg: float,
-                 config: TaskGraspConfig = TaskGraspConfig(), demonstrated=None):
+    def __init__(
+        self,
+        gripper: GripperGeometry,
+        width: int,
+        height: int,
+        fov_y_deg: float,
+        config: TaskGraspConfig = TaskGraspConfig(),
+        demonstrated=None,
+    ):
         """demonstrated: (contacts (n, 3), approaches (n, 3)) of the task's demonstrations in
         the object's frame O (demonstrated_grasps), which seed the sampler at the target's
         estimated pose; None: none."""
@@ -432,26 +498,37 @@ class TaskGraspCandidates(LeafSystem):
         self._demonstrated = demonstrated
         self._camera = intrinsics(width, height, fov_y_deg)
         self._seg = self.DeclareAbstractInputPort(
-            name="segmentation", model_value=AbstractValue.Make(Segmentation()))
+            name="segmentation", model_value=AbstractValue.Make(Segmentation())
+        )
         self._te = self.DeclareAbstractInputPort(
-            name="target_estimate", model_value=AbstractValue.Make(TargetEstimate()))
+            name="target_estimate", model_value=AbstractValue.Make(TargetEstimate())
+        )
         self._depth = self.DeclareAbstractInputPort(
-            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F(width, height)))
+            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F(width, height))
+        )
         self._X_WC = self.DeclareAbstractInputPort(
-            name="X_WC", model_value=AbstractValue.Make(RigidTransform()))
+            name="X_WC", model_value=AbstractValue.Make(RigidTransform())
+        )
         self._clouds = self.DeclareAbstractOutputPort(
-            name="point_cloud", alloc=lambda: AbstractValue.Make(np.zeros((0, 3))),
-            calc=weak(self._calc_cloud), prerequisites_of_calc={self.all_input_ports_ticket()})
+            name="point_cloud",
+            alloc=lambda: AbstractValue.Make(np.zeros((0, 3))),
+            calc=weak(self._calc_cloud),
+            prerequisites_of_calc={self.all_input_ports_ticket()},
+        )
         self.DeclareAbstractOutputPort(
-            name="candidate_grasps", alloc=lambda: AbstractValue.Make([]),
+            name="candidate_grasps",
+            alloc=lambda: AbstractValue.Make([]),
             calc=weak(self._calc_candidates),
-            prerequisites_of_calc={self._seg.ticket(), self._te.ticket(), self._X_WC.ticket()})
+            prerequisites_of_calc={self._seg.ticket(), self._te.ticket(), self._X_WC.ticket()},
+        )
         self.DeclareAbstractOutputPort(
-            name="object_pose", alloc=lambda: AbstractValue.Make(np.zeros((0, 4))),
+            name="object_pose",
+            alloc=lambda: AbstractValue.Make(np.zeros((0, 4))),
             calc=weak(self._calc_object_pose),
-            prerequisites_of_calc={self._seg.ticket(), self._te.ticket(), self._X_WC.ticket()})
+            prerequisites_of_calc={self._seg.ticket(), self._te.ticket(), self._X_WC.ticket()},
+        )
 
-    def _estimate(self, context, seg: Segmentation) -> Optional[TargetEstimate]:
+    def _estimate(self, context, seg: Segmentation) -> TargetEstimate | None:
         """The target's shape estimate, None when the segmentation has no target."""
         return self._te.Eval(context) if seg.target_index is not None else None
 
@@ -473,7 +550,9 @@ class TaskGraspCandidates(LeafSystem):
         if te is None or te.X_WO is None:
             output.set_value(np.zeros((0, 4)))
             return
-        output.set_value(np.linalg.inv(as_matrix(self._X_WC.Eval(context))) @ np.asarray(te.X_WO, float))
+        output.set_value(
+            np.linalg.inv(as_matrix(self._X_WC.Eval(context))) @ np.asarray(te.X_WO, float)
+        )
 
     def _calc_candidates(self, context, output):
         seg = self._seg.Eval(context)
@@ -488,8 +567,10 @@ class TaskGraspCandidates(LeafSystem):
         seeds = None
         if self._demonstrated is not None and te.X_WO is not None:
             X_WO = np.asarray(te.X_WO, float)
-            seeds = (self._demonstrated[0] @ X_WO[:3, :3].T + X_WO[:3, 3],
-                     self._demonstrated[1] @ X_WO[:3, :3].T)
+            seeds = (
+                self._demonstrated[0] @ X_WO[:3, :3].T + X_WO[:3, 3],
+                self._demonstrated[1] @ X_WO[:3, :3].T,
+            )
         out = []
         for X_WG, p_W in sample_candidates(obj, X_WC, self._g, self._cfg, rng, seeds):
             out.append(CandidateGrasp(X_CW @ X_WG, X_CW[:3, :3] @ p_W + X_CW[:3, 3]))

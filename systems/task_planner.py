@@ -15,24 +15,29 @@ without any valid candidate, plain NBO plans (top-down grasps of the target's fo
 """
 
 import math
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 from pydrake.math import RigidTransform
 
-from pile_retrieval.systems.grasping import Grasp
-from pile_retrieval.systems.camera import as_matrix
-from pile_retrieval.systems.pick_motion import flipped
-from pile_retrieval.systems.plan_types import PlanDecision, PlannerConfig
-from pile_retrieval.systems.planner import PlannerSystem
-from pile_retrieval.systems.scene import Scene
-from pile_retrieval.systems.nbo import choose_by_tree, nbo_plan
 from pile_retrieval.systems.baseline import pick_for_unseen_target
-from pile_retrieval.systems.plan_types import NboDetails, TaskDetails
+from pile_retrieval.systems.camera import as_matrix
+from pile_retrieval.systems.grasping import Grasp
+from pile_retrieval.systems.nbo import choose_by_tree, nbo_plan
+from pile_retrieval.systems.pick_motion import flipped
+from pile_retrieval.systems.plan_types import NboDetails, PlanDecision, PlannerConfig, TaskDetails
+from pile_retrieval.systems.planner import PlannerSystem
 from pile_retrieval.systems.registration import TargetEstimate
-from pile_retrieval.systems.task_grasping import (TaskCandidate, TaskGraspConfig, assess_candidate,
-                                   gripper_boxes, gripper_footprint, object_cloud)
+from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.table_grid import TableGrid
+from pile_retrieval.systems.task_grasping import (
+    TaskCandidate,
+    TaskGraspConfig,
+    assess_candidate,
+    gripper_boxes,
+    gripper_footprint,
+    object_cloud,
+)
 
 P = "nbo-task"
 
@@ -49,16 +54,33 @@ def excluded(c: TaskCandidate, exclusions) -> bool:
 def as_grasp(c: TaskCandidate, gripper) -> Grasp:
     """The Grasp (pick and place's input) of a candidate; corners: its boxes' footprint."""
     import cv2
+
     X = c.X_WG
     y = X[:3, 1]
-    pts = np.vstack([((np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
-                                 for sz in (-1, 1)]) * h) @ R.T + ctr)[:, :2]
-                     for ctr, R, h in gripper_boxes(X, c.opening, gripper)])
+    pts = np.vstack(
+        [
+            (
+                (np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h)
+                @ R.T
+                + ctr
+            )[:, :2]
+            for ctr, R, h in gripper_boxes(X, c.opening, gripper)
+        ]
+    )
     corners = cv2.boxPoints(cv2.minAreaRect(pts.astype(np.float32))).astype(float)
-    return Grasp(X_WG=RigidTransform(X), width=c.opening, x=float(X[0, 3]), y=float(X[1, 3]),
-                 theta=float(math.atan2(y[1], y[0]) % math.pi), object_width=c.object_width,
-                 response=1.0, obstacle_response=1.0, z_top=float(c.p_W[2]), z_support=0.0,
-                 corners_W=corners)
+    return Grasp(
+        X_WG=RigidTransform(X),
+        width=c.opening,
+        x=float(X[0, 3]),
+        y=float(X[1, 3]),
+        theta=float(math.atan2(y[1], y[0]) % math.pi),
+        object_width=c.object_width,
+        response=1.0,
+        obstacle_response=1.0,
+        z_top=float(c.p_W[2]),
+        z_support=0.0,
+        corners_W=corners,
+    )
 
 
 def object_reference(te: TargetEstimate) -> tuple:
@@ -69,8 +91,12 @@ def object_reference(te: TargetEstimate) -> tuple:
     return c, float(c[2] - P_W[:, 2].min())
 
 
-def mark_suitable(cands: list, threshold: float, at_least: int,
-                  reachable: Callable[[np.ndarray], bool] = lambda X: True) -> None:
+def mark_suitable(
+    cands: list,
+    threshold: float,
+    at_least: int,
+    reachable: Callable[[np.ndarray], bool] = lambda X: True,
+) -> None:
     """Marks the candidates whose m_suit is at most the threshold, and in any case the
     `at_least` most suitable valid ones the arm reaches, as task-suitable; fills
     TaskCandidate.reachable where that needed asking (most suitable first; the planner asks
@@ -94,16 +120,25 @@ def rank(cands: list) -> list:
     return sorted(cands, key=lambda c: (not np.isfinite(c.m_suit), c.m_suit))
 
 
-def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstimate],
-                  cands: list, task: str, threshold: float, config: PlannerConfig,
-                  task_cfg: TaskGraspConfig, gripper,
-                  reachable: Callable[[np.ndarray], bool] = lambda X: True) -> PlanDecision:
+def nbo_task_plan(
+    scene: Scene,
+    target: int | None,
+    te: TargetEstimate | None,
+    cands: list,
+    task: str,
+    threshold: float,
+    config: PlannerConfig,
+    task_cfg: TaskGraspConfig,
+    gripper,
+    reachable: Callable[[np.ndarray], bool] = lambda X: True,
+) -> PlanDecision:
     """The module docstring's rules; `cands` are assessed TaskCandidates with m_suit."""
     details = TaskDetails(name=task, suit_threshold=threshold, candidates=rank(cands))
     method = None if te is None else te.method
     if target is None:
-        return pick_for_unseen_target(P, scene, config, task=details,
-                                      nbo=NboDetails(estimate_method=method))
+        return pick_for_unseen_target(
+            P, scene, config, task=details, nbo=NboDetails(estimate_method=method)
+        )
     supports = scene.below[target]
     for c in cands:
         c.obstacles = {k: n for k, n in c.obstacles.items() if k not in supports}
@@ -112,8 +147,12 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
     note = ""
     if not pool:
         if not valid:
-            return _as_task_decision(nbo_plan(scene, target, te, config),
-                                     f"no valid candidate grasp for {task!r}", details, method)
+            return _as_task_decision(
+                nbo_plan(scene, target, te, config),
+                f"no valid candidate grasp for {task!r}",
+                details,
+                method,
+            )
         pool, note = valid, f" (no valid grasp is suitable for {task!r}: the most suitable)"
     free = task_cfg.max_obstacle_points
 
@@ -121,8 +160,9 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
         """Among suitable grasps the freest, then the most suitable; without a suitable one,
         the most suitable (uncovered first if blocked)."""
         blocked = c.n_obstacle_points > free
-        return ((blocked, c.n_obstacle_points if blocked else 0, c.m_suit) if not note
-                else (c.m_suit,))
+        return (
+            (blocked, c.n_obstacle_points if blocked else 0, c.m_suit) if not note else (c.m_suit,)
+        )
 
     def reaches(c):
         if c.reachable is None:
@@ -130,29 +170,52 @@ def nbo_task_plan(scene: Scene, target: Optional[int], te: Optional[TargetEstima
         return c.reachable
 
     star = next((c for c in sorted(pool, key=order) if reaches(c)), None)
-    if star is None and not note:          # no suitable grasp the arm reaches: the most suitable it does
+    if star is None and not note:  # no suitable grasp the arm reaches: the most suitable it does
         note = f" (no suitable grasp for {task!r} is reachable: the most suitable reachable)"
         star = next((c for c in sorted(valid, key=order) if reaches(c)), None)
     if star is None:
-        return _as_task_decision(nbo_plan(scene, target, te, config),
-                                 f"no reachable candidate grasp for {task!r}", details, method)
+        return _as_task_decision(
+            nbo_plan(scene, target, te, config),
+            f"no reachable candidate grasp for {task!r}",
+            details,
+            method,
+        )
     details.grasp = star
     if star.n_obstacle_points <= free:
         p_WO, h = object_reference(te) if te is not None and len(te.points) else (star.p_W, None)
-        return PlanDecision(planner=P, region_index=target, bag_name=scene.names[target],
-                            grasp=as_grasp(star, gripper), is_target=True, p_WO=p_WO,
-                            place_height=h, reason=f"task grasp free (m_suit {star.m_suit:.2f})"
-                            + note, task=details, nbo=NboDetails(estimate_method=method))
-    weight = gripper_footprint(star.X_WG, star.opening, gripper, task_cfg,
-                               scene.bank.grid).astype(float)
+        return PlanDecision(
+            planner=P,
+            region_index=target,
+            bag_name=scene.names[target],
+            grasp=as_grasp(star, gripper),
+            is_target=True,
+            p_WO=p_WO,
+            place_height=h,
+            reason=f"task grasp free (m_suit {star.m_suit:.2f})" + note,
+            task=details,
+            nbo=NboDetails(estimate_method=method),
+        )
+    weight = gripper_footprint(star.X_WG, star.opening, gripper, task_cfg, scene.bank.grid).astype(
+        float
+    )
     others = [k for k in range(len(scene)) if k != target and k not in supports]
-    return choose_by_tree(P, scene, target, weight, as_grasp(star, gripper),
-                          "*BBox (the task grasp's gripper)" + note, others, config,
-                          estimate_method=method, task=details)
+    return choose_by_tree(
+        P,
+        scene,
+        target,
+        weight,
+        as_grasp(star, gripper),
+        "*BBox (the task grasp's gripper)" + note,
+        others,
+        config,
+        estimate_method=method,
+        task=details,
+    )
 
 
-def _as_task_decision(d: PlanDecision, why: str, details: TaskDetails,
-                      method: Optional[str]) -> PlanDecision:
+def _as_task_decision(
+    d: PlanDecision, why: str, details: TaskDetails, method: str | None
+) -> PlanDecision:
     """NBO's decision `d` as nbo-task's: its reason after `why`, with the task's details."""
     d.planner, d.reason, d.task = P, f"{why}; NBO: {d.reason}", details
     d.nbo = d.nbo or NboDetails()
@@ -162,14 +225,17 @@ def _as_task_decision(d: PlanDecision, why: str, details: TaskDetails,
 
 def ik_reachable(kinematics, approach_height: float, q_seed) -> Callable[[np.ndarray], bool]:
     """X_WG -> whether the arm reaches the grasp and its pre-grasp (either jaw assignment)."""
+
     def check(X_WG: np.ndarray) -> bool:
         for X in (RigidTransform(X_WG), flipped(RigidTransform(X_WG))):
-            pre = RigidTransform(X.rotation(), X.translation()
-                                 - approach_height * X.rotation().matrix()[:, 2])
+            pre = RigidTransform(
+                X.rotation(), X.translation() - approach_height * X.rotation().matrix()[:, 2]
+            )
             q = kinematics.ik(pre, q_seed)
             if q is not None and kinematics.ik(X, q) is not None:
                 return True
         return False
+
     return check
 
 
@@ -178,18 +244,34 @@ class NboTaskPlanner(PlannerSystem):
     "exclusions"): "candidate_grasps" (list of CandidateGrasp, frame C), "scores" (list of
     GraspScore, one per candidate), "X_WC"; output "decision"."""
 
-    def __init__(self, config: PlannerConfig, gripper, task: str, threshold: float,
-                 task_config: TaskGraspConfig, kinematics=None,
-                 approach_height: float = 0.14, q_seed=None, grid: TableGrid = TableGrid()):
+    def __init__(
+        self,
+        config: PlannerConfig,
+        gripper,
+        task: str,
+        threshold: float,
+        task_config: TaskGraspConfig,
+        kinematics=None,
+        approach_height: float = 0.14,
+        q_seed=None,
+        grid: TableGrid = TableGrid(),
+    ):
         """kinematics: a ControllerKinematics to check that the arm reaches a grasp (None:
         every grasp is reachable)."""
         self._task, self._threshold, self._task_cfg = task, float(threshold), task_config
         self._gripper = gripper
-        self._reachable = (ik_reachable(kinematics, approach_height, q_seed)
-                           if kinematics is not None else (lambda X: True))
-        super().__init__("nbo_task_planner", config, gripper, grid,
-                         extra=(("candidate_grasps", []), ("scores", []),
-                                ("X_WC", RigidTransform())))
+        self._reachable = (
+            ik_reachable(kinematics, approach_height, q_seed)
+            if kinematics is not None
+            else (lambda X: True)
+        )
+        super().__init__(
+            "nbo_task_planner",
+            config,
+            gripper,
+            grid,
+            extra=(("candidate_grasps", []), ("scores", []), ("X_WC", RigidTransform())),
+        )
 
     def candidates(self, context, seg, te) -> list:
         """The candidates in W, scored and assessed."""
@@ -214,6 +296,15 @@ class NboTaskPlanner(PlannerSystem):
         t = seg.target_index
         te = self.port("target_estimate").Eval(context) if t is not None else None
         cands = self.candidates(context, seg, te) if t is not None else []
-        return nbo_task_plan(scene, t, te, cands, self._task, self._threshold, self._config,
-                             self._task_cfg, self._gripper, self._reachable)
-
+        return nbo_task_plan(
+            scene,
+            t,
+            te,
+            cands,
+            self._task,
+            self._threshold,
+            self._config,
+            self._task_cfg,
+            self._gripper,
+            self._reachable,
+        )

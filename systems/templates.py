@@ -7,7 +7,6 @@ width, z up, top surface at z = thickness.
 """
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -18,6 +17,7 @@ from pile_retrieval.systems.registration_error import RegistrationError
 @dataclass
 class Template:
     """The target's known shape in its frame B."""
+
     # (N, 3) top-surface points in B (top at z = thickness).
     points: np.ndarray
     # (M, 2) ordered closed outline B(T) in B's xy (no repeated first point).
@@ -39,8 +39,9 @@ def resample_closed(poly: np.ndarray, spacing: float) -> np.ndarray:
     return poly[k] + t[:, None] * seg[k]
 
 
-def template_from_size(size, spacing: float = 0.005, corner_radius: float = 0.0,
-                       surface_spacing: Optional[float] = None) -> Template:
+def template_from_size(
+    size, spacing: float = 0.005, corner_radius: float = 0.0, surface_spacing: float | None = None
+) -> Template:
     """T for a bag (box) of size (length x, width y, thickness z): a grid of top-surface points
     at `surface_spacing` (default `spacing`) plus the outline (a rectangle, optionally with
     rounded corners) at `spacing`, in B. The registration uses the outline only; the surface
@@ -56,8 +57,12 @@ def template_from_size(size, spacing: float = 0.005, corner_radius: float = 0.0,
     if r > 0:
         a = np.linspace(0, 0.5 * np.pi, 9)
         arcs = []
-        for cx, cy, a0 in ((hx, hy, 0.0), (-hx, hy, 0.5 * np.pi), (-hx, -hy, np.pi),
-                           (hx, -hy, 1.5 * np.pi)):
+        for cx, cy, a0 in (
+            (hx, hy, 0.0),
+            (-hx, hy, 0.5 * np.pi),
+            (-hx, -hy, np.pi),
+            (hx, -hy, 1.5 * np.pi),
+        ):
             arcs.append(np.stack([cx + r * np.cos(a0 + a), cy + r * np.sin(a0 + a)], axis=1))
         poly = np.concatenate(arcs)
     else:
@@ -76,11 +81,13 @@ def template_from_size(size, spacing: float = 0.005, corner_radius: float = 0.0,
     return Template(points=points, outline=outline, thickness=float(H))
 
 
-def outline_from_points_xy(xy: np.ndarray, resolution: float, spacing: float,
-                           close_px: int = 1) -> np.ndarray:
+def outline_from_points_xy(
+    xy: np.ndarray, resolution: float, spacing: float, close_px: int = 1
+) -> np.ndarray:
     """Ordered outer outline (M, 2) of a 2D point set: rasterise at `resolution`, close gaps,
     take OpenCV's largest outer contour, resample at `spacing`. Empty if < 3 points."""
     import cv2
+
     xy = np.asarray(xy, dtype=float)
     if len(xy) < 3:
         return np.zeros((0, 2))
@@ -102,23 +109,27 @@ def outline_from_points_xy(xy: np.ndarray, resolution: float, spacing: float,
     return resample_closed(poly, spacing)
 
 
-def template_from_mesh(vertices: np.ndarray, triangles: np.ndarray, spacing: float = 0.005,
-                       X_BM: Optional[np.ndarray] = None) -> Template:
+def template_from_mesh(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    spacing: float = 0.005,
+    X_BM: np.ndarray | None = None,
+) -> Template:
     """T for an object mesh (vertices in its frame M, z up; X_BM an optional 4x4 pose of M in
     B): the surface seen from above (the highest sampled point per `spacing` cell, via Open3D's
     uniform surface sampling) and the outline of its top-down silhouette. B's origin is put at
     the centre of the silhouette's bounding box on the mesh's lowest z."""
     import open3d as o3d
+
     v = np.asarray(vertices, dtype=float)
     f = np.asarray(triangles, dtype=np.int32)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or f.ndim != 2 or f.shape[1] != 3:
         raise RegistrationError("template mesh needs (N, 3) vertices and (F, 3) triangles")
     if X_BM is not None:
         v = v @ np.asarray(X_BM)[:3, :3].T + np.asarray(X_BM)[:3, 3]
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v),
-                                     o3d.utility.Vector3iVector(f))
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f))
     area = mesh.get_surface_area()
-    n = int(np.clip(20 * area / spacing ** 2, 1000, 200000))
+    n = int(np.clip(20 * area / spacing**2, 1000, 200000))
     pts = np.asarray(mesh.sample_points_uniformly(number_of_points=n).points)
     cell = np.floor(pts[:, :2] / spacing).astype(np.int64)
     order = np.lexsort((-pts[:, 2], cell[:, 1], cell[:, 0]))
@@ -131,6 +142,10 @@ def template_from_mesh(vertices: np.ndarray, triangles: np.ndarray, spacing: flo
     centre = np.array([*(0.5 * (lo + hi)), pts[:, 2].min()])
     top = top - centre
     outline = outline - centre[:2]
-    return Template(points=np.concatenate([top, np.column_stack(
-        [outline, np.full(len(outline), top[:, 2].max())])]), outline=outline,
-        thickness=float(top[:, 2].max()))
+    return Template(
+        points=np.concatenate(
+            [top, np.column_stack([outline, np.full(len(outline), top[:, 2].max())])]
+        ),
+        outline=outline,
+        thickness=float(top[:, 2].max()),
+    )

@@ -9,7 +9,7 @@ module's give their meaning); lengths in metres, temperatures in square metres.
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -50,10 +50,17 @@ class OccluderField:
     Treating them as samples would make c jump by up to half the sample spacing at every
     iteration, and the held points would random-walk."""
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, lo: np.ndarray,
-                 hi: np.ndarray, resolution: float):
+    def __init__(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        resolution: float,
+    ):
         import cv2
         from scipy.ndimage import distance_transform_edt
+
         self.res = float(resolution)
         self.lo = np.asarray(lo, float)
         shape = np.maximum(np.ceil((np.asarray(hi) - self.lo) / self.res).astype(int), 1) + 1
@@ -68,8 +75,9 @@ class OccluderField:
             return
         rep = np.full(self.shape, -1, np.int64)
         rep[ij[ok, 0], ij[ok, 1]] = np.nonzero(ok)[0]
-        occ = cv2.morphologyEx((rep >= 0).astype(np.uint8), cv2.MORPH_CLOSE,
-                               np.ones((3, 3), np.uint8)).astype(bool)
+        occ = cv2.morphologyEx(
+            (rep >= 0).astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)
+        ).astype(bool)
         # Nearest occupied cell of every cell (itself when occupied), and the nearest sampled
         # point (for its normal).
         _, (ni, nj) = distance_transform_edt(~occ, return_indices=True)
@@ -100,6 +108,7 @@ class OccluderField:
 def occluder_normals(points: np.ndarray, radius: float = 0.015) -> np.ndarray:
     """Open3D normals of the occluding points, oriented towards +z (the camera is above)."""
     import open3d as o3d
+
     if len(points) < 3:
         return np.tile([0.0, 0.0, 1.0], (len(points), 1))
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
@@ -215,9 +224,15 @@ def _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf, V0=None):
     return Y, b, mod, n_occ, sweeps
 
 
-def correspondence(fV: np.ndarray, X: np.ndarray, T: float, cfg: "RegistrationConfig",
-                   occluders: Optional[OccluderField] = None, iterations: int = 1,
-                   V0: Optional[np.ndarray] = None):
+def correspondence(
+    fV: np.ndarray,
+    X: np.ndarray,
+    T: float,
+    cfg: "RegistrationConfig",
+    occluders: OccluderField | None = None,
+    iterations: int = 1,
+    V0: np.ndarray | None = None,
+):
     """One correspondence step at temperature T, materialised for inspection: returns
     (M (N+1, K+1) with the outlier row and column last, Y (N, 2), mod (N,) bool or None).
     Runs `iterations` warm-started softassigns (as the annealing would at a fixed T). V0: the
@@ -228,9 +243,19 @@ def correspondence(fV: np.ndarray, X: np.ndarray, T: float, cfg: "RegistrationCo
     buf = np.empty((len(fV), len(X)))
     b = np.ones(len(X))
     for _ in range(max(int(iterations), 1)):
-        Y, b, mod, _, _ = _softassign(fV, X, np.ascontiguousarray(-2.0 * X.T),
-                                      np.einsum("ij,ij->i", X, X), X.mean(axis=0), T, cfg,
-                                      occluders, b, buf, V0)
+        Y, b, mod, _, _ = _softassign(
+            fV,
+            X,
+            np.ascontiguousarray(-2.0 * X.T),
+            np.einsum("ij,ij->i", X, X),
+            X.mean(axis=0),
+            T,
+            cfg,
+            occluders,
+            b,
+            buf,
+            V0,
+        )
     k_col, k_row = _outlier_kernels(fV, X, X.mean(axis=0), cfg)
     a = 1.0 / (buf @ b + k_col)
     M = np.zeros((len(fV) + 1, len(X) + 1))
@@ -240,8 +265,9 @@ def correspondence(fV: np.ndarray, X: np.ndarray, T: float, cfg: "RegistrationCo
     return M, Y, mod
 
 
-def tps_rpm(V: np.ndarray, X: np.ndarray, cfg: "RegistrationConfig",
-            occluders: Optional[OccluderField] = None) -> TpsResult:
+def tps_rpm(
+    V: np.ndarray, X: np.ndarray, cfg: "RegistrationConfig", occluders: OccluderField | None = None
+) -> TpsResult:
     """TPS-RPM from movable V (N, 2) to fixed X (K, 2), starting from the identity (V is
     expected to be ICP-aligned already). With `occluders`, Algorithm 3's modification: a row
     whose warped point f(v_a) is nearer an occluding point than any fixed point (d1 > d2) gets
@@ -302,8 +328,7 @@ def _tps_rpm(V, X, cfg, occluders):
         A = RtR + lam2 * E
         rhs_reg = lam2 * dI
         for _ in range(cfg.iterations_per_temperature):
-            Y, b, mod, n_occ, sw = _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf,
-                                               V)
+            Y, b, mod, n_occ, sw = _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf, V)
             sweeps += sw
             # Transformation update (d, w).
             coef = (Pt @ Y) * inv_s[:, None]
@@ -312,5 +337,6 @@ def _tps_rpm(V, X, cfg, occluders):
             fV = Vh @ d + Phiw
             iters += 1
         T *= cfg.anneal_rate
-    return TpsResult(fV=fV, d=d, w=P @ coef, V=V, iterations=iters, sinkhorn_sweeps=sweeps,
-                     n_occluded=n_occ)
+    return TpsResult(
+        fV=fV, d=d, w=P @ coef, V=V, iterations=iters, sinkhorn_sweeps=sweeps, n_occluded=n_occ
+    )

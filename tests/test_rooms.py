@@ -15,13 +15,15 @@ ROOT = Path(__file__).resolve().parent.parent
 ROOMS = ("models", "systems", "truth", "diagrams", "evaluation", "cli", "scripts")
 PACKAGE = "pile_retrieval"
 # room -> rooms it must not import
-FORBIDDEN = {"models": {"systems", "truth", "diagrams", "evaluation", "cli", "scripts"},
-             "systems": {"truth", "diagrams", "evaluation", "cli", "scripts"},
-             "truth": {"diagrams", "evaluation", "cli", "scripts"},
-             "diagrams": {"evaluation", "cli", "scripts"},
-             "evaluation": {"cli", "scripts"},
-             "cli": {"scripts"},
-             "scripts": {"systems", "truth", "diagrams", "evaluation", "models"}}
+FORBIDDEN = {
+    "models": {"systems", "truth", "diagrams", "evaluation", "cli", "scripts"},
+    "systems": {"truth", "diagrams", "evaluation", "cli", "scripts"},
+    "truth": {"diagrams", "evaluation", "cli", "scripts"},
+    "diagrams": {"evaluation", "cli", "scripts"},
+    "evaluation": {"cli", "scripts"},
+    "cli": {"scripts"},
+    "scripts": {"systems", "truth", "diagrams", "evaluation", "models"},
+}
 
 
 def imported_rooms(path: Path) -> dict:
@@ -46,15 +48,23 @@ def imported_rooms(path: Path) -> dict:
 def test_imports_run_one_way(room):
     files = sorted((ROOT / room).rglob("*.py"))
     assert files, f"no Python files under {room}/"
-    bad = [f"{f.relative_to(ROOT)}:{line} imports {r}/"
-           for f in files for r, line in imported_rooms(f).items() if r in FORBIDDEN[room]]
+    bad = [
+        f"{f.relative_to(ROOT)}:{line} imports {r}/"
+        for f in files
+        for r, line in imported_rooms(f).items()
+        if r in FORBIDDEN[room]
+    ]
     assert not bad, "\n".join(bad)
 
 
 def test_every_import_goes_through_the_namespace():
     files = sorted(f for room in ROOMS + ("tests",) for f in (ROOT / room).rglob("*.py"))
-    bad = [f"{f.relative_to(ROOT)}:{line} imports {r} outside {PACKAGE}"
-           for f in files for r, line in _top_level_imports(f).items() if r in ROOMS]
+    bad = [
+        f"{f.relative_to(ROOT)}:{line} imports {r} outside {PACKAGE}"
+        for f in files
+        for r, line in _top_level_imports(f).items()
+        if r in ROOMS
+    ]
     assert not bad, "\n".join(bad)
 
 
@@ -71,8 +81,11 @@ def _top_level_imports(path: Path) -> dict:
 
 
 def test_scripts_do_not_edit_sys_path():
-    bad = [str(f.relative_to(ROOT)) for f in sorted((ROOT / "scripts").glob("*.py"))
-           if "sys.path" in f.read_text()]
+    bad = [
+        str(f.relative_to(ROOT))
+        for f in sorted((ROOT / "scripts").glob("*.py"))
+        if "sys.path" in f.read_text()
+    ]
     assert not bad, bad
 
 

@@ -17,7 +17,6 @@ width, z its thickness); C_k the frame of cell k (its centre).
 """
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
@@ -28,6 +27,7 @@ from pile_retrieval.models.bags import lumped_bag_pose
 @dataclass
 class BagState:
     """One bag as the simulator sees it."""
+
     name: str
     # Length (x), width (y) and thickness (z) of the bag (its spec), m.
     size: np.ndarray
@@ -39,9 +39,9 @@ class BagState:
     speed: float = 0.0
     # FEM bags: the mesh vertices in W, (N, 3); objects: points on their surface in W; None
     # for lumped bags.
-    vertices: Optional[np.ndarray] = None
+    vertices: np.ndarray | None = None
     # Objects: the pose of the object's mesh frame O in W; None for bags.
-    X_WO: Optional[RigidTransform] = None
+    X_WO: RigidTransform | None = None
 
     @property
     def is_object(self) -> bool:
@@ -83,17 +83,18 @@ class BagState:
 @dataclass
 class BagLayout:
     """Where one bag's state is found in the station's outputs."""
+
     name: str
     size: list
     # Lumped: indices into "body_poses" / "body_spatial_velocities" of its cells, along x.
     bodies: list = field(default_factory=list)
     # FEM: its GeometryId in "deformable_positions" and its reference (start) vertices (N, 3).
     geometry_id: object = None
-    reference_vertices: Optional[np.ndarray] = None
+    reference_vertices: np.ndarray | None = None
     # Objects (one body in `bodies`): points on the surface in O (N, 3) and the centre of the
     # box of the mesh's bounds in O (its axes are O's).
-    surface_O: Optional[np.ndarray] = None
-    p_OB: Optional[np.ndarray] = None
+    surface_O: np.ndarray | None = None
+    p_OB: np.ndarray | None = None
 
 
 def box_points_from_above(X_WC, size, spacing: float = 0.004) -> np.ndarray:
@@ -135,10 +136,16 @@ def lumped_state(layout: BagLayout, body_poses, body_velocities=None) -> BagStat
     cell = (L / len(X), W, H)
     speed = 0.0
     if body_velocities is not None:
-        speed = max(float(np.linalg.norm(body_velocities[i].translational()))
-                    for i in layout.bodies)
-    return BagState(layout.name, np.array(layout.size, float), lumped_bag_pose(X, L),
-                    [(x.GetAsMatrix4(), cell) for x in X], speed)
+        speed = max(
+            float(np.linalg.norm(body_velocities[i].translational())) for i in layout.bodies
+        )
+    return BagState(
+        layout.name,
+        np.array(layout.size, float),
+        lumped_bag_pose(X, L),
+        [(x.GetAsMatrix4(), cell) for x in X],
+        speed,
+    )
 
 
 def object_state(layout: BagLayout, body_poses, body_velocities=None) -> BagState:
@@ -148,13 +155,22 @@ def object_state(layout: BagLayout, body_poses, body_velocities=None) -> BagStat
     X = X_WO.GetAsMatrix4()
     speed = 0.0
     if body_velocities is not None:
-        speed = float(np.linalg.norm(body_velocities[i].translational())
-                      + np.linalg.norm(body_velocities[i].rotational())
-                      * np.max(np.linalg.norm(layout.surface_O - layout.p_OB, axis=1)))
+        speed = float(
+            np.linalg.norm(body_velocities[i].translational())
+            + np.linalg.norm(body_velocities[i].rotational())
+            * np.max(np.linalg.norm(layout.surface_O - layout.p_OB, axis=1))
+        )
     X_WB = X_WO.multiply(RigidTransform(np.asarray(layout.p_OB, float)))
     size = tuple(float(v) for v in layout.size)
-    return BagState(layout.name, np.array(size), X_WB, [(X_WB.GetAsMatrix4(), size)], speed,
-                    layout.surface_O @ X[:3, :3].T + X[:3, 3], X_WO)
+    return BagState(
+        layout.name,
+        np.array(size),
+        X_WB,
+        [(X_WB.GetAsMatrix4(), size)],
+        speed,
+        layout.surface_O @ X[:3, :3].T + X[:3, 3],
+        X_WO,
+    )
 
 
 def _box_axes(p0: np.ndarray) -> np.ndarray:
@@ -182,12 +198,19 @@ def fem_state(layout: BagLayout, vertices: np.ndarray, speed: float = float("nan
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
     R = Vt.T @ D @ U.T  # rotation taking the reference mesh to the current one
     X_WB = RigidTransform(RotationMatrix(R @ _box_axes(p0)), c)
-    return BagState(layout.name, np.array(layout.size, float), X_WB,
-                    [(X_WB.GetAsMatrix4(), tuple(float(v) for v in layout.size))], speed, p)
+    return BagState(
+        layout.name,
+        np.array(layout.size, float),
+        X_WB,
+        [(X_WB.GetAsMatrix4(), tuple(float(v) for v in layout.size))],
+        speed,
+        p,
+    )
 
 
-def bag_states(layouts: list, body_poses=None, body_velocities=None,
-               deformable_positions=None) -> dict:
+def bag_states(
+    layouts: list, body_poses=None, body_velocities=None, deformable_positions=None
+) -> dict:
     """name -> BagState for every bag, from the station's "body_poses",
     "body_spatial_velocities" and "deformable_positions" (a GeometryConfigurationVector)."""
     out = {}
@@ -202,15 +225,19 @@ def bag_states(layouts: list, body_poses=None, body_velocities=None,
     return out
 
 
-def object_layout(name: str, body_index: int, spec, n_points: int = 1500,
-                  seed: int = 0) -> BagLayout:
+def object_layout(
+    name: str, body_index: int, spec, n_points: int = 1500, seed: int = 0
+) -> BagLayout:
     """The BagLayout of a household object (models/household.ObjectSpec): points spread
     uniformly over its mesh's surface (Open3D, seeded) and the box of the mesh's bounds."""
     import open3d as o3d
+
     from pile_retrieval.models.meshes import read_mesh
+
     V, F = read_mesh(spec.mesh)
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
-                                     o3d.utility.Vector3iVector(F.astype(np.int32)))
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F.astype(np.int32))
+    )
     o3d.utility.random.seed(seed)
     pts = np.asarray(mesh.sample_points_uniformly(n_points).points, float)
     lo, hi = V.min(axis=0), V.max(axis=0)
@@ -221,6 +248,7 @@ def layouts_of(handles) -> list:
     """The BagLayout of every bag, then every object, of a built station
     (diagrams.station.StationHandles)."""
     from pydrake.multibody.tree import DeformableBodyIndex  # noqa: F401 (FEM only)
+
     out = []
     model = handles.plant.deformable_model()
     for spec in handles.scenario.bags:
@@ -231,11 +259,23 @@ def layouts_of(handles) -> list:
             body_id = handles.bag_deformables[spec.name]
             body = model.GetBody(body_id)
             ref = np.asarray(body.reference_positions(), float)
-            out.append(BagLayout(spec.name, list(spec.size), [], model.GetGeometryId(body_id),
-                                 ref.T if ref.ndim == 2 else ref.reshape(-1, 3)))
+            out.append(
+                BagLayout(
+                    spec.name,
+                    list(spec.size),
+                    [],
+                    model.GetGeometryId(body_id),
+                    ref.T if ref.ndim == 2 else ref.reshape(-1, 3),
+                )
+            )
     for o in handles.scenario.objects:
-        out.append(object_layout(o.name, int(handles.object_bodies[o.name].index()),
-                                 handles.scenario.object_spec(o.name)))
+        out.append(
+            object_layout(
+                o.name,
+                int(handles.object_bodies[o.name].index()),
+                handles.scenario.object_spec(o.name),
+            )
+        )
     return out
 
 
@@ -243,6 +283,7 @@ def flat_bag(name: str, x: float, y: float, yaw: float, top_z: float, size) -> B
     """A straight one-cell bag lying flat: centre (x, y), long axis at `yaw` (rad) from W's x,
     top face at top_z; for hand-built piles (tests, benchmarks)."""
     from pydrake.math import RollPitchYaw
+
     size = tuple(float(v) for v in size)
     X = RigidTransform(RollPitchYaw(0.0, 0.0, yaw), [x, y, top_z - size[2] / 2])
     return BagState(name, np.array(size), X, [(X.GetAsMatrix4(), size)])

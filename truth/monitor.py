@@ -28,7 +28,6 @@ from pile_retrieval.systems.supervisor import TargetCheck
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import bag_states
 
-
 # How often FEM bags' vertex positions are sampled for their speed, s.
 SPEED_PERIOD = 0.05
 
@@ -46,39 +45,56 @@ class PileMonitor(LeafSystem):
         self._place = [float(v) for v in place]
         self._fem = any(not lay.bodies for lay in self._layouts)
         self._poses = self.DeclareAbstractInputPort(
-            name="body_poses", model_value=AbstractValue.Make([RigidTransform()]))
+            name="body_poses", model_value=AbstractValue.Make([RigidTransform()])
+        )
         self._velocities = self.DeclareAbstractInputPort(
-            name="body_spatial_velocities",
-            model_value=AbstractValue.Make([SpatialVelocity()]))
+            name="body_spatial_velocities", model_value=AbstractValue.Make([SpatialVelocity()])
+        )
         from pydrake.geometry import GeometryConfigurationVector, QueryObject
+
         self._deformable = self.DeclareAbstractInputPort(
             name="deformable_positions",
-            model_value=AbstractValue.Make(GeometryConfigurationVector()))
+            model_value=AbstractValue.Make(GeometryConfigurationVector()),
+        )
         self._query = self.DeclareAbstractInputPort(
-            name="query_object", model_value=AbstractValue.Make(QueryObject()))
+            name="query_object", model_value=AbstractValue.Make(QueryObject())
+        )
         if self._fem:
             self._samples = self.DeclareAbstractState(AbstractValue.Make({}))
-            self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=SPEED_PERIOD,
-                                                        offset_sec=0.0, update=self._sample)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(
+                period_sec=SPEED_PERIOD, offset_sec=0.0, update=self._sample
+            )
         self._bags = self.DeclareAbstractOutputPort(
-            name="bags", alloc=lambda: AbstractValue.Make({}), calc=weak(self._calc_bags),
-            prerequisites_of_calc={self._poses.ticket(), self._velocities.ticket(),
-                                   self._deformable.ticket()})
+            name="bags",
+            alloc=lambda: AbstractValue.Make({}),
+            calc=weak(self._calc_bags),
+            prerequisites_of_calc={
+                self._poses.ticket(),
+                self._velocities.ticket(),
+                self._deformable.ticket(),
+            },
+        )
         self._on_top = self.DeclareAbstractOutputPort(
-            name="on_top", alloc=lambda: AbstractValue.Make(set()), calc=weak(self._calc_relation),
-            prerequisites_of_calc={self._bags.cache_entry().ticket(), self._query.ticket()})
+            name="on_top",
+            alloc=lambda: AbstractValue.Make(set()),
+            calc=weak(self._calc_relation),
+            prerequisites_of_calc={self._bags.cache_entry().ticket(), self._query.ticket()},
+        )
         self.DeclareAbstractOutputPort(
-            name="target_check", alloc=lambda: AbstractValue.Make(TargetCheck()),
-            calc=weak(self._calc_target), prerequisites_of_calc={self._bags.cache_entry().ticket()})
+            name="target_check",
+            alloc=lambda: AbstractValue.Make(TargetCheck()),
+            calc=weak(self._calc_target),
+            prerequisites_of_calc={self._bags.cache_entry().ticket()},
+        )
 
     def _calc_bags(self, context, output):
         deformable = self._deformable.Eval(context) if self._fem else None
-        velocities = self._velocities.Eval(context) if self._velocities.HasValue(context) \
-            else None
+        velocities = self._velocities.Eval(context) if self._velocities.HasValue(context) else None
         bags = bag_states(self._layouts, self._poses.Eval(context), velocities, deformable)
         if self._fem:
-            for name, (_, _, speed) in context.get_abstract_state(
-                    self._samples).get_value().items():
+            for name, (_, _, speed) in (
+                context.get_abstract_state(self._samples).get_value().items()
+            ):
                 bags[name].speed = speed
         output.set_value(bags)
 
@@ -106,5 +122,6 @@ class PileMonitor(LeafSystem):
 
     def _calc_target(self, context, output):
         t = self._bags.Eval(context)[self._target]
-        output.set_value(TargetCheck(at_place=relations.at_place(t, self._place),
-                                     at_rest=relations.at_rest(t)))
+        output.set_value(
+            TargetCheck(at_place=relations.at_place(t, self._place), at_rest=relations.at_rest(t))
+        )

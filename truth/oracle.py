@@ -19,22 +19,27 @@ grasps frees the target, a second search allows the planners' last resort (remov
 """
 
 from collections import deque
-from typing import Optional
 
 import numpy as np
+
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems.grasp_filters import GraspFilterBank
 from pile_retrieval.systems.grasping import reduce_to_height, reduce_to_image
-from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.plan_types import Exclusions, PlanDecision, PlannerConfig, TruthDetails
 from pile_retrieval.systems.planner import PlannerPorts, planner_bank
 from pile_retrieval.systems.scene import Scene, bag_ends, reference_point
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations
 
 
-def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank,
-               exclusions: Optional[Exclusions] = None) -> Scene:
+def pile_scene(
+    bags: dict,
+    relation: set,
+    target: str,
+    bank: GraspFilterBank,
+    exclusions: Exclusions | None = None,
+) -> Scene:
     """The Scene of the bags still in the pile (and the target), in a fixed order (the
     target's index is names.index(target)), with the supervisor's exclusions."""
     names = [n for n in sorted(bags) if n == target or relations.in_pile(bags[n])]
@@ -49,8 +54,9 @@ def pile_scene(bags: dict, relation: set, target: str, bank: GraspFilterBank,
     for upper, lower in relation:
         if upper in idx and lower in idx:
             graph[idx[lower]].append(idx[upper])
-    return Scene(bank, occ, height, [o.sum() for o in occ], graph, names, exclusions,
-                 names.index(target))
+    return Scene(
+        bank, occ, height, [o.sum() for o in occ], graph, names, exclusions, names.index(target)
+    )
 
 
 def removal_grasp(scene: Scene, b: int, removed=frozenset(), give_way: bool = False):
@@ -64,8 +70,9 @@ def removal_grasp(scene: Scene, b: int, removed=frozenset(), give_way: bool = Fa
     return scene.least_obstructed(b, removed, give_way=True)
 
 
-def oracle_removals(scene: Scene, target: int, max_states: int = 20000,
-                    give_way: bool = False) -> Optional[list]:
+def oracle_removals(
+    scene: Scene, target: int, max_states: int = 20000, give_way: bool = False
+) -> list | None:
     """Fewest removals after which the target has a valid grasp (VALIDGRASPOBST on its true
     footprint): BFS over removal sets; a bag can be removed when it has a valid grasp itself
     (VALIDGRASPOBST, with the bags left on top of it counting as obstacles), as NBO's "first
@@ -74,6 +81,7 @@ def oracle_removals(scene: Scene, target: int, max_states: int = 20000,
     With `give_way`, the search for when there is no such sequence (tight neighbours, as the
     planners' last resort has it): a bag with no valid grasp but nothing left on it may also
     be taken by its least obstructed grasp (removal_grasp)."""
+
     def grasp(b, removed):
         return removal_grasp(scene, b, removed, give_way)
 
@@ -101,9 +109,15 @@ def oracle_removals(scene: Scene, target: int, max_states: int = 20000,
     return None
 
 
-def oracle_plan(bags: dict, relation: set, target: str, bank: GraspFilterBank,
-                seg: Optional[Segmentation] = None, config: PlannerConfig = PlannerConfig(),
-                exclusions: Optional[Exclusions] = None) -> PlanDecision:
+def oracle_plan(
+    bags: dict,
+    relation: set,
+    target: str,
+    bank: GraspFilterBank,
+    seg: Segmentation | None = None,
+    config: PlannerConfig = PlannerConfig(),
+    exclusions: Exclusions | None = None,
+) -> PlanDecision:
     """The first removal of a shortest sequence, with its grasp on the true footprints; the
     region index is the segmentation region that covers most of that bag's footprint."""
     P = "oracle"
@@ -114,41 +128,68 @@ def oracle_plan(bags: dict, relation: set, target: str, bank: GraspFilterBank,
     if give_way:
         seq = oracle_removals(scene, t, config.max_oracle_states, give_way=True)
     if seq is None:
-        return PlanDecision(planner=P, reason="no removal sequence makes the target graspable, "
-                            "not even with the neighbours giving way")
+        return PlanDecision(
+            planner=P,
+            reason="no removal sequence makes the target graspable, "
+            "not even with the neighbours giving way",
+        )
     names = [scene.names[k] for k in seq]
     first = seq[0] if seq else t
     grasp = removal_grasp(scene, first, give_way=give_way)
     region = None
     if seg is not None and seg.regions:
-        cover = [(scene.occ[first] & reduce_to_image(r.points, bank.grid)).sum()
-                 for r in seg.regions]
+        cover = [
+            (scene.occ[first] & reduce_to_image(r.points, bank.grid)).sum() for r in seg.regions
+        ]
         if max(cover) > 0:
             region = int(np.argmax(cover))
-    why = ("target graspable" if not seq else
-           f"first of a shortest removal sequence {names} ({len(seq)} removals)")
+    why = (
+        "target graspable"
+        if not seq
+        else f"first of a shortest removal sequence {names} ({len(seq)} removals)"
+    )
     if give_way:
-        why += ("; no sequence of valid grasps: with least obstructed grasps, the neighbours "
-                f"giving way (this one's obstacle response {grasp.obstacle_response:.2f})")
-    return PlanDecision(planner=P, region_index=region, bag_name=scene.names[first],
-                        is_target=(first == t), grasp=grasp, reason=why,
-                        truth=TruthDetails(removals=names, min_removals=len(seq)),
-                        p_WO=reference_point(scene, first, grasp),
-                        ends_W=bag_ends(scene, first, grasp))
+        why += (
+            "; no sequence of valid grasps: with least obstructed grasps, the neighbours "
+            f"giving way (this one's obstacle response {grasp.obstacle_response:.2f})"
+        )
+    return PlanDecision(
+        planner=P,
+        region_index=region,
+        bag_name=scene.names[first],
+        is_target=(first == t),
+        grasp=grasp,
+        reason=why,
+        truth=TruthDetails(removals=names, min_removals=len(seq)),
+        p_WO=reference_point(scene, first, grasp),
+        ends_W=bag_ends(scene, first, grasp),
+    )
 
 
 class OraclePlanner(PlannerPorts):
     """The oracle as a planner system (see the module docstring for its ports)."""
 
-    def __init__(self, target: str, config: PlannerConfig, gripper: GripperGeometry,
-                 grid: TableGrid = TableGrid()):
+    def __init__(
+        self,
+        target: str,
+        config: PlannerConfig,
+        gripper: GripperGeometry,
+        grid: TableGrid = TableGrid(),
+    ):
         self._target = target
         self._config = config
         self._bank = planner_bank(config, gripper, grid)
-        super().__init__("oracle_planner", (("bags", {}), ("on_top", set()), "segmentation",
-                                            "exclusions"))
+        super().__init__(
+            "oracle_planner", (("bags", {}), ("on_top", set()), "segmentation", "exclusions")
+        )
 
     def plan(self, context) -> PlanDecision:
-        return oracle_plan(self.port("bags").Eval(context), self.port("on_top").Eval(context),
-                           self._target, self._bank, self.optional(context, "segmentation"),
-                           self._config, self.optional(context, "exclusions"))
+        return oracle_plan(
+            self.port("bags").Eval(context),
+            self.port("on_top").Eval(context),
+            self._target,
+            self._bank,
+            self.optional(context, "segmentation"),
+            self._config,
+            self.optional(context, "exclusions"),
+        )

@@ -84,8 +84,8 @@ def stacked_area(cells_a: list, cells_b: list, cell: float = 0.002) -> tuple:
                 continue
             xy = lo + np.stack([cols, rows], 1) * cell
             above = _mid_height(Xa, xy) > _mid_height(Xb, xy)
-            up += above.sum() * cell ** 2
-            down += (~above).sum() * cell ** 2
+            up += above.sum() * cell**2
+            down += (~above).sum() * cell**2
     return up, down
 
 
@@ -94,6 +94,7 @@ def geometry_bag_map(handles) -> dict:
     (diagrams.station.StationHandles): the rigid cells' spheres, the FEM bags' meshes and the
     objects' convex pieces (by object name)."""
     from pydrake.geometry import Role
+
     plant = handles.plant
     by_instance = {int(mi): name for name, mi in handles.bag_instances.items()}
     by_instance.update({int(mi): name for name, mi in handles.object_instances.items()})
@@ -133,7 +134,7 @@ def on_top(bags: dict, contacts: dict, pairs=None, min_area: float = MIN_STACK_A
     out = set()
     names = sorted(bags)
     if pairs is None:
-        pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+        pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
     for a, b in sorted(tuple(sorted(p)) for p in pairs):
         up, down = stacked_area(bags[a].cells, bags[b].cells)
         if max(up, down) >= min_area:
@@ -184,8 +185,10 @@ def in_drop_bin(bag, drop) -> bool:
 
 def at_place(bag, place) -> bool:
     p = bag.p_WO
-    return bool(math.hypot(p[0] - place[0], p[1] - place[1]) <= PLACE_TOLERANCE
-                and bag.bottom_z <= PLACE_MAX_BOTTOM)
+    return bool(
+        math.hypot(p[0] - place[0], p[1] - place[1]) <= PLACE_TOLERANCE
+        and bag.bottom_z <= PLACE_MAX_BOTTOM
+    )
 
 
 def at_rest(bag) -> bool:

@@ -26,6 +26,7 @@ from pile_retrieval.truth.relations import stacked_area
 @dataclass
 class FrameScore:
     """Scores of one segmented frame against ground truth."""
+
     # Mean over the scored bags (visible fraction >= min_visible_fraction) of the IoU of each
     # bag's visible mask with its matched region (0 when unmatched); None without scored bags.
     mean_iou: float = None
@@ -79,8 +80,10 @@ def overlap_counts(region_image: np.ndarray, n_regions: int, masks: list) -> tup
     for b, m in enumerate(masks):
         bag_index[np.asarray(m).ravel()] = b
     sel = ri >= 0
-    joint = np.bincount(ri[sel].astype(np.int64) * (len(masks) + 1) + bag_index[sel],
-                        minlength=n_regions * (len(masks) + 1))
+    joint = np.bincount(
+        ri[sel].astype(np.int64) * (len(masks) + 1) + bag_index[sel],
+        minlength=n_regions * (len(masks) + 1),
+    )
     joint = joint[: n_regions * (len(masks) + 1)].reshape(n_regions, len(masks) + 1)
     inter = joint[:, : len(masks)]
     region_px = joint.sum(axis=1)
@@ -101,8 +104,7 @@ def hungarian(iou: np.ndarray) -> list:
     return [(int(r), int(b)) for r, b in zip(rows, cols) if iou[r, b] > 0]
 
 
-def over_under(inter: np.ndarray, bag_px: np.ndarray, frac: float = 0.15,
-               min_px: int = 1) -> tuple:
+def over_under(inter: np.ndarray, bag_px: np.ndarray, frac: float = 0.15, min_px: int = 1) -> tuple:
     """(over, under) boolean arrays over bags. A region 'covers' a bag when it holds at least
     `frac` of the bag's visible pixels. Over-segmented: covered by >= 2 regions. Under-segmented:
     covered by a region that also covers another bag. Bags with fewer than min_px visible pixels
@@ -126,7 +128,7 @@ def touching_pairs(masks: dict, dilate_px: int = 3, min_px: int = 1) -> set:
     dil = {n: cv2.dilate(masks[n].astype(np.uint8), k) > 0 for n in names}
     out = set()
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             if (dil[a] & masks[b]).any():
                 out.add(frozenset((a, b)))
     return out
@@ -145,8 +147,9 @@ def silhouette(hulls_W: list, X_WC, width: int, height: int, fx, fy, cx, cy) -> 
     return mask > 0
 
 
-def regions_to_bags(region_image: np.ndarray, n_regions: int, label_image: np.ndarray,
-                    bag_labels: dict) -> list:
+def regions_to_bags(
+    region_image: np.ndarray, n_regions: int, label_image: np.ndarray, bag_labels: dict
+) -> list:
     """For every region, (bag name, fraction of its pixels showing that bag) from the camera's
     label image; (None, 0.0) for a region on no bag."""
     masks = bag_masks(label_image, bag_labels)
@@ -162,10 +165,18 @@ def regions_to_bags(region_image: np.ndarray, n_regions: int, label_image: np.nd
     return out
 
 
-def score_frame(seg, masks: dict, full_px: dict, target: str, true_pairs: set,
-                min_visible_fraction: float = 0.2, match_min_iou: float = 0.3,
-                cover_frac: float = 0.15, dilate_px: int = 3,
-                min_pair_px: int = 150) -> FrameScore:
+def score_frame(
+    seg,
+    masks: dict,
+    full_px: dict,
+    target: str,
+    true_pairs: set,
+    min_visible_fraction: float = 0.2,
+    match_min_iou: float = 0.3,
+    cover_frac: float = 0.15,
+    dilate_px: int = 3,
+    min_pair_px: int = 150,
+) -> FrameScore:
     """Scores a Segmentation (systems.segmentation_types) against the bags' visible masks.
 
     masks: name -> visible mask; full_px: name -> pixel count of the bag's full silhouette;
@@ -174,8 +185,11 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_pairs: set,
     bags with fewer visible pixels are not counted as over- or under-segmented either."""
     names = list(masks)
     n_reg = len(seg.regions)
-    region_image = seg.region_image if seg.region_image is not None else \
-        np.full(next(iter(masks.values())).shape, -1, np.int32)
+    region_image = (
+        seg.region_image
+        if seg.region_image is not None
+        else np.full(next(iter(masks.values())).shape, -1, np.int32)
+    )
     inter, region_px, bag_px = overlap_counts(region_image, n_reg, [masks[n] for n in names])
     iou = iou_matrix(inter, region_px, bag_px)
     pairs = hungarian(iou)
@@ -184,14 +198,21 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_pairs: set,
     for r, b in pairs:
         match[names[b]] = r
         bag_iou[names[b]] = float(iou[r, b])
-    vis = {n: (float(bag_px[i]) / full_px[n] if full_px.get(n) else 0.0)
-           for i, n in enumerate(names)}
+    vis = {
+        n: (float(bag_px[i]) / full_px[n] if full_px.get(n) else 0.0) for i, n in enumerate(names)
+    }
     vis = {n: min(v, 1.0) for n, v in vis.items()}
     scored = [n for n in names if vis[n] >= min_visible_fraction]
     over, under = over_under(inter, bag_px, cover_frac, min_pair_px)
-    out = FrameScore(mean_iou=float(np.mean([bag_iou[n] for n in scored])) if scored else None,
-                     over=int(over.sum()), under=int(under.sum()), iou=bag_iou, match=match,
-                     visible_fraction=vis, target_visible_fraction=vis.get(target, 0.0))
+    out = FrameScore(
+        mean_iou=float(np.mean([bag_iou[n] for n in scored])) if scored else None,
+        over=int(over.sum()),
+        under=int(under.sum()),
+        iou=bag_iou,
+        match=match,
+        visible_fraction=vis,
+        target_visible_fraction=vis.get(target, 0.0),
+    )
     region_bag = {r: names[b] for r, b in pairs if iou[r, b] >= match_min_iou}
     if seg.target_index is not None:
         got = region_bag.get(seg.target_index)
@@ -218,11 +239,19 @@ def score_frame(seg, masks: dict, full_px: dict, target: str, true_pairs: set,
 
 
 # Causes of on-top errors, in the order on_top_errors tries them.
-MISSED_CAUSES = ("a bag without a matched region", "regions not adjacent",
-                 "level within on_top_min_dz", "ordered the other way")
-FALSE_CAUSES = ("a region matched to no bag", "truth has the other order",
-                "a pair the camera cannot judge", "footprints overlap under MIN_STACK_AREA",
-                "footprints do not overlap")
+MISSED_CAUSES = (
+    "a bag without a matched region",
+    "regions not adjacent",
+    "level within on_top_min_dz",
+    "ordered the other way",
+)
+FALSE_CAUSES = (
+    "a region matched to no bag",
+    "truth has the other order",
+    "a pair the camera cannot judge",
+    "footprints overlap under MIN_STACK_AREA",
+    "footprints do not overlap",
+)
 
 
 def on_top_errors(score: FrameScore, compared: dict, bags: dict) -> dict:

@@ -18,8 +18,7 @@ import numpy as np
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems.grasp_filters import GraspConfig
 from pile_retrieval.systems.grasping import Grasp, X_WG_top_down
-from pile_retrieval.systems.plan_types import PlanDecision
-from pile_retrieval.systems.plan_types import TruthDetails
+from pile_retrieval.systems.plan_types import PlanDecision, TruthDetails
 from pile_retrieval.systems.planner import PlannerPorts
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import BagState
@@ -35,13 +34,28 @@ def bag_grasp(bag: BagState, gripper: GripperGeometry, config: GraspConfig) -> G
     p = bag.p_WO
     z = bag.bottom_z + config.tip_clearance + gripper.tip_offset
     width = min(float(bag.size[1]) + 2 * config.clearance, gripper.max_opening)
-    return Grasp(X_WG=X_WG_top_down(float(p[0]), float(p[1]), z, theta), width=width,
-                 x=float(p[0]), y=float(p[1]), theta=theta, object_width=float(bag.size[1]),
-                 response=1.0, obstacle_response=1.0, z_top=bag.top_z, z_support=0.0)
+    return Grasp(
+        X_WG=X_WG_top_down(float(p[0]), float(p[1]), z, theta),
+        width=width,
+        x=float(p[0]),
+        y=float(p[1]),
+        theta=theta,
+        object_width=float(bag.size[1]),
+        response=1.0,
+        obstacle_response=1.0,
+        z_top=bag.top_z,
+        z_support=0.0,
+    )
 
 
-def scripted_plan(bags: dict, relation: set, target: str, remove: list,
-                  gripper: GripperGeometry, config: GraspConfig) -> PlanDecision:
+def scripted_plan(
+    bags: dict,
+    relation: set,
+    target: str,
+    remove: list,
+    gripper: GripperGeometry,
+    config: GraspConfig,
+) -> PlanDecision:
     """The next bag of `remove` still in the pile, else (remove empty) the first bag that
     blocks the target, else the target."""
     if remove:
@@ -54,22 +68,33 @@ def scripted_plan(bags: dict, relation: set, target: str, remove: list,
         why = "removals done" if remove else "the target is uncovered"
     name = queue[0] if queue else target
     bag = bags[name]
-    return PlanDecision(planner="scripted", bag_name=name, is_target=not queue,
-                        grasp=bag_grasp(bag, gripper, config), reason=why,
-                        p_WO=np.asarray(bag.p_WO, float),
-                        truth=TruthDetails(removals=list(queue)))
+    return PlanDecision(
+        planner="scripted",
+        bag_name=name,
+        is_target=not queue,
+        grasp=bag_grasp(bag, gripper, config),
+        reason=why,
+        p_WO=np.asarray(bag.p_WO, float),
+        truth=TruthDetails(removals=list(queue)),
+    )
 
 
 class ScriptedPlanner(PlannerPorts):
     """The scripted planner as a system (see the module docstring for its ports)."""
 
-    def __init__(self, target: str, remove: list, gripper: GripperGeometry,
-                 config: GraspConfig = GraspConfig()):
+    def __init__(
+        self,
+        target: str,
+        remove: list,
+        gripper: GripperGeometry,
+        config: GraspConfig = GraspConfig(),
+    ):
         self._args = (target, list(remove), gripper, config)
         super().__init__("scripted_planner", (("bags", {}), ("on_top", set())))
 
     def plan(self, context) -> PlanDecision:
         target, remove, gripper, config = self._args
         on_top = self.port("on_top").Eval(context) if not remove else set()
-        return scripted_plan(self.port("bags").Eval(context), on_top, target, remove,
-                             gripper, config)
+        return scripted_plan(
+            self.port("bags").Eval(context), on_top, target, remove, gripper, config
+        )

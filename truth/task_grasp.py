@@ -42,8 +42,12 @@ class TaskGraspRecord:
 
 def in_part(p_O: np.ndarray, part, tolerance: float = PART_TOLERANCE) -> bool:
     """Whether a point (O) lies in a PartBox (models/household.py) grown by tolerance."""
-    return bool(np.all(np.abs(np.asarray(p_O) - np.asarray(part.center))
-                       <= 0.5 * np.asarray(part.size) + tolerance))
+    return bool(
+        np.all(
+            np.abs(np.asarray(p_O) - np.asarray(part.center))
+            <= 0.5 * np.asarray(part.size) + tolerance
+        )
+    )
 
 
 def pad_contacts(contacts: ContactResults, pads: set, target: set) -> list:
@@ -65,8 +69,14 @@ def pad_contacts(contacts: ContactResults, pads: set, target: set) -> list:
 class TaskGraspJudge(LeafSystem):
     """Inputs "contact_results", "body_poses" (the station's); output "task_grasp"."""
 
-    def __init__(self, part, target_body_index: int, surface_O: np.ndarray,
-                 pad_geometries: dict, target_geometries: set):
+    def __init__(
+        self,
+        part,
+        target_body_index: int,
+        surface_O: np.ndarray,
+        pad_geometries: dict,
+        target_geometries: set,
+    ):
         """part: the task's PartBox (O); the target's body index (into "body_poses"), points
         on its surface (O) and its collision GeometryIds; pad_geometries: {GeometryId: pad}."""
         super().__init__()
@@ -77,14 +87,19 @@ class TaskGraspJudge(LeafSystem):
         self._pads = dict(pad_geometries)
         self._target = set(target_geometries)
         self._contacts = self.DeclareAbstractInputPort(
-            name="contact_results", model_value=AbstractValue.Make(ContactResults()))
+            name="contact_results", model_value=AbstractValue.Make(ContactResults())
+        )
         self._poses = self.DeclareAbstractInputPort(
-            name="body_poses", model_value=AbstractValue.Make([RigidTransform()]))
+            name="body_poses", model_value=AbstractValue.Make([RigidTransform()])
+        )
         self._state = self.DeclareAbstractState(AbstractValue.Make(TaskGraspRecord()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(SAMPLE_PERIOD, 0.0, self._sample)
         self.DeclareAbstractOutputPort(
-            name="task_grasp", alloc=lambda: AbstractValue.Make(TaskGraspRecord()),
-            calc=weak(self._calc), prerequisites_of_calc={self.abstract_state_ticket(self._state)})
+            name="task_grasp",
+            alloc=lambda: AbstractValue.Make(TaskGraspRecord()),
+            calc=weak(self._calc),
+            prerequisites_of_calc={self.abstract_state_ticket(self._state)},
+        )
 
     def _calc(self, context, output):
         output.set_value(context.get_abstract_state(self._state).get_value())
@@ -99,6 +114,9 @@ class TaskGraspJudge(LeafSystem):
             return  # held, but not carried: still on the table (or on the pile)
         old = context.get_abstract_state(self._state).get_value()
         p_O = X_WO.inverse().multiply(np.mean([p for _, p in found], axis=0))
-        rec = TaskGraspRecord(old.carried + 1, old.inside + in_part(p_O, self._part),
-                              (old.points_O + [[round(float(v), 4) for v in p_O]])[-200:])
+        rec = TaskGraspRecord(
+            old.carried + 1,
+            old.inside + in_part(p_O, self._part),
+            (old.points_O + [[round(float(v), 4) for v in p_O]])[-200:],
+        )
         state.get_mutable_abstract_state(self._state).set_value(rec)

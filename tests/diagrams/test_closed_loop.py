@@ -12,28 +12,47 @@ from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
 from pile_retrieval.diagrams.step_figures import crop_box
 from pile_retrieval.systems.camera import project
 from pile_retrieval.systems.grasping import Grasp
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.plan_types import PlanDecision
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.truth.bag_state import BagState
 
 
 def test_recorder_captures_what_the_decision_saw_only_when_a_decision_is_due():
     rec = EpisodeRecorder(period=0.05)
     ctx = rec.CreateDefaultContext()
-    grasp = Grasp(X_WG=RigidTransform([0.6, 0, 0.05]), width=0.1, x=0.6, y=0.0, theta=0.0,
-                  object_width=0.085, response=1.0, obstacle_response=1.0)
+    grasp = Grasp(
+        X_WG=RigidTransform([0.6, 0, 0.05]),
+        width=0.1,
+        x=0.6,
+        y=0.0,
+        theta=0.0,
+        object_width=0.085,
+        response=1.0,
+        obstacle_response=1.0,
+    )
     d = PlanDecision(planner="nbo", region_index=0, bag_name="blue", grasp=grasp, reason="r")
     X = RigidTransform([0.6, 0, 0.02])
-    bags = {"blue": BagState("blue", np.array([0.14, 0.085, 0.04]), X,
-                             [(X.GetAsMatrix4(), (0.14, 0.085, 0.04))])}
+    bags = {
+        "blue": BagState(
+            "blue", np.array([0.14, 0.085, 0.04]), X, [(X.GetAsMatrix4(), (0.14, 0.085, 0.04))]
+        )
+    }
     mask = np.zeros((6, 8), bool)
     mask[2:4, 2:5] = True
-    seg = Segmentation(regions=[Region(0, mask, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3),
-                                       "blue")], region_image=np.where(mask, 0, -1))
+    seg = Segmentation(
+        regions=[Region(0, mask, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3), "blue")],
+        region_image=np.where(mask, 0, -1),
+    )
     label = ImageLabel16I(8, 6)
     label.mutable_data[2:4, 2:5, 0] = 101
-    for port, value in (("awaiting_decision", False), ("decision", d), ("bags", bags),
-                        ("on_top", set()), ("X_WC", RigidTransform()), ("segmentation", seg)):
+    for port, value in (
+        ("awaiting_decision", False),
+        ("decision", d),
+        ("bags", bags),
+        ("on_top", set()),
+        ("X_WC", RigidTransform()),
+        ("segmentation", seg),
+    ):
         rec.GetInputPort(port).FixValue(ctx, AbstractValue.Make(value))
     rec.GetInputPort("color_image").FixValue(ctx, ImageRgba8U(8, 6))
     rec.GetInputPort("label_image").FixValue(ctx, label)
@@ -68,10 +87,18 @@ def test_nbo_and_the_baseline_choose_differently_on_a_pile(tmp_path):
     # a1 or a2); the baseline takes the largest free top region (branch B's b3).
     first = {}
     for planner in ("nbo", "baseline"):
-        s = load_scenario(SCENARIO_DIR / "hierarchical_line.yaml",
-                          [f"planner.name={planner}", "supervisor.max_actions=1"])
-        r = run_episode(s, out_dir=tmp_path / planner, record=False, figures=False,
-                        progress=False, verbose=False)
+        s = load_scenario(
+            SCENARIO_DIR / "hierarchical_line.yaml",
+            [f"planner.name={planner}", "supervisor.max_actions=1"],
+        )
+        r = run_episode(
+            s,
+            out_dir=tmp_path / planner,
+            record=False,
+            figures=False,
+            progress=False,
+            verbose=False,
+        )
         assert r["records"][0]["outcome"] == "done", r["records"]
         first[planner] = r["decisions"][0]["bag_by_label"]
     assert first["nbo"] in ("a1", "a2") and first["baseline"] == "b3", first
@@ -87,8 +114,14 @@ def test_project_centre_and_offset():
 
 def test_crop_to_table_area():
     from types import SimpleNamespace
+
     X_WC = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0, 0, 1]).GetAsMatrix4()
-    snap = SimpleNamespace(rgb=np.zeros((480, 640, 3), np.uint8), X_WC=X_WC,
-                           intrinsics=(500, 500, 320, 240), region_image=None, selected_mask=None)
+    snap = SimpleNamespace(
+        rgb=np.zeros((480, 640, 3), np.uint8),
+        X_WC=X_WC,
+        intrinsics=(500, 500, 320, 240),
+        region_image=None,
+        selected_mask=None,
+    )
     # x in [-0.1, 0.1] -> u in [270, 370]; y_C = -y_W: y in [-0.2, 0.2] -> v in [140, 340].
     assert crop_box(snap, area_W=((-0.1, 0.1), (-0.2, 0.2))) == (140, 340, 270, 370)

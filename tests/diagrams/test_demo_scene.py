@@ -1,6 +1,5 @@
 """The demonstration scene (diagrams/demo_scene.py): diagram ports, noise model, demonstrator."""
 
-
 import numpy as np
 import pytest
 
@@ -17,7 +16,7 @@ def test_kinect_noise_matches_the_axial_model_on_a_flat_wall():
     z = ds.kinect_v1_depth_noise(depth, 290.0, noise, np.random.default_rng(0))
     sigma = noise.axial_a + noise.axial_b * (1.0 - noise.axial_z0) ** 2
     step = 1.0 / (noise.focal_px * noise.baseline * noise.subpixel)  # quantisation at 1 m
-    assert np.nanstd(z) == pytest.approx(np.sqrt(sigma ** 2 + step ** 2 / 12), rel=0.2)
+    assert np.nanstd(z) == pytest.approx(np.sqrt(sigma**2 + step**2 / 12), rel=0.2)
     # depth is quantised to 1/8-pixel disparity steps
     disp = noise.focal_px * noise.baseline / z[np.isfinite(z)] * noise.subpixel
     assert np.allclose(disp, np.round(disp), atol=1e-2)
@@ -50,12 +49,15 @@ def test_demonstrator_records_grasps_on_the_part_within_the_cone():
     for cloud, X, p, Xco in zip(d.clouds, d.X_CG, d.p_C, d.X_CO):
         R = X[:3, :3]
         assert np.allclose(R.T @ R, np.eye(3), atol=1e-9)
-        assert np.min(np.linalg.norm(cloud - p, axis=1)) < 1e-6          # the contact is a cloud point
+        assert np.min(np.linalg.norm(cloud - p, axis=1)) < 1e-6  # the contact is a cloud point
         X_OC = np.linalg.inv(Xco)
         p_O = X_OC[:3, :3] @ p + X_OC[:3, 3]
         assert np.all(np.abs(p_O - t.part.center) <= 0.5 * np.asarray(t.part.size) + 0.008)
         a_O = X_OC[:3, :3] @ R[:, 2]
-        assert np.degrees(np.arccos(np.clip(a_O @ t.approach.axis, -1, 1))) <= t.approach.cone_deg + 1e-6
+        assert (
+            np.degrees(np.arccos(np.clip(a_O @ t.approach.axis, -1, 1)))
+            <= t.approach.cone_deg + 1e-6
+        )
         # robot G: right-handed, its origin (the pad centre) on the approach line through the
         # demonstrated surface point, the fingertips grasp_depth past it; the recorded contact
         # is the noisy cloud point nearest that surface point
@@ -71,15 +73,26 @@ def test_demonstrator_records_grasps_on_the_part_within_the_cone():
 
 
 def test_gripper_pose_closes_along_y_G():
-    X = ds.gripper_pose(np.array([0.1, 0.0, 0.05]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.3]),
-                        GRIPPER, 0.03)
+    X = ds.gripper_pose(
+        np.array([0.1, 0.0, 0.05]),
+        np.array([0.0, 0.0, -1.0]),
+        np.array([1.0, 0.0, 0.3]),
+        GRIPPER,
+        0.03,
+    )
     R = X[:3, :3]
-    assert np.allclose(R[:, 2], [0, 0, -1]) and np.allclose(R[:, 1], [1, 0, 0]) and np.allclose(R[:, 0], [0, 1, 0])
+    assert (
+        np.allclose(R[:, 2], [0, 0, -1])
+        and np.allclose(R[:, 1], [1, 0, 0])
+        and np.allclose(R[:, 0], [0, 1, 0])
+    )
     assert np.linalg.det(R) == pytest.approx(1.0)
     # the fingertips (tip_offset beyond G along z_G) reach 3 cm past the contact
     assert np.allclose(X[:3, 3] + GRIPPER.tip_offset * R[:, 2], [0.1, 0.0, 0.02])
     with pytest.raises(ValueError, match="grasp_depth"):
-        ds.gripper_pose(np.zeros(3), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0, 0]), GRIPPER, 0.5)
+        ds.gripper_pose(
+            np.zeros(3), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0, 0]), GRIPPER, 0.5
+        )
 
 
 def test_cache_key_follows_the_config_and_the_gripper():

@@ -8,8 +8,13 @@ import pytest
 import yaml
 
 from pile_retrieval.diagrams.episode import build_episode, run_episode
-from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario, load_scenario_text, scenario_from_raw
 from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.diagrams.scenario import (
+    SCENARIO_DIR,
+    load_scenario,
+    load_scenario_text,
+    scenario_from_raw,
+)
 
 ONE_BAG = """
 name: one_bag
@@ -27,8 +32,10 @@ def _connections(diagram) -> dict:
     """(system name, input port name) -> (system name, output port name)."""
     out = {}
     for (sys_in, i), (sys_out, o) in diagram.connection_map().items():
-        out[(sys_in.get_name(), sys_in.get_input_port(i).get_name())] = \
-            (sys_out.get_name(), sys_out.get_output_port(o).get_name())
+        out[(sys_in.get_name(), sys_in.get_input_port(i).get_name())] = (
+            sys_out.get_name(),
+            sys_out.get_output_port(o).get_name(),
+        )
     return out
 
 
@@ -46,8 +53,16 @@ def test_the_control_path_reads_the_planner_and_the_recorder_is_a_side_branch():
     assert ep.recorder.num_output_ports() == 0
     assert not [k for k, v in c.items() if v[0] == "pile_monitor" and k[0] == "nbo_planner"]
     names = {sys_.get_name() for sys_ in ep.diagram.GetSystems()}
-    assert {"station", "segmenter", "target_estimator", "nbo_planner", "supervisor",
-            "pick_and_place", "pile_monitor", "recorder"} <= names
+    assert {
+        "station",
+        "segmenter",
+        "target_estimator",
+        "nbo_planner",
+        "supervisor",
+        "pick_and_place",
+        "pile_monitor",
+        "recorder",
+    } <= names
 
 
 def test_truth_planners_read_the_monitor():
@@ -65,8 +80,7 @@ def test_truth_planners_read_the_monitor():
 @pytest.mark.slow
 def test_one_bag_pick_and_place_in_simulation(tmp_path):
     s = load_scenario_text(ONE_BAG)
-    r = run_episode(s, out_dir=tmp_path, record=False, figures=False, progress=False,
-                    verbose=False)
+    r = run_episode(s, out_dir=tmp_path, record=False, figures=False, progress=False, verbose=False)
     assert r["success"], r["reason"]
     assert r["actions"] == 1 and r["removed"] == []
     rec = r["records"][0]
@@ -74,8 +88,20 @@ def test_one_bag_pick_and_place_in_simulation(tmp_path):
     p = r["final_positions"]["red"]
     assert math.hypot(p[0] - 0.30, p[1] + 0.45) < 0.04 and p[2] < 0.04
     on_disk = json.loads((tmp_path / "episode.json").read_text())
-    for key in ("scenario", "planner", "seed", "success", "actions", "removed", "target",
-                "sim_time_s", "wall_time_s", "records", "decisions", "config"):
+    for key in (
+        "scenario",
+        "planner",
+        "seed",
+        "success",
+        "actions",
+        "removed",
+        "target",
+        "sim_time_s",
+        "wall_time_s",
+        "records",
+        "decisions",
+        "config",
+    ):
         assert key in on_disk
     # The resolved scenario reproduces the run: it loads back to the same Scenario.
     again = scenario_from_raw(yaml.safe_load((tmp_path / "scenario.yaml").read_text()))
@@ -86,8 +112,8 @@ def test_one_bag_pick_and_place_in_simulation(tmp_path):
     assert derived["perception"]["colors"] == [c.name for c in config_from_scenario(s).colors]
     assert derived["perception"]["bag_max_size"] == [0.2, 0.11]
     assert derived["planner"]["grasp"]["max_pad_depth"] == min(
-        s.planner.config.grasp.max_pad_depth, max(b.size[2] for b in s.bags))
-
+        s.planner.config.grasp.max_pad_depth, max(b.size[2] for b in s.bags)
+    )
 
 
 def test_a_target_carried_off_is_recorded():
@@ -97,15 +123,24 @@ def test_a_target_carried_off_is_recorded():
     from pile_retrieval.diagrams.recording import EpisodeRecorder, episode_result
     from pile_retrieval.systems.supervisor import SupervisorState
     from pile_retrieval.truth.bag_state import flat_bag
+
     s = load_scenario_text(ONE_BAG)
     drop = s.drop
     final = {"red": flat_bag("red", drop[0] + 0.03, drop[1], 0.0, 0.04, (0.14, 0.085, 0.04))}
-    r = episode_result(s, SupervisorState(reason="test"), EpisodeRecorder(0.05), final,
-                       {"red": 100}, 10.0, "test")
+    r = episode_result(
+        s, SupervisorState(reason="test"), EpisodeRecorder(0.05), final, {"red": 100}, 10.0, "test"
+    )
     assert r["target_carried_off"] and not r["target_carried_off_seen"] and not r["success"]
     final = {"red": flat_bag("red", 0.6, 0.0, 0.0, 0.04, (0.14, 0.085, 0.04))}
-    r = episode_result(s, SupervisorState(reason="test", target_carried_off=True),
-                       EpisodeRecorder(0.05), final, {"red": 100}, 10.0, "test")
+    r = episode_result(
+        s,
+        SupervisorState(reason="test", target_carried_off=True),
+        EpisodeRecorder(0.05),
+        final,
+        {"red": 100},
+        10.0,
+        "test",
+    )
     assert r["target_carried_off"] and r["target_carried_off_seen"]
 
 
@@ -116,12 +151,23 @@ def test_success_is_the_supervisors_verdict():
     from pile_retrieval.diagrams.recording import EpisodeRecorder, episode_result
     from pile_retrieval.systems.supervisor import EpisodeMode, SupervisorState
     from pile_retrieval.truth.bag_state import flat_bag
+
     s = load_scenario_text(ONE_BAG)
     final = {"red": flat_bag("red", s.place[0], s.place[1], 0.0, 0.04, (0.14, 0.085, 0.04))}
-    for mode, success in ((EpisodeMode.DONE, True), (EpisodeMode.PLAN, False),
-                          (EpisodeMode.FAILED, False)):
-        r = episode_result(s, SupervisorState(mode=mode, reason="test"), EpisodeRecorder(0.05),
-                           final, {"red": 100}, 10.0, "test")
+    for mode, success in (
+        (EpisodeMode.DONE, True),
+        (EpisodeMode.PLAN, False),
+        (EpisodeMode.FAILED, False),
+    ):
+        r = episode_result(
+            s,
+            SupervisorState(mode=mode, reason="test"),
+            EpisodeRecorder(0.05),
+            final,
+            {"red": 100},
+            10.0,
+            "test",
+        )
         assert r["success"] is success
 
 
@@ -132,9 +178,16 @@ def test_a_system_that_raises_ends_the_episode_with_its_reason(tmp_path, monkeyp
 
     def broken(*args, **kwargs):
         raise RuntimeError("solver failed to converge\nsecond line")
+
     monkeypatch.setattr(scripted, "scripted_plan", broken)
-    r = run_episode(load_scenario_text(ONE_BAG), out_dir=tmp_path, record=False, figures=False,
-                    progress=False, verbose=False)
+    r = run_episode(
+        load_scenario_text(ONE_BAG),
+        out_dir=tmp_path,
+        record=False,
+        figures=False,
+        progress=False,
+        verbose=False,
+    )
     assert not r["success"] and r["fault"] == "RuntimeError: solver failed to converge"
     assert "stopped at t =" in r["reason"] and (tmp_path / "episode.json").exists()
 
@@ -144,6 +197,7 @@ def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monke
     # the run stops at the next check, says why, and writes episode.json.
     import numpy as np
     from pydrake.all import Simulator
+
     from pile_retrieval.diagrams import episode_simulation
 
     class NanAfterStart(Simulator):
@@ -151,12 +205,19 @@ def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monke
             status = super().Initialize()
             plant = self.get_system().GetSubsystemByName("station").GetSubsystemByName("plant")
             ctx = plant.GetMyMutableContextFromRoot(self.get_mutable_context())
-            x = ctx.get_mutable_discrete_state(0)   # SetPositions refuses a NaN
+            x = ctx.get_mutable_discrete_state(0)  # SetPositions refuses a NaN
             x.SetAtIndex(plant.num_positions() - 1, np.nan)
             return status
+
     monkeypatch.setattr(episode_simulation, "Simulator", NanAfterStart)
-    r = run_episode(load_scenario_text(ONE_BAG), out_dir=tmp_path, record=False, figures=False,
-                    progress=False, verbose=False)
+    r = run_episode(
+        load_scenario_text(ONE_BAG),
+        out_dir=tmp_path,
+        record=False,
+        figures=False,
+        progress=False,
+        verbose=False,
+    )
     assert not r["success"] and "non-finite" in r["fault"]
     assert "stopped at t =" in r["reason"] and (tmp_path / "episode.json").exists()
     assert json.loads((tmp_path / "episode.json").read_text())["fault"] == r["fault"]
@@ -164,21 +225,43 @@ def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monke
 
 def _decisions_and_outcomes(r: dict) -> dict:
     """episode.json without what depends on the machine (timings, wall time, paths)."""
+
     def strip(d):
         if isinstance(d, dict):
-            return {k: strip(v) for k, v in d.items()
-                    if not k.endswith("_ms") and k not in ("wall_time_s", "figures", "replay_bytes")}
+            return {
+                k: strip(v)
+                for k, v in d.items()
+                if not k.endswith("_ms") and k not in ("wall_time_s", "figures", "replay_bytes")
+            }
         if isinstance(d, list):
             return [strip(v) for v in d]
         return d
-    return strip({k: r[k] for k in ("success", "actions", "removed", "reason", "decisions",
-                                    "records", "final_positions", "sim_time_s")})
+
+    return strip(
+        {
+            k: r[k]
+            for k in (
+                "success",
+                "actions",
+                "removed",
+                "reason",
+                "decisions",
+                "records",
+                "final_positions",
+                "sim_time_s",
+            )
+        }
+    )
 
 
 @pytest.mark.slow
 def test_the_same_scenario_planner_and_seed_give_the_same_episode(tmp_path):
     s = load_scenario(SCENARIO_DIR / "single_visible.yaml", ["supervisor.max_actions=1"])
-    runs = [run_episode(s, out_dir=tmp_path / str(k), record=False, figures=False,
-                        progress=False, verbose=False) for k in range(2)]
+    runs = [
+        run_episode(
+            s, out_dir=tmp_path / str(k), record=False, figures=False, progress=False, verbose=False
+        )
+        for k in range(2)
+    ]
     assert runs[0]["decisions"], "the planner decided nothing"
     assert _decisions_and_outcomes(runs[0]) == _decisions_and_outcomes(runs[1])

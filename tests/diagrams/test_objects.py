@@ -9,22 +9,38 @@ import pytest
 import yaml
 from pydrake.systems.analysis import Simulator
 
+from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.diagrams.scenario import load_scenario_text
 from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.diagrams.station import MakeStation
-from pile_retrieval.systems.object_pose import estimate_object_pose, object_model
-from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.object_pose import estimate_object_pose, object_model
 from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.truth.bag_state import bag_states, layouts_of
 
 OBJECTS = Path(__file__).resolve().parents[2] / "models" / "objects"
 BASE = {
-    "name": "objects", "target": "mug", "task": "pour", "place": [0.30, -0.45, 0.05],
-    "objects": [{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.60, 0.0, 0.0],
-                 "rpy_deg": [0, 0, 90]}],
-    "bags": [{"name": "blue", "color": [0.1, 0.25, 0.8], "size": [0.14, 0.085, 0.04],
-              "mass": 0.12, "xyz": [0.60, -0.15, 0.021]}],
+    "name": "objects",
+    "target": "mug",
+    "task": "pour",
+    "place": [0.30, -0.45, 0.05],
+    "objects": [
+        {
+            "spec": str(OBJECTS / "mug_b.yaml"),
+            "name": "mug",
+            "xyz": [0.60, 0.0, 0.0],
+            "rpy_deg": [0, 0, 90],
+        }
+    ],
+    "bags": [
+        {
+            "name": "blue",
+            "color": [0.1, 0.25, 0.8],
+            "size": [0.14, 0.085, 0.04],
+            "mass": 0.12,
+            "xyz": [0.60, -0.15, 0.021],
+        }
+    ],
 }
 
 
@@ -45,24 +61,50 @@ def _settled(scenario, seconds=0.6):
     return h, ctx
 
 
-@pytest.mark.parametrize("change, says", [
-    (dict(task="juggle"), "field 'task' is 'juggle', which the target's spec"),
-    (dict(target="blue"), "field 'task' is 'pour', but the target 'blue' is a bag"),
-    (dict(target="cup"), "field 'target' is 'cup', which names no bag or object"),
-    (dict(objects=[{"spec": "nope.yaml", "name": "mug"}]), "field 'objects[0].spec'"),
-    (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "blue"}]),
-     "field 'objects[0].name': 'blue' names a bag or object already"),
-    (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.2, 0.0, 0.0]}]),
-     "lies outside the pile area"),
-    # Upside down at z = 0: its collision pieces reach 10 cm into the table (it fell through).
-    (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.6, 0.0, 0.0],
-                    "rpy_deg": [180, 0, 0]}]),
-     "field 'objects[0].xyz': object 'mug' spawns 105 mm into the table"),
-    # Into the blue bag's spawn box.
-    (dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug",
-                    "xyz": [0.60, -0.10, 0.0]}]),
-     "fields 'objects[0].xyz' and 'bags[0].xyz': object 'mug' and bag 'blue' spawn"),
-])
+@pytest.mark.parametrize(
+    "change, says",
+    [
+        (dict(task="juggle"), "field 'task' is 'juggle', which the target's spec"),
+        (dict(target="blue"), "field 'task' is 'pour', but the target 'blue' is a bag"),
+        (dict(target="cup"), "field 'target' is 'cup', which names no bag or object"),
+        (dict(objects=[{"spec": "nope.yaml", "name": "mug"}]), "field 'objects[0].spec'"),
+        (
+            dict(objects=[{"spec": str(OBJECTS / "mug_b.yaml"), "name": "blue"}]),
+            "field 'objects[0].name': 'blue' names a bag or object already",
+        ),
+        (
+            dict(
+                objects=[
+                    {"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.2, 0.0, 0.0]}
+                ]
+            ),
+            "lies outside the pile area",
+        ),
+        # Upside down at z = 0: its collision pieces reach 10 cm into the table (it fell through).
+        (
+            dict(
+                objects=[
+                    {
+                        "spec": str(OBJECTS / "mug_b.yaml"),
+                        "name": "mug",
+                        "xyz": [0.6, 0.0, 0.0],
+                        "rpy_deg": [180, 0, 0],
+                    }
+                ]
+            ),
+            "field 'objects[0].xyz': object 'mug' spawns 105 mm into the table",
+        ),
+        # Into the blue bag's spawn box.
+        (
+            dict(
+                objects=[
+                    {"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.60, -0.10, 0.0]}
+                ]
+            ),
+            "fields 'objects[0].xyz' and 'bags[0].xyz': object 'mug' and bag 'blue' spawn",
+        ),
+    ],
+)
 def test_bad_object_entries_are_one_line(change, says):
     with pytest.raises(ScenarioError) as e:
         _load(**change)
@@ -79,38 +121,66 @@ def _spec_with_mesh(tmp_path, lines, name="m") -> str:
 
 def test_a_mesh_in_millimetres_or_without_volume_is_one_line(tmp_path):
     mug = (OBJECTS / "mug_b.obj").read_text().splitlines()
-    mm = [" ".join(["v"] + [str(1000 * float(t)) for t in l.split()[1:]])
-          if l.startswith("v ") else l for l in mug]
-    with pytest.raises(ScenarioError,
-                       match=r"object 'mug' is 126 x 90 x 105 m, larger than the pile area"):
-        _load(objects=[{"spec": _spec_with_mesh(tmp_path, mm, "mm"), "name": "mug",
-                        "xyz": [0.6, 0.0, 0.0]}])
+    mm = [
+        " ".join(["v"] + [str(1000 * float(t)) for t in l.split()[1:]]) if l.startswith("v ") else l
+        for l in mug
+    ]
+    with pytest.raises(
+        ScenarioError, match=r"object 'mug' is 126 x 90 x 105 m, larger than the pile area"
+    ):
+        _load(
+            objects=[
+                {"spec": _spec_with_mesh(tmp_path, mm, "mm"), "name": "mug", "xyz": [0.6, 0.0, 0.0]}
+            ]
+        )
     # A flat square sheet, tilted across the mug's task parts: Drake could make no body of it.
-    flat = ["v -0.1 -0.1 0.04", "v 0.1 -0.1 0.04", "v 0.1 0.1 0.1", "v -0.1 0.1 0.1",
-            "v 0 0 0.07", "f 1 2 5", "f 2 3 5", "f 3 4 5", "f 4 1 5"]
+    flat = [
+        "v -0.1 -0.1 0.04",
+        "v 0.1 -0.1 0.04",
+        "v 0.1 0.1 0.1",
+        "v -0.1 0.1 0.1",
+        "v 0 0 0.07",
+        "f 1 2 5",
+        "f 2 3 5",
+        "f 3 4 5",
+        "f 4 1 5",
+    ]
     spec = _spec_with_mesh(tmp_path, flat, "flat")
     with pytest.raises(ScenarioError) as e:
         _load(objects=[{"spec": spec, "name": "mug", "xyz": [0.6, 0.0, 0.0]}])
-    assert str(e.value).startswith(f"objects.yaml: field 'objects[0].spec': {spec}: field "
-                                   "'mesh': the convex decomposition found no solid piece")
+    assert str(e.value).startswith(
+        f"objects.yaml: field 'objects[0].spec': {spec}: field "
+        "'mesh': the convex decomposition found no solid piece"
+    )
 
 
 def test_saved_demonstrations_of_another_task_object_or_format_are_one_line(tmp_path):
     from pile_retrieval.diagrams.demo_scene import Demonstrations, save_demonstrations
 
     def saved(name, obj, task):
-        d = Demonstrations(obj, task, [np.zeros((3, 3), np.float32)] * 2, np.stack([np.eye(4)] * 2),
-                           np.zeros((2, 3)), np.stack([np.eye(4)] * 2))
+        d = Demonstrations(
+            obj,
+            task,
+            [np.zeros((3, 3), np.float32)] * 2,
+            np.stack([np.eye(4)] * 2),
+            np.zeros((2, 3)),
+            np.stack([np.eye(4)] * 2),
+        )
         save_demonstrations(tmp_path / name, d, key="k")
         return str(tmp_path / name)
 
     (tmp_path / "garbage.npz").write_bytes(b"not a zip")
-    mug = {"spec": str(OBJECTS / "mug_b.yaml"), "name": "mug", "xyz": [0.60, 0.0, 0.0],
-           "rpy_deg": [0, 0, 90]}
-    for path, says in ((str(tmp_path / "garbage.npz"), "is not a demonstration set"),
-                       (saved("stir.npz", "mug_b", "stir"), "of task 'stir'; the scenario's "
-                                                            "task is 'pour'"),
-                       (saved("cup.npz", "cup", "pour"), "of object 'cup', not of 'mug_b'")):
+    mug = {
+        "spec": str(OBJECTS / "mug_b.yaml"),
+        "name": "mug",
+        "xyz": [0.60, 0.0, 0.0],
+        "rpy_deg": [0, 0, 90],
+    }
+    for path, says in (
+        (str(tmp_path / "garbage.npz"), "is not a demonstration set"),
+        (saved("stir.npz", "mug_b", "stir"), "of task 'stir'; the scenario's task is 'pour'"),
+        (saved("cup.npz", "cup", "pour"), "of object 'cup', not of 'mug_b'"),
+    ):
         with pytest.raises(ScenarioError) as e:
             _load(objects=[dict(mug, demonstrations=path)])
         assert "field 'objects[0].demonstrations'" in str(e.value) and says in str(e.value)
@@ -130,6 +200,7 @@ def test_spec_paths_are_relative_to_the_scenario_file(tmp_path):
     raw["objects"][0]["spec"] = "objects/mug_b.yaml"
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(raw))
     from pile_retrieval.diagrams.scenario import load_scenario
+
     s = load_scenario(tmp_path / "s.yaml")
     assert s.objects[0].spec == str((tmp_path / "objects" / "mug_b.yaml").resolve())
 
@@ -137,20 +208,29 @@ def test_spec_paths_are_relative_to_the_scenario_file(tmp_path):
 @pytest.mark.slow
 def test_an_object_mesh_without_normals_loads_settles_and_renders(tmp_path):
     lines = [l for l in (OBJECTS / "mug_b.obj").read_text().splitlines() if not l.startswith("vn ")]
-    lines = [" ".join(t.split("//")[0] for t in l.split()) if l.startswith("f ") else l
-             for l in lines]
+    lines = [
+        " ".join(t.split("//")[0] for t in l.split()) if l.startswith("f ") else l for l in lines
+    ]
     (tmp_path / "bare.obj").write_text("\n".join(lines) + "\n")
     spec = yaml.safe_load((OBJECTS / "mug_b.yaml").read_text())
     spec["mesh"] = "bare.obj"
     (tmp_path / "bare.yaml").write_text(yaml.safe_dump(spec))
-    s = _load(objects=[{"spec": str(tmp_path / "bare.yaml"), "name": "mug",
-                        "xyz": [0.60, 0.0, 0.0], "rpy_deg": [0, 0, 90]}])
+    s = _load(
+        objects=[
+            {
+                "spec": str(tmp_path / "bare.yaml"),
+                "name": "mug",
+                "xyz": [0.60, 0.0, 0.0],
+                "rpy_deg": [0, 0, 90],
+            }
+        ]
+    )
     h, ctx = _settled(s)
     label = h.diagram.GetOutputPort("camera.label_image").Eval(ctx).data[:, :, 0]
-    assert (label == h.bag_labels["mug"]).sum() > 500          # the camera sees it
+    assert (label == h.bag_labels["mug"]).sum() > 500  # the camera sees it
     mug = bag_states(layouts_of(h), h.diagram.GetOutputPort("body_poses").Eval(ctx))["mug"]
-    assert mug.is_object and abs(mug.bottom_z) < 0.004          # it stands on the table
-    assert mug.X_WO.rotation().matrix()[2, 2] > 0.999           # upright
+    assert mug.is_object and abs(mug.bottom_z) < 0.004  # it stands on the table
+    assert mug.X_WO.rotation().matrix()[2, 2] > 0.999  # upright
 
 
 def test_the_object_targets_pose_is_estimated_from_a_rendered_frame():
@@ -161,11 +241,15 @@ def test_the_object_targets_pose_is_estimated_from_a_rendered_frame():
     seg = segment_rgbd(rgb, depth, h.X_WC, config_from_scenario(s))
     assert seg.target_index is not None
     cam = s.camera
-    te = estimate_object_pose(object_model(s.object_spec("mug").mesh),
-                              seg.regions[seg.target_index].points, depth, h.X_WC,
-                              intrinsics(cam.width, cam.height, cam.fov_y_deg))
+    te = estimate_object_pose(
+        object_model(s.object_spec("mug").mesh),
+        seg.regions[seg.target_index].points,
+        depth,
+        h.X_WC,
+        intrinsics(cam.width, cam.height, cam.fov_y_deg),
+    )
     truth = bag_states(layouts_of(h), h.diagram.GetOutputPort("body_poses").Eval(ctx))["mug"]
     X_t, X_e = truth.X_WO.GetAsMatrix4(), te.X_WO
     assert np.linalg.norm(X_e[:3, 3] - X_t[:3, 3]) < 0.01
     yaw_err = np.degrees(np.arccos(np.clip((np.trace(X_t[:3, :3].T @ X_e[:3, :3]) - 1) / 2, -1, 1)))
-    assert yaw_err < 10.0, yaw_err      # the handle in view: no doubt which way it points
+    assert yaw_err < 10.0, yaw_err  # the handle in view: no doubt which way it points

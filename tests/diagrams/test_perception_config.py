@@ -6,8 +6,8 @@ import pytest
 from pydrake.common.yaml import yaml_load_typed
 
 from pile_retrieval.diagrams.perception_config import config_from_scenario
-from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.diagrams.scenario import load_scenario_text
+from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.systems.color_matching import color_distance, target_palette_index
 from pile_retrieval.systems.perception import SegmenterConfig
 
@@ -26,9 +26,12 @@ bags:
 
 
 def test_config_loads_from_yaml_and_from_a_scenario():
-    cfg = yaml_load_typed(schema=SegmenterConfig, data=(
-        "colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\n"
-        "target_color: red\non_top_min_dz: 0.02\n"))
+    cfg = yaml_load_typed(
+        schema=SegmenterConfig,
+        data=(
+            "colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\ntarget_color: red\non_top_min_dz: 0.02\n"
+        ),
+    )
     assert cfg.colors[0].name == "red" and cfg.on_top_min_dz == 0.02
     assert cfg.adj_region_dist_th == 0.015 and cfg.region_inside_dist_th == 0.02  # Table I
     s = load_scenario_text("""
@@ -67,8 +70,9 @@ def test_the_target_entry_is_the_nearest_in_rgb_where_color_distance_would_pick_
     assert target_palette_index([[0.1, 0.1, 0.8], RED, RED], RED) == 1  # the first of equals
     # Both are within color_max_dist of the target: the scenario loads, and its config takes the
     # warm entry as the target's color.
-    s = load_scenario_text(with_palette("{name: dark, rgb: [0.5, 0.0625, 0.0625]}, "
-                                        "{name: warm, rgb: [0.8, 0.3, 0.1]}"))
+    s = load_scenario_text(
+        with_palette("{name: dark, rgb: [0.5, 0.0625, 0.0625]}, {name: warm, rgb: [0.8, 0.3, 0.1]}")
+    )
     assert config_from_scenario(s).target_color == "warm"
 
 
@@ -80,5 +84,9 @@ def test_the_load_check_judges_the_entry_the_segmenter_takes():
     d = color_distance(RED, palette, 0.25)[0]
     assert d[0] < 0.30 < d[1] and target_palette_index(palette, RED) == 1
     with pytest.raises(ScenarioError, match="perception.colors.*'orange'"):
-        load_scenario_text(with_palette("{name: dark, rgb: [0.4, 0.05, 0.05]}, "
-                                        "{name: orange, rgb: [0.8, 0.4, 0.1]}"), "bad.yaml")
+        load_scenario_text(
+            with_palette(
+                "{name: dark, rgb: [0.4, 0.05, 0.05]}, {name: orange, rgb: [0.8, 0.4, 0.1]}"
+            ),
+            "bad.yaml",
+        )

@@ -6,16 +6,27 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from pile_retrieval.diagrams.recording import (Capture, EpisodeRecorder, episode_result,
-                                               pose_record, write_figures)
+from pile_retrieval.diagrams.recording import (
+    Capture,
+    EpisodeRecorder,
+    episode_result,
+    pose_record,
+    write_figures,
+)
 from pile_retrieval.diagrams.scenario import load_scenario_text
-from pile_retrieval.systems.grasping import Grasp
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.pick_interface import PickStatus
 from pile_retrieval.systems.plan_types import PlanDecision
-from pile_retrieval.systems.supervisor import (ActionEntry, DecisionEntry, EpisodeMode,
-                                               SupervisorParams, SupervisorState, pick_request)
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
+from pile_retrieval.systems.supervisor import (
+    ActionEntry,
+    DecisionEntry,
+    EpisodeMode,
+    SupervisorParams,
+    SupervisorState,
+    pick_request,
+)
 from pile_retrieval.truth.bag_state import flat_bag
 
 TWO_BAGS = """
@@ -33,12 +44,29 @@ W, H = 64, 48
 
 
 def decision(bag, is_target, x, region) -> PlanDecision:
-    g = Grasp(X_WG=RigidTransform([x, 0.0, 0.05]), width=0.1, x=x, y=0.0, theta=0.0,
-              object_width=0.085, response=1.0, obstacle_response=1.0, z_top=0.06,
-              corners_W=np.array([[x - 0.02, -0.06], [x + 0.02, -0.06], [x + 0.02, 0.06],
-                                  [x - 0.02, 0.06]]))
-    return PlanDecision(planner="nbo", region_index=region, bag_name=bag, is_target=is_target,
-                        grasp=g, reason=f"take {bag}", p_WO=np.array([x, 0.0, 0.04]))
+    g = Grasp(
+        X_WG=RigidTransform([x, 0.0, 0.05]),
+        width=0.1,
+        x=x,
+        y=0.0,
+        theta=0.0,
+        object_width=0.085,
+        response=1.0,
+        obstacle_response=1.0,
+        z_top=0.06,
+        corners_W=np.array(
+            [[x - 0.02, -0.06], [x + 0.02, -0.06], [x + 0.02, 0.06], [x - 0.02, 0.06]]
+        ),
+    )
+    return PlanDecision(
+        planner="nbo",
+        region_index=region,
+        bag_name=bag,
+        is_target=is_target,
+        grasp=g,
+        reason=f"take {bag}",
+        p_WO=np.array([x, 0.0, 0.04]),
+    )
 
 
 def capture(t, d, bags, region_bag) -> Capture:
@@ -46,16 +74,27 @@ def capture(t, d, bags, region_bag) -> Capture:
     region_bag under it."""
     mask = np.zeros((H, W), bool)
     mask[14:34, 20:44] = True
-    seg = Segmentation(regions=[Region(0, mask, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3),
-                                       region_bag)], target_index=None, on_top={0: []},
-                       region_image=np.where(mask, 0, -1).astype(np.int32), elapsed_ms=12.34)
+    seg = Segmentation(
+        regions=[Region(0, mask, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3), region_bag)],
+        target_index=None,
+        on_top={0: []},
+        region_image=np.where(mask, 0, -1).astype(np.int32),
+        elapsed_ms=12.34,
+    )
     rgb = np.full((H, W, 3), 120, np.uint8)
     rgb[mask] = (25, 25, 204)
     X_WC = RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, 0.95])
-    return Capture(t=t, decision=d, decide_ms=45.678, bags=bags, on_top={("blue", "red")},
-                   rgb=rgb, X_WC=X_WC.GetAsMatrix4(),
-                   label=np.where(mask, LABELS[region_bag], 0).astype(np.int16),
-                   segmentation=seg)
+    return Capture(
+        t=t,
+        decision=d,
+        decide_ms=45.678,
+        bags=bags,
+        on_top={("blue", "red")},
+        rgb=rgb,
+        X_WC=X_WC.GetAsMatrix4(),
+        label=np.where(mask, LABELS[region_bag], 0).astype(np.int16),
+        segmentation=seg,
+    )
 
 
 @pytest.fixture
@@ -65,14 +104,17 @@ def episode():
     goes to its place."""
     s = load_scenario_text(TWO_BAGS)
     p = SupervisorParams()
-    start = {"red": flat_bag("red", 0.6, 0.0, 0.0, 0.04, SIZE),
-             "blue": flat_bag("blue", 0.6, 0.0, 0.0, 0.08, SIZE)}
+    start = {
+        "red": flat_bag("red", 0.6, 0.0, 0.0, 0.04, SIZE),
+        "blue": flat_bag("blue", 0.6, 0.0, 0.0, 0.08, SIZE),
+    }
     d1, d2 = decision("blue", False, 0.61, 0), decision("blue", False, 0.59, 0)
     d3 = decision("red", True, 0.60, 0)
-    statuses = [PickStatus(1, "IDLE", "unreachable", 1.0, 1.0, {}, float("nan"), "pre-grasp"),
-                PickStatus(2, "IDLE", "done", 1.1, 9.5, {"APPROACH": 2.25, "CLOSE": 0.5},
-                           0.08123, ""),
-                PickStatus(3, "IDLE", "done", 10.0, 18.25, {}, 0.07, "")]
+    statuses = [
+        PickStatus(1, "IDLE", "unreachable", 1.0, 1.0, {}, float("nan"), "pre-grasp"),
+        PickStatus(2, "IDLE", "done", 1.1, 9.5, {"APPROACH": 2.25, "CLOSE": 0.5}, 0.08123, ""),
+        PickStatus(3, "IDLE", "done", 10.0, 18.25, {}, 0.07, ""),
+    ]
     state = SupervisorState(mode=EpisodeMode.DONE, reason="the target rests at its place")
     for k, (t, d, st) in enumerate(zip((1.0, 1.1, 10.0), (d1, d2, d3), statuses), start=1):
         req = pick_request(d, s.place, s.drop, p)
@@ -81,57 +123,114 @@ def episode():
         state.actions.append(ActionEntry(k, req, st))
     rec = EpisodeRecorder(0.05)
     rec.captures = [capture(1.0, d1, start, "blue"), capture(10.0, d3, start, "red")]
-    final = {"red": flat_bag("red", s.place[0], s.place[1], 0.0, 0.04, SIZE),
-             "blue": flat_bag("blue", s.drop[0] + 0.02, s.drop[1], 0.0, 0.04, SIZE)}
+    final = {
+        "red": flat_bag("red", s.place[0], s.place[1], 0.0, 0.04, SIZE),
+        "blue": flat_bag("blue", s.drop[0] + 0.02, s.drop[1], 0.0, 0.04, SIZE),
+    }
     return s, state, rec, final
 
 
 def test_episode_json_of_a_hand_built_sequence(episode):
     s, state, rec, final = episode
-    r = episode_result(s, state, rec, final, LABELS, 19.0004, "the target rests at its place",
-                       trial=2)
-    assert {k: r[k] for k in ("scenario", "planner", "seed", "trial", "success", "actions",
-                              "removed", "target", "sim_time_s", "wall_time_s", "reason",
-                              "remove_order", "target_carried_off", "target_carried_off_seen",
-                              "removed_in_drop_bin", "figures")} == {
-        "scenario": "two_bags", "planner": "nbo", "seed": 3, "trial": 2, "success": True,
-        "actions": 2, "removed": ["blue"], "target": "red", "sim_time_s": 19.0,
-        "wall_time_s": None, "reason": "the target rests at its place", "remove_order": None,
-        "target_carried_off": False, "target_carried_off_seen": False,
-        "removed_in_drop_bin": {"blue": True}, "figures": []}
-    assert r["final_positions"] == {"red": [round(s.place[0], 4), round(s.place[1], 4), 0.02],
-                                    "blue": [round(s.drop[0] + 0.02, 4), round(s.drop[1], 4),
-                                             0.02]}
+    r = episode_result(
+        s, state, rec, final, LABELS, 19.0004, "the target rests at its place", trial=2
+    )
+    assert {
+        k: r[k]
+        for k in (
+            "scenario",
+            "planner",
+            "seed",
+            "trial",
+            "success",
+            "actions",
+            "removed",
+            "target",
+            "sim_time_s",
+            "wall_time_s",
+            "reason",
+            "remove_order",
+            "target_carried_off",
+            "target_carried_off_seen",
+            "removed_in_drop_bin",
+            "figures",
+        )
+    } == {
+        "scenario": "two_bags",
+        "planner": "nbo",
+        "seed": 3,
+        "trial": 2,
+        "success": True,
+        "actions": 2,
+        "removed": ["blue"],
+        "target": "red",
+        "sim_time_s": 19.0,
+        "wall_time_s": None,
+        "reason": "the target rests at its place",
+        "remove_order": None,
+        "target_carried_off": False,
+        "target_carried_off_seen": False,
+        "removed_in_drop_bin": {"blue": True},
+        "figures": [],
+    }
+    assert r["final_positions"] == {
+        "red": [round(s.place[0], 4), round(s.place[1], 4), 0.02],
+        "blue": [round(s.drop[0] + 0.02, 4), round(s.drop[1], 4), 0.02],
+    }
     assert r["config"]["name"] == "two_bags" and r["config"]["target"] == "red"
 
     d1, d2, d3 = r["decisions"]
-    assert [(d["decision"], d["t"], d["kind"], d["what"], d["is_target"]) for d in r["decisions"]] \
-        == [(1, 1.0, "pick", "blue", False), (2, 1.1, "pick", "blue", False),
-            (3, 10.0, "pick", "red", True)]
+    assert [
+        (d["decision"], d["t"], d["kind"], d["what"], d["is_target"]) for d in r["decisions"]
+    ] == [
+        (1, 1.0, "pick", "blue", False),
+        (2, 1.1, "pick", "blue", False),
+        (3, 10.0, "pick", "red", True),
+    ]
     # A captured decision: the label image names the chosen region's bag; the timings, the
     # segmentation and the truth's covering are recorded.
     assert (d1["bag_by_label"], d1["bag_by_label_fraction"]) == ("blue", 1.0)
     assert d1["timing_ms"] == {"decide_ms": 45.7, "segmentation_ms": 12.3}
-    assert (d1["info"]["n_regions"], d1["info"]["target_region"], d1["info"]["on_top"]) == \
-        (1, None, {"0": []})
+    assert (d1["info"]["n_regions"], d1["info"]["target_region"], d1["info"]["on_top"]) == (
+        1,
+        None,
+        {"0": []},
+    )
     assert d1["info"]["truth_covering"] == ["blue"]
     assert d1["grasp"]["x"] == 0.61 and d1["reason"] == "take blue" and d1["region"] == 0
     # Without a capture: no label, no timing.
-    assert (d2["bag_by_label"], d2["bag_by_label_fraction"], d2["timing_ms"]) == \
-        (None, 0.0, {"decide_ms": None})
+    assert (d2["bag_by_label"], d2["bag_by_label_fraction"], d2["timing_ms"]) == (
+        None,
+        0.0,
+        {"decide_ms": None},
+    )
     assert (d3["bag_by_label"], d3["is_target"]) == ("red", True)
 
     a1, a2, a3 = r["records"]
     # The unreachable grasp is no action; the two that moved the arm are actions 1 and 2.
-    assert [(a["action"], a["decision"], a["outcome"]) for a in r["records"]] == \
-        [(None, 1, "unreachable"), (1, 2, "done"), (2, 3, "done")]
+    assert [(a["action"], a["decision"], a["outcome"]) for a in r["records"]] == [
+        (None, 1, "unreachable"),
+        (1, 2, "done"),
+        (2, 3, "done"),
+    ]
     assert a1["detail"] == "pre-grasp" and a1["closed_width"] is None
-    assert a2 == {"action": 1, "decision": 2, "what": "blue", "bag_by_label": None,
-                  "is_target": False, "reason": "take blue",
-                  "grasp": pose_record(RigidTransform([0.59, 0.0, 0.05])), "width": 0.1,
-                  "place": [round(float(v), 4) for v in s.drop], "outcome": "done",
-                  "detail": "", "closed_width": 0.0812, "t_start": 1.1, "t_end": 9.5,
-                  "phases": {"APPROACH": 2.25, "CLOSE": 0.5}}
+    assert a2 == {
+        "action": 1,
+        "decision": 2,
+        "what": "blue",
+        "bag_by_label": None,
+        "is_target": False,
+        "reason": "take blue",
+        "grasp": pose_record(RigidTransform([0.59, 0.0, 0.05])),
+        "width": 0.1,
+        "place": [round(float(v), 4) for v in s.drop],
+        "outcome": "done",
+        "detail": "",
+        "closed_width": 0.0812,
+        "t_start": 1.1,
+        "t_end": 9.5,
+        "phases": {"APPROACH": 2.25, "CLOSE": 0.5},
+    }
     assert a2["grasp"] == {"xyz": [0.59, 0.0, 0.05], "rpy": [0.0, 0.0, 0.0]}
     assert a3["place"] == [round(float(v), 4) for v in s.place] and a3["is_target"]
 

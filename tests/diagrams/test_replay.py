@@ -7,8 +7,15 @@ import re
 
 import numpy as np
 import pytest
-from pydrake.geometry import (ConvertVolumeToSurfaceMesh, GeometryConfigurationVector,
-                              GeometryId, Meshcat, MeshcatParams, VolumeElement, VolumeMesh)
+from pydrake.geometry import (
+    ConvertVolumeToSurfaceMesh,
+    GeometryConfigurationVector,
+    GeometryId,
+    Meshcat,
+    MeshcatParams,
+    VolumeElement,
+    VolumeMesh,
+)
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -17,23 +24,28 @@ from pile_retrieval.diagrams import replay
 from pile_retrieval.diagrams.recording import Capture
 from pile_retrieval.models.bags import box_tet_mesh
 from pile_retrieval.systems.grasping import Grasp
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.plan_types import NboDetails, PlanDecision
 from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 
 
 def test_each_interval_is_visible_from_its_start_until_the_next():
     assert replay.visibility_keyframes([25, 250, 400]) == [
         [(0, False), (25, True), (250, False)],
         [(0, False), (250, True), (400, False)],
-        [(0, False), (400, True)]]
+        [(0, False), (400, True)],
+    ]
     # Starting at frame 0 needs no hidden key; an empty interval (two starts on one frame)
     # stays hidden; no intervals, no keys.
-    assert replay.visibility_keyframes([0, 10]) == [[(0, True), (10, False)],
-                                                    [(0, False), (10, True)]]
-    assert replay.visibility_keyframes([5, 5, 9]) == [[(0, False)],
-                                                      [(0, False), (5, True), (9, False)],
-                                                      [(0, False), (9, True)]]
+    assert replay.visibility_keyframes([0, 10]) == [
+        [(0, True), (10, False)],
+        [(0, False), (10, True)],
+    ]
+    assert replay.visibility_keyframes([5, 5, 9]) == [
+        [(0, False)],
+        [(0, False), (5, True), (9, False)],
+        [(0, False), (9, True)],
+    ]
     assert replay.visibility_keyframes([]) == []
 
 
@@ -117,28 +129,44 @@ def test_fem_keyframes_are_registered_where_the_mesh_moved():
 
 
 def _grasp(x, y, z_top):
-    c = np.array([[x - 0.01, y - 0.05], [x + 0.01, y - 0.05], [x + 0.01, y + 0.05],
-                  [x - 0.01, y + 0.05]])
-    return Grasp(RigidTransform([x, y, z_top]), 0.1, x, y, 0.0, 0.08, 1.0, 1.0, z_top=z_top,
-                 corners_W=c)
+    c = np.array(
+        [[x - 0.01, y - 0.05], [x + 0.01, y - 0.05], [x + 0.01, y + 0.05], [x - 0.01, y + 0.05]]
+    )
+    return Grasp(
+        RigidTransform([x, y, z_top]), 0.1, x, y, 0.0, 0.08, 1.0, 1.0, z_top=z_top, corners_W=c
+    )
 
 
 def _capture(t, with_estimate=True):
     """A decision's capture by hand: two regions, T_e, *BBox and a grasp."""
     mask = np.zeros((4, 4), bool)
-    regions = [Region(0, mask, np.array([[0.6, 0.0, 0.04], [0.62, 0.0, 0.04]]), np.zeros((0, 3)),
-                      np.zeros(3)),
-               Region(1, mask, np.array([[0.5, 0.1, 0.02]]), np.zeros((0, 3)), np.zeros(3))]
+    regions = [
+        Region(
+            0, mask, np.array([[0.6, 0.0, 0.04], [0.62, 0.0, 0.04]]), np.zeros((0, 3)), np.zeros(3)
+        ),
+        Region(1, mask, np.array([[0.5, 0.1, 0.02]]), np.zeros((0, 3)), np.zeros(3)),
+    ]
     te = None
     if with_estimate:
-        outline = np.array([[0.55, -0.04, 0.04], [0.65, -0.04, 0.04], [0.65, 0.04, 0.04],
-                            [0.55, 0.04, 0.04]])
+        outline = np.array(
+            [[0.55, -0.04, 0.04], [0.65, -0.04, 0.04], [0.65, 0.04, 0.04], [0.55, 0.04, 0.04]]
+        )
         te = TargetEstimate(points=outline, outline=outline, method="icp")
-    d = PlanDecision(planner="nbo", region_index=1, grasp=_grasp(0.5, 0.1, 0.02),
-                     nbo=NboDetails(best_bbox=_grasp(0.6, 0.0, 0.04) if with_estimate else None))
-    return Capture(t=t, decision=d, decide_ms=1.0, bags={}, on_top=set(),
-                   segmentation=Segmentation(regions=regions, target_index=0),
-                   target_estimate=te)
+    d = PlanDecision(
+        planner="nbo",
+        region_index=1,
+        grasp=_grasp(0.5, 0.1, 0.02),
+        nbo=NboDetails(best_bbox=_grasp(0.6, 0.0, 0.04) if with_estimate else None),
+    )
+    return Capture(
+        t=t,
+        decision=d,
+        decide_ms=1.0,
+        bags={},
+        on_top=set(),
+        segmentation=Segmentation(regions=regions, target_index=0),
+        target_estimate=te,
+    )
 
 
 def test_a_decisions_overlays_are_its_cloud_estimate_and_boxes():
@@ -146,8 +174,11 @@ def test_a_decisions_overlays_are_its_cloud_estimate_and_boxes():
     assert list(ovs) == ["cloud", "target_estimate", "best_bbox", "grasp"]
     assert ovs["cloud"].rgb.tolist() == [[31, 119, 180], [31, 119, 180], [174, 199, 232]]
     assert ovs["cloud"].faces is None
-    for name, color in (("target_estimate", replay.YELLOW), ("best_bbox", replay.TEAL),
-                        ("grasp", replay.BLUE)):
+    for name, color in (
+        ("target_estimate", replay.YELLOW),
+        ("best_bbox", replay.TEAL),
+        ("grasp", replay.BLUE),
+    ):
         assert ovs[name].rgba == (*color, 1.0) and len(ovs[name].faces) == 8
     # Boxes float above the estimate, the estimate above the cloud, all above what they mark.
     z = {n: ovs[n].vertices[:, 2].min() for n in ovs}
@@ -168,7 +199,8 @@ def test_the_sampler_keeps_the_vertices_every_period():
     q = GeometryConfigurationVector()
     q.set_value(g, np.arange(6.0))
     sampler.GetInputPort("deformable_positions").FixValue(
-        sampler.GetMyMutableContextFromRoot(sim.get_mutable_context()), q)
+        sampler.GetMyMutableContextFromRoot(sim.get_mutable_context()), q
+    )
     sim.AdvanceTo(0.35)
     assert [round(t, 6) for t, _ in sampler.samples] == [0.0, 0.1, 0.2, 0.3]
     assert sampler.samples[-1][1]["red"].tolist() == [[0, 1, 2], [3, 4, 5]]
@@ -177,8 +209,10 @@ def test_the_sampler_keeps_the_vertices_every_period():
 def _commands(html: str) -> list:
     """The msgpack commands of a Meshcat StaticHtml, decoded."""
     msgpack = pytest.importorskip("msgpack")
-    return [msgpack.unpackb(base64.b64decode(m), strict_map_key=False) for m in
-            re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)]
+    return [
+        msgpack.unpackb(base64.b64decode(m), strict_map_key=False)
+        for m in re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
+    ]
 
 
 def test_decision_groups_are_hidden_live_and_shown_by_the_animation():
@@ -186,26 +220,38 @@ def test_decision_groups_are_hidden_live_and_shown_by_the_animation():
     meshcat.StartRecording(frames_per_second=25.0, set_visualizations_while_recording=False)
     meshcat.StopRecording()
     animation = meshcat.get_mutable_recording()
-    paths = replay.add_perception(meshcat, animation, [(1, 1.0, _capture(1.0)), (2, 2.0, None),
-                                                       (3, 4.0, _capture(4.0, False))])
+    paths = replay.add_perception(
+        meshcat,
+        animation,
+        [(1, 1.0, _capture(1.0)), (2, 2.0, None), (3, 4.0, _capture(4.0, False))],
+    )
     assert paths == ["/perception/decision_1", "/perception/decision_3"]
     meshcat.PublishRecording()
     cmds = _commands(meshcat.StaticHtml())
-    live = {c["path"]: c["value"] for c in cmds
-            if c["type"] == "set_property" and c.get("property") == "visible"}
+    live = {
+        c["path"]: c["value"]
+        for c in cmds
+        if c["type"] == "set_property" and c.get("property") == "visible"
+    }
     assert live["/perception/decision_1"] is False and live["/perception/decision_3"] is False
     objects = {c["path"] for c in cmds if c["type"] == "set_object"}
-    assert {"/perception/decision_1/cloud", "/perception/decision_1/target_estimate",
-            "/perception/decision_1/best_bbox", "/perception/decision_1/grasp",
-            "/perception/decision_3/cloud", "/perception/decision_3/grasp"} <= objects
+    assert {
+        "/perception/decision_1/cloud",
+        "/perception/decision_1/target_estimate",
+        "/perception/decision_1/best_bbox",
+        "/perception/decision_1/grasp",
+        "/perception/decision_3/cloud",
+        "/perception/decision_3/grasp",
+    } <= objects
     (anim,) = [c for c in cmds if c["type"] == "set_animation"]
     tracks = {a["path"]: a["clip"]["tracks"] for a in anim["animations"]}
     (vis1,) = tracks["/perception/decision_1"]
     assert vis1["name"] == ".visible" and vis1["type"] == "boolean"
-    assert [(k["time"], k["value"]) for k in vis1["keys"]] == [(0, False), (25, True),
-                                                                (100, False)]
+    assert [(k["time"], k["value"]) for k in vis1["keys"]] == [(0, False), (25, True), (100, False)]
     assert [(k["time"], k["value"]) for k in tracks["/perception/decision_3"][0]["keys"]] == [
-        (0, False), (100, True)]
+        (0, False),
+        (100, True),
+    ]
 
 
 def test_the_view_looks_at_the_pile_middle_from_above_the_far_edge():
@@ -213,8 +259,9 @@ def test_the_view_looks_at_the_pile_middle_from_above_the_far_edge():
     (c,) = replay.view_pixel([replay.VIEW_TARGET], W, H)
     assert np.allclose(c, [W / 2, H / 2])
     # The place (-y) is left of the drop bin (+y) and the near edge of the pile is lower.
-    place, drop, near, far = replay.view_pixel([[0.3, -0.45, 0], [0.3, 0.45, 0],
-                                                [0.78, 0, 0], [0.42, 0, 0]], W, H)
+    place, drop, near, far = replay.view_pixel(
+        [[0.3, -0.45, 0], [0.3, 0.45, 0], [0.78, 0, 0], [0.42, 0, 0]], W, H
+    )
     assert place[0] < W / 2 < drop[0] and near[1] > H / 2 > far[1]
     assert (0 < place).all() and place[0] < W and place[1] < H  # both in the picture
 
@@ -229,19 +276,25 @@ def test_fem_meshes_are_registered_at_keyframes_and_the_static_drawing_hidden():
     meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
     meshcat.StartRecording(frames_per_second=25.0, set_visualizations_while_recording=False)
     meshcat.StopRecording()
-    n = replay.add_fem_keyframes(meshcat, meshcat.get_mutable_recording(),
-                                 replay.Replay(None, sampler, [bag]))
+    n = replay.add_fem_keyframes(
+        meshcat, meshcat.get_mutable_recording(), replay.Replay(None, sampler, [bag])
+    )
     assert n == 2
     meshcat.PublishRecording()
     cmds = _commands(meshcat.StaticHtml())
     objects = {c["path"] for c in cmds if c["type"] == "set_object"}
     assert {"/fem_bags/red/00000", "/fem_bags/red/00002"} <= objects
-    live = {c["path"]: c["value"] for c in cmds
-            if c["type"] == "set_property" and c.get("property") == "visible"}
+    live = {
+        c["path"]: c["value"]
+        for c in cmds
+        if c["type"] == "set_property" and c.get("property") == "visible"
+    }
     assert live[replay.VISUALIZER_DEFORMABLES] is False and live["/fem_bags/red/00002"] is False
     (anim,) = [c for c in cmds if c["type"] == "set_animation"]
-    keys = {a["path"]: [(k["time"], k["value"]) for k in a["clip"]["tracks"][0]["keys"]]
-            for a in anim["animations"]}
+    keys = {
+        a["path"]: [(k["time"], k["value"]) for k in a["clip"]["tracks"][0]["keys"]]
+        for a in anim["animations"]
+    }
     assert keys["/fem_bags/red/00000"] == [(0, True), (5, False)]
     assert keys["/fem_bags/red/00002"] == [(0, False), (5, True)]
 
@@ -249,20 +302,31 @@ def test_fem_meshes_are_registered_at_keyframes_and_the_static_drawing_hidden():
 def test_an_fem_episode_records_its_bags_surfaces_and_a_lumped_one_needs_no_sampler():
     from pile_retrieval.diagrams.episode import build_episode
     from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+
     meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
-    s = load_scenario(SCENARIO_DIR / "single_visible.yaml",
-                      ["bag_model=fem", "planner.name=scripted", "station.render=false"])
+    s = load_scenario(
+        SCENARIO_DIR / "single_visible.yaml",
+        ["bag_model=fem", "planner.name=scripted", "station.render=false"],
+    )
     ep = build_episode(s, meshcat, figures=False)
     assert [b.name for b in ep.replay.fem_bags] == [b.name for b in s.bags]
     red = ep.replay.fem_bags[0]
     assert red.rgba == (*s.bags[0].color, 1.0)
     assert len(red.faces) == 80 and len(red.surface_ids) == 42  # fem_divisions 4 x 2 x 2
-    conn = {(i.get_name(), i.get_input_port(k).get_name()): (o.get_name(),
-                                                             o.get_output_port(m).get_name())
-            for (i, k), (o, m) in ep.diagram.connection_map().items()}
+    conn = {
+        (i.get_name(), i.get_input_port(k).get_name()): (
+            o.get_name(),
+            o.get_output_port(m).get_name(),
+        )
+        for (i, k), (o, m) in ep.diagram.connection_map().items()
+    }
     assert conn[("fem_sampler", "deformable_positions")] == ("station", "deformable_positions")
     assert ep.replay.sampler.num_output_ports() == 0  # a side branch
-    lumped = build_episode(load_scenario(SCENARIO_DIR / "single_visible.yaml",
-                                         ["planner.name=scripted", "station.render=false"]),
-                           meshcat, figures=False)
+    lumped = build_episode(
+        load_scenario(
+            SCENARIO_DIR / "single_visible.yaml", ["planner.name=scripted", "station.render=false"]
+        ),
+        meshcat,
+        figures=False,
+    )
     assert lumped.replay.sampler is None and lumped.replay.fem_bags == []

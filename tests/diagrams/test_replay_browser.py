@@ -21,20 +21,36 @@ from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
 from pile_retrieval.models.world import PILE_X, PILE_Y
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(
-    CHROMIUM is None, reason="no chromium binary on PATH: the replay's browser test needs "
-    "Debian's chromium (apt-get install chromium; make install does it)")]
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        CHROMIUM is None,
+        reason="no chromium binary on PATH: the replay's browser test needs "
+        "Debian's chromium (apt-get install chromium; make install does it)",
+    ),
+]
 W, H = 640, 480
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--hide-scrollbars", "--mute-audio", f"--window-size={W},{H}"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--hide-scrollbars",
+    "--mute-audio",
+    f"--window-size={W},{H}",
+]
 
 
 def _run_once(cmd: list, timeout: float) -> str:
     """Runs chromium in a session of its own; on timeout ends that session (chromium and the
     helper processes it started). Returns its stderr."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         return proc.communicate(timeout=timeout)[1]
     except subprocess.TimeoutExpired:
@@ -48,18 +64,25 @@ def screenshot(html: Path, at_s: float, png: Path, attempts: int = 3) -> np.ndar
     Chromium now and then never ends a virtual time budget (a known, intermittent hang): such a
     run is ended and tried again."""
     from PIL import Image
+
     errors = []
     for _ in range(attempts):
         png.unlink(missing_ok=True)
         with tempfile.TemporaryDirectory(prefix="chromium_") as profile:
-            cmd = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}",
-                   f"--virtual-time-budget={round(1000 * at_s)}", f"--screenshot={png}",
-                   html.resolve().as_uri()]
+            cmd = [
+                CHROMIUM,
+                *FLAGS,
+                f"--user-data-dir={profile}",
+                f"--virtual-time-budget={round(1000 * at_s)}",
+                f"--screenshot={png}",
+                html.resolve().as_uri(),
+            ]
             errors.append(_run_once(cmd, timeout=30.0))
         if png.exists() and png.stat().st_size > 0:
             return np.array(Image.open(png).convert("RGB"))
-    raise AssertionError(f"chromium wrote no screenshot in {attempts} runs: "
-                         f"{[e[-300:] for e in errors]}")
+    raise AssertionError(
+        f"chromium wrote no screenshot in {attempts} runs: {[e[-300:] for e in errors]}"
+    )
 
 
 def _box(points_W) -> tuple:
@@ -90,8 +113,9 @@ def _near(img, colors, tol=40) -> int:
 @pytest.fixture(scope="module")
 def episode(tmp_path_factory):
     out = tmp_path_factory.mktemp("replay")
-    s = load_scenario(SCENARIO_DIR / "single_visible.yaml",
-                      ["planner.name=nbo", "supervisor.max_actions=1"])
+    s = load_scenario(
+        SCENARIO_DIR / "single_visible.yaml", ["planner.name=nbo", "supervisor.max_actions=1"]
+    )
     r = run_episode(s, out_dir=out, record=True, figures=False, progress=False, verbose=False)
     assert r["success"], r["reason"]
     return out, r
@@ -111,8 +135,13 @@ def test_the_replay_shows_the_episode_and_what_its_decision_saw(episode):
         colors, counts = np.unique(img.reshape(-1, 3), axis=0, return_counts=True)
         assert len(colors) > 500 and counts.max() < 0.6 * img.shape[0] * img.shape[1]
     pile = _box([[x, y, z] for x in PILE_X for y in PILE_Y for z in (0.0, 0.06)])
-    place = _box([[r["config"]["place"][0] + dx, r["config"]["place"][1] + dy, 0.0]
-                  for dx in (-0.1, 0.1) for dy in (-0.1, 0.1)])
+    place = _box(
+        [
+            [r["config"]["place"][0] + dx, r["config"]["place"][1] + dy, 0.0]
+            for dx in (-0.1, 0.1)
+            for dy in (-0.1, 0.1)
+        ]
+    )
     # The target left the pile for its place, and the pile region changed.
     assert _red(_crop(start, pile)) > 300 and _red(_crop(end, pile)) < _red(_crop(start, pile)) / 4
     assert _red(_crop(end, place)) > 150 > _red(_crop(start, place))

@@ -3,8 +3,12 @@ that names the file and the field."""
 
 import pytest
 
-from pile_retrieval.diagrams.scenario import (SCENARIO_DIR, load_scenario, load_scenario_text,
-                                              perturbed)
+from pile_retrieval.diagrams.scenario import (
+    SCENARIO_DIR,
+    load_scenario,
+    load_scenario_text,
+    perturbed,
+)
 from pile_retrieval.diagrams.scenario_checks import ScenarioError
 
 GOOD = """
@@ -54,41 +58,75 @@ bags:
 
 
 def test_a_bag_wider_than_the_gripper_takes_is_a_warning(caplog):
-    wide = GOOD.replace("size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1",
-                        "size: [0.14, 0.10, 0.04], mass: 0.15, xyz: [0.6, 0.1")
+    wide = GOOD.replace(
+        "size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1",
+        "size: [0.14, 0.10, 0.04], mass: 0.15, xyz: [0.6, 0.1",
+    )
     with caplog.at_level("WARNING"):
         load_scenario_text(wide, "wide.yaml")
     (record,) = caplog.records
     assert "wide.yaml" in record.message and "'bags[1].size'" in record.message
 
 
-@pytest.mark.parametrize("edit, field", [
-    (lambda t: t.replace("name: t", "name: t\nbagz: 1"), "bagz"),
-    (lambda t: t.replace("mass: 0.15, xyz: [0.6, 0.0", "mas: 0.15, xyz: [0.6, 0.0"), "bags[0].mas"),
-    (lambda t: t.replace("mass: 0.15, xyz: [0.6, 0.0", "mass: heavy, xyz: [0.6, 0.0"), "bags[0].mass"),
-    (lambda t: t.replace("name: t", "name: t\nseed: 1.5"), "seed"),
-    (lambda t: t.replace("target: red", "target: green"), "target"),
-    (lambda t: t.replace("name: blue", "name: red"), "bags[1].name"),
-    (lambda t: t.replace("size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1",
-                         "size: [0.14, 0.0, 0.04], mass: 0.15, xyz: [0.6, 0.1"), "bags[1].size"),
-    (lambda t: t.replace("mass: 0.15, xyz: [0.6, 0.1", "mass: -1, xyz: [0.6, 0.1"), "bags[1].mass"),
-    (lambda t: t.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [1.2, 0.1, 0.025]"), "bags[1].xyz"),
-    (lambda t: t.replace("name: t", "name: t\nplace: [1.5, 0.0, 0.05]"), "place"),
-    (lambda t: t.replace("name: t", "name: t\ndrop: [0.05, 0.0, 0.05]"), "drop"),
-    (lambda t: t.replace("name: t", "name: t\nbag_model: jelly"), "bag_model"),
-    (lambda t: t.replace("name: t", "name: t\ncamera: {fov_y_deg: 45, widht: 640}"), "camera.widht"),
-    (lambda t: t.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.1, 0.025], bend_deg: 55"),
-     "bags[1].bend_deg"),
-    (lambda t: t.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.1, 0.025], bend_deg: 20")
-     .replace("name: t", "name: t\nbag_model: fem"), "bags[1].bend_deg"),
-
-    # The robot tells the target by its color: a bag of that color, or a darker shade of it, is
-    # another target to it; a palette without the target's color never sees it.
-    (lambda t: t.replace("color: [0.1, 0.1, 0.8]", "color: [0.8, 0.1, 0.1]"), "bags[1].color"),
-    (lambda t: t.replace("color: [0.1, 0.1, 0.8]", "color: [0.6, 0.07, 0.07]"), "bags[1].color"),
-    (lambda t: t.replace("name: t", "name: t\nperception: {colors: [{name: blue, rgb: [0.1, 0.1, "
-                                    "0.8]}]}"), "perception.colors"),
-])
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda t: t.replace("name: t", "name: t\nbagz: 1"), "bagz"),
+        (
+            lambda t: t.replace("mass: 0.15, xyz: [0.6, 0.0", "mas: 0.15, xyz: [0.6, 0.0"),
+            "bags[0].mas",
+        ),
+        (
+            lambda t: t.replace("mass: 0.15, xyz: [0.6, 0.0", "mass: heavy, xyz: [0.6, 0.0"),
+            "bags[0].mass",
+        ),
+        (lambda t: t.replace("name: t", "name: t\nseed: 1.5"), "seed"),
+        (lambda t: t.replace("target: red", "target: green"), "target"),
+        (lambda t: t.replace("name: blue", "name: red"), "bags[1].name"),
+        (
+            lambda t: t.replace(
+                "size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1",
+                "size: [0.14, 0.0, 0.04], mass: 0.15, xyz: [0.6, 0.1",
+            ),
+            "bags[1].size",
+        ),
+        (
+            lambda t: t.replace("mass: 0.15, xyz: [0.6, 0.1", "mass: -1, xyz: [0.6, 0.1"),
+            "bags[1].mass",
+        ),
+        (lambda t: t.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [1.2, 0.1, 0.025]"), "bags[1].xyz"),
+        (lambda t: t.replace("name: t", "name: t\nplace: [1.5, 0.0, 0.05]"), "place"),
+        (lambda t: t.replace("name: t", "name: t\ndrop: [0.05, 0.0, 0.05]"), "drop"),
+        (lambda t: t.replace("name: t", "name: t\nbag_model: jelly"), "bag_model"),
+        (
+            lambda t: t.replace("name: t", "name: t\ncamera: {fov_y_deg: 45, widht: 640}"),
+            "camera.widht",
+        ),
+        (
+            lambda t: t.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.1, 0.025], bend_deg: 55"),
+            "bags[1].bend_deg",
+        ),
+        (
+            lambda t: t.replace(
+                "xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.1, 0.025], bend_deg: 20"
+            ).replace("name: t", "name: t\nbag_model: fem"),
+            "bags[1].bend_deg",
+        ),
+        # The robot tells the target by its color: a bag of that color, or a darker shade of it, is
+        # another target to it; a palette without the target's color never sees it.
+        (lambda t: t.replace("color: [0.1, 0.1, 0.8]", "color: [0.8, 0.1, 0.1]"), "bags[1].color"),
+        (
+            lambda t: t.replace("color: [0.1, 0.1, 0.8]", "color: [0.6, 0.07, 0.07]"),
+            "bags[1].color",
+        ),
+        (
+            lambda t: t.replace(
+                "name: t", "name: t\nperception: {colors: [{name: blue, rgb: [0.1, 0.1, 0.8]}]}"
+            ),
+            "perception.colors",
+        ),
+    ],
+)
 def test_bad_input_names_file_and_field(edit, field):
     with pytest.raises(ScenarioError) as err:
         load_scenario_text(edit(GOOD), "bad.yaml")
@@ -121,7 +159,9 @@ def test_perturbation_is_seeded_and_small():
 
 
 def test_every_system_config_is_read_from_the_scenario():
-    text = GOOD + """
+    text = (
+        GOOD
+        + """
 station: {time_step: 0.002, gripper: {max_opening: 0.12}}
 perception: {on_top_min_dz: 0.02}
 registration: {t0: 0.001}
@@ -129,6 +169,7 @@ planner: {name: baseline, config: {bbox_cost: removals, grasp: {num_thetas: 8}}}
 pick_and_place: {lift_height: 0.25}
 supervisor: {max_actions: 7}
 """
+    )
     s = load_scenario_text(text, "full.yaml")
     assert s.station.time_step == 0.002 and s.station.gripper.max_opening == 0.12
     assert s.perception.on_top_min_dz == 0.02 and s.registration.t0 == 0.001
@@ -138,17 +179,26 @@ supervisor: {max_actions: 7}
 
 
 def test_overrides_go_through_the_same_checks():
-    s = load_scenario_text(GOOD, "good.yaml", ["station.time_step=0.002", "bags[1].mass=0.2",
-                                               "planner.config.grasp.num_thetas=6",
-                                               "place=[0.3, -0.45, 0.06]"])
+    s = load_scenario_text(
+        GOOD,
+        "good.yaml",
+        [
+            "station.time_step=0.002",
+            "bags[1].mass=0.2",
+            "planner.config.grasp.num_thetas=6",
+            "place=[0.3, -0.45, 0.06]",
+        ],
+    )
     assert s.station.time_step == 0.002 and s.bags[1].mass == 0.2
     assert s.planner.config.grasp.num_thetas == 6 and s.place == [0.3, -0.45, 0.06]
-    for bad, field in [("station.time_stepp=1", "station.time_stepp"),
-                       ("station.time_step=0.5", "station.time_step"),
-                       ("planner.config.bbox_cost=cheap", "planner.config.bbox_cost"),
-                       ("supervisor.max_actions=0", "supervisor.max_actions"),
-                       ("bags[1].mass=heavy", "bags[1].mass"),
-                       ("registration.anneal_rate=1.5", "registration.anneal_rate")]:
+    for bad, field in [
+        ("station.time_stepp=1", "station.time_stepp"),
+        ("station.time_step=0.5", "station.time_step"),
+        ("planner.config.bbox_cost=cheap", "planner.config.bbox_cost"),
+        ("supervisor.max_actions=0", "supervisor.max_actions"),
+        ("bags[1].mass=heavy", "bags[1].mass"),
+        ("registration.anneal_rate=1.5", "registration.anneal_rate"),
+    ]:
         with pytest.raises(ScenarioError) as err:
             load_scenario_text(GOOD, "good.yaml", [bad])
         assert str(err.value).startswith("good.yaml: ") and f"'{field}'" in str(err.value)
@@ -158,17 +208,20 @@ def test_overrides_go_through_the_same_checks():
         load_scenario_text(GOOD, "good.yaml", ["bags[5].mass=1"])
 
 
-@pytest.mark.parametrize("edit, field", [
-    ("perception: {width: 320}", "perception.width"),
-    ("perception: {bag_max_size: [0.2]}", "perception.bag_max_size"),
-    ("perception: {bag_max_size: [0.2, -0.1]}", "perception.bag_max_size"),
-    ("planner: {name: psychic}", "planner.name"),
-    ("planner: {name: scripted, remove: [red]}", "planner.remove[0]"),
-    ("planner: {name: scripted, remove: [green]}", "planner.remove[0]"),
-    ("planner: {name: nbo, remove: [blue]}", "planner.remove"),
-    ("station: {gripper: {max_opening: 0.04}}", "planner.config.grasp.clearance"),
-    ("seed: -1", "seed"),
-])
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        ("perception: {width: 320}", "perception.width"),
+        ("perception: {bag_max_size: [0.2]}", "perception.bag_max_size"),
+        ("perception: {bag_max_size: [0.2, -0.1]}", "perception.bag_max_size"),
+        ("planner: {name: psychic}", "planner.name"),
+        ("planner: {name: scripted, remove: [red]}", "planner.remove[0]"),
+        ("planner: {name: scripted, remove: [green]}", "planner.remove[0]"),
+        ("planner: {name: nbo, remove: [blue]}", "planner.remove"),
+        ("station: {gripper: {max_opening: 0.04}}", "planner.config.grasp.clearance"),
+        ("seed: -1", "seed"),
+    ],
+)
 def test_system_config_errors_name_their_path(edit, field):
     with pytest.raises(ScenarioError) as err:
         load_scenario_text(GOOD + edit + "\n", "bad.yaml")
@@ -179,6 +232,7 @@ def test_the_resolved_scenario_reads_back_the_same():
     import yaml
 
     from pile_retrieval.diagrams.scenario import scenario_from_raw, scenario_yaml
+
     s = load_scenario(SCENARIO_DIR / "mixed_pile.yaml", ["planner.name=oracle"])
     again = scenario_from_raw(yaml.safe_load(scenario_yaml(s)), "resolved.yaml")
     assert again == s
@@ -197,12 +251,15 @@ def _rejects(text: str, overrides=()) -> str:
     return message
 
 
-@pytest.mark.parametrize("camera", [
-    "{look_at: [1.5, 0.0, 0.0]}",                          # looks past the pile
-    "{fov_y_deg: 20}",                                     # too narrow
-    "{position: [0.6, 0.0, 0.3]}",                         # too close: 44 % of it
-    "{position: [0.6, 0.0, 0.5], look_at: [0.6, 0.2, 0.0]}",  # askew: 61 % of it
-])
+@pytest.mark.parametrize(
+    "camera",
+    [
+        "{look_at: [1.5, 0.0, 0.0]}",  # looks past the pile
+        "{fov_y_deg: 20}",  # too narrow
+        "{position: [0.6, 0.0, 0.3]}",  # too close: 44 % of it
+        "{position: [0.6, 0.0, 0.5], look_at: [0.6, 0.2, 0.0]}",  # askew: 61 % of it
+    ],
+)
 def test_a_camera_that_misses_the_pile_area_is_refused(camera):
     message = _rejects(GOOD + f"camera: {camera}\n")
     for name in ("camera.position", "camera.look_at", "camera.fov_y_deg"):
@@ -213,28 +270,42 @@ def test_a_camera_that_misses_the_pile_area_is_refused(camera):
 def test_a_camera_that_sees_most_of_the_pile_area_loads():
     from pile_retrieval.diagrams import scenario_geometry as geom
     from pile_retrieval.diagrams.scenario_checks import MIN_PILE_VIEW
-    from pile_retrieval.systems.camera import look_at as camera_pose
     from pile_retrieval.systems.camera import intrinsics
+    from pile_retrieval.systems.camera import look_at as camera_pose
+
     for text, position, look_at, fov in (
-            ("{position: [0.6, 0.0, 1.2], fov_y_deg: 40}", [0.6, 0.0, 1.2], [0.6, 0.0, 0.0], 40),
-            ("{position: [0.1, 0.0, 1.0], look_at: [0.6, 0.0, 0.0]}", [0.1, 0.0, 1.0],
-             [0.6, 0.0, 0.0], 45)):
+        ("{position: [0.6, 0.0, 1.2], fov_y_deg: 40}", [0.6, 0.0, 1.2], [0.6, 0.0, 0.0], 40),
+        (
+            "{position: [0.1, 0.0, 1.0], look_at: [0.6, 0.0, 0.0]}",
+            [0.1, 0.0, 1.0],
+            [0.6, 0.0, 0.0],
+            45,
+        ),
+    ):
         cam = load_scenario_text(GOOD + f"camera: {text}\n", "ok.yaml").camera
         assert (cam.position, cam.look_at, cam.fov_y_deg) == (position, look_at, fov)
         assert (cam.width, cam.height, cam.depth_range) == (640, 480, [0.1, 3.0])
-        seen = geom.visible_fraction(geom.pile_grid(), camera_pose(position, look_at)
-                                     .GetAsMatrix4(), intrinsics(640, 480, fov), 640, 480,
-                                     cam.depth_range)
+        seen = geom.visible_fraction(
+            geom.pile_grid(),
+            camera_pose(position, look_at).GetAsMatrix4(),
+            intrinsics(640, 480, fov),
+            640,
+            480,
+            cam.depth_range,
+        )
         assert MIN_PILE_VIEW <= seen <= 1.0
 
 
-@pytest.mark.parametrize("camera, field", [
-    ("{depth_range: [3.0, 0.1]}", "camera.depth_range"),
-    ("{depth_range: [0.0, 3.0]}", "camera.depth_range"),
-    ("{depth_range: [0.1, 0.5]}", "camera.depth_range"),   # the pile lies 0.95 m away
-    ("{width: 100000}", "camera.width"),
-    ("{position: [0.6, 0.0, -0.5], look_at: [0.6, 0.0, 0.5]}", "camera.position"),
-])
+@pytest.mark.parametrize(
+    "camera, field",
+    [
+        ("{depth_range: [3.0, 0.1]}", "camera.depth_range"),
+        ("{depth_range: [0.0, 3.0]}", "camera.depth_range"),
+        ("{depth_range: [0.1, 0.5]}", "camera.depth_range"),  # the pile lies 0.95 m away
+        ("{width: 100000}", "camera.width"),
+        ("{position: [0.6, 0.0, -0.5], look_at: [0.6, 0.0, 0.5]}", "camera.position"),
+    ],
+)
 def test_camera_values_that_fail_later_are_refused(camera, field):
     assert f"'{field}'" in _rejects(GOOD + f"camera: {camera}\n")
 
@@ -243,19 +314,22 @@ def test_bags_spawned_inside_each_other_are_refused_beyond_5_mm():
     # red spans y -0.0425 .. 0.0425; blue (unrotated, 0.085 wide) centred at y.
     def at(y):
         return GOOD.replace("xyz: [0.6, 0.1, 0.025]", f"xyz: [0.6, {y}, 0.025]")
-    load_scenario_text(at(0.085 - 0.004), "ok.yaml")        # 4 mm: settles apart
-    message = _rejects(at(0.085 - 0.006))                   # 6 mm
+
+    load_scenario_text(at(0.085 - 0.004), "ok.yaml")  # 4 mm: settles apart
+    message = _rejects(at(0.085 - 0.006))  # 6 mm
     assert "'bags[0].xyz'" in message and "'bags[1].xyz'" in message
     assert "'red' and 'blue'" in message and "6 mm" in message and "at most 5 mm" in message
     # The boxes are oriented: blue turned 45 degrees lies clear of red where its axis-aligned
     # bounds would not.
-    turned = GOOD.replace("xyz: [0.6, 0.1, 0.025], rpy_deg: [0, 0, 0]",
-                          "xyz: [0.72, 0.1, 0.025], rpy_deg: [0, 0, 45]")
+    turned = GOOD.replace(
+        "xyz: [0.6, 0.1, 0.025], rpy_deg: [0, 0, 0]", "xyz: [0.72, 0.1, 0.025], rpy_deg: [0, 0, 45]"
+    )
     load_scenario_text(turned, "ok.yaml")
     # Stacked: blue lies on red, 5 mm above it.
     load_scenario_text(GOOD.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.0, 0.07]"), "ok.yaml")
     assert "'bags[1].xyz'" in _rejects(
-        GOOD.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.0, 0.05]"))
+        GOOD.replace("xyz: [0.6, 0.1, 0.025]", "xyz: [0.6, 0.0, 0.05]")
+    )
 
 
 def test_a_bag_spawned_into_the_table_is_refused():
@@ -264,28 +338,34 @@ def test_a_bag_spawned_into_the_table_is_refused():
     assert "'bags[0].xyz'" in message and "into the table" in message
 
 
-@pytest.mark.parametrize("edit, field", [
-    ("place: [0.5, 0.0, 0.02]", "place"),                 # on the pile
-    ("place: [0.3, 0.3, 0.02]", "place"),                 # within 6 cm of it
-    ("drop: [0.3, 0.3, 0.05]", "drop"),                   # the bin's walls in the pile area
-    ("place: [0.3, 0.45, 0.02]", "place"),                # into the drop bin
-])
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        ("place: [0.5, 0.0, 0.02]", "place"),  # on the pile
+        ("place: [0.3, 0.3, 0.02]", "place"),  # within 6 cm of it
+        ("drop: [0.3, 0.3, 0.05]", "drop"),  # the bin's walls in the pile area
+        ("place: [0.3, 0.45, 0.02]", "place"),  # into the drop bin
+    ],
+)
 def test_a_place_or_drop_that_would_fail_is_refused(edit, field):
     assert f"'{field}'" in _rejects(GOOD + edit + "\n")
 
 
-@pytest.mark.parametrize("edit, field", [
-    ("station: {iiwa_kp: [4000, 4000, -1, 2000, 1000, 500, 300]}", "station.iiwa_kp"),
-    ("station: {gripper_force_limit: 0}", "station.gripper_force_limit"),
-    ("station: {bag: {sphere_spacing: 0}}", "station.bag.sphere_spacing"),
-    ("station: {bag: {in_plane_limit_deg: 20}}", "station.bag.in_plane_limit_deg"),
-    ("station: {bag: {knuckle_mass_fraction: 0.5}}", "station.bag.knuckle_mass_fraction"),
-    ("station: {fem_poissons_ratio: 0.5}", "station.fem_poissons_ratio"),
-    ("station: {render: false}", "station.render"),         # nbo needs the camera
-    ("perturbation: {xy_std: .nan}", "perturbation.xy_std"),
-    ("seed: 99999999999999999999", "seed"),
-    ("name: ../elsewhere", "name"),
-])
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        ("station: {iiwa_kp: [4000, 4000, -1, 2000, 1000, 500, 300]}", "station.iiwa_kp"),
+        ("station: {gripper_force_limit: 0}", "station.gripper_force_limit"),
+        ("station: {bag: {sphere_spacing: 0}}", "station.bag.sphere_spacing"),
+        ("station: {bag: {in_plane_limit_deg: 20}}", "station.bag.in_plane_limit_deg"),
+        ("station: {bag: {knuckle_mass_fraction: 0.5}}", "station.bag.knuckle_mass_fraction"),
+        ("station: {fem_poissons_ratio: 0.5}", "station.fem_poissons_ratio"),
+        ("station: {render: false}", "station.render"),  # nbo needs the camera
+        ("perturbation: {xy_std: .nan}", "perturbation.xy_std"),
+        ("seed: 99999999999999999999", "seed"),
+        ("name: ../elsewhere", "name"),
+    ],
+)
 def test_values_drake_or_the_episode_would_refuse_are_refused(edit, field):
     assert f"'{field}'" in _rejects(GOOD + edit + "\n")
 
@@ -336,16 +416,21 @@ def test_box_penetration_agrees_with_a_linear_program():
             assert (depth > 0) == (t > 0), (k, depth, t)
             agree += 1
     assert agree > 0.9 * n
-    c, R, h = geom.box_frames([[0.2, 0.1, 0.04], [0.1, 0.1, 0.04]], [[0, 0, 0], [0.14, 0.03, 0.01]],
-                              [[0, 0, 0], [0, 0, 0]])
-    assert geom.box_penetration(c, R, h)[2][0] == pytest.approx(0.01)   # x: 0.1 + 0.05 - 0.14
+    c, R, h = geom.box_frames(
+        [[0.2, 0.1, 0.04], [0.1, 0.1, 0.04]],
+        [[0, 0, 0], [0.14, 0.03, 0.01]],
+        [[0, 0, 0], [0, 0, 0]],
+    )
+    assert geom.box_penetration(c, R, h)[2][0] == pytest.approx(0.01)  # x: 0.1 + 0.05 - 0.14
 
 
 def test_yaml_11_exponents_are_explained_and_huge_values_refused():
     message = _rejects(GOOD + "station: {time_step: 2e-3}\n")
     assert "'station.time_step'" in message and "write 1.0e-3" in message
-    for edit, field in [("camera: {position: [0.6, 0.0, 1.0e+300]}", "camera.position"),
-                        ("perturbation: {xy_std: 0.5}", "perturbation.xy_std")]:
+    for edit, field in [
+        ("camera: {position: [0.6, 0.0, 1.0e+300]}", "camera.position"),
+        ("perturbation: {xy_std: 0.5}", "perturbation.xy_std"),
+    ]:
         assert f"'{field}'" in _rejects(GOOD + edit + "\n")
     assert "'bags[0].size'" in _rejects(GOOD.replace("size: [0.14,", "size: [1.0e+300,", 1))
     assert "'bags[0].mass'" in _rejects(GOOD.replace("mass: 0.15", "mass: 1.0e+300", 1))
@@ -355,8 +440,10 @@ def test_the_planners_pads_reach_at_most_the_thickest_bag_of_the_pile():
     s = load_scenario_text(GOOD, "good.yaml")
     length, width, thickness = s.largest_bag()
     assert (length, width, thickness) == (
-        max(max(b.size[:2]) for b in s.bags), max(min(b.size[:2]) for b in s.bags),
-        max(b.size[2] for b in s.bags))
+        max(max(b.size[:2]) for b in s.bags),
+        max(min(b.size[:2]) for b in s.bags),
+        max(b.size[2] for b in s.bags),
+    )
     assert thickness < s.planner.config.grasp.max_pad_depth
     cfg = s.planner_config()
     assert cfg.grasp.max_pad_depth == thickness
@@ -368,11 +455,11 @@ def test_the_planners_pads_reach_at_most_the_thickest_bag_of_the_pile():
     assert s.planner_config().grasp.max_pad_depth == 0.0
 
 
-
 def test_a_key_given_twice_is_one_line():
     # PyYAML keeps the last of two keys: a second target further down would silently win.
     message = _rejects(GOOD + "target: blue\n")
     assert "key 'target' is given twice (lines 3 and 7)" in message
-    message = _rejects(GOOD.replace("mass: 0.15, xyz: [0.6, 0.1", "mass: 0.15, mass: 0.2, xyz: "
-                                    "[0.6, 0.1"))
+    message = _rejects(
+        GOOD.replace("mass: 0.15, xyz: [0.6, 0.1", "mass: 0.15, mass: 0.2, xyz: [0.6, 0.1")
+    )
     assert "key 'mass' is given twice" in message

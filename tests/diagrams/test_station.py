@@ -15,11 +15,17 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenario
-from pile_retrieval.models.world import BAG_LABEL_BASE, ROBOT_LABEL
-from pile_retrieval.diagrams.station import STATION_INPUTS, STATION_OUTPUTS, MakeStation, StationConfig, check_station_config, settle
+from pile_retrieval.diagrams.station import (
+    STATION_INPUTS,
+    STATION_OUTPUTS,
+    MakeStation,
+    StationConfig,
+    check_station_config,
+    settle,
+)
 from pile_retrieval.models import robot
 from pile_retrieval.models.bags import LumpedBagParams
-from pile_retrieval.models.world import in_pile_area
+from pile_retrieval.models.world import BAG_LABEL_BASE, ROBOT_LABEL, in_pile_area
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.geometry2d import convex_polygons_overlap, rectangle_corners
 from pile_retrieval.truth.bag_state import bag_states, layouts_of
@@ -35,8 +41,14 @@ def _scenario(name="single_visible", render=True, **changes):
 
 
 def _one_bag(bag_model="lumped", z=0.05, render=False):
-    bag = BagSpec(name="red", color=[0.8, 0.1, 0.1], size=[0.14, 0.085, 0.04], mass=0.12,
-                  xyz=[0.6, 0.0, z], rpy_deg=[0, 0, 15])
+    bag = BagSpec(
+        name="red",
+        color=[0.8, 0.1, 0.1],
+        size=[0.14, 0.085, 0.04],
+        mass=0.12,
+        xyz=[0.6, 0.0, z],
+        rpy_deg=[0, 0, 15],
+    )
     return _scenario(bags=[bag], bag_model=bag_model, render=render)
 
 
@@ -44,8 +56,12 @@ def _bags(h, ctx) -> dict:
     """The simulator's BagState of every bag, from the station's own outputs."""
     d = h.diagram
     port = lambda name: d.GetOutputPort(name).Eval(ctx)  # noqa: E731
-    return bag_states(layouts_of(h), port("body_poses"), port("body_spatial_velocities"),
-                      port("deformable_positions"))
+    return bag_states(
+        layouts_of(h),
+        port("body_poses"),
+        port("body_spatial_velocities"),
+        port("deformable_positions"),
+    )
 
 
 def _simulator(handles, q=None, opening=0.11):
@@ -67,19 +83,27 @@ def station():
 def test_station_builds_with_named_ports_and_subsystems(station):
     d = station.diagram
     assert d.get_name() == "station"
-    assert [d.get_input_port(i).get_name() for i in range(d.num_input_ports())] == \
-        list(STATION_INPUTS)
+    assert [d.get_input_port(i).get_name() for i in range(d.num_input_ports())] == list(
+        STATION_INPUTS
+    )
     outputs = [d.get_output_port(i).get_name() for i in range(d.num_output_ports())]
     assert outputs == list(STATION_OUTPUTS)
     names = {s.get_name() for s in d.GetSystems()}
-    assert {"plant", "scene_graph", "camera", "iiwa_controller", "gripper_controller",
-            "iiwa_gravity_compensation"} <= names
+    assert {
+        "plant",
+        "scene_graph",
+        "camera",
+        "iiwa_controller",
+        "gripper_controller",
+        "iiwa_gravity_compensation",
+    } <= names
     plant = station.plant
     for name, mi in station.bag_instances.items():
         assert plant.GetModelInstanceName(mi) == name
         assert plant.HasBodyNamed("cell_0", mi)
-    assert station.bag_labels == {b.name: BAG_LABEL_BASE + i
-                                  for i, b in enumerate(station.scenario.bags)}
+    assert station.bag_labels == {
+        b.name: BAG_LABEL_BASE + i for i, b in enumerate(station.scenario.bags)
+    }
 
 
 def test_camera_images_show_every_bag_and_not_the_robot(station):
@@ -102,7 +126,7 @@ def test_camera_images_show_every_bag_and_not_the_robot(station):
     np.testing.assert_allclose(X_WC.rotation().matrix()[:, 2], [0, 0, -1], atol=1e-12)
     # The optical axis hits the bare table at the image centre: depth = camera height.
     d_img = np.asarray(depth.data)[:, :, 0]
-    corner = d_img[10, cam.width // 2]   # top middle: table beyond the pile
+    corner = d_img[10, cam.width // 2]  # top middle: table beyond the pile
     assert 0.9 < corner < 1.2
     # Each bag's pixels are its color.
     rgb = np.asarray(color.data)[:, :, :3].astype(float) / 255
@@ -169,8 +193,9 @@ def test_gripper_pinches_and_lifts_a_bag():
 
     def ik(p, q0):
         prog = InverseKinematics(cp)
-        prog.AddPositionConstraint(G, [0, 0, 0], cp.world_frame(), np.subtract(p, 1e-3),
-                                   np.add(p, 1e-3))
+        prog.AddPositionConstraint(
+            G, [0, 0, 0], cp.world_frame(), np.subtract(p, 1e-3), np.add(p, 1e-3)
+        )
         prog.AddOrientationConstraint(G, RotationMatrix(), cp.world_frame(), R_WG, 0.01)
         prog.prog().AddQuadraticErrorCost(np.eye(7), q0, prog.q())
         result = Solve(prog.prog(), q0)
@@ -182,11 +207,15 @@ def test_gripper_pinches_and_lifts_a_bag():
     q_grasp = ik([0.6, 0, 0.045], q_above)
     q_lift = ik([0.6, 0, 0.25], q_grasp)
     arm = PiecewisePolynomial.FirstOrderHold(
-        [0, 1.5, 2.5, 3.3, 4.5], np.column_stack([q_home, q_above, q_grasp, q_grasp, q_lift]))
+        [0, 1.5, 2.5, 3.3, 4.5], np.column_stack([q_home, q_above, q_grasp, q_grasp, q_lift])
+    )
     grip = PiecewisePolynomial.ZeroOrderHold([0, 2.6, 4.5], np.array([[0.11, 0.0, 0.0]]))
     builder = DiagramBuilder()
     st = builder.AddSystem(h.diagram)
-    arm_src, grip_src = builder.AddSystem(TrajectorySource(arm)), builder.AddSystem(TrajectorySource(grip))
+    arm_src, grip_src = (
+        builder.AddSystem(TrajectorySource(arm)),
+        builder.AddSystem(TrajectorySource(grip)),
+    )
     builder.Connect(arm_src.get_output_port(), st.GetInputPort("iiwa.position"))
     builder.Connect(grip_src.get_output_port(), st.GetInputPort("gripper.position"))
     diagram = builder.Build()
@@ -213,8 +242,14 @@ def test_fem_bag_poses_start_at_the_scenario_poses():
 
 @pytest.mark.slow
 def test_fem_bag_rests_on_another_fem_bag():
-    top = BagSpec(name="blue", color=[0.1, 0.25, 0.8], size=[0.14, 0.085, 0.04], mass=0.12,
-                  xyz=[0.6, 0.0, 0.065], rpy_deg=[0, 0, 90])
+    top = BagSpec(
+        name="blue",
+        color=[0.1, 0.25, 0.8],
+        size=[0.14, 0.085, 0.04],
+        mass=0.12,
+        xyz=[0.6, 0.0, 0.065],
+        rpy_deg=[0, 0, 90],
+    )
     s = _one_bag("fem", z=0.021)
     s = dataclasses.replace(s, bags=s.bags + [top])
     h = MakeStation(s)
@@ -227,19 +262,22 @@ def test_fem_bag_rests_on_another_fem_bag():
 def test_station_config_loads_from_yaml_and_rejects_bad_values():
     from pydrake.common.yaml import yaml_load_typed
 
-    c = yaml_load_typed(schema=StationConfig,
-                        data="{time_step: 0.003, bag: {cells: 2}, gripper: {max_opening: 0.09}}",
-                        allow_schema_with_no_yaml=True)
+    c = yaml_load_typed(
+        schema=StationConfig,
+        data="{time_step: 0.003, bag: {cells: 2}, gripper: {max_opening: 0.09}}",
+        allow_schema_with_no_yaml=True,
+    )
     assert (c.time_step, c.bag.cells, c.gripper.max_opening) == (0.003, 2, 0.09)
     assert c.initial_opening == 0.09  # fully open by default, whatever the gripper
     check_station_config(c)
-    for change, field in [(dict(bag=LumpedBagParams(cells=0)), "bag.cells"),
-                          (dict(contact_approximation="tamsi"), "contact_approximation"),
-                          (dict(iiwa_kp=[1.0, 2.0]), "iiwa_kp"),
-                          (dict(time_step=0.0), "time_step"),
-                          (dict(initial_gripper_opening=0.2), "initial_gripper_opening"),
-                          (dict(gripper=robot.GripperGeometry(max_opening=0.0)),
-                           "gripper.max_opening")]:
+    for change, field in [
+        (dict(bag=LumpedBagParams(cells=0)), "bag.cells"),
+        (dict(contact_approximation="tamsi"), "contact_approximation"),
+        (dict(iiwa_kp=[1.0, 2.0]), "iiwa_kp"),
+        (dict(time_step=0.0), "time_step"),
+        (dict(initial_gripper_opening=0.2), "initial_gripper_opening"),
+        (dict(gripper=robot.GripperGeometry(max_opening=0.0)), "gripper.max_opening"),
+    ]:
         s = _one_bag()
         s.station = dataclasses.replace(s.station, **change)
         with pytest.raises(ConfigError, match=f"field '{field}' "):
@@ -258,8 +296,13 @@ def test_gripper_opening_is_a_station_setting():
 
 
 def _rect_corners(bag, margin=0.0):
-    return rectangle_corners(bag.xyz[0], bag.xyz[1], bag.size[0] + 2 * margin,
-                             bag.size[1] + 2 * margin, np.radians(bag.rpy_deg[2]))
+    return rectangle_corners(
+        bag.xyz[0],
+        bag.xyz[1],
+        bag.size[0] + 2 * margin,
+        bag.size[1] + 2 * margin,
+        np.radians(bag.rpy_deg[2]),
+    )
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -269,10 +312,11 @@ def test_shipped_scenario_bags_do_not_overlap_at_spawn(name):
     deviation; otherwise the pile starts interpenetrated."""
     s = _scenario(name)
     for i, a in enumerate(s.bags):
-        for b in s.bags[i + 1:]:
+        for b in s.bags[i + 1 :]:
             if abs(a.xyz[2] - b.xyz[2]) < 0.5 * (a.size[2] + b.size[2]):
-                assert not convex_polygons_overlap(_rect_corners(a, 0.002), _rect_corners(b, 0.002)), \
-                    f"{name}: {a.name} and {b.name} overlap at spawn"
+                assert not convex_polygons_overlap(
+                    _rect_corners(a, 0.002), _rect_corners(b, 0.002)
+                ), f"{name}: {a.name} and {b.name} overlap at spawn"
 
 
 def test_robot_model_matches_the_public_figures():
@@ -292,8 +336,12 @@ def test_robot_model_matches_the_public_figures():
     assert arm_mass == pytest.approx(30.61)
     for j, name in enumerate(robot.IIWA_JOINT_NAMES):
         joint = plant.GetJointByName(name, iiwa)
-        assert joint.position_upper_limits()[0] == pytest.approx(np.radians(robot.IIWA_LIMITS_DEG[j]))
-        assert plant.GetJointActuatorByName(name, iiwa).effort_limit() == robot.IIWA_EFFORT_LIMITS[j]
+        assert joint.position_upper_limits()[0] == pytest.approx(
+            np.radians(robot.IIWA_LIMITS_DEG[j])
+        )
+        assert (
+            plant.GetJointActuatorByName(name, iiwa).effort_limit() == robot.IIWA_EFFORT_LIMITS[j]
+        )
     # Home pose: G in front of the base, above the table, approach pointing down.
     plant.SetPositions(ctx, iiwa, robot.IIWA_HOME_Q)
     X_WG = plant.GetFrameByName("gripper_tcp").CalcPoseInWorld(ctx)

@@ -17,7 +17,9 @@ def test_rank_stats_and_average_precision_known_answers():
     assert st == {"p_correct": 100.0, "first": True, "ap": 1.0}
     st = ev.rank_stats([0.3, 0.1, 0.2, 0.4], [True, False, True, False])
     # ranked: F, T, T, F -> top-2 holds one positive; AP = (1/2 + 2/3) / 2
-    assert st["p_correct"] == 50.0 and not st["first"] and st["ap"] == pytest.approx((0.5 + 2 / 3) / 2)
+    assert (
+        st["p_correct"] == 50.0 and not st["first"] and st["ap"] == pytest.approx((0.5 + 2 / 3) / 2)
+    )
 
 
 def test_splits_are_disjoint_and_negatives_come_evenly_from_the_other_tasks():
@@ -35,8 +37,13 @@ def _pool(rng):
     """Two tasks of 6 grasps each (global indices 0-5 and 6-11) whose pairs say: a grasp is close
     to the grasps of its own task and far from the other task's."""
     tasks = ["p", "q"]
-    pool = ev.ObjectPool("thing", tasks, {"p": list(range(6)), "q": list(range(6, 12))},
-                         [None] * 12, {"p": 0, "q": 6})
+    pool = ev.ObjectPool(
+        "thing",
+        tasks,
+        {"p": list(range(6)), "q": list(range(6, 12))},
+        [None] * 12,
+        {"p": 0, "q": 6},
+    )
     pool.splits = ev.make_splits({"p": 6, "q": 6}, tasks, 3, seed=1, n_demos=3, n_cands=3)
     pool.pairs = {}
     for i in range(12):
@@ -71,7 +78,9 @@ def test_random_baseline_classification_is_measured_and_near_chance():
 
 
 def test_metric_overrides_and_config_checks():
-    p = ev.metric_params_with(["dreg_k=5", "registration.preprocess.voxel=0.004"], gm.MetricParams())
+    p = ev.metric_params_with(
+        ["dreg_k=5", "registration.preprocess.voxel=0.004"], gm.MetricParams()
+    )
     assert p.dreg_k == 5 and p.registration.preprocess.voxel == 0.004
     with pytest.raises(ConfigError, match="metric.nope"):
         ev.metric_params_with(["nope=1"], gm.MetricParams())
@@ -79,9 +88,18 @@ def test_metric_overrides_and_config_checks():
         ev.metric_params_with(["dreg_k"], gm.MetricParams())
     cfg = ev.EvalConfig()
     ev.check_eval_config(cfg)
-    for change, field in (({"n_demos": 1}, "n_demos"), ({"antipodal_scenes": 13}, "antipodal_scenes"),
-                          ({"metric": gm.MetricParams(registration=RigidRegistrationParams(PreprocessParams(voxel=0.0)))},
-                           "metric.registration.preprocess.voxel")):
+    for change, field in (
+        ({"n_demos": 1}, "n_demos"),
+        ({"antipodal_scenes": 13}, "antipodal_scenes"),
+        (
+            {
+                "metric": gm.MetricParams(
+                    registration=RigidRegistrationParams(PreprocessParams(voxel=0.0))
+                )
+            },
+            "metric.registration.preprocess.voxel",
+        ),
+    ):
         with pytest.raises(ConfigError) as e:
             ev.check_eval_config(dataclasses.replace(cfg, **change))
         assert e.value.field == field

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.diagrams.scenario import load_scenario
 from pile_retrieval.evaluation import perception as ev
-from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.truth import relations, scoring
 
@@ -56,24 +56,43 @@ def test_the_frame_truth_is_truth_of_the_simulator(four_square):
 
 
 def _row(name, trial, iou, vis, found, tp, fp, fn, ms=100.0):
-    return dict(name=name, trial=trial, mean_iou=iou, over=0, under=0, target_found=found,
-                target_visible_fraction=vis, target_wrong=False, on_top_tp=tp,
-                on_top_fp=fp, on_top_fn=fn, on_top_precision=tp / (tp + fp) if tp + fp else None,
-                on_top_recall=tp / (tp + fn) if tp + fn else None, ms_per_frame=ms,
-                cpu_ms_per_frame=ms + 5)
+    return dict(
+        name=name,
+        trial=trial,
+        mean_iou=iou,
+        over=0,
+        under=0,
+        target_found=found,
+        target_visible_fraction=vis,
+        target_wrong=False,
+        on_top_tp=tp,
+        on_top_fp=fp,
+        on_top_fn=fn,
+        on_top_precision=tp / (tp + fp) if tp + fp else None,
+        on_top_recall=tp / (tp + fn) if tp + fn else None,
+        ms_per_frame=ms,
+        cpu_ms_per_frame=ms + 5,
+    )
 
 
 def test_summary_figures_and_done_when(tmp_path):
-    rows = [_row("a", 0, 0.98, 0.5, True, 3, 0, 0), _row("a", 1, 0.96, 0.1, False, 2, 1, 0),
-            _row("b", 0, None, 0.0, False, 0, 0, 0, ms=320.0)]
+    rows = [
+        _row("a", 0, 0.98, 0.5, True, 3, 0, 0),
+        _row("a", 1, 0.96, 0.1, False, 2, 1, 0),
+        _row("b", 0, None, 0.0, False, 0, 0, 0, ms=320.0),
+    ]
     s = ev.summary_of(rows)
     assert s["frames"] == 3 and s["mean_iou"] == pytest.approx(0.97)
     # Only the frame with the target >= 20% visible must find it.
     assert (s["frames_target_visible_20pct"], s["target_found_when_visible_20pct"]) == (1, 1)
     assert s["on_top_precision"] == pytest.approx(5 / 6) and s["on_top_recall"] == 1.0
-    assert s["done_when"] == {"mean_iou>=0.90": True, "target_found_whenever_20pct_visible": True,
-                              "on_top_precision>=0.90": False, "on_top_recall>=0.90": True,
-                              "ms_per_frame<=300": False}
+    assert s["done_when"] == {
+        "mean_iou>=0.90": True,
+        "target_found_whenever_20pct_visible": True,
+        "on_top_precision>=0.90": False,
+        "on_top_recall>=0.90": True,
+        "ms_per_frame<=300": False,
+    }
     assert s["per_scenario"]["b"]["on_top_precision"] is None
     assert s["per_scenario"]["b"]["done_when"]["on_top_precision>=0.90"]  # nothing to judge
     text = ev.report(rows, s)
@@ -89,8 +108,10 @@ def test_summary_figures_and_done_when(tmp_path):
     rows[0]["on_top_by_min_area"] = {"5": [3, 0, 0], "1": [3, 1, 0]}
     rows[1]["on_top_by_min_area"] = {"5": [2, 1, 0], "1": [2, 0, 2]}
     s = ev.summary_of(rows)
-    assert s["on_top_by_min_area"] == {"5": {"precision": 5 / 6, "recall": 1.0},
-                                       "1": {"precision": 5 / 6, "recall": 5 / 7}}
+    assert s["on_top_by_min_area"] == {
+        "5": {"precision": 5 / 6, "recall": 1.0},
+        "1": {"precision": 5 / 6, "recall": 5 / 7},
+    }
     text = ev.report(rows, s)
     assert "5: precision 0.833 recall 1.000; 1: precision 0.833 recall 0.714" in text
     ev.summary_plot(tmp_path / "summary.png", rows, s)

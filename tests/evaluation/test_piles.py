@@ -22,12 +22,19 @@ def test_the_same_seed_and_index_give_the_same_pile_and_others_differ():
     assert piles.make_pile(2028, 3)["bags"] != a["bags"]
 
 
-@pytest.mark.parametrize("spec", [
-    piles.PileSpec(),
-    # Piles of other sizes: long, thick bags, and small thin ones, more of them.
-    piles.PileSpec(bags=(4, 7), length=(0.20, 0.26), width=(0.07, 0.09), thickness=(0.05, 0.06)),
-    piles.PileSpec(bags=(10, 14), length=(0.08, 0.10), width=(0.05, 0.07), thickness=(0.02, 0.03)),
-])
+@pytest.mark.parametrize(
+    "spec",
+    [
+        piles.PileSpec(),
+        # Piles of other sizes: long, thick bags, and small thin ones, more of them.
+        piles.PileSpec(
+            bags=(4, 7), length=(0.20, 0.26), width=(0.07, 0.09), thickness=(0.05, 0.06)
+        ),
+        piles.PileSpec(
+            bags=(10, 14), length=(0.08, 0.10), width=(0.05, 0.07), thickness=(0.02, 0.03)
+        ),
+    ],
+)
 def test_bags_lie_in_the_spec_and_each_pile_loads(spec):
     counts, over = [], []
     for k in range(12):
@@ -55,15 +62,38 @@ def test_bags_lie_in_the_spec_and_each_pile_loads(spec):
 
 def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
     import importlib
+
     mod = importlib.import_module("pile_retrieval.cli.make_piles")
-    assert mod.main(["--n", "3", "--bags", "3-5", "--seed", "9", "--length", "0.2-0.25",
-                     "--thickness", "0.05-0.055", "--no-measure", "--out", str(tmp_path)]) == 0
+    assert (
+        mod.main(
+            [
+                "--n",
+                "3",
+                "--bags",
+                "3-5",
+                "--seed",
+                "9",
+                "--length",
+                "0.2-0.25",
+                "--thickness",
+                "0.05-0.055",
+                "--no-measure",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     files = sorted(tmp_path.glob("pile_*.yaml"))
     assert len(files) == 3
     rows = json.loads((tmp_path / "piles.json").read_text())
     assert [r["file"] for r in rows] == [f.name for f in files]
-    asked = piles.PileSpec(bags=(3, 5), length=(0.2, 0.25), thickness=(0.05, 0.055),
-                           max_width=widest_graspable(Scenario()))
+    asked = piles.PileSpec(
+        bags=(3, 5),
+        length=(0.2, 0.25),
+        thickness=(0.05, 0.055),
+        max_width=widest_graspable(Scenario()),
+    )
     for f in files:
         raw = yaml.safe_load(f.read_text())
         made = piles.make_pile(9, int(f.stem[-3:]), asked)
@@ -73,4 +103,3 @@ def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
             assert 0.2 - 1e-4 <= b["size"][0] <= 0.25 + 1e-4
             assert 0.05 - 1e-4 <= b["size"][2] <= 0.055 + 1e-4
     assert "wrote 3 piles" in capsys.readouterr().out
-

@@ -15,6 +15,7 @@ SINGLE = str(ROOT / "models" / "scenarios" / "single_visible.yaml")
 
 def _cli():
     import importlib
+
     mod = importlib.import_module("pile_retrieval.cli.evaluate_planners")
     return mod.main
 
@@ -24,9 +25,17 @@ def _r(scen, planner, trial, actions, success=True, **kw):
 
 
 def test_aggregate_means_success_and_regret():
-    res = [_r("hl", "nbo", 0, 3), _r("hl", "nbo", 1, 2), _r("hl", "nbo", 2, 9, success=False),
-           _r("hl", "oracle", 0, 2), _r("hl", "oracle", 1, 2), _r("hl", "oracle", 2, 3),
-           _r("hl", "baseline", 0, 5), _r("hl", "baseline", 1, 6), _r("hl", "baseline", 2, 4)]
+    res = [
+        _r("hl", "nbo", 0, 3),
+        _r("hl", "nbo", 1, 2),
+        _r("hl", "nbo", 2, 9, success=False),
+        _r("hl", "oracle", 0, 2),
+        _r("hl", "oracle", 1, 2),
+        _r("hl", "oracle", 2, 3),
+        _r("hl", "baseline", 0, 5),
+        _r("hl", "baseline", 1, 6),
+        _r("hl", "baseline", 2, 4),
+    ]
     agg = ev.aggregate(res)
     nbo = agg[("hl", "nbo")]
     assert nbo["n"] == 3 and nbo["successes"] == 2
@@ -41,23 +50,32 @@ def test_aggregate_means_success_and_regret():
 
 
 def test_table_has_table_ii_layout():
-    res = [_r("four_square", p, k, a) for p, a in (("nbo", 4), ("baseline", 5), ("oracle", 4))
-           for k in range(2)]
+    res = [
+        _r("four_square", p, k, a)
+        for p, a in (("nbo", 4), ("baseline", 5), ("oracle", 4))
+        for k in range(2)
+    ]
     md = ev.table_markdown(ev.aggregate(res), ["four_square"], ["nbo", "baseline", "oracle"])
     lines = md.splitlines()
     # Paper order of the columns: Baseline, NBO, then the oracle.
     assert "| Scenario | Baseline | NBO | Oracle |" in lines
     assert "| four_square | 5.0 ± 0.0 | 4.0 ± 0.0 | 4.0 ± 0.0 |" in lines
     assert "| four_square | 2/2 | 2/2 | 2/2 |" in lines
-    assert any(line.startswith("| four_square | 1.00 ± 0.00 (n=2) | 0.00 ± 0.00 (n=2)")
-               for line in lines)
+    assert any(
+        line.startswith("| four_square | 1.00 ± 0.00 (n=2) | 0.00 ± 0.00 (n=2)") for line in lines
+    )
     assert "NBO mean regret over the scenarios: 0.00 actions" in md
 
 
 def test_load_results_last_line_wins_and_truncated_line_ignored(tmp_path):
     p = tmp_path / "results.jsonl"
-    p.write_text(json.dumps(_r("s", "nbo", 0, 3, error="boom")) + "\n"
-                 + json.dumps(_r("s", "nbo", 0, 2)) + "\n" + '{"scenario": "s", "plan')
+    p.write_text(
+        json.dumps(_r("s", "nbo", 0, 3, error="boom"))
+        + "\n"
+        + json.dumps(_r("s", "nbo", 0, 2))
+        + "\n"
+        + '{"scenario": "s", "plan'
+    )
     res = ev.load_results(p)
     assert len(res) == 1 and res[0]["actions"] == 2
     assert ev.done_keys(res) == {("s", "nbo", 0)}
@@ -78,18 +96,36 @@ def test_resume_skips_finished_episodes(tmp_path, monkeypatch):
 
     def fake_run_one(job, out_dir, record=False, figures=False):
         calls.append((job.planner, job.trial))
-        return _r("single_visible", job.planner, job.trial, 1 if job.planner != "baseline" else 2,
-                  scenario_path=job.scenario_path)
+        return _r(
+            "single_visible",
+            job.planner,
+            job.trial,
+            1 if job.planner != "baseline" else 2,
+            scenario_path=job.scenario_path,
+        )
 
     monkeypatch.setattr(ev, "run_one", fake_run_one)
     out = tmp_path / "eval"
     out.mkdir()
     # One episode finished before, one errored (it runs again).
     (out / "results.jsonl").write_text(
-        json.dumps(_r("single_visible", "nbo", 0, 1)) + "\n"
-        + json.dumps(_r("single_visible", "nbo", 1, None, success=False, error="x")) + "\n")
-    args = ["--scenarios", SINGLE, "--planners", "nbo,baseline", "--trials", "2",
-            "--out", str(out), "--workers", "0"]
+        json.dumps(_r("single_visible", "nbo", 0, 1))
+        + "\n"
+        + json.dumps(_r("single_visible", "nbo", 1, None, success=False, error="x"))
+        + "\n"
+    )
+    args = [
+        "--scenarios",
+        SINGLE,
+        "--planners",
+        "nbo,baseline",
+        "--trials",
+        "2",
+        "--out",
+        str(out),
+        "--workers",
+        "0",
+    ]
     main = _cli()
     assert main(args) == 0
     assert sorted(calls) == [("baseline", 0), ("baseline", 1), ("nbo", 1)]
@@ -101,11 +137,14 @@ def test_resume_skips_finished_episodes(tmp_path, monkeypatch):
     assert (out / "actions.png").stat().st_size > 0
 
 
-@pytest.mark.parametrize("args,words", [
-    (["--planners", "nbo,magic"], "magic"),
-    (["--trials", "-3"], "--trials"),
-    (["--set", "supervisor.max_actionz=3"], "max_actionz"),
-])
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["--planners", "nbo,magic"], "magic"),
+        (["--trials", "-3"], "--trials"),
+        (["--set", "supervisor.max_actionz=3"], "max_actionz"),
+    ],
+)
 def test_bad_input_one_line_exit_2(tmp_path, capsys, args, words):
     assert _cli()(["--scenarios", SINGLE, "--out", str(tmp_path)] + args) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -120,6 +159,7 @@ def test_pool_workers_die_with_a_sweep_killed_by_sigkill(tmp_path):
     import subprocess
     import sys
     import time
+
     script = tmp_path / "parent.py"
     script.write_text(
         "import multiprocessing, os, time\n"
@@ -129,7 +169,8 @@ def test_pool_workers_die_with_a_sweep_killed_by_sigkill(tmp_path):
         "    ctx = multiprocessing.get_context('spawn')\n"
         "    with ProcessPoolExecutor(1, mp_context=ctx, initializer=_die_with_the_parent) as p:\n"
         "        print(p.submit(os.getpid).result(), flush=True)\n"
-        "        time.sleep(60)\n")
+        "        time.sleep(60)\n"
+    )
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
     worker = int(parent.stdout.readline())
     os.kill(parent.pid, signal.SIGKILL)
@@ -141,6 +182,7 @@ def test_pool_workers_die_with_a_sweep_killed_by_sigkill(tmp_path):
                 return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has ended
         except FileNotFoundError:
             return False
+
     deadline = time.time() + 10
     while alive(worker) and time.time() < deadline:
         time.sleep(0.1)

@@ -6,8 +6,8 @@ import pytest
 
 from pile_retrieval.evaluation import registration as er
 from pile_retrieval.systems.registration import RegistrationConfig
-from pile_retrieval.systems.templates import template_from_size
 from pile_retrieval.systems.table_grid import TableGrid
+from pile_retrieval.systems.templates import template_from_size
 
 
 @pytest.mark.parametrize("occlusion", [0.0, 0.4, 0.7])
@@ -29,8 +29,7 @@ def test_paired_difference_and_bins():
     rows = []
     for t, (a, b) in enumerate([(1.0, 2.0), (1.5, 2.0), (3.0, 2.5), (1.0, np.nan)]):
         for m, v in (("modified_tps_rpm", a), ("icp", b)):
-            rows.append(dict(trial=t, occlusion=0.4, real_occlusion=0.41, method=m,
-                             chamfer_mm=v))
+            rows.append(dict(trial=t, occlusion=0.4, real_occlusion=0.41, method=m, chamfer_mm=v))
     mu, se, wins, n = er.paired(rows, "modified_tps_rpm", "icp", "chamfer_mm")
     assert n == 3 and wins == 2  # the case without an estimate is left out
     assert mu == pytest.approx(-1.0 / 3.0) and se > 0
@@ -42,9 +41,18 @@ def test_checks_pass_when_the_modified_method_is_lowest():
     for t in range(3):
         for occ, vals in ((0.0, (1.0, 1.0, 1.0)), (0.4, (2.0, 3.0, 1.5))):
             for m, v in zip(er.METHODS, vals):
-                rows.append(dict(source="synthetic", config="default", trial=t, occlusion=occ,
-                                 real_occlusion=occ, method=m, chamfer_mm=v + 0.01 * t,
-                                 outline_chamfer_mm=2 * v))
+                rows.append(
+                    dict(
+                        source="synthetic",
+                        config="default",
+                        trial=t,
+                        occlusion=occ,
+                        real_occlusion=occ,
+                        method=m,
+                        chamfer_mm=v + 0.01 * t,
+                        outline_chamfer_mm=2 * v,
+                    )
+                )
     lines = er.criteria_lines(rows, ["default"])
     assert lines[1] == "done-when checks (mean Chamfer, mm)"
     assert "40-70%: icp 2.010, tps_rpm 3.010, modified_tps_rpm 1.510 -> PASS" in lines[2]
@@ -65,8 +73,10 @@ def test_simulated_bent_target_is_fitted_closer_by_tps_rpm_than_by_icp(n_over, s
     template = template_from_size(er.BAG, 0.005, surface_spacing=er.SURFACE_SPACING)
     grid = TableGrid()
     true_fp = grid.occupancy(true_pts, dilate_px=1)
-    rows = {r["method"]: r for r in er.evaluate_case(seg, true_pts, true_fp, template,
-                                                      RegistrationConfig(), grid)}
+    rows = {
+        r["method"]: r
+        for r in er.evaluate_case(seg, true_pts, true_fp, template, RegistrationConfig(), grid)
+    }
     assert rows["modified_tps_rpm"]["ran"] == "modified_tps_rpm"
     mod, icp = rows["modified_tps_rpm"], rows["icp"]
     assert mod["outline_chamfer_mm"] < icp["outline_chamfer_mm"] - 1.0, rows

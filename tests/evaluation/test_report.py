@@ -10,8 +10,15 @@ from pile_retrieval.evaluation import report
 
 
 def _r(scen, planner, actions, success=True, trial=0, reason="ok", decide=(100.0,)):
-    return dict(scenario=scen, planner=planner, trial=trial, actions=actions, success=success,
-                reason=reason, decisions=[{"timing_ms": {"decide_ms": m}} for m in decide])
+    return dict(
+        scenario=scen,
+        planner=planner,
+        trial=trial,
+        actions=actions,
+        success=success,
+        reason=reason,
+        decisions=[{"timing_ms": {"decide_ms": m}} for m in decide],
+    )
 
 
 def test_wilson_interval_known_values():
@@ -41,11 +48,17 @@ def test_ratio_interval_pools_the_counts_and_resamples_frames():
 
 
 def test_rows_pairing_reasons_and_times():
-    res = [_r("p1", "nbo", 2), _r("p1", "baseline", 3), _r("p1", "oracle", 2),
-           _r("p2", "nbo", 4), _r("p2", "baseline", 4), _r("p2", "oracle", 3),
-           _r("p3", "nbo", None, False, reason="max_actions (15) reached"),
-           _r("p3", "baseline", None, False, reason="max_actions (15) reached"),
-           _r("p3", "oracle", 5)]
+    res = [
+        _r("p1", "nbo", 2),
+        _r("p1", "baseline", 3),
+        _r("p1", "oracle", 2),
+        _r("p2", "nbo", 4),
+        _r("p2", "baseline", 4),
+        _r("p2", "oracle", 3),
+        _r("p3", "nbo", None, False, reason="max_actions (15) reached"),
+        _r("p3", "baseline", None, False, reason="max_actions (15) reached"),
+        _r("p3", "oracle", 5),
+    ]
     rows = {r["planner"]: r for r in report.planner_rows(res)}
     assert rows["nbo"]["successes"] == 2 and rows["nbo"]["n"] == 3
     assert rows["nbo"]["regret"][0] == pytest.approx(0.5) and rows["nbo"]["regret_n"] == 2
@@ -53,19 +66,28 @@ def test_rows_pairing_reasons_and_times():
     pr = report.paired(res)
     assert pr["actions_n"] == 2 and pr["fewer"] == 1 and pr["same"] == 1
     assert pr["actions"][0] == pytest.approx(-0.5) and pr["success"][0] == 0.0
-    assert report.failure_reasons(res) == {"nbo": {"max_actions (..) reached": 1},
-                                           "baseline": {"max_actions (..) reached": 1}}
+    assert report.failure_reasons(res) == {
+        "nbo": {"max_actions (..) reached": 1},
+        "baseline": {"max_actions (..) reached": 1},
+    }
     assert report.step_times(res)["nbo"][2] == 3
     md = report.markdown(res, "t")
     assert "| nbo | 3 | 2/3 (66.7 %)" in md and "Paired nbo - baseline" in md
 
 
 def test_bins_read_the_piles_file(tmp_path, monkeypatch):
-    (tmp_path / "piles.json").write_text(json.dumps([
-        {"file": "pile_000.yaml", "seed": 7, "index": 0, "bags": 6, "target_hidden": 0.1},
-        {"file": "pile_001.yaml", "seed": 7, "index": 1, "bags": 11, "target_hidden": 0.9}]))
-    res = [dict(_r("pile_7_000", "nbo", 1), scenario_path=str(tmp_path / "pile_000.yaml")),
-           dict(_r("pile_7_001", "nbo", None, False), scenario_path=str(tmp_path / "pile_001.yaml"))]
+    (tmp_path / "piles.json").write_text(
+        json.dumps(
+            [
+                {"file": "pile_000.yaml", "seed": 7, "index": 0, "bags": 6, "target_hidden": 0.1},
+                {"file": "pile_001.yaml", "seed": 7, "index": 1, "bags": 11, "target_hidden": 0.9},
+            ]
+        )
+    )
+    res = [
+        dict(_r("pile_7_000", "nbo", 1), scenario_path=str(tmp_path / "pile_000.yaml")),
+        dict(_r("pile_7_001", "nbo", None, False), scenario_path=str(tmp_path / "pile_001.yaml")),
+    ]
     info = report.pile_info(res)
     b = report.binned(res, info, "target_hidden", (0.0, 0.5, 1.01))["nbo"]
     assert [(n, rate) for _, _, n, rate, _ in b] == [(1, 1.0), (1, 0.0)]
@@ -80,27 +102,50 @@ def _keep_saved_axes(monkeypatch) -> list:
     """The list every figure saved from now on adds its axes to: title, x label, the heights of
     its bars and the (label, x, y) of its lines."""
     from matplotlib.figure import Figure
+
     saved, savefig = [], Figure.savefig
 
     def keep(fig, *args, **kwargs):
-        saved.append([{"title": a.get_title(), "xlabel": a.get_xlabel(),
-                       "bars": [float(p.get_height()) for p in a.patches],
-                       "lines": [(ln.get_label(), [float(v) for v in ln.get_xdata()],
-                                  [float(v) for v in ln.get_ydata()]) for ln in a.get_lines()
-                                 if not ln.get_label().startswith("_")]} for a in fig.axes])
+        saved.append(
+            [
+                {
+                    "title": a.get_title(),
+                    "xlabel": a.get_xlabel(),
+                    "bars": [float(p.get_height()) for p in a.patches],
+                    "lines": [
+                        (
+                            ln.get_label(),
+                            [float(v) for v in ln.get_xdata()],
+                            [float(v) for v in ln.get_ydata()],
+                        )
+                        for ln in a.get_lines()
+                        if not ln.get_label().startswith("_")
+                    ],
+                }
+                for a in fig.axes
+            ]
+        )
         return savefig(fig, *args, **kwargs)
+
     monkeypatch.setattr(Figure, "savefig", keep)
     return saved
 
 
 # A hand-written sweep of four piles: nbo retrieves three, the baseline two, the oracle all.
-SWEEP = [_r("p1", "nbo", 2), _r("p2", "nbo", 3), _r("p3", "nbo", 4),
-         _r("p4", "nbo", None, False, reason="max_actions (15) reached"),
-         _r("p1", "baseline", 3), _r("p2", "baseline", 3, decide=(300.0,)),
-         _r("p3", "baseline", None, False, reason="max_actions (15) reached"),
-         _r("p4", "baseline", None, False, reason="planner: no graspable region"),
-         _r("p1", "oracle", 1), _r("p2", "oracle", 2), _r("p3", "oracle", 3),
-         _r("p4", "oracle", 4)]
+SWEEP = [
+    _r("p1", "nbo", 2),
+    _r("p2", "nbo", 3),
+    _r("p3", "nbo", 4),
+    _r("p4", "nbo", None, False, reason="max_actions (15) reached"),
+    _r("p1", "baseline", 3),
+    _r("p2", "baseline", 3, decide=(300.0,)),
+    _r("p3", "baseline", None, False, reason="max_actions (15) reached"),
+    _r("p4", "baseline", None, False, reason="planner: no graspable region"),
+    _r("p1", "oracle", 1),
+    _r("p2", "oracle", 2),
+    _r("p3", "oracle", 3),
+    _r("p4", "oracle", 4),
+]
 
 
 def _wilson_by_hand(k, n, z=1.959964):
@@ -112,39 +157,52 @@ def _wilson_by_hand(k, n, z=1.959964):
 
 def test_the_report_of_a_hand_written_sweep_says_its_known_figures(tmp_path, capsys):
     from pile_retrieval.cli import report as verb
+
     (tmp_path / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in SWEEP))
     assert verb.main([str(tmp_path), "--title", "four piles"]) == 0
     md = (tmp_path / "report.md").read_text()
     assert md.startswith("# four piles\n") and "12 episodes, 4 piles." in md
-    for planner, k, acts, regret in (("nbo", 3, "3.00", "1.00 [1.00, 1.00] (n=3)"),
-                                     ("baseline", 2, "3.00 [3.00, 3.00]", "1.50"),
-                                     ("oracle", 4, "2.50", "0.00 [0.00, 0.00] (n=4)")):
+    for planner, k, acts, regret in (
+        ("nbo", 3, "3.00", "1.00 [1.00, 1.00] (n=3)"),
+        ("baseline", 2, "3.00 [3.00, 3.00]", "1.50"),
+        ("oracle", 4, "2.50", "0.00 [0.00, 0.00] (n=4)"),
+    ):
         lo, hi = _wilson_by_hand(k, 4)
         row = next(ln for ln in md.splitlines() if ln.startswith(f"| {planner} |"))
-        assert row.startswith(f"| {planner} | 4 | {k}/4 ({25 * k:.1f} %) | "
-                              f"{100 * lo:.1f}-{100 * hi:.1f} % | {acts}"), row
+        assert row.startswith(
+            f"| {planner} | 4 | {k}/4 ({25 * k:.1f} %) | {100 * lo:.1f}-{100 * hi:.1f} % | {acts}"
+        ), row
         assert f"| {regret}" in row and row.endswith("| 0 |")
     assert "| nbo | 4 | 3/4 (75.0 %) | 30.1-95.4 % |" in md  # the figures, written out
     assert "| baseline | 4 | 2/4 (50.0 %) | 15.0-85.0 % |" in md
     # Both retrieved p1 (2 - 3 actions) and p2 (3 - 3); nbo alone p3: success +1 of 4 piles.
-    assert ("- actions, on the 2 piles both retrieved: mean -0.50 [-1.00, 0.00]; NBO fewer on "
-            "1, the same on 1, more on 0") in md
+    assert (
+        "- actions, on the 2 piles both retrieved: mean -0.50 [-1.00, 0.00]; NBO fewer on "
+        "1, the same on 1, more on 0"
+    ) in md
     assert "- success, on 4 piles: mean difference 0.250 [0.000, 0.750]" in md
     assert "- baseline: 1 x max_actions (..) reached; 1 x planner: no graspable region" in md
     assert "- nbo: 1 x max_actions (..) reached" in md
-    assert "| baseline | 100 | 240 | 4 |" in md  # p90 of 100, 100, 100, 300 and "| nbo | 100 | 100 | 4 |" in md
+    assert (
+        "| baseline | 100 | 240 | 4 |" in md
+    )  # p90 of 100, 100, 100, 300 and "| nbo | 100 | 100 | 4 |" in md
     assert "## By " not in md  # no piles.json beside the scenarios
     assert capsys.readouterr().out.startswith("# four piles")
 
 
 def test_the_report_figure_is_four_titled_panels_of_1700_by_380_pixels(tmp_path, monkeypatch):
     import struct
+
     saved = _keep_saved_axes(monkeypatch)
     report.plots(SWEEP, tmp_path / "r.png")
-    assert [[(ax["title"], ax["xlabel"]) for ax in fig] for fig in saved] == [[
-        ("success, Wilson 95 %", ""), ("actions / regret vs oracle, bootstrap 95 %", ""),
-        ("paired difference", "nbo - baseline actions, per pile"),
-        ("success by target cover", "fraction of the target hidden")]]
+    assert [[(ax["title"], ax["xlabel"]) for ax in fig] for fig in saved] == [
+        [
+            ("success, Wilson 95 %", ""),
+            ("actions / regret vs oracle, bootstrap 95 %", ""),
+            ("paired difference", "nbo - baseline actions, per pile"),
+            ("success by target cover", "fraction of the target hidden"),
+        ]
+    ]
     success = saved[0][0]
     assert success["bars"] == pytest.approx([50.0, 75.0, 100.0])  # baseline, nbo, oracle
     # The paired histogram: one pile 1 action fewer, one the same.

@@ -8,18 +8,35 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 
 from pile_retrieval.diagrams.scenario import BagSpec
-from pile_retrieval.models.bags import (FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag, bag_pose,
-                         box_tet_mesh, fem_mesh_file, lumped_bag_pose, sphere_grid, tet_volumes)
+from pile_retrieval.models.bags import (
+    FemBagParams,
+    LumpedBagParams,
+    add_fem_bag,
+    add_lumped_bag,
+    bag_pose,
+    box_tet_mesh,
+    fem_mesh_file,
+    lumped_bag_pose,
+    sphere_grid,
+    tet_volumes,
+)
 
-SPEC = BagSpec(name="red", color=[0.8, 0.1, 0.1], size=[0.14, 0.085, 0.04], mass=0.12,
-               xyz=[0.6, 0.05, 0.03], rpy_deg=[0, 0, 30])
+SPEC = BagSpec(
+    name="red",
+    color=[0.8, 0.1, 0.1],
+    size=[0.14, 0.085, 0.04],
+    mass=0.12,
+    xyz=[0.6, 0.05, 0.03],
+    rpy_deg=[0, 0, 30],
+)
 
 
 def _plant(time_step=0.002, approximation="lagged"):
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation=approximation),
-        builder)
+        builder,
+    )
     return builder, plant, scene_graph
 
 
@@ -57,7 +74,7 @@ def test_fem_mesh_file_is_written_at_the_start_pose(tmp_path):
     lines = path.read_text().splitlines()
     assert lines[3] == "DATASET UNSTRUCTURED_GRID"
     n = int(lines[4].split()[1])
-    pts = np.array([[float(v) for v in line.split()] for line in lines[5:5 + n]])
+    pts = np.array([[float(v) for v in line.split()] for line in lines[5 : 5 + n]])
     np.testing.assert_allclose(pts.mean(axis=0), SPEC.xyz, atol=1e-9)
     # Back in the bag frame the points span the bag's size.
     X_WB = bag_pose(SPEC)
@@ -116,8 +133,9 @@ def test_lumped_bag_structure_mass_labels_and_pose(cells):
     assert X.IsNearlyEqualTo(X_expected, 1e-9)
     # The cells line up along the bag's x axis, covering its length.
     p_B = [X_expected.inverse() @ b.EvalPoseInWorld(context).translation() for b in bodies]
-    np.testing.assert_allclose([p[0] for p in p_B],
-                               -0.07 + 0.14 / cells * (np.arange(cells) + 0.5), atol=1e-12)
+    np.testing.assert_allclose(
+        [p[0] for p in p_B], -0.07 + 0.14 / cells * (np.arange(cells) + 0.5), atol=1e-12
+    )
 
 
 def test_lumped_bag_pose_follows_half_the_middle_hinge():
@@ -135,13 +153,20 @@ def test_lumped_bag_pose_follows_half_the_middle_hinge():
 
 def _settled_bent_bag(bend_deg, cells=3, seconds=1.0):
     from pydrake.systems.analysis import Simulator
+
     from pile_retrieval.models.world import add_table
+
     builder, plant, scene_graph = _plant(time_step=0.003)
     add_table(plant)
-    spec = BagSpec(name="b", size=[0.16, 0.11, 0.04], mass=0.15, xyz=[0.6, 0.0, 0.021],
-                   rpy_deg=[0, 0, 15], bend_deg=bend_deg)
-    mi, bodies, joints = add_lumped_bag(plant, spec, 101, LumpedBagParams(cells=cells),
-                                        scene_graph)
+    spec = BagSpec(
+        name="b",
+        size=[0.16, 0.11, 0.04],
+        mass=0.15,
+        xyz=[0.6, 0.0, 0.021],
+        rpy_deg=[0, 0, 15],
+        bend_deg=bend_deg,
+    )
+    mi, bodies, joints = add_lumped_bag(plant, spec, 101, LumpedBagParams(cells=cells), scene_graph)
     plant.Finalize()
     diagram = builder.Build()
     sim = Simulator(diagram)
@@ -156,8 +181,10 @@ def test_bent_bag_keeps_its_in_plane_bend_on_the_table(bend_deg):
     # One z hinge and one y hinge between each pair of cells; the knuckles' mass comes out of
     # the cells', so the bag still weighs spec.mass.
     assert len(joints) == 4
-    masses = [plant.get_body(b).CalcSpatialInertiaInBodyFrame(context).get_mass()
-              for b in plant.GetBodyIndices(mi)]
+    masses = [
+        plant.get_body(b).CalcSpatialInertiaInBodyFrame(context).get_mass()
+        for b in plant.GetBodyIndices(mi)
+    ]
     assert sum(masses) == pytest.approx(spec.mass)
     yaw = [RollPitchYaw(b.EvalPoseInWorld(context).rotation()).yaw_angle() for b in bodies]
     # Each end turns by the rest bend away from the centre cell, the ends towards the bag's
@@ -172,13 +199,15 @@ def test_bent_bag_keeps_its_in_plane_bend_on_the_table(bend_deg):
         assert b.EvalPoseInWorld(context).translation()[2] == pytest.approx(0.02, abs=0.003)
     # The knuckles' mitre blocks render with the bag's label.
     inspector = scene_graph.model_inspector()
-    knuckles = [plant.get_body(b) for b in plant.GetBodyIndices(mi)
-                if plant.get_body(b).name().startswith("knuckle_")]
+    knuckles = [
+        plant.get_body(b)
+        for b in plant.GetBodyIndices(mi)
+        if plant.get_body(b).name().startswith("knuckle_")
+    ]
     assert len(knuckles) == 2
     for k in knuckles:
         (gid,) = plant.GetVisualGeometriesForBody(k)
-        assert inspector.GetPerceptionProperties(gid).GetProperty("label", "id") == \
-            RenderLabel(101)
+        assert inspector.GetPerceptionProperties(gid).GetProperty("label", "id") == RenderLabel(101)
 
 
 def test_straight_bag_has_no_in_plane_hinges_and_bent_bag_needs_the_scene_graph():
@@ -198,8 +227,9 @@ def test_straight_bag_has_no_in_plane_hinges_and_bent_bag_needs_the_scene_graph(
 
 def test_lumped_bag_pose_of_an_even_bent_bag_turns_by_half_the_middle_hinges():
     builder, plant, scene_graph = _plant()
-    spec = BagSpec(name="b", size=[0.14, 0.085, 0.04], xyz=[0.6, 0.0, 0.1], rpy_deg=[0, 0, 0],
-                   bend_deg=20.0)
+    spec = BagSpec(
+        name="b", size=[0.14, 0.085, 0.04], xyz=[0.6, 0.0, 0.1], rpy_deg=[0, 0, 0], bend_deg=20.0
+    )
     mi, bodies, joints = add_lumped_bag(plant, spec, 100, LumpedBagParams(cells=2), scene_graph)
     plant.Finalize()
     context = plant.CreateDefaultContext()

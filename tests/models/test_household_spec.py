@@ -16,17 +16,50 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pile_retrieval.models import household, meshes
-from pile_retrieval.models.household import (OBJECTS_DIR, Approach, ObjectSpec, PartBox, SpecError, TaskSpec,
-                              load_object_spec, write_obj)
+from pile_retrieval.models.household import (
+    OBJECTS_DIR,
+    Approach,
+    ObjectSpec,
+    PartBox,
+    SpecError,
+    TaskSpec,
+    load_object_spec,
+    write_obj,
+)
 
 BOX_V = np.array([[x, y, z] for x in (-0.05, 0.05) for y in (-0.03, 0.03) for z in (0.0, 0.1)])
-BOX_F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-GOOD = {"name": "box", "mesh": "box.obj", "mass": 0.2, "color": [0.5, 0.5, 0.5],
-        "tasks": {"lift": {"part": {"center": [0.0, 0.0, 0.05], "size": [0.1, 0.06, 0.1]},
-                           "approach": {"axis": [0, 0, -1], "cone_deg": 30}},
-                  "push": {"part": {"center": [0.05, 0.0, 0.05], "size": [0.02, 0.06, 0.1]},
-                           "approach": {"axis": [-1, 0, 0]}}}}
+BOX_F = np.array(
+    [
+        [0, 1, 3],
+        [0, 3, 2],
+        [4, 6, 7],
+        [4, 7, 5],
+        [0, 4, 5],
+        [0, 5, 1],
+        [2, 3, 7],
+        [2, 7, 6],
+        [0, 2, 6],
+        [0, 6, 4],
+        [1, 5, 7],
+        [1, 7, 3],
+    ]
+)
+GOOD = {
+    "name": "box",
+    "mesh": "box.obj",
+    "mass": 0.2,
+    "color": [0.5, 0.5, 0.5],
+    "tasks": {
+        "lift": {
+            "part": {"center": [0.0, 0.0, 0.05], "size": [0.1, 0.06, 0.1]},
+            "approach": {"axis": [0, 0, -1], "cone_deg": 30},
+        },
+        "push": {
+            "part": {"center": [0.05, 0.0, 0.05], "size": [0.02, 0.06, 0.1]},
+            "approach": {"axis": [-1, 0, 0]},
+        },
+    },
+}
 
 
 def _objects(d: Path) -> Path:
@@ -73,37 +106,58 @@ def test_shipped_specs_load_unchanged():
         assert all(math.isclose(np.linalg.norm(t.approach.axis), 1.0) for t in s.tasks.values())
 
 
-@pytest.mark.parametrize("changes, says", [
-    (dict(colour=[1, 0, 0]), "unknown field 'colour' (allowed: color, mass, mesh, name, tasks)"),
-    (dict(tasks__lift__grip=1), "unknown field 'tasks.lift.grip' (allowed: approach, part)"),
-    (dict(tasks__lift__part__centre=[0, 0, 0]),
-     "unknown field 'tasks.lift.part.centre' (allowed: center, size)"),
-    (dict(tasks__push__approach__angle=10),
-     "unknown field 'tasks.push.approach.angle' (allowed: axis, cone_deg)"),
-])
+@pytest.mark.parametrize(
+    "changes, says",
+    [
+        (
+            dict(colour=[1, 0, 0]),
+            "unknown field 'colour' (allowed: color, mass, mesh, name, tasks)",
+        ),
+        (dict(tasks__lift__grip=1), "unknown field 'tasks.lift.grip' (allowed: approach, part)"),
+        (
+            dict(tasks__lift__part__centre=[0, 0, 0]),
+            "unknown field 'tasks.lift.part.centre' (allowed: center, size)",
+        ),
+        (
+            dict(tasks__push__approach__angle=10),
+            "unknown field 'tasks.push.approach.angle' (allowed: axis, cone_deg)",
+        ),
+    ],
+)
 def test_unknown_fields_at_every_level_name_the_allowed_ones(tmp_path, changes, says):
     assert says in _rejects(_objects(tmp_path), _edit(**changes))
 
 
-@pytest.mark.parametrize("changes, says", [
-    (dict(tasks=KeyError), "missing field 'tasks'"),
-    (dict(tasks={}), "field 'tasks' must map task names"),
-    (dict(tasks__lift=None), "field 'tasks.lift' must be a mapping"),
-    (dict(tasks__lift__approach=KeyError), "missing field 'tasks.lift.approach'"),
-    (dict(tasks__lift__part__size=KeyError), "missing field 'tasks.lift.part.size'"),
-    (dict(mesh="nope.obj"), "field 'mesh': file 'nope.obj' not found"),
-    (dict(mesh="box.txt"), "field 'mesh' must name a mesh file"),
-    (dict(mesh="box.stl"), "field 'mesh': file 'box.stl' not found"),
-    (dict(mesh="broken.obj"), "broken.obj: no triangle mesh in the file"),
-    (dict(mesh=7), "field 'mesh' must be a non-empty string"),
-    (dict(mass=True), "field 'mass' must be a positive number"),
-    (dict(mass=float("nan")), "field 'mass' must be a positive number"),
-    (dict(color=[1, 0, 2]), "field 'color' must be 3 numbers in [0, 1]"),
-    (dict(tasks__lift__part__center=[0, 0, float("inf")]),
-     "tasks.lift.part.center must be a list of 3 finite numbers"),
-    (dict(tasks__push__part__center=[0.3, 0.0, 0.05]), "tasks.push.part lies outside the mesh's bounds"),
-    (dict(tasks__lift__approach__cone_deg=95), "tasks.lift.approach.cone_deg must be a number in [0, 90]"),
-])
+@pytest.mark.parametrize(
+    "changes, says",
+    [
+        (dict(tasks=KeyError), "missing field 'tasks'"),
+        (dict(tasks={}), "field 'tasks' must map task names"),
+        (dict(tasks__lift=None), "field 'tasks.lift' must be a mapping"),
+        (dict(tasks__lift__approach=KeyError), "missing field 'tasks.lift.approach'"),
+        (dict(tasks__lift__part__size=KeyError), "missing field 'tasks.lift.part.size'"),
+        (dict(mesh="nope.obj"), "field 'mesh': file 'nope.obj' not found"),
+        (dict(mesh="box.txt"), "field 'mesh' must name a mesh file"),
+        (dict(mesh="box.stl"), "field 'mesh': file 'box.stl' not found"),
+        (dict(mesh="broken.obj"), "broken.obj: no triangle mesh in the file"),
+        (dict(mesh=7), "field 'mesh' must be a non-empty string"),
+        (dict(mass=True), "field 'mass' must be a positive number"),
+        (dict(mass=float("nan")), "field 'mass' must be a positive number"),
+        (dict(color=[1, 0, 2]), "field 'color' must be 3 numbers in [0, 1]"),
+        (
+            dict(tasks__lift__part__center=[0, 0, float("inf")]),
+            "tasks.lift.part.center must be a list of 3 finite numbers",
+        ),
+        (
+            dict(tasks__push__part__center=[0.3, 0.0, 0.05]),
+            "tasks.push.part lies outside the mesh's bounds",
+        ),
+        (
+            dict(tasks__lift__approach__cone_deg=95),
+            "tasks.lift.approach.cone_deg must be a number in [0, 90]",
+        ),
+    ],
+)
 def test_bad_specs_are_one_line_naming_the_field(tmp_path, changes, says):
     assert says in _rejects(_objects(tmp_path), _edit(**changes))
 
@@ -140,40 +194,73 @@ def test_an_obj_without_normals_loads_and_renders(tmp_path, monkeypatch):
     monkeypatch.setattr(meshes, "GENERATED_DIR", tmp_path / "normals")
 
     s = load_object_spec(_spec(_objects(tmp_path), _edit(mesh="bare.obj")))
-    V, F = meshes.read_mesh(s.mesh)   # a copy with normals: Drake's renderer needs them
+    V, F = meshes.read_mesh(s.mesh)  # a copy with normals: Drake's renderer needs them
     assert "vn " in Path(s.mesh).read_text() and len(F) == len(BOX_F)
     assert np.allclose(np.sort(V, axis=0), np.sort(np.asarray(BOX_V, float), axis=0))
     assert Path(s.mesh).parent == tmp_path / "normals"
-    assert load_object_spec(tmp_path / "spec.yaml").mesh == s.mesh   # the same copy again
+    assert load_object_spec(tmp_path / "spec.yaml").mesh == s.mesh  # the same copy again
     build_demo_scene(s, DemoConfig(grasps=1, grasps_per_pose=1))
 
 
 # ---------------------------------------------------------------------------------------------
 # The fuzzer.
 
-WORDS = ["", "box", "box.obj", "bare.obj", "broken.obj", "nope.obj", "box.stl", "../box.obj",
-         "lift", "x" * 300, "a\0b", "null", "1e3"]
-scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_nan=True,
-                    allow_infinity=True), st.integers(-10 ** 30, 10 ** 30), st.text(max_size=8),
-                    st.sampled_from(WORDS))
-garbage = st.recursive(scalars, lambda inner: st.one_of(
-    st.lists(inner, max_size=4), st.dictionaries(st.sampled_from(["x", "part", "axis", "0"]),
-                                                  inner, max_size=3)), max_leaves=8)
+WORDS = [
+    "",
+    "box",
+    "box.obj",
+    "bare.obj",
+    "broken.obj",
+    "nope.obj",
+    "box.stl",
+    "../box.obj",
+    "lift",
+    "x" * 300,
+    "a\0b",
+    "null",
+    "1e3",
+]
+scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(10**30), 10**30),
+    st.text(max_size=8),
+    st.sampled_from(WORDS),
+)
+garbage = st.recursive(
+    scalars,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4),
+        st.dictionaries(st.sampled_from(["x", "part", "axis", "0"]), inner, max_size=3),
+    ),
+    max_leaves=8,
+)
 
 
 def _typed(tp, default):
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
-        return _mapping(tp, {TaskSpec: ("part", "approach"), PartBox: ("center", "size"),
-                             Approach: ("axis",)}.get(tp, ()))
+        return _mapping(
+            tp,
+            {TaskSpec: ("part", "approach"), PartBox: ("center", "size"), Approach: ("axis",)}.get(
+                tp, ()
+            ),
+        )
     if origin is dict:
-        return st.dictionaries(st.one_of(st.sampled_from(["lift", "push", "pour"]), scalars),
-                               _value(TaskSpec, None), min_size=0, max_size=3)
+        return st.dictionaries(
+            st.one_of(st.sampled_from(["lift", "push", "pour"]), scalars),
+            _value(TaskSpec, None),
+            min_size=0,
+            max_size=3,
+        )
     if origin is list:
         d = list(default or [0.0, 0.0, 0.0])
         item = st.one_of(st.floats(-0.2, 0.2), st.sampled_from([0, 1, -1, 1e9, math.nan]))
-        return st.one_of(st.lists(item, min_size=len(d), max_size=len(d)),
-                         st.lists(item, max_size=5))
+        return st.one_of(
+            st.lists(item, min_size=len(d), max_size=len(d)), st.lists(item, max_size=5)
+        )
     if tp is float:
         return st.one_of(st.floats(-1.0, 100.0), st.sampled_from([0.0, -1.0, math.inf, math.nan]))
     if tp is str:
@@ -191,26 +278,58 @@ def _mapping(tp, required=()):
     hints = typing.get_type_hints(tp)
     d = tp()
     fields = {f.name: _value(hints[f.name], getattr(d, f.name)) for f in dataclasses.fields(tp)}
-    return st.tuples(st.fixed_dictionaries({k: v for k, v in fields.items() if k in required},
-                                           optional={k: v for k, v in fields.items()
-                                                     if k not in required}),
-                     st.integers(0, 9), garbage).map(
-        lambda t: {**t[0], "extra": t[2]} if t[1] == 0 else t[0])
+    return st.tuples(
+        st.fixed_dictionaries(
+            {k: v for k, v in fields.items() if k in required},
+            optional={k: v for k, v in fields.items() if k not in required},
+        ),
+        st.integers(0, 9),
+        garbage,
+    ).map(lambda t: {**t[0], "extra": t[2]} if t[1] == 0 else t[0])
 
 
 # Mostly the good spec with one or two fields fuzzed (so the deep checks are reached), or a
 # whole spec made from the schema.
-PATHS = ["name", "mesh", "mass", "color", "tasks", "tasks__lift", "tasks__lift__part",
-         "tasks__lift__part__center", "tasks__lift__part__size", "tasks__push__approach",
-         "tasks__push__approach__axis", "tasks__push__approach__cone_deg", "tasks__lift__bogus"]
-TYPES = {"name": str, "mesh": str, "mass": float, "color": list[float], "tasks": dict[str, TaskSpec],
-         "tasks__lift": TaskSpec, "tasks__lift__part": PartBox, "tasks__lift__part__center": list[float],
-         "tasks__lift__part__size": list[float], "tasks__push__approach": Approach,
-         "tasks__push__approach__axis": list[float], "tasks__push__approach__cone_deg": float,
-         "tasks__lift__bogus": float}
+PATHS = [
+    "name",
+    "mesh",
+    "mass",
+    "color",
+    "tasks",
+    "tasks__lift",
+    "tasks__lift__part",
+    "tasks__lift__part__center",
+    "tasks__lift__part__size",
+    "tasks__push__approach",
+    "tasks__push__approach__axis",
+    "tasks__push__approach__cone_deg",
+    "tasks__lift__bogus",
+]
+TYPES = {
+    "name": str,
+    "mesh": str,
+    "mass": float,
+    "color": list[float],
+    "tasks": dict[str, TaskSpec],
+    "tasks__lift": TaskSpec,
+    "tasks__lift__part": PartBox,
+    "tasks__lift__part__center": list[float],
+    "tasks__lift__part__size": list[float],
+    "tasks__push__approach": Approach,
+    "tasks__push__approach__axis": list[float],
+    "tasks__push__approach__cone_deg": float,
+    "tasks__lift__bogus": float,
+}
 edits = st.lists(st.sampled_from(PATHS), min_size=1, max_size=2, unique=True).flatmap(
-    lambda paths: st.fixed_dictionaries({p: st.integers(0, 3).flatmap(
-        lambda k, p=p: st.just(KeyError) if k == 0 else _value(TYPES[p], None)) for p in paths}))
+    lambda paths: st.fixed_dictionaries(
+        {
+            p: st.integers(0, 3).flatmap(
+                lambda k, p=p: st.just(KeyError) if k == 0 else _value(TYPES[p], None)
+            )
+            for p in paths
+        }
+    )
+)
 
 
 def _fuzz_edit(changes: dict) -> dict:
@@ -230,16 +349,23 @@ def _fuzz_edit(changes: dict) -> dict:
     return spec
 
 
-valid = st.fixed_dictionaries({}, optional={
-    "mass": st.floats(0.01, 5.0), "color": st.lists(st.floats(0, 1), min_size=3, max_size=4),
-    "tasks__lift__approach__cone_deg": st.floats(0, 90),
-    "tasks__push__approach__axis": st.lists(st.floats(-1, 1), min_size=3, max_size=3),
-    "tasks__lift__part__center": st.lists(st.floats(-0.1, 0.1), min_size=3, max_size=3),
-    "mesh": st.sampled_from(["box.obj", "bare.obj"])})
-specs = st.one_of(edits.map(_fuzz_edit), valid.map(_fuzz_edit),
-                  _mapping(ObjectSpec, ("name", "mesh", "tasks")))
+valid = st.fixed_dictionaries(
+    {},
+    optional={
+        "mass": st.floats(0.01, 5.0),
+        "color": st.lists(st.floats(0, 1), min_size=3, max_size=4),
+        "tasks__lift__approach__cone_deg": st.floats(0, 90),
+        "tasks__push__approach__axis": st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+        "tasks__lift__part__center": st.lists(st.floats(-0.1, 0.1), min_size=3, max_size=3),
+        "mesh": st.sampled_from(["box.obj", "bare.obj"]),
+    },
+)
+specs = st.one_of(
+    edits.map(_fuzz_edit), valid.map(_fuzz_edit), _mapping(ObjectSpec, ("name", "mesh", "tasks"))
+)
 texts = st.tuples(specs, st.integers(0, 14), st.text(max_size=20)).map(
-    lambda t: yaml.safe_dump(t[0]) if t[1] > 1 else (t[2] if t[1] else yaml.safe_dump(t[0])[:30]))
+    lambda t: yaml.safe_dump(t[0]) if t[1] > 1 else (t[2] if t[1] else yaml.safe_dump(t[0])[:30])
+)
 
 
 @pytest.mark.slow
@@ -250,8 +376,12 @@ def test_the_spec_loader_loads_or_rejects_in_one_line(monkeypatch):
         d = _objects(Path(d))
         p = d / "fuzz.yaml"
 
-        @settings(max_examples=250, deadline=None, database=None,
-                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+        @settings(
+            max_examples=250,
+            deadline=None,
+            database=None,
+            suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+        )
         @given(texts)
         def run(text):
             p.write_text(text, errors="surrogatepass")
@@ -268,10 +398,14 @@ def test_the_spec_loader_loads_or_rejects_in_one_line(monkeypatch):
     assert seen["loaded"] >= 10 and seen["rejected"] >= 100, seen
 
 
-obj_token = st.one_of(st.integers(-12, 12).map(str), st.floats(-0.2, 0.2).map(str),
-                      st.sampled_from(["1/1/1", "2//2", "-1", "0", "x", "nan", "inf", "1e400"]))
-obj_line = st.tuples(st.sampled_from(["v", "vn", "vt", "f", "#", "o", "", "v\t"]),
-                     st.lists(obj_token, max_size=5)).map(lambda t: " ".join([t[0], *t[1]]))
+obj_token = st.one_of(
+    st.integers(-12, 12).map(str),
+    st.floats(-0.2, 0.2).map(str),
+    st.sampled_from(["1/1/1", "2//2", "-1", "0", "x", "nan", "inf", "1e400"]),
+)
+obj_line = st.tuples(
+    st.sampled_from(["v", "vn", "vt", "f", "#", "o", "", "v\t"]), st.lists(obj_token, max_size=5)
+).map(lambda t: " ".join([t[0], *t[1]]))
 obj_texts = st.lists(obj_line, max_size=20).map(lambda ls: "\n".join(ls) + "\n")
 
 
@@ -280,12 +414,24 @@ def test_random_obj_files_load_or_are_one_line(monkeypatch):
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         monkeypatch.setattr(meshes, "GENERATED_DIR", d / "normals")
-        spec = _spec(d, _edit(mesh="m.obj", tasks__push=KeyError,
-                              tasks__lift__part={"center": [0, 0, 0], "size": [1, 1, 1]}))
+        spec = _spec(
+            d,
+            _edit(
+                mesh="m.obj",
+                tasks__push=KeyError,
+                tasks__lift__part={"center": [0, 0, 0], "size": [1, 1, 1]},
+            ),
+        )
 
         @settings(max_examples=150, deadline=None, database=None)
-        @given(st.one_of(obj_texts, obj_texts.map(
-            lambda t: "\n".join(f"v {x} {y} {z}" for x, y, z in BOX_V) + "\nf 1 2 3\n" + t)))
+        @given(
+            st.one_of(
+                obj_texts,
+                obj_texts.map(
+                    lambda t: "\n".join(f"v {x} {y} {z}" for x, y, z in BOX_V) + "\nf 1 2 3\n" + t
+                ),
+            )
+        )
         def run(text):
             (d / "m.obj").write_text(text)
             try:
@@ -305,7 +451,8 @@ def test_an_objects_folder_with_two_specs_of_one_name_is_one_line(tmp_path):
     first, second = _spec(tmp_path, GOOD, "a.yaml"), _spec(tmp_path, GOOD, "b.yaml")
     with pytest.raises(SpecError) as e:
         household.load_object_dir(tmp_path)
-    assert str(e.value) == (f"{second}: field 'name': 'box' names the object of {first} "
-                            "already; names must differ")
+    assert str(e.value) == (
+        f"{second}: field 'name': 'box' names the object of {first} already; names must differ"
+    )
     _spec(tmp_path, dict(GOOD, name="box2"), "b.yaml")
     assert [s.name for s in household.load_object_dir(tmp_path)] == ["box", "box2"]

@@ -28,11 +28,15 @@ def _volume(V, F) -> float:
     return abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum())) / 6
 
 
-@pytest.mark.parametrize("faces", [
-    QUADS,                                                  # all quads (Blender's default)
-    QUADS[:3] + [[f[0], f[1], f[2]] for f in QUADS[3:]]     # quads and triangles mixed
-    + [[f[0], f[2], f[3]] for f in QUADS[3:]],
-])
+@pytest.mark.parametrize(
+    "faces",
+    [
+        QUADS,  # all quads (Blender's default)
+        QUADS[:3]
+        + [[f[0], f[1], f[2]] for f in QUADS[3:]]  # quads and triangles mixed
+        + [[f[0], f[2], f[3]] for f in QUADS[3:]],
+    ],
+)
 def test_polygon_faces_are_triangulated_not_dropped(tmp_path, faces):
     V, F = meshes.read_mesh(_obj(tmp_path / "box.obj", faces))
     assert F.shape == (12, 3) and _volume(V, F) == pytest.approx(VOLUME)
@@ -47,9 +51,10 @@ def test_an_obj_whose_faces_name_no_normals_renders_from_a_copy(tmp_path):
     assert F.shape == (12, 3) and _volume(V, F) == pytest.approx(VOLUME)
     # Faces naming a normal at every corner: the file itself.
     named = tmp_path / "named.obj"
-    lines = [ln if not ln.startswith("f ") else
-             "f " + " ".join(f"{i}//1" for i in ln.split()[1:])
-             for ln in path.read_text().splitlines()]
+    lines = [
+        ln if not ln.startswith("f ") else "f " + " ".join(f"{i}//1" for i in ln.split()[1:])
+        for ln in path.read_text().splitlines()
+    ]
     named.write_text("\n".join(lines) + "\n")
     assert meshes.render_mesh(named, cache_dir=tmp_path / "cache") == named
 

@@ -32,6 +32,7 @@ def _run(script: str, argv, capsys, monkeypatch=None):
         def recording(self, *args, **kwargs):
             parsers.append(self)
             return parse_args(self, *args, **kwargs)
+
         monkeypatch.setattr(cli.OneLineParser, "parse_args", recording)
     main = _module(script).main
     try:
@@ -52,8 +53,12 @@ def test_every_command_line_is_a_verb_and_a_script():
 def test_a_script_only_calls_its_verbs_main(script):
     text = (ROOT / "scripts" / script).read_text()
     code = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith(("#", '"""'))]
-    assert code == ["import sys", f"from pile_retrieval.cli.{Path(script).stem} import main",
-                    'if __name__ == "__main__":', "    sys.exit(main())"]
+    assert code == [
+        "import sys",
+        f"from pile_retrieval.cli.{Path(script).stem} import main",
+        'if __name__ == "__main__":',
+        "    sys.exit(main())",
+    ]
 
 
 def test_the_verbs_are_listed_and_dispatched(capsys, monkeypatch):
@@ -86,8 +91,9 @@ def test_help_documents_every_option(script, capsys, monkeypatch):
         name = action.option_strings[0] if action.option_strings else action.dest
         assert action.help and action.help != argparse.SUPPRESS, f"{script} {name}: no help"
         assert name in out, f"{script} {name}"
-        assert " ".join(action.help.split()[:2]).split("%")[0] in " ".join(out.split()), \
+        assert " ".join(action.help.split()[:2]).split("%")[0] in " ".join(out.split()), (
             f"{script} {name}: its help is not printed"
+        )
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
@@ -97,40 +103,58 @@ def test_an_unknown_option_is_one_line_and_exit_2(script, capsys):
     assert len(err.splitlines()) == 1 and "error: " in err, err
 
 
-@pytest.mark.parametrize("script, argv, says", [
-    ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--trial", "1.5"], "--trial"),
-    ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--seed", "-1"], "--seed"),
-    ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--seed", "x"], "--seed"),
-    ("run_episode.py", ["--out", "x"], "--scenario"),
-    ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "x", "--workers", "-1"], "--workers"),
-    ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "x", "--trials", "1.5"], "--trials"),
-    ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "x", "--executor", "slurm"],
-     "--executor"),
-    ("make_piles.py", ["--out", "x", "--n", "0"], "--n"),
-    ("make_piles.py", ["--out", "x", "--n", "2.5"], "--n"),
-    ("make_piles.py", ["--out", "x", "--seed", "-4"], "--seed"),
-    ("make_piles.py", ["--out", "x", "--bags", "9-3"], "--bags"),
-    ("make_piles.py", ["--out", "x", "--length", "0.3-0.2"], "--length"),
-    ("make_piles.py", ["--out", "x", "--thickness", "thin"], "--thickness"),
-    ("eval_perception.py", ["--scenarios", FOUR, "--trials", "-2"], "--trials"),
-    ("eval_perception.py", ["--scenarios", FOUR, "--settle", "-1"], "--settle"),
-    ("eval_registration.py", ["--sim-seeds", "1.5"], "--sim-seeds"),
-    ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "x", "--seed", "-1"], "--seed"),
-    ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "x", "--splits", "two"], "--splits"),
-    ("bench_cpd.py", ["--trials", "0"], "--trials"),
-    ("bench_cpd.py", ["--seed", "-1"], "--seed"),
-    ("bench_planner.py", ["--repeats", "0"], "--repeats"),
-    ("bench_registration.py", ["--points", "many"], "--points"),
-    ("bench_sim.py", ["--settle", "soon"], "--settle"),
-    ("report.py", [], "dir"),
-    # Output paths that cannot be written (afile is a file in the working folder).
-    ("run_episode.py", ["--scenario", FOUR, "--out", "afile"], "--out: 'afile' is a file"),
-    ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "afile/sub"], "--out"),
-    ("make_piles.py", ["--out", "afile"], "--out"),
-    ("eval_perception.py", ["--scenarios", FOUR, "--json", "afile/x.json"], "--json"),
-    ("eval_perception.py", ["--scenarios", FOUR, "--plot", "."], "--plot: '.' is a folder"),
-    ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "afile"], "--out"),
-])
+@pytest.mark.parametrize(
+    "script, argv, says",
+    [
+        ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--trial", "1.5"], "--trial"),
+        ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--seed", "-1"], "--seed"),
+        ("run_episode.py", ["--scenario", FOUR, "--out", "x", "--seed", "x"], "--seed"),
+        ("run_episode.py", ["--out", "x"], "--scenario"),
+        (
+            "evaluate_planners.py",
+            ["--scenarios", FOUR, "--out", "x", "--workers", "-1"],
+            "--workers",
+        ),
+        (
+            "evaluate_planners.py",
+            ["--scenarios", FOUR, "--out", "x", "--trials", "1.5"],
+            "--trials",
+        ),
+        (
+            "evaluate_planners.py",
+            ["--scenarios", FOUR, "--out", "x", "--executor", "slurm"],
+            "--executor",
+        ),
+        ("make_piles.py", ["--out", "x", "--n", "0"], "--n"),
+        ("make_piles.py", ["--out", "x", "--n", "2.5"], "--n"),
+        ("make_piles.py", ["--out", "x", "--seed", "-4"], "--seed"),
+        ("make_piles.py", ["--out", "x", "--bags", "9-3"], "--bags"),
+        ("make_piles.py", ["--out", "x", "--length", "0.3-0.2"], "--length"),
+        ("make_piles.py", ["--out", "x", "--thickness", "thin"], "--thickness"),
+        ("eval_perception.py", ["--scenarios", FOUR, "--trials", "-2"], "--trials"),
+        ("eval_perception.py", ["--scenarios", FOUR, "--settle", "-1"], "--settle"),
+        ("eval_registration.py", ["--sim-seeds", "1.5"], "--sim-seeds"),
+        ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "x", "--seed", "-1"], "--seed"),
+        (
+            "evaluate_grasp_metric.py",
+            ["--objects", "o", "--out", "x", "--splits", "two"],
+            "--splits",
+        ),
+        ("bench_cpd.py", ["--trials", "0"], "--trials"),
+        ("bench_cpd.py", ["--seed", "-1"], "--seed"),
+        ("bench_planner.py", ["--repeats", "0"], "--repeats"),
+        ("bench_registration.py", ["--points", "many"], "--points"),
+        ("bench_sim.py", ["--settle", "soon"], "--settle"),
+        ("report.py", [], "dir"),
+        # Output paths that cannot be written (afile is a file in the working folder).
+        ("run_episode.py", ["--scenario", FOUR, "--out", "afile"], "--out: 'afile' is a file"),
+        ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "afile/sub"], "--out"),
+        ("make_piles.py", ["--out", "afile"], "--out"),
+        ("eval_perception.py", ["--scenarios", FOUR, "--json", "afile/x.json"], "--json"),
+        ("eval_perception.py", ["--scenarios", FOUR, "--plot", "."], "--plot: '.' is a folder"),
+        ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "afile"], "--out"),
+    ],
+)
 def test_bad_values_are_one_line_and_exit_2(script, argv, says, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "afile").write_text("")
@@ -140,8 +164,19 @@ def test_bad_values_are_one_line_and_exit_2(script, argv, says, capsys, tmp_path
 
 
 def test_a_bad_option_from_the_shell_is_one_line_and_status_2(tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_piles.py"), "--out",
-                        str(tmp_path), "--n", "-3"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "make_piles.py"),
+            "--out",
+            str(tmp_path),
+            "--n",
+            "-3",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.splitlines() == ["error: argument --n: must be an integer >= 1, got '-3'"]
 

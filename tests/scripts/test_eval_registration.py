@@ -22,8 +22,23 @@ def cli():
 
 def test_tiny_run_writes_sane_json_and_plot(cli, tmp_path, capsys):
     out = tmp_path / "sub" / "reg.json"
-    assert cli.main(["--json", str(out), "--trials", "1", "--sim-seeds", "1",
-                     "--max-on-top", "0", "--default-only", "--quiet"]) == 0
+    assert (
+        cli.main(
+            [
+                "--json",
+                str(out),
+                "--trials",
+                "1",
+                "--sim-seeds",
+                "1",
+                "--max-on-top",
+                "0",
+                "--default-only",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "config default" in printed and "done-when checks (mean Chamfer, mm)" in printed
     assert f"wrote {out} and {out.with_suffix('.png')}" in printed
@@ -44,13 +59,16 @@ def test_tiny_run_writes_sane_json_and_plot(cli, tmp_path, capsys):
     assert np.isfinite([c["chamfer_mm"] for c in cases]).all()
 
 
-@pytest.mark.parametrize("argv, says", [
-    (["--trials", "-1"], "argument --trials: -1 is negative"),
-    (["--sim-seeds", "many"], "argument --sim-seeds: 'many' is not an integer"),
-    (["--max-on-top", "5"], "argument --max-on-top: 5 is more than 4"),
-    (["--trials", "0", "--no-sim"], "nothing to evaluate"),
-    (["--colour", "red"], "unrecognized arguments: --colour red"),
-])
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["--trials", "-1"], "argument --trials: -1 is negative"),
+        (["--sim-seeds", "many"], "argument --sim-seeds: 'many' is not an integer"),
+        (["--max-on-top", "5"], "argument --max-on-top: 5 is more than 4"),
+        (["--trials", "0", "--no-sim"], "nothing to evaluate"),
+        (["--colour", "red"], "unrecognized arguments: --colour red"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(cli, capsys, argv, says):
     with pytest.raises(SystemExit) as e:
         cli.main(argv)
@@ -61,8 +79,13 @@ def test_bad_input_is_one_line_and_exit_2(cli, capsys, argv, says):
 
 
 def test_bad_input_from_the_command_line(tmp_path):
-    r = subprocess.run([sys.executable, str(SCRIPT), "--json", str(tmp_path)],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, str(SCRIPT), "--json", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2 and r.stdout == ""
-    assert r.stderr.splitlines() == [f"eval_registration.py: error: argument --json: {tmp_path} "
-                                     "is a directory"]
+    assert r.stderr.splitlines() == [
+        f"eval_registration.py: error: argument --json: {tmp_path} is a directory"
+    ]

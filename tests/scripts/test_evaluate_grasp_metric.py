@@ -23,9 +23,32 @@ def cli():
 
 
 def tiny_args(tmp_path, *extra):
-    return ["--objects", str(OBJECTS_DIR), "--out", str(tmp_path / "out"), "--cache", str(tmp_path / "cache"),
-            "--only", "mug_a", "--splits", "1", "--grasps", "6", "--demos", "3", "--candidates", "3",
-            "--antipodal-scenes", "1", "--antipodal-candidates", "3", "--workers", "1", "--quiet", *extra]
+    return [
+        "--objects",
+        str(OBJECTS_DIR),
+        "--out",
+        str(tmp_path / "out"),
+        "--cache",
+        str(tmp_path / "cache"),
+        "--only",
+        "mug_a",
+        "--splits",
+        "1",
+        "--grasps",
+        "6",
+        "--demos",
+        "3",
+        "--candidates",
+        "3",
+        "--antipodal-scenes",
+        "1",
+        "--antipodal-candidates",
+        "3",
+        "--workers",
+        "1",
+        "--quiet",
+        *extra,
+    ]
 
 
 @pytest.mark.slow
@@ -59,15 +82,23 @@ def test_tiny_run_writes_sane_results(cli, tmp_path, capsys):
     assert res2["rows"] == res["rows"]
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["--set", "voxel_size=0.01"], "--set: field 'metric.voxel_size' is not a MetricParams field"),
-    (["--set", "dreg_k=three"], "--set: field 'metric.dreg_k' is 'three'; allowed: an integer"),
-    (["--set", "registration.preprocess.voxel=-1"],
-     "--set: field 'metric.registration.preprocess.voxel' is -1.0"),
-    (["--demos", "1"], "--demos: field 'n_demos' is 1"),
-    (["--grasps", "5"], "--grasps: field 'demo.grasps' is 5"),
-    (["--only", "cup"], "--only: field 'only' is 'cup'"),
-])
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (
+            ["--set", "voxel_size=0.01"],
+            "--set: field 'metric.voxel_size' is not a MetricParams field",
+        ),
+        (["--set", "dreg_k=three"], "--set: field 'metric.dreg_k' is 'three'; allowed: an integer"),
+        (
+            ["--set", "registration.preprocess.voxel=-1"],
+            "--set: field 'metric.registration.preprocess.voxel' is -1.0",
+        ),
+        (["--demos", "1"], "--demos: field 'n_demos' is 1"),
+        (["--grasps", "5"], "--grasps: field 'demo.grasps' is 5"),
+        (["--only", "cup"], "--only: field 'only' is 'cup'"),
+    ],
+)
 def test_bad_input_is_one_line_and_status_2(cli, tmp_path, capsys, extra, message):
     assert cli.main(tiny_args(tmp_path, *extra)) == 2
     err = capsys.readouterr().err
@@ -76,11 +107,22 @@ def test_bad_input_is_one_line_and_status_2(cli, tmp_path, capsys, extra, messag
 
 
 def test_missing_objects_directory_exits_2_with_one_line(tmp_path):
-    for args, message in ((["--objects", str(tmp_path / "nope"), "--out", str(tmp_path / "out")],
-                           "objects directory not found"),
-                          (["--objects", str(OBJECTS_DIR), "--out", str(tmp_path / "out"), "--splits", "x"],
-                           "argument --splits: invalid int value")):
-        r = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
-                           cwd=tmp_path, timeout=120)
+    for args, message in (
+        (
+            ["--objects", str(tmp_path / "nope"), "--out", str(tmp_path / "out")],
+            "objects directory not found",
+        ),
+        (
+            ["--objects", str(OBJECTS_DIR), "--out", str(tmp_path / "out"), "--splits", "x"],
+            "argument --splits: invalid int value",
+        ),
+    ):
+        r = subprocess.run(
+            [sys.executable, str(SCRIPT), *args],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            timeout=120,
+        )
         assert r.returncode == 2
         assert r.stderr.count("\n") == 1 and message in r.stderr, r.stderr

@@ -9,9 +9,16 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.sensors import CameraInfo
 
-from pile_retrieval.systems.camera import (depth_to_points, in_convex_polygon, intrinsics, look_at,
-                                           pixels_to_camera, project, view_polygon_xy,
-                                           world_to_camera)
+from pile_retrieval.systems.camera import (
+    depth_to_points,
+    in_convex_polygon,
+    intrinsics,
+    look_at,
+    pixels_to_camera,
+    project,
+    view_polygon_xy,
+    world_to_camera,
+)
 from pile_retrieval.systems.segmentation_types import Segmentation
 
 H, W = 480, 640
@@ -26,7 +33,8 @@ def test_intrinsics_match_drake_camera_info():
     info = CameraInfo(W, H, math.radians(45.0))
     fx, fy, cx, cy = intrinsics(W, H, 45.0)
     assert (fx, fy, cx, cy) == pytest.approx(
-        (info.focal_x(), info.focal_y(), info.center_x(), info.center_y()))
+        (info.focal_x(), info.focal_y(), info.center_x(), info.center_y())
+    )
 
 
 def test_back_projection_of_a_hand_computed_pixel():
@@ -40,7 +48,9 @@ def test_back_projection_of_a_hand_computed_pixel():
     np.testing.assert_array_equal(pix, [[100, 400]])
     # Into W with the downward camera at z = 1: x_W = 0.6 + x_C, y_W = -y_C, z_W = 1 - z_C.
     p_W, _ = depth_to_points(depth, *intrinsics(W, H, 45.0), X_WC_down())
-    np.testing.assert_allclose(p_W[0], [0.6 + 161 / 579.41125497, 279 / 579.41125497, -1.0], atol=1e-6)
+    np.testing.assert_allclose(
+        p_W[0], [0.6 + 161 / 579.41125497, 279 / 579.41125497, -1.0], atol=1e-6
+    )
     # The 4x4 matrix form gives the same.
     p_W2, _ = depth_to_points(depth, *intrinsics(W, H, 45.0), X_WC_down().GetAsMatrix4())
     np.testing.assert_allclose(p_W2, p_W)
@@ -51,8 +61,8 @@ def test_back_projection_drops_invalid_depth():
     depth[0, 0] = 0.0
     depth[0, 1] = np.nan
     depth[0, 2] = np.inf
-    depth[0, 3] = 5.0    # beyond the range
-    depth[0, 4] = 0.05   # nearer than the range
+    depth[0, 3] = 5.0  # beyond the range
+    depth[0, 4] = 0.05  # nearer than the range
     p, pix = depth_to_points(depth, 10.0, 10.0, 2.0, 1.5, depth_range=(0.1, 3.0))
     assert len(p) == 15
     assert not any((r == 0) for r, _ in pix)
@@ -89,8 +99,7 @@ def test_projection_returns_the_pixels_depth_was_back_projected_from():
     # Through C: the depth comes back as z_C, and pixels_to_camera inverts the projection.
     p_C = world_to_camera(p_W, X_WC)
     np.testing.assert_allclose(p_C[:, 2], depth[pix[:, 0], pix[:, 1]], atol=1e-9)
-    np.testing.assert_allclose(pixels_to_camera(uv[:, 0], uv[:, 1], p_C[:, 2], *K), p_C,
-                               atol=1e-12)
+    np.testing.assert_allclose(pixels_to_camera(uv[:, 0], uv[:, 1], p_C[:, 2], *K), p_C, atol=1e-12)
 
 
 def test_projection_drops_points_behind_the_camera():
@@ -103,9 +112,9 @@ def test_projection_drops_points_behind_the_camera():
 def test_look_at_points_the_optical_axis_at_the_target_with_world_x_at_the_image_top():
     p, target = np.array([0.6, 0.0, 0.95]), np.array([0.6, 0.0, 0.0])
     R = look_at(p, target).rotation().matrix()
-    np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)   # +z_C down at the table
-    np.testing.assert_allclose(R[:, 1], [-1, 0, 0], atol=1e-12)   # image up (-y_C) = +x_W
-    np.testing.assert_allclose(R[:, 0], [0, -1, 0], atol=1e-12)   # right-handed
+    np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)  # +z_C down at the table
+    np.testing.assert_allclose(R[:, 1], [-1, 0, 0], atol=1e-12)  # image up (-y_C) = +x_W
+    np.testing.assert_allclose(R[:, 0], [0, -1, 0], atol=1e-12)  # right-handed
     # The target projects to the principal point; a point farther along +x_W to the image top.
     X_WC = look_at(p, target)
     uv = project(np.array([target, target + [0.1, 0, 0]]), X_WC, *intrinsics(W, H, 45.0))
@@ -114,6 +123,6 @@ def test_look_at_points_the_optical_axis_at_the_target_with_world_x_at_the_image
     # A tripod camera with up_W = +z_W: the image top is up, the axis still through the target.
     X = look_at([0.0, -0.6, 0.42], [0.0, 0.0, 0.06], up_W=(0.0, 0.0, 1.0))
     R = X.rotation().matrix()
-    assert R[2, 1] < 0 and abs(R[2, 0]) < 1e-12   # -y_C has a +z_W part, x_C is level
+    assert R[2, 1] < 0 and abs(R[2, 0]) < 1e-12  # -y_C has a +z_W part, x_C is level
     d = np.array([0.0, 0.6, -0.36])
     np.testing.assert_allclose(R[:, 2], d / np.linalg.norm(d), atol=1e-12)

@@ -19,8 +19,12 @@ from pile_retrieval.systems import grasp_ranking as gr
 from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.cpd import cpd_rigid
+from pile_retrieval.systems.rigid_registration import (
+    PreprocessParams,
+    RansacParams,
+    RigidRegistrationParams,
+)
 from pile_retrieval.systems.task_grasp_metric_system import CandidateGrasp, TaskGraspMetric
-from pile_retrieval.systems.rigid_registration import PreprocessParams, RansacParams, RigidRegistrationParams
 
 OBJECTS = OBJECTS_DIR
 
@@ -39,11 +43,16 @@ def sphere_surface(center, radius, n, rng):
 def plane_and_two_blobs(rng):
     """Camera-frame scene: a table plane (normal tilted towards the camera) and two blobs on it."""
     u, v = np.meshgrid(np.linspace(-0.25, 0.25, 120), np.linspace(-0.25, 0.25, 120))
-    n = np.array([0.0, -0.8, -0.6])           # plane normal, facing the camera at the origin
+    n = np.array([0.0, -0.8, -0.6])  # plane normal, facing the camera at the origin
     e1 = np.array([1.0, 0.0, 0.0])
     e2 = np.cross(n, e1)
     c0 = np.array([0.0, 0.1, 0.8])
-    table = c0 + u.reshape(-1, 1) * e1 + v.reshape(-1, 1) * e2 + rng.normal(scale=0.001, size=(u.size, 1)) * n
+    table = (
+        c0
+        + u.reshape(-1, 1) * e1
+        + v.reshape(-1, 1) * e2
+        + rng.normal(scale=0.001, size=(u.size, 1)) * n
+    )
     a_c = c0 + 0.03 * n - 0.06 * e1
     b_c = c0 + 0.03 * n + 0.06 * e1
     blob_a = sphere_surface(a_c, 0.03, 1500, rng)
@@ -79,10 +88,14 @@ def test_rotation_distance_known_answers():
     assert gm.rotation_distance(rot([1, 0, 0], np.pi / 2)) == pytest.approx(2.0)
     assert gm.rotation_distance(rot([0, 1, 0], np.pi)) == pytest.approx(2 * math.sqrt(2))
     theta = 0.3
-    assert gm.rotation_distance(rot([0, 0, 1], theta)) == pytest.approx(2 * math.sqrt(2) * math.sin(theta / 2))
+    assert gm.rotation_distance(rot([0, 0, 1], theta)) == pytest.approx(
+        2 * math.sqrt(2) * math.sin(theta / 2)
+    )
     # gripper symmetry: a 180-deg turn about the approach axis z_G is no difference ...
     assert gm.symmetric_rotation_distance(rot([0, 0, 1], np.pi)) == pytest.approx(0.0, abs=1e-9)
-    assert gm.symmetric_rotation_distance(rot([0, 0, 1], np.pi - 0.2)) == pytest.approx(gm.rotation_distance(rot([0, 0, 1], 0.2)))
+    assert gm.symmetric_rotation_distance(rot([0, 0, 1], np.pi - 0.2)) == pytest.approx(
+        gm.rotation_distance(rot([0, 0, 1], 0.2))
+    )
     # ... but one about another axis is
     assert gm.symmetric_rotation_distance(rot([1, 0, 0], np.pi / 2)) == pytest.approx(2.0)
 
@@ -112,7 +125,9 @@ def test_thesis_frame_closes_along_the_grippers_y():
     X_CG = _pose(np.column_stack([[0, -1, 0], [1, 0, 0], [0, 0, 1]]), [0.1, 0.2, 0.7])
     X_CH = gf.thesis_from_gripper(X_CG)
     assert np.allclose(X_CH[:3, 0], [1, 0, 0]) and np.allclose(X_CH[:3, 2], [0, 0, 1])
-    assert np.allclose(X_CH[:3, :3].T @ X_CH[:3, :3], np.eye(3)) and np.linalg.det(X_CH[:3, :3]) == pytest.approx(1)
+    assert np.allclose(X_CH[:3, :3].T @ X_CH[:3, :3], np.eye(3)) and np.linalg.det(
+        X_CH[:3, :3]
+    ) == pytest.approx(1)
     assert np.allclose(X_CH[:3, 3], X_CG[:3, 3])
     # the inverse undoes it
     X = _pose(rot([1, 2, 3], 0.7), [0.1, -0.2, 0.9])
@@ -153,14 +168,23 @@ def test_pair_metrics_do_not_depend_on_the_frame_they_are_computed_in():
 def test_metric_params_are_checked():
     gm.check_metric_params(gm.MetricParams())
     with pytest.raises(ConfigError, match="field 'registration.preprocess.voxel' is -0.1"):
-        gm.check_metric_params(gm.MetricParams(
-            registration=RigidRegistrationParams(preprocess=PreprocessParams(voxel=-0.1))))
+        gm.check_metric_params(
+            gm.MetricParams(
+                registration=RigidRegistrationParams(preprocess=PreprocessParams(voxel=-0.1))
+            )
+        )
     with pytest.raises(ConfigError, match="field 'registration.preprocess.voxel' is 0.0"):
-        gm.check_metric_params(gm.MetricParams(
-            registration=RigidRegistrationParams(preprocess=PreprocessParams(voxel=0.0))))
+        gm.check_metric_params(
+            gm.MetricParams(
+                registration=RigidRegistrationParams(preprocess=PreprocessParams(voxel=0.0))
+            )
+        )
     with pytest.raises(ConfigError, match="field 'registration.ransac.confidence'"):
-        gm.check_metric_params(gm.MetricParams(
-            registration=RigidRegistrationParams(ransac=RansacParams(confidence=2.0))))
+        gm.check_metric_params(
+            gm.MetricParams(
+                registration=RigidRegistrationParams(ransac=RansacParams(confidence=2.0))
+            )
+        )
 
 
 def _blob_cloud_G(rng):
@@ -183,7 +207,7 @@ def test_registration_recovers_a_known_rotation():
     rng = np.random.default_rng(3)
     P = _blob_cloud_G(rng)
     R = rot([0, 0, 1], np.deg2rad(40))
-    src = gm.prepare_cloud(P @ R.T)       # the same object seen from a grasp turned by 40 deg
+    src = gm.prepare_cloud(P @ R.T)  # the same object seen from a grasp turned by 40 deg
     tgt = gm.prepare_cloud(P)
     pm = gm.register(src, tgt)
     # the registration undoes R: R_total ~ R^T, so d_rot ~ ||I - R||
@@ -223,7 +247,9 @@ def test_demo_m_suit_takes_d_rot_sym_and_its_parameters_only_with_symmetry():
     assert gm.rot_key(False) == "d_rot" and gm.rot_key(True) == "d_rot_sym"
     assert demo.rot_params(False) is rp and demo.rot_params(True) is rp_sym
     assert gm.demo_m_suit(per, demo)[0] == pytest.approx((1.0 + 1.0 + 0.5 + 0.0) / 2)
-    assert gm.demo_m_suit(per, demo, symmetric=True)[0] == pytest.approx((0.5 + 1.0 + 0.25 + 0.0) / 2)
+    assert gm.demo_m_suit(per, demo, symmetric=True)[0] == pytest.approx(
+        (0.5 + 1.0 + 0.25 + 0.0) / 2
+    )
     assert gm.demo_m_suit(per, demo, "minmax", 1, True)[0] == pytest.approx(0.25)
 
 
@@ -317,14 +343,19 @@ def _demo_records(rng):
         table = np.column_stack([u.ravel(), v.ravel(), np.zeros(u.size)])
         obj = _blob_cloud_G(rng) + [0.0, 0.0, 0.002]
         pts_C = np.vstack([table, obj]) @ R_CO.T + p_CO
-        for task, cp_O, a_O in (("low", [-0.03, 0.0, 0.02], [0, 0, -1.0]), ("high", [0.03, 0.0, 0.10], [0, 0, -1.0])):
+        for task, cp_O, a_O in (
+            ("low", [-0.03, 0.0, 0.02], [0, 0, -1.0]),
+            ("high", [0.03, 0.0, 0.10], [0, 0, -1.0]),
+        ):
             cp_C = R_CO @ np.array(cp_O) + p_CO
             cp_C = pts_C[np.argmin(np.linalg.norm(pts_C - cp_C, axis=1))]
             # robot G: approach z_G, jaws closing along the object's x (y_G), pad centre on the
             # approach line with the fingertips 3 cm past the contact
             z = R_CO @ np.array(a_O)
             y = R_CO @ np.array([1.0, 0.0, 0.0])
-            X = _pose(np.column_stack([np.cross(y, z), y, z]), cp_C + (0.03 - GRIPPER.tip_offset) * z)
+            X = _pose(
+                np.column_stack([np.cross(y, z), y, z]), cp_C + (0.03 - GRIPPER.tip_offset) * z
+            )
             out[task].append(gm.GraspRecord(pts_C.astype(np.float32), X, cp_C))
     return out
 
@@ -333,6 +364,7 @@ def _demo_records(rng):
 def test_task_grasp_metric_system_scores_candidates(shared):
     # shared=True ranks with registrations shared by the candidates (systems/grasp_ranking.py)
     from pydrake.systems.framework import Context  # noqa: F401  (pydrake import check)
+
     rng = np.random.default_rng(7)
     recs = _demo_records(rng)
     demos = {t: r[:3] for t, r in recs.items()}
@@ -340,8 +372,11 @@ def test_task_grasp_metric_system_scores_candidates(shared):
     assert system.tasks == ["high", "low"] and system.get_name() == "task_grasp_metric"
     ctx = system.CreateDefaultContext()
     held_low, held_high = recs["low"][3], recs["high"][3]
-    cands = [CandidateGrasp(held_low.X_CG, held_low.p_C), CandidateGrasp(held_high.X_CG, held_high.p_C),
-             CandidateGrasp(np.eye(4), np.array([3.0, 3.0, 3.0]))]
+    cands = [
+        CandidateGrasp(held_low.X_CG, held_low.p_C),
+        CandidateGrasp(held_high.X_CG, held_high.p_C),
+        CandidateGrasp(np.eye(4), np.array([3.0, 3.0, 3.0])),
+    ]
     system.GetInputPort("point_cloud").FixValue(ctx, held_low.cloud_C)
     system.GetInputPort("candidate_grasps").FixValue(ctx, cands)
     system.GetInputPort("task").FixValue(ctx, "low")
@@ -350,12 +385,17 @@ def test_task_grasp_metric_system_scores_candidates(shared):
     high = system.GetOutputPort("scores").Eval(ctx)
     assert len(low) == 3 and low[0].scorable and low[1].scorable
     assert not low[2].scorable and "contact point" in low[2].reason and math.isinf(low[2].m_suit)
-    assert set(low[0].per_demo) == {"d_reg", "d_rot", "d_rot_sym", "d_cp"} and len(low[0].per_demo["d_cp"]) == 3
+    assert (
+        set(low[0].per_demo) == {"d_reg", "d_rot", "d_rot_sym", "d_cp"}
+        and len(low[0].per_demo["d_cp"]) == 3
+    )
     # the foot grasp suits 'low' better than the post-top grasp does, and vice versa
     assert low[0].m_suit < low[1].m_suit
     assert high[1].m_suit < high[0].m_suit
     # the same candidates given as thesis-frame poses converted to G score the same
-    conv = [CandidateGrasp(gf.gripper_from_thesis(gf.thesis_from_gripper(c.X_CG)), c.p_C) for c in cands]
+    conv = [
+        CandidateGrasp(gf.gripper_from_thesis(gf.thesis_from_gripper(c.X_CG)), c.p_C) for c in cands
+    ]
     system.GetInputPort("candidate_grasps").FixValue(ctx, conv)
     again = system.GetOutputPort("scores").Eval(ctx)
     assert [g.m_suit for g in again[:2]] == pytest.approx([g.m_suit for g in high[:2]], abs=1e-9)
@@ -367,8 +407,12 @@ def test_task_grasp_metric_system_scores_candidates(shared):
 def test_antipodal_sampler_gives_proper_grasps_on_the_cloud():
     rng = np.random.default_rng(8)
     # a 3 cm thick slab seen from the camera: front face and a side face
-    front = np.column_stack([rng.uniform(-0.05, 0.05, 1500), rng.uniform(-0.05, 0.05, 1500), np.full(1500, 0.7)])
-    side = np.column_stack([np.full(500, 0.05), rng.uniform(-0.05, 0.05, 500), rng.uniform(0.7, 0.73, 500)])
+    front = np.column_stack(
+        [rng.uniform(-0.05, 0.05, 1500), rng.uniform(-0.05, 0.05, 1500), np.full(1500, 0.7)]
+    )
+    side = np.column_stack(
+        [np.full(500, 0.05), rng.uniform(-0.05, 0.05, 500), rng.uniform(0.7, 0.73, 500)]
+    )
     P = np.vstack([front, side])
     cands = sample_antipodal_grasps(P, 10, rng, GRIPPER, grasp_depth=0.03)
     assert len(cands) >= 5
@@ -394,9 +438,13 @@ def _random_pose(rng):
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
     w, x, y, z = q
-    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     return _pose(R, rng.normal(scale=0.1, size=3))
 
 
@@ -411,18 +459,18 @@ def test_relative_motions_take_the_reference_frame_cloud_to_each_candidates():
     for c in range(4):
         expected = gf.to_gripper_frame(P, X[c], p[c])
         assert np.allclose(in_ref @ A[c, :3, :3].T + A[c, :3, 3], expected, atol=1e-12)
-        q = (p[c] - p[1]) @ R[1]                       # c's contact in the reference frame ...
+        q = (p[c] - p[1]) @ R[1]  # c's contact in the reference frame ...
         assert np.allclose(A[c, :3, :3] @ q + A[c, :3, 3], 0.0, atol=1e-12)  # ... is c's origin
 
 
 def test_composed_metrics_are_those_of_the_composed_transform():
     rng = np.random.default_rng(21)
     S = _random_pose(rng)
-    S[:3, :3] *= 1.07                                   # CPD's scale
+    S[:3, :3] *= 1.07  # CPD's scale
     R_S = S[:3, :3] / 1.07
     pm = gm.PairMetrics(0.0, 0.0, 0.0, 0.0, S, R_S)
     A = np.array([_random_pose(rng) for _ in range(5)])
-    A[2, :3, :3] = rot([0, 0, 1], np.pi) @ R_S          # a candidate whose T_c is the flip
+    A[2, :3, :3] = rot([0, 0, 1], np.pi) @ R_S  # a candidate whose T_c is the flip
     q = np.array([np.linalg.inv(a)[:3, 3] for a in A])
     d_rot, d_sym, d_cp = gr.composed_metrics(pm, A[:, :3, :3], q)
     for c in range(5):
@@ -443,7 +491,9 @@ def test_rms_displacement_and_farthest_first():
     for i in range(3):
         for j in range(2):
             a, b = P @ A[i, :3, :3].T + A[i, :3, 3], P @ B[j, :3, :3].T + B[j, :3, 3]
-            assert D[i, j] == pytest.approx(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))), rel=1e-9)
+            assert D[i, j] == pytest.approx(
+                np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))), rel=1e-9
+            )
     x = np.array([0.0, 0.1, 1.0, 1.05, 5.0])
     assert list(gr.farthest_first(np.abs(x[:, None] - x[None]), 3)) == [0, 4, 3]
 
@@ -451,9 +501,13 @@ def test_rms_displacement_and_farthest_first():
 def test_candidates_on_one_object_share_its_isolation():
     rng = np.random.default_rng(23)
     cloud, a_c, b_c = plane_and_two_blobs(rng)
-    on_a = [cloud[np.argmin(np.linalg.norm(cloud - (a_c + 0.03 * v), axis=1))]
-            for v in np.array([[0, -0.8, -0.6], [-1, 0, 0], [0.3, -0.9, -0.3]])]
-    on_b = cloud[np.argmin(np.linalg.norm(cloud - (b_c + 0.03 * np.array([0, -0.8, -0.6])), axis=1))]
+    on_a = [
+        cloud[np.argmin(np.linalg.norm(cloud - (a_c + 0.03 * v), axis=1))]
+        for v in np.array([[0, -0.8, -0.6], [-1, 0, 0], [0.3, -0.9, -0.3]])
+    ]
+    on_b = cloud[
+        np.argmin(np.linalg.norm(cloud - (b_c + 0.03 * np.array([0, -0.8, -0.6])), axis=1))
+    ]
     contacts = np.array(on_a + [on_b, [0.5, 0.5, 0.3]])
     groups, reasons = gr.group_by_object(cloud, contacts, gm.MetricParams())
     assert [g.members for g in groups] == [[0, 1, 2], [3]] and list(reasons) == [4]
@@ -468,7 +522,9 @@ def test_candidates_on_one_object_share_its_isolation():
         assert np.mean(cKDTree(shared).query(own)[0] < 0.003) >= 0.97
         assert np.mean(cKDTree(own).query(shared)[0] < 0.003) >= 0.97
     # a sphere that cuts the blob is not shared: each contact keeps its own cut
-    groups, _ = gr.group_by_object(cloud, contacts[:3], gm.MetricParams(sphere_radius=0.04, min_points=20))
+    groups, _ = gr.group_by_object(
+        cloud, contacts[:3], gm.MetricParams(sphere_radius=0.04, min_points=20)
+    )
     assert [g.members for g in groups] == [[0], [1], [2]]
 
 
@@ -477,8 +533,11 @@ def test_rank_candidates_reports_unscorable_and_bad_input():
     recs = _demo_records(rng)
     ds = gm.build_demo_set("low", recs["low"][:3])
     held = recs["low"][3]
-    out = gr.rank_candidates(ds, held.cloud_C, [CandidateGrasp(held.X_CG, held.p_C),
-                                                (np.eye(4), np.array([3.0, 3.0, 3.0]))])
+    out = gr.rank_candidates(
+        ds,
+        held.cloud_C,
+        [CandidateGrasp(held.X_CG, held.p_C), (np.eye(4), np.array([3.0, 3.0, 3.0]))],
+    )
     assert out[0].scorable and math.isfinite(out[0].m_suit) and not out[1].scorable
     assert "contact point is" in out[1].reason and gr.rank_candidates(ds, held.cloud_C, []) == []
     with pytest.raises(ValueError, match="candidate poses must be 4x4"):
@@ -495,9 +554,11 @@ def test_rank_candidates_reports_unscorable_and_bad_input():
 def pour_shots(tmp_path_factory):
     """mug_a 'pour' by the scripted demonstrator (diagrams/demo_scene.py, rendered), 11 grasps."""
     from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations
+
     spec = load_object_spec(OBJECTS / "mug_a.yaml")
-    return spec, cached_demonstrations(spec, "pour", DemoConfig(grasps=11),
-                                       tmp_path_factory.mktemp("demos"))
+    return spec, cached_demonstrations(
+        spec, "pour", DemoConfig(grasps=11), tmp_path_factory.mktemp("demos")
+    )
 
 
 @pytest.fixture(scope="module")
@@ -535,10 +596,14 @@ def test_shared_ranking_matches_per_candidate_ranking_on_recorded_demonstrations
     assert spearmanr(m_ref, m_sh)[0] >= 0.3
     assert rank_ref[np.argmin(m_sh)] <= 3
     assert np.median(np.abs(m_ref - m_sh)) <= 0.2
-    per = {k: (np.array([s.per_demo[k] for s in ref]), np.array([s.per_demo[k] for s in shared]))
-           for k in ("d_reg", "d_rot_sym", "d_cp")}
+    per = {
+        k: (np.array([s.per_demo[k] for s in ref]), np.array([s.per_demo[k] for s in shared]))
+        for k in ("d_reg", "d_rot_sym", "d_cp")
+    }
     same = np.abs(np.subtract(*per["d_reg"])) <= 3e-4
-    agree = (np.abs(np.subtract(*per["d_rot_sym"])) <= 0.1) & (np.abs(np.subtract(*per["d_cp"])) <= 0.005)
+    agree = (np.abs(np.subtract(*per["d_rot_sym"])) <= 0.1) & (
+        np.abs(np.subtract(*per["d_cp"])) <= 0.005
+    )
     assert same.mean() >= 0.25
     assert agree[same].mean() >= 0.6
 
@@ -553,17 +618,21 @@ def test_registration_from_object_poses_recovers_the_grasps_relative_geometry(po
     # candidate's frame, differs), and on this shot the candidates holding the handle rank first.
     spec, d = pour_shots
     params = gm.MetricParams(registration_start="object_pose")
-    records = [gm.GraspRecord(c, X, p, Xo) for c, X, p, Xo in
-               zip(d.clouds[:10], d.X_CG[:10], d.p_C[:10], d.X_CO[:10])]
+    records = [
+        gm.GraspRecord(c, X, p, Xo)
+        for c, X, p, Xo in zip(d.clouds[:10], d.X_CG[:10], d.p_C[:10], d.X_CO[:10])
+    ]
     demo = gm.build_demo_set("pour", records, params)
     assert demo.X_HO is not None and len(demo.X_HO) == len(demo.clouds) == 10
     X_CO = d.X_CO[10]
     obj = gm.isolate_object(d.clouds[10], d.p_C[10], params)
     from pile_retrieval.systems.task_grasping import demonstrated_grasps
+
     seeds_O = demonstrated_grasps(records)
     seeds = (seeds_O[0] @ X_CO[:3, :3].T + X_CO[:3, 3], seeds_O[1] @ X_CO[:3, :3].T)
-    cands = sample_antipodal_grasps(obj, 30, np.random.default_rng(0), GRIPPER, seeds=seeds,
-                                    seed_fraction=0.5)
+    cands = sample_antipodal_grasps(
+        obj, 30, np.random.default_rng(0), GRIPPER, seeds=seeds, seed_fraction=0.5
+    )
     shared = gr.rank_candidates(demo, d.clouds[10], cands, params, "minmax", None, True, X_CO=X_CO)
     per = gm.score_candidates(demo, d.clouds[10], cands, params, "minmax", None, True, X_CO=X_CO)
     assert len(cands) == 30 and all(s.scorable for s in shared + per)
@@ -592,10 +661,16 @@ def test_registration_from_object_poses_recovers_the_grasps_relative_geometry(po
     # measured: Spearman 0.98-0.99, |m_suit difference| median 0.03, 90th percentile 0.09-0.12,
     # largest 0.09-0.30 (one candidate whose cloud the voxel grid thins differently)
     dm = np.abs(m_sh - m_per)
-    assert spearmanr(m_sh, m_per)[0] >= 0.9 and np.median(dm) <= 0.08 and np.quantile(dm, 0.9) <= 0.2
+    assert (
+        spearmanr(m_sh, m_per)[0] >= 0.9 and np.median(dm) <= 0.08 and np.quantile(dm, 0.9) <= 0.2
+    )
     part = spec.task("pour").part
-    on = np.array([np.all(np.abs(in_O(X, p, X_CO)[1] - part.center) <= 0.5 * np.array(part.size) + 0.005)
-                   for X, p in cands])
+    on = np.array(
+        [
+            np.all(np.abs(in_O(X, p, X_CO)[1] - part.center) <= 0.5 * np.array(part.size) + 0.005)
+            for X, p in cands
+        ]
+    )
     assert 0 < on.sum() < len(on)
     # measured: the candidates on the handle are (all but one of) the best of both rankings
-    assert on[np.argsort(m_sh)[:on.sum()]].mean() >= 0.9 and on[np.argsort(m_per)[:3]].all()
+    assert on[np.argsort(m_sh)[: on.sum()]].mean() >= 0.9 and on[np.argsort(m_per)[:3]].all()

@@ -6,12 +6,25 @@ import pytest
 from pile_retrieval.models.robot import GRIPPER, GripperGeometry
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.geometry2d import rectangle_points
-from pile_retrieval.systems.grasp_filters import (GraspConfig, GraspFilterBank,
-                                                  generate_gripper_filter, generate_obst_filter)
-from pile_retrieval.systems.grasping import (GraspCandidates, best_bbox, edge_responses,
-                                             find_grasps, make_grasp, obstacle_weighted_area,
-                                             reaching_grasps, reduce_to_height, reduce_to_image,
-                                             valid_grasp, valid_grasp_obst)
+from pile_retrieval.systems.grasp_filters import (
+    GraspConfig,
+    GraspFilterBank,
+    generate_gripper_filter,
+    generate_obst_filter,
+)
+from pile_retrieval.systems.grasping import (
+    GraspCandidates,
+    best_bbox,
+    edge_responses,
+    find_grasps,
+    make_grasp,
+    obstacle_weighted_area,
+    reaching_grasps,
+    reduce_to_height,
+    reduce_to_image,
+    valid_grasp,
+    valid_grasp_obst,
+)
 from pile_retrieval.systems.table_grid import TableGrid
 
 GRID = TableGrid()
@@ -120,9 +133,15 @@ def test_validgraspobst_rejects_an_obstacle_inside_the_box(bank):
     ok, cand = valid_grasp_obst(bank, img, obst)
     assert ok and np.min(np.abs(GRID.to_world_xy(cand.i, cand.j)[:, 0] - 0.60)) > 0.02
     # ... but not with neighbours pressed against both long sides all along.
-    walls = reduce_to_image(np.vstack([
-        rectangle_points(0.60, 0.05, 0.20, 0.03, 0.0, 0.04),
-        rectangle_points(0.60, -0.05, 0.20, 0.03, 0.0, 0.04)]), GRID)
+    walls = reduce_to_image(
+        np.vstack(
+            [
+                rectangle_points(0.60, 0.05, 0.20, 0.03, 0.0, 0.04),
+                rectangle_points(0.60, -0.05, 0.20, 0.03, 0.0, 0.04),
+            ]
+        ),
+        GRID,
+    )
     ok, _ = valid_grasp_obst(bank, img, walls)
     assert not ok
 
@@ -135,13 +154,14 @@ def test_obstacle_response_normalisation(bank):
     cand = GraspCandidates(np.array([p]), np.array([i]), np.array([j]), np.ones(1), np.ones(1))
     n = int(round(bank.finger_area_px))
     blob = np.zeros(GRID.shape, bool)
-    blob[i - 1:i + 2, j - n // 6:j - n // 6 + 8] = True  # 24 px between the fingers
+    blob[i - 1 : i + 2, j - n // 6 : j - n // 6 + 8] = True  # 24 px between the fingers
     a = obstacle_weighted_area(bank, blob, cand)
-    assert np.isclose(1 - a[0] / bank.finger_area_px, 1 - blob.sum() / bank.finger_area_px,
-                      atol=0.02)
+    assert np.isclose(
+        1 - a[0] / bank.finger_area_px, 1 - blob.sum() / bank.finger_area_px, atol=0.02
+    )
     assert 1 - a[0] / bank.finger_area_px < 0.1
     quarter = np.zeros(GRID.shape, bool)
-    quarter[i - 1:i + 1, j - 1:j + 2] = True  # 6 px = a quarter of 24
+    quarter[i - 1 : i + 1, j - 1 : j + 2] = True  # 6 px = a quarter of 24
     a = obstacle_weighted_area(bank, quarter, cand)
     assert abs((1 - a[0] / bank.finger_area_px) - 0.75) < 0.02
 

@@ -44,13 +44,18 @@ def test_a_bound_method_callback_would_keep_it():
 def test_an_episode_is_freed():
     from pile_retrieval.diagrams.episode import build_episode
     from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+
     refs = []
     for planner in ("nbo", "oracle", "scripted"):
-        ep = build_episode(load_scenario(SCENARIO_DIR / "single_visible.yaml",
-                                         [f"planner.name={planner}"]), figures=False)
+        ep = build_episode(
+            load_scenario(SCENARIO_DIR / "single_visible.yaml", [f"planner.name={planner}"]),
+            figures=False,
+        )
         Simulator(ep.diagram).AdvanceTo(0.1)
-        refs += [weakref.ref(s) for s in (ep.supervisor, ep.planner, ep.monitor, ep.recorder,
-                                          ep.pick_and_place)]
+        refs += [
+            weakref.ref(s)
+            for s in (ep.supervisor, ep.planner, ep.monitor, ep.recorder, ep.pick_and_place)
+        ]
         del ep
     gc.collect()
     assert [r() for r in refs if r() is not None] == []

@@ -9,8 +9,14 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 from pile_retrieval.systems.color_matching import color_distance, match_colors
 from pile_retrieval.systems.image_filters import label_boundary
 from pile_retrieval.systems.on_top_graph import top_adjacency_graph, top_adjacent_region
-from pile_retrieval.systems.perception import (ColorSpec, Rgb2dSegmenter, SegmenterConfig,
-                                               region_of_interest, segment_rgbd, target_region)
+from pile_retrieval.systems.perception import (
+    ColorSpec,
+    Rgb2dSegmenter,
+    SegmenterConfig,
+    region_of_interest,
+    segment_rgbd,
+    target_region,
+)
 from pile_retrieval.systems.region_refinement import grow_side_faces, split_and_merge
 from pile_retrieval.systems.segmentation_types import Region
 
@@ -26,9 +32,13 @@ def X_WC_down(cam_z=CAM_Z) -> RigidTransform:
 
 
 def config(**kw) -> SegmenterConfig:
-    cfg = SegmenterConfig(colors=[ColorSpec("red", [0.8, 0.1, 0.1]),
-                                  ColorSpec("blue", [0.1, 0.1, 0.8])],
-                          target_color="red", width=W, height=H, fov_y_deg=45.0)
+    cfg = SegmenterConfig(
+        colors=[ColorSpec("red", [0.8, 0.1, 0.1]), ColorSpec("blue", [0.1, 0.1, 0.8])],
+        target_color="red",
+        width=W,
+        height=H,
+        fov_y_deg=45.0,
+    )
     for k, v in kw.items():
         setattr(cfg, k, v)
     return cfg
@@ -79,7 +89,7 @@ def test_split_and_merge_splits_across_an_edge_and_reassigns_the_band():
 
 def test_side_faces_grow_down_from_their_owner():
     regions = np.full((1, 20), -1, np.int32)
-    regions[0, :3] = 2   # a top face at depth 0.871 m
+    regions[0, :3] = 2  # a top face at depth 0.871 m
     regions[0, 16:] = 1  # the bag below at 0.906 m, which the face stands on
     side = np.zeros((1, 20), bool)
     side[0, 3:16] = True
@@ -99,8 +109,9 @@ def test_side_faces_grow_down_from_their_owner():
     out = grow_side_faces(regions2, side, rising.astype(np.float32), 0.025, 16)
     assert (out[0, 3:16] == -1).all()
     colors = np.zeros((1, 20), np.int64)
-    out = grow_side_faces(regions2, side, rising.astype(np.float32), 0.025, 16, colors,
-                          np.array([0, 1, 1]))
+    out = grow_side_faces(
+        regions2, side, rising.astype(np.float32), 0.025, 16, colors, np.array([0, 1, 1])
+    )
     assert (out[0, :16] == 0).all()
     # Only as far as `iterations` pixels.
     out = grow_side_faces(regions, side, depth.astype(np.float32), 0.025, 5)
@@ -236,8 +247,8 @@ def bar_across(red_cols: list, blue_cols=(290, 314)):
     for c0, c1 in red_cols:
         rgb[200:251, c0:c1] = RED
         depth[200:251, c0:c1] = CAM_Z - 0.04
-    rgb[170:281, blue_cols[0]:blue_cols[1]] = (25, 25, 204)
-    depth[170:281, blue_cols[0]:blue_cols[1]] = CAM_Z - 0.08
+    rgb[170:281, blue_cols[0] : blue_cols[1]] = (25, 25, 204)
+    depth[170:281, blue_cols[0] : blue_cols[1]] = CAM_Z - 0.08
     return rgb, depth
 
 
@@ -338,8 +349,11 @@ def test_region_of_interest_is_the_box_of_the_pixels_above_the_table_plus_the_ma
 
 
 def test_target_region_is_the_largest_of_the_target_color():
-    regions = [slab(0.0, 0.04, 0.0, 0.04, 0.04), slab(0.0, 0.08, 0.0, 0.08, 0.04),
-               slab(0.0, 0.12, 0.0, 0.12, 0.04)]
+    regions = [
+        slab(0.0, 0.04, 0.0, 0.04, 0.04),
+        slab(0.0, 0.08, 0.0, 0.08, 0.04),
+        slab(0.0, 0.12, 0.0, 0.12, 0.04),
+    ]
     for k, (r, color) in enumerate(zip(regions, ("red", "red", "blue"))):
         r.id, r.color_name = k, color
     assert target_region(regions, config()) == 1
@@ -357,16 +371,26 @@ def slab(x0, x1, y0, y1, z, step=0.004) -> Region:
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     on_edge = (gx == xs[0]) | (gx == xs[-1]) | (gy == ys[0]) | (gy == ys[-1])
     pts = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, z)], 1)
-    return Region(id=0, mask=np.zeros((1, 1), bool), points=pts, boundary=pts[on_edge.ravel()],
-                  mean_rgb=np.zeros(3))
+    return Region(
+        id=0,
+        mask=np.zeros((1, 1), bool),
+        points=pts,
+        boundary=pts[on_edge.ravel()],
+        mean_rgb=np.zeros(3),
+    )
 
 
 def test_top_adjacent_region_on_two_overlapping_slabs():
     lower = slab(0.0, 0.16, 0.0, 0.10, 0.04)
     # The upper slab covers the lower one's right part: the lower's visible part ends where it starts.
     upper = slab(0.12, 0.28, 0.0, 0.10, 0.08)
-    lower = Region(id=0, mask=lower.mask, points=lower.points[lower.points[:, 0] < 0.12 - 1e-9],
-                   boundary=None, mean_rgb=lower.mean_rgb)
+    lower = Region(
+        id=0,
+        mask=lower.mask,
+        points=lower.points[lower.points[:, 0] < 0.12 - 1e-9],
+        boundary=None,
+        mean_rgb=lower.mean_rgb,
+    )
     lower.boundary = slab(0.0, 0.116, 0.0, 0.10, 0.04).boundary
     upper.id = 1
     regions = [lower, upper]
@@ -376,8 +400,13 @@ def test_top_adjacent_region_on_two_overlapping_slabs():
             on, _ = top_adjacent_region(regions, 0, cfg)
             assert on == []
             # ... unless the step is small (the paper's thin bags): 1.3 cm.
-            thin = Region(id=1, mask=upper.mask, points=upper.points - [0, 0, 0.027],
-                          boundary=upper.boundary - [0, 0, 0.027], mean_rgb=upper.mean_rgb)
+            thin = Region(
+                id=1,
+                mask=upper.mask,
+                points=upper.points - [0, 0, 0.027],
+                boundary=upper.boundary - [0, 0, 0.027],
+                mean_rgb=upper.mean_rgb,
+            )
             regions_thin = [lower, thin]
             on, compared = top_adjacent_region(regions_thin, 0, cfg)
             assert on == [1]
@@ -446,12 +475,16 @@ def test_system_with_fixed_inputs():
 
 def test_system_ports_and_evaluation_only_on_demand(monkeypatch):
     import pile_retrieval.systems.perception as perception
+
     calls = []
     real = perception.segment_rgbd
     monkeypatch.setattr(perception, "segment_rgbd", lambda *a: calls.append(1) or real(*a))
     system = Rgb2dSegmenter(config())
     assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
-        "color_image", "depth_image", "X_WC"]
+        "color_image",
+        "depth_image",
+        "X_WC",
+    ]
     assert system.get_output_port(0).get_name() == "segmentation"
     context = system.CreateDefaultContext()
     # No state, no periodic event: nothing runs while a simulation merely advances.
@@ -484,8 +517,9 @@ def test_degenerate_inputs_give_an_empty_segmentation():
     seg = eval_system(np.zeros_like(rgb), depth)
     assert seg.regions == []
     # Empty (0 x 0) images.
-    seg = segment_rgbd(np.zeros((0, 0, 4), np.uint8), np.zeros((0, 0), np.float32),
-                       X_WC_down(), config())
+    seg = segment_rgbd(
+        np.zeros((0, 0, 4), np.uint8), np.zeros((0, 0), np.float32), X_WC_down(), config()
+    )
     assert seg.regions == [] and seg.target_index is None
     # No colors configured: nothing is foreground.
     seg = segment_rgbd(rgb, depth, X_WC_down(), config(colors=[], target_color=""))
@@ -505,6 +539,7 @@ def test_wrong_size_input_gives_a_clear_error():
 def test_segmenter_and_registration_share_adjregiondistth():
     from pile_retrieval.systems.on_top_graph import ADJ_REGION_DIST_TH
     from pile_retrieval.systems.registration import RegistrationConfig
+
     assert SegmenterConfig().adj_region_dist_th == ADJ_REGION_DIST_TH == 0.015  # Table I
     assert RegistrationConfig().adj_region_dist_th == ADJ_REGION_DIST_TH
 
@@ -529,8 +564,7 @@ def one_bag(color):
 def test_the_test_colors_lie_at_half_and_one_and_a_half_times_the_threshold():
     cfg = config()
     palette = np.array([c.rgb for c in cfg.colors])
-    d = color_distance(np.array([NEAR_RED, ORANGE]) / 255.0, palette,
-                       cfg.color_brightness_weight)
+    d = color_distance(np.array([NEAR_RED, ORANGE]) / 255.0, palette, cfg.color_brightness_weight)
     np.testing.assert_allclose(d[:, 0] / cfg.color_max_dist, [0.5, 1.5], atol=0.01)
     assert d[:, 1].min() > 4 * cfg.color_max_dist
 
@@ -540,11 +574,12 @@ def test_a_color_beyond_the_threshold_matches_nothing():
     palette = np.array([c.rgb for c in cfg.colors])
     means = np.array([NEAR_RED, ORANGE]) / 255.0
     np.testing.assert_array_equal(
-        match_colors(means, palette, cfg.color_max_dist, cfg.color_brightness_weight), [0, -1])
+        match_colors(means, palette, cfg.color_max_dist, cfg.color_brightness_weight), [0, -1]
+    )
     # Red is the nearest palette color of both: only the threshold keeps orange out.
     np.testing.assert_array_equal(
-        match_colors(means, palette, 1.6 * cfg.color_max_dist, cfg.color_brightness_weight),
-        [0, 0])
+        match_colors(means, palette, 1.6 * cfg.color_max_dist, cfg.color_brightness_weight), [0, 0]
+    )
 
 
 def test_a_bag_at_one_and_a_half_times_the_threshold_from_the_target_color_is_not_the_target():

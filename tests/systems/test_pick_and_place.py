@@ -34,8 +34,11 @@ def top_down_grasp(p_WO, yaw, support_z=0.0, d_tip=robot.GRIPPER.tip_offset, tip
 @pytest.fixture(scope="module")
 def kin():
     plant = robot.make_controller_plant()
-    return ControllerKinematics(plant, plant.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
-                                plant.GetFrameByName("gripper_tcp"))
+    return ControllerKinematics(
+        plant,
+        plant.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
+        plant.GetFrameByName("gripper_tcp"),
+    )
 
 
 def angle_between(R_a: RotationMatrix, R_b: RotationMatrix) -> float:
@@ -43,10 +46,11 @@ def angle_between(R_a: RotationMatrix, R_b: RotationMatrix) -> float:
 
 
 def test_top_down_grasp_frame_and_its_flip():
-    X = top_down_grasp([0.6, 0.1, 0.02], math.radians(30), support_z=0.0, d_tip=0.04,
-                       tip_clearance=0.01)
+    X = top_down_grasp(
+        [0.6, 0.1, 0.02], math.radians(30), support_z=0.0, d_tip=0.04, tip_clearance=0.01
+    )
     R = X.rotation().matrix()
-    np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)          # approach down
+    np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)  # approach down
     np.testing.assert_allclose(R[:, 1], [math.cos(math.pi / 6), 0.5, 0], atol=1e-12)  # closing
     np.testing.assert_allclose(X.translation(), [0.6, 0.1, 0.05], atol=1e-12)  # tips 1 cm up
     # The flipped grasp swaps the jaws: same approach, opposite closing direction.
@@ -68,8 +72,10 @@ def test_waypoints_and_place_pose():
     # Turned about z_W by the change in azimuth, still top-down.
     np.testing.assert_allclose(X_place.rotation().matrix()[:, 2], [0, 0, -1], atol=1e-12)
     dyaw = math.atan2(PLACE[1], PLACE[0])
-    assert angle_between(X_place.rotation(),
-                         RotationMatrix.MakeZRotation(dyaw).multiply(X.rotation())) < 1e-9
+    assert (
+        angle_between(X_place.rotation(), RotationMatrix.MakeZRotation(dyaw).multiply(X.rotation()))
+        < 1e-9
+    )
     assert wp["above_place"].translation()[2] == pytest.approx(wp["lift"].translation()[2])
     pts = line(wp["pre"], wp["grasp"], 3)
     assert len(pts) == 4
@@ -86,9 +92,14 @@ def _off_middle_request(offset):
     X = X_WG_top_down(0.60 + offset, 0.0, 0.05, math.pi / 2)
     ends_W = np.array([[0.525, 0.0, 0.02], [0.675, 0.0, 0.02]])  # far end first
     X_GW = X.inverse()
-    return PickRequest(id=1, X_WG=X, width=0.1, place=PLACE,
-                       p_GO=X_GW.multiply(np.array([0.60, 0.0, 0.02])),
-                       ends_G=X_GW.multiply(ends_W.T).T)
+    return PickRequest(
+        id=1,
+        X_WG=X,
+        width=0.1,
+        place=PLACE,
+        p_GO=X_GW.multiply(np.array([0.60, 0.0, 0.02])),
+        ends_G=X_GW.multiply(ends_W.T).T,
+    )
 
 
 def test_a_bag_held_off_its_middle_is_laid_down_from_its_far_end():
@@ -108,7 +119,7 @@ def test_a_bag_held_off_its_middle_is_laid_down_from_its_far_end():
     assert above[2] - (0.12 + 0.03) > 0.05
     np.testing.assert_allclose(first, [*f, 0.12 + 0.03 - 0.02], atol=1e-12)
     # ... and swings down to the place along the bag, every pose top-down as at the place.
-    lay = wp["lower"][p.line_points:]
+    lay = wp["lower"][p.line_points :]
     assert len(lay) == p.lay_points + 2
     np.testing.assert_allclose(lay[-1].translation(), g, atol=1e-12)
     z = [X.translation()[2] for X in lay]
@@ -117,18 +128,22 @@ def test_a_bag_held_off_its_middle_is_laid_down_from_its_far_end():
     assert all(angle_between(X.rotation(), X_place.rotation()) < 1e-12 for X in lay)
     # The retreat leaves straight up from the place.
     np.testing.assert_allclose(wp["leave"].translation()[:2], g[:2], atol=1e-12)
-    np.testing.assert_allclose(lay_path(X_place, req.ends_G[0][:2], 0.03, 6, 0.02)[0].translation(),
-                               first, atol=1e-12)
+    np.testing.assert_allclose(
+        lay_path(X_place, req.ends_G[0][:2], 0.03, 6, 0.02)[0].translation(), first, atol=1e-12
+    )
 
 
 def test_a_bag_held_near_its_middle_is_lowered_straight_down():
     p = PickAndPlaceParams(lay_min_offset=0.02)
-    for req in (_off_middle_request(0.015),  # 1.5 cm off: both halves hang
-                PickRequest(id=1, X_WG=_off_middle_request(0.045).X_WG, width=0.1, place=PLACE)):
+    for req in (
+        _off_middle_request(0.015),  # 1.5 cm off: both halves hang
+        PickRequest(id=1, X_WG=_off_middle_request(0.045).X_WG, width=0.1, place=PLACE),
+    ):
         wp = waypoints(req, p)
         assert len(wp["lower"]) == p.line_points + 1
-        np.testing.assert_allclose(wp["above_place"].translation()[:2],
-                                   wp["place"].translation()[:2], atol=1e-12)
+        np.testing.assert_allclose(
+            wp["above_place"].translation()[:2], wp["place"].translation()[:2], atol=1e-12
+        )
         np.testing.assert_allclose(wp["leave"].translation(), wp["above_place"].translation())
 
 
@@ -153,13 +168,20 @@ def test_a_bag_that_cannot_be_laid_down_there_is_lowered_straight_down(kin):
     X = X_WG_top_down(0.555, 0.0, 0.05, math.pi / 2)
     X_GW = X.inverse()
     place = np.array([0.83, 0.0, 0.02])
-    req = PickRequest(id=1, X_WG=X, width=0.1, place=place,
-                      p_GO=X_GW.multiply(np.array([0.6, 0.0, 0.02])), release_height=0.01,
-                      ends_G=X_GW.multiply(np.array([[0.675, 0.0, 0.02],
-                                                     [0.525, 0.0, 0.02]]).T).T)
+    req = PickRequest(
+        id=1,
+        X_WG=X,
+        width=0.1,
+        place=place,
+        p_GO=X_GW.multiply(np.array([0.6, 0.0, 0.02])),
+        release_height=0.01,
+        ends_G=X_GW.multiply(np.array([[0.675, 0.0, 0.02], [0.525, 0.0, 0.02]]).T).T,
+    )
     p = PickAndPlaceParams()
-    assert kin.ik(waypoints(req, p)["above_place"], robot.IIWA_HOME_Q, p.ik_pos_tol,
-                  p.ik_rot_tol) is None
+    assert (
+        kin.ik(waypoints(req, p)["above_place"], robot.IIWA_HOME_Q, p.ik_pos_tol, p.ik_rot_tol)
+        is None
+    )
     plan, why = plan_pick(kin, req, robot.IIWA_HOME_Q, robot.IIWA_HOME_Q, p)
     assert plan is not None, why
     g = kin.fk(plan.q_place).translation()
@@ -168,8 +190,10 @@ def test_a_bag_that_cannot_be_laid_down_there_is_lowered_straight_down(kin):
     assert max(np.linalg.norm(x[:2] - g[:2]) for x in low if x[2] < 0.14) < 0.01
 
 
-@pytest.mark.parametrize("xy,yaw_deg", [((0.6, 0.0), 0.0), ((0.45, 0.2), 60.0),
-                                        ((0.78, -0.22), -30.0), ((0.30, 0.45), 90.0)])
+@pytest.mark.parametrize(
+    "xy,yaw_deg",
+    [((0.6, 0.0), 0.0), ((0.45, 0.2), 60.0), ((0.78, -0.22), -30.0), ((0.30, 0.45), 90.0)],
+)
 def test_ik_matches_pose(kin, xy, yaw_deg):
     X = top_down_grasp([xy[0], xy[1], 0.02], math.radians(yaw_deg), 0.0, robot.GRIPPER.tip_offset)
     q = kin.ik(X, robot.IIWA_HOME_Q)
@@ -220,12 +244,14 @@ def test_plan_pick_ends_at_waypoints(kin):
     np.testing.assert_allclose(X_place.translation(), PLACE, atol=1e-3)
     # The approach starts where the arm is, the retreat ends at home.
     np.testing.assert_allclose(plan.approach.value(0).ravel(), robot.IIWA_HOME_Q, atol=1e-9)
-    np.testing.assert_allclose(plan.retreat.value(plan.retreat.end_time()).ravel(),
-                               robot.IIWA_HOME_Q, atol=1e-9)
+    np.testing.assert_allclose(
+        plan.retreat.value(plan.retreat.end_time()).ravel(), robot.IIWA_HOME_Q, atol=1e-9
+    )
 
 
 def _system(kin, opening=0.02):
     from pydrake.systems.analysis import Simulator
+
     sys = PickAndPlace(kin, robot.IIWA_HOME_Q, robot.GRIPPER)
     ctx = sys.CreateDefaultContext()
     sys.GetInputPort("iiwa.position_measured").FixValue(ctx, robot.IIWA_HOME_Q)
@@ -243,7 +269,8 @@ def test_system_idle_holds_home(kin):
     assert isinstance(st, PickStatus) and st.mode == "IDLE" and st.outcome == "idle"
     np.testing.assert_allclose(sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q)
     assert sys.GetOutputPort("gripper.position").Eval(ctx)[0] == pytest.approx(
-        PickAndPlaceParams().idle_width)
+        PickAndPlaceParams().idle_width
+    )
 
 
 def test_system_request_runs_phases_and_detects_a_miss(kin):
@@ -271,8 +298,9 @@ def test_system_request_runs_phases_and_detects_a_miss(kin):
     sim.AdvanceTo(ctx.get_time() + 8.0)
     st = sys.GetOutputPort("status").Eval(ctx)
     assert st.mode == "IDLE" and st.outcome == "missed" and st.t_end > st.t_start
-    np.testing.assert_allclose(sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q, atol=1e-6
+    )
     # The same id again is not a new request.
     sim.AdvanceTo(ctx.get_time() + 0.2)
     assert sys.GetOutputPort("status").Eval(ctx).mode == "IDLE"
@@ -323,5 +351,6 @@ def test_system_detects_a_slip(kin):
     sim.AdvanceTo(ctx.get_time() + 8.0)
     st = sys.GetOutputPort("status").Eval(ctx)
     assert st.mode == "IDLE" and st.outcome == "slipped" and st.finished
-    np.testing.assert_allclose(sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q, atol=1e-6
+    )

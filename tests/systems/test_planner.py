@@ -20,19 +20,18 @@ import json
 import numpy as np
 import pytest
 
-from pile_retrieval.models.robot import GRIPPER
-from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
-from pile_retrieval.systems.geometry2d import rectangle_points
-from pile_retrieval.systems.geometry2d import in_rotated_rectangle
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.diagrams.recording import decision_info
+from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.baseline import baseline_plan
+from pile_retrieval.systems.checks import ConfigError
+from pile_retrieval.systems.geometry2d import in_rotated_rectangle, rectangle_points
+from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.nbo import blockers, branches, build_tree, nbo_plan
 from pile_retrieval.systems.plan_types import Exclusion, Exclusions, PlanDecision, PlannerConfig
 from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
-from pile_retrieval.systems.scene import Scene, bag_ends
 from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.scene import Scene, bag_ends
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
 
 GRID = TableGrid()
@@ -54,20 +53,28 @@ def box_pts(x0, x1, y0, y1, z):
 
 def minus(pts, *boxes):
     keep = np.ones(len(pts), bool)
-    for (x0, x1, y0, y1) in boxes:
+    for x0, x1, y0, y1 in boxes:
         keep &= ~((pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1))
     return pts[keep]
 
 
 def region(i, pts, name):
-    return Region(id=i, mask=np.zeros((1, 1), bool), points=pts, boundary=np.zeros((0, 3)),
-                  mean_rgb=np.zeros(3), color_name=name)
+    return Region(
+        id=i,
+        mask=np.zeros((1, 1), bool),
+        points=pts,
+        boundary=np.zeros((0, 3)),
+        mean_rgb=np.zeros(3),
+        color_name=name,
+    )
 
 
 def branch_segmentation(with_target=True) -> Segmentation:
-    regs = [region(IA, box_pts(*A, 0.08), "A"),
-            region(IB, minus(box_pts(*B, 0.08), C), "B"),
-            region(IC, box_pts(*C, 0.12), "C")]
+    regs = [
+        region(IA, box_pts(*A, 0.08), "A"),
+        region(IB, minus(box_pts(*B, 0.08), C), "B"),
+        region(IC, box_pts(*C, 0.12), "C"),
+    ]
     on_top = {IA: [], IB: [IC], IC: []}
     if not with_target:
         return Segmentation(regions=regs, target_index=None, on_top=on_top)
@@ -128,12 +135,16 @@ def test_nbo_without_estimate_uses_the_region_itself(bank):
 def test_an_unseen_target_is_sought_under_the_highest_free_top_region(bank):
     # Free top regions: A, the largest, at 0.08 m, and C, lying on B, at 0.12 m.
     seg = branch_segmentation(with_target=False)
-    for d in (nbo_plan(Scene.from_segmentation(seg, bank), None),
-              baseline_plan(Scene.from_segmentation(seg, bank), None)):
+    for d in (
+        nbo_plan(Scene.from_segmentation(seg, bank), None),
+        baseline_plan(Scene.from_segmentation(seg, bank), None),
+    ):
         assert d.region_index == IC and "not seen: highest" in d.reason
     paper = PlannerConfig(unseen_target_order="area")  # REGIONWITHMAXAREA
-    for d in (nbo_plan(Scene.from_segmentation(seg, bank), None, None, paper),
-              baseline_plan(Scene.from_segmentation(seg, bank), None, paper)):
+    for d in (
+        nbo_plan(Scene.from_segmentation(seg, bank), None, None, paper),
+        baseline_plan(Scene.from_segmentation(seg, bank), None, paper),
+    ):
         assert d.region_index == IA and "not seen: largest" in d.reason
     with pytest.raises(ConfigError, match="field 'unseen_target_order'.*allowed values: area"):
         BaselinePlanner(PlannerConfig(unseen_target_order="largest"), GRIPPER, GRID)
@@ -141,8 +152,11 @@ def test_an_unseen_target_is_sought_under_the_highest_free_top_region(bank):
 
 def test_a_decision_gives_the_bag_ends_on_its_long_axis_far_first(bank):
     # A 0.14 x 0.07 m bag along y; its grasp moved 4 cm from its middle towards -y.
-    seg = Segmentation(regions=[region(0, box_pts(0.57, 0.64, -0.07, 0.07, 0.04), "T")],
-                       target_index=0, on_top={0: []})
+    seg = Segmentation(
+        regions=[region(0, box_pts(0.57, 0.64, -0.07, 0.07, 0.04), "T")],
+        target_index=0,
+        on_top={0: []},
+    )
     scene = Scene.from_segmentation(seg, bank)
     d = nbo_plan(scene, 0)
     assert d.ok and d.ends_W.shape == (2, 3)
@@ -155,11 +169,18 @@ def test_a_decision_gives_the_bag_ends_on_its_long_axis_far_first(bank):
 
 
 def test_nbo_and_baseline_take_a_graspable_target(bank):
-    seg = Segmentation(regions=[region(0, box_pts(*T, 0.04), "T"),
-                                region(1, box_pts(0.50, 0.60, 0.10, 0.18, 0.04), "D")],
-                       target_index=0, on_top={0: [], 1: []})
-    for d in (nbo_plan(Scene.from_segmentation(seg, bank), 0),
-              baseline_plan(Scene.from_segmentation(seg, bank), 0)):
+    seg = Segmentation(
+        regions=[
+            region(0, box_pts(*T, 0.04), "T"),
+            region(1, box_pts(0.50, 0.60, 0.10, 0.18, 0.04), "D"),
+        ],
+        target_index=0,
+        on_top={0: [], 1: []},
+    )
+    for d in (
+        nbo_plan(Scene.from_segmentation(seg, bank), 0),
+        baseline_plan(Scene.from_segmentation(seg, bank), 0),
+    ):
         assert d.region_index == 0 and d.is_target and d.ok
 
 
@@ -170,17 +191,25 @@ def test_baseline_takes_the_largest_free_top_region(bank):
 
 def test_baseline_skips_an_ungraspable_largest_top_region(bank):
     # W is the largest top region but 0.15 m wide both ways: wider than the gripper opens.
-    seg = Segmentation(regions=[region(0, box_pts(0.45, 0.60, 0.05, 0.20, 0.04), "W"),
-                                region(1, box_pts(0.65, 0.79, -0.20, -0.12, 0.04), "S"),
-                                region(2, box_pts(0.62, 0.72, 0.00, 0.05, 0.04), "X")],
-                       target_index=None, on_top={0: [], 1: [], 2: []})
+    seg = Segmentation(
+        regions=[
+            region(0, box_pts(0.45, 0.60, 0.05, 0.20, 0.04), "W"),
+            region(1, box_pts(0.65, 0.79, -0.20, -0.12, 0.04), "S"),
+            region(2, box_pts(0.62, 0.72, 0.00, 0.05, 0.04), "X"),
+        ],
+        target_index=None,
+        on_top={0: [], 1: [], 2: []},
+    )
     d = baseline_plan(Scene.from_segmentation(seg, bank), None)
     assert d.region_index == 1 and "not graspable" in d.reason
 
 
 def test_no_graspable_region_gives_no_grasp(bank):
-    seg = Segmentation(regions=[region(0, box_pts(0.45, 0.60, 0.05, 0.20, 0.04), "W")],
-                       target_index=None, on_top={0: []})
+    seg = Segmentation(
+        regions=[region(0, box_pts(0.45, 0.60, 0.05, 0.20, 0.04), "W")],
+        target_index=None,
+        on_top={0: []},
+    )
     d = nbo_plan(Scene.from_segmentation(seg, bank), None)
     assert not d.ok and d.region_index is None and d.grasp is None
 
@@ -191,10 +220,15 @@ def test_without_any_valid_grasp_the_least_obstructed_one_is_tried(bank):
     # finger room on both long sides and along it the bag is longer than the jaws open, so
     # VALIDGRASPOBST accepts no pose on any region, although over the lower neighbour the pads
     # would still reach T's side. The planners do not give up: they try that grasp.
-    seg = Segmentation(regions=[region(0, box_pts(0.53, 0.67, -0.1325, -0.0475, 0.05), "T"),
-                                region(1, box_pts(0.53, 0.67, -0.0425, 0.0425, 0.025), "X"),
-                                region(2, box_pts(0.53, 0.67, 0.0475, 0.1325, 0.025), "Y")],
-                       target_index=0, on_top={0: [], 1: [], 2: []})
+    seg = Segmentation(
+        regions=[
+            region(0, box_pts(0.53, 0.67, -0.1325, -0.0475, 0.05), "T"),
+            region(1, box_pts(0.53, 0.67, -0.0425, 0.0425, 0.025), "X"),
+            region(2, box_pts(0.53, 0.67, 0.0475, 0.1325, 0.025), "Y"),
+        ],
+        target_index=0,
+        on_top={0: [], 1: [], 2: []},
+    )
     scene = Scene.from_segmentation(seg, bank)
     assert all(scene.graspable(k) is None for k in range(3))
     for plan in (nbo_plan, baseline_plan):
@@ -212,11 +246,13 @@ def test_a_bag_cut_by_the_image_border_is_left_alone_but_the_target_is_not(bank)
         reg.mask = np.zeros((480, 640), bool)
         reg.pixels = np.array([[240, 300], [250, max_col]])
         return reg
+
     t = seen(region(0, box_pts(0.55, 0.67, -0.035, 0.035, 0.04), "T"), 600)
     x = seen(region(1, box_pts(0.45, 0.59, 0.10, 0.185, 0.04), "X"), 639)
     assert x.cut_by_image_border and not t.cut_by_image_border
     scene = Scene.from_segmentation(
-        Segmentation(regions=[t, x], target_index=None, on_top={0: [], 1: []}), bank)
+        Segmentation(regions=[t, x], target_index=None, on_top={0: [], 1: []}), bank
+    )
     assert scene.leave_alone(1) and not scene.leave_alone(0)
     d = nbo_plan(scene, None)
     assert d.ok and d.region_index == 0  # the larger bag X is cut: T is taken
@@ -244,10 +280,14 @@ def test_planner_systems_with_fixed_inputs():
     nbo = NextBestOption(cfg, GRIPPER, GRID)
     base = BaselinePlanner(cfg, GRIPPER, GRID)
     for s in (nbo, base):
-        assert [s.get_input_port(i).get_name() for i in range(s.num_input_ports())] == \
-            ["segmentation", "target_estimate", "exclusions"]
-        assert [s.get_output_port(i).get_name() for i in range(s.num_output_ports())] == \
-            ["decision"]
+        assert [s.get_input_port(i).get_name() for i in range(s.num_input_ports())] == [
+            "segmentation",
+            "target_estimate",
+            "exclusions",
+        ]
+        assert [s.get_output_port(i).get_name() for i in range(s.num_output_ports())] == [
+            "decision"
+        ]
     assert (nbo.get_name(), base.get_name()) == ("nbo_planner", "baseline_planner")
 
     d = _eval(nbo, seg, full_estimate())
@@ -256,8 +296,12 @@ def test_planner_systems_with_fixed_inputs():
     assert d.region_index == IC and d.nbo.branch == [IT, IB, IC]
     assert d.nbo.estimate_method == "icp" and d.elapsed_ms > 0
     info = json.loads(json.dumps(decision_info(d)))  # what the episode log writes
-    assert (info["planner"], info["bag"], info["region"], info["is_target"]) == \
-        ("nbo", "C", IC, False)
+    assert (info["planner"], info["bag"], info["region"], info["is_target"]) == (
+        "nbo",
+        "C",
+        IC,
+        False,
+    )
     assert info["branch"] == [IT, IB, IC] and info["estimate_method"] == "icp"
     assert (info["grasp"]["x"], info["grasp"]["y"]) == (round(d.grasp.x, 4), round(d.grasp.y, 4))
     assert info["branches"][0]["branch"] == [IT, IB, IC]
@@ -267,8 +311,7 @@ def test_planner_systems_with_fixed_inputs():
     assert d.ok and d.what == "A" and d.nbo is None  # the baseline uses no estimate
 
     # A graspable target: the decision says so and names its reference point O.
-    lone = Segmentation(regions=[region(0, box_pts(*T, 0.04), "T")], target_index=0,
-                        on_top={0: []})
+    lone = Segmentation(regions=[region(0, box_pts(*T, 0.04), "T")], target_index=0, on_top={0: []})
     d = _eval(nbo, lone, full_estimate())
     assert d.ok and d.is_target and d.nbo.estimate_method is None
     assert np.allclose(d.p_WO[:2], [0.60, 0.0], atol=0.005)
@@ -292,8 +335,9 @@ def test_nbo_uses_the_target_estimate_it_is_given():
 def layered_regions(bags, size=(0.14, 0.085)):
     """The visible regions of flat bags (name, x, y, yaw deg, top z), lower ones hidden where
     higher ones cover them."""
-    full = [rectangle_points(x, y, size[0], size[1], np.radians(yaw), z)
-            for _, x, y, yaw, z in bags]
+    full = [
+        rectangle_points(x, y, size[0], size[1], np.radians(yaw), z) for _, x, y, yaw, z in bags
+    ]
 
     regs = []
     for k, (name, _, _, _, z) in enumerate(bags):
@@ -312,11 +356,15 @@ def test_eq1_scores_the_branch_up_to_its_first_graspable_region(bank):
     # first graspable region is yellow, which uncovers almost nothing: NBO takes green (the
     # part up to the first graspable region counts), as the oracle does on the same pile
     # (tests/truth/test_oracle.py).
-    regs, full = layered_regions([("red", 0.60, 0.00, 0, 0.04), ("orange", 0.52, 0.00, 90, 0.08),
-                                  ("yellow", 0.68, 0.01, 90, 0.08),
-                                  ("green", 0.60, 0.075, 0, 0.12)])
-    seg = Segmentation(regions=regs, target_index=0,
-                       on_top={0: [1, 2, 3], 1: [3], 2: [3], 3: []})
+    regs, full = layered_regions(
+        [
+            ("red", 0.60, 0.00, 0, 0.04),
+            ("orange", 0.52, 0.00, 90, 0.08),
+            ("yellow", 0.68, 0.01, 90, 0.08),
+            ("green", 0.60, 0.075, 0, 0.12),
+        ]
+    )
+    seg = Segmentation(regions=regs, target_index=0, on_top={0: [1, 2, 3], 1: [3], 2: [3], 3: []})
     scene = Scene.from_segmentation(seg, bank)
     assert all(scene.graspable(k) is not None for k in (1, 2, 3))
     d = nbo_plan(scene, 0, TargetEstimate(points=full[0], method="icp"))
@@ -348,8 +396,9 @@ def test_excluded_grasps_and_objects_are_not_proposed_again(bank):
     ex = Exclusions(grasps=[Exclusion(g.x, g.y, g.theta, "missed")])
     d = baseline_plan(Scene.from_segmentation(seg, bank, ex), IT)
     assert d.what == "A"
-    assert np.hypot(d.grasp.x - g.x, d.grasp.y - g.y) >= 0.02 or \
-        abs((d.grasp.theta - g.theta + np.pi / 2) % np.pi - np.pi / 2) >= np.radians(20)
+    assert np.hypot(d.grasp.x - g.x, d.grasp.y - g.y) >= 0.02 or abs(
+        (d.grasp.theta - g.theta + np.pi / 2) % np.pi - np.pi / 2
+    ) >= np.radians(20)
     # A excluded as an object: the next largest free top region (C).
     ex = Exclusions(objects=[[0.535, 0.0]])
     scene = Scene.from_segmentation(seg, bank, ex)
@@ -385,8 +434,10 @@ def test_a_camera_that_sees_nothing_gives_no_grasp_with_the_reason():
     # no region. Each planner then proposes nothing and says why; the supervisor ends the
     # episode with that reason (test_supervisor).
     empty = Segmentation(regions=[], target_index=None, on_top={})
-    for system in (NextBestOption(PlannerConfig(), GRIPPER, GRID),
-                   BaselinePlanner(PlannerConfig(), GRIPPER, GRID)):
+    for system in (
+        NextBestOption(PlannerConfig(), GRIPPER, GRID),
+        BaselinePlanner(PlannerConfig(), GRIPPER, GRID),
+    ):
         d = _eval(system, empty)
         assert not d.ok and d.reason, system.get_name()
         info = json.loads(json.dumps(decision_info(d)))
@@ -404,9 +455,13 @@ def test_a_target_cut_by_the_image_edge_is_grasped_across_its_estimated_whole_sh
     t = region(0, full[full[:, 1] >= -0.49], "T")
     t.mask = np.zeros((480, 640), bool)
     t.pixels = np.array([[479, 300], [400, 320]])  # reaches the last row: cut
-    seg = Segmentation(regions=[t], target_index=0, on_top={0: []},
-                       view_xy=np.array([[0.0, -0.49], [1.0, -0.49], [1.0, 0.6], [0.0, 0.6]]),
-                       camera_position=np.array([0.5, 0.0, 1e6]))
+    seg = Segmentation(
+        regions=[t],
+        target_index=0,
+        on_top={0: []},
+        view_xy=np.array([[0.0, -0.49], [1.0, -0.49], [1.0, 0.6], [0.0, 0.6]]),
+        camera_position=np.array([0.5, 0.0, 1e6]),
+    )
     assert t.cut_by_image_border
     nbo = NextBestOption(PlannerConfig(), GRIPPER, GRID)
     on_strip = _eval(nbo, seg, TargetEstimate())  # "no estimate": the strip alone
@@ -427,64 +482,127 @@ def test_the_scene_takes_a_firm_grasp_over_a_shallow_one_nearer_the_middle():
     # over the table although it is farther from T's middle; without it, over L.
     T = (0.52, 0.68, -0.035, 0.035)
     L = (0.50, 0.60, -0.10, 0.10)
-    seg = Segmentation(regions=[region(0, box_pts(*T, 0.07), "T"),
-                                region(1, minus(box_pts(*L, 0.046), T), "L")],
-                       target_index=0, on_top={0: [], 1: [0]})
+    seg = Segmentation(
+        regions=[region(0, box_pts(*T, 0.07), "T"), region(1, minus(box_pts(*L, 0.046), T), "L")],
+        target_index=0,
+        on_top={0: [], 1: [0]},
+    )
     firm = Scene.from_segmentation(seg, GraspFilterBank(GRID, GraspConfig(), GRIPPER))
     g = firm.graspable(0)
     assert g.z_support == 0.0 and g.pad_contact >= 0.015 and g.x > 0.60
     flat = Scene.from_segmentation(
-        seg, GraspFilterBank(GRID, GraspConfig(firm_pad_contact=0.0), GRIPPER))
+        seg, GraspFilterBank(GRID, GraspConfig(firm_pad_contact=0.0), GRIPPER)
+    )
     g = flat.graspable(0)
     assert np.isclose(g.z_support, 0.046) and 0.01 <= g.pad_contact < 0.015
 
 
 def test_decision_info_rounds_and_names_every_field_of_a_hand_built_decision():
-    from pile_retrieval.systems.plan_types import NboDetails, TaskDetails, TruthDetails
     from pydrake.math import RigidTransform, RotationMatrix
+
     from pile_retrieval.systems.grasping import Grasp
+    from pile_retrieval.systems.plan_types import NboDetails, TaskDetails, TruthDetails
     from pile_retrieval.systems.task_grasping import TaskCandidate
-    g = Grasp(X_WG=RigidTransform([0.612345, -0.054321, 0.0456789]), width=0.0912345,
-              x=0.612345, y=-0.054321, theta=np.radians(30.04), object_width=0.0712345,
-              response=0.98765, obstacle_response=0.87654, z_top=0.0801234,
-              z_support=0.0401234, pad_contact=0.0123456)
-    box = dataclasses.replace(g, corners_W=np.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6],
-                                                    [0.7, 0.812345]]))
+
+    g = Grasp(
+        X_WG=RigidTransform([0.612345, -0.054321, 0.0456789]),
+        width=0.0912345,
+        x=0.612345,
+        y=-0.054321,
+        theta=np.radians(30.04),
+        object_width=0.0712345,
+        response=0.98765,
+        obstacle_response=0.87654,
+        z_top=0.0801234,
+        z_support=0.0401234,
+        pad_contact=0.0123456,
+    )
+    box = dataclasses.replace(
+        g, corners_W=np.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6], [0.7, 0.812345]])
+    )
     X_WG = np.eye(4)
     X_WG[:3, :3] = RotationMatrix.MakeXRotation(np.pi).matrix()  # approach straight down
     X_WG[:3, 3] = [0.5, 0.1, 0.2]
-    cands = [TaskCandidate(X_WG, np.zeros(3), m_suit=0.123456, suitable=True, valid=True,
-                           obstacles={1: 3, 2: 4}),
-             TaskCandidate(X_WG, np.zeros(3), suitable=True),
-             TaskCandidate(X_WG, np.zeros(3), valid=True)]
-    nbo = NboDetails(branch=[3, 1, 2], branches=[([3, 1, 2], 2, 1.23456e-4), ([3, 0], None, 0.0)],
-                     overlaps={0: 0.0, 1: 2.5e-4}, best_bbox=box, tree=[(3, None), (1, 3)],
-                     estimate_method="icp")
-    d = PlanDecision(planner="nbo", region_index=2, bag_name="C", is_target=False, grasp=g,
-                     reason="r", nbo=nbo, truth=TruthDetails(removals=["A"], min_removals=1),
-                     target_W=np.array([0.55556, 0.0, 0.04]), elapsed_ms=12.3456,
-                     task=TaskDetails(name="pour", suit_threshold=0.25, candidates=cands,
-                                      grasp=cands[0]))
+    cands = [
+        TaskCandidate(
+            X_WG, np.zeros(3), m_suit=0.123456, suitable=True, valid=True, obstacles={1: 3, 2: 4}
+        ),
+        TaskCandidate(X_WG, np.zeros(3), suitable=True),
+        TaskCandidate(X_WG, np.zeros(3), valid=True),
+    ]
+    nbo = NboDetails(
+        branch=[3, 1, 2],
+        branches=[([3, 1, 2], 2, 1.23456e-4), ([3, 0], None, 0.0)],
+        overlaps={0: 0.0, 1: 2.5e-4},
+        best_bbox=box,
+        tree=[(3, None), (1, 3)],
+        estimate_method="icp",
+    )
+    d = PlanDecision(
+        planner="nbo",
+        region_index=2,
+        bag_name="C",
+        is_target=False,
+        grasp=g,
+        reason="r",
+        nbo=nbo,
+        truth=TruthDetails(removals=["A"], min_removals=1),
+        target_W=np.array([0.55556, 0.0, 0.04]),
+        elapsed_ms=12.3456,
+        task=TaskDetails(name="pour", suit_threshold=0.25, candidates=cands, grasp=cands[0]),
+    )
     info = decision_info(d)
     assert json.loads(json.dumps(info)) == info
-    assert info["grasp"] == {"x": 0.6123, "y": -0.0543, "theta_deg": 30.0, "width": 0.0912,
-                             "object_width": 0.0712, "response": 0.988,
-                             "obstacle_response": 0.877, "xyz": [0.6123, -0.0543, 0.0457],
-                             "z_top": 0.0801, "z_support": 0.0401, "pad_contact": 0.0123}
-    assert info["best_bbox"] == {"x": 0.6123, "y": -0.0543, "theta_deg": 30.0,
-                                 "object_width": 0.0712, "response": 0.988,
-                                 "corners": [[0.1, 0.2], [0.3, 0.4], [0.5, 0.6], [0.7, 0.8123]]}
-    assert {k: info[k] for k in ("planner", "region", "bag", "is_target", "reason")} == \
-        {"planner": "nbo", "region": 2, "bag": "C", "is_target": False, "reason": "r"}
+    assert info["grasp"] == {
+        "x": 0.6123,
+        "y": -0.0543,
+        "theta_deg": 30.0,
+        "width": 0.0912,
+        "object_width": 0.0712,
+        "response": 0.988,
+        "obstacle_response": 0.877,
+        "xyz": [0.6123, -0.0543, 0.0457],
+        "z_top": 0.0801,
+        "z_support": 0.0401,
+        "pad_contact": 0.0123,
+    }
+    assert info["best_bbox"] == {
+        "x": 0.6123,
+        "y": -0.0543,
+        "theta_deg": 30.0,
+        "object_width": 0.0712,
+        "response": 0.988,
+        "corners": [[0.1, 0.2], [0.3, 0.4], [0.5, 0.6], [0.7, 0.8123]],
+    }
+    assert {k: info[k] for k in ("planner", "region", "bag", "is_target", "reason")} == {
+        "planner": "nbo",
+        "region": 2,
+        "bag": "C",
+        "is_target": False,
+        "reason": "r",
+    }
     assert info["branch"] == [3, 1, 2]
-    assert info["branches"] == [{"branch": [3, 1, 2], "first_graspable": 2, "overlap_cm2": 1.235},
-                                {"branch": [3, 0], "first_graspable": None, "overlap_cm2": 0.0}]
+    assert info["branches"] == [
+        {"branch": [3, 1, 2], "first_graspable": 2, "overlap_cm2": 1.235},
+        {"branch": [3, 0], "first_graspable": None, "overlap_cm2": 0.0},
+    ]
     assert info["overlaps_cm2"] == {"0": 0.0, "1": 2.5}
     assert info["tree"] == [[3, None], [1, 3]]
     assert (info["removals"], info["min_removals"]) == (["A"], 1)
     assert (info["estimate_method"], info["plan_ms"]) == ("icp", 12.3)
     assert info["target_seen_at"] == [0.5556, 0.0, 0.04]
-    assert info["task"] == {"task": "pour", "suit_threshold": 0.25, "candidates": 3, "valid": 2,
-                            "suitable": 2, "valid_and_suitable": 1,
-                            "grasp": {"m_suit": 0.1235, "suitable": True, "obstacle_points": 7,
-                                      "xyz": [0.5, 0.1, 0.2], "approach": [0.0, -0.0, -1.0]}}
+    assert info["task"] == {
+        "task": "pour",
+        "suit_threshold": 0.25,
+        "candidates": 3,
+        "valid": 2,
+        "suitable": 2,
+        "valid_and_suitable": 1,
+        "grasp": {
+            "m_suit": 0.1235,
+            "suitable": True,
+            "obstacle_points": 7,
+            "xyz": [0.5, 0.1, 0.2],
+            "approach": [0.0, -0.0, -1.0],
+        },
+    }

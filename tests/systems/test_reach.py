@@ -20,14 +20,18 @@ DROP = np.array([0.30, 0.45, 0.05])
 @pytest.fixture(scope="module")
 def kin():
     plant = robot.make_controller_plant()
-    return ControllerKinematics(plant, plant.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
-                                plant.GetFrameByName("gripper_tcp"))
+    return ControllerKinematics(
+        plant,
+        plant.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
+        plant.GetFrameByName("gripper_tcp"),
+    )
 
 
 def plans(kin, x, y, support_z, yaw) -> bool:
     z = support_z + 0.01 + robot.GRIPPER.tip_offset  # the fingertips 1 cm above the support
-    req = PickRequest(id=1, X_WG=X_WG_top_down(x, y, z, yaw), width=0.1, place=DROP,
-                      release_height=0.1)
+    req = PickRequest(
+        id=1, X_WG=X_WG_top_down(x, y, z, yaw), width=0.1, place=DROP, release_height=0.1
+    )
     plan, _ = plan_pick(kin, req, robot.IIWA_HOME_Q, robot.IIWA_HOME_Q, PickAndPlaceParams())
     return plan is not None
 

@@ -5,24 +5,31 @@ import numpy as np
 import pytest
 
 from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.geometry2d import apply_xy, chamfer, footprint_on_grid, h2, iou
-from pile_retrieval.systems.registration import (METHODS, RegistrationConfig, TargetEstimate,
-                                                 TargetShapeEstimator, estimate_from_segmentation,
-                                                 register_target)
+from pile_retrieval.systems.registration import (
+    METHODS,
+    RegistrationConfig,
+    TargetEstimate,
+    TargetShapeEstimator,
+    estimate_from_segmentation,
+    register_target,
+)
 from pile_retrieval.systems.registration_error import RegistrationError
 from pile_retrieval.systems.rigid_xy import rigid_register_xy
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
+from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.templates import Template, template_from_size
 from pile_retrieval.systems.tps_rpm import OccluderField, correspondence, tps_kernel, tps_rpm
-from pile_retrieval.systems.table_grid import TableGrid
 
 BAG = (0.16, 0.11, 0.04)
 
 
 def rect_points(size_xy, spacing, X_WO=np.eye(3), z=0.04):
     L, W = size_xy
-    gx, gy = np.meshgrid(np.arange(-L / 2 + spacing / 2, L / 2, spacing),
-                         np.arange(-W / 2 + spacing / 2, W / 2, spacing))
+    gx, gy = np.meshgrid(
+        np.arange(-L / 2 + spacing / 2, L / 2, spacing),
+        np.arange(-W / 2 + spacing / 2, W / 2, spacing),
+    )
     xy = apply_xy(X_WO, np.stack([gx.ravel(), gy.ravel()], 1))
     return np.column_stack([xy, np.full(len(xy), z)])
 
@@ -30,6 +37,7 @@ def rect_points(size_xy, spacing, X_WO=np.eye(3), z=0.04):
 def boundary_of(pts, res=0.0025):
     """Region boundary as a segmenter reports it: raster minus its erosion."""
     import cv2
+
     xy = pts[:, :2]
     lo = xy.min(axis=0) - 3 * res
     ij = np.floor((xy - lo) / res).astype(int)
@@ -42,8 +50,13 @@ def boundary_of(pts, res=0.0025):
 
 
 def region(i, pts):
-    return Region(id=i, mask=np.zeros((1, 1), bool), points=pts, boundary=boundary_of(pts),
-                  mean_rgb=np.zeros(3))
+    return Region(
+        id=i,
+        mask=np.zeros((1, 1), bool),
+        points=pts,
+        boundary=boundary_of(pts),
+        mean_rgb=np.zeros(3),
+    )
 
 
 def occluded_scene(X_WB, occluder_offset):
@@ -54,8 +67,9 @@ def occluded_scene(X_WB, occluder_offset):
     occ = rect_points(BAG[:2], 0.003, X_WO, z=0.08)
     p_O = apply_xy(np.linalg.inv(X_WO), full[:, :2])
     hidden = (np.abs(p_O[:, 0]) <= BAG[0] / 2) & (np.abs(p_O[:, 1]) <= BAG[1] / 2)
-    seg = Segmentation(regions=[region(0, full[~hidden]), region(1, occ)], target_index=0,
-                       on_top={0: [1], 1: []})
+    seg = Segmentation(
+        regions=[region(0, full[~hidden]), region(1, occ)], target_index=0, on_top={0: [1], 1: []}
+    )
     return seg, full, hidden.mean()
 
 
@@ -76,10 +90,19 @@ def test_tps_rpm_recovers_known_tps_warp():
     (max) of the true one, and every point within 6 mm of its own true image (TPS-RPM matches
     shapes, so points may slide along the outline by part of the 5 mm spacing)."""
     V = template_from_size(BAG, 0.005).outline + [0.6, 0.0]
-    ctrl = np.array([[-0.08, 0.05], [0.08, 0.05], [0.0, 0.0], [-0.08, -0.05], [0.08, -0.05],
-                     [0.0, 0.055]]) + [0.6, 0.0]
-    disp = np.array([[0.006, -0.004], [0.0, 0.007], [0.002, 0.002], [-0.005, 0.0],
-                     [0.004, 0.006], [0.0, -0.008]])
+    ctrl = np.array(
+        [[-0.08, 0.05], [0.08, 0.05], [0.0, 0.0], [-0.08, -0.05], [0.08, -0.05], [0.0, 0.055]]
+    ) + [0.6, 0.0]
+    disp = np.array(
+        [
+            [0.006, -0.004],
+            [0.0, 0.007],
+            [0.002, 0.002],
+            [-0.005, 0.0],
+            [0.004, 0.006],
+            [0.0, -0.008],
+        ]
+    )
     Ch = np.column_stack([np.ones(6), ctrl])
     K = tps_kernel(ctrl, ctrl)
     A = np.block([[K, Ch], [Ch.T, np.zeros((3, 3))]])
@@ -89,8 +112,13 @@ def test_tps_rpm_recovers_known_tps_warp():
     assert np.abs(X - V).max() > 0.006  # the warp is not trivial
     res = tps_rpm(V, X, RegistrationConfig())
     from scipy.spatial import cKDTree
-    dense = np.vstack([X[k] + np.linspace(0, 1, 20)[:, None] * (X[(k + 1) % len(X)] - X[k])
-                       for k in range(len(X))])
+
+    dense = np.vstack(
+        [
+            X[k] + np.linspace(0, 1, 20)[:, None] * (X[(k + 1) % len(X)] - X[k])
+            for k in range(len(X))
+        ]
+    )
     to_curve, _ = cKDTree(dense).query(res.fV)
     err = np.linalg.norm(res.fV - X, axis=1)
     assert to_curve.mean() < 1e-3 and to_curve.max() < 2.5e-3, (to_curve.mean(), to_curve.max())
@@ -105,6 +133,7 @@ def test_icp_recovers_rigid_motion_of_asymmetric_shape():
     # An L-shaped template (no symmetry, so the pose is unique).
     poly = np.array([[0, 0], [0.12, 0], [0.12, 0.04], [0.04, 0.04], [0.04, 0.10], [0, 0.10]])
     from pile_retrieval.systems.templates import resample_closed
+
     outline = resample_closed(poly, 0.004)
     pts = np.column_stack([outline, np.full(len(outline), 0.03)])
     tpl = Template(points=pts, outline=outline, thickness=0.03)
@@ -123,14 +152,14 @@ def test_d1_greater_than_d2_rule_zeroes_rows_and_sets_targets():
     the occluder's edge): the paper's targets, occluded_target="occluder"; with "icp" (the
     default) y_a is the row's ICP-initialised position v_a instead, the rows are the same."""
     cfg = RegistrationConfig(occluded_target="occluder")
-    fV = np.array([[0.0, 0], [0.01, 0], [0.02, 0], [0.035, 0], [0.052, 0], [0.07, 0],
-                   [0.09, 0]])
+    fV = np.array([[0.0, 0], [0.01, 0], [0.02, 0], [0.035, 0], [0.052, 0], [0.07, 0], [0.09, 0]])
     X = np.array([[0.0, 0.001], [0.01, 0.001], [0.02, 0.001], [0.03, 0.001]])
     gx, gy = np.meshgrid(np.arange(0.06, 0.1001, 0.002), np.arange(-0.02, 0.0201, 0.002))
     occ = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.08)])
     tilt = np.array([0.6, 0.0, 0.8])  # occluder normals tilted towards +x
-    field = OccluderField(occ, np.tile(tilt, (len(occ), 1)), np.array([-0.05, -0.05]),
-                          np.array([0.15, 0.05]), 0.002)
+    field = OccluderField(
+        occ, np.tile(tilt, (len(occ), 1)), np.array([-0.05, -0.05]), np.array([0.15, 0.05]), 0.002
+    )
     M, Y, mod = correspondence(fV, X, 1e-4, cfg, field, iterations=5)
     expected = np.array([False, False, False, False, True, True, True])
     assert np.array_equal(mod, expected)
@@ -143,13 +172,18 @@ def test_d1_greater_than_d2_rule_zeroes_rows_and_sets_targets():
     assert abs(Y[4, 0] - (0.06 - cfg.lambda3 * 0.6)) < 1.5e-3 and abs(Y[4, 1]) < 1.5e-3
     # occluded_target="icp": the same rows, held at their ICP-initialised positions V0.
     V0 = fV + [0.003, -0.002]
-    M2, Y2, mod2 = correspondence(fV, X, 1e-4, RegistrationConfig(occluded_target="icp"), field,
-                                  iterations=5, V0=V0)
+    M2, Y2, mod2 = correspondence(
+        fV, X, 1e-4, RegistrationConfig(occluded_target="icp"), field, iterations=5, V0=V0
+    )
     assert np.array_equal(mod2, expected) and np.all(M2[:-1][mod2, :-1] == 0.0)
     assert np.allclose(Y2[mod2], V0[mod2]) and np.allclose(Y2[~mod2], Y[~mod2])
     with pytest.raises(ConfigError, match="occluded_target"):
-        register_target(template_from_size(BAG), region(0, rect_points(BAG[:2], 0.003)), [],
-                        cfg=RegistrationConfig(occluded_target="nearest"))
+        register_target(
+            template_from_size(BAG),
+            region(0, rect_points(BAG[:2], 0.003)),
+            [],
+            cfg=RegistrationConfig(occluded_target="nearest"),
+        )
     # Without occluders nothing is modified.
     _, _, none = correspondence(fV, X, 1e-4, cfg, None)
     assert none is None
@@ -157,8 +191,9 @@ def test_d1_greater_than_d2_rule_zeroes_rows_and_sets_targets():
 
 def test_loops_are_capped():
     V = template_from_size(BAG, 0.005).outline
-    cfg = RegistrationConfig(t0=1e-3, max_temperatures=7, iterations_per_temperature=2,
-                             sinkhorn_max_iterations=3)
+    cfg = RegistrationConfig(
+        t0=1e-3, max_temperatures=7, iterations_per_temperature=2, sinkhorn_max_iterations=3
+    )
     res = tps_rpm(V, V + 0.002, cfg)
     assert res.iterations == 14 and res.sinkhorn_sweeps <= 14 * 3
 
@@ -176,10 +211,15 @@ def test_modified_tps_rpm_keeps_the_hidden_part(offset):
     tpl = template_from_size(BAG, 0.005)
     true_fp = footprint_on_grid(apply_xy(X_WB, tpl.outline), grid)
     cd = {}
-    for method, target in (("auto", "hold"), ("icp", "hold"), ("tps_rpm", "hold"),
-                           ("tps_rpm", "normalise")):
-        est = estimate_from_segmentation(tpl, seg, RegistrationConfig(outlier_target=target),
-                                         method, grid)
+    for method, target in (
+        ("auto", "hold"),
+        ("icp", "hold"),
+        ("tps_rpm", "hold"),
+        ("tps_rpm", "normalise"),
+    ):
+        est = estimate_from_segmentation(
+            tpl, seg, RegistrationConfig(outlier_target=target), method, grid
+        )
         assert est.method == {"auto": "modified_tps_rpm"}.get(method, method)
         cd[method, target] = 1e3 * chamfer(est.points, full)
         if method in ("auto", "icp"):
@@ -191,13 +231,23 @@ def test_modified_tps_rpm_keeps_the_hidden_part(offset):
 
 
 def _target_only(pts):
-    return Segmentation(regions=[Region(id=0, mask=np.zeros((1, 1), bool), points=pts,
-                                        boundary=np.zeros((0, 3)), mean_rgb=np.zeros(3))],
-                        target_index=0)
+    return Segmentation(
+        regions=[
+            Region(
+                id=0,
+                mask=np.zeros((1, 1), bool),
+                points=pts,
+                boundary=np.zeros((0, 3)),
+                mean_rgb=np.zeros(3),
+            )
+        ],
+        target_index=0,
+    )
 
 
-@pytest.mark.parametrize("case", ["empty", "three", "collinear", "all_nan", "some_nan",
-                                  "few_boundary"])
+@pytest.mark.parametrize(
+    "case", ["empty", "three", "collinear", "all_nan", "some_nan", "few_boundary"]
+)
 def test_degenerate_inputs_fall_back_or_say_no_estimate(case):
     tpl = template_from_size(BAG, 0.005)
     grid = TableGrid()
@@ -205,8 +255,9 @@ def test_degenerate_inputs_fall_back_or_say_no_estimate(case):
     pts = {
         "empty": np.zeros((0, 3)),
         "three": np.array([[0.6, 0.0, 0.04], [0.61, 0.0, 0.04], [0.6, 0.01, 0.04]]),
-        "collinear": np.column_stack([np.linspace(0.55, 0.65, 40), np.zeros(40),
-                                      np.full(40, 0.04)]),
+        "collinear": np.column_stack(
+            [np.linspace(0.55, 0.65, 40), np.zeros(40), np.full(40, 0.04)]
+        ),
         "all_nan": np.full((50, 3), np.nan),
         "some_nan": np.where(np.arange(len(good))[:, None] % 7 == 0, np.nan, good),
         "few_boundary": rect_points((0.012, 0.012), 0.0025, h2(0.0, [0.6, 0.0])),
@@ -242,6 +293,7 @@ def test_no_target_and_bad_arguments():
 
 def test_target_shape_estimator_system():
     from pydrake.common.value import AbstractValue  # noqa: F401  (pydrake is available)
+
     grid = TableGrid()
     system = TargetShapeEstimator(bag_size=BAG, grid=grid)
     assert system.get_name() == "target_estimator"
@@ -281,24 +333,32 @@ def test_modified_tps_rpm_recovers_in_plane_bend_under_occlusion(sag, offset):
     full = rect_points(BAG[:2], 0.0025, np.eye(3))
     full = np.column_stack([apply_xy(X_WB, _bend(full[:, :2], sag)), full[:, 2]])
     true_outline = apply_xy(X_WB, _bend(tpl.outline, sag))
-    dense_outline = np.vstack([true_outline[k] + np.linspace(0, 1, 5, endpoint=False)[:, None]
-                               * (true_outline[(k + 1) % len(true_outline)] - true_outline[k])
-                               for k in range(len(true_outline))])
+    dense_outline = np.vstack(
+        [
+            true_outline[k]
+            + np.linspace(0, 1, 5, endpoint=False)[:, None]
+            * (true_outline[(k + 1) % len(true_outline)] - true_outline[k])
+            for k in range(len(true_outline))
+        ]
+    )
     X_WO = X_WB @ h2(0.2, offset)
     occ = rect_points(BAG[:2], 0.003, X_WO, z=0.08)
     p_O = apply_xy(np.linalg.inv(X_WO), full[:, :2])
     hidden = (np.abs(p_O[:, 0]) <= BAG[0] / 2) & (np.abs(p_O[:, 1]) <= BAG[1] / 2)
     assert 0.4 < hidden.mean() < 0.6, hidden.mean()
-    seg = Segmentation(regions=[region(0, full[~hidden]), region(1, occ)], target_index=0,
-                       on_top={0: [1], 1: []})
+    seg = Segmentation(
+        regions=[region(0, full[~hidden]), region(1, occ)], target_index=0, on_top={0: [1], 1: []}
+    )
     grid = TableGrid()
     true_fp = footprint_on_grid(true_outline, grid)
     res = {}
     for method in ("icp", "tps_rpm", "modified_tps_rpm"):
         est = estimate_from_segmentation(tpl, seg, RegistrationConfig(), method, grid)
         assert est.method == method
-        res[method] = (1e3 * chamfer(est.outline[:, :2], dense_outline),
-                       iou(est.footprint, true_fp))
+        res[method] = (
+            1e3 * chamfer(est.outline[:, :2], dense_outline),
+            iou(est.footprint, true_fp),
+        )
     assert res["modified_tps_rpm"][0] < res["icp"][0] - 0.3, res
     assert res["modified_tps_rpm"][1] > res["icp"][1], res
     assert res["modified_tps_rpm"][0] < res["tps_rpm"][0], res
@@ -311,6 +371,7 @@ def test_a_target_cut_by_the_image_edge_is_estimated_whole():
     # the view is neither free table (rigid score) nor held onto the visible part (the d1 > d2
     # rule): the estimate's centre lies within 1 cm of the bag's.
     from pile_retrieval.systems.image_filters import label_boundary
+
     res, x0, y_edge = 0.0025, 0.15, -0.49
     X_WB = h2(0.1, (0.33, -0.50))
     H, W = 56, 160
@@ -323,13 +384,31 @@ def test_a_target_cut_by_the_image_edge_is_estimated_whole():
     bmask = label_boundary(np.where(mask, 0, -1))
     bpix = np.argwhere(bmask)
     bnd = np.column_stack([xy[bmask], np.full(len(bpix), 0.04)])
-    r = Region(id=0, mask=mask, points=pts, boundary=bnd, mean_rgb=np.zeros(3), pixels=pix,
-               boundary_pixels=bpix)
+    r = Region(
+        id=0,
+        mask=mask,
+        points=pts,
+        boundary=bnd,
+        mean_rgb=np.zeros(3),
+        pixels=pix,
+        boundary_pixels=bpix,
+    )
     assert r.cut_by_image_border and np.hypot(*(pts[:, :2].mean(0) - (0.33, -0.50))) > 0.025
-    view = np.array([[x0, y_edge], [x0 + W * res, y_edge], [x0 + W * res, y_edge + H * res],
-                     [x0, y_edge + H * res]])
-    seg = Segmentation(regions=[r], target_index=0, on_top={0: []}, view_xy=view,
-                       camera_position=np.array([0.3, 0.0, 1e6]))
+    view = np.array(
+        [
+            [x0, y_edge],
+            [x0 + W * res, y_edge],
+            [x0 + W * res, y_edge + H * res],
+            [x0, y_edge + H * res],
+        ]
+    )
+    seg = Segmentation(
+        regions=[r],
+        target_index=0,
+        on_top={0: []},
+        view_xy=view,
+        camera_position=np.array([0.3, 0.0, 1e6]),
+    )
     tpl = template_from_size(BAG, RegistrationConfig().boundary_spacing)
     for method in ("icp", "modified_tps_rpm"):
         te = estimate_from_segmentation(tpl, seg, RegistrationConfig(), method=method)

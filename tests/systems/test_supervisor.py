@@ -8,26 +8,45 @@ from pydrake.all import AbstractValue, RigidTransform, Simulator
 from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.pick_interface import PickStatus
 from pile_retrieval.systems.plan_types import PlanDecision
-from pile_retrieval.systems.supervisor import (EpisodeMode, Supervisor, SupervisorParams, TargetCheck,
-                                pick_request)
+from pile_retrieval.systems.supervisor import (
+    EpisodeMode,
+    Supervisor,
+    SupervisorParams,
+    TargetCheck,
+    pick_request,
+)
 
 PLACE, DROP = [0.30, -0.45, 0.05], [0.30, 0.45, 0.05]
 
 
 def grasp_at(x, y) -> Grasp:
-    return Grasp(X_WG=RigidTransform([x, y, 0.05]), width=0.1, x=x, y=y, theta=0.0,
-                 object_width=0.085, response=1.0, obstacle_response=1.0)
+    return Grasp(
+        X_WG=RigidTransform([x, y, 0.05]),
+        width=0.1,
+        x=x,
+        y=y,
+        theta=0.0,
+        object_width=0.085,
+        response=1.0,
+        obstacle_response=1.0,
+    )
 
 
 def decision(what="red", is_target=True, ok=True) -> PlanDecision:
-    return PlanDecision(planner="test", bag_name=what, is_target=is_target,
-                        grasp=grasp_at(0.6, 0.0) if ok else None, reason="test",
-                        p_WO=np.array([0.6, 0.0, 0.02]))
+    return PlanDecision(
+        planner="test",
+        bag_name=what,
+        is_target=is_target,
+        grasp=grasp_at(0.6, 0.0) if ok else None,
+        reason="test",
+        p_WO=np.array([0.6, 0.0, 0.02]),
+    )
 
 
 def make(max_actions=15, d=None, target=TargetCheck()):
-    sup = Supervisor(PLACE, DROP, SupervisorParams(settle_s=0.2, between_s=0.1,
-                                                   max_actions=max_actions))
+    sup = Supervisor(
+        PLACE, DROP, SupervisorParams(settle_s=0.2, between_s=0.1, max_actions=max_actions)
+    )
     ctx = sup.CreateDefaultContext()
     sup.GetInputPort("decision").FixValue(ctx, AbstractValue.Make(d or decision()))
     sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(PickStatus()))
@@ -43,10 +62,17 @@ def state(sup, ctx):
 
 def test_ports_are_named():
     sup = Supervisor(PLACE, DROP)
-    assert [sup.get_input_port(i).get_name() for i in range(sup.num_input_ports())] == \
-        ["decision", "status", "target_check"]
-    assert [sup.get_output_port(i).get_name() for i in range(sup.num_output_ports())] == \
-        ["request", "exclusions", "state", "awaiting_decision"]
+    assert [sup.get_input_port(i).get_name() for i in range(sup.num_input_ports())] == [
+        "decision",
+        "status",
+        "target_check",
+    ]
+    assert [sup.get_output_port(i).get_name() for i in range(sup.num_output_ports())] == [
+        "request",
+        "exclusions",
+        "state",
+        "awaiting_decision",
+    ]
 
 
 def test_request_sends_the_target_to_the_place_and_others_to_the_bin():
@@ -74,10 +100,12 @@ def test_settles_plans_picks_and_succeeds():
     req = sup.GetOutputPort("request").Eval(ctx)
     assert req.id == 1 and req.what == "red"
     # The pick finishes and the target rests at its place: DONE.
-    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
-        PickStatus(request_id=1, outcome="done", t_start=0.3, t_end=0.5)))
-    sup.GetInputPort("target_check").FixValue(ctx, AbstractValue.Make(
-        TargetCheck(at_place=True, at_rest=True)))
+    sup.GetInputPort("status").FixValue(
+        ctx, AbstractValue.Make(PickStatus(request_id=1, outcome="done", t_start=0.3, t_end=0.5))
+    )
+    sup.GetInputPort("target_check").FixValue(
+        ctx, AbstractValue.Make(TargetCheck(at_place=True, at_rest=True))
+    )
     sim.AdvanceTo(1.0)
     s = state(sup, ctx)
     assert s.mode == EpisodeMode.DONE and s.n_actions == 1 and "rests" in s.reason
@@ -90,8 +118,9 @@ def test_a_target_at_its_place_but_moving_is_not_done():
     s = state(sup, ctx)
     assert s.mode in (EpisodeMode.SETTLE, EpisodeMode.PLAN) and not s.finished
     assert s.decisions == []  # it waits for the target to rest, it does not plan
-    sup.GetInputPort("target_check").FixValue(ctx, AbstractValue.Make(
-        TargetCheck(at_place=True, at_rest=True)))
+    sup.GetInputPort("target_check").FixValue(
+        ctx, AbstractValue.Make(TargetCheck(at_place=True, at_rest=True))
+    )
     sim.AdvanceTo(2.5)
     assert state(sup, ctx).mode == EpisodeMode.DONE
 
@@ -99,8 +128,9 @@ def test_a_target_at_its_place_but_moving_is_not_done():
 def _finish(sup, ctx, outcome):
     """Reports the current request as finished with `outcome`."""
     req = sup.GetOutputPort("request").Eval(ctx)
-    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
-        PickStatus(request_id=req.id, outcome=outcome, detail="test")))
+    sup.GetInputPort("status").FixValue(
+        ctx, AbstractValue.Make(PickStatus(request_id=req.id, outcome=outcome, detail="test"))
+    )
 
 
 def test_a_failed_grasp_is_excluded_and_planned_again_never_the_end():
@@ -162,8 +192,9 @@ def test_no_grasp_ends_the_episode_with_the_planners_reason():
 def test_action_budget():
     sup, ctx, sim = make(max_actions=1)
     sim.AdvanceTo(0.4)
-    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(
-        PickStatus(request_id=1, outcome="done")))
+    sup.GetInputPort("status").FixValue(
+        ctx, AbstractValue.Make(PickStatus(request_id=1, outcome="done"))
+    )
     sim.AdvanceTo(1.0)
     s = state(sup, ctx)
     assert s.mode == EpisodeMode.FAILED and "max_actions" in s.reason and s.n_actions == 1
@@ -192,7 +223,8 @@ def test_a_success_lifts_the_failures_but_keeps_the_unreachable_grasps():
     ex = sup.GetOutputPort("exclusions").Eval(ctx)
     assert ex.objects == []
     assert [(g.x, g.y, g.reason) for g in ex.grasps] == [
-        (pytest.approx(0.6), pytest.approx(0.0), "unreachable")]
+        (pytest.approx(0.6), pytest.approx(0.0), "unreachable")
+    ]
     # The next decision still sees it (the planner reads the same output).
     sim.AdvanceTo(ctx.get_time() + 0.3)
     assert state(sup, ctx).mode == EpisodeMode.PICK

@@ -4,7 +4,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pile_retrieval.models.robot import GRIPPER
-from pile_retrieval.systems.task_grasping import boxes_contain, boxes_meet_columns, gripper_boxes, swept_boxes
+from pile_retrieval.systems.task_grasping import (
+    boxes_contain,
+    boxes_meet_columns,
+    gripper_boxes,
+    swept_boxes,
+)
 
 
 def _discrete_sweep(X, opening, sweep, step):
@@ -24,27 +29,34 @@ def test_the_swept_boxes_hold_the_points_of_every_step_along_the_approach():
         X[:3, :3] = Rotation.random(random_state=i).as_matrix()
         X[:3, 3] = [0.6, 0.0, 0.1]
         merged = swept_boxes(X, 0.08, GRIPPER, 0.12, 0.02)
-        assert len(merged) == 3            # fingers and palm, each as long as its sweep
+        assert len(merged) == 3  # fingers and palm, each as long as its sweep
         steps = _discrete_sweep(X, 0.08, 0.12, 0.02)
         assert np.array_equal(boxes_contain(pts, merged, 0.004), boxes_contain(pts, steps, 0.004))
-        assert np.array_equal(boxes_meet_columns(pts, merged, 0.004),
-                              boxes_meet_columns(pts, steps, 0.004))
+        assert np.array_equal(
+            boxes_meet_columns(pts, merged, 0.004), boxes_meet_columns(pts, steps, 0.004)
+        )
     # steps longer than a box leave gaps: then the copies stay apart
     assert len(swept_boxes(np.eye(4), 0.08, GRIPPER, 0.6, 0.3)) == 3 * 3
 
 
 def test_a_column_meets_a_box_only_if_it_reaches_up_into_its_footprint():
     box = [(np.array([0.5, 0.0, 0.10]), np.eye(3), np.array([0.02, 0.02, 0.02]))]
-    pts = np.array([[0.5, 0.0, 0.09],      # inside the box
-                    [0.5, 0.0, 0.15],      # above it: its column passes through
-                    [0.5, 0.0, 0.07],      # below it: the column ends short of it
-                    [0.55, 0.0, 0.15],     # beside it
-                    [0.515, 0.015, 0.085]])  # a corner, within the footprint
+    pts = np.array(
+        [
+            [0.5, 0.0, 0.09],  # inside the box
+            [0.5, 0.0, 0.15],  # above it: its column passes through
+            [0.5, 0.0, 0.07],  # below it: the column ends short of it
+            [0.55, 0.0, 0.15],  # beside it
+            [0.515, 0.015, 0.085],
+        ]
+    )  # a corner, within the footprint
     assert boxes_meet_columns(pts, box).tolist() == [True, True, False, False, True]
     assert boxes_meet_columns(pts, box, margin=0.002)[2] is np.False_
     assert boxes_meet_columns(pts[2:3], box, margin=0.011).tolist() == [True]
     # a tilted box: the column test follows its faces, not its bounds
     R = Rotation.from_euler("y", 45, degrees=True).as_matrix()
     tilted = [(np.array([0.5, 0.0, 0.10]), R, np.array([0.01, 0.05, 0.01]))]
-    assert boxes_meet_columns(np.array([[0.5, 0.0, 0.095], [0.514, 0.0, 0.087]]), tilted).tolist() == [True, False]
+    assert boxes_meet_columns(
+        np.array([[0.5, 0.0, 0.095], [0.514, 0.0, 0.087]]), tilted
+    ).tolist() == [True, False]
     assert not boxes_meet_columns(np.zeros((0, 3)), box).any()

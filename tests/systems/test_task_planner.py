@@ -14,15 +14,20 @@ import pytest
 
 from pile_retrieval.models.household import load_object_spec
 from pile_retrieval.models.robot import GRIPPER
-from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.geometry2d import rectangle_points
+from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.object_pose import object_model
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.plan_types import PlannerConfig
-from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.registration import TargetEstimate
+from pile_retrieval.systems.scene import Scene
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
-from pile_retrieval.systems.task_grasping import TaskCandidate, TaskGraspConfig, assess_candidate, sample_candidates
+from pile_retrieval.systems.task_grasping import (
+    TaskCandidate,
+    TaskGraspConfig,
+    assess_candidate,
+    sample_candidates,
+)
 from pile_retrieval.systems.task_planner import mark_suitable, nbo_task_plan
 from pile_retrieval.truth.task_grasp import in_part
 
@@ -52,8 +57,14 @@ def _under(p, b):
 
 
 def _region(i, pts, name):
-    return Region(id=i, mask=np.zeros((1, 1), bool), points=pts, boundary=np.zeros((0, 3)),
-                  mean_rgb=np.zeros(3), color_name=name)
+    return Region(
+        id=i,
+        mask=np.zeros((1, 1), bool),
+        points=pts,
+        boundary=np.zeros((0, 3)),
+        mean_rgb=np.zeros(3),
+        color_name=name,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -61,11 +72,17 @@ def pile():
     model = object_model(SPEC.mesh)
     X_WO = _pose(90.0)
     M = model.points @ X_WO[:3, :3].T + X_WO[:3, 3]
-    top = M[M[:, 2] > 0.06]                      # what a camera above sees of the mug
+    top = M[M[:, 2] > 0.06]  # what a camera above sees of the mug
     seen = top[~_under(top, H_BOX) & ~_under(top, R_BOX)]
-    seg = Segmentation(regions=[_region(IH, _box(H_BOX), "H"), _region(IR, _box(R_BOX), "R"),
-                                _region(IM, seen, "mug")],
-                       target_index=IM, on_top={IH: [], IR: [], IM: [IH, IR]})
+    seg = Segmentation(
+        regions=[
+            _region(IH, _box(H_BOX), "H"),
+            _region(IR, _box(R_BOX), "R"),
+            _region(IM, seen, "mug"),
+        ],
+        target_index=IM,
+        on_top={IH: [], IR: [], IM: [IH, IR]},
+    )
     te = TargetEstimate(points=M, method="model_icp", X_WO=X_WO)
     return seg, te, X_WO
 
@@ -88,15 +105,16 @@ def _plan(pile, task, cfg=TaskGraspConfig(candidates=80)):
     scene = Scene.from_segmentation(seg, GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER))
     cands = _candidates(seg, te, X_WO, task, cfg)
     assert any(c.valid and c.suitable for c in cands), f"no valid candidate on the {task} part"
-    return nbo_task_plan(scene, seg.target_index, te, cands, task, 1.0, PlannerConfig(), cfg,
-                         GRIPPER), X_WO
+    return nbo_task_plan(
+        scene, seg.target_index, te, cands, task, 1.0, PlannerConfig(), cfg, GRIPPER
+    ), X_WO
 
 
 def test_the_task_changes_which_bag_goes_first(pile):
     pour, _ = _plan(pile, "pour")
     handover, _ = _plan(pile, "handover")
     assert not pour.is_target and not handover.is_target
-    assert pour.region_index == IH, pour.reason          # the bag on the handle
+    assert pour.region_index == IH, pour.reason  # the bag on the handle
     assert handover.region_index == IR, handover.reason  # the lid on the rim
     assert pour.task.grasp.suitable and pour.task.grasp.obstacles.get(IH, 0) > 0
 
@@ -122,9 +140,12 @@ def test_the_suitability_threshold_scores_demonstrations_as_candidates_are_score
     # demonstration's leave-one-out m_suit is known, over all others and over its best one.
     from pile_retrieval.systems.grasp_metric import DemoSet, NormParams
     from pile_retrieval.systems.task_grasping import suitability_threshold
-    pairs = {(0, 1): dict(d_reg=0.001, d_rot=0.0, d_rot_sym=0.0, d_cp=0.0),
-             (0, 2): dict(d_reg=0.002, d_rot=1.0, d_rot_sym=1.0, d_cp=0.02),
-             (1, 2): dict(d_reg=0.003, d_rot=0.5, d_rot_sym=0.5, d_cp=0.01)}
+
+    pairs = {
+        (0, 1): dict(d_reg=0.001, d_rot=0.0, d_rot_sym=0.0, d_cp=0.0),
+        (0, 2): dict(d_reg=0.002, d_rot=1.0, d_rot_sym=1.0, d_cp=0.02),
+        (1, 2): dict(d_reg=0.003, d_rot=0.5, d_rot_sym=0.5, d_cp=0.01),
+    }
     unit = NormParams(0.0, 1.0, 0.5, 0.5)
     cp = NormParams(0.0, 0.02, 0.01, 0.01)
     demo = DemoSet("t", [None] * 3, unit, unit, cp, pairs=pairs)
@@ -133,21 +154,27 @@ def test_the_suitability_threshold_scores_demonstrations_as_candidates_are_score
     assert suitability_threshold(demo, cfg, True, "minmax") == pytest.approx(1.0)
     # the best registered other (lowest d_reg): 0 -> 1 (0.0), 1 -> 0 (0.0), 2 -> 0 (2.0)
     assert suitability_threshold(demo, cfg, True, "minmax", k=1) == pytest.approx(0.0)
-    assert suitability_threshold(demo, TaskGraspConfig(suitable_quantile=1.0, suitable_margin=1.5),
-                                 True, "minmax", k=1) == pytest.approx(3.0)
+    assert suitability_threshold(
+        demo, TaskGraspConfig(suitable_quantile=1.0, suitable_margin=1.5), True, "minmax", k=1
+    ) == pytest.approx(3.0)
 
 
 def test_without_a_reachable_suitable_grasp_the_most_suitable_reachable_one_is_taken(pile):
     # The free mug, its candidates graded by their distance to the handle (lower = more
     # suitable), and an arm that reaches none of the suitable ones (m_suit <= 1).
     seg, te, X_WO = pile
-    free = Segmentation(regions=[_region(0, te.points[te.points[:, 2] > 0.06], "mug")],
-                        target_index=0, on_top={0: []})
+    free = Segmentation(
+        regions=[_region(0, te.points[te.points[:, 2] > 0.06], "mug")],
+        target_index=0,
+        on_top={0: []},
+    )
     cfg = TaskGraspConfig(candidates=60)
     cands = _candidates(free, te, X_WO, "pour", cfg)
     handle = np.asarray(SPEC.task("pour").part.center)
     for c in cands:
-        c.m_suit = float(np.linalg.norm(np.linalg.solve(X_WO, np.r_[c.p_W, 1.0])[:3] - handle)) / 0.02
+        c.m_suit = (
+            float(np.linalg.norm(np.linalg.solve(X_WO, np.r_[c.p_W, 1.0])[:3] - handle)) / 0.02
+        )
         c.reachable = None
     mark_suitable(cands, 1.0, 0)
     scene = Scene.from_segmentation(free, GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER))
@@ -158,6 +185,7 @@ def test_without_a_reachable_suitable_grasp_the_most_suitable_reachable_one_is_t
     assert d.task.grasp is best
     for c in cands:
         c.reachable = None
-    nothing = nbo_task_plan(scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER,
-                            lambda X: False)
+    nothing = nbo_task_plan(
+        scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER, lambda X: False
+    )
     assert "no reachable candidate grasp" in nothing.reason

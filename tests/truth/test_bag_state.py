@@ -15,13 +15,15 @@ from pile_retrieval.truth.bag_state import BagLayout, box_points_from_above, fem
 def test_lumped_state_from_body_poses_and_velocities():
     yaw = math.radians(30)
     R = RollPitchYaw(0, 0, yaw)
-    cells = [RigidTransform(R, [0.6 + d * math.cos(yaw), 0.1 + d * math.sin(yaw), 0.02])
-             for d in (-0.14 / 3, 0.0, 0.14 / 3)]
+    cells = [
+        RigidTransform(R, [0.6 + d * math.cos(yaw), 0.1 + d * math.sin(yaw), 0.02])
+        for d in (-0.14 / 3, 0.0, 0.14 / 3)
+    ]
     poses = [RigidTransform()] + cells  # body 0 is the world
     v = [SpatialVelocity(np.zeros(3), np.zeros(3))] * 4
     v[3] = SpatialVelocity(np.zeros(3), [0.0, 0.03, 0.04])
     s = lumped_state(BagLayout("red", [0.14, 0.085, 0.04], [1, 2, 3]), poses, v)
-    assert s.X_WB.IsNearlyEqualTo(cells[1], 1e-12)   # the central cell
+    assert s.X_WB.IsNearlyEqualTo(cells[1], 1e-12)  # the central cell
     np.testing.assert_allclose(s.p_WO, [0.6, 0.1, 0.02], atol=1e-12)
     assert s.speed == pytest.approx(0.05)
     assert s.top_z == pytest.approx(0.04) and s.bottom_z == pytest.approx(0.0)

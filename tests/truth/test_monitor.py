@@ -45,10 +45,17 @@ def check(monitor, ctx):
 
 def test_ports_are_named():
     monitor, _ = lumped_monitor(cell_poses(*PLACE[:2]), still())
-    assert [monitor.get_input_port(i).get_name() for i in range(monitor.num_input_ports())] == \
-        ["body_poses", "body_spatial_velocities", "deformable_positions", "query_object"]
-    assert [monitor.get_output_port(i).get_name() for i in range(monitor.num_output_ports())] \
-        == ["bags", "on_top", "target_check"]
+    assert [monitor.get_input_port(i).get_name() for i in range(monitor.num_input_ports())] == [
+        "body_poses",
+        "body_spatial_velocities",
+        "deformable_positions",
+        "query_object",
+    ]
+    assert [monitor.get_output_port(i).get_name() for i in range(monitor.num_output_ports())] == [
+        "bags",
+        "on_top",
+        "target_check",
+    ]
 
 
 def test_a_still_target_at_its_place_is_at_place_and_at_rest():

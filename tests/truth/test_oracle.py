@@ -6,10 +6,10 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from pile_retrieval.models.robot import GRIPPER
-from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.geometry2d import rectangle_points
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
+from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.plan_types import PlannerConfig
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import BagState
@@ -18,8 +18,12 @@ from pile_retrieval.truth.oracle import OraclePlanner, oracle_plan, oracle_remov
 GRID = TableGrid()
 THICK = 0.04
 # The branch scene of tests/systems/test_planner.py: (x0, x1, y0, y1), top z.
-BOXES = {"A": ((0.50, 0.57, -0.09, 0.09), 0.08), "B": ((0.60, 0.67, -0.09, 0.09), 0.08),
-         "C": ((0.615, 0.655, -0.09, 0.09), 0.12), "T": ((0.50, 0.70, -0.035, 0.035), 0.04)}
+BOXES = {
+    "A": ((0.50, 0.57, -0.09, 0.09), 0.08),
+    "B": ((0.60, 0.67, -0.09, 0.09), 0.08),
+    "C": ((0.615, 0.655, -0.09, 0.09), 0.12),
+    "T": ((0.50, 0.70, -0.035, 0.035), 0.04),
+}
 
 
 @pytest.fixture(scope="module")
@@ -63,9 +67,11 @@ def test_oracle_minimum_removals(bank):
 def test_oracle_must_clear_a_stack_in_order(bank):
     # A short target (0.12 m) whose middle is covered by B, with C on B: the ends are too short
     # for a pad plus its padding, and B cannot go before C. Minimum: C, then B.
-    bags = {"T": box_bag("T", (0.56, 0.68, -0.035, 0.035), 0.04),
-            "B": box_bag("B", (0.585, 0.655, -0.09, 0.09), 0.08),
-            "C": box_bag("C", (0.60, 0.64, -0.09, 0.09), 0.12)}
+    bags = {
+        "T": box_bag("T", (0.56, 0.68, -0.035, 0.035), 0.04),
+        "B": box_bag("B", (0.585, 0.655, -0.09, 0.09), 0.08),
+        "C": box_bag("C", (0.60, 0.64, -0.09, 0.09), 0.12),
+    }
     d = plan(bags, bank)
     assert d.truth.removals == ["C", "B"] and d.truth.min_removals == 2 and d.bag_name == "C"
 
@@ -74,8 +80,15 @@ def test_oracle_names_the_covering_region(bank):
     def region(i, name):
         (x0, x1, y0, y1), z = BOXES[name]
         pts = rectangle_points((x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0, 0.0, z)
-        return Region(id=i, mask=np.zeros((1, 1), bool), points=pts, boundary=np.zeros((0, 3)),
-                      mean_rgb=np.zeros(3), color_name=name)
+        return Region(
+            id=i,
+            mask=np.zeros((1, 1), bool),
+            points=pts,
+            boundary=np.zeros((0, 3)),
+            mean_rgb=np.zeros(3),
+            color_name=name,
+        )
+
     seg = Segmentation(regions=[region(i, n) for i, n in enumerate("BCAT")], target_index=3)
     assert plan(branch_pile(), bank, seg).region_index == 2  # A is region 2
 
@@ -94,10 +107,13 @@ def test_oracle_takes_green_on_the_eq1_pile(bank):
     # green; the oracle's shortest sequence is green alone, as NBO's choice.
     L, W = 0.14, 0.085
     bags = {}
-    for name, x, y, yaw, z in [("red", 0.60, 0.00, 0, 0.04), ("orange", 0.52, 0.00, 90, 0.08),
-                               ("yellow", 0.68, 0.01, 90, 0.08), ("green", 0.60, 0.075, 0, 0.12)]:
-        bags[name] = box_bag(name, (x - L / 2, x + L / 2, y - W / 2, y + W / 2), z,
-                             np.radians(yaw))
+    for name, x, y, yaw, z in [
+        ("red", 0.60, 0.00, 0, 0.04),
+        ("orange", 0.52, 0.00, 90, 0.08),
+        ("yellow", 0.68, 0.01, 90, 0.08),
+        ("green", 0.60, 0.075, 0, 0.12),
+    ]:
+        bags[name] = box_bag(name, (x - L / 2, x + L / 2, y - W / 2, y + W / 2), z, np.radians(yaw))
     d = oracle_plan(bags, relations.on_top(bags, {}), "red", bank)
     assert d.truth.removals == ["green"]
 
@@ -109,8 +125,10 @@ def test_a_bag_standing_on_its_side_on_the_target_is_removed_first(bank):
     # target would look graspable under it and U would have no grasp of its own.
     size = (0.18, 0.07, 0.04)
     X = RigidTransform(RollPitchYaw(np.pi / 2, 0, 0), [0.60, 0.0, 0.04 + 0.07 / 2])
-    bags = {"T": box_bag("T", (0.50, 0.70, -0.035, 0.035), 0.04),
-            "U": BagState("U", np.array(size), X, [(X.GetAsMatrix4(), size)])}
+    bags = {
+        "T": box_bag("T", (0.50, 0.70, -0.035, 0.035), 0.04),
+        "U": BagState("U", np.array(size), X, [(X.GetAsMatrix4(), size)]),
+    }
     assert relations.on_top(bags, {}) == {("U", "T")}
     d = plan(bags, bank)
     assert d.truth.removals == ["U"] and d.bag_name == "U" and d.ok
@@ -123,9 +141,12 @@ def test_tight_neighbours_give_way_when_no_valid_grasp_sequence_exists(bank):
     # other bag, so neither has a valid grasp and, as the planners' last resort does, the
     # oracle takes one with its least obstructed grasp, its pads pushing the other aside.
     def pile(gap):
-        return {"T": box_bag("T", (0.50, 0.70, -0.035, 0.035), 0.04),
-                "A": box_bag("A", (0.53 - gap / 2, 0.60 - gap / 2, -0.09, 0.09), 0.08),
-                "B": box_bag("B", (0.60 + gap / 2, 0.67 + gap / 2, -0.09, 0.09), 0.08)}
+        return {
+            "T": box_bag("T", (0.50, 0.70, -0.035, 0.035), 0.04),
+            "A": box_bag("A", (0.53 - gap / 2, 0.60 - gap / 2, -0.09, 0.09), 0.08),
+            "B": box_bag("B", (0.60 + gap / 2, 0.67 + gap / 2, -0.09, 0.09), 0.08),
+        }
+
     d = plan(pile(0.02), bank)
     assert d.truth.removals == ["A"] and "giving way" not in d.reason
     bags = pile(0.0)
@@ -138,8 +159,12 @@ def test_tight_neighbours_give_way_when_no_valid_grasp_sequence_exists(bank):
 
 def test_oracle_system_with_fixed_inputs():
     sys_ = OraclePlanner("T", PlannerConfig(), GRIPPER, GRID)
-    assert [sys_.get_input_port(i).get_name() for i in range(sys_.num_input_ports())] == \
-        ["bags", "on_top", "segmentation", "exclusions"]
+    assert [sys_.get_input_port(i).get_name() for i in range(sys_.num_input_ports())] == [
+        "bags",
+        "on_top",
+        "segmentation",
+        "exclusions",
+    ]
     ctx = sys_.CreateDefaultContext()
     bags = branch_pile()
     sys_.GetInputPort("bags").FixValue(ctx, bags)

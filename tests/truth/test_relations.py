@@ -18,16 +18,21 @@ def bag(name, xyz, yaw_deg=0.0, size=SIZE, cells=1, speed=0.0, pitch_deg=0.0) ->
     R = RollPitchYaw(0, math.radians(pitch_deg), math.radians(yaw_deg))
     X = RigidTransform(R, xyz)
     lc = size[0] / cells
-    boxes = [(X.multiply(RigidTransform([lc * (k - (cells - 1) / 2), 0, 0])).GetAsMatrix4(),
-              (lc, size[1], size[2])) for k in range(cells)]
+    boxes = [
+        (
+            X.multiply(RigidTransform([lc * (k - (cells - 1) / 2), 0, 0])).GetAsMatrix4(),
+            (lc, size[1], size[2]),
+        )
+        for k in range(cells)
+    ]
     return BagState(name, np.array(size), X, boxes, speed)
 
 
 def test_on_top_known_answers():
     a = bag("a", [0.6, 0.0, 0.02])
-    half = bag("half", [0.67, 0.0, 0.06])       # half its length over a, one layer up
-    far = bag("far", [0.6, 0.3, 0.06])          # higher, nowhere near
-    beside = bag("beside", [0.6, 0.09, 0.02])    # touching side by side
+    half = bag("half", [0.67, 0.0, 0.06])  # half its length over a, one layer up
+    far = bag("far", [0.6, 0.3, 0.06])  # higher, nowhere near
+    beside = bag("beside", [0.6, 0.09, 0.02])  # touching side by side
     bags = {b.name: b for b in (a, half, far, beside)}
     assert relations.on_top(bags, {}) == {("half", "a")}
     # The area test alone: 7 x 8.5 cm of overlap, a above.
@@ -62,27 +67,35 @@ def test_a_draped_bag_counts_cell_by_cell():
     t = bag("t", [0.6, 0.0, 0.02])
     hi = RigidTransform([0.65, 0.0, 0.06]).GetAsMatrix4()
     lo = RigidTransform([0.72, 0.0, 0.02]).GetAsMatrix4()
-    d = BagState("d", np.array(SIZE), RigidTransform([0.685, 0, 0.04]),
-                 [(hi, (0.07, 0.085, 0.04)), (lo, (0.07, 0.085, 0.04))])
+    d = BagState(
+        "d",
+        np.array(SIZE),
+        RigidTransform([0.685, 0, 0.04]),
+        [(hi, (0.07, 0.085, 0.04)), (lo, (0.07, 0.085, 0.04))],
+    )
     bags = {"t": t, "d": d}
     assert relations.on_top(bags, {}) == {("d", "t")}
     assert relations.covering(bags, relations.on_top(bags, {}), "t") == ["d"]
 
 
 def test_covering_top_first_and_blocking_in_removal_order():
-    bags = {"red": bag("red", [0.6, 0, 0.02]),
-            "mid": bag("mid", [0.62, 0.03, 0.06]),
-            "top": bag("top", [0.58, -0.02, 0.10], 90),
-            "beside": bag("beside", [0.6, 0.2, 0.02]),
-            "below": bag("below", [0.6, 0.0, -0.02])}
+    bags = {
+        "red": bag("red", [0.6, 0, 0.02]),
+        "mid": bag("mid", [0.62, 0.03, 0.06]),
+        "top": bag("top", [0.58, -0.02, 0.10], 90),
+        "beside": bag("beside", [0.6, 0.2, 0.02]),
+        "below": bag("below", [0.6, 0.0, -0.02]),
+    }
     rel = relations.on_top(bags, {})
     assert relations.covering(bags, rel, "red") == ["top", "mid"]
     # b covers the target; c lies on b's far end only, d on c: d, c, then b.
-    bags = {"red": bag("red", [0.6, 0, 0.02]),
-            "b": bag("b", [0.6, 0.06, 0.06], 90),
-            "c": bag("c", [0.6, 0.16, 0.10], 90),
-            "d": bag("d", [0.6, 0.25, 0.14], 90),
-            "beside": bag("beside", [0.4, -0.2, 0.02])}
+    bags = {
+        "red": bag("red", [0.6, 0, 0.02]),
+        "b": bag("b", [0.6, 0.06, 0.06], 90),
+        "c": bag("c", [0.6, 0.16, 0.10], 90),
+        "d": bag("d", [0.6, 0.25, 0.14], 90),
+        "beside": bag("beside", [0.4, -0.2, 0.02]),
+    }
     rel = relations.on_top(bags, {})
     assert relations.covering(bags, rel, "red") == ["b"]
     assert relations.blocking(bags, rel, "red") == ["d", "c", "b"]

@@ -39,15 +39,20 @@ def two_rectangles_with_a_step():
 
 
 def config() -> SegmenterConfig:
-    return SegmenterConfig(colors=[ColorSpec("red", [0.8, 0.1, 0.1]),
-                                   ColorSpec("blue", [0.1, 0.1, 0.8])],
-                           target_color="red", width=W, height=H, fov_y_deg=45.0)
+    return SegmenterConfig(
+        colors=[ColorSpec("red", [0.8, 0.1, 0.1]), ColorSpec("blue", [0.1, 0.1, 0.8])],
+        target_color="red",
+        width=W,
+        height=H,
+        fov_y_deg=45.0,
+    )
 
 
 def bags_of(cells: dict) -> dict:
     """name -> BagState with the given cells [(X_WC 4x4, size)] (what on_top reads)."""
-    return {n: BagState(n, np.array([0.14, 0.11, 0.04]), RigidTransform(), c)
-            for n, c in cells.items()}
+    return {
+        n: BagState(n, np.array([0.14, 0.11, 0.04]), RigidTransform(), c) for n, c in cells.items()
+    }
 
 
 def test_hungarian_iou_and_over_under_segmentation():
@@ -88,8 +93,13 @@ def test_score_frame_counts_on_top_answers_against_the_truth():
     assert (s.tp, s.fp, s.fn) == (1, 0, 0)
     s = gt.score_frame(seg, masks, full, "low", {("low", "up")})  # truth the other way
     assert (s.tp, s.fp, s.fn) == (0, 1, 1)
-    empty = gt.score_frame(Segmentation(region_image=np.full((H, W), -1, np.int32)), masks, full,
-                           "low", {("up", "low")})
+    empty = gt.score_frame(
+        Segmentation(region_image=np.full((H, W), -1, np.int32)),
+        masks,
+        full,
+        "low",
+        {("up", "low")},
+    )
     assert empty.mean_iou == 0.0 and not empty.target_found and (empty.tp, empty.fn) == (0, 1)
 
 
@@ -108,12 +118,17 @@ def test_true_on_top_from_stacked_footprints_and_support():
     # Side by side (touching), level: on top of neither; touching from above: support decides.
     beside = [cell(0.56, 0.11, 0.02), cell(0.64, 0.11, 0.02)]
     bags = bags_of({"low": low, "over": over, "beside": beside})
-    contacts = {("over", "low"): 0.9, ("low", "over"): -0.9, ("beside", "low"): 0.0,
-                ("low", "beside"): 0.0}
+    contacts = {
+        ("over", "low"): 0.9,
+        ("low", "over"): -0.9,
+        ("beside", "low"): 0.0,
+        ("low", "beside"): 0.0,
+    }
     assert relations.on_top(bags, contacts) == {("over", "low")}
     lean = bags_of({"low": low, "lean": [cell(0.74, 0, 0.05, pitch_deg=30)]})
     assert relations.on_top(lean, {("lean", "low"): 0.8, ("low", "lean"): -0.8}) == {
-        ("lean", "low")}
+        ("lean", "low")
+    }
     # Not touching: lying over still counts, side by side does not.
     assert relations.on_top(bags, {}) == {("over", "low")}
     assert relations.on_top(bags, {}, pairs=[("low", "beside")]) == set()
@@ -125,41 +140,68 @@ def test_on_top_errors_name_the_cause_of_each_missed_and_false_pair():
         X[:3, 3] = [x, y, 0.02]
         return (X, [0.14, 0.08, 0.04])
 
-    bags = bags_of({"low": [cell(0.60, 0.0)], "over": [cell(0.70, 0.0)],
-                    "beside": [cell(0.60, 0.085)], "edge": [cell(0.60, -0.0795)],
-                    "far": [cell(0.90, 0.3)], "hidden": [cell(0.60, 0.0)]})
+    bags = bags_of(
+        {
+            "low": [cell(0.60, 0.0)],
+            "over": [cell(0.70, 0.0)],
+            "beside": [cell(0.60, 0.085)],
+            "edge": [cell(0.60, -0.0795)],
+            "far": [cell(0.90, 0.3)],
+            "hidden": [cell(0.60, 0.0)],
+        }
+    )
     # edge's side overlaps low's by a strip: some overlap, but under 5 cm^2.
-    assert 0 < max(relations.stacked_area(bags["edge"].cells, bags["low"].cells)) < \
-        relations.MIN_STACK_AREA
+    assert (
+        0
+        < max(relations.stacked_area(bags["edge"].cells, bags["low"].cells))
+        < relations.MIN_STACK_AREA
+    )
     assert max(relations.stacked_area(bags["beside"].cells, bags["low"].cells)) == 0.0
-    pairs = [("low", "over"), ("low", "beside"), ("low", "edge"), ("low", "hidden"),
-             ("edge", "far")]
+    pairs = [
+        ("low", "over"),
+        ("low", "beside"),
+        ("low", "edge"),
+        ("low", "hidden"),
+        ("edge", "far"),
+    ]
     judged = {frozenset(p) for p in pairs[:4]}
     regions = {0: "low", 1: "over", 2: "beside", 3: "edge", 4: "far"}
     # Found the wrong way round; a bag without a region; a region matched to nothing (2 edges),
     # a pair the camera cannot judge, one with no overlap and one overlapping by a strip.
-    s = gt.FrameScore(true_on_top=[("hidden", "low"), ("over", "low")],
-                      predicted_on_top=[("beside", "low"), ("edge", "far"), ("edge", "low"),
-                                        ("low", "over")],
-                      region_bag=regions, unmatched_edges=2, judged=judged)
+    s = gt.FrameScore(
+        true_on_top=[("hidden", "low"), ("over", "low")],
+        predicted_on_top=[("beside", "low"), ("edge", "far"), ("edge", "low"), ("low", "over")],
+        region_bag=regions,
+        unmatched_edges=2,
+        judged=judged,
+    )
     e = gt.on_top_errors(s, {(1, 0): None, (0, 1): None}, bags)
     assert {k: v for k, v in e.items() if v} == {
-        "missed: a bag without a matched region": 1, "missed: ordered the other way": 1,
-        "false: a region matched to no bag": 2, "false: truth has the other order": 1,
+        "missed: a bag without a matched region": 1,
+        "missed: ordered the other way": 1,
+        "false: a region matched to no bag": 2,
+        "false: truth has the other order": 1,
         "false: a pair the camera cannot judge": 1,
         "false: footprints overlap under MIN_STACK_AREA": 1,
-        "false: footprints do not overlap": 1}
+        "false: footprints do not overlap": 1,
+    }
     # Compared but level; never compared.
-    s = gt.FrameScore(true_on_top=[("beside", "low"), ("over", "low")], region_bag=regions,
-                      judged=judged)
+    s = gt.FrameScore(
+        true_on_top=[("beside", "low"), ("over", "low")], region_bag=regions, judged=judged
+    )
     e = gt.on_top_errors(s, {(1, 0): None, (0, 1): None}, bags)
-    assert {k: v for k, v in e.items() if v} == {"missed: level within on_top_min_dz": 1,
-                                                 "missed: regions not adjacent": 1}
+    assert {k: v for k, v in e.items() if v} == {
+        "missed: level within on_top_min_dz": 1,
+        "missed: regions not adjacent": 1,
+    }
 
 
 def test_touching_pairs_and_silhouettes():
-    masks = {"a": np.zeros((50, 50), bool), "b": np.zeros((50, 50), bool),
-             "c": np.zeros((50, 50), bool)}
+    masks = {
+        "a": np.zeros((50, 50), bool),
+        "b": np.zeros((50, 50), bool),
+        "c": np.zeros((50, 50), bool),
+    }
     masks["a"][10:30, 10:30] = True
     masks["b"][10:30, 30:45] = True
     masks["c"][40:48, 0:5] = True
@@ -171,7 +213,7 @@ def test_touching_pairs_and_silhouettes():
     corners = box_corners(X_WB, [0.1] * 3)
     m = gt.silhouette([corners], X, W, H, *intrinsics(W, H, 45.0))
     side = 0.1 * 579.41 / 0.9  # the top face, 0.9 m from the camera
-    assert m.sum() == pytest.approx(side ** 2, rel=0.06)
+    assert m.sum() == pytest.approx(side**2, rel=0.06)
 
 
 def test_regions_to_bags_names_the_bag_each_region_shows_most():
@@ -179,7 +221,10 @@ def test_regions_to_bags_names_the_bag_each_region_shows_most():
     label[:, :10] = 7
     label[:, 10:] = 8
     regions = np.full((10, 20), -1, np.int32)
-    regions[:, 2:12] = 0   # 80 pixels on a, 20 on b
-    regions[0, 19] = 1     # one pixel on b
+    regions[:, 2:12] = 0  # 80 pixels on a, 20 on b
+    regions[0, 19] = 1  # one pixel on b
     assert gt.regions_to_bags(regions, 3, label[:, :, None], {"a": 7, "b": 8}) == [
-        ("a", 0.8), ("b", 1.0), (None, 0.0)]
+        ("a", 0.8),
+        ("b", 1.0),
+        (None, 0.0),
+    ]

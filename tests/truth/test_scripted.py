@@ -29,8 +29,9 @@ def test_bag_grasp_straddles_the_short_side():
     y_bag = np.array([-math.sin(math.radians(30)), math.cos(math.radians(30)), 0])
     assert abs(R[:, 1] @ y_bag) == pytest.approx(1.0)
     np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)
-    np.testing.assert_allclose(g.X_WG.translation(), [0.6, 0.1, 0.01 + GRIPPER.tip_offset],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        g.X_WG.translation(), [0.6, 0.1, 0.01 + GRIPPER.tip_offset], atol=1e-12
+    )
     assert g.width == pytest.approx(0.085 + 0.02)
     wide = bag("w", [0.6, 0.1, 0.02], size=(0.16, 0.12, 0.04))
     assert bag_grasp(wide, GRIPPER, GraspConfig()).width == pytest.approx(0.11)  # the stroke

@@ -7,27 +7,33 @@ import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Box, ProximityProperties
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, ContactModel,
-                                     CoulombFriction)
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, ContactModel, CoulombFriction
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from pile_retrieval.models.household import PartBox
-from pile_retrieval.truth.task_grasp import (LIFTED, PART_TOLERANCE, SAMPLE_PERIOD,
-                                             TaskGraspJudge, TaskGraspRecord, in_part,
-                                             pad_contacts)
+from pile_retrieval.truth.task_grasp import (
+    LIFTED,
+    PART_TOLERANCE,
+    SAMPLE_PERIOD,
+    TaskGraspJudge,
+    TaskGraspRecord,
+    in_part,
+    pad_contacts,
+)
 
 HALF = 0.03  # the target: a 6 cm cube, O at its centre
 PAD = (0.01, 0.02, 0.02)  # a pad's size, m: 1 cm thick along y
-CORNERS_O = np.array([[x, y, z] for x in (-HALF, HALF) for y in (-HALF, HALF)
-                      for z in (-HALF, HALF)])
+CORNERS_O = np.array(
+    [[x, y, z] for x in (-HALF, HALF) for y in (-HALF, HALF) for z in (-HALF, HALF)]
+)
 
 
 def test_in_part_grows_the_box_by_the_tolerance():
     part = PartBox(center=[0.05, 0.0, 0.02], size=[0.02, 0.04, 0.01])
     assert in_part([0.05, 0.0, 0.02], part)
-    assert in_part([0.06 + PART_TOLERANCE - 1e-6, 0.02, 0.025], part)   # a corner, grown
+    assert in_part([0.06 + PART_TOLERANCE - 1e-6, 0.02, 0.025], part)  # a corner, grown
     assert not in_part([0.06 + PART_TOLERANCE + 1e-6, 0.0, 0.02], part)
     assert not in_part([0.05, 0.0, 0.025 + PART_TOLERANCE + 1e-6], part)
     assert in_part([0.065, 0.0, 0.02], part, tolerance=0.005)
@@ -55,7 +61,8 @@ class Held:
             body = plant.AddRigidBody(name, inertia)
             self.bodies[name] = body
             self.geometries[name] = plant.RegisterCollisionGeometry(
-                body, RigidTransform(), Box(*size), name, props)
+                body, RigidTransform(), Box(*size), name, props
+            )
         plant.Finalize()
         self.plant = plant
         self.diagram = builder.Build()
@@ -70,17 +77,19 @@ class Held:
         dx, dz = pad_offset_O
         for name, side in (("left", -1.0), ("right", 1.0)):
             y = side * (HALF + 0.5 * PAD[1] - 0.001) if name in pads else side * 0.5
-            self.plant.SetFreeBodyPose(ctx, self.bodies[name],
-                                       RigidTransform(p_WO + [dx, y, dz]))
+            self.plant.SetFreeBodyPose(ctx, self.bodies[name], RigidTransform(p_WO + [dx, y, dz]))
         contacts = self.plant.get_contact_results_output_port().Eval(ctx)
         poses = self.plant.get_body_poses_output_port().Eval(ctx)
         return contacts, poses
 
     def judge(self, part):
-        return TaskGraspJudge(part, int(self.bodies["target"].index()), CORNERS_O,
-                              {self.geometries["left"]: "left",
-                               self.geometries["right"]: "right"},
-                              {self.geometries["target"]})
+        return TaskGraspJudge(
+            part,
+            int(self.bodies["target"].index()),
+            CORNERS_O,
+            {self.geometries["left"]: "left", self.geometries["right"]: "right"},
+            {self.geometries["target"]},
+        )
 
 
 @pytest.fixture(scope="module")
@@ -90,10 +99,12 @@ def held():
 
 def test_pad_contacts_are_the_pads_against_the_target(held):
     contacts, _ = held.pose([0.5, 0.0, 0.2], pad_offset_O=(0.01, -0.005))
-    found = pad_contacts(contacts, {held.geometries["left"], held.geometries["right"]},
-                         {held.geometries["target"]})
-    assert sorted(g for g, _ in found) == sorted([held.geometries["left"],
-                                                  held.geometries["right"]])
+    found = pad_contacts(
+        contacts, {held.geometries["left"], held.geometries["right"]}, {held.geometries["target"]}
+    )
+    assert sorted(g for g, _ in found) == sorted(
+        [held.geometries["left"], held.geometries["right"]]
+    )
     for g, p_W in found:  # on the target's face, within the 1 mm overlap
         side = -1.0 if g == held.geometries["left"] else 1.0
         assert p_W[1] == pytest.approx(side * HALF, abs=0.001)
@@ -135,13 +146,11 @@ def test_a_target_carried_by_another_part_fails(held):
 def test_a_target_held_on_the_table_is_not_carried(held):
     # Its lowest point just under LIFTED: held, not yet carried.
     contacts, poses = held.pose([0.5, 0.0, HALF + 0.5 * LIFTED])
-    rec = run_judge(held, PartBox(center=[0.0, 0.0, 0.0], size=[0.06, 0.06, 0.06]), contacts,
-                    poses)
+    rec = run_judge(held, PartBox(center=[0.0, 0.0, 0.0], size=[0.06, 0.06, 0.06]), contacts, poses)
     assert (rec.carried, rec.success, rec.points_O) == (0, False, [])
 
 
 def test_a_target_touched_by_one_pad_is_not_carried(held):
     contacts, poses = held.pose([0.5, 0.0, 0.2], pads=("left",))
-    rec = run_judge(held, PartBox(center=[0.0, 0.0, 0.0], size=[0.06, 0.06, 0.06]), contacts,
-                    poses)
+    rec = run_judge(held, PartBox(center=[0.0, 0.0, 0.0], size=[0.06, 0.06, 0.06]), contacts, poses)
     assert (rec.carried, rec.success) == (0, False)
