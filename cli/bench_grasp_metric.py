@@ -18,7 +18,7 @@ import sys
 
 from pile_retrieval.cli.args import OneLineParser as SharedParser
 from pile_retrieval.cli.args import integer
-from pile_retrieval.diagrams.scenario_checks import ScenarioError
+from pile_retrieval.diagrams.scenario import ScenarioError
 from pile_retrieval.models.household import OBJECTS_DIR, SpecError
 from pile_retrieval.systems.checks import ConfigError
 

@@ -43,8 +43,8 @@ def main(argv=None) -> int:
         help="scenario for the real-frame stages (default hierarchical_line)",
     )
     args = ap.parse_args(argv)
-    from pile_retrieval.diagrams.scenario import load_scenario
-    from pile_retrieval.diagrams.scenario_checks import ScenarioError
+    from pile_retrieval.diagrams.scenario import ScenarioError
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     try:
         scenario = load_scenario(args.scenario)

@@ -13,7 +13,8 @@ import numpy as np
 
 from pile_retrieval.cli.args import OneLineParser, integer
 from pile_retrieval.systems.geometry2d import apply_xy, h2
-from pile_retrieval.systems.registration import TABLE_I_T0, RegistrationConfig, register_target
+from pile_retrieval.systems.registration import register_target
+from pile_retrieval.systems.registration_config import TABLE_I_T0, RegistrationConfig
 from pile_retrieval.systems.segmentation_types import Region
 from pile_retrieval.systems.templates import template_from_size
 from pile_retrieval.systems.tps_rpm import OccluderField, occluder_normals, tps_rpm

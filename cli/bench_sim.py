@@ -87,7 +87,7 @@ def episode_row(scenario_path):
     import tempfile
 
     from pile_retrieval.diagrams.episode import run_episode
-    from pile_retrieval.diagrams.scenario import load_scenario
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     s = load_scenario(scenario_path, ["planner.name=scripted"])
     with tempfile.TemporaryDirectory(prefix="bench_episode_") as out:
@@ -108,7 +108,7 @@ def episode_row(scenario_path):
 
 def fem_episode_row(scenario_path, out_dir):
     from pile_retrieval.diagrams.episode import run_episode
-    from pile_retrieval.diagrams.scenario import load_scenario
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     s = load_scenario(
         scenario_path, ["planner.name=nbo", "bag_model=fem", "supervisor.max_actions=3"]
@@ -149,7 +149,8 @@ def main(argv=None) -> int:
     )
     args = ap.parse_args(argv)
 
-    from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+    from pile_retrieval.diagrams.scenario import SCENARIO_DIR
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     pile = with_station(load_scenario(SCENARIO_DIR / "mixed_pile.yaml"))
     base = pile.station

@@ -94,7 +94,8 @@ def run(args) -> tuple:
     """(rows, summary) of every scenario and trial; ScenarioError on a bad scenario."""
     from tqdm import tqdm
 
-    from pile_retrieval.diagrams.scenario import load_scenario, perturbed
+    from pile_retrieval.diagrams.scenario import perturbed
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
     from pile_retrieval.evaluation import perception as ev
 
     overrides = overrides_of(args.set)
@@ -112,7 +113,7 @@ def run(args) -> tuple:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from pile_retrieval.diagrams.scenario_checks import ScenarioError
+    from pile_retrieval.diagrams.scenario import ScenarioError
     from pile_retrieval.evaluation.perception import report
 
     try:

@@ -65,8 +65,8 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from pile_retrieval.diagrams.scenario import load_scenario
-    from pile_retrieval.diagrams.scenario_checks import ScenarioError
+    from pile_retrieval.diagrams.scenario import ScenarioError
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
     from pile_retrieval.evaluation import planners as ev
 
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]

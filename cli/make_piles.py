@@ -73,8 +73,9 @@ def main(argv=None) -> int:
     import yaml
     from tqdm import tqdm
 
-    from pile_retrieval.diagrams.scenario import Scenario, scenario_from_raw
+    from pile_retrieval.diagrams.scenario import Scenario
     from pile_retrieval.diagrams.scenario_checks import widest_graspable
+    from pile_retrieval.diagrams.scenario_loader import scenario_from_raw
     from pile_retrieval.evaluation import piles
 
     spec = piles.PileSpec(bags=bags, max_width=widest_graspable(Scenario()), **sizes)

@@ -89,8 +89,8 @@ def overrides_of(args) -> list:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from pile_retrieval.diagrams.scenario import load_scenario, perturbed
-    from pile_retrieval.diagrams.scenario_checks import ScenarioError
+    from pile_retrieval.diagrams.scenario import ScenarioError, perturbed
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     try:  # a negative --trial is bad input like a bad scenario: one line, status 2, returned
         if args.trial is not None and args.trial < 0:

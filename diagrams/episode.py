@@ -43,8 +43,7 @@ from pile_retrieval.diagrams import recording, replay
 from pile_retrieval.diagrams.episode_result import assemble_result, print_summary
 from pile_retrieval.diagrams.episode_simulation import simulate_episode
 from pile_retrieval.diagrams.perception_config import config_from_scenario
-from pile_retrieval.diagrams.scenario import Scenario, scenario_yaml
-from pile_retrieval.diagrams.scenario_checks import ScenarioError
+from pile_retrieval.diagrams.scenario import Scenario, ScenarioError, scenario_yaml
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
 from pile_retrieval.systems.camera import intrinsics

@@ -7,46 +7,50 @@ supervisor); fields left out keep the defaults below. One file plus `--set field
 overrides reproduces a run; every episode writes its resolved scenario back out
 (diagrams/recording.py).
 
-The text is parsed strictly (models/strict_yaml.py: a key given twice in one mapping is
-refused), then loaded in three steps: the raw YAML is checked field by field against the
-dataclasses below (a misspelt field or a wrong type gets one line naming the file and the
-field), Drake's `yaml_load_typed` builds the dataclasses, and `validate_scenario`
-(diagrams/scenario_checks.py) checks their meaning, including each system config's own check
-(systems/checks.py).
+This module is the schema: the dataclasses, the field-by-field check of a raw YAML mapping
+against them (check_raw) and `--set` overrides. diagrams/scenario_loader.py reads a file or text
+into a checked Scenario; diagrams/scenario_checks.py checks what its fields mean.
 
 Frames: W is the world, origin at the iiwa base, x forward, z up, the table top is z = 0.
 """
 
 import copy
 import dataclasses
-import logging
 import re
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
-from pydrake.common.yaml import yaml_load_typed
 
-from pile_retrieval.diagrams.scenario_checks import (
-    DERIVED_PERCEPTION_FIELDS,
-    ScenarioError,
-    validate_scenario,
-)
 from pile_retrieval.diagrams.station import StationConfig
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
 from pile_retrieval.systems.perception import SegmenterConfig
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams
 from pile_retrieval.systems.plan_types import PlannerConfig
-from pile_retrieval.systems.registration import RegistrationConfig
+from pile_retrieval.systems.registration_config import RegistrationConfig
 from pile_retrieval.systems.supervisor import SupervisorParams
 
 # The largest integer a field may hold (C++ int64, which Drake and numpy take).
 MAX_INT = 2**63 - 1
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "models" / "scenarios"
-LOG = logging.getLogger(__name__)
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message names the file and the field."""
+
+
+# SegmenterConfig fields that the episode fills from the scenario's camera and target.
+DERIVED_PERCEPTION_FIELDS = {
+    "width": "camera.width",
+    "height": "camera.height",
+    "fov_y_deg": "camera.fov_y_deg",
+    "depth_range": "camera.depth_range",
+    "target_color": "target",
+}
 
 
 @dataclass
@@ -235,7 +239,7 @@ def _type_name(tp) -> str:
     origin = typing.get_origin(tp)
     if origin is list:
         return f"list of {_type_name(typing.get_args(tp)[0])}s"
-    if origin is typing.Union:
+    if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         return f"{_type_name(args[0])} or null"
     if dataclasses.is_dataclass(tp):
@@ -259,12 +263,12 @@ _SCALAR_OK = {
 _EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
-def _check_raw(value, tp, where: str) -> None:
+def check_raw(value, tp, where: str) -> None:
     """Checks a raw YAML value against a dataclass field type; raises ScenarioError."""
     origin = typing.get_origin(tp)
-    if origin is typing.Union:
+    if origin in (typing.Union, types.UnionType):
         if value is not None:
-            _check_raw(value, [a for a in typing.get_args(tp) if a is not type(None)][0], where)
+            check_raw(value, [a for a in typing.get_args(tp) if a is not type(None)][0], where)
         return
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
@@ -277,7 +281,7 @@ def _check_raw(value, tp, where: str) -> None:
             path = f"{where}.{key}" if where else str(key)
             if key not in names:
                 raise ScenarioError(f"unknown field '{path}'; allowed fields: {', '.join(names)}")
-            _check_raw(sub, hints[key], path)
+            check_raw(sub, hints[key], path)
         return
     if origin is list:
         (item_tp,) = typing.get_args(tp)
@@ -286,7 +290,7 @@ def _check_raw(value, tp, where: str) -> None:
                 f"field '{where}' must be {_article(_type_name(tp))}, got {short_repr(value)}"
             )
         for i, item in enumerate(value):
-            _check_raw(item, item_tp, f"{where}[{i}]")
+            check_raw(item, item_tp, f"{where}[{i}]")
         return
     if not _SCALAR_OK[tp](value):
         hint = ""
@@ -305,18 +309,18 @@ def _check_raw(value, tp, where: str) -> None:
         )
 
 
-def _promote_ints(value, tp):
+def promote_ints(value, tp):
     """yaml_load_typed does not promote 1 to 1.0 in every position; do it here."""
     origin = typing.get_origin(tp)
-    if origin is typing.Union:
+    if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return None if value is None else _promote_ints(value, args[0])
+        return None if value is None else promote_ints(value, args[0])
     if dataclasses.is_dataclass(tp):
         hints = typing.get_type_hints(tp)
-        return {k: _promote_ints(v, hints[k]) for k, v in value.items()}
+        return {k: promote_ints(v, hints[k]) for k, v in value.items()}
     if origin is list:
         (item_tp,) = typing.get_args(tp)
-        return [_promote_ints(v, item_tp) for v in value]
+        return [promote_ints(v, item_tp) for v in value]
     if tp is float:
         return float(value)
     return value
@@ -396,56 +400,6 @@ def resolve_object_paths(raw: dict, filename: str) -> dict:
                     o[key] = str((base / o[key]).resolve())
         out["objects"].append(o)
     return out
-
-
-def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
-    """Checks and builds a Scenario from a parsed YAML mapping; errors are ScenarioError
-    ('<filename>: ...')."""
-    if raw is None:
-        raw = {}
-    try:
-        _check_raw(raw, Scenario, "")
-        raw = resolve_object_paths(raw, filename)
-        data = yaml.safe_dump(_promote_ints(raw, Scenario), sort_keys=False)
-        scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
-        for message in validate_scenario(scenario, raw):
-            LOG.warning(f"warning: {filename}: {message}")
-    except ScenarioError as e:
-        raise ScenarioError(f"{filename}: {e}") from None
-    except RuntimeError as e:  # yaml_load_typed's own complaint, should the checks miss one
-        raise ScenarioError(f"{filename}: {str(e).splitlines()[0]}") from None
-    return scenario
-
-
-def load_scenario_text(text: str, filename: str = "<string>", overrides=()) -> Scenario:
-    """Parses, overrides (see apply_overrides) and validates a scenario."""
-    try:
-        raw = load_yaml(text)
-    except YamlError as e:
-        raise ScenarioError(f"{filename}: {e}") from None
-    if overrides:
-        if raw is not None and not isinstance(raw, dict):
-            raise ScenarioError(f"{filename}: the top level must be a mapping")
-        try:
-            raw = apply_overrides(raw or {}, overrides)
-        except ScenarioError as e:
-            raise ScenarioError(f"{filename}: {e}") from None
-    return scenario_from_raw(raw, filename)
-
-
-def load_scenario(path: "str | Path", overrides=()) -> Scenario:
-    """Loads models/scenarios/*.yaml (or any path) into a validated Scenario."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot read the scenario file ({e.strerror})") from None
-    except UnicodeDecodeError as e:
-        raise ScenarioError(
-            f"{path}: not UTF-8 text (byte 0x{e.object[e.start]:02x} at offset "
-            f"{e.start}); save the scenario as UTF-8"
-        ) from None
-    return load_scenario_text(text, str(path), overrides)
 
 
 def scenario_to_dict(s: Scenario) -> dict:

@@ -13,13 +13,20 @@ Frames: W is the world, origin at the iiwa base, x forward, z up, the table top 
 from __future__ import annotations
 
 import math
-import typing
 from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
 
 from pile_retrieval.diagrams import scenario_geometry as geom
+from pile_retrieval.diagrams.scenario import (
+    DERIVED_PERCEPTION_FIELDS,
+    BagSpec,
+    CameraConfig,
+    ObjectPlacement,
+    Scenario,
+    ScenarioError,
+)
 from pile_retrieval.diagrams.station import StationConfig, check_station_config
 from pile_retrieval.diagrams.task_metric import check_task_metric_spec
 from pile_retrieval.models.bags import IN_PLANE_LIMIT_DEG
@@ -39,11 +46,8 @@ from pile_retrieval.systems.grasp_filters import max_object_width
 from pile_retrieval.systems.perception import check_segmenter_config
 from pile_retrieval.systems.pick_interface import check_pick_and_place_params
 from pile_retrieval.systems.planner import check_planner_config
-from pile_retrieval.systems.registration import check_registration_config
+from pile_retrieval.systems.registration_config import check_registration_config
 from pile_retrieval.systems.supervisor import check_supervisor_params
-
-if typing.TYPE_CHECKING:  # the schema imports this module: its names for annotations only
-    from pile_retrieval.diagrams.scenario import BagSpec, CameraConfig, ObjectPlacement, Scenario
 
 # Positions the arm may be asked to place or drop at: radial distance of the point from the
 # shoulder axis (z = 0.36 m above the base) and height limits. The iiwa14 reaches 0.82 m from
@@ -59,14 +63,6 @@ BAG_MODELS = ("lumped", "fem")
 PLANNER_NAMES = ("nbo", "nbo-task", "baseline", "oracle", "scripted")
 # Largest in-plane rest bend per hinge of a lumped bag: its in-plane hinge travel.
 MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
-# SegmenterConfig fields that the episode fills from the scenario's camera and target.
-DERIVED_PERCEPTION_FIELDS = {
-    "width": "camera.width",
-    "height": "camera.height",
-    "fov_y_deg": "camera.fov_y_deg",
-    "depth_range": "camera.depth_range",
-    "target_color": "target",
-}
 # The camera must see at least this fraction of the pile area (a grid over it at z = 0, in its
 # image and inside its depth range; bags and the arm hiding it not counted).
 MIN_PILE_VIEW = 0.90
@@ -82,10 +78,6 @@ WORLD_BOUND = 100.0
 MIN_BAG_SIZE, MAX_BAG_SIZE = 0.01, 0.5
 MAX_BAG_MASS = 10.0
 MAX_XY_STD = 0.05
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be used; the message names the file and the field."""
 
 
 def validate_scenario(s: Scenario, raw: dict | None = None) -> list:

@@ -311,7 +311,7 @@ def perceive_plan_step(scenario_path, overrides=("planner.name=nbo-task",)):
     from pydrake.systems.analysis import Simulator
 
     from pile_retrieval.diagrams.episode import build_episode
-    from pile_retrieval.diagrams.scenario import load_scenario
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     s = load_scenario(scenario_path, list(overrides))
     ep = build_episode(s, figures=False)

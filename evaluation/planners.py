@@ -48,7 +48,8 @@ def run_one(job: Job, out_dir, record: bool = False, figures: bool = False) -> d
     """Runs one job; returns the episode.json dict plus "trial", "scenario_path" and
     "overrides". An exception becomes a result with "error" (one broken episode must not stop
     an evaluation)."""
-    from pile_retrieval.diagrams.scenario import load_scenario, perturbed
+    from pile_retrieval.diagrams.scenario import perturbed
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     t0 = time.time()
     name = Path(job.scenario_path).stem

@@ -31,11 +31,8 @@ from pile_retrieval.systems.geometry2d import (
     iou,
     rectangle_grid,
 )
-from pile_retrieval.systems.registration import (
-    TABLE_I_T0,
-    RegistrationConfig,
-    estimate_from_segmentation,
-)
+from pile_retrieval.systems.registration import estimate_from_segmentation
+from pile_retrieval.systems.registration_config import TABLE_I_T0, RegistrationConfig
 from pile_retrieval.systems.rigid_xy import rigid_register_xy
 from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.table_grid import TableGrid

@@ -21,7 +21,7 @@ from pile_retrieval.systems.rigid_registration import (
 from pile_retrieval.systems.templates import Template
 
 if TYPE_CHECKING:
-    from pile_retrieval.systems.registration import RegistrationConfig
+    from pile_retrieval.systems.registration_config import RegistrationConfig
 
 
 def ribbon(xy: np.ndarray, cfg: "RegistrationConfig"):

@@ -17,7 +17,7 @@ from threadpoolctl import threadpool_limits
 from pile_retrieval.systems.registration_error import RegistrationError
 
 if TYPE_CHECKING:
-    from pile_retrieval.systems.registration import RegistrationConfig
+    from pile_retrieval.systems.registration_config import RegistrationConfig
 
 
 def tps_kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:

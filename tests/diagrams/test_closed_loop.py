@@ -8,7 +8,8 @@ from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 
 from pile_retrieval.diagrams.episode import run_episode
 from pile_retrieval.diagrams.recording import EpisodeRecorder, decision_record
-from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR
+from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.diagrams.step_figures import crop_box
 from pile_retrieval.systems.camera import project
 from pile_retrieval.systems.grasping import Grasp

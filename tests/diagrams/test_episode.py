@@ -9,8 +9,8 @@ import yaml
 
 from pile_retrieval.diagrams.episode import build_episode, run_episode
 from pile_retrieval.diagrams.perception_config import config_from_scenario
-from pile_retrieval.diagrams.scenario import (
-    SCENARIO_DIR,
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR
+from pile_retrieval.diagrams.scenario_loader import (
     load_scenario,
     load_scenario_text,
     scenario_from_raw,

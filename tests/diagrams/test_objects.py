@@ -10,8 +10,8 @@ import yaml
 from pydrake.systems.analysis import Simulator
 
 from pile_retrieval.diagrams.perception_config import config_from_scenario
-from pile_retrieval.diagrams.scenario import load_scenario_text
-from pile_retrieval.diagrams.scenario_checks import ScenarioError
+from pile_retrieval.diagrams.scenario import ScenarioError
+from pile_retrieval.diagrams.scenario_loader import load_scenario_text
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.systems.camera import intrinsics
 from pile_retrieval.systems.object_pose import estimate_object_pose, object_model
@@ -199,7 +199,7 @@ def test_spec_paths_are_relative_to_the_scenario_file(tmp_path):
     raw = yaml.safe_load(yaml.safe_dump(BASE))
     raw["objects"][0]["spec"] = "objects/mug_b.yaml"
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(raw))
-    from pile_retrieval.diagrams.scenario import load_scenario
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     s = load_scenario(tmp_path / "s.yaml")
     assert s.objects[0].spec == str((tmp_path / "objects" / "mug_b.yaml").resolve())

@@ -6,8 +6,8 @@ import pytest
 from pydrake.common.yaml import yaml_load_typed
 
 from pile_retrieval.diagrams.perception_config import config_from_scenario
-from pile_retrieval.diagrams.scenario import load_scenario_text
-from pile_retrieval.diagrams.scenario_checks import ScenarioError
+from pile_retrieval.diagrams.scenario import ScenarioError
+from pile_retrieval.diagrams.scenario_loader import load_scenario_text
 from pile_retrieval.systems.color_matching import color_distance, target_palette_index
 from pile_retrieval.systems.perception import SegmenterConfig
 

@@ -13,7 +13,7 @@ from pile_retrieval.diagrams.recording import (
     pose_record,
     write_figures,
 )
-from pile_retrieval.diagrams.scenario import load_scenario_text
+from pile_retrieval.diagrams.scenario_loader import load_scenario_text
 from pile_retrieval.systems.camera import intrinsics
 from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.pick_interface import PickStatus

@@ -301,7 +301,8 @@ def test_fem_meshes_are_registered_at_keyframes_and_the_static_drawing_hidden():
 
 def test_an_fem_episode_records_its_bags_surfaces_and_a_lumped_one_needs_no_sampler():
     from pile_retrieval.diagrams.episode import build_episode
-    from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+    from pile_retrieval.diagrams.scenario import SCENARIO_DIR
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
     s = load_scenario(

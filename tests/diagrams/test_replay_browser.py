@@ -17,7 +17,8 @@ import pytest
 
 from pile_retrieval.diagrams import replay
 from pile_retrieval.diagrams.episode import run_episode
-from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR
+from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.models.world import PILE_X, PILE_Y
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

@@ -3,13 +3,8 @@ that names the file and the field."""
 
 import pytest
 
-from pile_retrieval.diagrams.scenario import (
-    SCENARIO_DIR,
-    load_scenario,
-    load_scenario_text,
-    perturbed,
-)
-from pile_retrieval.diagrams.scenario_checks import ScenarioError
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR, ScenarioError, perturbed
+from pile_retrieval.diagrams.scenario_loader import load_scenario, load_scenario_text
 
 GOOD = """
 name: t
@@ -231,7 +226,8 @@ def test_system_config_errors_name_their_path(edit, field):
 def test_the_resolved_scenario_reads_back_the_same():
     import yaml
 
-    from pile_retrieval.diagrams.scenario import scenario_from_raw, scenario_yaml
+    from pile_retrieval.diagrams.scenario import scenario_yaml
+    from pile_retrieval.diagrams.scenario_loader import scenario_from_raw
 
     s = load_scenario(SCENARIO_DIR / "mixed_pile.yaml", ["planner.name=oracle"])
     again = scenario_from_raw(yaml.safe_load(scenario_yaml(s)), "resolved.yaml")

@@ -16,8 +16,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pile_retrieval.diagrams.scenario import BagSpec, Scenario, load_scenario_text
-from pile_retrieval.diagrams.scenario_checks import ScenarioError
+from pile_retrieval.diagrams.scenario import BagSpec, Scenario, ScenarioError
+from pile_retrieval.diagrams.scenario_loader import load_scenario_text
 
 FILE = "fuzz.yaml"
 BASE_BAGS = [

@@ -14,7 +14,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from pile_retrieval.diagrams.scenario import SCENARIO_DIR, BagSpec, load_scenario
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR, BagSpec
+from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.diagrams.station import (
     STATION_INPUTS,
     STATION_OUTPUTS,

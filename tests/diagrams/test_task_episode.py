@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from pile_retrieval.diagrams.episode import run_episode
-from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario, perturbed
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR, perturbed
+from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.truth.task_grasp import in_part
 
 

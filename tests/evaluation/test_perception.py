@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pile_retrieval.diagrams.perception_config import config_from_scenario
-from pile_retrieval.diagrams.scenario import load_scenario
+from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.evaluation import perception as ev
 from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.truth import relations, scoring

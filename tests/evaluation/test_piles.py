@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from pile_retrieval.diagrams.scenario import Scenario, scenario_from_raw
+from pile_retrieval.diagrams.scenario import Scenario
 from pile_retrieval.diagrams.scenario_checks import widest_graspable
+from pile_retrieval.diagrams.scenario_loader import scenario_from_raw
 from pile_retrieval.evaluation import piles
 from pile_retrieval.models.world import in_pile_area
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pile_retrieval.evaluation import registration as er
-from pile_retrieval.systems.registration import RegistrationConfig
+from pile_retrieval.systems.registration_config import RegistrationConfig
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.templates import template_from_size
 

@@ -43,7 +43,8 @@ def test_a_bound_method_callback_would_keep_it():
 
 def test_an_episode_is_freed():
     from pile_retrieval.diagrams.episode import build_episode
-    from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
+    from pile_retrieval.diagrams.scenario import SCENARIO_DIR
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     refs = []
     for planner in ("nbo", "oracle", "scripted"):

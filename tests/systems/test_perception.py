@@ -538,7 +538,7 @@ def test_wrong_size_input_gives_a_clear_error():
 
 def test_segmenter_and_registration_share_adjregiondistth():
     from pile_retrieval.systems.on_top_graph import ADJ_REGION_DIST_TH
-    from pile_retrieval.systems.registration import RegistrationConfig
+    from pile_retrieval.systems.registration_config import RegistrationConfig
 
     assert SegmenterConfig().adj_region_dist_th == ADJ_REGION_DIST_TH == 0.015  # Table I
     assert RegistrationConfig().adj_region_dist_th == ADJ_REGION_DIST_TH

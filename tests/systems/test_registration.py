@@ -7,13 +7,12 @@ import pytest
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.geometry2d import apply_xy, chamfer, footprint_on_grid, h2, iou
 from pile_retrieval.systems.registration import (
-    METHODS,
-    RegistrationConfig,
     TargetEstimate,
     TargetShapeEstimator,
     estimate_from_segmentation,
     register_target,
 )
+from pile_retrieval.systems.registration_config import METHODS, RegistrationConfig
 from pile_retrieval.systems.registration_error import RegistrationError
 from pile_retrieval.systems.rigid_xy import rigid_register_xy
 from pile_retrieval.systems.segmentation_types import Region, Segmentation
