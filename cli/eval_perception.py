@@ -80,7 +80,7 @@ def parse_args(argv=None):
 def overrides_of(items) -> list:
     """The --set items as scenario overrides: a bare SegmenterConfig field name is the
     scenario's perception.<name>; a dotted path is taken as it is."""
-    from pile_retrieval.systems.perception import SegmenterConfig
+    from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
     fields = {f.name for f in dataclasses.fields(SegmenterConfig)}
     out = []

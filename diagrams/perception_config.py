@@ -1,6 +1,6 @@
-"""The segmenter's config of a Scenario (systems.perception.SegmenterConfig): the palette of its
-bags' and objects' colors, the target's color, the camera's intrinsics and the largest bag, on
-top of the scenario's `perception` field."""
+"""The segmenter's config of a Scenario (systems.segmenter_config.SegmenterConfig): the palette
+of its bags' and objects' colors, the target's color, the camera's intrinsics and the largest
+bag, on top of the scenario's `perception` field."""
 
 import copy
 
@@ -8,7 +8,7 @@ import numpy as np
 
 from pile_retrieval.models.meshes import read_mesh
 from pile_retrieval.systems.color_matching import target_palette_index
-from pile_retrieval.systems.perception import ColorSpec, SegmenterConfig
+from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
 
 
 def colors_from_scenario(scenario) -> tuple:

@@ -37,10 +37,10 @@ from pile_retrieval.diagrams.scenario_checks import (
 from pile_retrieval.diagrams.station import StationConfig
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
-from pile_retrieval.systems.perception import SegmenterConfig
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams
 from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.registration import RegistrationConfig
+from pile_retrieval.systems.segmenter_config import SegmenterConfig
 from pile_retrieval.systems.supervisor import SupervisorParams
 
 # The largest integer a field may hold (C++ int64, which Drake and numpy take).

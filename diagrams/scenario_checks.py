@@ -36,10 +36,10 @@ from pile_retrieval.models.world import (
 from pile_retrieval.systems.camera import intrinsics, look_at
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasp_filters import max_object_width
-from pile_retrieval.systems.perception import check_segmenter_config
 from pile_retrieval.systems.pick_interface import check_pick_and_place_params
 from pile_retrieval.systems.planner import check_planner_config
 from pile_retrieval.systems.registration import check_registration_config
+from pile_retrieval.systems.segmenter_config import check_segmenter_config
 from pile_retrieval.systems.supervisor import check_supervisor_params
 
 if typing.TYPE_CHECKING:  # the schema imports this module: its names for annotations only

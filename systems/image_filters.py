@@ -14,7 +14,7 @@ import numpy as np
 from pile_retrieval.systems.camera import as_matrix
 
 if TYPE_CHECKING:
-    from pile_retrieval.systems.perception import SegmenterConfig
+    from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
 
 def felzenszwalb(

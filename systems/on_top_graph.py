@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from pile_retrieval.systems.segmentation_types import Region
 
 if TYPE_CHECKING:
-    from pile_retrieval.systems.perception import SegmenterConfig
+    from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
 # ADJREGIONDISTTH (paper 000, Table I), m: boundary points of two regions closer than this make
 # them adjacent (SegmenterConfig.adj_region_dist_th); registration drops the target's boundary

@@ -1,5 +1,5 @@
-"""The RGB2D segmenter (paper 000, Section V and Algorithm 2): its config, the pipeline of one
-frame (segment_rgbd) and the Rgb2dSegmenter system.
+"""The RGB2D segmenter (paper 000, Section V and Algorithm 2): the pipeline of one frame
+(segment_rgbd) and the Rgb2dSegmenter system; its config is systems.segmenter_config.
 
 Frames: W world, C camera (Drake's convention: +z along the optical axis, +x right, +y down).
 
@@ -28,7 +28,7 @@ Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Ha
 """
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -36,7 +36,6 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from pile_retrieval.systems import checks
 from pile_retrieval.systems.camera import (
     as_matrix,
     depth_to_points,
@@ -54,11 +53,7 @@ from pile_retrieval.systems.image_filters import (
     workspace_depth_band,
 )
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.on_top_graph import (
-    ADJ_REGION_DIST_TH,
-    ADJACENCY_METRICS,
-    top_adjacency_graph,
-)
+from pile_retrieval.systems.on_top_graph import top_adjacency_graph
 from pile_retrieval.systems.region_refinement import (
     grow_side_faces,
     longest_bag_region,
@@ -70,189 +65,7 @@ from pile_retrieval.systems.region_refinement import (
     widest_bag_region,
 )
 from pile_retrieval.systems.segmentation_types import Region, Segmentation
-
-# ---------------------------------------------------------------------------------------------
-# Configuration.
-
-
-@dataclass
-class ColorSpec:
-    # Name of the color; the name of the (first) bag of the scenario that has it.
-    name: str = ""
-    # Nominal RGB in [0, 1] (the bag's diffuse color in the scenario).
-    rgb: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
-    # > 0: the color of a rigid household object whose largest extent this is (m); its regions
-    # are pieces of it wherever their union fits in that extent (its rim, its inside, a handle
-    # cut off by a bag), and one region is made of them.
-    object_extent: float = 0.0
-
-
-@dataclass
-class SegmenterConfig:
-    # The colors of the objects of interest (foreground); everything else is background.
-    colors: list[ColorSpec] = field(default_factory=list)
-    # Name (in `colors`) of the target's color, or "" when there is no target.
-    target_color: str = ""
-    # Camera image size (pixels) and vertical field of view (degrees): the intrinsics.
-    width: int = 640
-    height: int = 480
-    fov_y_deg: float = 45.0
-    # Depth the sensor reports validly, metres; outside it (and 0, NaN, inf) a pixel has no point.
-    depth_range: list[float] = field(default_factory=lambda: [0.10, 3.0])
-    # Heights in W (metres) of the workspace: the depth band-pass maps this slab to [0, 1].
-    workspace_z: list[float] = field(default_factory=lambda: [-0.02, 0.40])
-    # Felzenszwalb-Huttenlocher: Gaussian pre-smoothing sigma (px), scale k, minimum segment
-    # size (px, at the processed resolution), and the image downscale factor before it (1 = none).
-    fh_sigma: float = 0.5
-    fh_k: float = 300.0
-    fh_min_size: int = 50
-    fh_downscale: int = 1
-    # Laplacian of Gaussian on the band-passed depth: Gaussian sigma (px) and the smallest depth
-    # step (metres) that counts as an object boundary.
-    log_sigma_px: float = 1.5
-    depth_step_min: float = 0.012
-    # Color match: largest distance between a segment's mean RGB and a palette color (see
-    # `color_distance`), and the weight of the brightness term in that distance.
-    color_max_dist: float = 0.30
-    color_brightness_weight: float = 0.25
-    # A foreground segment's mean height above the table (z in W, metres) must exceed this;
-    # negative disables the check.
-    min_height: float = 0.006
-    # Steps 2-4 run on the bounding box of the pixels above min_height plus this margin (px);
-    # negative: on the whole image.
-    roi_margin_px: int = 24
-    # Components smaller than this (pixels) are merged into the nearest large component of the
-    # same color they are connected to (through that color), if within `merge_max_px` pixels of
-    # it, or dropped. The connection is the real test; the distance only bounds it (a sliver
-    # of a bag that hinge seams cut off lies tens of pixels from the rest).
-    min_region_pixels: int = 150
-    merge_max_px: float = 80.0
-    # Regions with fewer valid 3D points than this are dropped.
-    min_region_points: int = 50
-    # TOPADJACENTREGION (paper 000, Table I): boundary points of two regions closer than
-    # ADJREGIONDISTTH make them adjacent; points of a region within REGIONINSIDEDISTTH of its
-    # close boundary points are the ones whose centroid heights are compared.
-    adj_region_dist_th: float = ADJ_REGION_DIST_TH
-    region_inside_dist_th: float = 0.02
-    # Adjacent regions also touch in the image: some boundary pixels of the two lie within this
-    # many pixels (0 disables). A bag lying on another occludes it along a border the two share;
-    # two bags whose borders are close only in the table plane (one high on a third bag beside
-    # the other, the third between them in the image) are not on one another.
-    adj_max_gap_px: float = 2.0
-    # r lies on top of r_i when its compared centroid is higher by more than this (metres). The
-    # paper compares with 0; a margin of a quarter of a bag's thickness (4 cm) keeps two level or
-    # tilted neighbours from being ordered by small height differences.
-    on_top_min_dz: float = 0.010
-    # Side faces: pixels steeper than this slope (dz per horizontal metre; 0 disables) above
-    # min_height join, whatever their color, the region they hang from (see grow_side_faces):
-    # largest depth step between neighbouring pixels on a face (m) and widest face (px).
-    side_min_slope: float = 1.5
-    side_max_step: float = 0.025
-    side_max_px: int = 16
-    # Widest steep part of a bag (px) reached from a region of its own color (tilted cells).
-    tilted_max_px: int = 80
-    # Adjacent regions of the same color whose border points are level within this (metres) are
-    # merged again (a crease of a bent bag or a groove, not a bag on a bag); 0 disables.
-    crease_merge_max_dz: float = 0.012
-    # Pieces of one bag seen on both sides of an occluder are merged: regions of one color that
-    # a third region lies on, level within piece_max_dz (m), whose union fits within a bag of
-    # bag_max_size (length, width, m: the largest bag the robot expects; config_from_scenario
-    # raises it to the scenario's largest bag). False disables.
-    merge_pieces: bool = True
-    piece_max_dz: float = 0.02
-    bag_max_size: list[float] = field(default_factory=lambda: [0.20, 0.11])
-    # The thickest bag the robot expects (m; raised like bag_max_size). A bag's region is its
-    # top, no longer than bag_max_size[0], and the side faces seen beyond its ends, no wider
-    # than its thickness: a region longer than the two together, or wider in the table plane
-    # than the diagonal of the widest bag's cross-section, holds two bags or more. It is split
-    # again by the depth edges at halved thresholds, else at the necks of its outline
-    # (split_oversized; two bags of one color touching level where one tilts onto the other
-    # leave a gap in the edge band), and level neighbours of one color whose union would be
-    # that large are not merged. 0 disables.
-    bag_max_thickness: float = 0.05
-    # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
-    # table plane). Seen from above, the border of a bag lying on another is a depth step as high
-    # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries are
-    # never "close"; in the table plane they are. The paper's thin, soft bags drape to the one below.
-    adjacency_metric: str = "xy"
-
-
-def check_segmenter_config(cfg: SegmenterConfig) -> None:
-    """Raises systems.checks.ConfigError naming the first bad field."""
-    checks.choice(cfg, "adjacency_metric", ADJACENCY_METRICS)
-    checks.require(
-        cfg.width > 0 and cfg.height > 0, "width", (cfg.width, cfg.height), "a positive image size"
-    )
-    checks.length(cfg, "depth_range", 2)
-    checks.length(cfg, "workspace_z", 2)
-    checks.length(cfg, "bag_max_size", 2)
-    checks.require(
-        all(v > 0 for v in cfg.bag_max_size),
-        "bag_max_size",
-        cfg.bag_max_size,
-        "a positive length and width, m",
-    )
-    checks.at_least(
-        cfg,
-        (
-            "fh_sigma",
-            "fh_k",
-            "log_sigma_px",
-            "color_max_dist",
-            "adj_region_dist_th",
-            "region_inside_dist_th",
-        ),
-        0.0,
-        strict=True,
-    )
-    checks.at_least(
-        cfg,
-        (
-            "depth_step_min",
-            "color_brightness_weight",
-            "merge_max_px",
-            "on_top_min_dz",
-            "side_min_slope",
-            "side_max_step",
-            "adj_max_gap_px",
-            "crease_merge_max_dz",
-            "bag_max_thickness",
-        ),
-        0.0,
-    )
-    for name in (
-        "fh_min_size",
-        "fh_downscale",
-        "min_region_pixels",
-        "min_region_points",
-        "side_max_px",
-        "tilted_max_px",
-    ):
-        checks.require(
-            getattr(cfg, name) >= (1 if name == "fh_downscale" else 0),
-            name,
-            getattr(cfg, name),
-            "a non-negative integer (fh_downscale >= 1)",
-        )
-    names = [c.name for c in cfg.colors]
-    for i, c in enumerate(cfg.colors):
-        checks.require(
-            len(c.rgb) == 3 and all(0.0 <= v <= 1.0 for v in c.rgb),
-            f"colors[{i}].rgb",
-            c.rgb,
-            "3 numbers in [0, 1]",
-        )
-        checks.require(
-            bool(c.name) and c.name not in names[:i],
-            f"colors[{i}].name",
-            c.name,
-            "a name given once",
-        )
-    if cfg.target_color and names:
-        checks.require(
-            cfg.target_color in names, "target_color", cfg.target_color, ", ".join(names)
-        )
-
+from pile_retrieval.systems.segmenter_config import SegmenterConfig, check_segmenter_config
 
 # ---------------------------------------------------------------------------------------------
 # The whole frame.
@@ -432,38 +245,19 @@ def build_regions(
     palette index of each.
     Points and boundary points are grouped by region with one sort each."""
     h, w = region_image.shape
-    flat = region_image.ravel()
-    n_old = int(flat.max()) + 1
+    n_old = int(region_image.max()) + 1
     if n_old <= 0:
         return [], np.full((h, w), -1, np.int32), np.zeros(0, np.int64)
     pix_flat = pixels[:, 0] * w + pixels[:, 1]
-    pt_label = flat[pix_flat]
-    keep = np.bincount(pt_label[pt_label >= 0], minlength=n_old) >= cfg.min_region_points
-    keep &= np.bincount(flat[flat >= 0], minlength=n_old) >= cfg.min_region_pixels
-    lut = np.full(n_old + 1, -1, np.int32)  # lut[-1] (the last entry) maps background to -1
-    lut[np.flatnonzero(keep)] = np.arange(keep.sum(), dtype=np.int32)
-    region_image = lut[region_image]
+    region_image, keep = _renumber_regions(region_image, pix_flat, n_old, cfg)
     flat = region_image.ravel()
     n_reg = int(keep.sum())
     pt_label = flat[pix_flat]
     bnd = label_boundary(region_image).ravel() & (point_index >= 0)
-    b_idx = point_index[bnd]
-    b_label = flat[bnd]
-
-    def groups(labels, idx):
-        order = np.argsort(labels, kind="stable")
-        cuts = np.searchsorted(labels[order], np.arange(n_reg + 1))
-        return [idx[order[cuts[k] : cuts[k + 1]]] for k in range(n_reg)]
-
     sel = pt_label >= 0
-    pts_groups = groups(pt_label[sel], np.flatnonzero(sel))
-    bnd_groups = groups(b_label, b_idx)
-    fg = np.flatnonzero(flat >= 0)
-    pix_count = np.bincount(flat[fg], minlength=n_reg).astype(float)
-    reg_rgb = (
-        np.stack([np.bincount(flat[fg], flat_rgb[fg, c], n_reg) for c in range(3)], 1)
-        / np.maximum(pix_count, 1)[:, None]
-    )
+    pts_groups = _group_by_label(pt_label[sel], np.flatnonzero(sel), n_reg)
+    bnd_groups = _group_by_label(flat[bnd], point_index[bnd], n_reg)
+    reg_rgb = _mean_region_rgb(flat, flat_rgb, n_reg)
     kept = np.flatnonzero(keep)  # old index of each new region
     reg_color = region_color[kept]
     regions = [
@@ -480,6 +274,38 @@ def build_regions(
         for k in range(n_reg)
     ]
     return regions, region_image, kept
+
+
+def _renumber_regions(
+    region_image: np.ndarray, pix_flat: np.ndarray, n_old: int, cfg: SegmenterConfig
+) -> tuple:
+    """(region image renumbered 0..n-1 over the kept regions, keep mask over the old indices):
+    a region is kept with at least cfg.min_region_points valid points and
+    cfg.min_region_pixels pixels."""
+    flat = region_image.ravel()
+    pt_label = flat[pix_flat]
+    keep = np.bincount(pt_label[pt_label >= 0], minlength=n_old) >= cfg.min_region_points
+    keep &= np.bincount(flat[flat >= 0], minlength=n_old) >= cfg.min_region_pixels
+    lut = np.full(n_old + 1, -1, np.int32)  # lut[-1] (the last entry) maps background to -1
+    lut[np.flatnonzero(keep)] = np.arange(keep.sum(), dtype=np.int32)
+    return lut[region_image], keep
+
+
+def _group_by_label(labels: np.ndarray, idx: np.ndarray, n_reg: int) -> list:
+    """idx split by labels 0..n_reg-1 (one stable sort), in order within each group."""
+    order = np.argsort(labels, kind="stable")
+    cuts = np.searchsorted(labels[order], np.arange(n_reg + 1))
+    return [idx[order[cuts[k] : cuts[k + 1]]] for k in range(n_reg)]
+
+
+def _mean_region_rgb(flat: np.ndarray, flat_rgb: np.ndarray, n_reg: int) -> np.ndarray:
+    """(n_reg, 3) mean RGB of the pixels of each region of the flat region image."""
+    fg = np.flatnonzero(flat >= 0)
+    pix_count = np.bincount(flat[fg], minlength=n_reg).astype(float)
+    return (
+        np.stack([np.bincount(flat[fg], flat_rgb[fg, c], n_reg) for c in range(3)], 1)
+        / np.maximum(pix_count, 1)[:, None]
+    )
 
 
 def regions_and_graph(

@@ -22,7 +22,8 @@ from pile_retrieval.systems.image_filters import (
 )
 
 if TYPE_CHECKING:
-    from pile_retrieval.systems.perception import FrameCloud, SegmenterConfig
+    from pile_retrieval.systems.perception import FrameCloud
+    from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
 
 def split_and_merge(

@@ -9,7 +9,7 @@ from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.diagrams.scenario import load_scenario_text
 from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.systems.color_matching import color_distance, target_palette_index
-from pile_retrieval.systems.perception import SegmenterConfig
+from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
 RED = [0.8, 0.1, 0.1]
 

@@ -10,15 +10,14 @@ from pile_retrieval.systems.color_matching import color_distance, match_colors
 from pile_retrieval.systems.image_filters import label_boundary
 from pile_retrieval.systems.on_top_graph import top_adjacency_graph, top_adjacent_region
 from pile_retrieval.systems.perception import (
-    ColorSpec,
     Rgb2dSegmenter,
-    SegmenterConfig,
     region_of_interest,
     segment_rgbd,
     target_region,
 )
 from pile_retrieval.systems.region_refinement import grow_side_faces, split_and_merge
 from pile_retrieval.systems.segmentation_types import Region
+from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
 
 H, W = 480, 640
 RED = (204, 25, 25)

@@ -8,8 +8,9 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
 from pile_retrieval.systems.camera import intrinsics
-from pile_retrieval.systems.perception import ColorSpec, SegmenterConfig, segment_rgbd
+from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.systems.segmentation_types import Segmentation
+from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
 from pile_retrieval.truth import relations
 from pile_retrieval.truth import scoring as gt
 from pile_retrieval.truth.bag_state import BagState, box_corners
