@@ -56,7 +56,7 @@ def cpd_rigid(
     q = np.inf
     it = 0
     G = np.empty((M, N), np.float32)  # reused: no 4 MB allocation (and page faults) per iteration
-    for it in range(1, max_iterations + 1):
+    for it in range(1, max_iterations + 1):  # noqa: B007 (the count is returned)
         colsum, iden = _e_step(X, Y, R, s, t, xx, sigma2, w, G)
         step = _m_step(X, Y, G, colsum, iden, with_scale)
         if step is None:
