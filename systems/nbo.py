@@ -267,6 +267,23 @@ def choose_by_tree(
             P, scene, k, scene.graspable(k), why, target, nbo=details(b), **extra
         )
     kw = dict(nbo=details(), **extra)
+    return fallback_decision(P, scene, target, measure, others, overlaps, nodes, config, kw)
+
+
+def fallback_decision(
+    P: str,
+    scene: Scene,
+    target: int,
+    measure: str,
+    others: list,
+    overlaps: dict,
+    nodes: list,
+    config: PlannerConfig,
+    kw: dict,
+) -> PlanDecision:
+    """The fallbacks of choose_by_tree when no branch has a graspable region over `measure`:
+    `overlaps` are the Eq. 1 overlaps of `others`, `nodes` the tree, `kw` further
+    PlanDecision fields."""
     # Fallback 1: a graspable region overlapping *BBox that the tree does not reach.
     in_tree = {nd.region for nd in nodes}
     rest = sorted(

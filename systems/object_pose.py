@@ -302,8 +302,6 @@ def estimate_object_pose(
     cfg: ObjectPoseConfig = ObjectPoseConfig(),
 ) -> TargetEstimate:
     """T_e of an object target (module docstring). camera: (fx, fy, cx, cy)."""
-    from scipy.spatial import cKDTree
-
     t0 = time.perf_counter()
     P = np.asarray(points_W, float)
     if len(P) < cfg.min_points:
@@ -311,14 +309,39 @@ def estimate_object_pose(
     P = np.asarray(rr.downsample(rr.point_cloud(P), cfg.registration.preprocess).points)
     X_WC = as_matrix(X_WC)
     d = np.asarray(depth, float).reshape(depth.shape[0], depth.shape[1])
-    model_pcd = rr.point_cloud(model.points, model.normals)
-    dense = model.dense if model.dense is not None else model.points
-    dense_n = model.dense_normals if model.dense is not None else model.normals
     starts = yaw_starts(model, P, cfg.yaw_starts)
     if cfg.global_start:
         g = global_start(model, P, cfg)
         if g is not None:
             starts.append(g)
+    score = pose_scorer(model, P, d, X_WC, camera, cfg)
+    _, fit, viol, X, M = best_scored_pose(score, model, P, starts, cfg)
+    return TargetEstimate(
+        points=M,
+        method="model_icp",
+        X_WO=X,
+        fitness=fit,
+        message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, {len(starts)} starts",
+        elapsed_ms=1e3 * (time.perf_counter() - t0),
+    )
+
+
+def pose_scorer(
+    model: ObjectModel,
+    P: np.ndarray,
+    d: np.ndarray,
+    X_WC: np.ndarray,
+    camera: tuple,
+    cfg: ObjectPoseConfig,
+):
+    """score(Xs): [(score, fit, violation, X, model points W)] of poses Xs of the model, each
+    lifted out of the table: the fraction of the region's points P near the model, less
+    cfg.free_space_weight times the free-space violation of the model's dense copy against the
+    depth image d."""
+    from scipy.spatial import cKDTree
+
+    dense = model.dense if model.dense is not None else model.points
+    dense_n = model.dense_normals if model.dense is not None else model.normals
     model_tree = cKDTree(model.points)
     dense32 = np.asarray(dense, np.float32)
     dense_n32 = None if dense_n is None else np.asarray(dense_n, np.float32)
@@ -345,6 +368,15 @@ def estimate_object_pose(
             for f, v, X, m in zip(fit, viol, Xs, M)
         ]
 
+    return score
+
+
+def best_scored_pose(
+    score, model: ObjectModel, P: np.ndarray, starts: list, cfg: ObjectPoseConfig
+) -> tuple:
+    """The best (score, fit, violation, X, model points W) of the starts and their ICP
+    refinements, then of the local grid around the cfg.local_search best distinct ones."""
+    model_pcd = rr.point_cloud(model.points, model.normals)
     poses = []
     for X0 in starts:
         poses += [X0, refine(model_pcd, P, X0, cfg)]  # ICP may slide a pose off its start
@@ -356,15 +388,7 @@ def estimate_object_pose(
             continue  # starts often converge to one pose: its grid is searched once
         searched.append(e[3])
         best = max([best] + score(local_moves(e[3], cfg)), key=lambda e: e[0])
-    score, fit, viol, X, M = best
-    return TargetEstimate(
-        points=M,
-        method="model_icp",
-        X_WO=X,
-        fitness=fit,
-        message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, {len(starts)} starts",
-        elapsed_ms=1e3 * (time.perf_counter() - t0),
-    )
+    return best
 
 
 class ObjectPoseEstimator(LeafSystem):

@@ -53,8 +53,9 @@ The parts: systems/templates.py (T), systems/tps_rpm.py (TPS-RPM with the paper'
 modification, hand-written because no library provides it: deterministic annealing,
 softassign with outlier row/column via Sinkhorn scaling, thin-plate-spline solve in Chui and
 Rangarajan's QR form), systems/rigid_xy.py (the rigid stage: Open3D's FPFH, RANSAC and ICP
-through systems/rigid_registration.py), systems/geometry2d.py (transforms and footprints in
-the plane). This module holds the config, the estimate, Algorithm 3 and the Drake system.
+through systems/rigid_registration.py), systems/occluded_warp.py (the TPS-RPM stage of
+Algorithm 3 with its occluder field), systems/geometry2d.py (transforms and footprints in the
+plane). This module holds the config, the estimate, Algorithm 3 and the Drake system.
 """
 
 import time
@@ -65,9 +66,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.systems import checks
-from pile_retrieval.systems.camera import in_convex_polygon
 from pile_retrieval.systems.geometry2d import apply_xy, downsample_xy, footprint_on_grid
 from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.occluded_warp import warp_by_tps_rpm
 from pile_retrieval.systems.on_top_graph import ADJ_REGION_DIST_TH
 from pile_retrieval.systems.registration_error import RegistrationError
 from pile_retrieval.systems.rigid_registration import (
@@ -81,7 +82,6 @@ from pile_retrieval.systems.rigid_xy import rigid_register_xy
 from pile_retrieval.systems.segmentation_types import Region, Segmentation, on_image_edge
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.templates import Template, outline_from_points_xy, template_from_size
-from pile_retrieval.systems.tps_rpm import OccluderField, occluder_normals, tps_rpm
 
 # Table I's initial temperature (m^2), selectable as RegistrationConfig(t0=TABLE_I_T0).
 TABLE_I_T0 = 0.001
@@ -390,44 +390,6 @@ def _method_to_run(
     return run
 
 
-def _beyond_view(
-    pts: np.ndarray, template: Template, view_xy: np.ndarray | None, cfg: RegistrationConfig
-) -> np.ndarray:
-    """(K, 3) points at the target's height filling what lies out of view (outside view_xy)
-    around the target, on the occluder grid: for the d1 > d2 rule the image's edge hides the
-    bag as an occluder does, so template points beyond it keep their rigid fit instead of
-    being pulled onto the part in view. Empty without a view or with nothing out of view."""
-    if view_xy is None or not len(pts):
-        return np.zeros((0, 3))
-    margin = float(np.ptp(template.outline, axis=0).max())
-    lo = pts[:, :2].min(axis=0) - margin
-    hi = pts[:, :2].max(axis=0) + margin
-    step = 2.0 * cfg.occluder_grid_resolution
-    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step))
-    xy = np.stack([gx.ravel(), gy.ravel()], 1)
-    xy = xy[~in_convex_polygon(xy, view_xy)]
-    return np.column_stack([xy, np.full(len(xy), float(np.median(pts[:, 2])))])
-
-
-def _occluder_field(
-    pts: np.ndarray, occ_pts: np.ndarray, template: Template, cfg: RegistrationConfig
-) -> OccluderField | None:
-    """The d1 > d2 rule's lookup of the occluding surface, over the occluding points that can
-    matter: within the template's size plus 10 cm of the target's points. None without any."""
-    if not len(occ_pts):
-        return None
-    margin = 0.1 + float(np.ptp(template.outline, axis=0).max())
-    lo = pts[:, :2].min(axis=0) - margin
-    hi = pts[:, :2].max(axis=0) + margin
-    near_pts = occ_pts[np.all((occ_pts[:, :2] >= lo) & (occ_pts[:, :2] <= hi), axis=1)]
-    if not len(near_pts):
-        return None
-    field_ = OccluderField(
-        near_pts, occluder_normals(near_pts), lo, hi, cfg.occluder_grid_resolution
-    )
-    return None if field_.empty else field_
-
-
 def register_target(
     template: Template,
     target: Region,
@@ -472,26 +434,9 @@ def register_target(
     run = _method_to_run(method, len(fixed), collinear, cfg, notes)  # line 3
     outline_xy = apply_xy(X_WB, template.outline)  # V := B(T), ICP-aligned (line 8)
     all_xy = apply_xy(X_WB, template.points[:, :2])
-    n_occ = 0
-    if run != "icp":  # lines 8-13
-        field_ = (
-            _occluder_field(
-                pts,
-                np.concatenate([occ_pts, _beyond_view(pts, template, view_xy, cfg)]),
-                template,
-                cfg,
-            )
-            if run == "modified_tps_rpm"
-            else None
-        )
-        res = tps_rpm(outline_xy, fixed, cfg, field_)
-        n_occ = res.n_occluded
-        warped = res.transform(all_xy)
-        if np.all(np.isfinite(warped)):
-            all_xy, outline_xy = warped, res.fV
-        else:
-            notes.append("TPS-RPM diverged: ICP")
-            run = "icp"
+    run, all_xy, outline_xy, n_occ = warp_by_tps_rpm(  # lines 8-13
+        run, template, pts, occ_pts, fixed, outline_xy, all_xy, view_xy, cfg, notes
+    )
     est = TargetEstimate(
         points=_lift(all_xy, pts, cfg.lift_radius),
         outline=_lift(outline_xy, pts, cfg.lift_radius),
