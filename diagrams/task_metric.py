@@ -31,7 +31,6 @@ from pile_retrieval.diagrams.demo_scene import (
 from pile_retrieval.models.meshes import GENERATED_DIR
 from pile_retrieval.systems import checks
 from pile_retrieval.systems.grasp_metric import (
-    NORMALIZATIONS,
     GraspRecord,
     MetricParams,
     check_metric_params,
@@ -41,6 +40,7 @@ from pile_retrieval.systems.object_pose import (
     check_object_pose_config,
     object_model,
 )
+from pile_retrieval.systems.suitability import NORMALIZATIONS
 from pile_retrieval.systems.task_grasp_metric_system import TaskGraspMetric
 from pile_retrieval.systems.task_grasping import (
     TaskGraspConfig,

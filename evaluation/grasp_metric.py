@@ -31,6 +31,7 @@ from tqdm import tqdm
 from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations, demo_cache_key
 from pile_retrieval.models.household import ObjectSpec, load_object_dir
 from pile_retrieval.systems import grasp_metric as gm
+from pile_retrieval.systems import suitability
 from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError, at_least, require
 from pile_retrieval.systems.grasp_frames import to_gripper_frame
@@ -384,14 +385,16 @@ def rank_stats(scores, labels):
 def norm_params(pairs, D) -> dict:
     """Normalisation parameters of a demonstration set (global indices D) from its pairs."""
     vals = np.array([pairs[ij] for ij in demo_pairs(D)])
-    return {k: gm.NormParams.of(vals[:, KEYS.index(k)]) for k in ("d_rot", "d_rot_sym", "d_cp")}
+    return {
+        k: suitability.NormParams.of(vals[:, KEYS.index(k)]) for k in ("d_rot", "d_rot_sym", "d_cp")
+    }
 
 
 def candidate_metrics(pairs, cand, demos, norm, rot_key, normalization, k):
     """(m_suit, d_rot*, d_cp*) of candidate `cand` (global index) against demo indices."""
     v = np.array([pairs[(cand, d)] for d in demos])
     rot = v[:, KEYS.index(rot_key)]
-    m, r, c, _ = gm.m_suit(
+    m, r, c, _ = suitability.m_suit(
         rot,
         v[:, KEYS.index("d_cp")],
         v[:, KEYS.index("d_reg")],
@@ -412,10 +415,10 @@ def split_scores(pool: ObjectPool, split, n_demos, n_cands):
     for t in pool.tasks:
         ranked = cands[t] + [pool.gidx[tt][i] for tt, i in negatives(t, pool.tasks, split, n_cands)]
         labels = [True] * len(cands[t]) + [False] * (len(ranked) - len(cands[t]))
-        for normalization in gm.NORMALIZATIONS:
+        for normalization in suitability.NORMALIZATIONS:
             for sub, k in subsets(n_demos).items():
                 for sym in (False, True):
-                    rk = gm.rot_key(sym)
+                    rk = suitability.rot_key(sym)
 
                     def score(c, task):
                         return candidate_metrics(
@@ -507,7 +510,7 @@ def time_one_candidate(pool: ObjectPool, demos, params, repeats=3) -> dict:
     d = demos[pool.name, t]
     split = pool.splits[0]
     dem = [pool.gidx[t][i] for i in split[t][0]]
-    unit = gm.NormParams(0, 1, 0, 1)
+    unit = suitability.NormParams(0, 1, 0, 1)
     ds = gm.DemoSet(t, [gm.prepare_cloud(pool.clouds[i], params) for i in dem], unit, unit, unit)
     ci = recorded_index(pool, t, split[t][1][0])
     timing = {}
@@ -740,7 +743,7 @@ def write_tables(rows, timing, antipodal, path, n_demos, n_cands):
         "",
     ]
     for sub in SUBSET_NAMES:
-        for norm in gm.NORMALIZATIONS:
+        for norm in suitability.NORMALIZATIONS:
             L += ranking_table(rows, sub, norm, False)
     for sub in SUBSET_NAMES:
         L += ranking_table(rows, sub, "minmax", True)

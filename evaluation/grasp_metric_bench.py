@@ -35,6 +35,7 @@ from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems import grasp_ranking as gr
 from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError, at_least, require
+from pile_retrieval.systems.suitability import NORMALIZATIONS
 
 TARGET_S = 2.0  # issue 12: 50 candidates x 18 demonstrations
 
@@ -64,10 +65,10 @@ def check_bench_config(cfg: BenchConfig) -> None:
         v = getattr(cfg, f)
         require(isinstance(v, int) and v >= low, f, v, f"an integer >= {low}")
     require(
-        cfg.normalization in gm.NORMALIZATIONS,
+        cfg.normalization in NORMALIZATIONS,
         "normalization",
         cfg.normalization,
-        ", ".join(gm.NORMALIZATIONS),
+        ", ".join(NORMALIZATIONS),
     )
     require(len(cfg.cases) > 0, "cases", cfg.cases, "at least one OBJECT:TASK")
     at_least(cfg, ("seed",), 0)

@@ -67,6 +67,7 @@ from scipy.spatial import cKDTree
 from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems.checks import at_least, require
 from pile_retrieval.systems.grasp_frames import FLIP, normalised_from_camera, thesis_rotations
+from pile_retrieval.systems.suitability import NORMALIZATIONS
 
 _F4 = np.eye(4)
 _F4[:3, :3] = FLIP
@@ -285,9 +286,9 @@ def rank_candidates(
     X_CO: the object's estimated pose in C; with a demonstration set registered from object
     poses (demo.X_HO), registrations start from the alignment it implies
     (register_group_from_pose), else from the hypotheses of register_group."""
-    if normalization not in gm.NORMALIZATIONS:
+    if normalization not in NORMALIZATIONS:
         raise ValueError(
-            f"unknown normalization '{normalization}' (allowed: {', '.join(gm.NORMALIZATIONS)})"
+            f"unknown normalization '{normalization}' (allowed: {', '.join(NORMALIZATIONS)})"
         )
     pairs = [(c.X_CG, c.p_C) if hasattr(c, "X_CG") else c for c in candidates]
     scores = [None] * len(pairs)

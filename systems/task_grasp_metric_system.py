@@ -13,7 +13,6 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.systems.grasp_metric import (
-    NORMALIZATIONS,
     DemoSet,
     MetricParams,
     build_demo_set,
@@ -21,6 +20,7 @@ from pile_retrieval.systems.grasp_metric import (
 )
 from pile_retrieval.systems.grasp_ranking import RankParams, check_rank_params, rank_candidates
 from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.suitability import NORMALIZATIONS
 
 
 @dataclass

@@ -140,21 +140,64 @@ def nbo_task_plan(
             P, scene, config, task=details, nbo=NboDetails(estimate_method=method)
         )
     supports = scene.below[target]
+    valid, pool, note = _candidate_pool(cands, supports, task)
+    if not pool:
+        return _as_task_decision(
+            nbo_plan(scene, target, te, config),
+            f"no valid candidate grasp for {task!r}",
+            details,
+            method,
+        )
+    free = task_cfg.max_obstacle_points
+    star, note = _reachable_star(pool, valid, note, free, reachable, task)
+    if star is None:
+        return _as_task_decision(
+            nbo_plan(scene, target, te, config),
+            f"no reachable candidate grasp for {task!r}",
+            details,
+            method,
+        )
+    details.grasp = star
+    if star.n_obstacle_points <= free:
+        return _free_grasp_decision(scene, target, te, star, note, details, method, gripper)
+    weight = gripper_footprint(star.X_WG, star.opening, gripper, task_cfg, scene.bank.grid).astype(
+        float
+    )
+    others = [k for k in range(len(scene)) if k != target and k not in supports]
+    return choose_by_tree(
+        P,
+        scene,
+        target,
+        weight,
+        as_grasp(star, gripper),
+        "*BBox (the task grasp's gripper)" + note,
+        others,
+        config,
+        estimate_method=method,
+        task=details,
+    )
+
+
+def _candidate_pool(cands: list, supports, task: str) -> tuple:
+    """(valid, pool, note): the candidates' obstacles without the target's supports, the valid
+    candidates, and the pool to choose from: the suitable valid ones, else all valid ones
+    (`note` then says so); the pool is empty only without a valid candidate."""
     for c in cands:
         c.obstacles = {k: n for k, n in c.obstacles.items() if k not in supports}
     valid = [c for c in cands if c.valid]
     pool = [c for c in valid if c.suitable]
     note = ""
-    if not pool:
-        if not valid:
-            return _as_task_decision(
-                nbo_plan(scene, target, te, config),
-                f"no valid candidate grasp for {task!r}",
-                details,
-                method,
-            )
+    if not pool and valid:
         pool, note = valid, f" (no valid grasp is suitable for {task!r}: the most suitable)"
-    free = task_cfg.max_obstacle_points
+    return valid, pool, note
+
+
+def _reachable_star(
+    pool: list, valid: list, note: str, free: int, reachable: Callable, task: str
+) -> tuple:
+    """(star, note): the first candidate of the pool the arm reaches in the pool's order;
+    without one among suitable grasps, the most suitable valid one it reaches (`note` says
+    so). star is None when the arm reaches none."""
 
     def order(c):
         """Among suitable grasps the freest, then the most suitable; without a suitable one,
@@ -173,43 +216,32 @@ def nbo_task_plan(
     if star is None and not note:  # no suitable grasp the arm reaches: the most suitable it does
         note = f" (no suitable grasp for {task!r} is reachable: the most suitable reachable)"
         star = next((c for c in sorted(valid, key=order) if reaches(c)), None)
-    if star is None:
-        return _as_task_decision(
-            nbo_plan(scene, target, te, config),
-            f"no reachable candidate grasp for {task!r}",
-            details,
-            method,
-        )
-    details.grasp = star
-    if star.n_obstacle_points <= free:
-        p_WO, h = object_reference(te) if te is not None and len(te.points) else (star.p_W, None)
-        return PlanDecision(
-            planner=P,
-            region_index=target,
-            bag_name=scene.names[target],
-            grasp=as_grasp(star, gripper),
-            is_target=True,
-            p_WO=p_WO,
-            place_height=h,
-            reason=f"task grasp free (m_suit {star.m_suit:.2f})" + note,
-            task=details,
-            nbo=NboDetails(estimate_method=method),
-        )
-    weight = gripper_footprint(star.X_WG, star.opening, gripper, task_cfg, scene.bank.grid).astype(
-        float
-    )
-    others = [k for k in range(len(scene)) if k != target and k not in supports]
-    return choose_by_tree(
-        P,
-        scene,
-        target,
-        weight,
-        as_grasp(star, gripper),
-        "*BBox (the task grasp's gripper)" + note,
-        others,
-        config,
-        estimate_method=method,
+    return star, note
+
+
+def _free_grasp_decision(
+    scene: Scene,
+    target: int,
+    te: TargetEstimate | None,
+    star,
+    note: str,
+    details: TaskDetails,
+    method: str | None,
+    gripper,
+) -> PlanDecision:
+    """The target grasped by the task grasp `star`, which no obstacle covers."""
+    p_WO, h = object_reference(te) if te is not None and len(te.points) else (star.p_W, None)
+    return PlanDecision(
+        planner=P,
+        region_index=target,
+        bag_name=scene.names[target],
+        grasp=as_grasp(star, gripper),
+        is_target=True,
+        p_WO=p_WO,
+        place_height=h,
+        reason=f"task grasp free (m_suit {star.m_suit:.2f})" + note,
         task=details,
+        nbo=NboDetails(estimate_method=method),
     )
 
 

@@ -16,6 +16,7 @@ from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems import grasp_frames as gf
 from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems import grasp_ranking as gr
+from pile_retrieval.systems import suitability
 from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.cpd import cpd_rigid
@@ -216,7 +217,7 @@ def test_registration_recovers_a_known_rotation():
 
 
 def test_normalisation_parameters_from_a_hand_computed_set():
-    p = gm.norm_params_from_pairs([1.0, 2.0, 3.0, 4.0])
+    p = suitability.norm_params_from_pairs([1.0, 2.0, 3.0, 4.0])
     assert (p.min, p.max, p.mean) == (1.0, 4.0, 2.5)
     assert p.std == pytest.approx(math.sqrt(1.25))
     assert p.apply(2.5, "minmax") == pytest.approx(0.5)
@@ -226,25 +227,25 @@ def test_normalisation_parameters_from_a_hand_computed_set():
 
 
 def test_m_suit_is_the_mean_of_normalised_sums_and_best_k_uses_d_reg():
-    rp = gm.NormParams(0.0, 2.0, 1.0, 1.0)
-    cp = gm.NormParams(0.0, 0.1, 0.05, 0.05)
+    rp = suitability.NormParams(0.0, 2.0, 1.0, 1.0)
+    cp = suitability.NormParams(0.0, 0.1, 0.05, 0.05)
     d_rot = np.array([0.0, 1.0, 2.0])
     d_cp = np.array([0.0, 0.05, 0.1])
     d_reg = np.array([0.3, 0.1, 0.2])
-    m, r, c, idx = gm.m_suit(d_rot, d_cp, d_reg, rp, cp, "minmax")
+    m, r, c, idx = suitability.m_suit(d_rot, d_cp, d_reg, rp, cp, "minmax")
     assert m == pytest.approx((0 + 0 + 0.5 + 0.5 + 1 + 1) / 3)
-    m2, _, _, idx2 = gm.m_suit(d_rot, d_cp, d_reg, rp, cp, "minmax", k=2)
+    m2, _, _, idx2 = suitability.m_suit(d_rot, d_cp, d_reg, rp, cp, "minmax", k=2)
     assert list(idx2) == [1, 2]
     assert m2 == pytest.approx((1.0 + 2.0) / 2)
 
 
 def test_demo_m_suit_takes_d_rot_sym_and_its_parameters_only_with_symmetry():
-    rp = gm.NormParams(0.0, 2.0, 1.0, 1.0)
-    rp_sym = gm.NormParams(0.0, 1.0, 0.5, 0.5)
-    cp = gm.NormParams(0.0, 0.1, 0.05, 0.05)
+    rp = suitability.NormParams(0.0, 2.0, 1.0, 1.0)
+    rp_sym = suitability.NormParams(0.0, 1.0, 0.5, 0.5)
+    cp = suitability.NormParams(0.0, 0.1, 0.05, 0.05)
     demo = gm.DemoSet("t", [None, None], rp, rp_sym, cp)
     per = {"d_reg": [0.3, 0.1], "d_rot": [2.0, 1.0], "d_rot_sym": [0.5, 0.25], "d_cp": [0.1, 0.0]}
-    assert gm.rot_key(False) == "d_rot" and gm.rot_key(True) == "d_rot_sym"
+    assert suitability.rot_key(False) == "d_rot" and suitability.rot_key(True) == "d_rot_sym"
     assert demo.rot_params(False) is rp and demo.rot_params(True) is rp_sym
     assert gm.demo_m_suit(per, demo)[0] == pytest.approx((1.0 + 1.0 + 0.5 + 0.0) / 2)
     assert gm.demo_m_suit(per, demo, symmetric=True)[0] == pytest.approx(

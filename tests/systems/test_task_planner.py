@@ -138,7 +138,8 @@ def test_a_free_target_is_taken_by_its_part(pile):
 def test_the_suitability_threshold_scores_demonstrations_as_candidates_are_scored():
     # Known answer on a made-up set of 3 demonstrations: pair metrics chosen so that each
     # demonstration's leave-one-out m_suit is known, over all others and over its best one.
-    from pile_retrieval.systems.grasp_metric import DemoSet, NormParams
+    from pile_retrieval.systems.grasp_metric import DemoSet
+    from pile_retrieval.systems.suitability import NormParams
     from pile_retrieval.systems.task_grasping import suitability_threshold
 
     pairs = {
