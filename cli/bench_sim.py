@@ -5,7 +5,7 @@
 
 Rows: an 8-bag pile (models/scenarios/mixed_pile.yaml) settling with lumped bags (default cells,
 2 cells for comparison, and every bag bent in the table plane), the same pile with FEM bags,
-a full scripted four_square episode with lumped bags (diagrams.episode.run_episode, no
+a full scripted four_square episode with lumped bags (diagrams.episode_run.run_episode, no
 recording) and, with --fem-episode, a full NBO episode on single_visible's four bags as FEM
 bodies, recorded into DIR (episode.json, recording.html: the replay's FEM keyframes are part of
 what it costs). Each settle row is measured from spawn (bags fall a few cm onto each other) with
@@ -86,7 +86,7 @@ def settle_row(label, scenario, duration):
 def episode_row(scenario_path):
     import tempfile
 
-    from pile_retrieval.diagrams.episode import run_episode
+    from pile_retrieval.diagrams.episode_run import run_episode
     from pile_retrieval.diagrams.scenario import load_scenario
 
     s = load_scenario(scenario_path, ["planner.name=scripted"])
@@ -107,7 +107,7 @@ def episode_row(scenario_path):
 
 
 def fem_episode_row(scenario_path, out_dir):
-    from pile_retrieval.diagrams.episode import run_episode
+    from pile_retrieval.diagrams.episode_run import run_episode
     from pile_retrieval.diagrams.scenario import load_scenario
 
     s = load_scenario(

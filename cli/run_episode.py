@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         scenario = load_scenario(args.scenario, overrides_of(args))
         if args.trial is not None:
             scenario = perturbed(scenario, args.trial)
-        from pile_retrieval.diagrams.episode import run_episode
+        from pile_retrieval.diagrams.episode_run import run_episode
 
         result = run_episode(
             scenario,

@@ -1,5 +1,5 @@
 """One retrieval episode: the station, the robot's systems and the simulator's truth, wired in one
-Diagram and run under one Simulator.
+Diagram (diagrams/episode_run.py runs it under one Simulator).
 
 Wiring (every port by name; [truth] marks what only the simulator knows):
 
@@ -31,23 +31,16 @@ planning while the arm moves.
 Frames: W world; G gripper (models/robot.py); B a bag's frame (models/bags.py).
 """
 
-import json
-import socket
-import time
 from dataclasses import dataclass
-from pathlib import Path
 
-from pydrake.all import DiagramBuilder, Meshcat, MeshcatParams
+from pydrake.all import DiagramBuilder
 
 from pile_retrieval.diagrams import recording, replay
-from pile_retrieval.diagrams.episode_result import assemble_result, print_summary
-from pile_retrieval.diagrams.episode_simulation import simulate_episode
 from pile_retrieval.diagrams.perception_config import config_from_scenario
-from pile_retrieval.diagrams.scenario import Scenario, scenario_yaml
+from pile_retrieval.diagrams.scenario import Scenario
 from pile_retrieval.diagrams.scenario_checks import ScenarioError
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
-from pile_retrieval.systems.camera import intrinsics
 from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
 from pile_retrieval.systems.perception import Rgb2dSegmenter
 from pile_retrieval.systems.pick_and_place import PickAndPlace
@@ -220,25 +213,21 @@ def _add_task_judge(builder, station, handles, scenario: Scenario):
     return judge
 
 
-def _add_recorder(builder, station, supervisor, planner, monitor, perception, figures: bool):
-    rec = builder.AddSystem(recording.EpisodeRecorder(supervisor.period, figures))
-    builder.Connect(
-        supervisor.GetOutputPort("awaiting_decision"), rec.GetInputPort("awaiting_decision")
-    )
-    builder.Connect(planner.GetOutputPort("decision"), rec.GetInputPort("decision"))
-    for port in ("bags", "on_top"):
-        builder.Connect(monitor.GetOutputPort(port), rec.GetInputPort(port))
-    if station.HasOutputPort("camera.color_image"):
-        for port in ("color_image", "label_image", "X_WC"):
-            builder.Connect(station.GetOutputPort(f"camera.{port}"), rec.GetInputPort(port))
-    if perception is not None:
-        builder.Connect(
-            perception[0].GetOutputPort("segmentation"), rec.GetInputPort("segmentation")
-        )
-        builder.Connect(
-            perception[1].GetOutputPort("target_estimate"), rec.GetInputPort("target_estimate")
-        )
-    return rec
+def _add_supervisor(builder, station, scenario: Scenario, planner, monitor, pnp):
+    """The Supervisor between the planner, the pile monitor and pick-and-place, and
+    pick-and-place between the supervisor and the station's arm and gripper."""
+    sup = builder.AddSystem(Supervisor(scenario.place, scenario.drop, scenario.supervisor))
+    builder.Connect(planner.GetOutputPort("decision"), sup.GetInputPort("decision"))
+    builder.Connect(monitor.GetOutputPort("target_check"), sup.GetInputPort("target_check"))
+    builder.Connect(pnp.GetOutputPort("status"), sup.GetInputPort("status"))
+    builder.Connect(sup.GetOutputPort("request"), pnp.GetInputPort("request"))
+    if planner.HasInputPort("exclusions"):
+        builder.Connect(sup.GetOutputPort("exclusions"), planner.GetInputPort("exclusions"))
+    for port in ("iiwa.position_measured", "gripper.state_measured"):
+        builder.Connect(station.GetOutputPort(port), pnp.GetInputPort(port))
+    for port in ("iiwa.position", "gripper.position"):
+        builder.Connect(pnp.GetOutputPort(port), station.GetInputPort(port))
+    return sup
 
 
 def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Episode:
@@ -270,18 +259,8 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     planner = _add_planner(
         builder, station, scenario, planner_config, monitor, perception, planner_kin
     )
-    sup = builder.AddSystem(Supervisor(scenario.place, scenario.drop, scenario.supervisor))
-    builder.Connect(planner.GetOutputPort("decision"), sup.GetInputPort("decision"))
-    builder.Connect(monitor.GetOutputPort("target_check"), sup.GetInputPort("target_check"))
-    builder.Connect(pnp.GetOutputPort("status"), sup.GetInputPort("status"))
-    builder.Connect(sup.GetOutputPort("request"), pnp.GetInputPort("request"))
-    if planner.HasInputPort("exclusions"):
-        builder.Connect(sup.GetOutputPort("exclusions"), planner.GetInputPort("exclusions"))
-    for port in ("iiwa.position_measured", "gripper.state_measured"):
-        builder.Connect(station.GetOutputPort(port), pnp.GetInputPort(port))
-    for port in ("iiwa.position", "gripper.position"):
-        builder.Connect(pnp.GetOutputPort(port), station.GetInputPort(port))
-    rec = _add_recorder(builder, station, sup, planner, monitor, perception, figures)
+    sup = _add_supervisor(builder, station, scenario, planner, monitor, pnp)
+    rec = recording.add_recorder(builder, station, sup, planner, monitor, perception, figures)
     judge = _add_task_judge(builder, station, handles, scenario)
     rep = replay.add_replay(builder, station, meshcat, handles) if meshcat is not None else None
     diagram = builder.Build()
@@ -303,63 +282,3 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
         segmenter_config=seg_config,
         planner_config=planner_config,
     )
-
-
-def _free_port(start: int = 7100) -> int:
-    for port in range(start, start + 200):
-        with socket.socket() as s:
-            try:
-                s.bind(("localhost", port))
-                return port
-            except OSError:
-                continue
-    raise RuntimeError("no free local port for Meshcat")
-
-
-def run_episode(
-    scenario: Scenario,
-    out_dir="runs/episode",
-    record: bool = True,
-    figures: bool = True,
-    progress: bool = True,
-    verbose: bool = True,
-    trial: int | None = None,
-    max_sim_time: float | None = None,
-) -> dict:
-    """Builds and runs one episode of `scenario` as given (perturb it with
-    diagrams.scenario.perturbed for a trial); writes out_dir/episode.json, scenario.yaml (the
-    resolved scenario: it reproduces the run), recording.html (record) and decision_<k>.png
-    (figures); returns the episode.json dict. "actions" counts every pick-and-place attempt
-    that moved the arm; "removed" the bags other than the target picked with outcome "done"
-    (named by the label image); "success": the target rests at its place (truth)."""
-    t_wall = time.time()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    meshcat = Meshcat(MeshcatParams(host="localhost", port=_free_port())) if record else None
-    ep = build_episode(scenario, meshcat, figures)
-    if max_sim_time is None:
-        max_sim_time = scenario.supervisor.settle_s + 14.0 * scenario.supervisor.max_actions
-    state, sim_time, reason, final, error = simulate_episode(ep, max_sim_time, progress)
-    result = assemble_result(scenario, ep, state, final, sim_time, reason, error, trial)
-    (out / "scenario.yaml").write_text(scenario_yaml(scenario))
-    if meshcat is not None:
-        decisions = [
-            (k, e.t, ep.recorder.capture_at(e.t)) for k, e in enumerate(state.decisions, start=1)
-        ]
-        result["replay_bytes"] = replay.save_replay(
-            ep.replay, meshcat, decisions, out / "recording.html"
-        )
-    if figures:
-        cam = scenario.camera
-        result["figures"] = recording.write_figures(
-            result,
-            ep.recorder,
-            intrinsics(cam.width, cam.height, cam.fov_y_deg),
-            ep.handles.bag_labels,
-            out,
-        )
-    result["wall_time_s"] = round(time.time() - t_wall, 2)
-    (out / "episode.json").write_text(json.dumps(result, indent=2))
-    if verbose:
-        print_summary(scenario, result, out, reason, meshcat is not None)
-    return result

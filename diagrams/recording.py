@@ -119,6 +119,29 @@ class EpisodeRecorder(LeafSystem):
         return next((c for c in self.captures if abs(c.t - t) < 1e-9), None)
 
 
+def add_recorder(builder, station, supervisor, planner, monitor, perception, figures: bool):
+    """An EpisodeRecorder on the supervisor's "awaiting_decision", the planner's decision, the
+    pile monitor's truth, the camera (when rendered) and perception (when present)."""
+    rec = builder.AddSystem(EpisodeRecorder(supervisor.period, figures))
+    builder.Connect(
+        supervisor.GetOutputPort("awaiting_decision"), rec.GetInputPort("awaiting_decision")
+    )
+    builder.Connect(planner.GetOutputPort("decision"), rec.GetInputPort("decision"))
+    for port in ("bags", "on_top"):
+        builder.Connect(monitor.GetOutputPort(port), rec.GetInputPort(port))
+    if station.HasOutputPort("camera.color_image"):
+        for port in ("color_image", "label_image", "X_WC"):
+            builder.Connect(station.GetOutputPort(f"camera.{port}"), rec.GetInputPort(port))
+    if perception is not None:
+        builder.Connect(
+            perception[0].GetOutputPort("segmentation"), rec.GetInputPort("segmentation")
+        )
+        builder.Connect(
+            perception[1].GetOutputPort("target_estimate"), rec.GetInputPort("target_estimate")
+        )
+    return rec
+
+
 # ---------------------------------------------------------------------------------------------
 # episode.json
 

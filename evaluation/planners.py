@@ -2,7 +2,7 @@
 
 An episode is a (scenario file, planner, trial) job: the scenario loaded with the sweep's
 overrides and the planner's name, perturbed as trial k (diagrams.scenario.perturbed), run by
-diagrams.episode.run_episode. `sweep` runs jobs in worker processes (pydrake systems are not
+diagrams.episode_run.run_episode. `sweep` runs jobs in worker processes (pydrake systems are not
 thread-parallel) and appends each finished episode to results.jsonl as one line (episode.json's
 fields plus "trial", "scenario_path" and the overrides), so a killed run loses no finished
 episode and a restart skips every job already there (episodes that raised are run again).
@@ -57,7 +57,7 @@ def run_one(job: Job, out_dir, record: bool = False, figures: bool = False) -> d
             job.scenario_path, list(job.overrides) + [f"planner.name={job.planner}"]
         )
         name = base.name
-        from pile_retrieval.diagrams.episode import run_episode
+        from pile_retrieval.diagrams.episode_run import run_episode
 
         s = perturbed(base, job.trial)
         result = run_episode(

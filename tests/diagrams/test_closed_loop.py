@@ -6,7 +6,7 @@ import pytest
 from pydrake.all import AbstractValue, RigidTransform, RollPitchYaw
 from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 
-from pile_retrieval.diagrams.episode import run_episode
+from pile_retrieval.diagrams.episode_run import run_episode
 from pile_retrieval.diagrams.recording import EpisodeRecorder, decision_record
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
 from pile_retrieval.diagrams.step_figures import crop_box

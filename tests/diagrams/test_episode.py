@@ -7,7 +7,8 @@ import math
 import pytest
 import yaml
 
-from pile_retrieval.diagrams.episode import build_episode, run_episode
+from pile_retrieval.diagrams.episode import build_episode
+from pile_retrieval.diagrams.episode_run import run_episode
 from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.diagrams.scenario import (
     SCENARIO_DIR,

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from pile_retrieval.diagrams import replay
-from pile_retrieval.diagrams.episode import run_episode
+from pile_retrieval.diagrams.episode_run import run_episode
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario
 from pile_retrieval.models.world import PILE_X, PILE_Y
 

@@ -4,7 +4,7 @@ mug carried by its task's part (judged from the simulator's contacts)."""
 import numpy as np
 import pytest
 
-from pile_retrieval.diagrams.episode import run_episode
+from pile_retrieval.diagrams.episode_run import run_episode
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, load_scenario, perturbed
 from pile_retrieval.truth.task_grasp import in_part
 
