@@ -6,15 +6,12 @@ seed). Each works on whole images at once (numpy, OpenCV)."""
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from pile_retrieval.systems.camera import as_matrix
-
-if TYPE_CHECKING:
-    from pile_retrieval.systems.perception import SegmenterConfig
+from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
 
 def felzenszwalb(

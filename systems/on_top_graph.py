@@ -4,22 +4,11 @@ of each region's boundary points and pixels are built once per frame."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 from scipy.spatial import cKDTree
 
 from pile_retrieval.systems.segmentation_types import Region
-
-if TYPE_CHECKING:
-    from pile_retrieval.systems.perception import SegmenterConfig
-
-# ADJREGIONDISTTH (paper 000, Table I), m: boundary points of two regions closer than this make
-# them adjacent (SegmenterConfig.adj_region_dist_th); registration drops the target's boundary
-# points this close to a directly occluding region (RegistrationConfig.adj_region_dist_th).
-ADJ_REGION_DIST_TH = 0.015
-# Distances CLOSEBPOINTS / REGIONPOINTS may use (SegmenterConfig.adjacency_metric).
-ADJACENCY_METRICS = ("xy", "xyz")
+from pile_retrieval.systems.segmenter_config import ADJACENCY_METRICS, SegmenterConfig
 
 
 class _RegionTrees:

@@ -8,7 +8,6 @@ Sizes are in the table plane, along the principal axes of a region's points."""
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -20,9 +19,8 @@ from pile_retrieval.systems.image_filters import (
     nearest_seed,
     workspace_depth_band,
 )
-
-if TYPE_CHECKING:
-    from pile_retrieval.systems.perception import FrameCloud, SegmenterConfig
+from pile_retrieval.systems.segmentation_types import FrameCloud
+from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
 
 def split_and_merge(

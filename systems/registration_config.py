@@ -5,7 +5,6 @@ is what it is; the rigid stage's Open3D parameters nest as RegistrationConfig.ri
 from dataclasses import dataclass, field
 
 from pile_retrieval.systems import checks
-from pile_retrieval.systems.on_top_graph import ADJ_REGION_DIST_TH
 from pile_retrieval.systems.rigid_registration import (
     PreprocessParams,
     RansacParams,
@@ -13,6 +12,7 @@ from pile_retrieval.systems.rigid_registration import (
     RigidRegistrationParams,
     check_rigid_registration_params,
 )
+from pile_retrieval.systems.segmenter_config import ADJ_REGION_DIST_TH
 
 # Table I's initial temperature (m^2), selectable as RegistrationConfig(t0=TABLE_I_T0).
 TABLE_I_T0 = 0.001

@@ -95,3 +95,20 @@ class Segmentation:
     def top_regions(self) -> list:
         """Indices of the regions with nothing on top of them (Alg. 1, line 2)."""
         return [i for i in range(len(self.regions)) if not self.on_top.get(i)]
+
+
+@dataclass
+class FrameCloud:
+    """The frame's valid-depth points and the per-pixel lookups the pipeline steps share."""
+
+    # (N, 3) points in W and (N, 2) int (row, col) pixel of each (depth_to_points).
+    points: np.ndarray
+    pixels: np.ndarray
+    # (H * W,) point index of every pixel, -1 without valid depth.
+    point_index: np.ndarray
+    # (H, W) height z in W of every pixel, NaN without valid depth.
+    z: np.ndarray
+    # (H * W, 3) RGB of every pixel in [0, 1].
+    flat_rgb: np.ndarray
+    # Focal length in pixels (the intrinsics are square).
+    fx: float
