@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval bench-cpd`: the command line of pile_retrieval.cli.bench_cpd (--help documents it)."""
+"""`pile-retrieval bench-cpd`: runs cli/bench_cpd.py (--help documents it)."""
 
 import sys
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval bench-grasp-metric`: the command line of pile_retrieval.cli.bench_grasp_metric (--help documents it)."""
+"""`pile-retrieval bench-grasp-metric`: runs cli/bench_grasp_metric.py (--help documents it)."""
 
 import sys
 

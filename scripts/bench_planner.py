@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval bench-planner`: the command line of pile_retrieval.cli.bench_planner (--help documents it)."""
+"""`pile-retrieval bench-planner`: runs cli/bench_planner.py (--help documents it)."""
 
 import sys
 

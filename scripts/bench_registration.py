@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval bench-registration`: the command line of pile_retrieval.cli.bench_registration (--help documents it)."""
+"""`pile-retrieval bench-registration`: runs cli/bench_registration.py (--help documents it)."""
 
 import sys
 

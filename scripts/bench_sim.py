@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval bench-sim`: the command line of pile_retrieval.cli.bench_sim (--help documents it)."""
+"""`pile-retrieval bench-sim`: runs cli/bench_sim.py (--help documents it)."""
 
 import sys
 

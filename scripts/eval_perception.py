@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval perception`: the command line of pile_retrieval.cli.eval_perception (--help documents it)."""
+"""`pile-retrieval perception`: runs cli/eval_perception.py (--help documents it)."""
 
 import sys
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval registration`: the command line of pile_retrieval.cli.eval_registration (--help documents it)."""
+"""`pile-retrieval registration`: runs cli/eval_registration.py (--help documents it)."""
 
 import sys
 

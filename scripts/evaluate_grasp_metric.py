@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval grasp-metric`: the command line of pile_retrieval.cli.evaluate_grasp_metric (--help documents it)."""
+"""`pile-retrieval grasp-metric`: runs cli/evaluate_grasp_metric.py (--help documents it)."""
 
 import sys
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval sweep`: the command line of pile_retrieval.cli.evaluate_planners (--help documents it)."""
+"""`pile-retrieval sweep`: runs cli/evaluate_planners.py (--help documents it)."""
 
 import sys
 

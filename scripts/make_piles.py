@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval piles`: the command line of pile_retrieval.cli.make_piles (--help documents it)."""
+"""`pile-retrieval piles`: runs cli/make_piles.py (--help documents it)."""
 
 import sys
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval report`: the command line of pile_retrieval.cli.report (--help documents it)."""
+"""`pile-retrieval report`: runs cli/report.py (--help documents it)."""
 
 import sys
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`pile-retrieval run`: the command line of pile_retrieval.cli.run_episode (--help documents it)."""
+"""`pile-retrieval run`: runs cli/run_episode.py (--help documents it)."""
 
 import sys
 
