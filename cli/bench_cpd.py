@@ -97,12 +97,15 @@ def main(argv=None):
     )
     for k, to, io, ro, so, tp, ip, rp, sp in rows:
         print(
-            f"{k:>5} | {to:7.3f} {io:4d} {ro:8.3f} {so:9.5f} | {tp:7.3f} {ip:4d} {rp:8.3f} {sp:9.5f} | {tp / to:7.1f}x"
+            f"{k:>5} | {to:7.3f} {io:4d} {ro:8.3f} {so:9.5f} | "
+            f"{tp:7.3f} {ip:4d} {rp:8.3f} {sp:9.5f} | {tp / to:7.1f}x"
         )
     a = np.array([r[1:] for r in rows])
     print(
-        f"{'mean':>5} | {a[:, 0].mean():7.3f} {a[:, 1].mean():4.0f} {a[:, 2].mean():8.3f} {a[:, 3].mean():9.5f} | "
-        f"{a[:, 4].mean():7.3f} {a[:, 5].mean():4.0f} {a[:, 6].mean():8.3f} {a[:, 7].mean():9.5f} | "
+        f"{'mean':>5} | {a[:, 0].mean():7.3f} {a[:, 1].mean():4.0f} "
+        f"{a[:, 2].mean():8.3f} {a[:, 3].mean():9.5f} | "
+        f"{a[:, 4].mean():7.3f} {a[:, 5].mean():4.0f} "
+        f"{a[:, 6].mean():8.3f} {a[:, 7].mean():9.5f} | "
         f"{a[:, 4].mean() / a[:, 0].mean():7.1f}x"
     )
 

@@ -67,7 +67,10 @@ def parser() -> argparse.ArgumentParser:
         "--reference-repeats",
         type=integer(1),
         default=1,
-        help="runs of the per-candidate ranking (default 1; a 2nd, with seed + 1, adds its noise floor)",
+        help=(
+            "runs of the per-candidate ranking (default 1; a 2nd, with seed + 1, adds its noise "
+            "floor)"
+        ),
     )
     ap.add_argument(
         "--cache", default="runs/grasp_metric_cache", help="cache directory of demonstrations"

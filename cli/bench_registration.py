@@ -67,7 +67,7 @@ def main(argv=None):
         ("Table I t0 = 1e-3", RegistrationConfig(t0=TABLE_I_T0)),
     ):
         res = tps_rpm(V, X_vis, cfg, field)
-        med, lo, hi = median_ms(lambda: tps_rpm(V, X_vis, cfg, field), args.repeats)
+        med, lo, hi = median_ms(lambda cfg=cfg: tps_rpm(V, X_vis, cfg, field), args.repeats)
         rows.append(
             (
                 f"modified TPS-RPM, {label}",
@@ -78,7 +78,7 @@ def main(argv=None):
             )
         )
         if cfg.occluded_target == "icp":
-            med, lo, hi = median_ms(lambda: tps_rpm(V, X_vis, cfg, None), args.repeats)
+            med, lo, hi = median_ms(lambda cfg=cfg: tps_rpm(V, X_vis, cfg, None), args.repeats)
             rows.append((f"plain TPS-RPM, {label}", med, lo, hi, ""))
     # The whole Algorithm 3 on a region (rigid RANSAC + ICP stage, lookup field, TPS, lift).
     pts = np.column_stack([X_vis, np.full(len(X_vis), 0.04)])
@@ -92,7 +92,8 @@ def main(argv=None):
     for method in ("icp", "modified_tps_rpm"):
         cfg = RegistrationConfig(boundary_spacing=0.54 / args.points)
         med, lo, hi = median_ms(
-            lambda: register_target(tpl5, target, [other], [0], cfg, method), args.repeats
+            lambda cfg=cfg, method=method: register_target(tpl5, target, [other], [0], cfg, method),
+            args.repeats,
         )
         rows.append((f"Algorithm 3 end to end, {method}", med, lo, hi, ""))
     print(f"{'what':48s} {'median ms':>10s} {'min':>8s} {'max':>8s}  notes")

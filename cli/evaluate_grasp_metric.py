@@ -1,8 +1,9 @@
 """Reproduces the thesis's grasp-metric experiment (Chapter 4, Tables 4.2-4.5) in simulation, and
 goes past it (evaluation/grasp_metric.py holds the experiment).
 
-    .venv/bin/python scripts/evaluate_grasp_metric.py --objects models/objects --out runs/grasp_metric \\
-        [--splits 3] [--seed 0] [--cache runs/grasp_metric_cache] [--workers 2]
+    .venv/bin/python scripts/evaluate_grasp_metric.py --objects models/objects \\
+        --out runs/grasp_metric [--splits 3] [--seed 0] [--cache runs/grasp_metric_cache] \\
+        [--workers 2]
 
 Writes OUT/tables.md, OUT/results.json and OUT/p_correct.png, and prints per-stage timing and a
 summary. Input it cannot use (a missing objects directory, an unknown --set field...) is reported
@@ -155,7 +156,8 @@ def main(argv=None) -> int:
     print()
     print("\n".join(summary_lines(results["rows"])))
     print(
-        f"\nwrote {os.path.join(args.out, 'tables.md')} and {os.path.join(args.out, 'results.json')}"
+        f"\nwrote {os.path.join(args.out, 'tables.md')} and "
+        f"{os.path.join(args.out, 'results.json')}"
     )
     return 0
 
