@@ -205,7 +205,7 @@ def _add_task_judge(builder, station, handles, scenario: Scenario):
             pads[gid] = side
     target_geoms = {g for g, n in geometry_bag_map(handles).items() if n == scenario.target}
     body = handles.object_bodies[scenario.target]
-    lay = next(l for l in layouts_of(handles) if l.name == scenario.target)
+    lay = next(layout for layout in layouts_of(handles) if layout.name == scenario.target)
     judge = builder.AddSystem(
         TaskGraspJudge(
             scenario.object_spec(scenario.target).task(scenario.task).part,

@@ -15,10 +15,11 @@ def _finite(bags: dict) -> bool:
 
 def simulate_episode(ep, max_sim_time: float, progress: bool):
     """Runs the episode `ep` (a diagrams.episode.Episode) until the supervisor finishes or
-    max_sim_time; returns (state, sim time, reason, final bag states, error). The simulator stops at the step where the supervisor finishes,
-    so the final state is the one its verdict was made on. A simulation that fails (the solver
-    does not converge, the state turns NaN) or a system that raises ends the episode with the
-    reason; the last good state is what the episode reports."""
+    max_sim_time; returns (state, sim time, reason, final bag states, error). The simulator stops
+    at the step where the supervisor finishes, so the final state is the one its verdict was made
+    on. A simulation that fails (the solver does not converge, the state turns NaN) or a system
+    that raises ends the episode with the reason; the last good state is what the episode
+    reports."""
     from tqdm import tqdm
 
     simulator = Simulator(ep.diagram)

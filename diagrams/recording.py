@@ -56,9 +56,9 @@ class Capture:
 
 class EpisodeRecorder(LeafSystem):
     """Observes the episode (see the module docstring). Inputs: "awaiting_decision", "decision"
-    (the planner's), "bags" and "on_top" (truth); when connected, "color_image", "label_image", "X_WC",
-    "segmentation", "target_estimate". It keeps its captures in `captures` (a record of the
-    run, like a Meshcat recording; no state of the simulation)."""
+    (the planner's), "bags" and "on_top" (truth); when connected, "color_image", "label_image",
+    "X_WC", "segmentation", "target_estimate". It keeps its captures in `captures` (a record of
+    the run, like a Meshcat recording; no state of the simulation)."""
 
     def __init__(self, period: float, estimate_for_figures: bool = True):
         super().__init__()

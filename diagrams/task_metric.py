@@ -1,10 +1,11 @@
 """The task-oriented grasp metric in the episode: its configuration, demonstrations and systems.
 
 For a scenario whose target is a household object with a task, the episode's nbo-task planner
-needs the TaskGraspMetric (systems/task_grasp_metric_system.py) loaded with that object's demonstrations
-of that task. They are recorded by the scripted demonstrator (diagrams/demo_scene.py) for that
-spec on first use and cached on disk (keyed by the mesh, the task and the demonstrator's
-config), or read from a saved set the scenario names (objects[i].demonstrations).
+needs the TaskGraspMetric (systems/task_grasp_metric_system.py) loaded with that object's
+demonstrations of that task. They are recorded by the scripted demonstrator
+(diagrams/demo_scene.py) for that spec on first use and cached on disk (keyed by the mesh, the
+task and the demonstrator's config), or read from a saved set the scenario names
+(objects[i].demonstrations).
 
 Like with like: the robot's camera looks down on a pile and sees part of the target, often
 not the part a task needs (a handle under a bag); its candidates' cloud is therefore the
