@@ -417,7 +417,7 @@ def split_scores(pool: ObjectPool, split, n_demos, n_cands):
                 for sym in (False, True):
                     rk = gm.rot_key(sym)
 
-                    def score(c, task):
+                    def score(c, task, rk=rk, normalization=normalization, k=k):
                         return candidate_metrics(
                             pool.pairs, c, dem[task], norm[task], rk, normalization, k
                         )
@@ -519,7 +519,10 @@ def time_one_candidate(pool: ObjectPool, demos, params, repeats=3) -> dict:
             gm.score_candidate(ds, prep, params, workers=workers)
             ts.append(time.perf_counter() - t1)
             cs.append(time.process_time() - c1)
-        lab = f"m_suit of one candidate vs {len(dem)} demos ({workers} thread{'s' if workers > 1 else ''})"
+        lab = (
+            f"m_suit of one candidate vs {len(dem)} demos "
+            f"({workers} thread{'s' if workers > 1 else ''})"
+        )
         timing[f"{lab}, wall s"] = float(np.median(ts))
         if workers == 1:
             timing[f"{lab}, CPU s"] = float(np.median(cs))
@@ -622,7 +625,8 @@ NORM_NAMES = {"minmax": "min-max", "zscore": "z-score"}
 
 
 def _tick(x):
-    """✓ if the top-ranked candidate is task-suitable in every split, ✗ in none, else the fraction."""
+    """✓ if the top-ranked candidate is task-suitable in every split, ✗ in none, else the
+    fraction."""
     return "✓" if x >= 1.0 - 1e-9 else ("✗" if x <= 1e-9 else f"{x:.2f}")
 
 
@@ -641,7 +645,8 @@ def ranking_table(rows, sub, norm, sym) -> list:
     for r in sel:
         p, f = r["p_correct"], r["first_rank"]
         L.append(
-            f"| {r['object']}/{r['task']} | {p['d_rot']:.1f} | {p['d_cp']:.1f} | {p['m_suit']:.1f} | "
+            f"| {r['object']}/{r['task']} | {p['d_rot']:.1f} | {p['d_cp']:.1f} | "
+            f"{p['m_suit']:.1f} | "
             f"{_tick(f['d_rot'])} | {_tick(f['d_cp'])} | {_tick(f['m_suit'])} | "
             f"{r['map']['m_suit']:.3f} | {r['hit1']['m_suit']:.2f} |"
         )
@@ -662,8 +667,8 @@ def classification_table(rows, sym) -> list:
         + (", gripper symmetry" if sym else "")
         + " (Table 4.5)",
         "",
-        "| Object/Task | all: d_rot | d_cp | m_suit | best 50%: d_rot | d_cp | m_suit | best 3: d_rot "
-        "| d_cp | m_suit |",
+        "| Object/Task | all: d_rot | d_cp | m_suit | best 50%: d_rot | d_cp | m_suit "
+        "| best 3: d_rot | d_cp | m_suit |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     base = find_rows(rows, scorer="metric", normalization="minmax", subset="all", symmetry=sym)
@@ -698,13 +703,14 @@ def random_table(rows) -> list:
     for r in rnd:
         L.append(
             f"| {r['object']}/{r['task']} | {r['p_correct']['m_suit']:.1f} | "
-            f"{r['first_rank']['m_suit']:.2f} | {r['map']['m_suit']:.3f} | {r['c_correct']['m_suit']:.1f} |"
+            f"{r['first_rank']['m_suit']:.2f} | {r['map']['m_suit']:.3f} | "
+            f"{r['c_correct']['m_suit']:.1f} |"
         )
     if rnd:
         mean = lambda key: np.mean([r[key]["m_suit"] for r in rnd])  # noqa: E731
         L.append(
-            f"| **mean** | {mean('p_correct'):.1f} | {mean('first_rank'):.2f} | {mean('map'):.3f} | "
-            f"{mean('c_correct'):.1f} |"
+            f"| **mean** | {mean('p_correct'):.1f} | {mean('first_rank'):.2f} | "
+            f"{mean('map'):.3f} | {mean('c_correct'):.1f} |"
         )
     return L + [""]
 
@@ -716,10 +722,11 @@ def antipodal_table(antipodal) -> list:
         "## Antipodal candidates ranked by m_suit (past the thesis; min-max, all demonstrations, "
         "symmetry)",
         "",
-        "Candidates sampled on the isolated cloud of held-out scenes; a candidate is task-suitable if "
-        f"its contact point lies in the task's part box ({100 * PART_MARGIN:.0f} cm margin).",
+        "Candidates sampled on the isolated cloud of held-out scenes; a candidate is task-suitable "
+        f"if its contact point lies in the task's part box ({100 * PART_MARGIN:.0f} cm margin).",
         "",
-        "| Object/Task | scenes | candidates/scene | base rate in part | top-1 in part | top-3 precision |",
+        "| Object/Task | scenes | candidates/scene | base rate in part | top-1 in part "
+        "| top-3 precision |",
         "|---|---|---|---|---|---|",
     ]
     for a in antipodal:
@@ -734,9 +741,10 @@ def write_tables(rows, timing, antipodal, path, n_demos, n_cands):
     L = [
         "# Task-oriented grasp metric: simulated reproduction of thesis Tables 4.2-4.5",
         "",
-        f"Rankings of {2 * n_cands} candidates per object/task ({n_cands} of the task, {n_cands} of "
-        f"the other task(s)), {n_demos} demonstrations, averaged over the random splits. 1st rank: ✓ "
-        "if the top-ranked candidate is task-suitable in every split (else the fraction of splits).",
+        f"Rankings of {2 * n_cands} candidates per object/task ({n_cands} of the task, "
+        f"{n_cands} of the other task(s)), {n_demos} demonstrations, averaged over the random "
+        "splits. 1st rank: ✓ if the top-ranked candidate is task-suitable in every split (else "
+        "the fraction of splits).",
         "",
     ]
     for sub in SUBSET_NAMES:
@@ -805,9 +813,11 @@ def summary_lines(rows) -> list:
     return [
         "summary (min-max, all demonstrations):",
         f"  m_suit p_correct mean {np.mean(vals(sel, 'p_correct')):.1f}%, min "
-        f"{np.min(vals(sel, 'p_correct')):.1f}% ; with symmetry mean {np.mean(vals(sel_s, 'p_correct')):.1f}%, "
+        f"{np.min(vals(sel, 'p_correct')):.1f}% ; with symmetry mean "
+        f"{np.mean(vals(sel_s, 'p_correct')):.1f}%, "
         f"min {np.min(vals(sel_s, 'p_correct')):.1f}%",
-        f"  1st rank task-suitable in all splits: {sum(v == 1.0 for v in vals(sel, 'first_rank'))}/{len(sel)} rows",
+        "  1st rank task-suitable in all splits: "
+        f"{sum(v == 1.0 for v in vals(sel, 'first_rank'))}/{len(sel)} rows",
         f"  c_correct m_suit best 50%: mean {np.mean(vals(b50, 'c_correct')):.1f}%",
         f"  random baseline p_correct mean {np.mean(vals(rnd, 'p_correct')):.1f}%, "
         f"c_correct mean {np.mean(vals(rnd, 'c_correct')):.1f}%",

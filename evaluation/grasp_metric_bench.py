@@ -199,7 +199,7 @@ def bench_case(view: View, cfg: BenchConfig) -> dict:
     ref_runs, rows_r = [], []
     for k in range(c.reference_repeats):  # one at a time: each result is kept
         r, out = timed_row(
-            "per-candidate", lambda: per_candidate(c.metric if k == 0 else reseeded), 1
+            "per-candidate", lambda k=k: per_candidate(c.metric if k == 0 else reseeded), 1
         )
         ref_runs.append(out)
         rows_r.append(r)
@@ -244,7 +244,8 @@ def run(cfg: BenchConfig, extra_steps=(), progress=print) -> tuple:
         progress(f"{o}/{t}: demonstrations, demonstration set, candidates ...")
         view = prepare_view(specs[o], t, cfg)
         progress(
-            f"{o}/{t}: ranking {len(view.candidates)} candidates x {len(view.demo.clouds)} demonstrations ..."
+            f"{o}/{t}: ranking {len(view.candidates)} candidates x "
+            f"{len(view.demo.clouds)} demonstrations ..."
         )
         results.append(bench_case(view, cfg))
     extra = [timed_row(name, step, cfg.repeats)[0] for name, step in extra_steps]
@@ -255,16 +256,20 @@ def table_lines(results, extra=()) -> list:
     """Markdown table of the case results (and of any extra timed steps)."""
     head = (
         "| case | demos x cands | shared s (CPU) | per-candidate s (CPU) | speed-up | Spearman | "
-        "top-1 same | shared top-1's rank | top-5 overlap | abs dm_suit p50 / p90 | AP on part shared / per-cand |"
+        "top-1 same | shared top-1's rank | top-5 overlap | abs dm_suit p50 / p90 | "
+        "AP on part shared / per-cand |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
         s, f, a = r["shared"], r["reference"], r["agree"]
         lines.append(
-            f"| {r['case']} | {r['demos']} x {r['cands']} | {s.wall_s:.2f} +- {s.wall_sd:.2f} ({s.cpu_s:.2f}) | "
-            f"{f.wall_s:.1f} ({f.cpu_s:.1f}) | {f.wall_s / max(s.wall_s, 1e-9):.0f}x | {a['spearman']:.2f} | "
+            f"| {r['case']} | {r['demos']} x {r['cands']} | "
+            f"{s.wall_s:.2f} +- {s.wall_sd:.2f} ({s.cpu_s:.2f}) | "
+            f"{f.wall_s:.1f} ({f.cpu_s:.1f}) | {f.wall_s / max(s.wall_s, 1e-9):.0f}x | "
+            f"{a['spearman']:.2f} | "
             f"{'yes' if a['top1_same'] else 'no'} | {a['top1_rank']} | {a['top5']}/5 | "
-            f"{a['dm_p50']:.3f} / {a['dm_p90']:.3f} | {r['ap_shared']:.2f} / {r['ap_reference']:.2f} |"
+            f"{a['dm_p50']:.3f} / {a['dm_p90']:.3f} | "
+            f"{r['ap_shared']:.2f} / {r['ap_reference']:.2f} |"
         )
         for key, what in (
             ("floor", "per-candidate vs per-candidate, seed + 1"),

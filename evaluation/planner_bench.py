@@ -51,7 +51,7 @@ def synthetic_pile():
         rectangle_points(x, y, SIZE[0], SIZE[1], np.radians(yaw), z) for _, x, y, yaw, z in BAGS
     ]
     visible = []
-    for k, (_, x, y, yaw, z) in enumerate(BAGS):
+    for k, (_, _x, _y, _yaw, z) in enumerate(BAGS):
         keep = np.ones(len(full[k]), bool)
         for m, (_, x2, y2, yaw2, z2) in enumerate(BAGS):
             if m != k and z2 > z:

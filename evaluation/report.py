@@ -215,7 +215,8 @@ def markdown(results: list, title: str) -> str:
     lines = [
         f"# {title}",
         "",
-        f"{len(results)} episodes, {len({(r['scenario'], int(r['trial'])) for r in results})} piles. "
+        f"{len(results)} episodes, "
+        f"{len({(r['scenario'], int(r['trial'])) for r in results})} piles. "
         "Intervals are 95 %: Wilson score for success, percentile bootstrap "
         f"({BOOTSTRAP} resamples) for means.",
         "",
