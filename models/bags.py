@@ -101,8 +101,8 @@ def sphere_grid(lx: float, ly: float, r: float, spacing: float) -> np.ndarray:
     """Centres (x, y) of spheres of radius r whose union spans an lx by ly rectangle (minus the
     rounded rim), at most spacing*r apart."""
 
-    def axis(l):
-        span = max(l - 2 * r, 0.0)
+    def axis(length):
+        span = max(length - 2 * r, 0.0)
         n = max(1, int(math.ceil(span / (spacing * r) - 1e-9)) + 1) if span > 0 else 1
         return np.linspace(-span / 2, span / 2, n)
 

@@ -94,7 +94,8 @@ class ObjectSpec:
     def task(self, name: str) -> TaskSpec:
         if name not in self.tasks:
             raise SpecError(
-                f"object '{self.name}': unknown task '{name}' (allowed: {', '.join(sorted(self.tasks))})"
+                f"object '{self.name}': unknown task '{name}' "
+                f"(allowed: {', '.join(sorted(self.tasks))})"
             )
         return self.tasks[name]
 
@@ -162,7 +163,8 @@ def _check_task(path, tname, t) -> dict:
         c = app["cone_deg"]
         if not (_is_number(c) and 0.0 <= c <= 90.0):
             raise SpecError(
-                f"{path}: {where}.approach.cone_deg must be a number in [0, 90], got {short_repr(c)}"
+                f"{path}: {where}.approach.cone_deg must be a number in [0, 90], "
+                f"got {short_repr(c)}"
             )
         app["cone_deg"] = float(c)
     return t
@@ -201,12 +203,14 @@ def _check_top(path, raw) -> dict:
     tasks = raw["tasks"]
     if not isinstance(tasks, dict) or len(tasks) == 0:
         raise SpecError(
-            f"{path}: field 'tasks' must map task names to {{part, approach}}, got {short_repr(tasks)}"
+            f"{path}: field 'tasks' must map task names to {{part, approach}}, "
+            f"got {short_repr(tasks)}"
         )
     for tname in tasks:
         if not (isinstance(tname, str) and tname.strip()):
             raise SpecError(
-                f"{path}: field 'tasks': task names must be non-empty strings, got {short_repr(tname)}"
+                f"{path}: field 'tasks': task names must be non-empty strings, "
+                f"got {short_repr(tname)}"
             )
     return raw
 
@@ -230,7 +234,7 @@ def _check_mesh(path, spec: ObjectSpec) -> None:
     for tname, t in spec.tasks.items():
         c, h = np.asarray(t.part.center), 0.5 * np.asarray(t.part.size)
         if np.any(c + h < lo) or np.any(c - h > hi):
-            bounds = ", ".join(f"{a} {l:.3f}..{u:.3f}" for a, l, u in zip("xyz", lo, hi))
+            bounds = ", ".join(f"{a} {low:.3f}..{up:.3f}" for a, low, up in zip("xyz", lo, hi))
             raise SpecError(
                 f"{path}: tasks.{tname}.part lies outside the mesh's bounds ({bounds} m): "
                 f"its box (center {t.part.center}, size {t.part.size}) holds none of the object"
@@ -449,7 +453,8 @@ def shampoo_bottle(half_x, half_y, height, cap_height):
     V, F = _merge([body, cap])
     cap_hx, cap_hy = neck_r * half_x * 1.05, neck_r * half_y * 0.9
     tasks = {
-        # Thesis Table 4.1: squeeze -> body, side grasp (from the narrow +y edge, jaws on the wide faces).
+        # Thesis Table 4.1: squeeze -> body, side grasp (from the narrow +y edge, jaws on the wide
+        # faces).
         "squeeze": {
             "part": {
                 "center": [0.0, 0.5 * half_y + 0.002, 0.42 * H],
@@ -504,7 +509,8 @@ def drill(scale=1.0):
     return V, F, tasks
 
 
-# The shipped set: 3 mugs, 3 shampoo bottles, 1 drill (thesis Fig. 4.1), sizes varying within a class.
+# The shipped set: 3 mugs, 3 shampoo bottles, 1 drill (thesis Fig. 4.1), sizes varying within a
+# class.
 CATALOG = {
     "mug_a": (mug, dict(radius=0.040, height=0.095, handle_major=0.030), 0.30, [0.92, 0.92, 0.90]),
     "mug_b": (mug, dict(radius=0.045, height=0.105, handle_major=0.034), 0.35, [0.80, 0.25, 0.20]),

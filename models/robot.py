@@ -238,7 +238,8 @@ def gripper_sdf(g: GripperGeometry = GRIPPER, fingers: bool = True) -> str:
     half = 0.5 * g.max_opening
     palm_mass = g.palm_mass if fingers else g.palm_mass + 2 * g.finger_mass
     palm = (
-        f"<link name='gripper_body'>{_inertial(palm_mass, (0, 0, pz / 2), _box_inertia(palm_mass, g.palm_size))}"
+        "<link name='gripper_body'>"
+        f"{_inertial(palm_mass, (0, 0, pz / 2), _box_inertia(palm_mass, g.palm_size))}"
         f"<visual name='palm'><pose>0 0 {pz / 2:.6g} 0 0 0</pose><geometry><box><size>"
         f"{_fmt(g.palm_size)}</size></box></geometry>{_material(dark)}</visual>"
         f"<collision name='palm'><pose>0 0 {pz / 2:.6g} 0 0 0</pose><geometry><box><size>"
