@@ -23,7 +23,8 @@ def color_distance(
 def match_colors(
     mean_rgb: np.ndarray, palette: np.ndarray, max_dist: float, brightness_weight: float
 ) -> np.ndarray:
-    """(K,) index of the nearest palette color of each mean color, -1 when none is within max_dist."""
+    """(K,) index of the nearest palette color of each mean color, -1 when none is within
+    max_dist."""
     if len(palette) == 0:
         return np.full(len(mean_rgb), -1, int)
     d = color_distance(mean_rgb, palette, brightness_weight)

@@ -57,7 +57,7 @@ def cpd_rigid(
     it = 0
     ones_N = np.ones((N, 1), np.float32)
     G = np.empty((M, N), np.float32)  # reused: no 4 MB allocation (and page faults) per iteration
-    for it in range(1, max_iterations + 1):
+    for it in range(1, max_iterations + 1):  # noqa: B007 (the result reports the last it)
         # E-step. The exponent -|x_n - T y_m|^2 / (2 sigma^2) comes out of ONE (M, 5) x (5, N)
         # product of augmented coordinates; G = exp(.) in place. The posteriors
         # P = G / den (den_n = column sums + outlier term) are never formed: 1 / den is folded

@@ -324,7 +324,8 @@ def estimate_object_pose(
     dense_n32 = None if dense_n is None else np.asarray(dense_n, np.float32)
 
     def score(Xs):
-        """[(score, fit, violation, X, model points W)] of poses Xs, each lifted out of the table."""
+        """[(score, fit, violation, X, model points W)] of poses Xs, each lifted out of the
+        table."""
         Xs = np.array(Xs, float).reshape(-1, 4, 4)
         Rt = np.transpose(Xs[:, :3, :3], (0, 2, 1))
         M = model.points @ Rt + Xs[:, None, :3, 3]

@@ -11,13 +11,13 @@ camera, image_filters, color_matching, region_refinement and on_top_graph):
   2. Felzenszwalb-Huttenlocher graph segmentation of the color image (OpenCV ximgproc);
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
      its mean RGB (and by its mean height above the table) (2-3: `classify_segments`);
-  4. depth refinement (`refine_by_depth`): the depth image is band-passed to the workspace (offset and scaled to
-     [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the foreground of each color is
-     split into connected components across those edges; fragments smaller than
-     `min_region_pixels` are merged into the nearest large component of the same color, or
-     dropped. Steep pixels (side faces of bags, often unlit and of no matching color) are kept
-     out of the split and then join the region they hang from (`grow_side_faces`). A region
-     longer than one bag can be is split again at lower thresholds (`split_oversized`);
+  4. depth refinement (`refine_by_depth`): the depth image is band-passed to the workspace
+     (offset and scaled to [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the
+     foreground of each color is split into connected components across those edges; fragments
+     smaller than `min_region_pixels` are merged into the nearest large component of the same
+     color, or dropped. Steep pixels (side faces of bags, often unlit and of no matching color)
+     are kept out of the split and then join the region they hang from (`grow_side_faces`). A
+     region longer than one bag can be is split again at lower thresholds (`split_oversized`);
   5. a Region per component (mask, points, boundary points B(r), mean color, color name);
      neighbours of one color split only by a crease are merged again, and so are all regions of
      a color that only one bag has (one bag seen in pieces around an occluder);
@@ -172,8 +172,9 @@ class SegmenterConfig:
     bag_max_thickness: float = 0.05
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
-    # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries are
-    # never "close"; in the table plane they are. The paper's thin, soft bags drape to the one below.
+    # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries
+    # are never "close"; in the table plane they are. The paper's thin, soft bags drape to the one
+    # below.
     adjacency_metric: str = "xy"
 
 
@@ -425,11 +426,10 @@ def build_regions(
     region_color: np.ndarray,
     cfg: SegmenterConfig,
 ) -> tuple:
-    """(regions, region_image, kept) from an image of region indices (-1 background, may have gaps in
-    the numbering): regions with fewer than cfg.min_region_points valid points or
-    cfg.min_region_pixels pixels are dropped and
-    the rest renumbered 0..n-1 in order (kept[new] = old index); region_color[old index] is the
-    palette index of each.
+    """(regions, region_image, kept) from an image of region indices (-1 background, may have gaps
+    in the numbering): regions with fewer than cfg.min_region_points valid points or
+    cfg.min_region_pixels pixels are dropped and the rest renumbered 0..n-1 in order (kept[new] =
+    old index); region_color[old index] is the palette index of each.
     Points and boundary points are grouped by region with one sort each."""
     h, w = region_image.shape
     flat = region_image.ravel()
