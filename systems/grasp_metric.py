@@ -440,8 +440,7 @@ def m_suit(
 
 @dataclass
 class GraspRecord:
-    """One grasp: scene cloud (N, 3) in C, gripper pose X_CG (4x4, robot G), contact point p_C
-    (3,)."""
+    """One grasp: scene cloud (N, 3) in C, pose X_CG (4x4, robot G), contact point p_C (3,)."""
 
     cloud_C: np.ndarray
     X_CG: np.ndarray
@@ -539,8 +538,7 @@ def build_demo_set(task, records, params: MetricParams = MetricParams(), workers
 
 @dataclass
 class GraspScore:
-    """Score of one candidate for one task. scorable=False -> m_suit is inf and `reason` says
-    why."""
+    """Score of one candidate for one task. scorable=False: m_suit is inf, `reason` says why."""
 
     scorable: bool
     m_suit: float = float("inf")

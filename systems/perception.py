@@ -173,8 +173,7 @@ class SegmenterConfig:
     # Distance used by CLOSEBPOINTS / REGIONPOINTS: "xyz" (3D, as in the paper) or "xy" (in the
     # table plane). Seen from above, the border of a bag lying on another is a depth step as high
     # as the bag is thick (here 3-5 cm, more than ADJREGIONDISTTH), so in 3D the two boundaries
-    # are never "close"; in the table plane they are. The paper's thin, soft bags drape to the one
-    # below.
+    # are never "close"; in the table plane they are. The paper's thin bags drape to the one below.
     adjacency_metric: str = "xy"
 
 
