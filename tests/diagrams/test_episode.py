@@ -24,7 +24,8 @@ planner: {name: scripted}
 station: {render: false}
 supervisor: {max_actions: 2}
 bags:
-  - {name: red, color: [0.8, 0.1, 0.1], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.60, 0.05, 0.021], rpy_deg: [0, 0, 30]}
+  - {name: red, color: [0.8, 0.1, 0.1],
+     size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.60, 0.05, 0.021], rpy_deg: [0, 0, 30]}
 """
 
 
@@ -193,8 +194,8 @@ def test_a_system_that_raises_ends_the_episode_with_its_reason(tmp_path, monkeyp
 
 
 def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monkeypatch):
-    # The bag's last position coordinate in the plant's state is set to NaN once the simulation has started:
-    # the run stops at the next check, says why, and writes episode.json.
+    # The bag's last position coordinate in the plant's state is set to NaN once the simulation
+    # has started: the run stops at the next check, says why, and writes episode.json.
     import numpy as np
     from pydrake.all import Simulator
 

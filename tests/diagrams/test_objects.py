@@ -122,8 +122,10 @@ def _spec_with_mesh(tmp_path, lines, name="m") -> str:
 def test_a_mesh_in_millimetres_or_without_volume_is_one_line(tmp_path):
     mug = (OBJECTS / "mug_b.obj").read_text().splitlines()
     mm = [
-        " ".join(["v"] + [str(1000 * float(t)) for t in l.split()[1:]]) if l.startswith("v ") else l
-        for l in mug
+        " ".join(["v"] + [str(1000 * float(t)) for t in ln.split()[1:]])
+        if ln.startswith("v ")
+        else ln
+        for ln in mug
     ]
     with pytest.raises(
         ScenarioError, match=r"object 'mug' is 126 x 90 x 105 m, larger than the pile area"
@@ -207,9 +209,12 @@ def test_spec_paths_are_relative_to_the_scenario_file(tmp_path):
 
 @pytest.mark.slow
 def test_an_object_mesh_without_normals_loads_settles_and_renders(tmp_path):
-    lines = [l for l in (OBJECTS / "mug_b.obj").read_text().splitlines() if not l.startswith("vn ")]
     lines = [
-        " ".join(t.split("//")[0] for t in l.split()) if l.startswith("f ") else l for l in lines
+        ln for ln in (OBJECTS / "mug_b.obj").read_text().splitlines() if not ln.startswith("vn ")
+    ]
+    lines = [
+        " ".join(t.split("//")[0] for t in ln.split()) if ln.startswith("f ") else ln
+        for ln in lines
     ]
     (tmp_path / "bare.obj").write_text("\n".join(lines) + "\n")
     spec = yaml.safe_load((OBJECTS / "mug_b.yaml").read_text())

@@ -35,8 +35,10 @@ seed: 3
 target: red
 planner: {name: nbo}
 bags:
-  - {name: red, color: [0.8, 0.1, 0.1], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.60, 0.0, 0.021], rpy_deg: [0, 0, 0]}
-  - {name: blue, color: [0.1, 0.1, 0.8], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.60, 0.0, 0.061], rpy_deg: [0, 0, 0]}
+  - {name: red, color: [0.8, 0.1, 0.1],
+     size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.60, 0.0, 0.021], rpy_deg: [0, 0, 0]}
+  - {name: blue, color: [0.1, 0.1, 0.8],
+     size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.60, 0.0, 0.061], rpy_deg: [0, 0, 0]}
 """
 SIZE = (0.14, 0.085, 0.04)
 LABELS = {"red": 100, "blue": 101}

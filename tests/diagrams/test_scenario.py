@@ -15,8 +15,10 @@ GOOD = """
 name: t
 target: red
 bags:
-  - {name: red, color: [0.8, 0.1, 0.1], size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.0, 0.025], rpy_deg: [0, 0, 0]}
-  - {name: blue, color: [0.1, 0.1, 0.8], size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1, 0.025], rpy_deg: [0, 0, 0]}
+  - {name: red, color: [0.8, 0.1, 0.1],
+     size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.0, 0.025], rpy_deg: [0, 0, 0]}
+  - {name: blue, color: [0.1, 0.1, 0.8],
+     size: [0.14, 0.085, 0.04], mass: 0.15, xyz: [0.6, 0.1, 0.025], rpy_deg: [0, 0, 0]}
 """
 
 
@@ -42,7 +44,7 @@ drop: [0.30, 0.45, 0.05]     # where removed bags go
 perturbation: {xy_std: 0.004, yaw_std_deg: 2.0}   # per-trial deviation of the start (trial seeds)
 bags:
   - {name: red, color: [0.8, 0.1, 0.1], size: [0.16, 0.11, 0.04], mass: 0.15, xyz: [0.60, 0.0, 0.025], rpy_deg: [0, 0, 0]}
-"""
+"""  # noqa: E501 (the issue's example, verbatim)
     # Its 11 cm wide target is wider than the 0.11 m gripper can take with the grasp's 1 cm
     # clearance on both sides: refused, both widths named.
     with pytest.raises(ScenarioError) as err:

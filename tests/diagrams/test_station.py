@@ -327,7 +327,10 @@ def test_robot_model_matches_the_public_figures():
     robot.add_gripper(plant, iiwa)
     plant.Finalize()
     ctx = plant.CreateDefaultContext()
-    z = lambda name: plant.GetFrameByName(name).CalcPoseInWorld(ctx).translation()[2]
+
+    def z(name):
+        return plant.GetFrameByName(name).CalcPoseInWorld(ctx).translation()[2]
+
     assert z("iiwa_link_2") == pytest.approx(0.36)
     assert z("iiwa_link_4") == pytest.approx(0.78)
     assert z("iiwa_link_6") == pytest.approx(1.18)

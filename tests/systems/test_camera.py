@@ -25,7 +25,8 @@ H, W = 480, 640
 
 
 def X_WC_down(cam_z=1.0) -> RigidTransform:
-    """Camera at (0.6, 0, cam_z) looking straight down: C's x = W's x, C's y = -W's y, C's z = -W's z."""
+    """Camera at (0.6, 0, cam_z) looking straight down: C's x = W's x, C's y = -W's y,
+    C's z = -W's z."""
     return RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, cam_z])
 
 

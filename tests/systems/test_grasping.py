@@ -60,8 +60,8 @@ def test_gripper_filter_shape_and_normalisation():
     # The ideal image (object exactly on the positive cells) scores the normaliser: 1.0.
     ideal = (K > 0).astype(float)
     assert np.isclose((K * ideal).sum() / np.clip(K, 0, None).sum(), 1.0)
-    O = generate_obst_filter(np.pi / 3, 0.066, CFG, GRIPPER, res)
-    assert O.min() >= 0 and O[r, r] == 1.0
+    obst = generate_obst_filter(np.pi / 3, 0.066, CFG, GRIPPER, res)
+    assert obst.min() >= 0 and obst[r, r] == 1.0
 
 
 def test_validgrasp_accepts_box_across_the_edges_rejects_open_space_and_along(bank):

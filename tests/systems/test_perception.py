@@ -27,7 +27,8 @@ CAM_Z = 1.0
 
 
 def X_WC_down(cam_z=CAM_Z) -> RigidTransform:
-    """Camera at (0.6, 0, cam_z) looking straight down: C's x = W's x, C's y = -W's y, C's z = -W's z."""
+    """Camera at (0.6, 0, cam_z) looking straight down: C's x = W's x, C's y = -W's y,
+    C's z = -W's z."""
     return RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, cam_z])
 
 
@@ -382,7 +383,8 @@ def slab(x0, x1, y0, y1, z, step=0.004) -> Region:
 
 def test_top_adjacent_region_on_two_overlapping_slabs():
     lower = slab(0.0, 0.16, 0.0, 0.10, 0.04)
-    # The upper slab covers the lower one's right part: the lower's visible part ends where it starts.
+    # The upper slab covers the lower one's right part: the lower's visible part ends where it
+    # starts.
     upper = slab(0.12, 0.28, 0.0, 0.10, 0.08)
     lower = Region(
         id=0,

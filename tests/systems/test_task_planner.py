@@ -150,7 +150,8 @@ def test_the_suitability_threshold_scores_demonstrations_as_candidates_are_score
     cp = NormParams(0.0, 0.02, 0.01, 0.01)
     demo = DemoSet("t", [None] * 3, unit, unit, cp, pairs=pairs)
     cfg = TaskGraspConfig(suitable_quantile=0.5, suitable_margin=1.0)
-    # all others: demo 0 -> (0 + 2) / 2 = 1.0, demo 1 -> (0 + 1) / 2 = 0.5, demo 2 -> (2 + 1) / 2 = 1.5
+    # all others: demo 0 -> (0 + 2) / 2 = 1.0, demo 1 -> (0 + 1) / 2 = 0.5,
+    # demo 2 -> (2 + 1) / 2 = 1.5
     assert suitability_threshold(demo, cfg, True, "minmax") == pytest.approx(1.0)
     # the best registered other (lowest d_reg): 0 -> 1 (0.0), 1 -> 0 (0.0), 2 -> 0 (2.0)
     assert suitability_threshold(demo, cfg, True, "minmax", k=1) == pytest.approx(0.0)

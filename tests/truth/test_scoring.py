@@ -21,7 +21,8 @@ CAM_Z = 1.0
 
 
 def X_WC_down() -> RigidTransform:
-    """Camera at (0.6, 0, 1) looking straight down: C's x = W's x, C's y = -W's y, C's z = -W's z."""
+    """Camera at (0.6, 0, 1) looking straight down: C's x = W's x, C's y = -W's y,
+    C's z = -W's z."""
     return RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, CAM_Z])
 
 
