@@ -460,7 +460,7 @@ def test_the_planners_pads_reach_at_most_the_thickest_bag_of_the_pile():
 def test_a_key_given_twice_is_one_line():
     # PyYAML keeps the last of two keys: a second target further down would silently win.
     message = _rejects(GOOD + "target: blue\n")
-    assert "key 'target' is given twice (lines 3 and 7)" in message
+    assert "key 'target' is given twice (lines 3 and 9)" in message
     message = _rejects(
         GOOD.replace("mass: 0.15, xyz: [0.6, 0.1", "mass: 0.15, mass: 0.2, xyz: [0.6, 0.1")
     )
