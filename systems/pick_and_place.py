@@ -20,6 +20,7 @@ Frames W, G and O: see systems/pick_motion.py.
 import copy
 import enum
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from pydrake.all import AbstractValue, LeafSystem, PiecewisePolynomial
@@ -183,8 +184,10 @@ class PickAndPlace(LeafSystem):
             if not self._accept(context, m, t):
                 return
         elif m.mode == Mode.APPROACH and done_moving:
+            assert m.plan is not None
             self._enter(m, Mode.DESCEND, t, m.plan.descend)
         elif m.mode == Mode.DESCEND and done_moving:
+            assert m.plan is not None
             self._enter(m, Mode.CLOSE, t, None, gripper=p.squeeze_width)
             m.q_hold = m.plan.descend.value(m.plan.descend.end_time()).ravel()
         elif m.mode == Mode.CLOSE:
@@ -192,6 +195,7 @@ class PickAndPlace(LeafSystem):
         elif m.mode in (Mode.LIFT, Mode.CARRY):
             self._carry(context, m, t, elapsed, done_moving)
         elif m.mode == Mode.RELEASE and done_moving:
+            assert m.plan is not None
             self._enter(m, Mode.RETREAT, t, m.plan.retreat)
         elif m.mode == Mode.RETREAT and done_moving:
             self._finish(m, t)
@@ -202,7 +206,11 @@ class PickAndPlace(LeafSystem):
     def _accept(self, context, m: _Machine, t: float) -> bool:
         """IDLE: takes a request not served yet and plans it (APPROACH, or "unreachable" with
         the arm held where it is). False when there is none."""
-        req = self._request.Eval(context) if self._request.HasValue(context) else None
+        req = (
+            cast(PickRequest, self._request.Eval(context))
+            if self._request.HasValue(context)
+            else None
+        )
         if req is None or req.id < 0 or req.id == m.status.request_id:
             return False
         q_now = np.array(self._q_measured.Eval(context), float)
@@ -220,7 +228,8 @@ class PickAndPlace(LeafSystem):
         """CLOSE: once the jaws have stopped (or close_max_s), LIFT, or "missed" and escape when
         they hold nothing."""
         p = self._params
-        opening, rate = self._gripper_measured.Eval(context)
+        assert m.plan is not None
+        opening, rate = cast(np.ndarray, self._gripper_measured.Eval(context))
         if elapsed >= p.close_max_s or (elapsed >= p.close_min_s and abs(rate) < p.close_speed):
             m.status.closed_width = float(opening)
             if opening < p.empty_width:
@@ -233,13 +242,15 @@ class PickAndPlace(LeafSystem):
         """LIFT and CARRY: "slipped" and straight home when the opening collapses, else the
         next mode at the end of the move (CARRY, then RELEASE with the jaws open)."""
         p = self._params
-        opening = float(self._gripper_measured.Eval(context)[0])
+        opening = float(cast(np.ndarray, self._gripper_measured.Eval(context))[0])
         if opening < max(p.empty_width, p.slip_fraction * m.status.closed_width):
             m.status.outcome = "slipped"
+            assert m.traj is not None
             q_now = m.traj.value(min(elapsed, m.traj.end_time())).ravel()
             escape = timed_path([q_now, self._q_home], self._kin.velocity_limits, p.speed_fraction)
             self._enter(m, Mode.RETREAT, t, escape, gripper=self._release_width)
         elif done_moving:
+            assert m.plan is not None
             if m.mode == Mode.LIFT:
                 self._enter(m, Mode.CARRY, t, m.plan.carry)
             else:
@@ -255,6 +266,7 @@ class PickAndPlace(LeafSystem):
         """End of RETREAT: the outcome ("done" unless it failed), back to IDLE at home."""
         if m.status.outcome == "busy":
             m.status.outcome = "done"
+        assert m.traj is not None
         m.q_hold = m.traj.value(m.traj.end_time()).ravel()
         self._enter(m, Mode.IDLE, t, None, gripper=self._params.idle_width)
         m.status.t_end = t

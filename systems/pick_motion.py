@@ -87,7 +87,8 @@ def lay_path(X_place: RigidTransform, p_GF_xy: np.ndarray, h: float, n: int, pre
     out = []
     for k in range(n + 2):
         a = 0.5 * math.pi * (1.0 - k / (n + 1))
-        out.append(RigidTransform(R, [*(f_xy + d * math.cos(a) * u), g[2] + up * math.sin(a)]))
+        p_WG = [*(f_xy + d * math.cos(a) * u), g[2] + up * math.sin(a)]
+        out.append(RigidTransform(R, p_WG))  # type: ignore[call-overload]
     return out
 
 
@@ -106,18 +107,25 @@ def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
     end = hanging_end(request, params)
     lay = []
     if end is not None:  # G's height above O, the bag's mid-plane, where the pads hold it
-        h = -float(X_grasp.rotation().multiply(np.asarray(request.p_GO, float))[2])
+        p_GO = np.asarray(request.p_GO, float)
+        h = -float(X_grasp.rotation().multiply(p_GO)[2])  # type: ignore[arg-type]
         lay = lay_path(X_place, end, h, params.lay_points, params.lay_press)
     top = lay[0].translation() if lay else X_place.translation()
     transit_z = max(X_lift.translation()[2], top[2] + 0.08)
-    X_lift = RigidTransform(X_lift.rotation(), [*X_lift.translation()[:2], transit_z])
-    X_above = RigidTransform(X_place.rotation(), [*top[:2], transit_z])
+    X_lift = RigidTransform(  # type: ignore[call-overload]
+        X_lift.rotation(), [*X_lift.translation()[:2], transit_z]
+    )
+    X_above = RigidTransform(  # type: ignore[call-overload]
+        X_place.rotation(), [*top[:2], transit_z]
+    )
     lower = (
         line(X_above, lay[0], params.line_points) + lay[1:]
         if lay
         else line(X_above, X_place, params.line_points)
     )
-    X_leave = RigidTransform(X_place.rotation(), [*X_place.translation()[:2], transit_z])
+    X_leave = RigidTransform(  # type: ignore[call-overload]
+        X_place.rotation(), [*X_place.translation()[:2], transit_z]
+    )
     return {
         "pre": X_pre,
         "grasp": X_grasp,
@@ -223,7 +231,8 @@ class ControllerKinematics:
 
     def ik_path(self, poses: list, q7_seed) -> list | None:
         """IK for each pose in turn, each seeded from the previous solution; None if any fails."""
-        out, q = [], np.asarray(q7_seed, float)
+        out: list = []
+        q: np.ndarray | None = np.asarray(q7_seed, float)
         for X in poses:
             q = self.ik(X, q)
             if q is None:
@@ -248,9 +257,10 @@ def timed_path(
     dts[0] *= 1.5
     dts[-1] *= 1.5 if len(dts) > 1 else 1.0
     zero = np.zeros((Q.shape[1], 1))
+    c2_spline = PiecewisePolynomial.CubicWithContinuousSecondDerivatives
     for _ in range(4):
         breaks = np.concatenate([[0.0], np.cumsum(dts)])
-        traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(breaks, Q.T, zero, zero)
+        traj = c2_spline(breaks, Q.T, zero, zero)  # type: ignore[call-overload]
         ts = np.linspace(0.0, breaks[-1], 20 * len(dts) + 1)
         qd = traj.derivative(1)
         peak = max(float(np.max(np.abs(qd.value(t).ravel()) / v)) for t in ts)
@@ -262,7 +272,9 @@ def timed_path(
 
 def hold(q, duration: float) -> PiecewisePolynomial:
     q = np.asarray(q, float).reshape(-1, 1)
-    return PiecewisePolynomial.ZeroOrderHold([0.0, max(duration, 1e-3)], np.hstack([q, q]))
+    return PiecewisePolynomial.ZeroOrderHold(  # type: ignore[call-overload]
+        [0.0, max(duration, 1e-3)], np.hstack([q, q])
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -305,7 +317,7 @@ def _joint_path(
     q_lower = kin.ik_path(wp["lower"], q_above)
     if q_lower is None:
         return None, math.inf, "place pose unreachable"
-    q_leave = q_above
+    q_leave: np.ndarray | None = q_above
     if not np.allclose(wp["leave"].translation(), wp["above_place"].translation()):
         q_leave = kin.ik(wp["leave"], q_lower[-1], params.ik_pos_tol, params.ik_rot_tol)
         if q_leave is None:
@@ -329,8 +341,9 @@ def plan_pick(
         if flip:
             req.X_WG = flipped(request.X_WG)
             turn = RotationMatrix.MakeZRotation(math.pi).inverse()
-            req.p_GO = turn.multiply(np.asarray(request.p_GO, float))
-            req.ends_G = turn.multiply(np.asarray(request.ends_G, float).T).T
+            req.p_GO = turn.multiply(np.asarray(request.p_GO, float))  # type: ignore[arg-type]
+            ends_G = np.asarray(request.ends_G, float)
+            req.ends_G = turn.multiply(ends_G.T).T  # type: ignore[arg-type]
         variants.append(req)
     tries = [variants]
     if hanging_end(request, params) is not None:

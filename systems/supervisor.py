@@ -33,6 +33,7 @@ Frames: W world; G gripper (models/robot.py); O the picked object's reference po
 import copy
 import enum
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -167,6 +168,7 @@ def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> Pick
     """The PickRequest of a decision: its grasp, and the target to `place`, any other bag to
     `drop`, O (the decision's p_WO, else G) landing there; an object target (the decision
     gives its place_height) goes down to the table at the place's xy, whatever its z."""
+    assert d.grasp is not None
     X_WG = d.grasp.X_WG
     p_WO = np.asarray(d.p_WO if d.p_WO is not None else X_WG.translation(), float)
     target = np.asarray(place if d.is_target else drop, float)
@@ -182,9 +184,9 @@ def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> Pick
         X_WG=X_WG,
         width=d.grasp.width,
         place=target,
-        p_GO=np.asarray(X_GW.multiply(p_WO)),
+        p_GO=np.asarray(X_GW.multiply(p_WO)),  # type: ignore[arg-type]
         release_height=h,
-        ends_G=np.asarray(X_GW.multiply(np.asarray(d.ends_W, float).T)).T
+        ends_G=np.asarray(X_GW.multiply(np.asarray(d.ends_W, float).T)).T  # type: ignore[arg-type]
         if lay
         else np.zeros((2, 3)),
         what=d.what,
@@ -265,7 +267,7 @@ class Supervisor(LeafSystem):
     def _will_decide(self, context, e: SupervisorState) -> bool:
         return (
             e.mode == EpisodeMode.PLAN
-            and not self._target.Eval(context).at_place
+            and not cast(TargetCheck, self._target.Eval(context)).at_place
             and e.n_actions < self._p.max_actions
         )
 
@@ -301,7 +303,7 @@ class Supervisor(LeafSystem):
         )
 
     def _plan(self, context, e: SupervisorState, t: float) -> None:
-        target = self._target.Eval(context)
+        target = cast(TargetCheck, self._target.Eval(context))
         if target.at_place and target.at_rest:
             e.reason = "the target rests at its place"
             self._enter(e, EpisodeMode.DONE, t)
@@ -311,7 +313,7 @@ class Supervisor(LeafSystem):
             e.reason = f"max_actions ({self._p.max_actions}) reached"
             self._enter(e, EpisodeMode.FAILED, t)
         else:
-            d = self._decision.Eval(context)
+            d = cast(PlanDecision, self._decision.Eval(context))
             e.decisions.append(DecisionEntry(t, d))
             if d.target_W is not None and self._in_bin(d.target_W):
                 e.target_carried_off = True
@@ -328,7 +330,8 @@ class Supervisor(LeafSystem):
 
     def _pick(self, context, e: SupervisorState, t: float) -> bool:
         """PICK: books a finished action and moves on; False while the pick goes on."""
-        st = self._status.Eval(context)
+        st = cast(PickStatus, self._status.Eval(context))
+        assert e.request is not None
         what = e.request.what
         if not (st.request_id == e.request.id and st.finished):
             if t - e.t_mode <= self._p.pick_timeout_s:
@@ -358,6 +361,7 @@ class Supervisor(LeafSystem):
 
     def _exclude(self, e: SupervisorState, why: str) -> None:
         """Excludes the request's grasp, and its object after object_failures failed picks."""
+        assert e.request is not None
         X_WG = e.request.X_WG
         y_G = X_WG.rotation().matrix()[:, 1]
         p = X_WG.translation()
@@ -367,7 +371,7 @@ class Supervisor(LeafSystem):
         if why == "unreachable":
             return
         e.unreachable_in_a_row = 0
-        p_WO = X_WG.multiply(e.request.p_GO)[:2]
+        p_WO = X_WG.multiply(e.request.p_GO)[:2]  # type: ignore[arg-type]
         e.failed_at.append([float(p_WO[0]), float(p_WO[1])])
         near = [
             q
