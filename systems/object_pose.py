@@ -26,6 +26,7 @@ axis, +x right, +y down); the depth image holds z_C per pixel.
 
 import time
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -115,8 +116,8 @@ class ObjectModel:
 
     points: np.ndarray
     normals: np.ndarray
-    dense: np.ndarray = None
-    dense_normals: np.ndarray = None
+    dense: np.ndarray | None = None
+    dense_normals: np.ndarray | None = None
 
 
 def object_model(
@@ -298,7 +299,7 @@ def estimate_object_pose(
     points_W: np.ndarray,
     depth: np.ndarray,
     X_WC,
-    camera: tuple,
+    camera: tuple[float, float, float, float],
     cfg: ObjectPoseConfig = ObjectPoseConfig(),
 ) -> TargetEstimate:
     """T_e of an object target (module docstring). camera: (fx, fy, cx, cy)."""
@@ -350,7 +351,7 @@ def estimate_object_pose(
         poses += [X0, refine(model_pcd, P, X0, cfg)]  # ICP may slide a pose off its start
     scored = sorted(score(poses), key=lambda e: -e[0])
     best = scored[0]
-    searched = []
+    searched: list[np.ndarray] = []
     for e in scored[: cfg.local_search]:  # the free-space term has no gradient ICP follows
         if any(same_pose(e[3], X, 0.1 * cfg.local_step, 0.1 * cfg.local_yaw_deg) for X in searched):
             continue  # starts often converge to one pose: its grid is searched once
@@ -403,11 +404,11 @@ class ObjectPoseEstimator(LeafSystem):
         )
 
     def _calc(self, context, output):
-        seg = self._seg.Eval(context)
+        seg = cast(Segmentation, self._seg.Eval(context))
         if seg.target_index is None:
             output.set_value(TargetEstimate(method="none", message="target not seen"))
             return
-        depth = np.asarray(self._depth.Eval(context).data, float)[:, :, 0]
+        depth = np.asarray(cast(ImageDepth32F, self._depth.Eval(context)).data, float)[:, :, 0]
         points = seg.regions[seg.target_index].points
         output.set_value(
             estimate_object_pose(

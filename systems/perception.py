@@ -29,6 +29,7 @@ Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Ha
 
 import time
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -612,7 +613,7 @@ class Rgb2dSegmenter(LeafSystem):
         return self._config
 
     def _calc(self, context, output):
-        color = self._color_port.Eval(context)
-        depth = self._depth_port.Eval(context)
+        color = cast(ImageRgba8U, self._color_port.Eval(context)).data
+        depth = cast(ImageDepth32F, self._depth_port.Eval(context)).data
         X_WC = self._X_WC_port.Eval(context)
-        output.set_value(segment_rgbd(color.data, depth.data, X_WC, self._config))
+        output.set_value(segment_rgbd(color, depth, X_WC, self._config))  # type: ignore[arg-type]

@@ -59,6 +59,7 @@ the plane). This module holds the config, the estimate, Algorithm 3 and the Drak
 
 import time
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -583,7 +584,7 @@ class TargetShapeEstimator(LeafSystem):
         return self._estimate
 
     def _calc(self, context, output):
-        seg = self._segmentation.Eval(context)
+        seg = cast(Segmentation, self._segmentation.Eval(context))
         output.set_value(
             estimate_from_segmentation(self._template, seg, self._config, self._method, self._grid)
         )

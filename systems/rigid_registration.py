@@ -8,6 +8,7 @@ one. Transforms are 4x4 and map the source cloud onto the target.
 """
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import open3d as o3d
@@ -67,6 +68,7 @@ class RigidRegistrationParams:
 
 def check_rigid_registration_params(p: RigidRegistrationParams) -> None:
     """Raises systems.checks.ConfigError naming the first bad field (e.g. 'ransac.distance')."""
+    sub: Any  # each stage's params, checked by that stage's own check
     for name, sub, check in (
         ("preprocess", p.preprocess, _check_preprocess),
         ("ransac", p.ransac, _check_ransac),
@@ -127,7 +129,7 @@ def estimate_normals(
 
 def fpfh(pcd: o3d.geometry.PointCloud, p: PreprocessParams):
     """FPFH features of a cloud with normals."""
-    return _reg.compute_fpfh_feature(
+    return _reg.compute_fpfh_feature(  # type: ignore[call-arg]
         pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=p.fpfh_radius, max_nn=p.fpfh_max_nn)
     )
 

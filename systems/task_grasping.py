@@ -26,6 +26,7 @@ closing, origin at the pad centre); O the object's mesh frame.
 """
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -530,12 +531,14 @@ class TaskGraspCandidates(LeafSystem):
 
     def _estimate(self, context, seg: Segmentation) -> TargetEstimate | None:
         """The target's shape estimate, None when the segmentation has no target."""
-        return self._te.Eval(context) if seg.target_index is not None else None
+        return (
+            cast(TargetEstimate, self._te.Eval(context)) if seg.target_index is not None else None
+        )
 
     def _clouds_W(self, context) -> tuple:
-        seg = self._seg.Eval(context)
+        seg = cast(Segmentation, self._seg.Eval(context))
         te = self._estimate(context, seg)
-        depth = np.asarray(self._depth.Eval(context).data, float)[:, :, 0]
+        depth = np.asarray(cast(ImageDepth32F, self._depth.Eval(context)).data, float)[:, :, 0]
         return task_cloud(seg, te, depth, self._X_WC.Eval(context), self._camera, self._cfg)
 
     def _calc_cloud(self, context, output):
@@ -546,7 +549,7 @@ class TaskGraspCandidates(LeafSystem):
 
     def _calc_object_pose(self, context, output):
         """X_CO of the target's pose estimate (a mesh fitted to its region), else empty."""
-        te = self._estimate(context, self._seg.Eval(context))
+        te = self._estimate(context, cast(Segmentation, self._seg.Eval(context)))
         if te is None or te.X_WO is None:
             output.set_value(np.zeros((0, 4)))
             return
@@ -555,7 +558,7 @@ class TaskGraspCandidates(LeafSystem):
         )
 
     def _calc_candidates(self, context, output):
-        seg = self._seg.Eval(context)
+        seg = cast(Segmentation, self._seg.Eval(context))
         obj = object_cloud(seg, self._estimate(context, seg))
         if len(obj) < 10:
             output.set_value([])
@@ -563,7 +566,7 @@ class TaskGraspCandidates(LeafSystem):
         X_WC = as_matrix(self._X_WC.Eval(context))
         X_CW = np.linalg.inv(X_WC)
         rng = np.random.default_rng(self._cfg.seed)
-        te = self._te.Eval(context)
+        te = cast(TargetEstimate, self._te.Eval(context))
         seeds = None
         if self._demonstrated is not None and te.X_WO is not None:
             X_WO = np.asarray(te.X_WO, float)

@@ -17,6 +17,8 @@ monitor keeps the positions of its last sample (abstract state, updated every SP
 and reports the fastest vertex's mean speed since then.
 """
 
+from typing import TYPE_CHECKING, cast
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -27,6 +29,9 @@ from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.supervisor import TargetCheck
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import bag_states
+
+if TYPE_CHECKING:
+    from pydrake.geometry import GeometryConfigurationVector
 
 # How often FEM bags' vertex positions are sampled for their speed, s.
 SPEED_PERIOD = 0.05
@@ -74,17 +79,18 @@ class PileMonitor(LeafSystem):
                 self._deformable.ticket(),
             },
         )
+        bags_ticket = self._bags.cache_entry().ticket()  # type: ignore[attr-defined]
         self._on_top = self.DeclareAbstractOutputPort(
             name="on_top",
             alloc=lambda: AbstractValue.Make(set()),
             calc=weak(self._calc_relation),
-            prerequisites_of_calc={self._bags.cache_entry().ticket(), self._query.ticket()},
+            prerequisites_of_calc={bags_ticket, self._query.ticket()},
         )
         self.DeclareAbstractOutputPort(
             name="target_check",
             alloc=lambda: AbstractValue.Make(TargetCheck()),
             calc=weak(self._calc_target),
-            prerequisites_of_calc={self._bags.cache_entry().ticket()},
+            prerequisites_of_calc={bags_ticket},
         )
 
     def _calc_bags(self, context, output):
@@ -103,7 +109,7 @@ class PileMonitor(LeafSystem):
         sample (nan before there is one)."""
         old = context.get_abstract_state(self._samples).get_value()
         t = context.get_time()
-        deformable = self._deformable.Eval(context)
+        deformable = cast("GeometryConfigurationVector", self._deformable.Eval(context))
         new = {}
         for lay in self._layouts:
             if lay.bodies:
@@ -118,10 +124,10 @@ class PileMonitor(LeafSystem):
 
     def _calc_relation(self, context, output):
         contacts = relations.contact_normals(self._query.Eval(context), self._geometry_bag)
-        output.set_value(relations.on_top(self._bags.Eval(context), contacts))
+        output.set_value(relations.on_top(cast(dict, self._bags.Eval(context)), contacts))
 
     def _calc_target(self, context, output):
-        t = self._bags.Eval(context)[self._target]
+        t = cast(dict, self._bags.Eval(context))[self._target]
         output.set_value(
             TargetCheck(at_place=relations.at_place(t, self._place), at_rest=relations.at_rest(t))
         )

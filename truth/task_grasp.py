@@ -12,6 +12,7 @@ TaskGraspJudge samples every SAMPLE_PERIOD and keeps counts in its abstract stat
 """
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -105,10 +106,11 @@ class TaskGraspJudge(LeafSystem):
         output.set_value(context.get_abstract_state(self._state).get_value())
 
     def _sample(self, context, state):
-        found = pad_contacts(self._contacts.Eval(context), set(self._pads), self._target)
+        contacts = cast(ContactResults, self._contacts.Eval(context))
+        found = pad_contacts(contacts, set(self._pads), self._target)
         if len({self._pads[g] for g, _ in found}) < 2:
             return
-        X_WO = self._poses.Eval(context)[self._body]
+        X_WO = cast(list, self._poses.Eval(context))[self._body]
         X = X_WO.GetAsMatrix4()
         if float((self._surface @ X[2, :3] + X[2, 3]).min()) < LIFTED:
             return  # held, but not carried: still on the table (or on the pile)
