@@ -53,7 +53,7 @@ def sample_antipodal_grasps(
     P = np.asarray(points_C, float)
     N = camera_facing_normals(P)
     tree = cKDTree(P)
-    out = []
+    out: list[tuple[np.ndarray, np.ndarray]] = []  # (X_CG, contact p_C)
     cos_f = np.cos(np.deg2rad(friction_deg))
     for _ in range(20 * n):
         if len(out) >= n:

@@ -82,7 +82,7 @@ class RankParams:
     ransac_runs: int = 2
     # A start takes a local hypothesis only within this RMS displacement of it, metres (None:
     # the coarse ICP's correspondence distance, MetricParams.registration.refine.coarse_distance).
-    reach: float = None
+    reach: float | None = None
 
 
 def check_rank_params(p: RankParams) -> None:
@@ -119,7 +119,8 @@ def group_by_object(cloud_C, contacts, params: gm.MetricParams = gm.MetricParams
     """(groups, reasons): ObjectGroups covering the scorable candidates (contacts (n, 3), frame C)
     and {candidate index: why it is unscorable}."""
     contacts = np.asarray(contacts, float).reshape(-1, 3)
-    groups, reasons = [], {}
+    groups: list[ObjectGroup] = []
+    reasons: dict[int, str] = {}
     for i, p in enumerate(contacts):
         for g in groups:
             if (
@@ -256,6 +257,7 @@ def register_group_from_pose(
     """register_group's arrays when the object's pose in the reference frame (X_HO) and in
     every demonstration (demo.X_HO) is known: one registration per demonstration from the
     alignment the poses imply (gm.register_from_poses), composed with each candidate's A_c."""
+    assert demo.X_HO is not None
     m = len(A)
     out = {k: np.zeros((m, len(demo.clouds))) for k in gm.METRIC_KEYS}
     for j, tgt in enumerate(demo.clouds):
@@ -290,7 +292,7 @@ def rank_candidates(
             f"unknown normalization '{normalization}' (allowed: {', '.join(gm.NORMALIZATIONS)})"
         )
     pairs = [(c.X_CG, c.p_C) if hasattr(c, "X_CG") else c for c in candidates]
-    scores = [None] * len(pairs)
+    scores: list[gm.GraspScore | None] = [None] * len(pairs)
     if not pairs:
         return scores
     X = np.array([np.asarray(x, float) for x, _ in pairs])

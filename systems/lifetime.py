@@ -16,7 +16,9 @@ def weak(method):
     ref = weakref.WeakMethod(method)
 
     def call(*args):
-        return ref()(*args)
+        bound = ref()
+        assert bound is not None  # the diagram that owns the system keeps it alive
+        return bound(*args)
 
     call.__name__ = getattr(method, "__name__", "call")
     return call

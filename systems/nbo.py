@@ -317,7 +317,7 @@ def blockers(scene: Scene, regions) -> dict:
     alone puts a pose past GRASPOBSTTH scores that pose, as a fraction of the region's poses."""
     bank = scene.bank
     limit = (1.0 - bank.config.grasp_obst_th) * bank.finger_area_px
-    out = {}
+    out: dict[int, float] = {}
     for k in dict.fromkeys(regions):
         cand = scene.edge_candidates(k)
         if not len(cand) or scene.graspable(k) is not None:

@@ -30,8 +30,8 @@ class _RegionTrees:
             raise ValueError(f"adjacency_metric must be 'xy' or 'xyz', got {metric!r}")
         self.dims = 2 if metric == "xy" else 3
         self.regions = regions
-        self._boundary = {}
-        self._pixels = {}
+        self._boundary: dict[int, cKDTree] = {}
+        self._pixels: dict[int, cKDTree] = {}
         self.bbox = np.array(
             [
                 np.r_[r.boundary[:, :2].min(0), r.boundary[:, :2].max(0)]
@@ -119,7 +119,8 @@ def top_adjacent_region(
     of it, and, for figures, {k: (points of i compared, points of k compared)} for every adjacent
     region k (on top or not)."""
     trees = trees or _RegionTrees(regions, cfg.adjacency_metric)
-    on_top, compared = [], {}
+    on_top: list[int] = []
+    compared: dict[int, tuple] = {}
     if not len(regions[i].boundary):
         return on_top, compared
     for k in range(len(regions)):
@@ -140,8 +141,8 @@ def top_adjacency_graph(regions: list, cfg: SegmenterConfig) -> tuple:
     each i), adjacent[i] = all adjacent regions, compared[(i, k)] = (points of i, points of k)
     that decided the pair. Each unordered pair is compared once."""
     n = len(regions)
-    on_top = {i: [] for i in range(n)}
-    adjacent = {i: [] for i in range(n)}
+    on_top: dict[int, list[int]] = {i: [] for i in range(n)}
+    adjacent: dict[int, list[int]] = {i: [] for i in range(n)}
     compared = {}
     trees = _RegionTrees(regions, cfg.adjacency_metric)
     for i in range(n):

@@ -50,7 +50,7 @@ def pile_scene(
     occ = [reduce_to_image(p, g) for p in pts]
     height = [reduce_to_height(p, g) for p in pts]
     idx = {n: i for i, n in enumerate(names)}
-    graph = {i: [] for i in range(len(names))}
+    graph: dict[int, list[int]] = {i: [] for i in range(len(names))}
     for upper, lower in relation:
         if upper in idx and lower in idx:
             graph[idx[lower]].append(idx[upper])
@@ -85,10 +85,10 @@ def oracle_removals(
     def grasp(b, removed):
         return removal_grasp(scene, b, removed, give_way)
 
-    start = frozenset()
+    start: frozenset[int] = frozenset()
     if grasp(target, start) is not None:
         return []
-    parent = {start: None}
+    parent: dict[frozenset[int], tuple[frozenset[int], int] | None] = {start: None}
     queue = deque([start])
     while queue and len(parent) < max_states:
         removed = queue.popleft()
@@ -101,8 +101,8 @@ def oracle_removals(
             parent[nxt] = (removed, b)
             if grasp(target, nxt) is not None:
                 seq, s = [], nxt
-                while parent[s] is not None:
-                    s, bb = parent[s]
+                while (step := parent[s]) is not None:
+                    s, bb = step
                     seq.append(bb)
                 return seq[::-1]
             queue.append(nxt)

@@ -114,7 +114,7 @@ def contact_normals(query_object, geometry_bag: dict, max_gap: float = CONTACT_G
     """{(a, b): largest vertical component of the unit direction from b up to a} over the
     geometry pairs of bags a != b closer than max_gap (QueryObject signed distances): the bags
     that touch, and how much b is below a where they do (1: b right under a, -1: above)."""
-    out = {}
+    out: dict[tuple[str, str], float] = {}
     for pair in query_object.ComputeSignedDistancePairwiseClosestPoints(max_gap):
         a = geometry_bag.get(pair.id_A)
         b = geometry_bag.get(pair.id_B)
@@ -155,7 +155,7 @@ def blocking(bags: dict, relation: set, target: str) -> list:
     """The bags that must go before the target is free: those covering it, the bags covering
     those, and so on. Ordered so that each bag comes after every bag lying on it (the first has
     nothing on top), higher bags first among the free ones; a cycle is broken at the highest."""
-    above = {}
+    above: dict[str, set[str]] = {}
     for a, b in relation:
         above.setdefault(b, set()).add(a)
     need, todo = set(), [target]
