@@ -156,7 +156,8 @@ def add_lumped_bag(
     centers, _ = cell_layout(float(spec.size[0]), n)
     base = n // 2
     plant.SetDefaultFloatingBaseBodyPose(
-        bodies[base], bag_pose(spec) @ RigidTransform([centers[base], 0, 0])
+        bodies[base],
+        bag_pose(spec) @ RigidTransform([centers[base], 0, 0]),  # type: ignore[call-overload]
     )
     return mi, [bodies[k] for k in range(n)], joints
 
@@ -186,7 +187,11 @@ def _add_cells(plant, mi, spec, label: int, params: LumpedBagParams, in_plane: b
         )
         for j, (x, y) in enumerate(grid):
             plant.RegisterCollisionGeometry(
-                body, RigidTransform([x, y, 0.0]), Sphere(T / 2), f"cell_{k}_sphere_{j}", prox
+                body,
+                RigidTransform([x, y, 0.0]),  # type: ignore[call-overload]
+                Sphere(T / 2),
+                f"cell_{k}_sphere_{j}",
+                prox,
             )
     return bodies
 
@@ -214,14 +219,14 @@ def _add_hinges(
             FixedOffsetFrame(
                 f"hinge_{parent_k}_{k}_on_parent",
                 parent.body_frame(),
-                RigidTransform([sign * lc / 2, 0, 0]),
+                RigidTransform([sign * lc / 2, 0, 0]),  # type: ignore[call-overload]
             )
         )
         fc = plant.AddFrame(
             FixedOffsetFrame(
                 f"hinge_{parent_k}_{k}_on_child",
                 child.body_frame(),
-                RigidTransform([-sign * lc / 2, 0, 0]),
+                RigidTransform([-sign * lc / 2, 0, 0]),  # type: ignore[call-overload]
             )
         )
         if bend is not None:
@@ -248,7 +253,7 @@ def _add_hinges(
                 ),
             )
             yaw = plant.AddJoint(
-                RevoluteJoint(
+                RevoluteJoint(  # type: ignore[call-overload]
                     f"hinge_z_{parent_k}_{k}",
                     fp,
                     knuckle.body_frame(),
@@ -263,7 +268,7 @@ def _add_hinges(
             joints.append(yaw)
             fp = knuckle.body_frame()
         joint = plant.AddJoint(
-            RevoluteJoint(
+            RevoluteJoint(  # type: ignore[call-overload]
                 f"hinge_{parent_k}_{k}", fp, fc, [0, 1, 0], -lim, lim, params.hinge_damping
             )
         )
@@ -286,7 +291,7 @@ def lumped_bag_pose(cell_poses: list, length: float) -> RigidTransform:
     R_rel = X_base.rotation().InvertAndCompose(X_child.rotation())
     aa = R_rel.ToAngleAxis()
     R_half = RotationMatrix(AngleAxis(0.5 * aa.angle(), aa.axis()))
-    X_WH = X_base @ RigidTransform([-half, 0.0, 0.0])
+    X_WH = X_base @ RigidTransform([-half, 0.0, 0.0])  # type: ignore[call-overload]
     return RigidTransform(X_WH.rotation() @ R_half, X_WH.translation())
 
 
@@ -310,18 +315,18 @@ def box_tet_mesh(size, divisions):
 
     # Kuhn: the 6 monotone paths from corner 000 to corner 111.
     paths = [(0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)]
-    tets = []
+    tet_ids: list[list[int]] = []
     for i in range(nx):
         for j in range(ny):
             for k in range(nz):
                 for path in paths:
-                    c = [0, 0, 0]
+                    corner = [0, 0, 0]
                     ids = [vid(i, j, k)]
                     for ax in path:
-                        c[ax] += 1
-                        ids.append(vid(i + c[0], j + c[1], k + c[2]))
-                    tets.append(ids)
-    tets = np.array(tets, dtype=np.int64)
+                        corner[ax] += 1
+                        ids.append(vid(i + corner[0], j + corner[1], k + corner[2]))
+                    tet_ids.append(ids)
+    tets = np.array(tet_ids, dtype=np.int64)
     # Orient every tetrahedron positively.
     a, b, c, d = (verts[tets[:, m]] for m in range(4))
     vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)

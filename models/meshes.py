@@ -64,7 +64,7 @@ def read_mesh(path) -> tuple:
         V, F = _read_obj_polygons(path)
     else:
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-            mesh = o3d.io.read_triangle_mesh(str(path))
+            mesh = o3d.io.read_triangle_mesh(str(path))  # type: ignore[arg-type]
         V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, int)
     if len(V) < 3 or len(F) < 1:
         raise MeshError(
@@ -126,7 +126,10 @@ def render_mesh(path, cache_dir=None) -> Path:
         tmp = out.with_suffix(".tmp.obj")
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
             o3d.io.write_triangle_mesh(
-                str(tmp), mesh, write_vertex_normals=True, write_triangle_uvs=False
+                str(tmp),  # type: ignore[arg-type]
+                mesh,
+                write_vertex_normals=True,
+                write_triangle_uvs=False,
             )
         tmp.replace(out)
     return out

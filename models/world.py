@@ -147,7 +147,8 @@ def add_drop_bin(plant: MultibodyPlant, drop_xyz) -> None:
 
 def add_place_marker(plant: MultibodyPlant, place_xyz) -> None:
     """A thin white disc on the table under scenario.place (visual only)."""
-    X_W = RigidTransform([float(place_xyz[0]), float(place_xyz[1]), 0.0005])
+    p_WM = [float(place_xyz[0]), float(place_xyz[1]), 0.0005]
+    X_W = RigidTransform(p_WM)  # type: ignore[call-overload]
     plant.RegisterVisualGeometry(
         plant.world_body(),
         visual_instances(

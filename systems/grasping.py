@@ -126,7 +126,7 @@ def _crop(img: np.ndarray, i0: int, j0: int, h: int, w: int) -> np.ndarray:
     return out
 
 
-def edge_responses(bank: GraspFilterBank, object_img: np.ndarray, threshold: float = None):
+def edge_responses(bank: GraspFilterBank, object_img: np.ndarray, threshold: float | None = None):
     """Normalised edge responses of every (x, y, theta, s) with the box centre inside the
     object's bounding box and within the arm's reach (GraspConfig.reach). Returns
     (GraspCandidates with obst = 1, window) keeping only edge >= threshold (GRASPQUALITYTH by
@@ -234,7 +234,7 @@ def grasp_score(
     bank: GraspFilterBank,
     object_img: np.ndarray,
     cand: GraspCandidates,
-    centre: np.ndarray | None = None,
+    centre: np.ndarray | tuple | None = None,
 ) -> np.ndarray:
     """Preference among valid grasps: edge + obstacle response - centroid_weight * distance (m)
     of the box centre from the object's centre: `centre` (a grid pixel (i, j), e.g. of the
@@ -325,7 +325,7 @@ def X_WG_top_down(x: float, y: float, z: float, theta: float) -> RigidTransform:
     (closing direction), +x_G = y_G x z_G."""
     c, s = np.cos(theta), np.sin(theta)
     R_WG = np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])
-    return RigidTransform(RotationMatrix(R_WG), [x, y, z])
+    return RigidTransform(RotationMatrix(R_WG), [x, y, z])  # type: ignore[call-overload]
 
 
 def make_grasp(

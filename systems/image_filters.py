@@ -109,4 +109,4 @@ def nearest_seed(seeds: np.ndarray) -> tuple:
     # With DIST_LABEL_PIXEL each zero pixel gets its own label 1..Z in row-major order.
     label_of_zero = np.zeros(len(rows) + 1, np.int32)
     label_of_zero[1:] = seeds[rows, cols]
-    return dist, label_of_zero[np.clip(nearest, 0, len(rows))]
+    return dist, label_of_zero[np.clip(nearest, 0, len(rows))]  # type: ignore[index]

@@ -100,8 +100,8 @@ def _regions_of_one_color(
     lut[big] = np.arange(next_id, next_id + len(big), dtype=np.int32)
     seeds = lut[cc]
     dist, assigned = nearest_seed(seeds)
-    has_seed = np.bincount(cc_full[seeds >= 0], minlength=n_full) > 0
-    joined = has_seed[cc_full] | rigid
+    has_seed = np.bincount(cc_full[seeds >= 0], minlength=n_full) > 0  # type: ignore[arg-type]
+    joined = has_seed[cc_full] | rigid  # type: ignore[index]
     take = mask_c & joined & (dist <= merge_max_px)
     if ex is not None:
         take &= ~ex
@@ -170,7 +170,7 @@ def grow_side_faces(
             nb = np.where(inside, todo + dr * w + dc, todo)
             lab, dn = out[nb], d[nb]
             down = dn <= d[todo] + 1e-3
-            if pixel_color is not None:
+            if pc is not None:
                 down |= (lab >= 0) & (region_color[np.maximum(lab, 0)] == pc[todo])
             ok = inside & (lab >= 0) & down & (np.abs(d[todo] - dn) <= max_step)
             better = ok & (dn < best_d)

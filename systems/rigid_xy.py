@@ -83,7 +83,7 @@ class _RigidScorer:
             ij = np.floor((support_xy - self.s_lo) / self.s_res).astype(int)
             img = np.zeros(ij.max(axis=0) + 6, np.uint8)
             img[ij[:, 0], ij[:, 1]] = 1
-            self.s_img = cv2.dilate(img, np.ones((5, 5), np.uint8)).astype(bool)
+            self.s_img: np.ndarray | None = cv2.dilate(img, np.ones((5, 5), np.uint8)).astype(bool)
         else:
             self.s_img = None
         self.view_xy = None if view_xy is None else np.asarray(view_xy, float)
@@ -103,7 +103,7 @@ class _RigidScorer:
         c, s_ = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         tx, ty = t[:, :1], t[:, 1:]
 
-        def fwd(p):
+        def fwd(p) -> tuple[np.ndarray, np.ndarray]:
             return c * p[:, 0] - s_ * p[:, 1] + tx, s_ * p[:, 0] + c * p[:, 1] + ty
 
         d = self._lookup(self.t_dist, self.t_lo, self.t_res, *fwd(self.boundary), np.inf)

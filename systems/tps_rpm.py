@@ -216,6 +216,7 @@ def _softassign(fV, X, Xm2T, xsq, x_c, T, cfg, occluders, b, buf, V0=None):
     Y = _targets(buf, b, k_col, X, fV, cfg)
     if n_occ:
         if cfg.occluded_target == "occluder" or V0 is None:
+            assert c is not None and n is not None
             Y[mod] = c[mod] - cfg.lambda3 * n[mod]  # the paper's y_a = c - lambda3 * n_hat
         else:
             # "icp": y_a = v_a, the point's own ICP-initialised position (see

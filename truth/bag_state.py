@@ -155,6 +155,7 @@ def object_state(layout: BagLayout, body_poses, body_velocities=None) -> BagStat
     X = X_WO.GetAsMatrix4()
     speed = 0.0
     if body_velocities is not None:
+        assert layout.surface_O is not None
         speed = float(
             np.linalg.norm(body_velocities[i].translational())
             + np.linalg.norm(body_velocities[i].rotational())
@@ -285,5 +286,7 @@ def flat_bag(name: str, x: float, y: float, yaw: float, top_z: float, size) -> B
     from pydrake.math import RollPitchYaw
 
     size = tuple(float(v) for v in size)
-    X = RigidTransform(RollPitchYaw(0.0, 0.0, yaw), [x, y, top_z - size[2] / 2])
+    X = RigidTransform(  # type: ignore[call-overload]
+        RollPitchYaw(0.0, 0.0, yaw), [x, y, top_z - size[2] / 2]
+    )
     return BagState(name, np.array(size), X, [(X.GetAsMatrix4(), size)])

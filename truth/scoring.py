@@ -29,7 +29,7 @@ class FrameScore:
 
     # Mean over the scored bags (visible fraction >= min_visible_fraction) of the IoU of each
     # bag's visible mask with its matched region (0 when unmatched); None without scored bags.
-    mean_iou: float = None
+    mean_iou: float | None = None
     # Number of over- and under-segmented bags.
     over: int = 0
     under: int = 0
@@ -80,7 +80,7 @@ def overlap_counts(region_image: np.ndarray, n_regions: int, masks: list) -> tup
     for b, m in enumerate(masks):
         bag_index[np.asarray(m).ravel()] = b
     sel = ri >= 0
-    joint = np.bincount(
+    joint: np.ndarray = np.bincount(
         ri[sel].astype(np.int64) * (len(masks) + 1) + bag_index[sel],
         minlength=n_regions * (len(masks) + 1),
     )
