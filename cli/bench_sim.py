@@ -184,10 +184,11 @@ def main(argv=None) -> int:
         ),
     ]
     if not args.skip_fem:
-        d = "x".join(str(v) for v in base.fem_divisions)
+        fem = base.fem_bag
+        d = "x".join(str(v) for v in fem.divisions)
         cases.append(
             (
-                f"8-bag pile settling, fem ({d} hexes x 6 tets, E={base.fem_youngs_modulus:.0e} "
+                f"8-bag pile settling, fem ({d} hexes x 6 tets, E={fem.youngs_modulus:.0e} "
                 f"Pa, {base.fem_time_step * 1e3:.0f} ms, {base.fem_contact_approximation})",
                 dataclasses.replace(pile, bag_model="fem"),
                 args.fem_settle,

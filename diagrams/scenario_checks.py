@@ -571,7 +571,7 @@ def _target_half_extent(s: Scenario) -> float:
 def _check_station_limits(c: StationConfig) -> None:
     """Station values check_station_config lets through that Drake or the bag models refuse
     (or take hours over) when the station is built."""
-    b = c.bag
+    b, f = c.bag, c.fem_bag
     limits = (
         ("iiwa_kp", all(v >= 0 for v in c.iiwa_kp), "7 gains >= 0"),
         ("iiwa_kd", all(v >= 0 for v in c.iiwa_kd), "7 gains >= 0"),
@@ -593,9 +593,9 @@ def _check_station_limits(c: StationConfig) -> None:
             0.1 <= b.sphere_spacing <= 10,
             "0.1 .. 10 sphere radii (smaller builds tens of thousands of spheres per bag)",
         ),
-        ("fem_divisions", max(c.fem_divisions) <= 50, "three integers in 1 .. 50"),
-        ("fem_youngs_modulus", c.fem_youngs_modulus > 0, "a number > 0 Pa"),
-        ("fem_poissons_ratio", 0 <= c.fem_poissons_ratio < 0.5, "0 <= value < 0.5"),
+        ("fem_bag.divisions", max(f.divisions) <= 50, "three integers in 1 .. 50"),
+        ("fem_bag.youngs_modulus", f.youngs_modulus > 0, "a number > 0 Pa"),
+        ("fem_bag.poissons_ratio", 0 <= f.poissons_ratio < 0.5, "0 <= value < 0.5"),
     )
     for name, ok, allowed in limits:
         if not ok:

@@ -125,17 +125,12 @@ class StationConfig:
     # ... and for FEM bags ("lagged" and "similar" let resting FEM bags rock and roll over).
     fem_contact_approximation: str = "sap"
     # Lumped bags: cells, hinges, in-plane hinges, collision spheres and surface contact
-    # (models/bags.py); its friction is that of FEM bags too.
+    # (models/bags.py).
     bag: LumpedBagParams = field(default_factory=LumpedBagParams)
+    # FEM bags: tetrahedral grid, material, Rayleigh damping and friction (models/bags.py).
+    fem_bag: FemBagParams = field(default_factory=FemBagParams)
     # Household objects' surface: friction, point-contact stiffness and dissipation.
     object_contact: ObjectContact = field(default_factory=ObjectContact)
-    # FEM bags: hexahedra along length, width, thickness (6 tetrahedra each). At least 2 in
-    # width and thickness: FEM bags touch each other only where the mesh has interior vertices
-    # (with one layer, a bag dropped on another falls through it).
-    fem_divisions: list[int] = field(default_factory=lambda: [4, 2, 2])
-    # FEM bags: Young's modulus (Pa) and Poisson's ratio.
-    fem_youngs_modulus: float = 3.0e4
-    fem_poissons_ratio: float = 0.3
     # Add the overhead RGB-D camera (off: faster builds where no images are needed).
     render: bool = True
     # Time the pile is simulated before an episode starts (see `settle`), s. Shipped piles are
@@ -228,12 +223,17 @@ def check_station_config(c: "StationConfig") -> None:
     checks.choice(c, "contact_approximation", APPROXIMATIONS)
     checks.choice(c, "fem_contact_approximation", APPROXIMATIONS)
     checks.require(c.bag.cells >= 1, "bag.cells", c.bag.cells, "an integer >= 1")
-    checks.require(
-        len(c.fem_divisions) == 3 and min(c.fem_divisions) >= 1,
-        "fem_divisions",
-        c.fem_divisions,
-        "three integers >= 1",
-    )
+    f = c.fem_bag
+    try:
+        checks.require(
+            len(f.divisions) == 3 and min(f.divisions) >= 1,
+            "divisions",
+            f.divisions,
+            "three integers >= 1",
+        )
+        checks.at_least(f, ("youngs_modulus", "mass_damping", "stiffness_damping", "friction"), 0.0)
+    except ConfigError as e:
+        raise e.within("fem_bag") from None
     try:
         checks.at_least(
             c.bag,
@@ -252,7 +252,7 @@ def check_station_config(c: "StationConfig") -> None:
         raise e.within("bag") from None
     checks.at_least(
         c,
-        ("fem_youngs_modulus", "gripper_kp", "gripper_kd", "gripper_force_limit", "settle_time"),
+        ("gripper_kp", "gripper_kd", "gripper_force_limit", "settle_time"),
         0.0,
     )
     try:
@@ -309,16 +309,10 @@ def _add_bags(plant: MultibodyPlant, scene_graph, scenario) -> tuple:
     deformables) by bag name."""
     c = scenario.station
     instances, labels, cells, deformables = {}, {}, {}, {}
-    fem = FemBagParams(
-        divisions=tuple(c.fem_divisions),
-        youngs_modulus=c.fem_youngs_modulus,
-        poissons_ratio=c.fem_poissons_ratio,
-        friction=c.bag.friction,
-    )
     for i, spec in enumerate(scenario.bags):
         labels[spec.name] = BAG_LABEL_BASE + i
         if scenario.bag_model == "fem":
-            mi, deformables[spec.name] = add_fem_bag(plant, spec, labels[spec.name], fem)
+            mi, deformables[spec.name] = add_fem_bag(plant, spec, labels[spec.name], c.fem_bag)
             cells[spec.name] = []
         else:
             mi, cells[spec.name], _ = add_lumped_bag(

@@ -24,7 +24,7 @@ import hashlib
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -74,14 +74,17 @@ class LumpedBagParams:
 @dataclass
 class FemBagParams:
     # Tetrahedral grid: number of hexahedral cells along length, width, thickness (each split
-    # into 6 tetrahedra).
-    divisions: tuple = (4, 2, 2)
+    # into 6 tetrahedra). At least 2 in width and thickness: FEM bags touch each other only
+    # where the mesh has interior vertices (with one layer, a bag dropped on another falls
+    # through it).
+    divisions: list[int] = field(default_factory=lambda: [4, 2, 2])
     # Young's modulus (Pa) and Poisson's ratio of the bean-bag material.
     youngs_modulus: float = 3.0e4
     poissons_ratio: float = 0.3
     # Rayleigh damping of the FEM model (mass, stiffness coefficients).
     mass_damping: float = 0.0
     stiffness_damping: float = 0.01
+    # Coulomb friction of the bag fabric.
     friction: float = 1.0
 
 

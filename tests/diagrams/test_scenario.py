@@ -357,7 +357,8 @@ def test_a_place_or_drop_that_would_fail_is_refused(edit, field):
         ("station: {bag: {sphere_spacing: 0}}", "station.bag.sphere_spacing"),
         ("station: {bag: {in_plane_limit_deg: 20}}", "station.bag.in_plane_limit_deg"),
         ("station: {bag: {knuckle_mass_fraction: 0.5}}", "station.bag.knuckle_mass_fraction"),
-        ("station: {fem_poissons_ratio: 0.5}", "station.fem_poissons_ratio"),
+        ("station: {fem_bag: {poissons_ratio: 0.5}}", "station.fem_bag.poissons_ratio"),
+        ("station: {fem_bag: {divisions: [4, 1]}}", "station.fem_bag.divisions"),
         ("station: {render: false}", "station.render"),  # nbo needs the camera
         ("perturbation: {xy_std: .nan}", "perturbation.xy_std"),
         ("seed: 99999999999999999999", "seed"),
@@ -378,6 +379,13 @@ def test_huge_numbers_and_infinities_are_refused():
 def test_an_override_into_a_list_by_name_is_one_line():
     assert "--set 'bags.mass=1'" in _rejects(GOOD, ["bags.mass=1"])
     assert "bags[0]" in _rejects(GOOD, ["bags.mass=1"])
+
+
+@pytest.mark.parametrize("name", ["fem_divisions", "fem_youngs_modulus", "fem_poissons_ratio"])
+def test_the_fem_bag_parameters_are_read_only_nested_under_fem_bag(name):
+    assert "unknown field 'station." + name + "'" in _rejects(GOOD + f"station: {{{name}: 1}}\n")
+    s = load_scenario_text(GOOD + "station: {fem_bag: {divisions: [6, 3, 2]}}\n", "good.yaml")
+    assert s.station.fem_bag.divisions == [6, 3, 2] and s.station.fem_bag.youngs_modulus == 3.0e4
 
 
 def test_box_penetration_agrees_with_a_linear_program():
