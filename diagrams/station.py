@@ -114,11 +114,11 @@ STATION_OUTPUTS = (
 @dataclass
 class StationConfig:
     # Discrete time step of the plant for lumped bags, s (SAP, implicit in the contacts and
-    # the hinges' damping); scripts/bench_sim.py prices 2, 3 and 5 ms. 5 ms: on 15 random
-    # piles (seed 11) NBO retrieved 15 of 15 as at 3 ms, each episode 1.6x faster.
+    # the hinges' damping); scripts/bench_sim.py times 2, 3 and 5 ms, and 5 ms retrieves as
+    # 3 ms does at less cost (README.md, The world).
     time_step: float = 0.005
-    # Time step used instead when scenario.bag_model == "fem", s (at 5 ms a FEM bag dropped
-    # 3 cm onto the table bounces off and tumbles; at 2 ms it lands and rests).
+    # Time step used instead when scenario.bag_model == "fem", s (shorter: at 5 ms an FEM bag
+    # landing on the table bounces off and tumbles; at 2 ms it lands and rests).
     fem_time_step: float = 0.002
     # Discrete contact approximation of SAP for lumped bags: "lagged" (fast), "similar" or "sap".
     contact_approximation: str = "lagged"
@@ -133,8 +133,8 @@ class StationConfig:
     object_contact: ObjectContact = field(default_factory=ObjectContact)
     # Add the overhead RGB-D camera (off: faster builds where no images are needed).
     render: bool = True
-    # Time the pile is simulated before an episode starts (see `settle`), s. Shipped piles are
-    # at rest after 1.5 s; perturbed top-layer bags may slide for up to ~2.5 s.
+    # Time the pile is simulated before an episode starts (see `settle`), s: long enough for a
+    # shipped pile to come to rest.
     settle_time: float = 2.0
     # iiwa joint PD gains (implicit, in SAP): stiffness N m / rad, damping N m s / rad.
     iiwa_kp: list[float] = field(

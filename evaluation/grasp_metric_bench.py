@@ -1,5 +1,5 @@
-"""The grasp-metric ranking benchmark behind scripts/bench_grasp_metric.py (issue 12: ranking 50
-candidates against 18 demonstrations takes <= 2 s).
+"""The grasp-metric ranking benchmark behind scripts/bench_grasp_metric.py (its target: ranking
+50 candidates against 18 demonstrations takes at most TARGET_S).
 
 Per case (object, task): the scripted demonstrations (diagrams/demo_scene.py, cached), the first
 n_demos of them as the demonstration set, and n_cands antipodal candidates sampled on the
@@ -37,7 +37,7 @@ from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.checks import ConfigError, at_least, require
 from pile_retrieval.systems.suitability import NORMALIZATIONS
 
-TARGET_S = 2.0  # issue 12: 50 candidates x 18 demonstrations
+TARGET_S = 2.0  # wall-time target of one ranking, 50 candidates x 18 demonstrations, s
 
 
 @dataclass

@@ -27,7 +27,8 @@ import numpy as np
 GENERATED_DIR = Path(__file__).resolve().parent / "generated"
 # Mesh files read_mesh reads (through Open3D).
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".gltf", ".glb")
-# Part of every cache key: 2 since OBJ polygons are triangulated, not dropped.
+# Part of every cache key: raised whenever what read_mesh returns for a file changes, so that
+# cached files derived from the old output are not reused.
 MESH_FORMAT_VERSION = 2
 
 

@@ -78,8 +78,7 @@ class GraspConfig:
     min_pad_contact: float = 0.01
     # Grasps whose pads reach at least this far below the object's top at both edges are taken
     # before shallower ones, m (0 disables). A pad that squeezes only the top of a bag lying on
-    # another pushes it down and out: on dev piles, grasps over a lower bag reaching less than
-    # 1.5 cm slipped 8 times in 29, deeper ones 3 in 68.
+    # another pushes it down and out, so shallow grasps over a lower bag slip more often.
     firm_pad_contact: float = 0.015
     # Fingertips stop this far above the highest support under the fingers, m.
     tip_clearance: float = 0.01

@@ -1,5 +1,6 @@
 """Ranking all candidate grasps of one view against a demonstration set with registrations shared
-by the candidates (issue 12, "Speed"); the per-candidate path is systems/grasp_metric.py.
+by the candidates, so that a view's ranking costs a few registrations per demonstration instead
+of one per candidate; the per-candidate path is systems/grasp_metric.py.
 
 Why they can be shared. Candidate c (pose X_CG, contact p_c) sees the isolated object cloud P
 (camera frame C) in its normalised gripper frame: X_c = A_c(X_ref), where X_ref is the same
@@ -31,25 +32,14 @@ local + global_margin) or when neither start lies within reach of a local hypoth
 hypothesis some candidate took gets CPD and d_reg once (`refine`); `composed_metrics` gives
 every candidate its d_rot, d_rot_sym and d_cp from it.
 
-What this does and does not reproduce (measured on mug_a, 18 demonstrations, 50 antipodal
-candidates of a held-out shot; scripts/bench_grasp_metric.py prints the same figures).
-Per-candidate ICP travels far from its start (median 7 cm RMS over the object's points) and
-ends in an optimum of its own for almost every candidate (30-42 distinct optima at 1 cm among
-50 candidates, per demonstration), so no handful of hypotheses holds the local basins of all
-candidates: more local starts (up to 8) did not raise the agreement. What the shared
-registrations do reproduce is the per-candidate result wherever that is the global alignment:
-on pairs where register() took RANSAC's pose the median differences are 0.05 in d_rot_sym and
-3.6 mm in d_cp (pour, global hypothesis alone). Where register() kept a local optimum (39% of
-the pour pairs, 59% of the handover pairs) it flatters the candidate (lower d_rot, d_cp), most
-on near-symmetric views: the rim of a mug seen from above fits at any turn about its axis.
-Agreement of the rankings (Spearman; the rank the shared top-1 has in the per-candidate
-ranking): pour 0.90 and 1.6 (mean over 3 shots x 3 runs), handover 0.36 and 4.3 (0.53-0.59 on
-the benchmark's shot); the per-candidate ranking
-against itself with another seed: 0.88-0.92 (pour), 0.68-0.77 (handover); the shared one
-against itself with another seed: 0.92 (pour), 0.95 (handover). On handover the per-candidate
-ranking puts contacts on the task's part no better than chance (average precision 0.14-0.26,
-base rate 0.14-0.20), the shared one somewhat better (0.33 mean). Open3D's RANSAC is parallel
-and not repeatable from its seed, so neither ranking is bit-repeatable.
+What this reproduces of the per-candidate path: its result wherever that is the global
+alignment (register() took RANSAC's pose). Per-candidate ICP travels far from its start and
+ends in a local optimum of its own for almost every candidate, so no handful of shared
+hypotheses holds the local basins of all candidates; where register() keeps such an optimum it
+flatters the candidate (lower d_rot, d_cp), most on near-symmetric views (the rim of a mug seen
+from above fits at any turn about its axis), and the shared ranking differs from it there.
+scripts/bench_grasp_metric.py compares the two rankings (README.md gives its figures). Open3D's
+RANSAC is parallel and not repeatable from its seed, so neither ranking is bit-repeatable.
 
 Isolation (`group_by_object`): a candidate shares the isolated cloud of an earlier candidate
 when its contact lies on that cloud (within contact_tolerance), the cloud lies inside its own

@@ -95,8 +95,8 @@ class PickAndPlaceParams:
     close_max_s: float = 1.5
     close_speed: float = 0.004
     # Commanded opening while squeezing, m. The fingers' PD pushes with kp x (opening - this) / 2
-    # up to the force limit: 0 squeezed a 1.2 cm mug handle with 12 N per finger (too little
-    # to stop it swinging about the pads); -0.05 reaches the force limit on anything the jaws
+    # up to the force limit: with 0 a 1.2 cm mug handle gets 12 N per finger (too little to
+    # stop it swinging about the pads); -0.05 reaches the force limit on anything the jaws
     # hold.
     squeeze_width: float = -0.05
     # Measured opening below which the jaws hold nothing (missed / slipped), m.

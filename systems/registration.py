@@ -40,12 +40,11 @@ T_e than ICP leaves them). Holding them at the ICP estimate (which the paper's T
 from, line 7) keeps what the rule intends, that hidden and edge points are not pulled onto the
 visible part, without that pinch; the visible part still bends freely. Holding each such row
 at its current f(v_a) instead (no anchor) is not offered: the held points then drift with the
-visible part's deformation, which did better on the simulated piles and worse on the
-synthetic bags.
+visible part's deformation.
 scripts/eval_registration.py measures both rules (config "paper_y_a" is the paper's) against
 ICP and plain TPS-RPM, on synthetic bent bags and on simulated piles, with and without
-occlusion; its "done-when checks" block gives the current figures. Table I's lambda1 = 12 is
-kept: the evaluation's figures moved little with other values.
+occlusion; its "done-when checks" block gives the figures. Table I's lambda1 = 12 is used as
+it is.
 The outlier clusters (Chui and Rangarajan: at the centroids, at the initial temperature) keep
 Table I's t0 whatever the start temperature.
 
