@@ -313,7 +313,7 @@ def test_an_fem_episode_records_its_bags_surfaces_and_a_lumped_one_needs_no_samp
     assert [b.name for b in ep.replay.fem_bags] == [b.name for b in s.bags]
     red = ep.replay.fem_bags[0]
     assert red.rgba == (*s.bags[0].color, 1.0)
-    assert len(red.faces) == 80 and len(red.surface_ids) == 42  # fem_divisions 4 x 2 x 2
+    assert len(red.faces) == 80 and len(red.surface_ids) == 42  # fem_bag.divisions 4 x 2 x 2
     conn = {
         (i.get_name(), i.get_input_port(k).get_name()): (
             o.get_name(),
