@@ -36,12 +36,11 @@ from dataclasses import dataclass
 from pydrake.all import DiagramBuilder
 
 from pile_retrieval.diagrams import recording, replay
-from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.diagrams.perception_config import segmenter_setup
 from pile_retrieval.diagrams.scenario import Scenario, ScenarioError
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
 from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
-from pile_retrieval.systems.perception import Rgb2dSegmenter
 from pile_retrieval.systems.pick_and_place import PickAndPlace
 from pile_retrieval.systems.pick_motion import ControllerKinematics
 from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
@@ -74,19 +73,19 @@ class Episode:
     task_judge: object | None = None  # truth.task_grasp.TaskGraspJudge (a task), or None
     task_grasp: object | None = None  # its TaskGraspRecord at the end of the run
     # The configs the episode derived from the scenario and built its systems with
-    # (config_from_scenario, Scenario.planner_config).
-    segmenter_config: object | None = None
+    # (segmenter_setup, Scenario.planner_config).
+    segmenter_setup: object | None = None
     planner_config: object | None = None
 
 
-def _add_perception(builder, station, scenario: Scenario, seg_config):
+def _add_perception(builder, station, scenario: Scenario, seg_setup):
     """Camera ports -> Rgb2dSegmenter -> the target's estimator: TargetShapeEstimator
     (template: the target bag's size), or ObjectPoseEstimator (the target object's mesh)."""
     if not station.HasOutputPort("camera.color_image"):
         raise ScenarioError(
             f"planner {scenario.planner.name!r} needs the camera (station.render is false)"
         )
-    seg = builder.AddNamedSystem("segmenter", Rgb2dSegmenter(seg_config))
+    seg = builder.AddNamedSystem("segmenter", seg_setup.system())
     cam = scenario.camera
     if scenario.target_is_object:
         est = builder.AddSystem(
@@ -246,9 +245,9 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     )
     for port in ("body_poses", "body_spatial_velocities", "deformable_positions", "query_object"):
         builder.Connect(station.GetOutputPort(port), monitor.GetInputPort(port))
-    seg_config, planner_config = config_from_scenario(scenario), scenario.planner_config()
+    seg_setup, planner_config = segmenter_setup(scenario), scenario.planner_config()
     perception = (
-        _add_perception(builder, station, scenario, seg_config)
+        _add_perception(builder, station, scenario, seg_setup)
         if scenario.planner.name != "scripted"
         else None
     )
@@ -278,6 +277,6 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
         meshcat,
         rep,
         judge,
-        segmenter_config=seg_config,
+        segmenter_setup=seg_setup,
         planner_config=planner_config,
     )

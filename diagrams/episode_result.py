@@ -31,7 +31,7 @@ def assemble_result(
         scenario, state, ep.recorder, final, labels, sim_time, reason, trial
     )
     result["fault"] = error  # the simulation or a system failed (the reason says where)
-    result["derived_config"] = recording.derived_config(ep.segmenter_config, ep.planner_config)
+    result["derived_config"] = recording.derived_config(ep.segmenter_setup, ep.planner_config)
     result.update(task_grasp_result(scenario, ep.task_grasp))
     result["replay_bytes"] = None  # size of recording.html (with sim_time_s: bytes per minute)
     return result

@@ -1,18 +1,51 @@
-"""The segmenter's config of a Scenario (systems.segmenter_config.SegmenterConfig): the palette
-of its bags' and objects' colors, the target's color, the camera's intrinsics and the largest
-bag, on top of the scenario's `perception` field."""
+"""The segmenter of a Scenario (SegmenterSetup, systems.perception's Rgb2dSegmenter and
+segment_rgbd): its config (systems.segmenter_config.SegmenterConfig: the palette of its bags'
+and objects' colors and the largest bag, on top of the scenario's `perception` field), the
+camera it reads (the scenario's `camera` as a systems.camera.CameraModel) and the palette name
+of the target's color."""
 
 import copy
+from dataclasses import dataclass
 
 import numpy as np
 
 from pile_retrieval.models.meshes import read_mesh
+from pile_retrieval.systems.camera import CameraModel
 from pile_retrieval.systems.color_matching import target_palette_index
+from pile_retrieval.systems.perception import Rgb2dSegmenter, segment_rgbd
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
 
 
-def colors_from_scenario(scenario) -> tuple:
-    """(colors, target_color) for a Scenario: the palette of its bags' colors, one ColorSpec per
+@dataclass(frozen=True)
+class SegmenterSetup:
+    """What the segmenter of a Scenario is built with."""
+
+    # The pipeline's settings (config_from_scenario).
+    config: SegmenterConfig
+    # The camera whose images it reads: CameraInfo and depth range (CameraConfig.model).
+    camera: CameraModel
+    # Palette name of the target's color, "" without a target (target_color_from_scenario).
+    target_color: str
+
+    def system(self) -> Rgb2dSegmenter:
+        """The Rgb2dSegmenter system of this setup."""
+        return Rgb2dSegmenter(self.config, self.camera, self.target_color)
+
+    def segment(self, rgb: np.ndarray, depth: np.ndarray, X_WC) -> Segmentation:
+        """segment_rgbd of one frame of the camera with this setup."""
+        return segment_rgbd(rgb, depth, X_WC, self.config, self.camera, self.target_color)
+
+
+def segmenter_setup(scenario, **overrides) -> SegmenterSetup:
+    """The segmenter of a Scenario: config_from_scenario (overrides on top), the scenario's
+    camera and target_color_from_scenario."""
+    cfg = config_from_scenario(scenario, **overrides)
+    return SegmenterSetup(cfg, scenario.camera.model(), target_color_from_scenario(scenario, cfg))
+
+
+def colors_from_scenario(scenario) -> list:
+    """The palette of a Scenario: the palette of its bags' colors, one ColorSpec per
     distinct color named by the first bag (in scenario order) that has it (the target's color
     by the target's name), then one per household object (its spec's color, its model's
     largest extent). How many bags share a color is not part of it: a robot knows the colors
@@ -40,7 +73,7 @@ def colors_from_scenario(scenario) -> tuple:
                 object_extent=float(extent),
             )
         )
-    return colors, (scenario.target if scenario.target else "")
+    return colors
 
 
 def object_extent(spec) -> float:
@@ -52,28 +85,30 @@ def object_extent(spec) -> float:
 
 def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     """The segmenter's config of a Scenario: its `perception` field, with the palette of the
-    bags' colors (unless the scenario gives one), the target's color, the camera's
-    intrinsics, and bag_max_size / bag_max_thickness raised, where a bag of the scenario is
-    larger, to fit it (a region of a bag the pile may hold is not split as two bags);
-    overrides (field=value) on top."""
+    bags' colors (unless the scenario gives one) and bag_max_size / bag_max_thickness raised,
+    where a bag of the scenario is larger, to fit it (a region of a bag the pile may hold is
+    not split as two bags); overrides (field=value) on top."""
     cfg = copy.deepcopy(scenario.perception)
     length, width, thickness = scenario.largest_bag()
     cfg.bag_max_size = [max(cfg.bag_max_size[0], length), max(cfg.bag_max_size[1], width)]
     if cfg.bag_max_thickness > 0:  # 0: the size test is off
         cfg.bag_max_thickness = max(cfg.bag_max_thickness, thickness)
-    colors, target = colors_from_scenario(scenario)
     if not cfg.colors:
-        cfg.colors, cfg.target_color = colors, target
-    elif target:  # a palette given: the target's color is the entry the segmenter takes for it
-        palette = [c.rgb for c in cfg.colors]
-        cfg.target_color = cfg.colors[
-            target_palette_index(palette, scenario.item_color(target))
-        ].name
-    cam = scenario.camera
-    cfg.width, cfg.height, cfg.fov_y_deg = cam.width, cam.height, cam.fov_y_deg
-    cfg.depth_range = list(cam.depth_range)
+        cfg.colors = colors_from_scenario(scenario)
     for k, v in overrides.items():
         if not hasattr(cfg, k):
             raise ValueError(f"SegmenterConfig has no field '{k}'")
         setattr(cfg, k, v)
     return cfg
+
+
+def target_color_from_scenario(scenario, cfg: SegmenterConfig) -> str:
+    """The palette name (in cfg.colors, config_from_scenario's) of the target's color, "" without
+    a target: the target's own name in the palette of the scenario's colors, the entry the
+    segmenter takes for it (target_palette_index) in a palette the scenario gives."""
+    if not scenario.target:
+        return ""
+    if not scenario.perception.colors:
+        return scenario.target
+    palette = [c.rgb for c in cfg.colors]
+    return cfg.colors[target_palette_index(palette, scenario.item_color(scenario.target))].name

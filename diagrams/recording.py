@@ -367,15 +367,16 @@ def episode_result(
 
 def derived_config(seg, planner) -> dict:
     """episode.json's "derived_config": what the systems ran with beyond `config`, the values
-    the episode derives from the pile. seg: the SegmenterConfig (config_from_scenario: the
-    palette and the largest bag); planner: the PlannerConfig (Scenario.planner_config: how
-    deep the pads may reach)."""
+    the episode derives from the pile. seg: the diagrams.perception_config.SegmenterSetup
+    (its config: the palette and the largest bag; the target's color); planner: the
+    PlannerConfig (Scenario.planner_config: how deep the pads may reach)."""
+    cfg = seg.config
     return {
         "perception": {
-            "colors": [c.name for c in seg.colors],
+            "colors": [c.name for c in cfg.colors],
             "target_color": seg.target_color,
-            "bag_max_size": [round(float(v), 4) for v in seg.bag_max_size],
-            "bag_max_thickness": round(float(seg.bag_max_thickness), 4),
+            "bag_max_size": [round(float(v), 4) for v in cfg.bag_max_size],
+            "bag_max_thickness": round(float(cfg.bag_max_thickness), 4),
         },
         "planner": {"grasp": {"max_pad_depth": round(float(planner.grasp.max_pad_depth), 4)}},
     }

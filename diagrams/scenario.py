@@ -24,10 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from pydrake.systems.sensors import CameraInfo
 
 from pile_retrieval.diagrams.station import StationConfig
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
+from pile_retrieval.systems.camera import CameraModel
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams
 from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.registration_config import RegistrationConfig
@@ -43,13 +45,14 @@ class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the file and the field."""
 
 
-# SegmenterConfig fields that the episode fills from the scenario's camera and target.
-DERIVED_PERCEPTION_FIELDS = {
-    "width": "camera.width",
-    "height": "camera.height",
-    "fov_y_deg": "camera.fov_y_deg",
-    "depth_range": "camera.depth_range",
-    "target_color": "target",
+# Fields a scenario sets in another place: the path a file may give -> the field that holds it.
+SET_ELSEWHERE = {
+    "perception.width": "camera.width",
+    "perception.height": "camera.height",
+    "perception.fov_y_deg": "camera.fov_y_deg",
+    "perception.depth_range": "camera.depth_range",
+    "perception.target_color": "target",
+    "registration.adj_region_dist_th": "perception.adj_region_dist_th",
 }
 
 
@@ -66,6 +69,15 @@ class CameraConfig:
     fov_y_deg: float = 45.0
     # Depth range the sensor reports, metres; outside it the depth image holds 0 / inf.
     depth_range: list[float] = field(default_factory=lambda: [0.10, 3.0])
+
+    def info(self) -> CameraInfo:
+        """The intrinsics as Drake's CameraInfo (width, height, fov_y in radians)."""
+        return CameraInfo(self.width, self.height, np.radians(self.fov_y_deg))
+
+    def model(self) -> CameraModel:
+        """The camera as perception reads its images: the intrinsics and the depth range."""
+        lo, hi = self.depth_range
+        return CameraModel(self.info(), (lo, hi))
 
 
 @dataclass
@@ -279,6 +291,10 @@ def check_raw(value, tp, where: str) -> None:
         names = [f.name for f in dataclasses.fields(tp)]
         for key, sub in value.items():
             path = f"{where}.{key}" if where else str(key)
+            if path in SET_ELSEWHERE:
+                raise ScenarioError(
+                    f"field '{path}' is set as '{SET_ELSEWHERE[path]}'; set it there"
+                )
             if key not in names:
                 raise ScenarioError(f"unknown field '{path}'; allowed fields: {', '.join(names)}")
             check_raw(sub, hints[key], path)
@@ -403,12 +419,8 @@ def resolve_object_paths(raw: dict, filename: str) -> dict:
 
 
 def scenario_to_dict(s: Scenario) -> dict:
-    """The resolved scenario as plain data (JSON / YAML ready); scenario_from_raw reads it back.
-    The perception fields filled from the camera and the target are left out."""
-    out = dataclasses.asdict(s)
-    for key in DERIVED_PERCEPTION_FIELDS:
-        out["perception"].pop(key)
-    return out
+    """The resolved scenario as plain data (JSON / YAML ready); scenario_from_raw reads it back."""
+    return dataclasses.asdict(s)
 
 
 def scenario_yaml(s: Scenario) -> str:

@@ -20,7 +20,6 @@ import numpy as np
 
 from pile_retrieval.diagrams import scenario_geometry as geom
 from pile_retrieval.diagrams.scenario import (
-    DERIVED_PERCEPTION_FIELDS,
     BagSpec,
     CameraConfig,
     ObjectPlacement,
@@ -80,10 +79,9 @@ MAX_BAG_MASS = 10.0
 MAX_XY_STD = 0.05
 
 
-def validate_scenario(s: Scenario, raw: dict | None = None) -> list:
+def validate_scenario(s: Scenario) -> list:
     """Checks meaning (not syntax); raises ScenarioError naming the field; returns warnings
-    (one line each). `raw`: the mapping the scenario was loaded from, to tell set fields from
-    defaults."""
+    (one line each)."""
     if s.bag_model not in BAG_MODELS:
         raise ScenarioError(
             f"field 'bag_model' is {s.bag_model!r}; allowed values: {', '.join(BAG_MODELS)}"
@@ -123,7 +121,7 @@ def validate_scenario(s: Scenario, raw: dict | None = None) -> list:
     _check_object_spawn(s)
     _check_place_drop(s)
     _check_planner(s)
-    _check_system_configs(s, raw or {})
+    _check_system_configs(s)
     _check_station_limits(s.station)
     _check_target_color(s)
     return _check_widths(s)
@@ -427,11 +425,8 @@ def _check_target_color(s: Scenario) -> None:
             )
 
 
-def _check_system_configs(s: Scenario, raw: dict) -> None:
+def _check_system_configs(s: Scenario) -> None:
     """Each system config's own check, with its path in the Scenario."""
-    for key, where in DERIVED_PERCEPTION_FIELDS.items():
-        if key in (raw.get("perception") or {}):
-            raise ScenarioError(f"field 'perception.{key}' is set from '{where}'; set it there")
     checks = (
         ("station", lambda: check_station_config(s.station)),
         ("perception", lambda: check_segmenter_config(s.perception)),

@@ -33,7 +33,7 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
         raw = resolve_object_paths(raw, filename)
         data = yaml.safe_dump(promote_ints(raw, Scenario), sort_keys=False)
         scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
-        for message in validate_scenario(scenario, raw):
+        for message in validate_scenario(scenario):
             LOG.warning(f"warning: {filename}: {message}")
     except ScenarioError as e:
         raise ScenarioError(f"{filename}: {e}") from None

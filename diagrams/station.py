@@ -60,7 +60,7 @@ from pydrake.systems.primitives import (
     MatrixGain,
     StateInterpolatorWithDiscreteDerivative,
 )
-from pydrake.systems.sensors import CameraInfo, RgbdSensor
+from pydrake.systems.sensors import RgbdSensor
 
 from pile_retrieval.models import robot
 from pile_retrieval.models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
@@ -411,7 +411,7 @@ def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool):
     d_min, d_max = (float(v) for v in cam.depth_range)
     core = RenderCameraCore(
         renderer,
-        CameraInfo(cam.width, cam.height, np.radians(cam.fov_y_deg)),
+        cam.info(),
         ClippingRange(min(0.05, 0.5 * d_min), 1.2 * d_max),
         RigidTransform(),
     )

@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.diagrams.perception_config import SegmenterSetup, segmenter_setup
 from pile_retrieval.evaluation.report import ratio_ci
 from pile_retrieval.systems.camera import intrinsics, project
-from pile_retrieval.systems.perception import Rgb2dSegmenter, segment_rgbd
 from pile_retrieval.truth import relations, scoring
 from pile_retrieval.truth.bag_state import bag_states, box_corners, layouts_of
 
@@ -101,7 +100,7 @@ def _station_with_segmenter(scenario):
     h = MakeStation(scenario)
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", h.diagram)
-    segmenter = builder.AddNamedSystem("segmenter", Rgb2dSegmenter(config_from_scenario(scenario)))
+    segmenter = builder.AddNamedSystem("segmenter", segmenter_setup(scenario).system())
     for port in ("color_image", "depth_image", "X_WC"):
         builder.Connect(station.GetOutputPort(f"camera.{port}"), segmenter.GetInputPort(port))
     builder.ExportOutput(segmenter.GetOutputPort("segmentation"), "segmentation")
@@ -200,7 +199,7 @@ def on_top_by_min_area(frame: Frame, scenario, cfg) -> dict:
     return out
 
 
-def timed_ms(frame: Frame, cfg, repeats: int = TIMING_REPEATS) -> tuple:
+def timed_ms(frame: Frame, setup: SegmenterSetup, repeats: int = TIMING_REPEATS) -> tuple:
     """(wall, cpu) milliseconds of segmentation + on-top graph: the fastest of the system's own
     evaluation and repeats - 1 more runs on the same frame (as timeit does: the slower runs
     measure the other jobs sharing the machine), and the median CPU time of this process over
@@ -209,7 +208,7 @@ def timed_ms(frame: Frame, cfg, repeats: int = TIMING_REPEATS) -> tuple:
     cpu = []
     for _ in range(repeats - 1):
         c0 = time.process_time()
-        wall.append(segment_rgbd(frame.color, frame.depth, frame.X_WC, cfg).elapsed_ms)
+        wall.append(setup.segment(frame.color, frame.depth, frame.X_WC).elapsed_ms)
         cpu.append(1e3 * (time.process_time() - c0))
     return min(wall), (statistics.median(cpu) if cpu else frame.seg.elapsed_ms)
 
@@ -274,10 +273,11 @@ def frame_row(
 def evaluate_frame(scenario, name: str, trial: int, settle_time=None) -> tuple:
     """(row, frame, score) of one scenario (already perturbed for `trial`)."""
     frame = render_frame(scenario, settle_time)
-    cfg = config_from_scenario(scenario)
+    setup = segmenter_setup(scenario)
+    cfg = setup.config
     s = score(frame, scenario, cfg)
     row = frame_row(
-        name, trial, frame, s, timed_ms(frame, cfg), on_top_by_min_area(frame, scenario, cfg)
+        name, trial, frame, s, timed_ms(frame, setup), on_top_by_min_area(frame, scenario, cfg)
     )
     return row, frame, s
 

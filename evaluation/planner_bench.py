@@ -163,9 +163,8 @@ def real_frame_stages(stage: Stages, scenario, config: PlannerConfig, bank: Gras
     scenario; returns a line to print."""
     from pydrake.systems.analysis import Simulator
 
-    from pile_retrieval.diagrams.perception_config import config_from_scenario
+    from pile_retrieval.diagrams.perception_config import segmenter_setup
     from pile_retrieval.diagrams.station import MakeStation, settle
-    from pile_retrieval.systems.perception import segment_rgbd
 
     c = scenario.station
     handles = MakeStation(scenario)
@@ -178,7 +177,7 @@ def real_frame_stages(stage: Stages, scenario, config: PlannerConfig, bank: Gras
     color_port = diagram.GetOutputPort("camera.color_image")
     depth_port = diagram.GetOutputPort("camera.depth_image")
     X_WC = diagram.GetOutputPort("camera.X_WC").Eval(context)
-    seg_config = config_from_scenario(scenario)
+    segmenter = segmenter_setup(scenario)
     template = template_from_size(scenario.target_bag.size)
 
     def render():
@@ -190,7 +189,7 @@ def real_frame_stages(stage: Stages, scenario, config: PlannerConfig, bank: Gras
         )
 
     def perceive(images):
-        return segment_rgbd(images[0], images[1], X_WC, seg_config)
+        return segmenter.segment(images[0], images[1], X_WC)
 
     def plan(seg):
         te = estimate_from_segmentation(template, seg, grid=GRID)

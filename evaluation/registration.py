@@ -323,9 +323,8 @@ def simulator_case(n_over: int, seed: int) -> tuple:
     fraction of the target's pixels)."""
     from pydrake.systems.analysis import Simulator
 
-    from pile_retrieval.diagrams.perception_config import config_from_scenario
+    from pile_retrieval.diagrams.perception_config import segmenter_setup
     from pile_retrieval.diagrams.station import MakeStation, settle
-    from pile_retrieval.systems.perception import segment_rgbd
 
     sc = pile_scenario(n_over, seed)
     h = MakeStation(sc)
@@ -338,7 +337,7 @@ def simulator_case(n_over: int, seed: int) -> tuple:
     settle(sim, sc.station.settle_time)
     X_WC = d.GetOutputPort("camera.X_WC").Eval(ctx)
     rgb, depth, label = _camera_frame(d, ctx)
-    seg = segment_rgbd(rgb, depth, X_WC, config_from_scenario(sc))
+    seg = segmenter_setup(sc).segment(rgb, depth, X_WC)
     n_vis = int((label == h.bag_labels[sc.target]).sum())
     true_pts = _target_alone(h, ctx, X_WC)
     occ = 1.0 - n_vis / max(len(true_pts), 1)

@@ -1,4 +1,5 @@
-"""The pinhole camera model, once for the whole house: intrinsics of Drake's CameraInfo, poses
+"""The pinhole camera model, once for the whole house: intrinsics of Drake's CameraInfo, the
+RGB-D camera a perception system reads (CameraModel: CameraInfo and depth range), poses
 (look-at, as 4x4 matrices), projection of points in W to pixels, back-projection of a depth
 image to points (thesis 001, Eq. 2.2), and the table plane's part in view.
 
@@ -7,9 +8,11 @@ Pixel (u, v) = (column, row), pixel centres at integer coordinates.
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.sensors import CameraInfo
 
 
 def intrinsics(width: int, height: int, fov_y_deg: float) -> tuple:
@@ -17,6 +20,30 @@ def intrinsics(width: int, height: int, fov_y_deg: float) -> tuple:
     point at the image centre (pixel centres at integer coordinates)."""
     fy = 0.5 * height / math.tan(0.5 * math.radians(fov_y_deg))
     return fy, fy, 0.5 * width - 0.5, 0.5 * height - 0.5
+
+
+def info_intrinsics(info: CameraInfo) -> tuple:
+    """(fx, fy, cx, cy) of a CameraInfo."""
+    return info.focal_x(), info.focal_y(), info.center_x(), info.center_y()
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """The RGB-D camera as a perception system reads its images."""
+
+    # Image size (pixels), focal lengths and principal point: Drake's CameraInfo.
+    info: CameraInfo
+    # (near, far) depth the sensor reports validly, metres; outside it (and 0, NaN, inf) a
+    # pixel has no point.
+    depth_range: tuple[float, float] = (0.10, 3.0)
+
+    @property
+    def width(self) -> int:
+        return self.info.width()
+
+    @property
+    def height(self) -> int:
+        return self.info.height()
 
 
 def as_matrix(X) -> np.ndarray:
@@ -110,12 +137,11 @@ def depth_to_points(
     return p, np.stack([rows, cols], axis=1)
 
 
-def view_polygon_xy(
-    X_WC, width: int, height: int, fov_y_deg: float, z: float = 0.0
-) -> np.ndarray | None:
+def view_polygon_xy(X_WC, info: CameraInfo, z: float = 0.0) -> np.ndarray | None:
     """(4, 2) xy where the rays through the image's corner pixels meet the plane at height z
     (W), in order around the image; None when a corner's ray does not reach the plane."""
-    fx, fy, cx, cy = intrinsics(width, height, fov_y_deg)
+    fx, fy, cx, cy = info_intrinsics(info)
+    width, height = info.width(), info.height()
     X = as_matrix(X_WC)
     corners = np.array(
         [[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5], [-0.5, height - 0.5]]

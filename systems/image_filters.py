@@ -11,7 +11,6 @@ import cv2
 import numpy as np
 
 from pile_retrieval.systems.camera import as_matrix
-from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
 
 def felzenszwalb(
@@ -33,13 +32,14 @@ def felzenszwalb(
     return labels.astype(np.int32)
 
 
-def workspace_depth_band(X_WC, cfg: SegmenterConfig) -> tuple:
-    """(near, far) depth of the workspace slab z in cfg.workspace_z seen along the optical axis."""
+def workspace_depth_band(X_WC, workspace_z, depth_range) -> tuple:
+    """(near, far) depth of the workspace slab z in workspace_z (W, metres) seen along the
+    optical axis, near no closer than the camera's depth_range allows."""
     X = as_matrix(X_WC)
     cam_z = X[2, 3]
     cos_tilt = max(-X[2, 2], 0.3)  # optical axis (C's +z) against W's -z
-    near = max((cam_z - cfg.workspace_z[1]) / cos_tilt, cfg.depth_range[0])
-    far = (cam_z - cfg.workspace_z[0]) / cos_tilt
+    near = max((cam_z - workspace_z[1]) / cos_tilt, depth_range[0])
+    far = (cam_z - workspace_z[0]) / cos_tilt
     return near, max(far, near + 1e-3)
 
 

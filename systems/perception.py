@@ -1,5 +1,6 @@
 """The RGB2D segmenter (paper 000, Section V and Algorithm 2): the pipeline of one frame
-(segment_rgbd) and the Rgb2dSegmenter system; its config is systems.segmenter_config.
+(segment_rgbd) and the Rgb2dSegmenter system; its config is systems.segmenter_config, the
+camera it reads a systems.camera.CameraModel (Drake's CameraInfo and the depth range).
 
 Frames: W world, C camera (Drake's convention: +z along the optical axis, +x right, +y down).
 
@@ -37,9 +38,10 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from pile_retrieval.systems.camera import (
+    CameraModel,
     as_matrix,
     depth_to_points,
-    intrinsics,
+    info_intrinsics,
     valid_depth_mask,
     view_polygon_xy,
 )
@@ -65,13 +67,17 @@ from pile_retrieval.systems.region_refinement import (
     widest_bag_region,
 )
 from pile_retrieval.systems.segmentation_types import FrameCloud, Region, Segmentation
-from pile_retrieval.systems.segmenter_config import SegmenterConfig, check_segmenter_config
+from pile_retrieval.systems.segmenter_config import (
+    SegmenterConfig,
+    check_segmenter_config,
+    check_target_color,
+)
 
 # ---------------------------------------------------------------------------------------------
 # The whole frame.
 
 
-def _check_images(rgb: np.ndarray, depth: np.ndarray, cfg: SegmenterConfig) -> None:
+def _check_images(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel) -> None:
     if rgb.ndim != 3 or rgb.shape[2] not in (3, 4):
         raise ValueError(f"color image must be (H, W, 3) or (H, W, 4), got shape {rgb.shape}")
     if rgb.shape[:2] != depth.shape[:2]:
@@ -79,10 +85,10 @@ def _check_images(rgb: np.ndarray, depth: np.ndarray, cfg: SegmenterConfig) -> N
             f"color image {rgb.shape[1]}x{rgb.shape[0]} and depth image "
             f"{depth.shape[1]}x{depth.shape[0]} differ in size"
         )
-    if (rgb.shape[1], rgb.shape[0]) != (cfg.width, cfg.height):
+    if (rgb.shape[1], rgb.shape[0]) != (camera.width, camera.height):
         raise ValueError(
             f"images are {rgb.shape[1]}x{rgb.shape[0]} but the segmenter is "
-            f"configured for {cfg.width}x{cfg.height} (SegmenterConfig.width/height)"
+            f"configured for {camera.width}x{camera.height} (the camera's CameraInfo)"
         )
 
 
@@ -95,11 +101,12 @@ def _as_images(rgb: np.ndarray, depth: np.ndarray) -> tuple:
     return rgb, depth
 
 
-def back_project(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> FrameCloud:
-    """Step 1: the valid depth pixels as points in W, and the per-pixel lookups."""
+def back_project(rgb: np.ndarray, depth: np.ndarray, X_WC, camera: CameraModel) -> FrameCloud:
+    """Step 1: the valid depth pixels as points in W, and the per-pixel lookups (images of the
+    camera's size)."""
     h, w = depth.shape
-    fx, fy, cx, cy = intrinsics(w, h, cfg.fov_y_deg)
-    points, pixels = depth_to_points(depth, fx, fy, cx, cy, X_WC, cfg.depth_range)
+    fx, fy, cx, cy = info_intrinsics(camera.info)
+    points, pixels = depth_to_points(depth, fx, fy, cx, cy, X_WC, camera.depth_range)
     flat = pixels[:, 0] * w + pixels[:, 1]
     point_index = np.full(h * w, -1, np.int64)
     point_index[flat] = np.arange(len(points))
@@ -175,16 +182,17 @@ def refine_by_depth(
     depth: np.ndarray,
     z: np.ndarray,
     valid: np.ndarray,
-    X_WC,
+    depth_band: tuple,
     fx: float,
     cfg: SegmenterConfig,
 ) -> tuple:
-    """Step 4: the foreground of each color split across the LoG edges of the band-passed
-    depth, fragments merged or dropped (split_and_merge); steep pixels above the table (side
-    faces) stay out of the split and then join the region they hang from, whatever color the
-    shading gave them (a side face turned away from the light renders dark or black and matches
-    no color). Returns (region image (H, W) int32, -1 background; palette index per region)."""
-    near, far = workspace_depth_band(X_WC, cfg)
+    """Step 4: the foreground of each color split across the LoG edges of the depth band-passed
+    to depth_band, the workspace's (near, far) depth (workspace_depth_band), fragments merged or
+    dropped (split_and_merge); steep pixels above the table (side faces) stay out of the split
+    and then join the region they hang from, whatever color the shading gave them (a side face
+    turned away from the light renders dark or black and matches no color). Returns (region
+    image (H, W) int32, -1 background; palette index per region)."""
+    near, far = depth_band
     band = band_pass_depth(depth, near, far, valid)
     edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
     side = (
@@ -322,60 +330,70 @@ def regions_and_graph(
     return regions, region_image, on_top, adjacent, compared
 
 
-def target_region(regions: list, cfg: SegmenterConfig) -> int | None:
+def target_region(regions: list, target_color: str) -> int | None:
     """Index of the target: the largest-area region of the target's color (ties to the lower
-    index); None without a target color or without such a region."""
-    cands = [r for r in regions if cfg.target_color and r.color_name == cfg.target_color]
+    index); None without a target color ("") or without such a region."""
+    cands = [r for r in regions if target_color and r.color_name == target_color]
     if not cands:
         return None
     return max(cands, key=lambda r: (r.area, -r.id)).id
 
 
-def segment_rgbd(rgb: np.ndarray, depth: np.ndarray, X_WC, cfg: SegmenterConfig) -> Segmentation:
+def segment_rgbd(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    X_WC,
+    cfg: SegmenterConfig,
+    camera: CameraModel,
+    target_color: str = "",
+) -> Segmentation:
     """RGB2D segmentation and on-top graph of one frame (the steps of the module docstring).
 
-    rgb: (H, W, 3|4) uint8; depth: (H, W[, 1]) float metres; X_WC: pose of the camera in W.
-    Empty images give an empty Segmentation; images of another size than the config's raise
+    rgb: (H, W, 3|4) uint8; depth: (H, W[, 1]) float metres; X_WC: pose of the camera in W;
+    camera: the intrinsics and depth range of the images; target_color: the palette name of
+    the target's color ("": no target).
+    Empty images give an empty Segmentation; images of another size than the camera's raise
     ValueError."""
     t0 = time.perf_counter()
     rgb, depth = _as_images(rgb, depth)
     if rgb.size == 0 or depth.size == 0:
         return Segmentation(region_image=np.full(depth.shape[:2], -1, np.int32))
-    _check_images(rgb, depth, cfg)
+    _check_images(rgb, depth, camera)
     rgb = np.ascontiguousarray(rgb[:, :, :3]).astype(np.uint8)
-    valid = valid_depth_mask(depth, cfg.depth_range)
+    valid = valid_depth_mask(depth, camera.depth_range)
     empty = Segmentation(region_image=np.full(depth.shape, -1, np.int32))
     roi = None
     if valid.any() and cfg.colors:
-        cloud = back_project(rgb, depth, X_WC, cfg)
+        cloud = back_project(rgb, depth, X_WC, camera)
         roi = region_of_interest(cloud.z, cfg)
     if roi is None:
         empty.elapsed_ms = 1e3 * (time.perf_counter() - t0)
         return empty
     rgb_roi = np.ascontiguousarray(rgb[roi])
     depth_roi = np.ascontiguousarray(depth[roi])
+    depth_band = workspace_depth_band(X_WC, cfg.workspace_z, camera.depth_range)
     color_label = classify_segments(rgb_roi, cloud.z[roi], valid[roi], cfg)
     roi_regions, region_color = refine_by_depth(
-        color_label, depth_roi, cloud.z[roi], valid[roi], X_WC, cloud.fx, cfg
+        color_label, depth_roi, cloud.z[roi], valid[roi], depth_band, cloud.fx, cfg
     )
     region_image = np.full(depth.shape, -1, np.int32)
     region_image[roi] = roi_regions
     region_image, region_color = split_oversized(
-        region_image, region_color, cloud, depth, X_WC, cfg
+        region_image, region_color, cloud, depth, valid, depth_band, cfg
     )
     regions, region_image, on_top, adjacent, compared = regions_and_graph(
         region_image, region_color, cloud, cfg
     )
-    h, w = depth.shape
     return Segmentation(
         regions=regions,
-        target_index=target_region(regions, cfg),
+        target_index=target_region(regions, target_color),
         on_top=on_top,
         region_image=region_image,
         compared_points=compared,
         adjacent=adjacent,
-        view_xy=view_polygon_xy(X_WC, w, h, cfg.fov_y_deg),
+        view_xy=view_polygon_xy(X_WC, camera.info),
         camera_position=as_matrix(X_WC)[:3, 3].copy(),
+        adj_region_dist_th=cfg.adj_region_dist_th,
         elapsed_ms=1e3 * (time.perf_counter() - t0),
     )
 
@@ -390,20 +408,26 @@ class Rgb2dSegmenter(LeafSystem):
     Input ports: "color_image" (ImageRgba8U), "depth_image" (ImageDepth32F, metres),
     "X_WC" (abstract RigidTransform, pose of the camera C in the world W).
     Output port: "segmentation" (abstract Segmentation). The output is computed only when a
-    consumer evaluates it (no periodic update) and is cached until an input changes."""
+    consumer evaluates it (no periodic update) and is cached until an input changes.
 
-    def __init__(self, config: SegmenterConfig):
+    Constructor: the config, the camera whose images arrive (CameraModel: CameraInfo and depth
+    range) and the palette name of the target's color ("": no target)."""
+
+    def __init__(self, config: SegmenterConfig, camera: CameraModel, target_color: str = ""):
         super().__init__()
         check_segmenter_config(config)
+        check_target_color(config, target_color)
         self.set_name("segmenter")
         self._config = config
+        self._camera = camera
+        self._target_color = target_color
         self._color_port = self.DeclareAbstractInputPort(
             name="color_image",
-            model_value=AbstractValue.Make(ImageRgba8U(config.width, config.height)),
+            model_value=AbstractValue.Make(ImageRgba8U(camera.width, camera.height)),
         )
         self._depth_port = self.DeclareAbstractInputPort(
             name="depth_image",
-            model_value=AbstractValue.Make(ImageDepth32F(config.width, config.height)),
+            model_value=AbstractValue.Make(ImageDepth32F(camera.width, camera.height)),
         )
         self._X_WC_port = self.DeclareAbstractInputPort(
             name="X_WC", model_value=AbstractValue.Make(RigidTransform())
@@ -419,8 +443,24 @@ class Rgb2dSegmenter(LeafSystem):
     def config(self) -> SegmenterConfig:
         return self._config
 
+    @property
+    def camera(self) -> CameraModel:
+        return self._camera
+
+    @property
+    def target_color(self) -> str:
+        return self._target_color
+
     def _calc(self, context, output):
         color = cast(ImageRgba8U, self._color_port.Eval(context)).data
         depth = cast(ImageDepth32F, self._depth_port.Eval(context)).data
         X_WC = self._X_WC_port.Eval(context)
-        output.set_value(segment_rgbd(color, depth, X_WC, self._config))  # type: ignore[arg-type]
+        seg = segment_rgbd(
+            color,  # type: ignore[arg-type]
+            depth,  # type: ignore[arg-type]
+            X_WC,
+            self._config,
+            self._camera,
+            self._target_color,
+        )
+        output.set_value(seg)

@@ -12,12 +12,10 @@ import math
 import cv2
 import numpy as np
 
-from pile_retrieval.systems.camera import valid_depth_mask
 from pile_retrieval.systems.image_filters import (
     band_pass_depth,
     depth_edges,
     nearest_seed,
-    workspace_depth_band,
 )
 from pile_retrieval.systems.segmentation_types import FrameCloud
 from pile_retrieval.systems.segmenter_config import SegmenterConfig
@@ -234,7 +232,8 @@ def split_oversized(
     region_color: np.ndarray,
     cloud: FrameCloud,
     depth: np.ndarray,
-    X_WC,
+    valid: np.ndarray,
+    depth_band: tuple,
     cfg: SegmenterConfig,
 ) -> tuple:
     """Regions longer or wider in the table plane than one bag can be (longest_bag_region,
@@ -243,7 +242,8 @@ def split_oversized(
     components of min_region_pixels, each wider than a side face (side_max_px), wins, and
     every pixel of the region joins the nearest component; without such edges, at the necks
     of the region's outline (neck_seeds, up to half the widest bag's width deep). Regions of a
-    rigid object's color are left whole (its extent is its own).
+    rigid object's color are left whole (its extent is its own). valid: the pixels with valid
+    depth; depth_band: the workspace's (near, far) depth (image_filters.workspace_depth_band).
     Returns (region image, palette index per region), the new regions numbered after the old
     ones."""
     limit, wide = longest_bag_region(cfg), widest_bag_region(cfg)
@@ -254,8 +254,7 @@ def split_oversized(
     lab = region_image.ravel()[cloud.pixels[:, 0] * w + cloud.pixels[:, 1]]
     order = np.argsort(lab, kind="stable")
     cuts = np.searchsorted(lab[order], np.arange(n + 1))
-    near, far = workspace_depth_band(X_WC, cfg)
-    valid = valid_depth_mask(depth, cfg.depth_range)
+    near, far = depth_band
     out = region_image.copy()
     colors = list(region_color)
     next_id = n

@@ -77,6 +77,7 @@ from pile_retrieval.systems.registration_config import (
 from pile_retrieval.systems.registration_error import RegistrationError
 from pile_retrieval.systems.rigid_xy import rigid_register_xy
 from pile_retrieval.systems.segmentation_types import Region, Segmentation, on_image_edge
+from pile_retrieval.systems.segmenter_config import ADJ_REGION_DIST_TH
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.templates import Template, outline_from_points_xy, template_from_size
 
@@ -211,15 +212,16 @@ def _occluding_points(others: list, above: list | None, cfg: RegistrationConfig)
     return direct_pts, occ_pts
 
 
-def _fixed_set(bnd_xy: np.ndarray, direct_pts: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
-    """Line 2: the boundary points of r farther than ADJREGIONDISTTH (in xy) from every directly
-    occluding point. Next to an occluder r's boundary is where the occluder ends, not where the
-    target does, so those points are no evidence of the target's outline."""
+def _fixed_set(bnd_xy: np.ndarray, direct_pts: np.ndarray, adj_region_dist_th: float) -> np.ndarray:
+    """Line 2: the boundary points of r farther than ADJREGIONDISTTH (adj_region_dist_th, in
+    xy) from every directly occluding point. Next to an occluder r's boundary is where the
+    occluder ends, not where the target does, so those points are no evidence of the target's
+    outline."""
     if not len(direct_pts):
         return bnd_xy
     from scipy.spatial import cKDTree
 
-    dist, _ = cKDTree(direct_pts[:, :2]).query(bnd_xy, distance_upper_bound=cfg.adj_region_dist_th)
+    dist, _ = cKDTree(direct_pts[:, :2]).query(bnd_xy, distance_upper_bound=adj_region_dist_th)
     return bnd_xy[~np.isfinite(dist)]
 
 
@@ -249,12 +251,14 @@ def register_target(
     method: str = "auto",
     grid: TableGrid | None = None,
     view_xy: np.ndarray | None = None,
+    adj_region_dist_th: float = ADJ_REGION_DIST_TH,
 ) -> TargetEstimate:
     """Algorithm 3: T_e for the target region r given the other regions (the occluding point
     set {R} - {r}) and the indices into `others` of those lying on top of r (None: unknown,
     all others count as directly occluding); view_xy (Segmentation.view_at the target's
     height) is the part in view: the template may go on beyond it where r is cut by the
-    image's edge.
+    image's edge; adj_region_dist_th is the segmenter's ADJREGIONDISTTH
+    (Segmentation.adj_region_dist_th), the fixed set's distance to an occluder (line 2).
 
     method: "auto" (the paper: ICP if fewer than TPSMINPOINTSTH filtered boundary points
     remain, else ICP-initialised modified TPS-RPM), "icp" (rigid only), "tps_rpm" (plain
@@ -275,7 +279,7 @@ def register_target(
         else []
     )
     direct_pts, occ_pts = _occluding_points(others, on_top, cfg)
-    fixed = _fixed_set(bnd_xy, direct_pts, cfg)  # line 2
+    fixed = _fixed_set(bnd_xy, direct_pts, adj_region_dist_th)  # line 2
     # Lines 4 and 7: the rigid stage (RANSAC + ICP), which both branches need: ICP's answer, or
     # TPS-RPM's start. On the filtered boundary when there is enough of it.
     icp_src = fixed if len(fixed) >= cfg.tps_min_points_th else bnd_xy
@@ -309,7 +313,8 @@ def estimate_from_segmentation(
     grid: TableGrid | None = None,
 ) -> TargetEstimate:
     """register_target on a Segmentation: r = regions[target_index], the others are all the
-    other regions; on_top[target_index] (when present) names the directly occluding ones."""
+    other regions; on_top[target_index] (when present) names the directly occluding ones, and
+    ADJREGIONDISTTH is the segmentation's."""
     if seg is None or seg.target_index is None:
         return _no_estimate("no estimate: the target is not segmented", grid)
     t = seg.target_index
@@ -324,7 +329,9 @@ def estimate_from_segmentation(
         on_top = [remap[k] for k in seg.on_top[t] if k in remap]
     pts = _finite_rows(seg.regions[t].points)
     view = seg.view_at(float(np.median(pts[:, 2]))) if pts.ndim == 2 and len(pts) else None
-    return register_target(template, seg.regions[t], others, on_top, cfg, method, grid, view)
+    return register_target(
+        template, seg.regions[t], others, on_top, cfg, method, grid, view, seg.adj_region_dist_th
+    )
 
 
 # ---------------------------------------------------------------------------------------------

@@ -12,7 +12,6 @@ from pile_retrieval.systems.rigid_registration import (
     RigidRegistrationParams,
     check_rigid_registration_params,
 )
-from pile_retrieval.systems.segmenter_config import ADJ_REGION_DIST_TH
 
 # Table I's initial temperature (m^2), selectable as RegistrationConfig(t0=TABLE_I_T0).
 TABLE_I_T0 = 0.001
@@ -24,9 +23,6 @@ class RegistrationConfig:
     """Parameters of Algorithm 3. Defaults are the paper's Table I where it gives one; lengths
     in metres, temperatures in square metres (T is the variance of the softassign Gaussian)."""
 
-    # ADJREGIONDISTTH (Table I), m: boundary points of r closer than this in xy to a directly
-    # occluding region are dropped from the fixed set (Alg. 3 line 2).
-    adj_region_dist_th: float = ADJ_REGION_DIST_TH
     # TPSMINPOINTSTH (Table I): with fewer filtered boundary points rigid ICP runs (line 3).
     tps_min_points_th: int = 15
     # t_0, m^2: initial temperature. Table I says 0.001 (sqrt = 3.2 cm); the default here is
@@ -117,7 +113,6 @@ def check_registration_config(cfg: RegistrationConfig) -> None:
     checks.at_least(
         cfg,
         (
-            "adj_region_dist_th",
             "t0",
             "outlier_temperature",
             "t_final",

@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pile_retrieval.systems.segmenter_config import ADJ_REGION_DIST_TH
+
 
 @dataclass
 class Region:
@@ -78,6 +80,9 @@ class Segmentation:
     # view nothing is observed, which is not the same as free table (see view_at).
     view_xy: np.ndarray | None = None
     camera_position: np.ndarray | None = None
+    # ADJREGIONDISTTH (m) the on-top graph was built with (SegmenterConfig.adj_region_dist_th):
+    # registration drops the target's boundary points this close to an occluding region.
+    adj_region_dist_th: float = ADJ_REGION_DIST_TH
     # Wall-clock time of the segmentation and on-top graph, milliseconds.
     elapsed_ms: float = 0.0
 

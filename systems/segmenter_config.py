@@ -1,13 +1,16 @@
-"""The segmenter's configuration (SegmenterConfig, with the palette of ColorSpec) and its check
-(check_segmenter_config): the settings of every step of the RGB2D pipeline in systems.perception."""
+"""The segmenter's configuration (SegmenterConfig, with the palette of ColorSpec) and its checks
+(check_segmenter_config, check_target_color): the settings of every step of the RGB2D pipeline
+in systems.perception. The camera it reads is systems.camera.CameraModel, the target's color a
+name in the palette that the segmenter is built with."""
 
 from dataclasses import dataclass, field
 
 from pile_retrieval.systems import checks
 
-# ADJREGIONDISTTH (paper 000, Table I), m: boundary points of two regions closer than this make
-# them adjacent (SegmenterConfig.adj_region_dist_th); registration drops the target's boundary
-# points this close to a directly occluding region (RegistrationConfig.adj_region_dist_th).
+# ADJREGIONDISTTH (paper 000, Table I), m: the default of SegmenterConfig.adj_region_dist_th.
+# Boundary points of two regions closer than it make them adjacent; registration drops the
+# target's boundary points this close to a directly occluding region (the Segmentation carries
+# the segmenter's value to it).
 ADJ_REGION_DIST_TH = 0.015
 # Distances CLOSEBPOINTS / REGIONPOINTS may use (SegmenterConfig.adjacency_metric).
 ADJACENCY_METRICS = ("xy", "xyz")
@@ -29,14 +32,6 @@ class ColorSpec:
 class SegmenterConfig:
     # The colors of the objects of interest (foreground); everything else is background.
     colors: list[ColorSpec] = field(default_factory=list)
-    # Name (in `colors`) of the target's color, or "" when there is no target.
-    target_color: str = ""
-    # Camera image size (pixels) and vertical field of view (degrees): the intrinsics.
-    width: int = 640
-    height: int = 480
-    fov_y_deg: float = 45.0
-    # Depth the sensor reports validly, metres; outside it (and 0, NaN, inf) a pixel has no point.
-    depth_range: list[float] = field(default_factory=lambda: [0.10, 3.0])
     # Heights in W (metres) of the workspace: the depth band-pass maps this slab to [0, 1].
     workspace_z: list[float] = field(default_factory=lambda: [-0.02, 0.40])
     # Felzenszwalb-Huttenlocher: Gaussian pre-smoothing sigma (px), scale k, minimum segment
@@ -69,7 +64,8 @@ class SegmenterConfig:
     min_region_points: int = 50
     # TOPADJACENTREGION (paper 000, Table I): boundary points of two regions closer than
     # ADJREGIONDISTTH make them adjacent; points of a region within REGIONINSIDEDISTTH of its
-    # close boundary points are the ones whose centroid heights are compared.
+    # close boundary points are the ones whose centroid heights are compared. Registration's
+    # fixed set (Alg. 3 line 2) reads the same ADJREGIONDISTTH (Segmentation.adj_region_dist_th).
     adj_region_dist_th: float = ADJ_REGION_DIST_TH
     region_inside_dist_th: float = 0.02
     # Adjacent regions also touch in the image: some boundary pixels of the two lie within this
@@ -125,12 +121,16 @@ def check_segmenter_config(cfg: SegmenterConfig) -> None:
     _check_colors(cfg)
 
 
+def check_target_color(cfg: SegmenterConfig, target_color: str) -> None:
+    """Raises systems.checks.ConfigError unless target_color is "" (no target), a name in
+    cfg.colors, or any name with an empty palette."""
+    names = [c.name for c in cfg.colors]
+    if target_color and names:
+        checks.require(target_color in names, "target_color", target_color, ", ".join(names))
+
+
 def _check_sizes(cfg: SegmenterConfig) -> None:
-    """The image size and the two-number ranges and bag size."""
-    checks.require(
-        cfg.width > 0 and cfg.height > 0, "width", (cfg.width, cfg.height), "a positive image size"
-    )
-    checks.length(cfg, "depth_range", 2)
+    """The two-number range and bag size."""
     checks.length(cfg, "workspace_z", 2)
     checks.length(cfg, "bag_max_size", 2)
     checks.require(
@@ -192,7 +192,7 @@ def _check_counts(cfg: SegmenterConfig) -> None:
 
 
 def _check_colors(cfg: SegmenterConfig) -> None:
-    """The palette (RGB in [0, 1], each name once) and the target color among its names."""
+    """The palette: RGB in [0, 1], each name once."""
     names = [c.name for c in cfg.colors]
     for i, c in enumerate(cfg.colors):
         checks.require(
@@ -206,8 +206,4 @@ def _check_colors(cfg: SegmenterConfig) -> None:
             f"colors[{i}].name",
             c.name,
             "a name given once",
-        )
-    if cfg.target_color and names:
-        checks.require(
-            cfg.target_color in names, "target_color", cfg.target_color, ", ".join(names)
         )

@@ -9,13 +9,12 @@ import pytest
 import yaml
 from pydrake.systems.analysis import Simulator
 
-from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.diagrams.perception_config import segmenter_setup
 from pile_retrieval.diagrams.scenario import ScenarioError
 from pile_retrieval.diagrams.scenario_loader import load_scenario_text
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.systems.camera import intrinsics
 from pile_retrieval.systems.object_pose import estimate_object_pose, object_model
-from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.truth.bag_state import bag_states, layouts_of
 
 OBJECTS = Path(__file__).resolve().parents[2] / "models" / "objects"
@@ -243,7 +242,7 @@ def test_the_object_targets_pose_is_estimated_from_a_rendered_frame():
     h, ctx = _settled(s)
     rgb = h.diagram.GetOutputPort("camera.color_image").Eval(ctx).data
     depth = h.diagram.GetOutputPort("camera.depth_image").Eval(ctx).data[:, :, 0]
-    seg = segment_rgbd(rgb, depth, h.X_WC, config_from_scenario(s))
+    seg = segmenter_setup(s).segment(rgb, depth, h.X_WC)
     assert seg.target_index is not None
     cam = s.camera
     te = estimate_object_pose(

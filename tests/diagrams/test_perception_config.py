@@ -1,11 +1,15 @@
-"""The segmenter's config of a Scenario (diagrams/perception_config.py), and the palette rule
-the scenario load check shares with it (systems.color_matching.target_palette_index)."""
+"""The segmenter of a Scenario (diagrams/perception_config.py): its config, camera and target
+color; the palette rule the scenario load check shares with it
+(systems.color_matching.target_palette_index); and the perception fields a scenario sets
+elsewhere, refused where a file sets them."""
+
+import math
 
 import numpy as np
 import pytest
 from pydrake.common.yaml import yaml_load_typed
 
-from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.diagrams.perception_config import config_from_scenario, segmenter_setup
 from pile_retrieval.diagrams.scenario import ScenarioError
 from pile_retrieval.diagrams.scenario_loader import load_scenario_text
 from pile_retrieval.systems.color_matching import color_distance, target_palette_index
@@ -28,9 +32,7 @@ bags:
 def test_config_loads_from_yaml_and_from_a_scenario():
     cfg = yaml_load_typed(
         schema=SegmenterConfig,
-        data=(
-            "colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\ntarget_color: red\non_top_min_dz: 0.02\n"
-        ),
+        data=("colors: [{name: red, rgb: [0.8, 0.1, 0.1]}]\non_top_min_dz: 0.02\n"),
     )
     assert cfg.colors[0].name == "red" and cfg.on_top_min_dz == 0.02
     assert cfg.adj_region_dist_th == 0.015 and cfg.region_inside_dist_th == 0.02  # Table I
@@ -46,7 +48,8 @@ bags:
     # The palette only: no count of the bags of each color.
     assert [c.name for c in cfg.colors] == ["red", "blue_a"]
     assert not hasattr(cfg.colors[0], "count")
-    assert cfg.target_color == "red" and cfg.on_top_min_dz == 0.02
+    assert cfg.on_top_min_dz == 0.02
+    assert segmenter_setup(s).target_color == "red"
     with pytest.raises(ValueError, match="no field 'bogus'"):
         config_from_scenario(s, bogus=1)
     # Bags no larger than the defaults leave bag_max_size and bag_max_thickness alone; a
@@ -73,7 +76,7 @@ def test_the_target_entry_is_the_nearest_in_rgb_where_color_distance_would_pick_
     s = load_scenario_text(
         with_palette("{name: dark, rgb: [0.5, 0.0625, 0.0625]}, {name: warm, rgb: [0.8, 0.3, 0.1]}")
     )
-    assert config_from_scenario(s).target_color == "warm"
+    assert segmenter_setup(s).target_color == "warm"
 
 
 def test_the_load_check_judges_the_entry_the_segmenter_takes():
@@ -90,3 +93,46 @@ def test_the_load_check_judges_the_entry_the_segmenter_takes():
             ),
             "bad.yaml",
         )
+
+
+def test_the_segmenter_reads_the_scenarios_camera():
+    s = load_scenario_text(
+        with_palette("{name: red, rgb: [0.8, 0.1, 0.1]}")
+        + "camera: {width: 320, height: 240, fov_y_deg: 50, depth_range: [0.2, 2.5]}\n"
+    )
+    setup = segmenter_setup(s)
+    info = setup.camera.info
+    assert (info.width(), info.height()) == (320, 240) and setup.camera.depth_range == (0.2, 2.5)
+    assert info.fov_y() == pytest.approx(math.radians(50.0))
+    segmenter = setup.system()
+    assert segmenter.camera is setup.camera and segmenter.target_color == "red"
+    assert segmenter.GetInputPort("color_image").Allocate().get_value().width() == 320
+
+
+@pytest.mark.parametrize(
+    "edit, field, where",
+    [
+        ("perception: {width: 320}", "perception.width", "camera.width"),
+        ("perception: {height: 240}", "perception.height", "camera.height"),
+        ("perception: {fov_y_deg: 50}", "perception.fov_y_deg", "camera.fov_y_deg"),
+        ("perception: {depth_range: [0.1, 3.0]}", "perception.depth_range", "camera.depth_range"),
+        ("perception: {target_color: red}", "perception.target_color", "target"),
+        (
+            "registration: {adj_region_dist_th: 0.02}",
+            "registration.adj_region_dist_th",
+            "perception.adj_region_dist_th",
+        ),
+    ],
+)
+def test_a_field_set_elsewhere_is_refused_naming_where_it_is_set(edit, field, where):
+    base = (
+        "name: t\ntarget: red\nbags: [{name: red, color: [0.8, 0.1, 0.1], xyz: [0.6, 0, 0.025]}]\n"
+    )
+    section, _, rest = edit.partition(": {")
+    key, _, value = rest[:-1].partition(": ")
+    expected = f"old.yaml: field '{field}' is set as '{where}'; set it there"
+    # In the file, and as a --set override.
+    for text, overrides in ((base + edit + "\n", []), (base, [f"{section}.{key}={value}"])):
+        with pytest.raises(ScenarioError) as err:
+            load_scenario_text(text, "old.yaml", overrides)
+        assert str(err.value) == expected

@@ -6,10 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pile_retrieval.diagrams.perception_config import config_from_scenario
+from pile_retrieval.diagrams.perception_config import segmenter_setup
 from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.evaluation import perception as ev
-from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.truth import relations, scoring
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "models" / "scenarios"
@@ -24,7 +23,8 @@ def four_square():
 
 def test_the_segmentation_of_a_rendered_pile_matches_the_truth(four_square):
     scenario, frame = four_square
-    cfg = config_from_scenario(scenario)
+    setup = segmenter_setup(scenario)
+    cfg = setup.config
     s = ev.score(frame, scenario, cfg)
     assert s.mean_iou >= ev.MIN_MEAN_IOU
     assert s.over == 0 and s.under == 0
@@ -38,7 +38,7 @@ def test_the_segmentation_of_a_rendered_pile_matches_the_truth(four_square):
     assert list(by_area) == [f"{x * 1e4:g}" for x in ev.MIN_AREAS]
     assert by_area[f"{relations.MIN_STACK_AREA * 1e4:g}"] == [s.tp, s.fp, s.fn]
     # The system in the diagram gave what segment_rgbd gives on the same images.
-    direct = segment_rgbd(frame.color, frame.depth, frame.X_WC, cfg)
+    direct = setup.segment(frame.color, frame.depth, frame.X_WC)
     np.testing.assert_array_equal(direct.region_image, frame.seg.region_image)
     assert direct.on_top == frame.seg.on_top and direct.target_index == frame.seg.target_index
 

@@ -12,6 +12,7 @@ from pydrake.systems.sensors import CameraInfo
 from pile_retrieval.systems.camera import (
     depth_to_points,
     in_convex_polygon,
+    info_intrinsics,
     intrinsics,
     look_at,
     pixels_to_camera,
@@ -36,6 +37,9 @@ def test_intrinsics_match_drake_camera_info():
     assert (fx, fy, cx, cy) == pytest.approx(
         (info.focal_x(), info.focal_y(), info.center_x(), info.center_y())
     )
+    # The same numbers, bit for bit, as the CameraInfo built from the field of view in radians.
+    for fov in (20.0, 43.0, 45.0, 61.7, 90.0):
+        assert intrinsics(W, H, fov) == info_intrinsics(CameraInfo(W, H, math.radians(fov)))
 
 
 def test_back_projection_of_a_hand_computed_pixel():
@@ -74,14 +78,17 @@ def test_view_polygon_of_a_camera_looking_straight_down():
     # 1 m above (0.5, 0): the corner rays leave at tan(22.5 deg) vertically and 4/3 of that
     # horizontally; the bag-top plane 0.5 m below the camera is seen half as wide.
     X_WC = RigidTransform(RollPitchYaw(np.pi, 0.0, 0.0), [0.5, 0.0, 1.0])
-    poly = view_polygon_xy(X_WC, 640, 480, 45.0)
+    poly = view_polygon_xy(X_WC, CameraInfo(640, 480, math.radians(45.0)))
     half = np.tan(np.radians(22.5))
     assert np.allclose(np.sort(np.abs(poly[:, 0] - 0.5)), [4 / 3 * half] * 4, atol=1e-3)
     assert np.allclose(np.abs(poly[:, 1]), half, atol=1e-3)
     assert in_convex_polygon(np.array([[0.5, 0.0], [0.5, 0.5]]), poly).tolist() == [True, False]
     seg = Segmentation(view_xy=poly, camera_position=np.array([0.5, 0.0, 1.0]))
     assert np.allclose(np.abs(seg.view_at(0.5)[:, 1]), half / 2, atol=1e-3)
-    assert view_polygon_xy(RigidTransform([0.5, 0.0, 1.0]), 640, 480, 45.0) is None  # looks up
+    assert (
+        view_polygon_xy(RigidTransform([0.5, 0.0, 1.0]), CameraInfo(640, 480, math.radians(45.0)))
+        is None
+    )  # looks up
 
 
 def test_projection_returns_the_pixels_depth_was_back_projected_from():

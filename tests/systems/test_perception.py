@@ -1,11 +1,14 @@
 """Perception: RGB2D segmentation with depth refinement, TOPADJACENTREGION and the
 Rgb2dSegmenter system, each against known answers on synthetic data."""
 
+import math
+
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U
 
+from pile_retrieval.systems.camera import CameraModel
 from pile_retrieval.systems.color_matching import color_distance, match_colors
 from pile_retrieval.systems.image_filters import label_boundary
 from pile_retrieval.systems.on_top_graph import top_adjacency_graph, top_adjacent_region
@@ -31,17 +34,22 @@ def X_WC_down(cam_z=CAM_Z) -> RigidTransform:
     return RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, cam_z])
 
 
+# The camera of the synthetic frames: 640 x 480, 45 degrees vertical field of view.
+CAMERA = CameraModel(CameraInfo(W, H, math.radians(45.0)), (0.10, 3.0))
+
+
 def config(**kw) -> SegmenterConfig:
     cfg = SegmenterConfig(
         colors=[ColorSpec("red", [0.8, 0.1, 0.1]), ColorSpec("blue", [0.1, 0.1, 0.8])],
-        target_color="red",
-        width=W,
-        height=H,
-        fov_y_deg=45.0,
     )
     for k, v in kw.items():
         setattr(cfg, k, v)
     return cfg
+
+
+def segment(rgb, depth, cfg=None, target="red"):
+    """segment_rgbd of a frame of the camera looking down (X_WC_down, CAMERA)."""
+    return segment_rgbd(rgb, depth, X_WC_down(), cfg or config(), CAMERA, target)
 
 
 def two_rectangles(step=True):
@@ -127,7 +135,7 @@ def test_a_visible_side_face_belongs_to_the_upper_bag():
     depth[100:300, 100:290] = CAM_Z - 0.08
     rgb[100:300, 290:300] = 0
     depth[100:300, 290:300] = (CAM_Z - 0.08 + 0.04 * np.arange(1, 11) / 10)[None]
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     red = seg.regions[seg.target_index]
     assert red.mask[100:300, 100:300].mean() > 0.99 and red.pixel_count < 40000 + 200
     blue = next(r for r in seg.regions if r.color_name == "blue")
@@ -136,7 +144,7 @@ def test_a_visible_side_face_belongs_to_the_upper_bag():
 
 def test_segmentation_of_two_rectangles_with_a_depth_step():
     rgb, depth = two_rectangles(step=True)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert len(seg.regions) == 2
     a, b = sorted(seg.regions, key=lambda r: r.points[:, 2].mean())
     # A lost to B the 2000 pixels B covers; the split follows the depth step within a pixel or two.
@@ -158,7 +166,7 @@ def test_segmentation_of_two_rectangles_with_a_depth_step():
 
 def test_without_a_depth_step_the_same_color_stays_one_region():
     rgb, depth = two_rectangles(step=False)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert len(seg.regions) == 1
     assert seg.regions[0].pixel_count == pytest.approx(40000 + 17000 - 2000, abs=50)
 
@@ -184,9 +192,9 @@ def test_a_crease_does_not_split_a_bag():
     """A bent bag (0.09 x 0.18 m): a V-groove across it gives LoG edges, but both sides are
     level at the groove and together no larger than a bag, so the pieces are merged again."""
     rgb, depth = bag_rectangles([(200, 252, 150, 254)], groove_cols=[202])
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert len(seg.regions) == 1 and seg.regions[0].pixel_count > 52 * 104 - 52 * 8
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(crease_merge_max_dz=0.0))
+    seg = segment(rgb, depth, config(crease_merge_max_dz=0.0))
     assert len(seg.regions) >= 2  # without the re-merge the groove splits it
 
 
@@ -196,8 +204,8 @@ def test_a_long_bent_bag_is_one_region_when_the_robot_expects_bags_that_long():
     that bags that long may lie in the pile (config_from_scenario raises bag_max_size to the
     scenario's largest bag), the pieces are merged again into one."""
     rgb, depth = bag_rectangles([(200, 249, 150, 308)], z=0.05, groove_cols=[203])
-    assert len(segment_rgbd(rgb, depth, X_WC_down(), config()).regions) == 2
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_size=[0.26, 0.11]))
+    assert len(segment(rgb, depth).regions) == 2
+    seg = segment(rgb, depth, config(bag_max_size=[0.26, 0.11]))
     assert len(seg.regions) == 1 and seg.regions[0].pixel_count == 49 * 158
 
 
@@ -205,12 +213,12 @@ def test_two_level_bags_of_one_color_side_by_side_are_not_merged_into_one():
     """Two red bags side by side along their length, level, a groove where they touch: merged,
     they would be 0.18 m wide, wider than a bag's cross-section can be (0.11 x 0.05 m: 0.121 m)."""
     rgb, depth = bag_rectangles([(150, 254, 200, 252), (150, 254, 252, 304)], groove_cols=[252])
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert len(seg.regions) == 2
     cols = sorted(np.nonzero(seg.region_image == r.id)[1].mean() for r in seg.regions)
     assert cols == pytest.approx([226, 278], abs=4)
     # Without the size limits (bag_max_thickness 0) the level neighbours are merged.
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    seg = segment(rgb, depth, config(bag_max_thickness=0.0))
     assert len(seg.regions) == 1
 
 
@@ -218,19 +226,19 @@ def test_two_level_bags_of_one_color_touching_at_a_corner_are_cut_at_the_neck():
     """Two red bags end to end, level, overlapping by a 6 x 10 px corner and no depth edge
     between them: one region 0.35 m long, longer than any bag, cut at its neck into the two."""
     rgb, depth = bag_rectangles([(150, 202, 100, 206), (196, 248, 200, 306)])
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert len(seg.regions) == 2
     for r0, r1, c0, c1 in [(150, 202, 100, 200), (202, 248, 206, 306)]:
         ids, counts = np.unique(seg.region_image[r0:r1, c0:c1], return_counts=True)
         assert counts.max() == counts.sum() and ids[0] >= 0  # each bag's pixels: one region
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    seg = segment(rgb, depth, config(bag_max_thickness=0.0))
     assert len(seg.regions) == 1
 
 
 def test_two_colors_give_two_regions_and_the_target_is_the_red_one():
     rgb, depth = two_rectangles(step=False)
     rgb[150:250, 280:450] = (25, 25, 204)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red"]
     assert seg.regions[seg.target_index].color_name == "red"
     # Level neighbours: adjacent, neither on top (the margin on_top_min_dz).
@@ -257,13 +265,13 @@ def test_one_bag_seen_in_two_pieces_around_an_occluder_is_one_region():
     pieces: level, one color, the bar on both, their union no larger than a bag: one region,
     with blue on top of it. Without the merge, two."""
     rgb, depth = bar_across([(260, 344)])
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red"]
     red = seg.regions[seg.target_index]
     assert red.pixel_count == pytest.approx(51 * (84 - 24), abs=300)
     blue = next(r for r in seg.regions if r.color_name == "blue")
     assert seg.on_top[red.id] == [blue.id]
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(merge_pieces=False))
+    seg = segment(rgb, depth, config(merge_pieces=False))
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red", "red"]
 
 
@@ -271,7 +279,7 @@ def test_two_bags_of_one_color_under_one_occluder_stay_two():
     """Two red bags end to end (0.28 m together, longer than any bag) under one blue bar: two
     regions, however level and alike they are."""
     rgb, depth = bar_across([(218, 302), (302, 386)], blue_cols=(290, 314))
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red", "red"]
 
 
@@ -284,7 +292,7 @@ def test_a_thin_sliver_between_two_steps_is_kept():
     depth[100:140, 100:300] = CAM_Z - 0.04
     rgb[80:160, 120:293] = (25, 25, 204)
     depth[80:160, 120:293] = CAM_Z - 0.12
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     sliver = seg.region_image[100:140, 293:300]
     assert (sliver >= 0).mean() > 0.6 and len(np.unique(sliver[sliver >= 0])) == 1
     assert seg.regions[int(sliver[20, 3])].color_name == "red"
@@ -301,10 +309,10 @@ def test_regions_close_only_in_the_table_plane_are_not_adjacent():
     depth[150:300, 220:318] = CAM_Z - 0.04
     rgb[150:300, 322:420] = (25, 25, 204)
     depth[150:300, 322:420] = CAM_Z - 0.12
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert [r.color_name for r in seg.regions] == ["red", "blue"]
     assert seg.adjacent == {0: [], 1: []} and seg.on_top == {0: [], 1: []}
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(adj_max_gap_px=0.0))
+    seg = segment(rgb, depth, config(adj_max_gap_px=0.0))
     assert seg.on_top == {0: [1], 1: []}  # by the table plane alone: blue on red
 
 
@@ -319,12 +327,12 @@ def test_a_region_longer_than_any_bag_is_split_where_one_bag_tilts_onto_another(
     rgb[200:251, 130:300] = RED
     depth[200:251, 130:240] = CAM_Z - 0.04
     depth[200:251, 240:300] = CAM_Z - (0.04 + 0.10 * np.arange(60) / 60.0)[None, :]
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert [r.color_name for r in seg.regions] == ["red", "red"]
     flat, tilted = int(seg.region_image[225, 180]), int(seg.region_image[225, 280])
     assert flat != tilted and seg.on_top[flat] == [tilted]
     assert abs(np.flatnonzero(seg.regions[flat].mask[225]).max() - 240) <= 3
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    seg = segment(rgb, depth, config(bag_max_thickness=0.0))
     assert len(seg.regions) == 1
 
 
@@ -332,7 +340,7 @@ def test_small_fragments_are_dropped():
     rgb, depth = two_rectangles(step=True)
     rgb[400:405, 500:505] = RED
     depth[400:405, 500:505] = CAM_Z - 0.04
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert len(seg.regions) == 2 and not (seg.region_image[400:405, 500:505] >= 0).any()
 
 
@@ -356,9 +364,9 @@ def test_target_region_is_the_largest_of_the_target_color():
     ]
     for k, (r, color) in enumerate(zip(regions, ("red", "red", "blue"))):
         r.id, r.color_name = k, color
-    assert target_region(regions, config()) == 1
-    assert target_region(regions, config(target_color="")) is None
-    assert target_region(regions[:1] + regions[2:], config(target_color="blue")) == 2
+    assert target_region(regions, "red") == 1
+    assert target_region(regions, "") is None
+    assert target_region(regions[:1] + regions[2:], "blue") == 2
 
 
 # --- TOPADJACENTREGION ------------------------------------------------------------------------
@@ -456,7 +464,7 @@ def images(rgb, depth):
 
 
 def eval_system(rgb, depth, cfg=None):
-    system = Rgb2dSegmenter(cfg or config())
+    system = Rgb2dSegmenter(cfg or config(), CAMERA, "red")
     context = system.CreateDefaultContext()
     color, d = images(rgb, depth)
     system.GetInputPort("color_image").FixValue(context, color)
@@ -468,7 +476,7 @@ def eval_system(rgb, depth, cfg=None):
 def test_system_with_fixed_inputs():
     rgb, depth = two_rectangles(step=True)
     seg = eval_system(rgb, depth)
-    direct = segment_rgbd(rgb, depth, X_WC_down(), config())
+    direct = segment(rgb, depth)
     assert len(seg.regions) == 2
     np.testing.assert_array_equal(seg.region_image, direct.region_image)
     assert seg.on_top == direct.on_top and seg.target_index == direct.target_index
@@ -480,7 +488,7 @@ def test_system_ports_and_evaluation_only_on_demand(monkeypatch):
     calls = []
     real = perception.segment_rgbd
     monkeypatch.setattr(perception, "segment_rgbd", lambda *a: calls.append(1) or real(*a))
-    system = Rgb2dSegmenter(config())
+    system = Rgb2dSegmenter(config(), CAMERA, "red")
     assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
         "color_image",
         "depth_image",
@@ -518,12 +526,10 @@ def test_degenerate_inputs_give_an_empty_segmentation():
     seg = eval_system(np.zeros_like(rgb), depth)
     assert seg.regions == []
     # Empty (0 x 0) images.
-    seg = segment_rgbd(
-        np.zeros((0, 0, 4), np.uint8), np.zeros((0, 0), np.float32), X_WC_down(), config()
-    )
+    seg = segment(np.zeros((0, 0, 4), np.uint8), np.zeros((0, 0), np.float32))
     assert seg.regions == [] and seg.target_index is None
     # No colors configured: nothing is foreground.
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(colors=[], target_color=""))
+    seg = segment(rgb, depth, config(colors=[]), target="")
     assert seg.regions == []
 
 
@@ -532,17 +538,49 @@ def test_wrong_size_input_gives_a_clear_error():
     with pytest.raises(ValueError, match="configured for 640x480"):
         eval_system(rgb[:240, :320].copy(), depth[:240, :320].copy())
     with pytest.raises(ValueError, match="differ in size"):
-        segment_rgbd(rgb, depth[:100], X_WC_down(), config())
+        segment(rgb, depth[:100])
     with pytest.raises(ValueError, match="target_color"):
-        Rgb2dSegmenter(config(target_color="green"))
+        Rgb2dSegmenter(config(), CAMERA, "green")
 
 
-def test_segmenter_and_registration_share_adjregiondistth():
+def test_the_segmentation_carries_the_segmenters_adjregiondistth():
+    """One ADJREGIONDISTTH: the segmenter's, which its Segmentation carries to registration."""
     from pile_retrieval.systems.registration_config import RegistrationConfig
+    from pile_retrieval.systems.segmentation_types import Segmentation
     from pile_retrieval.systems.segmenter_config import ADJ_REGION_DIST_TH
 
     assert SegmenterConfig().adj_region_dist_th == ADJ_REGION_DIST_TH == 0.015  # Table I
-    assert RegistrationConfig().adj_region_dist_th == ADJ_REGION_DIST_TH
+    assert Segmentation().adj_region_dist_th == ADJ_REGION_DIST_TH
+    assert not hasattr(RegistrationConfig(), "adj_region_dist_th")
+    rgb, depth = two_rectangles(step=True)
+    assert segment(rgb, depth).adj_region_dist_th == ADJ_REGION_DIST_TH
+    assert segment(rgb, depth, config(adj_region_dist_th=0.02)).adj_region_dist_th == 0.02
+
+
+def test_system_built_from_a_camera_info_back_projects_with_its_intrinsics():
+    """A segmenter of another camera (320 x 240, 60 degrees): its ports take that camera's
+    images (FixValue -> Eval), and a region's points are the depth back-projected with the
+    CameraInfo's focal lengths and principal point."""
+    w, h = 320, 240
+    info = CameraInfo(w, h, math.radians(60.0))
+    system = Rgb2dSegmenter(config(min_region_pixels=40), CameraModel(info, (0.10, 3.0)), "red")
+    rgb = np.full((h, w, 3), GRAY, np.uint8)
+    depth = np.full((h, w), CAM_Z, np.float32)
+    rgb[60:160, 80:200] = RED
+    depth[60:160, 80:200] = CAM_Z - 0.04
+    context = system.CreateDefaultContext()
+    color, d = images(rgb, depth)
+    system.GetInputPort("color_image").FixValue(context, color)
+    system.GetInputPort("depth_image").FixValue(context, d)
+    system.GetInputPort("X_WC").FixValue(context, X_WC_down())
+    seg = system.GetOutputPort("segmentation").Eval(context)
+    assert len(seg.regions) == 1 and seg.target_index == 0
+    r = seg.regions[0]
+    fx, fy, cx, cy = info.focal_x(), info.focal_y(), info.center_x(), info.center_y()
+    z = depth[r.pixels[:, 0], r.pixels[:, 1]].astype(float)
+    p_C = np.column_stack([(r.pixels[:, 1] - cx) * z / fx, (r.pixels[:, 0] - cy) * z / fy, z])
+    np.testing.assert_allclose(r.points, p_C @ np.diag([1.0, -1.0, -1.0]) + [0.6, 0.0, CAM_Z])
+    assert system.camera.info.width() == w and system.target_color == "red"
 
 
 # --- the color-match threshold ----------------------------------------------------------------
@@ -585,15 +623,15 @@ def test_a_color_beyond_the_threshold_matches_nothing():
 
 def test_a_bag_at_one_and_a_half_times_the_threshold_from_the_target_color_is_not_the_target():
     rgb, depth = one_bag(ORANGE)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert seg.target_index is None and seg.regions == []
     # The same bag within the threshold is the target, one region of the bag's pixels.
     rgb, depth = one_bag(NEAR_RED)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment(rgb, depth)
     assert len(seg.regions) == 1 and seg.target_index == seg.regions[0].id
     assert seg.regions[0].color_name == "red"
     assert seg.regions[0].pixel_count == pytest.approx(200 * 200, abs=200)
     # And orange is the target of a segmenter whose threshold is raised past 1.5 times.
     rgb, depth = one_bag(ORANGE)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(color_max_dist=1.6 * 0.30))
+    seg = segment(rgb, depth, config(color_max_dist=1.6 * 0.30))
     assert seg.target_index is not None and seg.regions[seg.target_index].color_name == "red"

@@ -414,3 +414,19 @@ def test_a_target_cut_by_the_image_edge_is_estimated_whole():
         assert te.method == method
         c = te.points[:, :2].mean(0)
         assert np.hypot(c[0] - 0.33, c[1] + 0.50) < 0.01, (method, c)
+
+
+def test_the_fixed_set_uses_the_segmentations_adjregiondistth():
+    """Alg. 3 line 2 drops the target's boundary points within the segmenter's ADJREGIONDISTTH
+    (Segmentation.adj_region_dist_th) of the bag on it: a wider band leaves fewer fixed points."""
+    import dataclasses
+
+    seg, _, _ = occluded_scene(h2(0.4, [0.6, 0.0]), [0.0, 0.06])
+    tpl = template_from_size(BAG, 0.005)
+    n_fixed = [
+        estimate_from_segmentation(
+            tpl, dataclasses.replace(seg, adj_region_dist_th=th), RegistrationConfig(), "icp"
+        ).n_fixed
+        for th in (0.005, seg.adj_region_dist_th, 0.03)
+    ]
+    assert n_fixed[0] > n_fixed[1] > n_fixed[2] > 0, n_fixed

@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.sensors import CameraInfo
 
-from pile_retrieval.systems.camera import intrinsics
+from pile_retrieval.systems.camera import CameraModel, intrinsics
 from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
@@ -43,10 +44,6 @@ def two_rectangles_with_a_step():
 def config() -> SegmenterConfig:
     return SegmenterConfig(
         colors=[ColorSpec("red", [0.8, 0.1, 0.1]), ColorSpec("blue", [0.1, 0.1, 0.8])],
-        target_color="red",
-        width=W,
-        height=H,
-        fov_y_deg=45.0,
     )
 
 
@@ -83,7 +80,8 @@ def test_hungarian_iou_and_over_under_segmentation():
 
 def test_score_frame_counts_on_top_answers_against_the_truth():
     rgb, depth = two_rectangles_with_a_step()
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    camera = CameraModel(CameraInfo(W, H, math.radians(45.0)))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), config(), camera, "red")
     masks = {"low": np.zeros((H, W), bool), "up": np.zeros((H, W), bool)}
     masks["low"][100:300, 100:300] = True
     masks["low"][150:250, 280:300] = False
