@@ -257,8 +257,7 @@ def register_target(
     set {R} - {r}) and the indices into `others` of those lying on top of r (None: unknown,
     all others count as directly occluding); view_xy (Segmentation.view_at the target's
     height) is the part in view: the template may go on beyond it where r is cut by the
-    image's edge; adj_region_dist_th is the segmenter's ADJREGIONDISTTH
-    (Segmentation.adj_region_dist_th), the fixed set's distance to an occluder (line 2).
+    image's edge; adj_region_dist_th is the segmenter's ADJREGIONDISTTH (line 2).
 
     method: "auto" (the paper: ICP if fewer than TPSMINPOINTSTH filtered boundary points
     remain, else ICP-initialised modified TPS-RPM), "icp" (rigid only), "tps_rpm" (plain
