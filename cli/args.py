@@ -40,6 +40,17 @@ def print_error(message, prog: str = "") -> int:
     return 2
 
 
+def print_config_error(error, option_of: dict, prog: str = "") -> int:
+    """Prints a ConfigError (systems.checks) as print_error does, prefixed with the option behind
+    its field: option_of maps a field, or the dotted prefix of nested fields, to its option
+    ("--demos: field 'n_demos' ..."). Returns 2."""
+    option = next(
+        (o for f, o in option_of.items() if error.field == f or error.field.startswith(f + ".")),
+        None,
+    )
+    return print_error(f"{option + ': ' if option else ''}{error}", prog)
+
+
 def integer(low: int = 0):
     """An argparse type: an integer >= low ("must be an integer >= 0, got '1.5'")."""
 

@@ -17,7 +17,7 @@ import argparse
 import sys
 
 from pile_retrieval.cli.args import OneLineParser as SharedParser
-from pile_retrieval.cli.args import integer
+from pile_retrieval.cli.args import integer, print_config_error, print_error
 from pile_retrieval.diagrams.scenario import ScenarioError
 from pile_retrieval.models.household import OBJECTS_DIR, SpecError
 from pile_retrieval.systems.checks import ConfigError
@@ -121,12 +121,9 @@ def main(argv=None) -> int:
         steps = [gb.perceive_plan_step(args.step_scenario)] if args.step_scenario else []
         results, extra = gb.run(cfg, extra_steps=steps, progress=lambda m: print(m, flush=True))
     except ConfigError as e:
-        option = OPTION_OF.get(e.field)
-        print(f"{PROG}: error: {option + ': ' if option else ''}{e}", file=sys.stderr)
-        return 2
+        return print_config_error(e, OPTION_OF, PROG)
     except (SpecError, EvalError, ScenarioError) as e:
-        print(f"{PROG}: error: {e}", file=sys.stderr)
-        return 2
+        return print_error(e, PROG)
     print("\n".join(gb.table_lines(results, extra)))
     print("\n" + "\n".join(gb.summary_lines(results)))
     return 0

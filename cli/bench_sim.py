@@ -83,50 +83,64 @@ def settle_row(label, scenario, duration):
     )
 
 
-def episode_row(scenario_path):
-    import tempfile
-
+def _timed_episode_row(case, s, out_dir, note, **flags) -> dict:
+    """A row of one episode of scenario s run into out_dir with run_episode's flags (not
+    verbose), timed; note(result) is the row's note."""
     from pile_retrieval.diagrams.episode_run import run_episode
-    from pile_retrieval.diagrams.scenario_loader import load_scenario
 
-    s = load_scenario(scenario_path, ["planner.name=scripted"])
-    with tempfile.TemporaryDirectory(prefix="bench_episode_") as out:
-        t0, c0 = time.time(), time.process_time()
-        r = run_episode(s, out_dir=out, record=False, figures=False, progress=False, verbose=False)
-        wall, cpu = time.time() - t0, time.process_time() - c0
+    t0, c0 = time.time(), time.process_time()
+    r = run_episode(s, out_dir=out_dir, verbose=False, **flags)
+    wall, cpu = time.time() - t0, time.process_time() - c0
     return dict(
-        case="four_square episode (lumped, scripted)",
+        case=case,
         bags=len(s.bags),
         build=None,
         sim=r["sim_time_s"],
         wall=wall,
         cpu=cpu,
         rtf=r["sim_time_s"] / wall,
-        note=f"success={r['success']} actions={r['actions']} removed={','.join(r['removed'])}",
+        note=note(r),
     )
 
 
+def episode_row(scenario_path):
+    import tempfile
+
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+
+    s = load_scenario(scenario_path, ["planner.name=scripted"])
+    with tempfile.TemporaryDirectory(prefix="bench_episode_") as out:
+        return _timed_episode_row(
+            "four_square episode (lumped, scripted)",
+            s,
+            out,
+            lambda r: (
+                f"success={r['success']} actions={r['actions']} removed={','.join(r['removed'])}"
+            ),
+            record=False,
+            figures=False,
+            progress=False,
+        )
+
+
 def fem_episode_row(scenario_path, out_dir):
-    from pile_retrieval.diagrams.episode_run import run_episode
     from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     s = load_scenario(
         scenario_path, ["planner.name=nbo", "bag_model=fem", "supervisor.max_actions=3"]
     )
-    t0, c0 = time.time(), time.process_time()
-    r = run_episode(s, out_dir=out_dir, record=True, figures=True, progress=True, verbose=False)
-    wall, cpu = time.time() - t0, time.process_time() - c0
-    return dict(
-        case=f"{s.name} episode (fem, nbo, recorded)",
-        bags=len(s.bags),
-        build=None,
-        sim=r["sim_time_s"],
-        wall=wall,
-        cpu=cpu,
-        rtf=r["sim_time_s"] / wall,
-        note=f"success={r['success']} actions={r['actions']} "
-        f"removed={','.join(r['removed']) or '-'}; {r['reason']}; replay "
-        f"{r['replay_bytes'] / 1e6:.1f} MB",
+    return _timed_episode_row(
+        f"{s.name} episode (fem, nbo, recorded)",
+        s,
+        out_dir,
+        lambda r: (
+            f"success={r['success']} actions={r['actions']} "
+            f"removed={','.join(r['removed']) or '-'}; {r['reason']}; replay "
+            f"{r['replay_bytes'] / 1e6:.1f} MB"
+        ),
+        record=True,
+        figures=True,
+        progress=True,
     )
 
 

@@ -20,7 +20,13 @@ import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import sys  # noqa: E402
 
-from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error  # noqa: E402
+from pile_retrieval.cli.args import (  # noqa: E402
+    OneLineParser,
+    integer,
+    out_dir,
+    print_config_error,
+    print_error,
+)
 from pile_retrieval.diagrams.demo_scene import DemoConfig  # noqa: E402
 from pile_retrieval.evaluation.grasp_metric import (  # noqa: E402
     EvalConfig,
@@ -145,10 +151,7 @@ def main(argv=None) -> int:
     try:
         results = run(config_from(args))
     except ConfigError as e:
-        option = next(
-            (o for f, o in OPTION_OF.items() if e.field == f or e.field.startswith(f + ".")), None
-        )
-        return print_error(f"{option + ': ' if option else ''}{e}", PROG)
+        return print_config_error(e, OPTION_OF, PROG)
     except (SpecError, EvalError) as e:
         return print_error(e, PROG)
     print()

@@ -172,6 +172,11 @@ def _estimate_method(d: PlanDecision) -> str | None:
     return d.nbo.estimate_method if d.nbo is not None else None
 
 
+def _planar_pose_info(p, r) -> dict:
+    """The table-plane pose (x, y, theta) of a grasp or a box as JSON-ready data, rounded by r."""
+    return {"x": r(p.x), "y": r(p.y), "theta_deg": r(np.degrees(p.theta), 1)}
+
+
 def decision_info(d: PlanDecision) -> dict:
     """A decision as JSON-ready data (episode.json's "info" of a decision): the core, and the
     fields of every planner's details (their defaults where the planner has none)."""
@@ -190,9 +195,7 @@ def decision_info(d: PlanDecision) -> dict:
         "grasp": None
         if g is None
         else {
-            "x": r(g.x),
-            "y": r(g.y),
-            "theta_deg": r(np.degrees(g.theta), 1),
+            **_planar_pose_info(g, r),
             "width": r(g.width),
             "object_width": r(g.object_width),
             "response": r(g.response, 3),
@@ -205,9 +208,7 @@ def decision_info(d: PlanDecision) -> dict:
         "best_bbox": None
         if b is None
         else {
-            "x": r(b.x),
-            "y": r(b.y),
-            "theta_deg": r(np.degrees(b.theta), 1),
+            **_planar_pose_info(b, r),
             "object_width": r(b.object_width),
             "response": r(b.response, 3),
             "corners": [[r(v) for v in c] for c in b.corners_W],

@@ -108,6 +108,11 @@ def segmentation_rgb(snap) -> np.ndarray:
     return base
 
 
+def _corner_note(ax, text: str) -> None:
+    """A small white note in the lower left corner of a panel (what it cannot show)."""
+    ax.text(0.02, 0.02, text, fontsize=7, color="w", transform=ax.transAxes)
+
+
 def draw_step(snap, path, record: dict | None = None, area_W=None) -> None:
     """Writes the five-panel figure of one decision to `path` (PNG); area_W: the table area
     ((x0, x1), (y0, y1)) in W to show (default: around the segmented regions)."""
@@ -148,14 +153,7 @@ def draw_step(snap, path, record: dict | None = None, area_W=None) -> None:
                 np.r_[uv[:, 0], uv[:1, 0]], np.r_[uv[:, 1], uv[:1, 1]], "-", color=YELLOW, lw=2
             )
     elif snap.region_image is not None:
-        axes[1].text(
-            0.02,
-            0.02,
-            "no T_e (target not seen, or taken at once)",
-            fontsize=7,
-            color="w",
-            transform=axes[1].transAxes,
-        )
+        _corner_note(axes[1], "no T_e (target not seen, or taken at once)")
     if snap.region_image is not None:
         for k, name in enumerate(snap.region_names):
             ii, jj = np.nonzero(snap.region_image == k)
@@ -171,27 +169,13 @@ def draw_step(snap, path, record: dict | None = None, area_W=None) -> None:
                 )
     if snap.region_image is None:  # a planner without perception (scripted)
         for ax in axes[1:4]:
-            ax.text(
-                0.02,
-                0.02,
-                "no perception (ground-truth planner)",
-                fontsize=7,
-                color="w",
-                transform=ax.transAxes,
-            )
+            _corner_note(ax, "no perception (ground-truth planner)")
     # 3: *BBox.
     if snap.best_bbox_W is not None:
         uv = shifted(project(snap.best_bbox_W, snap.X_WC, *snap.intrinsics))
         axes[2].add_patch(Polygon(uv, closed=True, fill=True, fc=TEAL + (0.45,), ec=TEAL, lw=2))
     elif snap.region_image is not None:
-        axes[2].text(
-            0.02,
-            0.02,
-            "no *BBox (target not seen or graspable)",
-            fontsize=7,
-            color="w",
-            transform=axes[2].transAxes,
-        )
+        _corner_note(axes[2], "no *BBox (target not seen or graspable)")
     if len(snap.task_points_W):
         uv = shifted(project(snap.task_points_W, snap.X_WC, *snap.intrinsics))
         n = len(uv)

@@ -334,23 +334,21 @@ def table_markdown(agg: dict, scenarios: list = None, planners: list = None) -> 
         "|---|" + "---|" * len(planners),
     ]
     n_trials = max((a["n"] for a in agg.values()), default=0)
+
+    def rows(cell) -> list:
+        return _rows(agg, scenarios, planners, cell)
+
     lines = [
         f"Average actions taken for each scenario, across {n_trials} trials per planner "
         "(mean ± std over successful trials)",
         "",
         *head,
     ]
-    lines += _rows(
-        agg,
-        scenarios,
-        planners,
+    lines += rows(
         lambda a: "-" if a is None else _fmt(a["actions_mean"], a["actions_std"]),
     )
     lines += ["", "Success rate (target resting at its place)", "", *head]
-    lines += _rows(
-        agg,
-        scenarios,
-        planners,
+    lines += rows(
         lambda a: (
             "-"
             if a is None
@@ -365,10 +363,7 @@ def table_markdown(agg: dict, scenarios: list = None, planners: list = None) -> 
             "",
             *head,
         ]
-        lines += _rows(
-            agg,
-            scenarios,
-            planners,
+        lines += rows(
             lambda a: "-" if a is None or not a["task_n"] else f"{a['task_grasps']}/{a['task_n']}",
         )
     if "oracle" in planners:
@@ -379,10 +374,7 @@ def table_markdown(agg: dict, scenarios: list = None, planners: list = None) -> 
             "",
             *head,
         ]
-        lines += _rows(
-            agg,
-            scenarios,
-            planners,
+        lines += rows(
             lambda a: (
                 "-"
                 if a is None or a["regret_mean"] is None

@@ -336,7 +336,8 @@ def _tube_arc(center, major, minor, phi0, phi1, n_phi=24, n_theta=16):
     return V, _ring_strip_faces(n_phi, n_theta)
 
 
-def _box(lo, hi):
+def box_mesh(lo, hi):
+    """Closed axis-aligned box mesh (V, F) from corner lo to corner hi; V in x, y, z bit order."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
     V = lo + corners * (hi - lo)
@@ -480,9 +481,9 @@ def drill(scale=1.0):
     zb = 0.175 * s  # body axis height
     rb = 0.03 * s  # body radius
     parts = [
-        _box([-0.055 * s, -0.037 * s, 0.0], [0.035 * s, 0.037 * s, 0.035 * s]),  # battery
-        _box([-0.030 * s, -0.016 * s, 0.035 * s], [0.010 * s, 0.016 * s, zb]),  # handle
-        _box([0.010 * s, -0.005 * s, 0.120 * s], [0.022 * s, 0.005 * s, 0.140 * s]),  # trigger
+        box_mesh([-0.055 * s, -0.037 * s, 0.0], [0.035 * s, 0.037 * s, 0.035 * s]),  # battery
+        box_mesh([-0.030 * s, -0.016 * s, 0.035 * s], [0.010 * s, 0.016 * s, zb]),  # handle
+        box_mesh([0.010 * s, -0.005 * s, 0.120 * s], [0.022 * s, 0.005 * s, 0.140 * s]),  # trigger
         _cylinder_x(-0.075 * s, 0.085 * s, rb, (0.0, zb)),  # body
         _cylinder_x(0.085 * s, 0.125 * s, 0.018 * s, (0.0, zb)),  # chuck
         _cylinder_x(0.125 * s, 0.175 * s, 0.004 * s, (0.0, zb)),  # bit

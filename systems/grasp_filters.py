@@ -135,6 +135,19 @@ def _radius_px(cfg: GraspConfig, g: GripperGeometry, resolution: float) -> int:
     return int(np.ceil(filter_radius(cfg, g) / resolution + 0.5))
 
 
+def _kernel_uv(
+    theta: float,
+    cfg: GraspConfig,
+    g: GripperGeometry,
+    resolution: float,
+    radius_px: int | None,
+    ss: int,
+):
+    """_box_uv of a kernel of the bank's radius (radius_px, or the one cfg and g give)."""
+    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
+    return _box_uv(theta, r, resolution, ss)
+
+
 def generate_gripper_filter(
     theta: float,
     object_width: float,
@@ -146,8 +159,7 @@ def generate_gripper_filter(
     """GENERATEGRIPPERFILTER: the (K, K) edge kernel I_{f,e} for closing direction theta and an
     object of width object_width (see the module docstring for its layout). Placement at (x, y)
     is done by correlation, so the kernel is centred."""
-    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
-    u, v = _box_uv(theta, r, resolution, cfg.supersample)
+    u, v = _kernel_uv(theta, cfg, g, resolution, radius_px, cfg.supersample)
     au, av = np.abs(u), np.abs(v)
     a = object_width / 2
     fo = _finger_out(a, cfg, g)
@@ -174,8 +186,7 @@ def generate_obst_filter(
     """GENERATEOBSTFILTER: the (K, K) non-negative penalty kernel I_{f,o}: 1 inside the gripper
     box (between and under the fingers at opening object_width + 2 * clearance), and
     obst_padding_weight in a ring of obst_padding around it."""
-    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
-    u, v = _box_uv(theta, r, resolution, cfg.supersample)
+    u, v = _kernel_uv(theta, cfg, g, resolution, radius_px, cfg.supersample)
     au, av = np.abs(u), np.abs(v)
     fo = _finger_out(object_width / 2, cfg, g)
     hw = g.pad_width / 2
@@ -194,8 +205,7 @@ def finger_filter(
     radius_px: int | None = None,
 ) -> np.ndarray:
     """Bool (K, K) footprint of the two fingers (where they descend)."""
-    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
-    u, v = _box_uv(theta, r, resolution, 1)
+    u, v = _kernel_uv(theta, cfg, g, resolution, radius_px, 1)
     au, av = np.abs(u[..., 0, 0]), np.abs(v[..., 0, 0])
     a = object_width / 2
     return (au >= a + cfg.clearance) & (au <= _finger_out(a, cfg, g)) & (av <= g.pad_width / 2)
@@ -210,8 +220,7 @@ def edge_band_masks(
     radius_px: int | None = None,
 ) -> np.ndarray:
     """Bool (2, K, K): the edge band inside the +u finger and inside the -u finger."""
-    r = _radius_px(cfg, g, resolution) if radius_px is None else radius_px
-    u, v = _box_uv(theta, r, resolution, 1)
+    u, v = _kernel_uv(theta, cfg, g, resolution, radius_px, 1)
     u, av = u[..., 0, 0], np.abs(v[..., 0, 0])
     a = object_width / 2
     in_pad = av <= g.pad_width / 2

@@ -121,31 +121,17 @@ class TaskGraspMetric(LeafSystem):
             )
         X_CO = np.asarray(self._X_CO.Eval(context), float) if self._X_CO.HasValue(context) else None
         X_CO = X_CO if X_CO is not None and X_CO.shape == (4, 4) else None
-        if self._shared:
-            out.set_value(
-                rank_candidates(
-                    self._demos[task],
-                    cloud,
-                    self._cands.Eval(context),
-                    self._params,
-                    self._norm,
-                    self._k,
-                    self._sym,
-                    self._rank,
-                    X_CO,
-                )
-            )
-            return
-        out.set_value(
-            score_candidates(
-                self._demos[task],
-                cloud,
-                self._cands.Eval(context),
-                self._params,
-                self._norm,
-                self._k,
-                self._sym,
-                self._workers,
-                X_CO,
-            )
+        # the arguments rank_candidates and score_candidates share, in their order
+        common = (
+            self._demos[task],
+            cloud,
+            self._cands.Eval(context),
+            self._params,
+            self._norm,
+            self._k,
+            self._sym,
         )
+        if self._shared:
+            out.set_value(rank_candidates(*common, self._rank, X_CO))
+        else:
+            out.set_value(score_candidates(*common, self._workers, X_CO))

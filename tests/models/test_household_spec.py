@@ -27,23 +27,7 @@ from pile_retrieval.models.household import (
     write_obj,
 )
 
-BOX_V = np.array([[x, y, z] for x in (-0.05, 0.05) for y in (-0.03, 0.03) for z in (0.0, 0.1)])
-BOX_F = np.array(
-    [
-        [0, 1, 3],
-        [0, 3, 2],
-        [4, 6, 7],
-        [4, 7, 5],
-        [0, 4, 5],
-        [0, 5, 1],
-        [2, 3, 7],
-        [2, 7, 6],
-        [0, 2, 6],
-        [0, 6, 4],
-        [1, 5, 7],
-        [1, 7, 3],
-    ]
-)
+BOX_V, BOX_F = household.box_mesh((-0.05, -0.03, 0.0), (0.05, 0.03, 0.1))
 GOOD = {
     "name": "box",
     "mesh": "box.obj",
