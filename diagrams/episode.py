@@ -43,7 +43,7 @@ from pile_retrieval.models import robot
 from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
 from pile_retrieval.systems.perception import Rgb2dSegmenter
 from pile_retrieval.systems.pick_and_place import PickAndPlace
-from pile_retrieval.systems.pick_motion import ControllerKinematics
+from pile_retrieval.systems.pick_motion import iiwa_gripper_kinematics
 from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
 from pile_retrieval.systems.registration import TargetShapeEstimator
 from pile_retrieval.systems.supervisor import Supervisor
@@ -235,9 +235,7 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", handles.diagram)
     ctrl = handles.controller_plant
-    kin = ControllerKinematics(
-        ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME), ctrl.GetFrameByName("gripper_tcp")
-    )
+    kin = iiwa_gripper_kinematics(ctrl)
     pnp = builder.AddSystem(
         PickAndPlace(kin, robot.IIWA_HOME_Q, scenario.station.gripper, scenario.pick_and_place)
     )
@@ -252,9 +250,7 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
         if scenario.planner.name != "scripted"
         else None
     )
-    planner_kin = ControllerKinematics(
-        ctrl, ctrl.GetModelInstanceByName(robot.IIWA_MODEL_NAME), ctrl.GetFrameByName("gripper_tcp")
-    )
+    planner_kin = iiwa_gripper_kinematics(ctrl)
     planner = _add_planner(
         builder, station, scenario, planner_config, monitor, perception, planner_kin
     )

@@ -25,6 +25,7 @@ from pydrake.all import (
     SolverOptions,
 )
 
+from pile_retrieval.models import robot
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams, PickRequest
 
 # iiwa14 joint velocity limits (KUKA data sheet), rad/s.
@@ -239,6 +240,16 @@ class ControllerKinematics:
                 return None
             out.append(q)
         return out
+
+
+def iiwa_gripper_kinematics(plant: MultibodyPlant) -> ControllerKinematics:
+    """ControllerKinematics of the iiwa (models.robot.IIWA_MODEL_NAME) and its gripper frame G,
+    "gripper_tcp", in a controller plant (models.robot.make_controller_plant)."""
+    return ControllerKinematics(
+        plant,
+        plant.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
+        plant.GetFrameByName("gripper_tcp"),
+    )
 
 
 def timed_path(
