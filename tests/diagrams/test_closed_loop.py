@@ -3,6 +3,7 @@ isolation, and the step figures."""
 
 import numpy as np
 import pytest
+from helpers import grasp_over
 from pydrake.all import AbstractValue, RigidTransform, RollPitchYaw
 from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 
@@ -12,7 +13,6 @@ from pile_retrieval.diagrams.scenario import SCENARIO_DIR
 from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.diagrams.step_figures import crop_box
 from pile_retrieval.systems.camera import project
-from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.plan_types import PlanDecision
 from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.truth.bag_state import BagState
@@ -21,16 +21,7 @@ from pile_retrieval.truth.bag_state import BagState
 def test_recorder_captures_what_the_decision_saw_only_when_a_decision_is_due():
     rec = EpisodeRecorder(period=0.05)
     ctx = rec.CreateDefaultContext()
-    grasp = Grasp(
-        X_WG=RigidTransform([0.6, 0, 0.05]),
-        width=0.1,
-        x=0.6,
-        y=0.0,
-        theta=0.0,
-        object_width=0.085,
-        response=1.0,
-        obstacle_response=1.0,
-    )
+    grasp = grasp_over(0.6)
     d = PlanDecision(planner="nbo", region_index=0, bag_name="blue", grasp=grasp, reason="r")
     X = RigidTransform([0.6, 0, 0.02])
     bags = {

@@ -6,9 +6,9 @@ import math
 
 import pytest
 import yaml
+from helpers import quiet_episode
 
 from pile_retrieval.diagrams.episode import build_episode
-from pile_retrieval.diagrams.episode_run import run_episode
 from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR
 from pile_retrieval.diagrams.scenario_loader import (
@@ -82,7 +82,7 @@ def test_truth_planners_read_the_monitor():
 @pytest.mark.slow
 def test_one_bag_pick_and_place_in_simulation(tmp_path):
     s = load_scenario_text(ONE_BAG)
-    r = run_episode(s, out_dir=tmp_path, record=False, figures=False, progress=False, verbose=False)
+    r = quiet_episode(s, tmp_path)
     assert r["success"], r["reason"]
     assert r["actions"] == 1 and r["removed"] == []
     rec = r["records"][0]
@@ -182,14 +182,7 @@ def test_a_system_that_raises_ends_the_episode_with_its_reason(tmp_path, monkeyp
         raise RuntimeError("solver failed to converge\nsecond line")
 
     monkeypatch.setattr(scripted, "scripted_plan", broken)
-    r = run_episode(
-        load_scenario_text(ONE_BAG),
-        out_dir=tmp_path,
-        record=False,
-        figures=False,
-        progress=False,
-        verbose=False,
-    )
+    r = quiet_episode(load_scenario_text(ONE_BAG), tmp_path)
     assert not r["success"] and r["fault"] == "RuntimeError: solver failed to converge"
     assert "stopped at t =" in r["reason"] and (tmp_path / "episode.json").exists()
 
@@ -212,14 +205,7 @@ def test_a_state_that_turns_nan_ends_the_episode_with_its_reason(tmp_path, monke
             return status
 
     monkeypatch.setattr(episode_simulation, "Simulator", NanAfterStart)
-    r = run_episode(
-        load_scenario_text(ONE_BAG),
-        out_dir=tmp_path,
-        record=False,
-        figures=False,
-        progress=False,
-        verbose=False,
-    )
+    r = quiet_episode(load_scenario_text(ONE_BAG), tmp_path)
     assert not r["success"] and "non-finite" in r["fault"]
     assert "stopped at t =" in r["reason"] and (tmp_path / "episode.json").exists()
     assert json.loads((tmp_path / "episode.json").read_text())["fault"] == r["fault"]
@@ -259,11 +245,6 @@ def _decisions_and_outcomes(r: dict) -> dict:
 @pytest.mark.slow
 def test_the_same_scenario_planner_and_seed_give_the_same_episode(tmp_path):
     s = load_scenario(SCENARIO_DIR / "single_visible.yaml", ["supervisor.max_actions=1"])
-    runs = [
-        run_episode(
-            s, out_dir=tmp_path / str(k), record=False, figures=False, progress=False, verbose=False
-        )
-        for k in range(2)
-    ]
+    runs = [quiet_episode(s, tmp_path / str(k)) for k in range(2)]
     assert runs[0]["decisions"], "the planner decided nothing"
     assert _decisions_and_outcomes(runs[0]) == _decisions_and_outcomes(runs[1])

@@ -2,8 +2,11 @@
 decisions and actions (what the supervisor's final state and the recorder's captures hold), and
 the step figures written from the captures."""
 
+import dataclasses
+
 import numpy as np
 import pytest
+from helpers import grasp_over
 from pydrake.math import RigidTransform, RotationMatrix
 
 from pile_retrieval.diagrams.recording import (
@@ -15,7 +18,6 @@ from pile_retrieval.diagrams.recording import (
 )
 from pile_retrieval.diagrams.scenario_loader import load_scenario_text
 from pile_retrieval.systems.camera import intrinsics
-from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.pick_interface import PickStatus
 from pile_retrieval.systems.plan_types import PlanDecision
 from pile_retrieval.systems.segmentation_types import Region, Segmentation
@@ -46,15 +48,8 @@ W, H = 64, 48
 
 
 def decision(bag, is_target, x, region) -> PlanDecision:
-    g = Grasp(
-        X_WG=RigidTransform([x, 0.0, 0.05]),
-        width=0.1,
-        x=x,
-        y=0.0,
-        theta=0.0,
-        object_width=0.085,
-        response=1.0,
-        obstacle_response=1.0,
+    g = dataclasses.replace(
+        grasp_over(x),
         z_top=0.06,
         corners_W=np.array(
             [[x - 0.02, -0.06], [x + 0.02, -0.06], [x + 0.02, 0.06], [x - 0.02, 0.06]]

@@ -13,6 +13,7 @@ from collections import Counter
 
 import pytest
 import yaml
+from helpers import fuzz_strategies
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -76,23 +77,7 @@ WORDS = [
     "  ",
 ]
 
-scalars = st.one_of(
-    st.none(),
-    st.booleans(),
-    st.integers(),
-    st.integers(min_value=-(10**30), max_value=10**30),
-    st.floats(allow_nan=True, allow_infinity=True),
-    st.text(max_size=8),
-    st.sampled_from(WORDS),
-)
-garbage = st.recursive(
-    scalars,
-    lambda inner: st.one_of(
-        st.lists(inner, max_size=4),
-        st.dictionaries(st.sampled_from(["x", "name", "size", "0"]), inner, max_size=3),
-    ),
-    max_leaves=8,
-)
+scalars, garbage = fuzz_strategies(WORDS, ["x", "name", "size", "0"])
 
 
 def _number(default: float):

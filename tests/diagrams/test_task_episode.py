@@ -3,8 +3,8 @@ mug carried by its task's part (judged from the simulator's contacts)."""
 
 import numpy as np
 import pytest
+from helpers import quiet_episode
 
-from pile_retrieval.diagrams.episode_run import run_episode
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, perturbed
 from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.truth.task_grasp import in_part
@@ -14,7 +14,7 @@ from pile_retrieval.truth.task_grasp import in_part
 @pytest.mark.parametrize("name", ["mug_a_handover", "mug_a_pour"])
 def test_the_final_grasp_holds_the_mug_by_its_tasks_part(tmp_path, name):
     s = perturbed(load_scenario(SCENARIO_DIR / f"{name}.yaml", ["planner.name=nbo-task"]), 0)
-    r = run_episode(s, out_dir=tmp_path, record=False, figures=False, progress=False, verbose=False)
+    r = quiet_episode(s, tmp_path)
     assert r["success"], r["reason"]
     assert r["task"] == s.task and r["task_grasp_success"], r["task_grasp"]
     part = s.object_spec(s.target).task(s.task).part

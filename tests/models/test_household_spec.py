@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers import fuzz_strategies
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -204,23 +205,7 @@ WORDS = [
     "null",
     "1e3",
 ]
-scalars = st.one_of(
-    st.none(),
-    st.booleans(),
-    st.integers(),
-    st.floats(allow_nan=True, allow_infinity=True),
-    st.integers(-(10**30), 10**30),
-    st.text(max_size=8),
-    st.sampled_from(WORDS),
-)
-garbage = st.recursive(
-    scalars,
-    lambda inner: st.one_of(
-        st.lists(inner, max_size=4),
-        st.dictionaries(st.sampled_from(["x", "part", "axis", "0"]), inner, max_size=3),
-    ),
-    max_leaves=8,
-)
+scalars, garbage = fuzz_strategies(WORDS, ["x", "part", "axis", "0"])
 
 
 def _typed(tp, default):

@@ -1,7 +1,6 @@
 """scripts/bench_grasp_metric.py on a tiny case (3 demonstrations, 4 candidates), the extension
 point for more timed rows, and its one-line errors on bad input."""
 
-import importlib
 from pathlib import Path
 
 import pytest
@@ -10,12 +9,6 @@ from pile_retrieval.evaluation import grasp_metric_bench as gb
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "bench_grasp_metric.py"
-
-
-@pytest.fixture(scope="module")
-def cli():
-    mod = importlib.import_module("pile_retrieval.cli." + SCRIPT.stem)
-    return mod
 
 
 @pytest.mark.slow

@@ -1,19 +1,13 @@
 """scripts/eval_perception.py: one scenario, one trial into a JSON file and a summary plot; bad
 input is one line on stderr and exit status 2."""
 
-import importlib
 import json
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def cli():
-    mod = importlib.import_module("pile_retrieval.cli.eval_perception")
-    return mod
+SCRIPT = ROOT / "scripts" / "eval_perception.py"
 
 
 def test_one_scenario_one_trial_writes_the_json(cli, tmp_path, capsys):

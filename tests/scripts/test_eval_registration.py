@@ -1,7 +1,6 @@
 """scripts/eval_registration.py: a tiny run end to end (1 synthetic trial per occlusion level,
 one simulator pile, the default config) and its answer to bad input."""
 
-import importlib
 import json
 import subprocess
 import sys
@@ -12,12 +11,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "eval_registration.py"
-
-
-@pytest.fixture(scope="module")
-def cli():
-    mod = importlib.import_module("pile_retrieval.cli." + SCRIPT.stem)
-    return mod
 
 
 def test_tiny_run_writes_sane_json_and_plot(cli, tmp_path, capsys):

@@ -1,7 +1,6 @@
 """scripts/evaluate_grasp_metric.py end to end on a tiny configuration (one object, one split,
 a few grasps and candidates), and its one-line errors on bad input."""
 
-import importlib
 import json
 import math
 import subprocess
@@ -14,12 +13,6 @@ from pile_retrieval.models.household import OBJECTS_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "evaluate_grasp_metric.py"
-
-
-@pytest.fixture(scope="module")
-def cli():
-    mod = importlib.import_module("pile_retrieval.cli." + SCRIPT.stem)
-    return mod
 
 
 def tiny_args(tmp_path, *extra):

@@ -3,7 +3,7 @@ Rgb2dSegmenter system, each against known answers on synthetic data."""
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
+from helpers import CAM_Z, GRAY, RED, H, W, X_WC_down, segmenter_config, two_rectangles
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from pile_retrieval.systems.color_matching import color_distance, match_colors
@@ -17,45 +17,7 @@ from pile_retrieval.systems.perception import (
 )
 from pile_retrieval.systems.region_refinement import grow_side_faces, split_and_merge
 from pile_retrieval.systems.segmentation_types import Region
-from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
-
-H, W = 480, 640
-RED = (204, 25, 25)
-GRAY = (120, 120, 120)
-CAM_Z = 1.0
-
-
-def X_WC_down(cam_z=CAM_Z) -> RigidTransform:
-    """Camera at (0.6, 0, cam_z) looking straight down: C's x = W's x, C's y = -W's y,
-    C's z = -W's z."""
-    return RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, cam_z])
-
-
-def config(**kw) -> SegmenterConfig:
-    cfg = SegmenterConfig(
-        colors=[ColorSpec("red", [0.8, 0.1, 0.1]), ColorSpec("blue", [0.1, 0.1, 0.8])],
-        target_color="red",
-        width=W,
-        height=H,
-        fov_y_deg=45.0,
-    )
-    for k, v in kw.items():
-        setattr(cfg, k, v)
-    return cfg
-
-
-def two_rectangles(step=True):
-    """Gray table at depth 1 m (z = 0); red rectangle A (z = 0.04) and, touching and overlapping it,
-    a second red rectangle B, 4 cm higher when `step` (z = 0.08), level with A otherwise."""
-    rgb = np.zeros((H, W, 3), np.uint8)
-    rgb[:] = GRAY
-    depth = np.full((H, W), CAM_Z, np.float32)
-    rgb[100:300, 100:300] = RED
-    depth[100:300, 100:300] = CAM_Z - 0.04
-    rgb[150:250, 280:450] = RED
-    depth[150:250, 280:450] = CAM_Z - (0.08 if step else 0.04)
-    return rgb, depth
-
+from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
 # --- segmentation pieces ----------------------------------------------------------------------
 
@@ -127,7 +89,7 @@ def test_a_visible_side_face_belongs_to_the_upper_bag():
     depth[100:300, 100:290] = CAM_Z - 0.08
     rgb[100:300, 290:300] = 0
     depth[100:300, 290:300] = (CAM_Z - 0.08 + 0.04 * np.arange(1, 11) / 10)[None]
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     red = seg.regions[seg.target_index]
     assert red.mask[100:300, 100:300].mean() > 0.99 and red.pixel_count < 40000 + 200
     blue = next(r for r in seg.regions if r.color_name == "blue")
@@ -136,7 +98,7 @@ def test_a_visible_side_face_belongs_to_the_upper_bag():
 
 def test_segmentation_of_two_rectangles_with_a_depth_step():
     rgb, depth = two_rectangles(step=True)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert len(seg.regions) == 2
     a, b = sorted(seg.regions, key=lambda r: r.points[:, 2].mean())
     # A lost to B the 2000 pixels B covers; the split follows the depth step within a pixel or two.
@@ -158,7 +120,7 @@ def test_segmentation_of_two_rectangles_with_a_depth_step():
 
 def test_without_a_depth_step_the_same_color_stays_one_region():
     rgb, depth = two_rectangles(step=False)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert len(seg.regions) == 1
     assert seg.regions[0].pixel_count == pytest.approx(40000 + 17000 - 2000, abs=50)
 
@@ -184,9 +146,9 @@ def test_a_crease_does_not_split_a_bag():
     """A bent bag (0.09 x 0.18 m): a V-groove across it gives LoG edges, but both sides are
     level at the groove and together no larger than a bag, so the pieces are merged again."""
     rgb, depth = bag_rectangles([(200, 252, 150, 254)], groove_cols=[202])
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert len(seg.regions) == 1 and seg.regions[0].pixel_count > 52 * 104 - 52 * 8
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(crease_merge_max_dz=0.0))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(crease_merge_max_dz=0.0))
     assert len(seg.regions) >= 2  # without the re-merge the groove splits it
 
 
@@ -196,8 +158,8 @@ def test_a_long_bent_bag_is_one_region_when_the_robot_expects_bags_that_long():
     that bags that long may lie in the pile (config_from_scenario raises bag_max_size to the
     scenario's largest bag), the pieces are merged again into one."""
     rgb, depth = bag_rectangles([(200, 249, 150, 308)], z=0.05, groove_cols=[203])
-    assert len(segment_rgbd(rgb, depth, X_WC_down(), config()).regions) == 2
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_size=[0.26, 0.11]))
+    assert len(segment_rgbd(rgb, depth, X_WC_down(), segmenter_config()).regions) == 2
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(bag_max_size=[0.26, 0.11]))
     assert len(seg.regions) == 1 and seg.regions[0].pixel_count == 49 * 158
 
 
@@ -205,12 +167,12 @@ def test_two_level_bags_of_one_color_side_by_side_are_not_merged_into_one():
     """Two red bags side by side along their length, level, a groove where they touch: merged,
     they would be 0.18 m wide, wider than a bag's cross-section can be (0.11 x 0.05 m: 0.121 m)."""
     rgb, depth = bag_rectangles([(150, 254, 200, 252), (150, 254, 252, 304)], groove_cols=[252])
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert len(seg.regions) == 2
     cols = sorted(np.nonzero(seg.region_image == r.id)[1].mean() for r in seg.regions)
     assert cols == pytest.approx([226, 278], abs=4)
     # Without the size limits (bag_max_thickness 0) the level neighbours are merged.
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(bag_max_thickness=0.0))
     assert len(seg.regions) == 1
 
 
@@ -218,19 +180,19 @@ def test_two_level_bags_of_one_color_touching_at_a_corner_are_cut_at_the_neck():
     """Two red bags end to end, level, overlapping by a 6 x 10 px corner and no depth edge
     between them: one region 0.35 m long, longer than any bag, cut at its neck into the two."""
     rgb, depth = bag_rectangles([(150, 202, 100, 206), (196, 248, 200, 306)])
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert len(seg.regions) == 2
     for r0, r1, c0, c1 in [(150, 202, 100, 200), (202, 248, 206, 306)]:
         ids, counts = np.unique(seg.region_image[r0:r1, c0:c1], return_counts=True)
         assert counts.max() == counts.sum() and ids[0] >= 0  # each bag's pixels: one region
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(bag_max_thickness=0.0))
     assert len(seg.regions) == 1
 
 
 def test_two_colors_give_two_regions_and_the_target_is_the_red_one():
     rgb, depth = two_rectangles(step=False)
     rgb[150:250, 280:450] = (25, 25, 204)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red"]
     assert seg.regions[seg.target_index].color_name == "red"
     # Level neighbours: adjacent, neither on top (the margin on_top_min_dz).
@@ -257,13 +219,13 @@ def test_one_bag_seen_in_two_pieces_around_an_occluder_is_one_region():
     pieces: level, one color, the bar on both, their union no larger than a bag: one region,
     with blue on top of it. Without the merge, two."""
     rgb, depth = bar_across([(260, 344)])
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red"]
     red = seg.regions[seg.target_index]
     assert red.pixel_count == pytest.approx(51 * (84 - 24), abs=300)
     blue = next(r for r in seg.regions if r.color_name == "blue")
     assert seg.on_top[red.id] == [blue.id]
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(merge_pieces=False))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(merge_pieces=False))
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red", "red"]
 
 
@@ -271,7 +233,7 @@ def test_two_bags_of_one_color_under_one_occluder_stay_two():
     """Two red bags end to end (0.28 m together, longer than any bag) under one blue bar: two
     regions, however level and alike they are."""
     rgb, depth = bar_across([(218, 302), (302, 386)], blue_cols=(290, 314))
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert sorted(r.color_name for r in seg.regions) == ["blue", "red", "red"]
 
 
@@ -284,7 +246,7 @@ def test_a_thin_sliver_between_two_steps_is_kept():
     depth[100:140, 100:300] = CAM_Z - 0.04
     rgb[80:160, 120:293] = (25, 25, 204)
     depth[80:160, 120:293] = CAM_Z - 0.12
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     sliver = seg.region_image[100:140, 293:300]
     assert (sliver >= 0).mean() > 0.6 and len(np.unique(sliver[sliver >= 0])) == 1
     assert seg.regions[int(sliver[20, 3])].color_name == "red"
@@ -301,10 +263,10 @@ def test_regions_close_only_in_the_table_plane_are_not_adjacent():
     depth[150:300, 220:318] = CAM_Z - 0.04
     rgb[150:300, 322:420] = (25, 25, 204)
     depth[150:300, 322:420] = CAM_Z - 0.12
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert [r.color_name for r in seg.regions] == ["red", "blue"]
     assert seg.adjacent == {0: [], 1: []} and seg.on_top == {0: [], 1: []}
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(adj_max_gap_px=0.0))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(adj_max_gap_px=0.0))
     assert seg.on_top == {0: [1], 1: []}  # by the table plane alone: blue on red
 
 
@@ -319,12 +281,12 @@ def test_a_region_longer_than_any_bag_is_split_where_one_bag_tilts_onto_another(
     rgb[200:251, 130:300] = RED
     depth[200:251, 130:240] = CAM_Z - 0.04
     depth[200:251, 240:300] = CAM_Z - (0.04 + 0.10 * np.arange(60) / 60.0)[None, :]
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert [r.color_name for r in seg.regions] == ["red", "red"]
     flat, tilted = int(seg.region_image[225, 180]), int(seg.region_image[225, 280])
     assert flat != tilted and seg.on_top[flat] == [tilted]
     assert abs(np.flatnonzero(seg.regions[flat].mask[225]).max() - 240) <= 3
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(bag_max_thickness=0.0))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(bag_max_thickness=0.0))
     assert len(seg.regions) == 1
 
 
@@ -332,7 +294,7 @@ def test_small_fragments_are_dropped():
     rgb, depth = two_rectangles(step=True)
     rgb[400:405, 500:505] = RED
     depth[400:405, 500:505] = CAM_Z - 0.04
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert len(seg.regions) == 2 and not (seg.region_image[400:405, 500:505] >= 0).any()
 
 
@@ -340,12 +302,12 @@ def test_region_of_interest_is_the_box_of_the_pixels_above_the_table_plus_the_ma
     z = np.zeros((H, W))
     z[100:200, 300:350] = 0.04
     z[0, 0] = np.nan  # no depth: not above the table
-    rows, cols = region_of_interest(z, config(roi_margin_px=10))
+    rows, cols = region_of_interest(z, segmenter_config(roi_margin_px=10))
     assert (rows, cols) == (slice(90, 210), slice(290, 360))
-    rows, cols = region_of_interest(z, config(roi_margin_px=200))  # clipped to the image
+    rows, cols = region_of_interest(z, segmenter_config(roi_margin_px=200))  # clipped to the image
     assert (rows, cols) == (slice(0, 400), slice(100, 550))
-    assert region_of_interest(z, config(roi_margin_px=-1)) == (slice(0, H), slice(0, W))
-    assert region_of_interest(np.zeros((H, W)), config()) is None
+    assert region_of_interest(z, segmenter_config(roi_margin_px=-1)) == (slice(0, H), slice(0, W))
+    assert region_of_interest(np.zeros((H, W)), segmenter_config()) is None
 
 
 def test_target_region_is_the_largest_of_the_target_color():
@@ -356,9 +318,9 @@ def test_target_region_is_the_largest_of_the_target_color():
     ]
     for k, (r, color) in enumerate(zip(regions, ("red", "red", "blue"))):
         r.id, r.color_name = k, color
-    assert target_region(regions, config()) == 1
-    assert target_region(regions, config(target_color="")) is None
-    assert target_region(regions[:1] + regions[2:], config(target_color="blue")) == 2
+    assert target_region(regions, segmenter_config()) == 1
+    assert target_region(regions, segmenter_config(target_color="")) is None
+    assert target_region(regions[:1] + regions[2:], segmenter_config(target_color="blue")) == 2
 
 
 # --- TOPADJACENTREGION ------------------------------------------------------------------------
@@ -396,7 +358,7 @@ def test_top_adjacent_region_on_two_overlapping_slabs():
     upper.id = 1
     regions = [lower, upper]
     for metric in ("xy", "xyz"):
-        cfg = config(adjacency_metric=metric)
+        cfg = segmenter_config(adjacency_metric=metric)
         if metric == "xyz":  # in 3D the 4 cm step is farther than ADJREGIONDISTTH ...
             on, _ = top_adjacent_region(regions, 0, cfg)
             assert on == []
@@ -438,7 +400,7 @@ def test_top_adjacent_region_ignores_far_regions_and_uses_the_border_heights():
     lean.boundary[:, 2] = 0.01 + 0.6 * (-lean.boundary[:, 0])
     assert lean.points[:, 2].mean() > 0.04
     lean.id = 2
-    graph, adjacent, _ = top_adjacency_graph([a, far, lean], config())
+    graph, adjacent, _ = top_adjacency_graph([a, far, lean], segmenter_config())
     assert adjacent[1] == []
     assert graph[2] == [0] and graph[0] == []  # a is higher than lean where they meet
 
@@ -456,7 +418,7 @@ def images(rgb, depth):
 
 
 def eval_system(rgb, depth, cfg=None):
-    system = Rgb2dSegmenter(cfg or config())
+    system = Rgb2dSegmenter(cfg or segmenter_config())
     context = system.CreateDefaultContext()
     color, d = images(rgb, depth)
     system.GetInputPort("color_image").FixValue(context, color)
@@ -468,7 +430,7 @@ def eval_system(rgb, depth, cfg=None):
 def test_system_with_fixed_inputs():
     rgb, depth = two_rectangles(step=True)
     seg = eval_system(rgb, depth)
-    direct = segment_rgbd(rgb, depth, X_WC_down(), config())
+    direct = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert len(seg.regions) == 2
     np.testing.assert_array_equal(seg.region_image, direct.region_image)
     assert seg.on_top == direct.on_top and seg.target_index == direct.target_index
@@ -480,7 +442,7 @@ def test_system_ports_and_evaluation_only_on_demand(monkeypatch):
     calls = []
     real = perception.segment_rgbd
     monkeypatch.setattr(perception, "segment_rgbd", lambda *a: calls.append(1) or real(*a))
-    system = Rgb2dSegmenter(config())
+    system = Rgb2dSegmenter(segmenter_config())
     assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
         "color_image",
         "depth_image",
@@ -519,11 +481,11 @@ def test_degenerate_inputs_give_an_empty_segmentation():
     assert seg.regions == []
     # Empty (0 x 0) images.
     seg = segment_rgbd(
-        np.zeros((0, 0, 4), np.uint8), np.zeros((0, 0), np.float32), X_WC_down(), config()
+        np.zeros((0, 0, 4), np.uint8), np.zeros((0, 0), np.float32), X_WC_down(), segmenter_config()
     )
     assert seg.regions == [] and seg.target_index is None
     # No colors configured: nothing is foreground.
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(colors=[], target_color=""))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(colors=[], target_color=""))
     assert seg.regions == []
 
 
@@ -532,9 +494,9 @@ def test_wrong_size_input_gives_a_clear_error():
     with pytest.raises(ValueError, match="configured for 640x480"):
         eval_system(rgb[:240, :320].copy(), depth[:240, :320].copy())
     with pytest.raises(ValueError, match="differ in size"):
-        segment_rgbd(rgb, depth[:100], X_WC_down(), config())
+        segment_rgbd(rgb, depth[:100], X_WC_down(), segmenter_config())
     with pytest.raises(ValueError, match="target_color"):
-        Rgb2dSegmenter(config(target_color="green"))
+        Rgb2dSegmenter(segmenter_config(target_color="green"))
 
 
 def test_segmenter_and_registration_share_adjregiondistth():
@@ -547,8 +509,8 @@ def test_segmenter_and_registration_share_adjregiondistth():
 
 # --- the color-match threshold ----------------------------------------------------------------
 
-# Red turned toward orange: its color_distance from the palette's red (config()) is 0.5 and 1.5
-# times color_max_dist (0.30); both lie over 1.2 from the palette's blue.
+# Red turned toward orange: its color_distance from the palette's red (segmenter_config()) is
+# 0.5 and 1.5 times color_max_dist (0.30); both lie over 1.2 from the palette's blue.
 NEAR_RED, ORANGE = (204, 56, 25), (204, 123, 25)
 
 
@@ -563,7 +525,7 @@ def one_bag(color):
 
 
 def test_the_test_colors_lie_at_half_and_one_and_a_half_times_the_threshold():
-    cfg = config()
+    cfg = segmenter_config()
     palette = np.array([c.rgb for c in cfg.colors])
     d = color_distance(np.array([NEAR_RED, ORANGE]) / 255.0, palette, cfg.color_brightness_weight)
     np.testing.assert_allclose(d[:, 0] / cfg.color_max_dist, [0.5, 1.5], atol=0.01)
@@ -571,7 +533,7 @@ def test_the_test_colors_lie_at_half_and_one_and_a_half_times_the_threshold():
 
 
 def test_a_color_beyond_the_threshold_matches_nothing():
-    cfg = config()
+    cfg = segmenter_config()
     palette = np.array([c.rgb for c in cfg.colors])
     means = np.array([NEAR_RED, ORANGE]) / 255.0
     np.testing.assert_array_equal(
@@ -585,15 +547,15 @@ def test_a_color_beyond_the_threshold_matches_nothing():
 
 def test_a_bag_at_one_and_a_half_times_the_threshold_from_the_target_color_is_not_the_target():
     rgb, depth = one_bag(ORANGE)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert seg.target_index is None and seg.regions == []
     # The same bag within the threshold is the target, one region of the bag's pixels.
     rgb, depth = one_bag(NEAR_RED)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     assert len(seg.regions) == 1 and seg.target_index == seg.regions[0].id
     assert seg.regions[0].color_name == "red"
     assert seg.regions[0].pixel_count == pytest.approx(200 * 200, abs=200)
     # And orange is the target of a segmenter whose threshold is raised past 1.5 times.
     rgb, depth = one_bag(ORANGE)
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config(color_max_dist=1.6 * 0.30))
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config(color_max_dist=1.6 * 0.30))
     assert seg.target_index is not None and seg.regions[seg.target_index].color_name == "red"

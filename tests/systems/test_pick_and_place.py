@@ -12,7 +12,6 @@ from pile_retrieval.systems.grasping import X_WG_top_down
 from pile_retrieval.systems.pick_and_place import PickAndPlace
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams, PickRequest, PickStatus
 from pile_retrieval.systems.pick_motion import (
-    ControllerKinematics,
     flipped,
     lay_path,
     line,
@@ -29,16 +28,6 @@ def top_down_grasp(p_WO, yaw, support_z=0.0, d_tip=robot.GRIPPER.tip_offset, tip
     """G over p_WO closing at `yaw`, approaching down, the fingertips tip_clearance above the
     support."""
     return X_WG_top_down(p_WO[0], p_WO[1], support_z + tip_clearance + d_tip, yaw)
-
-
-@pytest.fixture(scope="module")
-def kin():
-    plant = robot.make_controller_plant()
-    return ControllerKinematics(
-        plant,
-        plant.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
-        plant.GetFrameByName("gripper_tcp"),
-    )
 
 
 def angle_between(R_a: RotationMatrix, R_b: RotationMatrix) -> float:

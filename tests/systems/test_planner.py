@@ -19,6 +19,7 @@ import json
 
 import numpy as np
 import pytest
+from helpers import region
 
 from pile_retrieval.diagrams.recording import decision_info
 from pile_retrieval.models.robot import GRIPPER
@@ -31,7 +32,7 @@ from pile_retrieval.systems.plan_types import Exclusion, Exclusions, PlanDecisio
 from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.scene import Scene, bag_ends
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
 
 GRID = TableGrid()
@@ -56,17 +57,6 @@ def minus(pts, *boxes):
     for x0, x1, y0, y1 in boxes:
         keep &= ~((pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1))
     return pts[keep]
-
-
-def region(i, pts, name):
-    return Region(
-        id=i,
-        mask=np.zeros((1, 1), bool),
-        points=pts,
-        boundary=np.zeros((0, 3)),
-        mean_rgb=np.zeros(3),
-        color_name=name,
-    )
 
 
 def branch_segmentation(with_target=True) -> Segmentation:

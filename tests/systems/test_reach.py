@@ -12,19 +12,9 @@ from pile_retrieval.models import robot
 from pile_retrieval.models.world import PILE_HALF_WIDTH, PILE_R, in_pile_area
 from pile_retrieval.systems.grasping import X_WG_top_down
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams, PickRequest
-from pile_retrieval.systems.pick_motion import ControllerKinematics, plan_pick
+from pile_retrieval.systems.pick_motion import plan_pick
 
 DROP = np.array([0.30, 0.45, 0.05])
-
-
-@pytest.fixture(scope="module")
-def kin():
-    plant = robot.make_controller_plant()
-    return ControllerKinematics(
-        plant,
-        plant.GetModelInstanceByName(robot.IIWA_MODEL_NAME),
-        plant.GetFrameByName("gripper_tcp"),
-    )
 
 
 def plans(kin, x, y, support_z, yaw) -> bool:

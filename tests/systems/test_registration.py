@@ -1,6 +1,7 @@
 """Registration (Algorithm 3): known answers for the TPS-RPM warp, the rigid ICP, the paper's
 d1 > d2 rule, the degenerate inputs and the TargetShapeEstimator system."""
 
+import helpers
 import numpy as np
 import pytest
 
@@ -49,13 +50,7 @@ def boundary_of(pts, res=0.0025):
 
 
 def region(i, pts):
-    return Region(
-        id=i,
-        mask=np.zeros((1, 1), bool),
-        points=pts,
-        boundary=boundary_of(pts),
-        mean_rgb=np.zeros(3),
-    )
+    return helpers.region(i, pts, boundary=boundary_of(pts))
 
 
 def occluded_scene(X_WB, occluder_offset):
@@ -231,15 +226,7 @@ def test_modified_tps_rpm_keeps_the_hidden_part(offset):
 
 def _target_only(pts):
     return Segmentation(
-        regions=[
-            Region(
-                id=0,
-                mask=np.zeros((1, 1), bool),
-                points=pts,
-                boundary=np.zeros((0, 3)),
-                mean_rgb=np.zeros(3),
-            )
-        ],
+        regions=[helpers.region(0, pts)],
         target_index=0,
     )
 

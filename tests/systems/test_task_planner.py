@@ -11,6 +11,7 @@ what is tested is the planner: candidates, their validity and obstacles, *BBox a
 
 import numpy as np
 import pytest
+from helpers import region
 
 from pile_retrieval.models.household import load_object_spec
 from pile_retrieval.models.robot import GRIPPER
@@ -20,7 +21,7 @@ from pile_retrieval.systems.object_pose import object_model
 from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.scene import Scene
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.task_grasping import (
     TaskCandidate,
@@ -56,17 +57,6 @@ def _under(p, b):
     return (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
 
 
-def _region(i, pts, name):
-    return Region(
-        id=i,
-        mask=np.zeros((1, 1), bool),
-        points=pts,
-        boundary=np.zeros((0, 3)),
-        mean_rgb=np.zeros(3),
-        color_name=name,
-    )
-
-
 @pytest.fixture(scope="module")
 def pile():
     model = object_model(SPEC.mesh)
@@ -76,9 +66,9 @@ def pile():
     seen = top[~_under(top, H_BOX) & ~_under(top, R_BOX)]
     seg = Segmentation(
         regions=[
-            _region(IH, _box(H_BOX), "H"),
-            _region(IR, _box(R_BOX), "R"),
-            _region(IM, seen, "mug"),
+            region(IH, _box(H_BOX), "H"),
+            region(IR, _box(R_BOX), "R"),
+            region(IM, seen, "mug"),
         ],
         target_index=IM,
         on_top={IH: [], IR: [], IM: [IH, IR]},
@@ -122,7 +112,7 @@ def test_the_task_changes_which_bag_goes_first(pile):
 def test_a_free_target_is_taken_by_its_part(pile):
     seg, te, X_WO = pile
     model_top = te.points[te.points[:, 2] > 0.06]
-    free = Segmentation(regions=[_region(0, model_top, "mug")], target_index=0, on_top={0: []})
+    free = Segmentation(regions=[region(0, model_top, "mug")], target_index=0, on_top={0: []})
     for task in ("pour", "handover"):
         d, _ = _plan((free, te, X_WO), task)
         assert d.is_target, d.reason
@@ -166,7 +156,7 @@ def test_without_a_reachable_suitable_grasp_the_most_suitable_reachable_one_is_t
     # suitable), and an arm that reaches none of the suitable ones (m_suit <= 1).
     seg, te, X_WO = pile
     free = Segmentation(
-        regions=[_region(0, te.points[te.points[:, 2] > 0.06], "mug")],
+        regions=[region(0, te.points[te.points[:, 2] > 0.06], "mug")],
         target_index=0,
         on_top={0: []},
     )

@@ -1,6 +1,7 @@
 """The oracle on hand-built piles of flat boxes (truth/oracle.py): known minimum removals, the
 order of a stack, the region it names, and the system with fixed inputs."""
 
+import helpers
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -9,7 +10,7 @@ from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.plan_types import PlannerConfig
-from pile_retrieval.systems.segmentation_types import Region, Segmentation
+from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.bag_state import BagState
@@ -80,14 +81,7 @@ def test_oracle_names_the_covering_region(bank):
     def region(i, name):
         (x0, x1, y0, y1), z = BOXES[name]
         pts = rectangle_points((x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0, 0.0, z)
-        return Region(
-            id=i,
-            mask=np.zeros((1, 1), bool),
-            points=pts,
-            boundary=np.zeros((0, 3)),
-            mean_rgb=np.zeros(3),
-            color_name=name,
-        )
+        return helpers.region(i, pts, name)
 
     seg = Segmentation(regions=[region(i, n) for i, n in enumerate("BCAT")], target_index=3)
     assert plan(branch_pile(), bank, seg).region_index == 2  # A is region 2

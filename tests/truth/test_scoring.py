@@ -5,49 +5,15 @@ import math
 
 import numpy as np
 import pytest
+from helpers import H, W, X_WC_down, segmenter_config, two_rectangles
 from pydrake.math import RigidTransform, RotationMatrix
 
 from pile_retrieval.systems.camera import intrinsics
 from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.systems.segmentation_types import Segmentation
-from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
 from pile_retrieval.truth import relations
 from pile_retrieval.truth import scoring as gt
 from pile_retrieval.truth.bag_state import BagState, box_corners
-
-H, W = 480, 640
-RED = (204, 25, 25)
-GRAY = (120, 120, 120)
-CAM_Z = 1.0
-
-
-def X_WC_down() -> RigidTransform:
-    """Camera at (0.6, 0, 1) looking straight down: C's x = W's x, C's y = -W's y,
-    C's z = -W's z."""
-    return RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, CAM_Z])
-
-
-def two_rectangles_with_a_step():
-    """Gray table at depth 1 m (z = 0); red rectangle A (z = 0.04) and, touching and overlapping
-    it, a second red rectangle B 4 cm higher (z = 0.08)."""
-    rgb = np.zeros((H, W, 3), np.uint8)
-    rgb[:] = GRAY
-    depth = np.full((H, W), CAM_Z, np.float32)
-    rgb[100:300, 100:300] = RED
-    depth[100:300, 100:300] = CAM_Z - 0.04
-    rgb[150:250, 280:450] = RED
-    depth[150:250, 280:450] = CAM_Z - 0.08
-    return rgb, depth
-
-
-def config() -> SegmenterConfig:
-    return SegmenterConfig(
-        colors=[ColorSpec("red", [0.8, 0.1, 0.1]), ColorSpec("blue", [0.1, 0.1, 0.8])],
-        target_color="red",
-        width=W,
-        height=H,
-        fov_y_deg=45.0,
-    )
 
 
 def bags_of(cells: dict) -> dict:
@@ -82,8 +48,8 @@ def test_hungarian_iou_and_over_under_segmentation():
 
 
 def test_score_frame_counts_on_top_answers_against_the_truth():
-    rgb, depth = two_rectangles_with_a_step()
-    seg = segment_rgbd(rgb, depth, X_WC_down(), config())
+    rgb, depth = two_rectangles()
+    seg = segment_rgbd(rgb, depth, X_WC_down(), segmenter_config())
     masks = {"low": np.zeros((H, W), bool), "up": np.zeros((H, W), bool)}
     masks["low"][100:300, 100:300] = True
     masks["low"][150:250, 280:300] = False
