@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers import fuzz_strategies
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -27,23 +28,7 @@ from pile_retrieval.models.household import (
     write_obj,
 )
 
-BOX_V = np.array([[x, y, z] for x in (-0.05, 0.05) for y in (-0.03, 0.03) for z in (0.0, 0.1)])
-BOX_F = np.array(
-    [
-        [0, 1, 3],
-        [0, 3, 2],
-        [4, 6, 7],
-        [4, 7, 5],
-        [0, 4, 5],
-        [0, 5, 1],
-        [2, 3, 7],
-        [2, 7, 6],
-        [0, 2, 6],
-        [0, 6, 4],
-        [1, 5, 7],
-        [1, 7, 3],
-    ]
-)
+BOX_V, BOX_F = household.box_mesh((-0.05, -0.03, 0.0), (0.05, 0.03, 0.1))
 GOOD = {
     "name": "box",
     "mesh": "box.obj",
@@ -220,23 +205,7 @@ WORDS = [
     "null",
     "1e3",
 ]
-scalars = st.one_of(
-    st.none(),
-    st.booleans(),
-    st.integers(),
-    st.floats(allow_nan=True, allow_infinity=True),
-    st.integers(-(10**30), 10**30),
-    st.text(max_size=8),
-    st.sampled_from(WORDS),
-)
-garbage = st.recursive(
-    scalars,
-    lambda inner: st.one_of(
-        st.lists(inner, max_size=4),
-        st.dictionaries(st.sampled_from(["x", "part", "axis", "0"]), inner, max_size=3),
-    ),
-    max_leaves=8,
-)
+scalars, garbage = fuzz_strategies(WORDS, ["x", "part", "axis", "0"])
 
 
 def _typed(tp, default):

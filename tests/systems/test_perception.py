@@ -5,7 +5,18 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
+from helpers import (
+    CAM_Z,
+    CAMERA,
+    GRAY,
+    RED,
+    H,
+    W,
+    X_WC_down,
+    segment,
+    segmenter_config,
+    two_rectangles,
+)
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U
 
 from pile_retrieval.systems.camera import CameraModel
@@ -15,54 +26,13 @@ from pile_retrieval.systems.on_top_graph import top_adjacency_graph, top_adjacen
 from pile_retrieval.systems.perception import (
     Rgb2dSegmenter,
     region_of_interest,
-    segment_rgbd,
     target_region,
 )
 from pile_retrieval.systems.region_refinement import grow_side_faces, split_and_merge
 from pile_retrieval.systems.segmentation_types import Region
-from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
+from pile_retrieval.systems.segmenter_config import SegmenterConfig
 
-H, W = 480, 640
-RED = (204, 25, 25)
-GRAY = (120, 120, 120)
-CAM_Z = 1.0
-
-
-def X_WC_down(cam_z=CAM_Z) -> RigidTransform:
-    """Camera at (0.6, 0, cam_z) looking straight down: C's x = W's x, C's y = -W's y,
-    C's z = -W's z."""
-    return RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.6, 0.0, cam_z])
-
-
-# The camera of the synthetic frames: 640 x 480, 45 degrees vertical field of view.
-CAMERA = CameraModel(CameraInfo(W, H, math.radians(45.0)), (0.10, 3.0))
-
-
-def config(**kw) -> SegmenterConfig:
-    cfg = SegmenterConfig(
-        colors=[ColorSpec("red", [0.8, 0.1, 0.1]), ColorSpec("blue", [0.1, 0.1, 0.8])],
-    )
-    for k, v in kw.items():
-        setattr(cfg, k, v)
-    return cfg
-
-
-def segment(rgb, depth, cfg=None, target="red"):
-    """segment_rgbd of a frame of the camera looking down (X_WC_down, CAMERA)."""
-    return segment_rgbd(rgb, depth, X_WC_down(), cfg or config(), CAMERA, target)
-
-
-def two_rectangles(step=True):
-    """Gray table at depth 1 m (z = 0); red rectangle A (z = 0.04) and, touching and overlapping it,
-    a second red rectangle B, 4 cm higher when `step` (z = 0.08), level with A otherwise."""
-    rgb = np.zeros((H, W, 3), np.uint8)
-    rgb[:] = GRAY
-    depth = np.full((H, W), CAM_Z, np.float32)
-    rgb[100:300, 100:300] = RED
-    depth[100:300, 100:300] = CAM_Z - 0.04
-    rgb[150:250, 280:450] = RED
-    depth[150:250, 280:450] = CAM_Z - (0.08 if step else 0.04)
-    return rgb, depth
+config = segmenter_config
 
 
 # --- segmentation pieces ----------------------------------------------------------------------
