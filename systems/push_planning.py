@@ -1,0 +1,439 @@
+"""Push planning from the camera's view: the pushes that could free a region of the Scene, their
+outcome predicted on the 2-D scene model, and the choice among them by a policy (PushConfig).
+
+A push: the closed gripper goes down beside a region at a start point (outside the region's
+edge, its fingertips at the bag's mid-height), moves along a direction in the table plane for
+the push's distance plus the standoff (so that the region moves by the distance), and retreats.
+
+- Candidates (push_candidates): for every region not to be left alone, directions away from
+  each neighbour and along the region's principal axes both ways (out of a tight row, or along
+  it), each at the configured distances; kept only where the closed gripper fits at the start
+  point (nothing seen under its footprint reaches the push height) and where the gripper's path
+  and the region's centroid stay in the pile area.
+- Prediction (predict_push): the region's footprint and height image, and those of the regions
+  lying on it (transitively), shift rigidly on the TableGrid by the push; another region that
+  the shifted footprint runs into (a new overlap beyond contact_overlap) stops it there: the
+  push is `shortened`, or `blocked` when it stops before min_distance. The on-top graph is kept
+  as it is. On the predicted Scene, VALIDGRASP and VALIDGRASPOBST (Scene.graspable) say which
+  regions of interest become graspable: the target and the regions on its branch (everything
+  lying on the target, transitively), or without a target seen the pushed regions and their
+  neighbours.
+- Policies (plan_push): "target_branch", most graspable regions of interest, the target first;
+  "free_space" (Danielczuk et al. 2018, "Linear Push Policies to Increase Grasp Access for
+  Robot Bin Picking"), the largest free fraction of a ring around the pushed footprint (free:
+  no other region, inside the pile area). Ties go to a seeded draw.
+
+Frames: W world (z up, table top z = 0). A direction is a unit vector in W's xy.
+"""
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from pile_retrieval.models.world import in_pile_area
+from pile_retrieval.systems import checks
+from pile_retrieval.systems.geometry2d import in_rotated_rectangle
+from pile_retrieval.systems.nbo import regions_above
+from pile_retrieval.systems.region_refinement import principal_axes
+from pile_retrieval.systems.scene import Scene
+from pile_retrieval.systems.table_grid import TableGrid
+
+PUSH_POLICIES = ("free_space", "target_branch")
+
+
+@dataclass
+class PushConfig:
+    # How the push is chosen: "target_branch" (most graspable regions on the target's branch,
+    # the target first) or "free_space" (most free space around the pushed region).
+    policy: str = "target_branch"
+    # The distances a region may be pushed by, m.
+    distances: list[float] = field(default_factory=lambda: [0.03, 0.05, 0.08])
+    # A push that another region stops before this distance is blocked; later, shortened, m.
+    min_distance: float = 0.02
+    # Gap between the closed fingers and the region's edge at the start point, m.
+    standoff: float = 0.01
+    # Margin around the closed gripper's footprint that must be free at the start point, m.
+    clearance: float = 0.005
+    # New overlap (m^2) of the pushed footprint with another region that still counts as
+    # touching it, not running into it (3 pixels of 4 mm).
+    contact_overlap: float = 4.8e-5
+    # Width of the ring around the pushed footprint whose free part "free_space" maximises, m.
+    free_space_radius: float = 0.03
+    # Push directions of one region closer than this are one, degrees.
+    merge_angle_deg: float = 15.0
+    # Seed of the draw that breaks ties between equally good pushes.
+    seed: int = 0
+
+
+def check_push_config(cfg: PushConfig) -> None:
+    """Raises systems.checks.ConfigError naming the first bad PushConfig field."""
+    checks.choice(cfg, "policy", PUSH_POLICIES)
+    checks.require(
+        len(cfg.distances) > 0 and all(math.isfinite(d) and d > 0 for d in cfg.distances),
+        "distances",
+        cfg.distances,
+        "one or more distances > 0, m",
+    )
+    checks.at_least(cfg, ("min_distance", "standoff", "clearance", "contact_overlap"), 0.0)
+    checks.at_least(cfg, ("free_space_radius",), 0.0, strict=True)
+    checks.in_range(cfg, "merge_angle_deg", 0.0, 90.0)
+    checks.require(isinstance(cfg.seed, int), "seed", cfg.seed, "an integer")
+
+
+@dataclass
+class PushCandidate:
+    """A push of one region, as the robot would make it."""
+
+    # Index of the pushed region in the Scene.
+    region_index: int
+    # Where the closed gripper goes down in W: the centre of its fingertips, at the push
+    # height (the bag's mid-height), m.
+    p_W_start: np.ndarray
+    # Unit direction of the push in W's xy, (2,).
+    direction: np.ndarray
+    # How far the region is to move, m (the gripper moves this plus PushConfig.standoff).
+    distance: float
+
+
+@dataclass
+class PushPrediction:
+    """What the 2-D scene model predicts a push does."""
+
+    # The predicted displacement of the pushed footprint in W's xy, m, (2,): zero when blocked.
+    displacement: np.ndarray
+    # Another region stops the push before PushConfig.min_distance (nothing moves) ...
+    blocked: bool
+    # ... or after it, before the planned distance (the region moves as far as it can).
+    shortened: bool
+    # The regions that move: the pushed one and those lying on it, transitively.
+    moved: list
+    # The regions of interest (the target first, then its branch) graspable afterwards.
+    graspable: list
+    # Free fraction of the ring of PushConfig.free_space_radius around the moved footprint.
+    free_space: float
+
+
+@dataclass
+class PushDecision:
+    """The chosen push (the future push action's request and its episode.json record), or
+    none (ok is False) when no candidate is left."""
+
+    # The policy that chose it (PushConfig.policy).
+    policy: str = ""
+    # Why this push, or why none.
+    reason: str = "no push"
+    # The pushed region's index in the Scene and its bag name, when known.
+    region_index: int | None = None
+    bag_name: str | None = None
+    # Start point in W (m, (3,)), unit direction in W's xy ((2,)) and distance (m) of the push.
+    p_W_start: np.ndarray | None = None
+    direction: np.ndarray | None = None
+    distance: float = 0.0
+    # The predicted displacement of the pushed footprint in W's xy, m, (2,), and whether the
+    # push is predicted to stop short of its distance.
+    displacement: np.ndarray | None = None
+    shortened: bool = False
+    # The regions predicted to move with it.
+    moved: list = field(default_factory=list)
+    # The regions of interest graspable before the push and predicted graspable after it.
+    graspable_before: list = field(default_factory=list)
+    graspable: list = field(default_factory=list)
+    # Predicted free fraction of the ring around the pushed footprint.
+    free_space: float = 0.0
+    # How many candidate pushes were predicted (blocked ones included).
+    considered: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.region_index is not None
+
+
+# ---------------------------------------------------------------------------------------------
+# Candidates
+
+
+def moving_set(scene: Scene, i: int) -> frozenset:
+    """The regions a push of region i moves: i and every region lying on it, transitively."""
+    return frozenset(regions_above(scene, [i]))
+
+
+def neighbours(scene: Scene, i: int) -> list:
+    """The regions that may stand in the way of a push of region i: those near it that are
+    neither its supports nor moved with it."""
+    return sorted(scene.obstacle_set(i) - moving_set(scene, i))
+
+
+def centroid_xy(scene: Scene, i: int) -> np.ndarray:
+    """The centroid of region i's footprint in W's xy, m."""
+    ii, jj = np.nonzero(scene.occ[i])
+    return scene.bank.grid.to_world_xy(ii.mean(), jj.mean())
+
+
+def push_directions(scene: Scene, i: int, merge_angle_deg: float) -> list:
+    """Unit directions to push region i along: away from each neighbour's centroid, then along
+    the footprint's principal axes both ways; one of those within merge_angle_deg of another
+    kept before it is dropped."""
+    c = centroid_xy(scene, i)
+    raw = [c - centroid_xy(scene, k) for k in neighbours(scene, i)]
+    ii, jj = np.nonzero(scene.occ[i])
+    if len(ii) >= 3:
+        for a in principal_axes(scene.bank.grid.to_world_xy(ii, jj)):
+            raw.extend([a, -a])
+    cos_merge = math.cos(math.radians(merge_angle_deg))
+    out: list = []
+    for d in raw:
+        n = float(np.hypot(*d))
+        if n > 1e-9 and all(float(d @ e) / n < cos_merge for e in out):
+            out.append(np.asarray(d, float) / n)
+    return out
+
+
+def push_height(scene: Scene, i: int) -> float:
+    """The bag's mid-height, m: half-way between its top (Scene.top_height) and what it lies on
+    (the median height of its supports under it, the table's 0 elsewhere)."""
+    support = scene.support_height(i, give_way=True)[scene.occ[i]]
+    bottom = float(np.median(support)) if len(support) else 0.0
+    return 0.5 * (scene.top_height(i) + bottom)
+
+
+def start_point(scene: Scene, i: int, d: np.ndarray, cfg: PushConfig) -> np.ndarray:
+    """Where the closed gripper's fingertips go down to push region i along d: behind the
+    region's rearmost pixel within the pads' width of the line through its centroid, a
+    standoff and a finger's thickness (the closed fingers' half depth) farther back, at the
+    push height; (3,) in W."""
+    g = scene.bank.grid
+    ii, jj = np.nonzero(scene.occ[i])
+    xy = g.to_world_xy(ii, jj)
+    c = xy.mean(axis=0)
+    along, across = (xy - c) @ d, (xy - c) @ np.array([-d[1], d[0]])
+    band = np.abs(across) <= scene.bank.gripper.pad_width / 2
+    back = float(along[band].min() if band.any() else along.min()) - g.resolution / 2
+    xy0 = c + (back - cfg.standoff - scene.bank.gripper.finger_thickness) * d
+    return np.array([xy0[0], xy0[1], push_height(scene, i)])
+
+
+def gripper_fits(scene: Scene, tops: np.ndarray, p_W: np.ndarray, d, cfg: PushConfig) -> bool:
+    """Whether the closed gripper's footprint at p_W (its two fingers together, their pads
+    facing along d), grown by the clearance, lies on the grid with everything seen under it
+    (`tops`: the highest surface of every region) below the push height p_W[2]."""
+    g, grip = scene.bank.grid, scene.bank.gripper
+    length = 2 * grip.finger_thickness + 2 * cfg.clearance
+    width = grip.pad_width + 2 * cfg.clearance
+    reach = 0.5 * math.hypot(length, width)
+    lo = g.to_pixel(np.array([[p_W[0] - reach, p_W[1] - reach, 0.0]]))
+    hi = g.to_pixel(np.array([[p_W[0] + reach, p_W[1] + reach, 0.0]]))
+    if not (g.inside(lo[0], lo[1])[0] and g.inside(hi[0], hi[1])[0]):
+        return False
+    ii, jj = np.mgrid[lo[0][0] : hi[0][0] + 1, lo[1][0] : hi[1][0] + 1]
+    ii, jj = ii.ravel(), jj.ravel()
+    yaw = math.atan2(d[1], d[0])
+    inside = in_rotated_rectangle(g.to_world_xy(ii, jj), p_W[0], p_W[1], length, width, yaw)
+    return bool((tops[ii[inside], jj[inside]] < p_W[2]).all())
+
+
+def path_in_pile_area(scene: Scene, cand: PushCandidate, cfg: PushConfig) -> bool:
+    """Whether the gripper's path (every centimetre of it, its end included) and the pushed
+    region's centroid after the push lie in the pile area."""
+    travel = cand.distance + cfg.standoff
+    steps = np.linspace(0.0, travel, max(2, int(math.ceil(travel / 0.01)) + 1))
+    path = cand.p_W_start[:2] + steps[:, None] * cand.direction
+    end = centroid_xy(scene, cand.region_index) + cand.distance * cand.direction
+    return all(in_pile_area(p) for p in path) and in_pile_area(end)
+
+
+def pushable(scene: Scene) -> list:
+    """The regions push planning may push: seen on the grid and not to be left alone."""
+    return [i for i in range(len(scene)) if scene.occ[i].any() and not scene.leave_alone(i)]
+
+
+def push_candidates(scene: Scene, cfg: PushConfig) -> list:
+    """Every PushCandidate of the scene (module docstring), by region, direction, distance."""
+    tops = np.zeros(scene.bank.grid.shape)
+    for h in scene.height:
+        np.maximum(tops, h, out=tops)
+    out = []
+    for i in pushable(scene):
+        for d in push_directions(scene, i, cfg.merge_angle_deg):
+            p = start_point(scene, i, d, cfg)
+            if not gripper_fits(scene, tops, p, d, cfg):
+                continue
+            for dist in cfg.distances:
+                cand = PushCandidate(i, p, d, float(dist))
+                if path_in_pile_area(scene, cand, cfg):
+                    out.append(cand)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Prediction
+
+
+def shift_image(img: np.ndarray, di: int, dj: int) -> np.ndarray:
+    """img moved by di rows and dj columns, what comes in empty (zero)."""
+    out = np.zeros_like(img)
+    H, W = img.shape
+    src = img[max(-di, 0) : H - max(di, 0), max(-dj, 0) : W - max(dj, 0)]
+    out[max(di, 0) : max(di, 0) + src.shape[0], max(dj, 0) : max(dj, 0) + src.shape[1]] = src
+    return out
+
+
+def pixel_shift(grid: TableGrid, displacement: np.ndarray) -> tuple:
+    """(rows, columns) of the grid nearest a displacement in W's xy, m."""
+    return int(round(displacement[1] / grid.resolution)), int(
+        round(displacement[0] / grid.resolution)
+    )
+
+
+def blockers(scene: Scene, moved: frozenset) -> np.ndarray:
+    """Occupancy of what may stop the moved regions: every other region except what they lie
+    on."""
+    below = set().union(*(scene.below[k] for k in moved))
+    return scene.union(k for k in range(len(scene)) if k not in moved and k not in below)
+
+
+def free_travel(scene: Scene, moved: frozenset, d: np.ndarray, limit: float, cfg) -> float:
+    """How far (m, at most `limit`) the moved regions' footprint goes along d before its
+    overlap with the blockers grows by more than contact_overlap, in steps of one pixel."""
+    g = scene.bank.grid
+    foot, block = scene.union(moved), blockers(scene, moved)
+    if not block.any():
+        return limit
+    tol = cfg.contact_overlap / g.resolution**2
+    base = int((foot & block).sum())
+    n = int(math.ceil(limit / g.resolution))
+    for k in range(1, n + 1):
+        di, dj = pixel_shift(g, min(k * g.resolution, limit) * d)
+        if int((shift_image(foot, di, dj) & block).sum()) > base + tol:
+            return (k - 1) * g.resolution
+    return limit
+
+
+def predicted_scene(scene: Scene, moved: frozenset, di: int, dj: int) -> Scene:
+    """The Scene with the moved regions' occupancy and height images (and estimated centres
+    and footprints) shifted by (di, dj) pixels; the rest, and the on-top graph, as they are."""
+    occ = [shift_image(o, di, dj) if k in moved else o for k, o in enumerate(scene.occ)]
+    height = [shift_image(h, di, dj) if k in moved else h for k, h in enumerate(scene.height)]
+    out = Scene(
+        scene.bank,
+        occ,
+        height,
+        scene.area,
+        scene.on_top,
+        scene.names,
+        scene.exclusions,
+        scene.target,
+        scene.cut,
+        scene.view,
+    )
+    for k, (ci, cj) in scene.centres.items():
+        if k in moved:
+            out.centre_on(k, shift_image(scene.footprints[k], di, dj))
+        else:
+            out.centres[k], out.footprints[k] = (ci, cj), scene.footprints[k]
+    return out
+
+
+def regions_of_interest(scene: Scene, moved: frozenset) -> list:
+    """Whose grasps a push is scored by: the target and its branch (the regions lying on it,
+    transitively), the target first; without a target seen, the moved regions and their
+    neighbours."""
+    t = scene.target
+    if t is not None:
+        return [t] + sorted(regions_above(scene, [t]) - {t})
+    near = set(moved).union(*(neighbours(scene, k) for k in moved))
+    return sorted(near)
+
+
+def graspable_regions(scene: Scene, regions: list) -> list:
+    """The regions of `regions` that pass VALIDGRASPOBST on the scene."""
+    return [k for k in regions if scene.graspable(k) is not None]
+
+
+@functools.lru_cache(maxsize=4)
+def pile_area_mask(grid: TableGrid) -> np.ndarray:
+    """Bool grid image: the pixels whose centres lie in the pile area."""
+    xs, ys = grid.pixel_centers()
+    flat = [in_pile_area((x, y)) for x, y in zip(xs.ravel(), ys.ravel())]
+    return np.array(flat, bool).reshape(grid.shape)
+
+
+def free_space(scene: Scene, moved: frozenset, radius: float) -> float:
+    """Free fraction of the ring `radius` wide around the moved regions' footprint: pixels in
+    the pile area that no other region occupies."""
+    foot = scene.union(moved).astype(np.uint8)
+    r = max(1, int(round(radius / scene.bank.grid.resolution)))
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2)
+    ring = cv2.dilate(foot, disk).astype(bool) & ~foot.astype(bool)
+    others = scene.union(k for k in range(len(scene)) if k not in moved)
+    free = ring & ~others & pile_area_mask(scene.bank.grid)
+    return float(free.sum() / ring.sum()) if ring.any() else 0.0
+
+
+def predict_push(scene: Scene, cand: PushCandidate, cfg: PushConfig) -> PushPrediction:
+    """The outcome of a push on the 2-D scene model (module docstring)."""
+    moved = moving_set(scene, cand.region_index)
+    travel = free_travel(scene, moved, cand.direction, cand.distance, cfg)
+    blocked = travel < min(cfg.min_distance, cand.distance)
+    di, dj = (0, 0) if blocked else pixel_shift(scene.bank.grid, travel * cand.direction)
+    after = predicted_scene(scene, moved, di, dj) if (di, dj) != (0, 0) else scene
+    res = scene.bank.grid.resolution
+    return PushPrediction(
+        displacement=np.array([dj * res, di * res]),
+        blocked=bool(blocked),
+        shortened=bool(not blocked and travel < cand.distance),
+        moved=sorted(moved),
+        graspable=graspable_regions(after, regions_of_interest(scene, moved)),
+        free_space=free_space(after, moved, cfg.free_space_radius),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Policies
+
+
+def policy_key(scene: Scene, cand: PushCandidate, pred: PushPrediction, policy: str) -> tuple:
+    """What a policy maximises, most important first: "target_branch", whether the target
+    becomes graspable, then how many regions of interest do, then the shorter push, then the
+    free space; "free_space", the free space, then the target's and the other regions'
+    grasps, then the shorter push."""
+    target_ok = float(scene.target is not None and scene.target in pred.graspable)
+    space = round(pred.free_space, 6)
+    n = float(len(pred.graspable))
+    if policy == "free_space":
+        return (space, target_ok, n, -cand.distance)
+    return (target_ok, n, -cand.distance, space)
+
+
+def plan_push(scene: Scene, cfg: PushConfig) -> PushDecision:
+    """The push the configured policy prefers among the candidates that are not predicted
+    blocked (ties: a draw seeded by PushConfig.seed), or a PushDecision without one."""
+    check_push_config(cfg)
+    cands = push_candidates(scene, cfg)
+    preds = [predict_push(scene, c, cfg) for c in cands]
+    draw = np.random.default_rng(cfg.seed).permutation(len(cands))
+    ok = [k for k in range(len(cands)) if not preds[k].blocked]
+    if not ok:
+        why = "every candidate push is blocked" if cands else "no push fits the pile"
+        return PushDecision(policy=cfg.policy, reason=why, considered=len(cands))
+    best = max(ok, key=lambda k: (policy_key(scene, cands[k], preds[k], cfg.policy), -draw[k]))
+    c, p = cands[best], preds[best]
+    before = graspable_regions(scene, regions_of_interest(scene, frozenset(p.moved)))
+    return PushDecision(
+        policy=cfg.policy,
+        reason=f"{cfg.policy}: best of {len(ok)} unblocked pushes ({len(cands)} considered)",
+        region_index=c.region_index,
+        bag_name=scene.names[c.region_index],
+        p_W_start=c.p_W_start,
+        direction=c.direction,
+        distance=c.distance,
+        displacement=p.displacement,
+        shortened=p.shortened,
+        moved=p.moved,
+        graspable_before=before,
+        graspable=p.graspable,
+        free_space=p.free_space,
+        considered=len(cands),
+    )
