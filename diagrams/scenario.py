@@ -29,6 +29,7 @@ from pydrake.systems.sensors import CameraInfo
 from pile_retrieval.diagrams.station import StationConfig
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
+from pile_retrieval.models.world import WALL_COLOR
 from pile_retrieval.systems.camera import CameraModel
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams
 from pile_retrieval.systems.plan_types import PlannerConfig
@@ -126,6 +127,19 @@ class ObjectPlacement:
 
 
 @dataclass
+class WallSpec:
+    # Edge lengths of the wall's box in its own frame, metres (e.g. long x thick x high).
+    size: list[float] = field(default_factory=lambda: [0.40, 0.02, 0.08])
+    # Position of the box's centre in W, metres; the box stands on the table (its lowest corner
+    # at z = 0), at the pile area's edge.
+    xyz: list[float] = field(default_factory=lambda: [0.6, 0.26, 0.04])
+    # Roll, pitch, yaw of the box in W, degrees.
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Solid RGB color in [0, 1]; perception must take it for no bag (far from the palette).
+    color: list[float] = field(default_factory=lambda: list(WALL_COLOR))
+
+
+@dataclass
 class PlannerSpec:
     # Which planner chooses what to pick: "nbo" (Next Best Option, paper 000 Alg. 1),
     # "baseline" (Alg. 6), "oracle" (fewest removals, from the simulator's truth) or "scripted"
@@ -165,6 +179,8 @@ class Scenario:
     bags: list[BagSpec] = field(default_factory=list)
     # Rigid household objects in the pile (models/household.py specs); the target may be one.
     objects: list[ObjectPlacement] = field(default_factory=list)
+    # Static boxes welded to the table at the pile area's edge, that piles lean on.
+    walls: list[WallSpec] = field(default_factory=list)
     # The simulated world: time step, bag models, the robot's gains and gripper.
     station: StationConfig = field(default_factory=StationConfig)
     # RGB2D segmentation and TOPADJACENTREGION. Its colors default to the bags' colors (the

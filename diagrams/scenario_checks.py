@@ -2,10 +2,11 @@
 
 `validate_scenario` raises ScenarioError, one line naming the field, for a scenario the run
 cannot use: bags and objects outside the pile area or spawning inside each other or the
-table, a camera that does not see the pile, a place or drop out of the arm's reach, a target
-the gripper cannot take or the robot cannot tell by its color, planner fields that do not fit
-the planner, and each system config's own check (systems/checks.py) with its path in the
-Scenario. It returns the warnings (one line each) of what the run can live with.
+table, walls that break diagrams/wall_checks.py, a camera that does not see the pile, a place
+or drop out of the arm's reach, a target the gripper cannot take or the robot cannot tell by
+its color, planner fields that do not fit the planner, and each system config's own check
+(systems/checks.py) with its path in the Scenario. It returns the warnings (one line each) of
+what the run can live with.
 
 Frames: W is the world, origin at the iiwa base, x forward, z up, the table top is z = 0.
 """
@@ -26,8 +27,10 @@ from pile_retrieval.diagrams.scenario import (
     Scenario,
     ScenarioError,
 )
+from pile_retrieval.diagrams.scenario_geometry import SPAWN_OVERLAP_TOLERANCE
 from pile_retrieval.diagrams.station import StationConfig, check_station_config
 from pile_retrieval.diagrams.task_metric import check_task_metric_spec
+from pile_retrieval.diagrams.wall_checks import check_walls
 from pile_retrieval.models.bags import IN_PLANE_LIMIT_DEG
 from pile_retrieval.models.strict_yaml import short_repr
 from pile_retrieval.models.world import (
@@ -67,9 +70,6 @@ MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
 MIN_PILE_VIEW = 0.90
 # Largest image side, pixels (a render of more allocates gigabytes, and CameraInfo takes a C int).
 MAX_IMAGE_SIDE = 4096
-# Spawn boxes (a bag's size at xyz, rpy_deg) may interpenetrate each other, and the table, by
-# this much, m; deeper, the contact solver shoots them apart as the simulation starts.
-SPAWN_OVERLAP_TOLERANCE = 0.005
 # Bounds of what a scenario describes: coordinates (m), a bag's sides (m; the pile area is
 # 0.44 x 0.5 m) and mass (kg; the gripper holds 40 N per finger), the per-trial xy deviation (m;
 # more moves bags off the pile area).
@@ -119,6 +119,7 @@ def validate_scenario(s: Scenario) -> list:
     _check_target_and_task(s)
     _check_spawn(s)
     _check_object_spawn(s)
+    check_walls(s)
     _check_place_drop(s)
     _check_planner(s)
     _check_system_configs(s)

@@ -1,7 +1,7 @@
 """Geometry the scenario loader checks before anything is built: how much of the pile area the
-camera sees, how deep the bags' spawn boxes interpenetrate, and how far a box reaches into the
-table. Vectorised numpy; frames as in diagrams/scenario.py (W: z up, table top z = 0; C: Drake's
-camera frame, +z the optical axis, +x right, +y down).
+camera sees, how deep the bags' spawn boxes interpenetrate, how far a box reaches into the
+table, and how far a point lies from a box. Vectorised numpy; frames as in diagrams/scenario.py
+(W: z up, table top z = 0; C: Drake's camera frame, +z the optical axis, +x right, +y down).
 """
 
 import functools
@@ -12,6 +12,9 @@ from pydrake.math import RollPitchYaw
 from pile_retrieval.models.world import PILE_X, PILE_Y, in_pile_area
 from pile_retrieval.systems.camera import pixel_coordinates, world_to_camera
 
+# Spawn boxes (a bag's size at xyz, rpy_deg; a wall) may interpenetrate each other, and the
+# table, by this much, m; deeper, the contact solver shoots them apart as the simulation starts.
+SPAWN_OVERLAP_TOLERANCE = 0.005
 # Spacing of the grid of points over the pile area the camera check projects, m.
 PILE_GRID_STEP = 0.01
 
@@ -86,3 +89,10 @@ def lowest_z(centres, rotations, halves) -> np.ndarray:
     """(n,) the height of each box's lowest corner in W."""
     c, R, h = (np.asarray(a, float) for a in (centres, rotations, halves))
     return c[:, 2] - np.einsum("nk,nk->n", np.abs(R[:, 2, :]), h)
+
+
+def box_distance(points_W, centre, rotation, half) -> np.ndarray:
+    """(N,) the distance of each point (N, 3) from an oriented box (centre in W, R_WB, half
+    sizes), m; 0 inside it."""
+    local = np.abs((np.asarray(points_W, float) - np.asarray(centre, float)) @ rotation)
+    return np.linalg.norm(np.maximum(local - np.asarray(half, float), 0.0), axis=1)

@@ -2,7 +2,8 @@
 
 MakeStation builds, in this order (one function per step below):
   1. MultibodyPlant ("plant", discrete SAP) and SceneGraph ("scene_graph");
-  2. the fixed world (table with top at z = 0, drop bin at scenario.drop, place marker);
+  2. the fixed world (table with top at z = 0, drop bin at scenario.drop, place marker, and
+     scenario.walls: welded boxes with collision, visual and render label WALL_LABEL);
   3. the iiwa14 (base welded at W's origin) and the parallel-jaw gripper on its flange, with
      Drake's implicit PD-controlled actuators, effort limits from the torque figures;
   4. the bags of the scenario (lumped rigid-cell chains or FEM deformables), each its own model
@@ -70,6 +71,7 @@ from pile_retrieval.models.world import (
     BIN_LABEL,
     ROBOT_LABEL,
     TABLE_LABEL,
+    WALL_LABEL,
     add_world,
 )
 from pile_retrieval.systems import checks
@@ -88,6 +90,7 @@ __all__ = [
     "ROBOT_LABEL",
     "TABLE_LABEL",
     "BIN_LABEL",
+    "WALL_LABEL",
 ]
 
 STATION_INPUTS = ("iiwa.position", "gripper.position")

@@ -1,4 +1,5 @@
-"""The fixed world: table, drop bin, place marker, and the render labels of everything.
+"""The fixed world: table, drop bin, place marker, a scenario's walls, and the render labels of
+everything.
 
 Frames: W world (origin at the iiwa base, x forward, z up); the table top is the plane z = 0.
 All bodies here are welded to the world (registered on the world body).
@@ -17,7 +18,7 @@ from pydrake.geometry import (
     RenderLabel,
     Rgba,
 )
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 
 from pile_retrieval.models.robot import TOP_DOWN_REACH
@@ -27,6 +28,7 @@ from pile_retrieval.models.robot import TOP_DOWN_REACH
 TABLE_LABEL = 1
 ROBOT_LABEL = 2
 BIN_LABEL = 3
+WALL_LABEL = 4
 BAG_LABEL_BASE = 100
 MAX_BAGS = 1000
 
@@ -74,6 +76,11 @@ BIN_WALL_HEIGHT = 0.04
 BIN_WALL_THICKNESS = 0.01
 BIN_COLOR = (0.35, 0.25, 0.15, 1.0)
 
+# Walls (a scenario's `walls`): static boxes standing on the table at the pile area's edge; the
+# default color, a grey darker than the table's that no bag color is near; their friction is
+# the table's.
+WALL_COLOR = (0.45, 0.45, 0.45)
+
 # Place marker: thin disc, visual only (no collision).
 PLACE_MARKER_RADIUS = 0.06
 PLACE_MARKER_COLOR = (0.95, 0.95, 0.95, 1.0)
@@ -106,9 +113,16 @@ def visual_instances(X_BG: RigidTransform, shape, name: str, rgba, label: int):
 
 
 def _add_fixed_box(
-    plant: MultibodyPlant, name: str, size, p_W, rgba, label: int, friction: float
+    plant: MultibodyPlant,
+    name: str,
+    size,
+    p_W,
+    rgba,
+    label: int,
+    friction: float,
+    rpy_deg=(0.0, 0.0, 0.0),
 ) -> None:
-    X_W = RigidTransform(np.asarray(p_W, dtype=float))
+    X_W = RigidTransform(RollPitchYaw(np.radians(rpy_deg)), np.asarray(p_W, dtype=float))
     world = plant.world_body()
     box = Box(*size)
     plant.RegisterVisualGeometry(world, visual_instances(X_W, box, name, rgba, label))
@@ -161,8 +175,19 @@ def add_place_marker(plant: MultibodyPlant, place_xyz) -> None:
     )
 
 
+def add_walls(plant: MultibodyPlant, walls) -> None:
+    """Each wall (a diagrams.scenario.WallSpec: size, xyz, rpy_deg, color) as a box welded to
+    the world, "wall_<k>", with collision, illustration and perception (WALL_LABEL)."""
+    for k, w in enumerate(walls):
+        rgba = (*w.color, 1.0)
+        _add_fixed_box(
+            plant, f"wall_{k}", w.size, w.xyz, rgba, WALL_LABEL, TABLE_FRICTION, w.rpy_deg
+        )
+
+
 def add_world(plant: MultibodyPlant, scenario) -> None:
-    """Table, drop bin at scenario.drop, place marker at scenario.place."""
+    """Table, drop bin at scenario.drop, place marker at scenario.place, scenario.walls."""
     add_table(plant)
     add_drop_bin(plant, scenario.drop)
     add_place_marker(plant, scenario.place)
+    add_walls(plant, scenario.walls)
