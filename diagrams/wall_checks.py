@@ -2,10 +2,10 @@
 
 Each wall is a box welded to the table: it must stand on the table (its lowest corner within
 SPAWN_OVERLAP_TOLERANCE of z = 0) inside the table top, lie at the pile area's edge (its centre
-outside the pile area, within PILE_MARGIN of it, covering at most MAX_PILE_COVER of it), reach into no bag's spawn box deeper
-than SPAWN_OVERLAP_TOLERANCE, and have a color perception takes for no bag (at least
-perception.color_max_dist from every color of the palette). `check_walls` raises ScenarioError
-naming the field.
+outside the pile area, within PILE_MARGIN of it, covering at most MAX_PILE_COVER of it), reach
+into no bag's spawn box deeper than SPAWN_OVERLAP_TOLERANCE, and have a color perception takes
+for no bag (at least perception.color_max_dist from every color of the palette).
+`check_walls` raises ScenarioError naming the field.
 
 Frames: W is the world, origin at the iiwa base, x forward, z up, the table top is z = 0.
 """
