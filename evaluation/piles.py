@@ -76,26 +76,41 @@ def _spawn_z(placed: list, quad: np.ndarray, thickness: float, gap: float) -> fl
     return floor + gap + thickness / 2
 
 
-def _bag(rng, spec: PileSpec, name: str, color, where, placed: list) -> dict:
-    """A bag of random size, yaw and bend whose centre where(quad_of) draws."""
+def draw_size(rng, spec: PileSpec) -> tuple:
+    """(length, width, thickness) of a bag, m, uniform in spec's ranges; the width at most the
+    widest graspable bag and the length."""
     L = rng.uniform(*spec.length)
     W = min(rng.uniform(*spec.width), spec.max_width, L)
     T = rng.uniform(*spec.thickness)
+    return L, W, T
+
+
+def bag_entry(spec: PileSpec, name: str, color, size, xyz, rpy_deg, bend: float) -> dict:
+    """The scenario mapping of one bag: size, mass (spec.density), spawn pose and rest bend,
+    rounded as the pile files hold them."""
+    L, W, T = size
+    return {
+        "name": name,
+        "color": list(color),
+        "size": [round(L, 4), round(W, 4), round(T, 4)],
+        "mass": round(spec.density * L * W * T * 1e3, 4),
+        "xyz": [round(float(v), 4) for v in xyz],
+        "rpy_deg": [round(float(a), 2) for a in rpy_deg],
+        "bend_deg": round(bend, 2),
+    }
+
+
+def _bag(rng, spec: PileSpec, name: str, color, where, placed: list) -> dict:
+    """A bag of random size, yaw and bend whose centre where(quad_of) draws."""
+    L, W, T = draw_size(rng, spec)
     yaw = rng.uniform(-math.pi, math.pi)
     x, y = where(lambda x_, y_: rectangle_corners(x_, y_, L, W, yaw))
     quad = rectangle_corners(x, y, L, W, yaw)
     z = _spawn_z(placed, quad, T, spec.spawn_gap)
     placed.append((quad, z + T / 2))
     bend = float(rng.uniform(-spec.bend_deg, spec.bend_deg))
-    return {
-        "name": name,
-        "color": list(color),
-        "size": [round(L, 4), round(W, 4), round(T, 4)],
-        "mass": round(spec.density * L * W * T * 1e3, 4),
-        "xyz": [round(x, 4), round(y, 4), round(z, 4)],
-        "rpy_deg": [0.0, 0.0, round(math.degrees(yaw), 2)],
-        "bend_deg": round(bend, 2),
-    }
+    rpy = (0.0, 0.0, math.degrees(yaw))
+    return bag_entry(spec, name, color, (L, W, T), (x, y, z), rpy, bend)
 
 
 def _clip_xy(x, y):
