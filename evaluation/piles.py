@@ -113,7 +113,7 @@ def _bag(rng, spec: PileSpec, name: str, color, where, placed: list) -> dict:
     return bag_entry(spec, name, color, (L, W, T), (x, y, z), rpy, bend)
 
 
-def _clip_xy(x, y):
+def clip_xy(x, y):
     """(x, y) pulled into the pile area: clipped to its bounding box, then moved towards the
     middle of its band until inside."""
     x, y = float(np.clip(x, PILE_X[0], PILE_X[1])), float(np.clip(y, PILE_Y[0], PILE_Y[1]))
@@ -139,11 +139,11 @@ def make_pile(seed: int, index: int, spec: PileSpec = PileSpec()) -> dict:
 
     def over_target(quad_of):
         r, a = spec.over_target * math.sqrt(rng.uniform()), rng.uniform(-math.pi, math.pi)
-        return _clip_xy(tx + r * math.cos(a), ty + r * math.sin(a))
+        return clip_xy(tx + r * math.cos(a), ty + r * math.sin(a))
 
     def beside_target(quad_of):
         for _ in range(50):  # clear of the target if it can be; else the last draw
-            x, y = _clip_xy(*rng.normal([cx, cy], spec.cluster_std))
+            x, y = clip_xy(*rng.normal([cx, cy], spec.cluster_std))
             if not convex_polygons_overlap(quad_of(x, y), target_quad):
                 break
         return x, y
