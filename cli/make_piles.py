@@ -1,8 +1,10 @@
-"""Writes random piles in the scenario schema (evaluation/piles.py): DIR/pile_<k>.yaml, and
-DIR/piles.json with each pile's bag count, cover level and (measured after settling) how much of
+"""Writes random or packed piles in the scenario schema (evaluation/piles.py; --layout other
+than random: evaluation/pile_layouts.py): DIR/pile_<k>.yaml, and DIR/piles.json with each pile's
+bag count, cover level (random piles) or layout kind, and (measured after settling) how much of
 the target the camera cannot see; prints that distribution.
 
     python scripts/make_piles.py --n 100 --bags 6-12 --seed 2027 --out runs/piles_2027
+    python scripts/make_piles.py --n 100 --layout mixed --seed 31 --out runs/packed_31
 
 The same seed gives the same files. Bad input is one line on stderr and exit status 2.
 """
@@ -12,6 +14,7 @@ import sys
 from pathlib import Path
 
 from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error
+from pile_retrieval.evaluation.pile_layouts import LAYOUTS
 from pile_retrieval.evaluation.piles import PileSpec
 
 
@@ -29,6 +32,14 @@ def parse_args(argv=None):
             help=f"range of a bag's {dim}, m, LO-HI (default {lo}-{hi})"
             + ("; capped by the gripper's opening" if dim == "width" else ""),
         )
+    ap.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        default="random",
+        help="random: dropped from above (the default); rows, shingled, packed (a jammed "
+        "cluster), corner (against a wall or into a corner of two): laid touching; mixed: one "
+        "of those four drawn per pile",
+    )
     ap.add_argument("--out", required=True, type=out_dir, help="output directory")
     ap.add_argument(
         "--no-measure",
@@ -83,13 +94,9 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for k in tqdm(range(args.n), desc="piles", unit="pile"):
-        raw = piles.make_pile(args.seed, k, spec)
+        raw, header = _pile(args, k, spec)
         about = raw.pop("_about")
         path = out / f"pile_{k:03d}.yaml"
-        header = (
-            f"# Random pile {k} of seed {args.seed} (scripts/make_piles.py): "
-            f"{about['bags']} bags, cover level {about['cover_level']}\n"
-        )
         path.write_text(
             header + yaml.safe_dump(raw, sort_keys=False, default_flow_style=None, width=120)
         )
@@ -99,6 +106,13 @@ def main(argv=None) -> int:
         rows.append({"file": path.name, **about})
     (out / "piles.json").write_text(json.dumps(rows, indent=1))
     print(f"wrote {args.n} piles to {out} (seed {args.seed}, {bags[0]}-{bags[1]} bags)")
+    if args.no_measure and args.layout != "random":
+        kinds = [r["kind"] for r in rows]
+        print(
+            "layout drawn per pile: "
+            + ", ".join(f"{k} {kinds.count(k)}" for k in sorted(set(kinds)))
+        )
+        return 0
     key = "cover_level" if args.no_measure else "target_hidden"
     print(
         "cover level drawn per pile:"
@@ -108,6 +122,25 @@ def main(argv=None) -> int:
     for lo, hi, count in piles.histogram([r[key] for r in rows]):
         print(f"  [{lo:.2f}, {min(hi, 1.0):.2f}{']' if hi > 1 else ')'} {count:4d} {'#' * count}")
     return 0
+
+
+def _pile(args, k: int, spec) -> tuple:
+    """(raw scenario mapping with "_about", the file's header line) of pile k."""
+    from pile_retrieval.evaluation import pile_layouts, piles
+
+    if args.layout == "random":
+        raw = piles.make_pile(args.seed, k, spec)
+        about = raw["_about"]
+        return raw, (
+            f"# Random pile {k} of seed {args.seed} (scripts/make_piles.py): "
+            f"{about['bags']} bags, cover level {about['cover_level']}\n"
+        )
+    raw = pile_layouts.layout_pile(args.seed, k, spec, args.layout)
+    about = raw["_about"]
+    return raw, (
+        f"# Packed pile {k} of seed {args.seed} (scripts/make_piles.py --layout {args.layout}): "
+        f"{about['bags']} bags, {about['kind']}\n"
+    )
 
 
 if __name__ == "__main__":
