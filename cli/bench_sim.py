@@ -44,7 +44,7 @@ def settle_row(label, scenario, duration):
     from pydrake.systems.analysis import Simulator
 
     from pile_retrieval.diagrams.station import MakeStation
-    from pile_retrieval.truth.bag_state import bag_states, layouts_of
+    from pile_retrieval.truth.bag_state import station_bag_states
 
     t0 = time.time()
     h = MakeStation(scenario)
@@ -58,13 +58,7 @@ def settle_row(label, scenario, duration):
     t0, c0 = time.time(), time.process_time()
     sim.AdvanceTo(duration)
     wall, cpu = time.time() - t0, time.process_time() - c0
-    port = lambda name: h.diagram.GetOutputPort(name).Eval(ctx)  # noqa: E731
-    bags = bag_states(
-        layouts_of(h),
-        port("body_poses"),
-        port("body_spatial_velocities"),
-        port("deformable_positions"),
-    )
+    bags = station_bag_states(h, ctx)
     speed = max(b.speed for b in bags.values())
     note = (
         f"max bag speed at end {speed:.3f} m/s"

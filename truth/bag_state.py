@@ -280,6 +280,22 @@ def layouts_of(handles) -> list:
     return out
 
 
+def station_bag_states(handles, context) -> dict:
+    """name -> BagState of every bag and object of a built station (diagrams.station
+    .StationHandles), from its diagram's exported outputs in `context` (the diagram's)."""
+    d = handles.diagram
+
+    def port(name: str):
+        return d.GetOutputPort(name).Eval(context)
+
+    return bag_states(
+        layouts_of(handles),
+        port("body_poses"),
+        port("body_spatial_velocities"),
+        port("deformable_positions"),
+    )
+
+
 def flat_bag(name: str, x: float, y: float, yaw: float, top_z: float, size) -> BagState:
     """A straight one-cell bag lying flat: centre (x, y), long axis at `yaw` (rad) from W's x,
     top face at top_z; for hand-built piles (tests, benchmarks)."""

@@ -29,7 +29,7 @@ from pile_retrieval.models.bags import LumpedBagParams
 from pile_retrieval.models.world import BAG_LABEL_BASE, ROBOT_LABEL, in_pile_area
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.geometry2d import convex_polygons_overlap, rectangle_corners
-from pile_retrieval.truth.bag_state import bag_states, layouts_of
+from pile_retrieval.truth.bag_state import station_bag_states
 
 SHIPPED = sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
 
@@ -51,18 +51,6 @@ def _one_bag(bag_model="lumped", z=0.05, render=False):
         rpy_deg=[0, 0, 15],
     )
     return _scenario(bags=[bag], bag_model=bag_model, render=render)
-
-
-def _bags(h, ctx) -> dict:
-    """The simulator's BagState of every bag, from the station's own outputs."""
-    d = h.diagram
-    port = lambda name: d.GetOutputPort(name).Eval(ctx)  # noqa: E731
-    return bag_states(
-        layouts_of(h),
-        port("body_poses"),
-        port("body_spatial_velocities"),
-        port("deformable_positions"),
-    )
 
 
 def _simulator(handles, q=None, opening=0.11):
@@ -156,7 +144,7 @@ def test_one_bag_falls_and_rests_on_the_table(bag_model):
     h = MakeStation(_one_bag(bag_model, z=0.05))
     sim, ctx = _simulator(h)
     settle(sim, 1.0)
-    bag = _bags(h, ctx)["red"]
+    bag = station_bag_states(h, ctx)["red"]
     X = bag.X_WB
     assert X.translation()[2] == pytest.approx(0.02, abs=0.004)
     np.testing.assert_allclose(X.translation()[:2], [0.6, 0.0], atol=0.01)
@@ -172,7 +160,7 @@ def test_shipped_scenario_settles_at_rest_in_the_pile_area(name):
     sim, ctx = _simulator(h)
     settle(sim, 1.5)
     pc = h.plant.GetMyContextFromRoot(ctx)
-    states = _bags(h, ctx)
+    states = station_bag_states(h, ctx)
     for bag in s.bags:
         p = states[bag.name].X_WB.translation()
         speed = states[bag.name].speed
@@ -224,7 +212,7 @@ def test_gripper_pinches_and_lifts_a_bag():
     sim.AdvanceTo(5.0)
     ctx = sim.get_context()
     sctx = st.GetMyContextFromRoot(ctx)
-    z_bag = _bags(h, sctx)["red"].X_WB.translation()[2]
+    z_bag = station_bag_states(h, sctx)["red"].X_WB.translation()[2]
     assert z_bag > 0.2  # lifted from 0.02 with the gripper
     opening = st.GetOutputPort("gripper.state_measured").Eval(sctx)[0]
     assert 0.06 < opening < 0.085  # pads squeeze the 8.5 cm bag
@@ -235,7 +223,7 @@ def test_gripper_pinches_and_lifts_a_bag():
 def test_fem_bag_poses_start_at_the_scenario_poses():
     s = _scenario("single_visible", bag_model="fem", render=False)
     h = MakeStation(s)
-    states = _bags(h, h.diagram.CreateDefaultContext())
+    states = station_bag_states(h, h.diagram.CreateDefaultContext())
     for bag in s.bags:
         X_expected = RigidTransform(RollPitchYaw(np.radians(bag.rpy_deg)), bag.xyz)
         assert states[bag.name].X_WB.IsNearlyEqualTo(X_expected, 1e-6), bag.name
@@ -256,7 +244,7 @@ def test_fem_bag_rests_on_another_fem_bag():
     h = MakeStation(s)
     sim, ctx = _simulator(h)
     settle(sim, 0.5)
-    z = _bags(h, ctx)["blue"].X_WB.translation()[2]
+    z = station_bag_states(h, ctx)["blue"].X_WB.translation()[2]
     assert z == pytest.approx(0.06, abs=0.006)  # on top of red, not through it
 
 

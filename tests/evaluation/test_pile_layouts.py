@@ -151,7 +151,7 @@ def test_a_settled_pile_of_each_layout_stays_in_the_pile_area_at_rest(layout):
     from pydrake.systems.analysis import Simulator
 
     from pile_retrieval.diagrams.station import MakeStation, settle
-    from pile_retrieval.truth.bag_state import bag_states, layouts_of
+    from pile_retrieval.truth.bag_state import station_bag_states
 
     raw = pl.layout_pile(2027, 1, layout=layout)
     raw.pop("_about")
@@ -164,13 +164,7 @@ def test_a_settled_pile_of_each_layout_stays_in_the_pile_area_at_rest(layout):
     h.diagram.GetInputPort("gripper.position").FixValue(ctx, [h.config.initial_opening])
     sim.Initialize()
     settle(sim, s.station.settle_time)
-    port = lambda name: h.diagram.GetOutputPort(name).Eval(ctx)  # noqa: E731
-    states = bag_states(
-        layouts_of(h),
-        port("body_poses"),
-        port("body_spatial_velocities"),
-        port("deformable_positions"),
-    )
+    states = station_bag_states(h, ctx)
     for b in s.bags:
         p, speed = states[b.name].X_WB.translation(), states[b.name].speed
         assert in_pile_area(p, PILE_MARGIN), f"{layout}: {b.name} left the pile area: {p}"
