@@ -34,6 +34,7 @@ def test_a_wall_at_the_pile_area_edge_loads_and_stands_in_the_station():
     from pydrake.geometry import Role
 
     from pile_retrieval.diagrams.station import MakeStation
+    from pile_retrieval.truth.bag_state import layouts_of
 
     raw = _raw(SIDE_WALL)
     raw["station"] = {"render": False}
@@ -48,6 +49,7 @@ def test_a_wall_at_the_pile_area_edge_loads_and_stands_in_the_station():
         for role in (Role.kProximity, Role.kPerception)
     }
     assert all(any(n.endswith("wall_0") for n in got) for got in names.values()), names
+    assert [layout.name for layout in layouts_of(h)] == [b.name for b in s.bags]  # no wall
 
 
 @pytest.mark.parametrize(
