@@ -336,7 +336,8 @@ def corner_walls(rng, cfg: LayoutSpec) -> tuple:
         2: ([far_wall, side_wall], (far_x, side_y), (1.0, side), 0.0),
     }[kind]
     for w in walls:
-        w["xyz"] = [*w["xyz"], hgt / 2]
+        w["size"] = [round(v, 4) for v in w["size"]]
+        w["xyz"] = [round(v, 4) for v in (*w["xyz"], hgt / 2)]
         w.update({"rpy_deg": [0.0, 0.0, 0.0], "color": list(WALL_COLOR)})
     return walls, np.array(to), np.array(d) / np.linalg.norm(d), yaw
 
