@@ -281,6 +281,11 @@ def timed_path(
     return traj
 
 
+def path_length(qs: list) -> float:
+    """Sum of the absolute joint changes along the joint vectors qs, rad."""
+    return sum(float(np.sum(np.abs(b - a))) for a, b in zip(qs[:-1], qs[1:]))
+
+
 def hold(q, duration: float) -> PiecewisePolynomial:
     q = np.asarray(q, float).reshape(-1, 1)
     return PiecewisePolynomial.ZeroOrderHold(  # type: ignore[call-overload]
@@ -333,8 +338,7 @@ def _joint_path(
         q_leave = kin.ik(wp["leave"], q_lower[-1], params.ik_pos_tol, params.ik_rot_tol)
         if q_leave is None:
             return None, math.inf, "pose above the place unreachable"
-    path = [q_pre, *q_down, *q_up, q_above, *q_lower]
-    cost = sum(float(np.sum(np.abs(b - a))) for a, b in zip([q7_start] + path[:-1], path))
+    cost = path_length([q7_start, q_pre, *q_down, *q_up, q_above, *q_lower])
     return (q_pre, q_down, q_up, q_above, q_lower, q_leave), cost, ""
 
 
@@ -381,23 +385,22 @@ def plan_pick(
         approach=timed_path([q7_start, q_pre], vl, f),
         descend=timed_path([q_pre, *q_down], vl, ff),
         lift=timed_path([q_down[-1], *q_up], vl, ff),
-        carry=_concat(
+        carry=concat(
             timed_path([q_up[-1], q_above], vl, params.carry_speed_fraction),
             timed_path([q_above, *q_lower], vl, ff),
         ),
-        retreat=_concat(
+        retreat=concat(
             timed_path([q_lower[-1], q_leave], vl, ff), timed_path([q_leave, q7_home], vl, f)
         ),
-        escape=_concat(
-            timed_path([q_down[-1], q_pre], vl, ff), timed_path([q_pre, q7_home], vl, f)
-        ),
+        escape=concat(timed_path([q_down[-1], q_pre], vl, ff), timed_path([q_pre, q7_home], vl, f)),
         q_place=q_lower[-1],
         width=float(request.width),
     )
     return plan, ""
 
 
-def _concat(a: PiecewisePolynomial, b: PiecewisePolynomial) -> PiecewisePolynomial:
+def concat(a: PiecewisePolynomial, b: PiecewisePolynomial) -> PiecewisePolynomial:
+    """b played after a: one trajectory starting at a's start."""
     out = copy.deepcopy(a)
     b = copy.deepcopy(b)
     b.shiftRight(a.end_time() - b.start_time())
