@@ -13,26 +13,26 @@ with the jaws held closed, and reports the outcome from the robot's own sensors 
 truth): "unreachable" when a waypoint has no IK solution (the arm then does not move),
 "blocked" when, going down or pushing, the gripper measured by the arm's joint sensors falls
 behind the commanded one by more than PushParams.lag_tol (or, pushing, the closed jaws are
-forced open by more than PushParams.jaw_tol), else "done".
+forced open by more than PushParams.jaw_tol), else "done". The ports, the request's acceptance
+and the mode bookkeeping: systems/action_machine.py.
 
 Frames: W world (z up, table top z = 0); G gripper frame (pad centre, +z_G approach, +y_G
 closing axis), see systems/pick_motion.py. The closed fingers stack along y_G: their broad
 side (the pads' width, x_G) faces a push along +-y_G.
 """
 
-import copy
 import enum
 import math
 from dataclasses import dataclass, field
 from typing import cast
 
 import numpy as np
-from pydrake.all import AbstractValue, LeafSystem, PiecewisePolynomial, RigidTransform
+from pydrake.all import PiecewisePolynomial, RigidTransform
 
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems import checks
+from pile_retrieval.systems.action_machine import ActionMachine, ActionState
 from pile_retrieval.systems.grasping import X_WG_top_down
-from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.pick_motion import (
     ControllerKinematics,
     concat,
@@ -167,7 +167,7 @@ def push_waypoints(request: PushRequest, tip_offset: float, params: PushParams) 
     z_G, GripperGeometry.tip_offset), end (distance + standoff along the direction) and
     above_end, all top-down at the request's yaw."""
     p_WG = np.asarray(request.p_W_start, float) + [0.0, 0.0, tip_offset]
-    X_start = X_WG_top_down(*p_WG, request.yaw)
+    X_start = X_WG_top_down(float(p_WG[0]), float(p_WG[1]), float(p_WG[2]), request.yaw)
     d = np.asarray(request.direction, float)
     travel = float(request.distance) + float(request.standoff)
     X_end = translated(X_start, [travel * d[0], travel * d[1], 0.0])
@@ -277,36 +277,10 @@ class Mode(enum.IntEnum):
     RETREAT = 4
 
 
-@dataclass
-class _Machine:
-    """The abstract state of PushAction (copied by the simulator: keep it small)."""
-
-    mode: Mode = Mode.IDLE
-    # Start time of the current mode.
-    t_mode: float = 0.0
-    # Trajectory of the current mode (starts at 0); None: hold q_hold.
-    traj: PiecewisePolynomial | None = None
-    q_hold: np.ndarray | None = None
-    plan: PushPlan | None = None
-    status: PushStatus = field(default_factory=PushStatus)
-
-    def __deepcopy__(self, memo):
-        """The trajectories and the plan are never changed once made, so a copy shares them;
-        the status, which the updates edit, is copied."""
-        out = copy.copy(self)
-        out.status = copy.deepcopy(self.status, memo)
-        out.q_hold = None if self.q_hold is None else self.q_hold.copy()
-        return out
-
-
-class PushAction(LeafSystem):
-    """State machine for one push at a time (see the module docstring).
-
-    Input ports:  "request" (abstract PushRequest; id < 0: none), "iiwa.position_measured" (7),
-                  "gripper.state_measured" (2: opening m, opening rate m/s).
-    Output ports: "iiwa.position" (7), "gripper.position" (1, PushParams.closed_width),
-                  "status" (abstract PushStatus).
-    A request is accepted only in IDLE; one arriving while busy waits until the arm is home."""
+class PushAction(ActionMachine):
+    """State machine for one push at a time (see the module docstring), with the ports of
+    ActionMachine: a PushRequest in, a PushStatus out, the jaw command PushParams.closed_width
+    throughout."""
 
     def __init__(
         self,
@@ -315,162 +289,65 @@ class PushAction(LeafSystem):
         gripper: GripperGeometry,
         params: PushParams = PushParams(),
     ):
-        super().__init__()
-        self.set_name("push_action")
         check_push_params(params)
+        super().__init__(
+            "push_action",
+            PushRequest,
+            PushStatus,
+            Mode,
+            q7_home,
+            params.closed_width,
+            params.period,
+        )
         self._kin = kinematics
         self._params = params
-        self._q_home = np.asarray(q7_home, float)
         self._tip_offset = float(gripper.tip_offset)
-        self._request = self.DeclareAbstractInputPort(
-            name="request", model_value=AbstractValue.Make(PushRequest())
-        )
-        self._q_measured = self.DeclareVectorInputPort(name="iiwa.position_measured", size=7)
-        self._gripper_measured = self.DeclareVectorInputPort(name="gripper.state_measured", size=2)
-        m0 = _Machine(q_hold=self._q_home.copy())
-        self._state_index = self.DeclareAbstractState(AbstractValue.Make(m0))
-        state = {self.abstract_state_ticket(self._state_index)}
-        self.DeclareVectorOutputPort(
-            name="iiwa.position",
-            size=7,
-            calc=weak(self._calc_q),
-            prerequisites_of_calc={self.time_ticket()} | state,
-        )
-        self.DeclareVectorOutputPort(
-            name="gripper.position",
-            size=1,
-            calc=weak(self._calc_gripper),
-            prerequisites_of_calc={self.nothing_ticket()},
-        )
-        self.DeclareAbstractOutputPort(
-            name="status",
-            alloc=lambda: AbstractValue.Make(PushStatus()),
-            calc=weak(self._calc_status),
-            prerequisites_of_calc=state,
-        )
-        self.DeclareInitializationUnrestrictedUpdateEvent(update=self._initialize)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(
-            period_sec=params.period, offset_sec=0.0, update=self._update
+
+    def _plan(self, request: PushRequest, q7_now) -> tuple:
+        return plan_push_motion(
+            self._kin, request, q7_now, self._q_home, self._tip_offset, self._params
         )
 
-    def _machine(self, context) -> _Machine:
-        return context.get_abstract_state(self._state_index).get_value()
+    def _begin(self, m: ActionState, plan: PushPlan, t: float) -> None:
+        m.enter(Mode.APPROACH, t, plan.approach)
 
-    # -- outputs: read the state only.
-    def _calc_q(self, context, output):
-        m = self._machine(context)
-        output.SetFromVector(self._commanded(m, context.get_time()))
-
-    def _calc_gripper(self, context, output):
-        output.SetFromVector([self._params.closed_width])
-
-    def _calc_status(self, context, output):
-        output.set_value(copy.deepcopy(self._machine(context).status))
-
-    @staticmethod
-    def _commanded(m: _Machine, t: float) -> np.ndarray:
-        """The joint positions commanded at time t."""
-        if m.traj is None:
-            assert m.q_hold is not None
-            return m.q_hold
-        return m.traj.value(min(max(t - m.t_mode, 0.0), m.traj.end_time())).ravel()
-
-    # -- updates.
-    def _initialize(self, context, state):
-        m = copy.copy(self._machine(context))
-        if self._q_measured.HasValue(context):
-            m.q_hold = np.array(self._q_measured.Eval(context), float)
-        state.get_mutable_abstract_state(self._state_index).set_value(m)
-
-    def _enter(self, m: _Machine, mode: Mode, t: float, traj=None):
-        """Leaves the current mode (booking its time) and enters `mode`."""
-        st = m.status
-        if m.mode != Mode.IDLE:
-            st.phases[m.mode.name] = st.phases.get(m.mode.name, 0.0) + (t - m.t_mode)
-        m.mode, m.t_mode, m.traj = mode, t, traj
-        st.mode = mode.name
-
-    def _update(self, context, state):
-        t = context.get_time()
-        old = self._machine(context)
-        m = copy.copy(old)
-        m.status = copy.deepcopy(old.status)
-        done_moving = m.traj is not None and t - m.t_mode >= m.traj.end_time()
-        if m.mode == Mode.IDLE:
-            if not self._accept(context, m, t):
-                return
-        elif m.mode == Mode.APPROACH and done_moving:
-            assert m.plan is not None
-            self._enter(m, Mode.DESCEND, t, m.plan.descend)
+    def _step(self, context, m: ActionState, t: float, elapsed: float, done_moving: bool) -> bool:
+        if m.mode == Mode.APPROACH and done_moving:
+            m.enter(Mode.DESCEND, t, m.plan.descend)
         elif m.mode in (Mode.DESCEND, Mode.PUSH):
             self._follow(context, m, t, done_moving)
         elif m.mode == Mode.RETREAT and done_moving:
-            self._finish(m, t)
+            m.finish(t)
         else:
-            return
-        state.get_mutable_abstract_state(self._state_index).set_value(m)
-
-    def _accept(self, context, m: _Machine, t: float) -> bool:
-        """IDLE: takes a request not served yet and plans it (APPROACH, or "unreachable" with
-        the arm held where it is). False when there is none."""
-        req = (
-            cast(PushRequest, self._request.Eval(context))
-            if self._request.HasValue(context)
-            else None
-        )
-        if req is None or req.id < 0 or req.id == m.status.request_id:
             return False
-        q_now = np.array(self._q_measured.Eval(context), float)
-        m.status = PushStatus(request_id=req.id, mode="IDLE", outcome="busy", t_start=t)
-        plan, why = plan_push_motion(
-            self._kin, req, q_now, self._q_home, self._tip_offset, self._params
-        )
-        if plan is None:
-            m.status.outcome, m.status.t_end, m.status.detail = "unreachable", t, why
-            m.q_hold = q_now
-        else:
-            m.plan = plan
-            self._enter(m, Mode.APPROACH, t, plan.approach)
         return True
 
-    def _follow(self, context, m: _Machine, t: float, done_moving: bool):
+    def _follow(self, context, m: ActionState, t: float, done_moving: bool):
         """DESCEND and PUSH: "blocked" and away up and home when the measured gripper lags the
         commanded one (or, pushing, the jaws are forced open), else the next mode at the end of
         the move (PUSH, then RETREAT with the travel measured)."""
         p = self._params
-        assert m.plan is not None
         q_now = np.array(self._q_measured.Eval(context), float)
         X_now = self._kin.fk(q_now)
-        lag = float(
-            np.linalg.norm(self._kin.fk(self._commanded(m, t)).translation() - X_now.translation())
-        )
+        p_cmd = self._kin.fk(m.commanded(t)).translation()
+        lag = float(np.linalg.norm(p_cmd - X_now.translation()))
         m.status.max_lag = max(m.status.max_lag, lag)
         opening = float(cast(np.ndarray, self._gripper_measured.Eval(context))[0])
         forced_open = m.mode == Mode.PUSH and opening > p.closed_width + p.jaw_tol
         if lag > p.lag_tol or forced_open:
             st = m.status
             st.outcome = "blocked"
-            st.travel = self._travel(m.plan, X_now)
+            st.travel = _travel(m.plan, X_now)
             what = f"jaws forced open to {opening:.3f} m" if forced_open else f"lag {lag:.3f} m"
             st.detail = f"blocked in {m.mode.name}: {what}"
-            self._enter(m, Mode.RETREAT, t, escape_path(self._kin, q_now, self._q_home, p))
+            m.enter(Mode.RETREAT, t, escape_path(self._kin, q_now, self._q_home, p))
         elif done_moving and m.mode == Mode.DESCEND:
-            self._enter(m, Mode.PUSH, t, m.plan.push)
+            m.enter(Mode.PUSH, t, m.plan.push)
         elif done_moving:
-            m.status.travel = self._travel(m.plan, X_now)
-            self._enter(m, Mode.RETREAT, t, m.plan.retreat)
+            m.status.travel = _travel(m.plan, X_now)
+            m.enter(Mode.RETREAT, t, m.plan.retreat)
 
-    @staticmethod
-    def _travel(plan: PushPlan, X_WG: RigidTransform) -> float:
-        """How far G at X_WG lies from the push's start along its direction, m."""
-        return float((X_WG.translation() - plan.X_WG_start.translation()) @ plan.direction_W)
 
-    def _finish(self, m: _Machine, t: float):
-        """End of RETREAT: the outcome ("done" unless blocked), back to IDLE at home."""
-        if m.status.outcome == "busy":
-            m.status.outcome = "done"
-        assert m.traj is not None
-        m.q_hold = m.traj.value(m.traj.end_time()).ravel()
-        self._enter(m, Mode.IDLE, t, None)
-        m.status.t_end = t
-        m.plan = None
+def _travel(plan: PushPlan, X_WG: RigidTransform) -> float:
+    """How far G at X_WG lies from the push's start along its direction, m."""
+    return float((X_WG.translation() - plan.X_WG_start.translation()) @ plan.direction_W)
