@@ -15,16 +15,15 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import CameraInfo
 
 
-def intrinsics(width: int, height: int, fov_y_deg: float) -> tuple:
-    """(fx, fy, cx, cy) of Drake's CameraInfo(width, height, fov_y): square pixels, principal
-    point at the image centre (pixel centres at integer coordinates)."""
-    fy = 0.5 * height / math.tan(0.5 * math.radians(fov_y_deg))
-    return fy, fy, 0.5 * width - 0.5, 0.5 * height - 0.5
-
-
 def info_intrinsics(info: CameraInfo) -> tuple:
     """(fx, fy, cx, cy) of a CameraInfo."""
     return info.focal_x(), info.focal_y(), info.center_x(), info.center_y()
+
+
+def intrinsics(width: int, height: int, fov_y_deg: float) -> tuple:
+    """(fx, fy, cx, cy) of Drake's CameraInfo(width, height, fov_y): square pixels, principal
+    point at the image centre (pixel centres at integer coordinates)."""
+    return info_intrinsics(CameraInfo(width, height, math.radians(fov_y_deg)))
 
 
 @dataclass(frozen=True)
