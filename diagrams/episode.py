@@ -16,9 +16,12 @@ Wiring (every port by name; [truth] marks what only the simulator knows):
     planner.decision -> supervisor.decision; supervisor.exclusions -> planner.exclusions
     [truth] pile_monitor.target_check -> supervisor.target_check (the episode's success signal)
     [truth] station.contact_results / body_poses -> task_grasp_judge (a task: held by its part?)
-    supervisor.request -> pick_and_place.request
-    station.iiwa.position_measured, gripper.state_measured -> pick_and_place
-    pick_and_place.iiwa.position, gripper.position -> station; pick_and_place.status -> supervisor
+    supervisor.request -> pick_and_place.request; supervisor.push_request -> push_action.request
+    station.iiwa.position_measured, gripper.state_measured -> pick_and_place, push_action
+    pick_and_place / push_action .iiwa.position, .gripper.position -> arm_switch /
+            gripper_switch (PortSwitch; push_selector: the push's while one is under way) ->
+            station; pick_and_place.status -> supervisor.status, push_action.status ->
+            supervisor.push_status, push_selector
     side branch: supervisor.awaiting_decision, planner.decision, camera, perception and
             pile_monitor -> recorder (diagrams/recording.py); nothing reads the recorder.
     side branch, when recording: station.query_object -> visualizer and, with FEM bags,
@@ -33,17 +36,19 @@ Frames: W world; G gripper (models/robot.py); B a bag's frame (models/bags.py).
 
 from dataclasses import dataclass
 
-from pydrake.all import DiagramBuilder
+from pydrake.all import DiagramBuilder, PortSwitch
 
 from pile_retrieval.diagrams import recording, replay
 from pile_retrieval.diagrams.perception_config import segmenter_setup
 from pile_retrieval.diagrams.scenario import Scenario, ScenarioError
 from pile_retrieval.diagrams.station import MakeStation
 from pile_retrieval.models import robot
+from pile_retrieval.systems.arm_switch import PushSelector
 from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
 from pile_retrieval.systems.pick_and_place import PickAndPlace
 from pile_retrieval.systems.pick_motion import iiwa_gripper_kinematics
 from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
+from pile_retrieval.systems.push_action import PushAction
 from pile_retrieval.systems.registration import TargetShapeEstimator
 from pile_retrieval.systems.supervisor import Supervisor
 from pile_retrieval.systems.task_grasping import TaskGraspCandidates
@@ -64,6 +69,7 @@ class Episode:
     pick_and_place: PickAndPlace
     planner: object
     supervisor: Supervisor
+    push_action: PushAction
     monitor: PileMonitor
     recorder: recording.EpisodeRecorder
     perception: tuple | None  # (segmenter, target_estimator), or None
@@ -211,20 +217,44 @@ def _add_task_judge(builder, station, handles, scenario: Scenario):
     return judge
 
 
-def _add_supervisor(builder, station, scenario: Scenario, planner, monitor, pnp):
-    """The Supervisor between the planner, the pile monitor and pick-and-place, and
-    pick-and-place between the supervisor and the station's arm and gripper."""
+def _add_arm_switch(builder, station, pnp, push):
+    """The arm's and the jaws' commands: push_action's while a push is under way, else
+    pick_and_place's (Drake's PortSwitch, its input named by PushSelector)."""
+    indices = None
+    switches = []
+    for port, size in (("iiwa.position", 7), ("gripper.position", 1)):
+        switch = builder.AddNamedSystem(f"{port.split('.')[0]}_switch", PortSwitch(size))
+        inputs = [switch.DeclareInputPort(action.get_name()) for action in (pnp, push)]
+        for action, inp in zip((pnp, push), inputs):
+            builder.Connect(action.GetOutputPort(port), inp)
+        builder.Connect(switch.get_output_port(), station.GetInputPort(port))
+        indices = [int(inp.get_index()) for inp in inputs]
+        switches.append(switch)
+    assert indices is not None
+    selector = builder.AddSystem(PushSelector(pick_index=indices[0], push_index=indices[1]))
+    builder.Connect(push.GetOutputPort("status"), selector.GetInputPort("push_status"))
+    for switch in switches:
+        builder.Connect(
+            selector.GetOutputPort("port_selector"), switch.get_port_selector_input_port()
+        )
+
+
+def _add_supervisor(builder, station, scenario: Scenario, planner, monitor, pnp, push):
+    """The Supervisor between the planner, the pile monitor and the two actions (pick and
+    place, push), and the actions between the supervisor and the station's arm and gripper."""
     sup = builder.AddSystem(Supervisor(scenario.place, scenario.drop, scenario.supervisor))
     builder.Connect(planner.GetOutputPort("decision"), sup.GetInputPort("decision"))
     builder.Connect(monitor.GetOutputPort("target_check"), sup.GetInputPort("target_check"))
     builder.Connect(pnp.GetOutputPort("status"), sup.GetInputPort("status"))
+    builder.Connect(push.GetOutputPort("status"), sup.GetInputPort("push_status"))
     builder.Connect(sup.GetOutputPort("request"), pnp.GetInputPort("request"))
+    builder.Connect(sup.GetOutputPort("push_request"), push.GetInputPort("request"))
     if planner.HasInputPort("exclusions"):
         builder.Connect(sup.GetOutputPort("exclusions"), planner.GetInputPort("exclusions"))
-    for port in ("iiwa.position_measured", "gripper.state_measured"):
-        builder.Connect(station.GetOutputPort(port), pnp.GetInputPort(port))
-    for port in ("iiwa.position", "gripper.position"):
-        builder.Connect(pnp.GetOutputPort(port), station.GetInputPort(port))
+    for action in (pnp, push):
+        for port in ("iiwa.position_measured", "gripper.state_measured"):
+            builder.Connect(station.GetOutputPort(port), action.GetInputPort(port))
+    _add_arm_switch(builder, station, pnp, push)
     return sup
 
 
@@ -237,6 +267,14 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     kin = iiwa_gripper_kinematics(ctrl)
     pnp = builder.AddSystem(
         PickAndPlace(kin, robot.IIWA_HOME_Q, scenario.station.gripper, scenario.pick_and_place)
+    )
+    push = builder.AddSystem(
+        PushAction(
+            iiwa_gripper_kinematics(ctrl),
+            robot.IIWA_HOME_Q,
+            scenario.station.gripper,
+            scenario.push_action,
+        )
     )
     monitor = builder.AddSystem(
         PileMonitor(layouts_of(handles), geometry_bag_map(handles), scenario.target, scenario.place)
@@ -253,7 +291,7 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     planner = _add_planner(
         builder, station, scenario, planner_config, monitor, perception, planner_kin
     )
-    sup = _add_supervisor(builder, station, scenario, planner, monitor, pnp)
+    sup = _add_supervisor(builder, station, scenario, planner, monitor, pnp, push)
     rec = recording.add_recorder(builder, station, sup, planner, monitor, perception, figures)
     judge = _add_task_judge(builder, station, handles, scenario)
     rep = replay.add_replay(builder, station, meshcat, handles) if meshcat is not None else None
@@ -266,6 +304,7 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
         pnp,
         planner,
         sup,
+        push,
         monitor,
         rec,
         perception,

@@ -29,9 +29,12 @@ from pile_retrieval.diagrams.scenario import scenario_to_dict
 from pile_retrieval.diagrams.step_figures import DecisionSnapshot, draw_steps
 from pile_retrieval.models.world import PILE_X, PILE_Y
 from pile_retrieval.systems.plan_types import NboDetails, PlanDecision, TaskDetails, TruthDetails
+from pile_retrieval.systems.push_planning import measured_displacement
+from pile_retrieval.systems.push_types import PushDecision
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.supervisor import EpisodeMode
+from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.truth import relations
 from pile_retrieval.truth.scoring import regions_to_bags
 
@@ -187,6 +190,7 @@ def decision_info(d: PlanDecision) -> dict:
     nbo, truth = d.nbo or NboDetails(), d.truth or TruthDetails()
     g, b = d.grasp, nbo.best_bbox
     return {
+        "kind": decision_kind(d),
         "planner": d.planner,
         "region": d.region_index,
         "bag": d.bag_name,
@@ -204,7 +208,9 @@ def decision_info(d: PlanDecision) -> dict:
             "z_top": r(g.z_top),
             "z_support": r(g.z_support),
             "pad_contact": r(g.pad_contact),
+            "yielding": r(getattr(g, "yielding", 0.0)),
         },
+        "push": None if d.push is None else _push_info(d.push, r),
         "best_bbox": None
         if b is None
         else {
@@ -226,6 +232,37 @@ def decision_info(d: PlanDecision) -> dict:
         "plan_ms": round(d.elapsed_ms, 1),
         "target_seen_at": None if d.target_W is None else [r(v) for v in d.target_W],
         "task": None if d.task is None else _task_info(d.task, r),
+    }
+
+
+def decision_kind(d: PlanDecision) -> str:
+    """ "pick", "push" or "give_up"."""
+    return "pick" if d.ok else "push" if d.is_push else "give_up"
+
+
+def _xy(v, r) -> list | None:
+    return None if v is None else [r(x) for x in v]
+
+
+def _push_info(p: PushDecision, r) -> dict:
+    """decision_info's "push": the push planner's answer (a push, or why none)."""
+    return {
+        "policy": p.policy,
+        "reason": p.reason,
+        "region": p.region_index,
+        "bag": p.bag_name,
+        "start": _xy(p.p_W_start, r),
+        "direction": _xy(p.direction, r),
+        "distance": r(p.distance),
+        "standoff": r(p.standoff),
+        "centroid": _xy(p.centroid_W, r),
+        "predicted_displacement": _xy(p.displacement, r),
+        "shortened": bool(p.shortened),
+        "moved": [int(k) for k in p.moved],
+        "graspable_before": [int(k) for k in p.graspable_before],
+        "graspable": [int(k) for k in p.graspable],
+        "free_space": r(p.free_space, 3),
+        "considered": int(p.considered),
     }
 
 
@@ -270,7 +307,7 @@ def decision_record(
     return {
         "decision": k,
         "t": round(t, 3),
-        "kind": "pick" if d.ok else "give_up",
+        "kind": decision_kind(d),
         "what": d.what,
         "is_target": d.is_target,
         "region": d.region_index,
@@ -286,9 +323,65 @@ def decision_record(
     }
 
 
-def action_record(k: int, a, decision: dict) -> dict:
-    st, req = a.status, a.request
+def push_outcome(
+    a, decision: PlanDecision, name: str | None, before: Capture | None, after: Capture | None
+) -> dict:
+    """An action record's "push": what was planned and predicted, the gripper's measured travel,
+    the displacement seen in the next image (`after`'s segmentation; systems/push_planning.py
+    measured_displacement) and, from the simulator's truth, that of `name`, the bag the pushed
+    region shows most (its label)."""
+    p, st = decision.push, a.status
+    assert p is not None
+
+    def r(v):
+        return round(float(v), 4)
+
+    seen = None
+    if after is not None and after.segmentation is not None:
+        seen = measured_displacement(p, after.segmentation, TableGrid())
+    true = None
+    if (
+        name
+        and before is not None
+        and after is not None
+        and name in after.bags
+        and name in before.bags
+    ):
+        true = (after.bags[name].p_WO - before.bags[name].p_WO)[:2]
     return {
+        "start": [r(v) for v in a.request.p_W_start],
+        "direction": [r(v) for v in a.request.direction],
+        "distance": r(a.request.distance),
+        "travel": None if math.isnan(st.travel) else r(st.travel),
+        "max_lag": r(st.max_lag),
+        "predicted_displacement": _xy(p.displacement, r),
+        "measured_displacement": _xy(seen, r),
+        "true_displacement": _xy(true, r),
+    }
+
+
+def action_record(k: int, a, decision: dict, push: dict | None = None) -> dict:
+    st, req = a.status, a.request
+    if a.is_push:
+        return {
+            "action": k if a.moved else None,
+            "decision": a.decision,
+            "kind": "push",
+            "what": req.what,
+            "bag_by_label": decision["bag_by_label"],
+            "is_target": False,
+            "reason": decision["reason"],
+            "outcome": st.outcome,
+            "detail": st.detail,
+            "t_start": round(st.t_start, 3),
+            "t_end": round(st.t_end, 3),
+            "phases": {m: round(v, 3) for m, v in st.phases.items()},
+            "push": push,
+        }
+    grasp = decision["grasp"] or {}
+    return {
+        "kind": "pick",
+        "yielding": grasp.get("yielding", 0.0),
         "action": k if a.moved else None,
         "decision": a.decision,
         "what": req.what,
@@ -325,7 +418,17 @@ def episode_result(
     records, n = [], 0
     for a in state.actions:
         n += a.moved
-        records.append(action_record(n, a, decisions[a.decision - 1]))
+        push = None
+        if a.is_push:
+            after = state.decisions[a.decision] if a.decision < len(state.decisions) else None
+            push = push_outcome(
+                a,
+                state.decisions[a.decision - 1].decision,
+                decisions[a.decision - 1]["bag_by_label"],
+                recorder.capture_at(state.decisions[a.decision - 1].t),
+                recorder.capture_at(after.t) if after is not None else None,
+            )
+        records.append(action_record(n, a, decisions[a.decision - 1], push))
     removed = [
         r["bag_by_label"] or r["what"]
         for r in records
@@ -341,6 +444,12 @@ def episode_result(
         # target_check, the same relations), at the instant the simulation stopped.
         "success": state.mode == EpisodeMode.DONE,
         "actions": int(state.n_actions),
+        # Pushes among the actions, and picks whose fingers pressed into a neighbour.
+        "pushes": int(state.n_pushes),
+        "yielding_grasps": sum(
+            r["kind"] == "pick" and r["action"] is not None and (r["yielding"] or 0) > 0
+            for r in records
+        ),
         "removed": removed,
         "target": scenario.target,
         "sim_time_s": round(sim_time, 3),
@@ -402,7 +511,7 @@ def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnaps
         rgb=cap.rgb,
         X_WC=cap.X_WC,
         intrinsics=intrinsics,
-        title=f"{'pick' if d.ok else 'give_up'} {d.what}: {d.reason}",
+        title=f"{decision_kind(d)} {d.what}: {d.reason}",
         best_bbox_W=_box_W(d.nbo and d.nbo.best_bbox),
         grasp_box_W=_box_W(d.grasp),
     )

@@ -33,6 +33,7 @@ from pile_retrieval.models.world import WALL_COLOR
 from pile_retrieval.systems.camera import CameraModel
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams
 from pile_retrieval.systems.plan_types import PlannerConfig
+from pile_retrieval.systems.push_action import PushParams
 from pile_retrieval.systems.registration_config import RegistrationConfig
 from pile_retrieval.systems.segmenter_config import SegmenterConfig
 from pile_retrieval.systems.supervisor import SupervisorParams
@@ -192,6 +193,9 @@ class Scenario:
     planner: PlannerSpec = field(default_factory=PlannerSpec)
     # The pick-and-place controller.
     pick_and_place: PickAndPlaceParams = field(default_factory=PickAndPlaceParams)
+    # The push controller (the planners push when no region has a valid grasp:
+    # planner.config.push).
+    push_action: PushParams = field(default_factory=PushParams)
     # The episode's state machine: settling, action budget, retries.
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
     # The task-oriented grasp metric (an object target with a task): demonstrator, metric,

@@ -47,6 +47,7 @@ from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasp_filters import max_object_width
 from pile_retrieval.systems.pick_interface import check_pick_and_place_params
 from pile_retrieval.systems.planner import check_planner_config
+from pile_retrieval.systems.push_action import check_push_params
 from pile_retrieval.systems.registration_config import check_registration_config
 from pile_retrieval.systems.segmenter_config import check_segmenter_config
 from pile_retrieval.systems.supervisor import check_supervisor_params
@@ -434,6 +435,7 @@ def _check_system_configs(s: Scenario) -> None:
         ("registration", lambda: check_registration_config(s.registration)),
         ("planner.config", lambda: check_planner_config(s.planner.config, s.station.gripper)),
         ("pick_and_place", lambda: check_pick_and_place_params(s.pick_and_place)),
+        ("push_action", lambda: check_push_params(s.push_action)),
         ("supervisor", lambda: check_supervisor_params(s.supervisor)),
         ("grasp_metric", lambda: check_task_metric_spec(s.grasp_metric)),
     )

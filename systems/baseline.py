@@ -13,6 +13,7 @@ from pile_retrieval.systems.scene import (
     region_decision,
     top_regions,
 )
+from pile_retrieval.systems.stuck import when_stuck
 
 
 def pick_for_unseen_target(planner: str, scene: Scene, config: PlannerConfig, **kw) -> PlanDecision:
@@ -24,17 +25,24 @@ def pick_for_unseen_target(planner: str, scene: Scene, config: PlannerConfig, **
         scene,
         None,
         f"target not seen: {what} region with nothing on top",
+        config,
         UNSEEN_TARGET_ORDERS[config.unseen_target_order],
         **kw,
     )
 
 
 def pick_top(
-    planner: str, scene: Scene, target: int | None, reason: str, order=by_area, **kw
+    planner: str,
+    scene: Scene,
+    target: int | None,
+    reason: str,
+    config: PlannerConfig,
+    order=by_area,
+    **kw,
 ) -> PlanDecision:
     """REGIONWITHMAXAREA over the free top regions (or another `order` of them: by_height),
     checked graspable; fallback: the next top region in that order, then any other graspable
-    region by area."""
+    region by area; without any, systems/stuck.py's when_stuck."""
     tops = order(scene, top_regions(scene, exclude={target}))
     i, g = first_graspable(scene, tops)
     if i is not None:
@@ -53,26 +61,15 @@ def pick_top(
             target,
             **kw,
         )
-    # No region has a valid grasp (tight neighbours everywhere): rather than give up, the least
-    # obstructed grasp of the target when nothing lies on it, else of the largest free top
-    # region, else of any region. A miss or slip excludes it and the planner chooses again.
+    # No region has a valid grasp (tight neighbours everywhere): a yielding grasp, a push or
+    # the least obstructed grasp of the target when nothing lies on it, else of the free top
+    # regions, else of any region (systems/stuck.py). A failed pick or push is excluded and the
+    # planner chooses again.
     free_target = [target] if target is not None and not scene.on_top[target] else []
     others = [target] if target is not None and not free_target else []
-    for i in free_target + tops + rest + others:
-        g = scene.least_obstructed(i)
-        if g is not None:
-            return region_decision(
-                planner,
-                scene,
-                i,
-                g,
-                reason + "; no region has a valid "
-                f"grasp: the least obstructed grasp of region {i} (obstacle "
-                f"response {g.obstacle_response:.2f})",
-                target,
-                **kw,
-            )
-    return PlanDecision(planner=planner, reason=reason + "; no region has a valid grasp", **kw)
+    return when_stuck(
+        planner, scene, target, reason, free_target + tops + rest + others, config, **kw
+    )
 
 
 def baseline_plan(
@@ -89,4 +86,6 @@ def baseline_plan(
     g = scene.graspable(target)
     if g is not None:
         return region_decision(P, scene, target, g, "target seen and graspable", target)
-    return pick_top(P, scene, target, "target not graspable: largest region with nothing on top")
+    return pick_top(
+        P, scene, target, "target not graspable: largest region with nothing on top", config
+    )

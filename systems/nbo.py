@@ -23,7 +23,7 @@ from pile_retrieval.systems.grasping import (
 )
 from pile_retrieval.systems.plan_types import NboDetails, PlanDecision, PlannerConfig
 from pile_retrieval.systems.registration import TargetEstimate
-from pile_retrieval.systems.scene import Scene, first_graspable, region_decision
+from pile_retrieval.systems.scene import Scene, first_graspable, region_decision, regions_above
 
 
 @dataclass
@@ -77,17 +77,6 @@ def target_image(scene: Scene, target: int, te: TargetEstimate | None) -> np.nda
         elif te.points is not None and len(te.points):
             img |= reduce_to_image(te.points, scene.bank.grid)
     return img
-
-
-def regions_above(scene: Scene, indices) -> set:
-    """The regions in `indices` and every region lying on top of them, transitively."""
-    out, stack = set(), list(indices)
-    while stack:
-        k = stack.pop()
-        if k not in out:
-            out.add(k)
-            stack.extend(scene.on_top[k])
-    return out
 
 
 def best_bbox_by_removals(
@@ -155,9 +144,10 @@ def nbo_plan(
        regions (`blockers`: what VALIDGRASPOBST's obstacle filter finds in their way); rule 1
        (largest graspable free top region, the target excluded). Without any pose valid on
        T_e, overlaps are measured on T_e itself instead of *BBox.
-    Without any graspable region, the least obstructed grasp (Scene.least_obstructed: the
-    free target's, then the largest free top region's, then any region's); without even that,
-    the PlanDecision has no grasp ("give_up")."""
+    Without any graspable region, systems/stuck.py: a yielding grasp, a push, the least
+    obstructed grasp (the free target's, then the largest free top region's, then any
+    region's); without even that, the PlanDecision has neither a grasp nor a push
+    ("give_up")."""
     P = "nbo"
     if target is None:
         return pick_for_unseen_target(P, scene, config)
@@ -324,6 +314,7 @@ def fallback_decision(
         target,
         f"fallback: nothing graspable overlaps {measure} or "
         "blocks its branches; largest free top region",
+        config,
         **kw,
     )
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from pile_retrieval.systems.grasp_filters import GraspConfig
 from pile_retrieval.systems.grasping import Grasp
+from pile_retrieval.systems.push_types import PushConfig, PushDecision
 
 
 @dataclass
@@ -37,6 +38,8 @@ class PlannerConfig:
     # lies under something, and the higher a bag stands the more lies beneath it: a bag resting
     # on the table hides nothing whole.
     unseen_target_order: str = "height"
+    # Pushes, when no region has a valid grasp (systems/push_planning.py).
+    push: PushConfig = field(default_factory=PushConfig)
 
 
 BBOX_COSTS = ("area", "removals")
@@ -68,6 +71,21 @@ class Exclusions:
     # Objects, by a point of theirs in W (x, y), m: the region whose footprint holds the point
     # is not picked (it stays an obstacle and a support).
     objects: list = field(default_factory=list)
+    # Pushes, by their start point in W (x, y), m, and direction angle from W's x, rad: no push
+    # starting within EXCLUSION_RADIUS of one along a direction within EXCLUSION_ANGLE is made.
+    pushes: list = field(default_factory=list)
+
+    def copy(self) -> "Exclusions":
+        """A copy with new lists (of the same entries, which are never changed)."""
+        return Exclusions(list(self.grasps), list(self.objects), list(self.pushes))
+
+    def near_push(self, x: float, y: float, angle: float) -> bool:
+        """Whether a push from (x, y) along `angle` (rad from W's x) is near an excluded one."""
+        for px, py, pa in self.pushes:
+            d_ang = abs((angle - pa + np.pi) % (2 * np.pi) - np.pi)
+            if np.hypot(x - px, y - py) < EXCLUSION_RADIUS and d_ang < EXCLUSION_ANGLE:
+                return True
+        return False
 
     def near_grasp(self, x, y, theta) -> np.ndarray:
         """Which of the poses (G's positions x, y in W, m, and closing angles theta from W's x,
@@ -130,8 +148,8 @@ class TruthDetails:
 
 @dataclass
 class PlanDecision:
-    """One planning step's answer: a planner's "decision" output, which the supervisor reads.
-    Without a grasp (ok is False) it means there is nothing the planner can pick."""
+    """One planning step's answer: a planner's "decision" output, which the supervisor reads: a
+    pick (a grasp), a push (no grasp, a push), or neither: the planner gives up."""
 
     # "nbo", "nbo-task", "baseline", "oracle" or "scripted".
     planner: str = ""
@@ -164,6 +182,10 @@ class PlanDecision:
     # supervisor sets it down there, whatever the place's z), m; None for a bag.
     place_height: float | None = None
 
+    # A push instead of a pick (no grasp then): the pushed region, its start, direction and
+    # distance, and what it is predicted to do. None: no push.
+    push: PushDecision | None = None
+
     # The details of one kind of planner, None for the others.
     nbo: NboDetails | None = None
     task: TaskDetails | None = None
@@ -171,7 +193,18 @@ class PlanDecision:
 
     @property
     def ok(self) -> bool:
+        """The decision picks: it has a grasp."""
         return self.grasp is not None
+
+    @property
+    def is_push(self) -> bool:
+        """The decision pushes: no grasp, a push."""
+        return self.grasp is None and self.push is not None and self.push.ok
+
+    @property
+    def acts(self) -> bool:
+        """The decision moves the arm: a pick or a push (else the planner gives up)."""
+        return self.ok or self.is_push
 
     @property
     def what(self) -> str:

@@ -31,6 +31,7 @@ from pile_retrieval.systems.grasp_filters import GraspFilterBank, check_grasp_co
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.nbo import nbo_plan
 from pile_retrieval.systems.plan_types import BBOX_COSTS, Exclusions, PlanDecision, PlannerConfig
+from pile_retrieval.systems.push_types import check_push_config
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.scene import UNSEEN_TARGET_ORDERS, Scene
 from pile_retrieval.systems.segmentation_types import Segmentation
@@ -48,6 +49,10 @@ def check_planner_config(config: PlannerConfig, gripper: GripperGeometry) -> Non
         check_grasp_config(config.grasp, gripper)
     except ConfigError as e:
         raise e.within("grasp") from None
+    try:
+        check_push_config(config.push)
+    except ConfigError as e:
+        raise e.within("push") from None
 
 
 def planner_bank(

@@ -18,6 +18,8 @@ the push's distance plus the standoff (so that the region moves by the distance)
   regions of interest become graspable: the target and the regions on its branch (everything
   lying on the target, transitively), or without a target seen the pushed regions and their
   neighbours.
+- Afterwards (measured_displacement): the pushed region found again in the next image, and its
+  displacement, to set against the predicted one.
 - Policies (plan_push): "target_branch", most graspable regions of interest, the target first;
   "free_space" (Danielczuk et al. 2018, "Linear Push Policies to Increase Grasp Access for
   Robot Bin Picking"), the largest free fraction of a ring around the pushed footprint (free:
@@ -28,59 +30,19 @@ Frames: W world (z up, table top z = 0). A direction is a unit vector in W's xy.
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from pile_retrieval.models.world import in_pile_area
-from pile_retrieval.systems import checks
 from pile_retrieval.systems.geometry2d import in_rotated_rectangle
-from pile_retrieval.systems.nbo import regions_above
+from pile_retrieval.systems.grasping import reduce_to_image
+from pile_retrieval.systems.push_types import PushConfig, PushDecision, check_push_config
 from pile_retrieval.systems.region_refinement import principal_axes
-from pile_retrieval.systems.scene import Scene
+from pile_retrieval.systems.scene import Scene, regions_above
+from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
-
-PUSH_POLICIES = ("free_space", "target_branch")
-
-
-@dataclass
-class PushConfig:
-    # How the push is chosen: "target_branch" (most graspable regions on the target's branch,
-    # the target first) or "free_space" (most free space around the pushed region).
-    policy: str = "target_branch"
-    # The distances a region may be pushed by, m.
-    distances: list[float] = field(default_factory=lambda: [0.03, 0.05, 0.08])
-    # A push that another region stops before this distance is blocked; later, shortened, m.
-    min_distance: float = 0.02
-    # Gap between the closed fingers and the region's edge at the start point, m.
-    standoff: float = 0.01
-    # Margin around the closed gripper's footprint that must be free at the start point, m.
-    clearance: float = 0.005
-    # New overlap (m^2) of the pushed footprint with another region that still counts as
-    # touching it, not running into it (3 pixels of 4 mm).
-    contact_overlap: float = 4.8e-5
-    # Width of the ring around the pushed footprint whose free part "free_space" maximises, m.
-    free_space_radius: float = 0.03
-    # Push directions of one region closer than this are one, degrees.
-    merge_angle_deg: float = 15.0
-    # Seed of the draw that breaks ties between equally good pushes.
-    seed: int = 0
-
-
-def check_push_config(cfg: PushConfig) -> None:
-    """Raises systems.checks.ConfigError naming the first bad PushConfig field."""
-    checks.choice(cfg, "policy", PUSH_POLICIES)
-    checks.require(
-        len(cfg.distances) > 0 and all(math.isfinite(d) and d > 0 for d in cfg.distances),
-        "distances",
-        cfg.distances,
-        "one or more distances > 0, m",
-    )
-    checks.at_least(cfg, ("min_distance", "standoff", "clearance", "contact_overlap"), 0.0)
-    checks.at_least(cfg, ("free_space_radius",), 0.0, strict=True)
-    checks.in_range(cfg, "merge_angle_deg", 0.0, 90.0)
-    checks.require(isinstance(cfg.seed, int), "seed", cfg.seed, "an integer")
 
 
 @dataclass
@@ -114,41 +76,6 @@ class PushPrediction:
     graspable: list
     # Free fraction of the ring of PushConfig.free_space_radius around the moved footprint.
     free_space: float
-
-
-@dataclass
-class PushDecision:
-    """The chosen push (the future push action's request and its episode.json record), or
-    none (ok is False) when no candidate is left."""
-
-    # The policy that chose it (PushConfig.policy).
-    policy: str = ""
-    # Why this push, or why none.
-    reason: str = "no push"
-    # The pushed region's index in the Scene and its bag name, when known.
-    region_index: int | None = None
-    bag_name: str | None = None
-    # Start point in W (m, (3,)), unit direction in W's xy ((2,)) and distance (m) of the push.
-    p_W_start: np.ndarray | None = None
-    direction: np.ndarray | None = None
-    distance: float = 0.0
-    # The predicted displacement of the pushed footprint in W's xy, m, (2,), and whether the
-    # push is predicted to stop short of its distance.
-    displacement: np.ndarray | None = None
-    shortened: bool = False
-    # The regions predicted to move with it.
-    moved: list = field(default_factory=list)
-    # The regions of interest graspable before the push and predicted graspable after it.
-    graspable_before: list = field(default_factory=list)
-    graspable: list = field(default_factory=list)
-    # Predicted free fraction of the ring around the pushed footprint.
-    free_space: float = 0.0
-    # How many candidate pushes were predicted (blocked ones included).
-    considered: int = 0
-
-    @property
-    def ok(self) -> bool:
-        return self.region_index is not None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -258,6 +185,9 @@ def push_candidates(scene: Scene, cfg: PushConfig) -> list:
     for i in pushable(scene):
         for d in push_directions(scene, i, cfg.merge_angle_deg):
             p = start_point(scene, i, d, cfg)
+            angle = math.atan2(d[1], d[0])
+            if scene.exclusions.near_push(p[0], p[1], angle):
+                continue
             if not gripper_fits(scene, tops, p, d, cfg):
                 continue
             for dist in cfg.distances:
@@ -426,9 +356,11 @@ def plan_push(scene: Scene, cfg: PushConfig) -> PushDecision:
         reason=f"{cfg.policy}: best of {len(ok)} unblocked pushes ({len(cands)} considered)",
         region_index=c.region_index,
         bag_name=scene.names[c.region_index],
+        centroid_W=centroid_xy(scene, c.region_index),
         p_W_start=c.p_W_start,
         direction=c.direction,
         distance=c.distance,
+        standoff=cfg.standoff,
         displacement=p.displacement,
         shortened=p.shortened,
         moved=p.moved,
@@ -437,3 +369,35 @@ def plan_push(scene: Scene, cfg: PushConfig) -> PushDecision:
         free_space=p.free_space,
         considered=len(cands),
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Afterwards
+
+
+def region_centroid_xy(region: Region, grid: TableGrid) -> np.ndarray | None:
+    """The centroid of a region's footprint on the grid (as centroid_xy of a Scene's region),
+    W's xy, m; None when it has no point on the grid."""
+    occ = reduce_to_image(region.points, grid)
+    ii, jj = np.nonzero(occ)
+    return grid.to_world_xy(ii.mean(), jj.mean()) if len(ii) else None
+
+
+def measured_displacement(
+    push: PushDecision, seg: Segmentation, grid: TableGrid, max_miss: float = 0.08
+) -> np.ndarray | None:
+    """The pushed region's displacement in W's xy (m, (2,)) as the next image shows it: the
+    region of the push's bag name (any region when the push has none) whose footprint centroid
+    lies nearest to where the push was predicted to take it, minus PushDecision.centroid_W;
+    None when no such region lies within max_miss of the prediction."""
+    if push.centroid_W is None or push.displacement is None:
+        return None
+    expected = np.asarray(push.centroid_W, float) + np.asarray(push.displacement, float)
+    best, best_d = None, max_miss
+    for r in seg.regions:
+        if push.bag_name is not None and r.color_name != push.bag_name:
+            continue
+        c = region_centroid_xy(r, grid)
+        if c is not None and float(np.hypot(*(c - expected))) <= best_d:
+            best, best_d = c, float(np.hypot(*(c - expected)))
+    return None if best is None else best - np.asarray(push.centroid_W, float)

@@ -311,6 +311,17 @@ def top_regions(scene: Scene, exclude=frozenset()) -> list:
     return [i for i in range(len(scene)) if not scene.on_top[i] and i not in exclude]
 
 
+def regions_above(scene: Scene, indices) -> set:
+    """The regions in `indices` and every region lying on top of them, transitively."""
+    out, stack = set(), list(indices)
+    while stack:
+        k = stack.pop()
+        if k not in out:
+            out.add(k)
+            stack.extend(scene.on_top[k])
+    return out
+
+
 def by_area(scene: Scene, indices) -> list:
     """REGIONWITHMAXAREA's order: largest area first (ties: lower index)."""
     return sorted(indices, key=lambda i: (-scene.area[i], i))

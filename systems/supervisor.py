@@ -1,12 +1,14 @@
 """The supervisor: the episode's finite-state machine (a mode Enum in abstract state, advanced
 by a periodic unrestricted update)
 
-    SETTLE -> PLAN -> PICK -> SETTLE -> PLAN ... -> DONE / FAILED
+    SETTLE -> PLAN -> PICK or PUSH -> SETTLE -> PLAN ... -> DONE / FAILED
 
 SETTLE waits for the pile to come to rest; PLAN reads the planner's "decision" (evaluating it
 there and only there, so perception and planning cost nothing while the arm moves) and turns it
-into a PickRequest: the target to the place, any other bag to the drop bin; PICK waits for
-PickAndPlace's outcome.
+into a PickRequest (the target to the place, any other bag to the drop bin) or, for a push, a
+PushRequest; PICK waits for PickAndPlace's outcome, PUSH for PushAction's. A push counts as one
+action like a pick. A push that was blocked or unreachable goes on the exclusions as a grasp does;
+one that was done changed the pile, as a successful pick does.
 
 A grasp that was unreachable or failed (missed, slipped) is never the end: it goes on the
 "exclusions" output, which the planner reads, and the supervisor asks again (at once after an
@@ -18,10 +20,14 @@ the camera shows the target in the drop bin (carried off under another bag).
 Ports:
     inputs   "decision"      abstract systems.plan_types.PlanDecision (read in PLAN only)
              "status"        abstract systems.pick_interface.PickStatus
+             "push_status"   abstract systems.push_action.PushStatus (optional: without it
+                             a push decision ends the episode as a give-up would)
              "target_check"  abstract TargetCheck: is the target at its place, and at rest?
                              The episode wires the simulator's judgement (truth.monitor) here;
                              a robot would wire its own check.
     outputs  "request"            abstract PickRequest (id < 0 before the first)
+             "push_request"       abstract PushRequest (id < 0 before the first; ids are
+                                  shared with "request", so each is new to its machine)
              "exclusions"         abstract systems.plan_types.Exclusions (for the planner)
              "state"              abstract SupervisorState (mode, decisions, actions, reason)
              "awaiting_decision"  abstract bool: the next update reads "decision" (for
@@ -44,6 +50,7 @@ from pile_retrieval.systems import checks
 from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.pick_interface import PickRequest, PickStatus
 from pile_retrieval.systems.plan_types import Exclusion, Exclusions, PlanDecision
+from pile_retrieval.systems.push_action import PushRequest, PushStatus, broadside_yaw
 
 
 class EpisodeMode(enum.IntEnum):
@@ -52,6 +59,7 @@ class EpisodeMode(enum.IntEnum):
     PICK = 2
     DONE = 3
     FAILED = 4
+    PUSH = 5
 
 
 @dataclass
@@ -61,7 +69,7 @@ class SupervisorParams:
     # Settling of the pile before the first decision, and between actions, s.
     settle_s: float = 1.0
     between_s: float = 0.4
-    # Largest number of pick-and-place actions (each attempt that moved the arm counts).
+    # Largest number of actions: picks and pushes (each attempt that moved the arm counts).
     max_actions: int = 15
     # Failed picks (missed / slipped) of one object (its decisions' p_WO within
     # same_object_radius) after which it is excluded until a pick succeeds.
@@ -69,7 +77,7 @@ class SupervisorParams:
     same_object_radius: float = 0.03
     # Decisions in a row whose grasp was unreachable (the arm did not move) before giving up.
     max_unreachable: int = 10
-    # A pick that has not finished after this long is a failure, s.
+    # A pick or a push that has not finished after this long is a failure, s.
     pick_timeout_s: float = 40.0
     # How high above the place (the target) and above the drop bin (any other bag) the jaws
     # open, m: the target is set down, the others fall in over the bin's walls.
@@ -109,11 +117,16 @@ class DecisionEntry:
 
 @dataclass
 class ActionEntry:
-    """One pick-and-place action: the decision it served (1-based index) and how it ended."""
+    """One action, a pick (PickRequest, PickStatus) or a push (PushRequest, PushStatus): the
+    decision it served (1-based index) and how it ended."""
 
     decision: int
-    request: PickRequest
-    status: PickStatus
+    request: PickRequest | PushRequest
+    status: PickStatus | PushStatus
+
+    @property
+    def is_push(self) -> bool:
+        return isinstance(self.request, PushRequest)
 
     @property
     def moved(self) -> bool:
@@ -131,6 +144,7 @@ class SupervisorState:
     settle_s: float = 1.0
     next_id: int = 0
     request: PickRequest | None = None
+    push_request: PushRequest | None = None
     decisions: list = field(default_factory=list)  # DecisionEntry, in order
     actions: list = field(default_factory=list)  # ActionEntry, in order
     exclusions: Exclusions = field(default_factory=Exclusions)
@@ -146,7 +160,7 @@ class SupervisorState:
         once appended, so the copy shares them (new lists, the same entries)."""
         out = copy.copy(self)
         out.decisions, out.actions = list(self.decisions), list(self.actions)
-        out.exclusions = Exclusions(list(self.exclusions.grasps), list(self.exclusions.objects))
+        out.exclusions = self.exclusions.copy()
         out.failed_at = [list(q) for q in self.failed_at]
         return out
 
@@ -156,8 +170,13 @@ class SupervisorState:
 
     @property
     def n_actions(self) -> int:
-        """Pick-and-place attempts that moved the arm."""
+        """Attempts (picks and pushes) that moved the arm."""
         return sum(a.moved for a in self.actions)
+
+    @property
+    def n_pushes(self) -> int:
+        """Pushes that moved the arm."""
+        return sum(a.moved and a.is_push for a in self.actions)
 
     @property
     def decision(self) -> PlanDecision | None:
@@ -193,6 +212,21 @@ def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> Pick
     )
 
 
+def push_request(d: PlanDecision, id: int) -> PushRequest:
+    """The PushRequest of a push decision, number `id`: the gripper faces the push broadside."""
+    p = d.push
+    assert p is not None and p.ok and p.p_W_start is not None and p.direction is not None
+    return PushRequest(
+        id=id,
+        p_W_start=np.asarray(p.p_W_start, float),
+        direction=np.asarray(p.direction, float),
+        distance=float(p.distance),
+        standoff=float(p.standoff),
+        yaw=broadside_yaw(p.direction),
+        what=d.what,
+    )
+
+
 class Supervisor(LeafSystem):
     """The episode's state machine (see the module docstring)."""
 
@@ -212,6 +246,9 @@ class Supervisor(LeafSystem):
         self._target = self.DeclareAbstractInputPort(
             name="target_check", model_value=AbstractValue.Make(TargetCheck())
         )
+        self._push_status = self.DeclareAbstractInputPort(
+            name="push_status", model_value=AbstractValue.Make(PushStatus())
+        )
         self._state_index = self.DeclareAbstractState(
             AbstractValue.Make(SupervisorState(settle_s=params.settle_s))
         )
@@ -220,6 +257,12 @@ class Supervisor(LeafSystem):
             name="request",
             alloc=lambda: AbstractValue.Make(PickRequest()),
             calc=weak(self._calc_request),
+            prerequisites_of_calc=state_ticket,
+        )
+        self.DeclareAbstractOutputPort(
+            name="push_request",
+            alloc=lambda: AbstractValue.Make(PushRequest()),
+            calc=weak(self._calc_push_request),
             prerequisites_of_calc=state_ticket,
         )
         self.DeclareAbstractOutputPort(
@@ -252,6 +295,9 @@ class Supervisor(LeafSystem):
     def _calc_request(self, context, output):
         output.set_value(self._read(context).request or PickRequest())
 
+    def _calc_push_request(self, context, output):
+        output.set_value(self._read(context).push_request or PushRequest())
+
     def _calc_exclusions(self, context, output):
         output.set_value(self._read(context).exclusions)
 
@@ -282,7 +328,7 @@ class Supervisor(LeafSystem):
             return
         e = copy.copy(old)
         e.decisions, e.actions = list(old.decisions), list(old.actions)
-        e.exclusions = Exclusions(list(old.exclusions.grasps), list(old.exclusions.objects))
+        e.exclusions = old.exclusions.copy()
         e.failed_at = list(old.failed_at)
         t = context.get_time()
         if e.mode == EpisodeMode.SETTLE:
@@ -291,8 +337,8 @@ class Supervisor(LeafSystem):
             self._enter(e, EpisodeMode.PLAN, t)
         elif e.mode == EpisodeMode.PLAN:
             self._plan(context, e, t)
-        elif e.mode == EpisodeMode.PICK:
-            if not self._pick(context, e, t):
+        elif e.mode in (EpisodeMode.PICK, EpisodeMode.PUSH):
+            if not self._act(context, e, t):
                 return
         state.get_mutable_abstract_state(self._state_index).set_value(e)
 
@@ -319,6 +365,10 @@ class Supervisor(LeafSystem):
                 e.target_carried_off = True
                 e.reason = "the camera sees the target in the drop bin: it was carried off"
                 self._enter(e, EpisodeMode.FAILED, t)
+            elif d.is_push and self._push_status.HasValue(context):
+                e.next_id += 1
+                e.push_request = push_request(d, e.next_id)
+                self._enter(e, EpisodeMode.PUSH, t)
             elif not d.ok:
                 e.reason = f"planner: {d.reason}"
                 self._enter(e, EpisodeMode.FAILED, t)
@@ -328,36 +378,66 @@ class Supervisor(LeafSystem):
                 e.request.id = e.next_id
                 self._enter(e, EpisodeMode.PICK, t)
 
-    def _pick(self, context, e: SupervisorState, t: float) -> bool:
-        """PICK: books a finished action and moves on; False while the pick goes on."""
-        st = cast(PickStatus, self._status.Eval(context))
-        assert e.request is not None
-        what = e.request.what
-        if not (st.request_id == e.request.id and st.finished):
+    def _act(self, context, e: SupervisorState, t: float) -> bool:
+        """PICK or PUSH: books a finished action and moves on; False while it goes on."""
+        pushing = e.mode == EpisodeMode.PUSH
+        req = e.push_request if pushing else e.request
+        st = cast(
+            PickStatus | PushStatus, (self._push_status if pushing else self._status).Eval(context)
+        )
+        assert req is not None
+        kind = "push" if pushing else "pick"
+        if not (st.request_id == req.id and st.finished):
             if t - e.t_mode <= self._p.pick_timeout_s:
                 return False
-            e.reason = f"pick of {what} timed out after {self._p.pick_timeout_s} s"
+            e.reason = f"{kind} of {req.what} timed out after {self._p.pick_timeout_s} s"
             self._enter(e, EpisodeMode.FAILED, t)
             return True
-        e.actions.append(ActionEntry(len(e.decisions), e.request, copy.deepcopy(st)))
+        e.actions.append(ActionEntry(len(e.decisions), req, copy.deepcopy(st)))
+        if pushing:
+            self._pushed(e, req, st, t)
+        else:
+            self._picked(e, st, t)
+        return True
+
+    def _pushed(self, e: SupervisorState, req: PushRequest, st: PushStatus, t: float) -> None:
+        """A push ended: done, the pile changed (as after a pick); blocked or unreachable, the
+        push is excluded (at once after an unreachable one, the arm did not move)."""
+        if st.outcome == "done":
+            self._succeeded(e)
+            self._enter(e, EpisodeMode.SETTLE, t)
+            return
+        angle = float(np.arctan2(req.direction[1], req.direction[0]))
+        e.exclusions.pushes.append([float(req.p_W_start[0]), float(req.p_W_start[1]), angle])
+        if st.outcome == "unreachable":
+            self._unreachable(e, req.what, st, t)
+        else:
+            e.unreachable_in_a_row = 0
+            self._enter(e, EpisodeMode.SETTLE, t)
+
+    def _unreachable(self, e: SupervisorState, what: str, st, t: float) -> None:
+        """An action the arm could not reach: ask again now, or fail after max_unreachable."""
+        e.unreachable_in_a_row += 1
+        if e.unreachable_in_a_row >= self._p.max_unreachable:
+            e.reason = (
+                f"{e.unreachable_in_a_row} unreachable actions in a row (last: {what}, {st.detail})"
+            )
+            self._enter(e, EpisodeMode.FAILED, t)
+        else:
+            self._enter(e, EpisodeMode.PLAN, t)  # the arm did not move: ask again now
+
+    def _picked(self, e: SupervisorState, st: PickStatus, t: float) -> None:
+        """A pick ended (see the module docstring)."""
+        assert e.request is not None
         if st.outcome == "done":
             self._succeeded(e)
             self._enter(e, EpisodeMode.SETTLE, t)
         elif st.outcome == "unreachable":
             self._exclude(e, st.outcome)
-            e.unreachable_in_a_row += 1
-            if e.unreachable_in_a_row >= self._p.max_unreachable:
-                e.reason = (
-                    f"{e.unreachable_in_a_row} unreachable grasps in a row (last: "
-                    f"{what}, {st.detail})"
-                )
-                self._enter(e, EpisodeMode.FAILED, t)
-            else:
-                self._enter(e, EpisodeMode.PLAN, t)  # the arm did not move: ask again now
+            self._unreachable(e, e.request.what, st, t)
         else:
             self._exclude(e, st.outcome)
             self._enter(e, EpisodeMode.SETTLE, t)
-        return True
 
     def _exclude(self, e: SupervisorState, why: str) -> None:
         """Excludes the request's grasp, and its object after object_failures failed picks."""
@@ -387,4 +467,6 @@ class Supervisor(LeafSystem):
         again; grasps the arm could not reach stay excluded."""
         e.unreachable_in_a_row = 0
         e.failed_at = []
-        e.exclusions = Exclusions([x for x in e.exclusions.grasps if x.reason == "unreachable"], [])
+        e.exclusions = Exclusions(
+            [x for x in e.exclusions.grasps if x.reason == "unreachable"], [], []
+        )

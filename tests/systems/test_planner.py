@@ -204,13 +204,13 @@ def test_no_graspable_region_gives_no_grasp(bank):
     assert not d.ok and d.region_index is None and d.grasp is None
 
 
-def test_without_any_valid_grasp_the_least_obstructed_one_is_tried(bank):
+def packed_end_of_row() -> Segmentation:
     # Three bags packed side by side along their long sides, 5 mm apart, the target T (5 cm
     # high) at one end of the row, its neighbours lower (2.5 cm): a grasp across a bag needs
     # finger room on both long sides and along it the bag is longer than the jaws open, so
     # VALIDGRASPOBST accepts no pose on any region, although over the lower neighbour the pads
-    # would still reach T's side. The planners do not give up: they try that grasp.
-    seg = Segmentation(
+    # would still reach T's side.
+    return Segmentation(
         regions=[
             region(0, box_pts(0.53, 0.67, -0.1325, -0.0475, 0.05), "T"),
             region(1, box_pts(0.53, 0.67, -0.0425, 0.0425, 0.025), "X"),
@@ -219,14 +219,37 @@ def test_without_any_valid_grasp_the_least_obstructed_one_is_tried(bank):
         target_index=0,
         on_top={0: [], 1: [], 2: []},
     )
-    scene = Scene.from_segmentation(seg, bank)
+
+
+def test_without_any_valid_grasp_nor_push_the_least_obstructed_one_is_tried(bank):
+    # With no yielding grasp or push allowed, the planners do not give up: they try the grasp
+    # VALIDGRASPOBST comes closest to accepting.
+    seg = packed_end_of_row()
+    config = PlannerConfig(grasp=dataclasses.replace(bank.config, yield_depth=0.0))
+    config.push.enabled = False
+    flat = GraspFilterBank(bank.grid, config.grasp, bank.gripper)
+    scene = Scene.from_segmentation(seg, flat)
     assert all(scene.graspable(k) is None for k in range(3))
     for plan in (nbo_plan, baseline_plan):
-        d = plan(Scene.from_segmentation(seg, bank), 0)
+        d = plan(Scene.from_segmentation(seg, flat), 0, config=config)
         assert d.ok and d.region_index == 0 and d.is_target, d.reason
         assert "least obstructed" in d.reason
         assert d.grasp.obstacle_response < bank.config.grasp_obst_th
         assert abs(d.grasp.X_WG.translation()[1] + 0.09) < 0.03  # on T
+
+
+def test_without_any_valid_grasp_a_yielding_grasp_comes_first_then_a_push(bank):
+    seg = packed_end_of_row()
+    for plan in (nbo_plan, baseline_plan):
+        d = plan(Scene.from_segmentation(seg, bank), 0)
+        assert d.ok and d.is_target and "yielding grasp" in d.reason, d.reason
+        assert d.grasp.yielding > 0
+    config = PlannerConfig(grasp=dataclasses.replace(bank.config, yield_depth=0.0))
+    flat = GraspFilterBank(bank.grid, config.grasp, bank.gripper)
+    for plan in (nbo_plan, baseline_plan):
+        d = plan(Scene.from_segmentation(seg, flat), 0, config=config)
+        assert d.is_push and not d.ok and "push" in d.reason, d.reason
+        assert 0 in d.push.graspable  # predicted to make the target graspable
 
 
 def test_a_bag_cut_by_the_image_border_is_left_alone_but_the_target_is_not(bank):
@@ -555,7 +578,9 @@ def test_decision_info_rounds_and_names_every_field_of_a_hand_built_decision():
         "z_top": 0.0801,
         "z_support": 0.0401,
         "pad_contact": 0.0123,
+        "yielding": 0.0,
     }
+    assert info["kind"] == "pick" and info["push"] is None
     assert info["best_bbox"] == {
         "x": 0.6123,
         "y": -0.0543,

@@ -8,6 +8,8 @@ from pydrake.all import AbstractValue, RigidTransform, Simulator
 from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.pick_interface import PickStatus
 from pile_retrieval.systems.plan_types import PlanDecision
+from pile_retrieval.systems.push_action import PushStatus, broadside_yaw
+from pile_retrieval.systems.push_types import PushDecision
 from pile_retrieval.systems.supervisor import (
     EpisodeMode,
     Supervisor,
@@ -43,6 +45,23 @@ def decision(what="red", is_target=True, ok=True) -> PlanDecision:
     )
 
 
+def push_decision(x=0.6) -> PlanDecision:
+    return PlanDecision(
+        planner="test",
+        bag_name="blue",
+        reason="test push",
+        push=PushDecision(
+            policy="target_branch",
+            region_index=1,
+            bag_name="blue",
+            p_W_start=np.array([x, 0.0, 0.02]),
+            direction=np.array([0.0, 1.0]),
+            distance=0.05,
+            standoff=0.01,
+        ),
+    )
+
+
 def make(max_actions=15, d=None, target=TargetCheck()):
     sup = Supervisor(
         PLACE, DROP, SupervisorParams(settle_s=0.2, between_s=0.1, max_actions=max_actions)
@@ -50,6 +69,7 @@ def make(max_actions=15, d=None, target=TargetCheck()):
     ctx = sup.CreateDefaultContext()
     sup.GetInputPort("decision").FixValue(ctx, AbstractValue.Make(d or decision()))
     sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(PickStatus()))
+    sup.GetInputPort("push_status").FixValue(ctx, AbstractValue.Make(PushStatus()))
     sup.GetInputPort("target_check").FixValue(ctx, AbstractValue.Make(target))
     sim = Simulator(sup, ctx)
     sim.Initialize()
@@ -66,9 +86,11 @@ def test_ports_are_named():
         "decision",
         "status",
         "target_check",
+        "push_status",
     ]
     assert [sup.get_output_port(i).get_name() for i in range(sup.num_output_ports())] == [
         "request",
+        "push_request",
         "exclusions",
         "state",
         "awaiting_decision",
@@ -229,3 +251,59 @@ def test_a_success_lifts_the_failures_but_keeps_the_unreachable_grasps():
     sim.AdvanceTo(ctx.get_time() + 0.3)
     assert state(sup, ctx).mode == EpisodeMode.PICK
     assert [g.reason for g in sup.GetOutputPort("exclusions").Eval(ctx).grasps] == ["unreachable"]
+
+
+def _finish_push(sup, ctx, outcome):
+    """Reports the current push request as finished with `outcome`."""
+    req = sup.GetOutputPort("push_request").Eval(ctx)
+    sup.GetInputPort("push_status").FixValue(
+        ctx, AbstractValue.Make(PushStatus(request_id=req.id, outcome=outcome, detail="test"))
+    )
+
+
+def test_a_push_decision_becomes_a_push_request_and_counts_as_an_action():
+    sup, ctx, sim = make(d=push_decision())
+    sim.AdvanceTo(0.3)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.PUSH
+    req = sup.GetOutputPort("push_request").Eval(ctx)
+    assert req.id == 1 and sup.GetOutputPort("request").Eval(ctx).id < 0  # no pick asked
+    assert req.p_W_start == pytest.approx([0.6, 0.0, 0.02]) and req.distance == 0.05
+    assert req.standoff == 0.01 and req.yaw == pytest.approx(broadside_yaw([0.0, 1.0]))
+    _finish_push(sup, ctx, "done")
+    sim.AdvanceTo(ctx.get_time() + 0.3)
+    s = state(sup, ctx)
+    assert s.n_actions == 1 and s.n_pushes == 1 and s.actions[0].is_push
+    assert s.mode == EpisodeMode.PUSH and sup.GetOutputPort("push_request").Eval(ctx).id == 2
+    assert sup.GetOutputPort("exclusions").Eval(ctx).pushes == []  # done: nothing excluded
+
+
+def test_a_blocked_push_is_excluded_and_an_unreachable_one_asked_again_at_once():
+    sup, ctx, sim = make(d=push_decision())
+    sim.AdvanceTo(0.3)
+    _finish_push(sup, ctx, "blocked")
+    sim.AdvanceTo(ctx.get_time() + 0.06)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.SETTLE and s.n_actions == 1
+    ex = sup.GetOutputPort("exclusions").Eval(ctx)
+    assert ex.pushes == [pytest.approx([0.6, 0.0, np.pi / 2])]
+    assert ex.near_push(0.61, 0.0, np.pi / 2) and not ex.near_push(0.6, 0.0, -np.pi / 2)
+    sim.AdvanceTo(ctx.get_time() + 0.2)
+    _finish_push(sup, ctx, "unreachable")
+    sim.AdvanceTo(ctx.get_time() + 0.11)  # booked, then asked again without settling
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.PUSH and s.n_actions == 1 and len(s.decisions) == 3
+    # Both stay excluded (the blocked and the unreachable one) until an action succeeds.
+    assert len(sup.GetOutputPort("exclusions").Eval(ctx).pushes) == 2
+
+
+def test_without_a_push_action_a_push_decision_ends_the_episode():
+    sup = Supervisor(PLACE, DROP, SupervisorParams(settle_s=0.2))
+    ctx = sup.CreateDefaultContext()
+    sup.GetInputPort("decision").FixValue(ctx, AbstractValue.Make(push_decision()))
+    sup.GetInputPort("status").FixValue(ctx, AbstractValue.Make(PickStatus()))
+    sup.GetInputPort("target_check").FixValue(ctx, AbstractValue.Make(TargetCheck()))
+    sim = Simulator(sup, ctx)
+    sim.AdvanceTo(0.3)
+    s = state(sup, ctx)
+    assert s.mode == EpisodeMode.FAILED and s.reason == "planner: test push"

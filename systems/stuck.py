@@ -1,0 +1,105 @@
+"""What the planners do when no region passes VALIDGRASPOBST (packed piles: every bag's sides
+touch another bag), so that a planner gives up only when no bag can be moved:
+
+    1. a yielding grasp (Scene.yielding: the fingers press into a soft neighbour beside the
+       bag instead of needing the table free), of the candidates in the caller's order;
+    2. a push (systems/push_planning.py) predicted to make a region of interest graspable: the
+       target, or the regions on its branch (the target first), or without a target seen the
+       pushed region and its neighbours;
+    3. the least obstructed grasp (Scene.least_obstructed: bean bags give way, so the fingers
+       may still get in between tight neighbours);
+    4. any push, not predicted blocked, of a region with neighbours, which it moves away from
+       them (the pile changes, the next image is new; a lone region gains nothing);
+    5. nothing: the decision has neither a grasp nor a push, and the planner gives up.
+
+NBO and the baseline share it (pick_top's last fallback), so their comparison stays fair.
+
+Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
+"""
+
+from pile_retrieval.systems.plan_types import PlanDecision, PlannerConfig
+from pile_retrieval.systems.push_planning import neighbours, plan_push
+from pile_retrieval.systems.push_types import PushDecision
+from pile_retrieval.systems.scene import Scene, region_decision
+
+# The decision's reason when nothing can be moved (the episode ends on it).
+GIVE_UP = "no region has a valid grasp, and no yielding grasp or push moves a bag"
+
+
+def push_decision(planner: str, push: PushDecision, reason: str, **kw) -> PlanDecision:
+    """The decision to make `push` (`kw`: further PlanDecision fields)."""
+    return PlanDecision(
+        planner=planner,
+        region_index=push.region_index,
+        bag_name=push.bag_name,
+        reason=reason,
+        push=push,
+        **kw,
+    )
+
+
+def first_yielding(scene: Scene, candidates) -> tuple:
+    """(the first of `candidates` with a yielding grasp, that grasp), or (None, None)."""
+    if getattr(scene.bank.config, "yield_depth", 0.0) <= 0:  # TEMP until Scene.yielding lands
+        return None, None
+    for i in candidates:
+        g = scene.yielding(i)
+        if g is not None:
+            return i, g
+    return None, None
+
+
+def first_least_obstructed(scene: Scene, candidates) -> tuple:
+    """(the first of `candidates` with a least obstructed grasp, that grasp), or (None, None)."""
+    for i in candidates:
+        g = scene.least_obstructed(i)
+        if g is not None:
+            return i, g
+    return None, None
+
+
+def when_stuck(
+    planner: str,
+    scene: Scene,
+    target: int | None,
+    reason: str,
+    candidates: list,
+    config: PlannerConfig,
+    **kw,
+) -> PlanDecision:
+    """The decision when no region passes VALIDGRASPOBST (the module docstring's order);
+    `candidates` are the regions a grasp may be tried on, in the caller's order; `kw` further
+    PlanDecision fields."""
+    why = f"{reason}; no region passes VALIDGRASPOBST"
+    i, g = first_yielding(scene, candidates)
+    if i is not None:
+        press = f"{100 * g.yielding:.1f} cm" if g.yielding > 0 else "none needed"
+        return region_decision(
+            planner,
+            scene,
+            i,
+            g,
+            f"{why}: yielding grasp of region {i} (press {press})",
+            target,
+            **kw,
+        )
+    push = plan_push(scene, config.push) if config.push.enabled else None
+    if push is not None and push.ok and push.graspable:
+        return push_decision(planner, push, f"{why}: push ({push.reason})", **kw)
+    i, g = first_least_obstructed(scene, candidates)
+    if i is not None:
+        return region_decision(
+            planner,
+            scene,
+            i,
+            g,
+            f"{why}: the least obstructed grasp of region {i} (obstacle response "
+            f"{g.obstacle_response:.2f})",
+            target,
+            **kw,
+        )
+    if push is not None and push.ok and neighbours(scene, push.region_index):
+        return push_decision(
+            planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
+        )
+    return PlanDecision(planner=planner, reason=f"{reason}; {GIVE_UP}", **kw)
