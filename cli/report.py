@@ -1,7 +1,9 @@
 """Writes DIR/report.md and DIR/report.png from a sweep's DIR/results.jsonl
 (scripts/evaluate_planners.py): success with Wilson 95 % intervals, actions and regret against
 the oracle with bootstrap intervals, the paired nbo - baseline difference, success and actions
-by bag count and target cover (from the piles' piles.json), failure reasons and step times.
+by bag count and target cover (from the piles' piles.json), failure reasons and step times;
+for sweeps that push, the pushes and yielding grasps and DIR/report_pushes.png (measured
+against predicted push displacement).
 
     python scripts/report.py runs/eval_piles
 
@@ -27,8 +29,11 @@ def main(argv=None) -> int:
         return print_error(f"{out / 'results.jsonl'}: no results to report")
     (out / "report.md").write_text(report.markdown(results, args.title or f"Sweep {out}"))
     report.plots(results, out / "report.png")
+    written = [out / "report.md", out / "report.png"]
+    if report.push_plot(results, out / "report_pushes.png"):
+        written.append(out / "report_pushes.png")
     print((out / "report.md").read_text())
-    print(f"wrote {out / 'report.md'} and {out / 'report.png'}")
+    print(f"wrote {', '.join(str(p) for p in written[:-1])} and {written[-1]}")
     return 0
 
 

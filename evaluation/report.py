@@ -7,6 +7,11 @@
                                             scripts/make_piles.py, when the piles have one)
     failure reasons, counted                the episodes' "reason", with numbers taken out
     time per perceive / plan step           the decisions' decide_ms
+    pushes and yielding grasps per planner  (results with "pushes"): per episode, bootstrap CIs;
+                                            the push outcomes; predicted against measured push
+                                            displacement (the push records)
+    stuck episodes                          the failed ones whose reason says no region has a
+                                            valid grasp
 
 The Wilson intervals come from scipy.stats.binomtest, the bootstrap from numpy's seeded
 generator, so a rerun on the same results gives the same report.
@@ -72,18 +77,19 @@ def _ok(r) -> bool:
     return bool(r.get("success")) and r.get("actions") is not None
 
 
+def _ordered(per: dict) -> list:
+    """The planners of by_planner's dict: baseline, nbo, oracle, then the others by name."""
+    known = ("baseline", "nbo", "oracle")
+    return sorted(per, key=lambda p: (known.index(p) if p in known else 9, p))
+
+
 def planner_rows(results: list) -> list:
     """One row per planner: n, successes, rate and its Wilson interval, actions and regret
     (against the oracle on the piles both succeeded on) with bootstrap intervals."""
     per = by_planner(results)
     oracle = per.get("oracle", {})
     rows = []
-    for planner in sorted(
-        per,
-        key=lambda p: (
-            ("baseline", "nbo", "oracle").index(p) if p in ("baseline", "nbo", "oracle") else 9
-        ),
-    ):
+    for planner in _ordered(per):
         rs = per[planner]
         ok = {k: r for k, r in rs.items() if _ok(r)}
         regret = [
@@ -202,6 +208,149 @@ def binned(results: list, info: dict, key: str, edges) -> dict:
     return out
 
 
+# ---------------------------------------------------------------------------------------------
+# Pushes and yielding grasps (episode.json's "pushes", "yielding_grasps" and push records).
+
+# The reason of an episode that ended with no grasp left to try (systems/baseline.py, nbo).
+STUCK = "no region has a valid grasp"
+# The oracle's label when it made no push: it retrieves by grasps alone.
+ORACLE_BOUND = "oracle (grasp-only bound: it does not push)"
+# Pushes predicted to move less than this along their direction (blocked ones: 0) are left out
+# of the measured / predicted ratio, m.
+RATIO_MIN_PREDICTED = 0.002
+PUSH_OUTCOMES = ("done", "blocked", "unreachable")
+
+
+def has_pushes(results: list) -> bool:
+    """Whether any result comes from episodes that could push (has "pushes" or
+    "yielding_grasps"); older results have neither and get the report they always had."""
+    return any("pushes" in r or "yielding_grasps" in r for r in results)
+
+
+def _push_records(r: dict) -> list:
+    return [a for a in r.get("records") or [] if a.get("kind") == "push"]
+
+
+def push_rows(results: list) -> list:
+    """One row per planner (planner_rows' order): pushes and yielding grasps per episode (a
+    result without the keys counts 0) with bootstrap 95 % intervals over all its episodes,
+    their totals, and the push records' outcomes counted."""
+    per = by_planner(results)
+    rows = []
+    for planner in _ordered(per):
+        rs = list(per[planner].values())
+        pushes = [int(r.get("pushes") or 0) for r in rs]
+        yielding = [int(r.get("yielding_grasps") or 0) for r in rs]
+        outcomes = dict.fromkeys(PUSH_OUTCOMES, 0)
+        for a in (a for r in rs for a in _push_records(r)):
+            outcomes[a.get("outcome")] = outcomes.get(a.get("outcome"), 0) + 1
+        rows.append(
+            {
+                "planner": planner,
+                "n": len(rs),
+                "pushes": bootstrap_ci(pushes, seed=3),
+                "pushes_total": sum(pushes),
+                "outcomes": outcomes,
+                "yielding": bootstrap_ci(yielding, seed=4),
+                "yielding_total": sum(yielding),
+            }
+        )
+    return rows
+
+
+def planner_label(planner: str, results: list) -> str:
+    """The planner's name in the tables; ORACLE_BOUND for an oracle that made no push among
+    results that could push."""
+    if planner != "oracle" or not has_pushes(results):
+        return planner
+    made = sum(int(r.get("pushes") or 0) for r in results if r["planner"] == "oracle")
+    return ORACLE_BOUND if made == 0 else planner
+
+
+def push_displacements(results: list) -> dict:
+    """planner -> (N, 3, 2) array of the push records with both displacements: the predicted
+    displacement, the measured one (m, W's xy) and the push's unit direction."""
+    out = {}
+    for r in results:
+        for a in _push_records(r):
+            p = a.get("push") or {}
+            pred, meas = p.get("predicted_displacement"), p.get("measured_displacement")
+            d = np.asarray(p.get("direction") or (0.0, 0.0), float)
+            if pred is None or meas is None or np.linalg.norm(d) == 0:
+                continue
+            out.setdefault(r["planner"], []).append([pred, meas, d / np.linalg.norm(d)])
+    return {k: np.asarray(v, float).reshape(-1, 3, 2) for k, v in out.items()}
+
+
+def displacement_stats(rows: np.ndarray) -> dict:
+    """Of push_displacements' rows: n; the mean and the 90th percentile of |measured -
+    predicted| (cm); the mean of measured / predicted along the direction over the ratio_n
+    pushes predicted to move at least RATIO_MIN_PREDICTED along it."""
+    rows = np.asarray(rows, float).reshape(-1, 3, 2)
+    if not len(rows):
+        nan = float("nan")
+        return {"n": 0, "mean_cm": nan, "p90_cm": nan, "ratio": nan, "ratio_n": 0}
+    err = 100 * np.linalg.norm(rows[:, 1] - rows[:, 0], axis=1)
+    pred, meas = (np.einsum("ij,ij->i", rows[:, m], rows[:, 2]) for m in (0, 1))
+    keep = pred >= RATIO_MIN_PREDICTED
+    return {
+        "n": len(rows),
+        "mean_cm": float(err.mean()),
+        "p90_cm": float(np.percentile(err, 90)),
+        "ratio": float(np.mean(meas[keep] / pred[keep])) if keep.any() else float("nan"),
+        "ratio_n": int(keep.sum()),
+    }
+
+
+def stuck_episodes(results: list) -> dict:
+    """planner -> (stuck, failed, episodes): the failed episodes (the target not at its place,
+    so bags remained) whose reason contains STUCK."""
+    out = {}
+    for planner, rs in by_planner(results).items():
+        failed = [r for r in rs.values() if not _ok(r)]
+        stuck = sum(STUCK in str(r.get("reason", "")) for r in failed)
+        out[planner] = (stuck, len(failed), len(rs))
+    return out
+
+
+def push_markdown(results: list) -> list:
+    """The report's lines on pushes and yielding grasps (only for results that could push)."""
+    lines = [
+        "",
+        "## Pushes and yielding grasps, per episode",
+        "",
+        "| planner | episodes | pushes / episode | push outcomes done / blocked / unreachable "
+        "| yielding grasps / episode |",
+        "|---|---|---|---|---|",
+    ]
+    for r in push_rows(results):
+        o = r["outcomes"]
+        lines.append(
+            f"| {planner_label(r['planner'], results)} | {r['n']} | {_ci(r['pushes'])} "
+            f"(total {r['pushes_total']}) | {' / '.join(str(o[k]) for k in PUSH_OUTCOMES)} | "
+            f"{_ci(r['yielding'])} (total {r['yielding_total']}) |"
+        )
+    lines += [
+        "",
+        "## Push displacement, predicted against measured",
+        "",
+        "The pushed region's centroid shift in the next image against the 2-D prediction, over "
+        "the pushes that have both; the ratio along the push direction leaves out pushes "
+        f"predicted to move less than {100 * RATIO_MIN_PREDICTED:g} cm (blocked ones).",
+        "",
+        "| planner | pushes | abs(measured - predicted) mean cm | p90 cm | "
+        "measured / predicted along the push |",
+        "|---|---|---|---|---|",
+    ]
+    for planner, rows in sorted(push_displacements(results).items()):
+        s = displacement_stats(rows)
+        lines.append(
+            f"| {planner_label(planner, results)} | {s['n']} | {_f(s['mean_cm'])} | "
+            f"{_f(s['p90_cm'])} | {_f(s['ratio'])} (n={s['ratio_n']}) |"
+        )
+    return lines
+
+
 def _f(v, d=2):
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{d}f}"
 
@@ -226,11 +375,16 @@ def markdown(results: list, title: str) -> str:
     ]
     for r in rows:
         lines.append(
-            f"| {r['planner']} | {r['n']} | {r['successes']}/{r['n']} "
+            f"| {planner_label(r['planner'], results)} | {r['n']} | {r['successes']}/{r['n']} "
             f"({100 * r['rate']:.1f} %) | {100 * r['wilson'][0]:.1f}-"
             f"{100 * r['wilson'][1]:.1f} % | {_ci(r['actions'])} | "
             f"{_ci(r['regret'])} (n={r['regret_n']}) | {r['errors']} |"
         )
+    lines += [
+        "",
+        "Regret vs oracle is computed only on the piles where the oracle succeeded (and the "
+        "planner too): n counts them.",
+    ]
     pr = paired(results)
     lines += [
         "",
@@ -280,6 +434,15 @@ def markdown(results: list, title: str) -> str:
                         lines.append(
                             f"| {planner} | {b} | {n} | {100 * rate:.0f} % | {_f(acts, 1)} |"
                         )
+    lines += [
+        "",
+        f'## Stuck: failed episodes ending on "{STUCK}" while bags remained',
+        "",
+    ]
+    for planner, (stuck, failed, n) in sorted(stuck_episodes(results).items()):
+        lines.append(f"- {planner}: {stuck} of {n} episodes ({failed} failed)")
+    if has_pushes(results):
+        lines += push_markdown(results)
     return "\n".join(lines) + "\n"
 
 
@@ -335,3 +498,39 @@ def plots(results: list, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def push_plot(results: list, path) -> bool:
+    """The pushes' measured against predicted displacement along the push direction (cm), one
+    color per planner, with the line y = x; written to `path` only when some push has both
+    (returns whether it was)."""
+    data = push_displacements(results)
+    if not data:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.8, 4.4))
+    seen = [0.0]
+    for planner, rows in sorted(data.items()):
+        pred, meas = (100 * np.einsum("ij,ij->i", rows[:, m], rows[:, 2]) for m in (0, 1))
+        ax.plot(pred, meas, "o", ms=4, alpha=0.7, label=f"{planner} ({len(rows)})")
+        seen += [*pred, *meas]
+    pad = 0.1 * max(max(seen) - min(seen), 1.0)
+    lim = (min(seen) - pad, max(seen) + pad)
+    ax.plot(lim, lim, "k--", lw=1, label="y = x")
+    ax.set(
+        xlabel="predicted along the push (cm)",
+        ylabel="measured along the push (cm)",
+        title="push displacement",
+        xlim=lim,
+        ylim=lim,
+        aspect="equal",
+    )
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return True

@@ -4,6 +4,7 @@ of piles, the reasons and the report's sections."""
 import json
 import math
 
+import numpy as np
 import pytest
 
 from pile_retrieval.evaluation import report
@@ -210,3 +211,127 @@ def test_the_report_figure_is_four_titled_panels_of_1700_by_380_pixels(tmp_path,
     head = (tmp_path / "r.png").read_bytes()[:24]
     assert head[:8] == b"\x89PNG\r\n\x1a\n"
     assert struct.unpack(">II", head[16:24]) == (1700, 380)  # figsize (17, 3.8) at 100 dpi
+
+
+def _push(outcome, predicted, measured, direction=(1.0, 0.0)):
+    return {
+        "kind": "push",
+        "outcome": outcome,
+        "push": {
+            "direction": list(direction),
+            "distance": 0.03,
+            "predicted_displacement": list(predicted),
+            "measured_displacement": None if measured is None else list(measured),
+        },
+    }
+
+
+def _pushing(scen, planner, actions, pushes, yielding, records, success=True, reason="ok"):
+    return dict(
+        _r(scen, planner, actions, success, reason=reason),
+        pushes=pushes,
+        yielding_grasps=yielding,
+        records=records + [{"kind": "pick", "outcome": "done", "yielding": 0.0}],
+    )
+
+
+# A hand-written sweep of two piles that pushes: nbo pushes twice on p1 (one done, one blocked)
+# and is stuck on p2 after an unreachable push; the baseline pushes once; the oracle never.
+PUSH_SWEEP = [
+    _pushing(
+        "p1",
+        "nbo",
+        3,
+        2,
+        1,
+        [_push("done", (0.03, 0.0), (0.02, 0.0)), _push("blocked", (0.0, 0.0), (0.001, 0.0))],
+    ),
+    _pushing(
+        "p2",
+        "nbo",
+        None,
+        0,
+        0,
+        [_push("unreachable", (0.03, 0.0), None)],
+        success=False,
+        reason="planner: 2 regions; no region has a valid grasp",
+    ),
+    # The direction is not unit length: the report normalises it.
+    _pushing("p1", "baseline", 4, 1, 0, [_push("done", (0.0, 0.04), (0.0, 0.05), (0.0, 2.0))]),
+    _pushing("p2", "baseline", None, 0, 0, [], False, "max_actions (15) reached"),
+    _pushing("p1", "oracle", 2, 0, 0, []),
+    _pushing("p2", "oracle", None, 0, 0, [], False, "max_actions (15) reached"),
+]
+
+
+def test_pushes_yielding_grasps_and_outcomes_per_planner():
+    rows = {r["planner"]: r for r in report.push_rows(PUSH_SWEEP)}
+    # nbo: pushes 2 and 0 -> mean 1, the bootstrap of two values spans both; yielding 1 and 0.
+    assert rows["nbo"]["pushes"] == (1.0, 0.0, 2.0) and rows["nbo"]["pushes_total"] == 2
+    assert rows["nbo"]["yielding"] == (0.5, 0.0, 1.0)
+    assert rows["nbo"]["outcomes"] == {"done": 1, "blocked": 1, "unreachable": 1}
+    assert rows["baseline"]["outcomes"] == {"done": 1, "blocked": 0, "unreachable": 0}
+    assert rows["oracle"]["pushes"] == (0.0, 0.0, 0.0)
+    assert report.planner_label("oracle", PUSH_SWEEP) == report.ORACLE_BOUND
+    assert report.planner_label("oracle", SWEEP) == "oracle"  # old results: no label
+    pushing_oracle = PUSH_SWEEP + [_pushing("p3", "oracle", 1, 1, 0, [])]
+    assert report.planner_label("oracle", pushing_oracle) == "oracle"
+    # An old result (no keys) among new ones counts 0 pushes.
+    old = [_r("p3", "nbo", 1)]
+    assert report.push_rows(PUSH_SWEEP + old)[1]["pushes"][0] == pytest.approx(2 / 3)
+    assert report.stuck_episodes(PUSH_SWEEP) == {
+        "nbo": (1, 1, 2),
+        "baseline": (0, 1, 2),
+        "oracle": (0, 1, 2),
+    }
+
+
+def test_predicted_against_measured_displacement():
+    disp = report.push_displacements(PUSH_SWEEP)
+    assert sorted(disp) == ["baseline", "nbo"] and disp["nbo"].shape == (2, 3, 2)
+    # nbo: errors 1 cm and 0.1 cm; p90 interpolates 0.1 + 0.9 * 0.9; the ratio only of the push
+    # predicted to move (2 / 3 cm), the blocked one is left out.
+    s = report.displacement_stats(disp["nbo"])
+    assert s["n"] == 2 and s["mean_cm"] == pytest.approx(0.55)
+    assert s["p90_cm"] == pytest.approx(0.91) and s["ratio_n"] == 1
+    assert s["ratio"] == pytest.approx(2 / 3)
+    s = report.displacement_stats(disp["baseline"])
+    assert (s["mean_cm"], s["ratio"]) == pytest.approx((1.0, 1.25))
+    assert report.displacement_stats(np.zeros((0, 3, 2)))["n"] == 0
+
+
+def test_the_report_of_a_pushing_sweep(tmp_path, monkeypatch):
+    from pile_retrieval.cli import report as verb
+
+    (tmp_path / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in PUSH_SWEEP))
+    saved = _keep_saved_axes(monkeypatch)
+    assert verb.main([str(tmp_path)]) == 0
+    md = (tmp_path / "report.md").read_text()
+    bound = "| oracle (grasp-only bound: it does not push) |"
+    assert f"{bound} 2 | 1/2 (50.0 %)" in md  # the main table's row
+    assert "| nbo | 2 | 1/2 (50.0 %)" in md and "| 1.00 [1.00, 1.00] (n=1) |" in md
+    assert "computed only on the piles where the oracle succeeded" in md
+    assert (
+        "| nbo | 2 | 1.00 [0.00, 2.00] (total 2) | 1 / 1 / 1 | 0.50 [0.00, 1.00] (total 1) |" in md
+    )
+    assert "| baseline | 2 | 0.50 [0.00, 1.00] (total 1) | 1 / 0 / 0 | 0.00 [0.00, 0.00]" in md
+    assert f"{bound} 2 | 0.00 [0.00, 0.00] (total 0) | 0 / 0 / 0 |" in md
+    assert "| nbo | 2 | 0.55 | 0.91 | 0.67 (n=1) |" in md
+    assert "| baseline | 1 | 1.00 | 1.00 | 1.25 (n=1) |" in md
+    assert "- nbo: 1 of 2 episodes (1 failed)" in md and "- oracle: 0 of 2 episodes" in md
+    assert (tmp_path / "report_pushes.png").stat().st_size > 0
+    # The scatter: along the direction in cm, one series per planner, and y = x.
+    (scatter,) = [fig for fig in saved if fig[0]["title"] == "push displacement"]
+    lines = {name: x + y for name, x, y in scatter[0]["lines"]}
+    assert lines["baseline (1)"] == pytest.approx([4.0, 5.0])
+    assert lines["nbo (2)"] == pytest.approx([3.0, 0.0, 2.0, 0.1])
+    assert lines["y = x"][:2] == lines["y = x"][2:]
+
+
+def test_old_results_get_no_push_sections_and_no_push_figure(tmp_path):
+    md = report.markdown(SWEEP, "old")
+    assert "## Pushes" not in md and "## Push displacement" not in md
+    assert "| oracle | 4 | 4/4" in md
+    # Its stuck count: p4's baseline reason is another one.
+    assert "- baseline: 0 of 4 episodes (2 failed)" in md
+    assert not report.push_plot(SWEEP, tmp_path / "p.png") and not (tmp_path / "p.png").exists()
