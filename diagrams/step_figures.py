@@ -7,7 +7,13 @@ DecisionSnapshot after the simulation (matplotlib, Agg backend):
       grasps' contact points (task-suitable green, the others red, the first ranked largest)
       and the task grasp chosen (white star, its approach as a line)
     4 the points TOPADJACENTREGION compared (green)
-    5 the region selected (blue) with the chosen grasp's box
+    5 the region selected (blue) with the chosen grasp's box (orange and labelled when the
+      grasp yields: episode.json's grasp "yielding" > 0); for a push decision, the push
+      instead: an orange arrow from its start along its direction for its distance, the pushed
+      region's footprint as it is (solid) and shifted by the predicted displacement (dashed)
+
+The push and the grasp's yielding come from the decision's episode.json record (its "kind",
+info["push"], info["grasp"]["yielding"]), which draw_step gets beside the snapshot.
 
 Everything is drawn in the camera image: points and boxes in W are projected with the
 snapshot's camera pose X_WC (C: camera, Drake convention +z optical axis, +x right, +y down)
@@ -24,6 +30,7 @@ TEAL = (0.0, 0.65, 0.65)
 YELLOW = (1.0, 0.9, 0.0)
 GREEN = (0.1, 0.9, 0.2)
 BLUE = (0.1, 0.3, 1.0)
+ORANGE = (1.0, 0.55, 0.0)
 
 
 @dataclass
@@ -113,6 +120,81 @@ def _corner_note(ax, text: str) -> None:
     ax.text(0.02, 0.02, text, fontsize=7, color="w", transform=ax.transAxes)
 
 
+def push_of(record: dict | None) -> dict | None:
+    """The push of a decision's episode.json record (its info["push"]) when the decision is a
+    push ("kind" "push"), else None."""
+    if not record or record.get("kind") != "push":
+        return None
+    return (record.get("info") or {}).get("push") or None
+
+
+def yielding_of(record: dict | None) -> float:
+    """How far the chosen grasp yields (m; 0 for an ordinary grasp or without a record)."""
+    info = (record or {}).get("info") or {}
+    grasp = info.get("grasp") or (record or {}).get("grasp") or {}
+    return float(grasp.get("yielding") or 0.0)
+
+
+def push_arrow_W(push: dict) -> np.ndarray:
+    """(2, 3) in W: the push's start point and where it ends, `distance` along the unit
+    `direction` (W's xy) at the start's height."""
+    p = np.asarray(push["start"], float).reshape(3)
+    d = np.asarray(push["direction"], float).reshape(2)
+    d = d / np.linalg.norm(d)
+    return np.array([p, p + float(push["distance"]) * np.r_[d, 0.0]])
+
+
+def pixel_shift(snap, p_W, d_xy) -> np.ndarray:
+    """(2,) image shift (du, dv) of a displacement d_xy (W's xy, m) of the point p_W: the
+    overhead camera sees a footprint shifted rigidly by it (nearly) by this many pixels."""
+    p = np.asarray(p_W, float).reshape(3)
+    q = p + np.r_[np.asarray(d_xy, float).reshape(2), 0.0]
+    uv = project(np.array([p, q]), snap.X_WC, *snap.intrinsics)
+    return uv[1] - uv[0] if len(uv) == 2 else np.zeros(2)
+
+
+def pushed_mask(snap, push: dict) -> np.ndarray | None:
+    """(H, W) mask of the pushed region: its segmentation region, else the selected mask."""
+    r = push.get("region")
+    if snap.region_image is not None and r is not None:
+        return snap.region_image == int(r)
+    return snap.selected_mask
+
+
+def _draw_push(ax, snap, push: dict, corner) -> None:
+    """The push on the panel `ax` (image cropped at corner (c0, r0)): the arrow, the footprint
+    (solid) and the footprint shifted by the predicted displacement (dashed), orange."""
+    uv = project(push_arrow_W(push), snap.X_WC, *snap.intrinsics) - np.asarray(corner)
+    if len(uv) == 2:
+        ax.annotate(
+            "",
+            xy=uv[1],
+            xytext=uv[0],
+            arrowprops=dict(arrowstyle="-|>", color=ORANGE, lw=2, mutation_scale=14),
+        )
+    mask = pushed_mask(snap, push)
+    if mask is None or not mask.any():
+        return
+    rows, cols = np.mgrid[0 : mask.shape[0], 0 : mask.shape[1]]
+    du, dv = pixel_shift(snap, push["start"], push.get("predicted_displacement") or (0, 0))
+    for (su, sv), style in (((0.0, 0.0), "solid"), ((du, dv), "dashed")):
+        ax.contour(
+            cols - corner[0] + su,
+            rows - corner[1] + sv,
+            mask.astype(float),
+            levels=[0.5],
+            colors=[ORANGE],
+            linewidths=1.5,
+            linestyles=style,
+        )
+    moved = np.linalg.norm(push.get("predicted_displacement") or (0, 0))
+    ax.set_title(
+        f"push {100 * float(push['distance']):.1f} cm (orange), "
+        f"predicted {100 * moved:.1f} cm (dashed)",
+        fontsize=9,
+    )
+
+
 def draw_step(snap, path, record: dict | None = None, area_W=None) -> None:
     """Writes the five-panel figure of one decision to `path` (PNG); area_W: the table area
     ((x0, x1), (y0, y1)) in W to show (default: around the segmented regions)."""
@@ -197,16 +279,27 @@ def draw_step(snap, path, record: dict | None = None, area_W=None) -> None:
         m = snap.selected_mask[r0:r1, c0:c1]
         img[m] = 0.35 * img[m] + 0.65 * np.array(BLUE)
     axes[4].imshow(img)
+    yielding = yielding_of(record)
     if snap.grasp_box_W is not None:
         uv = shifted(project(snap.grasp_box_W, snap.X_WC, *snap.intrinsics))
-        axes[4].add_patch(Polygon(uv, closed=True, fill=False, ec="w", lw=1.5))
+        ec = ORANGE if yielding > 0 else "w"
+        axes[4].add_patch(Polygon(uv, closed=True, fill=False, ec=ec, lw=1.5))
+    if yielding > 0:
+        axes[4].set_title(f"selected region (blue), yielding {100 * yielding:.1f} cm", fontsize=9)
+        _corner_note(axes[4], f"yielding grasp: {100 * yielding:.1f} cm (orange box)")
+    push = push_of(record)
+    if push is not None and push.get("start") is not None:
+        _draw_push(axes[4], snap, push, (c0, r0))
     for ax in axes:
         ax.set_xlim(0, c1 - c0)
         ax.set_ylim(r1 - r0, 0)
+    what = snap.title
+    if push is not None:
+        what = f"push {record.get('what')}: {push.get('reason') or record.get('reason')}"
     head = (
-        snap.title
+        what
         if record is None
-        else (f"decision {record.get('decision')} (t = {record.get('t')} s): {snap.title}")
+        else (f"decision {record.get('decision')} (t = {record.get('t')} s): {what}")
     )
     fig.suptitle(_wrap(head, 170), fontsize=9)
     fig.tight_layout()
