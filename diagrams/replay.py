@@ -17,6 +17,10 @@ before it is published and written as one self-contained HTML file:
   at every sample where it moved (by more than FEM_TOLERANCE) as its own object
   /fem_bags/<bag>/<i>, shown only until the next one, and the visualizer's static drawing is
   hidden (the workaround Drake's Meshcat documentation names).
+- every push action that moved the arm (the supervisor's actions whose request is a
+  PushRequest), under /pushes/action_<j> (j: its place in the actions, from 1, as episode.json's
+  records): its path, an orange ribbon from the start along the direction for the distance at
+  the push height, drawn hidden and shown by the animation from the push's t_start to t_end.
 - a camera pose that frames the table and the pile.
 
 Nothing here feeds the simulation: the sampler only reads the station's "deformable_positions".
@@ -39,11 +43,13 @@ from pydrake.geometry import (
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from pile_retrieval.diagrams.step_figures import BLUE, TEAL, YELLOW
+from pile_retrieval.diagrams.step_figures import BLUE, ORANGE, TEAL, YELLOW
 from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.push_action import PushRequest
 
 PERCEPTION = "/perception"
 FEM_BAGS = "/fem_bags"
+PUSHES = "/pushes"
 # Where the visualizer draws deformable geometry (its default prefix "visualizer").
 VISUALIZER_DEFORMABLES = "/drake/visualizer/deformable_geometries"
 # The replay's view: from above the far edge of the table, looking at the pile area's middle
@@ -64,6 +70,8 @@ LIFT = 0.004
 LINE_WIDTH = 0.005
 POINT_SIZE = 0.005
 CLOUD_SPACING = 0.004
+# Width of a push path's ribbon, m.
+PUSH_WIDTH = 0.008
 
 
 # ---------------------------------------------------------------------------------------------
@@ -99,6 +107,37 @@ def visibility_keyframes(starts: list) -> list:
             continue
         keys = ([] if s == 0 else [(0, False)]) + [(s, True)]
         out.append(keys if stop is None else keys + [(stop, False)])
+    return out
+
+
+def interval_keyframes(intervals: list) -> list:
+    """The "visible" keyframes [(frame, visible), ...] of each interval (start, stop) of
+    frames: shown from start until stop (at least one frame), hidden before and after; hidden
+    at frame 0 unless it starts there."""
+    out = []
+    for start, stop in intervals:
+        s, e = int(start), max(int(stop), int(start) + 1)
+        out.append(([] if s == 0 else [(0, False)]) + [(s, True), (e, False)])
+    return out
+
+
+def push_paths(actions: list) -> list:
+    """[(j, path (2, 3) in W, t_start, t_end)] of the push actions among the supervisor's
+    actions (ActionEntry: request, status) that moved the arm: j their place in `actions` from
+    1, the path from the request's start along its direction for its distance."""
+    out = []
+    for j, a in enumerate(actions, start=1):
+        req, st = a.request, a.status
+        if not isinstance(req, PushRequest) or st.outcome == "unreachable":
+            continue
+        if not (np.isfinite(st.t_start) and np.isfinite(st.t_end)):
+            continue
+        p = np.asarray(req.p_W_start, float).reshape(3)
+        d = np.asarray(req.direction, float).reshape(2)
+        d = d / np.linalg.norm(d)
+        out.append(
+            (j, np.array([p, p + float(req.distance) * np.r_[d, 0.0]]), st.t_start, st.t_end)
+        )
     return out
 
 
@@ -380,6 +419,22 @@ def add_perception(meshcat, animation, decisions: list) -> list:
     return paths
 
 
+def add_pushes(meshcat, animation, actions: list) -> list:
+    """Draws every push action's path (push_paths) as an orange ribbon /pushes/action_<j>,
+    hidden, and animates its visibility from the push's start to its end. Returns the paths."""
+    paths = []
+    for j, seg, t0, t1 in push_paths(actions):
+        path = f"{PUSHES}/action_{j}"
+        v, f = ribbon(seg, width=PUSH_WIDTH, closed=False)
+        meshcat.SetTriangleMesh(path, v.T, f.T, Rgba(*ORANGE, 1.0))
+        meshcat.SetProperty(path, "visible", False)
+        (keys,) = interval_keyframes([(animation.frame(t0), animation.frame(t1))])
+        for frame, visible in keys:
+            animation.SetProperty(frame, path, "visible", visible)
+        paths.append(path)
+    return paths
+
+
 def add_fem_keyframes(meshcat, animation, replay: Replay) -> int:
     """Registers every FEM bag's surface mesh where it moved (FEM_TOLERANCE) as its own object
     /fem_bags/<bag>/<i>, animates their visibility and hides the visualizer's static drawing.
@@ -402,13 +457,15 @@ def add_fem_keyframes(meshcat, animation, replay: Replay) -> int:
     return n
 
 
-def save_replay(replay: Replay, meshcat, decisions: list, path) -> int:
-    """Stops the recording started with StartRecording, adds the perception overlays and the
-    FEM keyframes (decisions: [(k, t, Capture or None)]), frames the pile, publishes the
-    recording and writes it as one HTML file. Returns the file's size in bytes."""
+def save_replay(replay: Replay, meshcat, decisions: list, path, actions: list = ()) -> int:
+    """Stops the recording started with StartRecording, adds the perception overlays, the push
+    paths (actions: the supervisor's SupervisorState.actions) and the FEM keyframes
+    (decisions: [(k, t, Capture or None)]), frames the pile, publishes the recording and
+    writes it as one HTML file. Returns the file's size in bytes."""
     replay.visualizer.StopRecording()
     animation = meshcat.get_mutable_recording()
     add_perception(meshcat, animation, decisions)
+    add_pushes(meshcat, animation, list(actions))
     add_fem_keyframes(meshcat, animation, replay)
     meshcat.SetCameraPose(VIEW_CAMERA, VIEW_TARGET)
     replay.visualizer.PublishRecording()

@@ -331,3 +331,61 @@ def test_an_fem_episode_records_its_bags_surfaces_and_a_lumped_one_needs_no_samp
         figures=False,
     )
     assert lumped.replay.sampler is None and lumped.replay.fem_bags == []
+
+
+def _actions() -> list:
+    """A pick, a push from 1 s to 3 s, a push refused as unreachable, a push from 4 s to 4.01 s."""
+    from pile_retrieval.systems.pick_interface import PickRequest, PickStatus
+    from pile_retrieval.systems.push_action import PushRequest, PushStatus
+    from pile_retrieval.systems.supervisor import ActionEntry
+
+    def push(t0, t1, outcome="done", direction=(0.0, 2.0)):
+        req = PushRequest(id=1, p_W_start=np.array([0.6, 0.0, 0.03]), direction=np.array(direction))
+        req.distance = 0.05
+        return ActionEntry(2, req, PushStatus(outcome=outcome, t_start=t0, t_end=t1))
+
+    return [
+        ActionEntry(1, PickRequest(), PickStatus(outcome="done", t_start=0.2, t_end=0.9)),
+        push(1.0, 3.0),
+        push(3.2, 3.2, "unreachable"),
+        push(4.0, 4.01, "blocked", (1.0, 0.0)),
+    ]
+
+
+def test_push_paths_and_their_intervals():
+    paths = replay.push_paths(_actions())
+    assert [(j, t0, t1) for j, _, t0, t1 in paths] == [(2, 1.0, 3.0), (4, 4.0, 4.01)]
+    assert paths[0][1] == pytest.approx(np.array([[0.6, 0.0, 0.03], [0.6, 0.05, 0.03]]))
+    assert paths[1][1][1] == pytest.approx([0.65, 0.0, 0.03])
+    # Shown from start to stop; a push shorter than a frame is shown for one.
+    assert replay.interval_keyframes([(25, 75), (100, 100), (0, 3)]) == [
+        [(0, False), (25, True), (75, False)],
+        [(0, False), (100, True), (101, False)],
+        [(0, True), (3, False)],
+    ]
+
+
+def test_push_paths_are_hidden_live_and_shown_during_the_push():
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
+    meshcat.StartRecording(frames_per_second=25.0, set_visualizations_while_recording=False)
+    meshcat.StopRecording()
+    paths = replay.add_pushes(meshcat, meshcat.get_mutable_recording(), _actions())
+    assert paths == ["/pushes/action_2", "/pushes/action_4"]
+    meshcat.PublishRecording()
+    cmds = _commands(meshcat.StaticHtml())
+    assert {"/pushes/action_2", "/pushes/action_4"} <= {
+        c["path"] for c in cmds if c["type"] == "set_object"
+    }
+    live = {
+        c["path"]: c["value"]
+        for c in cmds
+        if c["type"] == "set_property" and c.get("property") == "visible"
+    }
+    assert live["/pushes/action_2"] is False and live["/pushes/action_4"] is False
+    (anim,) = [c for c in cmds if c["type"] == "set_animation"]
+    keys = {
+        a["path"]: [(k["time"], k["value"]) for k in a["clip"]["tracks"][0]["keys"]]
+        for a in anim["animations"]
+    }
+    assert keys["/pushes/action_2"] == [(0, False), (25, True), (75, False)]
+    assert keys["/pushes/action_4"] == [(0, False), (100, True), (101, False)]
