@@ -137,8 +137,10 @@ def yielding_of(record: dict | None) -> float:
 
 def push_arrow_W(push: dict) -> np.ndarray:
     """(2, 3) in W: the push's start point and where it ends, `distance` along the unit
-    `direction` (W's xy) at the start's height."""
-    p = np.asarray(push["start"], float).reshape(3)
+    `direction` (W's xy) at the start's height (the table's, z = 0, for a start in xy only)."""
+    p = np.zeros(3)
+    start = np.asarray(push["start"], float).ravel()
+    p[: len(start)] = start[:3]
     d = np.asarray(push["direction"], float).reshape(2)
     d = d / np.linalg.norm(d)
     return np.array([p, p + float(push["distance"]) * np.r_[d, 0.0]])
@@ -147,7 +149,8 @@ def push_arrow_W(push: dict) -> np.ndarray:
 def pixel_shift(snap, p_W, d_xy) -> np.ndarray:
     """(2,) image shift (du, dv) of a displacement d_xy (W's xy, m) of the point p_W: the
     overhead camera sees a footprint shifted rigidly by it (nearly) by this many pixels."""
-    p = np.asarray(p_W, float).reshape(3)
+    p = np.zeros(3)
+    p[: len(np.ravel(p_W))] = np.ravel(p_W)[:3]
     q = p + np.r_[np.asarray(d_xy, float).reshape(2), 0.0]
     uv = project(np.array([p, q]), snap.X_WC, *snap.intrinsics)
     return uv[1] - uv[0] if len(uv) == 2 else np.zeros(2)

@@ -69,6 +69,8 @@ def _saved_axes(monkeypatch) -> list:
 def test_the_push_geometry_known_values():
     arrow = sf.push_arrow_W(dict(PUSH, direction=[0.0, 2.0]))  # normalised
     assert arrow == pytest.approx(np.array([[0.55, 0.0, 0.03], [0.55, 0.03, 0.03]]))
+    flat = sf.push_arrow_W(dict(PUSH, start=[0.55, 0.0]))  # a start in xy: on the table
+    assert flat == pytest.approx(np.array([[0.55, 0.0, 0.0], [0.58, 0.0, 0.0]]))
     # 3 cm along +x_W at 0.97 m depth: 200 * 0.03 / 0.97 px right; along +y_W: up (-v).
     snap = _snapshot()
     assert sf.pixel_shift(snap, PUSH["start"], (0.03, 0)) == pytest.approx([6.186, 0], abs=1e-3)
