@@ -59,7 +59,7 @@ def run_episode(
             (k, e.t, ep.recorder.capture_at(e.t)) for k, e in enumerate(state.decisions, start=1)
         ]
         result["replay_bytes"] = replay.save_replay(
-            ep.replay, meshcat, decisions, out / "recording.html"
+            ep.replay, meshcat, decisions, out / "recording.html", actions=state.actions
         )
     if figures:
         cam = scenario.camera
