@@ -41,6 +41,10 @@ from pile_retrieval.systems import checks
 from pile_retrieval.systems.geometry2d import rectangle_corners
 from pile_retrieval.systems.table_grid import TableGrid
 
+# Deepest GraspConfig.yield_depth, m: the thinnest sensible bean bag (a finger pressing deeper
+# would reach through a neighbour to the table).
+MAX_YIELD_DEPTH = 0.03
+
 
 @dataclass
 class GraspConfig:
@@ -88,6 +92,10 @@ class GraspConfig:
     # table under the fingers; deeper, the pads would squeeze the bags hidden under it too and
     # carry them off, a target among them. 0 disables.
     max_pad_depth: float = 0.05
+    # How far a fingertip may press down into a soft neighbour beside the grasped region, m
+    # (Scene.yielding: bean bags give way under a finger, so a bag flush between others can
+    # still be grasped across them). 0 disables yielding grasps.
+    yield_depth: float = 0.015
     # Sub-samples per pixel side when rasterising the filters (anti-aliasing).
     supersample: int = 4
     # Where a grasp may be: the box centre's distance from the robot base's axis, m (the
@@ -252,6 +260,7 @@ def check_grasp_config(cfg: GraspConfig, g: GripperGeometry) -> None:
         ),
         0.0,
     )
+    checks.in_range(cfg, "yield_depth", 0.0, MAX_YIELD_DEPTH)
     checks.require(
         cfg.max_pad_depth == 0
         or cfg.max_pad_depth >= max(cfg.min_pad_contact, cfg.firm_pad_contact),

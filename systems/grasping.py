@@ -97,6 +97,9 @@ class Grasp:
     z_support: float = 0.0
     # How far the pads reach below the region's top at its lower edge (pad_contact), m.
     pad_contact: float = 0.0
+    # How far the fingertips press down into a soft neighbour, below its top under the
+    # fingers, m (Scene.yielding); 0 for an ordinary grasp.
+    yielding: float = 0.0
     # (4, 2) xy in W of the gripper box footprint corners (for figures).
     corners_W: np.ndarray = field(default_factory=lambda: np.zeros((4, 2)))
 
