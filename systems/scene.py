@@ -11,6 +11,8 @@ stop above k.
 Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 """
 
+import dataclasses
+
 import numpy as np
 
 from pile_retrieval.models.world import PILE_MARGIN, in_pile_area
@@ -277,10 +279,25 @@ class Scene:
     def _best_grasp(
         self, i: int, removed, obst_th: float | None, give_way: bool = False
     ) -> Grasp | None:
+        support = self.support_height(i, removed, give_way)
+        chosen = self._choose(i, self.union(self.obstacle_set(i, removed)), support, obst_th)
+        if chosen is None:
+            return None
+        cand, k, contact = chosen
+        return make_grasp(self.bank, cand, k, self.height[i], support, contact)
+
+    def _choose(
+        self, i: int, obstacle_img: np.ndarray, support: np.ndarray, obst_th: float | None
+    ) -> tuple | None:
+        """(region i's VALIDGRASP candidates with their obstacle responses against
+        obstacle_img, the index of the best, its pad contact): the best by grasp_score of the
+        poses whose obstacle response is >= obst_th (None: within LEAST_OBSTRUCTED_SLACK of
+        the highest) and whose pads reach min_pad_contact with the fingers stopping over
+        `support` (a height image), the firm ones (reaching_grasps) if any; None if none."""
         cand = self.edge_candidates(i)
         if not len(cand):
             return None
-        a = obstacle_weighted_area(self.bank, self.union(self.obstacle_set(i, removed)), cand)
+        a = obstacle_weighted_area(self.bank, obstacle_img, cand)
         cand = GraspCandidates(
             cand.pose,
             cand.i,
@@ -288,7 +305,6 @@ class Scene:
             cand.edge,
             np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0),
         )
-        support = self.support_height(i, removed, give_way)
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
         contact = np.zeros(len(cand))
         if len(ok):
@@ -303,7 +319,57 @@ class Scene:
         if not len(ok):
             return None
         k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok), self.centres.get(i)))]
-        return make_grasp(self.bank, cand, int(k), self.height[i], support, contact[k])
+        return cand, int(k), float(contact[k])
+
+    def regions_on(self, i: int) -> frozenset:
+        """The regions lying on i, directly or through others (those with i among their
+        supports, below)."""
+        return frozenset(k for k in range(len(self.occ)) if i in self.below[k])
+
+    def yielding(self, i: int, removed=frozenset()) -> Grasp | None:
+        """A yielding grasp of region i, for when graspable(i, removed) has none: bean bags give
+        way, so a finger may press GraspConfig.yield_depth into a soft neighbour beside i.
+        The best pose that passes VALIDGRASP and VALIDGRASPOBST with only the regions lying on
+        i (regions_on) counted as obstacles, the fingertips stopping at the highest of
+        tip_clearance above i's supports (below[i]) and the table, yield_depth below the
+        highest neighbour top under the fingers, and max_pad_depth below i's top; its pads
+        reach min_pad_contact at both edges (firm ones preferred). Grasp.yielding: how far
+        the tips go below that neighbour top. None when i is to be left alone, yield_depth is
+        0, graspable has a grasp, or no pose passes. Memoised like graspable."""
+        key = (i, frozenset(self._near[i] - set(removed)), "yielding")
+        if key not in self._grasp_memo:
+            self._grasp_memo[key] = self._yielding_grasp(i, removed)
+        return self._grasp_memo[key]
+
+    def _yielding_grasp(self, i: int, removed) -> Grasp | None:
+        cfg, bank = self.bank.config, self.bank
+        if cfg.yield_depth <= 0 or self.leave_alone(i) or self.graspable(i, removed) is not None:
+            return None
+        obstacles = self.obstacle_set(i, removed)
+        above = obstacles & self.regions_on(i)
+        # Firm: i's supports and what lies on i (the fingers stop tip_clearance above them);
+        # soft: the neighbours beside i (the fingers may stop yield_depth below their tops).
+        firm = self.support_height(i, removed, give_way=True)
+        soft = np.zeros(bank.grid.shape)
+        for k in above:
+            np.maximum(firm, self.height[k], out=firm)
+        for k in obstacles - above:
+            np.maximum(soft, self.height[k], out=soft)
+        # fingertip_heights stops the tips tip_clearance above this image's highest point
+        # under the fingers: yield_depth below a soft top.
+        support = np.maximum(firm, np.clip(soft - cfg.yield_depth - cfg.tip_clearance, 0, None))
+        chosen = self._choose(i, self.union(above), support, cfg.grasp_obst_th)
+        if chosen is None:
+            return None
+        cand, k, contact = chosen
+        g = make_grasp(bank, cand, k, self.height[i], support, contact)
+        one = cand.take(np.array([k]))
+        z_firm, z_soft = (
+            float(bank.max_at(img, bank.finger_masks, one.pose, one.i, one.j)[0])
+            for img in (firm, soft)
+        )
+        z_tip = float(g.X_WG.translation()[2]) - bank.gripper.tip_offset
+        return dataclasses.replace(g, z_support=max(z_firm, 0.0), yielding=max(z_soft - z_tip, 0.0))
 
 
 def top_regions(scene: Scene, exclude=frozenset()) -> list:
