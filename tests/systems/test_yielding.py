@@ -7,10 +7,14 @@ The row (top view, x to the right): three boxes 0.08 m wide and 0.14 m long, flu
 
 M has no ordinary grasp: across it a finger lands on L or R, along it the box is longer than
 the jaws open. Pressing yield_depth into L and R, the fingers get down beside M's edges.
+
+The physical row (FLUSH_ROW, slow): three lumped bags 14 x 8 x 3 cm flush along y_W, the
+middle one picked by PickAndPlace with its yielding grasp planned on the true bags' tops.
 """
 
 import math
 
+import numpy as np
 import pytest
 from helpers import region
 
@@ -106,3 +110,146 @@ def test_a_graspable_region_has_no_yielding_grasp(bank):
 def test_yield_depth_is_checked(bad):
     with pytest.raises(ConfigError, match="field 'yield_depth'"):
         bank_of(yield_depth=bad)
+
+
+# The physical row: three lumped bags 14 x 8 x 3 cm along x_W, flush side by side along y_W,
+# the red one in the middle.
+FLUSH_ROW = """
+name: flush_row
+target: red
+bags:
+  - {name: left, color: [0.1, 0.1, 0.8],
+     size: [0.14, 0.08, 0.03], mass: 0.12, xyz: [0.6, -0.08, 0.016], rpy_deg: [0, 0, 0]}
+  - {name: red, color: [0.8, 0.1, 0.1],
+     size: [0.14, 0.08, 0.03], mass: 0.12, xyz: [0.6, 0.0, 0.016], rpy_deg: [0, 0, 0]}
+  - {name: right, color: [0.1, 0.8, 0.1],
+     size: [0.14, 0.08, 0.03], mass: 0.12, xyz: [0.6, 0.08, 0.016], rpy_deg: [0, 0, 0]}
+planner: {name: scripted}
+station: {render: false}
+"""
+ROW_NAMES = ["left", "red", "right"]
+PLACE = np.array([0.30, -0.45, 0.05])
+
+
+def _pick_diagram():
+    """The station of FLUSH_ROW with PickAndPlace driving its arm and gripper; the request is
+    the diagram's input port "request"."""
+    from pydrake.all import AbstractValue, DiagramBuilder, Simulator
+
+    from pile_retrieval.diagrams.scenario_loader import load_scenario_text
+    from pile_retrieval.diagrams.station import MakeStation
+    from pile_retrieval.models import robot
+    from pile_retrieval.systems.pick_and_place import PickAndPlace
+    from pile_retrieval.systems.pick_interface import PickRequest
+    from pile_retrieval.systems.pick_motion import iiwa_gripper_kinematics
+
+    h = MakeStation(load_scenario_text(FLUSH_ROW, "flush_row.yaml"))
+    builder = DiagramBuilder()
+    station = builder.AddSystem(h.diagram)
+    kin = iiwa_gripper_kinematics(h.controller_plant)
+    pnp = builder.AddSystem(PickAndPlace(kin, robot.IIWA_HOME_Q, h.config.gripper))
+    for port in ("iiwa.position_measured", "gripper.state_measured"):
+        builder.Connect(station.GetOutputPort(port), pnp.GetInputPort(port))
+    for port in ("iiwa.position", "gripper.position"):
+        builder.Connect(pnp.GetOutputPort(port), station.GetInputPort(port))
+    builder.ExportInput(pnp.GetInputPort("request"), "request")
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    request = diagram.GetInputPort("request").FixValue(
+        sim.get_mutable_context(), AbstractValue.Make(PickRequest())
+    )
+    sim.Initialize()
+    return h, station, pnp, sim, request, kin
+
+
+def _states(h, station, sim) -> dict:
+    from pile_retrieval.truth.bag_state import station_bag_states
+
+    return station_bag_states(h, station.GetMyContextFromRoot(sim.get_context()))
+
+
+def pick_the_middle_of_a_flush_row(bank) -> dict:
+    """Settles FLUSH_ROW, plans the red bag's yielding grasp on a top-down Scene of the true
+    bags, picks it with PickAndPlace. Returns the figures: the grasp, the outcome, the red
+    bag's highest bottom while held, each neighbour's largest top rise and xy move."""
+    from pile_retrieval.models import robot
+    from pile_retrieval.systems.pick_interface import PickRequest
+
+    h, station, pnp, sim, request, kin = _pick_diagram()
+    sim.AdvanceTo(1.0)  # the bags settle
+    start = _states(h, station, sim)
+    regs = [region(k, start[n].top_points(), n) for k, n in enumerate(ROW_NAMES)]
+    seg = Segmentation(regions=regs, target_index=1, on_top={k: [] for k in range(3)})
+    scene = Scene.from_segmentation(seg, bank)
+    g = scene.yielding(1)
+    out = {"graspable": scene.graspable(1), "grasp": g}
+    if g is None:
+        return out
+    X_GW = g.X_WG.inverse()
+    request.GetMutableData().set_value(
+        PickRequest(
+            id=1,
+            X_WG=g.X_WG,
+            width=g.width,
+            place=PLACE,
+            p_GO=X_GW.multiply(start["red"].p_WO),
+            what="red",
+        )
+    )
+    held, rise, st, tip = 0.0, {n: 0.0 for n in ("left", "right")}, None, np.inf
+    for _ in range(600):
+        sim.AdvanceTo(sim.get_context().get_time() + 0.05)
+        st = pnp.GetOutputPort("status").Eval(pnp.GetMyContextFromRoot(sim.get_context()))
+        now = _states(h, station, sim)
+        if st.mode == "CLOSE":
+            q = station.GetOutputPort("iiwa.position_measured").Eval(
+                station.GetMyContextFromRoot(sim.get_context())
+            )
+            tip = min(tip, kin.fk(q).translation()[2] - robot.GRIPPER.tip_offset)
+        if st.mode in ("LIFT", "CARRY"):
+            held = max(held, now["red"].bottom_z)
+        for n in rise:
+            rise[n] = max(rise[n], now[n].top_z - start[n].top_z)
+        if st.finished:
+            break
+    sim.AdvanceTo(sim.get_context().get_time() + 0.5)  # settle
+    end = _states(h, station, sim)
+    out.update(
+        status=st,
+        held_bottom=held,
+        tip_z=float(tip),
+        rise=rise,
+        moved={n: float(np.linalg.norm(end[n].p_WO[:2] - start[n].p_WO[:2])) for n in rise},
+        red_to_place=float(np.linalg.norm(end["red"].p_WO[:2] - PLACE[:2])),
+    )
+    return out
+
+
+@pytest.fixture(scope="module")
+def flush_row_pick(bank) -> dict:
+    return pick_the_middle_of_a_flush_row(bank)
+
+
+@pytest.mark.slow
+def test_the_yielding_pick_of_a_flush_row_leaves_the_neighbours_on_the_table(flush_row_pick):
+    f = flush_row_pick
+    assert f["graspable"] is None and f["grasp"] is not None
+    assert abs(math.sin(f["grasp"].theta)) > 0.999  # closing along y: across the row
+    assert f["grasp"].yielding > 0
+    for n in ("left", "right"):
+        assert f["rise"][n] < 0.01 and f["moved"][n] < 0.03, (n, f["rise"], f["moved"])
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="the fingertips stop 6-7 mm into the lumped neighbours, 2.4 cm up (planned 1.5 cm;"
+    " planned 1.05 cm they still stop at 2.2 cm): above the mid-height of the 3 cm bag's"
+    " rounded side (collision spheres of radius thickness / 2), the pads pinch its shoulder"
+    " and it slips out on the lift",
+)
+def test_the_middle_bag_of_a_flush_row_is_lifted_by_its_yielding_grasp(flush_row_pick):
+    f = flush_row_pick
+    st = f["status"]
+    assert st.outcome == "done", (st.outcome, st.detail, st.phases)
+    assert f["held_bottom"] > 0.05  # lifted clear of the table
