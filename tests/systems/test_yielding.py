@@ -245,8 +245,10 @@ def test_the_yielding_pick_of_a_flush_row_leaves_the_neighbours_on_the_table(flu
     strict=True,
     reason="the fingertips stop 6-7 mm into the lumped neighbours, 2.4 cm up (planned 1.5 cm;"
     " planned 1.05 cm they still stop at 2.2 cm): above the mid-height of the 3 cm bag's"
-    " rounded side (collision spheres of radius thickness / 2), the pads pinch its shoulder"
-    " and it slips out on the lift",
+    " rounded side (collision spheres of radius thickness / 2) the pads pinch its shoulder"
+    " (alone, so held, it slips out in the carry; held 1.5 cm up it is placed), and the"
+    " neighbours, dragged 2-3 mm against it by the pressing fingers as they close, hold it"
+    " down: it slips out at once on the lift",
 )
 def test_the_middle_bag_of_a_flush_row_is_lifted_by_its_yielding_grasp(flush_row_pick):
     f = flush_row_pick
