@@ -94,8 +94,9 @@ class GraspConfig:
     max_pad_depth: float = 0.05
     # How far a fingertip may press down into a soft neighbour beside the grasped region, m
     # (Scene.yielding: bean bags give way under a finger, so a bag flush between others can
-    # still be grasped across them). 0 disables yielding grasps.
-    yield_depth: float = 0.015
+    # still be grasped across them; the arm presses a lumped bag 6-7 mm at most). 0 disables
+    # yielding grasps.
+    yield_depth: float = 0.01
     # Sub-samples per pixel side when rasterising the filters (anti-aliasing).
     supersample: int = 4
     # Where a grasp may be: the box centre's distance from the robot base's axis, m (the

@@ -321,16 +321,11 @@ class Scene:
         k = ok[np.argmax(grasp_score(self.bank, self.occ[i], cand.take(ok), self.centres.get(i)))]
         return cand, int(k), float(contact[k])
 
-    def regions_on(self, i: int) -> frozenset:
-        """The regions lying on i, directly or through others (those with i among their
-        supports, below)."""
-        return frozenset(k for k in range(len(self.occ)) if i in self.below[k])
-
     def yielding(self, i: int, removed=frozenset()) -> Grasp | None:
         """A yielding grasp of region i, for when graspable(i, removed) has none: bean bags give
         way, so a finger may press GraspConfig.yield_depth into a soft neighbour beside i.
         The best pose that passes VALIDGRASP and VALIDGRASPOBST with only the regions lying on
-        i (regions_on) counted as obstacles, the fingertips stopping at the highest of
+        i (regions_above) counted as obstacles, the fingertips stopping at the highest of
         tip_clearance above i's supports (below[i]) and the table, yield_depth below the
         highest neighbour top under the fingers, and max_pad_depth below i's top; its pads
         reach min_pad_contact at both edges (firm ones preferred). Grasp.yielding: how far
@@ -346,7 +341,7 @@ class Scene:
         if cfg.yield_depth <= 0 or self.leave_alone(i) or self.graspable(i, removed) is not None:
             return None
         obstacles = self.obstacle_set(i, removed)
-        above = obstacles & self.regions_on(i)
+        above = obstacles & (regions_above(self, [i]) - {i})
         # Firm: i's supports and what lies on i (the fingers stop tip_clearance above them);
         # soft: the neighbours beside i (the fingers may stop yield_depth below their tops).
         firm = self.support_height(i, removed, give_way=True)
@@ -369,6 +364,11 @@ class Scene:
             for img in (firm, soft)
         )
         z_tip = float(g.X_WG.translation()[2]) - bank.gripper.tip_offset
+        # The pads must close below the bag's mid-height (half-way between its top at its
+        # lower edge and the firm support): pinched above it, a bag with rounded sides slips
+        # out of the jaws as it is lifted (measured on lumped bags, tests/systems/test_yielding).
+        if z_tip > 0.5 * (z_tip + contact + max(z_firm, 0.0)):
+            return None
         return dataclasses.replace(g, z_support=max(z_firm, 0.0), yielding=max(z_soft - z_tip, 0.0))
 
 

@@ -40,7 +40,7 @@ def push_decision(planner: str, push: PushDecision, reason: str, **kw) -> PlanDe
 
 def first_yielding(scene: Scene, candidates) -> tuple:
     """(the first of `candidates` with a yielding grasp, that grasp), or (None, None)."""
-    if getattr(scene.bank.config, "yield_depth", 0.0) <= 0:  # TEMP until Scene.yielding lands
+    if scene.bank.config.yield_depth <= 0:
         return None, None
     for i in candidates:
         g = scene.yielding(i)

@@ -1,15 +1,18 @@
 """Yielding grasps (Scene.yielding): known answers on hand-built scenes of flat rectangular
-boxes, 3 cm high on the table, their long sides along W's y.
+boxes on the table, their long sides along W's y.
 
-The row (top view, x to the right): three boxes 0.08 m wide and 0.14 m long, flush side by side:
+The row (top view, x to the right): three boxes 0.08 m wide and 0.14 m long, flush side by side,
+M 5 cm high, L and R 3 cm:
 
     L  x in [0.52, 0.60]   M  x in [0.60, 0.68]   R  x in [0.68, 0.76]   |y| <= 0.07
 
 M has no ordinary grasp: across it a finger lands on L or R, along it the box is longer than
-the jaws open. Pressing yield_depth into L and R, the fingers get down beside M's edges.
+the jaws open. Pressing yield_depth into L and R, the fingers get down beside M's edges, below
+its mid-height. In a row of equal boxes they would not: no yielding grasp there.
 
-The physical row (FLUSH_ROW, slow): three lumped bags 14 x 8 x 3 cm flush along y_W, the
-middle one picked by PickAndPlace with its yielding grasp planned on the true bags' tops.
+The physical row (FLUSH_ROW, slow): three lumped bags 14 x 8 cm flush along y_W, the middle one
+4.5 cm thick, its neighbours 2.5 cm, the middle one picked by PickAndPlace with its yielding
+grasp planned on the true bags' tops.
 """
 
 import math
@@ -22,13 +25,14 @@ from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
-from pile_retrieval.systems.scene import Scene
+from pile_retrieval.systems.scene import Scene, regions_above
 from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
 
 GRID = TableGrid()
 CFG = GraspConfig()
 TOP = 0.03
+TOP_M = 0.05
 IL, IM, IR, ION = 0, 1, 2, 3
 ROW = [(0.52, 0.60), (0.60, 0.68), (0.68, 0.76)]
 
@@ -46,12 +50,13 @@ def box_pts(x0, x1, y0, y1, z):
     return rectangle_points((x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0, 0.0, z)
 
 
-def row_scene(bank, on_middle: bool = False) -> Scene:
-    """The row L, M, R; with `on_middle`, a fourth box 0.05 x 0.10 m lying on M (top 6 cm)."""
-    boxes = [(x0, x1, -0.07, 0.07, TOP) for x0, x1 in ROW]
+def row_scene(bank, on_middle: bool = False, top_m: float = TOP_M) -> Scene:
+    """The row L, M (top_m high), R; with `on_middle`, a fourth box 0.05 x 0.10 m lying on M
+    (top 3 cm above M's)."""
+    boxes = [(x0, x1, -0.07, 0.07, top_m if k == IM else TOP) for k, (x0, x1) in enumerate(ROW)]
     on_top = {k: [] for k in range(4 if on_middle else 3)}
     if on_middle:
-        boxes.append((0.615, 0.665, -0.05, 0.05, 2 * TOP))
+        boxes.append((0.615, 0.665, -0.05, 0.05, top_m + TOP))
         on_top[IM] = [ION]
     regs = [region(k, box_pts(*b)) for k, b in enumerate(boxes)]
     return Scene.from_segmentation(Segmentation(regions=regs, target_index=IM, on_top=on_top), bank)
@@ -73,7 +78,7 @@ def test_the_middle_of_a_flush_row_is_grasped_pressing_into_its_neighbours(bank)
     assert tip_z(g) == pytest.approx(TOP - CFG.yield_depth, abs=1e-6)
     assert g.yielding == pytest.approx(CFG.yield_depth, abs=1e-6)
     assert g.pad_contact >= CFG.min_pad_contact
-    assert g.z_support == 0.0 and g.z_top == pytest.approx(TOP)
+    assert g.z_support == 0.0 and g.z_top == pytest.approx(TOP_M)
     assert g.obstacle_response == 1.0
     # The same answer again, from the memo.
     assert scene.yielding(IM) is g
@@ -86,13 +91,21 @@ def test_the_tips_never_go_below_the_clearance_over_the_table():
     assert g.yielding == pytest.approx(TOP - CFG.tip_clearance, abs=1e-6)
 
 
+def test_a_row_of_equal_boxes_has_no_yielding_grasp(bank):
+    # The tips would stop yield_depth below the neighbours' tops: above M's mid-height, where
+    # the pads pinch a bag's rounded shoulder and it slips out (the physical test below).
+    scene = row_scene(bank, top_m=TOP)
+    assert TOP - CFG.yield_depth > TOP / 2
+    assert scene.graspable(IM) is None and scene.yielding(IM) is None
+
+
 def test_without_yield_depth_there_is_no_yielding_grasp():
     assert row_scene(bank_of(yield_depth=0.0)).yielding(IM) is None
 
 
 def test_what_lies_on_the_middle_box_still_blocks_it(bank):
     scene = row_scene(bank, on_middle=True)
-    assert scene.regions_on(IM) == {ION} and scene.regions_on(IL) == frozenset()
+    assert regions_above(scene, [IM]) == {IM, ION} and regions_above(scene, [IL]) == {IL}
     assert scene.graspable(IM) is None and scene.yielding(IM) is None
     # With the box on it gone the yielding grasp is back.
     g = scene.yielding(IM, removed=frozenset({ION}))
@@ -112,18 +125,18 @@ def test_yield_depth_is_checked(bad):
         bank_of(yield_depth=bad)
 
 
-# The physical row: three lumped bags 14 x 8 x 3 cm along x_W, flush side by side along y_W,
-# the red one in the middle.
+# The physical row: three lumped bags 14 x 8 cm along x_W, flush side by side along y_W, the
+# red one (4.5 cm thick) in the middle of two 2.5 cm thick.
 FLUSH_ROW = """
 name: flush_row
 target: red
 bags:
   - {name: left, color: [0.1, 0.1, 0.8],
-     size: [0.14, 0.08, 0.03], mass: 0.12, xyz: [0.6, -0.08, 0.016], rpy_deg: [0, 0, 0]}
+     size: [0.14, 0.08, 0.025], mass: 0.10, xyz: [0.6, -0.08, 0.0135], rpy_deg: [0, 0, 0]}
   - {name: red, color: [0.8, 0.1, 0.1],
-     size: [0.14, 0.08, 0.03], mass: 0.12, xyz: [0.6, 0.0, 0.016], rpy_deg: [0, 0, 0]}
+     size: [0.14, 0.08, 0.045], mass: 0.15, xyz: [0.6, 0.0, 0.0235], rpy_deg: [0, 0, 0]}
   - {name: right, color: [0.1, 0.8, 0.1],
-     size: [0.14, 0.08, 0.03], mass: 0.12, xyz: [0.6, 0.08, 0.016], rpy_deg: [0, 0, 0]}
+     size: [0.14, 0.08, 0.025], mass: 0.10, xyz: [0.6, 0.08, 0.0135], rpy_deg: [0, 0, 0]}
 planner: {name: scripted}
 station: {render: false}
 """
@@ -241,15 +254,6 @@ def test_the_yielding_pick_of_a_flush_row_leaves_the_neighbours_on_the_table(flu
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="the fingertips stop 6-7 mm into the lumped neighbours, 2.4 cm up (planned 1.5 cm;"
-    " planned 1.05 cm they still stop at 2.2 cm): above the mid-height of the 3 cm bag's"
-    " rounded side (collision spheres of radius thickness / 2) the pads pinch its shoulder"
-    " (alone, so held, it slips out in the carry; held 1.5 cm up it is placed), and the"
-    " neighbours, dragged 2-3 mm against it by the pressing fingers as they close, hold it"
-    " down: it slips out at once on the lift",
-)
 def test_the_middle_bag_of_a_flush_row_is_lifted_by_its_yielding_grasp(flush_row_pick):
     f = flush_row_pick
     st = f["status"]
