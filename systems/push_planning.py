@@ -12,12 +12,13 @@ the push's distance plus the standoff (so that the region moves by the distance)
   and the region's centroid stay in the pile area.
 - Prediction (predict_push): the region's footprint and height image, and those of the regions
   lying on it (transitively), shift rigidly on the TableGrid by the push; another region that
-  the shifted footprint runs into (a new overlap beyond contact_overlap) stops it there: the
-  push is `shortened`, or `blocked` when it stops before min_distance. The on-top graph is kept
-  as it is. On the predicted Scene, VALIDGRASP and VALIDGRASPOBST (Scene.graspable) say which
-  regions of interest become graspable: the target and the regions on its branch (everything
-  lying on the target, transitively), or without a target seen the pushed regions and their
-  neighbours.
+  the moving footprint runs into (a new overlap beyond contact_overlap) joins the push from
+  there on, moving by less (a row pushed together), up to max_chain of them; one more stops it:
+  the push is `shortened`, or `blocked` when it stops before min_distance. The on-top graph is
+  kept as it is. On the predicted Scene, VALIDGRASP and VALIDGRASPOBST (Scene.graspable) say
+  which regions of interest become graspable: the target and the regions on its branch
+  (everything lying on the target, transitively), or without a target seen the pushed regions
+  and their neighbours.
 - Afterwards (measured_displacement): the pushed region found again in the next image, and its
   displacement, to set against the predicted one.
 - Policies (plan_push): "target_branch", most graspable regions of interest, the target first;
@@ -217,35 +218,60 @@ def pixel_shift(grid: TableGrid, displacement: np.ndarray) -> tuple:
     )
 
 
-def blockers(scene: Scene, moved: frozenset) -> np.ndarray:
-    """Occupancy of what may stop the moved regions: every other region except what they lie
-    on."""
-    below = set().union(*(scene.below[k] for k in moved))
-    return scene.union(k for k in range(len(scene)) if k not in moved and k not in below)
+def _overlaps(scene: Scene, foot: np.ndarray, others: list) -> np.ndarray:
+    """Pixels of `foot` over each region of `others`."""
+    return np.array([int((foot & scene.occ[m]).sum()) for m in others], int)
 
 
-def free_travel(scene: Scene, moved: frozenset, d: np.ndarray, limit: float, cfg) -> float:
-    """How far (m, at most `limit`) the moved regions' footprint goes along d before its
-    overlap with the blockers grows by more than contact_overlap, in steps of one pixel."""
+def push_travel(scene: Scene, moved: frozenset, d: np.ndarray, limit: float, cfg) -> tuple:
+    """(how far the pushed regions go along d, m, at most `limit`; {region: how far it moves,
+    m}), in steps of one pixel. The moving footprint may not overlap a region that does not
+    move (and that no moving region lies on) by contact_overlap more than it did at the start;
+    where it would, that region joins the push (it and what lies on it move from there on, by
+    less) while fewer than PushConfig.max_chain have joined, else the push stops there."""
     g = scene.bank.grid
-    foot, block = scene.union(moved), blockers(scene, moved)
-    if not block.any():
-        return limit
-    tol = cfg.contact_overlap / g.resolution**2
-    base = int((foot & block).sum())
-    n = int(math.ceil(limit / g.resolution))
-    for k in range(1, n + 1):
-        di, dj = pixel_shift(g, min(k * g.resolution, limit) * d)
-        if int((shift_image(foot, di, dj) & block).sum()) > base + tol:
-            return (k - 1) * g.resolution
-    return limit
+    res, tol = g.resolution, cfg.contact_overlap / g.resolution**2
+    joined_at = {k: 0 for k in moved}  # the step from which each region moves
+
+    def still():
+        below = set().union(*(scene.below[k] for k in joined_at))
+        return [m for m in range(len(scene)) if m not in joined_at and m not in below]
+
+    def travel(k):
+        return min(k * res, limit)
+
+    def foot_at(k):
+        out = np.zeros(g.shape, bool)
+        for m, k0 in joined_at.items():
+            out |= shift_image(scene.occ[m], *pixel_shift(g, (travel(k) - travel(k0)) * d))
+        return out
+
+    others = still()
+    base = _overlaps(scene, scene.union(joined_at), others)
+    n, chain, k = int(math.ceil(limit / res)), 0, 1
+    while k <= n:
+        grow = _overlaps(scene, foot_at(k), others) - base
+        if not len(grow) or grow.max() <= tol:
+            k += 1
+            continue
+        if chain >= cfg.max_chain:
+            k -= 1
+            break
+        chain += 1
+        for m in moving_set(scene, others[int(np.argmax(grow))]):
+            joined_at.setdefault(m, k - 1)
+        others = still()
+        base = _overlaps(scene, scene.union(joined_at), others)
+    k = min(k, n)
+    return travel(k), {m: travel(k) - travel(k0) for m, k0 in joined_at.items()}
 
 
-def predicted_scene(scene: Scene, moved: frozenset, di: int, dj: int) -> Scene:
-    """The Scene with the moved regions' occupancy and height images (and estimated centres
-    and footprints) shifted by (di, dj) pixels; the rest, and the on-top graph, as they are."""
-    occ = [shift_image(o, di, dj) if k in moved else o for k, o in enumerate(scene.occ)]
-    height = [shift_image(h, di, dj) if k in moved else h for k, h in enumerate(scene.height)]
+def predicted_scene(scene: Scene, shifts: dict) -> Scene:
+    """The Scene with the occupancy and height images (and estimated centres and footprints)
+    of the regions in `shifts` ({region: (rows, columns)}) shifted; the rest, and the on-top
+    graph, as they are."""
+    occ = [shift_image(o, *shifts[k]) if k in shifts else o for k, o in enumerate(scene.occ)]
+    height = [shift_image(h, *shifts[k]) if k in shifts else h for k, h in enumerate(scene.height)]
     out = Scene(
         scene.bank,
         occ,
@@ -259,8 +285,8 @@ def predicted_scene(scene: Scene, moved: frozenset, di: int, dj: int) -> Scene:
         scene.view,
     )
     for k, (ci, cj) in scene.centres.items():
-        if k in moved:
-            out.centre_on(k, shift_image(scene.footprints[k], di, dj))
+        if k in shifts:
+            out.centre_on(k, shift_image(scene.footprints[k], *shifts[k]))
         else:
             out.centres[k], out.footprints[k] = (ci, cj), scene.footprints[k]
     return out
@@ -304,14 +330,18 @@ def free_space(scene: Scene, moved: frozenset, radius: float) -> float:
 
 def predict_push(scene: Scene, cand: PushCandidate, cfg: PushConfig) -> PushPrediction:
     """The outcome of a push on the 2-D scene model (module docstring)."""
-    moved = moving_set(scene, cand.region_index)
-    travel = free_travel(scene, moved, cand.direction, cand.distance, cfg)
+    g = scene.bank.grid
+    travel, by = push_travel(
+        scene, moving_set(scene, cand.region_index), cand.direction, cand.distance, cfg
+    )
     blocked = travel < min(cfg.min_distance, cand.distance)
-    di, dj = (0, 0) if blocked else pixel_shift(scene.bank.grid, travel * cand.direction)
-    after = predicted_scene(scene, moved, di, dj) if (di, dj) != (0, 0) else scene
-    res = scene.bank.grid.resolution
+    shifts = {} if blocked else {m: pixel_shift(g, t * cand.direction) for m, t in by.items()}
+    shifts = {m: s for m, s in shifts.items() if s != (0, 0)}
+    after = predicted_scene(scene, shifts) if shifts else scene
+    di, dj = shifts.get(cand.region_index, (0, 0))
+    moved = frozenset(by)
     return PushPrediction(
-        displacement=np.array([dj * res, di * res]),
+        displacement=np.array([dj * g.resolution, di * g.resolution]),
         blocked=bool(blocked),
         shortened=bool(not blocked and travel < cand.distance),
         moved=sorted(moved),

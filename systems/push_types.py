@@ -24,6 +24,9 @@ class PushConfig:
     enabled: bool = True
     # The distances a region may be pushed by, m.
     distances: list[float] = field(default_factory=lambda: [0.03, 0.05, 0.08])
+    # How many regions in front a push may move along with the pushed one (a row pushed
+    # together), each with what lies on it; a further one stops it.
+    max_chain: int = 2
     # A push that another region stops before this distance is blocked; later, shortened, m.
     min_distance: float = 0.02
     # Gap between the closed fingers and the region's edge at the start point, m.
@@ -53,6 +56,12 @@ def check_push_config(cfg: PushConfig) -> None:
     checks.at_least(cfg, ("min_distance", "standoff", "clearance", "contact_overlap"), 0.0)
     checks.at_least(cfg, ("free_space_radius",), 0.0, strict=True)
     checks.in_range(cfg, "merge_angle_deg", 0.0, 90.0)
+    checks.require(
+        isinstance(cfg.max_chain, int) and cfg.max_chain >= 0,
+        "max_chain",
+        cfg.max_chain,
+        "an integer >= 0",
+    )
     checks.require(isinstance(cfg.seed, int), "seed", cfg.seed, "an integer")
 
 

@@ -117,3 +117,37 @@ def test_crop_to_table_area():
     )
     # x in [-0.1, 0.1] -> u in [270, 370]; y_C = -y_W: y in [-0.2, 0.2] -> v in [140, 340].
     assert crop_box(snap, area_W=((-0.1, 0.1), (-0.2, 0.2))) == (140, 340, 270, 370)
+
+
+# Six bags of one size laid flush, three by two, the target in the middle of one row: no
+# region has a valid grasp, nor a yielding one (the tips would stop above the bags'
+# mid-height).
+FLUSH_BLOCK = "name: flush_block\ntarget: T\nplanner: {name: nbo}\nbags:\n" + "".join(
+    f"  - {{name: {n}, color: {c}, size: [0.08, 0.14, 0.035], mass: 0.12,"
+    f" xyz: [{0.54 + 0.08 * i:.2f}, {-0.07 + 0.14 * j:.2f}, 0.018], rpy_deg: [0, 0, 0]}}\n"
+    for n, c, i, j in [
+        ("b00", [0.1, 0.2, 0.85], 0, 0),
+        ("b01", [0.1, 0.7, 0.2], 0, 1),
+        ("T", [0.85, 0.1, 0.1], 1, 0),
+        ("b11", [0.1, 0.75, 0.8], 1, 1),
+        ("b20", [0.9, 0.8, 0.1], 2, 0),
+        ("b21", [0.6, 0.2, 0.7], 2, 1),
+    ]
+)
+
+
+@pytest.mark.slow
+def test_nbo_opens_a_flush_block_with_a_push_and_retrieves_the_target(tmp_path):
+    from pile_retrieval.diagrams.scenario_loader import load_scenario_text
+
+    s = load_scenario_text(FLUSH_BLOCK, "flush_block.yaml")
+    r = run_episode(s, out_dir=tmp_path, record=False, figures=False, progress=False, verbose=False)
+    assert r["success"], r["reason"]
+    assert r["decisions"][0]["kind"] == "push" and r["pushes"] >= 1
+    push = next(rec for rec in r["records"] if rec["kind"] == "push")
+    assert push["outcome"] == "done", push["detail"]
+    p = push["push"]
+    # The pushed bag moved by the planned distance, within 2 cm, and the next image saw it.
+    assert abs(np.hypot(*p["true_displacement"]) - p["distance"]) < 0.02, p
+    assert p["measured_displacement"] is not None
+    assert np.hypot(*np.subtract(p["measured_displacement"], p["predicted_displacement"])) < 0.02

@@ -23,13 +23,12 @@ from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.push_planning import (
     PushCandidate,
-    PushConfig,
-    check_push_config,
     plan_push,
     predict_push,
     push_candidates,
     start_point,
 )
+from pile_retrieval.systems.push_types import PushConfig, check_push_config
 from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.table_grid import TableGrid
@@ -98,7 +97,7 @@ def test_the_closed_gripper_only_goes_down_where_it_fits(bank):
 
 def test_a_push_into_a_neighbour_is_predicted_blocked(bank):
     scene = scene_of(bank, row_boxes(), "T")
-    cfg = PushConfig()
+    cfg = PushConfig(max_chain=0)
     into_t = [
         c for c in push_candidates(scene, cfg) if c.region_index == IL and c.direction[0] > 0.5
     ]
@@ -116,12 +115,27 @@ def test_a_neighbour_in_the_way_blocks_the_push_or_shortens_it(bank, gap, blocke
     scene = scene_of(
         bank, {"A": (0.50, 0.58, -0.07, 0.07), "B": (0.58 + gap, 0.66 + gap, -0.07, 0.07)}, None
     )
-    cfg = PushConfig()
+    cfg = PushConfig(max_chain=0)
     d = np.array([1.0, 0.0])
     p = predict_push(scene, PushCandidate(0, start_point(scene, 0, d, cfg), d, 0.05), cfg)
     assert p.blocked == blocked and p.shortened == (not blocked)
     assert p.displacement[0] == pytest.approx(travel, abs=0.0041) and p.displacement[1] == 0
     assert p.moved == [0]
+
+
+@pytest.mark.parametrize("max_chain, whole_row", [(1, False), (2, True)])
+def test_a_row_is_pushed_together_up_to_max_chain(bank, max_chain, whole_row):
+    # L pushed 5 cm towards +x: T and then R in front join the push. With max_chain 2 all
+    # three move the whole way (they touch: they join at once); with 1, R stops L and T.
+    scene = scene_of(bank, row_boxes(), "T")
+    cfg = PushConfig(max_chain=max_chain)
+    d = np.array([1.0, 0.0])
+    p = predict_push(scene, PushCandidate(IL, start_point(scene, IL, d, cfg), d, 0.05), cfg)
+    if whole_row:
+        assert p.moved == [IL, IT, IR] and not p.blocked and not p.shortened
+        assert p.displacement[0] == pytest.approx(0.048, abs=0.0041)
+    else:
+        assert p.blocked and np.all(p.displacement == 0)
 
 
 def test_the_policies_differ_where_they_should(bank):
