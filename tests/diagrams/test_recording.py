@@ -212,6 +212,8 @@ def test_episode_json_of_a_hand_built_sequence(episode):
     ]
     assert a1["detail"] == "pre-grasp" and a1["closed_width"] is None
     assert a2 == {
+        "kind": "pick",
+        "yielding": 0.0,
         "action": 1,
         "decision": 2,
         "what": "blue",
@@ -240,3 +242,55 @@ def test_a_step_figure_is_written_for_every_captured_decision(episode, tmp_path)
     for n in names:
         assert (tmp_path / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == names
+
+
+def test_a_push_is_recorded_with_its_predicted_seen_and_true_displacement():
+    from pile_retrieval.systems.geometry2d import rectangle_points
+    from pile_retrieval.systems.push_action import PushStatus
+    from pile_retrieval.systems.push_types import PushDecision
+    from pile_retrieval.systems.supervisor import push_request
+
+    s = load_scenario_text(TWO_BAGS)
+    push = PushDecision(
+        policy="target_branch",
+        reason="best",
+        region_index=0,
+        bag_name="blue",
+        centroid_W=np.array([0.60, 0.0]),
+        p_W_start=np.array([0.60, -0.06, 0.06]),
+        direction=np.array([0.0, 1.0]),
+        distance=0.05,
+        standoff=0.01,
+        displacement=np.array([0.0, 0.048]),
+        moved=[0],
+        graspable=[1],
+    )
+    d1 = PlanDecision(planner="nbo", region_index=0, bag_name="blue", reason="push", push=push)
+    d2 = decision("red", True, 0.60, 0)
+    state = SupervisorState(mode=EpisodeMode.DONE, reason="the target rests at its place")
+    state.decisions = [DecisionEntry(1.0, d1), DecisionEntry(8.0, d2)]
+    st = PushStatus(1, "IDLE", "done", 1.0, 7.5, {"PUSH": 1.2}, 0.0592, 0.004, "")
+    state.actions = [ActionEntry(1, push_request(d1, 1), st)]
+    start = {
+        "red": flat_bag("red", 0.6, 0.0, 0.0, 0.04, SIZE),
+        "blue": flat_bag("blue", 0.6, 0.0, 0.0, 0.08, SIZE),
+    }
+    moved = {**start, "blue": flat_bag("blue", 0.6, 0.045, 0.0, 0.08, SIZE)}
+    before, after = capture(1.0, d1, start, "blue"), capture(8.0, d2, moved, "blue")
+    pts = rectangle_points(0.60, 0.044, 0.085, 0.14, 0.0, 0.08)  # blue, seen 4.4 cm on
+    after.segmentation.regions[0].points = pts
+    rec = EpisodeRecorder(0.05)
+    rec.captures = [before, after]
+    r = episode_result(s, state, rec, moved, LABELS, 12.0, "done")
+    assert r["pushes"] == 1 and r["actions"] == 1 and r["yielding_grasps"] == 0
+    assert (
+        r["decisions"][0]["kind"] == "push" and r["decisions"][0]["info"]["push"]["bag"] == "blue"
+    )
+    (a,) = r["records"]
+    assert (a["kind"], a["action"], a["outcome"], a["is_target"]) == ("push", 1, "done", False)
+    p = a["push"]
+    assert p["start"] == [0.6, -0.06, 0.06] and p["direction"] == [0.0, 1.0]
+    assert p["distance"] == 0.05 and p["travel"] == 0.0592
+    assert p["predicted_displacement"] == [0.0, 0.048]
+    assert p["measured_displacement"] == pytest.approx([0.0, 0.044], abs=0.004)
+    assert p["true_displacement"] == pytest.approx([0.0, 0.045], abs=1e-4)

@@ -23,6 +23,7 @@ from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.push_planning import (
     PushCandidate,
+    measured_displacement,
     plan_push,
     predict_push,
     push_candidates,
@@ -198,3 +199,25 @@ def test_push_config_checks_name_the_field():
         check_push_config(PushConfig(distances=[0.03, -0.01]))
     with pytest.raises(ConfigError, match="field 'free_space_radius'"):
         check_push_config(PushConfig(free_space_radius=0.0))
+
+
+def test_the_pushed_region_is_found_again_in_the_next_image(bank):
+    scene = scene_of(bank, row_boxes(), "T")
+    d = plan_push(scene, PushConfig())
+    assert d.ok and d.centroid_W is not None
+    x0, x1, y0, y1 = row_boxes()[d.bag_name]
+
+    def after(shift, name):
+        boxes = {n: b for n, b in row_boxes().items() if n != d.bag_name}
+        moved = (x0 + shift[0], x1 + shift[0], y0 + shift[1], y1 + shift[1])
+        regs = [region(0, box_pts(*moved), name)] + [
+            region(i + 1, box_pts(*b), n) for i, (n, b) in enumerate(boxes.items())
+        ]
+        return Segmentation(regions=regs, on_top={i: [] for i in range(len(regs))})
+
+    true = np.asarray(d.displacement) + [0.004, -0.008]  # a little off the prediction
+    seen = measured_displacement(d, after(true, d.bag_name), GRID)
+    assert seen == pytest.approx(true, abs=GRID.resolution)
+    # Another bag's colour, or a region far from where the push should have taken it: not it.
+    assert measured_displacement(d, after(true, "Z"), GRID) is None
+    assert measured_displacement(d, after(true + [0.2, 0.0], d.bag_name), GRID) is None
