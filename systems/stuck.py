@@ -98,7 +98,7 @@ def when_stuck(
             target,
             **kw,
         )
-    if push is not None and push.ok and neighbours(scene, push.region_index):
+    if push is not None and push.region_index is not None and neighbours(scene, push.region_index):
         return push_decision(
             planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
         )

@@ -394,9 +394,10 @@ class Supervisor(LeafSystem):
             self._enter(e, EpisodeMode.FAILED, t)
             return True
         e.actions.append(ActionEntry(len(e.decisions), req, copy.deepcopy(st)))
-        if pushing:
+        if isinstance(req, PushRequest) and isinstance(st, PushStatus):
             self._pushed(e, req, st, t)
         else:
+            assert isinstance(st, PickStatus)
             self._picked(e, st, t)
         return True
 
