@@ -450,10 +450,16 @@ def region_decision(
     )
 
 
-def first_graspable(scene: Scene, candidates) -> tuple:
-    """(the first of `candidates` with a valid grasp, its grasp), or (None, None)."""
+def first_with(candidates, grasp_of) -> tuple:
+    """(the first region of `candidates` that grasp_of(region) gives a grasp, that grasp), or
+    (None, None)."""
     for i in candidates:
-        g = scene.graspable(i)
+        g = grasp_of(i)
         if g is not None:
             return i, g
     return None, None
+
+
+def first_graspable(scene: Scene, candidates) -> tuple:
+    """(the first of `candidates` with a valid grasp, its grasp), or (None, None)."""
+    return first_with(candidates, scene.graspable)

@@ -20,7 +20,7 @@ Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 from pile_retrieval.systems.plan_types import PlanDecision, PlannerConfig
 from pile_retrieval.systems.push_planning import neighbours, plan_push
 from pile_retrieval.systems.push_types import PushDecision
-from pile_retrieval.systems.scene import Scene, region_decision
+from pile_retrieval.systems.scene import Scene, first_with, region_decision
 
 # The decision's reason when nothing can be moved (the episode ends on it).
 GIVE_UP = "no region has a valid grasp, and no yielding grasp or push moves a bag"
@@ -42,20 +42,7 @@ def first_yielding(scene: Scene, candidates) -> tuple:
     """(the first of `candidates` with a yielding grasp, that grasp), or (None, None)."""
     if scene.bank.config.yield_depth <= 0:
         return None, None
-    for i in candidates:
-        g = scene.yielding(i)
-        if g is not None:
-            return i, g
-    return None, None
-
-
-def first_least_obstructed(scene: Scene, candidates) -> tuple:
-    """(the first of `candidates` with a least obstructed grasp, that grasp), or (None, None)."""
-    for i in candidates:
-        g = scene.least_obstructed(i)
-        if g is not None:
-            return i, g
-    return None, None
+    return first_with(candidates, scene.yielding)
 
 
 def when_stuck(
@@ -86,7 +73,7 @@ def when_stuck(
     push = plan_push(scene, config.push) if config.push.enabled else None
     if push is not None and push.ok and push.graspable:
         return push_decision(planner, push, f"{why}: push ({push.reason})", **kw)
-    i, g = first_least_obstructed(scene, candidates)
+    i, g = first_with(candidates, scene.least_obstructed)
     if i is not None:
         return region_decision(
             planner,
