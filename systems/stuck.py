@@ -10,15 +10,18 @@ touch another bag), so that a planner gives up only when no bag can be moved:
        may still get in between tight neighbours);
     4. any push, not predicted blocked, of a region with neighbours, which it moves away from
        them (the pile changes, the next image is new; a lone region gains nothing);
-    5. nothing: the decision has neither a grasp nor a push, and the planner gives up.
+    5. nothing: the decision has neither a grasp nor a push, and the planner gives up (with
+       GIVE_UP, or, when the target lies wholly beyond the arm's reach, saying so).
 
 NBO and the baseline share it (pick_top's last fallback), so their comparison stays fair.
 
 Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 """
 
+import numpy as np
+
 from pile_retrieval.systems.plan_types import PlanDecision, PlannerConfig
-from pile_retrieval.systems.push_planning import neighbours, plan_push
+from pile_retrieval.systems.push_planning import centroid_xy, neighbours, plan_push
 from pile_retrieval.systems.push_types import PushDecision
 from pile_retrieval.systems.scene import Scene, first_with, region_decision
 
@@ -89,4 +92,16 @@ def when_stuck(
         return push_decision(
             planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
         )
-    return PlanDecision(planner=planner, reason=f"{reason}; {GIVE_UP}", **kw)
+    return PlanDecision(planner=planner, reason=f"{reason}; {give_up_reason(scene, target)}", **kw)
+
+
+def give_up_reason(scene: Scene, target: int | None) -> str:
+    """Why nothing can be done: the target seen wholly beyond the arm's reach (no grasp can
+    hold it and a push would only move it farther), else GIVE_UP."""
+    if target is not None and scene.occ[target].any():
+        ii, jj = np.nonzero(scene.occ[target])
+        if not scene.bank.reach_mask[ii, jj].any():
+            r = float(np.hypot(*centroid_xy(scene, target)))
+            lo, hi = scene.bank.config.reach
+            return f"the target lies {r:.2f} m from the arm's base, out of its reach ({lo}-{hi} m)"
+    return GIVE_UP

@@ -142,3 +142,16 @@ def test_a_flush_block_is_opened_by_a_push_not_given_up(bank, plan):
     assert all(scene.graspable(k) is None for k in range(len(seg.regions)))
     reasons = episode(bank, plan, block(3, 2), "T")
     assert "push" in reasons[0], reasons[0]
+
+
+@pytest.mark.parametrize("plan", [nbo_plan, baseline_plan], ids=["nbo", "baseline"])
+def test_a_target_beyond_the_arms_reach_is_said_to_be_so(bank, plan):
+    # The target alone on the table, 0.83 m from the arm's base (it reaches 0.42-0.78 m): no
+    # grasp holds it and a push from the robot's side would only move it farther.
+    bags = [
+        {"name": "T", "size": [0.08, 0.14, 0.035], "xyz": [0.83, 0.0, 0.018], "rpy_deg": [0, 0, 0]}
+    ]
+    seg = seen(bags, "T")
+    d = plan(Scene.from_segmentation(seg, bank), seg.target_index, config=PlannerConfig())
+    assert not d.acts and GIVE_UP not in d.reason
+    assert "0.83 m from the arm's base, out of its reach" in d.reason, d.reason
