@@ -168,8 +168,8 @@ def step_times(results: list) -> dict:
 
 
 def pile_info(results: list) -> dict:
-    """(scenario name) -> {"bags", "target_hidden"} from each results line's piles.json (beside
-    its scenario file), when there is one."""
+    """(scenario name) -> {"bags", "target_hidden"[, "kind"]} from each results line's
+    piles.json (beside its scenario file), when there is one."""
     out, read = {}, set()
     for r in results:
         d = Path(r.get("scenario_path", "")).parent
@@ -179,8 +179,39 @@ def pile_info(results: list) -> dict:
         for row in json.loads((d / "piles.json").read_text()):
             name = (d / row["file"]).stem
             out[f"pile_{row['seed']}_{row['index']:03d}"] = row
+            if "kind" in row:  # a packed pile's scenario name carries its kind
+                out[f"pile_{row['kind']}_{row['seed']}_{row['index']:03d}"] = row
             out[name] = row
     return out
+
+
+def by_kind(results: list, info: dict) -> dict:
+    """planner -> {packed layout kind: (piles, successes, mean actions over successes)}."""
+    out: dict = {}
+    for planner, rs in by_planner(results).items():
+        kinds: dict = {}
+        for (scen, _), r in rs.items():
+            kind = info.get(scen, {}).get("kind")
+            if kind is not None:
+                kinds.setdefault(kind, []).append(r)
+        out[planner] = {
+            k: (len(v), sum(map(_ok, v)), np.mean([r["actions"] for r in v if _ok(r)] or [np.nan]))
+            for k, v in sorted(kinds.items())
+        }
+    return {p: v for p, v in out.items() if v}
+
+
+def layout_markdown(results: list, info: dict) -> list:
+    """The "By layout" section (packed piles: piles.json names each pile's kind), or none."""
+    rows = by_kind(results, info)
+    if not rows:
+        return []
+    lines = ["", "## By layout", "", "| planner | layout | piles | success | actions |"]
+    lines.append("|---|---|---|---|---|")
+    for planner, kinds in sorted(rows.items()):
+        for kind, (n, ok, acts) in kinds.items():
+            lines.append(f"| {planner} | {kind} | {n} | {ok}/{n} | {_f(acts, 1)} |")
+    return lines
 
 
 def binned(results: list, info: dict, key: str, edges) -> dict:
@@ -434,6 +465,7 @@ def markdown(results: list, title: str) -> str:
                         lines.append(
                             f"| {planner} | {b} | {n} | {100 * rate:.0f} % | {_f(acts, 1)} |"
                         )
+    lines += layout_markdown(results, info)
     lines += [
         "",
         f'## Stuck: failed episodes ending on "{STUCK}" while bags remained',

@@ -99,6 +99,28 @@ def test_bins_read_the_piles_file(tmp_path, monkeypatch):
     assert lines == [("nbo", [0.1, 0.875], [1.0, 0.0])]
 
 
+def test_packed_piles_are_found_by_their_kind_and_reported_by_layout(tmp_path):
+    rows = [
+        {"file": "pile_000.yaml", "seed": 9, "index": 0, "bags": 6, "kind": "rows"},
+        {"file": "pile_001.yaml", "seed": 9, "index": 1, "bags": 8, "kind": "corner"},
+        {"file": "pile_002.yaml", "seed": 9, "index": 2, "bags": 8, "kind": "rows"},
+    ]
+    (tmp_path / "piles.json").write_text(json.dumps(rows))
+    res = [
+        dict(
+            _r(f"pile_{row['kind']}_9_00{k}", "nbo", a, ok),
+            scenario_path=str(tmp_path / row["file"]),
+        )
+        for k, (row, a, ok) in enumerate(zip(rows, (2, None, 4), (True, False, True)))
+    ]
+    info = report.pile_info(res)
+    assert report.by_kind(res, info) == {
+        "nbo": {"corner": (1, 0, pytest.approx(np.nan, nan_ok=True)), "rows": (2, 2, 3.0)}
+    }
+    lines = report.layout_markdown(res, info)
+    assert "| nbo | rows | 2 | 2/2 | 3.0 |" in lines and "| nbo | corner | 1 | 0/1 | - |" in lines
+
+
 def _keep_saved_axes(monkeypatch) -> list:
     """The list every figure saved from now on adds its axes to: title, x label, the heights of
     its bars and the (label, x, y) of its lines."""
