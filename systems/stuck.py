@@ -92,7 +92,13 @@ def when_stuck(
         return push_decision(
             planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
         )
-    return PlanDecision(planner=planner, reason=f"{reason}; {give_up_reason(scene, target)}", **kw)
+    why_not = f" (push planner: {push.reason})" if push is not None else ""
+    return PlanDecision(
+        planner=planner,
+        reason=f"{reason}; {give_up_reason(scene, target)}{why_not}",
+        push=push,  # not ok: it says why there is no push
+        **kw,
+    )
 
 
 def give_up_reason(scene: Scene, target: int | None) -> str:

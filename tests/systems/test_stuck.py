@@ -155,3 +155,14 @@ def test_a_target_beyond_the_arms_reach_is_said_to_be_so(bank, plan):
     d = plan(Scene.from_segmentation(seg, bank), seg.target_index, config=PlannerConfig())
     assert not d.acts and GIVE_UP not in d.reason
     assert "0.83 m from the arm's base, out of its reach" in d.reason, d.reason
+
+
+def test_a_give_up_says_why_the_push_planner_found_no_push(bank):
+    # The flush block without pushing rows together: every single push runs into a neighbour.
+    seg = seen(block(3, 2), "T")
+    config = PlannerConfig()
+    config.push.max_chain = 0
+    d = nbo_plan(Scene.from_segmentation(seg, bank), seg.target_index, config=config)
+    assert not d.acts and GIVE_UP in d.reason
+    assert d.push is not None and not d.push.ok and d.push.reason in d.reason
+    assert "blocked" in d.push.reason or "fits" in d.push.reason
