@@ -173,7 +173,7 @@ def _add_planner(builder, station, scenario: Scenario, config, monitor, percepti
     if spec.name == "scripted":
         planner = ScriptedPlanner(scenario.target, spec.remove, gripper, config.grasp)
     elif spec.name == "oracle":
-        planner = OraclePlanner(scenario.target, config, gripper)
+        planner = OraclePlanner(scenario.target, config, gripper, walls=scenario.walls)
     else:
         planner = {"nbo": NextBestOption, "baseline": BaselinePlanner}[spec.name](config, gripper)
     builder.AddSystem(planner)

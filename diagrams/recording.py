@@ -520,6 +520,7 @@ def snapshot(cap: Capture, intrinsics: tuple, bag_labels: dict) -> DecisionSnaps
         snap.region_image = seg.region_image
         snap.region_names = [f"{k}:{reg.color_name or '?'}" for k, reg in enumerate(seg.regions)]
         snap.target_index = seg.target_index
+        snap.unexplained_W = np.asarray(seg.unexplained, float).reshape(-1, 3)
         te = cap.target_estimate
         if te is not None:
             pts = te.outline if len(te.outline) else te.points

@@ -64,6 +64,9 @@ class DecisionSnapshot:
     task_star: tuple | None = None
     # T_e drawn as points (an object's posed mesh) instead of an outline.
     estimate_as_points: bool = False
+    # What stands above the table that no region explains (Segmentation.unexplained: a wall,
+    # the drop bin), (N, 3) in W: drawn as an obstacle on the segmentation.
+    unexplained_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # Title lines.
     title: str = ""
 
@@ -221,6 +224,8 @@ def draw_step(snap, path, record: dict | None = None, area_W=None) -> None:
         "TOPADJACENTREGION points (green)",
         "selected region (blue)",
     ]
+    if len(snap.unexplained_W):
+        titles[1] += ", no region (red x)"
     for ax, title in zip(axes, titles):
         ax.set_title(title, fontsize=9)
         ax.set_xticks([])
@@ -239,6 +244,9 @@ def draw_step(snap, path, record: dict | None = None, area_W=None) -> None:
             )
     elif snap.region_image is not None:
         _corner_note(axes[1], "no T_e (target not seen, or taken at once)")
+    if len(snap.unexplained_W):  # a wall: no region, an obstacle all the same
+        uv = shifted(project(snap.unexplained_W[::4], snap.X_WC, *snap.intrinsics))
+        axes[1].plot(uv[:, 0], uv[:, 1], "x", color="#d62728", ms=1.0, alpha=0.5)
     if snap.region_image is not None:
         for k, name in enumerate(snap.region_names):
             ii, jj = np.nonzero(snap.region_image == k)

@@ -23,7 +23,9 @@ camera, image_filters, color_matching, region_refinement and on_top_graph):
      neighbours of one color split only by a crease are merged again, and so are all regions of
      a color that only one bag has (one bag seen in pieces around an occluder);
   6. the on-top graph by TOPADJACENTREGION (Alg. 2) for every region (5-6:
-     `regions_and_graph`), and the target region (`target_region`).
+     `regions_and_graph`), and the target region (`target_region`);
+  7. what stands above the table that no region explains (`unexplained_points`): a wall, a box,
+     anything of no palette color. The planners take it as a firm obstacle.
 Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Hand-written here
 (no library does it): the side-face growth, the fragment merging and Alg. 2 itself.
 """
@@ -31,6 +33,7 @@ Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Ha
 import time
 from typing import cast
 
+import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -330,6 +333,27 @@ def regions_and_graph(
     return regions, region_image, on_top, adjacent, compared
 
 
+def unexplained_points(
+    region_image: np.ndarray, cloud: FrameCloud, cfg: SegmenterConfig
+) -> np.ndarray:
+    """(N, 3) the points (W) above the table that no region explains: pixels higher than
+    min_height, of no region and not within unexplained_margin_px of one (a region's rim of
+    mixed pixels), in connected pieces (8-connected) of at least min_region_pixels pixels.
+    Empty when unexplained_margin_px is negative."""
+    if cfg.unexplained_margin_px < 0:
+        return np.zeros((0, 3))
+    with np.errstate(invalid="ignore"):
+        above = np.nan_to_num(cloud.z, nan=-np.inf) > cfg.min_height
+    m = int(cfg.unexplained_margin_px)
+    ours = cv2.dilate((region_image >= 0).astype(np.uint8), np.ones((2 * m + 1,) * 2, np.uint8))
+    free = (above & (ours == 0)).astype(np.uint8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=8)
+    big = stats[:, cv2.CC_STAT_AREA] >= cfg.min_region_pixels
+    big[0] = False
+    idx = cloud.point_index[big[labels].ravel()]
+    return cloud.points[idx[idx >= 0]]
+
+
 def target_region(regions: list, target_color: str) -> int | None:
     """Index of the target: the largest-area region of the target's color (ties to the lower
     index); None without a target color ("") or without such a region."""
@@ -394,6 +418,7 @@ def segment_rgbd(
         view_xy=view_polygon_xy(X_WC, camera.info),
         camera_position=as_matrix(X_WC)[:3, 3].copy(),
         adj_region_dist_th=cfg.adj_region_dist_th,
+        unexplained=unexplained_points(region_image, cloud, cfg),
         elapsed_ms=1e3 * (time.perf_counter() - t0),
     )
 

@@ -74,10 +74,31 @@ class Exclusions:
     # Pushes, by their start point in W (x, y), m, and direction angle from W's x, rad: no push
     # starting within EXCLUSION_RADIUS of one along a direction within EXCLUSION_ANGLE is made.
     pushes: list = field(default_factory=list)
+    # Pushes made since the last successful pick, each [x, y, angle, distance]: the pushed
+    # region's centroid where the push was to take it (W, m), the direction's angle from W's x
+    # (rad) and the distance (m). The next image showed no grasp, or the pick it gave failed:
+    # a region whose centroid lies within EXCLUSION_RADIUS of one is not pushed again along a
+    # direction within EXCLUSION_ANGLE by as far or less (near_pushed).
+    pushed: list = field(default_factory=list)
 
     def copy(self) -> "Exclusions":
         """A copy with new lists (of the same entries, which are never changed)."""
-        return Exclusions(list(self.grasps), list(self.objects), list(self.pushes))
+        return Exclusions(
+            list(self.grasps), list(self.objects), list(self.pushes), list(self.pushed)
+        )
+
+    def near_pushed(self, x: float, y: float, angle: float, distance: float) -> bool:
+        """Whether pushing a region with its centroid at (x, y) along `angle` (rad from W's x)
+        by `distance` (m) repeats a push in `pushed`."""
+        for px, py, pa, pd in self.pushed:
+            d_ang = abs((angle - pa + np.pi) % (2 * np.pi) - np.pi)
+            if (
+                np.hypot(x - px, y - py) < EXCLUSION_RADIUS
+                and d_ang < EXCLUSION_ANGLE
+                and distance <= pd + 1e-9
+            ):
+                return True
+        return False
 
     def near_push(self, x: float, y: float, angle: float) -> bool:
         """Whether a push from (x, y) along `angle` (rad from W's x) is near an excluded one."""

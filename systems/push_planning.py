@@ -8,12 +8,15 @@ the push's distance plus the standoff (so that the region moves by the distance)
 - Candidates (push_candidates): for every region not to be left alone, directions away from
   each neighbour and along the region's principal axes both ways (out of a tight row, or along
   it), each at the configured distances; kept only where the closed gripper fits at the start
-  point (nothing seen under its footprint reaches the push height) and where the gripper's path
-  and the region's centroid stay in the pile area.
+  point (nothing seen under its footprint reaches the push height), where the gripper's path
+  and the region's centroid stay in the pile area, and where the push does not repeat one made
+  since the last successful pick (Exclusions.near_pushed: the same region pushed the same way
+  by as far or less did not give the grasp it was made for; a longer push may).
 - Prediction (predict_push): the region's footprint and height image, and those of the regions
   lying on it (transitively), shift rigidly on the TableGrid by the push; another region that
   the moving footprint runs into (a new overlap beyond contact_overlap) joins the push from
-  there on, moving by less (a row pushed together), up to max_chain of them; one more stops it:
+  there on, moving by less (a row pushed together), up to max_chain of them; one more, or a
+  wall (Scene.unknown: what stands above the table that no region explains), stops it:
   the push is `shortened`, or `blocked` when it stops before min_distance. The on-top graph is
   kept as it is. On the predicted Scene, VALIDGRASP and VALIDGRASPOBST (Scene.graspable) say
   which regions of interest become graspable: the target and the regions on its branch
@@ -179,21 +182,25 @@ def pushable(scene: Scene) -> list:
 
 def push_candidates(scene: Scene, cfg: PushConfig) -> list:
     """Every PushCandidate of the scene (module docstring), by region, direction, distance."""
-    tops = np.zeros(scene.bank.grid.shape)
+    tops = scene.unknown.copy()
     for h in scene.height:
         np.maximum(tops, h, out=tops)
     out = []
+    ex = scene.exclusions
     for i in pushable(scene):
+        c = centroid_xy(scene, i)
         for d in push_directions(scene, i, cfg.merge_angle_deg):
             p = start_point(scene, i, d, cfg)
             angle = math.atan2(d[1], d[0])
-            if scene.exclusions.near_push(p[0], p[1], angle):
+            if ex.near_push(p[0], p[1], angle):
                 continue
             if not gripper_fits(scene, tops, p, d, cfg):
                 continue
             for dist in cfg.distances:
                 cand = PushCandidate(i, p, d, float(dist))
-                if path_in_pile_area(scene, cand, cfg):
+                if not ex.near_pushed(c[0], c[1], angle, dist) and path_in_pile_area(
+                    scene, cand, cfg
+                ):
                     out.append(cand)
     return out
 
@@ -228,7 +235,9 @@ def push_travel(scene: Scene, moved: frozenset, d: np.ndarray, limit: float, cfg
     m}), in steps of one pixel. The moving footprint may not overlap a region that does not
     move (and that no moving region lies on) by contact_overlap more than it did at the start;
     where it would, that region joins the push (it and what lies on it move from there on, by
-    less) while fewer than PushConfig.max_chain have joined, else the push stops there."""
+    less) while fewer than PushConfig.max_chain have joined, else the push stops there. The
+    unexplained obstacle (Scene.unknown, a wall) never joins: the push stops where the moving
+    footprint would run into it."""
     g = scene.bank.grid
     res, tol = g.resolution, cfg.contact_overlap / g.resolution**2
     joined_at = {k: 0 for k in moved}  # the step from which each region moves
@@ -248,9 +257,15 @@ def push_travel(scene: Scene, moved: frozenset, d: np.ndarray, limit: float, cfg
 
     others = still()
     base = _overlaps(scene, scene.union(joined_at), others)
+    wall = scene.unknown > 0
+    wall_base = int((scene.union(joined_at) & wall).sum())
     n, chain, k = int(math.ceil(limit / res)), 0, 1
     while k <= n:
-        grow = _overlaps(scene, foot_at(k), others) - base
+        foot = foot_at(k)
+        if int((foot & wall).sum()) - wall_base > tol:  # a wall does not move
+            k -= 1
+            break
+        grow = _overlaps(scene, foot, others) - base
         if not len(grow) or grow.max() <= tol:
             k += 1
             continue
@@ -262,6 +277,7 @@ def push_travel(scene: Scene, moved: frozenset, d: np.ndarray, limit: float, cfg
             joined_at.setdefault(m, k - 1)
         others = still()
         base = _overlaps(scene, scene.union(joined_at), others)
+        wall_base = int((scene.union(joined_at) & wall).sum())
     k = min(k, n)
     return travel(k), {m: travel(k) - travel(k0) for m, k0 in joined_at.items()}
 
@@ -283,6 +299,7 @@ def predicted_scene(scene: Scene, shifts: dict) -> Scene:
         scene.target,
         scene.cut,
         scene.view,
+        scene.unknown,
     )
     for k, (ci, cj) in scene.centres.items():
         if k in shifts:
@@ -323,7 +340,7 @@ def free_space(scene: Scene, moved: frozenset, radius: float) -> float:
     r = max(1, int(round(radius / scene.bank.grid.resolution)))
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2)
     ring = cv2.dilate(foot, disk).astype(bool) & ~foot.astype(bool)
-    others = scene.union(k for k in range(len(scene)) if k not in moved)
+    others = scene.obstacles(k for k in range(len(scene)) if k not in moved)
     free = ring & ~others & pile_area_mask(scene.bank.grid)
     return float(free.sum() / ring.sum()) if ring.any() else 0.0
 

@@ -13,6 +13,7 @@ Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 
 import dataclasses
 
+import cv2
 import numpy as np
 
 from pile_retrieval.models.world import PILE_MARGIN, in_pile_area
@@ -53,8 +54,12 @@ class Scene:
         target: int | None = None,
         cut: list | None = None,
         view=None,
+        unknown: np.ndarray | None = None,
     ):
         self.bank = bank
+        # Height image of what stands above the table that no region explains (a wall; see
+        # Segmentation.unexplained), 0 elsewhere: a firm obstacle under every finger and push.
+        self.unknown = np.zeros(bank.grid.shape) if unknown is None else unknown
         # Segmentation.view_at (height -> the part of that plane in view), or None.
         self.view = view
         # Regions cut by the image border (Region.cut_by_image_border): what lies beyond is
@@ -137,6 +142,9 @@ class Scene:
         g = bank.grid
         occ = [reduce_to_image(r.points, g) for r in seg.regions]
         height = [reduce_to_height(r.points, g) for r in seg.regions]
+        unknown = cv2.dilate(
+            reduce_to_height(seg.unexplained, g).astype(np.float32), np.ones((3, 3))
+        )
         return cls(
             bank,
             occ,
@@ -148,6 +156,7 @@ class Scene:
             seg.target_index,
             [r.cut_by_image_border for r in seg.regions],
             seg.view_at,
+            unknown.astype(float),
         )
 
     def leave_alone(self, i: int) -> bool:
@@ -225,6 +234,10 @@ class Scene:
             out |= self.occ[k]
         return out
 
+    def obstacles(self, indices) -> np.ndarray:
+        """Occupancy of the regions `indices` and of the unexplained obstacle (a wall)."""
+        return self.union(indices) | (self.unknown > 0)
+
     def obstacle_set(self, i: int, removed=frozenset()) -> frozenset:
         """Regions that are obstacles to grasping i: the others near it, minus its supports
         and the removed ones."""
@@ -235,8 +248,9 @@ class Scene:
         every other region (the table, z = 0, elsewhere). The fingers follow the depth image,
         not the on-top graph, so a pick never reaches under its object into a bag below it
         that perception did not find to be a support. With `give_way`, only i's supports
-        (below[i]): the other neighbours are pushed aside by the fingers."""
-        out = np.zeros(self.bank.grid.shape)
+        (below[i]): the other neighbours are pushed aside by the fingers. The unexplained
+        obstacle (a wall) never gives way."""
+        out = self.unknown.copy()
         others = self.below[i] if give_way else self._near[i]  # the rest cannot lie under them
         for k in others - set(removed):
             np.maximum(out, self.height[k], out=out)
@@ -280,7 +294,7 @@ class Scene:
         self, i: int, removed, obst_th: float | None, give_way: bool = False
     ) -> Grasp | None:
         support = self.support_height(i, removed, give_way)
-        chosen = self._choose(i, self.union(self.obstacle_set(i, removed)), support, obst_th)
+        chosen = self._choose(i, self.obstacles(self.obstacle_set(i, removed)), support, obst_th)
         if chosen is None:
             return None
         cand, k, contact = chosen
@@ -293,7 +307,9 @@ class Scene:
         obstacle_img, the index of the best, its pad contact): the best by grasp_score of the
         poses whose obstacle response is >= obst_th (None: within LEAST_OBSTRUCTED_SLACK of
         the highest) and whose pads reach min_pad_contact with the fingers stopping over
-        `support` (a height image), the firm ones (reaching_grasps) if any; None if none."""
+        `support` (a height image), the firm ones (reaching_grasps) if any; None if none. The
+        unexplained obstacle (a wall) alone must pass VALIDGRASPOBST, even when the regions
+        need not: bags give way, a wall does not."""
         cand = self.edge_candidates(i)
         if not len(cand):
             return None
@@ -306,6 +322,9 @@ class Scene:
             np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0),
         )
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
+        if len(ok) and self.unknown.any():  # a wall does not give way: VALIDGRASPOBST on it
+            wall = obstacle_weighted_area(self.bank, self.unknown > 0, cand.take(ok))
+            ok = ok[1.0 - wall / self.bank.finger_area_px >= self.bank.config.grasp_obst_th]
         contact = np.zeros(len(cand))
         if len(ok):
             contact[ok], reach, firm = reaching_grasps(
@@ -353,7 +372,7 @@ class Scene:
         # fingertip_heights stops the tips tip_clearance above this image's highest point
         # under the fingers: yield_depth below a soft top.
         support = np.maximum(firm, np.clip(soft - cfg.yield_depth - cfg.tip_clearance, 0, None))
-        chosen = self._choose(i, self.union(above), support, cfg.grasp_obst_th)
+        chosen = self._choose(i, self.obstacles(above), support, cfg.grasp_obst_th)
         if chosen is None:
             return None
         cand, k, contact = chosen

@@ -83,6 +83,9 @@ class Segmentation:
     # ADJREGIONDISTTH (m) the on-top graph was built with (SegmenterConfig.adj_region_dist_th):
     # registration drops the target's boundary points this close to an occluding region.
     adj_region_dist_th: float = ADJ_REGION_DIST_TH
+    # (N, 3) points in W above the table that no region explains (a wall, a box, anything of
+    # no palette color; perception.unexplained_points): a firm obstacle to grasps and pushes.
+    unexplained: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # Wall-clock time of the segmentation and on-top graph, milliseconds.
     elapsed_ms: float = 0.0
 

@@ -62,6 +62,10 @@ class SegmenterConfig:
     merge_max_px: float = 80.0
     # Regions with fewer valid 3D points than this are dropped.
     min_region_points: int = 50
+    # Pixels above min_height that no region holds, farther than this (px) from every region
+    # and in pieces of min_region_pixels or more, are an unexplained obstacle
+    # (Segmentation.unexplained: a wall, anything of no palette color); negative: none is.
+    unexplained_margin_px: int = 3
     # TOPADJACENTREGION (paper 000, Table I): boundary points of two regions closer than
     # ADJREGIONDISTTH make them adjacent; points of a region within REGIONINSIDEDISTTH of its
     # close boundary points are the ones whose centroid heights are compared. Registration's

@@ -11,13 +11,15 @@ touch another bag), so that a planner gives up only when no bag can be moved:
     4. any push, not predicted blocked, of a region with neighbours, which it moves away from
        them (the pile changes, the next image is new; a lone region gains nothing);
     5. nothing: the decision has neither a grasp nor a push, and the planner gives up (with
-       GIVE_UP, or, when the target lies wholly beyond the arm's reach, saying so).
+       GIVE_UP, or saying what holds the target: it lies beyond the arm's reach, or against
+       a wall, see give_up_reason).
 
 NBO and the baseline share it (pick_top's last fallback), so their comparison stays fair.
 
 Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 """
 
+import cv2
 import numpy as np
 
 from pile_retrieval.systems.plan_types import PlanDecision, PlannerConfig
@@ -92,6 +94,12 @@ def when_stuck(
         return push_decision(
             planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
         )
+    if push is not None and push.ok:  # the push moves a lone region: no push is made
+        push = PushDecision(
+            policy=push.policy,
+            reason=f"{push.reason}; none frees a region, and the best moves one with no neighbours",
+            considered=push.considered,
+        )
     why_not = f" (push planner: {push.reason})" if push is not None else ""
     return PlanDecision(
         planner=planner,
@@ -102,12 +110,31 @@ def when_stuck(
 
 
 def give_up_reason(scene: Scene, target: int | None) -> str:
-    """Why nothing can be done: the target seen wholly beyond the arm's reach (no grasp can
-    hold it and a push would only move it farther), else GIVE_UP."""
-    if target is not None and scene.occ[target].any():
-        ii, jj = np.nonzero(scene.occ[target])
-        if not scene.bank.reach_mask[ii, jj].any():
-            r = float(np.hypot(*centroid_xy(scene, target)))
-            lo, hi = scene.bank.config.reach
-            return f"the target lies {r:.2f} m from the arm's base, out of its reach ({lo}-{hi} m)"
+    """Why nothing can be done: the target seen beyond the arm's reach (wholly, or its centre:
+    no grasp can hold it, and a push from behind it is out of reach too), or lying against
+    what no region explains (a wall: no finger fits between the two, and no push takes the
+    target off it), else GIVE_UP."""
+    if target is None or not scene.occ[target].any():
+        return GIVE_UP
+    ii, jj = np.nonzero(scene.occ[target])
+    r = float(np.hypot(*centroid_xy(scene, target)))
+    lo, hi = scene.bank.config.reach
+    if not scene.bank.reach_mask[ii, jj].any() or not lo <= r <= hi:
+        return f"the target lies {r:.2f} m from the arm's base, out of its reach ({lo}-{hi} m)"
+    if touches_unknown(scene, target):
+        return (
+            "the target lies against an obstacle that is no bag (a wall): no finger fits "
+            "between the two, and no push takes the target off it"
+        )
     return GIVE_UP
+
+
+def touches_unknown(scene: Scene, i: int) -> bool:
+    """Whether region i lies within a finger's thickness of the unexplained obstacle
+    (Scene.unknown: a wall)."""
+    wall = scene.unknown > 0
+    if not wall.any():
+        return False
+    r = max(1, int(np.ceil(scene.bank.gripper.finger_thickness / scene.bank.grid.resolution)))
+    near = cv2.dilate(scene.occ[i].astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    return bool((near.astype(bool) & wall).any())

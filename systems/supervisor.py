@@ -402,13 +402,20 @@ class Supervisor(LeafSystem):
         return True
 
     def _pushed(self, e: SupervisorState, req: PushRequest, st: PushStatus, t: float) -> None:
-        """A push ended: done, the pile changed (as after a pick); blocked or unreachable, the
-        push is excluded (at once after an unreachable one, the arm did not move)."""
+        """A push ended: done, the pile changed (as after a pick), but the push is not made
+        again until a pick succeeds (Exclusions.pushed); blocked or unreachable, the push is
+        excluded (at once after an unreachable one, the arm did not move)."""
+        angle = float(np.arctan2(req.direction[1], req.direction[0]))
         if st.outcome == "done":
+            pushed = list(e.exclusions.pushed)
+            p = e.decision.push if e.decision is not None else None
+            if p is not None and p.centroid_W is not None and p.displacement is not None:
+                end = np.asarray(p.centroid_W, float) + np.asarray(p.displacement, float)
+                pushed.append([float(end[0]), float(end[1]), angle, float(req.distance)])
             self._succeeded(e)
+            e.exclusions.pushed = pushed
             self._enter(e, EpisodeMode.SETTLE, t)
             return
-        angle = float(np.arctan2(req.direction[1], req.direction[0]))
         e.exclusions.pushes.append([float(req.p_W_start[0]), float(req.p_W_start[1]), angle])
         if st.outcome == "unreachable":
             self._unreachable(e, req.what, st, t)

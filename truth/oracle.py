@@ -23,6 +23,7 @@ from collections import deque
 import numpy as np
 
 from pile_retrieval.models.robot import GripperGeometry
+from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspFilterBank
 from pile_retrieval.systems.grasping import reduce_to_height, reduce_to_image
 from pile_retrieval.systems.plan_types import Exclusions, PlanDecision, PlannerConfig, TruthDetails
@@ -39,9 +40,11 @@ def pile_scene(
     target: str,
     bank: GraspFilterBank,
     exclusions: Exclusions | None = None,
+    walls=(),
 ) -> Scene:
     """The Scene of the bags still in the pile (and the target), in a fixed order (the
-    target's index is names.index(target)), with the supervisor's exclusions."""
+    target's index is names.index(target)), with the supervisor's exclusions and the
+    scenario's walls (WallSpec) as its firm obstacle (Scene.unknown)."""
     names = [n for n in sorted(bags) if n == target or relations.in_pile(bags[n])]
     if target not in names:
         raise ValueError(f"the target {target!r} is not among the bags: {', '.join(sorted(bags))}")
@@ -55,8 +58,27 @@ def pile_scene(
         if upper in idx and lower in idx:
             graph[idx[lower]].append(idx[upper])
     return Scene(
-        bank, occ, height, [o.sum() for o in occ], graph, names, exclusions, names.index(target)
+        bank,
+        occ,
+        height,
+        [o.sum() for o in occ],
+        graph,
+        names,
+        exclusions,
+        names.index(target),
+        unknown=wall_heights(walls, g),
     )
+
+
+def wall_heights(walls, grid: TableGrid) -> np.ndarray:
+    """Height image of the walls' tops on the grid (0 elsewhere): each wall's box footprint
+    at its yaw (walls stand upright on the table, diagrams/wall_checks.py) at its top."""
+    out = np.zeros(grid.shape)
+    for w in walls:
+        (lx, ly, lz), (x, y, z) = w.size, w.xyz
+        top = rectangle_points(x, y, lx, ly, np.radians(w.rpy_deg[2]), z + lz / 2)
+        np.maximum(out, reduce_to_height(top, grid), out=out)
+    return out
 
 
 def removal_grasp(scene: Scene, b: int, removed=frozenset(), give_way: bool = False):
@@ -117,11 +139,12 @@ def oracle_plan(
     seg: Segmentation | None = None,
     config: PlannerConfig = PlannerConfig(),
     exclusions: Exclusions | None = None,
+    walls=(),
 ) -> PlanDecision:
     """The first removal of a shortest sequence, with its grasp on the true footprints; the
     region index is the segmentation region that covers most of that bag's footprint."""
     P = "oracle"
-    scene = pile_scene(bags, relation, target, bank, exclusions)
+    scene = pile_scene(bags, relation, target, bank, exclusions, walls)
     t = scene.names.index(target)
     seq = oracle_removals(scene, t, config.max_oracle_states)
     give_way = seq is None
@@ -175,8 +198,10 @@ class OraclePlanner(PlannerPorts):
         config: PlannerConfig,
         gripper: GripperGeometry,
         grid: TableGrid = TableGrid(),
+        walls=(),
     ):
         self._target = target
+        self._walls = list(walls)
         self._config = config
         self._bank = planner_bank(config, gripper, grid)
         super().__init__(
@@ -192,4 +217,5 @@ class OraclePlanner(PlannerPorts):
             self.optional(context, "segmentation"),
             self._config,
             self.optional(context, "exclusions"),
+            self._walls,
         )

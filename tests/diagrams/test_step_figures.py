@@ -110,3 +110,16 @@ def test_a_yielding_grasp_is_marked_and_an_ordinary_one_is_not(tmp_path, monkeyp
     assert title == "selected region (blue), yielding 1.5 cm" and edges == [sf.ORANGE]
     assert "yielding grasp: 1.5 cm (orange box)" in texts
     assert title0 == "selected region (blue)" and edges0 == [(1.0, 1.0, 1.0)] and not texts0
+
+
+def test_what_no_region_explains_is_drawn_on_the_segmentation(tmp_path, monkeypatch):
+    saved = _saved_axes(monkeypatch)
+    record = {"decision": 1, "t": 2.0, "kind": "pick", "info": {}}
+    sf.draw_step(_snapshot(), tmp_path / "plain.png", record)
+    snap = _snapshot()
+    x, y = np.meshgrid(np.linspace(0.64, 0.66, 6), np.linspace(-0.05, 0.05, 20))
+    snap.unexplained_W = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 0.08)])
+    sf.draw_step(snap, tmp_path / "wall.png", record)
+    plain, wall = saved[0][1], saved[1][1]
+    assert plain[0] == "segmentation + T_e (yellow)"
+    assert wall[0] == "segmentation + T_e (yellow), no region (red x)"

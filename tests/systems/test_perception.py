@@ -605,3 +605,22 @@ def test_a_bag_at_one_and_a_half_times_the_threshold_from_the_target_color_is_no
     rgb, depth = one_bag(ORANGE)
     seg = segment(rgb, depth, config(color_max_dist=1.6 * 0.30))
     assert seg.target_index is not None and seg.regions[seg.target_index].color_name == "red"
+
+
+def test_what_stands_above_the_table_in_no_palette_color_is_unexplained():
+    # A red bag, and a dark wall 6 cm high, 30 px (5 cm) from it: the wall is no region,
+    # but every one of its points is unexplained; the bag's are not, nor is the table.
+    rgb, depth = bag_rectangles([(100, 152, 100, 204)])
+    rgb[80:300, 240:260] = (60, 60, 60)
+    depth[80:300, 240:260] = CAM_Z - 0.06
+    seg = segment(rgb, depth)
+    assert len(seg.regions) == 1 and seg.regions[0].color_name == "red"
+    u = seg.unexplained
+    assert len(u) == pytest.approx(220 * 20, rel=0.05)
+    assert u[:, 2] == pytest.approx(np.full(len(u), 0.06), abs=2e-3)
+    # A sliver along the bag's rim (within unexplained_margin_px of it), or a speck smaller
+    # than min_region_pixels, is no obstacle.
+    rgb, depth = bag_rectangles([(100, 152, 100, 204)])
+    depth[100:152, 204:206] = CAM_Z - 0.02
+    depth[300:305, 300:305] = CAM_Z - 0.02
+    assert len(segment(rgb, depth).unexplained) == 0

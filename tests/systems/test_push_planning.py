@@ -21,6 +21,7 @@ from pile_retrieval.models.world import in_pile_area
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
+from pile_retrieval.systems.plan_types import Exclusions
 from pile_retrieval.systems.push_planning import (
     PushCandidate,
     measured_displacement,
@@ -221,3 +222,52 @@ def test_the_pushed_region_is_found_again_in_the_next_image(bank):
     # Another bag's colour, or a region far from where the push should have taken it: not it.
     assert measured_displacement(d, after(true, "Z"), GRID) is None
     assert measured_displacement(d, after(true + [0.2, 0.0], d.bag_name), GRID) is None
+
+
+def wall_scene(bank, wall_x0: float) -> Scene:
+    """T alone at x in [0.60, 0.68], and a wall 8 cm high from wall_x0 on, 2 cm thick, along
+    y: no palette color, so no region, only Segmentation.unexplained."""
+    seg = Segmentation(
+        regions=[region(0, box_pts(0.60, 0.68, -0.07, 0.07), "T")],
+        target_index=0,
+        on_top={0: []},
+        unexplained=box_pts(wall_x0, wall_x0 + 0.02, -0.15, 0.15, z=0.08),
+    )
+    return Scene.from_segmentation(seg, bank)
+
+
+def test_a_wall_no_region_explains_is_a_firm_obstacle(bank):
+    # Alone, T is grasped across its width. Flush against the wall, the finger on the wall's
+    # side would stand on the wall (and along T the jaws do not open wide enough); 2 cm from
+    # it, the finger goes down between the two.
+    alone = scene_of(bank, {"T": (0.60, 0.68, -0.07, 0.07)}, "T")
+    assert alone.graspable(0) is not None
+    flush = wall_scene(bank, 0.68)
+    assert flush.graspable(0) is None and flush.yielding(0) is None
+    assert flush.least_obstructed(0, give_way=True) is None  # a wall does not give way
+    assert wall_scene(bank, 0.70).graspable(0) is not None
+    # A push towards the wall is blocked (T cannot move into it); no other push moves T into
+    # the wall, and the closed gripper does not go down between the two.
+    cfg = PushConfig(max_chain=2)
+    d = np.array([1.0, 0.0])
+    toward = PushCandidate(0, start_point(flush, 0, d, cfg), d, 0.05)
+    assert predict_push(flush, toward, cfg).blocked
+    cands = push_candidates(flush, cfg)
+    assert all(predict_push(flush, c, cfg).blocked for c in cands if c.direction[0] > 0.5)
+    assert cands and all(c.direction[0] > -0.5 for c in cands)  # no room to push T off it
+
+
+def test_a_push_that_gave_no_grasp_is_not_made_again_unless_farther(bank):
+    scene = scene_of(bank, row_boxes(), "T")
+    cfg = PushConfig(policy="target_branch")
+    first = plan_push(scene, cfg)
+    assert first.ok and first.region_index == IT and first.distance == min(cfg.distances)
+    assert first.direction is not None and first.centroid_W is not None
+    angle = float(np.arctan2(first.direction[1], first.direction[0]))
+    scene.exclusions = Exclusions(pushed=[[*first.centroid_W, angle, first.distance]])
+    again = [
+        c
+        for c in push_candidates(scene, cfg)
+        if c.region_index == IT and float(c.direction @ first.direction) > 0.9
+    ]
+    assert again and all(c.distance > first.distance for c in again)

@@ -166,3 +166,21 @@ def test_a_give_up_says_why_the_push_planner_found_no_push(bank):
     assert not d.acts and GIVE_UP in d.reason
     assert d.push is not None and not d.push.ok and d.push.reason in d.reason
     assert "blocked" in d.push.reason or "fits" in d.push.reason
+
+
+@pytest.mark.parametrize("plan", [nbo_plan, baseline_plan], ids=["nbo", "baseline"])
+def test_a_target_flush_against_a_wall_is_said_to_be_so(bank, plan):
+    # T alone, its long side against a wall 8 cm high that no region explains: a finger on
+    # the wall's side would stand on the wall, the jaws do not open along T, the closed
+    # gripper does not fit between the two; a push along the wall frees nothing.
+    bags = [
+        {"name": "T", "size": [0.08, 0.14, 0.035], "xyz": [0.64, 0.0, 0.018], "rpy_deg": [0, 0, 0]}
+    ]
+    seg = seen(bags, "T")
+    seg.unexplained = upper_face([0.02, 0.30, 0.08], [0.69, 0.0, 0.04], [0, 0, 0])
+    d = plan(Scene.from_segmentation(seg, bank), seg.target_index, config=PlannerConfig())
+    assert not d.acts and GIVE_UP not in d.reason
+    assert "against an obstacle that is no bag (a wall)" in d.reason, d.reason
+    # Without the wall the same bag is simply picked.
+    seg.unexplained = np.zeros((0, 3))
+    assert plan(Scene.from_segmentation(seg, bank), seg.target_index, config=PlannerConfig()).ok

@@ -278,6 +278,31 @@ def test_a_push_decision_becomes_a_push_request_and_counts_as_an_action():
     assert sup.GetOutputPort("exclusions").Eval(ctx).pushes == []  # done: nothing excluded
 
 
+def test_a_done_push_is_not_repeated_until_a_pick_succeeds():
+    # The push was to take the region's centroid from (0.6, 0.0) to (0.6, 0.05).
+    d = push_decision()
+    assert d.push is not None
+    d.push.centroid_W, d.push.displacement = np.array([0.6, 0.0]), np.array([0.0, 0.05])
+    sup, ctx, sim = make(d=d)
+    sim.AdvanceTo(0.3)
+    _finish_push(sup, ctx, "done")
+    sim.AdvanceTo(ctx.get_time() + 0.06)
+    ex = sup.GetOutputPort("exclusions").Eval(ctx)
+    assert ex.pushed == [pytest.approx([0.6, 0.05, np.pi / 2, 0.05])]
+    # The same region, the same way, as far or less: a repeat; farther, or another way: not.
+    assert ex.near_pushed(0.605, 0.05, np.pi / 2, 0.05) and ex.near_pushed(0.6, 0.05, 1.6, 0.03)
+    assert not ex.near_pushed(0.6, 0.05, np.pi / 2, 0.08)
+    assert not ex.near_pushed(0.6, 0.05, -np.pi / 2, 0.05)
+    assert not ex.near_pushed(0.7, 0.05, np.pi / 2, 0.05)
+    # A successful pick forgets it.
+    sup.GetInputPort("decision").FixValue(ctx, AbstractValue.Make(decision()))
+    sim.AdvanceTo(ctx.get_time() + 0.3)
+    assert state(sup, ctx).mode == EpisodeMode.PICK
+    _finish(sup, ctx, "done")
+    sim.AdvanceTo(ctx.get_time() + 0.06)
+    assert sup.GetOutputPort("exclusions").Eval(ctx).pushed == []
+
+
 def test_a_blocked_push_is_excluded_and_an_unreachable_one_asked_again_at_once():
     sup, ctx, sim = make(d=push_decision())
     sim.AdvanceTo(0.3)

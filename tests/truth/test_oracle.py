@@ -165,3 +165,18 @@ def test_oracle_system_with_fixed_inputs():
     sys_.GetInputPort("on_top").FixValue(ctx, relations.on_top(bags, {}))
     d = sys_.GetOutputPort("decision").Eval(ctx)
     assert d.ok and d.what == "A" and d.truth.min_removals == 1 and d.planner == "oracle"
+
+
+def test_the_oracle_sees_the_scenarios_walls(bank):
+    # T alone, its long side flush against a wall 8 cm high (WallSpec): no finger fits on the
+    # wall's side, so no removal sequence frees it; without the wall it is taken at once.
+    from pile_retrieval.diagrams.scenario import WallSpec
+
+    bags = {"T": box_bag("T", (0.60, 0.68, -0.07, 0.07), 0.035)}
+    wall = WallSpec(size=[0.02, 0.30, 0.08], xyz=[0.69, 0.0, 0.04])
+    rel = relations.on_top(bags, {})
+    assert oracle_plan(bags, rel, "T", bank).is_target
+    d = oracle_plan(bags, rel, "T", bank, walls=[wall])
+    assert not d.ok and "no removal sequence" in d.reason
+    s = pile_scene(bags, rel, "T", bank, walls=[wall])
+    assert s.unknown.max() == pytest.approx(0.08)
