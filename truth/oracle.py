@@ -72,7 +72,8 @@ def pile_scene(
 
 def wall_heights(walls, grid: TableGrid) -> np.ndarray:
     """Height image of the walls' tops on the grid (0 elsewhere): each wall's box footprint
-    at its yaw (walls stand upright on the table, diagrams/wall_checks.py) at its top."""
+    at its yaw, at the height of its top when upright (a wall's roll and pitch are left out:
+    the generated walls have none)."""
     out = np.zeros(grid.shape)
     for w in walls:
         (lx, ly, lz), (x, y, z) = w.size, w.xyz
