@@ -62,6 +62,13 @@ class Exclusion:
     reason: str = ""
 
 
+def _near(x: float, y: float, angle: float, px: float, py: float, pa: float) -> bool:
+    """Whether (x, y) lies within EXCLUSION_RADIUS of (px, py) and the direction `angle`
+    within EXCLUSION_ANGLE of `pa` (rad from W's x, directions: over the full circle)."""
+    d_ang = abs((angle - pa + np.pi) % (2 * np.pi) - np.pi)
+    return bool(np.hypot(x - px, y - py) < EXCLUSION_RADIUS and d_ang < EXCLUSION_ANGLE)
+
+
 @dataclass
 class Exclusions:
     """What the supervisor tells the planners not to try again (their "exclusions" input)."""
@@ -90,23 +97,14 @@ class Exclusions:
     def near_pushed(self, x: float, y: float, angle: float, distance: float) -> bool:
         """Whether pushing a region with its centroid at (x, y) along `angle` (rad from W's x)
         by `distance` (m) repeats a push in `pushed`."""
-        for px, py, pa, pd in self.pushed:
-            d_ang = abs((angle - pa + np.pi) % (2 * np.pi) - np.pi)
-            if (
-                np.hypot(x - px, y - py) < EXCLUSION_RADIUS
-                and d_ang < EXCLUSION_ANGLE
-                and distance <= pd + 1e-9
-            ):
-                return True
-        return False
+        return any(
+            _near(x, y, angle, px, py, pa) and distance <= pd + 1e-9
+            for px, py, pa, pd in self.pushed
+        )
 
     def near_push(self, x: float, y: float, angle: float) -> bool:
         """Whether a push from (x, y) along `angle` (rad from W's x) is near an excluded one."""
-        for px, py, pa in self.pushes:
-            d_ang = abs((angle - pa + np.pi) % (2 * np.pi) - np.pi)
-            if np.hypot(x - px, y - py) < EXCLUSION_RADIUS and d_ang < EXCLUSION_ANGLE:
-                return True
-        return False
+        return any(_near(x, y, angle, px, py, pa) for px, py, pa in self.pushes)
 
     def near_grasp(self, x, y, theta) -> np.ndarray:
         """Which of the poses (G's positions x, y in W, m, and closing angles theta from W's x,

@@ -257,7 +257,7 @@ def push_travel(scene: Scene, moved: frozenset, d: np.ndarray, limit: float, cfg
 
     others = still()
     base = _overlaps(scene, scene.union(joined_at), others)
-    wall = scene.unknown > 0
+    wall = scene.wall
     wall_base = int((scene.union(joined_at) & wall).sum())
     n, chain, k = int(math.ceil(limit / res)), 0, 1
     while k <= n:

@@ -60,6 +60,7 @@ class Scene:
         # Height image of what stands above the table that no region explains (a wall; see
         # Segmentation.unexplained), 0 elsewhere: a firm obstacle under every finger and push.
         self.unknown = np.zeros(bank.grid.shape) if unknown is None else unknown
+        self.wall = self.unknown > 0  # its occupancy
         # Segmentation.view_at (height -> the part of that plane in view), or None.
         self.view = view
         # Regions cut by the image border (Region.cut_by_image_border): what lies beyond is
@@ -236,7 +237,7 @@ class Scene:
 
     def obstacles(self, indices) -> np.ndarray:
         """Occupancy of the regions `indices` and of the unexplained obstacle (a wall)."""
-        return self.union(indices) | (self.unknown > 0)
+        return self.union(indices) | self.wall
 
     def obstacle_set(self, i: int, removed=frozenset()) -> frozenset:
         """Regions that are obstacles to grasping i: the others near it, minus its supports
@@ -322,8 +323,8 @@ class Scene:
             np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0),
         )
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
-        if len(ok) and self.unknown.any():  # a wall does not give way: VALIDGRASPOBST on it
-            wall = obstacle_weighted_area(self.bank, self.unknown > 0, cand.take(ok))
+        if len(ok) and self.wall.any():  # a wall does not give way: VALIDGRASPOBST on it
+            wall = obstacle_weighted_area(self.bank, self.wall, cand.take(ok))
             ok = ok[1.0 - wall / self.bank.finger_area_px >= self.bank.config.grasp_obst_th]
         contact = np.zeros(len(cand))
         if len(ok):

@@ -132,7 +132,7 @@ def give_up_reason(scene: Scene, target: int | None) -> str:
 def touches_unknown(scene: Scene, i: int) -> bool:
     """Whether region i lies within a finger's thickness of the unexplained obstacle
     (Scene.unknown: a wall)."""
-    wall = scene.unknown > 0
+    wall = scene.wall
     if not wall.any():
         return False
     r = max(1, int(np.ceil(scene.bank.gripper.finger_thickness / scene.bank.grid.resolution)))
