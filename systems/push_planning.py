@@ -7,11 +7,15 @@ the push's distance plus the standoff (so that the region moves by the distance)
 
 - Candidates (push_candidates): for every region not to be left alone, directions away from
   each neighbour and along the region's principal axes both ways (out of a tight row, or along
-  it), each at the configured distances; kept only where the closed gripper fits at the start
-  point (nothing seen under its footprint reaches the push height), where the gripper's path
-  and the region's centroid stay in the pile area, and where the push does not repeat one made
-  since the last successful pick (Exclusions.near_pushed: the same region pushed the same way
-  by as far or less did not give the grasp it was made for; a longer push may).
+  it), from behind the region on the line through its centroid; and end pushes, from the middle
+  of each end of its long axis along that axis turned by skew_deg either way (a bag flush
+  along a wall slides off it diagonally; the push turns it too, which the prediction, a
+  translation, leaves out); each at the configured distances; kept only where the closed
+  gripper fits at the start point (nothing seen under its footprint reaches the push height),
+  where the gripper's path and the region's centroid stay in the pile area, and where the push
+  does not repeat one made since the last successful pick (Exclusions.near_pushed: the same
+  region pushed the same way by as far or less did not give the grasp it was made for; a
+  longer push may).
 - Prediction (predict_push): the region's footprint and height image, and those of the regions
   lying on it (transitively), shift rigidly on the TableGrid by the push; another region that
   the moving footprint runs into (a new overlap beyond contact_overlap) joins the push from
@@ -60,8 +64,11 @@ class PushCandidate:
     p_W_start: np.ndarray
     # Unit direction of the push in W's xy, (2,).
     direction: np.ndarray
-    # How far the region is to move, m (the gripper moves this plus PushConfig.standoff).
+    # How far the region is to move, m (the gripper moves this plus the standoff).
     distance: float
+    # Gap along the direction between the closed fingers and the region at the start, m
+    # (PushConfig.standoff; more for an end push, whose fingers meet the end at an angle).
+    standoff: float = 0.0
 
 
 @dataclass
@@ -130,20 +137,50 @@ def push_height(scene: Scene, i: int) -> float:
     return 0.5 * (scene.top_height(i) + bottom)
 
 
-def start_point(scene: Scene, i: int, d: np.ndarray, cfg: PushConfig) -> np.ndarray:
-    """Where the closed gripper's fingertips go down to push region i along d: behind the
-    region's rearmost pixel within the pads' width of the line through its centroid, a
-    standoff and a finger's thickness (the closed fingers' half depth) farther back, at the
-    push height; (3,) in W."""
+def rear_contact(scene: Scene, i: int, a: np.ndarray) -> np.ndarray:
+    """Where a push along `a` meets region i: its rearmost pixel's edge within the pads'
+    width of the line through its centroid along a, on that line; (2,) in W's xy."""
     g = scene.bank.grid
     ii, jj = np.nonzero(scene.occ[i])
     xy = g.to_world_xy(ii, jj)
     c = xy.mean(axis=0)
-    along, across = (xy - c) @ d, (xy - c) @ np.array([-d[1], d[0]])
+    along, across = (xy - c) @ a, (xy - c) @ np.array([-a[1], a[0]])
     band = np.abs(across) <= scene.bank.gripper.pad_width / 2
     back = float(along[band].min() if band.any() else along.min()) - g.resolution / 2
-    xy0 = c + (back - cfg.standoff - scene.bank.gripper.finger_thickness) * d
+    return c + back * a
+
+
+def start_point(
+    scene: Scene, i: int, d: np.ndarray, cfg: PushConfig, contact=None, standoff=None
+) -> np.ndarray:
+    """Where the closed gripper's fingertips go down to push region i along d: the standoff
+    (default PushConfig.standoff) and a finger's thickness (the closed fingers' half depth)
+    back along d from the contact point (default: rear_contact along d), at the push height;
+    (3,) in W."""
+    e = rear_contact(scene, i, d) if contact is None else contact
+    gap = cfg.standoff if standoff is None else standoff
+    xy0 = e - (gap + scene.bank.gripper.finger_thickness) * d
     return np.array([xy0[0], xy0[1], push_height(scene, i)])
+
+
+def end_pushes(scene: Scene, i: int, cfg: PushConfig) -> list:
+    """(direction, start point, standoff) of region i's end pushes (PushConfig.skew_deg): at
+    the middle of each end of its long axis a, along a turned by +-skew_deg; the standoff
+    grows by what the turned fingers' corner reaches ahead of their middle."""
+    ii, jj = np.nonzero(scene.occ[i])
+    if cfg.skew_deg <= 0 or len(ii) < 3:
+        return []
+    a = principal_axes(scene.bank.grid.to_world_xy(ii, jj))[0]
+    t = math.radians(cfg.skew_deg)
+    s, c = math.sin(t), math.cos(t)
+    gap = cfg.standoff + 0.5 * (scene.bank.gripper.pad_width + 2 * cfg.clearance) * math.tan(t)
+    out = []
+    for ax in (a, -a):
+        e = rear_contact(scene, i, ax)
+        for sign in (1.0, -1.0):
+            d = np.array([c * ax[0] - sign * s * ax[1], sign * s * ax[0] + c * ax[1]])
+            out.append((d, start_point(scene, i, d, cfg, contact=e, standoff=gap), gap))
+    return out
 
 
 def gripper_fits(scene: Scene, tops: np.ndarray, p_W: np.ndarray, d, cfg: PushConfig) -> bool:
@@ -168,7 +205,7 @@ def gripper_fits(scene: Scene, tops: np.ndarray, p_W: np.ndarray, d, cfg: PushCo
 def path_in_pile_area(scene: Scene, cand: PushCandidate, cfg: PushConfig) -> bool:
     """Whether the gripper's path (every centimetre of it, its end included) and the pushed
     region's centroid after the push lie in the pile area."""
-    travel = cand.distance + cfg.standoff
+    travel = cand.distance + cand.standoff
     steps = np.linspace(0.0, travel, max(2, int(math.ceil(travel / 0.01)) + 1))
     path = cand.p_W_start[:2] + steps[:, None] * cand.direction
     end = centroid_xy(scene, cand.region_index) + cand.distance * cand.direction
@@ -189,15 +226,18 @@ def push_candidates(scene: Scene, cfg: PushConfig) -> list:
     ex = scene.exclusions
     for i in pushable(scene):
         c = centroid_xy(scene, i)
-        for d in push_directions(scene, i, cfg.merge_angle_deg):
-            p = start_point(scene, i, d, cfg)
+        pushes = [
+            (d, start_point(scene, i, d, cfg), cfg.standoff)
+            for d in push_directions(scene, i, cfg.merge_angle_deg)
+        ]
+        for d, p, gap in pushes + end_pushes(scene, i, cfg):
             angle = math.atan2(d[1], d[0])
             if ex.near_push(p[0], p[1], angle):
                 continue
             if not gripper_fits(scene, tops, p, d, cfg):
                 continue
             for dist in cfg.distances:
-                cand = PushCandidate(i, p, d, float(dist))
+                cand = PushCandidate(i, p, d, float(dist), gap)
                 if not ex.near_pushed(c[0], c[1], angle, dist) and path_in_pile_area(
                     scene, cand, cfg
                 ):
@@ -407,7 +447,7 @@ def plan_push(scene: Scene, cfg: PushConfig) -> PushDecision:
         p_W_start=c.p_W_start,
         direction=c.direction,
         distance=c.distance,
-        standoff=cfg.standoff,
+        standoff=c.standoff,
         displacement=p.displacement,
         shortened=p.shortened,
         moved=p.moved,

@@ -40,6 +40,10 @@ class PushConfig:
     free_space_radius: float = 0.03
     # Push directions of one region closer than this are one, degrees.
     merge_angle_deg: float = 15.0
+    # End pushes: from the middle of each end of the region's long axis, along the axis turned
+    # by this angle either way (a bag flush along a wall or a neighbour slides off it
+    # diagonally, where no gripper fits behind its long side); 0: none, degrees.
+    skew_deg: float = 25.0
     # Seed of the draw that breaks ties between equally good pushes.
     seed: int = 0
 
@@ -56,6 +60,7 @@ def check_push_config(cfg: PushConfig) -> None:
     checks.at_least(cfg, ("min_distance", "standoff", "clearance", "contact_overlap"), 0.0)
     checks.at_least(cfg, ("free_space_radius",), 0.0, strict=True)
     checks.in_range(cfg, "merge_angle_deg", 0.0, 90.0)
+    checks.in_range(cfg, "skew_deg", 0.0, 60.0)
     checks.require(
         isinstance(cfg.max_chain, int) and cfg.max_chain >= 0,
         "max_chain",

@@ -108,10 +108,10 @@ def test_plan_push_motion_follows_the_waypoints(kin):
     )
 
 
-def _push_diagram():
-    """The station of ONE_BAG with PushAction driving its arm and gripper; the request is the
-    diagram's input port "request"."""
-    h = MakeStation(load_scenario_text(ONE_BAG, "one_bag.yaml"))
+def _push_diagram(text: str = ONE_BAG):
+    """The station of `text` (ONE_BAG) with PushAction driving its arm and gripper; the
+    request is the diagram's input port "request"."""
+    h = MakeStation(load_scenario_text(text, "one_bag.yaml"))
     builder = DiagramBuilder()
     station = builder.AddSystem(h.diagram)
     kin = iiwa_gripper_kinematics(h.controller_plant)
@@ -163,6 +163,49 @@ def test_a_push_moves_the_bag_by_the_planned_distance():
     assert st.max_lag < PushParams().lag_tol
     assert moved[1] == pytest.approx(req.distance, abs=0.02)
     assert abs(moved[0]) < 0.02
+
+
+# ONE_BAG flush against a wall along the pile area's side (y = 0.25): its long side at
+# y = 0.2505, the wall's face at y = 0.251.
+WALL_BAG = ONE_BAG.replace("xyz: [0.6, 0.0, 0.021]", "xyz: [0.6, 0.208, 0.021]").replace(
+    "planner:",
+    "walls:\n  - {size: [0.40, 0.02, 0.08], xyz: [0.6, 0.261, 0.04], rpy_deg: [0, 0, 0]}\nplanner:",
+)
+
+
+@pytest.mark.slow
+def test_an_end_push_slides_a_bag_off_a_wall():
+    # The end push of push planning (PushConfig.skew_deg 25): from the middle of the bag's -x
+    # end, along +x turned 25 degrees away from the wall, 8 cm. No gripper fits between the
+    # bag and the wall, so no other push takes it off.
+    h, station, push, sim, request = _push_diagram(WALL_BAG)
+    sim.AdvanceTo(1.0)
+    before = _bag_centre(h, station, sim)
+    t = math.radians(25.0)
+    d = np.array([math.cos(t), -math.sin(t)])
+    standoff = 0.01 + 0.5 * (robot.GRIPPER.pad_width + 0.01) * math.tan(t)
+    end = before[:2] - [0.07, 0.0]
+    p = end - (standoff + robot.GRIPPER.finger_thickness) * d
+    req = PushRequest(
+        id=1,
+        p_W_start=np.array([p[0], p[1], 0.02]),
+        direction=d,
+        distance=0.08,
+        standoff=standoff,
+        yaw=broadside_yaw(d),
+        what="red",
+    )
+    request.GetMutableData().set_value(req)
+    for _ in range(400):
+        sim.AdvanceTo(sim.get_context().get_time() + 0.05)
+        st = _status(push, sim)
+        if st.finished:
+            break
+    sim.AdvanceTo(sim.get_context().get_time() + 0.5)
+    moved = _bag_centre(h, station, sim) - before
+    assert st.outcome == "done", st.detail
+    assert moved[1] < -0.01  # off the wall
+    assert np.hypot(*(moved[:2] - 0.08 * d)) < 0.02  # where planned, within 2 cm
 
 
 def test_an_unreachable_start_is_refused_before_any_motion():

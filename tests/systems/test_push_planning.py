@@ -92,9 +92,13 @@ def test_the_closed_gripper_only_goes_down_where_it_fits(bank):
     pushed_along_x = {c.region_index for c in cands if abs(c.direction[0]) > 0.5}
     assert pushed_along_x == {IL}  # from L's free side only; T and R have a neighbour behind
     for c in cands:  # out of the row: from behind the bag's end, on its centre line
-        if abs(c.direction[1]) > 0.5:
+        if abs(c.direction[1]) > 0.99:
             x_centre = np.mean(list(ROW.values())[c.region_index])
             assert abs(c.p_W_start[0] - x_centre) < 0.003 and abs(c.p_W_start[1]) > 0.08
+        elif abs(c.direction[1]) > 0.5:  # end pushes: from the end's middle, turned
+            x_centre = np.mean(list(ROW.values())[c.region_index])
+            assert abs(c.p_W_start[1]) > 0.08
+            assert np.sign(x_centre - c.p_W_start[0]) == np.sign(c.direction[0])
 
 
 def test_a_push_into_a_neighbour_is_predicted_blocked(bank):
@@ -141,14 +145,13 @@ def test_a_row_is_pushed_together_up_to_max_chain(bank, max_chain, whole_row):
 
 
 def test_the_policies_differ_where_they_should(bank):
-    # free_space moves an end bag out of the row (only T beside it afterwards), target_branch
+    # free_space moves an end bag (and what it pushes) out of the row, target_branch
     # the target (the only region of interest, and no neighbour leaves it free).
     scene = scene_of(bank, row_boxes(), "T")
     fs = plan_push(scene, PushConfig(policy="free_space"))
     tb = plan_push(scene, PushConfig(policy="target_branch"))
-    assert tb.region_index == IT and fs.region_index == IL, (fs.reason, tb.reason)
+    assert tb.region_index == IT and fs.region_index in (IL, IR), (fs.reason, tb.reason)
     assert fs.free_space > tb.free_space and fs.graspable == [] and tb.graspable == [IT]
-    assert fs.distance == 0.08  # the farther out of the row, the freer
 
 
 def test_the_same_seed_gives_the_same_push(bank):
@@ -246,15 +249,23 @@ def test_a_wall_no_region_explains_is_a_firm_obstacle(bank):
     assert flush.graspable(0) is None and flush.yielding(0) is None
     assert flush.least_obstructed(0, give_way=True) is None  # a wall does not give way
     assert wall_scene(bank, 0.70).graspable(0) is not None
-    # A push towards the wall is blocked (T cannot move into it); no other push moves T into
-    # the wall, and the closed gripper does not go down between the two.
+    # A push towards the wall is blocked (T cannot move into it); no push moves T into the
+    # wall, and the closed gripper does not go down between the two.
     cfg = PushConfig(max_chain=2)
     d = np.array([1.0, 0.0])
     toward = PushCandidate(0, start_point(flush, 0, d, cfg), d, 0.05)
     assert predict_push(flush, toward, cfg).blocked
     cands = push_candidates(flush, cfg)
-    assert all(predict_push(flush, c, cfg).blocked for c in cands if c.direction[0] > 0.5)
-    assert cands and all(c.direction[0] > -0.5 for c in cands)  # no room to push T off it
+    assert all(predict_push(flush, c, cfg).blocked for c in cands if c.direction[0] > 0.1)
+    assert all(c.p_W_start[0] < 0.68 - 0.012 for c in cands)  # never behind T's long side
+    # The push chosen is an end push: from an end of T, along it turned skew_deg off the wall;
+    # it is predicted to free T. Without end pushes, none does.
+    chosen = plan_push(flush, cfg)
+    assert chosen.ok and chosen.graspable == [0], chosen.reason
+    assert chosen.direction is not None and chosen.p_W_start is not None
+    assert chosen.direction[0] == pytest.approx(-np.sin(np.radians(cfg.skew_deg)), abs=0.02)
+    assert abs(chosen.p_W_start[1]) > 0.07 and chosen.standoff > cfg.standoff
+    assert plan_push(flush, PushConfig(max_chain=2, skew_deg=0.0)).graspable == []
 
 
 def test_a_push_that_gave_no_grasp_is_not_made_again_unless_farther(bank):
@@ -268,6 +279,6 @@ def test_a_push_that_gave_no_grasp_is_not_made_again_unless_farther(bank):
     again = [
         c
         for c in push_candidates(scene, cfg)
-        if c.region_index == IT and float(c.direction @ first.direction) > 0.9
+        if c.region_index == IT and float(c.direction @ first.direction) > 0.95
     ]
     assert again and all(c.distance > first.distance for c in again)
