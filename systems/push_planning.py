@@ -217,14 +217,17 @@ def pushable(scene: Scene) -> list:
     return [i for i in range(len(scene)) if scene.occ[i].any() and not scene.leave_alone(i)]
 
 
-def push_candidates(scene: Scene, cfg: PushConfig) -> list:
-    """Every PushCandidate of the scene (module docstring), by region, direction, distance."""
+def push_candidates(scene: Scene, cfg: PushConfig, regions=None) -> list:
+    """Every PushCandidate of the scene (module docstring), by region, direction, distance;
+    of the pushable regions in `regions` only, when given."""
     tops = scene.unknown.copy()
     for h in scene.height:
         np.maximum(tops, h, out=tops)
     out = []
     ex = scene.exclusions
     for i in pushable(scene):
+        if regions is not None and i not in regions:
+            continue
         c = centroid_xy(scene, i)
         pushes = [
             (d, start_point(scene, i, d, cfg), cfg.standoff)
@@ -424,11 +427,12 @@ def policy_key(scene: Scene, cand: PushCandidate, pred: PushPrediction, policy: 
     return (target_ok, n, -cand.distance, space)
 
 
-def plan_push(scene: Scene, cfg: PushConfig) -> PushDecision:
-    """The push the configured policy prefers among the candidates that are not predicted
-    blocked (ties: a draw seeded by PushConfig.seed), or a PushDecision without one."""
+def plan_push(scene: Scene, cfg: PushConfig, regions=None) -> PushDecision:
+    """The push the configured policy prefers among the candidates (of `regions` only, when
+    given) that are not predicted blocked (ties: a draw seeded by PushConfig.seed), or a
+    PushDecision without one."""
     check_push_config(cfg)
-    cands = push_candidates(scene, cfg)
+    cands = push_candidates(scene, cfg, regions)
     preds = [predict_push(scene, c, cfg) for c in cands]
     draw = np.random.default_rng(cfg.seed).permutation(len(cands))
     ok = [k for k in range(len(cands)) if not preds[k].blocked]

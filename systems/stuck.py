@@ -8,8 +8,9 @@ touch another bag), so that a planner gives up only when no bag can be moved:
        pushed region and its neighbours;
     3. the least obstructed grasp (Scene.least_obstructed: bean bags give way, so the fingers
        may still get in between tight neighbours);
-    4. any push, not predicted blocked, of a region with neighbours, which it moves away from
-       them (the pile changes, the next image is new; a lone region gains nothing);
+    4. any push, not predicted blocked, of a region with neighbours (the best of those when the
+       best of all moves a lone region), which it moves away from them (the pile changes, the
+       next image is new; a lone region gains nothing);
     5. nothing: the decision has neither a grasp nor a push, and the planner gives up (with
        GIVE_UP, or saying what holds the target: it lies beyond the arm's reach, or against
        a wall, see give_up_reason).
@@ -90,7 +91,10 @@ def when_stuck(
             target,
             **kw,
         )
-    if push is not None and push.region_index is not None and neighbours(scene, push.region_index):
+    if push is not None and push.ok and not neighbours(scene, push.region_index):
+        crowded = {k for k in range(len(scene)) if neighbours(scene, k)}
+        push = plan_push(scene, config.push, regions=crowded) if crowded else push
+    if push is not None and push.ok and neighbours(scene, push.region_index):
         return push_decision(
             planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
         )

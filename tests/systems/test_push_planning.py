@@ -282,3 +282,12 @@ def test_a_push_that_gave_no_grasp_is_not_made_again_unless_farther(bank):
         if c.region_index == IT and float(c.direction @ first.direction) > 0.95
     ]
     assert again and all(c.distance > first.distance for c in again)
+
+
+def test_push_planning_may_be_kept_to_some_regions(bank):
+    scene = scene_of(bank, row_boxes(), "T")
+    cfg = PushConfig()
+    assert {c.region_index for c in push_candidates(scene, cfg, regions={IL, IR})} == {IL, IR}
+    d = plan_push(scene, cfg, regions={IR})
+    assert d.ok and d.region_index == IR
+    assert not plan_push(scene, cfg, regions=set()).ok
