@@ -91,10 +91,12 @@ def when_stuck(
             target,
             **kw,
         )
-    if push is not None and push.ok and not neighbours(scene, push.region_index):
+    moved = None if push is None or not push.ok else push.region_index
+    if moved is not None and not neighbours(scene, moved):
         crowded = {k for k in range(len(scene)) if neighbours(scene, k)}
         push = plan_push(scene, config.push, regions=crowded) if crowded else push
-    if push is not None and push.ok and neighbours(scene, push.region_index):
+        moved = None if push is None or not push.ok else push.region_index
+    if push is not None and moved is not None and neighbours(scene, moved):
         return push_decision(
             planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
         )
