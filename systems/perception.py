@@ -183,7 +183,7 @@ def classify_segments(
 def refine_by_depth(
     color_label: np.ndarray,
     depth: np.ndarray,
-    z: np.ndarray,
+    xyz: np.ndarray,
     valid: np.ndarray,
     depth_band: tuple,
     fx: float,
@@ -193,8 +193,10 @@ def refine_by_depth(
     to depth_band, the workspace's (near, far) depth (workspace_depth_band), fragments merged or
     dropped (split_and_merge); steep pixels above the table (side faces) stay out of the split
     and then join the region they hang from, whatever color the shading gave them (a side face
-    turned away from the light renders dark or black and matches no color). Returns (region
-    image (H, W) int32, -1 background; palette index per region)."""
+    turned away from the light renders dark or black and matches no color), below their edge
+    (xyz: (H, W, 3) points in W, NaN without depth). Returns (region image (H, W) int32, -1
+    background; palette index per region)."""
+    z = xyz[:, :, 2]
     near, far = depth_band
     band = band_pass_depth(depth, near, far, valid)
     edges = depth_edges(band, cfg.log_sigma_px, cfg.depth_step_min / (far - near))
@@ -216,9 +218,19 @@ def refine_by_depth(
     )
     # First down from the owners' top edges only, then, for what is left, also up from a
     # region of the pixel's own color (a bag's cell tilted steeply up).
-    region_image = grow_side_faces(region_image, side, depth, cfg.side_max_step, cfg.side_max_px)
+    hang = dict(xyz=xyz, min_slope=cfg.side_min_slope, offset_tol=cfg.side_offset_tol)
     region_image = grow_side_faces(
-        region_image, side, depth, cfg.side_max_step, cfg.tilted_max_px, color_label, region_color
+        region_image, side, depth, cfg.side_max_step, cfg.side_max_px, **hang
+    )
+    region_image = grow_side_faces(
+        region_image,
+        side,
+        depth,
+        cfg.side_max_step,
+        cfg.tilted_max_px,
+        color_label,
+        region_color,
+        **hang,
     )
     return region_image, region_color
 
@@ -398,7 +410,7 @@ def segment_rgbd(
     depth_band = workspace_depth_band(X_WC, cfg.workspace_z, camera.depth_range)
     color_label = classify_segments(rgb_roi, cloud.z[roi], valid[roi], cfg)
     roi_regions, region_color = refine_by_depth(
-        color_label, depth_roi, cloud.z[roi], valid[roi], depth_band, cloud.fx, cfg
+        color_label, depth_roi, cloud.xyz()[roi], valid[roi], depth_band, cloud.fx, cfg
     )
     region_image = np.full(depth.shape, -1, np.int32)
     region_image[roi] = roi_regions

@@ -139,6 +139,9 @@ def grow_side_faces(
     iterations: int,
     pixel_color=None,
     region_color=None,
+    xyz=None,
+    min_slope: float = 0.0,
+    offset_tol: float = 0.0,
 ) -> np.ndarray:
     """Side faces join the region they hang from. A side-face pixel without a region takes the
     region of a 4-neighbour that is higher or level (smaller depth, 1 mm tolerance) and no more
@@ -147,7 +150,14 @@ def grow_side_faces(
     `iterations` times (the widest face in pixels); pixels not reached stay background.
     With pixel_color ((H, W) palette index, -1 none) and region_color ((n,) palette index), a
     pixel may also take the region of a neighbour of its own color uphill (a steeply tilted part
-    of a bag rising away from the rest of it). Vectorised over the side pixels (flat indices)."""
+    of a bag rising away from the rest of it).
+    With xyz ((H, W, 3) points in W, NaN without depth) and min_slope > 0, a face hangs below
+    its edge: a pixel joins only where it lies within (drop / min_slope + offset_tol) in the
+    table plane of the pixel its label came from (the last one of the region's own color on
+    the way: the region's pixels, and with pixel_color the pixels of its color), where drop is
+    how far below that pixel it lies. Level labels do not run along another surface's face (a
+    wall's, beyond the ends of a bag lying against it). Vectorised over the side pixels (flat
+    indices)."""
     h, w = region_image.shape
     out = region_image.ravel().copy()
     d = np.nan_to_num(np.asarray(depth, np.float64).ravel(), nan=np.inf, posinf=np.inf)
@@ -155,27 +165,48 @@ def grow_side_faces(
     if out.max() < 0:
         return out.reshape(h, w)
     pc = None if pixel_color is None else np.asarray(pixel_color).ravel()
+    hang = xyz is not None and min_slope > 0
+    if hang:
+        p = np.asarray(xyz, np.float64).reshape(-1, 3)
+        origin = p.copy()  # the pixel each label came from (its own for the region's pixels)
     for _ in range(int(iterations)):
         if todo.size == 0:
             break
         r, c = todo // w, todo % w
         best_label = np.full(todo.size, -1, np.int32)
         best_d = np.full(todo.size, np.inf)
+        best_nb = np.full(todo.size, -1, np.int64)
         for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
             inside = (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w)
             nb = np.where(inside, todo + dr * w + dc, todo)
             lab, dn = out[nb], d[nb]
             down = dn <= d[todo] + 1e-3
+            own = np.zeros(todo.size, bool)
             if pc is not None:
-                down |= (lab >= 0) & (region_color[np.maximum(lab, 0)] == pc[todo])
+                own = (lab >= 0) & (region_color[np.maximum(lab, 0)] == pc[todo])
+                down |= own
             ok = inside & (lab >= 0) & down & (np.abs(d[todo] - dn) <= max_step)
+            if hang:
+                o = origin[nb]
+                offset = np.hypot(p[todo, 0] - o[:, 0], p[todo, 1] - o[:, 1])
+                drop = np.maximum(o[:, 2] - p[todo, 2], 0.0)
+                ok &= own | (offset <= drop / min_slope + offset_tol)
             better = ok & (dn < best_d)
             best_label[better] = lab[better]
             best_d[better] = dn[better]
+            best_nb[better] = nb[better]
         got = best_label >= 0
         if not got.any():
             break
-        out[todo[got]] = best_label[got]
+        px = todo[got]
+        out[px] = best_label[got]
+        if hang:
+            mine = (
+                region_color[best_label[got]] == pc[px]
+                if pc is not None
+                else np.zeros(px.size, bool)
+            )
+            origin[px] = np.where(mine[:, None], p[px], origin[best_nb[got]])
         todo = todo[~got]
     return out.reshape(h, w)
 

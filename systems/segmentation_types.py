@@ -120,3 +120,10 @@ class FrameCloud:
     flat_rgb: np.ndarray
     # Focal length in pixels (the intrinsics are square).
     fx: float
+
+    def xyz(self) -> np.ndarray:
+        """(H, W, 3) point in W of every pixel, NaN without valid depth."""
+        out = np.full((self.point_index.size, 3), np.nan)
+        ok = self.point_index >= 0
+        out[ok] = self.points[self.point_index[ok]]
+        return out.reshape(*self.z.shape, 3)

@@ -87,6 +87,10 @@ class SegmenterConfig:
     side_min_slope: float = 1.5
     side_max_step: float = 0.025
     side_max_px: int = 16
+    # A face hangs below its edge: a side pixel lies within drop / side_min_slope of the edge
+    # pixel its region came from in the table plane, plus this (m; pixels' footprint and a
+    # rounded edge), so no region runs along another's face (a wall a bag lies against).
+    side_offset_tol: float = 0.004
     # Widest steep part of a bag (px) reached from a region of its own color (tilted cells).
     tilted_max_px: int = 80
     # Adjacent regions of the same color whose border points are level within this (metres) are
@@ -169,6 +173,7 @@ def _check_thresholds(cfg: SegmenterConfig) -> None:
             "on_top_min_dz",
             "side_min_slope",
             "side_max_step",
+            "side_offset_tol",
             "adj_max_gap_px",
             "crease_merge_max_dz",
             "bag_max_thickness",

@@ -96,6 +96,38 @@ def test_side_faces_grow_down_from_their_owner():
     np.testing.assert_array_equal(out[0, :9], [2] * 8 + [-1])
 
 
+def test_a_side_face_hangs_below_its_edge_and_does_not_run_along_a_wall():
+    # Seen from above, a bag's top (columns 0-9 of row 0) lies against a wall whose face
+    # (row 1, a side face) is level with the bag's top along the bag and beyond its end; the
+    # pixels are 2 mm apart in the table plane. Without the points, the label runs along the
+    # whole face; with them, no farther than offset_tol beyond the bag's end.
+    regions = np.full((2, 40), -1, np.int32)
+    regions[0, :10] = 0
+    side = np.zeros((2, 40), bool)
+    side[1, :] = True
+    depth = np.full((2, 40), 0.90, np.float32)
+    xyz = np.zeros((2, 40, 3))
+    xyz[:, :, 0] = 0.002 * np.arange(40)
+    xyz[1, :, 1] = 0.002
+    xyz[:, :, 2] = 0.04
+    assert (grow_side_faces(regions, side, depth, 0.025, 40)[1] == 0).all()
+    out = grow_side_faces(regions, side, depth, 0.025, 40, xyz=xyz, min_slope=1.5, offset_tol=0.004)
+    np.testing.assert_array_equal(out[1], [0] * 11 + [-1] * 29)  # col 11: 4.5 mm from col 9
+    # A face that drops away below the bag's end (a vertical face: the same x, lower and
+    # lower) hangs from it and joins it all the way down.
+    regions = np.full((1, 20), -1, np.int32)
+    regions[0, :3] = 0
+    side = np.zeros((1, 20), bool)
+    side[0, 3:] = True
+    depth = np.r_[np.full(3, 0.86), np.linspace(0.862, 0.9, 17)][None].astype(np.float32)
+    xyz = np.zeros((1, 20, 3))
+    xyz[0, :3, 0] = [0.0, 0.002, 0.004]
+    xyz[0, 3:, 0] = 0.005
+    xyz[0, :, 2] = 0.94 - depth[0] + 0.0
+    out = grow_side_faces(regions, side, depth, 0.025, 20, xyz=xyz, min_slope=1.5, offset_tol=0.004)
+    assert (out[0] == 0).all()
+
+
 def test_a_visible_side_face_belongs_to_the_upper_bag():
     """An upper red box whose right side face, seen obliquely, ramps down 4 cm over 10 px onto a
     lower blue box, rendered black (unlit): the face joins the red region."""
