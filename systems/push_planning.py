@@ -8,9 +8,10 @@ the push's distance plus the standoff (so that the region moves by the distance)
 - Candidates (push_candidates): for every region not to be left alone, directions away from
   each neighbour and along the region's principal axes both ways (out of a tight row, or along
   it), from behind the region on the line through its centroid; and end pushes, from the middle
-  of each end of its long axis along that axis turned by skew_deg either way (a bag flush
-  along a wall slides off it diagonally; the push turns it too, which the prediction, a
-  translation, leaves out); each at the configured distances; kept only where the closed
+  of each end of its long axis (or off it, towards where the push turns, where the gripper
+  does not fit there) along that axis turned by skew_deg either way (a bag flush along a wall
+  slides off it diagonally; the push turns it too, which the prediction, a translation,
+  leaves out); each at the configured distances; kept only where the closed
   gripper fits at the start point (nothing seen under its footprint reaches the push height),
   where the gripper's path and the region's centroid stay in the pile area, and where the push
   does not repeat one made since the last successful pick (Exclusions.near_pushed: the same
@@ -137,14 +138,16 @@ def push_height(scene: Scene, i: int) -> float:
     return 0.5 * (scene.top_height(i) + bottom)
 
 
-def rear_contact(scene: Scene, i: int, a: np.ndarray) -> np.ndarray:
+def rear_contact(scene: Scene, i: int, a: np.ndarray, offset: float = 0.0) -> np.ndarray:
     """Where a push along `a` meets region i: its rearmost pixel's edge within the pads'
-    width of the line through its centroid along a, on that line; (2,) in W's xy."""
+    width of the line along a through its centroid (moved `offset` m across a, to the left of
+    it), on that line; (2,) in W's xy."""
     g = scene.bank.grid
     ii, jj = np.nonzero(scene.occ[i])
     xy = g.to_world_xy(ii, jj)
-    c = xy.mean(axis=0)
-    along, across = (xy - c) @ a, (xy - c) @ np.array([-a[1], a[0]])
+    n = np.array([-a[1], a[0]])
+    c = xy.mean(axis=0) + offset * n
+    along, across = (xy - c) @ a, (xy - c) @ n
     band = np.abs(across) <= scene.bank.gripper.pad_width / 2
     back = float(along[band].min() if band.any() else along.min()) - g.resolution / 2
     return c + back * a
@@ -163,10 +166,13 @@ def start_point(
     return np.array([xy0[0], xy0[1], push_height(scene, i)])
 
 
-def end_pushes(scene: Scene, i: int, cfg: PushConfig) -> list:
+def end_pushes(scene: Scene, i: int, cfg: PushConfig, tops: np.ndarray) -> list:
     """(direction, start point, standoff) of region i's end pushes (PushConfig.skew_deg): at
     the middle of each end of its long axis a, along a turned by +-skew_deg; the standoff
-    grows by what the turned fingers' corner reaches ahead of their middle."""
+    grows by what the turned fingers' corner reaches ahead of their middle. Where the closed
+    gripper does not fit there (`tops`, gripper_fits: the fingers behind an end flush along a
+    wall, the push turned off it, would stand on the wall), the contact moves along the end
+    towards the side the push turns to, by a quarter and then half a pad's width."""
     ii, jj = np.nonzero(scene.occ[i])
     if cfg.skew_deg <= 0 or len(ii) < 3:
         return []
@@ -174,12 +180,17 @@ def end_pushes(scene: Scene, i: int, cfg: PushConfig) -> list:
     t = math.radians(cfg.skew_deg)
     s, c = math.sin(t), math.cos(t)
     gap = cfg.standoff + 0.5 * (scene.bank.gripper.pad_width + 2 * cfg.clearance) * math.tan(t)
+    shifts = (0.0, 0.25 * scene.bank.gripper.pad_width, 0.5 * scene.bank.gripper.pad_width)
     out = []
     for ax in (a, -a):
-        e = rear_contact(scene, i, ax)
         for sign in (1.0, -1.0):
             d = np.array([c * ax[0] - sign * s * ax[1], sign * s * ax[0] + c * ax[1]])
-            out.append((d, start_point(scene, i, d, cfg, contact=e, standoff=gap), gap))
+            for shift in shifts:
+                e = rear_contact(scene, i, ax, offset=sign * shift)
+                p = start_point(scene, i, d, cfg, contact=e, standoff=gap)
+                if gripper_fits(scene, tops, p, d, cfg):
+                    out.append((d, p, gap))
+                    break
     return out
 
 
@@ -233,7 +244,7 @@ def push_candidates(scene: Scene, cfg: PushConfig, regions=None) -> list:
             (d, start_point(scene, i, d, cfg), cfg.standoff)
             for d in push_directions(scene, i, cfg.merge_angle_deg)
         ]
-        for d, p, gap in pushes + end_pushes(scene, i, cfg):
+        for d, p, gap in pushes + end_pushes(scene, i, cfg, tops):
             angle = math.atan2(d[1], d[0])
             if ex.near_push(p[0], p[1], angle):
                 continue

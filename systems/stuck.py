@@ -8,9 +8,9 @@ touch another bag), so that a planner gives up only when no bag can be moved:
        pushed region and its neighbours;
     3. the least obstructed grasp (Scene.least_obstructed: bean bags give way, so the fingers
        may still get in between tight neighbours);
-    4. any push, not predicted blocked, of a region with neighbours (the best of those when the
-       best of all moves a lone region), which it moves away from them (the pile changes, the
-       next image is new; a lone region gains nothing);
+    4. any push, not predicted blocked, of a region with neighbours, bags or a wall (the best
+       of those when the best of all moves a lone region), which it moves away from them (the
+       pile changes, the next image is new; a lone region gains nothing);
     5. nothing: the decision has neither a grasp nor a push, and the planner gives up (with
        GIVE_UP, or saying what holds the target: it lies beyond the arm's reach, or against
        a wall, see give_up_reason).
@@ -92,11 +92,11 @@ def when_stuck(
             **kw,
         )
     moved = None if push is None or not push.ok else push.region_index
-    if moved is not None and not neighbours(scene, moved):
-        crowded = {k for k in range(len(scene)) if neighbours(scene, k)}
+    if moved is not None and not hemmed_in(scene, moved):
+        crowded = {k for k in range(len(scene)) if hemmed_in(scene, k)}
         push = plan_push(scene, config.push, regions=crowded) if crowded else push
         moved = None if push is None or not push.ok else push.region_index
-    if push is not None and moved is not None and neighbours(scene, moved):
+    if push is not None and moved is not None and hemmed_in(scene, moved):
         return push_decision(
             planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
         )
@@ -133,6 +133,12 @@ def give_up_reason(scene: Scene, target: int | None) -> str:
             "between the two, and no push takes the target off it"
         )
     return GIVE_UP
+
+
+def hemmed_in(scene: Scene, i: int) -> bool:
+    """Whether region i has a neighbour to be pushed away from: a region, or the unexplained
+    obstacle (a wall) it lies against."""
+    return bool(neighbours(scene, i)) or touches_unknown(scene, i)
 
 
 def touches_unknown(scene: Scene, i: int) -> bool:

@@ -169,18 +169,26 @@ def test_a_give_up_says_why_the_push_planner_found_no_push(bank):
 
 
 @pytest.mark.parametrize("plan", [nbo_plan, baseline_plan], ids=["nbo", "baseline"])
-def test_a_target_flush_against_a_wall_is_said_to_be_so(bank, plan):
+def test_a_target_flush_against_a_wall_is_pushed_off_it_or_said_to_be_held(bank, plan):
     # T alone, its long side against a wall 8 cm high that no region explains: a finger on
     # the wall's side would stand on the wall, the jaws do not open along T, the closed
-    # gripper does not fit between the two; a push along the wall frees nothing.
+    # gripper does not fit between the two. T is pushed off the wall (from an end, turned
+    # away from it).
     bags = [
         {"name": "T", "size": [0.08, 0.14, 0.035], "xyz": [0.64, 0.0, 0.018], "rpy_deg": [0, 0, 0]}
     ]
     seg = seen(bags, "T")
-    seg.unexplained = upper_face([0.02, 0.30, 0.08], [0.69, 0.0, 0.04], [0, 0, 0])
+    wall = upper_face([0.02, 0.30, 0.08], [0.69, 0.0, 0.04], [0, 0, 0])
+    seg.unexplained = wall
+    d = plan(Scene.from_segmentation(seg, bank), seg.target_index, config=PlannerConfig())
+    assert d.acts and d.push is not None and d.push.ok, d.reason
+    assert d.push.region_index == seg.target_index and d.push.direction[0] < -0.2, d.reason
+    # In a pocket (walls along it and at both ends) nothing moves it, and the reason says so.
+    ends = [upper_face([0.12, 0.02, 0.08], [0.64, y, 0.04], [0, 0, 0]) for y in (-0.081, 0.081)]
+    seg.unexplained = np.vstack([wall, *ends])
     d = plan(Scene.from_segmentation(seg, bank), seg.target_index, config=PlannerConfig())
     assert not d.acts and GIVE_UP not in d.reason
     assert "against an obstacle that is no bag (a wall)" in d.reason, d.reason
-    # Without the wall the same bag is simply picked.
+    # Without the walls the same bag is simply picked.
     seg.unexplained = np.zeros((0, 3))
     assert plan(Scene.from_segmentation(seg, bank), seg.target_index, config=PlannerConfig()).ok
