@@ -218,9 +218,16 @@ def refine_by_depth(
     )
     # First down from the owners' top edges only, then, for what is left, also up from a
     # region of the pixel's own color (a bag's cell tilted steeply up).
-    hang = dict(xyz=xyz, min_slope=cfg.side_min_slope, offset_tol=cfg.side_offset_tol)
+    slope, tol = cfg.side_min_slope, cfg.side_offset_tol
     region_image = grow_side_faces(
-        region_image, side, depth, cfg.side_max_step, cfg.side_max_px, **hang
+        region_image,
+        side,
+        depth,
+        cfg.side_max_step,
+        cfg.side_max_px,
+        xyz=xyz,
+        min_slope=slope,
+        offset_tol=tol,
     )
     region_image = grow_side_faces(
         region_image,
@@ -230,7 +237,9 @@ def refine_by_depth(
         cfg.tilted_max_px,
         color_label,
         region_color,
-        **hang,
+        xyz=xyz,
+        min_slope=slope,
+        offset_tol=tol,
     )
     return region_image, region_color
 
