@@ -11,6 +11,7 @@ stop above k.
 Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 """
 
+import copy
 import dataclasses
 
 import cv2
@@ -65,8 +66,10 @@ class Scene:
         self.view = view
         # Regions cut by the image border (Region.cut_by_image_border): what lies beyond is
         # not seen, so no grasp on them can be checked; bags other than the target there are
-        # left alone.
+        # left alone, unless nothing else can be moved (taking_cut).
         self.cut = list(cut) if cut is not None else [False] * len(occ)
+        # Whether cut bags are taken all the same (taking_cut: when nothing else moves).
+        self.take_cut = False
         self.exclusions = exclusions or Exclusions()
         # The target's region (it may be picked wherever it lies, e.g. near its place after a
         # bad drop); other regions only in the pile area.
@@ -136,6 +139,14 @@ class Scene:
     def __len__(self) -> int:
         return len(self.occ)
 
+    def taking_cut(self) -> "Scene":
+        """This scene with the bags cut by the image border no longer left alone (their grasps
+        are checked on the part in view), for when nothing else can be moved; its own caches."""
+        out = copy.copy(self)
+        out.take_cut = True
+        out._edge, out._grasp_memo = {}, {}
+        return out
+
     @classmethod
     def from_segmentation(
         cls, seg: Segmentation, bank: GraspFilterBank, exclusions: Exclusions | None = None
@@ -169,7 +180,7 @@ class Scene:
             return True
         if i == self.target or not self.occ[i].any():
             return False
-        if self.cut[i]:
+        if self.cut[i] and not self.take_cut:
             return True
         ii, jj = np.nonzero(self.occ[i])
         x, y = self.bank.grid.to_world_xy(ii.mean(), jj.mean())

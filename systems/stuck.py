@@ -11,7 +11,9 @@ touch another bag), so that a planner gives up only when no bag can be moved:
     4. any push, not predicted blocked, of a region with neighbours, bags or a wall (the best
        of those when the best of all moves a lone region), which it moves away from them (the
        pile changes, the next image is new; a lone region gains nothing);
-    5. nothing: the decision has neither a grasp nor a push, and the planner gives up (with
+    5. the bags cut by the image border, left alone until now (their shape beyond it is not
+       seen): a valid grasp of the part in view, else steps 1-4 on them (take_cut);
+    6. nothing: the decision has neither a grasp nor a push, and the planner gives up (with
        GIVE_UP, or saying what holds the target: it lies beyond the arm's reach, or against
        a wall, see give_up_reason).
 
@@ -100,6 +102,11 @@ def when_stuck(
         return push_decision(
             planner, push, f"{why}: push, no graspable region predicted ({push.reason})", **kw
         )
+    cut = [k for k in range(len(scene)) if scene.cut[k] and k != target and scene.occ[k].any()]
+    if cut and not scene.take_cut:
+        d = take_cut(planner, scene, target, why, cut, config, **kw)
+        if d is not None:
+            return d
     if push is not None and push.ok:  # the push moves a lone region: no push is made
         push = PushDecision(
             policy=push.policy,
@@ -113,6 +120,28 @@ def when_stuck(
         push=push,  # not ok: it says why there is no push
         **kw,
     )
+
+
+def take_cut(
+    planner: str, scene: Scene, target: int | None, why: str, cut: list, config, **kw
+) -> PlanDecision | None:
+    """The decision on the bags cut by the image border (`cut`), when nothing else can be
+    moved: a valid grasp of the part in view, else when_stuck's steps on them; None when
+    that moves nothing either."""
+    alt = scene.taking_cut()
+    i, g = first_with(cut, alt.graspable)
+    if i is not None:
+        return region_decision(
+            planner,
+            alt,
+            i,
+            g,
+            f"{why}: region {i}, cut by the image's edge, has a valid grasp in view",
+            target,
+            **kw,
+        )
+    d = when_stuck(planner, alt, target, f"{why}; bags cut by the image's edge", cut, config, **kw)
+    return d if d.acts else None
 
 
 def give_up_reason(scene: Scene, target: int | None) -> str:

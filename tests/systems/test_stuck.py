@@ -192,3 +192,29 @@ def test_a_target_flush_against_a_wall_is_pushed_off_it_or_said_to_be_held(bank,
     # Without the walls the same bag is simply picked.
     seg.unexplained = np.zeros((0, 3))
     assert plan(Scene.from_segmentation(seg, bank), seg.target_index, config=PlannerConfig()).ok
+
+
+@pytest.mark.parametrize("plan", [nbo_plan, baseline_plan], ids=["nbo", "baseline"])
+def test_a_bag_cut_by_the_image_edge_is_taken_when_nothing_else_moves(bank, plan):
+    # The target is not seen, and the one bag in view is cut by the image's edge: bags there
+    # are left alone while another can be moved, but giving up would end the episode.
+    bags = [
+        {"name": "A", "size": [0.14, 0.08, 0.035], "xyz": [0.60, 0.0, 0.018], "rpy_deg": [0, 0, 0]},
+        {"name": "B", "size": [0.14, 0.08, 0.035], "xyz": [0.60, 0.2, 0.018], "rpy_deg": [0, 0, 0]},
+    ]
+    seg = seen(bags, "A")
+    seg.target_index = None
+
+    def scene_of(seg):
+        scene = Scene.from_segmentation(seg, bank)
+        scene.cut[0] = True  # A reaches the image's edge (Region.cut_by_image_border)
+        return scene
+
+    d = plan(scene_of(seg), None, config=PlannerConfig())
+    assert d.ok and d.region_index == 1, d.reason  # B, which is not cut, first
+    seg.regions = seg.regions[:1]
+    seg.on_top = {0: []}
+    scene = scene_of(seg)
+    assert scene.leave_alone(0) and not scene.taking_cut().leave_alone(0)
+    d = plan(scene, None, config=PlannerConfig())
+    assert d.ok and d.region_index == 0 and "cut by the image's edge" in d.reason, d.reason
