@@ -479,7 +479,8 @@ def derived_config(seg, planner) -> dict:
     """episode.json's "derived_config": what the systems ran with beyond `config`, the values
     the episode derives from the pile. seg: the diagrams.perception_config.SegmenterSetup
     (its config: the palette and the largest bag; the target's color); planner: the
-    PlannerConfig (Scenario.planner_config: how deep the pads may reach)."""
+    PlannerConfig (Scenario.planner_config: how deep the pads may reach, the seed of what it
+    draws at random)."""
     cfg = seg.config
     return {
         "perception": {
@@ -488,7 +489,10 @@ def derived_config(seg, planner) -> dict:
             "bag_max_size": [round(float(v), 4) for v in cfg.bag_max_size],
             "bag_max_thickness": round(float(cfg.bag_max_thickness), 4),
         },
-        "planner": {"grasp": {"max_pad_depth": round(float(planner.grasp.max_pad_depth), 4)}},
+        "planner": {
+            "grasp": {"max_pad_depth": round(float(planner.grasp.max_pad_depth), 4)},
+            "seed": planner.seed,
+        },
     }
 
 

@@ -255,8 +255,11 @@ class Scenario:
 
     def planner_config(self) -> PlannerConfig:
         """planner.config as the episode's planners take it: the pads' reach
-        (grasp.max_pad_depth) at most the thickest bag the pile may hold."""
+        (grasp.max_pad_depth) at most the thickest bag the pile may hold, and the seed the
+        scenario's (its trial's) when the config names none."""
         cfg = copy.deepcopy(self.planner.config)
+        if cfg.seed is None:
+            cfg.seed = int(self.seed)
         thickest = self.largest_bag()[2]
         if cfg.grasp.max_pad_depth > 0 and thickest > 0:
             cfg.grasp.max_pad_depth = min(cfg.grasp.max_pad_depth, thickest)

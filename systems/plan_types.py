@@ -40,6 +40,10 @@ class PlannerConfig:
     unseen_target_order: str = "height"
     # Pushes, when no region has a valid grasp (systems/push_planning.py).
     push: PushConfig = field(default_factory=PushConfig)
+    # Seed of what a planner draws at random (the random planner), an integer >= 0. None: the
+    # scenario's seed, which trial k of a sweep offsets by k (Scenario.planner_config), so that
+    # each episode draws its own and the same episode draws the same again.
+    seed: int | None = None
 
 
 BBOX_COSTS = ("area", "removals")

@@ -45,6 +45,9 @@ def check_planner_config(config: PlannerConfig, gripper: GripperGeometry) -> Non
     checks.choice(config, "unseen_target_order", tuple(UNSEEN_TARGET_ORDERS))
     for name in ("max_tree_nodes", "max_oracle_states"):
         checks.require(getattr(config, name) >= 1, name, getattr(config, name), "an integer >= 1")
+    seed = config.seed
+    ok = seed is None or (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0)
+    checks.require(ok, "seed", seed, "an integer >= 0, or null (the scenario's seed)")
     try:
         check_grasp_config(config.grasp, gripper)
     except ConfigError as e:

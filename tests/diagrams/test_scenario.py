@@ -461,6 +461,16 @@ def test_the_planners_pads_reach_at_most_the_thickest_bag_of_the_pile():
     assert s.planner_config().grasp.max_pad_depth == 0.0
 
 
+def test_the_planners_seed_is_the_trials_unless_the_config_names_one():
+    s = load_scenario_text(GOOD, "good.yaml", ["seed=7"])
+    assert s.planner.config.seed is None and s.planner_config().seed == 7
+    assert perturbed(s, 3).planner_config().seed == 10  # each trial draws its own
+    s = load_scenario_text(GOOD, "good.yaml", ["seed=7", "planner.config.seed=5"])
+    assert perturbed(s, 3).planner_config().seed == 5
+    for bad in ("-1", "1.5", "true"):
+        assert "'planner.config.seed'" in _rejects(GOOD, [f"planner.config.seed={bad}"])
+
+
 def test_a_key_given_twice_is_one_line():
     # PyYAML keeps the last of two keys: a second target further down would silently win.
     message = _rejects(GOOD + "target: blue\n")
