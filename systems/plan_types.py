@@ -174,7 +174,8 @@ class PlanDecision:
     """One planning step's answer: a planner's "decision" output, which the supervisor reads: a
     pick (a grasp), a push (no grasp, a push), or neither: the planner gives up."""
 
-    # "nbo", "nbo-task", "baseline", "oracle" or "scripted".
+    # "nbo", "nbo-task", "baseline", "oracle", "scripted", "random", or a plug-in's label
+    # (systems/user_planner.py).
     planner: str = ""
     # Index of the region to pick in the Segmentation it was planned on (None: unmatched/none).
     region_index: int | None = None
