@@ -6,7 +6,8 @@ Wiring (every port by name; [truth] marks what only the simulator knows):
     station.camera.color_image / depth_image / X_WC -> segmenter.* -> segmentation
     segmenter.segmentation -> target_estimator.segmentation -> target_estimate (a bag: the
             template's registration; an object: its mesh's pose, which also reads the depth)
-    segmentation, target_estimate -> planner (nbo, baseline)
+    segmentation, target_estimate -> planner (nbo, baseline, random, a plug-in: by name,
+            diagrams/plugins.py)
     nbo-task: segmentation, target_estimate, depth, X_WC -> task_grasp_candidates ->
             point_cloud, object_pose, candidate_grasps -> task_grasp_metric (+ "task") -> scores ->
             planner (with the candidates and X_WC)
@@ -38,7 +39,7 @@ from dataclasses import dataclass
 
 from pydrake.all import DiagramBuilder, PortSwitch
 
-from pile_retrieval.diagrams import recording, replay
+from pile_retrieval.diagrams import plugins, recording, replay
 from pile_retrieval.diagrams.perception_config import segmenter_setup
 from pile_retrieval.diagrams.scenario import Scenario, ScenarioError
 from pile_retrieval.diagrams.station import MakeStation
@@ -47,7 +48,6 @@ from pile_retrieval.systems.arm_switch import PushSelector
 from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
 from pile_retrieval.systems.pick_and_place import PickAndPlace
 from pile_retrieval.systems.pick_motion import iiwa_gripper_kinematics
-from pile_retrieval.systems.planner import BaselinePlanner, NextBestOption
 from pile_retrieval.systems.push_action import PushAction
 from pile_retrieval.systems.registration import TargetShapeEstimator
 from pile_retrieval.systems.supervisor import Supervisor
@@ -166,7 +166,9 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
 
 
 def _add_planner(builder, station, scenario: Scenario, config, monitor, perception, kinematics):
-    """The planner PlannerSpec.name names, built with `config`, with its inputs connected."""
+    """The planner PlannerSpec.name names, built with `config`, with its inputs connected:
+    nbo-task, oracle and scripted wired by hand, any other (nbo, baseline, random, a user's
+    planner) loaded by name (diagrams/plugins.py) and wired as NBO is."""
     spec, gripper = scenario.planner, scenario.station.gripper
     if spec.name == "nbo-task":
         return _add_task_planner(builder, station, scenario, config, perception, kinematics)
@@ -174,8 +176,8 @@ def _add_planner(builder, station, scenario: Scenario, config, monitor, percepti
         planner = ScriptedPlanner(scenario.target, spec.remove, gripper, config.grasp)
     elif spec.name == "oracle":
         planner = OraclePlanner(scenario.target, config, gripper, walls=scenario.walls)
-    else:
-        planner = {"nbo": NextBestOption, "baseline": BaselinePlanner}[spec.name](config, gripper)
+    else:  # a plug-in: the built-in nbo, baseline and random, or one of the scenario's own
+        planner = plugins.load_plugin("planner", spec.name)(config, gripper)
     builder.AddSystem(planner)
     if spec.name in ("scripted", "oracle"):
         for port in ("bags", "on_top"):

@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 from pydrake.systems.sensors import CameraInfo
 
+from pile_retrieval.diagrams.plugins import absolute_name
 from pile_retrieval.diagrams.station import StationConfig
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
@@ -143,8 +144,11 @@ class WallSpec:
 @dataclass
 class PlannerSpec:
     # Which planner chooses what to pick: "nbo" (Next Best Option, paper 000 Alg. 1),
-    # "baseline" (Alg. 6), "oracle" (fewest removals, from the simulator's truth) or "scripted"
-    # (removes `remove` in order, then takes the target; from the simulator's truth).
+    # "baseline" (Alg. 6), "random" (a free graspable region drawn at random), "oracle"
+    # (fewest removals, from the simulator's truth), "scripted" (removes `remove` in order,
+    # then takes the target; from the simulator's truth), or a plug-in (diagrams/plugins.py):
+    # "package.module:Class", "path/to/file.py:Class" (relative to the scenario file) or an
+    # entry point of the group pile_retrieval.planners.
     name: str = "nbo"
     # Parameters of the perception planners and the oracle (grasp filters, caps, *BBox cost).
     config: PlannerConfig = field(default_factory=PlannerConfig)
@@ -428,7 +432,7 @@ def resolve_object_paths(raw: dict, filename: str) -> dict:
     objects = raw.get("objects") if isinstance(raw, dict) else None
     if not isinstance(objects, list):
         return raw
-    base = Path(filename).resolve().parent if Path(filename).is_file() else Path.cwd()
+    base = scenario_folder(filename)
     out = dict(raw)
     out["objects"] = []
     for o in objects:
@@ -439,6 +443,25 @@ def resolve_object_paths(raw: dict, filename: str) -> dict:
                     o[key] = str((base / o[key]).resolve())
         out["objects"].append(o)
     return out
+
+
+def resolve_plugin_names(raw: dict, filename: str) -> dict:
+    """The raw mapping with planner.name, when it names a class in a file
+    ("path/to/file.py:Class", diagrams/plugins.py), made absolute relative to the scenario
+    file's folder (the working directory for a scenario given as text), so that the resolved
+    scenario an episode writes out names the same file wherever it is read."""
+    planner = raw.get("planner") if isinstance(raw, dict) else None
+    if not isinstance(planner, dict) or not isinstance(planner.get("name"), str):
+        return raw
+    out = dict(raw)
+    out["planner"] = dict(planner, name=absolute_name(planner["name"], scenario_folder(filename)))
+    return out
+
+
+def scenario_folder(filename: str) -> Path:
+    """The folder that a scenario's relative paths are relative to: its file's, or the working
+    directory for a scenario given as text."""
+    return Path(filename).resolve().parent if Path(filename).is_file() else Path.cwd()
 
 
 def scenario_to_dict(s: Scenario) -> dict:

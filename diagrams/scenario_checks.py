@@ -4,9 +4,10 @@
 cannot use: bags and objects outside the pile area or spawning inside each other or the
 table, walls that break diagrams/wall_checks.py, a camera that does not see the pile, a place
 or drop out of the arm's reach, a target the gripper cannot take or the robot cannot tell by
-its color, planner fields that do not fit the planner, and each system config's own check
-(systems/checks.py) with its path in the Scenario. It returns the warnings (one line each) of
-what the run can live with.
+its color, a planner name that names no built-in planner nor a plug-in that loads
+(diagrams/plugins.py), planner fields that do not fit the planner, and each system config's
+own check (systems/checks.py) with its path in the Scenario. It returns the warnings (one line
+each) of what the run can live with.
 
 Frames: W is the world, origin at the iiwa base, x forward, z up, the table top is z = 0.
 """
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pile_retrieval.diagrams import plugins
 from pile_retrieval.diagrams import scenario_geometry as geom
 from pile_retrieval.diagrams.scenario import (
     BagSpec,
@@ -60,10 +62,6 @@ REACH_MAX = 0.80
 REACH_MIN_XY = 0.25
 REACH_Z = (0.0, 0.40)
 BAG_MODELS = ("lumped", "fem")
-# Planner names (PlannerSpec.name). The perception planners read only the camera ("nbo-task":
-# NBO with the task-oriented grasp metric, for an object target with a task); "oracle" and
-# "scripted" read the simulator's truth (truth/).
-PLANNER_NAMES = ("nbo", "nbo-task", "baseline", "oracle", "scripted")
 # Largest in-plane rest bend per hinge of a lumped bag: its in-plane hinge travel.
 MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
 # The camera must see at least this fraction of the pile area (a grid over it at z = 0, in its
@@ -319,11 +317,11 @@ def _check_target_and_task(s: Scenario) -> None:
 
 def _check_planner(s: Scenario) -> None:
     names = s.item_names
-    if s.planner.name not in PLANNER_NAMES:
-        raise ScenarioError(
-            f"field 'planner.name' is {s.planner.name!r}; allowed values: "
-            f"{', '.join(PLANNER_NAMES)}"
-        )
+    if s.planner.name not in plugins.KINDS["planner"].wired:
+        try:
+            plugins.load_plugin("planner", s.planner.name)
+        except ConfigError as e:
+            raise ScenarioError(str(e)) from None
     for i, n in enumerate(s.planner.remove):
         where = f"planner.remove[{i}]"
         if n not in names:

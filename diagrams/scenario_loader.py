@@ -16,6 +16,7 @@ from pile_retrieval.diagrams.scenario import (
     check_raw,
     promote_ints,
     resolve_object_paths,
+    resolve_plugin_names,
 )
 from pile_retrieval.diagrams.scenario_checks import validate_scenario
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml
@@ -30,7 +31,7 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
         raw = {}
     try:
         check_raw(raw, Scenario, "")
-        raw = resolve_object_paths(raw, filename)
+        raw = resolve_plugin_names(resolve_object_paths(raw, filename), filename)
         data = yaml.safe_dump(promote_ints(raw, Scenario), sort_keys=False)
         scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
         for message in validate_scenario(scenario):
