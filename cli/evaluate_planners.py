@@ -25,7 +25,9 @@ def parse_args(argv=None):
     ap.add_argument(
         "--planners",
         default="nbo,baseline,oracle",
-        help=f"comma-separated, from {', '.join(PLANNERS)} (default nbo,baseline,oracle)",
+        help=f"comma-separated, from {', '.join(PLANNERS)}, or a plug-in: package.module:Class, "
+        "path/to/file.py:Class (relative to the working directory) or an entry point of "
+        "pile_retrieval.planners (default nbo,baseline,oracle)",
     )
     ap.add_argument(
         "--trials",
@@ -65,18 +67,26 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    from pile_retrieval.diagrams import plugins
     from pile_retrieval.diagrams.scenario import ScenarioError
     from pile_retrieval.diagrams.scenario_loader import load_scenario
     from pile_retrieval.evaluation import planners as ev
+    from pile_retrieval.systems.checks import ConfigError
 
-    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    # A file's path made absolute here, where it was typed: the name is the one each episode's
+    # scenario and result carry, whatever folder the scenario is in.
+    planners = [
+        plugins.absolute_name(p.strip(), Path.cwd()) for p in args.planners.split(",") if p.strip()
+    ]
     try:
-        bad = [p for p in planners if p not in ev.PLANNERS]
-        if bad or not planners:
-            raise ScenarioError(
-                f"--planners: unknown {', '.join(bad) or '(none given)'}; "
-                f"allowed: {', '.join(ev.PLANNERS)}"
-            )
+        if not planners:
+            raise ScenarioError(f"--planners: none given; allowed: {', '.join(ev.PLANNERS)}")
+        for p in planners:
+            if p not in plugins.KINDS["planner"].wired:
+                try:
+                    plugins.load_plugin("planner", p)
+                except ConfigError as e:
+                    raise ScenarioError(f"--planners: {e}") from None
         try:
             trials = ev.parse_trials(args.trials)
         except ValueError as e:

@@ -14,6 +14,7 @@ and exit status 2; an episode that fails to retrieve the target exits 1.
 
 import json
 import sys
+from pathlib import Path
 
 from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error
 
@@ -28,10 +29,12 @@ def parse_args(argv=None):
     ap.add_argument(
         "--planner",
         default=None,
-        help="nbo (Next Best Option, paper 000 Alg. 1), baseline (Alg. 6), oracle "
-        "(fewest removals, from the simulator's truth) or scripted (removes "
-        "--remove in order, from the simulator's truth); default: the "
-        "scenario's planner.name",
+        help="nbo (Next Best Option, paper 000 Alg. 1), baseline (Alg. 6), random (a free "
+        "graspable region drawn at random), oracle (fewest removals, from the simulator's "
+        "truth), scripted (removes --remove in order, from the simulator's truth), or a "
+        "plug-in: package.module:Class, path/to/file.py:Class (relative to the working "
+        "directory) or an entry point of pile_retrieval.planners; default: the scenario's "
+        "planner.name",
     )
     ap.add_argument(
         "--remove",
@@ -73,9 +76,11 @@ def parse_args(argv=None):
 
 def overrides_of(args) -> list:
     """The command line's scenario overrides, as FIELD=VALUE strings."""
+    from pile_retrieval.diagrams.plugins import absolute_name
+
     out = list(args.set)
-    if args.planner is not None:
-        out.append(f"planner.name={args.planner}")
+    if args.planner is not None:  # a file relative to where it is typed, quoted for YAML
+        out.append(f"planner.name={json.dumps(absolute_name(args.planner, Path.cwd()))}")
     if args.remove is not None:
         names = [n.strip() for n in args.remove.split(",") if n.strip()]
         # Quoted: a bag named off or 007 stays a name, not YAML's false or 7.

@@ -20,15 +20,24 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-PLANNERS = ("nbo", "nbo-task", "baseline", "oracle", "scripted")
+from pile_retrieval.diagrams.plugins import file_part, short_name
+
+# The built-in planners; --planners takes a plug-in's name too (diagrams/plugins.py).
+PLANNERS = ("nbo", "nbo-task", "baseline", "random", "oracle", "scripted")
 # Column titles, in the paper's order first.
 TITLES = {
     "baseline": "Baseline",
     "nbo": "NBO",
     "nbo-task": "NBO-task",
     "oracle": "Oracle",
+    "random": "Random",
     "scripted": "Scripted",
 }
+
+
+def title(planner: str) -> str:
+    """A planner's column title: TITLES, else its name (a file's without its folder)."""
+    return TITLES.get(planner, short_name(planner))
 
 
 @dataclass(frozen=True)
@@ -41,7 +50,9 @@ class Job:
 
 
 def episode_dir(out_dir, scenario_name: str, planner: str, trial: int) -> Path:
-    return Path(out_dir) / "episodes" / f"{scenario_name}_{planner}_t{trial}"
+    """out_dir/episodes/<scenario>_<planner>_t<trial>, a plug-in's name made a safe part of a
+    file name (diagrams.plugins.file_part)."""
+    return Path(out_dir) / "episodes" / f"{scenario_name}_{file_part(planner)}_t{trial}"
 
 
 def run_one(job: Job, out_dir, record: bool = False, figures: bool = False) -> dict:
@@ -54,8 +65,8 @@ def run_one(job: Job, out_dir, record: bool = False, figures: bool = False) -> d
     t0 = time.time()
     name = Path(job.scenario_path).stem
     try:
-        base = load_scenario(
-            job.scenario_path, list(job.overrides) + [f"planner.name={job.planner}"]
+        base = load_scenario(  # the name quoted: a path may hold what YAML reads otherwise
+            job.scenario_path, list(job.overrides) + [f"planner.name={json.dumps(job.planner)}"]
         )
         name = base.name
         from pile_retrieval.diagrams.episode_run import run_episode
@@ -310,7 +321,9 @@ def aggregate(results: list) -> dict:
 
 
 def order(planners) -> list:
-    known = [p for p in ("baseline", "nbo", "nbo-task", "oracle", "scripted") if p in planners]
+    known = [
+        p for p in ("baseline", "nbo", "nbo-task", "oracle", "random", "scripted") if p in planners
+    ]
     return known + sorted(p for p in planners if p not in known)
 
 
@@ -330,7 +343,7 @@ def table_markdown(agg: dict, scenarios: list = None, planners: list = None) -> 
     scenarios = scenarios or sorted({k[0] for k in agg})
     planners = order(planners or {k[1] for k in agg})
     head = [
-        "| Scenario | " + " | ".join(TITLES.get(p, p) for p in planners) + " |",
+        "| Scenario | " + " | ".join(title(p) for p in planners) + " |",
         "|---|" + "---|" * len(planners),
     ]
     n_trials = max((a["n"] for a in agg.values()), default=0)
@@ -390,8 +403,7 @@ def table_markdown(agg: dict, scenarios: list = None, planners: list = None) -> 
             if p != "oracle" and reg:
                 lines += [
                     "",
-                    f"{TITLES.get(p, p)} mean regret over the scenarios: "
-                    f"{sum(reg) / len(reg):.2f} actions",
+                    f"{title(p)} mean regret over the scenarios: {sum(reg) / len(reg):.2f} actions",
                 ]
     return "\n".join(lines) + "\n"
 
@@ -418,7 +430,7 @@ def plot_actions(agg: dict, path, scenarios: list = None, planners: list = None)
             w,
             yerr=[v or 0.0 for v in e],
             capsize=3,
-            label=TITLES.get(p, p),
+            label=title(p),
         )
     ax.set_xticks(x)
     ax.set_xticklabels(scenarios, rotation=15)

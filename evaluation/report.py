@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from pile_retrieval.diagrams.plugins import short_name
+
 BOOTSTRAP = 10000
 
 
@@ -290,10 +292,10 @@ def push_rows(results: list) -> list:
 
 
 def planner_label(planner: str, results: list) -> str:
-    """The planner's name in the tables; ORACLE_BOUND for an oracle that made no push among
-    results that could push."""
+    """The planner's name in the tables (a plug-in's file without its folder); ORACLE_BOUND for
+    an oracle that made no push among results that could push."""
     if planner != "oracle" or not has_pushes(results):
-        return planner
+        return short_name(planner)
     made = sum(int(r.get("pushes") or 0) for r in results if r["planner"] == "oracle")
     return ORACLE_BOUND if made == 0 else planner
 
@@ -488,7 +490,7 @@ def plots(results: list, path) -> None:
 
     rows = planner_rows(results)
     fig, ax = plt.subplots(1, 4, figsize=(17, 3.8))
-    names = [r["planner"] for r in rows]
+    names = [short_name(r["planner"]) for r in rows]
     x = np.arange(len(rows))
     rate = np.array([r["rate"] for r in rows])
     lo = rate - np.array([r["wilson"][0] for r in rows])
