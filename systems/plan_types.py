@@ -40,6 +40,10 @@ class PlannerConfig:
     unseen_target_order: str = "height"
     # Pushes, when no region has a valid grasp (systems/push_planning.py).
     push: PushConfig = field(default_factory=PushConfig)
+    # Seed of what a planner draws at random (the random planner), an integer >= 0. None: the
+    # scenario's seed, which trial k of a sweep offsets by k (Scenario.planner_config), so that
+    # each episode draws its own and the same episode draws the same again.
+    seed: int | None = None
 
 
 BBOX_COSTS = ("area", "removals")
@@ -170,7 +174,8 @@ class PlanDecision:
     """One planning step's answer: a planner's "decision" output, which the supervisor reads: a
     pick (a grasp), a push (no grasp, a push), or neither: the planner gives up."""
 
-    # "nbo", "nbo-task", "baseline", "oracle" or "scripted".
+    # "nbo", "nbo-task", "baseline", "oracle", "scripted", "random", or a plug-in's label
+    # (systems/user_planner.py).
     planner: str = ""
     # Index of the region to pick in the Segmentation it was planned on (None: unmatched/none).
     region_index: int | None = None
