@@ -145,6 +145,7 @@ class Scene:
         out = copy.copy(self)
         out.take_cut = True
         out._edge, out._grasp_memo = {}, {}
+        out.centres, out.footprints = dict(self.centres), dict(self.footprints)
         return out
 
     @classmethod

@@ -104,7 +104,7 @@ def when_stuck(
         )
     cut = [k for k in range(len(scene)) if scene.cut[k] and k != target and scene.occ[k].any()]
     if cut and not scene.take_cut:
-        d = take_cut(planner, scene, target, why, cut, config, **kw)
+        d = take_cut(planner, scene, target, reason, cut, config, **kw)
         if d is not None:
             return d
     if push is not None and push.ok:  # the push moves a lone region: no push is made
@@ -123,11 +123,12 @@ def when_stuck(
 
 
 def take_cut(
-    planner: str, scene: Scene, target: int | None, why: str, cut: list, config, **kw
+    planner: str, scene: Scene, target: int | None, reason: str, cut: list, config, **kw
 ) -> PlanDecision | None:
     """The decision on the bags cut by the image border (`cut`), when nothing else can be
     moved: a valid grasp of the part in view, else when_stuck's steps on them; None when
-    that moves nothing either."""
+    that moves nothing either. `reason`: the caller's, as when_stuck takes it."""
+    why = f"{reason}; no region passes VALIDGRASPOBST"
     alt = scene.taking_cut()
     i, g = first_with(cut, alt.graspable)
     if i is not None:
@@ -140,7 +141,9 @@ def take_cut(
             target,
             **kw,
         )
-    d = when_stuck(planner, alt, target, f"{why}; bags cut by the image's edge", cut, config, **kw)
+    d = when_stuck(
+        planner, alt, target, f"{reason}; bags cut by the image's edge", cut, config, **kw
+    )
     return d if d.acts else None
 
 
