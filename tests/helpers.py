@@ -20,6 +20,18 @@ GRAY = (120, 120, 120)
 CAM_Z = 1.0
 
 
+def planner_decision(system, seg, te=None, exclusions=None):
+    """A planner system's "decision" for a Segmentation (and optionally a TargetEstimate and
+    Exclusions) fixed on its inputs."""
+    ctx = system.CreateDefaultContext()
+    system.GetInputPort("segmentation").FixValue(ctx, seg)
+    if te is not None:
+        system.GetInputPort("target_estimate").FixValue(ctx, te)
+    if exclusions is not None:
+        system.GetInputPort("exclusions").FixValue(ctx, exclusions)
+    return system.GetOutputPort("decision").Eval(ctx)
+
+
 def region(i: int, pts: np.ndarray, name: str | None = None, boundary=None) -> Region:
     """Region i made of the points pts (N, 3) in W, with no image mask, colour or pixels;
     boundary (M, 3) in W, none if not given."""

@@ -5,7 +5,7 @@ decides), the highest free region while the target is not seen."""
 
 import numpy as np
 import pytest
-from helpers import region
+from helpers import planner_decision, region
 
 from pile_retrieval.diagrams.plugins import load_plugin
 from pile_retrieval.models.robot import GRIPPER
@@ -56,12 +56,7 @@ def greedy(request):
     return cls(PlannerConfig(), GRIPPER, TableGrid())
 
 
-def decide(planner, seg, te=None):
-    ctx = planner.CreateDefaultContext()
-    planner.GetInputPort("segmentation").FixValue(ctx, seg)
-    if te is not None:
-        planner.GetInputPort("target_estimate").FixValue(ctx, te)
-    return planner.GetOutputPort("decision").Eval(ctx)
+decide = planner_decision
 
 
 def test_it_takes_the_free_graspable_region_nearest_the_target_estimate(greedy):

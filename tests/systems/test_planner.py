@@ -19,7 +19,7 @@ import json
 
 import numpy as np
 import pytest
-from helpers import region
+from helpers import planner_decision, region
 
 from pile_retrieval.diagrams.recording import decision_info
 from pile_retrieval.models.robot import GRIPPER
@@ -279,12 +279,7 @@ def test_a_bag_cut_by_the_image_border_is_left_alone_but_the_target_is_not(bank)
 # -- the LeafSystems ------------------------------------------------------------------------------
 
 
-def _eval(system, seg, te=None):
-    ctx = system.CreateDefaultContext()
-    system.GetInputPort("segmentation").FixValue(ctx, seg)
-    if te is not None:
-        system.GetInputPort("target_estimate").FixValue(ctx, te)
-    return system.GetOutputPort("decision").Eval(ctx)
+_eval = planner_decision
 
 
 def test_planner_systems_with_fixed_inputs():

@@ -8,7 +8,7 @@ import functools
 
 import numpy as np
 import pytest
-from helpers import region
+from helpers import planner_decision, region
 
 from pile_retrieval.models.robot import GRIPPER
 from pile_retrieval.systems.baseline import baseline_plan
@@ -64,11 +64,7 @@ def planner_of(seed: int) -> RandomPlanner:
 def decide(seg, seed, exclusions=None, config=None):
     """The decision of a random planner with `seed` (or `config`) on these inputs."""
     planner = planner_of(seed) if config is None else RandomPlanner(config, GRIPPER, GRID)
-    ctx = planner.CreateDefaultContext()
-    planner.GetInputPort("segmentation").FixValue(ctx, seg)
-    if exclusions is not None:
-        planner.GetInputPort("exclusions").FixValue(ctx, exclusions)
-    return planner.GetOutputPort("decision").Eval(ctx)
+    return planner_decision(planner, seg, exclusions=exclusions)
 
 
 @pytest.fixture(scope="module")
