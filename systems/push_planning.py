@@ -240,15 +240,14 @@ def push_candidates(scene: Scene, cfg: PushConfig, regions=None) -> list:
         if regions is not None and i not in regions:
             continue
         c = centroid_xy(scene, i)
-        pushes = [
-            (d, start_point(scene, i, d, cfg), cfg.standoff)
+        starts = [
+            (d, start_point(scene, i, d, cfg))
             for d in push_directions(scene, i, cfg.merge_angle_deg)
         ]
-        for d, p, gap in pushes + end_pushes(scene, i, cfg, tops):
+        pushes = [(d, p, cfg.standoff) for d, p in starts if gripper_fits(scene, tops, p, d, cfg)]
+        for d, p, gap in pushes + end_pushes(scene, i, cfg, tops):  # end pushes fit already
             angle = math.atan2(d[1], d[0])
             if ex.near_push(p[0], p[1], angle):
-                continue
-            if not gripper_fits(scene, tops, p, d, cfg):
                 continue
             for dist in cfg.distances:
                 cand = PushCandidate(i, p, d, float(dist), gap)
