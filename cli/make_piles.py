@@ -81,25 +81,22 @@ def main(argv=None) -> int:
             raise ValueError(f"--n must be >= 1 and --seed >= 0, got {args.n} and {args.seed}")
     except ValueError as e:
         return print_error(e)
-    import yaml
     from tqdm import tqdm
 
     from pile_retrieval.diagrams.scenario import Scenario
     from pile_retrieval.diagrams.scenario_checks import widest_graspable
     from pile_retrieval.diagrams.scenario_loader import scenario_from_raw
-    from pile_retrieval.evaluation import piles
+    from pile_retrieval.evaluation import pile_layouts, piles
 
     spec = piles.PileSpec(bags=bags, max_width=widest_graspable(Scenario()), **sizes)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for k in tqdm(range(args.n), desc="piles", unit="pile"):
-        raw, header = _pile(args, k, spec)
-        about = raw.pop("_about")
+        raw, header = pile_layouts.pile_file(args.seed, k, spec, args.layout)
         path = out / f"pile_{k:03d}.yaml"
-        path.write_text(
-            header + yaml.safe_dump(raw, sort_keys=False, default_flow_style=None, width=120)
-        )
+        path.write_text(pile_layouts.pile_text(raw, header))
+        about = raw.pop("_about")
         scenario = scenario_from_raw(raw, str(path))  # the file is a valid scenario
         if not args.no_measure:
             about["target_hidden"] = round(piles.hidden_fraction(scenario), 3)
@@ -122,25 +119,6 @@ def main(argv=None) -> int:
     for lo, hi, count in piles.histogram([r[key] for r in rows]):
         print(f"  [{lo:.2f}, {min(hi, 1.0):.2f}{']' if hi > 1 else ')'} {count:4d} {'#' * count}")
     return 0
-
-
-def _pile(args, k: int, spec) -> tuple:
-    """(raw scenario mapping with "_about", the file's header line) of pile k."""
-    from pile_retrieval.evaluation import pile_layouts, piles
-
-    if args.layout == "random":
-        raw = piles.make_pile(args.seed, k, spec)
-        about = raw["_about"]
-        return raw, (
-            f"# Random pile {k} of seed {args.seed} (scripts/make_piles.py): "
-            f"{about['bags']} bags, cover level {about['cover_level']}\n"
-        )
-    raw = pile_layouts.layout_pile(args.seed, k, spec, args.layout)
-    about = raw["_about"]
-    return raw, (
-        f"# Packed pile {k} of seed {args.seed} (scripts/make_piles.py --layout {args.layout}): "
-        f"{about['bags']} bags, {about['kind']}\n"
-    )
 
 
 if __name__ == "__main__":

@@ -414,3 +414,31 @@ def layout_pile(
         "target_index": target,
     }
     return raw
+
+
+def pile_file(seed: int, index: int, spec: PileSpec = PileSpec(), layout="random") -> tuple:
+    """(raw scenario mapping with "_about", the file's first line) of pile `index` of `seed`:
+    a random pile (evaluation/piles.make_pile) for layout "random", else layout_pile's."""
+    from pile_retrieval.evaluation import piles
+
+    if layout == "random":
+        raw = piles.make_pile(seed, index, spec)
+        about = raw["_about"]
+        return raw, (
+            f"# Random pile {index} of seed {seed} (scripts/make_piles.py): "
+            f"{about['bags']} bags, cover level {about['cover_level']}\n"
+        )
+    raw = layout_pile(seed, index, spec, layout)
+    about = raw["_about"]
+    return raw, (
+        f"# Packed pile {index} of seed {seed} (scripts/make_piles.py --layout {layout}): "
+        f"{about['bags']} bags, {about['kind']}\n"
+    )
+
+
+def pile_text(raw: dict, header: str) -> str:
+    """The YAML text of a pile file: its first line, then the raw mapping (without "_about")."""
+    import yaml
+
+    body = {k: v for k, v in raw.items() if k != "_about"}
+    return header + yaml.safe_dump(body, sort_keys=False, default_flow_style=None, width=120)
