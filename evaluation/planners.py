@@ -250,11 +250,12 @@ def sweep(
     on_result=None,
     executor: str = "pool",
     address=None,
+    extra: dict | None = None,
 ) -> list:
     """Runs the pending jobs (pending_jobs) in `workers` processes of a local pool (0: in this
     process) or as Ray tasks (executor "ray", optionally on the cluster at `address`),
-    appending each result to out_dir/results.jsonl as it finishes; calls on_result(result)
-    after each. Returns the jobs that were run."""
+    appending each result, with the fields of `extra` added, to out_dir/results.jsonl as it
+    finishes; calls on_result(result) after each. Returns the jobs that were run."""
     results_path = Path(out_dir) / "results.jsonl"
     compact_results(results_path)
     todo = pending_jobs(jobs, names, out_dir)
@@ -267,6 +268,7 @@ def sweep(
     else:
         results = _pool(todo, out_dir, workers, record, figures)
     for r in results:
+        r.update(extra or {})
         append_result(results_path, r)
         if on_result is not None:
             on_result(r)
