@@ -9,6 +9,8 @@ VERBS = {
     "run": "run_episode",
     "sweep": "evaluate_planners",
     "report": "report",
+    "bench": "bench",
+    "leaderboard": "leaderboard",
     "piles": "make_piles",
     "perception": "eval_perception",
     "registration": "eval_registration",

@@ -65,28 +65,35 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
+def planner_names(text: str) -> list:
+    """The planners of a --planners value, each loaded once to check it (a file's path made
+    absolute here, where it was typed: the name each episode's scenario and result carry,
+    whatever folder the scenario is in); raises ScenarioError "--planners: ..."."""
     from pile_retrieval.diagrams import plugins
     from pile_retrieval.diagrams.scenario import ScenarioError
-    from pile_retrieval.diagrams.scenario_loader import load_scenario
     from pile_retrieval.evaluation import planners as ev
     from pile_retrieval.systems.checks import ConfigError
 
-    # A file's path made absolute here, where it was typed: the name is the one each episode's
-    # scenario and result carry, whatever folder the scenario is in.
-    planners = [
-        plugins.absolute_name(p.strip(), Path.cwd()) for p in args.planners.split(",") if p.strip()
-    ]
+    planners = [plugins.absolute_name(p.strip(), Path.cwd()) for p in text.split(",") if p.strip()]
+    if not planners:
+        raise ScenarioError(f"--planners: none given; allowed: {', '.join(ev.PLANNERS)}")
+    for p in planners:
+        if p not in plugins.KINDS["planner"].wired:
+            try:
+                plugins.load_plugin("planner", p)
+            except ConfigError as e:
+                raise ScenarioError(f"--planners: {e}") from None
+    return planners
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    from pile_retrieval.diagrams.scenario import ScenarioError
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+    from pile_retrieval.evaluation import planners as ev
+
     try:
-        if not planners:
-            raise ScenarioError(f"--planners: none given; allowed: {', '.join(ev.PLANNERS)}")
-        for p in planners:
-            if p not in plugins.KINDS["planner"].wired:
-                try:
-                    plugins.load_plugin("planner", p)
-                except ConfigError as e:
-                    raise ScenarioError(f"--planners: {e}") from None
+        planners = planner_names(args.planners)
         try:
             trials = ev.parse_trials(args.trials)
         except ValueError as e:

@@ -109,7 +109,9 @@ def _trials(text: str, where: str) -> tuple:
     try:
         return tuple(parse_trials(",".join(p if "-" in p else f"{p}-{p}" for p in parts)))
     except ValueError as e:
-        raise SuiteError(f"field '{where}' {e}; allowed: trials such as 0, 100-109 or 0-4,100-109")
+        raise SuiteError(
+            f"field '{where}' {e}; allowed: trials such as 0, 100-109 or 0-4,100-109"
+        ) from None
 
 
 def _range(value: list, where: str, integer: bool) -> tuple:
