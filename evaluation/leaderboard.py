@@ -139,8 +139,8 @@ def markdown(results: list, about: dict) -> str:
         "| actions - NBO (paired) | task-grasp success | ms per decision | errors | code version |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    place = 0
-    for row in rows(results):
+    place, board = 0, rows(results)
+    for row in board:
         place += row["planner"] != "oracle"
         vs = "-" if row["vs_nbo"] is None else f"{_ci(row['vs_nbo'])} (n={row['vs_nbo_n']})"
         task = (
@@ -156,6 +156,9 @@ def markdown(results: list, about: dict) -> str:
             f"{_ci(row['decide_ms'], 0)} (n={row['decisions']}) | {row['errors']} | "
             f"{', '.join(row['versions'])} |"
         )
+    short = [f"{r['label']} ran {r['n']} of {len(piles)}" for r in board if r["n"] < len(piles)]
+    if short:
+        lines += ["", f"Incomplete (not comparable on every pile): {'; '.join(short)} piles."]
     lines += [
         "",
         "Actions are an episode's actions, over the episodes that retrieved the target. "
