@@ -70,7 +70,10 @@ def test_markdown_names_the_suite_and_one_row_per_planner():
     base = next(ln for ln in lines if "| baseline |" in ln)
     assert "| 1.00 [1.00, 1.00] (n=3) | 0/1 (0.0-79.3 %) |" in base
     assert lines[-1].startswith("| - | oracle |")
-    assert "Incomplete (not comparable on every pile): random ran 1 of 5 piles." in md
+    assert (
+        "Incomplete (not comparable on every pile): random ran 1 of 5; nbo ran 4 of 5; "
+        "baseline ran 4 of 5; oracle ran 4 of 5 piles." in md
+    )
 
 
 def _write(path, results):
