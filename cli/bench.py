@@ -104,7 +104,7 @@ def main(argv=None) -> int:
     results_path = out / "results.jsonl"
     try:  # a results file of another suite (or none) is not resumed into
         leaderboard.check_one_suite(
-            [(results_path, ev.load_results(results_path)), ("this suite", [about])]
+            [(f"{suite.path} now", [about]), (results_path, ev.load_results(results_path))]
         )
     except leaderboard.MixedResults as e:
         return print_error(f"{e}; give another --out")
