@@ -234,7 +234,7 @@ class Suite:
         self.path = Path(path)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE
         self._piles: dict = {}
-        self._hash = None
+        self._hash: str | None = None
 
     @property
     def name(self) -> str:
@@ -291,7 +291,8 @@ class Suite:
     def materialise(self, split: str) -> list:
         """The split's Piles with their paths, the generated ones written into the cache
         folder (rewritten only when their content differs)."""
-        out, rows = [], {}
+        out: list = []
+        rows: dict = {}  # folder -> its piles.json rows
         for p in self.piles(split):
             if p.path is None:
                 folder = self.cache_dir / self.name / p.group
