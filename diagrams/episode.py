@@ -3,9 +3,11 @@ Diagram (diagrams/episode_run.py runs it under one Simulator).
 
 Wiring (every port by name; [truth] marks what only the simulator knows):
 
-    station.camera.color_image / depth_image / X_WC -> segmenter.* -> segmentation
+    station.camera.color_image / depth_image / X_WC -> segmenter.* -> segmentation (RGB2D or
+            a plug-in: perception.name, diagrams/plugins.py)
     segmenter.segmentation -> target_estimator.segmentation -> target_estimate (a bag: the
-            template's registration; an object: its mesh's pose, which also reads the depth)
+            template's registration, or a plug-in: registration.name; an object: its mesh's
+            pose, which also reads the depth)
     segmentation, target_estimate -> planner (nbo, baseline, random, a plug-in: by name,
             diagrams/plugins.py)
     nbo-task: segmentation, target_estimate, depth, X_WC -> task_grasp_candidates ->
@@ -49,7 +51,6 @@ from pile_retrieval.systems.object_pose import ObjectPoseEstimator, object_model
 from pile_retrieval.systems.pick_and_place import PickAndPlace
 from pile_retrieval.systems.pick_motion import iiwa_gripper_kinematics
 from pile_retrieval.systems.push_action import PushAction
-from pile_retrieval.systems.registration import TargetShapeEstimator
 from pile_retrieval.systems.supervisor import Supervisor
 from pile_retrieval.systems.task_grasping import TaskGraspCandidates
 from pile_retrieval.systems.task_planner import NboTaskPlanner
@@ -85,8 +86,10 @@ class Episode:
 
 
 def _add_perception(builder, station, scenario: Scenario, seg_setup):
-    """Camera ports -> Rgb2dSegmenter -> the target's estimator: TargetShapeEstimator
-    (template: the target bag's size), or ObjectPoseEstimator (the target object's mesh)."""
+    """Camera ports -> the segmenter perception.name names (Rgb2dSegmenter by default) -> the
+    target's estimator: the one registration.name names (TargetShapeEstimator by default;
+    built with the target bag's size and the registration config), or ObjectPoseEstimator
+    (the target object's mesh). Plug-ins by name: diagrams/plugins.py."""
     if not station.HasOutputPort("camera.color_image"):
         raise ScenarioError(
             f"planner {scenario.planner.name!r} needs the camera (station.render is false)"
@@ -106,11 +109,10 @@ def _add_perception(builder, station, scenario: Scenario, seg_setup):
         for port in ("depth_image", "X_WC"):
             builder.Connect(station.GetOutputPort(f"camera.{port}"), est.GetInputPort(port))
     else:
+        estimator = plugins.load_plugin("estimator", scenario.registration.name)
         est = builder.AddNamedSystem(
             "target_estimator",
-            TargetShapeEstimator(
-                bag_size=list(scenario.target_bag.size), config=scenario.registration
-            ),
+            estimator(bag_size=list(scenario.target_bag.size), config=scenario.registration),
         )
     for port in ("color_image", "depth_image", "X_WC"):
         builder.Connect(station.GetOutputPort(f"camera.{port}"), seg.GetInputPort(port))

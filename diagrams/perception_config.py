@@ -1,20 +1,23 @@
-"""The segmenter of a Scenario (SegmenterSetup, systems.perception's Rgb2dSegmenter and
-segment_rgbd): its config (systems.segmenter_config.SegmenterConfig: the palette of its bags'
-and objects' colors and the largest bag, on top of the scenario's `perception` field), the
-camera it reads (the scenario's `camera` as a systems.camera.CameraModel) and the palette name
-of the target's color."""
+"""The segmenter of a Scenario (SegmenterSetup: the system perception.name names, by default
+systems.perception's Rgb2dSegmenter, and segment_rgbd): its config
+(systems.segmenter_config.SegmenterConfig, or a plug-in's subclass of it: the palette of its
+bags' and objects' colors and the largest bag, on top of the scenario's `perception` field),
+the camera it reads (the scenario's `camera` as a systems.camera.CameraModel) and the palette
+name of the target's color."""
 
 import copy
 from dataclasses import dataclass
 
 import numpy as np
 
+from pile_retrieval.diagrams.plugins import load_plugin
 from pile_retrieval.models.meshes import read_mesh
 from pile_retrieval.systems.camera import CameraModel
 from pile_retrieval.systems.color_matching import target_palette_index
-from pile_retrieval.systems.perception import Rgb2dSegmenter, segment_rgbd
+from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
+from pile_retrieval.systems.user_segmenter import UserSegmenter
 
 
 @dataclass(frozen=True)
@@ -28,12 +31,14 @@ class SegmenterSetup:
     # Palette name of the target's color, "" without a target (target_color_from_scenario).
     target_color: str
 
-    def system(self) -> Rgb2dSegmenter:
-        """The Rgb2dSegmenter system of this setup."""
-        return Rgb2dSegmenter(self.config, self.camera, self.target_color)
+    def system(self) -> UserSegmenter:
+        """The segmenter system of this setup: the one its config names (config.name: the
+        built-in Rgb2dSegmenter, "rgb2d", or a plug-in, diagrams/plugins.py)."""
+        cls = load_plugin("segmenter", self.config.name)
+        return cls(self.config, self.camera, self.target_color)
 
     def segment(self, rgb: np.ndarray, depth: np.ndarray, X_WC) -> Segmentation:
-        """segment_rgbd of one frame of the camera with this setup."""
+        """segment_rgbd (the built-in's pipeline) of one frame of the camera with this setup."""
         return segment_rgbd(rgb, depth, X_WC, self.config, self.camera, self.target_color)
 
 

@@ -1,18 +1,31 @@
-"""Plug-ins by name: the class that a scenario's `planner.name`, or a sweep's `--planners`,
-names. A name is one of
+"""Plug-ins by name: the class that a scenario's `planner.name`, `perception.name` or
+`registration.name`, or a sweep's `--planners`, names. A name is one of
 
-    an entry point of the group "pile_retrieval.planners": the built-ins nbo, baseline and
-        random are registered so in pyproject.toml, and any installed package may add its own;
+    an entry point of the kind's group ("pile_retrieval.planners", ".segmenters",
+        ".estimators"): the built-ins (nbo, baseline, random; rgb2d; tps-rpm) are registered so
+        in pyproject.toml, and any installed package may add its own;
     "package.module:Class": a class in an importable module;
     "path/to/file.py:Class": a class in a Python file. A relative path is made absolute
         (absolute_name) against the folder it is relative to: the scenario file's, or the
         working directory for a command line's name, before the name is written anywhere.
 
-A planner plug-in subclasses systems.planner.PlannerSystem (a user's: systems.user_planner.
-UserPlanner) and is built as Class(config, gripper). The planners that diagrams/episode.py
-wires by hand (nbo-task, oracle, scripted: PluginKind.wired) are no plug-ins. A name that does
-not load raises systems.checks.ConfigError, one line naming the field, what was looked for and
-where it was looked for.
+The kinds (KINDS), what their plug-ins subclass and how the episode builds them:
+
+    planner    systems.planner.PlannerSystem (a user's: systems.user_planner.UserPlanner),
+               Class(config, gripper); the planners that diagrams/episode.py wires by hand
+               (nbo-task, oracle, scripted: PluginKind.wired) are no plug-ins;
+    segmenter  systems.user_segmenter.UserSegmenter, Class(config, camera, target_color);
+    estimator  systems.user_estimator.UserEstimator, Class(bag_size=..., config=...).
+
+A plug-in's config: its class attribute `config_type`, a dataclass subclassing its kind's
+config (PlannerConfig, SegmenterConfig, RegistrationConfig; the kind's own when it declares
+none). The scenario's mapping of that kind (planner.config, perception, registration) is
+parsed into it and checked as every other field is (diagrams/scenario.py), and the plug-in is
+built with it.
+
+A name that does not load, or a class that is no plug-in of its kind, raises
+systems.checks.ConfigError, one line naming the field, what was looked for and where it was
+looked for.
 """
 
 import hashlib
@@ -23,7 +36,7 @@ import inspect
 import re
 import sys
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
 
 from pile_retrieval.systems.checks import ConfigError
@@ -39,8 +52,14 @@ class PluginKind:
     # names alone need no pydrake), and the one a user's plug-in subclasses (for messages).
     base: str
     user_base: str
-    # What its constructor is called with (inspect.Signature.bind checks a plug-in takes it).
+    # What its constructor is called with, positionally and by keyword
+    # (inspect.Signature.bind checks a plug-in takes them).
     arguments: tuple
+    # The scenario field of the mapping its config is parsed from, and the config class a
+    # plug-in's config_type subclasses ("module:Class").
+    config_field: str
+    config_base: str
+    keywords: tuple = ()
     # The built-in entry points (pyproject.toml registers the same): name -> "module:Class".
     # They are loaded from here when the installed metadata lacks them (an editable install
     # older than the entry points).
@@ -56,13 +75,36 @@ KINDS = {
         base="pile_retrieval.systems.planner:PlannerSystem",
         user_base="pile_retrieval.systems.user_planner.UserPlanner",
         arguments=("config", "gripper"),
+        config_field="planner.config",
+        config_base="pile_retrieval.systems.plan_types:PlannerConfig",
         builtins={
             "nbo": "pile_retrieval.systems.planner:NextBestOption",
             "baseline": "pile_retrieval.systems.planner:BaselinePlanner",
             "random": "pile_retrieval.systems.random_planner:RandomPlanner",
         },
         wired=("nbo-task", "oracle", "scripted"),
-    )
+    ),
+    "segmenter": PluginKind(
+        field="perception.name",
+        group="pile_retrieval.segmenters",
+        base="pile_retrieval.systems.user_segmenter:UserSegmenter",
+        user_base="pile_retrieval.systems.user_segmenter.UserSegmenter",
+        arguments=("config", "camera", "target_color"),
+        config_field="perception",
+        config_base="pile_retrieval.systems.segmenter_config:SegmenterConfig",
+        builtins={"rgb2d": "pile_retrieval.systems.perception:Rgb2dSegmenter"},
+    ),
+    "estimator": PluginKind(
+        field="registration.name",
+        group="pile_retrieval.estimators",
+        base="pile_retrieval.systems.user_estimator:UserEstimator",
+        user_base="pile_retrieval.systems.user_estimator.UserEstimator",
+        arguments=(),
+        keywords=("bag_size", "config"),
+        config_field="registration",
+        config_base="pile_retrieval.systems.registration_config:RegistrationConfig",
+        builtins={"tps-rpm": "pile_retrieval.systems.registration:TargetShapeEstimator"},
+    ),
 }
 
 
@@ -101,8 +143,9 @@ def file_part(name: str) -> str:
 
 def load_plugin(kind: str, name: str, base_dir=None) -> type:
     """The class `name` names (the module docstring), checked: a class, a subclass of the
-    kind's base, built from the kind's arguments. A relative file path is taken against
-    base_dir (default: the working directory). Raises ConfigError on the kind's field."""
+    kind's base, built from the kind's arguments, with a config_type that fits the kind
+    (config_type). A relative file path is taken against base_dir (default: the working
+    directory). Raises ConfigError on the kind's field."""
     k = KINDS[kind]
 
     def bad(message: str) -> ConfigError:
@@ -121,6 +164,7 @@ def load_plugin(kind: str, name: str, base_dir=None) -> type:
     else:
         obj, origin = _attribute(_module(where, bad), attr, f"module {where}", bad), where
     _check_class(k, obj, f"{attr or name} of {origin}", bad)
+    config_type(kind, obj, bad)
     return obj
 
 
@@ -203,21 +247,52 @@ def _attribute(module, attr: str, where: str, bad):
     return obj
 
 
+def _class_of(ref: str) -> type:
+    """The class "module:Class" names."""
+    module, _, cls = ref.partition(":")
+    return getattr(importlib.import_module(module), cls)
+
+
 def _check_class(k: PluginKind, obj, what: str, bad) -> None:
     module, _, cls = k.base.partition(":")
-    base = getattr(importlib.import_module(module), cls)
+    base = _class_of(k.base)
     if not (inspect.isclass(obj) and issubclass(obj, base)):
         kind = "a class" if inspect.isclass(obj) else f"a {type(obj).__name__}"
         raise bad(f"{what} is {kind}, not a subclass of {module}.{cls} (subclass {k.user_base})")
     try:
-        inspect.signature(obj).bind(*k.arguments)
+        inspect.signature(obj).bind(*k.arguments, **{a: a for a in k.keywords})
     except TypeError:
+        called = ", ".join((*k.arguments, *(f"{a}=..." for a in k.keywords)))
         raise bad(
-            f"{what} cannot be built as {obj.__name__}({', '.join(k.arguments)}): its "
+            f"{what} cannot be built as {obj.__name__}({called}): its "
             f"signature is {inspect.signature(obj)}"
         ) from None
     except ValueError:  # no signature to read (a class of an extension module): let it be
         pass
+
+
+def config_base(kind: str) -> type:
+    """The config class of `kind` (PlannerConfig, SegmenterConfig, RegistrationConfig)."""
+    return _class_of(KINDS[kind].config_base)
+
+
+def config_type(kind: str, cls: type, bad=None) -> type:
+    """The config class a plug-in `cls` of `kind` is built with: its `config_type` (a
+    dataclass subclassing the kind's config), or the kind's config class when it declares
+    none. Raises ConfigError on the kind's field (through `bad`, load_plugin's) otherwise."""
+    k = KINDS[kind]
+    base = config_base(kind)
+    declared = getattr(cls, "config_type", None)
+    if declared is None:
+        return base
+    if inspect.isclass(declared) and issubclass(declared, base) and is_dataclass(declared):
+        return declared
+    module, _, name = k.config_base.partition(":")
+    message = (
+        f"{cls.__name__}.config_type is {declared!r}, not a dataclass subclassing "
+        f"{module}.{name} (the {k.config_field} mapping is parsed into it)"
+    )
+    raise bad(message) if bad else ConfigError(k.field, message)
 
 
 def _one_line(e: BaseException) -> str:

@@ -26,12 +26,14 @@ import numpy as np
 import yaml
 from pydrake.systems.sensors import CameraInfo
 
+from pile_retrieval.diagrams import plugins
 from pile_retrieval.diagrams.plugins import absolute_name
 from pile_retrieval.diagrams.station import StationConfig
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
 from pile_retrieval.models.world import WALL_COLOR
 from pile_retrieval.systems.camera import CameraModel
+from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams
 from pile_retrieval.systems.plan_types import PlannerConfig
 from pile_retrieval.systems.push_action import PushParams
@@ -302,12 +304,19 @@ _SCALAR_OK = {
 _EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
-def check_raw(value, tp, where: str) -> None:
-    """Checks a raw YAML value against a dataclass field type; raises ScenarioError."""
+def check_raw(value, tp, where: str, plugin_types: dict | None = None) -> None:
+    """Checks a raw YAML value against a dataclass field type; raises ScenarioError.
+    plugin_types: {field path: the type that field holds instead of its declared one} (the
+    plug-ins' configs, plugin_config_types)."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         if value is not None:
-            check_raw(value, [a for a in typing.get_args(tp) if a is not type(None)][0], where)
+            check_raw(
+                value,
+                [a for a in typing.get_args(tp) if a is not type(None)][0],
+                where,
+                plugin_types,
+            )
         return
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
@@ -324,7 +333,7 @@ def check_raw(value, tp, where: str) -> None:
                 )
             if key not in names:
                 raise ScenarioError(f"unknown field '{path}'; allowed fields: {', '.join(names)}")
-            check_raw(sub, hints[key], path)
+            check_raw(sub, (plugin_types or {}).get(path, hints[key]), path, plugin_types)
         return
     if origin is list:
         (item_tp,) = typing.get_args(tp)
@@ -333,7 +342,7 @@ def check_raw(value, tp, where: str) -> None:
                 f"field '{where}' must be {_article(_type_name(tp))}, got {short_repr(value)}"
             )
         for i, item in enumerate(value):
-            check_raw(item, item_tp, f"{where}[{i}]")
+            check_raw(item, item_tp, f"{where}[{i}]", plugin_types)
         return
     if not _SCALAR_OK[tp](value):
         hint = ""
@@ -352,18 +361,25 @@ def check_raw(value, tp, where: str) -> None:
         )
 
 
-def promote_ints(value, tp):
-    """yaml_load_typed does not promote 1 to 1.0 in every position; do it here."""
+def promote_ints(value, tp, where: str = "", plugin_types: dict | None = None):
+    """yaml_load_typed does not promote 1 to 1.0 in every position; do it here.
+    plugin_types: as check_raw's."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return None if value is None else promote_ints(value, args[0])
+        return None if value is None else promote_ints(value, args[0], where, plugin_types)
     if dataclasses.is_dataclass(tp):
         hints = typing.get_type_hints(tp)
-        return {k: promote_ints(v, hints[k]) for k, v in value.items()}
+        out = {}
+        for k, v in value.items():
+            path = f"{where}.{k}" if where else str(k)
+            out[k] = promote_ints(v, (plugin_types or {}).get(path, hints[k]), path, plugin_types)
+        return out
     if origin is list:
         (item_tp,) = typing.get_args(tp)
-        return [promote_ints(v, item_tp) for v in value]
+        return [
+            promote_ints(v, item_tp, f"{where}[{i}]", plugin_types) for i, v in enumerate(value)
+        ]
     if tp is float:
         return float(value)
     return value
@@ -446,15 +462,45 @@ def resolve_object_paths(raw: dict, filename: str) -> dict:
 
 
 def resolve_plugin_names(raw: dict, filename: str) -> dict:
-    """The raw mapping with planner.name, when it names a class in a file
-    ("path/to/file.py:Class", diagrams/plugins.py), made absolute relative to the scenario
-    file's folder (the working directory for a scenario given as text), so that the resolved
-    scenario an episode writes out names the same file wherever it is read."""
-    planner = raw.get("planner") if isinstance(raw, dict) else None
-    if not isinstance(planner, dict) or not isinstance(planner.get("name"), str):
+    """The raw mapping with planner.name, perception.name and registration.name, where one
+    names a class in a file ("path/to/file.py:Class", diagrams/plugins.py), made absolute
+    relative to the scenario file's folder (the working directory for a scenario given as
+    text), so that the resolved scenario an episode writes out names the same file wherever it
+    is read."""
+    if not isinstance(raw, dict):
         return raw
     out = dict(raw)
-    out["planner"] = dict(planner, name=absolute_name(planner["name"], scenario_folder(filename)))
+    for kind in plugins.KINDS.values():
+        top, key = kind.field.split(".")
+        spec = out.get(top)
+        if isinstance(spec, dict) and isinstance(spec.get(key), str):
+            out[top] = dict(spec, **{key: absolute_name(spec[key], scenario_folder(filename))})
+    return out
+
+
+def plugin_config_types(raw: dict) -> dict:
+    """{field path: config class} of the raw mapping's plug-ins that declare a config_type of
+    their own (diagrams/plugins.py): the path of their kind's config mapping (planner.config,
+    perception, registration) and the class it is parsed into. Loads each plug-in the mapping
+    names (its names made absolute: resolve_plugin_names); a name that does not load raises
+    ScenarioError, one line naming the field. Names that are no strings are left to
+    check_raw."""
+    out: dict = {}
+    if not isinstance(raw, dict):
+        return out
+    for kind, k in plugins.KINDS.items():
+        top, key = k.field.split(".")
+        spec = raw.get(top)
+        name = spec.get(key) if isinstance(spec, dict) else None
+        if not isinstance(name, str) or name in k.wired:
+            continue
+        try:
+            cls = plugins.load_plugin(kind, name)
+        except ConfigError as e:
+            raise ScenarioError(str(e)) from None
+        config_type = plugins.config_type(kind, cls)
+        if config_type is not plugins.config_base(kind):
+            out[k.config_field] = config_type
     return out
 
 

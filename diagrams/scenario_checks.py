@@ -4,10 +4,10 @@
 cannot use: bags and objects outside the pile area or spawning inside each other or the
 table, walls that break diagrams/wall_checks.py, a camera that does not see the pile, a place
 or drop out of the arm's reach, a target the gripper cannot take or the robot cannot tell by
-its color, a planner name that names no built-in planner nor a plug-in that loads
-(diagrams/plugins.py), planner fields that do not fit the planner, and each system config's
-own check (systems/checks.py) with its path in the Scenario. It returns the warnings (one line
-each) of what the run can live with.
+its color, a planner, segmenter or estimator name that names no built-in nor a plug-in
+that loads (diagrams/plugins.py), or with a config that does not fit it, planner fields that
+do not fit the planner, and each system config's own check (systems/checks.py) with its path
+in the Scenario. It returns the warnings (one line each) of what the run can live with.
 
 Frames: W is the world, origin at the iiwa base, x forward, z up, the table top is z = 0.
 """
@@ -120,6 +120,7 @@ def validate_scenario(s: Scenario) -> list:
     _check_object_spawn(s)
     check_walls(s)
     _check_place_drop(s)
+    _check_plugins(s)
     _check_planner(s)
     _check_system_configs(s)
     _check_station_limits(s.station)
@@ -315,13 +316,42 @@ def _check_target_and_task(s: Scenario) -> None:
         )
 
 
-def _check_planner(s: Scenario) -> None:
-    names = s.item_names
-    if s.planner.name not in plugins.KINDS["planner"].wired:
+def _check_plugins(s: Scenario) -> None:
+    """Each plug-in name (planner.name, perception.name, registration.name) loads, its
+    kind's config mapping holds an instance of the plug-in's config_type, and that config's
+    own check() (a config_type may define one, raising ConfigError) passes; an object
+    target's estimator is the built-in one (its pose comes from its mesh)."""
+    for kind, k in plugins.KINDS.items():
+        top, key = k.field.split(".")
+        name = getattr(getattr(s, top), key)
+        if name in k.wired:
+            continue
         try:
-            plugins.load_plugin("planner", s.planner.name)
+            tp = plugins.config_type(kind, plugins.load_plugin(kind, name))
         except ConfigError as e:
             raise ScenarioError(str(e)) from None
+        cfg = attrgetter(k.config_field)(s)
+        if not isinstance(cfg, tp):
+            raise ScenarioError(
+                f"field '{k.config_field}' is a {type(cfg).__name__}, but {k.field} "
+                f"{name!r} takes a {tp.__name__} (its config_type)"
+            )
+        if callable(getattr(cfg, "check", None)):
+            try:
+                cfg.check()
+            except ConfigError as e:
+                raise ScenarioError(str(e.within(k.config_field))) from None
+    builtin = next(iter(plugins.KINDS["estimator"].builtins))
+    if s.target_is_object and s.registration.name != builtin:
+        raise ScenarioError(
+            f"field 'registration.name' is {s.registration.name!r}, but the target "
+            f"{s.target!r} is an object, whose pose is estimated from its mesh "
+            f"(grasp_metric.object_pose); allowed: {builtin}"
+        )
+
+
+def _check_planner(s: Scenario) -> None:
+    names = s.item_names
     for i, n in enumerate(s.planner.remove):
         where = f"planner.remove[{i}]"
         if n not in names:

@@ -1,7 +1,8 @@
 """Reading a scenario: YAML text, a file or a parsed mapping, with `--set` overrides, into a
 checked Scenario. The text is parsed strictly (models/strict_yaml.py), the raw mapping checked
-field by field against the schema (diagrams/scenario.py), Drake's `yaml_load_typed` builds the
-dataclasses, and `validate_scenario` (diagrams/scenario_checks.py) checks what they mean."""
+field by field against the schema (diagrams/scenario.py; a plug-in's config mapping against
+its config_type, diagrams/plugins.py), Drake's `yaml_load_typed` builds the dataclasses, and
+`validate_scenario` (diagrams/scenario_checks.py) checks what they mean."""
 
 import logging
 from pathlib import Path
@@ -14,6 +15,7 @@ from pile_retrieval.diagrams.scenario import (
     ScenarioError,
     apply_overrides,
     check_raw,
+    plugin_config_types,
     promote_ints,
     resolve_object_paths,
     resolve_plugin_names,
@@ -30,10 +32,21 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
     if raw is None:
         raw = {}
     try:
-        check_raw(raw, Scenario, "")
-        raw = resolve_plugin_names(resolve_object_paths(raw, filename), filename)
-        data = yaml.safe_dump(promote_ints(raw, Scenario), sort_keys=False)
+        raw = resolve_plugin_names(raw, filename)
+        plugin_types = plugin_config_types(raw)
+        check_raw(raw, Scenario, "", plugin_types)
+        raw = resolve_object_paths(raw, filename)
+        raw, plugin_configs = _plugin_configs(
+            promote_ints(raw, Scenario, "", plugin_types), plugin_types
+        )
+        data = yaml.safe_dump(raw, sort_keys=False)
         scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
+        for path, value in plugin_configs.items():
+            tp = plugin_types[path]
+            cfg = yaml_load_typed(
+                schema=tp, data=yaml.safe_dump(value), allow_schema_with_no_yaml=True
+            )
+            _set_field(scenario, path, cfg)
         for message in validate_scenario(scenario):
             LOG.warning(f"warning: {filename}: {message}")
     except ScenarioError as e:
@@ -41,6 +54,30 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
     except RuntimeError as e:  # yaml_load_typed's own complaint, should the checks miss one
         raise ScenarioError(f"{filename}: {str(e).splitlines()[0]}") from None
     return scenario
+
+
+def _plugin_configs(raw: dict, plugin_types: dict) -> tuple:
+    """(raw without the config mappings at plugin_types' paths, {path: that mapping, {} where
+    the raw mapping has none})."""
+    out, configs = dict(raw), {}
+    for path in plugin_types:
+        top, _, key = path.partition(".")
+        if key:
+            spec = dict(out.get(top) or {})
+            configs[path] = spec.pop(key, {})
+            out[top] = spec
+        else:
+            configs[path] = out.pop(top, {})
+    return out, configs
+
+
+def _set_field(scenario: Scenario, path: str, value) -> None:
+    """Sets the field at the dotted `path` of `scenario` to `value`."""
+    *parents, last = path.split(".")
+    node = scenario
+    for name in parents:
+        node = getattr(node, name)
+    setattr(node, last, value)
 
 
 def load_scenario_text(text: str, filename: str = "<string>", overrides=()) -> Scenario:

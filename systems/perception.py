@@ -31,14 +31,9 @@ Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Ha
 """
 
 import time
-from typing import cast
 
 import cv2
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
-from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from pile_retrieval.systems.camera import (
     CameraModel,
@@ -57,7 +52,6 @@ from pile_retrieval.systems.image_filters import (
     side_pixels,
     workspace_depth_band,
 )
-from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.on_top_graph import top_adjacency_graph
 from pile_retrieval.systems.region_refinement import (
     grow_side_faces,
@@ -72,9 +66,8 @@ from pile_retrieval.systems.region_refinement import (
 from pile_retrieval.systems.segmentation_types import FrameCloud, Region, Segmentation
 from pile_retrieval.systems.segmenter_config import (
     SegmenterConfig,
-    check_segmenter_config,
-    check_target_color,
 )
+from pile_retrieval.systems.user_segmenter import CameraImages, UserSegmenter
 
 # ---------------------------------------------------------------------------------------------
 # The whole frame.
@@ -448,65 +441,24 @@ def segment_rgbd(
 # The system.
 
 
-class Rgb2dSegmenter(LeafSystem):
-    """RGB2D segmentation and the on-top graph of the current camera frame.
+class Rgb2dSegmenter(UserSegmenter):
+    """RGB2D segmentation and the on-top graph of the current camera frame (segment_rgbd).
 
     Input ports: "color_image" (ImageRgba8U), "depth_image" (ImageDepth32F, metres),
     "X_WC" (abstract RigidTransform, pose of the camera C in the world W).
     Output port: "segmentation" (abstract Segmentation). The output is computed only when a
-    consumer evaluates it (no periodic update) and is cached until an input changes.
+    consumer evaluates it (no periodic update) and is cached until an input changes (the port
+    plumbing of systems.user_segmenter.UserSegmenter).
 
     Constructor: the config, the camera whose images arrive (CameraModel: CameraInfo and depth
     range) and the palette name of the target's color ("": no target)."""
 
-    def __init__(self, config: SegmenterConfig, camera: CameraModel, target_color: str = ""):
-        super().__init__()
-        check_segmenter_config(config)
-        check_target_color(config, target_color)
-        self.set_name("segmenter")
-        self._config = config
-        self._camera = camera
-        self._target_color = target_color
-        self._color_port = self.DeclareAbstractInputPort(
-            name="color_image",
-            model_value=AbstractValue.Make(ImageRgba8U(camera.width, camera.height)),
+    def segment(self, images: CameraImages) -> Segmentation:
+        return segment_rgbd(
+            images.color,
+            images.depth,
+            images.X_WC,
+            self.config,
+            self.camera,
+            self.target_color,
         )
-        self._depth_port = self.DeclareAbstractInputPort(
-            name="depth_image",
-            model_value=AbstractValue.Make(ImageDepth32F(camera.width, camera.height)),
-        )
-        self._X_WC_port = self.DeclareAbstractInputPort(
-            name="X_WC", model_value=AbstractValue.Make(RigidTransform())
-        )
-        self._output = self.DeclareAbstractOutputPort(
-            name="segmentation",
-            alloc=lambda: AbstractValue.Make(Segmentation()),
-            calc=weak(self._calc),
-            prerequisites_of_calc={self.all_input_ports_ticket()},
-        )
-
-    @property
-    def config(self) -> SegmenterConfig:
-        return self._config
-
-    @property
-    def camera(self) -> CameraModel:
-        return self._camera
-
-    @property
-    def target_color(self) -> str:
-        return self._target_color
-
-    def _calc(self, context, output):
-        color = cast(ImageRgba8U, self._color_port.Eval(context)).data
-        depth = cast(ImageDepth32F, self._depth_port.Eval(context)).data
-        X_WC = self._X_WC_port.Eval(context)
-        seg = segment_rgbd(
-            color,  # type: ignore[arg-type]
-            depth,  # type: ignore[arg-type]
-            X_WC,
-            self._config,
-            self._camera,
-            self._target_color,
-        )
-        output.set_value(seg)

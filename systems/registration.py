@@ -58,15 +58,10 @@ plane). This module holds the config, the estimate, Algorithm 3 and the Drake sy
 """
 
 import time
-from dataclasses import dataclass, field
-from typing import cast
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
 
 from pile_retrieval.systems.geometry2d import apply_xy, downsample_xy, footprint_on_grid
-from pile_retrieval.systems.lifetime import weak
 from pile_retrieval.systems.occluded_warp import warp_by_tps_rpm
 from pile_retrieval.systems.registration_config import (
     METHODS,
@@ -78,38 +73,9 @@ from pile_retrieval.systems.rigid_xy import rigid_register_xy
 from pile_retrieval.systems.segmentation_types import Region, Segmentation, on_image_edge
 from pile_retrieval.systems.segmenter_config import ADJ_REGION_DIST_TH
 from pile_retrieval.systems.table_grid import TableGrid
-from pile_retrieval.systems.templates import Template, outline_from_points_xy, template_from_size
-
-
-@dataclass
-class TargetEstimate:
-    """T_e: the estimated full shape of the target."""
-
-    # (N, 3) points of T_e in W (its top surface / outline).
-    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    # Footprint on systems.table_grid.TableGrid (bool image, grid.shape), or None.
-    footprint: np.ndarray | None = None
-    # Which method produced it: "icp", "tps_rpm", "modified_tps_rpm", "model_icp" (an object's
-    # mesh posed on its region, systems/object_pose.py), or "none" (no estimate).
-    method: str = "none"
-    # Why there is no estimate, or notes on the fit.
-    message: str = ""
-    # (M, 3) ordered closed outline of T_e in W (the warped template outline).
-    outline: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    # 3x3 homogeneous 2D transform X_WB (template frame B -> W, xy and yaw) found by the rigid
-    # stage (ICP); the TPS warp starts from it. None without an estimate.
-    X_WB_xy: np.ndarray | None = None
-    # Number of filtered boundary points of r (Alg. 3 line 2) that were the fixed set.
-    n_fixed: int = 0
-    # Rows of M zeroed by the d1 > d2 rule in the last TPS iteration (modified TPS-RPM only).
-    n_occluded: int = 0
-    # Wall time of the registration, milliseconds.
-    elapsed_ms: float = 0.0
-    # A household object target (systems/object_pose.py): the estimated pose of its mesh
-    # frame O in W (4x4), and the fraction of the region's points the posed model explains.
-    X_WO: np.ndarray | None = None
-    fitness: float = 0.0
-
+from pile_retrieval.systems.target_estimate import TargetEstimate
+from pile_retrieval.systems.templates import Template, outline_from_points_xy
+from pile_retrieval.systems.user_estimator import UserEstimator
 
 # ---------------------------------------------------------------------------------------------
 # Algorithm 3
@@ -336,9 +302,10 @@ def estimate_from_segmentation(
 # The Drake system
 
 
-class TargetShapeEstimator(LeafSystem):
+class TargetShapeEstimator(UserEstimator):
     """Input "segmentation" (abstract Segmentation); output "target_estimate" (abstract
-    TargetEstimate), computed on demand (cached until the segmentation changes).
+    TargetEstimate), computed on demand (cached until the segmentation changes; the port
+    plumbing of systems.user_estimator.UserEstimator): estimate_from_segmentation.
 
     Constructor: a Template, or a bag size [length, width, thickness] (m); the config; the
     TableGrid of the footprint; the method (see register_target)."""
@@ -351,39 +318,15 @@ class TargetShapeEstimator(LeafSystem):
         grid: TableGrid = TableGrid(),
         method: str = "auto",
     ):
-        super().__init__()
-        self.set_name("target_estimator")
         check_registration_config(config)
         if method not in METHODS:
             raise RegistrationError(
                 f"TargetShapeEstimator method is {method!r}; allowed values: {', '.join(METHODS)}"
             )
-        if template is None:
-            if bag_size is None:
-                raise RegistrationError("TargetShapeEstimator needs a template or a bag_size")
-            template = template_from_size(bag_size, config.boundary_spacing)
-        self._template = template
-        self._config = config
-        self._grid = grid
+        super().__init__(bag_size=bag_size, config=config, grid=grid, template=template)
         self._method = method
-        self._segmentation = self.DeclareAbstractInputPort(
-            name="segmentation", model_value=AbstractValue.Make(Segmentation())
-        )
-        self._estimate = self.DeclareAbstractOutputPort(
-            name="target_estimate",
-            alloc=lambda: AbstractValue.Make(TargetEstimate()),
-            calc=weak(self._calc),
-            prerequisites_of_calc={self._segmentation.ticket()},
-        )
 
-    def segmentation_input_port(self):
-        return self._segmentation
-
-    def target_estimate_output_port(self):
-        return self._estimate
-
-    def _calc(self, context, output):
-        seg = cast(Segmentation, self._segmentation.Eval(context))
-        output.set_value(
-            estimate_from_segmentation(self._template, seg, self._config, self._method, self._grid)
+    def estimate(self, segmentation: Segmentation) -> TargetEstimate:
+        return estimate_from_segmentation(
+            self.template, segmentation, self.config, self._method, self.grid
         )

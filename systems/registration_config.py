@@ -23,6 +23,14 @@ class RegistrationConfig:
     """Parameters of Algorithm 3. Defaults are the paper's Table I where it gives one; lengths
     in metres, temperatures in square metres (T is the variance of the softassign Gaussian)."""
 
+    # Which estimator of a bag target's whole shape: "tps-rpm" (Algorithm 3, ICP and the
+    # occlusion-aware TPS-RPM, systems.registration), or a plug-in (diagrams/plugins.py):
+    # "package.module:Class", "path/to/file.py:Class" (relative to the scenario file) or an
+    # entry point of the group pile_retrieval.estimators. A plug-in's config_type may subclass
+    # RegistrationConfig to add fields of its own to this mapping. An object target's pose is
+    # estimated from its mesh (grasp_metric.object_pose), so it takes the built-in's name. The
+    # estimator itself does not read it.
+    name: str = "tps-rpm"
     # TPSMINPOINTSTH (Table I): with fewer filtered boundary points rigid ICP runs (line 3).
     tps_min_points_th: int = 15
     # t_0, m^2: initial temperature. Table I says 0.001 (sqrt = 3.2 cm); the default here is

@@ -30,6 +30,12 @@ class ColorSpec:
 
 @dataclass
 class SegmenterConfig:
+    # Which segmenter builds the segmentation: "rgb2d" (RGB2D, systems.perception), or a
+    # plug-in (diagrams/plugins.py): "package.module:Class", "path/to/file.py:Class" (relative
+    # to the scenario file) or an entry point of the group pile_retrieval.segmenters. A plug-in's
+    # config_type may subclass SegmenterConfig to add fields of its own to this mapping. The
+    # segmenter itself does not read it.
+    name: str = "rgb2d"
     # The colors of the objects of interest (foreground); everything else is background.
     colors: list[ColorSpec] = field(default_factory=list)
     # Heights in W (metres) of the workspace: the depth band-pass maps this slab to [0, 1].
