@@ -113,8 +113,8 @@ class UserSegmenter(LeafSystem):
 
     def _calc(self, context, output):
         images = CameraImages(
-            color=cast(ImageRgba8U, self._color_port.Eval(context)).data,
-            depth=cast(ImageDepth32F, self._depth_port.Eval(context)).data,
+            color=cast(np.ndarray, cast(ImageRgba8U, self._color_port.Eval(context)).data),
+            depth=cast(np.ndarray, cast(ImageDepth32F, self._depth_port.Eval(context)).data),
             X_WC=cast(RigidTransform, self._X_WC_port.Eval(context)),
             camera=self._camera,
         )
