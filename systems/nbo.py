@@ -122,6 +122,30 @@ def best_bbox_by_removals(
     return best
 
 
+def needs_estimate(scene: Scene, target: int | None) -> bool:
+    """Whether NBO reads T_e: the target is seen and either not graspable (Eq. 2), or lies
+    partly under others or partly out of view. A grasp of the target is then centred on its
+    whole shape, not on the part in view (centre_on_estimate), so the target does not pivot
+    in the grasp while it is carried, and its centre, not that of the part in view, is set
+    down at the place."""
+    return target is not None and (
+        scene.graspable(target) is None or bool(scene.on_top[target]) or scene.cut[target]
+    )
+
+
+def centre_on_estimate(scene: Scene, target: int, te: TargetEstimate | None) -> np.ndarray:
+    """T_e on the grid (target_image; the region itself without an estimate), and, with an
+    estimate, the scene's grasps of the target centred on it (Scene.centre_on), a target cut
+    by the image's edge completed out of view first (Scene.complete_out_of_view: that adds
+    only part of the footprint to the region, so T_e stays the same). Changes `scene`."""
+    te_img = target_image(scene, target, te)
+    if te is not None:
+        if scene.cut[target]:
+            scene.complete_out_of_view(target, te_img)
+        scene.centre_on(target, te_img)
+    return te_img
+
+
 def nbo_plan(
     scene: Scene,
     target: int | None,
@@ -151,13 +175,7 @@ def nbo_plan(
     P = "nbo"
     if target is None:
         return pick_for_unseen_target(P, scene, config)
-    # T_e on the grid (the region itself without an estimate). Completing a cut target adds
-    # only part of the estimate's footprint to its region, so T_e stays the same.
-    te_img = target_image(scene, target, te)
-    if te is not None:  # grasp the target near the centre of its estimated whole shape
-        if scene.cut[target]:
-            scene.complete_out_of_view(target, te_img)
-        scene.centre_on(target, te_img)
+    te_img = centre_on_estimate(scene, target, te)
     method = None if te is None else te.method
     g = scene.graspable(target)
     if g is not None:

@@ -29,7 +29,7 @@ from pile_retrieval.systems.baseline import baseline_plan
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.grasp_filters import GraspFilterBank, check_grasp_config
 from pile_retrieval.systems.lifetime import weak
-from pile_retrieval.systems.nbo import nbo_plan
+from pile_retrieval.systems.nbo import nbo_plan, needs_estimate
 from pile_retrieval.systems.plan_types import BBOX_COSTS, Exclusions, PlanDecision, PlannerConfig
 from pile_retrieval.systems.push_types import check_push_config
 from pile_retrieval.systems.registration import TargetEstimate
@@ -87,7 +87,8 @@ SHARED_INPUT_MODELS = {
 class PlannerPorts(LeafSystem):
     """A planner's ports: the inputs `inputs` names, in that order, each either one of the
     shared ones ("segmentation", "target_estimate", "exclusions") or a (name, model value)
-    pair of the planner's own, and the output "decision" (abstract PlanDecision), computed on
+    pair of the planner's own (an int model value: a vector input of that size), and the
+    output "decision" (abstract PlanDecision), computed on
     demand from all of them by plan(context), which subclasses implement. The decision's
     target_W is the target's centroid in "segmentation", when that is declared and has a
     value."""
@@ -98,9 +99,12 @@ class PlannerPorts(LeafSystem):
         self._inputs = {}
         for spec in inputs:
             port, model = (spec, SHARED_INPUT_MODELS[spec]()) if isinstance(spec, str) else spec
-            self._inputs[port] = self.DeclareAbstractInputPort(
-                name=port, model_value=AbstractValue.Make(model)
-            )
+            if isinstance(model, int) and not isinstance(model, bool):  # a vector of that size
+                self._inputs[port] = self.DeclareVectorInputPort(name=port, size=model)
+            else:
+                self._inputs[port] = self.DeclareAbstractInputPort(
+                    name=port, model_value=AbstractValue.Make(model)
+                )
         self.DeclareAbstractOutputPort(
             name="decision",
             alloc=lambda: AbstractValue.Make(PlanDecision()),
@@ -180,13 +184,7 @@ class NextBestOption(PlannerSystem):
     def plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
         t = seg.target_index
-        te = None
-        # T_e is needed where the target is not graspable (Eq. 2), and where it is but lies
-        # partly under others or partly out of view: the grasp is then centred on the whole
-        # shape, not on the part in view, so the target does not pivot in the grasp while it
-        # is carried, and its centre, not that of the part in view, is set down at the place.
-        if t is not None and (scene.graspable(t) is None or scene.on_top[t] or scene.cut[t]):
-            te = self.port("target_estimate").Eval(context)
+        te = self.port("target_estimate").Eval(context) if needs_estimate(scene, t) else None
         return nbo_plan(scene, t, te, self._config)
 
 

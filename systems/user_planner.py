@@ -112,18 +112,23 @@ class UserPlanner(PlannerSystem):
     Built as the built-ins are, Class(config, gripper); its ports are theirs ("segmentation",
     "target_estimate", "exclusions" -> "decision"). The decision's planner is `label` where
     the planner leaves it empty, its elapsed_ms the time of the scene and of plan(); the
-    system is named after the label ("random" -> random_planner) or the class."""
+    system is named after the label ("random" -> random_planner) or the class. `extra`: inputs
+    of the planner's own after the shared ones (PlannerPorts' specs), read with optional()."""
 
     # What decisions and episode.json call the planner; "": the class's name.
     label: ClassVar[str] = ""
 
     def __init__(
-        self, config: PlannerConfig, gripper: GripperGeometry, grid: TableGrid = TableGrid()
+        self,
+        config: PlannerConfig,
+        gripper: GripperGeometry,
+        grid: TableGrid = TableGrid(),
+        extra=(),
     ):
         self._gripper = gripper
         name = _snake(self.label or type(self).__name__)
         name = name if name.endswith("planner") else f"{name}_planner"
-        super().__init__(name, config, gripper, grid)
+        super().__init__(name, config, gripper, grid, extra)
 
     @property
     def gripper(self) -> GripperGeometry:
