@@ -1,0 +1,117 @@
+"""PileRetrieval-v0 (pile_retrieval.gym): Gymnasium's env checker passes on it; the action mask
+marks the slots of the regions in view that have a grasp; one step is one pick-and-place with
+its reward, termination and truncation; NBO through the env takes the decisions NBO takes in
+an episode on the same pile and seed (examples/gym_nbo.py)."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+gymnasium = pytest.importorskip("gymnasium")
+
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import pile_retrieval.gym  # noqa: E402
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+# The target (red) lies free on the table; three other bags away from it.
+SINGLE = (str(SCENARIO_DIR / "single_visible.yaml"), 0)
+
+
+def make(max_actions: int = 2, pile=SINGLE):
+    return gymnasium.make(pile_retrieval.gym.ENV_ID, scenarios=[pile], max_actions=max_actions)
+
+
+def slot_of(env, colour: str) -> int:
+    """The slot (region index) of the region of the bag coloured `colour`."""
+    regions = env.unwrapped.planner_observation().segmentation.regions
+    return next(r.id for r in regions if r.color_name == colour)
+
+
+def example(name: str):
+    spec = importlib.util.spec_from_file_location(f"example_{name}", ROOT / "examples" / name)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_it_is_registered():
+    env = gymnasium.spec(pile_retrieval.gym.ENV_ID)
+    assert env.entry_point == pile_retrieval.gym.ENTRY_POINT
+
+
+@pytest.mark.slow
+def test_check_env_passes():
+    env = make(max_actions=1)
+    check_env(env.unwrapped)
+    env.close()
+
+
+@pytest.mark.slow
+def test_the_mask_marks_the_regions_in_view_with_a_grasp():
+    env = make()
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    mask, rows = info["action_mask"], info["grasps"]
+    assert mask.dtype == np.int8 and set(np.unique(mask)) <= {0, 1}
+    seen = set(np.unique(obs["labels"])) - {-1}
+    # Four bags, apart on the table: each is a region in view with a grasp.
+    assert set(np.flatnonzero(mask)) == seen and len(seen) == 4
+    assert np.all(rows[mask == 0] == 0) and np.all(rows[mask == 1, 3] > 0)  # openings
+    # The target estimate's mask lies on the target's region.
+    target = slot_of(env, "red")
+    on = obs["target_mask"] == 1
+    assert on.sum() > 0 and (obs["labels"][on] == target).mean() > 0.8
+    env.close()
+
+
+@pytest.mark.slow
+def test_picking_the_target_ends_with_success():
+    env = make()
+    env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(slot_of(env, "red"))
+    assert (reward, terminated, truncated) == (9.0, True, False)
+    assert info["actions"] == 1 and info["reason"] == "the target rests at its place"
+    env.close()
+
+
+@pytest.mark.slow
+def test_the_budget_truncates_and_an_empty_slot_gives_up():
+    env = make(max_actions=1)
+    env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(slot_of(env, "blue"))
+    assert (reward, terminated, truncated) == (-1.0, False, True)
+    assert info["actions"] == 1 and "max_actions" in info["reason"]
+    _, info = env.reset(seed=0)
+    empty = int(np.flatnonzero(info["action_mask"] == 0)[0])
+    obs, reward, terminated, truncated, info = env.step(empty)
+    assert (reward, terminated, truncated) == (-1.0, True, False)
+    assert info["actions"] == 0 and "names no grasp" in info["reason"]
+    env.close()
+
+
+@pytest.mark.slow
+def test_nbo_through_the_env_decides_as_nbo_in_an_episode():
+    from pile_retrieval.diagrams.episode import build_episode
+    from pile_retrieval.diagrams.episode_simulation import simulate_episode
+    from pile_retrieval.diagrams.scenario import perturbed
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+
+    pile = (str(SCENARIO_DIR / "hierarchical_line.yaml"), 0)
+    scenario = perturbed(load_scenario(pile[0], ["planner.name=nbo"]), pile[1])
+    ep = build_episode(scenario, None, figures=False)
+    state, *_ = simulate_episode(ep, 60.0, progress=False)
+    episode = [(e.decision.bag_name, e.decision.grasp) for e in state.decisions]
+
+    env = gymnasium.make(pile_retrieval.gym.ENV_ID, scenarios=[pile])
+    steps = example("gym_nbo.py").rollout(env, seed=0, verbose=False)
+    env.close()
+    assert all(k is not None for k, _, _ in steps)
+    through_env = [(d.bag_name, d.grasp) for _, d, _ in steps]
+    assert [b for b, _ in through_env] == [b for b, _ in episode], state.reason
+    for (_, g), (_, h) in zip(through_env, episode):
+        np.testing.assert_allclose(g.X_WG.GetAsMatrix4(), h.X_WG.GetAsMatrix4(), atol=1e-9)
+    assert state.mode.name == "DONE" and steps[-1][2] == 9.0
