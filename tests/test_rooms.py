@@ -1,7 +1,8 @@
 """The rooms of the project and the arrows between them, read from the code's own imports (ast):
 systems/ (what the robot computes from its own sensors) imports neither truth/ (what only the
 simulator knows), nor diagrams/ or evaluation/; truth/ imports neither diagrams/ nor
-evaluation/; diagrams/ not evaluation/; evaluation/ not cli/ (the command lines); nothing
+evaluation/; diagrams/ not evaluation/; evaluation/ not gym/ (the Gymnasium interface), gym/
+not cli/ (the command lines); nothing
 imports scripts/, whose files only call a main of cli/ and do not edit sys.path. Every import
 of a room goes through the one installed package, pile_retrieval (pile_retrieval.systems is
 systems/, and so on)."""
@@ -12,17 +13,18 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-ROOMS = ("models", "systems", "truth", "diagrams", "evaluation", "cli", "scripts")
+ROOMS = ("models", "systems", "truth", "diagrams", "evaluation", "gym", "cli", "scripts")
 PACKAGE = "pile_retrieval"
 # room -> rooms it must not import
 FORBIDDEN = {
-    "models": {"systems", "truth", "diagrams", "evaluation", "cli", "scripts"},
-    "systems": {"truth", "diagrams", "evaluation", "cli", "scripts"},
-    "truth": {"diagrams", "evaluation", "cli", "scripts"},
-    "diagrams": {"evaluation", "cli", "scripts"},
-    "evaluation": {"cli", "scripts"},
+    "models": {"systems", "truth", "diagrams", "evaluation", "gym", "cli", "scripts"},
+    "systems": {"truth", "diagrams", "evaluation", "gym", "cli", "scripts"},
+    "truth": {"diagrams", "evaluation", "gym", "cli", "scripts"},
+    "diagrams": {"evaluation", "gym", "cli", "scripts"},
+    "evaluation": {"gym", "cli", "scripts"},
+    "gym": {"cli", "scripts"},
     "cli": {"scripts"},
-    "scripts": {"systems", "truth", "diagrams", "evaluation", "models"},
+    "scripts": {"systems", "truth", "diagrams", "evaluation", "gym", "models"},
 }
 
 
