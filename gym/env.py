@@ -166,6 +166,7 @@ class PileRetrievalEnv(DrakeGymEnv):
         first = agent_scenario(*self._pool[0], self._overrides)
         cam = first.camera
         self._shape = (cam.height, cam.width)
+        self._far = float(cam.depth_range[1])
         sup = first.supervisor
         # A step's simulated time: settling, one pick, settling again, and a margin.
         limit = sup.settle_s + sup.pick_timeout_s + sup.between_s + 5.0
@@ -174,7 +175,7 @@ class PileRetrievalEnv(DrakeGymEnv):
             simulator=self._make_simulator,
             time_step=limit,
             action_space=gym.spaces.Discrete(AgentPlanner.slots),
-            observation_space=observation_space(cam.height, cam.width),
+            observation_space=observation_space(cam.height, cam.width, self._far),
             reward=lambda system, context: 0.0,  # step() computes the reward
             reset_handler=self._advance_to_decision,
             hardware=True,
@@ -195,10 +196,11 @@ class PileRetrievalEnv(DrakeGymEnv):
         self._pile = self._pool[int(self.np_random.integers(len(self._pool)))]
         scenario, ep = agent_episode(*self._pile, self._overrides, self._keep)
         cam = scenario.camera
-        if (cam.height, cam.width) != self._shape:
+        if (cam.height, cam.width, float(cam.depth_range[1])) != (*self._shape, self._far):
             raise ScenarioError(
-                f"{self._pile[0]}: camera.width x height is {cam.width} x {cam.height}; the "
-                f"env's piles must share {self._shape[1]} x {self._shape[0]} (the first's)"
+                f"{self._pile[0]}: camera.width x height is {cam.width} x {cam.height}, its "
+                f"far depth {cam.depth_range[1]}; the env's piles must share the first's "
+                f"({self._shape[1]} x {self._shape[0]}, {self._far})"
             )
         self._scenario, self._ep = scenario, ep
         ep.recorder.captures.clear()
@@ -283,7 +285,7 @@ class PileRetrievalEnv(DrakeGymEnv):
         cam = self._scenario.camera
         K = intrinsics(cam.width, cam.height, cam.fov_y_deg)
         mask = estimate_mask(te.points, te.outline, X_WC, K, self._shape)
-        return observation(rgba, depth, seg.region_image, mask)
+        return observation(rgba, depth, seg.region_image, mask, self._far)
 
     def _candidates(self, root):
         planner = self._ep.planner

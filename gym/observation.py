@@ -15,16 +15,16 @@ from pile_retrieval.systems.camera import project
 BACKGROUND = -1
 
 
-def observation_space(height: int, width: int) -> gym.spaces.Dict:
+def observation_space(height: int, width: int, far: float) -> gym.spaces.Dict:
     """The Dict space of an observation of an image `height` x `width`: rgb (H, W, 3) uint8,
-    depth (H, W, 1) float32 in metres (0 / inf outside the sensor's range), labels (H, W)
-    int32 (the region's index, -1 for the background), target_mask (H, W) uint8 (1 where the
-    target estimate T_e covers the image)."""
+    depth (H, W, 1) float32 in metres (0 nearer than the sensor's range, `far`, its far end,
+    beyond it), labels (H, W) int32 (the region's index, -1 for the background), target_mask
+    (H, W) uint8 (1 where the target estimate T_e covers the image)."""
     i32 = np.iinfo(np.int32)
     return gym.spaces.Dict(
         {
             "rgb": gym.spaces.Box(0, 255, (height, width, 3), np.uint8),
-            "depth": gym.spaces.Box(0.0, np.inf, (height, width, 1), np.float32),
+            "depth": gym.spaces.Box(0.0, float(far), (height, width, 1), np.float32),
             "labels": gym.spaces.Box(BACKGROUND, i32.max, (height, width), np.int32),
             "target_mask": gym.spaces.Box(0, 1, (height, width), np.uint8),
         }
@@ -52,10 +52,13 @@ def estimate_mask(points_W: np.ndarray, outline_W: np.ndarray, X_WC, K: tuple, s
     return out
 
 
-def observation(rgba: np.ndarray, depth: np.ndarray, region_image, mask: np.ndarray) -> dict:
+def observation(
+    rgba: np.ndarray, depth: np.ndarray, region_image, mask: np.ndarray, far: float
+) -> dict:
     """An observation of new arrays (a caller may keep and change them): rgb of the RGBA
-    image, depth (H, W, 1) float32, labels of the region image (all background when
-    there is none) and the target mask."""
+    image, depth (H, W, 1) float32 with what lies beyond the sensor's range (inf, or past
+    `far`) at `far` and no reading (NaN) at 0, labels of the region image (all background
+    when there is none) and the target mask."""
     h, w = rgba.shape[:2]
     labels = (
         np.full((h, w), BACKGROUND, np.int32)
@@ -64,7 +67,9 @@ def observation(rgba: np.ndarray, depth: np.ndarray, region_image, mask: np.ndar
     )
     return {
         "rgb": np.array(rgba[:, :, :3], np.uint8),
-        "depth": np.array(depth, np.float32).reshape(h, w, 1),
+        "depth": np.nan_to_num(
+            np.minimum(np.array(depth, np.float32), np.float32(far)), nan=0.0
+        ).reshape(h, w, 1),
         "labels": labels,
         "target_mask": np.array(mask, np.uint8),
     }

@@ -38,6 +38,40 @@ def example(name: str):
     return module
 
 
+def test_the_estimate_mask_is_the_outline_seen_by_the_camera():
+    from pile_retrieval.gym.observation import estimate_mask
+    from pile_retrieval.systems.camera import intrinsics, look_at, project
+
+    X_WC = look_at([0.6, 0.0, 1.0], [0.6, 0.0, 0.0])
+    K = intrinsics(64, 48, 45.0)
+    square = np.array([[0.55, -0.05, 0.0], [0.65, -0.05, 0.0], [0.65, 0.05, 0.0], [0.55, 0.05, 0]])
+    mask = estimate_mask(np.zeros((0, 3)), square, X_WC, K, (48, 64))
+    # 0.1 m at 1 m: fx * 0.1 pixels a side, around the image centre.
+    side = K[0] * 0.1
+    assert mask.dtype == np.uint8 and abs(mask.sum() - side**2) < 4 * side
+    u, v = project(np.array([[0.6, 0.0, 0.0]]), X_WC, *K)[0]
+    assert mask[int(round(v)), int(round(u))] == 1 and mask[0, 0] == 0
+    # Without an outline, the hull of the points; without either, nothing.
+    dense = np.array([[x, y, 0.0] for x in np.linspace(0.55, 0.65, 5) for y in (-0.05, 0.05)])
+    assert (
+        abs(int(estimate_mask(dense, np.zeros((0, 3)), X_WC, K, (48, 64)).sum()) - mask.sum())
+        < 4 * side
+    )
+    assert estimate_mask(np.zeros((0, 3)), np.zeros((0, 3)), X_WC, K, (48, 64)).sum() == 0
+
+
+def test_an_observation_is_new_arrays_in_its_space():
+    from pile_retrieval.gym.observation import observation, observation_space
+
+    rgba = np.full((4, 6, 4), 200, np.uint8)
+    depth = np.full((4, 6, 1), 0.9, np.float32)
+    depth[0, 0, 0], depth[1, 1, 0] = np.inf, np.nan
+    obs = observation(rgba, depth, None, np.zeros((4, 6), np.uint8), far=3.0)
+    assert observation_space(4, 6, 3.0).contains(obs)
+    assert obs["depth"][0, 0, 0] == 3.0 and obs["depth"][1, 1, 0] == 0.0
+    assert np.all(obs["labels"] == -1) and not np.shares_memory(obs["rgb"], rgba)
+
+
 def test_it_is_registered():
     env = gymnasium.spec(pile_retrieval.gym.ENV_ID)
     assert env.entry_point == pile_retrieval.gym.ENTRY_POINT
