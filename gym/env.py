@@ -28,6 +28,7 @@ ran past its limit, or the simulation failed (info["error"]).
 import json
 from collections import OrderedDict
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -75,7 +76,7 @@ def scenario_pool(scenarios=None, trials: int = DEFAULT_TRIALS) -> list[tuple[st
     0 .. trials - 1) or (file, trial) pairs; None: the Table II files."""
     if trials < 1:
         raise ScenarioError(f"trials must be an integer >= 1, got {trials!r}")
-    out = []
+    out: list[tuple[str, int]] = []
     for entry in table_ii_files() if scenarios is None else scenarios:
         if isinstance(entry, (str, Path)):
             out.extend((str(Path(entry)), k) for k in range(trials))
@@ -177,14 +178,14 @@ class PileRetrievalEnv(DrakeGymEnv):
             action_space=gym.spaces.Discrete(AgentPlanner.slots),
             observation_space=observation_space(cam.height, cam.width, self._far),
             reward=lambda system, context: 0.0,  # step() computes the reward
-            reset_handler=self._advance_to_decision,
+            reset_handler=self._advance_to_decision,  # type: ignore[arg-type]
             hardware=True,
         )
         self.metadata = {"render_modes": ["rgb_array"]}
-        self.render_mode = render_mode
+        self.render_mode = render_mode  # type: ignore[assignment]
         self.info_handler = self._info
-        self._ep = None
-        self._scenario = None
+        self._ep: Any = None  # diagrams.episode.Episode of the pile drawn last
+        self._scenario: Any = None  # its Scenario
         self._pile = self._pool[0]
         self._wait_for = 0  # the decisions the supervisor must have made before a stop
         self._error = ""

@@ -22,7 +22,7 @@ Frames: W world (z up, table top z = 0); G gripper (models/robot.py).
 import copy
 import time
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, cast
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -133,14 +133,18 @@ class AgentPlanner(UserPlanner):
             )
         )
 
+    def candidates(self, context) -> AgentCandidates:
+        """The "candidates" output's value in `context`."""
+        return cast(AgentCandidates, self._candidates.Eval(context))
+
     def _calc_mask(self, context, output: BasicVector):
-        output.SetFromVector(self._candidates.Eval(context).mask.astype(float))
+        output.SetFromVector(self.candidates(context).mask.astype(float))
 
     def _decide(self, context) -> PlanDecision:
         t0 = time.perf_counter()
         action = self.optional(context, "action")
         k = float(action[0]) if action is not None else -1.0
-        d = agent_decision(self._candidates.Eval(context), k, self.label)
+        d = agent_decision(self.candidates(context), k, self.label)
         d.planner = self.label
         d.elapsed_ms = 1e3 * (time.perf_counter() - t0)
         return d
