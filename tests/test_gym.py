@@ -137,15 +137,21 @@ def test_nbo_through_the_env_decides_as_nbo_in_an_episode():
     pile = (str(SCENARIO_DIR / "hierarchical_line.yaml"), 0)
     scenario = perturbed(load_scenario(pile[0], ["planner.name=nbo"]), pile[1])
     ep = build_episode(scenario, None, figures=False)
-    state, *_ = simulate_episode(ep, 60.0, progress=False)
-    episode = [(e.decision.bag_name, e.decision.grasp) for e in state.decisions]
+    state, _, reason, *_ = simulate_episode(ep, 60.0, progress=False)
+    episode = state.decisions
 
     env = gymnasium.make(pile_retrieval.gym.ENV_ID, scenarios=[pile])
     steps = example("gym_nbo.py").rollout(env, seed=0, verbose=False)
+    executed = env.unwrapped.supervisor_state().decisions
     env.close()
+    # NBO chose, through the env, the regions it chose in the episode, every one a slot...
     assert all(k is not None for k, _, _ in steps)
-    through_env = [(d.bag_name, d.grasp) for _, d, _ in steps]
-    assert [b for b, _ in through_env] == [b for b, _ in episode], state.reason
-    for (_, g), (_, h) in zip(through_env, episode):
-        np.testing.assert_allclose(g.X_WG.GetAsMatrix4(), h.X_WG.GetAsMatrix4(), atol=1e-9)
-    assert state.mode.name == "DONE" and steps[-1][2] == 9.0
+    assert [d.bag_name for _, d, _ in steps] == [e.decision.bag_name for e in episode], reason
+    # ... and the env's pick-and-places were the episode's, grasp for grasp, at the same times.
+    assert len(executed) == len(episode)
+    for mine, theirs in zip(executed, episode):
+        a, b = mine.decision, theirs.decision
+        assert mine.t == theirs.t and a.region_index == b.region_index
+        np.testing.assert_array_equal(a.grasp.X_WG.GetAsMatrix4(), b.grasp.X_WG.GetAsMatrix4())
+        np.testing.assert_array_equal(a.p_WO, b.p_WO)
+    assert reason == "the target rests at its place" and steps[-1][2] == 9.0
