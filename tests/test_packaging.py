@@ -47,7 +47,7 @@ def test_only_pile_retrieval_goes_into_site_packages(wheel):
 
 def test_every_room_and_the_shipped_models_are_in_the_package(wheel):
     names = set(wheel.namelist())
-    for room in ("systems", "truth", "diagrams", "evaluation", "models", "cli"):
+    for room in ("systems", "truth", "diagrams", "evaluation", "models", "cli", "gym"):
         assert f"pile_retrieval/{room}/__init__.py" in names, room
     assert "pile_retrieval/models/scenarios/hierarchical_line.yaml" in names
     assert not any(n.startswith("pile_retrieval/models/generated/") for n in names)
