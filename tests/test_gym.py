@@ -15,6 +15,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import pile_retrieval.gym  # noqa: E402
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR  # noqa: E402
+from pile_retrieval.gym.env import suite_pool  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 # The target (red) lies free on the table; three other bags away from it.
@@ -75,6 +76,20 @@ def test_an_observation_is_new_arrays_in_its_space():
 def test_it_is_registered():
     env = gymnasium.spec(pile_retrieval.gym.ENV_ID)
     assert env.entry_point == pile_retrieval.gym.ENTRY_POINT
+
+
+def test_a_suite_split_is_the_pool_of_piles(tmp_path):
+    (tmp_path / "tiny.yaml").write_text(
+        "name: tiny\n"
+        "dev:\n  scenarios:\n    - {files: [single_visible.yaml], trials: 0-1}\n"
+        "test:\n  scenarios:\n    - {files: [fan.yaml], trials: 100}\n"
+    )
+    for name in ("single_visible.yaml", "fan.yaml"):
+        (tmp_path / name).write_text((SCENARIO_DIR / name).read_text())
+    dev = [(Path(f).name, k) for f, k in suite_pool(str(tmp_path / "tiny.yaml"), "dev")]
+    assert dev == [("single_visible.yaml", 0), ("single_visible.yaml", 1)]
+    test = [(Path(f).name, k) for f, k in suite_pool(str(tmp_path / "tiny.yaml"), "test")]
+    assert test == [("fan.yaml", 100)]
 
 
 @pytest.mark.slow
