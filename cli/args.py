@@ -3,7 +3,7 @@
 more); every option documents itself (add_argument refuses one without help); and argument
 types for counts and seeds that name the option when a value is not a usable integer, and for
 output paths that name the option when the path cannot be written (a file where a folder must
-be, or the other way round).
+be, or the other way round); and the progress bar of the command lines that run episodes.
 """
 
 import argparse
@@ -111,3 +111,25 @@ def out_file(text: str) -> Path:
     if not base.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} cannot be written: {str(base)!r} is a file")
     return path
+
+
+def episode_bar(total: int, done: int):
+    """(bar, finished): a tqdm bar over `total` episodes, `done` of them finished already, and
+    the callback that ticks it with a finished episode's result line."""
+    from tqdm import tqdm
+
+    from pile_retrieval.evaluation.planners import key_of
+
+    bar = tqdm(total=total, initial=done, unit="episode")
+
+    def finished(r: dict) -> None:
+        bar.set_postfix_str(
+            f"{r['scenario']} {r['planner']} t{r['trial']}: "
+            f"{'ok' if r.get('success') else 'FAIL'} {r.get('actions')} actions",
+            refresh=False,
+        )
+        bar.update(1)
+        if r.get("error"):
+            tqdm.write(f"episode {key_of(r)}: {r['error']}")
+
+    return bar, finished

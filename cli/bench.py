@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error
+from pile_retrieval.cli.args import OneLineParser, episode_bar, integer, out_dir, print_error
 
 
 def parse_args(argv=None):
@@ -108,25 +108,13 @@ def main(argv=None) -> int:
         )
     except leaderboard.MixedResults as e:
         return print_error(f"{e}; give another --out")
-    from tqdm import tqdm
-
     done = len(jobs) - len(ev.pending_jobs(jobs, names, out))
-    bar = tqdm(total=len(jobs), initial=done, unit="episode")
+    bar, finished = episode_bar(len(jobs), done)
     print(
         f"suite {suite.name} ({about['suite_hash'][:12]}), split {args.split}: {len(jobs)} "
         f"episodes, {done} already in {results_path}, {len(jobs) - done} to run with "
         f"{args.workers or 'no'} worker process(es)"
     )
-
-    def finished(r):
-        bar.set_postfix_str(
-            f"{r['scenario']} {r['planner']} t{r['trial']}: "
-            f"{'ok' if r.get('success') else 'FAIL'} {r.get('actions')} actions",
-            refresh=False,
-        )
-        bar.update(1)
-        if r.get("error"):
-            tqdm.write(f"episode {ev.key_of(r)}: {r['error']}")
 
     t0 = time.time()
     ran = ev.sweep(

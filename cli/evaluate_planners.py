@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error
+from pile_retrieval.cli.args import OneLineParser, episode_bar, integer, out_dir, print_error
 
 
 def parse_args(argv=None):
@@ -111,24 +111,12 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [ev.Job(p, pl, k, tuple(args.set)) for p in names for pl in planners for k in trials]
-    from tqdm import tqdm
-
     done = len(jobs) - len(ev.pending_jobs(jobs, names, out))
-    bar = tqdm(total=len(jobs), initial=done, unit="episode")
+    bar, finished = episode_bar(len(jobs), done)
     print(
         f"{len(jobs)} episodes, {done} already in {out / 'results.jsonl'}, "
         f"{len(jobs) - done} to run with {args.workers or 'no'} worker process(es)"
     )
-
-    def finished(r):
-        bar.set_postfix_str(
-            f"{r['scenario']} {r['planner']} t{r['trial']}: "
-            f"{'ok' if r.get('success') else 'FAIL'} {r.get('actions')} actions",
-            refresh=False,
-        )
-        bar.update(1)
-        if r.get("error"):
-            tqdm.write(f"episode {ev.key_of(r)}: {r['error']}")
 
     t0 = time.time()
     ran = ev.sweep(
