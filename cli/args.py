@@ -133,3 +133,26 @@ def episode_bar(total: int, done: int):
             tqdm.write(f"episode {key_of(r)}: {r['error']}")
 
     return bar, finished
+
+
+def add_executor_options(ap) -> None:
+    """The options of the command lines that run episodes on a pool or on Ray: --workers,
+    --executor, --address."""
+    ap.add_argument(
+        "--workers",
+        type=integer(0),
+        default=1,
+        help="episodes at once (default 1; 0: in this process, for debugging)",
+    )
+    ap.add_argument(
+        "--executor",
+        default="pool",
+        choices=("pool", "ray"),
+        help="pool: a local process pool; ray: Ray tasks (pip install -e '.[ray]')",
+    )
+    ap.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: the Ray cluster to join (default: start a local "
+        "Ray instance with --workers CPUs)",
+    )

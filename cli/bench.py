@@ -16,7 +16,13 @@ import sys
 import time
 from pathlib import Path
 
-from pile_retrieval.cli.args import OneLineParser, episode_bar, integer, out_dir, print_error
+from pile_retrieval.cli.args import (
+    OneLineParser,
+    add_executor_options,
+    episode_bar,
+    out_dir,
+    print_error,
+)
 
 
 def parse_args(argv=None):
@@ -50,23 +56,7 @@ def parse_args(argv=None):
         default=None,
         help="where the generated piles are written (default build/suites)",
     )
-    ap.add_argument(
-        "--workers",
-        type=integer(0),
-        default=1,
-        help="episodes at once (default 1; 0: in this process, for debugging)",
-    )
-    ap.add_argument(
-        "--executor",
-        default="pool",
-        choices=("pool", "ray"),
-        help="pool: a local process pool; ray: Ray tasks (pip install -e '.[ray]')",
-    )
-    ap.add_argument(
-        "--address",
-        default=None,
-        help="with --executor ray: the Ray cluster to join (default: a local Ray instance)",
-    )
+    add_executor_options(ap)
     return ap.parse_args(argv)
 
 

@@ -14,7 +14,13 @@ import sys
 import time
 from pathlib import Path
 
-from pile_retrieval.cli.args import OneLineParser, episode_bar, integer, out_dir, print_error
+from pile_retrieval.cli.args import (
+    OneLineParser,
+    add_executor_options,
+    episode_bar,
+    out_dir,
+    print_error,
+)
 
 
 def parse_args(argv=None):
@@ -35,24 +41,7 @@ def parse_args(argv=None):
         help="trial count (5: trials 0-4) or ranges such as 100-109 or 0-4,100-109",
     )
     ap.add_argument("--out", required=True, type=out_dir, help="output directory")
-    ap.add_argument(
-        "--workers",
-        type=integer(0),
-        default=1,
-        help="episodes at once (default 1; 0: in this process, for debugging)",
-    )
-    ap.add_argument(
-        "--executor",
-        default="pool",
-        choices=("pool", "ray"),
-        help="pool: a local process pool; ray: Ray tasks (pip install -e '.[ray]')",
-    )
-    ap.add_argument(
-        "--address",
-        default=None,
-        help="with --executor ray: the Ray cluster to join (default: start a local "
-        "Ray instance with --workers CPUs)",
-    )
+    add_executor_options(ap)
     ap.add_argument(
         "--set",
         nargs="*",
