@@ -1,0 +1,186 @@
+"""The sensor model (diagrams/sensor_model.py): axial noise against its formula on flat planes,
+invalid pixels along a step edge and in the projector's shadow, quantization to disparity
+levels, the same seed drawing the same image, the ideal camera as the identity, color noise
+and the calibration draw."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pile_retrieval.diagrams.sensor_model import (
+    PRESETS,
+    SensorModel,
+    SensorNoise,
+    axial_sigma,
+    calibration_offset,
+    frame_rng,
+    noisy_color,
+    noisy_depth,
+    quantize_disparity,
+    resolve_noise,
+    shadow_mask,
+)
+from pile_retrieval.systems.camera import intrinsics
+
+H, W = 120, 160
+K = intrinsics(W, H, 45.0)
+
+
+def plane(z: float) -> np.ndarray:
+    return np.full((H, W, 1), z, np.float32)
+
+
+def step(z_near: float, z_far: float, col: int) -> np.ndarray:
+    """Depth z_far left of column `col`, z_near from it on."""
+    d = np.full((H, W), z_far, np.float32)
+    d[:, col:] = z_near
+    return d
+
+
+def test_axial_formulas_known_values():
+    k = PRESETS["kinect_v2"]
+    assert axial_sigma(0.4, k) == pytest.approx(0.0012)
+    assert axial_sigma(1.4, k) == pytest.approx(0.0012 + 0.0019)
+    d = PRESETS["d435"]
+    assert axial_sigma(1.0, d) == pytest.approx(0.08 / (447.0 * 0.05))
+
+
+@pytest.mark.parametrize("preset", ["d435", "kinect_v2"])
+@pytest.mark.parametrize("z", [0.6, 0.9, 1.2])
+def test_depth_std_on_a_flat_plane_matches_the_model(preset, z):
+    # Quantization off: the spread is the axial model's alone.
+    m = dataclasses.replace(PRESETS[preset], disparity_step_px=0.0, depth_step=0.0)
+    out = noisy_depth(plane(z), m, frame_rng(3, 0.0), K)[:, :, 0]
+    good = out[out > 0]
+    assert good.size > 0.9 * H * W
+    assert np.std(good) == pytest.approx(float(axial_sigma(z, m)), rel=0.10)
+    assert np.mean(good) == pytest.approx(z, abs=3 * float(axial_sigma(z, m)) / np.sqrt(good.size))
+
+
+def test_full_preset_std_within_ten_percent_at_one_metre():
+    # With quantization on (1 mm depth unit, 1/32 px disparity) the spread still follows it.
+    m = PRESETS["d435"]
+    out = noisy_depth(plane(1.2), m, frame_rng(4, 0.0), K)[:, :, 0]
+    assert np.std(out[out > 0]) == pytest.approx(float(axial_sigma(1.2, m)), rel=0.10)
+
+
+def test_quantization_to_disparity_levels_then_millimetres():
+    m = SensorModel(focal_px=500.0, baseline=0.1, disparity_step_px=0.125)
+    z = quantize_disparity(np.linspace(0.5, 1.5, 101), m)
+    d = 50.0 / z
+    assert np.allclose(d / 0.125, np.rint(d / 0.125))
+    # At 1 m one disparity step is z^2 step / (f b) = 2.5 mm: depths fall on few levels.
+    assert len(np.unique(quantize_disparity(np.linspace(0.999, 1.001, 50), m))) == 1
+    mm = quantize_disparity(np.array([0.12345]), SensorModel(depth_step=0.001))
+    assert mm[0] == pytest.approx(0.123)
+
+
+@pytest.mark.parametrize("preset", ["d435", "kinect_v2"])
+def test_a_step_edge_yields_invalid_pixels_along_it(preset):
+    m = dataclasses.replace(PRESETS[preset], lateral_std_px=0.0, shadow_baseline=0.0)
+    out = noisy_depth(step(0.6, 0.9, 80), m, frame_rng(1, 0.0), K)
+    zero = out == 0
+    # Every row has zeros at the edge, none far from it.
+    assert zero[:, 79:81].all(axis=1).all()
+    assert not zero[:, :70].any() and not zero[:, 90:].any()
+
+
+def test_projector_shadow_width_follows_the_disparity_lead():
+    fx = K[0]
+    m = SensorModel(shadow_baseline=0.05)
+    d = step(0.6, 0.9, 80)
+    valid = np.ones(d.shape, bool)
+    shadow = shadow_mask(d.astype(float), valid, fx, m)
+    lead = fx * 0.05 * (1 / 0.6 - 1 / 0.9)
+    cols = np.nonzero(shadow[0])[0]
+    # The background left of the near surface (towards -x_C), about `lead` pixels of it.
+    assert cols.max() == 79
+    assert len(cols) == pytest.approx(lead, abs=1.0)
+    assert (shadow == shadow[0]).all()
+
+
+def test_dark_surfaces_drop_out():
+    m = SensorModel(dark_luminance=0.1, dark_dropout=1.0)
+    color = np.full((H, W, 4), 200, np.uint8)
+    color[:, :40, :3] = 5
+    out = noisy_depth(plane(0.8), m, frame_rng(0, 0.0), K, color)[:, :, 0]
+    assert (out[:, :40] == 0).all() and np.allclose(out[:, 40:], 0.8)
+
+
+def test_grazing_surfaces_drop_out():
+    m = SensorModel(grazing_max_deg=60.0)
+    fx, fy, cx, cy = K
+    # A plane tilted 80 degrees about the camera's y axis, z = 2 + tan(80 deg) x (C), whose
+    # incidence angle to the pixel rays varies along the rows.
+    t = np.tan(np.radians(80.0))
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    z = 2.0 / (1 - t * (u - cx) / fx)
+    d = np.where(z > 0, z, np.inf)
+    ray = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)], axis=-1)
+    n = np.array([-t, 0.0, 1.0]) / np.hypot(t, 1.0)
+    angle = np.degrees(np.arccos(np.abs(ray @ n) / np.linalg.norm(ray, axis=-1)))
+    out = noisy_depth(d, m, frame_rng(0, 0.0), K)
+    seen = np.isfinite(d)
+    assert (seen & (angle > 62)).sum() > 100 and (seen & (angle < 58)).sum() > 100
+    assert (out[seen & (angle > 62)] == 0).all()
+    assert (out[seen & (angle < 58)] > 0).all()
+    assert (noisy_depth(plane(0.8), m, frame_rng(0, 0.0), K) > 0).all()
+
+
+def test_same_seed_same_image_other_seed_other_image():
+    m = PRESETS["d435"]
+    d = step(0.6, 0.9, 80)
+    color = np.full((H, W, 4), 120, np.uint8)
+    a = noisy_depth(d, m, frame_rng(7, 0.5), K, color)
+    b = noisy_depth(d, m, frame_rng(7, 0.5), K, color)
+    c = noisy_depth(d, m, frame_rng(8, 0.5), K, color)
+    t = noisy_depth(d, m, frame_rng(7, 0.6), K, color)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c) and not np.array_equal(a, t)
+    ca = noisy_color(color, m, frame_rng(7, 0.5))
+    assert np.array_equal(ca, noisy_color(color, m, frame_rng(7, 0.5)))
+    assert not np.array_equal(ca, noisy_color(color, m, frame_rng(8, 0.5)))
+
+
+def test_ideal_is_exactly_the_identity():
+    m = PRESETS["ideal"]
+    assert m.is_ideal and not PRESETS["d435"].is_ideal
+    d = step(0.6, 0.9, 80)
+    d[0, 0] = np.inf
+    color = np.random.default_rng(0).integers(0, 256, (H, W, 4), dtype=np.uint8)
+    assert noisy_depth(d, m, frame_rng(0, 0.0), K) is d
+    assert noisy_color(color, m, frame_rng(0, 0.0)) is color
+
+
+def test_color_noise_levels_and_alpha():
+    m = SensorModel(full_well_e=1000.0, read_noise_e=0.0)
+    color = np.full((H, W, 4), 128, np.uint8)
+    color[..., 3] = 77
+    out = noisy_color(color, m, frame_rng(0, 0.0))
+    assert (out[..., 3] == 77).all()
+    # Shot noise: std of the level (0.5 of full scale) is sqrt(500 e) / 1000 e * 255 counts.
+    expected = np.sqrt(500.0) / 1000.0 * 255.0
+    assert np.std(out[..., :3].astype(float)) == pytest.approx(expected, rel=0.10)
+    # Exposure and white-balance gains move the channels' means, by frame.
+    g = SensorModel(white_balance_std=0.1, exposure_std=0.1)
+    means = [noisy_color(color, g, frame_rng(0, t))[..., :3].mean(axis=(0, 1)) for t in (0, 1)]
+    assert not np.allclose(means[0], means[1])
+    assert np.ptp(means[0]) > 0  # channels apart within one frame
+
+
+def test_resolve_noise_overrides_a_preset():
+    m = resolve_noise(SensorNoise(preset="kinect_v2", lateral_std_px=0.0))
+    assert m.lateral_std_px == 0.0 and m.axial_a == PRESETS["kinect_v2"].axial_a
+    assert resolve_noise(SensorNoise()) == SensorModel()
+    with pytest.raises(KeyError):
+        resolve_noise(SensorNoise(preset="nope"))
+
+
+def test_calibration_offset_is_seeded_and_sized():
+    a = calibration_offset(5, 0.003, 0.2)
+    assert a.IsExactlyEqualTo(calibration_offset(5, 0.003, 0.2))
+    assert not a.IsExactlyEqualTo(calibration_offset(6, 0.003, 0.2))
+    assert calibration_offset(5, 0.0, 0.0).IsExactlyIdentity()
+    xyz = np.array([calibration_offset(s, 0.003, 0.2).translation() for s in range(400)])
+    assert np.std(xyz) == pytest.approx(0.003, rel=0.15)
