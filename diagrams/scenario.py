@@ -28,6 +28,13 @@ from pydrake.systems.sensors import CameraInfo
 
 from pile_retrieval.diagrams import plugins
 from pile_retrieval.diagrams.plugins import absolute_name
+from pile_retrieval.diagrams.sensor_model import (
+    CalibrationError,
+    SensorModel,
+    SensorNoise,
+    expand_noise_name,
+    resolve_noise,
+)
 from pile_retrieval.diagrams.station import StationConfig
 from pile_retrieval.diagrams.task_metric import TaskMetricSpec
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml, short_repr
@@ -74,6 +81,17 @@ class CameraConfig:
     fov_y_deg: float = 45.0
     # Depth range the sensor reports, metres; outside it the depth image holds 0 / inf.
     depth_range: list[float] = field(default_factory=lambda: [0.10, 3.0])
+    # What the camera hardware does to the rendered images (diagrams/sensor_model.py, whose
+    # presets cite their figures): a preset, "ideal" (the rendered images as they are), "d435"
+    # or "kinect_v2", or a mapping {preset: NAME, FIELD: VALUE, ...} that overrides its fields.
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    # Drawn error of the camera pose the robot's systems use (the true pose renders), seeded
+    # by the trial.
+    calibration_error: CalibrationError = field(default_factory=CalibrationError)
+
+    def sensor_model(self) -> SensorModel:
+        """The figures of `noise` (its preset with its overrides)."""
+        return resolve_noise(self.noise)
 
     def info(self) -> CameraInfo:
         """The intrinsics as Drake's CameraInfo (width, height, fov_y in radians)."""
@@ -440,6 +458,15 @@ def _set_path(node: dict, item: str, steps: list, value) -> None:
 
 # ---------------------------------------------------------------------------------------------
 # Loading.
+
+
+def expand_camera_noise(raw: dict) -> dict:
+    """The raw mapping with camera.noise given as a preset's name written as the mapping
+    {"preset": name} that the schema holds."""
+    camera = raw.get("camera") if isinstance(raw, dict) else None
+    if not isinstance(camera, dict) or "noise" not in camera:
+        return raw
+    return dict(raw, camera=dict(camera, noise=expand_noise_name(camera["noise"])))
 
 
 def resolve_object_paths(raw: dict, filename: str) -> dict:

@@ -30,6 +30,7 @@ from pile_retrieval.diagrams.scenario import (
     ScenarioError,
 )
 from pile_retrieval.diagrams.scenario_geometry import SPAWN_OVERLAP_TOLERANCE
+from pile_retrieval.diagrams.sensor_model import check_noise
 from pile_retrieval.diagrams.station import StationConfig, check_station_config
 from pile_retrieval.diagrams.task_metric import check_task_metric_spec
 from pile_retrieval.diagrams.wall_checks import check_walls
@@ -172,6 +173,15 @@ def _check_camera(cam: CameraConfig) -> None:
             f"field 'camera.position' {cam.position} is not above the table top "
             f"(z = 0), which would hide the pile; allowed: z > 0"
         )
+    problem = check_noise(cam.noise)
+    if problem:
+        raise ScenarioError(problem)
+    for name in ("xyz_std", "rpy_std_deg"):
+        value = getattr(cam.calibration_error, name)
+        if not (np.isfinite(value) and value >= 0):
+            raise ScenarioError(
+                f"field 'camera.calibration_error.{name}' must be a number >= 0, got {value}"
+            )
     _check_camera_view(cam)
 
 

@@ -15,6 +15,7 @@ from pile_retrieval.diagrams.scenario import (
     ScenarioError,
     apply_overrides,
     check_raw,
+    expand_camera_noise,
     plugin_config_types,
     promote_ints,
     resolve_object_paths,
@@ -32,7 +33,7 @@ def scenario_from_raw(raw, filename: str = "<string>") -> Scenario:
     if raw is None:
         raw = {}
     try:
-        raw = resolve_plugin_names(raw, filename)
+        raw = expand_camera_noise(resolve_plugin_names(raw, filename))
         plugin_types = plugin_config_types(raw)
         check_raw(raw, Scenario, "", plugin_types)
         raw = resolve_object_paths(raw, filename)

@@ -22,7 +22,10 @@ from pydrake.math import RigidTransform, RollPitchYaw
 __all__ = [
     "SensorModel",
     "SensorNoise",
+    "CalibrationError",
     "PRESETS",
+    "expand_noise_name",
+    "check_noise",
     "resolve_noise",
     "axial_sigma",
     "quantize_disparity",
@@ -163,6 +166,55 @@ class SensorNoise:
     read_noise_e: float | None = None
     white_balance_std: float | None = None
     exposure_std: float | None = None
+
+
+@dataclass
+class CalibrationError:
+    """camera.calibration_error of a scenario: standard deviations of the drawn error between
+    the true camera pose (which renders) and the one the robot's systems use."""
+
+    # Per axis of C, metres (a few millimetres for a hand-eye calibration).
+    xyz_std: float = 0.0
+    # Per roll, pitch and yaw about C's axes, degrees (a few tenths).
+    rpy_std_deg: float = 0.0
+
+
+def expand_noise_name(raw):
+    """The raw camera.noise value as a mapping: a preset's name becomes {"preset": name}; any
+    other value is returned as it is (the schema check names what is wrong with it)."""
+    return {"preset": raw} if isinstance(raw, str) else raw
+
+
+# Fields that are fractions (0..1) rather than any number >= 0.
+_FRACTIONS = ("dark_luminance", "dark_dropout")
+
+
+def check_noise(n: SensorNoise, where: str = "camera.noise") -> str | None:
+    """The first problem of a SensorNoise as one line naming its field and the allowed values,
+    or None."""
+    if n.preset not in PRESETS:
+        return (
+            f"field '{where}' is {n.preset!r}; allowed: {', '.join(PRESETS)}, or a mapping "
+            f"of a preset and the fields it overrides"
+        )
+    m = resolve_noise(n)
+    for f in dataclasses.fields(m):
+        value = getattr(m, f.name)
+        if not np.isfinite(value) or value < 0:
+            return f"field '{where}.{f.name}' must be a number >= 0, got {value}"
+        if f.name in _FRACTIONS and value > 1:
+            return f"field '{where}.{f.name}' must lie in [0, 1], got {value}"
+    if not 0 < m.grazing_max_deg <= 90:
+        g = m.grazing_max_deg
+        return f"field '{where}.grazing_max_deg' must lie in (0, 90] degrees, got {g}"
+    if (m.stereo_subpixel > 0 or m.disparity_step_px > 0) and not (
+        m.focal_px > 0 and m.baseline > 0
+    ):
+        return (
+            f"fields '{where}.stereo_subpixel' and '{where}.disparity_step_px' need "
+            f"'{where}.focal_px' and '{where}.baseline' > 0, got {m.focal_px} and {m.baseline}"
+        )
+    return None
 
 
 def resolve_noise(n: SensorNoise) -> SensorModel:

@@ -184,3 +184,77 @@ def test_calibration_offset_is_seeded_and_sized():
     assert calibration_offset(5, 0.0, 0.0).IsExactlyIdentity()
     xyz = np.array([calibration_offset(s, 0.003, 0.2).translation() for s in range(400)])
     assert np.std(xyz) == pytest.approx(0.003, rel=0.15)
+
+
+# ---------------------------------------------------------------------------------------------
+# The scenario fields camera.noise and camera.calibration_error.
+
+
+PILE = """
+name: t
+target: red
+bags:
+  - {name: red, color: [0.8, 0.1, 0.1], xyz: [0.6, 0.0, 0.025]}
+"""
+
+
+def _load(text: str, overrides=()):
+    """The scenario of a one-bag pile plus `text` (YAML lines: "{}" adds none)."""
+    from pile_retrieval.diagrams.scenario_loader import load_scenario_text
+
+    extra = "" if text == "{}" else text
+    return load_scenario_text(PILE + extra, "s.yaml", overrides)
+
+
+def test_scenario_camera_noise_default_is_ideal():
+    s = _load("{}")
+    assert s.camera.sensor_model().is_ideal
+    assert s.camera.calibration_error.xyz_std == 0.0
+
+
+def test_scenario_camera_noise_by_name_and_by_fields():
+    s = _load("camera: {noise: d435, calibration_error: {xyz_std: 0.003, rpy_std_deg: 0.2}}")
+    assert s.camera.sensor_model() == PRESETS["d435"]
+    assert s.camera.calibration_error.rpy_std_deg == 0.2
+    s = _load("camera: {noise: {preset: kinect_v2, lateral_std_px: 0.0}}")
+    assert s.camera.sensor_model() == dataclasses.replace(
+        PRESETS["kinect_v2"], lateral_std_px=0.0
+    )
+    s = _load("{}", ["camera.noise=kinect_v2"])
+    assert s.camera.sensor_model() == PRESETS["kinect_v2"]
+
+
+def test_resolved_scenario_reads_back():
+    from pile_retrieval.diagrams.scenario import scenario_yaml
+
+    s = _load("camera: {noise: {preset: d435, edge_width_px: 3}}")
+    from pile_retrieval.diagrams.scenario_loader import load_scenario_text
+
+    again = load_scenario_text(scenario_yaml(s), "again.yaml")
+    assert again.camera.sensor_model() == s.camera.sensor_model()
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "camera: {noise: realsense}",
+            "s.yaml: field 'camera.noise' is 'realsense'; allowed: ideal, d435, kinect_v2",
+        ),
+        ("camera: {noise: {preset: d435, dark_dropout: 2.0}}", "camera.noise.dark_dropout"),
+        ("camera: {noise: {preset: ideal, axial_a: -1.0}}", "camera.noise.axial_a"),
+        ("camera: {noise: {preset: ideal, disparity_step_px: 0.1}}", "camera.noise.focal_px"),
+        ("camera: {noise: {presets: d435}}", "unknown field 'camera.noise.presets'"),
+        ("camera: {noise: 3}", "field 'camera.noise' must be a mapping"),
+        (
+            "camera: {calibration_error: {xyz_std: -0.001}}",
+            "camera.calibration_error.xyz_std",
+        ),
+    ],
+)
+def test_bad_camera_noise_is_one_line_naming_the_field(text, message):
+    from pile_retrieval.diagrams.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError) as e:
+        _load(text)
+    assert message in str(e.value) and "\n" not in str(e.value)
