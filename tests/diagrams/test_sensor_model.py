@@ -217,9 +217,7 @@ def test_scenario_camera_noise_by_name_and_by_fields():
     assert s.camera.sensor_model() == PRESETS["d435"]
     assert s.camera.calibration_error.rpy_std_deg == 0.2
     s = _load("camera: {noise: {preset: kinect_v2, lateral_std_px: 0.0}}")
-    assert s.camera.sensor_model() == dataclasses.replace(
-        PRESETS["kinect_v2"], lateral_std_px=0.0
-    )
+    assert s.camera.sensor_model() == dataclasses.replace(PRESETS["kinect_v2"], lateral_std_px=0.0)
     s = _load("{}", ["camera.noise=kinect_v2"])
     assert s.camera.sensor_model() == PRESETS["kinect_v2"]
 
