@@ -15,9 +15,13 @@ and the projector offset run along +x_C. Pixel (u, v) = (column, row).
 
 import dataclasses
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 __all__ = [
     "SensorModel",
@@ -37,6 +41,7 @@ __all__ = [
     "noisy_color",
     "frame_rng",
     "calibration_offset",
+    "RgbdNoise",
 ]
 
 
@@ -412,12 +417,15 @@ def noisy_color(color: np.ndarray, m: SensorModel, rng: np.random.Generator) -> 
 # Stream ids that keep the per-frame draws and the calibration draw apart for one seed.
 _FRAME_STREAM = 1
 _CALIBRATION_STREAM = 2
+# Channels of one frame's draws.
+DEPTH, COLOR = 0, 1
 
 
-def frame_rng(seed: int, time: float) -> np.random.Generator:
-    """The generator of the frame rendered at `time` (s) in the trial seeded `seed`: the same
-    seed and time draw the same noise."""
-    return np.random.default_rng([int(seed), _FRAME_STREAM, int(round(float(time) * 1e6))])
+def frame_rng(seed: int, time: float, channel: int = DEPTH) -> np.random.Generator:
+    """The generator of the frame rendered at `time` (s) in the trial seeded `seed`, for one
+    channel (DEPTH or COLOR): the same seed and time draw the same noise."""
+    t_us = int(round(float(time) * 1e6))
+    return np.random.default_rng([int(seed), _FRAME_STREAM, t_us, int(channel)])
 
 
 def calibration_offset(seed: int, xyz_std: float, rpy_std_deg: float) -> RigidTransform:
@@ -428,3 +436,59 @@ def calibration_offset(seed: int, xyz_std: float, rpy_std_deg: float) -> RigidTr
     xyz = rng.normal(0.0, xyz_std, size=3)
     rpy = np.radians(rng.normal(0.0, rpy_std_deg, size=3))
     return RigidTransform(RollPitchYaw(rpy), xyz)
+
+
+# ---------------------------------------------------------------------------------------------
+# The system.
+
+
+class RgbdNoise(LeafSystem):
+    """The camera hardware between an RgbdSensor's rendered images and their readers.
+
+    Input ports: color_image (ImageRgba8U), depth_image (ImageDepth32F), as rendered.
+    Output ports: color_image, depth_image, as the camera with figures `model` reports them;
+    the draws of a frame come from frame_rng(seed, time of the evaluation).
+    intrinsics: (fx, fy, cx, cy) of the rendered images."""
+
+    def __init__(self, model: SensorModel, seed: int, intrinsics):
+        super().__init__()
+        self._model = model
+        self._seed = int(seed)
+        self._K = tuple(float(k) for k in intrinsics)
+        self._color_in = self.DeclareAbstractInputPort(
+            name="color_image", model_value=AbstractValue.Make(ImageRgba8U())
+        )
+        self._depth_in = self.DeclareAbstractInputPort(
+            name="depth_image", model_value=AbstractValue.Make(ImageDepth32F())
+        )
+        self.DeclareAbstractOutputPort(
+            name="color_image",
+            alloc=lambda: AbstractValue.Make(ImageRgba8U()),
+            calc=self._calc_color,
+        )
+        self.DeclareAbstractOutputPort(
+            name="depth_image",
+            alloc=lambda: AbstractValue.Make(ImageDepth32F()),
+            calc=self._calc_depth,
+        )
+
+    def _calc_color(self, context, output) -> None:
+        image = cast(ImageRgba8U, self._color_in.Eval(context))
+        rng = frame_rng(self._seed, context.get_time(), COLOR)
+        out = ImageRgba8U(image.width(), image.height())
+        np.asarray(out.mutable_data)[:] = noisy_color(np.asarray(image.data), self._model, rng)
+        output.set_value(out)
+
+    def _calc_depth(self, context, output) -> None:
+        image = cast(ImageDepth32F, self._depth_in.Eval(context))
+        color = (
+            np.asarray(cast(ImageRgba8U, self._color_in.Eval(context)).data)
+            if self._model.dark_dropout > 0
+            else None
+        )
+        rng = frame_rng(self._seed, context.get_time(), DEPTH)
+        out = ImageDepth32F(image.width(), image.height())
+        np.asarray(out.mutable_data)[:] = noisy_depth(
+            np.asarray(image.data), self._model, rng, self._K, color
+        )
+        output.set_value(out)

@@ -15,7 +15,10 @@ MakeStation builds, in this order (one function per step below):
      derivative), "iiwa_gravity_compensation" (feed-forward torques), "gripper_controller"
      (commanded opening -> desired finger states);
   7. measurements ("iiwa_state_demux", "gripper_state", "gripper_force");
-  8. the overhead RgbdSensor ("camera", RenderEngineVtk) and its pose source ("camera_pose");
+  8. the overhead RgbdSensor ("camera", RenderEngineVtk) at the true pose, the camera hardware
+     ("camera_noise", diagrams/sensor_model.py; only when scenario.camera.noise is not ideal)
+     and the pose source ("camera_pose") of the pose the robot's systems use: the true one
+     times the trial's drawn calibration error (camera.calibration_error);
   9. optional Meshcat visualizer;
  10. exported ports (STATION_INPUTS, STATION_OUTPUTS) and Build.
 
@@ -63,6 +66,7 @@ from pydrake.systems.primitives import (
 )
 from pydrake.systems.sensors import RgbdSensor
 
+from pile_retrieval.diagrams.sensor_model import RgbdNoise, calibration_offset
 from pile_retrieval.models import robot
 from pile_retrieval.models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
 from pile_retrieval.models.rigid_objects import ObjectContact, add_object, placement_pose
@@ -83,6 +87,7 @@ __all__ = [
     "StationHandles",
     "MakeStation",
     "check_station_config",
+    "robot_X_WC",
     "settle",
     "STATION_INPUTS",
     "STATION_OUTPUTS",
@@ -183,7 +188,7 @@ class StationHandles:
     bag_cells: dict  # bag name -> [RigidBody] in order along x (lumped; [] fem)
     bag_deformables: dict  # bag name -> DeformableBodyId (fem)
     controller_plant: MultibodyPlant  # arm + rigid gripper, for IK / gravity compensation
-    X_WC: RigidTransform  # camera pose
+    X_WC: RigidTransform  # true camera pose (renders; "camera.X_WC" holds the robot's)
     meshcat: object = None
     object_instances: dict = field(default_factory=dict)  # object name -> ModelInstanceIndex
     object_bodies: dict = field(default_factory=dict)  # object name -> RigidBody
@@ -397,12 +402,25 @@ def _add_measurements(builder: DiagramBuilder, plant: MultibodyPlant, iiwa, grip
     }
 
 
-def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool):
-    """Step 8: (camera pose source, RgbdSensor or None) of the scenario's CameraConfig."""
+def robot_X_WC(cam, seed: int) -> RigidTransform:
+    """The camera pose the robot's systems use in the trial seeded `seed`: the true look-at
+    pose X_WC, times the drawn calibration error X_CC' when cam.calibration_error is nonzero."""
     X_WC = look_at(cam.position, cam.look_at)
-    pose = builder.AddNamedSystem("camera_pose", ConstantValueSource(AbstractValue.Make(X_WC)))
+    e = cam.calibration_error
+    if e.xyz_std == 0 and e.rpy_std_deg == 0:
+        return X_WC
+    return X_WC @ calibration_offset(seed, e.xyz_std, e.rpy_std_deg)
+
+
+def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool, seed: int):
+    """Step 8: (camera pose source, {exported image name: output port}) of the scenario's
+    CameraConfig; no images without `render`."""
+    X_WC = look_at(cam.position, cam.look_at)
+    pose = builder.AddNamedSystem(
+        "camera_pose", ConstantValueSource(AbstractValue.Make(robot_X_WC(cam, seed)))
+    )
     if not render:
-        return pose, None
+        return pose, {}
     renderer = "renderer"
     scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams()))
     d_min, d_max = (float(v) for v in cam.depth_range)
@@ -422,7 +440,23 @@ def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool):
         ),
     )
     builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
-    return pose, camera
+    images = {
+        "camera.color_image": camera.color_image_output_port(),
+        "camera.depth_image": camera.depth_image_32F_output_port(),
+        "camera.label_image": camera.label_image_output_port(),
+    }
+    model = cam.sensor_model()
+    if model.is_ideal:
+        return pose, images
+    info = cam.info()
+    noise = builder.AddNamedSystem(
+        "camera_noise",
+        RgbdNoise(model, seed, (info.focal_x(), info.focal_y(), info.center_x(), info.center_y())),
+    )
+    for name in ("color_image", "depth_image"):
+        builder.Connect(images[f"camera.{name}"], noise.GetInputPort(name))
+        images[f"camera.{name}"] = noise.GetOutputPort(name)
+    return pose, images
 
 
 def MakeStation(scenario, meshcat=None) -> StationHandles:
@@ -454,7 +488,9 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
     )
     iiwa_ctrl, grip_ctrl, controller_plant = _add_controllers(builder, plant, iiwa, gripper, c)
     outputs = _add_measurements(builder, plant, iiwa, gripper)  # 7
-    cam_pose, camera = _add_camera(builder, scene_graph, scenario.camera, c.render)  # 8
+    cam_pose, images = _add_camera(  # 8
+        builder, scene_graph, scenario.camera, c.render, scenario.seed
+    )
     if meshcat is not None:  # 9
         MeshcatVisualizer.AddToBuilder(
             builder,
@@ -477,14 +513,7 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
             "plant.state": plant.get_state_output_port(),
         }
     )
-    if camera is not None:
-        outputs.update(
-            {
-                "camera.color_image": camera.color_image_output_port(),
-                "camera.depth_image": camera.depth_image_32F_output_port(),
-                "camera.label_image": camera.label_image_output_port(),
-            }
-        )
+    outputs.update(images)
     for name in STATION_OUTPUTS:
         if name in outputs:
             builder.ExportOutput(outputs[name], name)

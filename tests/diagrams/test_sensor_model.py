@@ -256,3 +256,108 @@ def test_bad_camera_noise_is_one_line_naming_the_field(text, message):
     with pytest.raises(ScenarioError) as e:
         _load(text)
     assert message in str(e.value) and "\n" not in str(e.value)
+
+
+# ---------------------------------------------------------------------------------------------
+# The system.
+
+
+def _fixed_noise_context(system, depth: np.ndarray, color: np.ndarray, time: float):
+    from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+    context = system.CreateDefaultContext()
+    context.SetTime(time)
+    d = ImageDepth32F(W, H)
+    d.mutable_data[:] = depth.reshape(H, W, 1)
+    c = ImageRgba8U(W, H)
+    c.mutable_data[:] = color
+    system.GetInputPort("depth_image").FixValue(context, d)
+    system.GetInputPort("color_image").FixValue(context, c)
+    return context
+
+
+def test_rgbd_noise_system_outputs_the_core_s_images():
+    from pile_retrieval.diagrams.sensor_model import COLOR, DEPTH, RgbdNoise
+
+    m = PRESETS["d435"]
+    system = RgbdNoise(m, seed=11, intrinsics=K)
+    depth = step(0.6, 0.9, 80)
+    color = np.full((H, W, 4), 90, np.uint8)
+    ctx = _fixed_noise_context(system, depth, color, 0.25)
+    d = system.GetOutputPort("depth_image").Eval(ctx).data
+    c = system.GetOutputPort("color_image").Eval(ctx).data
+    want_d = noisy_depth(depth, m, frame_rng(11, 0.25, DEPTH), K, color)
+    assert np.array_equal(d[:, :, 0], want_d)
+    assert np.array_equal(c, noisy_color(color, m, frame_rng(11, 0.25, COLOR)))
+    assert (d == 0).any() and not np.array_equal(c, color)
+    # Another time, another frame's draw.
+    ctx2 = _fixed_noise_context(system, depth, color, 0.5)
+    assert not np.array_equal(system.GetOutputPort("depth_image").Eval(ctx2).data, d)
+
+
+# ---------------------------------------------------------------------------------------------
+# In the station.
+
+
+def _station(*overrides):
+    from pile_retrieval.diagrams.scenario import SCENARIO_DIR
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+    from pile_retrieval.diagrams.station import MakeStation
+
+    s = load_scenario(
+        SCENARIO_DIR / "single_visible.yaml",
+        ["camera.width=160", "camera.height=120", *overrides],
+    )
+    return MakeStation(s)
+
+
+def _images(handles):
+    from pile_retrieval.models import robot
+
+    d = handles.diagram
+    ctx = d.CreateDefaultContext()
+    d.GetInputPort("iiwa.position").FixValue(ctx, robot.IIWA_HOME_Q)
+    d.GetInputPort("gripper.position").FixValue(ctx, [0.11])
+    camera = d.GetSubsystemByName("camera")
+    rendered = camera.depth_image_32F_output_port().Eval(d.GetSubsystemContext(camera, ctx))
+    out = {
+        name: d.GetOutputPort(f"camera.{name}").Eval(ctx)
+        for name in ("color_image", "depth_image", "X_WC")
+    }
+    return np.array(rendered.data), out
+
+
+def test_ideal_station_has_no_noise_system_and_the_true_pose():
+    from pile_retrieval.systems.camera import look_at
+
+    h = _station()
+    assert "camera_noise" not in {s.get_name() for s in h.diagram.GetSystems()}
+    rendered, out = _images(h)
+    cam = h.scenario.camera
+    assert out["X_WC"].IsExactlyEqualTo(look_at(cam.position, cam.look_at))
+    assert np.array_equal(np.array(out["depth_image"].data), rendered)
+
+
+def test_noisy_station_reports_the_noise_system_s_images():
+    h = _station("camera.noise=d435")
+    assert "camera_noise" in {s.get_name() for s in h.diagram.GetSystems()}
+    rendered, out = _images(h)
+    depth = np.array(out["depth_image"].data)
+    seen = np.isfinite(rendered) & (rendered > 0)
+    assert (depth[seen] == 0).any()
+    assert not np.array_equal(depth, rendered)
+
+
+def test_calibration_error_moves_only_the_robot_s_pose():
+    from pile_retrieval.diagrams.sensor_model import calibration_offset
+
+    true_h = _station()
+    h = _station("camera.calibration_error={xyz_std: 0.003, rpy_std_deg: 0.3}")
+    rendered_true, out_true = _images(true_h)
+    rendered, out = _images(h)
+    assert np.array_equal(rendered, rendered_true)
+    assert np.array_equal(np.array(out["depth_image"].data), rendered_true)
+    X_CC = calibration_offset(h.scenario.seed, 0.003, 0.3)
+    assert not X_CC.IsNearlyEqualTo(calibration_offset(0, 0.0, 0.0), 1e-4)
+    assert out["X_WC"].IsNearlyEqualTo(out_true["X_WC"] @ X_CC, 1e-12)
+    assert h.X_WC.IsExactlyEqualTo(true_h.X_WC)
