@@ -91,7 +91,7 @@ def load_scenario_text(text: str, filename: str = "<string>", overrides=()) -> S
         if raw is not None and not isinstance(raw, dict):
             raise ScenarioError(f"{filename}: the top level must be a mapping")
         try:
-            raw = apply_overrides(raw or {}, overrides)
+            raw = apply_overrides(expand_camera_noise(raw or {}), overrides)
         except ScenarioError as e:
             raise ScenarioError(f"{filename}: {e}") from None
     return scenario_from_raw(raw, filename)

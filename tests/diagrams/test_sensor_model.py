@@ -220,6 +220,8 @@ def test_scenario_camera_noise_by_name_and_by_fields():
     assert s.camera.sensor_model() == dataclasses.replace(PRESETS["kinect_v2"], lateral_std_px=0.0)
     s = _load("{}", ["camera.noise=kinect_v2"])
     assert s.camera.sensor_model() == PRESETS["kinect_v2"]
+    s = _load("camera: {noise: d435}", ["camera.noise.edge_width_px=4"])
+    assert s.camera.sensor_model() == dataclasses.replace(PRESETS["d435"], edge_width_px=4)
 
 
 def test_resolved_scenario_reads_back():
