@@ -98,11 +98,13 @@ class SensorModel:
 PRESETS = {
     "ideal": SensorModel(),
     # Intel RealSense D435 at 848 x 480 depth: baseline 50 mm and 87 deg horizontal field of
-    # view (Intel RealSense D400 Series datasheet, rev. 2019), so focal_px = 424 / tan(43.5 deg)
-    # = 447; sub-pixel RMS 0.08 (the whitepaper's typical figure; 0.05..0.1), depth unit 1 mm.
-    # The stereo matcher's disparity carries 1/32 pixel steps. Invalid bands: the left imager
-    # is the reference, so the right imager's occlusion shadows the background beside near
-    # surfaces; the matcher drops textureless dark surfaces and steep slopes.
+    # view (Intel RealSense D400 Series datasheet), so focal_px = 424 / tan(43.5 deg) = 447;
+    # sub-pixel RMS 0.08 (the typical figure of Intel's depth-camera tuning whitepaper,
+    # Grunnet-Jepsen et al.; 0.05..0.1), depth unit 1 mm (the SDK's default). Taken as
+    # estimates, not from a datasheet: disparity steps of 1/32 pixel, the lateral, edge,
+    # grazing and dark-surface figures, and the color sensor's (full well, read noise, gain
+    # jitter: typical of a small-pixel CMOS color sensor). The left imager is the reference,
+    # so the right one's occlusion shadows the background beside near surfaces.
     "d435": SensorModel(
         stereo_subpixel=0.08,
         focal_px=447.0,
@@ -121,11 +123,14 @@ PRESETS = {
         white_balance_std=0.03,
         exposure_std=0.05,
     ),
-    # Kinect: axial sigma_z = 0.0012 + 0.0019 (z - 0.4)^2 m and lateral sigma about 0.8 px
-    # (Nguyen, Izadi, Lovell, "Modeling Kinect sensor noise for improved 3D reconstruction and
-    # tracking", 3DIMPVT 2012), depth unit 1 mm. Time-of-flight has no disparity to quantize;
-    # it returns flying pixels along depth discontinuities (dropped here as invalid) and
-    # nothing at grazing angles; the IR emitter sits beside the sensor, a short shadow.
+    # Kinect: axial sigma_z = 0.0012 + 0.0019 (z - 0.4)^2 m and lateral sigma 0.8 px (Nguyen,
+    # Izadi, Lovell, "Modeling Kinect sensor noise for improved 3D reconstruction and
+    # tracking", 3DIMPVT 2012, measured on the structured-light Kinect; its figures stand in
+    # for the time-of-flight Kinect v2's), depth unit 1 mm (the v2's 16-bit millimetre depth).
+    # Time of flight has no disparity to quantize; it returns flying pixels along depth
+    # discontinuities (dropped as invalid) and nothing at grazing angles; the IR emitter sits
+    # beside the sensor: a short shadow. Taken as estimates: the edge, shadow, grazing,
+    # dark-surface and color figures.
     "kinect_v2": SensorModel(
         axial_a=0.0012,
         axial_b=0.0019,
