@@ -62,6 +62,9 @@ DEFINITIONS = {
     "on_top_by_min_area": "the on-top precision / recall with truth's footprint overlap "
     "threshold (MIN_STACK_AREA, 5 cm^2) set to each of 10, 5, 2.5, 1 and "
     "0.01 cm^2 (keys, cm^2); the other figures use 5",
+    "on_top_band": "the on-top precision / recall with every pair whose true footprint "
+    "overlap lies in (0, 5) cm^2 don't-care (truth.scoring.on_top_counts_band): left out of "
+    "tp, fp and fn whichever way it is judged; on_top_precision / recall are the strict ones",
     "ms_per_frame": "segmentation + on-top graph wall time, fastest of 5 runs on the frame; "
     "cpu_ms_per_frame: median process CPU time",
 }
@@ -264,6 +267,7 @@ def frame_row(
         "predicted_on_top": [list(p) for p in s.predicted_on_top],
         "adjacent_pairs": adjacent_pairs(frame, s),
         "on_top_errors": scoring.on_top_errors(s, frame.seg.compared_points, frame.bags),
+        "on_top_band": scoring.on_top_counts_band(s, frame.bags),
     }
     if by_min_area is not None:
         row["on_top_by_min_area"] = by_min_area
@@ -298,6 +302,8 @@ def summarise(rows: list) -> dict:
     for r in rows:
         for area, counts in r.get("on_top_by_min_area", {}).items():
             by_area[area] = [t + c for t, c in zip(by_area.get(area, (0, 0, 0)), counts)]
+    band = [r["on_top_band"] for r in rows if "on_top_band" in r]
+    btp, bfp, bfn = (sum(c[i] for c in band) for i in range(3))
     ms = [r["ms_per_frame"] for r in rows]
     cpu = [r["cpu_ms_per_frame"] for r in rows]
     found = sum(r["target_found"] for r in vis_rows)
@@ -330,6 +336,17 @@ def summarise(rows: list) -> dict:
                 "recall": t / (t + n) if t + n else None,
             }
             for a, (t, f, n) in by_area.items()
+        },
+        # The same with the pairs of a true overlap in (0, 5) cm^2 don't-care, with intervals.
+        "on_top_band": {
+            "precision": btp / (btp + bfp) if btp + bfp else None,
+            "recall": btp / (btp + bfn) if btp + bfn else None,
+            "precision_ci": ratio_ci([c[0] for c in band], [c[0] + c[1] for c in band])[1:]
+            if btp + bfp
+            else None,
+            "recall_ci": ratio_ci([c[0] for c in band], [c[0] + c[2] for c in band])[1:]
+            if btp + bfn
+            else None,
         },
         "ms_per_frame_mean": float(np.mean(ms)),
         "ms_per_frame_max": float(np.max(ms)),
@@ -415,6 +432,7 @@ NOT_IN_ALL_LINE = (
     "on_top_recall_ci",
     "on_top_errors",
     "on_top_by_min_area",
+    "on_top_band",
 )
 
 
@@ -434,6 +452,15 @@ def report(rows: list, summary: dict) -> str:
             + ", ".join(
                 f"{k} {fmt(summary[f'on_top_{k}'])} [{fmt(v[0])}, {fmt(v[1])}]"
                 for k, v in ci.items()
+            )
+        )
+    band = summary.get("on_top_band") or {}
+    if band.get("precision_ci") and band.get("recall_ci"):
+        parts.append(
+            "on-top with pairs of a true overlap in (0, 5) cm^2 don't-care: "
+            + ", ".join(
+                f"{k} {fmt(band[k])} [{fmt(band[k + '_ci'][0])}, {fmt(band[k + '_ci'][1])}]"
+                for k in ("precision", "recall")
             )
         )
     if summary.get("on_top_errors"):

@@ -7,6 +7,8 @@ the robot never reads any of this).
 - the on-top relation of the segmentation scored against truth.relations.on_top, for the pairs
   the camera can judge: both bags visible and their visible masks touching;
 - why each missed or false on-top pair was wrong (on_top_errors);
+- the on-top counts with the pairs of a small true overlap left out as don't-care
+  (on_top_counts_band): from one overhead view an overlap under MIN_STACK_AREA cannot be sized;
 - the full silhouette of a bag (as if alone in view) from its boxes, for the visible fraction;
 - for logs, the bag each region shows most (regions_to_bags).
 
@@ -20,7 +22,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from pile_retrieval.systems.camera import project
-from pile_retrieval.truth.relations import stacked_area
+from pile_retrieval.truth.relations import MIN_STACK_AREA, stacked_area
 
 
 @dataclass
@@ -291,3 +293,26 @@ def on_top_errors(score: FrameScore, compared: dict, bags: dict) -> dict:
             cause = FALSE_CAUSES[3] if overlap > 0 else FALSE_CAUSES[4]
         out[f"false: {cause}"] += 1
     return out
+
+
+def on_top_counts_band(score: FrameScore, bags: dict, band=(0.0, MIN_STACK_AREA)) -> list:
+    """[tp, fp, fn] of one frame's on-top graph with every bag pair whose true footprint overlap
+    (truth.relations.stacked_area, the larger side) lies strictly inside `band` (m^2) left out
+    of all three counts: whichever way the graph and the truth judge such a pair, it is
+    don't-care. Edges of regions matched to no bag stay false. score: score_frame's; bags:
+    name -> BagState."""
+    lo, hi = band
+    truth, pred = set(map(tuple, score.true_on_top)), set(map(tuple, score.predicted_on_top))
+    overlap = {
+        p: max(stacked_area(bags[p[0]].cells, bags[p[1]].cells))
+        for p in {tuple(sorted(q)) for q in truth | pred}
+    }
+
+    def counted(pairs) -> int:
+        return sum(1 for p in pairs if not lo < overlap[tuple(sorted(p))] < hi)
+
+    return [
+        counted(pred & truth),
+        counted(pred - truth) + score.unmatched_edges,
+        counted(truth - pred),
+    ]

@@ -114,5 +114,14 @@ def test_summary_figures_and_done_when(tmp_path):
     }
     text = ev.report(rows, s)
     assert "5: precision 0.833 recall 1.000; 1: precision 0.833 recall 0.714" in text
+    # The banded figures (small true overlaps don't-care) beside the strict ones.
+    assert s["on_top_band"]["precision"] is None  # rows without on_top_band: nothing to judge
+    rows[0]["on_top_band"], rows[1]["on_top_band"] = [3, 0, 0], [2, 0, 1]
+    s = ev.summary_of(rows)
+    band = s["on_top_band"]
+    assert (band["precision"], band["recall"]) == (1.0, pytest.approx(5 / 6))
+    assert band["precision_ci"] == (1.0, 1.0) and band["recall_ci"][0] <= 5 / 6
+    assert s["on_top_precision"] == pytest.approx(5 / 6)  # the strict figure is unchanged
+    assert "don't-care: precision 1.000 [1.000, 1.000], recall 0.833 [" in ev.report(rows, s)
     ev.summary_plot(tmp_path / "summary.png", rows, s)
     assert (tmp_path / "summary.png").stat().st_size > 0

@@ -195,3 +195,35 @@ def test_regions_to_bags_names_the_bag_each_region_shows_most():
         ("b", 1.0),
         (None, 0.0),
     ]
+
+
+def test_on_top_counts_band_leaves_out_only_pairs_of_a_small_true_overlap():
+    def cell(x, y):
+        X = np.eye(4)
+        X[:3, 3] = [x, y, 0.02]
+        return (X, [0.14, 0.08, 0.04])
+
+    bags = bags_of(
+        {
+            "low": [cell(0.60, 0.0)],
+            "over": [cell(0.70, 0.0)],  # overlaps low by 4 x 8 cm
+            "beside": [cell(0.60, 0.085)],  # no overlap
+            "edge": [cell(0.60, -0.0795)],  # a strip under 5 cm^2
+        }
+    )
+    # A false pair on the strip is don't-care; a false pair without overlap, a reversed pair
+    # and the region matched to no bag stay false.
+    s = gt.FrameScore(
+        true_on_top=[("over", "low")],
+        predicted_on_top=[("beside", "low"), ("edge", "low"), ("low", "over")],
+        unmatched_edges=1,
+    )
+    assert [s.tp, s.fp, s.fn] == [0, 0, 0]  # FrameScore's own counts are score_frame's
+    assert gt.on_top_counts_band(s, bags) == [0, 3, 1]
+    # A true pair on the strip (truth's contact rule) missed: don't-care; the big one found.
+    s = gt.FrameScore(
+        true_on_top=[("edge", "low"), ("over", "low")], predicted_on_top=[("over", "low")]
+    )
+    assert gt.on_top_counts_band(s, bags) == [1, 0, 0]
+    # With an empty band every pair counts, as the strict score does.
+    assert gt.on_top_counts_band(s, bags, band=(0.0, 0.0)) == [1, 0, 1]
