@@ -31,6 +31,7 @@ __all__ = [
     "expand_noise_name",
     "check_noise",
     "resolve_noise",
+    "scaled_model",
     "axial_sigma",
     "quantize_disparity",
     "discontinuity_mask",
@@ -157,6 +158,9 @@ class SensorNoise:
     the preset's); the fields are SensorModel's."""
 
     preset: str = "ideal"
+    # The noise level relative to the figures below, for studies of how a result degrades
+    # with noise (scaled_model): 1 is the camera as given, 0 the ideal one, 2 twice as noisy.
+    level: float = 1.0
     axial_a: float | None = None
     axial_b: float | None = None
     axial_z0: float | None = None
@@ -195,6 +199,19 @@ def expand_noise_name(raw):
     return {"preset": raw} if isinstance(raw, str) else raw
 
 
+# camera.noise.level's upper bound: beyond it most depth pixels of a pile drop out.
+MAX_LEVEL = 4.0
+# The SensorModel fields that are standard deviations of a draw: scaled_model multiplies them.
+_STDS = (
+    "axial_a",
+    "axial_b",
+    "stereo_subpixel",
+    "lateral_std_px",
+    "read_noise_e",
+    "white_balance_std",
+    "exposure_std",
+)
+
 # Fields that are fractions (0..1) rather than any number >= 0.
 _FRACTIONS = ("dark_luminance", "dark_dropout")
 
@@ -202,6 +219,8 @@ _FRACTIONS = ("dark_luminance", "dark_dropout")
 def check_noise(n: SensorNoise, where: str = "camera.noise") -> str | None:
     """The first problem of a SensorNoise as one line naming its field and the allowed values,
     or None."""
+    if not (np.isfinite(n.level) and 0 <= n.level <= MAX_LEVEL):
+        return f"field '{where}.level' must lie in [0, {MAX_LEVEL:g}], got {n.level}"
     if n.preset not in PRESETS:
         return (
             f"field '{where}' is {n.preset!r}; allowed: {', '.join(PRESETS)}, or a mapping "
@@ -227,16 +246,32 @@ def check_noise(n: SensorNoise, where: str = "camera.noise") -> str | None:
     return None
 
 
+def scaled_model(m: SensorModel, level: float) -> SensorModel:
+    """m at `level` times its noise: every standard deviation (_STDS) times level, the dark
+    dropout probability times level (at most 1) and shot noise's standard deviation times
+    level (full well / level^2). What is not drawn stays: quantization, and the geometry of
+    invalid pixels (depth discontinuities, the projector's shadow, grazing surfaces), which
+    is the sensor's and not a noise level's. Level 0 is the ideal camera, level 1 is m."""
+    if level == 0:
+        return SensorModel()
+    if level == 1:
+        return m
+    changes = {name: getattr(m, name) * level for name in _STDS}
+    changes["dark_dropout"] = min(1.0, m.dark_dropout * level)
+    changes["full_well_e"] = m.full_well_e / level**2
+    return dataclasses.replace(m, **changes)
+
+
 def resolve_noise(n: SensorNoise) -> SensorModel:
-    """The SensorModel of a SensorNoise: its preset with the fields it sets replaced; raises
-    KeyError for an unknown preset."""
+    """The SensorModel of a SensorNoise: its preset with the fields it sets replaced, at its
+    level (scaled_model); raises KeyError for an unknown preset."""
     base = PRESETS[n.preset]
     overrides = {
         f.name: getattr(n, f.name)
         for f in dataclasses.fields(n)
-        if f.name != "preset" and getattr(n, f.name) is not None
+        if f.name not in ("preset", "level") and getattr(n, f.name) is not None
     }
-    return dataclasses.replace(base, **overrides)
+    return scaled_model(dataclasses.replace(base, **overrides), n.level)
 
 
 # ---------------------------------------------------------------------------------------------

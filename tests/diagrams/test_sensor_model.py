@@ -177,6 +177,32 @@ def test_resolve_noise_overrides_a_preset():
         resolve_noise(SensorNoise(preset="nope"))
 
 
+def test_noise_level_scales_the_draws_and_keeps_the_geometry():
+    d435 = PRESETS["d435"]
+    half = resolve_noise(SensorNoise(preset="d435", level=0.5))
+    z = np.array([0.6, 1.2])
+    assert np.allclose(axial_sigma(z, half), 0.5 * axial_sigma(z, d435))
+    assert half.lateral_std_px == 0.25 and half.exposure_std == 0.025
+    assert half.dark_dropout == 0.25 and half.full_well_e == 4 * d435.full_well_e
+    # Quantization and the invalid-pixel geometry are the sensor's, at every level.
+    assert (half.disparity_step_px, half.edge_jump, half.shadow_baseline) == (
+        d435.disparity_step_px,
+        d435.edge_jump,
+        d435.shadow_baseline,
+    )
+    assert resolve_noise(SensorNoise(preset="d435", level=4.0)).dark_dropout == 1.0
+    assert resolve_noise(SensorNoise(preset="d435", level=0.0)).is_ideal
+    assert resolve_noise(SensorNoise(preset="d435", level=1.0)) == d435
+    # On a flat plane the measured depth noise follows the level.
+    stds = []
+    for k in (1.0, 2.0):
+        out = noisy_depth(
+            plane(1.2), resolve_noise(SensorNoise(preset="d435", level=k)), frame_rng(4, 0.0), K
+        )[:, :, 0]
+        stds.append(float(np.std(out[out > 0])))
+    assert stds[1] == pytest.approx(2 * stds[0], rel=0.10)
+
+
 def test_calibration_offset_is_seeded_and_sized():
     a = calibration_offset(5, 0.003, 0.2)
     assert a.IsExactlyEqualTo(calibration_offset(5, 0.003, 0.2))
@@ -246,6 +272,7 @@ def test_resolved_scenario_reads_back():
         ("camera: {noise: {preset: ideal, disparity_step_px: 0.1}}", "camera.noise.focal_px"),
         ("camera: {noise: {presets: d435}}", "unknown field 'camera.noise.presets'"),
         ("camera: {noise: 3}", "field 'camera.noise' must be a mapping"),
+        ("camera: {noise: {preset: d435, level: 9}}", "'camera.noise.level' must lie in [0, 4]"),
         (
             "camera: {calibration_error: {xyz_std: -0.001}}",
             "camera.calibration_error.xyz_std",
