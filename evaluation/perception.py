@@ -141,7 +141,9 @@ def render_frame(scenario, settle_time=None) -> Frame:
     geometry_bag = relations.geometry_bag_map(h)
     contacts = relations.contact_normals(out("query_object"), geometry_bag)
     masks = scoring.bag_masks(label, h.bag_labels)
-    full_px = {n: int(m.sum()) for n, m in silhouettes(bags, X_WC, scenario.camera).items()}
+    # The silhouettes are truth: drawn from the true camera pose, not the robot's estimate.
+    X_WC_true = h.X_WC.GetAsMatrix4()
+    full_px = {n: int(m.sum()) for n, m in silhouettes(bags, X_WC_true, scenario.camera).items()}
     # The pairs the camera can judge: visible masks touching (score_frame filters again, by size).
     true_on_top = relations.on_top(bags, contacts, pairs=scoring.touching_pairs(masks))
     return Frame(

@@ -339,7 +339,7 @@ def simulator_case(n_over: int, seed: int) -> tuple:
     rgb, depth, label = _camera_frame(d, ctx)
     seg = segmenter_setup(sc).segment(rgb, depth, X_WC)
     n_vis = int((label == h.bag_labels[sc.target]).sum())
-    true_pts = _target_alone(h, ctx, X_WC)
+    true_pts = _target_alone(h, ctx, h.X_WC)  # back-projected from the true camera pose
     occ = 1.0 - n_vis / max(len(true_pts), 1)
     return (None if seg.target_index is None else seg), true_pts, occ
 

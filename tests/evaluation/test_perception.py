@@ -55,6 +55,23 @@ def test_the_frame_truth_is_truth_of_the_simulator(four_square):
         assert 0 < mask.sum() <= frame.full_px[name] * 1.02
 
 
+def test_the_frame_truth_is_drawn_from_the_true_camera_pose(four_square):
+    """Under a calibration error of several centimetres the robot's camera pose moves, the
+    rendered images and the truth drawn from them (silhouettes) do not."""
+    import dataclasses
+
+    from pile_retrieval.diagrams.sensor_model import CalibrationError
+
+    scenario, frame = four_square
+    camera = dataclasses.replace(
+        scenario.camera, calibration_error=CalibrationError(xyz_std=0.05, rpy_std_deg=2.0)
+    )
+    off = ev.render_frame(dataclasses.replace(scenario, camera=camera))
+    assert np.linalg.norm(off.X_WC[:3, 3] - frame.X_WC[:3, 3]) > 0.01
+    np.testing.assert_array_equal(off.label, frame.label)
+    assert off.full_px == frame.full_px
+
+
 def _row(name, trial, iou, vis, found, tp, fp, fn, ms=100.0):
     return dict(
         name=name,
