@@ -1,5 +1,6 @@
 """episode.json of a run episode: the recorder's result (diagrams/recording.py) with the fields the
-run adds (fault, derived config, task grasp, replay size), and the summary printed after it."""
+run adds (fault, derived config, the drawn world, task grasp, replay size), and the summary
+printed after it."""
 
 from pile_retrieval.diagrams import recording
 
@@ -32,6 +33,9 @@ def assemble_result(
     )
     result["fault"] = error  # the simulation or a system failed (the reason says where)
     result["derived_config"] = recording.derived_config(ep.segmenter_setup, ep.planner_config)
+    # The world the simulator drew for the trial (scenario.randomization; null: none given).
+    draw = ep.handles.draw
+    result["randomization"] = None if draw.is_empty else draw.to_dict()
     result.update(task_grasp_result(scenario, ep.task_grasp))
     result["replay_bytes"] = None  # size of recording.html (with sim_time_s: bytes per minute)
     return result

@@ -28,6 +28,7 @@ from pydrake.systems.sensors import CameraInfo
 
 from pile_retrieval.diagrams import plugins
 from pile_retrieval.diagrams.plugins import absolute_name
+from pile_retrieval.diagrams.randomization import RandomizationConfig
 from pile_retrieval.diagrams.sensor_model import (
     CalibrationError,
     SensorModel,
@@ -208,6 +209,10 @@ class Scenario:
     walls: list[WallSpec] = field(default_factory=list)
     # The simulated world: time step, bag models, the robot's gains and gripper.
     station: StationConfig = field(default_factory=StationConfig)
+    # What the simulator draws per trial from the seed (diagrams/randomization.py): friction,
+    # bag mass, hinge stiffness and damping, the camera renderer's lights; each field a range
+    # [lo, hi] or absent (not drawn: the station as configured).
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     # RGB2D segmentation and TOPADJACENTREGION. Its colors default to the bags' colors (the
     # palette the robot knows); its camera fields come from `camera`.
     perception: SegmenterConfig = field(default_factory=SegmenterConfig)

@@ -22,6 +22,7 @@ import numpy as np
 
 from pile_retrieval.diagrams import plugins
 from pile_retrieval.diagrams import scenario_geometry as geom
+from pile_retrieval.diagrams.randomization import check_randomization
 from pile_retrieval.diagrams.scenario import (
     BagSpec,
     CameraConfig,
@@ -469,6 +470,7 @@ def _check_system_configs(s: Scenario) -> None:
     """Each system config's own check, with its path in the Scenario."""
     checks = (
         ("station", lambda: check_station_config(s.station)),
+        ("randomization", lambda: check_randomization(s.randomization)),
         ("perception", lambda: check_segmenter_config(s.perception)),
         ("registration", lambda: check_registration_config(s.registration)),
         ("planner.config", lambda: check_planner_config(s.planner.config, s.station.gripper)),

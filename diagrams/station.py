@@ -15,12 +15,19 @@ MakeStation builds, in this order (one function per step below):
      derivative), "iiwa_gravity_compensation" (feed-forward torques), "gripper_controller"
      (commanded opening -> desired finger states);
   7. measurements ("iiwa_state_demux", "gripper_state", "gripper_force");
-  8. the overhead RgbdSensor ("camera", RenderEngineVtk) at the true pose, the camera hardware
+  8. the overhead RgbdSensor ("camera", RenderEngineVtk with the trial's drawn lights, Drake's
+     default light without) at the true pose, the camera hardware
      ("camera_noise", diagrams/sensor_model.py; only when scenario.camera.noise is not ideal)
      and the pose source ("camera_pose") of the pose the robot's systems use: the true one
      times the trial's drawn calibration error (camera.calibration_error);
   9. optional Meshcat visualizer;
  10. exported ports (STATION_INPUTS, STATION_OUTPUTS) and Build.
+
+Before step 1 the trial's world is drawn (scenario.randomization, diagrams/randomization.py,
+seeded by scenario.seed): friction of the bags, table and pads, bag mass, hinge stiffness and
+damping enter steps 2-4, the lights step 8; nothing is drawn without a randomization. The
+robot's systems see the scenario as given (StationHandles.scenario); StationHandles.draw holds
+what was drawn.
 
 What the simulator alone knows about the bags (their poses, relations) is read from the
 exported "body_poses", "body_spatial_velocities" and "deformable_positions" by truth/.
@@ -46,7 +53,6 @@ from pydrake.geometry import (
     MeshcatVisualizerParams,
     PerceptionProperties,
     RenderCameraCore,
-    RenderEngineVtkParams,
     RenderLabel,
     Role,
     RoleAssign,
@@ -66,6 +72,7 @@ from pydrake.systems.primitives import (
 )
 from pydrake.systems.sensors import RgbdSensor
 
+from pile_retrieval.diagrams import randomization
 from pile_retrieval.diagrams.sensor_model import RgbdNoise, calibration_offset
 from pile_retrieval.models import robot
 from pile_retrieval.models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
@@ -74,6 +81,7 @@ from pile_retrieval.models.world import (
     BAG_LABEL_BASE,
     BIN_LABEL,
     ROBOT_LABEL,
+    TABLE_FRICTION,
     TABLE_LABEL,
     WALL_LABEL,
     add_world,
@@ -192,6 +200,8 @@ class StationHandles:
     meshcat: object = None
     object_instances: dict = field(default_factory=dict)  # object name -> ModelInstanceIndex
     object_bodies: dict = field(default_factory=dict)  # object name -> RigidBody
+    # The trial's drawn world (diagrams/randomization.Draw; empty without a randomization).
+    draw: randomization.Draw = field(default_factory=randomization.Draw)
 
     @property
     def config(self) -> "StationConfig":
@@ -312,14 +322,13 @@ def _add_robot(plant: MultibodyPlant, c: StationConfig):
     return iiwa, gripper
 
 
-def _add_bags(plant: MultibodyPlant, scene_graph, scenario) -> tuple:
-    """Step 4: every bag as its own model instance; returns (instances, labels, cells,
-    deformables) by bag name."""
-    c = scenario.station
+def _add_bags(plant: MultibodyPlant, scene_graph, c: StationConfig, bags, bag_model) -> tuple:
+    """Step 4: every bag (a BagSpec of `bags`) as its own model instance; returns (instances,
+    labels, cells, deformables) by bag name."""
     instances, labels, cells, deformables = {}, {}, {}, {}
-    for i, spec in enumerate(scenario.bags):
+    for i, spec in enumerate(bags):
         labels[spec.name] = BAG_LABEL_BASE + i
-        if scenario.bag_model == "fem":
+        if bag_model == "fem":
             mi, deformables[spec.name] = add_fem_bag(plant, spec, labels[spec.name], c.fem_bag)
             cells[spec.name] = []
         else:
@@ -412,9 +421,11 @@ def robot_X_WC(cam, seed: int) -> RigidTransform:
     return X_WC @ calibration_offset(seed, e.xyz_std, e.rpy_std_deg)
 
 
-def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool, seed: int):
+def _add_camera(
+    builder: DiagramBuilder, scene_graph, cam, render: bool, seed: int, draw: randomization.Draw
+):
     """Step 8: (camera pose source, {exported image name: output port}) of the scenario's
-    CameraConfig; no images without `render`."""
+    CameraConfig, rendered with the lights of `draw`; no images without `render`."""
     X_WC = look_at(cam.position, cam.look_at)
     pose = builder.AddNamedSystem(
         "camera_pose", ConstantValueSource(AbstractValue.Make(robot_X_WC(cam, seed)))
@@ -422,7 +433,7 @@ def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool, seed: i
     if not render:
         return pose, {}
     renderer = "renderer"
-    scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(randomization.render_engine_params(draw)))
     d_min, d_max = (float(v) for v in cam.depth_range)
     core = RenderCameraCore(
         renderer,
@@ -462,8 +473,9 @@ def _add_camera(builder: DiagramBuilder, scene_graph, cam, render: bool, seed: i
 def MakeStation(scenario, meshcat=None) -> StationHandles:
     """Builds the station diagram of `scenario` (a diagrams.scenario.Scenario; its `station`
     field configures it), in the steps of the module docstring."""
-    c = scenario.station
-    check_station_config(c)
+    check_station_config(scenario.station)
+    draw = randomization.draw(scenario.randomization, scenario.seed)
+    c = randomization.drawn_station(scenario.station, draw)
     fem = scenario.bag_model == "fem"
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
@@ -476,9 +488,12 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
         ),
         builder,
     )
-    add_world(plant, scenario)  # 2
+    table_friction = TABLE_FRICTION if draw.table_friction is None else draw.table_friction
+    add_world(plant, scenario, table_friction)  # 2
     iiwa, gripper = _add_robot(plant, c)  # 3
-    instances, labels, cells, deformables = _add_bags(plant, scene_graph, scenario)  # 4
+    instances, labels, cells, deformables = _add_bags(  # 4
+        plant, scene_graph, c, randomization.drawn_bags(scenario.bags, draw), scenario.bag_model
+    )
     object_instances, object_bodies = _add_objects(plant, scenario, labels)
     plant.Finalize()  # 5
     robot_bodies = [plant.get_body(b) for mi in (iiwa, gripper) for b in plant.GetBodyIndices(mi)]
@@ -489,7 +504,7 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
     iiwa_ctrl, grip_ctrl, controller_plant = _add_controllers(builder, plant, iiwa, gripper, c)
     outputs = _add_measurements(builder, plant, iiwa, gripper)  # 7
     cam_pose, images = _add_camera(  # 8
-        builder, scene_graph, scenario.camera, c.render, scenario.seed
+        builder, scene_graph, scenario.camera, c.render, scenario.seed, draw
     )
     if meshcat is not None:  # 9
         MeshcatVisualizer.AddToBuilder(
@@ -535,6 +550,7 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
         meshcat=meshcat,
         object_instances=object_instances,
         object_bodies=object_bodies,
+        draw=draw,
     )
 
 

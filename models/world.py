@@ -131,7 +131,7 @@ def _add_fixed_box(
     )
 
 
-def add_table(plant: MultibodyPlant) -> None:
+def add_table(plant: MultibodyPlant, friction: float = TABLE_FRICTION) -> None:
     sx, sy, sz = TABLE_SIZE
     _add_fixed_box(
         plant,
@@ -140,11 +140,11 @@ def add_table(plant: MultibodyPlant) -> None:
         (TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], -sz / 2),
         TABLE_COLOR,
         TABLE_LABEL,
-        TABLE_FRICTION,
+        friction,
     )
 
 
-def add_drop_bin(plant: MultibodyPlant, drop_xyz) -> None:
+def add_drop_bin(plant: MultibodyPlant, drop_xyz, friction: float = TABLE_FRICTION) -> None:
     """Four low walls around (drop_x, drop_y) on the table."""
     cx, cy = float(drop_xyz[0]), float(drop_xyz[1])
     ix, iy = BIN_INNER
@@ -156,7 +156,7 @@ def add_drop_bin(plant: MultibodyPlant, drop_xyz) -> None:
         "bin_wall_ny": ((ix, t, h), (cx, cy - iy / 2 - t / 2)),
     }
     for name, (size, (x, y)) in walls.items():
-        _add_fixed_box(plant, name, size, (x, y, h / 2), BIN_COLOR, BIN_LABEL, TABLE_FRICTION)
+        _add_fixed_box(plant, name, size, (x, y, h / 2), BIN_COLOR, BIN_LABEL, friction)
 
 
 def add_place_marker(plant: MultibodyPlant, place_xyz) -> None:
@@ -175,19 +175,18 @@ def add_place_marker(plant: MultibodyPlant, place_xyz) -> None:
     )
 
 
-def add_walls(plant: MultibodyPlant, walls) -> None:
+def add_walls(plant: MultibodyPlant, walls, friction: float = TABLE_FRICTION) -> None:
     """Each wall (a diagrams.scenario.WallSpec: size, xyz, rpy_deg, color) as a box welded to
     the world, "wall_<k>", with collision, illustration and perception (WALL_LABEL)."""
     for k, w in enumerate(walls):
         rgba = (*w.color, 1.0)
-        _add_fixed_box(
-            plant, f"wall_{k}", w.size, w.xyz, rgba, WALL_LABEL, TABLE_FRICTION, w.rpy_deg
-        )
+        _add_fixed_box(plant, f"wall_{k}", w.size, w.xyz, rgba, WALL_LABEL, friction, w.rpy_deg)
 
 
-def add_world(plant: MultibodyPlant, scenario) -> None:
-    """Table, drop bin at scenario.drop, place marker at scenario.place, scenario.walls."""
-    add_table(plant)
-    add_drop_bin(plant, scenario.drop)
+def add_world(plant: MultibodyPlant, scenario, friction: float = TABLE_FRICTION) -> None:
+    """Table, drop bin at scenario.drop, place marker at scenario.place, scenario.walls; the
+    table, bin and walls with Coulomb friction `friction`."""
+    add_table(plant, friction)
+    add_drop_bin(plant, scenario.drop, friction)
     add_place_marker(plant, scenario.place)
-    add_walls(plant, scenario.walls)
+    add_walls(plant, scenario.walls, friction)
