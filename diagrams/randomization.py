@@ -183,7 +183,9 @@ def draw(config: RandomizationConfig | None, seed: int) -> Draw:
     """The trial's draw of `config` (None: nothing drawn) for the trial seeded `seed`."""
     if config is None:
         return Draw()
-    out = Draw(**{name: _uniform(getattr(config, name), seed, name) for name in PHYSICS_FIELDS})
+    out = Draw()
+    for name in PHYSICS_FIELDS:
+        setattr(out, name, _uniform(getattr(config, name), seed, name))
     light = config.light
     if light is not None:
         out.lights = []
@@ -269,7 +271,8 @@ def light_direction_W(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
 def light_parameter(d: LightDraw) -> LightParameter:
     """The RenderEngineVtk light of a drawn light: directional, in W where it has a direction,
     else the camera's headlight (LightParameter's default frame and direction)."""
-    light = LightParameter(color=Rgba(*d.rgb, 1.0), intensity=float(d.intensity))
+    r, g, b = (float(v) for v in d.rgb)
+    light = LightParameter(color=Rgba(r, g, b, 1.0), intensity=float(d.intensity))
     if d.azimuth_deg is not None and d.elevation_deg is not None:
         light.frame = "world"
         light.direction = light_direction_W(d.azimuth_deg, d.elevation_deg)
