@@ -13,6 +13,7 @@ VERBS = {
     "leaderboard": "leaderboard",
     "piles": "make_piles",
     "perception": "eval_perception",
+    "noise": "noise_report",
     "registration": "eval_registration",
     "grasp-metric": "evaluate_grasp_metric",
     "bench-sim": "bench_sim",
