@@ -9,6 +9,7 @@ VERBS = {
     "run": "run_episode",
     "sweep": "evaluate_planners",
     "report": "report",
+    "compare": "compare",
     "bench": "bench",
     "leaderboard": "leaderboard",
     "piles": "make_piles",
