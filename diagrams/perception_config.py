@@ -90,7 +90,8 @@ def object_extent(spec) -> float:
 
 def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     """The segmenter's config of a Scenario: its `perception` field, with the palette of the
-    bags' colors (unless the scenario gives one) and bag_max_size / bag_max_thickness raised,
+    bags' colors (unless the scenario gives one), an object target's mesh (target_shape.mesh,
+    unless given) and bag_max_size / bag_max_thickness raised,
     where a bag of the scenario is larger, to fit it (a region of a bag the pile may hold is
     not split as two bags); overrides (field=value) on top."""
     cfg = copy.deepcopy(scenario.perception)
@@ -100,6 +101,8 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
         cfg.bag_max_thickness = max(cfg.bag_max_thickness, thickness)
     if not cfg.colors:
         cfg.colors = colors_from_scenario(scenario)
+    if scenario.target_is_object and not cfg.target_shape.mesh:  # found by shape as well
+        cfg.target_shape.mesh = scenario.object_spec(scenario.target).mesh
     for k, v in overrides.items():
         if not hasattr(cfg, k):
             raise ValueError(f"SegmenterConfig has no field '{k}'")

@@ -16,7 +16,7 @@ Frames: W world; C camera; G gripper (models/robot.py).
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -297,6 +297,8 @@ def decision_record(
         timing["segmentation_ms"] = round(float(cap.segmentation.elapsed_ms), 1)
         info["n_regions"] = len(cap.segmentation.regions)
         info["target_region"] = cap.segmentation.target_index
+        ev = cap.segmentation.target_evidence  # by color, shape or both (systems/shape_target.py)
+        info["target_evidence"] = None if ev is None else asdict(ev)
         info["on_top"] = {
             str(i): [int(v) for v in vs] for i, vs in (cap.segmentation.on_top or {}).items()
         }

@@ -307,7 +307,28 @@ def estimate_object_pose(
     P = np.asarray(points_W, float)
     if len(P) < cfg.min_points:
         return TargetEstimate(method="none", message=f"{len(P)} target points (< {cfg.min_points})")
-    P = np.asarray(rr.downsample(rr.point_cloud(P), cfg.registration.preprocess).points)
+    fit, viol, X, M, n_starts = fit_object_pose(model, P, depth, X_WC, camera, cfg)
+    return TargetEstimate(
+        points=M,
+        method="model_icp",
+        X_WO=X,
+        fitness=fit,
+        message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, {n_starts} starts",
+        elapsed_ms=1e3 * (time.perf_counter() - t0),
+    )
+
+
+def fit_object_pose(
+    model: ObjectModel,
+    points_W: np.ndarray,
+    depth: np.ndarray,
+    X_WC,
+    camera: tuple[float, float, float, float],
+    cfg: ObjectPoseConfig,
+) -> tuple:
+    """(fitness, free-space violation, X_WO, posed model points in W, number of starts): the
+    best pose of the model on points_W (steps 1-3 of the module docstring)."""
+    P = np.asarray(rr.downsample(rr.point_cloud(points_W), cfg.registration.preprocess).points)
     X_WC = as_matrix(X_WC)
     d = np.asarray(depth, float).reshape(depth.shape[0], depth.shape[1])
     starts = yaw_starts(model, P, cfg.yaw_starts)
@@ -317,14 +338,7 @@ def estimate_object_pose(
             starts.append(g)
     score = pose_scorer(model, P, d, X_WC, camera, cfg)
     _, fit, viol, X, M = best_scored_pose(score, model, P, starts, cfg)
-    return TargetEstimate(
-        points=M,
-        method="model_icp",
-        X_WO=X,
-        fitness=fit,
-        message=f"fitness {fit:.2f}, free-space violation {viol:.2f}, {len(starts)} starts",
-        elapsed_ms=1e3 * (time.perf_counter() - t0),
-    )
+    return fit, viol, X, M, len(starts)
 
 
 def pose_scorer(

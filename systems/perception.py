@@ -24,7 +24,10 @@ camera, image_filters, color_matching, region_refinement and on_top_graph):
      a color that only one bag has (one bag seen in pieces around an occluder);
   6. the on-top graph by TOPADJACENTREGION (Alg. 2) for every region (5-6:
      `regions_and_graph`), and the target region (`target_region`);
-  7. what stands above the table that no region explains (`unexplained_points`): a wall, a box,
+  7. an object target found by its shape as well as its color (systems.shape_target: the
+     known mesh fitted to what stands above the table in no bag's region; the target's
+     region may grow, or come from the shape alone; Segmentation.target_evidence says how);
+  8. what stands above the table that no region explains (`unexplained_points`): a wall, a box,
      anything of no palette color. The planners take it as a firm obstacle.
 Everything is vectorised over pixels / points (numpy, OpenCV, scipy cKDTree). Hand-written here
 (no library does it): the side-face growth, the fragment merging and Alg. 2 itself.
@@ -67,6 +70,7 @@ from pile_retrieval.systems.segmentation_types import FrameCloud, Region, Segmen
 from pile_retrieval.systems.segmenter_config import (
     SegmenterConfig,
 )
+from pile_retrieval.systems.shape_target import find_target
 from pile_retrieval.systems.user_segmenter import CameraImages, UserSegmenter
 
 # ---------------------------------------------------------------------------------------------
@@ -368,6 +372,35 @@ def unexplained_points(
     return cloud.points[idx[idx >= 0]]
 
 
+def with_target_mask(
+    regions: list,
+    region_image: np.ndarray,
+    target: int | None,
+    mask: np.ndarray,
+    target_color: str,
+    cloud: FrameCloud,
+    cfg: SegmenterConfig,
+) -> tuple:
+    """(regions, region_image, target index) with the target's region made of mask (H, W):
+    the old target region's pixels are dropped, the mask's pixels of no other region become
+    the target's (systems.shape_target.find_target); regions renumbered (build_regions). The
+    target index is None when too little of the mask is left for a region."""
+    names = [c.name for c in cfg.colors]
+    region_color = np.array(
+        [names.index(r.color_name) for r in regions] + [names.index(target_color)]
+    )
+    image = region_image.copy()
+    if target is not None:
+        image[image == target] = -1
+    new_id = len(regions)
+    image[mask & (image < 0)] = new_id
+    regions, image, kept = build_regions(
+        image, cloud.points, cloud.pixels, cloud.point_index, cloud.flat_rgb, region_color, cfg
+    )
+    at = np.flatnonzero(kept == new_id)
+    return regions, image, (int(at[0]) if len(at) else None)
+
+
 def target_region(regions: list, target_color: str) -> int | None:
     """Index of the target: the largest-area region of the target's color (ties to the lower
     index); None without a target color ("") or without such a region."""
@@ -422,9 +455,27 @@ def segment_rgbd(
     regions, region_image, on_top, adjacent, compared = regions_and_graph(
         region_image, region_color, cloud, cfg
     )
+    target, evidence = target_region(regions, target_color), None
+    if cfg.target_shape.mesh and target_color:
+        mask, evidence = find_target(
+            region_image,
+            target,
+            cloud,
+            depth,
+            X_WC,
+            info_intrinsics(camera.info),
+            cfg.min_height,
+            cfg.target_shape,
+        )
+        if mask is not None and evidence.found_by != "color":
+            regions, region_image, target = with_target_mask(
+                regions, region_image, target, mask, target_color, cloud, cfg
+            )
+            on_top, adjacent, compared = top_adjacency_graph(regions, cfg)
     return Segmentation(
         regions=regions,
-        target_index=target_region(regions, target_color),
+        target_index=target,
+        target_evidence=evidence,
         on_top=on_top,
         region_image=region_image,
         compared_points=compared,

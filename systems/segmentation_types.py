@@ -60,6 +60,29 @@ def on_image_edge(pixels: np.ndarray, shape) -> np.ndarray:
 
 
 @dataclass
+class TargetEvidence:
+    """How the target's region was found (systems.shape_target): by its color, its shape or
+    both, and whether the two disagreed."""
+
+    # "color" (the palette alone), "shape" (the mesh's fit alone), "color+shape" (the fit
+    # confirms the palette's region), or "" (not seen).
+    found_by: str = ""
+    # The palette's target region and the shape's fit lie apart (neither explains the other).
+    disagreement: bool = False
+    # The best fit's fraction of candidate points explained and its free-space violation
+    # (systems.object_pose), None without a fit.
+    fitness: float | None = None
+    violation: float | None = None
+    # Fraction of the palette's target region's points the best fit explains, None without
+    # a palette region or a fit.
+    color_explained: float | None = None
+    # Candidate pieces fitted.
+    candidates: int = 0
+    # What was decided, in words.
+    note: str = ""
+
+
+@dataclass
 class Segmentation:
     """What the segmenter outputs for one frame."""
 
@@ -86,6 +109,9 @@ class Segmentation:
     # (N, 3) points in W above the table that no region explains (a wall, a box, anything of
     # no palette color; perception.unexplained_points): a firm obstacle to grasps and pushes.
     unexplained: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # How the target was found (by color, shape or both), for an object target; None when
+    # shape finding is off.
+    target_evidence: TargetEvidence | None = None
     # Wall-clock time of the segmentation and on-top graph, milliseconds.
     elapsed_ms: float = 0.0
 

@@ -29,6 +29,40 @@ class ColorSpec:
 
 
 @dataclass
+class ShapeTargetConfig:
+    """Finding an object target by its shape (systems.shape_target): the known mesh fitted to
+    what stands above the table in no bag's region."""
+
+    # The target object's mesh file; config_from_scenario sets it for a household object target
+    # (its spec's mesh). "" turns shape finding off (a bag target).
+    mesh: str = ""
+    # Candidates: 8-connected pieces of at least this many pixels above min_height in no
+    # region but the palette's target region, no wider in the table plane than this many times
+    # the object's largest extent (a wall, the drop bin), the largest max_candidates of them.
+    min_pixels: int = 150
+    max_width_factor: float = 1.5
+    max_candidates: int = 3
+    # A fit is the target when it explains at least min_fitness of the candidate's points
+    # (within object_pose's inlier_distance) and the camera looks past at most max_violation
+    # of the posed model's camera-facing surface. Measured on rendered mug piles: the mug's own
+    # pieces fit at 0.93-0.98 with violation 0.01-0.07, bag tops, the drop bin and pieces
+    # of table-edge clutter at 0.09-0.45 with violation 0.3-0.5; the thresholds sit between.
+    min_fitness: float = 0.7
+    max_violation: float = 0.2
+    # A candidate's pixel whose point lies within this distance of the posed model (m) joins
+    # the target's region.
+    region_distance: float = 0.008
+    # The palette's target region agrees with the shape's fit when at least this fraction of
+    # its points lie within 2 x region_distance of the posed model; else the two disagree
+    # (Segmentation.target_evidence records it) and a good fit elsewhere is taken.
+    agree_min_fraction: float = 0.5
+    # The fit (systems.object_pose): rotations about the vertical tried as ICP starts, and
+    # whether FPFH-RANSAC adds a start (a toppled object; costs about a second per candidate).
+    yaw_starts: int = 12
+    global_start: bool = False
+
+
+@dataclass
 class SegmenterConfig:
     # Which segmenter builds the segmentation: "rgb2d" (RGB2D, systems.perception), or a
     # plug-in (diagrams/plugins.py): "package.module:Class", "path/to/file.py:Class" (relative
@@ -124,6 +158,8 @@ class SegmenterConfig:
     # never "close"; in the table plane they are. The paper's thin, soft bags drape to the one
     # below.
     adjacency_metric: str = "xy"
+    # An object target found by its shape as well as its color (ShapeTargetConfig).
+    target_shape: ShapeTargetConfig = field(default_factory=ShapeTargetConfig)
 
 
 def check_segmenter_config(cfg: SegmenterConfig) -> None:
@@ -133,6 +169,20 @@ def check_segmenter_config(cfg: SegmenterConfig) -> None:
     _check_thresholds(cfg)
     _check_counts(cfg)
     _check_colors(cfg)
+    try:
+        check_shape_target_config(cfg.target_shape)
+    except checks.ConfigError as e:
+        raise e.within("target_shape") from None
+
+
+def check_shape_target_config(c: ShapeTargetConfig) -> None:
+    """Raises systems.checks.ConfigError naming the first bad field of a ShapeTargetConfig."""
+    for name in ("min_pixels", "max_candidates", "yaw_starts"):
+        v = getattr(c, name)
+        checks.require(isinstance(v, int) and v >= 1, name, v, "an integer >= 1")
+    checks.at_least(c, ("max_width_factor", "region_distance"), 0.0, strict=True)
+    for name in ("min_fitness", "max_violation", "agree_min_fraction"):
+        checks.in_range(c, name, 0.0, 1.0)
 
 
 def check_target_color(cfg: SegmenterConfig, target_color: str) -> None:
