@@ -467,7 +467,7 @@ def segment_rgbd(
             cfg.min_height,
             cfg.target_shape,
         )
-        if mask is not None and evidence.found_by != "color":
+        if mask is not None and (target is None or not (mask == regions[target].mask).all()):
             regions, region_image, target = with_target_mask(
                 regions, region_image, target, mask, target_color, cloud, cfg
             )

@@ -56,6 +56,10 @@ class ShapeTargetConfig:
     # its points lie within 2 x region_distance of the posed model; else the two disagree
     # (Segmentation.target_evidence records it) and a good fit elsewhere is taken.
     agree_min_fraction: float = 0.5
+    # Where they agree, the palette's region grows by the fit's pixels only when it holds less
+    # than this fraction of them (a mug of nearly the table's color seen in part: 0.6 of it
+    # on a rendered near-white mug); else it stands as the palette found it.
+    grow_below: float = 0.8
     # The fit (systems.object_pose): rotations about the vertical tried as ICP starts, and
     # whether FPFH-RANSAC adds a start (a toppled object; costs about a second per candidate).
     yaw_starts: int = 12
@@ -181,7 +185,7 @@ def check_shape_target_config(c: ShapeTargetConfig) -> None:
         v = getattr(c, name)
         checks.require(isinstance(v, int) and v >= 1, name, v, "an integer >= 1")
     checks.at_least(c, ("max_width_factor", "region_distance"), 0.0, strict=True)
-    for name in ("min_fitness", "max_violation", "agree_min_fraction"):
+    for name in ("min_fitness", "max_violation", "agree_min_fraction", "grow_below"):
         checks.in_range(c, name, 0.0, 1.0)
 
 

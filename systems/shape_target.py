@@ -11,9 +11,10 @@ white, or black like the bags' shaded sides. A household object's mesh is known,
      (`good_fit`); the piece that holds the palette's region is fitted first, then the
      others, largest first, until one fits;
   3. the target's region: the candidate's pixels within `region_distance` of the posed model
-     (`pixels_near_model`), joined to the palette's region when the fit explains it (the
-     two agree); when the fit explains too little of the palette's region, they disagree:
-     a good fit elsewhere is the target, the palette's region is dropped. Without a good fit
+     (`pixels_near_model`); when the fit explains the palette's region (the two agree) that
+     region stands, grown by the fit's pixels if it holds too few of them; when the fit
+     explains too little of it, they disagree: a good fit elsewhere is the target, the
+     palette's region is dropped. Without a good fit
      the palette's region stands (an object mostly hidden fits badly).
 `find_target` returns the target's mask and a TargetEvidence saying which way it was found.
 
@@ -160,7 +161,15 @@ def find_target(
         ev.found_by, ev.note = "shape", "no region of the target's color; the mesh fits"
         return shape_mask, ev
     if (ev.color_explained or 0.0) >= cfg.agree_min_fraction:
-        ev.found_by, ev.note = "color+shape", "the mesh's fit explains the palette's region"
+        ev.found_by = "color+shape"
+        held = (shape_mask & color_mask).sum() / max(int(shape_mask.sum()), 1)
+        if held >= cfg.grow_below:
+            ev.note = "the mesh's fit explains the palette's region"
+            return color_mask, ev
+        ev.note = (
+            f"the mesh's fit explains the palette's region, which holds {held:.2f} of the fit's "
+            "pixels: grown to them"
+        )
         return shape_mask | color_mask, ev
     ev.found_by, ev.disagreement = "shape", True
     ev.note = (
