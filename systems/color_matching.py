@@ -1,6 +1,7 @@
 """Color matching of the segmenter: the shading-tolerant distance between a segment's mean
-color and the palette, the palette entry each segment matches, and the palette entry taken for
-the target's color."""
+color and the palette, the palette entry each segment matches, the palette entry taken for
+the target's color, and the white balance that undoes the light's color cast, estimated from
+the table's pixels of known nominal color."""
 
 import numpy as np
 
@@ -38,3 +39,16 @@ def target_palette_index(palette, target_rgb) -> int:
     target_rgb: the nearest in plain RGB distance, the first of equals."""
     target = np.asarray(target_rgb, float)
     return min(range(len(palette)), key=lambda i: np.linalg.norm(np.subtract(palette[i], target)))
+
+
+def white_balance_gains(table_rgb: np.ndarray, nominal_rgb, min_pixels: int = 100) -> np.ndarray:
+    """(3,) per-channel gains that take the table's observed colors table_rgb (N, 3), in [0, 1],
+    to its nominal color's chromaticity (the light's color cast undone; the mean gain is 1, so
+    brightness is left to the shading-tolerant distance); ones with fewer than min_pixels
+    table pixels or a nominal color with a zero channel."""
+    obs = np.median(np.asarray(table_rgb, float).reshape(-1, 3), axis=0) if len(table_rgb) else []
+    nominal = np.asarray(nominal_rgb, float)
+    if len(table_rgb) < min_pixels or nominal.min() <= 0 or np.min(obs) <= 0:
+        return np.ones(3)
+    gains = nominal / obs
+    return gains / gains.mean()

@@ -11,7 +11,8 @@ camera, image_filters, color_matching, region_refinement and on_top_graph):
      (`region_of_interest`);
   2. Felzenszwalb-Huttenlocher graph segmentation of the color image (OpenCV ximgproc);
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
-     its mean RGB (and by its mean height above the table) (2-3: `classify_segments`);
+     its mean RGB (and by its mean height above the table) (2-3: `classify_segments`), after a
+     white balance from the table's pixels when the table's color is given (`table_rgb`);
   4. depth refinement (`refine_by_depth`): the depth image is band-passed to the workspace
      (offset and scaled to [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the
      foreground of each color is split into connected components across those edges; fragments
@@ -46,7 +47,7 @@ from pile_retrieval.systems.camera import (
     valid_depth_mask,
     view_polygon_xy,
 )
-from pile_retrieval.systems.color_matching import match_colors
+from pile_retrieval.systems.color_matching import match_colors, white_balance_gains
 from pile_retrieval.systems.image_filters import (
     band_pass_depth,
     depth_edges,
@@ -160,6 +161,10 @@ def classify_segments(
     mean_rgb = np.stack([np.bincount(seg, flat_rgb[:, c], n_seg) for c in range(3)], 1)
     mean_rgb /= np.maximum(counts, 1)[:, None]
     palette = np.array([c.rgb for c in cfg.colors], float)
+    if cfg.table_rgb:  # the light's cast undone, from the table's pixels
+        with np.errstate(invalid="ignore"):
+            on_table = (valid & (z <= cfg.min_height)).ravel()
+        mean_rgb = mean_rgb * white_balance_gains(flat_rgb[on_table], cfg.table_rgb)
     seg_color = match_colors(mean_rgb, palette, cfg.color_max_dist, cfg.color_brightness_weight)
     if cfg.min_height >= 0:
         z = z.ravel()

@@ -92,6 +92,10 @@ class SegmenterConfig:
     # `color_distance`), and the weight of the brightness term in that distance.
     color_max_dist: float = 0.30
     color_brightness_weight: float = 0.25
+    # The table's nominal RGB in [0, 1]: given, segments' colors are matched after a white
+    # balance estimated from the table's pixels (those at most min_height above it; a colored
+    # light's cast undone); empty: as the camera gives them.
+    table_rgb: list[float] = field(default_factory=list)
     # A foreground segment's mean height above the table (z in W, metres) must exceed this;
     # negative disables the check.
     min_height: float = 0.006
@@ -261,7 +265,13 @@ def _check_counts(cfg: SegmenterConfig) -> None:
 
 
 def _check_colors(cfg: SegmenterConfig) -> None:
-    """The palette: RGB in [0, 1], each name once."""
+    """The palette: RGB in [0, 1], each name once; the table's color: none or RGB in (0, 1]."""
+    checks.require(
+        not cfg.table_rgb or (len(cfg.table_rgb) == 3 and all(0 < v <= 1 for v in cfg.table_rgb)),
+        "table_rgb",
+        cfg.table_rgb,
+        "[] or 3 numbers in (0, 1]",
+    )
     names = [c.name for c in cfg.colors]
     for i, c in enumerate(cfg.colors):
         checks.require(

@@ -1,0 +1,52 @@
+"""The white balance of color matching: the light's cast estimated from the table's pixels."""
+
+import numpy as np
+from helpers import CAM_Z, CAMERA, GRAY, H, W, X_WC_down
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+from pile_retrieval.systems.color_matching import white_balance_gains
+from pile_retrieval.systems.perception import Rgb2dSegmenter
+from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
+
+CAST = np.array([1.15, 1.0, 0.85])
+PURPLE = np.array([0.55, 0.2, 0.7])
+
+
+def test_the_gains_undo_a_cast_and_keep_the_brightness():
+    table = np.full((500, 3), 0.5) * CAST
+    g = white_balance_gains(table, [0.5, 0.5, 0.5])
+    np.testing.assert_allclose(g * CAST, np.full(3, (g * CAST)[0]))
+    assert abs(g.mean() - 1.0) < 1e-12
+    assert (white_balance_gains(table[:10], [0.5, 0.5, 0.5]) == 1.0).all()  # too few pixels
+
+
+def segment_cast(table_rgb):
+    """The Rgb2dSegmenter (FixValue'd inputs) on a purple bag on the grey table under a light
+    of color CAST; the palette's purple matched within 0.1 only."""
+    rgb = np.zeros((H, W, 3), float)
+    rgb[:] = np.array(GRAY) / 255
+    rgb[200:250, 250:350] = PURPLE
+    depth = np.full((H, W), CAM_Z, np.float32)
+    depth[200:250, 250:350] = CAM_Z - 0.04
+    cfg = SegmenterConfig(
+        colors=[ColorSpec("purple", list(PURPLE)), ColorSpec("red", [0.8, 0.1, 0.1])],
+        color_max_dist=0.1,
+        table_rgb=table_rgb,
+    )
+    system = Rgb2dSegmenter(cfg, CAMERA, "purple")
+    context = system.CreateDefaultContext()
+    color, d = ImageRgba8U(W, H), ImageDepth32F(W, H)
+    color.mutable_data[:, :, :3] = np.clip(255 * rgb * CAST, 0, 255).astype(np.uint8)
+    color.mutable_data[:, :, 3] = 255
+    d.mutable_data[:, :, 0] = depth
+    system.GetInputPort("color_image").FixValue(context, color)
+    system.GetInputPort("depth_image").FixValue(context, d)
+    system.GetInputPort("X_WC").FixValue(context, X_WC_down())
+    return system.GetOutputPort("segmentation").Eval(context)
+
+
+def test_a_bag_under_a_colored_light_is_found_after_the_white_balance_and_not_without():
+    seg = segment_cast(list(np.array(GRAY) / 255))
+    assert seg.target_index is not None
+    assert seg.regions[seg.target_index].mask[200:250, 250:350].mean() > 0.95
+    assert segment_cast([]).target_index is None
