@@ -461,7 +461,7 @@ def segment_rgbd(
         region_image, region_color, cloud, cfg
     )
     target, evidence = target_region(regions, target_color), None
-    if cfg.target_shape.mesh and target_color:
+    if cfg.target_shape.enabled and cfg.target_shape.mesh and target_color:
         mask, evidence = find_target(
             region_image,
             target,

@@ -36,6 +36,8 @@ class ShapeTargetConfig:
     # The target object's mesh file; config_from_scenario sets it for a household object target
     # (its spec's mesh). "" turns shape finding off (a bag target).
     mesh: str = ""
+    # False: the target by its palette color alone.
+    enabled: bool = True
     # Candidates: 8-connected pieces of at least this many pixels above min_height in no
     # region but the palette's target region, no wider in the table plane than this many times
     # the object's largest extent (a wall, the drop bin), the largest max_candidates of them.
