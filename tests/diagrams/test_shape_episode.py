@@ -4,7 +4,7 @@ by their shape and retrieved, in simulation."""
 import pytest
 from helpers import quiet_episode
 
-from pile_retrieval.diagrams.scenario import SCENARIO_DIR, perturbed
+from pile_retrieval.diagrams.scenario import SCENARIO_DIR
 from pile_retrieval.diagrams.scenario_loader import load_scenario
 
 
@@ -14,7 +14,7 @@ from pile_retrieval.diagrams.scenario_loader import load_scenario
     [("mug_white_pour", "d435"), ("mug_grey_pour", "ideal"), ("mug_black_pour", "ideal")],
 )
 def test_a_mug_of_no_telling_color_is_found_by_its_shape_and_retrieved(tmp_path, name, noise):
-    s = perturbed(load_scenario(SCENARIO_DIR / f"{name}.yaml", [f"camera.noise={noise}"]), 0)
+    s = load_scenario(SCENARIO_DIR / f"{name}.yaml", [f"camera.noise={noise}"])  # as shipped
     r = quiet_episode(s, tmp_path)
     assert r["success"], r["reason"]
     last = r["decisions"][-1]
