@@ -58,10 +58,14 @@ class ShapeTargetConfig:
     # its points lie within 2 x region_distance of the posed model; else the two disagree
     # (Segmentation.target_evidence records it) and a good fit elsewhere is taken.
     agree_min_fraction: float = 0.5
-    # Where they agree, the palette's region grows by the fit's pixels only when it holds less
-    # than this fraction of them (a mug of nearly the table's color seen in part: 0.6 of it
-    # on a rendered near-white mug); else it stands as the palette found it.
-    grow_below: float = 0.8
+    # Where they agree, the palette's region stands as found unless it holds less than this
+    # fraction of the fit's pixels (less than half of the object: a rim seen in the palette's
+    # color, the rest lost to the table's color or to sensor noise); then it grows to them.
+    grow_below: float = 0.5
+    # The candidates' mask is closed by a square of this many pixels (0: not), so pixels
+    # without depth (a depth camera's dropouts on dark surfaces) do not cut an object into
+    # pieces too small to fit; only pixels with depth give points.
+    close_px: int = 5
     # The fit (systems.object_pose): rotations about the vertical tried as ICP starts, and
     # whether FPFH-RANSAC adds a start (a toppled object; costs about a second per candidate).
     yaw_starts: int = 12
@@ -190,6 +194,9 @@ def check_shape_target_config(c: ShapeTargetConfig) -> None:
     for name in ("min_pixels", "max_candidates", "yaw_starts"):
         v = getattr(c, name)
         checks.require(isinstance(v, int) and v >= 1, name, v, "an integer >= 1")
+    checks.require(
+        isinstance(c.close_px, int) and c.close_px >= 0, "close_px", c.close_px, "an integer >= 0"
+    )
     checks.at_least(c, ("max_width_factor", "region_distance"), 0.0, strict=True)
     for name in ("min_fitness", "max_violation", "agree_min_fraction", "grow_below"):
         checks.in_range(c, name, 0.0, 1.0)

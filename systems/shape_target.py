@@ -52,15 +52,20 @@ def candidate_pieces(
     cfg: ShapeTargetConfig,
 ) -> list:
     """(H, W) bool masks of the pieces above min_height (z: (H, W) heights in W, NaN without
-    depth) in no region but target_index's, of at least cfg.min_pixels pixels, largest first."""
+    depth) in no region but target_index's, closed by cfg.close_px (gaps of no depth bridged),
+    of at least cfg.min_pixels pixels, largest first."""
     with np.errstate(invalid="ignore"):
         above = np.nan_to_num(z, nan=-np.inf) > min_height
     others = (region_image >= 0) & (region_image != (-2 if target_index is None else target_index))
     free = (above & ~others).astype(np.uint8)
+    if cfg.close_px > 0:  # dropouts of depth do not cut a piece
+        kernel = np.ones((cfg.close_px, cfg.close_px), np.uint8)
+        free = cv2.morphologyEx(free, cv2.MORPH_CLOSE, kernel) & ~others.astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=8)
     areas = stats[:, cv2.CC_STAT_AREA]
     keep = [k for k in range(1, n) if areas[k] >= cfg.min_pixels]
-    return [labels == k for k in sorted(keep, key=lambda k: -areas[k])]
+    own = above | np.isnan(z)  # the closing's table pixels stay out
+    return [(labels == k) & own for k in sorted(keep, key=lambda k: -areas[k])]
 
 
 def piece_points(mask: np.ndarray, cloud: FrameCloud) -> np.ndarray:

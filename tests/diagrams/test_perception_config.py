@@ -136,3 +136,17 @@ def test_a_field_set_elsewhere_is_refused_naming_where_it_is_set(edit, field, wh
         with pytest.raises(ScenarioError) as err:
             load_scenario_text(text, "old.yaml", overrides)
         assert str(err.value) == expected
+
+
+def test_an_object_target_is_found_by_its_meshs_shape_and_a_bag_target_by_color_alone():
+    from pile_retrieval.diagrams.scenario import SCENARIO_DIR
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+
+    s = load_scenario(SCENARIO_DIR / "mug_grey_pour.yaml")
+    cfg = config_from_scenario(s)
+    assert cfg.target_shape.enabled and cfg.target_shape.mesh == s.object_spec("mug").mesh
+    assert config_from_scenario(load_scenario_text(with_palette(""))).target_shape.mesh == ""
+    with pytest.raises(ScenarioError, match="target_shape.min_fitness"):
+        load_scenario(
+            SCENARIO_DIR / "mug_grey_pour.yaml", ["perception.target_shape.min_fitness=2"]
+        )
