@@ -46,9 +46,11 @@ def white_balance_gains(table_rgb: np.ndarray, nominal_rgb, min_pixels: int = 10
     to its nominal color's chromaticity (the light's color cast undone; the mean gain is 1, so
     brightness is left to the shading-tolerant distance); ones with fewer than min_pixels
     table pixels or a nominal color with a zero channel."""
-    obs = np.median(np.asarray(table_rgb, float).reshape(-1, 3), axis=0) if len(table_rgb) else []
     nominal = np.asarray(nominal_rgb, float)
-    if len(table_rgb) < min_pixels or nominal.min() <= 0 or np.min(obs) <= 0:
+    if len(table_rgb) < min_pixels or nominal.min() <= 0:
+        return np.ones(3)
+    obs = np.median(np.asarray(table_rgb, float).reshape(-1, 3), axis=0)
+    if obs.min() <= 0:
         return np.ones(3)
     gains = nominal / obs
     return gains / gains.mean()

@@ -154,7 +154,7 @@ def find_target(
             explained_fraction(piece_points(color_mask, cloud), best[2], 2.0 * cfg.region_distance),
             3,
         )
-    if not fits:
+    if best is None or not fits:
         ev.found_by = "" if color_mask is None else "color"
         ev.note = "no candidate fits the object's mesh" + (
             "; the palette's region stands" if color_mask is not None else ""
