@@ -29,6 +29,50 @@ class ColorSpec:
 
 
 @dataclass
+class ShapeTargetConfig:
+    """Finding an object target by its shape (systems.shape_target): the known mesh fitted to
+    what stands above the table in no bag's region."""
+
+    # The target object's mesh file; config_from_scenario sets it for a household object target
+    # (its spec's mesh). "" turns shape finding off (a bag target).
+    mesh: str = ""
+    # False: the target by its palette color alone.
+    enabled: bool = True
+    # Candidates: 8-connected pieces of at least this many pixels above min_height in no
+    # region but the palette's target region, no wider in the table plane than this many times
+    # the object's largest extent (a wall, the drop bin), the largest max_candidates of them.
+    min_pixels: int = 150
+    max_width_factor: float = 1.5
+    max_candidates: int = 3
+    # A fit is the target when it explains at least min_fitness of the candidate's points
+    # (within object_pose's inlier_distance) and the camera looks past at most max_violation
+    # of the posed model's camera-facing surface. Measured on rendered mug piles: the mug's own
+    # pieces fit at 0.93-0.98 with violation 0.01-0.07, bag tops, the drop bin and pieces
+    # of table-edge clutter at 0.09-0.45 with violation 0.3-0.5; the thresholds sit between.
+    min_fitness: float = 0.7
+    max_violation: float = 0.2
+    # A candidate's pixel whose point lies within this distance of the posed model (m) joins
+    # the target's region.
+    region_distance: float = 0.008
+    # The palette's target region agrees with the shape's fit when at least this fraction of
+    # its points lie within 2 x region_distance of the posed model; else the two disagree
+    # (Segmentation.target_evidence records it) and a good fit elsewhere is taken.
+    agree_min_fraction: float = 0.5
+    # Where they agree, the palette's region stands as found unless it holds less than this
+    # fraction of the fit's pixels (less than half of the object: a rim seen in the palette's
+    # color, the rest lost to the table's color or to sensor noise); then it grows to them.
+    grow_below: float = 0.5
+    # The candidates' mask is closed by a square of this many pixels (0: not), so pixels
+    # without depth (a depth camera's dropouts on dark surfaces) do not cut an object into
+    # pieces too small to fit; only pixels with depth give points.
+    close_px: int = 5
+    # The fit (systems.object_pose): rotations about the vertical tried as ICP starts, and
+    # whether FPFH-RANSAC adds a start (a toppled object; costs about a second per candidate).
+    yaw_starts: int = 12
+    global_start: bool = False
+
+
+@dataclass
 class SegmenterConfig:
     # Which segmenter builds the segmentation: "rgb2d" (RGB2D, systems.perception), or a
     # plug-in (diagrams/plugins.py): "package.module:Class", "path/to/file.py:Class" (relative
@@ -54,6 +98,10 @@ class SegmenterConfig:
     # `color_distance`), and the weight of the brightness term in that distance.
     color_max_dist: float = 0.30
     color_brightness_weight: float = 0.25
+    # The table's nominal RGB in [0, 1]: given, segments' colors are matched after a white
+    # balance estimated from the table's pixels (those at most min_height above it; a colored
+    # light's cast undone); empty: as the camera gives them.
+    table_rgb: list[float] = field(default_factory=list)
     # A foreground segment's mean height above the table (z in W, metres) must exceed this;
     # negative disables the check.
     min_height: float = 0.006
@@ -124,6 +172,8 @@ class SegmenterConfig:
     # never "close"; in the table plane they are. The paper's thin, soft bags drape to the one
     # below.
     adjacency_metric: str = "xy"
+    # An object target found by its shape as well as its color (ShapeTargetConfig).
+    target_shape: ShapeTargetConfig = field(default_factory=ShapeTargetConfig)
 
 
 def check_segmenter_config(cfg: SegmenterConfig) -> None:
@@ -133,6 +183,23 @@ def check_segmenter_config(cfg: SegmenterConfig) -> None:
     _check_thresholds(cfg)
     _check_counts(cfg)
     _check_colors(cfg)
+    try:
+        check_shape_target_config(cfg.target_shape)
+    except checks.ConfigError as e:
+        raise e.within("target_shape") from None
+
+
+def check_shape_target_config(c: ShapeTargetConfig) -> None:
+    """Raises systems.checks.ConfigError naming the first bad field of a ShapeTargetConfig."""
+    for name in ("min_pixels", "max_candidates", "yaw_starts"):
+        v = getattr(c, name)
+        checks.require(isinstance(v, int) and v >= 1, name, v, "an integer >= 1")
+    checks.require(
+        isinstance(c.close_px, int) and c.close_px >= 0, "close_px", c.close_px, "an integer >= 0"
+    )
+    checks.at_least(c, ("max_width_factor", "region_distance"), 0.0, strict=True)
+    for name in ("min_fitness", "max_violation", "agree_min_fraction", "grow_below"):
+        checks.in_range(c, name, 0.0, 1.0)
 
 
 def check_target_color(cfg: SegmenterConfig, target_color: str) -> None:
@@ -207,7 +274,13 @@ def _check_counts(cfg: SegmenterConfig) -> None:
 
 
 def _check_colors(cfg: SegmenterConfig) -> None:
-    """The palette: RGB in [0, 1], each name once."""
+    """The palette: RGB in [0, 1], each name once; the table's color: none or RGB in (0, 1]."""
+    checks.require(
+        not cfg.table_rgb or (len(cfg.table_rgb) == 3 and all(0 < v <= 1 for v in cfg.table_rgb)),
+        "table_rgb",
+        cfg.table_rgb,
+        "[] or 3 numbers in (0, 1]",
+    )
     names = [c.name for c in cfg.colors]
     for i, c in enumerate(cfg.colors):
         checks.require(
