@@ -16,7 +16,11 @@ from pile_retrieval.systems.camera import CameraModel
 from pile_retrieval.systems.color_matching import target_palette_index
 from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.systems.segmentation_types import Segmentation
-from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
+from pile_retrieval.systems.segmenter_config import (
+    NOISY_DEPTH_MEDIAN_PX,
+    ColorSpec,
+    SegmenterConfig,
+)
 from pile_retrieval.systems.user_segmenter import UserSegmenter
 
 
@@ -92,7 +96,8 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     """The segmenter's config of a Scenario: its `perception` field, with the palette of the
     bags' colors (unless the scenario gives one) and bag_max_size / bag_max_thickness raised,
     where a bag of the scenario is larger, to fit it (a region of a bag the pile may hold is
-    not split as two bags); overrides (field=value) on top."""
+    not split as two bags), depth_median_px = -1 chosen from the camera's sensor model
+    (depth_median_for); overrides (field=value) on top."""
     cfg = copy.deepcopy(scenario.perception)
     length, width, thickness = scenario.largest_bag()
     cfg.bag_max_size = [max(cfg.bag_max_size[0], length), max(cfg.bag_max_size[1], width)]
@@ -100,11 +105,27 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
         cfg.bag_max_thickness = max(cfg.bag_max_thickness, thickness)
     if not cfg.colors:
         cfg.colors = colors_from_scenario(scenario)
+    if cfg.depth_median_px < 0:
+        cfg.depth_median_px = depth_median_for(scenario.camera.sensor_model())
     for k, v in overrides.items():
         if not hasattr(cfg, k):
             raise ValueError(f"SegmenterConfig has no field '{k}'")
         setattr(cfg, k, v)
     return cfg
+
+
+def depth_median_for(model) -> int:
+    """The depth median size (SegmenterConfig.depth_median_px) for a camera's SensorModel:
+    NOISY_DEPTH_MEDIAN_PX for a sensor with axial depth noise or depth quantization, 0 (none)
+    for the ideal camera."""
+    noisy = (
+        model.axial_a > 0
+        or model.axial_b > 0
+        or model.stereo_subpixel > 0
+        or model.disparity_step_px > 0
+        or model.depth_step > 0
+    )
+    return NOISY_DEPTH_MEDIAN_PX if noisy else 0
 
 
 def target_color_from_scenario(scenario, cfg: SegmenterConfig) -> str:

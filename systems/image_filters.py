@@ -1,7 +1,8 @@
 """Image filters of the segmenter (paper 000, Section V): the Felzenszwalb-Huttenlocher graph
-segmentation of the color image, the depth band-pass to the workspace, its Laplacian-of-Gaussian
-edges, the steep (side-face) pixels, and the label-image helpers (boundary pixels, nearest
-seed). Each works on whole images at once (numpy, OpenCV)."""
+segmentation of the color image, the conditioning of a real sensor's depth (holes filled from
+their nearest valid pixel, a median filter), the depth band-pass to the workspace, its
+Laplacian-of-Gaussian edges, the steep (side-face) pixels, and the label-image helpers (boundary
+pixels, nearest seed). Each works on whole images at once (numpy, OpenCV)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,44 @@ def felzenszwalb(
     else:
         labels = seg.processImage(img)
     return labels.astype(np.int32)
+
+
+def fill_depth_holes(depth: np.ndarray, valid: np.ndarray, max_px: float) -> tuple:
+    """(depth, filled): every invalid pixel within max_px pixels (Euclidean) of a valid one
+    takes the depth of its nearest valid pixel (OpenCV's distance transform with labels), so a
+    sensor's holes (no return at an edge, a shadow, a dark or grazing surface) read as the
+    surface beside them rather than as a far floor; filled is the (H, W) bool mask of the
+    pixels filled. Unchanged without invalid pixels, with max_px <= 0 or without any valid
+    pixel."""
+    depth = np.asarray(depth, dtype=np.float32)
+    holes = ~valid
+    if max_px <= 0 or not holes.any() or not valid.any():
+        return depth, np.zeros(valid.shape, bool)
+    dist, nearest = cv2.distanceTransformWithLabels(
+        holes.astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    rows, cols = np.nonzero(valid)
+    # With DIST_LABEL_PIXEL each valid (zero) pixel gets its own label 1..Z in row-major order.
+    depth_of_label = np.zeros(len(rows) + 1, np.float32)
+    depth_of_label[1:] = depth[rows, cols]
+    filled = holes & (dist <= max_px)
+    out = depth.copy()
+    out[filled] = depth_of_label[nearest[filled]]
+    return out, filled
+
+
+def median_depth(depth: np.ndarray, valid: np.ndarray, ksize: int) -> np.ndarray:
+    """The depth median-filtered over ksize x ksize pixels (3 or 5: OpenCV's float median) at
+    the valid pixels, the others unchanged; invalid pixels enter the median as the nearest
+    valid depth where fill_depth_holes reaches them. ksize <= 1: unchanged."""
+    depth = np.asarray(depth, dtype=np.float32)
+    if ksize <= 1 or not valid.any():
+        return depth
+    src = np.where(valid, depth, np.float32(0.0))
+    if not valid.all():
+        src, _ = fill_depth_holes(src, valid, float(max(src.shape)))
+    smooth = cv2.medianBlur(np.ascontiguousarray(src, dtype=np.float32), int(ksize))
+    return np.where(valid, smooth, depth).astype(np.float32)
 
 
 def workspace_depth_band(X_WC, workspace_z, depth_range) -> tuple:

@@ -6,9 +6,11 @@ Frames: W world, C camera (Drake's convention: +z along the optical axis, +x rig
 
 Pipeline of one frame (`segment_rgbd`, one function per step in brackets; the pieces live in
 camera, image_filters, color_matching, region_refinement and on_top_graph):
+  0. a real sensor's depth conditioned (`condition_depth`): holes (no valid depth) near valid
+     pixels filled from the nearest one, for the image steps only, and a median filter;
   1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped
-     (`back_project`); steps 2-4 then run on the bounding box of the pixels above the table
-     (`region_of_interest`);
+     (`back_project`: the filled pixels get no point); steps 2-4 then run on the bounding box of
+     the pixels above the table (`region_of_interest`);
   2. Felzenszwalb-Huttenlocher graph segmentation of the color image (OpenCV ximgproc);
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
      its mean RGB (and by its mean height above the table) (2-3: `classify_segments`);
@@ -48,7 +50,9 @@ from pile_retrieval.systems.image_filters import (
     band_pass_depth,
     depth_edges,
     felzenszwalb,
+    fill_depth_holes,
     label_boundary,
+    median_depth,
     side_pixels,
     workspace_depth_band,
 )
@@ -97,11 +101,31 @@ def _as_images(rgb: np.ndarray, depth: np.ndarray) -> tuple:
     return rgb, depth
 
 
-def back_project(rgb: np.ndarray, depth: np.ndarray, X_WC, camera: CameraModel) -> FrameCloud:
+def condition_depth(depth: np.ndarray, valid: np.ndarray, cfg: SegmenterConfig) -> tuple:
+    """Step 0: (depth, with_depth) for the image steps: holes within cfg.depth_fill_px of a
+    valid pixel filled from the nearest one (fill_depth_holes), then the median over
+    cfg.depth_median_px (median_depth; -1, the camera's choice, is none here:
+    config_from_scenario resolves it); with_depth: valid or filled. The ideal camera's
+    images come back as they are."""
+    depth, filled = fill_depth_holes(depth, valid, cfg.depth_fill_px)
+    with_depth = valid | filled
+    return median_depth(depth, with_depth, max(cfg.depth_median_px, 0)), with_depth
+
+
+def back_project(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    X_WC,
+    camera: CameraModel,
+    measured: np.ndarray | None = None,
+) -> FrameCloud:
     """Step 1: the valid depth pixels as points in W, and the per-pixel lookups (images of the
-    camera's size)."""
+    camera's size). measured: (H, W) bool, only these pixels get points (the sensor's valid
+    pixels when `depth` has holes filled); None: every valid pixel of `depth`."""
     h, w = depth.shape
     fx, fy, cx, cy = info_intrinsics(camera.info)
+    if measured is not None:
+        depth = np.where(measured, depth, np.float32(np.nan))
     points, pixels = depth_to_points(depth, fx, fy, cx, cy, X_WC, camera.depth_range)
     flat = pixels[:, 0] * w + pixels[:, 1]
     point_index = np.full(h * w, -1, np.int64)
@@ -260,10 +284,11 @@ def build_regions(
     flat = region_image.ravel()
     n_reg = int(keep.sum())
     pt_label = flat[pix_flat]
-    bnd = label_boundary(region_image).ravel() & (point_index >= 0)
     sel = pt_label >= 0
     pts_groups = _group_by_label(pt_label[sel], np.flatnonzero(sel), n_reg)
-    bnd_groups = _group_by_label(flat[bnd], point_index[bnd], n_reg)
+    bnd_pix, bnd_pt = _boundary_points(region_image, pixels, point_index, pts_groups, cfg)
+    bnd_groups = _group_by_label(flat[bnd_pix], np.arange(len(bnd_pix)), n_reg)
+    bnd_rc = np.column_stack(np.divmod(bnd_pix, w))
     reg_rgb = _mean_region_rgb(flat, flat_rgb, n_reg)
     kept = np.flatnonzero(keep)  # old index of each new region
     reg_color = region_color[kept]
@@ -272,15 +297,55 @@ def build_regions(
             id=k,
             mask=region_image == k,
             points=points[pts_groups[k]],
-            boundary=points[bnd_groups[k]],
+            boundary=points[bnd_pt[bnd_groups[k]]],
             mean_rgb=reg_rgb[k],
             color_name=cfg.colors[reg_color[k]].name,
             pixels=pixels[pts_groups[k]],
-            boundary_pixels=pixels[bnd_groups[k]],
+            boundary_pixels=bnd_rc[bnd_groups[k]],
         )
         for k in range(n_reg)
     ]
     return regions, region_image, kept
+
+
+def _boundary_points(
+    region_image: np.ndarray,
+    pixels: np.ndarray,
+    point_index: np.ndarray,
+    pts_groups: list,
+    cfg: SegmenterConfig,
+) -> tuple:
+    """(flat pixel index, point index) of every boundary pixel of the regions that stands for a
+    point of B(r): a boundary pixel with a point gives its own; one without (a hole of the
+    sensor, filled for the image steps) gives the point of the nearest pixel of its region
+    that has one, within cfg.depth_fill_px + 1 pixels, or none. So a region's outline stays
+    where its mask ends, and each of its boundary points is a measured one."""
+    bnd = label_boundary(region_image).ravel()
+    measured = bnd & (point_index >= 0)
+    holes = np.flatnonzero(bnd & (point_index < 0))
+    pix = [np.flatnonzero(measured)]
+    pts = [point_index[pix[0]]]
+    if len(holes):
+        from scipy.spatial import cKDTree
+
+        w = region_image.shape[1]
+        flat = region_image.ravel()
+        hole_rc = np.column_stack(np.divmod(holes, w))
+        hole_label = flat[holes]
+        for k in np.unique(hole_label):
+            own = pts_groups[k] if k < len(pts_groups) else ()
+            if not len(own):
+                continue
+            mine = hole_label == k
+            dist, near = cKDTree(pixels[own]).query(
+                hole_rc[mine], distance_upper_bound=cfg.depth_fill_px + 1.0
+            )
+            ok = np.isfinite(dist)
+            pix.append(holes[mine][ok])
+            pts.append(np.asarray(own)[near[ok]])
+    pix_all, pts_all = np.concatenate(pix), np.concatenate(pts)
+    order = np.argsort(pix_all, kind="stable")  # row-major, as without holes
+    return pix_all[order], pts_all[order]
 
 
 def _renumber_regions(
@@ -398,11 +463,19 @@ def segment_rgbd(
         return Segmentation(region_image=np.full(depth.shape[:2], -1, np.int32))
     _check_images(rgb, depth, camera)
     rgb = np.ascontiguousarray(rgb[:, :, :3]).astype(np.uint8)
-    valid = valid_depth_mask(depth, camera.depth_range)
+    measured = valid_depth_mask(depth, camera.depth_range)
     empty = Segmentation(region_image=np.full(depth.shape, -1, np.int32))
     roi = None
-    if valid.any() and cfg.colors:
-        cloud = back_project(rgb, depth, X_WC, camera)
+    if measured.any() and cfg.colors:
+        depth, valid = condition_depth(depth, measured, cfg)
+        # image_cloud: every pixel with depth, filled ones too (the image steps 1-4); cloud:
+        # the measured pixels only (regions' points, the graph, what is unexplained).
+        image_cloud = back_project(rgb, depth, X_WC, camera)
+        cloud = (
+            image_cloud
+            if np.array_equal(valid, measured)
+            else back_project(rgb, depth, X_WC, camera, measured)
+        )
         roi = region_of_interest(cloud.z, cfg)
     if roi is None:
         empty.elapsed_ms = 1e3 * (time.perf_counter() - t0)
@@ -410,9 +483,9 @@ def segment_rgbd(
     rgb_roi = np.ascontiguousarray(rgb[roi])
     depth_roi = np.ascontiguousarray(depth[roi])
     depth_band = workspace_depth_band(X_WC, cfg.workspace_z, camera.depth_range)
-    color_label = classify_segments(rgb_roi, cloud.z[roi], valid[roi], cfg)
+    color_label = classify_segments(rgb_roi, image_cloud.z[roi], valid[roi], cfg)
     roi_regions, region_color = refine_by_depth(
-        color_label, depth_roi, cloud.xyz()[roi], valid[roi], depth_band, cloud.fx, cfg
+        color_label, depth_roi, image_cloud.xyz()[roi], valid[roi], depth_band, cloud.fx, cfg
     )
     region_image = np.full(depth.shape, -1, np.int32)
     region_image[roi] = roi_regions

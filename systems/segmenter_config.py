@@ -12,6 +12,11 @@ from pile_retrieval.systems import checks
 # target's boundary points this close to a directly occluding region (the Segmentation carries
 # the segmenter's value to it).
 ADJ_REGION_DIST_TH = 0.015
+# Median filter sizes of the depth (SegmenterConfig.depth_median_px; -1: chosen from the camera,
+# 0 and 1: none; OpenCV's float median takes 3 and 5).
+DEPTH_MEDIAN_SIZES = (-1, 0, 1, 3, 5)
+# The median size a camera with depth noise gets from depth_median_px = -1.
+NOISY_DEPTH_MEDIAN_PX = 5
 # Distances CLOSEBPOINTS / REGIONPOINTS may use (SegmenterConfig.adjacency_metric).
 ADJACENCY_METRICS = ("xy", "xyz")
 
@@ -38,6 +43,16 @@ class SegmenterConfig:
     name: str = "rgb2d"
     # The colors of the objects of interest (foreground); everything else is background.
     colors: list[ColorSpec] = field(default_factory=list)
+    # A real sensor's depth (camera.noise other than "ideal"; the ideal camera's images have no
+    # holes and no noise, and none of these changes them). Pixels without valid depth (0, NaN,
+    # inf, outside the depth range) within depth_fill_px pixels of a valid one take the nearest
+    # valid pixel's depth for the image steps (depth edges, slopes, region masks; 0 disables);
+    # they get no 3D point. depth_median_px: the depth is median-filtered over this many pixels
+    # square (3 or 5) before heights, edges and points are taken from it; 0 or 1 disables; -1
+    # chooses from the camera: 5 for a sensor with depth noise, 0 for the ideal camera
+    # (config_from_scenario resolves it).
+    depth_fill_px: float = 6.0
+    depth_median_px: int = -1
     # Heights in W (metres) of the workspace: the depth band-pass maps this slab to [0, 1].
     workspace_z: list[float] = field(default_factory=lambda: [-0.02, 0.40])
     # Felzenszwalb-Huttenlocher: Gaussian pre-smoothing sigma (px), scale k, minimum segment
@@ -170,9 +185,11 @@ def _check_thresholds(cfg: SegmenterConfig) -> None:
         0.0,
         strict=True,
     )
+    checks.choice(cfg, "depth_median_px", DEPTH_MEDIAN_SIZES)
     checks.at_least(
         cfg,
         (
+            "depth_fill_px",
             "depth_step_min",
             "color_brightness_weight",
             "merge_max_px",
