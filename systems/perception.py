@@ -7,7 +7,9 @@ Frames: W world, C camera (Drake's convention: +z along the optical axis, +x rig
 Pipeline of one frame (`segment_rgbd`, one function per step in brackets; the pieces live in
 camera, image_filters, color_matching, region_refinement and on_top_graph):
   0. a real sensor's depth conditioned (`condition_depth`): holes (no valid depth) near valid
-     pixels filled from the nearest one, for the image steps only, and a median filter;
+     pixels filled from the nearest one, for the image steps only, and a median filter; after
+     step 4 the filled pixels are given to regions by their own color
+     (`assign_holes_by_color`), not by the depth they were filled with;
   1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped
      (`back_project`: the filled pixels get no point); steps 2-4 then run on the bounding box of
      the pixels above the table (`region_of_interest`);
@@ -53,6 +55,7 @@ from pile_retrieval.systems.image_filters import (
     fill_depth_holes,
     label_boundary,
     median_depth,
+    nearest_seed,
     side_pixels,
     workspace_depth_band,
 )
@@ -259,6 +262,42 @@ def refine_by_depth(
         offset_tol=tol,
     )
     return region_image, region_color
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) Rec. 709 luminance in [0, 1] of an (H, W, 3) uint8 image."""
+    return (np.asarray(rgb[..., :3], np.float32) / 255.0) @ np.array(
+        [0.2126, 0.7152, 0.0722], np.float32
+    )
+
+
+def assign_holes_by_color(
+    region_image: np.ndarray,
+    region_color: np.ndarray,
+    color_label: np.ndarray,
+    dark: np.ndarray,
+    measured: np.ndarray,
+    filled: np.ndarray,
+    max_px: float,
+) -> np.ndarray:
+    """The region image with its filled pixels (filled and not measured: a sensor's holes,
+    whose depth is only their nearest neighbour's) given by color rather than by depth: each
+    joins the nearest region of measured pixels within max_px + 1 pixels when its own color
+    (color_label: the palette index of the pixel's RGB, -1 for none) is that region's color
+    (region_color) or when it is dark without a color (a side face in shade, which returns no
+    depth either), and is background otherwise (the table beside a bag, in its shadow). The
+    measured pixels keep their regions."""
+    holes = filled & ~measured
+    if not holes.any() or not (region_image >= 0).any():
+        return region_image
+    dist, nearest = nearest_seed(np.where(measured, region_image, -1))
+    own_color = np.where(nearest >= 0, region_color[np.maximum(nearest, 0)], -2)
+    near = holes & (dist <= max_px + 1.0) & (nearest >= 0)
+    take = near & (((color_label >= 0) & (own_color == color_label)) | (dark & (color_label < 0)))
+    out = region_image.copy()
+    out[holes] = -1
+    out[take] = nearest[take]
+    return out
 
 
 def build_regions(
@@ -487,6 +526,24 @@ def segment_rgbd(
     roi_regions, region_color = refine_by_depth(
         color_label, depth_roi, image_cloud.xyz()[roi], valid[roi], depth_band, cloud.fx, cfg
     )
+    if cfg.hole_by_color and not np.array_equal(valid, measured):
+        dark = luminance(rgb_roi) < cfg.hole_dark_luminance
+        palette = np.array([c.rgb for c in cfg.colors], float)
+        pixel_color = match_colors(
+            rgb_roi.reshape(-1, 3).astype(float) / 255.0,
+            palette,
+            cfg.color_max_dist,
+            cfg.color_brightness_weight,
+        ).reshape(dark.shape)
+        roi_regions = assign_holes_by_color(
+            roi_regions,
+            region_color,
+            pixel_color,
+            dark,
+            measured[roi],
+            valid[roi],
+            cfg.depth_fill_px,
+        )
     region_image = np.full(depth.shape, -1, np.int32)
     region_image[roi] = roi_regions
     region_image, region_color = split_oversized(

@@ -53,6 +53,12 @@ class SegmenterConfig:
     # (config_from_scenario resolves it).
     depth_fill_px: float = 6.0
     depth_median_px: int = -1
+    # Filled pixels join the nearest region of their own color, or, darker than
+    # hole_dark_luminance (0..1: a side face in shade), the nearest region; else they are
+    # background; after the depth refinement (their filled depth does not decide). False: the
+    # depth steps decide.
+    hole_by_color: bool = True
+    hole_dark_luminance: float = 0.15
     # Heights in W (metres) of the workspace: the depth band-pass maps this slab to [0, 1].
     workspace_z: list[float] = field(default_factory=lambda: [-0.02, 0.40])
     # Felzenszwalb-Huttenlocher: Gaussian pre-smoothing sigma (px), scale k, minimum segment
