@@ -71,6 +71,51 @@ def median_depth(depth: np.ndarray, valid: np.ndarray, ksize: int) -> np.ndarray
     return np.where(valid, smooth, depth).astype(np.float32)
 
 
+def table_correction(
+    points_W: np.ndarray,
+    band: float,
+    tol: float,
+    min_points: int,
+    min_offset: float = 0.0,
+    seed: int = 0,
+) -> np.ndarray | None:
+    """X_WW' (4x4) that moves the table plane seen in points_W ((N, 3), W) onto z = 0, or None
+    when it lies there already (no farther than min_offset from z = 0 within a metre of its
+    centre) or cannot be found (fewer than min_points points within `band` of z = 0, or fewer
+    inliers). The plane: Open3D's RANSAC
+    (segment_plane, inliers within tol, seeded) over the points within band of z = 0, refined
+    by least squares z = a x + b y + c over its inliers. The correction turns the plane's
+    normal onto +z about the plane's point below the points' centroid, then lowers it to 0."""
+    import open3d as o3d
+
+    with np.errstate(invalid="ignore"):
+        near = points_W[np.abs(points_W[:, 2]) < band]
+    if len(near) < min_points:
+        return None
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(near))
+    o3d.utility.random.seed(int(seed))
+    _, inliers = cloud.segment_plane(tol, 3, 200)
+    if len(inliers) < min_points:
+        return None
+    q = near[np.asarray(inliers)]
+    A = np.column_stack([q[:, 0], q[:, 1], np.ones(len(q))])
+    a, b, c = np.linalg.lstsq(A, q[:, 2], rcond=None)[0]
+    x0, y0 = q[:, 0].mean(), q[:, 1].mean()
+    z0 = a * x0 + b * y0 + c
+    if abs(z0) + math.hypot(a, b) <= min_offset:
+        return None
+    n = np.array([-a, -b, 1.0]) / math.sqrt(a * a + b * b + 1.0)
+    axis = np.cross(n, [0.0, 0.0, 1.0])
+    s, cos = np.linalg.norm(axis), n[2]
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + K + K @ K * ((1 - cos) / s**2) if s > 1e-12 else np.eye(3)
+    p0 = np.array([x0, y0, z0])
+    X = np.eye(4)
+    X[:3, :3] = R
+    X[:3, 3] = np.array([x0, y0, 0.0]) - R @ p0
+    return X
+
+
 def workspace_depth_band(X_WC, workspace_z, depth_range) -> tuple:
     """(near, far) depth of the workspace slab z in workspace_z (W, metres) seen along the
     optical axis, near no closer than the camera's depth_range allows."""

@@ -57,6 +57,7 @@ from pile_retrieval.systems.image_filters import (
     median_depth,
     nearest_seed,
     side_pixels,
+    table_correction,
     workspace_depth_band,
 )
 from pile_retrieval.systems.on_top_graph import top_adjacency_graph
@@ -113,6 +114,33 @@ def condition_depth(depth: np.ndarray, valid: np.ndarray, cfg: SegmenterConfig) 
     depth, filled = fill_depth_holes(depth, valid, cfg.depth_fill_px)
     with_depth = valid | filled
     return median_depth(depth, with_depth, max(cfg.depth_median_px, 0)), with_depth
+
+
+def corrected_camera_pose(
+    depth: np.ndarray, measured: np.ndarray, X_WC, camera: CameraModel, cfg: SegmenterConfig
+) -> np.ndarray:
+    """X_WC (4x4) with the table seen at z = 0: a camera pose off by a calibration error tilts
+    and lifts the table (and every height with it); the table plane fitted to the measured
+    points within cfg.table_fit_band of z = 0 (table_correction, every 4th row and column)
+    corrects it, X_WC' = X_WW' X_WC. Unchanged with table_fit_band 0, when the table lies
+    within cfg.table_fit_min_offset of z = 0 already or is not seen (fewer than
+    table_fit_min_points points)."""
+    X = as_matrix(X_WC)
+    if cfg.table_fit_band <= 0:
+        return X
+    fx, fy, cx, cy = info_intrinsics(camera.info)
+    sub = np.where(measured, depth, np.float32(np.nan))[::4, ::4]
+    # Pixel (r, c) of the subsampled image is pixel (4 r, 4 c) of the full one.
+    p_C, _ = depth_to_points(sub, fx / 4, fy / 4, cx / 4, cy / 4)
+    p_W = p_C @ X[:3, :3].T + X[:3, 3]
+    X_WW = table_correction(
+        p_W,
+        cfg.table_fit_band,
+        cfg.table_fit_tol,
+        cfg.table_fit_min_points,
+        cfg.table_fit_min_offset,
+    )
+    return X if X_WW is None else X_WW @ X
 
 
 def back_project(
@@ -507,6 +535,7 @@ def segment_rgbd(
     roi = None
     if measured.any() and cfg.colors:
         depth, valid = condition_depth(depth, measured, cfg)
+        X_WC = corrected_camera_pose(depth, measured, X_WC, camera, cfg)
         # image_cloud: every pixel with depth, filled ones too (the image steps 1-4); cloud:
         # the measured pixels only (regions' points, the graph, what is unexplained).
         image_cloud = back_project(rgb, depth, X_WC, camera)

@@ -59,6 +59,16 @@ class SegmenterConfig:
     # depth steps decide.
     hole_by_color: bool = True
     hole_dark_luminance: float = 0.15
+    # The table plane fitted (RANSAC, then least squares) to the points within table_fit_band
+    # (m) of z = 0, inliers within table_fit_tol (m), and the camera pose corrected so that it
+    # lies at z = 0 (a calibration error tilts and lifts it), when at least table_fit_min_points
+    # points (of every 4th row and column) are on it and it lies more than table_fit_min_offset
+    # (m) from z = 0 within a metre of its centre; 0 disables. The ideal camera at its true pose
+    # sees the table within 0.1 mm of z = 0 and is left as it is.
+    table_fit_band: float = 0.03
+    table_fit_tol: float = 0.004
+    table_fit_min_points: int = 500
+    table_fit_min_offset: float = 0.0005
     # Heights in W (metres) of the workspace: the depth band-pass maps this slab to [0, 1].
     workspace_z: list[float] = field(default_factory=lambda: [-0.02, 0.40])
     # Felzenszwalb-Huttenlocher: Gaussian pre-smoothing sigma (px), scale k, minimum segment
@@ -196,6 +206,9 @@ def _check_thresholds(cfg: SegmenterConfig) -> None:
         cfg,
         (
             "depth_fill_px",
+            "table_fit_band",
+            "table_fit_tol",
+            "table_fit_min_offset",
             "depth_step_min",
             "color_brightness_weight",
             "merge_max_px",
@@ -220,6 +233,7 @@ def _check_counts(cfg: SegmenterConfig) -> None:
         "min_region_points",
         "side_max_px",
         "tilted_max_px",
+        "table_fit_min_points",
     ):
         checks.require(
             getattr(cfg, name) >= (1 if name == "fh_downscale" else 0),

@@ -18,13 +18,18 @@ from helpers import (
     segmenter_config,
     two_rectangles,
 )
+from pydrake.math import RollPitchYaw
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.diagrams.scenario_loader import load_scenario
 from pile_retrieval.systems.checks import ConfigError
-from pile_retrieval.systems.image_filters import fill_depth_holes, median_depth
-from pile_retrieval.systems.perception import Rgb2dSegmenter, assign_holes_by_color
+from pile_retrieval.systems.image_filters import fill_depth_holes, median_depth, table_correction
+from pile_retrieval.systems.perception import (
+    Rgb2dSegmenter,
+    assign_holes_by_color,
+    segment_rgbd,
+)
 from pile_retrieval.systems.segmenter_config import check_segmenter_config
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "models" / "scenarios"
@@ -175,3 +180,35 @@ def test_the_median_is_chosen_from_the_camera():
 def test_a_median_size_opencv_lacks_is_refused_by_name():
     with pytest.raises(ConfigError, match="depth_median_px"):
         check_segmenter_config(segmenter_config(depth_median_px=4))
+
+
+def test_the_table_plane_is_moved_back_onto_z_0():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-0.3, 0.3, (4000, 2)) + [0.6, 0.0]
+    tilt = np.radians(0.3)
+    z = 0.004 + np.tan(tilt) * (xy[:, 0] - 0.6) + rng.normal(0.0, 0.001, len(xy))
+    bags = np.column_stack([rng.uniform(0.5, 0.6, (500, 2)), np.full(500, 0.04)])
+    points = np.vstack([np.column_stack([xy, z]), bags])
+    X = table_correction(points, 0.03, 0.004, 500, 0.0005)
+    assert X is not None
+    moved = points @ X[:3, :3].T + X[:3, 3]
+    assert np.abs(moved[: len(xy), 2]).mean() < 1.2e-3  # the noise, no tilt or lift left
+    assert moved[len(xy) :, 2].mean() == pytest.approx(0.036, abs=1.5e-3)
+    flat = np.column_stack([xy, np.zeros(len(xy))])
+    assert table_correction(flat, 0.03, 0.004, 500, 0.0005) is None
+
+
+def test_heights_under_a_miscalibrated_camera_pose_are_taken_from_the_table():
+    rgb, depth = two_rectangles(step=True)
+    err = np.eye(4)
+    err[:3, :3] = RollPitchYaw(np.radians([0.3, -0.3, 0.0])).ToRotationMatrix().matrix()
+    err[:3, 3] = [0.002, -0.002, 0.004]
+    X_believed = X_WC_down().GetAsMatrix4() @ err
+    for band, tol in ((0.03, 1.5e-3), (0.0, None)):
+        cfg = segmenter_config(table_fit_band=band)
+        seg = segment_rgbd(rgb, depth, X_believed, cfg, CAMERA, "red")
+        low = min(seg.regions, key=lambda r: r.points[:, 2].mean())
+        if tol is not None:
+            assert low.points[:, 2].mean() == pytest.approx(0.04, abs=tol)
+        else:
+            assert abs(low.points[:, 2].mean() - 0.04) > 2e-3  # the 4 mm lift, uncorrected
