@@ -6,9 +6,13 @@ Frames: W world, C camera (Drake's convention: +z along the optical axis, +x rig
 
 Pipeline of one frame (`segment_rgbd`, one function per step in brackets; the pieces live in
 camera, image_filters, color_matching, region_refinement and on_top_graph):
+  0. a real sensor's depth conditioned (`condition_depth`): holes (no valid depth) near valid
+     pixels filled from the nearest one, for the image steps only, and a median filter; after
+     step 4 the filled pixels are given to regions by their own color
+     (`assign_holes_by_color`), not by the depth they were filled with;
   1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped
-     (`back_project`); steps 2-4 then run on the bounding box of the pixels above the table
-     (`region_of_interest`);
+     (`back_project`: the filled pixels get no point); steps 2-4 then run on the bounding box of
+     the pixels above the table (`region_of_interest`);
   2. Felzenszwalb-Huttenlocher graph segmentation of the color image (OpenCV ximgproc);
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
      its mean RGB (and by its mean height above the table) (2-3: `classify_segments`), after a
@@ -52,8 +56,12 @@ from pile_retrieval.systems.image_filters import (
     band_pass_depth,
     depth_edges,
     felzenszwalb,
+    fill_depth_holes,
     label_boundary,
+    median_depth,
+    nearest_seed,
     side_pixels,
+    table_correction,
     workspace_depth_band,
 )
 from pile_retrieval.systems.on_top_graph import top_adjacency_graph
@@ -102,11 +110,58 @@ def _as_images(rgb: np.ndarray, depth: np.ndarray) -> tuple:
     return rgb, depth
 
 
-def back_project(rgb: np.ndarray, depth: np.ndarray, X_WC, camera: CameraModel) -> FrameCloud:
+def condition_depth(depth: np.ndarray, valid: np.ndarray, cfg: SegmenterConfig) -> tuple:
+    """Step 0: (depth, with_depth) for the image steps: holes within cfg.depth_fill_px of a
+    valid pixel filled from the nearest one (fill_depth_holes), then the median over
+    cfg.depth_median_px (median_depth; -1, the camera's choice, is none here:
+    config_from_scenario resolves it); with_depth: valid or filled. The ideal camera's
+    images come back as they are."""
+    depth, filled = fill_depth_holes(depth, valid, cfg.depth_fill_px)
+    with_depth = valid | filled
+    return median_depth(depth, with_depth, max(cfg.depth_median_px, 0)), with_depth
+
+
+def corrected_camera_pose(
+    depth: np.ndarray, measured: np.ndarray, X_WC, camera: CameraModel, cfg: SegmenterConfig
+) -> np.ndarray:
+    """X_WC (4x4) with the table seen at z = 0: a camera pose off by a calibration error tilts
+    and lifts the table (and every height with it); the table plane fitted to the measured
+    points within cfg.table_fit_band of z = 0 (table_correction, every 4th row and column)
+    corrects it, X_WC' = X_WW' X_WC. Unchanged with table_fit_band 0, when the table lies
+    within cfg.table_fit_min_offset of z = 0 already or is not seen (fewer than
+    table_fit_min_points points)."""
+    X = as_matrix(X_WC)
+    if cfg.table_fit_band <= 0:
+        return X
+    fx, fy, cx, cy = info_intrinsics(camera.info)
+    sub = np.where(measured, depth, np.float32(np.nan))[::4, ::4]
+    # Pixel (r, c) of the subsampled image is pixel (4 r, 4 c) of the full one.
+    p_C, _ = depth_to_points(sub, fx / 4, fy / 4, cx / 4, cy / 4)
+    p_W = p_C @ X[:3, :3].T + X[:3, 3]
+    X_WW = table_correction(
+        p_W,
+        cfg.table_fit_band,
+        cfg.table_fit_tol,
+        cfg.table_fit_min_points,
+        cfg.table_fit_min_offset,
+    )
+    return X if X_WW is None else X_WW @ X
+
+
+def back_project(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    X_WC,
+    camera: CameraModel,
+    measured: np.ndarray | None = None,
+) -> FrameCloud:
     """Step 1: the valid depth pixels as points in W, and the per-pixel lookups (images of the
-    camera's size)."""
+    camera's size). measured: (H, W) bool, only these pixels get points (the sensor's valid
+    pixels when `depth` has holes filled); None: every valid pixel of `depth`."""
     h, w = depth.shape
     fx, fy, cx, cy = info_intrinsics(camera.info)
+    if measured is not None:
+        depth = np.where(measured, depth, np.float32(np.nan))
     points, pixels = depth_to_points(depth, fx, fy, cx, cy, X_WC, camera.depth_range)
     flat = pixels[:, 0] * w + pixels[:, 1]
     point_index = np.full(h * w, -1, np.int64)
@@ -246,6 +301,42 @@ def refine_by_depth(
     return region_image, region_color
 
 
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) Rec. 709 luminance in [0, 1] of an (H, W, 3) uint8 image."""
+    return (np.asarray(rgb[..., :3], np.float32) / 255.0) @ np.array(
+        [0.2126, 0.7152, 0.0722], np.float32
+    )
+
+
+def assign_holes_by_color(
+    region_image: np.ndarray,
+    region_color: np.ndarray,
+    color_label: np.ndarray,
+    dark: np.ndarray,
+    measured: np.ndarray,
+    filled: np.ndarray,
+    max_px: float,
+) -> np.ndarray:
+    """The region image with its filled pixels (filled and not measured: a sensor's holes,
+    whose depth is only their nearest neighbour's) given by color rather than by depth: each
+    joins the nearest region of measured pixels within max_px + 1 pixels when its own color
+    (color_label: the palette index of the pixel's RGB, -1 for none) is that region's color
+    (region_color) or when it is dark without a color (a side face in shade, which returns no
+    depth either), and is background otherwise (the table beside a bag, in its shadow). The
+    measured pixels keep their regions."""
+    holes = filled & ~measured
+    if not holes.any() or not (region_image >= 0).any():
+        return region_image
+    dist, nearest = nearest_seed(np.where(measured, region_image, -1))
+    own_color = np.where(nearest >= 0, region_color[np.maximum(nearest, 0)], -2)
+    near = holes & (dist <= max_px + 1.0) & (nearest >= 0)
+    take = near & (((color_label >= 0) & (own_color == color_label)) | (dark & (color_label < 0)))
+    out = region_image.copy()
+    out[holes] = -1
+    out[take] = nearest[take]
+    return out
+
+
 def build_regions(
     region_image: np.ndarray,
     points: np.ndarray,
@@ -269,10 +360,11 @@ def build_regions(
     flat = region_image.ravel()
     n_reg = int(keep.sum())
     pt_label = flat[pix_flat]
-    bnd = label_boundary(region_image).ravel() & (point_index >= 0)
     sel = pt_label >= 0
     pts_groups = _group_by_label(pt_label[sel], np.flatnonzero(sel), n_reg)
-    bnd_groups = _group_by_label(flat[bnd], point_index[bnd], n_reg)
+    bnd_pix, bnd_pt = _boundary_points(region_image, pixels, point_index, pts_groups, cfg)
+    bnd_groups = _group_by_label(flat[bnd_pix], np.arange(len(bnd_pix)), n_reg)
+    bnd_rc = np.column_stack(np.divmod(bnd_pix, w))
     reg_rgb = _mean_region_rgb(flat, flat_rgb, n_reg)
     kept = np.flatnonzero(keep)  # old index of each new region
     reg_color = region_color[kept]
@@ -281,15 +373,55 @@ def build_regions(
             id=k,
             mask=region_image == k,
             points=points[pts_groups[k]],
-            boundary=points[bnd_groups[k]],
+            boundary=points[bnd_pt[bnd_groups[k]]],
             mean_rgb=reg_rgb[k],
             color_name=cfg.colors[reg_color[k]].name,
             pixels=pixels[pts_groups[k]],
-            boundary_pixels=pixels[bnd_groups[k]],
+            boundary_pixels=bnd_rc[bnd_groups[k]],
         )
         for k in range(n_reg)
     ]
     return regions, region_image, kept
+
+
+def _boundary_points(
+    region_image: np.ndarray,
+    pixels: np.ndarray,
+    point_index: np.ndarray,
+    pts_groups: list,
+    cfg: SegmenterConfig,
+) -> tuple:
+    """(flat pixel index, point index) of every boundary pixel of the regions that stands for a
+    point of B(r): a boundary pixel with a point gives its own; one without (a hole of the
+    sensor, filled for the image steps) gives the point of the nearest pixel of its region
+    that has one, within cfg.depth_fill_px + 1 pixels, or none. So a region's outline stays
+    where its mask ends, and each of its boundary points is a measured one."""
+    bnd = label_boundary(region_image).ravel()
+    measured = bnd & (point_index >= 0)
+    holes = np.flatnonzero(bnd & (point_index < 0))
+    pix = [np.flatnonzero(measured)]
+    pts = [point_index[pix[0]]]
+    if len(holes):
+        from scipy.spatial import cKDTree
+
+        w = region_image.shape[1]
+        flat = region_image.ravel()
+        hole_rc = np.column_stack(np.divmod(holes, w))
+        hole_label = flat[holes]
+        for k in np.unique(hole_label):
+            own = pts_groups[k] if k < len(pts_groups) else ()
+            if not len(own):
+                continue
+            mine = hole_label == k
+            dist, near = cKDTree(pixels[own]).query(
+                hole_rc[mine], distance_upper_bound=cfg.depth_fill_px + 1.0
+            )
+            ok = np.isfinite(dist)
+            pix.append(holes[mine][ok])
+            pts.append(np.asarray(own)[near[ok]])
+    pix_all, pts_all = np.concatenate(pix), np.concatenate(pts)
+    order = np.argsort(pix_all, kind="stable")  # row-major, as without holes
+    return pix_all[order], pts_all[order]
 
 
 def _renumber_regions(
@@ -436,11 +568,20 @@ def segment_rgbd(
         return Segmentation(region_image=np.full(depth.shape[:2], -1, np.int32))
     _check_images(rgb, depth, camera)
     rgb = np.ascontiguousarray(rgb[:, :, :3]).astype(np.uint8)
-    valid = valid_depth_mask(depth, camera.depth_range)
+    measured = valid_depth_mask(depth, camera.depth_range)
     empty = Segmentation(region_image=np.full(depth.shape, -1, np.int32))
     roi = None
-    if valid.any() and cfg.colors:
-        cloud = back_project(rgb, depth, X_WC, camera)
+    if measured.any() and cfg.colors:
+        depth, valid = condition_depth(depth, measured, cfg)
+        X_WC = corrected_camera_pose(depth, measured, X_WC, camera, cfg)
+        # image_cloud: every pixel with depth, filled ones too (the image steps 1-4); cloud:
+        # the measured pixels only (regions' points, the graph, what is unexplained).
+        image_cloud = back_project(rgb, depth, X_WC, camera)
+        cloud = (
+            image_cloud
+            if np.array_equal(valid, measured)
+            else back_project(rgb, depth, X_WC, camera, measured)
+        )
         roi = region_of_interest(cloud.z, cfg)
     if roi is None:
         empty.elapsed_ms = 1e3 * (time.perf_counter() - t0)
@@ -448,10 +589,28 @@ def segment_rgbd(
     rgb_roi = np.ascontiguousarray(rgb[roi])
     depth_roi = np.ascontiguousarray(depth[roi])
     depth_band = workspace_depth_band(X_WC, cfg.workspace_z, camera.depth_range)
-    color_label = classify_segments(rgb_roi, cloud.z[roi], valid[roi], cfg)
+    color_label = classify_segments(rgb_roi, image_cloud.z[roi], valid[roi], cfg)
     roi_regions, region_color = refine_by_depth(
-        color_label, depth_roi, cloud.xyz()[roi], valid[roi], depth_band, cloud.fx, cfg
+        color_label, depth_roi, image_cloud.xyz()[roi], valid[roi], depth_band, cloud.fx, cfg
     )
+    if cfg.hole_by_color and not np.array_equal(valid, measured):
+        dark = luminance(rgb_roi) < cfg.hole_dark_luminance
+        palette = np.array([c.rgb for c in cfg.colors], float)
+        pixel_color = match_colors(
+            rgb_roi.reshape(-1, 3).astype(float) / 255.0,
+            palette,
+            cfg.color_max_dist,
+            cfg.color_brightness_weight,
+        ).reshape(dark.shape)
+        roi_regions = assign_holes_by_color(
+            roi_regions,
+            region_color,
+            pixel_color,
+            dark,
+            measured[roi],
+            valid[roi],
+            cfg.depth_fill_px,
+        )
     region_image = np.full(depth.shape, -1, np.int32)
     region_image[roi] = roi_regions
     region_image, region_color = split_oversized(
