@@ -124,7 +124,7 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
     """nbo-task with its candidate proposer and the grasp metric (diagrams/task_metric.py)."""
     from pydrake.all import AbstractValue, ConstantValueSource
 
-    from pile_retrieval.diagrams.task_metric import make_task_metric
+    from pile_retrieval.diagrams.task_metric import make_task_metric, task_part
 
     seg, est = perception
     cam, g = scenario.camera, scenario.grasp_metric
@@ -132,7 +132,13 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
     metric, threshold, demonstrated = make_task_metric(scenario)
     cands = builder.AddSystem(
         TaskGraspCandidates(
-            gripper, cam.width, cam.height, cam.fov_y_deg, g.candidates, demonstrated
+            gripper,
+            cam.width,
+            cam.height,
+            cam.fov_y_deg,
+            g.candidates,
+            demonstrated,
+            task_part(scenario),
         )
     )
     builder.AddSystem(metric)

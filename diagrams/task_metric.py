@@ -45,6 +45,7 @@ from pile_retrieval.systems.suitability import NORMALIZATIONS
 from pile_retrieval.systems.task_grasp_metric_system import TaskGraspMetric
 from pile_retrieval.systems.task_grasping import (
     TaskGraspConfig,
+    TaskPart,
     check_task_grasp_config,
     demonstrated_grasps,
     suitability_threshold,
@@ -155,3 +156,11 @@ def make_task_metric(scenario) -> tuple:
         metric.demo_set(scenario.task), g.candidates, g.symmetry, g.normalization, g.subset_k
     )
     return metric, threshold, demonstrated_grasps(records)
+
+
+def task_part(scenario) -> TaskPart:
+    """The scenario's task part on its target object (the spec's box and approach, with the
+    object's dense surface sample, about 1.5 mm apart), on which candidates are placed."""
+    spec = scenario.object_spec(scenario.target)
+    model = object_model(spec.mesh, scenario.grasp_metric.surface_points)
+    return TaskPart.of(spec.task(scenario.task), model.dense)

@@ -16,7 +16,14 @@ One view of the target gives one cloud; on it:
      assuming no obstacles) when neither the table nor the target itself is in the way; the
      other regions' points whose columns (a seen surface and what is under it) meet the swept
      boxes are the obstacles that *BBox overlaps.
-  4. `suitability_threshold`: how high m_suit may be for a grasp to count as task-suitable: a
+  4. `fit_to_part`: with the task's part box (the object spec's, at the estimated pose), each
+     candidate is slid back along its approach until its fingertips stop short of the part's
+     far face, and kept only where the pads' predicted contact (the middle of the object's
+     surface each pad will press) lies inside the part with a margin and the pads still
+     overlap the object: the patch the pads hold runs from where the object meets them down
+     to their tips, so tips reaching past the part put its middle below the part (a mug's rim
+     band) or the jaws on the body behind a handle;
+  5. `suitability_threshold`: how high m_suit may be for a grasp to count as task-suitable: a
      quantile of the demonstrations' own leave-one-out m_suit (each demonstration scored
      against the others) times a margin, so the threshold follows each demonstration set's
      spread rather than a number tuned to one object.
@@ -25,6 +32,7 @@ Frames: W world (table top z = 0); C camera; G gripper (models/robot.py: +z_G ap
 closing, origin at the pad centre); O the object's mesh frame.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import cast
 
@@ -64,8 +72,11 @@ class TaskGraspConfig:
     demonstrated_radius: float = 0.015
     # The fingertips reach this far past the contact point (the demonstrations' grasp_depth).
     grasp_depth: float = 0.03
-    # Gap between the object and each pad before closing, m.
+    # Gap between the object and each pad before closing, m; at least min_clearance where the
+    # object is nearly as wide as the jaws open (a mug taken across its rim): the widest object
+    # is max_opening - 2 min_clearance.
     clearance: float = 0.01
+    min_clearance: float = 0.004
     # Table: the gripper's boxes must stay this far above the table top, m.
     table_clearance: float = 0.004
     # The approach is checked over this length behind the grasp (the pre-grasp line), m, in
@@ -78,6 +89,16 @@ class TaskGraspConfig:
     max_self_points: int = 8
     # Obstacle points (of other regions) in the swept boxes up to this count are none.
     max_obstacle_points: int = 5
+    # With the task's part known (TaskPart): the fingertips stop part_tip_margin short of the
+    # part's far face along the part's approach; the pads' predicted contact lies at least
+    # part_margin inside the part box (at most a quarter of its size on each axis); each pad
+    # overlaps the object at least min_pad_overlap along the approach. An approach further
+    # than part_max_angle_deg from the part's own is slid no further (only its contact checked).
+    fit_part: bool = True
+    part_tip_margin: float = 0.002
+    part_margin: float = 0.004
+    min_pad_overlap: float = 0.01
+    part_max_angle_deg: float = 60.0
     # Table points around the target kept for the metric's cloud (radius, m), and the height
     # below which a background point is table.
     scene_radius: float = 0.22
@@ -113,19 +134,23 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
         (
             "approach_jitter_deg",
             "clearance",
+            "min_clearance",
             "table_clearance",
             "sweep",
             "margin",
             "max_self_points",
             "max_obstacle_points",
             "table_z",
+            "part_tip_margin",
+            "part_margin",
             "seed",
         ),
         0.0,
     )
     checks.in_range(c, "suitable_quantile", 0.0, 1.0)
     checks.in_range(c, "demonstrated_fraction", 0.0, 1.0)
-    checks.at_least(c, ("demonstrated_radius",), 0.0, strict=True)
+    checks.at_least(c, ("demonstrated_radius", "min_pad_overlap"), 0.0, strict=True)
+    checks.in_range(c, "part_max_angle_deg", 0.0, 90.0)
     checks.require(c.min_suitable >= 0, "min_suitable", c.min_suitable, "an integer >= 0")
 
 
@@ -191,12 +216,20 @@ def demonstrated_grasps(records) -> tuple:
 
 
 def sample_candidates(
-    object_W: np.ndarray, X_WC, gripper: GripperGeometry, cfg: TaskGraspConfig, rng, seeds_W=None
+    object_W: np.ndarray,
+    X_WC,
+    gripper: GripperGeometry,
+    cfg: TaskGraspConfig,
+    rng,
+    seeds_W=None,
+    fit: Callable[[np.ndarray], np.ndarray | None] | None = None,
 ) -> list:
     """Up to cfg.candidates grasps (X_WG 4x4, contact p_W) on the object's points: the antipodal
     sampler run in the camera frame (its normals face the camera) with the approaches of
     `approach_directions` (rotated into C), and a fraction cfg.demonstrated_fraction seeded by
-    seeds_W (contacts, approaches in W: demonstrated grasps at the estimated pose), if any."""
+    seeds_W (contacts, approaches in W: demonstrated grasps at the estimated pose), if any.
+    fit: X_WG -> the grasp placed on the task's part, or None where it cannot be
+    (fit_to_part); when it places none, the samples as drawn."""
     X_WC = as_matrix(X_WC)
     X_CW = np.linalg.inv(X_WC)
     P_C = object_W @ X_CW[:3, :3].T + X_CW[:3, 3]
@@ -207,7 +240,8 @@ def sample_candidates(
             np.asarray(seeds_W[0]) @ X_CW[:3, :3].T + X_CW[:3, 3],
             np.asarray(seeds_W[1]) @ X_CW[:3, :3].T,
         )
-    out = []
+    out: list = []
+    unfit: list = []
     # Most raw samples cannot be grasped (the bottom, across a body wider than the jaws open):
     # draw in batches until enough pass or max_batches are spent.
     for _ in range(cfg.max_batches):
@@ -218,18 +252,27 @@ def sample_candidates(
             gripper,
             approach_jitter_deg=cfg.approach_jitter_deg,
             grasp_depth=cfg.grasp_depth,
-            clearance=cfg.clearance,
+            clearance=2 * cfg.min_clearance,
             approaches=dirs_C,
             seeds=seeds,
             seed_fraction=cfg.demonstrated_fraction,
             seed_radius=cfg.demonstrated_radius,
         ):
-            X_WG = X_WC @ X_CG
+            X_WG, p_W = X_WC @ X_CG, X_WC[:3, :3] @ p_C + X_WC[:3, 3]
+            if fit is not None:
+                X_fit = fit(X_WG)
+                if X_fit is None:
+                    if len(unfit) < cfg.candidates:
+                        unfit.append((X_WG, p_W))
+                    continue
+                X_WG = X_fit
             # the sampler measures the width on a thin slab at the contact; the pads span more
             if not geometry_problem(X_WG, object_W, gripper, cfg):
-                out.append((X_WG, X_WC[:3, :3] @ p_C + X_WC[:3, 3]))
+                out.append((X_WG, p_W))
                 if len(out) == cfg.candidates:
                     return out
+    if not out:
+        out = [(X, p) for X, p in unfit if not geometry_problem(X, object_W, gripper, cfg)]
     return out
 
 
@@ -340,11 +383,110 @@ def contact_width(
     band: float = 0.01,
 ) -> float:
     """Width along y_G of the object's points within `band` of the contact point along the
-    approach (the contact lies grasp_depth short of the fingertips)."""
+    approach: grasp_depth short of the fingertips, or where the pads first meet the object
+    when that is nearer the tips (a grasp slid back onto its part, fit_to_part)."""
     local = (object_W - X_WG[:3, 3]) @ X_WG[:3, :3]
+    pad = np.abs(local[:, 0]) <= 0.5 * g.pad_width
+    slab = pad & (np.abs(local[:, 2]) <= 0.5 * g.pad_height)
     z_p = g.tip_offset - cfg.grasp_depth
-    near = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2] - z_p) <= band)
+    if slab.any():
+        z_p = max(z_p, float(local[slab, 2].min()))
+    near = pad & (np.abs(local[:, 2] - z_p) <= band)
     return float(2 * np.max(np.abs(local[near, 1]))) if near.any() else 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# The task's part: where the pads will hold the object.
+
+
+@dataclass
+class TaskPart:
+    """The task's part box and approach in the object's frame O (models/household.TaskSpec as
+    arrays) and the object's surface points in O, which predict where the pads touch it."""
+
+    center: np.ndarray
+    size: np.ndarray
+    axis: np.ndarray  # the task's approach in O, unit
+    surface_O: np.ndarray  # (N, 3)
+
+    @staticmethod
+    def of(task_spec, surface_O: np.ndarray) -> "TaskPart":
+        a = np.asarray(task_spec.approach.axis, float)
+        return TaskPart(
+            np.asarray(task_spec.part.center, float),
+            np.asarray(task_spec.part.size, float),
+            a / np.linalg.norm(a),
+            np.asarray(surface_O, float).reshape(-1, 3),
+        )
+
+    def far_depth(self) -> float:
+        """The part box's far face along the approach: the largest p . axis over its corners."""
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        return float(((self.center + 0.5 * signs * self.size) @ self.axis).max())
+
+    def contains(self, p_O: np.ndarray, margin: float) -> bool:
+        """Whether p_O lies in the box shrunk by margin (at most a quarter of each edge)."""
+        m = np.minimum(margin, 0.25 * self.size)
+        return bool(np.all(np.abs(np.asarray(p_O) - self.center) <= 0.5 * self.size - m))
+
+
+def pad_contacts(
+    X_OG: np.ndarray, surface_O: np.ndarray, g: GripperGeometry, touch: float = 0.003
+) -> tuple:
+    """(predicted contact p_O or None, overlap): where closing jaws at X_OG (in O) press the
+    object: on each side of the closing axis the surface points in the pads' slab within
+    `touch` of the outermost one along y_G (what that pad meets); the contact is the mean of
+    the two sides' centroids, the overlap the smaller of the two sides' extents along the
+    approach."""
+    local = (np.asarray(surface_O, float) - X_OG[:3, 3]) @ X_OG[:3, :3]
+    h = 0.5 * g.pad_height
+    slab = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2]) <= h)
+    if not slab.any():
+        return None, 0.0
+    pts, y = local[slab], local[slab, 1]
+    sides = [pts[y >= y.max() - touch], pts[y <= y.min() + touch]]
+    c_G = 0.5 * (sides[0].mean(axis=0) + sides[1].mean(axis=0))
+    overlap = min(float(s[:, 2].max() - s[:, 2].min()) for s in sides)
+    return X_OG[:3, :3] @ c_G + X_OG[:3, 3], overlap
+
+
+def fingertip_points(X_OG: np.ndarray, width: float, g: GripperGeometry) -> np.ndarray:
+    """(4, 3) ends of the two pads' tip edges in O with the jaws `width` apart."""
+    c = np.array(
+        [
+            [sx * 0.5 * g.pad_width, sy * 0.5 * width, g.tip_offset]
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+        ]
+    )
+    return c @ X_OG[:3, :3].T + X_OG[:3, 3]
+
+
+def fit_to_part(
+    X_WG: np.ndarray, X_WO: np.ndarray, part: TaskPart, g: GripperGeometry, cfg: TaskGraspConfig
+) -> np.ndarray | None:
+    """The candidate X_WG slid back along its approach so that its fingertips stop
+    cfg.part_tip_margin short of the part's far face (along the part's approach; not for an
+    approach further than cfg.part_max_angle_deg from it), or None when the pads' predicted
+    contact then lies outside the part (by cfg.part_margin) or a pad overlaps the object less
+    than cfg.min_pad_overlap."""
+    X_OW = np.linalg.inv(X_WO)
+    X_OG = X_OW @ X_WG
+    z = X_OG[:3, 2]
+    along = float(z @ part.axis)
+    local = (part.surface_O - X_OG[:3, 3]) @ X_OG[:3, :3]
+    slab = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2]) <= 0.5 * g.pad_height)
+    width = float(2 * np.abs(local[slab, 1]).max()) if slab.any() else 0.0
+    if along >= np.cos(np.radians(cfg.part_max_angle_deg)):
+        deepest = float((fingertip_points(X_OG, width, g) @ part.axis).max())
+        excess = deepest - (part.far_depth() - cfg.part_tip_margin)
+        if excess > 0.0:
+            X_OG = X_OG.copy()
+            X_OG[:3, 3] -= (excess / along) * z
+    p_O, overlap = pad_contacts(X_OG, part.surface_O, g)
+    if p_O is None or overlap < cfg.min_pad_overlap or not part.contains(p_O, cfg.part_margin):
+        return None
+    return X_WO @ X_OG
 
 
 @dataclass
@@ -379,7 +521,7 @@ def geometry_problem(
     meet another part first: a mug's body behind its handle); approach from below; the
     gripper (or its approach) in the table; the fingers or the palm on the object itself."""
     width, opening = closing_width(X_WG, object_W, g, cfg)
-    if width > g.max_opening - 2 * cfg.clearance:
+    if width > g.max_opening - 2 * cfg.min_clearance:
         return f"object {width:.3f} m wide between the pads"
     near = contact_width(X_WG, object_W, g, cfg)
     if width > near + 2 * cfg.clearance:
@@ -488,15 +630,18 @@ class TaskGraspCandidates(LeafSystem):
         fov_y_deg: float,
         config: TaskGraspConfig = TaskGraspConfig(),
         demonstrated=None,
+        part: TaskPart | None = None,
     ):
         """demonstrated: (contacts (n, 3), approaches (n, 3)) of the task's demonstrations in
         the object's frame O (demonstrated_grasps), which seed the sampler at the target's
-        estimated pose; None: none."""
+        estimated pose; None: none. part: the task's part, on which the candidates are placed
+        at the target's estimated pose (fit_to_part, with config.fit_part); None: none."""
         super().__init__()
         self.set_name("task_grasp_candidates")
         check_task_grasp_config(config)
         self._g, self._cfg = gripper, config
         self._demonstrated = demonstrated
+        self._part = part
         self._camera = intrinsics(width, height, fov_y_deg)
         self._seg = self.DeclareAbstractInputPort(
             name="segmentation", model_value=AbstractValue.Make(Segmentation())
@@ -574,7 +719,14 @@ class TaskGraspCandidates(LeafSystem):
                 self._demonstrated[0] @ X_WO[:3, :3].T + X_WO[:3, 3],
                 self._demonstrated[1] @ X_WO[:3, :3].T,
             )
+        fit = None
+        if self._part is not None and self._cfg.fit_part and te.X_WO is not None:
+            X_WO, part = np.asarray(te.X_WO, float), self._part
+
+            def fit(X_WG):
+                return fit_to_part(X_WG, X_WO, part, self._g, self._cfg)
+
         out = []
-        for X_WG, p_W in sample_candidates(obj, X_WC, self._g, self._cfg, rng, seeds):
+        for X_WG, p_W in sample_candidates(obj, X_WC, self._g, self._cfg, rng, seeds, fit):
             out.append(CandidateGrasp(X_CW @ X_WG, X_CW[:3, :3] @ p_W + X_CW[:3, 3]))
         output.set_value(out)
