@@ -550,6 +550,9 @@ RANDOM_MUG_RANGES = {
     "handle_minor": (0.0045, 0.0075),
 }
 RANDOM_MUG_APART = 0.35
+# The shipped mugs' masses, kg: a heavier one (0.43 kg for 5 x 11 cm) held by its handle
+# turned in the pads on the way and fell over where it was set down.
+RANDOM_MUG_MASS = (0.25, 0.35)
 RANDOM_MUG_COLORS = ([0.92, 0.92, 0.90], [0.80, 0.25, 0.20])  # a pile's bags are neither
 
 
@@ -560,7 +563,8 @@ def _mug_proportions(kw) -> np.ndarray:
 def random_mugs(seed: int, n: int = 6) -> dict:
     """n mugs {name: CATALOG entry} drawn from numpy.random.default_rng(seed) (module
     constants above), named mug_<seed>_<k>; masses follow the wall's area (mug_a's 0.30 kg
-    for its 4 x 9.5 cm), colors alternate between RANDOM_MUG_COLORS."""
+    for its 4 x 9.5 cm) within RANDOM_MUG_MASS, colors alternate between
+    RANDOM_MUG_COLORS."""
     rng = np.random.default_rng(seed)
     taken = [_mug_proportions(kw) for fn, kw, _, _ in CATALOG.values() if fn is mug]
     out: dict = {}
@@ -570,9 +574,8 @@ def random_mugs(seed: int, n: int = 6) -> dict:
         if min(np.linalg.norm(p - q) for q in taken) < RANDOM_MUG_APART:
             continue
         taken.append(p)
-        mass = round(
-            float(np.clip(0.30 * kw["radius"] * kw["height"] / (0.04 * 0.095), 0.2, 0.5)), 2
-        )
+        area = kw["radius"] * kw["height"] / (0.04 * 0.095)
+        mass = round(float(np.clip(0.30 * area, *RANDOM_MUG_MASS)), 2)
         color = RANDOM_MUG_COLORS[len(out) % 2]
         out[f"mug_{seed}_{len(out)}"] = (mug, kw, mass, list(color))
     return out
