@@ -701,8 +701,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "--out",
-        default=str(OBJECTS_DIR),
-        help="directory the meshes and specs are written to (default: %(default)s)",
+        default=None,
+        help=f"directory the meshes and specs are written to (default: {OBJECTS_DIR}; with "
+        "--random-mugs its folder mugs_<seed>, apart from the thesis's objects)",
     )
     ap.add_argument(
         "--random-mugs",
@@ -719,10 +720,11 @@ def main(argv=None):
     )
     args = ap.parse_args(argv)
     if args.random_mugs:
-        for p in generate_random_piles(args.seed, args.random_mugs, args.out, args.scenarios):
+        out = args.out or OBJECTS_DIR / f"mugs_{args.seed}"
+        for p in generate_random_piles(args.seed, args.random_mugs, out, args.scenarios):
             print(p)
         return
-    for p in generate(args.out):
+    for p in generate(args.out or OBJECTS_DIR):
         load_object_spec(p)
 
 

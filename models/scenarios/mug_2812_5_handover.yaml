@@ -12,7 +12,7 @@ place: [0.30, -0.45, 0.05]
 drop: [0.30, 0.45, 0.05]
 perturbation: {xy_std: 0.004, yaw_std_deg: 2.0}
 objects:
-  - {spec: ../objects/mug_2812_5.yaml, name: mug, xyz: [0.60, 0.0, 0.0], rpy_deg: [0, 0, 90]}
+  - {spec: ../objects/mugs_2812/mug_2812_5.yaml, name: mug, xyz: [0.60, 0.0, 0.0], rpy_deg: [0, 0, 90]}
 bags:
   - {name: green, color: [0.1, 0.65, 0.2], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600, 0.129, 0.021], rpy_deg: [0, 0, 0]}
   - {name: cyan, color: [0.1, 0.7, 0.75], size: [0.14, 0.085, 0.04], mass: 0.12, xyz: [0.600, -0.124, 0.021], rpy_deg: [0, 0, 0]}
