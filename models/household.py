@@ -673,6 +673,7 @@ def generate_random_piles(seed: int, n: int, objects_dir, scenarios_dir) -> list
     scenarios_dir (mug_task_pile; pour and handover alternating, the handle to the left and
     the right in turn); returns the scenario paths."""
     objects_dir, scenarios_dir = Path(objects_dir), Path(scenarios_dir)
+    scenarios_dir.mkdir(parents=True, exist_ok=True)
     mugs = random_mugs(seed, n)
     origin = (
         f", random_mugs(seed={seed}, n={n}): "
