@@ -467,7 +467,8 @@ def fit_to_part(
 ) -> np.ndarray | None:
     """The candidate X_WG slid back along its approach so that its fingertips stop
     cfg.part_tip_margin short of the part's far face (along the part's approach; not for an
-    approach further than cfg.part_max_angle_deg from it), or None when the pads' predicted
+    approach further than cfg.part_max_angle_deg from it) and its jaws centred again on the
+    object between them, or None when the pads' predicted
     contact then lies outside the part (by cfg.part_margin) or a pad overlaps the object less
     than cfg.min_pad_overlap."""
     X_OW = np.linalg.inv(X_WO)
@@ -483,6 +484,13 @@ def fit_to_part(
         if excess > 0.0:
             X_OG = X_OG.copy()
             X_OG[:3, 3] -= (excess / along) * z
+            # a tilted approach slid back moves the jaws sideways: centre them again on what
+            # lies between them
+            local = (part.surface_O - X_OG[:3, 3]) @ X_OG[:3, :3]
+            h = 0.5 * g.pad_height
+            slab = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2]) <= h)
+            if slab.any():
+                X_OG[:3, 3] += 0.5 * (local[slab, 1].max() + local[slab, 1].min()) * X_OG[:3, 1]
     p_O, overlap = pad_contacts(X_OG, part.surface_O, g)
     if p_O is None or overlap < cfg.min_pad_overlap or not part.contains(p_O, cfg.part_margin):
         return None
