@@ -160,7 +160,8 @@ def make_task_metric(scenario) -> tuple:
 
 def task_part(scenario) -> TaskPart:
     """The scenario's task part on its target object (the spec's box and approach, with the
-    object's dense surface sample, about 1.5 mm apart), on which candidates are placed."""
+    object's dense surface sample, about 1.5 mm apart, and its normals), on which candidates
+    are placed."""
     spec = scenario.object_spec(scenario.target)
     model = object_model(spec.mesh, scenario.grasp_metric.surface_points)
-    return TaskPart.of(spec.task(scenario.task), model.dense)
+    return TaskPart.of(spec.task(scenario.task), model.dense, model.dense_normals)

@@ -408,15 +408,17 @@ class TaskPart:
     size: np.ndarray
     axis: np.ndarray  # the task's approach in O, unit
     surface_O: np.ndarray  # (N, 3)
+    normals_O: np.ndarray | None = None  # (N, 3) outward unit normals, None: not known
 
     @staticmethod
-    def of(task_spec, surface_O: np.ndarray) -> "TaskPart":
+    def of(task_spec, surface_O: np.ndarray, normals_O=None) -> "TaskPart":
         a = np.asarray(task_spec.approach.axis, float)
         return TaskPart(
             np.asarray(task_spec.part.center, float),
             np.asarray(task_spec.part.size, float),
             a / np.linalg.norm(a),
             np.asarray(surface_O, float).reshape(-1, 3),
+            None if normals_O is None else np.asarray(normals_O, float).reshape(-1, 3),
         )
 
     def far_depth(self) -> float:
@@ -431,20 +433,34 @@ class TaskPart:
 
 
 def pad_contacts(
-    X_OG: np.ndarray, surface_O: np.ndarray, g: GripperGeometry, touch: float = 0.003
+    X_OG: np.ndarray,
+    surface_O: np.ndarray,
+    g: GripperGeometry,
+    touch: float = 0.003,
+    normals_O: np.ndarray | None = None,
+    face_deg: float = 30.0,
 ) -> tuple:
     """(predicted contact p_O or None, overlap): where closing jaws at X_OG (in O) press the
     object: on each side of the closing axis the surface points in the pads' slab within
     `touch` of the outermost one along y_G (what that pad meets); the contact is the mean of
     the two sides' centroids, the overlap the smaller of the two sides' extents along the
-    approach."""
+    approach. With normals_O, only points whose surface faces the pad within face_deg count
+    (a pad closing on a curved wall's edge slides along it): a side with none is no contact
+    (None)."""
     local = (np.asarray(surface_O, float) - X_OG[:3, 3]) @ X_OG[:3, :3]
     h = 0.5 * g.pad_height
     slab = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2]) <= h)
     if not slab.any():
         return None, 0.0
     pts, y = local[slab], local[slab, 1]
-    sides = [pts[y >= y.max() - touch], pts[y <= y.min() + touch]]
+    masks = [y >= y.max() - touch, y <= y.min() + touch]
+    if normals_O is not None:
+        ny = (np.asarray(normals_O, float)[slab] @ X_OG[:3, :3])[:, 1]
+        cos_f = np.cos(np.radians(face_deg))
+        masks = [masks[0] & (ny >= cos_f), masks[1] & (ny <= -cos_f)]
+        if not (masks[0].any() and masks[1].any()):
+            return None, 0.0
+    sides = [pts[m] for m in masks]
     c_G = 0.5 * (sides[0].mean(axis=0) + sides[1].mean(axis=0))
     overlap = min(float(s[:, 2].max() - s[:, 2].min()) for s in sides)
     return X_OG[:3, :3] @ c_G + X_OG[:3, 3], overlap
@@ -469,8 +485,8 @@ def fit_to_part(
     cfg.part_tip_margin short of the part's far face (along the part's approach; not for an
     approach further than cfg.part_max_angle_deg from it) and its jaws centred again on the
     object between them, or None when the pads' predicted
-    contact then lies outside the part (by cfg.part_margin) or a pad overlaps the object less
-    than cfg.min_pad_overlap."""
+    contact then lies outside the part (by cfg.part_margin), a pad overlaps the object less
+    than cfg.min_pad_overlap, or (with the part's normals) a pad meets no surface facing it."""
     X_OW = np.linalg.inv(X_WO)
     X_OG = X_OW @ X_WG
     z = X_OG[:3, 2]
@@ -491,7 +507,7 @@ def fit_to_part(
             slab = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2]) <= h)
             if slab.any():
                 X_OG[:3, 3] += 0.5 * (local[slab, 1].max() + local[slab, 1].min()) * X_OG[:3, 1]
-    p_O, overlap = pad_contacts(X_OG, part.surface_O, g)
+    p_O, overlap = pad_contacts(X_OG, part.surface_O, g, normals_O=part.normals_O)
     if p_O is None or overlap < cfg.min_pad_overlap or not part.contains(p_O, cfg.part_margin):
         return None
     return X_WO @ X_OG

@@ -89,7 +89,7 @@ def test_every_task_candidate_of_a_generated_mug_holds_its_part(
     cfg = TaskGraspConfig(candidates=12)
     for name in ("handover", "pour"):
         task = _task(tasks[name])
-        part = TaskPart.of(task, model.dense)
+        part = TaskPart.of(task, model.dense, model.dense_normals)
         lo, hi = part.center - 0.5 * part.size, part.center + 0.5 * part.size
         # seeds where a demonstrator grasps: surface points in the part, its approach
         in_part = np.all(np.abs(model.points - part.center) <= 0.5 * part.size, axis=1)
@@ -120,3 +120,19 @@ def test_every_task_candidate_of_a_generated_mug_holds_its_part(
                 assert tips[:, 2].min() >= lo[2] - 1e-9
             else:  # the tips stop short of the body
                 assert tips[:, 0].min() >= lo[0] - 1e-9
+
+
+def test_jaws_closing_along_a_mugs_wall_at_its_edge_meet_no_face_and_are_refused(tmp_path):
+    V, F, tasks = mug(0.039, 0.12, 0.033)
+    write_obj(tmp_path / "mug.obj", V, F)
+    model = object_model(tmp_path / "mug.obj", 3000)
+    part = TaskPart.of(_task(tasks["handover"]), model.dense, model.dense_normals)
+    cfg = TaskGraspConfig()
+    z = 0.12 - 0.025 + GRIPPER.tip_offset  # the tips 2.5 cm below the rim
+    across = _top_down([0.0, 0.0, z], yaw=np.pi / 2)  # closing along O's y, over the axis
+    assert fit_to_part(across, np.eye(4), part, GRIPPER, cfg) is not None
+    # over the wall at -y (away from the handle), closing along x: the pads meet its curve
+    edge = _top_down([0.0, -0.045, z])
+    assert fit_to_part(edge, np.eye(4), part, GRIPPER, cfg) is None
+    no_normals = TaskPart.of(_task(tasks["handover"]), model.dense)
+    assert fit_to_part(edge, np.eye(4), no_normals, GRIPPER, cfg) is not None
