@@ -12,6 +12,7 @@ import numpy as np
 
 from pile_retrieval.diagrams.plugins import load_plugin
 from pile_retrieval.models.meshes import read_mesh
+from pile_retrieval.models.world import BIN_INNER, BIN_WALL_THICKNESS
 from pile_retrieval.systems.camera import CameraModel
 from pile_retrieval.systems.color_matching import target_palette_index
 from pile_retrieval.systems.perception import segment_rgbd
@@ -95,10 +96,10 @@ def object_extent(spec) -> float:
 def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     """The segmenter's config of a Scenario: its `perception` field, with the palette of the
     bags' colors (unless the scenario gives one), an object target's mesh (target_shape.mesh,
-    unless given) and bag_max_size / bag_max_thickness raised, where a bag of the scenario is
-    larger, to fit it (a region of a bag the pile may hold is not split as two bags),
-    depth_median_px = -1 chosen from the camera's sensor model (depth_median_for); overrides
-    (field=value) on top."""
+    unless given, and the drop bin as where it is not looked for by shape) and bag_max_size /
+    bag_max_thickness raised, where a bag of the scenario is larger, to fit it (a region of a
+    bag the pile may hold is not split as two bags), depth_median_px = -1 chosen from the
+    camera's sensor model (depth_median_for); overrides (field=value) on top."""
     cfg = copy.deepcopy(scenario.perception)
     length, width, thickness = scenario.largest_bag()
     cfg.bag_max_size = [max(cfg.bag_max_size[0], length), max(cfg.bag_max_size[1], width)]
@@ -108,6 +109,8 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
         cfg.colors = colors_from_scenario(scenario)
     if scenario.target_is_object and not cfg.target_shape.mesh:  # found by shape as well
         cfg.target_shape.mesh = scenario.object_spec(scenario.target).mesh
+    if scenario.target_is_object and not cfg.target_shape.exclude_xy:
+        cfg.target_shape.exclude_xy = [drop_bin_box(scenario.drop)]
     if cfg.depth_median_px < 0:
         cfg.depth_median_px = depth_median_for(scenario.camera.sensor_model())
     for k, v in overrides.items():
@@ -115,6 +118,14 @@ def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
             raise ValueError(f"SegmenterConfig has no field '{k}'")
         setattr(cfg, k, v)
     return cfg
+
+
+def drop_bin_box(drop_xyz) -> list:
+    """[x_min, y_min, x_max, y_max] in W of the drop bin around the scenario's drop point, its
+    walls included (models.world.add_drop_bin)."""
+    half = np.asarray(BIN_INNER, float) / 2 + BIN_WALL_THICKNESS
+    x, y = float(drop_xyz[0]), float(drop_xyz[1])
+    return [x - half[0], y - half[1], x + half[0], y + half[1]]
 
 
 def depth_median_for(model) -> int:

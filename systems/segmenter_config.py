@@ -3,6 +3,7 @@
 in systems.perception. The camera it reads is systems.camera.CameraModel, the target's color a
 name in the palette that the segmenter is built with."""
 
+import math
 from dataclasses import dataclass, field
 
 from pile_retrieval.systems import checks
@@ -75,6 +76,11 @@ class ShapeTargetConfig:
     # whether FPFH-RANSAC adds a start (a toppled object; costs about a second per candidate).
     yaw_starts: int = 12
     global_start: bool = False
+    # Boxes [x_min, y_min, x_max, y_max] in W (metres) where the target is not looked for by
+    # shape: a piece whose points' median lies in one is no candidate. config_from_scenario
+    # gives the drop bin's, where the robot drops what it removes (bags heaped there fit a mug
+    # as well as the mug does).
+    exclude_xy: list[list[float]] = field(default_factory=list)
 
 
 @dataclass
@@ -231,6 +237,10 @@ def check_shape_target_config(c: ShapeTargetConfig) -> None:
     checks.at_least(c, ("max_width_factor", "region_distance"), 0.0, strict=True)
     for name in ("min_fitness", "max_violation", "agree_min_fraction", "grow_below"):
         checks.in_range(c, name, 0.0, 1.0)
+    for box in c.exclude_xy:
+        ok = len(box) == 4 and all(math.isfinite(v) for v in box)
+        ok = ok and box[0] < box[2] and box[1] < box[3]
+        checks.require(ok, "exclude_xy", box, "boxes [x_min, y_min, x_max, y_max], min < max")
 
 
 def check_target_color(cfg: SegmenterConfig, target_color: str) -> None:

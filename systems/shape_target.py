@@ -74,6 +74,11 @@ def piece_points(mask: np.ndarray, cloud: FrameCloud) -> np.ndarray:
     return cloud.points[idx[idx >= 0]]
 
 
+def excluded(p_xy: np.ndarray, boxes) -> bool:
+    """p_xy (2,) lies in one of the boxes [x_min, y_min, x_max, y_max]."""
+    return any(b[0] <= p_xy[0] <= b[2] and b[1] <= p_xy[1] <= b[3] for b in boxes)
+
+
 def good_fit(fitness: float, violation: float, cfg: ShapeTargetConfig) -> bool:
     """The fit is the object: it explains enough of its points and the camera does not look
     through it."""
@@ -138,6 +143,8 @@ def find_target(
             continue
         if np.linalg.norm(np.ptp(P[:, :2], axis=0)) > cfg.max_width_factor * extent:
             continue  # wider than the object can be: a wall, the drop bin
+        if excluded(np.median(P[:, :2], axis=0), cfg.exclude_xy):
+            continue  # where the target is not looked for: the drop bin
         tried += 1
         fit, viol, _, M, _ = fit_object_pose(model, P, depth, X_WC, camera, pose_cfg)
         if best is None or fit - viol > best[0] - best[1]:

@@ -145,7 +145,16 @@ def test_an_object_target_is_found_by_its_meshs_shape_and_a_bag_target_by_color_
     s = load_scenario(SCENARIO_DIR / "mug_grey_pour.yaml")
     cfg = config_from_scenario(s)
     assert cfg.target_shape.enabled and cfg.target_shape.mesh == s.object_spec("mug").mesh
+    # Not looked for in the drop bin (0.28 m inside, 1 cm walls) around the drop point.
+    ((x0, y0, x1, y1),) = cfg.target_shape.exclude_xy
+    assert (x0 + x1) / 2 == pytest.approx(s.drop[0]) and x1 - x0 == pytest.approx(0.30)
+    assert (y0 + y1) / 2 == pytest.approx(s.drop[1]) and y1 - y0 == pytest.approx(0.30)
     assert config_from_scenario(load_scenario_text(with_palette(""))).target_shape.mesh == ""
+    with pytest.raises(ScenarioError, match="target_shape.exclude_xy"):
+        load_scenario(
+            SCENARIO_DIR / "mug_grey_pour.yaml",
+            ["perception.target_shape.exclude_xy=[[1, 0, 0, 1]]"],
+        )
     with pytest.raises(ScenarioError, match="target_shape.min_fitness"):
         load_scenario(
             SCENARIO_DIR / "mug_grey_pour.yaml", ["perception.target_shape.min_fitness=2"]

@@ -17,9 +17,10 @@ from pile_retrieval.diagrams.scenario_loader import load_scenario
             "d435",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="found by color+shape at every decision, but a bag pick carries "
-                "the mug off with it; with the segmenter's depth-hole filling off it is "
-                "retrieved in 4 actions (open: grasps beside a mug whose depth dropped out)",
+                reason="found by color+shape at every decision, but with the segmenter's "
+                "depth-hole filling no grasp of the mug is valid, even alone on the table; "
+                "with it off (depth_fill_px=0, depth_median_px=0, hole_by_color=false) the "
+                "mug is retrieved in 4 actions",
             ),
         ),
         ("mug_white_pour", "ideal"),

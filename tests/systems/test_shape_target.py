@@ -82,6 +82,20 @@ def test_a_mug_of_the_tables_color_is_found_by_its_shape_and_not_without_it():
     assert seg.target_index is None and seg.target_evidence is None
 
 
+def test_no_mug_is_looked_for_by_shape_where_it_is_excluded():
+    rgb, depth = table()
+    true = draw_mug(rgb, depth, (0.60, 0.05), 30.0, GRAY)
+    cfg = config()
+    cfg.target_shape.exclude_xy = [[0.5, -0.05, 0.7, 0.15]]  # a box around it
+    seg = segment(rgb, depth, cfg, target="mug")
+    ev = seg.target_evidence  # no piece fitted: what the palette sees of it stands alone
+    assert ev.candidates == 0 and "shape" not in ev.found_by
+    cfg.target_shape.exclude_xy = [[0.8, -0.05, 0.9, 0.15]]  # a box elsewhere
+    seg = segment(rgb, depth, cfg, target="mug")
+    assert "shape" in seg.target_evidence.found_by and seg.target_evidence.candidates == 1
+    assert iou(seg.regions[seg.target_index].mask, true) > 0.8
+
+
 def test_a_bag_of_no_palette_color_is_not_the_mug_nor_a_bag():
     rgb, depth = table()
     draw_box(rgb, depth, (200, 250), (250, 330), 0.04, BROWN)  # 8.7 x 14 cm, 4 cm
