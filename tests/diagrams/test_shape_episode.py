@@ -19,8 +19,9 @@ from pile_retrieval.diagrams.scenario_loader import load_scenario
                 strict=True,
                 reason="found by color+shape at every decision, but with the segmenter's "
                 "depth-hole filling no grasp of the mug is valid, even alone on the table; "
-                "with it off (depth_fill_px=0, depth_median_px=0, hole_by_color=false) the "
-                "mug is retrieved in 4 actions",
+                "with all of it off (depth_fill_px=0, depth_median_px=0, hole_by_color=false, "
+                "table_fit_min_offset=1) the mug is retrieved in 4 actions, with any one of "
+                "them off it is not",
             ),
         ),
         ("mug_white_pour", "ideal"),
