@@ -12,6 +12,7 @@ import numpy as np
 
 from pile_retrieval.evaluation import report
 from pile_retrieval.evaluation.planners import key_of
+from pile_retrieval.evaluation.report import interval as _ci
 
 __all__ = ["paired_episodes", "planner_rows", "planner_difference", "differing", "markdown"]
 
@@ -72,12 +73,6 @@ def differing(pairs: dict) -> list:
         for k, (ra, rb) in sorted(pairs.items())
         if _ok(ra) != _ok(rb) or ra.get("actions") != rb.get("actions")
     ]
-
-
-def _ci(t, d: int = 2) -> str:
-    if not np.isfinite(t[0]):
-        return "-"
-    return f"{t[0]:.{d}f} [{t[1]:.{d}f}, {t[2]:.{d}f}]"
 
 
 def _pct(w) -> str:

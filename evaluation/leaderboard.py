@@ -16,6 +16,7 @@ from pathlib import Path
 
 from pile_retrieval.evaluation import report
 from pile_retrieval.evaluation.planners import load_results
+from pile_retrieval.evaluation.report import interval as _ci
 
 # The fields bench adds to every results line.
 SUITE_FIELDS = ("suite", "suite_hash", "split", "code_version")
@@ -111,13 +112,6 @@ def rows(results: list) -> list:
         )
 
     return sorted(out, key=rank)
-
-
-def _ci(t, digits: int = 2) -> str:
-    """'mean [low, high]' of a bootstrap_ci triple; '-' for NaN."""
-    if t[0] != t[0]:
-        return "-"
-    return f"{t[0]:.{digits}f} [{t[1]:.{digits}f}, {t[2]:.{digits}f}]"
 
 
 def _pct(t) -> str:

@@ -20,6 +20,7 @@ import numpy as np
 from pile_retrieval.evaluation import planners as sweeps
 from pile_retrieval.evaluation import report
 from pile_retrieval.evaluation.perception import summary_of
+from pile_retrieval.evaluation.report import interval as _ci
 
 __all__ = [
     "level_dir",
@@ -81,12 +82,6 @@ def collect(out_dir, levels) -> dict:
         if results or rows:
             out[level] = level_figures(results, rows)
     return out
-
-
-def _ci(t, digits: int = 2) -> str:
-    if t is None or not np.isfinite(t[0]):
-        return "-"
-    return f"{t[0]:.{digits}f} [{t[1]:.{digits}f}, {t[2]:.{digits}f}]"
 
 
 def markdown(figures: dict, preset: str, title: str = "Figures against the noise level") -> str:

@@ -392,6 +392,14 @@ def _ci(t, d=2):
     return f"{_f(t[0], d)} [{_f(t[1], d)}, {_f(t[2], d)}]"
 
 
+def interval(t, digits: int = 2) -> str:
+    """'mean [low, high]' of a (mean, low, high) triple (bootstrap_ci, ratio_ci); '-' for a
+    missing or NaN mean."""
+    if t is None or t[0] is None or t[0] != t[0]:
+        return "-"
+    return f"{t[0]:.{digits}f} [{t[1]:.{digits}f}, {t[2]:.{digits}f}]"
+
+
 def markdown(results: list, title: str) -> str:
     rows = planner_rows(results)
     lines = [
