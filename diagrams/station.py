@@ -72,7 +72,7 @@ from pydrake.systems.primitives import (
 )
 from pydrake.systems.sensors import RgbdSensor
 
-from pile_retrieval.diagrams import randomization
+from pile_retrieval.diagrams import randomization, render_scene
 from pile_retrieval.diagrams.sensor_model import RgbdNoise, calibration_offset
 from pile_retrieval.models import robot
 from pile_retrieval.models.bags import FemBagParams, LumpedBagParams, add_fem_bag, add_lumped_bag
@@ -422,10 +422,18 @@ def robot_X_WC(cam, seed: int) -> RigidTransform:
 
 
 def _add_camera(
-    builder: DiagramBuilder, scene_graph, cam, render: bool, seed: int, draw: randomization.Draw
+    builder: DiagramBuilder,
+    plant,
+    scene_graph,
+    cam,
+    render: bool,
+    seed: int,
+    draw: randomization.Draw,
 ):
     """Step 8: (camera pose source, {exported image name: output port}) of the scenario's
-    CameraConfig, rendered with the lights of `draw`; no images without `render`."""
+    CameraConfig, rendered with the lights of `draw` from the camera's own SceneGraph
+    (diagrams/render_scene.py; from the plant's when it holds FEM bags); no images without
+    `render`."""
     X_WC = look_at(cam.position, cam.look_at)
     pose = builder.AddNamedSystem(
         "camera_pose", ConstantValueSource(AbstractValue.Make(robot_X_WC(cam, seed)))
@@ -433,6 +441,8 @@ def _add_camera(
     if not render:
         return pose, {}
     renderer = "renderer"
+    if render_scene.copyable(scene_graph):
+        scene_graph = render_scene.AddRenderScene(builder, plant, scene_graph)
     scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(randomization.render_engine_params(draw)))
     d_min, d_max = (float(v) for v in cam.depth_range)
     core = RenderCameraCore(
@@ -504,7 +514,7 @@ def MakeStation(scenario, meshcat=None) -> StationHandles:
     iiwa_ctrl, grip_ctrl, controller_plant = _add_controllers(builder, plant, iiwa, gripper, c)
     outputs = _add_measurements(builder, plant, iiwa, gripper)  # 7
     cam_pose, images = _add_camera(  # 8
-        builder, scene_graph, scenario.camera, c.render, scenario.seed, draw
+        builder, plant, scene_graph, scenario.camera, c.render, scenario.seed, draw
     )
     if meshcat is not None:  # 9
         MeshcatVisualizer.AddToBuilder(

@@ -23,6 +23,16 @@ from pydrake.all import AbstractValue, LeafSystem, PiecewisePolynomial
 from pile_retrieval.systems.lifetime import weak
 
 
+def copy_status(status):
+    """A copy of an action's status (module docstring) that an update may edit: its fields are
+    immutable values but `phases`, a dict, which is copied too. It stands for copy.deepcopy,
+    which costs many times more on a dataclass, and the simulator copies the status at every
+    plant step."""
+    out = copy.copy(status)
+    out.phases = dict(status.phases)
+    return out
+
+
 @dataclass
 class ActionState:
     """The abstract state of an ActionMachine (copied by the simulator: keep it small)."""
@@ -46,7 +56,7 @@ class ActionState:
         never changed once made (a new mode gets new ones), so the copy shares them; the
         status, which the updates edit, is copied."""
         out = copy.copy(self)
-        out.status = copy.deepcopy(self.status, memo)
+        out.status = copy_status(self.status)
         out.q_hold = None if self.q_hold is None else self.q_hold.copy()
         return out
 
@@ -145,7 +155,7 @@ class ActionMachine(LeafSystem):
         output.SetFromVector([self._machine(context).gripper_cmd])
 
     def _calc_status(self, context, output):
-        output.set_value(copy.deepcopy(self._machine(context).status))
+        output.set_value(copy_status(self._machine(context).status))
 
     # -- updates.
     def _initialize(self, context, state):
@@ -158,7 +168,7 @@ class ActionMachine(LeafSystem):
         t = context.get_time()
         old = self._machine(context)
         m = copy.copy(old)
-        m.status = copy.deepcopy(old.status)
+        m.status = copy_status(old.status)
         elapsed = t - m.t_mode
         done_moving = m.traj is not None and elapsed >= m.traj.end_time()
         changed = (

@@ -1,6 +1,7 @@
 """PickAndPlace: grasp geometry, IK on the controller plant, trajectories, and the LeafSystem
 with fixed inputs."""
 
+import copy
 import math
 
 import numpy as np
@@ -8,8 +9,9 @@ import pytest
 from pydrake.all import AbstractValue, RotationMatrix
 
 from pile_retrieval.models import robot
+from pile_retrieval.systems.action_machine import ActionState, copy_status
 from pile_retrieval.systems.grasping import X_WG_top_down
-from pile_retrieval.systems.pick_and_place import PickAndPlace
+from pile_retrieval.systems.pick_and_place import Mode, PickAndPlace
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams, PickRequest, PickStatus
 from pile_retrieval.systems.pick_motion import (
     flipped,
@@ -343,3 +345,13 @@ def test_system_detects_a_slip(kin):
     np.testing.assert_allclose(
         sys.GetOutputPort("iiwa.position").Eval(ctx), robot.IIWA_HOME_Q, atol=1e-6
     )
+
+
+def test_a_status_copy_is_equal_and_independent_of_its_original():
+    st = PickStatus(request_id=3, mode="LIFT", outcome="busy", phases={"APPROACH": 1.5})
+    m = ActionState(mode=Mode.LIFT, status=st, q_hold=np.zeros(7))
+    for copied in (copy_status(st), copy.deepcopy(m).status):
+        assert copied == st and copied is not st
+        copied.phases["LIFT"] = 0.5
+        copied.outcome = "done"
+        assert st.phases == {"APPROACH": 1.5} and st.outcome == "busy"
