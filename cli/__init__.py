@@ -17,6 +17,7 @@ VERBS = {
     "noise": "noise_report",
     "registration": "eval_registration",
     "grasp-metric": "evaluate_grasp_metric",
+    "profile": "profile_episode",
     "bench-sim": "bench_sim",
     "bench-planner": "bench_planner",
     "bench-registration": "bench_registration",

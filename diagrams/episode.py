@@ -79,6 +79,8 @@ class Episode:
     replay: object | None = None  # diagrams.replay.Replay: visualizer, FEM sampler (record)
     task_judge: object | None = None  # truth.task_grasp.TaskGraspJudge (a task), or None
     task_grasp: object | None = None  # its TaskGraspRecord at the end of the run
+    # The Simulator's counts of steps and events at the end of the run (simulate_episode).
+    simulator_statistics: dict | None = None
     # The configs the episode derived from the scenario and built its systems with
     # (segmenter_setup, Scenario.planner_config).
     segmenter_setup: object | None = None

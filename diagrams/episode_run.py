@@ -49,9 +49,11 @@ def run_episode(
     out.mkdir(parents=True, exist_ok=True)
     meshcat = Meshcat(MeshcatParams(host="localhost", port=_free_port())) if record else None
     ep = build_episode(scenario, meshcat, figures)
+    t_built = time.time()
     if max_sim_time is None:
         max_sim_time = scenario.supervisor.settle_s + 14.0 * scenario.supervisor.max_actions
     state, sim_time, reason, final, error = simulate_episode(ep, max_sim_time, progress)
+    t_simulated = time.time()
     result = assemble_result(scenario, ep, state, final, sim_time, reason, error, trial)
     (out / "scenario.yaml").write_text(scenario_yaml(scenario))
     if meshcat is not None:
@@ -70,7 +72,17 @@ def run_episode(
             ep.handles.bag_labels,
             out,
         )
-    result["wall_time_s"] = round(time.time() - t_wall, 2)
+    t_end = time.time()
+    result["wall_time_s"] = round(t_end - t_wall, 2)
+    # Where the wall time went: building the diagram, simulating (the plant's steps, every
+    # system's updates and the perceive-and-plan steps, whose own times are in the decisions'
+    # timing_ms) and writing the outputs; and the Simulator's counts.
+    result["wall_split_s"] = {
+        "build": round(t_built - t_wall, 3),
+        "simulate": round(t_simulated - t_built, 3),
+        "write": round(t_end - t_simulated, 3),
+    }
+    result["simulator"] = ep.simulator_statistics
     (out / "episode.json").write_text(json.dumps(result, indent=2))
     if verbose:
         print_summary(scenario, result, out, reason, meshcat is not None)

@@ -17,9 +17,9 @@ def simulate_episode(ep, max_sim_time: float, progress: bool):
     """Runs the episode `ep` (a diagrams.episode.Episode) until the supervisor finishes or
     max_sim_time; returns (state, sim time, reason, final bag states, error). The simulator stops
     at the step where the supervisor finishes, so the final state is the one its verdict was made
-    on. A simulation that fails (the solver does not converge, the state turns NaN) or a system
-    that raises ends the episode with the reason; the last good state is what the episode
-    reports."""
+    on; the Simulator's counts of steps and events are left in ep.simulator_statistics. A
+    simulation that fails (the solver does not converge, the state turns NaN) or a system that
+    raises ends the episode with the reason; the last good state is what the episode reports."""
     from tqdm import tqdm
 
     simulator = Simulator(ep.diagram)
@@ -70,6 +70,12 @@ def simulate_episode(ep, max_sim_time: float, progress: bool):
         reason = state.reason
     else:
         reason = f"simulated time limit ({max_sim_time:.0f} s) reached"
+    ep.simulator_statistics = {
+        "steps": simulator.get_num_steps_taken(),
+        "unrestricted_updates": simulator.get_num_unrestricted_updates(),
+        "discrete_updates": simulator.get_num_discrete_updates(),
+        "publishes": simulator.get_num_publishes(),
+    }
     ep.task_grasp = (
         None
         if ep.task_judge is None

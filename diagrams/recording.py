@@ -103,14 +103,16 @@ class EpisodeRecorder(LeafSystem):
             cap.X_WC = self._X_WC.Eval(context).GetAsMatrix4()
         cap.segmentation = self._optional(self._seg, context)
         seg = cap.segmentation
-        # T_e: read when the planner computed it (a cache hit), or for the figures.
+        # T_e: read when the planner computed it (a cache hit), or for the figures. HasValue
+        # evaluates the port, and so the estimate (a registration of up to seconds): it is
+        # asked last, when the estimate is wanted.
         if (
             seg is not None
             and seg.target_index is not None
-            and self._te.HasValue(context)
             and (
                 _estimate_method(d) is not None or (self._estimate_for_figures and not d.is_target)
             )
+            and self._te.HasValue(context)
         ):
             cap.target_estimate = self._te.Eval(context)
         if self.captures and self.captures[-1].t == cap.t:

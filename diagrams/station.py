@@ -16,7 +16,9 @@ MakeStation builds, in this order (one function per step below):
      (commanded opening -> desired finger states);
   7. measurements ("iiwa_state_demux", "gripper_state", "gripper_force");
   8. the overhead RgbdSensor ("camera", RenderEngineVtk with the trial's drawn lights, Drake's
-     default light without) at the true pose, the camera hardware
+     default light without) at the true pose, rendering from its own SceneGraph
+     ("render_scene_graph" posed by "render_frame_poses", diagrams/render_scene.py; the plant's
+     with FEM bags), the camera hardware
      ("camera_noise", diagrams/sensor_model.py; only when scenario.camera.noise is not ideal)
      and the pose source ("camera_pose") of the pose the robot's systems use: the true one
      times the trial's drawn calibration error (camera.calibration_error);

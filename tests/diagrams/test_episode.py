@@ -105,6 +105,13 @@ def test_one_bag_pick_and_place_in_simulation(tmp_path):
         "config",
     ):
         assert key in on_disk
+    # Where the wall time went, and the Simulator's counts: a step every time_step.
+    split = on_disk["wall_split_s"]
+    assert set(split) == {"build", "simulate", "write"} and min(split.values()) >= 0.0
+    assert sum(split.values()) == pytest.approx(on_disk["wall_time_s"], abs=0.05)
+    steps = on_disk["simulator"]["steps"]
+    assert steps == pytest.approx(on_disk["sim_time_s"] / s.station.time_step, rel=0.02)
+    assert on_disk["simulator"]["unrestricted_updates"] >= steps  # the plant steps by one
     # The resolved scenario reproduces the run: it loads back to the same Scenario.
     again = scenario_from_raw(yaml.safe_load((tmp_path / "scenario.yaml").read_text()))
     assert again == s

@@ -7,7 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 from helpers import grasp_over
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from pile_retrieval.diagrams.recording import (
     Capture,
@@ -19,7 +21,7 @@ from pile_retrieval.diagrams.recording import (
 from pile_retrieval.diagrams.scenario_loader import load_scenario_text
 from pile_retrieval.systems.camera import intrinsics
 from pile_retrieval.systems.pick_interface import PickStatus
-from pile_retrieval.systems.plan_types import PlanDecision
+from pile_retrieval.systems.plan_types import NboDetails, PlanDecision
 from pile_retrieval.systems.segmentation_types import Region, Segmentation
 from pile_retrieval.systems.supervisor import (
     ActionEntry,
@@ -29,6 +31,7 @@ from pile_retrieval.systems.supervisor import (
     SupervisorState,
     pick_request,
 )
+from pile_retrieval.systems.target_estimate import TargetEstimate
 from pile_retrieval.truth.bag_state import flat_bag
 
 TWO_BAGS = """
@@ -294,3 +297,55 @@ def test_a_push_is_recorded_with_its_predicted_seen_and_true_displacement():
     assert p["predicted_displacement"] == [0.0, 0.048]
     assert p["measured_displacement"] == pytest.approx([0.0, 0.044], abs=0.004)
     assert p["true_displacement"] == pytest.approx([0.0, 0.045], abs=1e-4)
+
+
+class _CountingEstimate(LeafSystem):
+    """A "target_estimate" source that counts how often it is computed."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls = 0
+        self.DeclareAbstractOutputPort(
+            name="target_estimate",
+            alloc=lambda: AbstractValue.Make(TargetEstimate()),
+            calc=self._calc,
+        )
+
+    def _calc(self, context, output):
+        self.calls += 1
+        output.set_value(TargetEstimate(method="icp"))
+
+
+@pytest.mark.parametrize(
+    "figures, estimate_method, is_target, computed",
+    [
+        (False, None, False, 0),  # a sweep: the decision did not use T_e, nobody wants it
+        (False, "icp", False, 1),  # the planner used it (in an episode, a cache hit)
+        (True, None, False, 1),  # the step figure of a non-target pick draws it
+        (True, None, True, 0),  # a figure of the target's own pick does not
+    ],
+)
+def test_the_recorder_computes_the_target_estimate_only_when_it_is_wanted(
+    figures, estimate_method, is_target, computed
+):
+    builder = DiagramBuilder()
+    rec = builder.AddSystem(EpisodeRecorder(0.05, figures))
+    source = builder.AddSystem(_CountingEstimate())
+    builder.Connect(source.get_output_port(), rec.GetInputPort("target_estimate"))
+    builder.ExportInput(rec.GetInputPort("decision"), "decision")
+    diagram = builder.Build()
+    ctx = diagram.CreateDefaultContext()
+    rc = rec.GetMyContextFromRoot(ctx)
+    d = decision("blue", is_target, 0.6, 0)
+    d.nbo = NboDetails(estimate_method=estimate_method)
+    diagram.get_input_port(0).FixValue(ctx, d)
+    rec.GetInputPort("awaiting_decision").FixValue(rc, True)
+    rec.GetInputPort("bags").FixValue(rc, {})
+    rec.GetInputPort("on_top").FixValue(rc, set())
+    seg = capture(1.0, d, {}, "red").segmentation
+    seg.target_index = 0  # the target is seen
+    rec.GetInputPort("segmentation").FixValue(rc, seg)
+    diagram.ForcedPublish(ctx)
+    assert source.calls == computed
+    (cap,) = rec.captures
+    assert (cap.target_estimate is not None) == bool(computed)
