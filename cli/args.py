@@ -2,12 +2,16 @@
 `error: <message>`, and exit status 2 (argparse prints its usage block first, two lines or
 more); every option documents itself (add_argument refuses one without help); and argument
 types for counts and seeds that name the option when a value is not a usable integer, and for
-output paths that name the option when the path cannot be written (a file where a folder must
-be, or the other way round); and the progress bar of the command lines that run episodes.
+output paths that name the option when the path cannot be written (empty, a file where a
+folder must be or the other way round, or a place where no file can be made), checked as the
+command line is parsed, before any work; and the progress bar of the command lines that run
+episodes.
 """
 
 import argparse
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 
@@ -19,7 +23,15 @@ class OneLineParser(argparse.ArgumentParser):
 
     def __init__(self, *args, named: bool = False, **kwargs):
         self.named = named
+        # Called with the parsed namespace after each parse (add_executor_options adds one).
+        self.after_parse: list = []
         super().__init__(*args, **kwargs)
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        for check in self.after_parse:
+            check(namespace)
+        return namespace, extras
 
     def add_argument(self, *args, **kwargs):
         if not kwargs.get("help") and kwargs.get("action") not in ("help", "version"):
@@ -90,26 +102,52 @@ def _nearest_existing(path: Path) -> Path:
     return p
 
 
+def _writable_folder(text: str, folder: Path) -> None:
+    """Raises ArgumentTypeError unless a file can be made in `folder`, or in its nearest
+    existing parent folder when it is still to be made: a temporary file is made there and
+    removed, which finds out what permissions alone do not (a read-only file system, /proc)."""
+    base = _nearest_existing(folder)
+    if not base.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} cannot be made: {str(base)!r} is a file")
+    try:
+        with tempfile.TemporaryFile(dir=base):
+            pass
+    except OSError as e:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} cannot be written: no file can be made in {str(base)!r} ({e.strerror or e})"
+        ) from None
+
+
 def out_dir(text: str) -> Path:
     """An argparse type: a folder to write into, there or to be made (not a file, nor under
-    one)."""
+    one), in which a file can be made now (checked before any work, not after it)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty; give a folder ('.' for this one)")
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a file; give a folder")
-    base = _nearest_existing(path)
-    if not base.is_dir():
-        raise argparse.ArgumentTypeError(f"{text!r} cannot be made: {str(base)!r} is a file")
+    _writable_folder(text, path)
     return path
 
 
 def out_file(text: str) -> Path:
-    """An argparse type: a file to write (not a folder), its folder there or to be made."""
+    """An argparse type: a file to write (not a folder), its folder there or to be made, and
+    writable now."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty; give a file name")
     path = Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name")
-    base = _nearest_existing(path.parent)
-    if not base.is_dir():
-        raise argparse.ArgumentTypeError(f"{text!r} cannot be written: {str(base)!r} is a file")
+    if path.exists():
+        try:
+            with path.open("r+b"):
+                pass
+        except OSError as e:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} cannot be written ({e.strerror or e})"
+            ) from None
+    else:
+        _writable_folder(text, path.parent)
     return path
 
 
@@ -135,14 +173,28 @@ def episode_bar(total: int, done: int):
     return bar, finished
 
 
+def cap_workers(args) -> None:
+    """Caps args.workers at this machine's CPU count, with a one-line warning on stderr, unless
+    the episodes run on a Ray cluster joined with --address (whose CPUs are elsewhere)."""
+    cpus = os.cpu_count() or 1
+    if getattr(args, "address", None) is None and args.workers > cpus:
+        print(
+            f"warning: --workers {args.workers} is more than this machine's {cpus} CPUs; "
+            f"running {cpus} at once",
+            file=sys.stderr,
+        )
+        args.workers = cpus
+
+
 def add_executor_options(ap) -> None:
-    """The options of the command lines that run episodes on a pool or on Ray: --workers,
-    --executor, --address."""
+    """The options of the command lines that run episodes on a pool or on Ray: --workers
+    (capped at the CPU count on this machine: cap_workers), --executor, --address."""
     ap.add_argument(
         "--workers",
         type=integer(0),
         default=1,
-        help="episodes at once (default 1; 0: in this process, for debugging)",
+        help="episodes at once (default 1; 0: in this process, for debugging; at most the "
+        "CPU count unless --address joins a Ray cluster)",
     )
     ap.add_argument(
         "--executor",
@@ -156,3 +208,5 @@ def add_executor_options(ap) -> None:
         help="with --executor ray: the Ray cluster to join (default: start a local "
         "Ray instance with --workers CPUs)",
     )
+    if isinstance(ap, OneLineParser):
+        ap.after_parse.append(cap_workers)

@@ -17,7 +17,7 @@ import argparse
 import sys
 
 from pile_retrieval.cli.args import OneLineParser as SharedParser
-from pile_retrieval.cli.args import integer, print_config_error, print_error
+from pile_retrieval.cli.args import integer, out_dir, print_config_error, print_error
 from pile_retrieval.diagrams.scenario import ScenarioError
 from pile_retrieval.models.household import OBJECTS_DIR, SpecError
 from pile_retrieval.systems.checks import ConfigError
@@ -73,7 +73,10 @@ def parser() -> argparse.ArgumentParser:
         ),
     )
     ap.add_argument(
-        "--cache", default="runs/grasp_metric_cache", help="cache directory of demonstrations"
+        "--cache",
+        type=out_dir,
+        default="runs/grasp_metric_cache",
+        help="cache directory of demonstrations",
     )
     ap.add_argument(
         "--seed",

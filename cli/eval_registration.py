@@ -11,9 +11,8 @@ The cases, scores and report are evaluation/registration.py's.
 
 import argparse
 import sys
-from pathlib import Path
 
-from pile_retrieval.cli.args import OneLineParser
+from pile_retrieval.cli.args import OneLineParser, out_file
 from pile_retrieval.evaluation import registration as er
 from pile_retrieval.systems.table_grid import TableGrid
 
@@ -34,12 +33,14 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--json",
         metavar="PATH",
+        type=out_file,
         default="runs/eval_registration.json",
         help="where the per-case results go (default: %(default)s)",
     )
     ap.add_argument(
         "--plot",
         metavar="PATH",
+        type=out_file,
         default=None,
         help="PNG path of the Chamfer-against-occlusion plot (default: the JSON path with .png)",
     )
@@ -82,10 +83,6 @@ def _check(ap, args) -> None:
         ap.error(f"argument --max-on-top: {args.max_on_top} is more than {er.MAX_ON_TOP}")
     if args.trials == 0 and (args.no_sim or args.sim_seeds == 0):
         ap.error("nothing to evaluate: --trials 0 and no simulator piles")
-    for name in ("json", "plot"):
-        path = getattr(args, name)
-        if path is not None and Path(path).is_dir():
-            ap.error(f"argument --{name}: {path} is a directory")
 
 
 def main(argv=None) -> int:

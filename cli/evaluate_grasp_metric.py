@@ -78,7 +78,10 @@ def parser() -> argparse.ArgumentParser:
         help="seed of the demonstrator, the splits, the random baseline and the metric",
     )
     ap.add_argument(
-        "--cache", default=d.cache, help="cache directory of demonstrations and pair registrations"
+        "--cache",
+        type=out_dir,
+        default=d.cache,
+        help="cache directory of demonstrations and pair registrations",
     )
     ap.add_argument(
         "--workers",

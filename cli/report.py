@@ -13,12 +13,14 @@ Bad input is one line on stderr and exit status 2.
 import sys
 from pathlib import Path
 
-from pile_retrieval.cli.args import OneLineParser, print_error
+from pile_retrieval.cli.args import OneLineParser, out_dir, print_error
 
 
 def main(argv=None) -> int:
     ap = OneLineParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dir", help="the sweep's output directory (holding results.jsonl)")
+    ap.add_argument(
+        "dir", type=out_dir, help="the sweep's output directory (holding results.jsonl)"
+    )
     ap.add_argument("--title", default=None, help="the report's title (default: the directory)")
     args = ap.parse_args(argv)
     from pile_retrieval.evaluation import planners, report
