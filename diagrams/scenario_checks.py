@@ -69,8 +69,21 @@ MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
 # The camera must see at least this fraction of the pile area (a grid over it at z = 0, in its
 # image and inside its depth range; bags and the arm hiding it not counted).
 MIN_PILE_VIEW = 0.90
-# Largest image side, pixels (a render of more allocates gigabytes, and CameraInfo takes a C int).
-MAX_IMAGE_SIDE = 4096
+# Image sides, pixels: Drake's CameraInfo puts the principal point at (side - 1) / 2 and
+# refuses it unless strictly inside (0, side), so 1 pixel is refused at station build; a render
+# of more than the largest allocates gigabytes (and CameraInfo takes a C int).
+MIN_IMAGE_SIDE, MAX_IMAGE_SIDE = 2, 4096
+# Longest scenario name, bytes of UTF-8: it names output folders (episodes/<name>_<planner>_t<k>)
+# and a file system takes 255 bytes per name, the planner's part and the trial's included.
+MAX_NAME_BYTES = 128
+# Ranges of the times and counts that decide how long an episode runs (simulated seconds; an
+# episode's CPU time grows with the simulated time over the time step): a time step under
+# MIN_TIME_STEP, a supervisor period under MIN_PERIOD or a settle of hours would not end in a day.
+MIN_TIME_STEP = 1e-4
+MIN_PERIOD, MAX_PERIOD = 1e-3, 1.0
+MAX_SETTLE_S = 60.0
+MAX_PICK_TIMEOUT_S = 600.0
+MAX_ACTIONS = 100
 # Bounds of what a scenario describes: coordinates (m), a bag's sides (m; the pile area is
 # 0.44 x 0.5 m) and mass (kg; the gripper holds 40 N per finger), the per-trial xy deviation (m;
 # more moves bags off the pile area).
@@ -91,6 +104,12 @@ def validate_scenario(s: Scenario) -> list:
         raise ScenarioError(
             f"field 'name' is {short_repr(s.name)}; it names output files "
             f"(episodes/<name>_<planner>_t<k>): allowed: no '/', '\\' or NUL"
+        )
+    if len(s.name.encode("utf-8", "surrogatepass")) > MAX_NAME_BYTES:
+        raise ScenarioError(
+            f"field 'name' is {short_repr(s.name)}, {len(s.name.encode('utf-8', 'surrogatepass'))}"
+            f" bytes; it names output files (episodes/<name>_<planner>_t<k>): allowed: at most "
+            f"{MAX_NAME_BYTES} bytes"
         )
     if s.seed < 0:
         raise ScenarioError(f"field 'seed' must be >= 0, got {s.seed}")
@@ -126,6 +145,7 @@ def validate_scenario(s: Scenario) -> list:
     _check_planner(s)
     _check_system_configs(s)
     _check_station_limits(s.station)
+    _check_supervisor_limits(s)
     _check_target_color(s)
     return _check_widths(s)
 
@@ -152,10 +172,12 @@ def _check_camera(cam: CameraConfig) -> None:
     _vec(cam.position, 3, "camera.position", WORLD_BOUND)
     _vec(cam.look_at, 3, "camera.look_at", WORLD_BOUND)
     _vec(cam.depth_range, 2, "camera.depth_range", WORLD_BOUND)
-    if not (0 < cam.width <= MAX_IMAGE_SIDE and 0 < cam.height <= MAX_IMAGE_SIDE):
+    sides = (MIN_IMAGE_SIDE, MAX_IMAGE_SIDE)
+    if not (sides[0] <= cam.width <= sides[1] and sides[0] <= cam.height <= sides[1]):
         raise ScenarioError(
-            f"fields 'camera.width' and 'camera.height' must lie in 1 .. "
-            f"{MAX_IMAGE_SIDE} pixels, got {cam.width} x {cam.height}"
+            f"fields 'camera.width' and 'camera.height' must lie in {sides[0]} .. {sides[1]} "
+            f"pixels (fewer than {sides[0]} Drake's camera refuses), got {cam.width} x "
+            f"{cam.height}"
         )
     if not 1.0 < cam.fov_y_deg < 170.0:
         raise ScenarioError(
@@ -610,7 +632,11 @@ def _check_station_limits(c: StationConfig) -> None:
     """Station values check_station_config lets through that Drake or the bag models refuse
     (or take hours over) when the station is built."""
     b, f = c.bag, c.fem_bag
+    step = f"{MIN_TIME_STEP:g} .. 0.02 s (a smaller step takes days of CPU per episode)"
     limits = (
+        ("time_step", MIN_TIME_STEP <= c.time_step, step),
+        ("fem_time_step", MIN_TIME_STEP <= c.fem_time_step, step),
+        ("settle_time", c.settle_time <= MAX_SETTLE_S, f"0 .. {MAX_SETTLE_S:g} s"),
         ("iiwa_kp", all(v >= 0 for v in c.iiwa_kp), "7 gains >= 0"),
         ("iiwa_kd", all(v >= 0 for v in c.iiwa_kd), "7 gains >= 0"),
         ("gripper_force_limit", c.gripper_force_limit > 0, "a force > 0 N"),
@@ -639,4 +665,32 @@ def _check_station_limits(c: StationConfig) -> None:
         if not ok:
             raise ScenarioError(
                 f"field 'station.{name}' is {short_repr(attrgetter(name)(c))}; allowed: {allowed}"
+            )
+
+
+def _check_supervisor_limits(s: Scenario) -> None:
+    """Supervisor values check_supervisor_params lets through that make an episode run for
+    days: an update period that is hardly longer than nothing, settles and timeouts of hours,
+    action budgets no pile needs."""
+    p = s.supervisor
+    settle = f"0 .. {MAX_SETTLE_S:g} s"
+    limits = (
+        (
+            "period",
+            MIN_PERIOD <= p.period <= MAX_PERIOD,
+            f"{MIN_PERIOD:g} .. {MAX_PERIOD:g} s (each period runs the supervisor once)",
+        ),
+        ("settle_s", p.settle_s <= MAX_SETTLE_S, settle),
+        ("between_s", p.between_s <= MAX_SETTLE_S, settle),
+        (
+            "pick_timeout_s",
+            p.pick_timeout_s <= MAX_PICK_TIMEOUT_S,
+            f"0 .. {MAX_PICK_TIMEOUT_S:g} s",
+        ),
+        ("max_actions", p.max_actions <= MAX_ACTIONS, f"an integer in 1 .. {MAX_ACTIONS}"),
+    )
+    for name, ok, allowed in limits:
+        if not ok:
+            raise ScenarioError(
+                f"field 'supervisor.{name}' is {short_repr(getattr(p, name))}; allowed: {allowed}"
             )

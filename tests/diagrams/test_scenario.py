@@ -301,11 +301,28 @@ def test_a_camera_that_sees_most_of_the_pile_area_loads():
         ("{depth_range: [0.0, 3.0]}", "camera.depth_range"),
         ("{depth_range: [0.1, 0.5]}", "camera.depth_range"),  # the pile lies 0.95 m away
         ("{width: 100000}", "camera.width"),
+        ("{width: 1}", "camera.width"),  # Drake's CameraInfo refuses it at station build
         ("{position: [0.6, 0.0, -0.5], look_at: [0.6, 0.0, 0.5]}", "camera.position"),
     ],
 )
 def test_camera_values_that_fail_later_are_refused(camera, field):
     assert f"'{field}'" in _rejects(GOOD + f"camera: {camera}\n")
+
+
+@pytest.mark.parametrize(
+    "field, bad, bound, says",
+    [
+        ("supervisor.settle_s", "1.0e+6", "60", "is 1000000.0; allowed: 0 .. 60 s"),
+        ("station.time_step", "1.0e-9", "0.0001", "is 1e-09; allowed: 0.0001 .. 0.02 s"),
+        ("supervisor.period", "1.0e-9", "0.001", "is 1e-09; allowed: 0.001 .. 1 s"),
+        ("supervisor.max_actions", "100000", "100", "is 100000; allowed: an integer in 1 .. 100"),
+        ("name", "n" * 300, "n" * 128, "300 bytes; it names output files"),
+    ],
+)
+def test_values_that_would_not_finish_or_cannot_name_a_file_are_refused(field, bad, bound, says):
+    assert f"field '{field}' " in _rejects(GOOD, [f"{field}={bad}"])
+    assert says in _rejects(GOOD, [f"{field}={bad}"])
+    load_scenario_text(GOOD, "ok.yaml", [f"{field}={bound}"])  # the bound itself is allowed
 
 
 def test_bags_spawned_inside_each_other_are_refused_beyond_5_mm():
