@@ -77,7 +77,7 @@ def planner_names(text: str) -> list:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from pile_retrieval.diagrams.scenario import ScenarioError
+    from pile_retrieval.diagrams.scenario import ScenarioError, perturbed
     from pile_retrieval.diagrams.scenario_loader import load_scenario
     from pile_retrieval.evaluation import planners as ev
 
@@ -94,7 +94,12 @@ def main(argv=None) -> int:
                 import ray  # noqa: F401
             except ImportError:
                 raise ScenarioError("--executor ray needs Ray: pip install -e '.[ray]'") from None
-        names = {str(p): load_scenario(p, args.set).name for p in args.scenarios}
+        names = {}
+        for p in args.scenarios:
+            scenario = load_scenario(p, args.set)
+            names[str(p)] = scenario.name
+            for k in trials:  # each trial's start is drawn now: one that finds none is refused
+                perturbed(scenario, k)
     except ScenarioError as e:
         return print_error(e)
     out = Path(args.out)

@@ -70,6 +70,16 @@ def size_range(option: str, text: str) -> tuple:
     return value
 
 
+# The option behind each PileSpec field that piles.check_spec and check_drawn name.
+OPTION_OF = {
+    "bags": "--bags",
+    "length": "--length",
+    "width": "--width",
+    "thickness": "--thickness",
+    "sizes": "--length, --width and --thickness",
+}
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
@@ -83,24 +93,36 @@ def main(argv=None) -> int:
         return print_error(e)
     from tqdm import tqdm
 
-    from pile_retrieval.diagrams.scenario import Scenario
+    from pile_retrieval.diagrams.scenario import Scenario, ScenarioError
     from pile_retrieval.diagrams.scenario_checks import widest_graspable
     from pile_retrieval.diagrams.scenario_loader import scenario_from_raw
     from pile_retrieval.evaluation import pile_layouts, piles
+    from pile_retrieval.systems.checks import ConfigError
 
-    spec = piles.PileSpec(bags=bags, max_width=widest_graspable(Scenario()), **sizes)
+    default = Scenario()  # the piles' files set no camera nor gripper: the defaults'
+    spec = piles.PileSpec(bags=bags, max_width=widest_graspable(default), **sizes)
     out = Path(args.out)
+    drawn = []  # (file name, its text, its about, its scenario), all checked before any is written
+    try:
+        piles.check_spec(spec, default.camera)
+        for k in range(args.n):
+            raw, header = pile_layouts.pile_file(args.seed, k, spec, args.layout)
+            name = f"pile_{k:03d}.yaml"
+            text = pile_layouts.pile_text(raw, header)
+            about = raw.pop("_about")
+            piles.check_drawn(raw, default.camera, k)
+            drawn.append((name, text, about, scenario_from_raw(raw, str(out / name))))
+    except ConfigError as e:
+        return print_error(f"argument {OPTION_OF[e.field]} {e.message}")
+    except ScenarioError as e:  # a drawn pile the loader refuses, which the checks above miss
+        return print_error(f"the drawn piles are not valid scenarios: {e}")
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for k in tqdm(range(args.n), desc="piles", unit="pile"):
-        raw, header = pile_layouts.pile_file(args.seed, k, spec, args.layout)
-        path = out / f"pile_{k:03d}.yaml"
-        path.write_text(pile_layouts.pile_text(raw, header))
-        about = raw.pop("_about")
-        scenario = scenario_from_raw(raw, str(path))  # the file is a valid scenario
+    for name, text, about, scenario in tqdm(drawn, desc="piles", unit="pile"):
+        (out / name).write_text(text)
         if not args.no_measure:
             about["target_hidden"] = round(piles.hidden_fraction(scenario), 3)
-        rows.append({"file": path.name, **about})
+        rows.append({"file": name, **about})
     (out / "piles.json").write_text(json.dumps(rows, indent=1))
     print(f"wrote {args.n} piles to {out} (seed {args.seed}, {bags[0]}-{bags[1]} bags)")
     if args.no_measure and args.layout != "random":

@@ -551,19 +551,48 @@ def scenario_yaml(s: Scenario) -> str:
     return yaml.safe_dump(scenario_to_dict(s), sort_keys=False, default_flow_style=None, width=110)
 
 
+# Draws of a trial's start before it is refused: the first from the trial's seed, each later
+# one from a seed derived from it and the draw's number.
+MAX_START_DRAWS = 20
+
+
 def perturbed(s: Scenario, trial: int) -> Scenario:
     """The scenario with trial k's start deviation: every bag's (then every object's) xy and
     yaw get Gaussian offsets drawn from a generator seeded with s.seed + trial; the result's
-    seed is s.seed + trial."""
+    seed is s.seed + trial. The start is checked with a scenario file's spawn rules
+    (scenario_checks.check_start); one that breaks them is drawn again from the seeds
+    [s.seed + trial, n], n = 1, 2, ..., up to MAX_START_DRAWS draws in all, else refused
+    (ScenarioError with the last draw's reason). A first draw that passes is kept as it is."""
     if isinstance(trial, bool) or not isinstance(trial, (int, np.integer)) or trial < 0:
         raise ScenarioError(f"trial must be an integer >= 0, got {trial!r}")
+    seed = s.seed + int(trial)
+    if s.perturbation.xy_std == 0 and s.perturbation.yaw_std_deg == 0:
+        return _drawn_start(s, seed, np.random.default_rng(seed))
+    from pile_retrieval.diagrams.scenario_checks import check_start
+
+    reason = ""
+    for n in range(MAX_START_DRAWS):
+        out = _drawn_start(s, seed, np.random.default_rng(seed if n == 0 else [seed, n]))
+        try:
+            check_start(out)
+            return out
+        except ScenarioError as e:
+            reason = str(e)
+    raise ScenarioError(
+        f"scenario {s.name!r}, trial {trial}: none of {MAX_START_DRAWS} draws of the start (perturbation.xy_std "
+        f"{s.perturbation.xy_std} m, yaw_std_deg {s.perturbation.yaw_std_deg}) keeps the spawn "
+        f"rules; the last: {reason}"
+    )
+
+
+def _drawn_start(s: Scenario, seed: int, rng) -> Scenario:
+    """s with seed `seed` and every bag's (then every object's) xy and yaw offset by rng."""
     out = dataclasses.replace(
         s,
-        seed=s.seed + int(trial),
+        seed=seed,
         bags=[dataclasses.replace(b) for b in s.bags],
         objects=[dataclasses.replace(o) for o in s.objects],
     )
-    rng = np.random.default_rng(s.seed + int(trial))
     for b in out.bags + out.objects:
         dx, dy = rng.normal(0.0, s.perturbation.xy_std, size=2)
         dyaw = rng.normal(0.0, s.perturbation.yaw_std_deg)

@@ -85,12 +85,15 @@ MAX_SETTLE_S = 60.0
 MAX_PICK_TIMEOUT_S = 600.0
 MAX_ACTIONS = 100
 # Bounds of what a scenario describes: coordinates (m), a bag's sides (m; the pile area is
-# 0.44 x 0.5 m) and mass (kg; the gripper holds 40 N per finger), the per-trial xy deviation (m;
-# more moves bags off the pile area).
+# 0.44 x 0.5 m) and mass (kg; the gripper holds 40 N per finger).
 WORLD_BOUND = 100.0
 MIN_BAG_SIZE, MAX_BAG_SIZE = 0.01, 0.5
 MAX_BAG_MASS = 10.0
-MAX_XY_STD = 0.05
+# The per-trial deviations of the start (m, degrees), as far as every shipped scenario still
+# draws a valid start (check_start) for each of 100 trials within scenario.MAX_START_DRAWS
+# draws: at xy_std 0.04 or yaw_std_deg 90 a trial of the tightest (mugs among bags) finds none.
+MAX_XY_STD = 0.03
+MAX_YAW_STD_DEG = 45.0
 
 
 def validate_scenario(s: Scenario) -> list:
@@ -117,11 +120,11 @@ def validate_scenario(s: Scenario) -> list:
         raise ScenarioError("field 'bags' is empty; a scenario needs at least one bag")
     _check_camera(s.camera)
     pert = (s.perturbation.xy_std, s.perturbation.yaw_std_deg)
-    if not (0 <= pert[0] <= MAX_XY_STD and 0 <= pert[1] <= 180):
+    if not (0 <= pert[0] <= MAX_XY_STD and 0 <= pert[1] <= MAX_YAW_STD_DEG):
         raise ScenarioError(
             f"fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
-            f"must lie in [0, {MAX_XY_STD}] m and [0, 180] degrees, got "
-            f"{list(pert)}"
+            f"must lie in [0, {MAX_XY_STD}] m and [0, {MAX_YAW_STD_DEG:g}] degrees (where a "
+            f"start that keeps the spawn rules can still be drawn), got {list(pert)}"
         )
     seen = set()
     for i, b in enumerate(s.bags):
@@ -506,6 +509,26 @@ def _check_system_configs(s: Scenario) -> None:
             check()
         except ConfigError as e:
             raise ScenarioError(str(e.within(prefix))) from None
+
+
+def check_start(s: Scenario) -> None:
+    """The spawn rules of a scenario file, for a start drawn from it (scenario.perturbed): no
+    bag or object reaches into the table, another or a wall deeper than
+    SPAWN_OVERLAP_TOLERANCE, and every centre lies where a bag counts as in the pile (the pile
+    area grown by PILE_MARGIN; a file's must lie in the area itself, a drawn one may move a
+    centre on its edge a little past it). Raises ScenarioError naming the fields."""
+    items = [("bags", b) for b in s.bags] + [("objects", o) for o in s.objects]
+    for key, item in items:
+        if not in_pile_area(item.xyz, PILE_MARGIN):
+            k = (s.bags if key == "bags" else s.objects).index(item)
+            raise ScenarioError(
+                f"field '{key}[{k}].xyz': {item.name!r} is drawn at ({item.xyz[0]:.3f}, "
+                f"{item.xyz[1]:.3f}), outside the pile area ({pile_area_text()}) grown by "
+                f"{PILE_MARGIN} m, where it would count as taken off already"
+            )
+    _check_spawn(s)
+    _check_object_spawn(s)
+    check_walls(s)
 
 
 def _check_spawn(s: Scenario) -> None:

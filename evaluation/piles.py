@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pile_retrieval.models.world import PILE_R, PILE_X, PILE_Y, in_pile_area
+from pile_retrieval.systems import checks
 from pile_retrieval.systems.geometry2d import convex_polygons_overlap, rectangle_corners
 
 # Names and colors of the palette; the target is red, which no other bag is.
@@ -65,6 +66,79 @@ class PileSpec:
     # Widest graspable bag (m): the gripper's opening less the grasp clearance on both sides.
     max_width: float = 0.09
     palette: list = field(default_factory=lambda: list(PALETTE))
+
+
+def check_spec(spec: PileSpec, camera) -> None:
+    """Raises systems.checks.ConfigError naming the PileSpec field ("bags", "length", "width",
+    "thickness"; "sizes" for the three together) whose range would draw piles a scenario file
+    may not hold: sides and mass outside the scenario loader's limits (diagrams/scenario_checks),
+    or more bags than fit, laid flat side by side at their smallest, in the pile area up to
+    the height the camera (looking down) still sees."""
+    from pile_retrieval.diagrams.scenario_checks import MAX_BAG_MASS, MAX_BAG_SIZE, MIN_BAG_SIZE
+    from pile_retrieval.diagrams.scenario_geometry import PILE_GRID_STEP, pile_grid
+    from pile_retrieval.models.world import MAX_BAGS
+
+    for dim in ("length", "width", "thickness"):
+        lo, hi = getattr(spec, dim)
+        checks.require(
+            all(math.isfinite(v) for v in (lo, hi)) and MIN_BAG_SIZE <= lo <= hi <= MAX_BAG_SIZE,
+            dim,
+            f"{lo}-{hi}",
+            f"a range LO-HI within {MIN_BAG_SIZE} .. {MAX_BAG_SIZE} m (a scenario's bag sides)",
+        )
+    L, W, T = spec.length[1], min(spec.width[1], spec.max_width, spec.length[1]), spec.thickness[1]
+    heaviest = spec.density * L * W * T * 1e3
+    checks.require(
+        heaviest <= MAX_BAG_MASS,
+        "sizes",
+        f"{L} x {W} x {T} m, the largest bag, of {heaviest:.3g} kg",
+        f"sizes whose largest bag weighs at most {MAX_BAG_MASS:g} kg (a scenario's bag mass) at "
+        f"{spec.density} kg per litre",
+    )
+    most = min(MAX_BAGS, max_bags(spec, camera))
+    checks.require(
+        spec.bags[1] <= most,
+        "bags",
+        f"{spec.bags[0]}-{spec.bags[1]}",
+        f"at most {most} bags: as many as fit flat at their smallest, side by side in the pile "
+        f"area ({len(pile_grid()) * PILE_GRID_STEP**2:.3f} m^2) and stacked up to "
+        f"{camera_ceiling(camera):.2f} m, the nearest the camera sees",
+    )
+
+
+def camera_ceiling(camera) -> float:
+    """The highest z (m) a camera looking down (scenario.CameraConfig) sees: its height less the
+    near end of its depth range."""
+    return float(camera.position[2] - camera.depth_range[0])
+
+
+def max_bags(spec: PileSpec, camera) -> int:
+    """How many bags of spec's smallest size fit flat, side by side, in the pile area, in layers
+    up to camera_ceiling."""
+    from pile_retrieval.diagrams.scenario_geometry import PILE_GRID_STEP, pile_grid
+
+    L, W, T = spec.length[0], min(spec.width[0], spec.max_width, spec.length[0]), spec.thickness[0]
+    per_layer = math.floor(len(pile_grid()) * PILE_GRID_STEP**2 / (L * W))
+    return per_layer * math.floor(camera_ceiling(camera) / T)
+
+
+def check_drawn(raw: dict, camera, index: int = 0) -> None:
+    """Raises ConfigError ("bags") if drawn pile `index` (make_pile's mapping) spawns a bag
+    reaching above camera_ceiling."""
+    from pile_retrieval.diagrams import scenario_geometry as geom
+
+    bags = raw["bags"]
+    c, R, h = geom.box_frames(
+        [b["size"] for b in bags], [b["xyz"] for b in bags], [b["rpy_deg"] for b in bags]
+    )
+    top = c[:, 2] + np.einsum("nj,nj->n", np.abs(R[:, 2, :]), h)
+    ceiling = camera_ceiling(camera)
+    checks.require(
+        float(top.max()) <= ceiling,
+        "bags",
+        f"{len(bags)} in pile {index}, stacked to z = {top.max():.2f} m",
+        f"piles no higher than {ceiling:.2f} m, the nearest the camera sees: fewer bags",
+    )
 
 
 def _spawn_z(placed: list, quad: np.ndarray, thickness: float, gap: float) -> float:
