@@ -1,6 +1,7 @@
 """The scenario loader: shipped files load, and each kind of bad input is rejected with one line
 that names the file and the field."""
 
+import numpy as np
 import pytest
 
 from pile_retrieval.diagrams.scenario import SCENARIO_DIR, ScenarioError, perturbed
@@ -496,3 +497,57 @@ def test_a_key_given_twice_is_one_line():
         GOOD.replace("mass: 0.15, xyz: [0.6, 0.1", "mass: 0.15, mass: 0.2, xyz: [0.6, 0.1")
     )
     assert "key 'mass' is given twice" in message
+
+
+def _first_draw_fails(s, trial) -> bool:
+    """Whether trial's first draw of s (the trial's own seed) breaks the spawn rules."""
+    from pile_retrieval.diagrams import scenario as sc
+    from pile_retrieval.diagrams.scenario_checks import check_start
+
+    try:
+        check_start(sc._drawn_start(s, s.seed + trial, np.random.default_rng(s.seed + trial)))
+    except ScenarioError:
+        return True
+    return False
+
+
+def test_a_trial_whose_first_draw_keeps_the_spawn_rules_starts_as_before():
+    s = load_scenario(SCENARIO_DIR / "four_square.yaml")
+    t3 = perturbed(s, 3)
+    # trial 3 as drawn before draws were checked: the offsets of the trial's seed, unchanged
+    assert t3.seed == 3 and t3.bags[0].name == "red"
+    assert t3.bags[0].xyz == [0.6081636764855407, -0.010222660125256727, 0.021]
+    assert t3.bags[0].rpy_deg == [0.0, 0.0, 0.8361976934515577]
+    assert not any(_first_draw_fails(s, k) for k in (*range(5), *range(100, 110)))
+
+
+def test_a_trial_that_breaks_the_spawn_rules_is_drawn_again_else_refused(monkeypatch):
+    from pile_retrieval.diagrams import scenario as sc
+    from pile_retrieval.diagrams.scenario_checks import check_start
+
+    s = load_scenario(SCENARIO_DIR / "four_square.yaml", ["perturbation.xy_std=0.03"])
+    k = next(k for k in range(100) if _first_draw_fails(s, k))
+    first = sc._drawn_start(s, s.seed + k, np.random.default_rng(s.seed + k))
+    again = perturbed(s, k)
+    check_start(again)  # a start the spawn rules allow, not the first draw, the same each time
+    assert [b.xyz for b in again.bags] != [b.xyz for b in first.bags]
+    assert [b.xyz for b in perturbed(s, k).bags] == [b.xyz for b in again.bags]
+    assert again.seed == s.seed + k
+    monkeypatch.setattr(sc, "MAX_START_DRAWS", 1)
+    with pytest.raises(ScenarioError) as err:
+        perturbed(s, k)
+    message = str(err.value)
+    assert message.startswith(f"scenario 'four_square', trial {k}: none of 1 draws of the start")
+    assert "mm inside each other" in message and "\n" not in message
+
+
+def test_the_perturbation_bounds_are_where_a_valid_start_is_still_drawn():
+    # four_square at the largest xy_std allowed: every one of 100 trials draws a valid start,
+    # though its first draw breaks the rules in many of them
+    s = load_scenario(SCENARIO_DIR / "four_square.yaml", ["perturbation.xy_std=0.03"])
+    assert sum(_first_draw_fails(s, k) for k in range(100)) > 10
+    for k in range(100):
+        perturbed(s, k)
+    for field, bad in (("xy_std", "0.05"), ("yaw_std_deg", "90.0")):
+        message = _rejects(GOOD, [f"perturbation.{field}={bad}"])
+        assert "'perturbation.xy_std'" in message and "[0, 0.03] m and [0, 45] degrees" in message
