@@ -104,3 +104,34 @@ def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
             assert 0.2 - 1e-4 <= b["size"][0] <= 0.25 + 1e-4
             assert 0.05 - 1e-4 <= b["size"][2] <= 0.055 + 1e-4
     assert "wrote 3 piles" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["--length", "0.6-0.7"], "argument --length is '0.6-0.7'; allowed: a range LO-HI within"),
+        (["--thickness", "0.001-0.002"], "argument --thickness is '0.001-0.002'"),
+        (["--length", "inf-inf"], "argument --length is 'inf-inf'"),
+        (  # each side allowed, the bag too heavy for a scenario
+            ["--length", "0.45-0.5", "--thickness", "0.45-0.5"],
+            "argument --length, --width and --thickness is '0.5 x 0.09 x 0.5 m",
+        ),
+        (["--bags", "1-2000"], "allowed: at most"),  # more than fit in the pile area
+        (["--bags", "1-100"], "stacked to z = "),  # towers over the camera
+    ],
+)
+def test_make_piles_refuses_ranges_the_loader_or_the_camera_cannot_take(
+    argv, says, tmp_path, capsys
+):
+    import importlib
+
+    from pile_retrieval.diagrams import scenario_checks
+
+    mod = importlib.import_module("pile_retrieval.cli.make_piles")
+    out = tmp_path / "piles"
+    assert mod.main(["--n", "5", "--seed", "3", "--no-measure", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and says in err, err
+    assert not out.exists()  # refused before anything is written
+    if "--length" in says and "inf" not in says and "0.5 x" not in says:  # the loader's limits
+        assert f"{scenario_checks.MIN_BAG_SIZE} .. {scenario_checks.MAX_BAG_SIZE} m" in err

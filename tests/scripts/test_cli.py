@@ -153,6 +153,17 @@ def test_an_unknown_option_is_one_line_and_exit_2(script, capsys):
         ("eval_perception.py", ["--scenarios", FOUR, "--json", "afile/x.json"], "--json"),
         ("eval_perception.py", ["--scenarios", FOUR, "--plot", "."], "--plot: '.' is a folder"),
         ("evaluate_grasp_metric.py", ["--objects", "o", "--out", "afile"], "--out"),
+        # Output paths where no file can be made, found before any work; an empty one.
+        (
+            "run_episode.py",
+            ["--scenario", FOUR, "--out", "/proc/self"],
+            "--out: '/proc/self' cannot be written: no file can be made in '/proc/self'",
+        ),
+        ("evaluate_planners.py", ["--scenarios", FOUR, "--out", "/proc/x/y"], "--out: '/proc/x/y'"),
+        ("run_episode.py", ["--scenario", FOUR, "--out", ""], "--out: is empty; give a folder"),
+        ("compare.py", ["a", "b", "--out", "/proc/x.md"], "--out: '/proc/x.md' cannot be written"),
+        ("report.py", ["/proc/self"], "argument dir: '/proc/self' cannot be written"),
+        ("eval_registration.py", ["--json", "/proc/x/r.json"], "--json: '/proc/x/r.json'"),
     ],
 )
 def test_bad_values_are_one_line_and_exit_2(script, argv, says, capsys, tmp_path, monkeypatch):
@@ -184,3 +195,21 @@ def test_a_bad_option_from_the_shell_is_one_line_and_status_2(tmp_path):
 def test_an_option_without_help_is_a_programming_error():
     with pytest.raises(ValueError, match="--quiet has no help"):
         cli.OneLineParser().add_argument("--quiet", action="store_true")
+
+
+def test_workers_beyond_the_cpus_are_capped_with_a_warning(capsys, tmp_path):
+    import os
+
+    parse_args = _module("evaluate_planners.py").parse_args
+    cpus = os.cpu_count() or 1
+    args = parse_args(["--scenarios", FOUR, "--out", str(tmp_path), "--workers", "1000"])
+    err = capsys.readouterr().err
+    assert args.workers == cpus
+    assert err.splitlines() == [
+        f"warning: --workers 1000 is more than this machine's {cpus} CPUs; running {cpus} at once"
+    ]
+    args = parse_args(["--scenarios", FOUR, "--out", str(tmp_path), "--workers", str(cpus)])
+    assert args.workers == cpus and capsys.readouterr().err == ""
+    # a Ray cluster joined by address has CPUs of its own
+    argv = ["--scenarios", FOUR, "--out", str(tmp_path), "--workers", "1000", "--address", "a:1"]
+    assert parse_args(argv).workers == 1000

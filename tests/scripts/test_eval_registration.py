@@ -80,5 +80,5 @@ def test_bad_input_from_the_command_line(tmp_path):
     )
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.splitlines() == [
-        f"eval_registration.py: error: argument --json: {tmp_path} is a directory"
+        f"eval_registration.py: error: argument --json: '{tmp_path}' is a folder; give a file name"
     ]
