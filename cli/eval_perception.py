@@ -100,10 +100,10 @@ def run(args) -> tuple:
 
     overrides = overrides_of(args.set)
     scenarios = [load_scenario(p, overrides) for p in args.scenarios]
-    jobs = [(s, k) for s in scenarios for k in range(args.trials)]
+    # every trial's start drawn before the first frame: one that finds none is refused
+    jobs = [(s, k, perturbed(s, k)) for s in scenarios for k in range(args.trials)]
     rows = []
-    for base, k in tqdm(jobs, desc="frames", unit="frame", disable=args.quiet):
-        s = perturbed(base, k)
+    for base, k, s in tqdm(jobs, desc="frames", unit="frame", disable=args.quiet):
         row, frame, score = ev.evaluate_frame(s, base.name, k, args.settle)
         rows.append(row)
         if args.figures:

@@ -94,7 +94,7 @@ def main(argv=None) -> int:
                 import ray  # noqa: F401
             except ImportError:
                 raise ScenarioError("--executor ray needs Ray: pip install -e '.[ray]'") from None
-        names = {}
+        names: dict[str, str] = {}
         for p in args.scenarios:
             scenario = load_scenario(p, args.set)
             names[str(p)] = scenario.name

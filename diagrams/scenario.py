@@ -579,9 +579,9 @@ def perturbed(s: Scenario, trial: int) -> Scenario:
         except ScenarioError as e:
             reason = str(e)
     raise ScenarioError(
-        f"scenario {s.name!r}, trial {trial}: none of {MAX_START_DRAWS} draws of the start (perturbation.xy_std "
-        f"{s.perturbation.xy_std} m, yaw_std_deg {s.perturbation.yaw_std_deg}) keeps the spawn "
-        f"rules; the last: {reason}"
+        f"scenario {s.name!r}, trial {trial}: none of {MAX_START_DRAWS} draws of the start "
+        f"(perturbation.xy_std {s.perturbation.xy_std} m, yaw_std_deg "
+        f"{s.perturbation.yaw_std_deg}) keeps the spawn rules; the last: {reason}"
     )
 
 
