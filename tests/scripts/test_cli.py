@@ -213,3 +213,32 @@ def test_workers_beyond_the_cpus_are_capped_with_a_warning(capsys, tmp_path):
     # a Ray cluster joined by address has CPUs of its own
     argv = ["--scenarios", FOUR, "--out", str(tmp_path), "--workers", "1000", "--address", "a:1"]
     assert parse_args(argv).workers == 1000
+
+
+def test_a_sweep_refuses_a_trial_with_no_valid_start_before_any_episode(
+    capsys, tmp_path, monkeypatch
+):
+    import numpy as np
+
+    from pile_retrieval.diagrams import scenario as sc
+    from pile_retrieval.diagrams.scenario_checks import check_start
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+
+    s = load_scenario(FOUR, ["perturbation.xy_std=0.03"])
+
+    def first_draw_fails(k):
+        try:
+            check_start(sc._drawn_start(s, s.seed + k, np.random.default_rng(s.seed + k)))
+        except sc.ScenarioError:
+            return True
+        return False
+
+    k = next(k for k in range(100) if first_draw_fails(k))
+    monkeypatch.setattr(sc, "MAX_START_DRAWS", 1)
+    out = tmp_path / "sweep"
+    argv = ["--scenarios", FOUR, "--out", str(out), "--trials", f"0-{k}", "--planners", "nbo"]
+    status, stdout, err, _ = _run(
+        "evaluate_planners.py", [*argv, "--set", "perturbation.xy_std=0.03"], capsys
+    )
+    assert status == 2 and stdout == "" and not out.exists()
+    assert err.splitlines() == [err.strip()] and f"trial {k}: none of 1 draws" in err, err
