@@ -179,7 +179,7 @@ def _check_camera(cam: CameraConfig) -> None:
     if not (sides[0] <= cam.width <= sides[1] and sides[0] <= cam.height <= sides[1]):
         raise ScenarioError(
             f"fields 'camera.width' and 'camera.height' must lie in {sides[0]} .. {sides[1]} "
-            f"pixels (fewer than {sides[0]} Drake's camera refuses), got {cam.width} x "
+            f"pixels (Drake's camera refuses fewer than {sides[0]}), got {cam.width} x "
             f"{cam.height}"
         )
     if not 1.0 < cam.fov_y_deg < 170.0:
