@@ -91,9 +91,10 @@ MIN_BAG_SIZE, MAX_BAG_SIZE = 0.01, 0.5
 MAX_BAG_MASS = 10.0
 # The per-trial deviations of the start (m, degrees), as far as every shipped scenario still
 # draws a valid start (check_start) for each of 100 trials within scenario.MAX_START_DRAWS
-# draws: at xy_std 0.04 or yaw_std_deg 90 a trial of the tightest (mugs among bags) finds none.
+# draws, at both bounds together: at xy_std 0.04, or 0.03 with yaw_std_deg 30, a trial of the
+# tightest (mugs among bags) finds none.
 MAX_XY_STD = 0.03
-MAX_YAW_STD_DEG = 45.0
+MAX_YAW_STD_DEG = 20.0
 
 
 def validate_scenario(s: Scenario) -> list:

@@ -542,12 +542,13 @@ def test_a_trial_that_breaks_the_spawn_rules_is_drawn_again_else_refused(monkeyp
 
 
 def test_the_perturbation_bounds_are_where_a_valid_start_is_still_drawn():
-    # four_square at the largest xy_std allowed: every one of 100 trials draws a valid start,
-    # though its first draw breaks the rules in many of them
-    s = load_scenario(SCENARIO_DIR / "four_square.yaml", ["perturbation.xy_std=0.03"])
+    # four_square at the largest deviations allowed: every one of 100 trials draws a valid
+    # start, though its first draw breaks the rules in many of them
+    largest = ["perturbation.xy_std=0.03", "perturbation.yaw_std_deg=20.0"]
+    s = load_scenario(SCENARIO_DIR / "four_square.yaml", largest)
     assert sum(_first_draw_fails(s, k) for k in range(100)) > 10
     for k in range(100):
         perturbed(s, k)
-    for field, bad in (("xy_std", "0.05"), ("yaw_std_deg", "90.0")):
+    for field, bad in (("xy_std", "0.05"), ("yaw_std_deg", "30.0")):
         message = _rejects(GOOD, [f"perturbation.{field}={bad}"])
-        assert "'perturbation.xy_std'" in message and "[0, 0.03] m and [0, 45] degrees" in message
+        assert "'perturbation.xy_std'" in message and "[0, 0.03] m and [0, 20] degrees" in message
