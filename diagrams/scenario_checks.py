@@ -69,15 +69,32 @@ MAX_BEND_DEG = IN_PLANE_LIMIT_DEG
 # The camera must see at least this fraction of the pile area (a grid over it at z = 0, in its
 # image and inside its depth range; bags and the arm hiding it not counted).
 MIN_PILE_VIEW = 0.90
-# Largest image side, pixels (a render of more allocates gigabytes, and CameraInfo takes a C int).
-MAX_IMAGE_SIDE = 4096
+# Image sides, pixels: Drake's CameraInfo puts the principal point at (side - 1) / 2 and
+# refuses it unless strictly inside (0, side), so 1 pixel is refused at station build; a render
+# of more than the largest allocates gigabytes (and CameraInfo takes a C int).
+MIN_IMAGE_SIDE, MAX_IMAGE_SIDE = 2, 4096
+# Longest scenario name, bytes of UTF-8: it names output folders (episodes/<name>_<planner>_t<k>)
+# and a file system takes 255 bytes per name, the planner's part and the trial's included.
+MAX_NAME_BYTES = 128
+# Ranges of the times and counts that decide how long an episode runs (simulated seconds; an
+# episode's CPU time grows with the simulated time over the time step): a time step under
+# MIN_TIME_STEP, a supervisor period under MIN_PERIOD or a settle of hours would not end in a day.
+MIN_TIME_STEP = 1e-4
+MIN_PERIOD, MAX_PERIOD = 1e-3, 1.0
+MAX_SETTLE_S = 60.0
+MAX_PICK_TIMEOUT_S = 600.0
+MAX_ACTIONS = 100
 # Bounds of what a scenario describes: coordinates (m), a bag's sides (m; the pile area is
-# 0.44 x 0.5 m) and mass (kg; the gripper holds 40 N per finger), the per-trial xy deviation (m;
-# more moves bags off the pile area).
+# 0.44 x 0.5 m) and mass (kg; the gripper holds 40 N per finger).
 WORLD_BOUND = 100.0
 MIN_BAG_SIZE, MAX_BAG_SIZE = 0.01, 0.5
 MAX_BAG_MASS = 10.0
-MAX_XY_STD = 0.05
+# The per-trial deviations of the start (m, degrees), as far as every shipped scenario still
+# draws a valid start (check_start) for each of 100 trials within scenario.MAX_START_DRAWS
+# draws, at both bounds together: at xy_std 0.04, or 0.03 with yaw_std_deg 30, a trial of the
+# tightest (mugs among bags) finds none.
+MAX_XY_STD = 0.03
+MAX_YAW_STD_DEG = 20.0
 
 
 def validate_scenario(s: Scenario) -> list:
@@ -92,17 +109,23 @@ def validate_scenario(s: Scenario) -> list:
             f"field 'name' is {short_repr(s.name)}; it names output files "
             f"(episodes/<name>_<planner>_t<k>): allowed: no '/', '\\' or NUL"
         )
+    if len(s.name.encode("utf-8", "surrogatepass")) > MAX_NAME_BYTES:
+        raise ScenarioError(
+            f"field 'name' is {short_repr(s.name)}, {len(s.name.encode('utf-8', 'surrogatepass'))}"
+            f" bytes; it names output files (episodes/<name>_<planner>_t<k>): allowed: at most "
+            f"{MAX_NAME_BYTES} bytes"
+        )
     if s.seed < 0:
         raise ScenarioError(f"field 'seed' must be >= 0, got {s.seed}")
     if not s.bags:
         raise ScenarioError("field 'bags' is empty; a scenario needs at least one bag")
     _check_camera(s.camera)
     pert = (s.perturbation.xy_std, s.perturbation.yaw_std_deg)
-    if not (0 <= pert[0] <= MAX_XY_STD and 0 <= pert[1] <= 180):
+    if not (0 <= pert[0] <= MAX_XY_STD and 0 <= pert[1] <= MAX_YAW_STD_DEG):
         raise ScenarioError(
             f"fields 'perturbation.xy_std' and 'perturbation.yaw_std_deg' "
-            f"must lie in [0, {MAX_XY_STD}] m and [0, 180] degrees, got "
-            f"{list(pert)}"
+            f"must lie in [0, {MAX_XY_STD}] m and [0, {MAX_YAW_STD_DEG:g}] degrees (where a "
+            f"start that keeps the spawn rules can still be drawn), got {list(pert)}"
         )
     seen = set()
     for i, b in enumerate(s.bags):
@@ -126,6 +149,7 @@ def validate_scenario(s: Scenario) -> list:
     _check_planner(s)
     _check_system_configs(s)
     _check_station_limits(s.station)
+    _check_supervisor_limits(s)
     _check_target_color(s)
     return _check_widths(s)
 
@@ -152,10 +176,12 @@ def _check_camera(cam: CameraConfig) -> None:
     _vec(cam.position, 3, "camera.position", WORLD_BOUND)
     _vec(cam.look_at, 3, "camera.look_at", WORLD_BOUND)
     _vec(cam.depth_range, 2, "camera.depth_range", WORLD_BOUND)
-    if not (0 < cam.width <= MAX_IMAGE_SIDE and 0 < cam.height <= MAX_IMAGE_SIDE):
+    sides = (MIN_IMAGE_SIDE, MAX_IMAGE_SIDE)
+    if not (sides[0] <= cam.width <= sides[1] and sides[0] <= cam.height <= sides[1]):
         raise ScenarioError(
-            f"fields 'camera.width' and 'camera.height' must lie in 1 .. "
-            f"{MAX_IMAGE_SIDE} pixels, got {cam.width} x {cam.height}"
+            f"fields 'camera.width' and 'camera.height' must lie in {sides[0]} .. {sides[1]} "
+            f"pixels (Drake's camera refuses fewer than {sides[0]}), got {cam.width} x "
+            f"{cam.height}"
         )
     if not 1.0 < cam.fov_y_deg < 170.0:
         raise ScenarioError(
@@ -486,6 +512,26 @@ def _check_system_configs(s: Scenario) -> None:
             raise ScenarioError(str(e.within(prefix))) from None
 
 
+def check_start(s: Scenario) -> None:
+    """The spawn rules of a scenario file, for a start drawn from it (scenario.perturbed): no
+    bag or object reaches into the table, another or a wall deeper than
+    SPAWN_OVERLAP_TOLERANCE, and every centre lies where a bag counts as in the pile (the pile
+    area grown by PILE_MARGIN; a file's must lie in the area itself, a drawn one may move a
+    centre on its edge a little past it). Raises ScenarioError naming the fields."""
+    items = [("bags", b) for b in s.bags] + [("objects", o) for o in s.objects]
+    for key, item in items:
+        if not in_pile_area(item.xyz, PILE_MARGIN):
+            k = (s.bags if key == "bags" else s.objects).index(item)
+            raise ScenarioError(
+                f"field '{key}[{k}].xyz': {item.name!r} is drawn at ({item.xyz[0]:.3f}, "
+                f"{item.xyz[1]:.3f}), outside the pile area ({pile_area_text()}) grown by "
+                f"{PILE_MARGIN} m, where it would count as taken off already"
+            )
+    _check_spawn(s)
+    _check_object_spawn(s)
+    check_walls(s)
+
+
 def _check_spawn(s: Scenario) -> None:
     """Rejects bags whose spawn boxes (size at xyz, rpy_deg) reach into the table or into each
     other deeper than SPAWN_OVERLAP_TOLERANCE."""
@@ -610,7 +656,11 @@ def _check_station_limits(c: StationConfig) -> None:
     """Station values check_station_config lets through that Drake or the bag models refuse
     (or take hours over) when the station is built."""
     b, f = c.bag, c.fem_bag
+    step = f"{MIN_TIME_STEP:g} .. 0.02 s (a smaller step takes days of CPU per episode)"
     limits = (
+        ("time_step", MIN_TIME_STEP <= c.time_step, step),
+        ("fem_time_step", MIN_TIME_STEP <= c.fem_time_step, step),
+        ("settle_time", c.settle_time <= MAX_SETTLE_S, f"0 .. {MAX_SETTLE_S:g} s"),
         ("iiwa_kp", all(v >= 0 for v in c.iiwa_kp), "7 gains >= 0"),
         ("iiwa_kd", all(v >= 0 for v in c.iiwa_kd), "7 gains >= 0"),
         ("gripper_force_limit", c.gripper_force_limit > 0, "a force > 0 N"),
@@ -639,4 +689,32 @@ def _check_station_limits(c: StationConfig) -> None:
         if not ok:
             raise ScenarioError(
                 f"field 'station.{name}' is {short_repr(attrgetter(name)(c))}; allowed: {allowed}"
+            )
+
+
+def _check_supervisor_limits(s: Scenario) -> None:
+    """Supervisor values check_supervisor_params lets through that make an episode run for
+    days: an update period that is hardly longer than nothing, settles and timeouts of hours,
+    action budgets no pile needs."""
+    p = s.supervisor
+    settle = f"0 .. {MAX_SETTLE_S:g} s"
+    limits = (
+        (
+            "period",
+            MIN_PERIOD <= p.period <= MAX_PERIOD,
+            f"{MIN_PERIOD:g} .. {MAX_PERIOD:g} s (each period runs the supervisor once)",
+        ),
+        ("settle_s", p.settle_s <= MAX_SETTLE_S, settle),
+        ("between_s", p.between_s <= MAX_SETTLE_S, settle),
+        (
+            "pick_timeout_s",
+            p.pick_timeout_s <= MAX_PICK_TIMEOUT_S,
+            f"0 .. {MAX_PICK_TIMEOUT_S:g} s",
+        ),
+        ("max_actions", p.max_actions <= MAX_ACTIONS, f"an integer in 1 .. {MAX_ACTIONS}"),
+    )
+    for name, ok, allowed in limits:
+        if not ok:
+            raise ScenarioError(
+                f"field 'supervisor.{name}' is {short_repr(getattr(p, name))}; allowed: {allowed}"
             )
