@@ -4,7 +4,7 @@ plant's body poses, that the RgbdSensor renders from.
 SceneGraph updates the poses in every render engine it owns whenever its poses are evaluated,
 and the plant evaluates them at every discrete step for its contact query. With the renderer in
 the plant's SceneGraph, every step of the physics also moved every actor of the render engine
-(some 15 % of an episode's wall time on a 7-bag pile), although the camera renders only at a
+(a 7-bag pile settled in some 15 % more wall time), although the camera renders only at a
 decision. Here the renderer lives in a second SceneGraph ("render_scene_graph") that holds only
 the perception geometry, with one frame per plant body that carries such geometry; its poses
 are evaluated, and the render engine moved, only when an image is rendered. The images are
