@@ -11,6 +11,7 @@ VERBS = {
     "report": "report",
     "compare": "compare",
     "bench": "bench",
+    "chaos": "chaos_sweep",
     "leaderboard": "leaderboard",
     "piles": "make_piles",
     "perception": "eval_perception",

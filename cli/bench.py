@@ -64,7 +64,6 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     from pile_retrieval.cli.evaluate_planners import planner_names
     from pile_retrieval.diagrams.scenario import ScenarioError
-    from pile_retrieval.diagrams.scenario_loader import load_scenario
     from pile_retrieval.evaluation import leaderboard, suites
     from pile_retrieval.evaluation import planners as ev
 
@@ -80,7 +79,7 @@ def main(argv=None) -> int:
         names = {}
         for j in jobs:
             if j.scenario_path not in names:
-                names[j.scenario_path] = load_scenario(j.scenario_path).name
+                names[j.scenario_path] = ev.scenario_identity(str(j.scenario_path))[0]
         twice = [n for n in set(names.values()) if list(names.values()).count(n) > 1]
         if twice:
             raise ScenarioError(
@@ -98,7 +97,10 @@ def main(argv=None) -> int:
         )
     except leaderboard.MixedResults as e:
         return print_error(f"{e}; give another --out")
-    done = len(jobs) - len(ev.pending_jobs(jobs, names, out))
+    plan = ev.resume(jobs, out)
+    for note in plan.notes(results_path):
+        print(note)
+    done = len(jobs) - len(plan.todo)
     bar, finished = episode_bar(len(jobs), done)
     print(
         f"suite {suite.name} ({about['suite_hash'][:12]}), split {args.split}: {len(jobs)} "
@@ -120,8 +122,7 @@ def main(argv=None) -> int:
     bar.close()
     if ran:
         print(f"{len(ran)} episodes in {time.time() - t0:.0f} s")
-    keys = {(names[j.scenario_path], j.planner, j.trial) for j in jobs}
-    results = [r for r in ev.load_results(results_path) if ev.key_of(r) in keys]
+    results = ev.job_results(jobs, ev.load_results(results_path))
     written = leaderboard.write(results, about, out)
     print(written[0].read_text())
     print(f"results:     {results_path}\nleaderboard: {written[0]}\nplot:        {written[1]}")

@@ -30,7 +30,7 @@ def main(argv=None) -> int:
         return print_error(f"--labels: give two names separated by a comma, got {args.labels!r}")
     sides = []
     for d in (args.a, args.b):
-        results = planners.load_results(Path(d) / "results.jsonl")
+        results, _ = planners.versioned(planners.load_results(Path(d) / "results.jsonl"))
         if not results:
             return print_error(f"{Path(d) / 'results.jsonl'}: no results to compare")
         sides.append(results)

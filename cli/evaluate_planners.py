@@ -5,8 +5,10 @@
     python scripts/evaluate_planners.py ... --trials 100-109 --out runs/eval_held_out
 
 Trial k runs the scenario perturbed with seed scenario.seed + k. Each finished episode is one
-line of DIR/results.jsonl; the same command run again skips what is done (episodes that raised
-run again). Writes DIR/table.md, DIR/actions.png and DIR/episodes/<scenario>_<planner>_t<k>/.
+line of DIR/results.jsonl, keyed by scenario name, planner, trial and the hash of the resolved
+scenario; the same command run again skips what is done (episodes that raised, and those whose
+scenario file changed since, run again; a worker that died runs its episode again). Writes
+DIR/table.md, DIR/actions.png and DIR/episodes/<scenario>_<planner>_t<k>/.
 Bad input is one line on stderr and exit status 2.
 """
 
@@ -78,7 +80,6 @@ def planner_names(text: str) -> list:
 def main(argv=None) -> int:
     args = parse_args(argv)
     from pile_retrieval.diagrams.scenario import ScenarioError
-    from pile_retrieval.diagrams.scenario_loader import load_scenario
     from pile_retrieval.evaluation import planners as ev
 
     try:
@@ -94,13 +95,16 @@ def main(argv=None) -> int:
                 import ray  # noqa: F401
             except ImportError:
                 raise ScenarioError("--executor ray needs Ray: pip install -e '.[ray]'") from None
-        names = {str(p): load_scenario(p, args.set).name for p in args.scenarios}
+        names = {str(p): ev.scenario_identity(str(p), tuple(args.set))[0] for p in args.scenarios}
     except ScenarioError as e:
         return print_error(e)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [ev.Job(p, pl, k, tuple(args.set)) for p in names for pl in planners for k in trials]
-    done = len(jobs) - len(ev.pending_jobs(jobs, names, out))
+    plan = ev.resume(jobs, out)
+    for note in plan.notes(out / "results.jsonl"):
+        print(note)
+    done = len(jobs) - len(plan.todo)
     bar, finished = episode_bar(len(jobs), done)
     print(
         f"{len(jobs)} episodes, {done} already in {out / 'results.jsonl'}, "
@@ -126,16 +130,12 @@ def main(argv=None) -> int:
             f"{len(ran)} episodes in {wall:.0f} s: {3600 * len(ran) / wall:.0f} episodes per "
             f"hour with {args.workers or 1} worker(s) ({args.executor})"
         )
-    results = [
-        r
-        for r in ev.load_results(out / "results.jsonl")
-        if r["scenario"] in names.values()
-        and r["planner"] in planners
-        and int(r["trial"]) in trials
-    ]
+    results, notes = ev.versioned(ev.job_results(jobs, ev.load_results(out / "results.jsonl")))
     agg = ev.aggregate(results)
-    scen = list(dict.fromkeys(names.values()))
+    scen = list(dict.fromkeys(r["scenario"] for r in results))
     table = ev.table_markdown(agg, scen, planners)
+    if notes:
+        table += "\n" + "\n".join(f"Note: {n}." for n in notes) + "\n"
     (out / "table.md").write_text(table)
     ev.plot_actions(agg, out / "actions.png", scen, planners)
     print(table)

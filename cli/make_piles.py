@@ -9,7 +9,6 @@ the target the camera cannot see; prints that distribution.
 The same seed gives the same files. Bad input is one line on stderr and exit status 2.
 """
 
-import json
 import sys
 from pathlib import Path
 
@@ -86,7 +85,7 @@ def main(argv=None) -> int:
     from pile_retrieval.diagrams.scenario import Scenario
     from pile_retrieval.diagrams.scenario_checks import widest_graspable
     from pile_retrieval.diagrams.scenario_loader import scenario_from_raw
-    from pile_retrieval.evaluation import pile_layouts, piles
+    from pile_retrieval.evaluation import pile_layouts, piles, results_file
 
     spec = piles.PileSpec(bags=bags, max_width=widest_graspable(Scenario()), **sizes)
     out = Path(args.out)
@@ -101,7 +100,7 @@ def main(argv=None) -> int:
         if not args.no_measure:
             about["target_hidden"] = round(piles.hidden_fraction(scenario), 3)
         rows.append({"file": path.name, **about})
-    (out / "piles.json").write_text(json.dumps(rows, indent=1))
+    (out / "piles.json").write_text(results_file.piles_json_text(rows))
     print(f"wrote {args.n} piles to {out} (seed {args.seed}, {bags[0]}-{bags[1]} bags)")
     if args.no_measure and args.layout != "random":
         kinds = [r["kind"] for r in rows]

@@ -24,10 +24,13 @@ def main(argv=None) -> int:
     from pile_retrieval.evaluation import planners, report
 
     out = Path(args.dir)
-    results = planners.load_results(out / "results.jsonl")
+    results, notes = planners.versioned(planners.load_results(out / "results.jsonl"))
     if not results:
         return print_error(f"{out / 'results.jsonl'}: no results to report")
-    (out / "report.md").write_text(report.markdown(results, args.title or f"Sweep {out}"))
+    text = report.markdown(results, args.title or f"Sweep {out}")
+    if notes:
+        text += "\n" + "\n".join(f"Note: {n}." for n in notes) + "\n"
+    (out / "report.md").write_text(text)
     report.plots(results, out / "report.png")
     written = [out / "report.md", out / "report.png"]
     if report.push_plot(results, out / "report_pushes.png"):

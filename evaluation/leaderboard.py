@@ -15,7 +15,7 @@ are refused (MixedResults), never ranked together.
 from pathlib import Path
 
 from pile_retrieval.evaluation import report
-from pile_retrieval.evaluation.planners import load_results
+from pile_retrieval.evaluation.planners import load_results, versioned
 from pile_retrieval.evaluation.report import interval as _ci
 
 # The fields bench adds to every results line.
@@ -65,7 +65,8 @@ def load_checked(paths) -> tuple:
         if not results:
             raise MixedResults(f"{p}: no results (missing or empty)")
     about = check_one_suite(files)
-    return [r for _, results in files for r in results], about
+    results, _ = versioned([r for _, results in files for r in results])
+    return results, about
 
 
 def _decide_ms(results) -> list:

@@ -4,14 +4,21 @@ An episode is a (scenario file, planner, trial) job: the scenario loaded with th
 overrides and the planner's name, perturbed as trial k (diagrams.scenario.perturbed), run by
 diagrams.episode_run.run_episode. `sweep` runs jobs in worker processes (pydrake systems are not
 thread-parallel) and appends each finished episode to results.jsonl as one line (episode.json's
-fields plus "trial", "scenario_path" and the overrides), so a killed run loses no finished
-episode and a restart skips every job already there (episodes that raised are run again).
+fields plus "trial", "scenario_path", the overrides and "scenario_hash", the hash of the resolved
+scenario), so a killed run loses no finished episode and a restart skips every job already
+there. A result is keyed by its content (scenario name, planner, trial, scenario hash): an
+edited copy of a scenario that keeps its name is another episode, and a line whose scenario
+file changed since runs again; lines written before results carried a hash are matched by
+name, planner and trial. Episodes that raised run again; an episode whose worker process died
+runs again up to RETRIES times, then is recorded as an error with the reason.
 
 `aggregate`, `table_markdown` and `plot_actions` turn results into the table: actions mean and
 std per scenario and planner (successful trials), success rates, regret against the oracle
 (actions - the oracle's actions in the same trial).
 """
 
+import functools
+import hashlib
 import json
 import math
 import os
@@ -21,6 +28,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pile_retrieval.diagrams.plugins import file_part, short_name
+from pile_retrieval.evaluation.results_file import (
+    append_line,
+    content_key,
+    load_results,
+    write_lines,
+)
 
 # The built-in planners; --planners takes a plug-in's name too (diagrams/plugins.py).
 PLANNERS = ("nbo", "nbo-task", "baseline", "random", "oracle", "scripted")
@@ -55,24 +68,46 @@ def episode_dir(out_dir, scenario_name: str, planner: str, trial: int) -> Path:
     return Path(out_dir) / "episodes" / f"{scenario_name}_{file_part(planner)}_t{trial}"
 
 
-def run_one(job: Job, out_dir, record: bool = False, figures: bool = False) -> dict:
-    """Runs one job; returns the episode.json dict plus "trial", "scenario_path" and
-    "overrides". An exception becomes a result with "error" (one broken episode must not stop
-    an evaluation)."""
+def content_hash(scenario) -> str:
+    """The first 16 hex digits of the SHA-256 of a resolved scenario's YAML
+    (diagrams.scenario.scenario_yaml): what an episode runs, every system config included."""
+    from pile_retrieval.diagrams.scenario import scenario_yaml
+
+    return hashlib.sha256(scenario_yaml(scenario).encode("utf-8")).hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=4096)
+def scenario_identity(scenario_path: str, overrides: tuple = ()) -> tuple:
+    """(name, content hash) of a scenario file loaded with a sweep's overrides (the planner's
+    name, which every job sets and its key holds, not applied); raises ScenarioError."""
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+
+    s = load_scenario(scenario_path, list(overrides))
+    return s.name, content_hash(s)
+
+
+def run_one(job: Job, out_dir, record: bool = False, figures: bool = False, episode=None) -> dict:
+    """Runs one job; returns the episode.json dict plus "trial", "scenario_path", "overrides"
+    and "scenario_hash" (scenario_identity). An exception becomes a result with "error" (one
+    broken episode must not stop an evaluation). `episode` replaces
+    diagrams.episode_run.run_episode (same arguments; a module-level function, as it is sent to
+    worker processes). While it runs, out_dir/running/<pid>.json names the job."""
     from pile_retrieval.diagrams.scenario import perturbed
     from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     t0 = time.time()
-    name = Path(job.scenario_path).stem
+    name, digest = Path(job.scenario_path).stem, None
+    marker = _mark_running(job, out_dir)
     try:
+        name, digest = scenario_identity(str(job.scenario_path), tuple(job.overrides))
         base = load_scenario(  # the name quoted: a path may hold what YAML reads otherwise
             job.scenario_path, list(job.overrides) + [f"planner.name={json.dumps(job.planner)}"]
         )
-        name = base.name
-        from pile_retrieval.diagrams.episode_run import run_episode
+        if episode is None:
+            from pile_retrieval.diagrams.episode_run import run_episode as episode
 
         s = perturbed(base, job.trial)
-        result = run_episode(
+        result = episode(
             s,
             out_dir=episode_dir(out_dir, name, job.planner, job.trial),
             record=record,
@@ -92,91 +127,198 @@ def run_one(job: Job, out_dir, record: bool = False, figures: bool = False) -> d
             "error": f"{type(e).__name__}: {e}",
             "wall_time_s": round(time.time() - t0, 2),
         }
+    finally:
+        marker.unlink(missing_ok=True)
     result.update(
         trial=int(job.trial), scenario_path=str(job.scenario_path), overrides=list(job.overrides)
     )
+    if digest is not None:
+        result["scenario_hash"] = digest
     return result
 
 
+def running_dir(out_dir) -> Path:
+    """out_dir/running: one <pid>.json per worker process running an episode, naming its job."""
+    return Path(out_dir) / "running"
+
+
+def _mark_running(job: Job, out_dir) -> Path:
+    d = running_dir(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / f"{os.getpid()}.json"
+    path.write_text(json.dumps({"pid": os.getpid(), "started": time.time(), **job_fields(job)}))
+    return path
+
+
+def job_fields(job: Job) -> dict:
+    return {
+        "scenario_path": str(job.scenario_path),
+        "planner": job.planner,
+        "trial": int(job.trial),
+        "overrides": list(job.overrides),
+    }
+
+
 # ------------------------------------------------------------------------------------------------
-# The results file.
+# The results file (evaluation/results_file.py reads and writes it).
 
 
 def key_of(r: dict) -> tuple:
+    """(scenario name, planner, trial): how two sweeps' episodes are paired (compare)."""
     return (r["scenario"], r["planner"], int(r["trial"]))
 
 
-def load_results(path) -> list:
-    """The results in results.jsonl (empty if missing); a later line for the same (scenario,
-    planner, trial) replaces an earlier one. A truncated last line (killed run) is ignored."""
-    p = Path(path)
-    if not p.exists():
-        return []
-    by_key = {}
-    for line in p.read_text().splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        by_key[key_of(r)] = r
-    return list(by_key.values())
+def job_key(job: Job) -> tuple:
+    """The content key (results_file.content_key) a job's result carries."""
+    name, digest = scenario_identity(str(job.scenario_path), tuple(job.overrides))
+    return (name, job.planner, int(job.trial), digest)
 
 
 def done_keys(results: list) -> set:
-    """Keys of finished episodes (those with an error are run again)."""
-    return {key_of(r) for r in results if not r.get("error")}
+    """Content keys of finished episodes (those with an error are run again)."""
+    return {content_key(r) for r in results if not r.get("error")}
 
 
 def append_result(path, result: dict) -> None:
-    """One line per episode, written whole and flushed to disk (a run killed mid-write leaves
-    at most a truncated last line, which compact_results drops)."""
-    with open(path, "a") as f:
-        f.write(json.dumps(result) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+    """One line per episode (results_file.append_line: tail repaired, flushed, fsynced)."""
+    append_line(path, result)
 
 
 def compact_results(path) -> None:
     """Rewrites results.jsonl with one complete line per finished episode (the last one per
-    key), dropping truncated lines and episodes that raised (they run again); atomic."""
+    content key), dropping damaged lines (named in load_results' warning) and episodes that
+    raised (they run again); atomic."""
     p = Path(path)
     if not p.exists():
         return
-    kept = [r for r in load_results(p) if not r.get("error")]
-    tmp = p.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
-    os.replace(tmp, p)
+    write_lines(p, [r for r in load_results(p) if not r.get("error")])
 
 
-def pending_jobs(jobs: list, names: dict, out_dir) -> list:
-    """The jobs without a finished result in out_dir/results.jsonl (names: scenario path ->
-    scenario name)."""
-    done = done_keys(load_results(Path(out_dir) / "results.jsonl"))
-    return [j for j in jobs if (names[j.scenario_path], j.planner, j.trial) not in done]
+@dataclass
+class Resume:
+    """What a sweep's results.jsonl holds for its jobs: `todo` (to run), `done` (their
+    content key matched), `legacy` (matched by scenario name, planner and trial: a line
+    written before results carried a scenario hash) and `stale` (a line of the same scenario
+    file, planner and trial whose hash differs: the file changed since; run again)."""
+
+    todo: list
+    done: list
+    legacy: list
+    stale: list
+
+    def notes(self, results_path) -> list:
+        """One line per kind of match that a user should know of."""
+        out = []
+        if self.legacy:
+            out.append(
+                f"{results_path}: {len(self.legacy)} finished episode(s) written before results "
+                "carried a scenario hash are matched by scenario name, planner and trial"
+            )
+        if self.stale:
+            out.append(
+                f"{results_path}: {len(self.stale)} result(s) no longer match their scenario "
+                "file (its resolved content changed since): run again"
+            )
+        return out
+
+
+def resume(jobs: list, out_dir) -> Resume:
+    """Sorts the jobs by what out_dir/results.jsonl holds for them (Resume)."""
+    results = load_results(Path(out_dir) / "results.jsonl")
+    done = done_keys(results)
+    by_file: dict = {}
+    for r in results:
+        if r.get("scenario_hash") and not r.get("error"):
+            file_key = (r.get("scenario_path"), r["planner"], int(r["trial"]))
+            by_file.setdefault(file_key, set()).add(tuple(r.get("overrides") or ()))
+    out = Resume([], [], [], [])
+    for j in jobs:
+        key = job_key(j)
+        if key in done:
+            out.done.append(j)
+        elif key[:3] + (None,) in done:
+            out.legacy.append(j)
+        else:
+            out.todo.append(j)
+            if tuple(j.overrides) in by_file.get((str(j.scenario_path), j.planner, j.trial), ()):
+                out.stale.append(j)
+    return out
+
+
+def pending_jobs(jobs: list, names: dict | None = None, out_dir=None) -> list:
+    """The jobs without a finished result in out_dir/results.jsonl (resume(...).todo); `names`
+    is not needed any more (each job's name and hash come from scenario_identity)."""
+    return resume(jobs, out_dir).todo
+
+
+def job_results(jobs: list, results: list) -> list:
+    """The result of each job that has one: the line of its content key, else a line without
+    a hash of its name, planner and trial."""
+    by_key = {content_key(r): r for r in results}
+    out = []
+    for j in jobs:
+        key = job_key(j)
+        r = by_key.get(key) or by_key.get(key[:3] + (None,))
+        if r is not None:
+            out.append(r)
+    return out
+
+
+def versioned(results: list) -> tuple:
+    """(results, notes): results whose scenario name is shared by several scenario hashes get
+    the name "<name> @<hash's first 8 digits>" ("@unhashed" for lines without one), so each
+    version is its own row; notes holds one line per such name."""
+    hashes: dict = {}
+    for r in results:
+        hashes.setdefault(r["scenario"], set()).add(r.get("scenario_hash"))
+    shared = {n: hs for n, hs in hashes.items() if len({h for h in hs if h}) > 1}
+    if not shared:
+        return results, []
+    out = [
+        {**r, "scenario": f"{r['scenario']} @{(r.get('scenario_hash') or 'unhashed')[:8]}"}
+        if r["scenario"] in shared
+        else r
+        for r in results
+    ]
+    notes = [
+        f"{n} ({len(hs)} versions): scenario files of different content share this name; "
+        f"each version is its own row, named by its scenario hash"
+        for n, hs in sorted(shared.items(), key=lambda kv: kv[0])
+    ]
+    return out, notes
 
 
 EXECUTORS = ("pool", "ray")
 # Each episode runs on one core: Open3D's and numpy's thread pools, several per process, spin
 # against each other when every core already runs an episode.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+# How many times an episode whose worker process died (SIGKILL, out of memory) is run again
+# before it is recorded as an error with the reason.
+RETRIES = 2
 
 
-def _crashed(job: Job, e: Exception) -> dict:
-    """The result of a job whose worker died (it never returned its own result)."""
-    return {
-        "scenario": Path(job.scenario_path).stem,
+def _crashed(job: Job, e: BaseException, attempts: int = 1) -> dict:
+    """The result of a job whose worker died `attempts` times (it never returned a result)."""
+    try:
+        name, digest = scenario_identity(str(job.scenario_path), tuple(job.overrides))
+    except Exception:  # noqa: BLE001 - the scenario cannot be read: named by its file
+        name, digest = Path(job.scenario_path).stem, None
+    why = f"worker: died {attempts} time(s): {type(e).__name__}: {e}"
+    out = {
+        "scenario": name,
         "planner": job.planner,
         "trial": int(job.trial),
         "success": False,
         "actions": None,
         "scenario_path": str(job.scenario_path),
         "overrides": list(job.overrides),
-        "reason": f"error: worker: {type(e).__name__}: {e}",
-        "error": f"worker: {type(e).__name__}: {e}",
+        "reason": f"error: {why}",
+        "error": why,
+        "attempts": attempts,
     }
+    if digest is not None:
+        out["scenario_hash"] = digest
+    return out
 
 
 def _die_with_the_parent() -> None:
@@ -191,29 +333,74 @@ def _die_with_the_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
 
 
-def _pool(todo: list, out_dir, workers: int, record: bool, figures: bool):
-    """Results of the jobs, as they finish, from a local process pool."""
+def _pool(
+    todo: list,
+    out_dir,
+    workers: int,
+    record: bool,
+    figures: bool,
+    episode=None,
+    retries: int = RETRIES,
+):
+    """Results of the jobs, as they finish, from a local process pool. At most `workers` jobs
+    are submitted at once, so those in flight are those running. A worker that dies breaks the
+    whole pool (BrokenProcessPool): the jobs that were running are charged an attempt, a new
+    pool runs them again with the rest, and a job charged more than `retries` times is
+    recorded as an error with the reason."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     ctx = multiprocessing.get_context("spawn")
     for k, v in WORKER_ENV.items():  # inherited by the spawned workers
         os.environ.setdefault(k, v)
-    # No max_tasks_per_child: with it the pool stopped replacing its workers (Python 3.12).
-    with ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_die_with_the_parent
-    ) as pool:
-        futs = {pool.submit(run_one, j, str(out_dir), record, figures): j for j in todo}
-        for f in as_completed(futs):
-            try:
-                yield f.result()
-            except Exception as e:  # noqa: BLE001 - a worker died: record it, go on
-                yield _crashed(futs[f], e)
+    queue, attempts = list(todo), {}
+    while queue:
+        lost: list = []
+        broken = None
+        # No max_tasks_per_child: with it the pool stopped replacing its workers (Python 3.12).
+        with ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=_die_with_the_parent
+        ) as pool:
+            running: dict = {}
+            while queue or running:
+                while queue and len(running) < workers:
+                    j = queue.pop(0)
+                    running[pool.submit(run_one, j, str(out_dir), record, figures, episode)] = j
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for f in finished:
+                    j = running.pop(f)
+                    try:
+                        yield f.result()
+                    except BrokenProcessPool as e:
+                        broken = e
+                        lost.append(j)
+                    except Exception as e:  # noqa: BLE001 - not an episode's own error
+                        yield _crashed(j, e)
+                if broken is not None:
+                    lost += list(running.values())
+                    break
+        for j in lost:
+            attempts[j] = attempts.get(j, 0) + 1
+            if attempts[j] > retries:
+                yield _crashed(j, broken or RuntimeError("pool broke"), attempts[j])
+        queue = [j for j in lost if attempts[j] <= retries] + queue
 
 
-def _ray(todo: list, out_dir, workers: int, record: bool, figures: bool, address=None):
+def _ray(
+    todo: list,
+    out_dir,
+    workers: int,
+    record: bool,
+    figures: bool,
+    address=None,
+    episode=None,
+    retries: int = RETRIES,
+):
     """Results of the jobs, as they finish, from Ray tasks (a local Ray instance with
-    `workers` CPUs, or the cluster at `address`); Ray schedules them."""
+    `workers` CPUs, or the cluster at `address`); Ray schedules them, and runs a task whose
+    worker died again up to `retries` times (its max_retries) before it is recorded as an
+    error with the reason."""
     import ray
 
     started = not ray.is_initialized()
@@ -225,8 +412,8 @@ def _ray(todo: list, out_dir, workers: int, record: bool, figures: bool, address
             log_to_driver=False,
             runtime_env={"env_vars": dict(WORKER_ENV)},
         )
-    task = ray.remote(num_cpus=1, max_retries=0)(run_one)
-    refs = {task.remote(j, str(out_dir), record, figures): j for j in todo}
+    task = ray.remote(num_cpus=1, max_retries=retries)(run_one)
+    refs = {task.remote(j, str(out_dir), record, figures, episode): j for j in todo}
     try:
         pending = list(refs)
         while pending:
@@ -234,7 +421,7 @@ def _ray(todo: list, out_dir, workers: int, record: bool, figures: bool, address
             try:
                 yield ray.get(ref)
             except Exception as e:  # noqa: BLE001 - a worker died: record it, go on
-                yield _crashed(refs[ref], e)
+                yield _crashed(refs[ref], e, retries + 1)
     finally:
         if started:
             ray.shutdown()
@@ -242,7 +429,7 @@ def _ray(todo: list, out_dir, workers: int, record: bool, figures: bool, address
 
 def sweep(
     jobs: list,
-    names: dict,
+    names: dict | None,
     out_dir,
     workers: int = 1,
     record: bool = False,
@@ -251,22 +438,26 @@ def sweep(
     executor: str = "pool",
     address=None,
     extra: dict | None = None,
+    episode=None,
+    retries: int = RETRIES,
 ) -> list:
     """Runs the pending jobs (pending_jobs) in `workers` processes of a local pool (0: in this
     process) or as Ray tasks (executor "ray", optionally on the cluster at `address`),
     appending each result, with the fields of `extra` added, to out_dir/results.jsonl as it
-    finishes; calls on_result(result) after each. Returns the jobs that were run."""
+    finishes; calls on_result(result) after each. An episode whose worker died runs again up
+    to `retries` times. `episode` replaces the episode function (run_one). Returns the jobs
+    that were run."""
     results_path = Path(out_dir) / "results.jsonl"
     compact_results(results_path)
     todo = pending_jobs(jobs, names, out_dir)
     if not todo:
         return todo
     if executor == "ray":
-        results = _ray(todo, out_dir, max(workers, 1), record, figures, address)
+        results = _ray(todo, out_dir, max(workers, 1), record, figures, address, episode, retries)
     elif workers == 0:
-        results = (run_one(j, str(out_dir), record, figures) for j in todo)
+        results = (run_one(j, str(out_dir), record, figures, episode) for j in todo)
     else:
-        results = _pool(todo, out_dir, workers, record, figures)
+        results = _pool(todo, out_dir, workers, record, figures, episode, retries)
     for r in results:
         r.update(extra or {})
         append_result(results_path, r)

@@ -17,7 +17,6 @@ The Wilson intervals come from scipy.stats.binomtest, the bootstrap from numpy's
 generator, so a rerun on the same results gives the same report.
 """
 
-import json
 import math
 import re
 from pathlib import Path
@@ -26,6 +25,7 @@ import numpy as np
 from scipy import stats
 
 from pile_retrieval.diagrams.plugins import short_name
+from pile_retrieval.evaluation.results_file import read_piles_json
 
 BOOTSTRAP = 10000
 
@@ -178,7 +178,7 @@ def pile_info(results: list) -> dict:
         if d in read or not (d / "piles.json").exists():
             continue
         read.add(d)
-        for row in json.loads((d / "piles.json").read_text()):
+        for row in read_piles_json(d / "piles.json"):
             name = (d / row["file"]).stem
             out[f"pile_{row['seed']}_{row['index']:03d}"] = row
             if "kind" in row:  # a packed pile's scenario name carries its kind

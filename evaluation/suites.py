@@ -30,6 +30,7 @@ from pydrake.common.yaml import yaml_load_typed
 from pile_retrieval.diagrams.scenario import ScenarioError, check_raw, promote_ints
 from pile_retrieval.evaluation import pile_layouts
 from pile_retrieval.evaluation.planners import Job, parse_trials
+from pile_retrieval.evaluation.results_file import piles_json_text
 from pile_retrieval.models.strict_yaml import YamlError, load_yaml
 
 SPLITS = ("dev", "test")
@@ -304,7 +305,7 @@ class Suite:
                 p = dataclasses.replace(p, path=path)
             out.append(p)
         for folder, r in rows.items():  # what evaluation/report.pile_info reads
-            text = json.dumps(r, indent=1)
+            text = piles_json_text(r)
             index = folder / "piles.json"
             if not index.is_file() or index.read_text() != text:
                 index.write_text(text)
