@@ -76,10 +76,20 @@ def content_hash(scenario) -> str:
     return hashlib.sha256(scenario_yaml(scenario).encode("utf-8")).hexdigest()[:16]
 
 
-@functools.lru_cache(maxsize=4096)
 def scenario_identity(scenario_path: str, overrides: tuple = ()) -> tuple:
     """(name, content hash) of a scenario file loaded with a sweep's overrides (the planner's
-    name, which every job sets and its key holds, not applied); raises ScenarioError."""
+    name, which every job sets and its key holds, not applied); raises ScenarioError. Loaded
+    once per file state (its modification time and size)."""
+    try:
+        st = os.stat(scenario_path)
+        state: tuple = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        state = ()  # load_scenario says why
+    return _identity(str(scenario_path), tuple(overrides), state)
+
+
+@functools.lru_cache(maxsize=4096)
+def _identity(scenario_path: str, overrides: tuple, state: tuple) -> tuple:
     from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     s = load_scenario(scenario_path, list(overrides))
@@ -455,7 +465,8 @@ def sweep(
     if executor == "ray":
         results = _ray(todo, out_dir, max(workers, 1), record, figures, address, episode, retries)
     elif workers == 0:
-        results = (run_one(j, str(out_dir), record, figures, episode) for j in todo)
+        extra_args = {} if episode is None else {"episode": episode}
+        results = (run_one(j, str(out_dir), record, figures, **extra_args) for j in todo)
     else:
         results = _pool(todo, out_dir, workers, record, figures, episode, retries)
     for r in results:

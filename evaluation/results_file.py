@@ -30,14 +30,14 @@ def warn_once(text: str) -> None:
         print(f"warning: {text}", file=sys.stderr)
 
 
-def _damage_warning(path, bad: list, what: str) -> None:
-    """One warning naming the damaged lines [(line number, why)] of a file."""
+def _damage_warning(path, bad: list, what: str, unit: str = "line") -> None:
+    """One warning naming the damaged lines (or rows) [(number, why)] of a file."""
     if not bad:
         return
-    named = ", ".join(f"line {n} ({why})" for n, why in bad[:NAMED])
+    named = ", ".join(f"{unit} {n} ({why})" for n, why in bad[:NAMED])
     more = f" and {len(bad) - NAMED} more" if len(bad) > NAMED else ""
     warn_once(
-        f"{path}: {len(bad)} damaged line{'s' if len(bad) > 1 else ''} skipped, the "
+        f"{path}: {len(bad)} damaged {unit}{'s' if len(bad) > 1 else ''} skipped, the "
         f"other {what} kept: {named}{more}"
     )
 
@@ -187,13 +187,32 @@ def _valid_pile(row: dict) -> str:
 
 
 def read_piles_json(path) -> list:
-    """The usable rows of a piles.json (empty if missing), read row by row: each object that
-    starts a line is parsed on its own (a row spans several lines in files written with an
-    indent), so a damaged row is skipped and named by its line in one warning."""
+    """The usable rows of a piles.json (empty if missing). A whole JSON array is read row by
+    row (a row without the fields is skipped); a damaged file is read line by line: each
+    object that starts a line is parsed on its own (a row spans several lines in files written
+    with an indent). Skipped rows are named by their row or line in one warning."""
     p = Path(path)
     if not p.is_file():
         return []
     data = p.read_bytes()
+    try:
+        whole = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        whole = None
+    if isinstance(whole, list):
+        rows, bad = [], []
+        for k, row in enumerate(whole, 1):
+            why = _valid_pile(row) if isinstance(row, dict) else "not an object"
+            if why:
+                bad.append((k, why))
+            else:
+                rows.append(row)
+        _damage_warning(path, bad, "rows", unit="row")
+        return rows
+    return _piles_by_line(path, data)
+
+
+def _piles_by_line(path, data: bytes) -> list:
     text = data.decode("utf-8", errors="replace")
     bad_bytes = set()  # lines holding a byte that is not UTF-8
     for n, raw in enumerate(data.split(b"\n"), 1):
@@ -209,8 +228,8 @@ def read_piles_json(path) -> list:
         pos += len(line) + 1
     resume = 0  # the offset past the last row parsed
     for n, offset, line in starts:
-        stripped = line.strip()
-        if offset < resume or not stripped or stripped in ("[", "]", "],", "[]"):
+        stripped = line.strip().lstrip("[").strip()
+        if offset < resume or stripped in ("", "]", "],"):
             continue
         if not stripped.startswith("{"):
             bad.append((n, "not a row"))
@@ -224,13 +243,12 @@ def read_piles_json(path) -> list:
         spanned = text.count("\n", at, end)
         if any(k in bad_bytes for k in range(n, n + spanned + 1)):
             bad.append((n, "not UTF-8"))
-            resume = end
-            continue
-        why = _valid_pile(row) if isinstance(row, dict) else "not an object"
-        if why:
-            bad.append((n, why))
         else:
-            rows.append(row)
+            why = _valid_pile(row) if isinstance(row, dict) else "not an object"
+            if why:
+                bad.append((n, why))
+            else:
+                rows.append(row)
         resume = end
     _damage_warning(path, bad, "rows")
     return rows

@@ -78,7 +78,7 @@ def test_load_results_last_line_wins_and_truncated_line_ignored(tmp_path):
     )
     res = ev.load_results(p)
     assert len(res) == 1 and res[0]["actions"] == 2
-    assert ev.done_keys(res) == {("s", "nbo", 0)}
+    assert ev.done_keys(res) == {("s", "nbo", 0, None)}
     assert ev.done_keys([_r("s", "nbo", 1, None, error="x")]) == set()
 
 
@@ -187,3 +187,71 @@ def test_pool_workers_die_with_a_sweep_killed_by_sigkill(tmp_path):
     while alive(worker) and time.time() < deadline:
         time.sleep(0.1)
     assert not alive(worker)
+
+
+def _dry_sweep(monkeypatch):
+    """The sweep command line with the dry episode in this process (no physics)."""
+    from pile_retrieval.evaluation import chaos
+
+    monkeypatch.setattr(chaos, "DRY_S", 0.0)
+    real, calls = ev.run_one, []
+
+    def run_one(job, out_dir, record=False, figures=False):
+        calls.append(job)
+        return real(job, out_dir, record, figures, episode=chaos.dry_episode)
+
+    monkeypatch.setattr(ev, "run_one", run_one)
+    return calls
+
+
+def _sweep_args(out, *scenarios, trials="1"):
+    return ["--scenarios", *map(str, scenarios), "--planners", "nbo", "--trials", trials] + [
+        "--out",
+        str(out),
+        "--workers",
+        "0",
+    ]
+
+
+def test_an_edited_copy_that_keeps_its_name_is_a_new_row(tmp_path, monkeypatch, capsys):
+    calls = _dry_sweep(monkeypatch)
+    copy = tmp_path / "copy" / "single_visible.yaml"
+    copy.parent.mkdir()
+    copy.write_text(Path(SINGLE).read_text().replace("mass: 0.12", "mass: 0.13", 1))
+    out = tmp_path / "eval"
+    assert _cli()(_sweep_args(out, SINGLE)) == 0
+    assert _cli()(_sweep_args(out, SINGLE, copy)) == 0
+    assert [Path(j.scenario_path) for j in calls] == [Path(SINGLE), copy]  # the copy ran too
+    assert "1 already in" in capsys.readouterr().out
+    table = (out / "table.md").read_text()
+    rows = [line for line in table.splitlines() if line.startswith("| single_visible @")]
+    assert len(rows) == 4  # two versions, in the actions and the success tables
+    assert "Note: single_visible (2 versions)" in table
+
+
+def test_a_result_whose_scenario_changed_runs_again(tmp_path, monkeypatch, capsys):
+    calls = _dry_sweep(monkeypatch)
+    scen = tmp_path / "single_visible.yaml"
+    scen.write_text(Path(SINGLE).read_text())
+    out = tmp_path / "eval"
+    assert _cli()(_sweep_args(out, scen)) == 0
+    scen.write_text(Path(SINGLE).read_text().replace("mass: 0.12", "mass: 0.13", 1))
+    capsys.readouterr()
+    assert _cli()(_sweep_args(out, scen)) == 0
+    assert len(calls) == 2
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "no longer match" in ln]
+    assert len(lines) == 1 and ": 1 result(s) no longer match their scenario file" in lines[0]
+
+
+def test_lines_without_a_hash_still_resume_and_say_so_once(tmp_path, monkeypatch, capsys):
+    calls = _dry_sweep(monkeypatch)
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "results.jsonl").write_text(
+        "".join(json.dumps(_r("single_visible", "nbo", t, 1)) + "\n" for t in (0, 1))
+    )
+    assert _cli()(_sweep_args(out, SINGLE, trials="3")) == 0
+    assert [j.trial for j in calls] == [2]  # the two old lines are finished episodes
+    said = [ln for ln in capsys.readouterr().out.splitlines() if "scenario hash" in ln]
+    assert len(said) == 1 and "2 finished episode(s) written before results carried" in said[0]
+    assert "| single_visible | " in (out / "table.md").read_text()  # one row, not two
