@@ -56,14 +56,6 @@ def dry_episode(scenario, out_dir, trial=None, **_) -> dict:
     }
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"  # a zombie has ended
-    except (FileNotFoundError, ProcessLookupError, IndexError):
-        return False
-
-
 class Killer(threading.Thread):
     """Every `every` seconds, SIGKILLs a random worker process running an episode of out_dir
     (never this process); stops after `limit` kills if given, or at stop(). `only(job)`, if
@@ -89,7 +81,7 @@ class Killer(threading.Thread):
             except (OSError, ValueError):
                 continue  # being written or removed
             pid = int(row.get("pid", 0))
-            if pid and pid != os.getpid() and _alive(pid):
+            if pid and pid != os.getpid() and ev.alive(pid):
                 if self.only is None or self.only(row):
                     out.append((pid, row))
         return out

@@ -105,6 +105,7 @@ def run_one(job: Job, out_dir, record: bool = False, figures: bool = False, epis
     from pile_retrieval.diagrams.scenario import perturbed
     from pile_retrieval.diagrams.scenario_loader import load_scenario
 
+    global _marker
     t0 = time.time()
     name, digest = Path(job.scenario_path).stem, None
     marker = _mark_running(job, out_dir)
@@ -139,6 +140,7 @@ def run_one(job: Job, out_dir, record: bool = False, figures: bool = False, epis
         }
     finally:
         marker.unlink(missing_ok=True)
+        _marker = None
     result.update(
         trial=int(job.trial), scenario_path=str(job.scenario_path), overrides=list(job.overrides)
     )
@@ -152,12 +154,41 @@ def running_dir(out_dir) -> Path:
     return Path(out_dir) / "running"
 
 
+# This process's marker while it runs an episode (removed on SIGTERM in pool workers).
+_marker: Path | None = None
+
+
 def _mark_running(job: Job, out_dir) -> Path:
+    global _marker
     d = running_dir(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"{os.getpid()}.json"
     path.write_text(json.dumps({"pid": os.getpid(), "started": time.time(), **job_fields(job)}))
+    _marker = path
     return path
+
+
+def alive(pid: int) -> bool:
+    """Whether process `pid` runs (not ended, nor a zombie)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"  # a zombie has ended
+    except (OSError, IndexError):
+        return False
+
+
+def died_running(out_dir) -> list:
+    """[(marker path, job fields)] of the processes that died while running an episode
+    (their marker stayed, their pid is gone)."""
+    out = []
+    for path in sorted(running_dir(out_dir).glob("*.json")):
+        try:
+            row = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if not alive(int(row.get("pid", 0))):
+            out.append((path, {k: row.get(k) for k in ("scenario_path", "planner", "trial")}))
+    return out
 
 
 def job_fields(job: Job) -> dict:
@@ -343,6 +374,22 @@ def _die_with_the_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
 
 
+def _pool_worker() -> None:
+    """Pool worker initializer: dies with the parent (_die_with_the_parent), and on SIGTERM
+    (a broken pool ending its other workers) removes its running marker first, so that only a
+    worker that died otherwise leaves one (the episode charged an attempt)."""
+    import signal
+
+    _die_with_the_parent()
+
+    def ended(signum, frame):
+        if _marker is not None:
+            _marker.unlink(missing_ok=True)
+        os._exit(128 + signum)
+
+    signal.signal(signal.SIGTERM, ended)
+
+
 def _pool(
     todo: list,
     out_dir,
@@ -353,10 +400,10 @@ def _pool(
     retries: int = RETRIES,
 ):
     """Results of the jobs, as they finish, from a local process pool. At most `workers` jobs
-    are submitted at once, so those in flight are those running. A worker that dies breaks the
-    whole pool (BrokenProcessPool): the jobs that were running are charged an attempt, a new
-    pool runs them again with the rest, and a job charged more than `retries` times is
-    recorded as an error with the reason."""
+    are submitted at once. A worker that dies breaks the whole pool (BrokenProcessPool): a new
+    pool runs the jobs in flight again with the rest. The job whose worker died (its running
+    marker stayed: died_running) is charged an attempt, the others ended with the pool are
+    not; a job charged more than `retries` times is recorded as an error with the reason."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -370,7 +417,7 @@ def _pool(
         broken = None
         # No max_tasks_per_child: with it the pool stopped replacing its workers (Python 3.12).
         with ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_die_with_the_parent
+            max_workers=workers, mp_context=ctx, initializer=_pool_worker
         ) as pool:
             running: dict = {}
             while queue or running:
@@ -390,11 +437,16 @@ def _pool(
                 if broken is not None:
                     lost += list(running.values())
                     break
-        for j in lost:
+        dead = died_running(out_dir)
+        for path, _ in dead:
+            path.unlink(missing_ok=True)
+        died = {(f["scenario_path"], f["planner"], f["trial"]) for _, f in dead}
+        hit = [j for j in lost if (str(j.scenario_path), j.planner, int(j.trial)) in died]
+        for j in hit or lost:  # none known: every job in flight is charged
             attempts[j] = attempts.get(j, 0) + 1
             if attempts[j] > retries:
                 yield _crashed(j, broken or RuntimeError("pool broke"), attempts[j])
-        queue = [j for j in lost if attempts[j] <= retries] + queue
+        queue = [j for j in lost if attempts.get(j, 0) <= retries] + queue
 
 
 def _ray(
@@ -474,6 +526,8 @@ def sweep(
         append_result(results_path, r)
         if on_result is not None:
             on_result(r)
+    for path, _ in died_running(out_dir):  # markers of workers killed (on Ray, retried there)
+        path.unlink(missing_ok=True)
     return todo
 
 
