@@ -69,7 +69,7 @@ def test_an_episode_whose_worker_always_dies_is_recorded_after_its_retries(tmp_p
 @pytest.mark.slow
 def test_a_ray_worker_killed_costs_its_episode_only(tmp_path, monkeypatch):
     pytest.importorskip("ray")
-    jobs, out = _jobs(), tmp_path / "chaos"
+    jobs, out = _jobs(trials=(0,)), tmp_path / "chaos"  # Ray's start takes most of the time
     killer = chaos.Killer(out, every=0.5, limit=1)
     results = _chaotic(jobs, out, "ray", killer)
     assert len(killer.kills) == 1
