@@ -411,7 +411,8 @@ def _pool(
     ctx = multiprocessing.get_context("spawn")
     for k, v in WORKER_ENV.items():  # inherited by the spawned workers
         os.environ.setdefault(k, v)
-    queue, attempts = list(todo), {}
+    queue = list(todo)
+    attempts: dict = {}  # job -> attempts charged
     while queue:
         lost: list = []
         broken = None
@@ -421,9 +422,13 @@ def _pool(
         ) as pool:
             running: dict = {}
             while queue or running:
-                while queue and len(running) < workers:
-                    j = queue.pop(0)
-                    running[pool.submit(run_one, j, str(out_dir), record, figures, episode)] = j
+                while queue and len(running) < workers and broken is None:
+                    try:  # the pool may have broken since the last result
+                        f = pool.submit(run_one, queue[0], str(out_dir), record, figures, episode)
+                    except BrokenProcessPool as e:
+                        broken = e
+                        break
+                    running[f] = queue.pop(0)
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for f in finished:
                     j = running.pop(f)
