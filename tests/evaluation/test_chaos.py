@@ -77,3 +77,12 @@ def test_a_ray_worker_killed_costs_its_episode_only(tmp_path, monkeypatch):
     assert check["ok"] and check["lines"] == len(jobs) and check["worker_errors"] == 0
     quiet = _quiet(jobs, tmp_path, monkeypatch)
     assert {ev.job_key(j): chaos.outcome(r) for j, r in zip(jobs, results, strict=True)} == quiet
+
+
+def test_the_chaos_verb_refuses_a_sweep_without_worker_processes(tmp_path, capsys):
+    from pile_retrieval.cli import chaos_sweep
+
+    argv = ["--scenarios", *SCENARIOS, "--out", str(tmp_path), "--workers", "0", "--dry"]
+    assert chaos_sweep.main(argv) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("error: --workers must be >= 1")
