@@ -227,19 +227,24 @@ def _piles_by_line(path, data: bytes) -> list:
         starts.append((n, pos, line))
         pos += len(line) + 1
     resume = 0  # the offset past the last row parsed
+    in_bad = False  # the lines after a row that failed belong to it
     for n, offset, line in starts:
         stripped = line.strip().lstrip("[").strip()
         if offset < resume or stripped in ("", "]", "],"):
             continue
         if not stripped.startswith("{"):
-            bad.append((n, "not a row"))
+            if not in_bad:
+                bad.append((n, "not a row"))
             continue
         at = offset + line.index("{")
         try:
             row, end = decoder.raw_decode(text, at)
         except json.JSONDecodeError:
-            bad.append((n, "cut off" if n == len(starts) else "not JSON"))
+            last = text.find("{", at + 1) < 0  # no row starts after it
+            bad.append((n, "cut off" if last and not text.rstrip().endswith("]") else "not JSON"))
+            in_bad = True
             continue
+        in_bad = False
         spanned = text.count("\n", at, end)
         if any(k in bad_bytes for k in range(n, n + spanned + 1)):
             bad.append((n, "not UTF-8"))
