@@ -321,9 +321,19 @@ def versioned(results: list) -> tuple:
         else r
         for r in results
     ]
+    files: dict = {}  # (name, hash) -> the scenario files of its lines
+    for r in results:
+        if r["scenario"] in shared:
+            files.setdefault((r["scenario"], r.get("scenario_hash")), set()).add(
+                str(r.get("scenario_path") or "?")
+            )
     notes = [
-        f"{n} ({len(hs)} versions): scenario files of different content share this name; "
-        f"each version is its own row, named by its scenario hash"
+        f"{n} ({len(hs)} versions): scenario files of different content share this name, "
+        "each version its own row: "
+        + "; ".join(
+            f"@{(h or 'unhashed')[:8]} {', '.join(sorted(files[(n, h)]))}"
+            for h in sorted(hs, key=lambda h: h or "")
+        )
         for n, hs in sorted(shared.items(), key=lambda kv: kv[0])
     ]
     return out, notes
