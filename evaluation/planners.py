@@ -31,6 +31,7 @@ from pile_retrieval.diagrams.plugins import file_part, short_name
 from pile_retrieval.evaluation.results_file import (
     append_line,
     content_key,
+    damaged_lines,
     load_results,
     write_lines,
 )
@@ -227,12 +228,19 @@ def append_result(path, result: dict) -> None:
 
 def compact_results(path) -> None:
     """Rewrites results.jsonl with one complete line per finished episode (the last one per
-    content key), dropping damaged lines (named in load_results' warning) and episodes that
-    raised (they run again); atomic."""
+    content key), dropping episodes that raised (they run again); atomic. Damaged lines (named
+    in load_results' warning) are moved to results.jsonl.damaged as they were."""
     p = Path(path)
     if not p.exists():
         return
-    write_lines(p, [r for r in load_results(p) if not r.get("error")])
+    kept = [r for r in load_results(p) if not r.get("error")]
+    damaged = damaged_lines(p)
+    if damaged:
+        with open(p.with_name(p.name + ".damaged"), "ab") as f:
+            f.write(b"".join(raw + b"\n" for raw in damaged))
+            f.flush()
+            os.fsync(f.fileno())
+    write_lines(p, kept)
 
 
 @dataclass

@@ -106,6 +106,16 @@ def load_results(path) -> list:
     return list(by_key.values())
 
 
+def damaged_lines(path) -> list:
+    """The raw bytes of a results.jsonl's lines that load_results skips."""
+    rows, bad = read_lines(path)
+    numbers = {n for n, _ in bad} | {n for n, r in rows if _valid_result(r)}
+    if not numbers:
+        return []
+    lines = Path(path).read_bytes().split(b"\n")
+    return [lines[n - 1] for n in sorted(numbers)]
+
+
 def content_key(r: dict) -> tuple:
     """(scenario name, planner, trial, scenario hash or None for a line written before results
     carried one)."""

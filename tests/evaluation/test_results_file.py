@@ -89,3 +89,5 @@ def test_report_compare_leaderboard_and_resume_go_on_past_damage(tmp_path, capsy
     assert [json.loads(x) for x in (tmp_path / "a" / "results.jsonl").read_text().splitlines()] == (
         good
     )
+    moved = (tmp_path / "a" / "results.jsonl.damaged").read_bytes().split(b"\n")
+    assert moved[0] == b"42" and moved[2].endswith(b'"trial": 1}') and len(moved) == 5
