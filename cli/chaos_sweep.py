@@ -82,22 +82,12 @@ def main(argv=None) -> int:
 
     try:
         planners = planner_names(args.planners)
-        try:
-            trials = ev.parse_trials(args.trials)
-        except ValueError as e:
-            raise ScenarioError(f"--trials: {e}") from None
         if args.workers < 1:
             raise ScenarioError(
                 f"--workers must be >= 1 (episodes in worker processes, to be killed), "
                 f"got {args.workers}"
             )
-        if args.executor == "ray":
-            try:
-                import ray  # noqa: F401
-            except ImportError:
-                raise ScenarioError("--executor ray needs Ray: pip install -e '.[ray]'") from None
-        for p in args.scenarios:
-            ev.scenario_identity(str(p), tuple(args.set))
+        trials, _ = ev.checked_sweep(args.scenarios, args.set, args.trials, args.executor)
     except ScenarioError as e:
         return print_error(e)
     out = Path(args.out)

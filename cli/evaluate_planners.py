@@ -79,28 +79,14 @@ def planner_names(text: str) -> list:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from pile_retrieval.diagrams.scenario import ScenarioError, perturbed
-    from pile_retrieval.diagrams.scenario_loader import load_scenario
+    from pile_retrieval.diagrams.scenario import ScenarioError
     from pile_retrieval.evaluation import planners as ev
 
     try:
         planners = planner_names(args.planners)
-        try:
-            trials = ev.parse_trials(args.trials)
-        except ValueError as e:
-            raise ScenarioError(f"--trials: {e}") from None
         if args.workers < 0:
             raise ScenarioError(f"--workers must be >= 0, got {args.workers}")
-        if args.executor == "ray":
-            try:
-                import ray  # noqa: F401
-            except ImportError:
-                raise ScenarioError("--executor ray needs Ray: pip install -e '.[ray]'") from None
-        names = {str(p): ev.scenario_identity(str(p), tuple(args.set))[0] for p in args.scenarios}
-        for p in args.scenarios:
-            scenario = load_scenario(p, args.set)
-            for k in trials:  # each trial's start is drawn now: one that finds none is refused
-                perturbed(scenario, k)
+        trials, names = ev.checked_sweep(args.scenarios, args.set, args.trials, args.executor)
     except ScenarioError as e:
         return print_error(e)
     out = Path(args.out)

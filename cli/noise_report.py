@@ -117,18 +117,13 @@ def perception_level(paths: list, overrides: list, trials: list, path: Path) -> 
 def main(argv=None) -> int:
     args = parse_args(argv)
     from pile_retrieval.cli.evaluate_planners import planner_names
-    from pile_retrieval.diagrams.scenario import ScenarioError, perturbed
-    from pile_retrieval.diagrams.scenario_loader import load_scenario
+    from pile_retrieval.diagrams.scenario import ScenarioError
     from pile_retrieval.evaluation import noise_report as nr
     from pile_retrieval.evaluation import planners as ev
 
     try:
         levels = parse_levels(args.levels)
         what = parse_what(args.what)
-        try:
-            trials = ev.parse_trials(args.trials)
-        except ValueError as e:
-            raise ScenarioError(f"--trials: {e}") from None
         planners = planner_names(args.planners) if "planners" in what else []
         for item in args.set:
             key = item.partition("=")[0].strip()
@@ -136,14 +131,10 @@ def main(argv=None) -> int:
                 raise ScenarioError(f"--set {key}: set by --preset and --levels here")
         # Every scenario loads at every level before anything runs.
         overrides = {lv: list(args.set) + nr.level_overrides(args.preset, lv) for lv in levels}
-        names: dict[str, str] = {}
         for lv in levels:
-            names = {}
-            for p in args.scenarios:
-                scenario = load_scenario(p, overrides[lv])
-                names[str(p)] = scenario.name
-                for k in trials:  # each trial's start drawn now: one that finds none is refused
-                    perturbed(scenario, k)
+            trials, names = ev.checked_sweep(
+                args.scenarios, overrides[lv], args.trials, args.executor
+            )
     except (ScenarioError, ValueError) as e:
         return print_error(e)
     out = Path(args.out)

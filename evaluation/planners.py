@@ -723,6 +723,31 @@ def plot_actions(agg: dict, path, scenarios: list = None, planners: list = None)
     plt.close(fig)
 
 
+def checked_sweep(scenarios, overrides, trials_text: str, executor: str = "pool") -> tuple:
+    """What a sweep checks before its first episode: `trials_text` parses (parse_trials), Ray
+    imports when it is the executor, every scenario file loads with `overrides` and every
+    trial of it draws a valid start (diagrams.scenario.perturbed). Returns (trials, {path:
+    scenario name}); raises ScenarioError naming what is wrong."""
+    from pile_retrieval.diagrams.scenario import ScenarioError, perturbed
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+
+    try:
+        trials = parse_trials(trials_text)
+    except ValueError as e:
+        raise ScenarioError(f"--trials: {e}") from None
+    if executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ScenarioError("--executor ray needs Ray: pip install -e '.[ray]'") from None
+    names = {str(p): scenario_identity(str(p), tuple(overrides))[0] for p in scenarios}
+    for p in names:
+        scenario = load_scenario(p, list(overrides))
+        for k in trials:
+            perturbed(scenario, k)
+    return trials, names
+
+
 def parse_trials(text: str) -> list:
     """Trial numbers from "5" (0..4), "100-109" or a comma list of both ("0-4,100-109");
     raises ValueError naming what is wrong."""
