@@ -12,6 +12,7 @@ OUT/leaderboard.png (evaluation/leaderboard.py); the generated piles are written
 Bad input is one line on stderr and exit status 2.
 """
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -85,9 +86,15 @@ def main(argv=None) -> int:
             raise ScenarioError(
                 f"{suite.path}: split {args.split} names scenario {twice[0]!r} in two files"
             )
+        if args.out is None:  # the default, checked as a given --out is at parse
+            default = Path("runs") / f"bench_{suite.name}_{args.split}"
+            try:
+                args.out = out_dir(str(default))
+            except argparse.ArgumentTypeError as e:
+                raise ScenarioError(f"argument --out (default {default}): {e}") from None
     except (ScenarioError, suites.SuiteError) as e:
         return print_error(e)
-    out = Path(args.out or Path("runs") / f"bench_{suite.name}_{args.split}")
+    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     about = {"suite": suite.name, "suite_hash": suite.content_hash(), "split": args.split}
     results_path = out / "results.jsonl"

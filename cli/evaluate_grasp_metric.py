@@ -22,6 +22,7 @@ import sys  # noqa: E402
 
 from pile_retrieval.cli.args import (  # noqa: E402
     OneLineParser,
+    cap_workers,
     integer,
     out_dir,
     print_config_error,
@@ -85,9 +86,10 @@ def parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--workers",
-        type=int,
+        type=integer(1),
         default=min(2, os.cpu_count() or 1),
-        help="worker processes for the pair registrations (1: none) and scoring threads",
+        help="worker processes for the pair registrations (1: none) and scoring threads, at "
+        "most the CPU count",
     )
     ap.add_argument(
         "--only", nargs="*", default=None, metavar="NAME", help="evaluate only these objects"
@@ -124,6 +126,7 @@ def parser() -> argparse.ArgumentParser:
         help="override MetricParams fields, e.g. --set registration.ransac.max_iterations=2000",
     )
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    ap.after_parse.append(cap_workers)
     return ap
 
 

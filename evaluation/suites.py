@@ -205,6 +205,20 @@ def _pile_spec(g: GeneratedPiles):
     )
 
 
+def _check_spec(spec, filename: str, where: str) -> None:
+    """Raises SuiteError when a generated group's ranges would draw piles that a scenario file
+    may not hold, or more bags than the pile area and the camera take (piles.check_spec, the
+    check make_piles makes)."""
+    from pile_retrieval.diagrams.scenario import Scenario
+    from pile_retrieval.evaluation.piles import check_spec
+    from pile_retrieval.systems.checks import ConfigError
+
+    try:
+        check_spec(spec, Scenario().camera)
+    except ConfigError as e:
+        raise SuiteError(f"{filename}: {e.within(where)}") from None
+
+
 def _depends(path: Path, text: str) -> tuple:
     """(name, bytes) of the files a committed scenario's objects name: specs, demonstrations,
     and each spec's mesh."""
@@ -255,6 +269,7 @@ class Suite:
         for i, g in enumerate(s.generated):
             where = f"{split}.generated[{i}]"
             trials, spec = _trials(g.trials, f"{where}.trials"), _pile_spec(g)
+            _check_spec(spec, f"{self.path}", where)
             for k in range(g.first, g.first + g.count):
                 raw, header = pile_layouts.pile_file(g.seed, k, spec, g.layout)
                 text = pile_layouts.pile_text(raw, header)

@@ -93,6 +93,10 @@ def test_the_hash_changes_when_a_committed_pile_changes(tmp_path):
             "field 'test.scenarios[0].trials' '3-1' holds no trial",
         ),
         ("name: x\ntest: {generated: [{count: ten}]}\n", "field 'test.generated[0].count' must"),
+        (  # sides no scenario file may hold (the check make_piles makes)
+            "name: x\ntest:\n  generated: [{length: [0.6, 0.7]}]\n",
+            "field 'test.generated[0].length' is",
+        ),
         (
             "name: x\ntest:\n  scenarios: [{files: [nowhere.yaml]}]\n",
             "field 'test.scenarios[0].files[0]' is 'nowhere.yaml': cannot read",

@@ -242,3 +242,23 @@ def test_a_sweep_refuses_a_trial_with_no_valid_start_before_any_episode(
     )
     assert status == 2 and stdout == "" and not out.exists()
     assert err.splitlines() == [err.strip()] and f"trial {k}: none of 1 draws" in err, err
+
+
+def test_the_grasp_metric_caps_its_workers_too(capsys, tmp_path):
+    import os
+
+    cpus = os.cpu_count() or 1
+    ap = _module("evaluate_grasp_metric.py").parser()
+    args = ap.parse_args(["--objects", str(tmp_path), "--out", str(tmp_path), "--workers", "999"])
+    assert args.workers == cpus and "more than this machine's" in capsys.readouterr().err
+
+
+def test_the_benchs_default_output_folder_is_checked_before_work(capsys, tmp_path, monkeypatch):
+    suite = tmp_path / "tiny.yaml"
+    suite.write_text(f"name: tiny\ntest:\n  scenarios: [{{files: [{FOUR}], trials: '0'}}]\n")
+    (tmp_path / "runs").write_text("a file where the default folder's parent must be")
+    monkeypatch.chdir(tmp_path)
+    status, out, err, _ = _run("bench.py", ["--suite", str(suite), "--planners", "nbo"], capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1
+    assert "argument --out (default runs/bench_tiny_test)" in err and "is a file" in err
+    assert "episodes" not in out
