@@ -210,3 +210,35 @@ def add_executor_options(ap) -> None:
     )
     if isinstance(ap, OneLineParser):
         ap.after_parse.append(cap_workers)
+
+
+def add_sweep_options(ap, trials: str = "5") -> None:
+    """The options of the command lines that run planners over trials of scenario files (sweep,
+    noise, chaos): --scenarios, --planners, --trials (default `trials`), --out, the executor's
+    (add_executor_options) and --set."""
+    from pile_retrieval.evaluation.planners import PLANNERS
+
+    ap.add_argument("--scenarios", nargs="+", required=True, help="scenario YAML files")
+    ap.add_argument(
+        "--planners",
+        default="nbo,baseline,oracle",
+        help=f"comma-separated, from {', '.join(PLANNERS)}, or a plug-in: package.module:Class, "
+        "path/to/file.py:Class (relative to the working directory) or an entry point of "
+        "pile_retrieval.planners (default nbo,baseline,oracle)",
+    )
+    first = "trial 0" if int(trials) == 1 else f"trials 0-{int(trials) - 1}"
+    ap.add_argument(
+        "--trials",
+        default=trials,
+        help=f"trial count ({trials}: {first}) or ranges such as 100-109 or 0-4,100-109 "
+        f"(default {trials})",
+    )
+    ap.add_argument("--out", required=True, type=out_dir, help="output directory")
+    add_executor_options(ap)
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="scenario overrides for every episode, e.g. supervisor.max_actions=10",
+    )

@@ -19,9 +19,8 @@ from pathlib import Path
 
 from pile_retrieval.cli.args import (
     OneLineParser,
-    add_executor_options,
+    add_sweep_options,
     integer,
-    out_dir,
     print_error,
 )
 
@@ -40,18 +39,7 @@ def _seconds(text: str) -> float:
 
 def parse_args(argv=None):
     ap = OneLineParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenarios", nargs="+", required=True, help="scenario YAML files")
-    ap.add_argument(
-        "--planners",
-        default="nbo,baseline,oracle",
-        help="comma-separated, as `pile-retrieval sweep --planners` takes them",
-    )
-    ap.add_argument("--trials", default="1", help="trial count or ranges (default 1)")
-    ap.add_argument("--out", required=True, type=out_dir, help="output directory")
-    add_executor_options(ap)
-    ap.add_argument(
-        "--set", nargs="*", default=[], metavar="FIELD=VALUE", help="scenario overrides"
-    )
+    add_sweep_options(ap, trials="1")
     ap.add_argument(
         "--every", type=_seconds, default=10.0, help="seconds between kills (default 10)"
     )

@@ -18,39 +18,15 @@ from pathlib import Path
 
 from pile_retrieval.cli.args import (
     OneLineParser,
-    add_executor_options,
+    add_sweep_options,
     episode_bar,
-    out_dir,
     print_error,
 )
 
 
 def parse_args(argv=None):
-    from pile_retrieval.evaluation.planners import PLANNERS
-
     ap = OneLineParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenarios", nargs="+", required=True, help="scenario YAML files")
-    ap.add_argument(
-        "--planners",
-        default="nbo,baseline,oracle",
-        help=f"comma-separated, from {', '.join(PLANNERS)}, or a plug-in: package.module:Class, "
-        "path/to/file.py:Class (relative to the working directory) or an entry point of "
-        "pile_retrieval.planners (default nbo,baseline,oracle)",
-    )
-    ap.add_argument(
-        "--trials",
-        default="5",
-        help="trial count (5: trials 0-4) or ranges such as 100-109 or 0-4,100-109",
-    )
-    ap.add_argument("--out", required=True, type=out_dir, help="output directory")
-    add_executor_options(ap)
-    ap.add_argument(
-        "--set",
-        nargs="*",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="scenario overrides for every episode, e.g. supervisor.max_actions=10",
-    )
+    add_sweep_options(ap, trials="5")
     ap.add_argument("--record", action="store_true", help="write each episode's recording.html")
     ap.add_argument("--figures", action="store_true", help="write each episode's step figures")
     return ap.parse_args(argv)

@@ -18,9 +18,8 @@ from pathlib import Path
 
 from pile_retrieval.cli.args import (
     OneLineParser,
-    add_executor_options,
+    add_sweep_options,
     episode_bar,
-    out_dir,
     print_error,
 )
 
@@ -31,16 +30,7 @@ def parse_args(argv=None):
     from pile_retrieval.diagrams.sensor_model import PRESETS
 
     ap = OneLineParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenarios", nargs="+", required=True, help="scenario YAML files")
-    ap.add_argument(
-        "--planners",
-        default="nbo,baseline,oracle",
-        help="comma-separated, as `pile-retrieval sweep --planners` takes them "
-        "(default nbo,baseline,oracle)",
-    )
-    ap.add_argument(
-        "--trials", default="1", help="trial count (1: trial 0) or ranges such as 100-109"
-    )
+    add_sweep_options(ap, trials="1")
     ap.add_argument(
         "--preset",
         default="d435",
@@ -56,15 +46,6 @@ def parse_args(argv=None):
         "--what",
         default=",".join(WHAT),
         help="what to run at each level: planners, perception or both (default both)",
-    )
-    ap.add_argument("--out", required=True, type=out_dir, help="output directory")
-    add_executor_options(ap)
-    ap.add_argument(
-        "--set",
-        nargs="*",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="scenario overrides for every level, e.g. camera.calibration_error.xyz_std=0.003",
     )
     return ap.parse_args(argv)
 
