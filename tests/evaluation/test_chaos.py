@@ -22,7 +22,7 @@ def _quiet(jobs, tmp_path, monkeypatch) -> dict:
     """The outcomes of the jobs run in this process without kills."""
     monkeypatch.setattr(chaos, "DRY_S", 0.0)
     out = tmp_path / "quiet"
-    ev.sweep(jobs, None, out, 0, episode=chaos.dry_episode)
+    ev.sweep(jobs, out, 0, episode=chaos.dry_episode)
     return {ev.job_key(j): chaos.outcome(r) for j, r in zip(jobs, _lines(jobs, out), strict=True)}
 
 
@@ -36,17 +36,23 @@ def _lines(jobs, out) -> list:
 def _chaotic(jobs, out, executor, killer, retries=ev.RETRIES) -> list:
     killer.start()
     try:
-        ev.sweep(jobs, None, out, 2, executor=executor, episode=chaos.dry_episode, retries=retries)
+        ev.sweep(jobs, out, 2, executor=executor, episode=chaos.dry_episode, retries=retries)
     finally:
         killer.stop()
     return _lines(jobs, out)
 
 
 @pytest.mark.slow
-def test_a_pool_worker_killed_costs_its_episode_only(tmp_path, monkeypatch):
-    jobs, out = _jobs(), tmp_path / "chaos"
+@pytest.mark.parametrize(
+    "executor, trials",
+    [("pool", (0, 1)), ("ray", (0,))],  # one trial on Ray: Ray's start takes most of the time
+)
+def test_a_worker_killed_costs_its_episode_only(executor, trials, tmp_path, monkeypatch):
+    if executor == "ray":
+        pytest.importorskip("ray")
+    jobs, out = _jobs(trials=trials), tmp_path / "chaos"
     killer = chaos.Killer(out, every=0.5, limit=1)
-    results = _chaotic(jobs, out, "pool", killer)
+    results = _chaotic(jobs, out, executor, killer)
     assert len(killer.kills) == 1
     check = chaos.check_lines(jobs, out / "results.jsonl")
     assert check["ok"] and check["lines"] == len(jobs) and check["worker_errors"] == 0
@@ -64,19 +70,6 @@ def test_an_episode_whose_worker_always_dies_is_recorded_after_its_retries(tmp_p
     assert baseline["reason"].startswith("error: worker: died 2 time(s)")
     assert not nbo.get("error")  # ended with the broken pool, not charged: it ran again
     assert chaos.check_lines(jobs, out / "results.jsonl")["ok"]
-
-
-@pytest.mark.slow
-def test_a_ray_worker_killed_costs_its_episode_only(tmp_path, monkeypatch):
-    pytest.importorskip("ray")
-    jobs, out = _jobs(trials=(0,)), tmp_path / "chaos"  # Ray's start takes most of the time
-    killer = chaos.Killer(out, every=0.5, limit=1)
-    results = _chaotic(jobs, out, "ray", killer)
-    assert len(killer.kills) == 1
-    check = chaos.check_lines(jobs, out / "results.jsonl")
-    assert check["ok"] and check["lines"] == len(jobs) and check["worker_errors"] == 0
-    quiet = _quiet(jobs, tmp_path, monkeypatch)
-    assert {ev.job_key(j): chaos.outcome(r) for j, r in zip(jobs, results, strict=True)} == quiet
 
 
 def test_the_chaos_verb_refuses_a_sweep_without_worker_processes(tmp_path, capsys):
