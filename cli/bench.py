@@ -118,7 +118,6 @@ def main(argv=None) -> int:
     t0 = time.time()
     ran = ev.sweep(
         jobs,
-        names,
         out,
         args.workers,
         on_result=finished,

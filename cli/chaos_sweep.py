@@ -99,7 +99,6 @@ def main(argv=None) -> int:
     try:
         ev.sweep(
             jobs,
-            None,
             out,
             args.workers,
             executor=args.executor,
@@ -142,7 +141,6 @@ def _quiet_check(args, jobs: list, out: Path, episode) -> bool:
     quiet_dir = out / "quiet"
     ev.sweep(
         chosen,
-        None,
         quiet_dir,
         args.workers,
         executor=args.executor,

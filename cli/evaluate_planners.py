@@ -81,7 +81,6 @@ def main(argv=None) -> int:
     t0 = time.time()
     ran = ev.sweep(
         jobs,
-        names,
         out,
         args.workers,
         args.record,

@@ -129,12 +129,10 @@ def main(argv=None) -> int:
                 for pl in planners
                 for k in trials
             ]
-            done = len(jobs) - len(ev.pending_jobs(jobs, names, d))
+            done = len(jobs) - len(ev.pending_jobs(jobs, d))
             print(f"level {lv:g}: {len(jobs)} episodes, {done} already in {d / 'results.jsonl'}")
             bar, finished = episode_bar(len(jobs), done)
-            ev.sweep(
-                jobs, names, d, args.workers, False, False, finished, args.executor, args.address
-            )
+            ev.sweep(jobs, d, args.workers, False, False, finished, args.executor, args.address)
             bar.close()
         if "perception" in what:
             perception_level(args.scenarios, overrides[lv], trials, d / "perception.json")

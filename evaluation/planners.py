@@ -294,9 +294,9 @@ def resume(jobs: list, out_dir) -> Resume:
     return out
 
 
-def pending_jobs(jobs: list, names: dict | None = None, out_dir=None) -> list:
-    """The jobs without a finished result in out_dir/results.jsonl (resume(...).todo); `names`
-    is not needed any more (each job's name and hash come from scenario_identity)."""
+def pending_jobs(jobs: list, out_dir) -> list:
+    """The jobs without a finished result in out_dir/results.jsonl (resume(...).todo; each
+    job's name and hash come from scenario_identity)."""
     return resume(jobs, out_dir).todo
 
 
@@ -514,7 +514,6 @@ def _ray(
 
 def sweep(
     jobs: list,
-    names: dict | None,
     out_dir,
     workers: int = 1,
     record: bool = False,
@@ -534,7 +533,7 @@ def sweep(
     that were run."""
     results_path = Path(out_dir) / "results.jsonl"
     compact_results(results_path)
-    todo = pending_jobs(jobs, names, out_dir)
+    todo = pending_jobs(jobs, out_dir)
     if not todo:
         return todo
     if executor == "ray":

@@ -84,7 +84,7 @@ def test_report_compare_leaderboard_and_resume_go_on_past_damage(tmp_path, capsy
     assert len(_warnings(capsys.readouterr().err)) == 2  # one per file
     jobs = [ev.Job("s.yaml", "nbo", 0), ev.Job("s.yaml", "nbo", 1)]
     monkeypatch.setattr(ev, "scenario_identity", lambda path, overrides=(): ("s", "h"))
-    assert ev.pending_jobs(jobs, None, a) == [jobs[1]]
+    assert ev.pending_jobs(jobs, a) == [jobs[1]]
     ev.compact_results(tmp_path / "a" / "results.jsonl")  # a sweep's start: the damage goes
     assert [json.loads(x) for x in (tmp_path / "a" / "results.jsonl").read_text().splitlines()] == (
         good
