@@ -685,11 +685,7 @@ def _check_station_limits(c: StationConfig) -> None:
         ("fem_bag.youngs_modulus", f.youngs_modulus > 0, "a number > 0 Pa"),
         ("fem_bag.poissons_ratio", 0 <= f.poissons_ratio < 0.5, "0 <= value < 0.5"),
     )
-    for name, ok, allowed in limits:
-        if not ok:
-            raise ScenarioError(
-                f"field 'station.{name}' is {short_repr(attrgetter(name)(c))}; allowed: {allowed}"
-            )
+    _refuse_outside("station", c, limits)
 
 
 def _check_supervisor_limits(s: Scenario) -> None:
@@ -713,8 +709,13 @@ def _check_supervisor_limits(s: Scenario) -> None:
         ),
         ("max_actions", p.max_actions <= MAX_ACTIONS, f"an integer in 1 .. {MAX_ACTIONS}"),
     )
+    _refuse_outside("supervisor", p, limits)
+
+
+def _refuse_outside(prefix: str, config, limits) -> None:
+    """Raises ScenarioError "field '<prefix>.<name>' is <value>; allowed: <allowed>" for the
+    first (name, ok, allowed) of `limits` that is not ok (name: a dotted path in `config`)."""
     for name, ok, allowed in limits:
         if not ok:
-            raise ScenarioError(
-                f"field 'supervisor.{name}' is {short_repr(getattr(p, name))}; allowed: {allowed}"
-            )
+            value = short_repr(attrgetter(name)(config))
+            raise ScenarioError(f"field '{prefix}.{name}' is {value}; allowed: {allowed}")
