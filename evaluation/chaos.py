@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from pile_retrieval.evaluation import planners as ev
-from pile_retrieval.evaluation.results_file import content_key, read_lines
+from pile_retrieval.evaluation.results_file import RESULT_FIELDS, content_key, read_lines
 
 # How long a dry episode takes, s.
 DRY_S = 1.0
@@ -75,11 +75,7 @@ class Killer(threading.Thread):
     def running(self) -> list:
         """[(pid, the job's fields)] of the worker processes running an episode now."""
         out = []
-        for path in sorted(ev.running_dir(self.out_dir).glob("*.json")):
-            try:
-                row = json.loads(path.read_text())
-            except (OSError, ValueError):
-                continue  # being written or removed
+        for _, row in ev.running_markers(self.out_dir):
             pid = int(row.get("pid", 0))
             if pid and pid != os.getpid() and ev.alive(pid):
                 if self.only is None or self.only(row):
@@ -117,7 +113,7 @@ def check_lines(jobs: list, results_path) -> dict:
     (jobs without a line), "extra" (lines of no job), "repeated" (keys on more than one line),
     "worker_errors" (lines recorded as a worker's death), "ok"}."""
     rows = [r for _, r in read_lines(results_path)[0]]
-    keys = [content_key(r) for r in rows if all(f in r for f in ("scenario", "planner", "trial"))]
+    keys = [content_key(r) for r in rows if all(f in r for f in RESULT_FIELDS)]
     wanted = {ev.job_key(j) for j in jobs}
     counts: dict = {}
     for k in keys:

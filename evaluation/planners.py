@@ -178,18 +178,26 @@ def alive(pid: int) -> bool:
         return False
 
 
-def died_running(out_dir) -> list:
-    """[(marker path, job fields)] of the processes that died while running an episode
-    (their marker stayed, their pid is gone)."""
+def running_markers(out_dir) -> list:
+    """[(marker path, its row: pid, start and the job's fields)] of out_dir/running, skipping a
+    marker being written or removed."""
     out = []
     for path in sorted(running_dir(out_dir).glob("*.json")):
         try:
-            row = json.loads(path.read_text())
+            out.append((path, json.loads(path.read_text())))
         except (OSError, ValueError):
             continue
-        if not alive(int(row.get("pid", 0))):
-            out.append((path, {k: row.get(k) for k in ("scenario_path", "planner", "trial")}))
     return out
+
+
+def died_running(out_dir) -> list:
+    """[(marker path, job fields)] of the processes that died while running an episode
+    (their marker stayed, their pid is gone)."""
+    return [
+        (path, {k: row.get(k) for k in ("scenario_path", "planner", "trial")})
+        for path, row in running_markers(out_dir)
+        if not alive(int(row.get("pid", 0)))
+    ]
 
 
 def job_fields(job: Job) -> dict:
