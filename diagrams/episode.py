@@ -3,8 +3,10 @@ Diagram (diagrams/episode_run.py runs it under one Simulator).
 
 Wiring (every port by name; [truth] marks what only the simulator knows):
 
-    station.camera.color_image / depth_image / X_WC -> segmenter.* -> segmentation (RGB2D or
-            a plug-in: perception.name, diagrams/plugins.py)
+    station.camera.depth_image, X_WC (the robot's calibrated pose) -> camera_pose -> X_WC,
+            corrected from the table (systems/camera_pose.py): every consumer below reads it
+    station.camera.color_image / depth_image, camera_pose.X_WC -> segmenter.* -> segmentation
+            (RGB2D or a plug-in: perception.name, diagrams/plugins.py)
     segmenter.segmentation -> target_estimator.segmentation -> target_estimate (a bag: the
             template's registration, or a plug-in: registration.name; an object: its mesh's
             pose, which also reads the depth)
@@ -85,17 +87,33 @@ class Episode:
     # (segmenter_setup, Scenario.planner_config).
     segmenter_setup: object | None = None
     planner_config: object | None = None
+    # The CameraPoseCorrector every consumer of the depth image reads "X_WC" from (with
+    # perception), or None.
+    camera_pose: object | None = None
+
+
+def _add_camera_pose(builder, station, seg_setup):
+    """The camera_pose system (CameraPoseCorrector) on the station's depth image and the
+    robot's calibrated X_WC."""
+    pose = builder.AddNamedSystem("camera_pose", seg_setup.pose_corrector())
+    for port in ("depth_image", "X_WC"):
+        builder.Connect(station.GetOutputPort(f"camera.{port}"), pose.GetInputPort(port))
+    return pose
 
 
 def _add_perception(builder, station, scenario: Scenario, seg_setup):
-    """Camera ports -> the segmenter perception.name names (Rgb2dSegmenter by default) -> the
-    target's estimator: the one registration.name names (TargetShapeEstimator by default;
-    built with the target bag's size and the registration config), or ObjectPoseEstimator
-    (the target object's mesh). Plug-ins by name: diagrams/plugins.py."""
+    """(camera_pose, (segmenter, estimator)): the camera's pose corrected (_add_camera_pose),
+    and the camera ports with that pose -> the segmenter perception.name names
+    (Rgb2dSegmenter by default) -> the target's estimator: the one registration.name names
+    (TargetShapeEstimator by default; built with the target bag's size and the registration
+    config), or ObjectPoseEstimator (the target object's mesh). Plug-ins by name:
+    diagrams/plugins.py."""
     if not station.HasOutputPort("camera.color_image"):
         raise ScenarioError(
             f"planner {scenario.planner.name!r} needs the camera (station.render is false)"
         )
+    pose = _add_camera_pose(builder, station, seg_setup)
+    X_WC = pose.GetOutputPort("X_WC")
     seg = builder.AddNamedSystem("segmenter", seg_setup.system())
     cam = scenario.camera
     if scenario.target_is_object:
@@ -108,21 +126,23 @@ def _add_perception(builder, station, scenario: Scenario, seg_setup):
                 scenario.grasp_metric.object_pose,
             )
         )
-        for port in ("depth_image", "X_WC"):
-            builder.Connect(station.GetOutputPort(f"camera.{port}"), est.GetInputPort(port))
+        depth = station.GetOutputPort("camera.depth_image")
+        builder.Connect(depth, est.GetInputPort("depth_image"))
+        builder.Connect(X_WC, est.GetInputPort("X_WC"))
     else:
         estimator = plugins.load_plugin("estimator", scenario.registration.name)
         est = builder.AddNamedSystem(
             "target_estimator",
             estimator(bag_size=list(scenario.target_bag.size), config=scenario.registration),
         )
-    for port in ("color_image", "depth_image", "X_WC"):
+    for port in ("color_image", "depth_image"):
         builder.Connect(station.GetOutputPort(f"camera.{port}"), seg.GetInputPort(port))
+    builder.Connect(X_WC, seg.GetInputPort("X_WC"))
     builder.Connect(seg.GetOutputPort("segmentation"), est.GetInputPort("segmentation"))
-    return seg, est
+    return pose, (seg, est)
 
 
-def _add_task_planner(builder, station, scenario: Scenario, config, perception, kinematics):
+def _add_task_planner(builder, station, scenario: Scenario, config, perception, kinematics, X_WC):
     """nbo-task with its candidate proposer and the grasp metric (diagrams/task_metric.py)."""
     from pydrake.all import AbstractValue, ConstantValueSource
 
@@ -160,7 +180,7 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
     for sys_ in (cands, planner):
         builder.Connect(seg.GetOutputPort("segmentation"), sys_.GetInputPort("segmentation"))
         builder.Connect(est.GetOutputPort("target_estimate"), sys_.GetInputPort("target_estimate"))
-        builder.Connect(station.GetOutputPort("camera.X_WC"), sys_.GetInputPort("X_WC"))
+        builder.Connect(X_WC, sys_.GetInputPort("X_WC"))
     builder.Connect(station.GetOutputPort("camera.depth_image"), cands.GetInputPort("depth_image"))
     builder.Connect(cands.GetOutputPort("point_cloud"), metric.GetInputPort("point_cloud"))
     builder.Connect(
@@ -175,13 +195,15 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
     return planner
 
 
-def _add_planner(builder, station, scenario: Scenario, config, monitor, perception, kinematics):
+def _add_planner(
+    builder, station, scenario: Scenario, config, monitor, perception, kinematics, X_WC
+):
     """The planner PlannerSpec.name names, built with `config`, with its inputs connected:
     nbo-task, oracle and scripted wired by hand, any other (nbo, baseline, random, a user's
     planner) loaded by name (diagrams/plugins.py) and wired as NBO is."""
     spec, gripper = scenario.planner, scenario.station.gripper
     if spec.name == "nbo-task":
-        return _add_task_planner(builder, station, scenario, config, perception, kinematics)
+        return _add_task_planner(builder, station, scenario, config, perception, kinematics, X_WC)
     if spec.name == "scripted":
         planner = ScriptedPlanner(scenario.target, spec.remove, gripper, config.grasp)
     elif spec.name == "oracle":
@@ -294,17 +316,18 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
     for port in ("body_poses", "body_spatial_velocities", "deformable_positions", "query_object"):
         builder.Connect(station.GetOutputPort(port), monitor.GetInputPort(port))
     seg_setup, planner_config = segmenter_setup(scenario), scenario.planner_config()
-    perception = (
+    camera_pose, perception = (
         _add_perception(builder, station, scenario, seg_setup)
         if scenario.planner.name != "scripted"
-        else None
+        else (None, None)
     )
+    X_WC = camera_pose.GetOutputPort("X_WC") if camera_pose is not None else None
     planner_kin = iiwa_gripper_kinematics(ctrl)
     planner = _add_planner(
-        builder, station, scenario, planner_config, monitor, perception, planner_kin
+        builder, station, scenario, planner_config, monitor, perception, planner_kin, X_WC
     )
     sup = _add_supervisor(builder, station, scenario, planner, monitor, pnp, push)
-    rec = recording.add_recorder(builder, station, sup, planner, monitor, perception, figures)
+    rec = recording.add_recorder(builder, station, sup, planner, monitor, perception, figures, X_WC)
     judge = _add_task_judge(builder, station, handles, scenario)
     rep = replay.add_replay(builder, station, meshcat, handles) if meshcat is not None else None
     diagram = builder.Build()
@@ -326,4 +349,5 @@ def build_episode(scenario: Scenario, meshcat=None, figures: bool = True) -> Epi
         judge,
         segmenter_setup=seg_setup,
         planner_config=planner_config,
+        camera_pose=camera_pose,
     )

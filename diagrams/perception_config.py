@@ -14,6 +14,7 @@ from pile_retrieval.diagrams.plugins import load_plugin
 from pile_retrieval.models.meshes import read_mesh
 from pile_retrieval.models.world import BIN_INNER, BIN_WALL_THICKNESS
 from pile_retrieval.systems.camera import CameraModel
+from pile_retrieval.systems.camera_pose import CameraPoseCorrector, corrected_camera_pose
 from pile_retrieval.systems.color_matching import target_palette_index
 from pile_retrieval.systems.perception import segment_rgbd
 from pile_retrieval.systems.segmentation_types import Segmentation
@@ -42,8 +43,19 @@ class SegmenterSetup:
         cls = load_plugin("segmenter", self.config.name)
         return cls(self.config, self.camera, self.target_color)
 
+    def pose_corrector(self) -> CameraPoseCorrector:
+        """The system that corrects the robot's camera pose from the table (its "X_WC" output
+        is what the segmenter and every other consumer of the depth image read)."""
+        return CameraPoseCorrector(self.camera, self.config)
+
+    def corrected_pose(self, depth: np.ndarray, X_WC) -> np.ndarray:
+        """The pose that pose_corrector gives for one depth image (4x4)."""
+        return corrected_camera_pose(depth, X_WC, self.camera, self.config)
+
     def segment(self, rgb: np.ndarray, depth: np.ndarray, X_WC) -> Segmentation:
-        """segment_rgbd (the built-in's pipeline) of one frame of the camera with this setup."""
+        """segment_rgbd (the built-in's pipeline) of one frame of the camera with this setup,
+        X_WC the robot's pose before correction (corrected_pose first, as in a diagram)."""
+        X_WC = self.corrected_pose(depth, X_WC)
         return segment_rgbd(rgb, depth, X_WC, self.config, self.camera, self.target_color)
 
 

@@ -124,9 +124,13 @@ class EpisodeRecorder(LeafSystem):
         return next((c for c in self.captures if abs(c.t - t) < 1e-9), None)
 
 
-def add_recorder(builder, station, supervisor, planner, monitor, perception, figures: bool):
+def add_recorder(
+    builder, station, supervisor, planner, monitor, perception, figures: bool, X_WC=None
+):
     """An EpisodeRecorder on the supervisor's "awaiting_decision", the planner's decision, the
-    pile monitor's truth, the camera (when rendered) and perception (when present)."""
+    pile monitor's truth, the camera (when rendered) and perception (when present). X_WC: the
+    output port of the camera pose the robot's systems read (camera_pose.X_WC), or None for
+    the station's "camera.X_WC"."""
     rec = builder.AddSystem(EpisodeRecorder(supervisor.period, figures))
     builder.Connect(
         supervisor.GetOutputPort("awaiting_decision"), rec.GetInputPort("awaiting_decision")
@@ -135,8 +139,10 @@ def add_recorder(builder, station, supervisor, planner, monitor, perception, fig
     for port in ("bags", "on_top"):
         builder.Connect(monitor.GetOutputPort(port), rec.GetInputPort(port))
     if station.HasOutputPort("camera.color_image"):
-        for port in ("color_image", "label_image", "X_WC"):
+        for port in ("color_image", "label_image"):
             builder.Connect(station.GetOutputPort(f"camera.{port}"), rec.GetInputPort(port))
+        pose = station.GetOutputPort("camera.X_WC") if X_WC is None else X_WC
+        builder.Connect(pose, rec.GetInputPort("X_WC"))
     if perception is not None:
         builder.Connect(
             perception[0].GetOutputPort("segmentation"), rec.GetInputPort("segmentation")

@@ -75,7 +75,7 @@ class Frame:
     """One settled, rendered and segmented frame with the simulator's truth of that moment."""
 
     # Camera: (H, W, 4) uint8 color, (H, W, 1) float32 depth (m), (H, W, 1) label image, and
-    # the camera pose X_WC (4x4).
+    # the camera pose X_WC (4x4) the robot's systems read (corrected from the table).
     color: np.ndarray
     depth: np.ndarray
     label: np.ndarray
@@ -94,8 +94,9 @@ class Frame:
 
 
 def _station_with_segmenter(scenario):
-    """(diagram, station handles, station subsystem): the station of `scenario` with an
-    Rgb2dSegmenter on its camera, the segmentation exported as "segmentation"."""
+    """(diagram, station handles, station subsystem): the station of `scenario` with the
+    camera pose corrected (CameraPoseCorrector, exported as "X_WC") and an Rgb2dSegmenter on
+    its camera and that pose, the segmentation exported as "segmentation"."""
     from pydrake.systems.framework import DiagramBuilder
 
     from pile_retrieval.diagrams.station import MakeStation
@@ -103,10 +104,16 @@ def _station_with_segmenter(scenario):
     h = MakeStation(scenario)
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", h.diagram)
-    segmenter = builder.AddNamedSystem("segmenter", segmenter_setup(scenario).system())
-    for port in ("color_image", "depth_image", "X_WC"):
+    setup = segmenter_setup(scenario)
+    pose = builder.AddNamedSystem("camera_pose", setup.pose_corrector())
+    segmenter = builder.AddNamedSystem("segmenter", setup.system())
+    for port in ("depth_image", "X_WC"):
+        builder.Connect(station.GetOutputPort(f"camera.{port}"), pose.GetInputPort(port))
+    for port in ("color_image", "depth_image"):
         builder.Connect(station.GetOutputPort(f"camera.{port}"), segmenter.GetInputPort(port))
+    builder.Connect(pose.GetOutputPort("X_WC"), segmenter.GetInputPort("X_WC"))
     builder.ExportOutput(segmenter.GetOutputPort("segmentation"), "segmentation")
+    builder.ExportOutput(pose.GetOutputPort("X_WC"), "X_WC")
     return builder.Build(), h, station
 
 
@@ -135,7 +142,7 @@ def render_frame(scenario, settle_time=None) -> Frame:
     color = out("camera.color_image").data.copy()
     depth = out("camera.depth_image").data.copy()
     label = out("camera.label_image").data.copy()
-    X_WC = out("camera.X_WC").GetAsMatrix4()
+    X_WC = diagram.GetOutputPort("X_WC").Eval(context).GetAsMatrix4()  # the robot's, corrected
     deformable = out("deformable_positions") if scenario.bag_model == "fem" else None
     bags = bag_states(layouts_of(h), out("body_poses"), out("body_spatial_velocities"), deformable)
     geometry_bag = relations.geometry_bag_map(h)

@@ -275,7 +275,8 @@ class PileRetrievalEnv(DrakeGymEnv):
         st = ep.station.GetMyContextFromRoot(root)
         rgba = ep.station.GetOutputPort("camera.color_image").Eval(st).data
         depth = ep.station.GetOutputPort("camera.depth_image").Eval(st).data
-        X_WC = ep.station.GetOutputPort("camera.X_WC").Eval(st)
+        pose = ep.camera_pose
+        X_WC = pose.GetOutputPort("X_WC").Eval(pose.GetMyContextFromRoot(root))
         segmenter, estimator = ep.perception
         seg = segmenter.GetOutputPort("segmentation").Eval(segmenter.GetMyContextFromRoot(root))
         te = estimator.GetOutputPort("target_estimate").Eval(estimator.GetMyContextFromRoot(root))

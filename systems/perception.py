@@ -6,8 +6,9 @@ Frames: W world, C camera (Drake's convention: +z along the optical axis, +x rig
 
 Pipeline of one frame (`segment_rgbd`, one function per step in brackets; the pieces live in
 camera, image_filters, color_matching, region_refinement and on_top_graph):
-  0. a real sensor's depth conditioned (`condition_depth`): holes (no valid depth) near valid
-     pixels filled from the nearest one, for the image steps only, and a median filter; after
+  0. a real sensor's depth conditioned (`camera_pose.condition_depth`, as the camera pose's
+     correction conditions it): holes (no valid depth) near valid pixels filled from the
+     nearest one, for the image steps only, and a median filter; after
      step 4 the filled pixels are given to regions by their own color
      (`assign_holes_by_color`), not by the depth they were filled with;
   1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped
@@ -51,17 +52,15 @@ from pile_retrieval.systems.camera import (
     valid_depth_mask,
     view_polygon_xy,
 )
+from pile_retrieval.systems.camera_pose import condition_depth
 from pile_retrieval.systems.color_matching import match_colors, white_balance_gains
 from pile_retrieval.systems.image_filters import (
     band_pass_depth,
     depth_edges,
     felzenszwalb,
-    fill_depth_holes,
     label_boundary,
-    median_depth,
     nearest_seed,
     side_pixels,
-    table_correction,
     workspace_depth_band,
 )
 from pile_retrieval.systems.on_top_graph import top_adjacency_graph
@@ -108,44 +107,6 @@ def _as_images(rgb: np.ndarray, depth: np.ndarray) -> tuple:
     if depth.ndim == 3:
         depth = depth[:, :, 0]
     return rgb, depth
-
-
-def condition_depth(depth: np.ndarray, valid: np.ndarray, cfg: SegmenterConfig) -> tuple:
-    """Step 0: (depth, with_depth) for the image steps: holes within cfg.depth_fill_px of a
-    valid pixel filled from the nearest one (fill_depth_holes), then the median over
-    cfg.depth_median_px (median_depth; -1, the camera's choice, is none here:
-    config_from_scenario resolves it); with_depth: valid or filled. The ideal camera's
-    images come back as they are."""
-    depth, filled = fill_depth_holes(depth, valid, cfg.depth_fill_px)
-    with_depth = valid | filled
-    return median_depth(depth, with_depth, max(cfg.depth_median_px, 0)), with_depth
-
-
-def corrected_camera_pose(
-    depth: np.ndarray, measured: np.ndarray, X_WC, camera: CameraModel, cfg: SegmenterConfig
-) -> np.ndarray:
-    """X_WC (4x4) with the table seen at z = 0: a camera pose off by a calibration error tilts
-    and lifts the table (and every height with it); the table plane fitted to the measured
-    points within cfg.table_fit_band of z = 0 (table_correction, every 4th row and column)
-    corrects it, X_WC' = X_WW' X_WC. Unchanged with table_fit_band 0, when the table lies
-    within cfg.table_fit_min_offset of z = 0 already or is not seen (fewer than
-    table_fit_min_points points)."""
-    X = as_matrix(X_WC)
-    if cfg.table_fit_band <= 0:
-        return X
-    fx, fy, cx, cy = info_intrinsics(camera.info)
-    sub = np.where(measured, depth, np.float32(np.nan))[::4, ::4]
-    # Pixel (r, c) of the subsampled image is pixel (4 r, 4 c) of the full one.
-    p_C, _ = depth_to_points(sub, fx / 4, fy / 4, cx / 4, cy / 4)
-    p_W = p_C @ X[:3, :3].T + X[:3, 3]
-    X_WW = table_correction(
-        p_W,
-        cfg.table_fit_band,
-        cfg.table_fit_tol,
-        cfg.table_fit_min_points,
-        cfg.table_fit_min_offset,
-    )
-    return X if X_WW is None else X_WW @ X
 
 
 def back_project(
@@ -557,9 +518,11 @@ def segment_rgbd(
 ) -> Segmentation:
     """RGB2D segmentation and on-top graph of one frame (the steps of the module docstring).
 
-    rgb: (H, W, 3|4) uint8; depth: (H, W[, 1]) float metres; X_WC: pose of the camera in W;
-    camera: the intrinsics and depth range of the images; target_color: the palette name of
-    the target's color ("": no target).
+    rgb: (H, W, 3|4) uint8; depth: (H, W[, 1]) float metres; X_WC: pose of the camera in W,
+    taken as it is (the robot's pose corrected from the table upstream: by
+    systems.camera_pose.CameraPoseCorrector in a diagram, corrected_camera_pose for one
+    frame); camera: the intrinsics and depth range of the images; target_color: the palette
+    name of the target's color ("": no target).
     Empty images give an empty Segmentation; images of another size than the camera's raise
     ValueError."""
     t0 = time.perf_counter()
@@ -573,7 +536,6 @@ def segment_rgbd(
     roi = None
     if measured.any() and cfg.colors:
         depth, valid = condition_depth(depth, measured, cfg)
-        X_WC = corrected_camera_pose(depth, measured, X_WC, camera, cfg)
         # image_cloud: every pixel with depth, filled ones too (the image steps 1-4); cloud:
         # the measured pixels only (regions' points, the graph, what is unexplained).
         image_cloud = back_project(rgb, depth, X_WC, camera)

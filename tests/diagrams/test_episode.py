@@ -67,6 +67,24 @@ def test_the_control_path_reads_the_planner_and_the_recorder_is_a_side_branch():
     } <= names
 
 
+@pytest.mark.parametrize(
+    "scenario, overrides",
+    [("single_visible.yaml", []), ("mug_pour.yaml", ["planner.name=nbo-task"])],
+)
+def test_every_reader_of_the_camera_pose_reads_the_one_correction(scenario, overrides):
+    """The segmenter, the object's pose estimator, task grasping, the task planner and the
+    recorder read camera_pose's X_WC; only camera_pose reads the station's calibrated pose."""
+    c = _connections(build_episode(load_scenario(SCENARIO_DIR / scenario, overrides)).diagram)
+    readers = {k[0]: v for k, v in c.items() if k[1] == "X_WC"}
+    assert readers.pop("camera_pose") == ("station", "camera.X_WC")
+    assert {"segmenter", "recorder"} <= set(readers)
+    if overrides:
+        assert {"target_estimator", "nbo_task_planner"} <= set(readers), sorted(readers)
+    assert set(readers.values()) == {("camera_pose", "X_WC")}
+    raw = [k for k, v in c.items() if v == ("station", "camera.X_WC")]
+    assert raw == [("camera_pose", "X_WC")]
+
+
 def test_truth_planners_read_the_monitor():
     s = load_scenario(SCENARIO_DIR / "single_visible.yaml", ["planner.name=oracle"])
     c = _connections(build_episode(s).diagram)

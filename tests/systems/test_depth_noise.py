@@ -23,6 +23,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from pile_retrieval.diagrams.perception_config import config_from_scenario
 from pile_retrieval.diagrams.scenario_loader import load_scenario
+from pile_retrieval.systems.camera_pose import corrected_camera_pose
 from pile_retrieval.systems.checks import ConfigError
 from pile_retrieval.systems.image_filters import fill_depth_holes, median_depth, table_correction
 from pile_retrieval.systems.perception import (
@@ -206,7 +207,8 @@ def test_heights_under_a_miscalibrated_camera_pose_are_taken_from_the_table():
     X_believed = X_WC_down().GetAsMatrix4() @ err
     for band, tol in ((0.03, 1.5e-3), (0.0, None)):
         cfg = segmenter_config(table_fit_band=band)
-        seg = segment_rgbd(rgb, depth, X_believed, cfg, CAMERA, "red")
+        X_WC = corrected_camera_pose(depth, X_believed, CAMERA, cfg)
+        seg = segment_rgbd(rgb, depth, X_WC, cfg, CAMERA, "red")
         low = min(seg.regions, key=lambda r: r.points[:, 2].mean())
         if tol is not None:
             assert low.points[:, 2].mean() == pytest.approx(0.04, abs=tol)
