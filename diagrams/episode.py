@@ -92,18 +92,9 @@ class Episode:
     camera_pose: object | None = None
 
 
-def _add_camera_pose(builder, station, seg_setup):
-    """The camera_pose system (CameraPoseCorrector) on the station's depth image and the
-    robot's calibrated X_WC."""
-    pose = builder.AddNamedSystem("camera_pose", seg_setup.pose_corrector())
-    for port in ("depth_image", "X_WC"):
-        builder.Connect(station.GetOutputPort(f"camera.{port}"), pose.GetInputPort(port))
-    return pose
-
-
 def _add_perception(builder, station, scenario: Scenario, seg_setup):
-    """(camera_pose, (segmenter, estimator)): the camera's pose corrected (_add_camera_pose),
-    and the camera ports with that pose -> the segmenter perception.name names
+    """(camera_pose, (segmenter, estimator)): the camera's pose corrected and the segmenter
+    perception.name names on the camera and that pose (SegmenterSetup.add_to)
     (Rgb2dSegmenter by default) -> the target's estimator: the one registration.name names
     (TargetShapeEstimator by default; built with the target bag's size and the registration
     config), or ObjectPoseEstimator (the target object's mesh). Plug-ins by name:
@@ -112,9 +103,8 @@ def _add_perception(builder, station, scenario: Scenario, seg_setup):
         raise ScenarioError(
             f"planner {scenario.planner.name!r} needs the camera (station.render is false)"
         )
-    pose = _add_camera_pose(builder, station, seg_setup)
+    pose, seg = seg_setup.add_to(builder, station)
     X_WC = pose.GetOutputPort("X_WC")
-    seg = builder.AddNamedSystem("segmenter", seg_setup.system())
     cam = scenario.camera
     if scenario.target_is_object:
         est = builder.AddSystem(
@@ -135,9 +125,6 @@ def _add_perception(builder, station, scenario: Scenario, seg_setup):
             "target_estimator",
             estimator(bag_size=list(scenario.target_bag.size), config=scenario.registration),
         )
-    for port in ("color_image", "depth_image"):
-        builder.Connect(station.GetOutputPort(f"camera.{port}"), seg.GetInputPort(port))
-    builder.Connect(X_WC, seg.GetInputPort("X_WC"))
     builder.Connect(seg.GetOutputPort("segmentation"), est.GetInputPort("segmentation"))
     return pose, (seg, est)
 

@@ -48,6 +48,19 @@ class SegmenterSetup:
         is what the segmenter and every other consumer of the depth image read)."""
         return CameraPoseCorrector(self.camera, self.config)
 
+    def add_to(self, builder, station) -> tuple:
+        """(camera_pose, segmenter), added to `builder` as "camera_pose" (pose_corrector on the
+        station's camera.depth_image and camera.X_WC) and "segmenter" (system, on the camera's
+        color and depth images and camera_pose's X_WC)."""
+        pose = builder.AddNamedSystem("camera_pose", self.pose_corrector())
+        segmenter = builder.AddNamedSystem("segmenter", self.system())
+        for port in ("depth_image", "X_WC"):
+            builder.Connect(station.GetOutputPort(f"camera.{port}"), pose.GetInputPort(port))
+        for port in ("color_image", "depth_image"):
+            builder.Connect(station.GetOutputPort(f"camera.{port}"), segmenter.GetInputPort(port))
+        builder.Connect(pose.GetOutputPort("X_WC"), segmenter.GetInputPort("X_WC"))
+        return pose, segmenter
+
     def corrected_pose(self, depth: np.ndarray, X_WC) -> np.ndarray:
         """The pose that pose_corrector gives for one depth image (4x4)."""
         return corrected_camera_pose(depth, X_WC, self.camera, self.config)

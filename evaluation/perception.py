@@ -104,14 +104,7 @@ def _station_with_segmenter(scenario):
     h = MakeStation(scenario)
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", h.diagram)
-    setup = segmenter_setup(scenario)
-    pose = builder.AddNamedSystem("camera_pose", setup.pose_corrector())
-    segmenter = builder.AddNamedSystem("segmenter", setup.system())
-    for port in ("depth_image", "X_WC"):
-        builder.Connect(station.GetOutputPort(f"camera.{port}"), pose.GetInputPort(port))
-    for port in ("color_image", "depth_image"):
-        builder.Connect(station.GetOutputPort(f"camera.{port}"), segmenter.GetInputPort(port))
-    builder.Connect(pose.GetOutputPort("X_WC"), segmenter.GetInputPort("X_WC"))
+    pose, segmenter = segmenter_setup(scenario).add_to(builder, station)
     builder.ExportOutput(segmenter.GetOutputPort("segmentation"), "segmentation")
     builder.ExportOutput(pose.GetOutputPort("X_WC"), "X_WC")
     return builder.Build(), h, station
