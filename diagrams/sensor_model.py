@@ -23,6 +23,8 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
+from pile_retrieval.systems.lifetime import weak
+
 __all__ = [
     "SensorModel",
     "SensorNoise",
@@ -504,12 +506,12 @@ class RgbdNoise(LeafSystem):
         self.DeclareAbstractOutputPort(
             name="color_image",
             alloc=lambda: AbstractValue.Make(ImageRgba8U()),
-            calc=self._calc_color,
+            calc=weak(self._calc_color),
         )
         self.DeclareAbstractOutputPort(
             name="depth_image",
             alloc=lambda: AbstractValue.Make(ImageDepth32F()),
-            calc=self._calc_depth,
+            calc=weak(self._calc_depth),
         )
 
     def _calc_color(self, context, output) -> None:

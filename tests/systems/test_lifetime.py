@@ -4,7 +4,7 @@ systems keeps itself alive through the callbacks Drake holds (systems/lifetime.p
 import gc
 import weakref
 
-from pydrake.all import AbstractValue, DiagramBuilder, LeafSystem, Simulator
+from pydrake.all import AbstractValue, Diagram, DiagramBuilder, LeafSystem, Simulator
 
 from pile_retrieval.systems.lifetime import weak
 
@@ -41,22 +41,32 @@ def test_a_bound_method_callback_would_keep_it():
     assert _alive_after_use(lambda: _Out(wrap=False))
 
 
+def _project_systems(diagram):
+    """The project's Python systems in `diagram` and its nested diagrams (the station's)."""
+    for s in diagram.GetSystems():
+        if isinstance(s, Diagram):
+            yield from _project_systems(s)
+        elif type(s).__module__.startswith("pile_retrieval."):
+            yield s
+
+
 def test_an_episode_is_freed():
     from pile_retrieval.diagrams.episode import build_episode
     from pile_retrieval.diagrams.scenario import SCENARIO_DIR
     from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     refs = []
-    for planner in ("nbo", "oracle", "scripted"):
+    # the ideal camera, and a noisy one (its RgbdNoise system) with light and physics drawn
+    worlds = [[], ["camera.noise=d435", "randomization.bag_friction=[0.6, 1.0]"]]
+    for planner, world in zip(("nbo", "oracle", "scripted", "nbo"), worlds + worlds):
         ep = build_episode(
-            load_scenario(SCENARIO_DIR / "single_visible.yaml", [f"planner.name={planner}"]),
+            load_scenario(
+                SCENARIO_DIR / "single_visible.yaml", [f"planner.name={planner}", *world]
+            ),
             figures=False,
         )
         Simulator(ep.diagram).AdvanceTo(0.1)
-        refs += [
-            weakref.ref(s)
-            for s in (ep.supervisor, ep.planner, ep.monitor, ep.recorder, ep.pick_and_place)
-        ]
+        refs += [weakref.ref(s) for s in _project_systems(ep.diagram)]
         del ep
     gc.collect()
     assert [r() for r in refs if r() is not None] == []
