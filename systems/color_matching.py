@@ -1,7 +1,7 @@
 """Color matching of the segmenter: the shading-tolerant distance between a segment's mean
 color and the palette, the palette entry each segment matches, the palette entry taken for
-the target's color, and the white balance that undoes the light's color cast, estimated from
-the table's pixels of known nominal color."""
+the target's color, and the white balance that undoes the light's color cast and brightness,
+estimated from the table's pixels of known nominal color."""
 
 import numpy as np
 
@@ -41,16 +41,22 @@ def target_palette_index(palette, target_rgb) -> int:
     return min(range(len(palette)), key=lambda i: np.linalg.norm(np.subtract(palette[i], target)))
 
 
+# Largest correction either way of one channel's gain: a camera's auto exposure spans about
+# two stops each way; beyond it the table's pixels are taken to be in shadow or glare, not lit.
+MAX_GAIN = 4.0
+
+
 def white_balance_gains(table_rgb: np.ndarray, nominal_rgb, min_pixels: int = 100) -> np.ndarray:
     """(3,) per-channel gains that take the table's observed colors table_rgb (N, 3), in [0, 1],
-    to its nominal color's chromaticity (the light's color cast undone; the mean gain is 1, so
-    brightness is left to the shading-tolerant distance); ones with fewer than min_pixels
-    table pixels or a nominal color with a zero channel."""
+    to its nominal color: the light's color cast and its brightness undone (the white balance
+    and exposure of a camera referenced to a surface of known color), each gain within
+    [1 / MAX_GAIN, MAX_GAIN]; ones with fewer than min_pixels table pixels or a nominal color
+    with a zero channel. A gain on gamma-encoded values is a gain on linear ones (a power law
+    keeps products), so the image need not be linearised first."""
     nominal = np.asarray(nominal_rgb, float)
     if len(table_rgb) < min_pixels or nominal.min() <= 0:
         return np.ones(3)
     obs = np.median(np.asarray(table_rgb, float).reshape(-1, 3), axis=0)
     if obs.min() <= 0:
         return np.ones(3)
-    gains = nominal / obs
-    return gains / gains.mean()
+    return np.clip(nominal / obs, 1.0 / MAX_GAIN, MAX_GAIN)

@@ -17,7 +17,8 @@ camera, image_filters, color_matching, region_refinement and on_top_graph):
   2. Felzenszwalb-Huttenlocher graph segmentation of the color image (OpenCV ximgproc);
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
      its mean RGB (and by its mean height above the table) (2-3: `classify_segments`), after a
-     white balance from the table's pixels when the table's color is given (`table_rgb`);
+     white balance (color cast and brightness) from the table's pixels when the table's color
+     is given (`table_rgb`);
   4. depth refinement (`refine_by_depth`): the depth image is band-passed to the workspace
      (offset and scaled to [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the
      foreground of each color is split into connected components across those edges; fragments

@@ -136,8 +136,8 @@ class SegmenterConfig:
     color_max_dist: float = 0.30
     color_brightness_weight: float = 0.25
     # The table's nominal RGB in [0, 1]: given, segments' colors are matched after a white
-    # balance estimated from the table's pixels (those at most min_height above it; a colored
-    # light's cast undone); empty: as the camera gives them.
+    # balance estimated from the table's pixels (those at most min_height above it): a colored
+    # or dim light's cast and brightness undone; empty: as the camera gives them.
     table_rgb: list[float] = field(default_factory=list)
     # A foreground segment's mean height above the table (z in W, metres) must exceed this;
     # negative disables the check.

@@ -1,10 +1,11 @@
-"""The white balance of color matching: the light's cast estimated from the table's pixels."""
+"""The white balance of color matching: the light's cast and brightness estimated from the
+table's pixels."""
 
 import numpy as np
 from helpers import CAM_Z, CAMERA, GRAY, H, W, X_WC_down
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from pile_retrieval.systems.color_matching import white_balance_gains
+from pile_retrieval.systems.color_matching import MAX_GAIN, white_balance_gains
 from pile_retrieval.systems.perception import Rgb2dSegmenter
 from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
 
@@ -12,17 +13,23 @@ CAST = np.array([1.15, 1.0, 0.85])
 PURPLE = np.array([0.55, 0.2, 0.7])
 
 
-def test_the_gains_undo_a_cast_and_keep_the_brightness():
-    table = np.full((500, 3), 0.5) * CAST
+def test_the_gains_take_a_dim_cast_table_to_its_nominal_color():
+    dim = 0.6
+    table = np.full((500, 3), 0.5) * CAST * dim
     g = white_balance_gains(table, [0.5, 0.5, 0.5])
-    np.testing.assert_allclose(g * CAST, np.full(3, (g * CAST)[0]))
-    assert abs(g.mean() - 1.0) < 1e-12
+    np.testing.assert_allclose(g * CAST * dim, np.ones(3))
     assert (white_balance_gains(table[:10], [0.5, 0.5, 0.5]) == 1.0).all()  # too few pixels
 
 
-def segment_cast(table_rgb):
+def test_the_gains_are_bounded_by_an_exposure_range():
+    """A table almost black (in shadow) is not brightened without bound."""
+    g = white_balance_gains(np.full((500, 3), 0.01), [0.6, 0.6, 0.6])
+    np.testing.assert_allclose(g, np.full(3, MAX_GAIN))
+
+
+def segment_cast(table_rgb, light=CAST):
     """The Rgb2dSegmenter (FixValue'd inputs) on a purple bag on the grey table under a light
-    of color CAST; the palette's purple matched within 0.1 only."""
+    of color `light` (per channel); the palette's purple matched within 0.1 only."""
     rgb = np.zeros((H, W, 3), float)
     rgb[:] = np.array(GRAY) / 255
     rgb[200:250, 250:350] = PURPLE
@@ -36,7 +43,7 @@ def segment_cast(table_rgb):
     system = Rgb2dSegmenter(cfg, CAMERA, "purple")
     context = system.CreateDefaultContext()
     color, d = ImageRgba8U(W, H), ImageDepth32F(W, H)
-    color.mutable_data[:, :, :3] = np.clip(255 * rgb * CAST, 0, 255).astype(np.uint8)
+    color.mutable_data[:, :, :3] = np.clip(255 * rgb * light, 0, 255).astype(np.uint8)
     color.mutable_data[:, :, 3] = 255
     d.mutable_data[:, :, 0] = depth
     system.GetInputPort("color_image").FixValue(context, color)
@@ -50,3 +57,13 @@ def test_a_bag_under_a_colored_light_is_found_after_the_white_balance_and_not_wi
     assert seg.target_index is not None
     assert seg.regions[seg.target_index].mask[200:250, 250:350].mean() > 0.95
     assert segment_cast([]).target_index is None
+
+
+def test_a_bag_under_a_dim_light_is_found_after_the_white_balance_and_not_without():
+    """Half the light: the purple bag's brightness is off the palette's by log 2, beyond the
+    match with brightness weight 0.25 and max distance 0.1; the table's brightness restores it."""
+    dim = np.full(3, 0.5)
+    seg = segment_cast(list(np.array(GRAY) / 255), dim)
+    assert seg.target_index is not None
+    assert seg.regions[seg.target_index].mask[200:250, 250:350].mean() > 0.95
+    assert segment_cast([], dim).target_index is None
