@@ -51,8 +51,8 @@ def white_balance_gains(table_rgb: np.ndarray, nominal_rgb, min_pixels: int = 10
     to its nominal color: the light's color cast and its brightness undone (the white balance
     and exposure of a camera referenced to a surface of known color), each gain within
     [1 / MAX_GAIN, MAX_GAIN]; ones with fewer than min_pixels table pixels or a nominal color
-    with a zero channel. A gain on gamma-encoded values is a gain on linear ones (a power law
-    keeps products), so the image need not be linearised first."""
+    with a zero channel. A gain on gamma-encoded values is nearly a gain on linear ones (sRGB is
+    a power law but for its darkest values), so the image need not be linearised first."""
     nominal = np.asarray(nominal_rgb, float)
     if len(table_rgb) < min_pixels or nominal.min() <= 0:
         return np.ones(3)

@@ -56,7 +56,7 @@ def test_an_episode_is_freed():
     from pile_retrieval.diagrams.scenario_loader import load_scenario
 
     refs = []
-    # the ideal camera, and a noisy one (its RgbdNoise system) with light and physics drawn
+    # the ideal camera, and a noisy one (its RgbdNoise system) with a physics draw
     worlds = [[], ["camera.noise=d435", "randomization.bag_friction=[0.6, 1.0]"]]
     for planner, world in zip(("nbo", "oracle", "scripted", "nbo"), worlds + worlds):
         ep = build_episode(
