@@ -57,8 +57,8 @@ def test_an_episode_is_freed():
 
     refs = []
     # the ideal camera, and a noisy one (its RgbdNoise system) with a physics draw
-    worlds = [[], ["camera.noise=d435", "randomization.bag_friction=[0.6, 1.0]"]]
-    for planner, world in zip(("nbo", "oracle", "scripted", "nbo"), worlds + worlds):
+    noisy = ["camera.noise=d435", "randomization.bag_friction=[0.6, 1.0]"]
+    for planner, world in (("nbo", []), ("oracle", noisy), ("scripted", []), ("nbo", noisy)):
         ep = build_episode(
             load_scenario(
                 SCENARIO_DIR / "single_visible.yaml", [f"planner.name={planner}", *world]
