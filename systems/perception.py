@@ -9,8 +9,8 @@ camera, image_filters, color_matching, region_refinement and on_top_graph):
   0. a real sensor's depth conditioned (`camera_pose.condition_depth`, as the camera pose's
      correction conditions it): holes (no valid depth) near valid pixels filled from the
      nearest one, for the image steps only, and a median filter; after
-     step 4 the filled pixels are given to regions by their own color
-     (`assign_holes_by_color`), not by the depth they were filled with;
+     step 4 the filled pixels are given to regions by their own color, white balanced as in
+     step 3 (`assign_holes_by_color`), not by the depth they were filled with;
   1. back-project the depth image into W (thesis 001, Eq. 2.2), invalid depth dropped
      (`back_project`: the filled pixels get no point); steps 2-4 then run on the bounding box of
      the pixels above the table (`region_of_interest`);
@@ -18,7 +18,7 @@ camera, image_filters, color_matching, region_refinement and on_top_graph):
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
      its mean RGB (and by its mean height above the table) (2-3: `classify_segments`), after a
      white balance (color cast and brightness) from the table's pixels when the table's color
-     is given (`table_rgb`);
+     is given (`table_rgb`, `table_gains`);
   4. depth refinement (`refine_by_depth`): the depth image is band-passed to the workspace
      (offset and scaled to [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the
      foreground of each color is split into connected components across those edges; fragments
@@ -161,8 +161,26 @@ def region_of_interest(z: np.ndarray, cfg: SegmenterConfig):
     )
 
 
-def classify_segments(
+def table_gains(
     rgb: np.ndarray, z: np.ndarray, valid: np.ndarray, cfg: SegmenterConfig
+) -> np.ndarray:
+    """(3,) white balance gains of the image (white_balance_gains) from its table pixels (valid
+    depth, at most min_height above the table) when the table's color is given (cfg.table_rgb);
+    ones without it. Every color the segmenter matches to the palette is scaled by them."""
+    if not cfg.table_rgb:
+        return np.ones(3)
+    with np.errstate(invalid="ignore"):
+        on_table = (valid & (z <= cfg.min_height)).ravel()
+    flat_rgb = rgb.reshape(-1, 3)[on_table].astype(float) / 255.0
+    return white_balance_gains(flat_rgb, cfg.table_rgb)
+
+
+def classify_segments(
+    rgb: np.ndarray,
+    z: np.ndarray,
+    valid: np.ndarray,
+    cfg: SegmenterConfig,
+    gains: np.ndarray | None = None,
 ) -> np.ndarray:
     """Steps 2-3: Felzenszwalb segments of the color image, each classified by its mean RGB
     (and, with min_height >= 0, its mean height z in W; a household object's pixels at the
@@ -178,10 +196,9 @@ def classify_segments(
     mean_rgb = np.stack([np.bincount(seg, flat_rgb[:, c], n_seg) for c in range(3)], 1)
     mean_rgb /= np.maximum(counts, 1)[:, None]
     palette = np.array([c.rgb for c in cfg.colors], float)
-    if cfg.table_rgb:  # the light's cast undone, from the table's pixels
-        with np.errstate(invalid="ignore"):
-            on_table = (valid & (z <= cfg.min_height)).ravel()
-        mean_rgb = mean_rgb * white_balance_gains(flat_rgb[on_table], cfg.table_rgb)
+    if gains is None:
+        gains = table_gains(rgb, z, valid, cfg)
+    mean_rgb = mean_rgb * gains  # the light's cast undone, from the table's pixels
     seg_color = match_colors(mean_rgb, palette, cfg.color_max_dist, cfg.color_brightness_weight)
     if cfg.min_height >= 0:
         z = z.ravel()
@@ -552,7 +569,8 @@ def segment_rgbd(
     rgb_roi = np.ascontiguousarray(rgb[roi])
     depth_roi = np.ascontiguousarray(depth[roi])
     depth_band = workspace_depth_band(X_WC, cfg.workspace_z, camera.depth_range)
-    color_label = classify_segments(rgb_roi, image_cloud.z[roi], valid[roi], cfg)
+    gains = table_gains(rgb_roi, image_cloud.z[roi], valid[roi], cfg)
+    color_label = classify_segments(rgb_roi, image_cloud.z[roi], valid[roi], cfg, gains)
     roi_regions, region_color = refine_by_depth(
         color_label, depth_roi, image_cloud.xyz()[roi], valid[roi], depth_band, cloud.fx, cfg
     )
@@ -560,7 +578,7 @@ def segment_rgbd(
         dark = luminance(rgb_roi) < cfg.hole_dark_luminance
         palette = np.array([c.rgb for c in cfg.colors], float)
         pixel_color = match_colors(
-            rgb_roi.reshape(-1, 3).astype(float) / 255.0,
+            rgb_roi.reshape(-1, 3).astype(float) / 255.0 * gains,
             palette,
             cfg.color_max_dist,
             cfg.color_brightness_weight,

@@ -27,14 +27,20 @@ def test_the_gains_are_bounded_by_an_exposure_range():
     np.testing.assert_allclose(g, np.full(3, MAX_GAIN))
 
 
-def segment_cast(table_rgb, light=CAST):
+def segment_cast(table_rgb, light=CAST, rim_holes=0):
     """The Rgb2dSegmenter (FixValue'd inputs) on a purple bag on the grey table under a light
-    of color `light` (per channel); the palette's purple matched within 0.1 only."""
+    of color `light` (per channel); the palette's purple matched within 0.1 only. rim_holes:
+    so many pixels along the inside of the bag's outline return no depth (a stereo camera's
+    band along a depth step)."""
     rgb = np.zeros((H, W, 3), float)
     rgb[:] = np.array(GRAY) / 255
     rgb[200:250, 250:350] = PURPLE
     depth = np.full((H, W), CAM_Z, np.float32)
     depth[200:250, 250:350] = CAM_Z - 0.04
+    if rim_holes:
+        inner = depth[200 + rim_holes : 250 - rim_holes, 250 + rim_holes : 350 - rim_holes].copy()
+        depth[200:250, 250:350] = 0.0
+        depth[200 + rim_holes : 250 - rim_holes, 250 + rim_holes : 350 - rim_holes] = inner
     cfg = SegmenterConfig(
         colors=[ColorSpec("purple", list(PURPLE)), ColorSpec("red", [0.8, 0.1, 0.1])],
         color_max_dist=0.1,
@@ -67,3 +73,14 @@ def test_a_bag_under_a_dim_light_is_found_after_the_white_balance_and_not_withou
     assert seg.target_index is not None
     assert seg.regions[seg.target_index].mask[200:250, 250:350].mean() > 0.95
     assert segment_cast([], dim).target_index is None
+
+
+def test_depth_holes_on_a_bag_under_a_colored_light_join_it_by_the_balanced_color():
+    """The filled pixels are given to regions by their own color (assign_holes_by_color):
+    that color is white balanced as the segments' are, so a rim without depth on a bag under
+    a colored light joins the bag rather than the background."""
+    seg = segment_cast(list(np.array(GRAY) / 255), rim_holes=3)
+    assert seg.target_index is not None
+    mask = seg.regions[seg.target_index].mask
+    assert mask[200:250, 250:350].mean() > 0.99
+    assert mask.sum() <= 50 * 100 * 1.01
