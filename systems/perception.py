@@ -18,7 +18,9 @@ camera, image_filters, color_matching, region_refinement and on_top_graph):
   3. each segment is classified foreground (one of the scenario's bag colors) or background by
      its mean RGB (and by its mean height above the table) (2-3: `classify_segments`), after a
      white balance (color cast and brightness) from the table's pixels when the table's color
-     is given (`table_rgb`, `table_gains`);
+     is given (`table_rgb`, `table_gains`); darker than a palette color costs less than
+     brighter (shading), and a channel the camera saturated counts only as a lower bound
+     (color_matching.color_distance);
   4. depth refinement (`refine_by_depth`): the depth image is band-passed to the workspace
      (offset and scaled to [0, 1]), Laplacian-of-Gaussian edges are detected on it, and the
      foreground of each color is split into connected components across those edges; fragments
@@ -54,7 +56,11 @@ from pile_retrieval.systems.camera import (
     view_polygon_xy,
 )
 from pile_retrieval.systems.camera_pose import condition_depth
-from pile_retrieval.systems.color_matching import match_colors, white_balance_gains
+from pile_retrieval.systems.color_matching import (
+    match_colors,
+    saturated_pixels,
+    white_balance_gains,
+)
 from pile_retrieval.systems.image_filters import (
     band_pass_depth,
     depth_edges,
@@ -181,11 +187,16 @@ def classify_segments(
     valid: np.ndarray,
     cfg: SegmenterConfig,
     gains: np.ndarray | None = None,
+    saturated: np.ndarray | None = None,
 ) -> np.ndarray:
     """Steps 2-3: Felzenszwalb segments of the color image, each classified by its mean RGB
     (and, with min_height >= 0, its mean height z in W; a household object's pixels at the
     table's height are background whatever their segment: a grey mug's segment may run onto
     a grey table).
+    gains: the white balance (table_gains when None); saturated: (H * W, 3) bool, the pixels'
+    channels at full scale (color_matching.saturated_pixels when None and
+    cfg.color_censor_saturated): a channel saturated in most of a segment's pixels is only a
+    lower bound of its mean (color_distance's censored).
     Returns the (H, W) palette index of every pixel, -1 for background and for pixels without
     valid depth."""
     h, w = valid.shape
@@ -198,8 +209,20 @@ def classify_segments(
     palette = np.array([c.rgb for c in cfg.colors], float)
     if gains is None:
         gains = table_gains(rgb, z, valid, cfg)
+    censored = None
+    if cfg.color_censor_saturated:
+        sat = saturated_pixels(flat_rgb) if saturated is None else saturated
+        censored = np.stack([np.bincount(seg, sat[:, c], n_seg) for c in range(3)], 1)
+        censored = censored > 0.5 * np.maximum(counts, 1)[:, None]
     mean_rgb = mean_rgb * gains  # the light's cast undone, from the table's pixels
-    seg_color = match_colors(mean_rgb, palette, cfg.color_max_dist, cfg.color_brightness_weight)
+    seg_color = match_colors(
+        mean_rgb,
+        palette,
+        cfg.color_max_dist,
+        cfg.color_brightness_weight,
+        censored,
+        cfg.color_dark_weight,
+    )
     if cfg.min_height >= 0:
         z = z.ravel()
         vz = np.isfinite(z)
@@ -570,7 +593,9 @@ def segment_rgbd(
     depth_roi = np.ascontiguousarray(depth[roi])
     depth_band = workspace_depth_band(X_WC, cfg.workspace_z, camera.depth_range)
     gains = table_gains(rgb_roi, image_cloud.z[roi], valid[roi], cfg)
-    color_label = classify_segments(rgb_roi, image_cloud.z[roi], valid[roi], cfg, gains)
+    flat_roi = rgb_roi.reshape(-1, 3).astype(float) / 255.0
+    saturated = saturated_pixels(flat_roi) if cfg.color_censor_saturated else None
+    color_label = classify_segments(rgb_roi, image_cloud.z[roi], valid[roi], cfg, gains, saturated)
     roi_regions, region_color = refine_by_depth(
         color_label, depth_roi, image_cloud.xyz()[roi], valid[roi], depth_band, cloud.fx, cfg
     )
@@ -578,10 +603,12 @@ def segment_rgbd(
         dark = luminance(rgb_roi) < cfg.hole_dark_luminance
         palette = np.array([c.rgb for c in cfg.colors], float)
         pixel_color = match_colors(
-            rgb_roi.reshape(-1, 3).astype(float) / 255.0 * gains,
+            flat_roi * gains,
             palette,
             cfg.color_max_dist,
             cfg.color_brightness_weight,
+            saturated,
+            cfg.color_dark_weight,
         ).reshape(dark.shape)
         roi_regions = assign_holes_by_color(
             roi_regions,
