@@ -25,7 +25,12 @@ def saturated_pixels(flat_rgb: np.ndarray) -> np.ndarray:
     flat_rgb = np.asarray(flat_rgb, float).reshape(-1, 3)
     if not len(flat_rgb):
         return np.zeros((0, 3), bool)
-    level = np.percentile(flat_rgb, 99.95, axis=0)
+    # the percentile from a histogram of 1/255 bins (the image's own steps): no sort
+    q = np.clip(np.rint(flat_rgb * 255.0), 0, 255).astype(np.int64)
+    level = np.empty(3)
+    for c in range(3):
+        below = np.cumsum(np.bincount(q[:, c], minlength=256))
+        level[c] = np.searchsorted(below, 0.9995 * len(q)) / 255.0
     return (flat_rgb >= level - SATURATED_BAND) & (level >= SATURATED_MIN_LEVEL)
 
 
@@ -51,14 +56,16 @@ def color_distance(
     m = np.asarray(mean_rgb, float).reshape(-1, 3)
     p = np.asarray(palette, float).reshape(-1, 3)
     npal = np.linalg.norm(p, axis=1) + 1e-6  # (C,)
-    if censored is None or not np.any(censored):
-        nm = np.linalg.norm(m, axis=1, keepdims=True) + 1e-6
-        chord = np.linalg.norm((m / nm)[:, None, :] - (p / npal[:, None])[None, :, :], axis=2)
-        return chord + _brightness_term(nm / npal[None, :], brightness_weight, dark_weight)
-    mc = uncensored_colors(m, p, np.asarray(censored, bool).reshape(-1, 3))  # (K, C, 3)
-    nm = np.linalg.norm(mc, axis=2) + 1e-6  # (K, C)
-    chord = np.linalg.norm(mc / nm[:, :, None] - (p / npal[:, None])[None, :, :], axis=2)
-    return chord + _brightness_term(nm / npal[None, :], brightness_weight, dark_weight)
+    nm = np.linalg.norm(m, axis=1, keepdims=True) + 1e-6
+    chord = np.linalg.norm((m / nm)[:, None, :] - (p / npal[:, None])[None, :, :], axis=2)
+    d = chord + _brightness_term(nm / npal[None, :], brightness_weight, dark_weight)
+    rows = np.zeros(len(m), bool) if censored is None else np.asarray(censored, bool).any(axis=1)
+    if rows.any():  # the colors with a censored channel, against each palette color
+        mc = uncensored_colors(m[rows], p, np.asarray(censored, bool).reshape(-1, 3)[rows])
+        nc = np.linalg.norm(mc, axis=2) + 1e-6  # (k, C)
+        chord = np.linalg.norm(mc / nc[:, :, None] - (p / npal[:, None])[None, :, :], axis=2)
+        d[rows] = chord + _brightness_term(nc / npal[None, :], brightness_weight, dark_weight)
+    return d
 
 
 def _brightness_term(ratio: np.ndarray, weight: float, dark_weight: float | None) -> np.ndarray:

@@ -602,14 +602,17 @@ def segment_rgbd(
     if cfg.hole_by_color and not np.array_equal(valid, measured):
         dark = luminance(rgb_roi) < cfg.hole_dark_luminance
         palette = np.array([c.rgb for c in cfg.colors], float)
-        pixel_color = match_colors(
-            flat_roi * gains,
+        holes = np.flatnonzero((valid[roi] & ~measured[roi]).ravel())  # only their colors count
+        hole_color = np.full(dark.size, -1)
+        hole_color[holes] = match_colors(
+            flat_roi[holes] * gains,
             palette,
             cfg.color_max_dist,
             cfg.color_brightness_weight,
-            saturated,
+            None if saturated is None else saturated[holes],
             cfg.color_dark_weight,
-        ).reshape(dark.shape)
+        )
+        pixel_color = hole_color.reshape(dark.shape)
         roi_regions = assign_holes_by_color(
             roi_regions,
             region_color,
