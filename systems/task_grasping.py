@@ -41,6 +41,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
+from scipy.spatial import cKDTree
 
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems import checks
@@ -99,6 +100,11 @@ class TaskGraspConfig:
     part_margin: float = 0.004
     min_pad_overlap: float = 0.01
     part_max_angle_deg: float = 60.0
+    # With the target's pose estimated (its mesh posed on the region), the region's points
+    # farther than model_distance (m) from the posed mesh are not the object: the segmenter's
+    # region may run onto a neighbour of a like color (a white mug's onto a pale bag's top),
+    # and those points would stand between the pads. 0: keep every region point.
+    model_distance: float = 0.015
     # Table points around the target kept for the metric's cloud (radius, m), and the height
     # below which a background point is table.
     scene_radius: float = 0.22
@@ -143,6 +149,7 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
             "table_z",
             "part_tip_margin",
             "part_margin",
+            "model_distance",
             "seed",
         ),
         0.0,
@@ -170,12 +177,24 @@ def approach_directions(cfg: TaskGraspConfig) -> np.ndarray:
     return np.asarray(out)
 
 
-def object_cloud(seg: Segmentation, te: TargetEstimate | None) -> np.ndarray:
-    """The target region's points with the shape estimate's, W (module docstring, 1)."""
+def object_cloud(
+    seg: Segmentation, te: TargetEstimate | None, model_distance: float = 0.0
+) -> np.ndarray:
+    """The target region's points with the shape estimate's, W (module docstring, 1). With a
+    pose estimate (te.X_WO: the object's mesh posed, its points te.points) and model_distance
+    > 0, only the region's points within model_distance of the posed mesh."""
     t = seg.target_index
-    obj = [np.asarray(seg.regions[t].points, float)] if t is not None else []
-    if te is not None and te.points is not None and len(te.points):
-        obj.append(np.asarray(te.points, float))
+    region = np.asarray(seg.regions[t].points, float).reshape(-1, 3) if t is not None else None
+    model = (
+        np.asarray(te.points, float).reshape(-1, 3)
+        if te is not None and te.points is not None and len(te.points)
+        else None
+    )
+    if region is not None and len(region) and model is not None and te is not None:
+        if te.X_WO is not None and model_distance > 0:
+            d, _ = cKDTree(model).query(region, distance_upper_bound=model_distance)
+            region = region[np.isfinite(d)]
+    obj = [c for c in (region, model) if c is not None]
     return np.vstack(obj) if obj else np.zeros((0, 3))
 
 
@@ -189,7 +208,7 @@ def task_cloud(
 ) -> tuple:
     """(object points W, table points W): object_cloud, and the camera's table points within
     scene_radius of them."""
-    obj = object_cloud(seg, te)
+    obj = object_cloud(seg, te, cfg.model_distance)
     if not len(obj):
         return obj, np.zeros((0, 3))
     fx, fy, cx, cy = camera
@@ -728,7 +747,7 @@ class TaskGraspCandidates(LeafSystem):
 
     def _calc_candidates(self, context, output):
         seg = cast(Segmentation, self._seg.Eval(context))
-        obj = object_cloud(seg, self._estimate(context, seg))
+        obj = object_cloud(seg, self._estimate(context, seg), self._cfg.model_distance)
         if len(obj) < 10:
             output.set_value([])
             return

@@ -310,7 +310,7 @@ class NboTaskPlanner(PlannerSystem):
         X_WC = as_matrix(self.port("X_WC").Eval(context))
         raw = self.port("candidate_grasps").Eval(context)
         scores = self.port("scores").Eval(context) if raw else []
-        obj = object_cloud(seg, te)
+        obj = object_cloud(seg, te, self._task_cfg.model_distance)
         excl = self.optional(context, "exclusions")
         out = []
         for cg, sc in zip(raw, scores):

@@ -60,3 +60,37 @@ def test_a_column_meets_a_box_only_if_it_reaches_up_into_its_footprint():
         np.array([[0.5, 0.0, 0.095], [0.514, 0.0, 0.087]]), tilted
     ).tolist() == [True, False]
     assert not boxes_meet_columns(np.zeros((0, 3)), box).any()
+
+
+def test_the_object_cloud_drops_region_points_the_posed_mesh_does_not_explain():
+    """A white mug's region run onto a pale bag beside it: with the mug's pose estimated, the
+    bag's points leave the cloud (they would lie between the pads and make the mug too wide to
+    grasp), the mug's own stay, and so do the posed mesh's; without a pose, all stay."""
+    from pile_retrieval.systems.segmentation_types import Region, Segmentation
+    from pile_retrieval.systems.target_estimate import TargetEstimate
+    from pile_retrieval.systems.task_grasping import object_cloud
+
+    rng = np.random.default_rng(1)
+    a = rng.uniform(0, 2 * np.pi, 400)
+    mesh = np.column_stack([0.6 + 0.04 * np.cos(a), 0.04 * np.sin(a), rng.uniform(0, 0.1, 400)])
+    near_half = mesh[mesh[:, 0] < 0.6]
+    seen = near_half + rng.normal(0, 0.001, near_half.shape)  # noisy
+    bag = np.column_stack(
+        [rng.uniform(0.45, 0.53, 80), rng.uniform(-0.04, 0.04, 80), np.full(80, 0.04)]
+    )
+    region = Region(
+        id=0,
+        mask=np.zeros((2, 2), bool),
+        points=np.vstack([seen, bag]),
+        boundary=np.zeros((0, 3)),
+        mean_rgb=np.ones(3),
+    )
+    seg = Segmentation(regions=[region], target_index=0)
+    posed = TargetEstimate(points=mesh, X_WO=np.eye(4))
+    cloud = object_cloud(seg, posed, model_distance=0.015)
+    assert len(cloud) == len(seen) + len(mesh)
+    assert cloud[:, 0].min() > 0.555  # no bag point: the mug's wall is at x >= 0.56
+    assert len(object_cloud(seg, posed)) == len(seen) + len(bag) + len(mesh)  # 0: keep all
+    unposed = TargetEstimate(points=mesh)
+    n_all = len(seen) + len(bag) + len(mesh)
+    assert len(object_cloud(seg, unposed, model_distance=0.015)) == n_all
