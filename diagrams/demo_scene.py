@@ -26,6 +26,8 @@ visible. Demonstrations are cached on disk and regenerate identically from their
 import dataclasses
 import hashlib
 import json
+import os
+import zipfile
 import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -427,9 +429,20 @@ def demo_cache_key(spec: ObjectSpec, task: str, config: DemoConfig) -> str:
 
 
 def save_demonstrations(path, d: Demonstrations, key: str):
+    """Writes the demonstrations to path whole or not at all: to a file of this process's own,
+    then renamed over path (episodes in parallel workers record the same set at once, and a
+    reader must never open a half-written file)."""
+    path = Path(path)
     sizes = np.array([len(c) for c in d.clouds])
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        _save_demonstrations(f, d, key, sizes)
+    os.replace(tmp, path)
+
+
+def _save_demonstrations(f, d: Demonstrations, key: str, sizes: np.ndarray) -> None:
     np.savez_compressed(
-        path,
+        f,
         key=key,
         object=d.object,
         task=d.task,
@@ -465,7 +478,10 @@ def cached_demonstrations(
     key = demo_cache_key(spec, task, config)
     path = cache_dir / f"{spec.name}__{task}.npz"
     if path.exists():
-        d = load_demonstrations(path, key)
+        try:
+            d = load_demonstrations(path, key)
+        except (zipfile.BadZipFile, EOFError, KeyError, ValueError):
+            d = None  # not a whole file (a crash mid-write before writes were atomic): again
         if d is not None:
             if progress is not None:
                 progress.update(len(d.clouds))

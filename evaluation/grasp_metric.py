@@ -19,6 +19,7 @@ antipodal candidates.
 import dataclasses
 import hashlib
 import json
+import os
 import time
 import typing
 from concurrent.futures import ProcessPoolExecutor
@@ -351,7 +352,10 @@ def register_pairs(pool: ObjectPool, key, params, pfile, executor=None, progress
                 bar.update(len(part))
         pfile.parent.mkdir(parents=True, exist_ok=True)
         ij = np.array(sorted(pairs))
-        np.savez(pfile, ij=ij, v=np.array([pairs[tuple(x)] for x in ij]))
+        tmp = pfile.with_name(f"{pfile.name}.{os.getpid()}.tmp")  # renamed whole over pfile
+        with open(tmp, "wb") as f:
+            np.savez(f, ij=ij, v=np.array([pairs[tuple(x)] for x in ij]))
+        os.replace(tmp, pfile)
     pool.pairs = pairs
     return len(todo), cpu
 

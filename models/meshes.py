@@ -19,6 +19,7 @@ the decomposition settings, so a changed mesh is decomposed again.
 """
 
 import hashlib
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -124,7 +125,7 @@ def render_mesh(path, cache_dir=None) -> Path:
         )
         mesh.compute_vertex_normals()
         cache.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(".tmp.obj")
+        tmp = out.with_suffix(f".{os.getpid()}.tmp.obj")  # this process's own: workers race
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
             o3d.io.write_triangle_mesh(
                 str(tmp),  # type: ignore[arg-type]
@@ -166,7 +167,7 @@ def convex_pieces(
             f"a closed or nearly closed surface?)"
         )
     cache.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp.npz")
+    tmp = out.with_suffix(f".{os.getpid()}.tmp.npz")  # this process's own: workers race
     np.savez(tmp, points=np.concatenate(pieces), sizes=[len(p) for p in pieces])
     tmp.replace(out)
     return pieces

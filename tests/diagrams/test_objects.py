@@ -188,6 +188,38 @@ def test_saved_demonstrations_of_another_task_object_or_format_are_one_line(tmp_
     assert _load(objects=[dict(mug, demonstrations=saved("ok.npz", "mug_b", "pour"))])
 
 
+def test_the_demonstration_cache_is_written_whole_and_a_broken_one_is_recorded_again(
+    tmp_path, monkeypatch
+):
+    """Two sweep workers record the same demonstrations at once: the cache file appears whole
+    (written to a file of the writer's own, then renamed), and a cache file that is not whole
+    (left by a crash) is recorded again rather than read."""
+    from pile_retrieval.diagrams import demo_scene
+    from pile_retrieval.models.household import load_object_spec
+
+    spec = load_object_spec(OBJECTS / "mug_b.yaml")
+    made = demo_scene.Demonstrations(
+        "mug_b",
+        "pour",
+        [np.ones((4, 3), np.float32)] * 3,
+        np.stack([np.eye(4)] * 3),
+        np.zeros((3, 3)),
+        np.stack([np.eye(4)] * 3),
+    )
+    recorded = []
+    monkeypatch.setattr(
+        demo_scene, "record_demonstrations", lambda *a, **k: recorded.append(1) or made
+    )
+    cfg = demo_scene.DemoConfig()
+    path = tmp_path / "mug_b__pour.npz"
+    path.write_bytes(b"PK\x03\x04 half a zip")
+    d = demo_scene.cached_demonstrations(spec, "pour", cfg, tmp_path)
+    assert len(recorded) == 1 and len(d.clouds) == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mug_b__pour.npz"]  # no temp file
+    again = demo_scene.cached_demonstrations(spec, "pour", cfg, tmp_path)
+    assert len(recorded) == 1 and len(again.clouds) == 3  # read from the cache
+
+
 def test_nbo_task_needs_an_object_target_with_a_task():
     with pytest.raises(ScenarioError, match="'nbo-task', which needs an object target"):
         _load(task=None, planner={"name": "nbo-task"})
