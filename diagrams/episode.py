@@ -139,6 +139,7 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
     cam, g = scenario.camera, scenario.grasp_metric
     gripper = scenario.station.gripper
     metric, threshold, demonstrated = make_task_metric(scenario)
+    part = task_part(scenario)
     cands = builder.AddSystem(
         TaskGraspCandidates(
             gripper,
@@ -147,7 +148,7 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
             cam.fov_y_deg,
             g.candidates,
             demonstrated,
-            task_part(scenario),
+            part,
         )
     )
     builder.AddSystem(metric)
@@ -162,6 +163,7 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
             kinematics,
             scenario.pick_and_place.approach_height,
             robot.IIWA_HOME_Q,
+            part=part,
         )
     )
     for sys_ in (cands, planner):

@@ -32,6 +32,7 @@ Frames: W world (table top z = 0); C camera; G gripper (models/robot.py: +z_G ap
 closing, origin at the pad centre); O the object's mesh frame.
 """
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import cast
@@ -100,6 +101,14 @@ class TaskGraspConfig:
     part_margin: float = 0.004
     min_pad_overlap: float = 0.01
     part_max_angle_deg: float = 60.0
+    # When the arm reaches none of the candidates (a handle turned away from it: the task's
+    # approach then points back at the robot), the most suitable valid ones (at most
+    # turn_candidates) are turned about their closing axis, through the pads' centre, toward
+    # straight down, in steps of turn_step_deg up to turn_max_deg: the pads keep pinching the
+    # same part while the approach comes from above, where the arm reaches. 0 turns: none.
+    turn_candidates: int = 10
+    turn_step_deg: float = 15.0
+    turn_max_deg: float = 60.0
     # With the target's pose estimated (its mesh posed on the region), the region's points
     # farther than model_distance (m) from the posed mesh are not the object: the segmenter's
     # region may run onto a neighbour of a like color (a white mug's onto a pale bag's top),
@@ -150,6 +159,8 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
             "part_tip_margin",
             "part_margin",
             "model_distance",
+            "turn_candidates",
+            "turn_max_deg",
             "seed",
         ),
         0.0,
@@ -158,6 +169,7 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
     checks.in_range(c, "demonstrated_fraction", 0.0, 1.0)
     checks.at_least(c, ("demonstrated_radius", "min_pad_overlap"), 0.0, strict=True)
     checks.in_range(c, "part_max_angle_deg", 0.0, 90.0)
+    checks.at_least(c, ("turn_step_deg",), 0.0, strict=True)
     checks.require(c.min_suitable >= 0, "min_suitable", c.min_suitable, "an integer >= 0")
 
 
@@ -530,6 +542,23 @@ def fit_to_part(
     if p_O is None or overlap < cfg.min_pad_overlap or not part.contains(p_O, cfg.part_margin):
         return None
     return X_WO @ X_OG
+
+
+def turned_toward_above(X_WG: np.ndarray, angle_deg: float) -> np.ndarray:
+    """The grasp X_WG (4x4) turned by angle_deg about its closing axis y_G through the pads'
+    centre, in the sense that brings its approach z_G toward straight down (-z_W), no further
+    than the most downward approach of that turn: the pads pinch the same place, the gripper
+    comes from higher up. A grasp whose turn cannot lower its approach (z_G already the most
+    downward of its plane) is returned as it is."""
+    x, z = X_WG[:3, 0], X_WG[:3, 2]
+    # z(phi) = cos(phi) z + sin(phi) x (a turn about y_G); its downward part -z_W . z(phi)
+    # is largest at phi* = atan2(-x_z, -z_z)
+    best = math.degrees(math.atan2(-x[2], -z[2]))
+    phi = math.radians(float(np.clip(angle_deg, 0.0, abs(best))) * (1.0 if best >= 0 else -1.0))
+    out = X_WG.copy()
+    out[:3, 2] = math.cos(phi) * z + math.sin(phi) * x
+    out[:3, 0] = math.cos(phi) * x - math.sin(phi) * z
+    return out
 
 
 @dataclass

@@ -10,8 +10,10 @@ its swept footprint is *BBox and Alg. 1 carries on as in NBO (the tree, Eq. 1, t
 systems/nbo.choose_by_tree): the bag on the handle goes before the bag on the rim when the
 task needs the handle, and the other way round when it needs the rim.
 Without a valid suitable candidate (or none the arm reaches) the most suitable valid one the arm
-reaches stands in, blocked or not (said in the reason);
-without any valid candidate, plain NBO plans (top-down grasps of the target's footprint).
+reaches stands in, blocked or not (said in the reason); when the arm reaches none, the most
+suitable valid ones turned about their closing axis toward straight down (`turned_candidate`:
+a handle turned away from the arm, taken from above); without any valid candidate, plain NBO
+plans (top-down grasps of the target's footprint).
 """
 
 import math
@@ -34,9 +36,11 @@ from pile_retrieval.systems.task_grasping import (
     TaskCandidate,
     TaskGraspConfig,
     assess_candidate,
+    fit_to_part,
     gripper_boxes,
     gripper_footprint,
     object_cloud,
+    turned_toward_above,
 )
 
 P = "nbo-task"
@@ -131,8 +135,11 @@ def nbo_task_plan(
     task_cfg: TaskGraspConfig,
     gripper,
     reachable: Callable[[np.ndarray], bool] = lambda X: True,
+    turn: Callable[[list], tuple] | None = None,
 ) -> PlanDecision:
-    """The module docstring's rules; `cands` are assessed TaskCandidates with m_suit."""
+    """The module docstring's rules; `cands` are assessed TaskCandidates with m_suit. turn:
+    valid candidates -> (a turned candidate the arm reaches or None, its turn in degrees)
+    (turned_candidate), asked when the arm reaches none of them; None: no turning."""
     details = TaskDetails(name=task, suit_threshold=threshold, candidates=rank(cands))
     method = None if te is None else te.method
     if target is None:
@@ -150,6 +157,14 @@ def nbo_task_plan(
         )
     free = task_cfg.max_obstacle_points
     star, note = _reachable_star(pool, valid, note, free, reachable, task)
+    if star is None and turn is not None:
+        star, angle = turn(valid)
+        if star is not None:
+            star.obstacles = {k: n for k, n in star.obstacles.items() if k not in supports}
+            note = (
+                f" (the arm reaches no candidate for {task!r}: the most suitable it reaches "
+                f"turned {angle:.0f} deg toward above)"
+            )
     if star is None:
         return _as_task_decision(
             nbo_plan(scene, target, te, config),
@@ -217,6 +232,43 @@ def _reachable_star(
         note = f" (no suitable grasp for {task!r} is reachable: the most suitable reachable)"
         star = next((c for c in sorted(valid, key=order) if reaches(c)), None)
     return star, note
+
+
+def turned_candidate(
+    valid: list,
+    seg,
+    object_W: np.ndarray,
+    fit: Callable[[np.ndarray], np.ndarray | None] | None,
+    gripper,
+    cfg: TaskGraspConfig,
+    reachable: Callable[[np.ndarray], bool],
+    exclusions=None,
+) -> tuple:
+    """(candidate, turn in degrees) or (None, 0.0): the first of the most suitable valid
+    candidates (at most cfg.turn_candidates), turned toward above by the smallest step
+    (cfg.turn_step_deg, up to cfg.turn_max_deg) at which it is placed on the task's part again
+    (fit: X_WG -> placed or None; None: as turned), still valid and not excluded, and the arm
+    reaches it. It keeps the m_suit of the grasp it was turned from and is not marked
+    suitable: the metric scored the grasp before its turn."""
+    steps = np.arange(cfg.turn_step_deg, cfg.turn_max_deg + 1e-9, cfg.turn_step_deg)
+    for c in rank(valid)[: cfg.turn_candidates]:
+        for angle in steps:
+            X = turned_toward_above(c.X_WG, float(angle))
+            if np.allclose(X, c.X_WG):
+                break  # already as downward as its turn allows
+            if fit is not None:
+                X = fit(X)
+                if X is None:
+                    continue
+            t = assess_candidate(
+                TaskCandidate(X, c.p_W, m_suit=c.m_suit), seg, object_W, gripper, cfg
+            )
+            if not t.valid or excluded(t, exclusions):
+                continue
+            if reachable(t.X_WG):
+                t.reachable = True
+                return t, float(angle)
+    return None, 0.0
 
 
 def _free_grasp_decision(
@@ -287,9 +339,12 @@ class NboTaskPlanner(PlannerSystem):
         approach_height: float = 0.14,
         q_seed=None,
         grid: TableGrid = TableGrid(),
+        part=None,
     ):
         """kinematics: a ControllerKinematics to check that the arm reaches a grasp (None:
-        every grasp is reachable)."""
+        every grasp is reachable). part: the task's part (systems/task_grasping.TaskPart) on
+        which turned candidates are placed again (None: as turned)."""
+        self._part = part
         self._task, self._threshold, self._task_cfg = task, float(threshold), task_config
         self._gripper = gripper
         self._reachable = (
@@ -328,6 +383,22 @@ class NboTaskPlanner(PlannerSystem):
         t = seg.target_index
         te = self.port("target_estimate").Eval(context) if t is not None else None
         cands = self.candidates(context, seg, te) if t is not None else []
+        turn = None
+        if t is not None and self._task_cfg.turn_candidates > 0:
+            cfg, g = self._task_cfg, self._gripper
+            fit = None
+            if self._part is not None and cfg.fit_part and te is not None and te.X_WO is not None:
+                X_WO, part = np.asarray(te.X_WO, float), self._part
+
+                def fit(X_WG):
+                    return fit_to_part(X_WG, X_WO, part, g, cfg)
+
+            obj = object_cloud(seg, te, cfg.model_distance)
+            excl = self.optional(context, "exclusions")
+
+            def turn(valid):
+                return turned_candidate(valid, seg, obj, fit, g, cfg, self._reachable, excl)
+
         return nbo_task_plan(
             scene,
             t,
@@ -339,4 +410,5 @@ class NboTaskPlanner(PlannerSystem):
             self._task_cfg,
             self._gripper,
             self._reachable,
+            turn,
         )

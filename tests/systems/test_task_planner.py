@@ -26,10 +26,13 @@ from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.task_grasping import (
     TaskCandidate,
     TaskGraspConfig,
+    TaskPart,
     assess_candidate,
+    fit_to_part,
+    pad_contacts,
     sample_candidates,
 )
-from pile_retrieval.systems.task_planner import mark_suitable, nbo_task_plan
+from pile_retrieval.systems.task_planner import mark_suitable, nbo_task_plan, turned_candidate
 from pile_retrieval.truth.task_grasp import in_part
 
 SPEC = load_object_spec("models/objects/mug_b.yaml")
@@ -181,3 +184,64 @@ def test_without_a_reachable_suitable_grasp_the_most_suitable_reachable_one_is_t
         scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER, lambda X: False
     )
     assert "no reachable candidate grasp" in nothing.reason
+
+
+def _elevation_deg(X):
+    return float(np.degrees(np.arcsin(np.clip(-X[2, 2], -1.0, 1.0))))
+
+
+def test_when_the_arm_reaches_no_candidate_a_turned_one_is_taken_by_the_same_part(pile):
+    # The free mug's handle grasps, and an arm that reaches none of them as they are: the planner
+    # turns the most suitable ones about their closing axis toward above until one is reached,
+    # and its pads still hold the handle.
+    seg, te, X_WO = pile
+    free = Segmentation(
+        regions=[region(0, te.points[te.points[:, 2] > 0.06], "mug")],
+        target_index=0,
+        on_top={0: []},
+    )
+    cfg = TaskGraspConfig(candidates=80)
+    model = object_model(SPEC.mesh)
+    part = TaskPart.of(SPEC.task("pour"), model.dense, model.dense_normals)
+    obj = np.vstack([free.regions[0].points, te.points])
+    side = [c for c in _candidates(free, te, X_WO, "pour", cfg) if c.valid and c.suitable]
+    assert side, "no grasp of the handle"
+
+    def fit(X):
+        return fit_to_part(X, X_WO, part, GRIPPER, cfg)
+
+    def reach(X):  # none of the candidates as they are
+        return not any(np.allclose(X, c.X_WG) for c in side)
+
+    def turn(valid):
+        return turned_candidate(valid, free, obj, fit, GRIPPER, cfg, reach)
+
+    scene = Scene.from_segmentation(free, GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER))
+    d = nbo_task_plan(scene, 0, te, side, "pour", 1.0, PlannerConfig(), cfg, GRIPPER, reach, turn)
+    assert d.is_target and "toward above" in d.reason, d.reason
+    g = d.task.grasp
+    source = [c for c in side if np.allclose(c.X_WG[:3, 1], g.X_WG[:3, 1], atol=1e-9)]
+    assert source, "the turned grasp keeps its closing axis"
+    assert _elevation_deg(g.X_WG) > _elevation_deg(source[0].X_WG)  # it comes from higher up
+    p_O, _ = pad_contacts(np.linalg.solve(X_WO, g.X_WG), part.surface_O, GRIPPER)
+    assert p_O is not None and in_part(p_O, SPEC.task("pour").part), p_O
+    # without turning, as before
+    for c in side:
+        c.reachable = None
+    plain = nbo_task_plan(scene, 0, te, side, "pour", 1.0, PlannerConfig(), cfg, GRIPPER, reach)
+    assert "no reachable candidate grasp" in plain.reason
+
+
+def test_a_turn_toward_above_keeps_the_closing_axis_and_stops_at_straight_down():
+    from pile_retrieval.systems.task_grasping import turned_toward_above
+
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # z_G = +y_W
+    X[:3, 3] = [0.6, 0.0, 0.05]
+    for angle, z in ((30.0, [0, 0.866, -0.5]), (90.0, [0, 0, -1]), (150.0, [0, 0, -1])):
+        Y = turned_toward_above(X, angle)
+        np.testing.assert_allclose(Y[:3, 2], z, atol=1e-3)
+        np.testing.assert_allclose(Y[:3, 1], X[:3, 1])
+        np.testing.assert_allclose(Y[:3, 3], X[:3, 3])
+        np.testing.assert_allclose(Y[:3, :3].T @ Y[:3, :3], np.eye(3), atol=1e-12)
+        assert np.linalg.det(Y[:3, :3]) > 0
