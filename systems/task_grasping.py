@@ -32,6 +32,7 @@ Frames: W world (table top z = 0); C camera; G gripper (models/robot.py: +z_G ap
 closing, origin at the pad centre); O the object's mesh frame.
 """
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import cast
@@ -41,6 +42,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
+from scipy.spatial import cKDTree
 
 from pile_retrieval.models.robot import GripperGeometry
 from pile_retrieval.systems import checks
@@ -99,6 +101,19 @@ class TaskGraspConfig:
     part_margin: float = 0.004
     min_pad_overlap: float = 0.01
     part_max_angle_deg: float = 60.0
+    # When the arm reaches none of the candidates (a handle turned away from it: the task's
+    # approach then points back at the robot), the most suitable valid ones (at most
+    # turn_candidates) are turned about their closing axis, through the pads' centre, toward
+    # straight down, in steps of turn_step_deg up to turn_max_deg: the pads keep pinching the
+    # same part while the approach comes from above, where the arm reaches. 0 turns: none.
+    turn_candidates: int = 10
+    turn_step_deg: float = 15.0
+    turn_max_deg: float = 60.0
+    # With the target's pose estimated (its mesh posed on the region), the region's points
+    # farther than model_distance (m) from the posed mesh are not the object: the segmenter's
+    # region may run onto a neighbour of a like color (a white mug's onto a pale bag's top),
+    # and those points would stand between the pads. 0: keep every region point.
+    model_distance: float = 0.015
     # Table points around the target kept for the metric's cloud (radius, m), and the height
     # below which a background point is table.
     scene_radius: float = 0.22
@@ -143,6 +158,9 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
             "table_z",
             "part_tip_margin",
             "part_margin",
+            "model_distance",
+            "turn_candidates",
+            "turn_max_deg",
             "seed",
         ),
         0.0,
@@ -151,6 +169,7 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
     checks.in_range(c, "demonstrated_fraction", 0.0, 1.0)
     checks.at_least(c, ("demonstrated_radius", "min_pad_overlap"), 0.0, strict=True)
     checks.in_range(c, "part_max_angle_deg", 0.0, 90.0)
+    checks.at_least(c, ("turn_step_deg",), 0.0, strict=True)
     checks.require(c.min_suitable >= 0, "min_suitable", c.min_suitable, "an integer >= 0")
 
 
@@ -170,12 +189,24 @@ def approach_directions(cfg: TaskGraspConfig) -> np.ndarray:
     return np.asarray(out)
 
 
-def object_cloud(seg: Segmentation, te: TargetEstimate | None) -> np.ndarray:
-    """The target region's points with the shape estimate's, W (module docstring, 1)."""
+def object_cloud(
+    seg: Segmentation, te: TargetEstimate | None, model_distance: float = 0.0
+) -> np.ndarray:
+    """The target region's points with the shape estimate's, W (module docstring, 1). With a
+    pose estimate (te.X_WO: the object's mesh posed, its points te.points) and model_distance
+    > 0, only the region's points within model_distance of the posed mesh."""
     t = seg.target_index
-    obj = [np.asarray(seg.regions[t].points, float)] if t is not None else []
-    if te is not None and te.points is not None and len(te.points):
-        obj.append(np.asarray(te.points, float))
+    region = np.asarray(seg.regions[t].points, float).reshape(-1, 3) if t is not None else None
+    model = (
+        np.asarray(te.points, float).reshape(-1, 3)
+        if te is not None and te.points is not None and len(te.points)
+        else None
+    )
+    if region is not None and len(region) and model is not None and te is not None:
+        if te.X_WO is not None and model_distance > 0:
+            d, _ = cKDTree(model).query(region, distance_upper_bound=model_distance)
+            region = region[np.isfinite(d)]
+    obj = [c for c in (region, model) if c is not None]
     return np.vstack(obj) if obj else np.zeros((0, 3))
 
 
@@ -189,7 +220,7 @@ def task_cloud(
 ) -> tuple:
     """(object points W, table points W): object_cloud, and the camera's table points within
     scene_radius of them."""
-    obj = object_cloud(seg, te)
+    obj = object_cloud(seg, te, cfg.model_distance)
     if not len(obj):
         return obj, np.zeros((0, 3))
     fx, fy, cx, cy = camera
@@ -513,6 +544,23 @@ def fit_to_part(
     return X_WO @ X_OG
 
 
+def turned_toward_above(X_WG: np.ndarray, angle_deg: float) -> np.ndarray:
+    """The grasp X_WG (4x4) turned by angle_deg about its closing axis y_G through the pads'
+    centre, in the sense that brings its approach z_G toward straight down (-z_W), no further
+    than the most downward approach of that turn: the pads pinch the same place, the gripper
+    comes from higher up. A grasp whose turn cannot lower its approach (z_G already the most
+    downward of its plane) is returned as it is."""
+    x, z = X_WG[:3, 0], X_WG[:3, 2]
+    # z(phi) = cos(phi) z + sin(phi) x (a turn about y_G); its downward part -z_W . z(phi)
+    # is largest at phi* = atan2(-x_z, -z_z)
+    best = math.degrees(math.atan2(-x[2], -z[2]))
+    phi = math.radians(float(np.clip(angle_deg, 0.0, abs(best))) * (1.0 if best >= 0 else -1.0))
+    out = X_WG.copy()
+    out[:3, 2] = math.cos(phi) * z + math.sin(phi) * x
+    out[:3, 0] = math.cos(phi) * x - math.sin(phi) * z
+    return out
+
+
 @dataclass
 class TaskCandidate:
     """One candidate grasp of the target, in W, with what the planner knows of it."""
@@ -728,7 +776,7 @@ class TaskGraspCandidates(LeafSystem):
 
     def _calc_candidates(self, context, output):
         seg = cast(Segmentation, self._seg.Eval(context))
-        obj = object_cloud(seg, self._estimate(context, seg))
+        obj = object_cloud(seg, self._estimate(context, seg), self._cfg.model_distance)
         if len(obj) < 10:
             output.set_value([])
             return
