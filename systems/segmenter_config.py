@@ -135,8 +135,8 @@ class SegmenterConfig:
     # `color_distance`), and the weight of the brightness term in that distance.
     color_max_dist: float = 0.30
     color_brightness_weight: float = 0.25
-    # The brightness term's weight for a segment darker than the palette color; negative:
-    # color_brightness_weight. A face turned from a directional light is darker than the table
+    # The brightness term's weight for a segment darker than the palette color; negative (the
+    # default): color_brightness_weight. Give 0.1 with drawn lights, beside table_rgb. A face turned from a directional light is darker than the table
     # the white balance is taken from by a factor nothing in the image bounds (two lights at
     # 45-90 deg elevation leave faces tilted 30 deg away at under 40 % of the table's
     # brightness); at 0.1 a segment of a palette color's hue (chord 0.1) matches it down to
@@ -144,8 +144,10 @@ class SegmenterConfig:
     # color_brightness_weight: a face turned to the light is at most 1 / sin(elevation) as
     # bright as the table. Measured on 30 dev piles (seed 4410) under randomized lights and the
     # d435 camera: mean IoU 0.921 -> 0.943 (0.933 at 0.12, 0.943 at 0.08, 0.937 at 0.05); the
-    # ideal camera's 0.952 -> 0.953.
-    color_dark_weight: float = 0.1
+    # ideal camera's 0.952 -> 0.953. On the 100 seed-2027 piles under the ideal camera it
+    # costs 0.959 -> 0.956 (6 piles, 0.975 -> 0.936 on them: a shaded part of a bag matched
+    # its color and split off as a region of its own), so it is off unless given.
+    color_dark_weight: float = -1.0
     # A channel at the image's full scale (color_matching.saturated_pixels) in most of a
     # segment's pixels counts only as a lower bound in its color's distance (color_distance's
     # censored): an orange's red clipped under a warm light, then scaled down by the table's

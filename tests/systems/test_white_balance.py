@@ -32,11 +32,11 @@ def test_the_gains_are_bounded_by_an_exposure_range():
     np.testing.assert_allclose(g, np.full(3, MAX_GAIN))
 
 
-def segment_cast(table_rgb, light=CAST, rim_holes=0):
+def segment_cast(table_rgb, light=CAST, rim_holes=0, **config):
     """The Rgb2dSegmenter (FixValue'd inputs) on a purple bag on the grey table under a light
     of color `light` (per channel); the palette's purple matched within 0.1 only. rim_holes:
     so many pixels along the inside of the bag's outline return no depth (a stereo camera's
-    band along a depth step)."""
+    band along a depth step). config: more SegmenterConfig fields."""
     rgb = np.zeros((H, W, 3), float)
     rgb[:] = np.array(GRAY) / 255
     rgb[200:250, 250:350] = PURPLE
@@ -50,6 +50,7 @@ def segment_cast(table_rgb, light=CAST, rim_holes=0):
         colors=[ColorSpec("purple", list(PURPLE)), ColorSpec("red", [0.8, 0.1, 0.1])],
         color_max_dist=0.1,
         table_rgb=table_rgb,
+        **config,
     )
     system = Rgb2dSegmenter(cfg, CAMERA, "purple")
     context = system.CreateDefaultContext()
@@ -143,11 +144,15 @@ def test_saturated_pixels_are_those_at_the_images_clip_level():
 
 
 def test_a_shaded_face_under_the_white_balance_joins_its_bag():
-    """Half the bag turned from the light, at half the lit half's brightness: under the
-    default dark weight (0.1 log 2 = 0.07, within the 0.1 here) the whole bag is one region
-    of its color."""
+    """Half the bag turned from the light, at half the lit half's brightness: with the dark
+    weight 0.1 (0.1 log 2 = 0.07, within the 0.1 here) the whole bag is one region of its
+    color; without it (the default, the symmetric 0.25 log 2 = 0.17) the shaded half is not."""
     shade = np.ones((H, W, 1))
     shade[200:250, 300:350] = 0.5
-    seg = segment_cast(list(np.array(GRAY) / 255), CAST * shade)
+    table = list(np.array(GRAY) / 255)
+    seg = segment_cast(table, CAST * shade, color_dark_weight=0.1)
     assert seg.target_index is not None
     assert seg.regions[seg.target_index].mask[200:250, 250:350].mean() > 0.97
+    plain = segment_cast(table, CAST * shade)
+    assert plain.target_index is not None
+    assert plain.regions[plain.target_index].mask[200:250, 300:350].mean() < 0.5
