@@ -93,6 +93,12 @@ def _candidates(seg, te, X_WO, task, cfg):
     return out
 
 
+def _free_mug(te) -> Segmentation:
+    """The mug alone on the table: its model's top as the camera sees it, one region."""
+    top = te.points[te.points[:, 2] > 0.06]
+    return Segmentation(regions=[region(0, top, "mug")], target_index=0, on_top={0: []})
+
+
 def _plan(pile, task, cfg=TaskGraspConfig(candidates=80)):
     seg, te, X_WO = pile
     scene = Scene.from_segmentation(seg, GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER))
@@ -157,12 +163,8 @@ def test_the_suitability_threshold_scores_demonstrations_as_candidates_are_score
 def test_without_a_reachable_suitable_grasp_the_most_suitable_reachable_one_is_taken(pile):
     # The free mug, its candidates graded by their distance to the handle (lower = more
     # suitable), and an arm that reaches none of the suitable ones (m_suit <= 1).
-    seg, te, X_WO = pile
-    free = Segmentation(
-        regions=[region(0, te.points[te.points[:, 2] > 0.06], "mug")],
-        target_index=0,
-        on_top={0: []},
-    )
+    _, te, X_WO = pile
+    free = _free_mug(te)
     cfg = TaskGraspConfig(candidates=60)
     cands = _candidates(free, te, X_WO, "pour", cfg)
     handle = np.asarray(SPEC.task("pour").part.center)
@@ -194,12 +196,8 @@ def test_when_the_arm_reaches_no_candidate_a_turned_one_is_taken_by_the_same_par
     # The free mug's handle grasps, and an arm that reaches none of them as they are: the planner
     # turns the most suitable ones about their closing axis toward above until one is reached,
     # and its pads still hold the handle.
-    seg, te, X_WO = pile
-    free = Segmentation(
-        regions=[region(0, te.points[te.points[:, 2] > 0.06], "mug")],
-        target_index=0,
-        on_top={0: []},
-    )
+    _, te, X_WO = pile
+    free = _free_mug(te)
     cfg = TaskGraspConfig(candidates=80)
     model = object_model(SPEC.mesh)
     part = TaskPart.of(SPEC.task("pour"), model.dense, model.dense_normals)
