@@ -136,8 +136,9 @@ class SegmenterConfig:
     color_max_dist: float = 0.30
     color_brightness_weight: float = 0.25
     # The brightness term's weight for a segment darker than the palette color; negative (the
-    # default): color_brightness_weight. Give 0.1 with drawn lights, beside table_rgb. A face turned from a directional light is darker than the table
-    # the white balance is taken from by a factor nothing in the image bounds (two lights at
+    # default): color_brightness_weight. Give 0.1 with drawn lights, beside table_rgb. A face
+    # turned from a directional light is darker than the table the white balance is taken
+    # from by a factor nothing in the image bounds (two lights at
     # 45-90 deg elevation leave faces tilted 30 deg away at under 40 % of the table's
     # brightness); at 0.1 a segment of a palette color's hue (chord 0.1) matches it down to
     # e^-2 (14 %) of its brightness, at 0.25 only down to 45 %. Brighter segments keep
