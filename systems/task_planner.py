@@ -256,10 +256,10 @@ def turned_candidate(
             X = turned_toward_above(c.X_WG, float(angle))
             if np.allclose(X, c.X_WG):
                 break  # already as downward as its turn allows
-            if fit is not None:
-                X = fit(X)
-                if X is None:
-                    continue
+            placed = fit(X) if fit is not None else X
+            if placed is None:
+                continue
+            X = placed
             t = assess_candidate(
                 TaskCandidate(X, c.p_W, m_suit=c.m_suit), seg, object_W, gripper, cfg
             )
