@@ -26,7 +26,6 @@ visible. Demonstrations are cached on disk and regenerate identically from their
 import dataclasses
 import hashlib
 import json
-import os
 import zipfile
 import zlib
 from dataclasses import asdict, dataclass, field
@@ -50,6 +49,7 @@ from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, RgbdSensor
 
+from pile_retrieval.models.files import written_whole
 from pile_retrieval.models.household import ObjectSpec
 from pile_retrieval.models.robot import GRIPPER, GripperGeometry
 from pile_retrieval.systems.camera import look_at, pixels_to_camera
@@ -432,26 +432,19 @@ def save_demonstrations(path, d: Demonstrations, key: str):
     """Writes the demonstrations to path whole or not at all: to a file of this process's own,
     then renamed over path (episodes in parallel workers record the same set at once, and a
     reader must never open a half-written file)."""
-    path = Path(path)
     sizes = np.array([len(c) for c in d.clouds])
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        _save_demonstrations(f, d, key, sizes)
-    os.replace(tmp, path)
-
-
-def _save_demonstrations(f, d: Demonstrations, key: str, sizes: np.ndarray) -> None:
-    np.savez_compressed(
-        f,
-        key=key,
-        object=d.object,
-        task=d.task,
-        sizes=sizes,
-        points=np.concatenate(d.clouds).astype(np.float32),
-        X_CG=d.X_CG,
-        p_C=d.p_C,
-        X_CO=d.X_CO,
-    )
+    with written_whole(path, ".npz") as tmp:
+        np.savez_compressed(
+            tmp,
+            key=key,
+            object=d.object,
+            task=d.task,
+            sizes=sizes,
+            points=np.concatenate(d.clouds).astype(np.float32),
+            X_CG=d.X_CG,
+            p_C=d.p_C,
+            X_CO=d.X_CO,
+        )
 
 
 def load_demonstrations(path, key: str = None):

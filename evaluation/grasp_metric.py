@@ -19,7 +19,6 @@ antipodal candidates.
 import dataclasses
 import hashlib
 import json
-import os
 import time
 import typing
 from concurrent.futures import ProcessPoolExecutor
@@ -30,6 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pile_retrieval.diagrams.demo_scene import DemoConfig, cached_demonstrations, demo_cache_key
+from pile_retrieval.models.files import written_whole
 from pile_retrieval.models.household import ObjectSpec, load_object_dir
 from pile_retrieval.systems import grasp_metric as gm
 from pile_retrieval.systems import suitability
@@ -352,10 +352,8 @@ def register_pairs(pool: ObjectPool, key, params, pfile, executor=None, progress
                 bar.update(len(part))
         pfile.parent.mkdir(parents=True, exist_ok=True)
         ij = np.array(sorted(pairs))
-        tmp = pfile.with_name(f"{pfile.name}.{os.getpid()}.tmp")  # renamed whole over pfile
-        with open(tmp, "wb") as f:
-            np.savez(f, ij=ij, v=np.array([pairs[tuple(x)] for x in ij]))
-        os.replace(tmp, pfile)
+        with written_whole(pfile, ".npz") as tmp:
+            np.savez(tmp, ij=ij, v=np.array([pairs[tuple(x)] for x in ij]))
     pool.pairs = pairs
     return len(todo), cpu
 

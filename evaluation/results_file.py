@@ -13,6 +13,8 @@ import os
 import sys
 from pathlib import Path
 
+from pile_retrieval.models.files import written_whole
+
 # The fields every results line carries (key_of reads them).
 RESULT_FIELDS = ("scenario", "planner", "trial")
 # The fields every piles.json row carries (report.pile_info reads them).
@@ -166,13 +168,10 @@ def append_line(path, row: dict) -> None:
 
 def write_lines(path, rows: list) -> None:
     """Rewrites a JSON-lines file with `rows`, atomically (a temporary file, fsynced, renamed)."""
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
+    with written_whole(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
         f.write("".join(json.dumps(r) + "\n" for r in rows))
         f.flush()
         os.fsync(f.fileno())
-    os.replace(tmp, p)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -22,7 +22,6 @@ child cell about z).
 
 import hashlib
 import math
-import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +34,7 @@ from pydrake.multibody.fem import DeformableBodyConfig
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import FixedOffsetFrame, RevoluteJoint, RevoluteSpring, SpatialInertia
 
+from pile_retrieval.models.files import written_whole
 from pile_retrieval.models.world import proximity, visual_instances
 
 GENERATED_DIR = Path(__file__).resolve().parent / "generated"
@@ -377,9 +377,8 @@ def fem_mesh_file(spec, params: FemBagParams = FemBagParams(), directory=None) -
     divs = "x".join(str(int(d)) for d in params.divisions)
     digest = hashlib.sha1(key.encode()).hexdigest()[:10]
     path = directory / f"bag_{spec.name}_{divs}_{digest}.vtk"
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    write_vtk(tmp, verts_W, tets)
-    os.replace(tmp, path)
+    with written_whole(path) as tmp:
+        write_vtk(tmp, verts_W, tets)
     return path
 
 

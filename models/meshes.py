@@ -19,11 +19,12 @@ the decomposition settings, so a changed mesh is decomposed again.
 """
 
 import hashlib
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
+from pile_retrieval.models.files import written_whole
 
 GENERATED_DIR = Path(__file__).resolve().parent / "generated"
 # Mesh files read_mesh reads (through Open3D).
@@ -125,15 +126,16 @@ def render_mesh(path, cache_dir=None) -> Path:
         )
         mesh.compute_vertex_normals()
         cache.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(f".{os.getpid()}.tmp.obj")  # this process's own: workers race
-        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        with (
+            written_whole(out, ".obj") as tmp,
+            o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error),
+        ):
             o3d.io.write_triangle_mesh(
                 str(tmp),  # type: ignore[arg-type]
                 mesh,
                 write_vertex_normals=True,
                 write_triangle_uvs=False,
             )
-        tmp.replace(out)
     return out
 
 
@@ -167,9 +169,8 @@ def convex_pieces(
             f"a closed or nearly closed surface?)"
         )
     cache.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(f".{os.getpid()}.tmp.npz")  # this process's own: workers race
-    np.savez(tmp, points=np.concatenate(pieces), sizes=[len(p) for p in pieces])
-    tmp.replace(out)
+    with written_whole(out, ".npz") as tmp:
+        np.savez(tmp, points=np.concatenate(pieces), sizes=[len(p) for p in pieces])
     return pieces
 
 
