@@ -202,8 +202,8 @@ def object_cloud(
         if te is not None and te.points is not None and len(te.points)
         else None
     )
-    if region is not None and len(region) and model is not None and te is not None:
-        if te.X_WO is not None and model_distance > 0:
+    if region is not None and len(region) and model is not None and model_distance > 0:
+        if te is not None and te.X_WO is not None:
             d, _ = cKDTree(model).query(region, distance_upper_bound=model_distance)
             region = region[np.isfinite(d)]
     obj = [c for c in (region, model) if c is not None]
@@ -561,6 +561,17 @@ def turned_toward_above(X_WG: np.ndarray, angle_deg: float) -> np.ndarray:
     return out
 
 
+def part_fitter(
+    part: "TaskPart | None", te: TargetEstimate | None, g: GripperGeometry, cfg: TaskGraspConfig
+) -> Callable[[np.ndarray], np.ndarray | None] | None:
+    """X_WG -> the grasp placed on the task's part at the target's estimated pose (fit_to_part),
+    or None without a part, a pose, or cfg.fit_part."""
+    if part is None or not cfg.fit_part or te is None or te.X_WO is None:
+        return None
+    X_WO = np.asarray(te.X_WO, float)
+    return lambda X_WG: fit_to_part(X_WG, X_WO, part, g, cfg)
+
+
 @dataclass
 class TaskCandidate:
     """One candidate grasp of the target, in W, with what the planner knows of it."""
@@ -791,13 +802,7 @@ class TaskGraspCandidates(LeafSystem):
                 self._demonstrated[0] @ X_WO[:3, :3].T + X_WO[:3, 3],
                 self._demonstrated[1] @ X_WO[:3, :3].T,
             )
-        fit = None
-        if self._part is not None and self._cfg.fit_part and te.X_WO is not None:
-            X_WO, part = np.asarray(te.X_WO, float), self._part
-
-            def fit(X_WG):
-                return fit_to_part(X_WG, X_WO, part, self._g, self._cfg)
-
+        fit = part_fitter(self._part, te, self._g, self._cfg)
         out = []
         for X_WG, p_W in sample_candidates(obj, X_WC, self._g, self._cfg, rng, seeds, fit):
             out.append(CandidateGrasp(X_CW @ X_WG, X_CW[:3, :3] @ p_W + X_CW[:3, 3]))

@@ -36,10 +36,10 @@ from pile_retrieval.systems.task_grasping import (
     TaskCandidate,
     TaskGraspConfig,
     assess_candidate,
-    fit_to_part,
     gripper_boxes,
     gripper_footprint,
     object_cloud,
+    part_fitter,
     turned_toward_above,
 )
 
@@ -259,9 +259,8 @@ def turned_candidate(
             placed = fit(X) if fit is not None else X
             if placed is None:
                 continue
-            X = placed
             t = assess_candidate(
-                TaskCandidate(X, c.p_W, m_suit=c.m_suit), seg, object_W, gripper, cfg
+                TaskCandidate(placed, c.p_W, m_suit=c.m_suit), seg, object_W, gripper, cfg
             )
             if not t.valid or excluded(t, exclusions):
                 continue
@@ -385,18 +384,12 @@ class NboTaskPlanner(PlannerSystem):
         cands = self.candidates(context, seg, te) if t is not None else []
         turn = None
         if t is not None and self._task_cfg.turn_candidates > 0:
-            cfg, g = self._task_cfg, self._gripper
-            fit = None
-            if self._part is not None and cfg.fit_part and te is not None and te.X_WO is not None:
-                X_WO, part = np.asarray(te.X_WO, float), self._part
 
-                def fit(X_WG):
-                    return fit_to_part(X_WG, X_WO, part, g, cfg)
-
-            obj = object_cloud(seg, te, cfg.model_distance)
-            excl = self.optional(context, "exclusions")
-
-            def turn(valid):
+            def turn(valid):  # asked only when the arm reaches no candidate
+                cfg, g = self._task_cfg, self._gripper
+                obj = object_cloud(seg, te, cfg.model_distance)
+                fit = part_fitter(self._part, te, g, cfg)
+                excl = self.optional(context, "exclusions")
                 return turned_candidate(valid, seg, obj, fit, g, cfg, self._reachable, excl)
 
         return nbo_task_plan(
