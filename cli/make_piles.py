@@ -5,6 +5,7 @@ the target the camera cannot see; prints that distribution.
 
     python scripts/make_piles.py --n 100 --bags 6-12 --seed 2027 --out runs/piles_2027
     python scripts/make_piles.py --n 100 --layout mixed --seed 31 --out runs/packed_31
+    python scripts/make_piles.py --n 12 --bags 4-6 --bend 0 --seed 3301 --out runs/piles_fem_3301
 
 The same seed gives the same files. Bad input is one line on stderr and exit status 2.
 """
@@ -12,7 +13,7 @@ The same seed gives the same files. Bad input is one line on stderr and exit sta
 import sys
 from pathlib import Path
 
-from pile_retrieval.cli.args import OneLineParser, integer, out_dir, print_error
+from pile_retrieval.cli.args import OneLineParser, integer, number, out_dir, print_error
 from pile_retrieval.evaluation.pile_layouts import LAYOUTS
 from pile_retrieval.evaluation.piles import PileSpec
 
@@ -31,6 +32,13 @@ def parse_args(argv=None):
             help=f"range of a bag's {dim}, m, LO-HI (default {lo}-{hi})"
             + ("; capped by the gripper's opening" if dim == "width" else ""),
         )
+    ap.add_argument(
+        "--bend",
+        type=number(0.0),
+        default=spec.bend_deg,
+        help=f"largest in-plane rest bend per hinge of a random pile's bags, degrees (default "
+        f"{spec.bend_deg:g}); 0 for piles that FEM bags, which do not bend, can run too",
+    )
     ap.add_argument(
         "--layout",
         choices=LAYOUTS,
@@ -76,6 +84,7 @@ OPTION_OF = {
     "width": "--width",
     "thickness": "--thickness",
     "sizes": "--length, --width and --thickness",
+    "bend_deg": "--bend",
 }
 
 
@@ -99,7 +108,9 @@ def main(argv=None) -> int:
     from pile_retrieval.systems.checks import ConfigError
 
     default = Scenario()  # the piles' files set no camera nor gripper: the defaults'
-    spec = piles.PileSpec(bags=bags, max_width=widest_graspable(default), **sizes)
+    spec = piles.PileSpec(
+        bags=bags, max_width=widest_graspable(default), bend_deg=args.bend, **sizes
+    )
     out = Path(args.out)
     drawn = []  # (file name, its text, its about, its scenario), all checked before any is written
     try:

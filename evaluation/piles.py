@@ -70,11 +70,17 @@ class PileSpec:
 
 def check_spec(spec: PileSpec, camera) -> None:
     """Raises systems.checks.ConfigError naming the PileSpec field ("bags", "length", "width",
-    "thickness"; "sizes" for the three together) whose range would draw piles a scenario file
-    may not hold: sides and mass outside the scenario loader's limits (diagrams/scenario_checks),
-    or more bags than fit, laid flat side by side at their smallest, in the pile area up to
-    the height the camera (looking down) still sees."""
-    from pile_retrieval.diagrams.scenario_checks import MAX_BAG_MASS, MAX_BAG_SIZE, MIN_BAG_SIZE
+    "thickness", "bend_deg"; "sizes" for the three sides together) whose range would draw piles
+    a scenario file may not hold: a bend past a hinge's travel, sides and mass outside the
+    scenario loader's limits (diagrams/scenario_checks), or more bags than fit, laid flat side
+    by side at their smallest, in the pile area up to the height the camera (looking down) still
+    sees."""
+    from pile_retrieval.diagrams.scenario_checks import (
+        MAX_BAG_MASS,
+        MAX_BAG_SIZE,
+        MAX_BEND_DEG,
+        MIN_BAG_SIZE,
+    )
     from pile_retrieval.diagrams.scenario_geometry import PILE_GRID_STEP, pile_grid
     from pile_retrieval.models.world import MAX_BAGS
 
@@ -94,6 +100,12 @@ def check_spec(spec: PileSpec, camera) -> None:
         f"{L} x {W} x {T} m, the largest bag, of {heaviest:.3g} kg",
         f"sizes whose largest bag weighs at most {MAX_BAG_MASS:g} kg (a scenario's bag mass) at "
         f"{spec.density} kg per litre",
+    )
+    checks.require(
+        math.isfinite(spec.bend_deg) and 0.0 <= spec.bend_deg <= MAX_BEND_DEG,
+        "bend_deg",
+        f"{spec.bend_deg}",
+        f"0 .. {MAX_BEND_DEG:g} degrees (a scenario bag's bend_deg)",
     )
     most = min(MAX_BAGS, max_bags(spec, camera))
     checks.require(

@@ -106,6 +106,26 @@ def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
     assert "wrote 3 piles" in capsys.readouterr().out
 
 
+def test_make_piles_without_bends_writes_piles_fem_bags_can_run(tmp_path):
+    import importlib
+
+    from pile_retrieval.diagrams.scenario_loader import load_scenario
+
+    mod = importlib.import_module("pile_retrieval.cli.make_piles")
+    argv = ["--n", "3", "--bags", "4-6", "--seed", "9", "--no-measure", "--out"]
+    assert mod.main([*argv, str(tmp_path / "bent")]) == 0
+    assert mod.main([*argv, str(tmp_path / "straight"), "--bend", "0"]) == 0
+    bent = [yaml.safe_load(f.read_text()) for f in sorted((tmp_path / "bent").glob("pile_*"))]
+    files = sorted((tmp_path / "straight").glob("pile_*.yaml"))
+    assert any(b["bend_deg"] != 0 for raw in bent for b in raw["bags"])
+    for f, other in zip(files, bent):
+        raw = yaml.safe_load(f.read_text())
+        assert all(b["bend_deg"] == 0 for b in raw["bags"])
+        # the same draw otherwise: the bends' random numbers are still drawn
+        assert [b["xyz"] for b in raw["bags"]] == [b["xyz"] for b in other["bags"]]
+        assert load_scenario(f, ["bag_model=fem"]).bag_model == "fem"
+
+
 @pytest.mark.parametrize(
     "argv, says",
     [
@@ -116,6 +136,7 @@ def test_make_piles_writes_the_asked_sizes(tmp_path, capsys):
             ["--length", "0.45-0.5", "--thickness", "0.45-0.5"],
             "argument --length, --width and --thickness is '0.5 x 0.09 x 0.5 m",
         ),
+        (["--bend", "170"], "argument --bend is '170.0'; allowed: 0 .. "),  # past a hinge's travel
         (["--bags", "1-2000"], "allowed: at most"),  # more than fit in the pile area
         (["--bags", "1-100"], "stacked to z = "),  # towers over the camera
     ],
