@@ -34,7 +34,7 @@ closing, origin at the pad centre); O the object's mesh frame.
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import cast
 
 import numpy as np
@@ -50,6 +50,7 @@ from pile_retrieval.systems.antipodal import sample_antipodal_grasps
 from pile_retrieval.systems.camera import as_matrix, depth_to_points, intrinsics
 from pile_retrieval.systems.grasp_metric import METRIC_KEYS, demo_m_suit
 from pile_retrieval.systems.lifetime import weak
+from pile_retrieval.systems.part_sampler import sample_on_part
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.segmentation_types import Segmentation
 from pile_retrieval.systems.task_grasp_metric_system import CandidateGrasp
@@ -109,6 +110,14 @@ class TaskGraspConfig:
     turn_candidates: int = 10
     turn_step_deg: float = 15.0
     turn_max_deg: float = 60.0
+    # With the task's part and the target's pose known, part_candidates of the candidates are
+    # drawn on the posed mesh's part itself (systems/part_sampler.py: contacts on the part's
+    # surface, approaches within part_cone_deg of the part's, half of them within
+    # approach_jitter_deg of it), each placed by fit_to_part and
+    # checked against the observed object cloud as any candidate is; the cloud sampler draws
+    # the rest. A handle half hidden or thin in the cloud still gets candidates. 0: none.
+    part_candidates: int = 10
+    part_cone_deg: float = 45.0
     # With the target's pose estimated (its mesh posed on the region), the region's points
     # farther than model_distance (m) from the posed mesh are not the object: the segmenter's
     # region may run onto a neighbour of a like color (a white mug's onto a pale bag's top),
@@ -161,6 +170,7 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
             "model_distance",
             "turn_candidates",
             "turn_max_deg",
+            "part_candidates",
             "seed",
         ),
         0.0,
@@ -169,6 +179,7 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
     checks.in_range(c, "demonstrated_fraction", 0.0, 1.0)
     checks.at_least(c, ("demonstrated_radius", "min_pad_overlap"), 0.0, strict=True)
     checks.in_range(c, "part_max_angle_deg", 0.0, 90.0)
+    checks.in_range(c, "part_cone_deg", 0.0, 90.0)
     checks.at_least(c, ("turn_step_deg",), 0.0, strict=True)
     checks.require(c.min_suitable >= 0, "min_suitable", c.min_suitable, "an integer >= 0")
 
@@ -572,6 +583,34 @@ def part_fitter(
     return lambda X_WG: fit_to_part(X_WG, X_WO, part, g, cfg)
 
 
+def model_part_candidates(
+    part: "TaskPart | None",
+    te: TargetEstimate | None,
+    object_W: np.ndarray,
+    fit: Callable[[np.ndarray], np.ndarray | None] | None,
+    g: GripperGeometry,
+    cfg: TaskGraspConfig,
+) -> list:
+    """Up to cfg.part_candidates grasps [(X_WG, p_W)] drawn on the posed mesh's part
+    (part_sampler.sample_on_part, seeded by cfg.seed + 1: the cloud sampler's draws stay as
+    they were), each placed by `fit` and free of geometry_problem against object_W; none
+    without a part, a pose or a fitter."""
+    if part is None or fit is None or te is None or te.X_WO is None or cfg.part_candidates <= 0:
+        return []
+    return sample_on_part(
+        part,
+        np.asarray(te.X_WO, float),
+        g,
+        cfg.part_candidates,
+        np.random.default_rng(cfg.seed + 1),
+        fit,
+        accept=lambda X: not geometry_problem(X, object_W, g, cfg),
+        cone_deg=cfg.part_cone_deg,
+        jitter_deg=cfg.approach_jitter_deg,
+        grasp_depth=cfg.grasp_depth,
+    )
+
+
 @dataclass
 class TaskCandidate:
     """One candidate grasp of the target, in W, with what the planner knows of it."""
@@ -803,7 +842,9 @@ class TaskGraspCandidates(LeafSystem):
                 self._demonstrated[1] @ X_WO[:3, :3].T,
             )
         fit = part_fitter(self._part, te, self._g, self._cfg)
+        on_part = model_part_candidates(self._part, te, obj, fit, self._g, self._cfg)
+        cfg = replace(self._cfg, candidates=max(1, self._cfg.candidates - len(on_part)))
         out = []
-        for X_WG, p_W in sample_candidates(obj, X_WC, self._g, self._cfg, rng, seeds, fit):
+        for X_WG, p_W in on_part + sample_candidates(obj, X_WC, self._g, cfg, rng, seeds, fit):
             out.append(CandidateGrasp(X_CW @ X_WG, X_CW[:3, :3] @ p_W + X_CW[:3, 3]))
         output.set_value(out)
