@@ -55,7 +55,7 @@ from pile_retrieval.systems.pick_motion import iiwa_gripper_kinematics
 from pile_retrieval.systems.push_action import PushAction
 from pile_retrieval.systems.supervisor import Supervisor
 from pile_retrieval.systems.task_grasping import TaskGraspCandidates
-from pile_retrieval.systems.task_planner import NboTaskPlanner
+from pile_retrieval.systems.task_planner import NboTaskPlanner, place_poses
 from pile_retrieval.truth.bag_state import layouts_of
 from pile_retrieval.truth.monitor import PileMonitor
 from pile_retrieval.truth.oracle import OraclePlanner
@@ -164,6 +164,9 @@ def _add_task_planner(builder, station, scenario: Scenario, config, perception, 
             scenario.pick_and_place.approach_height,
             robot.IIWA_HOME_Q,
             part=part,
+            place=place_poses(
+                scenario.place, scenario.supervisor.place_release_height, scenario.pick_and_place
+            ),
         )
     )
     for sys_ in (cands, planner):

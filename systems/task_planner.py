@@ -26,7 +26,8 @@ from pile_retrieval.systems.baseline import pick_for_unseen_target
 from pile_retrieval.systems.camera import as_matrix
 from pile_retrieval.systems.grasping import Grasp
 from pile_retrieval.systems.nbo import choose_by_tree, nbo_plan
-from pile_retrieval.systems.pick_motion import flipped
+from pile_retrieval.systems.pick_interface import PickAndPlaceParams, PickRequest
+from pile_retrieval.systems.pick_motion import flipped, waypoints
 from pile_retrieval.systems.plan_types import NboDetails, PlanDecision, PlannerConfig, TaskDetails
 from pile_retrieval.systems.planner import PlannerSystem
 from pile_retrieval.systems.registration import TargetEstimate
@@ -306,8 +307,36 @@ def _as_task_decision(
     return d
 
 
-def ik_reachable(kinematics, approach_height: float, q_seed) -> Callable[[np.ndarray], bool]:
-    """X_WG -> whether the arm reaches the grasp and its pre-grasp (either jaw assignment)."""
+def place_poses(place_W, release_height: float, params: PickAndPlaceParams) -> Callable:
+    """(X_WG, p_WO, place height or None) -> [G lifted, G above the place, G at the place] for
+    that grasp (RigidTransform), as pick and place will go there (pick_motion.waypoints): O set
+    down at place_W's xy, at the place height above the table when given, else at place_W's
+    z, release_height above it."""
+    place_W = np.asarray(place_W, float)
+
+    def poses(X_WG: RigidTransform, p_WO, height) -> list:
+        target = place_W.copy() if height is None else np.array([*place_W[:2], height])
+        req = PickRequest(
+            X_WG=X_WG,
+            place=target,
+            p_GO=np.linalg.solve(X_WG.GetAsMatrix4(), np.append(p_WO, 1.0))[:3],
+            release_height=release_height,
+        )
+        wp = waypoints(req, params)
+        return [wp["lift"], wp["above_place"], wp["place"]]
+
+    return poses
+
+
+def ik_reachable(
+    kinematics,
+    approach_height: float,
+    q_seed,
+    place: Callable[[RigidTransform], list] | None = None,
+) -> Callable[[np.ndarray], bool]:
+    """X_WG -> whether the arm reaches the grasp and its pre-grasp (either jaw assignment)
+    and, with `place` (that jaw assignment's X_WG -> the poses of G at the place, place_poses
+    bound to the target), those poses too, each seeded from the one before."""
 
     def check(X_WG: np.ndarray) -> bool:
         for X in (RigidTransform(X_WG), flipped(RigidTransform(X_WG))):
@@ -315,7 +344,12 @@ def ik_reachable(kinematics, approach_height: float, q_seed) -> Callable[[np.nda
                 X.rotation(), X.translation() - approach_height * X.rotation().matrix()[:, 2]
             )
             q = kinematics.ik(pre, q_seed)
-            if q is not None and kinematics.ik(X, q) is not None:
+            q = None if q is None else kinematics.ik(X, q)
+            for W in place(X) if place is not None and q is not None else []:
+                q = kinematics.ik(W, q)
+                if q is None:
+                    break
+            if q is not None:
                 return True
         return False
 
@@ -339,18 +373,18 @@ class NboTaskPlanner(PlannerSystem):
         q_seed=None,
         grid: TableGrid = TableGrid(),
         part=None,
+        place: Callable | None = None,
     ):
         """kinematics: a ControllerKinematics to check that the arm reaches a grasp (None:
         every grasp is reachable). part: the task's part (systems/task_grasping.TaskPart) on
-        which turned candidates are placed again (None: as turned)."""
+        which turned candidates are placed again (None: as turned). place: place_poses of the
+        episode's place, whose poses the arm must reach too with the target held by the
+        grasp (None: the grasp and its pre-grasp only)."""
         self._part = part
         self._task, self._threshold, self._task_cfg = task, float(threshold), task_config
         self._gripper = gripper
-        self._reachable = (
-            ik_reachable(kinematics, approach_height, q_seed)
-            if kinematics is not None
-            else (lambda X: True)
-        )
+        self._kin, self._approach, self._q_seed = kinematics, approach_height, q_seed
+        self._place = place
         super().__init__(
             "nbo_task_planner",
             config,
@@ -359,8 +393,10 @@ class NboTaskPlanner(PlannerSystem):
             extra=(("candidate_grasps", []), ("scores", []), ("X_WC", RigidTransform())),
         )
 
-    def candidates(self, context, seg, te) -> list:
-        """The candidates in W, scored and assessed."""
+    def candidates(self, context, seg, te, reachable: Callable | None = None) -> list:
+        """The candidates in W, scored and assessed; reachable: X_WG -> bool (None: the
+        reach_check of te)."""
+        reachable = reachable or self.reach_check(te)
         X_WC = as_matrix(self.port("X_WC").Eval(context))
         raw = self.port("candidate_grasps").Eval(context)
         scores = self.port("scores").Eval(context) if raw else []
@@ -374,14 +410,26 @@ class NboTaskPlanner(PlannerSystem):
             if c.valid and excluded(c, excl):
                 c.valid, c.why_invalid = False, "excluded (failed or unreachable before)"
             out.append(c)
-        mark_suitable(out, self._threshold, self._task_cfg.min_suitable, self._reachable)
+        mark_suitable(out, self._threshold, self._task_cfg.min_suitable, reachable)
         return out
+
+    def reach_check(self, te: TargetEstimate | None) -> Callable[[np.ndarray], bool]:
+        """X_WG -> whether the arm reaches it (ik_reachable), with the place's poses for the
+        target at its estimate (object_reference) when a place is given."""
+        if self._kin is None:
+            return lambda X: True
+        place = None
+        if self._place is not None and te is not None and te.points is not None and len(te.points):
+            p_WO, h = object_reference(te)
+            place = lambda X, p_WO=p_WO, h=h: self._place(X, p_WO, h)  # noqa: E731
+        return ik_reachable(self._kin, self._approach, self._q_seed, place)
 
     def plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
         t = seg.target_index
         te = self.port("target_estimate").Eval(context) if t is not None else None
-        cands = self.candidates(context, seg, te) if t is not None else []
+        reachable = self.reach_check(te)
+        cands = self.candidates(context, seg, te, reachable) if t is not None else []
         turn = None
         if t is not None and self._task_cfg.turn_candidates > 0:
 
@@ -390,7 +438,7 @@ class NboTaskPlanner(PlannerSystem):
                 obj = object_cloud(seg, te, cfg.model_distance)
                 fit = part_fitter(self._part, te, g, cfg)
                 excl = self.optional(context, "exclusions")
-                return turned_candidate(valid, seg, obj, fit, g, cfg, self._reachable, excl)
+                return turned_candidate(valid, seg, obj, fit, g, cfg, reachable, excl)
 
         return nbo_task_plan(
             scene,
@@ -402,6 +450,6 @@ class NboTaskPlanner(PlannerSystem):
             self._config,
             self._task_cfg,
             self._gripper,
-            self._reachable,
+            reachable,
             turn,
         )
