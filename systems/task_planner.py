@@ -245,30 +245,56 @@ def turned_candidate(
     reachable: Callable[[np.ndarray], bool],
     exclusions=None,
 ) -> tuple:
-    """(candidate, turn in degrees) or (None, 0.0): the first of the most suitable valid
-    candidates (at most cfg.turn_candidates), turned toward above by the smallest step
-    (cfg.turn_step_deg, up to cfg.turn_max_deg) at which it is placed on the task's part again
-    (fit: X_WG -> placed or None; None: as turned), still valid and not excluded, and the arm
-    reaches it. It keeps the m_suit of the grasp it was turned from and is not marked
-    suitable: the metric scored the grasp before its turn."""
+    """(candidate, turn in degrees) or (None, 0.0): among the most suitable valid candidates
+    (at most cfg.turn_candidates), turned toward above in steps (cfg.turn_step_deg, up to
+    cfg.turn_max_deg) at which each is placed on the task's part again (fit: X_WG -> placed or
+    None; None: as turned), still valid and not excluded (`turned_placements`), the first the
+    arm reaches in the order: free of obstacles first (at most cfg.max_obstacle_points of other
+    regions' points in its path), then fewest obstacle points, then most suitable, then the
+    smallest turn. A turned grasp that no bag covers is taken at once,
+    where a covered one only makes *BBox. It keeps the m_suit of the grasp it was turned from
+    and is not marked suitable: the metric scored the grasp before its turn."""
+    turned = turned_placements(valid, seg, object_W, fit, gripper, cfg, exclusions)
+    free = cfg.max_obstacle_points
+
+    def order(k):
+        t = turned[k][0]
+        blocked = t.n_obstacle_points > free
+        return (blocked, t.n_obstacle_points if blocked else 0, k)
+
+    for k in sorted(range(len(turned)), key=order):
+        t, angle = turned[k]
+        if reachable(t.X_WG):
+            t.reachable = True
+            return t, angle
+    return None, 0.0
+
+
+def turned_placements(
+    valid: list, seg, object_W: np.ndarray, fit, gripper, cfg: TaskGraspConfig, exclusions=None
+) -> list:
+    """[(turned TaskCandidate, turn in degrees)], most suitable first and, per candidate,
+    smallest turn first: each of the cfg.turn_candidates most suitable valid candidates turned
+    toward above by every step at which it is placed on the part again, valid and not
+    excluded."""
     steps = np.arange(cfg.turn_step_deg, cfg.turn_max_deg + 1e-9, cfg.turn_step_deg)
+    out = []
     for c in rank(valid)[: cfg.turn_candidates]:
+        last = c.X_WG
         for angle in steps:
             X = turned_toward_above(c.X_WG, float(angle))
-            if np.allclose(X, c.X_WG):
+            if np.allclose(X, last):
                 break  # already as downward as its turn allows
+            last = X
             placed = fit(X) if fit is not None else X
             if placed is None:
                 continue
             t = assess_candidate(
                 TaskCandidate(placed, c.p_W, m_suit=c.m_suit), seg, object_W, gripper, cfg
             )
-            if not t.valid or excluded(t, exclusions):
-                continue
-            if reachable(t.X_WG):
-                t.reachable = True
-                return t, float(angle)
-    return None, 0.0
+            if t.valid and not excluded(t, exclusions):
+                out.append((t, float(angle)))
+    return out
 
 
 def _free_grasp_decision(

@@ -32,7 +32,11 @@ from pile_retrieval.systems.task_grasping import (
     pad_contacts,
     sample_candidates,
 )
-from pile_retrieval.systems.task_planner import mark_suitable, nbo_task_plan, turned_candidate
+from pile_retrieval.systems.task_planner import (
+    mark_suitable,
+    nbo_task_plan,
+    turned_candidate,
+)
 from pile_retrieval.truth.task_grasp import in_part
 
 SPEC = load_object_spec("models/objects/mug_b.yaml")
@@ -228,6 +232,40 @@ def test_when_the_arm_reaches_no_candidate_a_turned_one_is_taken_by_the_same_par
         c.reachable = None
     plain = nbo_task_plan(scene, 0, te, side, "pour", 1.0, PlannerConfig(), cfg, GRIPPER, reach)
     assert "no reachable candidate grasp" in plain.reason
+
+
+def test_a_turned_grasp_no_bag_covers_goes_before_a_more_suitable_covered_one(monkeypatch):
+    # Two side grasps the arm reaches only turned; a bag lies on the more suitable one's turned
+    # approach: the other, free, is taken (a covered one would only make *BBox), and each is
+    # turned once per distinct pose (the turn stops at its most downward approach).
+    from pile_retrieval.systems import task_planner
+
+    def side(y):  # approaching along +x at height 0.05, closing along W's y
+        X = np.eye(4)
+        X[:3, :3] = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+        X[:3, 3] = [0.6, y, 0.05]
+        return TaskCandidate(X, X[:3, 3].copy(), m_suit=0.5 if y < 0 else 0.8, valid=True)
+
+    assessed = []
+
+    def assess(c, seg, obj, g, cfg):
+        assessed.append(c.m_suit)
+        c.valid = True
+        c.obstacles = {1: 40} if c.m_suit < 0.6 else {}
+        return c
+
+    monkeypatch.setattr(task_planner, "assess_candidate", assess)
+    cands = [side(-0.1), side(0.1)]
+    cfg = TaskGraspConfig(turn_step_deg=30.0, turn_max_deg=120.0)
+    t, angle = turned_candidate(cands, None, np.zeros((0, 3)), None, GRIPPER, cfg, lambda X: True)
+    assert t is not None and t.m_suit == 0.8 and t.n_obstacle_points == 0
+    assert angle == 30.0
+    assert t.X_WG[:3, 2] == pytest.approx(np.array([np.cos(np.pi / 6), 0.0, -0.5]))
+    assert len(assessed) == 6  # 30, 60, 90 deg each; 120 is 90 again
+    # covered or not, without a free one the covered one is taken, not none
+    cands[1].m_suit = 0.55
+    t, _ = turned_candidate(cands, None, np.zeros((0, 3)), None, GRIPPER, cfg, lambda X: True)
+    assert t is not None and t.m_suit == 0.5
 
 
 def test_a_turn_toward_above_keeps_the_closing_axis_and_stops_at_straight_down():
