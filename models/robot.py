@@ -168,6 +168,14 @@ def _material(rgba) -> str:
     return f"<material><diffuse>{_fmt(rgba)}</diffuse></material>"
 
 
+def iiwa_link_shapes() -> list:
+    """[(link name, length, radius)] of the iiwa's collision shapes as iiwa_sdf writes them:
+    link i's shape runs `length` along its frame's z from its origin, `radius` round it
+    (capsules; the base and the flange are cylinders, inside a capsule of the same size)."""
+    lengths = list(IIWA_JOINT_Z) + [IIWA_FLANGE_Z]
+    return [(f"iiwa_link_{i}", float(lengths[i]), float(IIWA_RADII[i])) for i in range(8)]
+
+
 def iiwa_sdf() -> str:
     """SDFormat text of the iiwa14 arm (model 'iiwa'); link i frames sit on joint i."""
     z_joint = np.concatenate([[0.0], np.cumsum(IIWA_JOINT_Z)])  # z of link i frame, i=0..7

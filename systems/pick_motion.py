@@ -138,6 +138,13 @@ def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
     }
 
 
+def capsules_lowest_z(ends: np.ndarray, radii: np.ndarray) -> float:
+    """Lowest z of capsules given by their axis segments' ends (n, 2, 3) and radii (n,)."""
+    if not len(radii):
+        return math.inf
+    return float((np.asarray(ends, float)[:, :, 2].min(axis=1) - np.asarray(radii, float)).min())
+
+
 def line(X_a: RigidTransform, X_b: RigidTransform, n: int) -> list:
     """n intermediate poses (orientation of X_b) on the segment from X_a to X_b, then X_b."""
     pa, pb = X_a.translation(), X_b.translation()
@@ -192,6 +199,18 @@ class ControllerKinematics:
     def fk_frame(self, q7, frame) -> RigidTransform:
         self.plant.SetPositions(self.context, self.full_q(q7))
         return frame.CalcPoseInWorld(self.context)
+
+    def lowest_link_z(self, q7, links: list) -> float:
+        """Lowest z in W of the arm's link shapes [(link name, length, radius)]
+        (robot.iiwa_link_shapes) at the joint positions q7, each taken as a capsule."""
+        self.plant.SetPositions(self.context, self.full_q(q7))
+        ends, radii = [], []
+        for name, length, radius in links:
+            X = self.plant.GetFrameByName(name, self.iiwa).CalcPoseInWorld(self.context)
+            p = X.translation()
+            ends.append([p, p + length * X.rotation().matrix()[:, 2]])
+            radii.append(radius)
+        return capsules_lowest_z(np.asarray(ends, float), np.asarray(radii, float))
 
     def ik(
         self,

@@ -118,6 +118,11 @@ class TaskGraspConfig:
     # the rest. A handle half hidden or thin in the cloud still gets candidates. 0: none.
     part_candidates: int = 10
     part_cone_deg: float = 45.0
+    # The arm's links from link 2 to the flange (robot.iiwa_link_shapes, as capsules) must stay
+    # this far above the table (m) at the pre-grasp, the grasp and the place for a grasp to
+    # count as reachable: a low side grasp otherwise lays the wrist on the table, which stops
+    # the pads short of the part and the jaws close on nothing. < 0: not checked.
+    arm_table_clearance: float = 0.005
     # With the target's pose estimated (its mesh posed on the region), the region's points
     # farther than model_distance (m) from the posed mesh are not the object: the segmenter's
     # region may run onto a neighbour of a like color (a white mug's onto a pale bag's top),

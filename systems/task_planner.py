@@ -22,6 +22,7 @@ from collections.abc import Callable
 import numpy as np
 from pydrake.math import RigidTransform
 
+from pile_retrieval.models import robot
 from pile_retrieval.systems.baseline import pick_for_unseen_target
 from pile_retrieval.systems.camera import as_matrix
 from pile_retrieval.systems.grasping import Grasp
@@ -359,20 +360,26 @@ def ik_reachable(
     approach_height: float,
     q_seed,
     place: Callable[[RigidTransform], list] | None = None,
+    clear: Callable[[np.ndarray], bool] | None = None,
 ) -> Callable[[np.ndarray], bool]:
     """X_WG -> whether the arm reaches the grasp and its pre-grasp (either jaw assignment)
     and, with `place` (that jaw assignment's X_WG -> the poses of G at the place, place_poses
-    bound to the target), those poses too, each seeded from the one before."""
+    bound to the target), those poses too, each seeded from the one before; with `clear`
+    (joint positions -> bool, arm_clear_of_table), every solution must pass it."""
+
+    def solve(X: RigidTransform, q):
+        q = kinematics.ik(X, q)
+        return q if q is None or clear is None or clear(q) else None
 
     def check(X_WG: np.ndarray) -> bool:
         for X in (RigidTransform(X_WG), flipped(RigidTransform(X_WG))):
             pre = RigidTransform(
                 X.rotation(), X.translation() - approach_height * X.rotation().matrix()[:, 2]
             )
-            q = kinematics.ik(pre, q_seed)
-            q = None if q is None else kinematics.ik(X, q)
+            q = solve(pre, q_seed)
+            q = None if q is None else solve(X, q)
             for W in place(X) if place is not None and q is not None else []:
-                q = kinematics.ik(W, q)
+                q = solve(W, q)
                 if q is None:
                     break
             if q is not None:
@@ -380,6 +387,13 @@ def ik_reachable(
         return False
 
     return check
+
+
+def arm_clear_of_table(kinematics, clearance: float) -> Callable[[np.ndarray], bool]:
+    """q7 -> whether the arm's links below the shoulder (robot.iiwa_link_shapes from link 2 on)
+    stay `clearance` above the table top (z = 0) at q7."""
+    links = robot.iiwa_link_shapes()[2:]
+    return lambda q: kinematics.lowest_link_z(q, links) >= clearance
 
 
 class NboTaskPlanner(PlannerSystem):
@@ -448,7 +462,9 @@ class NboTaskPlanner(PlannerSystem):
         if self._place is not None and te is not None and te.points is not None and len(te.points):
             p_WO, h = object_reference(te)
             place = lambda X, p_WO=p_WO, h=h: self._place(X, p_WO, h)  # noqa: E731
-        return ik_reachable(self._kin, self._approach, self._q_seed, place)
+        clear = self._task_cfg.arm_table_clearance
+        table = arm_clear_of_table(self._kin, clear) if clear >= 0.0 else None
+        return ik_reachable(self._kin, self._approach, self._q_seed, place, table)
 
     def plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)

@@ -56,3 +56,33 @@ def test_a_grasp_whose_place_the_arm_cannot_reach_is_unreachable():
     # pre-grasp, grasp, then the lift, above the place and the place
     assert len(kin.asked) == 5
     assert kin.asked[-1][:2] == pytest.approx([0.3, -0.45])
+
+
+def test_capsules_lowest_z_is_the_lowest_end_less_its_radius():
+    from pile_retrieval.systems.pick_motion import capsules_lowest_z
+
+    ends = np.array([[[0.0, 0.0, 0.3], [0.0, 0.0, 0.5]], [[0.5, 0.0, 0.10], [0.6, 0.0, 0.08]]])
+    assert capsules_lowest_z(ends, np.array([0.07, 0.06])) == pytest.approx(0.02)
+    assert capsules_lowest_z(np.zeros((0, 2, 3)), np.zeros(0)) == np.inf
+
+
+def _grasp(a, y, p):
+    a = np.asarray(a, float) / np.linalg.norm(a)
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([np.cross(y, a), y, a])
+    X[:3, 3] = p
+    return X
+
+
+def test_a_low_side_grasp_that_lays_the_wrist_on_the_table_is_unreachable(kin):
+    # the iiwa's own kinematics: straight down at 10 cm the arm stands clear of the table;
+    # approaching level at 5 cm its wrist's links reach below the table top
+    from pile_retrieval.models import robot
+    from pile_retrieval.systems.task_planner import arm_clear_of_table
+
+    clear = arm_clear_of_table(kin, 0.005)
+    top = _grasp([0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.6, 0.0, 0.10])
+    level = _grasp([0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.6, 0.0, 0.05])
+    for X, clear_of_table in ((top, True), (level, False)):
+        assert ik_reachable(kin, 0.14, robot.IIWA_HOME_Q)(X)
+        assert ik_reachable(kin, 0.14, robot.IIWA_HOME_Q, clear=clear)(X) == clear_of_table
