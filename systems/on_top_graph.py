@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pile_retrieval.systems.footprint_prior import reaches_under
 from pile_retrieval.systems.segmentation_types import Region
 from pile_retrieval.systems.segmenter_config import ADJACENCY_METRICS, SegmenterConfig
 
@@ -101,6 +102,27 @@ def compare_pair(trees: _RegionTrees, a: int, b: int, cfg: SegmenterConfig):
     return float(ins_a[:, 2].mean()), float(ins_b[:, 2].mean()), ins_a, ins_b
 
 
+def footprint_allows(
+    regions: list, upper: int, lower: int, ins_upper: np.ndarray, cfg: SegmenterConfig
+) -> bool:
+    """The shape prior's say on `upper` lying on `lower` (footprint_prior.reaches_under): True
+    when it is off or the lower region is of a rigid object's color (not a box of bag size),
+    else whether lower's footprint, grown up to footprint_bag_size (bag_max_size when empty)
+    towards upper's compared points, reaches under upper's by footprint_min_overlap."""
+    if not cfg.footprint_prior:
+        return True
+    objects = {c.name for c in cfg.colors if c.object_extent > 0}
+    if regions[lower].color_name in objects:
+        return True
+    return reaches_under(
+        regions[upper].points[:, :2],
+        regions[lower].points[:, :2],
+        ins_upper[:, :2].mean(axis=0),
+        cfg.footprint_bag_size or cfg.bag_max_size,
+        cfg.footprint_min_overlap,
+    )
+
+
 def top_adjacent_region(
     regions: list, i: int, cfg: SegmenterConfig, trees: _RegionTrees | None = None
 ) -> tuple:
@@ -120,7 +142,7 @@ def top_adjacent_region(
             continue
         z_k, z_i, ins_k, ins_i = res
         compared[k] = (ins_i, ins_k)
-        if z_k > z_i + cfg.on_top_min_dz:
+        if z_k > z_i + cfg.on_top_min_dz and footprint_allows(regions, k, i, ins_k, cfg):
             on_top.append(k)
     return on_top, compared
 
@@ -149,9 +171,11 @@ def top_adjacency_graph(regions: list, cfg: SegmenterConfig) -> tuple:
             compared[(i, k)] = (ins_i, ins_k)
             compared[(k, i)] = (ins_k, ins_i)
             if z_k > z_i + cfg.on_top_min_dz:
-                on_top[i].append(k)
+                if footprint_allows(regions, k, i, ins_k, cfg):
+                    on_top[i].append(k)
             elif z_i > z_k + cfg.on_top_min_dz:
-                on_top[k].append(i)
+                if footprint_allows(regions, i, k, ins_i, cfg):
+                    on_top[k].append(i)
     for d in (on_top, adjacent):
         for v in d.values():
             v.sort()

@@ -191,6 +191,19 @@ class SegmenterConfig:
     # paper compares with 0; a margin of a quarter of a bag's thickness (4 cm) keeps two level or
     # tilted neighbours from being ordered by small height differences.
     on_top_min_dz: float = 0.010
+    # Shape prior on the on-top graph (systems.footprint_prior): a bag is a box no larger than
+    # footprint_bag_size (length, width, m; empty: bag_max_size; config_from_scenario gives the
+    # largest bag the pile may hold), so a region r_i seen shorter or narrower goes on under what
+    # hides it by at most that much. A higher neighbour r lies on r_i only where r's footprint
+    # (the convex hull of its points) overlaps r_i's, grown up to that bag towards r, by
+    # footprint_min_overlap (m^2): one that even the largest bag under it would not reach under
+    # lies beside it (on a third bag). Measured on the 30 dev piles (seed 4410; 2 cm^2 chosen
+    # on them: 1 cm^2 keeps more false pairs, 5 cm^2 loses true ones), on-top precision strict
+    # / with the (0, 5) cm^2 band don't-care, recall unchanged, mean IoU unchanged: ideal
+    # camera 0.709 -> 0.755 / 0.813 -> 0.841, d435 world 0.728 -> 0.768 / 0.860 -> 0.892.
+    footprint_prior: bool = False
+    footprint_bag_size: list[float] = field(default_factory=list)
+    footprint_min_overlap: float = 2e-4
     # Side faces: pixels steeper than this slope (dz per horizontal metre; 0 disables) above
     # min_height join, whatever their color, the region they hang from (see grow_side_faces):
     # largest depth step between neighbouring pixels on a face (m) and widest face (px).
@@ -275,6 +288,13 @@ def _check_sizes(cfg: SegmenterConfig) -> None:
     checks.length(cfg, "workspace_z", 2)
     checks.length(cfg, "bag_max_size", 2)
     checks.require(
+        not cfg.footprint_bag_size
+        or (len(cfg.footprint_bag_size) == 2 and all(v > 0 for v in cfg.footprint_bag_size)),
+        "footprint_bag_size",
+        cfg.footprint_bag_size,
+        "[] or a positive length and width, m",
+    )
+    checks.require(
         all(v > 0 for v in cfg.bag_max_size),
         "bag_max_size",
         cfg.bag_max_size,
@@ -315,6 +335,7 @@ def _check_thresholds(cfg: SegmenterConfig) -> None:
             "adj_max_gap_px",
             "crease_merge_max_dz",
             "bag_max_thickness",
+            "footprint_min_overlap",
         ),
         0.0,
     )

@@ -30,7 +30,7 @@ from pile_retrieval.systems.perception import (
 )
 from pile_retrieval.systems.region_refinement import grow_side_faces, split_and_merge
 from pile_retrieval.systems.segmentation_types import Region
-from pile_retrieval.systems.segmenter_config import SegmenterConfig
+from pile_retrieval.systems.segmenter_config import ColorSpec, SegmenterConfig
 
 config = segmenter_config
 
@@ -451,6 +451,43 @@ def test_top_adjacent_region_ignores_far_regions_and_uses_the_border_heights():
     graph, adjacent, _ = top_adjacency_graph([a, far, lean], config())
     assert adjacent[1] == []
     assert graph[2] == [0] and graph[0] == []  # a is higher than lean where they meet
+
+
+def test_the_footprint_prior_drops_a_higher_neighbour_no_bag_under_it_reaches():
+    # A whole bag (16 x 10 cm) at 4 cm and, 6 mm beyond its end, a higher one (on a third bag
+    # out of view): within ADJREGIONDISTTH, so Alg. 2 puts it on top; no 16 x 10 cm bag seen
+    # whole reaches under it, so the prior does not.
+    whole = slab(0.0, 0.16, 0.0, 0.10, 0.04)
+    beside = slab(0.166, 0.30, 0.0, 0.10, 0.08)
+    beside.id = 1
+    off, _, _ = top_adjacency_graph([whole, beside], config())
+    assert off == {0: [1], 1: []}
+    prior = config(footprint_prior=True, footprint_bag_size=[0.16, 0.10])
+    on, adjacent, compared = top_adjacency_graph([whole, beside], prior)
+    assert on == {0: [], 1: []}
+    assert adjacent == {0: [1], 1: [0]} and (0, 1) in compared  # still adjacent
+    on, _ = top_adjacent_region([whole, beside], 0, prior)
+    assert on == []
+    # A larger bag might go on under it; and an object's region is no bag: the prior holds back.
+    assert top_adjacency_graph([whole, beside], config(footprint_prior=True))[0][0] == [1]
+    whole.color_name = "mug"
+    mug = config(footprint_prior=True, footprint_bag_size=[0.16, 0.10])
+    mug.colors = [ColorSpec(name="mug", object_extent=0.12)]
+    assert top_adjacency_graph([whole, beside], mug)[0][0] == [1]
+
+
+def test_the_footprint_prior_keeps_a_bag_lying_over_a_hidden_one():
+    # The two-slab pile of test_top_adjacent_region_on_two_overlapping_slabs: 12 of the lower
+    # bag's 16 cm seen, the rest under the upper one; a 16 cm bag grown from it reaches under.
+    lower = slab(0.0, 0.116, 0.0, 0.10, 0.04)
+    upper = slab(0.12, 0.28, 0.0, 0.10, 0.08)
+    upper.id = 1
+    prior = config(footprint_prior=True, footprint_bag_size=[0.16, 0.10])
+    graph, _, _ = top_adjacency_graph([lower, upper], prior)
+    assert graph == {0: [1], 1: []}
+    # Grown only to 12 cm it would barely reach under (the sizes bound the prior).
+    tight = config(footprint_prior=True, footprint_bag_size=[0.12, 0.10])
+    assert top_adjacency_graph([lower, upper], tight)[0] == {0: [], 1: []}
 
 
 # --- the system -------------------------------------------------------------------------------
