@@ -121,15 +121,18 @@ def object_extent(spec) -> float:
 def config_from_scenario(scenario, **overrides) -> SegmenterConfig:
     """The segmenter's config of a Scenario: its `perception` field, with the palette of the
     bags' colors (unless the scenario gives one), an object target's mesh (target_shape.mesh,
-    unless given, and the drop bin as where it is not looked for by shape) and bag_max_size /
+    unless given, and the drop bin as where it is not looked for by shape), bag_max_size /
     bag_max_thickness raised, where a bag of the scenario is larger, to fit it (a region of a
-    bag the pile may hold is not split as two bags), depth_median_px = -1 chosen from the
-    camera's sensor model (depth_median_for); overrides (field=value) on top."""
+    bag the pile may hold is not split as two bags), footprint_bag_size the largest bag's
+    length and width unless given (the on-top shape prior's largest bag), depth_median_px = -1
+    chosen from the camera's sensor model (depth_median_for); overrides (field=value) on top."""
     cfg = copy.deepcopy(scenario.perception)
     length, width, thickness = scenario.largest_bag()
     cfg.bag_max_size = [max(cfg.bag_max_size[0], length), max(cfg.bag_max_size[1], width)]
     if cfg.bag_max_thickness > 0:  # 0: the size test is off
         cfg.bag_max_thickness = max(cfg.bag_max_thickness, thickness)
+    if not cfg.footprint_bag_size and scenario.bags:  # the on-top shape prior's bag
+        cfg.footprint_bag_size = [length, width]
     if not cfg.colors:
         cfg.colors = colors_from_scenario(scenario)
     if scenario.target_is_object and not cfg.target_shape.mesh:  # found by shape as well

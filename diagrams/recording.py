@@ -498,6 +498,7 @@ def derived_config(seg, planner) -> dict:
             "target_color": seg.target_color,
             "bag_max_size": [round(float(v), 4) for v in cfg.bag_max_size],
             "bag_max_thickness": round(float(cfg.bag_max_thickness), 4),
+            "footprint_bag_size": [round(float(v), 4) for v in cfg.footprint_bag_size],
         },
         "planner": {
             "grasp": {"max_pad_depth": round(float(planner.grasp.max_pad_depth), 4)},

@@ -138,6 +138,7 @@ def test_one_bag_pick_and_place_in_simulation(tmp_path):
     derived = on_disk["derived_config"]
     assert derived["perception"]["colors"] == [c.name for c in config_from_scenario(s).colors]
     assert derived["perception"]["bag_max_size"] == [0.2, 0.11]
+    assert derived["perception"]["footprint_bag_size"] == pytest.approx(list(s.largest_bag()[:2]))
     assert derived["planner"]["grasp"]["max_pad_depth"] == min(
         s.planner.config.grasp.max_pad_depth, max(b.size[2] for b in s.bags)
     )

@@ -62,6 +62,10 @@ bags:
     s.perception.bag_max_thickness = 0.0  # the size test off stays off
     cfg = config_from_scenario(s)
     assert cfg.bag_max_size == [0.30, 0.13] and cfg.bag_max_thickness == 0.0
+    # The on-top shape prior's bag: the pile's largest (length, width), unless given.
+    assert cfg.footprint_bag_size == [0.30, 0.13] and SegmenterConfig().footprint_bag_size == []
+    s.perception.footprint_bag_size = [0.18, 0.1]
+    assert config_from_scenario(s).footprint_bag_size == [0.18, 0.1]
 
 
 def test_the_target_entry_is_the_nearest_in_rgb_where_color_distance_would_pick_another():
