@@ -201,6 +201,9 @@ class SegmenterConfig:
     # on them: 1 cm^2 keeps more false pairs, 5 cm^2 loses true ones), on-top precision strict
     # / with the (0, 5) cm^2 band don't-care, recall unchanged, mean IoU unchanged: ideal
     # camera 0.709 -> 0.755 / 0.813 -> 0.841, d435 world 0.728 -> 0.768 / 0.860 -> 0.892.
+    # Off: the decisions are no better. NBO on dev piles 0-19 (ideal camera, 1 trial): 20/20
+    # either way, the same actions on 19; pile 0 takes 10 instead of 5 (two pairs dropped at the
+    # first decision, both false in truth, change its grasp, which slips, not misses).
     footprint_prior: bool = False
     footprint_bag_size: list[float] = field(default_factory=list)
     footprint_min_overlap: float = 2e-4
