@@ -131,16 +131,26 @@ def markdown(figures: dict, preset: str, title: str = "Figures against the noise
     return "\n".join(lines) + "\n"
 
 
-def plot(figures: dict, path) -> None:
+# The plot's panels, by their titles.
+PLANNER_PANELS = ("success (Wilson 95 %)", "actions (successes)", "regret vs oracle")
+PERCEPTION_PANELS = ("perception: mean IoU", "perception: on-top graph")
+
+
+def plot(figures: dict, path) -> tuple:
     """Every figure against the level with its interval: success, actions, regret per planner;
-    IoU, on-top precision and recall (strict and banded)."""
+    IoU, on-top precision and recall (strict and banded). Only the panels of what was run:
+    `--what perception` draws no planner panel. Returns the panels' titles."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     levels = sorted(figures)
-    fig, ax = plt.subplots(1, 5, figsize=(22, 4.2))
+    planners = sorted({r["planner"] for f in figures.values() for r in f["planners"]})
+    xs_per = [lv for lv in levels if figures[lv]["perception"]]
+    titles = (PLANNER_PANELS if planners else ()) + (PERCEPTION_PANELS if xs_per else ())
+    fig, axes = plt.subplots(1, max(len(titles), 1), figsize=(4.4 * max(len(titles), 1), 4.2))
+    ax = dict(zip(titles, np.atleast_1d(axes)))
 
     def line(a, xs, ts, label, style="-o"):
         ts = np.array(ts, float)
@@ -154,9 +164,9 @@ def plot(figures: dict, path) -> None:
                 label=label,
             )
 
-    planners = sorted({r["planner"] for f in figures.values() for r in f["planners"]})
     # Planners side by side at each level, so that equal figures do not hide each other.
     step = 0.015 * (max(levels) - min(levels) or 1.0)
+    success, actions, regret = PLANNER_PANELS
     for j, name in enumerate(planners):
         shift = (j - (len(planners) - 1) / 2) * step
         xs, succ, acts, reg = [], [], [], []
@@ -167,30 +177,24 @@ def plot(figures: dict, path) -> None:
                 succ.append((row["rate"], *row["wilson"]))
                 acts.append(row["actions"])
                 reg.append(row["regret"])
-        line(ax[0], xs, succ, name)
-        line(ax[1], xs, acts, name)
+        line(ax[success], xs, succ, name)
+        line(ax[actions], xs, acts, name)
         if name != "oracle":
-            line(ax[2], xs, reg, name)
-    xs = [lv for lv in levels if figures[lv]["perception"]]
-    per = [figures[lv]["perception"] for lv in xs]
-    line(ax[3], xs, [p["iou"] for p in per], "mean IoU")
-    for key, style in (("precision", "-o"), ("recall", "-s")):
-        line(ax[4], xs, [p[key] for p in per], f"{key}, strict", style)
-        line(
-            ax[4],
-            xs,
-            [p[f"{key}_band"] for p in per],
-            f"{key}, (0, 5) cm^2 don't-care",
-            "--" + style[1],
-        )
-    titles = (
-        "success (Wilson 95 %)",
-        "actions (successes)",
-        "regret vs oracle",
-        "perception: mean IoU",
-        "perception: on-top graph",
-    )
-    for a, t in zip(ax, titles):
+            line(ax[regret], xs, reg, name)
+    if xs_per:
+        iou, graph = PERCEPTION_PANELS
+        per = [figures[lv]["perception"] for lv in xs_per]
+        line(ax[iou], xs_per, [p["iou"] for p in per], "mean IoU")
+        for key, style in (("precision", "-o"), ("recall", "-s")):
+            line(ax[graph], xs_per, [p[key] for p in per], f"{key}, strict", style)
+            line(
+                ax[graph],
+                xs_per,
+                [p[f"{key}_band"] for p in per],
+                f"{key}, (0, 5) cm^2 don't-care",
+                "--" + style[1],
+            )
+    for t, a in ax.items():
         a.set(title=t, xlabel="noise level (x the preset)")
         a.grid(alpha=0.3)
         if a.get_legend_handles_labels()[0]:
@@ -198,3 +202,4 @@ def plot(figures: dict, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return titles

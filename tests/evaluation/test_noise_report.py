@@ -90,8 +90,11 @@ def test_figures_against_the_level(tmp_path):
     assert "| 2 | baseline | 4 | 3/4 |" in text and "| 0 | nbo | 4 | 4/4 |" in text
     assert "- level 0: -1.00 [-1.00, -1.00] (n=4)" in text
     assert "| 0 | 2 | 0.950 [" in text
-    nr.plot(figures, tmp_path / "noise.png")
+    assert nr.plot(figures, tmp_path / "noise.png") == nr.PLANNER_PANELS + nr.PERCEPTION_PANELS
     assert (tmp_path / "noise.png").stat().st_size > 10_000
+    # `--what perception`: only the perception panels, no empty planner axes
+    perception_only = {lv: {**f, "planners": []} for lv, f in figures.items()}
+    assert nr.plot(perception_only, tmp_path / "p.png") == nr.PERCEPTION_PANELS
 
 
 @pytest.mark.parametrize(
