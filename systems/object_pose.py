@@ -5,7 +5,8 @@ estimated pose X_WO. `estimate_object_pose` fits it to the target region's point
   1. starts: the model turned about the vertical in `yaw_starts` steps (objects rest upright in
      their spec's frame far more often than not), centred on the region in xy, its top at the
      region's top; and one global start from FPFH features and RANSAC (Open3D) for anything
-     else (a toppled object);
+     else (a toppled object); when the best of these explains too little of the region, the
+     model leaning (`tilted_starts`: on a neighbour, or on its side) as well;
   2. each start refined by point-to-plane ICP (Open3D) of the region onto the model, 6 DoF
      (the start itself competes with its refinement: with little of the object in view ICP
      may slide it off);
@@ -30,7 +31,8 @@ from typing import cast
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
@@ -54,6 +56,17 @@ class ObjectPoseConfig:
     yaw_starts: int = 18
     # Also try a start from FPFH features + RANSAC (Open3D) for a toppled object.
     global_start: bool = True
+    # Leaning starts, tried when the best upright or global pose explains less than
+    # `tilt_below_fitness` of the region or is itself tilted by more than `tilt_above_deg`:
+    # the model tilted by each of `tilt_starts_deg` toward `tilt_azimuths` directions, turned
+    # about its own axis in `tilt_yaws` steps (a mug leaning on a bag, or on its side: ICP from
+    # upright starts does not find a lean of 45 deg, and RANSAC may put a mug lying on its side
+    # the wrong way round). Empty: upright and global starts only.
+    tilt_starts_deg: list[float] = field(default_factory=lambda: [45.0, 90.0])
+    tilt_azimuths: int = 6
+    tilt_yaws: int = 4
+    tilt_below_fitness: float = 0.9
+    tilt_above_deg: float = 10.0
     # Open3D's pipeline (systems/rigid_registration.py): the region and the model thinned to a
     # voxel, FPFH, RANSAC (mutual matches) for the global start, and coarse-to-fine
     # point-to-plane ICP of the region onto the model for every start.
@@ -91,6 +104,15 @@ class ObjectPoseConfig:
 
 def check_object_pose_config(c: ObjectPoseConfig) -> None:
     checks.require(c.yaw_starts >= 1, "yaw_starts", c.yaw_starts, "an integer >= 1")
+    checks.require(
+        all(0.0 < float(a) <= 180.0 for a in c.tilt_starts_deg),
+        "tilt_starts_deg",
+        c.tilt_starts_deg,
+        "angles in (0, 180] deg",
+    )
+    for name in ("tilt_azimuths", "tilt_yaws"):
+        checks.require(getattr(c, name) >= 1, name, getattr(c, name), "an integer >= 1")
+    checks.at_least(c, ("tilt_below_fitness", "tilt_above_deg"), 0.0)
     checks.at_least(c, ("inlier_distance",), 0.0, strict=True)
     checks.at_least(c, ("free_space_margin", "free_space_weight", "seed"), 0.0)
     checks.require(c.local_search >= 0, "local_search", c.local_search, "an integer >= 0")
@@ -174,6 +196,29 @@ def yaw_starts(model: ObjectModel, points_W: np.ndarray, n: int) -> list:
         X[:2, 3] = c_W[:2] - (R @ c_O)[:2]
         X[2, 3] = z_top - top_O
         out.append(X)
+    return out
+
+
+def tilted_starts(model: ObjectModel, points_W: np.ndarray, cfg: ObjectPoseConfig) -> list:
+    """X_WO starts of a leaning object: the model turned about its own z in cfg.tilt_yaws
+    steps, then tilted by each of cfg.tilt_starts_deg about a horizontal axis at each of
+    cfg.tilt_azimuths azimuths; the centre of its bounds over the region's centre, its top at
+    the region's top."""
+    c_W = np.median(points_W, axis=0)
+    z_top = np.percentile(points_W[:, 2], 98)
+    out = []
+    for tilt in np.radians(np.asarray(cfg.tilt_starts_deg, float)):
+        for az in 2 * np.pi * np.arange(cfg.tilt_azimuths) / cfg.tilt_azimuths:
+            axis = np.array([np.cos(az), np.sin(az), 0.0])
+            R_tilt = RotationMatrix(AngleAxis(float(tilt), axis)).matrix()
+            for k in range(cfg.tilt_yaws):
+                R = R_tilt @ _rz(2 * np.pi * k / cfg.tilt_yaws)
+                M = model.points @ R.T
+                X = np.eye(4)
+                X[:3, :3] = R
+                X[:2, 3] = c_W[:2] - 0.5 * (M[:, :2].min(axis=0) + M[:, :2].max(axis=0))
+                X[2, 3] = z_top - M[:, 2].max()
+                out.append(X)
     return out
 
 
@@ -337,8 +382,15 @@ def fit_object_pose(
         if g is not None:
             starts.append(g)
     score = pose_scorer(model, P, d, X_WC, camera, cfg)
-    _, fit, viol, X, M = best_scored_pose(score, model, P, starts, cfg)
-    return fit, viol, X, M, len(starts)
+    best = best_scored_pose(score, model, P, starts, cfg)
+    n = len(starts)
+    tilt = np.degrees(np.arccos(np.clip(best[3][2, 2], -1.0, 1.0)))
+    if len(cfg.tilt_starts_deg) and (best[1] < cfg.tilt_below_fitness or tilt > cfg.tilt_above_deg):
+        leaning = tilted_starts(model, P, cfg)
+        best = max(best, best_scored_pose(score, model, P, leaning, cfg), key=lambda e: e[0])
+        n += len(leaning)
+    _, fit, viol, X, M = best
+    return fit, viol, X, M, n
 
 
 def pose_scorer(

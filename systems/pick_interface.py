@@ -42,6 +42,10 @@ class PickRequest:
     # from G first (z unused); zeros: none given. A bag held well off its middle hangs from
     # the pads with its far end lowest, and is laid down from it (PickAndPlaceParams.lay_*).
     ends_G: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
+    # The object's upright axis (its model's z, O's z) in G at the grasp; at the place G is
+    # tilted so that this axis stands vertical (an object picked leaning is set down upright,
+    # not on its rim, from which it falls over). Zeros: set down as held.
+    up_G: np.ndarray = field(default_factory=lambda: np.zeros(3))
     # Free text for logs: what is picked (bag or region name).
     what: str = ""
 

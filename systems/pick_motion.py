@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.all import (
+    AngleAxis,
     InverseKinematics,
     MultibodyPlant,
     PiecewisePolynomial,
@@ -50,13 +51,32 @@ def yaw_about_base(p_from_W, p_to_W) -> float:
     return math.atan2(p_to_W[1], p_to_W[0]) - math.atan2(p_from_W[1], p_from_W[0])
 
 
+def tilt_to_vertical(u_W) -> RotationMatrix:
+    """The smallest rotation (about a horizontal axis) that turns the direction u_W to +z_W
+    (identity for u_W up or zero; u_W straight down turns about x_W)."""
+    u = np.asarray(u_W, float)
+    n = float(np.linalg.norm(u))
+    if n < 1e-12:
+        return RotationMatrix()
+    u = u / n
+    axis = np.array([u[1], -u[0], 0.0])  # u x z_W
+    s = float(np.linalg.norm(axis))
+    angle = math.atan2(s, float(u[2]))
+    if s < 1e-9:
+        return RotationMatrix() if u[2] > 0 else RotationMatrix.MakeXRotation(math.pi)
+    return RotationMatrix(AngleAxis(angle, axis / s))
+
+
 def place_pose(
-    X_WG_grasp: RigidTransform, place_W, p_GO, release_height: float = 0.0
+    X_WG_grasp: RigidTransform, place_W, p_GO, release_height: float = 0.0, up_G=None
 ) -> RigidTransform:
     """Pose of G at release: the grasp orientation turned about z_W by the base azimuth change
-    (so the wrist hardly turns while carrying), positioned so that O lands at place_W."""
+    (so the wrist hardly turns while carrying), then, given the object's upright axis up_G (in
+    G), tilted so that it stands vertical; positioned so that O lands at place_W."""
     dyaw = yaw_about_base(X_WG_grasp.translation(), place_W)
     R_WG = RotationMatrix.MakeZRotation(dyaw).multiply(X_WG_grasp.rotation())
+    if up_G is not None:
+        R_WG = tilt_to_vertical(R_WG.multiply(np.asarray(up_G, float))).multiply(R_WG)
     p_WG = np.asarray(place_W, float) - R_WG.multiply(np.asarray(p_GO, float))
     p_WG = p_WG + [0.0, 0.0, release_height]
     return RigidTransform(R_WG, p_WG)
@@ -96,15 +116,18 @@ def lay_path(X_place: RigidTransform, p_GF_xy: np.ndarray, h: float, n: int, pre
 def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
     """All gripper poses of one pick and place, by name, in motion order: pre (above the
     grasp), grasp, lift, above_place, lower (the poses from above_place down to place: a
-    straight line, or lay_path for a bag hanging by one end), place, leave (above place,
-    where the retreat starts). Straight-line moves between pre->grasp, grasp->lift and
-    above_place->place (or its first pose on lay_path) are refined by `line`."""
+    straight line, or lay_path for a bag hanging by one end), place, back (backed_out: where
+    the retreat goes first, the fingers drawn out along the approach), leave (above back, where
+    the retreat rises to). Straight-line moves between pre->grasp, grasp->lift,
+    above_place->place (or its first pose on lay_path) and place->back are refined by `line`."""
     X_grasp = request.X_WG
     # "Up" for the approach is -z_G: a top-down grasp approaches vertically.
     z_G_W = X_grasp.rotation().matrix()[:, 2]
     X_pre = translated(X_grasp, -params.approach_height * z_G_W)
     X_lift = translated(X_grasp, [0, 0, params.lift_height])
-    X_place = place_pose(X_grasp, request.place, request.p_GO, request.release_height)
+    X_place = place_pose(
+        X_grasp, request.place, request.p_GO, request.release_height, request.up_G
+    )
     end = hanging_end(request, params)
     lay = []
     if end is not None:  # G's height above O, the bag's mid-plane, where the pads hold it
@@ -124,8 +147,9 @@ def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
         if lay
         else line(X_above, X_place, params.line_points)
     )
+    X_back = backed_out(X_place, params.approach_height)
     X_leave = RigidTransform(  # type: ignore[call-overload]
-        X_place.rotation(), [*X_place.translation()[:2], transit_z]
+        X_place.rotation(), [*X_back.translation()[:2], max(transit_z, X_back.translation()[2])]
     )
     return {
         "pre": X_pre,
@@ -134,8 +158,24 @@ def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
         "above_place": X_above,
         "lower": lower,
         "place": X_place,
+        "back": X_back,
         "leave": X_leave,
     }
+
+
+# A grasp whose approach leans more than this from straight down backs out along it after the
+# release, before rising, deg.
+BACK_OUT_TILT_DEG = 20.0
+
+
+def backed_out(X_place: RigidTransform, distance: float) -> RigidTransform:
+    """Where G goes first after the release: back along its approach by `distance` when the
+    approach leans (BACK_OUT_TILT_DEG: a side grasp, whose finger may be through a handle that
+    rising straight up would carry along), else X_place itself (a top-down grasp rises)."""
+    z_G = X_place.rotation().matrix()[:, 2]
+    if -z_G[2] >= math.cos(math.radians(BACK_OUT_TILT_DEG)):
+        return X_place
+    return translated(X_place, -distance * z_G)
 
 
 def capsules_lowest_z(ends: np.ndarray, radii: np.ndarray) -> float:
@@ -334,7 +374,7 @@ class Plan:
 def _joint_path(
     kin: ControllerKinematics, req: PickRequest, q7_start, params: PickAndPlaceParams
 ) -> tuple:
-    """IK of one variant's waypoints: ((q_pre, q_down, q_up, q_above, q_lower, q_leave),
+    """IK of one variant's waypoints: ((q_pre, q_down, q_up, q_above, q_lower, q_back, q_leave),
     its joint path length, "") or (None, inf, "<which waypoint is unreachable>")."""
     wp = waypoints(req, params)
     q_pre = kin.ik(wp["pre"], q7_start, params.ik_pos_tol, params.ik_rot_tol)
@@ -352,13 +392,18 @@ def _joint_path(
     q_lower = kin.ik_path(wp["lower"], q_above)
     if q_lower is None:
         return None, math.inf, "place pose unreachable"
+    q_back = [q_lower[-1]]
+    if not np.allclose(wp["back"].translation(), wp["place"].translation()):
+        q_back = kin.ik_path(line(wp["place"], wp["back"], params.line_points), q_lower[-1])
+        if q_back is None:  # no room to back out: rise from the place
+            q_back = [q_lower[-1]]
     q_leave: np.ndarray | None = q_above
     if not np.allclose(wp["leave"].translation(), wp["above_place"].translation()):
-        q_leave = kin.ik(wp["leave"], q_lower[-1], params.ik_pos_tol, params.ik_rot_tol)
+        q_leave = kin.ik(wp["leave"], q_back[-1], params.ik_pos_tol, params.ik_rot_tol)
         if q_leave is None:
             return None, math.inf, "pose above the place unreachable"
     cost = path_length([q7_start, q_pre, *q_down, *q_up, q_above, *q_lower])
-    return (q_pre, q_down, q_up, q_above, q_lower, q_leave), cost, ""
+    return (q_pre, q_down, q_up, q_above, q_lower, q_back, q_leave), cost, ""
 
 
 def plan_pick(
@@ -378,6 +423,7 @@ def plan_pick(
             req.p_GO = turn.multiply(np.asarray(request.p_GO, float))  # type: ignore[arg-type]
             ends_G = np.asarray(request.ends_G, float)
             req.ends_G = turn.multiply(ends_G.T).T  # type: ignore[arg-type]
+            req.up_G = turn.multiply(np.asarray(request.up_G, float))  # type: ignore[arg-type]
         variants.append(req)
     tries = [variants]
     if hanging_end(request, params) is not None:
@@ -398,7 +444,7 @@ def plan_pick(
             break
     if best is None:
         return None, why
-    q_pre, q_down, q_up, q_above, q_lower, q_leave = best
+    q_pre, q_down, q_up, q_above, q_lower, q_back, q_leave = best
     vl, f, ff = kin.velocity_limits, params.speed_fraction, params.fine_speed_fraction
     plan = Plan(
         approach=timed_path([q7_start, q_pre], vl, f),
@@ -409,7 +455,8 @@ def plan_pick(
             timed_path([q_above, *q_lower], vl, ff),
         ),
         retreat=concat(
-            timed_path([q_lower[-1], q_leave], vl, ff), timed_path([q_leave, q7_home], vl, f)
+            timed_path([q_lower[-1], *q_back[1:], q_leave], vl, ff),
+            timed_path([q_leave, q7_home], vl, f),
         ),
         escape=concat(timed_path([q_down[-1], q_pre], vl, ff), timed_path([q_pre, q7_home], vl, f)),
         q_place=q_lower[-1],

@@ -202,9 +202,13 @@ class PlanDecision:
     # (2, 3): the farther from the grasp first. Held off its middle, a bag hangs by its far end;
     # the supervisor has the target laid down from it (PickRequest.ends_G). None: unknown.
     ends_W: np.ndarray | None = None
-    # An object target: how high O lies above the object's lowest point as it is held (the
-    # supervisor sets it down there, whatever the place's z), m; None for a bag.
+    # An object target: how high O lies above the object's lowest point as it is set down
+    # (as held, or upright with up_W; the supervisor sets it down there, whatever the place's
+    # z), m; None for a bag.
     place_height: float | None = None
+    # An object target set down upright: its upright axis (its model's z) in W at the grasp;
+    # the supervisor has it stand vertical at the place (PickRequest.up_G). None: as held.
+    up_W: np.ndarray | None = None
 
     # A push instead of a pick (no grasp then): the pushed region, its start, direction and
     # distance, and what it is predicted to do. None: no push.

@@ -97,6 +97,31 @@ def object_reference(te: TargetEstimate) -> tuple:
     return c, float(c[2] - P_W[:, 2].min())
 
 
+def upright_reference(te: TargetEstimate) -> tuple | None:
+    """(p_WO, place height, up_W) for setting the posed model down upright: the centre of its
+    bounds (object_reference's), its height above the model's lowest point with the model's z
+    vertical, and that z axis in W; None without a posed model (te.X_WO)."""
+    if te.X_WO is None or not len(te.points):
+        return None
+    X_WO = np.asarray(te.X_WO, float)
+    P_W = np.asarray(te.points, float)
+    c = 0.5 * (P_W.min(axis=0) + P_W.max(axis=0))
+    z_O = X_WO[:3, 2]
+    return c, float(np.max((c - P_W) @ z_O)), z_O
+
+
+def set_down_upright(d: PlanDecision, te: TargetEstimate | None, reaches: Callable) -> None:
+    """Has the target of pick decision `d` set down upright (PlanDecision.up_W) when its model
+    is posed and the arm reaches the grasp and the upright place poses (reaches: (X_WG, p_WO,
+    height, up_W) -> bool); else `d` stays as it is: set down as held."""
+    ref = None if te is None or not d.is_target or d.grasp is None else upright_reference(te)
+    if ref is None:
+        return
+    p_WO, h, up_W = ref
+    if reaches(d.grasp.X_WG.GetAsMatrix4(), p_WO, h, up_W):
+        d.p_WO, d.place_height, d.up_W = p_WO, h, up_W
+
+
 def mark_suitable(
     cands: list,
     threshold: float,
@@ -335,19 +360,22 @@ def _as_task_decision(
 
 
 def place_poses(place_W, release_height: float, params: PickAndPlaceParams) -> Callable:
-    """(X_WG, p_WO, place height or None) -> [G lifted, G above the place, G at the place] for
-    that grasp (RigidTransform), as pick and place will go there (pick_motion.waypoints): O set
-    down at place_W's xy, at the place height above the table when given, else at place_W's
-    z, release_height above it."""
+    """(X_WG, p_WO, place height or None, up_W or None) -> [G lifted, G above the place, G at
+    the place] for that grasp (RigidTransform), as pick and place will go there
+    (pick_motion.waypoints): O set down at place_W's xy, at the place height above the table
+    when given, else at place_W's z, release_height above it; upright with up_W (the object's
+    upright axis in W at the grasp), else as held."""
     place_W = np.asarray(place_W, float)
 
-    def poses(X_WG: RigidTransform, p_WO, height) -> list:
+    def poses(X_WG: RigidTransform, p_WO, height, up_W=None) -> list:
         target = place_W.copy() if height is None else np.array([*place_W[:2], height])
+        R_GW = X_WG.rotation().inverse()
         req = PickRequest(
             X_WG=X_WG,
             place=target,
             p_GO=np.linalg.solve(X_WG.GetAsMatrix4(), np.append(p_WO, 1.0))[:3],
             release_height=release_height,
+            up_G=np.zeros(3) if up_W is None else R_GW.multiply(np.asarray(up_W, float)),
         )
         wp = waypoints(req, params)
         return [wp["lift"], wp["above_place"], wp["place"]]
@@ -455,13 +483,21 @@ class NboTaskPlanner(PlannerSystem):
 
     def reach_check(self, te: TargetEstimate | None) -> Callable[[np.ndarray], bool]:
         """X_WG -> whether the arm reaches it (ik_reachable), with the place's poses for the
-        target at its estimate (object_reference) when a place is given."""
+        target at its estimate (object_reference), set down as held, when a place is given."""
+        if self._kin is None or self._place is None or te is None or not len(te.points):
+            return self._reach_with(None)
+        p_WO, h = object_reference(te)
+        return self._reach_with(lambda X: self._place(X, p_WO, h))
+
+    def upright_reach(self, X_WG: np.ndarray, p_WO, height: float, up_W) -> bool:
+        """Whether the arm reaches the grasp X_WG and the place's poses with the target set
+        down upright (set_down_upright's `reaches`)."""
+        place = None if self._place is None else lambda X: self._place(X, p_WO, height, up_W)
+        return self._reach_with(place)(X_WG)
+
+    def _reach_with(self, place: Callable | None) -> Callable[[np.ndarray], bool]:
         if self._kin is None:
             return lambda X: True
-        place = None
-        if self._place is not None and te is not None and te.points is not None and len(te.points):
-            p_WO, h = object_reference(te)
-            place = lambda X, p_WO=p_WO, h=h: self._place(X, p_WO, h)  # noqa: E731
         clear = self._task_cfg.arm_table_clearance
         table = arm_clear_of_table(self._kin, clear) if clear >= 0.0 else None
         return ik_reachable(self._kin, self._approach, self._q_seed, place, table)
@@ -482,7 +518,7 @@ class NboTaskPlanner(PlannerSystem):
                 excl = self.optional(context, "exclusions")
                 return turned_candidate(valid, seg, obj, fit, g, cfg, reachable, excl)
 
-        return nbo_task_plan(
+        d = nbo_task_plan(
             scene,
             t,
             te,
@@ -495,3 +531,5 @@ class NboTaskPlanner(PlannerSystem):
             reachable,
             turn,
         )
+        set_down_upright(d, te, self.upright_reach)
+        return d

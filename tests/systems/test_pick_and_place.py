@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.all import AbstractValue, RotationMatrix
+from pydrake.all import AbstractValue, AngleAxis, RotationMatrix
 
 from pile_retrieval.models import robot
 from pile_retrieval.systems.action_machine import ActionState, copy_status
@@ -19,6 +19,7 @@ from pile_retrieval.systems.pick_motion import (
     line,
     place_pose,
     plan_pick,
+    tilt_to_vertical,
     timed_path,
     waypoints,
 )
@@ -75,6 +76,40 @@ def test_waypoints_and_place_pose():
     # place_pose with a release height lifts G only.
     X_r = place_pose(X, PLACE, np.zeros(3), release_height=0.1)
     np.testing.assert_allclose(X_r.translation(), PLACE + [0, 0, 0.1], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "u", [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [-0.67, 0.3, 0.68], [0.2, -0.1, -0.97], [0, 0, -1]]
+)
+def test_tilt_to_vertical_turns_a_direction_up_about_a_horizontal_axis(u):
+    u = np.asarray(u, float)
+    R = tilt_to_vertical(u)
+    np.testing.assert_allclose(R.multiply(u / np.linalg.norm(u)), [0, 0, 1], atol=1e-12)
+    axis = R.ToAngleAxis().axis()
+    assert R.ToAngleAxis().angle() < 1e-12 or abs(axis[2]) < 1e-12
+    # The smallest such rotation: its angle is the angle between u and z_W.
+    angle = math.acos(np.clip(u[2] / np.linalg.norm(u), -1, 1))
+    assert R.ToAngleAxis().angle() == pytest.approx(angle, abs=1e-9)
+
+
+def test_an_object_held_leaning_is_set_down_upright():
+    """A mug leaning 47 deg, held from the side: with its upright axis given, G is tilted at
+    the place so that the axis stands vertical, and O still lands at the place."""
+    R_WO = RotationMatrix(AngleAxis(math.radians(47), [0.3, 0.9, 0.0] / np.linalg.norm([0.3, 0.9])))
+    X = top_down_grasp([0.6, 0.1, 0.05], 0.4)
+    up_G = X.rotation().inverse().multiply(R_WO.col(2))
+    p_GO = np.array([0.0, 0.03, 0.05])
+    X_as_held = place_pose(X, PLACE, p_GO)
+    X_up = place_pose(X, PLACE, p_GO, up_G=up_G)
+    np.testing.assert_allclose(X_up.rotation().multiply(up_G), [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(X_up.multiply(p_GO), PLACE, atol=1e-12)
+    assert X_as_held.rotation().multiply(up_G)[2] == pytest.approx(math.cos(math.radians(47)))
+    # An object already upright is set down as held.
+    up = X.rotation().inverse().multiply([0.0, 0.0, 1.0])
+    assert angle_between(place_pose(X, PLACE, p_GO, up_G=up).rotation(), X_as_held.rotation()) < 1e-9
+    # The request's field reaches the waypoints.
+    req = PickRequest(id=1, X_WG=X, width=0.05, place=PLACE, p_GO=p_GO, up_G=up_G)
+    assert angle_between(waypoints(req, PickAndPlaceParams())["place"].rotation(), X_up.rotation()) < 1e-9
 
 
 def _off_middle_request(offset):

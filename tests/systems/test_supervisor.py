@@ -105,6 +105,15 @@ def test_request_sends_the_target_to_the_place_and_others_to_the_bin():
     r = pick_request(decision("blue", False), PLACE, DROP, p)
     assert np.allclose(r.place, DROP) and r.release_height == p.drop_release_height
     assert r.what == "blue" and r.width == 0.1
+    assert not np.any(r.up_G)  # set down as held
+
+
+def test_an_object_target_set_down_upright_carries_its_axis_into_the_request():
+    d = decision("red", True)
+    d.place_height, d.up_W = 0.05, np.array([0.6, 0.0, 0.8])
+    r = pick_request(d, PLACE, DROP, SupervisorParams())
+    np.testing.assert_allclose(r.X_WG.rotation().multiply(r.up_G), d.up_W, atol=1e-12)
+    assert r.place[2] == 0.05
 
 
 def test_settles_plans_picks_and_succeeds():

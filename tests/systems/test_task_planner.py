@@ -35,7 +35,9 @@ from pile_retrieval.systems.task_grasping import (
 from pile_retrieval.systems.task_planner import (
     mark_suitable,
     nbo_task_plan,
+    set_down_upright,
     turned_candidate,
+    upright_reference,
 )
 from pile_retrieval.truth.task_grasp import in_part
 
@@ -281,3 +283,43 @@ def test_a_turn_toward_above_keeps_the_closing_axis_and_stops_at_straight_down()
         np.testing.assert_allclose(Y[:3, 3], X[:3, 3])
         np.testing.assert_allclose(Y[:3, :3].T @ Y[:3, :3], np.eye(3), atol=1e-12)
         assert np.linalg.det(Y[:3, :3]) > 0
+
+
+def _leaning(model_points, angle_deg):
+    """The mug's model posed at (0.6, 0), leaning angle_deg about x_W on its rim."""
+    a = np.radians(angle_deg)
+    X = np.eye(4)
+    X[:3, :3] = [[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]
+    X[:2, 3] = (0.6, 0.0)
+    M = model_points @ X[:3, :3].T + X[:3, 3]
+    X[2, 3] -= M[:, 2].min()  # resting on the table
+    return TargetEstimate(points=M - [0, 0, M[:, 2].min()], method="model_icp", X_WO=X)
+
+
+def test_a_leaning_target_is_set_down_upright_when_the_arm_reaches_it(pile):
+    """set_down_upright: the leaning mug's place height is its upright one (the model's height
+    above its base from the centre of its bounds), its axis the model's z; without a posed
+    model, or when the arm does not reach the upright place, it is set down as held."""
+    _, te_up, _ = pile
+    model = object_model(SPEC.mesh).points
+    te = _leaning(model, 47.0)
+    p_WO, h, up_W = upright_reference(te)
+    np.testing.assert_allclose(up_W, te.X_WO[:3, 2])
+    # Upright, O (the centre of the bounds of the model as it leans) is as high above the
+    # base as that point of the model is above the model's lowest z.
+    p_O = np.linalg.solve(te.X_WO, np.r_[p_WO, 1.0])[:3]
+    assert h == pytest.approx(p_O[2] - model[:, 2].min(), abs=1e-9)
+    free = _free_mug(te_up)
+    d, _ = _plan((free, te_up, te_up.X_WO), "pour")
+    assert d.is_target and d.up_W is None
+    d.place_height = held = 0.123
+    asked = []
+    set_down_upright(d, te, lambda X, p, hh, u: asked.append(u) or False)
+    assert d.up_W is None and d.place_height == held and len(asked) == 1
+    set_down_upright(d, te, lambda X, p, hh, u: True)
+    np.testing.assert_allclose(d.up_W, up_W)
+    assert d.place_height == pytest.approx(h)
+    np.testing.assert_allclose(d.p_WO, p_WO)
+    d2, _ = _plan((free, te_up, te_up.X_WO), "pour")
+    set_down_upright(d2, TargetEstimate(points=te.points, method="tps_rpm"), lambda *a: True)
+    assert d2.up_W is None
