@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from typing import cast
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F

@@ -125,9 +125,7 @@ def waypoints(request: PickRequest, params: PickAndPlaceParams) -> dict:
     z_G_W = X_grasp.rotation().matrix()[:, 2]
     X_pre = translated(X_grasp, -params.approach_height * z_G_W)
     X_lift = translated(X_grasp, [0, 0, params.lift_height])
-    X_place = place_pose(
-        X_grasp, request.place, request.p_GO, request.release_height, request.up_G
-    )
+    X_place = place_pose(X_grasp, request.place, request.p_GO, request.release_height, request.up_G)
     end = hanging_end(request, params)
     lay = []
     if end is not None:  # G's height above O, the bag's mid-plane, where the pads hold it
@@ -394,9 +392,8 @@ def _joint_path(
         return None, math.inf, "place pose unreachable"
     q_back = [q_lower[-1]]
     if not np.allclose(wp["back"].translation(), wp["place"].translation()):
-        q_back = kin.ik_path(line(wp["place"], wp["back"], params.line_points), q_lower[-1])
-        if q_back is None:  # no room to back out: rise from the place
-            q_back = [q_lower[-1]]
+        q_out = kin.ik_path(line(wp["place"], wp["back"], params.line_points), q_lower[-1])
+        q_back = q_back if q_out is None else q_out  # no room to back out: rise from the place
     q_leave: np.ndarray | None = q_above
     if not np.allclose(wp["leave"].translation(), wp["above_place"].translation()):
         q_leave = kin.ik(wp["leave"], q_back[-1], params.ik_pos_tol, params.ik_rot_tol)

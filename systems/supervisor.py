@@ -208,7 +208,7 @@ def pick_request(d: PlanDecision, place, drop, params: SupervisorParams) -> Pick
         ends_G=np.asarray(X_GW.multiply(np.asarray(d.ends_W, float).T)).T  # type: ignore[arg-type]
         if lay
         else np.zeros((2, 3)),
-        up_G=np.zeros(3) if d.up_W is None else X_WG.rotation().inverse().multiply(d.up_W),
+        up_G=np.zeros(3) if d.up_W is None else X_WG.rotation().matrix().T @ d.up_W,
         what=d.what,
     )
 

@@ -114,11 +114,12 @@ def set_down_upright(d: PlanDecision, te: TargetEstimate | None, reaches: Callab
     """Has the target of pick decision `d` set down upright (PlanDecision.up_W) when its model
     is posed and the arm reaches the grasp and the upright place poses (reaches: (X_WG, p_WO,
     height, up_W) -> bool); else `d` stays as it is: set down as held."""
-    ref = None if te is None or not d.is_target or d.grasp is None else upright_reference(te)
-    if ref is None:
+    grasp = d.grasp if d.is_target else None
+    ref = None if te is None or grasp is None else upright_reference(te)
+    if grasp is None or ref is None:
         return
     p_WO, h, up_W = ref
-    if reaches(d.grasp.X_WG.GetAsMatrix4(), p_WO, h, up_W):
+    if reaches(grasp.X_WG.GetAsMatrix4(), p_WO, h, up_W):
         d.p_WO, d.place_height, d.up_W = p_WO, h, up_W
 
 
@@ -369,13 +370,13 @@ def place_poses(place_W, release_height: float, params: PickAndPlaceParams) -> C
 
     def poses(X_WG: RigidTransform, p_WO, height, up_W=None) -> list:
         target = place_W.copy() if height is None else np.array([*place_W[:2], height])
-        R_GW = X_WG.rotation().inverse()
+        R_GW = X_WG.rotation().matrix().T
         req = PickRequest(
             X_WG=X_WG,
             place=target,
             p_GO=np.linalg.solve(X_WG.GetAsMatrix4(), np.append(p_WO, 1.0))[:3],
             release_height=release_height,
-            up_G=np.zeros(3) if up_W is None else R_GW.multiply(np.asarray(up_W, float)),
+            up_G=np.zeros(3) if up_W is None else R_GW @ np.asarray(up_W, float),
         )
         wp = waypoints(req, params)
         return [wp["lift"], wp["above_place"], wp["place"]]
@@ -484,15 +485,17 @@ class NboTaskPlanner(PlannerSystem):
     def reach_check(self, te: TargetEstimate | None) -> Callable[[np.ndarray], bool]:
         """X_WG -> whether the arm reaches it (ik_reachable), with the place's poses for the
         target at its estimate (object_reference), set down as held, when a place is given."""
-        if self._kin is None or self._place is None or te is None or not len(te.points):
+        poses = self._place
+        if self._kin is None or poses is None or te is None or not len(te.points):
             return self._reach_with(None)
         p_WO, h = object_reference(te)
-        return self._reach_with(lambda X: self._place(X, p_WO, h))
+        return self._reach_with(lambda X: poses(X, p_WO, h))
 
     def upright_reach(self, X_WG: np.ndarray, p_WO, height: float, up_W) -> bool:
         """Whether the arm reaches the grasp X_WG and the place's poses with the target set
         down upright (set_down_upright's `reaches`)."""
-        place = None if self._place is None else lambda X: self._place(X, p_WO, height, up_W)
+        poses = self._place
+        place = None if poses is None else lambda X: poses(X, p_WO, height, up_W)
         return self._reach_with(place)(X_WG)
 
     def _reach_with(self, place: Callable | None) -> Callable[[np.ndarray], bool]:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.all import AbstractValue, AngleAxis, RotationMatrix
+from pydrake.all import AbstractValue, AngleAxis, RigidTransform, RotationMatrix
 
 from pile_retrieval.models import robot
 from pile_retrieval.systems.action_machine import ActionState, copy_status
@@ -106,10 +106,32 @@ def test_an_object_held_leaning_is_set_down_upright():
     assert X_as_held.rotation().multiply(up_G)[2] == pytest.approx(math.cos(math.radians(47)))
     # An object already upright is set down as held.
     up = X.rotation().inverse().multiply([0.0, 0.0, 1.0])
-    assert angle_between(place_pose(X, PLACE, p_GO, up_G=up).rotation(), X_as_held.rotation()) < 1e-9
+    assert (
+        angle_between(place_pose(X, PLACE, p_GO, up_G=up).rotation(), X_as_held.rotation()) < 1e-9
+    )
     # The request's field reaches the waypoints.
     req = PickRequest(id=1, X_WG=X, width=0.05, place=PLACE, p_GO=p_GO, up_G=up_G)
-    assert angle_between(waypoints(req, PickAndPlaceParams())["place"].rotation(), X_up.rotation()) < 1e-9
+    assert (
+        angle_between(waypoints(req, PickAndPlaceParams())["place"].rotation(), X_up.rotation())
+        < 1e-9
+    )
+
+
+def test_a_side_grasp_backs_out_along_its_approach_and_a_top_down_one_rises():
+    p = PickAndPlaceParams(approach_height=0.14)
+    top = PickRequest(id=1, X_WG=top_down_grasp([0.6, 0.0, 0.02], 0.0), place=PLACE)
+    wp = waypoints(top, p)
+    np.testing.assert_allclose(wp["back"].translation(), wp["place"].translation())
+    # A grasp approaching 60 deg from straight down: back 0.14 m against its approach first.
+    R = RotationMatrix.MakeXRotation(math.radians(60)).multiply(top.X_WG.rotation())
+    side = PickRequest(id=1, X_WG=RigidTransform(R, [0.6, 0.0, 0.06]), place=PLACE)
+    wp = waypoints(side, p)
+    z_G = wp["place"].rotation().matrix()[:, 2]
+    np.testing.assert_allclose(
+        wp["back"].translation(), wp["place"].translation() - 0.14 * z_G, atol=1e-12
+    )
+    np.testing.assert_allclose(wp["leave"].translation()[:2], wp["back"].translation()[:2])
+    assert wp["leave"].translation()[2] >= wp["back"].translation()[2]
 
 
 def _off_middle_request(offset):
