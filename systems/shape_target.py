@@ -128,7 +128,9 @@ def find_target(
     (fx, fy, cx, cy); model, extent: the object's (default: read from cfg.mesh)."""
     if model is None or extent is None:
         model, extent = cached_model(cfg.mesh)
-    pose_cfg = ObjectPoseConfig(yaw_starts=cfg.yaw_starts, global_start=cfg.global_start)
+    pose_cfg = ObjectPoseConfig(  # no leaning starts: each would cost a second per piece
+        yaw_starts=cfg.yaw_starts, global_start=cfg.global_start, tilt_starts_deg=[]
+    )
     color_mask = None if target_index is None else region_image == target_index
     pieces = candidate_pieces(region_image, target_index, cloud.z, min_height, cfg)
     if color_mask is not None:  # the piece holding the palette's region first
