@@ -13,7 +13,8 @@ Without a valid suitable candidate (or none the arm reaches) the most suitable v
 reaches stands in, blocked or not (said in the reason); when the arm reaches none, the most
 suitable valid ones turned about their closing axis toward straight down (`turned_candidate`:
 a handle turned away from the arm, taken from above); without any valid candidate, plain NBO
-plans (top-down grasps of the target's footprint).
+plans (top-down grasps of the target's footprint). Whichever grasp picks the target, it is set
+down upright when its model is posed and the arm reaches the tilted place (set_down_upright).
 """
 
 import math
