@@ -5,8 +5,8 @@ estimated pose X_WO. `estimate_object_pose` fits it to the target region's point
   1. starts: the model turned about the vertical in `yaw_starts` steps (objects rest upright in
      their spec's frame far more often than not), centred on the region in xy, its top at the
      region's top; and one global start from FPFH features and RANSAC (Open3D) for anything
-     else (a toppled object); when the best of these explains too little of the region, the
-     model leaning (`tilted_starts`: on a neighbour, or on its side) as well;
+     else (a toppled object); when the best of these explains too little of the region or is
+     itself tilted, the model leaning (`tilted_starts`: on a neighbour, or on its side) too;
   2. each start refined by point-to-plane ICP (Open3D) of the region onto the model, 6 DoF
      (the start itself competes with its refinement: with little of the object in view ICP
      may slide it off);
