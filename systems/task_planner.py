@@ -104,11 +104,9 @@ def upright_reference(te: TargetEstimate) -> tuple | None:
     vertical, and that z axis in W; None without a posed model (te.X_WO)."""
     if te.X_WO is None or not len(te.points):
         return None
-    X_WO = np.asarray(te.X_WO, float)
-    P_W = np.asarray(te.points, float)
-    c = 0.5 * (P_W.min(axis=0) + P_W.max(axis=0))
-    z_O = X_WO[:3, 2]
-    return c, float(np.max((c - P_W) @ z_O)), z_O
+    c, _ = object_reference(te)
+    z_O = np.asarray(te.X_WO, float)[:3, 2]
+    return c, float(np.max((c - np.asarray(te.points, float)) @ z_O)), z_O
 
 
 def set_down_upright(d: PlanDecision, te: TargetEstimate | None, reaches: Callable) -> None:

@@ -269,9 +269,9 @@ def test_an_object_mesh_without_normals_loads_settles_and_renders(tmp_path):
     assert mug.X_WO.rotation().matrix()[2, 2] > 0.999  # upright
 
 
-def test_the_object_targets_pose_is_estimated_from_a_rendered_frame():
-    s = _load()
-    h, ctx = _settled(s)
+def _posed_from_a_rendered_frame(s, seconds=0.6, cfg=None):
+    """(the mug's TargetEstimate from the settled scenario's rendered frame, its true state)."""
+    h, ctx = _settled(s, seconds)
     rgb = h.diagram.GetOutputPort("camera.color_image").Eval(ctx).data
     depth = h.diagram.GetOutputPort("camera.depth_image").Eval(ctx).data[:, :, 0]
     seg = segmenter_setup(s).segment(rgb, depth, h.X_WC)
@@ -283,8 +283,14 @@ def test_the_object_targets_pose_is_estimated_from_a_rendered_frame():
         depth,
         h.X_WC,
         intrinsics(cam.width, cam.height, cam.fov_y_deg),
+        cfg or ObjectPoseConfig(),
     )
     truth = bag_states(layouts_of(h), h.diagram.GetOutputPort("body_poses").Eval(ctx))["mug"]
+    return te, truth
+
+
+def test_the_object_targets_pose_is_estimated_from_a_rendered_frame():
+    te, truth = _posed_from_a_rendered_frame(_load())
     X_t, X_e = truth.X_WO.GetAsMatrix4(), te.X_WO
     assert np.linalg.norm(X_e[:3, 3] - X_t[:3, 3]) < 0.01
     yaw_err = np.degrees(np.arccos(np.clip((np.trace(X_t[:3, :3].T @ X_e[:3, :3]) - 1) / 2, -1, 1)))
@@ -295,28 +301,9 @@ def test_a_mug_on_its_side_is_posed_the_right_way_round():
     """A toppled mug (lying on its side, its handle up): the leaning starts find its axis (the
     upright and global starts alone were 90 deg off here: object_pose's tilt_*)."""
     mug = dict(BASE["objects"][0], xyz=[0.62, 0.02, 0.047], rpy_deg=[0, -90, 0])
-    s = _load(objects=[mug])
-    h, ctx = _settled(s, seconds=1.0)
-    depth = h.diagram.GetOutputPort("camera.depth_image").Eval(ctx).data[:, :, 0]
-    rgb = h.diagram.GetOutputPort("camera.color_image").Eval(ctx).data
-    seg = segmenter_setup(s).segment(rgb, depth, h.X_WC)
-    assert seg.target_index is not None
-    cam = s.camera
-    truth = bag_states(layouts_of(h), h.diagram.GetOutputPort("body_poses").Eval(ctx))["mug"]
+    te, truth = _posed_from_a_rendered_frame(_load(objects=[mug]), seconds=1.0)
     z_t = truth.X_WO.GetAsMatrix4()[:3, 2]
     assert abs(z_t[2]) < 0.1  # it lies on its side
-
-    def axis_error(cfg):
-        te = estimate_object_pose(
-            object_model(s.object_spec("mug").mesh),
-            seg.regions[seg.target_index].points,
-            depth,
-            h.X_WC,
-            intrinsics(cam.width, cam.height, cam.fov_y_deg),
-            cfg,
-        )
-        return np.degrees(np.arccos(np.clip(te.X_WO[:3, 2] @ z_t, -1, 1))), te
-
-    err, te = axis_error(ObjectPoseConfig())
+    err = np.degrees(np.arccos(np.clip(te.X_WO[:3, 2] @ z_t, -1, 1)))
     assert err < 10.0, (err, te.message)
     assert np.linalg.norm(te.X_WO[:3, 3] - truth.X_WO.translation()) < 0.01
