@@ -238,9 +238,9 @@ class ControllerKinematics:
         self.plant.SetPositions(self.context, self.full_q(q7))
         return frame.CalcPoseInWorld(self.context)
 
-    def lowest_link_z(self, q7, links: list) -> float:
-        """Lowest z in W of the arm's link shapes [(link name, length, radius)]
-        (robot.iiwa_link_shapes) at the joint positions q7, each taken as a capsule."""
+    def link_capsules(self, q7, links: list) -> tuple:
+        """(axis ends (n, 2, 3) in W, radii (n,)) of the arm's link shapes [(link name, length,
+        radius)] (robot.iiwa_link_shapes) at the joint positions q7, each taken as a capsule."""
         self.plant.SetPositions(self.context, self.full_q(q7))
         ends, radii = [], []
         for name, length, radius in links:
@@ -248,7 +248,11 @@ class ControllerKinematics:
             p = X.translation()
             ends.append([p, p + length * X.rotation().matrix()[:, 2]])
             radii.append(radius)
-        return capsules_lowest_z(np.asarray(ends, float), np.asarray(radii, float))
+        return np.asarray(ends, float).reshape(-1, 2, 3), np.asarray(radii, float)
+
+    def lowest_link_z(self, q7, links: list) -> float:
+        """Lowest z in W of the arm's link shapes (link_capsules) at the joint positions q7."""
+        return capsules_lowest_z(*self.link_capsules(q7, links))
 
     def ik(
         self,

@@ -24,6 +24,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from pile_retrieval.models import robot
+from pile_retrieval.systems.arm_clearance import SeenColumns
 from pile_retrieval.systems.baseline import pick_for_unseen_target
 from pile_retrieval.systems.camera import as_matrix
 from pile_retrieval.systems.grasping import Grasp
@@ -424,6 +425,31 @@ def arm_clear_of_table(kinematics, clearance: float) -> Callable[[np.ndarray], b
     return lambda q: kinematics.lowest_link_z(q, links) >= clearance
 
 
+def arm_clear_of_scene(
+    kinematics, columns: SeenColumns, clearance: float, allowed: int = 0
+) -> Callable[[np.ndarray], bool]:
+    """q7 -> whether the arm's links below the shoulder (as arm_clear_of_table's) meet at most
+    `allowed` of the seen columns grown by `clearance` at q7."""
+    links = robot.iiwa_link_shapes()[2:]
+
+    def clear(q) -> bool:
+        ends, radii = kinematics.link_capsules(q, links)
+        return columns.met_by_capsules(ends, radii, clearance) <= allowed
+
+    return clear
+
+
+def obstacle_columns(seg, target: int | None) -> SeenColumns:
+    """The seen columns of every region but the target's (its supports included: they are
+    solid under the arm as any bag is)."""
+    pts = [
+        np.asarray(r.points, float).reshape(-1, 3)
+        for k, r in enumerate(seg.regions)
+        if k != target and len(r.points)
+    ]
+    return SeenColumns(np.vstack(pts) if pts else np.zeros((0, 3)))
+
+
 class NboTaskPlanner(PlannerSystem):
     """nbo-task. Inputs besides the planners' ("segmentation", "target_estimate",
     "exclusions"): "candidate_grasps" (list of CandidateGrasp, frame C), "scores" (list of
@@ -463,8 +489,8 @@ class NboTaskPlanner(PlannerSystem):
 
     def candidates(self, context, seg, te, reachable: Callable | None = None) -> list:
         """The candidates in W, scored and assessed; reachable: X_WG -> bool (None: the
-        reach_check of te)."""
-        reachable = reachable or self.reach_check(te)
+        reach_check of te and seg)."""
+        reachable = reachable or self.reach_check(te, seg)
         X_WC = as_matrix(self.port("X_WC").Eval(context))
         raw = self.port("candidate_grasps").Eval(context)
         scores = self.port("scores").Eval(context) if raw else []
@@ -481,34 +507,51 @@ class NboTaskPlanner(PlannerSystem):
         mark_suitable(out, self._threshold, self._task_cfg.min_suitable, reachable)
         return out
 
-    def reach_check(self, te: TargetEstimate | None) -> Callable[[np.ndarray], bool]:
+    def reach_check(self, te: TargetEstimate | None, seg=None) -> Callable[[np.ndarray], bool]:
         """X_WG -> whether the arm reaches it (ik_reachable), with the place's poses for the
-        target at its estimate (object_reference), set down as held, when a place is given."""
+        target at its estimate (object_reference), set down as held, when a place is given;
+        with the segmentation `seg`, its links clear of the other regions' seen columns."""
         poses = self._place
         if self._kin is None or poses is None or te is None or not len(te.points):
-            return self._reach_with(None)
+            return self._reach_with(None, seg)
         p_WO, h = object_reference(te)
-        return self._reach_with(lambda X: poses(X, p_WO, h))
+        return self._reach_with(lambda X: poses(X, p_WO, h), seg)
 
-    def upright_reach(self, X_WG: np.ndarray, p_WO, height: float, up_W) -> bool:
-        """Whether the arm reaches the grasp X_WG and the place's poses with the target set
-        down upright (set_down_upright's `reaches`)."""
+    def upright_reach(self, seg=None) -> Callable:
+        """(X_WG, p_WO, height, up_W) -> whether the arm reaches the grasp X_WG and the place's
+        poses with the target set down upright (set_down_upright's `reaches`), clear of seg's
+        other regions as reach_check's."""
         poses = self._place
-        place = None if poses is None else lambda X: poses(X, p_WO, height, up_W)
-        return self._reach_with(place)(X_WG)
 
-    def _reach_with(self, place: Callable | None) -> Callable[[np.ndarray], bool]:
+        def reaches(X_WG: np.ndarray, p_WO, height: float, up_W) -> bool:
+            place = None if poses is None else lambda X: poses(X, p_WO, height, up_W)
+            return self._reach_with(place, seg)(X_WG)
+
+        return reaches
+
+    def _reach_with(self, place: Callable | None, seg=None) -> Callable[[np.ndarray], bool]:
         if self._kin is None:
             return lambda X: True
-        clear = self._task_cfg.arm_table_clearance
-        table = arm_clear_of_table(self._kin, clear) if clear >= 0.0 else None
-        return ik_reachable(self._kin, self._approach, self._q_seed, place, table)
+        cfg = self._task_cfg
+        checks = []
+        if cfg.arm_table_clearance >= 0.0:
+            checks.append(arm_clear_of_table(self._kin, cfg.arm_table_clearance))
+        if seg is not None and cfg.arm_scene_clearance >= 0.0:
+            columns = obstacle_columns(seg, seg.target_index)
+            if len(columns):
+                checks.append(
+                    arm_clear_of_scene(
+                        self._kin, columns, cfg.arm_scene_clearance, cfg.max_obstacle_points
+                    )
+                )
+        clear = (lambda q: all(c(q) for c in checks)) if checks else None
+        return ik_reachable(self._kin, self._approach, self._q_seed, place, clear)
 
     def plan(self, context) -> PlanDecision:
         seg, scene = self._scene(context)
         t = seg.target_index
         te = self.port("target_estimate").Eval(context) if t is not None else None
-        reachable = self.reach_check(te)
+        reachable = self.reach_check(te, seg)
         cands = self.candidates(context, seg, te, reachable) if t is not None else []
         turn = None
         if t is not None and self._task_cfg.turn_candidates > 0:
@@ -533,5 +576,5 @@ class NboTaskPlanner(PlannerSystem):
             reachable,
             turn,
         )
-        set_down_upright(d, te, self.upright_reach)
+        set_down_upright(d, te, self.upright_reach(seg))
         return d
