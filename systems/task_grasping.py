@@ -123,11 +123,12 @@ class TaskGraspConfig:
     # count as reachable: a low side grasp otherwise lays the wrist on the table, which stops
     # the pads short of the part and the jaws close on nothing. < 0: not checked.
     arm_table_clearance: float = 0.005
-    # Nor may those links come within arm_scene_clearance (m) of what the camera sees of the
-    # other regions (each seen point and what lies under it, systems/arm_clearance.py) at
-    # those poses, beyond max_obstacle_points points: a side grasp past a bag otherwise rests
-    # the wrist on the bag, which stops the pads short of the part (the jaws close on
-    # nothing), or the pose chosen to set the target down meets a bag. < 0: not checked.
+    # For a grasp that would pick the target at once (nothing in its gripper's way), nor may
+    # those links come within arm_scene_clearance (m) of what the camera sees of the other
+    # regions (each seen point and what lies under it, systems/arm_clearance.py) at those
+    # poses, beyond max_obstacle_points points: a side grasp past a bag otherwise rests the
+    # wrist on the bag, which stops the pads short of the part (the jaws close on nothing).
+    # < 0: not checked.
     arm_scene_clearance: float = 0.005
     # With the target's pose estimated (its mesh posed on the region), the region's points
     # farther than model_distance (m) from the posed mesh are not the object: the segmenter's
@@ -638,8 +639,10 @@ class TaskCandidate:
     why_invalid: str = ""
     # Other regions' points in the gripper's swept boxes: {region index: count}.
     obstacles: dict = field(default_factory=dict)
-    # Whether the arm reaches the grasp and its pre-grasp (None: not asked).
+    # Whether the arm reaches the grasp and its pre-grasp (None: not asked), and whether it
+    # does so with its links clear of the bags the camera sees (None: not asked).
     reachable: bool | None = None
+    arm_clear: bool | None = None
 
     @property
     def n_obstacle_points(self) -> int:

@@ -5,7 +5,8 @@ For an object target with a task, Eq. 2-3 become: among the candidate grasps of 
 (systems/task_grasping.py) that are valid (Eq. 3: the gripper fits with the table and the
 target itself, obstacles aside), reachable by the arm and task-suitable (m_suit under the
 threshold), *BBox is the one whose swept gripper meets the fewest points of other regions,
-ties to the most suitable. If nothing is in its way, the target is picked with it. Otherwise
+ties to the most suitable. If nothing is in its way, and the arm reaches it with its links
+clear of the bags the camera sees (systems/arm_clearance.py), the target is picked with it. Otherwise
 its swept footprint is *BBox and Alg. 1 carries on as in NBO (the tree, Eq. 1, the fallbacks:
 systems/nbo.choose_by_tree): the bag on the handle goes before the bag on the rim when the
 task needs the handle, and the other way round when it needs the rim.
@@ -164,10 +165,15 @@ def nbo_task_plan(
     gripper,
     reachable: Callable[[np.ndarray], bool] = lambda X: True,
     turn: Callable[[list], tuple] | None = None,
+    free_reachable: Callable[[np.ndarray], bool] | None = None,
 ) -> PlanDecision:
     """The module docstring's rules; `cands` are assessed TaskCandidates with m_suit. turn:
     valid candidates -> (a turned candidate the arm reaches or None, its turn in degrees)
-    (turned_candidate), asked when the arm reaches none of them; None: no turning."""
+    (turned_candidate), asked when the arm reaches none of them; None: no turning.
+    free_reachable: X_WG -> whether the arm reaches it clear of the bags it sees, asked of a
+    candidate that would pick the target at once (no obstacle in its gripper's way; None:
+    reachable): a blocked candidate only makes *BBox, and what its arm would meet may go
+    with the bags the tree removes."""
     details = TaskDetails(name=task, suit_threshold=threshold, candidates=rank(cands))
     method = None if te is None else te.method
     if target is None:
@@ -184,7 +190,7 @@ def nbo_task_plan(
             method,
         )
     free = task_cfg.max_obstacle_points
-    star, note = _reachable_star(pool, valid, note, free, reachable, task)
+    star, note = _reachable_star(pool, valid, note, free, reachable, task, free_reachable)
     if star is None and turn is not None:
         star, angle = turn(valid)
         if star is not None:
@@ -236,11 +242,17 @@ def _candidate_pool(cands: list, supports, task: str) -> tuple:
 
 
 def _reachable_star(
-    pool: list, valid: list, note: str, free: int, reachable: Callable, task: str
+    pool: list,
+    valid: list,
+    note: str,
+    free: int,
+    reachable: Callable,
+    task: str,
+    free_reachable: Callable | None = None,
 ) -> tuple:
-    """(star, note): the first candidate of the pool the arm reaches in the pool's order;
-    without one among suitable grasps, the most suitable valid one it reaches (`note` says
-    so). star is None when the arm reaches none."""
+    """(star, note): the first candidate of the pool the arm reaches in the pool's order (a
+    free one: by free_reachable, if given); without one among suitable grasps, the most
+    suitable valid one it reaches (`note` says so). star is None when the arm reaches none."""
 
     def order(c):
         """Among suitable grasps the freest, then the most suitable; without a suitable one,
@@ -253,7 +265,11 @@ def _reachable_star(
     def reaches(c):
         if c.reachable is None:
             c.reachable = bool(reachable(c.X_WG))
-        return c.reachable
+        if not c.reachable or free_reachable is None or c.n_obstacle_points > free:
+            return c.reachable
+        if c.arm_clear is None:
+            c.arm_clear = bool(free_reachable(c.X_WG))
+        return c.arm_clear
 
     star = next((c for c in sorted(pool, key=order) if reaches(c)), None)
     if star is None and not note:  # no suitable grasp the arm reaches: the most suitable it does
@@ -271,6 +287,7 @@ def turned_candidate(
     cfg: TaskGraspConfig,
     reachable: Callable[[np.ndarray], bool],
     exclusions=None,
+    free_reachable: Callable[[np.ndarray], bool] | None = None,
 ) -> tuple:
     """(candidate, turn in degrees) or (None, 0.0): among the most suitable valid candidates
     (at most cfg.turn_candidates), turned toward above in steps (cfg.turn_step_deg, up to
@@ -291,8 +308,10 @@ def turned_candidate(
 
     for k in sorted(range(len(turned)), key=order):
         t, angle = turned[k]
-        if reachable(t.X_WG):
+        fn = reachable if free_reachable is None or t.n_obstacle_points > free else free_reachable
+        if fn(t.X_WG):
             t.reachable = True
+            t.arm_clear = True if fn is free_reachable else None
             return t, angle
     return None, 0.0
 
@@ -489,8 +508,8 @@ class NboTaskPlanner(PlannerSystem):
 
     def candidates(self, context, seg, te, reachable: Callable | None = None) -> list:
         """The candidates in W, scored and assessed; reachable: X_WG -> bool (None: the
-        reach_check of te and seg)."""
-        reachable = reachable or self.reach_check(te, seg)
+        reach_check of te)."""
+        reachable = reachable or self.reach_check(te)
         X_WC = as_matrix(self.port("X_WC").Eval(context))
         raw = self.port("candidate_grasps").Eval(context)
         scores = self.port("scores").Eval(context) if raw else []
@@ -551,7 +570,8 @@ class NboTaskPlanner(PlannerSystem):
         seg, scene = self._scene(context)
         t = seg.target_index
         te = self.port("target_estimate").Eval(context) if t is not None else None
-        reachable = self.reach_check(te, seg)
+        reachable = self.reach_check(te)
+        clear_reach = self.reach_check(te, seg)
         cands = self.candidates(context, seg, te, reachable) if t is not None else []
         turn = None
         if t is not None and self._task_cfg.turn_candidates > 0:
@@ -561,7 +581,7 @@ class NboTaskPlanner(PlannerSystem):
                 obj = object_cloud(seg, te, cfg.model_distance)
                 fit = part_fitter(self._part, te, g, cfg)
                 excl = self.optional(context, "exclusions")
-                return turned_candidate(valid, seg, obj, fit, g, cfg, reachable, excl)
+                return turned_candidate(valid, seg, obj, fit, g, cfg, reachable, excl, clear_reach)
 
         d = nbo_task_plan(
             scene,
@@ -575,6 +595,7 @@ class NboTaskPlanner(PlannerSystem):
             self._gripper,
             reachable,
             turn,
+            clear_reach,
         )
         set_down_upright(d, te, self.upright_reach(seg))
         return d

@@ -323,3 +323,45 @@ def test_a_leaning_target_is_set_down_upright_when_the_arm_reaches_it(pile):
     d2, _ = _plan((free, te_up, te_up.X_WO), "pour")
     set_down_upright(d2, TargetEstimate(points=te.points, method="tps_rpm"), lambda *a: True)
     assert d2.up_W is None
+
+
+def test_a_free_grasp_whose_arm_meets_a_bag_gives_way_to_one_clear_of_it(pile):
+    # The free mug: the most suitable candidate's arm would rest on a bag (free_reachable
+    # says no), so the next most suitable takes the target; the arm's check is asked only of
+    # grasps that would pick the target at once.
+    _, te, X_WO = pile
+    free = _free_mug(te)
+    cfg = TaskGraspConfig(candidates=60)
+    cands = _candidates(free, te, X_WO, "pour", cfg)
+    scene = Scene.from_segmentation(free, GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER))
+    suitable = sorted((c for c in cands if c.valid and c.suitable), key=lambda c: c.m_suit)
+    first = suitable[0]
+    d = nbo_task_plan(
+        scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER,
+        free_reachable=lambda X: not np.array_equal(X, first.X_WG),
+    )  # fmt: skip
+    assert d.is_target and d.task.grasp is not first and d.task.grasp.suitable, d.reason
+    assert first.reachable and first.arm_clear is False
+    assert d.task.grasp.arm_clear
+
+
+def test_blocked_candidates_make_bbox_whatever_their_arm_meets(pile):
+    # the handle under bag H: the pour grasp is blocked, so whether its arm would meet a bag
+    # is not asked, and H still goes first
+    seg, te, X_WO = pile
+    scene = Scene.from_segmentation(seg, GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER))
+    cfg = TaskGraspConfig(candidates=80)
+    cands = _candidates(seg, te, X_WO, "pour", cfg)
+    asked = []
+
+    def never(X):
+        asked.append(X)
+        return False
+
+    d = nbo_task_plan(
+        scene, seg.target_index, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER,
+        free_reachable=never,
+    )  # fmt: skip
+    assert not d.is_target and d.region_index == IH, d.reason
+    assert d.task.grasp.n_obstacle_points > cfg.max_obstacle_points
+    assert not asked
