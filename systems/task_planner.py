@@ -8,8 +8,8 @@ threshold), *BBox is the one whose swept gripper meets the fewest points of othe
 ties to the most suitable. If nothing is in its way, and the arm reaches it with its links
 clear of the bags the camera sees (systems/arm_clearance.py), the target is picked with it.
 Otherwise its swept footprint is *BBox and Alg. 1 carries on as in NBO (the tree, Eq. 1, the
-fallbacks: systems/nbo.choose_by_tree): the bag on the handle goes before the bag on the rim when the
-task needs the handle, and the other way round when it needs the rim.
+fallbacks: systems/nbo.choose_by_tree): the bag on the handle goes before the bag on the rim
+when the task needs the handle, and the other way round when it needs the rim.
 Without a valid suitable candidate (or none the arm reaches) the most suitable valid one the arm
 reaches stands in, blocked or not (said in the reason); when the arm reaches none, the most
 suitable valid ones turned about their closing axis toward straight down (`turned_candidate`:
