@@ -288,6 +288,7 @@ def turned_candidate(
     reachable: Callable[[np.ndarray], bool],
     exclusions=None,
     free_reachable: Callable[[np.ndarray], bool] | None = None,
+    supports=(),
 ) -> tuple:
     """(candidate, turn in degrees) or (None, 0.0): among the most suitable valid candidates
     (at most cfg.turn_candidates), turned toward above in steps (cfg.turn_step_deg, up to
@@ -295,10 +296,13 @@ def turned_candidate(
     None; None: as turned), still valid and not excluded (`turned_placements`), the first the
     arm reaches in the order: free of obstacles first (at most cfg.max_obstacle_points of other
     regions' points in its path), then fewest obstacle points, then most suitable, then the
-    smallest turn. A turned grasp that no bag covers is taken at once,
-    where a covered one only makes *BBox. It keeps the m_suit of the grasp it was turned from
-    and is not marked suitable: the metric scored the grasp before its turn."""
+    smallest turn. A turned grasp that no bag covers is taken at once (asked free_reachable,
+    if given), where a covered one only makes *BBox; the target's `supports` (region indices)
+    cover none, as in nbo_task_plan. It keeps the m_suit of the grasp it was turned from and
+    is not marked suitable: the metric scored the grasp before its turn."""
     turned = turned_placements(valid, seg, object_W, fit, gripper, cfg, exclusions)
+    for t, _ in turned:
+        t.obstacles = {k: n for k, n in t.obstacles.items() if k not in supports}
     free = cfg.max_obstacle_points
 
     def order(k):
@@ -581,7 +585,9 @@ class NboTaskPlanner(PlannerSystem):
                 obj = object_cloud(seg, te, cfg.model_distance)
                 fit = part_fitter(self._part, te, g, cfg)
                 excl = self.optional(context, "exclusions")
-                return turned_candidate(valid, seg, obj, fit, g, cfg, reachable, excl, clear_reach)
+                return turned_candidate(
+                    valid, seg, obj, fit, g, cfg, reachable, excl, clear_reach, scene.below[t]
+                )
 
         d = nbo_task_plan(
             scene,

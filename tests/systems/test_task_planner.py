@@ -365,3 +365,34 @@ def test_blocked_candidates_make_bbox_whatever_their_arm_meets(pile):
     assert not d.is_target and d.region_index == IH, d.reason
     assert d.task.grasp.n_obstacle_points > cfg.max_obstacle_points
     assert not asked
+
+
+def test_a_turned_grasp_covered_only_by_the_targets_support_is_free_and_asked_the_arms_check(
+    monkeypatch,
+):
+    # the turned grasp's path meets only region 1, the bag the target rests on: it is free, so
+    # the arm's check of the bags is asked, and without it clear nothing is taken
+    from pile_retrieval.systems import task_planner
+
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    X[:3, 3] = [0.6, 0.0, 0.05]
+
+    def assess(c, seg, obj, g, cfg):
+        c.valid, c.obstacles = True, {1: 40}
+        return c
+
+    monkeypatch.setattr(task_planner, "assess_candidate", assess)
+    cfg = TaskGraspConfig(turn_step_deg=30.0, turn_max_deg=30.0)
+    cands = [TaskCandidate(X, X[:3, 3].copy(), m_suit=0.5, valid=True)]
+    asked = []
+
+    def clear(G):
+        asked.append(G)
+        return False
+
+    args = (cands, None, np.zeros((0, 3)), None, GRIPPER, cfg, lambda G: True, None, clear)
+    t, _ = turned_candidate(*args, supports=[1])
+    assert t is None and len(asked) == 1
+    t, _ = turned_candidate(*args)  # region 1 not a support: covered, so not asked
+    assert t is not None and t.n_obstacle_points == 40 and len(asked) == 1
