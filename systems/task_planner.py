@@ -530,43 +530,53 @@ class NboTaskPlanner(PlannerSystem):
         mark_suitable(out, self._threshold, self._task_cfg.min_suitable, reachable)
         return out
 
-    def reach_check(self, te: TargetEstimate | None, seg=None) -> Callable[[np.ndarray], bool]:
+    def reach_check(
+        self, te: TargetEstimate | None, columns: SeenColumns | None = None
+    ) -> Callable[[np.ndarray], bool]:
         """X_WG -> whether the arm reaches it (ik_reachable), with the place's poses for the
         target at its estimate (object_reference), set down as held, when a place is given;
-        with the segmentation `seg`, its links clear of the other regions' seen columns."""
+        with `columns` (the other regions', obstacle_columns), its links clear of them."""
         poses = self._place
         if self._kin is None or poses is None or te is None or not len(te.points):
-            return self._reach_with(None, seg)
+            return self._reach_with(None, columns)
         p_WO, h = object_reference(te)
-        return self._reach_with(lambda X: poses(X, p_WO, h), seg)
+        return self._reach_with(lambda X: poses(X, p_WO, h), columns)
 
-    def upright_reach(self, seg=None) -> Callable:
+    def upright_reach(self, columns: SeenColumns | None = None) -> Callable:
         """(X_WG, p_WO, height, up_W) -> whether the arm reaches the grasp X_WG and the place's
-        poses with the target set down upright (set_down_upright's `reaches`), clear of seg's
-        other regions as reach_check's."""
+        poses with the target set down upright (set_down_upright's `reaches`), clear of
+        `columns` as reach_check's."""
         poses = self._place
 
         def reaches(X_WG: np.ndarray, p_WO, height: float, up_W) -> bool:
             place = None if poses is None else lambda X: poses(X, p_WO, height, up_W)
-            return self._reach_with(place, seg)(X_WG)
+            return self._reach_with(place, columns)(X_WG)
 
         return reaches
 
-    def _reach_with(self, place: Callable | None, seg=None) -> Callable[[np.ndarray], bool]:
+    def _scene_columns(self, seg) -> SeenColumns | None:
+        """The columns the arm must keep clear of (obstacle_columns), None when not checked
+        (arm_scene_clearance < 0) or there are none."""
+        if self._kin is None or self._task_cfg.arm_scene_clearance < 0.0:
+            return None
+        columns = obstacle_columns(seg, seg.target_index)
+        return columns if len(columns) else None
+
+    def _reach_with(
+        self, place: Callable | None, columns: SeenColumns | None = None
+    ) -> Callable[[np.ndarray], bool]:
         if self._kin is None:
             return lambda X: True
         cfg = self._task_cfg
         checks = []
         if cfg.arm_table_clearance >= 0.0:
             checks.append(arm_clear_of_table(self._kin, cfg.arm_table_clearance))
-        if seg is not None and cfg.arm_scene_clearance >= 0.0:
-            columns = obstacle_columns(seg, seg.target_index)
-            if len(columns):
-                checks.append(
-                    arm_clear_of_scene(
-                        self._kin, columns, cfg.arm_scene_clearance, cfg.max_obstacle_points
-                    )
+        if columns is not None:
+            checks.append(
+                arm_clear_of_scene(
+                    self._kin, columns, cfg.arm_scene_clearance, cfg.max_obstacle_points
                 )
+            )
         clear = (lambda q: all(c(q) for c in checks)) if checks else None
         return ik_reachable(self._kin, self._approach, self._q_seed, place, clear)
 
@@ -575,7 +585,8 @@ class NboTaskPlanner(PlannerSystem):
         t = seg.target_index
         te = self.port("target_estimate").Eval(context) if t is not None else None
         reachable = self.reach_check(te)
-        clear_reach = self.reach_check(te, seg)
+        columns = self._scene_columns(seg)
+        clear_reach = self.reach_check(te, columns)
         cands = self.candidates(context, seg, te, reachable) if t is not None else []
         turn = None
         if t is not None and self._task_cfg.turn_candidates > 0:
@@ -603,5 +614,5 @@ class NboTaskPlanner(PlannerSystem):
             turn,
             clear_reach,
         )
-        set_down_upright(d, te, self.upright_reach(seg))
+        set_down_upright(d, te, self.upright_reach(columns))
         return d
