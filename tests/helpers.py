@@ -135,3 +135,13 @@ def grasp_over(x: float):
         response=1.0,
         obstacle_response=1.0,
     )
+
+
+def X_WG_along(approach, closing, p) -> np.ndarray:
+    """4x4 gripper pose at p approaching along `approach` (z_G, normalised) and closing along
+    `closing` (y_G, at right angles to it), x_G = y_G x z_G."""
+    a = np.asarray(approach, float) / np.linalg.norm(approach)
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([np.cross(closing, a), closing, a])
+    X[:3, 3] = p
+    return X

@@ -4,6 +4,7 @@ grasp whose wrist would rest on a bag."""
 
 import numpy as np
 import pytest
+from helpers import X_WG_along
 
 from pile_retrieval.systems.arm_clearance import SeenColumns
 
@@ -39,14 +40,6 @@ def test_columns_count_once_however_many_capsules_meet_them():
     assert SeenColumns(np.zeros((0, 3))).met_by_capsules(*_level(0.1, 0.05)) == 0
 
 
-def _grasp(a, y, p):
-    a = np.asarray(a, float) / np.linalg.norm(a)
-    X = np.eye(4)
-    X[:3, :3] = np.column_stack([np.cross(y, a), y, a])
-    X[:3, 3] = p
-    return X
-
-
 def test_a_side_grasp_whose_wrist_rests_on_a_seen_bag_is_unreachable(kin):
     # the iiwa's own kinematics: a grasp approaching along +y (tilted 11 deg down) at 8 cm,
     # the wrist's last links at 10-13 cm, 6 cm round; two stacked bags' top (7 cm up) seen
@@ -55,7 +48,7 @@ def test_a_side_grasp_whose_wrist_rests_on_a_seen_bag_is_unreachable(kin):
     from pile_retrieval.models import robot
     from pile_retrieval.systems.task_planner import arm_clear_of_scene, ik_reachable
 
-    X = _grasp([0.0, 1.0, -0.2], [1.0, 0.0, 0.0], [0.6, 0.0, 0.08])
+    X = X_WG_along([0.0, 1.0, -0.2], [1.0, 0.0, 0.0], [0.6, 0.0, 0.08])
     assert ik_reachable(kin, 0.14, robot.IIWA_HOME_Q)(X)
 
     def bag(cx, cy):

@@ -3,6 +3,7 @@ place will go to, and a grasp whose place the arm cannot reach is unreachable.""
 
 import numpy as np
 import pytest
+from helpers import X_WG_along
 from pydrake.math import RigidTransform, RotationMatrix
 
 from pile_retrieval.systems.pick_interface import PickAndPlaceParams
@@ -66,14 +67,6 @@ def test_capsules_lowest_z_is_the_lowest_end_less_its_radius():
     assert capsules_lowest_z(np.zeros((0, 2, 3)), np.zeros(0)) == np.inf
 
 
-def _grasp(a, y, p):
-    a = np.asarray(a, float) / np.linalg.norm(a)
-    X = np.eye(4)
-    X[:3, :3] = np.column_stack([np.cross(y, a), y, a])
-    X[:3, 3] = p
-    return X
-
-
 def test_a_low_side_grasp_that_lays_the_wrist_on_the_table_is_unreachable(kin):
     # the iiwa's own kinematics: straight down at 10 cm the arm stands clear of the table;
     # approaching level at 5 cm its wrist's links reach below the table top
@@ -81,8 +74,8 @@ def test_a_low_side_grasp_that_lays_the_wrist_on_the_table_is_unreachable(kin):
     from pile_retrieval.systems.task_planner import arm_clear_of_table
 
     clear = arm_clear_of_table(kin, 0.005)
-    top = _grasp([0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.6, 0.0, 0.10])
-    level = _grasp([0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.6, 0.0, 0.05])
+    top = X_WG_along([0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.6, 0.0, 0.10])
+    level = X_WG_along([0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.6, 0.0, 0.05])
     for X, clear_of_table in ((top, True), (level, False)):
         assert ik_reachable(kin, 0.14, robot.IIWA_HOME_Q)(X)
         assert ik_reachable(kin, 0.14, robot.IIWA_HOME_Q, clear=clear)(X) == clear_of_table
