@@ -263,13 +263,17 @@ def _reachable_star(
         )
 
     def reaches(c):
+        if free_reachable is not None and c.n_obstacle_points <= free:
+            if c.reachable is not False and c.arm_clear is None:
+                c.arm_clear = bool(free_reachable(c.X_WG))
+                if c.arm_clear:  # the same IK solutions, passing more checks: reachable too
+                    c.reachable = True
+            if c.reachable is None:  # for the record: reached, but not clear of the bags
+                c.reachable = bool(reachable(c.X_WG))
+            return bool(c.arm_clear)
         if c.reachable is None:
             c.reachable = bool(reachable(c.X_WG))
-        if not c.reachable or free_reachable is None or c.n_obstacle_points > free:
-            return c.reachable
-        if c.arm_clear is None:
-            c.arm_clear = bool(free_reachable(c.X_WG))
-        return c.arm_clear
+        return c.reachable
 
     star = next((c for c in sorted(pool, key=order) if reaches(c)), None)
     if star is None and not note:  # no suitable grasp the arm reaches: the most suitable it does
