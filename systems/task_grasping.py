@@ -99,6 +99,12 @@ class TaskGraspConfig:
     # than part_max_angle_deg from the part's own is slid no further (only its contact checked).
     fit_part: bool = True
     part_tip_margin: float = 0.002
+    # Where the part is taken from above (a rim band), the fingertips may then reach up to
+    # part_tip_overreach (m) past its far face, as deep as the pads' predicted contact stays
+    # part_margin inside the part and the fingers meet nothing of the object: pads on a 2 cm
+    # rim band hold its top edge alone (the mug tilts in the pads and slips out on the lift);
+    # the contact still lies in the band. 0: they stop at the far face.
+    part_tip_overreach: float = 0.01
     part_margin: float = 0.004
     min_pad_overlap: float = 0.01
     part_max_angle_deg: float = 60.0
@@ -118,6 +124,14 @@ class TaskGraspConfig:
     # the rest. A handle half hidden or thin in the cloud still gets candidates. 0: none.
     part_candidates: int = 10
     part_cone_deg: float = 45.0
+    # When the arm reaches none of the suitable valid candidates (nor any turned one), the
+    # target is pushed along the table where a predicted push brings one in reach
+    # (systems/task_push.py), at most target_pushes times since the last successful pick (0:
+    # never); the closed fingertips push target_push_height (m) above the table, at most at
+    # the region's mid-height; target_push_grasps of the most suitable are checked per push.
+    target_pushes: int = 2
+    target_push_height: float = 0.02
+    target_push_grasps: int = 4
     # The arm's links from link 2 to the flange (robot.iiwa_link_shapes, as capsules) must stay
     # this far above the table (m) at the pre-grasp, the grasp and the place for a grasp to
     # count as reachable: a low side grasp otherwise lays the wrist on the table, which stops
@@ -178,11 +192,14 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
             "max_obstacle_points",
             "table_z",
             "part_tip_margin",
+            "part_tip_overreach",
             "part_margin",
             "model_distance",
             "turn_candidates",
             "turn_max_deg",
             "part_candidates",
+            "target_pushes",
+            "target_push_grasps",
             "seed",
         ),
         0.0,
@@ -192,7 +209,7 @@ def check_task_grasp_config(c: TaskGraspConfig) -> None:
     checks.at_least(c, ("demonstrated_radius", "min_pad_overlap"), 0.0, strict=True)
     checks.in_range(c, "part_max_angle_deg", 0.0, 90.0)
     checks.in_range(c, "part_cone_deg", 0.0, 90.0)
-    checks.at_least(c, ("turn_step_deg",), 0.0, strict=True)
+    checks.at_least(c, ("turn_step_deg", "target_push_height"), 0.0, strict=True)
     checks.require(c.min_suitable >= 0, "min_suitable", c.min_suitable, "an integer >= 0")
 
 
@@ -561,10 +578,50 @@ def fit_to_part(
             slab = (np.abs(local[:, 0]) <= 0.5 * g.pad_width) & (np.abs(local[:, 2]) <= h)
             if slab.any():
                 X_OG[:3, 3] += 0.5 * (local[slab, 1].max() + local[slab, 1].min()) * X_OG[:3, 1]
+            X_OG = _deepest_on_part(X_OG, part, along, g, cfg)
     p_O, overlap = pad_contacts(X_OG, part.surface_O, g, normals_O=part.normals_O)
     if p_O is None or overlap < cfg.min_pad_overlap or not part.contains(p_O, cfg.part_margin):
         return None
     return X_WO @ X_OG
+
+
+def _deepest_on_part(
+    X_OG: np.ndarray, part: TaskPart, along: float, g: GripperGeometry, cfg
+) -> np.ndarray:
+    """X_OG (its fingertips at the part's far face, less the margin; `along`: its approach's
+    cosine to the part's) moved on along its approach, when the part is taken from above (its
+    approach within 45 deg of -z_O: the object hangs from the pads), its fingertips past that
+    face by the
+    largest of cfg.part_tip_overreach and 3 even steps down to a quarter of it at which the
+    fingers, closed on what the pads hold at X_OG, meet none of the object's surface over
+    their new length and cfg.part_tip_margin beyond (a handle's far face is the body), and the
+    pads' predicted contact still lies cfg.part_margin inside the part; X_OG itself when none
+    does."""
+    if cfg.part_tip_overreach <= 0.0 or part.axis[2] > -math.cos(math.radians(45.0)):
+        return X_OG
+    local = (part.surface_O - X_OG[:3, 3]) @ X_OG[:3, :3]
+    across = np.abs(local[:, 0]) <= 0.5 * g.pad_width
+    held = across & (np.abs(local[:, 2]) <= 0.5 * g.pad_height)
+    if not held.any():
+        return X_OG
+    half = float(np.abs(local[held, 1]).max())  # half the jaws' closed width
+    y, z = np.abs(local[:, 1]), local[:, 2]
+    fingers = across & (y >= half + 0.002) & (y <= half + g.finger_thickness)
+    for past in np.linspace(cfg.part_tip_overreach, 0.0, 5)[:-1]:
+        travel = (past + cfg.part_tip_margin) / along
+        tip = g.tip_offset  # the tips' z in G, before the move
+        if np.any(fingers & (z > tip) & (z <= tip + travel + cfg.part_tip_margin)):
+            continue
+        X = X_OG.copy()
+        X[:3, 3] += travel * X_OG[:3, 2]
+        p_O, overlap = pad_contacts(X, part.surface_O, g, normals_O=part.normals_O)
+        if (
+            p_O is not None
+            and overlap >= cfg.min_pad_overlap
+            and part.contains(p_O, cfg.part_margin)
+        ):
+            return X
+    return X_OG
 
 
 def turned_toward_above(X_WG: np.ndarray, angle_deg: float) -> np.ndarray:

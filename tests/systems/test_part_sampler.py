@@ -1,7 +1,8 @@
 """The model-based sampler on the task's part (systems/part_sampler.py): its pieces on synthetic
 points, and on generated mugs (radius 3-5 cm, height 8-12 cm, a small and a large handle) every
 grasp it draws holds the part (the pads' predicted contact in the part box, the fingertips
-short of the body for pour, above the rim band's bottom for handover), posed anywhere."""
+short of the body for pour, at most part_tip_overreach past the rim band's bottom for
+handover), posed anywhere."""
 
 import itertools
 
@@ -96,8 +97,8 @@ def test_every_grasp_drawn_on_a_generated_mugs_part_holds_the_part(
         p_O = np.linalg.solve(X_WO, np.append(p_W, 1.0))[:3]
         assert np.all(np.abs(p_O - part.center) <= 0.5 * part.size + 1e-9)
         tips = fingertip_points(X_OG, 0.0, GRIPPER)
-        if task == "handover":
-            assert tips[:, 2].min() >= lo[2] - 1e-9
+        if task == "handover":  # past the rim band's bottom by the overreach at most
+            assert tips[:, 2].min() >= lo[2] - cfg.part_tip_overreach - 1e-9
         else:
             assert tips[:, 0].min() >= lo[0] - 1e-9
 

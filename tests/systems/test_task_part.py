@@ -1,10 +1,12 @@
 """Candidates placed on the task's part: the pads' predicted contact on a known box, and on a
 grid of generated mugs (radius 3-5 cm, height 8-12 cm, two handle sizes) every candidate of a
-handover holds the rim band with its fingertips above the band's bottom, and every candidate of
+handover holds the rim band with its fingertips at most part_tip_overreach below the band's
+bottom, and every candidate of
 a pour holds the handle with its fingertips short of the body (the pads' predicted contact in
 the part box in both)."""
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -55,15 +57,26 @@ def test_pad_contacts_of_a_box_lie_midway_between_its_top_and_the_fingertips(tmp
     assert p == pytest.approx([0.0, 0.0, 0.085], abs=0.002)
     assert overlap == pytest.approx(0.03, abs=0.003)
     assert fingertip_points(X_OG, 0.04, GRIPPER)[:, 2] == pytest.approx(0.07)
-    # a part box on the top 1.5 cm: the grasp is slid up until its tips stop 2 mm above the
-    # part's bottom; a part box 1 cm from the top leaves the pads too little to hold
-    cfg = TaskGraspConfig(part_tip_margin=0.002, part_margin=0.002, min_pad_overlap=0.01)
+    # a part box on the top 1.5 cm: without overreach the grasp is slid up until its tips stop
+    # 2 mm above the part's bottom; with it, they reach on as deep as the contact stays 2 mm
+    # inside the part (tips 1 cm past its bottom: the contact at 8.75 cm); a part box 1 cm
+    # from the top leaves the pads too little to hold
+    cfg = TaskGraspConfig(
+        part_tip_margin=0.002, part_margin=0.002, min_pad_overlap=0.01, part_tip_overreach=0.0
+    )
     top = {"center": [0.0, 0.0, 0.0925], "size": [0.05, 0.07, 0.015]}
     part = TaskPart.of(_task({"part": top, "approach": {"axis": [0, 0, -1]}}), surface)
     X = fit_to_part(X_OG, np.eye(4), part, GRIPPER, cfg)
     assert X is not None
     assert fingertip_points(X, 0.04, GRIPPER)[:, 2] == pytest.approx(0.087, abs=1e-9)
     assert pad_contacts(X, surface, GRIPPER)[0][2] == pytest.approx(0.0935, abs=0.002)
+    deep = replace(cfg, part_tip_overreach=0.01)
+    X = fit_to_part(X_OG, np.eye(4), part, GRIPPER, deep)
+    assert fingertip_points(X, 0.04, GRIPPER)[:, 2] == pytest.approx(0.075, abs=1e-9)
+    assert pad_contacts(X, surface, GRIPPER)[0][2] == pytest.approx(0.0875, abs=0.002)
+    # a deeper overreach stops where the contact would leave the part
+    X = fit_to_part(X_OG, np.eye(4), part, GRIPPER, replace(cfg, part_tip_overreach=0.02))
+    assert 0.087 - 0.002 <= pad_contacts(X, surface, GRIPPER)[0][2] < 0.0935
     thin = {"center": [0.0, 0.0, 0.095], "size": [0.05, 0.07, 0.01]}
     part = TaskPart.of(_task({"part": thin, "approach": {"axis": [0, 0, -1]}}), surface)
     assert fit_to_part(X_OG, np.eye(4), part, GRIPPER, cfg) is None
@@ -116,8 +129,8 @@ def test_every_task_candidate_of_a_generated_mug_holds_its_part(
             if X_OG[:3, 2] @ part.axis < np.cos(np.radians(cfg.part_max_angle_deg)):
                 continue  # from the side: its contact alone is placed
             tips = fingertip_points(X_OG, 0.0, GRIPPER)
-            if name == "handover":  # the tips stay above the rim band's bottom
-                assert tips[:, 2].min() >= lo[2] - 1e-9
+            if name == "handover":  # the tips pass the rim band's bottom by the overreach at most
+                assert tips[:, 2].min() >= lo[2] - cfg.part_tip_overreach - 1e-9
             else:  # the tips stop short of the body
                 assert tips[:, 0].min() >= lo[0] - 1e-9
 
