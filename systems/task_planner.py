@@ -35,7 +35,8 @@ from pile_retrieval.systems.pick_motion import flipped, waypoints
 from pile_retrieval.systems.plan_types import NboDetails, PlanDecision, PlannerConfig, TaskDetails
 from pile_retrieval.systems.planner import PlannerSystem
 from pile_retrieval.systems.registration import TargetEstimate
-from pile_retrieval.systems.scene import Scene
+from pile_retrieval.systems.scene import Scene, regions_above
+from pile_retrieval.systems.stuck import push_decision
 from pile_retrieval.systems.table_grid import TableGrid
 from pile_retrieval.systems.task_grasping import (
     TaskCandidate,
@@ -47,6 +48,7 @@ from pile_retrieval.systems.task_grasping import (
     part_fitter,
     turned_toward_above,
 )
+from pile_retrieval.systems.task_push import target_push
 
 P = "nbo-task"
 
@@ -166,6 +168,7 @@ def nbo_task_plan(
     reachable: Callable[[np.ndarray], bool] = lambda X: True,
     turn: Callable[[list], tuple] | None = None,
     free_reachable: Callable[[np.ndarray], bool] | None = None,
+    push: Callable[[list], tuple] | None = None,
 ) -> PlanDecision:
     """The module docstring's rules; `cands` are assessed TaskCandidates with m_suit. turn:
     valid candidates -> (a turned candidate the arm reaches or None, its turn in degrees)
@@ -173,7 +176,9 @@ def nbo_task_plan(
     free_reachable: X_WG -> whether the arm reaches it clear of the bags it sees, asked of a
     candidate that would pick the target at once (no obstacle in its gripper's way; None:
     reachable): a blocked candidate only makes *BBox, and what its arm would meet may go
-    with the bags the tree removes."""
+    with the bags the tree removes. push: suitable valid candidates -> (PushDecision, the
+    grasp it brings in reach) or (None, None) (task_push.target_push), asked when the arm
+    reaches none of them, nor a turned one, and nothing lies on the target; None: no push."""
     details = TaskDetails(name=task, suit_threshold=threshold, candidates=rank(cands))
     method = None if te is None else te.method
     if target is None:
@@ -191,13 +196,30 @@ def nbo_task_plan(
         )
     free = task_cfg.max_obstacle_points
     star, note = _reachable_star(pool, valid, note, free, reachable, task, free_reachable)
+    turned = False
     if star is None and turn is not None:
         star, angle = turn(valid)
         if star is not None:
+            turned = True
             star.obstacles = {k: n for k, n in star.obstacles.items() if k not in supports}
             note = (
                 f" (the arm reaches no candidate for {task!r}: the most suitable it reaches "
                 f"turned {angle:.0f} deg toward above)"
+            )
+    suitable = [c for c in valid if c.suitable]
+    lone = regions_above(scene, [target]) == {target}
+    reached = star is not None and (star.suitable or turned)
+    if push is not None and suitable and lone and not reached:
+        decision, brought = push(suitable)
+        if decision is not None:
+            details.grasp = brought
+            return push_decision(
+                P,
+                decision,
+                f"task push: the arm reaches no suitable grasp for {task!r} where the target "
+                f"lies ({decision.reason})",
+                task=details,
+                nbo=NboDetails(estimate_method=method),
             )
     if star is None:
         return _as_task_decision(
@@ -535,15 +557,18 @@ class NboTaskPlanner(PlannerSystem):
         return out
 
     def reach_check(
-        self, te: TargetEstimate | None, columns: SeenColumns | None = None
+        self, te: TargetEstimate | None, columns: SeenColumns | None = None, M_W=None
     ) -> Callable[[np.ndarray], bool]:
         """X_WG -> whether the arm reaches it (ik_reachable), with the place's poses for the
-        target at its estimate (object_reference), set down as held, when a place is given;
-        with `columns` (the other regions', obstacle_columns), its links clear of them."""
+        target at its estimate (object_reference; moved by M_W (4x4) when given: a push's
+        predicted motion), set down as held, when a place is given; with `columns` (the other
+        regions', obstacle_columns), its links clear of them."""
         poses = self._place
         if self._kin is None or poses is None or te is None or not len(te.points):
             return self._reach_with(None, columns)
         p_WO, h = object_reference(te)
+        if M_W is not None:
+            p_WO = M_W[:3, :3] @ p_WO + M_W[:3, 3]
         return self._reach_with(lambda X: poses(X, p_WO, h), columns)
 
     def upright_reach(self, columns: SeenColumns | None = None) -> Callable:
@@ -604,6 +629,24 @@ class NboTaskPlanner(PlannerSystem):
                     valid, seg, obj, fit, g, cfg, reachable, excl, clear_reach, scene.below[t]
                 )
 
+        push = None
+        if t is not None and self._task_cfg.target_pushes > 0 and self._config.push.enabled:
+
+            def push(suitable):  # asked only when the arm reaches none of them
+                cfg = self._task_cfg
+                obj = object_cloud(seg, te, cfg.model_distance)
+                return target_push(
+                    scene,
+                    t,
+                    suitable,
+                    seg,
+                    obj,
+                    self._gripper,
+                    cfg,
+                    self._config.push,
+                    lambda X, M: self.reach_check(te, columns, M)(X),
+                )
+
         d = nbo_task_plan(
             scene,
             t,
@@ -617,6 +660,7 @@ class NboTaskPlanner(PlannerSystem):
             reachable,
             turn,
             clear_reach,
+            push,
         )
         set_down_upright(d, te, self.upright_reach(columns))
         return d

@@ -15,10 +15,11 @@ from helpers import region
 
 from pile_retrieval.models.household import load_object_spec
 from pile_retrieval.models.robot import GRIPPER
+from pile_retrieval.systems import task_push
 from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.object_pose import object_model
-from pile_retrieval.systems.plan_types import PlannerConfig
+from pile_retrieval.systems.plan_types import Exclusions, PlannerConfig
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.segmentation_types import Segmentation
@@ -39,6 +40,7 @@ from pile_retrieval.systems.task_planner import (
     turned_candidate,
     upright_reference,
 )
+from pile_retrieval.systems.task_push import target_push
 from pile_retrieval.truth.task_grasp import in_part
 
 SPEC = load_object_spec("models/objects/mug_b.yaml")
@@ -396,3 +398,128 @@ def test_a_turned_grasp_covered_only_by_the_targets_support_is_free_and_asked_th
     assert t is None and len(asked) == 1
     t, _ = turned_candidate(*args)  # region 1 not a support: covered, so not asked
     assert t is not None and t.n_obstacle_points == 40 and len(asked) == 1
+
+
+def _graded_by_handle(te, X_WO, cfg):
+    """The free mug and its pour candidates, m_suit their distance to the handle / 2 cm."""
+    free = _free_mug(te)
+    cands = _candidates(free, te, X_WO, "pour", cfg)
+    handle = np.asarray(SPEC.task("pour").part.center)
+    for c in cands:
+        p_O = np.linalg.solve(X_WO, np.r_[c.p_W, 1.0])[:3]
+        c.m_suit, c.reachable = float(np.linalg.norm(p_O - handle)) / 0.02, None
+    mark_suitable(cands, 1.0, 0)
+    return free, cands
+
+
+def _push_plan(pile, reach_x: float, exclusions=None, reach_after=None):
+    """nbo-task on the free mug with an arm that reaches a grasp only at x <= reach_x (m), and
+    the target push of task_push (reach_after: (X_WG, M_W) -> bool; default: as the arm)."""
+    _, te, X_WO = pile
+    cfg = TaskGraspConfig(candidates=60)
+    free, cands = _graded_by_handle(te, X_WO, cfg)
+    bank = GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER)
+    scene = Scene.from_segmentation(free, bank, exclusions)
+    reach = lambda X: bool(X[0, 3] <= reach_x)  # noqa: E731
+    after = reach_after or (lambda X, M: reach(X))
+    obj = free.regions[0].points
+    push_cfg = PlannerConfig().push
+
+    def push(suitable):
+        return target_push(scene, 0, suitable, free, obj, GRIPPER, cfg, push_cfg, after)
+
+    d = nbo_task_plan(
+        scene, 0, te, cands, "pour", 1.0, PlannerConfig(), cfg, GRIPPER, reach, push=push
+    )
+    return d, scene, cands, free, cfg
+
+
+def _moves(scene, cfg):
+    tops = task_push._tops(scene)
+    push_cfg = PlannerConfig().push
+    return task_push.shift_moves(
+        scene, 0, push_cfg, cfg.target_push_height, tops
+    ) + task_push.turn_moves(scene, 0, push_cfg, tops)
+
+
+def test_a_target_whose_suitable_grasps_lie_out_of_reach_is_pushed_where_one_is_reached(pile):
+    # The arm reaches up to 4 cm short of the nearest suitable (handle) grasp: the planner
+    # pushes the mug, by the shortest push whose predicted motion brings one in reach, rather
+    # than take it by its body.
+    _, te, X_WO = pile
+    cfg = TaskGraspConfig(candidates=60)
+    _, cands = _graded_by_handle(te, X_WO, cfg)
+    suitable = [c for c in cands if c.valid and c.suitable]
+    reach_x = min(float(c.X_WG[0, 3]) for c in suitable) - 0.04
+    d, scene, _, free, cfg = _push_plan(pile, reach_x)
+    assert d.push is not None and d.push.ok, d.reason
+    assert not d.is_target and d.region_index == 0 and "task push" in d.reason, d.reason
+    assert d.push.moved == [0]
+    g = d.task.grasp
+    assert g.suitable and g.reachable and g.X_WG[0, 3] <= reach_x
+    # The push made is one of the target's moves, and its motion takes a suitable grasp that
+    # the arm does not reach where the mug lies to the one it does.
+    moves = _moves(scene, cfg)
+    (move,) = [
+        m
+        for m, _ in moves
+        if m.push.distance == d.push.distance
+        and np.allclose(m.push.p_W_start, d.push.p_W_start)
+        and np.allclose(m.push.direction, d.push.direction)
+    ]
+    assert any(np.allclose(move.M_W @ c.X_WG, g.X_WG) for c in suitable)
+    # No shorter move brings any of the checked grasps within reach.
+    best = sorted(suitable, key=lambda c: c.m_suit)[: cfg.target_push_grasps]
+    for m, _ in moves:
+        if m.push.distance < d.push.distance:
+            assert all((m.M_W @ c.X_WG)[0, 3] > reach_x for c in best)
+
+
+def test_shift_pushes_go_low_and_turn_pushes_turn_the_way_their_moment_does():
+    # A 14 x 6 cm box along W's x, alone: pushed from behind, the fingertips go at most
+    # target_push_height above the table; pushed across its long axis at an end, it is
+    # predicted to turn by distance / lever, counterclockwise when the +x end goes +y.
+    bank = GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER)
+    pts = rectangle_points(0.60, 0.0, 0.14, 0.06, 0.0, 0.08)
+    seg = Segmentation(regions=[region(0, pts, "box")], target_index=0, on_top={0: []})
+    scene = Scene.from_segmentation(seg, bank)
+    cfg = TaskGraspConfig()
+    tops = task_push._tops(scene)
+    push_cfg = PlannerConfig().push
+    shifts = task_push.shift_moves(scene, 0, push_cfg, cfg.target_push_height, tops)
+    assert shifts and all(m.push.p_W_start[2] <= cfg.target_push_height for m, _ in shifts)
+    assert all(m.turn_deg == 0.0 for m, _ in shifts)
+    turns = task_push.turn_moves(scene, 0, push_cfg, tops)
+    assert len(turns) == 4 * len(push_cfg.distances)  # two ends, two ways
+    for m, _ in turns:
+        p, dirn = m.push.p_W_start, m.push.direction
+        assert abs(dirn[0]) < 1e-6 and p[2] == pytest.approx(0.04, abs=0.005)  # mid-height
+        lever = abs(p[0] - 0.60)
+        assert 0.05 < lever < 0.07
+        ccw = (p[0] > 0.60) == (dirn[1] > 0)
+        expect = np.degrees(m.push.distance / lever) * (1 if ccw else -1)
+        assert m.turn_deg == pytest.approx(expect, rel=0.1)
+        # The motion turns about the centroid: the centroid stays, the far end moves.
+        c = np.array([0.60, 0.0, 0.0, 1.0])
+        np.testing.assert_allclose(m.M_W @ c, c, atol=0.004)
+
+
+def test_no_push_is_made_where_none_brings_a_suitable_grasp_in_reach(pile):
+    d, *_ = _push_plan(pile, reach_x=-1.0)
+    assert d.reason.startswith("no reachable candidate grasp"), d.reason
+    assert d.push is None or not d.push.ok, d.reason  # NBO's fallback found no push either
+    # An arm that reaches only bodies: the body is taken, as without a push.
+    d, _, cands, _, _ = _push_plan(pile, reach_x=10.0, reach_after=lambda X, M: False)
+    assert d.push is None and d.is_target and d.task.grasp.suitable, d.reason
+
+
+def test_the_target_is_pushed_at_most_target_pushes_times_since_the_last_pick(pile):
+    _, te, X_WO = pile
+    cfg = TaskGraspConfig(candidates=60)
+    _, cands = _graded_by_handle(te, X_WO, cfg)
+    reach_x = min(float(c.X_WG[0, 3]) for c in cands if c.valid and c.suitable) - 0.04
+    one = Exclusions(pushed=[[0.9, 0.9, 0.0, 0.03]])
+    assert _push_plan(pile, reach_x, one)[0].push is not None
+    two = Exclusions(pushed=[[0.9, 0.9, 0.0, 0.03], [0.9, -0.9, 0.0, 0.03]])
+    d = _push_plan(pile, reach_x, two)[0]
+    assert d.push is None and not d.task.grasp.suitable, d.reason
