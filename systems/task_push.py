@@ -12,12 +12,12 @@ Two kinds of push of the target region, each with the planar motion predicted fo
   region, through its centroid), the fingertips lowered to TaskGraspConfig.target_push_height
   so that a tall object slides rather than tips; predicted as the footprint's rigid shift
   (predict_push);
-- turns (turn_pushes): at either end of the footprint's long axis, across that axis, at the
+- turns (turn_moves): at either end of the footprint's long axis, across that axis, at the
   region's mid-height (where a handle is); predicted as a turn about the footprint's centroid
   by the push distance over the lever (the contact's distance from the centroid), in the sense
-  the push's moment gives. The real motion also shifts the target; the next image measures it.
-A push that another region blocks, or that would move another region along (predict_push's
-translation sweep), is not taken.
+  the push's moment gives; not taken where the turning footprint runs into another region
+  (turn_blocked). The real motion also shifts the target; the next image measures it.
+A shift that another region blocks, or that would move another region along, is not taken.
 
 The target's most suitable valid grasps (TaskGraspConfig.target_push_grasps) are moved with
 the predicted motion and assessed again there (valid, the gripper clear of the other regions);
@@ -49,7 +49,6 @@ from pile_retrieval.systems.push_planning import (
     path_in_pile_area,
     predict_push,
     push_candidates,
-    push_height,
     rear_contact,
     regions_of_interest,
     start_point,
@@ -148,7 +147,6 @@ def turn_moves(scene: Scene, i: int, cfg: PushConfig, tops) -> list:
             e = c_xy + end * a
             contact = rear_contact(scene, i, d, offset=float((e - c_xy) @ n_d))
             p = start_point(scene, i, d, cfg, contact=contact)
-            p[2] = push_height(scene, i)
             if not gripper_fits(scene, tops, p, d, cfg):
                 continue
             r = contact - c_xy
@@ -157,13 +155,49 @@ def turn_moves(scene: Scene, i: int, cfg: PushConfig, tops) -> list:
                 cand = PushCandidate(i, p, d, float(dist), cfg.standoff)
                 if not _allowed(scene, cand, cfg):
                     continue
-                pred = predict_push(scene, cand, cfg)
-                if pred.blocked:
-                    continue
                 turn = sense * dist / abs(end)
+                if turn_blocked(scene, i, c_xy, turn, cfg):
+                    continue
                 move = TargetMove(cand, planar_motion(c_xy, turn), math.degrees(turn))
-                out.append((move, pred))
+                out.append((move, _turn_prediction(scene, i, cfg)))
     return out
+
+
+def turn_blocked(scene: Scene, i: int, c_xy, turn: float, cfg: PushConfig) -> bool:
+    """Whether region i's footprint, turned about c_xy by a third, two thirds and all of
+    `turn` (rad), runs into another region (one not moving with it nor under it) by more than
+    cfg.contact_overlap, or off the grid."""
+    g = scene.bank.grid
+    ii, jj = np.nonzero(scene.occ[i])
+    xy = g.to_world_xy(ii, jj)
+    keep = moving_set(scene, i) | set(scene.below[i])
+    others = np.zeros_like(scene.occ[i])
+    for k in range(len(scene)):
+        if k not in keep:
+            others |= scene.occ[k]
+    limit = cfg.contact_overlap / g.resolution**2
+    for f in (1 / 3, 2 / 3, 1.0):
+        M = planar_motion(c_xy, f * turn)
+        p = xy @ M[:2, :2].T + M[:2, 3]
+        pi, pj = g.to_pixel(np.column_stack([p, np.zeros(len(p))]))
+        if not g.inside(pi, pj).all():
+            return True
+        if int(others[pi, pj].sum()) > limit:
+            return True
+    return False
+
+
+def _turn_prediction(scene: Scene, i: int, cfg: PushConfig) -> PushPrediction:
+    """A turn push's record: region i (and what lies on it) moves, no shift is predicted."""
+    moved = moving_set(scene, i)
+    return PushPrediction(
+        displacement=np.zeros(2),
+        blocked=False,
+        shortened=False,
+        moved=sorted(moved),
+        graspable=graspable_regions(scene, regions_of_interest(scene, moved)),
+        free_space=0.0,
+    )
 
 
 def target_push(

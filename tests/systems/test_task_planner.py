@@ -523,3 +523,24 @@ def test_the_target_is_pushed_at_most_target_pushes_times_since_the_last_pick(pi
     two = Exclusions(pushed=[[0.9, 0.9, 0.0, 0.03], [0.9, -0.9, 0.0, 0.03]])
     d = _push_plan(pile, reach_x, two)[0]
     assert d.push is None and not d.task.grasp.suitable, d.reason
+
+
+def test_a_turn_that_would_swing_the_target_into_a_neighbour_is_not_taken():
+    # The box of the test above, a bag beside its +x end on the +y side (1 cm gap): turning
+    # counterclockwise swings that end into the bag, clockwise it swings clear.
+    bank = GraspFilterBank(TableGrid(), GraspConfig(), GRIPPER)
+    box = rectangle_points(0.60, 0.0, 0.14, 0.06, 0.0, 0.08)
+    bag = rectangle_points(0.67, 0.08, 0.06, 0.06, 0.0, 0.04)
+    seg = Segmentation(
+        regions=[region(0, box, "box"), region(1, bag, "bag")],
+        target_index=0,
+        on_top={0: [], 1: []},
+    )
+    scene = Scene.from_segmentation(seg, bank)
+    push_cfg = PlannerConfig().push
+    c = np.array([0.60, 0.0])
+    assert task_push.turn_blocked(scene, 0, c, np.radians(40.0), push_cfg)
+    assert not task_push.turn_blocked(scene, 0, c, np.radians(-40.0), push_cfg)
+    turns = task_push.turn_moves(scene, 0, push_cfg, task_push._tops(scene))
+    assert turns and all(m.turn_deg < 0 for m, _ in turns)
+    assert all(p.moved == [0] and not p.blocked for _, p in turns)
