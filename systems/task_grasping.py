@@ -2,11 +2,12 @@
 of "suitable", and the system that proposes them to the grasp metric.
 
 One view of the target gives one cloud; on it:
-  1. `task_cloud`: what the metric and the sampler see of the target, in W: the camera's points
-     of the target region, the points of its shape estimate (the mesh at the estimated pose,
-     systems/object_pose.py: the hidden part, e.g. a handle under a bag) and the table the
-     camera sees around it (the metric's isolation removes a support plane, as in the
-     demonstrations' scene clouds);
+  1. `task_cloud`: what the metric sees of the target, in W: the points of its shape estimate
+     (the mesh at the estimated pose, systems/object_pose.py: the hidden part too, e.g. a
+     handle under a bag; with `metric_from_model` off, or no posed mesh, the camera's points of
+     the target region as well) and the table the camera sees around it (the metric's
+     isolation removes a support plane, as in the demonstrations' scene clouds); the sampler
+     and the geometry checks use the region's points with the estimate's (object_cloud);
   2. `sample_candidates`: parallel-jaw grasps on the object's points (the antipodal sampler,
      systems/antipodal.py) with approaches drawn from a set of directions over the upper
      hemisphere (side grasps too, not only against the surface normal), the contact point on
@@ -149,6 +150,12 @@ class TaskGraspConfig:
     # region may run onto a neighbour of a like color (a white mug's onto a pale bag's top),
     # and those points would stand between the pads. 0: keep every region point.
     model_distance: float = 0.015
+    # With the target's mesh posed, the metric's cloud is the posed mesh's points and the seen
+    # table, without the region's own points: the demonstrations' clouds are the mesh's
+    # surface, and a stereo camera's noise on the region's points raised every handle grasp's
+    # m_suit over the threshold (mug_pour under d435, dev trial 2: none of 14 handle grasps
+    # suitable; 12 of 14 on the mesh). false: the region's points too.
+    metric_from_model: bool = True
     # Table points around the target kept for the metric's cloud (radius, m), and the height
     # below which a background point is table.
     scene_radius: float = 0.22
@@ -258,9 +265,14 @@ def task_cloud(
     camera: tuple,
     cfg: TaskGraspConfig,
 ) -> tuple:
-    """(object points W, table points W): object_cloud, and the camera's table points within
-    scene_radius of them."""
-    obj = object_cloud(seg, te, cfg.model_distance)
+    """(object points W, table points W): object_cloud (with cfg.metric_from_model and a
+    posed mesh, the mesh's points alone), and the camera's table points within scene_radius of
+    them."""
+    posed = te is not None and te.X_WO is not None and te.points is not None and len(te.points)
+    if cfg.metric_from_model and posed:
+        obj = np.asarray(te.points, float).reshape(-1, 3)
+    else:
+        obj = object_cloud(seg, te, cfg.model_distance)
     if not len(obj):
         return obj, np.zeros((0, 3))
     fx, fy, cx, cy = camera

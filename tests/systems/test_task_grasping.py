@@ -1,4 +1,7 @@
-"""The gripper as boxes: the swept approach and which columns of a 2.5-D view meet it."""
+"""The gripper as boxes: the swept approach and which columns of a 2.5-D view meet it; the
+clouds of the target the sampler and the metric see."""
+
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -94,3 +97,43 @@ def test_the_object_cloud_drops_region_points_the_posed_mesh_does_not_explain():
     unposed = TargetEstimate(points=mesh)
     n_all = len(seen) + len(bag) + len(mesh)
     assert len(object_cloud(seg, unposed, model_distance=0.015)) == n_all
+
+
+def test_the_metric_sees_the_posed_mesh_and_the_table_not_the_noisy_region():
+    """With the mug's mesh posed, the metric's object cloud is the mesh's points alone (the
+    demonstrations' clouds are the mesh's surface), and the table around it comes from the
+    depth image; with metric_from_model off, or without a pose, the region's noisy points are
+    in it too."""
+    from pile_retrieval.systems.segmentation_types import Region, Segmentation
+    from pile_retrieval.systems.target_estimate import TargetEstimate
+    from pile_retrieval.systems.task_grasping import TaskGraspConfig, task_cloud
+
+    rng = np.random.default_rng(2)
+    a = rng.uniform(0, 2 * np.pi, 300)
+    mesh = np.column_stack([0.6 + 0.04 * np.cos(a), 0.04 * np.sin(a), rng.uniform(0, 0.1, 300)])
+    seen = mesh[mesh[:, 0] < 0.6] + rng.normal(0, 0.004, (int((mesh[:, 0] < 0.6).sum()), 3))
+    region = Region(
+        id=0,
+        mask=np.zeros((2, 2), bool),
+        points=seen,
+        boundary=np.zeros((0, 3)),
+        mean_rgb=np.ones(3),
+    )
+    seg = Segmentation(regions=[region], target_index=0)
+    # a camera 0.95 m above (0.6, 0) looking down at a flat table: depth 0.95 everywhere
+    X_WC = np.array([[1.0, 0, 0, 0.6], [0, -1.0, 0, 0.0], [0, 0, -1.0, 0.95], [0, 0, 0, 1.0]])
+    depth = np.full((60, 80), 0.95)
+    camera = (60.0, 60.0, 40.0, 30.0)
+    cfg = TaskGraspConfig()
+    obj, table = task_cloud(
+        seg, TargetEstimate(points=mesh, X_WO=np.eye(4)), depth, X_WC, camera, cfg
+    )
+    np.testing.assert_array_equal(obj, mesh)
+    assert len(table) and np.all(np.abs(table[:, 2]) < 1e-6)
+    observed = replace(cfg, metric_from_model=False)
+    obj, _ = task_cloud(
+        seg, TargetEstimate(points=mesh, X_WO=np.eye(4)), depth, X_WC, camera, observed
+    )
+    assert len(obj) == len(seen) + len(mesh)
+    obj, _ = task_cloud(seg, TargetEstimate(points=mesh), depth, X_WC, camera, cfg)  # no pose
+    assert len(obj) == len(seen) + len(mesh)
