@@ -10,8 +10,9 @@ task and the demonstrator's config), or read from a saved set the scenario names
 Like with like: the robot's camera looks down on a pile and sees part of the target, often
 not the part a task needs (a handle under a bag); its candidates' cloud is therefore the
 target's shape estimate, the mesh posed on its points (systems/task_grasping.task_cloud;
-without a posed mesh, the points completed by the estimate), and so is each demonstration's: the object's surface at the demonstration's recorded pose X_CO, with the
-table around it (the metric's isolation removes that plane, as in the thesis's scene clouds).
+without a posed mesh, the points completed by the estimate), and so is each demonstration's:
+the object's surface at the demonstration's recorded pose X_CO, with the table around it (the
+metric's isolation removes that plane, as in the thesis's scene clouds).
 Grasp, contact point and object pose of each demonstration are the demonstrator's own; only
 the cloud the metric registers is the completed one (`completed_records`).
 """
