@@ -268,9 +268,9 @@ def task_cloud(
     """(object points W, table points W): object_cloud (with cfg.metric_from_model and a
     posed mesh, the mesh's points alone), and the camera's table points within scene_radius of
     them."""
-    posed = te is not None and te.X_WO is not None and te.points is not None and len(te.points)
-    if cfg.metric_from_model and posed:
-        obj = np.asarray(te.points, float).reshape(-1, 3)
+    mesh = te.points if te is not None and te.X_WO is not None else None
+    if cfg.metric_from_model and mesh is not None and len(mesh):
+        obj = np.asarray(mesh, float).reshape(-1, 3)
     else:
         obj = object_cloud(seg, te, cfg.model_distance)
     if not len(obj):
