@@ -13,7 +13,10 @@ when the task needs the handle, and the other way round when it needs the rim.
 Without a valid suitable candidate (or none the arm reaches) the most suitable valid one the arm
 reaches stands in, blocked or not (said in the reason); when the arm reaches none, the most
 suitable valid ones turned about their closing axis toward straight down (`turned_candidate`:
-a handle turned away from the arm, taken from above); without any valid candidate, plain NBO
+a handle turned away from the arm, taken from above); when the arm reaches no suitable one,
+nor a turned one, and nothing lies on the target, a push of the target whose predicted motion
+brings a suitable grasp in reach goes first (systems/task_push.py: another grasp would fail
+the task for the whole episode; a push is not a carry); without any valid candidate, plain NBO
 plans (top-down grasps of the target's footprint). Whichever grasp picks the target, it is set
 down upright when its model is posed and the arm reaches the tilted place (set_down_upright).
 """
