@@ -152,9 +152,11 @@ class TaskGraspConfig:
     model_distance: float = 0.015
     # With the target's mesh posed, the metric's cloud is the posed mesh's points and the seen
     # table, without the region's own points: the demonstrations' clouds are the mesh's
-    # surface, and a stereo camera's noise on the region's points raised every handle grasp's
-    # m_suit over the threshold (mug_pour under d435, dev trial 2: none of 14 handle grasps
-    # suitable; 12 of 14 on the mesh). false: the region's points too.
+    # surface, and a stereo camera's noise lies on the region's points. On the dev trials
+    # (0-4) with d435, pour piles, 15 episodes paired: 11 -> 12 task grasps, 12 -> 15
+    # retrieved; ideal, 60: 58 -> 58. The metric's registrations vary from run to run (threads
+    # share Open3D's random generator), so one decision's scores are no evidence either way.
+    # false: the region's points too.
     metric_from_model: bool = True
     # Table points around the target kept for the metric's cloud (radius, m), and the height
     # below which a background point is table.
