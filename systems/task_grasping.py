@@ -154,9 +154,9 @@ class TaskGraspConfig:
     # table, without the region's own points: the demonstrations' clouds are the mesh's
     # surface, and a stereo camera's noise lies on the region's points. On the dev trials
     # (0-4) with d435, pour piles, 15 episodes paired: 11 -> 12 task grasps, 12 -> 15
-    # retrieved; ideal, 60: 58 -> 58. The metric's registrations vary from run to run
-    # (likely its threads sharing Open3D's random generator), so one decision's scores are no
-    # evidence either way.
+    # retrieved; ideal, 60: 58 -> 58. One captured decision scored again offline gave other
+    # scores, and another threshold, in each new process (cause not found), so one decision's
+    # scores are no evidence either way.
     # false: the region's points too.
     metric_from_model: bool = True
     # Table points around the target kept for the metric's cloud (radius, m), and the height
