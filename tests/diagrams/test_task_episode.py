@@ -26,13 +26,6 @@ def test_the_final_grasp_holds_the_mug_by_its_tasks_part(tmp_path, name):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="since shape finding merged: the first decision grows the mug's region to the "
-    "mesh's fit (the palette held 0.36 of its pixels), NBO removes another bag first, the mug "
-    "is disturbed and the handover grasp falls back to one not by its part; with "
-    "perception.target_shape.enabled=false it is taken by its rim band in 2 actions",
-)
 def test_a_generated_mug_of_other_proportions_is_handed_over_by_its_rim_band(tmp_path):
     """A slender mug (3 cm radius, 11.4 cm high, a small handle; random_mugs(2812)) whose rim
     band lies higher than any shipped mug's: the pads' contact stays in it over the carry."""
