@@ -19,9 +19,10 @@ One view of the target gives one cloud; on it:
      boxes are the obstacles that *BBox overlaps.
   4. `fit_to_part`: with the task's part box (the object spec's, at the estimated pose), each
      candidate is slid back along its approach until its fingertips stop short of the part's
-     far face, and kept only where the pads' predicted contact (the middle of the object's
-     surface each pad will press) lies inside the part with a margin and the pads still
-     overlap the object: the patch the pads hold runs from where the object meets them down
+     far face (a part taken from above, a rim band, is then held deeper while the contact
+     stays in it: `part_tip_overreach`), and kept only where the pads' predicted contact (the
+     middle of the object's surface each pad will press) lies inside the part with a margin
+     and the pads still overlap the object: the patch the pads hold runs from where the object meets them down
      to their tips, so tips reaching past the part put its middle below the part (a mug's rim
      band) or the jaws on the body behind a handle;
   5. `suitability_threshold`: how high m_suit may be for a grasp to count as task-suitable: a
@@ -156,8 +157,7 @@ class TaskGraspConfig:
     # (0-4) with d435, pour piles, 15 episodes paired: 11 -> 12 task grasps, 12 -> 15
     # retrieved; ideal, 60: 58 -> 58. One captured decision scored again offline gave other
     # scores, and another threshold, in each new process (cause not found), so one decision's
-    # scores are no evidence either way.
-    # false: the region's points too.
+    # scores are no evidence either way. false: the region's points too.
     metric_from_model: bool = True
     # Table points around the target kept for the metric's cloud (radius, m), and the height
     # below which a background point is table.
@@ -606,8 +606,8 @@ def _deepest_on_part(
     """X_OG (its fingertips at the part's far face, less the margin; `along`: its approach's
     cosine to the part's) moved on along its approach, when the part is taken from above (its
     approach within 45 deg of -z_O: the object hangs from the pads), its fingertips past that
-    face by the
-    largest of cfg.part_tip_overreach and 3 even steps down to a quarter of it at which the
+    face by the largest of cfg.part_tip_overreach and 3 even steps down to a quarter of it at
+    which the
     fingers, closed on what the pads hold at X_OG, meet none of the object's surface over
     their new length and cfg.part_tip_margin beyond (a handle's far face is the body), and the
     pads' predicted contact still lies cfg.part_margin inside the part; X_OG itself when none

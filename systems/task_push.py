@@ -159,7 +159,7 @@ def turn_moves(scene: Scene, i: int, cfg: PushConfig, tops) -> list:
                 if turn_blocked(scene, i, c_xy, turn, cfg):
                     continue
                 move = TargetMove(cand, planar_motion(c_xy, turn), math.degrees(turn))
-                out.append((move, _turn_prediction(scene, i, cfg)))
+                out.append((move, _turn_prediction(scene, i)))
     return out
 
 
@@ -187,7 +187,7 @@ def turn_blocked(scene: Scene, i: int, c_xy, turn: float, cfg: PushConfig) -> bo
     return False
 
 
-def _turn_prediction(scene: Scene, i: int, cfg: PushConfig) -> PushPrediction:
+def _turn_prediction(scene: Scene, i: int) -> PushPrediction:
     """A turn push's record: region i (and what lies on it) moves, no shift is predicted."""
     moved = moving_set(scene, i)
     return PushPrediction(
