@@ -22,9 +22,9 @@ One view of the target gives one cloud; on it:
      far face (a part taken from above, a rim band, is then held deeper while the contact
      stays in it: `part_tip_overreach`), and kept only where the pads' predicted contact (the
      middle of the object's surface each pad will press) lies inside the part with a margin
-     and the pads still overlap the object: the patch the pads hold runs from where the object meets them down
-     to their tips, so tips reaching past the part put its middle below the part (a mug's rim
-     band) or the jaws on the body behind a handle;
+     and the pads still overlap the object: the patch the pads hold runs from where the
+     object meets them down to their tips, so tips reaching past the part put its middle
+     below the part (a mug's rim band) or the jaws on the body behind a handle;
   5. `suitability_threshold`: how high m_suit may be for a grasp to count as task-suitable: a
      quantile of the demonstrations' own leave-one-out m_suit (each demonstration scored
      against the others) times a margin, so the threshold follows each demonstration set's
