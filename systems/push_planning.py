@@ -228,32 +228,46 @@ def pushable(scene: Scene) -> list:
     return [i for i in range(len(scene)) if scene.occ[i].any() and not scene.leave_alone(i)]
 
 
-def push_candidates(scene: Scene, cfg: PushConfig, regions=None) -> list:
-    """Every PushCandidate of the scene (module docstring), by region, direction, distance;
-    of the pushable regions in `regions` only, when given."""
+def seen_tops(scene: Scene) -> np.ndarray:
+    """The highest surface seen at every grid pixel: every region's and what no region explains
+    (Scene.unknown), the table's 0 elsewhere."""
     tops = scene.unknown.copy()
     for h in scene.height:
         np.maximum(tops, h, out=tops)
-    out = []
+    return tops
+
+
+def push_allowed(scene: Scene, cand: PushCandidate, cfg: PushConfig) -> bool:
+    """Whether a push may be made: not near an excluded push (Exclusions.near_push), not a
+    repeat of one made since the last successful pick (Exclusions.near_pushed), and with the
+    gripper's path and the region's centroid after it in the pile area (path_in_pile_area)."""
+    c = centroid_xy(scene, cand.region_index)
+    angle = math.atan2(cand.direction[1], cand.direction[0])
     ex = scene.exclusions
+    return (
+        not ex.near_push(cand.p_W_start[0], cand.p_W_start[1], angle)
+        and not ex.near_pushed(c[0], c[1], angle, cand.distance)
+        and path_in_pile_area(scene, cand, cfg)
+    )
+
+
+def push_candidates(scene: Scene, cfg: PushConfig, regions=None) -> list:
+    """Every PushCandidate of the scene (module docstring), by region, direction, distance;
+    of the pushable regions in `regions` only, when given."""
+    tops = seen_tops(scene)
+    out = []
     for i in pushable(scene):
         if regions is not None and i not in regions:
             continue
-        c = centroid_xy(scene, i)
         starts = [
             (d, start_point(scene, i, d, cfg))
             for d in push_directions(scene, i, cfg.merge_angle_deg)
         ]
         pushes = [(d, p, cfg.standoff) for d, p in starts if gripper_fits(scene, tops, p, d, cfg)]
         for d, p, gap in pushes + end_pushes(scene, i, cfg, tops):  # end pushes fit already
-            angle = math.atan2(d[1], d[0])
-            if ex.near_push(p[0], p[1], angle):
-                continue
             for dist in cfg.distances:
                 cand = PushCandidate(i, p, d, float(dist), gap)
-                if not ex.near_pushed(c[0], c[1], angle, dist) and path_in_pile_area(
-                    scene, cand, cfg
-                ):
+                if push_allowed(scene, cand, cfg):
                     out.append(cand)
     return out
 
@@ -450,11 +464,19 @@ def plan_push(scene: Scene, cfg: PushConfig, regions=None) -> PushDecision:
         why = "every candidate push is blocked" if cands else "no push fits the pile"
         return PushDecision(policy=cfg.policy, reason=why, considered=len(cands))
     best = max(ok, key=lambda k: (policy_key(scene, cands[k], preds[k], cfg.policy), -draw[k]))
-    c, p = cands[best], preds[best]
+    reason = f"{cfg.policy}: best of {len(ok)} unblocked pushes ({len(cands)} considered)"
+    return chosen_push(scene, cands[best], preds[best], cfg.policy, reason, len(cands))
+
+
+def chosen_push(
+    scene: Scene, c: PushCandidate, p: PushPrediction, policy: str, reason: str, considered: int
+) -> PushDecision:
+    """The PushDecision of candidate c with its prediction p, chosen by `policy` for `reason`
+    among `considered` candidates."""
     before = graspable_regions(scene, regions_of_interest(scene, frozenset(p.moved)))
     return PushDecision(
-        policy=cfg.policy,
-        reason=f"{cfg.policy}: best of {len(ok)} unblocked pushes ({len(cands)} considered)",
+        policy=policy,
+        reason=reason,
         region_index=c.region_index,
         bag_name=scene.names[c.region_index],
         centroid_W=centroid_xy(scene, c.region_index),
@@ -468,7 +490,7 @@ def plan_push(scene: Scene, cfg: PushConfig, regions=None) -> PushDecision:
         graspable_before=before,
         graspable=p.graspable,
         free_space=p.free_space,
-        considered=len(cands),
+        considered=considered,
     )
 
 

@@ -43,17 +43,19 @@ from pile_retrieval.systems.push_planning import (
     PushCandidate,
     PushPrediction,
     centroid_xy,
+    chosen_push,
     graspable_regions,
     gripper_fits,
     moving_set,
-    path_in_pile_area,
     predict_push,
+    push_allowed,
     push_candidates,
     rear_contact,
     regions_of_interest,
+    seen_tops,
     start_point,
 )
-from pile_retrieval.systems.push_types import PushConfig, PushDecision
+from pile_retrieval.systems.push_types import PushConfig
 from pile_retrieval.systems.region_refinement import principal_axes
 from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.task_grasping import TaskCandidate, TaskGraspConfig, assess_candidate
@@ -85,25 +87,6 @@ def planar_motion(c_xy, turn: float, shift_xy=(0.0, 0.0)) -> np.ndarray:
 def moved(c: TaskCandidate, M_W: np.ndarray) -> TaskCandidate:
     """The candidate moved by M_W, with its m_suit only (to be assessed again)."""
     return TaskCandidate(M_W @ c.X_WG, M_W[:3, :3] @ c.p_W + M_W[:3, 3], m_suit=c.m_suit)
-
-
-def _tops(scene: Scene) -> np.ndarray:
-    tops = scene.unknown.copy()
-    for h in scene.height:
-        np.maximum(tops, h, out=tops)
-    return tops
-
-
-def _allowed(scene: Scene, cand: PushCandidate, cfg: PushConfig) -> bool:
-    """Not excluded (as push_candidates checks) and inside the pile area."""
-    c = centroid_xy(scene, cand.region_index)
-    angle = math.atan2(cand.direction[1], cand.direction[0])
-    ex = scene.exclusions
-    return (
-        not ex.near_push(cand.p_W_start[0], cand.p_W_start[1], angle)
-        and not ex.near_pushed(c[0], c[1], angle, cand.distance)
-        and path_in_pile_area(scene, cand, cfg)
-    )
 
 
 def shift_moves(scene: Scene, i: int, cfg: PushConfig, height: float, tops) -> list:
@@ -138,6 +121,7 @@ def turn_moves(scene: Scene, i: int, cfg: PushConfig, tops) -> list:
     a = principal_axes(xy)[0]
     along = (xy - c_xy) @ a
     half_pad = 0.5 * scene.bank.gripper.pad_width
+    still = _turn_prediction(scene, i)
     out = []
     for end in (float(along.max()) - half_pad, float(along.min()) + half_pad):
         if abs(end) < MIN_LEVER:
@@ -153,13 +137,13 @@ def turn_moves(scene: Scene, i: int, cfg: PushConfig, tops) -> list:
             sense = math.copysign(1.0, r[0] * d[1] - r[1] * d[0])
             for dist in cfg.distances:
                 cand = PushCandidate(i, p, d, float(dist), cfg.standoff)
-                if not _allowed(scene, cand, cfg):
+                if not push_allowed(scene, cand, cfg):
                     continue
                 turn = sense * dist / abs(end)
                 if turn_blocked(scene, i, c_xy, turn, cfg):
                     continue
                 move = TargetMove(cand, planar_motion(c_xy, turn), math.degrees(turn))
-                out.append((move, _turn_prediction(scene, i)))
+                out.append((move, still))
     return out
 
 
@@ -189,13 +173,13 @@ def turn_blocked(scene: Scene, i: int, c_xy, turn: float, cfg: PushConfig) -> bo
 
 def _turn_prediction(scene: Scene, i: int) -> PushPrediction:
     """A turn push's record: region i (and what lies on it) moves, no shift is predicted."""
-    moved = moving_set(scene, i)
+    moving = moving_set(scene, i)
     return PushPrediction(
         displacement=np.zeros(2),
         blocked=False,
         shortened=False,
-        moved=sorted(moved),
-        graspable=graspable_regions(scene, regions_of_interest(scene, moved)),
+        moved=sorted(moving),
+        graspable=graspable_regions(scene, regions_of_interest(scene, moving)),
         free_space=0.0,
     )
 
@@ -218,7 +202,7 @@ def target_push(
     the target moved by M_W (4x4)."""
     if not suitable or len(scene.exclusions.pushed) >= task_cfg.target_pushes:
         return None, None
-    tops = _tops(scene)
+    tops = seen_tops(scene)
     moves = shift_moves(scene, target, push_cfg, task_cfg.target_push_height, tops)
     moves += turn_moves(scene, target, push_cfg, tops)
     keep = frozenset(moving_set(scene, target))
@@ -242,34 +226,9 @@ def target_push(
                 continue
             c.suitable, c.reachable = True, True
             kind = f"turn {move.turn_deg:+.0f} deg" if move.turn_deg else "shift"
-            return _decision(scene, move, pred, len(moves), g.m_suit, kind), c
+            reason = (
+                f"task_reach: the shortest of {len(moves)} target pushes ({kind}) that brings "
+                f"a suitable grasp (m_suit {g.m_suit:.2f}) within the arm's reach"
+            )
+            return chosen_push(scene, move.push, pred, "task_reach", reason, len(moves)), c
     return None, None
-
-
-def _decision(
-    scene: Scene, move: TargetMove, pred: PushPrediction, n: int, m_suit: float, kind: str
-) -> PushDecision:
-    cand, i = move.push, move.push.region_index
-    return PushDecision(
-        policy="task_reach",
-        reason=(
-            f"task_reach: the shortest of {n} target pushes ({kind}) that brings a suitable "
-            f"grasp (m_suit {m_suit:.2f}) within the arm's reach"
-        ),
-        region_index=i,
-        bag_name=scene.names[i],
-        centroid_W=centroid_xy(scene, i),
-        p_W_start=cand.p_W_start,
-        direction=cand.direction,
-        distance=cand.distance,
-        standoff=cand.standoff,
-        displacement=pred.displacement,
-        shortened=pred.shortened,
-        moved=pred.moved,
-        graspable_before=graspable_regions(
-            scene, regions_of_interest(scene, frozenset(pred.moved))
-        ),
-        graspable=pred.graspable,
-        free_space=pred.free_space,
-        considered=n,
-    )

@@ -20,6 +20,7 @@ from pile_retrieval.systems.geometry2d import rectangle_points
 from pile_retrieval.systems.grasp_filters import GraspConfig, GraspFilterBank
 from pile_retrieval.systems.object_pose import object_model
 from pile_retrieval.systems.plan_types import Exclusions, PlannerConfig
+from pile_retrieval.systems.push_planning import seen_tops
 from pile_retrieval.systems.registration import TargetEstimate
 from pile_retrieval.systems.scene import Scene
 from pile_retrieval.systems.segmentation_types import Segmentation
@@ -435,7 +436,7 @@ def _push_plan(pile, reach_x: float, exclusions=None, reach_after=None):
 
 
 def _moves(scene, cfg):
-    tops = task_push._tops(scene)
+    tops = seen_tops(scene)
     push_cfg = PlannerConfig().push
     return task_push.shift_moves(
         scene, 0, push_cfg, cfg.target_push_height, tops
@@ -484,7 +485,7 @@ def test_shift_pushes_go_low_and_turn_pushes_turn_the_way_their_moment_does():
     seg = Segmentation(regions=[region(0, pts, "box")], target_index=0, on_top={0: []})
     scene = Scene.from_segmentation(seg, bank)
     cfg = TaskGraspConfig()
-    tops = task_push._tops(scene)
+    tops = seen_tops(scene)
     push_cfg = PlannerConfig().push
     shifts = task_push.shift_moves(scene, 0, push_cfg, cfg.target_push_height, tops)
     assert shifts and all(m.push.p_W_start[2] <= cfg.target_push_height for m, _ in shifts)
@@ -541,6 +542,6 @@ def test_a_turn_that_would_swing_the_target_into_a_neighbour_is_not_taken():
     c = np.array([0.60, 0.0])
     assert task_push.turn_blocked(scene, 0, c, np.radians(40.0), push_cfg)
     assert not task_push.turn_blocked(scene, 0, c, np.radians(-40.0), push_cfg)
-    turns = task_push.turn_moves(scene, 0, push_cfg, task_push._tops(scene))
+    turns = task_push.turn_moves(scene, 0, push_cfg, seen_tops(scene))
     assert turns and all(m.turn_deg < 0 for m, _ in turns)
     assert all(p.moved == [0] and not p.blocked for _, p in turns)
