@@ -62,6 +62,9 @@ class Scene:
         # Segmentation.unexplained), 0 elsewhere: a firm obstacle under every finger and push.
         self.unknown = np.zeros(bank.grid.shape) if unknown is None else unknown
         self.wall = self.unknown > 0  # its occupancy
+        # Rigid objects whose whole shape is known (make_solid): region -> height image of its
+        # posed model; they do not give way to the fingers of any other region's grasp.
+        self.solid: dict = {}
         # Segmentation.view_at (height -> the part of that plane in view), or None.
         self.view = view
         # Regions cut by the image border (Region.cut_by_image_border): what lies beyond is
@@ -223,6 +226,30 @@ class Scene:
         self._grasp_memo.clear()
         self._find_near()
 
+    def make_solid(self, i: int, points_W: np.ndarray) -> None:
+        """Region i is a rigid object whose whole shape is known: its posed model's points
+        (W). For every other region's grasps it is what a wall is: the fingers stop above its
+        highest point under them (support_height, give_way or not) and it must pass
+        VALIDGRASPOBST alone, including what of it the camera did not see (a thin rim lost at
+        a depth edge, a handle under a bag). Its own grasps and the on-top graph stay as seen.
+        Dilated by a pixel, as the unexplained obstacle is, for the pose's error. Forgets the
+        grasps found so far."""
+        P = np.asarray(points_W, float).reshape(-1, 3)
+        if not len(P):
+            return
+        h = np.maximum(reduce_to_height(P, self.bank.grid), self.height[i]).astype(np.float32)
+        self.solid[i] = cv2.dilate(h, np.ones((3, 3)))
+        self._grasp_memo.clear()
+
+    def firm(self, i: int) -> tuple:
+        """(height image, occupancy) of what does not give way to region i's fingers: the
+        unexplained obstacle and the rigid objects other than i (make_solid)."""
+        out = self.unknown.copy()
+        for k, h in self.solid.items():
+            if k != i:
+                np.maximum(out, h, out=out)
+        return out, out > 0
+
     def excluded_object(self, i: int) -> bool:
         """Region i holds a point of an excluded object."""
         g = self.bank.grid
@@ -262,8 +289,8 @@ class Scene:
         not the on-top graph, so a pick never reaches under its object into a bag below it
         that perception did not find to be a support. With `give_way`, only i's supports
         (below[i]): the other neighbours are pushed aside by the fingers. The unexplained
-        obstacle (a wall) never gives way."""
-        out = self.unknown.copy()
+        obstacle (a wall) and a rigid object (make_solid) never give way."""
+        out, _ = self.firm(i)
         others = self.below[i] if give_way else self._near[i]  # the rest cannot lie under them
         for k in others - set(removed):
             np.maximum(out, self.height[k], out=out)
@@ -335,8 +362,9 @@ class Scene:
             np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0),
         )
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
-        if len(ok) and self.wall.any():  # a wall does not give way: VALIDGRASPOBST on it
-            wall = obstacle_weighted_area(self.bank, self.wall, cand.take(ok))
+        _, firm_occ = self.firm(i)
+        if len(ok) and firm_occ.any():  # a wall does not give way: VALIDGRASPOBST on it
+            wall = obstacle_weighted_area(self.bank, firm_occ, cand.take(ok))
             ok = ok[1.0 - wall / self.bank.finger_area_px >= self.bank.config.grasp_obst_th]
         contact = np.zeros(len(cand))
         if len(ok):

@@ -146,6 +146,11 @@ class TaskGraspConfig:
     # wrist on the bag, which stops the pads short of the part (the jaws close on nothing).
     # < 0: not checked.
     arm_scene_clearance: float = 0.005
+    # With the target's mesh posed, the posed mesh is a rigid obstacle to every other
+    # region's grasp (Scene.make_solid): the fingers of a bag's grasp stop above it and may
+    # not land on it even where the camera missed it (a mug's thin rim lost at a depth edge,
+    # a handle under the bag). false: the target as seen, an obstacle like any bag.
+    solid_target: bool = True
     # With the target's pose estimated (its mesh posed on the region), the region's points
     # farther than model_distance (m) from the posed mesh are not the object: the segmenter's
     # region may run onto a neighbour of a like color (a white mug's onto a pale bag's top),

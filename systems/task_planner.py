@@ -616,6 +616,8 @@ class NboTaskPlanner(PlannerSystem):
         seg, scene = self._scene(context)
         t = seg.target_index
         te = self.port("target_estimate").Eval(context) if t is not None else None
+        if self._task_cfg.solid_target and te is not None and te.X_WO is not None:
+            scene.make_solid(t, te.points)
         reachable = self.reach_check(te)
         columns = self._scene_columns(seg)
         clear_reach = self.reach_check(te, columns)
