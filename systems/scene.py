@@ -363,7 +363,7 @@ class Scene:
         )
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
         _, firm_occ = self.firm(i)
-        if len(ok) and firm_occ.any():  # a wall does not give way: VALIDGRASPOBST on it
+        if len(ok) and firm_occ.any():  # a wall, a rigid object: VALIDGRASPOBST on it alone
             wall = obstacle_weighted_area(self.bank, firm_occ, cand.take(ok))
             ok = ok[1.0 - wall / self.bank.finger_area_px >= self.bank.config.grasp_obst_th]
         contact = np.zeros(len(cand))

@@ -19,6 +19,8 @@ brings a suitable grasp in reach goes first (systems/task_push.py: another grasp
 the task for the whole episode; a push is not a carry); without any valid candidate, plain NBO
 plans (top-down grasps of the target's footprint). Whichever grasp picks the target, it is set
 down upright when its model is posed and the arm reaches the tilted place (set_down_upright).
+With the target's mesh posed, the posed mesh is a rigid obstacle to every bag's grasp
+(Scene.make_solid, TaskGraspConfig.solid_target): a bag's finger does not land on its rim.
 """
 
 import math
