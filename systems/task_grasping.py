@@ -150,10 +150,10 @@ class TaskGraspConfig:
     # region's grasp (Scene.make_solid): the fingers of a bag's grasp stop above it and may
     # not land on it even where the camera missed it (a mug's thin rim lost at a depth edge,
     # a handle under the bag). false: the target as seen, an obstacle like any bag. On the
-    # dev trials (0-4), paired with it off: d435, the six pour piles, 29 episodes: task grasps
-    # 20 -> 24, retrieved 27 -> 24 (one gained, four lost: three after a carry of the target
-    # left it off its place, one after its handle grasps missed); ideal, the 12 task piles,
-    # 60: task grasps 58 -> 59, retrieved 58 -> 58.
+    # dev trials (0-4), paired with it off: d435, the six pour piles, 30 episodes: task grasps
+    # 20 -> 24, retrieved 28 -> 24 (one gained, five lost: three after a carry of the target
+    # left it off its place, two after its handle grasps missed again and again); ideal, the
+    # 12 task piles, 60: task grasps 58 -> 59, retrieved 58 -> 58.
     solid_target: bool = True
     # With the target's pose estimated (its mesh posed on the region), the region's points
     # farther than model_distance (m) from the posed mesh are not the object: the segmenter's
