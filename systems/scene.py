@@ -241,14 +241,15 @@ class Scene:
         self.solid[i] = cv2.dilate(h, np.ones((3, 3)))
         self._grasp_memo.clear()
 
-    def firm(self, i: int) -> tuple:
-        """(height image, occupancy) of what does not give way to region i's fingers: the
-        unexplained obstacle and the rigid objects other than i (make_solid)."""
+    def firm(self, i: int) -> np.ndarray:
+        """Height image (a new array) of what does not give way to region i's fingers: the
+        unexplained obstacle and the rigid objects other than i (make_solid); > 0 where it
+        stands."""
         out = self.unknown.copy()
         for k, h in self.solid.items():
             if k != i:
                 np.maximum(out, h, out=out)
-        return out, out > 0
+        return out
 
     def excluded_object(self, i: int) -> bool:
         """Region i holds a point of an excluded object."""
@@ -290,7 +291,7 @@ class Scene:
         that perception did not find to be a support. With `give_way`, only i's supports
         (below[i]): the other neighbours are pushed aside by the fingers. The unexplained
         obstacle (a wall) and a rigid object (make_solid) never give way."""
-        out, _ = self.firm(i)
+        out = self.firm(i)
         others = self.below[i] if give_way else self._near[i]  # the rest cannot lie under them
         for k in others - set(removed):
             np.maximum(out, self.height[k], out=out)
@@ -362,7 +363,7 @@ class Scene:
             np.clip(1.0 - a / self.bank.finger_area_px, 0.0, 1.0),
         )
         ok = np.arange(len(cand)) if obst_th is None else np.flatnonzero(cand.obst >= obst_th)
-        _, firm_occ = self.firm(i)
+        firm_occ = self.firm(i) > 0
         if len(ok) and firm_occ.any():  # a wall, a rigid object: VALIDGRASPOBST on it alone
             wall = obstacle_weighted_area(self.bank, firm_occ, cand.take(ok))
             ok = ok[1.0 - wall / self.bank.finger_area_px >= self.bank.config.grasp_obst_th]

@@ -616,11 +616,10 @@ def _deepest_on_part(
     cosine to the part's) moved on along its approach, when the part is taken from above (its
     approach within 45 deg of -z_O: the object hangs from the pads), its fingertips past that
     face by the largest of cfg.part_tip_overreach and 3 even steps down to a quarter of it at
-    which the
-    fingers, closed on what the pads hold at X_OG, meet none of the object's surface over
-    their new length and cfg.part_tip_margin beyond (a handle's far face is the body), and the
-    pads' predicted contact still lies cfg.part_margin inside the part; X_OG itself when none
-    does."""
+    which the fingers, closed on what the pads hold at X_OG, meet none of the object's surface
+    over their new length and cfg.part_tip_margin beyond (a handle's far face is the body), and
+    the pads' predicted contact still lies cfg.part_margin inside the part; X_OG itself when
+    none does."""
     if cfg.part_tip_overreach <= 0.0 or part.axis[2] > -math.cos(math.radians(45.0)):
         return X_OG
     local = (part.surface_O - X_OG[:3, 3]) @ X_OG[:3, :3]

@@ -52,9 +52,7 @@ def scene(bank, solid: bool) -> Scene:
 
 def model_under_fingers(bank, g) -> float:
     """The highest point of the model's rim under the fingers of grasp g (0: none)."""
-    h = np.zeros(GRID.shape)
-    i, j = GRID.to_pixel(rim(2000))
-    np.maximum.at(h, (i, j), rim(2000)[:, 2])
+    h = GRID.height(rim(2000))
     p = bank.pose_index(g.theta, g.object_width)
     gi, gj = GRID.to_pixel(np.array([[g.x, g.y, 0.0]]))
     return float(bank.max_at(h, bank.finger_masks, np.array([p]), gi, gj)[0])
